@@ -1,0 +1,140 @@
+//! `rotorwatch bench ...`: speed on distinct synthetic windows, plan built once, medians
+//! printed with the stop rule that produced them, and the quality checks of the same schedule.
+
+use std::time::Instant;
+
+use anyhow::Result;
+use clap::{Args, Subcommand};
+use rotorwatch::dsp::ceemdan::{CeemdanConfig, CeemdanPlan, CeemdanWorkspace, Formulation};
+use rotorwatch::dsp::emd::{SiftConfig, StopRule};
+use rotorwatch::dsp::select::{imfs_peaking_in, sum_of};
+use rotorwatch::dsp::stats::tone_amplitude;
+use rotorwatch::dsp::synth::{rotor_window, RotorWindowSpec};
+use serde_json::json;
+
+#[derive(Subcommand, Debug)]
+pub enum BenchCommand {
+    /// CEEMDAN per-window time on distinct rotor-like windows, per stop rule and thread count.
+    Ceemdan(CeemdanBench),
+}
+
+#[derive(Args, Debug)]
+pub struct CeemdanBench {
+    /// Distinct windows timed per configuration (different noise each).
+    #[arg(long, default_value_t = 5)]
+    pub windows: usize,
+    /// Comma-separated stop rules.
+    #[arg(long, default_value = "rilling,sd:0.1,snumber:4", value_delimiter = ',')]
+    pub rules: Vec<StopRule>,
+    /// Comma-separated thread counts.
+    #[arg(long, default_value = "1,2", value_delimiter = ',')]
+    pub threads: Vec<usize>,
+    #[arg(long, default_value_t = 100)]
+    pub ensemble: usize,
+    #[arg(long, default_value_t = 0.2)]
+    pub noise: f64,
+    #[arg(long, default_value_t = 32768)]
+    pub len: usize,
+    #[arg(long, default_value_t = 50)]
+    pub max_sifts: u32,
+    /// iceemdan or ceemdan.
+    #[arg(long, default_value = "iceemdan", value_parser = ["iceemdan", "ceemdan"])]
+    pub method: String,
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn run(b: BenchCommand) -> Result<()> {
+    match b {
+        BenchCommand::Ceemdan(c) => ceemdan(c),
+    }
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
+}
+
+/// Peak resident set since the last reset, in MB (Linux; `None` elsewhere).
+fn peak_rss_mb() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
+    line.split_whitespace().nth(1)?.parse::<f64>().ok().map(|kb| kb / 1024.0)
+}
+
+/// Reset the peak-RSS counter so each configuration is measured on its own (Linux).
+fn reset_peak_rss() {
+    let _ = std::fs::write("/proc/self/clear_refs", "5");
+}
+
+fn ceemdan(c: CeemdanBench) -> Result<()> {
+    let formulation = if c.method == "ceemdan" { Formulation::Ceemdan } else { Formulation::Iceemdan };
+    let spec = RotorWindowSpec { len: c.len, ..Default::default() };
+    let windows: Vec<_> = (0..c.windows.max(1)).map(|k| rotor_window(&spec, 1000 + k as u64)).collect();
+    let max_threads = c.threads.iter().copied().max().unwrap_or(1).max(1);
+    let mut rows = Vec::new();
+    if !c.json {
+        println!(
+            "CEEMDAN bench: {:?}, {} samples, I = {}, eps0 = {}, {} distinct windows, plan built once per rule",
+            formulation, c.len, c.ensemble, c.noise, windows.len()
+        );
+        println!("{:<14} {:>7} {:>10} {:>10} {:>8} {:>12} {:>9} {:>9} {:>9}", "rule", "threads", "plan s", "median s", "RT x", "envelopes", "RSS MB", "1X err%", "2X err%");
+    }
+    for &rule in &c.rules {
+        reset_peak_rss();
+        let cfg = CeemdanConfig {
+            formulation,
+            ensemble: c.ensemble,
+            noise: c.noise,
+            seed: 7,
+            sift: SiftConfig { stop: rule, max_sifts: c.max_sifts, ..Default::default() },
+            max_imfs: None,
+            threads: max_threads,
+        };
+        let t0 = Instant::now();
+        let mut plan = CeemdanPlan::new(c.len, cfg)?;
+        let plan_s = t0.elapsed().as_secs_f64();
+        for &threads in &c.threads {
+            plan.set_threads(threads.max(1));
+            let mut ws = CeemdanWorkspace::default();
+            let mut times = Vec::new();
+            let mut envelopes = Vec::new();
+            let (mut e1, mut e2) = (0.0f64, 0.0f64);
+            let mut imf_counts = Vec::new();
+            for w in &windows {
+                let t = Instant::now();
+                let d = plan.decompose_with(&w.signal, &mut ws)?;
+                times.push(t.elapsed().as_secs_f64());
+                envelopes.push(d.envelopes as f64);
+                imf_counts.push(d.count());
+                let band = imfs_peaking_in(&d.imfs, w.rate_hz, 0.5 * w.speed_hz, 4.5 * w.speed_hz);
+                let s = sum_of(&d.imfs, &band, c.len);
+                e1 = e1.max((tone_amplitude(&s, w.rate_hz, w.speed_hz) / w.orders[0] - 1.0).abs());
+                e2 = e2.max((tone_amplitude(&s, w.rate_hz, 2.0 * w.speed_hz) / w.orders[1] - 1.0).abs());
+            }
+            let med = median(&mut times);
+            let window_s = c.len as f64 / spec.rate_hz;
+            let rss = peak_rss_mb();
+            let env = median(&mut envelopes);
+            if !c.json {
+                println!(
+                    "{:<14} {:>7} {:>10.3} {:>10.3} {:>8.1} {:>12.0} {:>9} {:>9.2} {:>9.2}",
+                    rule.to_string(), threads, plan_s, med, window_s / med, env,
+                    rss.map_or("n/a".into(), |r| format!("{r:.0}")), 100.0 * e1, 100.0 * e2
+                );
+            }
+            rows.push(json!({"rule": rule.to_string(), "threads": threads, "plan_s": plan_s, "median_s": med,
+                "times_s": times, "real_time_factor": window_s / med, "envelopes_median": env, "imfs": imf_counts,
+                "peak_rss_mb": rss, "band_sum_max_err_1x": e1, "band_sum_max_err_2x": e2,
+                "noise_mb": plan.noise_bytes() as f64 / 1e6}));
+        }
+    }
+    if c.json {
+        println!("{}", serde_json::to_string_pretty(&json!({"bench": "ceemdan", "method": c.method, "len": c.len, "ensemble": c.ensemble, "noise": c.noise, "results": rows}))?);
+    } else {
+        println!("RSS is the process peak since the rule's plan was built (noise modes stored as f32).");
+    }
+    Ok(())
+}
+

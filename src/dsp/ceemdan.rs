@@ -1,0 +1,427 @@
+//! CEEMDAN (Torres et al. 2011) and improved CEEMDAN (Colominas et al. 2014) with a reusable
+//! plan.
+//!
+//! The white-noise realisations and their EMD modes depend only on (length, ensemble size,
+//! seed, sifting settings), so [`CeemdanPlan::new`] computes them once and every window reuses
+//! them. They are stored as f32 to halve the plan's memory (100 members x 15 modes x 32768
+//! samples is 197 MB in f32): the added noise then differs from its f64 original by about
+//! 6e-8 relative, far below the noise itself, and completeness is unaffected because modes are
+//! differences of successive residues computed in f64. Nothing else is cached between windows.
+//!
+//! Members run in parallel on scoped threads with per-thread scratch; each member writes its
+//! own buffer and the ensemble average is summed in member order, so the result is
+//! bit-identical for any thread count and fixed by the seed.
+
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
+use std::sync::Mutex;
+
+use super::emd::{can_sift, check_signal, emd_with, sift, DecomposeError, Decomposition, SiftConfig, SiftScratch};
+use super::extrema::is_monotonic;
+use super::rng::Rng;
+use super::stats::std;
+
+/// Which ensemble formulation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Formulation {
+    /// Torres, Colominas, Schlotthauer and Flandrin (2011), the paper's CEEMDAN: mode k+1 is the
+    /// ensemble mean of the first EMD mode of `r_k + beta_k E_k(w)`, with
+    /// `beta_k = eps0 std(r_k) / std(E_k(w))` (E_0(w) = w), as in libeemd.
+    Ceemdan,
+    /// Colominas, Schlotthauer and Torres (2014), improved CEEMDAN: residue k is the ensemble
+    /// mean of the local mean `M(y) = y - E_1(y)` of `r_{k-1} + beta_{k-1} E_k(w)`, with
+    /// `beta_0 = eps0 std(x) / std(E_1(w))` and then `beta_k = eps0 std(r_k)`, E_k(w) not
+    /// renormalised.
+    Iceemdan,
+}
+
+/// Parameters of a CEEMDAN plan.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CeemdanConfig {
+    pub formulation: Formulation,
+    /// Ensemble size I (default 100).
+    pub ensemble: usize,
+    /// Noise amplitude eps0 relative to the standard deviation of the signal (default 0.2).
+    pub noise: f64,
+    /// Seed of the noise realisations.
+    pub seed: u64,
+    pub sift: SiftConfig,
+    /// Fixed number of IMFs before the residue; `None`: as many as the signal has.
+    pub max_imfs: Option<usize>,
+    /// Threads over ensemble members (default 1).
+    pub threads: usize,
+}
+
+impl Default for CeemdanConfig {
+    fn default() -> Self {
+        CeemdanConfig {
+            formulation: Formulation::Iceemdan,
+            ensemble: 100,
+            noise: 0.2,
+            seed: 0,
+            sift: SiftConfig::default(),
+            max_imfs: None,
+            threads: 1,
+        }
+    }
+}
+
+impl CeemdanConfig {
+    /// Check every parameter; the message names it and its value.
+    pub fn validate(&self) -> Result<(), DecomposeError> {
+        let p = |m: String| Err(DecomposeError::Parameter(m));
+        if self.ensemble < 2 {
+            return p(format!("ensemble must be >= 2, got {}", self.ensemble));
+        }
+        if !(self.noise > 0.0 && self.noise.is_finite()) {
+            return p(format!("noise (eps0) must be > 0, got {}", self.noise));
+        }
+        if self.threads == 0 {
+            return p("threads must be >= 1, got 0".into());
+        }
+        if self.sift.max_sifts == 0 {
+            return p("max_sifts must be >= 1, got 0".into());
+        }
+        if self.max_imfs == Some(0) {
+            return p("max_imfs must be >= 1, got 0".into());
+        }
+        self.sift.stop.validate().map_err(DecomposeError::Parameter)
+    }
+}
+
+/// Noise operators of one member: row s is what stage s adds, scaled by `factor[s]` times
+/// `eps0 std(r_s)`.
+#[derive(Debug, Clone)]
+struct MemberNoise {
+    rows: Vec<f32>,
+    factor: Vec<f64>,
+}
+
+impl MemberNoise {
+    fn stages(&self, len: usize) -> usize {
+        self.rows.len() / len
+    }
+}
+
+/// Precomputed noise modes for one signal length and configuration.
+#[derive(Debug)]
+pub struct CeemdanPlan {
+    len: usize,
+    cfg: CeemdanConfig,
+    members: Vec<MemberNoise>,
+    plan_envelopes: u64,
+}
+
+/// Per-call buffers: one output per member and sifting scratch per thread. Reuse it across
+/// windows to avoid reallocating; its contents on entry never matter.
+#[derive(Debug, Default)]
+pub struct CeemdanWorkspace {
+    outputs: Vec<Mutex<Vec<f64>>>,
+    scratch: Vec<Mutex<SiftScratch>>,
+}
+
+impl CeemdanWorkspace {
+    fn prepare(&mut self, members: usize, threads: usize, len: usize) {
+        self.outputs.resize_with(members, || Mutex::new(Vec::new()));
+        for o in &mut self.outputs {
+            o.get_mut().unwrap_or_else(|e| e.into_inner()).resize(len, 0.0);
+        }
+        self.scratch.resize_with(threads, || Mutex::new(SiftScratch::new(len)));
+    }
+}
+
+impl CeemdanPlan {
+    /// Compute the noise realisations and their EMD modes for signals of `len` samples.
+    ///
+    /// # Errors
+    /// [`DecomposeError::Parameter`] for an invalid configuration,
+    /// [`DecomposeError::TooShort`] for `len` below [`super::emd::MIN_LEN`].
+    pub fn new(len: usize, cfg: CeemdanConfig) -> Result<Self, DecomposeError> {
+        cfg.validate()?;
+        if len < super::emd::MIN_LEN {
+            return Err(DecomposeError::TooShort { len, min: super::emd::MIN_LEN });
+        }
+        // Stage s of Torres uses E_s(w) with E_0 = w; stage s of the improved form uses E_{s+1}.
+        let modes_needed = cfg.max_imfs.map(|k| match cfg.formulation {
+            Formulation::Ceemdan => k.saturating_sub(1),
+            Formulation::Iceemdan => k,
+        });
+        let slots: Vec<Mutex<Option<MemberNoise>>> = (0..cfg.ensemble).map(|_| Mutex::new(None)).collect();
+        let next = AtomicUsize::new(0);
+        let envelopes = AtomicU64::new(0);
+        std::thread::scope(|s| {
+            for _ in 0..cfg.threads.min(cfg.ensemble) {
+                s.spawn(|| {
+                    let mut scratch = SiftScratch::new(len);
+                    loop {
+                        let i = next.fetch_add(1, Ordering::Relaxed);
+                        if i >= cfg.ensemble {
+                            break;
+                        }
+                        let mut rng = Rng::stream(cfg.seed, i as u64);
+                        let w: Vec<f64> = (0..len).map(|_| rng.gaussian()).collect();
+                        let d = emd_with(&w, &cfg.sift, modes_needed, &mut scratch);
+                        envelopes.fetch_add(d.envelopes, Ordering::Relaxed);
+                        let ops: Vec<&[f64]> = match cfg.formulation {
+                            Formulation::Ceemdan => std::iter::once(&w[..]).chain(d.imfs.iter().map(|m| &m[..])).collect(),
+                            Formulation::Iceemdan => d.imfs.iter().map(|m| &m[..]).collect(),
+                        };
+                        let mut rows = Vec::with_capacity(ops.len() * len);
+                        let mut factor = Vec::with_capacity(ops.len());
+                        for (stage, op) in ops.iter().enumerate() {
+                            rows.extend(op.iter().map(|&v| v as f32));
+                            let sd = std(op);
+                            let f = match cfg.formulation {
+                                Formulation::Ceemdan => 1.0 / sd,
+                                Formulation::Iceemdan if stage == 0 => 1.0 / sd,
+                                Formulation::Iceemdan => 1.0,
+                            };
+                            factor.push(if f.is_finite() { f } else { 0.0 });
+                        }
+                        *slots[i].lock().unwrap_or_else(|e| e.into_inner()) = Some(MemberNoise { rows, factor });
+                    }
+                });
+            }
+        });
+        let members = slots
+            .into_iter()
+            .map(|m| m.into_inner().unwrap_or_else(|e| e.into_inner()).expect("every member is computed"))
+            .collect();
+        Ok(CeemdanPlan { len, cfg, members, plan_envelopes: envelopes.into_inner() })
+    }
+
+    /// Signal length this plan serves.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// True for a zero-length plan (never: `new` rejects it).
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// The configuration the plan was built with.
+    pub fn config(&self) -> &CeemdanConfig {
+        &self.cfg
+    }
+
+    /// Change the number of threads used per decomposition; the result does not depend on it.
+    ///
+    /// # Panics
+    /// If `threads` is zero.
+    pub fn set_threads(&mut self, threads: usize) {
+        assert!(threads >= 1, "threads must be >= 1");
+        self.cfg.threads = threads;
+    }
+
+    /// Spline envelopes evaluated to build the plan.
+    pub fn plan_envelopes(&self) -> u64 {
+        self.plan_envelopes
+    }
+
+    /// Bytes held by the stored noise operators.
+    pub fn noise_bytes(&self) -> usize {
+        self.members.iter().map(|m| m.rows.len() * 4 + m.factor.len() * 8).sum()
+    }
+
+    /// Decompose `x` with this plan and a fresh workspace.
+    ///
+    /// # Errors
+    /// As [`CeemdanPlan::decompose_with`].
+    pub fn decompose(&self, x: &[f64]) -> Result<Decomposition, DecomposeError> {
+        self.decompose_with(x, &mut CeemdanWorkspace::default())
+    }
+
+    /// Decompose `x` (of the plan's length) reusing `ws`.
+    ///
+    /// # Errors
+    /// [`DecomposeError`] for a signal of another length, a non-finite or constant signal.
+    ///
+    /// # Example
+    /// ```
+    /// use rotorwatch::dsp::ceemdan::{CeemdanConfig, CeemdanPlan};
+    /// let x: Vec<f64> = (0..2048).map(|i| (i as f64 * 0.2).sin() + 0.5 * (i as f64 * 0.01).sin()).collect();
+    /// let plan = CeemdanPlan::new(x.len(), CeemdanConfig { ensemble: 8, ..Default::default() }).unwrap();
+    /// let d = plan.decompose(&x).unwrap();
+    /// let sum: f64 = d.imfs.iter().map(|m| m[7]).sum::<f64>() + d.residue[7];
+    /// assert!((sum - x[7]).abs() < 1e-12);
+    /// ```
+    pub fn decompose_with(&self, x: &[f64], ws: &mut CeemdanWorkspace) -> Result<Decomposition, DecomposeError> {
+        if x.len() != self.len {
+            return Err(DecomposeError::LengthMismatch { got: x.len(), want: self.len });
+        }
+        check_signal(x)?;
+        let n = self.len;
+        let cfg = &self.cfg;
+        let members = self.members.len();
+        let threads = cfg.threads.min(members);
+        ws.prepare(members, threads, n);
+        let mut probe = ws.scratch[0].lock().unwrap_or_else(|e| e.into_inner()).clone();
+
+        let mut r = x.to_vec();
+        let mut imfs = Vec::new();
+        let mut sifts_per_imf = Vec::new();
+        let mut envelopes = 0u64;
+        let inv_members = 1.0 / members as f64;
+        for stage in 0.. {
+            if cfg.max_imfs.is_some_and(|k| stage >= k) || is_monotonic(&r) || !can_sift(&r, &mut probe) {
+                break;
+            }
+            let amp = cfg.noise * std(&r);
+            let next = AtomicUsize::new(0);
+            let sifts = AtomicU64::new(0);
+            let envs = AtomicU64::new(0);
+            let r_ref = &r;
+            let ws_ref = &*ws;
+            let run = |t: usize| {
+                let mut scratch = ws_ref.scratch[t].lock().unwrap_or_else(|e| e.into_inner());
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    if i >= members {
+                        break;
+                    }
+                    let noise = &self.members[i];
+                    let mut out = ws_ref.outputs[i].lock().unwrap_or_else(|e| e.into_inner());
+                    let row = (stage < noise.stages(n)).then(|| (&noise.rows[stage * n..(stage + 1) * n], amp * noise.factor[stage]));
+                    fill_noisy(&mut out, r_ref, row);
+                    let rep = sift(&mut out, &cfg.sift, &mut scratch);
+                    sifts.fetch_add(rep.sifts as u64, Ordering::Relaxed);
+                    envs.fetch_add(rep.envelopes as u64, Ordering::Relaxed);
+                    if cfg.formulation == Formulation::Iceemdan {
+                        // Local mean M(y) = y - E_1(y), with y rebuilt from r and the noise.
+                        let (row, beta) = row.unwrap_or((&[], 0.0));
+                        for (j, o) in out.iter_mut().enumerate() {
+                            let y = r_ref[j] + row.get(j).map_or(0.0, |&w| beta * w as f64);
+                            *o = y - *o;
+                        }
+                    }
+                }
+            };
+            if threads == 1 {
+                run(0);
+            } else {
+                std::thread::scope(|s| {
+                    for t in 0..threads {
+                        let run = &run;
+                        s.spawn(move || run(t));
+                    }
+                });
+            }
+            // Ensemble mean in member order: the same sum whatever thread did which member.
+            let mut avg = vec![0.0; n];
+            for o in &mut ws.outputs {
+                let o = o.get_mut().unwrap_or_else(|e| e.into_inner());
+                for (a, v) in avg.iter_mut().zip(o.iter()) {
+                    *a += v;
+                }
+            }
+            for a in &mut avg {
+                *a *= inv_members;
+            }
+            let mode = match cfg.formulation {
+                Formulation::Ceemdan => {
+                    for (rv, m) in r.iter_mut().zip(&avg) {
+                        *rv -= m;
+                    }
+                    avg
+                }
+                Formulation::Iceemdan => {
+                    let mode: Vec<f64> = r.iter().zip(&avg).map(|(a, b)| a - b).collect();
+                    r = avg;
+                    mode
+                }
+            };
+            imfs.push(mode);
+            sifts_per_imf.push(sifts.into_inner() as f64 * inv_members);
+            envelopes += envs.into_inner();
+        }
+        Ok(Decomposition { imfs, residue: r, sifts_per_imf, envelopes })
+    }
+}
+
+/// `out = r + beta * noise` (or `r` when the member has no noise mode left for this stage).
+fn fill_noisy(out: &mut [f64], r: &[f64], row: Option<(&[f32], f64)>) {
+    match row {
+        Some((w, beta)) => {
+            for ((o, &rv), &wv) in out.iter_mut().zip(r).zip(w) {
+                *o = rv + beta * wv as f64;
+            }
+        }
+        None => out.copy_from_slice(r),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dsp::emd::StopRule;
+    use crate::dsp::stats::{correlation, mean_frequency_hz};
+    use crate::dsp::synth::white_noise;
+
+    fn cfg(formulation: Formulation, stop: StopRule, threads: usize) -> CeemdanConfig {
+        CeemdanConfig { formulation, ensemble: 16, seed: 3, sift: SiftConfig { stop, ..Default::default() }, threads, ..Default::default() }
+    }
+
+    fn max_rebuild_error(x: &[f64], d: &Decomposition) -> f64 {
+        (0..x.len()).map(|j| (d.imfs.iter().map(|m| m[j]).sum::<f64>() + d.residue[j] - x[j]).abs()).fold(0.0, f64::max)
+    }
+
+    #[test]
+    fn bit_identical_for_any_thread_count_and_plan_reuse() {
+        let x: Vec<f64> = white_noise(3000, 5).iter().enumerate().map(|(i, w)| w + (i as f64 * 0.05).sin()).collect();
+        for f in [Formulation::Ceemdan, Formulation::Iceemdan] {
+            let one = CeemdanPlan::new(x.len(), cfg(f, StopRule::Sd(0.1), 1)).unwrap();
+            let two = CeemdanPlan::new(x.len(), cfg(f, StopRule::Sd(0.1), 2)).unwrap();
+            let a = one.decompose(&x).unwrap();
+            let b = two.decompose(&x).unwrap();
+            assert_eq!(a, b, "{f:?}: 1 vs 2 threads");
+            // A reused plan and a dirty workspace give exactly a fresh plan's result.
+            let mut ws = CeemdanWorkspace::default();
+            let other: Vec<f64> = white_noise(3000, 99);
+            let _ = two.decompose_with(&other, &mut ws).unwrap();
+            assert_eq!(two.decompose_with(&x, &mut ws).unwrap(), a, "{f:?}: reuse");
+        }
+    }
+
+    #[test]
+    fn complete_to_rounding() {
+        let x: Vec<f64> = white_noise(2048, 8);
+        for f in [Formulation::Ceemdan, Formulation::Iceemdan] {
+            for max_imfs in [None, Some(3)] {
+                let c = CeemdanConfig { max_imfs, ..cfg(f, StopRule::RILLING, 2) };
+                let d = CeemdanPlan::new(x.len(), c).unwrap().decompose(&x).unwrap();
+                if let Some(k) = max_imfs {
+                    assert_eq!(d.count(), k);
+                }
+                assert!(max_rebuild_error(&x, &d) < 1e-12, "{f:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn seed_changes_result_and_errors_are_reported() {
+        let x: Vec<f64> = white_noise(1024, 1);
+        let a = CeemdanPlan::new(1024, cfg(Formulation::Iceemdan, StopRule::Sd(0.1), 1)).unwrap().decompose(&x).unwrap();
+        let b = CeemdanPlan::new(1024, CeemdanConfig { seed: 4, ..cfg(Formulation::Iceemdan, StopRule::Sd(0.1), 1) }).unwrap().decompose(&x).unwrap();
+        assert_ne!(a.imfs[0], b.imfs[0]);
+        let plan = CeemdanPlan::new(1024, cfg(Formulation::Iceemdan, StopRule::Sd(0.1), 1)).unwrap();
+        assert!(matches!(plan.decompose(&x[..1000]), Err(DecomposeError::LengthMismatch { got: 1000, want: 1024 })));
+        assert!(matches!(plan.decompose(&vec![0.0; 1024]), Err(DecomposeError::Constant { .. })));
+        let mut bad = x.clone();
+        bad[5] = f64::INFINITY;
+        assert!(matches!(plan.decompose(&bad), Err(DecomposeError::NonFinite { index: 5, .. })));
+        assert!(CeemdanPlan::new(1024, CeemdanConfig { ensemble: 1, ..Default::default() }).is_err());
+        assert!(CeemdanPlan::new(8, CeemdanConfig::default()).is_err());
+    }
+
+    #[test]
+    fn separates_tones_like_emd() {
+        let n = 4096;
+        let fast: Vec<f64> = (0..n).map(|i| (i as f64 * 0.6).sin()).collect();
+        let slow: Vec<f64> = (0..n).map(|i| (i as f64 * 0.04).sin()).collect();
+        let x: Vec<f64> = fast.iter().zip(&slow).map(|(a, b)| a + b).collect();
+        let d = CeemdanPlan::new(n, cfg(Formulation::Iceemdan, StopRule::RILLING, 2)).unwrap().decompose(&x).unwrap();
+        let best = |t: &[f64]| d.imfs.iter().map(|m| correlation(m, t)).fold(0.0, f64::max);
+        assert!(best(&fast) > 0.99 && best(&slow) > 0.99, "{} {}", best(&fast), best(&slow));
+        let _ = mean_frequency_hz(&d.imfs[0], 1.0);
+    }
+}

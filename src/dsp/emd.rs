@@ -1,0 +1,444 @@
+//! Empirical mode decomposition: sifting with selectable stop rules, and the plain EMD loop.
+//!
+//! A sift subtracts the mean of the upper and lower cubic-spline envelopes (extrema mirrored at
+//! both ends, `nbsym` = 2 as in Rilling's `emd.m`). The stop rule decides when the proto-IMF is
+//! an IMF; it sets the cost of every decomposition far more than anything else, so every result
+//! carries how many sifts and envelopes it took.
+
+use std::fmt;
+use std::str::FromStr;
+
+use super::extrema::{envelope_knots, find_extrema, is_monotonic, EnvelopeKnots, Extrema};
+use super::spline::{eval_spline_pair, SplineScratch};
+
+/// When to stop sifting one IMF. Every rule is also capped by a maximum number of sifts.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum StopRule {
+    /// Rilling, Flandrin and Goncalves (2003): with `sigma = |mean envelope| / amplitude`,
+    /// stop when `sigma < theta1` on all but a fraction `alpha` of samples and `sigma < theta2`
+    /// everywhere. Defaults (0.05, 0.5, 0.05) as in the reference CEEMDAN code.
+    Rilling { theta1: f64, theta2: f64, alpha: f64 },
+    /// S-number (Huang 2003, libeemd): stop once the numbers of extrema and zero crossings
+    /// differ by at most one and have stayed the same for `s` consecutive sifts.
+    SNumber(u32),
+    /// Cauchy-type SD as in the `emd` package: stop when
+    /// `sum(mean^2) / sum(h_new^2) < threshold` after a sift.
+    Sd(f64),
+    /// Exactly this many sifts per IMF.
+    Fixed(u32),
+}
+
+impl StopRule {
+    /// The default Rilling thresholds (0.05, 0.5, 0.05).
+    pub const RILLING: StopRule = StopRule::Rilling { theta1: 0.05, theta2: 0.5, alpha: 0.05 };
+}
+
+impl Default for StopRule {
+    fn default() -> Self {
+        StopRule::RILLING
+    }
+}
+
+impl fmt::Display for StopRule {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match *self {
+            _ if *self == StopRule::RILLING => write!(f, "rilling"),
+            StopRule::Rilling { theta1, theta2, alpha } => write!(f, "rilling:{theta1},{theta2},{alpha}"),
+            StopRule::SNumber(s) => write!(f, "snumber:{s}"),
+            StopRule::Sd(t) => write!(f, "sd:{t}"),
+            StopRule::Fixed(n) => write!(f, "fixed:{n}"),
+        }
+    }
+}
+
+impl FromStr for StopRule {
+    type Err = String;
+    /// `rilling`, `rilling:T1,T2,ALPHA`, `snumber:S`, `sd:T`, `fixed:N`.
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (name, arg) = s.split_once(':').map_or((s, None), |(a, b)| (a, Some(b)));
+        let bad = |why: &str| format!("stop rule '{s}': {why} (use rilling, rilling:T1,T2,ALPHA, snumber:S, sd:T or fixed:N)");
+        let num = |a: Option<&str>| -> Result<f64, String> {
+            a.ok_or_else(|| bad("missing value"))?.trim().parse::<f64>().map_err(|_| bad("not a number"))
+        };
+        let rule = match name.trim() {
+            "rilling" => match arg {
+                None => StopRule::RILLING,
+                Some(a) => {
+                    let v: Vec<&str> = a.split(',').collect();
+                    if v.len() != 3 {
+                        return Err(bad("rilling takes three thresholds"));
+                    }
+                    StopRule::Rilling { theta1: num(Some(v[0]))?, theta2: num(Some(v[1]))?, alpha: num(Some(v[2]))? }
+                }
+            },
+            "snumber" => StopRule::SNumber(arg.unwrap_or("4").trim().parse().map_err(|_| bad("S must be a whole number"))?),
+            "sd" => StopRule::Sd(num(arg.or(Some("0.1")))?),
+            "fixed" => StopRule::Fixed(arg.ok_or_else(|| bad("missing count"))?.trim().parse().map_err(|_| bad("count must be a whole number"))?),
+            _ => return Err(bad("unknown rule")),
+        };
+        rule.validate().map_err(|e| bad(&e))?;
+        Ok(rule)
+    }
+}
+
+impl StopRule {
+    /// Check the rule's parameters; the message names the offending value.
+    pub fn validate(&self) -> Result<(), String> {
+        match *self {
+            StopRule::Rilling { theta1, theta2, alpha } => {
+                if !(theta1 > 0.0 && theta2 >= theta1 && (0.0..1.0).contains(&alpha)) {
+                    return Err(format!("need 0 < theta1 <= theta2 and 0 <= alpha < 1, got {theta1}, {theta2}, {alpha}"));
+                }
+            }
+            StopRule::SNumber(0) => return Err("S must be >= 1, got 0".into()),
+            StopRule::Sd(t) if !(t > 0.0 && t.is_finite()) => return Err(format!("SD threshold must be > 0, got {t}")),
+            StopRule::Fixed(0) => return Err("fixed count must be >= 1, got 0".into()),
+            _ => {}
+        }
+        Ok(())
+    }
+}
+
+/// Sifting parameters shared by EMD and the CEEMDAN family.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SiftConfig {
+    pub stop: StopRule,
+    /// Upper bound on sifts per IMF whatever the rule (default 50).
+    pub max_sifts: u32,
+    /// Extrema mirrored at each end (default 2).
+    pub nbsym: usize,
+}
+
+impl Default for SiftConfig {
+    fn default() -> Self {
+        SiftConfig { stop: StopRule::default(), max_sifts: 50, nbsym: 2 }
+    }
+}
+
+/// What one sifting run did.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SiftReport {
+    /// Mean envelopes subtracted.
+    pub sifts: u32,
+    /// Spline envelopes evaluated (two per mean envelope computed).
+    pub envelopes: u32,
+    /// The stop rule was met (false: stopped by `max_sifts` or by running out of extrema).
+    pub converged: bool,
+}
+
+/// Per-thread buffers for sifting; contents on entry never matter.
+#[derive(Debug, Default, Clone)]
+pub struct SiftScratch {
+    ext: Extrema,
+    knots: EnvelopeKnots,
+    spline: SplineScratch,
+    upper: Vec<f64>,
+    lower: Vec<f64>,
+}
+
+impl SiftScratch {
+    /// Scratch sized for signals of `n` samples.
+    pub fn new(n: usize) -> Self {
+        SiftScratch { upper: vec![0.0; n], lower: vec![0.0; n], ..Default::default() }
+    }
+}
+
+/// True when `x` can yield an IMF: at least one maximum and one minimum and three extrema.
+pub fn can_sift(x: &[f64], scratch: &mut SiftScratch) -> bool {
+    find_extrema(x, &mut scratch.ext);
+    let e = &scratch.ext;
+    !e.max_idx.is_empty() && !e.min_idx.is_empty() && e.count() >= 3
+}
+
+/// Sift `h` in place into its first IMF.
+///
+/// If `h` has too few extrema for envelopes it is left unchanged with `sifts == 0`.
+///
+/// On x86-64 with AVX2 this runs a copy of the same code compiled for AVX2 (chosen at run
+/// time, as RustFFT does). FMA stays off, so each value sees the same operations in the same
+/// order and the result is bit-identical to the portable build.
+pub fn sift(h: &mut [f64], cfg: &SiftConfig, scratch: &mut SiftScratch) -> SiftReport {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, checked just above.
+        return unsafe { sift_avx2(h, cfg, scratch) };
+    }
+    sift_portable(h, cfg, scratch)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn sift_avx2(h: &mut [f64], cfg: &SiftConfig, scratch: &mut SiftScratch) -> SiftReport {
+    sift_impl(h, cfg, scratch)
+}
+
+/// The sift compiled for the baseline target only.
+pub fn sift_portable(h: &mut [f64], cfg: &SiftConfig, scratch: &mut SiftScratch) -> SiftReport {
+    sift_impl(h, cfg, scratch)
+}
+
+#[inline(always)]
+fn sift_impl(h: &mut [f64], cfg: &SiftConfig, scratch: &mut SiftScratch) -> SiftReport {
+    let n = h.len();
+    scratch.upper.resize(n, 0.0);
+    scratch.lower.resize(n, 0.0);
+    let mut rep = SiftReport::default();
+    // S-number state: previous (extrema, zero crossings) and the run of sifts meeting the rule.
+    let mut prev_counts = (usize::MAX, usize::MAX);
+    let mut s_run = 0u32;
+    loop {
+        find_extrema(h, &mut scratch.ext);
+        if let StopRule::SNumber(s) = cfg.stop {
+            if rep.sifts > 0 {
+                let counts = (scratch.ext.count(), scratch.ext.zero_crossings);
+                let imf_like = counts.0.abs_diff(counts.1) <= 1;
+                // libeemd's rule: S consecutive sifts with unchanged, IMF-like counts.
+                s_run = if imf_like && counts == prev_counts { s_run + 1 } else { 0 };
+                prev_counts = counts;
+                if s_run >= s {
+                    rep.converged = true;
+                    return rep;
+                }
+            } else {
+                prev_counts = (scratch.ext.count(), scratch.ext.zero_crossings);
+            }
+        }
+        if rep.sifts >= cfg.max_sifts {
+            return rep;
+        }
+        if !envelope_knots(h, &scratch.ext, cfg.nbsym, &mut scratch.knots) {
+            return rep;
+        }
+        let k = &scratch.knots;
+        eval_spline_pair((&k.max_t, &k.max_v, &mut scratch.upper), (&k.min_t, &k.min_v, &mut scratch.lower), &mut scratch.spline);
+        rep.envelopes += 2;
+        let (up, lo) = (&scratch.upper[..n], &scratch.lower[..n]);
+        match cfg.stop {
+            StopRule::Rilling { theta1, theta2, alpha } => {
+                // Evaluate the rule on the current proto-IMF; it is the IMF if the rule holds.
+                let mut over1 = 0usize;
+                let mut over2 = false;
+                for (&u, &l) in up.iter().zip(lo) {
+                    let mean = 0.5 * (u + l);
+                    let amp = 0.5 * (u - l).abs();
+                    // Compare without dividing: |mean| > theta * amp. A zero amplitude with a
+                    // non-zero mean counts as exceeding, 0/0 (NaN) as not, as in the peers.
+                    let am = mean.abs();
+                    over1 += (am > theta1 * amp) as usize;
+                    over2 |= am > theta2 * amp;
+                }
+                if (over1 as f64) <= alpha * n as f64 && !over2 {
+                    rep.converged = true;
+                    return rep;
+                }
+                subtract_mean(h, up, lo);
+                rep.sifts += 1;
+            }
+            StopRule::Sd(threshold) => {
+                let (mut num, mut den) = (0.0, 0.0);
+                for ((v, &u), &l) in h.iter_mut().zip(up).zip(lo) {
+                    let mean = 0.5 * (u + l);
+                    *v -= mean;
+                    num += mean * mean;
+                    den += *v * *v;
+                }
+                rep.sifts += 1;
+                if num < threshold * den {
+                    rep.converged = true;
+                    return rep;
+                }
+            }
+            StopRule::Fixed(count) => {
+                subtract_mean(h, up, lo);
+                rep.sifts += 1;
+                if rep.sifts >= count {
+                    rep.converged = true;
+                    return rep;
+                }
+            }
+            StopRule::SNumber(_) => {
+                subtract_mean(h, up, lo);
+                rep.sifts += 1;
+            }
+        }
+    }
+}
+
+#[inline(always)]
+fn subtract_mean(h: &mut [f64], up: &[f64], lo: &[f64]) {
+    for ((v, &u), &l) in h.iter_mut().zip(up).zip(lo) {
+        *v -= 0.5 * (u + l);
+    }
+}
+
+/// An EMD-family decomposition: IMFs from high to low frequency plus the residue; their sum is
+/// the input to rounding.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Decomposition {
+    pub imfs: Vec<Vec<f64>>,
+    pub residue: Vec<f64>,
+    /// Mean sifts per IMF (averaged over ensemble members for CEEMDAN).
+    pub sifts_per_imf: Vec<f64>,
+    /// Spline envelopes evaluated in total (all members, all stages).
+    pub envelopes: u64,
+}
+
+impl Decomposition {
+    /// Number of IMFs (the residue not counted).
+    pub fn count(&self) -> usize {
+        self.imfs.len()
+    }
+}
+
+/// Errors of EMD-family decompositions.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum DecomposeError {
+    /// The signal is shorter than the minimum of 16 samples.
+    #[error("signal has {len} samples; at least {min} are needed")]
+    TooShort { len: usize, min: usize },
+    /// A sample is NaN or infinite.
+    #[error("sample {index} is not finite ({value})")]
+    NonFinite { index: usize, value: f64 },
+    /// The signal does not vary (standard deviation zero): there is nothing to decompose.
+    #[error("signal is constant (every sample is {value}): nothing to decompose")]
+    Constant { value: f64 },
+    /// The signal length differs from the length the plan was built for.
+    #[error("signal has {got} samples but the plan was built for {want}")]
+    LengthMismatch { got: usize, want: usize },
+    /// A parameter is out of range.
+    #[error("{0}")]
+    Parameter(String),
+}
+
+/// Minimum signal length accepted by the decompositions.
+pub const MIN_LEN: usize = 16;
+
+/// Reject signals that no decomposition can work on: too short, non-finite or constant.
+pub fn check_signal(x: &[f64]) -> Result<(), DecomposeError> {
+    if x.len() < MIN_LEN {
+        return Err(DecomposeError::TooShort { len: x.len(), min: MIN_LEN });
+    }
+    if let Some((index, &value)) = x.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+        return Err(DecomposeError::NonFinite { index, value });
+    }
+    if x.iter().all(|&v| v == x[0]) {
+        return Err(DecomposeError::Constant { value: x[0] });
+    }
+    Ok(())
+}
+
+/// Plain EMD of `x`: at most `max_imfs` IMFs (`None`: as many as the signal has), stopping
+/// when the residue is monotonic or has too few extrema.
+///
+/// # Errors
+/// [`DecomposeError`] for a too short, non-finite or constant signal.
+///
+/// # Example
+/// ```
+/// use rotorwatch::dsp::emd::{emd, SiftConfig};
+/// let x: Vec<f64> = (0..1024).map(|i| (i as f64 * 0.3).sin() + (i as f64 * 0.02).sin()).collect();
+/// let d = emd(&x, &SiftConfig::default(), None).unwrap();
+/// let rebuilt: f64 = d.imfs.iter().map(|m| m[100]).sum::<f64>() + d.residue[100];
+/// assert!((rebuilt - x[100]).abs() < 1e-12);
+/// ```
+pub fn emd(x: &[f64], cfg: &SiftConfig, max_imfs: Option<usize>) -> Result<Decomposition, DecomposeError> {
+    check_signal(x)?;
+    cfg.stop.validate().map_err(DecomposeError::Parameter)?;
+    let mut scratch = SiftScratch::new(x.len());
+    Ok(emd_with(x, cfg, max_imfs, &mut scratch))
+}
+
+/// [`emd`] with caller-provided scratch and no input checks (the CEEMDAN plan uses it on noise).
+pub fn emd_with(x: &[f64], cfg: &SiftConfig, max_imfs: Option<usize>, scratch: &mut SiftScratch) -> Decomposition {
+    let mut residue = x.to_vec();
+    let mut imfs = Vec::new();
+    let mut sifts_per_imf = Vec::new();
+    let mut envelopes = 0u64;
+    let limit = max_imfs.unwrap_or(usize::MAX);
+    while imfs.len() < limit && !is_monotonic(&residue) && can_sift(&residue, scratch) {
+        let mut h = residue.clone();
+        let rep = sift(&mut h, cfg, scratch);
+        envelopes += rep.envelopes as u64;
+        for (r, v) in residue.iter_mut().zip(&h) {
+            *r -= v;
+        }
+        sifts_per_imf.push(rep.sifts as f64);
+        imfs.push(h);
+    }
+    Decomposition { imfs, residue, sifts_per_imf, envelopes }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dsp::stats::correlation;
+
+    #[test]
+    fn stop_rules_parse_and_print() {
+        for s in ["rilling", "snumber:4", "sd:0.1", "fixed:10", "rilling:0.1,0.5,0.1"] {
+            assert_eq!(s.parse::<StopRule>().unwrap().to_string(), s);
+        }
+        assert!("sd:-1".parse::<StopRule>().unwrap_err().contains("sd:-1"));
+        assert!("bogus".parse::<StopRule>().is_err());
+        assert!("fixed:0".parse::<StopRule>().is_err());
+    }
+
+    #[test]
+    fn two_tones_and_trend_separate() {
+        let n = 4096;
+        let fast: Vec<f64> = (0..n).map(|i| (i as f64 * 0.5).sin()).collect();
+        let slow: Vec<f64> = (0..n).map(|i| 0.8 * (i as f64 * 0.05).sin()).collect();
+        let trend: Vec<f64> = (0..n).map(|i| 1e-3 * i as f64).collect();
+        let x: Vec<f64> = (0..n).map(|i| fast[i] + slow[i] + trend[i]).collect();
+        for stop in [StopRule::RILLING, StopRule::SNumber(4), StopRule::Sd(0.1), StopRule::Fixed(10)] {
+            let d = emd(&x, &SiftConfig { stop, ..Default::default() }, None).unwrap();
+            assert!(correlation(&d.imfs[0], &fast) > 0.99, "{stop}: fast");
+            assert!(correlation(&d.imfs[1], &slow) > 0.99, "{stop}: slow");
+            // The trend is whatever is left below the slow tone.
+            let mut rest = d.residue.clone();
+            for m in &d.imfs[2..] {
+                for (r, v) in rest.iter_mut().zip(m) {
+                    *r += v;
+                }
+            }
+            assert!(correlation(&rest, &trend) > 0.99, "{stop}: trend");
+        }
+    }
+
+    #[test]
+    fn dispatched_sift_is_bit_identical_to_portable() {
+        let x = crate::dsp::synth::white_noise(5000, 12);
+        for stop in [StopRule::RILLING, StopRule::SNumber(4), StopRule::Sd(0.1), StopRule::Fixed(7)] {
+            let cfg = SiftConfig { stop, ..Default::default() };
+            let (mut a, mut b) = (x.clone(), x.clone());
+            let mut s = SiftScratch::new(x.len());
+            let ra = sift(&mut a, &cfg, &mut s);
+            let rb = sift_portable(&mut b, &cfg, &mut s);
+            assert_eq!((ra, a), (rb, b), "{stop}");
+        }
+    }
+
+    #[test]
+    fn bad_signals_are_errors() {
+        let cfg = SiftConfig::default();
+        assert!(matches!(emd(&[0.0; 100], &cfg, None), Err(DecomposeError::Constant { .. })));
+        assert!(matches!(emd(&[3.5; 100], &cfg, None), Err(DecomposeError::Constant { .. })));
+        assert!(matches!(emd(&[1.0, 2.0], &cfg, None), Err(DecomposeError::TooShort { len: 2, .. })));
+        let mut x: Vec<f64> = (0..64).map(|i| (i as f64).sin()).collect();
+        x[9] = f64::NAN;
+        assert!(matches!(emd(&x, &cfg, None), Err(DecomposeError::NonFinite { index: 9, .. })));
+    }
+
+    #[test]
+    fn monotonic_and_flat_stretches_are_fine() {
+        let ramp: Vec<f64> = (0..100).map(|i| i as f64).collect();
+        let d = emd(&ramp, &SiftConfig::default(), None).unwrap();
+        assert_eq!(d.count(), 0);
+        assert_eq!(d.residue, ramp);
+        // Long flat stretches between bursts.
+        let x: Vec<f64> = (0..2000).map(|i| if (i / 200) % 2 == 0 { 0.0 } else { (i as f64 * 0.7).sin() }).collect();
+        let d = emd(&x, &SiftConfig::default(), None).unwrap();
+        let err = (0..x.len()).map(|j| (d.imfs.iter().map(|m| m[j]).sum::<f64>() + d.residue[j] - x[j]).abs()).fold(0.0, f64::max);
+        assert!(err < 1e-12, "{err}");
+    }
+}

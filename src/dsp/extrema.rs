@@ -1,0 +1,356 @@
+//! Local extrema and zero crossings of a sampled signal, and the mirror extension of the
+//! extrema beyond both ends that EMD envelopes are built on.
+
+/// Extrema found in one scan; the buffers are reused between calls.
+#[derive(Debug, Default, Clone)]
+pub struct Extrema {
+    /// Sample indices of local maxima (the middle sample of a flat top).
+    pub max_idx: Vec<u32>,
+    /// Sample indices of local minima (the middle sample of a flat bottom).
+    pub min_idx: Vec<u32>,
+    /// Sign changes between strictly positive and strictly negative samples (zeros skipped).
+    pub zero_crossings: usize,
+    // Full-length buffers the branchless scan writes into; kept to avoid clearing them per call.
+    max_buf: Vec<u32>,
+    min_buf: Vec<u32>,
+    flags: Vec<u8>,
+}
+
+impl Extrema {
+    /// Total number of extrema.
+    pub fn count(&self) -> usize {
+        self.max_idx.len() + self.min_idx.len()
+    }
+}
+
+/// Find the local extrema and zero crossings of `x` into `ext`.
+///
+/// A plateau (a run of equal samples) that rises on one side and falls on the other is one
+/// extremum at its middle sample; a plateau on a monotonic slope is none; the first and last
+/// samples are never extrema (mirroring handles the ends).
+#[inline(always)]
+pub fn find_extrema(x: &[f64], ext: &mut Extrema) {
+    // Sifted signals almost never hold two equal neighbours or an exact zero, so a branchless
+    // scan (the comparisons of noise are unpredictable) runs first; it reports whether it met
+    // either case, and then the exact plateau-aware scan redoes the work.
+    if !find_extrema_fast(x, ext) {
+        find_extrema_exact(x, ext);
+    }
+}
+
+/// Branchless scan valid when no two neighbours are equal and no sample is exactly zero;
+/// returns false (results unspecified) otherwise. A flag pass over all samples that the
+/// compiler vectorises, then a branchless compaction that skips runs of eight plain samples.
+#[inline(always)]
+fn find_extrema_fast(x: &[f64], ext: &mut Extrema) -> bool {
+    let n = x.len();
+    ext.zero_crossings = 0;
+    ext.max_idx.clear();
+    ext.min_idx.clear();
+    if n < 3 {
+        return false;
+    }
+    if ext.max_buf.len() < n {
+        ext.max_buf.resize(n, 0);
+        ext.min_buf.resize(n, 0);
+        ext.flags.resize(n, 0);
+    }
+    let flags = &mut ext.flags[..n];
+    let (mut special, mut zc) = (0u32, 0u32);
+    // flags[i]: bit 0 maximum, bit 1 minimum, at sample i (1 <= i < n-1).
+    for (((f, &a), &b), &c) in flags[1..n - 1].iter_mut().zip(&x[..n - 2]).zip(&x[1..n - 1]).zip(&x[2..]) {
+        *f = ((b > a) & (b > c)) as u8 | ((((b < a) & (b < c)) as u8) << 1);
+        special += ((b == c) | (b == 0.0)) as u32;
+        zc += ((a < 0.0) != (b < 0.0)) as u32;
+    }
+    special += ((x[0] == 0.0) | (x[n - 1] == 0.0) | (x[0] == x[1])) as u32;
+    zc += ((x[n - 2] < 0.0) != (x[n - 1] < 0.0)) as u32;
+    flags[0] = 0;
+    flags[n - 1] = 0;
+    let (maxb, minb) = (&mut ext.max_buf[..n], &mut ext.min_buf[..n]);
+    let (mut nmax, mut nmin) = (0usize, 0usize);
+    let mut i = 0usize;
+    while i < n {
+        let end = (i + 8).min(n);
+        if end - i == 8 && u64::from_le_bytes(flags[i..end].try_into().unwrap()) == 0 {
+            i = end;
+            continue;
+        }
+        for (k, &f) in flags[i..end].iter().enumerate() {
+            // Store unconditionally, advance the count only on a hit.
+            maxb[nmax] = (i + k) as u32;
+            nmax += (f & 1) as usize;
+            minb[nmin] = (i + k) as u32;
+            nmin += (f >> 1) as usize;
+        }
+        i = end;
+    }
+    ext.max_idx.extend_from_slice(&maxb[..nmax]);
+    ext.min_idx.extend_from_slice(&minb[..nmin]);
+    ext.zero_crossings = zc as usize;
+    special == 0
+}
+
+/// The exact scan: plateaus, exact zeros, any length.
+pub fn find_extrema_exact(x: &[f64], ext: &mut Extrema) {
+    ext.max_idx.clear();
+    ext.min_idx.clear();
+    ext.zero_crossings = 0;
+    if x.is_empty() {
+        return;
+    }
+    // dir: sign of the last non-zero difference; run_start: first sample of the current level.
+    let mut dir = 0i8;
+    let mut run_start = 0usize;
+    let mut last_sign = 0i8;
+    let mut prev = x[0];
+    for (i, &v) in x.iter().enumerate() {
+        let sign = (v > 0.0) as i8 - (v < 0.0) as i8;
+        if sign != 0 {
+            if sign == -last_sign {
+                ext.zero_crossings += 1;
+            }
+            last_sign = sign;
+        }
+        if i == 0 {
+            continue;
+        }
+        if v > prev {
+            if dir < 0 {
+                ext.min_idx.push(((run_start + i - 1) / 2) as u32);
+            }
+            dir = 1;
+            run_start = i;
+        } else if v < prev {
+            if dir > 0 {
+                ext.max_idx.push(((run_start + i - 1) / 2) as u32);
+            }
+            dir = -1;
+            run_start = i;
+        }
+        prev = v;
+    }
+}
+
+/// True when `x` has no interior extremum (monotonic, possibly with flat stretches).
+pub fn is_monotonic(x: &[f64]) -> bool {
+    let (mut up, mut down) = (false, false);
+    for w in x.windows(2) {
+        up |= w[1] > w[0];
+        down |= w[1] < w[0];
+        if up && down {
+            return false;
+        }
+    }
+    true
+}
+
+/// Knots of the upper and lower envelopes: the extrema plus `nbsym` mirrored extrema at each
+/// end, as in Rilling, Flandrin and Goncalves' `emd.m` (and PyEMD's `prepare_points_simple`).
+#[derive(Debug, Default, Clone)]
+pub struct EnvelopeKnots {
+    pub max_t: Vec<f64>,
+    pub max_v: Vec<f64>,
+    pub min_t: Vec<f64>,
+    pub min_v: Vec<f64>,
+}
+
+/// Build envelope knots for `x` from its extrema, mirroring `nbsym` extrema about the end
+/// sample or the outermost extremum so that both envelopes span the whole signal.
+///
+/// Returns `false` when there are too few extrema for envelopes (fewer than three, or no
+/// maximum or no minimum); the knots are then unspecified.
+pub fn envelope_knots(x: &[f64], ext: &Extrema, nbsym: usize, k: &mut EnvelopeKnots) -> bool {
+    let (imax, imin) = (&ext.max_idx[..], &ext.min_idx[..]);
+    if imax.is_empty() || imin.is_empty() || imax.len() + imin.len() < 3 || nbsym == 0 {
+        return false;
+    }
+    let n = x.len();
+    let last = n - 1;
+    let last32 = last as u32;
+    let (emax, emin) = (imax.len(), imin.len());
+    // Index lists to mirror, each in the order they will appear left to right after mirroring.
+    let mut lmax: Vec<u32> = Vec::with_capacity(nbsym + 1);
+    let mut lmin: Vec<u32> = Vec::with_capacity(nbsym + 1);
+    let lsym: u32;
+    if imax[0] < imin[0] {
+        if x[0] > x[imin[0] as usize] {
+            lmax.extend(imax[1..emax.min(nbsym + 1)].iter().rev());
+            lmin.extend(imin[..emin.min(nbsym)].iter().rev());
+            lsym = imax[0];
+        } else {
+            lmax.extend(imax[..emax.min(nbsym)].iter().rev());
+            lmin.extend(imin[..emin.min(nbsym - 1)].iter().rev());
+            lmin.push(0);
+            lsym = 0;
+        }
+    } else if x[0] < x[imax[0] as usize] {
+        lmax.extend(imax[..emax.min(nbsym)].iter().rev());
+        lmin.extend(imin[1..emin.min(nbsym + 1)].iter().rev());
+        lsym = imin[0];
+    } else {
+        lmax.extend(imax[..emax.min(nbsym - 1)].iter().rev());
+        lmax.push(0);
+        lmin.extend(imin[..emin.min(nbsym)].iter().rev());
+        lsym = 0;
+    }
+    let mut rmax: Vec<u32> = Vec::with_capacity(nbsym + 1);
+    let mut rmin: Vec<u32> = Vec::with_capacity(nbsym + 1);
+    let rsym: u32;
+    if imax[emax - 1] < imin[emin - 1] {
+        if x[last] < x[imax[emax - 1] as usize] {
+            rmax.extend(imax[emax.saturating_sub(nbsym)..].iter().rev());
+            rmin.extend(imin[emin.saturating_sub(nbsym + 1)..emin - 1].iter().rev());
+            rsym = imin[emin - 1];
+        } else {
+            rmax.push(last32);
+            rmax.extend(imax[(emax + 1).saturating_sub(nbsym)..].iter().rev());
+            rmin.extend(imin[emin.saturating_sub(nbsym)..].iter().rev());
+            rsym = last32;
+        }
+    } else if x[last] > x[imin[emin - 1] as usize] {
+        rmax.extend(imax[emax.saturating_sub(nbsym + 1)..emax - 1].iter().rev());
+        rmin.extend(imin[emin.saturating_sub(nbsym)..].iter().rev());
+        rsym = imax[emax - 1];
+    } else {
+        rmax.extend(imax[emax.saturating_sub(nbsym)..].iter().rev());
+        rmin.push(last32);
+        rmin.extend(imin[(emin + 1).saturating_sub(nbsym)..].iter().rev());
+        rsym = last32;
+    }
+    if lmax.is_empty() {
+        lmax.extend(imax.iter().rev());
+    }
+    if lmin.is_empty() {
+        lmin.extend(imin.iter().rev());
+    }
+    if rmax.is_empty() {
+        rmax.extend(imax.iter().rev());
+    }
+    if rmin.is_empty() {
+        rmin.extend(imin.iter().rev());
+    }
+    let mirror = |sym: u32, i: u32| 2.0 * sym as f64 - i as f64;
+    // The mirrored points must reach past the ends; otherwise mirror about the end sample.
+    let mut lsym = lsym;
+    if mirror(lsym, lmin[0]) > 0.0 || mirror(lsym, lmax[0]) > 0.0 {
+        if lsym == imax[0] {
+            lmax.clear();
+            lmax.extend(imax[..emax.min(nbsym)].iter().rev());
+        } else {
+            lmin.clear();
+            lmin.extend(imin[..emin.min(nbsym)].iter().rev());
+        }
+        lsym = 0;
+    }
+    let mut rsym = rsym;
+    if mirror(rsym, *rmin.last().unwrap()) < last as f64 || mirror(rsym, *rmax.last().unwrap()) < last as f64 {
+        if rsym == imax[emax - 1] {
+            rmax.clear();
+            rmax.extend(imax[emax.saturating_sub(nbsym)..].iter().rev());
+        } else {
+            rmin.clear();
+            rmin.extend(imin[emin.saturating_sub(nbsym)..].iter().rev());
+        }
+        rsym = last32;
+    }
+    // Assemble left mirror, interior, right mirror. lmax is ordered innermost-last after the
+    // reversal above, so mirroring it about lsym yields increasing positions.
+    fill(&mut k.max_t, &mut k.max_v, x, &lmax, lsym, imax, &rmax, rsym);
+    fill(&mut k.min_t, &mut k.min_v, x, &lmin, lsym, imin, &rmin, rsym);
+    k.max_t.len() >= 2 && k.min_t.len() >= 2
+}
+
+#[allow(clippy::too_many_arguments)]
+fn fill(t: &mut Vec<f64>, v: &mut Vec<f64>, x: &[f64], left: &[u32], lsym: u32, mid: &[u32], right: &[u32], rsym: u32) {
+    t.clear();
+    v.clear();
+    // Mirrored positions can coincide with real ones in degenerate cases (very few extrema):
+    // keep the knots strictly increasing, which the spline requires. The interior is already.
+    let push = |t: &mut Vec<f64>, v: &mut Vec<f64>, tt: f64, vv: f64| {
+        if t.last().is_none_or(|&p| tt > p) {
+            t.push(tt);
+            v.push(vv);
+        }
+    };
+    for &i in left {
+        push(t, v, 2.0 * lsym as f64 - i as f64, x[i as usize]);
+    }
+    let skip = mid.iter().take_while(|&&i| t.last().is_some_and(|&p| (i as f64) <= p)).count();
+    t.extend(mid[skip..].iter().map(|&i| i as f64));
+    v.extend(mid[skip..].iter().map(|&i| x[i as usize]));
+    for &i in right {
+        push(t, v, 2.0 * rsym as f64 - i as f64, x[i as usize]);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ext(x: &[f64]) -> Extrema {
+        let mut e = Extrema::default();
+        find_extrema(x, &mut e);
+        e
+    }
+
+    #[test]
+    fn plateaus_give_one_extremum_at_their_middle() {
+        let e = ext(&[0.0, 1.0, 2.0, 2.0, 2.0, 1.0, 0.0, 0.0, 1.0]);
+        assert_eq!(e.max_idx, vec![3u32]);
+        assert_eq!(e.min_idx, vec![6]);
+        // A plateau on a slope is not an extremum.
+        let e = ext(&[0.0, 1.0, 1.0, 1.0, 2.0, 3.0]);
+        assert_eq!(e.count(), 0);
+        // Flat everywhere: nothing.
+        assert_eq!(ext(&[5.0; 10]).count(), 0);
+        // Ends are never extrema.
+        let e = ext(&[3.0, 1.0, 2.0, 0.0]);
+        assert_eq!((e.max_idx.clone(), e.min_idx.clone()), (vec![2], vec![1]));
+    }
+
+    #[test]
+    fn fast_scan_agrees_with_exact_scan() {
+        let mut rng = crate::dsp::rng::Rng::new(2);
+        for n in [3usize, 4, 10, 1000] {
+            for quantise in [false, true] {
+                // Quantised values make plateaus and zeros, which must take the exact path.
+                let x: Vec<f64> = (0..n).map(|_| { let g = rng.gaussian(); if quantise { g.round() } else { g } }).collect();
+                let (mut a, mut b) = (Extrema::default(), Extrema::default());
+                find_extrema(&x, &mut a);
+                find_extrema_exact(&x, &mut b);
+                assert_eq!((a.max_idx, a.min_idx, a.zero_crossings), (b.max_idx, b.min_idx, b.zero_crossings), "n={n} q={quantise}");
+            }
+        }
+    }
+
+    #[test]
+    fn zero_crossings_skip_exact_zeros() {
+        assert_eq!(ext(&[1.0, 0.0, -1.0, 0.0, 0.0, 2.0, 3.0]).zero_crossings, 2);
+        assert_eq!(ext(&[1.0, 0.0, 1.0]).zero_crossings, 0);
+    }
+
+    #[test]
+    fn knots_span_the_signal_and_increase() {
+        let n = 500;
+        for phase in [0.0, 0.7, 1.9, 3.1, 4.4] {
+            let x: Vec<f64> = (0..n).map(|i| (i as f64 * 0.13 + phase).sin() + 0.3 * (i as f64 * 0.41).cos()).collect();
+            let e = ext(&x);
+            let mut k = EnvelopeKnots::default();
+            assert!(envelope_knots(&x, &e, 2, &mut k));
+            for (t, _) in [(&k.max_t, 0), (&k.min_t, 1)] {
+                assert!(t[0] <= 0.0 && *t.last().unwrap() >= (n - 1) as f64, "phase {phase}: {t:?}");
+                assert!(t.windows(2).all(|w| w[1] > w[0]));
+            }
+        }
+    }
+
+    #[test]
+    fn too_few_extrema_are_reported() {
+        let mut k = EnvelopeKnots::default();
+        let x = [0.0, 1.0, 0.0, 0.5];
+        assert!(!envelope_knots(&x, &ext(&x), 2, &mut k)); // one max, no min
+        assert!(is_monotonic(&[0.0, 1.0, 1.0, 2.0]));
+        assert!(!is_monotonic(&x));
+    }
+}

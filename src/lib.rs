@@ -1,0 +1,13 @@
+//! rotorwatch: live shaft-crack monitoring for rotating machinery with CEEMDAN-CWT.
+//!
+//! A breathing transverse crack adds a twice-per-revolution (2X) component to a rotor's
+//! vibration. rotorwatch decomposes each window with CEEMDAN, picks the modes that carry the
+//! rotor's own motion and tracks their 2X against a healthy baseline.
+//!
+//! # Layout
+//! - [`dsp`]: pure numeric kernels (splines, extrema, EMD, CEEMDAN, statistics, test signals).
+//!   No I/O, no logging, no runtime crates; planned once and run many times.
+//! - [`sigfile`]: plain signal files in and NumPy arrays out (raw f32, CSV, WAV, .npy).
+
+pub mod dsp;
+pub mod sigfile;

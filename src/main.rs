@@ -1,0 +1,46 @@
+//! The `rotorwatch` command line: parses arguments, sets up logging, runs one command and maps
+//! errors to a message and a non-zero exit code.
+
+mod cmd;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(name = "rotorwatch", version, about = "Live shaft-crack monitoring for rotating machinery (CEEMDAN-CWT)")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run the main job. Until the daemon lands: decompose the built-in rotor demo window.
+    Run(cmd::demo::RunArgs),
+    /// Decompose a signal file window by window with EMD, CEEMDAN or improved CEEMDAN.
+    Decompose(cmd::decompose::DecomposeArgs),
+    /// Benchmarks that print real-time figures.
+    #[command(subcommand)]
+    Bench(cmd::bench::BenchCommand),
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::try_from_env("ROTORWATCH_LOG").unwrap_or_else(|_| "info".into()))
+        .with_writer(std::io::stderr)
+        .init();
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Run(a) => cmd::demo::run(a),
+        Command::Decompose(a) => cmd::decompose::run(a),
+        Command::Bench(b) => cmd::bench::run(b),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
