@@ -14,3 +14,6 @@ pub mod select;
 pub mod spline;
 pub mod stats;
 pub mod synth;
+
+#[cfg(test)]
+mod tests_decomposition;
