@@ -72,15 +72,20 @@ fn ceemdan_band_sum_keeps_1x_and_2x_like_the_peers() {
     let rotor = common::npy("rotor_window_rotor.npy").1;
     let peers: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(common::fixtures().join("ceemdan_peers.json")).unwrap()).unwrap();
-    let worst_peer = |key: &str| peers["peers"].as_object().unwrap().values().map(|p| p[key].as_f64().unwrap()).fold(0.0, f64::max);
+    let best_peer = |key: &str| peers["peers"].as_object().unwrap().values().map(|p| p[key].as_f64().unwrap()).fold(f64::INFINITY, f64::min);
     for formulation in [Formulation::Ceemdan, Formulation::Iceemdan] {
-        let cfg = CeemdanConfig { formulation, threads: 2, seed: 1, ..Default::default() };
-        let d = CeemdanPlan::new(x.len(), cfg).unwrap().decompose(&x).unwrap();
-        let (a1, a2, corr, chosen) = band_reading(&d.imfs, &rotor);
-        let (e1, e2) = ((a1 - 1.0).abs(), (a2 / 0.3 - 1.0).abs());
-        println!("{formulation:?}: band IMFs {chosen:?}, 1X {a1:.4} ({:.2}%), 2X {a2:.4} ({:.2}%), corr {corr:.4}", 100.0 * e1, 100.0 * e2);
-        assert!(e1 < 0.05 && e2 < 0.05, "{formulation:?}: 1X error {e1:.4}, 2X error {e2:.4}");
-        // As well as or better than the worse peer, with a 1-point margin for ensemble noise.
-        assert!(e1 <= worst_peer("err_1x") + 0.01 && e2 <= worst_peer("err_2x") + 0.01, "{formulation:?} worse than the peers");
+        for stop in [StopRule::RILLING, StopRule::Sd(0.1)] {
+            let cfg = CeemdanConfig { formulation, threads: 2, seed: 1, sift: SiftConfig { stop, ..Default::default() }, ..Default::default() };
+            let d = CeemdanPlan::new(x.len(), cfg).unwrap().decompose(&x).unwrap();
+            let (a1, a2, corr, chosen) = band_reading(&d.imfs, &rotor);
+            let (e1, e2) = ((a1 - 1.0).abs(), (a2 / 0.3 - 1.0).abs());
+            println!("{formulation:?} {stop}: band IMFs {chosen:?}, 1X {a1:.4} ({:.2}%), 2X {a2:.4} ({:.2}%), corr {corr:.4}", 100.0 * e1, 100.0 * e2);
+            assert!(e1 < 0.05 && e2 < 0.05, "{formulation:?} {stop}: 1X error {e1:.4}, 2X error {e2:.4}");
+            if stop == StopRule::Sd(0.1) {
+                // emd's own rule: as well as the better peer, within the spread over seeds
+                // (about 0.1 percentage point).
+                assert!(e1 <= best_peer("err_1x") + 0.0025 && e2 <= best_peer("err_2x") + 0.0025, "{formulation:?} {stop} worse than the peers");
+            }
+        }
     }
 }
