@@ -18,6 +18,8 @@ pub struct SplineScratch {
 /// One cubic piece `a + t (b + t (c + t d))`, `t = x - x0`.
 #[derive(Debug, Default, Clone, Copy)]
 struct Piece {
+    /// First sample after the piece (the last piece runs to the end).
+    end: usize,
     x0: f64,
     a: f64,
     b: f64,
@@ -42,6 +44,8 @@ struct System {
     slope: Vec<f64>,
     /// Lane-interleaved copies for the blocked solve: `[t * LANES + lane]`.
     lanes: LaneBuffers,
+    /// Rows of the current system (the arrays hold padding around them).
+    k: usize,
 }
 
 #[derive(Debug, Default, Clone)]
@@ -142,8 +146,19 @@ impl System {
     fn assemble(&mut self, xs: &[f64], ys: &[f64]) {
         let m = xs.len();
         let k = m - 2;
+        // Rows live at OVERLAP..OVERLAP+k, with decoupled identity rows around them so that the
+        // blocked solve can read any lane's window without bounds logic.
+        let len = k + 2 * OVERLAP + LANES;
         for v in [&mut self.lower, &mut self.diag, &mut self.upper, &mut self.rhs, &mut self.inv] {
-            v.resize(k, 0.0);
+            if v.len() < len {
+                v.resize(len, 0.0);
+            }
+        }
+        for i in (0..OVERLAP).chain(OVERLAP + k..len) {
+            self.lower[i] = 0.0;
+            self.diag[i] = 1.0;
+            self.upper[i] = 0.0;
+            self.rhs[i] = 0.0;
         }
         self.moments.resize(m, 0.0);
         self.ih.resize(m - 1, 0.0);
@@ -152,30 +167,32 @@ impl System {
             *ih = 1.0 / (x[1] - x[0]);
             *sl = (y[1] - y[0]) * *ih;
         }
+        let o = OVERLAP;
         for r in 0..k {
             let (hl, hr) = (xs[r + 1] - xs[r], xs[r + 2] - xs[r + 1]);
-            self.lower[r] = hl;
-            self.diag[r] = 2.0 * (hl + hr);
-            self.upper[r] = hr;
-            self.rhs[r] = 6.0 * (self.slope[r + 1] - self.slope[r]);
+            self.lower[o + r] = hl;
+            self.diag[o + r] = 2.0 * (hl + hr);
+            self.upper[o + r] = hr;
+            self.rhs[o + r] = 6.0 * (self.slope[r + 1] - self.slope[r]);
         }
         // M_0 = ((h0 + h1) M_1 - h0 M_2) / h1 folded into the first row.
         let (h0, h1) = (xs[1] - xs[0], xs[2] - xs[1]);
-        self.diag[0] = (h0 + h1) * (h0 + 2.0 * h1) / h1;
-        self.upper[0] = (h1 - h0) * (h1 + h0) / h1;
+        self.diag[o] = (h0 + h1) * (h0 + 2.0 * h1) / h1;
+        self.upper[o] = (h1 - h0) * (h1 + h0) / h1;
         // M_{m-1} = ((h_{m-2} + h_{m-3}) M_{m-2} - h_{m-2} M_{m-3}) / h_{m-3} into the last.
         let (hl, hr) = (xs[m - 2] - xs[m - 3], xs[m - 1] - xs[m - 2]);
-        self.lower[k - 1] = (hl - hr) * (hl + hr) / hl;
-        self.diag[k - 1] = (hl + hr) * (2.0 * hl + hr) / hl;
+        self.lower[o + k - 1] = (hl - hr) * (hl + hr) / hl;
+        self.diag[o + k - 1] = (hl + hr) * (2.0 * hl + hr) / hl;
         // Couplings outside the system: unused by the sequential solve, zero for the blocked one.
-        self.lower[0] = 0.0;
-        self.upper[k - 1] = 0.0;
+        self.lower[o] = 0.0;
+        self.upper[o + k - 1] = 0.0;
+        self.k = k;
     }
 
     /// Solve for the interior moments, sequentially or in lane blocks for large systems.
     #[inline(always)]
     fn solve(&mut self) {
-        if self.diag.len() >= BLOCKED_MIN_ROWS {
+        if self.k >= BLOCKED_MIN_ROWS {
             self.solve_blocked();
         } else {
             self.forward();
@@ -189,27 +206,24 @@ impl System {
     /// serial division chain of one block hides behind the others.
     #[inline(always)]
     fn solve_blocked(&mut self) {
-        let k = self.diag.len();
+        let k = self.k;
         let b = k.div_ceil(LANES);
         let steps = b + 2 * OVERLAP;
         let lb = &mut self.lanes;
         for v in [&mut lb.lower, &mut lb.diag, &mut lb.upper, &mut lb.rhs, &mut lb.inv] {
-            v.clear();
-            v.resize(steps, [0.0; LANES]);
+            if v.len() < steps {
+                v.resize(steps, [0.0; LANES]);
+            }
         }
-        // Padding rows are decoupled identity rows; then each lane copies its real rows.
-        for d in lb.diag.iter_mut() {
-            *d = [1.0; LANES];
-        }
-        for j in 0..LANES {
-            let start = (j * b) as isize - OVERLAP as isize;
-            let t0 = (-start).max(0) as usize;
-            let g0 = start.max(0) as usize;
-            let len = (k.saturating_sub(g0)).min(steps - t0);
-            for (src, dst) in [(&self.lower, &mut lb.lower), (&self.diag, &mut lb.diag), (&self.upper, &mut lb.upper), (&self.rhs, &mut lb.rhs)] {
-                for (d, &v) in dst[t0..t0 + len].iter_mut().zip(&src[g0..g0 + len]) {
-                    d[j] = v;
-                }
+        // Lane j's step t is padded row j*b + t: rows before 0 and after k-1 are the identity
+        // padding. Row-major copy: each lane-interleaved row is written whole, once.
+        for t in 0..steps {
+            for j in 0..LANES {
+                let g = j * b + t;
+                lb.lower[t][j] = self.lower[g];
+                lb.diag[t][j] = self.diag[g];
+                lb.upper[t][j] = self.upper[g];
+                lb.rhs[t][j] = self.rhs[g];
             }
         }
         // The first row of each lane is treated as having no lower neighbour.
@@ -259,8 +273,8 @@ impl System {
     /// reloaded from the arrays just written.
     #[inline(always)]
     fn forward(&mut self) {
-        let k = self.diag.len();
-        let (lower, diag, upper, rhs, inv) = (&self.lower[..k], &self.diag[..k], &self.upper[..k], &mut self.rhs[..k], &mut self.inv[..k]);
+        let (k, o) = (self.k, OVERLAP);
+        let (lower, diag, upper, rhs, inv) = (&self.lower[o..o + k], &self.diag[o..o + k], &self.upper[o..o + k], &mut self.rhs[o..o + k], &mut self.inv[o..o + k]);
         let mut p = diag[0];
         let mut ip = 1.0 / p;
         inv[0] = ip;
@@ -278,8 +292,8 @@ impl System {
     /// Back substitution into `moments[1..=k]`.
     #[inline(always)]
     fn back(&mut self) {
-        let k = self.diag.len();
-        let (upper, rhs, inv) = (&self.upper[..k], &self.rhs[..k], &self.inv[..k]);
+        let (k, o) = (self.k, OVERLAP);
+        let (upper, rhs, inv) = (&self.upper[o..o + k], &self.rhs[o..o + k], &self.inv[o..o + k]);
         let mo = &mut self.moments[1..=k];
         let mut next = rhs[k - 1] * inv[k - 1];
         mo[k - 1] = next;
@@ -311,12 +325,13 @@ fn eval_pieces(xs: &[f64], ys: &[f64], sys: &System, out: &mut [f64], pieces: &m
     for (i, p) in pieces.iter_mut().enumerate() {
         let h = xs[i + 1] - xs[i];
         let (mi, mj) = (mo[i], mo[i + 1]);
-        *p = Piece { x0: xs[i], a: ys[i], b: sys.slope[i] - h * (2.0 * mi + mj) * (1.0 / 6.0), c: 0.5 * mi, d: (mj - mi) * sys.ih[i] * (1.0 / 6.0) };
+        let end = if i + 1 == np { n } else { first_at_or_after(xs[i + 1]).min(n) };
+        *p = Piece { end, x0: xs[i], a: ys[i], b: sys.slope[i] - h * (2.0 * mi + mj) * (1.0 / 6.0), c: 0.5 * mi, d: (mj - mi) * sys.ih[i] * (1.0 / 6.0) };
     }
     if np * DENSE_PIECE_LEN > n {
-        eval_dense(xs, pieces, out);
+        eval_dense(pieces, out);
     } else {
-        eval_sparse(xs, pieces, out);
+        eval_sparse(pieces, out);
     }
 }
 
@@ -327,12 +342,11 @@ const DENSE_PIECE_LEN: usize = 6;
 /// Per-piece loops: piece i covers samples `xs[i] <= j < xs[i+1]`; the first piece also takes
 /// `j < xs[0]` and the last `j >= xs[m-1]` (extrapolation).
 #[inline(always)]
-fn eval_sparse(xs: &[f64], pieces: &[Piece], out: &mut [f64]) {
+fn eval_sparse(pieces: &[Piece], out: &mut [f64]) {
     let n = out.len();
-    let np = pieces.len();
-    let mut lo = 0usize;
-    for (i, p) in pieces.iter().enumerate() {
-        let hi = if i == np - 1 { n } else { first_at_or_after(xs[i + 1]).min(n) };
+        let mut lo = 0usize;
+    for p in pieces.iter() {
+        let hi = p.end;
         if hi > lo {
             eval_piece(p.x0, p.a, p.b, p.c, p.d, lo, hi, out);
             lo = hi;
@@ -348,13 +362,12 @@ fn eval_sparse(xs: &[f64], pieces: &[Piece], out: &mut [f64]) {
 /// to right, so every sample ends with its own piece's value. When no piece is longer than a
 /// chunk (the usual case for dense knots) there is no inner loop, hence no unpredictable exit.
 #[inline(always)]
-fn eval_dense(xs: &[f64], pieces: &[Piece], out: &mut [f64]) {
+fn eval_dense(pieces: &[Piece], out: &mut [f64]) {
     const C: usize = 8;
     let n = out.len();
-    let np = pieces.len();
-    let mut lo = 0usize;
-    for (i, p) in pieces.iter().enumerate() {
-        let hi = if i == np - 1 { n } else { first_at_or_after(xs[i + 1]).min(n) };
+        let mut lo = 0usize;
+    for p in pieces.iter() {
+        let hi = p.end;
         let base = lo as f64 - p.x0;
         let mut j = lo;
         loop {
@@ -500,7 +513,7 @@ mod tests {
         let ys: Vec<f64> = xs.iter().map(|&x| f(x)).collect();
         let mut out = vec![0.0; 25];
         // Dirty scratch must not matter.
-        let dirty = System { lower: vec![3.0; 7], diag: vec![9e9; 3], upper: vec![-1.0; 40], rhs: vec![f64::NAN; 2], inv: vec![f64::NAN; 50], moments: vec![1.0; 99], ih: vec![2.0; 5], slope: vec![f64::NAN; 9], lanes: LaneBuffers::default() };
+        let dirty = System { lower: vec![3.0; 7], diag: vec![9e9; 3], upper: vec![-1.0; 40], rhs: vec![f64::NAN; 2], inv: vec![f64::NAN; 50], moments: vec![1.0; 99], ih: vec![2.0; 5], slope: vec![f64::NAN; 9], lanes: LaneBuffers::default(), k: 77 };
         let mut scratch = SplineScratch { a: dirty.clone(), b: dirty, pieces: vec![Piece::default(); 3] };
         eval_spline(&xs, &ys, &mut out, &mut scratch);
         for (j, v) in out.iter().enumerate() {
