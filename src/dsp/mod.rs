@@ -7,6 +7,7 @@
 //! - [`stats`], [`rng`], [`synth`]: statistics, seeded noise, synthetic test signals.
 
 pub mod ceemdan;
+pub mod cwt;
 pub mod emd;
 pub mod extrema;
 pub mod rng;

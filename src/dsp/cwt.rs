@@ -1,0 +1,612 @@
+//! Continuous wavelet transform with the complex Morlet wavelet, computed through the FFT.
+//!
+//! # Wavelet
+//! PyWavelets' `cmorB-C` is `psi(t) = (pi B)^-1/2 exp(-t^2 / B) exp(j 2 pi C t)`. Written as the
+//! Morlet `exp(-t'^2 / 2) exp(j omega0 t')`, its central angular frequency is
+//! `omega0 = 2 pi C sqrt(B / 2)`: the default `cmor8.0-1.0` is `omega0 = 4 pi` (fCWT's
+//! `Morlet(2.0)`). At the analysis frequency `f` the wavelet's Gaussian envelope has standard
+//! deviation `sigma_t = omega0 / (2 pi f)` seconds; its spectrum is
+//! `exp(-(omega0 (f'/f - 1))^2 / 2)`.
+//!
+//! # Normalisation: amplitude-true
+//! `W(f, b) = IFFT[ 2 X(f') G_f(f') ]` with `G_f` the wavelet's spectrum on positive frequencies
+//! (the analytic Morlet), so a sine of amplitude A at frequency f reads `|W| = A` on its ridge,
+//! whatever the frequency or wavelet parameters. PyWavelets is L2-normalised instead
+//! (`|W|` grows with the square root of the scale): `|W_ours| = 2 |W_pywt| / sqrt(scale)` with
+//! the scale in samples, and PyWavelets does not conjugate the wavelet (its phase is mirrored).
+//! The analytic form drops the Morlet's negative-frequency tail, which is `exp(-omega0^2 / 2)`
+//! relative (4e-6 at omega0 = 5, 1e-34 at 4 pi).
+//!
+//! # Edges
+//! Reflection padding (numpy's `reflect`) by four envelope deviations at the lowest frequency,
+//! or none (circular, as fCWT). The cone of influence at frequency f is the e-folding time of a
+//! discontinuity's wavelet power, `sqrt(2) sigma_t` (Torrence and Compo 1998): samples within it
+//! of either end are edge-affected and never read as data by [`CwtPlan::row_mean_abs`] and the
+//! order readers.
+//!
+//! # Cost
+//! Each row's spectrum is built only over the bins where the Gaussian exceeds about 1e-8 of its
+//! peak, then one inverse FFT per row; plans, filters and FFTs are built once per (length,
+//! frequency grid), scratch is passed in.
+
+use std::f64::consts::{PI, TAU};
+use std::sync::Arc;
+
+use rustfft::num_complex::Complex;
+use rustfft::num_traits::{Float, FromPrimitive};
+use rustfft::{Fft, FftNum, FftPlanner};
+
+/// Gaussian filter half-width in units of `1 / omega0` (exp(-18): 1.5e-8 of the peak).
+const BAND_SIGMAS: f64 = 6.0;
+/// Padding in envelope standard deviations at the lowest frequency.
+const PAD_SIGMAS: f64 = 4.0;
+
+/// A complex Morlet wavelet in PyWavelets' `cmorB-C` parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Morlet {
+    /// Bandwidth B.
+    pub bandwidth: f64,
+    /// Centre frequency C.
+    pub center: f64,
+}
+
+impl Default for Morlet {
+    fn default() -> Self {
+        Morlet { bandwidth: 8.0, center: 1.0 }
+    }
+}
+
+impl Morlet {
+    /// Central angular frequency omega0 = 2 pi C sqrt(B / 2).
+    pub fn omega0(&self) -> f64 {
+        TAU * self.center * (self.bandwidth / 2.0).sqrt()
+    }
+
+    /// The wavelet with the given omega0 and C = 1.
+    pub fn from_omega0(omega0: f64) -> Self {
+        Morlet { bandwidth: 2.0 * (omega0 / TAU).powi(2), center: 1.0 }
+    }
+
+    /// Envelope standard deviation at `freq_hz`, in seconds.
+    pub fn sigma_t(&self, freq_hz: f64) -> f64 {
+        self.omega0() / (TAU * freq_hz)
+    }
+
+    /// PyWavelets scale (in samples) that analyses `freq_hz` at `rate_hz`.
+    pub fn pywt_scale(&self, freq_hz: f64, rate_hz: f64) -> f64 {
+        self.center * rate_hz / freq_hz
+    }
+}
+
+impl std::str::FromStr for Morlet {
+    type Err = String;
+    /// `cmorB-C`, e.g. `cmor8.0-1.0`.
+    fn from_str(s: &str) -> Result<Self, String> {
+        let bad = || format!("wavelet '{s}': expected cmorB-C with B, C > 0, e.g. cmor8.0-1.0");
+        let rest = s.strip_prefix("cmor").ok_or_else(bad)?;
+        let (b, c) = rest.split_once('-').ok_or_else(bad)?;
+        let (bandwidth, center) = (b.parse::<f64>().map_err(|_| bad())?, c.parse::<f64>().map_err(|_| bad())?);
+        if !(bandwidth > 0.0 && center > 0.0 && bandwidth.is_finite() && center.is_finite()) {
+            return Err(bad());
+        }
+        Ok(Morlet { bandwidth, center })
+    }
+}
+
+impl std::fmt::Display for Morlet {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "cmor{:?}-{:?}", self.bandwidth, self.center)
+    }
+}
+
+/// Edge handling.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Padding {
+    /// Circular transform of the signal as it is.
+    None,
+    /// Mirror the signal about its end samples (numpy `reflect`).
+    Reflect,
+}
+
+/// `n` frequencies from `fmin` to `fmax` inclusive, geometric (`log`) or linear, ascending.
+pub fn frequency_grid(fmin: f64, fmax: f64, n: usize, log: bool) -> Vec<f64> {
+    if n == 1 {
+        return vec![fmin];
+    }
+    (0..n)
+        .map(|i| {
+            let u = i as f64 / (n - 1) as f64;
+            if log {
+                fmin * (fmax / fmin).powf(u)
+            } else {
+                fmin + (fmax - fmin) * u
+            }
+        })
+        .collect()
+}
+
+/// Errors building a CWT plan.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CwtError {
+    #[error("signal length must be >= 2 samples, got {0}")]
+    Length(usize),
+    #[error("rate must be > 0 Hz, got {0}")]
+    Rate(f64),
+    #[error("frequency {freq} Hz is outside (0, {nyquist}] Hz (Nyquist at the given rate)")]
+    Frequency { freq: f64, nyquist: f64 },
+    #[error("at least one frequency is needed")]
+    NoFrequencies,
+}
+
+/// One row's filter: weights over a contiguous band of FFT bins.
+#[derive(Debug, Clone)]
+struct Band<T> {
+    first_bin: usize,
+    weights: Vec<T>,
+}
+
+/// A CWT planned for one signal length, rate, frequency grid, wavelet and padding.
+pub struct CwtPlan<T: FftNum> {
+    n: usize,
+    rate_hz: f64,
+    freqs: Vec<f64>,
+    wavelet: Morlet,
+    padding: Padding,
+    pad: usize,
+    n_fft: usize,
+    fft: Arc<dyn Fft<T>>,
+    ifft: Arc<dyn Fft<T>>,
+    bands: Vec<Band<T>>,
+    coi: Vec<usize>,
+}
+
+impl<T: FftNum> std::fmt::Debug for CwtPlan<T> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("CwtPlan").field("n", &self.n).field("n_fft", &self.n_fft).field("freqs", &self.freqs.len()).field("wavelet", &self.wavelet).finish()
+    }
+}
+
+/// Working buffers for [`CwtPlan`]; contents on entry never matter.
+#[derive(Debug, Clone)]
+pub struct CwtScratch<T> {
+    spectrum: Vec<Complex<T>>,
+    row: Vec<Complex<T>>,
+    fft: Vec<Complex<T>>,
+}
+
+impl<T: FftNum> Default for CwtScratch<T> {
+    fn default() -> Self {
+        CwtScratch { spectrum: Vec::new(), row: Vec::new(), fft: Vec::new() }
+    }
+}
+
+/// Smallest 2^a 3^b 5^c at or above `n` (sizes rustfft handles fastest).
+fn fast_len(n: usize) -> usize {
+    let mut best = n.next_power_of_two();
+    let mut p5 = 1usize;
+    while p5 < best {
+        let mut p35 = p5;
+        while p35 < best {
+            let mut p = p35;
+            while p < n {
+                p *= 2;
+            }
+            best = best.min(p);
+            p35 *= 3;
+        }
+        p5 *= 5;
+    }
+    best
+}
+
+impl<T: FftNum + Float> CwtPlan<T> {
+    /// Plan the CWT of `n`-sample signals at `rate_hz` on `freqs_hz` (any order; rows follow it).
+    ///
+    /// # Errors
+    /// [`CwtError`] for an empty grid, a frequency outside (0, Nyquist], a bad length or rate.
+    pub fn new(n: usize, rate_hz: f64, freqs_hz: &[f64], wavelet: Morlet, padding: Padding, planner: &mut FftPlanner<T>) -> Result<Self, CwtError> {
+        if n < 2 {
+            return Err(CwtError::Length(n));
+        }
+        if !(rate_hz > 0.0 && rate_hz.is_finite()) {
+            return Err(CwtError::Rate(rate_hz));
+        }
+        if freqs_hz.is_empty() {
+            return Err(CwtError::NoFrequencies);
+        }
+        let nyquist = rate_hz / 2.0;
+        if let Some(&freq) = freqs_hz.iter().find(|&&f| !(f > 0.0 && f <= nyquist)) {
+            return Err(CwtError::Frequency { freq, nyquist });
+        }
+        let fmin = freqs_hz.iter().copied().fold(f64::INFINITY, f64::min);
+        let pad = match padding {
+            Padding::None => 0,
+            Padding::Reflect => (PAD_SIGMAS * wavelet.sigma_t(fmin) * rate_hz).ceil() as usize,
+        };
+        let n_fft = if pad == 0 { n } else { fast_len(n + 2 * pad) };
+        // The whole buffer holds the reflected continuation (no zero tail, whose step a wide
+        // low-omega0 filter would feel everywhere); the extra length is split between the ends
+        // so the circular wrap lies as far from the data as possible.
+        let pad = if pad == 0 { 0 } else { pad + (n_fft - n - 2 * pad) / 2 };
+        let omega0 = wavelet.omega0();
+        let df = rate_hz / n_fft as f64;
+        let half = n_fft / 2;
+        let bands = freqs_hz
+            .iter()
+            .map(|&fc| {
+                let lo = fc * (1.0 - BAND_SIGMAS / omega0);
+                let hi = fc * (1.0 + BAND_SIGMAS / omega0);
+                let first = ((lo / df).ceil().max(1.0) as usize).min(half);
+                let last = ((hi / df).floor() as usize).min(half);
+                // 2 for the analytic signal, 1/n_fft for rustfft's unnormalised inverse.
+                let scale = 2.0 / n_fft as f64;
+                let weights = (first..=last.max(first))
+                    .map(|j| {
+                        let u = omega0 * (j as f64 * df / fc - 1.0);
+                        T::from_f64(scale * (-0.5 * u * u).exp()).unwrap()
+                    })
+                    .collect();
+                Band { first_bin: first, weights }
+            })
+            .collect();
+        let coi = freqs_hz.iter().map(|&f| (2f64.sqrt() * wavelet.sigma_t(f) * rate_hz).ceil() as usize).collect();
+        Ok(CwtPlan {
+            n,
+            rate_hz,
+            freqs: freqs_hz.to_vec(),
+            wavelet,
+            padding,
+            pad,
+            n_fft,
+            fft: planner.plan_fft_forward(n_fft),
+            ifft: planner.plan_fft_inverse(n_fft),
+            bands,
+            coi,
+        })
+    }
+
+    pub fn len(&self) -> usize {
+        self.n
+    }
+    pub fn is_empty(&self) -> bool {
+        self.n == 0
+    }
+    pub fn freqs(&self) -> &[f64] {
+        &self.freqs
+    }
+    pub fn rate_hz(&self) -> f64 {
+        self.rate_hz
+    }
+    pub fn wavelet(&self) -> Morlet {
+        self.wavelet
+    }
+    pub fn padding(&self) -> Padding {
+        self.padding
+    }
+    /// Length of the transforms, padding included.
+    pub fn fft_len(&self) -> usize {
+        self.n_fft
+    }
+    /// Edge-affected samples at each end, per row.
+    pub fn coi_samples(&self) -> &[usize] {
+        &self.coi
+    }
+    /// Samples of row `k` outside the cone of influence (empty when the cone covers the window).
+    pub fn valid_range(&self, k: usize) -> std::ops::Range<usize> {
+        let c = self.coi[k];
+        if 2 * c >= self.n {
+            0..0
+        } else {
+            c..self.n - c
+        }
+    }
+
+    /// Transform `x`, handing each complex row (of `n` samples, padding removed) to `sink`.
+    ///
+    /// # Panics
+    /// If `x.len()` is not the planned length.
+    pub fn transform<F: FnMut(usize, &[Complex<T>])>(&self, x: &[f64], scratch: &mut CwtScratch<T>, mut sink: F) {
+        assert_eq!(x.len(), self.n, "signal length differs from the plan");
+        self.forward(x, scratch);
+        for k in 0..self.freqs.len() {
+            self.row_into(k, scratch);
+            sink(k, &scratch.row[self.pad..self.pad + self.n]);
+        }
+    }
+
+    /// Magnitudes into `out`, row-major `[freqs, n]`.
+    ///
+    /// # Panics
+    /// If `x.len()` is not the planned length or `out.len() != freqs * n`.
+    pub fn magnitudes(&self, x: &[f64], out: &mut [T], scratch: &mut CwtScratch<T>) {
+        assert_eq!(out.len(), self.freqs.len() * self.n, "output must hold freqs x n values");
+        let n = self.n;
+        self.transform(x, scratch, |k, row| {
+            for (o, c) in out[k * n..(k + 1) * n].iter_mut().zip(row) {
+                *o = c.norm();
+            }
+        });
+    }
+
+    /// Mean |W| of each row over its samples outside the cone of influence (NaN where none).
+    pub fn row_mean_abs(&self, x: &[f64], scratch: &mut CwtScratch<T>) -> Vec<f64> {
+        let mut means = vec![f64::NAN; self.freqs.len()];
+        let ranges: Vec<_> = (0..self.freqs.len()).map(|k| self.valid_range(k)).collect();
+        self.transform(x, scratch, |k, row| {
+            let r = ranges[k].clone();
+            if !r.is_empty() {
+                let len = r.len() as f64;
+                means[k] = row[r].iter().map(|c| c.norm().to_f64().unwrap()).sum::<f64>() / len;
+            }
+        });
+        means
+    }
+
+    fn forward(&self, x: &[f64], s: &mut CwtScratch<T>) {
+        let (n, pad, nf) = (self.n, self.pad, self.n_fft);
+        s.spectrum.clear();
+        s.spectrum.resize(nf, Complex::new(T::zero(), T::zero()));
+        for (i, v) in s.spectrum.iter_mut().enumerate() {
+            let src = if pad == 0 { i } else { reflect_index(i as isize - pad as isize, n) };
+            *v = Complex::new(T::from_f64(x[src]).unwrap(), T::zero());
+        }
+        let need = self.fft.get_inplace_scratch_len().max(self.ifft.get_inplace_scratch_len());
+        s.fft.resize(need, Complex::new(T::zero(), T::zero()));
+        self.fft.process_with_scratch(&mut s.spectrum, &mut s.fft);
+    }
+
+    fn row_into(&self, k: usize, s: &mut CwtScratch<T>) {
+        let band = &self.bands[k];
+        s.row.clear();
+        s.row.resize(self.n_fft, Complex::new(T::zero(), T::zero()));
+        let end = band.first_bin + band.weights.len();
+        for ((o, x), &w) in s.row[band.first_bin..end].iter_mut().zip(&s.spectrum[band.first_bin..end]).zip(&band.weights) {
+            *o = *x * w;
+        }
+        self.ifft.process_with_scratch(&mut s.row, &mut s.fft);
+    }
+}
+
+/// numpy `reflect` index into `0..n` for any integer position (repeated reflection).
+fn reflect_index(i: isize, n: usize) -> usize {
+    if n == 1 {
+        return 0;
+    }
+    let period = 2 * (n as isize - 1);
+    let mut j = i.rem_euclid(period);
+    if j >= n as isize {
+        j = period - j;
+    }
+    j as usize
+}
+
+/// Slow reference: direct convolution with the full complex Morlet (negative-frequency tail
+/// included), amplitude-true, at samples `bs` of row frequency `freq_hz`. Outside the signal it
+/// is extended circularly (`Padding::None`) or by repeated reflection (`Padding::Reflect`).
+pub fn direct_cwt(x: &[f64], rate_hz: f64, freq_hz: f64, wavelet: Morlet, padding: Padding, bs: &[usize]) -> Vec<Complex<f64>> {
+    let sigma = wavelet.sigma_t(freq_hz) * rate_hz; // samples
+    let norm = 2.0 / (sigma * (TAU).sqrt());
+    let w = TAU * freq_hz / rate_hz;
+    let reach = (10.0 * sigma).ceil() as isize;
+    bs.iter()
+        .map(|&b| {
+            let mut acc = Complex::new(0.0, 0.0);
+            for n in b as isize - reach..b as isize + reach + 1 {
+                let d = (n - b as isize) as f64;
+                let g = (-0.5 * d * d / (sigma * sigma)).exp();
+                let i = match padding {
+                    Padding::None => n.rem_euclid(x.len() as isize) as usize,
+                    Padding::Reflect => reflect_index(n, x.len()),
+                };
+                acc += Complex::from_polar(x[i] * g, -w * d);
+            }
+            acc * norm
+        })
+        .collect()
+}
+
+/// Interpolated ridge amplitude at `freq_hz` from magnitudes `mags` over the grid `freqs`
+/// (ascending). For a tone the Morlet profile across rows is a Gaussian in 1/f, so a parabola
+/// through ln|W| at the three nearest rows, in 1/f, recovers the peak exactly; reading the
+/// nearest row instead is low by `1 - exp(-(omega0 d)^2 / 2)` at a relative offset d.
+///
+/// Returns `None` outside the grid or when a neighbour is zero.
+pub fn ridge_amplitude(freqs: &[f64], mags: &[f64], freq_hz: f64) -> Option<f64> {
+    if freqs.len() < 3 || freq_hz < freqs[0] || freq_hz > freqs[freqs.len() - 1] {
+        return None;
+    }
+    let nearest = (0..freqs.len()).min_by(|&a, &b| (freqs[a] - freq_hz).abs().total_cmp(&(freqs[b] - freq_hz).abs()))?;
+    let c = nearest.clamp(1, freqs.len() - 2);
+    let (v0, v1, v2) = (1.0 / freqs[c - 1], 1.0 / freqs[c], 1.0 / freqs[c + 1]);
+    let (y0, y1, y2) = (mags[c - 1].ln(), mags[c].ln(), mags[c + 1].ln());
+    if !(y0.is_finite() && y1.is_finite() && y2.is_finite()) {
+        return None;
+    }
+    // Lagrange parabola through (v, y) evaluated at v = 1/f.
+    let v = 1.0 / freq_hz;
+    let l0 = (v - v1) * (v - v2) / ((v0 - v1) * (v0 - v2));
+    let l1 = (v - v0) * (v - v2) / ((v1 - v0) * (v1 - v2));
+    let l2 = (v - v0) * (v - v1) / ((v2 - v0) * (v2 - v1));
+    Some((l0 * y0 + l1 * y1 + l2 * y2).exp())
+}
+
+/// The relative amount a tone is read low at the nearest row of a grid with relative step
+/// `step` when it falls half-way between rows, for a wavelet `omega0`.
+pub fn half_step_loss(omega0: f64, step: f64) -> f64 {
+    let d = step / 2.0;
+    1.0 - (-0.5 * (omega0 * d).powi(2)).exp()
+}
+
+#[allow(dead_code)]
+fn _assert_traits() {
+    fn f<T: FromPrimitive>() {}
+    f::<f32>();
+    let _ = PI;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sine(n: usize, fs: f64, f: f64, amp: f64, phase: f64) -> Vec<f64> {
+        (0..n).map(|i| amp * (TAU * f * i as f64 / fs + phase).sin()).collect()
+    }
+
+    #[test]
+    fn wavelet_parameters_map_to_omega0() {
+        let m: Morlet = "cmor8.0-1.0".parse().unwrap();
+        assert!((m.omega0() - 4.0 * PI).abs() < 1e-12);
+        assert!((Morlet::from_omega0(6.0).omega0() - 6.0).abs() < 1e-12);
+        assert!("morlet".parse::<Morlet>().is_err() && "cmor-1-1".parse::<Morlet>().is_err());
+        assert_eq!(m.to_string(), "cmor8.0-1.0");
+    }
+
+    #[test]
+    fn unit_sine_reads_one_on_its_ridge() {
+        let (n, fs) = (8192, 2048.0);
+        let mut planner = FftPlanner::<f64>::new();
+        for omega0 in [5.0, 4.0 * PI, 20.0] {
+            let wav = Morlet::from_omega0(omega0);
+            for f in [12.5, 40.0, 133.3, 500.0] {
+                for pad in [Padding::Reflect, Padding::None] {
+                    let x = sine(n, fs, f, 1.0, 0.4);
+                    let plan = CwtPlan::new(n, fs, &[f], wav, pad, &mut planner).unwrap();
+                    let m = plan.row_mean_abs(&x, &mut CwtScratch::default())[0];
+                    assert!((m - 1.0).abs() < 0.01, "omega0 {omega0} f {f} {pad:?}: {m}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn fft_equals_direct_convolution_outside_the_cone() {
+        let (n, fs) = (4096, 1000.0);
+        let mut rng = crate::dsp::rng::Rng::new(9);
+        let x: Vec<f64> = (0..n).map(|i| rng.gaussian() + (TAU * 37.0 * i as f64 / fs).sin()).collect();
+        let mut planner = FftPlanner::<f64>::new();
+        // omega0 >= 5: the dropped negative-frequency tail is below 4e-6.
+        for omega0 in [5.0, 4.0 * PI] {
+            let wav = Morlet::from_omega0(omega0);
+            // Rows whose Gaussian band fits below Nyquist (f (1 + 6 / omega0) <= fs / 2).
+            let freqs = [20.0, 61.0, 150.0, 220.0];
+            for pad in [Padding::Reflect, Padding::None] {
+                let plan = CwtPlan::new(n, fs, &freqs, wav, pad, &mut planner).unwrap();
+                let mut rows = vec![Vec::new(); freqs.len()];
+                plan.transform(&x, &mut CwtScratch::default(), |k, r| rows[k] = r.to_vec());
+                for (k, &f) in freqs.iter().enumerate() {
+                    let r = plan.valid_range(k);
+                    let bs: Vec<usize> = r.clone().step_by(97).chain([r.start, r.end - 1]).collect();
+                    let direct = direct_cwt(&x, fs, f, wav, pad, &bs);
+                    let scale = rows[k][r].iter().map(|c| c.norm()).fold(0.0, f64::max);
+                    for (b, d) in bs.iter().zip(&direct) {
+                        let err = (rows[k][*b] - d).norm() / scale;
+                        assert!(err < 1e-5, "omega0 {omega0} f {f} {pad:?} b {b}: relative error {err:e}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn low_omega0_differs_by_the_negative_frequency_tail() {
+        // Below omega0 = 5 the full Morlet is not admissible: it answers a constant offset by
+        // 2 exp(-omega0^2 / 2) (amplitude-true units), which the analytic FFT form does not.
+        let (n, fs) = (4096, 1000.0);
+        let x: Vec<f64> = sine(n, fs, 50.0, 1.0, 0.0).iter().map(|v| v + 1.0).collect();
+        let mut planner = FftPlanner::<f64>::new();
+        for omega0 in [2.0, 3.0, 4.0] {
+            let wav = Morlet::from_omega0(omega0);
+            let plan = CwtPlan::new(n, fs, &[50.0], wav, Padding::Reflect, &mut planner).unwrap();
+            let mut row = Vec::new();
+            plan.transform(&x, &mut CwtScratch::default(), |_, r| row = r.to_vec());
+            let b: Vec<usize> = plan.valid_range(0).step_by(211).collect();
+            let direct = direct_cwt(&x, fs, 50.0, wav, Padding::Reflect, &b);
+            let tail = 2.0 * (-0.5 * omega0 * omega0).exp();
+            for (&i, d) in b.iter().zip(&direct) {
+                let gap = (row[i] - d).norm();
+                assert!((gap / tail - 1.0).abs() < 0.1, "omega0 {omega0}: gap {gap:e}, tail {tail:e}");
+                // Far from both edges (the cone only bounds edge effects to e^-1), the analytic
+                // form reads the sine exactly despite the offset.
+                if (n / 4..3 * n / 4).contains(&i) {
+                    assert!((row[i].norm() - 1.0).abs() < 1e-3, "omega0 {omega0}: the analytic form reads the sine as {}", row[i].norm());
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn cone_of_influence_is_the_e_folding_time_of_an_impulse() {
+        // Torrence and Compo: wavelet power of a discontinuity falls by e^-2 at the cone's edge.
+        let (n, fs) = (4096, 1000.0);
+        let mut x = vec![0.0; n];
+        x[n / 2] = 1.0;
+        let mut planner = FftPlanner::<f64>::new();
+        let f = 40.0;
+        let plan = CwtPlan::new(n, fs, &[f], Morlet::default(), Padding::None, &mut planner).unwrap();
+        let mut row = Vec::new();
+        plan.transform(&x, &mut CwtScratch::default(), |_, r| row = r.iter().map(|c| c.norm_sqr()).collect());
+        let c = plan.coi_samples()[0];
+        let expect = (2f64.sqrt() * Morlet::default().sigma_t(f) * fs).ceil() as usize;
+        assert_eq!(c, expect);
+        let ratio = row[n / 2 + c] / row[n / 2];
+        // c is rounded up to a whole sample: the ratio is at or just under e^-2.
+        assert!(ratio <= (-2f64).exp() && ratio > (-2f64).exp() * 0.97, "ratio {ratio}");
+        assert_eq!(plan.valid_range(0), c..n - c);
+    }
+
+    #[test]
+    fn ridge_interpolation_recovers_off_grid_tones() {
+        let (n, fs) = (16384, 4096.0);
+        let freqs = frequency_grid(20.0, 400.0, 128, true); // 2.4 % steps
+        let step = freqs[1] / freqs[0] - 1.0;
+        let mut planner = FftPlanner::<f64>::new();
+        let wav = Morlet::default();
+        let plan = CwtPlan::new(n, fs, &freqs, wav, Padding::Reflect, &mut planner).unwrap();
+        let mut s = CwtScratch::default();
+        for k in [40usize, 77, 100] {
+            let f = (freqs[k] * freqs[k + 1]).sqrt(); // half-way between rows
+            let x = sine(n, fs, f, 0.5, 1.0);
+            let means = plan.row_mean_abs(&x, &mut s);
+            let nearest = means[k].max(means[k + 1]);
+            let loss = 1.0 - nearest / 0.5;
+            assert!((loss - half_step_loss(wav.omega0(), step)).abs() < 0.003, "loss {loss}");
+            assert!(loss > 0.008, "half a 2.4 % step reads low by about 1 %: {loss}");
+            let r = ridge_amplitude(&freqs, &means, f).unwrap();
+            assert!((r / 0.5 - 1.0).abs() < 1e-3, "interpolated {r}");
+        }
+    }
+
+    #[test]
+    fn f32_plan_matches_f64_and_dirty_scratch_is_harmless() {
+        let (n, fs) = (4096, 1000.0);
+        let x = sine(n, fs, 77.0, 2.0, 0.1);
+        let freqs = frequency_grid(10.0, 400.0, 16, true);
+        let p64 = CwtPlan::<f64>::new(n, fs, &freqs, Morlet::default(), Padding::Reflect, &mut FftPlanner::new()).unwrap();
+        let p32 = CwtPlan::<f32>::new(n, fs, &freqs, Morlet::default(), Padding::Reflect, &mut FftPlanner::new()).unwrap();
+        let (mut a, mut b) = (vec![0.0f64; 16 * n], vec![0.0f32; 16 * n]);
+        p64.magnitudes(&x, &mut a, &mut CwtScratch::default());
+        let mut dirty = CwtScratch { spectrum: vec![Complex::new(f32::NAN, 1.0); 7], row: vec![Complex::new(9.0, 9.0); n * 3], fft: vec![Complex::new(f32::NAN, f32::NAN); 5] };
+        p32.magnitudes(&x, &mut b, &mut dirty);
+        let max = a.iter().fold(0.0f64, |m, v| m.max(*v));
+        let worst = a.iter().zip(&b).map(|(p, q)| (p - *q as f64).abs()).fold(0.0, f64::max);
+        assert!(worst < 1e-5 * max, "f32 vs f64: {worst}");
+    }
+
+    #[test]
+    fn grids_and_bad_plans() {
+        let g = frequency_grid(5.0, 2000.0, 256, true);
+        assert_eq!(g.len(), 256);
+        assert!((g[0] - 5.0).abs() < 1e-12 && (g[255] - 2000.0).abs() < 1e-9);
+        assert!(g.windows(2).all(|w| w[1] > w[0]));
+        let l = frequency_grid(10.0, 20.0, 3, false);
+        assert_eq!(l, vec![10.0, 15.0, 20.0]);
+        let mut p = FftPlanner::<f32>::new();
+        assert!(matches!(CwtPlan::<f32>::new(100, 100.0, &[60.0], Morlet::default(), Padding::None, &mut p), Err(CwtError::Frequency { .. })));
+        assert!(CwtPlan::<f32>::new(100, 100.0, &[], Morlet::default(), Padding::None, &mut p).is_err());
+        assert!(CwtPlan::<f32>::new(1, 100.0, &[10.0], Morlet::default(), Padding::None, &mut p).is_err());
+        assert_eq!(reflect_index(-1, 5), 1);
+        assert_eq!(reflect_index(5, 5), 3);
+        assert_eq!(reflect_index(-9, 5), 1);
+        assert!(fast_len(40000) >= 40000 && fast_len(40000) <= 40960);
+    }
+}
