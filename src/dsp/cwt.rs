@@ -29,11 +29,11 @@
 //! peak, then one inverse FFT per row; plans, filters and FFTs are built once per (length,
 //! frequency grid), scratch is passed in.
 
-use std::f64::consts::{PI, TAU};
+use std::f64::consts::TAU;
 use std::sync::Arc;
 
 use rustfft::num_complex::Complex;
-use rustfft::num_traits::{Float, FromPrimitive};
+use rustfft::num_traits::Float;
 use rustfft::{Fft, FftNum, FftPlanner};
 
 /// Gaussian filter half-width in units of `1 / omega0` (exp(-18): 1.5e-8 of the peak).
@@ -437,16 +437,10 @@ pub fn half_step_loss(omega0: f64, step: f64) -> f64 {
     1.0 - (-0.5 * (omega0 * d).powi(2)).exp()
 }
 
-#[allow(dead_code)]
-fn _assert_traits() {
-    fn f<T: FromPrimitive>() {}
-    f::<f32>();
-    let _ = PI;
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::f64::consts::PI;
 
     fn sine(n: usize, fs: f64, f: f64, amp: f64, phase: f64) -> Vec<f64> {
         (0..n).map(|i| amp * (TAU * f * i as f64 / fs + phase).sin()).collect()
@@ -455,7 +449,7 @@ mod tests {
     #[test]
     fn wavelet_parameters_map_to_omega0() {
         let m: Morlet = "cmor8.0-1.0".parse().unwrap();
-        assert!((m.omega0() - 4.0 * PI).abs() < 1e-12);
+        assert!((m.omega0() - 4.0 * std::f64::consts::PI).abs() < 1e-12);
         assert!((Morlet::from_omega0(6.0).omega0() - 6.0).abs() < 1e-12);
         assert!("morlet".parse::<Morlet>().is_err() && "cmor-1-1".parse::<Morlet>().is_err());
         assert_eq!(m.to_string(), "cmor8.0-1.0");

@@ -10,6 +10,7 @@ pub mod ceemdan;
 pub mod cwt;
 pub mod emd;
 pub mod extrema;
+pub mod orders;
 pub mod rng;
 pub mod select;
 pub mod spline;
