@@ -1,16 +1,132 @@
 //! Rotor-band selection: which IMFs carry the rotor's own motion.
 //!
-//! The rotor's 1X and 2X are an octave apart, so no single IMF holds both; the rotor band is the
-//! set of IMFs whose spectral peak lies between about 0.5X and 4.5X, and their sum is analysed.
+//! The paper picks IMF7 or IMF8 by eye. A single IMF does not hold the whole 2X (1X and 2X are
+//! an octave apart, and EMD modes are about an octave wide), so the rotor band is a run of
+//! adjacent IMFs: the IMF with the most energy in the rotor's band (0.5X to 4.5X by default) and
+//! its neighbours while most of their energy lies in that band and they hold a few per cent of
+//! it. Their sum is analysed, and every IMF's figures and the reason for its choice are
+//! reported.
+//!
+//! What is steady window to window at steady speed is the band sum and its readings. The IMF
+//! indices themselves can shift: how EMD splits two tones an octave apart between adjacent modes
+//! depends on their relative phase, so 1X may sit mostly in one IMF in one window and in its
+//! neighbour in the next. The run of adjacent IMFs follows the energy, and hysteresis on the
+//! previous window's choice keeps a neighbour near a threshold from flickering.
 
-use super::stats::peak_frequency_hz;
+use super::stats::power_spectrum;
 
-/// Indices of the IMFs whose power-spectrum peak lies in `[lo_hz, hi_hz]`.
+/// Rotor band in orders of the running speed, and how much of an IMF must lie in it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SelectConfig {
+    /// Lower band edge in orders (default 0.5X).
+    pub lo_order: f64,
+    /// Upper band edge in orders (default 4.5X).
+    pub hi_order: f64,
+    /// Least fraction of a neighbour IMF's energy in the band for it to join (default 0.5).
+    pub min_fraction: f64,
+    /// Least share of all in-band energy a neighbour must hold to join (default 0.02): one
+    /// that holds less cannot change the readings, and leaving it out keeps the choice steady.
+    pub min_share: f64,
+}
+
+impl Default for SelectConfig {
+    fn default() -> Self {
+        SelectConfig { lo_order: 0.5, hi_order: 4.5, min_fraction: 0.5, min_share: 0.02 }
+    }
+}
+
+/// What the selection saw in one IMF.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ImfBand {
+    /// IMF index from 0 (IMF1 is index 0).
+    pub index: usize,
+    /// Frequency of the IMF's largest spectral line, Hz.
+    pub peak_hz: f64,
+    /// Fraction of the IMF's energy inside the rotor band.
+    pub in_band_fraction: f64,
+    /// Share of all in-band energy (over all IMFs) that this IMF holds.
+    pub band_energy_share: f64,
+    pub chosen: bool,
+    pub reason: String,
+}
+
+/// The rotor band: chosen IMF indices (ascending, adjacent) and per-IMF evidence.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BandSelection {
+    pub band_hz: (f64, f64),
+    pub chosen: Vec<usize>,
+    pub imfs: Vec<ImfBand>,
+}
+
+/// Choose the rotor band of `imfs` at running speed `speed_hz` (see the module docs).
+///
+/// `previous` is the last window's choice on the same channel, if any: an IMF it holds stays
+/// while it keeps 0.8 of `min_fraction` and half of `min_share`, while a new one needs the full
+/// thresholds. That hysteresis keeps a neighbour near a threshold from flickering in and out.
+pub fn select_rotor_band(imfs: &[Vec<f64>], rate_hz: f64, speed_hz: f64, cfg: &SelectConfig, previous: Option<&[usize]>) -> BandSelection {
+    let (lo, hi) = (cfg.lo_order * speed_hz, cfg.hi_order * speed_hz);
+    let stats: Vec<(f64, f64, f64)> = imfs
+        .iter()
+        .map(|m| {
+            let p = power_spectrum(m);
+            let df = rate_hz / m.len() as f64;
+            let total: f64 = p.iter().sum();
+            let inside: f64 = p.iter().enumerate().filter(|(k, _)| (lo..=hi).contains(&(*k as f64 * df))).map(|(_, v)| v).sum();
+            let peak = (1..p.len()).max_by(|&a, &b| p[a].total_cmp(&p[b])).unwrap_or(0) as f64 * df;
+            (peak, if total > 0.0 { inside / total } else { 0.0 }, inside)
+        })
+        .collect();
+    let all_inside: f64 = stats.iter().map(|s| s.2).sum();
+    let mut chosen = Vec::new();
+    if let Some(seed) = (0..imfs.len()).max_by(|&a, &b| stats[a].2.total_cmp(&stats[b].2)).filter(|_| all_inside > 0.0) {
+        chosen.push(seed);
+        let joins = |k: usize| {
+            let held = previous.is_some_and(|p| p.contains(&k));
+            let (f, sh) = if held { (0.8 * cfg.min_fraction, 0.5 * cfg.min_share) } else { (cfg.min_fraction, cfg.min_share) };
+            stats[k].1 >= f && stats[k].2 >= sh * all_inside
+        };
+        let mut i = seed;
+        while i > 0 && joins(i - 1) {
+            i -= 1;
+            chosen.insert(0, i);
+        }
+        let mut j = seed;
+        while j + 1 < imfs.len() && joins(j + 1) {
+            j += 1;
+            chosen.push(j);
+        }
+    }
+    let seed = chosen.iter().copied().max_by(|&a, &b| stats[a].2.total_cmp(&stats[b].2));
+    let info = stats
+        .iter()
+        .enumerate()
+        .map(|(i, &(peak_hz, frac, inside))| {
+            let is = chosen.contains(&i);
+            let pct = 100.0 * frac;
+            let reason = if Some(i) == seed {
+                format!("most rotor-band energy; {pct:.0}% of its energy in {lo:.1}-{hi:.1} Hz, peak {peak_hz:.1} Hz")
+            } else if is {
+                format!("adjacent, {pct:.0}% of its energy in {lo:.1}-{hi:.1} Hz (>= {:.0}%)", 100.0 * cfg.min_fraction)
+            } else if frac >= cfg.min_fraction && inside < cfg.min_share * all_inside {
+                format!("{pct:.0}% in band but under {:.0}% of the rotor-band energy", 100.0 * cfg.min_share)
+            } else if frac >= cfg.min_fraction {
+                format!("{pct:.0}% in band but not adjacent to the chosen run")
+            } else {
+                format!("only {pct:.0}% of its energy in {lo:.1}-{hi:.1} Hz, peak {peak_hz:.1} Hz")
+            };
+            ImfBand { index: i, peak_hz, in_band_fraction: frac, band_energy_share: if all_inside > 0.0 { inside / all_inside } else { 0.0 }, chosen: is, reason }
+        })
+        .collect();
+    BandSelection { band_hz: (lo, hi), chosen, imfs: info }
+}
+
+/// Indices of the IMFs whose power-spectrum peak lies in `[lo_hz, hi_hz]` (the simple rule the
+/// peer comparison uses).
 pub fn imfs_peaking_in(imfs: &[Vec<f64>], rate_hz: f64, lo_hz: f64, hi_hz: f64) -> Vec<usize> {
     imfs.iter()
         .enumerate()
         .filter(|(_, m)| {
-            let f = peak_frequency_hz(m, rate_hz);
+            let f = super::stats::peak_frequency_hz(m, rate_hz);
             f >= lo_hz && f <= hi_hz
         })
         .map(|(i, _)| i)
@@ -26,4 +142,69 @@ pub fn sum_of(imfs: &[Vec<f64>], chosen: &[usize], len: usize) -> Vec<f64> {
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dsp::ceemdan::{CeemdanConfig, CeemdanPlan};
+    use crate::dsp::cwt::Morlet;
+    use crate::dsp::emd::{SiftConfig, StopRule};
+    use crate::dsp::orders::cwt_orders;
+    use crate::dsp::stats::correlation;
+    use crate::dsp::synth::{rotor_window, RotorWindowSpec};
+    use rustfft::FftPlanner;
+
+    #[test]
+    fn rotor_band_reads_2x_within_5_percent_over_seeds_and_speeds() {
+        // Known rotor component (1X..4X), bearing bursts, resonance and noise, 20 seeds at each
+        // of 1000, 2000 and 3000 rpm. SD 0.1 keeps the suite fast; the band and readings hold
+        // for the Rilling rule too (checked in the peer test on the window).
+        let cfg = CeemdanConfig { threads: 2, sift: SiftConfig { stop: StopRule::Sd(0.1), ..Default::default() }, ..Default::default() };
+        let plan = CeemdanPlan::new(32768, cfg).unwrap();
+        let mut planner = FftPlanner::new();
+        let mut worst = (0.0f64, 1.0f64);
+        for rpm in [1000.0, 2000.0, 3000.0] {
+            let spec = RotorWindowSpec { speed_hz: rpm / 60.0, ..Default::default() };
+            let mut chosen_sets: Vec<Vec<usize>> = Vec::new();
+            let mut readings = Vec::new();
+            for seed in 0..20 {
+                let w = rotor_window(&spec, 500 + seed);
+                let d = plan.decompose(&w.signal).unwrap();
+                let sel = select_rotor_band(&d.imfs, w.rate_hz, w.speed_hz, &SelectConfig::default(), chosen_sets.last().map(|c| &c[..]));
+                let band = sum_of(&d.imfs, &sel.chosen, w.signal.len());
+                let corr = correlation(&band, &w.rotor);
+                let orders = cwt_orders(&band, w.rate_hz, w.speed_hz, 4, Morlet::default(), &mut planner);
+                let err2 = (orders[1].amplitude / w.orders[1] - 1.0).abs();
+                assert!(err2 < 0.05, "{rpm} rpm seed {seed}: 2X {} vs {}; band {:?}", orders[1].amplitude, w.orders[1], sel.chosen);
+                assert!(corr >= 0.95, "{rpm} rpm seed {seed}: band-sum correlation {corr}");
+                worst = (worst.0.max(err2), worst.1.min(corr));
+                chosen_sets.push(sel.chosen.clone());
+                readings.push(orders[1].amplitude);
+            }
+            // Steady window to window: the band's 2X reading stays within 5 % of its median.
+            let mut sorted = readings.clone();
+            sorted.sort_by(f64::total_cmp);
+            let median = sorted[10];
+            let spread = readings.iter().map(|r| (r / median - 1.0).abs()).fold(0.0, f64::max);
+            let same = chosen_sets.iter().map(|a| chosen_sets.iter().filter(|b| *b == a).count()).max().unwrap();
+            eprintln!("{rpm} rpm: 2X spread {:.2}% about the median; the most common IMF set in {same} of 20 windows", 100.0 * spread);
+            assert!(spread < 0.05, "{rpm} rpm: 2X readings {readings:?}");
+        }
+        eprintln!("worst 2X error {:.2}%, worst correlation {:.4}", 100.0 * worst.0, worst.1);
+    }
+
+    #[test]
+    fn selection_reports_its_reasons() {
+        let n = 8192;
+        let fs = 1024.0;
+        let tone = |f: f64| (0..n).map(|i| (std::f64::consts::TAU * f * i as f64 / fs).sin()).collect::<Vec<_>>();
+        let imfs = vec![tone(300.0), tone(60.0), tone(20.0), tone(3.0)];
+        let sel = select_rotor_band(&imfs, fs, 20.0, &SelectConfig::default(), None);
+        assert_eq!(sel.chosen, vec![1, 2]);
+        assert!(sel.imfs[1].reason.contains("adjacent") || sel.imfs[1].reason.contains("most"));
+        assert!(sel.imfs[0].reason.starts_with("only 0%"));
+        assert!(!sel.imfs[3].chosen);
+        assert!((sel.band_hz.0 - 10.0).abs() < 1e-12 && (sel.band_hz.1 - 90.0).abs() < 1e-12);
+    }
 }
