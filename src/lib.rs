@@ -8,6 +8,8 @@
 //! - [`dsp`]: pure numeric kernels (splines, extrema, EMD, CEEMDAN, statistics, test signals).
 //!   No I/O, no logging, no runtime crates; planned once and run many times.
 //! - [`sigfile`]: plain signal files in and NumPy arrays out (raw f32, CSV, WAV, .npy).
+//! - [`plot`]: PNG figures (scalograms) with an embedded font.
 
 pub mod dsp;
 pub mod sigfile;
+pub mod plot;

@@ -20,6 +20,10 @@ enum Command {
     Run(cmd::demo::RunArgs),
     /// Decompose a signal file window by window with EMD, CEEMDAN or improved CEEMDAN.
     Decompose(cmd::decompose::DecomposeArgs),
+    /// Per window: rotor band, and 1X..4X from the raw FFT and from CEEMDAN-CWT.
+    Analyze(cmd::analyze::AnalyzeArgs),
+    /// The bare amplitude-true CWT of a signal file.
+    Cwt(cmd::cwt::CwtArgs),
     /// Benchmarks that print real-time figures.
     #[command(subcommand)]
     Bench(cmd::bench::BenchCommand),
@@ -34,6 +38,8 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Run(a) => cmd::demo::run(a),
         Command::Decompose(a) => cmd::decompose::run(a),
+        Command::Analyze(a) => cmd::analyze::run(a),
+        Command::Cwt(a) => cmd::cwt::run(a),
         Command::Bench(b) => cmd::bench::run(b),
     };
     match result {

@@ -3,12 +3,12 @@
 use std::path::PathBuf;
 use std::time::Instant;
 
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use clap::Args;
 use rotorwatch::dsp::ceemdan::CeemdanPlan;
 use rotorwatch::dsp::emd::{emd, Decomposition};
 use rotorwatch::dsp::stats::{mean_frequency_hz, rms};
-use rotorwatch::sigfile::{read_signal, write_npy};
+use rotorwatch::sigfile::write_npy;
 use serde_json::json;
 
 use super::DecompositionOpts;
@@ -34,32 +34,10 @@ pub struct DecomposeArgs {
 }
 
 pub fn run(a: DecomposeArgs) -> Result<()> {
-    let sig = read_signal(&a.file)?;
+    let (samples, rate) = super::load_signal(&a.file, a.rate)?;
     let file = a.file.display();
-    let rate = match (a.rate, sig.rate_hz) {
-        (Some(r), Some(w)) if r != w => bail!("{file}: --rate {r} Hz disagrees with the WAV header's {w} Hz"),
-        (Some(r), _) | (None, Some(r)) => r,
-        (None, None) => bail!("{file}: --rate is required for this format"),
-    };
-    if !(rate > 0.0 && rate.is_finite()) {
-        bail!("--rate must be a positive number of Hz, got {rate}");
-    }
-    if !(a.window_s > 0.0 && a.window_s.is_finite()) {
-        bail!("--window-s must be a positive number of seconds, got {}", a.window_s);
-    }
-    if let Some((i, v)) = sig.samples.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-        bail!("{file}: sample {i} (t = {:.6} s) is {v}; clean or cut the file first", i as f64 / rate);
-    }
-    let n = (a.window_s * rate).round() as usize;
-    let total = sig.samples.len();
-    if n < rotorwatch::dsp::emd::MIN_LEN {
-        bail!("--window-s {} at {rate} Hz gives {n} samples per window; at least {} are needed", a.window_s, rotorwatch::dsp::emd::MIN_LEN);
-    }
-    if total < n {
-        bail!("{file}: {total} samples ({:.3} s at {rate} Hz) is shorter than one window of {n} samples (--window-s {})", total as f64 / rate, a.window_s);
-    }
-    let windows = total / n;
-    let skipped = total - windows * n;
+    let (n, windows) = super::windowing(&a.file, samples.len(), rate, a.window_s)?;
+    let skipped = samples.len() - windows * n;
 
     let t0 = Instant::now();
     let plan = match a.opts.ceemdan() {
@@ -71,7 +49,7 @@ pub fn run(a: DecomposeArgs) -> Result<()> {
     let mut per_window_s = Vec::with_capacity(windows);
     let t1 = Instant::now();
     for w in 0..windows {
-        let x = &sig.samples[w * n..(w + 1) * n];
+        let x = &samples[w * n..(w + 1) * n];
         let tw = Instant::now();
         let d = match &plan {
             Some(p) => p.decompose(x),

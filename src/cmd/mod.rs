@@ -1,8 +1,49 @@
 //! One module per subcommand; each is a thin shell over the library.
 
+pub mod analyze;
 pub mod bench;
+pub mod cwt;
 pub mod decompose;
 pub mod demo;
+
+use std::path::Path;
+
+use anyhow::{bail, Result};
+use rotorwatch::sigfile::read_signal;
+
+/// Read a signal file and settle its rate: `--rate`, or the WAV header's, never both
+/// disagreeing; reject a bad rate and non-finite samples with the file and sample named.
+pub fn load_signal(file: &Path, rate: Option<f64>) -> Result<(Vec<f64>, f64)> {
+    let sig = read_signal(file)?;
+    let name = file.display();
+    let rate = match (rate, sig.rate_hz) {
+        (Some(r), Some(w)) if r != w => bail!("{name}: --rate {r} Hz disagrees with the WAV header's {w} Hz"),
+        (Some(r), _) | (None, Some(r)) => r,
+        (None, None) => bail!("{name}: --rate is required for this format"),
+    };
+    if !(rate > 0.0 && rate.is_finite()) {
+        bail!("--rate must be a positive number of Hz, got {rate}");
+    }
+    if let Some((i, v)) = sig.samples.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+        bail!("{name}: sample {i} (t = {:.6} s) is {v}; clean or cut the file first", i as f64 / rate);
+    }
+    Ok((sig.samples, rate))
+}
+
+/// Samples per window and the number of whole windows, or a clear error.
+pub fn windowing(file: &Path, total: usize, rate: f64, window_s: f64) -> Result<(usize, usize)> {
+    if !(window_s > 0.0 && window_s.is_finite()) {
+        bail!("--window-s must be a positive number of seconds, got {window_s}");
+    }
+    let n = (window_s * rate).round() as usize;
+    if n < rotorwatch::dsp::emd::MIN_LEN {
+        bail!("--window-s {window_s} at {rate} Hz gives {n} samples per window; at least {} are needed", rotorwatch::dsp::emd::MIN_LEN);
+    }
+    if total < n {
+        bail!("{}: {total} samples ({:.3} s at {rate} Hz) is shorter than one window of {n} samples (--window-s {window_s})", file.display(), total as f64 / rate);
+    }
+    Ok((n, total / n))
+}
 
 use clap::Args;
 use rotorwatch::dsp::ceemdan::{CeemdanConfig, Formulation};

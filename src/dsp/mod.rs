@@ -4,8 +4,13 @@
 //! - [`extrema`]: extrema, zero crossings and mirror extension at the ends.
 //! - [`emd`]: sifting with selectable stop rules, plain EMD.
 //! - [`ceemdan`]: CEEMDAN and improved CEEMDAN with a reusable noise plan.
+//! - [`cwt`]: amplitude-true complex Morlet CWT through the FFT, cone of influence, ridges.
+//! - [`orders`]: running speed and 1X..4X from the raw FFT and from the CWT ridge.
+//! - [`select`]: automatic rotor-band (IMF) selection.
+//! - [`analysis`]: one window end to end (decompose, select, read orders).
 //! - [`stats`], [`rng`], [`synth`]: statistics, seeded noise, synthetic test signals.
 
+pub mod analysis;
 pub mod ceemdan;
 pub mod cwt;
 pub mod emd;

@@ -1,0 +1,178 @@
+//! `rotorwatch analyze`: per window, the rotor band chosen and 1X..4X from the raw FFT and from
+//! CEEMDAN-CWT; optionally a scalogram PNG and a spectrum CSV.
+
+use std::io::Write;
+use std::path::PathBuf;
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use rotorwatch::dsp::analysis::{Speed, WindowAnalysis, WindowAnalyzer};
+use rotorwatch::dsp::cwt::{frequency_grid, CwtPlan, CwtScratch, Morlet, Padding};
+use rotorwatch::dsp::orders::{OrderReading, SpeedSource, WindowedSignal};
+use rotorwatch::dsp::select::SelectConfig;
+use rotorwatch::plot::{downsample_rows, scalogram_png, Panel};
+use rustfft::FftPlanner;
+use serde_json::{json, Value};
+
+use super::DecompositionOpts;
+
+#[derive(Args, Debug)]
+pub struct AnalyzeArgs {
+    /// Signal file: raw f32, one-column CSV, WAV or .npy.
+    pub file: PathBuf,
+    #[arg(long)]
+    pub rate: Option<f64>,
+    /// Running speed in rpm (otherwise estimated per window from the signal).
+    #[arg(long)]
+    pub rpm: Option<f64>,
+    /// Speed search range for the estimate, rpm.
+    #[arg(long, default_value = "300,12000", value_delimiter = ',', num_args = 2)]
+    pub speed_range: Vec<f64>,
+    #[arg(long, default_value_t = 4.0)]
+    pub window_s: f64,
+    #[command(flatten)]
+    pub opts: DecompositionOpts,
+    /// Complex Morlet for the CWT (PyWavelets' cmorB-C).
+    #[arg(long, default_value = "cmor8.0-1.0")]
+    pub wavelet: Morlet,
+    /// Write a scalogram PNG (raw signal and rotor band) of window --plot-window.
+    #[arg(long)]
+    pub scalogram: Option<PathBuf>,
+    #[arg(long, default_value_t = 0)]
+    pub plot_window: usize,
+    /// Write the time-averaged CWT spectra (raw and rotor band) and the raw FFT amplitude, per
+    /// window, as CSV.
+    #[arg(long)]
+    pub spectrum: Option<PathBuf>,
+    /// Units of the signal, for labels.
+    #[arg(long, default_value = "signal units")]
+    pub units: String,
+    #[arg(long)]
+    pub json: bool,
+}
+
+fn orders_json(o: &[OrderReading]) -> Value {
+    Value::Array(o.iter().map(|r| json!({"order": r.order, "freq_hz": r.freq_hz, "amplitude": r.amplitude, "phase_deg": r.phase_deg})).collect())
+}
+
+fn window_json(w: usize, start_s: f64, a: &WindowAnalysis) -> Value {
+    let imfs: Vec<Value> = a
+        .selection
+        .imfs
+        .iter()
+        .map(|m| json!({"imf": m.index + 1, "peak_hz": m.peak_hz, "in_band_fraction": m.in_band_fraction, "band_energy_share": m.band_energy_share, "chosen": m.chosen, "reason": m.reason}))
+        .collect();
+    json!({
+        "index": w, "start_s": start_s, "speed_hz": a.speed_hz, "speed_rpm": a.speed_hz * 60.0,
+        "speed_source": format!("{:?}", a.speed_source).to_lowercase(), "imf_count": a.decomposition.count(),
+        "band": {"lo_hz": a.selection.band_hz.0, "hi_hz": a.selection.band_hz.1, "chosen_imfs": a.selection.chosen.iter().map(|i| i + 1).collect::<Vec<_>>(), "imfs": imfs},
+        "orders_fft": orders_json(&a.fft), "orders_cwt": orders_json(&a.cwt),
+    })
+}
+
+fn print_window(w: usize, start_s: f64, len_s: f64, a: &WindowAnalysis, units: &str) {
+    let chosen: Vec<usize> = a.selection.chosen.iter().map(|i| i + 1).collect();
+    println!(
+        "window {w} ({start_s:.3}-{:.3} s): speed {:.3} Hz = {:.1} rpm ({:?}); rotor band {:.1}-{:.1} Hz: IMFs {chosen:?} of {}",
+        start_s + len_s, a.speed_hz, a.speed_hz * 60.0, a.speed_source, a.selection.band_hz.0, a.selection.band_hz.1, a.decomposition.count()
+    );
+    for m in &a.selection.imfs {
+        println!("  IMF {:>2} {} peak {:>8.1} Hz  {}", m.index + 1, if m.chosen { "*" } else { " " }, m.peak_hz, m.reason);
+    }
+    println!("  {:>5} {:>9} {:>13} {:>9} {:>13} {:>9}", "order", "freq Hz", format!("FFT ({units})"), "FFT deg", format!("CWT ({units})"), "CWT deg");
+    for (f, c) in a.fft.iter().zip(a.cwt.iter().map(Some).chain(std::iter::repeat(None))) {
+        let (ca, cp) = c.map_or(("-".to_string(), "-".to_string()), |c| (format!("{:.5e}", c.amplitude), format!("{:.1}", c.phase_deg)));
+        println!("  {:>4}X {:>9.3} {:>13.5e} {:>9.1} {:>13} {:>9}", f.order, f.freq_hz, f.amplitude, f.phase_deg, ca, cp);
+    }
+}
+
+pub fn run(a: AnalyzeArgs) -> Result<()> {
+    let (x, rate) = super::load_signal(&a.file, a.rate)?;
+    let (n, windows) = super::windowing(&a.file, x.len(), rate, a.window_s)?;
+    if let Some(r) = a.rpm {
+        if !(r > 0.0 && r.is_finite()) {
+            bail!("--rpm must be a positive number, got {r}");
+        }
+    }
+    let (lo_rpm, hi_rpm) = (a.speed_range[0], a.speed_range[1]);
+    if !(lo_rpm > 0.0 && hi_rpm > lo_rpm) {
+        bail!("--speed-range must be MIN,MAX rpm with 0 < MIN < MAX, got {lo_rpm},{hi_rpm}");
+    }
+    let speed = match a.rpm {
+        Some(r) => Speed::Known { hz: r / 60.0, source: SpeedSource::Channel },
+        None => Speed::Estimate { min_hz: lo_rpm / 60.0, max_hz: hi_rpm / 60.0 },
+    };
+    let cfg = a.opts.ceemdan().context("analyze needs --method ceemdan or iceemdan")?;
+    let mut analyzer = WindowAnalyzer::new(n, rate, cfg, SelectConfig::default(), a.wavelet)?;
+    let mut results = Vec::with_capacity(windows);
+    let mut previous: Option<Vec<usize>> = None;
+    for w in 0..windows {
+        let seg = &x[w * n..(w + 1) * n];
+        let r = analyzer
+            .analyze(seg, speed, previous.as_deref())
+            .with_context(|| format!("{}: window {w} ({:.3}-{:.3} s)", a.file.display(), (w * n) as f64 / rate, ((w + 1) * n) as f64 / rate))?;
+        previous = Some(r.selection.chosen.clone());
+        results.push(r);
+    }
+    let len_s = n as f64 / rate;
+    if a.json {
+        let ws: Vec<Value> = results.iter().enumerate().map(|(w, r)| window_json(w, w as f64 * len_s, r)).collect();
+        let j = json!({"file": a.file, "rate_hz": rate, "window_s": a.window_s, "method": a.opts.method, "stop_rule": a.opts.stop.to_string(),
+            "ensemble": a.opts.ensemble, "noise": a.opts.noise, "seed": a.opts.seed, "wavelet": a.wavelet.to_string(), "units": a.units,
+            "phase_reference": "window centre, cosine", "windows": ws, "skipped_tail_samples": x.len() - windows * n});
+        println!("{}", serde_json::to_string_pretty(&j)?);
+    } else {
+        for (w, r) in results.iter().enumerate() {
+            print_window(w, w as f64 * len_s, len_s, r, &a.units);
+        }
+    }
+    let fmin = (0.25 * results[0].speed_hz).max(1.0);
+    let fmax = (0.4 * rate).min(1500.0);
+    let grid = frequency_grid(fmin, fmax, 128, true);
+    let mut planner = FftPlanner::<f32>::new();
+    let plan = CwtPlan::<f32>::new(n, rate, &grid, a.wavelet, Padding::Reflect, &mut planner)?;
+    let mut scratch = CwtScratch::default();
+    if let Some(path) = &a.spectrum {
+        let mut f = std::io::BufWriter::new(std::fs::File::create(path).with_context(|| format!("{}: cannot create", path.display()))?);
+        writeln!(f, "window,freq_hz,cwt_raw,cwt_rotor_band,fft_raw")?;
+        for (w, r) in results.iter().enumerate() {
+            let seg = &x[w * n..(w + 1) * n];
+            let raw = plan.row_mean_abs(seg, &mut scratch);
+            let band = plan.row_mean_abs(&r.band, &mut scratch);
+            let ws = WindowedSignal::new(seg, rate);
+            for (k, fr) in grid.iter().enumerate() {
+                writeln!(f, "{w},{fr:.6},{:.6e},{:.6e},{:.6e}", raw[k], band[k], ws.phasor(*fr).norm())?;
+            }
+        }
+        f.flush()?;
+        if !a.json {
+            println!("wrote the spectra of {windows} window(s) to {}", path.display());
+        }
+    }
+    if let Some(path) = &a.scalogram {
+        let w = a.plot_window;
+        if w >= windows {
+            bail!("--plot-window {w}: the file has {windows} window(s)");
+        }
+        let seg = &x[w * n..(w + 1) * n];
+        let cols = 800.min(n);
+        let mut raw = vec![0.0f32; grid.len() * n];
+        plan.magnitudes(seg, &mut raw, &mut scratch);
+        let mut band = vec![0.0f32; grid.len() * n];
+        plan.magnitudes(&results[w].band, &mut band, &mut scratch);
+        let coi_cols: Vec<usize> = plan.coi_samples().iter().map(|&c| (c * cols).div_ceil(n)).collect();
+        let (t0, t1) = (w as f64 * len_s, (w + 1) as f64 * len_s);
+        let chosen: Vec<usize> = results[w].selection.chosen.iter().map(|i| i + 1).collect();
+        let raw_d = downsample_rows(&raw, grid.len(), n, cols);
+        let band_d = downsample_rows(&band, grid.len(), n, cols);
+        let panels = [
+            Panel { title: format!("raw signal, window {w} ({:.0} rpm)", results[w].speed_hz * 60.0), freqs_hz: &grid, values: &raw_d, cols, t0_s: t0, t1_s: t1, coi_cols: coi_cols.clone() },
+            Panel { title: format!("rotor band: IMFs {chosen:?}"), freqs_hz: &grid, values: &band_d, cols, t0_s: t0, t1_s: t1, coi_cols },
+        ];
+        scalogram_png(path, &panels, &a.units)?;
+        if !a.json {
+            println!("wrote the scalogram of window {w} to {} (faded: inside the cone of influence)", path.display());
+        }
+    }
+    Ok(())
+}

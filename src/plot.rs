@@ -1,0 +1,135 @@
+//! PNG figures: scalograms (time x log-frequency heat maps with a colour bar in amplitude
+//! units). Drawn with plotters on a bitmap, text in the embedded DejaVu Sans so that no system
+//! font is needed.
+
+use std::path::Path;
+use std::sync::Once;
+
+use plotters::prelude::*;
+use plotters::style::register_font;
+
+static FONT: &[u8] = include_bytes!("../assets/fonts/DejaVuSans.ttf");
+static REGISTER: Once = Once::new();
+
+/// Errors drawing a figure: the file and what failed.
+#[derive(Debug, thiserror::Error)]
+#[error("{path}: cannot draw figure: {what}")]
+pub struct PlotError {
+    pub path: String,
+    pub what: String,
+}
+
+fn err(path: &Path, e: impl std::fmt::Display) -> PlotError {
+    PlotError { path: path.display().to_string(), what: e.to_string() }
+}
+
+fn ensure_font() {
+    REGISTER.call_once(|| {
+        // The embedded font is valid; a failure here would only lose text, so it is not fatal.
+        let _ = register_font("sans-serif", FontStyle::Normal, FONT);
+    });
+}
+
+/// One heat-map panel: magnitudes `values` row-major `[freqs, cols]`, rows ascending in Hz.
+pub struct Panel<'a> {
+    pub title: String,
+    pub freqs_hz: &'a [f64],
+    pub values: &'a [f32],
+    pub cols: usize,
+    /// Time span of the columns, seconds.
+    pub t0_s: f64,
+    pub t1_s: f64,
+    /// Samples inside the cone of influence at each end, per row, in columns (shaded).
+    pub coi_cols: Vec<usize>,
+}
+
+/// Reduce rows of `n` samples to `cols` columns by the maximum of each chunk.
+pub fn downsample_rows(values: &[f32], rows: usize, n: usize, cols: usize) -> Vec<f32> {
+    let cols = cols.min(n).max(1);
+    let mut out = vec![0.0f32; rows * cols];
+    for r in 0..rows {
+        let row = &values[r * n..(r + 1) * n];
+        for c in 0..cols {
+            let (a, b) = (c * n / cols, ((c + 1) * n / cols).max(c * n / cols + 1));
+            out[r * cols + c] = row[a..b].iter().fold(0.0f32, |m, v| m.max(*v));
+        }
+    }
+    out
+}
+
+/// Approximate viridis: dark blue through green to yellow.
+fn viridis(u: f64) -> RGBColor {
+    const STOPS: [(u8, u8, u8); 9] = [(68, 1, 84), (71, 44, 122), (59, 81, 139), (44, 113, 142), (33, 144, 141), (39, 173, 129), (92, 200, 99), (170, 220, 50), (253, 231, 37)];
+    let u = u.clamp(0.0, 1.0) * (STOPS.len() - 1) as f64;
+    let i = (u.floor() as usize).min(STOPS.len() - 2);
+    let f = u - i as f64;
+    let mix = |a: u8, b: u8| (a as f64 + f * (b as f64 - a as f64)).round() as u8;
+    let (a, b) = (STOPS[i], STOPS[i + 1]);
+    RGBColor(mix(a.0, b.0), mix(a.1, b.1), mix(a.2, b.2))
+}
+
+/// Draw `panels` stacked vertically into a PNG, sharing one colour scale labelled `unit`.
+pub fn scalogram_png(path: &Path, panels: &[Panel], unit: &str) -> Result<(), PlotError> {
+    ensure_font();
+    let (w, h_panel) = (1100u32, 420u32);
+    let root = BitMapBackend::new(path, (w, h_panel * panels.len() as u32)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(path, e))?;
+    let vmax = panels.iter().flat_map(|p| p.values.iter()).fold(0.0f32, |m, v| m.max(*v)).max(f32::MIN_POSITIVE) as f64;
+    for (area, p) in root.split_evenly((panels.len(), 1)).iter().zip(panels) {
+        let (plot, bar) = area.split_horizontally(w - 150);
+        let (fmin, fmax) = (p.freqs_hz[0], p.freqs_hz[p.freqs_hz.len() - 1]);
+        let mut chart = ChartBuilder::on(&plot)
+            .caption(&p.title, ("sans-serif", 20))
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(70)
+            .build_cartesian_2d(p.t0_s..p.t1_s, (fmin..fmax).log_scale())
+            .map_err(|e| err(path, e))?;
+        chart.configure_mesh().x_desc("time (s)").y_desc("frequency (Hz)").disable_mesh().draw().map_err(|e| err(path, e))?;
+        let rows = p.freqs_hz.len();
+        let dt = (p.t1_s - p.t0_s) / p.cols as f64;
+        // Row edges half-way (geometrically) between row frequencies.
+        let edge = |k: usize| -> f64 {
+            if k == 0 {
+                fmin
+            } else if k == rows {
+                fmax
+            } else {
+                (p.freqs_hz[k - 1] * p.freqs_hz[k]).sqrt()
+            }
+        };
+        chart
+            .draw_series((0..rows).flat_map(|k| {
+                let (lo, hi) = (edge(k), edge(k + 1));
+                let coi = p.coi_cols.get(k).copied().unwrap_or(0);
+                (0..p.cols).map(move |c| {
+                    let v = p.values[k * p.cols + c] as f64 / vmax;
+                    let mut colour = viridis(v);
+                    if c < coi || c + coi >= p.cols {
+                        // Inside the cone of influence: edge-affected, shown faded.
+                        colour = RGBColor(((colour.0 as u16 + 2 * 255) / 3) as u8, ((colour.1 as u16 + 2 * 255) / 3) as u8, ((colour.2 as u16 + 2 * 255) / 3) as u8);
+                    }
+                    let (t0, t1) = (p.t0_s + c as f64 * dt, p.t0_s + (c + 1) as f64 * dt);
+                    Rectangle::new([(t0, lo), (t1, hi)], colour.filled())
+                })
+            }))
+            .map_err(|e| err(path, e))?;
+        // Colour bar with its scale in amplitude units.
+        let mut cb = ChartBuilder::on(&bar)
+            .margin_top(40)
+            .margin_bottom(50)
+            .margin_right(10)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0.0..1.0, 0.0..vmax)
+            .map_err(|e| err(path, e))?;
+        cb.configure_mesh().disable_x_mesh().disable_x_axis().y_desc(format!("|W| ({unit})")).disable_y_mesh().draw().map_err(|e| err(path, e))?;
+        let steps = 100;
+        cb.draw_series((0..steps).map(|i| {
+            let (a, b) = (vmax * i as f64 / steps as f64, vmax * (i + 1) as f64 / steps as f64);
+            Rectangle::new([(0.0, a), (1.0, b)], viridis(i as f64 / (steps - 1) as f64).filled())
+        }))
+        .map_err(|e| err(path, e))?;
+    }
+    root.present().map_err(|e| err(path, e))?;
+    Ok(())
+}
