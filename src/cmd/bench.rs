@@ -16,6 +16,24 @@ use serde_json::json;
 pub enum BenchCommand {
     /// CEEMDAN per-window time on distinct rotor-like windows, per stop rule and thread count.
     Ceemdan(CeemdanBench),
+    /// CWT magnitudes per window (plan built once, distinct windows), with and without padding.
+    Cwt(CwtBench),
+}
+
+#[derive(Args, Debug)]
+pub struct CwtBench {
+    #[arg(long, default_value_t = 20)]
+    pub windows: usize,
+    #[arg(long, default_value_t = 32768)]
+    pub len: usize,
+    #[arg(long, default_value_t = 256)]
+    pub nfreq: usize,
+    #[arg(long, default_value_t = 5.0)]
+    pub fmin: f64,
+    #[arg(long, default_value_t = 2000.0)]
+    pub fmax: f64,
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Args, Debug)]
@@ -47,6 +65,7 @@ pub struct CeemdanBench {
 pub fn run(b: BenchCommand) -> Result<()> {
     match b {
         BenchCommand::Ceemdan(c) => ceemdan(c),
+        BenchCommand::Cwt(c) => cwt(c),
     }
 }
 
@@ -66,6 +85,56 @@ fn peak_rss_mb() -> Option<f64> {
 /// Reset the peak-RSS counter so each configuration is measured on its own (Linux).
 fn reset_peak_rss() {
     let _ = std::fs::write("/proc/self/clear_refs", "5");
+}
+
+fn cwt(c: CwtBench) -> Result<()> {
+    use rotorwatch::dsp::cwt::{frequency_grid, CwtPlan, CwtScratch, Morlet, Padding};
+    use rustfft::num_complex::Complex;
+    use rustfft::FftPlanner;
+    let spec = RotorWindowSpec { len: c.len, ..Default::default() };
+    let windows: Vec<Vec<f64>> = (0..c.windows.max(1)).map(|k| rotor_window(&spec, 2000 + k as u64).signal).collect();
+    let freqs = frequency_grid(c.fmin, c.fmax, c.nfreq, true);
+    let mut planner = FftPlanner::<f32>::new();
+    let mut out = vec![0.0f32; c.nfreq * c.len];
+    let mut rows = Vec::new();
+    // The floor: one inverse FFT per row of the unpadded length, nothing else.
+    let ifft = planner.plan_fft_inverse(c.len);
+    let mut buf = vec![Complex::new(0.0f32, 0.0); c.len];
+    let mut scratch = vec![Complex::new(0.0f32, 0.0); ifft.get_inplace_scratch_len()];
+    let mut floor = Vec::new();
+    for _ in 0..windows.len() {
+        let t = Instant::now();
+        for _ in 0..c.nfreq {
+            ifft.process_with_scratch(&mut buf, &mut scratch);
+        }
+        floor.push(t.elapsed().as_secs_f64());
+    }
+    let floor_ms = median(&mut floor) * 1e3;
+    for (name, pad) in [("none", Padding::None), ("reflect", Padding::Reflect)] {
+        let t0 = Instant::now();
+        let plan = CwtPlan::<f32>::new(c.len, spec.rate_hz, &freqs, Morlet::default(), pad, &mut planner)?;
+        let plan_ms = t0.elapsed().as_secs_f64() * 1e3;
+        let mut s = CwtScratch::default();
+        plan.magnitudes(&windows[0], &mut out, &mut s); // warm the scratch and the output
+        let mut times = Vec::new();
+        for w in &windows {
+            let t = Instant::now();
+            plan.magnitudes(w, &mut out, &mut s);
+            times.push(t.elapsed().as_secs_f64());
+        }
+        let med_ms = median(&mut times) * 1e3;
+        rows.push(json!({"pad": name, "fft_len": plan.fft_len(), "plan_ms": plan_ms, "median_ms": med_ms, "ratio_to_ifft_floor": med_ms / floor_ms, "times_ms": times.iter().map(|t| t * 1e3).collect::<Vec<_>>()}));
+    }
+    if c.json {
+        println!("{}", serde_json::to_string_pretty(&json!({"bench": "cwt", "len": c.len, "nfreq": c.nfreq, "fmin_hz": c.fmin, "fmax_hz": c.fmax, "wavelet": "cmor8.0-1.0", "threads": 1, "ifft_floor_ms": floor_ms, "results": rows}))?);
+    } else {
+        println!("CWT bench: {} samples, {} log-spaced rows {}-{} Hz, cmor8.0-1.0, f32, one thread, {} distinct windows, plan built once", c.len, c.nfreq, c.fmin, c.fmax, windows.len());
+        println!("floor: {} inverse FFTs of {} f32 samples: {floor_ms:.1} ms (median)", c.nfreq, c.len);
+        for r in &rows {
+            println!("pad {:<8} FFT length {:>6}: median {:>6.1} ms per window ({:.2}x the floor), plan {:.1} ms", r["pad"].as_str().unwrap(), r["fft_len"], r["median_ms"].as_f64().unwrap(), r["ratio_to_ifft_floor"].as_f64().unwrap(), r["plan_ms"].as_f64().unwrap());
+        }
+    }
+    Ok(())
 }
 
 fn ceemdan(c: CeemdanBench) -> Result<()> {

@@ -18,8 +18,10 @@
 //! relative (4e-6 at omega0 = 5, 1e-34 at 4 pi).
 //!
 //! # Edges
-//! Reflection padding (numpy's `reflect`) by four envelope deviations at the lowest frequency,
-//! or none (circular, as fCWT). The cone of influence at frequency f is the e-folding time of a
+//! Reflection padding (numpy's `reflect`) by three envelope deviations at each row's frequency,
+//! or none (circular, as fCWT). Rows share one forward FFT per padded length: each row takes the
+//! shortest fast length (2^a, 3 2^a, 5 2^a or 15 2^a) that holds its padding, so only the lowest rows
+//! pay for long transforms. The cone of influence at frequency f is the e-folding time of a
 //! discontinuity's wavelet power, `sqrt(2) sigma_t` (Torrence and Compo 1998): samples within it
 //! of either end are edge-affected and never read as data by [`CwtPlan::row_mean_abs`] and the
 //! order readers.
@@ -38,8 +40,10 @@ use rustfft::{Fft, FftNum, FftPlanner};
 
 /// Gaussian filter half-width in units of `1 / omega0` (exp(-18): 1.5e-8 of the peak).
 const BAND_SIGMAS: f64 = 6.0;
-/// Padding in envelope standard deviations at the lowest frequency.
-const PAD_SIGMAS: f64 = 4.0;
+/// Reflection padding per row, in envelope standard deviations at the row's frequency. The wrap
+/// of the circular transform then lies at least (sqrt 2 + 3) sigma from any sample outside the
+/// cone of influence, where the envelope is exp(-9.7) = 6e-5 of its peak.
+const PAD_SIGMAS: f64 = 3.0;
 
 /// A complex Morlet wavelet in PyWavelets' `cmorB-C` parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -138,11 +142,20 @@ pub enum CwtError {
     NoFrequencies,
 }
 
-/// One row's filter: weights over a contiguous band of FFT bins.
+/// One row's filter: weights over a contiguous band of FFT bins of its group's length.
 #[derive(Debug, Clone)]
 struct Band<T> {
+    group: usize,
     first_bin: usize,
     weights: Vec<T>,
+}
+
+/// Rows sharing one padded length: the signal reflected to `n_fft` samples, `pad` before it.
+struct Group<T: FftNum> {
+    n_fft: usize,
+    pad: usize,
+    fft: Arc<dyn Fft<T>>,
+    ifft: Arc<dyn Fft<T>>,
 }
 
 /// A CWT planned for one signal length, rate, frequency grid, wavelet and padding.
@@ -152,17 +165,14 @@ pub struct CwtPlan<T: FftNum> {
     freqs: Vec<f64>,
     wavelet: Morlet,
     padding: Padding,
-    pad: usize,
-    n_fft: usize,
-    fft: Arc<dyn Fft<T>>,
-    ifft: Arc<dyn Fft<T>>,
+    groups: Vec<Group<T>>,
     bands: Vec<Band<T>>,
     coi: Vec<usize>,
 }
 
 impl<T: FftNum> std::fmt::Debug for CwtPlan<T> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("CwtPlan").field("n", &self.n).field("n_fft", &self.n_fft).field("freqs", &self.freqs.len()).field("wavelet", &self.wavelet).finish()
+        f.debug_struct("CwtPlan").field("n", &self.n).field("groups", &self.groups.len()).field("freqs", &self.freqs.len()).field("wavelet", &self.wavelet).finish()
     }
 }
 
@@ -180,23 +190,20 @@ impl<T: FftNum> Default for CwtScratch<T> {
     }
 }
 
-/// Smallest 2^a 3^b 5^c at or above `n` (sizes rustfft handles fastest).
+/// Smallest length of the form 2^a, 3 2^a, 5 2^a or 15 2^a at or above `n`: the sizes rustfft runs
+/// fastest (a power of three near 2^16 is slower than a larger power of two).
 fn fast_len(n: usize) -> usize {
-    let mut best = n.next_power_of_two();
-    let mut p5 = 1usize;
-    while p5 < best {
-        let mut p35 = p5;
-        while p35 < best {
-            let mut p = p35;
+    [1usize, 3, 5, 15]
+        .iter()
+        .map(|&m| {
+            let mut p = m;
             while p < n {
                 p *= 2;
             }
-            best = best.min(p);
-            p35 *= 3;
-        }
-        p5 *= 5;
-    }
-    best
+            p
+        })
+        .min()
+        .unwrap()
 }
 
 impl<T: FftNum + Float> CwtPlan<T> {
@@ -218,37 +225,46 @@ impl<T: FftNum + Float> CwtPlan<T> {
         if let Some(&freq) = freqs_hz.iter().find(|&&f| !(f > 0.0 && f <= nyquist)) {
             return Err(CwtError::Frequency { freq, nyquist });
         }
-        let fmin = freqs_hz.iter().copied().fold(f64::INFINITY, f64::min);
-        let pad = match padding {
-            Padding::None => 0,
-            Padding::Reflect => (PAD_SIGMAS * wavelet.sigma_t(fmin) * rate_hz).ceil() as usize,
-        };
-        let n_fft = if pad == 0 { n } else { fast_len(n + 2 * pad) };
-        // The whole buffer holds the reflected continuation (no zero tail, whose step a wide
-        // low-omega0 filter would feel everywhere); the extra length is split between the ends
-        // so the circular wrap lies as far from the data as possible.
-        let pad = if pad == 0 { 0 } else { pad + (n_fft - n - 2 * pad) / 2 };
         let omega0 = wavelet.omega0();
-        let df = rate_hz / n_fft as f64;
-        let half = n_fft / 2;
-        let bands = freqs_hz
+        // Each row's padded length; rows with equal lengths share a group.
+        let lengths: Vec<(usize, usize)> = freqs_hz
             .iter()
-            .map(|&fc| {
-                let lo = fc * (1.0 - BAND_SIGMAS / omega0);
-                let hi = fc * (1.0 + BAND_SIGMAS / omega0);
-                let first = ((lo / df).ceil().max(1.0) as usize).min(half);
-                let last = ((hi / df).floor() as usize).min(half);
-                // 2 for the analytic signal, 1/n_fft for rustfft's unnormalised inverse.
-                let scale = 2.0 / n_fft as f64;
-                let weights = (first..=last.max(first))
-                    .map(|j| {
-                        let u = omega0 * (j as f64 * df / fc - 1.0);
-                        T::from_f64(scale * (-0.5 * u * u).exp()).unwrap()
-                    })
-                    .collect();
-                Band { first_bin: first, weights }
+            .map(|&fc| match padding {
+                Padding::None => (n, 0),
+                Padding::Reflect => {
+                    let pad = (PAD_SIGMAS * wavelet.sigma_t(fc) * rate_hz).ceil() as usize;
+                    let n_fft = fast_len(n + 2 * pad);
+                    // The extra length is split between the ends so the wrap lies far from the data.
+                    (n_fft, (n_fft - n) / 2)
+                }
             })
             .collect();
+        let mut groups: Vec<Group<T>> = Vec::new();
+        let mut bands = Vec::with_capacity(freqs_hz.len());
+        for (&fc, &(n_fft, pad)) in freqs_hz.iter().zip(&lengths) {
+            let group = match groups.iter().position(|g| g.n_fft == n_fft) {
+                Some(g) => g,
+                None => {
+                    groups.push(Group { n_fft, pad, fft: planner.plan_fft_forward(n_fft), ifft: planner.plan_fft_inverse(n_fft) });
+                    groups.len() - 1
+                }
+            };
+            let df = rate_hz / n_fft as f64;
+            let half = n_fft / 2;
+            let lo = fc * (1.0 - BAND_SIGMAS / omega0);
+            let hi = fc * (1.0 + BAND_SIGMAS / omega0);
+            let first = ((lo / df).ceil().max(1.0) as usize).min(half);
+            let last = ((hi / df).floor() as usize).min(half);
+            // 2 for the analytic signal, 1/n_fft for rustfft's unnormalised inverse.
+            let scale = 2.0 / n_fft as f64;
+            let weights = (first..=last.max(first))
+                .map(|j| {
+                    let u = omega0 * (j as f64 * df / fc - 1.0);
+                    T::from_f64(scale * (-0.5 * u * u).exp()).unwrap()
+                })
+                .collect();
+            bands.push(Band { group, first_bin: first, weights });
+        }
         let coi = freqs_hz.iter().map(|&f| (2f64.sqrt() * wavelet.sigma_t(f) * rate_hz).ceil() as usize).collect();
         Ok(CwtPlan {
             n,
@@ -256,10 +272,7 @@ impl<T: FftNum + Float> CwtPlan<T> {
             freqs: freqs_hz.to_vec(),
             wavelet,
             padding,
-            pad,
-            n_fft,
-            fft: planner.plan_fft_forward(n_fft),
-            ifft: planner.plan_fft_inverse(n_fft),
+            groups,
             bands,
             coi,
         })
@@ -283,9 +296,14 @@ impl<T: FftNum + Float> CwtPlan<T> {
     pub fn padding(&self) -> Padding {
         self.padding
     }
-    /// Length of the transforms, padding included.
+    /// Longest transform length, padding included.
     pub fn fft_len(&self) -> usize {
-        self.n_fft
+        self.groups.iter().map(|g| g.n_fft).max().unwrap_or(self.n)
+    }
+
+    /// Transform lengths in use (one forward FFT each per call).
+    pub fn fft_lens(&self) -> Vec<usize> {
+        self.groups.iter().map(|g| g.n_fft).collect()
     }
     /// Edge-affected samples at each end, per row.
     pub fn coi_samples(&self) -> &[usize] {
@@ -307,10 +325,12 @@ impl<T: FftNum + Float> CwtPlan<T> {
     /// If `x.len()` is not the planned length.
     pub fn transform<F: FnMut(usize, &[Complex<T>])>(&self, x: &[f64], scratch: &mut CwtScratch<T>, mut sink: F) {
         assert_eq!(x.len(), self.n, "signal length differs from the plan");
-        self.forward(x, scratch);
-        for k in 0..self.freqs.len() {
-            self.row_into(k, scratch);
-            sink(k, &scratch.row[self.pad..self.pad + self.n]);
+        for (gi, g) in self.groups.iter().enumerate() {
+            self.forward(g, x, scratch);
+            for (k, band) in self.bands.iter().enumerate().filter(|(_, b)| b.group == gi) {
+                self.row_into(g, band, scratch);
+                sink(k, &scratch.row[g.pad..g.pad + self.n]);
+            }
         }
     }
 
@@ -323,7 +343,9 @@ impl<T: FftNum + Float> CwtPlan<T> {
         let n = self.n;
         self.transform(x, scratch, |k, row| {
             for (o, c) in out[k * n..(k + 1) * n].iter_mut().zip(row) {
-                *o = c.norm();
+                // Not Complex::norm: libm's hypot guards an overflow these values cannot reach
+                // and costs as much as the inverse FFT.
+                *o = (c.re * c.re + c.im * c.im).sqrt();
             }
         });
     }
@@ -336,34 +358,35 @@ impl<T: FftNum + Float> CwtPlan<T> {
             let r = ranges[k].clone();
             if !r.is_empty() {
                 let len = r.len() as f64;
-                means[k] = row[r].iter().map(|c| c.norm().to_f64().unwrap()).sum::<f64>() / len;
+                means[k] = row[r].iter().map(|c| (c.re * c.re + c.im * c.im).sqrt().to_f64().unwrap()).sum::<f64>() / len;
             }
         });
         means
     }
 
-    fn forward(&self, x: &[f64], s: &mut CwtScratch<T>) {
-        let (n, pad, nf) = (self.n, self.pad, self.n_fft);
+    fn forward(&self, g: &Group<T>, x: &[f64], s: &mut CwtScratch<T>) {
+        let (n, pad, nf) = (self.n, g.pad, g.n_fft);
         s.spectrum.clear();
         s.spectrum.resize(nf, Complex::new(T::zero(), T::zero()));
+        // The whole buffer holds the reflected continuation (no zero tail, whose step a wide
+        // low-omega0 filter would feel everywhere).
         for (i, v) in s.spectrum.iter_mut().enumerate() {
-            let src = if pad == 0 { i } else { reflect_index(i as isize - pad as isize, n) };
+            let src = if pad == 0 && nf == n { i } else { reflect_index(i as isize - pad as isize, n) };
             *v = Complex::new(T::from_f64(x[src]).unwrap(), T::zero());
         }
-        let need = self.fft.get_inplace_scratch_len().max(self.ifft.get_inplace_scratch_len());
+        let need = g.fft.get_inplace_scratch_len().max(g.ifft.get_inplace_scratch_len());
         s.fft.resize(need, Complex::new(T::zero(), T::zero()));
-        self.fft.process_with_scratch(&mut s.spectrum, &mut s.fft);
+        g.fft.process_with_scratch(&mut s.spectrum, &mut s.fft);
     }
 
-    fn row_into(&self, k: usize, s: &mut CwtScratch<T>) {
-        let band = &self.bands[k];
+    fn row_into(&self, g: &Group<T>, band: &Band<T>, s: &mut CwtScratch<T>) {
         s.row.clear();
-        s.row.resize(self.n_fft, Complex::new(T::zero(), T::zero()));
+        s.row.resize(g.n_fft, Complex::new(T::zero(), T::zero()));
         let end = band.first_bin + band.weights.len();
         for ((o, x), &w) in s.row[band.first_bin..end].iter_mut().zip(&s.spectrum[band.first_bin..end]).zip(&band.weights) {
             *o = *x * w;
         }
-        self.ifft.process_with_scratch(&mut s.row, &mut s.fft);
+        g.ifft.process_with_scratch(&mut s.row, &mut s.fft);
     }
 }
 
@@ -601,6 +624,8 @@ mod tests {
         assert_eq!(reflect_index(-1, 5), 1);
         assert_eq!(reflect_index(5, 5), 3);
         assert_eq!(reflect_index(-9, 5), 1);
-        assert!(fast_len(40000) >= 40000 && fast_len(40000) <= 40960);
+        assert_eq!(fast_len(40000), 40960);
+        assert_eq!(fast_len(32768), 32768);
+        assert_eq!(fast_len(52428), 61440);
     }
 }
