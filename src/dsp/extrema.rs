@@ -153,6 +153,11 @@ pub struct EnvelopeKnots {
     pub max_v: Vec<f64>,
     pub min_t: Vec<f64>,
     pub min_v: Vec<f64>,
+    // Indices mirrored at each end; kept here so a sift allocates nothing.
+    lmax: Vec<u32>,
+    lmin: Vec<u32>,
+    rmax: Vec<u32>,
+    rmin: Vec<u32>,
 }
 
 /// Build envelope knots for `x` from its extrema, mirroring `nbsym` extrema about the end
@@ -170,8 +175,13 @@ pub fn envelope_knots(x: &[f64], ext: &Extrema, nbsym: usize, k: &mut EnvelopeKn
     let last32 = last as u32;
     let (emax, emin) = (imax.len(), imin.len());
     // Index lists to mirror, each in the order they will appear left to right after mirroring.
-    let mut lmax: Vec<u32> = Vec::with_capacity(nbsym + 1);
-    let mut lmin: Vec<u32> = Vec::with_capacity(nbsym + 1);
+    let mut lmax = std::mem::take(&mut k.lmax);
+    let mut lmin = std::mem::take(&mut k.lmin);
+    let mut rmax = std::mem::take(&mut k.rmax);
+    let mut rmin = std::mem::take(&mut k.rmin);
+    for v in [&mut lmax, &mut lmin, &mut rmax, &mut rmin] {
+        v.clear();
+    }
     let lsym: u32;
     if imax[0] < imin[0] {
         if x[0] > x[imin[0] as usize] {
@@ -194,8 +204,6 @@ pub fn envelope_knots(x: &[f64], ext: &Extrema, nbsym: usize, k: &mut EnvelopeKn
         lmin.extend(imin[..emin.min(nbsym)].iter().rev());
         lsym = 0;
     }
-    let mut rmax: Vec<u32> = Vec::with_capacity(nbsym + 1);
-    let mut rmin: Vec<u32> = Vec::with_capacity(nbsym + 1);
     let rsym: u32;
     if imax[emax - 1] < imin[emin - 1] {
         if x[last] < x[imax[emax - 1] as usize] {
@@ -258,6 +266,7 @@ pub fn envelope_knots(x: &[f64], ext: &Extrema, nbsym: usize, k: &mut EnvelopeKn
     // reversal above, so mirroring it about lsym yields increasing positions.
     fill(&mut k.max_t, &mut k.max_v, x, &lmax, lsym, imax, &rmax, rsym);
     fill(&mut k.min_t, &mut k.min_v, x, &lmin, lsym, imin, &rmin, rsym);
+    (k.lmax, k.lmin, k.rmax, k.rmin) = (lmax, lmin, rmax, rmin);
     k.max_t.len() >= 2 && k.min_t.len() >= 2
 }
 
