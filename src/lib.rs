@@ -9,7 +9,9 @@
 //!   No I/O, no logging, no runtime crates; planned once and run many times.
 //! - [`sigfile`]: plain signal files in and NumPy arrays out (raw f32, CSV, WAV, .npy).
 //! - [`plot`]: PNG figures (scalograms) with an embedded font.
+//! - [`recording`]: the MCAP recording format (CDR sample blocks), writer and streaming reader.
 
 pub mod dsp;
 pub mod sigfile;
 pub mod plot;
+pub mod recording;

@@ -1,0 +1,238 @@
+//! Everything MCAP: the recording format for vibration runs, its writer and streaming reader.
+//!
+//! # Format (raw recordings)
+//! One channel per sensor, message encoding `cdr`, schema `rotorwatch_msgs/msg/SampleBlock`
+//! (encoding `ros2msg`, text in [`SAMPLE_BLOCK_SCHEMA`]): blocks of consecutive samples (about
+//! 1024 = 125 ms at 8192 Hz) with the first sample's time, the rate, the sensor's name,
+//! location and units, and a per-channel sequence number. The speed channel uses
+//! `rotorwatch_msgs/msg/Speed` ([`SPEED_SCHEMA`]): rpm at a time, and keyphasor pulse times where
+//! there are any. Every message decodes with a ROS 2 CDR decoder alone (Foxglove, Python's
+//! mcap-ros2-support); run metadata goes into MCAP metadata records.
+//!
+//! Files are chunked with zstd, 1 MiB chunks: a writer killed mid-run loses at most the chunk in
+//! progress (about 6-8 s of four 8192 Hz channels); every complete chunk reads back.
+
+pub mod cdr;
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{BufReader, BufWriter};
+use std::path::{Path, PathBuf};
+
+use cdr::{CdrError, CdrReader, CdrWriter};
+
+/// Schema name of sample blocks.
+pub const SAMPLE_BLOCK_NAME: &str = "rotorwatch_msgs/msg/SampleBlock";
+/// ros2msg text of sample blocks.
+pub const SAMPLE_BLOCK_SCHEMA: &str = "\
+# Consecutive samples of one sensor.
+uint64 sequence               # per channel, from 0, +1 per block
+uint64 first_sample_time_ns   # time of samples[0], ns (Unix epoch, or run start for simulations)
+float64 sample_rate_hz
+string sensor                 # e.g. disk2_x
+string location               # e.g. disk 2, horizontal
+string units                  # e.g. m, m/s^2, g
+float32[] samples
+";
+/// Schema name of speed messages.
+pub const SPEED_NAME: &str = "rotorwatch_msgs/msg/Speed";
+/// ros2msg text of speed messages.
+pub const SPEED_SCHEMA: &str = "\
+# Running speed at a time, with the keyphasor pulses since the previous message.
+uint64 time_ns
+float64 speed_rpm
+uint64[] keyphasor_times_ns
+";
+/// Chunk size of written files, bytes.
+pub const CHUNK_BYTES: u64 = 1 << 20;
+
+/// A block of samples of one sensor.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SampleBlock {
+    pub sequence: u64,
+    pub first_sample_time_ns: u64,
+    pub sample_rate_hz: f64,
+    pub sensor: String,
+    pub location: String,
+    pub units: String,
+    pub samples: Vec<f32>,
+}
+
+impl SampleBlock {
+    pub fn encode(&self) -> Vec<u8> {
+        let mut w = CdrWriter::new();
+        w.u64(self.sequence);
+        w.u64(self.first_sample_time_ns);
+        w.f64(self.sample_rate_hz);
+        w.string(&self.sensor);
+        w.string(&self.location);
+        w.string(&self.units);
+        w.f32_seq(&self.samples);
+        w.finish()
+    }
+
+    pub fn decode(b: &[u8]) -> Result<Self, CdrError> {
+        let mut r = CdrReader::new(b)?;
+        Ok(SampleBlock {
+            sequence: r.u64("sequence")?,
+            first_sample_time_ns: r.u64("first_sample_time_ns")?,
+            sample_rate_hz: r.f64("sample_rate_hz")?,
+            sensor: r.string("sensor")?,
+            location: r.string("location")?,
+            units: r.string("units")?,
+            samples: r.f32_seq("samples")?,
+        })
+    }
+}
+
+/// Running speed at a time.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SpeedSample {
+    pub time_ns: u64,
+    pub speed_rpm: f64,
+    pub keyphasor_times_ns: Vec<u64>,
+}
+
+impl SpeedSample {
+    pub fn encode(&self) -> Vec<u8> {
+        let mut w = CdrWriter::new();
+        w.u64(self.time_ns);
+        w.f64(self.speed_rpm);
+        w.u64_seq(&self.keyphasor_times_ns);
+        w.finish()
+    }
+
+    pub fn decode(b: &[u8]) -> Result<Self, CdrError> {
+        let mut r = CdrReader::new(b)?;
+        Ok(SpeedSample { time_ns: r.u64("time_ns")?, speed_rpm: r.f64("speed_rpm")?, keyphasor_times_ns: r.u64_seq("keyphasor_times_ns")? })
+    }
+}
+
+/// Errors writing or reading recordings; each names the file and, where it applies, the topic
+/// and the message time.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordingError {
+    #[error("{path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("{path}: {source}")]
+    Mcap { path: PathBuf, source: mcap::McapError },
+    #[error("{path}: topic {topic} at {time_ns} ns: {source}")]
+    Decode { path: PathBuf, topic: String, time_ns: u64, source: CdrError },
+    #[error("{path}: topic {topic} has schema '{schema}' (encoding '{encoding}'), not a rotorwatch recording schema")]
+    UnknownSchema { path: PathBuf, topic: String, schema: String, encoding: String },
+}
+
+/// Writer of raw recordings (one MCAP file).
+pub struct RawWriter {
+    path: PathBuf,
+    w: mcap::Writer<BufWriter<File>>,
+    block_schema: u16,
+    speed_schema: u16,
+}
+
+/// A channel of a [`RawWriter`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ChannelId(u16);
+
+impl RawWriter {
+    /// Create `path` (replacing it), zstd-chunked at [`CHUNK_BYTES`].
+    pub fn create(path: &Path) -> Result<Self, RecordingError> {
+        let f = File::create(path).map_err(|source| RecordingError::Io { path: path.into(), source })?;
+        let me = |source| RecordingError::Mcap { path: path.into(), source };
+        let mut w = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .chunk_size(Some(CHUNK_BYTES))
+            .profile("ros2")
+            .create(BufWriter::new(f))
+            .map_err(me)?;
+        let block_schema = w.add_schema(SAMPLE_BLOCK_NAME, "ros2msg", SAMPLE_BLOCK_SCHEMA.as_bytes()).map_err(me)?;
+        let speed_schema = w.add_schema(SPEED_NAME, "ros2msg", SPEED_SCHEMA.as_bytes()).map_err(me)?;
+        Ok(RawWriter { path: path.into(), w, block_schema, speed_schema })
+    }
+
+    fn me(&self) -> impl Fn(mcap::McapError) -> RecordingError + '_ {
+        |source| RecordingError::Mcap { path: self.path.clone(), source }
+    }
+
+    /// A sample channel on `topic`; `metadata` describes the sensor (shown by MCAP tools).
+    pub fn add_samples(&mut self, topic: &str, metadata: &BTreeMap<String, String>) -> Result<ChannelId, RecordingError> {
+        let id = self.w.add_channel(self.block_schema, topic, "cdr", metadata).map_err(|source| RecordingError::Mcap { path: self.path.clone(), source })?;
+        Ok(ChannelId(id))
+    }
+
+    /// A speed channel on `topic`.
+    pub fn add_speed(&mut self, topic: &str) -> Result<ChannelId, RecordingError> {
+        let id = self.w.add_channel(self.speed_schema, topic, "cdr", &BTreeMap::new()).map_err(|source| RecordingError::Mcap { path: self.path.clone(), source })?;
+        Ok(ChannelId(id))
+    }
+
+    fn write(&mut self, ch: ChannelId, time_ns: u64, sequence: u64, data: &[u8]) -> Result<(), RecordingError> {
+        let header = mcap::records::MessageHeader { channel_id: ch.0, sequence: sequence as u32, log_time: time_ns, publish_time: time_ns };
+        self.w.write_to_known_channel(&header, data).map_err(|source| RecordingError::Mcap { path: self.path.clone(), source })
+    }
+
+    /// Write a block; its log time is the first sample's time.
+    pub fn write_block(&mut self, ch: ChannelId, b: &SampleBlock) -> Result<(), RecordingError> {
+        self.write(ch, b.first_sample_time_ns, b.sequence, &b.encode())
+    }
+
+    pub fn write_speed(&mut self, ch: ChannelId, sequence: u64, s: &SpeedSample) -> Result<(), RecordingError> {
+        self.write(ch, s.time_ns, sequence, &s.encode())
+    }
+
+    /// Run metadata (config, versions, rig, sensor locations) as an MCAP metadata record.
+    pub fn write_metadata(&mut self, name: &str, entries: BTreeMap<String, String>) -> Result<(), RecordingError> {
+        let m = mcap::records::Metadata { name: name.into(), metadata: entries };
+        let res = self.w.write_metadata(&m);
+        res.map_err(self.me())
+    }
+
+    /// Finish the file: last chunk, summary and footer. Always call it.
+    pub fn finish(mut self) -> Result<(), RecordingError> {
+        let res = self.w.finish();
+        res.map(|_| ()).map_err(|source| RecordingError::Mcap { path: self.path.clone(), source })
+    }
+}
+
+/// One decoded message of a raw recording.
+#[derive(Debug, Clone, PartialEq)]
+pub enum RawMessage {
+    Block { topic: String, block: SampleBlock },
+    Speed { topic: String, speed: SpeedSample },
+}
+
+/// Streaming reader of a raw recording: messages in file order, memory bounded by a chunk. A
+/// truncated file yields every complete chunk's messages, then an error.
+pub struct RawReader {
+    path: PathBuf,
+    inner: mcap::io::MessageReader<BufReader<File>>,
+}
+
+impl RawReader {
+    pub fn open(path: &Path) -> Result<Self, RecordingError> {
+        let f = File::open(path).map_err(|source| RecordingError::Io { path: path.into(), source })?;
+        Ok(RawReader { path: path.into(), inner: mcap::io::MessageReader::new(BufReader::new(f)) })
+    }
+}
+
+impl Iterator for RawReader {
+    type Item = Result<RawMessage, RecordingError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        let m = match self.inner.next()? {
+            Ok(m) => m,
+            Err(source) => return Some(Err(RecordingError::Mcap { path: self.path.clone(), source })),
+        };
+        let topic = m.channel.topic.clone();
+        let (schema, encoding) = m.channel.schema.as_ref().map_or((String::new(), String::new()), |s| (s.name.clone(), s.encoding.clone()));
+        let decode_err = |source| RecordingError::Decode { path: self.path.clone(), topic: topic.clone(), time_ns: m.log_time, source };
+        Some(match (schema.as_str(), m.channel.message_encoding.as_str()) {
+            (SAMPLE_BLOCK_NAME, "cdr") => SampleBlock::decode(&m.data).map(|block| RawMessage::Block { topic: topic.clone(), block }).map_err(decode_err),
+            (SPEED_NAME, "cdr") => SpeedSample::decode(&m.data).map(|speed| RawMessage::Speed { topic: topic.clone(), speed }).map_err(decode_err),
+            _ => Err(RecordingError::UnknownSchema { path: self.path.clone(), topic, schema, encoding }),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,82 @@
+use super::*;
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("rw-rec-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d.join(name)
+}
+
+/// Three sensors x `blocks` blocks of 1024 samples at 8192 Hz, and a speed channel.
+fn write_run(path: &Path, blocks: u64) -> Vec<RawMessage> {
+    let mut w = RawWriter::create(path).unwrap();
+    let sensors = [("disk2_x", "disk 2, horizontal", "m"), ("disk2_y", "disk 2, vertical", "m"), ("bearing_acc", "bearing 2 housing", "m/s^2")];
+    let chans: Vec<_> = sensors.iter().map(|(s, _, _)| w.add_samples(&format!("/rig1/{s}"), &BTreeMap::new()).unwrap()).collect();
+    let speed = w.add_speed("/rig1/speed").unwrap();
+    w.write_metadata("run", BTreeMap::from([("rig".to_string(), "rig1".to_string())])).unwrap();
+    let mut rng = crate::dsp::rng::Rng::new(4);
+    let mut written = Vec::new();
+    for seq in 0..blocks {
+        let t0 = 1_000_000_000 + seq * 1024 * 1_000_000_000 / 8192;
+        for (k, (s, loc, units)) in sensors.iter().enumerate() {
+            let block = SampleBlock {
+                sequence: seq,
+                first_sample_time_ns: t0,
+                sample_rate_hz: 8192.0,
+                sensor: s.to_string(),
+                location: loc.to_string(),
+                units: units.to_string(),
+                samples: (0..1024).map(|_| rng.gaussian() as f32).collect(),
+            };
+            w.write_block(chans[k], &block).unwrap();
+            written.push(RawMessage::Block { topic: format!("/rig1/{s}"), block });
+        }
+        let sp = SpeedSample { time_ns: t0, speed_rpm: 1998.0, keyphasor_times_ns: vec![t0 + 5, t0 + 30_030_030] };
+        w.write_speed(speed, seq, &sp).unwrap();
+        written.push(RawMessage::Speed { topic: "/rig1/speed".into(), speed: sp });
+    }
+    w.finish().unwrap();
+    written
+}
+
+#[test]
+fn round_trip_gives_identical_samples_and_times() {
+    let p = tmp("rt.mcap");
+    let written = write_run(&p, 40);
+    let read: Vec<RawMessage> = RawReader::open(&p).unwrap().map(|m| m.unwrap()).collect();
+    assert_eq!(read, written);
+}
+
+#[test]
+fn truncated_file_yields_complete_chunks_then_an_error() {
+    let p = tmp("full.mcap");
+    // About 4 MB of barely compressible samples: several 1 MiB chunks.
+    let written = write_run(&p, 300);
+    let bytes = std::fs::read(&p).unwrap();
+    let cut = tmp("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+    let mut ok = Vec::new();
+    let mut err = None;
+    for m in RawReader::open(&cut).unwrap() {
+        match m {
+            Ok(m) => ok.push(m),
+            Err(e) => {
+                err = Some(e.to_string());
+                break;
+            }
+        }
+    }
+    assert!(ok.len() > written.len() / 3 && ok.len() < written.len(), "read {} of {}", ok.len(), written.len());
+    assert_eq!(&ok[..], &written[..ok.len()], "what is read is what was written");
+    let e = err.expect("a truncated file ends with an error");
+    assert!(e.contains("cut.mcap"), "{e}");
+}
+
+#[test]
+fn not_mcap_and_missing_files_are_clear_errors() {
+    let p = tmp("not.mcap");
+    std::fs::write(&p, b"this is not an mcap file at all").unwrap();
+    let e = RawReader::open(&p).unwrap().next().unwrap().unwrap_err().to_string();
+    assert!(e.contains("not.mcap"), "{e}");
+    let e = RawReader::open(&tmp("missing.mcap")).err().unwrap().to_string();
+    assert!(e.contains("missing.mcap"), "{e}");
+}
