@@ -214,3 +214,217 @@ mod tests {
         std::fs::remove_dir_all(&dir).ok();
     }
 }
+
+/// A numeric variable of a MATLAB file, as f64 in column-major order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MatVariable {
+    pub name: String,
+    pub dims: Vec<usize>,
+    pub data: Vec<f64>,
+}
+
+/// Read the real numeric arrays of a MATLAB v5 (level 5, "-v6" or "-v7") .mat file;
+/// compressed elements are inflated, other classes (cells, structs, chars) are skipped.
+///
+/// # Errors
+/// [`SigFileError`] naming the file for a missing file, a non-MAT file, or a malformed element.
+pub fn read_mat(path: &Path) -> Result<Vec<MatVariable>, SigFileError> {
+    let bytes = std::fs::read(path).map_err(io_err(path))?;
+    if bytes.len() < 128 || !bytes.starts_with(b"MATLAB 5.0 MAT-file") {
+        return Err(format_err(path, "not a MATLAB 5 .mat file (header text missing; v7.3 files are HDF5, save with -v7)"));
+    }
+    if &bytes[126..128] != b"IM" {
+        return Err(format_err(path, "big-endian .mat files are not supported"));
+    }
+    let mut vars = Vec::new();
+    let mut off = 128;
+    while off + 8 <= bytes.len() {
+        let (ty, n) = (u32le(&bytes, off), u32le(&bytes, off + 4) as usize);
+        let body = bytes.get(off + 8..off + 8 + n).ok_or_else(|| format_err(path, format!("element at byte {off} runs past the end of the file")))?;
+        match ty {
+            14 => {
+                if let Some(v) = parse_matrix(body).map_err(|e| format_err(path, format!("matrix at byte {off}: {e}")))? {
+                    vars.push(v);
+                }
+            }
+            15 => {
+                let mut inflated = Vec::new();
+                std::io::Read::read_to_end(&mut flate2::read::ZlibDecoder::new(body), &mut inflated).map_err(|e| format_err(path, format!("compressed element at byte {off}: {e}")))?;
+                if inflated.len() >= 8 && u32le(&inflated, 0) == 14 {
+                    let m = u32le(&inflated, 4) as usize;
+                    let inner = inflated.get(8..8 + m).ok_or_else(|| format_err(path, format!("compressed element at byte {off} is truncated")))?;
+                    if let Some(v) = parse_matrix(inner).map_err(|e| format_err(path, format!("matrix at byte {off}: {e}")))? {
+                        vars.push(v);
+                    }
+                }
+            }
+            _ => {}
+        }
+        off += 8 + n + if ty == 15 { 0 } else { (8 - n % 8) % 8 };
+    }
+    Ok(vars)
+}
+
+fn u32le(b: &[u8], at: usize) -> u32 {
+    u32::from_le_bytes([b[at], b[at + 1], b[at + 2], b[at + 3]])
+}
+
+/// Subelements of a matrix: (type, data), handling the small-element format.
+fn subelements(b: &[u8]) -> Result<Vec<(u32, &[u8])>, String> {
+    let mut out = Vec::new();
+    let mut off = 0;
+    while off + 8 <= b.len() {
+        let tag = u32le(b, off);
+        if tag >> 16 != 0 {
+            // Small data element: type and size in one word, data in the next four bytes.
+            let (ty, n) = (tag & 0xffff, (tag >> 16) as usize);
+            out.push((ty, &b[off + 4..off + 4 + n.min(4)]));
+            off += 8;
+        } else {
+            let n = u32le(b, off + 4) as usize;
+            let d = b.get(off + 8..off + 8 + n).ok_or("subelement runs past the matrix")?;
+            out.push((tag, d));
+            off += 8 + n + (8 - n % 8) % 8;
+        }
+    }
+    Ok(out)
+}
+
+fn parse_matrix(b: &[u8]) -> Result<Option<MatVariable>, String> {
+    let subs = subelements(b)?;
+    if subs.len() < 4 {
+        return Ok(None);
+    }
+    let flags = subs[0].1;
+    if flags.len() < 4 {
+        return Err("array flags too short".into());
+    }
+    let class = flags[0];
+    let complex = flags[1] & 0x08 != 0;
+    // mxDOUBLE 6, mxSINGLE 7, integer classes 8..=15; anything else (cell, struct, char) skipped.
+    if !(6..=15).contains(&class) || complex {
+        return Ok(None);
+    }
+    let dims: Vec<usize> = subs[1].1.chunks_exact(4).map(|c| i32::from_le_bytes(c.try_into().unwrap()).max(0) as usize).collect();
+    let name = String::from_utf8_lossy(subs[2].1).trim_end_matches('\0').to_string();
+    let (ty, d) = subs[3];
+    // MATLAB may store a double array in a narrower type when its values fit.
+    let data: Vec<f64> = match ty {
+        1 => d.iter().map(|&v| v as i8 as f64).collect(),
+        2 => d.iter().map(|&v| v as f64).collect(),
+        3 => d.chunks_exact(2).map(|c| i16::from_le_bytes([c[0], c[1]]) as f64).collect(),
+        4 => d.chunks_exact(2).map(|c| u16::from_le_bytes([c[0], c[1]]) as f64).collect(),
+        5 => d.chunks_exact(4).map(|c| i32::from_le_bytes(c.try_into().unwrap()) as f64).collect(),
+        6 => d.chunks_exact(4).map(|c| u32::from_le_bytes(c.try_into().unwrap()) as f64).collect(),
+        7 => d.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap()) as f64).collect(),
+        9 => d.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap())).collect(),
+        12 => d.chunks_exact(8).map(|c| i64::from_le_bytes(c.try_into().unwrap()) as f64).collect(),
+        13 => d.chunks_exact(8).map(|c| u64::from_le_bytes(c.try_into().unwrap()) as f64).collect(),
+        t => return Err(format!("variable '{name}': unsupported storage type {t}")),
+    };
+    let count: usize = dims.iter().product();
+    if data.len() != count {
+        return Err(format!("variable '{name}': dims {dims:?} need {count} values, found {}", data.len()));
+    }
+    Ok(Some(MatVariable { name, dims, data }))
+}
+
+/// Columns of a CSV file with a header line (names) or without (names "0", "1", ...).
+pub fn read_csv_columns(path: &Path) -> Result<(Vec<String>, Vec<Vec<f64>>), SigFileError> {
+    let f = std::fs::File::open(path).map_err(io_err(path))?;
+    let mut names: Vec<String> = Vec::new();
+    let mut cols: Vec<Vec<f64>> = Vec::new();
+    for (i, line) in BufReader::new(f).lines().enumerate() {
+        let line = line.map_err(io_err(path))?;
+        if line.trim().is_empty() || line.starts_with('#') {
+            continue;
+        }
+        let fields: Vec<&str> = line.split(',').map(str::trim).collect();
+        let parsed: Result<Vec<f64>, _> = fields.iter().map(|s| s.parse::<f64>()).collect();
+        match parsed {
+            Err(_) if cols.is_empty() && names.is_empty() => names = fields.iter().map(|s| s.to_string()).collect(),
+            Err(_) => return Err(format_err(path, format!("line {}: not all fields are numbers: '{line}'", i + 1))),
+            Ok(vals) => {
+                if cols.is_empty() {
+                    cols = vec![Vec::new(); vals.len()];
+                    if names.is_empty() {
+                        names = (0..vals.len()).map(|k| k.to_string()).collect();
+                    }
+                }
+                if vals.len() != cols.len() {
+                    return Err(format_err(path, format!("line {}: {} fields, expected {}", i + 1, vals.len(), cols.len())));
+                }
+                for (c, v) in cols.iter_mut().zip(vals) {
+                    c.push(v);
+                }
+            }
+        }
+    }
+    if cols.is_empty() {
+        return Err(SigFileError::Empty { path: path.to_path_buf() });
+    }
+    if names.len() != cols.len() {
+        return Err(format_err(path, format!("header has {} names for {} columns", names.len(), cols.len())));
+    }
+    Ok((names, cols))
+}
+
+/// All channels of a WAV file and its rate.
+pub fn read_wav_channels(path: &Path) -> Result<(Vec<Vec<f64>>, f64), SigFileError> {
+    let mut r = hound::WavReader::open(path).map_err(|e| format_err(path, format!("not a readable WAV file: {e}")))?;
+    let spec = r.spec();
+    let ch = spec.channels.max(1) as usize;
+    let all: Vec<f64> = match spec.sample_format {
+        hound::SampleFormat::Float => r.samples::<f32>().map(|s| s.map(|v| v as f64)).collect::<Result<_, _>>(),
+        hound::SampleFormat::Int => {
+            let scale = 1.0 / (1u64 << (spec.bits_per_sample - 1)) as f64;
+            r.samples::<i32>().map(|s| s.map(|v| v as f64 * scale)).collect::<Result<_, _>>()
+        }
+    }
+    .map_err(|e| format_err(path, format!("bad WAV data: {e}")))?;
+    let cols = (0..ch).map(|k| all.iter().skip(k).step_by(ch).copied().collect()).collect();
+    Ok((cols, spec.sample_rate as f64))
+}
+
+#[cfg(test)]
+mod mat_tests {
+    use super::*;
+
+    /// The CWRU recordings in ../shared/data/cwru when present (development and CI checkouts).
+    fn cwru(name: &str) -> Option<PathBuf> {
+        let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data/cwru").join(name);
+        if p.exists() {
+            Some(p)
+        } else {
+            eprintln!("SKIPPED: {} is absent (the CWRU data is not shipped)", p.display());
+            None
+        }
+    }
+
+    #[test]
+    fn reads_the_cwru_files() {
+        let Some(p) = cwru("normal_0_97.mat") else { return };
+        let vars = read_mat(&p).unwrap();
+        let names: Vec<&str> = vars.iter().map(|v| v.name.as_str()).collect();
+        assert_eq!(names, vec!["X097_DE_time", "X097_FE_time", "X097RPM"]);
+        assert_eq!(vars[0].data.len(), 243938);
+        assert_eq!(vars[2].data, vec![1796.0]);
+        assert!(vars[0].data.iter().all(|v| v.is_finite()) && vars[0].data.iter().any(|&v| v != 0.0));
+    }
+
+    #[test]
+    fn bad_mat_and_csv_inputs_are_named() {
+        let dir = std::env::temp_dir().join(format!("rw-mat-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("x.mat");
+        std::fs::write(&p, b"definitely not matlab").unwrap();
+        assert!(read_mat(&p).unwrap_err().to_string().contains("not a MATLAB 5"));
+        let c = dir.join("c.csv");
+        std::fs::write(&c, "t,a,b\n0,1,2\n1,3,4\n").unwrap();
+        let (names, cols) = read_csv_columns(&c).unwrap();
+        assert_eq!((names, cols), (vec!["t".to_string(), "a".into(), "b".into()], vec![vec![0.0, 1.0], vec![1.0, 3.0], vec![2.0, 4.0]]));
+        std::fs::write(&c, "1,2\n3\n").unwrap();
+        assert!(read_csv_columns(&c).unwrap_err().to_string().contains("line 2: 1 fields, expected 2"));
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}

@@ -8,6 +8,7 @@
 //! - [`orders`]: running speed and 1X..4X from the raw FFT and from the CWT ridge.
 //! - [`select`]: automatic rotor-band (IMF) selection.
 //! - [`analysis`]: one window end to end (decompose, select, read orders).
+//! - [`resample`]: band-limited resampling by any ratio (Kaiser-windowed sinc, 90 dB stopband).
 //! - [`stats`], [`rng`], [`synth`]: statistics, seeded noise, synthetic test signals.
 
 pub mod analysis;
@@ -16,6 +17,7 @@ pub mod cwt;
 pub mod emd;
 pub mod extrema;
 pub mod orders;
+pub mod resample;
 pub mod rng;
 pub mod select;
 pub mod spline;
