@@ -24,6 +24,12 @@ enum Command {
     Analyze(cmd::analyze::AnalyzeArgs),
     /// The bare amplitude-true CWT of a signal file.
     Cwt(cmd::cwt::CwtArgs),
+    /// Import a CSV, WAV or MATLAB .mat recording into MCAP, resampled.
+    Import(cmd::recording::ImportArgs),
+    /// Channels, rates, durations, gaps, speed range and problems of an MCAP recording.
+    Inspect(cmd::recording::InspectArgs),
+    /// Export one channel of an MCAP recording as CSV or .npy.
+    Export(cmd::recording::ExportArgs),
     /// Benchmarks that print real-time figures.
     #[command(subcommand)]
     Bench(cmd::bench::BenchCommand),
@@ -40,6 +46,9 @@ fn main() -> ExitCode {
         Command::Decompose(a) => cmd::decompose::run(a),
         Command::Analyze(a) => cmd::analyze::run(a),
         Command::Cwt(a) => cmd::cwt::run(a),
+        Command::Import(a) => cmd::recording::import(a),
+        Command::Inspect(a) => cmd::recording::inspect_cmd(a),
+        Command::Export(a) => cmd::recording::export(a),
         Command::Bench(b) => cmd::bench::run(b),
     };
     match result {

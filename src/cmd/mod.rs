@@ -5,6 +5,7 @@ pub mod bench;
 pub mod cwt;
 pub mod decompose;
 pub mod demo;
+pub mod recording;
 
 use std::path::Path;
 

@@ -13,6 +13,7 @@
 //! progress (about 6-8 s of four 8192 Hz channels); every complete chunk reads back.
 
 pub mod cdr;
+pub mod inspect;
 
 use std::collections::BTreeMap;
 use std::fs::File;

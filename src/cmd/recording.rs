@@ -1,0 +1,231 @@
+//! `rotorwatch import`, `inspect` and `export`: recordings in and out of the MCAP format.
+
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::PathBuf;
+
+use anyhow::{bail, Context, Result};
+use clap::Args;
+use rotorwatch::dsp::resample::Resampler;
+use rotorwatch::recording::inspect::inspect;
+use rotorwatch::recording::{RawMessage, RawReader, RawWriter, SampleBlock, SpeedSample};
+use rotorwatch::sigfile::{read_csv_columns, read_mat, read_wav_channels, write_npy};
+
+/// Samples per written block (125 ms at 8192 Hz).
+const BLOCK: usize = 1024;
+
+#[derive(Args, Debug)]
+pub struct ImportArgs {
+    /// CSV (columns), WAV (channels) or MATLAB v5 .mat (variables).
+    pub file: PathBuf,
+    /// Input sample rate, Hz (CSV and .mat; WAV files carry theirs).
+    #[arg(long)]
+    pub input_rate: Option<f64>,
+    /// Output sample rate, Hz.
+    #[arg(long, default_value_t = 8192.0)]
+    pub output_rate: f64,
+    /// NAME=SOURCE: CSV column name or index, WAV channel index, .mat variable name. Default:
+    /// every CSV column, every WAV channel, every .mat variable ending in _time.
+    #[arg(long = "channel")]
+    pub channels: Vec<String>,
+    /// Running speed, rpm (a .mat variable ending in RPM is used otherwise).
+    #[arg(long)]
+    pub rpm: Option<f64>,
+    /// Units of the samples, for the channel headers.
+    #[arg(long, default_value = "")]
+    pub units: String,
+    #[arg(short = 'o', long = "out")]
+    pub out: PathBuf,
+}
+
+pub fn import(a: ImportArgs) -> Result<()> {
+    let name = a.file.display().to_string();
+    let ext = a.file.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+    let (sources, rate, mut rpm): (Vec<(String, Vec<f64>)>, Option<f64>, Option<f64>) = match ext.as_str() {
+        "csv" | "txt" => {
+            let (names, cols) = read_csv_columns(&a.file)?;
+            let pick = |src: &str| -> Result<Vec<f64>> {
+                let i = names.iter().position(|n| n == src).or_else(|| src.parse::<usize>().ok().filter(|&i| i < cols.len()));
+                i.map(|i| cols[i].clone()).with_context(|| format!("{name}: no column '{src}' (columns: {})", names.join(", ")))
+            };
+            let chosen = if a.channels.is_empty() { names.iter().map(|n| (n.clone(), pick(n))).collect::<Vec<_>>() } else { parse_channels(&a.channels)?.into_iter().map(|(n, s)| (n, pick(&s))).collect() };
+            (chosen.into_iter().map(|(n, r)| r.map(|c| (n, c))).collect::<Result<_>>()?, a.input_rate, None)
+        }
+        "wav" => {
+            let (cols, r) = read_wav_channels(&a.file)?;
+            if a.input_rate.is_some_and(|ir| ir != r) {
+                bail!("{name}: --input-rate {} disagrees with the WAV header's {r} Hz", a.input_rate.unwrap());
+            }
+            let chosen = if a.channels.is_empty() {
+                (0..cols.len()).map(|k| (format!("ch{k}"), k.to_string())).collect()
+            } else {
+                parse_channels(&a.channels)?
+            };
+            let mut out = Vec::new();
+            for (n, s) in chosen {
+                let k: usize = s.parse().ok().filter(|&k| k < cols.len()).with_context(|| format!("{name}: channel '{s}' is not an index below {}", cols.len()))?;
+                out.push((n, cols[k].clone()));
+            }
+            (out, Some(r), None)
+        }
+        "mat" => {
+            let vars = read_mat(&a.file)?;
+            let rpm = vars.iter().find(|v| v.name.ends_with("RPM") && v.data.len() == 1).map(|v| v.data[0]);
+            let chosen = if a.channels.is_empty() {
+                vars.iter().filter(|v| v.name.ends_with("_time")).map(|v| (v.name.trim_end_matches("_time").to_string(), v.name.clone())).collect()
+            } else {
+                parse_channels(&a.channels)?
+            };
+            let mut out = Vec::new();
+            for (n, s) in chosen {
+                let v = vars.iter().find(|v| v.name == s).with_context(|| format!("{name}: no variable '{s}' (variables: {})", vars.iter().map(|v| v.name.as_str()).collect::<Vec<_>>().join(", ")))?;
+                out.push((n, v.data.clone()));
+            }
+            (out, a.input_rate, rpm)
+        }
+        _ => bail!("{name}: unknown input format '{ext}' (use .csv, .wav or .mat)"),
+    };
+    if let Some(r) = a.rpm {
+        rpm = Some(r);
+    }
+    let rate = rate.with_context(|| format!("{name}: --input-rate is required for this format"))?;
+    if !(rate > 0.0 && rate.is_finite() && a.output_rate > 0.0 && a.output_rate.is_finite()) {
+        bail!("rates must be positive numbers of Hz, got --input-rate {rate} and --output-rate {}", a.output_rate);
+    }
+    if sources.is_empty() {
+        bail!("{name}: no channel to import");
+    }
+    for (n, c) in &sources {
+        if let Some((i, v)) = c.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            bail!("{name}: channel {n} sample {i} (t = {:.6} s) is {v}", i as f64 / rate);
+        }
+    }
+    let resampler = Resampler::new(rate, a.output_rate);
+    let bar = indicatif::ProgressBar::new(sources.len() as u64).with_message("resampling");
+    let resampled: Vec<(String, Vec<f64>)> = sources
+        .into_iter()
+        .map(|(n, c)| {
+            let r = if rate == a.output_rate { c } else { resampler.process(&c) };
+            bar.inc(1);
+            (n, r)
+        })
+        .collect();
+    bar.finish_and_clear();
+    let mut w = RawWriter::create(&a.out)?;
+    let mut meta = BTreeMap::from([
+        ("source".to_string(), name.clone()),
+        ("input_rate_hz".to_string(), rate.to_string()),
+        ("output_rate_hz".to_string(), a.output_rate.to_string()),
+        ("resampler".to_string(), format!("Kaiser-windowed sinc, {} dB design stopband", rotorwatch::dsp::resample::STOPBAND_DB)),
+        ("rotorwatch_version".to_string(), env!("CARGO_PKG_VERSION").to_string()),
+    ]);
+    if let Some(r) = rpm {
+        meta.insert("rpm".into(), r.to_string());
+    }
+    w.write_metadata("import", meta)?;
+    let ids: Vec<_> = resampled.iter().map(|(n, _)| w.add_samples(&format!("/{n}"), &BTreeMap::from([("sensor".to_string(), n.clone())]))).collect::<Result<_, _>>()?;
+    let speed = rpm.map(|_| w.add_speed("/speed")).transpose()?;
+    let len = resampled.iter().map(|(_, c)| c.len()).min().unwrap_or(0);
+    for (k, start) in (0..len).step_by(BLOCK).enumerate() {
+        let end = (start + BLOCK).min(len);
+        let t0 = (start as f64 * 1e9 / a.output_rate).round() as u64;
+        for ((n, c), id) in resampled.iter().zip(&ids) {
+            let b = SampleBlock { sequence: k as u64, first_sample_time_ns: t0, sample_rate_hz: a.output_rate, sensor: n.clone(), location: String::new(), units: a.units.clone(), samples: c[start..end].iter().map(|&v| v as f32).collect() };
+            w.write_block(*id, &b)?;
+        }
+        if let (Some(ch), Some(r)) = (speed, rpm) {
+            w.write_speed(ch, k as u64, &SpeedSample { time_ns: t0, speed_rpm: r, keyphasor_times_ns: vec![] })?;
+        }
+    }
+    w.finish()?;
+    println!(
+        "{name}: {} channel(s), {:.3} s at {rate} Hz resampled to {} Hz, {} samples each, speed {}; wrote {}",
+        resampled.len(), len as f64 / a.output_rate, a.output_rate, len, rpm.map_or("none".into(), |r| format!("{r} rpm")), a.out.display()
+    );
+    Ok(())
+}
+
+fn parse_channels(specs: &[String]) -> Result<Vec<(String, String)>> {
+    specs
+        .iter()
+        .map(|s| s.split_once('=').map(|(n, src)| (n.trim().to_string(), src.trim().to_string())).filter(|(n, src)| !n.is_empty() && !src.is_empty()).with_context(|| format!("--channel '{s}': expected NAME=SOURCE")))
+        .collect()
+}
+
+#[derive(Args, Debug)]
+pub struct InspectArgs {
+    pub file: PathBuf,
+    #[arg(long)]
+    pub json: bool,
+}
+
+pub fn inspect_cmd(a: InspectArgs) -> Result<()> {
+    let r = inspect(&a.file)?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&r)?);
+        return Ok(());
+    }
+    println!("{}: {:.3} s, {} channel(s)", a.file.display(), r.duration_s, r.channels.len());
+    for c in &r.channels {
+        println!("  {:<24} {:>9.1} Hz {:>10} samples {:>9.3} s  {}  gaps {} overlaps {}", c.topic, c.rate_hz, c.samples, c.duration_s, if c.units.is_empty() { "-" } else { &c.units }, c.gaps.len(), c.overlaps.len());
+    }
+    match r.speed_rpm {
+        Some(s) => println!("  speed {:.1}-{:.1} rpm", s.min, s.max),
+        None => println!("  speed: none"),
+    }
+    for p in &r.problems {
+        println!("  problem: {p}");
+    }
+    Ok(())
+}
+
+#[derive(Args, Debug)]
+pub struct ExportArgs {
+    pub file: PathBuf,
+    /// Channel: its topic (with or without the leading /) or sensor name.
+    #[arg(long)]
+    pub channel: String,
+    #[arg(long, conflicts_with = "npy")]
+    pub csv: Option<PathBuf>,
+    #[arg(long)]
+    pub npy: Option<PathBuf>,
+}
+
+pub fn export(a: ExportArgs) -> Result<()> {
+    if a.csv.is_none() && a.npy.is_none() {
+        bail!("give --csv OUT or --npy OUT");
+    }
+    let want = a.channel.trim_start_matches('/');
+    let mut times = Vec::new();
+    let mut values = Vec::new();
+    let mut topics = std::collections::BTreeSet::new();
+    for m in RawReader::open(&a.file)? {
+        if let RawMessage::Block { topic, block } = m? {
+            topics.insert(topic.clone());
+            if topic.trim_start_matches('/') == want || block.sensor == want {
+                let dt = 1.0 / block.sample_rate_hz;
+                let t0 = block.first_sample_time_ns as f64 * 1e-9;
+                for (i, v) in block.samples.iter().enumerate() {
+                    times.push(t0 + i as f64 * dt);
+                    values.push(*v as f64);
+                }
+            }
+        }
+    }
+    if values.is_empty() {
+        bail!("{}: no channel '{}' (channels: {})", a.file.display(), a.channel, topics.into_iter().collect::<Vec<_>>().join(", "));
+    }
+    if let Some(p) = &a.csv {
+        let mut f = std::io::BufWriter::new(std::fs::File::create(p).with_context(|| format!("{}: cannot create", p.display()))?);
+        writeln!(f, "time_s,value")?;
+        for (t, v) in times.iter().zip(&values) {
+            writeln!(f, "{t:.9},{v:e}")?;
+        }
+        f.flush()?;
+    }
+    if let Some(p) = &a.npy {
+        write_npy(p, &[values.len()], &values)?;
+    }
+    println!("exported {} samples of {}", values.len(), a.channel);
+    Ok(())
+}

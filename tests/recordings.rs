@@ -1,0 +1,152 @@
+//! Recordings through the real binary: CWRU import and inspection, export, and every kind of
+//! bad input with its message (never a panic).
+
+mod common;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use rotorwatch::recording::{RawWriter, SampleBlock, SpeedSample};
+
+fn bin() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_rotorwatch"));
+    c.env("ROTORWATCH_LOG", "warn");
+    c
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("rw-recs-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d.join(name)
+}
+
+fn cwru(name: &str) -> Option<PathBuf> {
+    let p = common::root().join("../shared/data/cwru").join(name);
+    if p.exists() {
+        Some(p)
+    } else {
+        eprintln!("SKIPPED: {} is absent (CWRU data is present in CI and development checkouts only)", p.display());
+        None
+    }
+}
+
+fn inspect_json(p: &Path) -> serde_json::Value {
+    let o = bin().args(["inspect", p.to_str().unwrap(), "--json"]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    serde_json::from_slice(&o.stdout).unwrap()
+}
+
+#[test]
+fn cwru_recordings_import_inspect_and_show_1x() {
+    for name in ["normal_0_97.mat", "48k_Drive_End_IR007_0_109.mat"] {
+        let Some(src) = cwru(name) else { return };
+        let out = tmp(&format!("{name}.mcap"));
+        let o = bin().args(["import", src.to_str().unwrap(), "--input-rate", "48000", "--units", "g", "-o", out.to_str().unwrap()]).output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let j = inspect_json(&out);
+        assert!((j["duration_s"].as_f64().unwrap() - 5.08).abs() < 0.01, "{}", j["duration_s"]);
+        assert_eq!(j["speed_rpm"]["min"].as_f64().unwrap(), 1796.0);
+        assert_eq!(j["speed_rpm"]["max"].as_f64().unwrap(), 1796.0);
+        assert_eq!(j["channels"].as_array().unwrap().len(), 2);
+        assert_eq!(j["channels"][0]["rate_hz"].as_f64().unwrap(), 8192.0);
+        assert_eq!(j["problems"].as_array().unwrap().len(), 0, "{}", j["problems"]);
+    }
+    // The healthy file's spectrum has its 1X line at 29.9 Hz (1796 rpm / 60 = 29.93 Hz).
+    let out = tmp("normal_0_97.mat.mcap");
+    let npy = tmp("de.npy");
+    let o = bin().args(["export", out.to_str().unwrap(), "--channel", "X097_DE", "--npy", npy.to_str().unwrap()]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let x = rotorwatch::sigfile::read_npy(&npy).unwrap().1;
+    let ws = rotorwatch::dsp::orders::WindowedSignal::new(&x, 8192.0);
+    let (best_f, _) = (2500..3500).map(|k| k as f64 * 0.01).map(|f| (f, ws.phasor(f).norm())).fold((0.0, 0.0), |a, b| if b.1 > a.1 { b } else { a });
+    println!("strongest line in 25-35 Hz: {best_f:.2} Hz");
+    assert!((best_f - 29.93).abs() < 0.15, "1X at {best_f} Hz");
+}
+
+fn write(path: &Path, blocks: &[(u64, f64, Vec<f32>)], with_speed: bool) {
+    let mut w = RawWriter::create(path).unwrap();
+    let ch = w.add_samples("/rig/x", &BTreeMap::new()).unwrap();
+    let sp = w.add_speed("/rig/speed").unwrap();
+    for (seq, (t_ns, rate, samples)) in blocks.iter().enumerate() {
+        w.write_block(ch, &SampleBlock { sequence: seq as u64, first_sample_time_ns: *t_ns, sample_rate_hz: *rate, sensor: "x".into(), location: "".into(), units: "m".into(), samples: samples.clone() }).unwrap();
+        if with_speed {
+            w.write_speed(sp, seq as u64, &SpeedSample { time_ns: *t_ns, speed_rpm: 2000.0, keyphasor_times_ns: vec![] }).unwrap();
+        }
+    }
+    w.finish().unwrap();
+}
+
+fn steady(n: usize) -> Vec<(u64, f64, Vec<f32>)> {
+    (0..n).map(|k| (k as u64 * 125_000_000, 8192.0, vec![0.5; 1024])).collect()
+}
+
+fn problems(p: &Path) -> Vec<String> {
+    inspect_json(p)["problems"].as_array().unwrap().iter().map(|v| v.as_str().unwrap().to_string()).collect()
+}
+
+#[test]
+fn inspect_names_gaps_rate_changes_nan_and_missing_speed() {
+    // A 1 s gap after 2 s.
+    let mut b = steady(40);
+    for blk in &mut b[16..] {
+        blk.0 += 1_000_000_000;
+    }
+    let p = tmp("gap.mcap");
+    write(&p, &b, true);
+    let pr = problems(&p);
+    assert!(pr.iter().any(|s| s == "/rig/x: gap of 1.000 s at 2.000 s"), "{pr:?}");
+    // A rate change mid-file.
+    let mut b = steady(20);
+    for blk in &mut b[10..] {
+        blk.1 = 4096.0;
+    }
+    let p = tmp("rate.mcap");
+    write(&p, &b, true);
+    assert!(problems(&p).iter().any(|s| s.contains("rate changes from 8192 Hz to 4096 Hz at 1.250 s")), "{:?}", problems(&p));
+    // NaN samples, and no speed channel.
+    let mut b = steady(8);
+    b[3].2[100] = f32::NAN;
+    let p = tmp("nan.mcap");
+    write(&p, &b, false);
+    let pr = problems(&p);
+    assert!(pr.iter().any(|s| s.starts_with("/rig/x: 1 non-finite sample(s), the first at 0.387")), "{pr:?}");
+    assert!(pr.iter().any(|s| s.starts_with("no speed channel")), "{pr:?}");
+}
+
+#[test]
+fn broken_files_get_clear_messages() {
+    let good = tmp("good.mcap");
+    write(&good, &steady(400), true);
+    let bytes = std::fs::read(&good).unwrap();
+    let cases: Vec<(&str, Vec<u8>, &str)> = vec![
+        ("truncated.mcap", bytes[..bytes.len() / 2].to_vec(), "read stopped"),
+        ("badmagic.mcap", [b"\x89XYZ".as_slice(), &bytes[4..]].concat(), "read stopped"),
+        ("zero.mcap", vec![], "read stopped"),
+        ("text.mcap", b"channel,value\n1,2\n".to_vec(), "read stopped"),
+    ];
+    for (name, data, needle) in cases {
+        let p = tmp(name);
+        std::fs::write(&p, data).unwrap();
+        let o = bin().args(["inspect", p.to_str().unwrap(), "--json"]).output().unwrap();
+        let (out, err) = (String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+        assert!(!err.contains("panicked"), "{name}: {err}");
+        assert!(out.contains(needle) && out.contains(name), "{name}: {out}{err}");
+    }
+    // A truncated file still reports what it read before the cut.
+    let j = inspect_json(&tmp("truncated.mcap"));
+    assert!(j["channels"][0]["samples"].as_u64().unwrap() > 100_000, "{}", j["channels"]);
+    // An MCAP file with another schema.
+    let p = tmp("other.mcap");
+    let mut w = mcap::WriteOptions::new().create(std::io::BufWriter::new(std::fs::File::create(&p).unwrap())).unwrap();
+    let s = w.add_schema("geometry_msgs/msg/Point", "ros2msg", b"float64 x").unwrap();
+    let c = w.add_channel(s, "/point", "cdr", &BTreeMap::new()).unwrap();
+    w.write_to_known_channel(&mcap::records::MessageHeader { channel_id: c, sequence: 0, log_time: 0, publish_time: 0 }, &[0, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]).unwrap();
+    w.finish().unwrap();
+    let pr = problems(&p);
+    assert!(pr.iter().any(|s| s.contains("/point has schema 'geometry_msgs/msg/Point'")), "{pr:?}");
+    // Export of an unknown channel names the ones there are.
+    let o = bin().args(["export", good.to_str().unwrap(), "--channel", "nope", "--csv", tmp("x.csv").to_str().unwrap()]).output().unwrap();
+    let e = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && e.contains("no channel 'nope'") && e.contains("/rig/x"), "{e}");
+}
