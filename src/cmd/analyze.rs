@@ -22,9 +22,12 @@ pub struct AnalyzeArgs {
     pub file: PathBuf,
     #[arg(long)]
     pub rate: Option<f64>,
-    /// Running speed in rpm (otherwise estimated per window from the signal).
+    /// Running speed in rpm (otherwise the recording's speed channel, else estimated per window).
     #[arg(long)]
     pub rpm: Option<f64>,
+    /// MCAP recordings: the channel (topic or sensor name; default the first).
+    #[arg(long)]
+    pub channel: Option<String>,
     /// Speed search range for the estimate, rpm.
     #[arg(long, default_value = "300,12000", value_delimiter = ',', num_args = 2)]
     pub speed_range: Vec<f64>,
@@ -87,7 +90,8 @@ fn print_window(w: usize, start_s: f64, len_s: f64, a: &WindowAnalysis, units: &
 }
 
 pub fn run(a: AnalyzeArgs) -> Result<()> {
-    let (x, rate) = super::load_signal(&a.file, a.rate)?;
+    let loaded = super::load(&a.file, a.rate, a.channel.as_deref())?;
+    let (x, rate) = (loaded.samples, loaded.rate);
     let (n, windows) = super::windowing(&a.file, x.len(), rate, a.window_s)?;
     if let Some(r) = a.rpm {
         if !(r > 0.0 && r.is_finite()) {
@@ -98,7 +102,7 @@ pub fn run(a: AnalyzeArgs) -> Result<()> {
     if !(lo_rpm > 0.0 && hi_rpm > lo_rpm) {
         bail!("--speed-range must be MIN,MAX rpm with 0 < MIN < MAX, got {lo_rpm},{hi_rpm}");
     }
-    let speed = match a.rpm {
+    let speed = match a.rpm.or(loaded.speed_rpm) {
         Some(r) => Speed::Known { hz: r / 60.0, source: SpeedSource::Channel },
         None => Speed::Estimate { min_hz: lo_rpm / 60.0, max_hz: hi_rpm / 60.0 },
     };

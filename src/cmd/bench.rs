@@ -18,6 +18,21 @@ pub enum BenchCommand {
     Ceemdan(CeemdanBench),
     /// CWT magnitudes per window (plan built once, distinct windows), with and without padding.
     Cwt(CwtBench),
+    /// Write and then stream back a raw MCAP recording (default 1 hour, 4 channels, 8192 Hz).
+    Recording(RecordingBench),
+}
+
+#[derive(Args, Debug)]
+pub struct RecordingBench {
+    #[arg(long, default_value_t = 60.0)]
+    pub minutes: f64,
+    #[arg(long, default_value_t = 4)]
+    pub channels: usize,
+    #[arg(long, default_value_t = 8192.0)]
+    pub rate: f64,
+    /// Folder for the temporary file (removed afterwards).
+    #[arg(long)]
+    pub dir: Option<std::path::PathBuf>,
 }
 
 #[derive(Args, Debug)]
@@ -66,6 +81,7 @@ pub fn run(b: BenchCommand) -> Result<()> {
     match b {
         BenchCommand::Ceemdan(c) => ceemdan(c),
         BenchCommand::Cwt(c) => cwt(c),
+        BenchCommand::Recording(r) => recording(r),
     }
 }
 
@@ -133,6 +149,51 @@ fn cwt(c: CwtBench) -> Result<()> {
         for r in &rows {
             println!("pad {:<8} FFT length {:>6}: median {:>6.1} ms per window ({:.2}x the floor), plan {:.1} ms", r["pad"].as_str().unwrap(), r["fft_len"], r["median_ms"].as_f64().unwrap(), r["ratio_to_ifft_floor"].as_f64().unwrap(), r["plan_ms"].as_f64().unwrap());
         }
+    }
+    Ok(())
+}
+
+fn recording(b: RecordingBench) -> Result<()> {
+    use rotorwatch::recording::{RawMessage, RawReader, RawWriter, SampleBlock};
+    use std::collections::BTreeMap;
+    let dir = b.dir.clone().unwrap_or_else(std::env::temp_dir);
+    let path = dir.join(format!("rotorwatch-bench-{}.mcap", std::process::id()));
+    let block = 1024usize;
+    let blocks = (b.minutes * 60.0 * b.rate / block as f64).ceil() as u64;
+    // A rotor-like signal with noise: sines plus a little randomness, as f32 (barely compresses).
+    let mut rng = rotorwatch::dsp::rng::Rng::new(1);
+    // 4096 distinct blocks (16 MB), beyond zstd's window, so nothing repeats within its reach.
+    let pattern: Vec<Vec<f32>> = (0..4096).map(|_| (0..block).map(|i| ((i as f64 * 0.025).sin() * 1e-5 + 1e-7 * rng.gaussian()) as f32).collect()).collect();
+    let t0 = Instant::now();
+    let mut w = RawWriter::create(&path)?;
+    let ids: Vec<_> = (0..b.channels).map(|k| w.add_samples(&format!("/bench/ch{k}"), &BTreeMap::new())).collect::<Result<_, _>>()?;
+    for seq in 0..blocks {
+        let t = (seq as f64 * block as f64 * 1e9 / b.rate) as u64;
+        for (k, id) in ids.iter().enumerate() {
+            let samples = pattern[(seq as usize * 7 + k) % pattern.len()].clone();
+            w.write_block(*id, &SampleBlock { sequence: seq, first_sample_time_ns: t, sample_rate_hz: b.rate, sensor: format!("ch{k}"), location: String::new(), units: "m".into(), samples })?;
+        }
+    }
+    w.finish()?;
+    let write_s = t0.elapsed().as_secs_f64();
+    let bytes = std::fs::metadata(&path)?.len();
+    let t1 = Instant::now();
+    let mut samples = 0u64;
+    for m in RawReader::open(&path)? {
+        if let RawMessage::Block { block, .. } = m? {
+            samples += block.samples.len() as u64;
+        }
+    }
+    let read_s = t1.elapsed().as_secs_f64();
+    std::fs::remove_file(&path).ok();
+    let span_s = blocks as f64 * block as f64 / b.rate;
+    println!(
+        "recording bench: {:.0} min x {} channels at {} Hz ({} samples, {:.0} MB on disk, zstd, 1 MiB chunks)",
+        span_s / 60.0, b.channels, b.rate, samples, bytes as f64 / 1e6
+    );
+    println!("write {write_s:.2} s = {:.0}x real time; read {read_s:.2} s = {:.0}x real time (target 200x each)", span_s / write_s, span_s / read_s);
+    if samples != blocks * block as u64 * b.channels as u64 {
+        anyhow::bail!("read back {samples} samples, wrote {}", blocks * block as u64 * b.channels as u64);
     }
     Ok(())
 }

@@ -15,11 +15,15 @@ use super::DecompositionOpts;
 
 #[derive(Args, Debug)]
 pub struct DecomposeArgs {
-    /// Signal file: raw little-endian f32 (.f32/.f32le), one-column CSV, WAV or .npy.
+    /// Signal file: raw little-endian f32 (.f32/.f32le), one-column CSV, WAV, .npy or an MCAP
+    /// recording.
     pub file: PathBuf,
-    /// Sample rate in Hz (WAV files carry their own).
+    /// Sample rate in Hz (WAV and MCAP files carry their own).
     #[arg(long)]
     pub rate: Option<f64>,
+    /// MCAP recordings: the channel (topic or sensor name; default the first).
+    #[arg(long)]
+    pub channel: Option<String>,
     /// Window length in seconds; every window shares one plan.
     #[arg(long, default_value_t = 4.0)]
     pub window_s: f64,
@@ -34,7 +38,8 @@ pub struct DecomposeArgs {
 }
 
 pub fn run(a: DecomposeArgs) -> Result<()> {
-    let (samples, rate) = super::load_signal(&a.file, a.rate)?;
+    let l = super::load(&a.file, a.rate, a.channel.as_deref())?;
+    let (samples, rate) = (l.samples, l.rate);
     let file = a.file.display();
     let (n, windows) = super::windowing(&a.file, samples.len(), rate, a.window_s)?;
     let skipped = samples.len() - windows * n;

@@ -12,13 +12,75 @@ use std::path::Path;
 use anyhow::{bail, Result};
 use rotorwatch::sigfile::read_signal;
 
-/// Read a signal file and settle its rate: `--rate`, or the WAV header's, never both
-/// disagreeing; reject a bad rate and non-finite samples with the file and sample named.
+/// A signal loaded for analysis, with the recording's mean speed when it has one.
+pub struct Loaded {
+    pub samples: Vec<f64>,
+    pub rate: f64,
+    pub speed_rpm: Option<f64>,
+}
+
+/// One channel of an MCAP recording (`channel`: topic, with or without `/`, or sensor name;
+/// default the first sample channel), its rate, and the mean of its speed channel.
+fn load_mcap(file: &Path, channel: Option<&str>) -> Result<Loaded> {
+    use rotorwatch::recording::{RawMessage, RawReader};
+    let (mut samples, mut rate, mut chosen) = (Vec::new(), None::<f64>, None::<String>);
+    let (mut rpm_sum, mut rpm_n) = (0.0, 0usize);
+    let mut topics = std::collections::BTreeSet::new();
+    for m in RawReader::open(file)? {
+        match m? {
+            RawMessage::Block { topic, block } => {
+                topics.insert(topic.clone());
+                let matches = match (channel, &chosen) {
+                    (Some(c), _) => topic.trim_start_matches('/') == c.trim_start_matches('/') || block.sensor == c,
+                    (None, None) => true,
+                    (None, Some(t)) => *t == topic,
+                };
+                if matches {
+                    if rate.is_some_and(|r| r != block.sample_rate_hz) {
+                        bail!("{}: channel {topic} changes rate to {} Hz at {} ns; `rotorwatch inspect` shows the problems", file.display(), block.sample_rate_hz, block.first_sample_time_ns);
+                    }
+                    rate = Some(block.sample_rate_hz);
+                    chosen.get_or_insert(topic);
+                    samples.extend(block.samples.iter().map(|&v| v as f64));
+                }
+            }
+            RawMessage::Speed { speed, .. } => {
+                if speed.speed_rpm.is_finite() {
+                    rpm_sum += speed.speed_rpm;
+                    rpm_n += 1;
+                }
+            }
+        }
+    }
+    let Some(rate) = rate else {
+        bail!("{}: no channel {} (channels: {})", file.display(), channel.unwrap_or("with samples"), topics.into_iter().collect::<Vec<_>>().join(", "));
+    };
+    Ok(Loaded { samples, rate, speed_rpm: (rpm_n > 0).then(|| rpm_sum / rpm_n as f64) })
+}
+
+/// Read a signal file and settle its rate: `--rate`, or the file's own (WAV header, MCAP
+/// channel), never both disagreeing; reject a bad rate and non-finite samples with the file and
+/// sample named.
 pub fn load_signal(file: &Path, rate: Option<f64>) -> Result<(Vec<f64>, f64)> {
-    let sig = read_signal(file)?;
+    let l = load(file, rate, None)?;
+    Ok((l.samples, l.rate))
+}
+
+/// As [`load_signal`], choosing an MCAP channel and returning the recording's speed.
+pub fn load(file: &Path, rate: Option<f64>, channel: Option<&str>) -> Result<Loaded> {
     let name = file.display();
+    let is_mcap = file.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case("mcap"));
+    let (sig, speed_rpm) = if is_mcap {
+        let l = load_mcap(file, channel)?;
+        (rotorwatch::sigfile::Signal { samples: l.samples, rate_hz: Some(l.rate) }, l.speed_rpm)
+    } else {
+        if let Some(c) = channel {
+            bail!("{name}: --channel {c} applies to MCAP recordings only");
+        }
+        (read_signal(file)?, None)
+    };
     let rate = match (rate, sig.rate_hz) {
-        (Some(r), Some(w)) if r != w => bail!("{name}: --rate {r} Hz disagrees with the WAV header's {w} Hz"),
+        (Some(r), Some(w)) if r != w => bail!("{name}: --rate {r} Hz disagrees with the file's own {w} Hz"),
         (Some(r), _) | (None, Some(r)) => r,
         (None, None) => bail!("{name}: --rate is required for this format"),
     };
@@ -28,7 +90,7 @@ pub fn load_signal(file: &Path, rate: Option<f64>) -> Result<(Vec<f64>, f64)> {
     if let Some((i, v)) = sig.samples.iter().enumerate().find(|(_, v)| !v.is_finite()) {
         bail!("{name}: sample {i} (t = {:.6} s) is {v}; clean or cut the file first", i as f64 / rate);
     }
-    Ok((sig.samples, rate))
+    Ok(Loaded { samples: sig.samples, rate, speed_rpm })
 }
 
 /// Samples per window and the number of whole windows, or a clear error.
