@@ -150,3 +150,67 @@ fn broken_files_get_clear_messages() {
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && e.contains("no channel 'nope'") && e.contains("/rig/x"), "{e}");
 }
+
+#[test]
+fn kill_9_while_writing_loses_at_most_one_chunk() {
+    let p = tmp("killed.mcap");
+    // Ten hours of four channels take many seconds to write: kill the writer part-way.
+    let mut child = bin().args(["bench", "recording", "--minutes", "600", "--keep", p.to_str().unwrap()]).stdout(std::process::Stdio::piped()).spawn().unwrap();
+    // Follow the writer's progress, then kill it (SIGKILL) once 2400 blocks per channel (5 min
+    // of data) were handed to it.
+    let mut lines = std::io::BufRead::lines(std::io::BufReader::new(child.stdout.take().unwrap()));
+    let mut handed = 0u64;
+    for line in lines.by_ref() {
+        let line = line.unwrap();
+        if let Some(n) = line.strip_prefix("written ").and_then(|r| r.split(' ').next()).and_then(|n| n.parse::<u64>().ok()) {
+            handed = n;
+            if n >= 2400 {
+                break;
+            }
+        }
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    // Blocks handed over before the last report: a lower bound on what the writer had.
+    let size = std::fs::metadata(&p).unwrap().len();
+    let mut samples = 0u64;
+    let mut next_seq = std::collections::BTreeMap::<String, u64>::new();
+    let mut ended_with_error = false;
+    for m in rotorwatch::recording::RawReader::open(&p).unwrap() {
+        match m {
+            Ok(rotorwatch::recording::RawMessage::Block { topic, block }) => {
+                let want = next_seq.entry(topic.clone()).or_insert(0);
+                assert_eq!(block.sequence, *want, "{topic}: blocks read back in order, none missing");
+                *want += 1;
+                samples += block.samples.len() as u64;
+            }
+            Ok(_) => {}
+            Err(_) => {
+                ended_with_error = true;
+                break;
+            }
+        }
+    }
+    assert!(ended_with_error, "a killed writer leaves an unfinished file");
+    // What is lost is the tail after the last complete record (opcode, u64 length, body): at
+    // most the chunk being written (1 MiB of samples before compression).
+    let bytes = std::fs::read(&p).unwrap();
+    let mut end = 8; // magic
+    while end + 9 <= bytes.len() {
+        let len = u64::from_le_bytes(bytes[end + 1..end + 9].try_into().unwrap()) as usize;
+        if end + 9 + len > bytes.len() {
+            break;
+        }
+        end += 9 + len;
+    }
+    let tail = size as usize - end;
+    // Data lost: what the writer had been handed but is not in a complete chunk. A 1 MiB chunk
+    // holds 1 MiB / (4 bytes x 1024 samples + headers), about 63 blocks per channel of four.
+    // The writer reports after every block; it may write a few more before the kill lands,
+    // which this count misses, so the bound is checked with no margin.
+    let read_blocks = samples / 1024 / 4;
+    let lost_blocks = handed.saturating_sub(read_blocks);
+    println!("handed {handed} blocks per channel, read back {read_blocks}; lost {lost_blocks} blocks per channel ({:.1} s); incomplete tail {tail} bytes", lost_blocks as f64 * 1024.0 / 8192.0);
+    assert!(read_blocks > 1000, "read back only {read_blocks} blocks");
+    assert!(lost_blocks <= 64, "lost {lost_blocks} blocks per channel, more than one chunk");
+}

@@ -33,6 +33,9 @@ pub struct RecordingBench {
     /// Folder for the temporary file (removed afterwards).
     #[arg(long)]
     pub dir: Option<std::path::PathBuf>,
+    /// Write to this file and keep it, writing only (no read-back).
+    #[arg(long)]
+    pub keep: Option<std::path::PathBuf>,
 }
 
 #[derive(Args, Debug)]
@@ -157,7 +160,7 @@ fn recording(b: RecordingBench) -> Result<()> {
     use rotorwatch::recording::{RawMessage, RawReader, RawWriter, SampleBlock};
     use std::collections::BTreeMap;
     let dir = b.dir.clone().unwrap_or_else(std::env::temp_dir);
-    let path = dir.join(format!("rotorwatch-bench-{}.mcap", std::process::id()));
+    let path = b.keep.clone().unwrap_or_else(|| dir.join(format!("rotorwatch-bench-{}.mcap", std::process::id())));
     let block = 1024usize;
     let blocks = (b.minutes * 60.0 * b.rate / block as f64).ceil() as u64;
     // A rotor-like signal with noise: sines plus a little randomness, as f32 (barely compresses).
@@ -167,7 +170,14 @@ fn recording(b: RecordingBench) -> Result<()> {
     let t0 = Instant::now();
     let mut w = RawWriter::create(&path)?;
     let ids: Vec<_> = (0..b.channels).map(|k| w.add_samples(&format!("/bench/ch{k}"), &BTreeMap::new())).collect::<Result<_, _>>()?;
+    let mut stdout = std::io::stdout();
     for seq in 0..blocks {
+        if b.keep.is_some() {
+            // Progress for a test that kills the writer: blocks handed to the writer so far.
+            use std::io::Write;
+            let _ = writeln!(stdout, "written {} blocks per channel", seq);
+            let _ = stdout.flush();
+        }
         let t = (seq as f64 * block as f64 * 1e9 / b.rate) as u64;
         for (k, id) in ids.iter().enumerate() {
             let samples = pattern[(seq as usize * 7 + k) % pattern.len()].clone();
@@ -177,6 +187,10 @@ fn recording(b: RecordingBench) -> Result<()> {
     w.finish()?;
     let write_s = t0.elapsed().as_secs_f64();
     let bytes = std::fs::metadata(&path)?.len();
+    if b.keep.is_some() {
+        println!("wrote {} ({bytes} bytes) in {write_s:.2} s", path.display());
+        return Ok(());
+    }
     let t1 = Instant::now();
     let mut samples = 0u64;
     for m in RawReader::open(&path)? {
