@@ -14,6 +14,7 @@
 
 pub mod cdr;
 pub mod inspect;
+pub mod results;
 
 use std::collections::BTreeMap;
 use std::fs::File;

@@ -1,0 +1,241 @@
+//! The results file of a run (`results.mcap`): alerts, per-window orders, spectra, scalograms
+//! and run metadata. Small and quick to query, apart from the raw samples.
+//!
+//! Every channel is JSON with a JSON Schema (`jsonschema`), which Foxglove shows natively:
+//! - `/alerts` (`rotorwatch.Alert`) and `/alerts/log` (`foxglove.Log`, for the Log panel);
+//! - `/orders/<channel>` (`rotorwatch.Orders`): 1X..4X from the raw FFT and from CEEMDAN-CWT,
+//!   the chosen IMFs, and baseline and ratio when a tracker provides them;
+//! - `/spectrum/<channel>` (`rotorwatch.Spectrum`): the time-averaged CWT magnitude of a window
+//!   with its frequency axis (Foxglove's Plot panel plots the arrays by index);
+//! - `/scalogram/<channel>` (`foxglove.RawImage`, `mono8`): the window's scalogram, rows from
+//!   the highest frequency down;
+//! - run metadata (config, versions, rig, sensors) as MCAP metadata records.
+
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+use serde_json::json;
+
+use super::RecordingError;
+use crate::dsp::orders::OrderReading;
+
+/// Results chunks are small: 256 KiB keeps the loss on a kill to a few seconds of results.
+const RESULTS_CHUNK_BYTES: u64 = 256 << 10;
+
+/// An alert, with its evidence.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct AlertRecord {
+    pub time_ns: u64,
+    pub rig: String,
+    pub channel: String,
+    /// "alert", "danger", "not_ok" or "clear".
+    pub level: String,
+    pub window_start_s: f64,
+    pub window_end_s: f64,
+    pub speed_rpm: f64,
+    pub amp_1x: f64,
+    pub amp_2x: f64,
+    pub baseline_2x: f64,
+    pub ratio: f64,
+    pub chosen_imfs: Vec<usize>,
+    pub message: String,
+}
+
+fn order_json(o: &OrderReading) -> serde_json::Value {
+    json!({"order": o.order, "freq_hz": o.freq_hz, "amplitude": o.amplitude, "phase_deg": o.phase_deg})
+}
+
+fn schema_alert() -> serde_json::Value {
+    json!({"type": "object", "title": "rotorwatch.Alert", "properties": {
+        "time_ns": {"type": "integer"}, "rig": {"type": "string"}, "channel": {"type": "string"},
+        "level": {"type": "string", "enum": ["alert", "danger", "not_ok", "clear"]},
+        "window_start_s": {"type": "number"}, "window_end_s": {"type": "number"}, "speed_rpm": {"type": "number"},
+        "amp_1x": {"type": "number"}, "amp_2x": {"type": "number"}, "baseline_2x": {"type": "number"}, "ratio": {"type": "number"},
+        "chosen_imfs": {"type": "array", "items": {"type": "integer"}}, "message": {"type": "string"}}})
+}
+
+fn schema_orders() -> serde_json::Value {
+    let order = json!({"type": "object", "properties": {"order": {"type": "integer"}, "freq_hz": {"type": "number"}, "amplitude": {"type": "number"}, "phase_deg": {"type": "number"}}});
+    json!({"type": "object", "title": "rotorwatch.Orders", "properties": {
+        "time_ns": {"type": "integer"}, "window_start_s": {"type": "number"}, "speed_rpm": {"type": "number"},
+        "fft": {"type": "array", "items": order}, "cwt": {"type": "array", "items": order},
+        "chosen_imfs": {"type": "array", "items": {"type": "integer"}},
+        "baseline_2x": {"type": ["number", "null"]}, "ratio": {"type": ["number", "null"]}}})
+}
+
+fn schema_spectrum() -> serde_json::Value {
+    let arr = json!({"type": "array", "items": {"type": "number"}});
+    json!({"type": "object", "title": "rotorwatch.Spectrum", "properties": {"time_ns": {"type": "integer"}, "freqs_hz": arr, "cwt_raw": arr, "cwt_rotor_band": arr}})
+}
+
+fn schema_time() -> serde_json::Value {
+    json!({"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}})
+}
+
+fn schema_log() -> serde_json::Value {
+    json!({"type": "object", "title": "foxglove.Log", "properties": {"timestamp": schema_time(), "level": {"type": "integer"},
+        "message": {"type": "string"}, "name": {"type": "string"}, "file": {"type": "string"}, "line": {"type": "integer"}}})
+}
+
+fn schema_raw_image() -> serde_json::Value {
+    json!({"type": "object", "title": "foxglove.RawImage", "properties": {"timestamp": schema_time(), "frame_id": {"type": "string"},
+        "width": {"type": "integer"}, "height": {"type": "integer"}, "encoding": {"type": "string"}, "step": {"type": "integer"},
+        "data": {"type": "string", "contentEncoding": "base64"}}})
+}
+
+fn stamp(ns: u64) -> serde_json::Value {
+    json!({"sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000})
+}
+
+/// Standard base64 (RFC 4648) of `b`, for JSON byte fields.
+pub fn base64(b: &[u8]) -> String {
+    const T: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+    let mut s = String::with_capacity(b.len().div_ceil(3) * 4);
+    for c in b.chunks(3) {
+        let v = (c[0] as u32) << 16 | (*c.get(1).unwrap_or(&0) as u32) << 8 | *c.get(2).unwrap_or(&0) as u32;
+        for (k, shift) in [18, 12, 6, 0].iter().enumerate() {
+            s.push(if k <= c.len() { T[(v >> shift) as usize & 63] as char } else { '=' });
+        }
+    }
+    s
+}
+
+/// Writer of a run's results file.
+pub struct ResultsWriter {
+    path: PathBuf,
+    w: mcap::Writer<BufWriter<File>>,
+    schemas: BTreeMap<&'static str, u16>,
+    channels: BTreeMap<String, u16>,
+    seq: BTreeMap<u16, u32>,
+}
+
+impl ResultsWriter {
+    pub fn create(path: &Path) -> Result<Self, RecordingError> {
+        let f = File::create(path).map_err(|source| RecordingError::Io { path: path.into(), source })?;
+        let me = |source| RecordingError::Mcap { path: path.into(), source };
+        let mut w = mcap::WriteOptions::new().compression(Some(mcap::Compression::Zstd)).chunk_size(Some(RESULTS_CHUNK_BYTES)).create(BufWriter::new(f)).map_err(me)?;
+        let mut schemas = BTreeMap::new();
+        for (name, s) in [("rotorwatch.Alert", schema_alert()), ("rotorwatch.Orders", schema_orders()), ("rotorwatch.Spectrum", schema_spectrum()), ("foxglove.Log", schema_log()), ("foxglove.RawImage", schema_raw_image())] {
+            let id = w.add_schema(name, "jsonschema", s.to_string().as_bytes()).map_err(me)?;
+            schemas.insert(name, id);
+        }
+        Ok(ResultsWriter { path: path.into(), w, schemas, channels: BTreeMap::new(), seq: BTreeMap::new() })
+    }
+
+    fn send(&mut self, schema: &'static str, topic: &str, time_ns: u64, v: &serde_json::Value) -> Result<(), RecordingError> {
+        let me = |source| RecordingError::Mcap { path: self.path.clone(), source };
+        let id = match self.channels.get(topic) {
+            Some(&id) => id,
+            None => {
+                let id = self.w.add_channel(self.schemas[schema], topic, "json", &BTreeMap::new()).map_err(|source| RecordingError::Mcap { path: self.path.clone(), source })?;
+                self.channels.insert(topic.to_string(), id);
+                id
+            }
+        };
+        let seq = self.seq.entry(id).or_insert(0);
+        *seq += 1;
+        let header = mcap::records::MessageHeader { channel_id: id, sequence: *seq, log_time: time_ns, publish_time: time_ns };
+        let res = self.w.write_to_known_channel(&header, v.to_string().as_bytes());
+        res.map_err(me)
+    }
+
+    /// An alert on `/alerts`, and the same as a foxglove.Log line on `/alerts/log`.
+    pub fn write_alert(&mut self, a: &AlertRecord) -> Result<(), RecordingError> {
+        let v = serde_json::to_value(a).expect("alerts serialise");
+        self.send("rotorwatch.Alert", "/alerts", a.time_ns, &v)?;
+        // foxglove.Log levels: 2 info, 3 warning, 4 error.
+        let level = match a.level.as_str() { "danger" => 4, "alert" | "not_ok" => 3, _ => 2 };
+        let log = json!({"timestamp": stamp(a.time_ns), "level": level, "message": a.message, "name": format!("rotorwatch/{}", a.rig), "file": a.channel, "line": 0});
+        self.send("foxglove.Log", "/alerts/log", a.time_ns, &log)
+    }
+
+    /// One window's orders on `/orders/<channel>`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn write_orders(&mut self, channel: &str, time_ns: u64, window_start_s: f64, speed_rpm: f64, fft: &[OrderReading], cwt: &[OrderReading], chosen_imfs: &[usize], baseline_2x: Option<f64>, ratio: Option<f64>) -> Result<(), RecordingError> {
+        let v = json!({"time_ns": time_ns, "window_start_s": window_start_s, "speed_rpm": speed_rpm,
+            "fft": fft.iter().map(order_json).collect::<Vec<_>>(), "cwt": cwt.iter().map(order_json).collect::<Vec<_>>(),
+            "chosen_imfs": chosen_imfs, "baseline_2x": baseline_2x, "ratio": ratio});
+        self.send("rotorwatch.Orders", &format!("/orders/{channel}"), time_ns, &v)
+    }
+
+    /// A window's time-averaged CWT spectra on `/spectrum/<channel>`.
+    pub fn write_spectrum(&mut self, channel: &str, time_ns: u64, freqs_hz: &[f64], cwt_raw: &[f64], cwt_band: &[f64]) -> Result<(), RecordingError> {
+        let v = json!({"time_ns": time_ns, "freqs_hz": freqs_hz, "cwt_raw": cwt_raw, "cwt_rotor_band": cwt_band});
+        self.send("rotorwatch.Spectrum", &format!("/spectrum/{channel}"), time_ns, &v)
+    }
+
+    /// A scalogram as a mono8 image on `/scalogram/<channel>`: `values` row-major
+    /// `[rows, cols]` with rows ascending in frequency, scaled to the maximum; drawn highest
+    /// frequency on top.
+    pub fn write_scalogram(&mut self, channel: &str, time_ns: u64, values: &[f32], rows: usize, cols: usize) -> Result<(), RecordingError> {
+        let max = values.iter().fold(0.0f32, |m, v| m.max(*v)).max(f32::MIN_POSITIVE);
+        let mut px = Vec::with_capacity(rows * cols);
+        for r in (0..rows).rev() {
+            px.extend(values[r * cols..(r + 1) * cols].iter().map(|v| (255.0 * v / max).round().clamp(0.0, 255.0) as u8));
+        }
+        let v = json!({"timestamp": stamp(time_ns), "frame_id": channel, "width": cols, "height": rows, "encoding": "mono8", "step": cols, "data": base64(&px)});
+        self.send("foxglove.RawImage", &format!("/scalogram/{channel}"), time_ns, &v)
+    }
+
+    /// Run metadata (config, versions, rig, sensor locations).
+    pub fn write_metadata(&mut self, name: &str, entries: BTreeMap<String, String>) -> Result<(), RecordingError> {
+        let m = mcap::records::Metadata { name: name.into(), metadata: entries };
+        let res = self.w.write_metadata(&m);
+        res.map_err(|source| RecordingError::Mcap { path: self.path.clone(), source })
+    }
+
+    pub fn finish(mut self) -> Result<(), RecordingError> {
+        let res = self.w.finish();
+        res.map(|_| ()).map_err(|source| RecordingError::Mcap { path: self.path.clone(), source })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn base64_matches_rfc4648() {
+        assert_eq!(base64(b""), "");
+        assert_eq!(base64(b"f"), "Zg==");
+        assert_eq!(base64(b"fo"), "Zm8=");
+        assert_eq!(base64(b"foo"), "Zm9v");
+        assert_eq!(base64(b"foobar"), "Zm9vYmFy");
+    }
+
+    #[test]
+    fn results_read_back_as_json_with_their_schemas() {
+        let p = std::env::temp_dir().join(format!("rw-results-{}.mcap", std::process::id()));
+        let mut w = ResultsWriter::create(&p).unwrap();
+        w.write_metadata("run", BTreeMap::from([("rig".into(), "rig1".into())])).unwrap();
+        let o = OrderReading { order: 2, freq_hz: 66.6, amplitude: 0.3, phase_deg: 10.0 };
+        w.write_orders("disk2_x", 5, 0.0, 1998.0, &[o], &[o], &[4, 5], Some(0.25), Some(1.2)).unwrap();
+        w.write_spectrum("disk2_x", 5, &[10.0, 20.0], &[0.1, 0.2], &[0.0, 0.2]).unwrap();
+        w.write_scalogram("disk2_x", 5, &[0.0, 1.0, 0.5, 0.25], 2, 2).unwrap();
+        let a = AlertRecord { time_ns: 9, rig: "rig1".into(), channel: "disk2_x".into(), level: "alert".into(), window_start_s: 4.0, window_end_s: 8.0, speed_rpm: 1998.0, amp_1x: 1.0, amp_2x: 0.5, baseline_2x: 0.3, ratio: 1.7, chosen_imfs: vec![4, 5], message: "2X vector left its acceptance region".into() };
+        w.write_alert(&a).unwrap();
+        w.finish().unwrap();
+        let f = std::io::BufReader::new(File::open(&p).unwrap());
+        let mut seen = BTreeMap::new();
+        for m in mcap::io::MessageReader::new(f) {
+            let m = m.unwrap();
+            let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+            let schema = m.channel.schema.as_ref().unwrap();
+            assert_eq!(schema.encoding, "jsonschema");
+            seen.insert(m.channel.topic.clone(), (schema.name.clone(), v));
+        }
+        assert_eq!(seen["/alerts"].1["amp_2x"], 0.5);
+        assert_eq!(seen["/alerts/log"].0, "foxglove.Log");
+        assert_eq!(seen["/alerts/log"].1["level"], 3);
+        assert_eq!(seen["/orders/disk2_x"].1["cwt"][0]["amplitude"], 0.3);
+        assert_eq!(seen["/spectrum/disk2_x"].1["freqs_hz"][1], 20.0);
+        let img = &seen["/scalogram/disk2_x"].1;
+        assert_eq!((img["width"].as_u64(), img["height"].as_u64(), img["encoding"].as_str()), (Some(2), Some(2), Some("mono8")));
+        // Highest frequency row first: [0.5, 0.25] then [0.0, 1.0], scaled to 255.
+        assert_eq!(img["data"], base64(&[128, 64, 0, 255]));
+        std::fs::remove_file(&p).ok();
+    }
+}
