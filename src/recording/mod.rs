@@ -10,7 +10,8 @@
 //! mcap-ros2-support); run metadata goes into MCAP metadata records.
 //!
 //! Files are chunked with zstd, 1 MiB chunks: a writer killed mid-run loses at most the chunk in
-//! progress (about 6-8 s of four 8192 Hz channels); every complete chunk reads back.
+//! progress (about 6-8 s of four 8192 Hz channels); every complete chunk reads back. Finished
+//! files carry a chunk index, and [`for_each_from`] seeks by time through it.
 
 pub mod cdr;
 pub mod inspect;
@@ -122,6 +123,8 @@ pub enum RecordingError {
     Decode { path: PathBuf, topic: String, time_ns: u64, source: CdrError },
     #[error("{path}: topic {topic} has schema '{schema}' (encoding '{encoding}'), not a rotorwatch recording schema")]
     UnknownSchema { path: PathBuf, topic: String, schema: String, encoding: String },
+    #[error("{path}: no summary (the file was not finished); read it from the start instead")]
+    NoIndex { path: PathBuf },
 }
 
 /// Writer of raw recordings (one MCAP file).
@@ -234,6 +237,41 @@ impl Iterator for RawReader {
             _ => Err(RecordingError::UnknownSchema { path: self.path.clone(), topic, schema, encoding }),
         })
     }
+}
+
+/// Seek by time through the file's chunk index: decode the messages at or after `start_ns`,
+/// reading only the chunks whose time range reaches it, and hand them to `f` in chunk order.
+/// Returns how many chunks were read.
+///
+/// # Errors
+/// [`RecordingError::NoIndex`] when the file has no summary (a truncated file: read it with
+/// [`RawReader`] instead); read and decode errors as for [`RawReader`].
+pub fn for_each_from(path: &Path, start_ns: u64, mut f: impl FnMut(RawMessage)) -> Result<usize, RecordingError> {
+    let file = File::open(path).map_err(|source| RecordingError::Io { path: path.into(), source })?;
+    // SAFETY: the file is only read; a writer changing it underneath would give read errors,
+    // not memory unsafety, because every range is checked against the mapping's length.
+    let map = unsafe { memmap2::Mmap::map(&file) }.map_err(|source| RecordingError::Io { path: path.into(), source })?;
+    let me = |source| RecordingError::Mcap { path: path.into(), source };
+    let summary = mcap::Summary::read(&map).map_err(me)?.ok_or_else(|| RecordingError::NoIndex { path: path.into() })?;
+    let mut chunks: Vec<_> = summary.chunk_indexes.iter().filter(|c| c.message_end_time >= start_ns).collect();
+    chunks.sort_by_key(|c| (c.message_start_time, c.chunk_start_offset));
+    for c in &chunks {
+        for m in summary.stream_chunk(&map, c).map_err(me)? {
+            let m = m.map_err(me)?;
+            if m.log_time < start_ns {
+                continue;
+            }
+            let topic = m.channel.topic.clone();
+            let schema = m.channel.schema.as_ref().map_or("", |s| s.name.as_str());
+            let err = |source| RecordingError::Decode { path: path.into(), topic: topic.clone(), time_ns: m.log_time, source };
+            match schema {
+                SAMPLE_BLOCK_NAME => f(RawMessage::Block { topic: topic.clone(), block: SampleBlock::decode(&m.data).map_err(err)? }),
+                SPEED_NAME => f(RawMessage::Speed { topic: topic.clone(), speed: SpeedSample::decode(&m.data).map_err(err)? }),
+                _ => {}
+            }
+        }
+    }
+    Ok(chunks.len())
 }
 
 #[cfg(test)]

@@ -80,3 +80,28 @@ fn not_mcap_and_missing_files_are_clear_errors() {
     let e = RawReader::open(&tmp("missing.mcap")).err().unwrap().to_string();
     assert!(e.contains("missing.mcap"), "{e}");
 }
+
+#[test]
+fn seek_by_time_reads_only_the_chunks_it_needs() {
+    let p = tmp("seek.mcap");
+    // 300 blocks of three channels: 37.5 s over several 1 MiB chunks.
+    let written = write_run(&p, 300);
+    let start = 1_000_000_000 + 200 * 1024 * 1_000_000_000 / 8192; // block 200
+    let mut got = Vec::new();
+    let chunks = for_each_from(&p, start, |m| got.push(m)).unwrap();
+    let want: Vec<_> = written
+        .into_iter()
+        .filter(|m| match m {
+            RawMessage::Block { block, .. } => block.first_sample_time_ns >= start,
+            RawMessage::Speed { speed, .. } => speed.time_ns >= start,
+        })
+        .collect();
+    assert_eq!(got, want);
+    let total_chunks = for_each_from(&p, 0, |_| {}).unwrap();
+    assert!(chunks < total_chunks, "seek read {chunks} of {total_chunks} chunks");
+    // An unfinished file has no index: a clear error.
+    let bytes = std::fs::read(&p).unwrap();
+    let cut = tmp("seek-cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    assert!(matches!(for_each_from(&cut, 0, |_| {}), Err(RecordingError::NoIndex { .. }) | Err(RecordingError::Mcap { .. })));
+}
