@@ -199,6 +199,84 @@ impl RawWriter {
     }
 }
 
+/// A raw recording split across files `raw-0000.mcap`, `raw-0001.mcap`, ... in a directory,
+/// a new file begun when the current one passes `max_bytes` of samples or `max_s` of data
+/// (raw data is about 450 MB an hour for four channels and barely compresses). Every file holds
+/// all channels and reads on its own.
+pub struct RotatingRawWriter {
+    dir: PathBuf,
+    max_bytes: u64,
+    max_s: f64,
+    index: usize,
+    current: RawWriter,
+    file_bytes: u64,
+    file_start_ns: Option<u64>,
+    specs: Vec<(String, BTreeMap<String, String>, bool)>,
+    ids: Vec<ChannelId>,
+    files: Vec<PathBuf>,
+}
+
+impl RotatingRawWriter {
+    pub fn create(dir: &Path, max_bytes: u64, max_s: f64) -> Result<Self, RecordingError> {
+        std::fs::create_dir_all(dir).map_err(|source| RecordingError::Io { path: dir.into(), source })?;
+        let first = dir.join("raw-0000.mcap");
+        Ok(RotatingRawWriter { dir: dir.into(), max_bytes, max_s, index: 0, current: RawWriter::create(&first)?, file_bytes: 0, file_start_ns: None, specs: vec![], ids: vec![], files: vec![first] })
+    }
+
+    fn add(&mut self, topic: &str, meta: &BTreeMap<String, String>, speed: bool) -> Result<ChannelId, RecordingError> {
+        let id = if speed { self.current.add_speed(topic)? } else { self.current.add_samples(topic, meta)? };
+        self.specs.push((topic.into(), meta.clone(), speed));
+        self.ids.push(id);
+        Ok(ChannelId(self.ids.len() as u16 - 1))
+    }
+
+    /// A sample channel; the id is stable across files.
+    pub fn add_samples(&mut self, topic: &str, meta: &BTreeMap<String, String>) -> Result<ChannelId, RecordingError> {
+        self.add(topic, meta, false)
+    }
+
+    pub fn add_speed(&mut self, topic: &str) -> Result<ChannelId, RecordingError> {
+        self.add(topic, &BTreeMap::new(), true)
+    }
+
+    fn rotate_if_due(&mut self, time_ns: u64) -> Result<(), RecordingError> {
+        let start = *self.file_start_ns.get_or_insert(time_ns);
+        if self.file_bytes < self.max_bytes && (time_ns.saturating_sub(start) as f64) * 1e-9 < self.max_s {
+            return Ok(());
+        }
+        self.index += 1;
+        let path = self.dir.join(format!("raw-{:04}.mcap", self.index));
+        let old = std::mem::replace(&mut self.current, RawWriter::create(&path)?);
+        old.finish()?;
+        self.files.push(path);
+        self.ids.clear();
+        for (topic, meta, speed) in &self.specs {
+            let id = if *speed { self.current.add_speed(topic)? } else { self.current.add_samples(topic, meta)? };
+            self.ids.push(id);
+        }
+        self.file_bytes = 0;
+        self.file_start_ns = Some(time_ns);
+        Ok(())
+    }
+
+    pub fn write_block(&mut self, ch: ChannelId, b: &SampleBlock) -> Result<(), RecordingError> {
+        self.rotate_if_due(b.first_sample_time_ns)?;
+        self.file_bytes += 4 * b.samples.len() as u64;
+        self.current.write_block(self.ids[ch.0 as usize], b)
+    }
+
+    pub fn write_speed(&mut self, ch: ChannelId, sequence: u64, s: &SpeedSample) -> Result<(), RecordingError> {
+        self.rotate_if_due(s.time_ns)?;
+        self.current.write_speed(self.ids[ch.0 as usize], sequence, s)
+    }
+
+    /// Finish the last file; returns every file written, in order.
+    pub fn finish(self) -> Result<Vec<PathBuf>, RecordingError> {
+        self.current.finish()?;
+        Ok(self.files)
+    }
+}
+
 /// One decoded message of a raw recording.
 #[derive(Debug, Clone, PartialEq)]
 pub enum RawMessage {
