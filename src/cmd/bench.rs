@@ -191,6 +191,7 @@ fn recording(b: RecordingBench) -> Result<()> {
         println!("wrote {} ({bytes} bytes) in {write_s:.2} s", path.display());
         return Ok(());
     }
+    reset_peak_rss();
     let t1 = Instant::now();
     let mut samples = 0u64;
     for m in RawReader::open(&path)? {
@@ -206,6 +207,7 @@ fn recording(b: RecordingBench) -> Result<()> {
         span_s / 60.0, b.channels, b.rate, samples, bytes as f64 / 1e6
     );
     println!("write {write_s:.2} s = {:.0}x real time; read {read_s:.2} s = {:.0}x real time (target 200x each)", span_s / write_s, span_s / read_s);
+    println!("peak RSS while streaming the file back: {} MB (the file is {:.0} MB)", peak_rss_mb().map_or("n/a".into(), |r| format!("{r:.0}")), bytes as f64 / 1e6);
     if samples != blocks * block as u64 * b.channels as u64 {
         anyhow::bail!("read back {samples} samples, wrote {}", blocks * block as u64 * b.channels as u64);
     }
