@@ -84,20 +84,9 @@ fn read_csv(path: &Path) -> Result<Signal, SigFileError> {
 }
 
 fn read_wav(path: &Path) -> Result<Signal, SigFileError> {
-    let mut r = hound::WavReader::open(path).map_err(|e| format_err(path, format!("not a readable WAV file: {e}")))?;
-    let spec = r.spec();
-    let ch = spec.channels as usize;
-    let all: Vec<f64> = match spec.sample_format {
-        hound::SampleFormat::Float => r.samples::<f32>().map(|s| s.map(|v| v as f64)).collect::<Result<_, _>>(),
-        hound::SampleFormat::Int => {
-            let scale = 1.0 / (1u64 << (spec.bits_per_sample - 1)) as f64;
-            r.samples::<i32>().map(|s| s.map(|v| v as f64 * scale)).collect::<Result<_, _>>()
-        }
-    }
-    .map_err(|e| format_err(path, format!("bad WAV data: {e}")))?;
-    // First channel; multi-channel selection arrives with `import`.
-    let samples = all.iter().step_by(ch.max(1)).copied().collect();
-    Ok(Signal { samples, rate_hz: Some(spec.sample_rate as f64) })
+    // The first channel; `import` chooses among several.
+    let (mut cols, rate) = read_wav_channels(path)?;
+    Ok(Signal { samples: cols.swap_remove(0), rate_hz: Some(rate) })
 }
 
 /// Element types of .npy arrays handled here.
