@@ -18,16 +18,11 @@ use super::DecompositionOpts;
 
 #[derive(Args, Debug)]
 pub struct AnalyzeArgs {
-    /// Signal file: raw f32, one-column CSV, WAV or .npy.
-    pub file: PathBuf,
-    #[arg(long)]
-    pub rate: Option<f64>,
+    #[command(flatten)]
+    pub input: super::SignalInput,
     /// Running speed in rpm (otherwise the recording's speed channel, else estimated per window).
     #[arg(long)]
     pub rpm: Option<f64>,
-    /// MCAP recordings: the channel (topic or sensor name; default the first).
-    #[arg(long)]
-    pub channel: Option<String>,
     /// Speed search range for the estimate, rpm.
     #[arg(long, default_value = "300,12000", value_delimiter = ',', num_args = 2)]
     pub speed_range: Vec<f64>,
@@ -90,9 +85,9 @@ fn print_window(w: usize, start_s: f64, len_s: f64, a: &WindowAnalysis, units: &
 }
 
 pub fn run(a: AnalyzeArgs) -> Result<()> {
-    let loaded = super::load(&a.file, a.rate, a.channel.as_deref())?;
+    let loaded = a.input.load()?;
     let (x, rate) = (loaded.samples, loaded.rate);
-    let (n, windows) = super::windowing(&a.file, x.len(), rate, a.window_s)?;
+    let (n, windows) = super::windowing(&a.input.file, x.len(), rate, a.window_s)?;
     if let Some(r) = a.rpm {
         if !(r > 0.0 && r.is_finite()) {
             bail!("--rpm must be a positive number, got {r}");
@@ -114,14 +109,14 @@ pub fn run(a: AnalyzeArgs) -> Result<()> {
         let seg = &x[w * n..(w + 1) * n];
         let r = analyzer
             .analyze(seg, speed, previous.as_deref())
-            .with_context(|| format!("{}: window {w} ({:.3}-{:.3} s)", a.file.display(), (w * n) as f64 / rate, ((w + 1) * n) as f64 / rate))?;
+            .with_context(|| format!("{}: window {w} ({:.3}-{:.3} s)", a.input.file.display(), (w * n) as f64 / rate, ((w + 1) * n) as f64 / rate))?;
         previous = Some(r.selection.chosen.clone());
         results.push(r);
     }
     let len_s = n as f64 / rate;
     if a.json {
         let ws: Vec<Value> = results.iter().enumerate().map(|(w, r)| window_json(w, w as f64 * len_s, r)).collect();
-        let j = json!({"file": a.file, "rate_hz": rate, "window_s": a.window_s, "method": a.opts.method, "stop_rule": a.opts.stop.to_string(),
+        let j = json!({"file": a.input.file, "rate_hz": rate, "window_s": a.window_s, "method": a.opts.method, "stop_rule": a.opts.stop.to_string(),
             "ensemble": a.opts.ensemble, "noise": a.opts.noise, "seed": a.opts.seed, "wavelet": a.wavelet.to_string(), "units": a.units,
             "phase_reference": "window centre, cosine", "windows": ws, "skipped_tail_samples": x.len() - windows * n});
         println!("{}", serde_json::to_string_pretty(&j)?);

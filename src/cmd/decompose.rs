@@ -15,15 +15,8 @@ use super::DecompositionOpts;
 
 #[derive(Args, Debug)]
 pub struct DecomposeArgs {
-    /// Signal file: raw little-endian f32 (.f32/.f32le), one-column CSV, WAV, .npy or an MCAP
-    /// recording.
-    pub file: PathBuf,
-    /// Sample rate in Hz (WAV and MCAP files carry their own).
-    #[arg(long)]
-    pub rate: Option<f64>,
-    /// MCAP recordings: the channel (topic or sensor name; default the first).
-    #[arg(long)]
-    pub channel: Option<String>,
+    #[command(flatten)]
+    pub input: super::SignalInput,
     /// Window length in seconds; every window shares one plan.
     #[arg(long, default_value_t = 4.0)]
     pub window_s: f64,
@@ -38,10 +31,10 @@ pub struct DecomposeArgs {
 }
 
 pub fn run(a: DecomposeArgs) -> Result<()> {
-    let l = super::load(&a.file, a.rate, a.channel.as_deref())?;
+    let l = a.input.load()?;
     let (samples, rate) = (l.samples, l.rate);
-    let file = a.file.display();
-    let (n, windows) = super::windowing(&a.file, samples.len(), rate, a.window_s)?;
+    let file = a.input.file.display();
+    let (n, windows) = super::windowing(&a.input.file, samples.len(), rate, a.window_s)?;
     let skipped = samples.len() - windows * n;
 
     let t0 = Instant::now();
@@ -85,7 +78,7 @@ pub fn run(a: DecomposeArgs) -> Result<()> {
         .collect();
     if a.json {
         let out = json!({
-            "file": a.file, "rate_hz": rate, "window_s": a.window_s, "samples_per_window": n,
+            "file": a.input.file, "rate_hz": rate, "window_s": a.window_s, "samples_per_window": n,
             "windows": summaries, "skipped_tail_samples": skipped,
             "method": a.opts.method, "stop_rule": a.opts.stop.to_string(), "max_sifts": a.opts.max_sifts,
             "ensemble": a.opts.ensemble, "noise": a.opts.noise, "seed": a.opts.seed, "threads": a.opts.threads(),

@@ -12,6 +12,26 @@ use std::path::Path;
 use anyhow::{bail, Result};
 use rotorwatch::sigfile::read_signal;
 
+/// The input of commands that read one signal: a file, its rate, and for MCAP the channel.
+#[derive(Args, Debug, Clone)]
+pub struct SignalInput {
+    /// Signal file: raw little-endian f32 (.f32/.f32le), one-column CSV, WAV, .npy or an MCAP
+    /// recording.
+    pub file: std::path::PathBuf,
+    /// Sample rate in Hz (WAV and MCAP files carry their own).
+    #[arg(long)]
+    pub rate: Option<f64>,
+    /// MCAP recordings: the channel (topic or sensor name; default the first).
+    #[arg(long)]
+    pub channel: Option<String>,
+}
+
+impl SignalInput {
+    pub fn load(&self) -> Result<Loaded> {
+        load(&self.file, self.rate, self.channel.as_deref())
+    }
+}
+
 /// A signal loaded for analysis, with the recording's mean speed when it has one.
 pub struct Loaded {
     pub samples: Vec<f64>,
