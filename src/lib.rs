@@ -10,8 +10,10 @@
 //! - [`sigfile`]: plain signal files in and NumPy arrays out (raw f32, CSV, WAV, .npy).
 //! - [`plot`]: PNG figures (scalograms) with an embedded font.
 //! - [`recording`]: the MCAP recording format (CDR sample blocks), writer and streaming reader.
+//! - [`twin`]: pure finite-element digital twin of the double-disk rotor on ball bearings.
 
 pub mod dsp;
 pub mod sigfile;
 pub mod plot;
 pub mod recording;
+pub mod twin;

@@ -30,6 +30,9 @@ enum Command {
     Inspect(cmd::recording::InspectArgs),
     /// Export one channel of an MCAP recording as CSV or .npy.
     Export(cmd::recording::ExportArgs),
+    /// The digital twin's rotor model: modes, bearings, statics.
+    #[command(subcommand)]
+    Twin(cmd::twin::TwinCommand),
     /// Benchmarks that print real-time figures.
     #[command(subcommand)]
     Bench(cmd::bench::BenchCommand),
@@ -49,6 +52,7 @@ fn main() -> ExitCode {
         Command::Import(a) => cmd::recording::import(a),
         Command::Inspect(a) => cmd::recording::inspect_cmd(a),
         Command::Export(a) => cmd::recording::export(a),
+        Command::Twin(t) => cmd::twin::run(t),
         Command::Bench(b) => cmd::bench::run(b),
     };
     match result {

@@ -1,5 +1,5 @@
 //! PNG figures: scalograms (time x log-frequency heat maps with a colour bar in amplitude
-//! units). Drawn with plotters on a bitmap, text in the embedded DejaVu Sans so that no system
+//! units) and line charts (Campbell diagrams, orbits, trends). Drawn with plotters on a bitmap, text in the embedded DejaVu Sans so that no system
 //! font is needed.
 
 use std::path::Path;
@@ -129,6 +129,82 @@ pub fn scalogram_png(path: &Path, panels: &[Panel], unit: &str) -> Result<(), Pl
             Rectangle::new([(0.0, a), (1.0, b)], viridis(i as f64 / (steps - 1) as f64).filled())
         }))
         .map_err(|e| err(path, e))?;
+    }
+    root.present().map_err(|e| err(path, e))?;
+    Ok(())
+}
+
+/// One curve of a line chart.
+pub struct Series {
+    pub label: String,
+    pub points: Vec<(f64, f64)>,
+    pub color: RGBColor,
+}
+
+/// A line chart with optional markers (x, y, label) and equal axes when `equal_axes`.
+pub struct LineChart<'a> {
+    pub title: &'a str,
+    pub x_desc: &'a str,
+    pub y_desc: &'a str,
+    pub series: Vec<Series>,
+    pub markers: Vec<(f64, f64, String)>,
+    pub x_range: Option<(f64, f64)>,
+    pub y_range: Option<(f64, f64)>,
+    pub equal_axes: bool,
+}
+
+pub const BLUE_: RGBColor = RGBColor(31, 119, 180);
+pub const RED_: RGBColor = RGBColor(214, 39, 40);
+pub const GREY_: RGBColor = RGBColor(120, 120, 120);
+pub const GREEN_: RGBColor = RGBColor(44, 160, 44);
+pub const ORANGE_: RGBColor = RGBColor(255, 127, 14);
+
+fn data_range(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) = values.filter(|v| v.is_finite()).fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), v| (a.min(v), b.max(v)));
+    if !lo.is_finite() {
+        return (0.0, 1.0);
+    }
+    let pad = ((hi - lo) * 0.05).max(hi.abs().max(lo.abs()) * 1e-9).max(f64::MIN_POSITIVE);
+    (lo - pad, hi + pad)
+}
+
+pub fn line_chart_png(path: &Path, c: &LineChart) -> Result<(), PlotError> {
+    ensure_font();
+    let size = if c.equal_axes { (800u32, 800u32) } else { (1100u32, 650u32) };
+    let root = BitMapBackend::new(path, size).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(path, e))?;
+    let all = || c.series.iter().flat_map(|s| s.points.iter().copied()).chain(c.markers.iter().map(|m| (m.0, m.1)));
+    let mut xr = c.x_range.unwrap_or_else(|| data_range(all().map(|p| p.0)));
+    let mut yr = c.y_range.unwrap_or_else(|| data_range(all().map(|p| p.1)));
+    if c.equal_axes {
+        let half = ((xr.1 - xr.0).max(yr.1 - yr.0)) / 2.0;
+        let (cx, cy) = ((xr.0 + xr.1) / 2.0, (yr.0 + yr.1) / 2.0);
+        xr = (cx - half, cx + half);
+        yr = (cy - half, cy + half);
+    }
+    let mut chart = ChartBuilder::on(&root)
+        .caption(c.title, ("sans-serif", 22))
+        .margin(15)
+        .x_label_area_size(45)
+        .y_label_area_size(80)
+        .build_cartesian_2d(xr.0..xr.1, yr.0..yr.1)
+        .map_err(|e| err(path, e))?;
+    chart.configure_mesh().x_desc(c.x_desc).y_desc(c.y_desc).draw().map_err(|e| err(path, e))?;
+    for s in &c.series {
+        let color = s.color;
+        let drawn = chart.draw_series(LineSeries::new(s.points.iter().copied(), color.stroke_width(2))).map_err(|e| err(path, e))?;
+        if !s.label.is_empty() {
+            drawn.label(s.label.clone()).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+        }
+    }
+    for (x, y, label) in &c.markers {
+        chart.draw_series(std::iter::once(Circle::new((*x, *y), 6, BLACK.filled()))).map_err(|e| err(path, e))?;
+        chart
+            .draw_series(std::iter::once(Text::new(label.clone(), (*x, *y), ("sans-serif", 16).into_font())))
+            .map_err(|e| err(path, e))?;
+    }
+    if c.series.iter().any(|s| !s.label.is_empty()) {
+        chart.configure_series_labels().background_style(WHITE.mix(0.85)).border_style(BLACK).draw().map_err(|e| err(path, e))?;
     }
     root.present().map_err(|e| err(path, e))?;
     Ok(())

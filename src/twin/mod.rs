@@ -1,0 +1,18 @@
+//! Pure digital twin of the paper's double-disk rotor: no I/O, no logging, no runtime crates.
+//!
+//! - [`config`]: model parameters (the paper's Table 1 plus stated choices), validation.
+//! - [`beam`]: Timoshenko shaft element (6 DoF per node) and rigid disks.
+//! - [`bearing`]: Jones-Harris angular-contact ball bearing, stiffness tabulated against speed.
+//! - [`rotor`]: assembly (shaft, disks, bearings, pedestals, coupling, damping), statics.
+//! - [`modal`]: damped modes, whirl, Campbell diagram, critical speeds, unbalance response.
+//! - [`report`]: the summaries the `twin` commands print (statics, bearing curves, modes).
+
+pub mod beam;
+pub mod bearing;
+pub mod config;
+pub mod modal;
+pub mod report;
+pub mod rotor;
+
+#[cfg(test)]
+mod tests_beam;
