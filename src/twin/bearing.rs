@@ -253,7 +253,11 @@ impl BallBearing {
 #[derive(Debug, Clone)]
 pub struct BearingTable {
     step_rpm: f64,
+    /// Grid index of the first row.
+    first: usize,
     rows: Vec<Mat5>,
+    /// The row at rest, always kept (damping calibration, statics).
+    rest: Mat5,
 }
 
 /// Local-to-shaft map: axial along +z (`sign` = +1) or -z (opposed bearing); tilt t = -sign * b.
@@ -265,22 +269,30 @@ impl BearingTable {
     /// Solves the bearing under its preload (axial, along `sign` z) and the shaft load `load_xy`
     /// (N, force of the shaft on the bearing, shaft frame) from 0 to `max_rpm`.
     pub fn build(bearing: &BallBearing, sign: f64, preload_n: f64, load_xy: [f64; 2], max_rpm: f64, step_rpm: f64) -> Result<Self, BearingError> {
-        let t = local_to_shaft(sign);
-        let load = Vec5::new(preload_n, load_xy[0], load_xy[1], 0.0, 0.0);
-        let n = (max_rpm / step_rpm).ceil() as usize + 1;
-        let rows = (0..n)
-            .map(|i| bearing.equilibrium(load, i as f64 * step_rpm).map(|e| t.transpose() * e.stiffness * t))
-            .collect::<Result<_, _>>()?;
-        Ok(Self { step_rpm, rows })
+        Self::build_range(bearing, sign, preload_n, load_xy, (0.0, max_rpm), step_rpm)
     }
 
-    /// Stiffness at `rpm`, linear in speed between rows, clamped to the table.
+    /// As [`BearingTable::build`], with rows only for the speeds `range` (rpm) needs (plus rest).
+    pub fn build_range(bearing: &BallBearing, sign: f64, preload_n: f64, load_xy: [f64; 2], range: (f64, f64), step_rpm: f64) -> Result<Self, BearingError> {
+        let t = local_to_shaft(sign);
+        let load = Vec5::new(preload_n, load_xy[0], load_xy[1], 0.0, 0.0);
+        let solve = |rpm: f64| bearing.equilibrium(load, rpm).map(|e| t.transpose() * e.stiffness * t);
+        let first = (range.0.max(0.0) / step_rpm).floor() as usize;
+        let last = ((range.1.max(range.0) / step_rpm).ceil() as usize).max(first + 1);
+        let rows = (first..=last).map(|i| solve(i as f64 * step_rpm)).collect::<Result<Vec<_>, _>>()?;
+        let rest = if first == 0 { rows[0] } else { solve(0.0)? };
+        Ok(Self { step_rpm, first, rows, rest })
+    }
+
+    /// Stiffness at rest.
+    pub fn rest(&self) -> Mat5 {
+        self.rest
+    }
+
+    /// Stiffness at `rpm`, linear in speed between rows, clamped to the table's range.
     pub fn at(&self, rpm: f64) -> Mat5 {
-        let x = (rpm.abs() / self.step_rpm).min((self.rows.len() - 1) as f64);
-        let i = (x.floor() as usize).min(self.rows.len().saturating_sub(2));
-        if self.rows.len() == 1 {
-            return self.rows[0];
-        }
+        let x = (rpm.abs() / self.step_rpm - self.first as f64).clamp(0.0, (self.rows.len() - 1) as f64);
+        let i = (x.floor() as usize).min(self.rows.len() - 2);
         let f = x - i as f64;
         self.rows[i] * (1.0 - f) + self.rows[i + 1] * f
     }

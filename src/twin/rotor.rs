@@ -75,6 +75,12 @@ pub fn dof(node: usize, d: usize) -> usize {
 
 impl Rotor {
     pub fn new(config: &TwinConfig) -> Result<Self, ModelError> {
+        Self::for_speeds(config, 0.0, config.bearing.table_max_rpm)
+    }
+
+    /// A model whose bearing table covers only `lo_rpm..=hi_rpm` (plus rest): what a simulation at
+    /// known speeds needs, at a fraction of the set-up cost.
+    pub fn for_speeds(config: &TwinConfig, lo_rpm: f64, hi_rpm: f64) -> Result<Self, ModelError> {
         config.validate()?;
         let c = config;
         let nodes = c.nodes();
@@ -138,7 +144,7 @@ impl Rotor {
                     let sign = if i == 0 { -1.0 } else { 1.0 };
                     let b = BallBearing::new(&c.bearing);
                     let load = rotor.bearing_loads_n[i];
-                    BearingStiffness::Table(BearingTable::build(&b, sign, c.bearing.preload_n, load, c.bearing.table_max_rpm, c.bearing.table_step_rpm)?)
+                    BearingStiffness::Table(BearingTable::build_range(&b, sign, c.bearing.preload_n, load, (lo_rpm, hi_rpm), c.bearing.table_step_rpm)?)
                 }
             };
             rotor.bearings.push(BearingModel { node, pedestal, stiffness });
@@ -182,6 +188,7 @@ impl Rotor {
         for b in &self.bearings {
             let kb = match &b.stiffness {
                 BearingStiffness::Linear(m) => *m,
+                BearingStiffness::Table(t) if rpm == 0.0 => t.rest(),
                 BearingStiffness::Table(t) => t.at(rpm),
             };
             let shaft = [AXIAL, X, Y, BX, BY].map(|d| dof(b.node, d));
@@ -212,6 +219,7 @@ impl Rotor {
     pub fn bearing_stiffness(&self, i: usize, rpm: f64) -> Mat5 {
         match &self.bearings[i].stiffness {
             BearingStiffness::Linear(m) => *m,
+            BearingStiffness::Table(t) if rpm == 0.0 => t.rest(),
             BearingStiffness::Table(t) => t.at(rpm),
         }
     }

@@ -1,0 +1,312 @@
+//! Simulator scenarios: speed profile, crack, interference, the rotor model, seed and length.
+//!
+//! A scenario is a TOML file (config/scenarios/*.toml). Every key has a default, unknown keys are
+//! rejected and [`Scenario::validate`] is the one range check.
+
+use serde::{Deserialize, Serialize};
+
+use super::config::{ConfigError, TwinConfig};
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Scenario {
+    pub name: String,
+    pub description: String,
+    /// Seed of every random part (noise, foundation, bearing-defect jitter).
+    pub seed: u64,
+    /// Output length after the run-in, s.
+    pub duration_s: f64,
+    /// Simulated and discarded before output, s.
+    pub run_in_s: f64,
+    /// Output rate, Hz.
+    pub rate_hz: f64,
+    /// Integration steps per output sample.
+    pub substeps: usize,
+    pub speed: SpeedProfile,
+    pub crack: CrackScenario,
+    pub interference: Interference,
+    pub twin: TwinConfig,
+}
+
+/// Shaft speed: a constant `rpm`, or piecewise-linear `points` [[t_s, rpm], ...] (held before the
+/// first and after the last point).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SpeedProfile {
+    pub rpm: f64,
+    pub points: Vec<[f64; 2]>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Breathing {
+    /// Response-dependent: open part from the sign of the bending stress (crack closure line).
+    Ccl,
+    /// Mayes cosine function of the crack angle against gravity's tension side.
+    Mayes,
+    /// Always fully open (a notch).
+    Open,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ModeIIIForm {
+    Dimarogonas,
+    Unit,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CrackScenario {
+    /// Depth / shaft diameter; 0 is healthy.
+    pub depth_ratio: f64,
+    /// Piecewise-linear depth against time [[t_s, depth_ratio], ...]; overrides `depth_ratio`.
+    pub growth: Vec<[f64; 2]>,
+    /// The cracked element, 1-based (element k joins nodes k and k+1).
+    pub element: usize,
+    /// Crack position along the element from its first node, 0..1.
+    pub position_ratio: f64,
+    /// Angle of the crack mouth in the rotating frame from the unbalance, deg.
+    pub angle_deg: f64,
+    pub breathing: Breathing,
+    pub mode_iii: ModeIIIForm,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Interference {
+    /// Master switch: false turns off everything below, noise included.
+    pub enabled: bool,
+    pub misalignment: Misalignment,
+    pub bearing_defect: BearingDefect,
+    pub foundation: Foundation,
+    pub noise: Noise,
+}
+
+/// Coupling misalignment: forward-rotating forces at 2X, 3X, 4X on node 1, scaling with speed
+/// squared from `reference_rpm`, their amplitude fluctuating slowly.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Misalignment {
+    pub enabled: bool,
+    /// Force amplitudes at 2X, 3X, 4X at the reference speed, N.
+    pub force_n: [f64; 3],
+    pub reference_rpm: f64,
+    /// Relative depth and period of the slow amplitude fluctuation.
+    pub fluctuation_depth: f64,
+    pub fluctuation_period_s: f64,
+}
+
+/// Outer-race defect of bearing 2: half-sine force pulses on its pedestal at the ball-pass
+/// frequency, with seeded timing jitter.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BearingDefect {
+    pub enabled: bool,
+    pub impulse_n: f64,
+    pub pulse_ms: f64,
+    /// Standard deviation of each pulse's timing, as a fraction of the period.
+    pub jitter: f64,
+}
+
+/// Foundation sway seen by the displacement probes: a lightly damped mode driven by noise.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Foundation {
+    pub enabled: bool,
+    pub freq_hz: f64,
+    pub damping_ratio: f64,
+    /// RMS sway per direction, m.
+    pub rms_m: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Noise {
+    pub enabled: bool,
+    pub displacement_rms_m: f64,
+    pub acceleration_rms_m_per_s2: f64,
+}
+
+impl Default for Scenario {
+    fn default() -> Self {
+        Self {
+            name: "default".into(),
+            description: String::new(),
+            seed: 1,
+            duration_s: 8.0,
+            run_in_s: 1.0,
+            rate_hz: 8192.0,
+            substeps: 1,
+            speed: SpeedProfile::default(),
+            crack: CrackScenario::default(),
+            interference: Interference::default(),
+            twin: TwinConfig::default(),
+        }
+    }
+}
+
+impl Default for SpeedProfile {
+    fn default() -> Self {
+        Self { rpm: 2000.0, points: Vec::new() }
+    }
+}
+
+impl Default for CrackScenario {
+    fn default() -> Self {
+        Self { depth_ratio: 0.0, growth: Vec::new(), element: 5, position_ratio: 0.5, angle_deg: 0.0, breathing: Breathing::Ccl, mode_iii: ModeIIIForm::Dimarogonas }
+    }
+}
+
+impl Default for Interference {
+    fn default() -> Self {
+        Self { enabled: true, misalignment: Misalignment::default(), bearing_defect: BearingDefect::default(), foundation: Foundation::default(), noise: Noise::default() }
+    }
+}
+
+impl Default for Misalignment {
+    fn default() -> Self {
+        Self { enabled: true, force_n: [0.45, 0.25, 0.15], reference_rpm: 2000.0, fluctuation_depth: 0.3, fluctuation_period_s: 20.0 }
+    }
+}
+
+impl Default for BearingDefect {
+    fn default() -> Self {
+        Self { enabled: true, impulse_n: 15.0, pulse_ms: 0.25, jitter: 0.02 }
+    }
+}
+
+impl Default for Foundation {
+    fn default() -> Self {
+        Self { enabled: true, freq_hz: 15.0, damping_ratio: 0.03, rms_m: 0.25e-6 }
+    }
+}
+
+impl Default for Noise {
+    fn default() -> Self {
+        Self { enabled: true, displacement_rms_m: 0.08e-6, acceleration_rms_m_per_s2: 0.05 }
+    }
+}
+
+fn err(key: &str, value: impl ToString, reason: &str) -> ConfigError {
+    ConfigError { key: key.into(), value: value.to_string(), reason: reason.into() }
+}
+
+fn check(key: &str, v: f64, ok: bool, reason: &str) -> Result<(), ConfigError> {
+    if v.is_finite() && ok {
+        Ok(())
+    } else {
+        Err(err(key, v, reason))
+    }
+}
+
+impl Scenario {
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        self.twin.validate()?;
+        check("duration_s", self.duration_s, self.duration_s > 0.0 && self.duration_s <= 1e7, "must be in (0, 1e7] s")?;
+        check("run_in_s", self.run_in_s, self.run_in_s >= 0.0, "must be >= 0 s")?;
+        check("rate_hz", self.rate_hz, self.rate_hz >= 256.0 && self.rate_hz <= 1e6, "must be in [256, 1e6] Hz")?;
+        if !(1..=64).contains(&self.substeps) {
+            return Err(err("substeps", self.substeps, "must be 1..=64"));
+        }
+        check("speed.rpm", self.speed.rpm, self.speed.rpm >= 0.0 && self.speed.rpm <= 12000.0, "must be in [0, 12000] rpm")?;
+        let mut last_t = f64::NEG_INFINITY;
+        for (i, p) in self.speed.points.iter().enumerate() {
+            check(&format!("speed.points[{i}][0]"), p[0], p[0] > last_t, "times must increase")?;
+            check(&format!("speed.points[{i}][1]"), p[1], p[1] >= 0.0 && p[1] <= self.twin.bearing.table_max_rpm, "must be in [0, bearing.table_max_rpm] rpm")?;
+            last_t = p[0];
+        }
+        let c = &self.crack;
+        check("crack.depth_ratio", c.depth_ratio, (0.0..=0.5).contains(&c.depth_ratio), "must be in [0, 0.5]")?;
+        let mut last_t = f64::NEG_INFINITY;
+        for (i, p) in c.growth.iter().enumerate() {
+            check(&format!("crack.growth[{i}][0]"), p[0], p[0] > last_t, "times must increase")?;
+            check(&format!("crack.growth[{i}][1]"), p[1], (0.0..=0.5).contains(&p[1]), "depth must be in [0, 0.5]")?;
+            last_t = p[0];
+        }
+        if c.element < 1 || c.element > self.twin.shaft.elements {
+            return Err(err("crack.element", c.element, &format!("must be 1..={}", self.twin.shaft.elements)));
+        }
+        check("crack.position_ratio", c.position_ratio, (0.0..=1.0).contains(&c.position_ratio), "must be in [0, 1]")?;
+        check("crack.angle_deg", c.angle_deg, true, "must be finite")?;
+        let m = &self.interference.misalignment;
+        for (i, f) in m.force_n.iter().enumerate() {
+            check(&format!("interference.misalignment.force_n[{i}]"), *f, *f >= 0.0, "must be >= 0 N")?;
+        }
+        check("interference.misalignment.reference_rpm", m.reference_rpm, m.reference_rpm > 0.0, "must be > 0 rpm")?;
+        check("interference.misalignment.fluctuation_depth", m.fluctuation_depth, (0.0..1.0).contains(&m.fluctuation_depth), "must be in [0, 1)")?;
+        check("interference.misalignment.fluctuation_period_s", m.fluctuation_period_s, m.fluctuation_period_s > 0.0, "must be > 0 s")?;
+        let b = &self.interference.bearing_defect;
+        check("interference.bearing_defect.impulse_n", b.impulse_n, b.impulse_n >= 0.0, "must be >= 0 N")?;
+        check("interference.bearing_defect.pulse_ms", b.pulse_ms, b.pulse_ms > 0.0 && b.pulse_ms < 10.0, "must be in (0, 10) ms")?;
+        check("interference.bearing_defect.jitter", b.jitter, (0.0..0.5).contains(&b.jitter), "must be in [0, 0.5)")?;
+        let f = &self.interference.foundation;
+        check("interference.foundation.freq_hz", f.freq_hz, f.freq_hz > 0.0 && f.freq_hz < self.rate_hz / 4.0, "must be in (0, rate/4) Hz")?;
+        check("interference.foundation.damping_ratio", f.damping_ratio, f.damping_ratio > 0.0 && f.damping_ratio < 1.0, "must be in (0, 1)")?;
+        check("interference.foundation.rms_m", f.rms_m, f.rms_m >= 0.0, "must be >= 0 m")?;
+        let n = &self.interference.noise;
+        check("interference.noise.displacement_rms_m", n.displacement_rms_m, n.displacement_rms_m >= 0.0, "must be >= 0 m")?;
+        check("interference.noise.acceleration_rms_m_per_s2", n.acceleration_rms_m_per_s2, n.acceleration_rms_m_per_s2 >= 0.0, "must be >= 0 m/s^2")?;
+        Ok(())
+    }
+
+    /// Speed at time `t` (s from the start of output; the run-in holds the first speed).
+    pub fn rpm_at(&self, t: f64) -> f64 {
+        piecewise(&self.speed.points, t).unwrap_or(self.speed.rpm)
+    }
+
+    /// Lowest and highest speed of the run, rpm.
+    pub fn speed_range(&self) -> (f64, f64) {
+        if self.speed.points.is_empty() {
+            return (self.speed.rpm, self.speed.rpm);
+        }
+        self.speed.points.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| (lo.min(p[1]), hi.max(p[1])))
+    }
+
+    /// Crack depth ratio at time `t`.
+    pub fn depth_at(&self, t: f64) -> f64 {
+        piecewise(&self.crack.growth, t).unwrap_or(self.crack.depth_ratio)
+    }
+
+    /// Whether anything changes with time (speed or depth).
+    pub fn is_stationary(&self) -> bool {
+        self.speed.points.windows(2).all(|w| w[0][1] == w[1][1]) && self.crack.growth.windows(2).all(|w| w[0][1] == w[1][1])
+    }
+}
+
+fn piecewise(points: &[[f64; 2]], t: f64) -> Option<f64> {
+    let first = points.first()?;
+    if t <= first[0] {
+        return Some(first[1]);
+    }
+    for w in points.windows(2) {
+        if t <= w[1][0] {
+            let f = (t - w[0][0]) / (w[1][0] - w[0][0]);
+            return Some(w[0][1] + f * (w[1][1] - w[0][1]));
+        }
+    }
+    points.last().map(|p| p[1])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn profiles_interpolate_and_hold() {
+        let s: Scenario = toml::from_str("[speed]\npoints = [[0.0, 0.0], [10.0, 1000.0]]\n[crack]\ngrowth = [[5.0, 0.0], [6.0, 0.4]]\n").unwrap();
+        s.validate().unwrap();
+        assert_eq!(s.rpm_at(-1.0), 0.0);
+        assert_eq!(s.rpm_at(5.0), 500.0);
+        assert_eq!(s.rpm_at(20.0), 1000.0);
+        assert!((s.depth_at(5.5) - 0.2).abs() < 1e-12);
+        assert!(!s.is_stationary());
+    }
+
+    #[test]
+    fn bad_values_are_named() {
+        let s: Scenario = toml::from_str("[crack]\ndepth_ratio = 0.7\n").unwrap();
+        assert_eq!(s.validate().unwrap_err().key, "crack.depth_ratio");
+        assert!(toml::from_str::<Scenario>("[crack]\ndepht_ratio = 0.7\n").unwrap_err().to_string().contains("depht_ratio"));
+    }
+}
