@@ -166,7 +166,7 @@ impl Default for Interference {
 
 impl Default for Misalignment {
     fn default() -> Self {
-        Self { enabled: true, force_n: [0.45, 0.25, 0.15], reference_rpm: 2000.0, fluctuation_depth: 0.3, fluctuation_period_s: 20.0 }
+        Self { enabled: true, force_n: [0.115, 0.022, 0.06], reference_rpm: 2000.0, fluctuation_depth: 0.3, fluctuation_period_s: 20.0 }
     }
 }
 

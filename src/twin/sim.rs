@@ -77,7 +77,6 @@ pub struct Simulator {
     sc: Scenario,
     rotor: Rotor,
     channels: Vec<ChannelInfo>,
-    n: usize,
     dt: f64,
     c: [f64; 8],
     mass: DMatrix<f64>,
@@ -158,7 +157,6 @@ impl Simulator {
         let mut sim = Self {
             sc: sc.clone(),
             channels,
-            n,
             dt,
             c,
             mass: rotor.mass.clone(),
