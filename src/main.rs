@@ -30,7 +30,9 @@ enum Command {
     Inspect(cmd::recording::InspectArgs),
     /// Export one channel of an MCAP recording as CSV or .npy.
     Export(cmd::recording::ExportArgs),
-    /// The digital twin's rotor model: modes, bearings, statics.
+    /// Run a twin scenario and record it as MCAP (disk-2 x/y, bearing acceleration, speed, keyphasor).
+    Simulate(cmd::simulate::SimulateArgs),
+    /// The digital twin's rotor model: modes, bearings, statics, orbits.
     #[command(subcommand)]
     Twin(cmd::twin::TwinCommand),
     /// Benchmarks that print real-time figures.
@@ -52,6 +54,7 @@ fn main() -> ExitCode {
         Command::Import(a) => cmd::recording::import(a),
         Command::Inspect(a) => cmd::recording::inspect_cmd(a),
         Command::Export(a) => cmd::recording::export(a),
+        Command::Simulate(a) => cmd::simulate::simulate(a),
         Command::Twin(t) => cmd::twin::run(t),
         Command::Bench(b) => cmd::bench::run(b),
     };

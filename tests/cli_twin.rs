@@ -72,3 +72,68 @@ fn bad_twin_config_names_file_and_key() {
     assert!(!ok && err.contains("diameter"), "{err}");
     let _ = std::fs::remove_file(&p);
 }
+
+#[test]
+fn simulate_writes_a_readable_recording_with_speed_and_keyphasor() {
+    use rotorwatch::recording::{RawMessage, RawReader};
+    let root = env!("CARGO_MANIFEST_DIR");
+    let out = std::env::temp_dir().join(format!("rw_sim_{}.mcap", std::process::id()));
+    let sc = format!("{root}/config/scenarios/crack40_2000.toml");
+    let (ok, _, err) = rw(&["simulate", &sc, "-o", out.to_str().unwrap(), "--duration", "2"]);
+    assert!(ok, "{err}");
+    let mut samples = std::collections::BTreeMap::<String, usize>::new();
+    let mut marks = Vec::new();
+    for m in RawReader::open(&out).unwrap() {
+        match m.unwrap() {
+            RawMessage::Block { topic, block } => {
+                assert!(block.samples.iter().all(|v| v.is_finite() && v.abs() < 1e3));
+                *samples.entry(topic).or_default() += block.samples.len();
+            }
+            RawMessage::Speed { speed, .. } => {
+                assert_eq!(speed.speed_rpm, 2000.0);
+                marks.extend(speed.keyphasor_times_ns);
+            }
+        }
+    }
+    assert_eq!(samples.len(), 3, "{samples:?}");
+    assert!(samples.values().all(|&n| n == 2 * 8192), "{samples:?}");
+    // One keyphasor mark per revolution, 30 ms apart at 2000 rpm.
+    assert!((65..=67).contains(&marks.len()), "{} marks", marks.len());
+    for w in marks.windows(2) {
+        assert!(((w[1] - w[0]) as f64 - 30e6).abs() < 0.2e6, "{:?}", w);
+    }
+    let _ = std::fs::remove_file(&out);
+}
+
+#[test]
+fn orbit_json_finds_the_inner_loop_near_half_critical() {
+    let root = env!("CARGO_MANIFEST_DIR");
+    let png = std::env::temp_dir().join(format!("rw_orbit_{}.png", std::process::id()));
+    for (file, want) in [("crack40_halfcrit_quiet", true), ("healthy_2000_quiet", false)] {
+        let sc = format!("{root}/config/scenarios/{file}.toml");
+        let (ok, out, err) = rw(&["twin", "orbit", &sc, "--json", "--out", png.to_str().unwrap()]);
+        assert!(ok, "{err}");
+        let v: serde_json::Value = serde_json::from_str(&out).unwrap();
+        assert_eq!(v["inner_loop"], want, "{file}: turning number {}", v["turning_number"]);
+        assert!(std::fs::metadata(&png).unwrap().len() > 5000);
+    }
+    let _ = std::fs::remove_file(&png);
+}
+
+#[test]
+fn every_scenario_file_parses_and_validates() {
+    let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/config/scenarios");
+    let mut n = 0;
+    for e in std::fs::read_dir(dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().and_then(|x| x.to_str()) != Some("toml") {
+            continue;
+        }
+        let text = std::fs::read_to_string(&p).unwrap();
+        let sc: rotorwatch::twin::scenario::Scenario = toml::from_str(&text).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+        sc.validate().unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+        assert_eq!(format!("{}.toml", sc.name), p.file_name().unwrap().to_str().unwrap(), "name matches file");
+        n += 1;
+    }
+    assert!(n >= 22, "{n} scenarios");
+}

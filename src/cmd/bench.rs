@@ -20,6 +20,61 @@ pub enum BenchCommand {
     Cwt(CwtBench),
     /// Write and then stream back a raw MCAP recording (default 1 hour, 4 channels, 8192 Hz).
     Recording(RecordingBench),
+    /// The twin simulator: 4 s of output with the breathing crack after the run-in, one core.
+    Twin(TwinBench),
+}
+
+#[derive(Args, Debug)]
+pub struct TwinBench {
+    /// Repeats per case (the median is printed).
+    #[arg(long, default_value_t = 5)]
+    pub repeats: usize,
+    /// Output seconds per run.
+    #[arg(long, default_value_t = 4.0)]
+    pub seconds: f64,
+}
+
+fn twin_bench(a: TwinBench) -> Result<()> {
+    use rotorwatch::twin::scenario::{Breathing, Scenario};
+    use rotorwatch::twin::sim::Simulator;
+    anyhow::ensure!(a.repeats >= 1 && a.seconds > 0.0, "--repeats >= 1 and --seconds > 0");
+    let cases: Vec<(&str, Scenario)> = {
+        let base = |depth: f64, inter: bool, breathing: Breathing| {
+            let mut sc = Scenario::default();
+            sc.speed.rpm = 2000.0;
+            sc.crack.depth_ratio = depth;
+            sc.crack.breathing = breathing;
+            sc.interference.enabled = inter;
+            sc.duration_s = a.seconds;
+            sc
+        };
+        vec![
+            ("healthy, no interference", base(0.0, false, Breathing::Ccl)),
+            ("40 % crack, response-dependent breathing", base(0.4, false, Breathing::Ccl)),
+            ("40 % crack, breathing + interference", base(0.4, true, Breathing::Ccl)),
+            ("40 % crack, Mayes breathing + interference", base(0.4, true, Breathing::Mayes)),
+        ]
+    };
+    println!("twin simulator, {} s of output at 8192 Hz (1 step per sample), 2000 rpm, one thread, median of {}", a.seconds, a.repeats);
+    println!("{:<44} {:>12} {:>12} {:>10}", "case", "set-up+run-in", "output", "x real time");
+    for (name, sc) in cases {
+        let (mut setup, mut out) = (Vec::new(), Vec::new());
+        for _ in 0..a.repeats {
+            let t0 = Instant::now();
+            let mut sim = Simulator::new(&sc)?;
+            setup.push(t0.elapsed().as_secs_f64());
+            let t1 = Instant::now();
+            let mut acc = 0.0;
+            while sim.remaining() > 0 {
+                acc += sim.next_sample().0[0];
+            }
+            out.push(t1.elapsed().as_secs_f64());
+            std::hint::black_box(acc);
+        }
+        let (s, o) = (median(&mut setup), median(&mut out));
+        println!("{:<44} {:>11.3}s {:>11.3}s {:>10.1}", name, s, o, a.seconds / o);
+    }
+    Ok(())
 }
 
 #[derive(Args, Debug)]
@@ -85,6 +140,7 @@ pub fn run(b: BenchCommand) -> Result<()> {
         BenchCommand::Ceemdan(c) => ceemdan(c),
         BenchCommand::Cwt(c) => cwt(c),
         BenchCommand::Recording(r) => recording(r),
+        BenchCommand::Twin(t) => twin_bench(t),
     }
 }
 

@@ -6,6 +6,7 @@ pub mod cwt;
 pub mod decompose;
 pub mod demo;
 pub mod recording;
+pub mod simulate;
 pub mod twin;
 
 use std::path::Path;

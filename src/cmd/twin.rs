@@ -18,6 +18,8 @@ pub enum TwinCommand {
     Bearing(ModelArgs),
     /// Gravity sag along the shaft and the bearing loads.
     Static(ModelArgs),
+    /// The whirl orbit at disk 2 over a few revolutions of a scenario.
+    Orbit(super::simulate::OrbitArgs),
 }
 
 #[derive(Args, Debug)]
@@ -62,6 +64,7 @@ pub fn run(cmd: TwinCommand) -> Result<()> {
         TwinCommand::Modes(a) => modes(a),
         TwinCommand::Bearing(a) => bearing(a),
         TwinCommand::Static(a) => statics(a),
+        TwinCommand::Orbit(a) => super::simulate::orbit(a),
     }
 }
 
