@@ -11,6 +11,7 @@
 //! - [`sigfile`]: plain signal files in and NumPy arrays out (raw f32, CSV, WAV, .npy).
 //! - [`plot`]: PNG figures (scalograms) with an embedded font.
 //! - [`recording`]: the MCAP recording format (CDR sample blocks), writer and streaming reader.
+//! - [`monitor`]: pure baseline and alarm state machines (observation in, decision out).
 //! - [`twin`]: pure finite-element digital twin of the double-disk rotor on ball bearings.
 
 pub mod dsp;
@@ -19,3 +20,4 @@ pub mod source;
 pub mod plot;
 pub mod recording;
 pub mod twin;
+pub mod monitor;

@@ -1,0 +1,103 @@
+//! The healthy baseline: per channel and speed band, running means of the 1X and 2X vectors and
+//! the 2X scatter; saved as versioned JSON so a restart keeps what was learned.
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+
+/// A phasor (amplitude in m, phase against the reference).
+pub type Vector = nalgebra::Complex<f64>;
+
+pub const FORMAT: &str = "rotorwatch-baseline";
+pub const VERSION: u32 = 1;
+
+/// Statistics of one band (Welford running mean and scatter of the 2X vector).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct BandStats {
+    pub n: usize,
+    pub learned: bool,
+    pub mean1: [f64; 2],
+    pub mean2: [f64; 2],
+    /// Sum of squared distances of the 2X vectors from their running mean, m^2.
+    pub m2: f64,
+}
+
+impl BandStats {
+    pub fn add(&mut self, v1: Vector, v2: Vector) {
+        self.n += 1;
+        let k = self.n as f64;
+        let (m1, m2) = (self.mean1(), self.mean2());
+        let n1 = m1 + (v1 - m1) / k;
+        let n2 = m2 + (v2 - m2) / k;
+        self.m2 += ((v2 - m2).conj() * (v2 - n2)).re;
+        self.mean1 = [n1.re, n1.im];
+        self.mean2 = [n2.re, n2.im];
+    }
+    pub fn mean1(&self) -> Vector {
+        Vector::new(self.mean1[0], self.mean1[1])
+    }
+    pub fn mean2(&self) -> Vector {
+        Vector::new(self.mean2[0], self.mean2[1])
+    }
+    /// RMS distance of the learned 2X vectors from their mean, m.
+    pub fn scatter2(&self) -> f64 {
+        if self.n < 2 {
+            0.0
+        } else {
+            (self.m2.max(0.0) / (self.n - 1) as f64).sqrt()
+        }
+    }
+}
+
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Baseline {
+    pub format: String,
+    pub version: u32,
+    pub band_rpm: f64,
+    /// channel -> band index (rpm / band_rpm) -> stats.
+    pub channels: BTreeMap<String, BTreeMap<i64, BandStats>>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum BaselineError {
+    #[error("{path}: cannot read baseline: {source}")]
+    Io { path: String, source: std::io::Error },
+    #[error("{path}: not a rotorwatch baseline: {message}")]
+    Format { path: String, message: String },
+    #[error("{path}: baseline has band width {file} rpm, the configuration {config} rpm")]
+    BandMismatch { path: String, file: f64, config: f64 },
+}
+
+impl Baseline {
+    pub fn new(band_rpm: f64) -> Self {
+        Self { format: FORMAT.into(), version: VERSION, band_rpm, channels: BTreeMap::new() }
+    }
+
+    pub fn band_of(&self, rpm: f64, band_rpm: f64) -> i64 {
+        (rpm / band_rpm).floor() as i64
+    }
+
+    pub fn band_mut(&mut self, ch: &str, band: i64) -> &mut BandStats {
+        self.channels.entry(ch.to_string()).or_default().entry(band).or_default()
+    }
+
+    pub fn learned_bands(&self) -> usize {
+        self.channels.values().flat_map(|b| b.values()).filter(|s| s.learned).count()
+    }
+
+    pub fn to_json(&self) -> String {
+        serde_json::to_string_pretty(self).expect("baseline serialises")
+    }
+
+    /// Parses a baseline file's text; `path` names it in errors.
+    pub fn from_json(text: &str, path: &str, band_rpm: f64) -> Result<Self, BaselineError> {
+        let b: Baseline = serde_json::from_str(text).map_err(|e| BaselineError::Format { path: path.into(), message: e.to_string() })?;
+        if b.format != FORMAT || b.version != VERSION {
+            return Err(BaselineError::Format { path: path.into(), message: format!("format {:?} version {} (want {FORMAT:?} {VERSION})", b.format, b.version) });
+        }
+        if b.band_rpm != band_rpm {
+            return Err(BaselineError::BandMismatch { path: path.into(), file: b.band_rpm, config: band_rpm });
+        }
+        Ok(b)
+    }
+}

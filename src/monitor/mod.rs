@@ -1,0 +1,421 @@
+//! Pure condition-monitoring state machines: the healthy baseline per speed band and the alarm
+//! rules that judge each window's 2X vector against it. Observation in, decision out; no I/O.
+//!
+//! Practice followed (API 670 / ISO 20816 trending of 1X and 2X vectors):
+//! - Baseline per speed band (default 50 rpm) and channel: the mean 1X and 2X vectors
+//!   (amplitude and phase against the keyphasor, or against 1X without one) and the scatter of
+//!   the 2X vector, learned over the first `learn_windows` good windows of the band, or loaded.
+//! - Acceptance region: a circle around the baseline 2X vector of radius
+//!   max(scatter_factor x scatter, rel_radius x |baseline 2X|, abs_radius_m). The change of the 2X
+//!   *vector* is judged, not its amplitude: a crack's 2X adds to a misalignment 2X as a vector and
+//!   can even lower the amplitude. Danger: outside `danger_factor` times that radius.
+//! - Time delay M of N: a level is entered when M of the last N windows reach it. Hysteresis: it
+//!   clears only after `clear_windows` windows in a row inside `hysteresis` times the radius.
+//!   Latching: a raised level stays until [`Tracker::reset`].
+//! - Optional x/y voting: the rig-level alarm is the lower of the two channels' levels.
+//! - Not-OK: a window whose data is bad (NaN, silent, analysis failed) or missing puts its
+//!   channel in not-OK, which suppresses its alarms and is reported as such.
+
+pub mod baseline;
+
+use std::collections::VecDeque;
+
+use serde::{Deserialize, Serialize};
+
+pub use baseline::{Baseline, BandStats, BaselineError, Vector};
+
+/// Alarm level of a channel (ordered).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Level {
+    /// Baseline for the band still being learned.
+    Learning,
+    Normal,
+    Alert,
+    Danger,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrackerConfig {
+    /// Width of a speed band, rpm.
+    pub band_rpm: f64,
+    /// Good windows per band that form its baseline.
+    pub learn_windows: usize,
+    /// Acceptance radius in units of the learned 2X scatter.
+    pub scatter_factor: f64,
+    /// Acceptance radius relative to the baseline 2X amplitude.
+    pub rel_radius: f64,
+    /// Least acceptance radius, m (the probe's resolution).
+    pub abs_radius_m: f64,
+    /// Danger radius relative to the alert radius.
+    pub danger_factor: f64,
+    /// M of N windows to raise a level.
+    pub m: usize,
+    pub n: usize,
+    /// Windows in a row inside the hysteresis radius to clear a level.
+    pub clear_windows: usize,
+    /// Clearing radius relative to the acceptance radius (< 1).
+    pub hysteresis: f64,
+    /// Raised levels stay until reset.
+    pub latch: bool,
+    /// Rig-level alarm only when both x and y channels agree.
+    pub xy_vote: bool,
+    /// A window whose RMS is below this is silent (not-OK), m.
+    pub silent_rms_m: f64,
+}
+
+impl Default for TrackerConfig {
+    fn default() -> Self {
+        Self {
+            band_rpm: 50.0,
+            learn_windows: 8,
+            scatter_factor: 4.0,
+            rel_radius: 0.5,
+            abs_radius_m: 0.1e-6,
+            danger_factor: 2.0,
+            m: 2,
+            n: 3,
+            clear_windows: 3,
+            hysteresis: 0.8,
+            latch: true,
+            xy_vote: false,
+            silent_rms_m: 1e-9,
+        }
+    }
+}
+
+impl TrackerConfig {
+    /// Range checks; `Err((key, value, reason))`.
+    pub fn validate(&self) -> Result<(), (String, String, String)> {
+        let bad = |k: &str, v: String, r: &str| Err((format!("tracker.{k}"), v, r.to_string()));
+        let pos = |v: f64| v.is_finite() && v > 0.0;
+        if !pos(self.band_rpm) {
+            return bad("band_rpm", self.band_rpm.to_string(), "must be > 0");
+        }
+        if self.learn_windows < 2 {
+            return bad("learn_windows", self.learn_windows.to_string(), "must be >= 2");
+        }
+        for (k, v) in [("scatter_factor", self.scatter_factor), ("rel_radius", self.rel_radius), ("abs_radius_m", self.abs_radius_m), ("silent_rms_m", self.silent_rms_m)] {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(k, v.to_string(), "must be >= 0");
+            }
+        }
+        if !(self.danger_factor.is_finite() && self.danger_factor > 1.0) {
+            return bad("danger_factor", self.danger_factor.to_string(), "must be > 1");
+        }
+        if self.n == 0 || self.m == 0 || self.m > self.n || self.n > 64 {
+            return bad("m", format!("{} of {}", self.m, self.n), "need 1 <= m <= n <= 64");
+        }
+        if self.clear_windows == 0 {
+            return bad("clear_windows", "0".into(), "must be >= 1");
+        }
+        if !(self.hysteresis > 0.0 && self.hysteresis <= 1.0) {
+            return bad("hysteresis", self.hysteresis.to_string(), "must be in (0, 1]");
+        }
+        if self.scatter_factor == 0.0 && self.rel_radius == 0.0 && self.abs_radius_m == 0.0 {
+            return bad("abs_radius_m", "0".into(), "some acceptance radius must be positive");
+        }
+        Ok(())
+    }
+}
+
+/// What one channel's analysis of one window gave.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Observation {
+    pub window_seq: u64,
+    pub start_s: f64,
+    pub end_s: f64,
+    pub rpm: f64,
+    /// 1X and 2X of the rotor band (CEEMDAN-CWT), phase referenced (see module docs), m.
+    pub v1: Vector,
+    pub v2: Vector,
+    /// Raw-FFT 2X amplitude, m (for comparison).
+    pub fft_2x: f64,
+    pub imfs: Vec<usize>,
+    /// `Err(reason)` when the window's data is bad.
+    pub quality: Result<(), String>,
+}
+
+/// A change of a channel's (or the voted rig's) state, with its evidence.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Event {
+    pub channel: String,
+    pub kind: EventKind,
+    pub level: Level,
+    pub window_seq: u64,
+    pub start_s: f64,
+    pub end_s: f64,
+    pub rpm: f64,
+    pub amp_1x: f64,
+    pub amp_2x: f64,
+    pub phase_2x_deg: f64,
+    pub baseline_2x: f64,
+    pub baseline_2x_phase_deg: f64,
+    /// |2X - baseline 2X|, m.
+    pub deviation: f64,
+    /// The alert radius it was judged against, m.
+    pub radius: f64,
+    /// 2X / 1X of the window.
+    pub ratio: f64,
+    pub fft_2x: f64,
+    pub imfs: Vec<usize>,
+    pub message: String,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum EventKind {
+    /// A level was raised (alert or danger).
+    Raised,
+    /// A raised level cleared (after hysteresis, or on reset).
+    Cleared,
+    /// The channel's data turned bad: alarms suppressed.
+    NotOk,
+    /// The channel's data is good again.
+    Ok,
+    /// The baseline of a speed band finished learning.
+    Learned,
+}
+
+/// Per-window assessment of one channel (also what results files record).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Assessment {
+    pub level: Level,
+    pub ok: bool,
+    pub deviation: Option<f64>,
+    pub radius: Option<f64>,
+    pub baseline_2x: Option<Vector>,
+}
+
+#[derive(Debug, Clone)]
+struct ChannelState {
+    level: Level,
+    ok: bool,
+    /// Level each recent window reached on its own (at most n).
+    recent: VecDeque<Level>,
+    calm: usize,
+}
+
+impl ChannelState {
+    fn new() -> Self {
+        Self { level: Level::Learning, ok: true, recent: VecDeque::new(), calm: 0 }
+    }
+}
+
+/// The tracker of one rig: baseline and alarm state per channel.
+pub struct Tracker {
+    cfg: TrackerConfig,
+    pub baseline: Baseline,
+    channels: Vec<(String, ChannelState)>,
+    voted: Level,
+}
+
+fn deg(v: Vector) -> f64 {
+    v.im.atan2(v.re).to_degrees()
+}
+
+impl Tracker {
+    pub fn new(cfg: TrackerConfig, baseline: Baseline) -> Self {
+        Self { cfg, baseline, channels: Vec::new(), voted: Level::Learning }
+    }
+
+    pub fn config(&self) -> &TrackerConfig {
+        &self.cfg
+    }
+
+    fn state(&mut self, ch: &str) -> usize {
+        if let Some(i) = self.channels.iter().position(|c| c.0 == ch) {
+            return i;
+        }
+        self.channels.push((ch.to_string(), ChannelState::new()));
+        self.channels.len() - 1
+    }
+
+    /// Current level of a channel.
+    pub fn level(&self, ch: &str) -> Option<Level> {
+        self.channels.iter().find(|c| c.0 == ch).map(|c| c.1.level)
+    }
+
+    pub fn is_ok(&self, ch: &str) -> Option<bool> {
+        self.channels.iter().find(|c| c.0 == ch).map(|c| c.1.ok)
+    }
+
+    /// Clears latched levels (back to normal, or learning where the band is not learned).
+    pub fn reset(&mut self) -> Vec<Event> {
+        let mut out = Vec::new();
+        for (name, st) in &mut self.channels {
+            if st.level >= Level::Alert {
+                st.level = Level::Normal;
+                st.recent.clear();
+                out.push(Event {
+                    channel: name.clone(),
+                    kind: EventKind::Cleared,
+                    level: Level::Normal,
+                    window_seq: 0,
+                    start_s: 0.0,
+                    end_s: 0.0,
+                    rpm: 0.0,
+                    amp_1x: 0.0,
+                    amp_2x: 0.0,
+                    phase_2x_deg: 0.0,
+                    baseline_2x: 0.0,
+                    baseline_2x_phase_deg: 0.0,
+                    deviation: 0.0,
+                    radius: 0.0,
+                    ratio: 0.0,
+                    fft_2x: 0.0,
+                    imfs: vec![],
+                    message: format!("{name}: latched alarm reset"),
+                });
+            }
+        }
+        self.voted = Level::Normal.min(self.voted);
+        out
+    }
+
+    /// Judges one channel's observation; returns its assessment and pushes events.
+    pub fn observe(&mut self, ch: &str, o: &Observation, events: &mut Vec<Event>) -> Assessment {
+        let cfg = self.cfg.clone();
+        let i = self.state(ch);
+        let ev = |kind, level, dev: f64, radius: f64, base: Option<Vector>, message: String| Event {
+            channel: ch.to_string(),
+            kind,
+            level,
+            window_seq: o.window_seq,
+            start_s: o.start_s,
+            end_s: o.end_s,
+            rpm: o.rpm,
+            amp_1x: o.v1.norm(),
+            amp_2x: o.v2.norm(),
+            phase_2x_deg: deg(o.v2),
+            baseline_2x: base.map_or(0.0, |b| b.norm()),
+            baseline_2x_phase_deg: base.map_or(0.0, deg),
+            deviation: dev,
+            radius,
+            ratio: if o.v1.norm() > 0.0 { o.v2.norm() / o.v1.norm() } else { 0.0 },
+            fft_2x: o.fft_2x,
+            imfs: o.imfs.clone(),
+            message,
+        };
+        // Bad data: not-OK, alarms suppressed (the level is kept but not judged).
+        if let Err(reason) = &o.quality {
+            let st = &mut self.channels[i].1;
+            if st.ok {
+                st.ok = false;
+                events.push(ev(EventKind::NotOk, st.level, 0.0, 0.0, None, format!("{ch}: not OK ({reason}); alarms suppressed")));
+            }
+            let level = st.level;
+            return Assessment { level, ok: false, deviation: None, radius: None, baseline_2x: None };
+        }
+        if !self.channels[i].1.ok {
+            self.channels[i].1.ok = true;
+            let level = self.channels[i].1.level;
+            events.push(ev(EventKind::Ok, level, 0.0, 0.0, None, format!("{ch}: data OK again")));
+        }
+        let band = self.baseline.band_of(o.rpm, cfg.band_rpm);
+        let stats = self.baseline.band_mut(ch, band);
+        if !stats.learned {
+            stats.add(o.v1, o.v2);
+            if stats.n >= cfg.learn_windows {
+                stats.learned = true;
+                let (m2, s) = (stats.mean2(), stats.scatter2());
+                let st = &mut self.channels[i].1;
+                if st.level == Level::Learning {
+                    st.level = Level::Normal;
+                }
+                events.push(ev(EventKind::Learned, Level::Normal, 0.0, 0.0, Some(m2), format!("{ch}: baseline learned for {:.0}-{:.0} rpm from {} windows: 2X {:.3} um at {:.0} deg, scatter {:.3} um", band as f64 * cfg.band_rpm, (band + 1) as f64 * cfg.band_rpm, cfg.learn_windows, m2.norm() * 1e6, deg(m2), s * 1e6)));
+            }
+            let st = &self.channels[i].1;
+            let level = if st.level >= Level::Alert { st.level } else { Level::Learning };
+            return Assessment { level, ok: true, deviation: None, radius: None, baseline_2x: None };
+        }
+        let base = stats.mean2();
+        let radius = (cfg.scatter_factor * stats.scatter2()).max(cfg.rel_radius * base.norm()).max(cfg.abs_radius_m);
+        let dev = (o.v2 - base).norm();
+        let reached = if dev > cfg.danger_factor * radius {
+            Level::Danger
+        } else if dev > radius {
+            Level::Alert
+        } else {
+            Level::Normal
+        };
+        let st = &mut self.channels[i].1;
+        if st.level == Level::Learning {
+            st.level = Level::Normal;
+        }
+        st.recent.push_back(reached);
+        while st.recent.len() > cfg.n {
+            st.recent.pop_front();
+        }
+        let count = |l: Level| st.recent.iter().filter(|&&r| r >= l).count();
+        let target = if count(Level::Danger) >= cfg.m {
+            Level::Danger
+        } else if count(Level::Alert) >= cfg.m {
+            Level::Alert
+        } else {
+            Level::Normal
+        };
+        st.calm = if dev <= cfg.hysteresis * radius { st.calm + 1 } else { 0 };
+        if target > st.level {
+            st.level = target;
+            st.calm = 0;
+            let msg = format!(
+                "{ch}: {} at {:.0} rpm: 2X {:.3} um at {:.0} deg moved {:.3} um from its baseline {:.3} um at {:.0} deg (radius {:.3} um, {} of {} windows)",
+                if target == Level::Danger { "DANGER" } else { "ALERT" },
+                o.rpm,
+                o.v2.norm() * 1e6,
+                deg(o.v2),
+                dev * 1e6,
+                base.norm() * 1e6,
+                deg(base),
+                radius * 1e6,
+                cfg.m,
+                cfg.n
+            );
+            events.push(ev(EventKind::Raised, target, dev, radius, Some(base), msg));
+        } else if st.level >= Level::Alert && !cfg.latch && st.calm >= cfg.clear_windows {
+            st.level = Level::Normal;
+            st.recent.clear();
+            events.push(ev(EventKind::Cleared, Level::Normal, dev, radius, Some(base), format!("{ch}: cleared after {} calm windows", cfg.clear_windows)));
+        }
+        Assessment { level: st.level, ok: true, deviation: Some(dev), radius: Some(radius), baseline_2x: Some(base) }
+    }
+
+    /// Rig-level level with x/y voting: the lower of the two channels' levels (not-OK channels
+    /// cannot vote for an alarm). Returns an event when the voted level rises or clears.
+    pub fn vote(&mut self, x: &str, y: &str, last: &Observation) -> Option<Event> {
+        let get = |c: &str| self.channels.iter().find(|s| s.0 == c).map(|s| if s.1.ok { s.1.level } else { Level::Normal });
+        let (lx, ly) = (get(x)?, get(y)?);
+        let v = lx.min(ly).max(Level::Normal);
+        if v == self.voted {
+            return None;
+        }
+        let raised = v > self.voted && v >= Level::Alert;
+        let cleared = v < self.voted && self.voted >= Level::Alert;
+        self.voted = v;
+        (raised || cleared).then(|| Event {
+            channel: format!("{x}+{y}"),
+            kind: if raised { EventKind::Raised } else { EventKind::Cleared },
+            level: v,
+            window_seq: last.window_seq,
+            start_s: last.start_s,
+            end_s: last.end_s,
+            rpm: last.rpm,
+            amp_1x: last.v1.norm(),
+            amp_2x: last.v2.norm(),
+            phase_2x_deg: deg(last.v2),
+            baseline_2x: 0.0,
+            baseline_2x_phase_deg: 0.0,
+            deviation: 0.0,
+            radius: 0.0,
+            ratio: if last.v1.norm() > 0.0 { last.v2.norm() / last.v1.norm() } else { 0.0 },
+            fft_2x: last.fft_2x,
+            imfs: last.imfs.clone(),
+            message: format!("{x}+{y}: voted {v:?}"),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,149 @@
+use proptest::prelude::*;
+
+use super::*;
+
+fn obs(seq: u64, v2: Vector) -> Observation {
+    Observation { window_seq: seq, start_s: seq as f64 * 4.0, end_s: seq as f64 * 4.0 + 4.0, rpm: 2000.0, v1: Vector::new(3e-6, 0.0), v2, fft_2x: v2.norm(), imfs: vec![5, 6], quality: Ok(()) }
+}
+
+fn learned(cfg: TrackerConfig) -> Tracker {
+    let mut t = Tracker::new(cfg.clone(), Baseline::new(cfg.band_rpm));
+    let mut ev = Vec::new();
+    for k in 0..cfg.learn_windows {
+        // Healthy 2X of 0.7 um with a little scatter.
+        let j = 0.01e-6 * ((k as f64) * 1.7).sin();
+        t.observe("x", &obs(k as u64, Vector::new(0.7e-6 + j, 0.1e-6 - j)), &mut ev);
+    }
+    assert!(ev.iter().any(|e| e.kind == EventKind::Learned));
+    t
+}
+
+#[test]
+fn a_2x_vector_change_alerts_even_when_the_amplitude_falls() {
+    let mut t = learned(TrackerConfig::default());
+    let mut ev = Vec::new();
+    // Same amplitude range, opposite phase: the amplitude barely changes, the vector moves 1.4 um.
+    for k in 0..3 {
+        t.observe("x", &obs(100 + k, Vector::new(-0.6e-6, -0.1e-6)), &mut ev);
+    }
+    let raised: Vec<_> = ev.iter().filter(|e| e.kind == EventKind::Raised).collect();
+    assert!(!raised.is_empty(), "{ev:?}");
+    assert!(raised[0].amp_2x < raised[0].baseline_2x, "amplitude fell");
+    assert_eq!(raised[0].window_seq, 101, "2 of 3 windows");
+    assert_eq!(t.level("x"), Some(Level::Danger));
+}
+
+#[test]
+fn bad_data_turns_not_ok_and_suppresses_alarms() {
+    let mut t = learned(TrackerConfig::default());
+    let mut ev = Vec::new();
+    for k in 0..5 {
+        let mut o = obs(200 + k, Vector::new(5e-6, 0.0));
+        o.quality = Err("NaN samples".into());
+        let a = t.observe("x", &o, &mut ev);
+        assert!(!a.ok);
+    }
+    assert_eq!(ev.iter().filter(|e| e.kind == EventKind::NotOk).count(), 1);
+    assert!(ev.iter().all(|e| e.kind != EventKind::Raised));
+    t.observe("x", &obs(300, Vector::new(0.7e-6, 0.1e-6)), &mut ev);
+    assert_eq!(ev.last().unwrap().kind, EventKind::Ok);
+}
+
+#[test]
+fn latched_until_reset_or_cleared_with_hysteresis() {
+    for latch in [true, false] {
+        let mut t = learned(TrackerConfig { latch, ..TrackerConfig::default() });
+        let mut ev = Vec::new();
+        for k in 0..3 {
+            t.observe("x", &obs(10 + k, Vector::new(3e-6, 0.0)), &mut ev);
+        }
+        for k in 0..5 {
+            t.observe("x", &obs(20 + k, Vector::new(0.7e-6, 0.1e-6)), &mut ev);
+        }
+        let cleared = ev.iter().any(|e| e.kind == EventKind::Cleared);
+        assert_eq!(cleared, !latch, "latch {latch}: {ev:?}");
+        if latch {
+            assert!(t.level("x").unwrap() >= Level::Alert);
+            assert_eq!(t.reset().len(), 1);
+            assert_eq!(t.level("x"), Some(Level::Normal));
+        }
+    }
+}
+
+#[test]
+fn baseline_survives_a_json_round_trip_and_rejects_other_files() {
+    let t = learned(TrackerConfig::default());
+    let text = t.baseline.to_json();
+    let b = Baseline::from_json(&text, "b.json", 50.0).unwrap();
+    assert_eq!(b, t.baseline);
+    assert!(matches!(Baseline::from_json(&text, "b.json", 25.0), Err(BaselineError::BandMismatch { .. })));
+    let e = Baseline::from_json("{\"format\": \"x\", \"version\": 9, \"band_rpm\": 50, \"channels\": {}}", "b.json", 50.0).unwrap_err().to_string();
+    assert!(e.contains("b.json") && e.contains("version 9"), "{e}");
+}
+
+#[test]
+fn xy_vote_needs_both_channels() {
+    let mut t = learned(TrackerConfig::default());
+    let mut ev = Vec::new();
+    for k in 0..8 {
+        t.observe("y", &obs(k, Vector::new(0.7e-6, 0.1e-6)), &mut ev);
+    }
+    for k in 0..3 {
+        let o = obs(50 + k, Vector::new(3e-6, 0.0));
+        t.observe("x", &o, &mut ev);
+        t.observe("y", &obs(50 + k, Vector::new(0.7e-6, 0.1e-6)), &mut ev);
+        assert!(t.vote("x", "y", &o).is_none());
+    }
+    let o = obs(60, Vector::new(3e-6, 0.0));
+    for k in 0..3 {
+        t.observe("y", &obs(60 + k, Vector::new(3e-6, 0.0)), &mut ev);
+    }
+    let v = t.vote("x", "y", &o).unwrap();
+    assert_eq!(v.kind, EventKind::Raised);
+}
+
+/// The reference model of the alarm rule: levels per window from the deviation, M of N raise,
+/// latch. Written as plainly as possible.
+fn model(devs: &[f64], radius: f64, cfg: &TrackerConfig) -> Vec<Level> {
+    let mut level = Level::Normal;
+    let mut hist: Vec<Level> = Vec::new();
+    let mut calm = 0;
+    let mut out = Vec::new();
+    for &d in devs {
+        // Same units and operations as the tracker, so boundaries round alike.
+        let d = d * 1e-6;
+        let r = if d > cfg.danger_factor * radius { Level::Danger } else if d > radius { Level::Alert } else { Level::Normal };
+        hist.push(r);
+        let last: Vec<Level> = hist.iter().rev().take(cfg.n).cloned().collect();
+        let c = |l: Level| last.iter().filter(|&&x| x >= l).count();
+        let target = if c(Level::Danger) >= cfg.m { Level::Danger } else if c(Level::Alert) >= cfg.m { Level::Alert } else { Level::Normal };
+        calm = if d <= cfg.hysteresis * radius { calm + 1 } else { 0 };
+        if target > level {
+            level = target;
+            calm = 0;
+        } else if level >= Level::Alert && !cfg.latch && calm >= cfg.clear_windows {
+            level = Level::Normal;
+            hist.clear();
+        }
+        out.push(level);
+    }
+    out
+}
+
+proptest! {
+    #[test]
+    fn tracker_follows_the_reference_model(devs in prop::collection::vec(0.0f64..4.0, 1..60), m in 1usize..4, extra in 0usize..3, latch: bool) {
+        let cfg = TrackerConfig { m, n: m + extra, latch, scatter_factor: 0.0, rel_radius: 0.0, abs_radius_m: 1e-6, ..TrackerConfig::default() };
+        let mut t = Tracker::new(cfg.clone(), Baseline::new(cfg.band_rpm));
+        let mut ev = Vec::new();
+        // A baseline at exactly 1 um with no scatter: the radius is abs_radius_m = 1 um.
+        for k in 0..cfg.learn_windows {
+            t.observe("x", &obs(k as u64, Vector::new(1e-6, 0.0)), &mut ev);
+        }
+        let want = model(&devs, 1e-6, &cfg);
+        for (k, d) in devs.iter().enumerate() {
+            let a = t.observe("x", &obs(100 + k as u64, Vector::new(1e-6, d * 1e-6)), &mut ev);
+            prop_assert_eq!(a.level, want[k], "window {}", k);
+        }
+    }
+}
