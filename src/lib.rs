@@ -11,6 +11,9 @@
 //! - [`sigfile`]: plain signal files in and NumPy arrays out (raw f32, CSV, WAV, .npy).
 //! - [`plot`]: PNG figures (scalograms) with an embedded font.
 //! - [`recording`]: the MCAP recording format (CDR sample blocks), writer and streaming reader.
+//! - [`config`]: the daemon configuration (TOML), one validation path.
+//! - [`ipc`]: iceoryx2 services, the window and alert message layouts (public contract).
+//! - [`pipeline`]: the runtime (source thread, windower, worker pool, results and alerts).
 //! - [`monitor`]: pure baseline and alarm state machines (observation in, decision out).
 //! - [`twin`]: pure finite-element digital twin of the double-disk rotor on ball bearings.
 
@@ -21,3 +24,6 @@ pub mod plot;
 pub mod recording;
 pub mod twin;
 pub mod monitor;
+pub mod config;
+pub mod ipc;
+pub mod pipeline;

@@ -16,8 +16,14 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Run the main job. Until the daemon lands: decompose the built-in rotor demo window.
-    Run(cmd::demo::RunArgs),
+    /// Run the daemon: twin or replay source, CEEMDAN-CWT workers, baseline tracking, alerts.
+    Run(cmd::run::RunArgs),
+    /// Validate a daemon configuration file (the same checks as start-up).
+    CheckConfig(cmd::run::CheckConfigArgs),
+    /// Print the alerts of a running daemon (another process), as JSON lines.
+    Alerts(cmd::alerts::AlertsArgs),
+    /// Decompose the built-in rotor demo window and show the rotor band.
+    Demo(cmd::demo::RunArgs),
     /// Decompose a signal file window by window with EMD, CEEMDAN or improved CEEMDAN.
     Decompose(cmd::decompose::DecomposeArgs),
     /// Per window: rotor band, and 1X..4X from the raw FFT and from CEEMDAN-CWT.
@@ -47,7 +53,10 @@ fn main() -> ExitCode {
         .init();
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Run(a) => cmd::demo::run(a),
+        Command::Run(a) => cmd::run::run(a),
+        Command::CheckConfig(a) => cmd::run::check_config(a),
+        Command::Alerts(a) => cmd::alerts::run(a),
+        Command::Demo(a) => cmd::demo::run(a),
         Command::Decompose(a) => cmd::decompose::run(a),
         Command::Analyze(a) => cmd::analyze::run(a),
         Command::Cwt(a) => cmd::cwt::run(a),

@@ -100,8 +100,8 @@ fn bad_input_gets_clear_errors() {
 }
 
 #[test]
-fn run_decomposes_the_demo_window() {
-    let o = bin().args(["run", "--stop", "sd:0.1", "--threads", "2"]).env("ROTORWATCH_LOG", "warn").output().unwrap();
+fn demo_decomposes_the_built_in_window() {
+    let o = bin().args(["demo", "--stop", "sd:0.1", "--threads", "2"]).env("ROTORWATCH_LOG", "warn").output().unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
     let text = String::from_utf8_lossy(&o.stdout);
     assert!(text.contains("Rotor band"), "{text}");

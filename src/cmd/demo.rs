@@ -1,4 +1,4 @@
-//! `rotorwatch run` until the daemon lands: decompose the built-in rotor demo window with the
+//! `rotorwatch demo`: decompose the built-in rotor demo window with the
 //! default improved CEEMDAN and show which IMFs carry the rotor's 1X and 2X.
 
 use std::time::Instant;

@@ -1,11 +1,13 @@
 //! One module per subcommand; each is a thin shell over the library.
 
+pub mod alerts;
 pub mod analyze;
 pub mod bench;
 pub mod cwt;
 pub mod decompose;
 pub mod demo;
 pub mod recording;
+pub mod run;
 pub mod simulate;
 pub mod twin;
 

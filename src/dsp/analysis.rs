@@ -3,7 +3,9 @@
 
 use rustfft::FftPlanner;
 
-use super::ceemdan::{CeemdanConfig, CeemdanPlan};
+use std::sync::Arc;
+
+use super::ceemdan::{CeemdanConfig, CeemdanPlan, CeemdanWorkspace};
 use super::cwt::Morlet;
 use super::emd::{DecomposeError, Decomposition};
 use super::orders::{cwt_orders, estimate_speed, fft_orders, OrderReading, SpeedSource};
@@ -44,7 +46,8 @@ pub struct WindowAnalysis {
 
 /// Reusable analyzer for windows of one length.
 pub struct WindowAnalyzer {
-    plan: CeemdanPlan,
+    plan: Arc<CeemdanPlan>,
+    ws: CeemdanWorkspace,
     planner: FftPlanner<f32>,
     pub select: SelectConfig,
     pub wavelet: Morlet,
@@ -57,7 +60,17 @@ impl WindowAnalyzer {
     /// # Errors
     /// As [`CeemdanPlan::new`].
     pub fn new(len: usize, rate_hz: f64, ceemdan: CeemdanConfig, select: SelectConfig, wavelet: Morlet) -> Result<Self, DecomposeError> {
-        Ok(WindowAnalyzer { plan: CeemdanPlan::new(len, ceemdan)?, planner: FftPlanner::new(), select, wavelet, rate_hz })
+        Ok(Self::with_plan(Arc::new(CeemdanPlan::new(len, ceemdan)?), rate_hz, select, wavelet))
+    }
+
+    /// An analyzer on a plan shared with others (the daemon's workers share one).
+    pub fn with_plan(plan: Arc<CeemdanPlan>, rate_hz: f64, select: SelectConfig, wavelet: Morlet) -> Self {
+        WindowAnalyzer { plan, ws: CeemdanWorkspace::default(), planner: FftPlanner::new(), select, wavelet, rate_hz }
+    }
+
+    /// The FFT planner the CWT readings use (its plans are reused across windows).
+    pub fn planner(&mut self) -> &mut FftPlanner<f32> {
+        &mut self.planner
     }
 
     pub fn plan(&self) -> &CeemdanPlan {
@@ -69,7 +82,7 @@ impl WindowAnalyzer {
     /// # Errors
     /// [`AnalysisError`] for a signal the decomposition rejects or an unknown speed.
     pub fn analyze(&mut self, x: &[f64], speed: Speed, previous: Option<&[usize]>) -> Result<WindowAnalysis, AnalysisError> {
-        let d = self.plan.decompose(x)?;
+        let d = self.plan.decompose_with(x, &mut self.ws)?;
         let (speed_hz, speed_source) = match speed {
             Speed::Known { hz, source } => (hz, source),
             Speed::Estimate { min_hz, max_hz } => {

@@ -118,7 +118,7 @@ impl ResultsWriter {
         let me = |source| RecordingError::Mcap { path: path.into(), source };
         let mut w = mcap::WriteOptions::new().compression(Some(mcap::Compression::Zstd)).chunk_size(Some(RESULTS_CHUNK_BYTES)).create(BufWriter::new(f)).map_err(me)?;
         let mut schemas = BTreeMap::new();
-        for (name, s) in [("rotorwatch.Alert", schema_alert()), ("rotorwatch.Orders", schema_orders()), ("rotorwatch.Spectrum", schema_spectrum()), ("foxglove.Log", schema_log()), ("foxglove.RawImage", schema_raw_image())] {
+        for (name, s) in [("rotorwatch.Alert", schema_alert()), ("rotorwatch.Orders", schema_orders()), ("rotorwatch.Spectrum", schema_spectrum()), ("foxglove.Log", schema_log()), ("foxglove.RawImage", schema_raw_image()), ("rotorwatch.Record", json!({"type": "object"}))] {
             let id = w.add_schema(name, "jsonschema", s.to_string().as_bytes()).map_err(me)?;
             schemas.insert(name, id);
         }
@@ -178,6 +178,11 @@ impl ResultsWriter {
         }
         let v = json!({"timestamp": stamp(time_ns), "frame_id": channel, "width": cols, "height": rows, "encoding": "mono8", "step": cols, "data": base64(&px)});
         self.send("foxglove.RawImage", &format!("/scalogram/{channel}"), time_ns, &v)
+    }
+
+    /// A free-form JSON record (counters, window status) on `topic`.
+    pub fn write_record(&mut self, topic: &str, time_ns: u64, v: &serde_json::Value) -> Result<(), RecordingError> {
+        self.send("rotorwatch.Record", topic, time_ns, v)
     }
 
     /// Run metadata (config, versions, rig, sensor locations).

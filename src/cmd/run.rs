@@ -1,0 +1,145 @@
+//! `rotorwatch run`: the daemon, and `rotorwatch check-config`.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use clap::Args;
+use rotorwatch::config::{DaemonConfig, Pace, SourceKind};
+use rotorwatch::pipeline::{self, RunSpec, SourceSpec};
+use rotorwatch::twin::scenario::Scenario;
+
+/// The default scenario, compiled in so `rotorwatch run` works from any directory.
+pub const DEFAULT_SCENARIO: &str = include_str!("../../config/scenarios/default.toml");
+
+#[derive(Args, Debug)]
+pub struct RunArgs {
+    /// Daemon configuration (TOML, config/rotorwatch.toml documents every key).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Twin scenario: a file, a name in config/scenarios/, or "default" (embedded).
+    #[arg(long)]
+    pub scenario: Option<String>,
+    /// Replay this raw MCAP recording instead of running the twin.
+    #[arg(long, conflicts_with = "scenario")]
+    pub replay: Option<PathBuf>,
+    /// Pace of the twin or the replay.
+    #[arg(long, value_enum)]
+    pub pace: Option<Pace>,
+    /// Run directory (default: a new one under daemon.out_dir).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Rig name (services rotorwatch/<rig>/window and /alert).
+    #[arg(long)]
+    pub rig: Option<String>,
+    /// Replay in a loop until stopped.
+    #[arg(long)]
+    pub r#loop: bool,
+    /// Baseline file (default: daemon.baseline_file, else <out_dir>/../baselines/<rig>.json).
+    #[arg(long)]
+    pub baseline: Option<PathBuf>,
+}
+
+#[derive(Args, Debug)]
+pub struct CheckConfigArgs {
+    pub file: PathBuf,
+}
+
+pub fn load_config(path: Option<&Path>) -> Result<DaemonConfig> {
+    Ok(match path {
+        Some(p) => DaemonConfig::load(p)?,
+        None => DaemonConfig::default(),
+    })
+}
+
+/// A scenario by file, by name under config/scenarios/, or the embedded default.
+pub fn resolve_scenario(s: &str) -> Result<Scenario> {
+    if s == "default" {
+        return super::simulate::parse_scenario(DEFAULT_SCENARIO, "embedded default scenario");
+    }
+    let p = Path::new(s);
+    if p.exists() {
+        return super::simulate::load_scenario(p);
+    }
+    let named = Path::new("config/scenarios").join(format!("{s}.toml"));
+    if named.exists() {
+        return super::simulate::load_scenario(&named);
+    }
+    anyhow::bail!("scenario {s:?}: neither a file nor a name in config/scenarios/ (or \"default\")")
+}
+
+fn utc_stamp() -> String {
+    let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs()) as i64;
+    let (days, rem) = (secs.div_euclid(86400), secs.rem_euclid(86400));
+    // Civil date from days since 1970-01-01 (Howard Hinnant's algorithm).
+    let z = days + 719468;
+    let era = z.div_euclid(146097);
+    let doe = z - era * 146097;
+    let yoe = (doe - doe / 1460 + doe / 36524 - doe / 146096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!("{y:04}{m:02}{d:02}-{:02}{:02}{:02}", rem / 3600, rem % 3600 / 60, rem % 60)
+}
+
+pub fn run(a: RunArgs) -> Result<()> {
+    let mut cfg = load_config(a.config.as_deref())?;
+    if let Some(r) = &a.rig {
+        cfg.daemon.rig = r.clone();
+    }
+    if let Some(p) = a.pace {
+        cfg.source.pace = p;
+    }
+    if a.r#loop {
+        cfg.source.loop_replay = true;
+    }
+    if let Some(r) = &a.replay {
+        cfg.source.kind = SourceKind::Replay;
+        cfg.source.replay = Some(r.clone());
+    }
+    if let Some(s) = &a.scenario {
+        cfg.source.kind = SourceKind::Twin;
+        cfg.source.scenario = s.clone();
+    }
+    cfg.validate(a.config.as_ref().map_or("command line", |p| p.to_str().unwrap_or("config")))?;
+    let source = match cfg.source.kind {
+        SourceKind::Twin => SourceSpec::Twin(Box::new(resolve_scenario(&cfg.source.scenario)?)),
+        SourceKind::Replay => SourceSpec::Replay(cfg.source.replay.clone().expect("validated")),
+    };
+    let run_dir = a.out.clone().unwrap_or_else(|| cfg.daemon.out_dir.join(format!("{}-{}", utc_stamp(), cfg.daemon.rig)));
+    let baseline_path = a
+        .baseline
+        .clone()
+        .or_else(|| cfg.daemon.baseline_file.clone())
+        .unwrap_or_else(|| cfg.daemon.out_dir.parent().unwrap_or(Path::new(".")).join("baselines").join(format!("{}.json", cfg.daemon.rig)));
+    let what = match &source {
+        SourceSpec::Twin(sc) => format!("twin scenario '{}' ({} s)", sc.name, sc.duration_s),
+        SourceSpec::Replay(p) => format!("replay of {}", p.display()),
+    };
+    tracing::info!("rig {}: {what}, pace {:?}, run directory {}, baseline {}", cfg.daemon.rig, cfg.source.pace, run_dir.display(), baseline_path.display());
+    let s = pipeline::run(RunSpec { config: cfg, source, run_dir: run_dir.clone(), baseline_path: baseline_path.clone() }).with_context(|| format!("run {}", run_dir.display()))?;
+    println!(
+        "rotorwatch: {} windows ({} analysed, {} failed, {} dropped), {} alerts ({} raised), {} learned speed band(s){}",
+        s.windows_published,
+        s.windows_done,
+        s.windows_failed,
+        s.windows_dropped,
+        s.alerts,
+        s.raised,
+        s.learned_bands,
+        if s.stopped_by_signal { ", stopped by signal" } else { "" }
+    );
+    println!("outputs: {} (results.mcap{}), baseline {}", run_dir.display(), if run_dir.join("raw.mcap").exists() { ", raw.mcap" } else { "" }, baseline_path.display());
+    println!("{:.1} s of data in {:.1} s", s.data_s, s.wall_s);
+    Ok(())
+}
+
+pub fn check_config(a: CheckConfigArgs) -> Result<()> {
+    let cfg = DaemonConfig::load(&a.file)?;
+    if cfg.source.kind == SourceKind::Twin {
+        resolve_scenario(&cfg.source.scenario).with_context(|| format!("{}: source.scenario", a.file.display()))?;
+    }
+    println!("{}: OK", a.file.display());
+    Ok(())
+}

@@ -1,0 +1,304 @@
+//! The daemon's configuration (config/rotorwatch.toml): one struct per section, defaults for
+//! every key, unknown keys rejected, and [`DaemonConfig::validate`] as the single validation path
+//! that both `rotorwatch check-config` and start-up use.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::dsp::ceemdan::{CeemdanConfig, Formulation};
+use crate::dsp::emd::{SiftConfig, StopRule};
+use crate::monitor::TrackerConfig;
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DaemonConfig {
+    pub daemon: DaemonSection,
+    pub source: SourceSection,
+    pub window: WindowSection,
+    pub analysis: AnalysisSection,
+    pub workers: WorkersSection,
+    pub tracker: TrackerConfig,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DaemonSection {
+    /// Names the iceoryx2 services: rotorwatch/<rig>/window, rotorwatch/<rig>/alert.
+    pub rig: String,
+    /// Parent of the run directories (one per run, named by start time).
+    pub out_dir: PathBuf,
+    /// Also record the source into raw.mcap in the run directory.
+    pub write_raw: bool,
+    /// Baseline file, kept across runs (default: <out_dir>/../baselines/<rig>.json).
+    pub baseline_file: Option<PathBuf>,
+    /// How often the baseline is saved while running, s (and always on shutdown).
+    pub baseline_save_interval_s: f64,
+    /// How often counters are logged and written to results.mcap, s.
+    pub counters_interval_s: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SourceKind {
+    Twin,
+    Replay,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum Pace {
+    /// Deliver samples at the rate they were recorded or simulated.
+    Realtime,
+    /// As fast as the pipeline takes them (backpressure from the workers).
+    Max,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SourceSection {
+    pub kind: SourceKind,
+    /// Twin scenario: a file, a name in config/scenarios/, or "default" (embedded in the binary).
+    pub scenario: String,
+    /// Recording to replay (kind = "replay").
+    pub replay: Option<PathBuf>,
+    pub pace: Pace,
+    /// Start a replay again at its end (runs until stopped).
+    pub loop_replay: bool,
+    /// Samples per source frame.
+    pub frame_samples: usize,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct WindowSection {
+    pub length_s: f64,
+    pub hop_s: f64,
+    /// Channels analysed; empty: every channel in metres (displacement).
+    pub channels: Vec<String>,
+    /// Capacity of each channel's ring buffer, s of samples.
+    pub ring_capacity_s: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AnalysisSection {
+    /// "iceemdan" or "ceemdan".
+    pub method: String,
+    pub ensemble: usize,
+    pub noise: f64,
+    /// Sifting stop rule (as `decompose --stop`).
+    pub stop: String,
+    pub max_sifts: u32,
+    /// Fixed IMF count before the residue; 0: as many as the signal has.
+    pub max_imfs: usize,
+    pub seed: u64,
+    /// Write a scalogram of each window's rotor band to results.mcap.
+    pub scalograms: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Overflow {
+    /// Hold the source until a worker frees a slot (replays, simulator); a live source's ring
+    /// buffer then fills and its overruns are counted.
+    Block,
+    /// Skip the new window and count it as dropped.
+    DropNewest,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct WorkersSection {
+    /// Worker threads; 0: one per core.
+    pub count: usize,
+    /// Ensemble threads per worker; count x threads never exceeds the cores.
+    pub threads_per_worker: usize,
+    /// Windows published but not yet finished, at most.
+    pub queue_windows: usize,
+    pub overflow: Overflow,
+    /// A worker busy on one window longer than this is stalled: the window is recorded as
+    /// failed and the worker replaced, s.
+    pub stall_timeout_s: f64,
+}
+
+impl Default for DaemonConfig {
+    fn default() -> Self {
+        Self { daemon: DaemonSection::default(), source: SourceSection::default(), window: WindowSection::default(), analysis: AnalysisSection::default(), workers: WorkersSection::default(), tracker: TrackerConfig::default() }
+    }
+}
+
+impl Default for DaemonSection {
+    fn default() -> Self {
+        Self { rig: "rig1".into(), out_dir: "recordings/runs".into(), write_raw: true, baseline_file: None, baseline_save_interval_s: 60.0, counters_interval_s: 10.0 }
+    }
+}
+
+impl Default for SourceSection {
+    fn default() -> Self {
+        Self { kind: SourceKind::Twin, scenario: "default".into(), replay: None, pace: Pace::Realtime, loop_replay: false, frame_samples: 1024 }
+    }
+}
+
+impl Default for WindowSection {
+    fn default() -> Self {
+        Self { length_s: 4.0, hop_s: 4.0, channels: Vec::new(), ring_capacity_s: 16.0 }
+    }
+}
+
+impl Default for AnalysisSection {
+    fn default() -> Self {
+        Self { method: "iceemdan".into(), ensemble: 100, noise: 0.2, stop: "sd:0.1".into(), max_sifts: 50, max_imfs: 0, seed: 1, scalograms: true }
+    }
+}
+
+impl Default for WorkersSection {
+    fn default() -> Self {
+        Self { count: 0, threads_per_worker: 1, queue_windows: 4, overflow: Overflow::Block, stall_timeout_s: 60.0 }
+    }
+}
+
+/// A configuration problem, naming the file, the key and the value.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    #[error("{path}: cannot read: {source}")]
+    Io { path: String, source: std::io::Error },
+    #[error("{path}: {message}")]
+    Parse { path: String, message: String },
+    #[error("{path}: {key} = {value}: {reason}")]
+    Invalid { path: String, key: String, value: String, reason: String },
+}
+
+/// Largest window the shared-memory layout carries, samples per channel.
+pub const MAX_WINDOW_SAMPLES: usize = crate::ipc::MAX_SAMPLES;
+
+impl DaemonConfig {
+    pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        let p = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io { path: p.clone(), source })?;
+        Self::parse(&text, &p)
+    }
+
+    pub fn parse(text: &str, path: &str) -> Result<Self, ConfigError> {
+        let c: DaemonConfig = toml::from_str(text).map_err(|e| ConfigError::Parse { path: path.into(), message: e.to_string() })?;
+        c.validate(path)?;
+        Ok(c)
+    }
+
+    /// Worker count after "0 = one per core", and threads per worker capped so that their
+    /// product never exceeds the cores.
+    pub fn worker_layout(&self) -> (usize, usize) {
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let workers = if self.workers.count == 0 { cores } else { self.workers.count };
+        let threads = self.workers.threads_per_worker.min((cores / workers).max(1));
+        (workers, threads)
+    }
+
+    pub fn stop_rule(&self) -> StopRule {
+        self.analysis.stop.parse().expect("validated")
+    }
+
+    pub fn ceemdan(&self, threads: usize) -> CeemdanConfig {
+        let a = &self.analysis;
+        CeemdanConfig {
+            formulation: if a.method == "ceemdan" { Formulation::Ceemdan } else { Formulation::Iceemdan },
+            ensemble: a.ensemble,
+            noise: a.noise,
+            seed: a.seed,
+            sift: SiftConfig { stop: self.stop_rule(), max_sifts: a.max_sifts, ..Default::default() },
+            max_imfs: (a.max_imfs > 0).then_some(a.max_imfs),
+            threads,
+        }
+    }
+
+    pub fn validate(&self, path: &str) -> Result<(), ConfigError> {
+        let bad = |key: &str, value: String, reason: &str| Err(ConfigError::Invalid { path: path.into(), key: key.into(), value, reason: reason.into() });
+        let d = &self.daemon;
+        if d.rig.is_empty() || d.rig.len() > 24 || !d.rig.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
+            return bad("daemon.rig", format!("{:?}", d.rig), "must be 1-24 characters of [A-Za-z0-9_-]");
+        }
+        for (k, v) in [("daemon.baseline_save_interval_s", d.baseline_save_interval_s), ("daemon.counters_interval_s", d.counters_interval_s)] {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(k, v.to_string(), "must be > 0 s");
+            }
+        }
+        let s = &self.source;
+        if s.kind == SourceKind::Replay && s.replay.is_none() {
+            return bad("source.replay", "(none)".into(), "a replay source needs a recording");
+        }
+        if !(16..=65536).contains(&s.frame_samples) {
+            return bad("source.frame_samples", s.frame_samples.to_string(), "must be 16..=65536");
+        }
+        let w = &self.window;
+        if !(w.length_s.is_finite() && w.length_s > 0.0) {
+            return bad("window.length_s", w.length_s.to_string(), "must be > 0 s");
+        }
+        if !(w.hop_s.is_finite() && w.hop_s > 0.0 && w.hop_s <= 4.0 * w.length_s) {
+            return bad("window.hop_s", w.hop_s.to_string(), "must be in (0, 4 x length_s]");
+        }
+        if w.channels.len() > crate::ipc::MAX_CHANNELS {
+            return bad("window.channels", format!("{:?}", w.channels), &format!("at most {} channels", crate::ipc::MAX_CHANNELS));
+        }
+        if !(w.ring_capacity_s.is_finite() && w.ring_capacity_s >= w.length_s + w.hop_s) {
+            return bad("window.ring_capacity_s", w.ring_capacity_s.to_string(), "must hold at least one window and one hop");
+        }
+        let a = &self.analysis;
+        if a.method != "iceemdan" && a.method != "ceemdan" {
+            return bad("analysis.method", format!("{:?}", a.method), "must be \"iceemdan\" or \"ceemdan\"");
+        }
+        if let Err(e) = a.stop.parse::<StopRule>() {
+            return bad("analysis.stop", format!("{:?}", a.stop), &e);
+        }
+        if let Err(e) = self.ceemdan(1).validate() {
+            return bad("analysis", format!("ensemble {} noise {}", a.ensemble, a.noise), &e.to_string());
+        }
+        let k = &self.workers;
+        if k.count > 64 {
+            return bad("workers.count", k.count.to_string(), "must be 0..=64");
+        }
+        if !(1..=64).contains(&k.threads_per_worker) {
+            return bad("workers.threads_per_worker", k.threads_per_worker.to_string(), "must be 1..=64");
+        }
+        if !(1..=64).contains(&k.queue_windows) {
+            return bad("workers.queue_windows", k.queue_windows.to_string(), "must be 1..=64");
+        }
+        if !(k.stall_timeout_s.is_finite() && k.stall_timeout_s >= 1.0) {
+            return bad("workers.stall_timeout_s", k.stall_timeout_s.to_string(), "must be >= 1 s");
+        }
+        if let Err((key, value, reason)) = self.tracker.validate() {
+            return bad(&key, value, &reason);
+        }
+        Ok(())
+    }
+
+    /// Samples per window at `rate_hz`, checked against the shared-memory layout.
+    pub fn window_samples(&self, rate_hz: f64) -> Result<(usize, usize), String> {
+        let n = (self.window.length_s * rate_hz).round() as usize;
+        let hop = (self.window.hop_s * rate_hz).round() as usize;
+        if n > MAX_WINDOW_SAMPLES {
+            return Err(format!("window.length_s = {} at {rate_hz} Hz is {n} samples; the window service carries at most {MAX_WINDOW_SAMPLES}", self.window.length_s));
+        }
+        if n < 1024 || hop == 0 {
+            return Err(format!("window.length_s = {} at {rate_hz} Hz is {n} samples; at least 1024 are needed", self.window.length_s));
+        }
+        Ok((n, hop))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_validate_and_errors_name_the_key() {
+        DaemonConfig::default().validate("x").unwrap();
+        let e = DaemonConfig::parse("[workers]\ncount = 100\n", "c.toml").unwrap_err().to_string();
+        assert!(e.contains("c.toml") && e.contains("workers.count") && e.contains("100"), "{e}");
+        let e = DaemonConfig::parse("[analysis]\nstop = \"bogus\"\n", "c.toml").unwrap_err().to_string();
+        assert!(e.contains("analysis.stop"), "{e}");
+        let e = DaemonConfig::parse("[window]\nlenght_s = 4\n", "c.toml").unwrap_err().to_string();
+        assert!(e.contains("lenght_s"), "{e}");
+        let e = DaemonConfig::parse("[tracker]\nm = 5\nn = 3\n", "c.toml").unwrap_err().to_string();
+        assert!(e.contains("tracker.m"), "{e}");
+    }
+}
