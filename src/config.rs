@@ -114,7 +114,7 @@ pub struct WorkersSection {
     pub count: usize,
     /// Ensemble threads per worker; count x threads never exceeds the cores.
     pub threads_per_worker: usize,
-    /// Windows published but not yet finished, at most.
+    /// Windows published but not yet finished, at most (1..=8).
     pub queue_windows: usize,
     pub overflow: Overflow,
     /// A worker busy on one window longer than this is stalled: the window is recorded as
@@ -189,7 +189,7 @@ impl DaemonConfig {
     /// product never exceeds the cores.
     pub fn worker_layout(&self) -> (usize, usize) {
         let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-        let workers = if self.workers.count == 0 { cores } else { self.workers.count };
+        let workers = if self.workers.count == 0 { cores.min(crate::ipc::MAX_WORKERS) } else { self.workers.count };
         let threads = self.workers.threads_per_worker.min((cores / workers).max(1));
         (workers, threads)
     }
@@ -253,14 +253,14 @@ impl DaemonConfig {
             return bad("analysis", format!("ensemble {} noise {}", a.ensemble, a.noise), &e.to_string());
         }
         let k = &self.workers;
-        if k.count > 64 {
-            return bad("workers.count", k.count.to_string(), "must be 0..=64");
+        if k.count > crate::ipc::MAX_WORKERS {
+            return bad("workers.count", k.count.to_string(), &format!("must be 0..={}", crate::ipc::MAX_WORKERS));
         }
         if !(1..=64).contains(&k.threads_per_worker) {
             return bad("workers.threads_per_worker", k.threads_per_worker.to_string(), "must be 1..=64");
         }
-        if !(1..=64).contains(&k.queue_windows) {
-            return bad("workers.queue_windows", k.queue_windows.to_string(), "must be 1..=64");
+        if !(1..=crate::ipc::WINDOW_BUFFER).contains(&k.queue_windows) {
+            return bad("workers.queue_windows", k.queue_windows.to_string(), &format!("must be 1..={}", crate::ipc::WINDOW_BUFFER));
         }
         if !(k.stall_timeout_s.is_finite() && k.stall_timeout_s >= 1.0) {
             return bad("workers.stall_timeout_s", k.stall_timeout_s.to_string(), "must be >= 1 s");

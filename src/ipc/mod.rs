@@ -3,7 +3,8 @@
 //!
 //! Services of rig `<rig>`:
 //! - `rotorwatch/<rig>/window` (publish-subscribe, [`WindowMsg`], type name
-//!   `rotorwatch::WindowV1`, no history) plus an event service of the same name notified after
+//!   `rotorwatch::WindowV1`, history [`WINDOW_HISTORY`], buffer [`WINDOW_BUFFER`], at most
+//!   [`MAX_WORKERS`] + 2 subscribers; the publisher preallocates about 53 MB of /dev/shm) plus an event service of the same name notified after
 //!   each window: one 4 s window of every channel of the rig, zero-copy.
 //! - `rotorwatch/<rig>/alert` (publish-subscribe, [`AlertMsg`], type name `rotorwatch::AlertV1`,
 //!   history [`ALERT_HISTORY`] for late joiners) plus an event service of the same name.
@@ -22,9 +23,13 @@ pub const MAX_KEYPHASOR: usize = 1024;
 pub const NAME_LEN: usize = 32;
 /// Alerts kept for subscribers that join late.
 pub const ALERT_HISTORY: usize = 256;
-/// Window buffer per subscriber (the in-flight bound is enforced before publishing).
-pub const WINDOW_BUFFER: usize = 16;
-pub const MAX_WORKERS: usize = 16;
+/// Window buffer per subscriber (the in-flight bound, `workers.queue_windows`, is enforced
+/// before publishing and may not exceed it).
+pub const WINDOW_BUFFER: usize = 8;
+/// Windows kept for a subscriber that joins late: a replacement worker picks up the windows its
+/// stalled predecessor had queued.
+pub const WINDOW_HISTORY: usize = 8;
+pub const MAX_WORKERS: usize = 8;
 
 /// One window of all channels. Layout (little-endian, 8-byte aligned, 532 656 bytes):
 /// sequence u64, start_time_ns u64 (time of the first sample since the start of the source),
@@ -177,10 +182,10 @@ pub fn window_service(node: &Node<Svc>, rig: &str) -> Result<WindowService, IpcE
     node.service_builder(&service_name(&window_service_name(rig))?)
         .publish_subscribe::<WindowMsg>()
         .max_publishers(1)
-        .max_subscribers(MAX_WORKERS + 4)
+        .max_subscribers(MAX_WORKERS + 2)
         .subscriber_max_buffer_size(WINDOW_BUFFER)
-        .subscriber_max_borrowed_samples(2)
-        .history_size(0)
+        .subscriber_max_borrowed_samples(1)
+        .history_size(WINDOW_HISTORY)
         .enable_safe_overflow(true)
         .open_or_create()
         .map_err(|e| err(window_service_name(rig), e))

@@ -67,11 +67,17 @@ pub struct Shared {
     published: AtomicU64,
     finished: AtomicU64,
     slots: Mutex<Vec<Slot>>,
+    /// Windows already recorded as failed (a replacement worker must not analyse them again).
+    abandoned: Mutex<std::collections::BTreeSet<u64>>,
 }
 
 impl Shared {
     pub fn retired(&self, id: usize, generation: u64) -> bool {
         self.slots.lock().map(|s| s[id].generation != generation).unwrap_or(true)
+    }
+    /// Whether a window still needs a worker: not finished in order and not abandoned.
+    pub fn wanted(&self, seq: u64) -> bool {
+        seq >= self.finished.load(Ordering::SeqCst) && !self.abandoned.lock().map(|a| a.contains(&seq)).unwrap_or(false)
     }
     pub fn set_busy(&self, id: usize, generation: u64, seq: Option<u64>) {
         if let Ok(mut s) = self.slots.lock() {
@@ -376,6 +382,7 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
         published: AtomicU64::new(0),
         finished: AtomicU64::new(0),
         slots: Mutex::new((0..n_workers).map(|_| Slot::default()).collect()),
+        abandoned: Mutex::new(Default::default()),
     });
     let (out_tx, mut out_rx) = mpsc::unbounded_channel::<Outcome>();
     let (ready_tx, ready_rx) = std::sync::mpsc::channel();
@@ -481,7 +488,8 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
             }
             Some(o) = out_rx.recv() => {
                 let seq = match &o { Outcome::Done { seq, .. } | Outcome::Failed { seq, .. } => *seq };
-                if seq >= next_seq { pending.insert(seq, o); }
+                // A failure recorded by the supervisor stands.
+                if seq >= next_seq { pending.entry(seq).or_insert(o); }
             }
             _ = tick.tick() => {}
         }
@@ -592,6 +600,9 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
                     if let Some((seq, _)) = s.busy.take() {
                         let why = if stalled { format!("worker {id} stalled for more than {} s", cfg.workers.stall_timeout_s) } else { format!("worker {id} died") };
                         pending.insert(seq, Outcome::Failed { seq, reason: why });
+                        if let Ok(mut a) = shared.abandoned.lock() {
+                            a.insert(seq);
+                        }
                     }
                     s.generation += 1;
                     replace.push((id, s.generation, stalled));

@@ -105,7 +105,7 @@ fn worker_loop(ctx: &mut WorkerCtx) -> Result<(), ipc::IpcError> {
                 Err(e) => return Err(ipc::err("receive window", e)),
             };
             let w = sample.payload();
-            if w.sequence % ctx.workers as u64 != ctx.id as u64 {
+            if w.sequence % ctx.workers as u64 != ctx.id as u64 || !ctx.shared.wanted(w.sequence) {
                 continue;
             }
             let seq = w.sequence;

@@ -1,0 +1,352 @@
+//! The daemon end to end: the real binary, real iceoryx2 services, real MCAP files read back.
+//! Each test uses its own rig name (its own services) and run directory.
+
+mod common;
+
+use std::collections::BTreeMap;
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use rotorwatch::recording::{RawMessage, RawReader, RawWriter, SampleBlock, SpeedSample};
+
+fn bin() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_rotorwatch"));
+    c.env("ROTORWATCH_LOG", "info").env_remove("ROTORWATCH_FAULT");
+    c
+}
+
+fn dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("rw_daemon_{}_{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn rig(name: &str) -> String {
+    format!("t{}{name}", std::process::id() % 100000)
+}
+
+/// A lighter analysis for tests that check plumbing, not detection: I = 20, one worker.
+fn light_config(d: &Path, extra: &str) -> PathBuf {
+    let p = d.join("light.toml");
+    std::fs::write(&p, format!("[analysis]\nensemble = 20\nscalograms = false\n[workers]\ncount = 1\n{extra}")).unwrap();
+    p
+}
+
+fn short_scenario(d: &Path, secs: f64, crack_at: f64) -> PathBuf {
+    let p = d.join("short.toml");
+    std::fs::write(
+        &p,
+        format!("name = \"short\"\nseed = 5\nduration_s = {secs}\n[speed]\nrpm = 2000.0\n[crack]\ngrowth = [[{crack_at}, 0.0], [{}, 0.4]]\n", crack_at + 0.01),
+    )
+    .unwrap();
+    p
+}
+
+fn ok(o: &Output) -> String {
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "exit {:?}\nstdout: {}\nstderr: {err}", o.status, String::from_utf8_lossy(&o.stdout));
+    err.into_owned()
+}
+
+/// JSON messages of `topic` in a finished MCAP file.
+fn records(path: &Path, topic: &str) -> Vec<serde_json::Value> {
+    let data = std::fs::read(path).unwrap();
+    assert!(mcap::Summary::read(&data).unwrap().is_some(), "{} has a summary (finished)", path.display());
+    mcap::MessageStream::new(&data)
+        .unwrap()
+        .map(|m| m.unwrap())
+        .filter(|m| m.channel.topic == topic)
+        .map(|m| serde_json::from_slice(&m.data).unwrap())
+        .collect()
+}
+
+fn alerts(path: &Path) -> Vec<serde_json::Value> {
+    records(path, "/alerts/full")
+}
+
+/// Lines of a consumer's stdout, read on a thread until EOF.
+fn collect_lines(child: &mut Child) -> std::thread::JoinHandle<Vec<String>> {
+    let out = child.stdout.take().unwrap();
+    std::thread::spawn(move || BufReader::new(out).lines().map_while(Result::ok).collect())
+}
+
+fn kill9(child: &mut Child) {
+    let _ = Command::new("kill").args(["-9", &child.id().to_string()]).status();
+    let _ = child.wait();
+}
+
+#[test]
+fn default_scenario_learns_alerts_and_every_consumer_gets_every_alert() {
+    let d = dir("default");
+    let r = rig("def");
+    let mut rs = bin().args(["alerts", "--rig", &r]).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().unwrap();
+    let rs_lines = collect_lines(&mut rs);
+    // A consumer killed with -9 mid-run must not stall the daemon.
+    let mut victim = bin().args(["alerts", "--rig", &r]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+    let py = common::peer_python_or_skip("python alert consumer");
+    let mut py_child = py.map(|py| {
+        Command::new(py).arg(common::root().join("examples/alerts_consumer.py")).args(["--rig", &r]).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().unwrap()
+    });
+    let py_lines = py_child.as_mut().map(collect_lines);
+    let daemon = bin()
+        .args(["run", "--pace", "max", "--rig", &r, "--out", d.join("run").to_str().unwrap(), "--baseline", d.join("b.json").to_str().unwrap()])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_secs(3));
+    kill9(&mut victim);
+    let t0 = Instant::now();
+    let out = daemon.wait_with_output().unwrap();
+    ok(&out);
+    eprintln!("default run: {:.1} s\n{}", t0.elapsed().as_secs_f64(), String::from_utf8_lossy(&out.stdout));
+    let results = d.join("run/results.mcap");
+    let all = alerts(&results);
+    let learned: Vec<_> = all.iter().filter(|a| a["kind"] == "learned").collect();
+    let raised: Vec<_> = all.iter().filter(|a| a["kind"] == "raised").collect();
+    assert_eq!(learned.len(), 2, "both displacement channels learn their baseline: {all:?}");
+    assert!(!raised.is_empty(), "the crack raises an alert: {all:?}");
+    for a in &raised {
+        // The crack appears at 72 s; nothing is raised before it.
+        assert!(a["start_s"].as_f64().unwrap() >= 68.0, "alert before the crack: {a}");
+        assert!(a["amp_2x"].as_f64().unwrap() > 0.0 && a["deviation"].as_f64().unwrap() > a["radius"].as_f64().unwrap());
+    }
+    let first = raised.iter().map(|a| a["end_s"].as_f64().unwrap()).fold(f64::INFINITY, f64::min);
+    // The crack reaches 40 % at 100 s: alerted within 3 windows of that.
+    assert!(first <= 100.0 + 3.0 * 4.0, "first alert at {first} s");
+    // Windows: every published window accounted for, none lost.
+    let windows = records(&results, "/windows");
+    assert_eq!(windows.iter().filter(|w| w["status"] == "done").count(), 40, "160 s of 4 s windows");
+    assert!(records(&results, "/counters").len() >= 1);
+    assert!(d.join("run/raw.mcap").exists() && d.join("b.json").exists());
+    // Consumers in other processes saw every alert, in order.
+    std::thread::sleep(Duration::from_millis(800));
+    kill9(&mut rs);
+    let got: Vec<serde_json::Value> = rs_lines.join().unwrap().iter().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(got.len(), all.len(), "rotorwatch alerts: {got:?}");
+    for (a, b) in got.iter().zip(&all) {
+        assert_eq!((a["sequence"].as_u64(), &a["kind"], &a["channel"]), (b["sequence"].as_u64(), &b["kind"], &b["channel"]));
+    }
+    if let (Some(mut c), Some(lines)) = (py_child, py_lines) {
+        kill9(&mut c);
+        let got: Vec<serde_json::Value> = lines.join().unwrap().iter().map(|l| serde_json::from_str(l).unwrap()).collect();
+        assert_eq!(got.len(), all.len(), "python consumer: {got:?}");
+        for (a, b) in got.iter().zip(&all) {
+            assert_eq!((a["sequence"].as_u64(), &a["kind"], &a["window_seq"]), (b["sequence"].as_u64(), &b["kind"], &b["window_seq"]));
+        }
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+fn alert_key(a: &serde_json::Value) -> (String, String, String, u64, String) {
+    (a["kind"].to_string(), a["level"].to_string(), a["channel"].to_string(), a["window_seq"].as_u64().unwrap(), format!("{:.6e}", a["amp_2x"].as_f64().unwrap()))
+}
+
+#[test]
+fn replay_of_a_simulated_recording_gives_the_live_alerts() {
+    let d = dir("replay");
+    let cfg = light_config(&d, "");
+    let sc = short_scenario(&d, 60.0, 36.0);
+    let rec = d.join("sim.mcap");
+    ok(&bin().args(["simulate", sc.to_str().unwrap(), "-o", rec.to_str().unwrap()]).output().unwrap());
+    let run = |name: &str, src: &[&str]| {
+        let r = rig(name);
+        let mut args = vec!["run", "--config", cfg.to_str().unwrap(), "--pace", "max", "--rig", &r];
+        let out = d.join(name);
+        let base = d.join(format!("{name}.json"));
+        args.extend_from_slice(src);
+        args.extend_from_slice(&["--out", out.to_str().unwrap(), "--baseline", base.to_str().unwrap()]);
+        ok(&bin().args(&args).output().unwrap());
+        alerts(&out.join("results.mcap"))
+    };
+    let live = run("live", &["--scenario", sc.to_str().unwrap()]);
+    let replay = run("replayed", &["--replay", rec.to_str().unwrap()]);
+    assert!(live.iter().any(|a| a["kind"] == "raised"), "{live:?}");
+    let (l, r): (Vec<_>, Vec<_>) = (live.iter().map(alert_key).collect(), replay.iter().map(alert_key).collect());
+    assert_eq!(l, r);
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn sigterm_mid_run_leaves_finished_readable_files() {
+    let d = dir("sigterm");
+    let cfg = light_config(&d, "");
+    let r = rig("term");
+    let daemon = bin()
+        .args(["run", "--config", cfg.to_str().unwrap(), "--pace", "realtime", "--rig", &r, "--out", d.join("run").to_str().unwrap(), "--baseline", d.join("b.json").to_str().unwrap()])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_secs(10));
+    let t0 = Instant::now();
+    let _ = Command::new("kill").args(["-TERM", &daemon.id().to_string()]).status();
+    let out = daemon.wait_with_output().unwrap();
+    let waited = t0.elapsed().as_secs_f64();
+    let err = ok(&out);
+    assert!(waited < 10.0, "exit {waited:.1} s after SIGTERM");
+    assert!(String::from_utf8_lossy(&out.stdout).contains("stopped by signal"), "{err}");
+    let windows = records(&d.join("run/results.mcap"), "/windows");
+    assert!(!windows.is_empty() && windows.len() < 40, "{} windows", windows.len());
+    let n = RawReader::open(&d.join("run/raw.mcap")).unwrap().map(|m| m.unwrap()).count();
+    assert!(n > 0);
+    assert!(mcap::Summary::read(&std::fs::read(d.join("run/raw.mcap")).unwrap()).unwrap().is_some(), "raw.mcap finished");
+    assert!(d.join("b.json").exists(), "baseline saved on shutdown");
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn kill9_then_restart_cleans_up_and_keeps_the_baseline() {
+    let d = dir("kill9");
+    let cfg = light_config(&d, "[daemon]\nbaseline_save_interval_s = 0.5\n");
+    let sc = short_scenario(&d, 120.0, 1000.0);
+    let r = rig("k9");
+    let base = d.join("b.json");
+    let args = |out: &str| {
+        vec!["run".to_string(), "--config".into(), cfg.to_str().unwrap().into(), "--scenario".into(), sc.to_str().unwrap().into(), "--pace".into(), "max".into(), "--rig".into(), r.clone(), "--out".into(), d.join(out).to_str().unwrap().into(), "--baseline".into(), base.to_str().unwrap().into()]
+    };
+    let mut first = bin().args(args("first")).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+    // Wait until the saved baseline holds both channels' learned band, then kill -9.
+    let t0 = Instant::now();
+    loop {
+        let learned = std::fs::read_to_string(&base).map(|t| t.matches("\"learned\": true").count()).unwrap_or(0);
+        if learned >= 2 {
+            break;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(120), "baseline never saved");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    kill9(&mut first);
+    let out = bin().args(args("second")).output().unwrap();
+    let err = ok(&out);
+    assert!(err.contains("2 learned band(s)"), "restart loads the baseline: {err}");
+    let all = alerts(&d.join("second/results.mcap"));
+    assert!(all.iter().all(|a| a["kind"] != "learned"), "nothing to learn again: {all:?}");
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn nan_and_silent_channels_turn_not_ok_not_alerts() {
+    let d = dir("notok");
+    let cfg = light_config(&d, "");
+    let sc = short_scenario(&d, 48.0, 1000.0);
+    let rec = d.join("sim.mcap");
+    ok(&bin().args(["simulate", sc.to_str().unwrap(), "-o", rec.to_str().unwrap()]).output().unwrap());
+    // Damage a copy: disk2_x turns NaN from 36 s, disk2_y goes silent from 36 s.
+    let bad = d.join("bad.mcap");
+    let mut w = RawWriter::create(&bad).unwrap();
+    let mut ids = BTreeMap::new();
+    let speed = w.add_speed("/speed").unwrap();
+    for m in RawReader::open(&rec).unwrap() {
+        match m.unwrap() {
+            RawMessage::Block { topic, mut block } => {
+                let id = *ids.entry(topic.clone()).or_insert_with(|| w.add_samples(&topic, &BTreeMap::from([("sensor".into(), block.sensor.clone()), ("units".into(), block.units.clone())])).unwrap());
+                if block.first_sample_time_ns >= 36_000_000_000 {
+                    let v = if block.sensor == "disk2_x" { f32::NAN } else if block.sensor == "disk2_y" { 0.0 } else { 1.0 };
+                    block.samples.iter_mut().for_each(|s| *s = v);
+                }
+                w.write_block(id, &SampleBlock { ..block }).unwrap();
+            }
+            RawMessage::Speed { speed: s, .. } => w.write_speed(speed, 0, &SpeedSample { ..s }).unwrap(),
+        }
+    }
+    w.finish().unwrap();
+    let r = rig("nan");
+    let out = d.join("run");
+    ok(&bin().args(["run", "--config", cfg.to_str().unwrap(), "--replay", bad.to_str().unwrap(), "--pace", "max", "--rig", &r, "--out", out.to_str().unwrap(), "--baseline", d.join("b.json").to_str().unwrap()]).output().unwrap());
+    let all = alerts(&out.join("results.mcap"));
+    let not_ok: Vec<_> = all.iter().filter(|a| a["kind"] == "not_ok").map(|a| a["channel"].as_str().unwrap().to_string()).collect();
+    assert_eq!(not_ok, vec!["disk2_x".to_string(), "disk2_y".to_string()], "{all:?}");
+    assert!(all.iter().all(|a| a["kind"] != "raised"), "{all:?}");
+    let tracker = records(&out.join("results.mcap"), "/tracker/disk2_x");
+    let reason = tracker.last().unwrap()["quality"].as_str().unwrap().to_string();
+    assert!(reason.contains("non-finite"), "{reason}");
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn a_panicking_or_stalled_worker_is_recorded_and_replaced() {
+    let d = dir("faults");
+    let cfg = light_config(&d, "stall_timeout_s = 2.0\n");
+    let sc = short_scenario(&d, 40.0, 1000.0);
+    let r = rig("flt");
+    let out = d.join("run");
+    let o = bin()
+        .args(["run", "--config", cfg.to_str().unwrap(), "--scenario", sc.to_str().unwrap(), "--pace", "max", "--rig", &r, "--out", out.to_str().unwrap(), "--baseline", d.join("b.json").to_str().unwrap()])
+        .env("ROTORWATCH_FAULT", "panic@2,stall@5")
+        .output()
+        .unwrap();
+    let err = ok(&o);
+    let windows = records(&out.join("results.mcap"), "/windows");
+    let failed: Vec<_> = windows.iter().filter(|w| w["status"] == "failed").collect();
+    assert_eq!(failed.len(), 2, "{windows:?}");
+    assert!(failed[0]["reason"].as_str().unwrap().contains("panicked"), "{:?}", failed[0]);
+    assert!(failed[1]["reason"].as_str().unwrap().contains("stalled"), "{:?}", failed[1]);
+    assert_eq!(windows.iter().filter(|w| w["status"] == "done").count(), 8, "the other windows analysed: {err}");
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn cwru_recordings_replay_end_to_end() {
+    for (name, de) in [("normal_0_97.mat", "X097_DE"), ("48k_Drive_End_IR007_0_109.mat", "X109_DE")] {
+        let src = common::root().join("../shared/data/cwru").join(name);
+        if !src.exists() {
+            eprintln!("SKIPPED: {} is absent (CWRU data is present in CI and development checkouts only)", src.display());
+            return;
+        }
+        let d = dir(&format!("cwru{de}"));
+        let rec = d.join("cwru.mcap");
+        ok(&bin().args(["import", src.to_str().unwrap(), "--input-rate", "48000", "--units", "g", "-o", rec.to_str().unwrap()]).output().unwrap());
+        let cfg = d.join("cwru.toml");
+        std::fs::write(&cfg, format!("[window]\nchannels = [\"{de}\"]\nlength_s = 2.0\nhop_s = 1.0\n[workers]\ncount = 1\n")).unwrap();
+        let out = d.join("run");
+        let r = rig(&de[..4]);
+        ok(&bin().args(["run", "--config", cfg.to_str().unwrap(), "--replay", rec.to_str().unwrap(), "--pace", "max", "--rig", &r, "--out", out.to_str().unwrap(), "--baseline", d.join("b.json").to_str().unwrap()]).output().unwrap());
+        let windows = records(&out.join("results.mcap"), "/windows");
+        // 5.08 s in 2 s windows every 1 s: 4 windows, all analysed.
+        assert_eq!(windows.len(), 4, "{windows:?}");
+        assert!(windows.iter().all(|w| w["status"] == "done"), "{windows:?}");
+        let orders = records(&out.join("results.mcap"), &format!("/orders/{de}"));
+        assert!(orders.iter().all(|o| (o["speed_rpm"].as_f64().unwrap() - 1796.0).abs() < 1.0));
+        let _ = std::fs::remove_dir_all(&d);
+    }
+}
+
+#[test]
+fn every_config_file_validates_and_check_config_names_bad_keys() {
+    let root = common::root();
+    let o = bin().args(["check-config", root.join("config/rotorwatch.toml").to_str().unwrap()]).output().unwrap();
+    ok(&o);
+    let c = rotorwatch::config::DaemonConfig::load(&root.join("config/rotorwatch.toml")).unwrap();
+    assert_eq!(c, rotorwatch::config::DaemonConfig::default(), "the documented file shows the defaults");
+    let d = dir("check");
+    let bad = d.join("bad.toml");
+    std::fs::write(&bad, "[workers]\nqueue_windows = 0\n").unwrap();
+    let o = bin().args(["check-config", bad.to_str().unwrap()]).output().unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("workers.queue_windows") && err.contains("bad.toml"), "{err}");
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn systemd_unit_verifies_where_systemd_analyze_exists() {
+    let unit = common::root().join("deploy/rotorwatch.service");
+    let text = std::fs::read_to_string(&unit).unwrap();
+    for key in ["ExecStart=", "User=rotorwatch", "Restart=", "--config"] {
+        assert!(text.contains(key), "unit lacks {key}");
+    }
+    match Command::new("systemd-analyze").arg("--version").output() {
+        Ok(o) if o.status.success() => {
+            let o = Command::new("systemd-analyze").args(["verify", unit.to_str().unwrap()]).output().unwrap();
+            let err = String::from_utf8_lossy(&o.stderr);
+            // The binary path need not exist on the test host; anything else is a unit error.
+            let real: Vec<&str> = err.lines().filter(|l| !l.contains("/usr/local/bin/rotorwatch") && !l.trim().is_empty()).collect();
+            assert!(real.is_empty(), "systemd-analyze verify: {err}");
+        }
+        _ => eprintln!("SKIPPED: systemd-analyze is not installed; unit checked for its keys only"),
+    }
+}
