@@ -22,6 +22,8 @@ pub enum BenchCommand {
     Recording(RecordingBench),
     /// The twin simulator: 4 s of output with the breathing crack after the run-in, one core.
     Twin(TwinBench),
+    /// The daemon end to end: channels sustained in real time, latency, peak RSS.
+    Pipeline(super::bench_pipeline::PipelineBench),
 }
 
 #[derive(Args, Debug)]
@@ -141,6 +143,7 @@ pub fn run(b: BenchCommand) -> Result<()> {
         BenchCommand::Cwt(c) => cwt(c),
         BenchCommand::Recording(r) => recording(r),
         BenchCommand::Twin(t) => twin_bench(t),
+        BenchCommand::Pipeline(p) => super::bench_pipeline::run(p),
     }
 }
 
