@@ -90,7 +90,10 @@ pub struct AnalysisSection {
     /// Sifting stop rule (as `decompose --stop`).
     pub stop: String,
     pub max_sifts: u32,
-    /// Fixed IMF count before the residue; 0: as many as the signal has.
+    /// Fixed IMF count before the residue; 0: as many as the signal has. The default 10 keeps
+    /// the rotor band of any speed above about 300 rpm (IMF k of a 4 s window at 8192 Hz centres
+    /// near 8192 / 2^(k+2) Hz) and caps the shared noise plan at 10 stages (131 MB instead of
+    /// 197 MB for I = 100); IMFs before the cap are the same as without it.
     pub max_imfs: usize,
     pub seed: u64,
     /// Write a scalogram of each window's rotor band to results.mcap.
@@ -148,7 +151,7 @@ impl Default for WindowSection {
 
 impl Default for AnalysisSection {
     fn default() -> Self {
-        Self { method: "iceemdan".into(), ensemble: 100, noise: 0.2, stop: "sd:0.1".into(), max_sifts: 50, max_imfs: 0, seed: 1, scalograms: true }
+        Self { method: "iceemdan".into(), ensemble: 100, noise: 0.2, stop: "sd:0.1".into(), max_sifts: 50, max_imfs: 10, seed: 1, scalograms: true }
     }
 }
 

@@ -95,6 +95,12 @@ struct FrameMeta {
     marks: Vec<u64>,
 }
 
+/// A window whose every unit is in (or that failed), waiting for its turn in order.
+enum Finished {
+    Done { channels: Vec<ChannelOutcome>, processing_s: f64, workers: Vec<usize> },
+    Failed { reason: String },
+}
+
 struct WindowMeta {
     start_ns: u64,
     rate_hz: f64,
@@ -436,7 +442,8 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
     let mut frames: VecDeque<FrameMeta> = VecDeque::new();
     let mut marks: VecDeque<u64> = VecDeque::new();
     let mut metas: BTreeMap<u64, WindowMeta> = BTreeMap::new();
-    let mut pending: BTreeMap<u64, Outcome> = BTreeMap::new();
+    let mut pending: BTreeMap<u64, Finished> = BTreeMap::new();
+    let mut partial: BTreeMap<u64, Vec<Option<(ChannelOutcome, f64, usize)>>> = BTreeMap::new();
     let mut next_seq: u64 = 0;
     let mut summary = Summary { run_dir: spec.run_dir.clone(), ..Default::default() };
     let mut alert_seq = 0u64;
@@ -486,11 +493,25 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
             _ = sigusr1.recv() => {
                 for e in tracker.reset() { publish_alert(&e, &mut alert_seq, &mut results)?; summary.alerts += 1; }
             }
-            Some(o) = out_rx.recv() => {
-                let seq = match &o { Outcome::Done { seq, .. } | Outcome::Failed { seq, .. } => *seq };
-                // A failure recorded by the supervisor stands.
-                if seq >= next_seq { pending.entry(seq).or_insert(o); }
-            }
+            Some(o) = out_rx.recv() => match o {
+                Outcome::Unit { seq, channel, outcome, processing_s, worker } if seq >= next_seq => {
+                    let units = partial.entry(seq).or_insert_with(|| vec![None; analysed.len()]);
+                    units[channel] = Some((outcome, processing_s, worker));
+                    if units.iter().all(Option::is_some) {
+                        let units = partial.remove(&seq).unwrap_or_default();
+                        let processing_s = units.iter().flatten().map(|u| u.1).fold(0.0, f64::max);
+                        let workers = units.iter().flatten().map(|u| u.2).collect();
+                        let channels = units.into_iter().flatten().map(|u| u.0).collect();
+                        // A failure recorded by the supervisor stands.
+                        pending.entry(seq).or_insert(Finished::Done { channels, processing_s, workers });
+                    }
+                }
+                Outcome::Failed { seq, reason } if seq >= next_seq => {
+                    partial.remove(&seq);
+                    pending.entry(seq).or_insert(Finished::Failed { reason });
+                }
+                _ => {}
+            },
             _ = tick.tick() => {}
         }
         if shared.shutdown.load(Ordering::SeqCst) && shutdown_at.is_none() {
@@ -599,7 +620,8 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
                 if dead || stalled {
                     if let Some((seq, _)) = s.busy.take() {
                         let why = if stalled { format!("worker {id} stalled for more than {} s", cfg.workers.stall_timeout_s) } else { format!("worker {id} died") };
-                        pending.insert(seq, Outcome::Failed { seq, reason: why });
+                        partial.remove(&seq);
+                        pending.insert(seq, Finished::Failed { reason: why });
                         if let Ok(mut a) = shared.abandoned.lock() {
                             a.insert(seq);
                         }
@@ -622,12 +644,14 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
             let meta = metas.remove(&next_seq);
             let now_ns = meta.as_ref().map_or(0, |m| m.start_ns + (m.n as f64 / m.rate_hz * 1e9) as u64);
             match o {
-                Outcome::Failed { seq, reason } => {
+                Finished::Failed { reason } => {
+                    let seq = next_seq;
                     summary.windows_failed += 1;
                     tracing::error!("window {seq} failed: {reason}");
                     results.write_record("/windows", now_ns, &serde_json::json!({"seq": seq, "status": "failed", "reason": reason, "start_s": meta.as_ref().map(|m| m.start_ns as f64 * 1e-9)}))?;
                 }
-                Outcome::Done { seq, channels, processing_s, worker } => {
+                Finished::Done { channels, processing_s, workers } => {
+                    let seq = next_seq;
                     summary.windows_done += 1;
                     proc_times.push(processing_s);
                     let m = meta.as_ref().expect("a finished window was published");
@@ -664,7 +688,7 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
                         publish_alert(e, &mut alert_seq, &mut results)?;
                         summary.alerts += 1;
                     }
-                    results.write_record("/windows", now_ns, &serde_json::json!({"seq": seq, "status": "done", "worker": worker, "start_s": t0, "end_s": t1, "speed_rpm": m.speed_rpm, "processing_s": processing_s, "latency_s": latency}))?;
+                    results.write_record("/windows", now_ns, &serde_json::json!({"seq": seq, "status": "done", "workers": workers, "start_s": t0, "end_s": t1, "speed_rpm": m.speed_rpm, "processing_s": processing_s, "latency_s": latency}))?;
                 }
             }
             summary.data_s = (acc_start as f64 / rate).max(summary.data_s);
@@ -694,7 +718,7 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
         if let Some(t) = shutdown_at {
             if t.elapsed() > DRAIN_TIMEOUT {
                 for seq in next_seq..published {
-                    pending.entry(seq).or_insert(Outcome::Failed { seq, reason: "shutdown before its analysis finished".into() });
+                    pending.entry(seq).or_insert(Finished::Failed { reason: "shutdown before its analysis finished".into() });
                 }
             }
         }

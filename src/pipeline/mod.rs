@@ -2,7 +2,8 @@
 //!
 //! ```text
 //! source thread --(ringbuf SPSC per channel + frame metadata)--> windower (tokio task)
-//!   --(iceoryx2 rotorwatch/<rig>/window, zero-copy)--> N worker threads (CEEMDAN-CWT)
+//!   --(iceoryx2 rotorwatch/<rig>/window, zero-copy)--> N worker threads (CEEMDAN-CWT per
+//!   channel: the work unit is one channel of one window)
 //!   --(tokio mpsc)--> results task: in-order tracker, results.mcap, rotorwatch/<rig>/alert
 //! ```
 //! - Backpressure: at most `workers.queue_windows` windows are published and unfinished; beyond

@@ -1,5 +1,7 @@
-//! Worker threads: each subscribes to the window service, takes the windows whose sequence falls
-//! to it, and runs CEEMDAN-CWT on every analysed channel.
+//! Worker threads: each subscribes to the window service and takes its share of the work units
+//! (one analysed channel of one window: unit seq x channels + c goes to worker unit % workers),
+//! running CEEMDAN-CWT on each. Splitting windows by channel keeps the latency of a window near
+//! one channel's analysis time when there are several workers.
 
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::sync::atomic::Ordering;
@@ -30,9 +32,10 @@ pub struct ChannelOutcome {
     pub scalogram: Vec<f32>,
 }
 
+/// A worker's report: one channel of one window (the work unit), or a failed window.
 #[derive(Debug)]
 pub enum Outcome {
-    Done { seq: u64, channels: Vec<ChannelOutcome>, processing_s: f64, worker: usize },
+    Unit { seq: u64, channel: usize, outcome: ChannelOutcome, processing_s: f64, worker: usize },
     Failed { seq: u64, reason: String },
 }
 
@@ -105,60 +108,65 @@ fn worker_loop(ctx: &mut WorkerCtx) -> Result<(), ipc::IpcError> {
                 Err(e) => return Err(ipc::err("receive window", e)),
             };
             let w = sample.payload();
-            if w.sequence % ctx.workers as u64 != ctx.id as u64 || !ctx.shared.wanted(w.sequence) {
+            let seq = w.sequence;
+            let nch = ctx.channels.len() as u64;
+            let mine: Vec<usize> = (0..ctx.channels.len()).filter(|&c| (seq * nch + c as u64) % ctx.workers as u64 == ctx.id as u64).collect();
+            if mine.is_empty() || !ctx.shared.wanted(seq) {
                 continue;
             }
-            let seq = w.sequence;
             let n = w.samples as usize;
             let rate = w.rate_hz;
             let speed_rpm = w.speed_rpm;
             let names: Vec<String> = (0..w.channels as usize).map(|k| ipc::name_str(&w.channel_names[k])).collect();
             buf.resize_with(ctx.channels.len(), Vec::new);
             let mut missing = Vec::new();
-            for (i, ch) in ctx.channels.iter().enumerate() {
+            for &i in &mine {
                 buf[i].clear();
-                match names.iter().position(|n| n == ch) {
+                match names.iter().position(|n| *n == ctx.channels[i]) {
                     Some(k) => buf[i].extend(w.data[k][..n].iter().map(|&v| v as f64)),
                     None => missing.push(i),
                 }
             }
             drop(sample);
             ctx.shared.set_busy(ctx.id, ctx.generation, Some(seq));
-            let t0 = Instant::now();
             let fault = injected(seq);
+            let mut outcomes = Vec::new();
             let result = catch_unwind(AssertUnwindSafe(|| {
                 match fault {
                     Some("panic") => panic!("injected fault at window {seq}"),
                     Some(_) => std::thread::sleep(Duration::from_secs(3600)),
                     None => {}
                 }
-                let mut out = Vec::with_capacity(ctx.channels.len());
-                for (i, ch) in ctx.channels.iter().enumerate() {
-                    if missing.contains(&i) {
-                        out.push(bad(ch, "channel missing from the window".into()));
-                        continue;
+                for &i in &mine {
+                    let t0 = Instant::now();
+                    let ch = &ctx.channels[i];
+                    let o = if missing.contains(&i) {
+                        bad(ch, "channel missing from the window".into())
+                    } else {
+                        analyze_channel(&mut ctx.analyzer, &mut spectra, ch, &buf[i], rate, speed_rpm, previous[i].as_deref(), ctx.scalograms)
+                    };
+                    if o.quality.is_ok() {
+                        previous[i] = Some(o.imfs.clone());
                     }
-                    out.push(analyze_channel(&mut ctx.analyzer, &mut spectra, ch, &buf[i], rate, speed_rpm, previous[i].as_deref(), ctx.scalograms));
-                    if out[i].quality.is_ok() {
-                        previous[i] = Some(out[i].imfs.clone());
-                    }
+                    outcomes.push((i, o, t0.elapsed().as_secs_f64()));
                 }
-                out
             }));
             ctx.shared.set_busy(ctx.id, ctx.generation, None);
             if ctx.shared.retired(ctx.id, ctx.generation) {
                 // Replaced while stalled: the supervisor already recorded this window.
                 return Ok(());
             }
-            let outcome = match result {
-                Ok(channels) => Outcome::Done { seq, channels, processing_s: t0.elapsed().as_secs_f64(), worker: ctx.id },
+            let reports: Vec<Outcome> = match result {
+                Ok(()) => outcomes.into_iter().map(|(channel, outcome, processing_s)| Outcome::Unit { seq, channel, outcome, processing_s, worker: ctx.id }).collect(),
                 Err(p) => {
                     let msg = p.downcast_ref::<String>().cloned().or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string())).unwrap_or_else(|| "panic".into());
-                    Outcome::Failed { seq, reason: format!("worker {} panicked: {msg}", ctx.id) }
+                    vec![Outcome::Failed { seq, reason: format!("worker {} panicked: {msg}", ctx.id) }]
                 }
             };
-            if ctx.tx.send(outcome).is_err() {
-                return Ok(());
+            for outcome in reports {
+                if ctx.tx.send(outcome).is_err() {
+                    return Ok(());
+                }
             }
         }
     }
