@@ -41,6 +41,9 @@ enum Command {
     /// The digital twin's rotor model: modes, bearings, statics, orbits.
     #[command(subcommand)]
     Twin(cmd::twin::TwinCommand),
+    /// Detection-quality studies on twin scenarios.
+    #[command(subcommand)]
+    Study(cmd::study::StudyCommand),
     /// Benchmarks that print real-time figures.
     #[command(subcommand)]
     Bench(cmd::bench::BenchCommand),
@@ -65,6 +68,7 @@ fn main() -> ExitCode {
         Command::Export(a) => cmd::recording::export(a),
         Command::Simulate(a) => cmd::simulate::simulate(a),
         Command::Twin(t) => cmd::twin::run(t),
+        Command::Study(s) => cmd::study::run(s),
         Command::Bench(b) => cmd::bench::run(b),
     };
     match result {

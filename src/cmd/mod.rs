@@ -10,6 +10,7 @@ pub mod demo;
 pub mod recording;
 pub mod run;
 pub mod simulate;
+pub mod study;
 pub mod twin;
 
 use std::path::Path;

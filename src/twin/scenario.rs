@@ -83,8 +83,9 @@ pub struct Interference {
     pub noise: Noise,
 }
 
-/// Coupling misalignment: forward-rotating forces at 2X, 3X, 4X on node 1, scaling with speed
-/// squared from `reference_rpm`, their amplitude fluctuating slowly.
+/// Coupling misalignment: forward-rotating forces at 2X, 3X, 4X on node 1, scaled with speed
+/// from `reference_rpm` by `speed_exponent` (0: constant force), their amplitude fluctuating
+/// slowly.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Misalignment {
@@ -95,6 +96,12 @@ pub struct Misalignment {
     /// Relative depth and period of the slow amplitude fluctuation.
     pub fluctuation_depth: f64,
     pub fluctuation_period_s: f64,
+    /// Seed of the harmonics' phases and fluctuation phases: one rig assembly. It is not the
+    /// scenario's seed, so healthy and cracked runs of one rig share their misalignment, as the
+    /// paper's healthy and cracked experiments on one rig do.
+    pub assembly_seed: u64,
+    /// Force scaling with speed: (rpm / reference_rpm)^speed_exponent.
+    pub speed_exponent: f64,
 }
 
 /// Outer-race defect of bearing 2: half-sine force pulses on its pedestal at the ball-pass
@@ -166,7 +173,7 @@ impl Default for Interference {
 
 impl Default for Misalignment {
     fn default() -> Self {
-        Self { enabled: true, force_n: [0.115, 0.022, 0.06], reference_rpm: 2000.0, fluctuation_depth: 0.3, fluctuation_period_s: 20.0 }
+        Self { enabled: true, force_n: [0.115, 0.022, 0.06], reference_rpm: 2000.0, fluctuation_depth: 0.3, fluctuation_period_s: 20.0, assembly_seed: 1, speed_exponent: 0.0 }
     }
 }
 
@@ -236,6 +243,7 @@ impl Scenario {
         check("interference.misalignment.reference_rpm", m.reference_rpm, m.reference_rpm > 0.0, "must be > 0 rpm")?;
         check("interference.misalignment.fluctuation_depth", m.fluctuation_depth, (0.0..1.0).contains(&m.fluctuation_depth), "must be in [0, 1)")?;
         check("interference.misalignment.fluctuation_period_s", m.fluctuation_period_s, m.fluctuation_period_s > 0.0, "must be > 0 s")?;
+        check("interference.misalignment.speed_exponent", m.speed_exponent, (0.0..=3.0).contains(&m.speed_exponent), "must be in [0, 3]")?;
         let b = &self.interference.bearing_defect;
         check("interference.bearing_defect.impulse_n", b.impulse_n, b.impulse_n >= 0.0, "must be >= 0 N")?;
         check("interference.bearing_defect.pulse_ms", b.pulse_ms, b.pulse_ms > 0.0 && b.pulse_ms < 10.0, "must be in (0, 10) ms")?;

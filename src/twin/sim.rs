@@ -105,6 +105,9 @@ pub struct Simulator {
     pulses: Vec<f64>,
     foundation: [[f64; 2]; 2],
     ar: (f64, f64, f64),
+    /// Misalignment harmonic phases and fluctuation phases (rad), drawn from the assembly seed.
+    mis_phase: [f64; 3],
+    mis_fluct_phase: [f64; 3],
     emitted: u64,
     total: u64,
     frame_len: usize,
@@ -184,6 +187,8 @@ impl Simulator {
             pulses: Vec::new(),
             foundation: [[0.0; 2]; 2],
             ar,
+            mis_phase: [0.0; 3],
+            mis_fluct_phase: [0.0; 3],
             emitted: 0,
             total,
             frame_len: 1024,
@@ -193,6 +198,11 @@ impl Simulator {
             tmp2: DVector::zeros(n),
             rotor,
         };
+        let mut prng = Rng::stream(sc.interference.misalignment.assembly_seed, 0x3a1);
+        for k in 0..3 {
+            sim.mis_phase[k] = 2.0 * std::f64::consts::PI * prng.uniform();
+            sim.mis_fluct_phase[k] = 2.0 * std::f64::consts::PI * prng.uniform();
+        }
         sim.factor(sc.rpm_at(0.0))?;
         sim.initial_state()?;
         let steps = (sc.run_in_s / sim.dt).round() as u64;
@@ -331,13 +341,13 @@ impl Simulator {
         }
         let m = &inter.misalignment;
         if m.enabled {
-            let scale = (rpm / m.reference_rpm).powi(2);
+            let scale = (rpm / m.reference_rpm).powf(m.speed_exponent);
             for (k, &f) in m.force_n.iter().enumerate() {
                 let order = (k + 2) as f64;
                 // Each harmonic fluctuates with its own phase, slowly.
-                let fl = 1.0 + m.fluctuation_depth * (2.0 * std::f64::consts::PI * t / m.fluctuation_period_s + 1.7 * k as f64).sin();
+                let fl = 1.0 + m.fluctuation_depth * (2.0 * std::f64::consts::PI * t / m.fluctuation_period_s + self.mis_fluct_phase[k]).sin();
                 let a = f * scale * fl;
-                let ang = order * theta + 0.9 * k as f64;
+                let ang = order * theta + self.mis_phase[k];
                 out[dof(1, X)] += a * ang.cos();
                 out[dof(1, Y)] += a * ang.sin();
             }

@@ -1,0 +1,292 @@
+//! `rotorwatch study paper|detection`: detection quality on twin scenarios.
+//!
+//! Both run the daemon's kernels directly (simulator, CEEMDAN-CWT window analysis, tracker)
+//! without the IPC plumbing, over every core, one scenario per job.
+
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+use anyhow::Result;
+use clap::{Args, Subcommand};
+use rotorwatch::config::DaemonConfig;
+use rotorwatch::dsp::analysis::{Speed, WindowAnalyzer};
+use rotorwatch::dsp::ceemdan::CeemdanPlan;
+use rotorwatch::dsp::cwt::Morlet;
+use rotorwatch::dsp::orders::SpeedSource;
+use rotorwatch::dsp::select::SelectConfig;
+use rotorwatch::monitor::{Baseline, EventKind, Observation, Tracker, Vector};
+use rotorwatch::twin::scenario::Scenario;
+use rotorwatch::twin::sim::Simulator;
+use serde::Serialize;
+
+#[derive(Subcommand, Debug)]
+pub enum StudyCommand {
+    /// The paper's comparison: 2X of healthy vs 40 % cracked, CEEMDAN-CWT vs raw FFT.
+    Paper(PaperArgs),
+    /// Detection delay, false alarms and the smallest depth detected, with the tracker.
+    Detection(DetectionArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct Common {
+    /// Seeds per case.
+    #[arg(long, default_value_t = 20)]
+    pub seeds: u64,
+    /// Ensemble size I (the daemon's default is 100).
+    #[arg(long, default_value_t = 100)]
+    pub ensemble: usize,
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct PaperArgs {
+    #[command(flatten)]
+    pub common: Common,
+}
+
+#[derive(Args, Debug)]
+pub struct DetectionArgs {
+    #[command(flatten)]
+    pub common: Common,
+    /// Crack depths (ratio of the diameter) that appear mid-run.
+    #[arg(long, value_delimiter = ',', default_value = "0.4,0.2,0.1,0.05")]
+    pub depths: Vec<f64>,
+    /// Length of each healthy run, minutes.
+    #[arg(long, default_value_t = 10.0)]
+    pub healthy_minutes: f64,
+    /// Windows after the onset that a crack run lasts.
+    #[arg(long, default_value_t = 10)]
+    pub after_windows: usize,
+}
+
+pub fn run(c: StudyCommand) -> Result<()> {
+    match c {
+        StudyCommand::Paper(a) => paper(a),
+        StudyCommand::Detection(a) => detection(a),
+    }
+}
+
+const SPEEDS: [f64; 3] = [1000.0, 2000.0, 3000.0];
+const WINDOW: usize = 32768;
+
+fn plan(ensemble: usize) -> Result<Arc<CeemdanPlan>> {
+    let mut cfg = DaemonConfig::default();
+    cfg.analysis.ensemble = ensemble;
+    Ok(Arc::new(CeemdanPlan::new(WINDOW, cfg.ceemdan(1))?))
+}
+
+/// Runs `jobs` over every core, each with its own analyzer on the shared plan.
+fn parallel<J: Sync, R: Send>(jobs: &[J], plan: &Arc<CeemdanPlan>, f: impl Fn(&J, &mut WindowAnalyzer) -> Result<R> + Sync) -> Result<Vec<R>> {
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(jobs.len().max(1));
+    let next = AtomicUsize::new(0);
+    let out: Mutex<Vec<Option<Result<R>>>> = Mutex::new((0..jobs.len()).map(|_| None).collect());
+    std::thread::scope(|s| {
+        for _ in 0..threads {
+            s.spawn(|| {
+                let mut an = WindowAnalyzer::with_plan(plan.clone(), 8192.0, SelectConfig::default(), Morlet::default());
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    if i >= jobs.len() {
+                        break;
+                    }
+                    let r = f(&jobs[i], &mut an);
+                    out.lock().unwrap_or_else(|e| e.into_inner())[i] = Some(r);
+                }
+            });
+        }
+    });
+    out.into_inner().unwrap_or_else(|e| e.into_inner()).into_iter().map(|r| r.expect("every job ran")).collect()
+}
+
+fn scenario(rpm: f64, depth: f64, seed: u64, secs: f64) -> Scenario {
+    let mut sc = Scenario::default();
+    sc.speed.rpm = rpm;
+    sc.crack.depth_ratio = depth;
+    sc.seed = seed;
+    sc.duration_s = secs;
+    sc
+}
+
+#[derive(Serialize)]
+struct PaperSpeed {
+    rpm: f64,
+    contrast_cwt: f64,
+    contrast_fft: f64,
+    healthy_2x_cwt: Stat,
+    cracked_2x_cwt: Stat,
+    healthy_2x_fft: Stat,
+    cracked_2x_fft: Stat,
+    seeds: u64,
+}
+
+#[derive(Serialize, Clone, Copy)]
+struct Stat {
+    mean_um: f64,
+    sd_um: f64,
+}
+
+fn stat(v: &[f64]) -> (f64, f64) {
+    let n = v.len() as f64;
+    let m = v.iter().sum::<f64>() / n;
+    let var = v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
+    (m, var.sqrt())
+}
+
+fn contrast(h: &[f64], c: &[f64]) -> f64 {
+    let ((mh, sh), (mc, sc)) = (stat(h), stat(c));
+    let pooled = ((sh * sh + sc * sc) / 2.0).sqrt();
+    (mc - mh) / pooled.max(1e-300)
+}
+
+fn paper(a: PaperArgs) -> Result<()> {
+    let t0 = Instant::now();
+    let plan = plan(a.common.ensemble)?;
+    let jobs: Vec<(f64, f64, u64)> = SPEEDS.iter().flat_map(|&r| [0.0, 0.4].into_iter().flat_map(move |d| (1..=a.common.seeds).map(move |s| (r, d, s)))).collect();
+    // One 4 s window of the vertical displacement at disk 2 per scenario, taken at a time drawn
+    // from the seed within one period of the misalignment's slow fluctuation (20 s): repeated
+    // measurements of one rig at different moments.
+    let res = parallel(&jobs, &plan, |&(rpm, depth, seed), an| {
+        let mut sc = scenario(rpm, depth, seed, 4.0);
+        sc.run_in_s = 1.0 + sc.interference.misalignment.fluctuation_period_s * rotorwatch::dsp::rng::Rng::stream(seed, 0x57d).uniform();
+        let mut sim = Simulator::new(&sc)?;
+        let y: Vec<f64> = (0..WINDOW).map(|_| sim.next_sample().0[1]).collect();
+        let w = an.analyze(&y, Speed::Known { hz: rpm / 60.0, source: SpeedSource::Channel }, None)?;
+        Ok((w.cwt[1].amplitude, w.fft[1].amplitude))
+    })?;
+    let mut speeds = Vec::new();
+    for &rpm in &SPEEDS {
+        let pick = |d: f64, k: usize| -> Vec<f64> { jobs.iter().zip(&res).filter(|(j, _)| j.0 == rpm && j.1 == d).map(|(_, r)| if k == 0 { r.0 } else { r.1 }).collect() };
+        let (hc, cc, hf, cf) = (pick(0.0, 0), pick(0.4, 0), pick(0.0, 1), pick(0.4, 1));
+        let st = |v: &[f64]| {
+            let (m, s) = stat(v);
+            Stat { mean_um: m * 1e6, sd_um: s * 1e6 }
+        };
+        speeds.push(PaperSpeed { rpm, contrast_cwt: contrast(&hc, &cc), contrast_fft: contrast(&hf, &cf), healthy_2x_cwt: st(&hc), cracked_2x_cwt: st(&cc), healthy_2x_fft: st(&hf), cracked_2x_fft: st(&cf), seeds: a.common.seeds });
+    }
+    if a.common.json {
+        println!("{}", serde_json::to_string_pretty(&serde_json::json!({ "speeds": speeds, "ensemble": a.common.ensemble, "wall_s": t0.elapsed().as_secs_f64() }))?);
+    } else {
+        println!("paper study: healthy vs 40 % crack, default interference, disk-2 vertical, one 4 s window per seed, {} seeds, I = {}", a.common.seeds, a.common.ensemble);
+        println!("{:>6} {:>22} {:>22} {:>9} {:>22} {:>22} {:>9}", "rpm", "CWT healthy 2X (um)", "CWT cracked 2X (um)", "contrast", "FFT healthy 2X (um)", "FFT cracked 2X (um)", "contrast");
+        for s in &speeds {
+            let f = |x: Stat| format!("{:.3} +- {:.3}", x.mean_um, x.sd_um);
+            println!("{:>6} {:>22} {:>22} {:>9.2} {:>22} {:>22} {:>9.2}", s.rpm, f(s.healthy_2x_cwt), f(s.cracked_2x_cwt), s.contrast_cwt, f(s.healthy_2x_fft), f(s.cracked_2x_fft), s.contrast_fft);
+        }
+        println!("{:.0} s", t0.elapsed().as_secs_f64());
+    }
+    Ok(())
+}
+
+/// Windows of one run through the tracker: the first raised window (index), if any.
+fn track(sc: &Scenario, an: &mut WindowAnalyzer, windows: usize) -> Result<(Option<usize>, usize)> {
+    let cfg = DaemonConfig::default();
+    let mut tracker = Tracker::new(cfg.tracker.clone(), Baseline::new(cfg.tracker.band_rpm));
+    let mut sim = Simulator::new(sc)?;
+    let (mut first, mut raised) = (None, 0);
+    let mut prev: [Option<Vec<usize>>; 2] = [None, None];
+    for k in 0..windows {
+        let mut xy = [Vec::with_capacity(WINDOW), Vec::with_capacity(WINDOW)];
+        for _ in 0..WINDOW {
+            let v = sim.next_sample().0;
+            xy[0].push(v[0]);
+            xy[1].push(v[1]);
+        }
+        let rpm = sc.rpm_at(k as f64 * 4.0);
+        let mut events = Vec::new();
+        for (c, x) in xy.iter().enumerate() {
+            let w = an.analyze(x, Speed::Known { hz: rpm / 60.0, source: SpeedSource::Channel }, prev[c].as_deref())?;
+            prev[c] = Some(w.selection.chosen.clone());
+            // 2X phase against the 1X (the keyphasor-free reference).
+            let (a1, p1, a2, p2) = (w.cwt[0].amplitude, w.cwt[0].phase_deg, w.cwt[1].amplitude, w.cwt[1].phase_deg);
+            let obs = Observation {
+                window_seq: k as u64,
+                start_s: 4.0 * k as f64,
+                end_s: 4.0 * (k + 1) as f64,
+                rpm,
+                v1: Vector::new(a1, 0.0),
+                v2: Vector::from_polar(a2, (p2 - 2.0 * p1).to_radians()),
+                fft_2x: w.fft[1].amplitude,
+                imfs: w.selection.chosen,
+                quality: Ok(()),
+            };
+            tracker.observe(if c == 0 { "x" } else { "y" }, &obs, &mut events);
+        }
+        for e in &events {
+            if e.kind == EventKind::Raised {
+                raised += 1;
+                first.get_or_insert(k);
+            }
+        }
+    }
+    Ok((first, raised))
+}
+
+fn detection(a: DetectionArgs) -> Result<()> {
+    let t0 = Instant::now();
+    let plan = plan(a.common.ensemble)?;
+    let onset = 12usize; // windows: 8 learn the baseline, 4 more healthy
+    let crack_windows = onset + a.after_windows;
+    let healthy_windows = ((a.healthy_minutes * 60.0) / 4.0).round().max(1.0) as usize;
+    // Job: (rpm, depth (0 = healthy), seed).
+    let mut jobs = Vec::new();
+    for &rpm in &SPEEDS {
+        for s in 1..=a.common.seeds {
+            jobs.push((rpm, 0.0, 1000 + s));
+            for &d in &a.depths {
+                jobs.push((rpm, d, s));
+            }
+        }
+    }
+    let res = parallel(&jobs, &plan, |&(rpm, depth, seed), an| {
+        if depth == 0.0 {
+            let sc = scenario(rpm, 0.0, seed, healthy_windows as f64 * 4.0);
+            track(&sc, an, healthy_windows)
+        } else {
+            let mut sc = scenario(rpm, 0.0, seed, crack_windows as f64 * 4.0);
+            let t = onset as f64 * 4.0;
+            sc.crack.growth = vec![[t, 0.0], [t + 0.01, depth]];
+            track(&sc, an, crack_windows)
+        }
+    })?;
+    let mut out = Vec::new();
+    for &rpm in &SPEEDS {
+        let healthy: Vec<_> = jobs.iter().zip(&res).filter(|(j, _)| j.0 == rpm && j.1 == 0.0).map(|(_, r)| r.1).collect();
+        let alarms: usize = healthy.iter().sum();
+        let hours = healthy.len() as f64 * healthy_windows as f64 * 4.0 / 3600.0;
+        let mut depths = Vec::new();
+        for &d in &a.depths {
+            let runs: Vec<_> = jobs.iter().zip(&res).filter(|(j, _)| j.0 == rpm && j.1 == d).map(|(_, r)| r.0).collect();
+            let delays: Vec<Option<i64>> = runs.iter().map(|f| f.map(|k| k as i64 - onset as i64 + 1)).collect();
+            let early = delays.iter().filter(|d| d.is_some_and(|d| d <= 0)).count();
+            let detected: Vec<i64> = delays.iter().flatten().copied().filter(|&d| d > 0).collect();
+            let within10 = detected.iter().filter(|&&d| d <= 10).count();
+            let max_delay = detected.iter().copied().max();
+            depths.push(serde_json::json!({"depth": d, "runs": runs.len(), "detected": detected.len(), "within_10": within10,
+                "alarm_before_onset": early, "delay_windows_max": max_delay, "delay_windows": delays}));
+        }
+        let smallest = depths
+            .iter()
+            .filter(|v| v["within_10"].as_u64() == v["runs"].as_u64() && v["alarm_before_onset"] == 0)
+            .map(|v| v["depth"].as_f64().unwrap())
+            .fold(f64::NAN, f64::min);
+        out.push(serde_json::json!({"rpm": rpm, "healthy_runs": healthy.len(), "healthy_hours": hours, "false_alarms": alarms,
+            "false_alarms_per_hour": alarms as f64 / hours, "depths": depths,
+            "smallest_depth_detected_within_10": if smallest.is_nan() { serde_json::Value::Null } else { smallest.into() }}));
+    }
+    let v = serde_json::json!({"speeds": out, "seeds": a.common.seeds, "ensemble": a.common.ensemble, "onset_window": onset, "wall_s": t0.elapsed().as_secs_f64()});
+    if a.common.json {
+        println!("{}", serde_json::to_string_pretty(&v)?);
+    } else {
+        for s in &out {
+            println!("{} rpm: {} false alarm(s) in {:.2} h of healthy running", s["rpm"], s["false_alarms"], s["healthy_hours"].as_f64().unwrap_or(0.0));
+            for d in s["depths"].as_array().into_iter().flatten() {
+                println!("  depth {}: detected {}/{} (within 10 windows {}), max delay {} windows, alarms before onset {}", d["depth"], d["detected"], d["runs"], d["within_10"], d["delay_windows_max"], d["alarm_before_onset"]);
+            }
+            println!("  smallest depth detected within 10 windows in every run: {}", s["smallest_depth_detected_within_10"]);
+        }
+        println!("{:.0} s", t0.elapsed().as_secs_f64());
+    }
+    Ok(())
+}
