@@ -41,6 +41,8 @@ enum Command {
     /// The digital twin's rotor model: modes, bearings, statics, orbits.
     #[command(subcommand)]
     Twin(cmd::twin::TwinCommand),
+    /// PNG figures and an index.html for a run directory.
+    Report(cmd::report::ReportArgs),
     /// Detection-quality studies on twin scenarios.
     #[command(subcommand)]
     Study(cmd::study::StudyCommand),
@@ -68,6 +70,7 @@ fn main() -> ExitCode {
         Command::Export(a) => cmd::recording::export(a),
         Command::Simulate(a) => cmd::simulate::simulate(a),
         Command::Twin(t) => cmd::twin::run(t),
+        Command::Report(a) => cmd::report::run(a),
         Command::Study(s) => cmd::study::run(s),
         Command::Bench(b) => cmd::bench::run(b),
     };

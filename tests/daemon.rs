@@ -138,6 +138,21 @@ fn default_scenario_learns_alerts_and_every_consumer_gets_every_alert() {
             assert_eq!((a["sequence"].as_u64(), &a["kind"], &a["window_seq"]), (b["sequence"].as_u64(), &b["kind"], &b["window_seq"]));
         }
     }
+    // The report of this default run: figures exist, sizes sane, every link of index.html resolves.
+    let rep = d.join("report");
+    ok(&bin().args(["report", d.join("run").to_str().unwrap(), "-o", rep.to_str().unwrap()]).output().unwrap());
+    let html = std::fs::read_to_string(rep.join("index.html")).unwrap();
+    let links: Vec<&str> = html.split("src=\"").skip(1).map(|s| s.split('"').next().unwrap()).collect();
+    for f in ["trend_disk2_x.png", "trend_disk2_y.png", "scalograms.png", "imfs.png", "orbit.png"] {
+        assert!(links.contains(&f), "index.html links {f}: {links:?}");
+    }
+    for l in &links {
+        let size = std::fs::metadata(rep.join(l)).unwrap_or_else(|_| panic!("{l} linked but missing")).len();
+        assert!((10_000..5_000_000).contains(&size), "{l}: {size} bytes");
+        let head = std::fs::read(rep.join(l)).unwrap();
+        assert_eq!(&head[1..4], b"PNG", "{l} is a PNG");
+    }
+    assert!(html.contains("raised"), "alerts table");
     let _ = std::fs::remove_dir_all(&d);
 }
 

@@ -8,6 +8,7 @@ pub mod cwt;
 pub mod decompose;
 pub mod demo;
 pub mod recording;
+pub mod report;
 pub mod run;
 pub mod simulate;
 pub mod study;

@@ -1,0 +1,185 @@
+//! `rotorwatch report RUN_DIR -o DIR`: the figures a rig engineer looks at after a run, with an
+//! index.html linking them.
+//!
+//! From results.mcap: the 2X trend of each channel (amplitude and baseline, the 2X vector's
+//! deviation against the alert and danger radii, alerts marked). From raw.mcap, when present, for
+//! the window of the first raised alert (else the last window): scalograms of the raw signal and
+//! of the rotor band, the IMFs with the chosen ones marked, and the disk-2 orbit.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use clap::Args;
+use rotorwatch::config::DaemonConfig;
+use rotorwatch::dsp::analysis::{Speed, WindowAnalyzer};
+use rotorwatch::dsp::cwt::{frequency_grid, CwtPlan, CwtScratch, Morlet, Padding};
+use rotorwatch::dsp::orders::SpeedSource;
+use rotorwatch::dsp::select::SelectConfig;
+use rotorwatch::plot::{self, LineChart, Panel, Series};
+use rotorwatch::recording::{RawMessage, RawReader};
+use rustfft::FftPlanner;
+
+#[derive(Args, Debug)]
+pub struct ReportArgs {
+    /// Run directory (results.mcap, optionally raw.mcap).
+    pub run_dir: PathBuf,
+    /// Output directory for the PNGs and index.html.
+    #[arg(short = 'o', long)]
+    pub out: PathBuf,
+}
+
+fn read_topics(path: &Path) -> Result<BTreeMap<String, Vec<(u64, serde_json::Value)>>> {
+    let data = std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))?;
+    let mut out: BTreeMap<String, Vec<(u64, serde_json::Value)>> = BTreeMap::new();
+    for m in mcap::MessageStream::new(&data).with_context(|| format!("{}: not an MCAP file", path.display()))? {
+        let m = m.with_context(|| format!("{}: damaged", path.display()))?;
+        if let Ok(v) = serde_json::from_slice::<serde_json::Value>(&m.data) {
+            out.entry(m.channel.topic.clone()).or_default().push((m.log_time, v));
+        }
+    }
+    Ok(out)
+}
+
+/// Samples of every channel of a raw recording in [t0, t1) s.
+fn raw_window(path: &Path, t0: f64, t1: f64) -> Result<(f64, BTreeMap<String, Vec<f64>>)> {
+    let mut rate = 0.0;
+    let mut out: BTreeMap<String, Vec<f64>> = BTreeMap::new();
+    for m in RawReader::open(path)? {
+        if let RawMessage::Block { block, .. } = m? {
+            rate = block.sample_rate_hz;
+            let s0 = block.first_sample_time_ns as f64 * 1e-9;
+            for (i, v) in block.samples.iter().enumerate() {
+                let t = s0 + i as f64 / rate;
+                if t >= t0 - 0.5 / rate && t < t1 - 0.5 / rate {
+                    out.entry(block.sensor.clone()).or_default().push(*v as f64);
+                }
+            }
+        }
+    }
+    Ok((rate, out))
+}
+
+pub fn run(a: ReportArgs) -> Result<()> {
+    let results = a.run_dir.join("results.mcap");
+    let topics = read_topics(&results)?;
+    std::fs::create_dir_all(&a.out).with_context(|| format!("{}: cannot create", a.out.display()))?;
+    let mut figures: Vec<(String, String)> = Vec::new();
+    let alerts: Vec<&serde_json::Value> = topics.get("/alerts/full").map(|v| v.iter().map(|x| &x.1).collect()).unwrap_or_default();
+    let raised: Vec<&&serde_json::Value> = alerts.iter().filter(|x| x["kind"] == "raised").collect();
+    // 2X trend per channel.
+    for (topic, recs) in topics.iter().filter(|(t, _)| t.starts_with("/tracker/")) {
+        let ch = topic.trim_start_matches("/tracker/");
+        let t = |r: &(u64, serde_json::Value)| r.0 as f64 * 1e-9;
+        let um = |v: &serde_json::Value| v.as_f64().map(|x| x * 1e6);
+        let pts = |key: &str, f: f64| -> Vec<(f64, f64)> { recs.iter().filter_map(|r| um(&r.1[key]).map(|v| (t(r), v * f))).collect() };
+        let markers = raised.iter().filter(|x| x["channel"] == ch).map(|x| (x["end_s"].as_f64().unwrap_or(0.0), x["deviation"].as_f64().unwrap_or(0.0) * 1e6, format!(" {}", x["level"].as_str().unwrap_or("")))).collect();
+        let file = format!("trend_{ch}.png");
+        plot::line_chart_png(
+            &a.out.join(&file),
+            &LineChart {
+                title: &format!("{ch}: 2X of the rotor band against its baseline"),
+                x_desc: "time (s, window end)",
+                y_desc: "um",
+                series: vec![
+                    Series { label: "2X amplitude".into(), points: pts("amp_2x", 1.0), color: plot::GREEN_ },
+                    Series { label: "baseline 2X".into(), points: pts("baseline_2x", 1.0), color: plot::GREY_ },
+                    Series { label: "2X vector change".into(), points: pts("deviation", 1.0), color: plot::BLUE_ },
+                    Series { label: "alert radius".into(), points: pts("radius", 1.0), color: plot::ORANGE_ },
+                    Series { label: "danger radius".into(), points: pts("radius", DaemonConfig::default().tracker.danger_factor), color: plot::RED_ },
+                ],
+                markers,
+                x_range: None,
+                y_range: None,
+                equal_axes: false,
+            },
+        )?;
+        figures.push((file, format!("{ch}: 2X amplitude and baseline, the 2X vector's change from its baseline against the alert and danger radii; dots are raised alerts")));
+    }
+    // One window in detail from raw.mcap.
+    let raw = a.run_dir.join("raw.mcap");
+    let windows: Vec<&serde_json::Value> = topics.get("/windows").map(|v| v.iter().map(|x| &x.1).filter(|w| w["status"] == "done").collect()).unwrap_or_default();
+    let pick = raised.first().map(|x| (x["start_s"].as_f64().unwrap_or(0.0), x["end_s"].as_f64().unwrap_or(4.0))).or_else(|| windows.last().map(|w| (w["start_s"].as_f64().unwrap_or(0.0), w["end_s"].as_f64().unwrap_or(4.0))));
+    if let (true, Some((t0, t1))) = (raw.exists(), pick) {
+        let (rate, chans) = raw_window(&raw, t0, t1)?;
+        let speed_rpm = windows.iter().find(|w| w["start_s"].as_f64() == Some(t0)).and_then(|w| w["speed_rpm"].as_f64()).unwrap_or(0.0);
+        let disp: Vec<(&String, &Vec<f64>)> = chans.iter().filter(|(n, _)| topics.contains_key(&format!("/tracker/{n}"))).collect();
+        if let Some((name, x)) = disp.first() {
+            let cfg = DaemonConfig::default();
+            let mut an = WindowAnalyzer::new(x.len(), rate, cfg.ceemdan(std::thread::available_parallelism().map_or(1, |n| n.get())), SelectConfig::default(), Morlet::default())?;
+            let speed = if speed_rpm > 0.0 { Speed::Known { hz: speed_rpm / 60.0, source: SpeedSource::Channel } } else { Speed::Estimate { min_hz: 2.0, max_hz: 250.0 } };
+            let w = an.analyze(x, speed, None)?;
+            let f = w.speed_hz;
+            let freqs = frequency_grid((0.25 * f).max(1.0), (rate / 2.5).min(1200.0), 96, true);
+            let plan = CwtPlan::<f32>::new(x.len(), rate, &freqs, Morlet::default(), Padding::Reflect, &mut FftPlanner::new())?;
+            let mut scratch = CwtScratch::default();
+            let cols = 800;
+            let mut m = vec![0.0f32; freqs.len() * x.len()];
+            let mut panel = |sig: &[f64], title: String| {
+                plan.magnitudes(sig, &mut m, &mut scratch);
+                (plot::downsample_rows(&m, freqs.len(), x.len(), cols), title)
+            };
+            let (raw_v, raw_t) = panel(x, format!("{name}: raw signal, {:.1}-{:.1} s, {:.0} rpm", t0, t1, f * 60.0));
+            let (band_v, band_t) = panel(&w.band, format!("{name}: rotor band (IMFs {:?}) from CEEMDAN", w.selection.chosen));
+            let coi: Vec<usize> = plan.coi_samples().iter().map(|&c| c * cols / x.len()).collect();
+            let file = "scalograms.png".to_string();
+            plot::scalogram_png(
+                &a.out.join(&file),
+                &[
+                    Panel { title: raw_t, freqs_hz: &freqs, values: &raw_v, cols, t0_s: t0, t1_s: t1, coi_cols: coi.clone() },
+                    Panel { title: band_t, freqs_hz: &freqs, values: &band_v, cols, t0_s: t0, t1_s: t1, coi_cols: coi },
+                ],
+                "m",
+            )?;
+            figures.push((file, format!("Scalograms of {name} for the window {t0:.0}-{t1:.0} s: the raw signal and the rotor band the CEEMDAN-CWT reads 1X and 2X from")));
+            // IMFs, each scaled to its own peak and stacked.
+            let step = (x.len() / 2000).max(1);
+            let series: Vec<Series> = w
+                .decomposition
+                .imfs
+                .iter()
+                .enumerate()
+                .map(|(k, imf)| {
+                    let peak = imf.iter().fold(0.0f64, |a, v| a.max(v.abs())).max(f64::MIN_POSITIVE);
+                    let chosen = w.selection.chosen.contains(&k);
+                    Series {
+                        label: if chosen { format!("IMF {k} (rotor band)") } else { String::new() },
+                        points: imf.iter().enumerate().step_by(step).map(|(i, v)| (t0 + i as f64 / rate, -(k as f64) + 0.45 * v / peak)).collect(),
+                        color: if chosen { plot::RED_ } else { plot::BLUE_ },
+                    }
+                })
+                .collect();
+            let file = "imfs.png".to_string();
+            plot::line_chart_png(&a.out.join(&file), &LineChart { title: &format!("{name}: IMFs of the window (IMF k at -k, each scaled to its peak)"), x_desc: "time (s)", y_desc: "- IMF index", series, markers: vec![], x_range: None, y_range: None, equal_axes: false })?;
+            figures.push((file, format!("IMFs of {name} for the same window; red: the chosen rotor band")));
+            // Orbit from the x/y pair.
+            if let (Some(xs), Some(ys)) = (chans.get("disk2_x"), chans.get("disk2_y")) {
+                let rev = (rate / f).round() as usize;
+                let n = xs.len().min(ys.len());
+                let from = n.saturating_sub(3 * rev + 1);
+                let (mx, my) = (xs[from..n].iter().sum::<f64>() / (n - from) as f64, ys[from..n].iter().sum::<f64>() / (n - from) as f64);
+                let points = (from..n).map(|i| ((xs[i] - mx) * 1e6, (ys[i] - my) * 1e6)).collect();
+                let file = "orbit.png".to_string();
+                plot::line_chart_png(&a.out.join(&file), &LineChart { title: &format!("disk-2 orbit, last 3 revolutions before {t1:.0} s"), x_desc: "x (um)", y_desc: "y (um)", series: vec![Series { label: String::new(), points, color: plot::BLUE_ }], markers: vec![], x_range: None, y_range: None, equal_axes: true })?;
+                figures.push((file, "Whirl orbit of disk 2 (raw displacement about its mean)".into()));
+            }
+        }
+    }
+    let summary = topics.get("/counters").and_then(|v| v.last()).map(|c| c.1.clone()).unwrap_or_default();
+    let mut html = String::from("<!doctype html>\n<html><head><meta charset=\"utf-8\"><title>rotorwatch report</title></head><body>\n");
+    html.push_str(&format!("<h1>rotorwatch report: {}</h1>\n", a.run_dir.display()));
+    html.push_str(&format!("<p>windows analysed {}, failed {}, dropped {}; alerts {} ({} raised)</p>\n", summary["windows_out"], summary["windows_failed"], summary["windows_dropped"], alerts.len(), raised.len()));
+    html.push_str("<table border=\"1\"><tr><th>channel</th><th>kind</th><th>level</th><th>window (s)</th><th>rpm</th><th>2X (um)</th><th>baseline 2X (um)</th><th>change (um)</th></tr>\n");
+    for x in &alerts {
+        let um = |k: &str| x[k].as_f64().unwrap_or(0.0) * 1e6;
+        html.push_str(&format!("<tr><td>{}</td><td>{}</td><td>{}</td><td>{:.0}-{:.0}</td><td>{:.0}</td><td>{:.3}</td><td>{:.3}</td><td>{:.3}</td></tr>\n", x["channel"].as_str().unwrap_or(""), x["kind"].as_str().unwrap_or(""), x["level"].as_str().unwrap_or(""), x["start_s"].as_f64().unwrap_or(0.0), x["end_s"].as_f64().unwrap_or(0.0), x["rpm"].as_f64().unwrap_or(0.0), um("amp_2x"), um("baseline_2x"), um("deviation")));
+    }
+    html.push_str("</table>\n");
+    for (file, caption) in &figures {
+        html.push_str(&format!("<figure><img src=\"{file}\" alt=\"{file}\" style=\"max-width:100%\"><figcaption>{caption}</figcaption></figure>\n"));
+    }
+    html.push_str("</body></html>\n");
+    std::fs::write(a.out.join("index.html"), html)?;
+    println!("{}: {} figure(s), index.html", a.out.display(), figures.len());
+    Ok(())
+}

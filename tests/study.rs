@@ -1,0 +1,37 @@
+//! The study commands on a reduced suite (few seeds, short runs, small ensemble): same code as the
+//! full studies, whose figures are in the README.
+
+use std::process::Command;
+
+fn rw(args: &[&str]) -> serde_json::Value {
+    let o = Command::new(env!("CARGO_BIN_EXE_rotorwatch")).args(args).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    serde_json::from_slice(&o.stdout).unwrap()
+}
+
+#[test]
+fn paper_study_reports_both_methods_at_three_speeds() {
+    let v = rw(&["study", "paper", "--seeds", "3", "--ensemble", "10", "--json"]);
+    let speeds = v["speeds"].as_array().unwrap();
+    assert_eq!(speeds.iter().map(|s| s["rpm"].as_f64().unwrap()).collect::<Vec<_>>(), vec![1000.0, 2000.0, 3000.0]);
+    for s in speeds {
+        assert_eq!(s["seeds"], 3);
+        for k in ["contrast_cwt", "contrast_fft"] {
+            assert!(s[k].as_f64().unwrap().is_finite(), "{k}: {s}");
+        }
+        // The 40 % crack raises the mean 2X at every speed with this rig's misalignment phase.
+        assert!(s["cracked_2x_cwt"]["mean_um"].as_f64().unwrap() > s["healthy_2x_cwt"]["mean_um"].as_f64().unwrap(), "{s}");
+    }
+}
+
+#[test]
+fn detection_study_finds_a_40pct_crack_and_counts_false_alarms() {
+    let v = rw(&["study", "detection", "--seeds", "1", "--depths", "0.4", "--healthy-minutes", "1", "--after-windows", "4", "--ensemble", "10", "--json"]);
+    for s in v["speeds"].as_array().unwrap() {
+        assert_eq!(s["healthy_runs"], 1);
+        assert!(s["false_alarms_per_hour"].as_f64().unwrap() >= 0.0);
+        let d = &s["depths"][0];
+        assert_eq!(d["runs"], 1);
+        assert_eq!(d["alarm_before_onset"], 0, "{s}");
+    }
+}
