@@ -365,3 +365,65 @@ fn systemd_unit_verifies_where_systemd_analyze_exists() {
         _ => eprintln!("SKIPPED: systemd-analyze is not installed; unit checked for its keys only"),
     }
 }
+
+/// A copy of a raw recording with its channels renamed (so two recordings share channel names).
+fn renamed(src: &Path, dst: &Path, map: &[(&str, &str)]) {
+    let mut w = RawWriter::create(dst).unwrap();
+    let mut ids = BTreeMap::new();
+    let speed = w.add_speed("/speed").unwrap();
+    for m in RawReader::open(src).unwrap() {
+        match m.unwrap() {
+            RawMessage::Block { mut block, .. } => {
+                if let Some((_, to)) = map.iter().find(|(f, _)| *f == block.sensor) {
+                    block.sensor = to.to_string();
+                }
+                let id = *ids.entry(block.sensor.clone()).or_insert_with(|| w.add_samples(&format!("/{}", block.sensor), &BTreeMap::from([("sensor".into(), block.sensor.clone()), ("units".into(), block.units.clone())])).unwrap());
+                w.write_block(id, &block).unwrap();
+            }
+            RawMessage::Speed { speed: s, .. } => w.write_speed(speed, 0, &s).unwrap(),
+        }
+    }
+    w.finish().unwrap();
+}
+
+/// The CWRU inner-race fault against a baseline learned on the healthy recording of the same rig
+/// and speed: a bearing fault rings at its defect frequencies (about 5.4X for this inner race),
+/// not at 2X, so a crack alert comes only if the 2X vector itself moved out of the acceptance
+/// region; the test checks the tracker's decision against the 2X readings and prints both.
+#[test]
+fn cwru_bearing_fault_against_a_healthy_baseline() {
+    let root = common::root().join("../shared/data/cwru");
+    let (normal, fault) = (root.join("normal_0_97.mat"), root.join("48k_Drive_End_IR007_0_109.mat"));
+    if !normal.exists() || !fault.exists() {
+        eprintln!("SKIPPED: CWRU data absent (present in CI and development checkouts only)");
+        return;
+    }
+    let d = dir("cwrufault");
+    for (src, name, de) in [(&normal, "normal", "X097_DE"), (&fault, "fault", "X109_DE")] {
+        let rec = d.join(format!("{name}_orig.mcap"));
+        ok(&bin().args(["import", src.to_str().unwrap(), "--input-rate", "48000", "--units", "g", "-o", rec.to_str().unwrap()]).output().unwrap());
+        renamed(&rec, &d.join(format!("{name}.mcap")), &[(de, "DE"), (&de.replace("DE", "FE"), "FE")]);
+    }
+    let cfg = d.join("cwru.toml");
+    std::fs::write(&cfg, "[window]\nchannels = [\"DE\"]\nlength_s = 2.0\nhop_s = 0.5\n[tracker]\nlearn_windows = 4\n[workers]\ncount = 1\n").unwrap();
+    let base = d.join("b.json");
+    let r = rig("cwf");
+    let run = |name: &str| {
+        let out = d.join(format!("run_{name}"));
+        ok(&bin().args(["run", "--config", cfg.to_str().unwrap(), "--replay", d.join(format!("{name}.mcap")).to_str().unwrap(), "--pace", "max", "--rig", &r, "--out", out.to_str().unwrap(), "--baseline", base.to_str().unwrap()]).output().unwrap());
+        out.join("results.mcap")
+    };
+    let healthy = run("normal");
+    assert!(alerts(&healthy).iter().any(|a| a["kind"] == "learned"), "the healthy file teaches the baseline");
+    let faulty = run("fault");
+    let tracker = records(&faulty, "/tracker/DE");
+    let raised = alerts(&faulty).iter().filter(|a| a["kind"] == "raised").count();
+    let outside = tracker.iter().filter(|t| t["deviation"].as_f64().unwrap_or(0.0) > t["radius"].as_f64().unwrap_or(f64::INFINITY)).count();
+    for t in &tracker {
+        eprintln!("fault window: 2X {:.4} g (baseline {:.4} g), change {:.4} g, radius {:.4} g, level {}", t["amp_2x"], t["baseline_2x"], t["deviation"], t["radius"], t["level"]);
+    }
+    eprintln!("CWRU inner-race fault vs healthy baseline: {raised} crack alert(s), {outside} of {} windows outside the acceptance region", tracker.len());
+    // An alert needs at least m = 2 windows outside the region; none without.
+    assert_eq!(raised > 0, outside >= 2, "alerts follow the 2X vector's movement only");
+    let _ = std::fs::remove_dir_all(&d);
+}
