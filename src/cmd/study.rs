@@ -59,6 +59,9 @@ pub struct DetectionArgs {
     /// Windows after the onset that a crack run lasts.
     #[arg(long, default_value_t = 10)]
     pub after_windows: usize,
+    /// Daemon configuration whose [tracker] section is used (default: the daemon's defaults).
+    #[arg(long)]
+    pub config: Option<std::path::PathBuf>,
 }
 
 pub fn run(c: StudyCommand) -> Result<()> {
@@ -180,8 +183,7 @@ fn paper(a: PaperArgs) -> Result<()> {
 }
 
 /// Windows of one run through the tracker: the first raised window (index), if any.
-fn track(sc: &Scenario, an: &mut WindowAnalyzer, windows: usize) -> Result<(Option<usize>, usize)> {
-    let cfg = DaemonConfig::default();
+fn track(sc: &Scenario, an: &mut WindowAnalyzer, windows: usize, cfg: &DaemonConfig) -> Result<(Option<usize>, usize)> {
     let mut tracker = Tracker::new(cfg.tracker.clone(), Baseline::new(cfg.tracker.band_rpm));
     let mut sim = Simulator::new(sc)?;
     let (mut first, mut raised) = (None, 0);
@@ -226,6 +228,10 @@ fn track(sc: &Scenario, an: &mut WindowAnalyzer, windows: usize) -> Result<(Opti
 fn detection(a: DetectionArgs) -> Result<()> {
     let t0 = Instant::now();
     let plan = plan(a.common.ensemble)?;
+    let cfg = match &a.config {
+        Some(p) => DaemonConfig::load(p)?,
+        None => DaemonConfig::default(),
+    };
     let onset = 12usize; // windows: 8 learn the baseline, 4 more healthy
     let crack_windows = onset + a.after_windows;
     let healthy_windows = ((a.healthy_minutes * 60.0) / 4.0).round().max(1.0) as usize;
@@ -242,12 +248,12 @@ fn detection(a: DetectionArgs) -> Result<()> {
     let res = parallel(&jobs, &plan, |&(rpm, depth, seed), an| {
         if depth == 0.0 {
             let sc = scenario(rpm, 0.0, seed, healthy_windows as f64 * 4.0);
-            track(&sc, an, healthy_windows)
+            track(&sc, an, healthy_windows, &cfg)
         } else {
             let mut sc = scenario(rpm, 0.0, seed, crack_windows as f64 * 4.0);
             let t = onset as f64 * 4.0;
             sc.crack.growth = vec![[t, 0.0], [t + 0.01, depth]];
-            track(&sc, an, crack_windows)
+            track(&sc, an, crack_windows, &cfg)
         }
     })?;
     let mut out = Vec::new();
@@ -275,7 +281,7 @@ fn detection(a: DetectionArgs) -> Result<()> {
             "false_alarms_per_hour": alarms as f64 / hours, "depths": depths,
             "smallest_depth_detected_within_10": if smallest.is_nan() { serde_json::Value::Null } else { smallest.into() }}));
     }
-    let v = serde_json::json!({"speeds": out, "seeds": a.common.seeds, "ensemble": a.common.ensemble, "onset_window": onset, "wall_s": t0.elapsed().as_secs_f64()});
+    let v = serde_json::json!({"speeds": out, "tracker": cfg.tracker, "seeds": a.common.seeds, "ensemble": a.common.ensemble, "onset_window": onset, "wall_s": t0.elapsed().as_secs_f64()});
     if a.common.json {
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
