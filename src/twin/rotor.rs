@@ -68,6 +68,17 @@ pub struct System {
     pub stiffness: DMatrix<f64>,
 }
 
+/// The section of one of the config's equal shaft elements.
+pub fn element_section(c: &TwinConfig) -> Section {
+    Section {
+        length_m: c.shaft.length_m / c.shaft.elements as f64,
+        diameter_m: c.shaft.diameter_m,
+        density: c.shaft.density_kg_per_m3,
+        youngs: c.shaft.youngs_modulus_pa,
+        poisson: c.shaft.poisson,
+    }
+}
+
 /// Index of DoF `d` of 1-based shaft node `node`.
 pub fn dof(node: usize, d: usize) -> usize {
     (node - 1) * DOF_PER_NODE + d
@@ -89,13 +100,7 @@ impl Rotor {
         let mut mass = DMatrix::zeros(ndof, ndof);
         let mut gyro = DMatrix::zeros(ndof, ndof);
         let mut ks = DMatrix::zeros(ndof, ndof);
-        let sec = Section {
-            length_m: c.shaft.length_m / c.shaft.elements as f64,
-            diameter_m: c.shaft.diameter_m,
-            density: c.shaft.density_kg_per_m3,
-            youngs: c.shaft.youngs_modulus_pa,
-            poisson: c.shaft.poisson,
-        };
+        let sec = element_section(c);
         let el = beam::shaft_element(&sec);
         for e in 0..c.shaft.elements {
             beam::scatter(&mut mass, &el.mass, e);

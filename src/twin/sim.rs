@@ -134,14 +134,7 @@ impl Simulator {
         let dt = 1.0 / (sc.rate_hz * sc.substeps as f64);
         let (g, b) = (0.5, 0.25);
         let c = [1.0 / (b * dt * dt), g / (b * dt), 1.0 / (b * dt), 1.0 / (2.0 * b) - 1.0, g / b - 1.0, dt / 2.0 * (g / b - 2.0), dt * (1.0 - g), g * dt];
-        let t = &sc.twin;
-        let section = Section {
-            length_m: t.shaft.length_m / t.shaft.elements as f64,
-            diameter_m: t.shaft.diameter_m,
-            density: t.shaft.density_kg_per_m3,
-            youngs: t.shaft.youngs_modulus_pa,
-            poisson: t.shaft.poisson,
-        };
+        let section = super::rotor::element_section(&sc.twin);
         let e0 = (sc.crack.element - 1) * DOF_PER_NODE;
         let crack_dofs = std::array::from_fn(|i| e0 + i);
         let healthy_el = beam::shaft_element(&section).stiffness;
