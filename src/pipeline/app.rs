@@ -523,7 +523,10 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
             marks.extend(f.marks.iter().copied());
             frames.push_back(f);
         }
-        let avail = conss.iter().map(|c| c.occupied_len()).min().unwrap_or(0);
+        // Take no more than the next window needs: while the workers are behind, the rings fill
+        // and the source waits (or, for a live source, counts its overruns).
+        let room = (n + hop).saturating_sub(acc[0].len());
+        let avail = conss.iter().map(|c| c.occupied_len()).min().unwrap_or(0).min(room);
         if avail > 0 {
             for (c, a) in conss.iter_mut().zip(acc.iter_mut()) {
                 let old = a.len();
