@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use rotorwatch::recording::{RawMessage, RawReader, RawWriter, SampleBlock, SpeedSample};
+use rotorwatch::recording::{RawMessage, RawReader, RawWriter, SampleBlock};
 
 fn bin() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_rotorwatch"));
@@ -43,6 +43,11 @@ fn short_scenario(d: &Path, secs: f64, crack_at: f64) -> PathBuf {
     )
     .unwrap();
     p
+}
+
+/// `rotorwatch run --config CFG --replay REC --pace max` into `out`, baseline `base`.
+fn run_replay(cfg: &Path, rec: &Path, rig: &str, out: &Path, base: &Path) -> String {
+    ok(&bin().args(["run", "--config", cfg.to_str().unwrap(), "--replay", rec.to_str().unwrap(), "--pace", "max", "--rig", rig, "--out", out.to_str().unwrap(), "--baseline", base.to_str().unwrap()]).output().unwrap())
 }
 
 fn ok(o: &Output) -> String {
@@ -252,26 +257,15 @@ fn nan_and_silent_channels_turn_not_ok_not_alerts() {
     ok(&bin().args(["simulate", sc.to_str().unwrap(), "-o", rec.to_str().unwrap()]).output().unwrap());
     // Damage a copy: disk2_x turns NaN from 36 s, disk2_y goes silent from 36 s.
     let bad = d.join("bad.mcap");
-    let mut w = RawWriter::create(&bad).unwrap();
-    let mut ids = BTreeMap::new();
-    let speed = w.add_speed("/speed").unwrap();
-    for m in RawReader::open(&rec).unwrap() {
-        match m.unwrap() {
-            RawMessage::Block { topic, mut block } => {
-                let id = *ids.entry(topic.clone()).or_insert_with(|| w.add_samples(&topic, &BTreeMap::from([("sensor".into(), block.sensor.clone()), ("units".into(), block.units.clone())])).unwrap());
-                if block.first_sample_time_ns >= 36_000_000_000 {
-                    let v = if block.sensor == "disk2_x" { f32::NAN } else if block.sensor == "disk2_y" { 0.0 } else { 1.0 };
-                    block.samples.iter_mut().for_each(|s| *s = v);
-                }
-                w.write_block(id, &SampleBlock { ..block }).unwrap();
-            }
-            RawMessage::Speed { speed: s, .. } => w.write_speed(speed, 0, &SpeedSample { ..s }).unwrap(),
+    rewrite(&rec, &bad, |block| {
+        if block.first_sample_time_ns >= 36_000_000_000 {
+            let v = if block.sensor == "disk2_x" { f32::NAN } else if block.sensor == "disk2_y" { 0.0 } else { 1.0 };
+            block.samples.iter_mut().for_each(|s| *s = v);
         }
-    }
-    w.finish().unwrap();
+    });
     let r = rig("nan");
     let out = d.join("run");
-    ok(&bin().args(["run", "--config", cfg.to_str().unwrap(), "--replay", bad.to_str().unwrap(), "--pace", "max", "--rig", &r, "--out", out.to_str().unwrap(), "--baseline", d.join("b.json").to_str().unwrap()]).output().unwrap());
+    run_replay(&cfg, &bad, &r, &out, &d.join("b.json"));
     let all = alerts(&out.join("results.mcap"));
     let not_ok: Vec<_> = all.iter().filter(|a| a["kind"] == "not_ok").map(|a| a["channel"].as_str().unwrap().to_string()).collect();
     assert_eq!(not_ok, vec!["disk2_x".to_string(), "disk2_y".to_string()], "{all:?}");
@@ -319,7 +313,7 @@ fn cwru_recordings_replay_end_to_end() {
         std::fs::write(&cfg, format!("[window]\nchannels = [\"{de}\"]\nlength_s = 2.0\nhop_s = 1.0\n[workers]\ncount = 1\n")).unwrap();
         let out = d.join("run");
         let r = rig(&de[..4]);
-        ok(&bin().args(["run", "--config", cfg.to_str().unwrap(), "--replay", rec.to_str().unwrap(), "--pace", "max", "--rig", &r, "--out", out.to_str().unwrap(), "--baseline", d.join("b.json").to_str().unwrap()]).output().unwrap());
+        run_replay(&cfg, &rec, &r, &out, &d.join("b.json"));
         let windows = records(&out.join("results.mcap"), "/windows");
         // 5.08 s in 2 s windows every 1 s: 4 windows, all analysed.
         assert_eq!(windows.len(), 4, "{windows:?}");
@@ -366,17 +360,15 @@ fn systemd_unit_verifies_where_systemd_analyze_exists() {
     }
 }
 
-/// A copy of a raw recording with its channels renamed (so two recordings share channel names).
-fn renamed(src: &Path, dst: &Path, map: &[(&str, &str)]) {
+/// A copy of a raw recording with each sample block changed by `f` (topics follow the sensor).
+fn rewrite(src: &Path, dst: &Path, mut f: impl FnMut(&mut SampleBlock)) {
     let mut w = RawWriter::create(dst).unwrap();
     let mut ids = BTreeMap::new();
     let speed = w.add_speed("/speed").unwrap();
     for m in RawReader::open(src).unwrap() {
         match m.unwrap() {
             RawMessage::Block { mut block, .. } => {
-                if let Some((_, to)) = map.iter().find(|(f, _)| *f == block.sensor) {
-                    block.sensor = to.to_string();
-                }
+                f(&mut block);
                 let id = *ids.entry(block.sensor.clone()).or_insert_with(|| w.add_samples(&format!("/{}", block.sensor), &BTreeMap::from([("sensor".into(), block.sensor.clone()), ("units".into(), block.units.clone())])).unwrap());
                 w.write_block(id, &block).unwrap();
             }
@@ -384,6 +376,15 @@ fn renamed(src: &Path, dst: &Path, map: &[(&str, &str)]) {
         }
     }
     w.finish().unwrap();
+}
+
+/// A copy of a raw recording with its channels renamed (so two recordings share channel names).
+fn renamed(src: &Path, dst: &Path, map: &[(&str, &str)]) {
+    rewrite(src, dst, |block| {
+        if let Some((_, to)) = map.iter().find(|(f, _)| *f == block.sensor) {
+            block.sensor = to.to_string();
+        }
+    });
 }
 
 /// The CWRU inner-race fault against a baseline learned on the healthy recording of the same rig
@@ -410,7 +411,7 @@ fn cwru_bearing_fault_against_a_healthy_baseline() {
     let r = rig("cwf");
     let run = |name: &str| {
         let out = d.join(format!("run_{name}"));
-        ok(&bin().args(["run", "--config", cfg.to_str().unwrap(), "--replay", d.join(format!("{name}.mcap")).to_str().unwrap(), "--pace", "max", "--rig", &r, "--out", out.to_str().unwrap(), "--baseline", base.to_str().unwrap()]).output().unwrap());
+        run_replay(&cfg, &d.join(format!("{name}.mcap")), &r, &out, &base);
         out.join("results.mcap")
     };
     let healthy = run("normal");
