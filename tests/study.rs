@@ -16,9 +16,11 @@ fn paper_study_reports_both_methods_at_three_speeds() {
     assert_eq!(speeds.iter().map(|s| s["rpm"].as_f64().unwrap()).collect::<Vec<_>>(), vec![1000.0, 2000.0, 3000.0]);
     for s in speeds {
         assert_eq!(s["seeds"], 3);
-        for k in ["contrast_cwt", "contrast_fft"] {
+        for k in ["contrast_cwt", "contrast_fft", "vector_contrast_cwt", "vector_contrast_fft"] {
             assert!(s[k].as_f64().unwrap().is_finite(), "{k}: {s}");
         }
+        // Against the keyphasor the crack moves the 2X vector across the misalignment's scatter.
+        assert!(s["vector_contrast_cwt"].as_f64().unwrap() > 3.0, "{s}");
         // The 40 % crack raises the mean 2X at every speed with this rig's misalignment phase.
         assert!(s["cracked_2x_cwt"]["mean_um"].as_f64().unwrap() > s["healthy_2x_cwt"]["mean_um"].as_f64().unwrap(), "{s}");
     }

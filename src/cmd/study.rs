@@ -15,7 +15,7 @@ use rotorwatch::dsp::ceemdan::CeemdanPlan;
 use rotorwatch::dsp::cwt::Morlet;
 use rotorwatch::dsp::orders::SpeedSource;
 use rotorwatch::dsp::select::SelectConfig;
-use rotorwatch::monitor::{Baseline, EventKind, Observation, Tracker, Vector};
+use rotorwatch::monitor::{referenced, Baseline, EventKind, Observation, Tracker, Vector};
 use rotorwatch::twin::scenario::Scenario;
 use rotorwatch::twin::sim::Simulator;
 use serde::Serialize;
@@ -53,6 +53,9 @@ pub struct DetectionArgs {
     /// Crack depths (ratio of the diameter) that appear mid-run.
     #[arg(long, value_delimiter = ',', default_value = "0.4,0.2,0.1,0.05")]
     pub depths: Vec<f64>,
+    /// Healthy runs per speed (default: --seeds).
+    #[arg(long)]
+    pub healthy_seeds: Option<u64>,
     /// Length of each healthy run, minutes.
     #[arg(long, default_value_t = 10.0)]
     pub healthy_minutes: f64,
@@ -117,6 +120,10 @@ struct PaperSpeed {
     rpm: f64,
     contrast_cwt: f64,
     contrast_fft: f64,
+    /// The 2X *vectors* (phase against the keyphasor): distance between the group means in
+    /// units of the pooled scatter (Mahalanobis), the two-dimensional form of the contrast.
+    vector_contrast_cwt: f64,
+    vector_contrast_fft: f64,
     healthy_2x_cwt: Stat,
     cracked_2x_cwt: Stat,
     healthy_2x_fft: Stat,
@@ -137,6 +144,27 @@ fn stat(v: &[f64]) -> (f64, f64) {
     (m, var.sqrt())
 }
 
+/// Mahalanobis distance between the means of two groups of vectors with their pooled
+/// covariance (the contrast of two clusters in the 2X plane).
+fn vector_contrast(h: &[Vector], c: &[Vector]) -> f64 {
+    let moments = |v: &[Vector]| {
+        let n = v.len() as f64;
+        let m = v.iter().sum::<Vector>() / n;
+        let mut s = nalgebra::Matrix2::<f64>::zeros();
+        for x in v {
+            let d = nalgebra::Vector2::new(x.re - m.re, x.im - m.im);
+            s += d * d.transpose() / (n - 1.0).max(1.0);
+        }
+        (m, s)
+    };
+    let ((mh, sh), (mc, sc)) = (moments(h), moments(c));
+    let d = nalgebra::Vector2::new(mc.re - mh.re, mc.im - mh.im);
+    match ((sh + sc) / 2.0).try_inverse() {
+        Some(inv) => (d.transpose() * inv * d)[(0, 0)].max(0.0).sqrt(),
+        None => f64::INFINITY,
+    }
+}
+
 fn contrast(h: &[f64], c: &[f64]) -> f64 {
     let ((mh, sh), (mc, sc)) = (stat(h), stat(c));
     let pooled = ((sh * sh + sc * sc) / 2.0).sqrt();
@@ -154,29 +182,40 @@ fn paper(a: PaperArgs) -> Result<()> {
         let mut sc = scenario(rpm, depth, seed, 4.0);
         sc.run_in_s = 1.0 + sc.interference.misalignment.fluctuation_period_s * rotorwatch::dsp::rng::Rng::stream(seed, 0x57d).uniform();
         let mut sim = Simulator::new(&sc)?;
-        let y: Vec<f64> = (0..WINDOW).map(|_| sim.next_sample().0[1]).collect();
+        let mut marks = Vec::new();
+        let y: Vec<f64> = (0..WINDOW)
+            .map(|_| {
+                let (v, mark) = sim.next_sample();
+                marks.extend(mark.map(|t| (t * 1e9).round() as u64));
+                v[1]
+            })
+            .collect();
         let w = an.analyze(&y, Speed::Known { hz: rpm / 60.0, source: SpeedSource::Channel }, None)?;
-        Ok((w.cwt[1].amplitude, w.fft[1].amplitude))
+        let centre_ns = (WINDOW as f64 / 8192.0 * 0.5e9).round() as u64;
+        Ok((referenced(&w.cwt, &marks, centre_ns, rpm / 60.0).1, referenced(&w.fft, &marks, centre_ns, rpm / 60.0).1))
     })?;
     let mut speeds = Vec::new();
     for &rpm in &SPEEDS {
-        let pick = |d: f64, k: usize| -> Vec<f64> { jobs.iter().zip(&res).filter(|(j, _)| j.0 == rpm && j.1 == d).map(|(_, r)| if k == 0 { r.0 } else { r.1 }).collect() };
-        let (hc, cc, hf, cf) = (pick(0.0, 0), pick(0.4, 0), pick(0.0, 1), pick(0.4, 1));
+        let pick = |d: f64, k: usize| -> Vec<Vector> { jobs.iter().zip(&res).filter(|(j, _)| j.0 == rpm && j.1 == d).map(|(_, r)| if k == 0 { r.0 } else { r.1 }).collect() };
+        let (vhc, vcc, vhf, vcf) = (pick(0.0, 0), pick(0.4, 0), pick(0.0, 1), pick(0.4, 1));
+        let amp = |v: &[Vector]| -> Vec<f64> { v.iter().map(|x| x.norm()).collect() };
+        let (hc, cc, hf, cf) = (amp(&vhc), amp(&vcc), amp(&vhf), amp(&vcf));
         let st = |v: &[f64]| {
             let (m, s) = stat(v);
             Stat { mean_um: m * 1e6, sd_um: s * 1e6 }
         };
-        speeds.push(PaperSpeed { rpm, contrast_cwt: contrast(&hc, &cc), contrast_fft: contrast(&hf, &cf), healthy_2x_cwt: st(&hc), cracked_2x_cwt: st(&cc), healthy_2x_fft: st(&hf), cracked_2x_fft: st(&cf), seeds: a.common.seeds });
+        speeds.push(PaperSpeed { rpm, contrast_cwt: contrast(&hc, &cc), contrast_fft: contrast(&hf, &cf), vector_contrast_cwt: vector_contrast(&vhc, &vcc), vector_contrast_fft: vector_contrast(&vhf, &vcf), healthy_2x_cwt: st(&hc), cracked_2x_cwt: st(&cc), healthy_2x_fft: st(&hf), cracked_2x_fft: st(&cf), seeds: a.common.seeds });
     }
     if a.common.json {
         println!("{}", serde_json::to_string_pretty(&serde_json::json!({ "speeds": speeds, "ensemble": a.common.ensemble, "wall_s": t0.elapsed().as_secs_f64() }))?);
     } else {
         println!("paper study: healthy vs 40 % crack, default interference, disk-2 vertical, one 4 s window per seed, {} seeds, I = {}", a.common.seeds, a.common.ensemble);
-        println!("{:>6} {:>22} {:>22} {:>9} {:>22} {:>22} {:>9}", "rpm", "CWT healthy 2X (um)", "CWT cracked 2X (um)", "contrast", "FFT healthy 2X (um)", "FFT cracked 2X (um)", "contrast");
+        println!("{:>6} {:>22} {:>22} {:>9} {:>9} {:>22} {:>22} {:>9} {:>9}", "rpm", "CWT healthy 2X (um)", "CWT cracked 2X (um)", "contrast", "vector", "FFT healthy 2X (um)", "FFT cracked 2X (um)", "contrast", "vector");
         for s in &speeds {
             let f = |x: Stat| format!("{:.3} +- {:.3}", x.mean_um, x.sd_um);
-            println!("{:>6} {:>22} {:>22} {:>9.2} {:>22} {:>22} {:>9.2}", s.rpm, f(s.healthy_2x_cwt), f(s.cracked_2x_cwt), s.contrast_cwt, f(s.healthy_2x_fft), f(s.cracked_2x_fft), s.contrast_fft);
+            println!("{:>6} {:>22} {:>22} {:>9.2} {:>9.1} {:>22} {:>22} {:>9.2} {:>9.1}", s.rpm, f(s.healthy_2x_cwt), f(s.cracked_2x_cwt), s.contrast_cwt, s.vector_contrast_cwt, f(s.healthy_2x_fft), f(s.cracked_2x_fft), s.contrast_fft, s.vector_contrast_fft);
         }
+        println!("contrast: of the 2X amplitude; vector: of the 2X vector against the keyphasor (Mahalanobis distance of the group means)");
         println!("{:.0} s", t0.elapsed().as_secs_f64());
     }
     Ok(())
@@ -190,25 +229,28 @@ fn track(sc: &Scenario, an: &mut WindowAnalyzer, windows: usize, cfg: &DaemonCon
     let mut prev: [Option<Vec<usize>>; 2] = [None, None];
     for k in 0..windows {
         let mut xy = [Vec::with_capacity(WINDOW), Vec::with_capacity(WINDOW)];
+        let mut marks = Vec::new();
         for _ in 0..WINDOW {
-            let v = sim.next_sample().0;
+            let (v, mark) = sim.next_sample();
             xy[0].push(v[0]);
             xy[1].push(v[1]);
+            marks.extend(mark.map(|t| (t * 1e9).round() as u64));
         }
+        let centre_ns = ((4.0 * k as f64 + 2.0) * 1e9).round() as u64;
         let rpm = sc.rpm_at(k as f64 * 4.0);
         let mut events = Vec::new();
         for (c, x) in xy.iter().enumerate() {
             let w = an.analyze(x, Speed::Known { hz: rpm / 60.0, source: SpeedSource::Channel }, prev[c].as_deref())?;
             prev[c] = Some(w.selection.chosen.clone());
-            // 2X phase against the 1X (the keyphasor-free reference).
-            let (a1, p1, a2, p2) = (w.cwt[0].amplitude, w.cwt[0].phase_deg, w.cwt[1].amplitude, w.cwt[1].phase_deg);
+            // Phases against the twin's keyphasor, as the daemon references them.
+            let (v1, v2) = referenced(&w.cwt, &marks, centre_ns, rpm / 60.0);
             let obs = Observation {
                 window_seq: k as u64,
                 start_s: 4.0 * k as f64,
                 end_s: 4.0 * (k + 1) as f64,
                 rpm,
-                v1: Vector::new(a1, 0.0),
-                v2: Vector::from_polar(a2, (p2 - 2.0 * p1).to_radians()),
+                v1,
+                v2,
                 fft_2x: w.fft[1].amplitude,
                 imfs: w.selection.chosen,
                 quality: Ok(()),
@@ -238,15 +280,17 @@ fn detection(a: DetectionArgs) -> Result<()> {
     // Job: (rpm, depth (0 = healthy), seed).
     let mut jobs = Vec::new();
     for &rpm in &SPEEDS {
-        for s in 1..=a.common.seeds {
+        for s in 1..=a.healthy_seeds.unwrap_or(a.common.seeds) {
             jobs.push((rpm, 0.0, 1000 + s));
+        }
+        for s in 1..=a.common.seeds {
             for &d in &a.depths {
                 jobs.push((rpm, d, s));
             }
         }
     }
     let res = parallel(&jobs, &plan, |&(rpm, depth, seed), an| {
-        if depth == 0.0 {
+        let r = if depth == 0.0 {
             let sc = scenario(rpm, 0.0, seed, healthy_windows as f64 * 4.0);
             track(&sc, an, healthy_windows, &cfg)
         } else {
@@ -254,7 +298,12 @@ fn detection(a: DetectionArgs) -> Result<()> {
             let t = onset as f64 * 4.0;
             sc.crack.growth = vec![[t, 0.0], [t + 0.01, depth]];
             track(&sc, an, crack_windows, &cfg)
+        };
+        // One line per finished run, so a long suite shows progress and partial results.
+        if let Ok((first, raised)) = &r {
+            tracing::info!(rpm, depth, seed, first_raised_window = ?first, raised, "run done");
         }
+        r
     })?;
     let mut out = Vec::new();
     for &rpm in &SPEEDS {

@@ -1,5 +1,5 @@
 //! The healthy baseline: per channel and speed band, running means of the 1X and 2X vectors and
-//! the 2X scatter; saved as versioned JSON so a restart keeps what was learned.
+//! the 2X scatter matrix; saved as versioned JSON so a restart keeps what was learned.
 
 use std::collections::BTreeMap;
 
@@ -9,7 +9,8 @@ use serde::{Deserialize, Serialize};
 pub type Vector = nalgebra::Complex<f64>;
 
 pub const FORMAT: &str = "rotorwatch-baseline";
-pub const VERSION: u32 = 1;
+/// Version 2 adds the 2X scatter matrix; version 1 files (isotropic scatter only) still load.
+pub const VERSION: u32 = 2;
 
 /// Statistics of one band (Welford running mean and scatter of the 2X vector).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -20,6 +21,20 @@ pub struct BandStats {
     pub mean2: [f64; 2],
     /// Sum of squared distances of the 2X vectors from their running mean, m^2.
     pub m2: f64,
+    /// Co-moment sums of the 2X vectors' (re, im) about their running mean: [xx, xy, yy], m^2.
+    /// Absent (zero) in version 1 files.
+    #[serde(default)]
+    pub cov2: [f64; 3],
+}
+
+/// Principal axes of the learned 2X scatter.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ScatterAxes {
+    /// Unit phasor along the major axis.
+    pub major: Vector,
+    /// Standard deviations along the major and minor axes, m.
+    pub sd_major: f64,
+    pub sd_minor: f64,
 }
 
 impl BandStats {
@@ -30,6 +45,10 @@ impl BandStats {
         let n1 = m1 + (v1 - m1) / k;
         let n2 = m2 + (v2 - m2) / k;
         self.m2 += ((v2 - m2).conj() * (v2 - n2)).re;
+        let (d_old, d_new) = (v2 - m2, v2 - n2);
+        self.cov2[0] += d_old.re * d_new.re;
+        self.cov2[1] += d_old.re * d_new.im;
+        self.cov2[2] += d_old.im * d_new.im;
         self.mean1 = [n1.re, n1.im];
         self.mean2 = [n2.re, n2.im];
     }
@@ -46,6 +65,20 @@ impl BandStats {
         } else {
             (self.m2.max(0.0) / (self.n - 1) as f64).sqrt()
         }
+    }
+    /// Principal axes of the 2X scatter (sample covariance).
+    pub fn scatter_axes(&self) -> ScatterAxes {
+        if self.n < 2 {
+            return ScatterAxes { major: Vector::new(1.0, 0.0), sd_major: 0.0, sd_minor: 0.0 };
+        }
+        let k = (self.n - 1) as f64;
+        let [sxx, sxy, syy] = self.cov2;
+        let (a, b, c) = (sxx / k, sxy / k, syy / k);
+        // Eigen-decomposition of [[a, b], [b, c]] in closed form.
+        let mid = 0.5 * (a + c);
+        let half = (0.25 * (a - c) * (a - c) + b * b).sqrt();
+        let angle = 0.5 * (2.0 * b).atan2(a - c);
+        ScatterAxes { major: Vector::from_polar(1.0, angle), sd_major: (mid + half).max(0.0).sqrt(), sd_minor: (mid - half).max(0.0).sqrt() }
     }
 }
 
@@ -91,12 +124,19 @@ impl Baseline {
 
     /// Parses a baseline file's text; `path` names it in errors.
     pub fn from_json(text: &str, path: &str, band_rpm: f64) -> Result<Self, BaselineError> {
-        let b: Baseline = serde_json::from_str(text).map_err(|e| BaselineError::Format { path: path.into(), message: e.to_string() })?;
-        if b.format != FORMAT || b.version != VERSION {
+        let mut b: Baseline = serde_json::from_str(text).map_err(|e| BaselineError::Format { path: path.into(), message: e.to_string() })?;
+        if b.format != FORMAT || !(1..=VERSION).contains(&b.version) {
             return Err(BaselineError::Format { path: path.into(), message: format!("format {:?} version {} (want {FORMAT:?} {VERSION})", b.format, b.version) });
         }
         if b.band_rpm != band_rpm {
             return Err(BaselineError::BandMismatch { path: path.into(), file: b.band_rpm, config: band_rpm });
+        }
+        if b.version == 1 {
+            // Version 1 kept only the total scatter: take it as isotropic.
+            for st in b.channels.values_mut().flat_map(|m| m.values_mut()) {
+                st.cov2 = [0.5 * st.m2, 0.0, 0.5 * st.m2];
+            }
+            b.version = VERSION;
         }
         Ok(b)
     }

@@ -5,10 +5,14 @@
 //! - Baseline per speed band (default 50 rpm) and channel: the mean 1X and 2X vectors
 //!   (amplitude and phase against the keyphasor, or against 1X without one) and the scatter of
 //!   the 2X vector, learned over the first `learn_windows` good windows of the band, or loaded.
-//! - Acceptance region: a circle around the baseline 2X vector of radius
-//!   max(scatter_factor x scatter, rel_radius x |baseline 2X|, abs_radius_m). The change of the 2X
-//!   *vector* is judged, not its amplitude: a crack's 2X adds to a misalignment 2X as a vector and
-//!   can even lower the amplitude. Danger: outside `danger_factor` times that radius.
+//! - Acceptance region around the baseline 2X vector (the change of the 2X *vector* is judged, not
+//!   its amplitude: a crack's 2X adds to a misalignment 2X as a vector and can even lower the
+//!   amplitude). Default, an ellipse on the principal axes of the learned 2X scatter with
+//!   semi-axes max(scatter_factor x SD along the axis, rel_radius x |baseline 2X|, abs_radius_m):
+//!   interference such as a misalignment 2X that breathes in amplitude scatters the vector along
+//!   one line, and a circle wide enough for that line hides changes across it. Or a circle of
+//!   radius max(scatter_factor x RMS scatter, rel_radius x |baseline 2X|, abs_radius_m). A window
+//!   is judged by its normalised distance q (1 on the boundary); danger beyond `danger_factor`.
 //! - Time delay M of N: a level is entered when M of the last N windows reach it. Hysteresis: it
 //!   clears only after `clear_windows` windows in a row inside `hysteresis` times the radius.
 //!   Latching: a raised level stays until [`Tracker::reset`].
@@ -22,7 +26,19 @@ use std::collections::VecDeque;
 
 use serde::{Deserialize, Serialize};
 
-pub use baseline::{Baseline, BandStats, BaselineError, Vector};
+use crate::dsp::orders::{wrap_deg, OrderReading};
+
+pub use baseline::{Baseline, BandStats, BaselineError, ScatterAxes, Vector};
+
+/// Shape of the acceptance region around the baseline 2X vector.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Acceptance {
+    /// Ellipse on the principal axes of the learned scatter.
+    Ellipse,
+    /// Circle from the RMS scatter.
+    Circle,
+}
 
 /// Alarm level of a channel (ordered).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
@@ -40,13 +56,15 @@ pub enum Level {
 pub struct TrackerConfig {
     /// Width of a speed band, rpm.
     pub band_rpm: f64,
+    /// Shape of the acceptance region.
+    pub acceptance: Acceptance,
     /// Good windows per band that form its baseline.
     pub learn_windows: usize,
-    /// Acceptance radius in units of the learned 2X scatter.
+    /// Acceptance radius (ellipse: semi-axis) in units of the learned 2X scatter (SD).
     pub scatter_factor: f64,
-    /// Acceptance radius relative to the baseline 2X amplitude.
+    /// Least acceptance radius (semi-axis) relative to the baseline 2X amplitude.
     pub rel_radius: f64,
-    /// Least acceptance radius, m (the probe's resolution).
+    /// Least acceptance radius (semi-axis), m (what the probe and the analysis resolve).
     pub abs_radius_m: f64,
     /// Danger radius relative to the alert radius.
     pub danger_factor: f64,
@@ -69,10 +87,11 @@ impl Default for TrackerConfig {
     fn default() -> Self {
         Self {
             band_rpm: 50.0,
+            acceptance: Acceptance::Ellipse,
             learn_windows: 8,
             scatter_factor: 4.0,
-            rel_radius: 0.5,
-            abs_radius_m: 0.1e-6,
+            rel_radius: 0.1,
+            abs_radius_m: 0.02e-6,
             danger_factor: 2.0,
             m: 2,
             n: 3,
@@ -211,6 +230,23 @@ pub struct Tracker {
     voted: Level,
 }
 
+/// Shaft angle reference: phases of 1X and 2X against the keyphasor at the window centre, or the
+/// 2X against the 1X when there is no keyphasor. `marks` are keyphasor times on the clock of
+/// `centre_ns`, the window's centre.
+pub fn referenced(cwt: &[OrderReading], marks: &[u64], centre_ns: u64, speed_hz: f64) -> (Vector, Vector) {
+    let (a1, p1) = cwt.first().map_or((0.0, 0.0), |o| (o.amplitude, o.phase_deg));
+    let (a2, p2) = cwt.get(1).map_or((0.0, 0.0), |o| (o.amplitude, o.phase_deg));
+    let last = marks.iter().filter(|&&m| m <= centre_ns).max().copied().or_else(|| marks.iter().min().copied());
+    let (r1, r2) = match last {
+        Some(m) if speed_hz > 0.0 => {
+            let theta = 360.0 * speed_hz * (centre_ns as f64 - m as f64) * 1e-9;
+            (wrap_deg(p1 - theta), wrap_deg(p2 - 2.0 * theta))
+        }
+        _ => (0.0, wrap_deg(p2 - 2.0 * p1)),
+    };
+    (Vector::from_polar(a1, r1.to_radians()), Vector::from_polar(a2, r2.to_radians()))
+}
+
 fn deg(v: Vector) -> f64 {
     v.im.atan2(v.re).to_degrees()
 }
@@ -319,23 +355,39 @@ impl Tracker {
             stats.add(o.v1, o.v2);
             if stats.n >= cfg.learn_windows {
                 stats.learned = true;
-                let (m2, s) = (stats.mean2(), stats.scatter2());
+                let (m2, ax) = (stats.mean2(), stats.scatter_axes());
                 let st = &mut self.channels[i].1;
                 if st.level == Level::Learning {
                     st.level = Level::Normal;
                 }
-                events.push(ev(EventKind::Learned, Level::Normal, 0.0, 0.0, Some(m2), format!("{ch}: baseline learned for {:.0}-{:.0} rpm from {} windows: 2X {:.3} um at {:.0} deg, scatter {:.3} um", band as f64 * cfg.band_rpm, (band + 1) as f64 * cfg.band_rpm, cfg.learn_windows, m2.norm() * 1e6, deg(m2), s * 1e6)));
+                events.push(ev(EventKind::Learned, Level::Normal, 0.0, 0.0, Some(m2), format!("{ch}: baseline learned for {:.0}-{:.0} rpm from {} windows: 2X {:.3} um at {:.0} deg, scatter SD {:.3} um along {:.0} deg and {:.3} um across", band as f64 * cfg.band_rpm, (band + 1) as f64 * cfg.band_rpm, cfg.learn_windows, m2.norm() * 1e6, deg(m2), ax.sd_major * 1e6, deg(ax.major), ax.sd_minor * 1e6)));
             }
             let st = &self.channels[i].1;
             let level = if st.level >= Level::Alert { st.level } else { Level::Learning };
             return Assessment { level, ok: true, deviation: None, radius: None, baseline_2x: None };
         }
         let base = stats.mean2();
-        let radius = (cfg.scatter_factor * stats.scatter2()).max(cfg.rel_radius * base.norm()).max(cfg.abs_radius_m);
-        let dev = (o.v2 - base).norm();
-        let reached = if dev > cfg.danger_factor * radius {
+        let d = o.v2 - base;
+        let dev = d.norm();
+        let floor = (cfg.rel_radius * base.norm()).max(cfg.abs_radius_m);
+        // q: the deviation in units of the acceptance boundary in its direction; radius: that
+        // boundary's distance from the baseline in the deviation's direction, m.
+        let (q, radius) = match cfg.acceptance {
+            Acceptance::Circle => {
+                let r = (cfg.scatter_factor * stats.scatter2()).max(floor);
+                (dev / r, r)
+            }
+            Acceptance::Ellipse => {
+                let ax = stats.scatter_axes();
+                let (a, b) = ((cfg.scatter_factor * ax.sd_major).max(floor), (cfg.scatter_factor * ax.sd_minor).max(floor));
+                let along = d * ax.major.conj();
+                let q = ((along.re / a).powi(2) + (along.im / b).powi(2)).sqrt();
+                (q, if q > 0.0 { dev / q } else { b })
+            }
+        };
+        let reached = if q > cfg.danger_factor {
             Level::Danger
-        } else if dev > radius {
+        } else if q > 1.0 {
             Level::Alert
         } else {
             Level::Normal
@@ -356,12 +408,12 @@ impl Tracker {
         } else {
             Level::Normal
         };
-        st.calm = if dev <= cfg.hysteresis * radius { st.calm + 1 } else { 0 };
+        st.calm = if q <= cfg.hysteresis { st.calm + 1 } else { 0 };
         if target > st.level {
             st.level = target;
             st.calm = 0;
             let msg = format!(
-                "{ch}: {} at {:.0} rpm: 2X {:.3} um at {:.0} deg moved {:.3} um from its baseline {:.3} um at {:.0} deg (radius {:.3} um, {} of {} windows)",
+                "{ch}: {} at {:.0} rpm: 2X {:.3} um at {:.0} deg moved {:.3} um from its baseline {:.3} um at {:.0} deg (acceptance radius in that direction {:.3} um, {} of {} windows)",
                 if target == Level::Danger { "DANGER" } else { "ALERT" },
                 o.rpm,
                 o.v2.norm() * 1e6,

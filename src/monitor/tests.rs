@@ -102,6 +102,62 @@ fn xy_vote_needs_both_channels() {
     assert_eq!(v.kind, EventKind::Raised);
 }
 
+/// Slow reference for the ellipse: the Mahalanobis distance from the sample covariance of the
+/// learned vectors, inverted with nalgebra, scaled so that the boundary is at `factor` SDs
+/// (no floors).
+fn mahalanobis(learned: &[Vector], v: Vector, factor: f64) -> f64 {
+    let n = learned.len() as f64;
+    let mean = learned.iter().sum::<Vector>() / n;
+    let mut cov = nalgebra::Matrix2::<f64>::zeros();
+    for x in learned {
+        let d = nalgebra::Vector2::new(x.re - mean.re, x.im - mean.im);
+        cov += d * d.transpose() / (n - 1.0);
+    }
+    let d = nalgebra::Vector2::new(v.re - mean.re, v.im - mean.im);
+    (d.transpose() * cov.try_inverse().unwrap() * d)[(0, 0)].sqrt() / factor
+}
+
+#[test]
+fn ellipse_follows_the_learned_scatter_and_a_circle_does_not() {
+    // A 2X of 0.7 um whose amplitude breathes by +-0.1 um (scatter along its own direction)
+    // with 2 nm of noise across it.
+    let dir = Vector::from_polar(1.0, 0.6);
+    let learn: Vec<Vector> = (0..12).map(|k| dir * Vector::new(0.7e-6 + 0.1e-6 * (k as f64 * 2.1).sin(), 2e-9 * (k as f64 * 3.7).cos())).collect();
+    let mut out = Vec::new();
+    for acceptance in [Acceptance::Ellipse, Acceptance::Circle] {
+        let cfg = TrackerConfig { acceptance, learn_windows: learn.len(), rel_radius: 0.0, abs_radius_m: 1e-12, ..TrackerConfig::default() };
+        let mut t = Tracker::new(cfg.clone(), Baseline::new(cfg.band_rpm));
+        let mut ev = Vec::new();
+        for (k, v) in learn.iter().enumerate() {
+            t.observe("x", &obs(k as u64, *v), &mut ev);
+        }
+        // Along the scatter by 0.15 um (inside 4 SD), across it by 0.05 um.
+        let along = t.observe("x", &obs(50, dir * Vector::new(0.85e-6, 0.0)), &mut ev);
+        let across = t.observe("x", &obs(51, dir * Vector::new(0.7e-6, 0.05e-6)), &mut ev);
+        let q = |a: &Assessment| a.deviation.unwrap() / a.radius.unwrap();
+        if acceptance == Acceptance::Ellipse {
+            for (a, v) in [(&along, dir * Vector::new(0.85e-6, 0.0)), (&across, dir * Vector::new(0.7e-6, 0.05e-6))] {
+                let want = mahalanobis(&learn, v, cfg.scatter_factor);
+                assert!((q(a) - want).abs() <= 1e-9 * want, "{} vs {want}", q(a));
+            }
+        }
+        out.push((q(&along), q(&across)));
+    }
+    let ((ea, ex), (ca, cx)) = (out[0], out[1]);
+    assert!(ea < 1.0 && ex > 3.0, "ellipse: along {ea}, across {ex}");
+    assert!(ca < 1.0 && cx < 1.0, "circle: along {ca}, across {cx}");
+}
+
+#[test]
+fn version_1_baselines_load_as_isotropic() {
+    let text = r#"{"format": "rotorwatch-baseline", "version": 1, "band_rpm": 50.0, "channels": {"x": {"40": {"n": 8, "learned": true, "mean1": [1e-6, 0.0], "mean2": [5e-7, 0.0], "m2": 7e-14}}}}"#;
+    let b = Baseline::from_json(text, "old.json", 50.0).unwrap();
+    let ax = b.channels["x"][&40].scatter_axes();
+    assert_eq!(b.version, baseline::VERSION);
+    // The RMS distance of 0.1 um splits evenly over the two axes.
+    assert!((ax.sd_major - ax.sd_minor).abs() < 1e-15 && (ax.sd_major - 1e-7 / 2f64.sqrt()).abs() < 1e-12, "{ax:?}");
+}
+
 /// The reference model of the alarm rule: levels per window from the deviation, M of N raise,
 /// latch. Written as plainly as possible.
 fn model(devs: &[f64], radius: f64, cfg: &TrackerConfig) -> Vec<Level> {
@@ -111,13 +167,13 @@ fn model(devs: &[f64], radius: f64, cfg: &TrackerConfig) -> Vec<Level> {
     let mut out = Vec::new();
     for &d in devs {
         // Same units and operations as the tracker, so boundaries round alike.
-        let d = d * 1e-6;
-        let r = if d > cfg.danger_factor * radius { Level::Danger } else if d > radius { Level::Alert } else { Level::Normal };
+        let q = d * 1e-6 / radius;
+        let r = if q > cfg.danger_factor { Level::Danger } else if q > 1.0 { Level::Alert } else { Level::Normal };
         hist.push(r);
         let last: Vec<Level> = hist.iter().rev().take(cfg.n).cloned().collect();
         let c = |l: Level| last.iter().filter(|&&x| x >= l).count();
         let target = if c(Level::Danger) >= cfg.m { Level::Danger } else if c(Level::Alert) >= cfg.m { Level::Alert } else { Level::Normal };
-        calm = if d <= cfg.hysteresis * radius { calm + 1 } else { 0 };
+        calm = if q <= cfg.hysteresis { calm + 1 } else { 0 };
         if target > level {
             level = target;
             calm = 0;
@@ -132,8 +188,9 @@ fn model(devs: &[f64], radius: f64, cfg: &TrackerConfig) -> Vec<Level> {
 
 proptest! {
     #[test]
-    fn tracker_follows_the_reference_model(devs in prop::collection::vec(0.0f64..4.0, 1..60), m in 1usize..4, extra in 0usize..3, latch: bool) {
-        let cfg = TrackerConfig { m, n: m + extra, latch, scatter_factor: 0.0, rel_radius: 0.0, abs_radius_m: 1e-6, ..TrackerConfig::default() };
+    fn tracker_follows_the_reference_model(devs in prop::collection::vec(0.0f64..4.0, 1..60), m in 1usize..4, extra in 0usize..3, latch: bool, circle: bool) {
+        let acceptance = if circle { Acceptance::Circle } else { Acceptance::Ellipse };
+        let cfg = TrackerConfig { m, n: m + extra, latch, acceptance, scatter_factor: 0.0, rel_radius: 0.0, abs_radius_m: 1e-6, ..TrackerConfig::default() };
         let mut t = Tracker::new(cfg.clone(), Baseline::new(cfg.band_rpm));
         let mut ev = Vec::new();
         // A baseline at exactly 1 um with no scatter: the radius is abs_radius_m = 1 um.

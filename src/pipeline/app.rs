@@ -17,10 +17,9 @@ use crate::config::{DaemonConfig, Overflow, Pace};
 use crate::dsp::analysis::WindowAnalyzer;
 use crate::dsp::ceemdan::CeemdanPlan;
 use crate::dsp::cwt::Morlet;
-use crate::dsp::orders::{wrap_deg, OrderReading};
 use crate::dsp::select::SelectConfig;
 use crate::ipc::{self, AlertMsg, WindowMsg};
-use crate::monitor::{Baseline, Event, EventKind, Level, Observation, Tracker, Vector};
+use crate::monitor::{referenced, Baseline, Event, EventKind, Level, Observation, Tracker, Vector};
 use crate::recording::results::{AlertRecord, ResultsWriter};
 use crate::recording::{RawWriter, SampleBlock, SpeedSample};
 use crate::source::{Frame, SampleSource};
@@ -202,22 +201,6 @@ fn window_speed(frames: &VecDeque<FrameMeta>, t0: u64, t1: u64, rate: f64) -> f6
     } else {
         0.0
     }
-}
-
-/// Shaft angle reference: phases of 1X and 2X against the keyphasor at the window centre, or the
-/// 2X against the 1X when there is no keyphasor.
-fn referenced(cwt: &[OrderReading], marks: &[u64], centre_ns: u64, speed_hz: f64) -> (Vector, Vector) {
-    let (a1, p1) = cwt.first().map_or((0.0, 0.0), |o| (o.amplitude, o.phase_deg));
-    let (a2, p2) = cwt.get(1).map_or((0.0, 0.0), |o| (o.amplitude, o.phase_deg));
-    let last = marks.iter().filter(|&&m| m <= centre_ns).max().copied().or_else(|| marks.iter().min().copied());
-    let (r1, r2) = match last {
-        Some(m) if speed_hz > 0.0 => {
-            let theta = 360.0 * speed_hz * (centre_ns as f64 - m as f64) * 1e-9;
-            (wrap_deg(p1 - theta), wrap_deg(p2 - 2.0 * theta))
-        }
-        _ => (0.0, wrap_deg(p2 - 2.0 * p1)),
-    };
-    (Vector::from_polar(a1, r1.to_radians()), Vector::from_polar(a2, r2.to_radians()))
 }
 
 fn level_code(l: Level) -> u8 {
