@@ -420,11 +420,12 @@ fn cwru_bearing_fault_against_a_healthy_baseline() {
     let tracker = records(&faulty, "/tracker/DE");
     let raised = alerts(&faulty).iter().filter(|a| a["kind"] == "raised").count();
     let outside = tracker.iter().filter(|t| t["deviation"].as_f64().unwrap_or(0.0) > t["radius"].as_f64().unwrap_or(f64::INFINITY)).count();
+    let judged_outside = tracker.iter().filter(|t| t["line_2x"] == true && t["deviation"].as_f64().unwrap_or(0.0) > t["radius"].as_f64().unwrap_or(f64::INFINITY)).count();
     for t in &tracker {
-        eprintln!("fault window: 2X {:.4} g (baseline {:.4} g), change {:.4} g, radius {:.4} g, level {}", t["amp_2x"], t["baseline_2x"], t["deviation"], t["radius"], t["level"]);
+        eprintln!("fault window: 2X {:.4} g (baseline {:.4} g), change {:.4} g, radius {:.4} g, 2X coherence {:.2}, judged {}, level {}", t["amp_2x"], t["baseline_2x"], t["deviation"], t["radius"], t["coherence_2x"], t["line_2x"], t["level"]);
     }
-    eprintln!("CWRU inner-race fault vs healthy baseline: {raised} crack alert(s), {outside} of {} windows outside the acceptance region", tracker.len());
-    // An alert needs at least m = 2 windows outside the region; none without.
-    assert_eq!(raised > 0, outside >= 2, "alerts follow the 2X vector's movement only");
+    eprintln!("CWRU inner-race fault vs healthy baseline: {raised} crack alert(s), {outside} of {} windows outside the acceptance region, {judged_outside} of them with a 2X line", tracker.len());
+    // An alert needs at least m = 2 judged windows (a 2X line) outside the region; none without.
+    assert_eq!(raised > 0, judged_outside >= 2, "alerts follow the 2X line's movement only");
     let _ = std::fs::remove_dir_all(&d);
 }

@@ -252,6 +252,7 @@ fn track(sc: &Scenario, an: &mut WindowAnalyzer, windows: usize, cfg: &DaemonCon
                 v1,
                 v2,
                 fft_2x: w.fft[1].amplitude,
+                coherence_2x: w.cwt[1].coherence,
                 imfs: w.selection.chosen,
                 quality: Ok(()),
             };
@@ -278,12 +279,15 @@ fn detection(a: DetectionArgs) -> Result<()> {
     let crack_windows = onset + a.after_windows;
     let healthy_windows = ((a.healthy_minutes * 60.0) / 4.0).round().max(1.0) as usize;
     // Job: (rpm, depth (0 = healthy), seed).
+    // Seed-major order, so that a suite stopped early has covered every speed alike.
     let mut jobs = Vec::new();
-    for &rpm in &SPEEDS {
-        for s in 1..=a.healthy_seeds.unwrap_or(a.common.seeds) {
+    for s in 1..=a.healthy_seeds.unwrap_or(a.common.seeds) {
+        for &rpm in &SPEEDS {
             jobs.push((rpm, 0.0, 1000 + s));
         }
-        for s in 1..=a.common.seeds {
+    }
+    for s in 1..=a.common.seeds {
+        for &rpm in &SPEEDS {
             for &d in &a.depths {
                 jobs.push((rpm, d, s));
             }

@@ -34,6 +34,10 @@ pub struct OrderReading {
     pub amplitude: f64,
     /// Phase at the window centre, degrees in (-180, 180], cosine convention.
     pub phase_deg: f64,
+    /// How steady the component is over the window, 0..1: for the CWT, |mean of the
+    /// demodulated ridge| / mean |ridge| (about 1 for a line of constant frequency, small for a
+    /// broadband floor whose phase wanders); 1 for the FFT, which cannot tell.
+    pub coherence: f64,
 }
 
 /// Where the running speed came from.
@@ -95,7 +99,7 @@ impl WindowedSignal {
 }
 
 fn reading(order: u32, freq_hz: f64, z: Complex<f64>) -> OrderReading {
-    OrderReading { order, freq_hz, amplitude: z.norm(), phase_deg: wrap_deg(z.arg().to_degrees()) }
+    OrderReading { order, freq_hz, amplitude: z.norm(), phase_deg: wrap_deg(z.arg().to_degrees()), coherence: 1.0 }
 }
 
 /// Wrap an angle to (-180, 180] degrees.
@@ -140,6 +144,7 @@ pub fn cwt_orders(band: &[f64], rate_hz: f64, speed_hz: f64, max_order: u32, wav
         let len = r.len() as f64;
         let mut rd = reading(k as u32 + 1, freqs[k], z / len);
         rd.amplitude = mag / len;
+        rd.coherence = if mag > 0.0 { (z.norm() / mag).min(1.0) } else { 0.0 };
         out.push(rd);
     });
     out

@@ -16,6 +16,10 @@
 //! - Time delay M of N: a level is entered when M of the last N windows reach it. Hysteresis: it
 //!   clears only after `clear_windows` windows in a row inside `hysteresis` times the radius.
 //!   Latching: a raised level stays until [`Tracker::reset`].
+//! - A 2X that is not a line is not judged: a window whose 2X ridge coherence (see
+//!   [`crate::dsp::orders::OrderReading::coherence`]) is below `min_coherence_2x` reads a
+//!   broadband floor (bearing-fault impulses, rubs) rather than a twice-per-revolution component,
+//!   and counts as inside the acceptance region; its assessment says so.
 //! - Optional x/y voting: the rig-level alarm is the lower of the two channels' levels.
 //! - Not-OK: a window whose data is bad (NaN, silent, analysis failed) or missing puts its
 //!   channel in not-OK, which suppresses its alarms and is reported as such.
@@ -81,6 +85,8 @@ pub struct TrackerConfig {
     pub xy_vote: bool,
     /// A window whose RMS is below this is silent (not-OK), m.
     pub silent_rms_m: f64,
+    /// Least coherence of the 2X ridge for the window's 2X to be judged (0 judges every window).
+    pub min_coherence_2x: f64,
 }
 
 impl Default for TrackerConfig {
@@ -100,6 +106,7 @@ impl Default for TrackerConfig {
             latch: true,
             xy_vote: false,
             silent_rms_m: 1e-9,
+            min_coherence_2x: 0.5,
         }
     }
 }
@@ -119,6 +126,9 @@ impl TrackerConfig {
             if !(v.is_finite() && v >= 0.0) {
                 return bad(k, v.to_string(), "must be >= 0");
             }
+        }
+        if !(0.0..1.0).contains(&self.min_coherence_2x) {
+            return bad("min_coherence_2x", self.min_coherence_2x.to_string(), "must be in [0, 1)");
         }
         if !(self.danger_factor.is_finite() && self.danger_factor > 1.0) {
             return bad("danger_factor", self.danger_factor.to_string(), "must be > 1");
@@ -151,6 +161,8 @@ pub struct Observation {
     pub v2: Vector,
     /// Raw-FFT 2X amplitude, m (for comparison).
     pub fft_2x: f64,
+    /// Coherence of the rotor band's 2X ridge over the window (0..1).
+    pub coherence_2x: f64,
     pub imfs: Vec<usize>,
     /// `Err(reason)` when the window's data is bad.
     pub quality: Result<(), String>,
@@ -205,6 +217,8 @@ pub struct Assessment {
     pub deviation: Option<f64>,
     pub radius: Option<f64>,
     pub baseline_2x: Option<Vector>,
+    /// False when the window's 2X was not judged because it is not a line.
+    pub line_2x: bool,
 }
 
 #[derive(Debug, Clone)]
@@ -342,7 +356,7 @@ impl Tracker {
                 events.push(ev(EventKind::NotOk, st.level, 0.0, 0.0, None, format!("{ch}: not OK ({reason}); alarms suppressed")));
             }
             let level = st.level;
-            return Assessment { level, ok: false, deviation: None, radius: None, baseline_2x: None };
+            return Assessment { level, ok: false, deviation: None, radius: None, baseline_2x: None, line_2x: true };
         }
         if !self.channels[i].1.ok {
             self.channels[i].1.ok = true;
@@ -364,7 +378,7 @@ impl Tracker {
             }
             let st = &self.channels[i].1;
             let level = if st.level >= Level::Alert { st.level } else { Level::Learning };
-            return Assessment { level, ok: true, deviation: None, radius: None, baseline_2x: None };
+            return Assessment { level, ok: true, deviation: None, radius: None, baseline_2x: None, line_2x: true };
         }
         let base = stats.mean2();
         let d = o.v2 - base;
@@ -385,6 +399,8 @@ impl Tracker {
                 (q, if q > 0.0 { dev / q } else { b })
             }
         };
+        let line_2x = o.coherence_2x >= cfg.min_coherence_2x;
+        let q = if line_2x { q } else { 0.0 };
         let reached = if q > cfg.danger_factor {
             Level::Danger
         } else if q > 1.0 {
@@ -431,7 +447,7 @@ impl Tracker {
             st.recent.clear();
             events.push(ev(EventKind::Cleared, Level::Normal, dev, radius, Some(base), format!("{ch}: cleared after {} calm windows", cfg.clear_windows)));
         }
-        Assessment { level: st.level, ok: true, deviation: Some(dev), radius: Some(radius), baseline_2x: Some(base) }
+        Assessment { level: st.level, ok: true, deviation: Some(dev), radius: Some(radius), baseline_2x: Some(base), line_2x }
     }
 
     /// Rig-level level with x/y voting: the lower of the two channels' levels (not-OK channels

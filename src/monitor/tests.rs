@@ -3,7 +3,7 @@ use proptest::prelude::*;
 use super::*;
 
 fn obs(seq: u64, v2: Vector) -> Observation {
-    Observation { window_seq: seq, start_s: seq as f64 * 4.0, end_s: seq as f64 * 4.0 + 4.0, rpm: 2000.0, v1: Vector::new(3e-6, 0.0), v2, fft_2x: v2.norm(), imfs: vec![5, 6], quality: Ok(()) }
+    Observation { window_seq: seq, start_s: seq as f64 * 4.0, end_s: seq as f64 * 4.0 + 4.0, rpm: 2000.0, v1: Vector::new(3e-6, 0.0), v2, fft_2x: v2.norm(), coherence_2x: 0.99, imfs: vec![5, 6], quality: Ok(()) }
 }
 
 fn learned(cfg: TrackerConfig) -> Tracker {
@@ -31,6 +31,24 @@ fn a_2x_vector_change_alerts_even_when_the_amplitude_falls() {
     assert!(raised[0].amp_2x < raised[0].baseline_2x, "amplitude fell");
     assert_eq!(raised[0].window_seq, 101, "2 of 3 windows");
     assert_eq!(t.level("x"), Some(Level::Danger));
+}
+
+#[test]
+fn a_2x_that_is_not_a_line_is_not_judged() {
+    let mut t = learned(TrackerConfig::default());
+    let mut ev = Vec::new();
+    for k in 0..4 {
+        let mut o = obs(100 + k, Vector::new(-0.6e-6, -0.1e-6));
+        o.coherence_2x = 0.3;
+        let a = t.observe("x", &o, &mut ev);
+        assert!(!a.line_2x && a.level == Level::Normal, "{a:?}");
+    }
+    assert!(ev.iter().all(|e| e.kind != EventKind::Raised), "{ev:?}");
+    // The same vectors as lines raise the alarm.
+    for k in 0..2 {
+        t.observe("x", &obs(200 + k, Vector::new(-0.6e-6, -0.1e-6)), &mut ev);
+    }
+    assert!(ev.iter().any(|e| e.kind == EventKind::Raised));
 }
 
 #[test]

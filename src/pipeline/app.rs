@@ -650,7 +650,7 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
                     for c in &channels {
                         let speed_hz = c.fft.first().map_or(m.speed_rpm / 60.0, |o| o.freq_hz);
                         let (v1, v2) = referenced(&c.cwt, &m.marks, centre, speed_hz);
-                        let obs = Observation { window_seq: seq, start_s: t0, end_s: t1, rpm: speed_hz * 60.0, v1, v2, fft_2x: c.fft.get(1).map_or(0.0, |o| o.amplitude), imfs: c.imfs.clone(), quality: c.quality.clone() };
+                        let obs = Observation { window_seq: seq, start_s: t0, end_s: t1, rpm: speed_hz * 60.0, v1, v2, fft_2x: c.fft.get(1).map_or(0.0, |o| o.amplitude), coherence_2x: c.cwt.get(1).map_or(0.0, |o| o.coherence), imfs: c.imfs.clone(), quality: c.quality.clone() };
                         let a = tracker.observe(&c.name, &obs, &mut events);
                         write_channel(&mut results, c, now_ns, t0, &obs, &a, cfg.analysis.scalograms)?;
                         last_obs = Some(obs);
@@ -774,7 +774,7 @@ fn write_channel(results: &mut ResultsWriter, c: &ChannelOutcome, time_ns: u64, 
         &format!("/tracker/{}", c.name),
         time_ns,
         &serde_json::json!({"level": a.level, "ok": a.ok, "quality": c.quality.as_ref().err(), "rpm": obs.rpm, "amp_1x": obs.v1.norm(), "amp_2x": obs.v2.norm(), "phase_2x_deg": deg(obs.v2),
-            "baseline_2x": a.baseline_2x.map(|b| b.norm()), "baseline_2x_phase_deg": a.baseline_2x.map(deg), "deviation": a.deviation, "radius": a.radius, "fft_2x": obs.fft_2x, "imfs": c.imfs}),
+            "baseline_2x": a.baseline_2x.map(|b| b.norm()), "baseline_2x_phase_deg": a.baseline_2x.map(deg), "deviation": a.deviation, "radius": a.radius, "fft_2x": obs.fft_2x, "coherence_2x": obs.coherence_2x, "line_2x": a.line_2x, "imfs": c.imfs}),
     )?;
     Ok(())
 }

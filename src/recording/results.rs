@@ -45,7 +45,7 @@ pub struct AlertRecord {
 }
 
 fn order_json(o: &OrderReading) -> serde_json::Value {
-    json!({"order": o.order, "freq_hz": o.freq_hz, "amplitude": o.amplitude, "phase_deg": o.phase_deg})
+    json!({"order": o.order, "freq_hz": o.freq_hz, "amplitude": o.amplitude, "phase_deg": o.phase_deg, "coherence": o.coherence})
 }
 
 fn schema_alert() -> serde_json::Value {
@@ -58,7 +58,7 @@ fn schema_alert() -> serde_json::Value {
 }
 
 fn schema_orders() -> serde_json::Value {
-    let order = json!({"type": "object", "properties": {"order": {"type": "integer"}, "freq_hz": {"type": "number"}, "amplitude": {"type": "number"}, "phase_deg": {"type": "number"}}});
+    let order = json!({"type": "object", "properties": {"order": {"type": "integer"}, "freq_hz": {"type": "number"}, "amplitude": {"type": "number"}, "phase_deg": {"type": "number"}, "coherence": {"type": "number"}}});
     json!({"type": "object", "title": "rotorwatch.Orders", "properties": {
         "time_ns": {"type": "integer"}, "window_start_s": {"type": "number"}, "speed_rpm": {"type": "number"},
         "fft": {"type": "array", "items": order}, "cwt": {"type": "array", "items": order},
@@ -216,7 +216,7 @@ mod tests {
         let p = std::env::temp_dir().join(format!("rw-results-{}.mcap", std::process::id()));
         let mut w = ResultsWriter::create(&p).unwrap();
         w.write_metadata("run", BTreeMap::from([("rig".into(), "rig1".into())])).unwrap();
-        let o = OrderReading { order: 2, freq_hz: 66.6, amplitude: 0.3, phase_deg: 10.0 };
+        let o = OrderReading { order: 2, freq_hz: 66.6, amplitude: 0.3, phase_deg: 10.0, coherence: 1.0 };
         w.write_orders("disk2_x", 5, 0.0, 1998.0, &[o], &[o], &[4, 5], Some(0.25), Some(1.2)).unwrap();
         w.write_spectrum("disk2_x", 5, &[10.0, 20.0], &[0.1, 0.2], &[0.0, 0.2]).unwrap();
         w.write_scalogram("disk2_x", 5, &[0.0, 1.0, 0.5, 0.25], 2, 2).unwrap();
