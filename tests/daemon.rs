@@ -120,8 +120,9 @@ fn default_scenario_learns_alerts_and_every_consumer_gets_every_alert() {
         assert!(a["amp_2x"].as_f64().unwrap() > 0.0 && a["deviation"].as_f64().unwrap() > a["radius"].as_f64().unwrap());
     }
     let first = raised.iter().map(|a| a["end_s"].as_f64().unwrap()).fold(f64::INFINITY, f64::min);
-    // The crack reaches 40 % at 100 s: alerted within 3 windows of that.
-    assert!(first <= 100.0 + 3.0 * 4.0, "first alert at {first} s");
+    // The crack appears at 10 % at 72 s and grows to 40 % by 100 s; its 2X leaves the
+    // misalignment's scatter line, so it is alerted within 5 windows of appearing (measured: 84 s).
+    assert!(first <= 72.0 + 5.0 * 4.0, "first alert at {first} s");
     // Windows: every published window accounted for, none lost.
     let windows = records(&results, "/windows");
     assert_eq!(windows.iter().filter(|w| w["status"] == "done").count(), 40, "160 s of 4 s windows");
@@ -389,8 +390,9 @@ fn renamed(src: &Path, dst: &Path, map: &[(&str, &str)]) {
 
 /// The CWRU inner-race fault against a baseline learned on the healthy recording of the same rig
 /// and speed: a bearing fault rings at its defect frequencies (about 5.4X for this inner race),
-/// not at 2X, so a crack alert comes only if the 2X vector itself moved out of the acceptance
-/// region; the test checks the tracker's decision against the 2X readings and prints both.
+/// not at 2X, so a crack alert comes only if a 2X line moved out of the acceptance region; its
+/// impulses raise the floor under the 2X ridge, whose low coherence says it is not a line. The
+/// test checks the tracker's decision against the 2X readings and prints both.
 #[test]
 fn cwru_bearing_fault_against_a_healthy_baseline() {
     let root = common::root().join("../shared/data/cwru");
@@ -427,5 +429,7 @@ fn cwru_bearing_fault_against_a_healthy_baseline() {
     eprintln!("CWRU inner-race fault vs healthy baseline: {raised} crack alert(s), {outside} of {} windows outside the acceptance region, {judged_outside} of them with a 2X line", tracker.len());
     // An alert needs at least m = 2 judged windows (a 2X line) outside the region; none without.
     assert_eq!(raised > 0, judged_outside >= 2, "alerts follow the 2X line's movement only");
+    // This recording's 2X reading is the fault's broadband floor, not a line: no crack alert.
+    assert_eq!((raised, judged_outside), (0, 0), "the inner-race fault is not a 2X line");
     let _ = std::fs::remove_dir_all(&d);
 }
