@@ -244,12 +244,12 @@ pub struct Tracker {
     voted: Level,
 }
 
-/// Shaft angle reference: phases of 1X and 2X against the keyphasor at the window centre, or the
-/// 2X against the 1X when there is no keyphasor. `marks` are keyphasor times on the clock of
-/// `centre_ns`, the window's centre.
-pub fn referenced(cwt: &[OrderReading], marks: &[u64], centre_ns: u64, speed_hz: f64) -> (Vector, Vector) {
-    let (a1, p1) = cwt.first().map_or((0.0, 0.0), |o| (o.amplitude, o.phase_deg));
-    let (a2, p2) = cwt.get(1).map_or((0.0, 0.0), |o| (o.amplitude, o.phase_deg));
+/// Shaft angle reference: the 1X and 2X vectors of `orders` (CWT or FFT readings, phases at the
+/// window centre) against the keyphasor, or the 2X against the 1X when there is no keyphasor.
+/// `marks` are keyphasor times on the clock of `centre_ns`, the window's centre.
+pub fn referenced(orders: &[OrderReading], marks: &[u64], centre_ns: u64, speed_hz: f64) -> (Vector, Vector) {
+    let (a1, p1) = orders.first().map_or((0.0, 0.0), |o| (o.amplitude, o.phase_deg));
+    let (a2, p2) = orders.get(1).map_or((0.0, 0.0), |o| (o.amplitude, o.phase_deg));
     let last = marks.iter().filter(|&&m| m <= centre_ns).max().copied().or_else(|| marks.iter().min().copied());
     let (r1, r2) = match last {
         Some(m) if speed_hz > 0.0 => {
