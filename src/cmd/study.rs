@@ -53,6 +53,9 @@ pub struct DetectionArgs {
     /// Crack depths (ratio of the diameter) that appear mid-run.
     #[arg(long, value_delimiter = ',', default_value = "0.4,0.2,0.1,0.05")]
     pub depths: Vec<f64>,
+    /// Added to every seed number, to extend a suite with new runs.
+    #[arg(long, default_value_t = 0)]
+    pub seed_offset: u64,
     /// Healthy runs per speed (default: --seeds).
     #[arg(long)]
     pub healthy_seeds: Option<u64>,
@@ -283,13 +286,13 @@ fn detection(a: DetectionArgs) -> Result<()> {
     let mut jobs = Vec::new();
     for s in 1..=a.healthy_seeds.unwrap_or(a.common.seeds) {
         for &rpm in &SPEEDS {
-            jobs.push((rpm, 0.0, 1000 + s));
+            jobs.push((rpm, 0.0, 1000 + a.seed_offset + s));
         }
     }
     for s in 1..=a.common.seeds {
         for &rpm in &SPEEDS {
             for &d in &a.depths {
-                jobs.push((rpm, d, s));
+                jobs.push((rpm, d, a.seed_offset + s));
             }
         }
     }
