@@ -30,13 +30,7 @@ fn scatter(an: &mut WindowAnalyzer, rpm: f64, depth: f64, windows: usize, seed: 
     let mut prev: Option<Vec<usize>> = None;
     for k in 0..windows {
         let mut marks = Vec::new();
-        let y: Vec<f64> = (0..WINDOW)
-            .map(|_| {
-                let (v, mark) = sim.next_sample();
-                marks.extend(mark.map(|t| (t * 1e9).round() as u64));
-                v[1]
-            })
-            .collect();
+        let y = sim.next_samples(WINDOW, 1, &mut marks);
         let w = an.analyze(&y, Speed::Known { hz: rpm / 60.0, source: SpeedSource::Channel }, prev.as_deref())?;
         prev = Some(w.selection.chosen.clone());
         let (v1, v2) = referenced(&w.cwt, &marks, ((4.0 * k as f64 + 2.0) * 1e9) as u64, rpm / 60.0);

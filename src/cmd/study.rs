@@ -186,13 +186,7 @@ fn paper(a: PaperArgs) -> Result<()> {
         sc.run_in_s = 1.0 + sc.interference.misalignment.fluctuation_period_s * rotorwatch::dsp::rng::Rng::stream(seed, 0x57d).uniform();
         let mut sim = Simulator::new(&sc)?;
         let mut marks = Vec::new();
-        let y: Vec<f64> = (0..WINDOW)
-            .map(|_| {
-                let (v, mark) = sim.next_sample();
-                marks.extend(mark.map(|t| (t * 1e9).round() as u64));
-                v[1]
-            })
-            .collect();
+        let y = sim.next_samples(WINDOW, 1, &mut marks);
         let w = an.analyze(&y, Speed::Known { hz: rpm / 60.0, source: SpeedSource::Channel }, None)?;
         let centre_ns = (WINDOW as f64 / 8192.0 * 0.5e9).round() as u64;
         Ok((referenced(&w.cwt, &marks, centre_ns, rpm / 60.0).1, referenced(&w.fft, &marks, centre_ns, rpm / 60.0).1))

@@ -439,6 +439,18 @@ impl Simulator {
         }
     }
 
+    /// Advances `n` output samples and returns one channel of them (0 x, 1 y, 2 accel),
+    /// appending the keyphasor crossings on the way to `marks_ns` (output time, ns).
+    pub fn next_samples(&mut self, n: usize, channel: usize, marks_ns: &mut Vec<u64>) -> Vec<f64> {
+        (0..n)
+            .map(|_| {
+                let (v, mark) = self.next_sample();
+                marks_ns.extend(mark.map(|t| (t * 1e9).round() as u64));
+                v[channel]
+            })
+            .collect()
+    }
+
     /// Advances one output sample; returns [x, y, accel] with interference applied and the
     /// keyphasor crossing inside the sample interval (output time, s), if any.
     pub fn next_sample(&mut self) -> ([f64; 3], Option<f64>) {
