@@ -22,7 +22,7 @@ pub struct BandStats {
     /// Sum of squared distances of the 2X vectors from their running mean, m^2.
     pub m2: f64,
     /// Co-moment sums of the 2X vectors' (re, im) about their running mean: [xx, xy, yy], m^2.
-    /// Absent (zero) in version 1 files.
+    /// Version 1 files lack it; loading them fills it as isotropic from `m2`.
     #[serde(default)]
     pub cov2: [f64; 3],
 }
