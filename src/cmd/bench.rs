@@ -24,6 +24,8 @@ pub enum BenchCommand {
     Twin(TwinBench),
     /// The daemon end to end: channels sustained in real time, latency, peak RSS.
     Pipeline(super::bench_pipeline::PipelineBench),
+    /// One sift's kernels (extrema, knots, spline pair, whole sift) by extrema density.
+    Sift(super::bench_sift::SiftBench),
 }
 
 #[derive(Args, Debug)]
@@ -144,6 +146,7 @@ pub fn run(b: BenchCommand) -> Result<()> {
         BenchCommand::Recording(r) => recording(r),
         BenchCommand::Twin(t) => twin_bench(t),
         BenchCommand::Pipeline(p) => super::bench_pipeline::run(p),
+        BenchCommand::Sift(s) => super::bench_sift::run(s),
     }
 }
 

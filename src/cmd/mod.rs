@@ -4,6 +4,7 @@ pub mod alerts;
 pub mod analyze;
 pub mod bench;
 pub mod bench_pipeline;
+pub mod bench_sift;
 pub mod cwt;
 pub mod decompose;
 pub mod demo;

@@ -154,20 +154,22 @@ pub fn can_sift(x: &[f64], scratch: &mut SiftScratch) -> bool {
 ///
 /// If `h` has too few extrema for envelopes it is left unchanged with `sifts == 0`.
 ///
-/// On x86-64 with AVX2 this runs a copy of the same code compiled for AVX2 (chosen at run
-/// time, as RustFFT does). FMA stays off, so each value sees the same operations in the same
-/// order and the result is bit-identical to the portable build.
+/// On x86-64 with AVX2 and FMA this runs a copy of the same code compiled for them (chosen at
+/// run time, as RustFFT does). The kernels' multiply-adds are written as `mul_add`, which is
+/// exactly rounded everywhere (hardware FMA here, libm's `fma` in the portable build), so
+/// every value sees the same operations and roundings and the result is bit-identical to the
+/// portable build.
 pub fn sift(h: &mut [f64], cfg: &SiftConfig, scratch: &mut SiftScratch) -> SiftReport {
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU supports AVX2, checked just above.
+    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        // SAFETY: the CPU supports AVX2 and FMA, checked just above.
         return unsafe { sift_avx2(h, cfg, scratch) };
     }
     sift_portable(h, cfg, scratch)
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
+#[target_feature(enable = "avx2,fma")]
 unsafe fn sift_avx2(h: &mut [f64], cfg: &SiftConfig, scratch: &mut SiftScratch) -> SiftReport {
     sift_impl(h, cfg, scratch)
 }

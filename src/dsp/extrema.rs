@@ -33,9 +33,103 @@ pub fn find_extrema(x: &[f64], ext: &mut Extrema) {
     // Sifted signals almost never hold two equal neighbours or an exact zero, so a branchless
     // scan (the comparisons of noise are unpredictable) runs first; it reports whether it met
     // either case, and then the exact plateau-aware scan redoes the work.
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, checked just above.
+        if !unsafe { find_extrema_fast_avx2(x, ext) } {
+            find_extrema_exact(x, ext);
+        }
+        return;
+    }
     if !find_extrema_fast(x, ext) {
         find_extrema_exact(x, ext);
     }
+}
+
+/// The branchless scan on bit masks: 64 samples give one word of "rises to the next sample"
+/// bits `G` and one of "falls" bits `L`; a maximum at i is `G[i-1] & L[i]`, a minimum
+/// `L[i-1] & G[i]`, an equal pair is neither bit, and the sign bits give the zero crossings.
+/// Set bits are then read off with trailing-zero counts, so the cost per sample is a few
+/// vector operations and the cost per extremum a few scalar ones. Same contract and results
+/// as [`find_extrema_fast`].
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,bmi1,popcnt")]
+unsafe fn find_extrema_fast_avx2(x: &[f64], ext: &mut Extrema) -> bool {
+    use std::arch::x86_64::*;
+    let n = x.len();
+    ext.zero_crossings = 0;
+    ext.max_idx.clear();
+    ext.min_idx.clear();
+    if n < 3 {
+        return false;
+    }
+    if ext.max_buf.len() < n {
+        ext.max_buf.resize(n, 0);
+        ext.min_buf.resize(n, 0);
+    }
+    let (maxb, minb) = (&mut ext.max_buf[..n], &mut ext.min_buf[..n]);
+    let (mut nmax, mut nmin) = (0usize, 0usize);
+    // Pairs (x[i], x[i+1]) for i < n-1; pair bits at i >= n-1 are forced to zero.
+    let pairs = n - 1;
+    let words = pairs.div_ceil(64);
+    let (mut g_prev, mut l_prev) = (0u64, 0u64);
+    let (mut special, mut zc) = (0u64, 0u32);
+    let mut zero = _mm256_setzero_pd();
+    let zeros = _mm256_setzero_pd();
+    let p = x.as_ptr();
+    for w in 0..words {
+        let base = w * 64;
+        let (mut g, mut l, mut sa, mut sb) = (0u64, 0u64, 0u64, 0u64);
+        if base + 64 < n {
+            // Whole word: x[base + 64] exists, so every pair is valid.
+            for q in 0..16 {
+                let i = base + 4 * q;
+                // SAFETY: i + 4 <= base + 64 < n, so both 4-wide loads are in bounds.
+                let a = unsafe { _mm256_loadu_pd(p.add(i)) };
+                let b = unsafe { _mm256_loadu_pd(p.add(i + 1)) };
+                let sh = 4 * q as u32;
+                g |= (_mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(b, a)) as u64) << sh;
+                l |= (_mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(b, a)) as u64) << sh;
+                sa |= (_mm256_movemask_pd(a) as u64) << sh;
+                sb |= (_mm256_movemask_pd(b) as u64) << sh;
+                zero = _mm256_or_pd(zero, _mm256_cmp_pd::<_CMP_EQ_OQ>(a, zeros));
+            }
+            special |= !(g | l);
+        } else {
+            // Last word: scalar, pairs up to n-2, and the zero test of the last sample.
+            for k in 0..(pairs - base) {
+                let (a, b) = (x[base + k], x[base + k + 1]);
+                g |= ((b > a) as u64) << k;
+                l |= ((b < a) as u64) << k;
+                sa |= ((a.to_bits() >> 63) as u64) << k;
+                sb |= ((b.to_bits() >> 63) as u64) << k;
+                special |= ((a == b) | (a == 0.0)) as u64;
+            }
+        }
+        zc += (sa ^ sb).count_ones();
+        let mx = ((g << 1) | (g_prev >> 63)) & l;
+        let mn = ((l << 1) | (l_prev >> 63)) & g;
+        (g_prev, l_prev) = (g, l);
+        let mut m = mx;
+        while m != 0 {
+            maxb[nmax] = (base as u32) + m.trailing_zeros();
+            nmax += 1;
+            m &= m - 1;
+        }
+        let mut m = mn;
+        while m != 0 {
+            minb[nmin] = (base as u32) + m.trailing_zeros();
+            nmin += 1;
+            m &= m - 1;
+        }
+    }
+    // A maximum or minimum needs both of its pairs; bit n-1 never has a second pair, and
+    // the last word's unused bits are zero, so no index reaches n-1.
+    special |= ((_mm256_movemask_pd(zero) != 0) | (x[n - 1] == 0.0)) as u64;
+    ext.max_idx.extend_from_slice(&maxb[..nmax]);
+    ext.min_idx.extend_from_slice(&minb[..nmin]);
+    ext.zero_crossings = zc as usize;
+    special == 0
 }
 
 /// Branchless scan valid when no two neighbours are equal and no sample is exactly zero;

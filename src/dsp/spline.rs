@@ -12,59 +12,35 @@
 pub struct SplineScratch {
     a: System,
     b: System,
-    pieces: Vec<Piece>,
 }
 
-/// One cubic piece `a + t (b + t (c + t d))`, `t = x - x0`.
-#[derive(Debug, Default, Clone, Copy)]
-struct Piece {
-    /// First sample after the piece (the last piece runs to the end).
-    end: usize,
-    x0: f64,
-    a: f64,
-    b: f64,
-    c: f64,
-    d: f64,
-}
-
-/// One tridiagonal moment system: after [`System::forward`], `inv` holds the reciprocal
-/// pivots and `rhs` the eliminated right-hand side; after [`System::back`], `moments` holds
-/// the second derivatives at every knot.
+/// One tridiagonal moment system for the interior moments M_1 .. M_{m-2}: rows `0..k` of
+/// `lower`, `diag`, `upper`, `rhs`; after [`System::solve`], `moments` holds the second
+/// derivatives at every knot.
 #[derive(Debug, Default, Clone)]
 struct System {
     lower: Vec<f64>,
     diag: Vec<f64>,
     upper: Vec<f64>,
+    /// Right-hand side; the forward sweep overwrites it with `r'_r / p_r`.
     rhs: Vec<f64>,
-    inv: Vec<f64>,
+    /// `u_r / p_r`, written by the forward sweep.
+    ratio: Vec<f64>,
     moments: Vec<f64>,
     /// Reciprocal knot spacings `1 / (x[i+1] - x[i])` and secant slopes, computed once and
     /// shared by assembly and the piece coefficients (divisions are the costly part).
     ih: Vec<f64>,
     slope: Vec<f64>,
-    /// Lane-interleaved copies for the blocked solve: `[t * LANES + lane]`.
-    lanes: LaneBuffers,
-    /// Rows of the current system (the arrays hold padding around them).
+    /// Rows of the current system.
     k: usize,
+    /// Every knot sits on a whole sample (as EMD's do), so pieces can use the weight table.
+    whole: bool,
 }
 
-#[derive(Debug, Default, Clone)]
-struct LaneBuffers {
-    lower: Vec<[f64; LANES]>,
-    diag: Vec<[f64; LANES]>,
-    upper: Vec<[f64; LANES]>,
-    rhs: Vec<[f64; LANES]>,
-    inv: Vec<[f64; LANES]>,
-}
-
-/// Independent blocks solved side by side in SIMD lanes (two AVX2 vectors: two chains).
-const LANES: usize = 8;
-/// Rows each block solves beyond its own at both ends. The moment system is diagonally dominant
-/// by at least two to one, so the error of starting a block mid-system shrinks at least by half
-/// per row: after 64 rows it is below 1e-19 relative, far under rounding.
-const OVERLAP: usize = 64;
-/// Systems with fewer rows use the sequential Thomas algorithm.
-const BLOCKED_MIN_ROWS: usize = 16 * OVERLAP;
+/// Rows between rescalings of the continuants in the forward sweep. Each pivot is at most
+/// 2 (h_l + h_r) + 2 h_l, so 32 rows grow them by far less than the f64 range even for knots
+/// a whole window apart.
+const RESCALE_ROWS: usize = 32;
 
 /// Evaluate the not-a-knot cubic spline through `(xs[i], ys[i])` at `out[j]` for
 /// `j = 0..out.len()`, extrapolating with the end polynomials outside the knots.
@@ -80,7 +56,7 @@ pub fn eval_spline(xs: &[f64], ys: &[f64], out: &mut [f64], scratch: &mut Spline
         scratch.a.assemble(xs, ys);
         scratch.a.solve();
         scratch.a.end_moments(xs);
-        eval_pieces(xs, ys, &scratch.a, out, &mut scratch.pieces);
+        eval_pieces(xs, ys, &scratch.a, out);
     } else {
         eval_small(xs, ys, out);
     }
@@ -104,16 +80,18 @@ pub fn eval_spline_pair(
         eval_spline(xb, yb, outb, scratch);
         return;
     }
-    let SplineScratch { a, b, pieces } = scratch;
+    let SplineScratch { a, b } = scratch;
     a.assemble(xa, ya);
     b.assemble(xb, yb);
     a.solve();
     b.solve();
     a.end_moments(xa);
     b.end_moments(xb);
-    eval_pieces(xa, ya, a, outa, pieces);
-    eval_pieces(xb, yb, b, outb, pieces);
+    eval_pieces(xa, ya, a, outa);
+    eval_pieces(xb, yb, b, outb);
 }
+
+
 
 #[inline(always)]
 fn check(xs: &[f64], ys: &[f64]) {
@@ -146,160 +124,88 @@ impl System {
     fn assemble(&mut self, xs: &[f64], ys: &[f64]) {
         let m = xs.len();
         let k = m - 2;
-        // Rows live at OVERLAP..OVERLAP+k, with decoupled identity rows around them so that the
-        // blocked solve can read any lane's window without bounds logic.
-        let len = k + 2 * OVERLAP + LANES;
-        for v in [&mut self.lower, &mut self.diag, &mut self.upper, &mut self.rhs, &mut self.inv] {
-            if v.len() < len {
-                v.resize(len, 0.0);
-            }
-        }
-        for i in (0..OVERLAP).chain(OVERLAP + k..len) {
-            self.lower[i] = 0.0;
-            self.diag[i] = 1.0;
-            self.upper[i] = 0.0;
-            self.rhs[i] = 0.0;
+        for v in [&mut self.lower, &mut self.diag, &mut self.upper, &mut self.rhs, &mut self.ratio] {
+            v.resize(k, 0.0);
         }
         self.moments.resize(m, 0.0);
         self.ih.resize(m - 1, 0.0);
         self.slope.resize(m - 1, 0.0);
-        for (((ih, sl), x), y) in self.ih.iter_mut().zip(self.slope.iter_mut()).zip(xs.windows(2)).zip(ys.windows(2)) {
-            *ih = 1.0 / (x[1] - x[0]);
-            *sl = (y[1] - y[0]) * *ih;
+        // Exact-length slices and zipped iterators: no bounds checks, so both loops vectorise.
+        let (ih, slope) = (&mut self.ih[..m - 1], &mut self.slope[..m - 1]);
+        // Whole-sample test without a libm call: adding and removing 2^52 rounds to an integer.
+        const ROUND: f64 = 4_503_599_627_370_496.0;
+        let mut fractional = false;
+        for ((((ih, sl), &x0), &x1), (&y0, &y1)) in ih.iter_mut().zip(slope.iter_mut()).zip(&xs[..m - 1]).zip(&xs[1..]).zip(ys[..m - 1].iter().zip(&ys[1..])) {
+            *ih = 1.0 / (x1 - x0);
+            *sl = (y1 - y0) * *ih;
+            fractional |= (x0 + ROUND) - ROUND != x0;
         }
-        let o = OVERLAP;
-        for r in 0..k {
-            let (hl, hr) = (xs[r + 1] - xs[r], xs[r + 2] - xs[r + 1]);
-            self.lower[o + r] = hl;
-            self.diag[o + r] = 2.0 * (hl + hr);
-            self.upper[o + r] = hr;
-            self.rhs[o + r] = 6.0 * (self.slope[r + 1] - self.slope[r]);
+        // Positions must also convert to sample indices exactly.
+        self.whole = !fractional && xs[m - 1] == (xs[m - 1] + ROUND) - ROUND && xs[0].abs() < 1e15 && xs[m - 1].abs() < 1e15;
+        let rows = (&mut self.lower[..k], &mut self.diag[..k], &mut self.upper[..k], &mut self.rhs[..k]);
+        let spans = xs[..k].iter().zip(&xs[1..k + 1]).zip(&xs[2..k + 2]);
+        let slopes = slope[..k].iter().zip(&slope[1..k + 1]);
+        for ((((lo, di), up), rh), (((&x0, &x1), &x2), (&s0, &s1))) in rows.0.iter_mut().zip(rows.1.iter_mut()).zip(rows.2.iter_mut()).zip(rows.3.iter_mut()).zip(spans.zip(slopes)) {
+            let (hl, hr) = (x1 - x0, x2 - x1);
+            *lo = hl;
+            *di = 2.0 * (hl + hr);
+            *up = hr;
+            *rh = 6.0 * (s1 - s0);
         }
         // M_0 = ((h0 + h1) M_1 - h0 M_2) / h1 folded into the first row.
         let (h0, h1) = (xs[1] - xs[0], xs[2] - xs[1]);
-        self.diag[o] = (h0 + h1) * (h0 + 2.0 * h1) / h1;
-        self.upper[o] = (h1 - h0) * (h1 + h0) / h1;
+        self.diag[0] = (h0 + h1) * (h0 + 2.0 * h1) / h1;
+        self.upper[0] = (h1 - h0) * (h1 + h0) / h1;
         // M_{m-1} = ((h_{m-2} + h_{m-3}) M_{m-2} - h_{m-2} M_{m-3}) / h_{m-3} into the last.
         let (hl, hr) = (xs[m - 2] - xs[m - 3], xs[m - 1] - xs[m - 2]);
-        self.lower[o + k - 1] = (hl - hr) * (hl + hr) / hl;
-        self.diag[o + k - 1] = (hl + hr) * (2.0 * hl + hr) / hl;
-        // Couplings outside the system: unused by the sequential solve, zero for the blocked one.
-        self.lower[o] = 0.0;
-        self.upper[o + k - 1] = 0.0;
+        self.lower[k - 1] = (hl - hr) * (hl + hr) / hl;
+        self.diag[k - 1] = (hl + hr) * (2.0 * hl + hr) / hl;
+        // Couplings outside the system.
+        self.lower[0] = 0.0;
+        self.upper[k - 1] = 0.0;
         self.k = k;
     }
 
-    /// Solve for the interior moments, sequentially or in lane blocks for large systems.
+    /// Solve for the interior moments: LU elimination whose pivots come from continuants.
+    ///
+    /// The Thomas algorithm's pivot recurrence `p_r = d_r - l_r u_{r-1} / p_{r-1}` puts a
+    /// division on the serial chain (about 22 cycles a row). The pivots are ratios
+    /// `p_r = θ_r / θ_{r-1}` of the leading principal minors, which obey the division-free
+    /// recurrence `θ_r = d_r θ_{r-1} - l_r u_{r-1} θ_{r-2}`: the chain is one multiply-add a row
+    /// and the divisions, off the chain, overlap. The recurrence follows the dominant solution
+    /// of a diagonally dominant system, so it is stable; θ is rescaled by a power of two every
+    /// [`RESCALE_ROWS`] rows, which leaves every ratio exact. The forward sweep stores
+    /// `r'_r / p_r` and `u_r / p_r`, so back substitution is one multiply-add a row too.
     #[inline(always)]
     fn solve(&mut self) {
-        if self.k >= BLOCKED_MIN_ROWS {
-            self.solve_blocked();
-        } else {
-            self.forward();
-            self.back();
-        }
-    }
-
-    /// Thomas algorithm on `LANES` overlapping blocks at once. Lane `j` owns rows
-    /// `j*B .. (j+1)*B` and eliminates from `OVERLAP` rows before to `OVERLAP` rows after them;
-    /// rows outside the system are decoupled identity rows. The lanes run in lockstep, so the
-    /// serial division chain of one block hides behind the others.
-    #[inline(always)]
-    fn solve_blocked(&mut self) {
         let k = self.k;
-        let b = k.div_ceil(LANES);
-        let steps = b + 2 * OVERLAP;
-        let lb = &mut self.lanes;
-        for v in [&mut lb.lower, &mut lb.diag, &mut lb.upper, &mut lb.rhs, &mut lb.inv] {
-            if v.len() < steps {
-                v.resize(steps, [0.0; LANES]);
+        let (lower, diag, upper) = (&self.lower[..k], &self.diag[..k], &self.upper[..k]);
+        let (rhs, ratio) = (&mut self.rhs[..k], &mut self.ratio[..k]);
+        // θ_{r-2}, θ_{r-1}; θ_{-1} = 1.
+        let (mut t2, mut t1) = (0.0f64, 1.0f64);
+        let (mut ip_prev, mut r_prev, mut u_prev) = (0.0, 0.0, 0.0);
+        let mut r = 0;
+        while r < k {
+            let end = (r + RESCALE_ROWS).min(k);
+            for ((((&l, &d), &u), rh), ra) in lower[r..end].iter().zip(&diag[r..end]).zip(&upper[r..end]).zip(rhs[r..end].iter_mut()).zip(ratio[r..end].iter_mut()) {
+                let t = d.mul_add(t1, -(l * u_prev) * t2);
+                let ip = t1 / t;
+                let rr = (-(l * ip_prev)).mul_add(r_prev, *rh);
+                *rh = rr * ip;
+                *ra = u * ip;
+                (t2, t1, ip_prev, r_prev, u_prev) = (t1, t, ip, rr, u);
             }
+            // Rescale θ_{r-1} and θ_{r-2} together by 2^-e, e the exponent of θ_{r-1}.
+            let e = ((t1.to_bits() >> 52) & 0x7ff) as i64 - 1023;
+            let scale = f64::from_bits(((1023 - e) as u64) << 52);
+            (t2, t1) = (t2 * scale, t1 * scale);
+            r = end;
         }
-        // Lane j's step t is padded row j*b + t: rows before 0 and after k-1 are the identity
-        // padding. Row-major copy: each lane-interleaved row is written whole, once.
-        for t in 0..steps {
-            for j in 0..LANES {
-                let g = j * b + t;
-                lb.lower[t][j] = self.lower[g];
-                lb.diag[t][j] = self.diag[g];
-                lb.upper[t][j] = self.upper[g];
-                lb.rhs[t][j] = self.rhs[g];
-            }
-        }
-        // The first row of each lane is treated as having no lower neighbour.
-        let mut ip = [0.0; LANES];
-        let mut rp = [0.0; LANES];
-        for j in 0..LANES {
-            ip[j] = 1.0 / lb.diag[0][j];
-            rp[j] = lb.rhs[0][j];
-        }
-        lb.inv[0] = ip;
-        for t in 1..steps {
-            let (lo, di, upp, rh) = (lb.lower[t], lb.diag[t], lb.upper[t - 1], lb.rhs[t]);
-            for j in 0..LANES {
-                let w = lo[j] * ip[j];
-                ip[j] = 1.0 / (di[j] - w * upp[j]);
-                rp[j] = rh[j] - w * rp[j];
-            }
-            lb.inv[t] = ip;
-            lb.rhs[t] = rp;
-        }
-        // Back substitution, last row of each lane treated as having no upper neighbour; the
-        // solution overwrites `lower`, which is no longer needed.
-        let mut next = [0.0; LANES];
-        for j in 0..LANES {
-            next[j] = lb.rhs[steps - 1][j] * lb.inv[steps - 1][j];
-        }
-        lb.lower[steps - 1] = next;
-        for t in (0..steps - 1).rev() {
-            let (rh, up, iv) = (lb.rhs[t], lb.upper[t], lb.inv[t]);
-            for j in 0..LANES {
-                next[j] = (rh[j] - up[j] * next[j]) * iv[j];
-            }
-            lb.lower[t] = next;
-        }
-        // Keep only the rows each lane owns.
-        for j in 0..LANES {
-            let g0 = j * b;
-            let len = b.min(k.saturating_sub(g0));
-            for (d, s) in self.moments[g0 + 1..g0 + 1 + len].iter_mut().zip(&lb.lower[OVERLAP..OVERLAP + len]) {
-                *d = s[j];
-            }
-        }
-    }
-
-    /// Forward elimination. Only the pivot recurrence `p_r = d_r - l_r u_{r-1} / p_{r-1}` is
-    /// serial (one division and one subtraction); values are carried in registers, not
-    /// reloaded from the arrays just written.
-    #[inline(always)]
-    fn forward(&mut self) {
-        let (k, o) = (self.k, OVERLAP);
-        let (lower, diag, upper, rhs, inv) = (&self.lower[o..o + k], &self.diag[o..o + k], &self.upper[o..o + k], &mut self.rhs[o..o + k], &mut self.inv[o..o + k]);
-        let mut p = diag[0];
-        let mut ip = 1.0 / p;
-        inv[0] = ip;
-        let mut r_prev = rhs[0];
-        for r in 1..k {
-            let w = lower[r] * ip;
-            p = diag[r] - w * upper[r - 1];
-            ip = 1.0 / p;
-            inv[r] = ip;
-            r_prev = rhs[r] - w * r_prev;
-            rhs[r] = r_prev;
-        }
-    }
-
-    /// Back substitution into `moments[1..=k]`.
-    #[inline(always)]
-    fn back(&mut self) {
-        let (k, o) = (self.k, OVERLAP);
-        let (upper, rhs, inv) = (&self.upper[o..o + k], &self.rhs[o..o + k], &self.inv[o..o + k]);
         let mo = &mut self.moments[1..=k];
-        let mut next = rhs[k - 1] * inv[k - 1];
-        mo[k - 1] = next;
-        for r in (0..k - 1).rev() {
-            next = (rhs[r] - upper[r] * next) * inv[r];
-            mo[r] = next;
+        let mut next = 0.0;
+        for ((m, &e), &g) in mo.iter_mut().zip(rhs.iter()).zip(ratio.iter()).rev() {
+            next = (-g).mul_add(next, e);
+            *m = next;
         }
     }
 
@@ -315,84 +221,108 @@ impl System {
 }
 
 /// Evaluate the piecewise cubic of a solved system on the sample grid.
+///
+/// Piece i covers samples `xs[i] <= j < xs[i+1]`; the first piece also takes `j < xs[0]` and
+/// the last `j >= xs[m-1]` (extrapolation). EMD's knots sit on whole samples and are mostly a
+/// few samples apart, so a piece whose ends are whole samples at most [`TABLE_MAX_H`] apart is
+/// written from tabulated weights of its two values and two moments (see [`WEIGHTS`]): no
+/// per-piece coefficients and no loop with an unpredictable exit. Other pieces get their
+/// Horner coefficients and a vectorised loop.
 #[inline(always)]
-fn eval_pieces(xs: &[f64], ys: &[f64], sys: &System, out: &mut [f64], pieces: &mut Vec<Piece>) {
+fn eval_pieces(xs: &[f64], ys: &[f64], sys: &System, out: &mut [f64]) {
     let n = out.len();
     let np = xs.len() - 1;
     let mo = &sys.moments;
-    // Coefficients first, in a loop without dependencies between pieces.
-    pieces.resize(np, Piece::default());
-    for (i, p) in pieces.iter_mut().enumerate() {
-        let h = xs[i + 1] - xs[i];
-        let (mi, mj) = (mo[i], mo[i + 1]);
-        let end = if i + 1 == np { n } else { first_at_or_after(xs[i + 1]).min(n) };
-        *p = Piece { end, x0: xs[i], a: ys[i], b: sys.slope[i] - h * (2.0 * mi + mj) * (1.0 / 6.0), c: 0.5 * mi, d: (mj - mi) * sys.ih[i] * (1.0 / 6.0) };
-    }
-    if np * DENSE_PIECE_LEN > n {
-        eval_dense(pieces, out);
-    } else {
-        eval_sparse(pieces, out);
-    }
-}
-
-/// Below this mean piece length (samples) the per-sample path is faster: short pieces make the
-/// per-piece loop exit unpredictable.
-const DENSE_PIECE_LEN: usize = 6;
-
-/// Per-piece loops: piece i covers samples `xs[i] <= j < xs[i+1]`; the first piece also takes
-/// `j < xs[0]` and the last `j >= xs[m-1]` (extrapolation).
-#[inline(always)]
-fn eval_sparse(pieces: &[Piece], out: &mut [f64]) {
-    let n = out.len();
+    if !sys.whole {
         let mut lo = 0usize;
-    for p in pieces.iter() {
-        let hi = p.end;
-        if hi > lo {
-            eval_piece(p.x0, p.a, p.b, p.c, p.d, lo, hi, out);
-            lo = hi;
-        }
-        if lo >= n {
-            break;
-        }
-    }
-}
-
-/// Short pieces: each is evaluated in whole chunks of eight samples (two AVX2 vectors),
-/// written unconditionally; the next piece overwrites what spills past its start. Pieces go left
-/// to right, so every sample ends with its own piece's value. When no piece is longer than a
-/// chunk (the usual case for dense knots) there is no inner loop, hence no unpredictable exit.
-#[inline(always)]
-fn eval_dense(pieces: &[Piece], out: &mut [f64]) {
-    const C: usize = 8;
-    let n = out.len();
-        let mut lo = 0usize;
-    for p in pieces.iter() {
-        let hi = p.end;
-        let base = lo as f64 - p.x0;
-        let mut j = lo;
-        loop {
-            if j + C <= n {
-                let t0 = base + (j - lo) as f64;
-                let chunk: &mut [f64; C] = (&mut out[j..j + C]).try_into().unwrap();
-                for (q, o) in chunk.iter_mut().enumerate() {
-                    let t = t0 + q as f64;
-                    *o = p.a + t * (p.b + t * (p.c + t * p.d));
-                }
-            } else {
-                for (q, o) in out[j..hi.max(j)].iter_mut().enumerate() {
-                    let t = base + (j - lo + q) as f64;
-                    *o = p.a + t * (p.b + t * (p.c + t * p.d));
-                }
+        for i in 0..np {
+            let hi = if i + 1 == np { n } else { first_at_or_after(xs[i + 1]).min(n) };
+            if hi > lo {
+                general_piece(xs, ys, sys, i, lo, hi, out);
+                lo = hi;
             }
-            j += C;
-            if j >= hi {
+            if lo >= n {
                 break;
             }
         }
-        lo = lo.max(hi);
-        if lo >= n {
-            break;
+        return;
+    }
+    // Whole-sample knots. Skip the pieces left of sample 0; the first piece reaching past it
+    // (it may start before 0) and the last one (it may extrapolate) take the general path.
+    let mut i = 0;
+    while i + 1 < np && xs[i + 1] <= 0.0 {
+        i += 1;
+    }
+    let mut lo = if i + 1 == np { n } else { (xs[i + 1] as i64 as usize).min(n) };
+    general_piece(xs, ys, sys, i, 0, lo, out);
+    i += 1;
+    while lo < n && i + 1 < np {
+        // Here lo == xs[i]: pieces follow each other on whole samples.
+        let hu = (xs[i + 1] - xs[i]) as i64 as usize;
+        let (yi, yj, mi, mj) = (ys[i], ys[i + 1], mo[i], mo[i + 1]);
+        if hu <= 8 && lo + 8 <= n {
+            // Whole chunks written unconditionally; what spills past the piece is overwritten
+            // by the pieces after it, which go left to right and cover every later sample.
+            weighted::<8>(&WEIGHTS[hu], yi, yj, mi, mj, &mut out[lo..lo + 8]);
+        } else if hu <= TABLE_MAX_H && lo + TABLE_MAX_H <= n {
+            weighted::<TABLE_MAX_H>(&WEIGHTS[hu], yi, yj, mi, mj, &mut out[lo..lo + TABLE_MAX_H]);
+        } else {
+            general_piece(xs, ys, sys, i, lo, (lo + hu).min(n), out);
         }
+        lo += hu;
+        i += 1;
+    }
+    if lo < n {
+        general_piece(xs, ys, sys, np - 1, lo, n, out);
+    }
+}
+
+/// Piece i on samples `lo..hi` from its Horner coefficients. A function marked for inlining,
+/// not a closure: closures do not inherit the caller's target features, and `mul_add` built
+/// without FMA is a libm call per sample.
+#[inline(always)]
+fn general_piece(xs: &[f64], ys: &[f64], sys: &System, i: usize, lo: usize, hi: usize, out: &mut [f64]) {
+    let (h, mi, mj) = (xs[i + 1] - xs[i], sys.moments[i], sys.moments[i + 1]);
+    let b = sys.slope[i] - h * (2.0 * mi + mj) * (1.0 / 6.0);
+    eval_piece(xs[i], ys[i], b, 0.5 * mi, (mj - mi) * sys.ih[i] * (1.0 / 6.0), lo, hi, out);
+}
+
+/// Longest piece (samples) written from the weight table.
+const TABLE_MAX_H: usize = 16;
+
+/// `WEIGHTS[h][c][s]`: the cubic through values y_i, y_j and second derivatives M_i, M_j at
+/// the ends of a piece of length h, at offset s from its start, is
+/// `W0 y_i + W1 y_j + W2 M_i + W3 M_j` with u = s/h: W0 = 1-u, W1 = u,
+/// W2 = -h^2/6 u(1-u)(2-u), W3 = -h^2/6 u(1-u)(1+u) (offsets past h extrapolate; those samples
+/// are overwritten). Row h = 0 is unused.
+static WEIGHTS: [[[f64; TABLE_MAX_H]; 4]; TABLE_MAX_H + 1] = weight_table();
+
+const fn weight_table() -> [[[f64; TABLE_MAX_H]; 4]; TABLE_MAX_H + 1] {
+    let mut t = [[[0.0; TABLE_MAX_H]; 4]; TABLE_MAX_H + 1];
+    let mut h = 1;
+    while h <= TABLE_MAX_H {
+        let hf = h as f64;
+        let mut s = 0;
+        while s < TABLE_MAX_H {
+            let u = s as f64 / hf;
+            let k = -hf * hf / 6.0 * u * (1.0 - u);
+            t[h][0][s] = 1.0 - u;
+            t[h][1][s] = u;
+            t[h][2][s] = k * (2.0 - u);
+            t[h][3][s] = k * (1.0 + u);
+            s += 1;
+        }
+        h += 1;
+    }
+    t
+}
+
+/// `out[s] = W0[s] y_i + W1[s] y_j + W2[s] M_i + W3[s] M_j` for the first `W` offsets.
+#[inline(always)]
+fn weighted<const W: usize>(w: &[[f64; TABLE_MAX_H]; 4], yi: f64, yj: f64, mi: f64, mj: f64, out: &mut [f64]) {
+    let out: &mut [f64; W] = out.try_into().expect("chunk of W samples");
+    for s in 0..W {
+        out[s] = w[0][s].mul_add(yi, w[1][s].mul_add(yj, w[2][s].mul_add(mi, w[3][s] * mj)));
     }
 }
 
@@ -416,11 +346,28 @@ fn first_at_or_after(x: f64) -> usize {
 #[allow(clippy::too_many_arguments)]
 fn eval_piece(x0: f64, a: f64, b: f64, c: f64, d: f64, lo: usize, hi: usize, out: &mut [f64]) {
     let base = lo as f64 - x0;
-    // An i32 counter converts to f64 in one instruction (usize does not) and vectorises.
-    for (k, o) in (0i32..).zip(out[lo..hi].iter_mut()) {
-        let t = base + k as f64;
-        *o = a + t * (b + t * (c + t * d));
+    let out = &mut out[lo..hi];
+    // Whole chunks of four with the offsets carried as a vector (two AVX2 registers' worth of
+    // independent Horner chains per chunk pair), then the tail.
+    let mut t = [base, base + 1.0, base + 2.0, base + 3.0];
+    let mut chunks = out.chunks_exact_mut(4);
+    for ch in &mut chunks {
+        for q in 0..4 {
+            ch[q] = horner(a, b, c, d, t[q]);
+            t[q] += 4.0;
+        }
     }
+    for (o, &tq) in chunks.into_remainder().iter_mut().zip(&t) {
+        *o = horner(a, b, c, d, tq);
+    }
+}
+
+/// `a + t (b + t (c + t d))` with fused multiply-adds: one rounding per step, so the value is
+/// the same on every CPU (hardware FMA where the sift is dispatched, exact libm `fma` in the
+/// portable build), and half the floating-point operations of separate multiply and add.
+#[inline(always)]
+fn horner(a: f64, b: f64, c: f64, d: f64, t: f64) -> f64 {
+    d.mul_add(t, c).mul_add(t, b).mul_add(t, a)
 }
 
 #[cfg(test)]
@@ -513,29 +460,48 @@ mod tests {
         let ys: Vec<f64> = xs.iter().map(|&x| f(x)).collect();
         let mut out = vec![0.0; 25];
         // Dirty scratch must not matter.
-        let dirty = System { lower: vec![3.0; 7], diag: vec![9e9; 3], upper: vec![-1.0; 40], rhs: vec![f64::NAN; 2], inv: vec![f64::NAN; 50], moments: vec![1.0; 99], ih: vec![2.0; 5], slope: vec![f64::NAN; 9], lanes: LaneBuffers::default(), k: 77 };
-        let mut scratch = SplineScratch { a: dirty.clone(), b: dirty, pieces: vec![Piece::default(); 3] };
+        let dirty = System { lower: vec![3.0; 7], diag: vec![9e9; 3], upper: vec![-1.0; 40], rhs: vec![f64::NAN; 2], ratio: vec![f64::NAN; 50], moments: vec![1.0; 99], ih: vec![2.0; 5], slope: vec![f64::NAN; 9], k: 77, whole: true };
+        let mut scratch = SplineScratch { a: dirty.clone(), b: dirty };
         eval_spline(&xs, &ys, &mut out, &mut scratch);
         for (j, v) in out.iter().enumerate() {
             assert!((v - f(j as f64)).abs() < 1e-10, "j={j}");
         }
     }
 
+    /// Slow reference for large systems: the textbook Thomas algorithm, a division per row.
+    fn thomas(sys: &System) -> Vec<f64> {
+        let k = sys.k;
+        let (mut c, mut d) = (vec![0.0; k], vec![0.0; k]);
+        c[0] = sys.upper[0] / sys.diag[0];
+        d[0] = sys.rhs[0] / sys.diag[0];
+        for r in 1..k {
+            let p = sys.diag[r] - sys.lower[r] * c[r - 1];
+            c[r] = sys.upper[r] / p;
+            d[r] = (sys.rhs[r] - sys.lower[r] * d[r - 1]) / p;
+        }
+        for r in (0..k - 1).rev() {
+            d[r] -= c[r] * d[r + 1];
+        }
+        d
+    }
+
     #[test]
-    fn blocked_solve_matches_sequential() {
+    fn continuant_solve_matches_thomas_on_large_systems() {
         let mut rng = Rng::new(5);
-        for m in [BLOCKED_MIN_ROWS + 2, 3000, 12_345] {
+        for (m, stretch) in [(33usize, 1.0), (1000, 1.0), (12_345, 1.0), (3000, 400.0)] {
             let (mut xs, ys) = random_knots(&mut rng, m);
-            // Extreme spacing ratios, as mirrored end knots make, stress the decay argument.
+            // Wide spacings (large pivots, many rescalings) and an extreme spacing ratio, as
+            // mirrored end knots make.
+            for x in &mut xs {
+                *x *= stretch;
+            }
             xs[m / 2] = xs[m / 2 - 1] + 0.01 * (xs[m / 2 + 1] - xs[m / 2 - 1]);
-            let (mut seq, mut blk) = (System::default(), System::default());
-            seq.assemble(&xs, &ys);
-            seq.forward();
-            seq.back();
-            blk.assemble(&xs, &ys);
-            blk.solve_blocked();
-            let scale = seq.moments.iter().fold(0.0f64, |a, v| a.max(v.abs()));
-            for (i, (a, b)) in seq.moments[1..m - 1].iter().zip(&blk.moments[1..m - 1]).enumerate() {
+            let mut sys = System::default();
+            sys.assemble(&xs, &ys);
+            let want = thomas(&sys);
+            sys.solve();
+            let scale = want.iter().fold(0.0f64, |a, v| a.max(v.abs()));
+            for (i, (a, b)) in sys.moments[1..m - 1].iter().zip(&want).enumerate() {
                 assert!((a - b).abs() <= 1e-13 * scale, "m={m} row {i}: {a} vs {b}");
             }
         }

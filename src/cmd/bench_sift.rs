@@ -1,0 +1,97 @@
+//! `rotorwatch bench sift`: the kernels of one sift (extrema scan, envelope knots, the spline
+//! pair, a whole sift) on signals of graded extrema density, so a change to a kernel can be
+//! timed on its own and per knot. CEEMDAN's dense first stages sit at the top of the table.
+
+use std::hint::black_box;
+use std::time::Instant;
+
+use anyhow::Result;
+use clap::Args;
+use rotorwatch::dsp::emd::{sift, SiftConfig, SiftScratch, StopRule};
+use rotorwatch::dsp::extrema::{envelope_knots, find_extrema, EnvelopeKnots, Extrema};
+use rotorwatch::dsp::synth::white_noise;
+
+#[derive(Args, Debug)]
+pub struct SiftBench {
+    #[arg(long, default_value_t = 32768)]
+    pub len: usize,
+    /// Timed repeats per kernel; the median and the minimum are printed.
+    #[arg(long, default_value_t = 200)]
+    pub repeats: usize,
+}
+
+/// White noise smoothed `passes` times by a moving average of `width` samples.
+fn smoothed(n: usize, width: usize, passes: usize) -> Vec<f64> {
+    let mut x = white_noise(n, 7);
+    for _ in 0..passes {
+        let mut acc = 0.0;
+        let mut y = vec![0.0; n];
+        for i in 0..n {
+            acc += x[i];
+            if i >= width {
+                acc -= x[i - width];
+            }
+            y[i] = acc / width as f64;
+        }
+        x = y;
+    }
+    x
+}
+
+/// (median, minimum) of `repeats` runs of `f`, in microseconds.
+fn time(repeats: usize, mut f: impl FnMut()) -> (f64, f64) {
+    f();
+    let mut v: Vec<f64> = (0..repeats)
+        .map(|_| {
+            let t = Instant::now();
+            f();
+            t.elapsed().as_secs_f64() * 1e6
+        })
+        .collect();
+    v.sort_by(f64::total_cmp);
+    (v[v.len() / 2], v[0])
+}
+
+/// Extrema scan, envelope knots, and one whole sift (extrema, knots, the spline pair and the
+/// subtraction of the mean) through the dispatched entry points the CEEMDAN loop calls.
+fn kernels(x: &[f64], repeats: usize) -> [(f64, f64); 3] {
+    let n = x.len();
+    let mut ext = Extrema::default();
+    let mut knots = EnvelopeKnots::default();
+    let t_ext = time(repeats, || find_extrema(black_box(x), &mut ext));
+    let t_knots = time(repeats, || {
+        black_box(envelope_knots(x, &ext, 2, &mut knots));
+    });
+    let cfg = SiftConfig { stop: StopRule::Fixed(1), ..Default::default() };
+    let mut scratch = SiftScratch::new(n);
+    let mut h = x.to_vec();
+    let copy = time(repeats, || h.copy_from_slice(black_box(x)));
+    let t_sift = time(repeats, || {
+        h.copy_from_slice(x);
+        black_box(sift(&mut h, &cfg, &mut scratch));
+    });
+    [t_ext, t_knots, (t_sift.0 - copy.0, t_sift.1 - copy.1)]
+}
+
+pub fn run(a: SiftBench) -> Result<()> {
+    anyhow::ensure!(a.len >= 64 && a.repeats >= 1, "--len >= 64 and --repeats >= 1");
+    let signals: Vec<(&str, Vec<f64>)> = vec![
+        ("white noise", white_noise(a.len, 7)),
+        ("noise, MA 4 x2", smoothed(a.len, 4, 2)),
+        ("noise, MA 16 x2", smoothed(a.len, 16, 2)),
+        ("noise, MA 256 x2", smoothed(a.len, 256, 2)),
+        ("noise, MA 2048 x2", smoothed(a.len, 2048, 2)),
+    ];
+    println!("one sift's kernels, {} samples, median / minimum of {} runs, microseconds", a.len, a.repeats);
+    println!("{:<18} {:>7} {:>15} {:>15} {:>15} {:>9}", "signal", "knots", "extrema", "knots", "whole sift", "ns/knot");
+    let mut ext = Extrema::default();
+    for (name, x) in &signals {
+        find_extrema(x, &mut ext);
+        let m = ext.count();
+        let [e, k, s] = kernels(x, a.repeats);
+        let f = |t: (f64, f64)| format!("{:.1} / {:.1}", t.0, t.1);
+        // Per knot: the whole sift less its fixed per-sample part, read off the sparsest row.
+        println!("{:<18} {:>7} {:>15} {:>15} {:>15} {:>9.2}", name, m, f(e), f(k), f(s), s.1 * 1e3 / m.max(1) as f64);
+    }
+    Ok(())
+}
