@@ -52,8 +52,8 @@ fn time(repeats: usize, mut f: impl FnMut()) -> (f64, f64) {
     (v[v.len() / 2], v[0])
 }
 
-/// Extrema scan, envelope knots, and one whole sift (extrema, knots, the spline pair and the
-/// subtraction of the mean) through the dispatched entry points the CEEMDAN loop calls.
+/// Extrema scan, envelope knots, and one whole sift through the dispatched entry points the
+/// CEEMDAN loop calls.
 fn kernels(x: &[f64], repeats: usize) -> [(f64, f64); 3] {
     let n = x.len();
     let mut ext = Extrema::default();
@@ -62,7 +62,9 @@ fn kernels(x: &[f64], repeats: usize) -> [(f64, f64); 3] {
     let t_knots = time(repeats, || {
         black_box(envelope_knots(x, &ext, 2, &mut knots));
     });
-    let cfg = SiftConfig { stop: StopRule::Fixed(1), ..Default::default() };
+    // One Rilling sift as the CEEMDAN loop runs it: envelopes, the rule's pass with the
+    // subtraction, and the extrema scan of the result (where max_sifts stops it).
+    let cfg = SiftConfig { stop: StopRule::default(), max_sifts: 1, ..Default::default() };
     let mut scratch = SiftScratch::new(n);
     let mut h = x.to_vec();
     let copy = time(repeats, || h.copy_from_slice(black_box(x)));

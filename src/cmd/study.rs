@@ -324,7 +324,8 @@ fn detection(a: DetectionArgs) -> Result<()> {
         }
         let smallest = depths
             .iter()
-            .filter(|v| v["within_10"].as_u64() == v["runs"].as_u64() && v["alarm_before_onset"] == 0)
+            // A depth without runs is not a detection.
+            .filter(|v| v["runs"].as_u64() > Some(0) && v["within_10"].as_u64() == v["runs"].as_u64() && v["alarm_before_onset"] == 0)
             .map(|v| v["depth"].as_f64().unwrap())
             .fold(f64::NAN, f64::min);
         out.push(serde_json::json!({"rpm": rpm, "healthy_runs": healthy.len(), "healthy_hours": hours, "false_alarms": alarms,

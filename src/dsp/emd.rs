@@ -134,12 +134,14 @@ pub struct SiftScratch {
     spline: SplineScratch,
     upper: Vec<f64>,
     lower: Vec<f64>,
+    /// The proto-IMF being sifted; it trades places with `lower` after each sift.
+    work: Vec<f64>,
 }
 
 impl SiftScratch {
     /// Scratch sized for signals of `n` samples.
     pub fn new(n: usize) -> Self {
-        SiftScratch { upper: vec![0.0; n], lower: vec![0.0; n], ..Default::default() }
+        SiftScratch { upper: vec![0.0; n], lower: vec![0.0; n], work: Vec::with_capacity(n), ..Default::default() }
     }
 }
 
@@ -181,7 +183,20 @@ pub fn sift_portable(h: &mut [f64], cfg: &SiftConfig, scratch: &mut SiftScratch)
 
 #[inline(always)]
 fn sift_impl(h: &mut [f64], cfg: &SiftConfig, scratch: &mut SiftScratch) -> SiftReport {
-    let n = h.len();
+    // The sift works on a scratch copy, so a pass can write the next proto-IMF beside the
+    // current one and the buffers swap instead of being copied.
+    let mut cur = std::mem::take(&mut scratch.work);
+    cur.clear();
+    cur.extend_from_slice(h);
+    let rep = sift_loop(&mut cur, cfg, scratch);
+    h.copy_from_slice(&cur);
+    scratch.work = cur;
+    rep
+}
+
+#[inline(always)]
+fn sift_loop(cur: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mut SiftScratch) -> SiftReport {
+    let n = cur.len();
     scratch.upper.resize(n, 0.0);
     scratch.lower.resize(n, 0.0);
     let mut rep = SiftReport::default();
@@ -189,7 +204,7 @@ fn sift_impl(h: &mut [f64], cfg: &SiftConfig, scratch: &mut SiftScratch) -> Sift
     let mut prev_counts = (usize::MAX, usize::MAX);
     let mut s_run = 0u32;
     loop {
-        find_extrema(h, &mut scratch.ext);
+        find_extrema(cur, &mut scratch.ext);
         if let StopRule::SNumber(s) = cfg.stop {
             if rep.sifts > 0 {
                 let counts = (scratch.ext.count(), scratch.ext.zero_crossings);
@@ -208,69 +223,90 @@ fn sift_impl(h: &mut [f64], cfg: &SiftConfig, scratch: &mut SiftScratch) -> Sift
         if rep.sifts >= cfg.max_sifts {
             return rep;
         }
-        if !envelope_knots(h, &scratch.ext, cfg.nbsym, &mut scratch.knots) {
+        if !envelope_knots(cur, &scratch.ext, cfg.nbsym, &mut scratch.knots) {
             return rep;
         }
         let k = &scratch.knots;
         eval_spline_pair((&k.max_t, &k.max_v, &mut scratch.upper), (&k.min_t, &k.min_v, &mut scratch.lower), &mut scratch.spline);
         rep.envelopes += 2;
-        let (up, lo) = (&scratch.upper[..n], &scratch.lower[..n]);
+        // One pass: the rule's statistics of the current proto-IMF and the next one, written
+        // over the lower envelope (each sample is read before it is overwritten).
+        let up = &scratch.upper[..n];
+        let next = &mut scratch.lower[..n];
         match cfg.stop {
             StopRule::Rilling { theta1, theta2, alpha } => {
-                // Evaluate the rule on the current proto-IMF; it is the IMF if the rule holds.
-                let mut over1 = 0usize;
-                let mut over2 = false;
-                for (&u, &l) in up.iter().zip(lo) {
-                    let mean = 0.5 * (u + l);
-                    let amp = 0.5 * (u - l).abs();
-                    // Compare without dividing: |mean| > theta * amp. A zero amplitude with a
-                    // non-zero mean counts as exceeding, 0/0 (NaN) as not, as in the peers.
-                    let am = mean.abs();
-                    over1 += (am > theta1 * amp) as usize;
-                    over2 |= am > theta2 * amp;
-                }
+                // The rule is judged on the current proto-IMF; it is the IMF if the rule holds.
+                let (over1, over2) = subtract_rilling(cur, up, next, theta1, theta2);
                 if (over1 as f64) <= alpha * n as f64 && !over2 {
                     rep.converged = true;
                     return rep;
                 }
-                subtract_mean(h, up, lo);
                 rep.sifts += 1;
             }
             StopRule::Sd(threshold) => {
-                let (mut num, mut den) = (0.0, 0.0);
-                for ((v, &u), &l) in h.iter_mut().zip(up).zip(lo) {
-                    let mean = 0.5 * (u + l);
-                    *v -= mean;
-                    num += mean * mean;
-                    den += *v * *v;
-                }
+                let (num, den) = subtract_sd(cur, up, next);
                 rep.sifts += 1;
                 if num < threshold * den {
+                    std::mem::swap(cur, &mut scratch.lower);
                     rep.converged = true;
                     return rep;
                 }
             }
             StopRule::Fixed(count) => {
-                subtract_mean(h, up, lo);
+                subtract_mean(cur, up, next);
                 rep.sifts += 1;
                 if rep.sifts >= count {
+                    std::mem::swap(cur, &mut scratch.lower);
                     rep.converged = true;
                     return rep;
                 }
             }
             StopRule::SNumber(_) => {
-                subtract_mean(h, up, lo);
+                subtract_mean(cur, up, next);
                 rep.sifts += 1;
             }
         }
+        std::mem::swap(cur, &mut scratch.lower);
     }
 }
 
+/// `next = h - (up + lo) / 2` with `lo` read from and overwritten by `next`.
 #[inline(always)]
-fn subtract_mean(h: &mut [f64], up: &[f64], lo: &[f64]) {
-    for ((v, &u), &l) in h.iter_mut().zip(up).zip(lo) {
-        *v -= 0.5 * (u + l);
+fn subtract_mean(h: &[f64], up: &[f64], next: &mut [f64]) {
+    for ((v, &x), &u) in next.iter_mut().zip(h).zip(up) {
+        *v = x - 0.5 * (u + *v);
     }
+}
+
+/// [`subtract_mean`] plus the Rilling rule's statistics of `h`: the number of samples with
+/// |mean| > theta1 * amplitude and whether any has |mean| > theta2 * amplitude (amplitude
+/// `|up - lo| / 2`). Compared without dividing: a zero amplitude with a non-zero mean counts as
+/// exceeding, 0/0 (NaN) as not, as in the peers. Integer reductions, so the pass vectorises.
+#[inline(always)]
+fn subtract_rilling(h: &[f64], up: &[f64], next: &mut [f64], theta1: f64, theta2: f64) -> (u64, bool) {
+    let (mut c1, mut c2) = (0u64, 0u64);
+    for ((v, &x), &u) in next.iter_mut().zip(h).zip(up) {
+        let mean = 0.5 * (u + *v);
+        let am = mean.abs();
+        let amp = 0.5 * (u - *v).abs();
+        c1 += (am > theta1 * amp) as u64;
+        c2 |= (am > theta2 * amp) as u64;
+        *v = x - mean;
+    }
+    (c1, c2 != 0)
+}
+
+/// [`subtract_mean`] plus the SD rule's sums: squared mean envelope and squared next proto-IMF.
+#[inline(always)]
+fn subtract_sd(h: &[f64], up: &[f64], next: &mut [f64]) -> (f64, f64) {
+    let (mut num, mut den) = (0.0, 0.0);
+    for ((v, &x), &u) in next.iter_mut().zip(h).zip(up) {
+        let mean = 0.5 * (u + *v);
+        *v = x - mean;
+        num += mean * mean;
+        den += *v * *v;
+    }
+    (num, den)
 }
 
 /// An EMD-family decomposition: IMFs from high to low frequency plus the residue; their sum is

@@ -34,6 +34,14 @@ pub fn find_extrema(x: &[f64], ext: &mut Extrema) {
     // scan (the comparisons of noise are unpredictable) runs first; it reports whether it met
     // either case, and then the exact plateau-aware scan redoes the work.
     #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx512f") {
+        // SAFETY: the CPU supports AVX-512F, checked just above.
+        if !unsafe { find_extrema_fast_avx512(x, ext) } {
+            find_extrema_exact(x, ext);
+        }
+        return;
+    }
+    #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU supports AVX2, checked just above.
         if !unsafe { find_extrema_fast_avx2(x, ext) } {
@@ -57,27 +65,11 @@ pub fn find_extrema(x: &[f64], ext: &mut Extrema) {
 unsafe fn find_extrema_fast_avx2(x: &[f64], ext: &mut Extrema) -> bool {
     use std::arch::x86_64::*;
     let n = x.len();
-    ext.zero_crossings = 0;
-    ext.max_idx.clear();
-    ext.min_idx.clear();
-    if n < 3 {
-        return false;
-    }
-    if ext.max_buf.len() < n {
-        ext.max_buf.resize(n, 0);
-        ext.min_buf.resize(n, 0);
-    }
-    let (maxb, minb) = (&mut ext.max_buf[..n], &mut ext.min_buf[..n]);
-    let (mut nmax, mut nmin) = (0usize, 0usize);
-    // Pairs (x[i], x[i+1]) for i < n-1; pair bits at i >= n-1 are forced to zero.
-    let pairs = n - 1;
-    let words = pairs.div_ceil(64);
-    let (mut g_prev, mut l_prev) = (0u64, 0u64);
-    let (mut special, mut zc) = (0u64, 0u32);
+    let Some(mut scan) = MaskScan::start(n, ext) else { return false };
     let mut zero = _mm256_setzero_pd();
     let zeros = _mm256_setzero_pd();
     let p = x.as_ptr();
-    for w in 0..words {
+    for w in 0..scan.words {
         let base = w * 64;
         let (mut g, mut l, mut sa, mut sb) = (0u64, 0u64, 0u64, 0u64);
         if base + 64 < n {
@@ -94,42 +86,14 @@ unsafe fn find_extrema_fast_avx2(x: &[f64], ext: &mut Extrema) -> bool {
                 sb |= (_mm256_movemask_pd(b) as u64) << sh;
                 zero = _mm256_or_pd(zero, _mm256_cmp_pd::<_CMP_EQ_OQ>(a, zeros));
             }
-            special |= !(g | l);
+            scan.special |= !(g | l);
         } else {
-            // Last word: scalar, pairs up to n-2, and the zero test of the last sample.
-            for k in 0..(pairs - base) {
-                let (a, b) = (x[base + k], x[base + k + 1]);
-                g |= ((b > a) as u64) << k;
-                l |= ((b < a) as u64) << k;
-                sa |= ((a.to_bits() >> 63) as u64) << k;
-                sb |= ((b.to_bits() >> 63) as u64) << k;
-                special |= ((a == b) | (a == 0.0)) as u64;
-            }
+            (g, l, sa, sb) = scan.last_word(x, base);
         }
-        zc += (sa ^ sb).count_ones();
-        let mx = ((g << 1) | (g_prev >> 63)) & l;
-        let mn = ((l << 1) | (l_prev >> 63)) & g;
-        (g_prev, l_prev) = (g, l);
-        let mut m = mx;
-        while m != 0 {
-            maxb[nmax] = (base as u32) + m.trailing_zeros();
-            nmax += 1;
-            m &= m - 1;
-        }
-        let mut m = mn;
-        while m != 0 {
-            minb[nmin] = (base as u32) + m.trailing_zeros();
-            nmin += 1;
-            m &= m - 1;
-        }
+        scan.word(base, g, l, sa ^ sb);
     }
-    // A maximum or minimum needs both of its pairs; bit n-1 never has a second pair, and
-    // the last word's unused bits are zero, so no index reaches n-1.
-    special |= ((_mm256_movemask_pd(zero) != 0) | (x[n - 1] == 0.0)) as u64;
-    ext.max_idx.extend_from_slice(&maxb[..nmax]);
-    ext.min_idx.extend_from_slice(&minb[..nmin]);
-    ext.zero_crossings = zc as usize;
-    special == 0
+    scan.special |= ((_mm256_movemask_pd(zero) != 0) | (x[n - 1] == 0.0)) as u64;
+    scan.finish(ext)
 }
 
 /// Branchless scan valid when no two neighbours are equal and no sample is exactly zero;
@@ -183,6 +147,126 @@ fn find_extrema_fast(x: &[f64], ext: &mut Extrema) -> bool {
     ext.min_idx.extend_from_slice(&minb[..nmin]);
     ext.zero_crossings = zc as usize;
     special == 0
+}
+
+/// [`find_extrema_fast_avx2`] with AVX-512 comparisons, which yield the bit masks directly:
+/// about a quarter of the instructions per sample.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,bmi1,popcnt")]
+unsafe fn find_extrema_fast_avx512(x: &[f64], ext: &mut Extrema) -> bool {
+    use std::arch::x86_64::*;
+    let n = x.len();
+    let Some(mut scan) = MaskScan::start(n, ext) else { return false };
+    let zeros = _mm512_setzero_pd();
+    let mut zero = 0u8;
+    let p = x.as_ptr();
+    for w in 0..scan.words {
+        let base = w * 64;
+        let (mut g, mut l, mut sa, mut sb) = (0u64, 0u64, 0u64, 0u64);
+        if base + 64 < n {
+            for q in 0..8 {
+                let i = base + 8 * q;
+                // SAFETY: i + 8 <= base + 64 < n, so both 8-wide loads are in bounds.
+                let a = unsafe { _mm512_loadu_pd(p.add(i)) };
+                let b = unsafe { _mm512_loadu_pd(p.add(i + 1)) };
+                let sh = 8 * q as u32;
+                g |= (_mm512_cmp_pd_mask::<_CMP_GT_OQ>(b, a) as u64) << sh;
+                l |= (_mm512_cmp_pd_mask::<_CMP_LT_OQ>(b, a) as u64) << sh;
+                sa |= (_mm512_cmp_pd_mask::<_CMP_LT_OQ>(a, zeros) as u64) << sh;
+                sb |= (_mm512_cmp_pd_mask::<_CMP_LT_OQ>(b, zeros) as u64) << sh;
+                zero |= _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(a, zeros);
+            }
+            scan.special |= !(g | l);
+        } else {
+            (g, l, sa, sb) = scan.last_word(x, base);
+        }
+        scan.word(base, g, l, sa ^ sb);
+    }
+    scan.special |= ((zero != 0) | (x[n - 1] == 0.0)) as u64;
+    scan.finish(ext)
+}
+
+/// The scalar bookkeeping shared by the bit-mask scans: word carries, the special-case flag,
+/// zero crossings and the read-off of set bits into index lists.
+struct MaskScan {
+    /// Full-length index buffers taken from the [`Extrema`] and given back by `finish`.
+    maxb: Vec<u32>,
+    minb: Vec<u32>,
+    nmax: usize,
+    nmin: usize,
+    words: usize,
+    pairs: usize,
+    g_prev: u64,
+    l_prev: u64,
+    special: u64,
+    zc: u32,
+}
+
+impl MaskScan {
+    /// Clear `ext` and take its index buffers; `None` below three samples.
+    #[inline(always)]
+    fn start(n: usize, ext: &mut Extrema) -> Option<Self> {
+        ext.zero_crossings = 0;
+        ext.max_idx.clear();
+        ext.min_idx.clear();
+        if n < 3 {
+            return None;
+        }
+        if ext.max_buf.len() < n {
+            ext.max_buf.resize(n, 0);
+            ext.min_buf.resize(n, 0);
+        }
+        // Pairs (x[i], x[i+1]) for i < n-1; pair bits at i >= n-1 are zero.
+        let pairs = n - 1;
+        Some(MaskScan { maxb: std::mem::take(&mut ext.max_buf), minb: std::mem::take(&mut ext.min_buf), nmax: 0, nmin: 0, words: pairs.div_ceil(64), pairs, g_prev: 0, l_prev: 0, special: 0, zc: 0 })
+    }
+
+    /// The last, partial word, scalar: rise, fall and sign bits of pairs up to n-2.
+    #[inline(always)]
+    fn last_word(&mut self, x: &[f64], base: usize) -> (u64, u64, u64, u64) {
+        let (mut g, mut l, mut sa, mut sb) = (0u64, 0u64, 0u64, 0u64);
+        for k in 0..(self.pairs - base) {
+            let (a, b) = (x[base + k], x[base + k + 1]);
+            g |= ((b > a) as u64) << k;
+            l |= ((b < a) as u64) << k;
+            sa |= (a.to_bits() >> 63) << k;
+            sb |= (b.to_bits() >> 63) << k;
+            self.special |= ((a == b) | (a == 0.0)) as u64;
+        }
+        (g, l, sa, sb)
+    }
+
+    /// Record one word: maxima at `G[i-1] & L[i]`, minima at `L[i-1] & G[i]`; `flips` has a
+    /// bit per sign change. A maximum or minimum needs both of its pairs, and bits past the
+    /// last pair are zero, so no index reaches n-1.
+    #[inline(always)]
+    fn word(&mut self, base: usize, g: u64, l: u64, flips: u64) {
+        self.zc += flips.count_ones();
+        let mut mx = ((g << 1) | (self.g_prev >> 63)) & l;
+        let mut mn = ((l << 1) | (self.l_prev >> 63)) & g;
+        (self.g_prev, self.l_prev) = (g, l);
+        while mx != 0 {
+            self.maxb[self.nmax] = (base as u32) + mx.trailing_zeros();
+            self.nmax += 1;
+            mx &= mx - 1;
+        }
+        while mn != 0 {
+            self.minb[self.nmin] = (base as u32) + mn.trailing_zeros();
+            self.nmin += 1;
+            mn &= mn - 1;
+        }
+    }
+
+    /// Copy the indices out; true when no equal neighbours and no zeros were met.
+    #[inline(always)]
+    fn finish(self, ext: &mut Extrema) -> bool {
+        let MaskScan { maxb, minb, nmax, nmin, special, zc, .. } = self;
+        ext.max_idx.extend_from_slice(&maxb[..nmax]);
+        ext.min_idx.extend_from_slice(&minb[..nmin]);
+        (ext.max_buf, ext.min_buf) = (maxb, minb);
+        ext.zero_crossings = zc as usize;
+        special == 0
+    }
 }
 
 /// The exact scan: plateaus, exact zeros, any length.
@@ -412,17 +496,54 @@ mod tests {
         assert_eq!((e.max_idx.clone(), e.min_idx.clone()), (vec![2], vec![1]));
     }
 
+    /// Every fast scan this CPU can run, by name.
+    #[allow(clippy::type_complexity)]
+    fn fast_scans() -> Vec<(&'static str, fn(&[f64], &mut Extrema) -> bool)> {
+        let mut v: Vec<(&'static str, fn(&[f64], &mut Extrema) -> bool)> = vec![("portable", find_extrema_fast)];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: only called on CPUs with AVX2.
+                v.push(("avx2", |x, e| unsafe { find_extrema_fast_avx2(x, e) }));
+            }
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                // SAFETY: only called on CPUs with AVX-512F.
+                v.push(("avx512", |x, e| unsafe { find_extrema_fast_avx512(x, e) }));
+            }
+        }
+        v
+    }
+
     #[test]
-    fn fast_scan_agrees_with_exact_scan() {
+    fn fast_scans_agree_with_exact_scan() {
         let mut rng = crate::dsp::rng::Rng::new(2);
-        for n in [3usize, 4, 10, 1000] {
+        for n in [3usize, 4, 10, 63, 64, 65, 66, 127, 128, 129, 1000] {
             for quantise in [false, true] {
-                // Quantised values make plateaus and zeros, which must take the exact path.
+                // Quantised values make plateaus and zeros, which the fast scans must report.
                 let x: Vec<f64> = (0..n).map(|_| { let g = rng.gaussian(); if quantise { g.round() } else { g } }).collect();
-                let (mut a, mut b) = (Extrema::default(), Extrema::default());
-                find_extrema(&x, &mut a);
-                find_extrema_exact(&x, &mut b);
-                assert_eq!((a.max_idx, a.min_idx, a.zero_crossings), (b.max_idx, b.min_idx, b.zero_crossings), "n={n} q={quantise}");
+                let mut want = Extrema::default();
+                find_extrema_exact(&x, &mut want);
+                let plain = x.windows(2).all(|w| w[0] != w[1]) && x.iter().all(|&v| v != 0.0);
+                for (name, scan) in fast_scans() {
+                    let mut got = Extrema::default();
+                    let ok = scan(&x, &mut got);
+                    assert_eq!(ok, plain, "{name} n={n} q={quantise}: special case not reported");
+                    if ok {
+                        assert_eq!((&got.max_idx, &got.min_idx, got.zero_crossings), (&want.max_idx, &want.min_idx, want.zero_crossings), "{name} n={n}");
+                    }
+                }
+                let mut got = Extrema::default();
+                find_extrema(&x, &mut got);
+                assert_eq!((got.max_idx, got.min_idx, got.zero_crossings), (want.max_idx, want.min_idx, want.zero_crossings), "dispatched n={n} q={quantise}");
+            }
+        }
+        // A zero or an equal pair in the last sample alone is still caught.
+        for (name, scan) in fast_scans() {
+            for tail in [0.0, 0.5] {
+                let mut x: Vec<f64> = (0..65).map(|i| if i % 2 == 0 { 1.0 + i as f64 } else { -1.0 - i as f64 }).collect();
+                let last = x.len() - 1;
+                x[last] = if tail == 0.0 { 0.0 } else { x[last - 1] };
+                assert!(!scan(&x, &mut Extrema::default()), "{name} tail {tail}");
             }
         }
     }

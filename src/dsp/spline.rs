@@ -14,23 +14,17 @@ pub struct SplineScratch {
     b: System,
 }
 
-/// One tridiagonal moment system for the interior moments M_1 .. M_{m-2}: rows `0..k` of
-/// `lower`, `diag`, `upper`, `rhs`; after [`System::solve`], `moments` holds the second
-/// derivatives at every knot.
+/// One tridiagonal moment system for the interior moments M_1 .. M_{m-2}. Its rows are not
+/// stored: the solve derives them from the knot positions and the secant slopes as it goes.
+/// After [`System::solve`], `moments` holds the second derivatives at every knot.
 #[derive(Debug, Default, Clone)]
 struct System {
-    lower: Vec<f64>,
-    diag: Vec<f64>,
-    upper: Vec<f64>,
-    /// Right-hand side; the forward sweep overwrites it with `r'_r / p_r`.
-    rhs: Vec<f64>,
-    /// `u_r / p_r`, written by the forward sweep.
-    ratio: Vec<f64>,
-    moments: Vec<f64>,
-    /// Reciprocal knot spacings `1 / (x[i+1] - x[i])` and secant slopes, computed once and
-    /// shared by assembly and the piece coefficients (divisions are the costly part).
-    ih: Vec<f64>,
+    /// Secant slopes `(y[i+1] - y[i]) / (x[i+1] - x[i])`.
     slope: Vec<f64>,
+    /// Forward sweep output per row: `r'_r / p_r` and `u_r / p_r`.
+    e: Vec<f64>,
+    g: Vec<f64>,
+    moments: Vec<f64>,
     /// Rows of the current system.
     k: usize,
     /// Every knot sits on a whole sample (as EMD's do), so pieces can use the weight table.
@@ -41,6 +35,37 @@ struct System {
 /// 2 (h_l + h_r) + 2 h_l, so 32 rows grow them by far less than the f64 range even for knots
 /// a whole window apart.
 const RESCALE_ROWS: usize = 32;
+
+/// State of the forward sweep: θ_{r-2}, θ_{r-1} (θ_{-1} = 1), the previous reciprocal pivot,
+/// eliminated right-hand side and upper coupling.
+struct Sweep {
+    t2: f64,
+    t1: f64,
+    ip: f64,
+    r: f64,
+    u: f64,
+}
+
+impl Sweep {
+    /// Eliminate the row `(l, d, u | rhs)`; returns `(r'/p, u/p)`.
+    #[inline(always)]
+    fn row(&mut self, l: f64, d: f64, u: f64, rhs: f64) -> (f64, f64) {
+        let t = d.mul_add(self.t1, -(l * self.u) * self.t2);
+        let ip = self.t1 / t;
+        let r = (-(l * self.ip)).mul_add(self.r, rhs);
+        (self.t2, self.t1, self.ip, self.r, self.u) = (self.t1, t, ip, r, u);
+        (r * ip, u * ip)
+    }
+
+    /// Scale θ_{r-1} and θ_{r-2} together by 2^-e, e the exponent of θ_{r-1}: exact, and it
+    /// keeps θ far from overflow.
+    #[inline(always)]
+    fn rescale(&mut self) {
+        let e = ((self.t1.to_bits() >> 52) & 0x7ff) as i64 - 1023;
+        let scale = f64::from_bits(((1023 - e) as u64) << 52);
+        (self.t2, self.t1) = (self.t2 * scale, self.t1 * scale);
+    }
+}
 
 /// Evaluate the not-a-knot cubic spline through `(xs[i], ys[i])` at `out[j]` for
 /// `j = 0..out.len()`, extrapolating with the end polynomials outside the knots.
@@ -54,7 +79,7 @@ pub fn eval_spline(xs: &[f64], ys: &[f64], out: &mut [f64], scratch: &mut Spline
     check(xs, ys);
     if xs.len() >= 4 {
         scratch.a.assemble(xs, ys);
-        scratch.a.solve();
+        scratch.a.solve(xs);
         scratch.a.end_moments(xs);
         eval_pieces(xs, ys, &scratch.a, out);
     } else {
@@ -83,8 +108,8 @@ pub fn eval_spline_pair(
     let SplineScratch { a, b } = scratch;
     a.assemble(xa, ya);
     b.assemble(xb, yb);
-    a.solve();
-    b.solve();
+    a.solve(xa);
+    b.solve(xb);
     a.end_moments(xa);
     b.end_moments(xb);
     eval_pieces(xa, ya, a, outa);
@@ -118,94 +143,72 @@ fn eval_small(xs: &[f64], ys: &[f64], out: &mut [f64]) {
 }
 
 impl System {
-    /// Rows for the interior moments M_1 .. M_{m-2}; the not-a-knot conditions eliminate M_0
-    /// and M_{m-1}, which keeps the system tridiagonal.
+    /// Slopes for the rows of the interior moments M_1 .. M_{m-2}; the not-a-knot conditions
+    /// eliminate M_0 and M_{m-1}, which keeps the system tridiagonal.
     #[inline(always)]
     fn assemble(&mut self, xs: &[f64], ys: &[f64]) {
         let m = xs.len();
         let k = m - 2;
-        for v in [&mut self.lower, &mut self.diag, &mut self.upper, &mut self.rhs, &mut self.ratio] {
+        for v in [&mut self.e, &mut self.g] {
             v.resize(k, 0.0);
         }
         self.moments.resize(m, 0.0);
-        self.ih.resize(m - 1, 0.0);
         self.slope.resize(m - 1, 0.0);
-        // Exact-length slices and zipped iterators: no bounds checks, so both loops vectorise.
-        let (ih, slope) = (&mut self.ih[..m - 1], &mut self.slope[..m - 1]);
         // Whole-sample test without a libm call: adding and removing 2^52 rounds to an integer.
         const ROUND: f64 = 4_503_599_627_370_496.0;
         let mut fractional = false;
-        for ((((ih, sl), &x0), &x1), (&y0, &y1)) in ih.iter_mut().zip(slope.iter_mut()).zip(&xs[..m - 1]).zip(&xs[1..]).zip(ys[..m - 1].iter().zip(&ys[1..])) {
-            *ih = 1.0 / (x1 - x0);
-            *sl = (y1 - y0) * *ih;
+        // Exact-length slices and zipped iterators: no bounds checks, so the loop vectorises.
+        for (((sl, &x0), &x1), (&y0, &y1)) in self.slope[..m - 1].iter_mut().zip(&xs[..m - 1]).zip(&xs[1..]).zip(ys[..m - 1].iter().zip(&ys[1..])) {
+            *sl = (y1 - y0) / (x1 - x0);
             fractional |= (x0 + ROUND) - ROUND != x0;
         }
         // Positions must also convert to sample indices exactly.
         self.whole = !fractional && xs[m - 1] == (xs[m - 1] + ROUND) - ROUND && xs[0].abs() < 1e15 && xs[m - 1].abs() < 1e15;
-        let rows = (&mut self.lower[..k], &mut self.diag[..k], &mut self.upper[..k], &mut self.rhs[..k]);
-        let spans = xs[..k].iter().zip(&xs[1..k + 1]).zip(&xs[2..k + 2]);
-        let slopes = slope[..k].iter().zip(&slope[1..k + 1]);
-        for ((((lo, di), up), rh), (((&x0, &x1), &x2), (&s0, &s1))) in rows.0.iter_mut().zip(rows.1.iter_mut()).zip(rows.2.iter_mut()).zip(rows.3.iter_mut()).zip(spans.zip(slopes)) {
-            let (hl, hr) = (x1 - x0, x2 - x1);
-            *lo = hl;
-            *di = 2.0 * (hl + hr);
-            *up = hr;
-            *rh = 6.0 * (s1 - s0);
-        }
-        // M_0 = ((h0 + h1) M_1 - h0 M_2) / h1 folded into the first row.
-        let (h0, h1) = (xs[1] - xs[0], xs[2] - xs[1]);
-        self.diag[0] = (h0 + h1) * (h0 + 2.0 * h1) / h1;
-        self.upper[0] = (h1 - h0) * (h1 + h0) / h1;
-        // M_{m-1} = ((h_{m-2} + h_{m-3}) M_{m-2} - h_{m-2} M_{m-3}) / h_{m-3} into the last.
-        let (hl, hr) = (xs[m - 2] - xs[m - 3], xs[m - 1] - xs[m - 2]);
-        self.lower[k - 1] = (hl - hr) * (hl + hr) / hl;
-        self.diag[k - 1] = (hl + hr) * (2.0 * hl + hr) / hl;
-        // Couplings outside the system.
-        self.lower[0] = 0.0;
-        self.upper[k - 1] = 0.0;
         self.k = k;
     }
 
     /// Solve for the interior moments: LU elimination whose pivots come from continuants.
     ///
-    /// The Thomas algorithm's pivot recurrence `p_r = d_r - l_r u_{r-1} / p_{r-1}` puts a
-    /// division on the serial chain (about 22 cycles a row). The pivots are ratios
-    /// `p_r = θ_r / θ_{r-1}` of the leading principal minors, which obey the division-free
-    /// recurrence `θ_r = d_r θ_{r-1} - l_r u_{r-1} θ_{r-2}`: the chain is one multiply-add a row
-    /// and the divisions, off the chain, overlap. The recurrence follows the dominant solution
-    /// of a diagonally dominant system, so it is stable; θ is rescaled by a power of two every
-    /// [`RESCALE_ROWS`] rows, which leaves every ratio exact. The forward sweep stores
-    /// `r'_r / p_r` and `u_r / p_r`, so back substitution is one multiply-add a row too.
+    /// Row r (knot r+1) is `l_r M_r + d_r M_{r+1} + u_r M_{r+2} = 6 (s_{r+1} - s_r)` with
+    /// `l_r = h_r`, `u_r = h_{r+1}`, `d_r = 2 (h_r + h_{r+1})`; the first and last rows carry
+    /// the not-a-knot conditions. The Thomas algorithm's pivot recurrence
+    /// `p_r = d_r - l_r u_{r-1} / p_{r-1}` puts a division on the serial chain (about 22 cycles
+    /// a row). The pivots are ratios `p_r = θ_r / θ_{r-1}` of the leading principal minors,
+    /// which obey the division-free recurrence `θ_r = d_r θ_{r-1} - l_r u_{r-1} θ_{r-2}`: the
+    /// chain is one multiply-add a row and the divisions, off the chain, overlap. The recurrence
+    /// follows the dominant solution of a diagonally dominant system, so it is stable; θ is
+    /// rescaled by a power of two every [`RESCALE_ROWS`] rows, which leaves every ratio exact.
+    /// The forward sweep stores `r'_r / p_r` and `u_r / p_r`, so back substitution is one
+    /// multiply-add a row too.
     #[inline(always)]
-    fn solve(&mut self) {
+    fn solve(&mut self, xs: &[f64]) {
         let k = self.k;
-        let (lower, diag, upper) = (&self.lower[..k], &self.diag[..k], &self.upper[..k]);
-        let (rhs, ratio) = (&mut self.rhs[..k], &mut self.ratio[..k]);
-        // θ_{r-2}, θ_{r-1}; θ_{-1} = 1.
-        let (mut t2, mut t1) = (0.0f64, 1.0f64);
-        let (mut ip_prev, mut r_prev, mut u_prev) = (0.0, 0.0, 0.0);
-        let mut r = 0;
-        while r < k {
-            let end = (r + RESCALE_ROWS).min(k);
-            for ((((&l, &d), &u), rh), ra) in lower[r..end].iter().zip(&diag[r..end]).zip(&upper[r..end]).zip(rhs[r..end].iter_mut()).zip(ratio[r..end].iter_mut()) {
-                let t = d.mul_add(t1, -(l * u_prev) * t2);
-                let ip = t1 / t;
-                let rr = (-(l * ip_prev)).mul_add(r_prev, *rh);
-                *rh = rr * ip;
-                *ra = u * ip;
-                (t2, t1, ip_prev, r_prev, u_prev) = (t1, t, ip, rr, u);
+        let m = k + 2;
+        let (slope, e, g) = (&self.slope[..m - 1], &mut self.e[..k], &mut self.g[..k]);
+        let mut st = Sweep { t2: 0.0, t1: 1.0, ip: 0.0, r: 0.0, u: 0.0 };
+        // First row: M_0 = ((h0 + h1) M_1 - h0 M_2) / h1 folded in.
+        let (h0, h1) = (xs[1] - xs[0], xs[2] - xs[1]);
+        (e[0], g[0]) = st.row(0.0, (h0 + h1) * (h0 + 2.0 * h1) / h1, (h1 - h0) * (h1 + h0) / h1, 6.0 * (slope[1] - slope[0]));
+        let mut r = 1;
+        while r < k - 1 {
+            let end = (r + RESCALE_ROWS).min(k - 1);
+            let spans = xs[r..end].iter().zip(&xs[r + 1..end + 1]).zip(&xs[r + 2..end + 2]);
+            let slopes = slope[r..end].iter().zip(&slope[r + 1..end + 1]);
+            for ((((&x0, &x1), &x2), (&s0, &s1)), (e, g)) in spans.zip(slopes).zip(e[r..end].iter_mut().zip(g[r..end].iter_mut())) {
+                let (hl, hr) = (x1 - x0, x2 - x1);
+                (*e, *g) = st.row(hl, 2.0 * (hl + hr), hr, 6.0 * (s1 - s0));
             }
-            // Rescale θ_{r-1} and θ_{r-2} together by 2^-e, e the exponent of θ_{r-1}.
-            let e = ((t1.to_bits() >> 52) & 0x7ff) as i64 - 1023;
-            let scale = f64::from_bits(((1023 - e) as u64) << 52);
-            (t2, t1) = (t2 * scale, t1 * scale);
+            st.rescale();
             r = end;
         }
+        // Last row: M_{m-1} = ((h_{m-2} + h_{m-3}) M_{m-2} - h_{m-2} M_{m-3}) / h_{m-3} folded in.
+        let (hl, hr) = (xs[m - 2] - xs[m - 3], xs[m - 1] - xs[m - 2]);
+        (e[k - 1], g[k - 1]) = st.row((hl - hr) * (hl + hr) / hl, (hl + hr) * (2.0 * hl + hr) / hl, 0.0, 6.0 * (slope[m - 2] - slope[m - 3]));
         let mo = &mut self.moments[1..=k];
         let mut next = 0.0;
-        for ((m, &e), &g) in mo.iter_mut().zip(rhs.iter()).zip(ratio.iter()).rev() {
+        for ((mo, &e), &g) in mo.iter_mut().zip(e.iter()).zip(g.iter()).rev() {
             next = (-g).mul_add(next, e);
-            *m = next;
+            *mo = next;
         }
     }
 
@@ -284,7 +287,7 @@ fn eval_pieces(xs: &[f64], ys: &[f64], sys: &System, out: &mut [f64]) {
 fn general_piece(xs: &[f64], ys: &[f64], sys: &System, i: usize, lo: usize, hi: usize, out: &mut [f64]) {
     let (h, mi, mj) = (xs[i + 1] - xs[i], sys.moments[i], sys.moments[i + 1]);
     let b = sys.slope[i] - h * (2.0 * mi + mj) * (1.0 / 6.0);
-    eval_piece(xs[i], ys[i], b, 0.5 * mi, (mj - mi) * sys.ih[i] * (1.0 / 6.0), lo, hi, out);
+    eval_piece(xs[i], ys[i], b, 0.5 * mi, (mj - mi) / h * (1.0 / 6.0), lo, hi, out);
 }
 
 /// Longest piece (samples) written from the weight table.
@@ -460,7 +463,7 @@ mod tests {
         let ys: Vec<f64> = xs.iter().map(|&x| f(x)).collect();
         let mut out = vec![0.0; 25];
         // Dirty scratch must not matter.
-        let dirty = System { lower: vec![3.0; 7], diag: vec![9e9; 3], upper: vec![-1.0; 40], rhs: vec![f64::NAN; 2], ratio: vec![f64::NAN; 50], moments: vec![1.0; 99], ih: vec![2.0; 5], slope: vec![f64::NAN; 9], k: 77, whole: true };
+        let dirty = System { slope: vec![f64::NAN; 9], e: vec![3.0; 2], g: vec![f64::NAN; 50], moments: vec![1.0; 99], k: 77, whole: true };
         let mut scratch = SplineScratch { a: dirty.clone(), b: dirty };
         eval_spline(&xs, &ys, &mut out, &mut scratch);
         for (j, v) in out.iter().enumerate() {
@@ -468,27 +471,39 @@ mod tests {
         }
     }
 
-    /// Slow reference for large systems: the textbook Thomas algorithm, a division per row.
-    fn thomas(sys: &System) -> Vec<f64> {
-        let k = sys.k;
-        let (mut c, mut d) = (vec![0.0; k], vec![0.0; k]);
-        c[0] = sys.upper[0] / sys.diag[0];
-        d[0] = sys.rhs[0] / sys.diag[0];
+    /// Slow reference for large systems: the moment rows written out, then the textbook Thomas
+    /// algorithm, a division per row.
+    fn thomas(xs: &[f64], ys: &[f64]) -> Vec<f64> {
+        let m = xs.len();
+        let k = m - 2;
+        let h: Vec<f64> = xs.windows(2).map(|w| w[1] - w[0]).collect();
+        let s: Vec<f64> = (0..m - 1).map(|i| (ys[i + 1] - ys[i]) / h[i]).collect();
+        let (mut l, mut d, mut u): (Vec<f64>, Vec<f64>, Vec<f64>) = ((0..k).map(|r| h[r]).collect(), (0..k).map(|r| 2.0 * (h[r] + h[r + 1])).collect(), (0..k).map(|r| h[r + 1]).collect());
+        let rhs: Vec<f64> = (0..k).map(|r| 6.0 * (s[r + 1] - s[r])).collect();
+        // Not-a-knot: M_0 and M_{m-1} eliminated into the first and last rows.
+        d[0] = (h[0] + h[1]) * (h[0] + 2.0 * h[1]) / h[1];
+        u[0] = (h[1] - h[0]) * (h[1] + h[0]) / h[1];
+        let (hl, hr) = (h[m - 3], h[m - 2]);
+        l[k - 1] = (hl - hr) * (hl + hr) / hl;
+        d[k - 1] = (hl + hr) * (2.0 * hl + hr) / hl;
+        let (mut c, mut z) = (vec![0.0; k], vec![0.0; k]);
+        c[0] = u[0] / d[0];
+        z[0] = rhs[0] / d[0];
         for r in 1..k {
-            let p = sys.diag[r] - sys.lower[r] * c[r - 1];
-            c[r] = sys.upper[r] / p;
-            d[r] = (sys.rhs[r] - sys.lower[r] * d[r - 1]) / p;
+            let p = d[r] - l[r] * c[r - 1];
+            c[r] = u[r] / p;
+            z[r] = (rhs[r] - l[r] * z[r - 1]) / p;
         }
         for r in (0..k - 1).rev() {
-            d[r] -= c[r] * d[r + 1];
+            z[r] -= c[r] * z[r + 1];
         }
-        d
+        z
     }
 
     #[test]
     fn continuant_solve_matches_thomas_on_large_systems() {
         let mut rng = Rng::new(5);
-        for (m, stretch) in [(33usize, 1.0), (1000, 1.0), (12_345, 1.0), (3000, 400.0)] {
+        for (m, stretch) in [(4usize, 1.0), (5, 1.0), (33, 1.0), (1000, 1.0), (12_345, 1.0), (3000, 400.0)] {
             let (mut xs, ys) = random_knots(&mut rng, m);
             // Wide spacings (large pivots, many rescalings) and an extreme spacing ratio, as
             // mirrored end knots make.
@@ -498,8 +513,8 @@ mod tests {
             xs[m / 2] = xs[m / 2 - 1] + 0.01 * (xs[m / 2 + 1] - xs[m / 2 - 1]);
             let mut sys = System::default();
             sys.assemble(&xs, &ys);
-            let want = thomas(&sys);
-            sys.solve();
+            let want = thomas(&xs, &ys);
+            sys.solve(&xs);
             let scale = want.iter().fold(0.0f64, |a, v| a.max(v.abs()));
             for (i, (a, b)) in sys.moments[1..m - 1].iter().zip(&want).enumerate() {
                 assert!((a - b).abs() <= 1e-13 * scale, "m={m} row {i}: {a} vs {b}");
