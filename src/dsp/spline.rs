@@ -108,8 +108,7 @@ pub fn eval_spline_pair(
     let SplineScratch { a, b } = scratch;
     a.assemble(xa, ya);
     b.assemble(xb, yb);
-    a.solve(xa);
-    b.solve(xb);
+    System::solve_pair(a, xa, b, xb);
     a.end_moments(xa);
     b.end_moments(xb);
     eval_pieces(xa, ya, a, outa);
@@ -183,33 +182,97 @@ impl System {
     #[inline(always)]
     fn solve(&mut self, xs: &[f64]) {
         let k = self.k;
-        let m = k + 2;
-        let (slope, e, g) = (&self.slope[..m - 1], &mut self.e[..k], &mut self.g[..k]);
-        let mut st = Sweep { t2: 0.0, t1: 1.0, ip: 0.0, r: 0.0, u: 0.0 };
-        // First row: M_0 = ((h0 + h1) M_1 - h0 M_2) / h1 folded in.
-        let (h0, h1) = (xs[1] - xs[0], xs[2] - xs[1]);
-        (e[0], g[0]) = st.row(0.0, (h0 + h1) * (h0 + 2.0 * h1) / h1, (h1 - h0) * (h1 + h0) / h1, 6.0 * (slope[1] - slope[0]));
+        let mut st = self.first_row(xs);
+        self.rows(xs, &mut st, 1, k - 1);
+        self.last_row(xs, &mut st);
+        self.back(0.0, 0, k);
+    }
+
+    /// Both systems of a spline pair: the rows they share in number are swept in one loop,
+    /// so the two serial chains overlap. Each value sees the operations of [`System::solve`]
+    /// (rescaling by powers of two at other rows changes no rounding), so the result is
+    /// bit-identical to two separate solves.
+    #[inline(always)]
+    fn solve_pair(a: &mut System, xa: &[f64], b: &mut System, xb: &[f64]) {
+        let (ka, kb) = (a.k, b.k);
+        let joint = ka.min(kb) - 1;
+        let (mut sa, mut sb) = (a.first_row(xa), b.first_row(xb));
         let mut r = 1;
-        while r < k - 1 {
-            let end = (r + RESCALE_ROWS).min(k - 1);
+        while r < joint {
+            let end = (r + RESCALE_ROWS).min(joint);
+            for i in r..end {
+                (a.e[i], a.g[i]) = a.interior_row(xa, &mut sa, i);
+                (b.e[i], b.g[i]) = b.interior_row(xb, &mut sb, i);
+            }
+            sa.rescale();
+            sb.rescale();
+            r = end;
+        }
+        a.rows(xa, &mut sa, joint.max(1), ka - 1);
+        b.rows(xb, &mut sb, joint.max(1), kb - 1);
+        a.last_row(xa, &mut sa);
+        b.last_row(xb, &mut sb);
+        let (mut na, mut nb) = (a.back(0.0, joint, ka), b.back(0.0, joint, kb));
+        for i in (0..joint).rev() {
+            na = (-a.g[i]).mul_add(na, a.e[i]);
+            a.moments[i + 1] = na;
+            nb = (-b.g[i]).mul_add(nb, b.e[i]);
+            b.moments[i + 1] = nb;
+        }
+    }
+
+    /// The first row: M_0 = ((h0 + h1) M_1 - h0 M_2) / h1 folded in.
+    #[inline(always)]
+    fn first_row(&mut self, xs: &[f64]) -> Sweep {
+        let mut st = Sweep { t2: 0.0, t1: 1.0, ip: 0.0, r: 0.0, u: 0.0 };
+        let (h0, h1) = (xs[1] - xs[0], xs[2] - xs[1]);
+        (self.e[0], self.g[0]) = st.row(0.0, (h0 + h1) * (h0 + 2.0 * h1) / h1, (h1 - h0) * (h1 + h0) / h1, 6.0 * (self.slope[1] - self.slope[0]));
+        st
+    }
+
+    /// Interior row r (knot r+1): `h_r M_r + 2 (h_r + h_{r+1}) M_{r+1} + h_{r+1} M_{r+2} = 6 (s_{r+1} - s_r)`.
+    #[inline(always)]
+    fn interior_row(&self, xs: &[f64], st: &mut Sweep, r: usize) -> (f64, f64) {
+        let (hl, hr) = (xs[r + 1] - xs[r], xs[r + 2] - xs[r + 1]);
+        st.row(hl, 2.0 * (hl + hr), hr, 6.0 * (self.slope[r + 1] - self.slope[r]))
+    }
+
+    /// Interior rows `r0..r1` of this system alone, rescaling every [`RESCALE_ROWS`] rows.
+    #[inline(always)]
+    fn rows(&mut self, xs: &[f64], st: &mut Sweep, r0: usize, r1: usize) {
+        let slope = &self.slope[..];
+        let mut r = r0;
+        while r < r1 {
+            let end = (r + RESCALE_ROWS).min(r1);
             let spans = xs[r..end].iter().zip(&xs[r + 1..end + 1]).zip(&xs[r + 2..end + 2]);
             let slopes = slope[r..end].iter().zip(&slope[r + 1..end + 1]);
-            for ((((&x0, &x1), &x2), (&s0, &s1)), (e, g)) in spans.zip(slopes).zip(e[r..end].iter_mut().zip(g[r..end].iter_mut())) {
+            for ((((&x0, &x1), &x2), (&s0, &s1)), (e, g)) in spans.zip(slopes).zip(self.e[r..end].iter_mut().zip(self.g[r..end].iter_mut())) {
                 let (hl, hr) = (x1 - x0, x2 - x1);
                 (*e, *g) = st.row(hl, 2.0 * (hl + hr), hr, 6.0 * (s1 - s0));
             }
             st.rescale();
             r = end;
         }
-        // Last row: M_{m-1} = ((h_{m-2} + h_{m-3}) M_{m-2} - h_{m-2} M_{m-3}) / h_{m-3} folded in.
+    }
+
+    /// The last row: M_{m-1} = ((h_{m-2} + h_{m-3}) M_{m-2} - h_{m-2} M_{m-3}) / h_{m-3} folded in.
+    #[inline(always)]
+    fn last_row(&mut self, xs: &[f64], st: &mut Sweep) {
+        let k = self.k;
+        let m = k + 2;
         let (hl, hr) = (xs[m - 2] - xs[m - 3], xs[m - 1] - xs[m - 2]);
-        (e[k - 1], g[k - 1]) = st.row((hl - hr) * (hl + hr) / hl, (hl + hr) * (2.0 * hl + hr) / hl, 0.0, 6.0 * (slope[m - 2] - slope[m - 3]));
-        let mo = &mut self.moments[1..=k];
-        let mut next = 0.0;
-        for ((mo, &e), &g) in mo.iter_mut().zip(e.iter()).zip(g.iter()).rev() {
+        (self.e[k - 1], self.g[k - 1]) = st.row((hl - hr) * (hl + hr) / hl, (hl + hr) * (2.0 * hl + hr) / hl, 0.0, 6.0 * (self.slope[m - 2] - self.slope[m - 3]));
+    }
+
+    /// Back substitution over rows `r1-1` down to `r0`, starting from M_{r1+1} = `next`;
+    /// returns M_{r0+1}.
+    #[inline(always)]
+    fn back(&mut self, mut next: f64, r0: usize, r1: usize) -> f64 {
+        for ((mo, &e), &g) in self.moments[r0 + 1..=r1].iter_mut().zip(&self.e[r0..r1]).zip(&self.g[r0..r1]).rev() {
             next = (-g).mul_add(next, e);
             *mo = next;
         }
+        next
     }
 
     #[inline(always)]
