@@ -1,10 +1,11 @@
 //! Cubic-spline envelopes: not-a-knot interpolation through sparse knots, evaluated on the
 //! integer sample grid.
 //!
-//! EMD spends most of its time here, so the solve is the O(m) Thomas algorithm on the
-//! tridiagonal moment system and evaluation is one Horner polynomial per sample with
-//! per-interval coefficients. Not-a-knot end conditions match scipy's `CubicSpline` and
-//! `splrep`, which the peers (PyEMD, emd) use, and MATLAB's `spline` used by Rilling's code.
+//! EMD spends most of its time here, so the solve is an O(m) LU elimination of the tridiagonal
+//! moment system with no division on its serial chain (pivots from continuants), and pieces on
+//! whole samples are written from tabulated weights (Horner for long or fractional ones).
+//! Not-a-knot end conditions match scipy's `CubicSpline` and `splrep`, which the peers (PyEMD,
+//! emd) use, and MATLAB's `spline` used by Rilling's code.
 
 /// Reusable buffers for [`eval_spline`] and [`eval_spline_pair`]; their contents on entry
 /// never matter.
@@ -88,7 +89,7 @@ pub fn eval_spline(xs: &[f64], ys: &[f64], out: &mut [f64], scratch: &mut Spline
 }
 
 /// Evaluate two splines (the upper and lower envelopes) at once. The tridiagonal solves are
-/// serial chains of divisions, so running the two side by side lets the CPU overlap them.
+/// serial chains, so sweeping the two in one loop lets the CPU overlap them.
 ///
 /// # Panics
 /// As [`eval_spline`], for either spline.
