@@ -1,6 +1,6 @@
-//! `rotorwatch bench sift`: the kernels of one sift (extrema scan, envelope knots, the spline
-//! pair, a whole sift) on signals of graded extrema density, so a change to a kernel can be
-//! timed on its own and per knot. CEEMDAN's dense first stages sit at the top of the table.
+//! `rotorwatch bench sift`: the kernels of one sift (extrema scan, envelope knots, a whole
+//! Rilling sift) on signals of graded extrema density, so a change to a kernel can be timed on
+//! its own and per knot. CEEMDAN's dense first stages sit at the top of the table.
 
 use std::hint::black_box;
 use std::time::Instant;
@@ -92,7 +92,8 @@ pub fn run(a: SiftBench) -> Result<()> {
         let m = ext.count();
         let [e, k, s] = kernels(x, a.repeats);
         let f = |t: (f64, f64)| format!("{:.1} / {:.1}", t.0, t.1);
-        // Per knot: the whole sift less its fixed per-sample part, read off the sparsest row.
+        // Per knot: the whole sift (minimum) over the extrema; on sparse rows the per-sample
+        // passes dominate it.
         println!("{:<18} {:>7} {:>15} {:>15} {:>15} {:>9.2}", name, m, f(e), f(k), f(s), s.1 * 1e3 / m.max(1) as f64);
     }
     Ok(())

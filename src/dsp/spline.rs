@@ -116,8 +116,6 @@ pub fn eval_spline_pair(
     eval_pieces(xb, yb, b, outb);
 }
 
-
-
 #[inline(always)]
 fn check(xs: &[f64], ys: &[f64]) {
     let m = xs.len();
@@ -209,8 +207,8 @@ impl System {
             sb.rescale();
             r = end;
         }
-        a.rows(xa, &mut sa, joint.max(1), ka - 1);
-        b.rows(xb, &mut sb, joint.max(1), kb - 1);
+        a.rows(xa, &mut sa, joint, ka - 1);
+        b.rows(xb, &mut sb, joint, kb - 1);
         a.last_row(xa, &mut sa);
         b.last_row(xb, &mut sb);
         let (mut na, mut nb) = (a.back(0.0, joint, ka), b.back(0.0, joint, kb));
@@ -241,15 +239,11 @@ impl System {
     /// Interior rows `r0..r1` of this system alone, rescaling every [`RESCALE_ROWS`] rows.
     #[inline(always)]
     fn rows(&mut self, xs: &[f64], st: &mut Sweep, r0: usize, r1: usize) {
-        let slope = &self.slope[..];
         let mut r = r0;
         while r < r1 {
             let end = (r + RESCALE_ROWS).min(r1);
-            let spans = xs[r..end].iter().zip(&xs[r + 1..end + 1]).zip(&xs[r + 2..end + 2]);
-            let slopes = slope[r..end].iter().zip(&slope[r + 1..end + 1]);
-            for ((((&x0, &x1), &x2), (&s0, &s1)), (e, g)) in spans.zip(slopes).zip(self.e[r..end].iter_mut().zip(self.g[r..end].iter_mut())) {
-                let (hl, hr) = (x1 - x0, x2 - x1);
-                (*e, *g) = st.row(hl, 2.0 * (hl + hr), hr, 6.0 * (s1 - s0));
+            for i in r..end {
+                (self.e[i], self.g[i]) = self.interior_row(xs, st, i);
             }
             st.rescale();
             r = end;
@@ -506,9 +500,13 @@ mod tests {
     fn matches_dense_reference_on_random_knots() {
         let mut rng = Rng::new(7);
         let mut scratch = SplineScratch::default();
-        for m in [4usize, 5, 6, 9, 30, 200] {
+        // Whole-sample knots (EMD's, the weight-table path) and fractional ones (Horner only).
+        for (m, stretch) in [4usize, 5, 6, 9, 30, 200].into_iter().flat_map(|m| [(m, 1.0), (m, 0.73)]) {
             for _ in 0..20 {
-                let (xs, ys) = random_knots(&mut rng, m);
+                let (mut xs, ys) = random_knots(&mut rng, m);
+                for x in &mut xs {
+                    *x *= stretch;
+                }
                 let n = (xs[m - 1] + 3.0) as usize;
                 let mut out = vec![f64::NAN; n];
                 eval_spline(&xs, &ys, &mut out, &mut scratch);
