@@ -58,6 +58,14 @@ impl Sweep {
         (r * ip, u * ip)
     }
 
+    /// Interior row r (knot r+1) from knots `x0, x1, x2` (r..r+2) and slopes `s0, s1` (r, r+1):
+    /// `h_r M_r + 2 (h_r + h_{r+1}) M_{r+1} + h_{r+1} M_{r+2} = 6 (s_{r+1} - s_r)`.
+    #[inline(always)]
+    fn interior(&mut self, x0: f64, x1: f64, x2: f64, s0: f64, s1: f64) -> (f64, f64) {
+        let (hl, hr) = (x1 - x0, x2 - x1);
+        self.row(hl, 2.0 * (hl + hr), hr, 6.0 * (s1 - s0))
+    }
+
     /// Scale θ_{r-1} and θ_{r-2} together by 2^-e, e the exponent of θ_{r-1}: exact, and it
     /// keeps θ far from overflow.
     #[inline(always)]
@@ -140,6 +148,27 @@ fn eval_small(xs: &[f64], ys: &[f64], out: &mut [f64]) {
     }
 }
 
+/// Interior rows `r..end` of a system as exact-length slices, bound once per block so the
+/// sweep's loop has no bounds checks and keeps its pointers in registers: the knots r, r+1,
+/// r+2 and slopes r, r+1 of each row, and the sweep's outputs.
+struct Rows<'a> {
+    x0: &'a [f64],
+    x1: &'a [f64],
+    x2: &'a [f64],
+    s0: &'a [f64],
+    s1: &'a [f64],
+    e: &'a mut [f64],
+    g: &'a mut [f64],
+}
+
+impl<'a> Rows<'a> {
+    #[inline(always)]
+    fn of(sys: &'a mut System, xs: &'a [f64], r: usize, end: usize) -> Self {
+        let System { slope, e, g, .. } = sys;
+        Rows { x0: &xs[r..end], x1: &xs[r + 1..end + 1], x2: &xs[r + 2..end + 2], s0: &slope[r..end], s1: &slope[r + 1..end + 1], e: &mut e[r..end], g: &mut g[r..end] }
+    }
+}
+
 impl System {
     /// Slopes for the rows of the interior moments M_1 .. M_{m-2}; the not-a-knot conditions
     /// eliminate M_0 and M_{m-1}, which keeps the system tridiagonal.
@@ -152,8 +181,6 @@ impl System {
         }
         self.moments.resize(m, 0.0);
         self.slope.resize(m - 1, 0.0);
-        // Whole-sample test without a libm call: adding and removing 2^52 rounds to an integer.
-        const ROUND: f64 = 4_503_599_627_370_496.0;
         let mut fractional = false;
         // Exact-length slices and zipped iterators: no bounds checks, so the loop vectorises.
         for (((sl, &x0), &x1), (&y0, &y1)) in self.slope[..m - 1].iter_mut().zip(&xs[..m - 1]).zip(&xs[1..]).zip(ys[..m - 1].iter().zip(&ys[1..])) {
@@ -199,9 +226,12 @@ impl System {
         let mut r = 1;
         while r < joint {
             let end = (r + RESCALE_ROWS).min(joint);
-            for i in r..end {
-                (a.e[i], a.g[i]) = a.interior_row(xa, &mut sa, i);
-                (b.e[i], b.g[i]) = b.interior_row(xb, &mut sb, i);
+            let (ra, rb) = (Rows::of(a, xa, r, end), Rows::of(b, xb, r, end));
+            let a_rows = ra.x0.iter().zip(ra.x1).zip(ra.x2).zip(ra.s0.iter().zip(ra.s1)).zip(ra.e.iter_mut().zip(ra.g.iter_mut()));
+            let b_rows = rb.x0.iter().zip(rb.x1).zip(rb.x2).zip(rb.s0.iter().zip(rb.s1)).zip(rb.e.iter_mut().zip(rb.g.iter_mut()));
+            for (((((&xa0, &xa1), &xa2), (&sa0, &sa1)), (ea, ga)), ((((&xb0, &xb1), &xb2), (&sb0, &sb1)), (eb, gb))) in a_rows.zip(b_rows) {
+                (*ea, *ga) = sa.interior(xa0, xa1, xa2, sa0, sa1);
+                (*eb, *gb) = sb.interior(xb0, xb1, xb2, sb0, sb1);
             }
             sa.rescale();
             sb.rescale();
@@ -212,11 +242,13 @@ impl System {
         a.last_row(xa, &mut sa);
         b.last_row(xb, &mut sb);
         let (mut na, mut nb) = (a.back(0.0, joint, ka), b.back(0.0, joint, kb));
-        for i in (0..joint).rev() {
-            na = (-a.g[i]).mul_add(na, a.e[i]);
-            a.moments[i + 1] = na;
-            nb = (-b.g[i]).mul_add(nb, b.e[i]);
-            b.moments[i + 1] = nb;
+        let a_back = a.moments[1..=joint].iter_mut().zip(&a.e[..joint]).zip(&a.g[..joint]);
+        let b_back = b.moments[1..=joint].iter_mut().zip(&b.e[..joint]).zip(&b.g[..joint]);
+        for (((ma, &ea), &ga), ((mb, &eb), &gb)) in a_back.zip(b_back).rev() {
+            na = (-ga).mul_add(na, ea);
+            *ma = na;
+            nb = (-gb).mul_add(nb, eb);
+            *mb = nb;
         }
     }
 
@@ -229,21 +261,15 @@ impl System {
         st
     }
 
-    /// Interior row r (knot r+1): `h_r M_r + 2 (h_r + h_{r+1}) M_{r+1} + h_{r+1} M_{r+2} = 6 (s_{r+1} - s_r)`.
-    #[inline(always)]
-    fn interior_row(&self, xs: &[f64], st: &mut Sweep, r: usize) -> (f64, f64) {
-        let (hl, hr) = (xs[r + 1] - xs[r], xs[r + 2] - xs[r + 1]);
-        st.row(hl, 2.0 * (hl + hr), hr, 6.0 * (self.slope[r + 1] - self.slope[r]))
-    }
-
     /// Interior rows `r0..r1` of this system alone, rescaling every [`RESCALE_ROWS`] rows.
     #[inline(always)]
     fn rows(&mut self, xs: &[f64], st: &mut Sweep, r0: usize, r1: usize) {
         let mut r = r0;
         while r < r1 {
             let end = (r + RESCALE_ROWS).min(r1);
-            for i in r..end {
-                (self.e[i], self.g[i]) = self.interior_row(xs, st, i);
+            let rw = Rows::of(self, xs, r, end);
+            for ((((&x0, &x1), &x2), (&s0, &s1)), (e, g)) in rw.x0.iter().zip(rw.x1).zip(rw.x2).zip(rw.s0.iter().zip(rw.s1)).zip(rw.e.iter_mut().zip(rw.g.iter_mut())) {
+                (*e, *g) = st.interior(x0, x1, x2, s0, s1);
             }
             st.rescale();
             r = end;
@@ -317,21 +343,26 @@ fn eval_pieces(xs: &[f64], ys: &[f64], sys: &System, out: &mut [f64]) {
     let mut lo = if i + 1 == np { n } else { (xs[i + 1] as i64 as usize).min(n) };
     general_piece(xs, ys, sys, i, 0, lo, out);
     i += 1;
-    while lo < n && i + 1 < np {
-        // Here lo == xs[i]: pieces follow each other on whole samples.
-        let hu = (xs[i + 1] - xs[i]) as i64 as usize;
-        let (yi, yj, mi, mj) = (ys[i], ys[i + 1], mo[i], mo[i + 1]);
-        if hu <= 8 && lo + 8 <= n {
+    // Pieces i..np-2 as exact slices of their end knots: no bounds checks in the loop.
+    let first = i.min(np - 1);
+    let ends = xs[first..np - 1].iter().zip(&xs[first + 1..np]).zip(ys[first..np - 1].iter().zip(&ys[first + 1..np])).zip(mo[first..np - 1].iter().zip(&mo[first + 1..np]));
+    for (p, (((&x0, &x1), (&yi, &yj)), (&mi, &mj))) in ends.enumerate() {
+        if lo >= n {
+            break;
+        }
+        // Here lo == x0: pieces follow each other on whole samples. The spacing is a whole
+        // number below 2^52, so adding 2^52 puts it in the low mantissa bits.
+        let hu = ((x1 - x0) + ROUND).to_bits().wrapping_sub(ROUND.to_bits()) as usize;
+        if let (true, Some(chunk)) = (hu <= 8, out.get_mut(lo..lo + 8)) {
             // Whole chunks written unconditionally; what spills past the piece is overwritten
             // by the pieces after it, which go left to right and cover every later sample.
-            weighted::<8>(&WEIGHTS[hu], yi, yj, mi, mj, &mut out[lo..lo + 8]);
-        } else if hu <= TABLE_MAX_H && lo + TABLE_MAX_H <= n {
-            weighted::<TABLE_MAX_H>(&WEIGHTS[hu], yi, yj, mi, mj, &mut out[lo..lo + TABLE_MAX_H]);
+            weighted::<8>(&WEIGHTS[hu], yi, yj, mi, mj, chunk);
+        } else if let (true, Some(chunk)) = (hu <= TABLE_MAX_H, out.get_mut(lo..lo + TABLE_MAX_H)) {
+            weighted::<TABLE_MAX_H>(&WEIGHTS[hu], yi, yj, mi, mj, chunk);
         } else {
-            general_piece(xs, ys, sys, i, lo, (lo + hu).min(n), out);
+            general_piece(xs, ys, sys, first + p, lo, (lo + hu).min(n), out);
         }
         lo += hu;
-        i += 1;
     }
     if lo < n {
         general_piece(xs, ys, sys, np - 1, lo, n, out);
@@ -347,6 +378,10 @@ fn general_piece(xs: &[f64], ys: &[f64], sys: &System, i: usize, lo: usize, hi: 
     let b = sys.slope[i] - h * (2.0 * mi + mj) * (1.0 / 6.0);
     eval_piece(xs[i], ys[i], b, 0.5 * mi, (mj - mi) / h * (1.0 / 6.0), lo, hi, out);
 }
+
+/// 2^52: adding it to a non-negative f64 below 2^52 rounds to a whole number (and puts that
+/// number in the low mantissa bits).
+const ROUND: f64 = 4_503_599_627_370_496.0;
 
 /// Longest piece (samples) written from the weight table.
 const TABLE_MAX_H: usize = 16;
