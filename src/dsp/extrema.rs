@@ -34,8 +34,8 @@ pub fn find_extrema(x: &[f64], ext: &mut Extrema) {
     // scan (the comparisons of noise are unpredictable) runs first; it reports whether it met
     // either case, and then the exact plateau-aware scan redoes the work.
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx512f") {
-        // SAFETY: the CPU supports AVX-512F, checked just above.
+    if std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512dq") {
+        // SAFETY: the CPU supports AVX-512F and DQ, checked just above.
         if !unsafe { find_extrema_fast_avx512(x, ext) } {
             find_extrema_exact(x, ext);
         }
@@ -93,7 +93,7 @@ unsafe fn find_extrema_fast_avx2(x: &[f64], ext: &mut Extrema) -> bool {
         scan.word(base, g, l, sa ^ sb);
     }
     scan.special |= ((_mm256_movemask_pd(zero) != 0) | (x[n - 1] == 0.0)) as u64;
-    scan.finish(ext)
+    scan.finish()
 }
 
 /// Branchless scan valid when no two neighbours are equal and no sample is exactly zero;
@@ -149,10 +149,12 @@ fn find_extrema_fast(x: &[f64], ext: &mut Extrema) -> bool {
     special == 0
 }
 
-/// [`find_extrema_fast_avx2`] with AVX-512 comparisons, which yield the bit masks directly:
-/// about a quarter of the instructions per sample.
+/// [`find_extrema_fast_avx2`] with AVX-512: comparisons yield the bit masks directly, the
+/// sign bits come from a mask move off the comparison port, and the set bits are read off
+/// by compressing index vectors (16 at a time) rather than one trailing-zero count per
+/// extremum, so a dense word costs a fixed few instructions and no mispredicted loop exit.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,bmi1,popcnt")]
+#[target_feature(enable = "avx512f,avx512dq,bmi1,popcnt")]
 unsafe fn find_extrema_fast_avx512(x: &[f64], ext: &mut Extrema) -> bool {
     use std::arch::x86_64::*;
     let n = x.len();
@@ -162,8 +164,8 @@ unsafe fn find_extrema_fast_avx512(x: &[f64], ext: &mut Extrema) -> bool {
     let p = x.as_ptr();
     for w in 0..scan.words {
         let base = w * 64;
-        let (mut g, mut l, mut sa, mut sb) = (0u64, 0u64, 0u64, 0u64);
         if base + 64 < n {
+            let (mut g, mut l, mut sa) = (0u64, 0u64, 0u64);
             for q in 0..8 {
                 let i = base + 8 * q;
                 // SAFETY: i + 8 <= base + 64 < n, so both 8-wide loads are in bounds.
@@ -172,26 +174,30 @@ unsafe fn find_extrema_fast_avx512(x: &[f64], ext: &mut Extrema) -> bool {
                 let sh = 8 * q as u32;
                 g |= (_mm512_cmp_pd_mask::<_CMP_GT_OQ>(b, a) as u64) << sh;
                 l |= (_mm512_cmp_pd_mask::<_CMP_LT_OQ>(b, a) as u64) << sh;
-                sa |= (_mm512_cmp_pd_mask::<_CMP_LT_OQ>(a, zeros) as u64) << sh;
-                sb |= (_mm512_cmp_pd_mask::<_CMP_LT_OQ>(b, zeros) as u64) << sh;
+                sa |= (_mm512_movepi64_mask(_mm512_castpd_si512(a)) as u64) << sh;
                 zero |= _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(a, zeros);
             }
+            // The signs of the right-hand samples are those of the left-hand ones one along.
+            let sb = (sa >> 1) | (x[base + 64].to_bits() >> 63) << 63;
             scan.special |= !(g | l);
+            // SAFETY: AVX-512F is enabled for this function.
+            unsafe { scan.word_avx512(base, g, l, sa ^ sb) };
         } else {
-            (g, l, sa, sb) = scan.last_word(x, base);
+            let (g, l, sa, sb) = scan.last_word(x, base);
+            scan.word(base, g, l, sa ^ sb);
         }
-        scan.word(base, g, l, sa ^ sb);
     }
     scan.special |= ((zero != 0) | (x[n - 1] == 0.0)) as u64;
-    scan.finish(ext)
+    scan.finish()
 }
 
 /// The scalar bookkeeping shared by the bit-mask scans: word carries, the special-case flag,
-/// zero crossings and the read-off of set bits into index lists.
-struct MaskScan {
-    /// Full-length index buffers taken from the [`Extrema`] and given back by `finish`.
-    maxb: Vec<u32>,
-    minb: Vec<u32>,
+/// zero crossings and the read-off of set bits, written straight into the index lists.
+struct MaskScan<'a> {
+    ext: &'a mut Extrema,
+    /// The index lists' buffers, reserved for every sample plus one 16-index store of slack.
+    maxp: *mut u32,
+    minp: *mut u32,
     nmax: usize,
     nmin: usize,
     words: usize,
@@ -202,23 +208,22 @@ struct MaskScan {
     zc: u32,
 }
 
-impl MaskScan {
-    /// Clear `ext` and take its index buffers; `None` below three samples.
+impl<'a> MaskScan<'a> {
+    /// Clear `ext` and reserve its index lists; `None` below three samples.
     #[inline(always)]
-    fn start(n: usize, ext: &mut Extrema) -> Option<Self> {
+    fn start(n: usize, ext: &'a mut Extrema) -> Option<Self> {
         ext.zero_crossings = 0;
         ext.max_idx.clear();
         ext.min_idx.clear();
         if n < 3 {
             return None;
         }
-        if ext.max_buf.len() < n {
-            ext.max_buf.resize(n, 0);
-            ext.min_buf.resize(n, 0);
-        }
+        ext.max_idx.reserve(n + 16);
+        ext.min_idx.reserve(n + 16);
+        let (maxp, minp) = (ext.max_idx.as_mut_ptr(), ext.min_idx.as_mut_ptr());
         // Pairs (x[i], x[i+1]) for i < n-1; pair bits at i >= n-1 are zero.
         let pairs = n - 1;
-        Some(MaskScan { maxb: std::mem::take(&mut ext.max_buf), minb: std::mem::take(&mut ext.min_buf), nmax: 0, nmin: 0, words: pairs.div_ceil(64), pairs, g_prev: 0, l_prev: 0, special: 0, zc: 0 })
+        Some(MaskScan { ext, maxp, minp, nmax: 0, nmin: 0, words: pairs.div_ceil(64), pairs, g_prev: 0, l_prev: 0, special: 0, zc: 0 })
     }
 
     /// The last, partial word, scalar: rise, fall and sign bits of pairs up to n-2.
@@ -236,36 +241,71 @@ impl MaskScan {
         (g, l, sa, sb)
     }
 
-    /// Record one word: maxima at `G[i-1] & L[i]`, minima at `L[i-1] & G[i]`; `flips` has a
-    /// bit per sign change. A maximum or minimum needs both of its pairs, and bits past the
-    /// last pair are zero, so no index reaches n-1.
+    /// Maxima at `G[i-1] & L[i]`, minima at `L[i-1] & G[i]` of one word; `flips` has a bit per
+    /// sign change. A maximum or minimum needs both of its pairs, and bits past the last pair
+    /// are zero, so no index reaches n-1.
+    #[inline(always)]
+    fn masks(&mut self, g: u64, l: u64, flips: u64) -> (u64, u64) {
+        self.zc += flips.count_ones();
+        let mx = ((g << 1) | (self.g_prev >> 63)) & l;
+        let mn = ((l << 1) | (self.l_prev >> 63)) & g;
+        (self.g_prev, self.l_prev) = (g, l);
+        (mx, mn)
+    }
+
+    /// Record one word, reading set bits off with trailing-zero counts.
     #[inline(always)]
     fn word(&mut self, base: usize, g: u64, l: u64, flips: u64) {
-        self.zc += flips.count_ones();
-        let mut mx = ((g << 1) | (self.g_prev >> 63)) & l;
-        let mut mn = ((l << 1) | (self.l_prev >> 63)) & g;
-        (self.g_prev, self.l_prev) = (g, l);
+        let (mut mx, mut mn) = self.masks(g, l, flips);
         while mx != 0 {
-            self.maxb[self.nmax] = (base as u32) + mx.trailing_zeros();
+            // SAFETY: at most (n-1)/2 maxima, within the n + 16 reserved.
+            unsafe { *self.maxp.add(self.nmax) = (base as u32) + mx.trailing_zeros() };
             self.nmax += 1;
             mx &= mx - 1;
         }
         while mn != 0 {
-            self.minb[self.nmin] = (base as u32) + mn.trailing_zeros();
+            // SAFETY: as for the maxima.
+            unsafe { *self.minp.add(self.nmin) = (base as u32) + mn.trailing_zeros() };
             self.nmin += 1;
             mn &= mn - 1;
         }
     }
 
-    /// Copy the indices out; true when no equal neighbours and no zeros were met.
+    /// Record one word, reading set bits off by compressing index vectors: each 16-bit
+    /// quarter stores 16 indices whole and advances by its count of set bits.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,popcnt")]
+    #[inline]
+    unsafe fn word_avx512(&mut self, base: usize, g: u64, l: u64, flips: u64) {
+        use std::arch::x86_64::*;
+        let (mx, mn) = self.masks(g, l, flips);
+        if mx | mn == 0 {
+            return;
+        }
+        let iota = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+        for q in 0..4 {
+            let idx = _mm512_add_epi32(iota, _mm512_set1_epi32((base + 16 * q) as i32));
+            let (km, kn) = ((mx >> (16 * q)) as u16, (mn >> (16 * q)) as u16);
+            // SAFETY: nmax, nmin <= (n-1)/2 and 16 indices fit in the n + 16 reserved.
+            unsafe {
+                _mm512_storeu_si512(self.maxp.add(self.nmax).cast(), _mm512_maskz_compress_epi32(km, idx));
+                _mm512_storeu_si512(self.minp.add(self.nmin).cast(), _mm512_maskz_compress_epi32(kn, idx));
+            }
+            self.nmax += km.count_ones() as usize;
+            self.nmin += kn.count_ones() as usize;
+        }
+    }
+
+    /// Set the index lists' lengths; true when no equal neighbours and no zeros were met.
     #[inline(always)]
-    fn finish(self, ext: &mut Extrema) -> bool {
-        let MaskScan { maxb, minb, nmax, nmin, special, zc, .. } = self;
-        ext.max_idx.extend_from_slice(&maxb[..nmax]);
-        ext.min_idx.extend_from_slice(&minb[..nmin]);
-        (ext.max_buf, ext.min_buf) = (maxb, minb);
-        ext.zero_crossings = zc as usize;
-        special == 0
+    fn finish(self) -> bool {
+        // SAFETY: the first nmax (nmin) entries were written, within the reserved capacity.
+        unsafe {
+            self.ext.max_idx.set_len(self.nmax);
+            self.ext.min_idx.set_len(self.nmin);
+        }
+        self.ext.zero_crossings = self.zc as usize;
+        self.special == 0
     }
 }
 
@@ -506,8 +546,8 @@ mod tests {
                 // SAFETY: only called on CPUs with AVX2.
                 v.push(("avx2", |x, e| unsafe { find_extrema_fast_avx2(x, e) }));
             }
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                // SAFETY: only called on CPUs with AVX-512F.
+            if std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512dq") {
+                // SAFETY: only called on CPUs with AVX-512F and DQ.
                 v.push(("avx512", |x, e| unsafe { find_extrema_fast_avx512(x, e) }));
             }
         }
@@ -517,7 +557,7 @@ mod tests {
     #[test]
     fn fast_scans_agree_with_exact_scan() {
         let mut rng = crate::dsp::rng::Rng::new(2);
-        for n in [3usize, 4, 10, 63, 64, 65, 66, 127, 128, 129, 1000] {
+        for n in [3usize, 4, 10, 63, 64, 65, 66, 127, 128, 129, 1000, 4099] {
             for quantise in [false, true] {
                 // Quantised values make plateaus and zeros, which the fast scans must report.
                 let x: Vec<f64> = (0..n).map(|_| { let g = rng.gaussian(); if quantise { g.round() } else { g } }).collect();
