@@ -288,10 +288,17 @@ impl CeemdanPlan {
                     envs.fetch_add(rep.envelopes as u64, Ordering::Relaxed);
                     if cfg.formulation == Formulation::Iceemdan {
                         // Local mean M(y) = y - E_1(y), with y rebuilt from r and the noise.
-                        let (row, beta) = row.unwrap_or((&[], 0.0));
-                        for (j, o) in out.iter_mut().enumerate() {
-                            let y = r_ref[j] + row.get(j).map_or(0.0, |&w| beta * w as f64);
-                            *o = y - *o;
+                        match row {
+                            Some((w, beta)) => {
+                                for ((o, &rv), &wv) in out.iter_mut().zip(r_ref).zip(w) {
+                                    *o = (rv + beta * wv as f64) - *o;
+                                }
+                            }
+                            None => {
+                                for (o, &rv) in out.iter_mut().zip(r_ref) {
+                                    *o = rv - *o;
+                                }
+                            }
                         }
                     }
                 }

@@ -134,14 +134,12 @@ pub struct SiftScratch {
     spline: SplineScratch,
     upper: Vec<f64>,
     lower: Vec<f64>,
-    /// The proto-IMF being sifted; it trades places with `lower` after each sift.
-    work: Vec<f64>,
 }
 
 impl SiftScratch {
     /// Scratch sized for signals of `n` samples.
     pub fn new(n: usize) -> Self {
-        SiftScratch { upper: vec![0.0; n], lower: vec![0.0; n], work: Vec::with_capacity(n), ..Default::default() }
+        SiftScratch { upper: vec![0.0; n], lower: vec![0.0; n], ..Default::default() }
     }
 }
 
@@ -161,7 +159,7 @@ pub fn can_sift(x: &[f64], scratch: &mut SiftScratch) -> bool {
 /// exactly rounded everywhere (hardware FMA here, libm's `fma` in the portable build), so
 /// every value sees the same operations and roundings and the result is bit-identical to the
 /// portable build.
-pub fn sift(h: &mut [f64], cfg: &SiftConfig, scratch: &mut SiftScratch) -> SiftReport {
+pub fn sift(h: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mut SiftScratch) -> SiftReport {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
         // SAFETY: the CPU supports AVX2 and FMA, checked just above.
@@ -172,26 +170,20 @@ pub fn sift(h: &mut [f64], cfg: &SiftConfig, scratch: &mut SiftScratch) -> SiftR
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
-unsafe fn sift_avx2(h: &mut [f64], cfg: &SiftConfig, scratch: &mut SiftScratch) -> SiftReport {
+unsafe fn sift_avx2(h: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mut SiftScratch) -> SiftReport {
     sift_impl(h, cfg, scratch)
 }
 
 /// The sift compiled for the baseline target only.
-pub fn sift_portable(h: &mut [f64], cfg: &SiftConfig, scratch: &mut SiftScratch) -> SiftReport {
+pub fn sift_portable(h: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mut SiftScratch) -> SiftReport {
     sift_impl(h, cfg, scratch)
 }
 
 #[inline(always)]
-fn sift_impl(h: &mut [f64], cfg: &SiftConfig, scratch: &mut SiftScratch) -> SiftReport {
-    // The sift works on a scratch copy, so a pass can write the next proto-IMF beside the
-    // current one and the buffers swap instead of being copied.
-    let mut cur = std::mem::take(&mut scratch.work);
-    cur.clear();
-    cur.extend_from_slice(h);
-    let rep = sift_loop(&mut cur, cfg, scratch);
-    h.copy_from_slice(&cur);
-    scratch.work = cur;
-    rep
+fn sift_impl(h: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mut SiftScratch) -> SiftReport {
+    // A pass writes the next proto-IMF beside the current one and the buffers trade places,
+    // so the caller's buffer may come back as one of the scratch's (all are h's length).
+    sift_loop(h, cfg, scratch)
 }
 
 #[inline(always)]

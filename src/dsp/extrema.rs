@@ -383,6 +383,7 @@ pub struct EnvelopeKnots {
 ///
 /// Returns `false` when there are too few extrema for envelopes (fewer than three, or no
 /// maximum or no minimum); the knots are then unspecified.
+#[inline]
 pub fn envelope_knots(x: &[f64], ext: &Extrema, nbsym: usize, k: &mut EnvelopeKnots) -> bool {
     let (imax, imin) = (&ext.max_idx[..], &ext.min_idx[..]);
     if imax.is_empty() || imin.is_empty() || imax.len() + imin.len() < 3 || nbsym == 0 {
@@ -489,6 +490,7 @@ pub fn envelope_knots(x: &[f64], ext: &Extrema, nbsym: usize, k: &mut EnvelopeKn
 }
 
 #[allow(clippy::too_many_arguments)]
+#[inline(always)]
 fn fill(t: &mut Vec<f64>, v: &mut Vec<f64>, x: &[f64], left: &[u32], lsym: u32, mid: &[u32], right: &[u32], rsym: u32) {
     t.clear();
     v.clear();
