@@ -9,7 +9,7 @@ use std::fmt;
 use std::str::FromStr;
 
 use super::extrema::{envelope_knots, find_extrema, is_monotonic, EnvelopeKnots, Extrema};
-use super::spline::{eval_spline_pair, SplineScratch};
+use super::spline::SplineScratch;
 
 /// When to stop sifting one IMF. Every rule is also capped by a maximum number of sifts.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -150,7 +150,8 @@ pub fn can_sift(x: &[f64], scratch: &mut SiftScratch) -> bool {
     !e.max_idx.is_empty() && !e.min_idx.is_empty() && e.count() >= 3
 }
 
-/// Sift `h` in place into its first IMF.
+/// Sift `h` into its first IMF. The sift trades buffers with the scratch, so `h` may come back
+/// holding another allocation of the same length.
 ///
 /// If `h` has too few extrema for envelopes it is left unchanged with `sifts == 0`.
 ///
@@ -218,34 +219,31 @@ fn sift_loop(cur: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mut SiftScratch) ->
         if !envelope_knots(cur, &scratch.ext, cfg.nbsym, &mut scratch.knots) {
             return rep;
         }
-        let k = &scratch.knots;
-        eval_spline_pair((&k.max_t, &k.max_v, &mut scratch.upper), (&k.min_t, &k.min_v, &mut scratch.lower), &mut scratch.spline);
         rep.envelopes += 2;
-        // One pass: the rule's statistics of the current proto-IMF and the next one, written
-        // over the lower envelope (each sample is read before it is overwritten).
-        let up = &scratch.upper[..n];
-        let next = &mut scratch.lower[..n];
+        // One pass in cache-sized tiles: each tile's envelopes are written, then the rule's
+        // statistics of the current proto-IMF and the next one (over the lower envelope) are
+        // taken while the tile is still in L1.
         match cfg.stop {
             StopRule::Rilling { theta1, theta2, alpha } => {
                 // The rule is judged on the current proto-IMF; it is the IMF if the rule holds.
-                let (over1, over2) = subtract_rilling(cur, up, next, theta1, theta2);
-                if (over1 as f64) <= alpha * n as f64 && !over2 {
+                let r = tiled(cur, scratch, Rilling { theta1, theta2, over1: 0, over2: 0 });
+                if (r.over1 as f64) <= alpha * n as f64 && r.over2 == 0 {
                     rep.converged = true;
                     return rep;
                 }
                 rep.sifts += 1;
             }
             StopRule::Sd(threshold) => {
-                let (num, den) = subtract_sd(cur, up, next);
+                let r = tiled(cur, scratch, Sd { num: 0.0, den: 0.0 });
                 rep.sifts += 1;
-                if num < threshold * den {
+                if r.num < threshold * r.den {
                     std::mem::swap(cur, &mut scratch.lower);
                     rep.converged = true;
                     return rep;
                 }
             }
             StopRule::Fixed(count) => {
-                subtract_mean(cur, up, next);
+                tiled(cur, scratch, Mean);
                 rep.sifts += 1;
                 if rep.sifts >= count {
                     std::mem::swap(cur, &mut scratch.lower);
@@ -254,7 +252,7 @@ fn sift_loop(cur: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mut SiftScratch) ->
                 }
             }
             StopRule::SNumber(_) => {
-                subtract_mean(cur, up, next);
+                tiled(cur, scratch, Mean);
                 rep.sifts += 1;
             }
         }
@@ -262,43 +260,94 @@ fn sift_loop(cur: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mut SiftScratch) ->
     }
 }
 
-/// `next = h - (up + lo) / 2` with `lo` read from and overwritten by `next`.
+/// Samples per tile of the envelope and rule pass: the tile's proto-IMF and two envelopes
+/// (24 KiB) stay in a 48 KiB L1 data cache.
+const TILE: usize = 1024;
+
+/// Write both envelopes of the knots in `scratch` and run `pass` over `cur` a tile at a time;
+/// the next proto-IMF goes over the lower envelope. Returns the pass with its statistics.
 #[inline(always)]
-fn subtract_mean(h: &[f64], up: &[f64], next: &mut [f64]) {
-    for ((v, &x), &u) in next.iter_mut().zip(h).zip(up) {
-        *v = x - 0.5 * (u + *v);
+fn tiled<P: TilePass>(cur: &[f64], scratch: &mut SiftScratch, mut pass: P) -> P {
+    let n = cur.len();
+    let SiftScratch { knots: k, spline, upper, lower, .. } = scratch;
+    let (up, lo) = (&mut upper[..n], &mut lower[..n]);
+    let mut ev = spline.solve_pair((&k.max_t, &k.max_v), (&k.min_t, &k.min_v));
+    let mut t = 0;
+    while t < n {
+        let end = (t + TILE).min(n);
+        ev.until(end, up, lo);
+        pass.tile(&cur[t..end], &up[t..end], &mut lo[t..end]);
+        t = end;
+    }
+    pass
+}
+
+/// One stop rule's pass over a tile: `next = h - (up + lo) / 2`, with `lo` read from and
+/// overwritten by `next`, and the rule's running statistics. A trait, not a closure:
+/// closures do not inherit the dispatched sift's target features.
+trait TilePass {
+    fn tile(&mut self, h: &[f64], up: &[f64], next: &mut [f64]);
+}
+
+/// The subtraction alone (fixed count and S-number rules).
+struct Mean;
+
+impl TilePass for Mean {
+    #[inline(always)]
+    fn tile(&mut self, h: &[f64], up: &[f64], next: &mut [f64]) {
+        for ((v, &x), &u) in next.iter_mut().zip(h).zip(up) {
+            *v = x - 0.5 * (u + *v);
+        }
     }
 }
 
-/// [`subtract_mean`] plus the Rilling rule's statistics of `h`: the number of samples with
-/// |mean| > theta1 * amplitude and whether any has |mean| > theta2 * amplitude (amplitude
-/// `|up - lo| / 2`). Compared without dividing: a zero amplitude with a non-zero mean counts as
-/// exceeding, 0/0 (NaN) as not, as in the peers. Integer reductions, so the pass vectorises.
-#[inline(always)]
-fn subtract_rilling(h: &[f64], up: &[f64], next: &mut [f64], theta1: f64, theta2: f64) -> (u64, bool) {
-    let (mut c1, mut c2) = (0u64, 0u64);
-    for ((v, &x), &u) in next.iter_mut().zip(h).zip(up) {
-        let mean = 0.5 * (u + *v);
-        let am = mean.abs();
-        let amp = 0.5 * (u - *v).abs();
-        c1 += (am > theta1 * amp) as u64;
-        c2 |= (am > theta2 * amp) as u64;
-        *v = x - mean;
-    }
-    (c1, c2 != 0)
+/// The Rilling rule's statistics of `h`: the number of samples with |mean| > theta1 *
+/// amplitude and whether any has |mean| > theta2 * amplitude (amplitude `|up - lo| / 2`).
+/// Compared without dividing: a zero amplitude with a non-zero mean counts as exceeding, 0/0
+/// (NaN) as not, as in the peers. Integer reductions, so the pass vectorises.
+struct Rilling {
+    theta1: f64,
+    theta2: f64,
+    over1: u64,
+    over2: u64,
 }
 
-/// [`subtract_mean`] plus the SD rule's sums: squared mean envelope and squared next proto-IMF.
-#[inline(always)]
-fn subtract_sd(h: &[f64], up: &[f64], next: &mut [f64]) -> (f64, f64) {
-    let (mut num, mut den) = (0.0, 0.0);
-    for ((v, &x), &u) in next.iter_mut().zip(h).zip(up) {
-        let mean = 0.5 * (u + *v);
-        *v = x - mean;
-        num += mean * mean;
-        den += *v * *v;
+impl TilePass for Rilling {
+    #[inline(always)]
+    fn tile(&mut self, h: &[f64], up: &[f64], next: &mut [f64]) {
+        let (mut c1, mut c2) = (0u64, 0u64);
+        for ((v, &x), &u) in next.iter_mut().zip(h).zip(up) {
+            let mean = 0.5 * (u + *v);
+            let am = mean.abs();
+            let amp = 0.5 * (u - *v).abs();
+            c1 += (am > self.theta1 * amp) as u64;
+            c2 |= (am > self.theta2 * amp) as u64;
+            *v = x - mean;
+        }
+        self.over1 += c1;
+        self.over2 |= c2;
     }
-    (num, den)
+}
+
+/// The SD rule's sums: squared mean envelope and squared next proto-IMF, accumulated in
+/// sample order across tiles (the same sums as one pass).
+struct Sd {
+    num: f64,
+    den: f64,
+}
+
+impl TilePass for Sd {
+    #[inline(always)]
+    fn tile(&mut self, h: &[f64], up: &[f64], next: &mut [f64]) {
+        let (mut num, mut den) = (self.num, self.den);
+        for ((v, &x), &u) in next.iter_mut().zip(h).zip(up) {
+            let mean = 0.5 * (u + *v);
+            *v = x - mean;
+            num += mean * mean;
+            den += *v * *v;
+        }
+        (self.num, self.den) = (num, den);
+    }
 }
 
 /// An EMD-family decomposition: IMFs from high to low frequency plus the residue; their sum is

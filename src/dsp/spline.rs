@@ -30,6 +30,13 @@ struct System {
     k: usize,
     /// Every knot sits on a whole sample (as EMD's do), so pieces can use the weight table.
     whole: bool,
+    /// Fewer than four knots: the line or parabola of [`eval_small`].
+    small: bool,
+    /// Evaluation progress ([`System::advance`]): whether the first piece is written, the
+    /// next piece, and the first sample not yet final.
+    started: bool,
+    next_piece: usize,
+    next_sample: usize,
 }
 
 /// Rows between rescalings of the continuants in the forward sweep. Each pivot is at most
@@ -86,14 +93,13 @@ impl Sweep {
 /// (checked in debug builds only; the EMD caller guarantees it).
 pub fn eval_spline(xs: &[f64], ys: &[f64], out: &mut [f64], scratch: &mut SplineScratch) {
     check(xs, ys);
-    if xs.len() >= 4 {
-        scratch.a.assemble(xs, ys);
-        scratch.a.solve(xs);
-        scratch.a.end_moments(xs);
-        eval_pieces(xs, ys, &scratch.a, out);
-    } else {
-        eval_small(xs, ys, out);
+    let a = &mut scratch.a;
+    a.prepare(xs, ys);
+    if !a.small {
+        a.solve(xs);
+        a.end_moments(xs);
     }
+    a.advance(xs, ys, out, out.len());
 }
 
 /// Evaluate two splines (the upper and lower envelopes) at once. The tridiagonal solves are
@@ -107,21 +113,56 @@ pub fn eval_spline_pair(
     (xb, yb, outb): (&[f64], &[f64], &mut [f64]),
     scratch: &mut SplineScratch,
 ) {
-    check(xa, ya);
-    check(xb, yb);
-    if xa.len() < 4 || xb.len() < 4 {
-        eval_spline(xa, ya, outa, scratch);
-        eval_spline(xb, yb, outb, scratch);
-        return;
+    let n = outa.len();
+    scratch.solve_pair((xa, ya), (xb, yb)).until(n, outa, outb);
+}
+
+impl SplineScratch {
+    /// Solve two splines (the upper and lower envelopes) for evaluation a stretch at a time,
+    /// so a caller can consume each stretch while it is still in cache.
+    ///
+    /// # Panics
+    /// As [`eval_spline`], for either spline.
+    #[inline(always)]
+    pub fn solve_pair<'a>(&'a mut self, (xa, ya): (&'a [f64], &'a [f64]), (xb, yb): (&'a [f64], &'a [f64])) -> PairEval<'a> {
+        check(xa, ya);
+        check(xb, yb);
+        let SplineScratch { a, b } = self;
+        a.prepare(xa, ya);
+        b.prepare(xb, yb);
+        match (a.small, b.small) {
+            (false, false) => System::solve_pair(a, xa, b, xb),
+            (false, true) => a.solve(xa),
+            (true, false) => b.solve(xb),
+            (true, true) => {}
+        }
+        for (sys, xs) in [(&mut *a, xa), (&mut *b, xb)] {
+            if !sys.small {
+                sys.end_moments(xs);
+            }
+        }
+        PairEval { xa, ya, xb, yb, s: self }
     }
-    let SplineScratch { a, b } = scratch;
-    a.assemble(xa, ya);
-    b.assemble(xb, yb);
-    System::solve_pair(a, xa, b, xb);
-    a.end_moments(xa);
-    b.end_moments(xb);
-    eval_pieces(xa, ya, a, outa);
-    eval_pieces(xb, yb, b, outb);
+}
+
+/// A solved spline pair ([`SplineScratch::solve_pair`]) being written out.
+pub struct PairEval<'a> {
+    xa: &'a [f64],
+    ya: &'a [f64],
+    xb: &'a [f64],
+    yb: &'a [f64],
+    s: &'a mut SplineScratch,
+}
+
+impl PairEval<'_> {
+    /// Make samples `..until` of both outputs final. Every call must pass the same two
+    /// full-length outputs; samples at or past `until` may be written too (scratch values or
+    /// final ones), so a caller may only overwrite samples below `until`.
+    #[inline(always)]
+    pub fn until(&mut self, until: usize, outa: &mut [f64], outb: &mut [f64]) {
+        self.s.a.advance(self.xa, self.ya, outa, until);
+        self.s.b.advance(self.xb, self.yb, outb, until);
+    }
 }
 
 #[inline(always)]
@@ -171,10 +212,15 @@ impl<'a> Rows<'a> {
 
 impl System {
     /// Slopes for the rows of the interior moments M_1 .. M_{m-2}; the not-a-knot conditions
-    /// eliminate M_0 and M_{m-1}, which keeps the system tridiagonal.
+    /// eliminate M_0 and M_{m-1}, which keeps the system tridiagonal. Resets the evaluation.
     #[inline(always)]
-    fn assemble(&mut self, xs: &[f64], ys: &[f64]) {
+    fn prepare(&mut self, xs: &[f64], ys: &[f64]) {
+        (self.started, self.next_piece, self.next_sample) = (false, 0, 0);
         let m = xs.len();
+        self.small = m < 4;
+        if self.small {
+            return;
+        }
         let k = m - 2;
         for v in [&mut self.e, &mut self.g] {
             v.resize(k, 0.0);
@@ -315,57 +361,81 @@ impl System {
 /// written from tabulated weights of its two values and two moments (see [`WEIGHTS`]): no
 /// per-piece coefficients and no loop with an unpredictable exit. Other pieces get their
 /// Horner coefficients and a vectorised loop.
-#[inline(always)]
-fn eval_pieces(xs: &[f64], ys: &[f64], sys: &System, out: &mut [f64]) {
-    let n = out.len();
-    let np = xs.len() - 1;
-    let mo = &sys.moments;
-    if !sys.whole {
-        let mut lo = 0usize;
-        for i in 0..np {
-            let hi = if i + 1 == np { n } else { first_at_or_after(xs[i + 1]).min(n) };
-            if hi > lo {
-                general_piece(xs, ys, sys, i, lo, hi, out);
-                lo = hi;
+impl System {
+    /// Make samples `..until` of `out` final (pieces evaluated in order from where the last
+    /// call stopped); see [`PairEval::until`]. Fractional knots and small systems are written
+    /// whole on the first call.
+    #[inline(always)]
+    fn advance(&mut self, xs: &[f64], ys: &[f64], out: &mut [f64], until: usize) {
+        let n = out.len();
+        if self.next_sample >= until.min(n) && self.started {
+            return;
+        }
+        self.started = true;
+        if self.small {
+            eval_small(xs, ys, out);
+            self.next_sample = n;
+            return;
+        }
+        let np = xs.len() - 1;
+        if !self.whole {
+            let mut lo = 0usize;
+            for i in 0..np {
+                let hi = if i + 1 == np { n } else { first_at_or_after(xs[i + 1]).min(n) };
+                if hi > lo {
+                    general_piece(xs, ys, self, i, lo, hi, out);
+                    lo = hi;
+                }
+                if lo >= n {
+                    break;
+                }
             }
-            if lo >= n {
+            self.next_sample = n;
+            return;
+        }
+        if self.next_piece == 0 && self.next_sample == 0 {
+            // Skip the pieces left of sample 0; the first piece reaching past it (it may start
+            // before 0) and the last one (it may extrapolate) take the general path.
+            let mut i = 0;
+            while i + 1 < np && xs[i + 1] <= 0.0 {
+                i += 1;
+            }
+            let lo = if i + 1 == np { n } else { (xs[i + 1] as i64 as usize).min(n) };
+            general_piece(xs, ys, self, i, 0, lo, out);
+            (self.next_piece, self.next_sample) = (i + 1, lo);
+        }
+        // Pieces next_piece..np-2 as exact slices of their end knots: no bounds checks.
+        let first = self.next_piece.min(np - 1);
+        let mut lo = self.next_sample;
+        let mo = &self.moments;
+        let ends = xs[first..np - 1].iter().zip(&xs[first + 1..np]).zip(ys[first..np - 1].iter().zip(&ys[first + 1..np])).zip(mo[first..np - 1].iter().zip(&mo[first + 1..np]));
+        let mut done = 0;
+        for (((&x0, &x1), (&yi, &yj)), (&mi, &mj)) in ends {
+            if lo >= until {
                 break;
             }
+            // Here lo == x0: pieces follow each other on whole samples. The spacing is a whole
+            // number below 2^52, so adding 2^52 puts it in the low mantissa bits.
+            let hu = ((x1 - x0) + ROUND).to_bits().wrapping_sub(ROUND.to_bits()) as usize;
+            if let (true, Some(chunk)) = (hu <= 8, out.get_mut(lo..lo + 8)) {
+                // Whole chunks written unconditionally; what spills past the piece is
+                // overwritten by the pieces after it, which go left to right and cover every
+                // later sample.
+                weighted::<8>(&WEIGHTS[hu], yi, yj, mi, mj, chunk);
+            } else if let (true, Some(chunk)) = (hu <= TABLE_MAX_H, out.get_mut(lo..lo + TABLE_MAX_H)) {
+                weighted::<TABLE_MAX_H>(&WEIGHTS[hu], yi, yj, mi, mj, chunk);
+            } else {
+                general_piece(xs, ys, self, first + done, lo, (lo + hu).min(n), out);
+            }
+            lo += hu;
+            done += 1;
         }
-        return;
-    }
-    // Whole-sample knots. Skip the pieces left of sample 0; the first piece reaching past it
-    // (it may start before 0) and the last one (it may extrapolate) take the general path.
-    let mut i = 0;
-    while i + 1 < np && xs[i + 1] <= 0.0 {
-        i += 1;
-    }
-    let mut lo = if i + 1 == np { n } else { (xs[i + 1] as i64 as usize).min(n) };
-    general_piece(xs, ys, sys, i, 0, lo, out);
-    i += 1;
-    // Pieces i..np-2 as exact slices of their end knots: no bounds checks in the loop.
-    let first = i.min(np - 1);
-    let ends = xs[first..np - 1].iter().zip(&xs[first + 1..np]).zip(ys[first..np - 1].iter().zip(&ys[first + 1..np])).zip(mo[first..np - 1].iter().zip(&mo[first + 1..np]));
-    for (p, (((&x0, &x1), (&yi, &yj)), (&mi, &mj))) in ends.enumerate() {
-        if lo >= n {
-            break;
+        let next = first + done;
+        if next >= np - 1 && lo < n && lo < until {
+            general_piece(xs, ys, self, np - 1, lo, n, out);
+            lo = n;
         }
-        // Here lo == x0: pieces follow each other on whole samples. The spacing is a whole
-        // number below 2^52, so adding 2^52 puts it in the low mantissa bits.
-        let hu = ((x1 - x0) + ROUND).to_bits().wrapping_sub(ROUND.to_bits()) as usize;
-        if let (true, Some(chunk)) = (hu <= 8, out.get_mut(lo..lo + 8)) {
-            // Whole chunks written unconditionally; what spills past the piece is overwritten
-            // by the pieces after it, which go left to right and cover every later sample.
-            weighted::<8>(&WEIGHTS[hu], yi, yj, mi, mj, chunk);
-        } else if let (true, Some(chunk)) = (hu <= TABLE_MAX_H, out.get_mut(lo..lo + TABLE_MAX_H)) {
-            weighted::<TABLE_MAX_H>(&WEIGHTS[hu], yi, yj, mi, mj, chunk);
-        } else {
-            general_piece(xs, ys, sys, first + p, lo, (lo + hu).min(n), out);
-        }
-        lo += hu;
-    }
-    if lo < n {
-        general_piece(xs, ys, sys, np - 1, lo, n, out);
+        (self.next_piece, self.next_sample) = (next, lo);
     }
 }
 
@@ -560,7 +630,7 @@ mod tests {
         let ys: Vec<f64> = xs.iter().map(|&x| f(x)).collect();
         let mut out = vec![0.0; 25];
         // Dirty scratch must not matter.
-        let dirty = System { slope: vec![f64::NAN; 9], e: vec![3.0; 2], g: vec![f64::NAN; 50], moments: vec![1.0; 99], k: 77, whole: true };
+        let dirty = System { slope: vec![f64::NAN; 9], e: vec![3.0; 2], g: vec![f64::NAN; 50], moments: vec![1.0; 99], k: 77, whole: true, small: true, started: true, next_piece: 4, next_sample: 11 };
         let mut scratch = SplineScratch { a: dirty.clone(), b: dirty };
         eval_spline(&xs, &ys, &mut out, &mut scratch);
         for (j, v) in out.iter().enumerate() {
@@ -609,12 +679,43 @@ mod tests {
             }
             xs[m / 2] = xs[m / 2 - 1] + 0.01 * (xs[m / 2 + 1] - xs[m / 2 - 1]);
             let mut sys = System::default();
-            sys.assemble(&xs, &ys);
+            sys.prepare(&xs, &ys);
             let want = thomas(&xs, &ys);
             sys.solve(&xs);
             let scale = want.iter().fold(0.0f64, |a, v| a.max(v.abs()));
             for (i, (a, b)) in sys.moments[1..m - 1].iter().zip(&want).enumerate() {
                 assert!((a - b).abs() <= 1e-13 * scale, "m={m} row {i}: {a} vs {b}");
+            }
+        }
+    }
+
+    #[test]
+    fn evaluation_in_stretches_equals_one_pass() {
+        // Whole-sample knots with short (table) and long (Horner) pieces, negative mirror
+        // knots and extrapolation past the last knot, as EMD makes them.
+        let mut rng = Rng::new(21);
+        let n = 3000;
+        let knots = |rng: &mut Rng| {
+            let mut xs = vec![-7.0, -2.0];
+            while *xs.last().unwrap() < n as f64 - 40.0 {
+                let step = if rng.uniform() < 0.8 { 1.0 + (rng.uniform() * 12.0).floor() } else { 17.0 + (rng.uniform() * 90.0).floor() };
+                xs.push(xs.last().unwrap() + step);
+            }
+            let ys: Vec<f64> = xs.iter().map(|_| rng.gaussian()).collect();
+            (xs, ys)
+        };
+        let ((xa, ya), (xb, yb)) = (knots(&mut rng), knots(&mut rng));
+        let (mut wa, mut wb, mut s) = (vec![0.0; n], vec![0.0; n], SplineScratch::default());
+        eval_spline_pair((&xa, &ya, &mut wa), (&xb, &yb, &mut wb), &mut s);
+        for stretch in [1usize, 7, 64, 1024, 2999] {
+            let (mut oa, mut ob) = (vec![f64::NAN; n], vec![f64::NAN; n]);
+            let mut ev = s.solve_pair((&xa, &ya), (&xb, &yb));
+            let mut t = 0;
+            while t < n {
+                t = (t + stretch).min(n);
+                ev.until(t, &mut oa, &mut ob);
+                assert!(oa[..t].iter().zip(&wa).all(|(a, b)| a.to_bits() == b.to_bits()), "stretch {stretch}: upper below {t}");
+                assert!(ob[..t].iter().zip(&wb).all(|(a, b)| a.to_bits() == b.to_bits()), "stretch {stretch}: lower below {t}");
             }
         }
     }
