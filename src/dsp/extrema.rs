@@ -34,8 +34,8 @@ pub fn find_extrema(x: &[f64], ext: &mut Extrema) {
     // scan (the comparisons of noise are unpredictable) runs first; it reports whether it met
     // either case, and then the exact plateau-aware scan redoes the work.
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512dq") {
-        // SAFETY: the CPU supports AVX-512F and DQ, checked just above.
+    if std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512dq") && std::arch::is_x86_feature_detected!("avx512bw") {
+        // SAFETY: the CPU supports AVX-512F, DQ and BW, checked just above.
         if !unsafe { find_extrema_fast_avx512(x, ext) } {
             find_extrema_exact(x, ext);
         }
@@ -154,7 +154,7 @@ fn find_extrema_fast(x: &[f64], ext: &mut Extrema) -> bool {
 /// by compressing index vectors (16 at a time) rather than one trailing-zero count per
 /// extremum, so a dense word costs a fixed few instructions and no mispredicted loop exit.
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512dq,bmi1,popcnt")]
+#[target_feature(enable = "avx512f,avx512dq,avx512bw,bmi1,popcnt")]
 unsafe fn find_extrema_fast_avx512(x: &[f64], ext: &mut Extrema) -> bool {
     use std::arch::x86_64::*;
     let n = x.len();
@@ -165,18 +165,18 @@ unsafe fn find_extrema_fast_avx512(x: &[f64], ext: &mut Extrema) -> bool {
     for w in 0..scan.words {
         let base = w * 64;
         if base + 64 < n {
-            let (mut g, mut l, mut sa) = (0u64, 0u64, 0u64);
+            let (mut gm, mut lm, mut sm) = ([0u8; 8], [0u8; 8], [0u8; 8]);
             for q in 0..8 {
                 let i = base + 8 * q;
                 // SAFETY: i + 8 <= base + 64 < n, so both 8-wide loads are in bounds.
                 let a = unsafe { _mm512_loadu_pd(p.add(i)) };
                 let b = unsafe { _mm512_loadu_pd(p.add(i + 1)) };
-                let sh = 8 * q as u32;
-                g |= (_mm512_cmp_pd_mask::<_CMP_GT_OQ>(b, a) as u64) << sh;
-                l |= (_mm512_cmp_pd_mask::<_CMP_LT_OQ>(b, a) as u64) << sh;
-                sa |= (_mm512_movepi64_mask(_mm512_castpd_si512(a)) as u64) << sh;
+                gm[q] = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(b, a);
+                lm[q] = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(b, a);
+                sm[q] = _mm512_movepi64_mask(_mm512_castpd_si512(a));
                 zero |= _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(a, zeros);
             }
+            let (g, l, sa) = (join_masks(gm), join_masks(lm), join_masks(sm));
             // The signs of the right-hand samples are those of the left-hand ones one along.
             let sb = (sa >> 1) | (x[base + 64].to_bits() >> 63) << 63;
             scan.special |= !(g | l);
@@ -189,6 +189,52 @@ unsafe fn find_extrema_fast_avx512(x: &[f64], ext: &mut Extrema) -> bool {
     }
     scan.special |= ((zero != 0) | (x[n - 1] == 0.0)) as u64;
     scan.finish()
+}
+
+/// Eight 8-lane comparison masks as one 64-bit word (mask `q` in bits 8q..8q+8), joined in
+/// mask registers by unpacks. Shifting and or-ing them as integers invites the compiler to
+/// vectorise the join, which costs more than the comparisons; the unpacks are written as
+/// assembly because the compiler rewrites their intrinsics into that same vector code.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw")]
+#[inline]
+fn join_masks(m: [u8; 8]) -> u64 {
+    let (w0, w1) = (kunpckbw(m[1], m[0]), kunpckbw(m[3], m[2]));
+    let (w2, w3) = (kunpckbw(m[5], m[4]), kunpckbw(m[7], m[6]));
+    kunpckdq(kunpckwd(w3, w2), kunpckwd(w1, w0))
+}
+
+/// `(hi << 8) | lo` in mask registers.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+fn kunpckbw(hi: u8, lo: u8) -> u16 {
+    let out: u16;
+    // SAFETY: a register-only mask instruction of AVX-512F, enabled here.
+    unsafe { std::arch::asm!("kunpckbw {o}, {h}, {l}", o = lateout(kreg) out, h = in(kreg) hi, l = in(kreg) lo, options(pure, nomem, nostack)) };
+    out
+}
+
+/// `(hi << 16) | lo` in mask registers.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw")]
+#[inline]
+fn kunpckwd(hi: u16, lo: u16) -> u32 {
+    let out: u32;
+    // SAFETY: a register-only mask instruction of AVX-512BW, enabled here.
+    unsafe { std::arch::asm!("kunpckwd {o}, {h}, {l}", o = lateout(kreg) out, h = in(kreg) hi, l = in(kreg) lo, options(pure, nomem, nostack)) };
+    out
+}
+
+/// `(hi << 32) | lo` in mask registers.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw")]
+#[inline]
+fn kunpckdq(hi: u32, lo: u32) -> u64 {
+    let out: u64;
+    // SAFETY: a register-only mask instruction of AVX-512BW, enabled here.
+    unsafe { std::arch::asm!("kunpckdq {o}, {h}, {l}", o = lateout(kreg) out, h = in(kreg) hi, l = in(kreg) lo, options(pure, nomem, nostack)) };
+    out
 }
 
 /// The scalar bookkeeping shared by the bit-mask scans: word carries, the special-case flag,
@@ -548,8 +594,8 @@ mod tests {
                 // SAFETY: only called on CPUs with AVX2.
                 v.push(("avx2", |x, e| unsafe { find_extrema_fast_avx2(x, e) }));
             }
-            if std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512dq") {
-                // SAFETY: only called on CPUs with AVX-512F and DQ.
+            if std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512dq") && std::arch::is_x86_feature_detected!("avx512bw") {
+                // SAFETY: only called on CPUs with AVX-512F, DQ and BW.
                 v.push(("avx512", |x, e| unsafe { find_extrema_fast_avx512(x, e) }));
             }
         }
