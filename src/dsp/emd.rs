@@ -8,7 +8,7 @@
 use std::fmt;
 use std::str::FromStr;
 
-use super::extrema::{envelope_knots, find_extrema, is_monotonic, EnvelopeKnots, Extrema};
+use super::extrema::{envelope_knots, find_extrema, is_monotonic, EnvelopeKnots, Extrema, IncrementalScan};
 use super::spline::SplineScratch;
 
 /// When to stop sifting one IMF. Every rule is also capped by a maximum number of sifts.
@@ -196,8 +196,9 @@ fn sift_loop(cur: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mut SiftScratch) ->
     // S-number state: previous (extrema, zero crossings) and the run of sifts meeting the rule.
     let mut prev_counts = (usize::MAX, usize::MAX);
     let mut s_run = 0u32;
+    // The extrema of each next proto-IMF come from its tiled pass; the first are found here.
+    find_extrema(cur, &mut scratch.ext);
     loop {
-        find_extrema(cur, &mut scratch.ext);
         if let StopRule::SNumber(s) = cfg.stop {
             if rep.sifts > 0 {
                 let counts = (scratch.ext.count(), scratch.ext.zero_crossings);
@@ -265,20 +266,24 @@ fn sift_loop(cur: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mut SiftScratch) ->
 const TILE: usize = 1024;
 
 /// Write both envelopes of the knots in `scratch` and run `pass` over `cur` a tile at a time;
-/// the next proto-IMF goes over the lower envelope. Returns the pass with its statistics.
+/// the next proto-IMF goes over the lower envelope, and its extrema are found into
+/// `scratch.ext` tile by tile, while it is in cache. Returns the pass with its statistics.
 #[inline(always)]
 fn tiled<P: TilePass>(cur: &[f64], scratch: &mut SiftScratch, mut pass: P) -> P {
     let n = cur.len();
-    let SiftScratch { knots: k, spline, upper, lower, .. } = scratch;
+    let SiftScratch { ext, knots: k, spline, upper, lower } = scratch;
     let (up, lo) = (&mut upper[..n], &mut lower[..n]);
     let mut ev = spline.solve_pair((&k.max_t, &k.max_v), (&k.min_t, &k.min_v));
+    let mut scan = IncrementalScan::start(n, ext);
     let mut t = 0;
     while t < n {
         let end = (t + TILE).min(n);
         ev.until(end, up, lo);
         pass.tile(&cur[t..end], &up[t..end], &mut lo[t..end]);
+        scan.advance(lo, end);
         t = end;
     }
+    scan.finish(lo);
     pass
 }
 

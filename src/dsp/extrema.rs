@@ -69,31 +69,27 @@ unsafe fn find_extrema_fast_avx2(x: &[f64], ext: &mut Extrema) -> bool {
     let mut zero = _mm256_setzero_pd();
     let zeros = _mm256_setzero_pd();
     let p = x.as_ptr();
-    for w in 0..scan.words {
+    for w in 0..scan.full_words(n) {
         let base = w * 64;
         let (mut g, mut l, mut sa, mut sb) = (0u64, 0u64, 0u64, 0u64);
-        if base + 64 < n {
-            // Whole word: x[base + 64] exists, so every pair is valid.
-            for q in 0..16 {
-                let i = base + 4 * q;
-                // SAFETY: i + 4 <= base + 64 < n, so both 4-wide loads are in bounds.
-                let a = unsafe { _mm256_loadu_pd(p.add(i)) };
-                let b = unsafe { _mm256_loadu_pd(p.add(i + 1)) };
-                let sh = 4 * q as u32;
-                g |= (_mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(b, a)) as u64) << sh;
-                l |= (_mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(b, a)) as u64) << sh;
-                sa |= (_mm256_movemask_pd(a) as u64) << sh;
-                sb |= (_mm256_movemask_pd(b) as u64) << sh;
-                zero = _mm256_or_pd(zero, _mm256_cmp_pd::<_CMP_EQ_OQ>(a, zeros));
-            }
-            scan.special |= !(g | l);
-        } else {
-            (g, l, sa, sb) = scan.last_word(x, base);
+        // Whole word: x[base + 64] exists, so every pair is valid.
+        for q in 0..16 {
+            let i = base + 4 * q;
+            // SAFETY: i + 4 <= base + 64 < n, so both 4-wide loads are in bounds.
+            let a = unsafe { _mm256_loadu_pd(p.add(i)) };
+            let b = unsafe { _mm256_loadu_pd(p.add(i + 1)) };
+            let sh = 4 * q as u32;
+            g |= (_mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(b, a)) as u64) << sh;
+            l |= (_mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LT_OQ>(b, a)) as u64) << sh;
+            sa |= (_mm256_movemask_pd(a) as u64) << sh;
+            sb |= (_mm256_movemask_pd(b) as u64) << sh;
+            zero = _mm256_or_pd(zero, _mm256_cmp_pd::<_CMP_EQ_OQ>(a, zeros));
         }
+        scan.special |= !(g | l);
         scan.word(base, g, l, sa ^ sb);
     }
-    scan.special |= ((_mm256_movemask_pd(zero) != 0) | (x[n - 1] == 0.0)) as u64;
-    scan.finish()
+    scan.zero |= (_mm256_movemask_pd(zero) != 0) as u8;
+    scan.end(x, ext)
 }
 
 /// Branchless scan valid when no two neighbours are equal and no sample is exactly zero;
@@ -156,39 +152,66 @@ fn find_extrema_fast(x: &[f64], ext: &mut Extrema) -> bool {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512dq,avx512bw,bmi1,popcnt")]
 unsafe fn find_extrema_fast_avx512(x: &[f64], ext: &mut Extrema) -> bool {
-    use std::arch::x86_64::*;
     let n = x.len();
     let Some(mut scan) = MaskScan::start(n, ext) else { return false };
-    let zeros = _mm512_setzero_pd();
-    let mut zero = 0u8;
-    let p = x.as_ptr();
-    for w in 0..scan.words {
-        let base = w * 64;
-        if base + 64 < n {
-            let (mut gm, mut lm, mut sm) = ([0u8; 8], [0u8; 8], [0u8; 8]);
-            for q in 0..8 {
-                let i = base + 8 * q;
-                // SAFETY: i + 8 <= base + 64 < n, so both 8-wide loads are in bounds.
-                let a = unsafe { _mm512_loadu_pd(p.add(i)) };
-                let b = unsafe { _mm512_loadu_pd(p.add(i + 1)) };
-                gm[q] = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(b, a);
-                lm[q] = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(b, a);
-                sm[q] = _mm512_movepi64_mask(_mm512_castpd_si512(a));
-                zero |= _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(a, zeros);
+    // SAFETY: the features are enabled for this function.
+    unsafe { scan.full_words_avx512(x, 0, scan.full_words(n)) };
+    scan.end(x, ext)
+}
+
+/// An extrema scan that runs beside the pass producing its signal, a stretch at a time, so
+/// it reads samples while they are still in cache (the sift's tiles), with exactly
+/// [`find_extrema`]'s result. The stretches use the AVX-512 scan; on other CPUs the whole
+/// scan runs at [`IncrementalScan::finish`].
+pub struct IncrementalScan<'a> {
+    ext: &'a mut Extrema,
+    /// The scan under way; its raw pointers are into `ext`'s index lists, which nothing else
+    /// touches while this borrow lasts.
+    scan: Option<MaskScan>,
+    done: usize,
+}
+
+impl<'a> IncrementalScan<'a> {
+    /// Begin a scan of a signal of `n` samples into `ext`.
+    #[inline(always)]
+    pub fn start(n: usize, ext: &'a mut Extrema) -> Self {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512dq") && std::arch::is_x86_feature_detected!("avx512bw") {
+            let scan = MaskScan::start(n, ext);
+            return IncrementalScan { ext, scan, done: 0 };
+        }
+        let _ = n;
+        IncrementalScan { ext, scan: None, done: 0 }
+    }
+
+    /// Scan the words whose samples lie in `x[..ready]`, all final.
+    #[inline(always)]
+    pub fn advance(&mut self, x: &[f64], ready: usize) {
+        #[cfg(target_arch = "x86_64")]
+        if let Some(scan) = self.scan.as_mut() {
+            let upto = scan.full_words(ready.min(x.len()));
+            if upto > self.done {
+                // SAFETY: a scan exists only on CPUs with the features, checked in start.
+                unsafe { scan.full_words_avx512(x, self.done, upto) };
+                self.done = upto;
             }
-            let (g, l, sa) = (join_masks(gm), join_masks(lm), join_masks(sm));
-            // The signs of the right-hand samples are those of the left-hand ones one along.
-            let sb = (sa >> 1) | (x[base + 64].to_bits() >> 63) << 63;
-            scan.special |= !(g | l);
-            // SAFETY: AVX-512F is enabled for this function.
-            unsafe { scan.word_avx512(base, g, l, sa ^ sb) };
-        } else {
-            let (g, l, sa, sb) = scan.last_word(x, base);
-            scan.word(base, g, l, sa ^ sb);
+        }
+        let _ = (x, ready);
+    }
+
+    /// Scan the rest of `x` (all final now) and complete the extrema as [`find_extrema`] does.
+    #[inline(always)]
+    pub fn finish(mut self, x: &[f64]) {
+        self.advance(x, x.len());
+        match self.scan {
+            Some(scan) => {
+                if !scan.end(x, self.ext) {
+                    find_extrema_exact(x, self.ext);
+                }
+            }
+            None => find_extrema(x, self.ext),
         }
     }
-    scan.special |= ((zero != 0) | (x[n - 1] == 0.0)) as u64;
-    scan.finish()
 }
 
 /// Eight 8-lane comparison masks as one 64-bit word (mask `q` in bits 8q..8q+8), joined in
@@ -238,9 +261,10 @@ fn kunpckdq(hi: u32, lo: u32) -> u64 {
 }
 
 /// The scalar bookkeeping shared by the bit-mask scans: word carries, the special-case flag,
-/// zero crossings and the read-off of set bits, written straight into the index lists.
-struct MaskScan<'a> {
-    ext: &'a mut Extrema,
+/// zero crossings and the read-off of set bits, written straight into the index lists of the
+/// [`Extrema`] given to `start` (raw pointers, so a scan can pause between stretches; the
+/// caller holds that `Extrema` until `end`).
+struct MaskScan {
     /// The index lists' buffers, reserved for every sample plus one 16-index store of slack.
     maxp: *mut u32,
     minp: *mut u32,
@@ -251,13 +275,15 @@ struct MaskScan<'a> {
     g_prev: u64,
     l_prev: u64,
     special: u64,
+    /// Non-zero once an exactly zero sample was seen.
+    zero: u8,
     zc: u32,
 }
 
-impl<'a> MaskScan<'a> {
+impl MaskScan {
     /// Clear `ext` and reserve its index lists; `None` below three samples.
     #[inline(always)]
-    fn start(n: usize, ext: &'a mut Extrema) -> Option<Self> {
+    fn start(n: usize, ext: &mut Extrema) -> Option<Self> {
         ext.zero_crossings = 0;
         ext.max_idx.clear();
         ext.min_idx.clear();
@@ -269,7 +295,49 @@ impl<'a> MaskScan<'a> {
         let (maxp, minp) = (ext.max_idx.as_mut_ptr(), ext.min_idx.as_mut_ptr());
         // Pairs (x[i], x[i+1]) for i < n-1; pair bits at i >= n-1 are zero.
         let pairs = n - 1;
-        Some(MaskScan { ext, maxp, minp, nmax: 0, nmin: 0, words: pairs.div_ceil(64), pairs, g_prev: 0, l_prev: 0, special: 0, zc: 0 })
+        Some(MaskScan { maxp, minp, nmax: 0, nmin: 0, words: pairs.div_ceil(64), pairs, g_prev: 0, l_prev: 0, special: 0, zero: 0, zc: 0 })
+    }
+
+    /// Words whose 65 samples (their 64 pairs) lie in the first `ready` samples.
+    #[inline(always)]
+    fn full_words(&self, ready: usize) -> usize {
+        (ready.saturating_sub(1) / 64).min(self.pairs / 64)
+    }
+
+    /// Whole words `w0..w1` with AVX-512: comparisons yield the masks, sign bits come from a
+    /// mask move off the comparison port.
+    ///
+    /// # Safety
+    /// The CPU must support AVX-512F, DQ and BW; every word must be whole (`w1 <=
+    /// full_words(x.len())`).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx512dq,avx512bw,bmi1,popcnt")]
+    #[inline]
+    unsafe fn full_words_avx512(&mut self, x: &[f64], w0: usize, w1: usize) {
+        use std::arch::x86_64::*;
+        let zeros = _mm512_setzero_pd();
+        let p = x.as_ptr();
+        assert!(w1 * 64 < x.len() || w1 == w0, "whole words only");
+        for w in w0..w1 {
+            let base = w * 64;
+            let (mut gm, mut lm, mut sm) = ([0u8; 8], [0u8; 8], [0u8; 8]);
+            for q in 0..8 {
+                let i = base + 8 * q;
+                // SAFETY: i + 8 <= base + 64 < x.len() (asserted), so both loads are in bounds.
+                let a = unsafe { _mm512_loadu_pd(p.add(i)) };
+                let b = unsafe { _mm512_loadu_pd(p.add(i + 1)) };
+                gm[q] = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(b, a);
+                lm[q] = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(b, a);
+                sm[q] = _mm512_movepi64_mask(_mm512_castpd_si512(a));
+                self.zero |= _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(a, zeros);
+            }
+            let (g, l, sa) = (join_masks(gm), join_masks(lm), join_masks(sm));
+            // The signs of the right-hand samples are those of the left-hand ones one along.
+            let sb = (sa >> 1) | (x[base + 64].to_bits() >> 63) << 63;
+            self.special |= !(g | l);
+            // SAFETY: AVX-512F is enabled for this function.
+            unsafe { self.word_avx512(base, g, l, sa ^ sb) };
+        }
     }
 
     /// The last, partial word, scalar: rise, fall and sign bits of pairs up to n-2.
@@ -342,15 +410,25 @@ impl<'a> MaskScan<'a> {
         }
     }
 
-    /// Set the index lists' lengths; true when no equal neighbours and no zeros were met.
+    /// The partial last word (if any), then the index lists' lengths in `ext` (the one given
+    /// to `start`); true when no equal neighbours and no zeros were met.
     #[inline(always)]
-    fn finish(self) -> bool {
-        // SAFETY: the first nmax (nmin) entries were written, within the reserved capacity.
-        unsafe {
-            self.ext.max_idx.set_len(self.nmax);
-            self.ext.min_idx.set_len(self.nmin);
+    fn end(mut self, x: &[f64], ext: &mut Extrema) -> bool {
+        let full = self.pairs / 64;
+        if self.words > full {
+            let base = full * 64;
+            let (g, l, sa, sb) = self.last_word(x, base);
+            self.word(base, g, l, sa ^ sb);
         }
-        self.ext.zero_crossings = self.zc as usize;
+        assert!(ext.max_idx.as_mut_ptr() == self.maxp && ext.min_idx.as_mut_ptr() == self.minp, "a mask scan ends on the Extrema it started on");
+        // SAFETY: `ext` is the Extrema whose buffers the scan wrote (its first nmax / nmin
+        // entries, within the capacity reserved in start).
+        unsafe {
+            ext.max_idx.set_len(self.nmax);
+            ext.min_idx.set_len(self.nmin);
+        }
+        ext.zero_crossings = self.zc as usize;
+        self.special |= ((self.zero != 0) | (x[x.len() - 1] == 0.0)) as u64;
         self.special == 0
     }
 }
@@ -600,6 +678,33 @@ mod tests {
             }
         }
         v
+    }
+
+    #[test]
+    fn incremental_scan_equals_one_scan() {
+        let mut rng = crate::dsp::rng::Rng::new(9);
+        for n in [3usize, 64, 65, 129, 1000, 3001] {
+            for quantise in [false, true] {
+                let x: Vec<f64> = (0..n).map(|_| { let g = rng.gaussian(); if quantise { g.round() } else { g } }).collect();
+                let want = ext(&x);
+                for stretch in [1usize, 63, 64, 1024, n] {
+                    // Samples not yet final hold other values, so a scan that read past them
+                    // would differ.
+                    let mut y: Vec<f64> = x.iter().map(|v| 0.5 - v).collect();
+                    let mut got = Extrema::default();
+                    let mut scan = IncrementalScan::start(n, &mut got);
+                    let mut t = 0;
+                    while t < n {
+                        let end = (t + stretch).min(n);
+                        y[t..end].copy_from_slice(&x[t..end]);
+                        t = end;
+                        scan.advance(&y, t);
+                    }
+                    scan.finish(&y);
+                    assert_eq!((&got.max_idx, &got.min_idx, got.zero_crossings), (&want.max_idx, &want.min_idx, want.zero_crossings), "n={n} q={quantise} stretch={stretch}");
+                }
+            }
+        }
     }
 
     #[test]
