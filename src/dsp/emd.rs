@@ -3,7 +3,8 @@
 //! A sift subtracts the mean of the upper and lower cubic-spline envelopes (extrema mirrored at
 //! both ends, `nbsym` = 2 as in Rilling's `emd.m`). The stop rule decides when the proto-IMF is
 //! an IMF; it sets the cost of every decomposition far more than anything else, so every result
-//! carries how many sifts and envelopes it took.
+//! carries how many sifts and envelopes it took. Within a sift the envelopes, the rule's pass
+//! and the next proto-IMF's extrema scan run together over L1-sized tiles.
 
 use std::fmt;
 use std::str::FromStr;

@@ -3,7 +3,9 @@
 //!
 //! EMD spends most of its time here, so the solve is an O(m) LU elimination of the tridiagonal
 //! moment system with no division on its serial chain (pivots from continuants), and pieces on
-//! whole samples are written from tabulated weights (Horner for long or fractional ones).
+//! whole samples are written from tabulated weights (Horner for long or fractional ones). A
+//! solved pair can be written out a stretch at a time ([`SplineScratch::solve_pair`]), so the
+//! sift consumes each stretch while it is in cache.
 //! Not-a-knot end conditions match scipy's `CubicSpline` and `splrep`, which the peers (PyEMD,
 //! emd) use, and MATLAB's `spline` used by Rilling's code.
 
