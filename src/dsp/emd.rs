@@ -173,21 +173,17 @@ pub fn sift(h: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mut SiftScratch) -> Si
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn sift_avx2(h: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mut SiftScratch) -> SiftReport {
-    sift_impl(h, cfg, scratch)
+    sift_loop(h, cfg, scratch)
 }
 
 /// The sift compiled for the baseline target only.
 pub fn sift_portable(h: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mut SiftScratch) -> SiftReport {
-    sift_impl(h, cfg, scratch)
-}
-
-#[inline(always)]
-fn sift_impl(h: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mut SiftScratch) -> SiftReport {
-    // A pass writes the next proto-IMF beside the current one and the buffers trade places,
-    // so the caller's buffer may come back as one of the scratch's (all are h's length).
     sift_loop(h, cfg, scratch)
 }
 
+/// The sift itself. A pass writes the next proto-IMF beside the current one and the buffers
+/// trade places, so the caller's buffer may come back as one of the scratch's (all are its
+/// length).
 #[inline(always)]
 fn sift_loop(cur: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mut SiftScratch) -> SiftReport {
     let n = cur.len();

@@ -23,6 +23,12 @@ impl Extrema {
     }
 }
 
+/// The CPU runs the AVX-512 scan (F, DQ and BW).
+#[cfg(target_arch = "x86_64")]
+fn avx512_scan() -> bool {
+    std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512dq") && std::arch::is_x86_feature_detected!("avx512bw")
+}
+
 /// Find the local extrema and zero crossings of `x` into `ext`.
 ///
 /// A plateau (a run of equal samples) that rises on one side and falls on the other is one
@@ -34,7 +40,7 @@ pub fn find_extrema(x: &[f64], ext: &mut Extrema) {
     // scan (the comparisons of noise are unpredictable) runs first; it reports whether it met
     // either case, and then the exact plateau-aware scan redoes the work.
     #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512dq") && std::arch::is_x86_feature_detected!("avx512bw") {
+    if avx512_scan() {
         // SAFETY: the CPU supports AVX-512F, DQ and BW, checked just above.
         if !unsafe { find_extrema_fast_avx512(x, ext) } {
             find_extrema_exact(x, ext);
@@ -176,7 +182,7 @@ impl<'a> IncrementalScan<'a> {
     #[inline(always)]
     pub fn start(n: usize, ext: &'a mut Extrema) -> Self {
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512dq") && std::arch::is_x86_feature_detected!("avx512bw") {
+        if avx512_scan() {
             let scan = MaskScan::start(n, ext);
             return IncrementalScan { ext, scan, done: 0 };
         }
@@ -672,7 +678,7 @@ mod tests {
                 // SAFETY: only called on CPUs with AVX2.
                 v.push(("avx2", |x, e| unsafe { find_extrema_fast_avx2(x, e) }));
             }
-            if std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512dq") && std::arch::is_x86_feature_detected!("avx512bw") {
+            if avx512_scan() {
                 // SAFETY: only called on CPUs with AVX-512F, DQ and BW.
                 v.push(("avx512", |x, e| unsafe { find_extrema_fast_avx512(x, e) }));
             }

@@ -210,6 +210,13 @@ impl<'a> Rows<'a> {
         let System { slope, e, g, .. } = sys;
         Rows { x0: &xs[r..end], x1: &xs[r + 1..end + 1], x2: &xs[r + 2..end + 2], s0: &slope[r..end], s1: &slope[r + 1..end + 1], e: &mut e[r..end], g: &mut g[r..end] }
     }
+
+    /// Per row: `(((x_r, x_{r+1}), x_{r+2}), (s_r, s_{r+1})), (e_r, g_r)`.
+    #[allow(clippy::type_complexity)]
+    #[inline(always)]
+    fn iter(self) -> impl Iterator<Item = ((((&'a f64, &'a f64), &'a f64), (&'a f64, &'a f64)), (&'a mut f64, &'a mut f64))> {
+        self.x0.iter().zip(self.x1).zip(self.x2).zip(self.s0.iter().zip(self.s1)).zip(self.e.iter_mut().zip(self.g.iter_mut()))
+    }
 }
 
 impl System {
@@ -274,10 +281,8 @@ impl System {
         let mut r = 1;
         while r < joint {
             let end = (r + RESCALE_ROWS).min(joint);
-            let (ra, rb) = (Rows::of(a, xa, r, end), Rows::of(b, xb, r, end));
-            let a_rows = ra.x0.iter().zip(ra.x1).zip(ra.x2).zip(ra.s0.iter().zip(ra.s1)).zip(ra.e.iter_mut().zip(ra.g.iter_mut()));
-            let b_rows = rb.x0.iter().zip(rb.x1).zip(rb.x2).zip(rb.s0.iter().zip(rb.s1)).zip(rb.e.iter_mut().zip(rb.g.iter_mut()));
-            for (((((&xa0, &xa1), &xa2), (&sa0, &sa1)), (ea, ga)), ((((&xb0, &xb1), &xb2), (&sb0, &sb1)), (eb, gb))) in a_rows.zip(b_rows) {
+            let rows = Rows::of(a, xa, r, end).iter().zip(Rows::of(b, xb, r, end).iter());
+            for (((((&xa0, &xa1), &xa2), (&sa0, &sa1)), (ea, ga)), ((((&xb0, &xb1), &xb2), (&sb0, &sb1)), (eb, gb))) in rows {
                 (*ea, *ga) = sa.interior(xa0, xa1, xa2, sa0, sa1);
                 (*eb, *gb) = sb.interior(xb0, xb1, xb2, sb0, sb1);
             }
@@ -315,8 +320,7 @@ impl System {
         let mut r = r0;
         while r < r1 {
             let end = (r + RESCALE_ROWS).min(r1);
-            let rw = Rows::of(self, xs, r, end);
-            for ((((&x0, &x1), &x2), (&s0, &s1)), (e, g)) in rw.x0.iter().zip(rw.x1).zip(rw.x2).zip(rw.s0.iter().zip(rw.s1)).zip(rw.e.iter_mut().zip(rw.g.iter_mut())) {
+            for ((((&x0, &x1), &x2), (&s0, &s1)), (e, g)) in Rows::of(self, xs, r, end).iter() {
                 (*e, *g) = st.interior(x0, x1, x2, s0, s1);
             }
             st.rescale();
