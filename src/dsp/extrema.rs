@@ -233,38 +233,24 @@ fn join_masks(m: [u8; 8]) -> u64 {
     kunpckdq(kunpckwd(w3, w2), kunpckwd(w1, w0))
 }
 
-/// `(hi << 8) | lo` in mask registers.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-#[inline]
-fn kunpckbw(hi: u8, lo: u8) -> u16 {
-    let out: u16;
-    // SAFETY: a register-only mask instruction of AVX-512F, enabled here.
-    unsafe { std::arch::asm!("kunpckbw {o}, {h}, {l}", o = lateout(kreg) out, h = in(kreg) hi, l = in(kreg) lo, options(pure, nomem, nostack)) };
-    out
+/// `fn $name(hi, lo) -> (hi << bits) | lo` on mask registers, by the instruction of that name.
+macro_rules! mask_unpack {
+    ($name:ident, $narrow:ty, $wide:ty, $features:literal) => {
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = $features)]
+        #[inline]
+        fn $name(hi: $narrow, lo: $narrow) -> $wide {
+            let out: $wide;
+            // SAFETY: a register-only mask instruction of the features enabled here.
+            unsafe { std::arch::asm!(concat!(stringify!($name), " {o}, {h}, {l}"), o = lateout(kreg) out, h = in(kreg) hi, l = in(kreg) lo, options(pure, nomem, nostack)) };
+            out
+        }
+    };
 }
 
-/// `(hi << 16) | lo` in mask registers.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512bw")]
-#[inline]
-fn kunpckwd(hi: u16, lo: u16) -> u32 {
-    let out: u32;
-    // SAFETY: a register-only mask instruction of AVX-512BW, enabled here.
-    unsafe { std::arch::asm!("kunpckwd {o}, {h}, {l}", o = lateout(kreg) out, h = in(kreg) hi, l = in(kreg) lo, options(pure, nomem, nostack)) };
-    out
-}
-
-/// `(hi << 32) | lo` in mask registers.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512bw")]
-#[inline]
-fn kunpckdq(hi: u32, lo: u32) -> u64 {
-    let out: u64;
-    // SAFETY: a register-only mask instruction of AVX-512BW, enabled here.
-    unsafe { std::arch::asm!("kunpckdq {o}, {h}, {l}", o = lateout(kreg) out, h = in(kreg) hi, l = in(kreg) lo, options(pure, nomem, nostack)) };
-    out
-}
+mask_unpack!(kunpckbw, u8, u16, "avx512f");
+mask_unpack!(kunpckwd, u16, u32, "avx512f,avx512bw");
+mask_unpack!(kunpckdq, u32, u64, "avx512f,avx512bw");
 
 /// The scalar bookkeeping shared by the bit-mask scans: word carries, the special-case flag,
 /// zero crossings and the read-off of set bits, written straight into the index lists of the
