@@ -62,8 +62,9 @@ fn kernels(x: &[f64], repeats: usize) -> [(f64, f64); 3] {
     let t_knots = time(repeats, || {
         black_box(envelope_knots(x, &ext, 2, &mut knots));
     });
-    // One Rilling sift as the CEEMDAN loop runs it: envelopes, the rule's pass with the
-    // subtraction, and the extrema scan of the result (where max_sifts stops it).
+    // One Rilling sift as the CEEMDAN loop runs it: the input's extrema scan, the knots, then
+    // the tiled envelopes, rule's pass with the subtraction and extrema scan of the result
+    // (max_sifts stops it there).
     let cfg = SiftConfig { stop: StopRule::default(), max_sifts: 1, ..Default::default() };
     let mut scratch = SiftScratch::new(n);
     let mut h = x.to_vec();
