@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::dsp::ceemdan::{CeemdanConfig, Formulation};
 use crate::dsp::emd::{SiftConfig, StopRule};
+use crate::dsp::orders::Ridge;
 use crate::monitor::TrackerConfig;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -96,6 +97,10 @@ pub struct AnalysisSection {
     /// 197 MB for I = 100); IMFs before the cap are the same as without it.
     pub max_imfs: usize,
     pub seed: u64,
+    /// How the CWT ridge of each order is read over the window: "mean" (for a steady line the
+    /// same as the FFT) or "median" (robust to impacts and bursts that cover under half the
+    /// window; see `rotorwatch study paper --case impacts`).
+    pub ridge: Ridge,
     /// Write a scalogram of each window's rotor band to results.mcap.
     pub scalograms: bool,
 }
@@ -151,7 +156,7 @@ impl Default for WindowSection {
 
 impl Default for AnalysisSection {
     fn default() -> Self {
-        Self { method: "iceemdan".into(), ensemble: 100, noise: 0.2, stop: "sd:0.1".into(), max_sifts: 50, max_imfs: 10, seed: 1, scalograms: true }
+        Self { method: "iceemdan".into(), ensemble: 100, noise: 0.2, stop: "sd:0.1".into(), max_sifts: 50, max_imfs: 10, seed: 1, ridge: Ridge::Mean, scalograms: true }
     }
 }
 
@@ -299,6 +304,9 @@ mod tests {
         assert!(e.contains("c.toml") && e.contains("workers.count") && e.contains("100"), "{e}");
         let e = DaemonConfig::parse("[analysis]\nstop = \"bogus\"\n", "c.toml").unwrap_err().to_string();
         assert!(e.contains("analysis.stop"), "{e}");
+        assert_eq!(DaemonConfig::parse("[analysis]\nridge = \"median\"\n", "c.toml").unwrap().analysis.ridge, Ridge::Median);
+        let e = DaemonConfig::parse("[analysis]\nridge = \"medain\"\n", "c.toml").unwrap_err().to_string();
+        assert!(e.contains("c.toml") && e.contains("ridge") && e.contains("medain"), "{e}");
         let e = DaemonConfig::parse("[window]\nlenght_s = 4\n", "c.toml").unwrap_err().to_string();
         assert!(e.contains("lenght_s"), "{e}");
         let e = DaemonConfig::parse("[tracker]\nm = 5\nn = 3\n", "c.toml").unwrap_err().to_string();

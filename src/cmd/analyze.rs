@@ -8,7 +8,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use rotorwatch::dsp::analysis::{Speed, WindowAnalysis, WindowAnalyzer};
 use rotorwatch::dsp::cwt::{frequency_grid, CwtPlan, CwtScratch, Morlet, Padding};
-use rotorwatch::dsp::orders::{OrderReading, SpeedSource, WindowedSignal};
+use rotorwatch::dsp::orders::{OrderReading, Ridge, SpeedSource, WindowedSignal};
 use rotorwatch::dsp::select::SelectConfig;
 use rotorwatch::plot::{downsample_rows, scalogram_png, Panel};
 use rustfft::FftPlanner;
@@ -33,6 +33,9 @@ pub struct AnalyzeArgs {
     /// Complex Morlet for the CWT (PyWavelets' cmorB-C).
     #[arg(long, default_value = "cmor8.0-1.0")]
     pub wavelet: Morlet,
+    /// How the CWT ridge is read over the window: mean, or median (robust to bursts).
+    #[arg(long, default_value = "mean")]
+    pub ridge: Ridge,
     /// Write a scalogram PNG (raw signal and rotor band) of window --plot-window.
     #[arg(long)]
     pub scalogram: Option<PathBuf>,
@@ -102,7 +105,7 @@ pub fn run(a: AnalyzeArgs) -> Result<()> {
         None => Speed::Estimate { min_hz: lo_rpm / 60.0, max_hz: hi_rpm / 60.0 },
     };
     let cfg = a.opts.ceemdan().context("analyze needs --method ceemdan or iceemdan")?;
-    let mut analyzer = WindowAnalyzer::new(n, rate, cfg, SelectConfig::default(), a.wavelet)?;
+    let mut analyzer = WindowAnalyzer::new(n, rate, cfg, SelectConfig::default(), a.wavelet)?.with_ridge(a.ridge);
     let mut results = Vec::with_capacity(windows);
     let mut previous: Option<Vec<usize>> = None;
     for w in 0..windows {

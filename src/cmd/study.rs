@@ -13,10 +13,10 @@ use rotorwatch::config::DaemonConfig;
 use rotorwatch::dsp::analysis::{Speed, WindowAnalyzer};
 use rotorwatch::dsp::ceemdan::CeemdanPlan;
 use rotorwatch::dsp::cwt::Morlet;
-use rotorwatch::dsp::orders::SpeedSource;
+use rotorwatch::dsp::orders::{cwt_orders, Ridge, SpeedSource};
 use rotorwatch::dsp::select::SelectConfig;
 use rotorwatch::monitor::{referenced, Baseline, EventKind, Observation, Tracker, Vector};
-use rotorwatch::twin::scenario::Scenario;
+use rotorwatch::twin::scenario::{Impacts, Scenario};
 use rotorwatch::twin::sim::Simulator;
 use serde::Serialize;
 
@@ -44,6 +44,24 @@ pub struct Common {
 pub struct PaperArgs {
     #[command(flatten)]
     pub common: Common,
+    /// Interference: `default` (the twin's defaults, the paper's rig), or `impacts` (the
+    /// defaults plus intermittent impacts on disk 2, bursts that reach the 2X band).
+    #[arg(long, value_enum, default_value_t = Case::Default)]
+    pub case: Case,
+    /// Rig assembly: the seed of the misalignment's harmonic and fluctuation phases (the
+    /// twin's default is 1); healthy and cracked runs share it.
+    #[arg(long, default_value_t = 1)]
+    pub assembly_seed: u64,
+    /// Peak force of each impact, N, for `--case impacts` (default: the twin's, 50 N).
+    #[arg(long)]
+    pub impact_force_n: Option<f64>,
+}
+
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Case {
+    Default,
+    Impacts,
 }
 
 #[derive(Args, Debug)]
@@ -65,7 +83,8 @@ pub struct DetectionArgs {
     /// Windows after the onset that a crack run lasts.
     #[arg(long, default_value_t = 10)]
     pub after_windows: usize,
-    /// Daemon configuration whose [tracker] section is used (default: the daemon's defaults).
+    /// Daemon configuration whose [tracker] section and analysis.ridge are used (default: the
+    /// daemon's defaults).
     #[arg(long)]
     pub config: Option<std::path::PathBuf>,
 }
@@ -87,14 +106,14 @@ fn plan(ensemble: usize) -> Result<Arc<CeemdanPlan>> {
 }
 
 /// Runs `jobs` over every core, each with its own analyzer on the shared plan.
-fn parallel<J: Sync, R: Send>(jobs: &[J], plan: &Arc<CeemdanPlan>, f: impl Fn(&J, &mut WindowAnalyzer) -> Result<R> + Sync) -> Result<Vec<R>> {
+fn parallel<J: Sync, R: Send>(jobs: &[J], plan: &Arc<CeemdanPlan>, ridge: Ridge, f: impl Fn(&J, &mut WindowAnalyzer) -> Result<R> + Sync) -> Result<Vec<R>> {
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(jobs.len().max(1));
     let next = AtomicUsize::new(0);
     let out: Mutex<Vec<Option<Result<R>>>> = Mutex::new((0..jobs.len()).map(|_| None).collect());
     std::thread::scope(|s| {
         for _ in 0..threads {
             s.spawn(|| {
-                let mut an = WindowAnalyzer::with_plan(plan.clone(), 8192.0, SelectConfig::default(), Morlet::default());
+                let mut an = WindowAnalyzer::with_plan(plan.clone(), 8192.0, SelectConfig::default(), Morlet::default()).with_ridge(ridge);
                 loop {
                     let i = next.fetch_add(1, Ordering::Relaxed);
                     if i >= jobs.len() {
@@ -131,13 +150,42 @@ struct PaperSpeed {
     cracked_2x_cwt: Stat,
     healthy_2x_fft: Stat,
     cracked_2x_fft: Stat,
+    /// The same rotor band's CWT ridge read by its median over time (`analysis.ridge =
+    /// "median"`) instead of the mean (the daemon's default, the `_cwt` fields).
+    cwt_median: Method,
     seeds: u64,
+}
+
+#[derive(Serialize)]
+struct Method {
+    contrast: f64,
+    vector_contrast: f64,
+    healthy_2x: Stat,
+    cracked_2x: Stat,
+}
+
+impl Method {
+    fn of(h: &[Vector], c: &[Vector]) -> Self {
+        let (ha, ca) = (amplitudes(h), amplitudes(c));
+        Method { contrast: contrast(&ha, &ca), vector_contrast: vector_contrast(h, c), healthy_2x: Stat::of(&ha), cracked_2x: Stat::of(&ca) }
+    }
+}
+
+fn amplitudes(v: &[Vector]) -> Vec<f64> {
+    v.iter().map(|x| x.norm()).collect()
 }
 
 #[derive(Serialize, Clone, Copy)]
 struct Stat {
     mean_um: f64,
     sd_um: f64,
+}
+
+impl Stat {
+    fn of(v: &[f64]) -> Self {
+        let (m, s) = stat(v);
+        Stat { mean_um: m * 1e6, sd_um: s * 1e6 }
+    }
 }
 
 fn stat(v: &[f64]) -> (f64, f64) {
@@ -178,39 +226,61 @@ fn paper(a: PaperArgs) -> Result<()> {
     let t0 = Instant::now();
     let plan = plan(a.common.ensemble)?;
     let jobs: Vec<(f64, f64, u64)> = SPEEDS.iter().flat_map(|&r| [0.0, 0.4].into_iter().flat_map(move |d| (1..=a.common.seeds).map(move |s| (r, d, s)))).collect();
+    let impacts = (a.case == Case::Impacts).then(|| Impacts { enabled: true, force_n: a.impact_force_n.unwrap_or(Impacts::default().force_n), ..Impacts::default() });
     // One 4 s window of the vertical displacement at disk 2 per scenario, taken at a time drawn
     // from the seed within one period of the misalignment's slow fluctuation (20 s): repeated
     // measurements of one rig at different moments.
-    let res = parallel(&jobs, &plan, |&(rpm, depth, seed), an| {
+    let res = parallel(&jobs, &plan, Ridge::Mean, |&(rpm, depth, seed), an| {
         let mut sc = scenario(rpm, depth, seed, 4.0);
+        if let Some(i) = &impacts {
+            sc.interference.impacts = i.clone();
+        }
+        sc.interference.misalignment.assembly_seed = a.assembly_seed;
         sc.run_in_s = 1.0 + sc.interference.misalignment.fluctuation_period_s * rotorwatch::dsp::rng::Rng::stream(seed, 0x57d).uniform();
         let mut sim = Simulator::new(&sc)?;
         let mut marks = Vec::new();
         let y = sim.next_samples(WINDOW, 1, &mut marks);
-        let w = an.analyze(&y, Speed::Known { hz: rpm / 60.0, source: SpeedSource::Channel }, None)?;
+        let speed_hz = rpm / 60.0;
+        let w = an.analyze(&y, Speed::Known { hz: speed_hz, source: SpeedSource::Channel }, None)?;
+        let median = cwt_orders(&w.band, 8192.0, speed_hz, 2, an.wavelet, Ridge::Median, an.planner());
         let centre_ns = (WINDOW as f64 / 8192.0 * 0.5e9).round() as u64;
-        Ok((referenced(&w.cwt, &marks, centre_ns, rpm / 60.0).1, referenced(&w.fft, &marks, centre_ns, rpm / 60.0).1))
+        let v2 = |o: &[_]| referenced(o, &marks, centre_ns, speed_hz).1;
+        Ok([v2(&w.cwt), v2(&w.fft), v2(&median)])
     })?;
     let mut speeds = Vec::new();
     for &rpm in &SPEEDS {
-        let pick = |d: f64, k: usize| -> Vec<Vector> { jobs.iter().zip(&res).filter(|(j, _)| j.0 == rpm && j.1 == d).map(|(_, r)| if k == 0 { r.0 } else { r.1 }).collect() };
-        let (vhc, vcc, vhf, vcf) = (pick(0.0, 0), pick(0.4, 0), pick(0.0, 1), pick(0.4, 1));
-        let amp = |v: &[Vector]| -> Vec<f64> { v.iter().map(|x| x.norm()).collect() };
-        let (hc, cc, hf, cf) = (amp(&vhc), amp(&vcc), amp(&vhf), amp(&vcf));
-        let st = |v: &[f64]| {
-            let (m, s) = stat(v);
-            Stat { mean_um: m * 1e6, sd_um: s * 1e6 }
-        };
-        speeds.push(PaperSpeed { rpm, contrast_cwt: contrast(&hc, &cc), contrast_fft: contrast(&hf, &cf), vector_contrast_cwt: vector_contrast(&vhc, &vcc), vector_contrast_fft: vector_contrast(&vhf, &vcf), healthy_2x_cwt: st(&hc), cracked_2x_cwt: st(&cc), healthy_2x_fft: st(&hf), cracked_2x_fft: st(&cf), seeds: a.common.seeds });
+        let pick = |d: f64, k: usize| -> Vec<Vector> { jobs.iter().zip(&res).filter(|(j, _)| j.0 == rpm && j.1 == d).map(|(_, r)| r[k]).collect() };
+        let [cwt, fft, median] = [0, 1, 2].map(|k| Method::of(&pick(0.0, k), &pick(0.4, k)));
+        speeds.push(PaperSpeed {
+            rpm,
+            contrast_cwt: cwt.contrast,
+            contrast_fft: fft.contrast,
+            vector_contrast_cwt: cwt.vector_contrast,
+            vector_contrast_fft: fft.vector_contrast,
+            healthy_2x_cwt: cwt.healthy_2x,
+            cracked_2x_cwt: cwt.cracked_2x,
+            healthy_2x_fft: fft.healthy_2x,
+            cracked_2x_fft: fft.cracked_2x,
+            cwt_median: median,
+            seeds: a.common.seeds,
+        });
     }
     if a.common.json {
-        println!("{}", serde_json::to_string_pretty(&serde_json::json!({ "speeds": speeds, "ensemble": a.common.ensemble, "wall_s": t0.elapsed().as_secs_f64() }))?);
+        let v = serde_json::json!({ "speeds": speeds, "case": a.case, "impacts": impacts, "assembly_seed": a.assembly_seed, "ensemble": a.common.ensemble, "wall_s": t0.elapsed().as_secs_f64() });
+        println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
-        println!("paper study: healthy vs 40 % crack, default interference, disk-2 vertical, one 4 s window per seed, {} seeds, I = {}", a.common.seeds, a.common.ensemble);
-        println!("{:>6} {:>22} {:>22} {:>9} {:>9} {:>22} {:>22} {:>9} {:>9}", "rpm", "CWT healthy 2X (um)", "CWT cracked 2X (um)", "contrast", "vector", "FFT healthy 2X (um)", "FFT cracked 2X (um)", "contrast", "vector");
+        println!("paper study ({:?} interference, assembly {}): healthy vs 40 % crack, disk-2 vertical, one 4 s window per seed, {} seeds, I = {}", a.case, a.assembly_seed, a.common.seeds, a.common.ensemble);
+        println!("{:>6} {:>13} {:>22} {:>22} {:>9} {:>9}", "rpm", "method", "healthy 2X (um)", "cracked 2X (um)", "contrast", "vector");
+        let f = |x: Stat| format!("{:.3} +- {:.3}", x.mean_um, x.sd_um);
         for s in &speeds {
-            let f = |x: Stat| format!("{:.3} +- {:.3}", x.mean_um, x.sd_um);
-            println!("{:>6} {:>22} {:>22} {:>9.2} {:>9.1} {:>22} {:>22} {:>9.2} {:>9.1}", s.rpm, f(s.healthy_2x_cwt), f(s.cracked_2x_cwt), s.contrast_cwt, s.vector_contrast_cwt, f(s.healthy_2x_fft), f(s.cracked_2x_fft), s.contrast_fft, s.vector_contrast_fft);
+            let rows = [
+                ("CWT (mean)", s.healthy_2x_cwt, s.cracked_2x_cwt, s.contrast_cwt, s.vector_contrast_cwt),
+                ("CWT (median)", s.cwt_median.healthy_2x, s.cwt_median.cracked_2x, s.cwt_median.contrast, s.cwt_median.vector_contrast),
+                ("raw FFT", s.healthy_2x_fft, s.cracked_2x_fft, s.contrast_fft, s.vector_contrast_fft),
+            ];
+            for (name, h, c, k, v) in rows {
+                println!("{:>6} {name:>13} {:>22} {:>22} {k:>9.2} {v:>9.1}", s.rpm, f(h), f(c));
+            }
         }
         println!("contrast: of the 2X amplitude; vector: of the 2X vector against the keyphasor (Mahalanobis distance of the group means)");
         println!("{:.0} s", t0.elapsed().as_secs_f64());
@@ -290,7 +360,7 @@ fn detection(a: DetectionArgs) -> Result<()> {
             }
         }
     }
-    let res = parallel(&jobs, &plan, |&(rpm, depth, seed), an| {
+    let res = parallel(&jobs, &plan, cfg.analysis.ridge, |&(rpm, depth, seed), an| {
         let r = if depth == 0.0 {
             let sc = scenario(rpm, 0.0, seed, healthy_windows as f64 * 4.0);
             track(&sc, an, healthy_windows, &cfg)
@@ -332,7 +402,7 @@ fn detection(a: DetectionArgs) -> Result<()> {
             "false_alarms_per_hour": alarms as f64 / hours, "depths": depths,
             "smallest_depth_detected_within_10": if smallest.is_nan() { serde_json::Value::Null } else { smallest.into() }}));
     }
-    let v = serde_json::json!({"speeds": out, "tracker": cfg.tracker, "seeds": a.common.seeds, "ensemble": a.common.ensemble, "onset_window": onset, "wall_s": t0.elapsed().as_secs_f64()});
+    let v = serde_json::json!({"speeds": out, "tracker": cfg.tracker, "ridge": cfg.analysis.ridge, "seeds": a.common.seeds, "ensemble": a.common.ensemble, "onset_window": onset, "wall_s": t0.elapsed().as_secs_f64()});
     if a.common.json {
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {

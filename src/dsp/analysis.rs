@@ -8,7 +8,7 @@ use std::sync::Arc;
 use super::ceemdan::{CeemdanConfig, CeemdanPlan, CeemdanWorkspace};
 use super::cwt::Morlet;
 use super::emd::{DecomposeError, Decomposition};
-use super::orders::{cwt_orders, estimate_speed, fft_orders, OrderReading, SpeedSource};
+use super::orders::{cwt_orders, estimate_speed, fft_orders, OrderReading, Ridge, SpeedSource};
 use super::select::{select_rotor_band, sum_of, BandSelection, SelectConfig};
 
 /// How the running speed of a window is known.
@@ -51,6 +51,8 @@ pub struct WindowAnalyzer {
     planner: FftPlanner<f32>,
     pub select: SelectConfig,
     pub wavelet: Morlet,
+    /// How the CWT ridge is read over time (the mean unless configured).
+    pub ridge: Ridge,
     pub rate_hz: f64,
 }
 
@@ -65,7 +67,13 @@ impl WindowAnalyzer {
 
     /// An analyzer on a plan shared with others (the daemon's workers share one).
     pub fn with_plan(plan: Arc<CeemdanPlan>, rate_hz: f64, select: SelectConfig, wavelet: Morlet) -> Self {
-        WindowAnalyzer { plan, ws: CeemdanWorkspace::default(), planner: FftPlanner::new(), select, wavelet, rate_hz }
+        WindowAnalyzer { plan, ws: CeemdanWorkspace::default(), planner: FftPlanner::new(), select, wavelet, ridge: Ridge::Mean, rate_hz }
+    }
+
+    /// The same analyzer reading its CWT ridges by `ridge`.
+    pub fn with_ridge(mut self, ridge: Ridge) -> Self {
+        self.ridge = ridge;
+        self
     }
 
     /// The FFT planner the CWT readings use (its plans are reused across windows).
@@ -93,7 +101,7 @@ impl WindowAnalyzer {
         let selection = select_rotor_band(&d.imfs, self.rate_hz, speed_hz, &self.select, previous);
         let band = sum_of(&d.imfs, &selection.chosen, x.len());
         let fft = fft_orders(x, self.rate_hz, speed_hz, 4);
-        let cwt = cwt_orders(&band, self.rate_hz, speed_hz, 4, self.wavelet, &mut self.planner);
+        let cwt = cwt_orders(&band, self.rate_hz, speed_hz, 4, self.wavelet, self.ridge, &mut self.planner);
         Ok(WindowAnalysis { speed_hz, speed_source, fft, cwt, selection, decomposition: d, band })
     }
 }

@@ -5,7 +5,10 @@
 //!   so off-bin orders read without scalloping loss.
 //! - **CEEMDAN-CWT**: the complex Morlet CWT of the rotor-band signal at the order frequency,
 //!   amplitude = mean |W| over the samples outside the cone of influence, phase from the
-//!   demodulated ridge `W(b) exp(-j w (b - centre))` averaged there.
+//!   demodulated ridge `W(b) exp(-j w (b - centre))` averaged there. [`Ridge::Median`] takes
+//!   medians over time instead (of |W|, and of the demodulated ridge's real and imaginary
+//!   parts): a burst that lifts the ridge for less than half the window then moves the reading
+//!   little, where a mean, and the FFT, take in all of its energy near the order.
 //!
 //! Phases are at the window centre, cosine convention: `x = A cos(2 pi f (t - t_c) + phase)`.
 //! A symmetric window gives the centre phase without the error a slightly wrong speed would
@@ -38,6 +41,28 @@ pub struct OrderReading {
     /// demodulated ridge| / mean |ridge| (about 1 for a line of constant frequency, small for a
     /// broadband floor whose phase wanders); 1 for the FFT, which cannot tell.
     pub coherence: f64,
+}
+
+/// How the CWT ridge of an order is summarised over the time outside the cone of influence.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Ridge {
+    /// Mean over time: for a steady line, the same as the FFT's reading.
+    #[default]
+    Mean,
+    /// Median over time: robust to bursts that cover less than half the window.
+    Median,
+}
+
+impl std::str::FromStr for Ridge {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "mean" => Ok(Ridge::Mean),
+            "median" => Ok(Ridge::Median),
+            _ => Err(format!("unknown ridge reading {s:?}: expected \"mean\" or \"median\"")),
+        }
+    }
 }
 
 /// Where the running speed came from.
@@ -120,34 +145,59 @@ pub fn fft_orders(x: &[f64], rate_hz: f64, speed_hz: f64, max_order: u32) -> Vec
 }
 
 /// Orders of `band` (the rotor-band signal) from the CWT ridge at each order frequency,
-/// averaged outside the cone of influence. Orders above Nyquist, or whose cone covers the whole
-/// window, are left out.
-pub fn cwt_orders(band: &[f64], rate_hz: f64, speed_hz: f64, max_order: u32, wavelet: Morlet, planner: &mut FftPlanner<f32>) -> Vec<OrderReading> {
+/// summarised by `ridge` outside the cone of influence. Orders above Nyquist, or whose cone
+/// covers the whole window, are left out.
+pub fn cwt_orders(band: &[f64], rate_hz: f64, speed_hz: f64, max_order: u32, wavelet: Morlet, ridge: Ridge, planner: &mut FftPlanner<f32>) -> Vec<OrderReading> {
     let freqs: Vec<f64> = (1..=max_order).map(|k| k as f64 * speed_hz).filter(|&f| f < rate_hz / 2.0).collect();
     let Ok(plan) = CwtPlan::<f32>::new(band.len(), rate_hz, &freqs, wavelet, Padding::Reflect, planner) else {
         return Vec::new();
     };
     let centre = band.len() as f64 / 2.0;
     let mut out = Vec::with_capacity(freqs.len());
+    let (mut mags, mut res, mut ims) = (Vec::new(), Vec::new(), Vec::new());
     plan.transform(band, &mut CwtScratch::default(), |k, row| {
         let r = plan.valid_range(k);
         if r.is_empty() {
             return;
         }
         let w = TAU * freqs[k] / rate_hz;
-        let (mut mag, mut z) = (0.0, Complex::new(0.0, 0.0));
-        for b in r.clone() {
+        // (|W|, W demodulated to the window centre) per sample.
+        let demodulated = r.map(|b| {
             let c = Complex::new(row[b].re as f64, row[b].im as f64);
-            mag += c.norm();
-            z += c * Complex::from_polar(1.0, -w * (b as f64 - centre));
-        }
-        let len = r.len() as f64;
-        let mut rd = reading(k as u32 + 1, freqs[k], z / len);
-        rd.amplitude = mag / len;
+            (c.norm(), c * Complex::from_polar(1.0, -w * (b as f64 - centre)))
+        });
+        let (mag, z) = match ridge {
+            Ridge::Mean => {
+                let (mut mag, mut z, mut n) = (0.0, Complex::new(0.0, 0.0), 0.0);
+                for (m, c) in demodulated {
+                    mag += m;
+                    z += c;
+                    n += 1.0;
+                }
+                (mag / n, z / n)
+            }
+            Ridge::Median => {
+                (mags.clear(), res.clear(), ims.clear());
+                for (m, c) in demodulated {
+                    mags.push(m);
+                    res.push(c.re);
+                    ims.push(c.im);
+                }
+                (median(&mut mags), Complex::new(median(&mut res), median(&mut ims)))
+            }
+        };
+        let mut rd = reading(k as u32 + 1, freqs[k], z);
+        rd.amplitude = mag;
         rd.coherence = if mag > 0.0 { (z.norm() / mag).min(1.0) } else { 0.0 };
         out.push(rd);
     });
     out
+}
+
+/// Median of a non-empty slice (the upper middle for an even length), reordering it.
+fn median(v: &mut [f64]) -> f64 {
+    let mid = v.len() / 2;
+    *v.select_nth_unstable_by(mid, f64::total_cmp).1
 }
 
 /// Mean running speed in Hz from keyphasor pulse times (s) inside a window, or `None` with
@@ -276,6 +326,40 @@ mod tests {
         }
     }
 
+    /// A steady 2X line plus decaying bursts at the 2X frequency with random phases (impacts
+    /// ringing in the rotor band), covering under half the window.
+    #[test]
+    fn median_ridge_reads_a_line_under_bursts_that_the_mean_and_the_fft_take_in() {
+        let (n, fs, f1) = (32768, 8192.0, 33.3);
+        let (amps, phases) = ([1.0, 0.3], [30.0, -75.0]);
+        let mut x = orders_signal(n, fs, f1, &amps, &phases, 0.01, 9);
+        let mut rng = Rng::new(5);
+        let f2 = 2.0 * f1;
+        for burst in 0..6 {
+            let start = (burst as f64 + 0.3 + 0.4 * rng.uniform()) * n as f64 / 6.0;
+            let phase = TAU * rng.uniform();
+            // A ring 10x the 2X line, decaying with a 40 ms time constant.
+            for (i, v) in x.iter_mut().enumerate().skip(start as usize) {
+                let t = (i as f64 - start) / fs;
+                *v += 3.0 * (-t / 0.04).exp() * (TAU * f2 * t + phase).cos();
+            }
+        }
+        let mut planner = FftPlanner::new();
+        let median = cwt_orders(&x, fs, f1, 2, Morlet::default(), Ridge::Median, &mut planner);
+        let mean = cwt_orders(&x, fs, f1, 2, Morlet::default(), Ridge::Mean, &mut planner);
+        let fft = fft_orders(&x, fs, f1, 2);
+        let err = |r: &OrderReading| (Complex::from_polar(r.amplitude, r.phase_deg.to_radians()) - Complex::from_polar(0.3, (-75.0f64).to_radians())).norm() / 0.3;
+        assert!(err(&median[1]) < 0.05, "median 2X {:?}", median[1]);
+        assert!(err(&mean[1]) > 4.0 * err(&median[1]) && err(&fft[1]) > 4.0 * err(&median[1]), "median {:.3} mean {:.3} fft {:.3}", err(&median[1]), err(&mean[1]), err(&fft[1]));
+        // The 1X line, far from the bursts' band, reads alike either way.
+        assert_orders("median 1X", &median[..1], &amps[..1], &phases[..1]);
+        // On a clean signal the two readings agree.
+        let clean = orders_signal(n, fs, f1, &amps, &phases, 0.01, 9);
+        assert_orders("median clean", &cwt_orders(&clean, fs, f1, 2, Morlet::default(), Ridge::Median, &mut planner), &amps, &phases);
+        assert_eq!("median".parse::<Ridge>(), Ok(Ridge::Median));
+        assert!("medain".parse::<Ridge>().unwrap_err().contains("medain"));
+    }
+
     #[test]
     fn fft_and_cwt_orders_with_and_without_a_speed_channel() {
         let (n, fs) = (32768, 8192.0);
@@ -286,13 +370,13 @@ mod tests {
             let x = orders_signal(n, fs, f1, &amps, &phases, 0.01, seed);
             // With a speed channel (the exact speed).
             assert_orders(&format!("fft {f1} Hz given"), &fft_orders(&x, fs, f1, 4), &amps, &phases);
-            assert_orders(&format!("cwt {f1} Hz given"), &cwt_orders(&x, fs, f1, 4, Morlet::default(), &mut planner), &amps, &phases);
+            assert_orders(&format!("cwt {f1} Hz given"), &cwt_orders(&x, fs, f1, 4, Morlet::default(), Ridge::Mean, &mut planner), &amps, &phases);
             // Without: speed estimated from the signal.
             let est = estimate_speed(&x, fs, 5.0, 200.0).unwrap();
             assert!((est.speed_hz / f1 - 1.0).abs() < 1e-4, "estimate {} vs {f1}", est.speed_hz);
             assert!(est.harmonic_fraction > 0.99, "the orders are nearly all of the signal: {}", est.harmonic_fraction);
             assert_orders(&format!("fft {f1} Hz estimated"), &fft_orders(&x, fs, est.speed_hz, 4), &amps, &phases);
-            assert_orders(&format!("cwt {f1} Hz estimated"), &cwt_orders(&x, fs, est.speed_hz, 4, Morlet::default(), &mut planner), &amps, &phases);
+            assert_orders(&format!("cwt {f1} Hz estimated"), &cwt_orders(&x, fs, est.speed_hz, 4, Morlet::default(), Ridge::Mean, &mut planner), &amps, &phases);
         }
     }
 

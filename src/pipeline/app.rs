@@ -381,7 +381,7 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
             workers: n_workers,
             generation,
             rig: rig.clone(),
-            analyzer: WindowAnalyzer::with_plan(plan.clone(), rate, SelectConfig::default(), Morlet::default()),
+            analyzer: WindowAnalyzer::with_plan(plan.clone(), rate, SelectConfig::default(), Morlet::default()).with_ridge(cfg.analysis.ridge),
             channels: analysed.clone(),
             scalograms: cfg.analysis.scalograms,
             shared: shared.clone(),

@@ -81,6 +81,7 @@ pub struct Interference {
     pub bearing_defect: BearingDefect,
     pub foundation: Foundation,
     pub noise: Noise,
+    pub impacts: Impacts,
 }
 
 /// Coupling misalignment: forward-rotating forces at 2X, 3X, 4X on node 1, scaled with speed
@@ -114,6 +115,21 @@ pub struct BearingDefect {
     pub pulse_ms: f64,
     /// Standard deviation of each pulse's timing, as a fraction of the period.
     pub jitter: f64,
+}
+
+/// Intermittent impacts on disk 2 (debris or a loose part striking, a light intermittent rub):
+/// half-sine force pulses at Poisson-distributed times, each in a radial direction drawn at
+/// random. Off by default: the paper's rig shows no such bursts, but rigs do, and they are
+/// where a time-frequency reading and an FFT part ways (`rotorwatch study paper`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Impacts {
+    pub enabled: bool,
+    /// Mean impacts per second, Hz.
+    pub rate_hz: f64,
+    /// Peak force of one pulse, N.
+    pub force_n: f64,
+    pub pulse_ms: f64,
 }
 
 /// Foundation sway seen by the displacement probes: a lightly damped mode driven by noise.
@@ -167,7 +183,7 @@ impl Default for CrackScenario {
 
 impl Default for Interference {
     fn default() -> Self {
-        Self { enabled: true, misalignment: Misalignment::default(), bearing_defect: BearingDefect::default(), foundation: Foundation::default(), noise: Noise::default() }
+        Self { enabled: true, misalignment: Misalignment::default(), bearing_defect: BearingDefect::default(), foundation: Foundation::default(), noise: Noise::default(), impacts: Impacts::default() }
     }
 }
 
@@ -180,6 +196,12 @@ impl Default for Misalignment {
 impl Default for BearingDefect {
     fn default() -> Self {
         Self { enabled: true, impulse_n: 15.0, pulse_ms: 0.25, jitter: 0.02 }
+    }
+}
+
+impl Default for Impacts {
+    fn default() -> Self {
+        Self { enabled: false, rate_hz: 0.5, force_n: 50.0, pulse_ms: 2.0 }
     }
 }
 
@@ -248,6 +270,10 @@ impl Scenario {
         check("interference.bearing_defect.impulse_n", b.impulse_n, b.impulse_n >= 0.0, "must be >= 0 N")?;
         check("interference.bearing_defect.pulse_ms", b.pulse_ms, b.pulse_ms > 0.0 && b.pulse_ms < 10.0, "must be in (0, 10) ms")?;
         check("interference.bearing_defect.jitter", b.jitter, (0.0..0.5).contains(&b.jitter), "must be in [0, 0.5)")?;
+        let i = &self.interference.impacts;
+        check("interference.impacts.rate_hz", i.rate_hz, i.rate_hz > 0.0 && i.rate_hz <= 1000.0, "must be in (0, 1000] Hz")?;
+        check("interference.impacts.force_n", i.force_n, i.force_n >= 0.0, "must be >= 0 N")?;
+        check("interference.impacts.pulse_ms", i.pulse_ms, i.pulse_ms > 0.0 && i.pulse_ms < 100.0, "must be in (0, 100) ms")?;
         let f = &self.interference.foundation;
         check("interference.foundation.freq_hz", f.freq_hz, f.freq_hz > 0.0 && f.freq_hz < self.rate_hz / 4.0, "must be in (0, rate/4) Hz")?;
         check("interference.foundation.damping_ratio", f.damping_ratio, f.damping_ratio > 0.0 && f.damping_ratio < 1.0, "must be in (0, 1)")?;

@@ -103,6 +103,11 @@ pub struct Simulator {
     rng: Rng,
     next_pulse_t: f64,
     pulses: Vec<f64>,
+    /// Impacts: their own stream, so switching them on leaves every other random part as it was.
+    impact_rng: Rng,
+    next_impact_t: f64,
+    /// Start time (s) and direction (rad) of the impacts still under way.
+    impacts: Vec<(f64, f64)>,
     foundation: [[f64; 2]; 2],
     ar: (f64, f64, f64),
     /// Misalignment harmonic phases and fluctuation phases (rad), drawn from the assembly seed.
@@ -178,6 +183,9 @@ impl Simulator {
             rng: Rng::stream(sc.seed, 0x7717),
             next_pulse_t: 0.0,
             pulses: Vec::new(),
+            impact_rng: Rng::stream(sc.seed, 0x1a9),
+            next_impact_t: f64::NAN,
+            impacts: Vec::new(),
             foundation: [[0.0; 2]; 2],
             ar,
             mis_phase: [0.0; 3],
@@ -362,6 +370,25 @@ impl Simulator {
             let ped_y = if c.pedestal.mass_kg > 0.0 { c.nodes() * DOF_PER_NODE + 3 } else { dof(c.bearing.nodes[1], Y) };
             for &p in &self.pulses {
                 out[ped_y] -= b.impulse_n * (std::f64::consts::PI * (t - p) / width).sin();
+            }
+        }
+        let im = &inter.impacts;
+        if im.enabled {
+            // Poisson arrivals: exponential gaps (1 - u keeps the logarithm finite).
+            if self.next_impact_t.is_nan() {
+                self.next_impact_t = t - (1.0 - self.impact_rng.uniform()).ln() / im.rate_hz;
+            }
+            while self.next_impact_t <= t {
+                let dir = std::f64::consts::TAU * self.impact_rng.uniform();
+                self.impacts.push((self.next_impact_t, dir));
+                self.next_impact_t -= (1.0 - self.impact_rng.uniform()).ln() / im.rate_hz;
+            }
+            let width = im.pulse_ms * 1e-3;
+            self.impacts.retain(|&(p, _)| t - p < width);
+            for &(p, dir) in &self.impacts {
+                let f = im.force_n * (std::f64::consts::PI * (t - p) / width).sin();
+                out[dof(node, X)] += f * dir.cos();
+                out[dof(node, Y)] += f * dir.sin();
             }
         }
     }

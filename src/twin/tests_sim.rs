@@ -153,6 +153,44 @@ fn bearing_defect_shows_in_acceleration_and_is_faint_in_displacement() {
 }
 
 #[test]
+fn impacts_arrive_as_poisson_pulses_and_leave_the_rest_as_it_was() {
+    let mut off = Scenario::default();
+    off.duration_s = 4.0;
+    // No run-in, so that the first impact falls inside the recorded samples.
+    off.run_in_s = 0.0;
+    let mut on = off.clone();
+    on.interference.impacts.enabled = true;
+    on.interference.impacts.rate_hz = 2.0;
+    let (x_off, y_off, _) = record(&off, 4.0);
+    let (x_on, y_on, _) = record(&on, 4.0);
+    // Impacts have their own random stream: until the first one the samples are identical.
+    let first = x_on.iter().zip(&x_off).position(|(a, b)| a != b).expect("an impact in 4 s at 2 per second");
+    assert!(first > 0);
+    assert_eq!(x_on[..first], x_off[..first]);
+    assert_eq!(y_on[..first], y_off[..first]);
+    // Count the impacts as the onsets of large excursions of the difference (each 2 ms pulse of
+    // 50 N moves disk 2 by tens of um; the rings decay within about 0.2 s at the default damping).
+    let d: Vec<f64> = x_on.iter().zip(&x_off).zip(y_on.iter().zip(&y_off)).map(|((a, b), (c, e))| ((a - b).powi(2) + (c - e).powi(2)).sqrt()).collect();
+    let peak = d.iter().copied().fold(0.0, f64::max);
+    assert!(peak > 5e-6, "impact response {peak:e} m");
+    // A sensible count for 4 s at 2 per second (Poisson: 8 +- 2.8).
+    let mut onsets = 0;
+    let mut quiet_for = usize::MAX;
+    for &v in &d {
+        if v > 0.3 * peak && quiet_for > 200 {
+            onsets += 1;
+        }
+        quiet_for = if v > 0.3 * peak { 0 } else { quiet_for.saturating_add(1) };
+    }
+    assert!((2..=16).contains(&onsets), "{onsets} impact onsets in 4 s");
+    // Same seed, same impacts.
+    assert_eq!(record(&on, 4.0).0, x_on);
+    let mut bad = on.clone();
+    bad.interference.impacts.pulse_ms = 0.0;
+    assert_eq!(bad.validate().unwrap_err().key, "interference.impacts.pulse_ms");
+}
+
+#[test]
 fn mayes_breathing_and_open_crack_also_give_2x() {
     let h = orders_of(&quiet(2000.0, 0.0), 1.0)[1][1];
     for b in [super::scenario::Breathing::Mayes, super::scenario::Breathing::Open] {
