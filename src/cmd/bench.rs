@@ -8,7 +8,7 @@ use clap::{Args, Subcommand};
 use rotorwatch::dsp::ceemdan::{CeemdanConfig, CeemdanPlan, CeemdanWorkspace, Formulation};
 use rotorwatch::dsp::emd::{SiftConfig, StopRule};
 use rotorwatch::dsp::select::{imfs_peaking_in, sum_of};
-use rotorwatch::dsp::stats::tone_amplitude;
+use rotorwatch::dsp::stats::{median, tone_amplitude};
 use rotorwatch::dsp::synth::{rotor_window, RotorWindowSpec};
 use serde_json::json;
 
@@ -148,12 +148,6 @@ pub fn run(b: BenchCommand) -> Result<()> {
         BenchCommand::Pipeline(p) => super::bench_pipeline::run(p),
         BenchCommand::Sift(s) => super::bench_sift::run(s),
     }
-}
-
-fn median(v: &mut [f64]) -> f64 {
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
 }
 
 /// Peak resident set since the last reset, in MB (Linux; `None` elsewhere).

@@ -25,6 +25,7 @@ use rustfft::num_complex::Complex;
 use rustfft::FftPlanner;
 
 use super::cwt::{CwtPlan, CwtScratch, Morlet, Padding};
+use super::stats::median;
 
 /// Amplitude and phase of one order.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -38,8 +39,9 @@ pub struct OrderReading {
     /// Phase at the window centre, degrees in (-180, 180], cosine convention.
     pub phase_deg: f64,
     /// How steady the component is over the window, 0..1: for the CWT, |mean of the
-    /// demodulated ridge| / mean |ridge| (about 1 for a line of constant frequency, small for a
-    /// broadband floor whose phase wanders); 1 for the FFT, which cannot tell.
+    /// demodulated ridge| / mean |ridge| (medians for [`Ridge::Median`]; about 1 for a line of
+    /// constant frequency, small for a broadband floor whose phase wanders); 1 for the FFT,
+    /// which cannot tell.
     pub coherence: f64,
 }
 
@@ -177,7 +179,9 @@ pub fn cwt_orders(band: &[f64], rate_hz: f64, speed_hz: f64, max_order: u32, wav
                 (mag / n, z / n)
             }
             Ridge::Median => {
-                (mags.clear(), res.clear(), ims.clear());
+                mags.clear();
+                res.clear();
+                ims.clear();
                 for (m, c) in demodulated {
                     mags.push(m);
                     res.push(c.re);
@@ -192,12 +196,6 @@ pub fn cwt_orders(band: &[f64], rate_hz: f64, speed_hz: f64, max_order: u32, wav
         out.push(rd);
     });
     out
-}
-
-/// Median of a non-empty slice (the upper middle for an even length), reordering it.
-fn median(v: &mut [f64]) -> f64 {
-    let mid = v.len() / 2;
-    *v.select_nth_unstable_by(mid, f64::total_cmp).1
 }
 
 /// Mean running speed in Hz from keyphasor pulse times (s) inside a window, or `None` with

@@ -1,4 +1,4 @@
-//! Small statistics shared by the kernels and their tests: mean, standard deviation,
+//! Small statistics shared by the kernels and their tests: mean, median, standard deviation,
 //! correlation, RMS, and the spectral mean frequency of a signal.
 
 use rustfft::{num_complex::Complex, FftPlanner};
@@ -9,6 +9,21 @@ pub fn mean(x: &[f64]) -> f64 {
         0.0
     } else {
         x.iter().sum::<f64>() / x.len() as f64
+    }
+}
+
+/// Median: the middle value, or the mean of the two middle values for an even length (NaN for
+/// an empty slice). Reorders `v` (a selection, O(n), not a sort).
+pub fn median(v: &mut [f64]) -> f64 {
+    let n = v.len();
+    if n == 0 {
+        return f64::NAN;
+    }
+    let (below, &mut upper, _) = v.select_nth_unstable_by(n / 2, f64::total_cmp);
+    if n % 2 == 1 {
+        upper
+    } else {
+        0.5 * (below.iter().copied().fold(f64::NEG_INFINITY, f64::max) + upper)
     }
 }
 
@@ -92,6 +107,9 @@ mod tests {
     #[test]
     fn basics() {
         assert_eq!(mean(&[1.0, 2.0, 3.0]), 2.0);
+        assert_eq!(median(&mut [3.0, 1.0, 2.0]), 2.0);
+        assert_eq!(median(&mut [4.0, 1.0, 3.0, 2.0]), 2.5);
+        assert!(median(&mut []).is_nan());
         assert!((std(&[1.0, 3.0]) - 1.0).abs() < 1e-15);
         assert!((correlation(&[1.0, 2.0, 3.0], &[2.0, 4.0, 6.5]) - 0.9986).abs() < 1e-3);
         let x: Vec<f64> = (0..8192).map(|i| 0.7 * (std::f64::consts::TAU * 100.0 * i as f64 / 8192.0 + 0.3).sin()).collect();
