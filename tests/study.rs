@@ -29,8 +29,8 @@ fn paper_study_reports_both_methods_at_three_speeds() {
 #[test]
 fn impacts_case_the_median_ridge_keeps_the_separation_that_the_mean_and_the_fft_lose() {
     let v = rw(&["study", "paper", "--seeds", "3", "--ensemble", "10", "--case", "impacts", "--json"]);
-    assert_eq!(v["case"], "impacts");
-    assert_eq!(v["impacts"]["force_n"], 50.0);
+    assert_eq!(v["rig"]["case"], "impacts");
+    assert_eq!(v["rig"]["impacts"]["force_n"], 50.0);
     for s in v["speeds"].as_array().unwrap() {
         let (median, mean, fft) = (s["cwt_median"]["vector_contrast"].as_f64().unwrap(), s["vector_contrast_cwt"].as_f64().unwrap(), s["vector_contrast_fft"].as_f64().unwrap());
         // Impacts ring in the rotor band for a fraction of the window: the time median reads

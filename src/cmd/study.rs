@@ -44,17 +44,45 @@ pub struct Common {
 pub struct PaperArgs {
     #[command(flatten)]
     pub common: Common,
+    #[command(flatten)]
+    pub rig: RigArgs,
+}
+
+/// The rig the scenarios run on: interference case and assembly.
+#[derive(Args, Debug)]
+pub struct RigArgs {
     /// Interference: `default` (the twin's defaults, the paper's rig), or `impacts` (the
     /// defaults plus intermittent impacts on disk 2, bursts that reach the 2X band).
     #[arg(long, value_enum, default_value_t = Case::Default)]
     pub case: Case,
+    /// Peak force of each impact, N, for `--case impacts` (default: the twin's, 50 N).
+    #[arg(long)]
+    pub impact_force_n: Option<f64>,
     /// Rig assembly: the seed of the misalignment's harmonic and fluctuation phases (the
     /// twin's default is 1); healthy and cracked runs share it.
     #[arg(long, default_value_t = 1)]
     pub assembly_seed: u64,
-    /// Peak force of each impact, N, for `--case impacts` (default: the twin's, 50 N).
-    #[arg(long)]
-    pub impact_force_n: Option<f64>,
+}
+
+impl RigArgs {
+    /// A scenario on this rig.
+    fn scenario(&self, rpm: f64, depth: f64, seed: u64, secs: f64) -> Scenario {
+        let mut sc = Scenario::default();
+        if self.case == Case::Impacts {
+            sc.interference.impacts = Impacts { enabled: true, force_n: self.impact_force_n.unwrap_or(Impacts::default().force_n), ..Impacts::default() };
+        }
+        sc.interference.misalignment.assembly_seed = self.assembly_seed;
+        sc.speed.rpm = rpm;
+        sc.crack.depth_ratio = depth;
+        sc.seed = seed;
+        sc.duration_s = secs;
+        sc
+    }
+
+    fn json(&self) -> serde_json::Value {
+        let impacts = (self.case == Case::Impacts).then(|| self.scenario(0.0, 0.0, 0, 1.0).interference.impacts);
+        serde_json::json!({ "case": self.case, "impacts": impacts, "assembly_seed": self.assembly_seed })
+    }
 }
 
 #[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq, Serialize)]
@@ -68,6 +96,8 @@ pub enum Case {
 pub struct DetectionArgs {
     #[command(flatten)]
     pub common: Common,
+    #[command(flatten)]
+    pub rig: RigArgs,
     /// Crack depths (ratio of the diameter) that appear mid-run.
     #[arg(long, value_delimiter = ',', default_value = "0.4,0.2,0.1,0.05")]
     pub depths: Vec<f64>,
@@ -126,15 +156,6 @@ fn parallel<J: Sync, R: Send>(jobs: &[J], plan: &Arc<CeemdanPlan>, ridge: Ridge,
         }
     });
     out.into_inner().unwrap_or_else(|e| e.into_inner()).into_iter().map(|r| r.expect("every job ran")).collect()
-}
-
-fn scenario(rpm: f64, depth: f64, seed: u64, secs: f64) -> Scenario {
-    let mut sc = Scenario::default();
-    sc.speed.rpm = rpm;
-    sc.crack.depth_ratio = depth;
-    sc.seed = seed;
-    sc.duration_s = secs;
-    sc
 }
 
 #[derive(Serialize)]
@@ -226,16 +247,11 @@ fn paper(a: PaperArgs) -> Result<()> {
     let t0 = Instant::now();
     let plan = plan(a.common.ensemble)?;
     let jobs: Vec<(f64, f64, u64)> = SPEEDS.iter().flat_map(|&r| [0.0, 0.4].into_iter().flat_map(move |d| (1..=a.common.seeds).map(move |s| (r, d, s)))).collect();
-    let impacts = (a.case == Case::Impacts).then(|| Impacts { enabled: true, force_n: a.impact_force_n.unwrap_or(Impacts::default().force_n), ..Impacts::default() });
     // One 4 s window of the vertical displacement at disk 2 per scenario, taken at a time drawn
     // from the seed within one period of the misalignment's slow fluctuation (20 s): repeated
     // measurements of one rig at different moments.
     let res = parallel(&jobs, &plan, Ridge::Mean, |&(rpm, depth, seed), an| {
-        let mut sc = scenario(rpm, depth, seed, 4.0);
-        if let Some(i) = &impacts {
-            sc.interference.impacts = i.clone();
-        }
-        sc.interference.misalignment.assembly_seed = a.assembly_seed;
+        let mut sc = a.rig.scenario(rpm, depth, seed, 4.0);
         sc.run_in_s = 1.0 + sc.interference.misalignment.fluctuation_period_s * rotorwatch::dsp::rng::Rng::stream(seed, 0x57d).uniform();
         let mut sim = Simulator::new(&sc)?;
         let mut marks = Vec::new();
@@ -266,10 +282,10 @@ fn paper(a: PaperArgs) -> Result<()> {
         });
     }
     if a.common.json {
-        let v = serde_json::json!({ "speeds": speeds, "case": a.case, "impacts": impacts, "assembly_seed": a.assembly_seed, "ensemble": a.common.ensemble, "wall_s": t0.elapsed().as_secs_f64() });
+        let v = serde_json::json!({ "speeds": speeds, "rig": a.rig.json(), "ensemble": a.common.ensemble, "wall_s": t0.elapsed().as_secs_f64() });
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
-        println!("paper study ({:?} interference, assembly {}): healthy vs 40 % crack, disk-2 vertical, one 4 s window per seed, {} seeds, I = {}", a.case, a.assembly_seed, a.common.seeds, a.common.ensemble);
+        println!("paper study ({:?} interference, assembly {}): healthy vs 40 % crack, disk-2 vertical, one 4 s window per seed, {} seeds, I = {}", a.rig.case, a.rig.assembly_seed, a.common.seeds, a.common.ensemble);
         println!("{:>6} {:>13} {:>22} {:>22} {:>9} {:>9}", "rpm", "method", "healthy 2X (um)", "cracked 2X (um)", "contrast", "vector");
         let f = |x: Stat| format!("{:.3} +- {:.3}", x.mean_um, x.sd_um);
         for s in &speeds {
@@ -362,10 +378,10 @@ fn detection(a: DetectionArgs) -> Result<()> {
     }
     let res = parallel(&jobs, &plan, cfg.analysis.ridge, |&(rpm, depth, seed), an| {
         let r = if depth == 0.0 {
-            let sc = scenario(rpm, 0.0, seed, healthy_windows as f64 * 4.0);
+            let sc = a.rig.scenario(rpm, 0.0, seed, healthy_windows as f64 * 4.0);
             track(&sc, an, healthy_windows, &cfg)
         } else {
-            let mut sc = scenario(rpm, 0.0, seed, crack_windows as f64 * 4.0);
+            let mut sc = a.rig.scenario(rpm, 0.0, seed, crack_windows as f64 * 4.0);
             let t = onset as f64 * 4.0;
             sc.crack.growth = vec![[t, 0.0], [t + 0.01, depth]];
             track(&sc, an, crack_windows, &cfg)
@@ -402,7 +418,7 @@ fn detection(a: DetectionArgs) -> Result<()> {
             "false_alarms_per_hour": alarms as f64 / hours, "depths": depths,
             "smallest_depth_detected_within_10": if smallest.is_nan() { serde_json::Value::Null } else { smallest.into() }}));
     }
-    let v = serde_json::json!({"speeds": out, "tracker": cfg.tracker, "ridge": cfg.analysis.ridge, "seeds": a.common.seeds, "ensemble": a.common.ensemble, "onset_window": onset, "wall_s": t0.elapsed().as_secs_f64()});
+    let v = serde_json::json!({"speeds": out, "tracker": cfg.tracker, "ridge": cfg.analysis.ridge, "rig": a.rig.json(), "seeds": a.common.seeds, "ensemble": a.common.ensemble, "onset_window": onset, "wall_s": t0.elapsed().as_secs_f64()});
     if a.common.json {
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
