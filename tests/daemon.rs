@@ -299,6 +299,34 @@ fn a_panicking_or_stalled_worker_is_recorded_and_replaced() {
     let _ = std::fs::remove_dir_all(&d);
 }
 
+/// `analysis.ridge` reaches the workers: on a recording with impacts, the median ridge's 2X
+/// stays with the same run's 2X without impacts, where the mean's takes the rings in.
+#[test]
+fn median_ridge_from_the_config_reads_past_impacts_in_the_daemon() {
+    let d = dir("ridge");
+    let sc = |impacts: bool| {
+        let p = d.join(format!("imp{impacts}.toml"));
+        std::fs::write(&p, format!("name = \"imp\"\nseed = 4\nduration_s = 24.0\n[speed]\nrpm = 2000.0\n[interference.impacts]\nenabled = {impacts}\nrate_hz = 1.0\n")).unwrap();
+        let rec = d.join(format!("imp{impacts}.mcap"));
+        ok(&bin().args(["simulate", p.to_str().unwrap(), "-o", rec.to_str().unwrap()]).output().unwrap());
+        rec
+    };
+    let (clean, hit) = (sc(false), sc(true));
+    let amp_2x = |cfg: &Path, rec: &Path, name: &str| -> Vec<f64> {
+        let out = d.join(name);
+        run_replay(cfg, rec, &rig(name), &out, &d.join(format!("{name}.json")));
+        records(&out.join("results.mcap"), "/tracker/disk2_y").iter().map(|r| r["amp_2x"].as_f64().unwrap()).collect()
+    };
+    let (mean_cfg, median_cfg) = (light_config(&d, ""), d.join("median.toml"));
+    std::fs::write(&median_cfg, "[analysis]\nensemble = 20\nscalograms = false\nridge = \"median\"\n[workers]\ncount = 1\n").unwrap();
+    let truth = amp_2x(&median_cfg, &clean, "truth");
+    let (mean, median) = (amp_2x(&mean_cfg, &hit, "mean"), amp_2x(&median_cfg, &hit, "median"));
+    assert_eq!((truth.len(), mean.len(), median.len()), (6, 6, 6));
+    let err = |v: &[f64]| v.iter().zip(&truth).map(|(a, t)| (a / t - 1.0).abs()).fold(0.0, f64::max);
+    assert!(err(&median) < 0.15 && err(&mean) > 2.0 * err(&median), "2X vs no impacts: median {median:?}, mean {mean:?}, truth {truth:?}");
+    let _ = std::fs::remove_dir_all(&d);
+}
+
 #[test]
 fn cwru_recordings_replay_end_to_end() {
     for (name, de) in [("normal_0_97.mat", "X097_DE"), ("48k_Drive_End_IR007_0_109.mat", "X109_DE")] {
