@@ -26,6 +26,18 @@ fn paper_study_reports_both_methods_at_three_speeds() {
     }
 }
 
+/// On another rig assembly the crack's 2X opposes the misalignment's: the amplitude falls with
+/// the crack (a negative contrast), while the vector contrast still separates the groups.
+#[test]
+fn on_assembly_2_the_crack_lowers_the_2x_amplitude_and_the_vector_still_separates() {
+    let v = rw(&["study", "paper", "--seeds", "3", "--ensemble", "10", "--assembly-seed", "2", "--json"]);
+    assert_eq!(v["rig"]["assembly_seed"], 2);
+    for s in v["speeds"].as_array().unwrap() {
+        assert!(s["contrast_cwt"].as_f64().unwrap() < -1.0 && s["contrast_fft"].as_f64().unwrap() < -1.0, "{s}");
+        assert!(s["vector_contrast_cwt"].as_f64().unwrap() > 3.0 && s["vector_contrast_fft"].as_f64().unwrap() > 3.0, "{s}");
+    }
+}
+
 #[test]
 fn impacts_case_the_median_ridge_keeps_the_separation_that_the_mean_and_the_fft_lose() {
     let v = rw(&["study", "paper", "--seeds", "3", "--ensemble", "10", "--case", "impacts", "--json"]);
