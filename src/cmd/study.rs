@@ -65,11 +65,16 @@ pub struct RigArgs {
 }
 
 impl RigArgs {
+    /// The impacts the case switches on, if any.
+    fn impacts(&self) -> Option<Impacts> {
+        (self.case == Case::Impacts).then(|| Impacts { enabled: true, force_n: self.impact_force_n.unwrap_or(Impacts::default().force_n), ..Impacts::default() })
+    }
+
     /// A scenario on this rig.
     fn scenario(&self, rpm: f64, depth: f64, seed: u64, secs: f64) -> Scenario {
         let mut sc = Scenario::default();
-        if self.case == Case::Impacts {
-            sc.interference.impacts = Impacts { enabled: true, force_n: self.impact_force_n.unwrap_or(Impacts::default().force_n), ..Impacts::default() };
+        if let Some(i) = self.impacts() {
+            sc.interference.impacts = i;
         }
         sc.interference.misalignment.assembly_seed = self.assembly_seed;
         sc.speed.rpm = rpm;
@@ -80,8 +85,7 @@ impl RigArgs {
     }
 
     fn json(&self) -> serde_json::Value {
-        let impacts = (self.case == Case::Impacts).then(|| self.scenario(0.0, 0.0, 0, 1.0).interference.impacts);
-        serde_json::json!({ "case": self.case, "impacts": impacts, "assembly_seed": self.assembly_seed })
+        serde_json::json!({ "case": self.case, "impacts": self.impacts(), "assembly_seed": self.assembly_seed })
     }
 }
 
