@@ -129,6 +129,7 @@ pub struct Impacts {
     pub rate_hz: f64,
     /// Peak force of one pulse, N.
     pub force_n: f64,
+    /// Duration of one pulse, ms.
     pub pulse_ms: f64,
 }
 
