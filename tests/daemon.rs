@@ -30,8 +30,13 @@ fn rig(name: &str) -> String {
 
 /// A lighter analysis for tests that check plumbing, not detection: I = 20, one worker.
 fn light_config(d: &Path, extra: &str) -> PathBuf {
-    let p = d.join("light.toml");
-    std::fs::write(&p, format!("[analysis]\nensemble = 20\nscalograms = false\n[workers]\ncount = 1\n{extra}")).unwrap();
+    light_config_as(d, "light.toml", "", extra)
+}
+
+/// [`light_config`] in file `name`, with more `[analysis]` keys.
+fn light_config_as(d: &Path, name: &str, analysis: &str, extra: &str) -> PathBuf {
+    let p = d.join(name);
+    std::fs::write(&p, format!("[analysis]\nensemble = 20\nscalograms = false\n{analysis}[workers]\ncount = 1\n{extra}")).unwrap();
     p
 }
 
@@ -317,8 +322,7 @@ fn median_ridge_from_the_config_reads_past_impacts_in_the_daemon() {
         run_replay(cfg, rec, &rig(name), &out, &d.join(format!("{name}.json")));
         records(&out.join("results.mcap"), "/tracker/disk2_y").iter().map(|r| r["amp_2x"].as_f64().unwrap()).collect()
     };
-    let (mean_cfg, median_cfg) = (light_config(&d, ""), d.join("median.toml"));
-    std::fs::write(&median_cfg, "[analysis]\nensemble = 20\nscalograms = false\nridge = \"median\"\n[workers]\ncount = 1\n").unwrap();
+    let (mean_cfg, median_cfg) = (light_config(&d, ""), light_config_as(&d, "median.toml", "ridge = \"median\"\n", ""));
     let truth = amp_2x(&median_cfg, &clean, "truth");
     let (mean, median) = (amp_2x(&mean_cfg, &hit, "mean"), amp_2x(&median_cfg, &hit, "median"));
     assert_eq!((truth.len(), mean.len(), median.len()), (6, 6, 6));

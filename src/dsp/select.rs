@@ -150,7 +150,7 @@ mod tests {
     use crate::dsp::ceemdan::{CeemdanConfig, CeemdanPlan};
     use crate::dsp::cwt::Morlet;
     use crate::dsp::emd::{SiftConfig, StopRule};
-    use crate::dsp::orders::cwt_orders;
+    use crate::dsp::orders::{cwt_orders, Ridge};
     use crate::dsp::stats::correlation;
     use crate::dsp::synth::{rotor_window, RotorWindowSpec};
     use rustfft::FftPlanner;
@@ -174,7 +174,7 @@ mod tests {
                 let sel = select_rotor_band(&d.imfs, w.rate_hz, w.speed_hz, &SelectConfig::default(), chosen_sets.last().map(|c| &c[..]));
                 let band = sum_of(&d.imfs, &sel.chosen, w.signal.len());
                 let corr = correlation(&band, &w.rotor);
-                let orders = cwt_orders(&band, w.rate_hz, w.speed_hz, 4, Morlet::default(), crate::dsp::orders::Ridge::Mean, &mut planner);
+                let orders = cwt_orders(&band, w.rate_hz, w.speed_hz, 4, Morlet::default(), Ridge::Mean, &mut planner);
                 let err2 = (orders[1].amplitude / w.orders[1] - 1.0).abs();
                 assert!(err2 < 0.05, "{rpm} rpm seed {seed}: 2X {} vs {}; band {:?}", orders[1].amplitude, w.orders[1], sel.chosen);
                 assert!(corr >= 0.95, "{rpm} rpm seed {seed}: band-sum correlation {corr}");
