@@ -43,7 +43,8 @@ class AlertV1(ctypes.Structure):
         ("imf_count", ctypes.c_uint8),
         ("kind", ctypes.c_uint8),
         ("level", ctypes.c_uint8),
-        ("_pad", ctypes.c_uint8 * 5),
+        ("voted", ctypes.c_uint8),
+        ("_pad", ctypes.c_uint8 * 4),
         ("channel", ctypes.c_uint8 * NAME_LEN),
         ("rig", ctypes.c_uint8 * NAME_LEN),
     ]
@@ -62,7 +63,7 @@ def text(b) -> str:
 
 def as_json(a: AlertV1) -> dict:
     return {
-        "sequence": a.sequence, "rig": text(a.rig), "channel": text(a.channel),
+        "sequence": a.sequence, "rig": text(a.rig), "channel": text(a.channel), "voted": bool(a.voted),
         "kind": KINDS.get(a.kind, "unknown"), "level": LEVELS.get(a.level, "unknown"),
         "window_seq": a.window_seq, "start_s": a.start_s, "end_s": a.end_s, "rpm": a.rpm,
         "amp_1x": a.amp_1x, "amp_2x": a.amp_2x, "baseline_2x": a.baseline_2x,

@@ -42,7 +42,7 @@ fn scatter(an: &mut WindowAnalyzer, rpm: f64, depth: f64, windows: usize, seed: 
 fn main() -> anyhow::Result<()> {
     let arg = |i: usize, d: f64| std::env::args().nth(i).map_or(Ok(d), |s| s.parse::<f64>()).map_err(|e| anyhow::anyhow!("argument {i}: {e}"));
     let (rpm, depth, windows, seed) = (arg(1, 2000.0)?, arg(2, 0.2)?, arg(3, 25.0)? as usize, arg(4, 1.0)? as u64);
-    let plan = Arc::new(CeemdanPlan::new(WINDOW, DaemonConfig::default().ceemdan(2))?);
+    let plan = Arc::new(CeemdanPlan::new(WINDOW, DaemonConfig::default().validate("defaults")?.ceemdan(2))?);
     let mut an = WindowAnalyzer::with_plan(plan, 8192.0, SelectConfig::default(), Morlet::default());
     let healthy = scatter(&mut an, rpm, 0.0, windows, seed)?;
     let cracked = scatter(&mut an, rpm, depth, windows, seed)?;

@@ -42,8 +42,12 @@ pub struct DaemonSection {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum SourceKind {
+    /// The digital twin simulator (`source.scenario`).
     Twin,
+    /// A raw MCAP recording (`source.replay`).
     Replay,
+    /// Frames that an acquisition process publishes on `rotorwatch/<rig>/frames` (`FrameV1`).
+    Live,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
@@ -66,8 +70,11 @@ pub struct SourceSection {
     pub pace: Pace,
     /// Start a replay again at its end (runs until stopped).
     pub loop_replay: bool,
-    /// Samples per source frame.
+    /// Samples per source frame (twin and replay).
     pub frame_samples: usize,
+    /// A live publisher silent this long turns every channel not-OK (the daemon keeps
+    /// waiting), s.
+    pub live_timeout_s: f64,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -77,7 +84,7 @@ pub struct WindowSection {
     pub hop_s: f64,
     /// Channels analysed; empty: every channel in metres (displacement).
     pub channels: Vec<String>,
-    /// Capacity of each channel's ring buffer, s of samples.
+    /// Frames buffered between the source and the windower, s (at 8 frames per s).
     pub ring_capacity_s: f64,
 }
 
@@ -144,7 +151,7 @@ impl Default for DaemonSection {
 
 impl Default for SourceSection {
     fn default() -> Self {
-        Self { kind: SourceKind::Twin, scenario: "default".into(), replay: None, pace: Pace::Realtime, loop_replay: false, frame_samples: 1024 }
+        Self { kind: SourceKind::Twin, scenario: "default".into(), replay: None, pace: Pace::Realtime, loop_replay: false, frame_samples: 1024, live_timeout_s: 2.0 }
     }
 }
 
@@ -163,6 +170,22 @@ impl Default for AnalysisSection {
 impl Default for WorkersSection {
     fn default() -> Self {
         Self { count: 0, threads_per_worker: 1, queue_windows: 4, overflow: Overflow::Block, stall_timeout_s: 60.0 }
+    }
+}
+
+/// A validated configuration, typed for the runtime: what [`DaemonConfig::validate`] returns and
+/// the pipeline takes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Settings {
+    pub config: DaemonConfig,
+    /// The decomposition (method, stop rule, ensemble) with one ensemble thread.
+    pub decomposition: CeemdanConfig,
+}
+
+impl Settings {
+    /// The decomposition with `threads` ensemble threads.
+    pub fn ceemdan(&self, threads: usize) -> CeemdanConfig {
+        CeemdanConfig { threads, ..self.decomposition.clone() }
     }
 }
 
@@ -202,24 +225,31 @@ impl DaemonConfig {
         (workers, threads)
     }
 
-    pub fn stop_rule(&self) -> StopRule {
-        self.analysis.stop.parse().expect("validated")
-    }
-
-    pub fn ceemdan(&self, threads: usize) -> CeemdanConfig {
+    /// The decomposition these settings name, if they are valid.
+    fn decomposition(&self) -> Result<CeemdanConfig, (String, String, String)> {
         let a = &self.analysis;
-        CeemdanConfig {
-            formulation: if a.method == "ceemdan" { Formulation::Ceemdan } else { Formulation::Iceemdan },
+        let formulation = match a.method.as_str() {
+            "iceemdan" => Formulation::Iceemdan,
+            "ceemdan" => Formulation::Ceemdan,
+            m => return Err(("analysis.method".into(), format!("{m:?}"), "must be \"iceemdan\" or \"ceemdan\"".into())),
+        };
+        let stop: StopRule = a.stop.parse().map_err(|e: String| ("analysis.stop".to_string(), format!("{:?}", a.stop), e))?;
+        let c = CeemdanConfig {
+            formulation,
             ensemble: a.ensemble,
             noise: a.noise,
             seed: a.seed,
-            sift: SiftConfig { stop: self.stop_rule(), max_sifts: a.max_sifts, ..Default::default() },
+            sift: SiftConfig { stop, max_sifts: a.max_sifts, ..Default::default() },
             max_imfs: (a.max_imfs > 0).then_some(a.max_imfs),
-            threads,
-        }
+            threads: 1,
+        };
+        c.validate().map_err(|e| ("analysis".to_string(), format!("ensemble {} noise {}", a.ensemble, a.noise), e.to_string()))?;
+        Ok(c)
     }
 
-    pub fn validate(&self, path: &str) -> Result<(), ConfigError> {
+    /// The one validation path (start-up and `check-config`): the typed settings the runtime
+    /// takes, or the first problem naming the file, key and value.
+    pub fn validate(&self, path: &str) -> Result<Settings, ConfigError> {
         let bad = |key: &str, value: String, reason: &str| Err(ConfigError::Invalid { path: path.into(), key: key.into(), value, reason: reason.into() });
         let d = &self.daemon;
         if d.rig.is_empty() || d.rig.len() > 24 || !d.rig.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
@@ -234,6 +264,9 @@ impl DaemonConfig {
         if s.kind == SourceKind::Replay && s.replay.is_none() {
             return bad("source.replay", "(none)".into(), "a replay source needs a recording");
         }
+        if !(s.live_timeout_s.is_finite() && (0.1..=3600.0).contains(&s.live_timeout_s)) {
+            return bad("source.live_timeout_s", s.live_timeout_s.to_string(), "must be 0.1..=3600 s");
+        }
         if !(16..=65536).contains(&s.frame_samples) {
             return bad("source.frame_samples", s.frame_samples.to_string(), "must be 16..=65536");
         }
@@ -247,19 +280,13 @@ impl DaemonConfig {
         if w.channels.len() > crate::ipc::MAX_CHANNELS {
             return bad("window.channels", format!("{:?}", w.channels), &format!("at most {} channels", crate::ipc::MAX_CHANNELS));
         }
-        if !(w.ring_capacity_s.is_finite() && w.ring_capacity_s >= w.length_s + w.hop_s) {
-            return bad("window.ring_capacity_s", w.ring_capacity_s.to_string(), "must hold at least one window and one hop");
+        if !(w.ring_capacity_s.is_finite() && w.ring_capacity_s >= w.length_s + w.hop_s && w.ring_capacity_s <= 3600.0) {
+            return bad("window.ring_capacity_s", w.ring_capacity_s.to_string(), "must hold at least one window and one hop, and at most 3600 s");
         }
-        let a = &self.analysis;
-        if a.method != "iceemdan" && a.method != "ceemdan" {
-            return bad("analysis.method", format!("{:?}", a.method), "must be \"iceemdan\" or \"ceemdan\"");
-        }
-        if let Err(e) = a.stop.parse::<StopRule>() {
-            return bad("analysis.stop", format!("{:?}", a.stop), &e);
-        }
-        if let Err(e) = self.ceemdan(1).validate() {
-            return bad("analysis", format!("ensemble {} noise {}", a.ensemble, a.noise), &e.to_string());
-        }
+        let decomposition = match self.decomposition() {
+            Ok(d) => d,
+            Err((key, value, reason)) => return bad(&key, value, &reason),
+        };
         let k = &self.workers;
         if k.count > crate::ipc::MAX_WORKERS {
             return bad("workers.count", k.count.to_string(), &format!("must be 0..={}", crate::ipc::MAX_WORKERS));
@@ -270,13 +297,30 @@ impl DaemonConfig {
         if !(1..=crate::ipc::WINDOW_BUFFER).contains(&k.queue_windows) {
             return bad("workers.queue_windows", k.queue_windows.to_string(), &format!("must be 1..={}", crate::ipc::WINDOW_BUFFER));
         }
-        if !(k.stall_timeout_s.is_finite() && k.stall_timeout_s >= 1.0) {
-            return bad("workers.stall_timeout_s", k.stall_timeout_s.to_string(), "must be >= 1 s");
+        if !(k.stall_timeout_s.is_finite() && (1.0..=86400.0).contains(&k.stall_timeout_s)) {
+            return bad("workers.stall_timeout_s", k.stall_timeout_s.to_string(), "must be 1..=86400 s");
         }
         if let Err((key, value, reason)) = self.tracker.validate() {
             return bad(&key, value, &reason);
         }
-        Ok(())
+        Ok(Settings { config: self.clone(), decomposition })
+    }
+
+    /// The channels to analyse among the source's: `window.channels`, or every displacement (m)
+    /// channel.
+    pub fn analysed_channels(&self, source: &[crate::source::ChannelInfo]) -> Result<Vec<String>, String> {
+        let names = || source.iter().map(|c| c.name.as_str()).collect::<Vec<_>>().join(", ");
+        if source.len() > crate::ipc::MAX_CHANNELS {
+            return Err(format!("the source has {} channels; a window carries at most {}", source.len(), crate::ipc::MAX_CHANNELS));
+        }
+        let analysed: Vec<String> = if self.window.channels.is_empty() { source.iter().filter(|c| c.units == "m").map(|c| c.name.clone()).collect() } else { self.window.channels.clone() };
+        if let Some(a) = analysed.iter().find(|a| !source.iter().any(|c| &c.name == *a)) {
+            return Err(format!("window.channels names {a:?}, which the source does not have (it has {})", names()));
+        }
+        if analysed.is_empty() {
+            return Err(format!("no channel to analyse: the source has no displacement (m) channel (it has {}); name them in window.channels", names()));
+        }
+        Ok(analysed)
     }
 
     /// Samples per window at `rate_hz`, checked against the shared-memory layout.

@@ -22,6 +22,8 @@ enum Command {
     CheckConfig(cmd::run::CheckConfigArgs),
     /// Print the alerts of a running daemon (another process), as JSON lines.
     Alerts(cmd::alerts::AlertsArgs),
+    /// Publish a recording or the twin as live frames on rotorwatch/<rig>/frames (a stand-in DAQ).
+    Feed(cmd::feed::FeedArgs),
     /// Decompose the built-in rotor demo window and show the rotor band.
     Demo(cmd::demo::RunArgs),
     /// Decompose a signal file window by window with EMD, CEEMDAN or improved CEEMDAN.
@@ -55,12 +57,24 @@ fn main() -> ExitCode {
     tracing_subscriber::fmt()
         .with_env_filter(tracing_subscriber::EnvFilter::try_from_env("ROTORWATCH_LOG").unwrap_or_else(|_| "info".into()))
         .with_writer(std::io::stderr)
+        // No colour codes in journald or a log file.
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
     let cli = Cli::parse();
+    // Rust ignores SIGPIPE, so printing to a closed pipe (`| head`) would panic; a one-shot
+    // command ends quietly instead, as Unix tools do. The daemon and the feeder keep it ignored:
+    // their stdout closing must not stop them.
+    if !matches!(cli.command, Command::Run(_) | Command::Feed(_)) {
+        // SAFETY: setting a signal disposition to the default has no preconditions.
+        unsafe {
+            libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+        }
+    }
     let result = match cli.command {
         Command::Run(a) => cmd::run::run(a),
         Command::CheckConfig(a) => cmd::run::check_config(a),
         Command::Alerts(a) => cmd::alerts::run(a),
+        Command::Feed(a) => cmd::feed::run(a),
         Command::Demo(a) => cmd::demo::run(a),
         Command::Decompose(a) => cmd::decompose::run(a),
         Command::Analyze(a) => cmd::analyze::run(a),

@@ -74,7 +74,7 @@ fn records(path: &Path, topic: &str) -> Vec<serde_json::Value> {
 }
 
 fn alerts(path: &Path) -> Vec<serde_json::Value> {
-    records(path, "/alerts/full")
+    records(path, "/alerts")
 }
 
 /// Lines of a consumer's stdout, read on a thread until EOF.
@@ -463,5 +463,218 @@ fn cwru_bearing_fault_against_a_healthy_baseline() {
     assert_eq!(raised > 0, judged_outside >= 2, "alerts follow the 2X line's movement only");
     // This recording's 2X reading is the fault's broadband floor, not a line: no crack alert.
     assert_eq!((raised, judged_outside), (0, 0), "the inner-race fault is not a 2X line");
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+/// Waits until `path` contains `needle` (a daemon's log), or panics after `secs`.
+fn wait_for_text(path: &Path, needle: &str, secs: f64) -> String {
+    let t0 = Instant::now();
+    loop {
+        let text = std::fs::read_to_string(path).unwrap_or_default();
+        if text.contains(needle) {
+            return text;
+        }
+        assert!(t0.elapsed().as_secs_f64() < secs, "no {needle:?} within {secs} s in {}:\n{text}", path.display());
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+/// The live source end to end: `rotorwatch feed` in another process gives the alerts of
+/// `run --replay` of the same recording; a feeder that stops turns the channels not-OK within
+/// the timeout, a restarted one resumes analysis, and a feeder at another rate is rejected.
+#[test]
+fn live_frames_from_a_feeder_give_the_replay_alerts_and_survive_feeder_faults() {
+    let d = dir("live");
+    let cfg = light_config(&d, "");
+    let live_cfg = light_config_as(&d, "live.toml", "", "[source]\nkind = \"live\"\nlive_timeout_s = 1.5\n");
+    let sc = short_scenario(&d, 60.0, 36.0);
+    let rec = d.join("sim.mcap");
+    ok(&bin().args(["simulate", sc.to_str().unwrap(), "-o", rec.to_str().unwrap()]).output().unwrap());
+    let replay = run_replay(&cfg, &rec, &rig("lrep"), &d.join("replayed"), &d.join("rep.json"));
+    let _ = replay;
+    let replayed = alerts(&d.join("replayed/results.mcap"));
+    assert!(replayed.iter().any(|a| a["kind"] == "raised"), "{replayed:?}");
+
+    let r = rig("lvfeed");
+    let log = d.join("daemon.log");
+    let mut daemon = bin()
+        .args(["run", "--config", live_cfg.to_str().unwrap(), "--rig", &r, "--out", d.join("run").to_str().unwrap(), "--baseline", d.join("b.json").to_str().unwrap()])
+        .stdout(Stdio::piped())
+        .stderr(std::fs::File::create(&log).unwrap())
+        .spawn()
+        .unwrap();
+    wait_for_text(&log, "Waiting for the first frame", 30.0);
+    let mut consumer = bin().args(["alerts", "--rig", &r]).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().unwrap();
+    let lines = collect_lines(&mut consumer);
+    let feed = |src: &[&str]| {
+        let mut args = vec!["feed", "--rig", &r, "--speedup", "5", "--wait-s", "30"];
+        args.extend_from_slice(src);
+        ok(&bin().args(&args).output().unwrap())
+    };
+    feed(&[rec.to_str().unwrap()]);
+    // The publisher is gone: within live_timeout_s every channel is not OK, and the daemon waits.
+    let text = wait_for_text(&log, "every channel is not OK", 20.0);
+    assert!(daemon.try_wait().unwrap().is_none(), "the daemon keeps waiting: {text}");
+    // A restarted publisher (sequence from 0 again) is picked up and analysed.
+    feed(&["--scenario", sc.to_str().unwrap()]);
+    wait_for_text(&log, "the frame publisher restarted", 20.0);
+    // A publisher at another rate is rejected with both rates named.
+    let other = d.join("other_rate.toml");
+    std::fs::write(&other, "name = \"other\"\nseed = 6\nduration_s = 2.0\nrate_hz = 4096.0\n[speed]\nrpm = 2000.0\n").unwrap();
+    feed(&["--scenario", other.to_str().unwrap()]);
+    let text = wait_for_text(&log, "4096 Hz", 20.0);
+    assert!(text.contains("rate changed from 8192 Hz to 4096 Hz"), "{text}");
+    let _ = Command::new("kill").args(["-TERM", &daemon.id().to_string()]).status();
+    let status = daemon.wait().unwrap();
+    assert!(status.success(), "{status:?}\n{}", std::fs::read_to_string(&log).unwrap());
+    std::thread::sleep(Duration::from_millis(500));
+    kill9(&mut consumer);
+
+    let all = alerts(&d.join("run/results.mcap"));
+    // Up to the first silence, the alerts are the replay's: kind, level, channel, window, 2X.
+    let silence = all.iter().position(|a| a["kind"] == "not_ok").expect("not-OK after the feeder stopped");
+    let (l, rp): (Vec<_>, Vec<_>) = (all[..silence].iter().map(alert_key).collect(), replayed.iter().map(alert_key).collect());
+    assert_eq!(l, rp);
+    let not_ok: Vec<&str> = all[silence..].iter().take_while(|a| a["kind"] == "not_ok").map(|a| a["channel"].as_str().unwrap()).collect();
+    assert_eq!(not_ok, vec!["disk2_x", "disk2_y"], "{all:?}");
+    assert!(all[silence]["message"].as_str().unwrap().contains("no frame"), "{}", all[silence]);
+    // The restarted feeder's windows turned both channels OK again.
+    let oks: Vec<&str> = all[silence..].iter().filter(|a| a["kind"] == "ok").map(|a| a["channel"].as_str().unwrap()).collect();
+    assert_eq!(oks, vec!["disk2_x", "disk2_y"], "{all:?}");
+    let windows = records(&d.join("run/results.mcap"), "/windows");
+    assert!(windows.iter().filter(|w| w["status"] == "done").count() >= 15 + 10, "{} windows", windows.len());
+    let events: Vec<String> = records(&d.join("run/results.mcap"), "/source").iter().map(|e| e["event"].as_str().unwrap().to_string()).collect();
+    for e in ["silent", "resumed", "restarted", "rejected"] {
+        assert!(events.iter().any(|x| x == e), "{e} in {events:?}");
+    }
+    assert_schemas_validate(&d.join("run/results.mcap"));
+    // The consumer in another process got every alert as they happened.
+    let got: Vec<serde_json::Value> = lines.join().unwrap().iter().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(got.iter().map(|a| (a["sequence"].as_u64(), a["kind"].clone())).collect::<Vec<_>>(), all.iter().map(|a| (a["sequence"].as_u64(), a["kind"].clone())).collect::<Vec<_>>());
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+/// Every JSON message of a results file validates against its own channel's JSON Schema, by the
+/// jsonschema PyPI package (the reference validator) reading with the Python mcap library.
+fn assert_schemas_validate(results: &Path) {
+    let Some(py) = common::peer_python_or_skip("results.mcap schema validation") else { return };
+    let o = Command::new(py).arg(common::root().join("tests/peers/schema_check.py")).arg(results).output().unwrap();
+    let report = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(o.status.success(), "{}: messages fail their schema: {report}\n{}", results.display(), String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_str(&report).unwrap();
+    for topic in ["/alerts", "/alerts/log", "/windows", "/counters", "/tracker/disk2_x", "/orders/disk2_x"] {
+        assert!(v["checked"][topic].as_u64().unwrap_or(0) > 0, "{topic} checked: {report}");
+    }
+    eprintln!("schemas: {report}");
+}
+
+/// examples/daq_publisher.py (iceoryx2 from PyPI) publishing a CSV feeds the daemon like the
+/// recording it came from: the same windows, 1X and 2X amplitudes to 7 digits.
+#[test]
+fn python_daq_publisher_feeds_a_csv_as_the_recording_replays() {
+    let Some(py) = common::peer_python_or_skip("python DAQ publisher") else { return };
+    let d = dir("pydaq");
+    let cfg = light_config(&d, "");
+    let live_cfg = light_config_as(&d, "live.toml", "", "[source]\nkind = \"live\"\nlive_timeout_s = 1.0\n");
+    let sc = short_scenario(&d, 40.0, 1000.0);
+    let rec = d.join("sim.mcap");
+    ok(&bin().args(["simulate", sc.to_str().unwrap(), "-o", rec.to_str().unwrap()]).output().unwrap());
+    run_replay(&cfg, &rec, &rig("pyrep"), &d.join("replayed"), &d.join("rep.json"));
+    // The two displacement channels as one CSV with a header of channel names.
+    let mut cols = Vec::new();
+    for ch in ["disk2_x", "disk2_y"] {
+        let p = d.join(format!("{ch}.csv"));
+        ok(&bin().args(["export", rec.to_str().unwrap(), "--channel", ch, "--csv", p.to_str().unwrap()]).output().unwrap());
+        cols.push(std::fs::read_to_string(&p).unwrap().lines().skip(1).map(|l| l.split(',').nth(1).unwrap().to_string()).collect::<Vec<_>>());
+    }
+    let csv = d.join("daq.csv");
+    let mut text = String::from("disk2_x,disk2_y\n");
+    for (x, y) in cols[0].iter().zip(&cols[1]) {
+        text.push_str(&format!("{x},{y}\n"));
+    }
+    std::fs::write(&csv, text).unwrap();
+    let r = rig("pydaq");
+    let log = d.join("daemon.log");
+    let mut daemon = bin()
+        .args(["run", "--config", live_cfg.to_str().unwrap(), "--rig", &r, "--out", d.join("run").to_str().unwrap(), "--baseline", d.join("b.json").to_str().unwrap()])
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&log).unwrap())
+        .spawn()
+        .unwrap();
+    wait_for_text(&log, "Waiting for the first frame", 30.0);
+    let o = Command::new(py).arg(common::root().join("examples/daq_publisher.py")).arg(&csv).args(["--rate", "8192", "--rig", &r, "--rpm", "2000", "--speedup", "5", "--wait-s", "30"]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    wait_for_text(&log, "every channel is not OK", 30.0);
+    let _ = Command::new("kill").args(["-TERM", &daemon.id().to_string()]).status();
+    assert!(daemon.wait().unwrap().success(), "{}", std::fs::read_to_string(&log).unwrap());
+    for ch in ["disk2_x", "disk2_y"] {
+        let key = |p: &Path| -> Vec<(String, String)> {
+            records(&p.join("results.mcap"), &format!("/tracker/{ch}")).iter().filter(|t| t["ok"] == true).map(|t| (format!("{:.6e}", t["amp_1x"].as_f64().unwrap()), format!("{:.6e}", t["amp_2x"].as_f64().unwrap()))).collect()
+        };
+        let (live, replayed) = (key(&d.join("run")), key(&d.join("replayed")));
+        assert_eq!(live.len(), 10, "{ch}: 40 s of 4 s windows");
+        assert_eq!(live, replayed, "{ch}");
+    }
+    let learned = alerts(&d.join("run/results.mcap")).iter().filter(|a| a["kind"] == "learned").count();
+    assert_eq!(learned, 2);
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+/// `study detection` judges its windows with `pipeline::track::judge_sequence`, the daemon's
+/// tracking step; fed the observations a daemon run recorded (`/tracker/<ch>` holds the vectors
+/// exactly), it gives the daemon's alerts, x/y voting included.
+#[test]
+fn the_study_tracking_path_gives_the_daemon_alerts_for_the_same_observations() {
+    use rotorwatch::monitor::{Baseline, Observation, Tracker, Vector};
+    use rotorwatch::pipeline::analyzer::ChannelResult;
+    use rotorwatch::pipeline::track::{judge_sequence, WindowInfo};
+    let d = dir("equiv");
+    let cfg = light_config(&d, "[tracker]\nxy_vote = true\n");
+    let sc = short_scenario(&d, 60.0, 36.0);
+    let rec = d.join("sim.mcap");
+    ok(&bin().args(["simulate", sc.to_str().unwrap(), "-o", rec.to_str().unwrap()]).output().unwrap());
+    let r = rig("equiv");
+    run_replay(&cfg, &rec, &r, &d.join("run"), &d.join("b.json"));
+    let results = d.join("run/results.mcap");
+    let daemon = alerts(&results);
+    assert!(daemon.iter().any(|a| a["kind"] == "raised" && a["voted"] == true), "a voted raise: {daemon:?}");
+    let names = ["disk2_x", "disk2_y"];
+    let tracks: Vec<Vec<serde_json::Value>> = names.iter().map(|c| records(&results, &format!("/tracker/{c}"))).collect();
+    let windows: Vec<serde_json::Value> = records(&results, "/windows").into_iter().filter(|w| w["status"] == "done").collect();
+    let f = |v: &serde_json::Value| v.as_f64().unwrap();
+    let seq: Vec<(WindowInfo, Vec<ChannelResult>)> = windows
+        .iter()
+        .enumerate()
+        .map(|(k, w)| {
+            let info = WindowInfo { seq: w["seq"].as_u64().unwrap(), start_s: f(&w["start_s"]), end_s: f(&w["end_s"]), end_ns: 0, speed_rpm: f(&w["speed_rpm"]) };
+            let results = names
+                .iter()
+                .zip(&tracks)
+                .map(|(name, t)| {
+                    let t = &t[k];
+                    let vec = |v: &serde_json::Value| Vector::new(f(&v[0]), f(&v[1]));
+                    let obs = Observation {
+                        window_seq: info.seq,
+                        start_s: info.start_s,
+                        end_s: info.end_s,
+                        rpm: f(&t["rpm"]),
+                        v1: vec(&t["v1"]),
+                        v2: vec(&t["v2"]),
+                        fft_2x: f(&t["fft_2x"]),
+                        coherence_2x: f(&t["coherence_2x"]),
+                        imfs: t["imfs"].as_array().unwrap().iter().map(|i| i.as_u64().unwrap() as usize - 1).collect(),
+                        quality: t["quality"].as_str().map_or(Ok(()), |q| Err(q.to_string())),
+                    };
+                    ChannelResult { name: name.to_string(), obs, fft: vec![], cwt: vec![], spectrum_hz: vec![], spectrum_raw: vec![], spectrum_band: vec![], scalogram: vec![] }
+                })
+                .collect();
+            (info, results)
+        })
+        .collect();
+    let c = rotorwatch::config::DaemonConfig::load(&cfg).unwrap();
+    let study = judge_sequence(Tracker::new(c.tracker.clone(), Baseline::new(c.tracker.band_rpm)), &r, names.iter().map(|s| s.to_string()).collect(), seq);
+    let key = |a: &serde_json::Value| (a["sequence"].as_u64(), a["kind"].to_string(), a["level"].to_string(), a["channel"].to_string(), a["voted"].as_bool(), a["window_seq"].as_u64(), a["message"].to_string());
+    let study: Vec<_> = study.iter().map(|a| key(&a.to_json())).collect();
+    assert_eq!(study, daemon.iter().map(key).collect::<Vec<_>>());
     let _ = std::fs::remove_dir_all(&d);
 }

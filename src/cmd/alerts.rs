@@ -5,7 +5,7 @@ use std::time::{Duration, Instant};
 use anyhow::Result;
 use clap::Args;
 use rotorwatch::ipc;
-use rotorwatch::pipeline::app::alert_json;
+use rotorwatch::pipeline::alert::Alert;
 
 #[derive(Args, Debug)]
 pub struct AlertsArgs {
@@ -20,15 +20,23 @@ pub struct AlertsArgs {
 }
 
 pub fn run(a: AlertsArgs) -> Result<()> {
+    if let Some(w) = a.wait_s {
+        anyhow::ensure!(w.is_finite() && w >= 0.0, "--wait-s must be a number of seconds >= 0, got {w}");
+    }
     ipc::init_logging();
     let node = ipc::node(&format!("rotorwatch-{}-alerts-{}", a.rig, std::process::id()))?;
     let start = Instant::now();
+    let mut said = false;
     let service = loop {
         if let Some(s) = ipc::open_alert_service(&node, &a.rig)? {
             break s;
         }
         if a.wait_s.is_some_and(|w| start.elapsed().as_secs_f64() > w) {
             anyhow::bail!("no alert service {} after {} s", ipc::alert_service_name(&a.rig), a.wait_s.unwrap_or(0.0));
+        }
+        if !said {
+            said = true;
+            eprintln!("waiting for {} (no daemon of rig '{}' yet)", ipc::alert_service_name(&a.rig), a.rig);
         }
         std::thread::sleep(Duration::from_millis(100));
     };
@@ -46,7 +54,16 @@ pub fn run(a: AlertsArgs) -> Result<()> {
                 continue;
             }
             last_seq = m.sequence;
-            println!("{}", alert_json(&m));
+            let line = match Alert::from_msg(&m) {
+                Ok(alert) => alert.to_json().to_string(),
+                Err(e) => {
+                    eprintln!("skipped: {e}");
+                    continue;
+                }
+            };
+            if !super::print_line(&line)? {
+                return Ok(()); // stdout closed (| head): done
+            }
             n += 1;
             if a.count.is_some_and(|c| n >= c) {
                 return Ok(());

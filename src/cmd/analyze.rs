@@ -24,7 +24,7 @@ pub struct AnalyzeArgs {
     #[arg(long)]
     pub rpm: Option<f64>,
     /// Speed search range for the estimate, rpm.
-    #[arg(long, default_value = "300,12000", value_delimiter = ',', num_args = 2)]
+    #[arg(long, default_value = "300,12000", value_delimiter = ',')]
     pub speed_range: Vec<f64>,
     #[arg(long, default_value_t = 4.0)]
     pub window_s: f64,
@@ -65,7 +65,7 @@ fn window_json(w: usize, start_s: f64, a: &WindowAnalysis) -> Value {
         .collect();
     json!({
         "index": w, "start_s": start_s, "speed_hz": a.speed_hz, "speed_rpm": a.speed_hz * 60.0,
-        "speed_source": format!("{:?}", a.speed_source).to_lowercase(), "imf_count": a.decomposition.count(),
+        "speed_source": a.speed_source.name(), "imf_count": a.decomposition.count(),
         "band": {"lo_hz": a.selection.band_hz.0, "hi_hz": a.selection.band_hz.1, "chosen_imfs": a.selection.chosen.iter().map(|i| i + 1).collect::<Vec<_>>(), "imfs": imfs},
         "orders_fft": orders_json(&a.fft), "orders_cwt": orders_json(&a.cwt),
     })
@@ -74,8 +74,8 @@ fn window_json(w: usize, start_s: f64, a: &WindowAnalysis) -> Value {
 fn print_window(w: usize, start_s: f64, len_s: f64, a: &WindowAnalysis, units: &str) {
     let chosen: Vec<usize> = a.selection.chosen.iter().map(|i| i + 1).collect();
     println!(
-        "window {w} ({start_s:.3}-{:.3} s): speed {:.3} Hz = {:.1} rpm ({:?}); rotor band {:.1}-{:.1} Hz: IMFs {chosen:?} of {}",
-        start_s + len_s, a.speed_hz, a.speed_hz * 60.0, a.speed_source, a.selection.band_hz.0, a.selection.band_hz.1, a.decomposition.count()
+        "window {w} ({start_s:.3}-{:.3} s): speed {:.3} Hz = {:.1} rpm ({}); rotor band {:.1}-{:.1} Hz: IMFs {chosen:?} of {}",
+        start_s + len_s, a.speed_hz, a.speed_hz * 60.0, a.speed_source.name(), a.selection.band_hz.0, a.selection.band_hz.1, a.decomposition.count()
     );
     for m in &a.selection.imfs {
         println!("  IMF {:>2} {} peak {:>8.1} Hz  {}", m.index + 1, if m.chosen { "*" } else { " " }, m.peak_hz, m.reason);
@@ -96,6 +96,7 @@ pub fn run(a: AnalyzeArgs) -> Result<()> {
             bail!("--rpm must be a positive number, got {r}");
         }
     }
+    anyhow::ensure!(a.speed_range.len() == 2, "--speed-range must be MIN,MAX rpm, got {} value(s)", a.speed_range.len());
     let (lo_rpm, hi_rpm) = (a.speed_range[0], a.speed_range[1]);
     if !(lo_rpm > 0.0 && hi_rpm > lo_rpm) {
         bail!("--speed-range must be MIN,MAX rpm with 0 < MIN < MAX, got {lo_rpm},{hi_rpm}");
@@ -108,6 +109,7 @@ pub fn run(a: AnalyzeArgs) -> Result<()> {
     let mut analyzer = WindowAnalyzer::new(n, rate, cfg, SelectConfig::default(), a.wavelet)?.with_ridge(a.ridge);
     let mut results = Vec::with_capacity(windows);
     let mut previous: Option<Vec<usize>> = None;
+    let progress = super::Progress::new(windows, "window");
     for w in 0..windows {
         let seg = &x[w * n..(w + 1) * n];
         let r = analyzer
@@ -115,7 +117,9 @@ pub fn run(a: AnalyzeArgs) -> Result<()> {
             .with_context(|| format!("{}: window {w} ({:.3}-{:.3} s)", a.input.file.display(), (w * n) as f64 / rate, ((w + 1) * n) as f64 / rate))?;
         previous = Some(r.selection.chosen.clone());
         results.push(r);
+        progress.step();
     }
+    drop(progress);
     let len_s = n as f64 / rate;
     if a.json {
         let ws: Vec<Value> = results.iter().enumerate().map(|(w, r)| window_json(w, w as f64 * len_s, r)).collect();

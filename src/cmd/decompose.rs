@@ -46,6 +46,7 @@ pub fn run(a: DecomposeArgs) -> Result<()> {
     let mut results: Vec<Decomposition> = Vec::with_capacity(windows);
     let mut per_window_s = Vec::with_capacity(windows);
     let t1 = Instant::now();
+    let progress = super::Progress::new(windows, "window");
     for w in 0..windows {
         let x = &samples[w * n..(w + 1) * n];
         let tw = Instant::now();
@@ -57,7 +58,9 @@ pub fn run(a: DecomposeArgs) -> Result<()> {
         per_window_s.push(tw.elapsed().as_secs_f64());
         tracing::debug!(window = w, imfs = d.count(), "Window decomposed.");
         results.push(d);
+        progress.step();
     }
+    drop(progress);
     let decompose_s = t1.elapsed().as_secs_f64();
 
     let rows = results.iter().map(|d| d.count()).max().unwrap_or(0) + 1;

@@ -8,6 +8,7 @@ pub mod bench_sift;
 pub mod cwt;
 pub mod decompose;
 pub mod demo;
+pub mod feed;
 pub mod recording;
 pub mod report;
 pub mod run;
@@ -15,10 +16,56 @@ pub mod simulate;
 pub mod study;
 pub mod twin;
 
+use std::io::Write;
 use std::path::Path;
 
 use anyhow::{bail, Result};
 use rotorwatch::sigfile::read_signal;
+
+/// Writes one line to stdout and flushes it; `Ok(false)` once stdout is closed (a reader such
+/// as `head` exited), which ends a command quietly instead of panicking.
+pub fn print_line(line: &str) -> Result<bool> {
+    let mut out = std::io::stdout().lock();
+    match writeln!(out, "{line}").and_then(|_| out.flush()) {
+        Ok(()) => Ok(true),
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(false),
+        Err(e) => Err(e.into()),
+    }
+}
+
+/// Progress of long offline work on stderr: a bar on a terminal, a line per step otherwise
+/// (a log or CI keeps a record without control codes).
+pub struct Progress {
+    bar: Option<indicatif::ProgressBar>,
+    what: &'static str,
+    total: usize,
+    done: std::sync::atomic::AtomicUsize,
+}
+
+impl Progress {
+    pub fn new(total: usize, what: &'static str) -> Self {
+        let bar = std::io::IsTerminal::is_terminal(&std::io::stderr()).then(|| indicatif::ProgressBar::new(total as u64).with_message(what));
+        Self { bar, what, total, done: std::sync::atomic::AtomicUsize::new(0) }
+    }
+
+    /// One step done (callable from several threads).
+    pub fn step(&self) {
+        let k = self.done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+        match &self.bar {
+            Some(b) => b.inc(1),
+            None if self.total > 1 => eprintln!("{} {k}/{}", self.what, self.total),
+            None => {}
+        }
+    }
+}
+
+impl Drop for Progress {
+    fn drop(&mut self) {
+        if let Some(b) = &self.bar {
+            b.finish_and_clear();
+        }
+    }
+}
 
 /// The input of commands that read one signal: a file, its rate, and for MCAP the channel.
 #[derive(Args, Debug, Clone)]

@@ -65,7 +65,7 @@ pub fn run(a: ReportArgs) -> Result<()> {
     let topics = read_topics(&results)?;
     std::fs::create_dir_all(&a.out).with_context(|| format!("{}: cannot create", a.out.display()))?;
     let mut figures: Vec<(String, String)> = Vec::new();
-    let alerts: Vec<&serde_json::Value> = topics.get("/alerts/full").map(|v| v.iter().map(|x| &x.1).collect()).unwrap_or_default();
+    let alerts: Vec<&serde_json::Value> = topics.get("/alerts").map(|v| v.iter().map(|x| &x.1).collect()).unwrap_or_default();
     let raised: Vec<&&serde_json::Value> = alerts.iter().filter(|x| x["kind"] == "raised").collect();
     // 2X trend per channel.
     for (topic, recs) in topics.iter().filter(|(t, _)| t.starts_with("/tracker/")) {
@@ -105,8 +105,8 @@ pub fn run(a: ReportArgs) -> Result<()> {
         let speed_rpm = windows.iter().find(|w| w["start_s"].as_f64() == Some(t0)).and_then(|w| w["speed_rpm"].as_f64()).unwrap_or(0.0);
         let disp: Vec<(&String, &Vec<f64>)> = chans.iter().filter(|(n, _)| topics.contains_key(&format!("/tracker/{n}"))).collect();
         if let Some((name, x)) = disp.first() {
-            let cfg = DaemonConfig::default();
-            let mut an = WindowAnalyzer::new(x.len(), rate, cfg.ceemdan(std::thread::available_parallelism().map_or(1, |n| n.get())), SelectConfig::default(), Morlet::default())?;
+            let settings = DaemonConfig::default().validate("defaults")?;
+            let mut an = WindowAnalyzer::new(x.len(), rate, settings.ceemdan(std::thread::available_parallelism().map_or(1, |n| n.get())), SelectConfig::default(), Morlet::default())?;
             let speed = if speed_rpm > 0.0 { Speed::Known { hz: speed_rpm / 60.0, source: SpeedSource::Channel } } else { Speed::Estimate { min_hz: 2.0, max_hz: 250.0 } };
             let w = an.analyze(x, speed, None)?;
             let f = w.speed_hz;
@@ -143,14 +143,15 @@ pub fn run(a: ReportArgs) -> Result<()> {
                     let peak = imf.iter().fold(0.0f64, |a, v| a.max(v.abs())).max(f64::MIN_POSITIVE);
                     let chosen = w.selection.chosen.contains(&k);
                     Series {
-                        label: if chosen { format!("IMF {k} (rotor band)") } else { String::new() },
-                        points: imf.iter().enumerate().step_by(step).map(|(i, v)| (t0 + i as f64 / rate, -(k as f64) + 0.45 * v / peak)).collect(),
+                        // IMFs numbered from 1, as in the paper and `analyze`.
+                        label: if chosen { format!("IMF {} (rotor band)", k + 1) } else { String::new() },
+                        points: imf.iter().enumerate().step_by(step).map(|(i, v)| (t0 + i as f64 / rate, -((k + 1) as f64) + 0.45 * v / peak)).collect(),
                         color: if chosen { plot::RED_ } else { plot::BLUE_ },
                     }
                 })
                 .collect();
             let file = "imfs.png".to_string();
-            plot::line_chart_png(&a.out.join(&file), &LineChart { title: &format!("{name}: IMFs of the window (IMF k at -k, each scaled to its peak)"), x_desc: "time (s)", y_desc: "- IMF index", series, markers: vec![], x_range: None, y_range: None, equal_axes: false })?;
+            plot::line_chart_png(&a.out.join(&file), &LineChart { title: &format!("{name}: IMFs of the window (IMF k at -k, from 1, each scaled to its peak)"), x_desc: "time (s)", y_desc: "- IMF index", series, markers: vec![], x_range: None, y_range: None, equal_axes: false })?;
             figures.push((file, format!("IMFs of {name} for the same window; red: the chosen rotor band")));
             // Orbit from the x/y pair.
             if let (Some(xs), Some(ys)) = (chans.get("disk2_x"), chans.get("disk2_y")) {

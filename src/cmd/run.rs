@@ -31,6 +31,9 @@ pub struct RunArgs {
     /// Rig name (services rotorwatch/<rig>/window and /alert).
     #[arg(long)]
     pub rig: Option<String>,
+    /// Analyse the live frames an acquisition process publishes on rotorwatch/<rig>/frames.
+    #[arg(long, conflicts_with_all = ["scenario", "replay"])]
+    pub live: bool,
     /// Replay in a loop until stopped.
     #[arg(long)]
     pub r#loop: bool,
@@ -98,14 +101,18 @@ pub fn run(a: RunArgs) -> Result<()> {
         cfg.source.kind = SourceKind::Replay;
         cfg.source.replay = Some(r.clone());
     }
+    if a.live {
+        cfg.source.kind = SourceKind::Live;
+    }
     if let Some(s) = &a.scenario {
         cfg.source.kind = SourceKind::Twin;
         cfg.source.scenario = s.clone();
     }
-    cfg.validate(a.config.as_ref().map_or("command line", |p| p.to_str().unwrap_or("config")))?;
+    let settings = cfg.validate(a.config.as_ref().map_or("command line", |p| p.to_str().unwrap_or("config")))?;
     let source = match cfg.source.kind {
         SourceKind::Twin => SourceSpec::Twin(Box::new(resolve_scenario(&cfg.source.scenario)?)),
-        SourceKind::Replay => SourceSpec::Replay(cfg.source.replay.clone().expect("validated")),
+        SourceKind::Replay => SourceSpec::Replay(cfg.source.replay.clone().context("source.replay: a replay source needs a recording")?),
+        SourceKind::Live => SourceSpec::Live,
     };
     let run_dir = a.out.clone().unwrap_or_else(|| cfg.daemon.out_dir.join(format!("{}-{}", utc_stamp(), cfg.daemon.rig)));
     let baseline_path = a
@@ -116,9 +123,10 @@ pub fn run(a: RunArgs) -> Result<()> {
     let what = match &source {
         SourceSpec::Twin(sc) => format!("twin scenario '{}' ({} s)", sc.name, sc.duration_s),
         SourceSpec::Replay(p) => format!("replay of {}", p.display()),
+        SourceSpec::Live => format!("live frames on {}", rotorwatch::ipc::frame_service_name(&cfg.daemon.rig)),
     };
     tracing::info!("rig {}: {what}, pace {:?}, run directory {}, baseline {}", cfg.daemon.rig, cfg.source.pace, run_dir.display(), baseline_path.display());
-    let s = pipeline::run(RunSpec { config: cfg, source, run_dir: run_dir.clone(), baseline_path: baseline_path.clone() }).with_context(|| format!("run {}", run_dir.display()))?;
+    let s = pipeline::run(RunSpec { settings, source, run_dir: run_dir.clone(), baseline_path: baseline_path.clone() }).with_context(|| format!("run {}", run_dir.display()))?;
     println!(
         "rotorwatch: {} windows ({} analysed, {} failed, {} dropped), {} alerts ({} raised), {} learned speed band(s){}",
         s.windows_published,

@@ -15,7 +15,10 @@ use rotorwatch::dsp::ceemdan::CeemdanPlan;
 use rotorwatch::dsp::cwt::Morlet;
 use rotorwatch::dsp::orders::{cwt_orders, Ridge, SpeedSource};
 use rotorwatch::dsp::select::SelectConfig;
-use rotorwatch::monitor::{referenced, Baseline, EventKind, Observation, Tracker, Vector};
+use rotorwatch::monitor::{referenced, Baseline, Tracker, Vector};
+use rotorwatch::pipeline::alert::AlertKind;
+use rotorwatch::pipeline::analyzer::{observation, ChannelResult, WindowPlace};
+use rotorwatch::pipeline::track::{judge_sequence, WindowInfo};
 use rotorwatch::twin::scenario::{Impacts, Scenario};
 use rotorwatch::twin::sim::Simulator;
 use serde::Serialize;
@@ -136,13 +139,14 @@ const WINDOW: usize = 32768;
 fn plan(ensemble: usize) -> Result<Arc<CeemdanPlan>> {
     let mut cfg = DaemonConfig::default();
     cfg.analysis.ensemble = ensemble;
-    Ok(Arc::new(CeemdanPlan::new(WINDOW, cfg.ceemdan(1))?))
+    Ok(Arc::new(CeemdanPlan::new(WINDOW, cfg.validate("--ensemble")?.ceemdan(1))?))
 }
 
 /// Runs `jobs` over every core, each with its own analyzer on the shared plan.
 fn parallel<J: Sync, R: Send>(jobs: &[J], plan: &Arc<CeemdanPlan>, ridge: Ridge, f: impl Fn(&J, &mut WindowAnalyzer) -> Result<R> + Sync) -> Result<Vec<R>> {
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(jobs.len().max(1));
     let next = AtomicUsize::new(0);
+    let progress = super::Progress::new(jobs.len(), "study job");
     let out: Mutex<Vec<Option<Result<R>>>> = Mutex::new((0..jobs.len()).map(|_| None).collect());
     std::thread::scope(|s| {
         for _ in 0..threads {
@@ -155,6 +159,7 @@ fn parallel<J: Sync, R: Send>(jobs: &[J], plan: &Arc<CeemdanPlan>, ridge: Ridge,
                     }
                     let r = f(&jobs[i], &mut an);
                     out.lock().unwrap_or_else(|e| e.into_inner())[i] = Some(r);
+                    progress.step();
                 }
             });
         }
@@ -308,12 +313,13 @@ fn paper(a: PaperArgs) -> Result<()> {
     Ok(())
 }
 
-/// Windows of one run through the tracker: the first raised window (index), if any.
+/// Windows of one run through the daemon's tracking stage: the first raised window (index), if
+/// any, and how many raises.
 fn track(sc: &Scenario, an: &mut WindowAnalyzer, windows: usize, cfg: &DaemonConfig) -> Result<(Option<usize>, usize)> {
-    let mut tracker = Tracker::new(cfg.tracker.clone(), Baseline::new(cfg.tracker.band_rpm));
+    let names = vec!["x".to_string(), "y".to_string()];
     let mut sim = Simulator::new(sc)?;
-    let (mut first, mut raised) = (None, 0);
     let mut prev: [Option<Vec<usize>>; 2] = [None, None];
+    let mut judged = Vec::with_capacity(windows);
     for k in 0..windows {
         let mut xy = [Vec::with_capacity(WINDOW), Vec::with_capacity(WINDOW)];
         let mut marks = Vec::new();
@@ -323,36 +329,22 @@ fn track(sc: &Scenario, an: &mut WindowAnalyzer, windows: usize, cfg: &DaemonCon
             xy[1].push(v[1]);
             marks.extend(mark.map(|t| (t * 1e9).round() as u64));
         }
-        let centre_ns = ((4.0 * k as f64 + 2.0) * 1e9).round() as u64;
         let rpm = sc.rpm_at(k as f64 * 4.0);
-        let mut events = Vec::new();
+        let info = WindowInfo { seq: k as u64, start_s: 4.0 * k as f64, end_s: 4.0 * (k + 1) as f64, end_ns: (4.0 * (k + 1) as f64 * 1e9) as u64, speed_rpm: rpm };
+        // Phases against the twin's keyphasor at the window centre, as the daemon's workers do.
+        let at = WindowPlace { seq: k as u64, start_s: info.start_s, end_s: info.end_s, centre_ns: ((4.0 * k as f64 + 2.0) * 1e9).round() as u64, marks: &marks };
+        let mut results = Vec::with_capacity(2);
         for (c, x) in xy.iter().enumerate() {
             let w = an.analyze(x, Speed::Known { hz: rpm / 60.0, source: SpeedSource::Channel }, prev[c].as_deref())?;
             prev[c] = Some(w.selection.chosen.clone());
-            // Phases against the twin's keyphasor, as the daemon references them.
-            let (v1, v2) = referenced(&w.cwt, &marks, centre_ns, rpm / 60.0);
-            let obs = Observation {
-                window_seq: k as u64,
-                start_s: 4.0 * k as f64,
-                end_s: 4.0 * (k + 1) as f64,
-                rpm,
-                v1,
-                v2,
-                fft_2x: w.fft[1].amplitude,
-                coherence_2x: w.cwt[1].coherence,
-                imfs: w.selection.chosen,
-                quality: Ok(()),
-            };
-            tracker.observe(if c == 0 { "x" } else { "y" }, &obs, &mut events);
+            let obs = observation(&at, &w);
+            results.push(ChannelResult { name: names[c].clone(), obs, fft: w.fft, cwt: w.cwt, spectrum_hz: vec![], spectrum_raw: vec![], spectrum_band: vec![], scalogram: vec![] });
         }
-        for e in &events {
-            if e.kind == EventKind::Raised {
-                raised += 1;
-                first.get_or_insert(k);
-            }
-        }
+        judged.push((info, results));
     }
-    Ok((first, raised))
+    let alerts = judge_sequence(Tracker::new(cfg.tracker.clone(), Baseline::new(cfg.tracker.band_rpm)), "study", names, judged);
+    let raised: Vec<u64> = alerts.iter().filter(|a| a.kind == AlertKind::Raised).map(|a| a.window_seq).collect();
+    Ok((raised.iter().min().map(|&k| k as usize), raised.len()))
 }
 
 fn detection(a: DetectionArgs) -> Result<()> {

@@ -75,6 +75,17 @@ pub enum SpeedSource {
     Estimated,
 }
 
+impl SpeedSource {
+    /// The word users see: "channel", "keyphasor", "estimated".
+    pub fn name(self) -> &'static str {
+        match self {
+            SpeedSource::Channel => "channel",
+            SpeedSource::Keyphasor => "keyphasor",
+            SpeedSource::Estimated => "estimated",
+        }
+    }
+}
+
 /// Hann window (periodic), its sum, and the DTFT of the windowed signal at any frequency.
 #[derive(Debug, Clone)]
 pub struct WindowedSignal {

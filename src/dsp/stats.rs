@@ -28,6 +28,17 @@ pub fn median(v: &mut [f64]) -> f64 {
 }
 
 /// Population standard deviation (numpy's default, ddof = 0).
+/// The `q` quantile (0..=1) of `x` by the nearest rank (`round((len - 1) q)` of the sorted
+/// values); 0 for an empty slice.
+pub fn percentile(x: &[f64], q: f64) -> f64 {
+    if x.is_empty() {
+        return 0.0;
+    }
+    let mut v = x.to_vec();
+    v.sort_by(f64::total_cmp);
+    v[((v.len() - 1) as f64 * q.clamp(0.0, 1.0)).round() as usize]
+}
+
 pub fn std(x: &[f64]) -> f64 {
     let m = mean(x);
     (x.iter().map(|v| (v - m) * (v - m)).sum::<f64>() / x.len().max(1) as f64).sqrt()

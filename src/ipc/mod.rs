@@ -2,10 +2,14 @@
 //! other processes), and the one place each service's QoS is defined so both sides agree.
 //!
 //! Services of rig `<rig>`:
-//! - `rotorwatch/<rig>/window` (publish-subscribe, [`WindowMsg`], type name
-//!   `rotorwatch::WindowV1`, history [`WINDOW_HISTORY`], buffer [`WINDOW_BUFFER`], at most
-//!   [`MAX_WORKERS`] + 2 subscribers; the publisher preallocates about 53 MB of /dev/shm) plus an event service of the same name notified after
-//!   each window: one 4 s window of every channel of the rig, zero-copy.
+//! - `rotorwatch/<rig>/frames` (publish-subscribe, header [`FrameHeader`] `rotorwatch::FrameV1`
+//!   and a slice of f32, buffer [`FRAME_BUFFER`]) plus an event service of the same name: the live
+//!   input, published by any acquisition process (`rotorwatch feed`, `examples/daq_publisher.py`),
+//!   with a ready handshake on `rotorwatch/<rig>/frames/ready` (see [`FRAME_HELLO`]).
+//! - `rotorwatch/<rig>/window` (publish-subscribe, header [`WindowHeader`] `rotorwatch::WindowV2`
+//!   and a slice of f32 sized for the rig's channels, history [`WINDOW_HISTORY`], buffer
+//!   [`WINDOW_BUFFER`], at most [`MAX_WORKERS`] + 2 subscribers) plus an event service of the same
+//!   name notified after each window: one 4 s window of every channel of the rig, zero-copy.
 //! - `rotorwatch/<rig>/alert` (publish-subscribe, [`AlertMsg`], type name `rotorwatch::AlertV1`,
 //!   history [`ALERT_HISTORY`] for late joiners) plus an event service of the same name.
 //!
@@ -17,10 +21,18 @@ use iceoryx2::prelude::*;
 
 pub type Svc = ipc_threadsafe::Service;
 
-pub const MAX_CHANNELS: usize = 4;
+/// Channels a window or a frame carries at most.
+pub const MAX_CHANNELS: usize = 32;
+/// Samples per channel a window carries at most.
 pub const MAX_SAMPLES: usize = 32768;
+/// Keyphasor marks a window carries at most (1024 in 4 s is 15 360 rpm).
 pub const MAX_KEYPHASOR: usize = 1024;
+/// Keyphasor marks a frame carries at most.
+pub const MAX_FRAME_KEYPHASOR: usize = 256;
+/// Samples per channel a frame carries at most.
+pub const MAX_FRAME_SAMPLES: usize = 65536;
 pub const NAME_LEN: usize = 32;
+pub const UNITS_LEN: usize = 16;
 /// Alerts kept for subscribers that join late.
 pub const ALERT_HISTORY: usize = 256;
 /// Window buffer per subscriber (the in-flight bound, `workers.queue_windows`, is enforced
@@ -30,20 +42,28 @@ pub const WINDOW_BUFFER: usize = 8;
 /// stalled predecessor had queued.
 pub const WINDOW_HISTORY: usize = 8;
 pub const MAX_WORKERS: usize = 8;
+/// Frames a daemon's live subscriber buffers (8 s of 125 ms frames).
+pub const FRAME_BUFFER: usize = 64;
+/// Version field of [`FrameHeader`].
+pub const FRAME_VERSION: u32 = 1;
 
-/// One window of all channels. Layout (little-endian, 8-byte aligned, 532 656 bytes):
-/// sequence u64, start_time_ns u64 (time of the first sample since the start of the source),
-/// rate_hz f64, speed_rpm f64 (mean over the window; 0 if unknown), samples u32 (per channel),
-/// channels u32, keyphasor_count u32, _pad0 u32, keyphasor_ns [u64; 1024] (marks inside the
-/// window, same clock as start_time_ns), channel_names [[u8; 32]; 4] (NUL-padded UTF-8),
-/// data [[f32; 32768]; 4] (channel-major; only the first `samples` of the first `channels` rows
-/// are meaningful), in the units of the source (m for displacement, m/s^2 for acceleration).
+/// The header of one window of every channel (`rotorwatch::WindowV2`); the payload is a slice of
+/// f32, channel-major: `channels x samples` values, channel k at `[k * samples, (k + 1) * samples)`,
+/// in the units of the source (m for displacement, m/s^2 or g for acceleration).
+/// Layout (little-endian, 8-byte aligned, 9 272 bytes): sequence u64 (per run, from 0),
+/// start_time_ns u64 (time of the first sample on the source clock: Unix ns for a live source,
+/// the recording's clock for a replay, from 0 for the twin), source_start_ns u64 (time of the
+/// source's first sample, same clock), rate_hz f64, speed_rpm f64 (mean over the window; 0 if
+/// unknown), samples u32 (per channel, at most [`MAX_SAMPLES`]), channels u32 (at most
+/// [`MAX_CHANNELS`]), keyphasor_count u32, _pad0 u32, keyphasor_ns [u64; 1024] (marks inside
+/// the window, same clock), channel_names [[u8; 32]; 32] (NUL-padded UTF-8).
 #[repr(C)]
-#[derive(Debug, ZeroCopySend)]
-#[type_name("rotorwatch::WindowV1")]
-pub struct WindowMsg {
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("rotorwatch::WindowV2")]
+pub struct WindowHeader {
     pub sequence: u64,
     pub start_time_ns: u64,
+    pub source_start_ns: u64,
     pub rate_hz: f64,
     pub speed_rpm: f64,
     pub samples: u32,
@@ -52,7 +72,65 @@ pub struct WindowMsg {
     pub _pad0: u32,
     pub keyphasor_ns: [u64; MAX_KEYPHASOR],
     pub channel_names: [[u8; NAME_LEN]; MAX_CHANNELS],
-    pub data: [[f32; MAX_SAMPLES]; MAX_CHANNELS],
+}
+
+impl Default for WindowHeader {
+    fn default() -> Self {
+        Self { sequence: 0, start_time_ns: 0, source_start_ns: 0, rate_hz: 0.0, speed_rpm: 0.0, samples: 0, channels: 0, keyphasor_count: 0, _pad0: 0, keyphasor_ns: [0; MAX_KEYPHASOR], channel_names: [[0; NAME_LEN]; MAX_CHANNELS] }
+    }
+}
+
+/// The header of one acquisition frame (`rotorwatch::FrameV1`), the live input's public contract:
+/// any acquisition process publishes these on `rotorwatch/<rig>/frames`. The payload is a slice
+/// of f32, channel-major: `channels x samples` values, channel k at `[k * samples, (k + 1) *
+/// samples)`, in the channel's `units`.
+/// Layout (little-endian, 8-byte aligned, 4 656 bytes):
+/// - version u32 (= 1), channels u32 (1..=32), samples u32 (per channel, 1..=65536),
+///   keyphasor_count u32 (0..=256);
+/// - sequence u64 (per publisher, from 0, +1 per frame; a publisher that restarts starts again at 0);
+/// - first_sample_time_ns u64 (time of the first sample, ns since the Unix epoch; sample i of the
+///   frame is at first_sample_time_ns + i / rate_hz);
+/// - rate_hz f64 (samples per second per channel, the same for every channel);
+/// - speed_rpm f64 (mean shaft speed over the frame; 0 or NaN if the DAQ has no speed input);
+/// - keyphasor_ns [u64; 256] (once-per-revolution marks inside the frame, same clock; the first
+///   `keyphasor_count` are meaningful);
+/// - channel_names [[u8; 32]; 32], units [[u8; 16]; 32] ("m", "m/s^2", "g"), locations
+///   [[u8; 32]; 32] (all NUL-padded UTF-8; the first `channels` rows are meaningful).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("rotorwatch::FrameV1")]
+pub struct FrameHeader {
+    pub version: u32,
+    pub channels: u32,
+    pub samples: u32,
+    pub keyphasor_count: u32,
+    pub sequence: u64,
+    pub first_sample_time_ns: u64,
+    pub rate_hz: f64,
+    pub speed_rpm: f64,
+    pub keyphasor_ns: [u64; MAX_FRAME_KEYPHASOR],
+    pub channel_names: [[u8; NAME_LEN]; MAX_CHANNELS],
+    pub units: [[u8; UNITS_LEN]; MAX_CHANNELS],
+    pub locations: [[u8; NAME_LEN]; MAX_CHANNELS],
+}
+
+impl Default for FrameHeader {
+    fn default() -> Self {
+        Self {
+            version: FRAME_VERSION,
+            channels: 0,
+            samples: 0,
+            keyphasor_count: 0,
+            sequence: 0,
+            first_sample_time_ns: 0,
+            rate_hz: 0.0,
+            speed_rpm: 0.0,
+            keyphasor_ns: [0; MAX_FRAME_KEYPHASOR],
+            channel_names: [[0; NAME_LEN]; MAX_CHANNELS],
+            units: [[0; UNITS_LEN]; MAX_CHANNELS],
+            locations: [[0; NAME_LEN]; MAX_CHANNELS],
+        }
+    }
 }
 
 /// Alert kinds ([`AlertMsg::kind`]).
@@ -77,8 +155,10 @@ pub mod level {
 /// 1), window_seq u64, time_ns u64 (Unix time of emission), then f64: start_s, end_s (window time
 /// range from the start of the source), rpm, amp_1x, amp_2x (m), phase_2x_deg,
 /// baseline_2x (m), baseline_2x_phase_deg, deviation (|2X - baseline| m), radius (alert radius
-/// m), ratio (2X/1X), fft_2x (raw FFT 2X, m); then imfs [u8; 16] (chosen IMF indices, 0-based),
-/// imf_count u8, kind u8, level u8, _pad [u8; 5], channel [u8; 32], rig [u8; 32] (NUL-padded).
+/// m), ratio (2X/1X), fft_2x (raw FFT 2X, m); then imfs [u8; 16] (rotor-band IMFs, numbered
+/// from 1), imf_count u8, kind u8 ([`kind`]), level u8 ([`level`]), voted u8 (1: the x/y vote
+/// of two channels), _pad [u8; 4], channel [u8; 32], rig [u8; 32] (NUL-padded). Built from
+/// `pipeline::alert::Alert`, the one alert type.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[type_name("rotorwatch::AlertV1")]
@@ -102,20 +182,29 @@ pub struct AlertMsg {
     pub imf_count: u8,
     pub kind: u8,
     pub level: u8,
-    pub _pad: [u8; 5],
+    pub voted: u8,
+    pub _pad: [u8; 4],
     pub channel: [u8; NAME_LEN],
     pub rig: [u8; NAME_LEN],
 }
 
 const _: () = assert!(std::mem::size_of::<AlertMsg>() == 208);
-const _: () = assert!(std::mem::size_of::<WindowMsg>() == 48 + 8 * MAX_KEYPHASOR + NAME_LEN * MAX_CHANNELS + 4 * MAX_SAMPLES * MAX_CHANNELS);
+const _: () = assert!(std::mem::size_of::<WindowHeader>() == 56 + 8 * MAX_KEYPHASOR + NAME_LEN * MAX_CHANNELS);
+const _: () = assert!(std::mem::size_of::<FrameHeader>() == 48 + 8 * MAX_FRAME_KEYPHASOR + (2 * NAME_LEN + UNITS_LEN) * MAX_CHANNELS);
 
-/// NUL-padded fixed-width name.
+/// NUL-padded fixed-width name (cut at a character boundary if longer).
 pub fn name_bytes(s: &str) -> [u8; NAME_LEN] {
-    let mut b = [0u8; NAME_LEN];
-    let src = s.as_bytes();
-    let n = src.len().min(NAME_LEN);
-    b[..n].copy_from_slice(&src[..n]);
+    fixed(s)
+}
+
+/// NUL-padded fixed-width UTF-8 of `s`, cut at a character boundary to fit.
+pub fn fixed<const N: usize>(s: &str) -> [u8; N] {
+    let mut b = [0u8; N];
+    let mut n = s.len().min(N);
+    while !s.is_char_boundary(n) {
+        n -= 1;
+    }
+    b[..n].copy_from_slice(&s.as_bytes()[..n]);
     b
 }
 
@@ -126,6 +215,15 @@ pub fn name_str(b: &[u8]) -> String {
 
 pub fn window_service_name(rig: &str) -> String {
     format!("rotorwatch/{rig}/window")
+}
+
+pub fn frame_service_name(rig: &str) -> String {
+    format!("rotorwatch/{rig}/frames")
+}
+
+/// The event a live subscriber notifies once it is connected to a new frame publisher.
+pub fn frame_ready_name(rig: &str) -> String {
+    format!("rotorwatch/{rig}/frames/ready")
 }
 
 pub fn alert_service_name(rig: &str) -> String {
@@ -173,16 +271,21 @@ fn service_name(s: &str) -> Result<ServiceName, IpcError> {
     s.try_into().map_err(|e| err(format!("service name {s}"), e))
 }
 
-pub type WindowService = iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, WindowMsg, ()>;
+pub type WindowService = iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, [f32], WindowHeader>;
+pub type FrameService = iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, [f32], FrameHeader>;
 pub type AlertService = iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, AlertMsg, ()>;
 pub type EventService = iceoryx2::service::port_factory::event::PortFactory<Svc>;
 
-/// The window service, with its QoS defined here only.
-pub fn window_service(node: &Node<Svc>, rig: &str) -> Result<WindowService, IpcError> {
+/// The window service of a daemon with `workers` workers, with its QoS defined here only. Room
+/// for twice the workers' subscribers: a replacement subscribes while the stalled worker it
+/// replaces still holds its port. Shared memory is preallocated per subscriber slot, so the
+/// bound follows the pool, not [`MAX_WORKERS`].
+pub fn window_service(node: &Node<Svc>, rig: &str, workers: usize) -> Result<WindowService, IpcError> {
     node.service_builder(&service_name(&window_service_name(rig))?)
-        .publish_subscribe::<WindowMsg>()
+        .publish_subscribe::<[f32]>()
+        .user_header::<WindowHeader>()
         .max_publishers(1)
-        .max_subscribers(MAX_WORKERS + 2)
+        .max_subscribers(2 * workers.max(1))
         .subscriber_max_buffer_size(WINDOW_BUFFER)
         .subscriber_max_borrowed_samples(1)
         .history_size(WINDOW_HISTORY)
@@ -190,6 +293,31 @@ pub fn window_service(node: &Node<Svc>, rig: &str) -> Result<WindowService, IpcE
         .open_or_create()
         .map_err(|e| err(window_service_name(rig), e))
 }
+
+/// The live frame service (see [`FrameHeader`]), with its QoS defined here only: a publisher
+/// never blocks (a subscriber that falls behind loses its oldest frames, which the daemon sees
+/// as a gap in `sequence` and counts); two publishers at most, so a restarted DAQ whose dead
+/// predecessor is not yet cleaned up can still connect.
+pub fn frame_service(node: &Node<Svc>, rig: &str) -> Result<FrameService, IpcError> {
+    node.service_builder(&service_name(&frame_service_name(rig))?)
+        .publish_subscribe::<[f32]>()
+        .user_header::<FrameHeader>()
+        .max_publishers(2)
+        .max_subscribers(4)
+        .subscriber_max_buffer_size(FRAME_BUFFER)
+        .subscriber_max_borrowed_samples(2)
+        .history_size(0)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(|e| err(frame_service_name(rig), e))
+}
+
+/// Event ids on the frame event service (`rotorwatch/<rig>/frames`, see [`event_service`]): a
+/// publisher notifies [`FRAME_HELLO`] every 100 ms until a subscriber answers on
+/// `rotorwatch/<rig>/frames/ready` (the subscriber has then connected to it, so no frame is lost
+/// at start), then [`FRAME_SENT`] after each frame.
+pub const FRAME_SENT: usize = 1;
+pub const FRAME_HELLO: usize = 2;
 
 pub fn alert_service(node: &Node<Svc>, rig: &str) -> Result<AlertService, IpcError> {
     node.service_builder(&service_name(&alert_service_name(rig))?)
@@ -222,4 +350,26 @@ pub fn open_alert_service(node: &Node<Svc>, rig: &str) -> Result<Option<AlertSer
 /// The event service paired with a publish-subscribe service of the same name.
 pub fn event_service(node: &Node<Svc>, name: &str) -> Result<EventService, IpcError> {
     node.service_builder(&service_name(name)?).event().max_notifiers(4).max_listeners(MAX_WORKERS + 16).open_or_create().map_err(|e| err(format!("{name} (event)"), e))
+}
+
+/// The name of the node a daemon of `rig` holds for its whole run.
+pub fn daemon_node_name(rig: &str) -> String {
+    format!("rotorwatch-{rig}-daemon")
+}
+
+/// The pid of a live daemon of `rig`, if one runs on this host.
+pub fn running_daemon_pid(rig: &str) -> Option<u32> {
+    use iceoryx2::node::NodeView;
+    let want = daemon_node_name(rig);
+    let mut pid = None;
+    let _ = Node::<Svc>::list(Config::global_config(), |state| {
+        if let NodeState::Alive(view) = &state {
+            if view.details().as_ref().is_some_and(|d| d.name().as_str() == want) {
+                pid = view.id().pid::<Svc>().ok().map(|p| p.value() as u32);
+                return CallbackProgression::Stop;
+            }
+        }
+        CallbackProgression::Continue
+    });
+    pid
 }

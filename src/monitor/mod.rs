@@ -174,6 +174,8 @@ pub struct Event {
     pub channel: String,
     pub kind: EventKind,
     pub level: Level,
+    /// The rig-level x/y vote rather than one channel (`channel` is then `x+y`).
+    pub voted: bool,
     pub window_seq: u64,
     pub start_s: f64,
     pub end_s: f64,
@@ -253,7 +255,8 @@ pub fn referenced(orders: &[OrderReading], marks: &[u64], centre_ns: u64, speed_
     let last = marks.iter().filter(|&&m| m <= centre_ns).max().copied().or_else(|| marks.iter().min().copied());
     let (r1, r2) = match last {
         Some(m) if speed_hz > 0.0 => {
-            let theta = 360.0 * speed_hz * (centre_ns as f64 - m as f64) * 1e-9;
+            // Difference first: Unix-epoch ns exceed f64's exact integers.
+            let theta = 360.0 * speed_hz * (centre_ns as i128 - m as i128) as f64 * 1e-9;
             (wrap_deg(p1 - theta), wrap_deg(p2 - 2.0 * theta))
         }
         _ => (0.0, wrap_deg(p2 - 2.0 * p1)),
@@ -302,6 +305,7 @@ impl Tracker {
                     channel: name.clone(),
                     kind: EventKind::Cleared,
                     level: Level::Normal,
+                    voted: false,
                     window_seq: 0,
                     start_s: 0.0,
                     end_s: 0.0,
@@ -332,6 +336,7 @@ impl Tracker {
             channel: ch.to_string(),
             kind,
             level,
+            voted: false,
             window_seq: o.window_seq,
             start_s: o.start_s,
             end_s: o.end_s,
@@ -466,6 +471,7 @@ impl Tracker {
             channel: format!("{x}+{y}"),
             kind: if raised { EventKind::Raised } else { EventKind::Cleared },
             level: v,
+            voted: true,
             window_seq: last.window_seq,
             start_s: last.start_s,
             end_s: last.end_s,

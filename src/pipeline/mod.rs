@@ -1,27 +1,43 @@
-//! The runtime: stages built from the configuration, supervised, drained on shutdown.
+//! The runtime: stages built from the configuration, wired by [`app`], drained on shutdown.
 //!
 //! ```text
-//! source thread --(ringbuf SPSC per channel + frame metadata)--> windower (tokio task)
-//!   --(iceoryx2 rotorwatch/<rig>/window, zero-copy)--> N worker threads (CEEMDAN-CWT per
-//!   channel: the work unit is one channel of one window)
-//!   --(tokio mpsc)--> results task: in-order tracker, results.mcap, rotorwatch/<rig>/alert
+//! source thread (twin | replay: sources.rs; live iceoryx2 frames: live.rs)
+//!   --(bounded tokio mpsc of frames: the backpressure)--> windower.rs (Windower::step)
+//!   --> dispatcher.rs (admission, iceoryx2 rotorwatch/<rig>/window: WindowV2, zero-copy)
+//!   --> N worker threads (analyzer.rs: CEEMDAN-CWT per channel, phase-referenced observation;
+//!       the work unit is one channel of one window), watched by supervisor.rs
+//!   --(tokio mpsc)--> track.rs (Track::step: in-order reassembly, tracker, x/y vote, alerts)
+//!   --> sinks.rs (results.mcap; iceoryx2 rotorwatch/<rig>/alert)
 //! ```
-//! - Backpressure: at most `workers.queue_windows` windows are published and unfinished; beyond
-//!   that the windower waits (`overflow = "block"`, the source then blocks on its full ring) or
-//!   skips the window and records it as dropped (`"drop_newest"`). Nothing is lost untraced.
-//! - Supervision: a worker's panic is caught per window (the window is recorded as failed); a
-//!   worker busy longer than `workers.stall_timeout_s` has its window recorded as failed and is
-//!   replaced (the stalled thread's late result is discarded); a worker thread that dies is
-//!   replaced.
-//! - Shutdown (SIGINT/SIGTERM): the source stops, in-flight windows drain (at most
-//!   [`DRAIN_TIMEOUT`]; the rest are recorded as failed), MCAP files are finished, the baseline
-//!   is saved. SIGUSR1 resets latched alarms.
+//! Each stage is a file with a synchronous core and unit tests; `app.rs` builds the stages and
+//! runs the one loop (a tokio task) that drives the windower, dispatcher, tracking and sinks;
+//! the source and the workers are named OS threads. [`shutdown::Shutdown`] is the one shutdown
+//! type: SIGINT/SIGTERM move the run to draining (sources stop, in-flight windows finish within
+//! [`DRAIN_TIMEOUT`], the rest are recorded as failed), then stopped (workers leave); MCAP files
+//! are finished and the baseline saved. SIGUSR1 resets latched alarms.
+//!
+//! Stage dependencies run one way: sources, live -> (source frames) -> windower -> dispatcher;
+//! analyzer -> track -> sinks; alert is the leaf every output derives from.
 
+pub mod alert;
+pub mod analyzer;
 pub mod app;
+pub mod dispatcher;
+pub mod live;
 pub mod replay;
-mod worker;
+pub mod shutdown;
+pub mod sinks;
+pub mod sources;
+pub mod supervisor;
+pub mod track;
+pub mod windower;
 
 pub use app::{run, RunSpec, SourceSpec, Summary};
 
 /// Longest wait for in-flight windows after a shutdown signal.
 pub const DRAIN_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(7);
+
+/// Unix time now, ns.
+pub fn unix_ns() -> u64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
+}

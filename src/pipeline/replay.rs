@@ -23,6 +23,8 @@ pub struct ReplaySource {
     loop_offset_ns: u64,
     duration_ns: u64,
     emitted: u64,
+    /// Time of the recording's first sample (its own clock, which the speed marks share).
+    origin_ns: Option<u64>,
 }
 
 fn err(path: &Path, m: impl ToString) -> SourceError {
@@ -57,6 +59,7 @@ impl ReplaySource {
             loop_offset_ns: 0,
             duration_ns: (ins.duration_s * 1e9).round() as u64,
             emitted: 0,
+            origin_ns: None,
         })
     }
 
@@ -78,6 +81,7 @@ impl ReplaySource {
                 }
                 Some(Ok(RawMessage::Block { topic, block })) => {
                     if let Some(i) = self.topics.iter().position(|t| *t == topic) {
+                        self.origin_ns.get_or_insert(block.first_sample_time_ns);
                         self.queues[i].extend(block.samples);
                     }
                 }
@@ -106,9 +110,10 @@ impl SampleSource for ReplaySource {
         if n == 0 {
             return Ok(false);
         }
-        // Time follows the sample count from 0, as the simulator's does, so a replay of a
-        // simulated run lines its windows up with the live run's.
-        let t0 = (self.emitted as f64 / self.rate_hz * 1e9).round() as u64;
+        // Time follows the sample count from the recording's first sample, on the recording's
+        // clock (the one its keyphasor marks are on); a simulated run starts at 0, so its replay
+        // lines its windows up with the live run's.
+        let t0 = self.origin_ns.unwrap_or(0) + (self.emitted as f64 / self.rate_hz * 1e9).round() as u64;
         out.first_sample_time_ns = t0;
         out.rate_hz = self.rate_hz;
         out.samples.resize_with(self.queues.len(), Vec::new);

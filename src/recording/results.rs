@@ -2,7 +2,9 @@
 //! and run metadata. Small and quick to query, apart from the raw samples.
 //!
 //! Every channel is JSON with a JSON Schema (`jsonschema`), which Foxglove shows natively:
-//! - `/alerts` (`rotorwatch.Alert`) and `/alerts/log` (`foxglove.Log`, for the Log panel);
+//! - JSON topics whose schema the caller registers (the pipeline's `/alerts`, `/tracker/*`,
+//!   `/windows`, `/counters`, `/source`), and `foxglove.Log` lines (`/alerts/log`, for the Log
+//!   panel);
 //! - `/orders/<channel>` (`rotorwatch.Orders`): 1X..4X from the raw FFT and from CEEMDAN-CWT,
 //!   the chosen IMFs, and baseline and ratio when a tracker provides them;
 //! - `/spectrum/<channel>` (`rotorwatch.Spectrum`): the time-averaged CWT magnitude of a window
@@ -16,7 +18,6 @@ use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
-use serde::Serialize;
 use serde_json::json;
 
 use super::RecordingError;
@@ -25,36 +26,8 @@ use crate::dsp::orders::OrderReading;
 /// Results chunks are small: 256 KiB keeps the loss on a kill to a few seconds of results.
 const RESULTS_CHUNK_BYTES: u64 = 256 << 10;
 
-/// An alert, with its evidence.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct AlertRecord {
-    pub time_ns: u64,
-    pub rig: String,
-    pub channel: String,
-    /// "alert", "danger", "not_ok" or "clear".
-    pub level: String,
-    pub window_start_s: f64,
-    pub window_end_s: f64,
-    pub speed_rpm: f64,
-    pub amp_1x: f64,
-    pub amp_2x: f64,
-    pub baseline_2x: f64,
-    pub ratio: f64,
-    pub chosen_imfs: Vec<usize>,
-    pub message: String,
-}
-
 fn order_json(o: &OrderReading) -> serde_json::Value {
     json!({"order": o.order, "freq_hz": o.freq_hz, "amplitude": o.amplitude, "phase_deg": o.phase_deg, "coherence": o.coherence})
-}
-
-fn schema_alert() -> serde_json::Value {
-    json!({"type": "object", "title": "rotorwatch.Alert", "properties": {
-        "time_ns": {"type": "integer"}, "rig": {"type": "string"}, "channel": {"type": "string"},
-        "level": {"type": "string", "enum": ["alert", "danger", "not_ok", "clear"]},
-        "window_start_s": {"type": "number"}, "window_end_s": {"type": "number"}, "speed_rpm": {"type": "number"},
-        "amp_1x": {"type": "number"}, "amp_2x": {"type": "number"}, "baseline_2x": {"type": "number"}, "ratio": {"type": "number"},
-        "chosen_imfs": {"type": "array", "items": {"type": "integer"}}, "message": {"type": "string"}}})
 }
 
 fn schema_orders() -> serde_json::Value {
@@ -118,7 +91,7 @@ impl ResultsWriter {
         let me = |source| RecordingError::Mcap { path: path.into(), source };
         let mut w = mcap::WriteOptions::new().compression(Some(mcap::Compression::Zstd)).chunk_size(Some(RESULTS_CHUNK_BYTES)).create(BufWriter::new(f)).map_err(me)?;
         let mut schemas = BTreeMap::new();
-        for (name, s) in [("rotorwatch.Alert", schema_alert()), ("rotorwatch.Orders", schema_orders()), ("rotorwatch.Spectrum", schema_spectrum()), ("foxglove.Log", schema_log()), ("foxglove.RawImage", schema_raw_image()), ("rotorwatch.Record", json!({"type": "object"}))] {
+        for (name, s) in [("rotorwatch.Orders", schema_orders()), ("rotorwatch.Spectrum", schema_spectrum()), ("foxglove.Log", schema_log()), ("foxglove.RawImage", schema_raw_image())] {
             let id = w.add_schema(name, "jsonschema", s.to_string().as_bytes()).map_err(me)?;
             schemas.insert(name, id);
         }
@@ -142,14 +115,26 @@ impl ResultsWriter {
         res.map_err(me)
     }
 
-    /// An alert on `/alerts`, and the same as a foxglove.Log line on `/alerts/log`.
-    pub fn write_alert(&mut self, a: &AlertRecord) -> Result<(), RecordingError> {
-        let v = serde_json::to_value(a).expect("alerts serialise");
-        self.send("rotorwatch.Alert", "/alerts", a.time_ns, &v)?;
-        // foxglove.Log levels: 2 info, 3 warning, 4 error.
-        let level = match a.level.as_str() { "danger" => 4, "alert" | "not_ok" => 3, _ => 2 };
-        let log = json!({"timestamp": stamp(a.time_ns), "level": level, "message": a.message, "name": format!("rotorwatch/{}", a.rig), "file": a.channel, "line": 0});
-        self.send("foxglove.Log", "/alerts/log", a.time_ns, &log)
+    /// Registers a JSON Schema under `name` (its `title`) for [`ResultsWriter::write_json`].
+    pub fn add_schema(&mut self, name: &'static str, schema: &serde_json::Value) -> Result<(), RecordingError> {
+        let id = self.w.add_schema(name, "jsonschema", schema.to_string().as_bytes());
+        let id = id.map_err(|source| RecordingError::Mcap { path: self.path.clone(), source })?;
+        self.schemas.insert(name, id);
+        Ok(())
+    }
+
+    /// A JSON message on `topic` with the schema registered as `schema`.
+    ///
+    /// # Panics
+    /// If `schema` was never registered (a programming error).
+    pub fn write_json(&mut self, schema: &'static str, topic: &str, time_ns: u64, v: &serde_json::Value) -> Result<(), RecordingError> {
+        self.send(schema, topic, time_ns, v)
+    }
+
+    /// A `foxglove.Log` line on `topic` (levels: 2 info, 3 warning, 4 error).
+    pub fn write_log(&mut self, topic: &str, time_ns: u64, level: u8, message: &str, name: &str, file: &str) -> Result<(), RecordingError> {
+        let log = json!({"timestamp": stamp(time_ns), "level": level, "message": message, "name": name, "file": file, "line": 0});
+        self.send("foxglove.Log", topic, time_ns, &log)
     }
 
     /// One window's orders on `/orders/<channel>`.
@@ -178,11 +163,6 @@ impl ResultsWriter {
         }
         let v = json!({"timestamp": stamp(time_ns), "frame_id": channel, "width": cols, "height": rows, "encoding": "mono8", "step": cols, "data": base64(&px)});
         self.send("foxglove.RawImage", &format!("/scalogram/{channel}"), time_ns, &v)
-    }
-
-    /// A free-form JSON record (counters, window status) on `topic`.
-    pub fn write_record(&mut self, topic: &str, time_ns: u64, v: &serde_json::Value) -> Result<(), RecordingError> {
-        self.send("rotorwatch.Record", topic, time_ns, v)
     }
 
     /// Run metadata (config, versions, rig, sensor locations).
@@ -220,8 +200,9 @@ mod tests {
         w.write_orders("disk2_x", 5, 0.0, 1998.0, &[o], &[o], &[4, 5], Some(0.25), Some(1.2)).unwrap();
         w.write_spectrum("disk2_x", 5, &[10.0, 20.0], &[0.1, 0.2], &[0.0, 0.2]).unwrap();
         w.write_scalogram("disk2_x", 5, &[0.0, 1.0, 0.5, 0.25], 2, 2).unwrap();
-        let a = AlertRecord { time_ns: 9, rig: "rig1".into(), channel: "disk2_x".into(), level: "alert".into(), window_start_s: 4.0, window_end_s: 8.0, speed_rpm: 1998.0, amp_1x: 1.0, amp_2x: 0.5, baseline_2x: 0.3, ratio: 1.7, chosen_imfs: vec![4, 5], message: "2X vector left its acceptance region".into() };
-        w.write_alert(&a).unwrap();
+        w.add_schema("rotorwatch.Test", &json!({"type": "object", "title": "rotorwatch.Test"})).unwrap();
+        w.write_json("rotorwatch.Test", "/alerts", 9, &json!({"amp_2x": 0.5})).unwrap();
+        w.write_log("/alerts/log", 9, 3, "2X vector left its acceptance region", "rotorwatch/rig1", "disk2_x").unwrap();
         w.finish().unwrap();
         let f = std::io::BufReader::new(File::open(&p).unwrap());
         let mut seen = BTreeMap::new();

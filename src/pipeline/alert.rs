@@ -1,0 +1,369 @@
+//! The alert: one type, one level vocabulary. Every shape an alert takes is derived here from
+//! [`Alert`]: the iceoryx2 payload ([`AlertMsg`], `rotorwatch::AlertV1`), the JSON that
+//! results.mcap's `/alerts` holds and `rotorwatch alerts` prints (with its JSON Schema), and the
+//! `foxglove.Log` line on `/alerts/log`.
+//!
+//! - `kind`: what happened: `raised` (a level was entered), `cleared`, `not_ok` (the channel's
+//!   data turned bad, its alarms suppressed), `ok` (good again), `learned` (a speed band's
+//!   baseline finished), `failed_window` (a window could not be analysed; channel `*`).
+//! - `level`: the channel's alarm level after the event: `learning`, `normal`, `alert`, `danger`.
+//!   A `not_ok` or `ok` event carries the level the channel keeps (a latched danger stays
+//!   danger); only `raised` enters it, which is what the log severity follows.
+//! - `voted`: the event is the x/y vote of two channels (`channel` is then `x+y`).
+//! - `imfs`: the IMFs of the rotor band, numbered from 1 as in the paper and `analyze`.
+
+use serde::{Deserialize, Serialize};
+
+use crate::ipc::{self, AlertMsg};
+use crate::monitor::{Event, EventKind, Level};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AlertKind {
+    Raised,
+    Cleared,
+    NotOk,
+    Ok,
+    Learned,
+    FailedWindow,
+}
+
+impl AlertKind {
+    pub const ALL: [AlertKind; 6] = [AlertKind::Raised, AlertKind::Cleared, AlertKind::NotOk, AlertKind::Ok, AlertKind::Learned, AlertKind::FailedWindow];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            AlertKind::Raised => "raised",
+            AlertKind::Cleared => "cleared",
+            AlertKind::NotOk => "not_ok",
+            AlertKind::Ok => "ok",
+            AlertKind::Learned => "learned",
+            AlertKind::FailedWindow => "failed_window",
+        }
+    }
+
+    /// The code in [`AlertMsg::kind`].
+    pub fn code(self) -> u8 {
+        match self {
+            AlertKind::Raised => ipc::kind::RAISED,
+            AlertKind::Cleared => ipc::kind::CLEARED,
+            AlertKind::NotOk => ipc::kind::NOT_OK,
+            AlertKind::Ok => ipc::kind::OK,
+            AlertKind::Learned => ipc::kind::LEARNED,
+            AlertKind::FailedWindow => ipc::kind::FAILED_WINDOW,
+        }
+    }
+
+    pub fn from_code(c: u8) -> Option<Self> {
+        Self::ALL.into_iter().find(|k| k.code() == c)
+    }
+}
+
+impl From<EventKind> for AlertKind {
+    fn from(k: EventKind) -> Self {
+        match k {
+            EventKind::Raised => AlertKind::Raised,
+            EventKind::Cleared => AlertKind::Cleared,
+            EventKind::NotOk => AlertKind::NotOk,
+            EventKind::Ok => AlertKind::Ok,
+            EventKind::Learned => AlertKind::Learned,
+        }
+    }
+}
+
+pub const LEVELS: [Level; 4] = [Level::Learning, Level::Normal, Level::Alert, Level::Danger];
+
+pub fn level_name(l: Level) -> &'static str {
+    match l {
+        Level::Learning => "learning",
+        Level::Normal => "normal",
+        Level::Alert => "alert",
+        Level::Danger => "danger",
+    }
+}
+
+pub fn level_code(l: Level) -> u8 {
+    match l {
+        Level::Learning => ipc::level::LEARNING,
+        Level::Normal => ipc::level::NORMAL,
+        Level::Alert => ipc::level::ALERT,
+        Level::Danger => ipc::level::DANGER,
+    }
+}
+
+pub fn level_from_code(c: u8) -> Option<Level> {
+    LEVELS.into_iter().find(|&l| level_code(l) == c)
+}
+
+/// One alert with its evidence. Amplitudes in m, phases in degrees against the keyphasor (or
+/// the 1X without one), times of the window in s from the start of the source.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Alert {
+    /// Per run, from 1.
+    pub sequence: u64,
+    pub rig: String,
+    pub channel: String,
+    pub voted: bool,
+    pub kind: AlertKind,
+    #[serde(with = "level_serde")]
+    pub level: Level,
+    pub window_seq: u64,
+    /// Unix time of emission, ns.
+    pub time_ns: u64,
+    pub start_s: f64,
+    pub end_s: f64,
+    pub rpm: f64,
+    pub amp_1x: f64,
+    pub amp_2x: f64,
+    pub phase_2x_deg: f64,
+    pub baseline_2x: f64,
+    pub baseline_2x_phase_deg: f64,
+    /// |2X - baseline 2X|, m.
+    pub deviation: f64,
+    /// The acceptance boundary in the deviation's direction, m.
+    pub radius: f64,
+    /// 2X / 1X.
+    pub ratio: f64,
+    /// Raw-FFT 2X, m.
+    pub fft_2x: f64,
+    /// Rotor-band IMFs, from 1.
+    pub imfs: Vec<usize>,
+    /// Human-readable; not carried by the iceoryx2 payload (empty when read from it).
+    pub message: String,
+}
+
+mod level_serde {
+    use super::*;
+    pub fn serialize<S: serde::Serializer>(l: &Level, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(level_name(*l))
+    }
+    pub fn deserialize<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Level, D::Error> {
+        let s = String::deserialize(d)?;
+        LEVELS.into_iter().find(|&l| level_name(l) == s).ok_or_else(|| serde::de::Error::custom(format!("unknown level {s:?}")))
+    }
+}
+
+impl Alert {
+    /// The alert of a tracker event (IMFs renumbered from 1).
+    pub fn from_event(sequence: u64, rig: &str, e: &Event, time_ns: u64) -> Self {
+        Alert {
+            sequence,
+            rig: rig.into(),
+            channel: e.channel.clone(),
+            voted: e.voted,
+            kind: e.kind.into(),
+            level: e.level,
+            window_seq: e.window_seq,
+            time_ns,
+            start_s: e.start_s,
+            end_s: e.end_s,
+            rpm: e.rpm,
+            amp_1x: e.amp_1x,
+            amp_2x: e.amp_2x,
+            phase_2x_deg: e.phase_2x_deg,
+            baseline_2x: e.baseline_2x,
+            baseline_2x_phase_deg: e.baseline_2x_phase_deg,
+            deviation: e.deviation,
+            radius: e.radius,
+            ratio: e.ratio,
+            fft_2x: e.fft_2x,
+            imfs: e.imfs.iter().map(|k| k + 1).collect(),
+            message: e.message.clone(),
+        }
+    }
+
+    /// A window that could not be analysed.
+    #[allow(clippy::too_many_arguments)]
+    pub fn failed_window(sequence: u64, rig: &str, window_seq: u64, start_s: f64, end_s: f64, level: Level, reason: &str, time_ns: u64) -> Self {
+        Alert {
+            sequence,
+            rig: rig.into(),
+            channel: "*".into(),
+            voted: false,
+            kind: AlertKind::FailedWindow,
+            level,
+            window_seq,
+            time_ns,
+            start_s,
+            end_s,
+            rpm: 0.0,
+            amp_1x: 0.0,
+            amp_2x: 0.0,
+            phase_2x_deg: 0.0,
+            baseline_2x: 0.0,
+            baseline_2x_phase_deg: 0.0,
+            deviation: 0.0,
+            radius: 0.0,
+            ratio: 0.0,
+            fft_2x: 0.0,
+            imfs: vec![],
+            message: format!("window {window_seq} ({start_s:.1}-{end_s:.1} s) failed: {reason}"),
+        }
+    }
+
+    /// The iceoryx2 payload.
+    pub fn to_msg(&self) -> AlertMsg {
+        let mut imfs = [0u8; 16];
+        for (i, &k) in self.imfs.iter().take(16).enumerate() {
+            imfs[i] = k.min(255) as u8;
+        }
+        AlertMsg {
+            sequence: self.sequence,
+            window_seq: self.window_seq,
+            time_ns: self.time_ns,
+            start_s: self.start_s,
+            end_s: self.end_s,
+            rpm: self.rpm,
+            amp_1x: self.amp_1x,
+            amp_2x: self.amp_2x,
+            phase_2x_deg: self.phase_2x_deg,
+            baseline_2x: self.baseline_2x,
+            baseline_2x_phase_deg: self.baseline_2x_phase_deg,
+            deviation: self.deviation,
+            radius: self.radius,
+            ratio: self.ratio,
+            fft_2x: self.fft_2x,
+            imfs,
+            imf_count: self.imfs.len().min(16) as u8,
+            kind: self.kind.code(),
+            level: level_code(self.level),
+            voted: u8::from(self.voted),
+            _pad: [0; 4],
+            channel: ipc::name_bytes(&self.channel),
+            rig: ipc::name_bytes(&self.rig),
+        }
+    }
+
+    /// The alert an iceoryx2 payload carries (without its message), or why it is not one.
+    pub fn from_msg(m: &AlertMsg) -> Result<Self, String> {
+        let kind = AlertKind::from_code(m.kind).ok_or_else(|| format!("alert {}: unknown kind code {}", m.sequence, m.kind))?;
+        let level = level_from_code(m.level).ok_or_else(|| format!("alert {}: unknown level code {}", m.sequence, m.level))?;
+        Ok(Alert {
+            sequence: m.sequence,
+            rig: ipc::name_str(&m.rig),
+            channel: ipc::name_str(&m.channel),
+            voted: m.voted != 0,
+            kind,
+            level,
+            window_seq: m.window_seq,
+            time_ns: m.time_ns,
+            start_s: m.start_s,
+            end_s: m.end_s,
+            rpm: m.rpm,
+            amp_1x: m.amp_1x,
+            amp_2x: m.amp_2x,
+            phase_2x_deg: m.phase_2x_deg,
+            baseline_2x: m.baseline_2x,
+            baseline_2x_phase_deg: m.baseline_2x_phase_deg,
+            deviation: m.deviation,
+            radius: m.radius,
+            ratio: m.ratio,
+            fft_2x: m.fft_2x,
+            imfs: m.imfs[..(m.imf_count as usize).min(16)].iter().map(|&k| k as usize).collect(),
+            message: String::new(),
+        })
+    }
+
+    pub fn to_json(&self) -> serde_json::Value {
+        serde_json::to_value(self).expect("an alert serialises")
+    }
+
+    /// foxglove.Log severity: 2 info, 3 warning, 4 error. Only a raised level or a failed window
+    /// warns; a channel that is merely in a latched level when its data comes back does not.
+    pub fn log_level(&self) -> u8 {
+        match (self.kind, self.level) {
+            (AlertKind::Raised, Level::Danger) => 4,
+            (AlertKind::Raised, _) | (AlertKind::NotOk, _) | (AlertKind::FailedWindow, _) => 3,
+            _ => 2,
+        }
+    }
+
+    /// The JSON Schema of [`Alert::to_json`] (draft 2020-12), title `rotorwatch.Alert`.
+    pub fn json_schema() -> serde_json::Value {
+        let num = serde_json::json!({"type": "number"});
+        let mut props = serde_json::Map::new();
+        for k in ["start_s", "end_s", "rpm", "amp_1x", "amp_2x", "phase_2x_deg", "baseline_2x", "baseline_2x_phase_deg", "deviation", "radius", "ratio", "fft_2x"] {
+            props.insert(k.into(), num.clone());
+        }
+        for k in ["sequence", "window_seq", "time_ns"] {
+            props.insert(k.into(), serde_json::json!({"type": "integer", "minimum": 0}));
+        }
+        props.insert("rig".into(), serde_json::json!({"type": "string"}));
+        props.insert("channel".into(), serde_json::json!({"type": "string"}));
+        props.insert("message".into(), serde_json::json!({"type": "string"}));
+        props.insert("voted".into(), serde_json::json!({"type": "boolean"}));
+        props.insert("kind".into(), serde_json::json!({"type": "string", "enum": AlertKind::ALL.iter().map(|k| k.name()).collect::<Vec<_>>()}));
+        props.insert("level".into(), serde_json::json!({"type": "string", "enum": LEVELS.iter().map(|&l| level_name(l)).collect::<Vec<_>>()}));
+        props.insert("imfs".into(), serde_json::json!({"type": "array", "items": {"type": "integer", "minimum": 1}}));
+        let required: Vec<String> = props.keys().cloned().collect();
+        serde_json::json!({"$schema": "https://json-schema.org/draft/2020-12/schema", "title": "rotorwatch.Alert", "type": "object", "properties": props, "required": required, "additionalProperties": false})
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn event() -> Event {
+        Event {
+            channel: "disk2_x".into(),
+            kind: EventKind::Raised,
+            level: Level::Danger,
+            voted: false,
+            window_seq: 7,
+            start_s: 28.0,
+            end_s: 32.0,
+            rpm: 2000.0,
+            amp_1x: 4e-6,
+            amp_2x: 1e-6,
+            phase_2x_deg: 30.0,
+            baseline_2x: 0.5e-6,
+            baseline_2x_phase_deg: 10.0,
+            deviation: 0.6e-6,
+            radius: 0.1e-6,
+            ratio: 0.25,
+            fft_2x: 0.9e-6,
+            imfs: vec![3, 4],
+            message: "m".into(),
+        }
+    }
+
+    #[test]
+    fn every_shape_derives_from_the_one_alert() {
+        let a = Alert::from_event(3, "rig1", &event(), 99);
+        assert_eq!(a.imfs, vec![4, 5], "IMFs from 1");
+        let back = Alert::from_msg(&a.to_msg()).unwrap();
+        assert_eq!(back, Alert { message: String::new(), ..a.clone() });
+        let j = a.to_json();
+        assert_eq!((j["kind"].as_str(), j["level"].as_str()), (Some("raised"), Some("danger")));
+        let parsed: Alert = serde_json::from_value(j.clone()).unwrap();
+        assert_eq!(parsed, a);
+        // The schema names every field the JSON has, and nothing else.
+        let schema = Alert::json_schema();
+        let props = schema["properties"].as_object().unwrap();
+        assert_eq!(props.keys().collect::<Vec<_>>(), j.as_object().unwrap().keys().collect::<Vec<_>>());
+        for k in AlertKind::ALL {
+            assert_eq!(AlertKind::from_code(k.code()), Some(k));
+        }
+        for l in LEVELS {
+            assert_eq!(level_from_code(level_code(l)), Some(l));
+        }
+    }
+
+    #[test]
+    fn data_ok_again_in_a_latched_danger_is_info_not_a_new_danger() {
+        let ok = Alert::from_event(1, "r", &Event { kind: EventKind::Ok, ..event() }, 0);
+        assert_eq!((ok.kind, ok.level, ok.log_level()), (AlertKind::Ok, Level::Danger, 2));
+        let raised = Alert::from_event(2, "r", &event(), 0);
+        assert_eq!(raised.log_level(), 4);
+        assert_eq!(Alert::failed_window(3, "r", 4, 16.0, 20.0, Level::Normal, "worker 0 panicked", 0).log_level(), 3);
+    }
+
+    #[test]
+    fn a_payload_with_unknown_codes_is_an_error_naming_the_code() {
+        let mut m = Alert::from_event(3, "rig1", &event(), 99).to_msg();
+        m.kind = 42;
+        assert!(Alert::from_msg(&m).unwrap_err().contains("42"));
+    }
+}

@@ -1,0 +1,293 @@
+//! The analyzer stage: worker threads that subscribe to the window service and each take their
+//! share of the work units (one analysed channel of one window: unit seq x channels + c goes to
+//! worker unit % workers), running CEEMDAN-CWT on each and returning a finished per-channel
+//! [`ChannelResult`]: its orders, spectra and the [`Observation`] the tracker judges, phases
+//! already referenced to the keyphasor marks the window carries. Splitting windows by channel
+//! keeps a window's latency near one channel's analysis time when there are several workers.
+//!
+//! [`Analyzer::analyze`] is the synchronous core (no iceoryx2), also what `study detection`
+//! runs; [`run`] is the thin loop around it.
+
+use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::time::{Duration, Instant};
+
+use rustfft::FftPlanner;
+
+use crate::dsp::analysis::{Speed, WindowAnalysis, WindowAnalyzer};
+use crate::dsp::cwt::{frequency_grid, CwtPlan, CwtScratch, Morlet, Padding};
+use crate::dsp::orders::{OrderReading, SpeedSource};
+use crate::ipc::{self, WindowHeader};
+use crate::monitor::{referenced, Observation, Vector};
+
+use super::shutdown::Shutdown;
+use super::supervisor::WorkerTable;
+
+pub const SCALOGRAM_ROWS: usize = 48;
+pub const SCALOGRAM_COLS: usize = 256;
+
+/// What one channel of one window gave.
+#[derive(Debug, Clone)]
+pub struct ChannelResult {
+    pub name: String,
+    /// What the tracker judges (quality `Err` when the data was bad).
+    pub obs: Observation,
+    pub fft: Vec<OrderReading>,
+    pub cwt: Vec<OrderReading>,
+    pub spectrum_hz: Vec<f64>,
+    pub spectrum_raw: Vec<f64>,
+    pub spectrum_band: Vec<f64>,
+    /// Rotor-band scalogram [rows, cols], rows ascending in frequency.
+    pub scalogram: Vec<f32>,
+}
+
+/// A worker's report: one channel of one window (the work unit), or a failed window.
+#[derive(Debug)]
+pub enum Outcome {
+    Unit { seq: u64, channel: usize, result: Box<ChannelResult>, processing_s: f64, worker: usize },
+    Failed { seq: u64, reason: String },
+}
+
+/// Where a window sits in time: its index, its span from the source's start, its centre on
+/// the source clock (what phases are referenced at) and the keyphasor marks inside it.
+#[derive(Debug, Clone, Copy)]
+pub struct WindowPlace<'a> {
+    pub seq: u64,
+    pub start_s: f64,
+    pub end_s: f64,
+    pub centre_ns: u64,
+    pub marks: &'a [u64],
+}
+
+/// The tracker's observation of one analysed channel: the rotor band's 1X and 2X against the
+/// keyphasor (or the 2X against the 1X without one). One function for the daemon and the
+/// studies.
+pub fn observation(at: &WindowPlace, a: &WindowAnalysis) -> Observation {
+    let (v1, v2) = referenced(&a.cwt, at.marks, at.centre_ns, a.speed_hz);
+    Observation {
+        window_seq: at.seq,
+        start_s: at.start_s,
+        end_s: at.end_s,
+        rpm: a.speed_hz * 60.0,
+        v1,
+        v2,
+        fft_2x: a.fft.get(1).map_or(0.0, |o| o.amplitude),
+        coherence_2x: a.cwt.get(1).map_or(0.0, |o| o.coherence),
+        imfs: a.selection.chosen.clone(),
+        quality: Ok(()),
+    }
+}
+
+fn bad(ch: &str, at: &WindowPlace, speed_rpm: f64, reason: String) -> ChannelResult {
+    let obs = Observation { window_seq: at.seq, start_s: at.start_s, end_s: at.end_s, rpm: speed_rpm, v1: Vector::new(0.0, 0.0), v2: Vector::new(0.0, 0.0), fft_2x: 0.0, coherence_2x: 0.0, imfs: vec![], quality: Err(reason) };
+    ChannelResult { name: ch.into(), obs, fft: vec![], cwt: vec![], spectrum_hz: vec![], spectrum_raw: vec![], spectrum_band: vec![], scalogram: vec![] }
+}
+
+/// One worker's analysis state: the window analyzer (sharing the pool's CEEMDAN plan), the CWT
+/// plan of the spectra (rebuilt when the speed moves), and each channel's previous rotor band.
+pub struct Analyzer {
+    pub window: WindowAnalyzer,
+    pub scalograms: bool,
+    /// A channel whose RMS is below this is silent (tracker.silent_rms_m).
+    pub silent_rms: f64,
+    spectra: Option<CwtPlan<f32>>,
+    scratch: CwtScratch<f32>,
+    previous: Vec<Option<Vec<usize>>>,
+}
+
+impl Analyzer {
+    pub fn new(window: WindowAnalyzer, channels: usize, scalograms: bool, silent_rms: f64) -> Self {
+        Self { window, scalograms, silent_rms, spectra: None, scratch: CwtScratch::default(), previous: vec![None; channels] }
+    }
+
+    /// Analyses channel `index` (named `name`) of a window.
+    pub fn analyze(&mut self, index: usize, name: &str, x: &[f64], rate: f64, speed_rpm: f64, at: &WindowPlace) -> ChannelResult {
+        if let Some(i) = x.iter().position(|v| !v.is_finite()) {
+            return bad(name, at, speed_rpm, format!("non-finite sample at index {i}"));
+        }
+        let mean = x.iter().sum::<f64>() / x.len() as f64;
+        let rms = (x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / x.len() as f64).sqrt();
+        if rms < self.silent_rms || rms == 0.0 {
+            return bad(name, at, speed_rpm, format!("silent channel (RMS {rms:.3e} below {:.1e})", self.silent_rms));
+        }
+        let speed = if speed_rpm > 0.0 { Speed::Known { hz: speed_rpm / 60.0, source: SpeedSource::Channel } } else { Speed::Estimate { min_hz: 2.0, max_hz: 250.0 } };
+        let a = match self.window.analyze(x, speed, self.previous[index].as_deref()) {
+            Ok(a) => a,
+            Err(e) => return bad(name, at, speed_rpm, e.to_string()),
+        };
+        self.previous[index] = Some(a.selection.chosen.clone());
+        let f = a.speed_hz;
+        let freqs = frequency_grid((0.25 * f).max(1.0), (6.0 * f).min(rate / 2.5), SCALOGRAM_ROWS, true);
+        if self.spectra.as_ref().is_none_or(|p| p.freqs() != freqs.as_slice() || p.len() != x.len()) {
+            self.spectra = CwtPlan::new(x.len(), rate, &freqs, Morlet::default(), Padding::Reflect, &mut FftPlanner::new()).ok();
+        }
+        let (mut raw, mut band, mut scal) = (vec![], vec![], vec![]);
+        if let Some(plan) = &self.spectra {
+            raw = plan.row_mean_abs(x, &mut self.scratch);
+            band = plan.row_mean_abs(&a.band, &mut self.scratch);
+            if self.scalograms {
+                let mut m = vec![0.0f32; SCALOGRAM_ROWS * x.len()];
+                plan.magnitudes(&a.band, &mut m, &mut self.scratch);
+                scal = crate::plot::downsample_rows(&m, SCALOGRAM_ROWS, x.len(), SCALOGRAM_COLS);
+            }
+        }
+        let obs = observation(at, &a);
+        ChannelResult { name: name.into(), obs, fft: a.fft, cwt: a.cwt, spectrum_hz: freqs, spectrum_raw: raw, spectrum_band: band, scalogram: scal }
+    }
+}
+
+pub struct WorkerCtx {
+    pub id: usize,
+    pub workers: usize,
+    pub generation: u64,
+    pub rig: String,
+    pub analyzer: Analyzer,
+    /// Channels to analyse (names in the window).
+    pub channels: Vec<String>,
+    pub table: WorkerTable,
+    pub shutdown: Shutdown,
+    pub tx: tokio::sync::mpsc::UnboundedSender<Outcome>,
+    pub ready: std::sync::mpsc::Sender<usize>,
+}
+
+/// A fault to inject for tests of the supervision (`ROTORWATCH_FAULT=panic@SEQ,stall@SEQ`).
+fn injected(seq: u64) -> Option<&'static str> {
+    let spec = std::env::var("ROTORWATCH_FAULT").ok()?;
+    for part in spec.split(',') {
+        let (what, at) = part.split_once('@')?;
+        if at.trim().parse::<u64>().ok() == Some(seq) {
+            return match what.trim() {
+                "panic" => Some("panic"),
+                "stall" => Some("stall"),
+                _ => None,
+            };
+        }
+    }
+    None
+}
+
+pub fn run(mut ctx: WorkerCtx) {
+    let span = tracing::info_span!("worker", id = ctx.id, generation = ctx.generation);
+    let _e = span.enter();
+    if let Err(e) = worker_loop(&mut ctx) {
+        tracing::error!(error = %e, "Worker stopped.");
+    }
+}
+
+/// The window's place in time from its header.
+fn place(h: &WindowHeader) -> (f64, f64, u64) {
+    let dur_ns = (h.samples as f64 / h.rate_hz * 1e9).round() as u64;
+    let t0 = h.start_time_ns.saturating_sub(h.source_start_ns) as f64 * 1e-9;
+    (t0, t0 + dur_ns as f64 * 1e-9, h.start_time_ns + dur_ns / 2)
+}
+
+fn worker_loop(ctx: &mut WorkerCtx) -> Result<(), ipc::IpcError> {
+    let node = ipc::node(&format!("rotorwatch-{}-worker{}-{}", ctx.rig, ctx.id, ctx.generation))?;
+    let service = ipc::window_service(&node, &ctx.rig, ctx.workers)?;
+    let subscriber = service.subscriber_builder().create().map_err(|e| ipc::err("window subscriber", e))?;
+    let events = ipc::event_service(&node, &ipc::window_service_name(&ctx.rig))?;
+    let listener = events.listener_builder().create().map_err(|e| ipc::err("window listener", e))?;
+    // Ready handshake: the subscriber has received once, so the publisher sees it connected.
+    let _ = subscriber.receive();
+    let _ = ctx.ready.send(ctx.id);
+    let nch = ctx.channels.len();
+    let mut buf: Vec<Vec<f64>> = vec![Vec::new(); nch];
+    loop {
+        if ctx.shutdown.stopped() || ctx.table.lock().retired(ctx.id, ctx.generation) {
+            return Ok(());
+        }
+        let _ = listener.timed_wait(|_| {}, Duration::from_millis(50));
+        loop {
+            let sample = match subscriber.receive() {
+                Ok(Some(s)) => s,
+                Ok(None) => break,
+                Err(e) => return Err(ipc::err("receive window", e)),
+            };
+            let h = *sample.user_header();
+            let seq = h.sequence;
+            let mine: Vec<usize> = (0..nch).filter(|&c| (seq * nch as u64 + c as u64) % ctx.workers as u64 == ctx.id as u64).collect();
+            if mine.is_empty() || !ctx.table.lock().wanted(seq) {
+                continue;
+            }
+            let n = h.samples as usize;
+            let data = sample.payload();
+            let names: Vec<String> = (0..(h.channels as usize).min(ipc::MAX_CHANNELS)).map(|k| ipc::name_str(&h.channel_names[k])).collect();
+            let mut missing = Vec::new();
+            for &i in &mine {
+                buf[i].clear();
+                match names.iter().position(|n| *n == ctx.channels[i]) {
+                    Some(k) if data.len() >= (k + 1) * n => buf[i].extend(data[k * n..(k + 1) * n].iter().map(|&v| v as f64)),
+                    _ => missing.push(i),
+                }
+            }
+            drop(sample);
+            let marks = h.keyphasor_ns[..(h.keyphasor_count as usize).min(ipc::MAX_KEYPHASOR)].to_vec();
+            let (start_s, end_s, centre_ns) = place(&h);
+            let at = WindowPlace { seq, start_s, end_s, centre_ns, marks: &marks };
+            ctx.table.lock().begin(ctx.id, ctx.generation, seq, Instant::now());
+            let fault = injected(seq);
+            let mut results = Vec::new();
+            let outcome = catch_unwind(AssertUnwindSafe(|| {
+                match fault {
+                    Some("panic") => panic!("injected fault at window {seq}"),
+                    Some(_) => std::thread::sleep(Duration::from_secs(3600)),
+                    None => {}
+                }
+                for &i in &mine {
+                    let t0 = Instant::now();
+                    let ch = &ctx.channels[i];
+                    let r = if missing.contains(&i) { bad(ch, &at, h.speed_rpm, "channel missing from the window".into()) } else { ctx.analyzer.analyze(i, ch, &buf[i], h.rate_hz, h.speed_rpm, &at) };
+                    results.push((i, r, t0.elapsed().as_secs_f64()));
+                }
+            }));
+            let retired = {
+                let mut t = ctx.table.lock();
+                t.end(ctx.id, ctx.generation);
+                t.retired(ctx.id, ctx.generation)
+            };
+            if retired {
+                // Replaced while stalled: the supervisor already recorded this window.
+                return Ok(());
+            }
+            let reports: Vec<Outcome> = match outcome {
+                Ok(()) => results.into_iter().map(|(channel, r, processing_s)| Outcome::Unit { seq, channel, result: Box::new(r), processing_s, worker: ctx.id }).collect(),
+                Err(p) => {
+                    let msg = p.downcast_ref::<String>().cloned().or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string())).unwrap_or_else(|| "panic".into());
+                    vec![Outcome::Failed { seq, reason: format!("worker {} panicked: {msg}", ctx.id) }]
+                }
+            };
+            for r in reports {
+                if ctx.tx.send(r).is_err() {
+                    return Ok(());
+                }
+            }
+        }
+    }
+}
+
+/// What every worker of a pool shares: how to build one.
+#[derive(Clone)]
+pub struct PoolSpec {
+    pub rig: String,
+    pub workers: usize,
+    pub plan: std::sync::Arc<crate::dsp::ceemdan::CeemdanPlan>,
+    pub rate_hz: f64,
+    pub ridge: crate::dsp::orders::Ridge,
+    pub channels: Vec<String>,
+    pub scalograms: bool,
+    pub silent_rms: f64,
+    pub table: WorkerTable,
+    pub shutdown: Shutdown,
+    pub tx: tokio::sync::mpsc::UnboundedSender<Outcome>,
+}
+
+impl PoolSpec {
+    /// Starts worker `id` of `generation` on its own thread; it reports its id on `ready` once
+    /// subscribed.
+    pub fn spawn(&self, id: usize, generation: u64, ready: std::sync::mpsc::Sender<usize>) -> std::io::Result<std::thread::JoinHandle<()>> {
+        use crate::dsp::{cwt::Morlet, select::SelectConfig};
+        let window = WindowAnalyzer::with_plan(self.plan.clone(), self.rate_hz, SelectConfig::default(), Morlet::default()).with_ridge(self.ridge);
+        let analyzer = Analyzer::new(window, self.channels.len(), self.scalograms, self.silent_rms);
+        let ctx = WorkerCtx { id, workers: self.workers, generation, rig: self.rig.clone(), analyzer, channels: self.channels.clone(), table: self.table.clone(), shutdown: self.shutdown.clone(), tx: self.tx.clone(), ready };
+        std::thread::Builder::new().name(format!("rw-worker{id}")).spawn(move || run(ctx))
+    }
+}

@@ -1,0 +1,345 @@
+//! The sinks: what the tracking stage judged, out to the run's results.mcap
+//! ([`ResultsSink`]) and to other processes over iceoryx2 ([`AlertPublisher`]).
+//!
+//! results.mcap topics written here, each JSON with a real JSON Schema:
+//! - `/alerts` (`rotorwatch.Alert`, see [`Alert`]) and `/alerts/log` (`foxglove.Log`);
+//! - `/orders/<ch>`, `/spectrum/<ch>`, `/scalogram/<ch>` (see the results writer);
+//! - `/tracker/<ch>` (`rotorwatch.TrackerRecord`): every window's observation (1X and 2X vectors
+//!   `v1`, `v2` as [re, im], m, exactly what the tracker judged) and assessment of the channel;
+//! - `/windows` (`rotorwatch.WindowRecord`): every window's fate (done, failed, dropped);
+//! - `/counters` (`rotorwatch.Counters`): throughput, latency, drops, source faults;
+//! - `/source` (`rotorwatch.SourceEvent`): what the source reported (gaps, late or rejected
+//!   frames, a silent or restarted live publisher).
+//! MCAP log times are on the source clock (Unix ns for a live source).
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use anyhow::{Context, Result};
+use serde::Serialize;
+use serde_json::json;
+
+use crate::ipc;
+use crate::monitor::{Baseline, Vector};
+use crate::recording::results::ResultsWriter;
+
+use super::alert::{level_name, Alert, LEVELS};
+use super::analyzer::{SCALOGRAM_COLS, SCALOGRAM_ROWS};
+use super::track::{TrackedWindow, WindowInfo};
+
+/// One window's record on `/windows`.
+#[derive(Debug, Clone, Serialize)]
+pub struct WindowRecord {
+    pub seq: Option<u64>,
+    pub status: &'static str,
+    pub start_s: f64,
+    pub end_s: f64,
+    pub speed_rpm: f64,
+    pub workers: Vec<usize>,
+    pub processing_s: Option<f64>,
+    pub latency_s: Option<f64>,
+    pub reason: Option<String>,
+}
+
+/// The run's counters on `/counters` and in the log.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Counters {
+    pub windows_in: u64,
+    pub windows_out: u64,
+    pub windows_failed: u64,
+    pub windows_dropped: u64,
+    pub alerts: u64,
+    pub source_overrun_frames: u64,
+    pub gaps: u64,
+    pub late_frames: u64,
+    pub rejected_frames: u64,
+    pub processing_s_p50: f64,
+    pub processing_s_max: f64,
+    pub latency_s_p50: f64,
+    pub latency_s_p95: f64,
+    pub real_time_factor: f64,
+}
+
+/// A source event on `/source`.
+#[derive(Debug, Clone, Serialize)]
+pub struct SourceEvent {
+    pub event: &'static str,
+    pub message: String,
+}
+
+fn num() -> serde_json::Value {
+    json!({"type": "number"})
+}
+fn opt_num() -> serde_json::Value {
+    json!({"type": ["number", "null"]})
+}
+/// A phase-referenced vector as [re, im], m.
+fn pair() -> serde_json::Value {
+    json!({"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2})
+}
+fn count() -> serde_json::Value {
+    json!({"type": "integer", "minimum": 0})
+}
+
+fn object(title: &str, props: serde_json::Value) -> serde_json::Value {
+    let required: Vec<String> = props.as_object().map(|o| o.keys().cloned().collect()).unwrap_or_default();
+    json!({"$schema": "https://json-schema.org/draft/2020-12/schema", "title": title, "type": "object", "properties": props, "required": required, "additionalProperties": false})
+}
+
+/// The JSON Schemas of the topics written here, by name.
+pub fn schemas() -> Vec<(&'static str, serde_json::Value)> {
+    let levels: Vec<&str> = LEVELS.iter().map(|&l| level_name(l)).collect();
+    vec![
+        ("rotorwatch.Alert", Alert::json_schema()),
+        (
+            "rotorwatch.TrackerRecord",
+            object(
+                "rotorwatch.TrackerRecord",
+                json!({"level": {"type": "string", "enum": levels}, "ok": {"type": "boolean"}, "quality": {"type": ["string", "null"]}, "rpm": num(), "amp_1x": num(), "amp_2x": num(), "phase_2x_deg": num(),
+                    "baseline_2x": opt_num(), "baseline_2x_phase_deg": opt_num(), "deviation": opt_num(), "radius": opt_num(), "fft_2x": num(), "coherence_2x": num(), "line_2x": {"type": "boolean"},
+                    "imfs": {"type": "array", "items": {"type": "integer", "minimum": 1}}, "v1": pair(), "v2": pair()}),
+            ),
+        ),
+        (
+            "rotorwatch.WindowRecord",
+            object(
+                "rotorwatch.WindowRecord",
+                json!({"seq": {"type": ["integer", "null"], "minimum": 0}, "status": {"type": "string", "enum": ["done", "failed", "dropped"]}, "start_s": num(), "end_s": num(), "speed_rpm": num(),
+                    "workers": {"type": "array", "items": count()}, "processing_s": opt_num(), "latency_s": opt_num(), "reason": {"type": ["string", "null"]}}),
+            ),
+        ),
+        (
+            "rotorwatch.Counters",
+            object(
+                "rotorwatch.Counters",
+                json!({"windows_in": count(), "windows_out": count(), "windows_failed": count(), "windows_dropped": count(), "alerts": count(), "source_overrun_frames": count(), "gaps": count(), "late_frames": count(), "rejected_frames": count(),
+                    "processing_s_p50": num(), "processing_s_max": num(), "latency_s_p50": num(), "latency_s_p95": num(), "real_time_factor": num()}),
+            ),
+        ),
+        ("rotorwatch.SourceEvent", object("rotorwatch.SourceEvent", json!({"event": {"type": "string", "enum": ["gap", "late", "rejected", "silent", "resumed", "restarted", "overrun"]}, "message": {"type": "string"}}))),
+    ]
+}
+
+/// The run's results.mcap.
+pub struct ResultsSink {
+    w: ResultsWriter,
+    rig: String,
+    scalograms: bool,
+}
+
+fn to_value<T: Serialize>(v: &T) -> serde_json::Value {
+    serde_json::to_value(v).expect("records serialise")
+}
+
+impl ResultsSink {
+    pub fn create(path: &Path, rig: &str, scalograms: bool, metadata: BTreeMap<String, String>) -> Result<Self> {
+        let mut w = ResultsWriter::create(path)?;
+        for (name, s) in schemas() {
+            w.add_schema(name, &s)?;
+        }
+        w.write_metadata("run", metadata)?;
+        Ok(Self { w, rig: rig.into(), scalograms })
+    }
+
+    pub fn alert(&mut self, a: &Alert, log_time_ns: u64) -> Result<()> {
+        self.w.write_json("rotorwatch.Alert", "/alerts", log_time_ns, &a.to_json())?;
+        self.w.write_log("/alerts/log", log_time_ns, a.log_level(), &a.message, &format!("rotorwatch/{}", self.rig), &a.channel)?;
+        Ok(())
+    }
+
+    pub fn window(&mut self, w: &TrackedWindow, latency_s: f64) -> Result<()> {
+        let t = w.info.end_ns;
+        let deg = |v: Vector| v.im.atan2(v.re).to_degrees();
+        for (c, a) in &w.channels {
+            let obs = &c.obs;
+            let imfs: Vec<usize> = obs.imfs.iter().map(|k| k + 1).collect();
+            if obs.quality.is_ok() {
+                let ratio = (obs.v1.norm() > 0.0).then(|| obs.v2.norm() / obs.v1.norm());
+                self.w.write_orders(&c.name, t, w.info.start_s, obs.rpm, &c.fft, &c.cwt, &imfs, a.baseline_2x.map(|b| b.norm()), ratio)?;
+                if !c.spectrum_hz.is_empty() {
+                    self.w.write_spectrum(&c.name, t, &c.spectrum_hz, &c.spectrum_raw, &c.spectrum_band)?;
+                }
+                if self.scalograms && c.scalogram.len() == SCALOGRAM_ROWS * SCALOGRAM_COLS {
+                    self.w.write_scalogram(&c.name, t, &c.scalogram, SCALOGRAM_ROWS, SCALOGRAM_COLS)?;
+                }
+            }
+            let rec = json!({"level": level_name(a.level), "ok": a.ok, "quality": obs.quality.as_ref().err(), "rpm": obs.rpm, "amp_1x": obs.v1.norm(), "amp_2x": obs.v2.norm(), "phase_2x_deg": deg(obs.v2),
+                "baseline_2x": a.baseline_2x.map(|b| b.norm()), "baseline_2x_phase_deg": a.baseline_2x.map(deg), "deviation": a.deviation, "radius": a.radius, "fft_2x": obs.fft_2x, "coherence_2x": obs.coherence_2x, "line_2x": a.line_2x, "imfs": imfs,
+                "v1": [obs.v1.re, obs.v1.im], "v2": [obs.v2.re, obs.v2.im]});
+            self.w.write_json("rotorwatch.TrackerRecord", &format!("/tracker/{}", c.name), t, &rec)?;
+        }
+        let rec = WindowRecord { seq: Some(w.info.seq), status: "done", start_s: w.info.start_s, end_s: w.info.end_s, speed_rpm: w.info.speed_rpm, workers: w.workers.clone(), processing_s: Some(w.processing_s), latency_s: Some(latency_s), reason: None };
+        self.record("rotorwatch.WindowRecord", "/windows", t, &rec)
+    }
+
+    pub fn failed(&mut self, info: &WindowInfo, reason: &str) -> Result<()> {
+        let rec = WindowRecord { seq: Some(info.seq), status: "failed", start_s: info.start_s, end_s: info.end_s, speed_rpm: info.speed_rpm, workers: vec![], processing_s: None, latency_s: None, reason: Some(reason.into()) };
+        self.record("rotorwatch.WindowRecord", "/windows", info.end_ns, &rec)
+    }
+
+    pub fn dropped(&mut self, start_s: f64, end_s: f64, end_ns: u64, speed_rpm: f64, reason: &str) -> Result<()> {
+        let rec = WindowRecord { seq: None, status: "dropped", start_s, end_s, speed_rpm, workers: vec![], processing_s: None, latency_s: None, reason: Some(reason.into()) };
+        self.record("rotorwatch.WindowRecord", "/windows", end_ns, &rec)
+    }
+
+    pub fn counters(&mut self, c: &Counters, time_ns: u64) -> Result<()> {
+        self.record("rotorwatch.Counters", "/counters", time_ns, c)
+    }
+
+    pub fn source_event(&mut self, e: &SourceEvent, time_ns: u64) -> Result<()> {
+        self.record("rotorwatch.SourceEvent", "/source", time_ns, e)
+    }
+
+    fn record<T: Serialize>(&mut self, schema: &'static str, topic: &str, time_ns: u64, v: &T) -> Result<()> {
+        Ok(self.w.write_json(schema, topic, time_ns, &to_value(v))?)
+    }
+
+    pub fn metadata(&mut self, name: &str, entries: BTreeMap<String, String>) -> Result<()> {
+        Ok(self.w.write_metadata(name, entries)?)
+    }
+
+    pub fn finish(self) -> Result<()> {
+        Ok(self.w.finish()?)
+    }
+}
+
+/// The alert stream `rotorwatch/<rig>/alert` for other processes.
+pub struct AlertPublisher {
+    publisher: iceoryx2::port::publisher::Publisher<ipc::Svc, ipc::AlertMsg, ()>,
+    notifier: iceoryx2::port::notifier::Notifier<ipc::Svc>,
+    _node: iceoryx2::node::Node<ipc::Svc>,
+}
+
+impl AlertPublisher {
+    pub fn create(rig: &str) -> Result<Self> {
+        let node = ipc::node(&format!("rotorwatch-{rig}-alerts"))?;
+        let service = ipc::alert_service(&node, rig)?;
+        let events = ipc::event_service(&node, &ipc::alert_service_name(rig))?;
+        let publisher = service.publisher_builder().create().map_err(|e| ipc::err("alert publisher", e))?;
+        let notifier = events.notifier_builder().create().map_err(|e| ipc::err("alert notifier", e))?;
+        Ok(Self { publisher, notifier, _node: node })
+    }
+
+    pub fn publish(&self, a: &Alert) -> Result<()> {
+        let sample = self.publisher.loan_uninit().map_err(|e| ipc::err("alert loan", e))?;
+        sample.write_payload(a.to_msg()).send().map_err(|e| ipc::err("alert send", e))?;
+        let _ = self.notifier.notify();
+        Ok(())
+    }
+}
+
+/// The baseline at `path`, or a new one if there is none yet.
+pub fn load_baseline(path: &Path, band_rpm: f64) -> Result<Baseline> {
+    match std::fs::read_to_string(path) {
+        Ok(text) => Ok(Baseline::from_json(&text, &path.display().to_string(), band_rpm)?),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(Baseline::new(band_rpm)),
+        Err(e) => Err(e).with_context(|| format!("{}: cannot read the baseline", path.display())),
+    }
+}
+
+/// Saves the baseline atomically (a temporary file renamed over it).
+pub fn save_baseline(path: &Path, b: &Baseline) -> Result<()> {
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
+    }
+    let tmp = path.with_extension("json.tmp");
+    std::fs::write(&tmp, b.to_json()).with_context(|| format!("{}: cannot write", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("{}: cannot replace", path.display()))
+}
+
+
+/// What a run has produced so far.
+#[derive(Debug, Clone, Default)]
+pub struct Tally {
+    pub done: u64,
+    pub failed: u64,
+    pub dropped: u64,
+    pub alerts: u64,
+    pub raised: u64,
+    /// End of the last judged window, s from the source's start.
+    pub data_s: f64,
+    pub processing_s: Vec<f64>,
+    pub latency_s: Vec<f64>,
+}
+
+/// The run's outputs: everything the tracking stage emits goes to results.mcap, the alert
+/// stream and the log, and is tallied.
+pub struct Outputs {
+    pub sink: ResultsSink,
+    alerts: AlertPublisher,
+    published_at: BTreeMap<u64, std::time::Instant>,
+    pub tally: Tally,
+}
+
+impl Outputs {
+    pub fn new(sink: ResultsSink, alerts: AlertPublisher) -> Self {
+        Self { sink, alerts, published_at: BTreeMap::new(), tally: Tally::default() }
+    }
+
+    /// Window `seq` was just published (its latency counts from now).
+    pub fn published(&mut self, seq: u64) {
+        self.published_at.insert(seq, std::time::Instant::now());
+    }
+
+    /// A window skipped because the queue was full.
+    pub fn dropped(&mut self, w: &super::windower::Window) -> Result<()> {
+        let (t0, t1) = ((w.start_ns - w.source_start_ns) as f64 * 1e-9, (w.end_ns() - w.source_start_ns) as f64 * 1e-9);
+        tracing::warn!(start_s = t0, "Window dropped: the queue is full.");
+        self.tally.dropped += 1;
+        self.sink.dropped(t0, t1, w.end_ns(), w.speed_rpm, "queue full (overflow = drop_newest)")
+    }
+
+    /// One output of the tracking stage; `origin_ns` is the source clock's origin (alerts are
+    /// logged on the source clock).
+    pub fn emit(&mut self, t: super::track::Tracked, origin_ns: u64) -> Result<()> {
+        use super::track::Tracked;
+        match t {
+            Tracked::Window(w) => {
+                let latency = self.published_at.remove(&w.info.seq).map_or(0.0, |t| t.elapsed().as_secs_f64());
+                self.tally.done += 1;
+                self.tally.data_s = self.tally.data_s.max(w.info.end_s);
+                self.tally.processing_s.push(w.processing_s);
+                self.tally.latency_s.push(latency);
+                self.sink.window(&w, latency)
+            }
+            Tracked::Failed { info, reason } => {
+                self.published_at.remove(&info.seq);
+                self.tally.failed += 1;
+                tracing::error!(window = info.seq, %reason, "Window failed.");
+                self.sink.failed(&info, &reason)
+            }
+            Tracked::Alert(a) => {
+                if a.kind == super::alert::AlertKind::Raised {
+                    self.tally.raised += 1;
+                    tracing::warn!(channel = %a.channel, kind = a.kind.name(), "{}", a.message);
+                } else {
+                    tracing::info!(channel = %a.channel, kind = a.kind.name(), "{}", a.message);
+                }
+                self.tally.alerts += 1;
+                self.alerts.publish(&a)?;
+                self.sink.alert(&a, origin_ns + (a.end_s * 1e9) as u64)
+            }
+        }
+    }
+
+    /// The counters now.
+    pub fn counters(&self, windows_in: u64, overruns: u64, w: &super::windower::WindowerCounters, wall_s: f64, hop_s: f64) -> Counters {
+        let (t, pct) = (&self.tally, crate::dsp::stats::percentile);
+        Counters {
+            windows_in,
+            windows_out: t.done,
+            windows_failed: t.failed,
+            windows_dropped: t.dropped,
+            alerts: t.alerts,
+            source_overrun_frames: overruns,
+            gaps: w.gaps,
+            late_frames: w.late_frames,
+            rejected_frames: w.rejected_frames,
+            processing_s_p50: pct(&t.processing_s, 0.5),
+            processing_s_max: pct(&t.processing_s, 1.0),
+            latency_s_p50: pct(&t.latency_s, 0.5),
+            latency_s_p95: pct(&t.latency_s, 0.95),
+            real_time_factor: t.done as f64 * hop_s / wall_s.max(1e-9),
+        }
+    }
+}

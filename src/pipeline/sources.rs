@@ -1,0 +1,139 @@
+//! The source stage for finite sources (the twin simulator and recording replays): a named thread
+//! that reads frames, paces them (real time, or as fast as the pipeline takes them), records
+//! them into raw.mcap when asked, and hands them to the windower over a bounded channel, which
+//! is the backpressure: when the workers are behind, the windower stops taking frames, the
+//! channel fills and this thread waits. The live source is [`super::live`].
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::sync::atomic::AtomicU64;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::Result;
+use tokio::sync::mpsc;
+
+use crate::config::Pace;
+use crate::recording::{ChannelId, RawWriter, SampleBlock, SpeedSample};
+use crate::source::{ChannelInfo, Frame, SampleSource};
+
+use super::live::LiveSource;
+use super::shutdown::Shutdown;
+use crate::config::DaemonConfig;
+use anyhow::Context;
+
+/// Where the samples come from.
+pub enum SourceSpec {
+    Twin(Box<crate::twin::scenario::Scenario>),
+    Replay(PathBuf),
+    Live,
+}
+
+/// What a source hands the windower.
+#[derive(Debug)]
+pub enum SourceMsg {
+    Frame(Frame),
+    /// A source event for the log and results (`/source`); `reset` discards the windower's
+    /// partial window; `silent` turns every channel not-OK.
+    Event { event: &'static str, message: String, reset: bool, silent: bool },
+}
+
+/// Records what a source delivers into raw.mcap.
+pub struct RawTap {
+    w: RawWriter,
+    ids: Vec<ChannelId>,
+    speed: ChannelId,
+    chans: Vec<ChannelInfo>,
+    seq: u64,
+}
+
+impl RawTap {
+    pub fn new(mut w: RawWriter, chans: &[ChannelInfo]) -> Result<Self> {
+        let ids = chans
+            .iter()
+            .map(|c| w.add_samples(&format!("/{}", c.name), &BTreeMap::from([("sensor".to_string(), c.name.clone()), ("units".to_string(), c.units.clone()), ("location".to_string(), c.location.clone())])))
+            .collect::<Result<Vec<_>, _>>()?;
+        let speed = w.add_speed("/speed")?;
+        Ok(Self { w, ids, speed, chans: chans.to_vec(), seq: 0 })
+    }
+
+    pub fn write(&mut self, f: &Frame) -> Result<()> {
+        for (k, c) in self.chans.iter().enumerate() {
+            let b = SampleBlock { sequence: self.seq, first_sample_time_ns: f.first_sample_time_ns, sample_rate_hz: f.rate_hz, sensor: c.name.clone(), location: c.location.clone(), units: c.units.clone(), samples: f.samples[k].clone() };
+            self.w.write_block(self.ids[k], &b)?;
+        }
+        self.w.write_speed(self.speed, self.seq, &SpeedSample { time_ns: f.first_sample_time_ns, speed_rpm: f.speed_rpm, keyphasor_times_ns: f.keyphasor_ns.clone() })?;
+        self.seq += 1;
+        Ok(())
+    }
+
+    pub fn finish(self) -> Result<()> {
+        Ok(self.w.finish()?)
+    }
+}
+
+/// Runs a finite source to its end or to draining; returns the samples delivered per channel.
+pub fn drive(mut src: Box<dyn SampleSource + Send>, pace: Pace, tx: mpsc::Sender<SourceMsg>, shutdown: Shutdown, mut raw: Option<RawTap>) -> Result<u64> {
+    let span = tracing::info_span!("source");
+    let _e = span.enter();
+    let start = Instant::now();
+    let mut first_ns = None;
+    let mut total = 0u64;
+    let result = (|| -> Result<()> {
+        while !shutdown.draining() {
+            let mut frame = Frame::default();
+            if !src.next_frame(&mut frame)? {
+                break;
+            }
+            if pace == Pace::Realtime {
+                let t0 = *first_ns.get_or_insert(frame.first_sample_time_ns);
+                let due = Duration::from_nanos(frame.first_sample_time_ns.saturating_sub(t0)) + Duration::from_secs_f64(frame.len() as f64 / frame.rate_hz);
+                if let Some(wait) = due.checked_sub(start.elapsed()) {
+                    std::thread::sleep(wait);
+                }
+            }
+            if let Some(r) = raw.as_mut() {
+                r.write(&frame)?;
+            }
+            total += frame.len() as u64;
+            if tx.blocking_send(SourceMsg::Frame(frame)).is_err() {
+                break; // the pipeline is gone
+            }
+        }
+        Ok(())
+    })();
+    if let Some(r) = raw {
+        r.finish()?;
+    }
+    result.map(|_| total)
+}
+
+pub type SourceThread = std::thread::JoinHandle<Result<u64>>;
+
+/// Starts the source thread of `spec`; it reports its channels and rate, then waits for its raw tap.
+pub fn spawn(spec: SourceSpec, cfg: &DaemonConfig, shutdown: Shutdown, tx: mpsc::Sender<SourceMsg>, overruns: Arc<AtomicU64>) -> Result<(SourceThread, tokio::sync::oneshot::Receiver<Result<(Vec<ChannelInfo>, f64)>>, std::sync::mpsc::Sender<Option<RawTap>>)> {
+    let (shape_tx, shape_rx) = tokio::sync::oneshot::channel();
+    let (raw_tx, raw_rx) = std::sync::mpsc::channel::<Option<RawTap>>();
+    let (frame_samples, looping, pace, rig, timeout) = (cfg.source.frame_samples, cfg.source.loop_replay, cfg.source.pace, cfg.daemon.rig.clone(), Duration::from_secs_f64(cfg.source.live_timeout_s));
+    let h = std::thread::Builder::new().name("rw-source".into()).spawn(move || -> Result<u64> {
+        let finite: Box<dyn SampleSource + Send> = match spec {
+            SourceSpec::Twin(sc) => {
+                let mut sim = crate::twin::sim::Simulator::new(&sc).context("building the twin")?;
+                sim.set_frame_len(frame_samples);
+                Box::new(sim)
+            }
+            SourceSpec::Replay(p) => Box::new(super::replay::ReplaySource::open(&p, frame_samples, looping)?),
+            SourceSpec::Live => {
+                let Some(live) = LiveSource::open(&rig, &shutdown)? else { return Ok(0) };
+                let _ = shape_tx.send(Ok((live.shape().channels.clone(), live.shape().rate_hz)));
+                let raw = raw_rx.recv().ok().flatten();
+                return live.run(tx, shutdown, timeout, overruns, raw);
+            }
+        };
+        let _ = shape_tx.send(Ok((finite.channels().to_vec(), finite.rate_hz())));
+        let raw = raw_rx.recv().ok().flatten();
+        drive(finite, pace, tx, shutdown, raw)
+    })?;
+    Ok((h, shape_rx, raw_tx))
+}
+

@@ -1,0 +1,364 @@
+//! The tracking stage: per-channel results of the workers in, judged windows and alerts out, in
+//! window order. [`Track::step`] is synchronous and the daemon's only tracking path; `study
+//! detection` drives the same step.
+//!
+//! - Reassembly: a window is complete when every analysed channel's unit is in, or failed (by a
+//!   worker's caught panic or by the supervisor); windows are judged strictly in sequence, so
+//!   results that arrive out of order wait for their predecessors.
+//! - Tracking: each channel's observation goes to the [`Tracker`] (baseline per speed band,
+//!   acceptance region, M of N, latching); with `tracker.xy_vote` the first two channels vote and
+//!   only the voted event raises an alert (the channels' own raises are evidence, kept in their
+//!   `/tracker` records).
+//! - Notices from the source (a live publisher gone silent) take their place in the sequence:
+//!   they apply once every window published before them is judged, and turn every channel
+//!   not-OK; the next good window turns it OK again.
+//! - Every event becomes one [`Alert`], numbered from 1 per run.
+
+use std::collections::BTreeMap;
+
+use crate::monitor::{Assessment, EventKind, Level, Observation, Tracker, Vector};
+
+use super::alert::Alert;
+use super::analyzer::{ChannelResult, Outcome};
+
+/// A window the dispatcher published.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WindowInfo {
+    pub seq: u64,
+    pub start_s: f64,
+    pub end_s: f64,
+    /// Time just past the window's last sample, source clock, ns.
+    pub end_ns: u64,
+    pub speed_rpm: f64,
+}
+
+/// What the source reports between windows.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Notice {
+    /// No frame for this long: every channel is not OK until data returns.
+    Silent { reason: String },
+}
+
+#[derive(Debug)]
+pub enum TrackInput {
+    Published(WindowInfo),
+    Outcome(Outcome),
+    /// Applies after every window with a sequence below `before_seq`.
+    Notice { before_seq: u64, notice: Notice },
+    /// Clear latched levels (SIGUSR1).
+    Reset,
+}
+
+/// A judged window.
+#[derive(Debug)]
+pub struct TrackedWindow {
+    pub info: WindowInfo,
+    pub channels: Vec<(ChannelResult, Assessment)>,
+    /// Longest unit of the window, s.
+    pub processing_s: f64,
+    pub workers: Vec<usize>,
+}
+
+#[derive(Debug)]
+pub enum Tracked {
+    Window(Box<TrackedWindow>),
+    Failed { info: WindowInfo, reason: String },
+    Alert(Alert),
+}
+
+enum Finished {
+    Done { channels: Vec<ChannelResult>, processing_s: f64, workers: Vec<usize> },
+    Failed { reason: String },
+}
+
+pub struct Track {
+    pub tracker: Tracker,
+    rig: String,
+    channels: Vec<String>,
+    xy_vote: bool,
+    infos: BTreeMap<u64, WindowInfo>,
+    partial: BTreeMap<u64, Vec<Option<(ChannelResult, f64, usize)>>>,
+    finished: BTreeMap<u64, Finished>,
+    notices: BTreeMap<u64, Vec<Notice>>,
+    next_seq: u64,
+    alert_seq: u64,
+    last_end_s: f64,
+}
+
+impl Track {
+    pub fn new(tracker: Tracker, rig: &str, channels: Vec<String>) -> Self {
+        let xy_vote = tracker.config().xy_vote;
+        Self { tracker, rig: rig.into(), channels, xy_vote, infos: BTreeMap::new(), partial: BTreeMap::new(), finished: BTreeMap::new(), notices: BTreeMap::new(), next_seq: 0, alert_seq: 0, last_end_s: 0.0 }
+    }
+
+    /// The next window to be judged: every one below it is.
+    pub fn next_seq(&self) -> u64 {
+        self.next_seq
+    }
+
+    /// Windows published and not yet judged.
+    pub fn in_flight(&self) -> usize {
+        self.infos.len()
+    }
+
+    pub fn alerts_sent(&self) -> u64 {
+        self.alert_seq
+    }
+
+    /// Takes one input; appends what it completes to `out`. `now_ns` stamps the alerts.
+    pub fn step(&mut self, input: TrackInput, now_ns: u64, out: &mut Vec<Tracked>) {
+        match input {
+            TrackInput::Published(info) => {
+                self.infos.insert(info.seq, info);
+            }
+            TrackInput::Outcome(Outcome::Unit { seq, channel, result, processing_s, worker }) if seq >= self.next_seq && channel < self.channels.len() => {
+                let units = self.partial.entry(seq).or_insert_with(|| vec![None; self.channels.len()]);
+                units[channel] = Some((*result, processing_s, worker));
+                if units.iter().all(Option::is_some) {
+                    let units: Vec<_> = self.partial.remove(&seq).unwrap_or_default().into_iter().flatten().collect();
+                    let processing_s = units.iter().map(|u| u.1).fold(0.0, f64::max);
+                    let workers = units.iter().map(|u| u.2).collect();
+                    let channels = units.into_iter().map(|u| u.0).collect();
+                    // A failure recorded by the supervisor stands.
+                    self.finished.entry(seq).or_insert(Finished::Done { channels, processing_s, workers });
+                }
+            }
+            TrackInput::Outcome(Outcome::Failed { seq, reason }) if seq >= self.next_seq => {
+                self.partial.remove(&seq);
+                self.finished.entry(seq).or_insert(Finished::Failed { reason });
+            }
+            TrackInput::Outcome(_) => {}
+            TrackInput::Notice { before_seq, notice } => self.notices.entry(before_seq.max(self.next_seq)).or_default().push(notice),
+            TrackInput::Reset => {
+                for e in self.tracker.reset() {
+                    out.push(Tracked::Alert(self.alert(&e, now_ns)));
+                }
+            }
+        }
+        self.drain(now_ns, out);
+    }
+
+    /// Every window still in flight fails with `reason` (shutdown before it finished).
+    pub fn fail_in_flight(&mut self, reason: &str, now_ns: u64, out: &mut Vec<Tracked>) {
+        let seqs: Vec<u64> = self.infos.keys().copied().collect();
+        for seq in seqs {
+            self.finished.entry(seq).or_insert(Finished::Failed { reason: reason.into() });
+        }
+        self.drain(now_ns, out);
+    }
+
+    fn alert(&mut self, e: &crate::monitor::Event, now_ns: u64) -> Alert {
+        self.alert_seq += 1;
+        Alert::from_event(self.alert_seq, &self.rig, e, now_ns)
+    }
+
+    fn drain(&mut self, now_ns: u64, out: &mut Vec<Tracked>) {
+        loop {
+            if let Some(notices) = self.notices.remove(&self.next_seq) {
+                for n in notices {
+                    self.apply(n, now_ns, out);
+                }
+            }
+            let Some(info) = self.infos.get(&self.next_seq).cloned() else { break };
+            let Some(f) = self.finished.remove(&self.next_seq) else { break };
+            self.infos.remove(&self.next_seq);
+            self.last_end_s = info.end_s;
+            match f {
+                Finished::Failed { reason } => {
+                    let level = self.channels.iter().filter_map(|c| self.tracker.level(c)).max().unwrap_or(Level::Learning);
+                    self.alert_seq += 1;
+                    out.push(Tracked::Alert(Alert::failed_window(self.alert_seq, &self.rig, info.seq, info.start_s, info.end_s, level, &reason, now_ns)));
+                    out.push(Tracked::Failed { info, reason });
+                }
+                Finished::Done { channels, processing_s, workers } => self.judge(info, channels, processing_s, workers, now_ns, out),
+            }
+            self.next_seq += 1;
+        }
+    }
+
+    fn judge(&mut self, info: WindowInfo, channels: Vec<ChannelResult>, processing_s: f64, workers: Vec<usize>, now_ns: u64, out: &mut Vec<Tracked>) {
+        let mut events = Vec::new();
+        let mut judged = Vec::with_capacity(channels.len());
+        for c in channels {
+            let a = self.tracker.observe(&c.name, &c.obs, &mut events);
+            judged.push((c, a));
+        }
+        if self.xy_vote && judged.len() >= 2 {
+            let last = &judged[judged.len() - 1].0.obs;
+            if let Some(e) = self.tracker.vote(&judged[0].0.name, &judged[1].0.name, last) {
+                events.push(e);
+            }
+        }
+        out.push(Tracked::Window(Box::new(TrackedWindow { info, channels: judged, processing_s, workers })));
+        for e in &events {
+            // With voting, the channels' own raises are evidence; the voted event alerts.
+            if self.xy_vote && e.kind == EventKind::Raised && !e.voted {
+                continue;
+            }
+            let a = self.alert(e, now_ns);
+            out.push(Tracked::Alert(a));
+        }
+    }
+
+    fn apply(&mut self, n: Notice, now_ns: u64, out: &mut Vec<Tracked>) {
+        let Notice::Silent { reason } = n;
+        let mut events = Vec::new();
+        for ch in self.channels.clone() {
+            let obs = Observation { window_seq: self.next_seq, start_s: self.last_end_s, end_s: self.last_end_s, rpm: 0.0, v1: Vector::new(0.0, 0.0), v2: Vector::new(0.0, 0.0), fft_2x: 0.0, coherence_2x: 0.0, imfs: vec![], quality: Err(reason.clone()) };
+            self.tracker.observe(&ch, &obs, &mut events);
+        }
+        for e in &events {
+            let a = self.alert(e, now_ns);
+            out.push(Tracked::Alert(a));
+        }
+    }
+}
+
+/// Judges a whole sequence of windows' per-channel results as the daemon does and returns the
+/// alerts (stamped 0). `study detection` and the daemon-equivalence test run this.
+pub fn judge_sequence(tracker: Tracker, rig: &str, channels: Vec<String>, windows: Vec<(WindowInfo, Vec<ChannelResult>)>) -> Vec<Alert> {
+    let mut t = Track::new(tracker, rig, channels);
+    let mut out = Vec::new();
+    for (info, results) in windows {
+        let seq = info.seq;
+        t.step(TrackInput::Published(info), 0, &mut out);
+        for (channel, r) in results.into_iter().enumerate() {
+            t.step(TrackInput::Outcome(Outcome::Unit { seq, channel, result: Box::new(r), processing_s: 0.0, worker: 0 }), 0, &mut out);
+        }
+    }
+    out.into_iter().filter_map(|t| if let Tracked::Alert(a) = t { Some(a) } else { None }).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::monitor::{Baseline, TrackerConfig};
+    use crate::pipeline::alert::AlertKind;
+
+    const CH: [&str; 2] = ["x", "y"];
+
+    fn info(seq: u64) -> WindowInfo {
+        WindowInfo { seq, start_s: 4.0 * seq as f64, end_s: 4.0 * (seq + 1) as f64, end_ns: (seq + 1) * 4_000_000_000, speed_rpm: 2000.0 }
+    }
+
+    /// A unit whose 2X is `amp2` at 0 deg (1X 5 um); quality bad if `amp2` is NaN.
+    fn unit(seq: u64, channel: usize, amp2: f64) -> TrackInput {
+        let i = info(seq);
+        let quality = if amp2.is_nan() { Err("non-finite sample at index 0".to_string()) } else { Ok(()) };
+        let obs = Observation { window_seq: seq, start_s: i.start_s, end_s: i.end_s, rpm: 2000.0, v1: Vector::new(5e-6, 0.0), v2: Vector::new(if amp2.is_nan() { 0.0 } else { amp2 }, 0.0), fft_2x: 0.0, coherence_2x: 1.0, imfs: vec![3], quality };
+        let result = ChannelResult { name: CH[channel].into(), obs, fft: vec![], cwt: vec![], spectrum_hz: vec![], spectrum_raw: vec![], spectrum_band: vec![], scalogram: vec![] };
+        TrackInput::Outcome(Outcome::Unit { seq, channel, result: Box::new(result), processing_s: 0.1, worker: channel })
+    }
+
+    fn track(vote: bool) -> Track {
+        let cfg = TrackerConfig { xy_vote: vote, learn_windows: 4, ..Default::default() };
+        Track::new(Tracker::new(cfg.clone(), Baseline::new(cfg.band_rpm)), "rig", CH.iter().map(|s| s.to_string()).collect())
+    }
+
+    /// Feeds windows whose 2X per channel is given, in order; returns the alerts.
+    fn feed(t: &mut Track, amps: &[[f64; 2]]) -> Vec<Alert> {
+        let mut out = Vec::new();
+        for (k, a) in amps.iter().enumerate() {
+            let seq = t.next_seq().max(k as u64);
+            t.step(TrackInput::Published(info(seq)), 0, &mut out);
+            for c in 0..2 {
+                t.step(unit(seq, c, a[c]), 0, &mut out);
+            }
+        }
+        alerts(out)
+    }
+
+    fn alerts(out: Vec<Tracked>) -> Vec<Alert> {
+        out.into_iter().filter_map(|t| if let Tracked::Alert(a) = t { Some(a) } else { None }).collect()
+    }
+
+    /// Baseline scatter around 1 um (learn 4), then the given 2X.
+    fn healthy() -> Vec<[f64; 2]> {
+        [1.0, 1.01, 0.99, 1.0].iter().map(|&a| [a * 1e-6, a * 1e-6]).collect()
+    }
+
+    #[test]
+    fn with_voting_only_the_voted_event_raises_an_alert() {
+        let mut amps = healthy();
+        // x alone moves: no alert with voting; then y follows: one voted alert.
+        amps.extend([[3e-6, 1e-6], [3e-6, 1e-6], [3e-6, 1e-6]]);
+        let mut t = track(true);
+        let a = feed(&mut t, &amps);
+        assert!(a.iter().all(|a| a.kind != AlertKind::Raised), "{a:?}");
+        let b = feed(&mut t, &[[3e-6, 3e-6], [3e-6, 3e-6]]);
+        let raised: Vec<_> = b.iter().filter(|a| a.kind == AlertKind::Raised).collect();
+        assert_eq!(raised.len(), 1, "{b:?}");
+        assert!(raised[0].voted && raised[0].channel == "x+y");
+        // Without voting the channel itself alerts.
+        let mut t = track(false);
+        let mut amps = healthy();
+        amps.extend([[3e-6, 1e-6], [3e-6, 1e-6]]);
+        let a = feed(&mut t, &amps);
+        assert!(a.iter().any(|a| a.kind == AlertKind::Raised && a.channel == "x" && !a.voted), "{a:?}");
+    }
+
+    #[test]
+    fn data_ok_after_a_danger_keeps_the_level_and_is_not_a_new_raise() {
+        let mut amps = healthy();
+        amps.extend([[9e-6, 1e-6], [9e-6, 1e-6], [f64::NAN, 1e-6], [9e-6, 1e-6]]);
+        let mut t = track(false);
+        let a = feed(&mut t, &amps);
+        let kinds: Vec<(&str, AlertKind, Level)> = a.iter().filter(|a| a.channel == "x").map(|a| (a.channel.as_str(), a.kind, a.level)).collect();
+        assert_eq!(kinds, vec![("x", AlertKind::Learned, Level::Normal), ("x", AlertKind::Raised, Level::Danger), ("x", AlertKind::NotOk, Level::Danger), ("x", AlertKind::Ok, Level::Danger)]);
+        let ok = a.iter().find(|a| a.kind == AlertKind::Ok).unwrap();
+        assert_eq!(ok.log_level(), 2, "OK again is information");
+        // Alerts are numbered from 1 without gaps.
+        assert_eq!(a.iter().map(|a| a.sequence).collect::<Vec<_>>(), (1..=a.len() as u64).collect::<Vec<_>>());
+    }
+
+    #[test]
+    fn results_out_of_order_are_judged_in_window_order() {
+        let mut t = track(false);
+        let mut out = Vec::new();
+        for s in 0..3 {
+            t.step(TrackInput::Published(info(s)), 0, &mut out);
+        }
+        // Window 2 then 1 then 0 arrive; y of 0 last.
+        for inp in [unit(2, 0, 1e-6), unit(2, 1, 1e-6), unit(1, 1, 1e-6), unit(1, 0, 1e-6), unit(0, 0, 1e-6)] {
+            t.step(inp, 0, &mut out);
+        }
+        assert!(out.is_empty(), "nothing before window 0 is complete");
+        t.step(unit(0, 1, 1e-6), 0, &mut out);
+        let seqs: Vec<u64> = out.iter().filter_map(|t| if let Tracked::Window(w) = t { Some(w.info.seq) } else { None }).collect();
+        assert_eq!(seqs, vec![0, 1, 2]);
+        assert_eq!(t.in_flight(), 0);
+        // A late duplicate of a judged window is ignored.
+        t.step(unit(1, 0, 1e-6), 0, &mut out);
+        assert_eq!(t.next_seq(), 3);
+    }
+
+    #[test]
+    fn a_failed_window_is_an_alert_and_its_late_units_are_ignored() {
+        let mut t = track(false);
+        let mut out = Vec::new();
+        t.step(TrackInput::Published(info(0)), 0, &mut out);
+        t.step(unit(0, 0, 1e-6), 0, &mut out);
+        t.step(TrackInput::Outcome(Outcome::Failed { seq: 0, reason: "worker 1 stalled for more than 60 s".into() }), 7, &mut out);
+        t.step(unit(0, 1, 1e-6), 0, &mut out);
+        let a = alerts(out);
+        assert_eq!(a.len(), 1);
+        assert_eq!((a[0].kind, a[0].channel.as_str(), a[0].time_ns), (AlertKind::FailedWindow, "*", 7));
+        assert!(a[0].message.contains("stalled"));
+    }
+
+    #[test]
+    fn a_silent_source_turns_channels_not_ok_after_the_windows_before_it() {
+        let mut t = track(false);
+        let mut out = Vec::new();
+        t.step(TrackInput::Published(info(0)), 0, &mut out);
+        t.step(TrackInput::Notice { before_seq: 1, notice: Notice::Silent { reason: "no frame for 5 s".into() } }, 0, &mut out);
+        assert!(out.is_empty(), "waits for window 0");
+        t.step(unit(0, 0, 1e-6), 0, &mut out);
+        t.step(unit(0, 1, 1e-6), 0, &mut out);
+        let a = alerts(out);
+        assert_eq!(a.iter().map(|a| (a.channel.as_str(), a.kind)).collect::<Vec<_>>(), vec![("x", AlertKind::NotOk), ("y", AlertKind::NotOk)]);
+        assert!(a[0].message.contains("no frame for 5 s"));
+        let b = feed(&mut t, &[[1e-6, 1e-6]]);
+        assert_eq!(b.iter().map(|a| a.kind).collect::<Vec<_>>(), vec![AlertKind::Ok, AlertKind::Ok]);
+    }
+}
