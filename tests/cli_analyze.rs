@@ -92,3 +92,29 @@ fn bad_cwt_and_analyze_options_are_errors() {
     }
     std::fs::remove_dir_all(&d).ok();
 }
+
+/// A reader that closes the pipe early (`| head`) ends the command quietly, not with a panic.
+#[test]
+fn a_closed_stdout_ends_cwt_and_analyze_quietly() {
+    use std::process::Stdio;
+    let d = tmp("pipe");
+    let out = d.join("w.npy");
+    for args in [vec!["cwt", &demo(), "--rate", "8192", "--fmin", "5", "--fmax", "500", "--nfreq", "64", "--out", out.to_str().unwrap(), "--json"], vec!["analyze", &demo(), "--rate", "8192", "--stop", "sd:0.1", "--ensemble", "10"]] {
+        let mut child = bin().args(&args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+        // The reader goes away before the command prints (its analysis takes far longer).
+        drop(child.stdout.take());
+        let o = child.wait_with_output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!err.contains("panicked") && !err.contains("Broken pipe"), "{args:?}: {err}");
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+/// `--speed-range` takes MIN,MAX as the README writes it.
+#[test]
+fn speed_range_is_written_as_the_readme_says() {
+    let o = bin().args(["analyze", &demo(), "--rate", "8192", "--stop", "sd:0.1", "--ensemble", "10", "--speed-range", "300,12000", "--json"]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = bin().args(["analyze", &demo(), "--rate", "8192", "--speed-range", "300"]).output().unwrap();
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--speed-range must be MIN,MAX"), "{}", String::from_utf8_lossy(&o.stderr));
+}

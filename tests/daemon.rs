@@ -504,6 +504,15 @@ fn live_frames_from_a_feeder_give_the_replay_alerts_and_survive_feeder_faults() 
         .spawn()
         .unwrap();
     wait_for_text(&log, "Waiting for the first frame", 30.0);
+    // A second daemon for the running rig is refused, naming the pid, and creates nothing.
+    let second = bin().args(["run", "--config", live_cfg.to_str().unwrap(), "--rig", &r, "--out", d.join("second").to_str().unwrap(), "--baseline", d.join("b2.json").to_str().unwrap()]).output().unwrap();
+    let msg = String::from_utf8_lossy(&second.stderr);
+    assert!(!second.status.success() && msg.contains(&format!("rig '{r}' is already running (pid {})", daemon.id())), "{msg}");
+    assert!(!d.join("second").exists(), "no half-made run directory");
+    // A consumer without a daemon says what it waits for.
+    let lonely = bin().args(["alerts", "--rig", "nobodyhere", "--wait-s", "0.3"]).output().unwrap();
+    let msg = String::from_utf8_lossy(&lonely.stderr);
+    assert!(!lonely.status.success() && msg.contains("waiting for rotorwatch/nobodyhere/alert"), "{msg}");
     let mut consumer = bin().args(["alerts", "--rig", &r]).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().unwrap();
     let lines = collect_lines(&mut consumer);
     let feed = |src: &[&str]| {
@@ -526,7 +535,9 @@ fn live_frames_from_a_feeder_give_the_replay_alerts_and_survive_feeder_faults() 
     assert!(text.contains("rate changed from 8192 Hz to 4096 Hz"), "{text}");
     let _ = Command::new("kill").args(["-TERM", &daemon.id().to_string()]).status();
     let status = daemon.wait().unwrap();
-    assert!(status.success(), "{status:?}\n{}", std::fs::read_to_string(&log).unwrap());
+    let text = std::fs::read_to_string(&log).unwrap();
+    assert!(status.success(), "{status:?}\n{text}");
+    assert!(!text.contains('\x1b'), "no colour codes in a log that is not a terminal");
     std::thread::sleep(Duration::from_millis(500));
     kill9(&mut consumer);
 

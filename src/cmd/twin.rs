@@ -148,7 +148,7 @@ fn bearing(a: ModelArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&serde_json::json!({ "curves": curves }))?);
         return Ok(());
     }
-    println!("{} balls of {} mm on a {} mm pitch, free contact angle {} deg", c.bearing.balls, c.bearing.ball_diameter_m * 1e3, c.bearing.pitch_diameter_m * 1e3, c.bearing.free_contact_angle_deg);
+    println!("{} balls of {:.3} mm on a {:.3} mm pitch, free contact angle {:.1} deg", c.bearing.balls, c.bearing.ball_diameter_m * 1e3, c.bearing.pitch_diameter_m * 1e3, c.bearing.free_contact_angle_deg);
     for cu in &curves {
         println!("{} rpm:", cu.rpm);
         println!("  {:>8} {:>9} {:>9} {:>12} {:>12} {:>12}", "Fa (N)", "a_i (deg)", "a_o (deg)", "k_a (N/m)", "k_r (N/m)", "k_t (Nm/rad)");
