@@ -92,7 +92,7 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
-            ExitCode::FAILURE
+            e.downcast_ref::<cmd::Exit>().map_or(ExitCode::FAILURE, |x| ExitCode::from(x.code))
         }
     }
 }

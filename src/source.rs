@@ -37,6 +37,11 @@ pub trait SampleSource {
     fn channels(&self) -> &[ChannelInfo];
     fn rate_hz(&self) -> f64;
     fn next_frame(&mut self, out: &mut Frame) -> Result<bool, SourceError>;
+    /// A problem the source met and read past or stopped at (a damaged recording), once, for
+    /// the log and the results.
+    fn take_notice(&mut self) -> Option<String> {
+        None
+    }
 }
 
 #[derive(Debug, thiserror::Error)]

@@ -50,6 +50,28 @@ fn short_scenario(d: &Path, secs: f64, crack_at: f64) -> PathBuf {
     p
 }
 
+/// [`short_scenario`] and its `rotorwatch simulate` recording (`sim.mcap` in `d`).
+fn simulated(d: &Path, secs: f64, crack_at: f64) -> (PathBuf, PathBuf) {
+    let sc = short_scenario(d, secs, crack_at);
+    let rec = d.join("sim.mcap");
+    ok(&bin().args(["simulate", sc.to_str().unwrap(), "-o", rec.to_str().unwrap()]).output().unwrap());
+    (sc, rec)
+}
+
+/// A daemon on the live source of rig `r` (run directory `d/run`, log `d/daemon.log`), once it
+/// waits for frames.
+fn live_daemon(cfg: &Path, r: &str, d: &Path) -> (Child, PathBuf) {
+    let log = d.join("daemon.log");
+    let daemon = bin()
+        .args(["run", "--config", cfg.to_str().unwrap(), "--rig", r, "--out", d.join("run").to_str().unwrap(), "--baseline", d.join("b.json").to_str().unwrap()])
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&log).unwrap())
+        .spawn()
+        .unwrap();
+    wait_for_text(&log, "Waiting for the first frame", 30.0);
+    (daemon, log)
+}
+
 /// `rotorwatch run --config CFG --replay REC --pace max` into `out`, baseline `base`.
 fn run_replay(cfg: &Path, rec: &Path, rig: &str, out: &Path, base: &Path) -> String {
     ok(&bin().args(["run", "--config", cfg.to_str().unwrap(), "--replay", rec.to_str().unwrap(), "--pace", "max", "--rig", rig, "--out", out.to_str().unwrap(), "--baseline", base.to_str().unwrap()]).output().unwrap())
@@ -175,9 +197,7 @@ fn alert_key(a: &serde_json::Value) -> (String, String, String, u64, String) {
 fn replay_of_a_simulated_recording_gives_the_live_alerts() {
     let d = dir("replay");
     let cfg = light_config(&d, "");
-    let sc = short_scenario(&d, 60.0, 36.0);
-    let rec = d.join("sim.mcap");
-    ok(&bin().args(["simulate", sc.to_str().unwrap(), "-o", rec.to_str().unwrap()]).output().unwrap());
+    let (sc, rec) = simulated(&d, 60.0, 36.0);
     let run = |name: &str, src: &[&str]| {
         let r = rig(name);
         let mut args = vec!["run", "--config", cfg.to_str().unwrap(), "--pace", "max", "--rig", &r];
@@ -258,9 +278,7 @@ fn kill9_then_restart_cleans_up_and_keeps_the_baseline() {
 fn nan_and_silent_channels_turn_not_ok_not_alerts() {
     let d = dir("notok");
     let cfg = light_config(&d, "");
-    let sc = short_scenario(&d, 48.0, 1000.0);
-    let rec = d.join("sim.mcap");
-    ok(&bin().args(["simulate", sc.to_str().unwrap(), "-o", rec.to_str().unwrap()]).output().unwrap());
+    let (_, rec) = simulated(&d, 48.0, 1000.0);
     // Damage a copy: disk2_x turns NaN from 36 s, disk2_y goes silent from 36 s.
     let bad = d.join("bad.mcap");
     rewrite(&rec, &bad, |block| {
@@ -487,23 +505,13 @@ fn live_frames_from_a_feeder_give_the_replay_alerts_and_survive_feeder_faults() 
     let d = dir("live");
     let cfg = light_config(&d, "");
     let live_cfg = light_config_as(&d, "live.toml", "", "[source]\nkind = \"live\"\nlive_timeout_s = 1.5\n");
-    let sc = short_scenario(&d, 60.0, 36.0);
-    let rec = d.join("sim.mcap");
-    ok(&bin().args(["simulate", sc.to_str().unwrap(), "-o", rec.to_str().unwrap()]).output().unwrap());
-    let replay = run_replay(&cfg, &rec, &rig("lrep"), &d.join("replayed"), &d.join("rep.json"));
-    let _ = replay;
+    let (sc, rec) = simulated(&d, 60.0, 36.0);
+    run_replay(&cfg, &rec, &rig("lrep"), &d.join("replayed"), &d.join("rep.json"));
     let replayed = alerts(&d.join("replayed/results.mcap"));
     assert!(replayed.iter().any(|a| a["kind"] == "raised"), "{replayed:?}");
 
     let r = rig("lvfeed");
-    let log = d.join("daemon.log");
-    let mut daemon = bin()
-        .args(["run", "--config", live_cfg.to_str().unwrap(), "--rig", &r, "--out", d.join("run").to_str().unwrap(), "--baseline", d.join("b.json").to_str().unwrap()])
-        .stdout(Stdio::piped())
-        .stderr(std::fs::File::create(&log).unwrap())
-        .spawn()
-        .unwrap();
-    wait_for_text(&log, "Waiting for the first frame", 30.0);
+    let (mut daemon, log) = live_daemon(&live_cfg, &r, &d);
     // A second daemon for the running rig is refused, naming the pid, and creates nothing.
     let second = bin().args(["run", "--config", live_cfg.to_str().unwrap(), "--rig", &r, "--out", d.join("second").to_str().unwrap(), "--baseline", d.join("b2.json").to_str().unwrap()]).output().unwrap();
     let msg = String::from_utf8_lossy(&second.stderr);
@@ -524,9 +532,24 @@ fn live_frames_from_a_feeder_give_the_replay_alerts_and_survive_feeder_faults() 
     // The publisher is gone: within live_timeout_s every channel is not OK, and the daemon waits.
     let text = wait_for_text(&log, "every channel is not OK", 20.0);
     assert!(daemon.try_wait().unwrap().is_none(), "the daemon keeps waiting: {text}");
-    // A restarted publisher (sequence from 0 again) is picked up and analysed.
-    feed(&["--scenario", sc.to_str().unwrap()]);
+    // A restarted publisher (sequence from 0 again) is picked up and analysed; killed with -9
+    // mid-run, its silence turns the channels not-OK again within the timeout.
+    let mut feeder = bin().args(["feed", "--rig", &r, "--wait-s", "30", "--scenario", sc.to_str().unwrap()]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
     wait_for_text(&log, "the frame publisher restarted", 20.0);
+    wait_for_text(&log, "frames on", 20.0);
+    std::thread::sleep(Duration::from_secs(9));
+    kill9(&mut feeder);
+    let t_kill = Instant::now();
+    let before = std::fs::read_to_string(&log).unwrap().matches("every channel is not OK").count();
+    loop {
+        let now = std::fs::read_to_string(&log).unwrap().matches("every channel is not OK").count();
+        if now > before {
+            break;
+        }
+        assert!(t_kill.elapsed().as_secs_f64() < 1.5 + 1.0, "not-OK within live_timeout_s of the kill");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    eprintln!("not-OK {:.2} s after the feeder was killed (live_timeout_s = 1.5)", t_kill.elapsed().as_secs_f64());
     // A publisher at another rate is rejected with both rates named.
     let other = d.join("other_rate.toml");
     std::fs::write(&other, "name = \"other\"\nseed = 6\nduration_s = 2.0\nrate_hz = 4096.0\n[speed]\nrpm = 2000.0\n").unwrap();
@@ -553,7 +576,7 @@ fn live_frames_from_a_feeder_give_the_replay_alerts_and_survive_feeder_faults() 
     let oks: Vec<&str> = all[silence..].iter().filter(|a| a["kind"] == "ok").map(|a| a["channel"].as_str().unwrap()).collect();
     assert_eq!(oks, vec!["disk2_x", "disk2_y"], "{all:?}");
     let windows = records(&d.join("run/results.mcap"), "/windows");
-    assert!(windows.iter().filter(|w| w["status"] == "done").count() >= 15 + 10, "{} windows", windows.len());
+    assert!(windows.iter().filter(|w| w["status"] == "done").count() >= 15 + 2, "{} windows", windows.len());
     let events: Vec<String> = records(&d.join("run/results.mcap"), "/source").iter().map(|e| e["event"].as_str().unwrap().to_string()).collect();
     for e in ["silent", "resumed", "restarted", "rejected"] {
         assert!(events.iter().any(|x| x == e), "{e} in {events:?}");
@@ -587,9 +610,7 @@ fn python_daq_publisher_feeds_a_csv_as_the_recording_replays() {
     let d = dir("pydaq");
     let cfg = light_config(&d, "");
     let live_cfg = light_config_as(&d, "live.toml", "", "[source]\nkind = \"live\"\nlive_timeout_s = 1.0\n");
-    let sc = short_scenario(&d, 40.0, 1000.0);
-    let rec = d.join("sim.mcap");
-    ok(&bin().args(["simulate", sc.to_str().unwrap(), "-o", rec.to_str().unwrap()]).output().unwrap());
+    let (_, rec) = simulated(&d, 40.0, 1000.0);
     run_replay(&cfg, &rec, &rig("pyrep"), &d.join("replayed"), &d.join("rep.json"));
     // The two displacement channels as one CSV with a header of channel names.
     let mut cols = Vec::new();
@@ -605,14 +626,7 @@ fn python_daq_publisher_feeds_a_csv_as_the_recording_replays() {
     }
     std::fs::write(&csv, text).unwrap();
     let r = rig("pydaq");
-    let log = d.join("daemon.log");
-    let mut daemon = bin()
-        .args(["run", "--config", live_cfg.to_str().unwrap(), "--rig", &r, "--out", d.join("run").to_str().unwrap(), "--baseline", d.join("b.json").to_str().unwrap()])
-        .stdout(Stdio::null())
-        .stderr(std::fs::File::create(&log).unwrap())
-        .spawn()
-        .unwrap();
-    wait_for_text(&log, "Waiting for the first frame", 30.0);
+    let (mut daemon, log) = live_daemon(&live_cfg, &r, &d);
     let o = Command::new(py).arg(common::root().join("examples/daq_publisher.py")).arg(&csv).args(["--rate", "8192", "--rig", &r, "--rpm", "2000", "--speedup", "5", "--wait-s", "30"]).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     wait_for_text(&log, "every channel is not OK", 30.0);
@@ -641,9 +655,7 @@ fn the_study_tracking_path_gives_the_daemon_alerts_for_the_same_observations() {
     use rotorwatch::pipeline::track::{judge_sequence, WindowInfo};
     let d = dir("equiv");
     let cfg = light_config(&d, "[tracker]\nxy_vote = true\n");
-    let sc = short_scenario(&d, 60.0, 36.0);
-    let rec = d.join("sim.mcap");
-    ok(&bin().args(["simulate", sc.to_str().unwrap(), "-o", rec.to_str().unwrap()]).output().unwrap());
+    let (_, rec) = simulated(&d, 60.0, 36.0);
     let r = rig("equiv");
     run_replay(&cfg, &rec, &r, &d.join("run"), &d.join("b.json"));
     let results = d.join("run/results.mcap");
@@ -687,5 +699,29 @@ fn the_study_tracking_path_gives_the_daemon_alerts_for_the_same_observations() {
     let key = |a: &serde_json::Value| (a["sequence"].as_u64(), a["kind"].to_string(), a["level"].to_string(), a["channel"].to_string(), a["voted"].as_bool(), a["window_seq"].as_u64(), a["message"].to_string());
     let study: Vec<_> = study.iter().map(|a| key(&a.to_json())).collect();
     assert_eq!(study, daemon.iter().map(key).collect::<Vec<_>>());
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+/// A bit flipped in a recording: `inspect` exits 1 naming the damage, and `run --replay`
+/// analyses only what came before it (nothing of the damaged chunk), records the damage on
+/// `/source` naming the file, and finishes its files.
+#[test]
+fn a_damaged_recording_replays_up_to_the_damage_and_says_so() {
+    let d = dir("flip");
+    let cfg = light_config(&d, "");
+    let (_, rec) = simulated(&d, 40.0, 1000.0);
+    let mut bytes = std::fs::read(&rec).unwrap();
+    let at = bytes.len() / 2;
+    bytes[at] ^= 0x08;
+    let bad = d.join("flipped.mcap");
+    std::fs::write(&bad, &bytes).unwrap();
+    let o = bin().args(["inspect", bad.to_str().unwrap()]).output().unwrap();
+    assert_eq!(o.status.code(), Some(1), "{}", String::from_utf8_lossy(&o.stdout));
+    run_replay(&cfg, &bad, &rig("flip"), &d.join("run"), &d.join("b.json"));
+    let results = d.join("run/results.mcap");
+    let ev = records(&results, "/source");
+    assert!(ev.iter().any(|e| e["event"] == "damaged" && e["message"].as_str().unwrap().contains("flipped.mcap")), "{ev:?}");
+    let done = records(&results, "/windows").iter().filter(|w| w["status"] == "done").count();
+    assert!((1..10).contains(&done), "{done} windows: only those before the damage");
     let _ = std::fs::remove_dir_all(&d);
 }

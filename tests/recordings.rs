@@ -31,10 +31,21 @@ fn cwru(name: &str) -> Option<PathBuf> {
     }
 }
 
+/// `inspect --json` of `p`, whose exit status must match the verdict (0 clean, 1 problems, 2
+/// unreadable).
 fn inspect_json(p: &Path) -> serde_json::Value {
     let o = bin().args(["inspect", p.to_str().unwrap(), "--json"]).output().unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    serde_json::from_slice(&o.stdout).unwrap()
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!err.contains("panicked"), "{err}");
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap_or_else(|e| panic!("{e}: {err}"));
+    let code = match v["verdict"].as_str() {
+        Some("clean") => 0,
+        Some("problems") => 1,
+        Some("unreadable") => 2,
+        other => panic!("verdict {other:?}"),
+    };
+    assert_eq!(o.status.code(), Some(code), "{v}\n{err}");
+    v
 }
 
 #[test]
@@ -111,7 +122,8 @@ fn inspect_names_gaps_rate_changes_nan_and_missing_speed() {
     write(&p, &b, false);
     let pr = problems(&p);
     assert!(pr.iter().any(|s| s.starts_with("/rig/x: 1 non-finite sample(s), the first at 0.387")), "{pr:?}");
-    assert!(pr.iter().any(|s| s.starts_with("no speed channel")), "{pr:?}");
+    let notes = inspect_json(&p)["notes"].clone();
+    assert!(notes.as_array().unwrap().iter().any(|s| s.as_str().unwrap().starts_with("no speed channel")), "{notes}");
 }
 
 #[test]
@@ -132,7 +144,29 @@ fn broken_files_get_clear_messages() {
         let (out, err) = (String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
         assert!(!err.contains("panicked"), "{name}: {err}");
         assert!(out.contains(needle) && out.contains(name), "{name}: {out}{err}");
+        // Damaged is 1 (a report of what was read), unreadable 2; never 0.
+        let want = if name == "truncated.mcap" { 1 } else { 2 };
+        assert_eq!(o.status.code(), Some(want), "{name}: {out}{err}");
     }
+    // A flipped bit in a chunk: the CRC check stops the read there and inspect says so (exit 1),
+    // under an address-space limit (nothing a file declares is allocated unchecked).
+    let mut flipped = bytes.clone();
+    let mid = flipped.len() / 3;
+    flipped[mid] ^= 0x04;
+    let p = tmp("flipped.mcap");
+    std::fs::write(&p, &flipped).unwrap();
+    let j = inspect_json(&p);
+    assert_eq!(j["verdict"], "problems", "{j}");
+    assert!(j["problems"][0].as_str().unwrap().starts_with("read stopped"), "{j}");
+    let huge = tmp("huge.mcap");
+    let mut h = b"\x89MCAP0\r\n\x01".to_vec();
+    h.extend_from_slice(&(1u64 << 40).to_le_bytes());
+    h.resize(90, 0);
+    std::fs::write(&huge, &h).unwrap();
+    let o = Command::new("sh").arg("-c").arg(format!("ulimit -v 1048576; exec {} inspect {}", env!("CARGO_BIN_EXE_rotorwatch"), huge.display())).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "a 90-byte file declaring 1 TiB: {err}");
+    assert!(err.contains("huge.mcap") && !err.contains("memory allocation"), "{err}");
     // A truncated file still reports what it read before the cut.
     let j = inspect_json(&tmp("truncated.mcap"));
     assert!(j["channels"][0]["samples"].as_u64().unwrap() > 100_000, "{}", j["channels"]);

@@ -33,6 +33,15 @@ pub fn print_line(line: &str) -> Result<bool> {
     }
 }
 
+/// An error that ends a command with a given exit status (e.g. `inspect`: 1 problems found,
+/// 2 unreadable); other errors exit 1.
+#[derive(Debug, thiserror::Error)]
+#[error("{message}")]
+pub struct Exit {
+    pub code: u8,
+    pub message: String,
+}
+
 /// Progress of long offline work on stderr: a bar on a terminal, a line per step otherwise
 /// (a log or CI keeps a record without control codes).
 pub struct Progress {

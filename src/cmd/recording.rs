@@ -159,11 +159,16 @@ pub struct InspectArgs {
     pub json: bool,
 }
 
+/// Exit status: 0 clean, 1 problems found, 2 unreadable (the `verdict` of `--json`).
 pub fn inspect_cmd(a: InspectArgs) -> Result<()> {
-    let r = inspect(&a.file)?;
+    let r = inspect(&a.file).map_err(|e| super::Exit { code: 2, message: e.to_string() })?;
+    let verdict = || match r.verdict {
+        "clean" => Ok(()),
+        v => Err(super::Exit { code: if v == "unreadable" { 2 } else { 1 }, message: format!("{}: {v}: {}", a.file.display(), r.problems.join("; ")) }.into()),
+    };
     if a.json {
         println!("{}", serde_json::to_string_pretty(&r)?);
-        return Ok(());
+        return verdict();
     }
     println!("{}: {:.3} s, {} channel(s)", a.file.display(), r.duration_s, r.channels.len());
     for c in &r.channels {
@@ -176,7 +181,10 @@ pub fn inspect_cmd(a: InspectArgs) -> Result<()> {
     for p in &r.problems {
         println!("  problem: {p}");
     }
-    Ok(())
+    for n in &r.notes {
+        println!("  note: {n}");
+    }
+    verdict()
 }
 
 #[derive(Args, Debug)]

@@ -125,7 +125,8 @@ pub fn run(a: RunArgs) -> Result<()> {
         SourceSpec::Replay(p) => format!("replay of {}", p.display()),
         SourceSpec::Live => format!("live frames on {}", rotorwatch::ipc::frame_service_name(&cfg.daemon.rig)),
     };
-    tracing::info!("rig {}: {what}, pace {:?}, run directory {}, baseline {}", cfg.daemon.rig, cfg.source.pace, run_dir.display(), baseline_path.display());
+    let pace = if cfg.source.pace == Pace::Realtime { "realtime" } else { "max" };
+    tracing::info!(rig = %cfg.daemon.rig, pace, run_dir = %run_dir.display(), baseline = %baseline_path.display(), "Starting: {what}.");
     let s = pipeline::run(RunSpec { settings, source, run_dir: run_dir.clone(), baseline_path: baseline_path.clone() }).with_context(|| format!("run {}", run_dir.display()))?;
     println!(
         "rotorwatch: {} windows ({} analysed, {} failed, {} dropped), {} alerts ({} raised), {} learned speed band(s){}",

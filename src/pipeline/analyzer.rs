@@ -291,3 +291,53 @@ impl PoolSpec {
         std::thread::Builder::new().name(format!("rw-worker{id}")).spawn(move || run(ctx))
     }
 }
+
+/// The worker pool: its threads, supervised through the [`WorkerTable`].
+pub struct Pool {
+    spec: PoolSpec,
+    handles: Vec<Option<std::thread::JoinHandle<()>>>,
+    ready: std::sync::mpsc::Receiver<usize>,
+    ready_tx: std::sync::mpsc::Sender<usize>,
+}
+
+impl Pool {
+    /// Starts every worker and waits until each has subscribed.
+    pub fn start(spec: PoolSpec) -> anyhow::Result<Self> {
+        let (ready_tx, ready) = std::sync::mpsc::channel();
+        let handles = (0..spec.workers).map(|i| spec.spawn(i, 0, ready_tx.clone()).map(Some)).collect::<std::io::Result<_>>()?;
+        for _ in 0..spec.workers {
+            anyhow::Context::context(ready.recv_timeout(Duration::from_secs(20)), "a worker did not come up")?;
+        }
+        Ok(Self { spec, handles, ready, ready_tx })
+    }
+
+    /// Replaces stalled and dead workers; returns the windows that failed with them.
+    pub fn supervise(&mut self) -> anyhow::Result<Vec<(u64, String)>> {
+        let stopping = self.spec.shutdown.stopped();
+        let dead: Vec<bool> = self.handles.iter().map(|h| h.as_ref().is_some_and(|h| h.is_finished()) && !stopping).collect();
+        let replacements = self.spec.table.lock().step(Instant::now(), &dead);
+        let mut failed = Vec::new();
+        for r in replacements {
+            tracing::error!(worker = r.worker, "Worker stalled or died: replacing it.");
+            failed.extend(r.failed);
+            // A stalled thread cannot be stopped: it is detached and exits when it wakes.
+            self.handles[r.worker] = Some(self.spec.spawn(r.worker, r.generation, self.ready_tx.clone())?);
+            let _ = self.ready.recv_timeout(Duration::from_secs(20));
+        }
+        Ok(failed)
+    }
+
+    /// Joins the workers that leave within 2 s each (a stalled one is left behind).
+    pub async fn join(self) {
+        for h in self.handles.into_iter().flatten() {
+            let deadline = Instant::now() + Duration::from_secs(2);
+            while !h.is_finished() && Instant::now() < deadline {
+                tokio::time::sleep(Duration::from_millis(10)).await;
+            }
+            if h.is_finished() {
+                let _ = h.join();
+            }
+        }
+    }
+}
+

@@ -10,13 +10,13 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, Result};
 use tokio::sync::mpsc;
 
-use super::analyzer::{Outcome, PoolSpec};
+use super::analyzer::{Outcome, Pool, PoolSpec};
 use super::dispatcher::{admit, already_running, Admit, Dispatcher};
 use super::shutdown::{signals, Phase, Shutdown};
 use super::sinks::{load_baseline, save_baseline, AlertPublisher, Outputs, ResultsSink, SourceEvent};
-pub use super::sources::SourceSpec;
+pub use super::ingest::SourceSpec;
 use super::sources::{RawTap, SourceMsg};
-use super::supervisor::{Pool, Supervisor, WorkerTable};
+use super::supervisor::{Supervisor, WorkerTable};
 use super::track::{Notice, Track, TrackInput, WindowInfo};
 use super::windower::{Window, Windower};
 use super::{unix_ns, DRAIN_TIMEOUT};
@@ -74,7 +74,7 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
     // Source first: a live source fixes the channels and rate with its first frame.
     let (src_tx, mut src_rx) = mpsc::channel::<SourceMsg>((cfg.window.ring_capacity_s * 8.0).clamp(16.0, 4096.0) as usize);
     let overruns = Arc::new(AtomicU64::new(0));
-    let (src_handle, shape_rx, raw_tx) = super::sources::spawn(spec.source, cfg, shutdown.clone(), src_tx, overruns.clone())?;
+    let (src_handle, shape_rx, raw_tx) = super::ingest::spawn(spec.source, cfg, shutdown.clone(), src_tx, overruns.clone())?;
     let mut wait = shutdown.clone();
     let (chans, rate) = tokio::select! {
         s = shape_rx => match s { Ok(s) => s?, Err(_) => return src_handle.join().map_err(|_| anyhow::anyhow!("the source thread panicked"))?.map(|_| summary) },

@@ -1,7 +1,7 @@
 //! The runtime: stages built from the configuration, wired by [`app`], drained on shutdown.
 //!
 //! ```text
-//! source thread (twin | replay: sources.rs; live iceoryx2 frames: live.rs)
+//! source thread (ingest.rs: twin | replay: sources.rs; live iceoryx2 frames: live.rs)
 //!   --(bounded tokio mpsc of frames: the backpressure)--> windower.rs (Windower::step)
 //!   --> dispatcher.rs (admission, iceoryx2 rotorwatch/<rig>/window: WindowV2, zero-copy)
 //!   --> N worker threads (analyzer.rs: CEEMDAN-CWT per channel, phase-referenced observation;
@@ -16,13 +16,15 @@
 //! [`DRAIN_TIMEOUT`], the rest are recorded as failed), then stopped (workers leave); MCAP files
 //! are finished and the baseline saved. SIGUSR1 resets latched alarms.
 //!
-//! Stage dependencies run one way: sources, live -> (source frames) -> windower -> dispatcher;
-//! analyzer -> track -> sinks; alert is the leaf every output derives from.
+//! Stage dependencies run one way, with no circle: ingest -> live -> sources (frames and the raw
+//! tap); dispatcher -> windower; analyzer -> supervisor, shutdown; sinks -> track -> analyzer;
+//! alert is the leaf every output derives from; app uses them all.
 
 pub mod alert;
 pub mod analyzer;
 pub mod app;
 pub mod dispatcher;
+pub mod ingest;
 pub mod live;
 pub mod replay;
 pub mod shutdown;

@@ -25,6 +25,7 @@ pub struct ReplaySource {
     emitted: u64,
     /// Time of the recording's first sample (its own clock, which the speed marks share).
     origin_ns: Option<u64>,
+    notice: Option<String>,
 }
 
 fn err(path: &Path, m: impl ToString) -> SourceError {
@@ -60,6 +61,7 @@ impl ReplaySource {
             duration_ns: (ins.duration_s * 1e9).round() as u64,
             emitted: 0,
             origin_ns: None,
+            notice: None,
         })
     }
 
@@ -75,8 +77,10 @@ impl ReplaySource {
                     }
                 }
                 Some(Err(e)) => {
-                    // A truncated recording: keep every complete chunk already read.
-                    tracing::warn!("{}: {e}; replaying what was read", self.path.display());
+                    // A truncated or damaged recording: keep every intact chunk already read.
+                    let m = format!("{e}; replayed what was read before it ({:.3} s)", self.emitted as f64 / self.rate_hz + self.queues.iter().map(VecDeque::len).min().unwrap_or(0) as f64 / self.rate_hz);
+                    tracing::warn!("{m}");
+                    self.notice = Some(m);
                     self.eof = true;
                 }
                 Some(Ok(RawMessage::Block { topic, block })) => {
@@ -102,6 +106,10 @@ impl SampleSource for ReplaySource {
 
     fn rate_hz(&self) -> f64 {
         self.rate_hz
+    }
+
+    fn take_notice(&mut self) -> Option<String> {
+        self.notice.take()
     }
 
     fn next_frame(&mut self, out: &mut Frame) -> Result<bool, SourceError> {

@@ -9,7 +9,7 @@
 //! - `/windows` (`rotorwatch.WindowRecord`): every window's fate (done, failed, dropped);
 //! - `/counters` (`rotorwatch.Counters`): throughput, latency, drops, source faults;
 //! - `/source` (`rotorwatch.SourceEvent`): what the source reported (gaps, late or rejected
-//!   frames, a silent or restarted live publisher).
+//!   frames, a silent or restarted live publisher, a damaged recording).
 //! MCAP log times are on the source clock (Unix ns for a live source).
 
 use std::collections::BTreeMap;
@@ -116,7 +116,7 @@ pub fn schemas() -> Vec<(&'static str, serde_json::Value)> {
                     "processing_s_p50": num(), "processing_s_max": num(), "latency_s_p50": num(), "latency_s_p95": num(), "real_time_factor": num()}),
             ),
         ),
-        ("rotorwatch.SourceEvent", object("rotorwatch.SourceEvent", json!({"event": {"type": "string", "enum": ["gap", "late", "rejected", "silent", "resumed", "restarted", "overrun"]}, "message": {"type": "string"}}))),
+        ("rotorwatch.SourceEvent", object("rotorwatch.SourceEvent", json!({"event": {"type": "string", "enum": ["gap", "late", "rejected", "silent", "resumed", "restarted", "overrun", "damaged"]}, "message": {"type": "string"}}))),
     ]
 }
 

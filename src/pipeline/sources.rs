@@ -2,12 +2,9 @@
 //! that reads frames, paces them (real time, or as fast as the pipeline takes them), records
 //! them into raw.mcap when asked, and hands them to the windower over a bounded channel, which
 //! is the backpressure: when the workers are behind, the windower stops taking frames, the
-//! channel fills and this thread waits. The live source is [`super::live`].
+//! channel fills and this thread waits. The live source is in live.rs.
 
 use std::collections::BTreeMap;
-use std::path::PathBuf;
-use std::sync::atomic::AtomicU64;
-use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::Result;
@@ -17,17 +14,7 @@ use crate::config::Pace;
 use crate::recording::{ChannelId, RawWriter, SampleBlock, SpeedSample};
 use crate::source::{ChannelInfo, Frame, SampleSource};
 
-use super::live::LiveSource;
 use super::shutdown::Shutdown;
-use crate::config::DaemonConfig;
-use anyhow::Context;
-
-/// Where the samples come from.
-pub enum SourceSpec {
-    Twin(Box<crate::twin::scenario::Scenario>),
-    Replay(PathBuf),
-    Live,
-}
 
 /// What a source hands the windower.
 #[derive(Debug)]
@@ -82,7 +69,11 @@ pub fn drive(mut src: Box<dyn SampleSource + Send>, pace: Pace, tx: mpsc::Sender
     let result = (|| -> Result<()> {
         while !shutdown.draining() {
             let mut frame = Frame::default();
-            if !src.next_frame(&mut frame)? {
+            let more = src.next_frame(&mut frame)?;
+            if let Some(message) = src.take_notice() {
+                let _ = tx.blocking_send(SourceMsg::Event { event: "damaged", message, reset: false, silent: false });
+            }
+            if !more {
                 break;
             }
             if pace == Pace::Realtime {
@@ -106,34 +97,5 @@ pub fn drive(mut src: Box<dyn SampleSource + Send>, pace: Pace, tx: mpsc::Sender
         r.finish()?;
     }
     result.map(|_| total)
-}
-
-pub type SourceThread = std::thread::JoinHandle<Result<u64>>;
-
-/// Starts the source thread of `spec`; it reports its channels and rate, then waits for its raw tap.
-pub fn spawn(spec: SourceSpec, cfg: &DaemonConfig, shutdown: Shutdown, tx: mpsc::Sender<SourceMsg>, overruns: Arc<AtomicU64>) -> Result<(SourceThread, tokio::sync::oneshot::Receiver<Result<(Vec<ChannelInfo>, f64)>>, std::sync::mpsc::Sender<Option<RawTap>>)> {
-    let (shape_tx, shape_rx) = tokio::sync::oneshot::channel();
-    let (raw_tx, raw_rx) = std::sync::mpsc::channel::<Option<RawTap>>();
-    let (frame_samples, looping, pace, rig, timeout) = (cfg.source.frame_samples, cfg.source.loop_replay, cfg.source.pace, cfg.daemon.rig.clone(), Duration::from_secs_f64(cfg.source.live_timeout_s));
-    let h = std::thread::Builder::new().name("rw-source".into()).spawn(move || -> Result<u64> {
-        let finite: Box<dyn SampleSource + Send> = match spec {
-            SourceSpec::Twin(sc) => {
-                let mut sim = crate::twin::sim::Simulator::new(&sc).context("building the twin")?;
-                sim.set_frame_len(frame_samples);
-                Box::new(sim)
-            }
-            SourceSpec::Replay(p) => Box::new(super::replay::ReplaySource::open(&p, frame_samples, looping)?),
-            SourceSpec::Live => {
-                let Some(live) = LiveSource::open(&rig, &shutdown)? else { return Ok(0) };
-                let _ = shape_tx.send(Ok((live.shape().channels.clone(), live.shape().rate_hz)));
-                let raw = raw_rx.recv().ok().flatten();
-                return live.run(tx, shutdown, timeout, overruns, raw);
-            }
-        };
-        let _ = shape_tx.send(Ok((finite.channels().to_vec(), finite.rate_hz())));
-        let raw = raw_rx.recv().ok().flatten();
-        drive(finite, pace, tx, shutdown, raw)
-    })?;
-    Ok((h, shape_rx, raw_tx))
 }
 

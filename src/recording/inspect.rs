@@ -45,8 +45,17 @@ pub struct Inspection {
     pub duration_s: f64,
     pub channels: Vec<ChannelReport>,
     pub speed_rpm: Option<SpeedRange>,
+    /// Damage and inconsistencies: read errors (truncation, CRC), gaps, overlaps, rate changes,
+    /// out-of-order blocks, non-finite samples, negative or absurd speeds.
     pub problems: Vec<String>,
+    /// Facts that are not damage (no speed channel).
+    pub notes: Vec<String>,
+    /// "clean", "problems" or "unreadable" (nothing could be read): `inspect` exits 0, 1 or 2.
+    pub verdict: &'static str,
 }
+
+/// Speeds beyond this are not a shaft's, rpm.
+pub const MAX_SPEED_RPM: f64 = 1e6;
 
 struct State {
     r: ChannelReport,
@@ -64,6 +73,7 @@ pub fn inspect(path: &Path) -> Result<Inspection, RecordingError> {
     let mut chans: BTreeMap<String, State> = BTreeMap::new();
     let mut speed: Option<SpeedRange> = None;
     let mut speed_seen = false;
+    let mut bad_speeds: Vec<(u64, f64)> = Vec::new();
     let mut problems = Vec::new();
     let mut t0: Option<u64> = None;
     for m in RawReader::open(path)? {
@@ -78,7 +88,9 @@ pub fn inspect(path: &Path) -> Result<Inspection, RecordingError> {
             RawMessage::Speed { speed: s, .. } => {
                 speed_seen = true;
                 t0 = Some(t0.map_or(s.time_ns, |t| t.min(s.time_ns)));
-                if s.speed_rpm.is_finite() {
+                if !(s.speed_rpm.is_finite() && (0.0..=MAX_SPEED_RPM).contains(&s.speed_rpm)) {
+                    bad_speeds.push((s.time_ns, s.speed_rpm));
+                } else {
                     speed = Some(speed.map_or(SpeedRange { min: s.speed_rpm, max: s.speed_rpm }, |r| SpeedRange { min: r.min.min(s.speed_rpm), max: r.max.max(s.speed_rpm) }));
                 }
             }
@@ -152,11 +164,22 @@ pub fn inspect(path: &Path) -> Result<Inspection, RecordingError> {
         }
         channels.push(st.r);
     }
+    if let Some(&(at, v)) = bad_speeds.first() {
+        problems.push(format!("speed: {} value(s) negative, non-finite or above {MAX_SPEED_RPM} rpm, the first {v} rpm at {:.3} s (not used)", bad_speeds.len(), rel(at as f64)));
+    }
+    let mut notes = Vec::new();
     if !speed_seen {
-        problems.push("no speed channel: speeds will be estimated from the signal".into());
+        notes.push("no speed channel: speeds will be estimated from the signal".into());
     }
     if channels.is_empty() {
         problems.push("no sample channel".into());
     }
-    Ok(Inspection { duration_s: rel(end).max(0.0), channels, speed_rpm: speed, problems })
+    let verdict = if problems.is_empty() {
+        "clean"
+    } else if channels.is_empty() && !speed_seen {
+        "unreadable"
+    } else {
+        "problems"
+    };
+    Ok(Inspection { duration_s: rel(end).max(0.0), channels, speed_rpm: speed, problems, notes, verdict })
 }

@@ -10,8 +10,14 @@
 //! mcap-ros2-support); run metadata goes into MCAP metadata records.
 //!
 //! Files are chunked with zstd, 1 MiB chunks: a writer killed mid-run loses at most the chunk in
-//! progress (about 6-8 s of four 8192 Hz channels); every complete chunk reads back. Finished
-//! files carry a chunk index, and [`for_each_from`] seeks by time through it.
+//! progress (about 6-8 s of four 8192 Hz channels); every complete chunk reads back.
+//!
+//! Reading trusts nothing a file declares: [`RawReader`] streams from a plain file handle (no
+//! memory map, so a file truncated while it is read is a read error, not a SIGBUS), refuses any
+//! record or chunk whose declared length or decompressed size exceeds [`MAX_RECORD_BYTES`]
+//! before allocating it, and verifies every chunk's CRC and the data section's CRC, so a flipped
+//! bit is an error naming the file, never a changed sample. Reading stops at the first damage;
+//! everything before it has been delivered.
 
 pub mod cdr;
 pub mod inspect;
@@ -123,8 +129,21 @@ pub enum RecordingError {
     Decode { path: PathBuf, topic: String, time_ns: u64, source: CdrError },
     #[error("{path}: topic {topic} has schema '{schema}' (encoding '{encoding}'), not a rotorwatch recording schema")]
     UnknownSchema { path: PathBuf, topic: String, schema: String, encoding: String },
-    #[error("{path}: no summary (the file was not finished); read it from the start instead")]
-    NoIndex { path: PathBuf },
+}
+
+/// Largest record (or chunk, compressed or decompressed) a reader accepts: 64 MiB, 64 times
+/// the chunks rotorwatch writes; a larger declared size is an error, not an allocation.
+pub const MAX_RECORD_BYTES: usize = 64 << 20;
+
+/// Reader options for every MCAP file rotorwatch reads: bounded records, and each chunk's CRC
+/// checked before any of its messages is handed out (checked only at the chunk's end, the
+/// messages of a damaged chunk would already have been delivered).
+pub fn read_options() -> mcap::sans_io::LinearReaderOptions {
+    mcap::sans_io::LinearReaderOptions::default()
+        .with_record_length_limit(MAX_RECORD_BYTES)
+        .with_validate_chunk_crcs(true)
+        .with_prevalidate_chunk_crcs(true)
+        .with_validate_data_section_crc(true)
 }
 
 /// Writer of raw recordings (one MCAP file).
@@ -294,7 +313,7 @@ pub struct RawReader {
 impl RawReader {
     pub fn open(path: &Path) -> Result<Self, RecordingError> {
         let f = File::open(path).map_err(|source| RecordingError::Io { path: path.into(), source })?;
-        Ok(RawReader { path: path.into(), inner: mcap::io::MessageReader::new(BufReader::new(f)) })
+        Ok(RawReader { path: path.into(), inner: mcap::io::MessageReader::new_with_options(BufReader::new(f), read_options()) })
     }
 }
 
@@ -315,41 +334,6 @@ impl Iterator for RawReader {
             _ => Err(RecordingError::UnknownSchema { path: self.path.clone(), topic, schema, encoding }),
         })
     }
-}
-
-/// Seek by time through the file's chunk index: decode the messages at or after `start_ns`,
-/// reading only the chunks whose time range reaches it, and hand them to `f` in chunk order.
-/// Returns how many chunks were read.
-///
-/// # Errors
-/// [`RecordingError::NoIndex`] when the file has no summary (a truncated file: read it with
-/// [`RawReader`] instead); read and decode errors as for [`RawReader`].
-pub fn for_each_from(path: &Path, start_ns: u64, mut f: impl FnMut(RawMessage)) -> Result<usize, RecordingError> {
-    let file = File::open(path).map_err(|source| RecordingError::Io { path: path.into(), source })?;
-    // SAFETY: the file is only read; a writer changing it underneath would give read errors,
-    // not memory unsafety, because every range is checked against the mapping's length.
-    let map = unsafe { memmap2::Mmap::map(&file) }.map_err(|source| RecordingError::Io { path: path.into(), source })?;
-    let me = |source| RecordingError::Mcap { path: path.into(), source };
-    let summary = mcap::Summary::read(&map).map_err(me)?.ok_or_else(|| RecordingError::NoIndex { path: path.into() })?;
-    let mut chunks: Vec<_> = summary.chunk_indexes.iter().filter(|c| c.message_end_time >= start_ns).collect();
-    chunks.sort_by_key(|c| (c.message_start_time, c.chunk_start_offset));
-    for c in &chunks {
-        for m in summary.stream_chunk(&map, c).map_err(me)? {
-            let m = m.map_err(me)?;
-            if m.log_time < start_ns {
-                continue;
-            }
-            let topic = m.channel.topic.clone();
-            let schema = m.channel.schema.as_ref().map_or("", |s| s.name.as_str());
-            let err = |source| RecordingError::Decode { path: path.into(), topic: topic.clone(), time_ns: m.log_time, source };
-            match schema {
-                SAMPLE_BLOCK_NAME => f(RawMessage::Block { topic: topic.clone(), block: SampleBlock::decode(&m.data).map_err(err)? }),
-                SPEED_NAME => f(RawMessage::Speed { topic: topic.clone(), speed: SpeedSample::decode(&m.data).map_err(err)? }),
-                _ => {}
-            }
-        }
-    }
-    Ok(chunks.len())
 }
 
 #[cfg(test)]

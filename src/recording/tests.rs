@@ -81,29 +81,73 @@ fn not_mcap_and_missing_files_are_clear_errors() {
     assert!(e.contains("missing.mcap"), "{e}");
 }
 
+/// Byte ranges of the chunk records' compressed `records` fields in an MCAP file.
+fn chunk_payloads(bytes: &[u8]) -> Vec<std::ops::Range<usize>> {
+    let u64_at = |i: usize| u64::from_le_bytes(bytes[i..i + 8].try_into().unwrap()) as usize;
+    let u32_at = |i: usize| u32::from_le_bytes(bytes[i..i + 4].try_into().unwrap()) as usize;
+    let (mut i, mut out) = (8, Vec::new());
+    while i + 9 <= bytes.len() {
+        let (op, len) = (bytes[i], u64_at(i + 1));
+        if op == 0x06 {
+            // start, end, uncompressed size (u64 each), uncompressed CRC (u32), compression
+            // (u32 length + text), records (u64 length + bytes).
+            let c = i + 9 + 24 + 4;
+            let r = c + 4 + u32_at(c);
+            out.push(r + 8..r + 8 + u64_at(r));
+        }
+        if op == 0x0F {
+            break; // data end
+        }
+        i += 9 + len;
+    }
+    out
+}
+
 #[test]
-fn seek_by_time_reads_only_the_chunks_it_needs() {
-    let p = tmp("seek.mcap");
-    // 300 blocks of three channels: 37.5 s over several 1 MiB chunks.
+fn a_flipped_bit_in_any_chunk_is_an_error_never_a_changed_sample() {
+    let p = tmp("flip.mcap");
     let written = write_run(&p, 300);
-    let start = 1_000_000_000 + 200 * 1024 * 1_000_000_000 / 8192; // block 200
-    let mut got = Vec::new();
-    let chunks = for_each_from(&p, start, |m| got.push(m)).unwrap();
-    let want: Vec<_> = written
-        .into_iter()
-        .filter(|m| match m {
-            RawMessage::Block { block, .. } => block.first_sample_time_ns >= start,
-            RawMessage::Speed { speed, .. } => speed.time_ns >= start,
-        })
-        .collect();
-    assert_eq!(got, want);
-    let total_chunks = for_each_from(&p, 0, |_| {}).unwrap();
-    assert!(chunks < total_chunks, "seek read {chunks} of {total_chunks} chunks");
-    // An unfinished file has no index: a clear error.
     let bytes = std::fs::read(&p).unwrap();
-    let cut = tmp("seek-cut.mcap");
-    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
-    assert!(matches!(for_each_from(&cut, 0, |_| {}), Err(RecordingError::NoIndex { .. }) | Err(RecordingError::Mcap { .. })));
+    let chunks = chunk_payloads(&bytes);
+    assert!(chunks.len() >= 3, "{} chunks", chunks.len());
+    for (k, c) in chunks.iter().enumerate() {
+        let mut bad = bytes.clone();
+        // A bit in the middle of the chunk: raw f32 samples barely compress, so without a CRC
+        // check this would decode as a changed sample.
+        bad[(c.start + c.end) / 2] ^= 0x10;
+        let q = tmp(&format!("flip{k}.mcap"));
+        std::fs::write(&q, &bad).unwrap();
+        let mut good = Vec::new();
+        let mut error = None;
+        for m in RawReader::open(&q).unwrap() {
+            match m {
+                Ok(m) => good.push(m),
+                Err(e) => {
+                    error = Some(e.to_string());
+                    break;
+                }
+            }
+        }
+        let e = error.unwrap_or_else(|| panic!("chunk {k}: the flipped bit went unnoticed"));
+        assert!(e.contains(q.to_str().unwrap()), "{e}");
+        assert_eq!(good, written[..good.len()], "chunk {k}: what was read before the damage is intact");
+    }
+}
+
+#[test]
+fn a_declared_record_length_past_the_limit_is_an_error_not_an_allocation() {
+    for declared in [1u64 << 40, u64::MAX, (MAX_RECORD_BYTES as u64) + 1] {
+        let mut b = b"\x89MCAP0\r\n".to_vec();
+        b.push(0x01); // header record
+        b.extend_from_slice(&declared.to_le_bytes());
+        b.resize(90, 0);
+        let q = tmp("huge.mcap");
+        std::fs::write(&q, &b).unwrap();
+        let got: Vec<_> = RawReader::open(&q).unwrap().collect();
+        assert_eq!(got.len(), 1, "one error, then the end");
+        let e = got[0].as_ref().unwrap_err().to_string();
+        assert!(e.contains("huge.mcap"), "{declared}: {e}");
+    }
 }
 
 #[test]
