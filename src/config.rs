@@ -287,6 +287,12 @@ impl DaemonConfig {
             Ok(d) => d,
             Err((key, value, reason)) => return bad(&key, value, &reason),
         };
+        // The noise plan is the daemon's largest allocation: estimated here for 8192 Hz windows,
+        // so check-config refuses what start-up could not build.
+        let need = crate::dsp::ceemdan::plan_bytes((w.length_s * 8192.0).round() as usize, &decomposition);
+        if need > crate::dsp::ceemdan::MAX_PLAN_BYTES {
+            return bad("analysis.ensemble", self.analysis.ensemble.to_string(), &format!("needs a noise plan of about {:.1} GB for {} s windows at 8192 Hz, more than {:.0} GB", need as f64 / 1e9, w.length_s, crate::dsp::ceemdan::MAX_PLAN_BYTES as f64 / 1e9));
+        }
         let k = &self.workers;
         if k.count > crate::ipc::MAX_WORKERS {
             return bad("workers.count", k.count.to_string(), &format!("must be 0..={}", crate::ipc::MAX_WORKERS));
@@ -355,5 +361,15 @@ mod tests {
         assert!(e.contains("lenght_s"), "{e}");
         let e = DaemonConfig::parse("[tracker]\nm = 5\nn = 3\n", "c.toml").unwrap_err().to_string();
         assert!(e.contains("tracker.m"), "{e}");
+        // Values that used to pass and then abort or hang at start-up.
+        for (text, key) in [
+            ("[analysis]\nensemble = 1000000000\n", "analysis.ensemble"),
+            ("[workers]\nstall_timeout_s = 1e300\n", "workers.stall_timeout_s"),
+            ("[window]\nring_capacity_s = 3e19\n", "window.ring_capacity_s"),
+            ("[source]\nlive_timeout_s = nan\n", "source.live_timeout_s"),
+        ] {
+            let e = DaemonConfig::parse(text, "c.toml").unwrap_err().to_string();
+            assert!(e.contains(key), "{text}: {e}");
+        }
     }
 }

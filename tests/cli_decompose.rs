@@ -96,6 +96,35 @@ fn bad_input_gets_clear_errors() {
     let unknown = d.join("x.bin");
     std::fs::write(&unknown, [1u8; 8]).unwrap();
     fails_with(&[unknown.to_str().unwrap(), "--rate", "100", "--out", o], "unknown signal format");
+    // An absurd ensemble is refused with the memory it would take, before any allocation.
+    let demo = format!("{}/recordings/rotor_window_demo.f32", env!("CARGO_MANIFEST_DIR"));
+    fails_with(&[&demo, "--rate", "8192", "--ensemble", "1000000000", "--out", o], "ensemble 1000000000 at 32768 samples needs a noise plan of about");
+    std::fs::remove_dir_all(&d).ok();
+}
+
+/// Options that used to abort on an allocation or hang: a message naming the option instead.
+#[test]
+fn absurd_rates_frequencies_and_scenarios_are_refused() {
+    let d = tmp("absurd");
+    let demo = format!("{}/recordings/rotor_window_demo.f32", env!("CARGO_MANIFEST_DIR"));
+    let csv = d.join("x.csv");
+    std::fs::write(&csv, "value\n1\n2\n3\n").unwrap();
+    let out = d.join("o.mcap");
+    for (args, needle) in [
+        (vec!["import", csv.to_str().unwrap(), "--input-rate", "1e9", "-o", out.to_str().unwrap()], "--input-rate must be 1..=1e7 Hz, got 1000000000"),
+        (vec!["import", csv.to_str().unwrap(), "--input-rate", "1e-300", "-o", out.to_str().unwrap()], "--input-rate must be"),
+        (vec!["import", csv.to_str().unwrap(), "--input-rate", "8192", "--output-rate", "0.001", "-o", out.to_str().unwrap()], "--output-rate must be 256..=1e6 Hz, got 0.001"),
+        (vec!["cwt", &demo, "--rate", "8192", "--fmin", "0.0001", "--fmax", "100", "--nfreq", "4", "--out", d.join("w.npy").to_str().unwrap()], "is too low for a 32768-sample signal"),
+    ] {
+        let o = bin().args(&args).env("ROTORWATCH_LOG", "warn").output().unwrap();
+        let e = stderr(&o);
+        assert!(!o.status.success() && !e.contains("panicked") && e.contains(needle), "{args:?}: {e}");
+    }
+    let sc = d.join("runin.toml");
+    std::fs::write(&sc, "name = \"x\"\nrun_in_s = 1e12\n").unwrap();
+    let o = bin().args(["simulate", sc.to_str().unwrap(), "-o", out.to_str().unwrap()]).env("ROTORWATCH_LOG", "warn").output().unwrap();
+    let e = stderr(&o);
+    assert!(!o.status.success() && e.contains("run_in_s"), "{e}");
     std::fs::remove_dir_all(&d).ok();
 }
 

@@ -89,8 +89,11 @@ pub fn import(a: ImportArgs) -> Result<()> {
         rpm = Some(r);
     }
     let rate = rate.with_context(|| format!("{name}: --input-rate is required for this format"))?;
-    if !(rate > 0.0 && rate.is_finite() && a.output_rate > 0.0 && a.output_rate.is_finite()) {
-        bail!("rates must be positive numbers of Hz, got --input-rate {rate} and --output-rate {}", a.output_rate);
+    if !(rate.is_finite() && (1.0..=1e7).contains(&rate)) {
+        bail!("--input-rate must be 1..=1e7 Hz, got {rate}");
+    }
+    if !(a.output_rate.is_finite() && (256.0..=1e6).contains(&a.output_rate)) {
+        bail!("--output-rate must be 256..=1e6 Hz, got {}", a.output_rate);
     }
     if sources.is_empty() {
         bail!("{name}: no channel to import");

@@ -65,6 +65,16 @@ impl Default for CeemdanConfig {
     }
 }
 
+/// Largest noise plan [`CeemdanPlan::new`] builds, bytes.
+pub const MAX_PLAN_BYTES: u64 = 8_000_000_000;
+
+/// Estimated bytes of the noise plan for windows of `len` samples: every member's noise modes
+/// as f32, at most `max_imfs` (else about log2(len)) of them plus the noise itself.
+pub fn plan_bytes(len: usize, cfg: &CeemdanConfig) -> u64 {
+    let modes = cfg.max_imfs.unwrap_or((len.max(2) as f64).log2().ceil() as usize) as u64 + 1;
+    (cfg.ensemble as u64).saturating_mul(modes).saturating_mul(len as u64).saturating_mul(4)
+}
+
 impl CeemdanConfig {
     /// Check every parameter; the message names it and its value.
     pub fn validate(&self) -> Result<(), DecomposeError> {
@@ -139,6 +149,15 @@ impl CeemdanPlan {
         cfg.validate()?;
         if len < super::emd::MIN_LEN {
             return Err(DecomposeError::TooShort { len, min: super::emd::MIN_LEN });
+        }
+        let need = plan_bytes(len, &cfg);
+        if need > MAX_PLAN_BYTES {
+            return Err(DecomposeError::Parameter(format!(
+                "ensemble {} at {len} samples needs a noise plan of about {:.1} GB, more than the {:.0} GB allowed (lower the ensemble, the window or max_imfs)",
+                cfg.ensemble,
+                need as f64 / 1e9,
+                MAX_PLAN_BYTES as f64 / 1e9
+            )));
         }
         // Stage s of Torres uses E_s(w) with E_0 = w; stage s of the improved form uses E_{s+1}.
         let modes_needed = cfg.max_imfs.map(|k| match cfg.formulation {

@@ -140,7 +140,13 @@ pub enum CwtError {
     Frequency { freq: f64, nyquist: f64 },
     #[error("at least one frequency is needed")]
     NoFrequencies,
+    #[error("frequency {freq} Hz is too low for a {n}-sample signal: its wavelet spans {span} samples, more than {max} (raise the lowest frequency or pad none)")]
+    TooLow { freq: f64, n: usize, span: usize, max: usize },
 }
+
+/// Longest padded row a plan accepts, in multiples of the signal: a wavelet far longer than the
+/// signal reads nothing but padding, and its FFT would take memory out of all proportion.
+pub const MAX_PAD_FACTOR: usize = 16;
 
 /// One row's filter: weights over a contiguous band of FFT bins of its group's length.
 #[derive(Debug, Clone)]
@@ -224,6 +230,14 @@ impl<T: FftNum + Float> CwtPlan<T> {
         let nyquist = rate_hz / 2.0;
         if let Some(&freq) = freqs_hz.iter().find(|&&f| !(f > 0.0 && f <= nyquist)) {
             return Err(CwtError::Frequency { freq, nyquist });
+        }
+        if padding == Padding::Reflect {
+            let fmin = freqs_hz.iter().copied().fold(f64::INFINITY, f64::min);
+            let span = (2.0 * PAD_SIGMAS * wavelet.sigma_t(fmin) * rate_hz).ceil();
+            let max = MAX_PAD_FACTOR * n;
+            if !(span <= max as f64) {
+                return Err(CwtError::TooLow { freq: fmin, n, span: span.min(usize::MAX as f64) as usize, max });
+            }
         }
         let omega0 = wavelet.omega0();
         // Each row's padded length; rows with equal lengths share a group.

@@ -304,35 +304,136 @@ pub enum RawMessage {
 }
 
 /// Streaming reader of a raw recording: messages in file order, memory bounded by a chunk. A
-/// truncated file yields every complete chunk's messages, then an error.
+/// truncated or damaged file yields every intact chunk's messages, then an error.
+///
+/// The MCAP framing (records, chunks, decompression, CRCs) is the mcap crate's sans-io
+/// [`mcap::sans_io::LinearReader`] with [`read_options`]; the three record kinds a recording
+/// needs (schema, channel, message) are parsed here with every length checked against the
+/// record, and every other record is skipped unparsed, so no length field a damaged file
+/// declares inside a record is ever allocated (the fuzz harness found a metadata record whose
+/// string declared 3.7 GB).
 pub struct RawReader {
     path: PathBuf,
-    inner: mcap::io::MessageReader<BufReader<File>>,
+    file: BufReader<File>,
+    reader: mcap::sans_io::LinearReader,
+    /// Schema id -> (name, encoding).
+    schemas: BTreeMap<u16, (String, String)>,
+    /// Channel id -> (topic, schema id, message encoding).
+    channels: BTreeMap<u16, (String, u16, String)>,
+    done: bool,
 }
+
+/// A little-endian cursor over one record's bytes; every read is checked against its end.
+struct Fields<'a>(&'a [u8]);
+
+impl<'a> Fields<'a> {
+    fn take(&mut self, n: usize) -> Option<&'a [u8]> {
+        (n <= self.0.len()).then(|| {
+            let (a, b) = self.0.split_at(n);
+            self.0 = b;
+            a
+        })
+    }
+    fn u16(&mut self) -> Option<u16> {
+        self.take(2).map(|b| u16::from_le_bytes([b[0], b[1]]))
+    }
+    fn u32(&mut self) -> Option<u32> {
+        self.take(4).map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+    }
+    fn u64(&mut self) -> Option<u64> {
+        self.take(8).map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes")))
+    }
+    fn string(&mut self) -> Option<String> {
+        let n = self.u32()? as usize;
+        self.take(n).map(|b| String::from_utf8_lossy(b).into_owned())
+    }
+}
+
+const OP_SCHEMA: u8 = 0x03;
+const OP_CHANNEL: u8 = 0x04;
+const OP_MESSAGE: u8 = 0x05;
 
 impl RawReader {
     pub fn open(path: &Path) -> Result<Self, RecordingError> {
         let f = File::open(path).map_err(|source| RecordingError::Io { path: path.into(), source })?;
-        Ok(RawReader { path: path.into(), inner: mcap::io::MessageReader::new_with_options(BufReader::new(f), read_options()) })
+        Ok(RawReader { path: path.into(), file: BufReader::new(f), reader: mcap::sans_io::LinearReader::new_with_options(read_options()), schemas: BTreeMap::new(), channels: BTreeMap::new(), done: false })
     }
+}
+
+/// A record that does not parse: an error naming the file.
+fn damaged(path: &Path, what: String) -> RecordingError {
+    RecordingError::Mcap { path: path.into(), source: mcap::McapError::Io(std::io::Error::new(std::io::ErrorKind::InvalidData, what)) }
 }
 
 impl Iterator for RawReader {
     type Item = Result<RawMessage, RecordingError>;
 
     fn next(&mut self) -> Option<Self::Item> {
-        let m = match self.inner.next()? {
-            Ok(m) => m,
-            Err(source) => return Some(Err(RecordingError::Mcap { path: self.path.clone(), source })),
+        use std::io::Read;
+        if self.done {
+            return None;
+        }
+        let item = loop {
+            let (opcode, data) = match self.reader.next_event() {
+                None => {
+                    self.done = true;
+                    return None;
+                }
+                Some(Err(source)) => break Err(RecordingError::Mcap { path: self.path.clone(), source }),
+                Some(Ok(mcap::sans_io::LinearReadEvent::ReadRequest(need))) => {
+                    let read = loop {
+                        match self.file.read(self.reader.insert(need)) {
+                            Ok(n) => break Ok(n),
+                            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+                            Err(source) => break Err(source),
+                        }
+                    };
+                    match read {
+                        Ok(n) => self.reader.notify_read(n),
+                        Err(source) => break Err(RecordingError::Io { path: self.path.clone(), source }),
+                    }
+                    continue;
+                }
+                Some(Ok(mcap::sans_io::LinearReadEvent::Record { opcode, data })) => (opcode, data),
+            };
+            let mut f = Fields(data);
+            match opcode {
+                OP_SCHEMA => match (f.u16(), f.string(), f.string()) {
+                    (Some(id), Some(name), Some(encoding)) => {
+                        self.schemas.insert(id, (name, encoding));
+                    }
+                    _ => break Err(damaged(&self.path, format!("a schema record of {} bytes is malformed", data.len()))),
+                },
+                OP_CHANNEL => match (f.u16(), f.u16(), f.string(), f.string()) {
+                    (Some(id), Some(schema), Some(topic), Some(enc)) => {
+                        self.channels.insert(id, (topic, schema, enc));
+                    }
+                    _ => break Err(damaged(&self.path, format!("a channel record of {} bytes is malformed", data.len()))),
+                },
+                OP_MESSAGE => {
+                    let (Some(ch), Some(_seq), Some(log_time), Some(_publish)) = (f.u16(), f.u32(), f.u64(), f.u64()) else {
+                        break Err(damaged(&self.path, format!("a message record of {} bytes is malformed", data.len())));
+                    };
+                    let Some((topic, schema_id, enc)) = self.channels.get(&ch) else {
+                        break Err(damaged(&self.path, format!("a message at {log_time} ns names channel {ch}, which no channel record defines")));
+                    };
+                    let (schema, encoding) = self.schemas.get(schema_id).cloned().unwrap_or_default();
+                    let topic = topic.clone();
+                    let decode_err = |source| RecordingError::Decode { path: self.path.clone(), topic: topic.clone(), time_ns: log_time, source };
+                    break match (schema.as_str(), enc.as_str()) {
+                        (SAMPLE_BLOCK_NAME, "cdr") => SampleBlock::decode(f.0).map(|block| RawMessage::Block { topic: topic.clone(), block }).map_err(decode_err),
+                        (SPEED_NAME, "cdr") => SpeedSample::decode(f.0).map(|speed| RawMessage::Speed { topic: topic.clone(), speed }).map_err(decode_err),
+                        _ => Err(RecordingError::UnknownSchema { path: self.path.clone(), topic, schema, encoding }),
+                    };
+                }
+                // Header, metadata, attachments, indexes, statistics: not needed, not parsed.
+                _ => {}
+            }
         };
-        let topic = m.channel.topic.clone();
-        let (schema, encoding) = m.channel.schema.as_ref().map_or((String::new(), String::new()), |s| (s.name.clone(), s.encoding.clone()));
-        let decode_err = |source| RecordingError::Decode { path: self.path.clone(), topic: topic.clone(), time_ns: m.log_time, source };
-        Some(match (schema.as_str(), m.channel.message_encoding.as_str()) {
-            (SAMPLE_BLOCK_NAME, "cdr") => SampleBlock::decode(&m.data).map(|block| RawMessage::Block { topic: topic.clone(), block }).map_err(decode_err),
-            (SPEED_NAME, "cdr") => SpeedSample::decode(&m.data).map(|speed| RawMessage::Speed { topic: topic.clone(), speed }).map_err(decode_err),
-            _ => Err(RecordingError::UnknownSchema { path: self.path.clone(), topic, schema, encoding }),
-        })
+        if item.is_err() {
+            self.done = true;
+        }
+        Some(item)
     }
 }
 

@@ -234,7 +234,7 @@ impl Scenario {
     pub fn validate(&self) -> Result<(), ConfigError> {
         self.twin.validate()?;
         check("duration_s", self.duration_s, self.duration_s > 0.0 && self.duration_s <= 1e7, "must be in (0, 1e7] s")?;
-        check("run_in_s", self.run_in_s, self.run_in_s >= 0.0, "must be >= 0 s")?;
+        check("run_in_s", self.run_in_s, (0.0..=600.0).contains(&self.run_in_s), "must be in [0, 600] s")?;
         check("rate_hz", self.rate_hz, self.rate_hz >= 256.0 && self.rate_hz <= 1e6, "must be in [256, 1e6] Hz")?;
         if !(1..=64).contains(&self.substeps) {
             return Err(err("substeps", self.substeps, "must be 1..=64"));
