@@ -1,7 +1,7 @@
 //! Plain signal files: raw little-endian f32 (`.f32`, `.f32le`), one-column CSV and WAV in;
 //! NumPy `.npy` arrays in and out. Every error names the file and what is wrong with it.
 
-use std::io::{BufRead, BufReader, Read, Write};
+use std::io::{BufReader, Read, Write};
 use std::path::{Path, PathBuf};
 
 /// Errors reading or writing signal files.
@@ -25,6 +25,55 @@ fn format_err(path: &Path, what: impl Into<String>) -> SigFileError {
     SigFileError::Format { path: path.to_path_buf(), what: what.into() }
 }
 
+/// Largest input file read, bytes (an hour of four 8192 Hz channels as CSV text is about 1.5 GB).
+pub const MAX_INPUT_BYTES: u64 = 8 << 30;
+/// Longest CSV line, bytes.
+pub const MAX_LINE_BYTES: usize = 1 << 20;
+/// Most a compressed .mat element may inflate to, bytes (64 M samples of f64).
+pub const MAX_INFLATED_BYTES: u64 = 512 << 20;
+
+/// Opens `path` for reading if it is a regular file (after symlinks) of at most
+/// [`MAX_INPUT_BYTES`]: a device such as /dev/zero, a FIFO or a directory would never end or
+/// never start.
+fn open_regular(path: &Path) -> Result<std::fs::File, SigFileError> {
+    let meta = std::fs::metadata(path).map_err(io_err(path))?;
+    if !meta.is_file() {
+        return Err(format_err(path, "not a regular file (a device, FIFO or directory); give a file"));
+    }
+    if meta.len() > MAX_INPUT_BYTES {
+        return Err(format_err(path, format!("{} bytes, more than the {} GiB read at most", meta.len(), MAX_INPUT_BYTES >> 30)));
+    }
+    std::fs::File::open(path).map_err(io_err(path))
+}
+
+/// The whole of a regular file (see [`open_regular`]).
+fn read_regular(path: &Path) -> Result<Vec<u8>, SigFileError> {
+    let mut bytes = Vec::new();
+    open_regular(path)?.read_to_end(&mut bytes).map_err(io_err(path))?;
+    Ok(bytes)
+}
+
+/// Lines of a text file, each at most [`MAX_LINE_BYTES`] (a longer one is an error naming it).
+fn lines_bounded(path: &Path) -> Result<impl Iterator<Item = Result<String, SigFileError>> + '_, SigFileError> {
+    let mut r = BufReader::new(open_regular(path)?);
+    let mut n = 0usize;
+    Ok(std::iter::from_fn(move || {
+        let mut buf = Vec::new();
+        n += 1;
+        match std::io::BufRead::read_until(&mut (&mut r).take(MAX_LINE_BYTES as u64 + 1), b'\n', &mut buf) {
+            Ok(0) => None,
+            Ok(_) if buf.len() > MAX_LINE_BYTES && !buf.ends_with(b"\n") => Some(Err(format_err(path, format!("line {n} is longer than {} bytes", MAX_LINE_BYTES)))),
+            Ok(_) => {
+                while buf.last().is_some_and(|&c| c == b'\n' || c == b'\r') {
+                    buf.pop();
+                }
+                Some(Ok(String::from_utf8_lossy(&buf).into_owned()))
+            }
+            Err(e) => Some(Err(SigFileError::Io { path: path.to_path_buf(), source: e })),
+        }
+    }))
+}
+
 /// A signal read from a file, with the sample rate when the file states one (WAV).
 #[derive(Debug, Clone)]
 pub struct Signal {
@@ -38,7 +87,7 @@ pub struct Signal {
 /// [`SigFileError`] for a missing, empty, malformed or unknown file.
 pub fn read_signal(path: &Path) -> Result<Signal, SigFileError> {
     let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
-    let meta = std::fs::metadata(path).map_err(io_err(path))?;
+    let meta = open_regular(path)?.metadata().map_err(io_err(path))?;
     if meta.len() == 0 {
         return Err(SigFileError::Empty { path: path.to_path_buf() });
     }
@@ -56,7 +105,7 @@ pub fn read_signal(path: &Path) -> Result<Signal, SigFileError> {
 }
 
 fn read_f32le(path: &Path) -> Result<Signal, SigFileError> {
-    let bytes = std::fs::read(path).map_err(io_err(path))?;
+    let bytes = read_regular(path)?;
     if bytes.len() % 4 != 0 {
         return Err(format_err(path, format!("{} bytes is not a whole number of f32 samples", bytes.len())));
     }
@@ -65,10 +114,9 @@ fn read_f32le(path: &Path) -> Result<Signal, SigFileError> {
 }
 
 fn read_csv(path: &Path) -> Result<Signal, SigFileError> {
-    let f = std::fs::File::open(path).map_err(io_err(path))?;
     let mut samples = Vec::new();
-    for (i, line) in BufReader::new(f).lines().enumerate() {
-        let line = line.map_err(io_err(path))?;
+    for (i, line) in lines_bounded(path)?.enumerate() {
+        let line = line?;
         let field = line.split(',').next().unwrap_or("").trim();
         if field.is_empty() || field.starts_with('#') {
             continue;
@@ -133,8 +181,7 @@ pub fn write_npy<T: NpyElement>(path: &Path, shape: &[usize], data: &[T]) -> Res
 
 /// Read a C-order .npy array of f64 or f32 as f64: its shape and data.
 pub fn read_npy(path: &Path) -> Result<(Vec<usize>, Vec<f64>), SigFileError> {
-    let mut bytes = Vec::new();
-    std::fs::File::open(path).map_err(io_err(path))?.read_to_end(&mut bytes).map_err(io_err(path))?;
+    let bytes = read_regular(path)?;
     if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
         return Err(format_err(path, "not a .npy file (bad magic)"));
     }
@@ -218,7 +265,7 @@ pub struct MatVariable {
 /// # Errors
 /// [`SigFileError`] naming the file for a missing file, a non-MAT file, or a malformed element.
 pub fn read_mat(path: &Path) -> Result<Vec<MatVariable>, SigFileError> {
-    let bytes = std::fs::read(path).map_err(io_err(path))?;
+    let bytes = read_regular(path)?;
     if bytes.len() < 128 || !bytes.starts_with(b"MATLAB 5.0 MAT-file") {
         return Err(format_err(path, "not a MATLAB 5 .mat file (header text missing; v7.3 files are HDF5, save with -v7)"));
     }
@@ -238,7 +285,11 @@ pub fn read_mat(path: &Path) -> Result<Vec<MatVariable>, SigFileError> {
             }
             15 => {
                 let mut inflated = Vec::new();
-                std::io::Read::read_to_end(&mut flate2::read::ZlibDecoder::new(body), &mut inflated).map_err(|e| format_err(path, format!("compressed element at byte {off}: {e}")))?;
+                // Bounded: a zlib bomb fails at the limit, not after inflating all of it.
+                std::io::Read::read_to_end(&mut flate2::read::ZlibDecoder::new(body).take(MAX_INFLATED_BYTES + 1), &mut inflated).map_err(|e| format_err(path, format!("compressed element at byte {off}: {e}")))?;
+                if inflated.len() as u64 > MAX_INFLATED_BYTES {
+                    return Err(format_err(path, format!("compressed element at byte {off} inflates past {} MiB", MAX_INFLATED_BYTES >> 20)));
+                }
                 if inflated.len() >= 8 && u32le(&inflated, 0) == 14 {
                     let m = u32le(&inflated, 4) as usize;
                     let inner = inflated.get(8..8 + m).ok_or_else(|| format_err(path, format!("compressed element at byte {off} is truncated")))?;
@@ -320,11 +371,10 @@ fn parse_matrix(b: &[u8]) -> Result<Option<MatVariable>, String> {
 
 /// Columns of a CSV file with a header line (names) or without (names "0", "1", ...).
 pub fn read_csv_columns(path: &Path) -> Result<(Vec<String>, Vec<Vec<f64>>), SigFileError> {
-    let f = std::fs::File::open(path).map_err(io_err(path))?;
     let mut names: Vec<String> = Vec::new();
     let mut cols: Vec<Vec<f64>> = Vec::new();
-    for (i, line) in BufReader::new(f).lines().enumerate() {
-        let line = line.map_err(io_err(path))?;
+    for (i, line) in lines_bounded(path)?.enumerate() {
+        let line = line?;
         if line.trim().is_empty() || line.starts_with('#') {
             continue;
         }
@@ -360,6 +410,7 @@ pub fn read_csv_columns(path: &Path) -> Result<(Vec<String>, Vec<Vec<f64>>), Sig
 
 /// All channels of a WAV file and its rate.
 pub fn read_wav_channels(path: &Path) -> Result<(Vec<Vec<f64>>, f64), SigFileError> {
+    drop(open_regular(path)?);
     let mut r = hound::WavReader::open(path).map_err(|e| format_err(path, format!("not a readable WAV file: {e}")))?;
     let spec = r.spec();
     let ch = spec.channels.max(1) as usize;

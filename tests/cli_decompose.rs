@@ -120,6 +120,38 @@ fn absurd_rates_frequencies_and_scenarios_are_refused() {
         let e = stderr(&o);
         assert!(!o.status.success() && !e.contains("panicked") && e.contains(needle), "{args:?}: {e}");
     }
+    // Inputs that never end or inflate without bound.
+    let zero = d.join("zero.csv");
+    std::os::unix::fs::symlink("/dev/zero", &zero).unwrap();
+    let long = d.join("long.csv");
+    std::fs::write(&long, vec![b'1'; 2 << 20]).unwrap();
+    let bomb = d.join("bomb.mat");
+    {
+        use std::io::Write;
+        let mut mat = b"MATLAB 5.0 MAT-file, zlib bomb".to_vec();
+        mat.resize(116, b' ');
+        mat.extend_from_slice(&[0; 8]);
+        mat.extend_from_slice(&[0x00, 0x01, b'I', b'M']);
+        let mut z = flate2::write::ZlibEncoder::new(Vec::new(), flate2::Compression::best());
+        let zeros = vec![0u8; 1 << 20];
+        for _ in 0..600 {
+            z.write_all(&zeros).unwrap();
+        }
+        let body = z.finish().unwrap();
+        mat.extend_from_slice(&15u32.to_le_bytes());
+        mat.extend_from_slice(&(body.len() as u32).to_le_bytes());
+        mat.extend_from_slice(&body);
+        std::fs::write(&bomb, mat).unwrap();
+    }
+    for (args, needle) in [
+        (vec!["decompose", zero.to_str().unwrap(), "--rate", "100", "--out", d.join("o.npy").to_str().unwrap()], "not a regular file"),
+        (vec!["decompose", long.to_str().unwrap(), "--rate", "100", "--out", d.join("o.npy").to_str().unwrap()], "line 1 is longer than"),
+        (vec!["import", bomb.to_str().unwrap(), "--input-rate", "8192", "-o", out.to_str().unwrap()], "inflates past 512 MiB"),
+    ] {
+        let o = Command::new("sh").arg("-c").arg(format!("ulimit -v 2097152; exec {} {}", env!("CARGO_BIN_EXE_rotorwatch"), args.join(" "))).env("ROTORWATCH_LOG", "warn").output().unwrap();
+        let e = stderr(&o);
+        assert!(!o.status.success() && !e.contains("panicked") && e.contains(needle), "{args:?}: {e}");
+    }
     let sc = d.join("runin.toml");
     std::fs::write(&sc, "name = \"x\"\nrun_in_s = 1e12\n").unwrap();
     let o = bin().args(["simulate", sc.to_str().unwrap(), "-o", out.to_str().unwrap()]).env("ROTORWATCH_LOG", "warn").output().unwrap();

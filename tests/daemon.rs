@@ -723,5 +723,19 @@ fn a_damaged_recording_replays_up_to_the_damage_and_says_so() {
     assert!(ev.iter().any(|e| e["event"] == "damaged" && e["message"].as_str().unwrap().contains("flipped.mcap")), "{ev:?}");
     let done = records(&results, "/windows").iter().filter(|w| w["status"] == "done").count();
     assert!((1..10).contains(&done), "{done} windows: only those before the damage");
+    // A rate that changes mid-file: replayed at its first rate up to the change, never mixed.
+    let mixed = d.join("mixed.mcap");
+    rewrite(&rec, &mixed, |b| {
+        if b.first_sample_time_ns >= 20_000_000_000 {
+            b.sample_rate_hz = 4096.0;
+        }
+    });
+    run_replay(&cfg, &mixed, &rig("mixed"), &d.join("run2"), &d.join("b2.json"));
+    let results = d.join("run2/results.mcap");
+    let ev = records(&results, "/source");
+    assert!(ev.iter().any(|e| e["event"] == "damaged" && e["message"].as_str().unwrap().contains("changes rate from 8192 Hz to 4096 Hz")), "{ev:?}");
+    let windows: Vec<_> = records(&results, "/windows").into_iter().filter(|w| w["status"] == "done").collect();
+    assert_eq!(windows.len(), 5, "20 s at 8192 Hz: {windows:?}");
+    assert_eq!(windows[4]["end_s"].as_f64(), Some(20.0));
     let _ = std::fs::remove_dir_all(&d);
 }

@@ -38,9 +38,10 @@ impl ReplaySource {
         if ins.channels.is_empty() {
             return Err(err(path, "no sample channels in the recording"));
         }
-        let rate_hz = ins.channels[0].rate_hz;
-        if let Some(c) = ins.channels.iter().find(|c| (c.rate_hz - rate_hz).abs() > 1e-9 * rate_hz) {
-            return Err(err(path, format!("channel {} is at {} Hz, {} at {} Hz: replay needs one rate (resample on import)", c.topic, c.rate_hz, ins.channels[0].topic, rate_hz)));
+        // The rate the recording starts at: a rate that changes later ends the replay there.
+        let rate_hz = ins.channels[0].first_rate_hz;
+        if let Some(c) = ins.channels.iter().find(|c| (c.first_rate_hz - rate_hz).abs() > 1e-9 * rate_hz) {
+            return Err(err(path, format!("channel {} is at {} Hz, {} at {} Hz: replay needs one rate (resample on import)", c.topic, c.first_rate_hz, ins.channels[0].topic, rate_hz)));
         }
         let channels = ins.channels.iter().map(|c| ChannelInfo { name: c.sensor.clone(), units: c.units.clone(), location: String::new() }).collect();
         let topics = ins.channels.iter().map(|c| c.topic.clone()).collect::<Vec<_>>();
@@ -79,6 +80,13 @@ impl ReplaySource {
                 Some(Err(e)) => {
                     // A truncated or damaged recording: keep every intact chunk already read.
                     let m = format!("{e}; replayed what was read before it ({:.3} s)", self.emitted as f64 / self.rate_hz + self.queues.iter().map(VecDeque::len).min().unwrap_or(0) as f64 / self.rate_hz);
+                    tracing::warn!("{m}");
+                    self.notice = Some(m);
+                    self.eof = true;
+                }
+                Some(Ok(RawMessage::Block { topic, block })) if (block.sample_rate_hz - self.rate_hz).abs() > 1e-9 * self.rate_hz => {
+                    // Never mix rates into one window: the replay ends where the rate changes.
+                    let m = format!("{}: {topic} changes rate from {} Hz to {} Hz at {} ns; replayed up to there (import it at one rate)", self.path.display(), self.rate_hz, block.sample_rate_hz, block.first_sample_time_ns);
                     tracing::warn!("{m}");
                     self.notice = Some(m);
                     self.eof = true;

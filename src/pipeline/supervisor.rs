@@ -1,7 +1,8 @@
 //! The supervisor of the worker pool: which worker is busy on which window since when, which
 //! workers are stalled or dead and must be replaced, and which windows no worker should take
 //! any more. A synchronous core ([`Supervisor::step`]) behind a mutex the workers and the app
-//! share ([`WorkerTable`]); the app's loop calls `step` on a timer and spawns the replacements.
+//! share ([`WorkerTable`]); the pool (`analyzer::Pool::supervise`, on the app's timer) calls
+//! `step` and spawns the replacements.
 //!
 //! - A worker busy on one window longer than the stall timeout is stalled: its window is
 //!   recorded as failed, the worker gets a new generation (the stalled thread, when it wakes,

@@ -21,7 +21,10 @@ pub struct ChannelReport {
     pub topic: String,
     pub sensor: String,
     pub units: String,
+    /// The rate of the last block (see `first_rate_hz` when it changes).
     pub rate_hz: f64,
+    /// The rate of the first block, Hz.
+    pub first_rate_hz: f64,
     pub samples: u64,
     pub blocks: u64,
     pub start_s: f64,
@@ -97,7 +100,7 @@ pub fn inspect(path: &Path) -> Result<Inspection, RecordingError> {
             RawMessage::Block { topic, block: b } => {
                 t0 = Some(t0.map_or(b.first_sample_time_ns, |t| t.min(b.first_sample_time_ns)));
                 let st = chans.entry(topic.clone()).or_insert_with(|| State {
-                    r: ChannelReport { topic: topic.clone(), sensor: b.sensor.clone(), units: b.units.clone(), rate_hz: b.sample_rate_hz, samples: 0, blocks: 0, start_s: 0.0, duration_s: 0.0, gaps: vec![], overlaps: vec![], out_of_order: 0, non_finite: 0 },
+                    r: ChannelReport { topic: topic.clone(), sensor: b.sensor.clone(), units: b.units.clone(), rate_hz: b.sample_rate_hz, first_rate_hz: b.sample_rate_hz, samples: 0, blocks: 0, start_s: 0.0, duration_s: 0.0, gaps: vec![], overlaps: vec![], out_of_order: 0, non_finite: 0 },
                     first_ns: b.first_sample_time_ns,
                     next_ns: None,
                     last_seq: None,
