@@ -9,7 +9,8 @@
 //! (so the publisher's first frame is not lost), turns a publisher silent for
 //! `source.live_timeout_s` into a `silent` event (every channel not-OK; the daemon keeps waiting)
 //! and hands frames to the windower without ever blocking the acquisition: when the pipeline
-//! is behind, frames are counted as overruns and dropped.
+//! is behind, frames are counted as overruns and dropped. Source events (rare) wait for room, so
+//! a not-OK notice is never lost.
 
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
@@ -227,13 +228,13 @@ impl LiveSource {
                             silent = true;
                             let m = format!("no frame on {} for {:.1} s: every channel is not OK; waiting for the publisher", ipc::frame_service_name(&self.rig), timeout.as_secs_f64());
                             tracing::warn!("{m}");
-                            let _ = tx.try_send(event("silent", m, true, true));
+                            let _ = tx.blocking_send(event("silent", m, true, true));
                         }
                     }
                     Some(Err(m)) => {
                         tracing::error!("{m}");
-                        if tx.try_send(event("rejected", m, false, false)).is_err() {
-                            overruns.fetch_add(1, Ordering::Relaxed);
+                        if tx.blocking_send(event("rejected", m, false, false)).is_err() {
+                            break;
                         }
                     }
                     Some(Ok(c)) => {
@@ -242,15 +243,15 @@ impl LiveSource {
                             silent = false;
                             let m = format!("frames on {} again", ipc::frame_service_name(&self.rig));
                             tracing::info!("{m}");
-                            let _ = tx.try_send(event("resumed", m, false, false));
+                            let _ = tx.blocking_send(event("resumed", m, false, false));
                         }
                         if let Some(m) = c.restarted {
                             tracing::warn!("{m}");
-                            let _ = tx.try_send(event("restarted", m, true, false));
+                            let _ = tx.blocking_send(event("restarted", m, true, false));
                         }
                         if let Some(m) = c.lost {
                             tracing::warn!("{m}");
-                            let _ = tx.try_send(event("gap", m, false, false));
+                            let _ = tx.blocking_send(event("gap", m, false, false));
                         }
                         if let Some(r) = raw.as_mut() {
                             r.write(&c.frame)?;
