@@ -167,9 +167,14 @@ fn broken_files_get_clear_messages() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "a 90-byte file declaring 1 TiB: {err}");
     assert!(err.contains("huge.mcap") && !err.contains("memory allocation"), "{err}");
-    // A truncated file still reports what it read before the cut.
+    // A truncated file still reports what it read before the cut, and every reader uses it.
     let j = inspect_json(&tmp("truncated.mcap"));
-    assert!(j["channels"][0]["samples"].as_u64().unwrap() > 100_000, "{}", j["channels"]);
+    let intact = j["channels"][0]["samples"].as_u64().unwrap();
+    assert!(intact > 100_000, "{}", j["channels"]);
+    let npy = tmp("truncated.npy");
+    let o = bin().args(["export", tmp("truncated.mcap").to_str().unwrap(), "--channel", "x", "--npy", npy.to_str().unwrap()]).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success() && err.contains(&format!("exporting the {intact} samples read before it")), "{err}");
     // An MCAP file with another schema.
     let p = tmp("other.mcap");
     let mut w = mcap::WriteOptions::new().create(std::io::BufWriter::new(std::fs::File::create(&p).unwrap())).unwrap();

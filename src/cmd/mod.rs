@@ -106,12 +106,13 @@ pub struct Loaded {
 /// One channel of an MCAP recording (`channel`: topic, with or without `/`, or sensor name;
 /// default the first sample channel), its rate, and the mean of its speed channel.
 fn load_mcap(file: &Path, channel: Option<&str>) -> Result<Loaded> {
-    use rotorwatch::recording::{RawMessage, RawReader};
+    use rotorwatch::recording::RawMessage;
     let (mut samples, mut rate, mut chosen) = (Vec::new(), None::<f64>, None::<String>);
     let (mut rpm_sum, mut rpm_n) = (0.0, 0usize);
     let mut topics = std::collections::BTreeSet::new();
-    for m in RawReader::open(file)? {
-        match m? {
+    let mut bad_rate = None;
+    let damage = rotorwatch::recording::read_intact(file, |m| {
+        match m {
             RawMessage::Block { topic, block } => {
                 topics.insert(topic.clone());
                 let matches = match (channel, &chosen) {
@@ -119,9 +120,10 @@ fn load_mcap(file: &Path, channel: Option<&str>) -> Result<Loaded> {
                     (None, None) => true,
                     (None, Some(t)) => *t == topic,
                 };
-                if matches {
+                if matches && bad_rate.is_none() {
                     if rate.is_some_and(|r| r != block.sample_rate_hz) {
-                        bail!("{}: channel {topic} changes rate to {} Hz at {} ns; `rotorwatch inspect` shows the problems", file.display(), block.sample_rate_hz, block.first_sample_time_ns);
+                        bad_rate = Some(format!("{}: channel {topic} changes rate to {} Hz at {} ns; `rotorwatch inspect` shows the problems", file.display(), block.sample_rate_hz, block.first_sample_time_ns));
+                        return;
                     }
                     rate = Some(block.sample_rate_hz);
                     chosen.get_or_insert(topic);
@@ -129,12 +131,20 @@ fn load_mcap(file: &Path, channel: Option<&str>) -> Result<Loaded> {
                 }
             }
             RawMessage::Speed { speed, .. } => {
-                if speed.speed_rpm.is_finite() {
+                if speed.speed_rpm.is_finite() && speed.speed_rpm > 0.0 {
                     rpm_sum += speed.speed_rpm;
                     rpm_n += 1;
                 }
             }
         }
+    })?;
+    if let Some(m) = bad_rate {
+        bail!("{m}");
+    }
+    if let Some(e) = damage {
+        // A truncated or damaged file: what came before the damage is usable, as inspect and
+        // replay read it.
+        eprintln!("warning: {e}; using the {} samples read before it", samples.len());
     }
     let Some(rate) = rate else {
         bail!("{}: no channel {} (channels: {})", file.display(), channel.unwrap_or("with samples"), topics.into_iter().collect::<Vec<_>>().join(", "));

@@ -8,7 +8,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use rotorwatch::dsp::resample::Resampler;
 use rotorwatch::recording::inspect::inspect;
-use rotorwatch::recording::{RawMessage, RawReader, RawWriter, SampleBlock, SpeedSample};
+use rotorwatch::recording::{RawMessage, RawWriter, SampleBlock, SpeedSample};
 use rotorwatch::sigfile::{read_csv_columns, read_mat, read_wav_channels, write_npy};
 
 /// Samples per written block (125 ms at 8192 Hz).
@@ -210,8 +210,8 @@ pub fn export(a: ExportArgs) -> Result<()> {
     let mut times = Vec::new();
     let mut values = Vec::new();
     let mut topics = std::collections::BTreeSet::new();
-    for m in RawReader::open(&a.file)? {
-        if let RawMessage::Block { topic, block } = m? {
+    let damage = rotorwatch::recording::read_intact(&a.file, |m| {
+        if let RawMessage::Block { topic, block } = m {
             topics.insert(topic.clone());
             if topic.trim_start_matches('/') == want || block.sensor == want {
                 let dt = 1.0 / block.sample_rate_hz;
@@ -222,6 +222,9 @@ pub fn export(a: ExportArgs) -> Result<()> {
                 }
             }
         }
+    })?;
+    if let Some(e) = damage {
+        eprintln!("warning: {e}; exporting the {} samples read before it", values.len());
     }
     if values.is_empty() {
         bail!("{}: no channel '{}' (channels: {})", a.file.display(), a.channel, topics.into_iter().collect::<Vec<_>>().join(", "));

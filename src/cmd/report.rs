@@ -17,7 +17,7 @@ use rotorwatch::dsp::cwt::{frequency_grid, CwtPlan, CwtScratch, Morlet, Padding}
 use rotorwatch::dsp::orders::SpeedSource;
 use rotorwatch::dsp::select::SelectConfig;
 use rotorwatch::plot::{self, LineChart, Panel, Series};
-use rotorwatch::recording::{RawMessage, RawReader};
+use rotorwatch::recording::RawMessage;
 use rustfft::FftPlanner;
 
 #[derive(Args, Debug)]
@@ -45,8 +45,8 @@ fn read_topics(path: &Path) -> Result<BTreeMap<String, Vec<(u64, serde_json::Val
 fn raw_window(path: &Path, t0: f64, t1: f64) -> Result<(f64, BTreeMap<String, Vec<f64>>)> {
     let mut rate = 0.0;
     let mut out: BTreeMap<String, Vec<f64>> = BTreeMap::new();
-    for m in RawReader::open(path)? {
-        if let RawMessage::Block { block, .. } = m? {
+    let damage = rotorwatch::recording::read_intact(path, |m| {
+        if let RawMessage::Block { block, .. } = m {
             rate = block.sample_rate_hz;
             let s0 = block.first_sample_time_ns as f64 * 1e-9;
             for (i, v) in block.samples.iter().enumerate() {
@@ -56,6 +56,10 @@ fn raw_window(path: &Path, t0: f64, t1: f64) -> Result<(f64, BTreeMap<String, Ve
                 }
             }
         }
+    })?;
+    if let Some(e) = damage {
+        // A raw recording cut by a kill -9: its intact part still draws.
+        eprintln!("warning: {e}; using what was read before it");
     }
     Ok((rate, out))
 }

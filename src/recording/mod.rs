@@ -360,6 +360,24 @@ impl RawReader {
     }
 }
 
+/// Every intact message of `path`, to `f`, in file order. A file damaged or truncated after its
+/// first message gives what came before the damage and `Ok(Some(the damage))`; one that yields
+/// nothing readable is an error.
+pub fn read_intact(path: &Path, mut f: impl FnMut(RawMessage)) -> Result<Option<RecordingError>, RecordingError> {
+    let mut any = false;
+    for m in RawReader::open(path)? {
+        match m {
+            Ok(m) => {
+                any = true;
+                f(m);
+            }
+            Err(e) if any => return Ok(Some(e)),
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(None)
+}
+
 /// A record that does not parse: an error naming the file.
 fn damaged(path: &Path, what: String) -> RecordingError {
     RecordingError::Mcap { path: path.into(), source: mcap::McapError::Io(std::io::Error::new(std::io::ErrorKind::InvalidData, what)) }
