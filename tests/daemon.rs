@@ -688,7 +688,7 @@ fn the_study_tracking_path_gives_the_daemon_alerts_for_the_same_observations() {
                         imfs: t["imfs"].as_array().unwrap().iter().map(|i| i.as_u64().unwrap() as usize - 1).collect(),
                         quality: t["quality"].as_str().map_or(Ok(()), |q| Err(q.to_string())),
                     };
-                    ChannelResult { name: name.to_string(), obs, fft: vec![], cwt: vec![], spectrum_hz: vec![], spectrum_raw: vec![], spectrum_band: vec![], scalogram: vec![] }
+                    ChannelResult::of(name, obs)
                 })
                 .collect();
             (info, results)

@@ -61,9 +61,8 @@ pub fn run(a: AlertsArgs) -> Result<()> {
                     continue;
                 }
             };
-            if !super::print_line(&line)? {
-                return Ok(()); // stdout closed (| head): done
-            }
+            // A closed stdout (| head) ends the process quietly: SIGPIPE is at its default.
+            println!("{line}");
             n += 1;
             if a.count.is_some_and(|c| n >= c) {
                 return Ok(());

@@ -16,22 +16,10 @@ pub mod simulate;
 pub mod study;
 pub mod twin;
 
-use std::io::Write;
 use std::path::Path;
 
 use anyhow::{bail, Result};
 use rotorwatch::sigfile::read_signal;
-
-/// Writes one line to stdout and flushes it; `Ok(false)` once stdout is closed (a reader such
-/// as `head` exited), which ends a command quietly instead of panicking.
-pub fn print_line(line: &str) -> Result<bool> {
-    let mut out = std::io::stdout().lock();
-    match writeln!(out, "{line}").and_then(|_| out.flush()) {
-        Ok(()) => Ok(true),
-        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(false),
-        Err(e) => Err(e.into()),
-    }
-}
 
 /// An error that ends a command with a given exit status (e.g. `inspect`: 1 problems found,
 /// 2 unreadable); other errors exit 1.

@@ -338,7 +338,7 @@ fn track(sc: &Scenario, an: &mut WindowAnalyzer, windows: usize, cfg: &DaemonCon
             let w = an.analyze(x, Speed::Known { hz: rpm / 60.0, source: SpeedSource::Channel }, prev[c].as_deref())?;
             prev[c] = Some(w.selection.chosen.clone());
             let obs = observation(&at, &w);
-            results.push(ChannelResult { name: names[c].clone(), obs, fft: w.fft, cwt: w.cwt, spectrum_hz: vec![], spectrum_raw: vec![], spectrum_band: vec![], scalogram: vec![] });
+            results.push(ChannelResult::of(&names[c], obs));
         }
         judged.push((info, results));
     }

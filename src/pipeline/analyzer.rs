@@ -40,6 +40,13 @@ pub struct ChannelResult {
     pub scalogram: Vec<f32>,
 }
 
+impl ChannelResult {
+    /// The result of an observation alone (no orders or spectra to record).
+    pub fn of(name: &str, obs: Observation) -> Self {
+        Self { name: name.into(), obs, fft: vec![], cwt: vec![], spectrum_hz: vec![], spectrum_raw: vec![], spectrum_band: vec![], scalogram: vec![] }
+    }
+}
+
 /// A worker's report: one channel of one window (the work unit), or a failed window.
 #[derive(Debug)]
 pub enum Outcome {
@@ -79,7 +86,7 @@ pub fn observation(at: &WindowPlace, a: &WindowAnalysis) -> Observation {
 
 fn bad(ch: &str, at: &WindowPlace, speed_rpm: f64, reason: String) -> ChannelResult {
     let obs = Observation { window_seq: at.seq, start_s: at.start_s, end_s: at.end_s, rpm: speed_rpm, v1: Vector::new(0.0, 0.0), v2: Vector::new(0.0, 0.0), fft_2x: 0.0, coherence_2x: 0.0, imfs: vec![], quality: Err(reason) };
-    ChannelResult { name: ch.into(), obs, fft: vec![], cwt: vec![], spectrum_hz: vec![], spectrum_raw: vec![], spectrum_band: vec![], scalogram: vec![] }
+    ChannelResult::of(ch, obs)
 }
 
 /// One worker's analysis state: the window analyzer (sharing the pool's CEEMDAN plan), the CWT

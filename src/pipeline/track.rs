@@ -246,7 +246,7 @@ mod tests {
         let i = info(seq);
         let quality = if amp2.is_nan() { Err("non-finite sample at index 0".to_string()) } else { Ok(()) };
         let obs = Observation { window_seq: seq, start_s: i.start_s, end_s: i.end_s, rpm: 2000.0, v1: Vector::new(5e-6, 0.0), v2: Vector::new(if amp2.is_nan() { 0.0 } else { amp2 }, 0.0), fft_2x: 0.0, coherence_2x: 1.0, imfs: vec![3], quality };
-        let result = ChannelResult { name: CH[channel].into(), obs, fft: vec![], cwt: vec![], spectrum_hz: vec![], spectrum_raw: vec![], spectrum_band: vec![], scalogram: vec![] };
+        let result = ChannelResult::of(CH[channel], obs);
         TrackInput::Outcome(Outcome::Unit { seq, channel, result: Box::new(result), processing_s: 0.1, worker: channel })
     }
 
