@@ -10,6 +10,7 @@ use crate::dsp::ceemdan::{CeemdanConfig, Formulation};
 use crate::dsp::emd::{SiftConfig, StopRule};
 use crate::dsp::orders::Ridge;
 use crate::monitor::TrackerConfig;
+use crate::ranges::{int, real, KeyRange};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -84,7 +85,8 @@ pub struct WindowSection {
     pub hop_s: f64,
     /// Channels analysed; empty: every channel in metres (displacement).
     pub channels: Vec<String>,
-    /// Frames buffered between the source and the windower, s (at 8 frames per s).
+    /// Samples buffered between the source and the windower, s of 8192 Hz frames (see
+    /// [`DaemonConfig::ring_frames`]).
     pub ring_capacity_s: f64,
 }
 
@@ -200,6 +202,43 @@ pub enum ConfigError {
     Invalid { path: String, key: String, value: String, reason: String },
 }
 
+/// Every numeric key's documented range (docs/ranges.md is printed from it). Ranges that
+/// depend on another key or on the source's rate are checked after these, in
+/// [`DaemonConfig::validate`] and at start-up.
+pub const RANGES: &[KeyRange] = &[
+    real("daemon.baseline_save_interval_s", 1.0, 86400.0, "s"),
+    real("daemon.counters_interval_s", 1.0, 86400.0, "s"),
+    int("source.frame_samples", 16, 65536),
+    real("source.live_timeout_s", 0.1, 3600.0, "s"),
+    // At 8192 Hz, 1024..=32768 samples: what the window service carries. A source at another
+    // rate is checked at start-up, naming its rate.
+    real("window.length_s", 0.125, 4.0, "s"),
+    // And at most 4 x window.length_s.
+    real("window.hop_s", 0.01, 16.0, "s"),
+    // And at least window.length_s + window.hop_s; 600 s of 32 channels at 8192 Hz is 629 MB.
+    real("window.ring_capacity_s", 1.0, 600.0, "s"),
+    int("analysis.ensemble", 2, 1000),
+    real("analysis.noise", 0.001, 2.0, "x std"),
+    int("analysis.max_sifts", 1, 1000),
+    int("analysis.max_imfs", 0, 20),
+    int("workers.count", 0, crate::ipc::MAX_WORKERS as u64),
+    int("workers.threads_per_worker", 1, 64),
+    int("workers.queue_windows", 1, crate::ipc::WINDOW_BUFFER as u64),
+    real("workers.stall_timeout_s", 1.0, 86400.0, "s"),
+    real("tracker.band_rpm", 1.0, 2000.0, "rpm"),
+    int("tracker.learn_windows", 2, 1000),
+    real("tracker.scatter_factor", 0.0, 100.0, ""),
+    real("tracker.rel_radius", 0.0, 10.0, ""),
+    real("tracker.abs_radius_m", 0.0, 1e-3, "m"),
+    real("tracker.danger_factor", 1.01, 100.0, ""),
+    int("tracker.m", 1, 64),
+    int("tracker.n", 1, 64),
+    int("tracker.clear_windows", 1, 1000),
+    real("tracker.hysteresis", 0.01, 1.0, ""),
+    real("tracker.silent_rms_m", 0.0, 1e-3, "m"),
+    real("tracker.min_coherence_2x", 0.0, 0.99, ""),
+];
+
 /// Largest window the shared-memory layout carries, samples per channel.
 pub const MAX_WINDOW_SAMPLES: usize = crate::ipc::MAX_SAMPLES;
 
@@ -223,6 +262,13 @@ impl DaemonConfig {
         let workers = if self.workers.count == 0 { cores.min(crate::ipc::MAX_WORKERS) } else { self.workers.count };
         let threads = self.workers.threads_per_worker.min((cores / workers).max(1));
         (workers, threads)
+    }
+
+    /// Frames the source may run ahead of the windower: `window.ring_capacity_s` of
+    /// `source.frame_samples`-sample frames at 8192 Hz. Memory is this times the frame's
+    /// samples, channels and 4 bytes, whatever the source's rate.
+    pub fn ring_frames(&self) -> usize {
+        ((self.window.ring_capacity_s * 8192.0 / self.source.frame_samples as f64).ceil() as usize).max(2)
     }
 
     /// The decomposition these settings name, if they are valid.
@@ -255,33 +301,22 @@ impl DaemonConfig {
         if d.rig.is_empty() || d.rig.len() > 24 || !d.rig.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
             return bad("daemon.rig", format!("{:?}", d.rig), "must be 1-24 characters of [A-Za-z0-9_-]");
         }
-        for (k, v) in [("daemon.baseline_save_interval_s", d.baseline_save_interval_s), ("daemon.counters_interval_s", d.counters_interval_s)] {
-            if !(v.is_finite() && v > 0.0) {
-                return bad(k, v.to_string(), "must be > 0 s");
-            }
+        if let Err((key, value, reason)) = crate::ranges::check(self, RANGES) {
+            return bad(&key, value, &reason);
         }
         let s = &self.source;
         if s.kind == SourceKind::Replay && s.replay.is_none() {
             return bad("source.replay", "(none)".into(), "a replay source needs a recording");
         }
-        if !(s.live_timeout_s.is_finite() && (0.1..=3600.0).contains(&s.live_timeout_s)) {
-            return bad("source.live_timeout_s", s.live_timeout_s.to_string(), "must be 0.1..=3600 s");
-        }
-        if !(16..=65536).contains(&s.frame_samples) {
-            return bad("source.frame_samples", s.frame_samples.to_string(), "must be 16..=65536");
-        }
         let w = &self.window;
-        if !(w.length_s.is_finite() && w.length_s > 0.0) {
-            return bad("window.length_s", w.length_s.to_string(), "must be > 0 s");
-        }
-        if !(w.hop_s.is_finite() && w.hop_s > 0.0 && w.hop_s <= 4.0 * w.length_s) {
-            return bad("window.hop_s", w.hop_s.to_string(), "must be in (0, 4 x length_s]");
+        if w.hop_s > 4.0 * w.length_s {
+            return bad("window.hop_s", w.hop_s.to_string(), "must be at most 4 x window.length_s");
         }
         if w.channels.len() > crate::ipc::MAX_CHANNELS {
             return bad("window.channels", format!("{:?}", w.channels), &format!("at most {} channels", crate::ipc::MAX_CHANNELS));
         }
-        if !(w.ring_capacity_s.is_finite() && w.ring_capacity_s >= w.length_s + w.hop_s && w.ring_capacity_s <= 3600.0) {
-            return bad("window.ring_capacity_s", w.ring_capacity_s.to_string(), "must hold at least one window and one hop, and at most 3600 s");
+        if w.ring_capacity_s < w.length_s + w.hop_s {
+            return bad("window.ring_capacity_s", w.ring_capacity_s.to_string(), "must hold at least one window and one hop (window.length_s + window.hop_s)");
         }
         let decomposition = match self.decomposition() {
             Ok(d) => d,
@@ -289,22 +324,12 @@ impl DaemonConfig {
         };
         // The noise plan is the daemon's largest allocation: estimated here for 8192 Hz windows,
         // so check-config refuses what start-up could not build.
-        let need = crate::dsp::ceemdan::plan_bytes((w.length_s * 8192.0).round() as usize, &decomposition);
+        // Each worker holds its own plan.
+        let (workers, _) = self.worker_layout();
+        let plan = crate::dsp::ceemdan::plan_bytes((w.length_s * 8192.0).round() as usize, &decomposition);
+        let need = plan.saturating_mul(workers as u64);
         if need > crate::dsp::ceemdan::MAX_PLAN_BYTES {
-            return bad("analysis.ensemble", self.analysis.ensemble.to_string(), &format!("needs a noise plan of about {:.1} GB for {} s windows at 8192 Hz, more than {:.0} GB", need as f64 / 1e9, w.length_s, crate::dsp::ceemdan::MAX_PLAN_BYTES as f64 / 1e9));
-        }
-        let k = &self.workers;
-        if k.count > crate::ipc::MAX_WORKERS {
-            return bad("workers.count", k.count.to_string(), &format!("must be 0..={}", crate::ipc::MAX_WORKERS));
-        }
-        if !(1..=64).contains(&k.threads_per_worker) {
-            return bad("workers.threads_per_worker", k.threads_per_worker.to_string(), "must be 1..=64");
-        }
-        if !(1..=crate::ipc::WINDOW_BUFFER).contains(&k.queue_windows) {
-            return bad("workers.queue_windows", k.queue_windows.to_string(), &format!("must be 1..={}", crate::ipc::WINDOW_BUFFER));
-        }
-        if !(k.stall_timeout_s.is_finite() && (1.0..=86400.0).contains(&k.stall_timeout_s)) {
-            return bad("workers.stall_timeout_s", k.stall_timeout_s.to_string(), "must be 1..=86400 s");
+            return bad("analysis.ensemble", self.analysis.ensemble.to_string(), &format!("needs noise plans of about {:.1} GB ({workers} worker(s) x {:.2} GB for {} s windows at 8192 Hz, analysis.max_imfs = {}), more than {:.0} GB", need as f64 / 1e9, plan as f64 / 1e9, w.length_s, self.analysis.max_imfs, crate::dsp::ceemdan::MAX_PLAN_BYTES as f64 / 1e9));
         }
         if let Err((key, value, reason)) = self.tracker.validate() {
             return bad(&key, value, &reason);
@@ -346,6 +371,59 @@ impl DaemonConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Keys other keys must follow for one value to be valid (a window of 4 s needs a ring
+    /// that holds it and a hop).
+    pub(crate) fn companions(key: &str, value: f64) -> Vec<(&'static str, f64)> {
+        match (key, value) {
+            ("window.length_s", v) if v < 1.0 => vec![("window.hop_s", v)],
+            ("window.hop_s", v) if v > 4.0 => vec![("window.ring_capacity_s", 4.0 + v)],
+            ("window.ring_capacity_s", v) if v < 8.0 => vec![("window.length_s", v / 2.0), ("window.hop_s", v / 2.0)],
+            ("tracker.m", v) => vec![("tracker.n", v.max(3.0))],
+            ("tracker.n", v) if v < 2.0 => vec![("tracker.m", v)],
+            // One worker: the plans of one per core would outgrow the memory limit on a big host.
+            ("analysis.ensemble", _) => vec![("workers.count", 1.0)],
+            _ => vec![],
+        }
+    }
+
+    /// A configuration text with `key` = `value` and its companions.
+    pub(crate) fn with_key(key: &str, value: f64, integer: bool) -> String {
+        let mut t = toml::Table::new();
+        for (k, v) in std::iter::once((key, value)).chain(companions(key, value)) {
+            let (section, name) = k.split_once('.').unwrap();
+            let v = if integer && k == key || matches!(k, "tracker.n" | "tracker.m" | "workers.count") { toml::Value::Integer(v as i64) } else { toml::Value::Float(v) };
+            t.entry(section).or_insert_with(|| toml::Value::Table(toml::Table::new())).as_table_mut().unwrap().insert(name.into(), v);
+        }
+        toml::to_string(&t).unwrap()
+    }
+
+    #[test]
+    fn every_range_is_accepted_at_both_ends_and_refused_beyond_naming_the_key() {
+        for r in RANGES {
+            for v in [r.min, r.max] {
+                let text = with_key(r.key, v, r.integer);
+                DaemonConfig::parse(&text, "c.toml").unwrap_or_else(|e| panic!("{} = {v} is in the documented range: {e}\n{text}", r.key));
+            }
+            let step = if r.integer { 1.0 } else { (r.max - r.min) * 1e-3 };
+            for v in [r.min - step, r.max + step, f64::NAN, f64::INFINITY] {
+                if r.integer && (v < 0.0 || !v.is_finite()) {
+                    continue; // not a value of an unsigned key: serde refuses it as a type error
+                }
+                let e = DaemonConfig::parse(&with_key(r.key, v, r.integer), "c.toml").expect_err(&format!("{} = {v}", r.key)).to_string();
+                assert!(e.contains(r.key) && e.contains("c.toml"), "{} = {v}: {e}", r.key);
+            }
+        }
+    }
+
+    #[test]
+    fn the_ranges_page_is_the_tables() {
+        let page = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/docs/ranges.md")).unwrap_or_default();
+        if page != crate::ranges::page() {
+            std::fs::write(concat!(env!("CARGO_MANIFEST_DIR"), "/docs/ranges.md.new"), crate::ranges::page()).unwrap();
+            panic!("docs/ranges.md differs from the tables: docs/ranges.md.new is what they say");
+        }
+    }
 
     #[test]
     fn defaults_validate_and_errors_name_the_key() {

@@ -12,6 +12,7 @@
 //! - [`plot`]: PNG figures (scalograms) with an embedded font.
 //! - [`recording`]: the MCAP recording format (CDR sample blocks), writer and streaming reader.
 //! - [`config`]: the daemon configuration (TOML), one validation path.
+//! - [`ranges`]: documented ranges of numeric keys, checked and printed from one table.
 //! - [`ipc`]: iceoryx2 services, the window and alert message layouts (public contract).
 //! - [`pipeline`]: the runtime (source thread, windower, worker pool, results and alerts).
 //! - [`monitor`]: pure baseline and alarm state machines (observation in, decision out).
@@ -25,5 +26,6 @@ pub mod recording;
 pub mod twin;
 pub mod monitor;
 pub mod config;
+pub mod ranges;
 pub mod ipc;
 pub mod pipeline;

@@ -703,10 +703,11 @@ fn the_study_tracking_path_gives_the_daemon_alerts_for_the_same_observations() {
 }
 
 /// A bit flipped in a recording: `inspect` exits 1 naming the damage, and `run --replay`
-/// analyses only what came before it (nothing of the damaged chunk), records the damage on
-/// `/source` naming the file, and finishes its files.
+/// records the skipped chunk on `/source` naming the file, makes no window across the hole
+/// (the windower's gap notice marks it), analyses the windows on both sides, and finishes its
+/// files.
 #[test]
-fn a_damaged_recording_replays_up_to_the_damage_and_says_so() {
+fn a_damaged_recording_replays_around_the_damage_and_says_so() {
     let d = dir("flip");
     let cfg = light_config(&d, "");
     let (_, rec) = simulated(&d, 40.0, 1000.0);
@@ -715,14 +716,22 @@ fn a_damaged_recording_replays_up_to_the_damage_and_says_so() {
     bytes[at] ^= 0x08;
     let bad = d.join("flipped.mcap");
     std::fs::write(&bad, &bytes).unwrap();
-    let o = bin().args(["inspect", bad.to_str().unwrap()]).output().unwrap();
+    let o = bin().args(["inspect", bad.to_str().unwrap(), "--json"]).output().unwrap();
     assert_eq!(o.status.code(), Some(1), "{}", String::from_utf8_lossy(&o.stdout));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    // The hole, as inspect sees it in the first channel (seconds from the file's start).
+    let gap = &j["channels"][0]["gaps"][0];
+    let (hole0, hole1) = (gap["at_s"].as_f64().unwrap(), gap["at_s"].as_f64().unwrap() + gap["length_s"].as_f64().unwrap());
+    assert!(hole1 - hole0 > 1.0 && hole1 < 40.0, "{j}");
     run_replay(&cfg, &bad, &rig("flip"), &d.join("run"), &d.join("b.json"));
     let results = d.join("run/results.mcap");
     let ev = records(&results, "/source");
-    assert!(ev.iter().any(|e| e["event"] == "damaged" && e["message"].as_str().unwrap().contains("flipped.mcap")), "{ev:?}");
-    let done = records(&results, "/windows").iter().filter(|w| w["status"] == "done").count();
-    assert!((1..10).contains(&done), "{done} windows: only those before the damage");
+    assert!(ev.iter().any(|e| e["event"] == "damaged" && e["message"].as_str().unwrap().contains("flipped.mcap") && e["message"].as_str().unwrap().contains("CRC")), "{ev:?}");
+    assert!(ev.iter().any(|e| e["event"] == "gap"), "the window across the hole is marked: {ev:?}");
+    let done: Vec<(f64, f64)> = records(&results, "/windows").iter().filter(|w| w["status"] == "done").map(|w| (w["start_s"].as_f64().unwrap(), w["end_s"].as_f64().unwrap())).collect();
+    assert!(done.iter().all(|&(a, b)| b <= hole0 + 1e-6 || a >= hole1 - 1e-6), "no window spans the hole {hole0}..{hole1} s: {done:?}");
+    assert!(done.iter().any(|w| w.1 <= hole0) && done.iter().any(|w| w.0 >= hole1), "windows on both sides of the hole: {done:?}");
+    assert!(done.len() < 10, "{done:?}");
     // A rate that changes mid-file: replayed at its first rate up to the change, never mixed.
     let mixed = d.join("mixed.mcap");
     rewrite(&rec, &mixed, |b| {

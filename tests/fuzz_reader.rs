@@ -2,7 +2,8 @@
 //! recordings: `rotorwatch simulate` output, a CWRU file imported (when ../shared/data is
 //! there) and an MCAP written by Python's mcap library (when the peer venv is there).
 //!
-//! Each mutant is read to its end by `RawReader` and inspected; a panic is a failure, and the
+//! Each mutant is read to its end by `RawReader` and inspected; a panic is a failure, a message
+//! read that the original file does not hold (silent corruption) is a failure, and the
 //! whole process runs under an address-space limit (2 GiB), so an allocation a file declares
 //! cannot go through unnoticed: it would abort the test. Mutations follow the MCAP structure
 //! (records are opcode + u64 length): bit flips, bytes set, truncation, ranges duplicated or
@@ -19,7 +20,7 @@ use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use rotorwatch::recording::{inspect::inspect, RawReader};
+use rotorwatch::recording::{inspect::inspect, RawMessage, RawReader};
 
 /// xorshift64*: deterministic, no crate.
 struct Rng(u64);
@@ -108,11 +109,19 @@ fn mutate(base: &[u8], rng: &mut Rng) -> Vec<u8> {
     b
 }
 
-/// Reads `path` to its end and inspects it; returns how many messages were read.
-fn read_all(path: &Path) -> usize {
-    let n = RawReader::open(path).map(|r| r.take_while(Result::is_ok).count()).unwrap_or(0);
+/// A message's identity: its every field, hashed.
+fn key(m: &RawMessage) -> u64 {
+    use std::hash::{Hash, Hasher};
+    let mut h = std::collections::hash_map::DefaultHasher::new();
+    format!("{m:?}").hash(&mut h);
+    h.finish()
+}
+
+/// Reads `path` to its end and inspects it; returns the messages read, as keys.
+fn read_all(path: &Path) -> Vec<u64> {
+    let keys = RawReader::open(path).map(|r| r.filter_map(Result::ok).map(|m| key(&m)).collect()).unwrap_or_default();
     let _ = inspect(path);
-    n
+    keys
 }
 
 fn limit_address_space(bytes: u64) {
@@ -172,14 +181,27 @@ fn mutants_of_real_recordings_never_crash_the_reader_or_inspect() {
     for (k, base) in bases.iter().enumerate() {
         let bytes = std::fs::read(base).unwrap();
         let intact = read_all(base);
+        let known: std::collections::HashSet<u64> = intact.iter().copied().collect();
         let mut rng = Rng(0x9E37_79B9_7F4A_7C15 ^ (k as u64 + 1));
         let (mut full, mut partial) = (0, 0);
         for case in 0..cases {
             let m = mutate(&bytes, &mut rng);
             std::fs::write(&mutant, &m).unwrap();
             match catch_unwind(AssertUnwindSafe(|| read_all(&mutant))) {
-                Ok(n) if n == intact => full += 1,
-                Ok(_) => partial += 1,
+                Ok(got) => {
+                    // No silent corruption: every message read is one the file really holds.
+                    if let Some(i) = got.iter().position(|g| !known.contains(g)) {
+                        let keep = reg.join(format!("changed_{}_{case}.mcap", base.file_stem().unwrap().to_string_lossy()));
+                        std::fs::create_dir_all(&reg).unwrap();
+                        std::fs::write(&keep, &m).unwrap();
+                        panic!("mutant {case} of {}: message {i} read is not in the original; saved {}", base.display(), keep.display());
+                    }
+                    if got == intact {
+                        full += 1
+                    } else {
+                        partial += 1
+                    }
+                }
                 Err(_) => {
                     let keep = reg.join(format!("crash_{}_{case}.mcap", base.file_stem().unwrap().to_string_lossy()));
                     std::fs::create_dir_all(&reg).unwrap();
@@ -189,7 +211,7 @@ fn mutants_of_real_recordings_never_crash_the_reader_or_inspect() {
             }
             total += 1;
         }
-        eprintln!("{}: {cases} mutants ({} bytes, {intact} messages intact): {full} read whole, {partial} stopped early", base.display(), bytes.len());
+        eprintln!("{}: {cases} mutants ({} bytes, {} messages intact): {full} read whole, {partial} in part", base.display(), bytes.len(), intact.len());
     }
     eprintln!("{total} mutants, {} crashes", crashes.len());
     assert!(crashes.is_empty(), "crashing inputs saved: {crashes:?}");

@@ -148,16 +148,17 @@ fn broken_files_get_clear_messages() {
         let want = if name == "truncated.mcap" { 1 } else { 2 };
         assert_eq!(o.status.code(), Some(want), "{name}: {out}{err}");
     }
-    // A flipped bit in a chunk: the CRC check stops the read there and inspect says so (exit 1),
-    // under an address-space limit (nothing a file declares is allocated unchecked).
+    // A flipped bit in a chunk: the CRC check skips that chunk and inspect names it (exit 1),
+    // with the gap it leaves, and reads the rest.
     let mut flipped = bytes.clone();
-    let mid = flipped.len() / 3;
-    flipped[mid] ^= 0x04;
+    let &(at, len) = chunk_offsets(&bytes).last().unwrap();
+    flipped[at + len / 2] ^= 0x04;
     let p = tmp("flipped.mcap");
     std::fs::write(&p, &flipped).unwrap();
     let j = inspect_json(&p);
     assert_eq!(j["verdict"], "problems", "{j}");
-    assert!(j["problems"][0].as_str().unwrap().starts_with("read stopped"), "{j}");
+    let first = j["problems"][0].as_str().unwrap();
+    assert!(first.contains("CRC") && first.contains("bytes skipped") && first.contains("/rig/x"), "{j}");
     let huge = tmp("huge.mcap");
     let mut h = b"\x89MCAP0\r\n\x01".to_vec();
     h.extend_from_slice(&(1u64 << 40).to_le_bytes());
@@ -174,7 +175,7 @@ fn broken_files_get_clear_messages() {
     let npy = tmp("truncated.npy");
     let o = bin().args(["export", tmp("truncated.mcap").to_str().unwrap(), "--channel", "x", "--npy", npy.to_str().unwrap()]).output().unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(o.status.success() && err.contains(&format!("exporting the {intact} samples read before it")), "{err}");
+    assert!(o.status.success() && err.contains(&format!("exporting the {intact} samples that read intact")), "{err}");
     // An MCAP file with another schema.
     let p = tmp("other.mcap");
     let mut w = mcap::WriteOptions::new().create(std::io::BufWriter::new(std::fs::File::create(&p).unwrap())).unwrap();
@@ -188,6 +189,41 @@ fn broken_files_get_clear_messages() {
     let o = bin().args(["export", good.to_str().unwrap(), "--channel", "nope", "--csv", tmp("x.csv").to_str().unwrap()]).output().unwrap();
     let e = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && e.contains("no channel 'nope'") && e.contains("/rig/x"), "{e}");
+}
+
+/// Offsets of the chunk records (opcode 0x06) in an MCAP file's data section.
+fn chunk_offsets(b: &[u8]) -> Vec<(usize, usize)> {
+    let (mut i, mut out) = (8, Vec::new());
+    while i + 9 <= b.len() && b[i] != 0x0F {
+        let len = u64::from_le_bytes(b[i + 1..i + 9].try_into().unwrap()) as usize;
+        if b[i] == 0x06 {
+            out.push((i, 9 + len));
+        }
+        i += 9 + len;
+    }
+    out
+}
+
+#[test]
+fn a_bit_flip_in_any_chunk_is_named_by_inspect_with_exit_1() {
+    let p = tmp("noisy.mcap");
+    let mut rng = rotorwatch::dsp::rng::Rng::new(9);
+    let blocks: Vec<_> = (0..600).map(|k| (k as u64 * 125_000_000, 8192.0, (0..1024).map(|_| rng.gaussian() as f32).collect())).collect();
+    write(&p, &blocks, true);
+    let bytes = std::fs::read(&p).unwrap();
+    let chunks = chunk_offsets(&bytes);
+    assert!(chunks.len() >= 3, "{chunks:?}");
+    for (k, &(at, len)) in chunks.iter().enumerate() {
+        // A bit in the chunk's last quarter: inside its compressed records.
+        let mut b = bytes.clone();
+        b[at + len * 3 / 4] ^= 0x02;
+        let q = tmp(&format!("noisy-flip{k}.mcap"));
+        std::fs::write(&q, &b).unwrap();
+        let j = inspect_json(&q);
+        assert_eq!(j["verdict"], "problems", "chunk {k}: {j}");
+        let named = j["problems"].as_array().unwrap().iter().any(|p| p.as_str().unwrap().contains(&format!("byte {at}: a chunk fails")));
+        assert!(named, "chunk {k} at byte {at}: {}", j["problems"]);
+    }
 }
 
 #[test]

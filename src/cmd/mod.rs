@@ -95,11 +95,14 @@ pub struct Loaded {
 /// default the first sample channel), its rate, and the mean of its speed channel.
 fn load_mcap(file: &Path, channel: Option<&str>) -> Result<Loaded> {
     use rotorwatch::recording::RawMessage;
-    let (mut samples, mut rate, mut chosen) = (Vec::new(), None::<f64>, None::<String>);
+    // Contiguous stretches of the chosen channel, (first sample time ns, samples): a hole (a
+    // skipped chunk, a gap in the recording) is never spliced over.
+    let mut stretches: Vec<(u64, Vec<f64>)> = Vec::new();
+    let (mut rate, mut chosen, mut next_ns) = (None::<f64>, None::<String>, None::<f64>);
     let (mut rpm_sum, mut rpm_n) = (0.0, 0usize);
     let mut topics = std::collections::BTreeSet::new();
     let mut bad_rate = None;
-    let damage = rotorwatch::recording::read_intact(file, |m| {
+    let problems = rotorwatch::recording::read_intact(file, |m| {
         match m {
             RawMessage::Block { topic, block } => {
                 topics.insert(topic.clone());
@@ -113,9 +116,15 @@ fn load_mcap(file: &Path, channel: Option<&str>) -> Result<Loaded> {
                         bad_rate = Some(format!("{}: channel {topic} changes rate to {} Hz at {} ns; `rotorwatch inspect` shows the problems", file.display(), block.sample_rate_hz, block.first_sample_time_ns));
                         return;
                     }
+                    let period_ns = 1e9 / block.sample_rate_hz;
+                    let t = block.first_sample_time_ns as f64;
+                    if next_ns.is_none_or(|n| (t - n).abs() > 0.5 * period_ns) {
+                        stretches.push((block.first_sample_time_ns, Vec::new()));
+                    }
+                    next_ns = Some(t + block.samples.len() as f64 * period_ns);
                     rate = Some(block.sample_rate_hz);
                     chosen.get_or_insert(topic);
-                    samples.extend(block.samples.iter().map(|&v| v as f64));
+                    stretches.last_mut().expect("a stretch").1.extend(block.samples.iter().map(|&v| v as f64));
                 }
             }
             RawMessage::Speed { speed, .. } => {
@@ -129,14 +138,19 @@ fn load_mcap(file: &Path, channel: Option<&str>) -> Result<Loaded> {
     if let Some(m) = bad_rate {
         bail!("{m}");
     }
-    if let Some(e) = damage {
-        // A truncated or damaged file: what came before the damage is usable, as inspect and
-        // replay read it.
-        eprintln!("warning: {e}; using the {} samples read before it", samples.len());
+    for e in &problems {
+        // A truncated or damaged file: its intact parts are usable, as inspect and replay read
+        // them.
+        eprintln!("warning: {e}");
     }
     let Some(rate) = rate else {
         bail!("{}: no channel {} (channels: {})", file.display(), channel.unwrap_or("with samples"), topics.into_iter().collect::<Vec<_>>().join(", "));
     };
+    let n_stretches = stretches.len();
+    let (first_ns, samples) = stretches.into_iter().max_by_key(|s| s.1.len()).expect("a channel with samples has a stretch");
+    if n_stretches > 1 {
+        eprintln!("warning: {}: channel {} has {n_stretches} stretches with holes between them; using the longest, {:.3} s from {first_ns} ns", file.display(), chosen.unwrap_or_default(), samples.len() as f64 / rate);
+    }
     Ok(Loaded { samples, rate, speed_rpm: (rpm_n > 0).then(|| rpm_sum / rpm_n as f64) })
 }
 

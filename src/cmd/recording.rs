@@ -223,8 +223,12 @@ pub fn export(a: ExportArgs) -> Result<()> {
             }
         }
     })?;
-    if let Some(e) = damage {
-        eprintln!("warning: {e}; exporting the {} samples read before it", values.len());
+    for e in &damage {
+        eprintln!("warning: {e}");
+    }
+    if !damage.is_empty() {
+        // Each sample keeps its own time, so a skipped stretch shows as a jump in the times.
+        eprintln!("warning: exporting the {} samples that read intact", values.len());
     }
     if values.is_empty() {
         bail!("{}: no channel '{}' (channels: {})", a.file.display(), a.channel, topics.into_iter().collect::<Vec<_>>().join(", "));

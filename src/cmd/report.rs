@@ -57,9 +57,9 @@ fn raw_window(path: &Path, t0: f64, t1: f64) -> Result<(f64, BTreeMap<String, Ve
             }
         }
     })?;
-    if let Some(e) = damage {
-        // A raw recording cut by a kill -9: its intact part still draws.
-        eprintln!("warning: {e}; using what was read before it");
+    for e in &damage {
+        // A raw recording cut by a kill -9 or with a damaged chunk: its intact part still draws.
+        eprintln!("warning: {e}");
     }
     Ok((rate, out))
 }

@@ -112,35 +112,12 @@ impl Default for TrackerConfig {
 }
 
 impl TrackerConfig {
-    /// Range checks; `Err((key, value, reason))`.
+    /// The checks that tie keys together; `Err((key, value, reason))`. Each key's own range is
+    /// in the daemon configuration's table (`config::RANGES`).
     pub fn validate(&self) -> Result<(), (String, String, String)> {
         let bad = |k: &str, v: String, r: &str| Err((format!("tracker.{k}"), v, r.to_string()));
-        let pos = |v: f64| v.is_finite() && v > 0.0;
-        if !pos(self.band_rpm) {
-            return bad("band_rpm", self.band_rpm.to_string(), "must be > 0");
-        }
-        if self.learn_windows < 2 {
-            return bad("learn_windows", self.learn_windows.to_string(), "must be >= 2");
-        }
-        for (k, v) in [("scatter_factor", self.scatter_factor), ("rel_radius", self.rel_radius), ("abs_radius_m", self.abs_radius_m), ("silent_rms_m", self.silent_rms_m)] {
-            if !(v.is_finite() && v >= 0.0) {
-                return bad(k, v.to_string(), "must be >= 0");
-            }
-        }
-        if !(0.0..1.0).contains(&self.min_coherence_2x) {
-            return bad("min_coherence_2x", self.min_coherence_2x.to_string(), "must be in [0, 1)");
-        }
-        if !(self.danger_factor.is_finite() && self.danger_factor > 1.0) {
-            return bad("danger_factor", self.danger_factor.to_string(), "must be > 1");
-        }
-        if self.n == 0 || self.m == 0 || self.m > self.n || self.n > 64 {
-            return bad("m", format!("{} of {}", self.m, self.n), "need 1 <= m <= n <= 64");
-        }
-        if self.clear_windows == 0 {
-            return bad("clear_windows", "0".into(), "must be >= 1");
-        }
-        if !(self.hysteresis > 0.0 && self.hysteresis <= 1.0) {
-            return bad("hysteresis", self.hysteresis.to_string(), "must be in (0, 1]");
+        if self.m > self.n {
+            return bad("m", format!("{} of {}", self.m, self.n), "need m <= n");
         }
         if self.scatter_factor == 0.0 && self.rel_radius == 0.0 && self.abs_radius_m == 0.0 {
             return bad("abs_radius_m", "0".into(), "some acceptance radius must be positive");

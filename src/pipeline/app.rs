@@ -72,7 +72,7 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
     let signal_task = tokio::spawn(signals(shutdown.clone(), reset_tx));
 
     // Source first: a live source fixes the channels and rate with its first frame.
-    let (src_tx, mut src_rx) = mpsc::channel::<SourceMsg>((cfg.window.ring_capacity_s * 8.0).clamp(16.0, 4096.0) as usize);
+    let (src_tx, mut src_rx) = mpsc::channel::<SourceMsg>(cfg.ring_frames());
     let overruns = Arc::new(AtomicU64::new(0));
     let (src_handle, shape_rx, raw_tx) = super::ingest::spawn(spec.source, cfg, shutdown.clone(), src_tx, overruns.clone())?;
     let mut wait = shutdown.clone();

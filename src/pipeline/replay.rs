@@ -1,11 +1,78 @@
 //! Replay of a raw MCAP recording as a [`SampleSource`]: every channel at one rate, frames of
 //! equal length, speed and keyphasor marks from the recording's speed topic.
+//!
+//! Each channel is kept as contiguous stretches on the recording's clock. A hole in any
+//! channel (a chunk the reader skipped, a gap in the recording) makes the next frame start
+//! after it, so the windower sees the jump and discards the window across it: samples from
+//! either side of a hole are never joined into one window, and channels never slip against
+//! each other.
 
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 
 use crate::recording::{inspect::inspect, RawMessage, RawReader};
 use crate::source::{ChannelInfo, Frame, SampleSource, SourceError};
+
+/// A contiguous run of one channel's samples.
+struct Stretch {
+    /// Time of the stretch's first sample, ns (loop offset included).
+    start_ns: u64,
+    /// Samples already handed out or dropped from its front.
+    taken: u64,
+    samples: VecDeque<f32>,
+}
+
+/// One channel's stretches, oldest first.
+#[derive(Default)]
+struct Lane {
+    stretches: VecDeque<Stretch>,
+    /// Time the next block should start at to continue the last stretch, ns.
+    next_ns: Option<f64>,
+}
+
+impl Lane {
+    fn front_ns(&self, rate_hz: f64) -> Option<f64> {
+        self.stretches.front().map(|s| s.start_ns as f64 + (s.taken as f64 / rate_hz * 1e9).round())
+    }
+    fn front_len(&self) -> usize {
+        self.stretches.front().map_or(0, |s| s.samples.len())
+    }
+    /// A frame can be cut from the front: it holds `frame_len` samples or ends at a hole.
+    fn settled(&self, frame_len: usize) -> bool {
+        self.front_len() >= frame_len || self.stretches.len() > 1
+    }
+    /// Drop `n` samples from the front stretch.
+    fn drop_front(&mut self, n: usize) {
+        if let Some(s) = self.stretches.front_mut() {
+            let n = n.min(s.samples.len());
+            s.samples.drain(..n);
+            s.taken += n as u64;
+        }
+    }
+    /// Add a block starting at `t_ns`; samples before the end of what is held (an overlap)
+    /// are dropped. Returns how many were dropped.
+    fn push(&mut self, t_ns: u64, samples: Vec<f32>, rate_hz: f64) -> usize {
+        let period_ns = 1e9 / rate_hz;
+        let t = t_ns as f64;
+        let (mut skip, contiguous) = match self.next_ns {
+            Some(n) if (t - n).abs() <= 0.5 * period_ns => (0, true),
+            Some(n) if t < n => (((n - t) / period_ns).round() as usize, true),
+            _ => (0, false),
+        };
+        skip = skip.min(samples.len());
+        if skip == samples.len() {
+            return skip;
+        }
+        let end = t + samples.len() as f64 * period_ns;
+        if contiguous && !self.stretches.is_empty() {
+            self.stretches.back_mut().expect("a stretch").samples.extend(&samples[skip..]);
+        } else {
+            self.stretches.push_back(Stretch { start_ns: t_ns, taken: 0, samples: samples.into() });
+        }
+        self.next_ns = Some(self.next_ns.map_or(end, |n| n.max(end)));
+        skip
+    }
+}
 
 pub struct ReplaySource {
     path: PathBuf,
@@ -14,7 +81,7 @@ pub struct ReplaySource {
     rate_hz: f64,
     frame_len: usize,
     reader: RawReader,
-    queues: Vec<VecDeque<f32>>,
+    lanes: Vec<Lane>,
     speed_rpm: f64,
     marks: VecDeque<u64>,
     eof: bool,
@@ -22,11 +89,11 @@ pub struct ReplaySource {
     /// Time added to every timestamp on each loop, so time keeps increasing.
     loop_offset_ns: u64,
     duration_ns: u64,
-    emitted: u64,
-    /// Time of the recording's first sample (its own clock, which the speed marks share).
-    origin_ns: Option<u64>,
-    notice: Option<String>,
+    notices: VecDeque<String>,
 }
+
+/// How far one channel may run ahead of another before the replay ends, s.
+const MAX_SKEW_S: f64 = 30.0;
 
 fn err(path: &Path, m: impl ToString) -> SourceError {
     SourceError { source_name: path.display().to_string(), message: m.to_string() }
@@ -53,21 +120,33 @@ impl ReplaySource {
             rate_hz,
             frame_len,
             reader: RawReader::open(path).map_err(|e| err(path, e))?,
-            queues: vec![VecDeque::new(); n],
+            lanes: (0..n).map(|_| Lane::default()).collect(),
             speed_rpm: 0.0,
             marks: VecDeque::new(),
             eof: false,
             looping,
             loop_offset_ns: 0,
             duration_ns: (ins.duration_s * 1e9).round() as u64,
-            emitted: 0,
-            origin_ns: None,
-            notice: None,
+            notices: VecDeque::new(),
         })
     }
 
+    fn notice(&mut self, m: String) {
+        tracing::warn!("{m}");
+        self.notices.push_back(m);
+    }
+
     fn fill(&mut self) -> Result<(), SourceError> {
-        while !self.eof && self.queues.iter().any(|q| q.len() < self.frame_len) {
+        while !self.eof && !self.lanes.iter().all(|l| l.settled(self.frame_len)) {
+            let held = self.lanes.iter().map(|l| l.stretches.iter().map(|s| s.samples.len()).sum::<usize>()).max().unwrap_or(0);
+            if held as f64 > MAX_SKEW_S * self.rate_hz {
+                // One channel runs on while another has stopped: end where they stop sharing
+                // time, rather than hold the rest of the file in memory.
+                let starved: Vec<&str> = self.lanes.iter().zip(&self.topics).filter(|(l, _)| !l.settled(self.frame_len)).map(|(_, t)| t.as_str()).collect();
+                self.notice(format!("{}: {} has no samples for {MAX_SKEW_S} s while other channels go on; replayed up to there", self.path.display(), starved.join(", ")));
+                self.eof = true;
+                break;
+            }
             match self.reader.next() {
                 None => {
                     if self.looping && self.duration_ns > 0 {
@@ -77,24 +156,24 @@ impl ReplaySource {
                         self.eof = true;
                     }
                 }
+                Some(Err(e)) if !e.ends_reading() => self.notice(format!("{e}; the replay goes on after it, and no window spans the hole")),
                 Some(Err(e)) => {
-                    // A truncated or damaged recording: keep every intact chunk already read.
-                    let m = format!("{e}; replayed what was read before it ({:.3} s)", self.emitted as f64 / self.rate_hz + self.queues.iter().map(VecDeque::len).min().unwrap_or(0) as f64 / self.rate_hz);
-                    tracing::warn!("{m}");
-                    self.notice = Some(m);
+                    // A truncated recording: keep every intact chunk already read.
+                    self.notice(format!("{e}; replayed what was read before it"));
                     self.eof = true;
                 }
                 Some(Ok(RawMessage::Block { topic, block })) if (block.sample_rate_hz - self.rate_hz).abs() > 1e-9 * self.rate_hz => {
                     // Never mix rates into one window: the replay ends where the rate changes.
-                    let m = format!("{}: {topic} changes rate from {} Hz to {} Hz at {} ns; replayed up to there (import it at one rate)", self.path.display(), self.rate_hz, block.sample_rate_hz, block.first_sample_time_ns);
-                    tracing::warn!("{m}");
-                    self.notice = Some(m);
+                    self.notice(format!("{}: {topic} changes rate from {} Hz to {} Hz at {} ns; replayed up to there (import it at one rate)", self.path.display(), self.rate_hz, block.sample_rate_hz, block.first_sample_time_ns));
                     self.eof = true;
                 }
                 Some(Ok(RawMessage::Block { topic, block })) => {
                     if let Some(i) = self.topics.iter().position(|t| *t == topic) {
-                        self.origin_ns.get_or_insert(block.first_sample_time_ns);
-                        self.queues[i].extend(block.samples);
+                        let t = block.first_sample_time_ns + self.loop_offset_ns;
+                        let dropped = self.lanes[i].push(t, block.samples, self.rate_hz);
+                        if dropped > 0 {
+                            self.notice(format!("{}: {topic}: {dropped} sample(s) at {t} ns repeat samples already replayed (an overlap) and were dropped", self.path.display()));
+                        }
                     }
                 }
                 Some(Ok(RawMessage::Speed { speed, .. })) => {
@@ -104,6 +183,35 @@ impl ReplaySource {
             }
         }
         Ok(())
+    }
+
+    /// Bring every channel's front to one time, the latest front among them: samples before it
+    /// have no counterpart in some channel (a hole there). Returns that time, or `None` when a
+    /// channel has nothing left.
+    fn align(&mut self) -> Result<Option<f64>, SourceError> {
+        let half = 0.5e9 / self.rate_hz;
+        loop {
+            self.fill()?;
+            for l in &mut self.lanes {
+                while l.front_len() == 0 && l.stretches.len() > 1 {
+                    l.stretches.pop_front();
+                }
+            }
+            if self.lanes.iter().any(|l| l.front_len() == 0) {
+                if self.eof {
+                    return Ok(None);
+                }
+                continue;
+            }
+            let fronts: Vec<f64> = self.lanes.iter().map(|l| l.front_ns(self.rate_hz).expect("a stretch")).collect();
+            let t = fronts.iter().copied().fold(f64::MIN, f64::max);
+            if fronts.iter().all(|f| t - f <= half) {
+                return Ok(Some(fronts[0]));
+            }
+            for (l, f) in self.lanes.iter_mut().zip(&fronts) {
+                l.drop_front(((t - f) / (2.0 * half)).round() as usize);
+            }
+        }
     }
 }
 
@@ -117,32 +225,53 @@ impl SampleSource for ReplaySource {
     }
 
     fn take_notice(&mut self) -> Option<String> {
-        self.notice.take()
+        self.notices.pop_front()
     }
 
     fn next_frame(&mut self, out: &mut Frame) -> Result<bool, SourceError> {
-        self.fill()?;
-        let n = self.queues.iter().map(VecDeque::len).min().unwrap_or(0).min(self.frame_len);
-        if n == 0 {
+        let Some(t0) = self.align()? else {
             return Ok(false);
-        }
-        // Time follows the sample count from the recording's first sample, on the recording's
-        // clock (the one its keyphasor marks are on); a simulated run starts at 0, so its replay
+        };
+        let n = self.lanes.iter().map(Lane::front_len).min().unwrap_or(0).min(self.frame_len);
+        // Time is the sample count from the stretch's first sample, on the recording's clock
+        // (the one its keyphasor marks are on); a simulated run starts at 0, so its replay
         // lines its windows up with the live run's.
-        let t0 = self.origin_ns.unwrap_or(0) + (self.emitted as f64 / self.rate_hz * 1e9).round() as u64;
-        out.first_sample_time_ns = t0;
+        out.first_sample_time_ns = t0 as u64;
         out.rate_hz = self.rate_hz;
-        out.samples.resize_with(self.queues.len(), Vec::new);
-        for (q, s) in self.queues.iter_mut().zip(out.samples.iter_mut()) {
+        out.samples.resize_with(self.lanes.len(), Vec::new);
+        for (l, s) in self.lanes.iter_mut().zip(out.samples.iter_mut()) {
             s.clear();
-            s.extend(q.drain(..n));
+            s.extend(l.stretches.front_mut().expect("a stretch").samples.drain(..n));
+            l.stretches.front_mut().expect("a stretch").taken += n as u64;
         }
         // Marks go out with their own times as soon as they are read (a speed record follows
         // its blocks); the windower places them by time.
         out.keyphasor_ns.clear();
         out.keyphasor_ns.extend(self.marks.drain(..));
         out.speed_rpm = self.speed_rpm;
-        self.emitted += n as u64;
         Ok(true)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_lane_joins_contiguous_blocks_and_splits_at_a_hole() {
+        let mut l = Lane::default();
+        let r = 1000.0; // 1 ms per sample
+        assert_eq!(l.push(0, vec![1.0; 10], r), 0);
+        assert_eq!(l.push(10_000_000, vec![2.0; 10], r), 0);
+        assert_eq!(l.stretches.len(), 1);
+        assert_eq!(l.front_len(), 20);
+        // 5 ms missing: a new stretch.
+        assert_eq!(l.push(25_000_000, vec![3.0; 10], r), 0);
+        assert_eq!(l.stretches.len(), 2);
+        // An overlap of 4 samples is dropped; the rest continues the stretch.
+        assert_eq!(l.push(31_000_000, vec![4.0; 10], r), 4);
+        assert_eq!(l.stretches[1].samples.len(), 16);
+        l.drop_front(5);
+        assert_eq!(l.front_ns(r), Some(5_000_000.0));
     }
 }

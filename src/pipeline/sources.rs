@@ -70,7 +70,7 @@ pub fn drive(mut src: Box<dyn SampleSource + Send>, pace: Pace, tx: mpsc::Sender
         while !shutdown.draining() {
             let mut frame = Frame::default();
             let more = src.next_frame(&mut frame)?;
-            if let Some(message) = src.take_notice() {
+            while let Some(message) = src.take_notice() {
                 let _ = tx.blocking_send(SourceMsg::Event { event: "damaged", message, reset: false, silent: false });
             }
             if !more {

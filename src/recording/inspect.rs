@@ -82,6 +82,10 @@ pub fn inspect(path: &Path) -> Result<Inspection, RecordingError> {
     for m in RawReader::open(path)? {
         let m = match m {
             Ok(m) => m,
+            Err(e) if !e.ends_reading() => {
+                problems.push(e.to_string());
+                continue;
+            }
             Err(e) => {
                 problems.push(format!("read stopped: {e}"));
                 break;

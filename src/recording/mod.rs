@@ -129,6 +129,20 @@ pub enum RecordingError {
     Decode { path: PathBuf, topic: String, time_ns: u64, source: CdrError },
     #[error("{path}: topic {topic} has schema '{schema}' (encoding '{encoding}'), not a rotorwatch recording schema")]
     UnknownSchema { path: PathBuf, topic: String, schema: String, encoding: String },
+    /// Part of the file was skipped (a damaged chunk, say); reading goes on after it.
+    #[error("{path}: byte {at_byte}: {what}")]
+    Skipped { path: PathBuf, at_byte: u64, what: String },
+    /// A record inside an intact chunk that does not parse; reading goes on after it.
+    #[error("{path}: {what}")]
+    Malformed { path: PathBuf, what: String },
+}
+
+impl RecordingError {
+    /// Whether reading stops here (a truncated or unreadable file), or goes on with the next
+    /// record (a skipped chunk, a message that does not decode, a channel of another schema).
+    pub fn ends_reading(&self) -> bool {
+        matches!(self, RecordingError::Io { .. } | RecordingError::Mcap { .. })
+    }
 }
 
 /// Largest record (or chunk, compressed or decompressed) a reader accepts: 64 MiB, 64 times
@@ -303,24 +317,71 @@ pub enum RawMessage {
     Speed { topic: String, speed: SpeedSample },
 }
 
-/// Streaming reader of a raw recording: messages in file order, memory bounded by a chunk. A
-/// truncated or damaged file yields every intact chunk's messages, then an error.
+/// Messages of one channel that a skipped chunk held, from the message index after it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Lost {
+    pub topic: String,
+    pub messages: u64,
+    pub first_ns: u64,
+    pub last_ns: u64,
+}
+
+fn describe_lost(lost: &[Lost], declared: Option<(u64, u64)>) -> String {
+    if lost.is_empty() {
+        return match declared {
+            Some((0, 0)) => " (no message index follows it, and it declares no messages)".into(),
+            Some((a, b)) => format!(" (no message index follows it; it declares messages from {a} ns to {b} ns)"),
+            None => String::new(),
+        };
+    }
+    let parts: Vec<String> = lost.iter().map(|l| format!("{} {} message(s) {} ns to {} ns", l.topic, l.messages, l.first_ns, l.last_ns)).collect();
+    format!(" holding {}", parts.join(", "))
+}
+
+/// Streaming reader of a raw recording: messages in file order, memory bounded by a chunk.
 ///
-/// The MCAP framing (records, chunks, decompression, CRCs) is the mcap crate's sans-io
-/// [`mcap::sans_io::LinearReader`] with [`read_options`]; the three record kinds a recording
-/// needs (schema, channel, message) are parsed here with every length checked against the
-/// record, and every other record is skipped unparsed, so no length field a damaged file
-/// declares inside a record is ever allocated (the fuzz harness found a metadata record whose
+/// The top-level framing is walked here, each record's declared length checked against the
+/// bytes left in the file and [`MAX_RECORD_BYTES`] before anything is allocated. Each chunk is
+/// decompressed and its CRC checked by the mcap crate's sans-io [`mcap::sans_io::LinearReader`]
+/// before any of its messages is handed out. The record kinds a recording needs (schema,
+/// channel, message, and the message index that says what a chunk held) are parsed here with
+/// every length checked; every other record is skipped unparsed, so no length a damaged file
+/// declares inside one is ever allocated (the fuzz harness found a metadata record whose
 /// string declared 3.7 GB).
+///
+/// Recovery follows `mcap recover`: a chunk that fails its CRC or does not decompress is
+/// skipped and reported ([`RecordingError::Skipped`], naming the byte, what failed and, from
+/// the message index after it, each channel's messages and time range that were lost), and
+/// reading goes on with the next record; a record whose declared length is impossible is
+/// skipped by searching for the next chunk. Items that are errors for which
+/// [`RecordingError::ends_reading`] is false are followed by more messages; a truncated file
+/// or a read error ends the iteration.
 pub struct RawReader {
     path: PathBuf,
     file: BufReader<File>,
-    reader: mcap::sans_io::LinearReader,
+    /// Bytes in the file when it was opened, and the offset of the next byte read.
+    len: u64,
+    pos: u64,
+    /// CRC of the data section so far; `None` once damage made it meaningless.
+    data_crc: Option<crc32fast::Hasher>,
     /// Schema id -> (name, encoding).
     schemas: BTreeMap<u16, (String, String)>,
     /// Channel id -> (topic, schema id, message encoding).
     channels: BTreeMap<u16, (String, u16, String)>,
+    /// Channels whose messages cannot be read (unknown schema): reported once.
+    unreadable: std::collections::BTreeSet<u16>,
+    /// A skipped chunk whose message indexes are still being read.
+    lost: Option<PendingSkip>,
+    pending: std::collections::VecDeque<Result<RawMessage, RecordingError>>,
+    started: bool,
     done: bool,
+}
+
+struct PendingSkip {
+    at_byte: u64,
+    what: String,
+    declared: Option<(u64, u64)>,
+    lost: Vec<Lost>,
 }
 
 /// A little-endian cursor over one record's bytes; every read is checked against its end.
@@ -349,33 +410,379 @@ impl<'a> Fields<'a> {
     }
 }
 
+const MAGIC: &[u8; 8] = b"\x89MCAP0\r\n";
+const OP_HEADER: u8 = 0x01;
+const OP_FOOTER: u8 = 0x02;
 const OP_SCHEMA: u8 = 0x03;
 const OP_CHANNEL: u8 = 0x04;
 const OP_MESSAGE: u8 = 0x05;
+const OP_CHUNK: u8 = 0x06;
+const OP_MESSAGE_INDEX: u8 = 0x07;
+const OP_DATA_END: u8 = 0x0F;
+/// Opcodes MCAP defines run to 0x0F; 0x80 and up are private to an application.
+const OP_LAST_DEFINED: u8 = 0x0F;
+const OP_FIRST_PRIVATE: u8 = 0x80;
+
+/// The chunk header fields that frame it: (start ns, end ns, uncompressed bytes), when the
+/// record's bytes `body` (after opcode and length) are a plausible chunk of `len` bytes.
+fn chunk_frame(body: &[u8], len: u64) -> Option<(u64, u64, u64)> {
+    let mut f = Fields(body);
+    let (start, end, usize_, _crc) = (f.u64()?, f.u64()?, f.u64()?, f.u32()?);
+    let clen = f.u32()? as usize;
+    let compression = f.take(clen)?;
+    let csize = f.u64()?;
+    let header = 8 + 8 + 8 + 4 + 4 + clen as u64 + 8;
+    (matches!(compression, b"" | b"zstd" | b"lz4") && start <= end && usize_ <= MAX_RECORD_BYTES as u64 && header.checked_add(csize) == Some(len)).then_some((start, end, usize_))
+}
 
 impl RawReader {
     pub fn open(path: &Path) -> Result<Self, RecordingError> {
-        let f = File::open(path).map_err(|source| RecordingError::Io { path: path.into(), source })?;
-        Ok(RawReader { path: path.into(), file: BufReader::new(f), reader: mcap::sans_io::LinearReader::new_with_options(read_options()), schemas: BTreeMap::new(), channels: BTreeMap::new(), done: false })
+        let io = |source| RecordingError::Io { path: path.into(), source };
+        let f = File::open(path).map_err(io)?;
+        let len = f.metadata().map_err(io)?.len();
+        let mut r = RawReader {
+            path: path.into(),
+            file: BufReader::with_capacity(1 << 16, f),
+            len,
+            pos: 0,
+            data_crc: None,
+            schemas: BTreeMap::new(),
+            channels: BTreeMap::new(),
+            unreadable: Default::default(),
+            lost: None,
+            pending: Default::default(),
+            started: false,
+            done: false,
+        };
+        r.load_summary_channels()?;
+        r.seek(0)?;
+        Ok(r)
+    }
+
+    /// Schemas and channels from the summary section, when the file has an intact one: a
+    /// damaged chunk that held a channel's definition then costs only its own messages.
+    fn load_summary_channels(&mut self) -> Result<(), RecordingError> {
+        use std::io::Read;
+        const FOOTER: u64 = 9 + 8 + 8 + 4 + 8;
+        if self.len < 8 + FOOTER {
+            return Ok(());
+        }
+        self.seek(self.len - FOOTER)?;
+        let mut foot = [0u8; FOOTER as usize];
+        if self.file.read_exact(&mut foot).is_err() || foot[0] != OP_FOOTER || &foot[29..] != MAGIC {
+            return Ok(());
+        }
+        let summary_start = u64::from_le_bytes(foot[9..17].try_into().expect("8 bytes"));
+        let saved_crc = u32::from_le_bytes(foot[25..29].try_into().expect("4 bytes"));
+        let end = self.len - FOOTER;
+        if summary_start < 8 || summary_start >= end || end - summary_start > MAX_RECORD_BYTES as u64 {
+            return Ok(());
+        }
+        self.seek(summary_start)?;
+        let mut summary = vec![0u8; (end - summary_start) as usize];
+        if self.file.read_exact(&mut summary).is_err() {
+            return Ok(());
+        }
+        // The summary CRC covers the summary and the footer up to the CRC itself.
+        let mut h = crc32fast::Hasher::new();
+        h.update(&summary);
+        h.update(&foot[..25]);
+        if saved_crc != 0 && h.finalize() != saved_crc {
+            return Ok(());
+        }
+        let mut f = Fields(&summary);
+        while let (Some(op), Some(len)) = (f.take(1).map(|b| b[0]), f.u64()) {
+            let Some(body) = usize::try_from(len).ok().and_then(|n| f.take(n)) else { break };
+            if op == OP_SCHEMA || op == OP_CHANNEL {
+                let _ = parse_record(&self.path, op, body, &mut self.schemas, &mut self.channels, &mut self.unreadable);
+            }
+        }
+        Ok(())
+    }
+
+    fn fatal(&self, what: String) -> RecordingError {
+        damaged(&self.path, what)
+    }
+
+    /// Fill `buf` from the file; Ok(false) at a clean end of file before the first byte.
+    fn fill(&mut self, buf: &mut [u8]) -> Result<bool, RecordingError> {
+        use std::io::Read;
+        let mut got = 0;
+        while got < buf.len() {
+            match self.file.read(&mut buf[got..]) {
+                Ok(0) if got == 0 => return Ok(false),
+                Ok(0) => return Err(self.fatal(format!("the file ends at byte {} inside a record (truncated, or cut while being read)", self.pos + got as u64))),
+                Ok(n) => got += n,
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                Err(source) => return Err(RecordingError::Io { path: self.path.clone(), source }),
+            }
+        }
+        if let Some(h) = &mut self.data_crc {
+            h.update(buf);
+        }
+        self.pos += buf.len() as u64;
+        Ok(true)
+    }
+
+    fn seek(&mut self, to: u64) -> Result<(), RecordingError> {
+        use std::io::Seek;
+        self.file.seek(std::io::SeekFrom::Start(to)).map_err(|source| RecordingError::Io { path: self.path.clone(), source })?;
+        self.pos = to;
+        Ok(())
+    }
+
+    /// The offset of the next plausible chunk record after `from`, if any; the file position
+    /// is left there. Reads the rest of the file at most once, 1 MiB at a time.
+    fn find_chunk(&mut self, from: u64) -> Result<Option<u64>, RecordingError> {
+        use std::io::Read;
+        // Opcode, length and a chunk header with a compression name of up to 8 bytes.
+        const SIG: usize = 9 + 32 + 8 + 8;
+        self.data_crc = None;
+        self.seek(from)?;
+        let mut buf: Vec<u8> = Vec::with_capacity((1 << 20) + SIG);
+        let mut base = from;
+        loop {
+            let old = buf.len();
+            buf.resize(old + (1 << 20), 0);
+            let n = loop {
+                match self.file.read(&mut buf[old..]) {
+                    Ok(n) => break n,
+                    Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                    Err(source) => return Err(RecordingError::Io { path: self.path.clone(), source }),
+                }
+            };
+            buf.truncate(old + n);
+            let eof = n == 0;
+            let scan_to = if eof { buf.len() } else { buf.len().saturating_sub(SIG) };
+            for i in 0..scan_to {
+                if buf[i] != OP_CHUNK || i + 9 > buf.len() {
+                    continue;
+                }
+                let at = base + i as u64;
+                let len = u64::from_le_bytes(buf[i + 1..i + 9].try_into().expect("8 bytes"));
+                let fits = len <= MAX_RECORD_BYTES as u64 && at + 9 + len <= self.len;
+                if fits && chunk_frame(&buf[i + 9..(i + SIG).min(buf.len())], len).is_some() {
+                    self.seek(at)?;
+                    return Ok(Some(at));
+                }
+            }
+            if eof {
+                return Ok(None);
+            }
+            buf.drain(..scan_to);
+            base += scan_to as u64;
+        }
+    }
+
+    /// Read the next top-level record into `pending` (or end the iteration).
+    fn step(&mut self) -> Result<(), RecordingError> {
+        if !self.started {
+            self.started = true;
+            let mut m = [0u8; 8];
+            self.data_crc = Some(crc32fast::Hasher::new());
+            if !self.fill(&mut m).is_ok_and(|some| some) || &m != MAGIC {
+                return Err(self.fatal("not an MCAP file: it does not start with the MCAP magic".into()));
+            }
+        }
+        let at = self.pos;
+        // The data section's CRC covers every byte before the data-end record.
+        let crc_before = self.data_crc.clone();
+        let mut head = [0u8; 9];
+        if !self.fill(&mut head)? {
+            return Err(self.fatal(format!("the file ends at byte {at} without its data-end record and footer (truncated, e.g. by a kill -9)")));
+        }
+        let op = head[0];
+        let len = u64::from_le_bytes(head[1..].try_into().expect("8 bytes"));
+        let left = self.len.saturating_sub(self.pos);
+        if len > left || len > MAX_RECORD_BYTES as u64 {
+            let why = if len > left { format!("declares {len} bytes where {left} remain") } else { format!("declares {len} bytes, over the {MAX_RECORD_BYTES}-byte limit") };
+            self.flush_lost();
+            return match self.find_chunk(at + 1)? {
+                Some(next) => {
+                    self.pending.push_back(Err(RecordingError::Skipped { path: self.path.clone(), at_byte: at, what: format!("a record (opcode 0x{op:02x}) {why}: {} bytes skipped to the next intact chunk", next - at) }));
+                    Ok(())
+                }
+                None => Err(self.fatal(format!("a record at byte {at} (opcode 0x{op:02x}) {why}, and no intact chunk follows (truncated or damaged from there)"))),
+            };
+        }
+        if op != OP_MESSAGE_INDEX {
+            self.flush_lost();
+        }
+        if op == OP_DATA_END {
+            self.data_crc = None;
+            let crc = crc_before.map(|h| h.finalize());
+            let mut body = vec![0u8; len as usize];
+            self.fill(&mut body)?;
+            let saved = Fields(&body).u32().unwrap_or(0);
+            if let Some(computed) = crc.filter(|&c| saved != 0 && c != saved) {
+                self.pending.push_back(Err(RecordingError::Skipped { path: self.path.clone(), at_byte: at, what: format!("the data section's CRC is {computed:08x}, the file says {saved:08x}: a record outside the chunks is damaged") }));
+            }
+            // The summary after it repeats what was read; nothing more is needed.
+            self.done = true;
+            return Ok(());
+        }
+        if op == OP_FOOTER {
+            self.done = true;
+            return Ok(());
+        }
+        let mut body = vec![0u8; len as usize];
+        self.fill(&mut body)?;
+        match op {
+            OP_CHUNK => self.chunk(at, &body),
+            OP_MESSAGE_INDEX => {
+                if let Some(skip) = &mut self.lost {
+                    let mut f = Fields(&body);
+                    if let (Some(ch), Some(n)) = (f.u16(), f.u32()) {
+                        let times: Vec<u64> = (0..n / 16).map_while(|_| f.u64().zip(f.u64()).map(|(t, _offset)| t)).collect();
+                        if let (Some(first), Some(last)) = (times.iter().min(), times.iter().max()) {
+                            let topic = self.channels.get(&ch).map_or_else(|| format!("channel {ch}"), |c| c.0.clone());
+                            skip.lost.push(Lost { topic, messages: times.len() as u64, first_ns: *first, last_ns: *last });
+                        }
+                    }
+                }
+            }
+            OP_HEADER => {}
+            OP_SCHEMA | OP_CHANNEL | OP_MESSAGE => {
+                let r = parse_record(&self.path, op, &body, &mut self.schemas, &mut self.channels, &mut self.unreadable);
+                if let Some(r) = r {
+                    self.pending.push_back(r);
+                }
+            }
+            op if op > OP_LAST_DEFINED && op < OP_FIRST_PRIVATE => {
+                // Not a record MCAP defines: a damaged opcode (perhaps a chunk's).
+                self.data_crc = None;
+                self.pending.push_back(Err(RecordingError::Skipped { path: self.path.clone(), at_byte: at, what: format!("a record with opcode 0x{op:02x}, which MCAP does not define: {} bytes skipped", 9 + len) }));
+            }
+            // Attachments, metadata, indexes, statistics, private records: not needed.
+            _ => {}
+        }
+        Ok(())
+    }
+
+    /// Decode one chunk record's messages, or note it as skipped.
+    fn chunk(&mut self, at: u64, body: &[u8]) {
+        let declared = chunk_frame(body, body.len() as u64);
+        let opts = read_options().with_skip_start_magic(true).with_skip_end_magic(true);
+        let mut sub = mcap::sans_io::LinearReader::new_with_options(opts);
+        let mut fed = false;
+        let mut out = Vec::new();
+        let failure = loop {
+            match sub.next_event() {
+                None => break None,
+                Some(Err(e)) => break Some(e.to_string()),
+                Some(Ok(mcap::sans_io::LinearReadEvent::ReadRequest(_))) if !fed => {
+                    fed = true;
+                    let n = 9 + body.len();
+                    let buf = sub.insert(n);
+                    buf[0] = OP_CHUNK;
+                    buf[1..9].copy_from_slice(&(body.len() as u64).to_le_bytes());
+                    buf[9..].copy_from_slice(body);
+                    sub.notify_read(n);
+                }
+                Some(Ok(mcap::sans_io::LinearReadEvent::ReadRequest(_))) => sub.notify_read(0),
+                Some(Ok(mcap::sans_io::LinearReadEvent::Record { opcode, data })) => {
+                    if let Some(r) = parse_record(&self.path, opcode, data, &mut self.schemas, &mut self.channels, &mut self.unreadable) {
+                        out.push(r);
+                    }
+                }
+            }
+        };
+        match failure {
+            // Prevalidated: a chunk that fails hands out none of its messages.
+            Some(what) if out.is_empty() => {
+                self.data_crc = None;
+                self.lost = Some(PendingSkip { at_byte: at, what: format!("a chunk fails ({what}): {} bytes skipped", 9 + body.len()), declared: declared.map(|(a, b, _)| (a, b)), lost: vec![] });
+            }
+            Some(what) => {
+                self.pending.extend(out);
+                self.pending.push_back(Err(RecordingError::Skipped { path: self.path.clone(), at_byte: at, what: format!("the end of a chunk fails: {what}") }));
+            }
+            None => self.pending.extend(out),
+        }
+    }
+
+    fn flush_lost(&mut self) {
+        if let Some(s) = self.lost.take() {
+            let what = format!("{}{}", s.what, describe_lost(&s.lost, s.declared));
+            self.pending.push_back(Err(RecordingError::Skipped { path: self.path.clone(), at_byte: s.at_byte, what }));
+        }
     }
 }
 
-/// Every intact message of `path`, to `f`, in file order. A file damaged or truncated after its
-/// first message gives what came before the damage and `Ok(Some(the damage))`; one that yields
-/// nothing readable is an error.
-pub fn read_intact(path: &Path, mut f: impl FnMut(RawMessage)) -> Result<Option<RecordingError>, RecordingError> {
+/// Parse a schema, channel or message record; a message comes back decoded (or as the error
+/// that names it).
+fn parse_record(
+    path: &Path,
+    opcode: u8,
+    data: &[u8],
+    schemas: &mut BTreeMap<u16, (String, String)>,
+    channels: &mut BTreeMap<u16, (String, u16, String)>,
+    unreadable: &mut std::collections::BTreeSet<u16>,
+) -> Option<Result<RawMessage, RecordingError>> {
+    let mut f = Fields(data);
+    let bad = |what: String| Some(Err(RecordingError::Malformed { path: path.into(), what }));
+    match opcode {
+        OP_SCHEMA => match (f.u16(), f.string(), f.string()) {
+            (Some(id), Some(name), Some(encoding)) => {
+                schemas.insert(id, (name, encoding));
+                None
+            }
+            _ => bad(format!("a schema record of {} bytes is malformed", data.len())),
+        },
+        OP_CHANNEL => match (f.u16(), f.u16(), f.string(), f.string()) {
+            (Some(id), Some(schema), Some(topic), Some(enc)) => {
+                channels.insert(id, (topic, schema, enc));
+                None
+            }
+            _ => bad(format!("a channel record of {} bytes is malformed", data.len())),
+        },
+        OP_MESSAGE => {
+            let (Some(ch), Some(_seq), Some(log_time), Some(_publish)) = (f.u16(), f.u32(), f.u64(), f.u64()) else {
+                return bad(format!("a message record of {} bytes is malformed", data.len()));
+            };
+            if unreadable.contains(&ch) {
+                return None;
+            }
+            let Some((topic, schema_id, enc)) = channels.get(&ch) else {
+                unreadable.insert(ch);
+                return bad(format!("a message at {log_time} ns names channel {ch}, which no channel record defines (its messages are skipped)"));
+            };
+            let (schema, encoding) = schemas.get(schema_id).cloned().unwrap_or_default();
+            let decode_err = |source| RecordingError::Decode { path: path.into(), topic: topic.clone(), time_ns: log_time, source };
+            Some(match (schema.as_str(), enc.as_str()) {
+                (SAMPLE_BLOCK_NAME, "cdr") => SampleBlock::decode(f.0).map(|block| RawMessage::Block { topic: topic.clone(), block }).map_err(decode_err),
+                (SPEED_NAME, "cdr") => SpeedSample::decode(f.0).map(|speed| RawMessage::Speed { topic: topic.clone(), speed }).map_err(decode_err),
+                _ => {
+                    unreadable.insert(ch);
+                    Err(RecordingError::UnknownSchema { path: path.into(), topic: topic.clone(), schema, encoding })
+                }
+            })
+        }
+        _ => None,
+    }
+}
+
+/// Every intact message of `path`, to `f`, in file order, and every problem met on the way
+/// (skipped chunks, undecodable messages, and last the damage that ended the read, if any).
+/// A file that yields no message at all and ends in damage is an error.
+pub fn read_intact(path: &Path, mut f: impl FnMut(RawMessage)) -> Result<Vec<RecordingError>, RecordingError> {
     let mut any = false;
+    let mut problems = Vec::new();
     for m in RawReader::open(path)? {
         match m {
             Ok(m) => {
                 any = true;
                 f(m);
             }
-            Err(e) if any => return Ok(Some(e)),
+            Err(e) if !e.ends_reading() => problems.push(e),
+            Err(e) if any || !problems.is_empty() => {
+                problems.push(e);
+                break;
+            }
             Err(e) => return Err(e),
         }
     }
-    Ok(None)
+    Ok(problems)
 }
 
 /// A record that does not parse: an error naming the file.
@@ -387,71 +794,20 @@ impl Iterator for RawReader {
     type Item = Result<RawMessage, RecordingError>;
 
     fn next(&mut self) -> Option<Self::Item> {
-        use std::io::Read;
-        if self.done {
-            return None;
-        }
-        let item = loop {
-            let (opcode, data) = match self.reader.next_event() {
-                None => {
-                    self.done = true;
-                    return None;
-                }
-                Some(Err(source)) => break Err(RecordingError::Mcap { path: self.path.clone(), source }),
-                Some(Ok(mcap::sans_io::LinearReadEvent::ReadRequest(need))) => {
-                    let read = loop {
-                        match self.file.read(self.reader.insert(need)) {
-                            Ok(n) => break Ok(n),
-                            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
-                            Err(source) => break Err(source),
-                        }
-                    };
-                    match read {
-                        Ok(n) => self.reader.notify_read(n),
-                        Err(source) => break Err(RecordingError::Io { path: self.path.clone(), source }),
-                    }
-                    continue;
-                }
-                Some(Ok(mcap::sans_io::LinearReadEvent::Record { opcode, data })) => (opcode, data),
-            };
-            let mut f = Fields(data);
-            match opcode {
-                OP_SCHEMA => match (f.u16(), f.string(), f.string()) {
-                    (Some(id), Some(name), Some(encoding)) => {
-                        self.schemas.insert(id, (name, encoding));
-                    }
-                    _ => break Err(damaged(&self.path, format!("a schema record of {} bytes is malformed", data.len()))),
-                },
-                OP_CHANNEL => match (f.u16(), f.u16(), f.string(), f.string()) {
-                    (Some(id), Some(schema), Some(topic), Some(enc)) => {
-                        self.channels.insert(id, (topic, schema, enc));
-                    }
-                    _ => break Err(damaged(&self.path, format!("a channel record of {} bytes is malformed", data.len()))),
-                },
-                OP_MESSAGE => {
-                    let (Some(ch), Some(_seq), Some(log_time), Some(_publish)) = (f.u16(), f.u32(), f.u64(), f.u64()) else {
-                        break Err(damaged(&self.path, format!("a message record of {} bytes is malformed", data.len())));
-                    };
-                    let Some((topic, schema_id, enc)) = self.channels.get(&ch) else {
-                        break Err(damaged(&self.path, format!("a message at {log_time} ns names channel {ch}, which no channel record defines")));
-                    };
-                    let (schema, encoding) = self.schemas.get(schema_id).cloned().unwrap_or_default();
-                    let topic = topic.clone();
-                    let decode_err = |source| RecordingError::Decode { path: self.path.clone(), topic: topic.clone(), time_ns: log_time, source };
-                    break match (schema.as_str(), enc.as_str()) {
-                        (SAMPLE_BLOCK_NAME, "cdr") => SampleBlock::decode(f.0).map(|block| RawMessage::Block { topic: topic.clone(), block }).map_err(decode_err),
-                        (SPEED_NAME, "cdr") => SpeedSample::decode(f.0).map(|speed| RawMessage::Speed { topic: topic.clone(), speed }).map_err(decode_err),
-                        _ => Err(RecordingError::UnknownSchema { path: self.path.clone(), topic, schema, encoding }),
-                    };
-                }
-                // Header, metadata, attachments, indexes, statistics: not needed, not parsed.
-                _ => {}
+        loop {
+            if let Some(item) = self.pending.pop_front() {
+                return Some(item);
             }
-        };
-        if item.is_err() {
-            self.done = true;
+            if self.done {
+                self.flush_lost();
+                return self.pending.pop_front();
+            }
+            if let Err(e) = self.step() {
+                self.done = true;
+                self.flush_lost();
+                self.pending.push_back(Err(e));
+            }
         }
-        Some(item)
     }
 }
 

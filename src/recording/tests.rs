@@ -104,7 +104,7 @@ fn chunk_payloads(bytes: &[u8]) -> Vec<std::ops::Range<usize>> {
 }
 
 #[test]
-fn a_flipped_bit_in_any_chunk_is_an_error_never_a_changed_sample() {
+fn a_flipped_bit_in_any_chunk_skips_that_chunk_names_it_and_reads_on() {
     let p = tmp("flip.mcap");
     let written = write_run(&p, 300);
     let bytes = std::fs::read(&p).unwrap();
@@ -117,21 +117,57 @@ fn a_flipped_bit_in_any_chunk_is_an_error_never_a_changed_sample() {
         bad[(c.start + c.end) / 2] ^= 0x10;
         let q = tmp(&format!("flip{k}.mcap"));
         std::fs::write(&q, &bad).unwrap();
-        let mut good = Vec::new();
-        let mut error = None;
+        let (mut before, mut after, mut errors) = (Vec::new(), Vec::new(), Vec::new());
         for m in RawReader::open(&q).unwrap() {
             match m {
-                Ok(m) => good.push(m),
-                Err(e) => {
-                    error = Some(e.to_string());
-                    break;
-                }
+                Ok(m) if errors.is_empty() => before.push(m),
+                Ok(m) => after.push(m),
+                Err(e) => errors.push(e),
             }
         }
-        let e = error.unwrap_or_else(|| panic!("chunk {k}: the flipped bit went unnoticed"));
-        assert!(e.contains(q.to_str().unwrap()), "{e}");
-        assert_eq!(good, written[..good.len()], "chunk {k}: what was read before the damage is intact");
+        assert_eq!(errors.len(), 1, "chunk {k}: {errors:?}");
+        assert!(!errors[0].ends_reading(), "chunk {k}: reading goes on past a damaged chunk");
+        let e = errors[0].to_string();
+        assert!(e.contains(q.to_str().unwrap()) && e.contains("CRC"), "chunk {k}: {e}");
+        // What is read is exactly what was written, less one contiguous run: the chunk.
+        assert_eq!(before, written[..before.len()], "chunk {k}: before the damage");
+        assert_eq!(after, written[written.len() - after.len()..], "chunk {k}: after the damage");
+        let lost = written.len() - before.len() - after.len();
+        assert!(lost < written.len() / 2, "chunk {k}: {lost} messages lost");
+        if lost > 0 {
+            // Named from the message index after the chunk, with counts.
+            let speed_lost = written[before.len()..before.len() + lost].iter().filter(|m| matches!(m, RawMessage::Speed { .. })).count();
+            assert!(e.contains("/rig1/disk2_x") && e.contains(&format!("/rig1/speed {speed_lost} message(s)")), "chunk {k}: {e}");
+        } else {
+            // The first chunk holds only the schemas and channels: they come from the summary.
+            assert_eq!(k, 0, "chunk {k}: {e}");
+        }
+        if k + 1 < chunks.len() {
+            assert!(!after.is_empty(), "chunk {k}: later chunks are read");
+        }
     }
+}
+
+#[test]
+fn a_damaged_record_length_resyncs_at_the_next_chunk() {
+    let p = tmp("len.mcap");
+    let written = write_run(&p, 300);
+    let mut bytes = std::fs::read(&p).unwrap();
+    let chunks = chunk_payloads(&bytes);
+    // The second chunk's record length (opcode at 9 + 24 + 4 + 4 + 4 + 8 bytes before its
+    // records: "zstd" names the compression) declares a terabyte.
+    let op = chunks[1].start - 8 - 4 - 4 - 4 - 24 - 9;
+    assert_eq!(bytes[op], 0x06);
+    bytes[op + 1..op + 9].copy_from_slice(&(1u64 << 40).to_le_bytes());
+    let q = tmp("len-bad.mcap");
+    std::fs::write(&q, &bytes).unwrap();
+    let all: Vec<_> = RawReader::open(&q).unwrap().collect();
+    let errors: Vec<String> = all.iter().filter_map(|m| m.as_ref().err().map(|e| e.to_string())).collect();
+    assert_eq!(errors.len(), 1, "{errors:?}");
+    assert!(errors[0].contains(&format!("byte {op}")) && errors[0].contains("skipped to the next intact chunk"), "{}", errors[0]);
+    let good: Vec<_> = all.into_iter().filter_map(Result::ok).collect();
+    assert!(good.len() > written.len() / 2 && good.len() < written.len(), "{} of {}", good.len(), written.len());
+    assert_eq!(good.last(), written.last(), "the chunks after the damaged one are read");
 }
 
 #[test]

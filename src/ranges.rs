@@ -1,0 +1,146 @@
+//! Documented ranges of numeric settings: one table per file kind (daemon configuration,
+//! scenario), checked by the same code that validates the file, printed into
+//! docs/ranges.md (a test keeps that page equal to the tables), and driven to both ends by
+//! the tests.
+//!
+//! A key is found in the file's serde form (dotted path, `[i]` for a list element), so a
+//! table names exactly what a user writes in TOML.
+
+use serde::Serialize;
+
+/// The closed range `min..=max` of one numeric key.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct KeyRange {
+    /// Dotted path as written in TOML, e.g. `window.length_s`; `[*]` covers every element.
+    pub key: &'static str,
+    pub min: f64,
+    pub max: f64,
+    /// Whole numbers only.
+    pub integer: bool,
+    /// Unit for the docs ("" when the value has none).
+    pub unit: &'static str,
+}
+
+/// A range of real values.
+pub const fn real(key: &'static str, min: f64, max: f64, unit: &'static str) -> KeyRange {
+    KeyRange { key, min, max, integer: false, unit }
+}
+
+/// A range of whole numbers.
+pub const fn int(key: &'static str, min: u64, max: u64) -> KeyRange {
+    KeyRange { key, min: min as f64, max: max as f64, integer: true, unit: "" }
+}
+
+impl KeyRange {
+    /// The range as the docs and error messages write it.
+    pub fn text(&self) -> String {
+        let unit = if self.unit.is_empty() { String::new() } else { format!(" {}", self.unit) };
+        format!("{}..={}{unit}", fmt(self.min, self.integer), fmt(self.max, self.integer))
+    }
+}
+
+fn fmt(v: f64, integer: bool) -> String {
+    if integer {
+        format!("{}", v as u64)
+    } else {
+        format!("{v}")
+    }
+}
+
+/// The values at `key` in `root` (one, or one per element for `[*]`), with their full names.
+fn values(root: &toml::Value, key: &str) -> Vec<(String, f64)> {
+    let mut out = vec![(String::new(), root.clone())];
+    for part in key.split('.') {
+        let (name, each) = match part.strip_suffix("[*]") {
+            Some(n) => (n, true),
+            None => (part, false),
+        };
+        out = out
+            .into_iter()
+            .filter_map(|(path, v)| v.get(name).cloned().map(|v| (if path.is_empty() { name.to_string() } else { format!("{path}.{name}") }, v)))
+            .flat_map(|(path, v)| match (&v, each) {
+                (toml::Value::Array(a), true) => a.iter().enumerate().map(|(i, e)| (format!("{path}[{i}]"), e.clone())).collect::<Vec<_>>(),
+                _ => vec![(path, v)],
+            })
+            .collect();
+    }
+    out.into_iter()
+        .filter_map(|(p, v)| match v {
+            toml::Value::Integer(i) => Some((p, i as f64)),
+            toml::Value::Float(f) => Some((p, f)),
+            _ => None,
+        })
+        .collect()
+}
+
+/// The first value of `settings` outside its range: (key, value, the range it must be in).
+pub fn check(settings: &impl Serialize, table: &[KeyRange]) -> Result<(), (String, String, String)> {
+    let root = toml::Value::try_from(settings).map_err(|e| ("(settings)".to_string(), String::new(), e.to_string()))?;
+    for r in table {
+        for (key, v) in values(&root, r.key) {
+            if !(v.is_finite() && v >= r.min && v <= r.max) {
+                let value = if r.integer && v.fract() == 0.0 { format!("{}", v as i64) } else { format!("{v}") };
+                return Err((key, value, format!("must be in {}", r.text())));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// A table as Markdown rows: key, range, unit.
+pub fn markdown(table: &[KeyRange]) -> String {
+    let mut s = String::from("| key | min | max | unit |\n|---|---|---|---|\n");
+    for r in table {
+        s += &format!("| `{}` | {} | {} | {} |\n", r.key, fmt(r.min, r.integer), fmt(r.max, r.integer), r.unit);
+    }
+    s
+}
+
+/// docs/ranges.md: every table.
+pub fn page() -> String {
+    format!(
+        "# Ranges of numeric settings\n\nPrinted from the tables in the source (`config::RANGES`); \
+         `check-config` and start-up refuse a value outside them, naming the file, the key and the \
+         value. Keys tied to others are checked after these:\n\n\
+         - `window.hop_s` at most 4 x `window.length_s`; `window.ring_capacity_s` at least \
+         `window.length_s + window.hop_s`; `tracker.m` at most `tracker.n`; some tracker radius \
+         above 0.\n\
+         - A window must be 1024..=32768 samples at the source's rate (the table's `window.length_s` \
+         is that at 8192 Hz; a source at another rate is checked at start-up).\n\
+         - Memory: the workers' noise plans (`analysis.ensemble` x (`analysis.max_imfs` + 1) x \
+         window samples x 4 bytes, per worker) at most 8 GB; the frames buffered ahead of the \
+         windower are `window.ring_capacity_s` of 8192 Hz samples per channel (600 s of 32 \
+         channels is 629 MB).\n\n## Daemon configuration (config/rotorwatch.toml)\n\n{}",
+        markdown(crate::config::RANGES)
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[derive(Serialize)]
+    struct Inner {
+        x_s: f64,
+        n: u32,
+        list: Vec<f64>,
+    }
+    #[derive(Serialize)]
+    struct Outer {
+        a: Inner,
+    }
+
+    #[test]
+    fn ranges_find_keys_and_list_elements_and_name_the_first_outside() {
+        let t = [real("a.x_s", 0.5, 2.0, "s"), int("a.n", 1, 4), real("a.list[*]", 0.0, 1.0, "")];
+        let mut o = Outer { a: Inner { x_s: 0.5, n: 4, list: vec![0.0, 1.0] } };
+        assert_eq!(check(&o, &t), Ok(()));
+        o.a.list[1] = 1.5;
+        assert_eq!(check(&o, &t), Err(("a.list[1]".into(), "1.5".into(), "must be in 0..=1".into())));
+        o.a.n = 5;
+        assert_eq!(check(&o, &t).unwrap_err().0, "a.n");
+        o.a.x_s = f64::NAN;
+        assert_eq!(check(&o, &t).unwrap_err(), ("a.x_s".into(), "NaN".into(), "must be in 0.5..=2 s".into()));
+        assert!(markdown(&t).contains("| `a.x_s` | 0.5 | 2 | s |"));
+    }
+}
