@@ -206,8 +206,8 @@ pub enum ConfigError {
 /// depend on another key or on the source's rate are checked after these, in
 /// [`DaemonConfig::validate`] and at start-up.
 pub const RANGES: &[KeyRange] = &[
-    real("daemon.baseline_save_interval_s", 1.0, 86400.0, "s"),
-    real("daemon.counters_interval_s", 1.0, 86400.0, "s"),
+    real("daemon.baseline_save_interval_s", 0.1, 86400.0, "s"),
+    real("daemon.counters_interval_s", 0.1, 86400.0, "s"),
     int("source.frame_samples", 16, 65536),
     real("source.live_timeout_s", 0.1, 3600.0, "s"),
     // At 8192 Hz, 1024..=32768 samples: what the window service carries. A source at another
@@ -368,41 +368,46 @@ impl DaemonConfig {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// Keys other keys must follow for one value to be valid (a window of 4 s needs a ring
-    /// that holds it and a hop).
-    pub(crate) fn companions(key: &str, value: f64) -> Vec<(&'static str, f64)> {
+/// Configurations that set one key to a value, with the keys it depends on moved to fit:
+/// what the tests drive every range's ends through (check-config and the daemon).
+pub mod extremes {
+    /// Keys other keys must follow for one value to be valid (a short ring needs a window and
+    /// a hop that fit in it).
+    pub fn companions(key: &str, value: f64) -> Vec<(&'static str, f64)> {
         match (key, value) {
             ("window.length_s", v) if v < 1.0 => vec![("window.hop_s", v)],
             ("window.hop_s", v) if v > 4.0 => vec![("window.ring_capacity_s", 4.0 + v)],
             ("window.ring_capacity_s", v) if v < 8.0 => vec![("window.length_s", v / 2.0), ("window.hop_s", v / 2.0)],
             ("tracker.m", v) => vec![("tracker.n", v.max(3.0))],
-            ("tracker.n", v) if v < 2.0 => vec![("tracker.m", v)],
+            ("tracker.n", v) if v < 2.0 => vec![("tracker.m", v.max(1.0))],
             // One worker: the plans of one per core would outgrow the memory limit on a big host.
             ("analysis.ensemble", _) => vec![("workers.count", 1.0)],
             _ => vec![],
         }
     }
 
-    /// A configuration text with `key` = `value` and its companions.
-    pub(crate) fn with_key(key: &str, value: f64, integer: bool) -> String {
-        let mut t = toml::Table::new();
+    /// The configuration `base` (TOML) with `key` = `value` and its companions.
+    pub fn with_key(base: &str, key: &str, value: f64, integer: bool) -> String {
+        let mut t: toml::Table = toml::from_str(base).expect("a TOML base");
         for (k, v) in std::iter::once((key, value)).chain(companions(key, value)) {
-            let (section, name) = k.split_once('.').unwrap();
-            let v = if integer && k == key || matches!(k, "tracker.n" | "tracker.m" | "workers.count") { toml::Value::Integer(v as i64) } else { toml::Value::Float(v) };
-            t.entry(section).or_insert_with(|| toml::Value::Table(toml::Table::new())).as_table_mut().unwrap().insert(name.into(), v);
+            let (section, name) = k.split_once('.').expect("section.key");
+            let whole = (integer && k == key) || matches!(k, "tracker.n" | "tracker.m" | "workers.count");
+            let v = if whole { toml::Value::Integer(v as i64) } else { toml::Value::Float(v) };
+            t.entry(section).or_insert_with(|| toml::Value::Table(toml::Table::new())).as_table_mut().expect("a section").insert(name.into(), v);
         }
-        toml::to_string(&t).unwrap()
+        toml::to_string(&t).expect("TOML")
     }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
 
     #[test]
     fn every_range_is_accepted_at_both_ends_and_refused_beyond_naming_the_key() {
         for r in RANGES {
             for v in [r.min, r.max] {
-                let text = with_key(r.key, v, r.integer);
+                let text = extremes::with_key("", r.key, v, r.integer);
                 DaemonConfig::parse(&text, "c.toml").unwrap_or_else(|e| panic!("{} = {v} is in the documented range: {e}\n{text}", r.key));
             }
             let step = if r.integer { 1.0 } else { (r.max - r.min) * 1e-3 };
@@ -410,7 +415,7 @@ mod tests {
                 if r.integer && (v < 0.0 || !v.is_finite()) {
                     continue; // not a value of an unsigned key: serde refuses it as a type error
                 }
-                let e = DaemonConfig::parse(&with_key(r.key, v, r.integer), "c.toml").expect_err(&format!("{} = {v}", r.key)).to_string();
+                let e = DaemonConfig::parse(&extremes::with_key("", r.key, v, r.integer), "c.toml").expect_err(&format!("{} = {v}", r.key)).to_string();
                 assert!(e.contains(r.key) && e.contains("c.toml"), "{} = {v}: {e}", r.key);
             }
         }

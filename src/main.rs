@@ -96,3 +96,44 @@ fn main() -> ExitCode {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+
+    /// Every option that takes a number has a documented range (its parser is
+    /// `cmd::InRange`, which `--help` shows), and NaN, infinity and huge values are usage errors.
+    #[test]
+    fn every_number_option_has_a_range_and_refuses_nan_and_huge_values() {
+        fn walk(c: &clap::Command, path: Vec<String>, checked: &mut usize) {
+            for a in c.get_arguments() {
+                let t = a.get_value_parser().type_id();
+                let float = t == std::any::TypeId::of::<f64>();
+                let whole = [std::any::TypeId::of::<usize>(), std::any::TypeId::of::<u64>(), std::any::TypeId::of::<u32>()].iter().any(|id| t == *id);
+                if !(float || whole) || a.get_long().is_none() {
+                    continue;
+                }
+                let long = format!("--{}", a.get_long().unwrap());
+                let range: Vec<String> = a.get_possible_values().iter().map(|p| p.get_name().to_string()).collect();
+                assert!(range.len() == 1 && range[0].contains("..="), "{} {long}: no documented range ({range:?})", path.join(" "));
+                let bad: &[&str] = if float { &["nan", "inf", "1e308"] } else { &["18446744073709551616", "-1"] };
+                for v in bad {
+                    let argv = path.iter().cloned().chain([format!("{long}={v}")]);
+                    let e = Cli::try_parse_from(argv).err().unwrap_or_else(|| panic!("{} {long} {v} parses", path.join(" ")));
+                    // Checked as parsed, before any missing positional argument.
+                    assert!(matches!(e.kind(), clap::error::ErrorKind::ValueValidation | clap::error::ErrorKind::InvalidValue), "{} {long} {v}: {e}", path.join(" "));
+                }
+                *checked += 1;
+            }
+            for s in c.get_subcommands() {
+                let mut p = path.clone();
+                p.push(s.get_name().to_string());
+                walk(s, p, checked);
+            }
+        }
+        let mut checked = 0;
+        walk(&Cli::command(), vec!["rotorwatch".into()], &mut checked);
+        assert!(checked > 40, "{checked} number options");
+    }
+}

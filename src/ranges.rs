@@ -79,7 +79,13 @@ pub fn check(settings: &impl Serialize, table: &[KeyRange]) -> Result<(), (Strin
     for r in table {
         for (key, v) in values(&root, r.key) {
             if !(v.is_finite() && v >= r.min && v <= r.max) {
-                let value = if r.integer && v.fract() == 0.0 { format!("{}", v as i64) } else { format!("{v}") };
+                let value = if r.integer && v.fract() == 0.0 && v.abs() < 1e15 {
+                    format!("{}", v as i64)
+                } else if v != 0.0 && (v.abs() >= 1e9 || v.abs() < 1e-4) {
+                    format!("{v:e}")
+                } else {
+                    format!("{v}")
+                };
                 return Err((key, value, format!("must be in {}", r.text())));
             }
         }
@@ -99,9 +105,10 @@ pub fn markdown(table: &[KeyRange]) -> String {
 /// docs/ranges.md: every table.
 pub fn page() -> String {
     format!(
-        "# Ranges of numeric settings\n\nPrinted from the tables in the source (`config::RANGES`); \
-         `check-config` and start-up refuse a value outside them, naming the file, the key and the \
-         value. Keys tied to others are checked after these:\n\n\
+        "# Ranges of numeric settings\n\nPrinted from the tables in the source (`config::RANGES`, \
+         `twin::scenario::RANGES`, `twin::config::RANGES`); `check-config`, start-up and `simulate` \
+         refuse a value outside them, naming the file, the key and the \
+         value. In the daemon configuration, keys tied to others are checked after these:\n\n\
          - `window.hop_s` at most 4 x `window.length_s`; `window.ring_capacity_s` at least \
          `window.length_s + window.hop_s`; `tracker.m` at most `tracker.n`; some tracker radius \
          above 0.\n\
@@ -110,8 +117,18 @@ pub fn page() -> String {
          - Memory: the workers' noise plans (`analysis.ensemble` x (`analysis.max_imfs` + 1) x \
          window samples x 4 bytes, per worker) at most 8 GB; the frames buffered ahead of the \
          windower are `window.ring_capacity_s` of 8192 Hz samples per channel (600 s of 32 \
-         channels is 629 MB).\n\n## Daemon configuration (config/rotorwatch.toml)\n\n{}",
-        markdown(crate::config::RANGES)
+         channels is 629 MB).\n\n## Daemon configuration (config/rotorwatch.toml)\n\n{}\n\
+         ## Scenarios (config/scenarios/*.toml)\n\nAlso: speed points and crack growth times increasing, \
+         speeds at most `twin.bearing.table_max_rpm`, `crack.element` at most `twin.shaft.elements`, \
+         `interference.foundation.freq_hz` below `rate_hz / 4`.\n\n{}\n\
+         ## The twin (`[twin]` of a scenario, or a `rotorwatch twin` file)\n\nAlso: disk and bearing \
+         nodes on the shaft, bearing nodes increasing, a disk's bore less than its outer diameter, \
+         the pitch diameter above the ball diameter, a Jones-Harris bearing's preload above 0, at \
+         most 10000 bearing-table rows, a pedestal with mass has stiffness, `unbalance.disk` names a \
+         disk.\n\n{}",
+        markdown(crate::config::RANGES),
+        markdown(crate::twin::scenario::RANGES),
+        markdown(crate::twin::config::RANGES)
     )
 }
 

@@ -87,39 +87,42 @@ fn bad_input_gets_clear_errors() {
     let short = d.join("short.f32");
     write_f32(&short, &[1.0, 2.0, 3.0]);
     fails_with(&[short.to_str().unwrap(), "--rate", "100", "--out", o], "shorter than one window");
-    fails_with(&[short.to_str().unwrap(), "--rate", "0", "--out", o], "--rate must be a positive");
+    fails_with(&[short.to_str().unwrap(), "--rate", "0", "--out", o], "--rate <RATE> = 0: must be in");
     let flat = d.join("flat.f32");
     write_f32(&flat, &[0.25; 400]);
     fails_with(&[flat.to_str().unwrap(), "--rate", "100", "--out", o], "constant");
     fails_with(&[flat.to_str().unwrap(), "--rate", "100", "--stop", "sd:-2", "--out", o], "sd:-2");
-    fails_with(&[flat.to_str().unwrap(), "--rate", "100", "--ensemble", "1", "--out", o], "ensemble must be >= 2");
+    fails_with(&[flat.to_str().unwrap(), "--rate", "100", "--ensemble", "1", "--out", o], "--ensemble <ENSEMBLE> = 1: must be in 2..=100000");
     let unknown = d.join("x.bin");
     std::fs::write(&unknown, [1u8; 8]).unwrap();
     fails_with(&[unknown.to_str().unwrap(), "--rate", "100", "--out", o], "unknown signal format");
     // An absurd ensemble is refused with the memory it would take, before any allocation.
     let demo = format!("{}/recordings/rotor_window_demo.f32", env!("CARGO_MANIFEST_DIR"));
-    fails_with(&[&demo, "--rate", "8192", "--ensemble", "1000000000", "--out", o], "ensemble 1000000000 at 32768 samples needs a noise plan of about");
+    fails_with(&[&demo, "--rate", "8192", "--ensemble", "1000000000", "--out", o], "--ensemble <ENSEMBLE> = 1000000000: must be in 2..=100000");
+    fails_with(&[&demo, "--rate", "8192", "--ensemble", "100000", "--out", o], "ensemble 100000 at 32768 samples needs a noise plan of about");
     std::fs::remove_dir_all(&d).ok();
 }
 
-/// Options that used to abort on an allocation or hang: a message naming the option instead.
+/// `rotorwatch ARGS` under a 2 GiB address-space limit: an allocation a file, option or
+/// setting declares cannot pass unnoticed.
+fn limited(args: &[&str]) -> std::process::Output {
+    let quoted: Vec<String> = args.iter().map(|a| format!("'{a}'")).collect();
+    Command::new("sh").arg("-c").arg(format!("ulimit -v 2097152; exec {} {}", env!("CARGO_BIN_EXE_rotorwatch"), quoted.join(" "))).env("ROTORWATCH_LOG", "warn").output().unwrap()
+}
+
+/// One test class per kind of hostile input that once aborted, hung or was silently misread:
+/// options, signal files, settings (daemon configuration, scenario). Each gets a message naming
+/// the option, file or key and the value, the documented exit status (2: a usage error found
+/// while parsing options; 1: anything found later), no panic, and runs under an address-space
+/// limit.
 #[test]
-fn absurd_rates_frequencies_and_scenarios_are_refused() {
+fn hostile_options_files_and_settings_get_a_named_refusal_and_the_right_exit_status() {
     let d = tmp("absurd");
     let demo = format!("{}/recordings/rotor_window_demo.f32", env!("CARGO_MANIFEST_DIR"));
     let csv = d.join("x.csv");
     std::fs::write(&csv, "value\n1\n2\n3\n").unwrap();
     let out = d.join("o.mcap");
-    for (args, needle) in [
-        (vec!["import", csv.to_str().unwrap(), "--input-rate", "1e9", "-o", out.to_str().unwrap()], "--input-rate must be 1..=1e7 Hz, got 1000000000"),
-        (vec!["import", csv.to_str().unwrap(), "--input-rate", "1e-300", "-o", out.to_str().unwrap()], "--input-rate must be"),
-        (vec!["import", csv.to_str().unwrap(), "--input-rate", "8192", "--output-rate", "0.001", "-o", out.to_str().unwrap()], "--output-rate must be 256..=1e6 Hz, got 0.001"),
-        (vec!["cwt", &demo, "--rate", "8192", "--fmin", "0.0001", "--fmax", "100", "--nfreq", "4", "--out", d.join("w.npy").to_str().unwrap()], "is too low for a 32768-sample signal"),
-    ] {
-        let o = bin().args(&args).env("ROTORWATCH_LOG", "warn").output().unwrap();
-        let e = stderr(&o);
-        assert!(!o.status.success() && !e.contains("panicked") && e.contains(needle), "{args:?}: {e}");
-    }
+    let p = |x: &std::path::Path| x.to_str().unwrap().to_string();
     // Inputs that never end or inflate without bound.
     let zero = d.join("zero.csv");
     std::os::unix::fs::symlink("/dev/zero", &zero).unwrap();
@@ -143,20 +146,51 @@ fn absurd_rates_frequencies_and_scenarios_are_refused() {
         mat.extend_from_slice(&body);
         std::fs::write(&bomb, mat).unwrap();
     }
-    for (args, needle) in [
-        (vec!["decompose", zero.to_str().unwrap(), "--rate", "100", "--out", d.join("o.npy").to_str().unwrap()], "not a regular file"),
-        (vec!["decompose", long.to_str().unwrap(), "--rate", "100", "--out", d.join("o.npy").to_str().unwrap()], "line 1 is longer than"),
-        (vec!["import", bomb.to_str().unwrap(), "--input-rate", "8192", "-o", out.to_str().unwrap()], "inflates past 512 MiB"),
-    ] {
-        let o = Command::new("sh").arg("-c").arg(format!("ulimit -v 2097152; exec {} {}", env!("CARGO_BIN_EXE_rotorwatch"), args.join(" "))).env("ROTORWATCH_LOG", "warn").output().unwrap();
-        let e = stderr(&o);
-        assert!(!o.status.success() && !e.contains("panicked") && e.contains(needle), "{args:?}: {e}");
+    // A WAV whose data chunk declares 4 GiB of a 44-byte file.
+    let wav = d.join("huge.wav");
+    let mut w = b"RIFF\xff\xff\xff\xffWAVEfmt \x10\x00\x00\x00\x01\x00\x01\x00\x00\x20\x00\x00\x00\x40\x00\x00\x02\x00\x10\x00data".to_vec();
+    w.extend_from_slice(&u32::MAX.to_le_bytes());
+    std::fs::write(&wav, &w).unwrap();
+    // Settings beyond their documented ranges.
+    let cfg = |name: &str, text: &str| {
+        let f = d.join(name);
+        std::fs::write(&f, text).unwrap();
+        p(&f)
+    };
+    let ring = cfg("ring.toml", "[window]\nring_capacity_s = 3e19\n");
+    let stall = cfg("stall.toml", "[workers]\nstall_timeout_s = 1e300\n");
+    let ens = cfg("ens.toml", "[analysis]\nensemble = 1000000000\n");
+    let plan = cfg("plan.toml", "[analysis]\nensemble = 1000\nmax_imfs = 20\n[workers]\ncount = 8\n");
+    let runin = cfg("runin.toml", "name = \"x\"\nrun_in_s = 1e12\n");
+    let force = cfg("force.toml", "name = \"x\"\n[interference.impacts]\nforce_n = 1e300\n");
+    let nodes = cfg("nodes.toml", "name = \"x\"\n[twin.shaft]\nelements = 1000000\n");
+    let (o, rep) = (p(&out), p(&d.join("w.npy")));
+    let cases: Vec<(Vec<&str>, i32, &str)> = vec![
+        (vec!["import", csv.to_str().unwrap(), "--input-rate", "1e9", "-o", &o], 2, "--input-rate <INPUT_RATE> = 1e9: must be in 1..=10000000"),
+        (vec!["import", csv.to_str().unwrap(), "--input-rate", "1e-300", "-o", &o], 2, "--input-rate <INPUT_RATE> = 1e-300: must be in"),
+        (vec!["import", csv.to_str().unwrap(), "--input-rate", "8192", "--output-rate", "0.001", "-o", &o], 2, "--output-rate <OUTPUT_RATE> = 0.001: must be in 256..=1000000"),
+        (vec!["cwt", &demo, "--rate", "8192", "--fmin", "0.0001", "--fmax", "100", "--nfreq", "4", "--out", &rep], 2, "--fmin <FMIN> = 0.0001: must be in"),
+        (vec!["cwt", &demo, "--rate", "8192", "--fmin", "0.002", "--fmax", "100", "--nfreq", "4", "--out", &rep], 1, "is too low for a 32768-sample signal"),
+        (vec!["alerts", "--wait-s", "nan"], 2, "--wait-s <WAIT_S> = nan: must be in"),
+        (vec!["decompose", zero.to_str().unwrap(), "--rate", "100", "--out", &rep], 1, "not a regular file"),
+        (vec!["decompose", long.to_str().unwrap(), "--rate", "100", "--out", &rep], 1, "line 1 is longer than"),
+        (vec!["import", bomb.to_str().unwrap(), "--input-rate", "8192", "-o", &o], 1, "inflates past 512 MiB"),
+        (vec!["decompose", wav.to_str().unwrap(), "--out", &rep], 1, "huge.wav"),
+        (vec!["check-config", &ring], 1, "window.ring_capacity_s = 3e19: must be in 1..=600 s"),
+        (vec!["check-config", &stall], 1, "workers.stall_timeout_s = 1e300: must be in 1..=86400 s"),
+        (vec!["run", "--config", &ens, "--rig", "hostile"], 1, "analysis.ensemble = 1000000000: must be in 2..=1000"),
+        (vec!["check-config", &plan], 1, "needs noise plans of about"),
+        (vec!["simulate", &runin, "-o", &o], 1, "run_in_s = 1e12: must be in 0..=600 s"),
+        (vec!["simulate", &force, "-o", &o], 1, "interference.impacts.force_n = 1e300: must be in 0..=100000 N"),
+        (vec!["simulate", &nodes, "-o", &o], 1, "shaft.elements = 1000000: must be in 2..=200"),
+    ];
+    for (args, code, needle) in cases {
+        let out = limited(&args);
+        let e = stderr(&out);
+        assert!(!e.contains("panicked") && !e.contains("memory allocation"), "{args:?}: {e}");
+        assert!(e.contains(needle), "{args:?}: expected '{needle}' in: {e}");
+        assert_eq!(out.status.code(), Some(code), "{args:?}: {e}");
     }
-    let sc = d.join("runin.toml");
-    std::fs::write(&sc, "name = \"x\"\nrun_in_s = 1e12\n").unwrap();
-    let o = bin().args(["simulate", sc.to_str().unwrap(), "-o", out.to_str().unwrap()]).env("ROTORWATCH_LOG", "warn").output().unwrap();
-    let e = stderr(&o);
-    assert!(!o.status.success() && e.contains("run_in_s"), "{e}");
     std::fs::remove_dir_all(&d).ok();
 }
 

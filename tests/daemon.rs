@@ -378,8 +378,10 @@ fn cwru_recordings_replay_end_to_end() {
 #[test]
 fn every_config_file_validates_and_check_config_names_bad_keys() {
     let root = common::root();
-    let o = bin().args(["check-config", root.join("config/rotorwatch.toml").to_str().unwrap()]).output().unwrap();
-    ok(&o);
+    // Every daemon configuration in the repository.
+    for e in std::fs::read_dir(root.join("config")).unwrap().flatten().filter(|e| e.path().extension().is_some_and(|x| x == "toml")) {
+        ok(&bin().args(["check-config", e.path().to_str().unwrap()]).output().unwrap());
+    }
     let c = rotorwatch::config::DaemonConfig::load(&root.join("config/rotorwatch.toml")).unwrap();
     assert_eq!(c, rotorwatch::config::DaemonConfig::default(), "the documented file shows the defaults");
     let d = dir("check");
@@ -389,6 +391,73 @@ fn every_config_file_validates_and_check_config_names_bad_keys() {
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("workers.queue_windows") && err.contains("bad.toml"), "{err}");
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+/// Every numeric key at both ends of its documented range: check-config accepts it and the
+/// daemon starts, runs a short replay (or is stopped by SIGTERM after 20 s) and exits 0 with
+/// finished files. Values that once passed check-config and then aborted or hung at start-up
+/// are exactly what this catches. Two runs at a time (2 cores), each with one worker.
+#[test]
+fn the_daemon_runs_at_both_ends_of_every_documented_range() {
+    let d = dir("extremes");
+    let (_, rec) = simulated(&d, 10.0, 1000.0);
+    let base = "[analysis]\nensemble = 20\nscalograms = false\n[workers]\ncount = 1\n";
+    let cases: Vec<(String, f64, bool)> = rotorwatch::config::RANGES.iter().flat_map(|r| [(r.key.to_string(), r.min, r.integer), (r.key.to_string(), r.max, r.integer)]).collect();
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let failures = std::sync::Mutex::new(Vec::new());
+    std::thread::scope(|s| {
+        for _ in 0..2 {
+            s.spawn(|| loop {
+                let i = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+                let Some((key, v, integer)) = cases.get(i) else { break };
+                let c = d.join(format!("c{i}"));
+                std::fs::create_dir_all(&c).unwrap();
+                let cfg = c.join("cfg.toml");
+                // With a key at an end, the light base's own value of it gives way.
+                std::fs::write(&cfg, rotorwatch::config::extremes::with_key(base, key, *v, *integer)).unwrap();
+                let check = bin().args(["check-config", cfg.to_str().unwrap()]).output().unwrap();
+                if !check.status.success() {
+                    failures.lock().unwrap().push(format!("{key} = {v}: check-config refuses: {}", String::from_utf8_lossy(&check.stderr)));
+                    continue;
+                }
+                let log = c.join("log");
+                let mut child = bin()
+                    .args(["run", "--config", cfg.to_str().unwrap(), "--replay", rec.to_str().unwrap(), "--pace", "max", "--rig", &rig(&format!("x{i}")), "--out", c.join("run").to_str().unwrap(), "--baseline", c.join("b.json").to_str().unwrap()])
+                    .stdout(Stdio::null())
+                    .stderr(std::fs::File::create(&log).unwrap())
+                    .spawn()
+                    .unwrap();
+                let t0 = std::time::Instant::now();
+                let mut termed = false;
+                let status = loop {
+                    if let Some(st) = child.try_wait().unwrap() {
+                        break st;
+                    }
+                    if !termed && t0.elapsed().as_secs_f64() > 20.0 {
+                        // SAFETY: kill(2) on our child's pid.
+                        unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+                        termed = true;
+                    }
+                    if t0.elapsed().as_secs_f64() > 90.0 {
+                        kill9(&mut child);
+                        break child.wait().unwrap();
+                    }
+                    std::thread::sleep(std::time::Duration::from_millis(50));
+                };
+                let text = std::fs::read_to_string(&log).unwrap_or_default();
+                let results = c.join("run/results.mcap");
+                let finished = std::fs::read(&results).ok().is_some_and(|b| mcap::Summary::read(&b).ok().flatten().is_some());
+                if !status.success() || !finished || text.contains("panicked") {
+                    failures.lock().unwrap().push(format!("{key} = {v}: exit {status:?}, results finished: {finished}, SIGTERM: {termed}\n{}", text.lines().rev().take(8).collect::<Vec<_>>().join("\n")));
+                } else {
+                    eprintln!("{key} = {v}: ok in {:.1} s{}", t0.elapsed().as_secs_f64(), if termed { " (stopped by SIGTERM)" } else { "" });
+                }
+            });
+        }
+    });
+    let f = failures.into_inner().unwrap();
+    assert!(f.is_empty(), "{} of {} ends fail:\n{}", f.len(), cases.len(), f.join("\n\n"));
     let _ = std::fs::remove_dir_all(&d);
 }
 

@@ -175,7 +175,7 @@ fn mutants_of_signal_files_and_settings_never_crash_their_readers() {
     for (ext, seed) in &seeds {
         let p = tmp(&format!("mutant.{ext}"));
         let mut read = 0;
-        let cases = if *ext == "mat" { n / 5 } else { n };
+        let cases = n;
         for case in 0..cases {
             let m = if *ext == "csv" { mutate_csv(&csv_text, &mut rng) } else { mutate_bytes(seed, &mut rng) };
             std::fs::write(&p, &m).unwrap();

@@ -12,10 +12,10 @@ pub struct AlertsArgs {
     #[arg(long, default_value = "rig1")]
     pub rig: String,
     /// Stop after this many alerts (default: run until killed).
-    #[arg(long)]
+    #[arg(value_parser = super::InRange(1u64, 1_000_000_000), long)]
     pub count: Option<u64>,
     /// Give up waiting for the service to appear after this many seconds (default: wait forever).
-    #[arg(long)]
+    #[arg(value_parser = super::InRange(0.0, 86400.0), long)]
     pub wait_s: Option<f64>,
 }
 

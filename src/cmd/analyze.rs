@@ -21,12 +21,12 @@ pub struct AnalyzeArgs {
     #[command(flatten)]
     pub input: super::SignalInput,
     /// Running speed in rpm (otherwise the recording's speed channel, else estimated per window).
-    #[arg(long)]
+    #[arg(value_parser = super::InRange(1.0, 100000.0), long)]
     pub rpm: Option<f64>,
     /// Speed search range for the estimate, rpm.
-    #[arg(long, default_value = "300,12000", value_delimiter = ',')]
+    #[arg(value_parser = super::InRange(1.0, 100000.0), long, default_value = "300,12000", value_delimiter = ',')]
     pub speed_range: Vec<f64>,
-    #[arg(long, default_value_t = 4.0)]
+    #[arg(value_parser = super::InRange(0.125, 600.0), long, default_value_t = 4.0)]
     pub window_s: f64,
     #[command(flatten)]
     pub opts: DecompositionOpts,
@@ -39,7 +39,7 @@ pub struct AnalyzeArgs {
     /// Write a scalogram PNG (raw signal and rotor band) of window --plot-window.
     #[arg(long)]
     pub scalogram: Option<PathBuf>,
-    #[arg(long, default_value_t = 0)]
+    #[arg(value_parser = super::InRange(0usize, 1_000_000), long, default_value_t = 0)]
     pub plot_window: usize,
     /// Write the time-averaged CWT spectra (raw and rotor band) and the raw FFT amplitude, per
     /// window, as CSV.

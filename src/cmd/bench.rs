@@ -31,10 +31,10 @@ pub enum BenchCommand {
 #[derive(Args, Debug)]
 pub struct TwinBench {
     /// Repeats per case (the median is printed).
-    #[arg(long, default_value_t = 5)]
+    #[arg(value_parser = super::InRange(1usize, 1000), long, default_value_t = 5)]
     pub repeats: usize,
     /// Output seconds per run.
-    #[arg(long, default_value_t = 4.0)]
+    #[arg(value_parser = super::InRange(0.1, 3600.0), long, default_value_t = 4.0)]
     pub seconds: f64,
 }
 
@@ -83,11 +83,11 @@ fn twin_bench(a: TwinBench) -> Result<()> {
 
 #[derive(Args, Debug)]
 pub struct RecordingBench {
-    #[arg(long, default_value_t = 60.0)]
+    #[arg(value_parser = super::InRange(0.1, 1440.0), long, default_value_t = 60.0)]
     pub minutes: f64,
-    #[arg(long, default_value_t = 4)]
+    #[arg(value_parser = super::InRange(1usize, 32), long, default_value_t = 4)]
     pub channels: usize,
-    #[arg(long, default_value_t = 8192.0)]
+    #[arg(value_parser = super::InRange(256.0, 1e6), long, default_value_t = 8192.0)]
     pub rate: f64,
     /// Folder for the temporary file (removed afterwards).
     #[arg(long)]
@@ -99,15 +99,15 @@ pub struct RecordingBench {
 
 #[derive(Args, Debug)]
 pub struct CwtBench {
-    #[arg(long, default_value_t = 20)]
+    #[arg(value_parser = super::InRange(1usize, 10_000), long, default_value_t = 20)]
     pub windows: usize,
-    #[arg(long, default_value_t = 32768)]
+    #[arg(value_parser = super::InRange(64usize, 1 << 22), long, default_value_t = 32768)]
     pub len: usize,
-    #[arg(long, default_value_t = 256)]
+    #[arg(value_parser = super::InRange(1usize, 4096), long, default_value_t = 256)]
     pub nfreq: usize,
-    #[arg(long, default_value_t = 5.0)]
+    #[arg(value_parser = super::InRange(0.001, 1e6), long, default_value_t = 5.0)]
     pub fmin: f64,
-    #[arg(long, default_value_t = 2000.0)]
+    #[arg(value_parser = super::InRange(0.001, 1e6), long, default_value_t = 2000.0)]
     pub fmax: f64,
     #[arg(long)]
     pub json: bool,
@@ -116,21 +116,21 @@ pub struct CwtBench {
 #[derive(Args, Debug)]
 pub struct CeemdanBench {
     /// Distinct windows timed per configuration (different noise each).
-    #[arg(long, default_value_t = 5)]
+    #[arg(value_parser = super::InRange(1usize, 10_000), long, default_value_t = 5)]
     pub windows: usize,
     /// Comma-separated stop rules.
     #[arg(long, default_value = "rilling,sd:0.1,snumber:4", value_delimiter = ',')]
     pub rules: Vec<StopRule>,
     /// Comma-separated thread counts.
-    #[arg(long, default_value = "1,2", value_delimiter = ',')]
+    #[arg(value_parser = super::InRange(1usize, 256), long, default_value = "1,2", value_delimiter = ',')]
     pub threads: Vec<usize>,
-    #[arg(long, default_value_t = 100)]
+    #[arg(value_parser = super::InRange(2usize, 1000), long, default_value_t = 100)]
     pub ensemble: usize,
-    #[arg(long, default_value_t = 0.2)]
+    #[arg(value_parser = super::InRange(0.001, 10.0), long, default_value_t = 0.2)]
     pub noise: f64,
-    #[arg(long, default_value_t = 32768)]
+    #[arg(value_parser = super::InRange(64usize, 1 << 22), long, default_value_t = 32768)]
     pub len: usize,
-    #[arg(long, default_value_t = 50)]
+    #[arg(value_parser = super::InRange(1u32, 10_000), long, default_value_t = 50)]
     pub max_sifts: u32,
     /// iceemdan or ceemdan.
     #[arg(long, default_value = "iceemdan", value_parser = ["iceemdan", "ceemdan"])]

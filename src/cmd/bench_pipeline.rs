@@ -18,13 +18,13 @@ use clap::Args;
 #[derive(Args, Debug)]
 pub struct PipelineBench {
     /// Displacement channels of the one daemon (1..=32).
-    #[arg(long, default_value_t = 8)]
+    #[arg(value_parser = super::InRange(1usize, 32), long, default_value_t = 8)]
     pub channels: usize,
     /// Windows per rig (after the first, which warms up and is not counted).
-    #[arg(long, default_value_t = 8)]
+    #[arg(value_parser = super::InRange(1usize, 10_000), long, default_value_t = 8)]
     pub windows: usize,
     /// Ensemble size I.
-    #[arg(long, default_value_t = 100)]
+    #[arg(value_parser = super::InRange(2usize, 1000), long, default_value_t = 100)]
     pub ensemble: usize,
 }
 

@@ -13,10 +13,10 @@ use rotorwatch::dsp::synth::white_noise;
 
 #[derive(Args, Debug)]
 pub struct SiftBench {
-    #[arg(long, default_value_t = 32768)]
+    #[arg(value_parser = super::InRange(64usize, 1 << 22), long, default_value_t = 32768)]
     pub len: usize,
     /// Timed repeats per kernel; the median and the minimum are printed.
-    #[arg(long, default_value_t = 200)]
+    #[arg(value_parser = super::InRange(1usize, 10_000), long, default_value_t = 200)]
     pub repeats: usize,
 }
 

@@ -14,16 +14,16 @@ use serde_json::json;
 pub struct CwtArgs {
     /// Signal file: raw f32, one-column CSV, WAV or .npy.
     pub file: PathBuf,
-    #[arg(long)]
+    #[arg(value_parser = super::InRange(1.0, 1e7), long)]
     pub rate: Option<f64>,
     /// Lowest frequency, Hz.
-    #[arg(long)]
+    #[arg(value_parser = super::InRange(0.001, 1e6), long)]
     pub fmin: f64,
     /// Highest frequency, Hz (both ends are rows).
-    #[arg(long)]
+    #[arg(value_parser = super::InRange(0.001, 1e6), long)]
     pub fmax: f64,
     /// Number of frequency rows.
-    #[arg(long)]
+    #[arg(value_parser = super::InRange(1usize, 4096), long)]
     pub nfreq: usize,
     /// Geometric spacing (otherwise linear).
     #[arg(long)]

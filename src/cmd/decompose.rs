@@ -18,7 +18,7 @@ pub struct DecomposeArgs {
     #[command(flatten)]
     pub input: super::SignalInput,
     /// Window length in seconds; every window shares one plan.
-    #[arg(long, default_value_t = 4.0)]
+    #[arg(value_parser = super::InRange(0.01, 600.0), long, default_value_t = 4.0)]
     pub window_s: f64,
     #[command(flatten)]
     pub opts: DecompositionOpts,

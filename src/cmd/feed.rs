@@ -28,16 +28,16 @@ pub struct FeedArgs {
     #[arg(long, value_enum, default_value = "realtime")]
     pub pace: rotorwatch::config::Pace,
     /// With `--pace realtime`, play this many times faster than real time.
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(value_parser = super::InRange(0.01, 1000.0), long, default_value_t = 1.0)]
     pub speedup: f64,
     /// Samples per channel per frame.
-    #[arg(long, default_value_t = 1024)]
+    #[arg(value_parser = super::InRange(16usize, 65536), long, default_value_t = 1024)]
     pub frame_samples: usize,
     /// Start the recording again at its end (runs until stopped).
     #[arg(long)]
     pub r#loop: bool,
     /// Give up after this long without a subscriber, s (default: wait forever).
-    #[arg(long)]
+    #[arg(value_parser = super::InRange(0.0, 86400.0), long)]
     pub wait_s: Option<f64>,
 }
 

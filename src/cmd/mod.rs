@@ -64,6 +64,36 @@ impl Drop for Progress {
     }
 }
 
+/// A number option's documented range, checked as it is parsed: `--help` lists it (as the
+/// one "possible value" `MIN..=MAX`), and a value outside it, NaN or infinite, is a usage
+/// error naming the option and the value (exit 2) before anything is read or allocated.
+#[derive(Clone, Copy, Debug)]
+pub struct InRange<T>(pub T, pub T);
+
+impl<T> clap::builder::TypedValueParser for InRange<T>
+where
+    T: std::str::FromStr + PartialOrd + std::fmt::Display + Copy + Send + Sync + 'static,
+    T::Err: std::fmt::Display,
+{
+    type Value = T;
+
+    fn parse_ref(&self, cmd: &clap::Command, arg: Option<&clap::Arg>, value: &std::ffi::OsStr) -> Result<T, clap::Error> {
+        let name = arg.map_or_else(|| "value".to_string(), |a| a.to_string());
+        let usage = |m: String| clap::Error::raw(clap::error::ErrorKind::ValueValidation, format!("{m}\n")).with_cmd(cmd);
+        let text = value.to_string_lossy();
+        let v: T = text.trim().parse().map_err(|e| usage(format!("{name}: '{text}' is not a number here ({e})")))?;
+        // NaN fails both comparisons.
+        if !(v >= self.0 && v <= self.1) {
+            return Err(usage(format!("{name} = {text}: must be in {}..={}", self.0, self.1)));
+        }
+        Ok(v)
+    }
+
+    fn possible_values(&self) -> Option<Box<dyn Iterator<Item = clap::builder::PossibleValue> + '_>> {
+        Some(Box::new(std::iter::once(clap::builder::PossibleValue::new(format!("{}..={}", self.0, self.1)))))
+    }
+}
+
 /// The input of commands that read one signal: a file, its rate, and for MCAP the channel.
 #[derive(Args, Debug, Clone)]
 pub struct SignalInput {
@@ -71,7 +101,7 @@ pub struct SignalInput {
     /// recording.
     pub file: std::path::PathBuf,
     /// Sample rate in Hz (WAV and MCAP files carry their own).
-    #[arg(long)]
+    #[arg(value_parser = InRange(1.0, 1e7), long)]
     pub rate: Option<f64>,
     /// MCAP recordings: the channel (topic or sensor name; default the first).
     #[arg(long)]
@@ -215,25 +245,25 @@ pub struct DecompositionOpts {
     #[arg(long, default_value = "iceemdan", value_parser = ["iceemdan", "ceemdan", "emd"])]
     pub method: String,
     /// Ensemble size I.
-    #[arg(long, default_value_t = 100)]
+    #[arg(value_parser = InRange(2usize, 100_000), long, default_value_t = 100)]
     pub ensemble: usize,
     /// Noise amplitude eps0, relative to the signal's standard deviation.
-    #[arg(long, default_value_t = 0.2)]
+    #[arg(value_parser = InRange(1e-6, 10.0), long, default_value_t = 0.2)]
     pub noise: f64,
     /// Seed of the noise realisations.
-    #[arg(long, default_value_t = 0)]
+    #[arg(value_parser = InRange(0u64, u64::MAX), long, default_value_t = 0)]
     pub seed: u64,
     /// Sifting stop rule: rilling, rilling:T1,T2,ALPHA, snumber:S, sd:T, fixed:N.
     #[arg(long, default_value = "rilling")]
     pub stop: StopRule,
     /// Maximum sifts per IMF, whatever the rule.
-    #[arg(long, default_value_t = 50)]
+    #[arg(value_parser = InRange(1u32, 10_000), long, default_value_t = 50)]
     pub max_sifts: u32,
     /// Threads over ensemble members (default: all cores).
-    #[arg(long)]
+    #[arg(value_parser = InRange(1usize, 256), long)]
     pub threads: Option<usize>,
     /// Fixed number of IMFs before the residue (default: as many as the signal has).
-    #[arg(long)]
+    #[arg(value_parser = InRange(1usize, 64), long)]
     pub max_imfs: Option<usize>,
 }
 

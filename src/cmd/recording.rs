@@ -19,17 +19,17 @@ pub struct ImportArgs {
     /// CSV (columns), WAV (channels) or MATLAB v5 .mat (variables).
     pub file: PathBuf,
     /// Input sample rate, Hz (CSV and .mat; WAV files carry theirs).
-    #[arg(long)]
+    #[arg(value_parser = super::InRange(1.0, 1e7), long)]
     pub input_rate: Option<f64>,
     /// Output sample rate, Hz.
-    #[arg(long, default_value_t = 8192.0)]
+    #[arg(value_parser = super::InRange(256.0, 1e6), long, default_value_t = 8192.0)]
     pub output_rate: f64,
     /// NAME=SOURCE: CSV column name or index, WAV channel index, .mat variable name. Default:
     /// every CSV column, every WAV channel, every .mat variable ending in _time.
     #[arg(long = "channel")]
     pub channels: Vec<String>,
     /// Running speed, rpm (a .mat variable ending in RPM is used otherwise).
-    #[arg(long)]
+    #[arg(value_parser = super::InRange(0.0, 100000.0), long)]
     pub rpm: Option<f64>,
     /// Units of the samples, for the channel headers.
     #[arg(long, default_value = "")]
@@ -89,11 +89,9 @@ pub fn import(a: ImportArgs) -> Result<()> {
         rpm = Some(r);
     }
     let rate = rate.with_context(|| format!("{name}: --input-rate is required for this format"))?;
+    // A WAV header's rate has not been through --input-rate's range.
     if !(rate.is_finite() && (1.0..=1e7).contains(&rate)) {
-        bail!("--input-rate must be 1..=1e7 Hz, got {rate}");
-    }
-    if !(a.output_rate.is_finite() && (256.0..=1e6).contains(&a.output_rate)) {
-        bail!("--output-rate must be 256..=1e6 Hz, got {}", a.output_rate);
+        bail!("{name}: the input rate {rate} Hz must be in 1..=1e7 Hz");
     }
     if sources.is_empty() {
         bail!("{name}: no channel to import");

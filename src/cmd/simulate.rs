@@ -33,10 +33,10 @@ pub struct SimulateArgs {
     #[arg(short = 'o', long)]
     pub out: PathBuf,
     /// Override the scenario's duration, s.
-    #[arg(long)]
+    #[arg(value_parser = super::InRange(0.01, 1e7), long)]
     pub duration: Option<f64>,
     /// Override the scenario's seed.
-    #[arg(long)]
+    #[arg(value_parser = super::InRange(0u64, u64::MAX), long)]
     pub seed: Option<u64>,
 }
 
@@ -109,7 +109,7 @@ pub struct OrbitArgs {
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Revolutions drawn.
-    #[arg(long, default_value_t = 3)]
+    #[arg(value_parser = super::InRange(1usize, 10_000), long, default_value_t = 3)]
     pub revolutions: usize,
     /// Print JSON (orbit points in um, orders, turning number).
     #[arg(long)]

@@ -34,10 +34,10 @@ pub enum StudyCommand {
 #[derive(Args, Debug)]
 pub struct Common {
     /// Seeds per case.
-    #[arg(long, default_value_t = 20)]
+    #[arg(value_parser = super::InRange(1u64, 1000), long, default_value_t = 20)]
     pub seeds: u64,
     /// Ensemble size I (the daemon's default is 100).
-    #[arg(long, default_value_t = 100)]
+    #[arg(value_parser = super::InRange(2usize, 1000), long, default_value_t = 100)]
     pub ensemble: usize,
     #[arg(long)]
     pub json: bool,
@@ -59,11 +59,11 @@ pub struct RigArgs {
     #[arg(long, value_enum, default_value_t = Case::Default)]
     pub case: Case,
     /// Peak force of each impact, N, for `--case impacts` (default: the twin's, 50 N).
-    #[arg(long)]
+    #[arg(value_parser = super::InRange(0.0, 1e5), long)]
     pub impact_force_n: Option<f64>,
     /// Rig assembly: the seed of the misalignment's harmonic and fluctuation phases (the
     /// twin's default is 1); healthy and cracked runs share it.
-    #[arg(long, default_value_t = 1)]
+    #[arg(value_parser = super::InRange(0u64, u64::MAX), long, default_value_t = 1)]
     pub assembly_seed: u64,
 }
 
@@ -106,19 +106,19 @@ pub struct DetectionArgs {
     #[command(flatten)]
     pub rig: RigArgs,
     /// Crack depths (ratio of the diameter) that appear mid-run.
-    #[arg(long, value_delimiter = ',', default_value = "0.4,0.2,0.1,0.05")]
+    #[arg(value_parser = super::InRange(0.0, 0.5), long, value_delimiter = ',', default_value = "0.4,0.2,0.1,0.05")]
     pub depths: Vec<f64>,
     /// Added to every seed number, to extend a suite with new runs.
-    #[arg(long, default_value_t = 0)]
+    #[arg(value_parser = super::InRange(0u64, u64::MAX), long, default_value_t = 0)]
     pub seed_offset: u64,
     /// Healthy runs per speed (default: --seeds).
-    #[arg(long)]
+    #[arg(value_parser = super::InRange(0u64, 1000), long)]
     pub healthy_seeds: Option<u64>,
     /// Length of each healthy run, minutes.
-    #[arg(long, default_value_t = 10.0)]
+    #[arg(value_parser = super::InRange(0.1, 1440.0), long, default_value_t = 10.0)]
     pub healthy_minutes: f64,
     /// Windows after the onset that a crack run lasts.
-    #[arg(long, default_value_t = 10)]
+    #[arg(value_parser = super::InRange(1usize, 10_000), long, default_value_t = 10)]
     pub after_windows: usize,
     /// Daemon configuration whose [tracker] section and analysis.ridge are used (default: the
     /// daemon's defaults).

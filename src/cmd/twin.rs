@@ -37,16 +37,16 @@ pub struct ModesArgs {
     #[command(flatten)]
     pub model: ModelArgs,
     /// Shaft speed, rpm.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(value_parser = super::InRange(0.0, 12000.0), long, default_value_t = 0.0)]
     pub rpm: f64,
     /// How many modes to list.
-    #[arg(long, default_value_t = 12)]
+    #[arg(value_parser = super::InRange(1usize, 1000), long, default_value_t = 12)]
     pub count: usize,
     /// Write the Campbell diagram (0 to --max-rpm) to this PNG.
     #[arg(long)]
     pub campbell: Option<PathBuf>,
     /// Highest speed searched for critical speeds and drawn, rpm.
-    #[arg(long, default_value_t = 12000.0)]
+    #[arg(value_parser = super::InRange(1.0, 100000.0), long, default_value_t = 12000.0)]
     pub max_rpm: f64,
 }
 

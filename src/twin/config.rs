@@ -5,6 +5,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::ranges::{int, real, KeyRange};
+
 /// The whole rotor-bearing model.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -190,21 +192,48 @@ fn err(key: &str, value: impl ToString, reason: &str) -> ConfigError {
     ConfigError { key: key.into(), value: value.to_string(), reason: reason.into() }
 }
 
-fn positive(key: &str, v: f64) -> Result<(), ConfigError> {
-    if v.is_finite() && v > 0.0 {
-        Ok(())
-    } else {
-        Err(err(key, v, "must be a positive finite number"))
-    }
-}
 
-fn non_negative(key: &str, v: f64) -> Result<(), ConfigError> {
-    if v.is_finite() && v >= 0.0 {
-        Ok(())
-    } else {
-        Err(err(key, v, "must be zero or a positive finite number"))
-    }
-}
+
+/// Every numeric key's documented range (docs/ranges.md is printed from it); the checks
+/// that tie keys together follow in [`TwinConfig::validate`].
+pub const RANGES: &[KeyRange] = &[
+    real("shaft.length_m", 0.01, 100.0, "m"),
+    real("shaft.diameter_m", 1e-3, 5.0, "m"),
+    real("shaft.density_kg_per_m3", 100.0, 50000.0, "kg/m^3"),
+    real("shaft.youngs_modulus_pa", 1e6, 1e13, "Pa"),
+    real("shaft.poisson", 0.0, 0.49, ""),
+    int("shaft.elements", 2, 200),
+    int("disks[*].node", 1, 201),
+    real("disks[*].mass_kg", 1e-4, 1e5, "kg"),
+    real("disks[*].outer_diameter_m", 1e-3, 10.0, "m"),
+    real("disks[*].bore_m", 0.0, 5.0, "m"),
+    real("disks[*].density_kg_per_m3", 100.0, 50000.0, "kg/m^3"),
+    int("bearing.nodes[*]", 1, 201),
+    real("bearing.linear_stiffness_n_per_m", 1.0, 1e12, "N/m"),
+    real("bearing.linear_axial_stiffness_n_per_m", 1.0, 1e12, "N/m"),
+    real("bearing.preload_n", 0.0, 1e6, "N"),
+    int("bearing.balls", 3, 40),
+    real("bearing.ball_diameter_m", 1e-4, 0.5, "m"),
+    real("bearing.pitch_diameter_m", 2e-4, 5.0, "m"),
+    real("bearing.inner_curvature", 0.501, 0.699, ""),
+    real("bearing.outer_curvature", 0.501, 0.699, ""),
+    real("bearing.free_contact_angle_deg", 1.0, 59.0, "deg"),
+    real("bearing.ball_density_kg_per_m3", 100.0, 50000.0, "kg/m^3"),
+    real("bearing.youngs_modulus_pa", 1e6, 1e13, "Pa"),
+    real("bearing.poisson", 0.0, 0.49, ""),
+    real("bearing.table_max_rpm", 1.0, 100000.0, "rpm"),
+    real("bearing.table_step_rpm", 0.1, 10000.0, "rpm"),
+    real("pedestal.mass_kg", 0.0, 1e5, "kg"),
+    real("pedestal.stiffness_n_per_m", 0.0, 1e12, "N/m"),
+    real("pedestal.damping_ratio", 0.0, 1.0, ""),
+    real("coupling_torsional_stiffness_nm_per_rad", 1e-3, 1e9, "N m/rad"),
+    real("damping.first_bending_ratio", 0.0, 0.49, ""),
+    int("unbalance.disk", 1, 64),
+    real("unbalance.mass_kg", 0.0, 10.0, "kg"),
+    real("unbalance.radius_m", 0.0, 5.0, "m"),
+    real("unbalance.phase_deg", -360.0, 360.0, "deg"),
+    real("gravity_m_per_s2", 0.0, 100.0, "m/s^2"),
+];
 
 impl TwinConfig {
     /// Number of shaft nodes.
@@ -217,29 +246,16 @@ impl TwinConfig {
         (node - 1) as f64 * self.shaft.length_m / self.shaft.elements as f64
     }
 
+    /// Each key's range ([`RANGES`]), then the checks that tie keys together.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        let s = &self.shaft;
-        positive("shaft.length_m", s.length_m)?;
-        positive("shaft.diameter_m", s.diameter_m)?;
-        positive("shaft.density_kg_per_m3", s.density_kg_per_m3)?;
-        positive("shaft.youngs_modulus_pa", s.youngs_modulus_pa)?;
-        if !(0.0..0.5).contains(&s.poisson) {
-            return Err(err("shaft.poisson", s.poisson, "must be in [0, 0.5)"));
-        }
-        if !(2..=200).contains(&s.elements) {
-            return Err(err("shaft.elements", s.elements, "must be 2..=200"));
-        }
+        crate::ranges::check(self, RANGES).map_err(|(key, value, reason)| ConfigError { key, value, reason })?;
         let n = self.nodes();
         for (i, d) in self.disks.iter().enumerate() {
-            let k = |f: &str| format!("disks[{i}].{f}");
             if d.node < 1 || d.node > n {
-                return Err(err(&k("node"), d.node, &format!("must be a shaft node 1..={n}")));
+                return Err(err(&format!("disks[{i}].node"), d.node, &format!("must be a shaft node 1..={n}")));
             }
-            positive(&k("mass_kg"), d.mass_kg)?;
-            positive(&k("outer_diameter_m"), d.outer_diameter_m)?;
-            positive(&k("density_kg_per_m3"), d.density_kg_per_m3)?;
-            if !(d.bore_m >= 0.0 && d.bore_m < d.outer_diameter_m) {
-                return Err(err(&k("bore_m"), d.bore_m, "must be in [0, outer_diameter_m)"));
+            if d.bore_m >= d.outer_diameter_m {
+                return Err(err(&format!("disks[{i}].bore_m"), d.bore_m, "must be less than outer_diameter_m"));
             }
         }
         let b = &self.bearing;
@@ -251,58 +267,22 @@ impl TwinConfig {
         if b.nodes[0] >= b.nodes[1] {
             return Err(err("bearing.nodes", format!("{:?}", b.nodes), "must be two increasing nodes"));
         }
-        positive("bearing.linear_stiffness_n_per_m", b.linear_stiffness_n_per_m)?;
-        positive("bearing.linear_axial_stiffness_n_per_m", b.linear_axial_stiffness_n_per_m)?;
-        if b.kind == BearingKind::JonesHarris {
-            positive("bearing.preload_n", b.preload_n)?;
-        } else {
-            non_negative("bearing.preload_n", b.preload_n)?;
+        if b.kind == BearingKind::JonesHarris && b.preload_n <= 0.0 {
+            return Err(err("bearing.preload_n", b.preload_n, "must be above 0 N for a Jones-Harris bearing"));
         }
-        if !(3..=40).contains(&b.balls) {
-            return Err(err("bearing.balls", b.balls, "must be 3..=40"));
-        }
-        positive("bearing.ball_diameter_m", b.ball_diameter_m)?;
-        if !(b.pitch_diameter_m > b.ball_diameter_m) {
+        if b.pitch_diameter_m <= b.ball_diameter_m {
             return Err(err("bearing.pitch_diameter_m", b.pitch_diameter_m, "must exceed the ball diameter"));
         }
-        for (key, f) in [("bearing.inner_curvature", b.inner_curvature), ("bearing.outer_curvature", b.outer_curvature)] {
-            if !(f > 0.5 && f < 0.7) {
-                return Err(err(key, f, "groove curvature factor must be in (0.5, 0.7)"));
-            }
-        }
-        if !(b.free_contact_angle_deg > 0.0 && b.free_contact_angle_deg < 60.0) {
-            return Err(err("bearing.free_contact_angle_deg", b.free_contact_angle_deg, "must be in (0, 60)"));
-        }
-        positive("bearing.ball_density_kg_per_m3", b.ball_density_kg_per_m3)?;
-        positive("bearing.youngs_modulus_pa", b.youngs_modulus_pa)?;
-        if !(0.0..0.5).contains(&b.poisson) {
-            return Err(err("bearing.poisson", b.poisson, "must be in [0, 0.5)"));
-        }
-        positive("bearing.table_max_rpm", b.table_max_rpm)?;
-        positive("bearing.table_step_rpm", b.table_step_rpm)?;
         if b.table_max_rpm / b.table_step_rpm > 10_000.0 {
             return Err(err("bearing.table_step_rpm", b.table_step_rpm, "gives more than 10000 table rows"));
         }
-        non_negative("pedestal.mass_kg", self.pedestal.mass_kg)?;
-        if self.pedestal.mass_kg > 0.0 {
-            positive("pedestal.stiffness_n_per_m", self.pedestal.stiffness_n_per_m)?;
-        }
-        non_negative("pedestal.damping_ratio", self.pedestal.damping_ratio)?;
-        positive("coupling_torsional_stiffness_nm_per_rad", self.coupling_torsional_stiffness_nm_per_rad)?;
-        let z = self.damping.first_bending_ratio;
-        if !(z.is_finite() && (0.0..0.5).contains(&z)) {
-            return Err(err("damping.first_bending_ratio", z, "must be in [0, 0.5)"));
+        if self.pedestal.mass_kg > 0.0 && self.pedestal.stiffness_n_per_m <= 0.0 {
+            return Err(err("pedestal.stiffness_n_per_m", self.pedestal.stiffness_n_per_m, "must be above 0 N/m for a pedestal with mass"));
         }
         let u = &self.unbalance;
         if u.disk < 1 || u.disk > self.disks.len() {
             return Err(err("unbalance.disk", u.disk, &format!("must name a disk 1..={}", self.disks.len())));
         }
-        non_negative("unbalance.mass_kg", u.mass_kg)?;
-        non_negative("unbalance.radius_m", u.radius_m)?;
-        if !u.phase_deg.is_finite() {
-            return Err(err("unbalance.phase_deg", u.phase_deg, "must be finite"));
-        }
-        non_negative("gravity_m_per_s2", self.gravity_m_per_s2)?;
         Ok(())
     }
 }

@@ -5,6 +5,8 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::ranges::{int, real, KeyRange};
+
 use super::config::{ConfigError, TwinConfig};
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -218,6 +220,37 @@ impl Default for Noise {
     }
 }
 
+/// Every numeric key's documented range (docs/ranges.md is printed from it; the twin's own
+/// keys, under `[twin]`, are in [`super::config::RANGES`]); the checks that tie keys together
+/// follow in [`Scenario::validate`].
+pub const RANGES: &[KeyRange] = &[
+    real("duration_s", 0.01, 1e7, "s"),
+    real("run_in_s", 0.0, 600.0, "s"),
+    real("rate_hz", 256.0, 1e6, "Hz"),
+    int("substeps", 1, 64),
+    real("speed.rpm", 0.0, 12000.0, "rpm"),
+    real("crack.depth_ratio", 0.0, 0.5, ""),
+    int("crack.element", 1, 200),
+    real("crack.position_ratio", 0.0, 1.0, ""),
+    real("crack.angle_deg", -360.0, 360.0, "deg"),
+    real("interference.misalignment.force_n[*]", 0.0, 1e4, "N"),
+    real("interference.misalignment.reference_rpm", 1.0, 12000.0, "rpm"),
+    real("interference.misalignment.fluctuation_depth", 0.0, 0.99, ""),
+    real("interference.misalignment.fluctuation_period_s", 0.01, 1e6, "s"),
+    real("interference.misalignment.speed_exponent", 0.0, 3.0, ""),
+    real("interference.bearing_defect.impulse_n", 0.0, 1e4, "N"),
+    real("interference.bearing_defect.pulse_ms", 0.01, 10.0, "ms"),
+    real("interference.bearing_defect.jitter", 0.0, 0.49, ""),
+    real("interference.impacts.rate_hz", 0.001, 1000.0, "Hz"),
+    real("interference.impacts.force_n", 0.0, 1e5, "N"),
+    real("interference.impacts.pulse_ms", 0.01, 100.0, "ms"),
+    real("interference.foundation.freq_hz", 0.1, 1e5, "Hz"),
+    real("interference.foundation.damping_ratio", 0.001, 0.99, ""),
+    real("interference.foundation.rms_m", 0.0, 1e-2, "m"),
+    real("interference.noise.displacement_rms_m", 0.0, 1e-2, "m"),
+    real("interference.noise.acceleration_rms_m_per_s2", 0.0, 1e4, "m/s^2"),
+];
+
 fn err(key: &str, value: impl ToString, reason: &str) -> ConfigError {
     ConfigError { key: key.into(), value: value.to_string(), reason: reason.into() }
 }
@@ -231,15 +264,11 @@ fn check(key: &str, v: f64, ok: bool, reason: &str) -> Result<(), ConfigError> {
 }
 
 impl Scenario {
+    /// The twin's checks, each key's range ([`RANGES`]), then the checks that tie keys
+    /// together.
     pub fn validate(&self) -> Result<(), ConfigError> {
         self.twin.validate()?;
-        check("duration_s", self.duration_s, self.duration_s > 0.0 && self.duration_s <= 1e7, "must be in (0, 1e7] s")?;
-        check("run_in_s", self.run_in_s, (0.0..=600.0).contains(&self.run_in_s), "must be in [0, 600] s")?;
-        check("rate_hz", self.rate_hz, self.rate_hz >= 256.0 && self.rate_hz <= 1e6, "must be in [256, 1e6] Hz")?;
-        if !(1..=64).contains(&self.substeps) {
-            return Err(err("substeps", self.substeps, "must be 1..=64"));
-        }
-        check("speed.rpm", self.speed.rpm, self.speed.rpm >= 0.0 && self.speed.rpm <= 12000.0, "must be in [0, 12000] rpm")?;
+        crate::ranges::check(self, RANGES).map_err(|(key, value, reason)| ConfigError { key, value, reason })?;
         let mut last_t = f64::NEG_INFINITY;
         for (i, p) in self.speed.points.iter().enumerate() {
             check(&format!("speed.points[{i}][0]"), p[0], p[0] > last_t, "times must increase")?;
@@ -247,41 +276,17 @@ impl Scenario {
             last_t = p[0];
         }
         let c = &self.crack;
-        check("crack.depth_ratio", c.depth_ratio, (0.0..=0.5).contains(&c.depth_ratio), "must be in [0, 0.5]")?;
         let mut last_t = f64::NEG_INFINITY;
         for (i, p) in c.growth.iter().enumerate() {
             check(&format!("crack.growth[{i}][0]"), p[0], p[0] > last_t, "times must increase")?;
             check(&format!("crack.growth[{i}][1]"), p[1], (0.0..=0.5).contains(&p[1]), "depth must be in [0, 0.5]")?;
             last_t = p[0];
         }
-        if c.element < 1 || c.element > self.twin.shaft.elements {
-            return Err(err("crack.element", c.element, &format!("must be 1..={}", self.twin.shaft.elements)));
+        if c.element > self.twin.shaft.elements {
+            return Err(err("crack.element", c.element, &format!("must be 1..={} (twin.shaft.elements)", self.twin.shaft.elements)));
         }
-        check("crack.position_ratio", c.position_ratio, (0.0..=1.0).contains(&c.position_ratio), "must be in [0, 1]")?;
-        check("crack.angle_deg", c.angle_deg, true, "must be finite")?;
-        let m = &self.interference.misalignment;
-        for (i, f) in m.force_n.iter().enumerate() {
-            check(&format!("interference.misalignment.force_n[{i}]"), *f, *f >= 0.0, "must be >= 0 N")?;
-        }
-        check("interference.misalignment.reference_rpm", m.reference_rpm, m.reference_rpm > 0.0, "must be > 0 rpm")?;
-        check("interference.misalignment.fluctuation_depth", m.fluctuation_depth, (0.0..1.0).contains(&m.fluctuation_depth), "must be in [0, 1)")?;
-        check("interference.misalignment.fluctuation_period_s", m.fluctuation_period_s, m.fluctuation_period_s > 0.0, "must be > 0 s")?;
-        check("interference.misalignment.speed_exponent", m.speed_exponent, (0.0..=3.0).contains(&m.speed_exponent), "must be in [0, 3]")?;
-        let b = &self.interference.bearing_defect;
-        check("interference.bearing_defect.impulse_n", b.impulse_n, b.impulse_n >= 0.0, "must be >= 0 N")?;
-        check("interference.bearing_defect.pulse_ms", b.pulse_ms, b.pulse_ms > 0.0 && b.pulse_ms < 10.0, "must be in (0, 10) ms")?;
-        check("interference.bearing_defect.jitter", b.jitter, (0.0..0.5).contains(&b.jitter), "must be in [0, 0.5)")?;
-        let i = &self.interference.impacts;
-        check("interference.impacts.rate_hz", i.rate_hz, i.rate_hz > 0.0 && i.rate_hz <= 1000.0, "must be in (0, 1000] Hz")?;
-        check("interference.impacts.force_n", i.force_n, i.force_n >= 0.0, "must be >= 0 N")?;
-        check("interference.impacts.pulse_ms", i.pulse_ms, i.pulse_ms > 0.0 && i.pulse_ms < 100.0, "must be in (0, 100) ms")?;
         let f = &self.interference.foundation;
-        check("interference.foundation.freq_hz", f.freq_hz, f.freq_hz > 0.0 && f.freq_hz < self.rate_hz / 4.0, "must be in (0, rate/4) Hz")?;
-        check("interference.foundation.damping_ratio", f.damping_ratio, f.damping_ratio > 0.0 && f.damping_ratio < 1.0, "must be in (0, 1)")?;
-        check("interference.foundation.rms_m", f.rms_m, f.rms_m >= 0.0, "must be >= 0 m")?;
-        let n = &self.interference.noise;
-        check("interference.noise.displacement_rms_m", n.displacement_rms_m, n.displacement_rms_m >= 0.0, "must be >= 0 m")?;
-        check("interference.noise.acceleration_rms_m_per_s2", n.acceleration_rms_m_per_s2, n.acceleration_rms_m_per_s2 >= 0.0, "must be >= 0 m/s^2")?;
+        check("interference.foundation.freq_hz", f.freq_hz, f.freq_hz < self.rate_hz / 4.0, "must be below rate_hz / 4")?;
         Ok(())
     }
 
@@ -326,6 +331,82 @@ fn piecewise(points: &[[f64; 2]], t: f64) -> Option<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Keys other keys must follow for one value of `key` to be valid.
+    fn companions(key: &str, v: f64) -> Vec<(&'static str, toml::Value)> {
+        let f = toml::Value::Float;
+        match key {
+            "interference.foundation.freq_hz" if v > 1000.0 => vec![("rate_hz", f(4.0 * v + 1.0))],
+            "crack.element" | "twin.disks[*].node" | "twin.bearing.nodes[*]" if v > 12.0 => vec![("twin.shaft.elements", toml::Value::Integer(200))],
+            "twin.disks[*].bore_m" => vec![("twin.disks[*].outer_diameter_m", f(v + 1.0))],
+            "twin.disks[*].outer_diameter_m" if v < 0.02 => vec![("twin.disks[*].bore_m", f(0.0))],
+            "twin.bearing.pitch_diameter_m" if v < 0.01 => vec![("twin.bearing.ball_diameter_m", f(v / 2.0))],
+            "twin.bearing.ball_diameter_m" if v > 0.01 => vec![("twin.bearing.pitch_diameter_m", f(2.0 * v))],
+            "twin.pedestal.stiffness_n_per_m" if v == 0.0 => vec![("twin.pedestal.mass_kg", f(0.0))],
+            "twin.bearing.preload_n" if v == 0.0 => vec![("twin.bearing.kind", toml::Value::String("linear".into()))],
+            "twin.bearing.table_step_rpm" if v < 10.0 => vec![("twin.bearing.table_max_rpm", f(100.0 * v))],
+            "twin.bearing.table_max_rpm" if v < 1000.0 => vec![("twin.bearing.table_step_rpm", f(v / 10.0)), ("speed.rpm", f(v))],
+            "twin.shaft.elements" if v < 3.0 => vec![("twin.bearing.nodes", toml::Value::Array(vec![toml::Value::Integer(1), toml::Value::Integer(3)])), ("crack.element", toml::Value::Integer(1)), ("twin.disks", toml::Value::Array(vec![toml::toml! { node = 2 }.into()])), ("twin.unbalance.disk", toml::Value::Integer(1))],
+            "twin.unbalance.disk" if v > 2.0 => vec![("twin.disks", toml::Value::Array((1..=v as i64).map(|_| toml::toml! { node = 2 }.into()).collect::<Vec<toml::Value>>()))],
+            _ => vec![],
+        }
+    }
+
+    /// The default scenario's TOML with `key` set to `v` (a list key: its first element at a
+    /// minimum, its last at a maximum), and with its companions when `fit`.
+    fn with_key(key: &str, v: toml::Value, at_max: bool, fit: bool) -> Scenario {
+        let mut root = toml::Value::try_from(Scenario::default()).unwrap();
+        let mut set = |key: &str, v: toml::Value| {
+            let mut node = &mut root;
+            let parts: Vec<&str> = key.split('.').collect();
+            for (i, part) in parts.iter().enumerate() {
+                let last = i + 1 == parts.len();
+                let (name, each) = part.strip_suffix("[*]").map_or((*part, false), |n| (n, true));
+                let entry = node.as_table_mut().unwrap().entry(name).or_insert(toml::Value::Table(Default::default()));
+                node = if each {
+                    let a = entry.as_array_mut().unwrap();
+                    let k = if at_max { a.len() - 1 } else { 0 };
+                    &mut a[k]
+                } else {
+                    entry
+                };
+                if last {
+                    *node = v.clone();
+                }
+            }
+        };
+        set(key, v.clone());
+        let x = v.as_float().or(v.as_integer().map(|i| i as f64)).unwrap();
+        for (k, c) in companions(key, x).into_iter().filter(|_| fit) {
+            set(k, c);
+        }
+        toml::from_str(&toml::to_string(&root).unwrap()).unwrap()
+    }
+
+    #[test]
+    fn every_range_is_valid_at_both_ends_and_refused_beyond_naming_the_key() {
+        let twin = super::super::config::RANGES.iter().map(|r| (format!("twin.{}", r.key), *r));
+        let all: Vec<(String, KeyRange)> = RANGES.iter().map(|r| (r.key.to_string(), *r)).chain(twin).collect();
+        let value = |r: &KeyRange, v: f64| if r.integer { toml::Value::Integer(v as i64) } else { toml::Value::Float(v) };
+        for (key, r) in &all {
+            for (v, at_max) in [(r.min, false), (r.max, true)] {
+                let s = with_key(key, value(r, v), at_max, true);
+                s.validate().unwrap_or_else(|e| panic!("{key} = {v} is in its documented range: {e}"));
+            }
+            let step = if r.integer { 1.0 } else { (r.max - r.min) * 1e-3 };
+            for (v, at_max) in [(r.min - step, false), (r.max + step, true), (f64::NAN, true)] {
+                if r.integer && !(v >= 0.0) {
+                    continue; // not a value of an unsigned key: serde refuses it as a type error
+                }
+                // Beyond the range, the other keys keep their defaults: the error is this key's.
+                let e = with_key(key, value(r, v), at_max, false).validate().expect_err(&format!("{key} = {v}"));
+                let bare = key.trim_start_matches("twin.").replace("[*]", "");
+                // disks[0].mass_kg names disks[*].mass_kg.
+                let named: String = e.key.split('[').enumerate().map(|(i, p)| if i == 0 { p } else { p.split_once(']').map_or(p, |q| q.1) }).collect();
+                assert!(named.ends_with(&bare), "{key} = {v}: {e}");
+            }
+        }
+    }
 
     #[test]
     fn profiles_interpolate_and_hold() {
