@@ -83,7 +83,7 @@ fn bad_cwt_and_analyze_options_are_errors() {
     for (args, needle) in [
         (vec!["cwt", &demo(), "--rate", "8192", "--fmin", "10", "--fmax", "5000", "--nfreq", "4", "--out", out.to_str().unwrap()], "outside (0, 4096] Hz"),
         (vec!["cwt", &demo(), "--rate", "8192", "--fmin", "10", "--fmax", "100", "--nfreq", "4", "--wavelet", "morlet", "--out", out.to_str().unwrap()], "cmorB-C"),
-        (vec!["analyze", &demo(), "--rate", "8192", "--rpm=-3"], "--rpm must be a positive"),
+        (vec!["analyze", &demo(), "--rate", "8192", "--rpm=-3"], "--rpm <RPM> = -3: must be in 1..=100000"),
         (vec!["analyze", &demo(), "--rate", "8192", "--method", "emd"], "ceemdan or iceemdan"),
     ] {
         let o = bin().args(&args).output().unwrap();

@@ -121,6 +121,8 @@ fn hostile_options_files_and_settings_get_a_named_refusal_and_the_right_exit_sta
     let demo = format!("{}/recordings/rotor_window_demo.f32", env!("CARGO_MANIFEST_DIR"));
     let csv = d.join("x.csv");
     std::fs::write(&csv, "value\n1\n2\n3\n").unwrap();
+    let thousand = d.join("thousand.csv");
+    std::fs::write(&thousand, format!("value\n{}", (0..1000).map(|i| format!("{i}\n")).collect::<String>())).unwrap();
     let out = d.join("o.mcap");
     let p = |x: &std::path::Path| x.to_str().unwrap().to_string();
     // Inputs that never end or inflate without bound.
@@ -169,6 +171,7 @@ fn hostile_options_files_and_settings_get_a_named_refusal_and_the_right_exit_sta
         (vec!["import", csv.to_str().unwrap(), "--input-rate", "1e9", "-o", &o], 2, "--input-rate <INPUT_RATE> = 1e9: must be in 1..=10000000"),
         (vec!["import", csv.to_str().unwrap(), "--input-rate", "1e-300", "-o", &o], 2, "--input-rate <INPUT_RATE> = 1e-300: must be in"),
         (vec!["import", csv.to_str().unwrap(), "--input-rate", "8192", "--output-rate", "0.001", "-o", &o], 2, "--output-rate <OUTPUT_RATE> = 0.001: must be in 256..=1000000"),
+        (vec!["import", thousand.to_str().unwrap(), "--input-rate", "1", "--output-rate", "1000000", "-o", &o], 1, "more than 4 GiB"),
         (vec!["cwt", &demo, "--rate", "8192", "--fmin", "0.0001", "--fmax", "100", "--nfreq", "4", "--out", &rep], 2, "--fmin <FMIN> = 0.0001: must be in"),
         (vec!["cwt", &demo, "--rate", "8192", "--fmin", "0.002", "--fmax", "100", "--nfreq", "4", "--out", &rep], 1, "is too low for a 32768-sample signal"),
         (vec!["alerts", "--wait-s", "nan"], 2, "--wait-s <WAIT_S> = nan: must be in"),

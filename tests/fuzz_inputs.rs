@@ -20,30 +20,8 @@ use rotorwatch::config::DaemonConfig;
 use rotorwatch::sigfile;
 use rotorwatch::twin::scenario::Scenario;
 
-/// xorshift64*: deterministic, no crate.
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        self.0.wrapping_mul(0x2545_F491_4F6C_DD1D)
-    }
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n.max(1) as u64) as usize
-    }
-}
-
 fn cases() -> usize {
     std::env::var("ROTORWATCH_FUZZ_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(1500)
-}
-
-fn limit_address_space(bytes: u64) {
-    let lim = libc::rlimit { rlim_cur: bytes, rlim_max: bytes };
-    // SAFETY: setrlimit with a valid struct has no memory-safety preconditions.
-    let rc = unsafe { libc::setrlimit(libc::RLIMIT_AS, &lim) };
-    assert_eq!(rc, 0, "setrlimit");
 }
 
 fn tmp(name: &str) -> PathBuf {
@@ -54,47 +32,28 @@ fn tmp(name: &str) -> PathBuf {
 
 /// Byte mutations, with 4- and 8-byte fields (lengths, counts, dimensions) replaced by huge
 /// values where the header is.
-fn mutate_bytes(base: &[u8], rng: &mut Rng) -> Vec<u8> {
+fn mutate_bytes(base: &[u8], rng: &mut common::Rng) -> Vec<u8> {
     let mut b = base.to_vec();
     for _ in 0..1 + rng.below(3) {
         if b.is_empty() {
             break;
         }
-        match rng.below(7) {
-            0 => {
-                let i = rng.below(b.len());
-                b[i] ^= 1 << rng.below(8);
-            }
-            1 => {
-                let i = rng.below(b.len());
-                b[i] = [0x00, 0xFF, 0x7F, 0x80][rng.below(4)];
-            }
-            2 => b.truncate(rng.below(b.len())),
-            3 => {
-                let (i, n) = (rng.below(b.len()), rng.below(512));
-                let dup = b[i..(i + n).min(b.len())].to_vec();
-                b.splice(i..i, dup);
-            }
-            4 => {
-                let (i, n) = (rng.below(b.len()), rng.below(512));
-                let end = (i + n).min(b.len());
-                b.drain(i..end);
-            }
-            _ => {
-                // A header field: anywhere in the first 256 bytes.
-                let i = rng.below(b.len().min(256));
-                let v: [u8; 8] = [u64::MAX, 1 << 40, 1 << 31, 0x7FFF_FFFF, 0][rng.below(5)].to_le_bytes();
-                let n = if rng.below(2) == 0 { 4 } else { 8 };
-                let end = (i + n).min(b.len());
-                b[i..end].copy_from_slice(&v[..end - i]);
-            }
+        let pick = rng.below(7);
+        if common::mutate_bytes_once(&mut b, rng, pick, 512) {
+            continue;
         }
+        // A header field: anywhere in the first 256 bytes.
+        let i = rng.below(b.len().min(256));
+        let v: [u8; 8] = [u64::MAX, 1 << 40, 1 << 31, 0x7FFF_FFFF, 0][rng.below(5)].to_le_bytes();
+        let n = if rng.below(2) == 0 { 4 } else { 8 };
+        let end = (i + n).min(b.len());
+        b[i..end].copy_from_slice(&v[..end - i]);
     }
     b
 }
 
 /// Text mutations of a CSV: a field replaced by an extreme, a very long line, a line lost.
-fn mutate_csv(base: &str, rng: &mut Rng) -> Vec<u8> {
+fn mutate_csv(base: &str, rng: &mut common::Rng) -> Vec<u8> {
     let mut lines: Vec<String> = base.lines().map(String::from).collect();
     match rng.below(4) {
         0 => {
@@ -168,10 +127,10 @@ fn mutants_of_signal_files_and_settings_never_crash_their_readers() {
             (p, t)
         })
         .collect();
-    limit_address_space(2 << 30);
+    common::limit_address_space(2 << 30);
 
     let n = cases();
-    let mut rng = Rng(0x51_6E_A1);
+    let mut rng = common::Rng(0x51_6E_A1);
     for (ext, seed) in &seeds {
         let p = tmp(&format!("mutant.{ext}"));
         let mut read = 0;

@@ -22,21 +22,6 @@ use std::process::Command;
 
 use rotorwatch::recording::{inspect::inspect, RawMessage, RawReader};
 
-/// xorshift64*: deterministic, no crate.
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        self.0.wrapping_mul(0x2545_F491_4F6C_DD1D)
-    }
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n.max(1) as u64) as usize
-    }
-}
-
 /// Offsets of the records after the magic (opcode at the offset, u64 length after it).
 fn records(b: &[u8]) -> Vec<usize> {
     let (mut i, mut out) = (8, Vec::new());
@@ -51,34 +36,18 @@ fn records(b: &[u8]) -> Vec<usize> {
     out
 }
 
-fn mutate(base: &[u8], rng: &mut Rng) -> Vec<u8> {
+fn mutate(base: &[u8], rng: &mut common::Rng) -> Vec<u8> {
     let mut b = base.to_vec();
     let recs = records(&b);
     for _ in 0..1 + rng.below(3) {
         if b.is_empty() {
             break;
         }
-        match rng.below(8) {
-            0 => {
-                let i = rng.below(b.len());
-                b[i] ^= 1 << rng.below(8);
-            }
-            1 => {
-                let i = rng.below(b.len());
-                b[i] = [0x00, 0xFF, 0x7F, 0x80][rng.below(4)];
-            }
-            2 => b.truncate(rng.below(b.len())),
-            3 => {
-                let (i, n) = (rng.below(b.len()), rng.below(4096));
-                let end = (i + n).min(b.len());
-                let dup = b[i..end].to_vec();
-                b.splice(i..i, dup);
-            }
-            4 => {
-                let (i, n) = (rng.below(b.len()), rng.below(4096));
-                let end = (i + n).min(b.len());
-                b.drain(i..end);
-            }
+        let pick = rng.below(8);
+        if common::mutate_bytes_once(&mut b, rng, pick, 4096) {
+            continue;
+        }
+        match pick {
             5 | 6 if !recs.is_empty() => {
                 // A record's declared length: huge, or a few bytes off.
                 let r = recs[rng.below(recs.len())];
@@ -124,13 +93,6 @@ fn read_all(path: &Path) -> Vec<u64> {
     keys
 }
 
-fn limit_address_space(bytes: u64) {
-    let lim = libc::rlimit { rlim_cur: bytes, rlim_max: bytes };
-    // SAFETY: setrlimit with a valid struct has no memory-safety preconditions.
-    let rc = unsafe { libc::setrlimit(libc::RLIMIT_AS, &lim) };
-    assert_eq!(rc, 0, "setrlimit");
-}
-
 fn bin() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_rotorwatch"));
     c.env("ROTORWATCH_LOG", "warn");
@@ -169,7 +131,7 @@ fn mutants_of_real_recordings_never_crash_the_reader_or_inspect() {
     std::fs::create_dir_all(&dir).unwrap();
     let bases = inputs(&dir);
     // After the inputs are made (the child processes inherit no limit from here).
-    limit_address_space(2 << 30);
+    common::limit_address_space(2 << 30);
     let cases: usize = std::env::var("ROTORWATCH_FUZZ_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(1500);
     // Committed regressions first.
     let reg = common::root().join("tests/fuzz_regressions");
@@ -182,7 +144,7 @@ fn mutants_of_real_recordings_never_crash_the_reader_or_inspect() {
         let bytes = std::fs::read(base).unwrap();
         let intact = read_all(base);
         let known: std::collections::HashSet<u64> = intact.iter().copied().collect();
-        let mut rng = Rng(0x9E37_79B9_7F4A_7C15 ^ (k as u64 + 1));
+        let mut rng = common::Rng(0x9E37_79B9_7F4A_7C15 ^ (k as u64 + 1));
         let (mut full, mut partial) = (0, 0);
         for case in 0..cases {
             let m = mutate(&bytes, &mut rng);

@@ -91,11 +91,6 @@ pub fn run(a: AnalyzeArgs) -> Result<()> {
     let loaded = a.input.load()?;
     let (x, rate) = (loaded.samples, loaded.rate);
     let (n, windows) = super::windowing(&a.input.file, x.len(), rate, a.window_s)?;
-    if let Some(r) = a.rpm {
-        if !(r > 0.0 && r.is_finite()) {
-            bail!("--rpm must be a positive number, got {r}");
-        }
-    }
     anyhow::ensure!(a.speed_range.len() == 2, "--speed-range must be MIN,MAX rpm, got {} value(s)", a.speed_range.len());
     let (lo_rpm, hi_rpm) = (a.speed_range[0], a.speed_range[1]);
     if !(lo_rpm > 0.0 && hi_rpm > lo_rpm) {

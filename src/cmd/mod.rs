@@ -210,8 +210,9 @@ pub fn load(file: &Path, rate: Option<f64>, channel: Option<&str>) -> Result<Loa
         (Some(r), _) | (None, Some(r)) => r,
         (None, None) => bail!("{name}: --rate is required for this format"),
     };
-    if !(rate > 0.0 && rate.is_finite()) {
-        bail!("--rate must be a positive number of Hz, got {rate}");
+    // A file's own rate (WAV header, MCAP block) has not been through --rate's range.
+    if !(1.0..=1e7).contains(&rate) {
+        bail!("{name}: a rate of {rate} Hz is outside 1..=1e7 Hz");
     }
     if let Some((i, v)) = sig.samples.iter().enumerate().find(|(_, v)| !v.is_finite()) {
         bail!("{name}: sample {i} (t = {:.6} s) is {v}; clean or cut the file first", i as f64 / rate);

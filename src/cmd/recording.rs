@@ -101,6 +101,12 @@ pub fn import(a: ImportArgs) -> Result<()> {
             bail!("{name}: channel {n} sample {i} (t = {:.6} s) is {v}", i as f64 / rate);
         }
     }
+    // Memory of the resampled channels, estimated before any is made: upsampling a small file
+    // by a large ratio would otherwise take memory out of all proportion.
+    let out_samples: f64 = sources.iter().map(|(_, c)| c.len() as f64 * a.output_rate / rate).sum();
+    if out_samples * 8.0 > (4u64 << 30) as f64 {
+        bail!("{name}: resampling from {rate} Hz to --output-rate {} Hz makes {:.1} GB of samples ({out_samples:.3e} in all), more than 4 GiB; import fewer channels or a shorter stretch", a.output_rate, out_samples * 8.0 / 1e9);
+    }
     let resampler = Resampler::new(rate, a.output_rate);
     let bar = indicatif::ProgressBar::new(sources.len() as u64).with_message("resampling");
     let resampled: Vec<(String, Vec<f64>)> = sources

@@ -16,8 +16,9 @@
 //! memory map, so a file truncated while it is read is a read error, not a SIGBUS), refuses any
 //! record or chunk whose declared length or decompressed size exceeds [`MAX_RECORD_BYTES`]
 //! before allocating it, and verifies every chunk's CRC and the data section's CRC, so a flipped
-//! bit is an error naming the file, never a changed sample. Reading stops at the first damage;
-//! everything before it has been delivered.
+//! bit is an error naming the file, never a changed sample. A damaged chunk is skipped and
+//! named, and reading goes on after it; a truncated file ends the reading with everything
+//! before the cut delivered.
 
 pub mod cdr;
 pub mod inspect;

@@ -50,3 +50,58 @@ pub fn npy(name: &str) -> (Vec<usize>, Vec<f64>) {
 pub fn rows(shape: &[usize], data: &[f64]) -> Vec<Vec<f64>> {
     data.chunks(shape[1]).map(<[f64]>::to_vec).collect()
 }
+
+/// xorshift64*: the fuzzers' deterministic generator, no crate.
+pub struct Rng(pub u64);
+
+impl Rng {
+    pub fn next(&mut self) -> u64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        self.0.wrapping_mul(0x2545_F491_4F6C_DD1D)
+    }
+    pub fn below(&mut self, n: usize) -> usize {
+        (self.next() % n.max(1) as u64) as usize
+    }
+}
+
+/// Limit this process's address space (a fuzzer's): an allocation a file declares then aborts
+/// the test instead of passing unnoticed.
+pub fn limit_address_space(bytes: u64) {
+    let lim = libc::rlimit { rlim_cur: bytes, rlim_max: bytes };
+    // SAFETY: setrlimit with a valid struct has no memory-safety preconditions.
+    let rc = unsafe { libc::setrlimit(libc::RLIMIT_AS, &lim) };
+    assert_eq!(rc, 0, "setrlimit");
+}
+
+/// One byte-level mutation of `b` (a bit flipped, a byte set, a cut, a range of up to `span`
+/// bytes duplicated or deleted); `false` when the pick was none of these (the caller's own).
+pub fn mutate_bytes_once(b: &mut Vec<u8>, rng: &mut Rng, pick: usize, span: usize) -> bool {
+    if b.is_empty() {
+        return true;
+    }
+    match pick {
+        0 => {
+            let i = rng.below(b.len());
+            b[i] ^= 1 << rng.below(8);
+        }
+        1 => {
+            let i = rng.below(b.len());
+            b[i] = [0x00, 0xFF, 0x7F, 0x80][rng.below(4)];
+        }
+        2 => b.truncate(rng.below(b.len())),
+        3 => {
+            let (i, n) = (rng.below(b.len()), rng.below(span));
+            let dup = b[i..(i + n).min(b.len())].to_vec();
+            b.splice(i..i, dup);
+        }
+        4 => {
+            let (i, n) = (rng.below(b.len()), rng.below(span));
+            let end = (i + n).min(b.len());
+            b.drain(i..end);
+        }
+        _ => return false,
+    }
+    true
+}
