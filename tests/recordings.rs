@@ -164,10 +164,32 @@ fn broken_files_get_clear_messages() {
     h.extend_from_slice(&(1u64 << 40).to_le_bytes());
     h.resize(90, 0);
     std::fs::write(&huge, &h).unwrap();
-    let o = Command::new("sh").arg("-c").arg(format!("ulimit -v 1048576; exec {} inspect {}", env!("CARGO_BIN_EXE_rotorwatch"), huge.display())).output().unwrap();
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "a 90-byte file declaring 1 TiB: {err}");
-    assert!(err.contains("huge.mcap") && !err.contains("memory allocation"), "{err}");
+    // Every reader of recordings, under a 1 GiB address-space limit: a clear refusal naming the
+    // file (inspect: exit 2, unreadable; the others: exit 1), no allocation of what it declares.
+    let (h, out) = (huge.display().to_string(), tmp("huge-out").display().to_string());
+    for (cmd, code) in [
+        (format!("inspect {h}"), 2),
+        (format!("export {h} --channel x --npy {out}.npy"), 1),
+        (format!("analyze {h}"), 1),
+        (format!("decompose {h} --out {out}.npy"), 1),
+        (format!("run --replay {h} --pace max --rig hugefile --out {out} --baseline {out}.json"), 1),
+    ] {
+        let o = Command::new("sh").arg("-c").arg(format!("ulimit -v 1048576; exec {} {cmd}", env!("CARGO_BIN_EXE_rotorwatch"))).env("ROTORWATCH_LOG", "warn").output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(code), "{cmd}: a 90-byte file declaring 1 TiB: {err}");
+        assert!(err.contains("huge.mcap") && !err.contains("memory allocation") && !err.contains("panicked"), "{cmd}: {err}");
+    }
+    // A chunk deleted whole: inspect names the gap it leaves and the data section's CRC.
+    let noisy = tmp("noisy-del.mcap");
+    let mut rng = rotorwatch::dsp::rng::Rng::new(3);
+    write(&noisy, &(0..1200).map(|k| (k as u64 * 125_000_000, 8192.0, (0..1024).map(|_| rng.gaussian() as f32).collect())).collect::<Vec<_>>(), true);
+    let b = std::fs::read(&noisy).unwrap();
+    let chunks = chunk_offsets(&b);
+    let (at, len) = chunks[chunks.len() / 2];
+    let cut = tmp("deleted-chunk.mcap");
+    std::fs::write(&cut, [&b[..at], &b[at + len..]].concat()).unwrap();
+    let pr = problems(&cut);
+    assert!(pr.iter().any(|p| p.contains("/rig/x: gap of")) && pr.iter().any(|p| p.contains("data section's CRC")), "{pr:?}");
     // A truncated file still reports what it read before the cut, and every reader uses it.
     let j = inspect_json(&tmp("truncated.mcap"));
     let intact = j["channels"][0]["samples"].as_u64().unwrap();
