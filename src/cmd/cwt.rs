@@ -43,15 +43,12 @@ pub struct CwtArgs {
 
 pub fn run(a: CwtArgs) -> Result<()> {
     let (x, rate) = super::load_signal(&a.file, a.rate)?;
-    if a.nfreq == 0 {
-        bail!("--nfreq must be >= 1, got 0");
-    }
     if !(a.fmin > 0.0 && a.fmax >= a.fmin) {
         bail!("need 0 < --fmin <= --fmax, got {} and {}", a.fmin, a.fmax);
     }
     let bytes = a.nfreq as u64 * x.len() as u64 * 4;
     if bytes > 8 << 30 {
-        bail!("{}: the output would be {:.1} GB ({} rows x {} samples); cut the file or use fewer rows", a.file.display(), bytes as f64 / 1e9, a.nfreq, x.len());
+        bail!("{}: --nfreq {} rows of {} samples would be {:.1} GB of output, more than 8 GiB; cut the file or use fewer rows", a.file.display(), a.nfreq, x.len(), bytes as f64 / 1e9);
     }
     let freqs = frequency_grid(a.fmin, a.fmax, a.nfreq, a.log);
     let padding = if a.pad == "none" { Padding::None } else { Padding::Reflect };

@@ -274,4 +274,79 @@ mod tests {
         l.drop_front(5);
         assert_eq!(l.front_ns(r), Some(5_000_000.0));
     }
+
+    /// A bit flipped in any chunk of a three-channel recording: the replay says so, goes on
+    /// after the hole, and every frame holds, channel by channel, exactly the samples recorded
+    /// at its times (nothing spliced across the hole, no channel slipping against another).
+    #[test]
+    fn a_flip_in_any_chunk_leaves_a_hole_and_every_frame_true_to_the_recording() {
+        use crate::recording::{RawWriter, SampleBlock, SpeedSample};
+        use std::collections::BTreeMap;
+        let dir = std::env::temp_dir().join(format!("rw-replay-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("rec.mcap");
+        let mut w = RawWriter::create(&p).unwrap();
+        let names = ["x", "y", "acc"];
+        let ids: Vec<_> = names.iter().map(|n| w.add_samples(&format!("/r/{n}"), &BTreeMap::new()).unwrap()).collect();
+        let sp = w.add_speed("/r/speed").unwrap();
+        // Sample k of channel c is a value that names both, so any slip or splice shows.
+        let value = |c: usize, k: u64| (c as f64 * 1e6 + k as f64) as f32 + 0.25;
+        for seq in 0..320u64 {
+            let t = seq * 125_000_000;
+            for (c, id) in ids.iter().enumerate() {
+                let s = (0..1024).map(|i| value(c, seq * 1024 + i)).collect::<Vec<_>>();
+                w.write_block(*id, &SampleBlock { sequence: seq, first_sample_time_ns: t, sample_rate_hz: 8192.0, sensor: names[c].into(), location: String::new(), units: "m".into(), samples: s }).unwrap();
+            }
+            w.write_speed(sp, seq, &SpeedSample { time_ns: t, speed_rpm: 1200.0, keyphasor_times_ns: vec![] }).unwrap();
+        }
+        w.finish().unwrap();
+        let bytes = std::fs::read(&p).unwrap();
+        // Chunk records with messages (the first holds only schemas and channels).
+        let mut chunks = Vec::new();
+        let mut i = 8;
+        while i + 9 <= bytes.len() && bytes[i] != 0x0F {
+            let len = u64::from_le_bytes(bytes[i + 1..i + 9].try_into().unwrap()) as usize;
+            if bytes[i] == 0x06 && len > 4096 {
+                chunks.push((i, 9 + len));
+            }
+            i += 9 + len;
+        }
+        assert!(chunks.len() >= 3, "{chunks:?}");
+        for (k, &(at, len)) in chunks.iter().enumerate() {
+            let mut b = bytes.clone();
+            b[at + len / 2] ^= 0x01;
+            let q = dir.join(format!("flip{k}.mcap"));
+            std::fs::write(&q, &b).unwrap();
+            let mut src = ReplaySource::open(&q, 1024, false).unwrap();
+            // The replay's channel order is its own (by topic): map it to ours.
+            let order: Vec<usize> = src.channels().iter().map(|ch| names.iter().position(|n| *n == ch.name).unwrap()).collect();
+            let mut f = Frame::default();
+            let (mut frames, mut jumps, mut notices, mut next) = (0, 0, Vec::new(), None::<u64>);
+            while src.next_frame(&mut f).unwrap() {
+                while let Some(n) = src.take_notice() {
+                    notices.push(n);
+                }
+                let k0 = (f.first_sample_time_ns as f64 * 8192.0 / 1e9).round() as u64;
+                for (j, s) in f.samples.iter().enumerate() {
+                    let c = order[j];
+                    for (i, v) in s.iter().enumerate() {
+                        assert_eq!(*v, value(c, k0 + i as u64), "chunk {k}: channel {c} at sample {}", k0 + i as u64);
+                    }
+                }
+                if next.is_some_and(|n| n != f.first_sample_time_ns) {
+                    jumps += 1;
+                }
+                next = Some(f.first_sample_time_ns + (f.len() as f64 / 8192.0 * 1e9).round() as u64);
+                frames += 1;
+            }
+            notices.extend(std::iter::from_fn(|| src.take_notice()));
+            assert!(notices.iter().any(|n| n.contains("CRC") && n.contains(&format!("byte {at}"))), "chunk {k}: {notices:?}");
+            // The first chunk's loss makes the replay start later; the last's ends it early.
+            if k > 0 && k + 1 < chunks.len() {
+                assert_eq!(jumps, 1, "chunk {k}: one hole, then the replay goes on");
+            }
+            assert!(frames > 100 && frames < 320, "chunk {k}: {frames} frames");
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }
