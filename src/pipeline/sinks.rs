@@ -237,14 +237,24 @@ pub fn load_baseline(path: &Path, band_rpm: f64) -> Result<Baseline> {
     }
 }
 
-/// Saves the baseline atomically (a temporary file renamed over it).
+/// Saves the baseline atomically and durably (a synced temporary file renamed over it), 0640.
 pub fn save_baseline(path: &Path, b: &Baseline) -> Result<()> {
-    if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
-    }
+    use std::io::Write;
+    use std::os::unix::fs::OpenOptionsExt;
+    let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
+    // Atomic and durable: the new baseline is complete on disk before it replaces the old one,
+    // and the rename is on disk before this returns, so a crash or power loss leaves one or
+    // the other, never a torn file. 0640: a baseline is the rig's, not every user's.
     let tmp = path.with_extension("json.tmp");
-    std::fs::write(&tmp, b.to_json()).with_context(|| format!("{}: cannot write", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("{}: cannot replace", path.display()))
+    let write = || -> std::io::Result<()> {
+        let mut f = std::fs::OpenOptions::new().write(true).create(true).truncate(true).mode(0o640).open(&tmp)?;
+        f.write_all(b.to_json().as_bytes())?;
+        f.sync_all()
+    };
+    write().with_context(|| format!("{}: cannot write", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("{}: cannot replace", path.display()))?;
+    std::fs::File::open(dir).and_then(|d| d.sync_all()).with_context(|| format!("{}: cannot sync", dir.display()))
 }
 
 
@@ -341,5 +351,25 @@ impl Outputs {
             latency_s_p95: pct(&t.latency_s, 0.95),
             real_time_factor: t.done as f64 * hop_s / wall_s.max(1e-9),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_saved_baseline_is_private_complete_and_replaces_the_old_one_whole() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = std::env::temp_dir().join(format!("rw-sinks-{}", std::process::id()));
+        let p = dir.join("baselines/rig.json");
+        let mut b = Baseline::new(50.0);
+        save_baseline(&p, &b).unwrap();
+        assert_eq!(std::fs::metadata(&p).unwrap().permissions().mode() & 0o777, 0o640);
+        b = load_baseline(&p, 50.0).unwrap();
+        save_baseline(&p, &b).unwrap();
+        assert_eq!(std::fs::read_to_string(&p).unwrap(), b.to_json());
+        assert!(!p.with_extension("json.tmp").exists(), "no temporary file is left");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }
