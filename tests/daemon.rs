@@ -801,6 +801,14 @@ fn a_damaged_recording_replays_around_the_damage_and_says_so() {
     assert!(done.iter().all(|&(a, b)| b <= hole0 + 1e-6 || a >= hole1 - 1e-6), "no window spans the hole {hole0}..{hole1} s: {done:?}");
     assert!(done.iter().any(|w| w.1 <= hole0) && done.iter().any(|w| w.0 >= hole1), "windows on both sides of the hole: {done:?}");
     assert!(done.len() < 10, "{done:?}");
+    // A replay whose output would be its own input is refused before any file is opened.
+    let own = d.join("own");
+    std::fs::create_dir_all(&own).unwrap();
+    std::fs::copy(&rec, own.join("raw.mcap")).unwrap();
+    let o = bin().args(["run", "--config", cfg.to_str().unwrap(), "--replay", own.join("raw.mcap").to_str().unwrap(), "--pace", "max", "--rig", &rig("own"), "--out", own.to_str().unwrap(), "--baseline", d.join("b3.json").to_str().unwrap()]).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.code() == Some(1) && err.contains("is this run's output"), "{err}");
+    assert_eq!(std::fs::read(own.join("raw.mcap")).unwrap(), std::fs::read(&rec).unwrap(), "the recording is untouched");
     // A rate that changes mid-file: replayed at its first rate up to the change, never mixed.
     let mixed = d.join("mixed.mcap");
     rewrite(&rec, &mixed, |b| {

@@ -120,6 +120,19 @@ pub fn run(a: RunArgs) -> Result<()> {
         .clone()
         .or_else(|| cfg.daemon.baseline_file.clone())
         .unwrap_or_else(|| cfg.daemon.out_dir.parent().unwrap_or(Path::new(".")).join("baselines").join(format!("{}.json", cfg.daemon.rig)));
+    // The run writes raw.mcap, results.mcap and the baseline: none of them may be the recording
+    // it replays (`run --replay DIR/raw.mcap --out DIR` would truncate its own input).
+    if let SourceSpec::Replay(input) = &source {
+        let same = |out: &Path| match (std::fs::canonicalize(input), out.parent().and_then(|d| std::fs::canonicalize(d).ok())) {
+            (Ok(i), Some(d)) => out.file_name().is_some_and(|n| d.join(n) == i),
+            _ => false,
+        };
+        for out in [run_dir.join("raw.mcap"), run_dir.join("results.mcap"), baseline_path.clone()] {
+            if same(&out) {
+                anyhow::bail!("{}: the replayed recording is this run's output {} too; give another --out (or --baseline)", input.display(), out.display());
+            }
+        }
+    }
     let what = match &source {
         SourceSpec::Twin(sc) => format!("twin scenario '{}' ({} s)", sc.name, sc.duration_s),
         SourceSpec::Replay(p) => format!("replay of {}", p.display()),
