@@ -20,6 +20,7 @@ pub struct DaemonConfig {
     pub window: WindowSection,
     pub analysis: AnalysisSection,
     pub workers: WorkersSection,
+    pub recording: RecordingSection,
     pub tracker: TrackerConfig,
 }
 
@@ -30,14 +31,73 @@ pub struct DaemonSection {
     pub rig: String,
     /// Parent of the run directories (one per run, named by start time).
     pub out_dir: PathBuf,
-    /// Also record the source into raw.mcap in the run directory.
-    pub write_raw: bool,
     /// Baseline file, kept across runs (default: <out_dir>/../baselines/<rig>.json).
     pub baseline_file: Option<PathBuf>,
     /// How often the baseline is saved while running, s (and always on shutdown).
     pub baseline_save_interval_s: f64,
     /// How often counters are logged and written to results.mcap, s.
     pub counters_interval_s: f64,
+}
+
+/// What the run records of its source.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RawMode {
+    /// No raw recording.
+    Off,
+    /// Every sample, into rotating raw files.
+    Always,
+    /// Only around alerts: the last `recording.pre_alert_s` are kept in memory and written,
+    /// with the following `recording.post_alert_s`, when an alert is raised.
+    OnAlert,
+}
+
+/// The run's files on disk: rotation of the raw and results files, and the disk budget that
+/// retention enforces over the run directories under the run's parent directory (oldest raw
+/// first; results kept longest; baselines and alerts are never deleted). Sizes in bytes,
+/// ages and durations in s; 0 means no limit where noted.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RecordingSection {
+    pub raw: RawMode,
+    /// A new raw file after this much data time, s, or this many bytes.
+    pub raw_rotate_s: f64,
+    pub raw_rotate_bytes: u64,
+    /// A new results file after this much data time, s, or this many bytes.
+    pub results_rotate_s: f64,
+    pub results_rotate_bytes: u64,
+    /// Raw bytes kept over all runs under the parent directory; oldest raw files are deleted
+    /// first (0: no limit).
+    pub raw_max_bytes: u64,
+    /// Raw files older than this are deleted, s (0: kept).
+    pub raw_max_age_s: f64,
+    /// Results files older than this are deleted, s (0: kept); alerts are kept in
+    /// alerts.jsonl of each run, which is never deleted.
+    pub results_max_age_s: f64,
+    /// Free space below this on the run's filesystem: oldest raw files are deleted, and
+    /// start-up is refused if there is still less.
+    pub min_free_bytes: u64,
+    /// `raw = "on_alert"`: data kept from before the raised window, and after the alert, s.
+    pub pre_alert_s: f64,
+    pub post_alert_s: f64,
+}
+
+impl Default for RecordingSection {
+    fn default() -> Self {
+        Self {
+            raw: RawMode::Always,
+            raw_rotate_s: 3600.0,
+            raw_rotate_bytes: 1 << 30,
+            results_rotate_s: 86400.0,
+            results_rotate_bytes: 1 << 30,
+            raw_max_bytes: 50 << 30,
+            raw_max_age_s: 7.0 * 86400.0,
+            results_max_age_s: 0.0,
+            min_free_bytes: 1 << 30,
+            pre_alert_s: 60.0,
+            post_alert_s: 120.0,
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -141,13 +201,13 @@ pub struct WorkersSection {
 
 impl Default for DaemonConfig {
     fn default() -> Self {
-        Self { daemon: DaemonSection::default(), source: SourceSection::default(), window: WindowSection::default(), analysis: AnalysisSection::default(), workers: WorkersSection::default(), tracker: TrackerConfig::default() }
+        Self { daemon: DaemonSection::default(), source: SourceSection::default(), window: WindowSection::default(), analysis: AnalysisSection::default(), workers: WorkersSection::default(), recording: RecordingSection::default(), tracker: TrackerConfig::default() }
     }
 }
 
 impl Default for DaemonSection {
     fn default() -> Self {
-        Self { rig: "rig1".into(), out_dir: "recordings/runs".into(), write_raw: true, baseline_file: None, baseline_save_interval_s: 60.0, counters_interval_s: 10.0 }
+        Self { rig: "rig1".into(), out_dir: "recordings/runs".into(), baseline_file: None, baseline_save_interval_s: 60.0, counters_interval_s: 10.0 }
     }
 }
 
@@ -225,6 +285,17 @@ pub const RANGES: &[KeyRange] = &[
     int("workers.threads_per_worker", 1, 64),
     int("workers.queue_windows", 1, crate::ipc::WINDOW_BUFFER as u64),
     real("workers.stall_timeout_s", 1.0, 86400.0, "s"),
+    real("recording.raw_rotate_s", 1.0, 7.0 * 86400.0, "s"),
+    int("recording.raw_rotate_bytes", 1 << 20, 1 << 40),
+    real("recording.results_rotate_s", 1.0, 366.0 * 86400.0, "s"),
+    int("recording.results_rotate_bytes", 1 << 20, 1 << 40),
+    int("recording.raw_max_bytes", 0, 1 << 50),
+    real("recording.raw_max_age_s", 0.0, 10.0 * 366.0 * 86400.0, "s"),
+    real("recording.results_max_age_s", 0.0, 100.0 * 366.0 * 86400.0, "s"),
+    int("recording.min_free_bytes", 0, 1 << 50),
+    // At most the 600 s of memory [`crate::pipeline::capture`] budgets per channel.
+    real("recording.pre_alert_s", 0.0, 600.0, "s"),
+    real("recording.post_alert_s", 0.0, 86400.0, "s"),
     real("tracker.band_rpm", 1.0, 2000.0, "rpm"),
     int("tracker.learn_windows", 2, 1000),
     real("tracker.scatter_factor", 0.0, 100.0, ""),

@@ -582,9 +582,9 @@ fn live_frames_from_a_feeder_give_the_replay_alerts_and_survive_feeder_faults() 
     let r = rig("lvfeed");
     let (mut daemon, log) = live_daemon(&live_cfg, &r, &d);
     // A second daemon for the running rig is refused, naming the pid, and creates nothing.
-    let second = bin().args(["run", "--config", live_cfg.to_str().unwrap(), "--rig", &r, "--out", d.join("second").to_str().unwrap(), "--baseline", d.join("b2.json").to_str().unwrap()]).output().unwrap();
+    let second = common::output_within(bin().args(["run", "--config", live_cfg.to_str().unwrap(), "--rig", &r, "--out", d.join("second").to_str().unwrap(), "--baseline", d.join("b2.json").to_str().unwrap()]), 20.0);
     let msg = String::from_utf8_lossy(&second.stderr);
-    assert!(!second.status.success() && msg.contains(&format!("rig '{r}' is already running (pid {})", daemon.id())), "{msg}");
+    assert!(!second.status.success() && msg.contains(&format!("rig '{r}' is already running (pid {}", daemon.id())), "{msg}");
     assert!(!d.join("second").exists(), "no half-made run directory");
     // A consumer without a daemon says what it waits for.
     let lonely = bin().args(["alerts", "--rig", "nobodyhere", "--wait-s", "0.3"]).output().unwrap();
@@ -598,6 +598,21 @@ fn live_frames_from_a_feeder_give_the_replay_alerts_and_survive_feeder_faults() 
         ok(&bin().args(&args).output().unwrap())
     };
     feed(&[rec.to_str().unwrap()]);
+    // The same rig, --out and baseline: the rig lock refuses it before it opens anything, and
+    // another rig aimed at the running daemon's directory (or inside it) is refused too; the
+    // running daemon's files are untouched.
+    let size = |p: &Path| std::fs::metadata(p).map(|m| m.len()).unwrap_or(0);
+    let before = (size(&d.join("run/raw.mcap")), size(&d.join("run/results.mcap")));
+    let same = common::output_within(bin().args(["run", "--config", live_cfg.to_str().unwrap(), "--rig", &r, "--out", d.join("run").to_str().unwrap(), "--baseline", d.join("b.json").to_str().unwrap()]), 20.0);
+    let msg = String::from_utf8_lossy(&same.stderr);
+    assert!(!same.status.success() && msg.contains(&format!("rig '{r}' is already running (pid {}, lock", daemon.id())), "{msg}");
+    for out in [d.join("run"), d.join("run/inner")] {
+        let other = common::output_within(bin().args(["run", "--config", cfg.to_str().unwrap(), "--pace", "max", "--rig", &rig("lvother"), "--out", out.to_str().unwrap(), "--baseline", d.join("b3.json").to_str().unwrap()]), 60.0);
+        let msg = String::from_utf8_lossy(&other.stderr);
+        assert!(!other.status.success() && msg.contains(&format!("of a running rotorwatch (pid {})", daemon.id())), "{msg}");
+    }
+    assert!(!d.join("run/inner").exists());
+    assert!(size(&d.join("run/raw.mcap")) >= before.0 && size(&d.join("run/results.mcap")) >= before.1, "never truncated");
     // The publisher is gone: within live_timeout_s every channel is not OK, and the daemon waits.
     let text = wait_for_text(&log, "every channel is not OK", 20.0);
     assert!(daemon.try_wait().unwrap().is_none(), "the daemon keeps waiting: {text}");
@@ -807,7 +822,7 @@ fn a_damaged_recording_replays_around_the_damage_and_says_so() {
     std::fs::copy(&rec, own.join("raw.mcap")).unwrap();
     let o = bin().args(["run", "--config", cfg.to_str().unwrap(), "--replay", own.join("raw.mcap").to_str().unwrap(), "--pace", "max", "--rig", &rig("own"), "--out", own.to_str().unwrap(), "--baseline", d.join("b3.json").to_str().unwrap()]).output().unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(o.status.code() == Some(1) && err.contains("is this run's output"), "{err}");
+    assert!(o.status.code() == Some(1) && err.contains("the run directory exists and is not empty"), "{err}");
     assert_eq!(std::fs::read(own.join("raw.mcap")).unwrap(), std::fs::read(&rec).unwrap(), "the recording is untouched");
     // A rate that changes mid-file: replayed at its first rate up to the change, never mixed.
     let mixed = d.join("mixed.mcap");
@@ -823,5 +838,32 @@ fn a_damaged_recording_replays_around_the_damage_and_says_so() {
     let windows: Vec<_> = records(&results, "/windows").into_iter().filter(|w| w["status"] == "done").collect();
     assert_eq!(windows.len(), 5, "20 s at 8192 Hz: {windows:?}");
     assert_eq!(windows[4]["end_s"].as_f64(), Some(20.0));
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn a_small_dev_shm_is_a_clear_start_up_error_that_leaves_nothing() {
+    // A private mount namespace with a 16 MB /dev/shm (the default rig needs about 30 MB).
+    let probe = Command::new("unshare").args(["-m", "sh", "-c", "mount -t tmpfs -o size=16m tmpfs /dev/shm"]).output();
+    if !probe.as_ref().is_ok_and(|o| o.status.success()) {
+        eprintln!("SKIP a_small_dev_shm_is_a_clear_start_up_error_that_leaves_nothing: cannot make a private /dev/shm here (needs root and unshare -m)");
+        return;
+    }
+    let d = dir("smallshm");
+    let out = d.join("run");
+    let cmd = format!(
+        "mount -t tmpfs -o size=16m tmpfs /dev/shm && {} run --pace max --rig {} --out {} --baseline {}; rc=$?; echo \"left: $(ls -A /dev/shm | grep -v global_mgmt | wc -l)\"; exit $rc",
+        env!("CARGO_BIN_EXE_rotorwatch"),
+        rig("shm"),
+        out.display(),
+        d.join("b.json").display()
+    );
+    let o = Command::new("unshare").args(["-m", "sh", "-c", &cmd]).output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("/dev/shm has 16.8 MB free") && err.contains("needs about"), "{err}");
+    // iceoryx2's node-id counter (global_mgmt) outlives every process by design; nothing else.
+    assert!(String::from_utf8_lossy(&o.stdout).contains("left: 0"), "no segment left behind: {}", String::from_utf8_lossy(&o.stdout));
+    assert!(!out.exists(), "no run directory");
     let _ = std::fs::remove_dir_all(&d);
 }

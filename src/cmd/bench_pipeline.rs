@@ -96,7 +96,7 @@ pub fn run(b: PipelineBench) -> Result<()> {
     let rec = dir.join("channels.mcap");
     recording(&rec, b.channels, secs)?;
     let config = dir.join("bench_config.toml");
-    std::fs::write(&config, format!("[daemon]\nwrite_raw = false\n[source]\nkind = \"live\"\nlive_timeout_s = 30.0\n[analysis]\nensemble = {}\nscalograms = true\n", b.ensemble))?;
+    std::fs::write(&config, format!("[recording]\nraw = \"off\"\n[source]\nkind = \"live\"\nlive_timeout_s = 30.0\n[analysis]\nensemble = {}\nscalograms = true\n", b.ensemble))?;
     let exe = std::env::current_exe()?;
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let rig = format!("bench{}", std::process::id() % 100000);

@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use clap::Args;
 use rotorwatch::config::{DaemonConfig, Pace, SourceKind};
+use rotorwatch::pipeline::storage::RunDir;
 use rotorwatch::pipeline::{self, RunSpec, SourceSpec};
 use rotorwatch::twin::scenario::Scenario;
 
@@ -114,23 +115,20 @@ pub fn run(a: RunArgs) -> Result<()> {
         SourceKind::Replay => SourceSpec::Replay(cfg.source.replay.clone().context("source.replay: a replay source needs a recording")?),
         SourceKind::Live => SourceSpec::Live,
     };
-    let run_dir = a.out.clone().unwrap_or_else(|| cfg.daemon.out_dir.join(format!("{}-{}", utc_stamp(), cfg.daemon.rig)));
+    let run_dir = match &a.out {
+        Some(p) => RunDir::Exact(p.clone()),
+        None => RunDir::Unique { parent: cfg.daemon.out_dir.clone(), stem: format!("{}-{}", utc_stamp(), cfg.daemon.rig) },
+    };
     let baseline_path = a
         .baseline
         .clone()
         .or_else(|| cfg.daemon.baseline_file.clone())
         .unwrap_or_else(|| cfg.daemon.out_dir.parent().unwrap_or(Path::new(".")).join("baselines").join(format!("{}.json", cfg.daemon.rig)));
-    // The run writes raw.mcap, results.mcap and the baseline: none of them may be the recording
-    // it replays (`run --replay DIR/raw.mcap --out DIR` would truncate its own input).
+    // Nothing the run writes may be the recording it replays: its run directory is new (an
+    // --out that holds files is refused at start), so only the baseline can be.
     if let SourceSpec::Replay(input) = &source {
-        let same = |out: &Path| match (std::fs::canonicalize(input), out.parent().and_then(|d| std::fs::canonicalize(d).ok())) {
-            (Ok(i), Some(d)) => out.file_name().is_some_and(|n| d.join(n) == i),
-            _ => false,
-        };
-        for out in [run_dir.join("raw.mcap"), run_dir.join("results.mcap"), baseline_path.clone()] {
-            if same(&out) {
-                anyhow::bail!("{}: the replayed recording is this run's output {} too; give another --out (or --baseline)", input.display(), out.display());
-            }
+        if let (Ok(i), Ok(b)) = (std::fs::canonicalize(input), std::fs::canonicalize(&baseline_path)) {
+            anyhow::ensure!(i != b, "{}: the replayed recording is this run's baseline too; give another --baseline", input.display());
         }
     }
     let what = match &source {
@@ -139,8 +137,10 @@ pub fn run(a: RunArgs) -> Result<()> {
         SourceSpec::Live => format!("live frames on {}", rotorwatch::ipc::frame_service_name(&cfg.daemon.rig)),
     };
     let pace = if cfg.source.pace == Pace::Realtime { "realtime" } else { "max" };
-    tracing::info!(rig = %cfg.daemon.rig, pace, run_dir = %run_dir.display(), baseline = %baseline_path.display(), "Starting: {what}.");
-    let s = pipeline::run(RunSpec { settings, source, run_dir: run_dir.clone(), baseline_path: baseline_path.clone() }).with_context(|| format!("run {}", run_dir.display()))?;
+    tracing::info!(rig = %cfg.daemon.rig, pace, run_dir = %run_dir.first().display(), baseline = %baseline_path.display(), "Starting: {what}.");
+    let first = run_dir.first();
+    let s = pipeline::run(RunSpec { settings, source, run_dir, baseline_path: baseline_path.clone() }).with_context(|| format!("run {}", first.display()))?;
+    let run_dir = s.run_dir.clone();
     println!(
         "rotorwatch: {} windows ({} analysed, {} failed, {} dropped), {} alerts ({} raised), {} learned speed band(s){}",
         s.windows_published,

@@ -294,6 +294,24 @@ pub fn window_service(node: &Node<Svc>, rig: &str, workers: usize) -> Result<Win
         .map_err(|e| err(window_service_name(rig), e))
 }
 
+/// Loans the window publisher holds at most (the window being written and one spare).
+pub const WINDOW_LOANS: usize = 2;
+
+/// Shared memory the window publisher maps for `workers` workers and windows of `channels` x
+/// `samples`, bytes: iceoryx2 preallocates every sample a subscriber slot can buffer or borrow,
+/// the history and the publisher's loans, each the header plus the slice. Checked against
+/// /dev/shm before the first segment is mapped: tmpfs allocates on first touch, so a segment
+/// larger than what is free maps fine and then kills the process with SIGBUS.
+pub fn window_shm_bytes(workers: usize, channels: usize, samples: usize) -> u64 {
+    let slots = 2 * workers.max(1) * (WINDOW_BUFFER + 1) + WINDOW_HISTORY + WINDOW_LOANS;
+    let sample = std::mem::size_of::<WindowHeader>() + 4 * channels * samples;
+    (slots * sample) as u64
+}
+
+/// Shared memory of the alert publisher and the services' management segments, bytes (a
+/// generous bound: the alert samples are 208 bytes).
+pub const OTHER_SHM_BYTES: u64 = 8 << 20;
+
 /// The live frame service (see [`FrameHeader`]), with its QoS defined here only: a publisher
 /// never blocks (a subscriber that falls behind loses its oldest frames, which the daemon sees
 /// as a gap in `sequence` and counts); two publishers at most, so a restarted DAQ whose dead

@@ -2,7 +2,7 @@
 //! or a shutdown signal (see the module docs of [`super`]). The logic lives in the stages.
 
 use std::collections::{BTreeMap, VecDeque};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -13,6 +13,7 @@ use tokio::sync::mpsc;
 use super::analyzer::{Outcome, Pool, PoolSpec};
 use super::dispatcher::{admit, already_running, Admit, Dispatcher};
 use super::shutdown::{signals, Phase, Shutdown};
+use super::storage::{check_free, human_bytes, Lock, RunDir};
 use super::sinks::{load_baseline, save_baseline, AlertPublisher, Outputs, ResultsSink, SourceEvent};
 pub use super::ingest::SourceSpec;
 use super::sources::{RawTap, SourceMsg};
@@ -20,7 +21,7 @@ use super::supervisor::{Supervisor, WorkerTable};
 use super::track::{Notice, Track, TrackInput, WindowInfo};
 use super::windower::{Window, Windower};
 use super::{unix_ns, DRAIN_TIMEOUT};
-use crate::config::Settings;
+use crate::config::{RawMode, Settings};
 use crate::dsp::ceemdan::CeemdanPlan;
 use crate::ipc;
 use crate::monitor::Tracker;
@@ -29,7 +30,8 @@ use crate::recording::RawWriter;
 pub struct RunSpec {
     pub settings: Settings,
     pub source: SourceSpec,
-    pub run_dir: PathBuf,
+    /// Claimed (created exclusively) only once every start-up check has passed.
+    pub run_dir: RunDir,
     pub baseline_path: PathBuf,
 }
 
@@ -59,6 +61,18 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
     let (settings, t_start) = (spec.settings, Instant::now());
     let cfg = &settings.config;
     let rig = cfg.daemon.rig.clone();
+    // The rig lock first: a second daemon of this rig refuses before it touches iceoryx2 or any
+    // file. It lives beside the baseline, the rig's one file that outlives runs.
+    let lock_path = spec.baseline_path.with_file_name(format!("{rig}.lock"));
+    if let Some(d) = lock_path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(d).with_context(|| format!("{}: cannot create the baseline directory", d.display()))?;
+    }
+    let _rig_lock = Lock::acquire(&lock_path, &format!("rig '{rig}'"))?;
+    // Refusals that need no file: an --out that holds files or lies in a running daemon's run
+    // directory, a disk already below its floor.
+    spec.run_dir.check()?;
+    let first_dir = spec.run_dir.first();
+    check_free(first_dir.parent().unwrap_or(Path::new(".")), cfg.recording.min_free_bytes, "recording.min_free_bytes")?;
     ipc::init_logging();
     let cleaned = ipc::clean_stale();
     if cleaned > 0 {
@@ -67,7 +81,7 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
     anyhow::ensure!(ipc::running_daemon_pid(&rig).is_none(), "{}", already_running(&rig));
     let _daemon_node = ipc::node(&ipc::daemon_node_name(&rig))?;
     let shutdown = Shutdown::new();
-    let mut summary = Summary { run_dir: spec.run_dir.clone(), ..Default::default() };
+    let mut summary = Summary { run_dir: first_dir.clone(), ..Default::default() };
     let (reset_tx, mut reset_rx) = mpsc::unbounded_channel();
     let signal_task = tokio::spawn(signals(shutdown.clone(), reset_tx));
 
@@ -88,12 +102,24 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
     let tracker = Tracker::new(cfg.tracker.clone(), load_baseline(&spec.baseline_path, cfg.tracker.band_rpm)?);
     tracing::info!(baseline = %spec.baseline_path.display(), "Baseline: {} learned band(s).", tracker.baseline.learned_bands());
     let (n_workers, threads) = cfg.worker_layout();
+    // /dev/shm before the first segment is mapped (see ipc::window_shm_bytes).
+    let shm_need = ipc::window_shm_bytes(n_workers, columns.len(), n) + ipc::OTHER_SHM_BYTES;
+    if let Some(free) = super::storage::free_bytes(Path::new("/dev/shm")) {
+        anyhow::ensure!(
+            free >= shm_need,
+            "/dev/shm has {} free; rig '{rig}' needs about {} of shared memory ({n_workers} worker(s), {} channel(s) of {n} samples per window); enlarge /dev/shm (e.g. docker --shm-size) or use fewer workers or channels",
+            human_bytes(free),
+            human_bytes(shm_need),
+            columns.len()
+        );
+    }
     let mut dispatcher = Dispatcher::create(&rig, n_workers, &columns, n)?;
     let alerts = AlertPublisher::create(&rig)?;
-    std::fs::create_dir_all(&spec.run_dir).with_context(|| format!("{}: cannot create the run directory", spec.run_dir.display()))?;
+    let (run_dir, _run_lock) = spec.run_dir.claim()?;
+    summary.run_dir = run_dir.clone();
     let meta = BTreeMap::from([("rig".into(), rig.clone()), ("config".into(), toml::to_string(cfg)?), ("version".into(), env!("CARGO_PKG_VERSION").into())]);
-    let mut outputs = Outputs::new(ResultsSink::create(&spec.run_dir.join("results.mcap"), &rig, cfg.analysis.scalograms, meta)?, alerts);
-    let raw = if cfg.daemon.write_raw { Some(RawTap::new(RawWriter::create(&spec.run_dir.join("raw.mcap"))?, &chans)?) } else { None };
+    let mut outputs = Outputs::new(ResultsSink::create(&run_dir.join("results.mcap"), &rig, cfg.analysis.scalograms, meta)?, alerts);
+    let raw = if cfg.recording.raw != RawMode::Off { Some(RawTap::new(RawWriter::create(&run_dir.join("raw.mcap"))?, &chans)?) } else { None };
     let _ = raw_tx.send(raw);
 
     // Workers share one CEEMDAN plan.

@@ -51,7 +51,7 @@ impl Dispatcher {
         let node = ipc::node(&format!("rotorwatch-{rig}-windows"))?;
         let service = ipc::window_service(&node, rig, workers)?;
         let events = ipc::event_service(&node, &ipc::window_service_name(rig))?;
-        let publisher = match service.publisher_builder().initial_max_slice_len(channels.len() * samples).max_loaned_samples(2).create() {
+        let publisher = match service.publisher_builder().initial_max_slice_len(channels.len() * samples).max_loaned_samples(ipc::WINDOW_LOANS).create() {
             Ok(p) => p,
             Err(iceoryx2::port::publisher::PublisherCreateError::ExceedsMaxSupportedPublishers) => anyhow::bail!("{}", already_running(rig)),
             Err(e) => return Err(ipc::err("window publisher", e).into()),

@@ -30,6 +30,7 @@ pub mod replay;
 pub mod shutdown;
 pub mod sinks;
 pub mod sources;
+pub mod storage;
 pub mod supervisor;
 pub mod track;
 pub mod windower;

@@ -105,3 +105,21 @@ pub fn mutate_bytes_once(b: &mut Vec<u8>, rng: &mut Rng, pick: usize, span: usiz
     }
     true
 }
+
+/// Runs `c` to its end, killing it (SIGKILL) if it outlives `secs`: a command that should be
+/// refused at once must fail the test, not hang it.
+pub fn output_within(c: &mut std::process::Command, secs: f64) -> std::process::Output {
+    use std::process::Stdio;
+    let child = c.stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().expect("spawn");
+    let pid = child.id();
+    let (tx, rx) = std::sync::mpsc::channel::<()>();
+    let watchdog = std::thread::spawn(move || {
+        if rx.recv_timeout(std::time::Duration::from_secs_f64(secs)).is_err() {
+            let _ = std::process::Command::new("kill").args(["-9", &pid.to_string()]).status();
+        }
+    });
+    let out = child.wait_with_output().expect("wait");
+    let _ = tx.send(());
+    let _ = watchdog.join();
+    out
+}
