@@ -7,6 +7,7 @@ name after each. This script waits for the service, then prints each alert as on
     python examples/alerts_consumer.py --rig rig1 [--count N] [--wait-s S]
 """
 import argparse
+import os
 import ctypes
 import json
 import sys
@@ -72,6 +73,17 @@ def as_json(a: AlertV1) -> dict:
     }
 
 
+
+def node_builder():
+    """A node builder with the daemon's iceoryx2 configuration: the file ROTORWATCH_IPC_CONFIG
+    names (the daemon's private prefix and root, e.g. /run/rotorwatch/iceoryx2.toml), else
+    iceoryx2's defaults."""
+    b = iox2.NodeBuilder.new()
+    path = os.environ.get("ROTORWATCH_IPC_CONFIG")
+    if path:
+        b = b.config(iox2.config.from_file(iox2.FilePath.new(path)))
+    return b
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--rig", default="rig1")
@@ -79,7 +91,7 @@ def main() -> int:
     ap.add_argument("--wait-s", type=float, default=0.0)
     args = ap.parse_args()
     iox2.set_log_level_from_env_or(iox2.LogLevel.Error)
-    node = iox2.NodeBuilder.new().create(iox2.ServiceType.Ipc)
+    node = node_builder().create(iox2.ServiceType.Ipc)
     name = iox2.ServiceName.new(f"rotorwatch/{args.rig}/alert")
     start = time.monotonic()
     while True:

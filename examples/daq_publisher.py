@@ -11,6 +11,7 @@ contract, documented field by field in src/ipc/mod.rs and the README. With a ven
         [--frame-samples 1024] [--speedup 1] [--wait-s S]
 """
 import argparse
+import os
 import csv
 import ctypes
 import sys
@@ -78,6 +79,17 @@ def load(path: str, rate: float):
     return names, rate, np.array(rows[1:], dtype=np.float32).T
 
 
+
+def node_builder():
+    """A node builder with the daemon's iceoryx2 configuration: the file ROTORWATCH_IPC_CONFIG
+    names (the daemon's private prefix and root, e.g. /run/rotorwatch/iceoryx2.toml), else
+    iceoryx2's defaults."""
+    b = iox2.NodeBuilder.new()
+    path = os.environ.get("ROTORWATCH_IPC_CONFIG")
+    if path:
+        b = b.config(iox2.config.from_file(iox2.FilePath.new(path)))
+    return b
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("file")
@@ -96,7 +108,7 @@ def main() -> int:
         return 2
 
     iox2.set_log_level_from_env_or(iox2.LogLevel.Error)
-    node = iox2.NodeBuilder.new().signal_handling_mode(iox2.SignalHandlingMode.Disabled).create(iox2.ServiceType.Ipc)
+    node = node_builder().signal_handling_mode(iox2.SignalHandlingMode.Disabled).create(iox2.ServiceType.Ipc)
     name = f"rotorwatch/{args.rig}/frames"
     # The QoS must match the daemon's (src/ipc/mod.rs, frame_service).
     service = (

@@ -37,6 +37,13 @@ pub struct DaemonSection {
     pub baseline_save_interval_s: f64,
     /// How often counters are logged and written to results.mcap, s.
     pub counters_interval_s: f64,
+    /// iceoryx2 configuration the daemon starts from (root path, prefix); none: iceoryx2's own
+    /// lookup (./config/iceoryx2.toml, ~/.config/iceoryx2/, /etc/iceoryx2/, else /tmp/iceoryx2).
+    pub ipc_config: Option<PathBuf>,
+    /// Where the daemon writes its private iceoryx2 configuration (the prefix made unique to
+    /// this start) for consumers (`ROTORWATCH_IPC_CONFIG`); none: the configuration is used as
+    /// it is.
+    pub ipc_runtime_config: Option<PathBuf>,
 }
 
 /// What the run records of its source.
@@ -207,7 +214,7 @@ impl Default for DaemonConfig {
 
 impl Default for DaemonSection {
     fn default() -> Self {
-        Self { rig: "rig1".into(), out_dir: "recordings/runs".into(), baseline_file: None, baseline_save_interval_s: 60.0, counters_interval_s: 10.0 }
+        Self { rig: "rig1".into(), out_dir: "recordings/runs".into(), baseline_file: None, baseline_save_interval_s: 60.0, counters_interval_s: 10.0, ipc_config: None, ipc_runtime_config: None }
     }
 }
 

@@ -9,6 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
+use rotorwatch::recording::index::{files_of, FileKind};
 use rotorwatch::recording::{RawMessage, RawReader, RawWriter, SampleBlock};
 
 fn bin() -> Command {
@@ -83,16 +84,25 @@ fn ok(o: &Output) -> String {
     err.into_owned()
 }
 
-/// JSON messages of `topic` in a finished MCAP file.
+/// A run's files of `kind`, in its index's order.
+fn run_files(run: &Path, kind: FileKind) -> Vec<PathBuf> {
+    files_of(run, kind).unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// JSON messages of `topic` across a run's results files (or in one file), each finished.
 fn records(path: &Path, topic: &str) -> Vec<serde_json::Value> {
-    let data = std::fs::read(path).unwrap();
-    assert!(mcap::Summary::read(&data).unwrap().is_some(), "{} has a summary (finished)", path.display());
-    mcap::MessageStream::new(&data)
-        .unwrap()
-        .map(|m| m.unwrap())
-        .filter(|m| m.channel.topic == topic)
-        .map(|m| serde_json::from_slice(&m.data).unwrap())
-        .collect()
+    let mut out = Vec::new();
+    for f in run_files(path, FileKind::Results) {
+        let data = std::fs::read(&f).unwrap();
+        assert!(mcap::Summary::read(&data).unwrap().is_some(), "{} has a summary (finished)", f.display());
+        out.extend(mcap::MessageStream::new(&data).unwrap().map(|m| m.unwrap()).filter(|m| m.channel.topic == topic).map(|m| serde_json::from_slice::<serde_json::Value>(&m.data).unwrap()));
+    }
+    out
+}
+
+/// Bytes of every file in a directory.
+fn dir_bytes(d: &Path) -> u64 {
+    std::fs::read_dir(d).map(|es| es.filter_map(|e| e.ok()).filter_map(|e| e.metadata().ok()).map(|m| m.len()).sum()).unwrap_or(0)
 }
 
 fn alerts(path: &Path) -> Vec<serde_json::Value> {
@@ -135,7 +145,7 @@ fn default_scenario_learns_alerts_and_every_consumer_gets_every_alert() {
     let out = daemon.wait_with_output().unwrap();
     ok(&out);
     eprintln!("default run: {:.1} s\n{}", t0.elapsed().as_secs_f64(), String::from_utf8_lossy(&out.stdout));
-    let results = d.join("run/results.mcap");
+    let results = d.join("run");
     let all = alerts(&results);
     let learned: Vec<_> = all.iter().filter(|a| a["kind"] == "learned").collect();
     let raised: Vec<_> = all.iter().filter(|a| a["kind"] == "raised").collect();
@@ -154,7 +164,7 @@ fn default_scenario_learns_alerts_and_every_consumer_gets_every_alert() {
     let windows = records(&results, "/windows");
     assert_eq!(windows.iter().filter(|w| w["status"] == "done").count(), 40, "160 s of 4 s windows");
     assert!(records(&results, "/counters").len() >= 1);
-    assert!(d.join("run/raw.mcap").exists() && d.join("b.json").exists());
+    assert!(!run_files(&d.join("run"), FileKind::Raw).is_empty() && d.join("b.json").exists());
     // Consumers in other processes saw every alert, in order.
     std::thread::sleep(Duration::from_millis(800));
     kill9(&mut rs);
@@ -206,7 +216,7 @@ fn replay_of_a_simulated_recording_gives_the_live_alerts() {
         args.extend_from_slice(src);
         args.extend_from_slice(&["--out", out.to_str().unwrap(), "--baseline", base.to_str().unwrap()]);
         ok(&bin().args(&args).output().unwrap());
-        alerts(&out.join("results.mcap"))
+        alerts(&out.to_path_buf())
     };
     let live = run("live", &["--scenario", sc.to_str().unwrap()]);
     let replay = run("replayed", &["--replay", rec.to_str().unwrap()]);
@@ -235,11 +245,12 @@ fn sigterm_mid_run_leaves_finished_readable_files() {
     let err = ok(&out);
     assert!(waited < 10.0, "exit {waited:.1} s after SIGTERM");
     assert!(String::from_utf8_lossy(&out.stdout).contains("stopped by signal"), "{err}");
-    let windows = records(&d.join("run/results.mcap"), "/windows");
+    let windows = records(&d.join("run"), "/windows");
     assert!(!windows.is_empty() && windows.len() < 40, "{} windows", windows.len());
-    let n = RawReader::open(&d.join("run/raw.mcap")).unwrap().map(|m| m.unwrap()).count();
+    let raw = run_files(&d.join("run"), FileKind::Raw);
+    let n: usize = raw.iter().map(|f| RawReader::open(f).unwrap().map(|m| m.unwrap()).count()).sum();
     assert!(n > 0);
-    assert!(mcap::Summary::read(&std::fs::read(d.join("run/raw.mcap")).unwrap()).unwrap().is_some(), "raw.mcap finished");
+    assert!(raw.iter().all(|f| mcap::Summary::read(&std::fs::read(f).unwrap()).unwrap().is_some()), "raw files finished");
     assert!(d.join("b.json").exists(), "baseline saved on shutdown");
     let _ = std::fs::remove_dir_all(&d);
 }
@@ -269,7 +280,7 @@ fn kill9_then_restart_cleans_up_and_keeps_the_baseline() {
     let out = bin().args(args("second")).output().unwrap();
     let err = ok(&out);
     assert!(err.contains("2 learned band(s)"), "restart loads the baseline: {err}");
-    let all = alerts(&d.join("second/results.mcap"));
+    let all = alerts(&d.join("second"));
     assert!(all.iter().all(|a| a["kind"] != "learned"), "nothing to learn again: {all:?}");
     let _ = std::fs::remove_dir_all(&d);
 }
@@ -290,11 +301,11 @@ fn nan_and_silent_channels_turn_not_ok_not_alerts() {
     let r = rig("nan");
     let out = d.join("run");
     run_replay(&cfg, &bad, &r, &out, &d.join("b.json"));
-    let all = alerts(&out.join("results.mcap"));
+    let all = alerts(&out.to_path_buf());
     let not_ok: Vec<_> = all.iter().filter(|a| a["kind"] == "not_ok").map(|a| a["channel"].as_str().unwrap().to_string()).collect();
     assert_eq!(not_ok, vec!["disk2_x".to_string(), "disk2_y".to_string()], "{all:?}");
     assert!(all.iter().all(|a| a["kind"] != "raised"), "{all:?}");
-    let tracker = records(&out.join("results.mcap"), "/tracker/disk2_x");
+    let tracker = records(&out.to_path_buf(), "/tracker/disk2_x");
     let reason = tracker.last().unwrap()["quality"].as_str().unwrap().to_string();
     assert!(reason.contains("non-finite"), "{reason}");
     let _ = std::fs::remove_dir_all(&d);
@@ -313,7 +324,7 @@ fn a_panicking_or_stalled_worker_is_recorded_and_replaced() {
         .output()
         .unwrap();
     let err = ok(&o);
-    let windows = records(&out.join("results.mcap"), "/windows");
+    let windows = records(&out.to_path_buf(), "/windows");
     let failed: Vec<_> = windows.iter().filter(|w| w["status"] == "failed").collect();
     assert_eq!(failed.len(), 2, "{windows:?}");
     assert!(failed[0]["reason"].as_str().unwrap().contains("panicked"), "{:?}", failed[0]);
@@ -338,7 +349,7 @@ fn median_ridge_from_the_config_reads_past_impacts_in_the_daemon() {
     let amp_2x = |cfg: &Path, rec: &Path, name: &str| -> Vec<f64> {
         let out = d.join(name);
         run_replay(cfg, rec, &rig(name), &out, &d.join(format!("{name}.json")));
-        records(&out.join("results.mcap"), "/tracker/disk2_y").iter().map(|r| r["amp_2x"].as_f64().unwrap()).collect()
+        records(&out.to_path_buf(), "/tracker/disk2_y").iter().map(|r| r["amp_2x"].as_f64().unwrap()).collect()
     };
     let (mean_cfg, median_cfg) = (light_config(&d, ""), light_config_as(&d, "median.toml", "ridge = \"median\"\n", ""));
     let truth = amp_2x(&median_cfg, &clean, "truth");
@@ -365,11 +376,11 @@ fn cwru_recordings_replay_end_to_end() {
         let out = d.join("run");
         let r = rig(&de[..4]);
         run_replay(&cfg, &rec, &r, &out, &d.join("b.json"));
-        let windows = records(&out.join("results.mcap"), "/windows");
+        let windows = records(&out.to_path_buf(), "/windows");
         // 5.08 s in 2 s windows every 1 s: 4 windows, all analysed.
         assert_eq!(windows.len(), 4, "{windows:?}");
         assert!(windows.iter().all(|w| w["status"] == "done"), "{windows:?}");
-        let orders = records(&out.join("results.mcap"), &format!("/orders/{de}"));
+        let orders = records(&out.to_path_buf(), &format!("/orders/{de}"));
         assert!(orders.iter().all(|o| (o["speed_rpm"].as_f64().unwrap() - 1796.0).abs() < 1.0));
         let _ = std::fs::remove_dir_all(&d);
     }
@@ -446,8 +457,15 @@ fn the_daemon_runs_at_both_ends_of_every_documented_range() {
                     std::thread::sleep(std::time::Duration::from_millis(50));
                 };
                 let text = std::fs::read_to_string(&log).unwrap_or_default();
-                let results = c.join("run/results.mcap");
-                let finished = std::fs::read(&results).ok().is_some_and(|b| mcap::Summary::read(&b).ok().flatten().is_some());
+                let finished = files_of(&c.join("run"), FileKind::Results).is_ok_and(|fs| fs.iter().all(|f| std::fs::read(f).ok().is_some_and(|b| mcap::Summary::read(&b).ok().flatten().is_some())));
+                // A free-space floor above what this disk has is a named refusal at start-up,
+                // before any file is made; every other end runs.
+                if key == "recording.min_free_bytes" && *v > 1e12 {
+                    if status.code() != Some(1) || !text.contains("less than recording.min_free_bytes") || c.join("run").exists() {
+                        failures.lock().unwrap().push(format!("{key} = {v}: exit {status:?}, expected the named refusal\n{text}"));
+                    }
+                    continue;
+                }
                 if !status.success() || !finished || text.contains("panicked") {
                     failures.lock().unwrap().push(format!("{key} = {v}: exit {status:?}, results finished: {finished}, SIGTERM: {termed}\n{}", text.lines().rev().take(8).collect::<Vec<_>>().join("\n")));
                 } else {
@@ -465,7 +483,12 @@ fn the_daemon_runs_at_both_ends_of_every_documented_range() {
 fn systemd_unit_verifies_where_systemd_analyze_exists() {
     let unit = common::root().join("deploy/rotorwatch.service");
     let text = std::fs::read_to_string(&unit).unwrap();
-    for key in ["ExecStart=", "User=rotorwatch", "Restart=", "--config"] {
+    // The service's own config validates, and names the shipped iceoryx2 config and the runtime one.
+    let cfg = common::root().join("deploy/rotorwatch.toml");
+    ok(&bin().args(["check-config", cfg.to_str().unwrap()]).output().unwrap());
+    let c = std::fs::read_to_string(&cfg).unwrap();
+    assert!(c.contains("/etc/rotorwatch/iceoryx2.toml") && c.contains("/run/rotorwatch/iceoryx2.toml"), "{c}");
+    for key in ["ExecStart=", "User=rotorwatch", "Restart=", "--config", "RuntimeDirectory=rotorwatch", "StateDirectory=rotorwatch", "PrivateTmp=true", "UMask=0027", "RestrictAddressFamilies=AF_UNIX", "MemoryMax="] {
         assert!(text.contains(key), "unit lacks {key}");
     }
     match Command::new("systemd-analyze").arg("--version").output() {
@@ -475,6 +498,12 @@ fn systemd_unit_verifies_where_systemd_analyze_exists() {
             // The binary path need not exist on the test host; anything else is a unit error.
             let real: Vec<&str> = err.lines().filter(|l| !l.contains("/usr/local/bin/rotorwatch") && !l.trim().is_empty()).collect();
             assert!(real.is_empty(), "systemd-analyze verify: {err}");
+            // The hardening, as systemd scores it (0 safe .. 10 exposed): at most 3.0.
+            let o = Command::new("systemd-analyze").args(["security", "--offline=true", unit.to_str().unwrap()]).output().unwrap();
+            let text = String::from_utf8_lossy(&o.stdout);
+            let level: f64 = text.lines().find_map(|l| l.split("exposure level for rotorwatch.service: ").nth(1)).and_then(|r| r.split_whitespace().next()).and_then(|v| v.parse().ok()).unwrap_or_else(|| panic!("no exposure level: {text}"));
+            eprintln!("systemd-analyze security: {level}");
+            assert!(level <= 3.0, "exposure {level} > 3.0:\n{text}");
         }
         _ => eprintln!("SKIPPED: systemd-analyze is not installed; unit checked for its keys only"),
     }
@@ -533,7 +562,7 @@ fn cwru_bearing_fault_against_a_healthy_baseline() {
     let run = |name: &str| {
         let out = d.join(format!("run_{name}"));
         run_replay(&cfg, &d.join(format!("{name}.mcap")), &r, &out, &base);
-        out.join("results.mcap")
+        out.to_path_buf()
     };
     let healthy = run("normal");
     assert!(alerts(&healthy).iter().any(|a| a["kind"] == "learned"), "the healthy file teaches the baseline");
@@ -576,7 +605,7 @@ fn live_frames_from_a_feeder_give_the_replay_alerts_and_survive_feeder_faults() 
     let live_cfg = light_config_as(&d, "live.toml", "", "[source]\nkind = \"live\"\nlive_timeout_s = 1.5\n");
     let (sc, rec) = simulated(&d, 60.0, 36.0);
     run_replay(&cfg, &rec, &rig("lrep"), &d.join("replayed"), &d.join("rep.json"));
-    let replayed = alerts(&d.join("replayed/results.mcap"));
+    let replayed = alerts(&d.join("replayed"));
     assert!(replayed.iter().any(|a| a["kind"] == "raised"), "{replayed:?}");
 
     let r = rig("lvfeed");
@@ -601,8 +630,7 @@ fn live_frames_from_a_feeder_give_the_replay_alerts_and_survive_feeder_faults() 
     // The same rig, --out and baseline: the rig lock refuses it before it opens anything, and
     // another rig aimed at the running daemon's directory (or inside it) is refused too; the
     // running daemon's files are untouched.
-    let size = |p: &Path| std::fs::metadata(p).map(|m| m.len()).unwrap_or(0);
-    let before = (size(&d.join("run/raw.mcap")), size(&d.join("run/results.mcap")));
+    let before = dir_bytes(&d.join("run"));
     let same = common::output_within(bin().args(["run", "--config", live_cfg.to_str().unwrap(), "--rig", &r, "--out", d.join("run").to_str().unwrap(), "--baseline", d.join("b.json").to_str().unwrap()]), 20.0);
     let msg = String::from_utf8_lossy(&same.stderr);
     assert!(!same.status.success() && msg.contains(&format!("rig '{r}' is already running (pid {}, lock", daemon.id())), "{msg}");
@@ -612,10 +640,20 @@ fn live_frames_from_a_feeder_give_the_replay_alerts_and_survive_feeder_faults() 
         assert!(!other.status.success() && msg.contains(&format!("of a running rotorwatch (pid {})", daemon.id())), "{msg}");
     }
     assert!(!d.join("run/inner").exists());
-    assert!(size(&d.join("run/raw.mcap")) >= before.0 && size(&d.join("run/results.mcap")) >= before.1, "never truncated");
+    assert!(dir_bytes(&d.join("run")) >= before, "never truncated");
     // The publisher is gone: within live_timeout_s every channel is not OK, and the daemon waits.
     let text = wait_for_text(&log, "every channel is not OK", 20.0);
     assert!(daemon.try_wait().unwrap().is_none(), "the daemon keeps waiting: {text}");
+    // A consumer that joins now, after the last alert, gets the history on connect: every
+    // alert so far (the run's alerts.jsonl), the latched level of each channel with it.
+    std::thread::sleep(Duration::from_millis(500));
+    let so_far: Vec<serde_json::Value> = std::fs::read_to_string(d.join("run/alerts.jsonl")).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let late = common::output_within(bin().args(["alerts", "--rig", &r, "--count", &so_far.len().to_string()]), 15.0);
+    let got: Vec<serde_json::Value> = String::from_utf8_lossy(&late.stdout).lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(got.iter().map(alert_key).collect::<Vec<_>>(), so_far.iter().map(alert_key).collect::<Vec<_>>(), "late joiner: {}", String::from_utf8_lossy(&late.stderr));
+    let latched = |v: &[serde_json::Value]| v.iter().rev().find(|a| a["channel"] == "x+y" || a["channel"] == "disk2_x").map(|a| a["level"].clone());
+    let top = replayed.iter().filter(|a| a["kind"] == "raised").map(|a| a["level"].as_str().unwrap().to_string()).max_by_key(|l| ["alert", "danger"].iter().position(|x| x == l)).unwrap();
+    assert_eq!(latched(&got), Some(serde_json::Value::from(top.clone())), "the late joiner sees the latched {top}");
     // A restarted publisher (sequence from 0 again) is picked up and analysed; killed with -9
     // mid-run, its silence turns the channels not-OK again within the timeout.
     let mut feeder = bin().args(["feed", "--rig", &r, "--wait-s", "30", "--scenario", sc.to_str().unwrap()]).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
@@ -648,7 +686,7 @@ fn live_frames_from_a_feeder_give_the_replay_alerts_and_survive_feeder_faults() 
     std::thread::sleep(Duration::from_millis(500));
     kill9(&mut consumer);
 
-    let all = alerts(&d.join("run/results.mcap"));
+    let all = alerts(&d.join("run"));
     // Up to the first silence, the alerts are the replay's: kind, level, channel, window, 2X.
     let silence = all.iter().position(|a| a["kind"] == "not_ok").expect("not-OK after the feeder stopped");
     let (l, rp): (Vec<_>, Vec<_>) = (all[..silence].iter().map(alert_key).collect(), replayed.iter().map(alert_key).collect());
@@ -659,13 +697,13 @@ fn live_frames_from_a_feeder_give_the_replay_alerts_and_survive_feeder_faults() 
     // The restarted feeder's windows turned both channels OK again.
     let oks: Vec<&str> = all[silence..].iter().filter(|a| a["kind"] == "ok").map(|a| a["channel"].as_str().unwrap()).collect();
     assert_eq!(oks, vec!["disk2_x", "disk2_y"], "{all:?}");
-    let windows = records(&d.join("run/results.mcap"), "/windows");
+    let windows = records(&d.join("run"), "/windows");
     assert!(windows.iter().filter(|w| w["status"] == "done").count() >= 15 + 2, "{} windows", windows.len());
-    let events: Vec<String> = records(&d.join("run/results.mcap"), "/source").iter().map(|e| e["event"].as_str().unwrap().to_string()).collect();
+    let events: Vec<String> = records(&d.join("run"), "/source").iter().map(|e| e["event"].as_str().unwrap().to_string()).collect();
     for e in ["silent", "resumed", "restarted", "rejected"] {
         assert!(events.iter().any(|x| x == e), "{e} in {events:?}");
     }
-    assert_schemas_validate(&d.join("run/results.mcap"));
+    assert_schemas_validate(&d.join("run"));
     // The consumer in another process got every alert as they happened.
     let got: Vec<serde_json::Value> = lines.join().unwrap().iter().map(|l| serde_json::from_str(l).unwrap()).collect();
     assert_eq!(got.iter().map(|a| (a["sequence"].as_u64(), a["kind"].clone())).collect::<Vec<_>>(), all.iter().map(|a| (a["sequence"].as_u64(), a["kind"].clone())).collect::<Vec<_>>());
@@ -674,8 +712,9 @@ fn live_frames_from_a_feeder_give_the_replay_alerts_and_survive_feeder_faults() 
 
 /// Every JSON message of a results file validates against its own channel's JSON Schema, by the
 /// jsonschema PyPI package (the reference validator) reading with the Python mcap library.
-fn assert_schemas_validate(results: &Path) {
+fn assert_schemas_validate(run: &Path) {
     let Some(py) = common::peer_python_or_skip("results.mcap schema validation") else { return };
+    let results = &run_files(run, FileKind::Results)[0];
     let o = Command::new(py).arg(common::root().join("tests/peers/schema_check.py")).arg(results).output().unwrap();
     let report = String::from_utf8_lossy(&o.stdout).to_string();
     assert!(o.status.success(), "{}: messages fail their schema: {report}\n{}", results.display(), String::from_utf8_lossy(&o.stderr));
@@ -718,13 +757,13 @@ fn python_daq_publisher_feeds_a_csv_as_the_recording_replays() {
     assert!(daemon.wait().unwrap().success(), "{}", std::fs::read_to_string(&log).unwrap());
     for ch in ["disk2_x", "disk2_y"] {
         let key = |p: &Path| -> Vec<(String, String)> {
-            records(&p.join("results.mcap"), &format!("/tracker/{ch}")).iter().filter(|t| t["ok"] == true).map(|t| (format!("{:.6e}", t["amp_1x"].as_f64().unwrap()), format!("{:.6e}", t["amp_2x"].as_f64().unwrap()))).collect()
+            records(&p.to_path_buf(), &format!("/tracker/{ch}")).iter().filter(|t| t["ok"] == true).map(|t| (format!("{:.6e}", t["amp_1x"].as_f64().unwrap()), format!("{:.6e}", t["amp_2x"].as_f64().unwrap()))).collect()
         };
         let (live, replayed) = (key(&d.join("run")), key(&d.join("replayed")));
         assert_eq!(live.len(), 10, "{ch}: 40 s of 4 s windows");
         assert_eq!(live, replayed, "{ch}");
     }
-    let learned = alerts(&d.join("run/results.mcap")).iter().filter(|a| a["kind"] == "learned").count();
+    let learned = alerts(&d.join("run")).iter().filter(|a| a["kind"] == "learned").count();
     assert_eq!(learned, 2);
     let _ = std::fs::remove_dir_all(&d);
 }
@@ -742,7 +781,7 @@ fn the_study_tracking_path_gives_the_daemon_alerts_for_the_same_observations() {
     let (_, rec) = simulated(&d, 60.0, 36.0);
     let r = rig("equiv");
     run_replay(&cfg, &rec, &r, &d.join("run"), &d.join("b.json"));
-    let results = d.join("run/results.mcap");
+    let results = d.join("run");
     let daemon = alerts(&results);
     assert!(daemon.iter().any(|a| a["kind"] == "raised" && a["voted"] == true), "a voted raise: {daemon:?}");
     let names = ["disk2_x", "disk2_y"];
@@ -808,7 +847,7 @@ fn a_damaged_recording_replays_around_the_damage_and_says_so() {
     let (hole0, hole1) = (gap["at_s"].as_f64().unwrap(), gap["at_s"].as_f64().unwrap() + gap["length_s"].as_f64().unwrap());
     assert!(hole1 - hole0 > 1.0 && hole1 < 40.0, "{j}");
     run_replay(&cfg, &bad, &rig("flip"), &d.join("run"), &d.join("b.json"));
-    let results = d.join("run/results.mcap");
+    let results = d.join("run");
     let ev = records(&results, "/source");
     assert!(ev.iter().any(|e| e["event"] == "damaged" && e["message"].as_str().unwrap().contains("flipped.mcap") && e["message"].as_str().unwrap().contains("CRC")), "{ev:?}");
     assert!(ev.iter().any(|e| e["event"] == "gap"), "the window across the hole is marked: {ev:?}");
@@ -832,7 +871,7 @@ fn a_damaged_recording_replays_around_the_damage_and_says_so() {
         }
     });
     run_replay(&cfg, &mixed, &rig("mixed"), &d.join("run2"), &d.join("b2.json"));
-    let results = d.join("run2/results.mcap");
+    let results = d.join("run2");
     let ev = records(&results, "/source");
     assert!(ev.iter().any(|e| e["event"] == "damaged" && e["message"].as_str().unwrap().contains("changes rate from 8192 Hz to 4096 Hz")), "{ev:?}");
     let windows: Vec<_> = records(&results, "/windows").into_iter().filter(|w| w["status"] == "done").collect();
@@ -865,5 +904,216 @@ fn a_small_dev_shm_is_a_clear_start_up_error_that_leaves_nothing() {
     // iceoryx2's node-id counter (global_mgmt) outlives every process by design; nothing else.
     assert!(String::from_utf8_lossy(&o.stdout).contains("left: 0"), "no segment left behind: {}", String::from_utf8_lossy(&o.stdout));
     assert!(!out.exists(), "no run directory");
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+/// Raw samples per channel in a run's raw files, with the first sample time of each block.
+fn raw_blocks(run: &Path) -> BTreeMap<String, Vec<(u64, usize)>> {
+    let mut out: BTreeMap<String, Vec<(u64, usize)>> = BTreeMap::new();
+    for f in run_files(run, FileKind::Raw) {
+        assert!(mcap::Summary::read(&std::fs::read(&f).unwrap()).unwrap().is_some(), "{} finished", f.display());
+        for m in RawReader::open(&f).unwrap() {
+            if let RawMessage::Block { topic, block } = m.unwrap() {
+                out.entry(topic).or_default().push((block.first_sample_time_ns, block.samples.len()));
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn twenty_minutes_rotate_into_readable_files_that_replay_to_the_same_alerts_and_on_alert_keeps_only_alert_data() {
+    let d = dir("rotate");
+    // 20 minutes of the twin, the crack from minute 10: raw files every 2 min, results every 5.
+    let sc = short_scenario(&d, 1200.0, 600.0);
+    let light8 = |name: &str, recording: &str| {
+        let p = d.join(name);
+        std::fs::write(&p, format!("[analysis]\nensemble = 8\nscalograms = false\n[workers]\ncount = 2\n[recording]\nmin_free_bytes = 0\n{recording}")).unwrap();
+        p
+    };
+    let cfg = light8("rot.toml", "raw_rotate_s = 120.0\nresults_rotate_s = 300.0\n");
+    let run = d.join("runs/live");
+    let r = rig("rot");
+    ok(&bin().args(["run", "--config", cfg.to_str().unwrap(), "--scenario", sc.to_str().unwrap(), "--pace", "max", "--rig", &r, "--out", run.to_str().unwrap(), "--baseline", d.join("b.json").to_str().unwrap()]).output().unwrap());
+    let raw = run_files(&run, FileKind::Raw);
+    let results = run_files(&run, FileKind::Results);
+    assert_eq!((raw.len(), results.len()), (10, 4), "{raw:?} {results:?}");
+    // Named by their first data time (UTC), in order, each on its own a whole 2 minutes.
+    let names: Vec<String> = raw.iter().map(|p| p.file_name().unwrap().to_string_lossy().into_owned()).collect();
+    let mut sorted = names.clone();
+    sorted.sort();
+    assert_eq!(names, sorted);
+    let blocks = raw_blocks(&run);
+    for (topic, b) in &blocks {
+        assert_eq!(b.iter().map(|x| x.1).sum::<usize>(), 1200 * 8192, "{topic}: every sample kept");
+        assert!(b.windows(2).all(|w| w[1].0 == w[0].0 + (w[0].1 as u64 * 1_000_000_000 / 8192)), "{topic}: contiguous across files");
+    }
+    let live = alerts(&run);
+    assert!(live.iter().any(|a| a["kind"] == "raised"), "{live:?}");
+    assert_eq!(live.len(), std::fs::read_to_string(run.join("alerts.jsonl")).unwrap().lines().count(), "alerts.jsonl holds every alert");
+    // The run directory replays as one recording, to the same alerts; with raw = "on_alert"
+    // the replay keeps only the data around its raised alerts.
+    let oa = light8("oa.toml", "raw = \"on_alert\"\npre_alert_s = 8.0\npost_alert_s = 12.0\n");
+    let rep = d.join("replays/rep");
+    ok(&bin().args(["run", "--config", oa.to_str().unwrap(), "--replay", run.to_str().unwrap(), "--pace", "max", "--rig", &rig("rotrep"), "--out", rep.to_str().unwrap(), "--baseline", d.join("b2.json").to_str().unwrap()]).output().unwrap());
+    let replayed = alerts(&rep);
+    assert_eq!(live.iter().map(alert_key).collect::<Vec<_>>(), replayed.iter().map(alert_key).collect::<Vec<_>>());
+    // Kept: the frames starting inside [raised window start - 8 s, its end + 12 s] of each raise.
+    let origin = blocks.values().next().unwrap()[0].0;
+    let spans: Vec<(u64, u64)> = replayed.iter().filter(|a| a["kind"] == "raised").map(|a| (origin + (a["start_s"].as_f64().unwrap() * 1e9) as u64 - 8_000_000_000, origin + (a["end_s"].as_f64().unwrap() * 1e9) as u64 + 12_000_000_000)).collect();
+    let kept = raw_blocks(&rep);
+    for (topic, all) in &blocks {
+        let want: usize = all.iter().filter(|(t, _)| spans.iter().any(|&(a, b)| *t >= a && *t <= b)).map(|x| x.1).sum();
+        let got: usize = kept[topic].iter().map(|x| x.1).sum();
+        assert_eq!(got, want, "{topic}: samples kept around {} raised alert(s)", spans.len());
+        assert!(got > 0 && got < 1200 * 8192 / 10, "{topic}: {got} samples");
+    }
+    // A byte budget under the first run's parent: a new run deletes that run's oldest raw
+    // files first (never results or alerts), and says so in its index.
+    let one = std::fs::metadata(&raw[0]).unwrap().len();
+    let tiny = short_scenario(&d, 8.0, 1000.0);
+    let bcfg = light8("budget.toml", &format!("raw_max_bytes = {}\n", 7 * one));
+    let third = d.join("runs/third");
+    ok(&bin().args(["run", "--config", bcfg.to_str().unwrap(), "--scenario", tiny.to_str().unwrap(), "--pace", "max", "--rig", &rig("rotb"), "--out", third.to_str().unwrap(), "--baseline", d.join("b3.json").to_str().unwrap()]).output().unwrap());
+    let gone: Vec<&PathBuf> = raw.iter().filter(|p| !p.exists()).collect();
+    assert!(gone.len() >= 3 && gone.iter().zip(&raw).all(|(g, r)| *g == r), "the oldest go first: {gone:?}");
+    assert!(results.iter().all(|p| p.exists()) && run.join("alerts.jsonl").exists());
+    let ix: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(third.join("index.json")).unwrap()).unwrap();
+    assert_eq!(ix["deletions"].as_array().unwrap().len(), gone.len(), "{ix}");
+    assert!(ix["deletions"][0]["reason"].as_str().unwrap().contains("recording.raw_max_bytes"), "{ix}");
+    // The first run still replays from what is left, and inspect reads its directory.
+    assert!(run_files(&run, FileKind::Raw).len() == raw.len() - gone.len());
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+/// A tmpfs of `size` mounted at `at` (unmounted when dropped), or `None` where none can be made.
+struct Tmpfs(PathBuf);
+
+impl Tmpfs {
+    fn mount(at: &Path, size: &str) -> Option<Self> {
+        std::fs::create_dir_all(at).ok()?;
+        let o = Command::new("mount").args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs", at.to_str()?]).output().ok()?;
+        o.status.success().then(|| Tmpfs(at.to_path_buf()))
+    }
+}
+
+impl Drop for Tmpfs {
+    fn drop(&mut self) {
+        let _ = Command::new("umount").arg(&self.0).status();
+    }
+}
+
+#[test]
+fn a_full_disk_keeps_analysis_and_alerts_going_records_the_fault_and_resumes_when_space_returns() {
+    let d = dir("diskfull");
+    let Some(fs) = Tmpfs::mount(&d.join("small"), "8m") else {
+        eprintln!("SKIP a_full_disk_...: cannot mount a tmpfs here (needs root)");
+        return;
+    };
+    // About 1.5 MB left for the run: its raw files fill it within the first seconds of data.
+    let filler = fs.0.join("filler");
+    std::fs::write(&filler, vec![1u8; 6_900_000]).unwrap();
+    let sc = short_scenario(&d, 40.0, 20.0);
+    let cfg = light_config(&d, "[recording]\nmin_free_bytes = 0\nraw_rotate_s = 10.0\n[tracker]\nlearn_windows = 3\n");
+    let r = rig("full");
+    let mut consumer = bin().args(["alerts", "--rig", &r]).stdout(Stdio::piped()).stderr(Stdio::null()).spawn().unwrap();
+    let lines = collect_lines(&mut consumer);
+    let log = d.join("daemon.log");
+    let run = fs.0.join("run");
+    let mut daemon = bin()
+        .args(["run", "--config", cfg.to_str().unwrap(), "--scenario", sc.to_str().unwrap(), "--pace", "realtime", "--rig", &r, "--out", run.to_str().unwrap(), "--baseline", d.join("b.json").to_str().unwrap()])
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&log).unwrap())
+        .spawn()
+        .unwrap();
+    let text = wait_for_text(&log, "stopped:", 30.0);
+    assert!(text.contains("No space left on device"), "{text}");
+    // Space returns: writing resumes within the retry interval.
+    std::fs::remove_file(&filler).unwrap();
+    wait_for_text(&log, "resumed in", 15.0);
+    let status = daemon.wait().unwrap();
+    let text = std::fs::read_to_string(&log).unwrap();
+    assert!(status.success(), "{text}");
+    std::thread::sleep(Duration::from_millis(500));
+    kill9(&mut consumer);
+    let got: Vec<serde_json::Value> = lines.join().unwrap().iter().map(|l| serde_json::from_str(l).unwrap()).collect();
+    // The stream carried the storage state and every alert of the run, raised ones included.
+    let storage: Vec<&str> = got.iter().filter(|a| a["channel"] == "storage").map(|a| a["kind"].as_str().unwrap()).collect();
+    assert!(storage.first() == Some(&"not_ok") && storage.last() == Some(&"ok"), "{storage:?}");
+    assert!(got.iter().any(|a| a["kind"] == "raised"), "{got:?}");
+    let logged: Vec<serde_json::Value> = std::fs::read_to_string(run.join("alerts.jsonl")).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    assert_eq!(got.iter().map(alert_key).collect::<Vec<_>>(), logged.iter().map(alert_key).collect::<Vec<_>>(), "alerts.jsonl caught up");
+    // Every file left reads back; the fault is in the results; the baseline was saved.
+    let windows = records(&run, "/windows");
+    assert_eq!(windows.iter().filter(|w| w["status"] == "done").count(), 10, "every window analysed");
+    let ev = records(&run, "/storage");
+    assert!(ev.iter().any(|e| e["event"] == "fault") && ev.iter().any(|e| e["event"] == "resumed"), "{ev:?}");
+    let ix: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(run.join("index.json")).unwrap()).unwrap();
+    for f in ix["files"].as_array().unwrap() {
+        let p = run.join(f["name"].as_str().unwrap());
+        if f["kind"] == "raw" {
+            assert!(RawReader::open(&p).unwrap().filter_map(|m| m.ok()).count() > 0 || f["state"] == "unfinished", "{f}");
+        }
+    }
+    assert!(ix["files"].as_array().unwrap().iter().any(|f| f["state"] == "unfinished"), "the file the disk cut is marked: {ix}");
+    assert!(d.join("b.json").exists(), "baseline saved on its own disk");
+    drop(fs);
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+/// `sh -c script` as user nobody (setpriv), or `None` where privileges cannot be dropped.
+fn as_nobody(script: &str) -> Option<Output> {
+    let o = Command::new("setpriv").args(["--reuid=nobody", "--regid=nogroup", "--clear-groups", "sh", "-c", script]).env("ROTORWATCH_LOG", "info").output().ok()?;
+    Some(o)
+}
+
+#[test]
+fn another_local_user_can_neither_consume_nor_write_segments_nor_stop_the_service_from_starting() {
+    if as_nobody("true").is_none_or(|o| !o.status.success()) {
+        eprintln!("SKIP another_local_user_...: cannot drop privileges to nobody here (needs root and setpriv)");
+        return;
+    }
+    let d = dir("nobody");
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(&d, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let bin_path = env!("CARGO_BIN_EXE_rotorwatch");
+    // Before the service starts, the other user plants what it can: iceoryx2's default root and
+    // a global management segment under the shipped prefix, both with garbage.
+    let planted = as_nobody("mkdir -p /tmp/iceoryx2 2>/dev/null; printf 'xxxxxxxxxxxxxxxx' > /dev/shm/rwtest_planted_node.0_10_0.global_mgmt; true").unwrap();
+    assert!(planted.status.success());
+    let base = d.join("iceoryx2.toml");
+    std::fs::write(&base, format!("[global]\nroot-path = \"{}/rt/iceoryx2/\"\nprefix = \"rwtest_\"\n", d.display())).unwrap();
+    let runtime = d.join("rt/iceoryx2.toml");
+    let cfg = light_config(&d, &format!("[daemon]\nipc_config = \"{}\"\nipc_runtime_config = \"{}\"\n[source]\nkind = \"live\"\n", base.display(), runtime.display()));
+    let r = rig("nob");
+    let (mut daemon, log) = live_daemon(&cfg, &r, &d);
+    // The daemon's runtime config and iceoryx2 root are its own (0640 / 0750).
+    let mode = |p: &Path| std::fs::metadata(p).unwrap().permissions().mode() & 0o777;
+    assert_eq!((mode(&runtime), mode(&d.join("rt")), mode(&d.join("rt/iceoryx2"))), (0o640, 0o750, 0o750));
+    let text = std::fs::read_to_string(&runtime).unwrap();
+    let prefix = text.lines().find_map(|l| l.strip_prefix("prefix = \"")).map(|p| p.trim_end_matches('"').to_string()).unwrap();
+    assert!(prefix.starts_with("rwtest_") && prefix.len() == "rwtest_".len() + 17, "{prefix}");
+    // An acquisition process of the service's user, with the runtime config, feeds it (the
+    // daemon's window and alert services exist from its first frame); a consumer connects.
+    let tiny = short_scenario(&d, 8.0, 1000.0);
+    ok(&bin().env("ROTORWATCH_IPC_CONFIG", &runtime).args(["feed", "--rig", &r, "--speedup", "4", "--wait-s", "20", "--scenario", tiny.to_str().unwrap()]).output().unwrap());
+    wait_for_text(&log, "Pipeline ready", 20.0);
+    let mine = common::output_within(bin().env("ROTORWATCH_IPC_CONFIG", &runtime).args(["alerts", "--rig", &r, "--count", "1000"]), 3.0);
+    assert!(String::from_utf8_lossy(&mine.stderr).contains("listening on"), "{}", String::from_utf8_lossy(&mine.stderr));
+    // The other user: no consumer with either config, no write into any of its segments.
+    for config in [&runtime, &base] {
+        let o = as_nobody(&format!("ROTORWATCH_IPC_CONFIG={} timeout 10 {bin_path} alerts --rig {r} --count 1 --wait-s 2", config.display())).unwrap();
+        assert!(!o.status.success() && !String::from_utf8_lossy(&o.stderr).contains("listening on"), "{}", String::from_utf8_lossy(&o.stderr));
+    }
+    let segments: Vec<PathBuf> = std::fs::read_dir("/dev/shm").unwrap().filter_map(|e| e.ok()).map(|e| e.path()).filter(|p| p.file_name().unwrap().to_string_lossy().starts_with(&prefix)).collect();
+    assert!(!segments.is_empty(), "the service's segments carry its private prefix");
+    for s in &segments {
+        assert_eq!(mode(s) & 0o077, 0, "{} is the service's only: {:o}", s.display(), mode(s));
+        let o = as_nobody(&format!("printf 'xxxxxxxxxxxxxxxx' >> {}", s.display())).unwrap();
+        assert!(!o.status.success(), "{} writable by another user", s.display());
+    }
+    let _ = Command::new("kill").args(["-TERM", &daemon.id().to_string()]).status();
+    assert!(daemon.wait().unwrap().success(), "{}", std::fs::read_to_string(&log).unwrap());
+    let _ = std::fs::remove_file("/dev/shm/rwtest_planted_node.0_10_0.global_mgmt");
     let _ = std::fs::remove_dir_all(&d);
 }

@@ -26,6 +26,9 @@ pub enum BenchCommand {
     Pipeline(super::bench_pipeline::PipelineBench),
     /// One sift's kernels (extrema, knots, spline pair, whole sift) by extrema density.
     Sift(super::bench_sift::SiftBench),
+    /// The daemon for many simulated hours: RSS, open files, /dev/shm, files and bytes on disk
+    /// after each hour, each checked against its bound.
+    Soak(super::bench_soak::SoakBench),
 }
 
 #[derive(Args, Debug)]
@@ -147,6 +150,7 @@ pub fn run(b: BenchCommand) -> Result<()> {
         BenchCommand::Twin(t) => twin_bench(t),
         BenchCommand::Pipeline(p) => super::bench_pipeline::run(p),
         BenchCommand::Sift(s) => super::bench_sift::run(s),
+        BenchCommand::Soak(s) => super::bench_soak::run(s),
     }
 }
 

@@ -128,8 +128,11 @@ pub fn run(b: PipelineBench) -> Result<()> {
         std::thread::sleep(Duration::from_millis(100));
     }
     let _ = feed.wait();
-    let results = out.join("results.mcap");
-    let w = records_of(&results, "/windows")?;
+    let (mut w, mut counters) = (Vec::new(), Vec::new());
+    for results in rotorwatch::recording::index::files_of(&out, rotorwatch::recording::index::FileKind::Results)? {
+        w.extend(records_of(&results, "/windows")?);
+        counters.extend(records_of(&results, "/counters")?);
+    }
     let (mut lat, mut proc_s, mut dropped, mut failed, mut done) = (Vec::new(), Vec::new(), 0, 0, 0);
     for (k, x) in w.iter().enumerate() {
         match x["status"].as_str() {
@@ -144,7 +147,7 @@ pub fn run(b: PipelineBench) -> Result<()> {
             _ => failed += 1,
         }
     }
-    let overruns = records_of(&results, "/counters")?.last().and_then(|c| c["source_overrun_frames"].as_u64()).unwrap_or(0);
+    let overruns = counters.last().and_then(|c| c["source_overrun_frames"].as_u64()).unwrap_or(0);
     let pct = rotorwatch::dsp::stats::percentile;
     println!("windows: {done} analysed, {dropped} dropped, {failed} failed (of {} expected); source overruns {overruns} frames; wall {:.1} s", b.windows + 1, t0.elapsed().as_secs_f64());
     println!("latency publication -> result: p50 {:.3} s, p95 {:.3} s, max {:.3} s", pct(&lat, 0.5), pct(&lat, 0.95), pct(&lat, 1.0));

@@ -5,6 +5,7 @@ pub mod analyze;
 pub mod bench;
 pub mod bench_pipeline;
 pub mod bench_sift;
+pub mod bench_soak;
 pub mod cwt;
 pub mod decompose;
 pub mod demo;

@@ -1,8 +1,8 @@
 //! `rotorwatch report RUN_DIR -o DIR`: the figures a rig engineer looks at after a run, with an
 //! index.html linking them.
 //!
-//! From results.mcap: the 2X trend of each channel (amplitude and baseline, the 2X vector's
-//! deviation against the alert and danger radii, alerts marked). From raw.mcap, when present, for
+//! From the run's results files (in its index's order): the 2X trend of each channel (amplitude and baseline, the 2X vector's
+//! deviation against the alert and danger radii, alerts marked). From its raw files, when present, for
 //! the window of the first raised alert (else the last window): scalograms of the raw signal and
 //! of the rotor band, the IMFs with the chosen ones marked, and the disk-2 orbit.
 
@@ -17,38 +17,44 @@ use rotorwatch::dsp::cwt::{frequency_grid, CwtPlan, CwtScratch, Morlet, Padding}
 use rotorwatch::dsp::orders::SpeedSource;
 use rotorwatch::dsp::select::SelectConfig;
 use rotorwatch::plot::{self, LineChart, Panel, Series};
+use rotorwatch::recording::index::{files_of, FileKind};
 use rotorwatch::recording::RawMessage;
 use rustfft::FftPlanner;
 
 #[derive(Args, Debug)]
 pub struct ReportArgs {
-    /// Run directory (results.mcap, optionally raw.mcap).
+    /// Run directory (its index.json lists the results and raw files).
     pub run_dir: PathBuf,
     /// Output directory for the PNGs and index.html.
     #[arg(short = 'o', long)]
     pub out: PathBuf,
 }
 
-fn read_topics(path: &Path) -> Result<BTreeMap<String, Vec<(u64, serde_json::Value)>>> {
-    let data = std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))?;
+/// Every JSON message of a run's results files (in index order), by topic, with its log time.
+fn read_topics(run: &Path) -> Result<BTreeMap<String, Vec<(u64, serde_json::Value)>>> {
     let mut out: BTreeMap<String, Vec<(u64, serde_json::Value)>> = BTreeMap::new();
-    for m in mcap::MessageStream::new(&data).with_context(|| format!("{}: not an MCAP file", path.display()))? {
-        let m = m.with_context(|| format!("{}: damaged", path.display()))?;
-        if let Ok(v) = serde_json::from_slice::<serde_json::Value>(&m.data) {
-            out.entry(m.channel.topic.clone()).or_default().push((m.log_time, v));
+    for path in files_of(run, FileKind::Results)? {
+        let data = std::fs::read(&path).with_context(|| format!("{}: cannot read", path.display()))?;
+        for m in mcap::MessageStream::new(&data).with_context(|| format!("{}: not an MCAP file", path.display()))? {
+            let m = m.with_context(|| format!("{}: damaged", path.display()))?;
+            if let Ok(v) = serde_json::from_slice::<serde_json::Value>(&m.data) {
+                out.entry(m.channel.topic.clone()).or_default().push((m.log_time, v));
+            }
         }
     }
     Ok(out)
 }
 
-/// Samples of every channel of a raw recording in [t0, t1) s.
-fn raw_window(path: &Path, t0: f64, t1: f64) -> Result<(f64, BTreeMap<String, Vec<f64>>)> {
+/// Samples of every channel of a run's raw recording in [t0, t1) s from `origin_ns`.
+fn raw_window(files: &[PathBuf], origin_ns: u64, t0: f64, t1: f64) -> Result<(f64, BTreeMap<String, Vec<f64>>)> {
     let mut rate = 0.0;
     let mut out: BTreeMap<String, Vec<f64>> = BTreeMap::new();
-    let damage = rotorwatch::recording::read_intact(path, |m| {
+    let mut damage = Vec::new();
+    for path in files {
+    damage.extend(rotorwatch::recording::read_intact(path, |m| {
         if let RawMessage::Block { block, .. } = m {
             rate = block.sample_rate_hz;
-            let s0 = block.first_sample_time_ns as f64 * 1e-9;
+            let s0 = (block.first_sample_time_ns as i128 - origin_ns as i128) as f64 * 1e-9;
             for (i, v) in block.samples.iter().enumerate() {
                 let t = s0 + i as f64 / rate;
                 if t >= t0 - 0.5 / rate && t < t1 - 0.5 / rate {
@@ -56,7 +62,8 @@ fn raw_window(path: &Path, t0: f64, t1: f64) -> Result<(f64, BTreeMap<String, Ve
                 }
             }
         }
-    })?;
+    })?);
+    }
     for e in &damage {
         // A raw recording cut by a kill -9 or with a damaged chunk: its intact part still draws.
         eprintln!("warning: {e}");
@@ -65,8 +72,10 @@ fn raw_window(path: &Path, t0: f64, t1: f64) -> Result<(f64, BTreeMap<String, Ve
 }
 
 pub fn run(a: ReportArgs) -> Result<()> {
-    let results = a.run_dir.join("results.mcap");
-    let topics = read_topics(&results)?;
+    let topics = read_topics(&a.run_dir)?;
+    // The source clock's origin: windows carry their span from it (s) and their end as log time
+    // (Unix ns for live and twin runs), so the figures count seconds from the source's start.
+    let origin_ns = topics.get("/windows").and_then(|w| w.first()).map_or(0, |(t, w)| t.saturating_sub((w["end_s"].as_f64().unwrap_or(0.0) * 1e9).round() as u64));
     std::fs::create_dir_all(&a.out).with_context(|| format!("{}: cannot create", a.out.display()))?;
     let mut figures: Vec<(String, String)> = Vec::new();
     let alerts: Vec<&serde_json::Value> = topics.get("/alerts").map(|v| v.iter().map(|x| &x.1).collect()).unwrap_or_default();
@@ -74,7 +83,7 @@ pub fn run(a: ReportArgs) -> Result<()> {
     // 2X trend per channel.
     for (topic, recs) in topics.iter().filter(|(t, _)| t.starts_with("/tracker/")) {
         let ch = topic.trim_start_matches("/tracker/");
-        let t = |r: &(u64, serde_json::Value)| r.0 as f64 * 1e-9;
+        let t = |r: &(u64, serde_json::Value)| (r.0 as i128 - origin_ns as i128) as f64 * 1e-9;
         let um = |v: &serde_json::Value| v.as_f64().map(|x| x * 1e6);
         let pts = |key: &str, f: f64| -> Vec<(f64, f64)> { recs.iter().filter_map(|r| um(&r.1[key]).map(|v| (t(r), v * f))).collect() };
         let markers = raised.iter().filter(|x| x["channel"] == ch).map(|x| (x["end_s"].as_f64().unwrap_or(0.0), x["deviation"].as_f64().unwrap_or(0.0) * 1e6, format!(" {}", x["level"].as_str().unwrap_or("")))).collect();
@@ -101,11 +110,11 @@ pub fn run(a: ReportArgs) -> Result<()> {
         figures.push((file, format!("{ch}: 2X amplitude and baseline, the 2X vector's change from its baseline against the alert and danger radii; dots are raised alerts")));
     }
     // One window in detail from raw.mcap.
-    let raw = a.run_dir.join("raw.mcap");
+    let raw = files_of(&a.run_dir, FileKind::Raw).unwrap_or_default();
     let windows: Vec<&serde_json::Value> = topics.get("/windows").map(|v| v.iter().map(|x| &x.1).filter(|w| w["status"] == "done").collect()).unwrap_or_default();
     let pick = raised.first().map(|x| (x["start_s"].as_f64().unwrap_or(0.0), x["end_s"].as_f64().unwrap_or(4.0))).or_else(|| windows.last().map(|w| (w["start_s"].as_f64().unwrap_or(0.0), w["end_s"].as_f64().unwrap_or(4.0))));
-    if let (true, Some((t0, t1))) = (raw.exists(), pick) {
-        let (rate, chans) = raw_window(&raw, t0, t1)?;
+    if let (true, Some((t0, t1))) = (!raw.is_empty(), pick) {
+        let (rate, chans) = raw_window(&raw, origin_ns, t0, t1)?;
         let speed_rpm = windows.iter().find(|w| w["start_s"].as_f64() == Some(t0)).and_then(|w| w["speed_rpm"].as_f64()).unwrap_or(0.0);
         let disp: Vec<(&String, &Vec<f64>)> = chans.iter().filter(|(n, _)| topics.contains_key(&format!("/tracker/{n}"))).collect();
         if let Some((name, x)) = disp.first() {

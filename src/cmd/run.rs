@@ -152,7 +152,9 @@ pub fn run(a: RunArgs) -> Result<()> {
         s.learned_bands,
         if s.stopped_by_signal { ", stopped by signal" } else { "" }
     );
-    println!("outputs: {} (results.mcap{}), baseline {}", run_dir.display(), if run_dir.join("raw.mcap").exists() { ", raw.mcap" } else { "" }, baseline_path.display());
+    let count = |k| rotorwatch::recording::index::files_of(&run_dir, k).map_or(0, |f| f.len());
+    use rotorwatch::recording::index::FileKind;
+    println!("outputs: {} ({} results file(s), {} raw file(s), index.json, alerts.jsonl), baseline {}", run_dir.display(), count(FileKind::Results), count(FileKind::Raw), baseline_path.display());
     println!("{:.1} s of data in {:.1} s", s.data_s, s.wall_s);
     Ok(())
 }

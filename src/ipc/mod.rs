@@ -241,9 +241,80 @@ pub fn err(what: impl Into<String>, e: impl std::fmt::Debug) -> IpcError {
     IpcError { what: what.into(), message: format!("{e:?}") }
 }
 
-/// Quietens iceoryx2's own logging unless IOX2_LOG_LEVEL asks for more.
+/// Quietens iceoryx2's own logging unless IOX2_LOG_LEVEL asks for more, and loads the iceoryx2
+/// configuration named by [`CONFIG_ENV`] (if set) before any node is built.
 pub fn init_logging() {
     set_log_level_from_env_or(LogLevel::Error);
+    if let Some(p) = std::env::var_os(CONFIG_ENV) {
+        if let Err(e) = use_config(std::path::Path::new(&p)) {
+            eprintln!("{CONFIG_ENV}: {e}");
+        }
+    }
+}
+
+/// Environment variable naming the iceoryx2 configuration file every rotorwatch process (and
+/// the Python examples) loads: the one the daemon wrote with its private prefix (see
+/// [`private_config`]), e.g. /run/rotorwatch/iceoryx2.toml.
+pub const CONFIG_ENV: &str = "ROTORWATCH_IPC_CONFIG";
+
+/// Makes `path` this process's iceoryx2 configuration (before any node is built; a second call
+/// is ignored by iceoryx2 with a warning).
+pub fn use_config(path: &std::path::Path) -> Result<(), IpcError> {
+    let s = path.to_str().ok_or_else(|| err(path.display().to_string(), "not UTF-8"))?;
+    let fp = FilePath::new(s.as_bytes()).map_err(|e| err(format!("{s}: iceoryx2 config path"), e))?;
+    Config::setup_global_config_from_file(&fp).map_err(|e| err(format!("{s}: iceoryx2 config (not readable or not an iceoryx2 config)"), e))?;
+    Ok(())
+}
+
+/// The daemon's private iceoryx2 configuration: `base` (a file, or iceoryx2's defaults) with
+/// its prefix made unique to this start (`<prefix><16 hex>_`), so no other local user can
+/// create, before the service starts, a segment it would have to open (iceoryx2 creates its
+/// global management segment mode 0666 whoever asks first). Written to `runtime` (0640, in a
+/// directory made 0750) for the consumers, then used by this process. Returns the prefix.
+pub fn private_config(base: Option<&std::path::Path>, runtime: &std::path::Path) -> Result<String, IpcError> {
+    let mut c = match base {
+        Some(b) => {
+            let s = b.to_str().ok_or_else(|| err(b.display().to_string(), "not UTF-8"))?;
+            Config::from_file(&FilePath::new(s.as_bytes()).map_err(|e| err(s, e))?).map_err(|e| err(format!("{s}: iceoryx2 config"), e))?
+        }
+        None => Config::default(),
+    };
+    let mut rnd = [0u8; 8];
+    std::fs::File::open("/dev/urandom").and_then(|mut f| std::io::Read::read_exact(&mut f, &mut rnd)).map_err(|e| err("/dev/urandom", e))?;
+    let prefix = format!("{}{}_", c.global.prefix, rnd.iter().map(|b| format!("{b:02x}")).collect::<String>());
+    c.global.prefix = FileName::new(prefix.as_bytes()).map_err(|e| err(format!("iceoryx2 prefix {prefix}"), e))?;
+    // The root path (static service files, node directories) must be ours too.
+    let root = std::path::PathBuf::from(c.global.root_path().to_string());
+    for d in [runtime.parent().unwrap_or(std::path::Path::new(".")), root.as_path()] {
+        std::fs::create_dir_all(d).map_err(|e| err(d.display().to_string(), e))?;
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(d, std::fs::Permissions::from_mode(0o750)).map_err(|e| err(format!("{}: chmod 0750", d.display()), e))?;
+    }
+    let text = toml::to_string(&c).map_err(|e| err("iceoryx2 config", e))?;
+    crate::recording::write_atomic(runtime, text.as_bytes()).map_err(|e| err(runtime.display().to_string(), e))?;
+    use_config(runtime)?;
+    Ok(prefix)
+}
+
+/// Narrows iceoryx2's global management segment of `prefix` (created 0666) to 0600 once this
+/// process has built its first node: no other user can then write the node counter in it.
+pub fn tighten_global_segment(prefix: &str) -> Result<(), IpcError> {
+    use std::os::unix::fs::{MetadataExt, PermissionsExt};
+    let Ok(entries) = std::fs::read_dir("/dev/shm") else { return Ok(()) };
+    for e in entries.filter_map(|e| e.ok()) {
+        let name = e.file_name().to_string_lossy().into_owned();
+        if name.starts_with(prefix) && name.ends_with(".global_mgmt") {
+            let p = e.path();
+            let m = std::fs::metadata(&p).map_err(|x| err(p.display().to_string(), x))?;
+            // SAFETY: geteuid has no preconditions.
+            let me = unsafe { libc::geteuid() };
+            if m.uid() != me {
+                return Err(err(p.display().to_string(), format!("owned by uid {}, not this service (uid {me})", m.uid())));
+            }
+            std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o600)).map_err(|x| err(format!("{}: chmod 0600", p.display()), x))?;
+        }
+    }
+    Ok(())
 }
 
 pub fn node(name: &str) -> Result<Node<Svc>, IpcError> {

@@ -71,6 +71,9 @@ impl From<EventKind> for AlertKind {
     }
 }
 
+/// The channel name of storage-state alerts.
+pub const STORAGE_CHANNEL: &str = "storage";
+
 pub const LEVELS: [Level; 4] = [Level::Learning, Level::Normal, Level::Alert, Level::Danger];
 
 pub fn level_name(l: Level) -> &'static str {
@@ -199,6 +202,36 @@ impl Alert {
             fft_2x: 0.0,
             imfs: vec![],
             message: format!("window {window_seq} ({start_s:.1}-{end_s:.1} s) failed: {reason}"),
+        }
+    }
+
+    /// The state of the run's storage (channel `storage`): `not_ok` when writing results or
+    /// raw data fails (analysis and alerts go on), `ok` when it resumes.
+    #[allow(clippy::too_many_arguments)]
+    pub fn storage(sequence: u64, rig: &str, ok: bool, window_seq: u64, end_s: f64, level: Level, message: &str, time_ns: u64) -> Self {
+        Alert {
+            sequence,
+            rig: rig.into(),
+            channel: STORAGE_CHANNEL.into(),
+            voted: false,
+            kind: if ok { AlertKind::Ok } else { AlertKind::NotOk },
+            level,
+            window_seq,
+            time_ns,
+            start_s: end_s,
+            end_s,
+            rpm: 0.0,
+            amp_1x: 0.0,
+            amp_2x: 0.0,
+            phase_2x_deg: 0.0,
+            baseline_2x: 0.0,
+            baseline_2x_phase_deg: 0.0,
+            deviation: 0.0,
+            radius: 0.0,
+            ratio: 0.0,
+            fft_2x: 0.0,
+            imfs: vec![],
+            message: message.into(),
         }
     }
 

@@ -16,7 +16,8 @@ use super::shutdown::{signals, Phase, Shutdown};
 use super::storage::{check_free, human_bytes, Lock, RunDir};
 use super::sinks::{load_baseline, save_baseline, AlertPublisher, Outputs, ResultsSink, SourceEvent};
 pub use super::ingest::SourceSpec;
-use super::sources::{RawTap, SourceMsg};
+use super::files::{Budget, RawFiles, RunFiles, StorageEvent};
+use super::sources::{Capture, RawTap, SourceMsg};
 use super::supervisor::{Supervisor, WorkerTable};
 use super::track::{Notice, Track, TrackInput, WindowInfo};
 use super::windower::{Window, Windower};
@@ -25,7 +26,10 @@ use crate::config::{RawMode, Settings};
 use crate::dsp::ceemdan::CeemdanPlan;
 use crate::ipc;
 use crate::monitor::Tracker;
-use crate::recording::RawWriter;
+use crate::recording::index::RunIndex;
+
+/// How often the disk budget is applied while running.
+const BUDGET_INTERVAL: Duration = Duration::from_secs(10);
 
 pub struct RunSpec {
     pub settings: Settings,
@@ -58,7 +62,7 @@ pub fn run(spec: RunSpec) -> Result<Summary> {
 }
 
 async fn run_async(spec: RunSpec) -> Result<Summary> {
-    let (settings, t_start) = (spec.settings, Instant::now());
+    let (settings, t_start, run_start_ns) = (spec.settings, Instant::now(), unix_ns());
     let cfg = &settings.config;
     let rig = cfg.daemon.rig.clone();
     // The rig lock first: a second daemon of this rig refuses before it touches iceoryx2 or any
@@ -74,17 +78,35 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
     let first_dir = spec.run_dir.first();
     check_free(first_dir.parent().unwrap_or(Path::new(".")), cfg.recording.min_free_bytes, "recording.min_free_bytes")?;
     ipc::init_logging();
+    let private = match &cfg.daemon.ipc_runtime_config {
+        Some(rt) => Some(ipc::private_config(cfg.daemon.ipc_config.as_deref(), rt).map_err(|e| anyhow::anyhow!("daemon.ipc_runtime_config: {e}"))?),
+        None => {
+            if let Some(c) = &cfg.daemon.ipc_config {
+                ipc::use_config(c)?;
+            }
+            None
+        }
+    };
     let cleaned = ipc::clean_stale();
     if cleaned > 0 {
         tracing::info!(nodes = cleaned, "Removed the stale resources of dead iceoryx2 nodes.");
     }
     anyhow::ensure!(ipc::running_daemon_pid(&rig).is_none(), "{}", already_running(&rig));
     let _daemon_node = ipc::node(&ipc::daemon_node_name(&rig))?;
+    if let Some(prefix) = &private {
+        ipc::tighten_global_segment(prefix)?;
+        tracing::info!(prefix, runtime_config = %cfg.daemon.ipc_runtime_config.as_ref().expect("set").display(), "iceoryx2: private prefix; consumers load the runtime config ({}).", ipc::CONFIG_ENV);
+    }
     let shutdown = Shutdown::new();
     let mut summary = Summary { run_dir: first_dir.clone(), ..Default::default() };
     let (reset_tx, mut reset_rx) = mpsc::unbounded_channel();
     let signal_task = tokio::spawn(signals(shutdown.clone(), reset_tx));
 
+    let (timebase, source_desc) = match &spec.source {
+        SourceSpec::Twin(sc) => ("unix_ns", format!("twin scenario '{}'", sc.name)),
+        SourceSpec::Replay(p) => ("recording", format!("replay of {}", p.display())),
+        SourceSpec::Live => ("unix_ns", format!("live frames on {}", ipc::frame_service_name(&rig))),
+    };
     // Source first: a live source fixes the channels and rate with its first frame.
     let (src_tx, mut src_rx) = mpsc::channel::<SourceMsg>(cfg.ring_frames());
     let overruns = Arc::new(AtomicU64::new(0));
@@ -117,9 +139,30 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
     let alerts = AlertPublisher::create(&rig)?;
     let (run_dir, _run_lock) = spec.run_dir.claim()?;
     summary.run_dir = run_dir.clone();
-    let meta = BTreeMap::from([("rig".into(), rig.clone()), ("config".into(), toml::to_string(cfg)?), ("version".into(), env!("CARGO_PKG_VERSION").into())]);
-    let mut outputs = Outputs::new(ResultsSink::create(&run_dir.join("results.mcap"), &rig, cfg.analysis.scalograms, meta)?, alerts);
-    let raw = if cfg.recording.raw != RawMode::Off { Some(RawTap::new(RawWriter::create(&run_dir.join("raw.mcap"))?, &chans)?) } else { None };
+    let meta = BTreeMap::from([
+        ("rig".into(), rig.clone()),
+        ("config".into(), toml::to_string(cfg)?),
+        ("version".into(), env!("CARGO_PKG_VERSION").into()),
+        ("run_start_unix_ns".into(), run_start_ns.to_string()),
+        ("timebase".into(), timebase.into()),
+        ("source".into(), source_desc.clone()),
+    ]);
+    let rec = &cfg.recording;
+    let files = RunFiles::create(&run_dir, RunIndex::new(&rig, run_start_ns, timebase, &source_desc), Budget::of(rec));
+    files.lock().expect("run files").enforce(unix_ns());
+    let mut outputs = Outputs::new(ResultsSink::create(files.clone(), rec, &rig, cfg.analysis.scalograms, meta.clone()), alerts);
+    let capture = Arc::new(Capture::default());
+    let raw_files = || RawFiles::new(files.clone(), rec, &chans, meta.clone());
+    let raw = match rec.raw {
+        RawMode::Off => None,
+        RawMode::Always => Some(RawTap::always(raw_files())),
+        RawMode::OnAlert => {
+            // The ring covers the pre-alert time plus how far the source can run ahead of the
+            // judged windows (its ring, the windows in flight, slack).
+            let ahead_s = cfg.window.ring_capacity_s + (cfg.workers.queue_windows + 2) as f64 * cfg.window.length_s + 30.0;
+            Some(RawTap::on_alert(raw_files(), capture.clone(), ((rec.pre_alert_s + ahead_s) * 1e9) as u64))
+        }
+    };
     let _ = raw_tx.send(raw);
 
     // Workers share one CEEMDAN plan.
@@ -134,7 +177,10 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
     let mut track = Track::new(tracker, &rig, analysed);
     let (mut held, mut windows, mut out) = (VecDeque::<Window>::new(), Vec::new(), Vec::new());
     let (mut source_open, mut drain_until) = (true, None::<Instant>);
-    let (mut last_counters, mut last_save) = (Instant::now(), Instant::now());
+    let (mut last_counters, mut last_save, mut last_budget) = (Instant::now(), Instant::now(), Instant::now());
+    // Data time of the latest sample seen: what counters and events are logged at (one clock).
+    let mut data_now_ns = 0u64;
+    let data_time = |d: u64| if d > 0 { d } else { unix_ns() };
     let mut tick = tokio::time::interval(Duration::from_millis(250));
     let counters = |o: &Outputs, t: &Track, w: &Windower| o.counters(t.next_seq() + t.in_flight() as u64, overruns.load(Ordering::Relaxed), &w.counters, t_start.elapsed().as_secs_f64(), hop as f64 / rate);
     loop {
@@ -153,8 +199,15 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
                 }
             }
         }
+        let origin = windower.source_start_ns().unwrap_or(0);
         for t in out.drain(..) {
-            outputs.emit(t, windower.source_start_ns().unwrap_or(0))?;
+            if let super::track::Tracked::Alert(a) = &t {
+                if a.kind == super::alert::AlertKind::Raised {
+                    let at = |s: f64| origin + (s.max(0.0) * 1e9) as u64;
+                    capture.keep(at(a.start_s).saturating_sub((rec.pre_alert_s * 1e9) as u64), at(a.end_s) + (rec.post_alert_s * 1e9) as u64);
+                }
+            }
+            outputs.emit(t, origin)?;
         }
         table.lock().finished_below(track.next_seq());
         let draining = drain_until.is_some();
@@ -174,6 +227,7 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
             msg = src_rx.recv(), if source_open && held.is_empty() && !draining => match msg {
                 None => source_open = false,
                 Some(SourceMsg::Frame(f)) => {
+                    data_now_ns = data_now_ns.max(f.first_sample_time_ns + (f.len() as f64 / f.rate_hz * 1e9) as u64);
                     let verdict = windower.step(&f, &mut windows);
                     held.extend(windows.drain(..));
                     if let Some((event, message)) = verdict.event(f.first_sample_time_ns) {
@@ -188,10 +242,11 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
                     if silent {
                         track.step(TrackInput::Notice { before_seq: dispatcher.next_seq(), notice: Notice::Silent { reason: message.clone() } }, unix_ns(), &mut out);
                     }
-                    outputs.sink.source_event(&SourceEvent { event, message }, unix_ns())?;
+                    outputs.sink.source_event(&SourceEvent { event, message }, data_time(data_now_ns))?;
                 }
             },
             _ = tick.tick() => {
+                outputs.connect_late_joiners();
                 for (seq, reason) in pool.supervise()? {
                     track.step(TrackInput::Outcome(Outcome::Failed { seq, reason }), unix_ns(), &mut out);
                 }
@@ -199,7 +254,24 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
                     last_counters = Instant::now();
                     let c = counters(&outputs, &track, &windower);
                     tracing::info!(windows_out = c.windows_out, failed = c.windows_failed, dropped = c.windows_dropped, overruns = c.source_overrun_frames, latency_s_p95 = c.latency_s_p95, "Counters.");
-                    outputs.sink.counters(&c, unix_ns())?;
+                    outputs.sink.counters(&c, data_time(data_now_ns))?;
+                }
+                // Storage: what waits in memory is retried, the budget applied now and then,
+                // and every fault, resumption and deletion recorded (faults and resumptions
+                // also as the `storage` state on the alert stream).
+                outputs.sink.flush();
+                if last_budget.elapsed() >= BUDGET_INTERVAL {
+                    last_budget = Instant::now();
+                    files.lock().expect("run files").enforce(unix_ns());
+                }
+                let (events, ok) = { let mut f = files.lock().expect("run files"); (f.take_events(), f.storage_ok()) };
+                for e in events {
+                    outputs.sink.storage_event(&e, data_time(data_now_ns));
+                    match e {
+                        StorageEvent::Fault { message, .. } => track.storage(false, &message, unix_ns(), &mut out),
+                        StorageEvent::Resumed { message, .. } if ok => track.storage(true, &message, unix_ns(), &mut out),
+                        _ => {}
+                    }
                 }
                 if last_save.elapsed().as_secs_f64() >= cfg.daemon.baseline_save_interval_s {
                     last_save = Instant::now();
@@ -230,9 +302,8 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
     summary.wall_s = t_start.elapsed().as_secs_f64();
     let c = counters(&outputs, &track, &windower);
     let mut sink = outputs.sink;
-    sink.counters(&c, unix_ns())?;
-    sink.metadata("summary", BTreeMap::from([("summary".into(), serde_json::to_string(&summary)?)]))?;
-    sink.finish()?;
+    sink.counters(&c, data_time(data_now_ns))?;
+    sink.finish("summary", BTreeMap::from([("summary".into(), serde_json::to_string(&summary)?)]));
     save_baseline(&spec.baseline_path, &track.tracker.baseline)?;
     src_result.map(|_| summary)
 }

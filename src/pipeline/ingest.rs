@@ -36,6 +36,8 @@ pub fn spawn(spec: SourceSpec, cfg: &DaemonConfig, shutdown: Shutdown, tx: mpsc:
             SourceSpec::Twin(sc) => {
                 let mut sim = crate::twin::sim::Simulator::new(&sc).context("building the twin")?;
                 sim.set_frame_len(frame_samples);
+                // Acquisition time: the twin's samples are on Unix time from now, whole ms.
+                sim.set_epoch_ns(super::unix_ns() / 1_000_000 * 1_000_000);
                 Box::new(sim)
             }
             SourceSpec::Replay(p) => Box::new(super::replay::ReplaySource::open(&p, frame_samples, looping)?),

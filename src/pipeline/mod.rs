@@ -24,6 +24,7 @@ pub mod alert;
 pub mod analyzer;
 pub mod app;
 pub mod dispatcher;
+pub mod files;
 pub mod ingest;
 pub mod live;
 pub mod replay;

@@ -10,6 +10,7 @@
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 
+use crate::recording::index::{files_of, FileKind};
 use crate::recording::{inspect::inspect, RawMessage, RawReader};
 use crate::source::{ChannelInfo, Frame, SampleSource, SourceError};
 
@@ -75,6 +76,10 @@ impl Lane {
 }
 
 pub struct ReplaySource {
+    /// The recording's files in order (one, or a run directory's raw files from its index),
+    /// and the one being read.
+    files: Vec<PathBuf>,
+    file: usize,
     path: PathBuf,
     channels: Vec<ChannelInfo>,
     topics: Vec<String>,
@@ -88,7 +93,8 @@ pub struct ReplaySource {
     looping: bool,
     /// Time added to every timestamp on each loop, so time keeps increasing.
     loop_offset_ns: u64,
-    duration_ns: u64,
+    /// Data span of this pass (first block start, last block end), ns: a loop continues after it.
+    pass_ns: Option<(u64, u64)>,
     notices: VecDeque<String>,
 }
 
@@ -100,7 +106,11 @@ fn err(path: &Path, m: impl ToString) -> SourceError {
 }
 
 impl ReplaySource {
-    pub fn open(path: &Path, frame_len: usize, looping: bool) -> Result<Self, SourceError> {
+    /// Opens a recording: a raw MCAP file, or a run directory (its raw files in index order,
+    /// read as one recording).
+    pub fn open(input: &Path, frame_len: usize, looping: bool) -> Result<Self, SourceError> {
+        let files = files_of(input, FileKind::Raw).map_err(|e| err(input, e))?;
+        let path = files[0].as_path();
         let ins = inspect(path).map_err(|e| err(path, e))?;
         if ins.channels.is_empty() {
             return Err(err(path, "no sample channels in the recording"));
@@ -114,6 +124,8 @@ impl ReplaySource {
         let topics = ins.channels.iter().map(|c| c.topic.clone()).collect::<Vec<_>>();
         let n = topics.len();
         Ok(Self {
+            files: files.clone(),
+            file: 0,
             path: path.into(),
             channels,
             topics,
@@ -126,7 +138,7 @@ impl ReplaySource {
             eof: false,
             looping,
             loop_offset_ns: 0,
-            duration_ns: (ins.duration_s * 1e9).round() as u64,
+            pass_ns: None,
             notices: VecDeque::new(),
         })
     }
@@ -148,14 +160,22 @@ impl ReplaySource {
                 break;
             }
             match self.reader.next() {
-                None => {
-                    if self.looping && self.duration_ns > 0 {
-                        self.reader = RawReader::open(&self.path).map_err(|e| err(&self.path, e))?;
-                        self.loop_offset_ns += self.duration_ns;
-                    } else {
-                        self.eof = true;
-                    }
+                None if self.file + 1 < self.files.len() => {
+                    // The next file of the run: the same recording, continued.
+                    self.file += 1;
+                    self.path = self.files[self.file].clone();
+                    self.reader = RawReader::open(&self.path).map_err(|e| err(&self.path, e))?;
                 }
+                None => match self.pass_ns {
+                    Some((a, b)) if self.looping && b > a => {
+                        self.file = 0;
+                        self.path = self.files[0].clone();
+                        self.reader = RawReader::open(&self.path).map_err(|e| err(&self.path, e))?;
+                        self.loop_offset_ns += b - a;
+                        self.pass_ns = None;
+                    }
+                    _ => self.eof = true,
+                },
                 Some(Err(e)) if !e.ends_reading() => self.notice(format!("{e}; the replay goes on after it, and no window spans the hole")),
                 Some(Err(e)) => {
                     // A truncated recording: keep every intact chunk already read.
@@ -169,6 +189,8 @@ impl ReplaySource {
                 }
                 Some(Ok(RawMessage::Block { topic, block })) => {
                     if let Some(i) = self.topics.iter().position(|t| *t == topic) {
+                        let end = block.first_sample_time_ns + (block.samples.len() as f64 / self.rate_hz * 1e9).round() as u64;
+                        self.pass_ns = Some(self.pass_ns.map_or((block.first_sample_time_ns, end), |(a, b)| (a.min(block.first_sample_time_ns), b.max(end))));
                         let t = block.first_sample_time_ns + self.loop_offset_ns;
                         let dropped = self.lanes[i].push(t, block.samples, self.rate_hz);
                         if dropped > 0 {

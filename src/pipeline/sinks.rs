@@ -1,7 +1,8 @@
-//! The sinks: what the tracking stage judged, out to the run's results.mcap
-//! ([`ResultsSink`]) and to other processes over iceoryx2 ([`AlertPublisher`]).
+//! The sinks: what the tracking stage judged, out to the run's results files
+//! ([`ResultsSink`], rotating `results-<UTC>.mcap` listed in the run's index.json, and the
+//! run's alerts.jsonl) and to other processes over iceoryx2 ([`AlertPublisher`]).
 //!
-//! results.mcap topics written here, each JSON with a real JSON Schema:
+//! Results topics written here, each JSON with a real JSON Schema:
 //! - `/alerts` (`rotorwatch.Alert`, see [`Alert`]) and `/alerts/log` (`foxglove.Log`);
 //! - `/orders/<ch>`, `/spectrum/<ch>`, `/scalogram/<ch>` (see the results writer);
 //! - `/tracker/<ch>` (`rotorwatch.TrackerRecord`): every window's observation (1X and 2X vectors
@@ -9,8 +10,10 @@
 //! - `/windows` (`rotorwatch.WindowRecord`): every window's fate (done, failed, dropped);
 //! - `/counters` (`rotorwatch.Counters`): throughput, latency, drops, source faults;
 //! - `/source` (`rotorwatch.SourceEvent`): what the source reported (gaps, late or rejected
-//!   frames, a silent or restarted live publisher, a damaged recording).
-//! MCAP log times are on the source clock (Unix ns for a live source).
+//!   frames, a silent or restarted live publisher, a damaged recording);
+//! - `/storage` (`rotorwatch.StorageEvent`): write faults, resumptions and retention deletions.
+//! MCAP log times are data times on the source clock (Unix ns for live and twin sources, the
+//! recording's own clock for a replay); publish times are when the record was written.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -21,7 +24,10 @@ use serde_json::json;
 
 use crate::ipc;
 use crate::monitor::{Baseline, Vector};
-use crate::recording::results::ResultsWriter;
+use crate::config::RecordingSection;
+use crate::recording::results::Record;
+
+use super::files::{ResultFiles, Shared, StorageEvent};
 
 use super::alert::{level_name, Alert, LEVELS};
 use super::analyzer::{SCALOGRAM_COLS, SCALOGRAM_ROWS};
@@ -116,13 +122,14 @@ pub fn schemas() -> Vec<(&'static str, serde_json::Value)> {
                     "processing_s_p50": num(), "processing_s_max": num(), "latency_s_p50": num(), "latency_s_p95": num(), "real_time_factor": num()}),
             ),
         ),
+        ("rotorwatch.StorageEvent", object("rotorwatch.StorageEvent", json!({"event": {"type": "string", "enum": ["fault", "resumed", "deleted"]}, "kind": {"type": ["string", "null"], "enum": ["raw", "results", null]}, "message": {"type": "string"}, "path": {"type": ["string", "null"]}, "bytes": {"type": ["integer", "null"], "minimum": 0}}))),
         ("rotorwatch.SourceEvent", object("rotorwatch.SourceEvent", json!({"event": {"type": "string", "enum": ["gap", "late", "rejected", "silent", "resumed", "restarted", "overrun", "damaged"]}, "message": {"type": "string"}}))),
     ]
 }
 
-/// The run's results.mcap.
+/// The run's results files (rotating, see [`super::files::ResultFiles`]) and its alert log.
 pub struct ResultsSink {
-    w: ResultsWriter,
+    w: ResultFiles,
     rig: String,
     scalograms: bool,
 }
@@ -132,18 +139,24 @@ fn to_value<T: Serialize>(v: &T) -> serde_json::Value {
 }
 
 impl ResultsSink {
-    pub fn create(path: &Path, rig: &str, scalograms: bool, metadata: BTreeMap<String, String>) -> Result<Self> {
-        let mut w = ResultsWriter::create(path)?;
-        for (name, s) in schemas() {
-            w.add_schema(name, &s)?;
-        }
-        w.write_metadata("run", metadata)?;
-        Ok(Self { w, rig: rig.into(), scalograms })
+    pub fn create(files: Shared, rec: &RecordingSection, rig: &str, scalograms: bool, metadata: BTreeMap<String, String>) -> Self {
+        Self { w: ResultFiles::new(files, rec, schemas(), metadata), rig: rig.into(), scalograms }
+    }
+
+    /// Writes what waits in memory, if the disk takes it now.
+    pub fn flush(&mut self) {
+        self.w.flush();
+    }
+
+    pub fn pending(&self) -> usize {
+        self.w.pending()
     }
 
     pub fn alert(&mut self, a: &Alert, log_time_ns: u64) -> Result<()> {
-        self.w.write_json("rotorwatch.Alert", "/alerts", log_time_ns, &a.to_json())?;
-        self.w.write_log("/alerts/log", log_time_ns, a.log_level(), &a.message, &format!("rotorwatch/{}", self.rig), &a.channel)?;
+        let j = a.to_json();
+        self.w.alert_line(j.to_string());
+        self.w.write(Record::json("rotorwatch.Alert", "/alerts", log_time_ns, j));
+        self.w.write(Record::log("/alerts/log", log_time_ns, a.log_level(), &a.message, &format!("rotorwatch/{}", self.rig), &a.channel));
         Ok(())
     }
 
@@ -155,18 +168,18 @@ impl ResultsSink {
             let imfs: Vec<usize> = obs.imfs.iter().map(|k| k + 1).collect();
             if obs.quality.is_ok() {
                 let ratio = (obs.v1.norm() > 0.0).then(|| obs.v2.norm() / obs.v1.norm());
-                self.w.write_orders(&c.name, t, w.info.start_s, obs.rpm, &c.fft, &c.cwt, &imfs, a.baseline_2x.map(|b| b.norm()), ratio)?;
+                self.w.write(Record::orders(&c.name, t, w.info.start_s, obs.rpm, &c.fft, &c.cwt, &imfs, a.baseline_2x.map(|b| b.norm()), ratio));
                 if !c.spectrum_hz.is_empty() {
-                    self.w.write_spectrum(&c.name, t, &c.spectrum_hz, &c.spectrum_raw, &c.spectrum_band)?;
+                    self.w.write(Record::spectrum(&c.name, t, &c.spectrum_hz, &c.spectrum_raw, &c.spectrum_band));
                 }
                 if self.scalograms && c.scalogram.len() == SCALOGRAM_ROWS * SCALOGRAM_COLS {
-                    self.w.write_scalogram(&c.name, t, &c.scalogram, SCALOGRAM_ROWS, SCALOGRAM_COLS)?;
+                    self.w.write(Record::scalogram(&c.name, t, &c.scalogram, SCALOGRAM_ROWS, SCALOGRAM_COLS));
                 }
             }
             let rec = json!({"level": level_name(a.level), "ok": a.ok, "quality": obs.quality.as_ref().err(), "rpm": obs.rpm, "amp_1x": obs.v1.norm(), "amp_2x": obs.v2.norm(), "phase_2x_deg": deg(obs.v2),
                 "baseline_2x": a.baseline_2x.map(|b| b.norm()), "baseline_2x_phase_deg": a.baseline_2x.map(deg), "deviation": a.deviation, "radius": a.radius, "fft_2x": obs.fft_2x, "coherence_2x": obs.coherence_2x, "line_2x": a.line_2x, "imfs": imfs,
                 "v1": [obs.v1.re, obs.v1.im], "v2": [obs.v2.re, obs.v2.im]});
-            self.w.write_json("rotorwatch.TrackerRecord", &format!("/tracker/{}", c.name), t, &rec)?;
+            self.w.write(Record::json("rotorwatch.TrackerRecord", &format!("/tracker/{}", c.name), t, rec));
         }
         let rec = WindowRecord { seq: Some(w.info.seq), status: "done", start_s: w.info.start_s, end_s: w.info.end_s, speed_rpm: w.info.speed_rpm, workers: w.workers.clone(), processing_s: Some(w.processing_s), latency_s: Some(latency_s), reason: None };
         self.record("rotorwatch.WindowRecord", "/windows", t, &rec)
@@ -190,16 +203,24 @@ impl ResultsSink {
         self.record("rotorwatch.SourceEvent", "/source", time_ns, e)
     }
 
+    /// A storage event on `/storage`.
+    pub fn storage_event(&mut self, e: &StorageEvent, time_ns: u64) {
+        let v = match e {
+            StorageEvent::Fault { kind, message } => json!({"event": "fault", "kind": kind.name(), "message": message, "path": null, "bytes": null}),
+            StorageEvent::Resumed { kind, message } => json!({"event": "resumed", "kind": kind.name(), "message": message, "path": null, "bytes": null}),
+            StorageEvent::Deleted(d) => json!({"event": "deleted", "kind": null, "message": d.reason, "path": d.path.display().to_string(), "bytes": d.bytes}),
+        };
+        self.w.write(Record::json("rotorwatch.StorageEvent", "/storage", time_ns, v));
+    }
+
     fn record<T: Serialize>(&mut self, schema: &'static str, topic: &str, time_ns: u64, v: &T) -> Result<()> {
-        Ok(self.w.write_json(schema, topic, time_ns, &to_value(v))?)
+        self.w.write(Record::json(schema, topic, time_ns, to_value(v)));
+        Ok(())
     }
 
-    pub fn metadata(&mut self, name: &str, entries: BTreeMap<String, String>) -> Result<()> {
-        Ok(self.w.write_metadata(name, entries)?)
-    }
-
-    pub fn finish(self) -> Result<()> {
-        Ok(self.w.finish()?)
+    /// Finishes the last results file with the `name` metadata record.
+    pub fn finish(self, name: &str, entries: BTreeMap<String, String>) {
+        self.w.finish(name, entries)
     }
 }
 
@@ -218,6 +239,18 @@ impl AlertPublisher {
         let publisher = service.publisher_builder().create().map_err(|e| ipc::err("alert publisher", e))?;
         let notifier = events.notifier_builder().create().map_err(|e| ipc::err("alert notifier", e))?;
         Ok(Self { publisher, notifier, _node: node })
+    }
+
+    /// Connects subscribers that joined since the last call and hands them the history (the
+    /// last [`ipc::ALERT_HISTORY`] alerts: every channel's latest, latched level included).
+    /// iceoryx2 delivers history only when the publisher updates its connections, which a send
+    /// does too; without this a consumer that joins after the last alert would see nothing
+    /// until the next one.
+    pub fn connect_late_joiners(&self) {
+        use iceoryx2::port::update_connections::UpdateConnections;
+        if let Err(e) = self.publisher.update_connections() {
+            tracing::debug!(error = ?e, "Alert subscribers not all connected yet.");
+        }
     }
 
     pub fn publish(&self, a: &Alert) -> Result<()> {
@@ -239,24 +272,12 @@ pub fn load_baseline(path: &Path, band_rpm: f64) -> Result<Baseline> {
 
 /// Saves the baseline atomically and durably (a synced temporary file renamed over it), 0640.
 pub fn save_baseline(path: &Path, b: &Baseline) -> Result<()> {
-    use std::io::Write;
-    use std::os::unix::fs::OpenOptionsExt;
     let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
     std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
-    // Atomic and durable: the new baseline is complete on disk before it replaces the old one,
-    // and the rename is on disk before this returns, so a crash or power loss leaves one or
-    // the other, never a torn file. 0640: a baseline is the rig's, not every user's.
-    let tmp = path.with_extension("json.tmp");
-    let write = || -> std::io::Result<()> {
-        let mut f = std::fs::OpenOptions::new().write(true).create(true).truncate(true).mode(0o640).open(&tmp)?;
-        f.write_all(b.to_json().as_bytes())?;
-        f.sync_all()
-    };
-    write().with_context(|| format!("{}: cannot write", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("{}: cannot replace", path.display()))?;
-    std::fs::File::open(dir).and_then(|d| d.sync_all()).with_context(|| format!("{}: cannot sync", dir.display()))
+    // Atomic and durable: a crash or power loss leaves one baseline or the other, never a torn
+    // file. 0640: a baseline is the rig's, not every user's.
+    crate::recording::write_atomic(path, b.to_json().as_bytes()).with_context(|| format!("{}: cannot save the baseline", path.display()))
 }
-
 
 /// What a run has produced so far.
 #[derive(Debug, Clone, Default)]
@@ -282,6 +303,11 @@ pub struct Outputs {
 }
 
 impl Outputs {
+    /// See [`AlertPublisher::connect_late_joiners`].
+    pub fn connect_late_joiners(&self) {
+        self.alerts.connect_late_joiners();
+    }
+
     pub fn new(sink: ResultsSink, alerts: AlertPublisher) -> Self {
         Self { sink, alerts, published_at: BTreeMap::new(), tally: Tally::default() }
     }

@@ -1,18 +1,21 @@
 //! The source stage for finite sources (the twin simulator and recording replays): a named thread
 //! that reads frames, paces them (real time, or as fast as the pipeline takes them), records
-//! them into raw.mcap when asked, and hands them to the windower over a bounded channel, which
+//! them into the run's raw files when asked, and hands them to the windower over a bounded channel, which
 //! is the backpressure: when the workers are behind, the windower stops taking frames, the
 //! channel fills and this thread waits. The live source is in live.rs.
 
-use std::collections::BTreeMap;
+use std::collections::VecDeque;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::Result;
 use tokio::sync::mpsc;
 
 use crate::config::Pace;
-use crate::recording::{ChannelId, RawWriter, SampleBlock, SpeedSample};
-use crate::source::{ChannelInfo, Frame, SampleSource};
+use crate::source::{Frame, SampleSource};
+
+use super::files::RawFiles;
 
 use super::shutdown::Shutdown;
 
@@ -25,37 +28,81 @@ pub enum SourceMsg {
     Event { event: &'static str, message: String, reset: bool, silent: bool },
 }
 
-/// Records what a source delivers into raw.mcap.
+/// The data-time span the raw recording must keep around raised alerts (`raw = "on_alert"`),
+/// set by the main loop, read by the raw tap on the source thread. 0/0 until the first alert.
+#[derive(Debug, Default)]
+pub struct Capture {
+    from_ns: AtomicU64,
+    until_ns: AtomicU64,
+}
+
+impl Capture {
+    /// Keep `[from_ns, until_ns]` (widening the span being captured, or starting a new one).
+    pub fn keep(&self, from_ns: u64, until_ns: u64) {
+        let (f, u) = (self.from_ns.load(Ordering::Acquire), self.until_ns.load(Ordering::Acquire));
+        // Overlapping the current span: widen it; otherwise a new span.
+        let from = if u > 0 && from_ns <= u { f.min(from_ns) } else { from_ns };
+        self.from_ns.store(from, Ordering::Release);
+        self.until_ns.store(u.max(until_ns), Ordering::Release);
+    }
+
+    fn span(&self) -> (u64, u64) {
+        (self.from_ns.load(Ordering::Acquire), self.until_ns.load(Ordering::Acquire))
+    }
+}
+
+/// Records what a source delivers into the run's rotating raw files: every frame
+/// (`raw = "always"`), or only the frames around alerts (`"on_alert"`: a ring of the last
+/// `keep_ns` of frames, written from [`Capture`]'s start when an alert asks for it, and on
+/// until its end). Write failures are the raw files' to record; the source never stops for them.
 pub struct RawTap {
-    w: RawWriter,
-    ids: Vec<ChannelId>,
-    speed: ChannelId,
-    chans: Vec<ChannelInfo>,
-    seq: u64,
+    files: RawFiles,
+    on_alert: Option<(Arc<Capture>, u64)>,
+    ring: VecDeque<Frame>,
+    written_through_ns: Option<u64>,
 }
 
 impl RawTap {
-    pub fn new(mut w: RawWriter, chans: &[ChannelInfo]) -> Result<Self> {
-        let ids = chans
-            .iter()
-            .map(|c| w.add_samples(&format!("/{}", c.name), &BTreeMap::from([("sensor".to_string(), c.name.clone()), ("units".to_string(), c.units.clone()), ("location".to_string(), c.location.clone())])))
-            .collect::<Result<Vec<_>, _>>()?;
-        let speed = w.add_speed("/speed")?;
-        Ok(Self { w, ids, speed, chans: chans.to_vec(), seq: 0 })
+    pub fn always(files: RawFiles) -> Self {
+        Self { files, on_alert: None, ring: VecDeque::new(), written_through_ns: None }
+    }
+
+    /// `keep_ns`: how much data time the ring holds (the pre-alert time plus how far the source
+    /// may run ahead of the judged windows).
+    pub fn on_alert(files: RawFiles, capture: Arc<Capture>, keep_ns: u64) -> Self {
+        Self { files, on_alert: Some((capture, keep_ns)), ring: VecDeque::new(), written_through_ns: None }
     }
 
     pub fn write(&mut self, f: &Frame) -> Result<()> {
-        for (k, c) in self.chans.iter().enumerate() {
-            let b = SampleBlock { sequence: self.seq, first_sample_time_ns: f.first_sample_time_ns, sample_rate_hz: f.rate_hz, sensor: c.name.clone(), location: c.location.clone(), units: c.units.clone(), samples: f.samples[k].clone() };
-            self.w.write_block(self.ids[k], &b)?;
+        let Some((capture, keep_ns)) = &self.on_alert else {
+            self.files.write(f);
+            return Ok(());
+        };
+        self.ring.push_back(f.clone());
+        while self.ring.front().is_some_and(|g| g.first_sample_time_ns + keep_ns < f.first_sample_time_ns) {
+            self.ring.pop_front();
         }
-        self.w.write_speed(self.speed, self.seq, &SpeedSample { time_ns: f.first_sample_time_ns, speed_rpm: f.speed_rpm, keyphasor_times_ns: f.keyphasor_ns.clone() })?;
-        self.seq += 1;
+        let (from, until) = capture.span();
+        if until == 0 {
+            return Ok(());
+        }
+        for g in &self.ring {
+            let t = g.first_sample_time_ns;
+            if t >= from && t <= until && self.written_through_ns.is_none_or(|w| t > w) {
+                self.files.write(g);
+                self.written_through_ns = Some(t);
+            }
+        }
+        // Past the span: the capture file is finished (a later alert starts a new one).
+        if f.first_sample_time_ns > until {
+            self.files.close();
+        }
         Ok(())
     }
 
-    pub fn finish(self) -> Result<()> {
-        Ok(self.w.finish()?)
+    pub fn finish(mut self) -> Result<()> {
+        self.files.close();
+        Ok(())
     }
 }
 

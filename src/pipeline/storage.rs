@@ -51,7 +51,7 @@ impl Lock {
 }
 
 /// Whether `lock` is held by a live process (the file exists and cannot be locked now).
-fn held(lock: &Path) -> Option<String> {
+pub fn lock_held(lock: &Path) -> Option<String> {
     let f = OpenOptions::new().read(true).write(true).open(lock).ok()?;
     match f.try_lock() {
         Ok(()) => None,
@@ -71,7 +71,7 @@ pub fn running_dir_containing(path: &Path) -> Option<(PathBuf, String)> {
             return None;
         }
     };
-    existing.ancestors().find_map(|a| held(&a.join(RUN_LOCK)).map(|pid| (a.to_path_buf(), pid)))
+    existing.ancestors().find_map(|a| lock_held(&a.join(RUN_LOCK)).map(|pid| (a.to_path_buf(), pid)))
 }
 
 /// A run directory being claimed: where, and whether its name may take a suffix.

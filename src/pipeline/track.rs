@@ -147,6 +147,12 @@ impl Track {
         self.drain(now_ns, out);
     }
 
+    /// A storage-state alert (see [`Alert::storage`]), numbered in the run's alert sequence.
+    pub fn storage(&mut self, ok: bool, message: &str, now_ns: u64, out: &mut Vec<Tracked>) {
+        self.alert_seq += 1;
+        out.push(Tracked::Alert(Alert::storage(self.alert_seq, &self.rig, ok, self.next_seq, self.last_end_s, crate::monitor::Level::Normal, message, now_ns)));
+    }
+
     fn alert(&mut self, e: &crate::monitor::Event, now_ns: u64) -> Alert {
         self.alert_seq += 1;
         Alert::from_event(self.alert_seq, &self.rig, e, now_ns)

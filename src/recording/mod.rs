@@ -21,6 +21,7 @@
 //! before the cut delivered.
 
 pub mod cdr;
+pub mod index;
 pub mod inspect;
 pub mod results;
 
@@ -161,6 +162,34 @@ pub fn read_options() -> mcap::sans_io::LinearReaderOptions {
         .with_validate_data_section_crc(true)
 }
 
+/// Unix time now, ns (MCAP publish times).
+pub fn wall_ns() -> u64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
+}
+
+/// Writes `path` atomically and durably, mode 0640: a synced temporary file beside it renamed
+/// over it, then the directory synced, so a crash or power loss leaves the old file or the new
+/// one, never a torn one.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    use std::io::Write;
+    use std::os::unix::fs::OpenOptionsExt;
+    let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let mut name = path.file_name().unwrap_or_default().to_os_string();
+    name.push(".tmp");
+    let tmp = dir.join(name);
+    let mut f = std::fs::OpenOptions::new().write(true).create(true).truncate(true).mode(0o640).open(&tmp)?;
+    f.write_all(bytes)?;
+    f.sync_all()?;
+    std::fs::rename(&tmp, path)?;
+    File::open(dir)?.sync_all()
+}
+
+/// Creates `path` for writing: a new file (never an existing one), mode 0640.
+pub fn create_new(path: &Path) -> std::io::Result<File> {
+    use std::os::unix::fs::OpenOptionsExt;
+    std::fs::OpenOptions::new().write(true).create_new(true).mode(0o640).open(path)
+}
+
 /// Writer of raw recordings (one MCAP file).
 pub struct RawWriter {
     path: PathBuf,
@@ -174,9 +203,19 @@ pub struct RawWriter {
 pub struct ChannelId(u16);
 
 impl RawWriter {
-    /// Create `path` (replacing it), zstd-chunked at [`CHUNK_BYTES`].
+    /// Create `path` (replacing it: a file the user named), zstd-chunked at [`CHUNK_BYTES`].
     pub fn create(path: &Path) -> Result<Self, RecordingError> {
         let f = File::create(path).map_err(|source| RecordingError::Io { path: path.into(), source })?;
+        Self::from_file(path, f)
+    }
+
+    /// Create `path`, which must not exist (the daemon's own files), mode 0640.
+    pub fn create_new(path: &Path) -> Result<Self, RecordingError> {
+        let f = create_new(path).map_err(|source| RecordingError::Io { path: path.into(), source })?;
+        Self::from_file(path, f)
+    }
+
+    fn from_file(path: &Path, f: File) -> Result<Self, RecordingError> {
         let me = |source| RecordingError::Mcap { path: path.into(), source };
         let mut w = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
@@ -206,7 +245,8 @@ impl RawWriter {
     }
 
     fn write(&mut self, ch: ChannelId, time_ns: u64, sequence: u64, data: &[u8]) -> Result<(), RecordingError> {
-        let header = mcap::records::MessageHeader { channel_id: ch.0, sequence: sequence as u32, log_time: time_ns, publish_time: time_ns };
+        // log_time is the data time; publish_time when it was written (wall clock).
+        let header = mcap::records::MessageHeader { channel_id: ch.0, sequence: sequence as u32, log_time: time_ns, publish_time: wall_ns() };
         self.w.write_to_known_channel(&header, data).map_err(|source| RecordingError::Mcap { path: self.path.clone(), source })
     }
 

@@ -76,6 +76,55 @@ pub fn base64(b: &[u8]) -> String {
     s
 }
 
+/// One message of a results file, built before it is written (so it can wait in memory while
+/// the disk is full): the schema it was registered under, topic, data time (MCAP log time) and
+/// the JSON.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Record {
+    pub schema: &'static str,
+    pub topic: String,
+    pub time_ns: u64,
+    pub value: serde_json::Value,
+}
+
+impl Record {
+    pub fn json(schema: &'static str, topic: &str, time_ns: u64, value: serde_json::Value) -> Self {
+        Self { schema, topic: topic.into(), time_ns, value }
+    }
+
+    /// A `foxglove.Log` line on `topic` (levels: 2 info, 3 warning, 4 error).
+    pub fn log(topic: &str, time_ns: u64, level: u8, message: &str, name: &str, file: &str) -> Self {
+        Self::json("foxglove.Log", topic, time_ns, json!({"timestamp": stamp(time_ns), "level": level, "message": message, "name": name, "file": file, "line": 0}))
+    }
+
+    /// One window's orders on `/orders/<channel>`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn orders(channel: &str, time_ns: u64, window_start_s: f64, speed_rpm: f64, fft: &[OrderReading], cwt: &[OrderReading], chosen_imfs: &[usize], baseline_2x: Option<f64>, ratio: Option<f64>) -> Self {
+        let v = json!({"time_ns": time_ns, "window_start_s": window_start_s, "speed_rpm": speed_rpm,
+            "fft": fft.iter().map(order_json).collect::<Vec<_>>(), "cwt": cwt.iter().map(order_json).collect::<Vec<_>>(),
+            "chosen_imfs": chosen_imfs, "baseline_2x": baseline_2x, "ratio": ratio});
+        Self::json("rotorwatch.Orders", &format!("/orders/{channel}"), time_ns, v)
+    }
+
+    /// A window's time-averaged CWT spectra on `/spectrum/<channel>`.
+    pub fn spectrum(channel: &str, time_ns: u64, freqs_hz: &[f64], cwt_raw: &[f64], cwt_band: &[f64]) -> Self {
+        Self::json("rotorwatch.Spectrum", &format!("/spectrum/{channel}"), time_ns, json!({"time_ns": time_ns, "freqs_hz": freqs_hz, "cwt_raw": cwt_raw, "cwt_rotor_band": cwt_band}))
+    }
+
+    /// A scalogram as a mono8 image on `/scalogram/<channel>`: `values` row-major
+    /// `[rows, cols]` with rows ascending in frequency, scaled to the maximum; drawn highest
+    /// frequency on top.
+    pub fn scalogram(channel: &str, time_ns: u64, values: &[f32], rows: usize, cols: usize) -> Self {
+        let max = values.iter().fold(0.0f32, |m, v| m.max(*v)).max(f32::MIN_POSITIVE);
+        let mut px = Vec::with_capacity(rows * cols);
+        for r in (0..rows).rev() {
+            px.extend(values[r * cols..(r + 1) * cols].iter().map(|v| (255.0 * v / max).round().clamp(0.0, 255.0) as u8));
+        }
+        let v = json!({"timestamp": stamp(time_ns), "frame_id": channel, "width": cols, "height": rows, "encoding": "mono8", "step": cols, "data": base64(&px)});
+        Self::json("foxglove.RawImage", &format!("/scalogram/{channel}"), time_ns, v)
+    }
+}
+
 /// Writer of a run's results file.
 pub struct ResultsWriter {
     path: PathBuf,
@@ -86,8 +135,19 @@ pub struct ResultsWriter {
 }
 
 impl ResultsWriter {
+    /// Create `path`, replacing it (a file the user named).
     pub fn create(path: &Path) -> Result<Self, RecordingError> {
         let f = File::create(path).map_err(|source| RecordingError::Io { path: path.into(), source })?;
+        Self::from_file(path, f)
+    }
+
+    /// Create `path`, which must not exist (the daemon's own files), mode 0640.
+    pub fn create_new(path: &Path) -> Result<Self, RecordingError> {
+        let f = super::create_new(path).map_err(|source| RecordingError::Io { path: path.into(), source })?;
+        Self::from_file(path, f)
+    }
+
+    fn from_file(path: &Path, f: File) -> Result<Self, RecordingError> {
         let me = |source| RecordingError::Mcap { path: path.into(), source };
         let mut w = mcap::WriteOptions::new().compression(Some(mcap::Compression::Zstd)).chunk_size(Some(RESULTS_CHUNK_BYTES)).create(BufWriter::new(f)).map_err(me)?;
         let mut schemas = BTreeMap::new();
@@ -110,7 +170,8 @@ impl ResultsWriter {
         };
         let seq = self.seq.entry(id).or_insert(0);
         *seq += 1;
-        let header = mcap::records::MessageHeader { channel_id: id, sequence: *seq, log_time: time_ns, publish_time: time_ns };
+        // log_time is the data time; publish_time when it was written (wall clock).
+        let header = mcap::records::MessageHeader { channel_id: id, sequence: *seq, log_time: time_ns, publish_time: super::wall_ns() };
         let res = self.w.write_to_known_channel(&header, v.to_string().as_bytes());
         res.map_err(me)
     }
@@ -131,38 +192,25 @@ impl ResultsWriter {
         self.send(schema, topic, time_ns, v)
     }
 
-    /// A `foxglove.Log` line on `topic` (levels: 2 info, 3 warning, 4 error).
-    pub fn write_log(&mut self, topic: &str, time_ns: u64, level: u8, message: &str, name: &str, file: &str) -> Result<(), RecordingError> {
-        let log = json!({"timestamp": stamp(time_ns), "level": level, "message": message, "name": name, "file": file, "line": 0});
-        self.send("foxglove.Log", topic, time_ns, &log)
+    pub fn write(&mut self, r: &Record) -> Result<(), RecordingError> {
+        self.send(r.schema, &r.topic, r.time_ns, &r.value)
     }
 
-    /// One window's orders on `/orders/<channel>`.
+    pub fn write_log(&mut self, topic: &str, time_ns: u64, level: u8, message: &str, name: &str, file: &str) -> Result<(), RecordingError> {
+        self.write(&Record::log(topic, time_ns, level, message, name, file))
+    }
+
     #[allow(clippy::too_many_arguments)]
     pub fn write_orders(&mut self, channel: &str, time_ns: u64, window_start_s: f64, speed_rpm: f64, fft: &[OrderReading], cwt: &[OrderReading], chosen_imfs: &[usize], baseline_2x: Option<f64>, ratio: Option<f64>) -> Result<(), RecordingError> {
-        let v = json!({"time_ns": time_ns, "window_start_s": window_start_s, "speed_rpm": speed_rpm,
-            "fft": fft.iter().map(order_json).collect::<Vec<_>>(), "cwt": cwt.iter().map(order_json).collect::<Vec<_>>(),
-            "chosen_imfs": chosen_imfs, "baseline_2x": baseline_2x, "ratio": ratio});
-        self.send("rotorwatch.Orders", &format!("/orders/{channel}"), time_ns, &v)
+        self.write(&Record::orders(channel, time_ns, window_start_s, speed_rpm, fft, cwt, chosen_imfs, baseline_2x, ratio))
     }
 
-    /// A window's time-averaged CWT spectra on `/spectrum/<channel>`.
     pub fn write_spectrum(&mut self, channel: &str, time_ns: u64, freqs_hz: &[f64], cwt_raw: &[f64], cwt_band: &[f64]) -> Result<(), RecordingError> {
-        let v = json!({"time_ns": time_ns, "freqs_hz": freqs_hz, "cwt_raw": cwt_raw, "cwt_rotor_band": cwt_band});
-        self.send("rotorwatch.Spectrum", &format!("/spectrum/{channel}"), time_ns, &v)
+        self.write(&Record::spectrum(channel, time_ns, freqs_hz, cwt_raw, cwt_band))
     }
 
-    /// A scalogram as a mono8 image on `/scalogram/<channel>`: `values` row-major
-    /// `[rows, cols]` with rows ascending in frequency, scaled to the maximum; drawn highest
-    /// frequency on top.
     pub fn write_scalogram(&mut self, channel: &str, time_ns: u64, values: &[f32], rows: usize, cols: usize) -> Result<(), RecordingError> {
-        let max = values.iter().fold(0.0f32, |m, v| m.max(*v)).max(f32::MIN_POSITIVE);
-        let mut px = Vec::with_capacity(rows * cols);
-        for r in (0..rows).rev() {
-            px.extend(values[r * cols..(r + 1) * cols].iter().map(|v| (255.0 * v / max).round().clamp(0.0, 255.0) as u8));
-        }
-        let v = json!({"timestamp": stamp(time_ns), "frame_id": channel, "width": cols, "height": rows, "encoding": "mono8", "step": cols, "data": base64(&px)});
-        self.send("foxglove.RawImage", &format!("/scalogram/{channel}"), time_ns, &v)
+        self.write(&Record::scalogram(channel, time_ns, values, rows, cols))
     }
 
     /// Run metadata (config, versions, rig, sensor locations).

@@ -116,6 +116,7 @@ pub struct Simulator {
     emitted: u64,
     total: u64,
     frame_len: usize,
+    epoch_ns: u64,
     scratch_r: DVector<f64>,
     scratch_y: DVector<f64>,
     tmp1: DVector<f64>,
@@ -193,6 +194,7 @@ impl Simulator {
             emitted: 0,
             total,
             frame_len: 1024,
+            epoch_ns: 0,
             scratch_r: DVector::zeros(n),
             scratch_y: DVector::zeros(n),
             tmp1: DVector::zeros(n),
@@ -525,6 +527,13 @@ impl Simulator {
     pub fn set_frame_len(&mut self, n: usize) {
         self.frame_len = n.max(1);
     }
+
+    /// Time of the first sample, ns (the daemon's twin runs on Unix time from its start, like
+    /// an acquisition; `simulate` recordings start at 0). Only times move: the samples are the
+    /// same whatever the epoch.
+    pub fn set_epoch_ns(&mut self, t: u64) {
+        self.epoch_ns = t;
+    }
 }
 
 impl SampleSource for Simulator {
@@ -542,7 +551,7 @@ impl SampleSource for Simulator {
             return Ok(false);
         }
         out.rate_hz = self.sc.rate_hz;
-        out.first_sample_time_ns = (self.emitted as f64 / self.sc.rate_hz * 1e9).round() as u64;
+        out.first_sample_time_ns = self.epoch_ns + (self.emitted as f64 / self.sc.rate_hz * 1e9).round() as u64;
         out.samples.resize_with(3, Vec::new);
         for s in &mut out.samples {
             s.clear();
@@ -555,7 +564,7 @@ impl SampleSource for Simulator {
                 s.push(v[k] as f32);
             }
             if let Some(m) = mark {
-                out.keyphasor_ns.push((m.max(0.0) * 1e9).round() as u64);
+                out.keyphasor_ns.push(self.epoch_ns + (m.max(0.0) * 1e9).round() as u64);
             }
         }
         let t_mid = t_start + 0.5 * n as f64 / self.sc.rate_hz;
