@@ -23,7 +23,7 @@ pub fn run(a: AlertsArgs) -> Result<()> {
     if let Some(w) = a.wait_s {
         anyhow::ensure!(w.is_finite() && w >= 0.0, "--wait-s must be a number of seconds >= 0, got {w}");
     }
-    ipc::init_logging();
+    ipc::init_logging()?;
     let node = ipc::node(&format!("rotorwatch-{}-alerts-{}", a.rig, std::process::id()))?;
     let start = Instant::now();
     let mut said = false;

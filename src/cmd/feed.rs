@@ -59,7 +59,7 @@ pub fn run(a: FeedArgs) -> Result<()> {
     };
     let chans = src.channels().to_vec();
     anyhow::ensure!(chans.len() <= ipc::MAX_CHANNELS, "the source has {} channels; a frame carries at most {}", chans.len(), ipc::MAX_CHANNELS);
-    ipc::init_logging();
+    ipc::init_logging()?;
     let node = ipc::node(&format!("rotorwatch-{}-feed-{}", a.rig, std::process::id()))?;
     let service = ipc::frame_service(&node, &a.rig)?;
     let publisher = service.publisher_builder().initial_max_slice_len(chans.len() * a.frame_samples).create().map_err(|e| ipc::err("frame publisher", e))?;

@@ -243,12 +243,13 @@ pub fn err(what: impl Into<String>, e: impl std::fmt::Debug) -> IpcError {
 
 /// Quietens iceoryx2's own logging unless IOX2_LOG_LEVEL asks for more, and loads the iceoryx2
 /// configuration named by [`CONFIG_ENV`] (if set) before any node is built.
-pub fn init_logging() {
+pub fn init_logging() -> Result<(), IpcError> {
     set_log_level_from_env_or(LogLevel::Error);
-    if let Some(p) = std::env::var_os(CONFIG_ENV) {
-        if let Err(e) = use_config(std::path::Path::new(&p)) {
-            eprintln!("{CONFIG_ENV}: {e}");
-        }
+    match std::env::var_os(CONFIG_ENV) {
+        // A named configuration that cannot be loaded is an error, never a silent fall-back to
+        // iceoryx2's defaults (which would look for another daemon).
+        Some(p) => use_config(std::path::Path::new(&p)).map_err(|e| IpcError { what: CONFIG_ENV.into(), message: e.to_string() }),
+        None => Ok(()),
     }
 }
 

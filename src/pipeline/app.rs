@@ -77,7 +77,7 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
     spec.run_dir.check()?;
     let first_dir = spec.run_dir.first();
     check_free(first_dir.parent().unwrap_or(Path::new(".")), cfg.recording.min_free_bytes, "recording.min_free_bytes")?;
-    ipc::init_logging();
+    ipc::init_logging()?;
     let private = match &cfg.daemon.ipc_runtime_config {
         Some(rt) => Some(ipc::private_config(cfg.daemon.ipc_config.as_deref(), rt).map_err(|e| anyhow::anyhow!("daemon.ipc_runtime_config: {e}"))?),
         None => {
