@@ -1,6 +1,6 @@
 """Receive rotorwatch alerts in Python with the iceoryx2 package (PyPI iceoryx2 0.10).
 
-The daemon publishes `rotorwatch::AlertV1` samples on the service rotorwatch/<rig>/alert (see
+The daemon publishes `rotorwatch::AlertV2` samples on the service rotorwatch/<rig>/alert (see
 src/ipc/mod.rs for the layout; it is a public contract) and notifies an event service of the same
 name after each. This script waits for the service, then prints each alert as one JSON line.
 
@@ -21,13 +21,14 @@ KINDS = {1: "raised", 2: "cleared", 3: "not_ok", 4: "ok", 5: "learned", 6: "fail
 LEVELS = {0: "learning", 1: "normal", 2: "alert", 3: "danger"}
 
 
-class AlertV1(ctypes.Structure):
-    """Mirror of rotorwatch::ipc::AlertMsg (#[repr(C)], 208 bytes)."""
+class AlertV2(ctypes.Structure):
+    """Mirror of rotorwatch::ipc::AlertMsg (#[repr(C)], 216 bytes)."""
 
     _fields_ = [
         ("sequence", ctypes.c_uint64),
         ("window_seq", ctypes.c_uint64),
-        ("time_ns", ctypes.c_uint64),
+        ("decision_time_ns", ctypes.c_uint64),
+        ("data_time_ns", ctypes.c_uint64),
         ("start_s", ctypes.c_double),
         ("end_s", ctypes.c_double),
         ("rpm", ctypes.c_double),
@@ -52,21 +53,21 @@ class AlertV1(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "rotorwatch::AlertV1"
+        return "rotorwatch::AlertV2"
 
 
-assert ctypes.sizeof(AlertV1) == 208
+assert ctypes.sizeof(AlertV2) == 216
 
 
 def text(b) -> str:
     return bytes(b).split(b"\0", 1)[0].decode("utf-8", "replace")
 
 
-def as_json(a: AlertV1) -> dict:
+def as_json(a: AlertV2) -> dict:
     return {
         "sequence": a.sequence, "rig": text(a.rig), "channel": text(a.channel), "voted": bool(a.voted),
         "kind": KINDS.get(a.kind, "unknown"), "level": LEVELS.get(a.level, "unknown"),
-        "window_seq": a.window_seq, "start_s": a.start_s, "end_s": a.end_s, "rpm": a.rpm,
+        "window_seq": a.window_seq, "decision_time_ns": a.decision_time_ns, "data_time_ns": a.data_time_ns, "start_s": a.start_s, "end_s": a.end_s, "rpm": a.rpm,
         "amp_1x": a.amp_1x, "amp_2x": a.amp_2x, "baseline_2x": a.baseline_2x,
         "deviation": a.deviation, "radius": a.radius, "ratio": a.ratio, "fft_2x": a.fft_2x,
         "imfs": list(a.imfs[: a.imf_count]),
@@ -98,7 +99,7 @@ def main() -> int:
         try:
             service = (
                 node.service_builder(name)
-                .publish_subscribe(AlertV1)
+                .publish_subscribe(AlertV2)
                 .history_size(ALERT_HISTORY)
                 .subscriber_max_buffer_size(ALERT_HISTORY)
                 .enable_safe_overflow(True)

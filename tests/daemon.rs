@@ -1117,3 +1117,40 @@ fn another_local_user_can_neither_consume_nor_write_segments_nor_stop_the_servic
     let _ = std::fs::remove_file("/dev/shm/rwtest_planted_node.0_10_0.global_mgmt");
     let _ = std::fs::remove_dir_all(&d);
 }
+
+#[test]
+fn kill9_during_baseline_saves_never_leaves_an_unloadable_baseline_and_a_failed_save_is_not_fatal() {
+    let d = dir("k9saves");
+    // Saves every 0.1 s: a kill -9 at any moment lands in or between saves.
+    let cfg = light_config(&d, "[daemon]\nbaseline_save_interval_s = 0.1\n[tracker]\nlearn_windows = 3\n");
+    let sc = short_scenario(&d, 60.0, 1000.0);
+    let r = rig("k9s");
+    let base = d.join("bases/b.json");
+    let args = |out: &str| {
+        vec!["run".to_string(), "--config".into(), cfg.to_str().unwrap().into(), "--scenario".into(), sc.to_str().unwrap().into(), "--pace".into(), "max".into(), "--rig".into(), r.clone(), "--out".into(), d.join(out).to_str().unwrap().into(), "--baseline".into(), base.to_str().unwrap().into()]
+    };
+    let mut rng = common::Rng(7);
+    for k in 0..6 {
+        let mut child = bin().args(args(&format!("k{k}"))).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+        std::thread::sleep(Duration::from_millis(1500 + rng.below(3000) as u64));
+        kill9(&mut child);
+        if base.exists() {
+            let text = std::fs::read_to_string(&base).unwrap();
+            rotorwatch::monitor::Baseline::from_json(&text, "b.json", 50.0).unwrap_or_else(|e| panic!("kill {k}: unloadable baseline: {e}\n{text}"));
+        }
+    }
+    // A baseline directory that goes away under the run: every save fails, is logged and
+    // retried, and the run goes on to its end; the final save lands once it is back.
+    let log = d.join("fail.log");
+    let mut child = bin().args(args("fail")).stdout(Stdio::null()).stderr(std::fs::File::create(&log).unwrap()).spawn().unwrap();
+    wait_for_text(&log, "Pipeline ready", 30.0);
+    std::fs::rename(d.join("bases"), d.join("bases.away")).unwrap();
+    std::fs::write(d.join("bases"), b"not a directory").unwrap();
+    wait_for_text(&log, "Baseline not saved; retrying", 20.0);
+    std::fs::remove_file(d.join("bases")).unwrap();
+    std::fs::rename(d.join("bases.away"), d.join("bases")).unwrap();
+    assert!(child.wait().unwrap().success(), "{}", std::fs::read_to_string(&log).unwrap());
+    let text = std::fs::read_to_string(&base).unwrap();
+    assert!(rotorwatch::monitor::Baseline::from_json(&text, "b.json", 50.0).unwrap().learned_bands() >= 2);
+    let _ = std::fs::remove_dir_all(&d);
+}

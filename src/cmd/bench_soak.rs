@@ -1,5 +1,5 @@
 //! `rotorwatch bench soak`: the daemon run for many simulated hours (the twin, default
-//! interference, a crack in the last tenth), sampled at every simulated hour: resident memory,
+//! interference, a crack in the last tenth), sampled every simulated quarter hour: resident memory,
 //! open file descriptors, shared memory in use, files and bytes on disk. Each must stay within
 //! its bound (memory and descriptors flat after the first hour, raw data under its budget);
 //! the command exits non-zero when one does not.
@@ -36,7 +36,7 @@ pub struct SoakBench {
 /// One sample of the daemon's resources.
 #[derive(Debug, Clone, serde::Serialize)]
 struct Sample {
-    hour: u64,
+    hour: f64,
     wall_s: f64,
     rss_mb: f64,
     fds: usize,
@@ -91,7 +91,7 @@ pub fn run(s: SoakBench) -> Result<()> {
     // The default scenario's rotor and interference, run for the soak's length, crack late.
     std::fs::write(&scenario, format!("name = \"soak\"\nseed = 11\nduration_s = {secs}\n[speed]\nrpm = 2000.0\n[crack]\ngrowth = [[{}, 0.0], [{}, 0.4]]\n", 0.9 * secs, 0.9 * secs + 60.0))?;
     let config = dir.join("soak_config.toml");
-    std::fs::write(&config, format!("[analysis]\nensemble = {}\n[recording]\nraw_rotate_s = 3600.0\nraw_max_bytes = {}\nmin_free_bytes = 0\n", s.ensemble, s.raw_max_bytes))?;
+    std::fs::write(&config, format!("[analysis]\nensemble = {}\n[recording]\nraw_rotate_s = 900.0\nraw_max_bytes = {}\nmin_free_bytes = 0\n", s.ensemble, s.raw_max_bytes))?;
     let run_dir = dir.join("runs/soak");
     let pace = if s.pace == Pace::Max { "max" } else { "realtime" };
     let exe = std::env::current_exe()?;
@@ -108,19 +108,19 @@ pub fn run(s: SoakBench) -> Result<()> {
     println!("soak: {} simulated hour(s) at pace {pace}, ensemble {}, raw budget {} MB; daemon pid {pid}, log {}", s.hours, s.ensemble, s.raw_max_bytes / 1_000_000, dir.join("daemon.log").display());
     println!("{:>5} {:>9} {:>8} {:>5} {:>8} {:>6} {:>9} {:>8}", "hour", "wall_s", "rss_MB", "fds", "shm_MB", "files", "disk_MB", "raw_MB");
     let mut samples: Vec<Sample> = Vec::new();
-    let sample = |hour: u64| {
+    let sample = |hour: f64| {
         let (files, bytes, raw) = disk(&dir.join("runs"));
         Sample { hour, wall_s: t0.elapsed().as_secs_f64(), rss_mb: rss_mb(pid), fds: fds(pid), shm_mb: shm_mb(), files, disk_mb: bytes as f64 / 1e6, raw_mb: raw as f64 / 1e6 }
     };
-    // A simulated hour has passed when the raw file of the next hour is opened.
+    // A simulated quarter hour has passed when the next raw file (one per quarter) is opened.
     let status = loop {
         if let Some(st) = child.try_wait()? {
             break st;
         }
-        let hours_begun = RunIndex::load(&run_dir).map_or(0, |ix| ix.files.iter().filter(|f| f.kind == FileKind::Raw).count() as u64);
-        while (samples.len() as u64) < hours_begun.saturating_sub(1) {
-            let x = sample(samples.len() as u64 + 1);
-            println!("{:>5} {:>9.0} {:>8.1} {:>5} {:>8.1} {:>6} {:>9.1} {:>8.1}", x.hour, x.wall_s, x.rss_mb, x.fds, x.shm_mb, x.files, x.disk_mb, x.raw_mb);
+        let begun = RunIndex::load(&run_dir).map_or(0, |ix| ix.files.iter().filter(|f| f.kind == FileKind::Raw).count());
+        while samples.len() < begun.saturating_sub(1) {
+            let x = sample((samples.len() + 1) as f64 * 0.25);
+            println!("{:>5.2} {:>9.0} {:>8.1} {:>5} {:>8.1} {:>6} {:>9.1} {:>8.1}", x.hour, x.wall_s, x.rss_mb, x.fds, x.shm_mb, x.files, x.disk_mb, x.raw_mb);
             samples.push(x);
         }
         std::thread::sleep(Duration::from_millis(500));
@@ -133,7 +133,12 @@ pub fn run(s: SoakBench) -> Result<()> {
     let raised = alerts.lines().filter(|l| l.contains("\"kind\":\"raised\"")).count();
     println!("done: {:.0} s wall for {} simulated hour(s) ({:.0}x real time), {} raised alert(s), {} file(s), {:.1} MB on disk", t0.elapsed().as_secs_f64(), s.hours, secs / t0.elapsed().as_secs_f64(), raised, end.0, end.1 as f64 / 1e6);
     let mut bad = Vec::new();
-    if let (Some(first), Some(last)) = (samples.first(), samples.last()) {
+    // Memory is judged from hour 1 on (the first hour fills the plan, rings and baseline).
+    let first = samples.iter().find(|x| x.hour >= 1.0).or(samples.first());
+    if samples.len() < 2 {
+        bad.push(format!("only {} sample(s): the soak ended before its resources could be compared", samples.len()));
+    }
+    if let (Some(first), Some(last)) = (first, samples.last()) {
         if last.rss_mb > 1.05 * first.rss_mb {
             bad.push(format!("RSS grew from {:.1} MB (hour {}) to {:.1} MB (hour {}), more than 5 %", first.rss_mb, first.hour, last.rss_mb, last.hour));
         }
@@ -159,6 +164,9 @@ pub fn run(s: SoakBench) -> Result<()> {
     }
     if !bad.is_empty() {
         bail!("soak out of bounds: {}", bad.join("; "));
+    }
+    if let (Some(f), Some(l)) = (first, samples.last()) {
+        println!("RSS {:.1} MB at hour {:.2}, {:.1} MB at hour {:.2} ({:+.1} %); open files {}..{}; /dev/shm {:.1} -> {:.1} MB", f.rss_mb, f.hour, l.rss_mb, l.hour, 100.0 * (l.rss_mb / f.rss_mb - 1.0), samples.iter().map(|x| x.fds).min().unwrap_or(0), samples.iter().map(|x| x.fds).max().unwrap_or(0), f.shm_mb, l.shm_mb);
     }
     println!("within bounds: RSS within 5 % of hour 1, open files and /dev/shm flat, raw data under its budget");
     Ok(())

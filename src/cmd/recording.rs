@@ -161,13 +161,35 @@ fn parse_channels(specs: &[String]) -> Result<Vec<(String, String)>> {
 
 #[derive(Args, Debug)]
 pub struct InspectArgs {
+    /// A raw recording, or a run directory (its raw files in index order, each inspected).
     pub file: PathBuf,
     #[arg(long)]
     pub json: bool,
 }
 
-/// Exit status: 0 clean, 1 problems found, 2 unreadable (the `verdict` of `--json`).
+/// Exit status: 0 clean, 1 problems found, 2 unreadable (the `verdict` of `--json`); for a run
+/// directory, the worst of its files.
 pub fn inspect_cmd(a: InspectArgs) -> Result<()> {
+    if a.file.is_dir() {
+        use rotorwatch::recording::index::{files_of, FileKind};
+        let files = files_of(&a.file, FileKind::Raw).map_err(|e| super::Exit { code: 2, message: e.to_string() })?;
+        let mut worst = 0;
+        let mut reports = Vec::new();
+        for f in &files {
+            let code = match inspect_cmd(InspectArgs { file: f.clone(), json: a.json }) {
+                Ok(()) => 0,
+                Err(e) => {
+                    let code = e.downcast_ref::<super::Exit>().map_or(2, |x| x.code);
+                    eprintln!("{e}");
+                    code
+                }
+            };
+            worst = worst.max(code);
+            reports.push(code);
+        }
+        println!("{}: {} raw file(s), {} clean", a.file.display(), files.len(), reports.iter().filter(|&&c| c == 0).count());
+        return if worst == 0 { Ok(()) } else { Err(super::Exit { code: worst, message: format!("{}: {} of {} raw file(s) with problems", a.file.display(), reports.iter().filter(|&&c| c > 0).count(), files.len()) }.into()) };
+    }
     let r = inspect(&a.file).map_err(|e| super::Exit { code: 2, message: e.to_string() })?;
     let verdict = || match r.verdict {
         "clean" => Ok(()),

@@ -10,7 +10,7 @@
 //!   and a slice of f32 sized for the rig's channels, history [`WINDOW_HISTORY`], buffer
 //!   [`WINDOW_BUFFER`], at most [`MAX_WORKERS`] + 2 subscribers) plus an event service of the same
 //!   name notified after each window: one 4 s window of every channel of the rig, zero-copy.
-//! - `rotorwatch/<rig>/alert` (publish-subscribe, [`AlertMsg`], type name `rotorwatch::AlertV1`,
+//! - `rotorwatch/<rig>/alert` (publish-subscribe, [`AlertMsg`], type name `rotorwatch::AlertV2`,
 //!   history [`ALERT_HISTORY`] for late joiners) plus an event service of the same name.
 //!
 //! All ports are `ipc_threadsafe` (Send), which interoperates with plain `ipc` and with the
@@ -151,8 +151,10 @@ pub mod level {
     pub const DANGER: u8 = 3;
 }
 
-/// One alert with its evidence. Layout (208 bytes, 8-byte aligned): sequence u64 (per run, from
-/// 1), window_seq u64, time_ns u64 (Unix time of emission), then f64: start_s, end_s (window time
+/// One alert with its evidence. Layout (216 bytes, 8-byte aligned): sequence u64 (per run, from
+/// 1), window_seq u64, decision_time_ns u64 (wall-clock Unix time the decision was made),
+/// data_time_ns u64 (end of the window it is about, on the source clock: Unix ns for live and
+/// twin sources, the recording's clock for a replay), then f64: start_s, end_s (window time
 /// range from the start of the source), rpm, amp_1x, amp_2x (m), phase_2x_deg,
 /// baseline_2x (m), baseline_2x_phase_deg, deviation (|2X - baseline| m), radius (alert radius
 /// m), ratio (2X/1X), fft_2x (raw FFT 2X, m); then imfs [u8; 16] (rotor-band IMFs, numbered
@@ -161,11 +163,12 @@ pub mod level {
 /// `pipeline::alert::Alert`, the one alert type.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("rotorwatch::AlertV1")]
+#[type_name("rotorwatch::AlertV2")]
 pub struct AlertMsg {
     pub sequence: u64,
     pub window_seq: u64,
-    pub time_ns: u64,
+    pub decision_time_ns: u64,
+    pub data_time_ns: u64,
     pub start_s: f64,
     pub end_s: f64,
     pub rpm: f64,
@@ -188,7 +191,7 @@ pub struct AlertMsg {
     pub rig: [u8; NAME_LEN],
 }
 
-const _: () = assert!(std::mem::size_of::<AlertMsg>() == 208);
+const _: () = assert!(std::mem::size_of::<AlertMsg>() == 216);
 const _: () = assert!(std::mem::size_of::<WindowHeader>() == 56 + 8 * MAX_KEYPHASOR + NAME_LEN * MAX_CHANNELS);
 const _: () = assert!(std::mem::size_of::<FrameHeader>() == 48 + 8 * MAX_FRAME_KEYPHASOR + (2 * NAME_LEN + UNITS_LEN) * MAX_CHANNELS);
 

@@ -1,5 +1,5 @@
 //! The alert: one type, one level vocabulary. Every shape an alert takes is derived here from
-//! [`Alert`]: the iceoryx2 payload ([`AlertMsg`], `rotorwatch::AlertV1`), the JSON that
+//! [`Alert`]: the iceoryx2 payload ([`AlertMsg`], `rotorwatch::AlertV2`), the JSON that
 //! results.mcap's `/alerts` holds and `rotorwatch alerts` prints (with its JSON Schema), and the
 //! `foxglove.Log` line on `/alerts/log`.
 //!
@@ -112,8 +112,11 @@ pub struct Alert {
     #[serde(with = "level_serde")]
     pub level: Level,
     pub window_seq: u64,
-    /// Unix time of emission, ns.
-    pub time_ns: u64,
+    /// When the decision was made: wall-clock Unix time, ns.
+    pub decision_time_ns: u64,
+    /// The data it is about: the end of the window on the source clock, ns (Unix ns for live and
+    /// twin sources, the recording's clock for a replay); set when the alert is emitted.
+    pub data_time_ns: u64,
     pub start_s: f64,
     pub end_s: f64,
     pub rpm: f64,
@@ -158,7 +161,8 @@ impl Alert {
             kind: e.kind.into(),
             level: e.level,
             window_seq: e.window_seq,
-            time_ns,
+            decision_time_ns: time_ns,
+            data_time_ns: 0,
             start_s: e.start_s,
             end_s: e.end_s,
             rpm: e.rpm,
@@ -187,7 +191,8 @@ impl Alert {
             kind: AlertKind::FailedWindow,
             level,
             window_seq,
-            time_ns,
+            decision_time_ns: time_ns,
+            data_time_ns: 0,
             start_s,
             end_s,
             rpm: 0.0,
@@ -217,7 +222,8 @@ impl Alert {
             kind: if ok { AlertKind::Ok } else { AlertKind::NotOk },
             level,
             window_seq,
-            time_ns,
+            decision_time_ns: time_ns,
+            data_time_ns: 0,
             start_s: end_s,
             end_s,
             rpm: 0.0,
@@ -244,7 +250,8 @@ impl Alert {
         AlertMsg {
             sequence: self.sequence,
             window_seq: self.window_seq,
-            time_ns: self.time_ns,
+            decision_time_ns: self.decision_time_ns,
+            data_time_ns: self.data_time_ns,
             start_s: self.start_s,
             end_s: self.end_s,
             rpm: self.rpm,
@@ -280,7 +287,8 @@ impl Alert {
             kind,
             level,
             window_seq: m.window_seq,
-            time_ns: m.time_ns,
+            decision_time_ns: m.decision_time_ns,
+            data_time_ns: m.data_time_ns,
             start_s: m.start_s,
             end_s: m.end_s,
             rpm: m.rpm,
@@ -319,7 +327,7 @@ impl Alert {
         for k in ["start_s", "end_s", "rpm", "amp_1x", "amp_2x", "phase_2x_deg", "baseline_2x", "baseline_2x_phase_deg", "deviation", "radius", "ratio", "fft_2x"] {
             props.insert(k.into(), num.clone());
         }
-        for k in ["sequence", "window_seq", "time_ns"] {
+        for k in ["sequence", "window_seq", "decision_time_ns", "data_time_ns"] {
             props.insert(k.into(), serde_json::json!({"type": "integer", "minimum": 0}));
         }
         props.insert("rig".into(), serde_json::json!({"type": "string"}));

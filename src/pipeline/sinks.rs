@@ -344,7 +344,9 @@ impl Outputs {
                 tracing::error!(window = info.seq, %reason, "Window failed.");
                 self.sink.failed(&info, &reason)
             }
-            Tracked::Alert(a) => {
+            Tracked::Alert(mut a) => {
+                // One clock: the alert names the data it is about on the source clock.
+                a.data_time_ns = origin_ns + (a.end_s.max(0.0) * 1e9).round() as u64;
                 if a.kind == super::alert::AlertKind::Raised {
                     self.tally.raised += 1;
                     tracing::warn!(channel = %a.channel, kind = a.kind.name(), "{}", a.message);
@@ -353,7 +355,7 @@ impl Outputs {
                 }
                 self.tally.alerts += 1;
                 self.alerts.publish(&a)?;
-                self.sink.alert(&a, origin_ns + (a.end_s * 1e9) as u64)
+                self.sink.alert(&a, a.data_time_ns)
             }
         }
     }

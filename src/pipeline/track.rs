@@ -348,7 +348,7 @@ mod tests {
         t.step(unit(0, 1, 1e-6), 0, &mut out);
         let a = alerts(out);
         assert_eq!(a.len(), 1);
-        assert_eq!((a[0].kind, a[0].channel.as_str(), a[0].time_ns), (AlertKind::FailedWindow, "*", 7));
+        assert_eq!((a[0].kind, a[0].channel.as_str(), a[0].decision_time_ns), (AlertKind::FailedWindow, "*", 7));
         assert!(a[0].message.contains("stalled"));
     }
 
