@@ -54,9 +54,19 @@ fn fds(pid: u32) -> usize {
     std::fs::read_dir(format!("/proc/{pid}/fd")).map_or(0, |d| d.count())
 }
 
-/// Bytes used in /dev/shm (every segment: the daemon's and its iceoryx2 bookkeeping).
-fn shm_mb() -> f64 {
-    std::fs::read_dir("/dev/shm").map_or(0.0, |d| d.filter_map(|e| e.ok()?.metadata().ok()).map(|m| m.len() as f64).sum::<f64>() / 1e6)
+/// Shared memory the daemon maps from /dev/shm (its iceoryx2 segments), MB: its own, whatever
+/// other processes on the host put there.
+fn shm_mb(pid: u32) -> f64 {
+    let maps = std::fs::read_to_string(format!("/proc/{pid}/maps")).unwrap_or_default();
+    let bytes: u64 = maps
+        .lines()
+        .filter(|l| l.split_whitespace().nth(5).is_some_and(|p| p.starts_with("/dev/shm/")))
+        .filter_map(|l| {
+            let (a, b) = l.split_whitespace().next()?.split_once('-')?;
+            Some(u64::from_str_radix(b, 16).ok()? - u64::from_str_radix(a, 16).ok()?)
+        })
+        .sum();
+    bytes as f64 / 1e6
 }
 
 /// (files, bytes, raw bytes) under `dir`, recursively.
@@ -110,7 +120,7 @@ pub fn run(s: SoakBench) -> Result<()> {
     let mut samples: Vec<Sample> = Vec::new();
     let sample = |hour: f64| {
         let (files, bytes, raw) = disk(&dir.join("runs"));
-        Sample { hour, wall_s: t0.elapsed().as_secs_f64(), rss_mb: rss_mb(pid), fds: fds(pid), shm_mb: shm_mb(), files, disk_mb: bytes as f64 / 1e6, raw_mb: raw as f64 / 1e6 }
+        Sample { hour, wall_s: t0.elapsed().as_secs_f64(), rss_mb: rss_mb(pid), fds: fds(pid), shm_mb: shm_mb(pid), files, disk_mb: bytes as f64 / 1e6, raw_mb: raw as f64 / 1e6 }
     };
     // A simulated quarter hour has passed when the next raw file (one per quarter) is opened.
     let status = loop {

@@ -180,15 +180,15 @@ impl Alert {
         }
     }
 
-    /// A window that could not be analysed.
+    /// An alert about the run rather than a channel's vibration: no readings, only what happened.
     #[allow(clippy::too_many_arguments)]
-    pub fn failed_window(sequence: u64, rig: &str, window_seq: u64, start_s: f64, end_s: f64, level: Level, reason: &str, time_ns: u64) -> Self {
+    fn event_only(sequence: u64, rig: &str, channel: &str, kind: AlertKind, level: Level, window_seq: u64, start_s: f64, end_s: f64, message: String, time_ns: u64) -> Self {
         Alert {
             sequence,
             rig: rig.into(),
-            channel: "*".into(),
+            channel: channel.into(),
             voted: false,
-            kind: AlertKind::FailedWindow,
+            kind,
             level,
             window_seq,
             decision_time_ns: time_ns,
@@ -206,39 +206,23 @@ impl Alert {
             ratio: 0.0,
             fft_2x: 0.0,
             imfs: vec![],
-            message: format!("window {window_seq} ({start_s:.1}-{end_s:.1} s) failed: {reason}"),
+            message,
         }
+    }
+
+    /// A window that could not be analysed.
+    #[allow(clippy::too_many_arguments)]
+    pub fn failed_window(sequence: u64, rig: &str, window_seq: u64, start_s: f64, end_s: f64, level: Level, reason: &str, time_ns: u64) -> Self {
+        let message = format!("window {window_seq} ({start_s:.1}-{end_s:.1} s) failed: {reason}");
+        Self::event_only(sequence, rig, "*", AlertKind::FailedWindow, level, window_seq, start_s, end_s, message, time_ns)
     }
 
     /// The state of the run's storage (channel `storage`): `not_ok` when writing results or
     /// raw data fails (analysis and alerts go on), `ok` when it resumes.
     #[allow(clippy::too_many_arguments)]
     pub fn storage(sequence: u64, rig: &str, ok: bool, window_seq: u64, end_s: f64, level: Level, message: &str, time_ns: u64) -> Self {
-        Alert {
-            sequence,
-            rig: rig.into(),
-            channel: STORAGE_CHANNEL.into(),
-            voted: false,
-            kind: if ok { AlertKind::Ok } else { AlertKind::NotOk },
-            level,
-            window_seq,
-            decision_time_ns: time_ns,
-            data_time_ns: 0,
-            start_s: end_s,
-            end_s,
-            rpm: 0.0,
-            amp_1x: 0.0,
-            amp_2x: 0.0,
-            phase_2x_deg: 0.0,
-            baseline_2x: 0.0,
-            baseline_2x_phase_deg: 0.0,
-            deviation: 0.0,
-            radius: 0.0,
-            ratio: 0.0,
-            fft_2x: 0.0,
-            imfs: vec![],
-            message: message.into(),
-        }
+        let kind = if ok { AlertKind::Ok } else { AlertKind::NotOk };
+        Self::event_only(sequence, rig, STORAGE_CHANNEL, kind, level, window_seq, end_s, end_s, message.into(), time_ns)
     }
 
     /// The iceoryx2 payload.
