@@ -1,5 +1,5 @@
 //! `rotorwatch bench soak`: the daemon run for many simulated hours (the twin, default
-//! interference, a crack in the last tenth), sampled every simulated quarter hour: resident memory,
+//! interference, a crack grown at 60 % of the run, so samples after it judge its effect), sampled every simulated quarter hour: resident memory,
 //! open file descriptors, shared memory in use, files and bytes on disk. Each must stay within
 //! its bound (memory and descriptors flat after the first hour, raw data under its budget);
 //! the command exits non-zero when one does not.
@@ -99,7 +99,7 @@ pub fn run(s: SoakBench) -> Result<()> {
     let secs = s.hours as f64 * 3600.0;
     let scenario = dir.join("soak.toml");
     // The default scenario's rotor and interference, run for the soak's length, crack late.
-    std::fs::write(&scenario, format!("name = \"soak\"\nseed = 11\nduration_s = {secs}\n[speed]\nrpm = 2000.0\n[crack]\ngrowth = [[{}, 0.0], [{}, 0.4]]\n", 0.9 * secs, 0.9 * secs + 60.0))?;
+    std::fs::write(&scenario, format!("name = \"soak\"\nseed = 11\nduration_s = {secs}\n[speed]\nrpm = 2000.0\n[crack]\ngrowth = [[{}, 0.0], [{}, 0.4]]\n", 0.6 * secs, 0.6 * secs + 60.0))?;
     let config = dir.join("soak_config.toml");
     std::fs::write(&config, format!("[analysis]\nensemble = {}\n[recording]\nraw_rotate_s = 900.0\nraw_max_bytes = {}\nmin_free_bytes = 0\n", s.ensemble, s.raw_max_bytes))?;
     let run_dir = dir.join("runs/soak");

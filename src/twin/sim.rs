@@ -30,6 +30,8 @@ pub const REFACTOR_RPM: f64 = 2.0;
 const CRACK_ROWS: usize = 180;
 /// Depth quantum of cached crack tables for growing cracks.
 const DEPTH_STEP: f64 = 0.0025;
+/// Crack tables kept at most (each about 200 kB; a crack grown to 40 % passes 160 depths).
+const MAX_TABLES: usize = 4;
 
 type Vec12 = SVector<f64, 12>;
 
@@ -258,6 +260,14 @@ impl Simulator {
         let key = (depth / DEPTH_STEP).round() as i64;
         if key == 0 {
             return None;
+        }
+        // A growing crack passes through ever new depths: only the few nearest are kept, so a
+        // months-long run holds a bounded cache (a table is a pure function of its depth, so a
+        // rebuilt one is identical).
+        if !self.tables.contains_key(&key) && self.tables.len() >= MAX_TABLES {
+            if let Some(&far) = self.tables.keys().max_by_key(|k| (k.abs_diff(key), **k)) {
+                self.tables.remove(&far);
+            }
         }
         let (s, sc) = (self.section, &self.sc);
         Some(self.tables.entry(key).or_insert_with(|| {
