@@ -1,6 +1,7 @@
 //! `rotorwatch bench soak`: the daemon run for many simulated hours (the twin, default
-//! interference, a crack grown at 60 % of the run, so samples after it judge its effect), sampled every simulated quarter hour: resident memory,
-//! open file descriptors, shared memory in use, files and bytes on disk. Each must stay within
+//! interference, a crack grown at 60 % of the run so that samples after it judge its effect),
+//! sampled every simulated quarter hour: resident memory, open file descriptors, the daemon's
+//! shared memory, files and bytes on disk. Each must stay within
 //! its bound (memory and descriptors flat after the first hour, raw data under its budget);
 //! the command exits non-zero when one does not.
 
@@ -22,7 +23,7 @@ pub struct SoakBench {
     #[arg(long, value_enum, default_value = "max")]
     pub pace: Pace,
     /// CEEMDAN ensemble size of the soak's analysis (the pipeline, files and memory are what
-    /// is soaked; 8 keeps a 24-hour soak near an hour on two cores).
+    /// is soaked; with 8 an hour of data takes about 5 min on two cores, bound by the twin).
     #[arg(long, default_value_t = 8, value_parser = super::InRange(2u64, 1000))]
     pub ensemble: u64,
     /// Raw bytes kept (recording.raw_max_bytes): the budget retention holds the disk to.
