@@ -17,7 +17,8 @@ import iceoryx2 as iox2
 
 NAME_LEN = 32
 ALERT_HISTORY = 256
-KINDS = {1: "raised", 2: "cleared", 3: "not_ok", 4: "ok", 5: "learned", 6: "failed_window"}
+KINDS = {1: "raised", 2: "cleared", 3: "not_ok", 4: "ok", 5: "learned", 6: "failed_window", 7: "bearing"}
+DEFECTS = {0: None, 1: "outer_race", 2: "inner_race", 3: "rolling_element", 4: "cage"}
 LEVELS = {0: "learning", 1: "normal", 2: "alert", 3: "danger"}
 
 
@@ -46,7 +47,8 @@ class AlertV2(ctypes.Structure):
         ("kind", ctypes.c_uint8),
         ("level", ctypes.c_uint8),
         ("voted", ctypes.c_uint8),
-        ("_pad", ctypes.c_uint8 * 4),
+        ("defect", ctypes.c_uint8),
+        ("_pad", ctypes.c_uint8 * 3),
         ("channel", ctypes.c_uint8 * NAME_LEN),
         ("rig", ctypes.c_uint8 * NAME_LEN),
     ]
@@ -70,7 +72,7 @@ def as_json(a: AlertV2) -> dict:
         "window_seq": a.window_seq, "decision_time_ns": a.decision_time_ns, "data_time_ns": a.data_time_ns, "start_s": a.start_s, "end_s": a.end_s, "rpm": a.rpm,
         "amp_1x": a.amp_1x, "amp_2x": a.amp_2x, "baseline_2x": a.baseline_2x,
         "deviation": a.deviation, "radius": a.radius, "ratio": a.ratio, "fft_2x": a.fft_2x,
-        "imfs": list(a.imfs[: a.imf_count]),
+        "imfs": list(a.imfs[: a.imf_count]), "defect": DEFECTS.get(a.defect, "unknown"),
     }
 
 

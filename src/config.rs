@@ -22,6 +22,8 @@ pub struct DaemonConfig {
     pub workers: WorkersSection,
     pub recording: RecordingSection,
     pub tracker: TrackerConfig,
+    /// Bearing-defect analysis and its judgement (see `monitor::bearing`).
+    pub bearing: crate::monitor::BearingRules,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -208,7 +210,7 @@ pub struct WorkersSection {
 
 impl Default for DaemonConfig {
     fn default() -> Self {
-        Self { daemon: DaemonSection::default(), source: SourceSection::default(), window: WindowSection::default(), analysis: AnalysisSection::default(), workers: WorkersSection::default(), recording: RecordingSection::default(), tracker: TrackerConfig::default() }
+        Self { daemon: DaemonSection::default(), source: SourceSection::default(), window: WindowSection::default(), analysis: AnalysisSection::default(), workers: WorkersSection::default(), recording: RecordingSection::default(), tracker: TrackerConfig::default(), bearing: crate::monitor::BearingRules::default() }
     }
 }
 
@@ -315,6 +317,16 @@ pub const RANGES: &[KeyRange] = &[
     real("tracker.hysteresis", 0.01, 1.0, ""),
     real("tracker.silent_rms_m", 0.0, 1e-3, "m"),
     real("tracker.min_coherence_2x", 0.0, 0.99, ""),
+    real("tracker.min_line_db_2x", 0.0, 60.0, "dB"),
+    real("bearing.rise_db", 0.0, 60.0, "dB"),
+    real("bearing.sd_factor", 0.0, 100.0, ""),
+    real("bearing.min_score_db", 0.0, 60.0, "dB"),
+    real("bearing.absolute_db", 0.0, 100.0, "dB"),
+    int("bearing.balls", 3, 200),
+    // And less than bearing.pitch_diameter_m.
+    real("bearing.ball_diameter_m", 1e-4, 1.0, "m"),
+    real("bearing.pitch_diameter_m", 1e-3, 10.0, "m"),
+    real("bearing.contact_angle_deg", 0.0, 80.0, "deg"),
 ];
 
 /// Largest window the shared-memory layout carries, samples per channel.
@@ -412,6 +424,9 @@ impl DaemonConfig {
         if let Err((key, value, reason)) = self.tracker.validate() {
             return bad(&key, value, &reason);
         }
+        if let Err((key, value, reason)) = self.bearing.validate() {
+            return bad(&key, value, &reason);
+        }
         Ok(Settings { config: self.clone(), decomposition })
     }
 
@@ -458,6 +473,8 @@ pub mod extremes {
             ("window.ring_capacity_s", v) if v < 8.0 => vec![("window.length_s", v / 2.0), ("window.hop_s", v / 2.0)],
             ("tracker.m", v) => vec![("tracker.n", v.max(3.0))],
             ("tracker.n", v) if v < 2.0 => vec![("tracker.m", v.max(1.0))],
+            ("bearing.ball_diameter_m", v) => vec![("bearing.pitch_diameter_m", (2.0 * v).max(1e-3))],
+            ("bearing.pitch_diameter_m", v) => vec![("bearing.ball_diameter_m", 0.25 * v)],
             // One worker: the plans of one per core would outgrow the memory limit on a big host.
             ("analysis.ensemble", _) => vec![("workers.count", 1.0)],
             _ => vec![],

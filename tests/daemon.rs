@@ -536,49 +536,101 @@ fn renamed(src: &Path, dst: &Path, map: &[(&str, &str)]) {
     });
 }
 
-/// The CWRU inner-race fault against a baseline learned on the healthy recording of the same rig
-/// and speed: a bearing fault rings at its defect frequencies (about 5.4X for this inner race),
-/// not at 2X, so a crack alert comes only if a 2X line moved out of the acceptance region; its
-/// impulses raise the floor under the 2X ridge, whose low coherence says it is not a line. The
-/// test checks the tracker's decision against the 2X readings and prints both.
+/// Every CWRU recording against a baseline learned on the healthy recording of the same rig and
+/// speed, 2 s windows every 0.5 s, the SKF 6205's geometry. A bearing fault rings at its
+/// defect frequencies (about 5.4X for the inner race), not at 2X, so a crack alert comes only
+/// if a 2X line moved out of the acceptance region; the impulses raise the floor under the 2X
+/// ridge, whose low coherence says it is not a line. The bearing analysis names each fault
+/// from its envelope lines; the healthy file raises nothing. The 2X decisions are printed
+/// beside the readings they rest on.
 #[test]
-fn cwru_bearing_fault_against_a_healthy_baseline() {
+fn cwru_bearing_faults_against_a_healthy_baseline() {
     let root = common::root().join("../shared/data/cwru");
-    let (normal, fault) = (root.join("normal_0_97.mat"), root.join("48k_Drive_End_IR007_0_109.mat"));
-    if !normal.exists() || !fault.exists() {
+    let files = [
+        ("normal_0_97.mat", "X097", None),
+        ("48k_Drive_End_IR007_0_109.mat", "X109", Some("inner_race")),
+        ("48k_Drive_End_IR021_0_213.mat", "X213", Some("inner_race")),
+        ("48k_Drive_End_OR007@6_0_135.mat", "X135", Some("outer_race")),
+        ("48k_Drive_End_B007_0_122.mat", "X122", Some("rolling_element")),
+    ];
+    if files.iter().any(|f| !root.join(f.0).exists()) {
         eprintln!("SKIPPED: CWRU data absent (present in CI and development checkouts only)");
         return;
     }
     let d = dir("cwrufault");
-    for (src, name, de) in [(&normal, "normal", "X097_DE"), (&fault, "fault", "X109_DE")] {
-        let rec = d.join(format!("{name}_orig.mcap"));
-        ok(&bin().args(["import", src.to_str().unwrap(), "--input-rate", "48000", "--units", "g", "-o", rec.to_str().unwrap()]).output().unwrap());
-        renamed(&rec, &d.join(format!("{name}.mcap")), &[(de, "DE"), (&de.replace("DE", "FE"), "FE")]);
-    }
     let cfg = d.join("cwru.toml");
-    std::fs::write(&cfg, "[window]\nchannels = [\"DE\"]\nlength_s = 2.0\nhop_s = 0.5\n[tracker]\nlearn_windows = 4\n[workers]\ncount = 1\n").unwrap();
+    std::fs::write(&cfg, "[window]\nchannels = [\"DE\"]\nlength_s = 2.0\nhop_s = 0.5\n[tracker]\nlearn_windows = 4\n[workers]\ncount = 1\n[bearing]\nballs = 9\nball_diameter_m = 0.00794\npitch_diameter_m = 0.03904\ncontact_angle_deg = 0.0\n").unwrap();
     let base = d.join("b.json");
     let r = rig("cwf");
-    let run = |name: &str| {
-        let out = d.join(format!("run_{name}"));
-        run_replay(&cfg, &d.join(format!("{name}.mcap")), &r, &out, &base);
-        out.to_path_buf()
-    };
-    let healthy = run("normal");
-    assert!(alerts(&healthy).iter().any(|a| a["kind"] == "learned"), "the healthy file teaches the baseline");
-    let faulty = run("fault");
-    let tracker = records(&faulty, "/tracker/DE");
-    let raised = alerts(&faulty).iter().filter(|a| a["kind"] == "raised").count();
-    let outside = tracker.iter().filter(|t| t["deviation"].as_f64().unwrap_or(0.0) > t["radius"].as_f64().unwrap_or(f64::INFINITY)).count();
-    let judged_outside = tracker.iter().filter(|t| t["line_2x"] == true && t["deviation"].as_f64().unwrap_or(0.0) > t["radius"].as_f64().unwrap_or(f64::INFINITY)).count();
-    for t in &tracker {
-        eprintln!("fault window: 2X {:.4} g (baseline {:.4} g), change {:.4} g, radius {:.4} g, 2X coherence {:.2}, judged {}, level {}", t["amp_2x"], t["baseline_2x"], t["deviation"], t["radius"], t["coherence_2x"], t["line_2x"], t["level"]);
+    for (file, var, defect) in files {
+        let rec = d.join(format!("{var}_orig.mcap"));
+        ok(&bin().args(["import", root.join(file).to_str().unwrap(), "--input-rate", "48000", "--units", "g", "-o", rec.to_str().unwrap()]).output().unwrap());
+        let rec2 = d.join(format!("{var}.mcap"));
+        renamed(&rec, &rec2, &[(&format!("{var}_DE"), "DE"), (&format!("{var}_FE"), "FE")]);
+        let out = d.join(format!("run_{var}"));
+        run_replay(&cfg, &rec2, &r, &out, &base);
+        let out = out.to_path_buf();
+        let all = alerts(&out);
+        if defect.is_none() {
+            assert!(all.iter().any(|a| a["kind"] == "learned"), "the healthy file teaches the baseline: {all:?}");
+        }
+        let tracker = records(&out, "/tracker/DE");
+        let raised = all.iter().filter(|a| a["kind"] == "raised").count();
+        let outside = |t: &serde_json::Value| t["deviation"].as_f64().unwrap_or(0.0) > t["radius"].as_f64().unwrap_or(f64::INFINITY);
+        let judged_outside = tracker.iter().filter(|t| t["line_2x"] == true && outside(t)).count();
+        for t in &tracker {
+            eprintln!("{var} window: 2X {:.4} g (baseline {:.4} g), change {:.4} g, radius {:.4} g, 2X line {:.1} dB, coherence {:.2}, judged {}, level {}, bearing {}", t["amp_2x"], t["baseline_2x"], t["deviation"], t["radius"], t["line_db_2x"], t["coherence_2x"], t["line_2x"], t["level"], t["bearing_level"]);
+        }
+        let bearing: Vec<&serde_json::Value> = all.iter().filter(|a| a["kind"] == "bearing").collect();
+        eprintln!("{file}: {raised} crack alert(s), {} of {} windows outside the acceptance region, {judged_outside} of them judged a 2X line; bearing alerts {:?}", tracker.iter().filter(|t| outside(t)).count(), tracker.len(), bearing.iter().map(|a| a["message"].as_str().unwrap_or("")).collect::<Vec<_>>());
+        // An alert needs at least m = 2 judged windows (a 2X line) outside the region; none without.
+        assert_eq!(raised > 0, judged_outside >= 2, "{file}: crack alerts follow the 2X line's movement only");
+        assert_eq!(raised, 0, "{file}: a bearing fault is not a crack");
+        match defect {
+            None => assert!(bearing.is_empty(), "{file}: healthy, yet {bearing:?}"),
+            Some(want) => {
+                let first = bearing.first().unwrap_or_else(|| panic!("{file}: no bearing alert; alerts {all:?}"));
+                assert_eq!(first["defect"], want, "{file}: {first}");
+                assert!(first["evidence"].as_array().is_some_and(|e| e.len() == 5), "{file}: the evidence lists the band and every family: {first}");
+            }
+        }
     }
-    eprintln!("CWRU inner-race fault vs healthy baseline: {raised} crack alert(s), {outside} of {} windows outside the acceptance region, {judged_outside} of them with a 2X line", tracker.len());
-    // An alert needs at least m = 2 judged windows (a 2X line) outside the region; none without.
-    assert_eq!(raised > 0, judged_outside >= 2, "alerts follow the 2X line's movement only");
-    // This recording's 2X reading is the fault's broadband floor, not a line: no crack alert.
-    assert_eq!((raised, judged_outside), (0, 0), "the inner-race fault is not a 2X line");
+    // The report plots the first bearing alert's envelope spectrum with the defect orders.
+    let page = d.join("report_X135");
+    ok(&bin().args(["report", d.join("run_X135").to_str().unwrap(), "--out", page.to_str().unwrap()]).output().unwrap());
+    assert!(page.join("envelope.png").exists(), "{:?}", std::fs::read_dir(&page).unwrap().flatten().map(|e| e.file_name()).collect::<Vec<_>>());
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+/// The twin's outer-race defect appearing after the baseline: the housing accelerometer's
+/// envelope names it and no crack alert follows; with a 20 % crack appearing later on the
+/// same rig, the crack alert still comes within M of N windows of its onset.
+#[test]
+fn twin_bearing_defect_is_named_and_a_crack_beside_it_is_still_found() {
+    let d = dir("twinbearing");
+    let cfg = d.join("c.toml");
+    std::fs::write(&cfg, "[window]\nchannels = [\"disk2_x\", \"disk2_y\", \"bearing2_accel_y\"]\n[analysis]\nensemble = 20\nscalograms = false\n[workers]\ncount = 2\n").unwrap();
+    let r = rig("twb");
+    let scenario = |name: &str| common::root().join("config/scenarios").join(name);
+    let run = |name: &str, out: &str| {
+        let out = d.join(out);
+        ok(&bin().args(["run", "--config", cfg.to_str().unwrap(), "--scenario", scenario(name).to_str().unwrap(), "--pace", "max", "--rig", &r, "--out", out.to_str().unwrap(), "--baseline", d.join(format!("{name}.json")).to_str().unwrap()]).output().unwrap());
+        alerts(&out.to_path_buf())
+    };
+    let a = run("bearing_outer_2000.toml", "outer");
+    let bearing: Vec<_> = a.iter().filter(|a| a["kind"] == "bearing").collect();
+    assert_eq!(bearing.len(), 1, "{a:?}");
+    assert_eq!((bearing[0]["defect"].as_str(), bearing[0]["channel"].as_str()), (Some("outer_race"), Some("bearing2_accel_y")), "{a:?}");
+    // Onset at 60 s: window 15 (60-64 s) is the first with the defect; M = 2 of N = 3.
+    assert!((15..=17).contains(&bearing[0]["window_seq"].as_u64().unwrap()), "{:?}", bearing[0]);
+    assert!(!a.iter().any(|a| a["kind"] == "raised"), "no crack alert: {a:?}");
+    let b = run("bearing_outer_crack20_2000.toml", "both");
+    assert!(b.iter().any(|a| a["kind"] == "bearing" && a["defect"] == "outer_race"), "{b:?}");
+    // Crack at 84 s: window 21 is the first cracked; raised by its second judged window.
+    let first_raise = b.iter().filter(|a| a["kind"] == "raised" && a["channel"] != "bearing2_accel_y").map(|a| a["window_seq"].as_u64().unwrap()).min();
+    assert_eq!(first_raise, Some(22), "{b:?}");
+    let raise = b.iter().find(|a| a["kind"] == "raised").unwrap();
+    assert!(raise["evidence"][0].as_str().unwrap().starts_with("2X line"), "a crack alert says what it rests on: {raise}");
     let _ = std::fs::remove_dir_all(&d);
 }
 
@@ -786,6 +838,8 @@ fn the_study_tracking_path_gives_the_daemon_alerts_for_the_same_observations() {
     assert!(daemon.iter().any(|a| a["kind"] == "raised" && a["voted"] == true), "a voted raise: {daemon:?}");
     let names = ["disk2_x", "disk2_y"];
     let tracks: Vec<Vec<serde_json::Value>> = names.iter().map(|c| records(&results, &format!("/tracker/{c}"))).collect();
+    let bearings: Vec<Vec<serde_json::Value>> = names.iter().map(|c| records(&results, &format!("/bearing/{c}"))).collect();
+    assert!(bearings.iter().zip(&tracks).all(|(b, t)| b.len() == t.len()), "a bearing record per judged window");
     let windows: Vec<serde_json::Value> = records(&results, "/windows").into_iter().filter(|w| w["status"] == "done").collect();
     let f = |v: &serde_json::Value| v.as_f64().unwrap();
     let seq: Vec<(WindowInfo, Vec<ChannelResult>)> = windows
@@ -795,8 +849,8 @@ fn the_study_tracking_path_gives_the_daemon_alerts_for_the_same_observations() {
             let info = WindowInfo { seq: w["seq"].as_u64().unwrap(), start_s: f(&w["start_s"]), end_s: f(&w["end_s"]), end_ns: 0, speed_rpm: f(&w["speed_rpm"]) };
             let results = names
                 .iter()
-                .zip(&tracks)
-                .map(|(name, t)| {
+                .zip(tracks.iter().zip(&bearings))
+                .map(|(name, (t, b))| {
                     let t = &t[k];
                     let vec = |v: &serde_json::Value| Vector::new(f(&v[0]), f(&v[1]));
                     let obs = Observation {
@@ -808,6 +862,8 @@ fn the_study_tracking_path_gives_the_daemon_alerts_for_the_same_observations() {
                         v2: vec(&t["v2"]),
                         fft_2x: f(&t["fft_2x"]),
                         coherence_2x: f(&t["coherence_2x"]),
+                        line_db_2x: f(&t["line_db_2x"]),
+                        bearing: Some(serde_json::from_value(b[k].clone()).unwrap()),
                         imfs: t["imfs"].as_array().unwrap().iter().map(|i| i.as_u64().unwrap() as usize - 1).collect(),
                         quality: t["quality"].as_str().map_or(Ok(()), |q| Err(q.to_string())),
                     };
@@ -818,7 +874,7 @@ fn the_study_tracking_path_gives_the_daemon_alerts_for_the_same_observations() {
         })
         .collect();
     let c = rotorwatch::config::DaemonConfig::load(&cfg).unwrap();
-    let study = judge_sequence(Tracker::new(c.tracker.clone(), Baseline::new(c.tracker.band_rpm)), &r, names.iter().map(|s| s.to_string()).collect(), seq);
+    let study = judge_sequence(Tracker::new(c.tracker.clone(), Baseline::new(c.tracker.band_rpm)).with_bearing(c.bearing.clone()), &r, names.iter().map(|s| s.to_string()).collect(), seq);
     let key = |a: &serde_json::Value| (a["sequence"].as_u64(), a["kind"].to_string(), a["level"].to_string(), a["channel"].to_string(), a["voted"].as_bool(), a["window_seq"].as_u64(), a["message"].to_string());
     let study: Vec<_> = study.iter().map(|a| key(&a.to_json())).collect();
     assert_eq!(study, daemon.iter().map(key).collect::<Vec<_>>());

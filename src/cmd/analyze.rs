@@ -7,6 +7,7 @@ use std::path::PathBuf;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use rotorwatch::dsp::analysis::{Speed, WindowAnalysis, WindowAnalyzer};
+use rotorwatch::dsp::bearing::{BearingGeometry, BearingReading, EnvelopePlan};
 use rotorwatch::dsp::cwt::{frequency_grid, CwtPlan, CwtScratch, Morlet, Padding};
 use rotorwatch::dsp::orders::{OrderReading, Ridge, SpeedSource, WindowedSignal};
 use rotorwatch::dsp::select::SelectConfig;
@@ -48,15 +49,49 @@ pub struct AnalyzeArgs {
     /// Units of the signal, for labels.
     #[arg(long, default_value = "signal units")]
     pub units: String,
+    /// The bearing the sensor sits on (its defect orders): `7200c` (the twin's), `6205` (the
+    /// CWRU rig's drive end), or BALLS,BALL_DIAMETER_M,PITCH_DIAMETER_M,CONTACT_ANGLE_DEG.
+    #[arg(long, default_value = "7200c", value_parser = parse_bearing)]
+    pub bearing: BearingGeometry,
     #[arg(long)]
     pub json: bool,
+}
+
+fn parse_bearing(s: &str) -> Result<BearingGeometry, String> {
+    let g = match s.to_ascii_lowercase().as_str() {
+        "7200c" => BearingGeometry::default(),
+        "6205" => BearingGeometry::skf_6205(),
+        other => {
+            let v: Vec<&str> = other.split(',').collect();
+            let num = |i: usize| v[i].trim().parse::<f64>().map_err(|e| format!("--bearing {s:?}: field {} ({:?}): {e}", i + 1, v[i]));
+            if v.len() != 4 {
+                return Err(format!("--bearing {s:?}: expected 7200c, 6205 or BALLS,BALL_DIAMETER_M,PITCH_DIAMETER_M,CONTACT_ANGLE_DEG"));
+            }
+            let balls = v[0].trim().parse::<u32>().map_err(|e| format!("--bearing {s:?}: balls {:?}: {e}", v[0]))?;
+            BearingGeometry { balls, ball_diameter_m: num(1)?, pitch_diameter_m: num(2)?, contact_angle_deg: num(3)? }
+        }
+    };
+    let ok = g.balls >= 3 && g.ball_diameter_m > 0.0 && g.contact_angle_deg.is_finite() && (0.0..=80.0).contains(&g.contact_angle_deg);
+    g.validate().map_err(|(k, v, r)| format!("--bearing {s:?}: {k} = {v} {r}"))?;
+    if !ok {
+        return Err(format!("--bearing {s:?}: need at least 3 balls, a positive ball diameter and a contact angle of 0-80 deg"));
+    }
+    Ok(g)
+}
+
+fn print_bearing(b: &BearingReading, line_db_2x: f64) {
+    println!("  2X line {line_db_2x:.1} dB above its spectral floor; bearing: envelope band {:.0}-{:.0} Hz (spectral kurtosis {:.2}), kurtosis {:.2}, crest {:.2}, cage comb {:.1} dB", b.band_lo_hz, b.band_hi_hz, b.band_kurtosis, b.kurtosis, b.crest, b.comb_db);
+    for f in &b.families {
+        let lines = f.lines.iter().map(|l| format!("{} {:.1} dB", l.label, l.level_db)).collect::<Vec<_>>().join(", ");
+        println!("    {:<16} score {:>5.1} dB: {lines}", f.defect.name(), f.score_db);
+    }
 }
 
 fn orders_json(o: &[OrderReading]) -> Value {
     Value::Array(o.iter().map(|r| json!({"order": r.order, "freq_hz": r.freq_hz, "amplitude": r.amplitude, "phase_deg": r.phase_deg})).collect())
 }
 
-fn window_json(w: usize, start_s: f64, a: &WindowAnalysis) -> Value {
+fn window_json(w: usize, start_s: f64, a: &WindowAnalysis, b: &BearingReading) -> Value {
     let imfs: Vec<Value> = a
         .selection
         .imfs
@@ -67,7 +102,7 @@ fn window_json(w: usize, start_s: f64, a: &WindowAnalysis) -> Value {
         "index": w, "start_s": start_s, "speed_hz": a.speed_hz, "speed_rpm": a.speed_hz * 60.0,
         "speed_source": a.speed_source.name(), "imf_count": a.decomposition.count(),
         "band": {"lo_hz": a.selection.band_hz.0, "hi_hz": a.selection.band_hz.1, "chosen_imfs": a.selection.chosen.iter().map(|i| i + 1).collect::<Vec<_>>(), "imfs": imfs},
-        "orders_fft": orders_json(&a.fft), "orders_cwt": orders_json(&a.cwt),
+        "orders_fft": orders_json(&a.fft), "orders_cwt": orders_json(&a.cwt), "line_db_2x": a.line_db_2x, "bearing": b,
     })
 }
 
@@ -103,6 +138,9 @@ pub fn run(a: AnalyzeArgs) -> Result<()> {
     let cfg = a.opts.ceemdan().context("analyze needs --method ceemdan or iceemdan")?;
     let mut analyzer = WindowAnalyzer::new(n, rate, cfg, SelectConfig::default(), a.wavelet)?.with_ridge(a.ridge);
     let mut results = Vec::with_capacity(windows);
+    let mut bearings = Vec::with_capacity(windows);
+    let mut envelope = EnvelopePlan::new(n, rate);
+    let defect_orders = a.bearing.orders();
     let mut previous: Option<Vec<usize>> = None;
     let progress = super::Progress::new(windows, "window");
     for w in 0..windows {
@@ -111,20 +149,22 @@ pub fn run(a: AnalyzeArgs) -> Result<()> {
             .analyze(seg, speed, previous.as_deref())
             .with_context(|| format!("{}: window {w} ({:.3}-{:.3} s)", a.input.file.display(), (w * n) as f64 / rate, ((w + 1) * n) as f64 / rate))?;
         previous = Some(r.selection.chosen.clone());
+        bearings.push(envelope.analyze(seg, r.speed_hz, &defect_orders));
         results.push(r);
         progress.step();
     }
     drop(progress);
     let len_s = n as f64 / rate;
     if a.json {
-        let ws: Vec<Value> = results.iter().enumerate().map(|(w, r)| window_json(w, w as f64 * len_s, r)).collect();
+        let ws: Vec<Value> = results.iter().zip(&bearings).enumerate().map(|(w, (r, b))| window_json(w, w as f64 * len_s, r, b)).collect();
         let j = json!({"file": a.input.file, "rate_hz": rate, "window_s": a.window_s, "method": a.opts.method, "stop_rule": a.opts.stop.to_string(),
             "ensemble": a.opts.ensemble, "noise": a.opts.noise, "seed": a.opts.seed, "wavelet": a.wavelet.to_string(), "units": a.units,
             "phase_reference": "window centre, cosine", "windows": ws, "skipped_tail_samples": x.len() - windows * n});
         println!("{}", serde_json::to_string_pretty(&j)?);
     } else {
-        for (w, r) in results.iter().enumerate() {
+        for (w, (r, b)) in results.iter().zip(&bearings).enumerate() {
             print_window(w, w as f64 * len_s, len_s, r, &a.units);
+            print_bearing(b, r.line_db_2x);
         }
     }
     let fmin = (0.25 * results[0].speed_hz).max(1.0);

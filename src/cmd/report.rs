@@ -179,14 +179,46 @@ pub fn run(a: ReportArgs) -> Result<()> {
             }
         }
     }
+    // The first bearing alert's envelope spectrum, the named defect's lines marked.
+    if let Some(b) = alerts.iter().find(|x| x["kind"] == "bearing") {
+        let ch = b["channel"].as_str().unwrap_or("");
+        let end_s = b["end_s"].as_f64().unwrap_or(f64::NAN);
+        let at = |r: &&(u64, serde_json::Value)| ((r.0 as i128 - origin_ns as i128) as f64 * 1e-9 - end_s).abs() < 1e-3;
+        if let Some((_, rec)) = topics.get(&format!("/bearing/{ch}")).and_then(|v| v.iter().find(at)).filter(|r| r.1["ses"].is_array()) {
+            let f1 = rec["rpm"].as_f64().unwrap_or(0.0) / 60.0;
+            let df = rec["ses_df_hz"].as_f64().unwrap_or(1.0);
+            let ses: Vec<f64> = rec["ses"].as_array().into_iter().flatten().filter_map(|v| v.as_f64()).collect();
+            if f1 > 0.0 && !ses.is_empty() {
+                let points: Vec<(f64, f64)> = ses.iter().enumerate().skip(1).map(|(k, &v)| (k as f64 * df / f1, v)).collect();
+                let top = ses.iter().skip(1).copied().fold(0.0, f64::max);
+                let defect = b["defect"].as_str().unwrap_or("");
+                let family = rec["families"].as_array().into_iter().flatten().find(|f| f["defect"] == defect);
+                let lines: Vec<&serde_json::Value> = family.and_then(|f| f["lines"].as_array()).into_iter().flatten().collect();
+                let mut series = vec![Series { label: "squared envelope spectrum".into(), points, color: plot::BLUE_ }];
+                for l in &lines {
+                    let x = l["order"].as_f64().unwrap_or(0.0);
+                    series.push(Series { label: String::new(), points: vec![(x, 0.0), (x, top)], color: plot::RED_ });
+                }
+                let markers = lines.iter().map(|l| {
+                    let x = l["freq_hz"].as_f64().unwrap_or(0.0) / f1;
+                    let y = ses.get((x * f1 / df).round() as usize).copied().unwrap_or(0.0);
+                    (x, y, format!(" {} {:.0} dB", l["label"].as_str().unwrap_or(""), l["level_db"].as_f64().unwrap_or(0.0)))
+                }).collect();
+                let file = "envelope.png".to_string();
+                let title = format!("{ch}: envelope spectrum at {:.0} s, {} defect (band {:.0}-{:.0} Hz)", end_s, defect.replace('_', " "), rec["band_lo_hz"].as_f64().unwrap_or(0.0), rec["band_hi_hz"].as_f64().unwrap_or(0.0));
+                plot::line_chart_png(&a.out.join(&file), &LineChart { title: &title, x_desc: "order of the shaft speed", y_desc: "modulation (of the mean squared envelope)", series, markers, x_range: None, y_range: Some((0.0, top * 1.1)), equal_axes: false })?;
+                figures.push((file, format!("{ch}: squared envelope spectrum of the first bearing alert's window; red lines are the {} defect orders, dots the peaks read there with their level over the local floor", defect.replace('_', " "))));
+            }
+        }
+    }
     let summary = topics.get("/counters").and_then(|v| v.last()).map(|c| c.1.clone()).unwrap_or_default();
     let mut html = String::from("<!doctype html>\n<html><head><meta charset=\"utf-8\"><title>rotorwatch report</title></head><body>\n");
     html.push_str(&format!("<h1>rotorwatch report: {}</h1>\n", a.run_dir.display()));
     html.push_str(&format!("<p>windows analysed {}, failed {}, dropped {}; alerts {} ({} raised)</p>\n", summary["windows_out"], summary["windows_failed"], summary["windows_dropped"], alerts.len(), raised.len()));
-    html.push_str("<table border=\"1\"><tr><th>channel</th><th>kind</th><th>level</th><th>window (s)</th><th>rpm</th><th>2X (um)</th><th>baseline 2X (um)</th><th>change (um)</th></tr>\n");
+    html.push_str("<table border=\"1\"><tr><th>channel</th><th>kind</th><th>level</th><th>window (s)</th><th>rpm</th><th>2X (um)</th><th>baseline 2X (um)</th><th>change (um)</th><th>defect</th></tr>\n");
     for x in &alerts {
         let um = |k: &str| x[k].as_f64().unwrap_or(0.0) * 1e6;
-        html.push_str(&format!("<tr><td>{}</td><td>{}</td><td>{}</td><td>{:.0}-{:.0}</td><td>{:.0}</td><td>{:.3}</td><td>{:.3}</td><td>{:.3}</td></tr>\n", x["channel"].as_str().unwrap_or(""), x["kind"].as_str().unwrap_or(""), x["level"].as_str().unwrap_or(""), x["start_s"].as_f64().unwrap_or(0.0), x["end_s"].as_f64().unwrap_or(0.0), x["rpm"].as_f64().unwrap_or(0.0), um("amp_2x"), um("baseline_2x"), um("deviation")));
+        html.push_str(&format!("<tr><td>{}</td><td>{}</td><td>{}</td><td>{:.0}-{:.0}</td><td>{:.0}</td><td>{:.3}</td><td>{:.3}</td><td>{:.3}</td><td>{}</td></tr>\n", x["channel"].as_str().unwrap_or(""), x["kind"].as_str().unwrap_or(""), x["level"].as_str().unwrap_or(""), x["start_s"].as_f64().unwrap_or(0.0), x["end_s"].as_f64().unwrap_or(0.0), x["rpm"].as_f64().unwrap_or(0.0), um("amp_2x"), um("baseline_2x"), um("deviation"), x["defect"].as_str().unwrap_or("").replace('_', " ")));
     }
     html.push_str("</table>\n");
     for (file, caption) in &figures {

@@ -17,7 +17,7 @@ use rotorwatch::dsp::orders::{cwt_orders, Ridge, SpeedSource};
 use rotorwatch::dsp::select::SelectConfig;
 use rotorwatch::monitor::{referenced, Baseline, Tracker, Vector};
 use rotorwatch::pipeline::alert::AlertKind;
-use rotorwatch::pipeline::analyzer::{observation, ChannelResult, WindowPlace};
+use rotorwatch::pipeline::analyzer::{bearing_reading, observation, ChannelResult, WindowPlace};
 use rotorwatch::pipeline::track::{judge_sequence, WindowInfo};
 use rotorwatch::twin::scenario::{Impacts, Scenario};
 use rotorwatch::twin::sim::Simulator;
@@ -65,6 +65,10 @@ pub struct RigArgs {
     /// twin's default is 1); healthy and cracked runs share it.
     #[arg(value_parser = super::InRange(0u64, u64::MAX), long, default_value_t = 1)]
     pub assembly_seed: u64,
+    /// Without the twin's outer-race defect of bearing 2 (on by default, as in the twin's
+    /// defaults): the crack suites with and without a bearing fault, side by side.
+    #[arg(long)]
+    pub no_bearing_defect: bool,
 }
 
 impl RigArgs {
@@ -80,6 +84,7 @@ impl RigArgs {
             sc.interference.impacts = i;
         }
         sc.interference.misalignment.assembly_seed = self.assembly_seed;
+        sc.interference.bearing_defect.enabled = !self.no_bearing_defect;
         sc.speed.rpm = rpm;
         sc.crack.depth_ratio = depth;
         sc.seed = seed;
@@ -88,7 +93,7 @@ impl RigArgs {
     }
 
     fn json(&self) -> serde_json::Value {
-        serde_json::json!({ "case": self.case, "impacts": self.impacts(), "assembly_seed": self.assembly_seed })
+        serde_json::json!({ "case": self.case, "impacts": self.impacts(), "assembly_seed": self.assembly_seed, "bearing_defect": !self.no_bearing_defect })
     }
 }
 
@@ -319,6 +324,7 @@ fn track(sc: &Scenario, an: &mut WindowAnalyzer, windows: usize, cfg: &DaemonCon
     let names = vec!["x".to_string(), "y".to_string()];
     let mut sim = Simulator::new(sc)?;
     let mut prev: [Option<Vec<usize>>; 2] = [None, None];
+    let mut envelope = None;
     let mut judged = Vec::with_capacity(windows);
     for k in 0..windows {
         let mut xy = [Vec::with_capacity(WINDOW), Vec::with_capacity(WINDOW)];
@@ -337,12 +343,13 @@ fn track(sc: &Scenario, an: &mut WindowAnalyzer, windows: usize, cfg: &DaemonCon
         for (c, x) in xy.iter().enumerate() {
             let w = an.analyze(x, Speed::Known { hz: rpm / 60.0, source: SpeedSource::Channel }, prev[c].as_deref())?;
             prev[c] = Some(w.selection.chosen.clone());
-            let obs = observation(&at, &w);
+            let mut obs = observation(&at, &w);
+            obs.bearing = bearing_reading(&mut envelope, &cfg.bearing, &names[c], x, 8192.0, rpm / 60.0);
             results.push(ChannelResult::of(&names[c], obs));
         }
         judged.push((info, results));
     }
-    let alerts = judge_sequence(Tracker::new(cfg.tracker.clone(), Baseline::new(cfg.tracker.band_rpm)), "study", names, judged);
+    let alerts = judge_sequence(Tracker::new(cfg.tracker.clone(), Baseline::new(cfg.tracker.band_rpm)).with_bearing(cfg.bearing.clone()), "study", names, judged);
     let raised: Vec<u64> = alerts.iter().filter(|a| a.kind == AlertKind::Raised).map(|a| a.window_seq).collect();
     Ok((raised.iter().min().map(|&k| k as usize), raised.len()))
 }

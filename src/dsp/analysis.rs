@@ -8,7 +8,7 @@ use std::sync::Arc;
 use super::ceemdan::{CeemdanConfig, CeemdanPlan, CeemdanWorkspace};
 use super::cwt::Morlet;
 use super::emd::{DecomposeError, Decomposition};
-use super::orders::{cwt_orders, estimate_speed, fft_orders, OrderReading, Ridge, SpeedSource};
+use super::orders::{cwt_orders, estimate_speed, fft_orders, line_excess_db, OrderReading, Ridge, SpeedSource};
 use super::select::{select_rotor_band, sum_of, BandSelection, SelectConfig};
 
 /// How the running speed of a window is known.
@@ -38,6 +38,9 @@ pub struct WindowAnalysis {
     pub fft: Vec<OrderReading>,
     /// 1X..4X of the rotor band (CWT ridge outside the cone of influence).
     pub cwt: Vec<OrderReading>,
+    /// The raw window's 2X line over its neighbouring spectral floor, dB
+    /// ([`line_excess_db`]).
+    pub line_db_2x: f64,
     pub selection: BandSelection,
     pub decomposition: Decomposition,
     /// The rotor-band signal (sum of the chosen IMFs).
@@ -49,6 +52,8 @@ pub struct WindowAnalyzer {
     plan: Arc<CeemdanPlan>,
     ws: CeemdanWorkspace,
     planner: FftPlanner<f32>,
+    planner64: FftPlanner<f64>,
+    spectrum: Vec<rustfft::num_complex::Complex<f64>>,
     pub select: SelectConfig,
     pub wavelet: Morlet,
     /// How the CWT ridge is read over time (the mean unless configured).
@@ -67,7 +72,7 @@ impl WindowAnalyzer {
 
     /// An analyzer on a plan shared with others (the daemon's workers share one).
     pub fn with_plan(plan: Arc<CeemdanPlan>, rate_hz: f64, select: SelectConfig, wavelet: Morlet) -> Self {
-        WindowAnalyzer { plan, ws: CeemdanWorkspace::default(), planner: FftPlanner::new(), select, wavelet, ridge: Ridge::Mean, rate_hz }
+        WindowAnalyzer { plan, ws: CeemdanWorkspace::default(), planner: FftPlanner::new(), planner64: FftPlanner::new(), spectrum: Vec::new(), select, wavelet, ridge: Ridge::Mean, rate_hz }
     }
 
     /// The same analyzer reading its CWT ridges by `ridge`.
@@ -102,6 +107,7 @@ impl WindowAnalyzer {
         let band = sum_of(&d.imfs, &selection.chosen, x.len());
         let fft = fft_orders(x, self.rate_hz, speed_hz, 4);
         let cwt = cwt_orders(&band, self.rate_hz, speed_hz, 4, self.wavelet, self.ridge, &mut self.planner);
-        Ok(WindowAnalysis { speed_hz, speed_source, fft, cwt, selection, decomposition: d, band })
+        let line_db_2x = line_excess_db(x, self.rate_hz, 2.0 * speed_hz, speed_hz, &mut self.planner64, &mut self.spectrum);
+        Ok(WindowAnalysis { speed_hz, speed_source, fft, cwt, line_db_2x, selection, decomposition: d, band })
     }
 }

@@ -8,10 +8,12 @@
 //! - [`orders`]: running speed and 1X..4X from the raw FFT and from the CWT ridge.
 //! - [`select`]: automatic rotor-band (IMF) selection.
 //! - [`analysis`]: one window end to end (decompose, select, read orders).
+//! - [`bearing`]: bearing-defect orders, kurtogram band, squared envelope spectrum.
 //! - [`resample`]: band-limited resampling by any ratio (Kaiser-windowed sinc, 90 dB stopband).
 //! - [`stats`], [`rng`], [`synth`]: statistics, seeded noise, synthetic test signals.
 
 pub mod analysis;
+pub mod bearing;
 pub mod ceemdan;
 pub mod cwt;
 pub mod emd;

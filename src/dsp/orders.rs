@@ -209,6 +209,34 @@ pub fn cwt_orders(band: &[f64], rate_hz: f64, speed_hz: f64, max_order: u32, wav
     out
 }
 
+/// How far the line at `freq_hz` stands above its neighbouring spectral floor, dB: the largest
+/// Hann-spectrum magnitude within one bin of it over the median magnitude of the bins within
+/// +-0.5 `speed_hz` of it (those within 0.1 `speed_hz` left out). A sinusoid over white noise
+/// reads its SNR per bin; a broadband floor (bearing impulses, rubs) reads a few dB, whatever
+/// its level. `spectrum` receives the window's Hann spectrum (reused across calls).
+pub fn line_excess_db(x: &[f64], rate_hz: f64, freq_hz: f64, speed_hz: f64, planner: &mut FftPlanner<f64>, spectrum: &mut Vec<Complex<f64>>) -> f64 {
+    let n = x.len();
+    if n < 16 || freq_hz + 0.5 * speed_hz >= rate_hz / 2.0 || speed_hz <= 0.0 {
+        return 0.0;
+    }
+    let mean = x.iter().sum::<f64>() / n as f64;
+    spectrum.clear();
+    spectrum.extend(x.iter().enumerate().map(|(i, &v)| Complex::new((v - mean) * (0.5 - 0.5 * (TAU * i as f64 / n as f64).cos()), 0.0)));
+    planner.plan_fft_forward(n).process(spectrum);
+    let df = rate_hz / n as f64;
+    let bin = |f: f64| (f / df).round() as isize;
+    let k = bin(freq_hz);
+    let peak = (k - 1..=k + 1).filter(|&j| j > 0).map(|j| spectrum[j as usize].norm()).fold(0.0, f64::max);
+    let (near, far) = (bin(0.1 * speed_hz).max(3), bin(0.5 * speed_hz).max(8));
+    let mut floor: Vec<f64> = (k - far..=k + far).filter(|&j| j > 0 && (j - k).abs() > near && (j as usize) < n / 2).map(|j| spectrum[j as usize].norm()).collect();
+    let fl = median(&mut floor);
+    if fl > 0.0 && peak > 0.0 {
+        20.0 * (peak / fl).log10()
+    } else {
+        0.0
+    }
+}
+
 /// Mean running speed in Hz from keyphasor pulse times (s) inside a window, or `None` with
 /// fewer than two pulses.
 pub fn speed_from_keyphasor(pulse_times_s: &[f64]) -> Option<f64> {
@@ -326,6 +354,29 @@ mod tests {
                     + noise * rng.gaussian()
             })
             .collect()
+    }
+
+    /// A line reads its SNR per bin against the direct expectation; impulses that put the same
+    /// energy near 2X as a broadband floor do not read as a line.
+    #[test]
+    fn line_excess_tells_a_line_from_a_floor() {
+        let (n, fs, f1) = (32768, 8192.0, 2000.0 / 60.0);
+        let (mut planner, mut buf) = (FftPlanner::new(), Vec::new());
+        let x = orders_signal(n, fs, f1, &[1.0, 0.05], &[0.0, 30.0], 0.05, 4);
+        // Hann: a line of amplitude A peaks at A sum(w) / 2 = A n / 4; noise of SD s has a
+        // Rayleigh median s sqrt(n sum w^2 ln 2) = s sqrt(0.375 n ln 2) per bin.
+        let want = 20.0 * (0.05 * n as f64 / 4.0 / (0.05 * (0.375 * n as f64 * 2f64.ln()).sqrt())).log10();
+        let got = line_excess_db(&x, fs, 2.0 * f1, f1, &mut planner, &mut buf);
+        assert!((got - want).abs() < 2.0, "2X line {got:.1} dB, expected {want:.1} dB");
+        let mut rng = Rng::new(7);
+        let mut y: Vec<f64> = (0..n).map(|_| 0.01 * rng.gaussian()).collect();
+        let mut i = 100;
+        while i < n {
+            y[i] += 5.0;
+            i += 200 + (rng.uniform() * 150.0) as usize;
+        }
+        let floor = line_excess_db(&y, fs, 2.0 * f1, f1, &mut planner, &mut buf);
+        assert!(floor < 8.0, "impulses read as a line: {floor:.1} dB");
     }
 
     fn assert_orders(label: &str, got: &[OrderReading], amps: &[f64], phases: &[f64]) {

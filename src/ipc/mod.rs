@@ -141,6 +141,7 @@ pub mod kind {
     pub const OK: u8 = 4;
     pub const LEARNED: u8 = 5;
     pub const FAILED_WINDOW: u8 = 6;
+    pub const BEARING: u8 = 7;
 }
 
 /// Alert levels ([`AlertMsg::level`]).
@@ -159,7 +160,9 @@ pub mod level {
 /// baseline_2x (m), baseline_2x_phase_deg, deviation (|2X - baseline| m), radius (alert radius
 /// m), ratio (2X/1X), fft_2x (raw FFT 2X, m); then imfs [u8; 16] (rotor-band IMFs, numbered
 /// from 1), imf_count u8, kind u8 ([`kind`]), level u8 ([`level`]), voted u8 (1: the x/y vote
-/// of two channels), _pad [u8; 4], channel [u8; 32], rig [u8; 32] (NUL-padded). Built from
+/// of two channels), defect u8 (a `bearing` alert's defect: 0 none, 1 outer race, 2 inner
+/// race, 3 rolling element, 4 cage), _pad [u8; 3], channel [u8; 32], rig [u8; 32]
+/// (NUL-padded). Built from
 /// `pipeline::alert::Alert`, the one alert type.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
@@ -186,7 +189,10 @@ pub struct AlertMsg {
     pub kind: u8,
     pub level: u8,
     pub voted: u8,
-    pub _pad: [u8; 4],
+    /// Bearing defect of a `bearing` alert: 0 none, 1 outer race, 2 inner race, 3 rolling
+    /// element, 4 cage.
+    pub defect: u8,
+    pub _pad: [u8; 3],
     pub channel: [u8; NAME_LEN],
     pub rig: [u8; NAME_LEN],
 }

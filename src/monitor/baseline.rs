@@ -1,5 +1,6 @@
 //! The healthy baseline: per channel and speed band, running means of the 1X and 2X vectors and
-//! the 2X scatter matrix; saved as versioned JSON so a restart keeps what was learned.
+//! the 2X scatter matrix, and the bearing families' envelope scores; saved as versioned JSON so
+//! a restart keeps what was learned.
 
 use std::collections::BTreeMap;
 
@@ -9,8 +10,10 @@ use serde::{Deserialize, Serialize};
 pub type Vector = nalgebra::Complex<f64>;
 
 pub const FORMAT: &str = "rotorwatch-baseline";
-/// Version 2 adds the 2X scatter matrix; version 1 files (isotropic scatter only) still load.
-pub const VERSION: u32 = 2;
+/// Version 2 adds the 2X scatter matrix, version 3 the bearing scores; version 1 files
+/// (isotropic scatter only) and version 2 files (no bearing scores: those bands relearn them)
+/// still load.
+pub const VERSION: u32 = 3;
 
 /// Statistics of one band (Welford running mean and scatter of the 2X vector).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -89,6 +92,9 @@ pub struct Baseline {
     pub band_rpm: f64,
     /// channel -> band index (rpm / band_rpm) -> stats.
     pub channels: BTreeMap<String, BTreeMap<i64, BandStats>>,
+    /// channel -> band index -> bearing families' scores (version 3).
+    #[serde(default)]
+    pub bearing: BTreeMap<String, BTreeMap<i64, super::bearing::BearingStats>>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -103,11 +109,15 @@ pub enum BaselineError {
 
 impl Baseline {
     pub fn new(band_rpm: f64) -> Self {
-        Self { format: FORMAT.into(), version: VERSION, band_rpm, channels: BTreeMap::new() }
+        Self { format: FORMAT.into(), version: VERSION, band_rpm, channels: BTreeMap::new(), bearing: BTreeMap::new() }
     }
 
     pub fn band_of(&self, rpm: f64, band_rpm: f64) -> i64 {
         (rpm / band_rpm).floor() as i64
+    }
+
+    pub fn bearing_mut(&mut self, ch: &str, band: i64) -> &mut super::bearing::BearingStats {
+        self.bearing.entry(ch.to_string()).or_default().entry(band).or_default()
     }
 
     pub fn band_mut(&mut self, ch: &str, band: i64) -> &mut BandStats {
@@ -136,8 +146,8 @@ impl Baseline {
             for st in b.channels.values_mut().flat_map(|m| m.values_mut()) {
                 st.cov2 = [0.5 * st.m2, 0.0, 0.5 * st.m2];
             }
-            b.version = VERSION;
         }
+        b.version = VERSION;
         Ok(b)
     }
 }

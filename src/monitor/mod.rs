@@ -17,22 +17,31 @@
 //!   clears only after `clear_windows` windows in a row inside `hysteresis` times the radius.
 //!   Latching: a raised level stays until [`Tracker::reset`].
 //! - A 2X that is not a line is not judged: a window whose 2X ridge coherence (see
-//!   [`crate::dsp::orders::OrderReading::coherence`]) is below `min_coherence_2x` reads a
-//!   broadband floor (bearing-fault impulses, rubs) rather than a twice-per-revolution component,
-//!   and counts as inside the acceptance region; its assessment says so.
+//!   [`crate::dsp::orders::OrderReading::coherence`]) is below `min_coherence_2x`, or whose raw
+//!   2X stands less than `min_line_db_2x` above its neighbouring spectral floor
+//!   ([`crate::dsp::orders::line_excess_db`]), reads a broadband floor (bearing-fault impulses,
+//!   rubs) rather than a twice-per-revolution component, and counts as inside the acceptance
+//!   region; its assessment says so. A raised alert lists what it rests on: the 2X line's excess
+//!   over the floor, the ridge coherence, and the FFT and CEEMDAN-CWT 2X readings side by side.
+//! - Bearing defects are judged beside the 2X, on the same windows and bands ([`bearing`]):
+//!   a `bearing` event names the defect with its envelope lines against the baseline. It has
+//!   its own level per channel; it never raises or suppresses the crack level.
 //! - Optional x/y voting: the rig-level alarm is the lower of the two channels' levels.
 //! - Not-OK: a window whose data is bad (NaN, silent, analysis failed) or missing puts its
 //!   channel in not-OK, which suppresses its alarms and is reported as such.
 
 pub mod baseline;
+pub mod bearing;
 
 use std::collections::VecDeque;
 
 use serde::{Deserialize, Serialize};
 
+use crate::dsp::bearing::{BearingReading, Defect};
 use crate::dsp::orders::{wrap_deg, OrderReading};
 
 pub use baseline::{Baseline, BandStats, BaselineError, ScatterAxes, Vector};
+pub use bearing::{BearingRules, BearingVerdict};
 
 /// Shape of the acceptance region around the baseline 2X vector.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -87,6 +96,9 @@ pub struct TrackerConfig {
     pub silent_rms_m: f64,
     /// Least coherence of the 2X ridge for the window's 2X to be judged (0 judges every window).
     pub min_coherence_2x: f64,
+    /// Least excess of the raw 2X line over its neighbouring spectral floor for the window's 2X
+    /// to be judged, dB (0 judges every window).
+    pub min_line_db_2x: f64,
 }
 
 impl Default for TrackerConfig {
@@ -107,6 +119,7 @@ impl Default for TrackerConfig {
             xy_vote: false,
             silent_rms_m: 1e-9,
             min_coherence_2x: 0.5,
+            min_line_db_2x: 10.0,
         }
     }
 }
@@ -140,6 +153,10 @@ pub struct Observation {
     pub fft_2x: f64,
     /// Coherence of the rotor band's 2X ridge over the window (0..1).
     pub coherence_2x: f64,
+    /// The raw 2X line over its neighbouring spectral floor, dB.
+    pub line_db_2x: f64,
+    /// The bearing analysis of the window, when it ran.
+    pub bearing: Option<BearingReading>,
     pub imfs: Vec<usize>,
     /// `Err(reason)` when the window's data is bad.
     pub quality: Result<(), String>,
@@ -170,6 +187,10 @@ pub struct Event {
     pub ratio: f64,
     pub fft_2x: f64,
     pub imfs: Vec<usize>,
+    /// The bearing defect a `bearing` event names.
+    pub defect: Option<Defect>,
+    /// What a raised level rests on, one reading per line.
+    pub evidence: Vec<String>,
     pub message: String,
 }
 
@@ -186,6 +207,8 @@ pub enum EventKind {
     Ok,
     /// The baseline of a speed band finished learning.
     Learned,
+    /// A bearing defect was named (its level raised to alert or danger).
+    Bearing,
 }
 
 /// Per-window assessment of one channel (also what results files record).
@@ -198,6 +221,19 @@ pub struct Assessment {
     pub baseline_2x: Option<Vector>,
     /// False when the window's 2X was not judged because it is not a line.
     pub line_2x: bool,
+    /// The bearing verdict of the window (None: not analysed, or the band still learning).
+    pub bearing: Option<BearingVerdict>,
+    /// The channel's bearing level.
+    pub bearing_level: Level,
+}
+
+/// A bearing event before it becomes an [`Event`].
+struct BearingEvent {
+    kind: EventKind,
+    level: Level,
+    defect: Option<Defect>,
+    evidence: Vec<String>,
+    message: String,
 }
 
 #[derive(Debug, Clone)]
@@ -218,8 +254,11 @@ impl ChannelState {
 /// The tracker of one rig: baseline and alarm state per channel.
 pub struct Tracker {
     cfg: TrackerConfig,
+    bearing: BearingRules,
     pub baseline: Baseline,
     channels: Vec<(String, ChannelState)>,
+    /// Bearing level per channel, in `channels` order.
+    bearing_states: Vec<ChannelState>,
     voted: Level,
 }
 
@@ -247,7 +286,22 @@ fn deg(v: Vector) -> f64 {
 
 impl Tracker {
     pub fn new(cfg: TrackerConfig, baseline: Baseline) -> Self {
-        Self { cfg, baseline, channels: Vec::new(), voted: Level::Learning }
+        Self { cfg, bearing: BearingRules::default(), baseline, channels: Vec::new(), bearing_states: Vec::new(), voted: Level::Learning }
+    }
+
+    /// The tracker judging bearing readings by `rules`.
+    pub fn with_bearing(mut self, rules: BearingRules) -> Self {
+        self.bearing = rules;
+        self
+    }
+
+    pub fn bearing_rules(&self) -> &BearingRules {
+        &self.bearing
+    }
+
+    /// Current bearing level of a channel.
+    pub fn bearing_level(&self, ch: &str) -> Option<Level> {
+        self.channels.iter().position(|c| c.0 == ch).map(|i| self.bearing_states[i].level)
     }
 
     pub fn config(&self) -> &TrackerConfig {
@@ -259,6 +313,7 @@ impl Tracker {
             return i;
         }
         self.channels.push((ch.to_string(), ChannelState::new()));
+        self.bearing_states.push(ChannelState::new());
         self.channels.len() - 1
     }
 
@@ -274,7 +329,10 @@ impl Tracker {
     /// Clears latched levels (back to normal, or learning where the band is not learned).
     pub fn reset(&mut self) -> Vec<Event> {
         let mut out = Vec::new();
-        for (name, st) in &mut self.channels {
+        let names: Vec<String> = self.channels.iter().map(|c| c.0.clone()).collect();
+        let crack = self.channels.iter_mut().map(|(n, st)| (n.clone(), "latched alarm reset", st));
+        let bearing = names.into_iter().zip(&mut self.bearing_states).map(|(n, st)| (n, "latched bearing alarm reset", st));
+        for (name, what, st) in crack.chain(bearing) {
             if st.level >= Level::Alert {
                 st.level = Level::Normal;
                 st.recent.clear();
@@ -297,7 +355,9 @@ impl Tracker {
                     ratio: 0.0,
                     fft_2x: 0.0,
                     imfs: vec![],
-                    message: format!("{name}: latched alarm reset"),
+                    defect: None,
+                    evidence: vec![],
+                    message: format!("{name}: {what}"),
                 });
             }
         }
@@ -328,6 +388,8 @@ impl Tracker {
             ratio: if o.v1.norm() > 0.0 { o.v2.norm() / o.v1.norm() } else { 0.0 },
             fft_2x: o.fft_2x,
             imfs: o.imfs.clone(),
+            defect: None,
+            evidence: vec![],
             message,
         };
         // Bad data: not-OK, alarms suppressed (the level is kept but not judged).
@@ -338,7 +400,8 @@ impl Tracker {
                 events.push(ev(EventKind::NotOk, st.level, 0.0, 0.0, None, format!("{ch}: not OK ({reason}); alarms suppressed")));
             }
             let level = st.level;
-            return Assessment { level, ok: false, deviation: None, radius: None, baseline_2x: None, line_2x: true };
+            let bearing_level = self.bearing_states[i].level;
+            return Assessment { level, ok: false, deviation: None, radius: None, baseline_2x: None, line_2x: true, bearing: None, bearing_level };
         }
         if !self.channels[i].1.ok {
             self.channels[i].1.ok = true;
@@ -346,6 +409,11 @@ impl Tracker {
             events.push(ev(EventKind::Ok, level, 0.0, 0.0, None, format!("{ch}: data OK again")));
         }
         let band = self.baseline.band_of(o.rpm, cfg.band_rpm);
+        let (bearing, bearing_events, bearing_learned) = self.judge_bearing(i, ch, o, band);
+        for b in bearing_events {
+            events.push(Event { defect: b.defect, evidence: b.evidence, ..ev(b.kind, b.level, 0.0, 0.0, None, b.message) });
+        }
+        let bearing_level = self.bearing_states[i].level;
         let stats = self.baseline.band_mut(ch, band);
         if !stats.learned {
             stats.add(o.v1, o.v2);
@@ -356,11 +424,16 @@ impl Tracker {
                 if st.level == Level::Learning {
                     st.level = Level::Normal;
                 }
-                events.push(ev(EventKind::Learned, Level::Normal, 0.0, 0.0, Some(m2), format!("{ch}: baseline learned for {:.0}-{:.0} rpm from {} windows: 2X {:.3} um at {:.0} deg, scatter SD {:.3} um along {:.0} deg and {:.3} um across", band as f64 * cfg.band_rpm, (band + 1) as f64 * cfg.band_rpm, cfg.learn_windows, m2.norm() * 1e6, deg(m2), ax.sd_major * 1e6, deg(ax.major), ax.sd_minor * 1e6)));
+                let bearing = bearing_learned.map_or(String::new(), |b| format!("; {b}"));
+                events.push(ev(EventKind::Learned, Level::Normal, 0.0, 0.0, Some(m2), format!("{ch}: baseline learned for {:.0}-{:.0} rpm from {} windows: 2X {:.3} um at {:.0} deg, scatter SD {:.3} um along {:.0} deg and {:.3} um across{bearing}", band as f64 * cfg.band_rpm, (band + 1) as f64 * cfg.band_rpm, cfg.learn_windows, m2.norm() * 1e6, deg(m2), ax.sd_major * 1e6, deg(ax.major), ax.sd_minor * 1e6)));
             }
             let st = &self.channels[i].1;
             let level = if st.level >= Level::Alert { st.level } else { Level::Learning };
-            return Assessment { level, ok: true, deviation: None, radius: None, baseline_2x: None, line_2x: true };
+            return Assessment { level, ok: true, deviation: None, radius: None, baseline_2x: None, line_2x: true, bearing, bearing_level };
+        }
+        if let Some(b) = bearing_learned {
+            // The 2X band was learned before (a version 2 baseline): the bearing scores now are.
+            events.push(ev(EventKind::Learned, self.channels[i].1.level.max(Level::Normal), 0.0, 0.0, None, format!("{ch}: {b}")));
         }
         let base = stats.mean2();
         let d = o.v2 - base;
@@ -381,7 +454,7 @@ impl Tracker {
                 (q, if q > 0.0 { dev / q } else { b })
             }
         };
-        let line_2x = o.coherence_2x >= cfg.min_coherence_2x;
+        let line_2x = o.coherence_2x >= cfg.min_coherence_2x && o.line_db_2x >= cfg.min_line_db_2x;
         let q = if line_2x { q } else { 0.0 };
         let reached = if q > cfg.danger_factor {
             Level::Danger
@@ -410,6 +483,12 @@ impl Tracker {
         if target > st.level {
             st.level = target;
             st.calm = 0;
+            let evidence = vec![
+                format!("2X line {:.1} dB above the neighbouring spectral floor (least {:.1} dB)", o.line_db_2x, cfg.min_line_db_2x),
+                format!("2X ridge coherence {:.2} (least {:.2})", o.coherence_2x, cfg.min_coherence_2x),
+                format!("2X amplitude: raw FFT {:.3} um, CEEMDAN-CWT rotor band {:.3} um", o.fft_2x * 1e6, o.v2.norm() * 1e6),
+                format!("deviation {:.3} um against an acceptance radius of {:.3} um in its direction ({:.2} times), {} of {} windows", dev * 1e6, radius * 1e6, q, cfg.m, cfg.n),
+            ];
             let msg = format!(
                 "{ch}: {} at {:.0} rpm: 2X {:.3} um at {:.0} deg moved {:.3} um from its baseline {:.3} um at {:.0} deg (acceptance radius in that direction {:.3} um, {} of {} windows)",
                 if target == Level::Danger { "DANGER" } else { "ALERT" },
@@ -423,13 +502,78 @@ impl Tracker {
                 cfg.m,
                 cfg.n
             );
-            events.push(ev(EventKind::Raised, target, dev, radius, Some(base), msg));
+            events.push(Event { evidence, ..ev(EventKind::Raised, target, dev, radius, Some(base), msg) });
         } else if st.level >= Level::Alert && !cfg.latch && st.calm >= cfg.clear_windows {
             st.level = Level::Normal;
             st.recent.clear();
             events.push(ev(EventKind::Cleared, Level::Normal, dev, radius, Some(base), format!("{ch}: cleared after {} calm windows", cfg.clear_windows)));
         }
-        Assessment { level: st.level, ok: true, deviation: Some(dev), radius: Some(radius), baseline_2x: Some(base), line_2x }
+        Assessment { level: st.level, ok: true, deviation: Some(dev), radius: Some(radius), baseline_2x: Some(base), line_2x, bearing, bearing_level }
+    }
+
+    /// The bearing part of [`Tracker::observe`]: learns the band's scores or judges the
+    /// reading, and steps the channel's bearing level (M of N, latching as the 2X's). Returns
+    /// the verdict, the events, and a summary when the band's bearing baseline was just learned.
+    fn judge_bearing(&mut self, i: usize, ch: &str, o: &Observation, band: i64) -> (Option<BearingVerdict>, Vec<BearingEvent>, Option<String>) {
+        let Some(r) = o.bearing.as_ref().filter(|_| self.bearing.enabled) else { return (None, vec![], None) };
+        let cfg = &self.cfg;
+        let stats = self.baseline.bearing_mut(ch, band);
+        let mut learned = None;
+        if !stats.learned {
+            stats.add(bearing::scores(r));
+            if stats.n >= cfg.learn_windows {
+                stats.learned = true;
+                let fams = Defect::ALL.iter().enumerate().map(|(k, d)| format!("{} {:.1} +- {:.1} dB", d.name(), stats.mean_db[k], stats.sd_db(k))).collect::<Vec<_>>().join(", ");
+                learned = Some(format!("bearing envelope scores learned from {} windows: {fams}", cfg.learn_windows));
+                let st = &mut self.bearing_states[i];
+                if st.level == Level::Learning {
+                    st.level = Level::Normal;
+                }
+            }
+            if self.bearing.absolute_db <= 0.0 {
+                return (None, vec![], learned);
+            }
+        }
+        let base = (stats.learned && learned.is_none()).then(|| stats.clone());
+        let v = bearing::judge(&self.bearing, base.as_ref(), r);
+        let reached = match v.defect {
+            Some(_) if v.danger => Level::Danger,
+            Some(_) => Level::Alert,
+            None => Level::Normal,
+        };
+        let st = &mut self.bearing_states[i];
+        st.recent.push_back(reached);
+        while st.recent.len() > cfg.n {
+            st.recent.pop_front();
+        }
+        let count = |l: Level| st.recent.iter().filter(|&&r| r >= l).count();
+        let target = if count(Level::Danger) >= cfg.m {
+            Level::Danger
+        } else if count(Level::Alert) >= cfg.m {
+            Level::Alert
+        } else {
+            Level::Normal
+        };
+        st.calm = if v.defect.is_none() { st.calm + 1 } else { 0 };
+        let mut out = Vec::new();
+        if target > st.level.max(Level::Normal) {
+            st.level = target;
+            st.calm = 0;
+            let defect = v.defect;
+            let name = defect.map_or("bearing", |d| d.name());
+            let lines = defect.and_then(|d| r.family(d)).map_or(String::new(), |f| f.lines.iter().map(|l| format!("{} {:.1} dB", l.label, l.level_db)).collect::<Vec<_>>().join(", "));
+            let k = defect.and_then(|d| Defect::ALL.iter().position(|&x| x == d)).unwrap_or(0);
+            let (score, threshold) = v.families[k];
+            let message = format!("{ch}: bearing {} at {:.0} rpm: {name} defect: envelope score {score:.1} dB over a threshold of {threshold:.1} dB ({lines}; band {:.0}-{:.0} Hz, kurtosis {:.1})", if target == Level::Danger { "DANGER" } else { "ALERT" }, o.rpm, r.band_lo_hz, r.band_hi_hz, r.kurtosis);
+            out.push(BearingEvent { kind: EventKind::Bearing, level: target, defect, evidence: bearing::evidence(r, &v, base.as_ref()), message });
+        } else if st.level >= Level::Alert && !cfg.latch && st.calm >= cfg.clear_windows {
+            st.level = Level::Normal;
+            st.recent.clear();
+            out.push(BearingEvent { kind: EventKind::Cleared, level: Level::Normal, defect: None, evidence: vec![], message: format!("{ch}: bearing cleared after {} windows without a defect line", cfg.clear_windows) });
+        } else if st.level == Level::Learning {
+            st.level = Level::Normal;
+        }
+        (Some(v), out, learned)
     }
 
     /// Rig-level level with x/y voting: the lower of the two channels' levels (not-OK channels
@@ -463,6 +607,8 @@ impl Tracker {
             ratio: if last.v1.norm() > 0.0 { last.v2.norm() / last.v1.norm() } else { 0.0 },
             fft_2x: last.fft_2x,
             imfs: last.imfs.clone(),
+            defect: None,
+            evidence: vec![],
             message: format!("{x}+{y}: voted {v:?}"),
         })
     }

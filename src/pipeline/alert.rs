@@ -5,7 +5,11 @@
 //!
 //! - `kind`: what happened: `raised` (a level was entered), `cleared`, `not_ok` (the channel's
 //!   data turned bad, its alarms suppressed), `ok` (good again), `learned` (a speed band's
-//!   baseline finished), `failed_window` (a window could not be analysed; channel `*`).
+//!   baseline finished), `failed_window` (a window could not be analysed; channel `*`),
+//!   `bearing` (a bearing defect named: `defect` says which, `evidence` the envelope lines).
+//! - `evidence`: what a raised level rests on, one reading per line (for a crack alert the 2X
+//!   line's excess over its floor, the ridge coherence, FFT and CWT 2X, the deviation); not
+//!   carried by the iceoryx2 payload, like `message`.
 //! - `level`: the channel's alarm level after the event: `learning`, `normal`, `alert`, `danger`.
 //!   A `not_ok` or `ok` event carries the level the channel keeps (a latched danger stays
 //!   danger); only `raised` enters it, which is what the log severity follows.
@@ -15,6 +19,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::ipc::{self, AlertMsg};
+use crate::dsp::bearing::Defect;
 use crate::monitor::{Event, EventKind, Level};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -26,10 +31,11 @@ pub enum AlertKind {
     Ok,
     Learned,
     FailedWindow,
+    Bearing,
 }
 
 impl AlertKind {
-    pub const ALL: [AlertKind; 6] = [AlertKind::Raised, AlertKind::Cleared, AlertKind::NotOk, AlertKind::Ok, AlertKind::Learned, AlertKind::FailedWindow];
+    pub const ALL: [AlertKind; 7] = [AlertKind::Raised, AlertKind::Cleared, AlertKind::NotOk, AlertKind::Ok, AlertKind::Learned, AlertKind::FailedWindow, AlertKind::Bearing];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -39,6 +45,7 @@ impl AlertKind {
             AlertKind::Ok => "ok",
             AlertKind::Learned => "learned",
             AlertKind::FailedWindow => "failed_window",
+            AlertKind::Bearing => "bearing",
         }
     }
 
@@ -51,6 +58,7 @@ impl AlertKind {
             AlertKind::Ok => ipc::kind::OK,
             AlertKind::Learned => ipc::kind::LEARNED,
             AlertKind::FailedWindow => ipc::kind::FAILED_WINDOW,
+            AlertKind::Bearing => ipc::kind::BEARING,
         }
     }
 
@@ -67,6 +75,7 @@ impl From<EventKind> for AlertKind {
             EventKind::NotOk => AlertKind::NotOk,
             EventKind::Ok => AlertKind::Ok,
             EventKind::Learned => AlertKind::Learned,
+            EventKind::Bearing => AlertKind::Bearing,
         }
     }
 }
@@ -135,8 +144,24 @@ pub struct Alert {
     pub fft_2x: f64,
     /// Rotor-band IMFs, from 1.
     pub imfs: Vec<usize>,
+    /// The bearing defect a `bearing` alert names.
+    pub defect: Option<Defect>,
+    /// What a raised level rests on; not carried by the iceoryx2 payload.
+    pub evidence: Vec<String>,
     /// Human-readable; not carried by the iceoryx2 payload (empty when read from it).
     pub message: String,
+}
+
+/// The code in [`AlertMsg::defect`]: 0 none, then [`Defect::ALL`] from 1.
+pub fn defect_code(d: Option<Defect>) -> u8 {
+    d.and_then(|d| Defect::ALL.iter().position(|&x| x == d)).map_or(0, |i| i as u8 + 1)
+}
+
+fn defect_from_code(c: u8) -> Result<Option<Defect>, u8> {
+    match c {
+        0 => Ok(None),
+        _ => Defect::ALL.get(c as usize - 1).copied().map(Some).ok_or(c),
+    }
 }
 
 mod level_serde {
@@ -176,6 +201,8 @@ impl Alert {
             ratio: e.ratio,
             fft_2x: e.fft_2x,
             imfs: e.imfs.iter().map(|k| k + 1).collect(),
+            defect: e.defect,
+            evidence: e.evidence.clone(),
             message: e.message.clone(),
         }
     }
@@ -206,6 +233,8 @@ impl Alert {
             ratio: 0.0,
             fft_2x: 0.0,
             imfs: vec![],
+            defect: None,
+            evidence: vec![],
             message,
         }
     }
@@ -253,7 +282,8 @@ impl Alert {
             kind: self.kind.code(),
             level: level_code(self.level),
             voted: u8::from(self.voted),
-            _pad: [0; 4],
+            defect: defect_code(self.defect),
+            _pad: [0; 3],
             channel: ipc::name_bytes(&self.channel),
             rig: ipc::name_bytes(&self.rig),
         }
@@ -286,6 +316,8 @@ impl Alert {
             ratio: m.ratio,
             fft_2x: m.fft_2x,
             imfs: m.imfs[..(m.imf_count as usize).min(16)].iter().map(|&k| k as usize).collect(),
+            defect: defect_from_code(m.defect).map_err(|c| format!("alert {}: unknown defect code {c}", m.sequence))?,
+            evidence: vec![],
             message: String::new(),
         })
     }
@@ -298,8 +330,8 @@ impl Alert {
     /// warns; a channel that is merely in a latched level when its data comes back does not.
     pub fn log_level(&self) -> u8 {
         match (self.kind, self.level) {
-            (AlertKind::Raised, Level::Danger) => 4,
-            (AlertKind::Raised, _) | (AlertKind::NotOk, _) | (AlertKind::FailedWindow, _) => 3,
+            (AlertKind::Raised | AlertKind::Bearing, Level::Danger) => 4,
+            (AlertKind::Raised | AlertKind::Bearing, _) | (AlertKind::NotOk, _) | (AlertKind::FailedWindow, _) => 3,
             _ => 2,
         }
     }
@@ -321,6 +353,8 @@ impl Alert {
         props.insert("kind".into(), serde_json::json!({"type": "string", "enum": AlertKind::ALL.iter().map(|k| k.name()).collect::<Vec<_>>()}));
         props.insert("level".into(), serde_json::json!({"type": "string", "enum": LEVELS.iter().map(|&l| level_name(l)).collect::<Vec<_>>()}));
         props.insert("imfs".into(), serde_json::json!({"type": "array", "items": {"type": "integer", "minimum": 1}}));
+        props.insert("defect".into(), serde_json::json!({"type": ["string", "null"], "enum": ["outer_race", "inner_race", "rolling_element", "cage", null]}));
+        props.insert("evidence".into(), serde_json::json!({"type": "array", "items": {"type": "string"}}));
         let required: Vec<String> = props.keys().cloned().collect();
         serde_json::json!({"$schema": "https://json-schema.org/draft/2020-12/schema", "title": "rotorwatch.Alert", "type": "object", "properties": props, "required": required, "additionalProperties": false})
     }
@@ -350,6 +384,8 @@ mod tests {
             ratio: 0.25,
             fft_2x: 0.9e-6,
             imfs: vec![3, 4],
+            defect: None,
+            evidence: vec!["2X line 30 dB".into()],
             message: "m".into(),
         }
     }
@@ -359,7 +395,10 @@ mod tests {
         let a = Alert::from_event(3, "rig1", &event(), 99);
         assert_eq!(a.imfs, vec![4, 5], "IMFs from 1");
         let back = Alert::from_msg(&a.to_msg()).unwrap();
-        assert_eq!(back, Alert { message: String::new(), ..a.clone() });
+        assert_eq!(back, Alert { message: String::new(), evidence: vec![], ..a.clone() });
+        let b = Alert::from_event(4, "rig1", &Event { kind: EventKind::Bearing, defect: Some(Defect::InnerRace), ..event() }, 99);
+        assert_eq!(Alert::from_msg(&b.to_msg()).unwrap().defect, Some(Defect::InnerRace));
+        assert_eq!(b.to_json()["defect"], "inner_race");
         let j = a.to_json();
         assert_eq!((j["kind"].as_str(), j["level"].as_str()), (Some("raised"), Some("danger")));
         let parsed: Alert = serde_json::from_value(j.clone()).unwrap();

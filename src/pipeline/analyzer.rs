@@ -14,10 +14,11 @@ use std::time::{Duration, Instant};
 use rustfft::FftPlanner;
 
 use crate::dsp::analysis::{Speed, WindowAnalysis, WindowAnalyzer};
+use crate::dsp::bearing::{BearingReading, EnvelopePlan};
 use crate::dsp::cwt::{frequency_grid, CwtPlan, CwtScratch, Morlet, Padding};
 use crate::dsp::orders::{OrderReading, SpeedSource};
 use crate::ipc::{self, WindowHeader};
-use crate::monitor::{referenced, Observation, Vector};
+use crate::monitor::{referenced, BearingRules, Observation, Vector};
 
 use super::shutdown::Shutdown;
 use super::supervisor::WorkerTable;
@@ -79,31 +80,48 @@ pub fn observation(at: &WindowPlace, a: &WindowAnalysis) -> Observation {
         v2,
         fft_2x: a.fft.get(1).map_or(0.0, |o| o.amplitude),
         coherence_2x: a.cwt.get(1).map_or(0.0, |o| o.coherence),
+        line_db_2x: a.line_db_2x,
+        bearing: None,
         imfs: a.selection.chosen.clone(),
         quality: Ok(()),
     }
 }
 
 fn bad(ch: &str, at: &WindowPlace, speed_rpm: f64, reason: String) -> ChannelResult {
-    let obs = Observation { window_seq: at.seq, start_s: at.start_s, end_s: at.end_s, rpm: speed_rpm, v1: Vector::new(0.0, 0.0), v2: Vector::new(0.0, 0.0), fft_2x: 0.0, coherence_2x: 0.0, imfs: vec![], quality: Err(reason) };
+    let obs = Observation { window_seq: at.seq, start_s: at.start_s, end_s: at.end_s, rpm: speed_rpm, v1: Vector::new(0.0, 0.0), v2: Vector::new(0.0, 0.0), fft_2x: 0.0, coherence_2x: 0.0, line_db_2x: 0.0, bearing: None, imfs: vec![], quality: Err(reason) };
     ChannelResult::of(ch, obs)
 }
 
+/// The bearing analysis of a window for channel `name` when the rules enable it: `plan` is
+/// (re)built for the window's length and rate. One function for the daemon and the studies.
+pub fn bearing_reading(plan: &mut Option<EnvelopePlan>, rules: &BearingRules, name: &str, x: &[f64], rate_hz: f64, speed_hz: f64) -> Option<BearingReading> {
+    if !rules.enabled || speed_hz <= 0.0 || x.len() < 64 {
+        return None;
+    }
+    if plan.as_ref().is_none_or(|p| p.len() != x.len() || p.rate_hz() != rate_hz) {
+        *plan = Some(EnvelopePlan::new(x.len(), rate_hz));
+    }
+    plan.as_mut().map(|p| p.analyze(x, speed_hz, &rules.geometry_of(name).orders()))
+}
+
 /// One worker's analysis state: the window analyzer (sharing the pool's CEEMDAN plan), the CWT
-/// plan of the spectra (rebuilt when the speed moves), and each channel's previous rotor band.
+/// plan of the spectra (rebuilt when the speed moves), the bearing analysis, and each channel's
+/// previous rotor band.
 pub struct Analyzer {
     pub window: WindowAnalyzer,
     pub scalograms: bool,
     /// A channel whose RMS is below this is silent (tracker.silent_rms_m).
     pub silent_rms: f64,
+    pub bearing: BearingRules,
+    envelope: Option<EnvelopePlan>,
     spectra: Option<CwtPlan<f32>>,
     scratch: CwtScratch<f32>,
     previous: Vec<Option<Vec<usize>>>,
 }
 
 impl Analyzer {
-    pub fn new(window: WindowAnalyzer, channels: usize, scalograms: bool, silent_rms: f64) -> Self {
-        Self { window, scalograms, silent_rms, spectra: None, scratch: CwtScratch::default(), previous: vec![None; channels] }
+    pub fn new(window: WindowAnalyzer, channels: usize, scalograms: bool, silent_rms: f64, bearing: BearingRules) -> Self {
+        Self { window, scalograms, silent_rms, bearing, envelope: None, spectra: None, scratch: CwtScratch::default(), previous: vec![None; channels] }
     }
 
     /// Analyses channel `index` (named `name`) of a window.
@@ -137,7 +155,8 @@ impl Analyzer {
                 scal = crate::plot::downsample_rows(&m, SCALOGRAM_ROWS, x.len(), SCALOGRAM_COLS);
             }
         }
-        let obs = observation(at, &a);
+        let mut obs = observation(at, &a);
+        obs.bearing = bearing_reading(&mut self.envelope, &self.bearing, name, x, rate, a.speed_hz);
         ChannelResult { name: name.into(), obs, fft: a.fft, cwt: a.cwt, spectrum_hz: freqs, spectrum_raw: raw, spectrum_band: band, scalogram: scal }
     }
 }
@@ -282,6 +301,7 @@ pub struct PoolSpec {
     pub channels: Vec<String>,
     pub scalograms: bool,
     pub silent_rms: f64,
+    pub bearing: BearingRules,
     pub table: WorkerTable,
     pub shutdown: Shutdown,
     pub tx: tokio::sync::mpsc::UnboundedSender<Outcome>,
@@ -293,7 +313,7 @@ impl PoolSpec {
     pub fn spawn(&self, id: usize, generation: u64, ready: std::sync::mpsc::Sender<usize>) -> std::io::Result<std::thread::JoinHandle<()>> {
         use crate::dsp::{cwt::Morlet, select::SelectConfig};
         let window = WindowAnalyzer::with_plan(self.plan.clone(), self.rate_hz, SelectConfig::default(), Morlet::default()).with_ridge(self.ridge);
-        let analyzer = Analyzer::new(window, self.channels.len(), self.scalograms, self.silent_rms);
+        let analyzer = Analyzer::new(window, self.channels.len(), self.scalograms, self.silent_rms, self.bearing.clone());
         let ctx = WorkerCtx { id, workers: self.workers, generation, rig: self.rig.clone(), analyzer, channels: self.channels.clone(), table: self.table.clone(), shutdown: self.shutdown.clone(), tx: self.tx.clone(), ready };
         std::thread::Builder::new().name(format!("rw-worker{id}")).spawn(move || run(ctx))
     }

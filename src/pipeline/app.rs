@@ -121,7 +121,7 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
     let columns: Vec<String> = chans.iter().map(|c| c.name.clone()).collect();
 
     // Outputs (only now: a failed start leaves no run directory).
-    let tracker = Tracker::new(cfg.tracker.clone(), load_baseline(&spec.baseline_path, cfg.tracker.band_rpm)?);
+    let tracker = Tracker::new(cfg.tracker.clone(), load_baseline(&spec.baseline_path, cfg.tracker.band_rpm)?).with_bearing(cfg.bearing.clone());
     tracing::info!(baseline = %spec.baseline_path.display(), "Baseline: {} learned band(s).", tracker.baseline.learned_bands());
     let (n_workers, threads) = cfg.worker_layout();
     // /dev/shm before the first segment is mapped (see ipc::window_shm_bytes).
@@ -169,7 +169,7 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
     let table = WorkerTable::new(Supervisor::new(n_workers, Duration::from_secs_f64(cfg.workers.stall_timeout_s)));
     let (out_tx, mut out_rx) = mpsc::unbounded_channel::<Outcome>();
     let plan = Arc::new(CeemdanPlan::new(n, settings.ceemdan(threads))?);
-    let pool_spec = PoolSpec { rig: rig.clone(), workers: n_workers, plan, rate_hz: rate, ridge: cfg.analysis.ridge, channels: analysed.clone(), scalograms: cfg.analysis.scalograms, silent_rms: cfg.tracker.silent_rms_m, table: table.clone(), shutdown: shutdown.clone(), tx: out_tx };
+    let pool_spec = PoolSpec { rig: rig.clone(), workers: n_workers, plan, rate_hz: rate, ridge: cfg.analysis.ridge, channels: analysed.clone(), scalograms: cfg.analysis.scalograms, silent_rms: cfg.tracker.silent_rms_m, bearing: cfg.bearing.clone(), table: table.clone(), shutdown: shutdown.clone(), tx: out_tx };
     let mut pool = Pool::start(pool_spec)?;
     tracing::info!(workers = n_workers, threads, channels = ?analysed, samples = n, hop, "Pipeline ready.");
 

@@ -23,7 +23,7 @@ use serde::Serialize;
 use serde_json::json;
 
 use crate::ipc;
-use crate::monitor::{Baseline, Vector};
+use crate::monitor::{Assessment, Baseline, Vector};
 use crate::config::RecordingSection;
 use crate::recording::results::Record;
 
@@ -102,8 +102,19 @@ pub fn schemas() -> Vec<(&'static str, serde_json::Value)> {
             object(
                 "rotorwatch.TrackerRecord",
                 json!({"level": {"type": "string", "enum": levels}, "ok": {"type": "boolean"}, "quality": {"type": ["string", "null"]}, "rpm": num(), "amp_1x": num(), "amp_2x": num(), "phase_2x_deg": num(),
-                    "baseline_2x": opt_num(), "baseline_2x_phase_deg": opt_num(), "deviation": opt_num(), "radius": opt_num(), "fft_2x": num(), "coherence_2x": num(), "line_2x": {"type": "boolean"},
+                    "baseline_2x": opt_num(), "baseline_2x_phase_deg": opt_num(), "deviation": opt_num(), "radius": opt_num(), "fft_2x": num(), "coherence_2x": num(), "line_db_2x": num(), "line_2x": {"type": "boolean"}, "bearing_level": {"type": "string", "enum": levels.clone()},
                     "imfs": {"type": "array", "items": {"type": "integer", "minimum": 1}}, "v1": pair(), "v2": pair()}),
+            ),
+        ),
+        (
+            "rotorwatch.BearingRecord",
+            object(
+                "rotorwatch.BearingRecord",
+                json!({"rpm": num(), "band_lo_hz": num(), "band_hi_hz": num(), "band_kurtosis": num(), "kurtosis": num(), "crest": num(), "comb_db": num(), "ses_df_hz": num(),
+                    "families": {"type": "array", "items": {"type": "object", "properties": {"defect": {"type": "string", "enum": ["outer_race", "inner_race", "rolling_element", "cage"]}, "score_db": num(),
+                        "lines": {"type": "array", "items": {"type": "object", "properties": {"label": {"type": "string"}, "order": num(), "freq_hz": num(), "level_db": num()}}}}}},
+                    "level": {"type": "string", "enum": levels.clone()}, "defect": {"type": ["string", "null"]}, "margin_db": opt_num(), "thresholds_db": {"type": ["array", "null"], "items": opt_num()},
+                    "ses": {"type": ["array", "null"], "items": num()}}),
             ),
         ),
         (
@@ -125,6 +136,25 @@ pub fn schemas() -> Vec<(&'static str, serde_json::Value)> {
         ("rotorwatch.StorageEvent", object("rotorwatch.StorageEvent", json!({"event": {"type": "string", "enum": ["fault", "resumed", "deleted"]}, "kind": {"type": ["string", "null"], "enum": ["raw", "results", null]}, "message": {"type": "string"}, "path": {"type": ["string", "null"]}, "bytes": {"type": ["integer", "null"], "minimum": 0}}))),
         ("rotorwatch.SourceEvent", object("rotorwatch.SourceEvent", json!({"event": {"type": "string", "enum": ["gap", "late", "rejected", "silent", "resumed", "restarted", "overrun", "damaged"]}, "message": {"type": "string"}}))),
     ]
+}
+
+/// A window's `/bearing/<ch>` record: the reading, its verdict, and the squared envelope
+/// spectrum when a defect was seen (what the report plots; kept out of other windows to keep
+/// the files small).
+pub fn bearing_record(rpm: f64, b: &crate::dsp::bearing::BearingReading, a: &Assessment) -> serde_json::Value {
+    let mut rec = to_value(b);
+    let v = a.bearing.as_ref();
+    let seen = v.is_some_and(|v| v.defect.is_some());
+    // Infinite thresholds (not judged) are null in JSON.
+    let thresholds = v.map(|v| v.families.iter().map(|f| f.1.is_finite().then_some(f.1)).collect::<Vec<_>>());
+    let o = rec.as_object_mut().expect("a reading is an object");
+    o.insert("rpm".into(), rpm.into());
+    o.insert("level".into(), level_name(a.bearing_level).into());
+    o.insert("defect".into(), to_value(&v.and_then(|v| v.defect)));
+    o.insert("margin_db".into(), to_value(&v.map(|v| v.margin_db).filter(|m| m.is_finite())));
+    o.insert("thresholds_db".into(), to_value(&thresholds));
+    o.insert("ses".into(), if seen { to_value(&b.ses) } else { serde_json::Value::Null });
+    rec
 }
 
 /// The run's results files (rotating, see [`super::files::ResultFiles`]) and its alert log.
@@ -177,9 +207,12 @@ impl ResultsSink {
                 }
             }
             let rec = json!({"level": level_name(a.level), "ok": a.ok, "quality": obs.quality.as_ref().err(), "rpm": obs.rpm, "amp_1x": obs.v1.norm(), "amp_2x": obs.v2.norm(), "phase_2x_deg": deg(obs.v2),
-                "baseline_2x": a.baseline_2x.map(|b| b.norm()), "baseline_2x_phase_deg": a.baseline_2x.map(deg), "deviation": a.deviation, "radius": a.radius, "fft_2x": obs.fft_2x, "coherence_2x": obs.coherence_2x, "line_2x": a.line_2x, "imfs": imfs,
+                "baseline_2x": a.baseline_2x.map(|b| b.norm()), "baseline_2x_phase_deg": a.baseline_2x.map(deg), "deviation": a.deviation, "radius": a.radius, "fft_2x": obs.fft_2x, "coherence_2x": obs.coherence_2x, "line_db_2x": obs.line_db_2x, "line_2x": a.line_2x, "bearing_level": level_name(a.bearing_level), "imfs": imfs,
                 "v1": [obs.v1.re, obs.v1.im], "v2": [obs.v2.re, obs.v2.im]});
             self.w.write(Record::json("rotorwatch.TrackerRecord", &format!("/tracker/{}", c.name), t, rec));
+            if let Some(b) = &obs.bearing {
+                self.w.write(Record::json("rotorwatch.BearingRecord", &format!("/bearing/{}", c.name), t, bearing_record(obs.rpm, b, a)));
+            }
         }
         let rec = WindowRecord { seq: Some(w.info.seq), status: "done", start_s: w.info.start_s, end_s: w.info.end_s, speed_rpm: w.info.speed_rpm, workers: w.workers.clone(), processing_s: Some(w.processing_s), latency_s: Some(latency_s), reason: None };
         self.record("rotorwatch.WindowRecord", "/windows", t, &rec)

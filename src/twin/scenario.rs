@@ -117,6 +117,8 @@ pub struct BearingDefect {
     pub pulse_ms: f64,
     /// Standard deviation of each pulse's timing, as a fraction of the period.
     pub jitter: f64,
+    /// When the defect appears, s from the start (0: present from the start).
+    pub onset_s: f64,
 }
 
 /// Intermittent impacts on disk 2 (debris or a loose part striking, a light intermittent rub):
@@ -198,7 +200,7 @@ impl Default for Misalignment {
 
 impl Default for BearingDefect {
     fn default() -> Self {
-        Self { enabled: true, impulse_n: 15.0, pulse_ms: 0.25, jitter: 0.02 }
+        Self { enabled: true, impulse_n: 15.0, pulse_ms: 0.25, jitter: 0.02, onset_s: 0.0 }
     }
 }
 
@@ -241,6 +243,7 @@ pub const RANGES: &[KeyRange] = &[
     real("interference.bearing_defect.impulse_n", 0.0, 1e4, "N"),
     real("interference.bearing_defect.pulse_ms", 0.01, 10.0, "ms"),
     real("interference.bearing_defect.jitter", 0.0, 0.49, ""),
+    real("interference.bearing_defect.onset_s", 0.0, 1e9, "s"),
     real("interference.impacts.rate_hz", 0.001, 1000.0, "Hz"),
     real("interference.impacts.force_n", 0.0, 1e5, "N"),
     real("interference.impacts.pulse_ms", 0.01, 100.0, "ms"),

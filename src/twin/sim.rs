@@ -366,7 +366,7 @@ impl Simulator {
             }
         }
         let b = &inter.bearing_defect;
-        if b.enabled && rpm > 1.0 {
+        if b.enabled && rpm > 1.0 && t >= b.onset_s {
             let bc = &c.bearing;
             let bpfo = bc.balls as f64 / 2.0 * rpm / 60.0 * (1.0 - bc.ball_diameter_m / bc.pitch_diameter_m * bc.free_contact_angle_deg.to_radians().cos());
             let period = 1.0 / bpfo;

@@ -1,0 +1,207 @@
+//! Bearing-defect judgement: per channel and speed band, the healthy score of each defect
+//! family's envelope lines ([`crate::dsp::bearing`]), learned with the 2X baseline over the same
+//! windows; a family whose score rises above it names the defect.
+//!
+//! A window reaches the alert level when a family's score exceeds
+//! max(baseline mean + max(sd_factor x SD, rise_db), min_score_db): it rose against this rig's
+//! own healthy envelope, and two of its lines stand clear of the SES floor. Danger when the rise
+//! is twice that. Without a learned baseline only `absolute_db` judges (a family that far above
+//! the floor is a defect whatever the baseline: a bearing damaged before monitoring began). M of
+//! N, latching and clearing follow the tracker's settings. When several families exceed, the
+//! one that exceeds most is named; the alert lists every family's lines against the baseline.
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+
+use crate::dsp::bearing::{BearingGeometry, BearingReading, Defect};
+
+/// The `[bearing]` rules.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct BearingRules {
+    /// Run the bearing analysis and judge it.
+    pub enabled: bool,
+    /// Least rise of a family's score over its healthy mean to count, dB.
+    pub rise_db: f64,
+    /// Rise in units of the learned SD of the family's score.
+    pub sd_factor: f64,
+    /// Least score (a family's second-strongest line over the SES floor) to name a defect, dB.
+    pub min_score_db: f64,
+    /// A score this high names a defect without a baseline (0: never), dB.
+    pub absolute_db: f64,
+    /// The bearing every channel sits on (default: the twin's 7200C, 8 balls of 4.76 mm on a
+    /// 20 mm pitch at 15 deg; the CWRU rig's SKF 6205: balls = 9, ball_diameter_m = 0.00794,
+    /// pitch_diameter_m = 0.03904, contact_angle_deg = 0): rolling elements.
+    pub balls: u32,
+    /// Rolling-element diameter, m.
+    pub ball_diameter_m: f64,
+    /// Pitch diameter, m.
+    pub pitch_diameter_m: f64,
+    /// Contact angle, degrees.
+    pub contact_angle_deg: f64,
+    /// Channels on another bearing: `[bearing.channels.<name>]` with the same four keys.
+    pub channels: BTreeMap<String, BearingGeometry>,
+}
+
+impl Default for BearingRules {
+    fn default() -> Self {
+        let g = BearingGeometry::default();
+        Self { enabled: true, rise_db: 6.0, sd_factor: 4.0, min_score_db: 10.0, absolute_db: 0.0, balls: g.balls, ball_diameter_m: g.ball_diameter_m, pitch_diameter_m: g.pitch_diameter_m, contact_angle_deg: g.contact_angle_deg, channels: BTreeMap::new() }
+    }
+}
+
+impl BearingRules {
+    /// The bearing channel `ch` sits on.
+    pub fn geometry_of(&self, ch: &str) -> BearingGeometry {
+        self.channels.get(ch).cloned().unwrap_or_else(|| self.common())
+    }
+
+    /// The geometry of the `[bearing]` keys.
+    fn common(&self) -> BearingGeometry {
+        BearingGeometry { balls: self.balls, ball_diameter_m: self.ball_diameter_m, pitch_diameter_m: self.pitch_diameter_m, contact_angle_deg: self.contact_angle_deg }
+    }
+
+    /// `Err((key, value, reason))` for keys that disagree.
+    pub fn validate(&self) -> Result<(), (String, String, String)> {
+        let named = |p: &str, e: (String, String, String)| (format!("{p}.{}", e.0), e.1, e.2);
+        self.common().validate().map_err(|e| named("bearing", e))?;
+        for (ch, g) in &self.channels {
+            g.validate().map_err(|e| named(&format!("bearing.channels.{ch}"), e))?;
+        }
+        Ok(())
+    }
+}
+
+/// Healthy statistics of the families' scores in one band (Welford), in [`Defect::ALL`] order.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct BearingStats {
+    pub n: usize,
+    pub learned: bool,
+    pub mean_db: [f64; 4],
+    pub m2_db: [f64; 4],
+}
+
+impl BearingStats {
+    pub fn add(&mut self, scores: [f64; 4]) {
+        self.n += 1;
+        let k = self.n as f64;
+        for (i, &s) in scores.iter().enumerate() {
+            let d = s - self.mean_db[i];
+            self.mean_db[i] += d / k;
+            self.m2_db[i] += d * (s - self.mean_db[i]);
+        }
+    }
+
+    /// Sample SD of family `i`'s score, dB.
+    pub fn sd_db(&self, i: usize) -> f64 {
+        if self.n < 2 {
+            0.0
+        } else {
+            (self.m2_db[i].max(0.0) / (self.n - 1) as f64).sqrt()
+        }
+    }
+}
+
+/// The scores of a reading in [`Defect::ALL`] order.
+pub fn scores(r: &BearingReading) -> [f64; 4] {
+    Defect::ALL.map(|d| r.family(d).map_or(0.0, |f| f.score_db))
+}
+
+/// One window's bearing verdict on a channel.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct BearingVerdict {
+    /// The family that exceeds its threshold most, if any.
+    pub defect: Option<Defect>,
+    /// Its score minus its threshold, dB (negative: inside).
+    pub margin_db: f64,
+    /// Danger: the rise is twice the alert threshold's.
+    pub danger: bool,
+    /// Per family: (score, threshold) in dB, [`Defect::ALL`] order; threshold infinite when not
+    /// judged.
+    pub families: [(f64, f64); 4],
+}
+
+/// Judges a reading against the band's statistics (None: not learned).
+pub fn judge(rules: &BearingRules, stats: Option<&BearingStats>, r: &BearingReading) -> BearingVerdict {
+    let s = scores(r);
+    let mut families = [(0.0, f64::INFINITY); 4];
+    let mut best: Option<(Defect, f64, bool)> = None;
+    for (i, d) in Defect::ALL.into_iter().enumerate() {
+        let (threshold, rise_base) = match stats.filter(|b| b.learned) {
+            Some(b) => {
+                let t = (b.mean_db[i] + (rules.sd_factor * b.sd_db(i)).max(rules.rise_db)).max(rules.min_score_db);
+                (t, b.mean_db[i])
+            }
+            None if rules.absolute_db > 0.0 => (rules.absolute_db.max(rules.min_score_db), 0.0),
+            None => (f64::INFINITY, 0.0),
+        };
+        families[i] = (s[i], threshold);
+        let margin = s[i] - threshold;
+        if margin > 0.0 && best.is_none_or(|b| margin > b.1) {
+            let danger = s[i] - rise_base > 2.0 * (threshold - rise_base);
+            best = Some((d, margin, danger));
+        }
+    }
+    let margin_db = best.map_or_else(|| families.iter().map(|(s, t)| s - t).fold(f64::NEG_INFINITY, f64::max), |b| b.1);
+    BearingVerdict { defect: best.map(|b| b.0), margin_db, danger: best.is_some_and(|b| b.2), families }
+}
+
+/// The evidence lines of a verdict: each judged family's lines and score against its threshold.
+pub fn evidence(r: &BearingReading, v: &BearingVerdict, stats: Option<&BearingStats>) -> Vec<String> {
+    let mut out = vec![format!("envelope band {:.0}-{:.0} Hz (spectral kurtosis {:.2}), kurtosis {:.2}, crest factor {:.2}, cage comb {:.1} dB", r.band_lo_hz, r.band_hi_hz, r.band_kurtosis, r.kurtosis, r.crest, r.comb_db)];
+    for (i, f) in r.families.iter().enumerate() {
+        let lines = f.lines.iter().map(|l| format!("{} {:.1} Hz {:.1} dB", l.label, l.freq_hz, l.level_db)).collect::<Vec<_>>().join(", ");
+        let base = stats.filter(|b| b.learned).map_or("no baseline".to_string(), |b| format!("baseline {:.1} +- {:.1} dB", b.mean_db[i], b.sd_db(i)));
+        let (score, t) = v.families[i];
+        out.push(format!("{}: score {score:.1} dB (threshold {}; {base}): {lines}", f.defect.name(), if t.is_finite() { format!("{t:.1} dB") } else { "none".into() }));
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dsp::bearing::FamilyReading;
+
+    fn reading(s: [f64; 4]) -> BearingReading {
+        BearingReading { band_lo_hz: 1000.0, band_hi_hz: 2000.0, band_kurtosis: 0.1, kurtosis: 3.0, crest: 3.5, comb_db: 4.0, families: Defect::ALL.iter().zip(s).map(|(&defect, score_db)| FamilyReading { defect, score_db, lines: vec![] }).collect(), ses: vec![], ses_df_hz: 0.25 }
+    }
+
+    #[test]
+    fn welford_matches_the_two_pass_statistics() {
+        let xs = [[3.0, 4.0, 1.0, 0.0], [5.0, 2.0, 1.5, 0.5], [4.0, 3.0, 0.5, 0.2], [6.5, 3.5, 1.0, 0.1]];
+        let mut st = BearingStats::default();
+        for x in xs {
+            st.add(x);
+        }
+        for i in 0..4 {
+            let v: Vec<f64> = xs.iter().map(|x| x[i]).collect();
+            let m = v.iter().sum::<f64>() / 4.0;
+            let sd = (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / 3.0).sqrt();
+            assert!((st.mean_db[i] - m).abs() < 1e-12 && (st.sd_db(i) - sd).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn a_family_that_rises_past_its_threshold_is_named() {
+        let rules = BearingRules::default();
+        let mut st = BearingStats::default();
+        for k in 0..8 {
+            st.add([4.0 + 0.1 * k as f64, 3.0, 2.0, 1.0]);
+        }
+        st.learned = true;
+        // Inside: 4.35 + max(4 SD, 6) < 10 dB floor, so 9.9 is not a defect.
+        assert_eq!(judge(&rules, Some(&st), &reading([9.9, 3.0, 2.0, 1.0])).defect, None);
+        let v = judge(&rules, Some(&st), &reading([12.0, 3.0, 15.0, 1.0]));
+        assert_eq!(v.defect, Some(Defect::RollingElement), "{v:?}");
+        assert!(!v.danger);
+        assert!(judge(&rules, Some(&st), &reading([4.0, 3.0, 30.0, 1.0])).danger);
+        // Not learned: no verdict unless absolute_db is set.
+        assert_eq!(judge(&rules, None, &reading([40.0, 3.0, 2.0, 1.0])).defect, None);
+        let abs = BearingRules { absolute_db: 25.0, ..rules };
+        assert_eq!(judge(&abs, None, &reading([40.0, 3.0, 2.0, 1.0])).defect, Some(Defect::OuterRace));
+        let e = evidence(&reading([40.0, 3.0, 2.0, 1.0]), &judge(&abs, None, &reading([40.0, 3.0, 2.0, 1.0])), None);
+        assert!(e[1].contains("outer race: score 40.0 dB (threshold 25.0 dB; no baseline)"), "{e:?}");
+    }
+}
