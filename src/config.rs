@@ -474,7 +474,7 @@ pub mod extremes {
             ("tracker.m", v) => vec![("tracker.n", v.max(3.0))],
             ("tracker.n", v) if v < 2.0 => vec![("tracker.m", v.max(1.0))],
             ("bearing.ball_diameter_m", v) => vec![("bearing.pitch_diameter_m", (2.0 * v).max(1e-3))],
-            ("bearing.pitch_diameter_m", v) => vec![("bearing.ball_diameter_m", 0.25 * v)],
+            ("bearing.pitch_diameter_m", v) => vec![("bearing.ball_diameter_m", (0.25 * v).min(1.0))],
             // One worker: the plans of one per core would outgrow the memory limit on a big host.
             ("analysis.ensemble", _) => vec![("workers.count", 1.0)],
             _ => vec![],

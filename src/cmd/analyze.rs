@@ -91,7 +91,7 @@ fn orders_json(o: &[OrderReading]) -> Value {
     Value::Array(o.iter().map(|r| json!({"order": r.order, "freq_hz": r.freq_hz, "amplitude": r.amplitude, "phase_deg": r.phase_deg})).collect())
 }
 
-fn window_json(w: usize, start_s: f64, a: &WindowAnalysis, b: &BearingReading) -> Value {
+fn window_json(w: usize, start_s: f64, a: &WindowAnalysis, b: &Option<BearingReading>) -> Value {
     let imfs: Vec<Value> = a
         .selection
         .imfs
@@ -139,7 +139,8 @@ pub fn run(a: AnalyzeArgs) -> Result<()> {
     let mut analyzer = WindowAnalyzer::new(n, rate, cfg, SelectConfig::default(), a.wavelet)?.with_ridge(a.ridge);
     let mut results = Vec::with_capacity(windows);
     let mut bearings = Vec::with_capacity(windows);
-    let mut envelope = EnvelopePlan::new(n, rate);
+    // The bearing analysis needs 64 samples a window at least.
+    let mut envelope = (n >= 64).then(|| EnvelopePlan::new(n, rate));
     let defect_orders = a.bearing.orders();
     let mut previous: Option<Vec<usize>> = None;
     let progress = super::Progress::new(windows, "window");
@@ -149,7 +150,7 @@ pub fn run(a: AnalyzeArgs) -> Result<()> {
             .analyze(seg, speed, previous.as_deref())
             .with_context(|| format!("{}: window {w} ({:.3}-{:.3} s)", a.input.file.display(), (w * n) as f64 / rate, ((w + 1) * n) as f64 / rate))?;
         previous = Some(r.selection.chosen.clone());
-        bearings.push(envelope.analyze(seg, r.speed_hz, &defect_orders));
+        bearings.push(envelope.as_mut().map(|p| p.analyze(seg, r.speed_hz, &defect_orders)));
         results.push(r);
         progress.step();
     }
@@ -164,7 +165,9 @@ pub fn run(a: AnalyzeArgs) -> Result<()> {
     } else {
         for (w, (r, b)) in results.iter().zip(&bearings).enumerate() {
             print_window(w, w as f64 * len_s, len_s, r, &a.units);
-            print_bearing(b, r.line_db_2x);
+            if let Some(b) = b {
+                print_bearing(b, r.line_db_2x);
+            }
         }
     }
     let fmin = (0.25 * results[0].speed_hz).max(1.0);

@@ -194,11 +194,9 @@ pub fn run(a: ReportArgs) -> Result<()> {
                 let defect = b["defect"].as_str().unwrap_or("");
                 let family = rec["families"].as_array().into_iter().flatten().find(|f| f["defect"] == defect);
                 let lines: Vec<&serde_json::Value> = family.and_then(|f| f["lines"].as_array()).into_iter().flatten().collect();
-                let mut series = vec![Series { label: "squared envelope spectrum".into(), points, color: plot::BLUE_ }];
-                for l in &lines {
-                    let x = l["order"].as_f64().unwrap_or(0.0);
-                    series.push(Series { label: String::new(), points: vec![(x, 0.0), (x, top)], color: plot::RED_ });
-                }
+                // The defect orders first, so the spectrum draws over them.
+                let mut series: Vec<Series> = lines.iter().map(|l| l["order"].as_f64().unwrap_or(0.0)).map(|x| Series { label: String::new(), points: vec![(x, 0.0), (x, top)], color: plot::ORANGE_ }).collect();
+                series.push(Series { label: "squared envelope spectrum".into(), points, color: plot::BLUE_ });
                 let markers = lines.iter().map(|l| {
                     let x = l["freq_hz"].as_f64().unwrap_or(0.0) / f1;
                     let y = ses.get((x * f1 / df).round() as usize).copied().unwrap_or(0.0);
@@ -207,7 +205,7 @@ pub fn run(a: ReportArgs) -> Result<()> {
                 let file = "envelope.png".to_string();
                 let title = format!("{ch}: envelope spectrum at {:.0} s, {} defect (band {:.0}-{:.0} Hz)", end_s, defect.replace('_', " "), rec["band_lo_hz"].as_f64().unwrap_or(0.0), rec["band_hi_hz"].as_f64().unwrap_or(0.0));
                 plot::line_chart_png(&a.out.join(&file), &LineChart { title: &title, x_desc: "order of the shaft speed", y_desc: "modulation (of the mean squared envelope)", series, markers, x_range: None, y_range: Some((0.0, top * 1.1)), equal_axes: false })?;
-                figures.push((file, format!("{ch}: squared envelope spectrum of the first bearing alert's window; red lines are the {} defect orders, dots the peaks read there with their level over the local floor", defect.replace('_', " "))));
+                figures.push((file, format!("{ch}: squared envelope spectrum of the first bearing alert's window; orange lines are the {} defect orders, dots the peaks read there with their level over the local floor", defect.replace('_', " "))));
             }
         }
     }

@@ -377,7 +377,9 @@ fn read_family(defect: Defect, lines: &[(String, f64)], ses: &[f64], df: f64, f1
         let (a, b) = (((f - tol) / df).floor().max(1.0) as usize, ((f + tol) / df).ceil() as usize);
         let half = (0.3 * f1).max(10.0 * df);
         let (fa, fb) = (((f - half) / df).floor().max(1.0) as usize, ((f + half) / df).ceil() as usize);
-        if fb >= ses.len() || a > b {
+        // A line past the SES's end, or whose slip tolerance reaches past its floor's span (a
+        // high order), is not read.
+        if fb >= ses.len() || b >= fb || a > b {
             continue;
         }
         // Shaft harmonics sit at known frequencies (the speed is measured) and defect lines slip
@@ -509,6 +511,24 @@ mod tests {
         // Nothing but the modulation and its second harmonic.
         let others = ses.iter().enumerate().filter(|&(j, _)| j != k && j != 2 * k && j > 0).map(|(_, v)| *v).fold(0.0, f64::max);
         assert!(others < 1e-6, "{others}");
+    }
+
+    /// Geometries at the ends of the documented ranges, speeds from crawl to fast, short and
+    /// long windows: a reading (perhaps with nothing read), never a panic.
+    #[test]
+    fn extreme_geometries_and_speeds_read_without_panicking() {
+        let mut rng = Rng::new(5);
+        for n in [1024, 32768] {
+            let x: Vec<f64> = (0..n).map(|_| rng.gaussian()).collect();
+            let mut plan = EnvelopePlan::new(n, RATE);
+            for (balls, d, pd, a) in [(3, 1e-4, 1e-3, 0.0), (200, 4.76e-3, 20e-3, 80.0), (8, 0.99, 1.0, 15.0), (9, 7.94e-3, 39.04e-3, 0.0)] {
+                let g = BearingGeometry { balls, ball_diameter_m: d, pitch_diameter_m: pd, contact_angle_deg: a }.orders();
+                for f1 in [0.5, 16.7, 50.0, 200.0] {
+                    let r = plan.analyze(&x, f1, &g);
+                    assert!(r.families.iter().all(|f| f.score_db.is_finite()) && r.kurtosis.is_finite(), "{balls} balls at {f1} Hz: {r:?}");
+                }
+            }
+        }
     }
 
     /// The same window twice gives the same reading (scratch reused).

@@ -222,3 +222,58 @@ proptest! {
         }
     }
 }
+
+fn with_bearing(o: Observation, outer_db: f64) -> Observation {
+    use crate::dsp::bearing::{BearingReading, Defect, FamilyReading};
+    let families = Defect::ALL.iter().map(|&defect| FamilyReading { defect, score_db: if defect == Defect::OuterRace { outer_db } else { 5.0 }, lines: vec![] }).collect();
+    Observation { bearing: Some(BearingReading { band_lo_hz: 1000.0, band_hi_hz: 2000.0, band_kurtosis: 0.1, kurtosis: 3.0, crest: 3.5, comb_db: 5.0, families, ses: vec![], ses_df_hz: 0.25 }), ..o }
+}
+
+/// The bearing level is learned with the 2X baseline, raised by M of N windows whose outer-race
+/// score exceeds its threshold, named, and independent of the 2X level; reset clears it.
+#[test]
+fn a_rising_outer_race_family_raises_one_bearing_event_and_leaves_the_2x_alone() {
+    let cfg = TrackerConfig::default();
+    let mut t = Tracker::new(cfg.clone(), Baseline::new(cfg.band_rpm));
+    let mut ev = Vec::new();
+    for k in 0..cfg.learn_windows {
+        let j = 0.01e-6 * ((k as f64) * 1.7).sin();
+        t.observe("x", &with_bearing(obs(k as u64, Vector::new(0.7e-6 + j, 0.1e-6 - j)), 6.0 + 0.3 * (k % 3) as f64), &mut ev);
+    }
+    let learned: Vec<_> = ev.iter().filter(|e| e.kind == EventKind::Learned).collect();
+    assert_eq!(learned.len(), 1, "one learned event carries both baselines: {ev:?}");
+    assert!(learned[0].message.contains("bearing envelope scores learned"), "{}", learned[0].message);
+    ev.clear();
+    // Inside the threshold (about 6.3 + 6 = 12.3 dB): nothing.
+    t.observe("x", &with_bearing(obs(20, Vector::new(0.7e-6, 0.1e-6)), 11.0), &mut ev);
+    assert!(ev.is_empty(), "{ev:?}");
+    for k in 21..24 {
+        t.observe("x", &with_bearing(obs(k, Vector::new(0.7e-6, 0.1e-6)), 17.0), &mut ev);
+    }
+    let bearing: Vec<_> = ev.iter().filter(|e| e.kind == EventKind::Bearing).collect();
+    assert_eq!(bearing.len(), 1, "{ev:?}");
+    assert_eq!((bearing[0].defect, bearing[0].level, bearing[0].window_seq), (Some(crate::dsp::bearing::Defect::OuterRace), Level::Alert, 22));
+    assert!(!bearing[0].evidence.is_empty());
+    assert_eq!((t.level("x"), t.bearing_level("x")), (Some(Level::Normal), Some(Level::Alert)));
+    assert!(!ev.iter().any(|e| e.kind == EventKind::Raised), "a bearing defect is not a 2X change: {ev:?}");
+    let cleared = t.reset();
+    assert!(cleared.iter().any(|e| e.message.contains("bearing")), "{cleared:?}");
+    assert_eq!(t.bearing_level("x"), Some(Level::Normal));
+}
+
+/// A 2X outside the region whose line does not stand above its spectral floor is not judged.
+#[test]
+fn a_2x_that_is_not_a_line_over_its_floor_is_not_judged() {
+    let mut t = learned(TrackerConfig::default());
+    let mut ev = Vec::new();
+    for k in 0..3 {
+        let a = t.observe("x", &Observation { line_db_2x: 4.0, ..obs(100 + k, Vector::new(-0.6e-6, -0.1e-6)) }, &mut ev);
+        assert!(!a.line_2x);
+    }
+    assert!(!ev.iter().any(|e| e.kind == EventKind::Raised), "{ev:?}");
+    for k in 3..6 {
+        t.observe("x", &obs(100 + k, Vector::new(-0.6e-6, -0.1e-6)), &mut ev);
+    }
+    let raised = ev.iter().find(|e| e.kind == EventKind::Raised).expect("a line outside the region raises");
+    assert!(raised.evidence[0].starts_with("2X line 30.0 dB"), "{:?}", raised.evidence);
+}

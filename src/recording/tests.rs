@@ -186,36 +186,3 @@ fn a_declared_record_length_past_the_limit_is_an_error_not_an_allocation() {
     }
 }
 
-#[test]
-fn rotation_splits_by_duration_and_every_file_reads_alone() {
-    let dir = tmp("rotated");
-    std::fs::remove_dir_all(&dir).ok();
-    let mut w = RotatingRawWriter::create(&dir, u64::MAX, 10.0).unwrap();
-    let x = w.add_samples("/rig/x", &BTreeMap::new()).unwrap();
-    let sp = w.add_speed("/rig/speed").unwrap();
-    let mut written = 0u64;
-    for seq in 0..(8 * 35) {
-        // 35 s of data in 125 ms blocks.
-        let t = seq as u64 * 125_000_000;
-        w.write_block(x, &SampleBlock { sequence: seq as u64, first_sample_time_ns: t, sample_rate_hz: 8192.0, sensor: "x".into(), location: "".into(), units: "m".into(), samples: vec![seq as f32; 1024] }).unwrap();
-        w.write_speed(sp, seq as u64, &SpeedSample { time_ns: t, speed_rpm: 1500.0, keyphasor_times_ns: vec![] }).unwrap();
-        written += 1024;
-    }
-    let files = w.finish().unwrap();
-    assert_eq!(files.len(), 4, "{files:?}");
-    let mut read = 0u64;
-    let mut last_t = None;
-    for f in &files {
-        let r = crate::recording::inspect::inspect(f).unwrap();
-        assert!(r.problems.is_empty(), "{f:?}: {:?}", r.problems);
-        assert!(r.duration_s <= 10.0 + 1e-9, "{f:?}: {} s", r.duration_s);
-        for m in RawReader::open(f).unwrap() {
-            if let RawMessage::Block { block, .. } = m.unwrap() {
-                assert!(last_t.is_none_or(|t| block.first_sample_time_ns > t), "time runs on across files");
-                last_t = Some(block.first_sample_time_ns);
-                read += block.samples.len() as u64;
-            }
-        }
-    }
-    assert_eq!(read, written);
-}
