@@ -473,8 +473,8 @@ pub mod extremes {
             ("window.ring_capacity_s", v) if v < 8.0 => vec![("window.length_s", v / 2.0), ("window.hop_s", v / 2.0)],
             ("tracker.m", v) => vec![("tracker.n", v.max(3.0))],
             ("tracker.n", v) if v < 2.0 => vec![("tracker.m", v.max(1.0))],
-            ("bearing.ball_diameter_m", v) => vec![("bearing.pitch_diameter_m", (2.0 * v).max(1e-3))],
-            ("bearing.pitch_diameter_m", v) => vec![("bearing.ball_diameter_m", (0.25 * v).min(1.0))],
+            ("bearing.ball_diameter_m", v) if v.is_finite() => vec![("bearing.pitch_diameter_m", (2.0 * v).clamp(1e-3, 10.0))],
+            ("bearing.pitch_diameter_m", v) if v.is_finite() => vec![("bearing.ball_diameter_m", (0.25 * v).clamp(1e-4, 1.0))],
             // One worker: the plans of one per core would outgrow the memory limit on a big host.
             ("analysis.ensemble", _) => vec![("workers.count", 1.0)],
             _ => vec![],

@@ -249,6 +249,22 @@ impl ChannelState {
     fn new() -> Self {
         Self { level: Level::Learning, ok: true, recent: VecDeque::new(), calm: 0 }
     }
+
+    /// Records the level a window reached on its own; returns the level M of the last N reach.
+    fn m_of_n(&mut self, reached: Level, m: usize, n: usize) -> Level {
+        self.recent.push_back(reached);
+        while self.recent.len() > n {
+            self.recent.pop_front();
+        }
+        let count = |l: Level| self.recent.iter().filter(|&&r| r >= l).count();
+        if count(Level::Danger) >= m {
+            Level::Danger
+        } else if count(Level::Alert) >= m {
+            Level::Alert
+        } else {
+            Level::Normal
+        }
+    }
 }
 
 /// The tracker of one rig: baseline and alarm state per channel.
@@ -467,18 +483,7 @@ impl Tracker {
         if st.level == Level::Learning {
             st.level = Level::Normal;
         }
-        st.recent.push_back(reached);
-        while st.recent.len() > cfg.n {
-            st.recent.pop_front();
-        }
-        let count = |l: Level| st.recent.iter().filter(|&&r| r >= l).count();
-        let target = if count(Level::Danger) >= cfg.m {
-            Level::Danger
-        } else if count(Level::Alert) >= cfg.m {
-            Level::Alert
-        } else {
-            Level::Normal
-        };
+        let target = st.m_of_n(reached, cfg.m, cfg.n);
         st.calm = if q <= cfg.hysteresis { st.calm + 1 } else { 0 };
         if target > st.level {
             st.level = target;
@@ -542,18 +547,7 @@ impl Tracker {
             None => Level::Normal,
         };
         let st = &mut self.bearing_states[i];
-        st.recent.push_back(reached);
-        while st.recent.len() > cfg.n {
-            st.recent.pop_front();
-        }
-        let count = |l: Level| st.recent.iter().filter(|&&r| r >= l).count();
-        let target = if count(Level::Danger) >= cfg.m {
-            Level::Danger
-        } else if count(Level::Alert) >= cfg.m {
-            Level::Alert
-        } else {
-            Level::Normal
-        };
+        let target = st.m_of_n(reached, cfg.m, cfg.n);
         st.calm = if v.defect.is_none() { st.calm + 1 } else { 0 };
         let mut out = Vec::new();
         if target > st.level.max(Level::Normal) {
