@@ -74,6 +74,11 @@ fn live_daemon(cfg: &Path, r: &str, d: &Path) -> (Child, PathBuf) {
 }
 
 /// `rotorwatch run --config CFG --replay REC --pace max` into `out`, baseline `base`.
+/// The arguments of `run` on a twin scenario at full speed.
+fn scenario_run(cfg: &Path, scenario: &Path, rig: &str, out: &Path, base: &Path) -> Vec<String> {
+    ["run", "--config", cfg.to_str().unwrap(), "--scenario", scenario.to_str().unwrap(), "--pace", "max", "--rig", rig, "--out", out.to_str().unwrap(), "--baseline", base.to_str().unwrap()].map(String::from).to_vec()
+}
+
 fn run_replay(cfg: &Path, rec: &Path, rig: &str, out: &Path, base: &Path) -> String {
     ok(&bin().args(["run", "--config", cfg.to_str().unwrap(), "--replay", rec.to_str().unwrap(), "--pace", "max", "--rig", rig, "--out", out.to_str().unwrap(), "--baseline", base.to_str().unwrap()]).output().unwrap())
 }
@@ -262,9 +267,7 @@ fn kill9_then_restart_cleans_up_and_keeps_the_baseline() {
     let sc = short_scenario(&d, 120.0, 1000.0);
     let r = rig("k9");
     let base = d.join("b.json");
-    let args = |out: &str| {
-        vec!["run".to_string(), "--config".into(), cfg.to_str().unwrap().into(), "--scenario".into(), sc.to_str().unwrap().into(), "--pace".into(), "max".into(), "--rig".into(), r.clone(), "--out".into(), d.join(out).to_str().unwrap().into(), "--baseline".into(), base.to_str().unwrap().into()]
-    };
+    let args = |out: &str| scenario_run(&cfg, &sc, &r, &d.join(out), &base);
     let mut first = bin().args(args("first")).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
     // Wait until the saved baseline holds both channels' learned band, then kill -9.
     let t0 = Instant::now();
@@ -614,7 +617,7 @@ fn twin_bearing_defect_is_named_and_a_crack_beside_it_is_still_found() {
     let scenario = |name: &str| common::root().join("config/scenarios").join(name);
     let run = |name: &str, out: &str| {
         let out = d.join(out);
-        ok(&bin().args(["run", "--config", cfg.to_str().unwrap(), "--scenario", scenario(name).to_str().unwrap(), "--pace", "max", "--rig", &r, "--out", out.to_str().unwrap(), "--baseline", d.join(format!("{name}.json")).to_str().unwrap()]).output().unwrap());
+        ok(&bin().args(scenario_run(&cfg, &scenario(name), &r, &out, &d.join(format!("{name}.json")))).output().unwrap());
         alerts(&out.to_path_buf())
     };
     let a = run("bearing_outer_2000.toml", "outer");
@@ -1182,9 +1185,7 @@ fn kill9_during_baseline_saves_never_leaves_an_unloadable_baseline_and_a_failed_
     let sc = short_scenario(&d, 60.0, 1000.0);
     let r = rig("k9s");
     let base = d.join("bases/b.json");
-    let args = |out: &str| {
-        vec!["run".to_string(), "--config".into(), cfg.to_str().unwrap().into(), "--scenario".into(), sc.to_str().unwrap().into(), "--pace".into(), "max".into(), "--rig".into(), r.clone(), "--out".into(), d.join(out).to_str().unwrap().into(), "--baseline".into(), base.to_str().unwrap().into()]
-    };
+    let args = |out: &str| scenario_run(&cfg, &sc, &r, &d.join(out), &base);
     let mut rng = common::Rng(7);
     for k in 0..6 {
         let mut child = bin().args(args(&format!("k{k}"))).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
