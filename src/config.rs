@@ -24,6 +24,8 @@ pub struct DaemonConfig {
     pub tracker: TrackerConfig,
     /// Bearing-defect analysis and its judgement (see `monitor::bearing`).
     pub bearing: crate::monitor::BearingRules,
+    /// Machine state, run-ups and coast-downs (see `monitor::transient`).
+    pub transient: crate::monitor::transient::TransientConfig,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -210,7 +212,7 @@ pub struct WorkersSection {
 
 impl Default for DaemonConfig {
     fn default() -> Self {
-        Self { daemon: DaemonSection::default(), source: SourceSection::default(), window: WindowSection::default(), analysis: AnalysisSection::default(), workers: WorkersSection::default(), recording: RecordingSection::default(), tracker: TrackerConfig::default(), bearing: crate::monitor::BearingRules::default() }
+        Self { transient: Default::default(), daemon: DaemonSection::default(), source: SourceSection::default(), window: WindowSection::default(), analysis: AnalysisSection::default(), workers: WorkersSection::default(), recording: RecordingSection::default(), tracker: TrackerConfig::default(), bearing: crate::monitor::BearingRules::default() }
     }
 }
 
@@ -327,6 +329,18 @@ pub const RANGES: &[KeyRange] = &[
     real("bearing.ball_diameter_m", 1e-4, 1.0, "m"),
     real("bearing.pitch_diameter_m", 1e-3, 10.0, "m"),
     real("bearing.contact_angle_deg", 0.0, 80.0, "deg"),
+    real("transient.stopped_rpm", 0.0, 10000.0, "rpm"),
+    real("transient.slow_roll_rpm", 1.0, 20000.0, "rpm"),
+    real("transient.transient_rpm_per_s", 0.01, 10000.0, "rpm/s"),
+    real("transient.steady_rpm_per_s", 0.0, 10000.0, "rpm/s"),
+    real("transient.bin_rpm", 1.0, 1000.0, "rpm"),
+    real("transient.min_span_rpm", 0.0, 100000.0, "rpm"),
+    real("transient.rel_tolerance", 0.0, 10.0, ""),
+    real("transient.abs_tolerance_m", 0.0, 1e-3, "m"),
+    real("transient.sigma", 0.0, 100.0, ""),
+    int("transient.depart_bins", 1, 1000),
+    real("transient.danger_factor", 1.01, 100.0, ""),
+    real("transient.first_critical_rpm", 0.0, 200000.0, "rpm"),
 ];
 
 /// Largest window the shared-memory layout carries, samples per channel.
@@ -424,6 +438,9 @@ impl DaemonConfig {
         if let Err((key, value, reason)) = self.tracker.validate() {
             return bad(&key, value, &reason);
         }
+        if let Err((key, value, reason)) = self.transient.validate() {
+            return bad(&key, value, &reason);
+        }
         if let Err((key, value, reason)) = self.bearing.validate() {
             return bad(&key, value, &reason);
         }
@@ -477,6 +494,10 @@ pub mod extremes {
             ("bearing.pitch_diameter_m", v) if v.is_finite() => vec![("bearing.ball_diameter_m", (0.25 * v).clamp(1e-4, 1.0))],
             // One worker: the plans of one per core would outgrow the memory limit on a big host.
             ("analysis.ensemble", _) => vec![("workers.count", 1.0)],
+            ("transient.stopped_rpm", v) if v.is_finite() => vec![("transient.slow_roll_rpm", (v + 1.0).clamp(600.0, 20000.0))],
+            ("transient.slow_roll_rpm", v) if v.is_finite() => vec![("transient.stopped_rpm", (0.5 * v).clamp(0.0, 60.0))],
+            ("transient.steady_rpm_per_s", v) if v.is_finite() => vec![("transient.transient_rpm_per_s", v.clamp(5.0, 10000.0))],
+            ("transient.transient_rpm_per_s", v) if v.is_finite() => vec![("transient.steady_rpm_per_s", v.clamp(0.0, 2.0))],
             _ => vec![],
         }
     }

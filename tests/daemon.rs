@@ -417,19 +417,36 @@ fn the_daemon_runs_at_both_ends_of_every_documented_range() {
     let d = dir("extremes");
     let (_, rec) = simulated(&d, 10.0, 1000.0);
     let base = "[analysis]\nensemble = 20\nscalograms = false\n[workers]\ncount = 1\n";
-    let cases: Vec<(String, f64, bool)> = rotorwatch::config::RANGES.iter().flat_map(|r| [(r.key.to_string(), r.min, r.integer), (r.key.to_string(), r.max, r.integer)]).collect();
+    // Each key at each end on its own, except the sections whose keys only judge transients
+    // (this steady replay has none): all of a section's keys at one end together, one run per
+    // end (check-config and the unit tests take each alone).
+    let grouped = ["transient."];
+    let ranges = rotorwatch::config::RANGES;
+    let mut cases: Vec<(String, f64, String)> = ranges.iter().filter(|r| !grouped.iter().any(|g| r.key.starts_with(g))).flat_map(|r| [r.min, r.max].map(|v| (r.key.to_string(), v, rotorwatch::config::extremes::with_key(base, r.key, v, r.integer)))).collect();
+    for g in grouped {
+        for max in [false, true] {
+            let mut t: toml::Table = toml::from_str(base).unwrap();
+            for r in ranges.iter().filter(|r| r.key.starts_with(g)) {
+                let v = if max { r.max } else { r.min };
+                let (section, name) = r.key.split_once('.').unwrap();
+                let value = if r.integer { toml::Value::Integer(v as i64) } else { toml::Value::Float(v) };
+                t.entry(section).or_insert_with(|| toml::Value::Table(toml::Table::new())).as_table_mut().unwrap().insert(name.into(), value);
+            }
+            cases.push((format!("{g}* at their {}", if max { "maxima" } else { "minima" }), if max { 1.0 } else { 0.0 }, toml::to_string(&t).unwrap()));
+        }
+    }
     let next = std::sync::atomic::AtomicUsize::new(0);
     let failures = std::sync::Mutex::new(Vec::new());
     std::thread::scope(|s| {
         for _ in 0..2 {
             s.spawn(|| loop {
                 let i = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
-                let Some((key, v, integer)) = cases.get(i) else { break };
+                let Some((key, v, text)) = cases.get(i) else { break };
                 let c = d.join(format!("c{i}"));
                 std::fs::create_dir_all(&c).unwrap();
                 let cfg = c.join("cfg.toml");
                 // With a key at an end, the light base's own value of it gives way.
-                std::fs::write(&cfg, rotorwatch::config::extremes::with_key(base, key, *v, *integer)).unwrap();
+                std::fs::write(&cfg, text).unwrap();
                 let check = bin().args(["check-config", cfg.to_str().unwrap()]).output().unwrap();
                 if !check.status.success() {
                     failures.lock().unwrap().push(format!("{key} = {v}: check-config refuses: {}", String::from_utf8_lossy(&check.stderr)));

@@ -9,6 +9,7 @@
 //! - [`select`]: automatic rotor-band (IMF) selection.
 //! - [`analysis`]: one window end to end (decompose, select, read orders).
 //! - [`bearing`]: bearing-defect orders, kurtogram band, squared envelope spectrum.
+//! - [`transient`]: order tracking per revolution against the keyphasor, speed bins.
 //! - [`resample`]: band-limited resampling by any ratio (Kaiser-windowed sinc, 90 dB stopband).
 //! - [`stats`], [`rng`], [`synth`]: statistics, seeded noise, synthetic test signals.
 
@@ -25,6 +26,7 @@ pub mod select;
 pub mod spline;
 pub mod stats;
 pub mod synth;
+pub mod transient;
 
 #[cfg(test)]
 mod tests_decomposition;

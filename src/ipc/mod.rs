@@ -142,6 +142,8 @@ pub mod kind {
     pub const LEARNED: u8 = 5;
     pub const FAILED_WINDOW: u8 = 6;
     pub const BEARING: u8 = 7;
+    pub const LEARNING: u8 = 8;
+    pub const TRANSIENT: u8 = 9;
 }
 
 /// Alert levels ([`AlertMsg::level`]).

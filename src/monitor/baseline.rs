@@ -1,6 +1,12 @@
 //! The healthy baseline: per channel and speed band, running means of the 1X and 2X vectors and
-//! the 2X scatter matrix, and the bearing families' envelope scores; saved as versioned JSON so
-//! a restart keeps what was learned.
+//! the 2X scatter matrix, and the bearing families' envelope scores; per channel and direction
+//! the healthy run-up and coast-down; saved as versioned JSON so a restart keeps what was
+//! learned.
+//!
+//! A speed band is centred on the speed it was first seen at and keyed by that centre (rpm): a
+//! window belongs to the nearest band centre within half a band width, else it starts a new band
+//! at its own speed. A rig held at 2000 +- 3 rpm thus learns one band, where fixed band edges at
+//! multiples of the width would split it in two half-learned ones.
 
 use std::collections::BTreeMap;
 
@@ -10,10 +16,11 @@ use serde::{Deserialize, Serialize};
 pub type Vector = nalgebra::Complex<f64>;
 
 pub const FORMAT: &str = "rotorwatch-baseline";
-/// Version 2 adds the 2X scatter matrix, version 3 the bearing scores; version 1 files
-/// (isotropic scatter only) and version 2 files (no bearing scores: those bands relearn them)
-/// still load.
-pub const VERSION: u32 = 3;
+/// Version 2 adds the 2X scatter matrix, version 3 the bearing scores, version 4 centred bands
+/// (keys are band centres in rpm, before: band indices rpm / band_rpm) and the transients;
+/// version 1 files (isotropic scatter only), version 2 files (no bearing scores: those bands
+/// relearn them) and version 3 files still load, their band indices turned into centres.
+pub const VERSION: u32 = 4;
 
 /// Statistics of one band (Welford running mean and scatter of the 2X vector).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -90,11 +97,14 @@ pub struct Baseline {
     pub format: String,
     pub version: u32,
     pub band_rpm: f64,
-    /// channel -> band index (rpm / band_rpm) -> stats.
+    /// channel -> band centre, rpm -> stats.
     pub channels: BTreeMap<String, BTreeMap<i64, BandStats>>,
-    /// channel -> band index -> bearing families' scores (version 3).
+    /// channel -> band centre -> bearing families' scores (version 3).
     #[serde(default)]
     pub bearing: BTreeMap<String, BTreeMap<i64, super::bearing::BearingStats>>,
+    /// channel -> direction -> the healthy transient (version 4).
+    #[serde(default)]
+    pub transients: BTreeMap<String, BTreeMap<super::transient::Direction, super::transient::TransientRecord>>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -109,11 +119,19 @@ pub enum BaselineError {
 
 impl Baseline {
     pub fn new(band_rpm: f64) -> Self {
-        Self { format: FORMAT.into(), version: VERSION, band_rpm, channels: BTreeMap::new(), bearing: BTreeMap::new() }
+        Self { format: FORMAT.into(), version: VERSION, band_rpm, channels: BTreeMap::new(), bearing: BTreeMap::new(), transients: BTreeMap::new() }
     }
 
-    pub fn band_of(&self, rpm: f64, band_rpm: f64) -> i64 {
-        (rpm / band_rpm).floor() as i64
+    /// The band of channel `ch` a window at `rpm` belongs to: the nearest band centre within
+    /// half a band width, else a new band centred on `rpm` (rounded to 1 rpm).
+    pub fn band_of(&self, ch: &str, rpm: f64) -> i64 {
+        let near = self.channels.get(ch).and_then(|m| m.keys().map(|&k| (k, (k as f64 - rpm).abs())).filter(|&(_, d)| d <= 0.5 * self.band_rpm).min_by(|a, b| a.1.total_cmp(&b.1)));
+        near.map_or(rpm.round() as i64, |(k, _)| k)
+    }
+
+    /// Centres of the learned bands of `ch`, rpm (ascending).
+    pub fn learned_centres(&self, ch: &str) -> Vec<i64> {
+        self.channels.get(ch).map_or(vec![], |m| m.iter().filter(|(_, s)| s.learned).map(|(&k, _)| k).collect())
     }
 
     pub fn bearing_mut(&mut self, ch: &str, band: i64) -> &mut super::bearing::BearingStats {
@@ -145,6 +163,16 @@ impl Baseline {
             // Version 1 kept only the total scatter: take it as isotropic.
             for st in b.channels.values_mut().flat_map(|m| m.values_mut()) {
                 st.cov2 = [0.5 * st.m2, 0.0, 0.5 * st.m2];
+            }
+        }
+        if b.version < 4 {
+            // Band index k covered [k, k + 1) x band_rpm: its centre.
+            let centre = |k: i64| ((k as f64 + 0.5) * band_rpm).round() as i64;
+            for m in b.channels.values_mut() {
+                *m = std::mem::take(m).into_iter().map(|(k, v)| (centre(k), v)).collect();
+            }
+            for m in b.bearing.values_mut() {
+                *m = std::mem::take(m).into_iter().map(|(k, v)| (centre(k), v)).collect();
             }
         }
         b.version = VERSION;

@@ -32,6 +32,7 @@
 
 pub mod baseline;
 pub mod bearing;
+pub mod transient;
 
 use std::collections::VecDeque;
 
@@ -207,6 +208,10 @@ pub enum EventKind {
     Ok,
     /// The baseline of a speed band finished learning.
     Learned,
+    /// A speed without a learned band: its band starts learning.
+    Learning,
+    /// A run-up or coast-down departed from the healthy one.
+    Transient,
     /// A bearing defect was named (its level raised to alert or danger).
     Bearing,
 }
@@ -300,6 +305,34 @@ fn deg(v: Vector) -> f64 {
     v.im.atan2(v.re).to_degrees()
 }
 
+/// The event of channel `ch`'s observation `o`.
+#[allow(clippy::too_many_arguments)]
+fn event_of(ch: &str, o: &Observation, kind: EventKind, level: Level, dev: f64, radius: f64, base: Option<Vector>, message: String) -> Event {
+    Event {
+        channel: ch.to_string(),
+        kind,
+        level,
+        voted: false,
+        window_seq: o.window_seq,
+        start_s: o.start_s,
+        end_s: o.end_s,
+        rpm: o.rpm,
+        amp_1x: o.v1.norm(),
+        amp_2x: o.v2.norm(),
+        phase_2x_deg: deg(o.v2),
+        baseline_2x: base.map_or(0.0, |b| b.norm()),
+        baseline_2x_phase_deg: base.map_or(0.0, deg),
+        deviation: dev,
+        radius,
+        ratio: if o.v1.norm() > 0.0 { o.v2.norm() / o.v1.norm() } else { 0.0 },
+        fft_2x: o.fft_2x,
+        imfs: o.imfs.clone(),
+        defect: None,
+        evidence: vec![],
+        message,
+    }
+}
+
 impl Tracker {
     pub fn new(cfg: TrackerConfig, baseline: Baseline) -> Self {
         Self { cfg, bearing: BearingRules::default(), baseline, channels: Vec::new(), bearing_states: Vec::new(), voted: Level::Learning }
@@ -381,50 +414,56 @@ impl Tracker {
         out
     }
 
-    /// Judges one channel's observation; returns its assessment and pushes events.
-    pub fn observe(&mut self, ch: &str, o: &Observation, events: &mut Vec<Event>) -> Assessment {
-        let cfg = self.cfg.clone();
-        let i = self.state(ch);
-        let ev = |kind, level, dev: f64, radius: f64, base: Option<Vector>, message: String| Event {
-            channel: ch.to_string(),
-            kind,
-            level,
-            voted: false,
-            window_seq: o.window_seq,
-            start_s: o.start_s,
-            end_s: o.end_s,
-            rpm: o.rpm,
-            amp_1x: o.v1.norm(),
-            amp_2x: o.v2.norm(),
-            phase_2x_deg: deg(o.v2),
-            baseline_2x: base.map_or(0.0, |b| b.norm()),
-            baseline_2x_phase_deg: base.map_or(0.0, deg),
-            deviation: dev,
-            radius,
-            ratio: if o.v1.norm() > 0.0 { o.v2.norm() / o.v1.norm() } else { 0.0 },
-            fft_2x: o.fft_2x,
-            imfs: o.imfs.clone(),
-            defect: None,
-            evidence: vec![],
-            message,
-        };
-        // Bad data: not-OK, alarms suppressed (the level is kept but not judged).
+    /// Applies a window's data quality: bad data turns the channel not-OK (alarms suppressed, the
+    /// level kept) and returns its assessment; good data after bad turns it OK again.
+    fn quality(&mut self, i: usize, ch: &str, o: &Observation, events: &mut Vec<Event>) -> Option<Assessment> {
         if let Err(reason) = &o.quality {
             let st = &mut self.channels[i].1;
             if st.ok {
                 st.ok = false;
-                events.push(ev(EventKind::NotOk, st.level, 0.0, 0.0, None, format!("{ch}: not OK ({reason}); alarms suppressed")));
+                events.push(event_of(ch, o, EventKind::NotOk, st.level, 0.0, 0.0, None, format!("{ch}: not OK ({reason}); alarms suppressed")));
             }
-            let level = st.level;
-            let bearing_level = self.bearing_states[i].level;
-            return Assessment { level, ok: false, deviation: None, radius: None, baseline_2x: None, line_2x: true, bearing: None, bearing_level };
+            return Some(Assessment { level: st.level, ok: false, deviation: None, radius: None, baseline_2x: None, line_2x: true, bearing: None, bearing_level: self.bearing_states[i].level });
         }
         if !self.channels[i].1.ok {
             self.channels[i].1.ok = true;
             let level = self.channels[i].1.level;
-            events.push(ev(EventKind::Ok, level, 0.0, 0.0, None, format!("{ch}: data OK again")));
+            events.push(event_of(ch, o, EventKind::Ok, level, 0.0, 0.0, None, format!("{ch}: data OK again")));
         }
-        let band = self.baseline.band_of(o.rpm, cfg.band_rpm);
+        None
+    }
+
+    /// A window the speed bands do not judge (the machine is not steady): its data quality
+    /// still turns the channel not-OK or OK; nothing is learned or judged.
+    pub fn hold(&mut self, ch: &str, o: &Observation, events: &mut Vec<Event>) -> Assessment {
+        let i = self.state(ch);
+        if let Some(a) = self.quality(i, ch, o, events) {
+            return a;
+        }
+        let st = &self.channels[i].1;
+        Assessment { level: st.level, ok: true, deviation: None, radius: None, baseline_2x: None, line_2x: true, bearing: None, bearing_level: self.bearing_states[i].level }
+    }
+
+    /// Judges one channel's observation; returns its assessment and pushes events.
+    pub fn observe(&mut self, ch: &str, o: &Observation, events: &mut Vec<Event>) -> Assessment {
+        let cfg = self.cfg.clone();
+        let i = self.state(ch);
+        let ev = |kind, level, dev: f64, radius: f64, base: Option<Vector>, message: String| event_of(ch, o, kind, level, dev, radius, base, message);
+        if let Some(a) = self.quality(i, ch, o, events) {
+            return a;
+        }
+        let band = self.baseline.band_of(ch, o.rpm);
+        if !self.baseline.channels.get(ch).is_some_and(|m| m.contains_key(&band)) {
+            // A speed without a band: say so once, as it starts learning.
+            let centres = self.baseline.learned_centres(ch);
+            let half = 0.5 * cfg.band_rpm;
+            let range = match (centres.first(), centres.last()) {
+                (Some(&lo), Some(&hi)) => format!("outside the learned range {:.0}-{:.0} rpm", lo as f64 - half, hi as f64 + half),
+                _ => "no band learned yet".to_string(),
+            };
+            let st = &self.channels[i].1;
+            events.push(ev(EventKind::Learning, if st.level >= Level::Alert { st.level } else { Level::Learning }, 0.0, 0.0, None, format!("{ch}: no baseline for {:.0} rpm ({range}): learning the band {:.0}-{:.0} rpm from {} windows", o.rpm, band as f64 - half, band as f64 + half, cfg.learn_windows)));
+        }
         let (bearing, bearing_events, bearing_learned) = self.judge_bearing(i, ch, o, band);
         for b in bearing_events {
             events.push(Event { defect: b.defect, evidence: b.evidence, ..ev(b.kind, b.level, 0.0, 0.0, None, b.message) });
@@ -441,7 +480,7 @@ impl Tracker {
                     st.level = Level::Normal;
                 }
                 let bearing = bearing_learned.map_or(String::new(), |b| format!("; {b}"));
-                events.push(ev(EventKind::Learned, Level::Normal, 0.0, 0.0, Some(m2), format!("{ch}: baseline learned for {:.0}-{:.0} rpm from {} windows: 2X {:.3} um at {:.0} deg, scatter SD {:.3} um along {:.0} deg and {:.3} um across{bearing}", band as f64 * cfg.band_rpm, (band + 1) as f64 * cfg.band_rpm, cfg.learn_windows, m2.norm() * 1e6, deg(m2), ax.sd_major * 1e6, deg(ax.major), ax.sd_minor * 1e6)));
+                events.push(ev(EventKind::Learned, Level::Normal, 0.0, 0.0, Some(m2), format!("{ch}: baseline learned for {:.0}-{:.0} rpm from {} windows: 2X {:.3} um at {:.0} deg, scatter SD {:.3} um along {:.0} deg and {:.3} um across{bearing}", band as f64 - 0.5 * cfg.band_rpm, band as f64 + 0.5 * cfg.band_rpm, cfg.learn_windows, m2.norm() * 1e6, deg(m2), ax.sd_major * 1e6, deg(ax.major), ax.sd_minor * 1e6)));
             }
             let st = &self.channels[i].1;
             let level = if st.level >= Level::Alert { st.level } else { Level::Learning };

@@ -167,11 +167,13 @@ fn ellipse_follows_the_learned_scatter_and_a_circle_does_not() {
 }
 
 #[test]
-fn version_1_baselines_load_as_isotropic() {
+fn version_1_baselines_load_as_isotropic_with_their_bands_centred() {
     let text = r#"{"format": "rotorwatch-baseline", "version": 1, "band_rpm": 50.0, "channels": {"x": {"40": {"n": 8, "learned": true, "mean1": [1e-6, 0.0], "mean2": [5e-7, 0.0], "m2": 7e-14}}}}"#;
     let b = Baseline::from_json(text, "old.json", 50.0).unwrap();
-    let ax = b.channels["x"][&40].scatter_axes();
+    // Band index 40 of 50 rpm (2000-2050 rpm) is the band centred at 2025 rpm.
+    let ax = b.channels["x"][&2025].scatter_axes();
     assert_eq!(b.version, baseline::VERSION);
+    assert_eq!((b.band_of("x", 2049.0), b.band_of("x", 2001.0), b.band_of("x", 1999.0), b.band_of("x", 2051.0)), (2025, 2025, 1999, 2051));
     // The RMS distance of 0.1 um splits evenly over the two axes.
     assert!((ax.sd_major - ax.sd_minor).abs() < 1e-15 && (ax.sd_major - 1e-7 / 2f64.sqrt()).abs() < 1e-12, "{ax:?}");
 }

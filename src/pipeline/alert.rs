@@ -6,7 +6,10 @@
 //! - `kind`: what happened: `raised` (a level was entered), `cleared`, `not_ok` (the channel's
 //!   data turned bad, its alarms suppressed), `ok` (good again), `learned` (a speed band's
 //!   baseline finished), `failed_window` (a window could not be analysed; channel `*`),
-//!   `bearing` (a bearing defect named: `defect` says which, `evidence` the envelope lines).
+//!   `bearing` (a bearing defect named: `defect` says which, `evidence` the envelope lines),
+//!   `learning` (a steady speed without a learned band: its band starts learning),
+//!   `transient` (a run-up or coast-down departed from the healthy one: `rpm` is where it
+//!   departs most near half the first critical, or most overall; `message` names both speeds).
 //! - `evidence`: what a raised level rests on, one reading per line (for a crack alert the 2X
 //!   line's excess over its floor, the ridge coherence, FFT and CWT 2X, the deviation); not
 //!   carried by the iceoryx2 payload, like `message`.
@@ -32,10 +35,12 @@ pub enum AlertKind {
     Learned,
     FailedWindow,
     Bearing,
+    Learning,
+    Transient,
 }
 
 impl AlertKind {
-    pub const ALL: [AlertKind; 7] = [AlertKind::Raised, AlertKind::Cleared, AlertKind::NotOk, AlertKind::Ok, AlertKind::Learned, AlertKind::FailedWindow, AlertKind::Bearing];
+    pub const ALL: [AlertKind; 9] = [AlertKind::Raised, AlertKind::Cleared, AlertKind::NotOk, AlertKind::Ok, AlertKind::Learned, AlertKind::FailedWindow, AlertKind::Bearing, AlertKind::Learning, AlertKind::Transient];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -46,6 +51,8 @@ impl AlertKind {
             AlertKind::Learned => "learned",
             AlertKind::FailedWindow => "failed_window",
             AlertKind::Bearing => "bearing",
+            AlertKind::Learning => "learning",
+            AlertKind::Transient => "transient",
         }
     }
 
@@ -59,6 +66,8 @@ impl AlertKind {
             AlertKind::Learned => ipc::kind::LEARNED,
             AlertKind::FailedWindow => ipc::kind::FAILED_WINDOW,
             AlertKind::Bearing => ipc::kind::BEARING,
+            AlertKind::Learning => ipc::kind::LEARNING,
+            AlertKind::Transient => ipc::kind::TRANSIENT,
         }
     }
 
@@ -76,6 +85,8 @@ impl From<EventKind> for AlertKind {
             EventKind::Ok => AlertKind::Ok,
             EventKind::Learned => AlertKind::Learned,
             EventKind::Bearing => AlertKind::Bearing,
+            EventKind::Learning => AlertKind::Learning,
+            EventKind::Transient => AlertKind::Transient,
         }
     }
 }
@@ -330,8 +341,8 @@ impl Alert {
     /// warns; a channel that is merely in a latched level when its data comes back does not.
     pub fn log_level(&self) -> u8 {
         match (self.kind, self.level) {
-            (AlertKind::Raised | AlertKind::Bearing, Level::Danger) => 4,
-            (AlertKind::Raised | AlertKind::Bearing, _) | (AlertKind::NotOk, _) | (AlertKind::FailedWindow, _) => 3,
+            (AlertKind::Raised | AlertKind::Bearing | AlertKind::Transient, Level::Danger) => 4,
+            (AlertKind::Raised | AlertKind::Bearing | AlertKind::Transient, _) | (AlertKind::NotOk, _) | (AlertKind::FailedWindow, _) => 3,
             _ => 2,
         }
     }

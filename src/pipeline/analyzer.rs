@@ -17,6 +17,7 @@ use crate::dsp::analysis::{Speed, WindowAnalysis, WindowAnalyzer};
 use crate::dsp::bearing::{BearingReading, EnvelopePlan};
 use crate::dsp::cwt::{frequency_grid, CwtPlan, CwtScratch, Morlet, Padding};
 use crate::dsp::orders::{OrderReading, SpeedSource};
+use crate::dsp::transient::Revolution;
 use crate::ipc::{self, WindowHeader};
 use crate::monitor::{referenced, BearingRules, Observation, Vector};
 
@@ -39,12 +40,15 @@ pub struct ChannelResult {
     pub spectrum_band: Vec<f64>,
     /// Rotor-band scalogram [rows, cols], rows ascending in frequency.
     pub scalogram: Vec<f32>,
+    /// The raw channel's 1X-3X per whole revolution between the window's keyphasor marks (the
+    /// transient analysis; empty without marks).
+    pub revolutions: Vec<Revolution>,
 }
 
 impl ChannelResult {
     /// The result of an observation alone (no orders or spectra to record).
     pub fn of(name: &str, obs: Observation) -> Self {
-        Self { name: name.into(), obs, fft: vec![], cwt: vec![], spectrum_hz: vec![], spectrum_raw: vec![], spectrum_band: vec![], scalogram: vec![] }
+        Self { name: name.into(), obs, fft: vec![], cwt: vec![], spectrum_hz: vec![], spectrum_raw: vec![], spectrum_band: vec![], scalogram: vec![], revolutions: vec![] }
     }
 }
 
@@ -90,6 +94,16 @@ pub fn observation(at: &WindowPlace, a: &WindowAnalysis) -> Observation {
 fn bad(ch: &str, at: &WindowPlace, speed_rpm: f64, reason: String) -> ChannelResult {
     let obs = Observation { window_seq: at.seq, start_s: at.start_s, end_s: at.end_s, rpm: speed_rpm, v1: Vector::new(0.0, 0.0), v2: Vector::new(0.0, 0.0), fft_2x: 0.0, coherence_2x: 0.0, line_db_2x: 0.0, bearing: None, imfs: vec![], quality: Err(reason) };
     ChannelResult::of(ch, obs)
+}
+
+/// The revolutions of a window's channel `x` between its keyphasor marks.
+pub fn revolutions_of(x: &[f64], rate_hz: f64, at: &WindowPlace) -> Vec<Revolution> {
+    // Marks in samples from x[0]; the window's centre is x.len() / 2 samples in.
+    let half = x.len() as f64 / 2.0;
+    let marks: Vec<f64> = at.marks.iter().map(|&m| (m as i128 - at.centre_ns as i128) as f64 * 1e-9 * rate_hz + half).collect();
+    let mut out = Vec::new();
+    crate::dsp::transient::revolutions(x, rate_hz, &marks, &mut out);
+    out
 }
 
 /// The bearing analysis of a window for channel `name` when the rules enable it: `plan` is
@@ -157,7 +171,8 @@ impl Analyzer {
         }
         let mut obs = observation(at, &a);
         obs.bearing = bearing_reading(&mut self.envelope, &self.bearing, name, x, rate, a.speed_hz);
-        ChannelResult { name: name.into(), obs, fft: a.fft, cwt: a.cwt, spectrum_hz: freqs, spectrum_raw: raw, spectrum_band: band, scalogram: scal }
+        let revolutions = revolutions_of(x, rate, at);
+        ChannelResult { name: name.into(), obs, fft: a.fft, cwt: a.cwt, spectrum_hz: freqs, spectrum_raw: raw, spectrum_band: band, scalogram: scal, revolutions }
     }
 }
 

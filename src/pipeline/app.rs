@@ -174,7 +174,7 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
     tracing::info!(workers = n_workers, threads, channels = ?analysed, samples = n, hop, "Pipeline ready.");
 
     let mut windower = Windower::new(chans.len(), rate, n, hop, ipc::MAX_FRAME_SAMPLES.max(cfg.source.frame_samples));
-    let mut track = Track::new(tracker, &rig, analysed);
+    let mut track = Track::new(tracker, &rig, analysed).with_transients(cfg.transient.clone());
     let (mut held, mut windows, mut out) = (VecDeque::<Window>::new(), Vec::new(), Vec::new());
     let (mut source_open, mut drain_until) = (true, None::<Instant>);
     let (mut last_counters, mut last_save, mut last_budget) = (Instant::now(), Instant::now(), Instant::now());
@@ -194,7 +194,7 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
                 Admit::Publish => {
                     let seq = dispatcher.publish(&w)?;
                     outputs.published(seq);
-                    let info = WindowInfo { seq, start_s: (w.start_ns - w.source_start_ns) as f64 * 1e-9, end_s: (w.end_ns() - w.source_start_ns) as f64 * 1e-9, end_ns: w.end_ns(), speed_rpm: w.speed_rpm };
+                    let info = WindowInfo { seq, start_s: (w.start_ns - w.source_start_ns) as f64 * 1e-9, end_s: (w.end_ns() - w.source_start_ns) as f64 * 1e-9, end_ns: w.end_ns(), speed_rpm: w.speed_rpm, slope_rpm_per_s: w.speed_slope() };
                     track.step(TrackInput::Published(info), unix_ns(), &mut out);
                 }
             }
@@ -202,7 +202,7 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
         let origin = windower.source_start_ns().unwrap_or(0);
         for t in out.drain(..) {
             if let super::track::Tracked::Alert(a) = &t {
-                if a.kind == super::alert::AlertKind::Raised {
+                if matches!(a.kind, super::alert::AlertKind::Raised | super::alert::AlertKind::Transient) {
                     let at = |s: f64| origin + (s.max(0.0) * 1e9) as u64;
                     capture.keep(at(a.start_s).saturating_sub((rec.pre_alert_s * 1e9) as u64), at(a.end_s) + (rec.post_alert_s * 1e9) as u64);
                 }
@@ -286,6 +286,12 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
         }
     }
 
+    // A transient still open at the end is finished with the run.
+    track.finish(unix_ns(), &mut out);
+    let origin = windower.source_start_ns().unwrap_or(0);
+    for t in out.drain(..) {
+        outputs.emit(t, origin)?;
+    }
     // Drain: workers leave, the source ends, the files are finished, the baseline saved.
     shutdown.advance(Phase::Stopped);
     pool.join().await;

@@ -7,7 +7,11 @@
 //! - `/orders/<ch>`, `/spectrum/<ch>`, `/scalogram/<ch>` (see the results writer);
 //! - `/tracker/<ch>` (`rotorwatch.TrackerRecord`): every window's observation (1X and 2X vectors
 //!   `v1`, `v2` as [re, im], m, exactly what the tracker judged) and assessment of the channel;
-//! - `/windows` (`rotorwatch.WindowRecord`): every window's fate (done, failed, dropped);
+//! - `/windows` (`rotorwatch.WindowRecord`): every window's fate (done, failed, dropped) and
+//!   the machine state over it;
+//! - `/transient/<ch>` (`rotorwatch.TransientRecord`): each finished run-up or coast-down: its
+//!   1X/2X/3X vectors per speed bin (the Bode and polar data), slow-roll vectors, and the
+//!   verdict against the healthy transient when it was judged;
 //! - `/counters` (`rotorwatch.Counters`): throughput, latency, drops, source faults;
 //! - `/source` (`rotorwatch.SourceEvent`): what the source reported (gaps, late or rejected
 //!   frames, a silent or restarted live publisher, a damaged recording);
@@ -33,6 +37,9 @@ use super::alert::{level_name, Alert, LEVELS};
 use super::analyzer::{SCALOGRAM_COLS, SCALOGRAM_ROWS};
 use super::track::{TrackedWindow, WindowInfo};
 
+/// How a transient record's vectors read (also in every record).
+pub const TRANSIENT_CONVENTION: &str = "v1, v2, v3: the 1X, 2X, 3X vector [re, im] of a speed bin, amplitude 0-pk in the channel's units, phase arg(v) in x = |v| cos(k theta + arg v) with theta the shaft angle from the keyphasor mark (the phase lag is -arg(v)); sd_2x: RMS scatter of the bin's revolutions' 2X about their mean";
+
 /// One window's record on `/windows`.
 #[derive(Debug, Clone, Serialize)]
 pub struct WindowRecord {
@@ -41,6 +48,9 @@ pub struct WindowRecord {
     pub start_s: f64,
     pub end_s: f64,
     pub speed_rpm: f64,
+    /// Machine state (`stopped`, `slow_roll`, `run_up`, `coast_down`, `steady`); null when the
+    /// window was not judged.
+    pub state: Option<&'static str>,
     pub workers: Vec<usize>,
     pub processing_s: Option<f64>,
     pub latency_s: Option<f64>,
@@ -121,7 +131,7 @@ pub fn schemas() -> Vec<(&'static str, serde_json::Value)> {
             "rotorwatch.WindowRecord",
             object(
                 "rotorwatch.WindowRecord",
-                json!({"seq": {"type": ["integer", "null"], "minimum": 0}, "status": {"type": "string", "enum": ["done", "failed", "dropped"]}, "start_s": num(), "end_s": num(), "speed_rpm": num(),
+                json!({"seq": {"type": ["integer", "null"], "minimum": 0}, "status": {"type": "string", "enum": ["done", "failed", "dropped"]}, "start_s": num(), "end_s": num(), "speed_rpm": num(), "state": {"type": ["string", "null"], "enum": ["stopped", "slow_roll", "run_up", "coast_down", "steady", null]},
                     "workers": {"type": "array", "items": count()}, "processing_s": opt_num(), "latency_s": opt_num(), "reason": {"type": ["string", "null"]}}),
             ),
         ),
@@ -131,6 +141,16 @@ pub fn schemas() -> Vec<(&'static str, serde_json::Value)> {
                 "rotorwatch.Counters",
                 json!({"windows_in": count(), "windows_out": count(), "windows_failed": count(), "windows_dropped": count(), "alerts": count(), "source_overrun_frames": count(), "gaps": count(), "late_frames": count(), "rejected_frames": count(),
                     "processing_s_p50": num(), "processing_s_max": num(), "latency_s_p50": num(), "latency_s_p95": num(), "real_time_factor": num()}),
+            ),
+        ),
+        (
+            "rotorwatch.TransientRecord",
+            object(
+                "rotorwatch.TransientRecord",
+                json!({"channel": {"type": "string"}, "direction": {"type": "string", "enum": ["run_up", "coast_down"]}, "start_s": num(), "end_s": num(), "bin_rpm": num(),
+                    "slow_roll": {"type": ["array", "null"], "items": pair(), "minItems": 3, "maxItems": 3},
+                    "bins": {"type": "array", "items": object("bin", json!({"rpm": num(), "revolutions": count(), "v1": pair(), "v2": pair(), "v3": pair(), "sd_2x": num()}))},
+                    "verdict": {"type": ["object", "null"]}, "convention": {"type": "string"}}),
             ),
         ),
         ("rotorwatch.StorageEvent", object("rotorwatch.StorageEvent", json!({"event": {"type": "string", "enum": ["fault", "resumed", "deleted"]}, "kind": {"type": ["string", "null"], "enum": ["raw", "results", null]}, "message": {"type": "string"}, "path": {"type": ["string", "null"]}, "bytes": {"type": ["integer", "null"], "minimum": 0}}))),
@@ -214,17 +234,26 @@ impl ResultsSink {
                 self.w.write(Record::json("rotorwatch.BearingRecord", &format!("/bearing/{}", c.name), t, bearing_record(obs.rpm, b, a)));
             }
         }
-        let rec = WindowRecord { seq: Some(w.info.seq), status: "done", start_s: w.info.start_s, end_s: w.info.end_s, speed_rpm: w.info.speed_rpm, workers: w.workers.clone(), processing_s: Some(w.processing_s), latency_s: Some(latency_s), reason: None };
+        let rec = WindowRecord { seq: Some(w.info.seq), status: "done", start_s: w.info.start_s, end_s: w.info.end_s, speed_rpm: w.info.speed_rpm, state: Some(w.state.name()), workers: w.workers.clone(), processing_s: Some(w.processing_s), latency_s: Some(latency_s), reason: None };
         self.record("rotorwatch.WindowRecord", "/windows", t, &rec)
     }
 
+    /// A finished transient on `/transient/<ch>`, logged at its end (`time_ns`).
+    pub fn transient(&mut self, rec: &crate::monitor::transient::TransientRecord, verdict: Option<&crate::monitor::transient::TransientVerdict>, time_ns: u64) {
+        let mut v = to_value(rec);
+        let o = v.as_object_mut().expect("a record is an object");
+        o.insert("verdict".into(), to_value(&verdict));
+        o.insert("convention".into(), TRANSIENT_CONVENTION.into());
+        self.w.write(Record::json("rotorwatch.TransientRecord", &format!("/transient/{}", rec.channel), time_ns, v));
+    }
+
     pub fn failed(&mut self, info: &WindowInfo, reason: &str) -> Result<()> {
-        let rec = WindowRecord { seq: Some(info.seq), status: "failed", start_s: info.start_s, end_s: info.end_s, speed_rpm: info.speed_rpm, workers: vec![], processing_s: None, latency_s: None, reason: Some(reason.into()) };
+        let rec = WindowRecord { seq: Some(info.seq), status: "failed", start_s: info.start_s, end_s: info.end_s, speed_rpm: info.speed_rpm, state: None, workers: vec![], processing_s: None, latency_s: None, reason: Some(reason.into()) };
         self.record("rotorwatch.WindowRecord", "/windows", info.end_ns, &rec)
     }
 
     pub fn dropped(&mut self, start_s: f64, end_s: f64, end_ns: u64, speed_rpm: f64, reason: &str) -> Result<()> {
-        let rec = WindowRecord { seq: None, status: "dropped", start_s, end_s, speed_rpm, workers: vec![], processing_s: None, latency_s: None, reason: Some(reason.into()) };
+        let rec = WindowRecord { seq: None, status: "dropped", start_s, end_s, speed_rpm, state: None, workers: vec![], processing_s: None, latency_s: None, reason: Some(reason.into()) };
         self.record("rotorwatch.WindowRecord", "/windows", end_ns, &rec)
     }
 
@@ -376,6 +405,11 @@ impl Outputs {
                 self.tally.failed += 1;
                 tracing::error!(window = info.seq, %reason, "Window failed.");
                 self.sink.failed(&info, &reason)
+            }
+            Tracked::Transient(t) => {
+                let (rec, verdict) = *t;
+                self.sink.transient(&rec, verdict.as_ref(), origin_ns + (rec.end_s.max(0.0) * 1e9).round() as u64);
+                Ok(())
             }
             Tracked::Alert(mut a) => {
                 // One clock: the alert names the data it is about on the source clock.

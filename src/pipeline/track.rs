@@ -12,10 +12,17 @@
 //! - Notices from the source (a live publisher gone silent) take their place in the sequence:
 //!   they apply once every window published before them is judged, and turn every channel
 //!   not-OK; the next good window turns it OK again.
+//! - Machine state ([`crate::monitor::transient`]): each window's state from its speed and the
+//!   speed's slope over its revolutions. Steady windows go to the speed-band tracker; in a
+//!   run-up or coast-down every channel's revolutions collect into a transient record, which is
+//!   learned or judged when the transient ends (or the run does: [`Track::finish`]); slow-roll
+//!   windows keep the slow-roll vectors the next transient is compensated with. Windows that
+//!   are not steady still turn channels not-OK on bad data.
 //! - Every event becomes one [`Alert`], numbered from 1 per run.
 
 use std::collections::BTreeMap;
 
+use crate::monitor::transient::{self, Direction, MachineState, OpenTransient, SlowRoll, StateMachine, TransientConfig, TransientRecord, TransientVerdict};
 use crate::monitor::{Assessment, EventKind, Level, Observation, Tracker, Vector};
 
 use super::alert::Alert;
@@ -30,6 +37,8 @@ pub struct WindowInfo {
     /// Time just past the window's last sample, source clock, ns.
     pub end_ns: u64,
     pub speed_rpm: f64,
+    /// The speed's rate of change over the window's revolutions, rpm/s (None: no keyphasor).
+    pub slope_rpm_per_s: Option<f64>,
 }
 
 /// What the source reports between windows.
@@ -53,6 +62,7 @@ pub enum TrackInput {
 #[derive(Debug)]
 pub struct TrackedWindow {
     pub info: WindowInfo,
+    pub state: MachineState,
     pub channels: Vec<(ChannelResult, Assessment)>,
     /// Longest unit of the window, s.
     pub processing_s: f64,
@@ -64,6 +74,8 @@ pub enum Tracked {
     Window(Box<TrackedWindow>),
     Failed { info: WindowInfo, reason: String },
     Alert(Alert),
+    /// A finished run-up or coast-down of one channel, with its verdict when it was judged.
+    Transient(Box<(TransientRecord, Option<TransientVerdict>)>),
 }
 
 enum Finished {
@@ -83,12 +95,46 @@ pub struct Track {
     next_seq: u64,
     alert_seq: u64,
     last_end_s: f64,
+    transient_cfg: TransientConfig,
+    machine: StateMachine,
+    /// Per channel (in `channels` order): the transient being recorded, the slow-roll vectors.
+    open: Vec<Option<OpenTransient>>,
+    slow_roll: Vec<SlowRoll>,
 }
 
 impl Track {
     pub fn new(tracker: Tracker, rig: &str, channels: Vec<String>) -> Self {
         let xy_vote = tracker.config().xy_vote;
-        Self { tracker, rig: rig.into(), channels, xy_vote, infos: BTreeMap::new(), partial: BTreeMap::new(), finished: BTreeMap::new(), notices: BTreeMap::new(), next_seq: 0, alert_seq: 0, last_end_s: 0.0 }
+        let n = channels.len();
+        let tc = TransientConfig::default();
+        Self { tracker, rig: rig.into(), channels, xy_vote, infos: BTreeMap::new(), partial: BTreeMap::new(), finished: BTreeMap::new(), notices: BTreeMap::new(), next_seq: 0, alert_seq: 0, last_end_s: 0.0, machine: StateMachine::new(tc.clone()), transient_cfg: tc, open: vec![None; n], slow_roll: vec![SlowRoll::default(); n] }
+    }
+
+    /// The stage with these transient settings.
+    pub fn with_transients(mut self, cfg: TransientConfig) -> Self {
+        self.machine = StateMachine::new(cfg.clone());
+        self.transient_cfg = cfg;
+        self
+    }
+
+    /// The end of the run: every transient still open is finished (recorded, learned or
+    /// judged).
+    pub fn finish(&mut self, now_ns: u64, out: &mut Vec<Tracked>) {
+        for k in 0..self.channels.len() {
+            self.close(k, now_ns, out);
+        }
+    }
+
+    /// Finishes channel `k`'s open transient, if any.
+    fn close(&mut self, k: usize, now_ns: u64, out: &mut Vec<Tracked>) {
+        let Some(t) = self.open[k].take() else { return };
+        let rec = t.finish();
+        let (verdict, event) = transient::conclude(&self.transient_cfg, &mut self.tracker.baseline, &rec);
+        out.push(Tracked::Transient(Box::new((rec, verdict))));
+        if let Some(e) = event {
+            let a = self.alert(&e, now_ns);
+            out.push(Tracked::Alert(a));
+        }
     }
 
     /// The next window to be judged: every one below it is.
@@ -183,10 +229,33 @@ impl Track {
     }
 
     fn judge(&mut self, info: WindowInfo, channels: Vec<ChannelResult>, processing_s: f64, workers: Vec<usize>, now_ns: u64, out: &mut Vec<Tracked>) {
+        let before = self.machine.state();
+        let state = if self.transient_cfg.enabled { self.machine.step(0.5 * (info.start_s + info.end_s), info.speed_rpm, info.slope_rpm_per_s) } else { MachineState::Steady };
         let mut events = Vec::new();
+        let mut closed = Vec::new();
         let mut judged = Vec::with_capacity(channels.len());
         for c in channels {
-            let a = self.tracker.observe(&c.name, &c.obs, &mut events);
+            let k = self.channels.iter().position(|n| *n == c.name).unwrap_or(0);
+            let direction = Direction::of(state);
+            if self.open[k].as_ref().is_some_and(|t| Some(t.direction) != direction) {
+                self.close(k, now_ns, &mut closed);
+            }
+            let a = match state {
+                MachineState::Steady => self.tracker.observe(&c.name, &c.obs, &mut events),
+                _ => {
+                    if let Some(d) = direction.filter(|_| c.obs.quality.is_ok()) {
+                        let (cfg, sr) = (&self.transient_cfg, &mut self.slow_roll[k]);
+                        let t = self.open[k].get_or_insert_with(|| OpenTransient::new(&c.name, d, info.start_s, cfg.bin_rpm, std::mem::take(sr).mean()));
+                        t.add(&c.revolutions, info.end_s);
+                    } else if state == MachineState::SlowRoll && c.obs.quality.is_ok() {
+                        if before != MachineState::SlowRoll {
+                            self.slow_roll[k] = SlowRoll::default();
+                        }
+                        self.slow_roll[k].add(&c.revolutions);
+                    }
+                    self.tracker.hold(&c.name, &c.obs, &mut events)
+                }
+            };
             judged.push((c, a));
         }
         if self.xy_vote && judged.len() >= 2 {
@@ -195,7 +264,8 @@ impl Track {
                 events.push(e);
             }
         }
-        out.push(Tracked::Window(Box::new(TrackedWindow { info, channels: judged, processing_s, workers })));
+        out.push(Tracked::Window(Box::new(TrackedWindow { info, state, channels: judged, processing_s, workers })));
+        out.append(&mut closed);
         for e in &events {
             // With voting, the channels' own raises are evidence; the voted event alerts.
             if self.xy_vote && e.kind == EventKind::Raised && !e.voted {
@@ -232,6 +302,7 @@ pub fn judge_sequence(tracker: Tracker, rig: &str, channels: Vec<String>, window
             t.step(TrackInput::Outcome(Outcome::Unit { seq, channel, result: Box::new(r), processing_s: 0.0, worker: 0 }), 0, &mut out);
         }
     }
+    t.finish(0, &mut out);
     out.into_iter().filter_map(|t| if let Tracked::Alert(a) = t { Some(a) } else { None }).collect()
 }
 
@@ -244,7 +315,7 @@ mod tests {
     const CH: [&str; 2] = ["x", "y"];
 
     fn info(seq: u64) -> WindowInfo {
-        WindowInfo { seq, start_s: 4.0 * seq as f64, end_s: 4.0 * (seq + 1) as f64, end_ns: (seq + 1) * 4_000_000_000, speed_rpm: 2000.0 }
+        WindowInfo { seq, start_s: 4.0 * seq as f64, end_s: 4.0 * (seq + 1) as f64, end_ns: (seq + 1) * 4_000_000_000, speed_rpm: 2000.0, slope_rpm_per_s: None }
     }
 
     /// A unit whose 2X is `amp2` at 0 deg (1X 5 um); quality bad if `amp2` is NaN.
@@ -310,7 +381,7 @@ mod tests {
         let mut t = track(false);
         let a = feed(&mut t, &amps);
         let kinds: Vec<(&str, AlertKind, Level)> = a.iter().filter(|a| a.channel == "x").map(|a| (a.channel.as_str(), a.kind, a.level)).collect();
-        assert_eq!(kinds, vec![("x", AlertKind::Learned, Level::Normal), ("x", AlertKind::Raised, Level::Danger), ("x", AlertKind::NotOk, Level::Danger), ("x", AlertKind::Ok, Level::Danger)]);
+        assert_eq!(kinds, vec![("x", AlertKind::Learning, Level::Learning), ("x", AlertKind::Learned, Level::Normal), ("x", AlertKind::Raised, Level::Danger), ("x", AlertKind::NotOk, Level::Danger), ("x", AlertKind::Ok, Level::Danger)]);
         let ok = a.iter().find(|a| a.kind == AlertKind::Ok).unwrap();
         assert_eq!(ok.log_level(), 2, "OK again is information");
         // Alerts are numbered from 1 without gaps.
@@ -362,8 +433,9 @@ mod tests {
         t.step(unit(0, 0, 1e-6), 0, &mut out);
         t.step(unit(0, 1, 1e-6), 0, &mut out);
         let a = alerts(out);
-        assert_eq!(a.iter().map(|a| (a.channel.as_str(), a.kind)).collect::<Vec<_>>(), vec![("x", AlertKind::NotOk), ("y", AlertKind::NotOk)]);
-        assert!(a[0].message.contains("no frame for 5 s"));
+        // Window 0 starts learning its band; then the silence.
+        assert_eq!(a.iter().map(|a| (a.channel.as_str(), a.kind)).collect::<Vec<_>>(), vec![("x", AlertKind::Learning), ("y", AlertKind::Learning), ("x", AlertKind::NotOk), ("y", AlertKind::NotOk)]);
+        assert!(a[2].message.contains("no frame for 5 s"));
         let b = feed(&mut t, &[[1e-6, 1e-6]]);
         assert_eq!(b.iter().map(|a| a.kind).collect::<Vec<_>>(), vec![AlertKind::Ok, AlertKind::Ok]);
     }

@@ -49,6 +49,11 @@ impl Window {
     pub fn end_ns(&self) -> u64 {
         self.start_ns + samples_ns(self.n as u64, self.rate_hz)
     }
+    /// The speed's slope over the window's revolutions, rpm/s (None with under 3 revolutions).
+    pub fn speed_slope(&self) -> Option<f64> {
+        let t: Vec<f64> = self.marks.iter().map(|&m| m.saturating_sub(self.start_ns) as f64 * 1e-9).collect();
+        crate::dsp::transient::speed_slope(&t)
+    }
 }
 
 /// What became of a frame.
