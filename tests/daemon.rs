@@ -654,6 +654,95 @@ fn twin_bearing_defect_is_named_and_a_crack_beside_it_is_still_found() {
     let _ = std::fs::remove_dir_all(&d);
 }
 
+/// Issue 19: the first healthy run-up (and coast-down) is learned as the transient baseline; a
+/// cracked one departs from it with a `transient` alert naming the 2X near half the first
+/// critical speed; a healthy one with another seed raises nothing. No steady band is judged on
+/// the way.
+#[test]
+fn run_ups_and_coast_downs_are_judged_against_the_healthy_one() {
+    let d = dir("transients");
+    let cfg = light_config(&d, "");
+    let r = rig("tr");
+    let scenario = |name: &str| common::root().join("config/scenarios").join(format!("{name}.toml"));
+    // The first forward critical from the twin's own modal analysis (`twin modes`).
+    let modes = String::from_utf8(bin().args(["twin", "modes"]).output().unwrap().stdout).unwrap();
+    let critical: f64 = modes.lines().find(|l| l.contains("mode 1  forward:")).and_then(|l| l.split(':').nth(1)).and_then(|v| v.trim().trim_end_matches(" rpm").parse().ok()).expect("twin modes prints the first forward critical");
+    for (dir, healthy, cracked, seed) in [("run-up", "runup_healthy", "runup_crack40", 23), ("coast-down", "coastdown_healthy", "coastdown_crack40", 37)] {
+        let base = d.join(format!("{healthy}.json"));
+        let run = |sc: &Path, out: &str| {
+            let out = d.join(out);
+            ok(&bin().args(scenario_run(&cfg, sc, &r, &out, &base)).output().unwrap());
+            (alerts(&out), records(&out, "/transient/disk2_x"), records(&out, "/windows"))
+        };
+        let (a, t, w) = run(&scenario(healthy), &format!("{healthy}_learn"));
+        let learned: Vec<_> = a.iter().filter(|a| a["kind"] == "learned").collect();
+        assert_eq!(learned.len(), 2, "{a:?}");
+        assert!(learned.iter().all(|a| a["message"].as_str().unwrap().contains(&format!("transient baseline learned from the {dir}"))), "{learned:?}");
+        assert_eq!(t.len(), 1, "one transient record per channel");
+        assert!(t[0]["bins"].as_array().unwrap().len() > 500 && t[0]["verdict"].is_null(), "{}", t[0]["bins"].as_array().unwrap().len());
+        let want = if dir == "run-up" { "run_up" } else { "coast_down" };
+        assert!(w.iter().all(|w| w["state"] == want), "every window is in the {dir}: {w:?}");
+        // Another seed of the healthy rotor: judged, no departure.
+        let other = d.join(format!("{healthy}_seed{seed}.toml"));
+        std::fs::write(&other, std::fs::read_to_string(scenario(healthy)).unwrap().replace("seed = ", &format!("seed = {seed}\n# was: seed = "))).unwrap();
+        let (a, t, _) = run(&other, &format!("{healthy}_other"));
+        assert!(a.iter().all(|a| a["kind"] != "transient" && a["kind"] != "raised"), "{a:?}");
+        assert!(t[0]["verdict"]["departs_rpm"].is_null() && t[0]["verdict"]["compared"].as_u64().unwrap() > 500, "{}", t[0]["verdict"]);
+        // The cracked rotor departs; the alert names the 2X near half the first critical.
+        let (a, t, _) = run(&scenario(cracked), &format!("{cracked}_judge"));
+        let tr: Vec<_> = a.iter().filter(|a| a["kind"] == "transient").collect();
+        assert_eq!(tr.len(), 2, "both channels: {a:?}");
+        for x in &tr {
+            let rpm = x["rpm"].as_f64().unwrap();
+            assert!((rpm / (0.5 * critical) - 1.0).abs() < 0.06, "{dir}: named {rpm} rpm, half critical {:.0}: {x}", 0.5 * critical);
+            assert!(x["message"].as_str().unwrap().contains("near half the first critical") && x["level"] != "normal", "{x}");
+            assert!(x["amp_2x"].as_f64().unwrap() > 1.5 * x["baseline_2x"].as_f64().unwrap(), "{x}");
+        }
+        let v = &t[0]["verdict"];
+        let c = v["critical_rpm"].as_f64().unwrap();
+        assert!((c / critical - 1.0).abs() < 0.03, "{dir}: the baseline's 1X peak {c} rpm against the modal critical {critical} rpm");
+        assert!(a.iter().all(|a| a["kind"] != "raised"), "no steady band judged in a transient: {a:?}");
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+/// Issue 19: a rig held at 2000 +- 3 rpm for 10 minutes (healthy) learns one band per channel,
+/// centred on its speed, not two half-learned ones either side of 2000 rpm, and raises nothing.
+#[test]
+fn speed_jitter_across_a_band_edge_learns_one_band_and_raises_nothing() {
+    let d = dir("jitter");
+    let cfg = light_config(&d, "");
+    // Speed every 5 s, +-3 rpm around 2000 (a fixed pseudo-random sequence; at most 1.2 rpm/s).
+    let mut state = 12345u64;
+    let points: Vec<String> = (0..=120)
+        .map(|k| {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            let u = (state >> 11) as f64 / (1u64 << 53) as f64;
+            format!("[{}.0, {:.2}]", 5 * k, 2000.0 + 6.0 * (u - 0.5))
+        })
+        .collect();
+    let sc = d.join("jitter.toml");
+    std::fs::write(&sc, format!("name = \"jitter\"\nseed = 41\nduration_s = 600.0\n[speed]\npoints = [{}]\n[crack]\ndepth_ratio = 0.0\n[interference]\nenabled = true\n", points.join(", "))).unwrap();
+    let out = d.join("run");
+    let base = d.join("b.json");
+    ok(&bin().args(scenario_run(&cfg, &sc, &rig("jit"), &out, &base)).output().unwrap());
+    let a = alerts(&out);
+    let kinds = |k: &str| a.iter().filter(|a| a["kind"] == k).count();
+    assert_eq!((kinds("learning"), kinds("learned"), kinds("raised"), kinds("transient")), (2, 2, 0, 0), "{a:?}");
+    let w = records(&out, "/windows");
+    assert!(w.len() >= 149 && w.iter().all(|w| w["state"] == "steady"), "{} windows", w.len());
+    let speeds: Vec<f64> = w.iter().map(|w| w["speed_rpm"].as_f64().unwrap()).collect();
+    assert!(speeds.iter().any(|&s| s < 2000.0) && speeds.iter().any(|&s| s > 2000.0), "the speed crosses 2000 rpm: {speeds:?}");
+    let b: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&base).unwrap()).unwrap();
+    for ch in ["disk2_x", "disk2_y"] {
+        let bands = b["channels"][ch].as_object().unwrap();
+        assert_eq!(bands.len(), 1, "{ch}: {bands:?}");
+        let centre: f64 = bands.keys().next().unwrap().parse().unwrap();
+        assert!((centre - 2000.0).abs() <= 3.0, "{ch}: band centred at {centre}");
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}
+
 /// Waits until `path` contains `needle` (a daemon's log), or panics after `secs`.
 fn wait_for_text(path: &Path, needle: &str, secs: f64) -> String {
     let t0 = Instant::now();
@@ -866,7 +955,7 @@ fn the_study_tracking_path_gives_the_daemon_alerts_for_the_same_observations() {
         .iter()
         .enumerate()
         .map(|(k, w)| {
-            let info = WindowInfo { seq: w["seq"].as_u64().unwrap(), start_s: f(&w["start_s"]), end_s: f(&w["end_s"]), end_ns: 0, speed_rpm: f(&w["speed_rpm"]) };
+            let info = WindowInfo { seq: w["seq"].as_u64().unwrap(), start_s: f(&w["start_s"]), end_s: f(&w["end_s"]), end_ns: 0, speed_rpm: f(&w["speed_rpm"]), slope_rpm_per_s: None };
             let results = names
                 .iter()
                 .zip(tracks.iter().zip(&bearings))
