@@ -312,12 +312,16 @@ pub const RANGES: &[KeyRange] = &[
     real("tracker.scatter_factor", 0.0, 100.0, ""),
     real("tracker.rel_radius", 0.0, 10.0, ""),
     real("tracker.abs_radius_m", 0.0, 1e-3, "m"),
+    real("tracker.abs_radius_mps", 0.0, 1.0, "m/s"),
+    real("tracker.abs_radius_mps2", 0.0, 1000.0, "m/s^2"),
     real("tracker.danger_factor", 1.01, 100.0, ""),
     int("tracker.m", 1, 64),
     int("tracker.n", 1, 64),
     int("tracker.clear_windows", 1, 1000),
     real("tracker.hysteresis", 0.01, 1.0, ""),
     real("tracker.silent_rms_m", 0.0, 1e-3, "m"),
+    real("tracker.silent_rms_mps", 0.0, 1.0, "m/s"),
+    real("tracker.silent_rms_mps2", 0.0, 1000.0, "m/s^2"),
     real("tracker.min_coherence_2x", 0.0, 0.99, ""),
     real("tracker.min_line_db_2x", 0.0, 60.0, "dB"),
     real("bearing.rise_db", 0.0, 60.0, "dB"),
@@ -454,12 +458,21 @@ impl DaemonConfig {
         if source.len() > crate::ipc::MAX_CHANNELS {
             return Err(format!("the source has {} channels; a window carries at most {}", source.len(), crate::ipc::MAX_CHANNELS));
         }
-        let analysed: Vec<String> = if self.window.channels.is_empty() { source.iter().filter(|c| c.units == "m").map(|c| c.name.clone()).collect() } else { self.window.channels.clone() };
+        // Default: every displacement channel, or every channel when there is none (an
+        // accelerometer recording).
+        let displacement: Vec<String> = source.iter().filter(|c| crate::units::Unit::parse(&c.units).quantity == crate::units::Quantity::Displacement).map(|c| c.name.clone()).collect();
+        let analysed: Vec<String> = if !self.window.channels.is_empty() {
+            self.window.channels.clone()
+        } else if displacement.is_empty() {
+            source.iter().map(|c| c.name.clone()).collect()
+        } else {
+            displacement
+        };
         if let Some(a) = analysed.iter().find(|a| !source.iter().any(|c| &c.name == *a)) {
             return Err(format!("window.channels names {a:?}, which the source does not have (it has {})", names()));
         }
         if analysed.is_empty() {
-            return Err(format!("no channel to analyse: the source has no displacement (m) channel (it has {}); name them in window.channels", names()));
+            return Err("no channel to analyse: the source has no channels".to_string());
         }
         Ok(analysed)
     }

@@ -7,6 +7,7 @@
 //! # Layout
 //! - [`dsp`]: pure numeric kernels (splines, extrema, EMD, CEEMDAN, statistics, test signals).
 //!   No I/O, no logging, no runtime crates; planned once and run many times.
+//! - [`units`]: a channel's physical units, SI scale and printed prefix (um, mm/s, g).
 //! - [`source`]: the sample-source trait (frames of all channels, speed, keyphasor) ingest reads.
 //! - [`sigfile`]: plain signal files in and NumPy arrays out (raw f32, CSV, WAV, .npy).
 //! - [`plot`]: PNG figures (scalograms) with an embedded font.
@@ -21,6 +22,7 @@
 pub mod dsp;
 pub mod sigfile;
 pub mod source;
+pub mod units;
 pub mod plot;
 pub mod recording;
 pub mod twin;

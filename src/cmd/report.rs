@@ -19,6 +19,7 @@ use rotorwatch::dsp::select::SelectConfig;
 use rotorwatch::plot::{self, LineChart, Panel, Series};
 use rotorwatch::recording::index::{files_of, FileKind};
 use rotorwatch::recording::RawMessage;
+use rotorwatch::units::Unit;
 use rustfft::FftPlanner;
 
 #[derive(Args, Debug)]
@@ -43,6 +44,12 @@ fn read_topics(run: &Path) -> Result<BTreeMap<String, Vec<(u64, serde_json::Valu
         }
     }
     Ok(out)
+}
+
+/// The unit of channel `ch` as its tracker records name it (metres for records from before
+/// units were recorded, and for channels without records).
+fn unit_of(topics: &BTreeMap<String, Vec<(u64, serde_json::Value)>>, ch: &str) -> Unit {
+    topics.get(&format!("/tracker/{ch}")).and_then(|r| r.first()).and_then(|r| r.1["units"].as_str()).map_or_else(Unit::metre, Unit::parse)
 }
 
 /// Samples of every channel of a run's raw recording in [t0, t1) s from `origin_ns`.
@@ -84,16 +91,18 @@ pub fn run(a: ReportArgs) -> Result<()> {
     for (topic, recs) in topics.iter().filter(|(t, _)| t.starts_with("/tracker/")) {
         let ch = topic.trim_start_matches("/tracker/");
         let t = |r: &(u64, serde_json::Value)| (r.0 as i128 - origin_ns as i128) as f64 * 1e-9;
-        let um = |v: &serde_json::Value| v.as_f64().map(|x| x * 1e6);
-        let pts = |key: &str, f: f64| -> Vec<(f64, f64)> { recs.iter().filter_map(|r| um(&r.1[key]).map(|v| (t(r), v * f))).collect() };
-        let markers = raised.iter().filter(|x| x["channel"] == ch).map(|x| (x["end_s"].as_f64().unwrap_or(0.0), x["deviation"].as_f64().unwrap_or(0.0) * 1e6, format!(" {}", x["level"].as_str().unwrap_or("")))).collect();
+        let unit = unit_of(&topics, ch);
+        let (label, k) = unit.display();
+        let shown = |v: &serde_json::Value| v.as_f64().map(|x| x * k);
+        let pts = |key: &str, f: f64| -> Vec<(f64, f64)> { recs.iter().filter_map(|r| shown(&r.1[key]).map(|v| (t(r), v * f))).collect() };
+        let markers = raised.iter().filter(|x| x["channel"] == ch).map(|x| (x["end_s"].as_f64().unwrap_or(0.0), x["deviation"].as_f64().unwrap_or(0.0) * k, format!(" {}", x["level"].as_str().unwrap_or("")))).collect();
         let file = format!("trend_{ch}.png");
         plot::line_chart_png(
             &a.out.join(&file),
             &LineChart {
                 title: &format!("{ch}: 2X of the rotor band against its baseline"),
                 x_desc: "time (s, window end)",
-                y_desc: "um",
+                y_desc: &format!("2X, 0-pk ({label})"),
                 series: vec![
                     Series { label: "2X amplitude".into(), points: pts("amp_2x", 1.0), color: plot::GREEN_ },
                     Series { label: "baseline 2X".into(), points: pts("baseline_2x", 1.0), color: plot::GREY_ },
@@ -108,6 +117,51 @@ pub fn run(a: ReportArgs) -> Result<()> {
             },
         )?;
         figures.push((file, format!("{ch}: 2X amplitude and baseline, the 2X vector's change from its baseline against the alert and danger radii; dots are raised alerts")));
+    }
+    // Bode (amplitude and phase lag against speed) and polar (2X vector path) of each channel's
+    // last transient.
+    for (topic, recs) in topics.iter().filter(|(t, _)| t.starts_with("/transient/")) {
+        let Some((_, rec)) = recs.last() else { continue };
+        let ch = topic.trim_start_matches("/transient/");
+        let unit = unit_of(&topics, ch);
+        let (label, k) = unit.display();
+        let bins = rec["bins"].as_array().cloned().unwrap_or_default();
+        let vec = |b: &serde_json::Value, key: &str| (b[key][0].as_f64().unwrap_or(0.0) * k, b[key][1].as_f64().unwrap_or(0.0) * k);
+        let amp = |key: &str| bins.iter().map(|b| { let (re, im) = vec(b, key); (b["rpm"].as_f64().unwrap_or(0.0), re.hypot(im)) }).collect::<Vec<_>>();
+        // Phase lag unwrapped along the speed (a line, not a comb of 0/360 jumps), its start
+        // within (-180, 180].
+        let lag = |key: &str| {
+            let mut out: Vec<(f64, f64)> = Vec::with_capacity(bins.len());
+            for b in &bins {
+                let (re, im) = vec(b, key);
+                let mut p = -im.atan2(re).to_degrees();
+                if let Some(&(_, q)) = out.last() {
+                    p += 360.0 * ((q - p) / 360.0).round();
+                }
+                out.push((b["rpm"].as_f64().unwrap_or(0.0), p));
+            }
+            let shift = out.first().map_or(0.0, |f| 360.0 * (f.1 / 360.0).round());
+            out.into_iter().map(|(r, p)| (r, p - shift)).collect::<Vec<_>>()
+        };
+        let dir = rec["direction"].as_str().unwrap_or("").replace('_', "-");
+        let verdict = &rec["verdict"];
+        let half = verdict["half_critical"]["rpm"].as_f64();
+        let file = format!("bode_{ch}.png");
+        let markers = half.map(|r| vec![(r, verdict["half_critical"]["amp_2x"].as_f64().unwrap_or(0.0) * k, " half critical".to_string())]).unwrap_or_default();
+        // 2X and 3X apart from the 1X: through the critical the 1X is orders of magnitude larger.
+        plot::line_chart_png(&a.out.join(&file), &LineChart { title: &format!("{ch}: Bode plot of the {dir}, 2X and 3X amplitude"), x_desc: "speed (rpm)", y_desc: &format!("0-pk ({label})"), series: vec![Series { label: "2X".into(), points: amp("v2"), color: plot::RED_ }, Series { label: "3X".into(), points: amp("v3"), color: plot::GREY_ }], markers, x_range: None, y_range: None, equal_axes: false })?;
+        figures.push((file, format!("{ch}: Bode amplitude of the {dir}, 2X and 3X per {} rpm bin, from each revolution against the keyphasor{}", rec["bin_rpm"], half.map_or(String::new(), |r| format!("; the dot marks the 2X read near half the first critical, {r:.0} rpm")))));
+        let file = format!("bode_1x_{ch}.png");
+        plot::line_chart_png(&a.out.join(&file), &LineChart { title: &format!("{ch}: Bode plot of the {dir}, 1X amplitude"), x_desc: "speed (rpm)", y_desc: &format!("0-pk ({label})"), series: vec![Series { label: "1X".into(), points: amp("v1"), color: plot::BLUE_ }], markers: vec![], x_range: None, y_range: None, equal_axes: false })?;
+        figures.push((file, format!("{ch}: Bode amplitude of the {dir}, 1X: its peak is the first critical speed")));
+        let file = format!("bode_phase_{ch}.png");
+        plot::line_chart_png(&a.out.join(&file), &LineChart { title: &format!("{ch}: Bode plot of the {dir}, phase lag"), x_desc: "speed (rpm)", y_desc: "phase lag (deg, unwrapped)", series: vec![Series { label: "1X".into(), points: lag("v1"), color: plot::BLUE_ }, Series { label: "2X".into(), points: lag("v2"), color: plot::RED_ }], markers: vec![], x_range: None, y_range: None, equal_axes: false })?;
+        figures.push((file, format!("{ch}: Bode phase lag of the {dir} (degrees the vibration peak lags the keyphasor mark, per order)")));
+        let file = format!("polar_{ch}.png");
+        let path: Vec<(f64, f64)> = bins.iter().map(|b| vec(b, "v2")).collect();
+        let ends = [bins.first(), bins.last()].iter().flatten().map(|b| { let (re, im) = vec(b, "v2"); (re, im, format!(" {:.0} rpm", b["rpm"].as_f64().unwrap_or(0.0))) }).collect();
+        plot::line_chart_png(&a.out.join(&file), &LineChart { title: &format!("{ch}: polar plot of the 2X through the {dir}"), x_desc: &format!("2X re ({label})"), y_desc: &format!("2X im ({label})"), series: vec![Series { label: "2X vector per speed bin".into(), points: path, color: plot::RED_ }], markers: ends, x_range: None, y_range: None, equal_axes: true })?;
+        figures.push((file, format!("{ch}: the 2X vector's path through the {dir} (phase against the keyphasor), its first and last speed marked")));
     }
     // One window in detail from raw.mcap.
     let raw = files_of(&a.run_dir, FileKind::Raw).unwrap_or_default();
@@ -128,9 +182,12 @@ pub fn run(a: ReportArgs) -> Result<()> {
             let mut scratch = CwtScratch::default();
             let cols = 800;
             let mut m = vec![0.0f32; freqs.len() * x.len()];
+            // In the channel's display unit (um, mm/s, g): metres would tick 0.0 everywhere.
+            let unit = unit_of(&topics, name);
+            let (label, k) = unit.display();
             let mut panel = |sig: &[f64], title: String| {
                 plan.magnitudes(sig, &mut m, &mut scratch);
-                (plot::downsample_rows(&m, freqs.len(), x.len(), cols), title)
+                (plot::downsample_rows(&m, freqs.len(), x.len(), cols).into_iter().map(|v| v * k as f32).collect::<Vec<f32>>(), title)
             };
             let (raw_v, raw_t) = panel(x, format!("{name}: raw signal, {:.1}-{:.1} s, {:.0} rpm", t0, t1, f * 60.0));
             let (band_v, band_t) = panel(&w.band, format!("{name}: rotor band (IMFs {:?}) from CEEMDAN", w.selection.chosen));
@@ -142,7 +199,7 @@ pub fn run(a: ReportArgs) -> Result<()> {
                     Panel { title: raw_t, freqs_hz: &freqs, values: &raw_v, cols, t0_s: t0, t1_s: t1, coi_cols: coi.clone() },
                     Panel { title: band_t, freqs_hz: &freqs, values: &band_v, cols, t0_s: t0, t1_s: t1, coi_cols: coi },
                 ],
-                "m",
+                label,
             )?;
             figures.push((file, format!("Scalograms of {name} for the window {t0:.0}-{t1:.0} s: the raw signal and the rotor band the CEEMDAN-CWT reads 1X and 2X from")));
             // IMFs, each scaled to its own peak and stacked.
@@ -213,10 +270,11 @@ pub fn run(a: ReportArgs) -> Result<()> {
     let mut html = String::from("<!doctype html>\n<html><head><meta charset=\"utf-8\"><title>rotorwatch report</title></head><body>\n");
     html.push_str(&format!("<h1>rotorwatch report: {}</h1>\n", a.run_dir.display()));
     html.push_str(&format!("<p>windows analysed {}, failed {}, dropped {}; alerts {} ({} raised)</p>\n", summary["windows_out"], summary["windows_failed"], summary["windows_dropped"], alerts.len(), raised.len()));
-    html.push_str("<table border=\"1\"><tr><th>channel</th><th>kind</th><th>level</th><th>window (s)</th><th>rpm</th><th>2X (um)</th><th>baseline 2X (um)</th><th>change (um)</th><th>defect</th></tr>\n");
+    html.push_str("<table border=\"1\"><tr><th>channel</th><th>kind</th><th>level</th><th>window (s)</th><th>rpm</th><th>2X (0-pk)</th><th>baseline 2X</th><th>change</th><th>defect</th></tr>\n");
     for x in &alerts {
-        let um = |k: &str| x[k].as_f64().unwrap_or(0.0) * 1e6;
-        html.push_str(&format!("<tr><td>{}</td><td>{}</td><td>{}</td><td>{:.0}-{:.0}</td><td>{:.0}</td><td>{:.3}</td><td>{:.3}</td><td>{:.3}</td><td>{}</td></tr>\n", x["channel"].as_str().unwrap_or(""), x["kind"].as_str().unwrap_or(""), x["level"].as_str().unwrap_or(""), x["start_s"].as_f64().unwrap_or(0.0), x["end_s"].as_f64().unwrap_or(0.0), x["rpm"].as_f64().unwrap_or(0.0), um("amp_2x"), um("baseline_2x"), um("deviation"), x["defect"].as_str().unwrap_or("").replace('_', " ")));
+        let unit = unit_of(&topics, x["channel"].as_str().unwrap_or(""));
+        let v = |k: &str| unit.show(x[k].as_f64().unwrap_or(0.0));
+        html.push_str(&format!("<tr><td>{}</td><td>{}</td><td>{}</td><td>{:.0}-{:.0}</td><td>{:.0}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>\n", x["channel"].as_str().unwrap_or(""), x["kind"].as_str().unwrap_or(""), x["level"].as_str().unwrap_or(""), x["start_s"].as_f64().unwrap_or(0.0), x["end_s"].as_f64().unwrap_or(0.0), x["rpm"].as_f64().unwrap_or(0.0), v("amp_2x"), v("baseline_2x"), v("deviation"), x["defect"].as_str().unwrap_or("").replace('_', " ")));
     }
     html.push_str("</table>\n");
     for (file, caption) in &figures {

@@ -78,8 +78,13 @@ pub struct TrackerConfig {
     pub scatter_factor: f64,
     /// Least acceptance radius (semi-axis) relative to the baseline 2X amplitude.
     pub rel_radius: f64,
-    /// Least acceptance radius (semi-axis), m (what the probe and the analysis resolve).
+    /// Least acceptance radius (semi-axis) of a displacement channel, m (what the probe and the
+    /// analysis resolve).
     pub abs_radius_m: f64,
+    /// ... of a velocity channel, m/s.
+    pub abs_radius_mps: f64,
+    /// ... of an acceleration channel, m/s^2.
+    pub abs_radius_mps2: f64,
     /// Danger radius relative to the alert radius.
     pub danger_factor: f64,
     /// M of N windows to raise a level.
@@ -93,8 +98,12 @@ pub struct TrackerConfig {
     pub latch: bool,
     /// Rig-level alarm only when both x and y channels agree.
     pub xy_vote: bool,
-    /// A window whose RMS is below this is silent (not-OK), m.
+    /// A displacement channel's window whose RMS is below this is silent (not-OK), m.
     pub silent_rms_m: f64,
+    /// ... a velocity channel's, m/s.
+    pub silent_rms_mps: f64,
+    /// ... an acceleration channel's, m/s^2.
+    pub silent_rms_mps2: f64,
     /// Least coherence of the 2X ridge for the window's 2X to be judged (0 judges every window).
     pub min_coherence_2x: f64,
     /// Least excess of the raw 2X line over its neighbouring spectral floor for the window's 2X
@@ -111,6 +120,8 @@ impl Default for TrackerConfig {
             scatter_factor: 4.0,
             rel_radius: 0.1,
             abs_radius_m: 0.02e-6,
+            abs_radius_mps: 1e-5,
+            abs_radius_mps2: 1e-3,
             danger_factor: 2.0,
             m: 2,
             n: 3,
@@ -119,6 +130,8 @@ impl Default for TrackerConfig {
             latch: true,
             xy_vote: false,
             silent_rms_m: 1e-9,
+            silent_rms_mps: 1e-7,
+            silent_rms_mps2: 1e-5,
             min_coherence_2x: 0.5,
             min_line_db_2x: 10.0,
         }
@@ -126,6 +139,22 @@ impl Default for TrackerConfig {
 }
 
 impl TrackerConfig {
+    /// The least acceptance radius and the silence floor for a channel in `unit`, in that unit
+    /// (a unit of no known quantity takes the displacement floors as they are).
+    pub fn floors(&self, unit: &crate::units::Unit) -> (f64, f64) {
+        use crate::units::Quantity::*;
+        let (r, s) = match unit.quantity {
+            Displacement | Other => (self.abs_radius_m, self.silent_rms_m),
+            Velocity => (self.abs_radius_mps, self.silent_rms_mps),
+            Acceleration => (self.abs_radius_mps2, self.silent_rms_mps2),
+        };
+        if unit.quantity == Other {
+            (r, s)
+        } else {
+            (unit.from_si(r), unit.from_si(s))
+        }
+    }
+
     /// The checks that tie keys together; `Err((key, value, reason))`. Each key's own range is
     /// in the daemon configuration's table (`config::RANGES`).
     pub fn validate(&self) -> Result<(), (String, String, String)> {
@@ -275,6 +304,8 @@ impl ChannelState {
 /// The tracker of one rig: baseline and alarm state per channel.
 pub struct Tracker {
     cfg: TrackerConfig,
+    /// Each channel's unit (metres when not named).
+    units: std::collections::BTreeMap<String, crate::units::Unit>,
     bearing: BearingRules,
     pub baseline: Baseline,
     channels: Vec<(String, ChannelState)>,
@@ -335,7 +366,18 @@ fn event_of(ch: &str, o: &Observation, kind: EventKind, level: Level, dev: f64, 
 
 impl Tracker {
     pub fn new(cfg: TrackerConfig, baseline: Baseline) -> Self {
-        Self { cfg, bearing: BearingRules::default(), baseline, channels: Vec::new(), bearing_states: Vec::new(), voted: Level::Learning }
+        Self { cfg, units: Default::default(), bearing: BearingRules::default(), baseline, channels: Vec::new(), bearing_states: Vec::new(), voted: Level::Learning }
+    }
+
+    /// The tracker with each channel's unit (floors and messages follow it).
+    pub fn with_units(mut self, units: impl IntoIterator<Item = (String, crate::units::Unit)>) -> Self {
+        self.units = units.into_iter().collect();
+        self
+    }
+
+    /// Channel `ch`'s unit.
+    pub fn unit(&self, ch: &str) -> crate::units::Unit {
+        self.units.get(ch).cloned().unwrap_or_else(crate::units::Unit::metre)
     }
 
     /// The tracker judging bearing readings by `rules`.
@@ -449,6 +491,8 @@ impl Tracker {
         let cfg = self.cfg.clone();
         let i = self.state(ch);
         let ev = |kind, level, dev: f64, radius: f64, base: Option<Vector>, message: String| event_of(ch, o, kind, level, dev, radius, base, message);
+        let unit = self.unit(ch);
+        let u = |v: f64| unit.show(v);
         if let Some(a) = self.quality(i, ch, o, events) {
             return a;
         }
@@ -480,7 +524,7 @@ impl Tracker {
                     st.level = Level::Normal;
                 }
                 let bearing = bearing_learned.map_or(String::new(), |b| format!("; {b}"));
-                events.push(ev(EventKind::Learned, Level::Normal, 0.0, 0.0, Some(m2), format!("{ch}: baseline learned for {:.0}-{:.0} rpm from {} windows: 2X {:.3} um at {:.0} deg, scatter SD {:.3} um along {:.0} deg and {:.3} um across{bearing}", band as f64 - 0.5 * cfg.band_rpm, band as f64 + 0.5 * cfg.band_rpm, cfg.learn_windows, m2.norm() * 1e6, deg(m2), ax.sd_major * 1e6, deg(ax.major), ax.sd_minor * 1e6)));
+                events.push(ev(EventKind::Learned, Level::Normal, 0.0, 0.0, Some(m2), format!("{ch}: baseline learned for {:.0}-{:.0} rpm from {} windows: 2X {} at {:.0} deg, scatter SD {} along {:.0} deg and {} across{bearing}", band as f64 - 0.5 * cfg.band_rpm, band as f64 + 0.5 * cfg.band_rpm, cfg.learn_windows, u(m2.norm()), deg(m2), u(ax.sd_major), deg(ax.major), u(ax.sd_minor))));
             }
             let st = &self.channels[i].1;
             let level = if st.level >= Level::Alert { st.level } else { Level::Learning };
@@ -493,7 +537,7 @@ impl Tracker {
         let base = stats.mean2();
         let d = o.v2 - base;
         let dev = d.norm();
-        let floor = (cfg.rel_radius * base.norm()).max(cfg.abs_radius_m);
+        let floor = (cfg.rel_radius * base.norm()).max(cfg.floors(&unit).0);
         // q: the deviation in units of the acceptance boundary in its direction; radius: that
         // boundary's distance from the baseline in the deviation's direction, m.
         let (q, radius) = match cfg.acceptance {
@@ -530,19 +574,19 @@ impl Tracker {
             let evidence = vec![
                 format!("2X line {:.1} dB above the neighbouring spectral floor (least {:.1} dB)", o.line_db_2x, cfg.min_line_db_2x),
                 format!("2X ridge coherence {:.2} (least {:.2})", o.coherence_2x, cfg.min_coherence_2x),
-                format!("2X amplitude: raw FFT {:.3} um, CEEMDAN-CWT rotor band {:.3} um", o.fft_2x * 1e6, o.v2.norm() * 1e6),
-                format!("deviation {:.3} um against an acceptance radius of {:.3} um in its direction ({:.2} times), {} of {} windows", dev * 1e6, radius * 1e6, q, cfg.m, cfg.n),
+                format!("2X amplitude: raw FFT {}, CEEMDAN-CWT rotor band {}", u(o.fft_2x), u(o.v2.norm())),
+                format!("deviation {} against an acceptance radius of {} in its direction ({:.2} times), {} of {} windows", u(dev), u(radius), q, cfg.m, cfg.n),
             ];
             let msg = format!(
-                "{ch}: {} at {:.0} rpm: 2X {:.3} um at {:.0} deg moved {:.3} um from its baseline {:.3} um at {:.0} deg (acceptance radius in that direction {:.3} um, {} of {} windows)",
+                "{ch}: {} at {:.0} rpm: 2X {} at {:.0} deg moved {} from its baseline {} at {:.0} deg (acceptance radius in that direction {}, {} of {} windows)",
                 if target == Level::Danger { "DANGER" } else { "ALERT" },
                 o.rpm,
-                o.v2.norm() * 1e6,
+                u(o.v2.norm()),
                 deg(o.v2),
-                dev * 1e6,
-                base.norm() * 1e6,
+                u(dev),
+                u(base.norm()),
                 deg(base),
-                radius * 1e6,
+                u(radius),
                 cfg.m,
                 cfg.n
             );

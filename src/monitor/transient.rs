@@ -354,8 +354,9 @@ pub fn first_critical(cfg: &TransientConfig, base: &TransientRecord) -> (Option<
     (None, "none: neither the 1X nor the 2X of the baseline peaks inside its range")
 }
 
-/// Judges `cur` against the baseline `base` of the same channel and direction.
-pub fn judge(cfg: &TransientConfig, base: &TransientRecord, cur: &TransientRecord) -> TransientVerdict {
+/// Judges `cur` against the baseline `base` of the same channel and direction; `abs_tolerance`
+/// is the least tolerance in the channel's units.
+pub fn judge(cfg: &TransientConfig, base: &TransientRecord, cur: &TransientRecord, abs_tolerance: f64) -> TransientVerdict {
     let comp = cfg.slow_roll_compensation;
     let mut compared = Vec::new();
     let mut outside = 0;
@@ -366,7 +367,7 @@ pub fn judge(cfg: &TransientConfig, base: &TransientRecord, cur: &TransientRecor
         };
         let (v, w) = (cur.compensated(b, 1, comp), base.compensated(r, 1, comp));
         let se = (b.sd_2x.powi(2) / b.revolutions.max(1) as f64 + r.sd_2x.powi(2) / r.revolutions.max(1) as f64).sqrt();
-        let tolerance = (cfg.rel_tolerance * w.norm()).max(cfg.abs_tolerance_m).max(cfg.sigma * se);
+        let tolerance = (cfg.rel_tolerance * w.norm()).max(abs_tolerance).max(cfg.sigma * se);
         compared.push(BinDeparture { rpm: b.rpm, amp_2x: v.norm(), baseline_2x: w.norm(), deviation: (v - w).norm(), tolerance });
     }
     // In the direction of travel.
@@ -391,6 +392,10 @@ mod tests {
 
     fn cfg() -> TransientConfig {
         TransientConfig::default()
+    }
+
+    fn judge_m(c: &TransientConfig, base: &TransientRecord, cur: &TransientRecord) -> TransientVerdict {
+        judge(c, base, cur, c.abs_tolerance_m)
     }
 
     #[test]
@@ -428,11 +433,11 @@ mod tests {
     fn a_2x_resonance_grown_near_half_critical_departs_there_and_a_healthy_repeat_does_not() {
         let base = record(Direction::RunUp, healthy, None);
         let same = record(Direction::RunUp, |r| healthy(r) * 1.05, None);
-        let v = judge(&cfg(), &base, &same);
+        let v = judge_m(&cfg(), &base, &same);
         assert_eq!((v.departs_rpm, v.danger, v.compared, v.outside), (None, false, 601, 0));
         assert_eq!((v.critical_rpm, v.critical_from), (Some(5600.0), "the baseline's 1X peak"));
         let crack = record(Direction::RunUp, |r| healthy(r) + 10e-6 * (-((r - 2750.0) / 80.0).powi(2)).exp(), None);
-        let v = judge(&cfg(), &base, &crack);
+        let v = judge_m(&cfg(), &base, &crack);
         let d = v.departs_rpm.expect("departs");
         assert!((2500.0..2800.0).contains(&d), "departs at {d}");
         assert!(v.danger);
@@ -440,7 +445,7 @@ mod tests {
         assert!((2660.0..=2940.0).contains(&h.rpm) && h.q() > 2.0, "{h:?}");
         // A coast-down departs at the high-speed end of the change.
         let (bd, cd) = (record(Direction::CoastDown, healthy, None), TransientRecord { direction: Direction::CoastDown, ..crack });
-        let d = judge(&cfg(), &bd, &cd).departs_rpm.unwrap();
+        let d = judge_m(&cfg(), &bd, &cd).departs_rpm.unwrap();
         assert!(d > 2750.0 && d < 3000.0, "coast-down departs at {d}");
     }
 
@@ -450,9 +455,9 @@ mod tests {
         let sr = Some([[0.0, 0.0], [0.3e-6, 0.0], [0.0, 0.0]]);
         let base = record(Direction::RunUp, healthy, Some([[0.0; 2]; 3]));
         let bowed = record(Direction::RunUp, |r| healthy(r) + 0.3e-6, sr);
-        assert_eq!(judge(&cfg(), &base, &bowed).departs_rpm, None);
+        assert_eq!(judge_m(&cfg(), &base, &bowed).departs_rpm, None);
         let off = TransientConfig { slow_roll_compensation: false, ..cfg() };
-        assert!(judge(&off, &base, &bowed).departs_rpm.is_some());
+        assert!(judge_m(&off, &base, &bowed).departs_rpm.is_some());
     }
 
     #[test]
@@ -478,13 +483,17 @@ mod tests {
 /// direction that spans `min_span_rpm` is learned (a `learned` event); a later one is judged (a
 /// `transient` event when it departs). None for a transient too short to count, or one that
 /// departs nowhere (its verdict is in its record either way).
-pub fn conclude(cfg: &TransientConfig, baseline: &mut super::Baseline, rec: &TransientRecord) -> (Option<TransientVerdict>, Option<super::Event>) {
+///
+/// `unit` is the channel's: `abs_tolerance_m` holds for displacement channels; other channels
+/// are judged by the relative and statistical tolerances alone.
+pub fn conclude(cfg: &TransientConfig, baseline: &mut super::Baseline, rec: &TransientRecord, unit: &crate::units::Unit) -> (Option<TransientVerdict>, Option<super::Event>) {
     let (lo, hi) = rec.span_rpm();
     if rec.bins.is_empty() || hi - lo < cfg.min_span_rpm {
         return (None, None);
     }
     let ch = &rec.channel;
-    let um = |v: f64| v * 1e6;
+    let u = |v: f64| unit.show(v);
+    let abs_tolerance = if unit.quantity == crate::units::Quantity::Displacement { unit.from_si(cfg.abs_tolerance_m) } else { 0.0 };
     let event = |kind, level, message: String, evidence: Vec<String>, at: Option<&BinDeparture>| super::Event {
         channel: ch.clone(),
         kind,
@@ -514,37 +523,37 @@ pub fn conclude(cfg: &TransientConfig, baseline: &mut super::Baseline, rec: &Tra
         let peak2 = rec.bins.iter().max_by(|a, b| a.vector(1).norm().total_cmp(&b.vector(1).norm()));
         let crit = critical.map_or(format!("first critical {from}"), |c| format!("first critical {c:.0} rpm ({from})"));
         let msg = format!(
-            "{ch}: transient baseline learned from the {} {lo:.0}-{hi:.0} rpm ({} bins of {:.0} rpm); {crit}; 2X peak {:.3} um at {:.0} rpm",
+            "{ch}: transient baseline learned from the {} {lo:.0}-{hi:.0} rpm ({} bins of {:.0} rpm); {crit}; 2X peak {} at {:.0} rpm",
             rec.direction.name(),
             rec.bins.len(),
             rec.bin_rpm,
-            peak2.map_or(0.0, |b| um(b.vector(1).norm())),
+            u(peak2.map_or(0.0, |b| b.vector(1).norm())),
             peak2.map_or(0.0, |b| b.rpm)
         );
         stored.insert(rec.direction, rec.clone());
         return (None, Some(event(super::EventKind::Learned, super::Level::Normal, msg, vec![], None)));
     };
-    let v = judge(cfg, base, rec);
+    let v = judge(cfg, base, rec, abs_tolerance);
     let Some(at) = v.departs_rpm else { return (Some(v), None) };
     let level = if v.danger { super::Level::Danger } else { super::Level::Alert };
     let half = v.half_critical.map_or(String::new(), |h| {
-        format!("; near half the first critical ({:.0} rpm, {}) at {:.0} rpm: 2X {:.3} um against {:.3} um in the baseline ({:.1} tolerances)", 0.5 * v.critical_rpm.unwrap_or(0.0), v.critical_from, h.rpm, um(h.amp_2x), um(h.baseline_2x), h.q())
+        format!("; near half the first critical ({:.0} rpm, {}) at {:.0} rpm: 2X {} against {} in the baseline ({:.1} tolerances)", 0.5 * v.critical_rpm.unwrap_or(0.0), v.critical_from, h.rpm, u(h.amp_2x), u(h.baseline_2x), h.q())
     });
     let worst = v.worst.expect("a departure has a worst bin");
     let msg = format!(
-        "{ch}: transient {} in the {}: the 2X departs from the healthy {} at {at:.0} rpm ({} bins in a row beyond tolerance); largest at {:.0} rpm: 2X {:.3} um against {:.3} um ({:.1} tolerances){half}",
+        "{ch}: transient {} in the {}: the 2X departs from the healthy {} at {at:.0} rpm ({} bins in a row beyond tolerance); largest at {:.0} rpm: 2X {} against {} ({:.1} tolerances){half}",
         if v.danger { "DANGER" } else { "ALERT" },
         rec.direction.name(),
         rec.direction.name(),
         cfg.depart_bins,
         worst.rpm,
-        um(worst.amp_2x),
-        um(worst.baseline_2x),
+        u(worst.amp_2x),
+        u(worst.baseline_2x),
         worst.q()
     );
     let evidence = vec![
         format!("{} bins of {:.0} rpm compared, {} outside the baseline's {:.0}-{:.0} rpm", v.compared, rec.bin_rpm, v.outside, base.span_rpm().0, base.span_rpm().1),
-        format!("tolerance per bin: max({} x baseline 2X, {:.3} um, {} standard errors)", cfg.rel_tolerance, um(cfg.abs_tolerance_m), cfg.sigma),
+        format!("tolerance per bin: max({} x baseline 2X, {}, {} standard errors)", cfg.rel_tolerance, u(abs_tolerance), cfg.sigma),
         format!("slow-roll compensation {}", if cfg.slow_roll_compensation && rec.slow_roll.is_some() { "applied" } else { "not applied" }),
     ];
     let shown = v.half_critical.unwrap_or(worst);

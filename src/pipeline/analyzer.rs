@@ -124,8 +124,9 @@ pub fn bearing_reading(plan: &mut Option<EnvelopePlan>, rules: &BearingRules, na
 pub struct Analyzer {
     pub window: WindowAnalyzer,
     pub scalograms: bool,
-    /// A channel whose RMS is below this is silent (tracker.silent_rms_m).
-    pub silent_rms: f64,
+    /// Per analysed channel: an RMS below this is silent (tracker.silent_rms_m, _mps, _mps2 in
+    /// the channel's units).
+    pub silent_rms: Vec<f64>,
     pub bearing: BearingRules,
     envelope: Option<EnvelopePlan>,
     spectra: Option<CwtPlan<f32>>,
@@ -134,7 +135,7 @@ pub struct Analyzer {
 }
 
 impl Analyzer {
-    pub fn new(window: WindowAnalyzer, channels: usize, scalograms: bool, silent_rms: f64, bearing: BearingRules) -> Self {
+    pub fn new(window: WindowAnalyzer, channels: usize, scalograms: bool, silent_rms: Vec<f64>, bearing: BearingRules) -> Self {
         Self { window, scalograms, silent_rms, bearing, envelope: None, spectra: None, scratch: CwtScratch::default(), previous: vec![None; channels] }
     }
 
@@ -145,8 +146,9 @@ impl Analyzer {
         }
         let mean = x.iter().sum::<f64>() / x.len() as f64;
         let rms = (x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / x.len() as f64).sqrt();
-        if rms < self.silent_rms || rms == 0.0 {
-            return bad(name, at, speed_rpm, format!("silent channel (RMS {rms:.3e} below {:.1e})", self.silent_rms));
+        let floor = self.silent_rms.get(index).copied().unwrap_or(0.0);
+        if rms < floor || rms == 0.0 {
+            return bad(name, at, speed_rpm, format!("silent channel (RMS {rms:.3e} below {floor:.1e})"));
         }
         let speed = if speed_rpm > 0.0 { Speed::Known { hz: speed_rpm / 60.0, source: SpeedSource::Channel } } else { Speed::Estimate { min_hz: 2.0, max_hz: 250.0 } };
         let a = match self.window.analyze(x, speed, self.previous[index].as_deref()) {
@@ -315,7 +317,8 @@ pub struct PoolSpec {
     pub ridge: crate::dsp::orders::Ridge,
     pub channels: Vec<String>,
     pub scalograms: bool,
-    pub silent_rms: f64,
+    /// Per analysed channel, in its units.
+    pub silent_rms: Vec<f64>,
     pub bearing: BearingRules,
     pub table: WorkerTable,
     pub shutdown: Shutdown,
@@ -328,7 +331,7 @@ impl PoolSpec {
     pub fn spawn(&self, id: usize, generation: u64, ready: std::sync::mpsc::Sender<usize>) -> std::io::Result<std::thread::JoinHandle<()>> {
         use crate::dsp::{cwt::Morlet, select::SelectConfig};
         let window = WindowAnalyzer::with_plan(self.plan.clone(), self.rate_hz, SelectConfig::default(), Morlet::default()).with_ridge(self.ridge);
-        let analyzer = Analyzer::new(window, self.channels.len(), self.scalograms, self.silent_rms, self.bearing.clone());
+        let analyzer = Analyzer::new(window, self.channels.len(), self.scalograms, self.silent_rms.clone(), self.bearing.clone());
         let ctx = WorkerCtx { id, workers: self.workers, generation, rig: self.rig.clone(), analyzer, channels: self.channels.clone(), table: self.table.clone(), shutdown: self.shutdown.clone(), tx: self.tx.clone(), ready };
         std::thread::Builder::new().name(format!("rw-worker{id}")).spawn(move || run(ctx))
     }

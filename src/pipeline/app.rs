@@ -121,7 +121,8 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
     let columns: Vec<String> = chans.iter().map(|c| c.name.clone()).collect();
 
     // Outputs (only now: a failed start leaves no run directory).
-    let tracker = Tracker::new(cfg.tracker.clone(), load_baseline(&spec.baseline_path, cfg.tracker.band_rpm)?).with_bearing(cfg.bearing.clone());
+    let units: Vec<(String, crate::units::Unit)> = analysed.iter().map(|a| (a.clone(), chans.iter().find(|c| &c.name == a).map_or_else(crate::units::Unit::metre, |c| crate::units::Unit::parse(&c.units)))).collect();
+    let tracker = Tracker::new(cfg.tracker.clone(), load_baseline(&spec.baseline_path, cfg.tracker.band_rpm)?).with_bearing(cfg.bearing.clone()).with_units(units.clone());
     tracing::info!(baseline = %spec.baseline_path.display(), "Baseline: {} learned band(s).", tracker.baseline.learned_bands());
     let (n_workers, threads) = cfg.worker_layout();
     // /dev/shm before the first segment is mapped (see ipc::window_shm_bytes).
@@ -146,11 +147,12 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
         ("run_start_unix_ns".into(), run_start_ns.to_string()),
         ("timebase".into(), timebase.into()),
         ("source".into(), source_desc.clone()),
+        ("channels".into(), serde_json::to_string(&chans.iter().map(|c| serde_json::json!({"name": c.name, "units": c.units, "location": c.location, "analysed": analysed.contains(&c.name)})).collect::<Vec<_>>())?),
     ]);
     let rec = &cfg.recording;
     let files = RunFiles::create(&run_dir, RunIndex::new(&rig, run_start_ns, timebase, &source_desc), Budget::of(rec));
     files.lock().expect("run files").enforce(unix_ns());
-    let mut outputs = Outputs::new(ResultsSink::create(files.clone(), rec, &rig, cfg.analysis.scalograms, meta.clone()), alerts);
+    let mut outputs = Outputs::new(ResultsSink::create(files.clone(), rec, &rig, cfg.analysis.scalograms, meta.clone(), units.iter().map(|(n, u)| (n.clone(), u.name.clone())).collect()), alerts);
     let capture = Arc::new(Capture::default());
     let raw_files = || RawFiles::new(files.clone(), rec, &chans, meta.clone());
     let raw = match rec.raw {
@@ -169,7 +171,7 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
     let table = WorkerTable::new(Supervisor::new(n_workers, Duration::from_secs_f64(cfg.workers.stall_timeout_s)));
     let (out_tx, mut out_rx) = mpsc::unbounded_channel::<Outcome>();
     let plan = Arc::new(CeemdanPlan::new(n, settings.ceemdan(threads))?);
-    let pool_spec = PoolSpec { rig: rig.clone(), workers: n_workers, plan, rate_hz: rate, ridge: cfg.analysis.ridge, channels: analysed.clone(), scalograms: cfg.analysis.scalograms, silent_rms: cfg.tracker.silent_rms_m, bearing: cfg.bearing.clone(), table: table.clone(), shutdown: shutdown.clone(), tx: out_tx };
+    let pool_spec = PoolSpec { rig: rig.clone(), workers: n_workers, plan, rate_hz: rate, ridge: cfg.analysis.ridge, channels: analysed.clone(), scalograms: cfg.analysis.scalograms, silent_rms: units.iter().map(|(_, u)| cfg.tracker.floors(u).1).collect(), bearing: cfg.bearing.clone(), table: table.clone(), shutdown: shutdown.clone(), tx: out_tx };
     let mut pool = Pool::start(pool_spec)?;
     tracing::info!(workers = n_workers, threads, channels = ?analysed, samples = n, hop, "Pipeline ready.");
 

@@ -6,7 +6,8 @@
 //! - `/alerts` (`rotorwatch.Alert`, see [`Alert`]) and `/alerts/log` (`foxglove.Log`);
 //! - `/orders/<ch>`, `/spectrum/<ch>`, `/scalogram/<ch>` (see the results writer);
 //! - `/tracker/<ch>` (`rotorwatch.TrackerRecord`): every window's observation (1X and 2X vectors
-//!   `v1`, `v2` as [re, im], m, exactly what the tracker judged) and assessment of the channel;
+//!   `v1`, `v2` as [re, im] in the channel's `units`, 0-pk, exactly what the tracker judged) and
+//!   assessment of the channel;
 //! - `/windows` (`rotorwatch.WindowRecord`): every window's fate (done, failed, dropped) and
 //!   the machine state over it;
 //! - `/transient/<ch>` (`rotorwatch.TransientRecord`): each finished run-up or coast-down: its
@@ -111,7 +112,7 @@ pub fn schemas() -> Vec<(&'static str, serde_json::Value)> {
             "rotorwatch.TrackerRecord",
             object(
                 "rotorwatch.TrackerRecord",
-                json!({"level": {"type": "string", "enum": levels}, "ok": {"type": "boolean"}, "quality": {"type": ["string", "null"]}, "rpm": num(), "amp_1x": num(), "amp_2x": num(), "phase_2x_deg": num(),
+                json!({"units": {"type": "string"}, "level": {"type": "string", "enum": levels}, "ok": {"type": "boolean"}, "quality": {"type": ["string", "null"]}, "rpm": num(), "amp_1x": num(), "amp_2x": num(), "phase_2x_deg": num(),
                     "baseline_2x": opt_num(), "baseline_2x_phase_deg": opt_num(), "deviation": opt_num(), "radius": opt_num(), "fft_2x": num(), "coherence_2x": num(), "line_db_2x": num(), "line_2x": {"type": "boolean"}, "bearing_level": {"type": "string", "enum": levels.clone()},
                     "imfs": {"type": "array", "items": {"type": "integer", "minimum": 1}}, "v1": pair(), "v2": pair()}),
             ),
@@ -182,6 +183,8 @@ pub struct ResultsSink {
     w: ResultFiles,
     rig: String,
     scalograms: bool,
+    /// Each analysed channel's unit as the source names it.
+    units: BTreeMap<String, String>,
 }
 
 fn to_value<T: Serialize>(v: &T) -> serde_json::Value {
@@ -189,8 +192,8 @@ fn to_value<T: Serialize>(v: &T) -> serde_json::Value {
 }
 
 impl ResultsSink {
-    pub fn create(files: Shared, rec: &RecordingSection, rig: &str, scalograms: bool, metadata: BTreeMap<String, String>) -> Self {
-        Self { w: ResultFiles::new(files, rec, schemas(), metadata), rig: rig.into(), scalograms }
+    pub fn create(files: Shared, rec: &RecordingSection, rig: &str, scalograms: bool, metadata: BTreeMap<String, String>, units: BTreeMap<String, String>) -> Self {
+        Self { w: ResultFiles::new(files, rec, schemas(), metadata), rig: rig.into(), scalograms, units }
     }
 
     /// Writes what waits in memory, if the disk takes it now.
@@ -226,7 +229,8 @@ impl ResultsSink {
                     self.w.write(Record::scalogram(&c.name, t, &c.scalogram, SCALOGRAM_ROWS, SCALOGRAM_COLS));
                 }
             }
-            let rec = json!({"level": level_name(a.level), "ok": a.ok, "quality": obs.quality.as_ref().err(), "rpm": obs.rpm, "amp_1x": obs.v1.norm(), "amp_2x": obs.v2.norm(), "phase_2x_deg": deg(obs.v2),
+            let units = self.units.get(&c.name).map_or("m", String::as_str);
+            let rec = json!({"units": units, "level": level_name(a.level), "ok": a.ok, "quality": obs.quality.as_ref().err(), "rpm": obs.rpm, "amp_1x": obs.v1.norm(), "amp_2x": obs.v2.norm(), "phase_2x_deg": deg(obs.v2),
                 "baseline_2x": a.baseline_2x.map(|b| b.norm()), "baseline_2x_phase_deg": a.baseline_2x.map(deg), "deviation": a.deviation, "radius": a.radius, "fft_2x": obs.fft_2x, "coherence_2x": obs.coherence_2x, "line_db_2x": obs.line_db_2x, "line_2x": a.line_2x, "bearing_level": level_name(a.bearing_level), "imfs": imfs,
                 "v1": [obs.v1.re, obs.v1.im], "v2": [obs.v2.re, obs.v2.im]});
             self.w.write(Record::json("rotorwatch.TrackerRecord", &format!("/tracker/{}", c.name), t, rec));

@@ -129,7 +129,8 @@ impl Track {
     fn close(&mut self, k: usize, now_ns: u64, out: &mut Vec<Tracked>) {
         let Some(t) = self.open[k].take() else { return };
         let rec = t.finish();
-        let (verdict, event) = transient::conclude(&self.transient_cfg, &mut self.tracker.baseline, &rec);
+        let unit = self.tracker.unit(&rec.channel);
+        let (verdict, event) = transient::conclude(&self.transient_cfg, &mut self.tracker.baseline, &rec, &unit);
         out.push(Tracked::Transient(Box::new((rec, verdict))));
         if let Some(e) = event {
             let a = self.alert(&e, now_ns);
