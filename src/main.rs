@@ -36,7 +36,8 @@ enum Command {
     Import(cmd::recording::ImportArgs),
     /// Channels, rates, durations, gaps, speed range and problems of an MCAP recording.
     Inspect(cmd::recording::InspectArgs),
-    /// Export one channel of an MCAP recording as CSV or .npy.
+    /// Export one channel of an MCAP recording as CSV or .npy, or a results topic (the 1X/2X
+    /// trend, orders, transients, alerts) of a run as CSV.
     Export(cmd::recording::ExportArgs),
     /// Run a twin scenario and record it as MCAP (disk-2 x/y, bearing acceleration, speed, keyphasor).
     Simulate(cmd::simulate::SimulateArgs),

@@ -201,7 +201,36 @@ fn default_scenario_learns_alerts_and_every_consumer_gets_every_alert() {
         assert_eq!(&head[1..4], b"PNG", "{l} is a PNG");
     }
     assert!(html.contains("raised"), "alerts table");
+    assert!(html.contains("Verdict: DANGER") && html.contains("<h2>Windows</h2>") && html.contains("twin scenario 'default'"), "verdict, window table and run metadata");
+    browser_check(&rep);
     let _ = std::fs::remove_dir_all(&d);
+}
+
+/// The report page in headless Chromium (Debian's `chromium`): it renders, every image loads
+/// (the page's own load handler counts them into `data-images-loaded`), and a screenshot is
+/// taken. Skipped with a message where Chromium is absent, a failure when
+/// ROTORWATCH_PEERS=required (CI installs it).
+fn browser_check(rep: &Path) {
+    let Some(chromium) = ["/usr/bin/chromium", "/usr/bin/chromium-browser"].into_iter().find(|p| Path::new(p).exists()) else {
+        assert!(std::env::var("ROTORWATCH_PEERS").as_deref() != Ok("required"), "ROTORWATCH_PEERS=required but Chromium is absent (apt-get install chromium)");
+        eprintln!("SKIPPED: headless Chromium absent (apt-get install chromium); the report page was not rendered");
+        return;
+    };
+    let page = format!("file://{}", rep.join("index.html").display());
+    let profile = rep.join("chromium-profile");
+    let args = |extra: &[&str]| {
+        let mut c = Command::new(chromium);
+        c.args(["--headless", "--no-sandbox", "--disable-gpu", "--allow-file-access-from-files", "--virtual-time-budget=10000", "--window-size=1280,2400"]).arg(format!("--user-data-dir={}", profile.display())).args(extra).arg(&page);
+        c
+    };
+    let dom = args(&["--dump-dom"]).output().unwrap();
+    let dom = String::from_utf8_lossy(&dom.stdout);
+    let n = dom.matches("<img ").count();
+    assert!(n >= 5 && dom.contains(&format!("data-images-loaded=\"{n}/{n}\"")), "every image of the page loads in Chromium ({n} images): {}", &dom[..dom.len().min(600)]);
+    let shot = rep.join("screenshot.png");
+    ok(&args(&[&format!("--screenshot={}", shot.display())]).output().unwrap());
+    let png = std::fs::read(&shot).expect("Chromium wrote the screenshot");
+    assert!(png.len() > 20_000 && &png[1..4] == b"PNG", "a screenshot of the page: {} bytes", png.len());
 }
 
 fn alert_key(a: &serde_json::Value) -> (String, String, String, u64, String) {

@@ -218,21 +218,125 @@ pub fn inspect_cmd(a: InspectArgs) -> Result<()> {
 
 #[derive(Args, Debug)]
 pub struct ExportArgs {
+    /// A raw recording (with --channel), or a run directory or results file (with --topic).
     pub file: PathBuf,
     /// Channel: its topic (with or without the leading /) or sensor name.
+    #[arg(long, required_unless_present = "topic", conflicts_with = "topic")]
+    pub channel: Option<String>,
+    /// A results topic to CSV, one row per record (per speed bin for `/transient/<ch>`):
+    /// e.g. /tracker/disk2_x (the 1X/2X trend), /orders/disk2_x, /transient/disk2_x, /alerts.
     #[arg(long)]
-    pub channel: String,
+    pub topic: Option<String>,
     #[arg(long, conflicts_with = "npy")]
     pub csv: Option<PathBuf>,
     #[arg(long)]
     pub npy: Option<PathBuf>,
 }
 
+/// Flattens one JSON record into `row` as (column, text): nested objects by `a.b`, arrays of
+/// orders by their order (`fft.2x.amplitude`), [re, im] pairs as `v2.re` and `v2.im`, short
+/// numeric arrays by index; long arrays and long strings (spectra, image data) are left out.
+fn flatten(prefix: &str, v: &serde_json::Value, row: &mut Vec<(String, String)>) {
+    use serde_json::Value;
+    let key = |k: &str| if prefix.is_empty() { k.to_string() } else { format!("{prefix}.{k}") };
+    match v {
+        Value::Object(m) => m.iter().for_each(|(k, x)| flatten(&key(k), x, row)),
+        Value::Array(a) if a.iter().all(|x| x.get("order").is_some()) && !a.is_empty() => {
+            for x in a {
+                flatten(&format!("{prefix}.{}x", x["order"]), &serde_json::json!(x.as_object().map(|o| o.iter().filter(|(k, _)| *k != "order").map(|(k, v)| (k.clone(), v.clone())).collect::<serde_json::Map<_, _>>())), row);
+            }
+        }
+        Value::Array(a) if a.len() == 2 && a.iter().all(Value::is_number) && ["v1", "v2", "v3"].iter().any(|n| prefix.ends_with(n)) => {
+            row.push((format!("{prefix}.re"), a[0].to_string()));
+            row.push((format!("{prefix}.im"), a[1].to_string()));
+        }
+        Value::Array(a) if a.len() <= 8 && a.iter().all(|x| !x.is_object() && !x.is_array()) => {
+            row.push((prefix.to_string(), a.iter().map(|x| x.as_str().map_or_else(|| x.to_string(), String::from)).collect::<Vec<_>>().join(";")));
+        }
+        Value::Array(_) => {}
+        Value::String(t) if t.len() > 512 => {}
+        Value::String(t) => row.push((prefix.to_string(), t.clone())),
+        Value::Null => row.push((prefix.to_string(), String::new())),
+        x => row.push((prefix.to_string(), x.to_string())),
+    }
+}
+
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
+/// `export --topic`: a results topic of a run directory (every results file in its index's
+/// order) or of one results file, to CSV.
+fn export_topic(a: &ExportArgs, topic: &str) -> Result<()> {
+    use rotorwatch::recording::index::{files_of, FileKind};
+    let out = a.csv.as_ref().context("--topic writes CSV: give --csv OUT")?;
+    let files = if a.file.is_dir() { files_of(&a.file, FileKind::Results)? } else { vec![a.file.clone()] };
+    let want = format!("/{}", topic.trim_start_matches('/'));
+    let (mut rows, mut seen) = (Vec::<Vec<(String, String)>>::new(), std::collections::BTreeSet::new());
+    for path in &files {
+        let data = std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))?;
+        for m in mcap::MessageStream::new(&data).with_context(|| format!("{}: not an MCAP file", path.display()))? {
+            let m = m.with_context(|| format!("{}: damaged", path.display()))?;
+            seen.insert(m.channel.topic.clone());
+            if m.channel.topic != want {
+                continue;
+            }
+            let v: serde_json::Value = serde_json::from_slice(&m.data).with_context(|| format!("{}: {want}: a record that is not JSON", path.display()))?;
+            let mut base = vec![("log_time_ns".to_string(), m.log_time.to_string())];
+            // A transient: one row per speed bin, the record's own fields on each.
+            match v.get("bins").and_then(|b| b.as_array()) {
+                Some(bins) => {
+                    let mut head = v.clone();
+                    head.as_object_mut().map(|o| o.remove("bins"));
+                    flatten("", &head, &mut base);
+                    for b in bins {
+                        let mut row = base.clone();
+                        flatten("bin", b, &mut row);
+                        rows.push(row);
+                    }
+                }
+                None => {
+                    flatten("", &v, &mut base);
+                    rows.push(base);
+                }
+            }
+        }
+    }
+    if rows.is_empty() {
+        bail!("{}: no records on {want} (topics: {})", a.file.display(), seen.into_iter().collect::<Vec<_>>().join(", "));
+    }
+    let mut columns: Vec<String> = Vec::new();
+    for r in &rows {
+        for (k, _) in r {
+            if !columns.contains(k) {
+                columns.push(k.clone());
+            }
+        }
+    }
+    let mut f = std::io::BufWriter::new(std::fs::File::create(out).with_context(|| format!("{}: cannot create", out.display()))?);
+    writeln!(f, "{}", columns.iter().map(|c| csv_field(c)).collect::<Vec<_>>().join(","))?;
+    for r in &rows {
+        let line: Vec<String> = columns.iter().map(|c| r.iter().find(|(k, _)| k == c).map_or(String::new(), |(_, v)| csv_field(v))).collect();
+        writeln!(f, "{}", line.join(","))?;
+    }
+    f.flush()?;
+    println!("exported {} rows of {want} ({} columns) to {}", rows.len(), columns.len(), out.display());
+    Ok(())
+}
+
 pub fn export(a: ExportArgs) -> Result<()> {
+    if let Some(t) = a.topic.clone() {
+        return export_topic(&a, &t);
+    }
+    let channel = a.channel.clone().unwrap_or_default();
     if a.csv.is_none() && a.npy.is_none() {
         bail!("give --csv OUT or --npy OUT");
     }
-    let want = a.channel.trim_start_matches('/');
+    let want = channel.trim_start_matches('/');
     let mut times = Vec::new();
     let mut values = Vec::new();
     let mut topics = std::collections::BTreeSet::new();
@@ -257,7 +361,7 @@ pub fn export(a: ExportArgs) -> Result<()> {
         eprintln!("warning: exporting the {} samples that read intact", values.len());
     }
     if values.is_empty() {
-        bail!("{}: no channel '{}' (channels: {})", a.file.display(), a.channel, topics.into_iter().collect::<Vec<_>>().join(", "));
+        bail!("{}: no channel '{}' (channels: {})", a.file.display(), channel, topics.into_iter().collect::<Vec<_>>().join(", "));
     }
     if let Some(p) = &a.csv {
         let mut f = std::io::BufWriter::new(std::fs::File::create(p).with_context(|| format!("{}: cannot create", p.display()))?);
@@ -270,6 +374,6 @@ pub fn export(a: ExportArgs) -> Result<()> {
     if let Some(p) = &a.npy {
         write_npy(p, &[values.len()], &values)?;
     }
-    println!("exported {} samples of {}", values.len(), a.channel);
+    println!("exported {} samples of {}", values.len(), channel);
     Ok(())
 }

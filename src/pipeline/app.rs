@@ -147,6 +147,7 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
         ("run_start_unix_ns".into(), run_start_ns.to_string()),
         ("timebase".into(), timebase.into()),
         ("source".into(), source_desc.clone()),
+        ("baseline".into(), spec.baseline_path.display().to_string()),
         ("channels".into(), serde_json::to_string(&chans.iter().map(|c| serde_json::json!({"name": c.name, "units": c.units, "location": c.location, "analysed": analysed.contains(&c.name)})).collect::<Vec<_>>())?),
     ]);
     let rec = &cfg.recording;

@@ -4,7 +4,10 @@
 //!
 //! Results topics written here, each JSON with a real JSON Schema:
 //! - `/alerts` (`rotorwatch.Alert`, see [`Alert`]) and `/alerts/log` (`foxglove.Log`);
-//! - `/orders/<ch>`, `/spectrum/<ch>`, `/scalogram/<ch>` (see the results writer);
+//! - `/orders/<ch>`, `/spectrum/<ch>`, `/scalogram/<ch>` (see the results writer; the
+//!   scalogram's mono16 full scale is fixed per channel and run at 4x the first window's
+//!   largest magnitude and written once on `/scalogram/<ch>/scale`,
+//!   `rotorwatch.ScalogramScale`, in the channel's units);
 //! - `/tracker/<ch>` (`rotorwatch.TrackerRecord`): every window's observation (1X and 2X vectors
 //!   `v1`, `v2` as [re, im] in the channel's `units`, 0-pk, exactly what the tracker judged) and
 //!   assessment of the channel;
@@ -154,6 +157,7 @@ pub fn schemas() -> Vec<(&'static str, serde_json::Value)> {
                     "verdict": {"type": ["object", "null"]}, "convention": {"type": "string"}}),
             ),
         ),
+        ("rotorwatch.ScalogramScale", object("rotorwatch.ScalogramScale", json!({"channel": {"type": "string"}, "full_scale": num(), "units": {"type": "string"}}))),
         ("rotorwatch.StorageEvent", object("rotorwatch.StorageEvent", json!({"event": {"type": "string", "enum": ["fault", "resumed", "deleted"]}, "kind": {"type": ["string", "null"], "enum": ["raw", "results", null]}, "message": {"type": "string"}, "path": {"type": ["string", "null"]}, "bytes": {"type": ["integer", "null"], "minimum": 0}}))),
         ("rotorwatch.SourceEvent", object("rotorwatch.SourceEvent", json!({"event": {"type": "string", "enum": ["gap", "late", "rejected", "silent", "resumed", "restarted", "overrun", "damaged"]}, "message": {"type": "string"}}))),
     ]
@@ -185,6 +189,8 @@ pub struct ResultsSink {
     scalograms: bool,
     /// Each analysed channel's unit as the source names it.
     units: BTreeMap<String, String>,
+    /// Each channel's scalogram full scale, fixed by its first window for the run.
+    scalogram_scale: BTreeMap<String, f32>,
 }
 
 fn to_value<T: Serialize>(v: &T) -> serde_json::Value {
@@ -193,7 +199,7 @@ fn to_value<T: Serialize>(v: &T) -> serde_json::Value {
 
 impl ResultsSink {
     pub fn create(files: Shared, rec: &RecordingSection, rig: &str, scalograms: bool, metadata: BTreeMap<String, String>, units: BTreeMap<String, String>) -> Self {
-        Self { w: ResultFiles::new(files, rec, schemas(), metadata), rig: rig.into(), scalograms, units }
+        Self { w: ResultFiles::new(files, rec, schemas(), metadata), rig: rig.into(), scalograms, units, scalogram_scale: BTreeMap::new() }
     }
 
     /// Writes what waits in memory, if the disk takes it now.
@@ -226,7 +232,19 @@ impl ResultsSink {
                     self.w.write(Record::spectrum(&c.name, t, &c.spectrum_hz, &c.spectrum_raw, &c.spectrum_band));
                 }
                 if self.scalograms && c.scalogram.len() == SCALOGRAM_ROWS * SCALOGRAM_COLS {
-                    self.w.write(Record::scalogram(&c.name, t, &c.scalogram, SCALOGRAM_ROWS, SCALOGRAM_COLS));
+                    let full = match self.scalogram_scale.get(&c.name) {
+                        Some(&f) => f,
+                        None => {
+                            // 4x the first window's largest magnitude: a 2X that grows fourfold
+                            // still draws below full scale.
+                            let f = 4.0 * c.scalogram.iter().fold(0.0f32, |m, v| m.max(*v)).max(f32::MIN_POSITIVE);
+                            self.scalogram_scale.insert(c.name.clone(), f);
+                            let units = self.units.get(&c.name).cloned().unwrap_or_else(|| "m".into());
+                            self.w.write(Record::json("rotorwatch.ScalogramScale", &format!("/scalogram/{}/scale", c.name), t, json!({"channel": c.name, "full_scale": f, "units": units})));
+                            f
+                        }
+                    };
+                    self.w.write(Record::scalogram(&c.name, t, &c.scalogram, SCALOGRAM_ROWS, SCALOGRAM_COLS, full));
                 }
             }
             let units = self.units.get(&c.name).map_or("m", String::as_str);

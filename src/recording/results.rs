@@ -9,8 +9,9 @@
 //!   the chosen IMFs, and baseline and ratio when a tracker provides them;
 //! - `/spectrum/<channel>` (`rotorwatch.Spectrum`): the time-averaged CWT magnitude of a window
 //!   with its frequency axis (Foxglove's Plot panel plots the arrays by index);
-//! - `/scalogram/<channel>` (`foxglove.RawImage`, `mono8`): the window's scalogram, rows from
-//!   the highest frequency down;
+//! - `/scalogram/<channel>` (`foxglove.RawImage`, `mono16`, little-endian): the window's
+//!   scalogram, rows from the highest frequency down, on a fixed full scale (the daemon fixes it
+//!   per channel and run, so a growing 2X draws brighter from window to window);
 //! - run metadata (config, versions, rig, sensors) as MCAP metadata records.
 
 use std::collections::BTreeMap;
@@ -111,16 +112,18 @@ impl Record {
         Self::json("rotorwatch.Spectrum", &format!("/spectrum/{channel}"), time_ns, json!({"time_ns": time_ns, "freqs_hz": freqs_hz, "cwt_raw": cwt_raw, "cwt_rotor_band": cwt_band}))
     }
 
-    /// A scalogram as a mono8 image on `/scalogram/<channel>`: `values` row-major
-    /// `[rows, cols]` with rows ascending in frequency, scaled to the maximum; drawn highest
-    /// frequency on top.
-    pub fn scalogram(channel: &str, time_ns: u64, values: &[f32], rows: usize, cols: usize) -> Self {
-        let max = values.iter().fold(0.0f32, |m, v| m.max(*v)).max(f32::MIN_POSITIVE);
-        let mut px = Vec::with_capacity(rows * cols);
+    /// A scalogram as a mono16 image on `/scalogram/<channel>`: `values` row-major
+    /// `[rows, cols]` with rows ascending in frequency, `full_scale` (same units) at 65535 and
+    /// clipped above; drawn highest frequency on top.
+    pub fn scalogram(channel: &str, time_ns: u64, values: &[f32], rows: usize, cols: usize, full_scale: f32) -> Self {
+        let full = full_scale.max(f32::MIN_POSITIVE);
+        let mut px = Vec::with_capacity(2 * rows * cols);
         for r in (0..rows).rev() {
-            px.extend(values[r * cols..(r + 1) * cols].iter().map(|v| (255.0 * v / max).round().clamp(0.0, 255.0) as u8));
+            for v in &values[r * cols..(r + 1) * cols] {
+                px.extend(((65535.0 * v / full).round().clamp(0.0, 65535.0) as u16).to_le_bytes());
+            }
         }
-        let v = json!({"timestamp": stamp(time_ns), "frame_id": channel, "width": cols, "height": rows, "encoding": "mono8", "step": cols, "data": base64(&px)});
+        let v = json!({"timestamp": stamp(time_ns), "frame_id": channel, "width": cols, "height": rows, "encoding": "mono16", "step": 2 * cols, "data": base64(&px)});
         Self::json("foxglove.RawImage", &format!("/scalogram/{channel}"), time_ns, v)
     }
 }
@@ -209,8 +212,8 @@ impl ResultsWriter {
         self.write(&Record::spectrum(channel, time_ns, freqs_hz, cwt_raw, cwt_band))
     }
 
-    pub fn write_scalogram(&mut self, channel: &str, time_ns: u64, values: &[f32], rows: usize, cols: usize) -> Result<(), RecordingError> {
-        self.write(&Record::scalogram(channel, time_ns, values, rows, cols))
+    pub fn write_scalogram(&mut self, channel: &str, time_ns: u64, values: &[f32], rows: usize, cols: usize, full_scale: f32) -> Result<(), RecordingError> {
+        self.write(&Record::scalogram(channel, time_ns, values, rows, cols, full_scale))
     }
 
     /// Run metadata (config, versions, rig, sensor locations).
@@ -247,7 +250,7 @@ mod tests {
         let o = OrderReading { order: 2, freq_hz: 66.6, amplitude: 0.3, phase_deg: 10.0, coherence: 1.0 };
         w.write_orders("disk2_x", 5, 0.0, 1998.0, &[o], &[o], &[4, 5], Some(0.25), Some(1.2)).unwrap();
         w.write_spectrum("disk2_x", 5, &[10.0, 20.0], &[0.1, 0.2], &[0.0, 0.2]).unwrap();
-        w.write_scalogram("disk2_x", 5, &[0.0, 1.0, 0.5, 0.25], 2, 2).unwrap();
+        w.write_scalogram("disk2_x", 5, &[0.0, 2.0, 0.5, 0.25], 2, 2, 1.0).unwrap();
         w.add_schema("rotorwatch.Test", &json!({"type": "object", "title": "rotorwatch.Test"})).unwrap();
         w.write_json("rotorwatch.Test", "/alerts", 9, &json!({"amp_2x": 0.5})).unwrap();
         w.write_log("/alerts/log", 9, 3, "2X vector left its acceptance region", "rotorwatch/rig1", "disk2_x").unwrap();
@@ -267,9 +270,11 @@ mod tests {
         assert_eq!(seen["/orders/disk2_x"].1["cwt"][0]["amplitude"], 0.3);
         assert_eq!(seen["/spectrum/disk2_x"].1["freqs_hz"][1], 20.0);
         let img = &seen["/scalogram/disk2_x"].1;
-        assert_eq!((img["width"].as_u64(), img["height"].as_u64(), img["encoding"].as_str()), (Some(2), Some(2), Some("mono8")));
-        // Highest frequency row first: [0.5, 0.25] then [0.0, 1.0], scaled to 255.
-        assert_eq!(img["data"], base64(&[128, 64, 0, 255]));
+        assert_eq!((img["width"].as_u64(), img["height"].as_u64(), img["encoding"].as_str(), img["step"].as_u64()), (Some(2), Some(2), Some("mono16"), Some(4)));
+        // Highest frequency row first: [0.5, 0.25] then [0.0, 2.0] on a full scale of 1 (2.0
+        // clips), little-endian.
+        let px: Vec<u8> = [32768u16, 16384, 0, 65535].iter().flat_map(|v| v.to_le_bytes()).collect();
+        assert_eq!(img["data"], base64(&px));
         std::fs::remove_file(&p).ok();
     }
 }
