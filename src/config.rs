@@ -147,6 +147,10 @@ pub struct SourceSection {
     /// A live publisher silent this long turns every channel not-OK (the daemon keeps
     /// waiting), s.
     pub live_timeout_s: f64,
+    /// Read the source's keyphasor marks; false ignores them (a failed or erratic probe): the
+    /// revolutions of transients then come from the speed channel and every phase is read
+    /// against the 1X. The raw recording keeps the marks either way.
+    pub keyphasor: bool,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -183,6 +187,22 @@ pub struct AnalysisSection {
     pub ridge: Ridge,
     /// Write a scalogram of each window's rotor band to results.mcap.
     pub scalograms: bool,
+    /// Integrate acceleration channels (and, for "displacement", velocity channels) in the
+    /// frequency domain before the analysis, so their 2X reads like a proximity probe's:
+    /// "none" (judged in their own units), "velocity" or "displacement".
+    pub integrate: Integrate,
+    /// The integration's high-pass corner, Hz: flat above it, zero below half of it (a
+    /// raised cosine between); it keeps drift out of the 1 / f gain.
+    pub integrate_highpass_hz: f64,
+}
+
+/// What acceleration (or velocity) channels are integrated to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Integrate {
+    None,
+    Velocity,
+    Displacement,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -224,7 +244,7 @@ impl Default for DaemonSection {
 
 impl Default for SourceSection {
     fn default() -> Self {
-        Self { kind: SourceKind::Twin, scenario: "default".into(), replay: None, pace: Pace::Realtime, loop_replay: false, frame_samples: 1024, live_timeout_s: 2.0 }
+        Self { kind: SourceKind::Twin, scenario: "default".into(), replay: None, pace: Pace::Realtime, loop_replay: false, frame_samples: 1024, live_timeout_s: 2.0, keyphasor: true }
     }
 }
 
@@ -236,7 +256,7 @@ impl Default for WindowSection {
 
 impl Default for AnalysisSection {
     fn default() -> Self {
-        Self { method: "iceemdan".into(), ensemble: 100, noise: 0.2, stop: "sd:0.1".into(), max_sifts: 50, max_imfs: 10, seed: 1, ridge: Ridge::Mean, scalograms: true }
+        Self { method: "iceemdan".into(), ensemble: 100, noise: 0.2, stop: "sd:0.1".into(), max_sifts: 50, max_imfs: 10, seed: 1, ridge: Ridge::Mean, scalograms: true, integrate: Integrate::None, integrate_highpass_hz: 5.0 }
     }
 }
 
@@ -290,6 +310,7 @@ pub const RANGES: &[KeyRange] = &[
     real("window.ring_capacity_s", 1.0, 600.0, "s"),
     int("analysis.ensemble", 2, 1000),
     real("analysis.noise", 0.001, 2.0, "x std"),
+    real("analysis.integrate_highpass_hz", 0.1, 500.0, "Hz"),
     int("analysis.max_sifts", 1, 1000),
     int("analysis.max_imfs", 0, 20),
     int("workers.count", 0, crate::ipc::MAX_WORKERS as u64),

@@ -46,6 +46,9 @@ enum Command {
     Twin(cmd::twin::TwinCommand),
     /// PNG figures and an index.html for a run directory.
     Report(cmd::report::ReportArgs),
+    /// One kind of figure of a run directory (trend, polar, bode, waterfall, scalogram, imfs,
+    /// orbit, envelope) as PNGs, for every channel or one.
+    Plot(cmd::figures::PlotArgs),
     /// Detection-quality studies on twin scenarios.
     #[command(subcommand)]
     Study(cmd::study::StudyCommand),
@@ -86,6 +89,7 @@ fn main() -> ExitCode {
         Command::Simulate(a) => cmd::simulate::simulate(a),
         Command::Twin(t) => cmd::twin::run(t),
         Command::Report(a) => cmd::report::run(a),
+        Command::Plot(a) => cmd::figures::plot_cmd(a),
         Command::Study(s) => cmd::study::run(s),
         Command::Bench(b) => cmd::bench::run(b),
     };

@@ -154,6 +154,14 @@ impl NpyElement for f32 {
         out.extend_from_slice(&self.to_le_bytes());
     }
 }
+/// numpy's complex64: real then imaginary part, each a little-endian f32.
+impl NpyElement for rustfft::num_complex::Complex<f32> {
+    const DESCR: &'static str = "<c8";
+    fn write_le(self, out: &mut Vec<u8>) {
+        out.extend_from_slice(&self.re.to_le_bytes());
+        out.extend_from_slice(&self.im.to_le_bytes());
+    }
+}
 
 /// Write a C-order .npy array (format 1.0) of `shape` holding `data`.
 ///

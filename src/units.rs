@@ -54,6 +54,19 @@ impl Unit {
         Self { name: t.to_string(), quantity, si }
     }
 
+    /// The unit after integrating this one to `to` and how many times: acceleration to
+    /// velocity (m/s, once) or displacement (m, twice), velocity to displacement (m, once);
+    /// `None` when there is nothing to integrate.
+    pub fn integrated(&self, to: crate::config::Integrate) -> Option<(Unit, u32)> {
+        use crate::config::Integrate;
+        match (self.quantity, to) {
+            (Quantity::Acceleration, Integrate::Velocity) => Some((Unit::parse("m/s"), 1)),
+            (Quantity::Acceleration, Integrate::Displacement) => Some((Unit::metre(), 2)),
+            (Quantity::Velocity, Integrate::Displacement) => Some((Unit::metre(), 1)),
+            _ => None,
+        }
+    }
+
     /// Displacement in metres (what a channel without units is taken as).
     pub fn metre() -> Self {
         Self::parse("m")

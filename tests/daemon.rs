@@ -83,6 +83,12 @@ fn run_replay(cfg: &Path, rec: &Path, rig: &str, out: &Path, base: &Path) -> Str
     ok(&bin().args(["run", "--config", cfg.to_str().unwrap(), "--replay", rec.to_str().unwrap(), "--pace", "max", "--rig", rig, "--out", out.to_str().unwrap(), "--baseline", base.to_str().unwrap()]).output().unwrap())
 }
 
+/// [`ok`], returning stdout.
+fn ok_stdout(o: &Output) -> String {
+    ok(o);
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
 fn ok(o: &Output) -> String {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "exit {:?}\nstdout: {}\nstderr: {err}", o.status, String::from_utf8_lossy(&o.stdout));
@@ -191,7 +197,7 @@ fn default_scenario_learns_alerts_and_every_consumer_gets_every_alert() {
     ok(&bin().args(["report", d.join("run").to_str().unwrap(), "-o", rep.to_str().unwrap()]).output().unwrap());
     let html = std::fs::read_to_string(rep.join("index.html")).unwrap();
     let links: Vec<&str> = html.split("src=\"").skip(1).map(|s| s.split('"').next().unwrap()).collect();
-    for f in ["trend_disk2_x.png", "trend_disk2_y.png", "scalograms.png", "imfs.png", "orbit.png"] {
+    for f in ["trend_disk2_x.png", "trend_disk2_y.png", "polar_steady_disk2_x.png", "waterfall_disk2_x.png", "scalograms_disk2_x.png", "imfs_disk2_x.png", "orbit_disk2.png", "orbit_1x_disk2.png"] {
         assert!(links.contains(&f), "index.html links {f}: {links:?}");
     }
     for l in &links {
@@ -694,6 +700,23 @@ fn cwru_accelerometers_run_in_g_without_a_channel_list() {
     ok(&bin().args(["report", d.join("run_X097").to_str().unwrap(), "--out", page.to_str().unwrap()]).output().unwrap());
     let html = std::fs::read_to_string(page.join("index.html")).unwrap();
     assert!(html.contains(" g</td>") && !html.contains("um</td>"), "the report's table is in g: {html}");
+    // Integrated to velocity before the analysis: judged and printed in mm/s, and the raw FFT's
+    // 2X of the integral is the g run's 2X divided by 2 pi f2, window by window.
+    let cfg_v = d.join("cwru_v.toml");
+    std::fs::write(&cfg_v, format!("{}[analysis]\nintegrate = \"velocity\"\nintegrate_highpass_hz = 10.0\n", std::fs::read_to_string(&cfg).unwrap())).unwrap();
+    let out = d.join("run_X097_v");
+    run_replay(&cfg_v, &d.join("X097.mcap"), &r, &out, &d.join("b_v.json"));
+    let learned: Vec<String> = alerts(&out).iter().filter(|a| a["kind"] == "learned").map(|a| a["message"].as_str().unwrap().to_string()).collect();
+    assert!(!learned.is_empty() && learned.iter().all(|m| m.contains(" mm/s at ")), "the baseline in mm/s: {learned:?}");
+    let (g, v) = (records(&d.join("run_X097"), "/tracker/DE"), records(&out, "/tracker/DE"));
+    assert_eq!(g.len(), v.len());
+    for (g, v) in g.iter().zip(&v) {
+        assert_eq!(v["units"], "m/s");
+        let f2 = 2.0 * g["rpm"].as_f64().unwrap() / 60.0;
+        let want = g["fft_2x"].as_f64().unwrap() * 9.80665 / (std::f64::consts::TAU * f2);
+        assert!((v["fft_2x"].as_f64().unwrap() / want - 1.0).abs() < 0.02, "2X velocity {} against {want} m/s", v["fft_2x"]);
+    }
+    assert!(!records(&out, "/bearing/DE").is_empty(), "the bearing envelope still reads the accelerometer");
     let _ = std::fs::remove_dir_all(&d);
 }
 
@@ -757,6 +780,13 @@ fn run_ups_and_coast_downs_are_judged_against_the_healthy_one() {
         assert!(t[0]["bins"].as_array().unwrap().len() > 500 && t[0]["verdict"].is_null(), "{}", t[0]["bins"].as_array().unwrap().len());
         let want = if dir == "run-up" { "run_up" } else { "coast_down" };
         assert!(w.iter().all(|w| w["state"] == want), "every window is in the {dir}: {w:?}");
+        // The researcher's path: the Bode data as CSV, one row per speed bin.
+        let csv = d.join(format!("{healthy}.csv"));
+        ok(&bin().args(["export", d.join(format!("{healthy}_learn")).to_str().unwrap(), "--topic", "/transient/disk2_x", "--csv", csv.to_str().unwrap()]).output().unwrap());
+        let text = std::fs::read_to_string(&csv).unwrap();
+        let header: Vec<&str> = text.lines().next().unwrap().split(',').collect();
+        assert!(["bin.rpm", "bin.v1.re", "bin.v2.re", "bin.v2.im", "bin.sd_2x", "direction"].iter().all(|c| header.contains(c)), "{header:?}");
+        assert_eq!(text.lines().count() - 1, t[0]["bins"].as_array().unwrap().len(), "a row per bin");
         // Another seed of the healthy rotor: judged, no departure.
         let other = d.join(format!("{healthy}_seed{seed}.toml"));
         std::fs::write(&other, std::fs::read_to_string(scenario(healthy)).unwrap().replace("seed = ", &format!("seed = {seed}\n# was: seed = "))).unwrap();
@@ -777,6 +807,47 @@ fn run_ups_and_coast_downs_are_judged_against_the_healthy_one() {
         let c = v["critical_rpm"].as_f64().unwrap();
         assert!((c / critical - 1.0).abs() < 0.03, "{dir}: the baseline's 1X peak {c} rpm against the modal critical {critical} rpm");
         assert!(a.iter().all(|a| a["kind"] != "raised"), "no steady band judged in a transient: {a:?}");
+        // The verdict carries every compared bin (what the Bode plot draws against the baseline).
+        let bins = v["bins"].as_array().unwrap();
+        assert_eq!(bins.len() as u64, v["compared"].as_u64().unwrap());
+        assert!(bins.windows(2).all(|b| b[1]["rpm"].as_f64() > b[0]["rpm"].as_f64()) && bins.iter().all(|b| b["tolerance"].as_f64().unwrap() > 0.0), "ascending, each with its tolerance");
+        // `plot` draws the Bode figures of one channel, and says so when a figure has no data.
+        let figs = d.join(format!("{cracked}_plot"));
+        let out = ok_stdout(&bin().args(["plot", d.join(format!("{cracked}_judge")).to_str().unwrap(), "--figure", "bode", "--channel", "disk2_x", "-o", figs.to_str().unwrap()]).output().unwrap());
+        for f in ["bode_disk2_x.png", "bode_1x_disk2_x.png", "bode_phase_disk2_x.png", "polar_disk2_x.png"] {
+            assert!(out.contains(f) && std::fs::metadata(figs.join(f)).unwrap().len() > 10_000, "{f}: {out}");
+        }
+        assert!(!figs.join("bode_disk2_y.png").exists(), "only the channel asked for");
+        let o = bin().args(["plot", d.join(format!("{cracked}_judge")).to_str().unwrap(), "--figure", "envelope", "-o", figs.to_str().unwrap()]).output().unwrap();
+        assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("no envelope figure"), "{}", String::from_utf8_lossy(&o.stderr));
+        if dir == "run-up" {
+            // Without a keyphasor (`source.keyphasor = false`: revolutions from the speed channel,
+            // phases against the 1X) into the same baseline file: learned as its own baseline,
+            // the healthy repeat passes and the crack departs near half critical the same way.
+            let nokp = light_config_as(&d, "nokp.toml", "", "[source]\nkeyphasor = false\n");
+            let run = |sc: &Path, out: &str| {
+                let out = d.join(out);
+                ok(&bin().args(scenario_run(&nokp, sc, &r, &out, &base)).output().unwrap());
+                (alerts(&out), records(&out, "/transient/disk2_x"))
+            };
+            let (a, t) = run(&scenario(healthy), "nokp_learn");
+            assert!(a.len() == 2 && a.iter().all(|a| a["kind"] == "learned" && a["message"].as_str().unwrap().contains("phases against the 1X")), "{a:?}");
+            assert_eq!(t[0]["reference"], "1x");
+            assert!(t[0]["bins"].as_array().unwrap().iter().all(|b| b["v1"][1].as_f64().unwrap().abs() < 1e-15 * b["v1"][0].as_f64().unwrap().abs().max(1e-300) + 1e-18), "1X on the real axis");
+            let (a, t) = run(&other, "nokp_other");
+            assert!(a.iter().all(|a| a["kind"] != "transient"), "{a:?}");
+            assert!(t[0]["verdict"]["departs_rpm"].is_null() && t[0]["verdict"]["compared"].as_u64().unwrap() > 500, "{}", t[0]["verdict"]);
+            let (a, _) = run(&scenario(cracked), "nokp_crack");
+            let tr: Vec<_> = a.iter().filter(|a| a["kind"] == "transient").collect();
+            assert_eq!(tr.len(), 2, "both channels: {a:?}");
+            for x in &tr {
+                let rpm = x["rpm"].as_f64().unwrap();
+                assert!((rpm / (0.5 * critical) - 1.0).abs() < 0.06, "no keyphasor: named {rpm} rpm, half critical {:.0}: {x}", 0.5 * critical);
+                assert!(x["evidence"].as_array().unwrap().iter().any(|e| e.as_str().unwrap().starts_with("phases against the 1X")), "{x}");
+            }
+            let b: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&base).unwrap()).unwrap();
+            assert!(b["transients"]["disk2_x"]["run_up"]["reference"] == "keyphasor" && b["transients_1x"]["disk2_x"]["run_up"]["reference"] == "1x", "each kind its own baseline");
+        }
     }
     let _ = std::fs::remove_dir_all(&d);
 }

@@ -53,6 +53,11 @@ pub struct AnalyzeArgs {
     /// CWRU rig's drive end), or BALLS,BALL_DIAMETER_M,PITCH_DIAMETER_M,CONTACT_ANGLE_DEG.
     #[arg(long, default_value = "7200c", value_parser = parse_bearing)]
     pub bearing: BearingGeometry,
+    /// A daemon configuration (TOML): its analysis settings (window.length_s, [analysis]
+    /// method, ensemble, noise, stop rule, seed, max IMFs, ridge) replace --window-s, the
+    /// decomposition flags, --wavelet and --ridge, so the windows read as the daemon reads them.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
     #[arg(long)]
     pub json: bool,
 }
@@ -91,6 +96,23 @@ fn orders_json(o: &[OrderReading]) -> Value {
     Value::Array(o.iter().map(|r| json!({"order": r.order, "freq_hz": r.freq_hz, "amplitude": r.amplitude, "phase_deg": r.phase_deg})).collect())
 }
 
+/// 1X..3X against the keyphasor: the mean of each revolution's vector between consecutive
+/// marks inside the window (phase as lag in degrees, 0-360, behind the mark).
+fn keyphasor_orders(seg: &[f64], rate: f64, marks: &[f64]) -> Option<(usize, Vec<(usize, f64, f64)>)> {
+    let mut revs = Vec::new();
+    rotorwatch::dsp::transient::revolutions(seg, rate, marks, &mut revs);
+    if revs.is_empty() {
+        return None;
+    }
+    let orders = (0..rotorwatch::dsp::transient::ORDERS)
+        .map(|k| {
+            let m = revs.iter().map(|r| r.v[k]).sum::<rustfft::num_complex::Complex<f64>>() / revs.len() as f64;
+            (k + 1, m.norm(), (-m.arg().to_degrees()).rem_euclid(360.0))
+        })
+        .collect();
+    Some((revs.len(), orders))
+}
+
 fn window_json(w: usize, start_s: f64, a: &WindowAnalysis, b: &Option<BearingReading>) -> Value {
     let imfs: Vec<Value> = a
         .selection
@@ -125,7 +147,20 @@ fn print_window(w: usize, start_s: f64, len_s: f64, a: &WindowAnalysis, units: &
 pub fn run(a: AnalyzeArgs) -> Result<()> {
     let loaded = a.input.load()?;
     let (x, rate) = (loaded.samples, loaded.rate);
-    let (n, windows) = super::windowing(&a.input.file, x.len(), rate, a.window_s)?;
+    let threads = a.opts.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    // The settings the windows are read with: a daemon configuration's, or the flags'.
+    let (window_s, cfg, ridge, wavelet) = match &a.config {
+        Some(path) => {
+            let s = rotorwatch::config::DaemonConfig::load(path)?.validate(&path.display().to_string())?;
+            (s.config.window.length_s, s.ceemdan(threads), s.config.analysis.ridge, Morlet::default())
+        }
+        None => (a.window_s, a.opts.ceemdan().context("analyze needs --method ceemdan or iceemdan")?, a.ridge, a.wavelet),
+    };
+    let method = match cfg.formulation {
+        rotorwatch::dsp::ceemdan::Formulation::Ceemdan => "ceemdan",
+        rotorwatch::dsp::ceemdan::Formulation::Iceemdan => "iceemdan",
+    };
+    let (n, windows) = super::windowing(&a.input.file, x.len(), rate, window_s)?;
     anyhow::ensure!(a.speed_range.len() == 2, "--speed-range must be MIN,MAX rpm, got {} value(s)", a.speed_range.len());
     let (lo_rpm, hi_rpm) = (a.speed_range[0], a.speed_range[1]);
     if !(lo_rpm > 0.0 && hi_rpm > lo_rpm) {
@@ -135,10 +170,10 @@ pub fn run(a: AnalyzeArgs) -> Result<()> {
         Some(r) => Speed::Known { hz: r / 60.0, source: SpeedSource::Channel },
         None => Speed::Estimate { min_hz: lo_rpm / 60.0, max_hz: hi_rpm / 60.0 },
     };
-    let cfg = a.opts.ceemdan().context("analyze needs --method ceemdan or iceemdan")?;
-    let mut analyzer = WindowAnalyzer::new(n, rate, cfg, SelectConfig::default(), a.wavelet)?.with_ridge(a.ridge);
+    let mut analyzer = WindowAnalyzer::new(n, rate, cfg.clone(), SelectConfig::default(), wavelet)?.with_ridge(ridge);
     let mut results = Vec::with_capacity(windows);
     let mut bearings = Vec::with_capacity(windows);
+    let mut keyphasor = Vec::with_capacity(windows);
     // The bearing analysis needs 64 samples a window at least.
     let mut envelope = (n >= 64).then(|| EnvelopePlan::new(n, rate));
     let defect_orders = a.bearing.orders();
@@ -151,20 +186,37 @@ pub fn run(a: AnalyzeArgs) -> Result<()> {
             .with_context(|| format!("{}: window {w} ({:.3}-{:.3} s)", a.input.file.display(), (w * n) as f64 / rate, ((w + 1) * n) as f64 / rate))?;
         previous = Some(r.selection.chosen.clone());
         bearings.push(envelope.as_mut().map(|p| p.analyze(seg, r.speed_hz, &defect_orders)));
+        let marks: Vec<f64> = loaded.keyphasor.iter().map(|m| m - (w * n) as f64).filter(|m| (0.0..n as f64).contains(m)).collect();
+        keyphasor.push(keyphasor_orders(seg, rate, &marks));
         results.push(r);
         progress.step();
     }
     drop(progress);
     let len_s = n as f64 / rate;
     if a.json {
-        let ws: Vec<Value> = results.iter().zip(&bearings).enumerate().map(|(w, (r, b))| window_json(w, w as f64 * len_s, r, b)).collect();
-        let j = json!({"file": a.input.file, "rate_hz": rate, "window_s": a.window_s, "method": a.opts.method, "stop_rule": a.opts.stop.to_string(),
-            "ensemble": a.opts.ensemble, "noise": a.opts.noise, "seed": a.opts.seed, "wavelet": a.wavelet.to_string(), "units": a.units,
-            "phase_reference": "window centre, cosine", "windows": ws, "skipped_tail_samples": x.len() - windows * n});
+        let ws: Vec<Value> = results
+            .iter()
+            .zip(&bearings)
+            .zip(&keyphasor)
+            .enumerate()
+            .map(|(w, ((r, b), kp))| {
+                let mut j = window_json(w, w as f64 * len_s, r, b);
+                j["orders_keyphasor"] = kp.as_ref().map_or(Value::Null, |(revs, o)| json!({"revolutions": revs, "orders": o.iter().map(|(k, amp, lag)| json!({"order": k, "amplitude": amp, "phase_lag_deg": lag})).collect::<Vec<_>>()}));
+                j
+            })
+            .collect();
+        let j = json!({"file": a.input.file, "rate_hz": rate, "window_s": window_s, "settings_from": a.config.as_ref().map_or("flags".to_string(), |p| p.display().to_string()), "method": method, "stop_rule": cfg.sift.stop.to_string(),
+            "ensemble": cfg.ensemble, "noise": cfg.noise, "seed": cfg.seed, "wavelet": wavelet.to_string(), "ridge": format!("{ridge:?}").to_lowercase(), "units": a.units,
+            "phase_reference": "orders_fft, orders_cwt: window centre, cosine (x = A cos(2 pi f (t - t_c) + phase)); orders_keyphasor: lag in degrees behind the keyphasor mark, 0-360 (x = A cos(k theta - lag), theta the shaft angle from the mark)", "amplitude": "0-pk",
+            "windows": ws, "skipped_tail_samples": x.len() - windows * n});
         println!("{}", serde_json::to_string_pretty(&j)?);
     } else {
-        for (w, (r, b)) in results.iter().zip(&bearings).enumerate() {
+        for (w, ((r, b), kp)) in results.iter().zip(&bearings).zip(&keyphasor).enumerate() {
             print_window(w, w as f64 * len_s, len_s, r, &a.units);
+            if let Some((revs, o)) = kp {
+                let v: Vec<String> = o.iter().map(|(k, amp, lag)| format!("{k}X {amp:.5e} lag {lag:.1} deg")).collect();
+                println!("  against the keyphasor ({revs} revolutions): {}", v.join(", "));
+            }
             if let Some(b) = b {
                 print_bearing(b, r.line_db_2x);
             }
@@ -174,7 +226,7 @@ pub fn run(a: AnalyzeArgs) -> Result<()> {
     let fmax = (0.4 * rate).min(1500.0);
     let grid = frequency_grid(fmin, fmax, 128, true);
     let mut planner = FftPlanner::<f32>::new();
-    let plan = CwtPlan::<f32>::new(n, rate, &grid, a.wavelet, Padding::Reflect, &mut planner)?;
+    let plan = CwtPlan::<f32>::new(n, rate, &grid, wavelet, Padding::Reflect, &mut planner)?;
     let mut scratch = CwtScratch::default();
     if let Some(path) = &a.spectrum {
         let mut f = std::io::BufWriter::new(std::fs::File::create(path).with_context(|| format!("{}: cannot create", path.display()))?);

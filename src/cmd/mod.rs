@@ -10,6 +10,7 @@ pub mod cwt;
 pub mod decompose;
 pub mod demo;
 pub mod feed;
+pub mod figures;
 pub mod recording;
 pub mod report;
 pub mod run;
@@ -120,6 +121,9 @@ pub struct Loaded {
     pub samples: Vec<f64>,
     pub rate: f64,
     pub speed_rpm: Option<f64>,
+    /// The recording's keyphasor marks inside the samples, in samples from the first
+    /// (fractional, ascending; empty without a keyphasor).
+    pub keyphasor: Vec<f64>,
 }
 
 /// One channel of an MCAP recording (`channel`: topic, with or without `/`, or sensor name;
@@ -131,6 +135,7 @@ fn load_mcap(file: &Path, channel: Option<&str>) -> Result<Loaded> {
     let mut stretches: Vec<(u64, Vec<f64>)> = Vec::new();
     let (mut rate, mut chosen, mut next_ns) = (None::<f64>, None::<String>, None::<f64>);
     let (mut rpm_sum, mut rpm_n) = (0.0, 0usize);
+    let mut marks_ns: Vec<u64> = Vec::new();
     let mut topics = std::collections::BTreeSet::new();
     let mut bad_rate = None;
     let problems = rotorwatch::recording::read_intact(file, |m| {
@@ -163,6 +168,7 @@ fn load_mcap(file: &Path, channel: Option<&str>) -> Result<Loaded> {
                     rpm_sum += speed.speed_rpm;
                     rpm_n += 1;
                 }
+                marks_ns.extend(&speed.keyphasor_times_ns);
             }
         }
     })?;
@@ -182,7 +188,10 @@ fn load_mcap(file: &Path, channel: Option<&str>) -> Result<Loaded> {
     if n_stretches > 1 {
         eprintln!("warning: {}: channel {} has {n_stretches} stretches with holes between them; using the longest, {:.3} s from {first_ns} ns", file.display(), chosen.unwrap_or_default(), samples.len() as f64 / rate);
     }
-    Ok(Loaded { samples, rate, speed_rpm: (rpm_n > 0).then(|| rpm_sum / rpm_n as f64) })
+    marks_ns.sort_unstable();
+    marks_ns.dedup();
+    let keyphasor = marks_ns.iter().map(|&m| (m as f64 - first_ns as f64) * 1e-9 * rate).filter(|&p| p >= 0.0 && p < samples.len() as f64).collect();
+    Ok(Loaded { samples, rate, speed_rpm: (rpm_n > 0).then(|| rpm_sum / rpm_n as f64), keyphasor })
 }
 
 /// Read a signal file and settle its rate: `--rate`, or the file's own (WAV header, MCAP
@@ -197,14 +206,14 @@ pub fn load_signal(file: &Path, rate: Option<f64>) -> Result<(Vec<f64>, f64)> {
 pub fn load(file: &Path, rate: Option<f64>, channel: Option<&str>) -> Result<Loaded> {
     let name = file.display();
     let is_mcap = file.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case("mcap"));
-    let (sig, speed_rpm) = if is_mcap {
+    let (sig, speed_rpm, keyphasor) = if is_mcap {
         let l = load_mcap(file, channel)?;
-        (rotorwatch::sigfile::Signal { samples: l.samples, rate_hz: Some(l.rate) }, l.speed_rpm)
+        (rotorwatch::sigfile::Signal { samples: l.samples, rate_hz: Some(l.rate) }, l.speed_rpm, l.keyphasor)
     } else {
         if let Some(c) = channel {
             bail!("{name}: --channel {c} applies to MCAP recordings only");
         }
-        (read_signal(file)?, None)
+        (read_signal(file)?, None, Vec::new())
     };
     let rate = match (rate, sig.rate_hz) {
         (Some(r), Some(w)) if r != w => bail!("{name}: --rate {r} Hz disagrees with the file's own {w} Hz"),
@@ -218,7 +227,7 @@ pub fn load(file: &Path, rate: Option<f64>, channel: Option<&str>) -> Result<Loa
     if let Some((i, v)) = sig.samples.iter().enumerate().find(|(_, v)| !v.is_finite()) {
         bail!("{name}: sample {i} (t = {:.6} s) is {v}; clean or cut the file first", i as f64 / rate);
     }
-    Ok(Loaded { samples: sig.samples, rate, speed_rpm })
+    Ok(Loaded { samples: sig.samples, rate, speed_rpm, keyphasor })
 }
 
 /// Samples per window and the number of whole windows, or a clear error.

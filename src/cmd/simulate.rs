@@ -147,6 +147,7 @@ pub fn orbit(a: OrbitArgs) -> Result<()> {
         plot::line_chart_png(
             png,
             &LineChart {
+                scatter: vec![],
                 title: &title,
                 x_desc: "horizontal x (um, about the mean)",
                 y_desc: "vertical y (um, about the mean)",

@@ -338,7 +338,7 @@ fn track(sc: &Scenario, an: &mut WindowAnalyzer, windows: usize, cfg: &DaemonCon
         let rpm = sc.rpm_at(k as f64 * 4.0);
         let info = WindowInfo { seq: k as u64, start_s: 4.0 * k as f64, end_s: 4.0 * (k + 1) as f64, end_ns: (4.0 * (k + 1) as f64 * 1e9) as u64, speed_rpm: rpm, slope_rpm_per_s: None };
         // Phases against the twin's keyphasor at the window centre, as the daemon's workers do.
-        let at = WindowPlace { seq: k as u64, start_s: info.start_s, end_s: info.end_s, centre_ns: ((4.0 * k as f64 + 2.0) * 1e9).round() as u64, marks: &marks };
+        let at = WindowPlace { seq: k as u64, start_s: info.start_s, end_s: info.end_s, centre_ns: ((4.0 * k as f64 + 2.0) * 1e9).round() as u64, marks: &marks, marks_from_speed: false };
         let mut results = Vec::with_capacity(2);
         for (c, x) in xy.iter().enumerate() {
             let w = an.analyze(x, Speed::Known { hz: rpm / 60.0, source: SpeedSource::Channel }, prev[c].as_deref())?;

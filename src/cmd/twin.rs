@@ -127,6 +127,7 @@ fn campbell_png(rotor: &Rotor, png: &Path, max_rpm: f64, crit: &[modal::Critical
     plot::line_chart_png(
         png,
         &LineChart {
+            scatter: vec![],
             title: "Campbell diagram: lateral modes",
             x_desc: "shaft speed (rpm)",
             y_desc: "natural frequency (Hz)",

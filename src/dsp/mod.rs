@@ -19,6 +19,7 @@ pub mod ceemdan;
 pub mod cwt;
 pub mod emd;
 pub mod extrema;
+pub mod integrate;
 pub mod orders;
 pub mod resample;
 pub mod rng;

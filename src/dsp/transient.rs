@@ -84,6 +84,128 @@ pub fn revolutions(x: &[f64], rate_hz: f64, marks: &[f64], out: &mut Vec<Revolut
     }
 }
 
+impl Revolution {
+    /// This revolution with its phases against its own 1X instead of the mark: order k turned
+    /// by -k arg(1X), so the 1X lies on the real axis and the 2X's phase is the one a keyphasor
+    /// would give less twice the 1X's. What a transient reads without a keyphasor.
+    pub fn against_1x(mut self) -> Self {
+        let n = self.v[0].norm();
+        if n > 0.0 {
+            let u = self.v[0].conj() / n;
+            let mut turn = Phasor::new(1.0, 0.0);
+            for v in &mut self.v {
+                turn *= u;
+                *v *= turn;
+            }
+        }
+        self
+    }
+}
+
+/// The revolutions of `x` between marks derived from the speed ([`marks_from_speed`], in
+/// samples from `x[0]`), locked to the signal's own 1X: a first pass reads each revolution's
+/// 1X phase against the derived marks, every mark moves to where the (unwrapped, smoothed over
+/// 5 revolutions) 1X phase is zero, and a second pass reads the revolutions between the moved
+/// marks, phases against each one's 1X ([`Revolution::against_1x`]). Why: without a keyphasor
+/// the derived marks' origin is wherever a window starts, and what is not synchronous with the
+/// shaft (the free vibration while a run-up passes a critical, hundreds of um there) leaks into
+/// each order by an amount that depends on where a revolution starts; locked to the 1X, the
+/// revolutions start at the same phase of the rotor's response whenever the speed repeats, so
+/// two run-ups read the same. Appends to `out`.
+pub fn revolutions_locked_to_1x(x: &[f64], rate_hz: f64, marks: &[f64], out: &mut Vec<Revolution>) {
+    let mut marks = marks.to_vec();
+    let mut revs = Vec::new();
+    // Twice: the first move takes out the origin, the second what the first phase reading
+    // still had of where its revolutions started.
+    for _ in 0..2 {
+        revs.clear();
+        revolutions(x, rate_hz, &marks, &mut revs);
+        if revs.len() < 2 {
+            break;
+        }
+        marks = moved_to_1x(&revs, &marks, rate_hz);
+    }
+    revs.clear();
+    revolutions(x, rate_hz, &marks, &mut revs);
+    out.extend(revs.into_iter().map(Revolution::against_1x));
+}
+
+/// `marks` (samples) each moved to where the 1X of `revs` (read between them) has phase zero.
+fn moved_to_1x(revs: &[Revolution], marks: &[f64], rate_hz: f64) -> Vec<f64> {
+    // Each revolution's 1X phase, unwrapped, then a 5-revolution running mean.
+    let mut phase: Vec<f64> = revs.iter().map(|r| r.v[0].arg()).collect();
+    for k in 1..phase.len() {
+        let d = phase[k] - phase[k - 1];
+        phase[k] -= TAU * (d / TAU).round();
+    }
+    let smooth: Vec<f64> = (0..phase.len())
+        .map(|k| {
+            let (a, b) = (k.saturating_sub(2), (k + 3).min(phase.len()));
+            phase[a..b].iter().sum::<f64>() / (b - a) as f64
+        })
+        .collect();
+    // x1 = A cos(theta + phi): the 1X phase is zero at theta = -phi, i.e. phi / 2 pi of a
+    // revolution before the mark; each mark moves by its nearest revolution's phase.
+    let mids: Vec<f64> = revs.iter().map(|r| r.t_s * rate_hz).collect();
+    marks
+        .iter()
+        .filter_map(|&m| {
+            let k = mids.partition_point(|&c| c < m).min(mids.len() - 1);
+            let k = if k > 0 && (mids[k - 1] - m).abs() < (mids[k] - m).abs() { k - 1 } else { k };
+            let len = 60.0 * rate_hz / revs[k].rpm;
+            ((mids[k] - m).abs() <= len).then(|| m - smooth[k] / TAU * len)
+        })
+        .collect()
+}
+
+/// Once-per-revolution marks derived from a speed signal when there is no keyphasor: `knots`
+/// are (time s, rpm) at ascending times (frame centres), the speed linear between them and
+/// beyond the ends; the shaft angle is its integral from `t0_s` (angle 0 there), and a mark is
+/// at `t0_s` and every whole revolution after it up to `t1_s`. Their origin is arbitrary, so phases
+/// against them mean nothing (take [`Revolution::against_1x`]); their spacing is the
+/// revolutions' true length, which is what the per-revolution integral needs. Empty when a
+/// knot's speed is not positive.
+pub fn marks_from_speed(knots: &[(f64, f64)], t0_s: f64, t1_s: f64) -> Vec<f64> {
+    let mut out = Vec::new();
+    if knots.is_empty() || knots.iter().any(|k| !(k.1 > 0.0 && k.1.is_finite() && k.0.is_finite())) || t1_s <= t0_s {
+        return out;
+    }
+    // Piecewise-linear speed in rev/s over [t0, t1], extended linearly beyond the end knots
+    // (half a frame: a run-up keeps its slope there), held with a single knot.
+    let hz = |t: f64| {
+        let n = knots.len();
+        let i = knots.partition_point(|k| k.0 <= t).clamp(1, n.max(2) - 1);
+        let r = if n == 1 {
+            knots[0].1
+        } else {
+            let (a, b) = (knots[i - 1], knots[i]);
+            (a.1 + (b.1 - a.1) * (t - a.0) / (b.0 - a.0)).max(0.5 * a.1.min(b.1))
+        };
+        r / 60.0
+    };
+    out.push(t0_s);
+    let mut ts: Vec<f64> = vec![t0_s];
+    ts.extend(knots.iter().map(|k| k.0).filter(|&t| t > t0_s && t < t1_s));
+    ts.push(t1_s);
+    let mut revs = 0.0;
+    let mut next = 1.0;
+    for w in ts.windows(2) {
+        let (a, b) = (w[0], w[1]);
+        let (fa, fb) = (hz(a), hz(b));
+        let slope = (fb - fa) / (b - a);
+        let seg = 0.5 * (fa + fb) * (b - a);
+        // Solve revs + fa s + slope s^2 / 2 = next for s in [0, b - a].
+        while revs + seg >= next {
+            let need = next - revs;
+            let s = if slope.abs() < 1e-12 { need / fa } else { (-fa + (fa * fa + 2.0 * slope * need).max(0.0).sqrt()) / slope };
+            out.push(a + s.clamp(0.0, b - a));
+            next += 1.0;
+        }
+        revs += seg;
+    }
+    out
+}
+
 /// The speed's rate of change over marks `marks_s` (s), rpm/s: the least-squares slope of each
 /// revolution's speed against its middle time. None with fewer than three revolutions.
 pub fn speed_slope(marks_s: &[f64]) -> Option<f64> {
@@ -118,6 +240,19 @@ impl SpeedBin {
             *s += v;
         }
         self.sq2 += r.v[1].norm_sqr();
+    }
+    /// Turns the bin's sums to phases against its mean 1X (see [`Revolution::against_1x`]):
+    /// for a transient whose keyphasor went missing part-way, so its bins stay comparable.
+    pub fn against_1x(&mut self) {
+        let m = self.mean(0);
+        if m.norm() > 0.0 {
+            let u = m.conj() / m.norm();
+            let mut turn = Phasor::new(1.0, 0.0);
+            for s in &mut self.sum {
+                turn *= u;
+                *s *= turn;
+            }
+        }
     }
     /// Mean vector of order `k` (0 = 1X).
     pub fn mean(&self, k: usize) -> Phasor {
@@ -214,5 +349,89 @@ mod tests {
         assert_eq!(b.revolutions, revs.len());
         assert!((b.mean(1).norm() - 0.1).abs() < 1e-3 && b.scatter_2x() < 1e-3);
         assert_eq!(speed_slope(&[0.0, 0.1]), None);
+    }
+
+    #[test]
+    fn marks_from_the_speed_give_the_orders_against_the_1x_through_a_run_up() {
+        // 20 -> 40 Hz in 4 s; the speed known only as each 0.125 s frame's mean (a linear ramp's
+        // mean is its centre value).
+        let want = [(2.0, 0.4), (0.5, -1.2), (0.2, 2.5)];
+        let (x, marks) = run_up(20.0, 5.0, 8192.0, 4.0, &want);
+        let knots: Vec<(f64, f64)> = (0..32).map(|k| {
+            let t = 0.0625 + 0.125 * k as f64;
+            (t, 60.0 * (20.0 + 5.0 * t))
+        }).collect();
+        // From the same origin the marks are the keyphasor's.
+        let derived = marks_from_speed(&knots, 0.0, 4.0);
+        assert!((derived.len() as i64 - marks.len() as i64).abs() <= 1, "{} vs {}", derived.len(), marks.len());
+        // Same revolution lengths as the true marks, to well under a sample.
+        let lengths = |m: &[f64]| m.windows(2).map(|w| w[1] - w[0]).collect::<Vec<_>>();
+        let (dl, tl) = (lengths(&derived.iter().map(|t| t * 8192.0).collect::<Vec<_>>()), lengths(&marks));
+        for (d, t) in dl.iter().zip(&tl) {
+            assert!((d - t).abs() < 0.05 * 8192.0 / 1200.0, "{d} vs {t} samples");
+        }
+        // The angle's origin is arbitrary: start part-way into a revolution.
+        let derived = marks_from_speed(&knots, 0.0131, 4.0);
+        let mut revs = vec![];
+        revolutions(&x, 8192.0, &derived.iter().map(|t| t * 8192.0).collect::<Vec<_>>(), &mut revs);
+        assert!(revs.len() > 100);
+        for r in revs.iter().map(|r| r.against_1x()) {
+            assert!(r.v[0].arg().abs() < 1e-12);
+            for (k, &(amp, ph)) in want.iter().enumerate() {
+                let rel = Phasor::from_polar(1.0, ph - (k + 1) as f64 * want[0].1);
+                assert!((r.v[k].norm() - amp).abs() < 0.01 * amp, "order {} at {:.0} rpm: {}", k + 1, r.rpm, r.v[k].norm());
+                assert!((r.v[k] / r.v[k].norm() - rel).norm() < 0.02, "order {} phase {} vs {}", k + 1, r.v[k].arg(), rel.arg());
+            }
+        }
+        // A bin turned to its 1X agrees with the revolutions turned one by one.
+        let (mut kp, mut onex) = (SpeedBins::new(10.0), SpeedBins::new(10.0));
+        let mut kp_revs = vec![];
+        revolutions(&x, 8192.0, &marks, &mut kp_revs);
+        kp_revs.iter().for_each(|r| kp.add(r));
+        kp_revs.iter().for_each(|r| onex.add(&r.against_1x()));
+        for (b, o) in kp.bins.values_mut().zip(onex.bins.values()) {
+            b.against_1x();
+            assert!((b.mean(1) - o.mean(1)).norm() < 1e-3 * o.mean(1).norm(), "{} vs {}", b.mean(1), o.mean(1));
+        }
+        assert!(marks_from_speed(&[(0.0, 0.0)], 0.0, 1.0).is_empty());
+    }
+
+    #[test]
+    fn locked_to_the_1x_the_revolutions_do_not_depend_on_where_the_marks_start() {
+        // A run-up through 30 Hz with a free vibration at 31.5 Hz, 5 % of the 1X, beside a
+        // small 2X: what a critical speed passage looks like.
+        let (rate, n) = (8192.0, 4 * 8192);
+        let (f0, a) = (28.0, 1.0);
+        let theta = |t: f64| TAU * (f0 * t + 0.5 * a * t * t);
+        let x: Vec<f64> = (0..n).map(|i| {
+            let t = i as f64 / rate;
+            (theta(t) + 0.3).cos() + 0.01 * (2.0 * theta(t) - 0.7).cos() + 0.05 * (TAU * 31.5 * t).cos()
+        }).collect();
+        let knots: Vec<(f64, f64)> = (0..32).map(|k| {
+            let t = 0.0625 + 0.125 * k as f64;
+            (t, 60.0 * (f0 + a * t))
+        }).collect();
+        let read = |origin: f64, locked: bool| {
+            let m: Vec<f64> = marks_from_speed(&knots, origin, 4.0).iter().map(|t| t * rate).collect();
+            let mut out = vec![];
+            if locked {
+                revolutions_locked_to_1x(&x, rate, &m, &mut out);
+            } else {
+                revolutions(&x, rate, &m, &mut out);
+                out.iter_mut().for_each(|r| *r = r.against_1x());
+            }
+            let mut bins = SpeedBins::new(10.0);
+            out.iter().for_each(|r| bins.add(r));
+            bins
+        };
+        // The 2X of each 10 rpm bin read from two origins a third of a revolution apart.
+        let spread = |locked: bool| {
+            let (p, q) = (read(0.0, locked), read(0.012, locked));
+            p.bins.iter().filter_map(|(k, b)| q.bins.get(k).map(|c| (b.mean(1) - c.mean(1)).norm())).fold(0.0, f64::max)
+        };
+        let (free, locked) = (spread(false), spread(true));
+        assert!(locked < 0.25 * free, "2X spread between origins: locked {locked:.2e}, unlocked {free:.2e}");
+        let p = read(0.0, true);
+        assert!(p.bins.values().all(|b| b.mean(0).arg().abs() < 1e-9 && (b.mean(0).norm() - 1.0).abs() < 0.2));
     }
 }

@@ -55,7 +55,8 @@ pub const FRAME_VERSION: u32 = 1;
 /// the recording's clock for a replay, from 0 for the twin), source_start_ns u64 (time of the
 /// source's first sample, same clock), rate_hz f64, speed_rpm f64 (mean over the window; 0 if
 /// unknown), samples u32 (per channel, at most [`MAX_SAMPLES`]), channels u32 (at most
-/// [`MAX_CHANNELS`]), keyphasor_count u32, _pad0 u32, keyphasor_ns [u64; 1024] (marks inside
+/// [`MAX_CHANNELS`]), keyphasor_count u32, marks_from_speed u32 (1: the marks are derived from the frames' speed,
+/// no keyphasor, their origin arbitrary), keyphasor_ns [u64; 1024] (marks inside
 /// the window, same clock), channel_names [[u8; 32]; 32] (NUL-padded UTF-8).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
@@ -69,14 +70,14 @@ pub struct WindowHeader {
     pub samples: u32,
     pub channels: u32,
     pub keyphasor_count: u32,
-    pub _pad0: u32,
+    pub marks_from_speed: u32,
     pub keyphasor_ns: [u64; MAX_KEYPHASOR],
     pub channel_names: [[u8; NAME_LEN]; MAX_CHANNELS],
 }
 
 impl Default for WindowHeader {
     fn default() -> Self {
-        Self { sequence: 0, start_time_ns: 0, source_start_ns: 0, rate_hz: 0.0, speed_rpm: 0.0, samples: 0, channels: 0, keyphasor_count: 0, _pad0: 0, keyphasor_ns: [0; MAX_KEYPHASOR], channel_names: [[0; NAME_LEN]; MAX_CHANNELS] }
+        Self { sequence: 0, start_time_ns: 0, source_start_ns: 0, rate_hz: 0.0, speed_rpm: 0.0, samples: 0, channels: 0, keyphasor_count: 0, marks_from_speed: 0, keyphasor_ns: [0; MAX_KEYPHASOR], channel_names: [[0; NAME_LEN]; MAX_CHANNELS] }
     }
 }
 

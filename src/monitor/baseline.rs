@@ -102,9 +102,13 @@ pub struct Baseline {
     /// channel -> band centre -> bearing families' scores (version 3).
     #[serde(default)]
     pub bearing: BTreeMap<String, BTreeMap<i64, super::bearing::BearingStats>>,
-    /// channel -> direction -> the healthy transient (version 4).
+    /// channel -> direction -> the healthy transient (version 4), read against the keyphasor.
     #[serde(default)]
     pub transients: BTreeMap<String, BTreeMap<super::transient::Direction, super::transient::TransientRecord>>,
+    /// The same for transients read without a keyphasor (phases against the 1X): what is not
+    /// synchronous with the shaft reads differently there, so each kind has its own baseline.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub transients_1x: BTreeMap<String, BTreeMap<super::transient::Direction, super::transient::TransientRecord>>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -119,7 +123,7 @@ pub enum BaselineError {
 
 impl Baseline {
     pub fn new(band_rpm: f64) -> Self {
-        Self { format: FORMAT.into(), version: VERSION, band_rpm, channels: BTreeMap::new(), bearing: BTreeMap::new(), transients: BTreeMap::new() }
+        Self { format: FORMAT.into(), version: VERSION, band_rpm, channels: BTreeMap::new(), bearing: BTreeMap::new(), transients: BTreeMap::new(), transients_1x: BTreeMap::new() }
     }
 
     /// The band of channel `ch` a window at `rpm` belongs to: the nearest band centre within

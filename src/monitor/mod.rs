@@ -259,6 +259,18 @@ pub struct Assessment {
     pub bearing: Option<BearingVerdict>,
     /// The channel's bearing level.
     pub bearing_level: Level,
+    /// The alert boundary about the baseline 2X (the decision rule, for polar plots); the
+    /// danger boundary is it scaled by `danger_factor`.
+    pub acceptance: Option<AcceptanceEllipse>,
+}
+
+/// An acceptance boundary about the baseline 2X vector: semi-axes in the channel's units, the
+/// major axis at `angle_deg` (a circle has equal axes).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AcceptanceEllipse {
+    pub semi_major: f64,
+    pub semi_minor: f64,
+    pub angle_deg: f64,
 }
 
 /// A bearing event before it becomes an [`Event`].
@@ -465,7 +477,7 @@ impl Tracker {
                 st.ok = false;
                 events.push(event_of(ch, o, EventKind::NotOk, st.level, 0.0, 0.0, None, format!("{ch}: not OK ({reason}); alarms suppressed")));
             }
-            return Some(Assessment { level: st.level, ok: false, deviation: None, radius: None, baseline_2x: None, line_2x: true, bearing: None, bearing_level: self.bearing_states[i].level });
+            return Some(Assessment { level: st.level, ok: false, deviation: None, radius: None, baseline_2x: None, line_2x: true, bearing: None, bearing_level: self.bearing_states[i].level, acceptance: None });
         }
         if !self.channels[i].1.ok {
             self.channels[i].1.ok = true;
@@ -483,7 +495,7 @@ impl Tracker {
             return a;
         }
         let st = &self.channels[i].1;
-        Assessment { level: st.level, ok: true, deviation: None, radius: None, baseline_2x: None, line_2x: true, bearing: None, bearing_level: self.bearing_states[i].level }
+        Assessment { level: st.level, ok: true, deviation: None, radius: None, baseline_2x: None, line_2x: true, bearing: None, bearing_level: self.bearing_states[i].level, acceptance: None }
     }
 
     /// Judges one channel's observation; returns its assessment and pushes events.
@@ -528,7 +540,7 @@ impl Tracker {
             }
             let st = &self.channels[i].1;
             let level = if st.level >= Level::Alert { st.level } else { Level::Learning };
-            return Assessment { level, ok: true, deviation: None, radius: None, baseline_2x: None, line_2x: true, bearing, bearing_level };
+            return Assessment { level, ok: true, deviation: None, radius: None, baseline_2x: None, line_2x: true, bearing, bearing_level, acceptance: None };
         }
         if let Some(b) = bearing_learned {
             // The 2X band was learned before (a version 2 baseline): the bearing scores now are.
@@ -540,17 +552,17 @@ impl Tracker {
         let floor = (cfg.rel_radius * base.norm()).max(cfg.floors(&unit).0);
         // q: the deviation in units of the acceptance boundary in its direction; radius: that
         // boundary's distance from the baseline in the deviation's direction, m.
-        let (q, radius) = match cfg.acceptance {
+        let (q, radius, acceptance) = match cfg.acceptance {
             Acceptance::Circle => {
                 let r = (cfg.scatter_factor * stats.scatter2()).max(floor);
-                (dev / r, r)
+                (dev / r, r, AcceptanceEllipse { semi_major: r, semi_minor: r, angle_deg: 0.0 })
             }
             Acceptance::Ellipse => {
                 let ax = stats.scatter_axes();
                 let (a, b) = ((cfg.scatter_factor * ax.sd_major).max(floor), (cfg.scatter_factor * ax.sd_minor).max(floor));
                 let along = d * ax.major.conj();
                 let q = ((along.re / a).powi(2) + (along.im / b).powi(2)).sqrt();
-                (q, if q > 0.0 { dev / q } else { b })
+                (q, if q > 0.0 { dev / q } else { b }, AcceptanceEllipse { semi_major: a, semi_minor: b, angle_deg: deg(ax.major) })
             }
         };
         let line_2x = o.coherence_2x >= cfg.min_coherence_2x && o.line_db_2x >= cfg.min_line_db_2x;
@@ -596,7 +608,7 @@ impl Tracker {
             st.recent.clear();
             events.push(ev(EventKind::Cleared, Level::Normal, dev, radius, Some(base), format!("{ch}: cleared after {} calm windows", cfg.clear_windows)));
         }
-        Assessment { level: st.level, ok: true, deviation: Some(dev), radius: Some(radius), baseline_2x: Some(base), line_2x, bearing, bearing_level }
+        Assessment { level: st.level, ok: true, deviation: Some(dev), radius: Some(radius), baseline_2x: Some(base), line_2x, bearing, bearing_level, acceptance: Some(acceptance) }
     }
 
     /// The bearing part of [`Tracker::observe`]: learns the band's scores or judges the

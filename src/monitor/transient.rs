@@ -220,16 +220,42 @@ impl BinRecord {
     }
 }
 
+/// What a transient's phases are read against.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum PhaseRef {
+    /// The keyphasor mark (shaft angle 0 at the mark).
+    #[default]
+    #[serde(rename = "keyphasor")]
+    Keyphasor,
+    /// Each revolution's own 1X (no keyphasor; revolutions from the speed signal): the 1X on
+    /// the real axis, the 2X's phase less twice the 1X's.
+    #[serde(rename = "1x")]
+    OneX,
+}
+
+impl PhaseRef {
+    pub fn name(self) -> &'static str {
+        match self {
+            PhaseRef::Keyphasor => "keyphasor",
+            PhaseRef::OneX => "1x",
+        }
+    }
+}
+
 /// A whole run-up or coast-down of one channel.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TransientRecord {
     pub channel: String,
     pub direction: Direction,
+    /// What the phases are against (older baselines: the keyphasor).
+    #[serde(default)]
+    pub reference: PhaseRef,
     pub start_s: f64,
     pub end_s: f64,
     pub bin_rpm: f64,
-    /// Mean 1X, 2X, 3X of the slow-roll revolutions before it, when there were any.
+    /// Mean 1X, 2X, 3X of the slow-roll revolutions before it, when there were any (only
+    /// against a keyphasor: compensation needs the runout's phase against the shaft).
     pub slow_roll: Option<[[f64; 2]; ORDERS]>,
     /// Ascending in speed.
     pub bins: Vec<BinRecord>,
@@ -239,6 +265,29 @@ impl TransientRecord {
     /// Lowest and highest bin speed, rpm.
     pub fn span_rpm(&self) -> (f64, f64) {
         (self.bins.first().map_or(0.0, |b| b.rpm), self.bins.last().map_or(0.0, |b| b.rpm))
+    }
+
+    /// This record with its phases against each bin's 1X (what a record read without a
+    /// keyphasor is compared in); itself when it already is.
+    pub fn against_1x(&self) -> TransientRecord {
+        let mut r = self.clone();
+        if r.reference == PhaseRef::OneX {
+            return r;
+        }
+        for b in &mut r.bins {
+            let u = b.vector(0);
+            if u.norm() > 0.0 {
+                let u = u.conj() / u.norm();
+                let turn = |v: [f64; 2], k: i32| {
+                    let p = Phasor::new(v[0], v[1]) * u.powi(k);
+                    [p.re, p.im]
+                };
+                (b.v1, b.v2, b.v3) = (turn(b.v1, 1), turn(b.v2, 2), turn(b.v3, 3));
+            }
+        }
+        r.reference = PhaseRef::OneX;
+        r.slow_roll = None;
+        r
     }
 
     /// Bin `k`'s vector of order `order` (0 = 1X), slow-roll compensated when asked.
@@ -255,24 +304,36 @@ pub struct OpenTransient {
     pub direction: Direction,
     pub start_s: f64,
     pub end_s: f64,
+    pub reference: PhaseRef,
     slow_roll: Option<[Phasor; ORDERS]>,
     bins: SpeedBins,
 }
 
 impl OpenTransient {
     pub fn new(channel: &str, direction: Direction, start_s: f64, bin_rpm: f64, slow_roll: Option<[Phasor; ORDERS]>) -> Self {
-        Self { channel: channel.into(), direction, start_s, end_s: start_s, slow_roll, bins: SpeedBins::new(bin_rpm) }
+        Self { channel: channel.into(), direction, start_s, end_s: start_s, reference: PhaseRef::Keyphasor, slow_roll, bins: SpeedBins::new(bin_rpm) }
     }
 
-    pub fn add(&mut self, revs: &[Revolution], end_s: f64) {
-        revs.iter().for_each(|r| self.bins.add(r));
+    /// Adds a window's revolutions, read against `reference`. Once one window comes without a
+    /// keyphasor the whole record turns to phases against the 1X (the bins so far by their
+    /// mean 1X), so a keyphasor that fails part-way leaves a record that is still comparable.
+    pub fn add(&mut self, revs: &[Revolution], reference: PhaseRef, end_s: f64) {
+        if reference == PhaseRef::OneX && self.reference == PhaseRef::Keyphasor {
+            self.bins.bins.values_mut().for_each(|b| b.against_1x());
+            self.reference = PhaseRef::OneX;
+            self.slow_roll = None;
+        }
+        match self.reference {
+            PhaseRef::OneX if reference == PhaseRef::Keyphasor => revs.iter().for_each(|r| self.bins.add(&r.against_1x())),
+            _ => revs.iter().for_each(|r| self.bins.add(r)),
+        }
         self.end_s = end_s;
     }
 
     pub fn finish(self) -> TransientRecord {
         let pair = |v: Phasor| [v.re, v.im];
         let bins = self.bins.bins.values().map(|b| BinRecord { rpm: b.key as f64 * self.bins.width_rpm, revolutions: b.revolutions, v1: pair(b.mean(0)), v2: pair(b.mean(1)), v3: pair(b.mean(2)), sd_2x: b.scatter_2x() }).collect();
-        TransientRecord { channel: self.channel, direction: self.direction, start_s: self.start_s, end_s: self.end_s, bin_rpm: self.bins.width_rpm, slow_roll: self.slow_roll.map(|s| s.map(pair)), bins }
+        TransientRecord { channel: self.channel, direction: self.direction, reference: self.reference, start_s: self.start_s, end_s: self.end_s, bin_rpm: self.bins.width_rpm, slow_roll: self.slow_roll.map(|s| s.map(pair)), bins }
     }
 }
 
@@ -332,6 +393,9 @@ pub struct TransientVerdict {
     pub critical_from: &'static str,
     /// The bin of the largest relative deviation within 5 % of half the first critical speed.
     pub half_critical: Option<BinDeparture>,
+    /// Every compared bin, ascending in speed: the baseline 2X and its tolerance band as
+    /// judged (what the report's Bode plot draws).
+    pub bins: Vec<BinDeparture>,
 }
 
 /// The first critical speed for `base`: configured, or the 1X peak inside the baseline's range
@@ -356,8 +420,18 @@ pub fn first_critical(cfg: &TransientConfig, base: &TransientRecord) -> (Option<
 
 /// Judges `cur` against the baseline `base` of the same channel and direction; `abs_tolerance`
 /// is the least tolerance in the channel's units.
+///
+/// A record read without a keyphasor is compared with the other one turned to phases against
+/// the 1X too (and without slow-roll compensation, which needs the keyphasor).
 pub fn judge(cfg: &TransientConfig, base: &TransientRecord, cur: &TransientRecord, abs_tolerance: f64) -> TransientVerdict {
-    let comp = cfg.slow_roll_compensation;
+    let turned;
+    let (base, cur) = if base.reference == cur.reference {
+        (base, cur)
+    } else {
+        turned = (base.against_1x(), cur.against_1x());
+        (&turned.0, &turned.1)
+    };
+    let comp = cfg.slow_roll_compensation && cur.reference == PhaseRef::Keyphasor;
     let mut compared = Vec::new();
     let mut outside = 0;
     for b in &cur.bins {
@@ -370,6 +444,7 @@ pub fn judge(cfg: &TransientConfig, base: &TransientRecord, cur: &TransientRecor
         let tolerance = (cfg.rel_tolerance * w.norm()).max(abs_tolerance).max(cfg.sigma * se);
         compared.push(BinDeparture { rpm: b.rpm, amp_2x: v.norm(), baseline_2x: w.norm(), deviation: (v - w).norm(), tolerance });
     }
+    let bins = compared.clone();
     // In the direction of travel.
     if cur.direction == Direction::CoastDown {
         compared.reverse();
@@ -383,7 +458,7 @@ pub fn judge(cfg: &TransientConfig, base: &TransientRecord, cur: &TransientRecor
     let worst = compared.iter().copied().max_by(|a, b| a.q().total_cmp(&b.q()));
     let (critical_rpm, critical_from) = first_critical(cfg, base);
     let half_critical = critical_rpm.and_then(|c| compared.iter().copied().filter(|d| (d.rpm / (0.5 * c) - 1.0).abs() <= 0.05).max_by(|a, b| a.q().total_cmp(&b.q())));
-    TransientVerdict { compared: compared.len(), outside, departs_rpm, danger, worst, critical_rpm, critical_from, half_critical }
+    TransientVerdict { compared: compared.len(), outside, departs_rpm, danger, worst, critical_rpm, critical_from, half_critical, bins }
 }
 
 #[cfg(test)]
@@ -422,7 +497,44 @@ mod tests {
                 BinRecord { rpm, revolutions: 6, v1: [a1, 0.0], v2: [amp2(rpm), 0.0], v3: [0.0, 0.0], sd_2x: 0.02e-6 }
             })
             .collect();
-        TransientRecord { channel: "x".into(), direction: dir, start_s: 0.0, end_s: 90.0, bin_rpm: 10.0, slow_roll, bins }
+        TransientRecord { channel: "x".into(), direction: dir, reference: PhaseRef::Keyphasor, start_s: 0.0, end_s: 90.0, bin_rpm: 10.0, slow_roll, bins }
+    }
+
+    /// `r` with the phases a rotor through its critical has: the 1X lagging by up to 180 deg
+    /// through 5600 rpm, the 2X through 2800 rpm, each against the keyphasor.
+    fn phased(mut r: TransientRecord) -> TransientRecord {
+        for b in &mut r.bins {
+            let lag = |c: f64| std::f64::consts::FRAC_PI_2 * (1.0 + ((b.rpm - c) / 150.0).tanh()) + 0.4;
+            let turn = |v: [f64; 2], a: f64| {
+                let p = Phasor::new(v[0], v[1]) * Phasor::from_polar(1.0, -a);
+                [p.re, p.im]
+            };
+            (b.v1, b.v2) = (turn(b.v1, lag(5600.0)), turn(b.v2, lag(2800.0) + 1.1));
+        }
+        r
+    }
+
+    #[test]
+    fn without_a_keyphasor_the_2x_is_judged_against_the_1x_and_departs_the_same() {
+        let base = phased(record(Direction::RunUp, healthy, None));
+        // Read without a keyphasor: each bin's phases against its 1X.
+        let same = phased(record(Direction::RunUp, |r| healthy(r) * 1.05, None)).against_1x();
+        assert_eq!(same.reference, PhaseRef::OneX);
+        assert!(same.bins.iter().all(|b| b.v1[1].abs() < 1e-18 && b.v1[0] > 0.0));
+        let v = judge_m(&cfg(), &base, &same);
+        assert_eq!((v.departs_rpm, v.compared), (None, 601));
+        let crack = phased(record(Direction::RunUp, |r| healthy(r) + 10e-6 * (-((r - 2750.0) / 80.0).powi(2)).exp(), None)).against_1x();
+        let v = judge_m(&cfg(), &base, &crack);
+        let d = v.departs_rpm.expect("departs");
+        assert!((2500.0..2800.0).contains(&d), "departs at {d}");
+        // Against the 1X the phase moves with the 2X's own: a 2X turned by 90 deg departs though
+        // its amplitude is the baseline's.
+        let mut turned = same.clone();
+        turned.bins.iter_mut().for_each(|b| b.v2 = [-b.v2[1], b.v2[0]]);
+        assert!(judge_m(&cfg(), &base, &turned).departs_rpm.is_some());
+        // Slow-roll compensation needs the keyphasor: a 1X-referenced record carries none.
+        let with_sr = TransientRecord { slow_roll: Some([[0.0, 0.0], [0.3e-6, 0.0], [0.0, 0.0]]), ..phased(record(Direction::RunUp, healthy, None)) };
+        assert_eq!(with_sr.against_1x().slow_roll, None);
     }
 
     fn healthy(rpm: f64) -> f64 {
@@ -517,16 +629,21 @@ pub fn conclude(cfg: &TransientConfig, baseline: &mut super::Baseline, rec: &Tra
         evidence,
         message,
     };
-    let stored = baseline.transients.entry(ch.clone()).or_default();
+    let kind = match rec.reference {
+        PhaseRef::Keyphasor => &mut baseline.transients,
+        PhaseRef::OneX => &mut baseline.transients_1x,
+    };
+    let stored = kind.entry(ch.clone()).or_default();
     let Some(base) = stored.get(&rec.direction) else {
         let (critical, from) = first_critical(cfg, rec);
         let peak2 = rec.bins.iter().max_by(|a, b| a.vector(1).norm().total_cmp(&b.vector(1).norm()));
         let crit = critical.map_or(format!("first critical {from}"), |c| format!("first critical {c:.0} rpm ({from})"));
         let msg = format!(
-            "{ch}: transient baseline learned from the {} {lo:.0}-{hi:.0} rpm ({} bins of {:.0} rpm); {crit}; 2X peak {} at {:.0} rpm",
+            "{ch}: transient baseline learned from the {} {lo:.0}-{hi:.0} rpm ({} bins of {:.0} rpm{}); {crit}; 2X peak {} at {:.0} rpm",
             rec.direction.name(),
             rec.bins.len(),
             rec.bin_rpm,
+            if rec.reference == PhaseRef::OneX { ", phases against the 1X: no keyphasor" } else { "" },
             u(peak2.map_or(0.0, |b| b.vector(1).norm())),
             peak2.map_or(0.0, |b| b.rpm)
         );
@@ -554,7 +671,11 @@ pub fn conclude(cfg: &TransientConfig, baseline: &mut super::Baseline, rec: &Tra
     let evidence = vec![
         format!("{} bins of {:.0} rpm compared, {} outside the baseline's {:.0}-{:.0} rpm", v.compared, rec.bin_rpm, v.outside, base.span_rpm().0, base.span_rpm().1),
         format!("tolerance per bin: max({} x baseline 2X, {}, {} standard errors)", cfg.rel_tolerance, u(abs_tolerance), cfg.sigma),
-        format!("slow-roll compensation {}", if cfg.slow_roll_compensation && rec.slow_roll.is_some() { "applied" } else { "not applied" }),
+        format!("slow-roll compensation {}", if cfg.slow_roll_compensation && rec.slow_roll.is_some() && rec.reference == PhaseRef::Keyphasor { "applied" } else { "not applied" }),
+        match rec.reference {
+            PhaseRef::Keyphasor => "phases against the keyphasor".to_string(),
+            PhaseRef::OneX => "phases against the 1X: no keyphasor, revolutions from the speed channel locked to the 1X; judged against the baseline read the same way".to_string(),
+        },
     ];
     let shown = v.half_critical.unwrap_or(worst);
     (Some(v), Some(event(super::EventKind::Transient, level, msg, evidence, Some(&shown))))

@@ -14,11 +14,13 @@ use std::time::{Duration, Instant};
 use rustfft::FftPlanner;
 
 use crate::dsp::analysis::{Speed, WindowAnalysis, WindowAnalyzer};
+use crate::dsp::integrate::Integrator;
 use crate::dsp::bearing::{BearingReading, EnvelopePlan};
 use crate::dsp::cwt::{frequency_grid, CwtPlan, CwtScratch, Morlet, Padding};
 use crate::dsp::orders::{OrderReading, SpeedSource};
 use crate::dsp::transient::Revolution;
 use crate::ipc::{self, WindowHeader};
+use crate::monitor::transient::PhaseRef;
 use crate::monitor::{referenced, BearingRules, Observation, Vector};
 
 use super::shutdown::Shutdown;
@@ -43,12 +45,14 @@ pub struct ChannelResult {
     /// The raw channel's 1X-3X per whole revolution between the window's keyphasor marks (the
     /// transient analysis; empty without marks).
     pub revolutions: Vec<Revolution>,
+    /// What the revolutions' phases are against (the 1X when the marks came from the speed).
+    pub revolutions_reference: PhaseRef,
 }
 
 impl ChannelResult {
     /// The result of an observation alone (no orders or spectra to record).
     pub fn of(name: &str, obs: Observation) -> Self {
-        Self { name: name.into(), obs, fft: vec![], cwt: vec![], spectrum_hz: vec![], spectrum_raw: vec![], spectrum_band: vec![], scalogram: vec![], revolutions: vec![] }
+        Self { name: name.into(), obs, fft: vec![], cwt: vec![], spectrum_hz: vec![], spectrum_raw: vec![], spectrum_band: vec![], scalogram: vec![], revolutions: vec![], revolutions_reference: PhaseRef::Keyphasor }
     }
 }
 
@@ -60,7 +64,8 @@ pub enum Outcome {
 }
 
 /// Where a window sits in time: its index, its span from the source's start, its centre on
-/// the source clock (what phases are referenced at) and the keyphasor marks inside it.
+/// the source clock (what phases are referenced at) and the keyphasor marks inside it (or
+/// marks derived from the speed, which only the per-revolution analysis reads).
 #[derive(Debug, Clone, Copy)]
 pub struct WindowPlace<'a> {
     pub seq: u64,
@@ -68,13 +73,25 @@ pub struct WindowPlace<'a> {
     pub end_s: f64,
     pub centre_ns: u64,
     pub marks: &'a [u64],
+    pub marks_from_speed: bool,
+}
+
+impl WindowPlace<'_> {
+    /// The keyphasor marks phases may be read against: none when they came from the speed.
+    pub fn keyphasor(&self) -> &[u64] {
+        if self.marks_from_speed {
+            &[]
+        } else {
+            self.marks
+        }
+    }
 }
 
 /// The tracker's observation of one analysed channel: the rotor band's 1X and 2X against the
 /// keyphasor (or the 2X against the 1X without one). One function for the daemon and the
 /// studies.
 pub fn observation(at: &WindowPlace, a: &WindowAnalysis) -> Observation {
-    let (v1, v2) = referenced(&a.cwt, at.marks, at.centre_ns, a.speed_hz);
+    let (v1, v2) = referenced(&a.cwt, at.keyphasor(), at.centre_ns, a.speed_hz);
     Observation {
         window_seq: at.seq,
         start_s: at.start_s,
@@ -96,13 +113,18 @@ fn bad(ch: &str, at: &WindowPlace, speed_rpm: f64, reason: String) -> ChannelRes
     ChannelResult::of(ch, obs)
 }
 
-/// The revolutions of a window's channel `x` between its keyphasor marks.
+/// The revolutions of a window's channel `x` between its keyphasor marks; with marks from the
+/// speed, locked to the 1X and with phases against each revolution's 1X.
 pub fn revolutions_of(x: &[f64], rate_hz: f64, at: &WindowPlace) -> Vec<Revolution> {
     // Marks in samples from x[0]; the window's centre is x.len() / 2 samples in.
     let half = x.len() as f64 / 2.0;
     let marks: Vec<f64> = at.marks.iter().map(|&m| (m as i128 - at.centre_ns as i128) as f64 * 1e-9 * rate_hz + half).collect();
     let mut out = Vec::new();
-    crate::dsp::transient::revolutions(x, rate_hz, &marks, &mut out);
+    if at.marks_from_speed {
+        crate::dsp::transient::revolutions_locked_to_1x(x, rate_hz, &marks, &mut out);
+    } else {
+        crate::dsp::transient::revolutions(x, rate_hz, &marks, &mut out);
+    }
     out
 }
 
@@ -132,11 +154,24 @@ pub struct Analyzer {
     spectra: Option<CwtPlan<f32>>,
     scratch: CwtScratch<f32>,
     previous: Vec<Option<Vec<usize>>>,
+    /// Per channel: integrate (SI factor, order) before the analysis.
+    integrate: Vec<Option<(f64, u32)>>,
+    integrate_highpass_hz: f64,
+    integrator: Option<Integrator>,
+    integrated: Vec<f64>,
 }
 
 impl Analyzer {
     pub fn new(window: WindowAnalyzer, channels: usize, scalograms: bool, silent_rms: Vec<f64>, bearing: BearingRules) -> Self {
-        Self { window, scalograms, silent_rms, bearing, envelope: None, spectra: None, scratch: CwtScratch::default(), previous: vec![None; channels] }
+        Self { window, scalograms, silent_rms, bearing, envelope: None, spectra: None, scratch: CwtScratch::default(), previous: vec![None; channels], integrate: vec![None; channels], integrate_highpass_hz: 5.0, integrator: None, integrated: Vec::new() }
+    }
+
+    /// Integrates the channels marked in `integrate` (their unit's SI factor and the order)
+    /// before the analysis, high-passed at `highpass_hz`.
+    pub fn with_integration(mut self, integrate: Vec<Option<(f64, u32)>>, highpass_hz: f64) -> Self {
+        self.integrate = integrate;
+        self.integrate_highpass_hz = highpass_hz;
+        self
     }
 
     /// Analyses channel `index` (named `name`) of a window.
@@ -144,6 +179,21 @@ impl Analyzer {
         if let Some(i) = x.iter().position(|v| !v.is_finite()) {
             return bad(name, at, speed_rpm, format!("non-finite sample at index {i}"));
         }
+        // The bearing envelope reads the sensor as it is (an impact's ringing is high-frequency
+        // acceleration); everything else reads the integral when one is asked for.
+        let sensor = x;
+        let x: &[f64] = match self.integrate.get(index).copied().flatten() {
+            Some((scale, order)) => {
+                if self.integrator.as_ref().is_none_or(|p| p.len() != x.len() || p.rate_hz() != rate) {
+                    self.integrator = Some(Integrator::new(x.len(), rate, self.integrate_highpass_hz));
+                }
+                let mut out = std::mem::take(&mut self.integrated);
+                self.integrator.as_mut().expect("planned above").run(x, scale, order, &mut out);
+                self.integrated = out;
+                &self.integrated
+            }
+            None => x,
+        };
         let mean = x.iter().sum::<f64>() / x.len() as f64;
         let rms = (x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / x.len() as f64).sqrt();
         let floor = self.silent_rms.get(index).copied().unwrap_or(0.0);
@@ -172,9 +222,9 @@ impl Analyzer {
             }
         }
         let mut obs = observation(at, &a);
-        obs.bearing = bearing_reading(&mut self.envelope, &self.bearing, name, x, rate, a.speed_hz);
+        obs.bearing = bearing_reading(&mut self.envelope, &self.bearing, name, sensor, rate, a.speed_hz);
         let revolutions = revolutions_of(x, rate, at);
-        ChannelResult { name: name.into(), obs, fft: a.fft, cwt: a.cwt, spectrum_hz: freqs, spectrum_raw: raw, spectrum_band: band, scalogram: scal, revolutions }
+        ChannelResult { name: name.into(), obs, fft: a.fft, cwt: a.cwt, spectrum_hz: freqs, spectrum_raw: raw, spectrum_band: band, scalogram: scal, revolutions, revolutions_reference: if at.marks_from_speed { PhaseRef::OneX } else { PhaseRef::Keyphasor } }
     }
 }
 
@@ -265,7 +315,7 @@ fn worker_loop(ctx: &mut WorkerCtx) -> Result<(), ipc::IpcError> {
             drop(sample);
             let marks = h.keyphasor_ns[..(h.keyphasor_count as usize).min(ipc::MAX_KEYPHASOR)].to_vec();
             let (start_s, end_s, centre_ns) = place(&h);
-            let at = WindowPlace { seq, start_s, end_s, centre_ns, marks: &marks };
+            let at = WindowPlace { seq, start_s, end_s, centre_ns, marks: &marks, marks_from_speed: h.marks_from_speed != 0 };
             ctx.table.lock().begin(ctx.id, ctx.generation, seq, Instant::now());
             let fault = injected(seq);
             let mut results = Vec::new();
@@ -319,6 +369,10 @@ pub struct PoolSpec {
     pub scalograms: bool,
     /// Per analysed channel, in its units.
     pub silent_rms: Vec<f64>,
+    /// Per analysed channel: integrated before the analysis (its unit's SI factor and the
+    /// order), or not.
+    pub integrate: Vec<Option<(f64, u32)>>,
+    pub integrate_highpass_hz: f64,
     pub bearing: BearingRules,
     pub table: WorkerTable,
     pub shutdown: Shutdown,
@@ -331,7 +385,7 @@ impl PoolSpec {
     pub fn spawn(&self, id: usize, generation: u64, ready: std::sync::mpsc::Sender<usize>) -> std::io::Result<std::thread::JoinHandle<()>> {
         use crate::dsp::{cwt::Morlet, select::SelectConfig};
         let window = WindowAnalyzer::with_plan(self.plan.clone(), self.rate_hz, SelectConfig::default(), Morlet::default()).with_ridge(self.ridge);
-        let analyzer = Analyzer::new(window, self.channels.len(), self.scalograms, self.silent_rms.clone(), self.bearing.clone());
+        let analyzer = Analyzer::new(window, self.channels.len(), self.scalograms, self.silent_rms.clone(), self.bearing.clone()).with_integration(self.integrate.clone(), self.integrate_highpass_hz);
         let ctx = WorkerCtx { id, workers: self.workers, generation, rig: self.rig.clone(), analyzer, channels: self.channels.clone(), table: self.table.clone(), shutdown: self.shutdown.clone(), tx: self.tx.clone(), ready };
         std::thread::Builder::new().name(format!("rw-worker{id}")).spawn(move || run(ctx))
     }

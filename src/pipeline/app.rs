@@ -121,7 +121,14 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
     let columns: Vec<String> = chans.iter().map(|c| c.name.clone()).collect();
 
     // Outputs (only now: a failed start leaves no run directory).
-    let units: Vec<(String, crate::units::Unit)> = analysed.iter().map(|a| (a.clone(), chans.iter().find(|c| &c.name == a).map_or_else(crate::units::Unit::metre, |c| crate::units::Unit::parse(&c.units)))).collect();
+    let source_units: Vec<(String, crate::units::Unit)> = analysed.iter().map(|a| (a.clone(), chans.iter().find(|c| &c.name == a).map_or_else(crate::units::Unit::metre, |c| crate::units::Unit::parse(&c.units)))).collect();
+    // Channels integrated before the analysis (analysis.integrate) are judged, recorded and
+    // printed in the integral's units.
+    let integrate: Vec<Option<(f64, u32)>> = source_units.iter().map(|(_, u)| u.integrated(cfg.analysis.integrate).map(|(_, order)| (u.si, order))).collect();
+    let units: Vec<(String, crate::units::Unit)> = source_units.iter().map(|(n, u)| (n.clone(), u.integrated(cfg.analysis.integrate).map_or_else(|| u.clone(), |(to, _)| to))).collect();
+    for ((n, from), (_, to)) in source_units.iter().zip(&units).filter(|((_, a), (_, b))| a != b) {
+        tracing::info!(channel = %n, "Integrating {} to {} (high-pass {} Hz) before the analysis.", from.name, to.name, cfg.analysis.integrate_highpass_hz);
+    }
     let tracker = Tracker::new(cfg.tracker.clone(), load_baseline(&spec.baseline_path, cfg.tracker.band_rpm)?).with_bearing(cfg.bearing.clone()).with_units(units.clone());
     tracing::info!(baseline = %spec.baseline_path.display(), "Baseline: {} learned band(s).", tracker.baseline.learned_bands());
     let (n_workers, threads) = cfg.worker_layout();
@@ -172,11 +179,12 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
     let table = WorkerTable::new(Supervisor::new(n_workers, Duration::from_secs_f64(cfg.workers.stall_timeout_s)));
     let (out_tx, mut out_rx) = mpsc::unbounded_channel::<Outcome>();
     let plan = Arc::new(CeemdanPlan::new(n, settings.ceemdan(threads))?);
-    let pool_spec = PoolSpec { rig: rig.clone(), workers: n_workers, plan, rate_hz: rate, ridge: cfg.analysis.ridge, channels: analysed.clone(), scalograms: cfg.analysis.scalograms, silent_rms: units.iter().map(|(_, u)| cfg.tracker.floors(u).1).collect(), bearing: cfg.bearing.clone(), table: table.clone(), shutdown: shutdown.clone(), tx: out_tx };
+    let pool_spec = PoolSpec { rig: rig.clone(), workers: n_workers, plan, rate_hz: rate, ridge: cfg.analysis.ridge, channels: analysed.clone(), scalograms: cfg.analysis.scalograms, silent_rms: units.iter().map(|(_, u)| cfg.tracker.floors(u).1).collect(), integrate: integrate.clone(), integrate_highpass_hz: cfg.analysis.integrate_highpass_hz, bearing: cfg.bearing.clone(), table: table.clone(), shutdown: shutdown.clone(), tx: out_tx };
     let mut pool = Pool::start(pool_spec)?;
     tracing::info!(workers = n_workers, threads, channels = ?analysed, samples = n, hop, "Pipeline ready.");
 
     let mut windower = Windower::new(chans.len(), rate, n, hop, ipc::MAX_FRAME_SAMPLES.max(cfg.source.frame_samples));
+    let use_keyphasor = cfg.source.keyphasor;
     let mut track = Track::new(tracker, &rig, analysed).with_transients(cfg.transient.clone());
     let (mut held, mut windows, mut out) = (VecDeque::<Window>::new(), Vec::new(), Vec::new());
     let (mut source_open, mut drain_until) = (true, None::<Instant>);
@@ -229,7 +237,10 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
             Some(()) = reset_rx.recv() => track.step(TrackInput::Reset, unix_ns(), &mut out),
             msg = src_rx.recv(), if source_open && held.is_empty() && !draining => match msg {
                 None => source_open = false,
-                Some(SourceMsg::Frame(f)) => {
+                Some(SourceMsg::Frame(mut f)) => {
+                    if !use_keyphasor {
+                        f.keyphasor_ns.clear();
+                    }
                     data_now_ns = data_now_ns.max(f.first_sample_time_ns + (f.len() as f64 / f.rate_hz * 1e9) as u64);
                     let verdict = windower.step(&f, &mut windows);
                     held.extend(windows.drain(..));

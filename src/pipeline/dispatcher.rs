@@ -79,6 +79,7 @@ impl Dispatcher {
         h.channels = self.names.len() as u32;
         h.keyphasor_count = w.marks.len().min(ipc::MAX_KEYPHASOR) as u32;
         h.keyphasor_ns[..h.keyphasor_count as usize].copy_from_slice(&w.marks[..h.keyphasor_count as usize]);
+        h.marks_from_speed = u32::from(w.marks_from_speed);
         h.channel_names[..self.names.len()].copy_from_slice(&self.names);
         let sample = sample.write_from_slice(&w.data);
         sample.send().map_err(|e| ipc::err("window send", e))?;

@@ -10,7 +10,9 @@
 //!   `rotorwatch.ScalogramScale`, in the channel's units);
 //! - `/tracker/<ch>` (`rotorwatch.TrackerRecord`): every window's observation (1X and 2X vectors
 //!   `v1`, `v2` as [re, im] in the channel's `units`, 0-pk, exactly what the tracker judged) and
-//!   assessment of the channel;
+//!   assessment of the channel, with the alert boundary drawn in polar plots (`acceptance`:
+//!   semi-axes and major-axis angle about the baseline 2X; the danger boundary is it times
+//!   `tracker.danger_factor`);
 //! - `/windows` (`rotorwatch.WindowRecord`): every window's fate (done, failed, dropped) and
 //!   the machine state over it;
 //! - `/transient/<ch>` (`rotorwatch.TransientRecord`): each finished run-up or coast-down: its
@@ -42,7 +44,7 @@ use super::analyzer::{SCALOGRAM_COLS, SCALOGRAM_ROWS};
 use super::track::{TrackedWindow, WindowInfo};
 
 /// How a transient record's vectors read (also in every record).
-pub const TRANSIENT_CONVENTION: &str = "v1, v2, v3: the 1X, 2X, 3X vector [re, im] of a speed bin, amplitude 0-pk in the channel's units, phase arg(v) in x = |v| cos(k theta + arg v) with theta the shaft angle from the keyphasor mark (the phase lag is -arg(v)); sd_2x: RMS scatter of the bin's revolutions' 2X about their mean";
+pub const TRANSIENT_CONVENTION: &str = "v1, v2, v3: the 1X, 2X, 3X vector [re, im] of a speed bin, amplitude 0-pk in the channel's units, phase arg(v) in x = |v| cos(k theta + arg v) with theta the shaft angle from the keyphasor mark (the phase lag is -arg(v)), or, with reference \"1x\" (no keyphasor), from each revolution's 1X: v1 real and positive, arg(v2) the 2X's phase less twice the 1X's; sd_2x: RMS scatter of the bin's revolutions' 2X about their mean";
 
 /// One window's record on `/windows`.
 #[derive(Debug, Clone, Serialize)]
@@ -117,7 +119,8 @@ pub fn schemas() -> Vec<(&'static str, serde_json::Value)> {
                 "rotorwatch.TrackerRecord",
                 json!({"units": {"type": "string"}, "level": {"type": "string", "enum": levels}, "ok": {"type": "boolean"}, "quality": {"type": ["string", "null"]}, "rpm": num(), "amp_1x": num(), "amp_2x": num(), "phase_2x_deg": num(),
                     "baseline_2x": opt_num(), "baseline_2x_phase_deg": opt_num(), "deviation": opt_num(), "radius": opt_num(), "fft_2x": num(), "coherence_2x": num(), "line_db_2x": num(), "line_2x": {"type": "boolean"}, "bearing_level": {"type": "string", "enum": levels.clone()},
-                    "imfs": {"type": "array", "items": {"type": "integer", "minimum": 1}}, "v1": pair(), "v2": pair()}),
+                    "imfs": {"type": "array", "items": {"type": "integer", "minimum": 1}}, "v1": pair(), "v2": pair(),
+                    "acceptance": {"type": ["object", "null"], "properties": {"semi_major": num(), "semi_minor": num(), "angle_deg": num()}, "required": ["semi_major", "semi_minor", "angle_deg"], "additionalProperties": false}}),
             ),
         ),
         (
@@ -151,7 +154,7 @@ pub fn schemas() -> Vec<(&'static str, serde_json::Value)> {
             "rotorwatch.TransientRecord",
             object(
                 "rotorwatch.TransientRecord",
-                json!({"channel": {"type": "string"}, "direction": {"type": "string", "enum": ["run_up", "coast_down"]}, "start_s": num(), "end_s": num(), "bin_rpm": num(),
+                json!({"channel": {"type": "string"}, "direction": {"type": "string", "enum": ["run_up", "coast_down"]}, "reference": {"type": "string", "enum": ["keyphasor", "1x"]}, "start_s": num(), "end_s": num(), "bin_rpm": num(),
                     "slow_roll": {"type": ["array", "null"], "items": pair(), "minItems": 3, "maxItems": 3},
                     "bins": {"type": "array", "items": object("bin", json!({"rpm": num(), "revolutions": count(), "v1": pair(), "v2": pair(), "v3": pair(), "sd_2x": num()}))},
                     "verdict": {"type": ["object", "null"]}, "convention": {"type": "string"}}),
@@ -250,7 +253,8 @@ impl ResultsSink {
             let units = self.units.get(&c.name).map_or("m", String::as_str);
             let rec = json!({"units": units, "level": level_name(a.level), "ok": a.ok, "quality": obs.quality.as_ref().err(), "rpm": obs.rpm, "amp_1x": obs.v1.norm(), "amp_2x": obs.v2.norm(), "phase_2x_deg": deg(obs.v2),
                 "baseline_2x": a.baseline_2x.map(|b| b.norm()), "baseline_2x_phase_deg": a.baseline_2x.map(deg), "deviation": a.deviation, "radius": a.radius, "fft_2x": obs.fft_2x, "coherence_2x": obs.coherence_2x, "line_db_2x": obs.line_db_2x, "line_2x": a.line_2x, "bearing_level": level_name(a.bearing_level), "imfs": imfs,
-                "v1": [obs.v1.re, obs.v1.im], "v2": [obs.v2.re, obs.v2.im]});
+                "v1": [obs.v1.re, obs.v1.im], "v2": [obs.v2.re, obs.v2.im],
+                "acceptance": a.acceptance.map(|e| json!({"semi_major": e.semi_major, "semi_minor": e.semi_minor, "angle_deg": e.angle_deg}))});
             self.w.write(Record::json("rotorwatch.TrackerRecord", &format!("/tracker/{}", c.name), t, rec));
             if let Some(b) = &obs.bearing {
                 self.w.write(Record::json("rotorwatch.BearingRecord", &format!("/bearing/{}", c.name), t, bearing_record(obs.rpm, b, a)));

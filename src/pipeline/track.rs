@@ -247,7 +247,7 @@ impl Track {
                     if let Some(d) = direction.filter(|_| c.obs.quality.is_ok()) {
                         let (cfg, sr) = (&self.transient_cfg, &mut self.slow_roll[k]);
                         let t = self.open[k].get_or_insert_with(|| OpenTransient::new(&c.name, d, info.start_s, cfg.bin_rpm, std::mem::take(sr).mean()));
-                        t.add(&c.revolutions, info.end_s);
+                        t.add(&c.revolutions, c.revolutions_reference, info.end_s);
                     } else if state == MachineState::SlowRoll && c.obs.quality.is_ok() {
                         if before != MachineState::SlowRoll {
                             self.slow_roll[k] = SlowRoll::default();

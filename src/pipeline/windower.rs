@@ -11,7 +11,10 @@
 //! - A frame at another rate, with another channel count, or longer than the ring allows is
 //!   rejected with a message naming both values; nothing of it enters a window.
 //! Each window carries the mean speed of the frames that overlap it (weighted by the overlap;
-//! frames without a speed do not count) and the keyphasor marks inside it.
+//! frames without a speed do not count) and the keyphasor marks inside it. A window without a
+//! single mark whose frames all carry a speed gets marks derived from that speed instead
+//! ([`crate::dsp::transient::marks_from_speed`], flagged `marks_from_speed`): revolutions of
+//! the right length for the transient analysis, phases then read against the 1X.
 
 use std::collections::VecDeque;
 
@@ -34,6 +37,8 @@ pub struct Window {
     pub speed_rpm: f64,
     /// Keyphasor marks inside the window, ns (same clock).
     pub marks: Vec<u64>,
+    /// The marks are derived from the frames' speeds (no keyphasor): their origin is arbitrary.
+    pub marks_from_speed: bool,
     /// Channel-major samples, `channels x n`.
     pub data: Vec<f32>,
 }
@@ -255,15 +260,34 @@ impl Windower {
             }
         }
         self.counters.windows += 1;
+        let mut marks: Vec<u64> = self.marks.iter().copied().filter(|&m| m >= t0 && m < t1).take(crate::ipc::MAX_KEYPHASOR).collect();
+        let mut marks_from_speed = false;
+        if marks.is_empty() {
+            marks = self.speed_marks(t0, t1);
+            marks_from_speed = !marks.is_empty();
+        }
         Window {
             start_ns: t0,
             source_start_ns: self.source_start_ns.unwrap_or(t0),
             rate_hz: self.rate_hz,
             n: self.n,
             speed_rpm: if w > 0.0 { sum / w } else { 0.0 },
-            marks: self.marks.iter().copied().filter(|&m| m >= t0 && m < t1).take(crate::ipc::MAX_KEYPHASOR).collect(),
+            marks,
+            marks_from_speed,
             data,
         }
+    }
+
+    /// Marks over [t0, t1) derived from the speeds of the frames overlapping it (each frame's
+    /// speed at its centre), when every one of them has a speed; else none.
+    fn speed_marks(&self, t0: u64, t1: u64) -> Vec<u64> {
+        let frames: Vec<&FrameSpan> = self.spans.iter().filter(|f| f.t0_ns < t1 && f.t0_ns + samples_ns(f.n as u64, self.rate_hz) > t0).collect();
+        if frames.is_empty() || frames.iter().any(|f| f.speed_rpm <= 0.0) {
+            return vec![];
+        }
+        let s = |ns: u64| (ns - t0) as f64 * 1e-9;
+        let knots: Vec<(f64, f64)> = frames.iter().map(|f| ((f.t0_ns as f64 - t0 as f64) * 1e-9 + 0.5 * f.n as f64 / self.rate_hz, f.speed_rpm)).collect();
+        crate::dsp::transient::marks_from_speed(&knots, 0.0, s(t1)).into_iter().map(|t| t0 + (t * 1e9).round() as u64).filter(|&m| m < t1).take(crate::ipc::MAX_KEYPHASOR).collect()
     }
 
     /// Keeps only the frame spans and marks later windows can still need.
@@ -399,5 +423,32 @@ mod tests {
         assert_eq!(v, vec![Verdict::Taken, Verdict::Taken]);
         assert_eq!(out.len(), 1);
         assert_eq!(out[0].channel(0)[0], 5.0);
+    }
+
+    #[test]
+    fn without_a_keyphasor_the_frames_speeds_give_the_marks() {
+        // 600 -> 1200 rpm over 4 s in 0.1 s frames, no marks: a revolution every 100 ms at first,
+        // every 50 ms at the end.
+        let mut w = Windower::new(2, RATE, 4000, 4000, 100);
+        let mut frames: Vec<Frame> = (0..40).map(|k| frame(100 * k, 100)).collect();
+        for (k, f) in frames.iter_mut().enumerate() {
+            f.keyphasor_ns.clear();
+            f.speed_rpm = 600.0 + 150.0 * (0.1 * k as f64 + 0.05);
+        }
+        let (out, _) = run(&mut w, &frames);
+        let win = &out[0];
+        assert!(win.marks_from_speed);
+        // Revolutions: the integral of 10 + 2.5 t Hz over 4 s is 60.
+        assert!((win.marks.len() as i64 - 60).abs() <= 1, "{} marks", win.marks.len());
+        let gaps: Vec<f64> = win.marks.windows(2).map(|m| (m[1] - m[0]) as f64 * 1e-9).collect();
+        assert!((gaps[0] - 0.1).abs() < 0.002 && (gaps[gaps.len() - 1] - 0.05).abs() < 0.002, "{:?}", (gaps[0], gaps.last()));
+        let slope = win.speed_slope().expect("a slope");
+        assert!((slope - 150.0).abs() < 3.0, "{slope} rpm/s");
+        // One frame without a speed: no marks rather than wrong ones; real marks win.
+        frames[3].speed_rpm = 0.0;
+        let (out, _) = run(&mut Windower::new(2, RATE, 4000, 4000, 100), &frames);
+        assert!(out[0].marks.is_empty() && !out[0].marks_from_speed);
+        let (out, _) = run(&mut Windower::new(2, RATE, 400, 400, 100), &[frame(0, 100), frame(100, 100), frame(200, 100), frame(300, 100)]);
+        assert!(!out[0].marks_from_speed && out[0].marks.len() == 4);
     }
 }
