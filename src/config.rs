@@ -26,6 +26,17 @@ pub struct DaemonConfig {
     pub bearing: crate::monitor::BearingRules,
     /// Machine state, run-ups and coast-downs (see `monitor::transient`).
     pub transient: crate::monitor::transient::TransientConfig,
+    pub display: DisplaySection,
+}
+
+/// How values are printed for people: messages, the log, the report and figures. JSON records
+/// are unaffected (always 0-pk, and they say so).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DisplaySection {
+    /// Amplitude convention: "0-pk" (default) or "pk-pk" (twice the 0-pk, the proximity-probe
+    /// habit for displacement).
+    pub amplitude: crate::units::Amplitude,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -232,7 +243,7 @@ pub struct WorkersSection {
 
 impl Default for DaemonConfig {
     fn default() -> Self {
-        Self { transient: Default::default(), daemon: DaemonSection::default(), source: SourceSection::default(), window: WindowSection::default(), analysis: AnalysisSection::default(), workers: WorkersSection::default(), recording: RecordingSection::default(), tracker: TrackerConfig::default(), bearing: crate::monitor::BearingRules::default() }
+        Self { transient: Default::default(), display: DisplaySection::default(), daemon: DaemonSection::default(), source: SourceSection::default(), window: WindowSection::default(), analysis: AnalysisSection::default(), workers: WorkersSection::default(), recording: RecordingSection::default(), tracker: TrackerConfig::default(), bearing: crate::monitor::BearingRules::default() }
     }
 }
 
@@ -587,6 +598,9 @@ mod tests {
         assert!(e.contains("c.toml") && e.contains("workers.count") && e.contains("100"), "{e}");
         let e = DaemonConfig::parse("[analysis]\nstop = \"bogus\"\n", "c.toml").unwrap_err().to_string();
         assert!(e.contains("analysis.stop"), "{e}");
+        assert_eq!(DaemonConfig::parse("[display]\namplitude = \"pk-pk\"\n", "c.toml").unwrap().display.amplitude, crate::units::Amplitude::PeakPeak);
+        let e = DaemonConfig::parse("[display]\namplitude = \"rms\"\n", "c.toml").unwrap_err().to_string();
+        assert!(e.contains("amplitude = \"rms\"") && e.contains("expected `0-pk` or `pk-pk`"), "{e}");
         assert_eq!(DaemonConfig::parse("[analysis]\nridge = \"median\"\n", "c.toml").unwrap().analysis.ridge, Ridge::Median);
         let e = DaemonConfig::parse("[analysis]\nridge = \"medain\"\n", "c.toml").unwrap_err().to_string();
         assert!(e.contains("c.toml") && e.contains("ridge") && e.contains("medain"), "{e}");

@@ -2,7 +2,39 @@
 //! its scale to SI, and how its values are printed with a sensible prefix (um, mm/s, m/s^2, g).
 //! Channels carry their unit string from the source (the recording's `units` field, the twin's
 //! channel list) to every message, record and figure; the analysis itself runs in the
-//! channel's own units.
+//! channel's own units. Amplitudes print in the run's convention ([`Amplitude`]: 0-pk or
+//! pk-pk); every JSON record stays 0-pk and says so.
+
+use serde::{Deserialize, Serialize};
+
+/// How amplitudes are printed: 0-pk (the default, what every JSON record holds) or pk-pk (the
+/// proximity-probe habit, API 670, for displacement): twice the 0-pk of each order.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+pub enum Amplitude {
+    #[default]
+    #[serde(rename = "0-pk")]
+    #[value(name = "0-pk")]
+    ZeroPeak,
+    #[serde(rename = "pk-pk")]
+    #[value(name = "pk-pk")]
+    PeakPeak,
+}
+
+impl Amplitude {
+    pub fn name(self) -> &'static str {
+        match self {
+            Amplitude::ZeroPeak => "0-pk",
+            Amplitude::PeakPeak => "pk-pk",
+        }
+    }
+    /// From a 0-pk amplitude to this convention.
+    pub fn factor(self) -> f64 {
+        match self {
+            Amplitude::ZeroPeak => 1.0,
+            Amplitude::PeakPeak => 2.0,
+        }
+    }
+}
 
 /// What a channel measures.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -22,6 +54,8 @@ pub struct Unit {
     pub quantity: Quantity,
     /// One of this unit in SI (m, m/s, m/s^2).
     pub si: f64,
+    /// How [`Unit::show`] and [`Unit::amplitude_display`] print amplitudes.
+    pub amplitude: Amplitude,
 }
 
 /// Standard gravity, m/s^2 per g.
@@ -51,7 +85,13 @@ impl Unit {
             "mg" => (Acceleration, 1e-3 * G),
             _ => (Other, 1.0),
         };
-        Self { name: t.to_string(), quantity, si }
+        Self { name: t.to_string(), quantity, si, amplitude: Amplitude::ZeroPeak }
+    }
+
+    /// This unit with amplitudes printed in convention `a`.
+    pub fn with_amplitude(mut self, a: Amplitude) -> Self {
+        self.amplitude = a;
+        self
     }
 
     /// The unit after integrating this one to `to` and how many times: acceleration to
@@ -85,9 +125,21 @@ impl Unit {
         }
     }
 
-    /// `v` (in this unit) printed in the display unit with four decimals, e.g. "0.707 um".
-    pub fn show(&self, v: f64) -> String {
+    /// The label and factor for an amplitude (0-pk, in this unit) in the display unit and the
+    /// amplitude convention: "um" or "um pk-pk" (twice the value). Signals themselves (an
+    /// orbit, a waveform) take [`Unit::display`].
+    pub fn amplitude_display(&self) -> (String, f64) {
         let (label, k) = self.display();
+        match self.amplitude {
+            Amplitude::ZeroPeak => (label.to_string(), k),
+            Amplitude::PeakPeak => (format!("{label} pk-pk").trim().to_string(), 2.0 * k),
+        }
+    }
+
+    /// An amplitude `v` (0-pk, in this unit) printed in the display unit and convention with
+    /// four decimals, e.g. "0.7070 um" or "1.4140 um pk-pk".
+    pub fn show(&self, v: f64) -> String {
+        let (label, k) = self.amplitude_display();
         if label.is_empty() {
             format!("{:.4}", v * k)
         } else {
@@ -115,6 +167,12 @@ mod tests {
         let (l, k) = mm.display();
         assert!(l == "um" && (k - 1000.0).abs() < 1e-9, "{l} {k}");
         assert_eq!(Unit::parse("volt").show(1.5), "1.5000 volt");
+        // pk-pk doubles amplitudes and says so; signals print as they are.
+        let pp = Unit::parse("m").with_amplitude(Amplitude::PeakPeak);
+        assert_eq!(pp.show(7.07e-7), "1.4140 um pk-pk");
+        assert_eq!(pp.amplitude_display(), ("um pk-pk".to_string(), 2e6));
+        assert_eq!(pp.display(), ("um", 1e6));
+        assert_eq!(Unit::parse("g").with_amplitude(Amplitude::PeakPeak).show(0.01), "0.0200 g pk-pk");
         assert_eq!(Unit::parse("").quantity, Quantity::Other);
         assert!((Unit::parse("g").from_si(G) - 1.0).abs() < 1e-15);
         assert_eq!(Unit::parse(" mil ").si, 25.4e-6);

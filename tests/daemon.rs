@@ -824,7 +824,7 @@ fn run_ups_and_coast_downs_are_judged_against_the_healthy_one() {
             // Without a keyphasor (`source.keyphasor = false`: revolutions from the speed channel,
             // phases against the 1X) into the same baseline file: learned as its own baseline,
             // the healthy repeat passes and the crack departs near half critical the same way.
-            let nokp = light_config_as(&d, "nokp.toml", "", "[source]\nkeyphasor = false\n");
+            let nokp = light_config_as(&d, "nokp.toml", "", "[source]\nkeyphasor = false\n[display]\namplitude = \"pk-pk\"\n");
             let run = |sc: &Path, out: &str| {
                 let out = d.join(out);
                 ok(&bin().args(scenario_run(&nokp, sc, &r, &out, &base)).output().unwrap());
@@ -832,8 +832,17 @@ fn run_ups_and_coast_downs_are_judged_against_the_healthy_one() {
             };
             let (a, t) = run(&scenario(healthy), "nokp_learn");
             assert!(a.len() == 2 && a.iter().all(|a| a["kind"] == "learned" && a["message"].as_str().unwrap().contains("phases against the 1X")), "{a:?}");
+            // Printed pk-pk (display.amplitude), recorded 0-pk: the message's 2X peak is twice
+            // the largest |v2| of the record, which says it is 0-pk.
+            let peak = t[0]["bins"].as_array().unwrap().iter().map(|b| b["v2"][0].as_f64().unwrap().hypot(b["v2"][1].as_f64().unwrap())).fold(0.0, f64::max);
+            let m = a[0]["message"].as_str().unwrap();
+            let printed: f64 = m.split("2X peak ").nth(1).and_then(|s| s.split(" um pk-pk at ").next()).and_then(|v| v.parse().ok()).expect(m);
+            assert!((printed / (2e6 * peak) - 1.0).abs() < 1e-3 && t[0]["convention"].as_str().unwrap().contains("0-pk"), "{m}: {printed} against 2 x {peak}");
             assert_eq!(t[0]["reference"], "1x");
             assert!(t[0]["bins"].as_array().unwrap().iter().all(|b| b["v1"][1].as_f64().unwrap().abs() < 1e-15 * b["v1"][0].as_f64().unwrap().abs().max(1e-300) + 1e-18), "1X on the real axis");
+            let page = d.join("nokp_page");
+            ok(&bin().args(["report", d.join("nokp_learn").to_str().unwrap(), "--out", page.to_str().unwrap()]).output().unwrap());
+            assert!(std::fs::read_to_string(page.join("index.html")).unwrap().contains("Amplitudes pk-pk (twice the 0-pk of each order)"));
             let (a, t) = run(&other, "nokp_other");
             assert!(a.iter().all(|a| a["kind"] != "transient"), "{a:?}");
             assert!(t[0]["verdict"]["departs_rpm"].is_null() && t[0]["verdict"]["compared"].as_u64().unwrap() > 500, "{}", t[0]["verdict"]);

@@ -137,7 +137,7 @@ fn print_window(w: usize, start_s: f64, len_s: f64, a: &WindowAnalysis, units: &
     for m in &a.selection.imfs {
         println!("  IMF {:>2} {} peak {:>8.1} Hz  {}", m.index + 1, if m.chosen { "*" } else { " " }, m.peak_hz, m.reason);
     }
-    println!("  {:>5} {:>9} {:>13} {:>9} {:>13} {:>9}", "order", "freq Hz", format!("FFT ({units})"), "FFT deg", format!("CWT ({units})"), "CWT deg");
+    println!("  {:>5} {:>9} {:>13} {:>9} {:>13} {:>9}", "order", "freq Hz", format!("FFT ({units} 0-pk)"), "FFT deg", format!("CWT ({units} 0-pk)"), "CWT deg");
     for (f, c) in a.fft.iter().zip(a.cwt.iter().map(Some).chain(std::iter::repeat(None))) {
         let (ca, cp) = c.map_or(("-".to_string(), "-".to_string()), |c| (format!("{:.5e}", c.amplitude), format!("{:.1}", c.phase_deg)));
         println!("  {:>4}X {:>9.3} {:>13.5e} {:>9.1} {:>13} {:>9}", f.order, f.freq_hz, f.amplitude, f.phase_deg, ca, cp);

@@ -23,7 +23,7 @@ use rotorwatch::dsp::select::SelectConfig;
 use rotorwatch::plot::{self, LineChart, Panel, Series, Waterfall, WaterfallRow};
 use rotorwatch::recording::index::{files_of, FileKind};
 use rotorwatch::recording::RawMessage;
-use rotorwatch::units::Unit;
+use rotorwatch::units::{Amplitude, Unit};
 use rustfft::num_complex::Complex;
 use rustfft::FftPlanner;
 use serde_json::Value;
@@ -66,10 +66,13 @@ pub struct PlotArgs {
     /// Output directory for the PNGs.
     #[arg(short = 'o', long)]
     pub out: PathBuf,
+    /// Amplitude convention of the figures (default: the run's `display.amplitude`).
+    #[arg(long, value_enum)]
+    pub amplitude: Option<Amplitude>,
 }
 
 pub fn plot_cmd(a: PlotArgs) -> Result<()> {
-    let run = RunData::load(&a.run_dir)?;
+    let run = RunData::load(&a.run_dir)?.with_amplitude(a.amplitude);
     std::fs::create_dir_all(&a.out).with_context(|| format!("{}: cannot create", a.out.display()))?;
     let figs = draw(&run, &a.out, &[a.figure], a.channel.as_deref())?;
     if figs.is_empty() {
@@ -82,6 +85,16 @@ pub fn plot_cmd(a: PlotArgs) -> Result<()> {
     Ok(())
 }
 
+/// The label and factor of amplitudes in figures: the display unit and the convention, always
+/// named ("um 0-pk", "um pk-pk").
+fn amplitude_label(unit: &Unit) -> (String, f64) {
+    let (label, k) = unit.amplitude_display();
+    match unit.amplitude {
+        Amplitude::ZeroPeak => (format!("{label} 0-pk"), k),
+        Amplitude::PeakPeak => (label, k),
+    }
+}
+
 /// What a run directory's results files say, read once.
 pub struct RunData {
     pub run_dir: PathBuf,
@@ -92,6 +105,8 @@ pub struct RunData {
     pub meta: BTreeMap<String, String>,
     /// The run's configuration (its metadata), else the defaults.
     pub config: DaemonConfig,
+    /// How amplitudes are drawn and printed (the run's `display.amplitude` unless overridden).
+    pub amplitude: Amplitude,
 }
 
 impl RunData {
@@ -100,7 +115,14 @@ impl RunData {
         let origin_ns = topics.get("/windows").and_then(|w| w.first()).map_or(0, |(t, w)| t.saturating_sub((w["end_s"].as_f64().unwrap_or(0.0) * 1e9).round() as u64));
         let meta = run_metadata(run);
         let config = meta.get("config").and_then(|c| DaemonConfig::parse(c, "the run's recorded configuration").ok()).unwrap_or_default();
-        Ok(Self { run_dir: run.into(), topics, origin_ns, meta, config })
+        let amplitude = config.display.amplitude;
+        Ok(Self { run_dir: run.into(), topics, origin_ns, meta, config, amplitude })
+    }
+
+    /// Draws and prints amplitudes in `a` when given.
+    pub fn with_amplitude(mut self, a: Option<Amplitude>) -> Self {
+        self.amplitude = a.unwrap_or(self.amplitude);
+        self
     }
 
     /// Seconds from the source's start of a log time.
@@ -119,7 +141,7 @@ impl RunData {
     /// The unit of channel `ch` as its tracker records name it (metres for records from before
     /// units were recorded, and for channels without records).
     pub fn unit_of(&self, ch: &str) -> Unit {
-        self.topics.get(&format!("/tracker/{ch}")).and_then(|r| r.first()).and_then(|r| r.1["units"].as_str()).map_or_else(Unit::metre, Unit::parse)
+        self.topics.get(&format!("/tracker/{ch}")).and_then(|r| r.first()).and_then(|r| r.1["units"].as_str()).map_or_else(Unit::metre, Unit::parse).with_amplitude(self.amplitude)
     }
 
     /// Channels with tracker records, filtered to `only`.
@@ -288,7 +310,7 @@ fn trend(run: &RunData, out: &Path, only: Option<&str>, figures: &mut Vec<(Strin
     for ch in run.channels(only) {
         let recs = &run.topics[&format!("/tracker/{ch}")];
         let unit = run.unit_of(&ch);
-        let (label, k) = unit.display();
+        let (label, k) = amplitude_label(&unit);
         let shown = |v: &Value| v.as_f64().map(|x| x * k);
         let pts = |key: &str, f: f64| -> Vec<(f64, f64)> { recs.iter().filter_map(|r| shown(&r.1[key]).map(|v| (run.t(r.0), v * f))).collect() };
         let raised: Vec<&Value> = run.raised().into_iter().filter(|x| x["channel"] == ch.as_str()).collect();
@@ -301,7 +323,7 @@ fn trend(run: &RunData, out: &Path, only: Option<&str>, figures: &mut Vec<(Strin
             Series { label: "alert boundary in its direction".into(), points: pts("radius", 1.0), color: plot::ORANGE_ },
             Series { label: "danger boundary".into(), points: pts("radius", danger), color: plot::RED_ },
         ];
-        plot::line_chart_png(&out.join(&file), &chart(&format!("{ch}: 2X of the rotor band against its baseline"), "time (s, window end)", &format!("2X, 0-pk ({label})"), series, markers))?;
+        plot::line_chart_png(&out.join(&file), &chart(&format!("{ch}: 2X of the rotor band against its baseline"), "time (s, window end)", &format!("2X ({label})"), series, markers))?;
         figures.push((file, format!("{ch}: 2X amplitude and baseline, the 2X vector's change from its baseline against the alert and danger radii; dots are raised alerts")));
         // Against speed when the speed moved: a 2X that rises with speed is not a crack's.
         let span = rpm_span(recs);
@@ -309,7 +331,7 @@ fn trend(run: &RunData, out: &Path, only: Option<&str>, figures: &mut Vec<(Strin
             let by_rpm = |key: &str| -> Vec<(f64, f64)> { recs.iter().filter_map(|r| Some((r.1["rpm"].as_f64()?, shown(&r.1[key])?))).collect() };
             let markers = raised.iter().map(|x| (x["rpm"].as_f64().unwrap_or(0.0), x["amp_2x"].as_f64().unwrap_or(0.0) * k, format!(" {}", x["level"].as_str().unwrap_or("")))).collect();
             let file = format!("trend_rpm_{ch}.png");
-            let (title, yd) = (format!("{ch}: 2X against speed, one dot per window"), format!("2X, 0-pk ({label})"));
+            let (title, yd) = (format!("{ch}: 2X against speed, one dot per window"), format!("2X ({label})"));
             let mut lc = chart(&title, "speed (rpm)", &yd, vec![], markers);
             lc.scatter = vec![Series { label: "2X amplitude".into(), points: by_rpm("amp_2x"), color: plot::GREEN_ }, Series { label: "baseline 2X of the band".into(), points: by_rpm("baseline_2x"), color: plot::GREY_ }];
             plot::line_chart_png(&out.join(&file), &lc)?;
@@ -330,7 +352,7 @@ fn polar_steady(run: &RunData, out: &Path, only: Option<&str>, figures: &mut Vec
     for ch in run.channels(only) {
         let recs = &run.topics[&format!("/tracker/{ch}")];
         let unit = run.unit_of(&ch);
-        let (label, k) = unit.display();
+        let (label, k) = amplitude_label(&unit);
         // The band of the last judged window: its baseline and boundary.
         let Some(last) = recs.iter().rev().find(|r| r.1["acceptance"].is_object()) else { continue };
         let (Some(c), acc) = (baseline_vec(&last.1, k), &last.1["acceptance"]) else { continue };
@@ -379,7 +401,7 @@ fn transients(run: &RunData, out: &Path, only: Option<&str>, figures: &mut Vec<(
             continue;
         }
         let unit = run.unit_of(ch);
-        let (label, k) = unit.display();
+        let (label, k) = amplitude_label(&unit);
         let bins = rec["bins"].as_array().cloned().unwrap_or_default();
         let vec = |b: &Value, key: &str| (b[key][0].as_f64().unwrap_or(0.0) * k, b[key][1].as_f64().unwrap_or(0.0) * k);
         let amp = |key: &str| bins.iter().map(|b| { let (re, im) = vec(b, key); (b["rpm"].as_f64().unwrap_or(0.0), re.hypot(im)) }).collect::<Vec<_>>();
@@ -422,10 +444,10 @@ fn transients(run: &RunData, out: &Path, only: Option<&str>, figures: &mut Vec<(
                 format!("against the healthy {dir}'s 2X and its tolerance band (a bin departs when its 2X vector is further than the tolerance from the baseline's){}", verdict["departs_rpm"].as_f64().map_or(String::from("; it never departs"), |r| format!("; it departs at {r:.0} rpm"))),
             )
         };
-        plot::line_chart_png(&out.join(&file), &chart(&format!("{ch}: Bode plot of the {dir}, 2X and 3X amplitude"), "speed (rpm)", &format!("0-pk ({label})"), series, markers))?;
+        plot::line_chart_png(&out.join(&file), &chart(&format!("{ch}: Bode plot of the {dir}, 2X and 3X amplitude"), "speed (rpm)", &format!("amplitude ({label})"), series, markers))?;
         figures.push((file, format!("{ch}: Bode amplitude of the {dir}, 2X and 3X per {} rpm bin, from each revolution against the keyphasor, {against}{}", rec["bin_rpm"], half.map_or(String::new(), |r| format!("; the dot marks the 2X read near half the first critical, {r:.0} rpm")))));
         let file = format!("bode_1x_{ch}.png");
-        plot::line_chart_png(&out.join(&file), &chart(&format!("{ch}: Bode plot of the {dir}, 1X amplitude"), "speed (rpm)", &format!("0-pk ({label})"), vec![Series { label: "1X".into(), points: amp("v1"), color: plot::BLUE_ }], vec![]))?;
+        plot::line_chart_png(&out.join(&file), &chart(&format!("{ch}: Bode plot of the {dir}, 1X amplitude"), "speed (rpm)", &format!("amplitude ({label})"), vec![Series { label: "1X".into(), points: amp("v1"), color: plot::BLUE_ }], vec![]))?;
         figures.push((file, format!("{ch}: Bode amplitude of the {dir}, 1X: its peak is the first critical speed")));
         let file = format!("bode_phase_{ch}.png");
         plot::line_chart_png(&out.join(&file), &chart(&format!("{ch}: Bode plot of the {dir}, phase lag"), "speed (rpm)", "phase lag (deg, unwrapped)", vec![Series { label: "1X".into(), points: lag("v1"), color: plot::BLUE_ }, Series { label: "2X".into(), points: lag("v2"), color: plot::RED_ }], vec![]))?;
@@ -452,7 +474,7 @@ fn waterfall(run: &RunData, out: &Path, only: Option<&str>, figures: &mut Vec<(S
         let tracker = &run.topics[&format!("/tracker/{ch}")];
         let rpm_at = |t: u64| tracker.iter().find(|r| r.0 == t).and_then(|r| r.1["rpm"].as_f64());
         let unit = run.unit_of(&ch);
-        let (label, k) = unit.display();
+        let (label, k) = amplitude_label(&unit);
         let step = spectra.len().div_ceil(WATERFALL_ROWS).max(1);
         let picked: Vec<(f64, f64, Vec<f64>, Vec<f64>)> = spectra
             .iter()
@@ -476,7 +498,7 @@ fn waterfall(run: &RunData, out: &Path, only: Option<&str>, figures: &mut Vec<(S
         let wf_rows = rows.iter().enumerate().map(|(i, r)| WaterfallRow { y0: edge(i), y1: edge(i + 1).max(edge(i) + 1e-9), freqs_hz: r.2.clone(), values: r.3.clone() }).collect();
         let file = format!("waterfall_{ch}.png");
         let title = format!("{ch}: waterfall of the raw signal's CWT spectrum, {}", if by_rpm { "along speed" } else { "along time" });
-        plot::waterfall_png(&out.join(&file), &Waterfall { title: &title, y_desc: if by_rpm { "speed (rpm)" } else { "time (s, window end)" }, unit: label, rows: wf_rows, orders })?;
+        plot::waterfall_png(&out.join(&file), &Waterfall { title: &title, y_desc: if by_rpm { "speed (rpm)" } else { "time (s, window end)" }, unit: &label, rows: wf_rows, orders })?;
         figures.push((file, format!("{ch}: waterfall of {} window spectra (time-averaged CWT magnitude of the raw signal, 0.25X to 6X) {}; white lines mark the orders 1X to 4X; colour in dB re the largest magnitude", rows.len(), if by_rpm { "sorted by speed" } else { "along time" })));
     }
     Ok(())
@@ -546,7 +568,7 @@ fn window_detail(run: &RunData, out: &Path, which: &[Figure], only: Option<&str>
         let w = analyse(x)?;
         let f = w.speed_hz;
         let unit = run.unit_of(name);
-        let (label, k) = unit.display();
+        let (label, k) = amplitude_label(&unit);
         if which.contains(&Figure::Scalogram) {
             let freqs = frequency_grid((0.25 * f).max(1.0), (rate / 2.5).min(1200.0), 96, true);
             let plan = CwtPlan::<f32>::new(x.len(), rate, &freqs, Morlet::default(), Padding::Reflect, &mut FftPlanner::new())?;
@@ -562,7 +584,7 @@ fn window_detail(run: &RunData, out: &Path, which: &[Figure], only: Option<&str>
             let (band_v, band_t) = panel(&w.band, format!("{name}: rotor band (IMFs {:?}) from CEEMDAN", w.selection.chosen.iter().map(|c| c + 1).collect::<Vec<_>>()));
             let coi: Vec<usize> = plan.coi_samples().iter().map(|&c| c * cols / x.len()).collect();
             let file = format!("scalograms_{name}.png");
-            plot::scalogram_png(&out.join(&file), &[Panel { title: raw_t, freqs_hz: &freqs, values: &raw_v, cols, t0_s: t0, t1_s: t1, coi_cols: coi.clone() }, Panel { title: band_t, freqs_hz: &freqs, values: &band_v, cols, t0_s: t0, t1_s: t1, coi_cols: coi }], label)?;
+            plot::scalogram_png(&out.join(&file), &[Panel { title: raw_t, freqs_hz: &freqs, values: &raw_v, cols, t0_s: t0, t1_s: t1, coi_cols: coi.clone() }, Panel { title: band_t, freqs_hz: &freqs, values: &band_v, cols, t0_s: t0, t1_s: t1, coi_cols: coi }], &label)?;
             figures.push((file, format!("Scalograms of {name} for the window {t0:.0}-{t1:.0} s: the raw signal and the rotor band the CEEMDAN-CWT reads 1X and 2X from; colour in dB re the largest magnitude ({} dB shown), faded inside the cone of influence", plot::HEAT_RANGE_DB)));
         }
         if which.contains(&Figure::Imfs) {

@@ -16,6 +16,9 @@ pub struct ReportArgs {
     /// Output directory for the PNGs and index.html.
     #[arg(short = 'o', long)]
     pub out: PathBuf,
+    /// Amplitude convention of the page and figures (default: the run's `display.amplitude`).
+    #[arg(long, value_enum)]
+    pub amplitude: Option<rotorwatch::units::Amplitude>,
 }
 
 fn esc(s: &str) -> String {
@@ -73,7 +76,7 @@ fn window_table(run: &RunData) -> String {
 }
 
 pub fn run(a: ReportArgs) -> Result<()> {
-    let run = RunData::load(&a.run_dir)?;
+    let run = RunData::load(&a.run_dir)?.with_amplitude(a.amplitude);
     std::fs::create_dir_all(&a.out).with_context(|| format!("{}: cannot create", a.out.display()))?;
     let figures = figures::draw(&run, &a.out, &figures::ALL, None)?;
     let topics = &run.topics;
@@ -91,7 +94,8 @@ pub fn run(a: ReportArgs) -> Result<()> {
         html.push_str(&format!("<details><summary>configuration</summary><pre>{}</pre></details>\n", esc(cfg)));
     }
     html.push_str(&format!("<p>windows analysed {}, failed {}, dropped {}; alerts {} ({} raised)</p>\n", summary["windows_out"], summary["windows_failed"], summary["windows_dropped"], alerts.len(), raised.len()));
-    html.push_str("<table border=\"1\"><tr><th>channel</th><th>kind</th><th>level</th><th>window (s)</th><th>rpm</th><th>2X (0-pk)</th><th>baseline 2X</th><th>change</th><th>defect</th></tr>\n");
+    html.push_str(&format!("<p>Amplitudes {}{}; the Bode figures' phases are lags in degrees behind the keyphasor mark (against the 1X without one). The run's JSON records are 0-pk whatever this page shows.</p>\n", run.amplitude.name(), if run.amplitude == rotorwatch::units::Amplitude::PeakPeak { " (twice the 0-pk of each order)" } else { "" }));
+    html.push_str("<table border=\"1\"><tr><th>channel</th><th>kind</th><th>level</th><th>window (s)</th><th>rpm</th><th>2X</th><th>baseline 2X</th><th>change</th><th>defect</th></tr>\n");
     for x in &alerts {
         let unit = run.unit_of(x["channel"].as_str().unwrap_or(""));
         let v = |k: &str| unit.show(x[k].as_f64().unwrap_or(0.0));

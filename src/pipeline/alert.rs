@@ -161,6 +161,16 @@ pub struct Alert {
     pub evidence: Vec<String>,
     /// Human-readable; not carried by the iceoryx2 payload (empty when read from it).
     pub message: String,
+    /// What the numbers mean ([`ALERT_CONVENTION`]), so a consumer of the JSON need not guess.
+    #[serde(default = "convention")]
+    pub convention: String,
+}
+
+/// The amplitude and phase convention of every alert's numbers.
+pub const ALERT_CONVENTION: &str = "amp_1x, amp_2x, baseline_2x, deviation, radius, fft_2x: 0-pk in the channel's units (SI: m, m/s, m/s^2, or g); phase_2x_deg, baseline_2x_phase_deg: arg(v) in degrees in x = |v| cos(k theta + arg v), theta the shaft angle from the keyphasor mark (the 2X against the 1X without one), the phase lag is -arg(v); start_s, end_s from the source's start";
+
+fn convention() -> String {
+    ALERT_CONVENTION.into()
 }
 
 /// The code in [`AlertMsg::defect`]: 0 none, then [`Defect::ALL`] from 1.
@@ -215,6 +225,7 @@ impl Alert {
             defect: e.defect,
             evidence: e.evidence.clone(),
             message: e.message.clone(),
+            convention: convention(),
         }
     }
 
@@ -247,6 +258,7 @@ impl Alert {
             defect: None,
             evidence: vec![],
             message,
+            convention: convention(),
         }
     }
 
@@ -330,6 +342,7 @@ impl Alert {
             defect: defect_from_code(m.defect).map_err(|c| format!("alert {}: unknown defect code {c}", m.sequence))?,
             evidence: vec![],
             message: String::new(),
+            convention: convention(),
         })
     }
 
@@ -366,6 +379,7 @@ impl Alert {
         props.insert("imfs".into(), serde_json::json!({"type": "array", "items": {"type": "integer", "minimum": 1}}));
         props.insert("defect".into(), serde_json::json!({"type": ["string", "null"], "enum": ["outer_race", "inner_race", "rolling_element", "cage", null]}));
         props.insert("evidence".into(), serde_json::json!({"type": "array", "items": {"type": "string"}}));
+        props.insert("convention".into(), serde_json::json!({"type": "string"}));
         let required: Vec<String> = props.keys().cloned().collect();
         serde_json::json!({"$schema": "https://json-schema.org/draft/2020-12/schema", "title": "rotorwatch.Alert", "type": "object", "properties": props, "required": required, "additionalProperties": false})
     }

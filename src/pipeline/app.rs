@@ -125,8 +125,8 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
     // Channels integrated before the analysis (analysis.integrate) are judged, recorded and
     // printed in the integral's units.
     let integrate: Vec<Option<(f64, u32)>> = source_units.iter().map(|(_, u)| u.integrated(cfg.analysis.integrate).map(|(_, order)| (u.si, order))).collect();
-    let units: Vec<(String, crate::units::Unit)> = source_units.iter().map(|(n, u)| (n.clone(), u.integrated(cfg.analysis.integrate).map_or_else(|| u.clone(), |(to, _)| to))).collect();
-    for ((n, from), (_, to)) in source_units.iter().zip(&units).filter(|((_, a), (_, b))| a != b) {
+    let units: Vec<(String, crate::units::Unit)> = source_units.iter().map(|(n, u)| (n.clone(), u.integrated(cfg.analysis.integrate).map_or_else(|| u.clone(), |(to, _)| to).with_amplitude(cfg.display.amplitude))).collect();
+    for (((n, from), (_, to)), _) in source_units.iter().zip(&units).zip(&integrate).filter(|(_, i)| i.is_some()) {
         tracing::info!(channel = %n, "Integrating {} to {} (high-pass {} Hz) before the analysis.", from.name, to.name, cfg.analysis.integrate_highpass_hz);
     }
     let tracker = Tracker::new(cfg.tracker.clone(), load_baseline(&spec.baseline_path, cfg.tracker.band_rpm)?).with_bearing(cfg.bearing.clone()).with_units(units.clone());
