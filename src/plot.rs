@@ -282,7 +282,9 @@ pub fn line_chart_png(path: &Path, c: &LineChart) -> Result<(), PlotError> {
     chart.configure_mesh().x_desc(c.x_desc).y_desc(c.y_desc).draw().map_err(|e| err(path, e))?;
     for s in &c.series {
         let color = s.color;
-        let drawn = chart.draw_series(LineSeries::new(s.points.iter().copied(), color.stroke_width(2))).map_err(|e| err(path, e))?;
+        // Segment by segment: a wide polyline gets mitred joins, which at the sharp reversals
+        // of a noisy signal (a raw orbit) shoot out as long thin needles.
+        let drawn = chart.draw_series(s.points.windows(2).map(|w| PathElement::new(vec![w[0], w[1]], color.stroke_width(2)))).map_err(|e| err(path, e))?;
         if !s.label.is_empty() {
             drawn.label(s.label.clone()).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
         }
