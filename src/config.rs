@@ -27,6 +27,16 @@ pub struct DaemonConfig {
     /// Machine state, run-ups and coast-downs (see `monitor::transient`).
     pub transient: crate::monitor::transient::TransientConfig,
     pub display: DisplaySection,
+    pub plant: PlantSection,
+}
+
+/// Outputs for a plant's control system (see `pipeline::plant` for the register map).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PlantSection {
+    /// Modbus TCP server: "" (off, the default), a port ("5020": on loopback) or HOST:PORT
+    /// ("0.0.0.0:502" listens on every interface: only where the network is the plant's).
+    pub modbus_tcp: String,
 }
 
 /// How values are printed for people: messages, the log, the report and figures. JSON records
@@ -243,7 +253,7 @@ pub struct WorkersSection {
 
 impl Default for DaemonConfig {
     fn default() -> Self {
-        Self { transient: Default::default(), display: DisplaySection::default(), daemon: DaemonSection::default(), source: SourceSection::default(), window: WindowSection::default(), analysis: AnalysisSection::default(), workers: WorkersSection::default(), recording: RecordingSection::default(), tracker: TrackerConfig::default(), bearing: crate::monitor::BearingRules::default() }
+        Self { transient: Default::default(), display: DisplaySection::default(), plant: PlantSection::default(), daemon: DaemonSection::default(), source: SourceSection::default(), window: WindowSection::default(), analysis: AnalysisSection::default(), workers: WorkersSection::default(), recording: RecordingSection::default(), tracker: TrackerConfig::default(), bearing: crate::monitor::BearingRules::default() }
     }
 }
 
@@ -448,6 +458,11 @@ impl DaemonConfig {
         if s.kind == SourceKind::Replay && s.replay.is_none() {
             return bad("source.replay", "(none)".into(), "a replay source needs a recording");
         }
+        if !self.plant.modbus_tcp.is_empty() {
+            if let Err(reason) = crate::pipeline::plant::listen_addr(&self.plant.modbus_tcp) {
+                return bad("plant.modbus_tcp", format!("{:?}", self.plant.modbus_tcp), &reason);
+            }
+        }
         let w = &self.window;
         if w.hop_s > 4.0 * w.length_s {
             return bad("window.hop_s", w.hop_s.to_string(), "must be at most 4 x window.length_s");
@@ -599,6 +614,8 @@ mod tests {
         let e = DaemonConfig::parse("[analysis]\nstop = \"bogus\"\n", "c.toml").unwrap_err().to_string();
         assert!(e.contains("analysis.stop"), "{e}");
         assert_eq!(DaemonConfig::parse("[display]\namplitude = \"pk-pk\"\n", "c.toml").unwrap().display.amplitude, crate::units::Amplitude::PeakPeak);
+        let e = DaemonConfig::parse("[plant]\nmodbus_tcp = \"plc:502\"\n", "c.toml").unwrap_err().to_string();
+        assert!(e.contains("plant.modbus_tcp") && e.contains("plc:502"), "{e}");
         let e = DaemonConfig::parse("[display]\namplitude = \"rms\"\n", "c.toml").unwrap_err().to_string();
         assert!(e.contains("amplitude = \"rms\"") && e.contains("expected `0-pk` or `pk-pk`"), "{e}");
         assert_eq!(DaemonConfig::parse("[analysis]\nridge = \"median\"\n", "c.toml").unwrap().analysis.ridge, Ridge::Median);

@@ -277,7 +277,10 @@ fn sigterm_mid_run_leaves_finished_readable_files() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    std::thread::sleep(Duration::from_secs(10));
+    std::thread::sleep(Duration::from_secs(5));
+    // Secure by default: no TCP or UDP socket listening (what `ss -ltnup` would list).
+    assert_eq!(listening_sockets(daemon.id()), Vec::<String>::new(), "the default configuration opens no listener");
+    std::thread::sleep(Duration::from_secs(5));
     let t0 = Instant::now();
     let _ = Command::new("kill").args(["-TERM", &daemon.id().to_string()]).status();
     let out = daemon.wait_with_output().unwrap();
@@ -1470,5 +1473,102 @@ fn kill9_during_baseline_saves_never_leaves_an_unloadable_baseline_and_a_failed_
     assert!(child.wait().unwrap().success(), "{}", std::fs::read_to_string(&log).unwrap());
     let text = std::fs::read_to_string(&base).unwrap();
     assert!(rotorwatch::monitor::Baseline::from_json(&text, "b.json", 50.0).unwrap().learned_bands() >= 2);
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+/// The TCP sockets in LISTEN and the bound UDP sockets of process `pid`, as "proto addr:port"
+/// (what `ss -ltnup` lists for it): its socket inodes from /proc/PID/fd matched in /proc/net.
+fn listening_sockets(pid: u32) -> Vec<String> {
+    let inodes: Vec<String> = std::fs::read_dir(format!("/proc/{pid}/fd"))
+        .map(|d| d.filter_map(|e| std::fs::read_link(e.ok()?.path()).ok()).filter_map(|l| l.to_str()?.strip_prefix("socket:[")?.strip_suffix(']').map(String::from)).collect())
+        .unwrap_or_default();
+    let mut out = Vec::new();
+    for (proto, listen_state) in [("tcp", "0A"), ("tcp6", "0A"), ("udp", "07"), ("udp6", "07")] {
+        let table = std::fs::read_to_string(format!("/proc/{pid}/net/{proto}")).unwrap_or_default();
+        for line in table.lines().skip(1) {
+            let f: Vec<&str> = line.split_whitespace().collect();
+            if f.len() > 9 && f[3] == listen_state && inodes.iter().any(|i| i == f[9]) {
+                let (addr, port) = f[1].split_once(':').unwrap();
+                let port = u16::from_str_radix(port, 16).unwrap();
+                let ip = if addr.len() == 8 {
+                    let v = u32::from_str_radix(addr, 16).unwrap();
+                    std::net::Ipv4Addr::from(v.to_le_bytes()).to_string()
+                } else {
+                    addr.to_string()
+                };
+                out.push(format!("{proto} {ip}:{port}"));
+            }
+        }
+    }
+    out
+}
+
+/// Issue 20: plant outputs over Modbus TCP (a real tokio-modbus client on loopback): only the
+/// configured listener is open; the alarm coils follow a cracked run, the input registers
+/// carry the readings results.mcap records for the same window, and writing the reset coil
+/// does what SIGUSR1 does (latched alarms cleared, re-raised by fresh windows).
+#[test]
+fn modbus_plant_outputs_follow_a_cracked_run_and_the_reset_coil_resets() {
+    use tokio_modbus::client::{Reader, Writer};
+    let d = dir("modbus");
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let cfg = d.join("c.toml");
+    // Full analysis on one worker: about 1.3 s a window, so the reset is seen before M of N
+    // fresh windows re-raise it.
+    std::fs::write(&cfg, format!("[workers]\ncount = 1\n[analysis]\nscalograms = false\n[plant]\nmodbus_tcp = \"{port}\"\n")).unwrap();
+    let sc = d.join("crack.toml");
+    std::fs::write(&sc, "name = \"crack\"\nseed = 5\nduration_s = 80.0\n[speed]\nrpm = 2000.0\n[crack]\ngrowth = [[36.0, 0.0], [36.01, 0.2], [44.0, 0.4]]\n[interference]\nenabled = true\n").unwrap();
+    let out = d.join("run");
+    let mut daemon = bin().args(scenario_run(&cfg, &sc, &rig("mb"), &out, &d.join("b.json"))).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap();
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+    let addr: std::net::SocketAddr = format!("127.0.0.1:{port}").parse().unwrap();
+    let (at_danger, regs, after_reset) = rt.block_on(async {
+        let t0 = Instant::now();
+        let mut ctx = loop {
+            match tokio_modbus::client::tcp::connect(addr).await {
+                Ok(c) => break c,
+                Err(_) if t0.elapsed() < Duration::from_secs(30) => tokio::time::sleep(Duration::from_millis(50)).await,
+                Err(e) => panic!("no Modbus server on {addr}: {e}"),
+            }
+        };
+        assert_eq!(listening_sockets(daemon.id()), vec![format!("tcp 127.0.0.1:{port}")], "only the configured listener");
+        // Channel 0 (disk2_x): coils 16 alert, 17 danger, 18 not OK, 19 bearing.
+        let at_danger = loop {
+            let c = ctx.read_coils(16, 4).await.unwrap().unwrap();
+            if c[1] {
+                break c;
+            }
+            assert!(t0.elapsed() < Duration::from_secs(120), "no danger coil");
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        };
+        let regs = ctx.read_input_registers(0, 9).await.unwrap().unwrap();
+        ctx.write_single_coil(0, true).await.unwrap().unwrap();
+        let t1 = Instant::now();
+        let after_reset = loop {
+            let c = ctx.read_coils(16, 2).await.unwrap().unwrap();
+            if !c[0] {
+                break c;
+            }
+            assert!(t1.elapsed() < Duration::from_secs(2), "the reset coil did not clear the alarm");
+            tokio::time::sleep(Duration::from_millis(5)).await;
+        };
+        // Unmapped addresses are refused, not invented.
+        assert!(ctx.read_input_registers(9, 1).await.unwrap().is_err());
+        (at_danger, regs, after_reset)
+    });
+    let status = daemon.wait().unwrap();
+    assert!(status.success());
+    assert_eq!((at_danger[0], at_danger[2]), (true, false));
+    assert_eq!(after_reset, vec![false, false]);
+    assert_eq!((regs[0], regs[7]), (3, 0), "danger, in um");
+    // The registers are the judged window's tracker record, in hundredths of um.
+    let tr = records(&out, "/tracker/disk2_x");
+    let rec = tr.iter().find(|t| t["level"] == "danger" && ((t["amp_2x"].as_f64().unwrap() * 1e8).round() as u16 == regs[2])).unwrap_or_else(|| panic!("no danger record with 2X {} (x 0.01 um)", regs[2]));
+    assert_eq!((rec["amp_1x"].as_f64().unwrap() * 1e8).round() as u16, regs[1]);
+    assert_eq!((rec["deviation"].as_f64().unwrap() * 1e8).round() as u16, regs[3]);
+    assert!((regs[5] as f64 - 2000.0).abs() <= 1.0, "{} rpm", regs[5]);
+    let a = alerts(&out);
+    let reset_at = a.iter().position(|a| a["kind"] == "cleared" && a["message"].as_str().unwrap().contains("latched alarm reset")).expect("the reset is on the alert stream");
+    assert!(a[reset_at..].iter().any(|a| a["kind"] == "raised" && a["channel"] == "disk2_x"), "fresh windows raise it again: {a:?}");
     let _ = std::fs::remove_dir_all(&d);
 }

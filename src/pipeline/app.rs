@@ -100,7 +100,7 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
     let shutdown = Shutdown::new();
     let mut summary = Summary { run_dir: first_dir.clone(), ..Default::default() };
     let (reset_tx, mut reset_rx) = mpsc::unbounded_channel();
-    let signal_task = tokio::spawn(signals(shutdown.clone(), reset_tx));
+    let signal_task = tokio::spawn(signals(shutdown.clone(), reset_tx.clone()));
 
     let (timebase, source_desc) = match &spec.source {
         SourceSpec::Twin(sc) => ("unix_ns", format!("twin scenario '{}'", sc.name)),
@@ -185,6 +185,17 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
 
     let mut windower = Windower::new(chans.len(), rate, n, hop, ipc::MAX_FRAME_SAMPLES.max(cfg.source.frame_samples));
     let use_keyphasor = cfg.source.keyphasor;
+    // Plant outputs (opt-in): the table the tracking outputs update and a Modbus TCP server.
+    let (plant, plant_task) = if cfg.plant.modbus_tcp.is_empty() {
+        (None, None)
+    } else {
+        let addr = super::plant::listen_addr(&cfg.plant.modbus_tcp).map_err(anyhow::Error::msg)?;
+        let listener = tokio::net::TcpListener::bind(addr).await.with_context(|| format!("plant.modbus_tcp: cannot listen on {addr}"))?;
+        tracing::info!(%addr, "Modbus TCP server listening (plant outputs).");
+        let table = Arc::new(std::sync::Mutex::new(super::plant::PlantTable::new(&units)));
+        let task = tokio::spawn(super::plant::serve(listener, table.clone(), reset_tx.clone()));
+        (Some(table), Some(task))
+    };
     let mut track = Track::new(tracker, &rig, analysed).with_transients(cfg.transient.clone());
     let (mut held, mut windows, mut out) = (VecDeque::<Window>::new(), Vec::new(), Vec::new());
     let (mut source_open, mut drain_until) = (true, None::<Instant>);
@@ -217,6 +228,9 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
                     let at = |s: f64| origin + (s.max(0.0) * 1e9) as u64;
                     capture.keep(at(a.start_s).saturating_sub((rec.pre_alert_s * 1e9) as u64), at(a.end_s) + (rec.post_alert_s * 1e9) as u64);
                 }
+            }
+            if let Some(p) = &plant {
+                p.lock().expect("plant table").step(&t);
             }
             outputs.emit(t, origin)?;
         }
@@ -311,6 +325,9 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
     pool.join().await;
     drop(src_rx);
     signal_task.abort();
+    if let Some(t) = plant_task {
+        t.abort();
+    }
     let src_result = src_handle.join().map_err(|_| anyhow::anyhow!("the source thread panicked"))?;
     if let Err(e) = &src_result {
         tracing::error!(error = %format!("{e:#}"), "Source failed.");

@@ -8,6 +8,7 @@
 //!       the work unit is one channel of one window), watched by supervisor.rs
 //!   --(tokio mpsc)--> track.rs (Track::step: in-order reassembly, tracker, x/y vote, alerts)
 //!   --> sinks.rs (results.mcap; iceoryx2 rotorwatch/<rig>/alert)
+//!   --> plant.rs (opt-in: the Modbus TCP register map a control system reads)
 //! ```
 //! Each stage is a file with a synchronous core and unit tests; `app.rs` builds the stages and
 //! runs the one loop (a tokio task) that drives the windower, dispatcher, tracking and sinks;
@@ -18,7 +19,7 @@
 //!
 //! Stage dependencies run one way, with no circle: ingest -> live -> sources (frames and the raw
 //! tap); dispatcher -> windower; analyzer -> supervisor, shutdown; sinks -> track -> analyzer;
-//! alert is the leaf every output derives from; app uses them all.
+//! plant -> track; alert is the leaf every output derives from; app uses them all.
 
 pub mod alert;
 pub mod analyzer;
@@ -27,6 +28,7 @@ pub mod dispatcher;
 pub mod files;
 pub mod ingest;
 pub mod live;
+pub mod plant;
 pub mod replay;
 pub mod shutdown;
 pub mod sinks;

@@ -108,6 +108,16 @@ fn object(title: &str, props: serde_json::Value) -> serde_json::Value {
     json!({"$schema": "https://json-schema.org/draft/2020-12/schema", "title": title, "type": "object", "properties": props, "required": required, "additionalProperties": false})
 }
 
+/// `schema` with a top-level description: the convention of its numbers, for whoever opens
+/// the file without this README.
+fn described(mut schema: serde_json::Value, description: &str) -> serde_json::Value {
+    schema["description"] = description.into();
+    schema
+}
+
+/// The amplitude and phase convention of `/tracker/<ch>` records.
+pub const TRACKER_CONVENTION: &str = "amp_1x, amp_2x, baseline_2x, deviation, radius, fft_2x, v1, v2, acceptance: 0-pk in the record's units (amplitude: \"0-pk\"); v1, v2 as [re, im]; phase_2x_deg, baseline_2x_phase_deg: arg(v) in degrees in x = |v| cos(k theta + arg v), theta the shaft angle from the keyphasor mark (the 2X against the 1X without one), so the phase lag is -arg(v)";
+
 /// The JSON Schemas of the topics written here, by name.
 pub fn schemas() -> Vec<(&'static str, serde_json::Value)> {
     let levels: Vec<&str> = LEVELS.iter().map(|&l| level_name(l)).collect();
@@ -115,13 +125,13 @@ pub fn schemas() -> Vec<(&'static str, serde_json::Value)> {
         ("rotorwatch.Alert", Alert::json_schema()),
         (
             "rotorwatch.TrackerRecord",
-            object(
+            described(object(
                 "rotorwatch.TrackerRecord",
                 json!({"units": {"type": "string"}, "amplitude": {"type": "string", "enum": ["0-pk"]}, "level": {"type": "string", "enum": levels}, "ok": {"type": "boolean"}, "quality": {"type": ["string", "null"]}, "rpm": num(), "amp_1x": num(), "amp_2x": num(), "phase_2x_deg": num(),
                     "baseline_2x": opt_num(), "baseline_2x_phase_deg": opt_num(), "deviation": opt_num(), "radius": opt_num(), "fft_2x": num(), "coherence_2x": num(), "line_db_2x": num(), "line_2x": {"type": "boolean"}, "bearing_level": {"type": "string", "enum": levels.clone()},
                     "imfs": {"type": "array", "items": {"type": "integer", "minimum": 1}}, "v1": pair(), "v2": pair(),
                     "acceptance": {"type": ["object", "null"], "properties": {"semi_major": num(), "semi_minor": num(), "angle_deg": num()}, "required": ["semi_major", "semi_minor", "angle_deg"], "additionalProperties": false}}),
-            ),
+            ), TRACKER_CONVENTION),
         ),
         (
             "rotorwatch.BearingRecord",
@@ -152,13 +162,13 @@ pub fn schemas() -> Vec<(&'static str, serde_json::Value)> {
         ),
         (
             "rotorwatch.TransientRecord",
-            object(
+            described(object(
                 "rotorwatch.TransientRecord",
                 json!({"channel": {"type": "string"}, "direction": {"type": "string", "enum": ["run_up", "coast_down"]}, "reference": {"type": "string", "enum": ["keyphasor", "1x"]}, "start_s": num(), "end_s": num(), "bin_rpm": num(),
                     "slow_roll": {"type": ["array", "null"], "items": pair(), "minItems": 3, "maxItems": 3},
                     "bins": {"type": "array", "items": object("bin", json!({"rpm": num(), "revolutions": count(), "v1": pair(), "v2": pair(), "v3": pair(), "sd_2x": num()}))},
                     "verdict": {"type": ["object", "null"]}, "convention": {"type": "string"}}),
-            ),
+            ), TRANSIENT_CONVENTION),
         ),
         ("rotorwatch.ScalogramScale", object("rotorwatch.ScalogramScale", json!({"channel": {"type": "string"}, "full_scale": num(), "units": {"type": "string"}}))),
         ("rotorwatch.StorageEvent", object("rotorwatch.StorageEvent", json!({"event": {"type": "string", "enum": ["fault", "resumed", "deleted"]}, "kind": {"type": ["string", "null"], "enum": ["raw", "results", null]}, "message": {"type": "string"}, "path": {"type": ["string", "null"]}, "bytes": {"type": ["integer", "null"], "minimum": 0}}))),
