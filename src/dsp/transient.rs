@@ -7,6 +7,10 @@
 //! however fast the speed changes from one revolution to the next, which a fixed-length window
 //! cannot offer during a run-up. Convention as in the steady analysis: `x = |v| cos(k theta +
 //! arg v)`, amplitude 0-pk in the channel's units, `theta` the shaft angle from the mark.
+//!
+//! Without a keyphasor, [`marks_from_speed`] integrates a speed signal to marks of the right
+//! spacing but arbitrary origin, and [`revolutions_locked_to_1x`] reads the revolutions between
+//! them moved to the signal's own 1X, phases against each revolution's 1X.
 
 use std::f64::consts::TAU;
 
