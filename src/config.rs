@@ -28,6 +28,25 @@ pub struct DaemonConfig {
     pub transient: crate::monitor::transient::TransientConfig,
     pub display: DisplaySection,
     pub plant: PlantSection,
+    pub live: LiveSection,
+}
+
+/// The address a listener key names: "PORT" is on loopback, "HOST:PORT" where it says.
+pub fn listen_addr(key: &str, s: &str) -> Result<std::net::SocketAddr, String> {
+    let t = s.trim();
+    if let Ok(port) = t.parse::<u16>() {
+        return Ok(std::net::SocketAddr::from(([127, 0, 0, 1], port)));
+    }
+    t.parse().map_err(|e| format!("{key} = {s:?}: not a port or HOST:PORT address ({e})"))
+}
+
+/// Live view for Foxglove (opt-in).
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LiveSection {
+    /// Foxglove WebSocket server: "" (off, the default), a port ("8765": on loopback) or
+    /// HOST:PORT. It publishes the topics of results.mcap with the same schemas while the run goes.
+    pub foxglove_ws: String,
 }
 
 /// Outputs for a plant's control system (see `pipeline::plant` for the register map).
@@ -253,7 +272,7 @@ pub struct WorkersSection {
 
 impl Default for DaemonConfig {
     fn default() -> Self {
-        Self { transient: Default::default(), display: DisplaySection::default(), plant: PlantSection::default(), daemon: DaemonSection::default(), source: SourceSection::default(), window: WindowSection::default(), analysis: AnalysisSection::default(), workers: WorkersSection::default(), recording: RecordingSection::default(), tracker: TrackerConfig::default(), bearing: crate::monitor::BearingRules::default() }
+        Self { transient: Default::default(), display: DisplaySection::default(), plant: PlantSection::default(), live: LiveSection::default(), daemon: DaemonSection::default(), source: SourceSection::default(), window: WindowSection::default(), analysis: AnalysisSection::default(), workers: WorkersSection::default(), recording: RecordingSection::default(), tracker: TrackerConfig::default(), bearing: crate::monitor::BearingRules::default() }
     }
 }
 
@@ -458,9 +477,11 @@ impl DaemonConfig {
         if s.kind == SourceKind::Replay && s.replay.is_none() {
             return bad("source.replay", "(none)".into(), "a replay source needs a recording");
         }
-        if !self.plant.modbus_tcp.is_empty() {
-            if let Err(reason) = crate::pipeline::plant::listen_addr(&self.plant.modbus_tcp) {
-                return bad("plant.modbus_tcp", format!("{:?}", self.plant.modbus_tcp), &reason);
+        for (key, v) in [("plant.modbus_tcp", &self.plant.modbus_tcp), ("live.foxglove_ws", &self.live.foxglove_ws)] {
+            if !v.is_empty() {
+                if let Err(reason) = listen_addr(key, v) {
+                    return bad(key, format!("{v:?}"), &reason);
+                }
             }
         }
         let w = &self.window;

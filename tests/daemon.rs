@@ -1572,3 +1572,80 @@ fn modbus_plant_outputs_follow_a_cracked_run_and_the_reset_coil_resets() {
     assert!(a[reset_at..].iter().any(|a| a["kind"] == "raised" && a["channel"] == "disk2_x"), "fresh windows raise it again: {a:?}");
     let _ = std::fs::remove_dir_all(&d);
 }
+
+/// Issue 20: the Foxglove live view. A WebSocket client speaking the Foxglove protocol
+/// (`foxglove.sdk.v1`, what the SDK 0.30 server speaks: advertise, subscribe, binary message data) subscribes to a running
+/// daemon's topics and receives every alert, orders and tracker record of the run, each equal
+/// to what results.mcap holds; only the configured listener is open.
+#[test]
+fn foxglove_live_view_sends_what_results_mcap_records() {
+    use futures_util::{SinkExt, StreamExt};
+    use tokio_tungstenite::tungstenite::{client::IntoClientRequest, Message};
+    let d = dir("foxglove");
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let cfg = light_config(&d, &format!("[live]\nfoxglove_ws = \"{port}\"\n"));
+    let sc = d.join("short.toml");
+    std::fs::write(&sc, "name = \"short\"\nseed = 9\nduration_s = 16.0\n[speed]\nrpm = 2000.0\n").unwrap();
+    let out = d.join("run");
+    // Real time: 4 windows over 16 s, so the client is subscribed before the first.
+    let mut args = scenario_run(&cfg, &sc, &rig("fx"), &out, &d.join("b.json"));
+    let pace = args.iter().position(|a| a == "max").unwrap();
+    args[pace] = "realtime".into();
+    let log = std::fs::File::create(d.join("daemon.log")).unwrap();
+    let mut daemon = bin().args(&args).stdout(Stdio::null()).stderr(log).spawn().unwrap();
+    let topics = ["/alerts", "/orders/disk2_x", "/tracker/disk2_x"];
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+    let got: BTreeMap<String, Vec<(u64, serde_json::Value)>> = rt.block_on(async {
+        let t0 = Instant::now();
+        let mut ws = loop {
+            let mut req = format!("ws://127.0.0.1:{port}").into_client_request().unwrap();
+            req.headers_mut().insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
+            match tokio_tungstenite::connect_async(req).await {
+                Ok((ws, _)) => break ws,
+                Err(_) if t0.elapsed() < Duration::from_secs(30) => tokio::time::sleep(Duration::from_millis(50)).await,
+                Err(e) => panic!("no live view on port {port}: {e}"),
+            }
+        };
+        assert_eq!(listening_sockets(daemon.id()), vec![format!("tcp 127.0.0.1:{port}")], "only the configured listener");
+        let mut subs: BTreeMap<u32, String> = BTreeMap::new();
+        let mut got: BTreeMap<String, Vec<(u64, serde_json::Value)>> = BTreeMap::new();
+        while let Ok(Some(Ok(m))) = tokio::time::timeout(Duration::from_secs(60), ws.next()).await {
+            match m {
+                Message::Text(t) => {
+                    let v: serde_json::Value = serde_json::from_str(&t).unwrap();
+                    if v["op"] == "advertise" {
+                        let mut s = vec![];
+                        for c in v["channels"].as_array().unwrap() {
+                            let topic = c["topic"].as_str().unwrap();
+                            if topics.contains(&topic) {
+                                assert_eq!((c["encoding"].as_str(), c["schemaEncoding"].as_str()), (Some("json"), Some("jsonschema")), "{c}");
+                                let id = subs.len() as u32 + 1;
+                                subs.insert(id, topic.to_string());
+                                s.push(serde_json::json!({"id": id, "channelId": c["id"]}));
+                            }
+                        }
+                        if !s.is_empty() {
+                            ws.send(Message::Text(serde_json::json!({"op": "subscribe", "subscriptions": s}).to_string().into())).await.unwrap();
+                        }
+                    }
+                }
+                Message::Binary(b) if b.first() == Some(&1) => {
+                    let sub = u32::from_le_bytes(b[1..5].try_into().unwrap());
+                    let t = u64::from_le_bytes(b[5..13].try_into().unwrap());
+                    got.entry(subs[&sub].clone()).or_default().push((t, serde_json::from_slice(&b[13..]).unwrap()));
+                }
+                Message::Close(_) => break,
+                _ => {}
+            }
+        }
+        got
+    });
+    assert!(daemon.wait().unwrap().success());
+    for topic in topics {
+        let want = records(&out, topic);
+        let live: Vec<&serde_json::Value> = got.get(topic).map(|v| v.iter().map(|x| &x.1).collect()).unwrap_or_default();
+        assert!(!want.is_empty(), "{topic}: nothing recorded");
+        assert_eq!(live, want.iter().collect::<Vec<_>>(), "{topic}: the live view sends what results.mcap holds");
+    }
+    let _ = std::fs::remove_dir_all(&d);
+}

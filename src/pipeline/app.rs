@@ -160,7 +160,18 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
     let rec = &cfg.recording;
     let files = RunFiles::create(&run_dir, RunIndex::new(&rig, run_start_ns, timebase, &source_desc), Budget::of(rec));
     files.lock().expect("run files").enforce(unix_ns());
-    let mut outputs = Outputs::new(ResultsSink::create(files.clone(), rec, &rig, cfg.analysis.scalograms, meta.clone(), units.iter().map(|(n, u)| (n.clone(), u.name.clone())).collect()), alerts);
+    // The Foxglove live view (opt-in): the results records, live, on the same topics.
+    let live = if cfg.live.foxglove_ws.is_empty() {
+        None
+    } else {
+        let addr = crate::config::listen_addr("live.foxglove_ws", &cfg.live.foxglove_ws).map_err(anyhow::Error::msg)?;
+        let mut schemas = super::sinks::schemas();
+        schemas.extend(crate::recording::results::builtin_schemas());
+        let view = super::live_view::LiveView::start(addr, &rig, schemas, &ResultsSink::topics(&analysed, cfg.analysis.scalograms)).await?;
+        tracing::info!(%addr, port = view.port(), "Foxglove WebSocket live view listening.");
+        Some(view)
+    };
+    let mut outputs = Outputs::new(ResultsSink::create(files.clone(), rec, &rig, cfg.analysis.scalograms, meta.clone(), units.iter().map(|(n, u)| (n.clone(), u.name.clone())).collect()).with_live(live), alerts);
     let capture = Arc::new(Capture::default());
     let raw_files = || RawFiles::new(files.clone(), rec, &chans, meta.clone());
     let raw = match rec.raw {
@@ -189,7 +200,7 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
     let (plant, plant_task) = if cfg.plant.modbus_tcp.is_empty() {
         (None, None)
     } else {
-        let addr = super::plant::listen_addr(&cfg.plant.modbus_tcp).map_err(anyhow::Error::msg)?;
+        let addr = crate::config::listen_addr("plant.modbus_tcp", &cfg.plant.modbus_tcp).map_err(anyhow::Error::msg)?;
         let listener = tokio::net::TcpListener::bind(addr).await.with_context(|| format!("plant.modbus_tcp: cannot listen on {addr}"))?;
         tracing::info!(%addr, "Modbus TCP server listening (plant outputs).");
         let table = Arc::new(std::sync::Mutex::new(super::plant::PlantTable::new(&units)));

@@ -9,6 +9,7 @@
 //!   --(tokio mpsc)--> track.rs (Track::step: in-order reassembly, tracker, x/y vote, alerts)
 //!   --> sinks.rs (results.mcap; iceoryx2 rotorwatch/<rig>/alert)
 //!   --> plant.rs (opt-in: the Modbus TCP register map a control system reads)
+//!   --> live_view.rs (opt-in: the results records, live, on a Foxglove WebSocket)
 //! ```
 //! Each stage is a file with a synchronous core and unit tests; `app.rs` builds the stages and
 //! runs the one loop (a tokio task) that drives the windower, dispatcher, tracking and sinks;
@@ -19,7 +20,7 @@
 //!
 //! Stage dependencies run one way, with no circle: ingest -> live -> sources (frames and the raw
 //! tap); dispatcher -> windower; analyzer -> supervisor, shutdown; sinks -> track -> analyzer;
-//! plant -> track; alert is the leaf every output derives from; app uses them all.
+//! plant -> track; sinks -> live_view; alert is the leaf every output derives from; app uses them all.
 
 pub mod alert;
 pub mod analyzer;
@@ -28,6 +29,7 @@ pub mod dispatcher;
 pub mod files;
 pub mod ingest;
 pub mod live;
+pub mod live_view;
 pub mod plant;
 pub mod replay;
 pub mod shutdown;

@@ -181,15 +181,6 @@ impl PlantTable {
     }
 }
 
-/// The address `[plant] modbus_tcp` names: "PORT" is on loopback, "HOST:PORT" where it says.
-pub fn listen_addr(s: &str) -> Result<SocketAddr, String> {
-    let t = s.trim();
-    if let Ok(port) = t.parse::<u16>() {
-        return Ok(SocketAddr::from(([127, 0, 0, 1], port)));
-    }
-    t.parse().map_err(|e| format!("plant.modbus_tcp = {s:?}: not a port or HOST:PORT address ({e})"))
-}
-
 struct PlantService {
     table: Arc<Mutex<PlantTable>>,
     reset: tokio::sync::mpsc::UnboundedSender<()>,
@@ -273,8 +264,9 @@ mod tests {
 
     #[test]
     fn a_bare_port_is_loopback() {
-        assert_eq!(listen_addr("5020").unwrap(), "127.0.0.1:5020".parse().unwrap());
-        assert_eq!(listen_addr("0.0.0.0:502").unwrap(), "0.0.0.0:502".parse().unwrap());
-        assert!(listen_addr("plc").unwrap_err().contains("plant.modbus_tcp"));
+        use crate::config::listen_addr;
+        assert_eq!(listen_addr("plant.modbus_tcp", "5020").unwrap(), "127.0.0.1:5020".parse().unwrap());
+        assert_eq!(listen_addr("plant.modbus_tcp", "0.0.0.0:502").unwrap(), "0.0.0.0:502".parse().unwrap());
+        assert!(listen_addr("plant.modbus_tcp", "plc").unwrap_err().contains("plant.modbus_tcp"));
     }
 }

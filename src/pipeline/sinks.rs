@@ -204,6 +204,8 @@ pub struct ResultsSink {
     units: BTreeMap<String, String>,
     /// Each channel's scalogram full scale, fixed by its first window for the run.
     scalogram_scale: BTreeMap<String, f32>,
+    /// The Foxglove live view, when configured: every record goes there too.
+    live: Option<super::live_view::LiveView>,
 }
 
 fn to_value<T: Serialize>(v: &T) -> serde_json::Value {
@@ -212,7 +214,33 @@ fn to_value<T: Serialize>(v: &T) -> serde_json::Value {
 
 impl ResultsSink {
     pub fn create(files: Shared, rec: &RecordingSection, rig: &str, scalograms: bool, metadata: BTreeMap<String, String>, units: BTreeMap<String, String>) -> Self {
-        Self { w: ResultFiles::new(files, rec, schemas(), metadata), rig: rig.into(), scalograms, units, scalogram_scale: BTreeMap::new() }
+        Self { w: ResultFiles::new(files, rec, schemas(), metadata), rig: rig.into(), scalograms, units, scalogram_scale: BTreeMap::new(), live: None }
+    }
+
+    /// Sends every record to `live` as well.
+    pub fn with_live(mut self, live: Option<super::live_view::LiveView>) -> Self {
+        self.live = live;
+        self
+    }
+
+    /// The topics (and schemas) a run with `channels` writes per channel and once: what the
+    /// live view advertises before the first window.
+    pub fn topics(channels: &[String], scalograms: bool) -> Vec<(String, &'static str)> {
+        let mut t: Vec<(String, &'static str)> = vec![("/alerts".into(), "rotorwatch.Alert"), ("/alerts/log".into(), "foxglove.Log"), ("/windows".into(), "rotorwatch.WindowRecord"), ("/counters".into(), "rotorwatch.Counters")];
+        for c in channels {
+            t.extend([(format!("/orders/{c}"), "rotorwatch.Orders"), (format!("/spectrum/{c}"), "rotorwatch.Spectrum"), (format!("/tracker/{c}"), "rotorwatch.TrackerRecord")]);
+            if scalograms {
+                t.push((format!("/scalogram/{c}"), "foxglove.RawImage"));
+            }
+        }
+        t
+    }
+
+    fn put(&mut self, r: Record) {
+        if let Some(l) = &mut self.live {
+            l.publish(&r);
+        }
+        self.w.write(r);
     }
 
     /// Writes what waits in memory, if the disk takes it now.
@@ -227,8 +255,8 @@ impl ResultsSink {
     pub fn alert(&mut self, a: &Alert, log_time_ns: u64) -> Result<()> {
         let j = a.to_json();
         self.w.alert_line(j.to_string());
-        self.w.write(Record::json("rotorwatch.Alert", "/alerts", log_time_ns, j));
-        self.w.write(Record::log("/alerts/log", log_time_ns, a.log_level(), &a.message, &format!("rotorwatch/{}", self.rig), &a.channel));
+        self.put(Record::json("rotorwatch.Alert", "/alerts", log_time_ns, j));
+        self.put(Record::log("/alerts/log", log_time_ns, a.log_level(), &a.message, &format!("rotorwatch/{}", self.rig), &a.channel));
         Ok(())
     }
 
@@ -240,9 +268,9 @@ impl ResultsSink {
             let imfs: Vec<usize> = obs.imfs.iter().map(|k| k + 1).collect();
             if obs.quality.is_ok() {
                 let ratio = (obs.v1.norm() > 0.0).then(|| obs.v2.norm() / obs.v1.norm());
-                self.w.write(Record::orders(&c.name, t, w.info.start_s, obs.rpm, &c.fft, &c.cwt, &imfs, a.baseline_2x.map(|b| b.norm()), ratio));
+                self.put(Record::orders(&c.name, t, w.info.start_s, obs.rpm, &c.fft, &c.cwt, &imfs, a.baseline_2x.map(|b| b.norm()), ratio));
                 if !c.spectrum_hz.is_empty() {
-                    self.w.write(Record::spectrum(&c.name, t, &c.spectrum_hz, &c.spectrum_raw, &c.spectrum_band));
+                    self.put(Record::spectrum(&c.name, t, &c.spectrum_hz, &c.spectrum_raw, &c.spectrum_band));
                 }
                 if self.scalograms && c.scalogram.len() == SCALOGRAM_ROWS * SCALOGRAM_COLS {
                     let full = match self.scalogram_scale.get(&c.name) {
@@ -253,11 +281,11 @@ impl ResultsSink {
                             let f = 4.0 * c.scalogram.iter().fold(0.0f32, |m, v| m.max(*v)).max(f32::MIN_POSITIVE);
                             self.scalogram_scale.insert(c.name.clone(), f);
                             let units = self.units.get(&c.name).cloned().unwrap_or_else(|| "m".into());
-                            self.w.write(Record::json("rotorwatch.ScalogramScale", &format!("/scalogram/{}/scale", c.name), t, json!({"channel": c.name, "full_scale": f, "units": units})));
+                            self.put(Record::json("rotorwatch.ScalogramScale", &format!("/scalogram/{}/scale", c.name), t, json!({"channel": c.name, "full_scale": f, "units": units})));
                             f
                         }
                     };
-                    self.w.write(Record::scalogram(&c.name, t, &c.scalogram, SCALOGRAM_ROWS, SCALOGRAM_COLS, full));
+                    self.put(Record::scalogram(&c.name, t, &c.scalogram, SCALOGRAM_ROWS, SCALOGRAM_COLS, full));
                 }
             }
             let units = self.units.get(&c.name).map_or("m", String::as_str);
@@ -265,9 +293,9 @@ impl ResultsSink {
                 "baseline_2x": a.baseline_2x.map(|b| b.norm()), "baseline_2x_phase_deg": a.baseline_2x.map(deg), "deviation": a.deviation, "radius": a.radius, "fft_2x": obs.fft_2x, "coherence_2x": obs.coherence_2x, "line_db_2x": obs.line_db_2x, "line_2x": a.line_2x, "bearing_level": level_name(a.bearing_level), "imfs": imfs,
                 "v1": [obs.v1.re, obs.v1.im], "v2": [obs.v2.re, obs.v2.im],
                 "acceptance": a.acceptance.map(|e| json!({"semi_major": e.semi_major, "semi_minor": e.semi_minor, "angle_deg": e.angle_deg}))});
-            self.w.write(Record::json("rotorwatch.TrackerRecord", &format!("/tracker/{}", c.name), t, rec));
+            self.put(Record::json("rotorwatch.TrackerRecord", &format!("/tracker/{}", c.name), t, rec));
             if let Some(b) = &obs.bearing {
-                self.w.write(Record::json("rotorwatch.BearingRecord", &format!("/bearing/{}", c.name), t, bearing_record(obs.rpm, b, a)));
+                self.put(Record::json("rotorwatch.BearingRecord", &format!("/bearing/{}", c.name), t, bearing_record(obs.rpm, b, a)));
             }
         }
         let rec = WindowRecord { seq: Some(w.info.seq), status: "done", start_s: w.info.start_s, end_s: w.info.end_s, speed_rpm: w.info.speed_rpm, state: Some(w.state.name()), workers: w.workers.clone(), processing_s: Some(w.processing_s), latency_s: Some(latency_s), reason: None };
@@ -280,7 +308,7 @@ impl ResultsSink {
         let o = v.as_object_mut().expect("a record is an object");
         o.insert("verdict".into(), to_value(&verdict));
         o.insert("convention".into(), TRANSIENT_CONVENTION.into());
-        self.w.write(Record::json("rotorwatch.TransientRecord", &format!("/transient/{}", rec.channel), time_ns, v));
+        self.put(Record::json("rotorwatch.TransientRecord", &format!("/transient/{}", rec.channel), time_ns, v));
     }
 
     pub fn failed(&mut self, info: &WindowInfo, reason: &str) -> Result<()> {
@@ -308,11 +336,11 @@ impl ResultsSink {
             StorageEvent::Resumed { kind, message } => json!({"event": "resumed", "kind": kind.name(), "message": message, "path": null, "bytes": null}),
             StorageEvent::Deleted(d) => json!({"event": "deleted", "kind": null, "message": d.reason, "path": d.path.display().to_string(), "bytes": d.bytes}),
         };
-        self.w.write(Record::json("rotorwatch.StorageEvent", "/storage", time_ns, v));
+        self.put(Record::json("rotorwatch.StorageEvent", "/storage", time_ns, v));
     }
 
     fn record<T: Serialize>(&mut self, schema: &'static str, topic: &str, time_ns: u64, v: &T) -> Result<()> {
-        self.w.write(Record::json(schema, topic, time_ns, to_value(v)));
+        self.put(Record::json(schema, topic, time_ns, to_value(v)));
         Ok(())
     }
 
@@ -487,6 +515,24 @@ impl Outputs {
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn the_shipped_foxglove_layout_reads_topics_the_live_view_advertises() {
+        let layout: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/deploy/foxglove-layout.json")).unwrap()).unwrap();
+        let advertised: Vec<String> = ResultsSink::topics(&["disk2_x".to_string()], true).into_iter().map(|t| t.0).collect();
+        let mut used = Vec::new();
+        for panel in layout["configById"].as_object().unwrap().values() {
+            for v in [&panel["topicToRender"], &panel["imageMode"]["imageTopic"], &panel["topicPath"]] {
+                used.extend(v.as_str().map(String::from));
+            }
+            used.extend(panel["paths"].as_array().into_iter().flatten().filter_map(|p| p["value"].as_str()).map(|p| p.split('.').next().unwrap().to_string()));
+        }
+        assert!(used.len() >= 6, "{used:?}");
+        for t in &used {
+            assert!(advertised.contains(t), "the layout reads {t}, which the live view does not advertise: {advertised:?}");
+        }
+    }
+
     use super::*;
 
     #[test]

@@ -31,6 +31,11 @@ fn order_json(o: &OrderReading) -> serde_json::Value {
     json!({"order": o.order, "freq_hz": o.freq_hz, "amplitude": o.amplitude, "phase_deg": o.phase_deg, "coherence": o.coherence})
 }
 
+/// The schemas every results file carries (orders, spectra, foxglove.Log, foxglove.RawImage).
+pub fn builtin_schemas() -> [(&'static str, serde_json::Value); 4] {
+    [("rotorwatch.Orders", schema_orders()), ("rotorwatch.Spectrum", schema_spectrum()), ("foxglove.Log", schema_log()), ("foxglove.RawImage", schema_raw_image())]
+}
+
 fn schema_orders() -> serde_json::Value {
     let order = json!({"type": "object", "properties": {"order": {"type": "integer"}, "freq_hz": {"type": "number"}, "amplitude": {"type": "number"}, "phase_deg": {"type": "number"}, "coherence": {"type": "number"}}});
     json!({"type": "object", "title": "rotorwatch.Orders", "properties": {
@@ -154,7 +159,7 @@ impl ResultsWriter {
         let me = |source| RecordingError::Mcap { path: path.into(), source };
         let mut w = mcap::WriteOptions::new().compression(Some(mcap::Compression::Zstd)).chunk_size(Some(RESULTS_CHUNK_BYTES)).create(BufWriter::new(f)).map_err(me)?;
         let mut schemas = BTreeMap::new();
-        for (name, s) in [("rotorwatch.Orders", schema_orders()), ("rotorwatch.Spectrum", schema_spectrum()), ("foxglove.Log", schema_log()), ("foxglove.RawImage", schema_raw_image())] {
+        for (name, s) in builtin_schemas() {
             let id = w.add_schema(name, "jsonschema", s.to_string().as_bytes()).map_err(me)?;
             schemas.insert(name, id);
         }
