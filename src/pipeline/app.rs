@@ -241,7 +241,8 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
                 }
             }
             if let Some(p) = &plant {
-                p.lock().expect("plant table").step(&t);
+                // A poisoned lock still holds a whole table: keep serving it.
+                p.lock().unwrap_or_else(std::sync::PoisonError::into_inner).step(&t);
             }
             outputs.emit(t, origin)?;
         }

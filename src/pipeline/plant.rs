@@ -193,7 +193,7 @@ impl tokio_modbus::server::Service for PlantService {
     type Future = std::future::Ready<Result<Response, ExceptionCode>>;
 
     fn call(&self, req: Self::Request) -> Self::Future {
-        let table = self.table.lock().expect("plant table");
+        let table = self.table.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
         std::future::ready(table.answer(req, || {
             tracing::info!("Modbus: reset coil written, resetting latched alarms.");
             let _ = self.reset.send(());
