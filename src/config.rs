@@ -29,6 +29,7 @@ pub struct DaemonConfig {
     pub display: DisplaySection,
     pub plant: PlantSection,
     pub live: LiveSection,
+    pub fleet: FleetSection,
 }
 
 /// The address a listener key names: "PORT" is on loopback, "HOST:PORT" where it says.
@@ -56,6 +57,47 @@ pub struct PlantSection {
     /// Modbus TCP server: "" (off, the default), a port ("5020": on loopback) or HOST:PORT
     /// ("0.0.0.0:502" listens on every interface: only where the network is the plant's).
     pub modbus_tcp: String,
+}
+
+/// The fleet bridge (opt-in): alerts, orders, status and liveliness over Zenoh (see
+/// `pipeline::fleet` for the key expressions).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct FleetSection {
+    /// The site the rig belongs to: keys are `rotorwatch/<site>/<daemon.rig>/...`.
+    pub site: String,
+    /// The Zenoh session; absent: no fleet bridge (the default).
+    pub zenoh: Option<ZenohSection>,
+}
+
+impl Default for FleetSection {
+    fn default() -> Self {
+        Self { site: "lab".into(), zenoh: None }
+    }
+}
+
+/// A Zenoh session's settings. Nothing listens unless `listen` says so, and multicast scouting
+/// (UDP) is off unless turned on: peers are found on the explicit endpoints.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ZenohSection {
+    /// "peer" (the default) or "client" (a client needs `connect`: a router or a peer).
+    pub mode: String,
+    /// Endpoints to connect to, e.g. "tcp/10.0.0.5:7447" or "tls/fleet.example:7448".
+    pub connect: Vec<String>,
+    /// Endpoints to listen on; a bare port ("7447") is tcp on loopback.
+    pub listen: Vec<String>,
+    /// A Zenoh configuration file (JSON5): TLS certificates, access control, lease. `mode`,
+    /// `connect`, `listen` and scouting here override what it says.
+    pub config: String,
+    /// Zenoh's multicast scouting (UDP 224.0.0.224:7446): off, endpoints are explicit.
+    pub multicast_scouting: bool,
+}
+
+impl Default for ZenohSection {
+    fn default() -> Self {
+        Self { mode: "peer".into(), connect: vec![], listen: vec![], config: String::new(), multicast_scouting: false }
+    }
 }
 
 /// How values are printed for people: messages, the log, the report and figures. JSON records
@@ -272,7 +314,7 @@ pub struct WorkersSection {
 
 impl Default for DaemonConfig {
     fn default() -> Self {
-        Self { transient: Default::default(), display: DisplaySection::default(), plant: PlantSection::default(), live: LiveSection::default(), daemon: DaemonSection::default(), source: SourceSection::default(), window: WindowSection::default(), analysis: AnalysisSection::default(), workers: WorkersSection::default(), recording: RecordingSection::default(), tracker: TrackerConfig::default(), bearing: crate::monitor::BearingRules::default() }
+        Self { transient: Default::default(), display: DisplaySection::default(), plant: PlantSection::default(), live: LiveSection::default(), fleet: FleetSection::default(), daemon: DaemonSection::default(), source: SourceSection::default(), window: WindowSection::default(), analysis: AnalysisSection::default(), workers: WorkersSection::default(), recording: RecordingSection::default(), tracker: TrackerConfig::default(), bearing: crate::monitor::BearingRules::default() }
     }
 }
 
@@ -482,6 +524,15 @@ impl DaemonConfig {
                 if let Err(reason) = listen_addr(key, v) {
                     return bad(key, format!("{v:?}"), &reason);
                 }
+            }
+        }
+        let f = &self.fleet;
+        if !crate::pipeline::fleet::is_key_chunk(&f.site) {
+            return bad("fleet.site", format!("{:?}", f.site), "must be 1-24 characters of [A-Za-z0-9_-]");
+        }
+        if let Some(z) = &f.zenoh {
+            if let Err((key, value, reason)) = crate::pipeline::fleet::check_zenoh(z) {
+                return bad(&format!("fleet.zenoh.{key}"), value, &reason);
             }
         }
         let w = &self.window;

@@ -22,6 +22,8 @@ enum Command {
     CheckConfig(cmd::run::CheckConfigArgs),
     /// Print the alerts of a running daemon (another process), as JSON lines.
     Alerts(cmd::alerts::AlertsArgs),
+    /// Follow many rigs over Zenoh: one line per alert, a table of rig states, an MCAP historian.
+    Fleet(cmd::fleet::FleetArgs),
     /// Publish a recording or the twin as live frames on rotorwatch/<rig>/frames (a stand-in DAQ).
     Feed(cmd::feed::FeedArgs),
     /// Decompose the built-in rotor demo window and show the rotor band.
@@ -68,7 +70,7 @@ fn main() -> ExitCode {
     // Rust ignores SIGPIPE, so printing to a closed pipe (`| head`) would panic; a one-shot
     // command ends quietly instead, as Unix tools do. The daemon and the feeder keep it ignored:
     // their stdout closing must not stop them.
-    if !matches!(cli.command, Command::Run(_) | Command::Feed(_)) {
+    if !matches!(cli.command, Command::Run(_) | Command::Feed(_) | Command::Fleet(_)) {
         // SAFETY: setting a signal disposition to the default has no preconditions.
         unsafe {
             libc::signal(libc::SIGPIPE, libc::SIG_DFL);
@@ -78,6 +80,7 @@ fn main() -> ExitCode {
         Command::Run(a) => cmd::run::run(a),
         Command::CheckConfig(a) => cmd::run::check_config(a),
         Command::Alerts(a) => cmd::alerts::run(a),
+        Command::Fleet(a) => cmd::fleet::run(a),
         Command::Feed(a) => cmd::feed::run(a),
         Command::Demo(a) => cmd::demo::run(a),
         Command::Decompose(a) => cmd::decompose::run(a),

@@ -1649,3 +1649,188 @@ fn foxglove_live_view_sends_what_results_mcap_records() {
     }
     let _ = std::fs::remove_dir_all(&d);
 }
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+/// The JSON lines a `rotorwatch fleet --json` process printed so far.
+fn fleet_lines(path: &Path) -> Vec<serde_json::Value> {
+    std::fs::read_to_string(path).unwrap_or_default().lines().filter_map(|l| serde_json::from_str(l).ok()).collect()
+}
+
+/// Waits for the first fleet line `pred` accepts.
+fn wait_fleet(path: &Path, secs: f64, what: &str, pred: impl Fn(&serde_json::Value) -> bool) -> (serde_json::Value, Instant) {
+    let t0 = Instant::now();
+    loop {
+        if let Some(l) = fleet_lines(path).into_iter().find(|l| pred(l)) {
+            return (l, Instant::now());
+        }
+        assert!(t0.elapsed().as_secs_f64() < secs, "no {what} within {secs} s:\n{}", std::fs::read_to_string(path).unwrap_or_default());
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// A `rotorwatch fleet --json` process (stdout `d/<name>.jsonl`), once it follows its key.
+fn fleet_process(d: &Path, name: &str, args: &[&str]) -> (Child, PathBuf) {
+    let (out, err) = (d.join(format!("{name}.jsonl")), d.join(format!("{name}.log")));
+    let child = bin().args(["fleet", "--json", "--table-s", "0.5"]).args(args).stdout(std::fs::File::create(&out).unwrap()).stderr(std::fs::File::create(&err).unwrap()).spawn().unwrap();
+    wait_for_text(&err, "fleet: following", 30.0);
+    (child, out)
+}
+
+fn fleet_alerts(lines: &[serde_json::Value], rig: &str) -> Vec<serde_json::Value> {
+    lines.iter().filter(|l| l["event"] == "alert" && l["envelope"]["rig"] == rig).map(|l| l["envelope"]["record"].clone()).collect()
+}
+
+/// Issue 20: the fleet over Zenoh on loopback, real processes. One `rotorwatch fleet` (a Zenoh
+/// router listening on loopback) follows rigs a (peer) and b (client) through cracked runs:
+/// every alert of both arrives, in order, equal to each rig's results.mcap, and the fleet
+/// historian holds them too; both status queryables answer. Then rig c is killed with -9 and
+/// leaves the fleet table within 2 s (its socket closes with it), and rig d is frozen with
+/// SIGSTOP and leaves within twice its 2 s lease (a host that vanishes without closing).
+#[test]
+fn fleet_follows_two_rigs_in_order_answers_status_and_sees_a_killed_rig_leave() {
+    let d = dir("fleet");
+    let port = free_port();
+    let hist = d.join("historian.mcap");
+    let (mut fleet, lines) = fleet_process(&d, "fleet", &["--mode", "router", "--orders", "--listen", &port.to_string(), "--record", hist.to_str().unwrap()]);
+    assert_eq!(listening_sockets(fleet.id()), vec![format!("tcp 127.0.0.1:{port}")], "the fleet listens only where told");
+    let conf = |name: &str, mode: &str, extra: &str| light_config_as(&d, name, "", &format!("[fleet]\nsite = \"lab\"\nzenoh = {{ mode = \"{mode}\", connect = [\"tcp/127.0.0.1:{port}\"]{extra} }}\n"));
+    let scenario = |name: &str, seed: u64| {
+        let p = d.join(name);
+        std::fs::write(&p, format!("name = \"crack\"\nseed = {seed}\nduration_s = 72.0\n[speed]\nrpm = 2000.0\n[crack]\ngrowth = [[36.0, 0.0], [36.01, 0.4]]\n")).unwrap();
+        p
+    };
+    let (ra, rb) = (rig("fla"), rig("flb"));
+    let runs: Vec<(String, PathBuf, Child)> = [(&ra, "peer", 5u64), (&rb, "client", 6)]
+        .into_iter()
+        .map(|(r, mode, seed)| {
+            let out = d.join(format!("run_{r}"));
+            let cfg = conf(&format!("{r}.toml"), mode, "");
+            let sc = scenario(&format!("{r}_sc.toml"), seed);
+            let c = bin().args(scenario_run(&cfg, &sc, r, &out, &d.join(format!("{r}.json")))).stdout(Stdio::null()).stderr(std::fs::File::create(d.join(format!("{r}.log"))).unwrap()).spawn().unwrap();
+            (r.clone(), out, c)
+        })
+        .collect();
+    for (r, out, mut c) in runs {
+        assert!(c.wait().unwrap().success(), "rig {r}: {}", std::fs::read_to_string(d.join(format!("{r}.log"))).unwrap_or_default());
+        // The rig's last alerts are sent before its session closes.
+        wait_fleet(&lines, 10.0, "the rig leaving", |l| l["event"] == "left" && l["rig"] == r.as_str());
+        let want = alerts(&out);
+        assert!(want.iter().any(|a| a["kind"] == "raised"), "rig {r} raised an alert: {want:?}");
+        let all = fleet_lines(&lines);
+        assert_eq!(fleet_alerts(&all, &r), want, "rig {r}: every alert, in order, as results.mcap holds it");
+        let seqs: Vec<u64> = all.iter().filter(|l| l["event"] == "alert" && l["envelope"]["rig"] == r.as_str()).map(|l| l["envelope"]["seq"].as_u64().unwrap()).collect();
+        assert!(seqs.windows(2).all(|w| w[0] < w[1]), "rig {r}: envelope numbers rise: {seqs:?}");
+        let status: Vec<&serde_json::Value> = all.iter().filter(|l| l["event"] == "status" && l["status"]["rig"] == r.as_str()).map(|l| &l["status"]).collect();
+        let last = status.iter().rev().find(|s| !s["last_window"].is_null()).unwrap_or_else(|| panic!("rig {r}: no status with a window: {status:?}"));
+        assert_eq!(last["site"], "lab");
+        assert!(last["baseline"]["learned_bands"].as_u64().unwrap() >= 1 && last["baseline"]["age_s"].as_f64().unwrap() >= 0.0, "{last}");
+        assert!(["learning", "normal", "alert", "danger"].contains(&last["state"].as_str().unwrap()));
+        for ch in ["disk2_x", "disk2_y"] {
+            let got: Vec<serde_json::Value> = all.iter().filter(|l| l["event"] == "orders" && l["envelope"]["rig"] == r.as_str() && l["key"].as_str().unwrap().ends_with(&format!("/orders/{ch}"))).map(|l| l["envelope"]["record"].clone()).collect();
+            assert_eq!(got, records(&out, &format!("/orders/{ch}")), "rig {r}: every window's orders of {ch}");
+        }
+    }
+
+    // Liveliness: c killed with -9, d frozen (its lease set to 2 s in a Zenoh config file).
+    let lease = d.join("lease.json5");
+    std::fs::write(&lease, "{ transport: { link: { tx: { lease: 2000, keep_alive: 4 } } } }").unwrap();
+    let long = d.join("long.toml");
+    std::fs::write(&long, "name = \"long\"\nseed = 7\nduration_s = 600.0\n[speed]\nrpm = 2000.0\n").unwrap();
+    let (rc, rd) = (rig("flc"), rig("fld"));
+    let mut live: Vec<Child> = [(&rc, ""), (&rd, format!(", config = \"{}\"", lease.display()).as_str())]
+        .iter()
+        .map(|(r, extra)| {
+            let cfg = conf(&format!("{r}.toml"), "peer", extra);
+            let mut args = scenario_run(&cfg, &long, r, &d.join(format!("run_{r}")), &d.join(format!("{r}.json")));
+            args[6] = "realtime".into();
+            bin().args(args).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap()
+        })
+        .collect();
+    for r in [&rc, &rd] {
+        wait_fleet(&lines, 30.0, "the rig joining", |l| l["event"] == "joined" && l["rig"] == r.as_str());
+        wait_fleet(&lines, 10.0, "its status", |l| l["event"] == "status" && l["status"]["rig"] == r.as_str());
+    }
+    let t_kill = Instant::now();
+    assert!(Command::new("kill").args(["-KILL", &live[0].id().to_string()]).status().unwrap().success());
+    let (_, t_left) = wait_fleet(&lines, 10.0, "the killed rig leaving", |l| l["event"] == "left" && l["rig"] == rc.as_str());
+    let killed_s = (t_left - t_kill).as_secs_f64();
+    let t_stop = Instant::now();
+    assert!(Command::new("kill").args(["-STOP", &live[1].id().to_string()]).status().unwrap().success());
+    let (_, t_gone) = wait_fleet(&lines, 15.0, "the frozen rig leaving", |l| l["event"] == "left" && l["rig"] == rd.as_str());
+    let frozen_s = (t_gone - t_stop).as_secs_f64();
+    eprintln!("liveliness: killed rig left after {killed_s:.3} s, frozen rig after {frozen_s:.3} s (lease 2 s)");
+    assert!(killed_s < 2.0, "a killed rig leaves at once: {killed_s} s");
+    assert!((1.0..4.5).contains(&frozen_s), "a frozen rig leaves when its 2 s lease runs out: {frozen_s} s");
+    for c in live.iter_mut() {
+        let _ = Command::new("kill").args(["-KILL", &c.id().to_string()]).status();
+        let _ = c.wait();
+    }
+
+    // The historian: finished on SIGTERM, every alert of both rigs under /<site>/<rig>/alerts.
+    assert!(Command::new("kill").args(["-TERM", &fleet.id().to_string()]).status().unwrap().success());
+    assert!(fleet.wait().unwrap().success());
+    let data = std::fs::read(&hist).unwrap();
+    assert!(mcap::Summary::read(&data).unwrap().is_some(), "the historian is finished");
+    let mut by_topic: BTreeMap<String, Vec<serde_json::Value>> = BTreeMap::new();
+    for m in mcap::MessageStream::new(&data).unwrap() {
+        let m = m.unwrap();
+        assert_eq!(m.channel.schema.as_ref().unwrap().encoding, "jsonschema");
+        by_topic.entry(m.channel.topic.clone()).or_default().push(serde_json::from_slice(&m.data).unwrap());
+    }
+    for r in [&ra, &rb] {
+        assert_eq!(by_topic[&format!("/lab/{r}/alerts")], alerts(&d.join(format!("run_{r}"))), "historian: rig {r}'s alerts");
+        assert!(by_topic.contains_key(&format!("/lab/{r}/status")) && by_topic.contains_key(&format!("/lab/{r}/orders/disk2_x")));
+    }
+    assert!(by_topic["/fleet/rigs"].iter().any(|e| e["rig"] == rc.as_str() && e["alive"] == false));
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+/// Issue 20: the fleet over TLS with a self-made CA on loopback (Zenoh's TLS link, configured
+/// by a Zenoh config file): a rig that trusts the CA delivers its alerts; one that does not is
+/// refused and never joins.
+#[test]
+fn fleet_over_tls_delivers_to_a_rig_that_trusts_the_ca_only() {
+    if Command::new("openssl").arg("version").output().map(|o| !o.status.success()).unwrap_or(true) {
+        eprintln!("SKIP fleet_over_tls: no openssl command here to make the test certificates");
+        return;
+    }
+    let d = dir("fleet_tls");
+    let sh = |cmd: &str| assert!(Command::new("sh").arg("-c").arg(cmd).current_dir(&d).output().unwrap().status.success(), "{cmd}");
+    sh("openssl req -x509 -newkey rsa:2048 -nodes -keyout ca.key -out ca.pem -days 2 -subj /CN=rotorwatch-test-ca 2>/dev/null");
+    sh("openssl req -newkey rsa:2048 -nodes -keyout server.key -out server.csr -subj /CN=localhost 2>/dev/null");
+    std::fs::write(d.join("san.ext"), "subjectAltName=DNS:localhost\n").unwrap();
+    sh("openssl x509 -req -in server.csr -CA ca.pem -CAkey ca.key -CAcreateserial -out server.pem -days 2 -extfile san.ext 2>/dev/null");
+    let other = dir("fleet_tls_other");
+    let sh2 = |cmd: &str| assert!(Command::new("sh").arg("-c").arg(cmd).current_dir(&other).output().unwrap().status.success(), "{cmd}");
+    sh2("openssl req -x509 -newkey rsa:2048 -nodes -keyout ca.key -out ca.pem -days 2 -subj /CN=another-ca 2>/dev/null");
+    let port = free_port();
+    let server = d.join("server.json5");
+    std::fs::write(&server, format!("{{ transport: {{ link: {{ tls: {{ listen_private_key: \"{0}/server.key\", listen_certificate: \"{0}/server.pem\" }} }} }} }}", d.display())).unwrap();
+    let (mut fleet, lines) = fleet_process(&d, "fleet", &["--listen", &format!("tls/127.0.0.1:{port}"), "--zenoh-config", server.to_str().unwrap()]);
+    let run = |name: &str, ca: &Path| {
+        let client = d.join(format!("{name}.json5"));
+        std::fs::write(&client, format!("{{ transport: {{ link: {{ tls: {{ root_ca_certificate: \"{}\" }} }} }} }}", ca.display())).unwrap();
+        let cfg = light_config_as(&d, &format!("{name}.toml"), "", &format!("[fleet]\nzenoh = {{ connect = [\"tls/localhost:{port}\"], config = \"{}\" }}\n", client.display()));
+        let out = d.join(format!("run_{name}"));
+        let sc = short_scenario(&d, 40.0, 30.0);
+        ok(&bin().args(scenario_run(&cfg, &sc, name, &out, &d.join(format!("{name}.json")))).output().unwrap());
+        out
+    };
+    let (trusted, untrusted) = (rig("tlsok"), rig("tlsno"));
+    let out = run(&trusted, &d.join("ca.pem"));
+    wait_fleet(&lines, 10.0, "the trusted rig leaving", |l| l["event"] == "left" && l["rig"] == trusted.as_str());
+    run(&untrusted, &other.join("ca.pem"));
+    std::thread::sleep(Duration::from_millis(500));
+    assert!(Command::new("kill").args(["-TERM", &fleet.id().to_string()]).status().unwrap().success());
+    assert!(fleet.wait().unwrap().success());
+    let all = fleet_lines(&lines);
+    let want = alerts(&out);
+    assert!(!want.is_empty());
+    assert_eq!(fleet_alerts(&all, &trusted), want, "over TLS, every alert");
+    assert!(all.iter().all(|l| l["rig"] != untrusted.as_str() && l["envelope"]["rig"] != untrusted.as_str()), "a rig that does not trust the fleet's certificate never joins");
+    let _ = std::fs::remove_dir_all(&d);
+    let _ = std::fs::remove_dir_all(&other);
+}

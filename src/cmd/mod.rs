@@ -11,6 +11,7 @@ pub mod decompose;
 pub mod demo;
 pub mod feed;
 pub mod figures;
+pub mod fleet;
 pub mod recording;
 pub mod report;
 pub mod run;

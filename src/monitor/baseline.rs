@@ -35,6 +35,9 @@ pub struct BandStats {
     /// Version 1 files lack it; loading them fills it as isotropic from `m2`.
     #[serde(default)]
     pub cov2: [f64; 3],
+    /// When the band finished learning, Unix ns (set by the daemon; older files lack it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub learned_unix_ns: Option<u64>,
 }
 
 /// Principal axes of the learned 2X scatter.
@@ -144,6 +147,13 @@ impl Baseline {
 
     pub fn band_mut(&mut self, ch: &str, band: i64) -> &mut BandStats {
         self.channels.entry(ch.to_string()).or_default().entry(band).or_default()
+    }
+
+    /// The oldest and newest learning times of the learned bands, Unix ns (bands without one
+    /// are left out).
+    pub fn learned_times(&self) -> (Option<u64>, Option<u64>) {
+        let t = || self.channels.values().flat_map(|b| b.values()).filter(|s| s.learned).filter_map(|s| s.learned_unix_ns);
+        (t().min(), t().max())
     }
 
     pub fn learned_bands(&self) -> usize {

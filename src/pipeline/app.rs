@@ -171,7 +171,14 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
         tracing::info!(%addr, port = view.port(), "Foxglove WebSocket live view listening.");
         Some(view)
     };
-    let mut outputs = Outputs::new(ResultsSink::create(files.clone(), rec, &rig, cfg.analysis.scalograms, meta.clone(), units.iter().map(|(n, u)| (n.clone(), u.name.clone())).collect()).with_live(live), alerts);
+    // The fleet bridge (opt-in): alerts, orders and status over Zenoh.
+    let fleet = match &cfg.fleet.zenoh {
+        None => None,
+        Some(z) => Some(super::fleet::FleetBridge::start(z, &cfg.fleet.site, &rig, &analysed, run_start_ns).await?),
+    };
+    let fleet_tee = fleet.as_ref().map(|f| f.tee());
+    let sink = ResultsSink::create(files.clone(), rec, &rig, cfg.analysis.scalograms, meta.clone(), units.iter().map(|(n, u)| (n.clone(), u.name.clone())).collect());
+    let mut outputs = Outputs::new(sink.with_live(live).with_fleet(fleet_tee.clone()), alerts);
     let capture = Arc::new(Capture::default());
     let raw_files = || RawFiles::new(files.clone(), rec, &chans, meta.clone());
     let raw = match rec.raw {
@@ -313,6 +320,10 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
                         _ => {}
                     }
                 }
+                if let Some(f) = &fleet_tee {
+                    let (oldest, newest) = track.tracker.baseline.learned_times();
+                    f.set_baseline(track.tracker.baseline.learned_bands(), oldest, newest);
+                }
                 if last_save.elapsed().as_secs_f64() >= cfg.daemon.baseline_save_interval_s {
                     last_save = Instant::now();
                     if let Err(e) = save_baseline(&spec.baseline_path, &track.tracker.baseline) {
@@ -354,5 +365,9 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
     sink.counters(&c, data_time(data_now_ns))?;
     sink.finish("summary", BTreeMap::from([("summary".into(), serde_json::to_string(&summary)?)]));
     save_baseline(&spec.baseline_path, &track.tracker.baseline)?;
+    if let Some(f) = fleet {
+        drop(fleet_tee);
+        f.finish(Duration::from_secs(5)).await;
+    }
     src_result.map(|_| summary)
 }

@@ -10,6 +10,7 @@
 //!   --> sinks.rs (results.mcap; iceoryx2 rotorwatch/<rig>/alert)
 //!   --> plant.rs (opt-in: the Modbus TCP register map a control system reads)
 //!   --> live_view.rs (opt-in: the results records, live, on a Foxglove WebSocket)
+//!   --> fleet.rs (opt-in: alerts, orders, status and liveliness on Zenoh for `rotorwatch fleet`)
 //! ```
 //! Each stage is a file with a synchronous core and unit tests; `app.rs` builds the stages and
 //! runs the one loop (a tokio task) that drives the windower, dispatcher, tracking and sinks;
@@ -20,13 +21,14 @@
 //!
 //! Stage dependencies run one way, with no circle: ingest -> live -> sources (frames and the raw
 //! tap); dispatcher -> windower; analyzer -> supervisor, shutdown; sinks -> track -> analyzer;
-//! plant -> track; sinks -> live_view; alert is the leaf every output derives from; app uses them all.
+//! plant -> track; sinks -> live_view, fleet; alert is the leaf every output derives from; app uses them all.
 
 pub mod alert;
 pub mod analyzer;
 pub mod app;
 pub mod dispatcher;
 pub mod files;
+pub mod fleet;
 pub mod ingest;
 pub mod live;
 pub mod live_view;

@@ -206,6 +206,8 @@ pub struct ResultsSink {
     scalogram_scale: BTreeMap<String, f32>,
     /// The Foxglove live view, when configured: every record goes there too.
     live: Option<super::live_view::LiveView>,
+    /// The fleet bridge, when configured: alerts and orders go there too.
+    fleet: Option<super::fleet::FleetTee>,
 }
 
 fn to_value<T: Serialize>(v: &T) -> serde_json::Value {
@@ -214,12 +216,18 @@ fn to_value<T: Serialize>(v: &T) -> serde_json::Value {
 
 impl ResultsSink {
     pub fn create(files: Shared, rec: &RecordingSection, rig: &str, scalograms: bool, metadata: BTreeMap<String, String>, units: BTreeMap<String, String>) -> Self {
-        Self { w: ResultFiles::new(files, rec, schemas(), metadata), rig: rig.into(), scalograms, units, scalogram_scale: BTreeMap::new(), live: None }
+        Self { w: ResultFiles::new(files, rec, schemas(), metadata), rig: rig.into(), scalograms, units, scalogram_scale: BTreeMap::new(), live: None, fleet: None }
     }
 
     /// Sends every record to `live` as well.
     pub fn with_live(mut self, live: Option<super::live_view::LiveView>) -> Self {
         self.live = live;
+        self
+    }
+
+    /// Sends every record to the fleet bridge as well (it keeps what the fleet reads).
+    pub fn with_fleet(mut self, fleet: Option<super::fleet::FleetTee>) -> Self {
+        self.fleet = fleet;
         self
     }
 
@@ -239,6 +247,9 @@ impl ResultsSink {
     fn put(&mut self, r: Record) {
         if let Some(l) = &mut self.live {
             l.publish(&r);
+        }
+        if let Some(f) = &self.fleet {
+            f.publish(&r);
         }
         self.w.write(r);
     }

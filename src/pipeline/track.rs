@@ -201,6 +201,14 @@ impl Track {
     }
 
     fn alert(&mut self, e: &crate::monitor::Event, now_ns: u64) -> Alert {
+        if e.kind == EventKind::Learned && e.defect.is_none() && !e.voted && now_ns > 0 {
+            // The band's learning time: what the fleet status reports as the baseline's age.
+            let b = &mut self.tracker.baseline;
+            let band = b.band_of(&e.channel, e.rpm);
+            if let Some(s) = b.channels.get_mut(&e.channel).and_then(|m| m.get_mut(&band)).filter(|s| s.learned && s.learned_unix_ns.is_none()) {
+                s.learned_unix_ns = Some(now_ns);
+            }
+        }
         self.alert_seq += 1;
         Alert::from_event(self.alert_seq, &self.rig, e, now_ns)
     }

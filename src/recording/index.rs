@@ -153,6 +153,12 @@ pub fn utc_name(t_ns: u64) -> String {
     format!("{y:04}{m:02}{d:02}T{:02}{:02}{:02}.{ms:03}Z", rem / 3600, rem % 3600 / 60, rem % 60)
 }
 
+/// `YYYY-MM-DDTHH:MM:SS.mmmZ` of Unix ns, for people.
+pub fn utc_text(t_ns: u64) -> String {
+    let n = utc_name(t_ns);
+    format!("{}-{}-{}T{}:{}:{}Z", &n[0..4], &n[4..6], &n[6..8], &n[9..11], &n[11..13], &n[13..19])
+}
+
 /// Civil date of days since 1970-01-01 (Howard Hinnant's algorithm).
 pub fn civil(days: i64) -> (i64, i64, i64) {
     let z = days + 719468;
@@ -172,6 +178,7 @@ mod tests {
 
     #[test]
     fn names_sort_by_time_and_read_as_utc() {
+        assert_eq!(utc_text(1_700_000_000_123_000_000), "2023-11-14T22:13:20.123Z");
         assert_eq!(utc_name(0), "19700101T000000.000Z");
         // 2026-12-16 23:35:59.123 UTC.
         assert_eq!(utc_name(1_797_464_159_123_000_000), "20261216T233559.123Z");
