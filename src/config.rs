@@ -42,12 +42,21 @@ pub fn listen_addr(key: &str, s: &str) -> Result<std::net::SocketAddr, String> {
 }
 
 /// Live view for Foxglove (opt-in).
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct LiveSection {
     /// Foxglove WebSocket server: "" (off, the default), a port ("8765": on loopback) or
     /// HOST:PORT. It publishes the topics of results.mcap with the same schemas while the run goes.
     pub foxglove_ws: String,
+    /// The raw waveform on `/waveform/<ch>`, decimated to about this rate, Hz (the nearest whole
+    /// factor of the source rate); 0: not sent.
+    pub waveform_hz: f64,
+}
+
+impl Default for LiveSection {
+    fn default() -> Self {
+        Self { foxglove_ws: String::new(), waveform_hz: 1024.0 }
+    }
 }
 
 /// Outputs for a plant's control system (see `pipeline::plant` for the register map).
@@ -448,6 +457,7 @@ pub const RANGES: &[KeyRange] = &[
     int("transient.depart_bins", 1, 1000),
     real("transient.danger_factor", 1.01, 100.0, ""),
     real("transient.first_critical_rpm", 0.0, 200000.0, "rpm"),
+    real("live.waveform_hz", 0.0, 100000.0, "Hz"),
 ];
 
 /// Largest window the shared-memory layout carries, samples per channel.

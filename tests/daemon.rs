@@ -1583,7 +1583,7 @@ fn foxglove_live_view_sends_what_results_mcap_records() {
     use tokio_tungstenite::tungstenite::{client::IntoClientRequest, Message};
     let d = dir("foxglove");
     let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
-    let cfg = light_config(&d, &format!("[live]\nfoxglove_ws = \"{port}\"\n"));
+    let cfg = light_config(&d, &format!("[live]\nfoxglove_ws = \"{port}\"\n[recording]\nraw = \"always\"\n"));
     let sc = d.join("short.toml");
     std::fs::write(&sc, "name = \"short\"\nseed = 9\nduration_s = 16.0\n[speed]\nrpm = 2000.0\n").unwrap();
     let out = d.join("run");
@@ -1593,7 +1593,7 @@ fn foxglove_live_view_sends_what_results_mcap_records() {
     args[pace] = "realtime".into();
     let log = std::fs::File::create(d.join("daemon.log")).unwrap();
     let mut daemon = bin().args(&args).stdout(Stdio::null()).stderr(log).spawn().unwrap();
-    let topics = ["/alerts", "/orders/disk2_x", "/tracker/disk2_x"];
+    let topics = ["/alerts", "/orders/disk2_x", "/tracker/disk2_x", "/waveform/disk2_x"];
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
     let got: BTreeMap<String, Vec<(u64, serde_json::Value)>> = rt.block_on(async {
         let t0 = Instant::now();
@@ -1641,7 +1641,33 @@ fn foxglove_live_view_sends_what_results_mcap_records() {
         got
     });
     assert!(daemon.wait().unwrap().success());
-    for topic in topics {
+    // The waveform: each block is the raw recording's disk2_x, decimated 8x by the whole-signal
+    // resampler, at the block's time.
+    let (mut raw, mut t_raw) = (Vec::<f64>::new(), None);
+    for f in run_files(&out, FileKind::Raw) {
+        for m in RawReader::open(&f).unwrap() {
+            if let Ok(RawMessage::Block { block, .. }) = m {
+                if block.sensor == "disk2_x" {
+                    t_raw.get_or_insert(block.first_sample_time_ns);
+                    raw.extend(block.samples.iter().map(|&v| f64::from(v)));
+                }
+            }
+        }
+    }
+    let reference = rotorwatch::dsp::resample::Resampler::new(8192.0, 1024.0).process(&raw);
+    let scale = reference.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let blocks = got.get("/waveform/disk2_x").expect("waveform blocks");
+    assert!(blocks.len() >= 20, "16 s of 0.5 s blocks, less the first ones before the client subscribed: {}", blocks.len());
+    for (t, b) in blocks {
+        assert_eq!((b["rate_hz"].as_f64(), b["units"].as_str(), b["time_ns"].as_u64()), (Some(1024.0), Some("m"), Some(*t)));
+        let at = ((*t - t_raw.unwrap()) as f64 * 1024.0 / 1e9).round() as usize;
+        let s = b["samples"].as_array().unwrap();
+        assert_eq!(s.len(), 512);
+        for (k, v) in s.iter().enumerate() {
+            assert!((v.as_f64().unwrap() - reference[at + k]).abs() <= 1e-5 * scale, "block at {t} ns, sample {k}");
+        }
+    }
+    for &topic in &topics[..3] {
         let want = records(&out, topic);
         let live: Vec<&serde_json::Value> = got.get(topic).map(|v| v.iter().map(|x| &x.1).collect()).unwrap_or_default();
         assert!(!want.is_empty(), "{topic}: nothing recorded");

@@ -24,6 +24,9 @@ pub enum BenchCommand {
     Twin(TwinBench),
     /// The daemon end to end: channels sustained in real time, latency, peak RSS.
     Pipeline(super::bench_pipeline::PipelineBench),
+    /// N daemons publishing over Zenoh on loopback to one `rotorwatch fleet`: what arrives,
+    /// latency, messages per second, the fleet's memory.
+    Fleet(super::bench_fleet::FleetBench),
     /// One sift's kernels (extrema, knots, spline pair, whole sift) by extrema density.
     Sift(super::bench_sift::SiftBench),
     /// The daemon for many simulated hours: RSS, open files, /dev/shm, files and bytes on disk
@@ -149,6 +152,7 @@ pub fn run(b: BenchCommand) -> Result<()> {
         BenchCommand::Recording(r) => recording(r),
         BenchCommand::Twin(t) => twin_bench(t),
         BenchCommand::Pipeline(p) => super::bench_pipeline::run(p),
+        BenchCommand::Fleet(f) => super::bench_fleet::run(f),
         BenchCommand::Sift(s) => super::bench_sift::run(s),
         BenchCommand::Soak(s) => super::bench_soak::run(s),
     }

@@ -3,6 +3,7 @@
 pub mod alerts;
 pub mod analyze;
 pub mod bench;
+pub mod bench_fleet;
 pub mod bench_pipeline;
 pub mod bench_sift;
 pub mod bench_soak;

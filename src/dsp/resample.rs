@@ -4,6 +4,10 @@
 //! Nyquist), Kaiser window for 90 dB of stopband attenuation: content above the new Nyquist is
 //! removed, not folded back. The kernel is tabulated at 2048 phases per input sample with linear
 //! interpolation between them, which keeps the table's own error near -130 dB.
+//!
+//! [`Decimator`] is the streaming form for an integer factor (the live view's waveform): the
+//! same kernel at integer offsets, fed frame by frame, giving exactly what
+//! [`Resampler::process`] gives on the whole signal.
 
 use std::f64::consts::PI;
 
@@ -89,10 +93,131 @@ impl Resampler {
     }
 }
 
+/// Streaming decimation by an integer factor with the [`Resampler`]'s kernel. Output j is the
+/// band-limited input at sample j * factor; it comes out once `half_width` samples after that
+/// point have arrived (the delay of a live display). Memory is the kernel's span, whatever the
+/// frames.
+#[derive(Debug, Clone)]
+pub struct Decimator {
+    factor: usize,
+    half_width: usize,
+    /// taps[d] = kernel(d - half_width), d = 0..2 half_width.
+    taps: Vec<f64>,
+    buf: Vec<f64>,
+    /// Input index of buf[0], and the next output's index.
+    base: usize,
+    next: usize,
+}
+
+impl Decimator {
+    /// # Panics
+    /// If `factor` is 0.
+    pub fn new(factor: usize) -> Self {
+        assert!(factor >= 1, "a decimation factor is at least 1");
+        let r = Resampler::new(factor as f64, 1.0);
+        let hw = r.half_width;
+        let taps = (0..2 * hw).map(|d| r.kernel(d as f64 - hw as f64)).collect();
+        Decimator { factor, half_width: hw, taps, buf: Vec::with_capacity(4 * hw), base: 0, next: 0 }
+    }
+
+    pub fn factor(&self) -> usize {
+        self.factor
+    }
+
+    /// Input samples an output waits for after its own time.
+    pub fn half_width(&self) -> usize {
+        self.half_width
+    }
+
+    /// Outputs produced so far (the next one's index).
+    pub fn produced(&self) -> usize {
+        self.next
+    }
+
+    /// Starts again at input index 0 (after a gap: the stream is another signal).
+    pub fn reset(&mut self) {
+        self.buf.clear();
+        self.base = 0;
+        self.next = 0;
+    }
+
+    /// Takes `x` (the next input samples) and appends every output now complete to `out`.
+    pub fn step(&mut self, x: &[f32], out: &mut Vec<f32>) {
+        let hw = self.half_width;
+        self.buf.extend(x.iter().map(|&v| f64::from(v)));
+        let end = self.base + self.buf.len();
+        loop {
+            let c = self.next * self.factor;
+            if c + hw >= end {
+                break;
+            }
+            // Input before index 0 counts as zero, as in `Resampler::process`.
+            let lo = (c + 1).saturating_sub(hw).max(self.base);
+            let mut acc = 0.0;
+            for i in lo..=c + hw {
+                acc += self.buf[i - self.base] * self.taps[c + hw - i];
+            }
+            out.push(acc as f32);
+            self.next += 1;
+        }
+        let keep = (self.next * self.factor + 1).saturating_sub(hw);
+        if keep > self.base {
+            let k = (keep - self.base).min(self.buf.len());
+            self.buf.drain(..k);
+            self.base += k;
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::dsp::stats::tone_amplitude;
+
+    #[test]
+    fn the_streaming_decimator_gives_what_the_whole_signal_resampler_gives() {
+        let mut rng = crate::dsp::rng::Rng::new(3);
+        let x: Vec<f32> = (0..20000).map(|i| ((i as f64 * 0.013).sin() + 0.3 * (i as f64 * 2.1).sin() + 0.1 * rng.gaussian()) as f32).collect();
+        let xf: Vec<f64> = x.iter().map(|&v| f64::from(v)).collect();
+        for factor in [1usize, 3, 8] {
+            let want = Resampler::new(factor as f64, 1.0).process(&xf);
+            let mut d = Decimator::new(factor);
+            let (mut got, mut at) = (Vec::new(), 0);
+            // Frames of uneven sizes, one of them empty.
+            for len in [0usize, 1, 7, 1024, 333].iter().cycle() {
+                if at >= x.len() {
+                    break;
+                }
+                let end = (at + len).min(x.len());
+                d.step(&x[at..end], &mut got);
+                at = end;
+                assert!(d.buf.len() <= 2 * d.half_width() + 1024 + factor, "bounded: {}", d.buf.len());
+            }
+            // Everything but the last half width (still waiting for its right side).
+            let ready = (x.len() - d.half_width()).div_ceil(factor);
+            assert_eq!(got.len(), ready, "factor {factor}");
+            for (j, (g, w)) in got.iter().zip(&want).enumerate() {
+                assert_eq!(*g, *w as f32, "factor {factor}, output {j}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_decimator_stops_what_would_alias() {
+        let (fs, m) = (8192.0, 8usize);
+        let out = fs / m as f64;
+        let decimated = |f: f64| {
+            let mut d = Decimator::new(m);
+            let mut y = Vec::new();
+            let x: Vec<f32> = (0..8192 * 4).map(|i| (2.0 * PI * f * i as f64 / fs).sin() as f32).collect();
+            d.step(&x, &mut y);
+            y[d.half_width()..].iter().map(|&v| f64::from(v)).collect::<Vec<f64>>()
+        };
+        assert!((tone_amplitude(&decimated(33.3), out, 33.3) - 1.0).abs() < 2e-3);
+        // 900 Hz folds to 124 Hz at 1024 Hz: at least 80 dB down.
+        let db = 20.0 * tone_amplitude(&decimated(900.0), out, 124.0).log10();
+        assert!(db < -80.0, "{db:.1} dB");
+    }
 
     fn tone(n: usize, fs: f64, f: f64) -> Vec<f64> {
         (0..n).map(|i| (2.0 * PI * f * i as f64 / fs).sin()).collect()

@@ -167,7 +167,8 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
         let addr = crate::config::listen_addr("live.foxglove_ws", &cfg.live.foxglove_ws).map_err(anyhow::Error::msg)?;
         let mut schemas = super::sinks::schemas();
         schemas.extend(crate::recording::results::builtin_schemas());
-        let view = super::live_view::LiveView::start(addr, &rig, schemas, &ResultsSink::topics(&analysed, cfg.analysis.scalograms)).await?;
+        let tap = (cfg.live.waveform_hz > 0.0).then(|| super::live_view::WaveformTap::new(&chans, rate, cfg.live.waveform_hz));
+        let view = super::live_view::LiveView::start(addr, &rig, schemas, &ResultsSink::topics(&analysed, cfg.analysis.scalograms), tap).await?;
         tracing::info!(%addr, port = view.port(), "Foxglove WebSocket live view listening.");
         Some(view)
     };
@@ -275,6 +276,7 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
                         f.keyphasor_ns.clear();
                     }
                     data_now_ns = data_now_ns.max(f.first_sample_time_ns + (f.len() as f64 / f.rate_hz * 1e9) as u64);
+                    outputs.sink.live_frame(&f);
                     let verdict = windower.step(&f, &mut windows);
                     held.extend(windows.drain(..));
                     if let Some((event, message)) = verdict.event(f.first_sample_time_ns) {

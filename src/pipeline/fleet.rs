@@ -12,8 +12,9 @@
 //!
 //! Every payload is a JSON envelope ([`envelope`]): `schema` (the results.mcap schema name of
 //! `record`), `schema_version` ([`SCHEMA_VERSION`]), `site`, `rig`, `seq` (per rig, counting
-//! every message sent, so a receiver sees a gap), `log_time_ns` (the record's MCAP log time)
-//! and `record`, byte for byte what results.mcap holds.
+//! every message sent, so a receiver sees a gap), `log_time_ns` (the record's MCAP log time),
+//! `sent_ns` (Unix ns when the daemon handed it to Zenoh: a receiver's transport latency) and
+//! `record`, byte for byte what results.mcap holds.
 //!
 //! [`FleetState`] is the stage (records in, messages and status out, no I/O); [`FleetBridge`]
 //! the thin loop that owns the Zenoh session. The results sink never waits for the network:
@@ -90,8 +91,8 @@ pub fn zenoh_config(mode: &str, connect: &[String], listen: &[String], file: &st
 }
 
 /// The envelope of a fleet message.
-pub fn envelope(site: &str, rig: &str, seq: u64, r: &Record) -> Value {
-    json!({"schema": r.schema, "schema_version": SCHEMA_VERSION, "site": site, "rig": rig, "seq": seq, "log_time_ns": r.time_ns, "record": r.value})
+pub fn envelope(site: &str, rig: &str, seq: u64, sent_ns: u64, r: &Record) -> Value {
+    json!({"schema": r.schema, "schema_version": SCHEMA_VERSION, "site": site, "rig": rig, "seq": seq, "log_time_ns": r.time_ns, "sent_ns": sent_ns, "record": r.value})
 }
 
 /// The JSON Schema of a status reply.
@@ -157,8 +158,9 @@ impl FleetState {
         &self.prefix
     }
 
-    /// One results record: the message it makes for the fleet, if any, and the status it updates.
-    pub fn step(&mut self, r: &Record) -> Option<Outgoing> {
+    /// One results record at `now_ns` (Unix): the message it makes for the fleet, if any, and
+    /// the status it updates.
+    pub fn step(&mut self, r: &Record, now_ns: u64) -> Option<Outgoing> {
         let topic = r.topic.as_str();
         if let Some(ch) = topic.strip_prefix("/tracker/") {
             if let Some((_, st)) = self.channels.iter_mut().find(|(n, _)| n == ch) {
@@ -183,7 +185,7 @@ impl FleetState {
             return None;
         };
         self.seq += 1;
-        let payload = envelope(&self.site, &self.rig, self.seq, r).to_string().into_bytes();
+        let payload = envelope(&self.site, &self.rig, self.seq, now_ns, r).to_string().into_bytes();
         Some(Outgoing { key, payload, alert })
     }
 
@@ -218,7 +220,7 @@ pub struct FleetTee {
 impl FleetTee {
     pub fn publish(&self, r: &Record) {
         let mut st = self.state.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-        if let Some(m) = st.step(r) {
+        if let Some(m) = st.step(r, super::unix_ns()) {
             if self.tx.try_send(m).is_err() {
                 st.dropped += 1;
             }
@@ -313,20 +315,20 @@ mod tests {
     #[test]
     fn alerts_and_orders_go_out_in_envelopes_numbered_per_rig() {
         let mut s = FleetState::new("lab", "a", &["x".into(), "y".into()], 0);
-        let a = s.step(&rec("/alerts", json!({"sequence": 1, "kind": "raised"}))).unwrap();
+        let a = s.step(&rec("/alerts", json!({"sequence": 1, "kind": "raised"})), 9).unwrap();
         assert_eq!(a.key, "rotorwatch/lab/a/alert");
         assert!(a.alert);
-        let o = s.step(&rec("/orders/x", json!({"speed_rpm": 2000.0}))).unwrap();
+        let o = s.step(&rec("/orders/x", json!({"speed_rpm": 2000.0})), 9).unwrap();
         assert_eq!((o.key.as_str(), o.alert), ("rotorwatch/lab/a/orders/x", false));
         let e: Value = serde_json::from_slice(&o.payload).unwrap();
         assert_eq!(e["seq"], 2);
         assert_eq!(e["schema"], "rotorwatch.Orders");
         assert_eq!(e["schema_version"], SCHEMA_VERSION);
-        assert_eq!(e["log_time_ns"], 7);
+        assert_eq!((e["log_time_ns"].as_u64(), e["sent_ns"].as_u64()), (Some(7), Some(9)));
         assert_eq!(e["record"], json!({"speed_rpm": 2000.0}), "the record unchanged");
         // Spectra, scalograms and the rest stay home.
-        assert!(s.step(&rec("/spectrum/x", json!({}))).is_none());
-        assert!(s.step(&rec("/windows", json!({"status": "done", "seq": 3}))).is_none());
+        assert!(s.step(&rec("/spectrum/x", json!({})), 9).is_none());
+        assert!(s.step(&rec("/windows", json!({"status": "done", "seq": 3})), 9).is_none());
     }
 
     #[test]
@@ -336,10 +338,10 @@ mod tests {
         assert_eq!(st["state"], "learning");
         assert_eq!(st["channels_not_ok"], json!([]));
         assert_eq!(st["last_window"], Value::Null);
-        s.step(&rec("/tracker/x", json!({"level": "danger", "ok": true, "quality": null})));
-        s.step(&rec("/tracker/y", json!({"level": "normal", "ok": false, "quality": "silent: rms 0 m"})));
-        s.step(&rec("/windows", json!({"status": "done", "seq": 4, "end_s": 20.0, "speed_rpm": 2000.0, "state": "steady"})));
-        s.step(&rec("/windows", json!({"status": "dropped", "seq": null})));
+        s.step(&rec("/tracker/x", json!({"level": "danger", "ok": true, "quality": null})), 9);
+        s.step(&rec("/tracker/y", json!({"level": "normal", "ok": false, "quality": "silent: rms 0 m"})), 9);
+        s.step(&rec("/windows", json!({"status": "done", "seq": 4, "end_s": 20.0, "speed_rpm": 2000.0, "state": "steady"})), 9);
+        s.step(&rec("/windows", json!({"status": "dropped", "seq": null})), 9);
         s.set_baseline(2, Some(2_000_000_000), Some(3_000_000_000));
         let st = s.status(12_000_000_000);
         assert_eq!(st["state"], "danger");

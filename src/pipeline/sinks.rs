@@ -244,6 +244,13 @@ impl ResultsSink {
         t
     }
 
+    /// A source frame for the live view's waveform (nothing without a live view).
+    pub fn live_frame(&mut self, f: &crate::source::Frame) {
+        if let Some(l) = &mut self.live {
+            l.frame(f);
+        }
+    }
+
     fn put(&mut self, r: Record) {
         if let Some(l) = &mut self.live {
             l.publish(&r);
@@ -530,7 +537,9 @@ mod tests {
     #[test]
     fn the_shipped_foxglove_layout_reads_topics_the_live_view_advertises() {
         let layout: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/deploy/foxglove-layout.json")).unwrap()).unwrap();
-        let advertised: Vec<String> = ResultsSink::topics(&["disk2_x".to_string()], true).into_iter().map(|t| t.0).collect();
+        let chans: Vec<crate::source::ChannelInfo> = ["disk2_x", "disk2_y"].map(|n| crate::source::ChannelInfo { name: n.into(), units: "m".into(), location: String::new() }).to_vec();
+        let mut advertised: Vec<String> = ResultsSink::topics(&["disk2_x".to_string()], true).into_iter().map(|t| t.0).collect();
+        advertised.extend(super::super::live_view::WaveformTap::new(&chans, 8192.0, 1024.0).topics().into_iter().map(|t| t.0));
         let mut used = Vec::new();
         for panel in layout["configById"].as_object().unwrap().values() {
             for v in [&panel["topicToRender"], &panel["imageMode"]["imageTopic"], &panel["topicPath"]] {
@@ -538,7 +547,7 @@ mod tests {
             }
             used.extend(panel["paths"].as_array().into_iter().flatten().filter_map(|p| p["value"].as_str()).map(|p| p.split('.').next().unwrap().to_string()));
         }
-        assert!(used.len() >= 6, "{used:?}");
+        assert!(used.len() >= 8, "{used:?}");
         for t in &used {
             assert!(advertised.contains(t), "the layout reads {t}, which the live view does not advertise: {advertised:?}");
         }
