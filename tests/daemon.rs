@@ -1676,6 +1676,19 @@ fn foxglove_live_view_sends_what_results_mcap_records() {
     let _ = std::fs::remove_dir_all(&d);
 }
 
+/// Kills the processes it names if the test fails, so a failed test leaves none running.
+struct ReapOnPanic(Vec<u32>);
+
+impl Drop for ReapOnPanic {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            for p in &self.0 {
+                let _ = Command::new("kill").args(["-KILL", &p.to_string()]).status();
+            }
+        }
+    }
+}
+
 fn free_port() -> u16 {
     std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
 }
@@ -1721,6 +1734,7 @@ fn fleet_follows_two_rigs_in_order_answers_status_and_sees_a_killed_rig_leave() 
     let port = free_port();
     let hist = d.join("historian.mcap");
     let (mut fleet, lines) = fleet_process(&d, "fleet", &["--mode", "router", "--orders", "--listen", &port.to_string(), "--record", hist.to_str().unwrap()]);
+    let mut reap = ReapOnPanic(vec![fleet.id()]);
     assert_eq!(listening_sockets(fleet.id()), vec![format!("tcp 127.0.0.1:{port}")], "the fleet listens only where told");
     let conf = |name: &str, mode: &str, extra: &str| light_config_as(&d, name, "", &format!("[fleet]\nsite = \"lab\"\nzenoh = {{ mode = \"{mode}\", connect = [\"tcp/127.0.0.1:{port}\"]{extra} }}\n"));
     let scenario = |name: &str, seed: u64| {
@@ -1739,6 +1753,7 @@ fn fleet_follows_two_rigs_in_order_answers_status_and_sees_a_killed_rig_leave() 
             (r.clone(), out, c)
         })
         .collect();
+    reap.0.extend(runs.iter().map(|r| r.2.id()));
     for (r, out, mut c) in runs {
         assert!(c.wait().unwrap().success(), "rig {r}: {}", std::fs::read_to_string(d.join(format!("{r}.log"))).unwrap_or_default());
         // The rig's last alerts are sent before its session closes.
@@ -1775,9 +1790,13 @@ fn fleet_follows_two_rigs_in_order_answers_status_and_sees_a_killed_rig_leave() 
             bin().args(args).stdout(Stdio::null()).stderr(Stdio::null()).spawn().unwrap()
         })
         .collect();
+    reap.0.extend(live.iter().map(|c| c.id()));
     for r in [&rc, &rd] {
         wait_fleet(&lines, 30.0, "the rig joining", |l| l["event"] == "joined" && l["rig"] == r.as_str());
         wait_fleet(&lines, 10.0, "its status", |l| l["event"] == "status" && l["status"]["rig"] == r.as_str());
+    }
+    for c in &live {
+        assert_eq!(listening_sockets(c.id()), Vec::<String>::new(), "a rig connecting to the fleet listens nowhere (no TCP listener, no scouting UDP socket)");
     }
     let t_kill = Instant::now();
     assert!(Command::new("kill").args(["-KILL", &live[0].id().to_string()]).status().unwrap().success());
@@ -1836,6 +1855,7 @@ fn fleet_over_tls_delivers_to_a_rig_that_trusts_the_ca_only() {
     let server = d.join("server.json5");
     std::fs::write(&server, format!("{{ transport: {{ link: {{ tls: {{ listen_private_key: \"{0}/server.key\", listen_certificate: \"{0}/server.pem\" }} }} }} }}", d.display())).unwrap();
     let (mut fleet, lines) = fleet_process(&d, "fleet", &["--listen", &format!("tls/127.0.0.1:{port}"), "--zenoh-config", server.to_str().unwrap()]);
+    let _reap = ReapOnPanic(vec![fleet.id()]);
     let run = |name: &str, ca: &Path| {
         let client = d.join(format!("{name}.json5"));
         std::fs::write(&client, format!("{{ transport: {{ link: {{ tls: {{ root_ca_certificate: \"{}\" }} }} }} }}", ca.display())).unwrap();

@@ -31,6 +31,16 @@ fn status_mb(pid: u32, key: &str) -> Option<f64> {
     line.split_whitespace().nth(1)?.parse::<f64>().ok().map(|kb| kb / 1024.0)
 }
 
+/// CPU seconds (user + system) a process has used.
+fn cpu_s(pid: u32) -> Option<f64> {
+    let s = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // Fields after the command name, which is in parentheses and may hold spaces.
+    let f: Vec<&str> = s.rsplit_once(')')?.1.split_whitespace().collect();
+    let ticks = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+    // SAFETY: sysconf has no preconditions.
+    Some(ticks / unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64)
+}
+
 fn wait_for(path: &Path, needle: &str, secs: f64) -> Result<()> {
     let t0 = Instant::now();
     while !std::fs::read_to_string(path).unwrap_or_default().contains(needle) {
@@ -60,6 +70,8 @@ struct Figures {
     /// Historian MCAP bytes per message received, and the envelopes' mean JSON bytes.
     hist_bytes: f64,
     json_bytes: f64,
+    /// The fleet's CPU time per message received, us.
+    cpu_us: f64,
 }
 
 fn one(exe: &Path, dir: &Path, n: usize, secs: f64) -> Result<Figures> {
@@ -107,6 +119,7 @@ fn one(exe: &Path, dir: &Path, n: usize, secs: f64) -> Result<Figures> {
     std::thread::sleep(Duration::from_secs(1));
     peak = peak.max(status_mb(fleet.id(), "VmHWM:").unwrap_or(0.0));
     let rss = status_mb(fleet.id(), "VmRSS:").unwrap_or(0.0);
+    let cpu = cpu_s(fleet.id()).unwrap_or(f64::NAN);
     let _ = Command::new("kill").args(["-TERM", &fleet.id().to_string()]).status();
     fleet.wait()?;
     let (mut want_alerts, mut want_orders) = (0, 0);
@@ -132,7 +145,7 @@ fn one(exe: &Path, dir: &Path, n: usize, secs: f64) -> Result<Figures> {
     }
     let pct = rotorwatch::dsp::stats::percentile;
     let span_s = (last.saturating_sub(first) as f64 * 1e-9).max(1e-9);
-    Ok(Figures { rigs: n, alerts: (alerts, want_alerts), orders: (orders, want_orders), alert_ms: (pct(&alert_ms, 0.5), pct(&alert_ms, 0.95)), msg_ms: (pct(&msg_ms, 0.5), pct(&msg_ms, 0.95)), msgs_per_s: (alerts + orders) as f64 / span_s, rss_mb: (peak, rss), hist_bytes: std::fs::metadata(d.join("historian.mcap"))?.len() as f64 / (alerts + orders).max(1) as f64, json_bytes: json_bytes as f64 / (alerts + orders).max(1) as f64 })
+    Ok(Figures { rigs: n, alerts: (alerts, want_alerts), orders: (orders, want_orders), alert_ms: (pct(&alert_ms, 0.5), pct(&alert_ms, 0.95)), msg_ms: (pct(&msg_ms, 0.5), pct(&msg_ms, 0.95)), msgs_per_s: (alerts + orders) as f64 / span_s, rss_mb: (peak, rss), hist_bytes: std::fs::metadata(d.join("historian.mcap"))?.len() as f64 / (alerts + orders).max(1) as f64, json_bytes: json_bytes as f64 / (alerts + orders).max(1) as f64, cpu_us: cpu * 1e6 / (alerts + orders).max(1) as f64 })
 }
 
 pub fn run(b: FleetBench) -> Result<()> {
@@ -143,12 +156,12 @@ pub fn run(b: FleetBench) -> Result<()> {
     std::fs::create_dir_all(&dir)?;
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     println!("bench fleet: N daemons (twin, cracked at {:.0} s, real time, {:.0} s, 2 channels, 1 s hops, I = 8) -> Zenoh tcp loopback -> one `rotorwatch fleet` (router); {cores} core(s)", b.duration_s / 2.0, b.duration_s);
-    println!("{:>4} {:>15} {:>15} {:>20} {:>20} {:>8} {:>18} {:>16}", "rigs", "alerts got/sent", "orders got/sent", "alert decision->rx", "message sent->rx", "msgs/s", "fleet RSS peak/end", "bytes/msg");
-    println!("{:>4} {:>15} {:>15} {:>20} {:>20} {:>8} {:>18} {:>16}", "", "", "", "p50 / p95 ms", "p50 / p95 ms", "", "MB", "JSON / historian");
+    println!("{:>4} {:>15} {:>15} {:>20} {:>20} {:>8} {:>18} {:>16} {:>13}", "rigs", "alerts got/sent", "orders got/sent", "alert decision->rx", "message sent->rx", "msgs/s", "fleet RSS peak/end", "bytes/msg", "fleet CPU/msg");
+    println!("{:>4} {:>15} {:>15} {:>20} {:>20} {:>8} {:>18} {:>16} {:>13}", "", "", "", "p50 / p95 ms", "p50 / p95 ms", "", "MB", "JSON / historian", "us");
     for &n in &b.rigs {
         let f = one(&exe, &dir, n, b.duration_s)?;
         println!(
-            "{:>4} {:>15} {:>15} {:>20} {:>20} {:>8.1} {:>18} {:>16}",
+            "{:>4} {:>15} {:>15} {:>20} {:>20} {:>8.1} {:>18} {:>16} {:>13.0}",
             f.rigs,
             format!("{}/{}", f.alerts.0, f.alerts.1),
             format!("{}/{}", f.orders.0, f.orders.1),
@@ -156,7 +169,8 @@ pub fn run(b: FleetBench) -> Result<()> {
             format!("{:.2} / {:.2}", f.msg_ms.0, f.msg_ms.1),
             f.msgs_per_s,
             format!("{:.1} / {:.1}", f.rss_mb.0, f.rss_mb.1),
-            format!("{:.0} / {:.0}", f.json_bytes, f.hist_bytes)
+            format!("{:.0} / {:.0}", f.json_bytes, f.hist_bytes),
+            f.cpu_us
         );
     }
     let _ = std::fs::remove_dir_all(&dir);
