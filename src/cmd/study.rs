@@ -39,6 +39,11 @@ pub struct Common {
     /// Ensemble size I (the daemon's default is 100).
     #[arg(value_parser = super::InRange(2usize, 1000), long, default_value_t = 100)]
     pub ensemble: usize,
+    /// Research: decimate each window by this whole factor before CEEMDAN (1, the default, is
+    /// the paper's full-rate method; the daemon always runs it). Failed its validation: see
+    /// docs/benchmarks.md.
+    #[arg(value_parser = super::InRange(1usize, 32), long, default_value_t = 1)]
+    pub decimate: usize,
     #[arg(long)]
     pub json: bool,
 }
@@ -141,14 +146,15 @@ pub fn run(c: StudyCommand) -> Result<()> {
 const SPEEDS: [f64; 3] = [1000.0, 2000.0, 3000.0];
 const WINDOW: usize = 32768;
 
-fn plan(ensemble: usize) -> Result<Arc<CeemdanPlan>> {
+fn plan(c: &Common) -> Result<Arc<CeemdanPlan>> {
     let mut cfg = DaemonConfig::default();
-    cfg.analysis.ensemble = ensemble;
-    Ok(Arc::new(CeemdanPlan::new(WINDOW, cfg.validate("--ensemble")?.ceemdan(1))?))
+    cfg.analysis.ensemble = c.ensemble;
+    anyhow::ensure!(WINDOW % c.decimate == 0, "--decimate {}: must divide the {WINDOW}-sample window", c.decimate);
+    Ok(Arc::new(CeemdanPlan::new(WINDOW / c.decimate, cfg.validate("--ensemble")?.ceemdan(1))?))
 }
 
 /// Runs `jobs` over every core, each with its own analyzer on the shared plan.
-fn parallel<J: Sync, R: Send>(jobs: &[J], plan: &Arc<CeemdanPlan>, ridge: Ridge, f: impl Fn(&J, &mut WindowAnalyzer) -> Result<R> + Sync) -> Result<Vec<R>> {
+fn parallel<J: Sync, R: Send>(jobs: &[J], plan: &Arc<CeemdanPlan>, ridge: Ridge, decimate: usize, f: impl Fn(&J, &mut WindowAnalyzer) -> Result<R> + Sync) -> Result<Vec<R>> {
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(jobs.len().max(1));
     let next = AtomicUsize::new(0);
     let progress = super::Progress::new(jobs.len(), "study job");
@@ -156,7 +162,7 @@ fn parallel<J: Sync, R: Send>(jobs: &[J], plan: &Arc<CeemdanPlan>, ridge: Ridge,
     std::thread::scope(|s| {
         for _ in 0..threads {
             s.spawn(|| {
-                let mut an = WindowAnalyzer::with_plan(plan.clone(), 8192.0, SelectConfig::default(), Morlet::default()).with_ridge(ridge);
+                let mut an = WindowAnalyzer::with_plan(plan.clone(), 8192.0, SelectConfig::default(), Morlet::default()).with_ridge(ridge).with_decimation(decimate);
                 loop {
                     let i = next.fetch_add(1, Ordering::Relaxed);
                     if i >= jobs.len() {
@@ -259,12 +265,12 @@ fn contrast(h: &[f64], c: &[f64]) -> f64 {
 
 fn paper(a: PaperArgs) -> Result<()> {
     let t0 = Instant::now();
-    let plan = plan(a.common.ensemble)?;
+    let plan = plan(&a.common)?;
     let jobs: Vec<(f64, f64, u64)> = SPEEDS.iter().flat_map(|&r| [0.0, 0.4].into_iter().flat_map(move |d| (1..=a.common.seeds).map(move |s| (r, d, s)))).collect();
     // One 4 s window of the vertical displacement at disk 2 per scenario, taken at a time drawn
     // from the seed within one period of the misalignment's slow fluctuation (20 s): repeated
     // measurements of one rig at different moments.
-    let res = parallel(&jobs, &plan, Ridge::Mean, |&(rpm, depth, seed), an| {
+    let res = parallel(&jobs, &plan, Ridge::Mean, a.common.decimate, |&(rpm, depth, seed), an| {
         let mut sc = a.rig.scenario(rpm, depth, seed, 4.0);
         sc.run_in_s = 1.0 + sc.interference.misalignment.fluctuation_period_s * rotorwatch::dsp::rng::Rng::stream(seed, 0x57d).uniform();
         let mut sim = Simulator::new(&sc)?;
@@ -272,7 +278,7 @@ fn paper(a: PaperArgs) -> Result<()> {
         let y = sim.next_samples(WINDOW, 1, &mut marks);
         let speed_hz = rpm / 60.0;
         let w = an.analyze(&y, Speed::Known { hz: speed_hz, source: SpeedSource::Channel }, None)?;
-        let median = cwt_orders(&w.band, 8192.0, speed_hz, 2, an.wavelet, Ridge::Median, an.planner());
+        let median = cwt_orders(&w.band, w.rate_hz, speed_hz, 2, an.wavelet, Ridge::Median, an.planner());
         let centre_ns = (WINDOW as f64 / 8192.0 * 0.5e9).round() as u64;
         let v2 = |o: &[_]| referenced(o, &marks, centre_ns, speed_hz).1;
         Ok([v2(&w.cwt), v2(&w.fft), v2(&median)])
@@ -296,7 +302,7 @@ fn paper(a: PaperArgs) -> Result<()> {
         });
     }
     if a.common.json {
-        let v = serde_json::json!({ "speeds": speeds, "rig": a.rig.json(), "ensemble": a.common.ensemble, "wall_s": t0.elapsed().as_secs_f64() });
+        let v = serde_json::json!({ "speeds": speeds, "rig": a.rig.json(), "ensemble": a.common.ensemble, "decimate": a.common.decimate, "wall_s": t0.elapsed().as_secs_f64() });
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
         println!("paper study ({:?} interference, assembly {}): healthy vs 40 % crack, disk-2 vertical, one 4 s window per seed, {} seeds, I = {}", a.rig.case, a.rig.assembly_seed, a.common.seeds, a.common.ensemble);
@@ -356,7 +362,7 @@ fn track(sc: &Scenario, an: &mut WindowAnalyzer, windows: usize, cfg: &DaemonCon
 
 fn detection(a: DetectionArgs) -> Result<()> {
     let t0 = Instant::now();
-    let plan = plan(a.common.ensemble)?;
+    let plan = plan(&a.common)?;
     let cfg = match &a.config {
         Some(p) => DaemonConfig::load(p)?,
         None => DaemonConfig::default(),
@@ -379,7 +385,7 @@ fn detection(a: DetectionArgs) -> Result<()> {
             }
         }
     }
-    let res = parallel(&jobs, &plan, cfg.analysis.ridge, |&(rpm, depth, seed), an| {
+    let res = parallel(&jobs, &plan, cfg.analysis.ridge, a.common.decimate, |&(rpm, depth, seed), an| {
         let r = if depth == 0.0 {
             let sc = a.rig.scenario(rpm, 0.0, seed, healthy_windows as f64 * 4.0);
             track(&sc, an, healthy_windows, &cfg)
@@ -421,7 +427,7 @@ fn detection(a: DetectionArgs) -> Result<()> {
             "false_alarms_per_hour": alarms as f64 / hours, "depths": depths,
             "smallest_depth_detected_within_10": if smallest.is_nan() { serde_json::Value::Null } else { smallest.into() }}));
     }
-    let v = serde_json::json!({"speeds": out, "tracker": cfg.tracker, "ridge": cfg.analysis.ridge, "rig": a.rig.json(), "seeds": a.common.seeds, "ensemble": a.common.ensemble, "onset_window": onset, "wall_s": t0.elapsed().as_secs_f64()});
+    let v = serde_json::json!({"speeds": out, "tracker": cfg.tracker, "ridge": cfg.analysis.ridge, "rig": a.rig.json(), "seeds": a.common.seeds, "ensemble": a.common.ensemble, "decimate": a.common.decimate, "onset_window": onset, "wall_s": t0.elapsed().as_secs_f64()});
     if a.common.json {
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {

@@ -77,10 +77,17 @@ impl Resampler {
     /// Resample a whole signal. Output sample j is at input time j * in/out; samples outside the
     /// input count as zero (the first and last `half_width` outputs feel the edges).
     pub fn process(&self, x: &[f64]) -> Vec<f64> {
+        let mut out = Vec::new();
+        self.process_into(x, &mut out);
+        out
+    }
+
+    /// [`Resampler::process`] into `out` (its allocation reused).
+    pub fn process_into(&self, x: &[f64], out: &mut Vec<f64>) {
         let n_out = ((x.len() as f64) / self.ratio).floor() as usize;
         let hw = self.half_width as isize;
-        (0..n_out)
-            .map(|j| {
+        out.clear();
+        out.extend((0..n_out).map(|j| {
                 let t = j as f64 * self.ratio;
                 let c = t.floor() as isize;
                 let mut acc = 0.0;
@@ -88,8 +95,7 @@ impl Resampler {
                     acc += x[i as usize] * self.kernel(t - i as f64);
                 }
                 acc
-            })
-            .collect()
+            }));
     }
 }
 
