@@ -208,14 +208,39 @@ fn cwt(c: CwtBench) -> Result<()> {
         let med_ms = median(&mut times) * 1e3;
         rows.push(json!({"pad": name, "fft_len": plan.fft_len(), "plan_ms": plan_ms, "median_ms": med_ms, "ratio_to_ifft_floor": med_ms / floor_ms, "times_ms": times.iter().map(|t| t * 1e3).collect::<Vec<_>>()}));
     }
+    // The daemon's per-window CWT work besides the ridges, at 2000 rpm (48 rows 8.3-200 Hz):
+    // the raw and rotor-band spectra and the 48 x 256 scalogram thumbnail, as it was (three
+    // passes and a [48, n] matrix) and as it is (two passes, the band's in one).
+    let grid = frequency_grid(8.33, 200.0, 48, true);
+    let plan = CwtPlan::<f32>::new(c.len, spec.rate_hz, &grid, Morlet::default(), Padding::Reflect, &mut planner)?;
+    let mut s = CwtScratch::default();
+    let (mut three, mut two) = (Vec::new(), Vec::new());
+    let (mut means, mut thumb) = (Vec::new(), Vec::new());
+    for w in &windows {
+        let t = Instant::now();
+        let raw = plan.row_mean_abs(w, &mut s);
+        let band = plan.row_mean_abs(w, &mut s);
+        let mut m = vec![0.0f32; grid.len() * c.len];
+        plan.magnitudes(w, &mut m, &mut s);
+        let th = rotorwatch::plot::downsample_rows(&m, grid.len(), c.len, 256);
+        three.push(t.elapsed().as_secs_f64());
+        std::hint::black_box((raw, band, th));
+        let t = Instant::now();
+        let raw = plan.row_mean_abs(w, &mut s);
+        plan.mean_abs_and_thumbnail(w, 256, &mut means, &mut thumb, &mut s);
+        two.push(t.elapsed().as_secs_f64());
+        std::hint::black_box((raw, &means, &thumb));
+    }
+    let (three_ms, two_ms) = (median(&mut three) * 1e3, median(&mut two) * 1e3);
     if c.json {
-        println!("{}", serde_json::to_string_pretty(&json!({"bench": "cwt", "len": c.len, "nfreq": c.nfreq, "fmin_hz": c.fmin, "fmax_hz": c.fmax, "wavelet": "cmor8.0-1.0", "threads": 1, "ifft_floor_ms": floor_ms, "results": rows}))?);
+        println!("{}", serde_json::to_string_pretty(&json!({"bench": "cwt", "len": c.len, "nfreq": c.nfreq, "fmin_hz": c.fmin, "fmax_hz": c.fmax, "wavelet": "cmor8.0-1.0", "threads": 1, "ifft_floor_ms": floor_ms, "results": rows, "daemon_spectra_ms": {"three_passes": three_ms, "two_passes": two_ms}}))?);
     } else {
         println!("CWT bench: {} samples, {} log-spaced rows {}-{} Hz, cmor8.0-1.0, f32, one thread, {} distinct windows, plan built once", c.len, c.nfreq, c.fmin, c.fmax, windows.len());
         println!("floor: {} inverse FFTs of {} f32 samples: {floor_ms:.1} ms (median)", c.nfreq, c.len);
         for r in &rows {
             println!("pad {:<8} FFT length {:>6}: median {:>6.1} ms per window ({:.2}x the floor), plan {:.1} ms", r["pad"].as_str().unwrap(), r["fft_len"], r["median_ms"].as_f64().unwrap(), r["ratio_to_ifft_floor"].as_f64().unwrap(), r["plan_ms"].as_f64().unwrap());
         }
+        println!("daemon spectra and thumbnail per channel-window (48 rows): three passes and a [48, n] matrix {three_ms:.1} ms, two passes {two_ms:.1} ms ({:.2}x)", three_ms / two_ms);
     }
     Ok(())
 }

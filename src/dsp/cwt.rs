@@ -378,6 +378,29 @@ impl<T: FftNum + Float> CwtPlan<T> {
         means
     }
 
+    /// In one pass over the rows: [`CwtPlan::row_mean_abs`] into `means` and the largest |W|
+    /// of each of `cols` column blocks into `thumb` (row-major `[freqs, cols]`, what
+    /// `plot::downsample_rows` makes of [`CwtPlan::magnitudes`]), without the `[freqs, n]`
+    /// matrix. The daemon's rotor-band spectrum and scalogram thumbnail.
+    pub fn mean_abs_and_thumbnail(&self, x: &[f64], cols: usize, means: &mut Vec<f64>, thumb: &mut Vec<T>, scratch: &mut CwtScratch<T>) {
+        let (n, cols) = (self.n, cols.min(self.n).max(1));
+        means.clear();
+        means.resize(self.freqs.len(), f64::NAN);
+        thumb.clear();
+        thumb.resize(self.freqs.len() * cols, T::zero());
+        self.transform(x, scratch, |k, row| {
+            let r = self.valid_range(k);
+            if !r.is_empty() {
+                let len = r.len() as f64;
+                means[k] = row[r].iter().map(|c| (c.re * c.re + c.im * c.im).sqrt().to_f64().unwrap()).sum::<f64>() / len;
+            }
+            for c in 0..cols {
+                let (a, b) = (c * n / cols, ((c + 1) * n / cols).max(c * n / cols + 1));
+                thumb[k * cols + c] = row[a..b].iter().fold(T::zero(), |m, z| m.max((z.re * z.re + z.im * z.im).sqrt()));
+            }
+        });
+    }
+
     fn forward(&self, g: &Group<T>, x: &[f64], s: &mut CwtScratch<T>) {
         let (n, pad, nf) = (self.n, g.pad, g.n_fft);
         s.spectrum.clear();
@@ -481,6 +504,26 @@ mod tests {
 
     fn sine(n: usize, fs: f64, f: f64, amp: f64, phase: f64) -> Vec<f64> {
         (0..n).map(|i| amp * (TAU * f * i as f64 / fs + phase).sin()).collect()
+    }
+
+    #[test]
+    fn one_pass_means_and_thumbnail_equal_the_two_full_passes() {
+        let (n, fs) = (8192, 8192.0);
+        let x: Vec<f64> = sine(n, fs, 33.3, 1.0, 0.2).iter().zip(sine(n, fs, 66.6, 0.3, 1.0)).map(|(a, b)| a + b).collect();
+        let freqs = frequency_grid(8.0, 200.0, 48, true);
+        let plan = CwtPlan::<f32>::new(n, fs, &freqs, Morlet::default(), Padding::Reflect, &mut FftPlanner::new()).unwrap();
+        let mut s = CwtScratch::default();
+        let want_means = plan.row_mean_abs(&x, &mut s);
+        let mut m = vec![0.0f32; freqs.len() * n];
+        plan.magnitudes(&x, &mut m, &mut s);
+        for cols in [256, 1000, n + 5] {
+            let want_thumb = crate::plot::downsample_rows(&m, freqs.len(), n, cols);
+            let (mut means, mut thumb) = (Vec::new(), Vec::new());
+            plan.mean_abs_and_thumbnail(&x, cols, &mut means, &mut thumb, &mut s);
+            assert_eq!(thumb, want_thumb, "{cols} columns");
+            assert_eq!(means.len(), want_means.len());
+            assert!(means.iter().zip(&want_means).all(|(a, b)| a == b || (a.is_nan() && b.is_nan())));
+        }
     }
 
     #[test]

@@ -214,11 +214,12 @@ impl Analyzer {
         let (mut raw, mut band, mut scal) = (vec![], vec![], vec![]);
         if let Some(plan) = &self.spectra {
             raw = plan.row_mean_abs(x, &mut self.scratch);
-            band = plan.row_mean_abs(&a.band, &mut self.scratch);
             if self.scalograms {
-                let mut m = vec![0.0f32; SCALOGRAM_ROWS * x.len()];
-                plan.magnitudes(&a.band, &mut m, &mut self.scratch);
-                scal = crate::plot::downsample_rows(&m, SCALOGRAM_ROWS, x.len(), SCALOGRAM_COLS);
+                // One pass over the band's rows gives its spectrum and the thumbnail: no
+                // [rows, n] matrix (6.3 MB a channel-window) and a third fewer inverse FFTs.
+                plan.mean_abs_and_thumbnail(&a.band, SCALOGRAM_COLS, &mut band, &mut scal, &mut self.scratch);
+            } else {
+                band = plan.row_mean_abs(&a.band, &mut self.scratch);
             }
         }
         let mut obs = observation(at, &a);
