@@ -67,6 +67,61 @@ impl Csr {
     }
 }
 
+/// `y = a x`, row-blocked: eight rows' sums stay in registers over all columns (nalgebra's
+/// gemv reloads and stores `y` for every column). Each row is summed in column order as
+/// nalgebra does, so the result is the same to the bit.
+fn gemv_blocked(a: &DMatrix<f64>, x: &DVector<f64>, y: &mut DVector<f64>) {
+    const B: usize = 8;
+    let (n, m) = (a.nrows(), a.ncols());
+    let (data, x) = (a.as_slice(), x.as_slice());
+    let y = y.as_mut_slice();
+    let mut i = 0;
+    while i + B <= n {
+        let mut acc = [0.0f64; B];
+        for (j, &xj) in x.iter().enumerate().take(m) {
+            let col = &data[j * n + i..j * n + i + B];
+            for k in 0..B {
+                acc[k] += col[k] * xj;
+            }
+        }
+        y[i..i + B].copy_from_slice(&acc);
+        i += B;
+    }
+    for r in i..n {
+        let mut acc = 0.0;
+        for (j, &xj) in x.iter().enumerate().take(m) {
+            acc += data[j * n + r] * xj;
+        }
+        y[r] = acc;
+    }
+}
+
+/// `y -= z w` for the 12 crack columns, row-blocked like [`gemv_blocked`]; each row takes the
+/// columns in order, as twelve `axpy`s would, so the result is the same to the bit.
+fn subtract_columns(z: &DMatrix<f64>, w: &Vec12, y: &mut DVector<f64>) {
+    const B: usize = 8;
+    let n = z.nrows();
+    let (data, y) = (z.as_slice(), y.as_mut_slice());
+    let neg: [f64; 12] = std::array::from_fn(|j| -w[j]);
+    let mut i = 0;
+    while i + B <= n {
+        let mut acc: [f64; B] = y[i..i + B].try_into().expect("eight rows");
+        for (j, &c) in neg.iter().enumerate() {
+            let col = &data[j * n + i..j * n + i + B];
+            for k in 0..B {
+                acc[k] += c * col[k];
+            }
+        }
+        y[i..i + B].copy_from_slice(&acc);
+        i += B;
+    }
+    for r in i..n {
+        for (j, &c) in neg.iter().enumerate() {
+            y[r] += c * data[j * n + r];
+        }
+    }
+}
+
 /// One integration step's breathing state, for tests and the orbit figure.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct CrackState {
@@ -432,7 +487,7 @@ impl Simulator {
         self.tmp2.axpy(c[5], &self.a, 1.0);
         self.damping_csr.mul_add(&self.tmp2, &mut r);
         let mut y = std::mem::take(&mut self.scratch_y);
-        y.gemv(1.0, &self.ainv, &r, 0.0);
+        gemv_blocked(&self.ainv, &r, &mut y);
         // Breathing state from the current displacement, at the new shaft angle.
         self.theta = theta1;
         let q_prev = std::mem::take(&mut self.q);
@@ -443,9 +498,7 @@ impl Simulator {
             let yc = Vec12::from_fn(|i, _| y[self.crack_dofs[i]]);
             let m = SMatrix::<f64, 12, 12>::identity() + b * self.s;
             if let Some(w) = m.lu().solve(&(b * yc)) {
-                for j in 0..12 {
-                    y.axpy(-w[j], &self.z.column(j), 1.0);
-                }
+                subtract_columns(&self.z, &w, &mut y);
             }
         }
         // a' = a0 (q' - q) - a2 v - a3 a ; v' = v + a6 a + a7 a'
@@ -580,5 +633,34 @@ impl SampleSource for Simulator {
         let t_mid = t_start + 0.5 * n as f64 / self.sc.rate_hz;
         out.speed_rpm = self.sc.rpm_at(t_mid);
         Ok(true)
+    }
+}
+
+#[cfg(test)]
+mod gemv_tests {
+    use super::*;
+
+    #[test]
+    fn the_blocked_gemv_is_nalgebras_to_the_bit() {
+        let mut rng = crate::dsp::rng::Rng::new(5);
+        for n in [1usize, 7, 8, 13, 84, 90] {
+            let a = DMatrix::from_fn(n, n, |_, _| rng.gaussian() * 10f64.powi((rng.uniform() * 12.0) as i32 - 6));
+            let x = DVector::from_fn(n, |_, _| rng.gaussian());
+            let mut want = DVector::zeros(n);
+            want.gemv(1.0, &a, &x, 0.0);
+            let mut got = DVector::from_element(n, f64::NAN);
+            gemv_blocked(&a, &x, &mut got);
+            assert_eq!(got, want, "n = {n}");
+            if n >= 12 {
+                let z = DMatrix::from_fn(n, 12, |_, _| rng.gaussian());
+                let w = Vec12::from_fn(|_, _| rng.gaussian());
+                let (mut y1, mut y2) = (x.clone(), x.clone());
+                for j in 0..12 {
+                    y1.axpy(-w[j], &z.column(j), 1.0);
+                }
+                subtract_columns(&z, &w, &mut y2);
+                assert_eq!(y2, y1, "n = {n}: the Woodbury update");
+            }
+        }
     }
 }
