@@ -1,7 +1,8 @@
 //! `rotorwatch fleet`: many rigs' alerts and states in one place, over Zenoh.
 //!
 //! Subscribes to `--key` (default `rotorwatch/**`: every site and rig), follows the rigs'
-//! liveliness tokens, asks their `status` queryables when they appear and every `--table-s`,
+//! liveliness tokens, asks their `status` queryables when they appear, after each of their
+//! alerts and every `--table-s`,
 //! and prints one line per alert and a table of rig states (`--json`: one JSON object per
 //! line for machines). `--record FILE.mcap` is a fleet historian: every alert, orders and
 //! status record received, under `/<site>/<rig>/...` with results.mcap's schemas.
@@ -331,6 +332,8 @@ async fn run_async(a: FleetArgs) -> Result<()> {
                             writeln!(out, "{} {site}/{rig} {} {} {}: {}", rotorwatch::recording::index::utc_text(now), r["channel"].as_str().unwrap_or("?"), r["level"].as_str().unwrap_or("?").to_uppercase(), r["kind"].as_str().unwrap_or("?"), r["message"].as_str().unwrap_or(""))?;
                         }
                         record(&mut historian, envelope["schema"].as_str().unwrap_or(""), format!("/{site}/{rig}/alerts"), envelope["log_time_ns"].as_u64().unwrap_or(now), r);
+                        // The rig's state changed: its row follows now, not at the next tick.
+                        tokio::spawn(ask_status(session.clone(), format!("{}/status", fleet::prefix(&site, &rig)), status_tx.clone()));
                     }
                     Ok(Received::Orders { site, rig, channel, envelope }) => {
                         if a.orders {
