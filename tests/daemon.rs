@@ -1511,7 +1511,7 @@ fn listening_sockets(pid: u32) -> Vec<String> {
 fn modbus_plant_outputs_follow_a_cracked_run_and_the_reset_coil_resets() {
     use tokio_modbus::client::{Reader, Writer};
     let d = dir("modbus");
-    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let port = free_port();
     let cfg = d.join("c.toml");
     // Full analysis on one worker: about 1.3 s a window, so the reset is seen before M of N
     // fresh windows re-raise it.
@@ -1582,7 +1582,7 @@ fn foxglove_live_view_sends_what_results_mcap_records() {
     use futures_util::{SinkExt, StreamExt};
     use tokio_tungstenite::tungstenite::{client::IntoClientRequest, Message};
     let d = dir("foxglove");
-    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let port = free_port();
     let cfg = light_config(&d, &format!("[live]\nfoxglove_ws = \"{port}\"\n[recording]\nraw = \"always\"\n"));
     let sc = d.join("short.toml");
     std::fs::write(&sc, "name = \"short\"\nseed = 9\nduration_s = 16.0\n[speed]\nrpm = 2000.0\n").unwrap();

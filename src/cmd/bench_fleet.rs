@@ -13,6 +13,8 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
+
+use super::bench_pipeline::status_mb;
 use clap::Args;
 
 #[derive(Args, Debug)]
@@ -25,11 +27,6 @@ pub struct FleetBench {
     pub duration_s: f64,
 }
 
-fn status_mb(pid: u32, key: &str) -> Option<f64> {
-    let s = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
-    let line = s.lines().find(|l| l.starts_with(key))?;
-    line.split_whitespace().nth(1)?.parse::<f64>().ok().map(|kb| kb / 1024.0)
-}
 
 /// CPU seconds (user + system) a process has used.
 fn cpu_s(pid: u32) -> Option<f64> {

@@ -67,9 +67,10 @@ fn recording(path: &Path, channels: usize, secs: f64) -> Result<()> {
     Ok(())
 }
 
-fn vm_hwm_mb(pid: u32) -> Option<f64> {
+/// A `/proc/<pid>/status` memory line (`VmHWM:`, `VmRSS:`), MB.
+pub fn status_mb(pid: u32, key: &str) -> Option<f64> {
     let s = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
-    let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let line = s.lines().find(|l| l.starts_with(key))?;
     line.split_whitespace().nth(1)?.parse::<f64>().ok().map(|kb| kb / 1024.0)
 }
 
@@ -115,7 +116,7 @@ pub fn run(b: PipelineBench) -> Result<()> {
     // Poll the daemon's peak RSS; stop it a few seconds after the feeder is done (its last
     // windows drain on SIGTERM).
     while daemon.try_wait()?.is_none() {
-        if let Some(m) = vm_hwm_mb(daemon.id()) {
+        if let Some(m) = status_mb(daemon.id(), "VmHWM:") {
             peak = peak.max(m);
         }
         if fed_at.is_none() && feed.try_wait()?.is_some() {
