@@ -272,6 +272,10 @@ pub struct AnalysisSection {
     /// 197 MB for I = 100); IMFs before the cap are the same as without it.
     pub max_imfs: usize,
     pub seed: u64,
+    /// Ensemble members in antithetic noise pairs (+w, -w), half the realisations stored; the
+    /// ensemble must be even. Off by default (the paper's independent members); see README
+    /// "Antithetic noise pairs" for what it was validated on and the trade.
+    pub antithetic: bool,
     /// How the CWT ridge of each order is read over the window: "mean" (for a steady line the
     /// same as the FFT) or "median" (robust to impacts and bursts that cover under half the
     /// window; see `rotorwatch study paper --case impacts`).
@@ -347,7 +351,7 @@ impl Default for WindowSection {
 
 impl Default for AnalysisSection {
     fn default() -> Self {
-        Self { method: "iceemdan".into(), ensemble: 100, noise: 0.2, stop: "sd:0.1".into(), max_sifts: 50, max_imfs: 10, seed: 1, ridge: Ridge::Mean, scalograms: true, integrate: Integrate::None, integrate_highpass_hz: 5.0 }
+        Self { method: "iceemdan".into(), ensemble: 100, noise: 0.2, stop: "sd:0.1".into(), max_sifts: 50, max_imfs: 10, seed: 1, antithetic: false, ridge: Ridge::Mean, scalograms: true, integrate: Integrate::None, integrate_highpass_hz: 5.0 }
     }
 }
 
@@ -509,7 +513,11 @@ impl DaemonConfig {
             sift: SiftConfig { stop, max_sifts: a.max_sifts, ..Default::default() },
             max_imfs: (a.max_imfs > 0).then_some(a.max_imfs),
             threads: 1,
+            antithetic: a.antithetic,
         };
+        if a.antithetic && a.ensemble % 2 != 0 {
+            return Err(("analysis.antithetic".into(), "true".into(), format!("needs an even analysis.ensemble, got {}", a.ensemble)));
+        }
         c.validate().map_err(|e| ("analysis".to_string(), format!("ensemble {} noise {}", a.ensemble, a.noise), e.to_string()))?;
         Ok(c)
     }

@@ -62,3 +62,33 @@ fn detection_study_finds_a_40pct_crack_and_counts_false_alarms() {
         assert_eq!(d["alarm_before_onset"], 0, "{s}");
     }
 }
+
+#[test]
+fn detection_study_pools_assemblies_into_a_pod_table_with_exact_intervals_and_a_figure() {
+    let dir = std::env::temp_dir().join(format!("rw-pod-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let fig = dir.join("pod.png");
+    let f = fig.to_str().unwrap();
+    let args = ["study", "detection", "--seeds", "1", "--depths", "0.4", "--assemblies", "1,2", "--healthy-minutes", "0.8", "--after-windows", "4", "--ensemble", "10", "--json", "--figure", f];
+    let v = rw(&args);
+    assert_eq!(v["assemblies"].as_array().unwrap().len(), 2);
+    let p = &v["pod"]["depths"][0];
+    // 3 speeds x 2 assemblies, one seed each.
+    assert_eq!(p["runs"], 6, "{p}");
+    let (pod, lo, hi) = (p["pod"].as_f64().unwrap(), p["ci95"][0].as_f64().unwrap(), p["ci95"][1].as_f64().unwrap());
+    assert!(lo <= pod && pod <= hi && hi <= 1.0, "{p}");
+    // A 40 % crack is found on both assemblies at every speed.
+    assert_eq!(pod, 1.0, "{p}");
+    let (alarms, hours) = (v["pod"]["false_alarms"].as_u64().unwrap(), v["pod"]["healthy_hours"].as_f64().unwrap());
+    // One healthy run per speed and assembly, 0.8 min = 12 windows of 4 s.
+    assert!((hours - 6.0 * 12.0 * 4.0 / 3600.0).abs() < 1e-9, "{hours}");
+    if alarms == 0 {
+        assert!((v["pod"]["false_alarms_per_hour_upper95"].as_f64().unwrap() * hours - 2.9957).abs() < 1e-3);
+    }
+    assert_eq!(&std::fs::read(&fig).unwrap()[1..4], b"PNG");
+    // The figure is never written over a file that exists.
+    let o = Command::new(env!("CARGO_BIN_EXE_rotorwatch")).args(args).output().unwrap();
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("exists"));
+    std::fs::remove_dir_all(&dir).unwrap();
+}

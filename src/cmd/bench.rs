@@ -138,6 +138,9 @@ pub struct CeemdanBench {
     pub len: usize,
     #[arg(value_parser = super::InRange(1u32, 10_000), long, default_value_t = 50)]
     pub max_sifts: u32,
+    /// Members in antithetic noise pairs (half the realisations; the ensemble must be even).
+    #[arg(long)]
+    pub antithetic: bool,
     /// iceemdan or ceemdan.
     #[arg(long, default_value = "iceemdan", value_parser = ["iceemdan", "ceemdan"])]
     pub method: String,
@@ -311,8 +314,13 @@ fn ceemdan(c: CeemdanBench) -> Result<()> {
     let mut rows = Vec::new();
     if !c.json {
         println!(
-            "CEEMDAN bench: {:?}, {} samples, I = {}, eps0 = {}, {} distinct windows, plan built once per rule",
-            formulation, c.len, c.ensemble, c.noise, windows.len()
+            "CEEMDAN bench: {:?}, {} samples, I = {}{}, eps0 = {}, {} distinct windows, plan built once per rule",
+            formulation,
+            c.len,
+            c.ensemble,
+            if c.antithetic { " in antithetic pairs" } else { "" },
+            c.noise,
+            windows.len()
         );
         println!("{:<14} {:>7} {:>10} {:>10} {:>8} {:>12} {:>9} {:>9} {:>9}", "rule", "threads", "plan s", "median s", "RT x", "envelopes", "RSS MB", "1X err%", "2X err%");
     }
@@ -326,6 +334,7 @@ fn ceemdan(c: CeemdanBench) -> Result<()> {
             sift: SiftConfig { stop: rule, max_sifts: c.max_sifts, ..Default::default() },
             max_imfs: None,
             threads: max_threads,
+            antithetic: c.antithetic,
         };
         let t0 = Instant::now();
         let mut plan = CeemdanPlan::new(c.len, cfg)?;

@@ -26,6 +26,9 @@ pub struct PipelineBench {
     /// Ensemble size I.
     #[arg(value_parser = super::InRange(2usize, 1000), long, default_value_t = 100)]
     pub ensemble: usize,
+    /// The daemon's members in antithetic noise pairs (`analysis.antithetic`).
+    #[arg(long)]
+    pub antithetic: bool,
 }
 
 /// `channels` displacement channels at 2000 rpm: disk-2 x and y of twin runs with seeds 11, 12, ...
@@ -97,11 +100,11 @@ pub fn run(b: PipelineBench) -> Result<()> {
     let rec = dir.join("channels.mcap");
     recording(&rec, b.channels, secs)?;
     let config = dir.join("bench_config.toml");
-    std::fs::write(&config, format!("[recording]\nraw = \"off\"\n[source]\nkind = \"live\"\nlive_timeout_s = 30.0\n[analysis]\nensemble = {}\nscalograms = true\n", b.ensemble))?;
+    std::fs::write(&config, format!("[recording]\nraw = \"off\"\n[source]\nkind = \"live\"\nlive_timeout_s = 30.0\n[analysis]\nensemble = {}\nantithetic = {}\nscalograms = true\n", b.ensemble, b.antithetic))?;
     let exe = std::env::current_exe()?;
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let rig = format!("bench{}", std::process::id() % 100000);
-    println!("bench pipeline: {} channels in one daemon, live frames at real time from `rotorwatch feed`, 4 s windows every 4 s, I = {}, stop sd:0.1, {cores} worker(s) on {cores} core(s), {} windows", b.channels, b.ensemble, b.windows + 1);
+    println!("bench pipeline: {} channels in one daemon, live frames at real time from `rotorwatch feed`, 4 s windows every 4 s, I = {}{}, stop sd:0.1, {cores} worker(s) on {cores} core(s), {} windows", b.channels, b.ensemble, if b.antithetic { " in antithetic pairs" } else { "" }, b.windows + 1);
     let t0 = Instant::now();
     let out = dir.join("run");
     let mut daemon = Command::new(&exe)

@@ -296,6 +296,7 @@ impl DecompositionOpts {
             sift: self.sift(),
             max_imfs: self.max_imfs,
             threads: self.threads(),
+            antithetic: false,
         })
     }
 

@@ -44,6 +44,13 @@ pub struct Common {
     /// docs/benchmarks.md.
     #[arg(value_parser = super::InRange(1usize, 32), long, default_value_t = 1)]
     pub decimate: usize,
+    /// Members in antithetic noise pairs (`analysis.antithetic`; the ensemble must be even).
+    #[arg(long)]
+    pub antithetic: bool,
+    /// Seed of the CEEMDAN noise (`analysis.seed`, the daemon's default 1): another seed shows
+    /// how far the method's own noise moves a reading.
+    #[arg(value_parser = super::InRange(0u64, u64::MAX), long, default_value_t = 1)]
+    pub noise_seed: u64,
     #[arg(long)]
     pub json: bool,
 }
@@ -84,11 +91,16 @@ impl RigArgs {
 
     /// A scenario on this rig.
     fn scenario(&self, rpm: f64, depth: f64, seed: u64, secs: f64) -> Scenario {
+        self.scenario_on(self.assembly_seed, rpm, depth, seed, secs)
+    }
+
+    /// A scenario on this rig built as assembly `assembly`.
+    fn scenario_on(&self, assembly: u64, rpm: f64, depth: f64, seed: u64, secs: f64) -> Scenario {
         let mut sc = Scenario::default();
         if let Some(i) = self.impacts() {
             sc.interference.impacts = i;
         }
-        sc.interference.misalignment.assembly_seed = self.assembly_seed;
+        sc.interference.misalignment.assembly_seed = assembly;
         sc.interference.bearing_defect.enabled = !self.no_bearing_defect;
         sc.speed.rpm = rpm;
         sc.crack.depth_ratio = depth;
@@ -134,6 +146,14 @@ pub struct DetectionArgs {
     /// daemon's defaults).
     #[arg(long)]
     pub config: Option<std::path::PathBuf>,
+    /// Rig assemblies to run every case on (default: --assembly-seed alone); the probability of
+    /// detection is pooled over them and the speeds, and given per assembly.
+    #[arg(value_parser = super::InRange(0u64, u64::MAX), long, value_delimiter = ',')]
+    pub assemblies: Vec<u64>,
+    /// Write the probability-of-detection figure (detected within 10 windows against depth, per
+    /// speed and pooled, with 95 % Clopper-Pearson intervals) to this PNG.
+    #[arg(long)]
+    pub figure: Option<std::path::PathBuf>,
 }
 
 pub fn run(c: StudyCommand) -> Result<()> {
@@ -149,6 +169,8 @@ const WINDOW: usize = 32768;
 fn plan(c: &Common) -> Result<Arc<CeemdanPlan>> {
     let mut cfg = DaemonConfig::default();
     cfg.analysis.ensemble = c.ensemble;
+    cfg.analysis.antithetic = c.antithetic;
+    cfg.analysis.seed = c.noise_seed;
     anyhow::ensure!(WINDOW % c.decimate == 0, "--decimate {}: must divide the {WINDOW}-sample window", c.decimate);
     Ok(Arc::new(CeemdanPlan::new(WINDOW / c.decimate, cfg.validate("--ensemble")?.ceemdan(1))?))
 }
@@ -302,7 +324,9 @@ fn paper(a: PaperArgs) -> Result<()> {
         });
     }
     if a.common.json {
-        let v = serde_json::json!({ "speeds": speeds, "rig": a.rig.json(), "ensemble": a.common.ensemble, "decimate": a.common.decimate, "wall_s": t0.elapsed().as_secs_f64() });
+        // Every window's 2X, so two analyses of the same scenarios can be compared window by window.
+        let windows: Vec<_> = jobs.iter().zip(&res).map(|(&(rpm, depth, seed), r)| serde_json::json!({ "rpm": rpm, "depth": depth, "seed": seed, "cwt_2x_um": r[0].norm() * 1e6, "fft_2x_um": r[1].norm() * 1e6, "cwt_median_2x_um": r[2].norm() * 1e6 })).collect();
+        let v = serde_json::json!({ "speeds": speeds, "windows": windows, "rig": a.rig.json(), "ensemble": a.common.ensemble, "antithetic": a.common.antithetic, "noise_seed": a.common.noise_seed, "decimate": a.common.decimate, "wall_s": t0.elapsed().as_secs_f64() });
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
         println!("paper study ({:?} interference, assembly {}): healthy vs 40 % crack, disk-2 vertical, one 4 s window per seed, {} seeds, I = {}", a.rig.case, a.rig.assembly_seed, a.common.seeds, a.common.ensemble);
@@ -362,6 +386,10 @@ fn track(sc: &Scenario, an: &mut WindowAnalyzer, windows: usize, cfg: &DaemonCon
 
 fn detection(a: DetectionArgs) -> Result<()> {
     let t0 = Instant::now();
+    // Checked before hours of work: a file rotorwatch did not create is never overwritten.
+    if let Some(p) = a.figure.as_ref().filter(|p| p.exists()) {
+        anyhow::bail!("--figure {}: exists; give a new path", p.display());
+    }
     let plan = plan(&a.common)?;
     let cfg = match &a.config {
         Some(p) => DaemonConfig::load(p)?,
@@ -370,64 +398,53 @@ fn detection(a: DetectionArgs) -> Result<()> {
     let onset = 12usize; // windows: 8 learn the baseline, 4 more healthy
     let crack_windows = onset + a.after_windows;
     let healthy_windows = ((a.healthy_minutes * 60.0) / 4.0).round().max(1.0) as usize;
-    // Job: (rpm, depth (0 = healthy), seed).
+    let assemblies = if a.assemblies.is_empty() { vec![a.rig.assembly_seed] } else { a.assemblies.clone() };
+    // Job: (rpm, depth (0 = healthy), seed, assembly).
     // Seed-major order, so that a suite stopped early has covered every speed alike.
     let mut jobs = Vec::new();
     for s in 1..=a.healthy_seeds.unwrap_or(a.common.seeds) {
-        for &rpm in &SPEEDS {
-            jobs.push((rpm, 0.0, 1000 + a.seed_offset + s));
-        }
-    }
-    for s in 1..=a.common.seeds {
-        for &rpm in &SPEEDS {
-            for &d in &a.depths {
-                jobs.push((rpm, d, a.seed_offset + s));
+        for &asm in &assemblies {
+            for &rpm in &SPEEDS {
+                jobs.push((rpm, 0.0, 1000 + a.seed_offset + s, asm));
             }
         }
     }
-    let res = parallel(&jobs, &plan, cfg.analysis.ridge, a.common.decimate, |&(rpm, depth, seed), an| {
+    for s in 1..=a.common.seeds {
+        for &asm in &assemblies {
+            for &rpm in &SPEEDS {
+                for &d in &a.depths {
+                    jobs.push((rpm, d, a.seed_offset + s, asm));
+                }
+            }
+        }
+    }
+    let res = parallel(&jobs, &plan, cfg.analysis.ridge, a.common.decimate, |&(rpm, depth, seed, asm), an| {
         let r = if depth == 0.0 {
-            let sc = a.rig.scenario(rpm, 0.0, seed, healthy_windows as f64 * 4.0);
+            let sc = a.rig.scenario_on(asm, rpm, 0.0, seed, healthy_windows as f64 * 4.0);
             track(&sc, an, healthy_windows, &cfg)
         } else {
-            let mut sc = a.rig.scenario(rpm, 0.0, seed, crack_windows as f64 * 4.0);
+            let mut sc = a.rig.scenario_on(asm, rpm, 0.0, seed, crack_windows as f64 * 4.0);
             let t = onset as f64 * 4.0;
             sc.crack.growth = vec![[t, 0.0], [t + 0.01, depth]];
             track(&sc, an, crack_windows, &cfg)
         };
         // One line per finished run, so a long suite shows progress and partial results.
         if let Ok((first, raised)) = &r {
-            tracing::info!(rpm, depth, seed, first_raised_window = ?first, raised, "run done");
+            tracing::info!(rpm, depth, seed, assembly = asm, first_raised_window = ?first, raised, "run done");
         }
         r
     })?;
-    let mut out = Vec::new();
-    for &rpm in &SPEEDS {
-        let healthy: Vec<_> = jobs.iter().zip(&res).filter(|(j, _)| j.0 == rpm && j.1 == 0.0).map(|(_, r)| r.1).collect();
-        let alarms: usize = healthy.iter().sum();
-        let hours = healthy.len() as f64 * healthy_windows as f64 * 4.0 / 3600.0;
-        let mut depths = Vec::new();
-        for &d in &a.depths {
-            let runs: Vec<_> = jobs.iter().zip(&res).filter(|(j, _)| j.0 == rpm && j.1 == d).map(|(_, r)| r.0).collect();
-            let delays: Vec<Option<i64>> = runs.iter().map(|f| f.map(|k| k as i64 - onset as i64 + 1)).collect();
-            let early = delays.iter().filter(|d| d.is_some_and(|d| d <= 0)).count();
-            let detected: Vec<i64> = delays.iter().flatten().copied().filter(|&d| d > 0).collect();
-            let within10 = detected.iter().filter(|&&d| d <= 10).count();
-            let max_delay = detected.iter().copied().max();
-            depths.push(serde_json::json!({"depth": d, "runs": runs.len(), "detected": detected.len(), "within_10": within10,
-                "alarm_before_onset": early, "delay_windows_max": max_delay, "delay_windows": delays}));
-        }
-        let smallest = depths
-            .iter()
-            // A depth without runs is not a detection.
-            .filter(|v| v["runs"].as_u64() > Some(0) && v["within_10"].as_u64() == v["runs"].as_u64() && v["alarm_before_onset"] == 0)
-            .map(|v| v["depth"].as_f64().unwrap())
-            .fold(f64::NAN, f64::min);
-        out.push(serde_json::json!({"rpm": rpm, "healthy_runs": healthy.len(), "healthy_hours": hours, "false_alarms": alarms,
-            "false_alarms_per_hour": alarms as f64 / hours, "depths": depths,
-            "smallest_depth_detected_within_10": if smallest.is_nan() { serde_json::Value::Null } else { smallest.into() }}));
+    let all = |_: &(f64, f64, u64, u64)| true;
+    let out = per_speed(&jobs, &res, &a.depths, onset, healthy_windows, &all);
+    let per_assembly: Vec<_> = assemblies
+        .iter()
+        .map(|&asm| serde_json::json!({"assembly": asm, "speeds": per_speed(&jobs, &res, &a.depths, onset, healthy_windows, &|j: &(f64, f64, u64, u64)| j.3 == asm)}))
+        .collect();
+    let pod = pod_table(&out, &a.depths);
+    if let Some(path) = &a.figure {
+        pod_figure(path, &out, &pod, &assemblies)?;
     }
-    let v = serde_json::json!({"speeds": out, "tracker": cfg.tracker, "ridge": cfg.analysis.ridge, "rig": a.rig.json(), "seeds": a.common.seeds, "ensemble": a.common.ensemble, "decimate": a.common.decimate, "onset_window": onset, "wall_s": t0.elapsed().as_secs_f64()});
+    let v = serde_json::json!({"speeds": out, "assemblies": per_assembly, "pod": pod, "tracker": cfg.tracker, "ridge": cfg.analysis.ridge, "rig": a.rig.json(), "seeds": a.common.seeds, "ensemble": a.common.ensemble, "antithetic": a.common.antithetic, "noise_seed": a.common.noise_seed, "decimate": a.common.decimate, "onset_window": onset, "wall_s": t0.elapsed().as_secs_f64()});
     if a.common.json {
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
@@ -438,7 +455,104 @@ fn detection(a: DetectionArgs) -> Result<()> {
             }
             println!("  smallest depth detected within 10 windows in every run: {}", s["smallest_depth_detected_within_10"]);
         }
+        println!("probability of detection within 10 windows, pooled over {} assembly(ies) and the speeds (95 % Clopper-Pearson):", assemblies.len());
+        for p in pod["depths"].as_array().into_iter().flatten() {
+            println!("  depth {}: {}/{} = {:.3} [{:.3}, {:.3}]", p["depth"], p["within_10"], p["runs"], p["pod"].as_f64().unwrap_or(f64::NAN), p["ci95"][0].as_f64().unwrap_or(f64::NAN), p["ci95"][1].as_f64().unwrap_or(f64::NAN));
+        }
+        println!("false alarms: {} in {:.2} h of healthy running, rate 95 % upper bound {:.3} per hour", pod["false_alarms"], pod["healthy_hours"].as_f64().unwrap_or(0.0), pod["false_alarms_per_hour_upper95"].as_f64().unwrap_or(f64::NAN));
         println!("{:.0} s", t0.elapsed().as_secs_f64());
     }
+    Ok(())
+}
+
+type Job = (f64, f64, u64, u64);
+
+/// Detection and false alarms per speed over the jobs `keep` selects.
+fn per_speed(jobs: &[Job], res: &[(Option<usize>, usize)], depths: &[f64], onset: usize, healthy_windows: usize, keep: &dyn Fn(&Job) -> bool) -> Vec<serde_json::Value> {
+    let mut out = Vec::new();
+    for &rpm in &SPEEDS {
+        let sel = |d: f64| jobs.iter().zip(res).filter(move |(j, _)| keep(j) && j.0 == rpm && j.1 == d).map(|(_, r)| *r);
+        let healthy: Vec<usize> = sel(0.0).map(|r| r.1).collect();
+        let alarms: usize = healthy.iter().sum();
+        let hours = healthy.len() as f64 * healthy_windows as f64 * 4.0 / 3600.0;
+        let mut per_depth = Vec::new();
+        for &d in depths {
+            let runs: Vec<Option<usize>> = sel(d).map(|r| r.0).collect();
+            let delays: Vec<Option<i64>> = runs.iter().map(|f| f.map(|k| k as i64 - onset as i64 + 1)).collect();
+            let early = delays.iter().filter(|d| d.is_some_and(|d| d <= 0)).count();
+            let detected: Vec<i64> = delays.iter().flatten().copied().filter(|&d| d > 0).collect();
+            let within10 = detected.iter().filter(|&&d| d <= 10).count();
+            let max_delay = detected.iter().copied().max();
+            per_depth.push(serde_json::json!({"depth": d, "runs": runs.len(), "detected": detected.len(), "within_10": within10,
+                "alarm_before_onset": early, "delay_windows_max": max_delay, "delay_windows": delays}));
+        }
+        let smallest = per_depth
+            .iter()
+            // A depth without runs is not a detection.
+            .filter(|v| v["runs"].as_u64() > Some(0) && v["within_10"].as_u64() == v["runs"].as_u64() && v["alarm_before_onset"] == 0)
+            .map(|v| v["depth"].as_f64().unwrap())
+            .fold(f64::NAN, f64::min);
+        out.push(serde_json::json!({"rpm": rpm, "healthy_runs": healthy.len(), "healthy_hours": hours, "false_alarms": alarms,
+            "false_alarms_per_hour": alarms as f64 / hours, "depths": per_depth,
+            "smallest_depth_detected_within_10": if smallest.is_nan() { serde_json::Value::Null } else { smallest.into() }}));
+    }
+    out
+}
+
+/// Probability of detection within 10 windows per depth, pooled over the speeds (and whatever
+/// `speeds` pooled), with exact 95 % intervals; and the false-alarm rate's 95 % upper bound.
+/// A run alarmed before the onset counts as not detected.
+fn pod_table(speeds: &[serde_json::Value], depths: &[f64]) -> serde_json::Value {
+    use rotorwatch::dsp::stats::{clopper_pearson, poisson_upper};
+    let u = |v: &serde_json::Value| v.as_u64().unwrap_or(0);
+    let rows: Vec<_> = depths
+        .iter()
+        .enumerate()
+        .map(|(i, &d)| {
+            let (k, n) = speeds.iter().fold((0, 0), |(k, n), s| (k + u(&s["depths"][i]["within_10"]), n + u(&s["depths"][i]["runs"])));
+            let (lo, hi) = clopper_pearson(k, n, 0.95);
+            serde_json::json!({"depth": d, "within_10": k, "runs": n, "pod": if n > 0 { k as f64 / n as f64 } else { f64::NAN }, "ci95": [lo, hi]})
+        })
+        .collect();
+    let alarms: u64 = speeds.iter().map(|s| u(&s["false_alarms"])).sum();
+    let hours: f64 = speeds.iter().map(|s| s["healthy_hours"].as_f64().unwrap_or(0.0)).sum();
+    serde_json::json!({"depths": rows, "false_alarms": alarms, "healthy_hours": hours,
+        "false_alarms_per_hour_upper95": if hours > 0.0 { poisson_upper(alarms, 0.95) / hours } else { f64::INFINITY }})
+}
+
+/// The POD figure: detected fraction against depth per speed and pooled, 95 % interval ends as dots.
+fn pod_figure(path: &std::path::Path, speeds: &[serde_json::Value], pod: &serde_json::Value, assemblies: &[u64]) -> Result<()> {
+    use rotorwatch::dsp::stats::clopper_pearson;
+    use rotorwatch::plot::{self, LineChart, Series};
+    let colors = [plot::BLUE_, plot::GREEN_, plot::ORANGE_];
+    let mut series = Vec::new();
+    let mut scatter = Vec::new();
+    for (s, &color) in speeds.iter().zip(&colors) {
+        let pts: Vec<(f64, f64)> = s["depths"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .filter(|d| d["runs"].as_u64() > Some(0))
+            .map(|d| (100.0 * d["depth"].as_f64().unwrap_or(0.0), d["within_10"].as_f64().unwrap_or(0.0) / d["runs"].as_f64().unwrap_or(1.0)))
+            .collect();
+        series.push(Series { label: format!("{} rpm", s["rpm"]), points: pts, color });
+    }
+    let pooled: Vec<(f64, f64)> = pod["depths"].as_array().into_iter().flatten().filter(|d| d["runs"].as_u64() > Some(0)).map(|d| (100.0 * d["depth"].as_f64().unwrap_or(0.0), d["pod"].as_f64().unwrap_or(0.0))).collect();
+    series.push(Series { label: "pooled".into(), points: pooled, color: plot::BLACK_ });
+    let ends: Vec<(f64, f64)> = pod["depths"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter(|d| d["runs"].as_u64() > Some(0))
+        .flat_map(|d| {
+            let (lo, hi) = clopper_pearson(d["within_10"].as_u64().unwrap_or(0), d["runs"].as_u64().unwrap_or(0), 0.95);
+            let x = 100.0 * d["depth"].as_f64().unwrap_or(0.0);
+            [(x, lo), (x, hi)]
+        })
+        .collect();
+    scatter.push(Series { label: "pooled 95 % interval".into(), points: ends, color: plot::GREY_ });
+    let title = format!("Probability of detection within 10 windows (assemblies {assemblies:?})");
+    let chart = LineChart { title: &title, x_desc: "crack depth, % of diameter", y_desc: "detected fraction", series, scatter, markers: vec![], x_range: None, y_range: Some((-0.02, 1.02)), equal_axes: false };
+    plot::line_chart_png(path, &chart).map_err(|e| anyhow::anyhow!("{e}"))?;
     Ok(())
 }

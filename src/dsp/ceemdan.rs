@@ -11,6 +11,12 @@
 //! Members run in parallel on scoped threads with per-thread scratch; each member writes its
 //! own buffer and the ensemble average is summed in member order, so the result is
 //! bit-identical for any thread count and fixed by the seed.
+//!
+//! Optionally the members come in antithetic pairs (+w, -w), Wu and Huang's complementary
+//! EEMD carried to CEEMDAN: EMD is odd (the modes of -w are the negated modes of w: extrema
+//! and envelopes swap and negate, and IEEE rounding is symmetric), so a pair shares one stored
+//! realisation and its first-order noise term cancels in the ensemble mean. Off by default: the
+//! paper draws every member independently.
 
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::Mutex;
@@ -49,6 +55,9 @@ pub struct CeemdanConfig {
     pub max_imfs: Option<usize>,
     /// Threads over ensemble members (default 1).
     pub threads: usize,
+    /// Members in antithetic pairs (+w, -w): `ensemble / 2` realisations, stored once each.
+    /// `ensemble` must then be even.
+    pub antithetic: bool,
 }
 
 impl Default for CeemdanConfig {
@@ -61,6 +70,7 @@ impl Default for CeemdanConfig {
             sift: SiftConfig::default(),
             max_imfs: None,
             threads: 1,
+            antithetic: false,
         }
     }
 }
@@ -72,15 +82,36 @@ pub const MAX_PLAN_BYTES: u64 = 8_000_000_000;
 /// as f32, at most `max_imfs` (else about log2(len)) of them plus the noise itself.
 pub fn plan_bytes(len: usize, cfg: &CeemdanConfig) -> u64 {
     let modes = cfg.max_imfs.unwrap_or((len.max(2) as f64).log2().ceil() as usize) as u64 + 1;
-    (cfg.ensemble as u64).saturating_mul(modes).saturating_mul(len as u64).saturating_mul(4)
+    (cfg.realisations() as u64).saturating_mul(modes).saturating_mul(len as u64).saturating_mul(4)
 }
 
 impl CeemdanConfig {
+    /// Distinct noise realisations the plan draws and stores.
+    pub fn realisations(&self) -> usize {
+        if self.antithetic {
+            self.ensemble / 2
+        } else {
+            self.ensemble
+        }
+    }
+
+    /// Realisation member `i` uses and the sign it is added with.
+    fn member_noise(&self, i: usize) -> (usize, f64) {
+        if self.antithetic {
+            (i / 2, if i % 2 == 0 { 1.0 } else { -1.0 })
+        } else {
+            (i, 1.0)
+        }
+    }
+
     /// Check every parameter; the message names it and its value.
     pub fn validate(&self) -> Result<(), DecomposeError> {
         let p = |m: String| Err(DecomposeError::Parameter(m));
         if self.ensemble < 2 {
             return p(format!("ensemble must be >= 2, got {}", self.ensemble));
+        }
+        if self.antithetic && self.ensemble % 2 != 0 {
+            return p(format!("ensemble must be even with antithetic pairs, got {}", self.ensemble));
         }
         if !(self.noise > 0.0 && self.noise.is_finite()) {
             return p(format!("noise (eps0) must be > 0, got {}", self.noise));
@@ -164,16 +195,17 @@ impl CeemdanPlan {
             Formulation::Ceemdan => k.saturating_sub(1),
             Formulation::Iceemdan => k,
         });
-        let slots: Vec<Mutex<Option<MemberNoise>>> = (0..cfg.ensemble).map(|_| Mutex::new(None)).collect();
+        let realisations = cfg.realisations();
+        let slots: Vec<Mutex<Option<MemberNoise>>> = (0..realisations).map(|_| Mutex::new(None)).collect();
         let next = AtomicUsize::new(0);
         let envelopes = AtomicU64::new(0);
         std::thread::scope(|s| {
-            for _ in 0..cfg.threads.min(cfg.ensemble) {
+            for _ in 0..cfg.threads.min(realisations) {
                 s.spawn(|| {
                     let mut scratch = SiftScratch::new(len);
                     loop {
                         let i = next.fetch_add(1, Ordering::Relaxed);
-                        if i >= cfg.ensemble {
+                        if i >= realisations {
                             break;
                         }
                         let mut rng = Rng::stream(cfg.seed, i as u64);
@@ -271,7 +303,7 @@ impl CeemdanPlan {
         check_signal(x)?;
         let n = self.len;
         let cfg = &self.cfg;
-        let members = self.members.len();
+        let members = cfg.ensemble;
         let threads = cfg.threads.min(members);
         ws.prepare(members, threads, n);
         let mut probe = ws.scratch[0].lock().unwrap_or_else(|e| e.into_inner()).clone();
@@ -298,9 +330,10 @@ impl CeemdanPlan {
                     if i >= members {
                         break;
                     }
-                    let noise = &self.members[i];
+                    let (k, sign) = cfg.member_noise(i);
+                    let noise = &self.members[k];
                     let mut out = ws_ref.outputs[i].lock().unwrap_or_else(|e| e.into_inner());
-                    let row = (stage < noise.stages(n)).then(|| (&noise.rows[stage * n..(stage + 1) * n], amp * noise.factor[stage]));
+                    let row = (stage < noise.stages(n)).then(|| (&noise.rows[stage * n..(stage + 1) * n], sign * amp * noise.factor[stage]));
                     fill_noisy(&mut out, r_ref, row);
                     let rep = sift(&mut out, &cfg.sift, &mut scratch);
                     sifts.fetch_add(rep.sifts as u64, Ordering::Relaxed);
@@ -379,7 +412,7 @@ fn fill_noisy(out: &mut [f64], r: &[f64], row: Option<(&[f32], f64)>) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::dsp::emd::StopRule;
+    use crate::dsp::emd::{emd, StopRule};
     use crate::dsp::stats::{correlation, mean_frequency_hz};
     use crate::dsp::synth::white_noise;
 
@@ -437,6 +470,47 @@ mod tests {
         assert!(matches!(plan.decompose(&bad), Err(DecomposeError::NonFinite { index: 5, .. })));
         assert!(CeemdanPlan::new(1024, CeemdanConfig { ensemble: 1, ..Default::default() }).is_err());
         assert!(CeemdanPlan::new(8, CeemdanConfig::default()).is_err());
+    }
+
+    #[test]
+    fn emd_is_odd_so_a_pair_may_share_its_noise() {
+        let w = white_noise(4096, 11);
+        let neg: Vec<f64> = w.iter().map(|v| -v).collect();
+        for stop in [StopRule::Sd(0.1), StopRule::RILLING] {
+            let sc = SiftConfig { stop, ..Default::default() };
+            let (a, b) = (emd(&w, &sc, None).unwrap(), emd(&neg, &sc, None).unwrap());
+            assert_eq!(a.imfs.len(), b.imfs.len());
+            for (m, n) in a.imfs.iter().zip(&b.imfs) {
+                assert!(m.iter().zip(n).all(|(p, q)| *p == -*q), "{stop:?}: modes of -w are the negated modes of w");
+            }
+        }
+    }
+
+    #[test]
+    fn antithetic_pairs_store_half_the_noise_and_sit_nearer_a_large_ensemble_than_as_many_independent_members() {
+        let n = 2048;
+        let x: Vec<f64> = white_noise(n, 21).iter().enumerate().map(|(i, w)| 0.3 * w + (i as f64 * 0.31).sin() + 0.5 * (i as f64 * 0.043).sin()).collect();
+        let base = |ensemble: usize, seed: u64, antithetic: bool| CeemdanConfig { ensemble, seed, antithetic, max_imfs: Some(6), ..cfg(Formulation::Iceemdan, StopRule::Sd(0.1), 2) };
+        let reference = CeemdanPlan::new(n, base(400, 99, false)).unwrap().decompose(&x).unwrap();
+        let err = |d: &Decomposition| -> f64 { d.imfs.iter().zip(&reference.imfs).map(|(m, r)| m.iter().zip(r).map(|(a, b)| (a - b) * (a - b)).sum::<f64>()).sum() };
+        let (mut indep, mut anti) = (0.0, 0.0);
+        for seed in 1..=4 {
+            let i = CeemdanPlan::new(n, base(16, seed, false)).unwrap();
+            let a = CeemdanPlan::new(n, base(16, seed, true)).unwrap();
+            assert_eq!(2 * a.noise_bytes(), i.noise_bytes());
+            indep += err(&i.decompose(&x).unwrap());
+            let d = a.decompose(&x).unwrap();
+            assert!(max_rebuild_error(&x, &d) < 1e-12);
+            // Bit-identical for any thread count, as without pairs.
+            let mut one = a;
+            one.set_threads(1);
+            assert_eq!(one.decompose(&x).unwrap(), d);
+            anti += err(&d);
+        }
+        // Measured 524 against 811: the pairs cancel the noise's first-order term; what is left
+        // is the members' different mode splitting, which pairs do not remove.
+        assert!(anti < 0.8 * indep, "squared distance to I = 400: antithetic {anti:.3}, independent {indep:.3}");
+        assert!(CeemdanPlan::new(n, base(15, 1, true)).is_err(), "odd ensemble with pairs");
     }
 
     #[test]

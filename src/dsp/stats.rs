@@ -111,9 +111,89 @@ pub fn tone_amplitude(x: &[f64], rate_hz: f64, freq_hz: f64) -> f64 {
     (a * a + b * b).sqrt()
 }
 
+/// P(X <= k) for X ~ Binomial(n, p), summed in logs (exact enough for n up to 10^5).
+fn binomial_cdf(k: u64, n: u64, p: f64) -> f64 {
+    if p <= 0.0 {
+        return 1.0;
+    }
+    if p >= 1.0 {
+        return if k >= n { 1.0 } else { 0.0 };
+    }
+    let (lp, lq) = (p.ln(), (-p).ln_1p());
+    let mut log_c = 0.0; // ln C(n, i)
+    let mut sum = 0.0;
+    for i in 0..=k.min(n) {
+        if i > 0 {
+            log_c += ((n - i + 1) as f64).ln() - (i as f64).ln();
+        }
+        sum += (log_c + i as f64 * lp + (n - i) as f64 * lq).exp();
+    }
+    sum.min(1.0)
+}
+
+/// The root of a decreasing `f` on [lo, hi] where it crosses `target`, by bisection.
+fn bisect_decreasing(f: impl Fn(f64) -> f64, target: f64, mut lo: f64, mut hi: f64) -> f64 {
+    for _ in 0..200 {
+        let mid = 0.5 * (lo + hi);
+        if f(mid) > target {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
+/// Clopper-Pearson (exact) two-sided interval at `confidence` (e.g. 0.95) for a proportion of
+/// `k` successes in `n` trials; `(0, 1)` for no trials.
+pub fn clopper_pearson(k: u64, n: u64, confidence: f64) -> (f64, f64) {
+    if n == 0 {
+        return (0.0, 1.0);
+    }
+    let alpha = 1.0 - confidence;
+    // Lower: P(X >= k | p) = alpha / 2, i.e. P(X <= k - 1 | p) = 1 - alpha / 2.
+    let lo = if k == 0 { 0.0 } else { bisect_decreasing(|p| binomial_cdf(k - 1, n, p), 1.0 - alpha / 2.0, 0.0, 1.0) };
+    // Upper: P(X <= k | p) = alpha / 2.
+    let hi = if k >= n { 1.0 } else { bisect_decreasing(|p| binomial_cdf(k, n, p), alpha / 2.0, 0.0, 1.0) };
+    (lo, hi)
+}
+
+/// One-sided upper confidence bound at `confidence` on a Poisson mean after observing `k`
+/// events (for k = 0 at 95 %: -ln 0.05 = 3.00, the "rule of three").
+pub fn poisson_upper(k: u64, confidence: f64) -> f64 {
+    let cdf = |mu: f64| -> f64 {
+        let mut term = (-mu).exp();
+        let mut sum = term;
+        for i in 1..=k {
+            term *= mu / i as f64;
+            sum += term;
+        }
+        sum
+    };
+    bisect_decreasing(cdf, 1.0 - confidence, 0.0, 10.0 * (k as f64 + 10.0))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn exact_intervals_match_published_values() {
+        // Clopper-Pearson 95 %: 0/10 -> (0, 0.3085), 10/10 -> (0.6915, 1), 5/10 -> (0.1871, 0.8129)
+        // (the values scipy.stats.binomtest(k, n).proportion_ci(method="exact") gives).
+        let close = |a: f64, b: f64| (a - b).abs() < 5e-5;
+        let (l, h) = clopper_pearson(0, 10, 0.95);
+        assert!(l == 0.0 && close(h, 0.30850), "{h}");
+        let (l, h) = clopper_pearson(10, 10, 0.95);
+        assert!(close(l, 0.69150) && h == 1.0, "{l}");
+        let (l, h) = clopper_pearson(5, 10, 0.95);
+        assert!(close(l, 0.18709) && close(h, 0.81291), "{l} {h}");
+        assert_eq!(clopper_pearson(0, 0, 0.95), (0.0, 1.0));
+        // Poisson one-sided 95 %: 0 -> 2.9957, 1 -> 4.7439, 5 -> 10.5130 (chi2.ppf(0.95, 2k+2) / 2).
+        assert!((poisson_upper(0, 0.95) - 2.99573).abs() < 1e-4);
+        assert!((poisson_upper(1, 0.95) - 4.74386).abs() < 1e-4);
+        assert!((poisson_upper(5, 0.95) - 10.51303).abs() < 1e-4);
+    }
 
     #[test]
     fn basics() {
