@@ -26,8 +26,20 @@ pub struct Scenario {
     pub substeps: usize,
     pub speed: SpeedProfile,
     pub crack: CrackScenario,
+    pub unbalance_change: UnbalanceChange,
     pub interference: Interference,
     pub twin: TwinConfig,
+}
+
+/// A change of the rotor's unbalance during the run (a balance weight lost or moved, a deposit
+/// building up): a mass added at the unbalance disk at `twin.unbalance.radius_m`, `phase_deg`
+/// ahead of the original unbalance, piecewise-linear in time [[t_s, mass_kg], ...] (empty:
+/// none). It moves the 1X vector and leaves the 2X alone: the negative the crack suites need.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct UnbalanceChange {
+    pub growth: Vec<[f64; 2]>,
+    pub phase_deg: f64,
 }
 
 /// Shaft speed: a constant `rpm`, or piecewise-linear `points` [[t_s, rpm], ...] (held before the
@@ -105,6 +117,9 @@ pub struct Misalignment {
     pub assembly_seed: u64,
     /// Force scaling with speed: (rpm / reference_rpm)^speed_exponent.
     pub speed_exponent: f64,
+    /// A misalignment growing (or corrected) during the run: a factor on `force_n`,
+    /// piecewise-linear in time [[t_s, factor], ...] (empty: 1 throughout).
+    pub growth: Vec<[f64; 2]>,
 }
 
 /// Outer-race defect of bearing 2: half-sine force pulses on its pedestal at the ball-pass
@@ -168,6 +183,7 @@ impl Default for Scenario {
             substeps: 1,
             speed: SpeedProfile::default(),
             crack: CrackScenario::default(),
+            unbalance_change: UnbalanceChange::default(),
             interference: Interference::default(),
             twin: TwinConfig::default(),
         }
@@ -194,7 +210,7 @@ impl Default for Interference {
 
 impl Default for Misalignment {
     fn default() -> Self {
-        Self { enabled: true, force_n: [0.115, 0.022, 0.06], reference_rpm: 2000.0, fluctuation_depth: 0.3, fluctuation_period_s: 20.0, assembly_seed: 1, speed_exponent: 0.0 }
+        Self { enabled: true, force_n: [0.115, 0.022, 0.06], reference_rpm: 2000.0, fluctuation_depth: 0.3, fluctuation_period_s: 20.0, assembly_seed: 1, speed_exponent: 0.0, growth: Vec::new() }
     }
 }
 
@@ -235,6 +251,7 @@ pub const RANGES: &[KeyRange] = &[
     int("crack.element", 1, 200),
     real("crack.position_ratio", 0.0, 1.0, ""),
     real("crack.angle_deg", -360.0, 360.0, "deg"),
+    real("unbalance_change.phase_deg", -360.0, 360.0, "deg"),
     real("interference.misalignment.force_n[*]", 0.0, 1e4, "N"),
     real("interference.misalignment.reference_rpm", 1.0, 12000.0, "rpm"),
     real("interference.misalignment.fluctuation_depth", 0.0, 0.99, ""),
@@ -285,6 +302,18 @@ impl Scenario {
             check(&format!("crack.growth[{i}][1]"), p[1], (0.0..=0.5).contains(&p[1]), "depth must be in [0, 0.5]")?;
             last_t = p[0];
         }
+        let profiles: [(&str, &[[f64; 2]], f64, &str); 2] = [
+            ("unbalance_change.growth", &self.unbalance_change.growth, 10.0, "added mass must be in [0, 10] kg"),
+            ("interference.misalignment.growth", &self.interference.misalignment.growth, 100.0, "factor must be in [0, 100]"),
+        ];
+        for (key, points, max, reason) in profiles {
+            let mut last_t = f64::NEG_INFINITY;
+            for (i, p) in points.iter().enumerate() {
+                check(&format!("{key}[{i}][0]"), p[0], p[0] > last_t, "times must increase")?;
+                check(&format!("{key}[{i}][1]"), p[1], (0.0..=max).contains(&p[1]), reason)?;
+                last_t = p[0];
+            }
+        }
         if c.element > self.twin.shaft.elements {
             return Err(err("crack.element", c.element, &format!("must be 1..={} (twin.shaft.elements)", self.twin.shaft.elements)));
         }
@@ -311,9 +340,20 @@ impl Scenario {
         piecewise(&self.crack.growth, t).unwrap_or(self.crack.depth_ratio)
     }
 
-    /// Whether anything changes with time (speed or depth).
+    /// Added unbalance mass at time `t`, kg.
+    pub fn added_unbalance_at(&self, t: f64) -> f64 {
+        piecewise(&self.unbalance_change.growth, t).unwrap_or(0.0)
+    }
+
+    /// Factor on the misalignment forces at time `t`.
+    pub fn misalignment_factor_at(&self, t: f64) -> f64 {
+        piecewise(&self.interference.misalignment.growth, t).unwrap_or(1.0)
+    }
+
+    /// Whether anything changes with time (speed, depth, unbalance or misalignment).
     pub fn is_stationary(&self) -> bool {
-        self.speed.points.windows(2).all(|w| w[0][1] == w[1][1]) && self.crack.growth.windows(2).all(|w| w[0][1] == w[1][1])
+        let flat = |p: &[[f64; 2]]| p.windows(2).all(|w| w[0][1] == w[1][1]);
+        flat(&self.speed.points) && flat(&self.crack.growth) && flat(&self.unbalance_change.growth) && flat(&self.interference.misalignment.growth)
     }
 }
 
@@ -420,6 +460,16 @@ mod tests {
         assert_eq!(s.rpm_at(20.0), 1000.0);
         assert!((s.depth_at(5.5) - 0.2).abs() < 1e-12);
         assert!(!s.is_stationary());
+        let s: Scenario = toml::from_str("[unbalance_change]\ngrowth = [[2.0, 0.0], [4.0, 1e-3]]\n[interference.misalignment]\ngrowth = [[1.0, 1.0], [3.0, 2.0]]\n").unwrap();
+        s.validate().unwrap();
+        assert!(!s.is_stationary());
+        assert_eq!((s.added_unbalance_at(0.0), s.added_unbalance_at(3.0), s.added_unbalance_at(9.0)), (0.0, 0.5e-3, 1e-3));
+        assert_eq!((s.misalignment_factor_at(0.0), s.misalignment_factor_at(2.0), s.misalignment_factor_at(9.0)), (1.0, 1.5, 2.0));
+        assert_eq!(Scenario::default().misalignment_factor_at(5.0), 1.0);
+        let bad: Scenario = toml::from_str("[interference.misalignment]\ngrowth = [[1.0, 1.0], [0.5, 2.0]]\n").unwrap();
+        assert_eq!(bad.validate().unwrap_err().key, "interference.misalignment.growth[1][0]");
+        let bad: Scenario = toml::from_str("[unbalance_change]\ngrowth = [[1.0, -1.0]]\n").unwrap();
+        assert_eq!(bad.validate().unwrap_err().key, "unbalance_change.growth[0][1]");
     }
 
     #[test]

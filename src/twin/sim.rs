@@ -403,13 +403,21 @@ impl Simulator {
         let ph = theta + c.unbalance.phase_deg.to_radians();
         out[dof(node, X)] += me * (w * w * ph.cos() - wd * ph.sin());
         out[dof(node, Y)] += me * (w * w * ph.sin() + wd * ph.cos());
+        // Profiles run on output time, as the crack's depth does.
+        let t_out = t - self.sc.run_in_s;
+        let added = self.sc.added_unbalance_at(t_out) * c.unbalance.radius_m;
+        if added != 0.0 {
+            let ph = ph + self.sc.unbalance_change.phase_deg.to_radians();
+            out[dof(node, X)] += added * (w * w * ph.cos() - wd * ph.sin());
+            out[dof(node, Y)] += added * (w * w * ph.sin() + wd * ph.cos());
+        }
         let inter = &self.sc.interference;
         if !inter.enabled {
             return;
         }
         let m = &inter.misalignment;
         if m.enabled {
-            let scale = (rpm / m.reference_rpm).powf(m.speed_exponent);
+            let scale = (rpm / m.reference_rpm).powf(m.speed_exponent) * self.sc.misalignment_factor_at(t_out);
             for (k, &f) in m.force_n.iter().enumerate() {
                 let order = (k + 2) as f64;
                 // Each harmonic fluctuates with its own phase, slowly.

@@ -214,3 +214,42 @@ fn same_seed_same_samples_other_seed_other_noise() {
     let c = record(&sc, 0.2);
     assert_ne!(a.0, c.0);
 }
+
+/// 1X and 2X amplitude of disk-2 x over the output's first and last `each` seconds of `total`.
+fn orders_early_and_late(sc: &Scenario, total: f64, each: f64) -> [[f64; 2]; 2] {
+    let (x, _, _) = record(sc, total);
+    let n = (each * sc.rate_hz) as usize;
+    let f = sc.rpm_at(0.0) / 60.0;
+    [&x[..n], &x[x.len() - n..]].map(|part| {
+        let o = fft_orders(part, sc.rate_hz, f, 2);
+        [o[0].amplitude, o[1].amplitude]
+    })
+}
+
+#[test]
+fn an_unbalance_change_moves_1x_and_leaves_2x_and_a_growing_misalignment_moves_2x_and_leaves_1x() {
+    // Misalignment on alone, steady in amplitude, so only the scenario's change moves the orders.
+    let base = || {
+        let mut sc = Scenario::default();
+        sc.speed.rpm = 2000.0;
+        let i = &mut sc.interference;
+        i.bearing_defect.enabled = false;
+        i.foundation.enabled = false;
+        i.noise.enabled = false;
+        i.misalignment.fluctuation_depth = 0.0;
+        sc
+    };
+    // The same mass again, 90 degrees on: 1X rises by about sqrt(2).
+    let mut sc = base();
+    sc.unbalance_change.growth = vec![[1.0, 0.0], [1.2, sc.twin.unbalance.mass_kg]];
+    sc.unbalance_change.phase_deg = 90.0;
+    let [early, late] = orders_early_and_late(&sc, 4.0, 1.0);
+    let (r1, r2) = (late[0] / early[0], late[1] / early[1]);
+    assert!((1.3..1.5).contains(&r1) && (r2 - 1.0).abs() < 0.02, "unbalance change: 1X x{r1:.3}, 2X x{r2:.3}");
+    // The coupling misalignment doubling: 2X about doubles, 1X stays.
+    let mut sc = base();
+    sc.interference.misalignment.growth = vec![[1.0, 1.0], [1.2, 2.0]];
+    let [early, late] = orders_early_and_late(&sc, 4.0, 1.0);
+    let (r1, r2) = (late[0] / early[0], late[1] / early[1]);
+    assert!((r1 - 1.0).abs() < 0.02 && (1.8..2.2).contains(&r2), "misalignment growth: 1X x{r1:.3}, 2X x{r2:.3}");
+}
