@@ -87,6 +87,13 @@ fn detection_study_pools_assemblies_into_a_pod_table_with_exact_intervals_and_a_
         assert!((v["pod"]["false_alarms_per_hour_upper95"].as_f64().unwrap() * hours - 2.9957).abs() < 1e-3);
     }
     assert_eq!(&std::fs::read(&fig).unwrap()[1..4], b"PNG");
+    // A saved suite draws its figure again without running.
+    let saved = dir.join("suite.json");
+    std::fs::write(&saved, v.to_string()).unwrap();
+    let again = dir.join("again.png");
+    let o = Command::new(env!("CARGO_BIN_EXE_rotorwatch")).args(["study", "detection", "--from-json", saved.to_str().unwrap(), "--figure", again.to_str().unwrap()]).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(&std::fs::read(&again).unwrap()[1..4], b"PNG");
     // The figure is never written over a file that exists.
     let o = Command::new(env!("CARGO_BIN_EXE_rotorwatch")).args(args).output().unwrap();
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("exists"));

@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use rotorwatch::config::DaemonConfig;
 use rotorwatch::dsp::analysis::{Speed, WindowAnalyzer};
@@ -154,6 +154,9 @@ pub struct DetectionArgs {
     /// speed and pooled, with 95 % Clopper-Pearson intervals) to this PNG.
     #[arg(long)]
     pub figure: Option<std::path::PathBuf>,
+    /// Draw --figure from a suite's saved `--json` output instead of running one.
+    #[arg(long, requires = "figure")]
+    pub from_json: Option<std::path::PathBuf>,
 }
 
 pub fn run(c: StudyCommand) -> Result<()> {
@@ -390,6 +393,17 @@ fn detection(a: DetectionArgs) -> Result<()> {
     if let Some(p) = a.figure.as_ref().filter(|p| p.exists()) {
         anyhow::bail!("--figure {}: exists; give a new path", p.display());
     }
+    if let (Some(src), Some(fig)) = (&a.from_json, &a.figure) {
+        let text = std::fs::read_to_string(src).with_context(|| format!("--from-json {}", src.display()))?;
+        let v: serde_json::Value = serde_json::from_str(&text).with_context(|| format!("--from-json {}: not JSON", src.display()))?;
+        // The tables are made again from the per-speed counts, as the suite made them.
+        let speeds = |x: &serde_json::Value| x["speeds"].as_array().cloned().unwrap_or_default();
+        let all = speeds(&v);
+        let depths: Vec<f64> = all.first().and_then(|s| s["depths"].as_array()).into_iter().flatten().filter_map(|d| d["depth"].as_f64()).collect();
+        anyhow::ensure!(!depths.is_empty(), "--from-json {}: no per-speed depths (the output of `study detection --json`)", src.display());
+        let per: Vec<(u64, serde_json::Value)> = v["assemblies"].as_array().into_iter().flatten().filter_map(|x| Some((x["assembly"].as_u64()?, pod_table(&speeds(x), &depths)))).collect();
+        return pod_figure(fig, &pod_table(&all, &depths), &per);
+    }
     let plan = plan(&a.common)?;
     let cfg = match &a.config {
         Some(p) => DaemonConfig::load(p)?,
@@ -434,15 +448,19 @@ fn detection(a: DetectionArgs) -> Result<()> {
         }
         r
     })?;
-    let all = |_: &(f64, f64, u64, u64)| true;
+    let all = |_: &Job| true;
     let out = per_speed(&jobs, &res, &a.depths, onset, healthy_windows, &all);
-    let per_assembly: Vec<_> = assemblies
-        .iter()
-        .map(|&asm| serde_json::json!({"assembly": asm, "speeds": per_speed(&jobs, &res, &a.depths, onset, healthy_windows, &|j: &(f64, f64, u64, u64)| j.3 == asm)}))
-        .collect();
+    let mut per_assembly = Vec::new();
+    let mut assembly_pods = Vec::new();
+    for &asm in &assemblies {
+        let speeds = per_speed(&jobs, &res, &a.depths, onset, healthy_windows, &|j: &Job| j.3 == asm);
+        let pod = pod_table(&speeds, &a.depths);
+        per_assembly.push(serde_json::json!({"assembly": asm, "speeds": speeds, "pod": pod}));
+        assembly_pods.push((asm, pod));
+    }
     let pod = pod_table(&out, &a.depths);
     if let Some(path) = &a.figure {
-        pod_figure(path, &out, &pod, &assemblies)?;
+        pod_figure(path, &pod, &assembly_pods)?;
     }
     let v = serde_json::json!({"speeds": out, "assemblies": per_assembly, "pod": pod, "tracker": cfg.tracker, "ridge": cfg.analysis.ridge, "rig": a.rig.json(), "seeds": a.common.seeds, "ensemble": a.common.ensemble, "antithetic": a.common.antithetic, "noise_seed": a.common.noise_seed, "decimate": a.common.decimate, "onset_window": onset, "wall_s": t0.elapsed().as_secs_f64()});
     if a.common.json {
@@ -520,39 +538,32 @@ fn pod_table(speeds: &[serde_json::Value], depths: &[f64]) -> serde_json::Value 
         "false_alarms_per_hour_upper95": if hours > 0.0 { poisson_upper(alarms, 0.95) / hours } else { f64::INFINITY }})
 }
 
-/// The POD figure: detected fraction against depth per speed and pooled, 95 % interval ends as dots.
-fn pod_figure(path: &std::path::Path, speeds: &[serde_json::Value], pod: &serde_json::Value, assemblies: &[u64]) -> Result<()> {
-    use rotorwatch::dsp::stats::clopper_pearson;
+/// The POD figure: detected fraction against depth pooled over everything (drawn first, so the
+/// assemblies' curves show on it) and per assembly pooled over the speeds, 95 % interval ends of
+/// the pooled figure as dots.
+fn pod_figure(path: &std::path::Path, pooled: &serde_json::Value, per_assembly: &[(u64, serde_json::Value)]) -> Result<()> {
     use rotorwatch::plot::{self, LineChart, Series};
-    let colors = [plot::BLUE_, plot::GREEN_, plot::ORANGE_];
-    let mut series = Vec::new();
-    let mut scatter = Vec::new();
-    for (s, &color) in speeds.iter().zip(&colors) {
-        let pts: Vec<(f64, f64)> = s["depths"]
-            .as_array()
-            .into_iter()
-            .flatten()
-            .filter(|d| d["runs"].as_u64() > Some(0))
-            .map(|d| (100.0 * d["depth"].as_f64().unwrap_or(0.0), d["within_10"].as_f64().unwrap_or(0.0) / d["runs"].as_f64().unwrap_or(1.0)))
-            .collect();
-        series.push(Series { label: format!("{} rpm", s["rpm"]), points: pts, color });
+    let rows = |pod: &serde_json::Value| -> Vec<serde_json::Value> { pod["depths"].as_array().into_iter().flatten().filter(|d| d["runs"].as_u64() > Some(0)).cloned().collect() };
+    let x = |d: &serde_json::Value| 100.0 * d["depth"].as_f64().unwrap_or(0.0);
+    let curve = |pod: &serde_json::Value| rows(pod).iter().map(|d| (x(d), d["pod"].as_f64().unwrap_or(0.0))).collect::<Vec<_>>();
+    let mut series = vec![Series { label: "pooled".into(), points: curve(pooled), color: plot::BLACK_ }];
+    let colors = [plot::BLUE_, plot::GREEN_, plot::ORANGE_, plot::RED_, plot::GREY_];
+    for ((asm, pod), &color) in per_assembly.iter().zip(colors.iter().cycle()) {
+        series.push(Series { label: format!("assembly {asm}"), points: curve(pod), color });
     }
-    let pooled: Vec<(f64, f64)> = pod["depths"].as_array().into_iter().flatten().filter(|d| d["runs"].as_u64() > Some(0)).map(|d| (100.0 * d["depth"].as_f64().unwrap_or(0.0), d["pod"].as_f64().unwrap_or(0.0))).collect();
-    series.push(Series { label: "pooled".into(), points: pooled, color: plot::BLACK_ });
-    let ends: Vec<(f64, f64)> = pod["depths"]
-        .as_array()
-        .into_iter()
-        .flatten()
-        .filter(|d| d["runs"].as_u64() > Some(0))
-        .flat_map(|d| {
-            let (lo, hi) = clopper_pearson(d["within_10"].as_u64().unwrap_or(0), d["runs"].as_u64().unwrap_or(0), 0.95);
-            let x = 100.0 * d["depth"].as_f64().unwrap_or(0.0);
-            [(x, lo), (x, hi)]
-        })
-        .collect();
-    scatter.push(Series { label: "pooled 95 % interval".into(), points: ends, color: plot::GREY_ });
-    let title = format!("Probability of detection within 10 windows (assemblies {assemblies:?})");
-    let chart = LineChart { title: &title, x_desc: "crack depth, % of diameter", y_desc: "detected fraction", series, scatter, markers: vec![], x_range: None, y_range: Some((-0.02, 1.02)), equal_axes: false };
+    let ends: Vec<(f64, f64)> = rows(pooled).iter().flat_map(|d| [(x(d), d["ci95"][0].as_f64().unwrap_or(0.0)), (x(d), d["ci95"][1].as_f64().unwrap_or(1.0))]).collect();
+    let scatter = vec![Series { label: "pooled 95 % interval".into(), points: ends, color: plot::GREY_ }];
+    let chart = LineChart {
+        title: "Probability of detection within 10 windows (1000, 2000, 3000 rpm pooled)",
+        x_desc: "crack depth, % of diameter",
+        y_desc: "detected fraction",
+        series,
+        scatter,
+        markers: vec![],
+        x_range: None,
+        y_range: Some((-0.02, 1.02)),
+        equal_axes: false,
+    };
     plot::line_chart_png(path, &chart).map_err(|e| anyhow::anyhow!("{e}"))?;
     Ok(())
 }
