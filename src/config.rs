@@ -718,6 +718,7 @@ mod tests {
         // Values that used to pass and then abort or hang at start-up.
         for (text, key) in [
             ("[analysis]\nensemble = 1000000000\n", "analysis.ensemble"),
+            ("[analysis]\nensemble = 51\nantithetic = true\n", "analysis.antithetic"),
             ("[workers]\nstall_timeout_s = 1e300\n", "workers.stall_timeout_s"),
             ("[window]\nring_capacity_s = 3e19\n", "window.ring_capacity_s"),
             ("[source]\nlive_timeout_s = nan\n", "source.live_timeout_s"),
