@@ -151,7 +151,7 @@ pub struct DetectionArgs {
     #[arg(value_parser = super::InRange(0u64, u64::MAX), long, value_delimiter = ',')]
     pub assemblies: Vec<u64>,
     /// Write the probability-of-detection figure (detected within 10 windows against depth, per
-    /// speed and pooled, with 95 % Clopper-Pearson intervals) to this PNG.
+    /// assembly and pooled, with the pooled 95 % Clopper-Pearson interval) to this new PNG.
     #[arg(long)]
     pub figure: Option<std::path::PathBuf>,
     /// Draw --figure from a suite's saved `--json` output instead of running one.
