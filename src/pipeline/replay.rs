@@ -362,7 +362,10 @@ mod tests {
                 frames += 1;
             }
             notices.extend(std::iter::from_fn(|| src.take_notice()));
-            assert!(notices.iter().any(|n| n.contains("CRC") && n.contains(&format!("byte {at}"))), "chunk {k}: {notices:?}");
+            // The flip is caught by the chunk's CRC or, when it lands in zstd's own framing, by the
+            // decompressor: which one depends on the compressed bytes, which move with the
+            // recording's wall-clock metadata.
+            assert!(notices.iter().any(|n| (n.contains("CRC") || n.contains("decompression")) && n.contains(&format!("byte {at}"))), "chunk {k}: {notices:?}");
             // The first chunk's loss makes the replay start later; the last's ends it early.
             if k > 0 && k + 1 < chunks.len() {
                 assert_eq!(jumps, 1, "chunk {k}: one hole, then the replay goes on");
