@@ -1,9 +1,9 @@
-//! What the daemon's per-window analysis allocates (a worker's `Analyzer::analyze`: CEEMDAN,
-//! band selection, CWT orders, spectra, scalogram thumbnail, bearing envelope, revolutions),
-//! counted over 10 windows after two warm ones. Not zero yet: about 400 allocations and 25.8 MB
-//! a channel-window of 32768 samples (the decomposition's result 6.3 MB, the selection's and
-//! orders' spectra most of the rest). The test holds that to a bound the old [48, n] scalogram
-//! matrix (6.3 MB more) would break, and checks nothing grows with the run.
+//! What the daemon's per-window analysis allocates (a worker's `Analyzer::analyze_into`:
+//! CEEMDAN, band selection, CWT orders, spectra, scalogram thumbnail, bearing envelope,
+//! revolutions), counted over 10 windows after 10 warm ones (which see every speed and kind of marks the
+//! counted ones do): nothing. The worker then hands on
+//! a copy of the result (its orders, spectra, thumbnail, bearing lines and revolutions), whose
+//! size is bounded here; and the result equals what a fresh analysis gives, to the bit.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -14,7 +14,7 @@ use rotorwatch::dsp::cwt::Morlet;
 use rotorwatch::dsp::select::SelectConfig;
 use rotorwatch::dsp::synth::{rotor_window, RotorWindowSpec};
 use rotorwatch::monitor::BearingRules;
-use rotorwatch::pipeline::analyzer::{Analyzer, WindowPlace};
+use rotorwatch::pipeline::analyzer::{Analyzer, ChannelResult, WindowPlace};
 
 struct Counting;
 static ALLOCS: AtomicUsize = AtomicUsize::new(0);
@@ -40,33 +40,49 @@ unsafe impl GlobalAlloc for Counting {
 static GLOBAL: Counting = Counting;
 
 #[test]
-fn the_per_window_analysis_allocates_a_bounded_and_steady_amount() {
+fn the_per_window_analysis_allocates_nothing_and_gives_what_a_fresh_one_does() {
     let spec = RotorWindowSpec::default();
     let cfg = CeemdanConfig { ensemble: 8, threads: 1, max_imfs: Some(10), ..Default::default() };
-    let window = WindowAnalyzer::new(spec.len, spec.rate_hz, cfg, SelectConfig::default(), Morlet::default()).unwrap();
-    let mut an = Analyzer::new(window, 1, true, vec![0.0], BearingRules::default());
-    let windows: Vec<Vec<f64>> = (0..12).map(|k| rotor_window(&spec, 40 + k).signal).collect();
-    let rev = (1e9 / spec.speed_hz) as u64;
-    let marks: Vec<u64> = (0..140).map(|k| k * rev).collect();
+    let analyzer = || {
+        let window = WindowAnalyzer::new(spec.len, spec.rate_hz, cfg.clone(), SelectConfig::default(), Morlet::default()).unwrap();
+        Analyzer::new(window, 1, true, vec![0.0], BearingRules::default())
+    };
+    let (mut an, mut twin) = (analyzer(), analyzer());
+    // The speed moves from window to window (as a measured speed does), so every plan that
+    // follows it is re-planned each time.
+    let windows: Vec<(f64, Vec<f64>)> = (0..20)
+        .map(|k| {
+            let speed_hz = spec.speed_hz * (1.0 + 0.002 * (k % 5) as f64);
+            (speed_hz, rotor_window(&RotorWindowSpec { speed_hz, ..spec.clone() }, 40 + k).signal)
+        })
+        .collect();
+    let mut out = ChannelResult::empty();
     let mut per_window = Vec::new();
-    for (k, x) in windows.iter().enumerate() {
-        let at = WindowPlace { seq: k as u64, start_s: 0.0, end_s: 4.0, centre_ns: 2_000_000_000, marks: &marks, marks_from_speed: false };
+    let mut handed = Vec::new();
+    for (k, (speed_hz, x)) in windows.iter().enumerate() {
+        let rev = (1e9 / speed_hz) as u64;
+        let marks: Vec<u64> = (0..140).map(|j| j * rev).collect();
+        let at = WindowPlace { seq: k as u64, start_s: 0.0, end_s: 4.0, centre_ns: 2_000_000_000, marks: &marks, marks_from_speed: k % 2 == 1 };
         let (a0, b0) = (ALLOCS.load(Ordering::Relaxed), BYTES.load(Ordering::Relaxed));
-        let r = an.analyze(0, "x", x, spec.rate_hz, spec.speed_hz * 60.0, &at);
+        an.analyze_into(0, "x", x, spec.rate_hz, speed_hz * 60.0, &at, &mut out);
         let (a1, b1) = (ALLOCS.load(Ordering::Relaxed), BYTES.load(Ordering::Relaxed));
-        assert!(r.obs.quality.is_ok(), "{:?}", r.obs.quality);
-        assert_eq!(r.scalogram.len(), 48 * 256, "the thumbnail is made");
-        drop(r);
-        if k >= 2 {
+        let copy = out.clone();
+        let (a2, b2) = (ALLOCS.load(Ordering::Relaxed), BYTES.load(Ordering::Relaxed));
+        assert!(out.obs.quality.is_ok(), "{:?}", out.obs.quality);
+        assert_eq!(out.scalogram.len(), 48 * 256, "the thumbnail is made");
+        assert!(out.obs.bearing.is_some() && !out.revolutions.is_empty(), "the bearing and revolutions analyses ran");
+        if k >= 10 {
             per_window.push((a1 - a0, b1 - b0));
+            handed.push((a2 - a1, b2 - b1));
         }
+        // A second analyzer beside it making a fresh result each window (the band choice's
+        // hysteresis gives both the same history): the same, to the bit (Debug prints every
+        // f64 exactly), whatever the reused buffers held before.
+        let fresh = twin.analyze(0, "x", x, spec.rate_hz, speed_hz * 60.0, &at);
+        assert!(format!("{fresh:?}") == format!("{copy:?}"), "window {k}: the reused result differs from a fresh one");
     }
-    let (allocs, bytes): (Vec<usize>, Vec<usize>) = per_window.iter().copied().unzip();
-    println!("per channel-window after warming: allocations {allocs:?}, bytes {bytes:?}");
-    let (lo, hi) = (*allocs.iter().min().unwrap(), *allocs.iter().max().unwrap());
-    // The count follows the data a little (how many IMFs the selection weighs), not the run.
-    assert!(hi <= lo + lo / 5, "allocations vary from window to window: {allocs:?}");
-    let most = *bytes.iter().max().unwrap();
-    assert!(most < 28 << 20, "{most} bytes a channel-window: something large is allocated per window again");
+    println!("per channel-window after warming: analysis (allocations, bytes) {per_window:?}; the copy handed on {handed:?}");
+    assert!(per_window.iter().all(|&(n, b)| n == 0 && b == 0), "the analysis allocated: {per_window:?}");
+    // The copy: a fixed few buffers, the 48 x 256 thumbnail (48 kB) most of it.
+    assert!(handed.iter().all(|&(n, b)| n <= 64 && b < 96 << 10), "{handed:?}");
 }
-

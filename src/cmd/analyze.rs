@@ -118,7 +118,7 @@ fn window_json(w: usize, start_s: f64, a: &WindowAnalysis, b: &Option<BearingRea
         .selection
         .imfs
         .iter()
-        .map(|m| json!({"imf": m.index + 1, "peak_hz": m.peak_hz, "in_band_fraction": m.in_band_fraction, "band_energy_share": m.band_energy_share, "chosen": m.chosen, "reason": m.reason}))
+        .map(|m| json!({"imf": m.index + 1, "peak_hz": m.peak_hz, "in_band_fraction": m.in_band_fraction, "band_energy_share": m.band_energy_share, "chosen": m.chosen, "reason": m.reason.to_string()}))
         .collect();
     json!({
         "index": w, "start_s": start_s, "speed_hz": a.speed_hz, "speed_rpm": a.speed_hz * 60.0,

@@ -14,8 +14,8 @@ use std::sync::Arc;
 use super::ceemdan::{CeemdanConfig, CeemdanPlan, CeemdanWorkspace};
 use super::cwt::Morlet;
 use super::emd::{DecomposeError, Decomposition};
-use super::orders::{cwt_orders, estimate_speed, fft_orders, line_excess_db, OrderReading, Ridge, SpeedSource};
-use super::select::{select_rotor_band, sum_of, BandSelection, SelectConfig};
+use super::orders::{cwt_orders_into, estimate_speed, fft_orders_into, line_excess_db, CwtOrders, LineScratch, OrderReading, Ridge, SpeedSource, WindowedSignal};
+use super::select::{select_rotor_band_into, sum_into, BandSelection, SelectConfig, SelectScratch};
 
 /// How the running speed of a window is known.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -59,13 +59,24 @@ pub struct WindowAnalysis {
     pub rate_hz: f64,
 }
 
+impl Default for WindowAnalysis {
+    fn default() -> Self {
+        WindowAnalysis { speed_hz: 0.0, speed_source: SpeedSource::Channel, fft: Vec::new(), cwt: Vec::new(), line_db_2x: 0.0, selection: BandSelection::default(), decomposition: Decomposition::default(), band: Vec::new(), decimated: Vec::new(), rate_hz: 0.0 }
+    }
+}
+
 /// Reusable analyzer for windows of one length.
 pub struct WindowAnalyzer {
     plan: Arc<CeemdanPlan>,
     ws: CeemdanWorkspace,
     planner: FftPlanner<f32>,
     planner64: FftPlanner<f64>,
-    spectrum: Vec<rustfft::num_complex::Complex<f64>>,
+    /// Reused per window: the selection's spectra, the raw orders' window, the ridge rows'
+    /// plan, the 2X line's spectrum.
+    select_scratch: SelectScratch,
+    windowed: WindowedSignal,
+    orders: CwtOrders,
+    line: LineScratch,
     pub select: SelectConfig,
     pub wavelet: Morlet,
     /// How the CWT ridge is read over time (the mean unless configured).
@@ -93,7 +104,7 @@ impl WindowAnalyzer {
 
     /// An analyzer on a plan shared with others (the daemon's workers share one).
     pub fn with_plan(plan: Arc<CeemdanPlan>, rate_hz: f64, select: SelectConfig, wavelet: Morlet) -> Self {
-        WindowAnalyzer { plan, ws: CeemdanWorkspace::default(), planner: FftPlanner::new(), planner64: FftPlanner::new(), spectrum: Vec::new(), select, wavelet, ridge: Ridge::Mean, rate_hz, decimate: 1, resampler: None, padded: Vec::new() }
+        WindowAnalyzer { plan, ws: CeemdanWorkspace::default(), planner: FftPlanner::new(), planner64: FftPlanner::new(), select_scratch: SelectScratch::default(), windowed: WindowedSignal::default(), orders: CwtOrders::default(), line: LineScratch::default(), select, wavelet, ridge: Ridge::Mean, rate_hz, decimate: 1, resampler: None, padded: Vec::new() }
     }
 
     /// The same analyzer decimating each window by `factor` first (1: full rate). The plan
@@ -147,14 +158,33 @@ impl WindowAnalyzer {
     /// # Errors
     /// [`AnalysisError`] for a signal the decomposition rejects or an unknown speed.
     pub fn analyze(&mut self, x: &[f64], speed: Speed, previous: Option<&[usize]>) -> Result<WindowAnalysis, AnalysisError> {
-        let mut decimated = Vec::new();
+        let mut out = WindowAnalysis::default();
+        self.analyze_into(x, speed, previous, &mut out)?;
+        Ok(out)
+    }
+
+    /// [`WindowAnalyzer::analyze`] into `out`, whose buffers are reused: at full rate, with a
+    /// one-thread plan and a known speed, a window allocates nothing once the buffers have
+    /// grown (tests/alloc_per_window.rs). `out` is unspecified on error.
+    ///
+    /// # Errors
+    /// As [`WindowAnalyzer::analyze`].
+    pub fn analyze_into(&mut self, x: &[f64], speed: Speed, previous: Option<&[usize]>, out: &mut WindowAnalysis) -> Result<(), AnalysisError> {
+        let mut decimated = std::mem::take(&mut out.decimated);
+        decimated.clear();
         let (x, rate) = if self.decimate > 1 {
             self.decimate_into(x, &mut decimated);
             (&decimated[..], self.analysis_rate_hz())
         } else {
             (x, self.rate_hz)
         };
-        let d = self.plan.decompose_with(x, &mut self.ws)?;
+        let result = self.analyze_at(x, rate, speed, previous, out);
+        out.decimated = decimated;
+        result
+    }
+
+    fn analyze_at(&mut self, x: &[f64], rate: f64, speed: Speed, previous: Option<&[usize]>, out: &mut WindowAnalysis) -> Result<(), AnalysisError> {
+        self.plan.decompose_into(x, &mut self.ws, &mut out.decomposition)?;
         let (speed_hz, speed_source) = match speed {
             Speed::Known { hz, source } => (hz, source),
             Speed::Estimate { min_hz, max_hz } => {
@@ -165,12 +195,14 @@ impl WindowAnalyzer {
         if self.decimate > 1 && 2.0 * speed_hz > DECIMATED_PASSBAND * rate {
             return Err(AnalysisError::AboveDecimatedBand { two_x_hz: 2.0 * speed_hz, passband_hz: DECIMATED_PASSBAND * rate, factor: self.decimate });
         }
-        let selection = select_rotor_band(&d.imfs, rate, speed_hz, &self.select, previous);
-        let band = sum_of(&d.imfs, &selection.chosen, x.len());
-        let fft = fft_orders(x, rate, speed_hz, 4);
-        let cwt = cwt_orders(&band, rate, speed_hz, 4, self.wavelet, self.ridge, &mut self.planner);
-        let line_db_2x = line_excess_db(x, rate, 2.0 * speed_hz, speed_hz, &mut self.planner64, &mut self.spectrum);
-        Ok(WindowAnalysis { speed_hz, speed_source, fft, cwt, line_db_2x, selection, decomposition: d, band, decimated, rate_hz: rate })
+        let imfs = &out.decomposition.imfs;
+        select_rotor_band_into(imfs, rate, speed_hz, &self.select, previous, &mut self.select_scratch, &mut out.selection);
+        sum_into(imfs, &out.selection.chosen, x.len(), &mut out.band);
+        fft_orders_into(x, rate, speed_hz, 4, &mut self.windowed, &mut out.fft);
+        cwt_orders_into(&out.band, rate, speed_hz, 4, self.wavelet, self.ridge, &mut self.planner, &mut self.orders, &mut out.cwt);
+        out.line_db_2x = line_excess_db(x, rate, 2.0 * speed_hz, speed_hz, &mut self.planner64, &mut self.line);
+        (out.speed_hz, out.speed_source, out.rate_hz) = (speed_hz, speed_source, rate);
+        Ok(())
     }
 }
 

@@ -109,17 +109,43 @@ impl Defect {
 
     /// The family's lines: (label, order).
     pub fn lines(self, o: &DefectOrders) -> Vec<(String, f64)> {
-        let h = |name: &str, base: f64, ks: &[u32]| ks.iter().map(|&k| (if k == 1 { name.to_string() } else { format!("{k}x{name}") }, k as f64 * base)).collect::<Vec<_>>();
+        let mut v = Vec::new();
+        self.line_specs(o, &mut v);
+        v.into_iter().map(|(l, order)| (l.to_string(), order)).collect()
+    }
+
+    /// The family's lines as (label, order) into `out` (cleared first; no text made).
+    fn line_specs(self, o: &DefectOrders, out: &mut Vec<(LineLabel, f64)>) {
+        out.clear();
+        let mut h = |name: &'static str, base: f64, ks: &[u32]| out.extend(ks.iter().map(|&k| (LineLabel { name, k, always_k: false }, k as f64 * base)));
         match self {
             Defect::OuterRace => h("BPFO", o.bpfo, &[1, 2, 3]),
             Defect::InnerRace => {
-                let mut v = h("BPFI", o.bpfi, &[1, 2, 3]);
-                v.push(("BPFI-1X".into(), o.bpfi - 1.0));
-                v.push(("BPFI+1X".into(), o.bpfi + 1.0));
-                v
+                h("BPFI", o.bpfi, &[1, 2, 3]);
+                h("BPFI-1X", o.bpfi - 1.0, &[1]);
+                h("BPFI+1X", o.bpfi + 1.0, &[1]);
             }
             Defect::RollingElement => h("BSF", o.bsf, &[1, 2, 4]),
             Defect::Cage => h("FTF", o.ftf, &[1, 2, 3]),
+        }
+    }
+}
+
+/// A line's label before it is written out: `name`, or `{k}x{name}` for a harmonic (always
+/// with `always_k`, as the cage comb's `1xFTF`).
+#[derive(Debug, Clone, Copy)]
+struct LineLabel {
+    name: &'static str,
+    k: u32,
+    always_k: bool,
+}
+
+impl std::fmt::Display for LineLabel {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if self.k == 1 && !self.always_k {
+            f.write_str(self.name)
+        } else {
+            write!(f, "{}x{}", self.k, self.name)
         }
     }
 }
@@ -187,6 +213,15 @@ pub struct EnvelopePlan {
     spectrum: Vec<Complex<f64>>,
     env: Vec<Complex<f64>>,
     scratch: Vec<Complex<f64>>,
+    /// Reused per window: the squared envelope's spectrum, the SES, a family's line specs,
+    /// a floor's bins, line levels, the cage comb's reading and lines a reading gave back.
+    sq: Vec<Complex<f64>>,
+    ses: Vec<f64>,
+    specs: Vec<(LineLabel, f64)>,
+    floor: Vec<f64>,
+    levels: Vec<f64>,
+    comb: Vec<Line>,
+    spare: Vec<Line>,
 }
 
 impl EnvelopePlan {
@@ -196,7 +231,7 @@ impl EnvelopePlan {
         assert!(n >= 64 && rate_hz > 0.0, "bearing analysis needs at least 64 samples and a positive rate");
         let mut planner = FftPlanner::new();
         let forward = planner.plan_fft_forward(n);
-        Self { n, rate_hz, forward, planner, spectrum: vec![Complex::default(); n], env: Vec::new(), scratch: Vec::new() }
+        Self { n, rate_hz, forward, planner, spectrum: vec![Complex::default(); n], env: Vec::new(), scratch: Vec::new(), sq: Vec::new(), ses: Vec::new(), specs: Vec::new(), floor: Vec::new(), levels: Vec::new(), comb: Vec::new(), spare: Vec::new() }
     }
 
     pub fn len(&self) -> usize {
@@ -253,18 +288,27 @@ impl EnvelopePlan {
     /// SES of the band `lo..hi` Hz (bins 0..=kmax, bin width rate / n), the window's spectrum
     /// loaded.
     fn ses(&mut self, lo: f64, hi: f64, kmax: usize) -> Vec<f64> {
+        self.ses_into_self(lo, hi, kmax);
+        self.ses.clone()
+    }
+
+    /// [`EnvelopePlan::ses`] into `self.ses`.
+    fn ses_into_self(&mut self, lo: f64, hi: f64, kmax: usize) {
         let m = self.env_len(lo, hi);
         self.envelope(lo, hi, m);
         // Squared envelope, its mean removed, and its spectrum (same resolution as the window's).
-        let mut e: Vec<Complex<f64>> = self.env.iter().map(|c| Complex::new(c.norm_sqr(), 0.0)).collect();
+        let e = &mut self.sq;
+        e.clear();
+        e.extend(self.env.iter().map(|c| Complex::new(c.norm_sqr(), 0.0)));
         let me = e.iter().map(|c| c.re).sum::<f64>() / m as f64;
-        for c in &mut e {
+        for c in e.iter_mut() {
             c.re -= me;
         }
         let fwd = self.planner.plan_fft_forward(m);
         self.scratch.resize(fwd.get_inplace_scratch_len(), Complex::default());
-        fwd.process_with_scratch(&mut e, &mut self.scratch);
-        e[..=kmax.min(m / 2)].iter().map(|c| if me > 0.0 { c.norm() / (m as f64 * me) } else { 0.0 }).collect()
+        fwd.process_with_scratch(e, &mut self.scratch);
+        self.ses.clear();
+        self.ses.extend(e[..=kmax.min(m / 2)].iter().map(|c| if me > 0.0 { c.norm() / (m as f64 * me) } else { 0.0 }));
     }
 
     /// The squared envelope spectrum of `x` in the band `lo..hi` Hz, bins of rate / n up to
@@ -300,6 +344,17 @@ impl EnvelopePlan {
     /// # Panics
     /// If `x.len()` is not the planned length.
     pub fn analyze(&mut self, x: &[f64], speed_hz: f64, orders: &DefectOrders) -> BearingReading {
+        let mut out = BearingReading { band_lo_hz: 0.0, band_hi_hz: 0.0, band_kurtosis: 0.0, kurtosis: 0.0, crest: 0.0, comb_db: 0.0, families: Vec::new(), ses: Vec::new(), ses_df_hz: 0.0 };
+        self.analyze_into(x, speed_hz, orders, &mut out);
+        out
+    }
+
+    /// [`EnvelopePlan::analyze`] into `out`, whose families, lines and labels are reused: a
+    /// window allocates nothing once the buffers have grown.
+    ///
+    /// # Panics
+    /// If `x.len()` is not the planned length.
+    pub fn analyze_into(&mut self, x: &[f64], speed_hz: f64, orders: &DefectOrders, out: &mut BearingReading) {
         assert_eq!(x.len(), self.n, "window length differs from the plan");
         let n = self.n as f64;
         let mean = x.iter().sum::<f64>() / n;
@@ -313,8 +368,19 @@ impl EnvelopePlan {
         let (m2, m4) = (m2 / n, m4 / n);
         let kurtosis = if m2 > 0.0 { m4 / (m2 * m2) } else { 0.0 };
         let crest = if m2 > 0.0 { peak / m2.sqrt() } else { 0.0 };
-        let families_lines: Vec<(Defect, Vec<(String, f64)>)> = Defect::ALL.iter().map(|&d| (d, d.lines(orders))).collect();
-        let top_order = families_lines.iter().flat_map(|f| f.1.iter().map(|l| l.1)).fold(0.0, f64::max);
+        // Every line the last reading held goes back to the pool its labels' buffers come from.
+        for f in &mut out.families {
+            self.spare.append(&mut f.lines);
+        }
+        out.families.resize_with(Defect::ALL.len(), || FamilyReading { defect: Defect::OuterRace, score_db: 0.0, lines: Vec::new() });
+        for (f, &d) in out.families.iter_mut().zip(&Defect::ALL) {
+            (f.defect, f.score_db) = (d, 0.0);
+        }
+        let mut top_order = 0.0f64;
+        for &d in &Defect::ALL {
+            d.line_specs(orders, &mut self.specs);
+            top_order = self.specs.iter().map(|l| l.1).fold(top_order, f64::max);
+        }
         let top_hz = top_order * speed_hz;
         let nyq = 0.5 * self.rate_hz;
         self.load(x, mean);
@@ -340,66 +406,108 @@ impl EnvelopePlan {
                 lo += 0.25 * b;
             }
         }
+        (out.kurtosis, out.crest, out.ses_df_hz) = (kurtosis, crest, df);
+        out.ses.clear();
         let Some((lo, hi, band_kurtosis)) = best else {
             // The lines read reach past what the rate can hold: no band.
-            let families = families_lines.into_iter().map(|(defect, _)| FamilyReading { defect, score_db: 0.0, lines: vec![] }).collect();
-            return BearingReading { band_lo_hz: 0.0, band_hi_hz: 0.0, band_kurtosis: 0.0, kurtosis, crest, comb_db: 0.0, families, ses: vec![], ses_df_hz: df };
+            (out.band_lo_hz, out.band_hi_hz, out.band_kurtosis, out.comb_db) = (0.0, 0.0, 0.0, 0.0);
+            return;
         };
-        let ses = self.ses(lo, hi, (1.3 * top_hz / df).ceil() as usize);
-        let mut families: Vec<FamilyReading> = families_lines.into_iter().map(|(defect, lines)| read_family(defect, &lines, &ses, df, speed_hz)).collect();
+        self.ses_into_self(lo, hi, (1.3 * top_hz / df).ceil() as usize);
+        let mut rd = LineReader { ses: &self.ses, df, f1: speed_hz, floor: &mut self.floor, levels: &mut self.levels, spare: &mut self.spare };
+        for f in &mut out.families {
+            f.defect.line_specs(orders, &mut self.specs);
+            f.score_db = rd.read(&self.specs, &mut f.lines);
+        }
         // The cage comb: FTF harmonics below BPFO (= z FTF, so BPFO and its harmonics lie on it).
         let z = (orders.bpfo / orders.ftf).round().max(2.0) as u32;
-        let comb_lines: Vec<(String, f64)> = (1..z).map(|k| (format!("{k}xFTF"), k as f64 * orders.ftf)).collect();
-        let comb = read_family(Defect::RollingElement, &comb_lines, &ses, df, speed_hz);
-        let mut levels: Vec<f64> = comb.lines.iter().map(|l| l.level_db).collect();
-        let comb_db = if levels.len() >= 3 { super::stats::median(&mut levels).max(0.0) } else { 0.0 };
+        self.specs.clear();
+        self.specs.extend((1..z).map(|k| (LineLabel { name: "FTF", k, always_k: true }, k as f64 * orders.ftf)));
+        rd.spare.append(&mut self.comb);
+        rd.read(&self.specs, &mut self.comb);
+        rd.levels.clear();
+        rd.levels.extend(self.comb.iter().map(|l| l.level_db));
+        let comb_db = if rd.levels.len() >= 3 { super::stats::median(rd.levels).max(0.0) } else { 0.0 };
         let explained = (comb_db - NOISE_DB).max(0.0);
-        for f in &mut families {
+        for f in &mut out.families {
             match f.defect {
                 Defect::OuterRace | Defect::Cage => f.score_db = (f.score_db - explained).max(0.0),
                 Defect::RollingElement => {
                     f.score_db = f.score_db.max(comb_db);
-                    f.lines.extend(comb.lines.iter().cloned());
+                    for l in &self.comb {
+                        let mut c = rd.spare.pop().unwrap_or_else(|| Line { label: String::with_capacity(LABEL_BYTES), order: 0.0, freq_hz: 0.0, level_db: 0.0 });
+                        c.label.clear();
+                        c.label.push_str(&l.label);
+                        (c.order, c.freq_hz, c.level_db) = (l.order, l.freq_hz, l.level_db);
+                        f.lines.push(c);
+                    }
                 }
                 Defect::InnerRace => {}
             }
         }
-        BearingReading { band_lo_hz: lo, band_hi_hz: hi, band_kurtosis, kurtosis, crest, comb_db, families, ses: ses.iter().map(|&v| v as f32).collect(), ses_df_hz: df }
+        (out.band_lo_hz, out.band_hi_hz, out.band_kurtosis, out.comb_db) = (lo, hi, band_kurtosis, comb_db);
+        out.ses.extend(self.ses.iter().map(|&v| v as f32));
     }
 }
 
-/// Reads a family's lines in the SES `ses` (bin width `df` Hz) at shaft speed `f1` Hz.
-fn read_family(defect: Defect, lines: &[(String, f64)], ses: &[f64], df: f64, f1: f64) -> FamilyReading {
-    let mut out = Vec::new();
-    for (label, order) in lines {
-        let f = order * f1;
-        let tol = SLIP * f + 1.5 * df;
-        let (a, b) = (((f - tol) / df).floor().max(1.0) as usize, ((f + tol) / df).ceil() as usize);
-        let half = (0.3 * f1).max(10.0 * df);
-        let (fa, fb) = (((f - half) / df).floor().max(1.0) as usize, ((f + half) / df).ceil() as usize);
-        // A line past the SES's end, or whose slip tolerance reaches past its floor's span (a
-        // high order), is not read.
-        if fb >= ses.len() || b >= fb || a > b {
-            continue;
+/// Room a new line's label gets: every label fits ("BPFI+1X", "12xFTF"), so a label reused for
+/// another line never grows.
+const LABEL_BYTES: usize = 16;
+
+/// Reads a family's lines in an SES: its buffers, and the pool of lines whose labels it reuses.
+struct LineReader<'a> {
+    ses: &'a [f64],
+    /// Bin width, Hz.
+    df: f64,
+    /// Shaft speed, Hz.
+    f1: f64,
+    floor: &'a mut Vec<f64>,
+    levels: &'a mut Vec<f64>,
+    spare: &'a mut Vec<Line>,
+}
+
+impl LineReader<'_> {
+    /// Reads `lines` into `out` (empty on entry) and returns the family's score: the level
+    /// of its second-strongest line, dB.
+    fn read(&mut self, lines: &[(LineLabel, f64)], out: &mut Vec<Line>) -> f64 {
+        use std::fmt::Write;
+        let (ses, df, f1) = (self.ses, self.df, self.f1);
+        for &(label, order) in lines {
+            let f = order * f1;
+            let tol = SLIP * f + 1.5 * df;
+            let (a, b) = (((f - tol) / df).floor().max(1.0) as usize, ((f + tol) / df).ceil() as usize);
+            let half = (0.3 * f1).max(10.0 * df);
+            let (fa, fb) = (((f - half) / df).floor().max(1.0) as usize, ((f + half) / df).ceil() as usize);
+            // A line past the SES's end, or whose slip tolerance reaches past its floor's span (a
+            // high order), is not read.
+            if fb >= ses.len() || b >= fb || a > b {
+                continue;
+            }
+            // Shaft harmonics sit at known frequencies (the speed is measured) and defect lines slip
+            // off theirs: bins within 2 of a shaft harmonic are read for neither peak nor floor.
+            let shaft = |j: usize| {
+                let fj = j as f64 * df;
+                let k = (fj / f1).round();
+                k >= 1.0 && (fj - k * f1).abs() <= 2.0 * df
+            };
+            let Some((kp, peak)) = (a..=b).filter(|&j| !shaft(j)).map(|j| (j, ses[j])).max_by(|x, y| x.1.total_cmp(&y.1)) else { continue };
+            self.floor.clear();
+            self.floor.extend((fa..=fb).filter(|&j| (j + 2 < a || j > b + 2) && !shaft(j)).map(|j| ses[j]));
+            let fl = super::stats::median(self.floor);
+            if !(fl > 0.0) {
+                continue;
+            }
+            let mut line = self.spare.pop().unwrap_or_else(|| Line { label: String::with_capacity(LABEL_BYTES), order: 0.0, freq_hz: 0.0, level_db: 0.0 });
+            line.label.clear();
+            let _ = write!(line.label, "{label}");
+            (line.order, line.freq_hz, line.level_db) = (order, kp as f64 * df, 20.0 * (peak / fl).log10());
+            out.push(line);
         }
-        // Shaft harmonics sit at known frequencies (the speed is measured) and defect lines slip
-        // off theirs: bins within 2 of a shaft harmonic are read for neither peak nor floor.
-        let shaft = |j: usize| {
-            let fj = j as f64 * df;
-            let k = (fj / f1).round();
-            k >= 1.0 && (fj - k * f1).abs() <= 2.0 * df
-        };
-        let Some((kp, peak)) = (a..=b).filter(|&j| !shaft(j)).map(|j| (j, ses[j])).max_by(|x, y| x.1.total_cmp(&y.1)) else { continue };
-        let mut floor: Vec<f64> = (fa..=fb).filter(|&j| (j + 2 < a || j > b + 2) && !shaft(j)).map(|j| ses[j]).collect();
-        let fl = super::stats::median(&mut floor);
-        if !(fl > 0.0) {
-            continue;
-        }
-        out.push(Line { label: label.clone(), order: *order, freq_hz: kp as f64 * df, level_db: 20.0 * (peak / fl).log10() });
+        self.levels.clear();
+        self.levels.extend(out.iter().map(|l| l.level_db));
+        self.levels.sort_by(|a, b| b.total_cmp(a));
+        self.levels.get(1).copied().unwrap_or(0.0).max(0.0)
     }
-    let mut levels: Vec<f64> = out.iter().map(|l| l.level_db).collect();
-    levels.sort_by(|a, b| b.total_cmp(a));
-    FamilyReading { defect, score_db: levels.get(1).copied().unwrap_or(0.0).max(0.0), lines: out }
 }
 
 #[cfg(test)]

@@ -158,6 +158,12 @@ pub struct CeemdanPlan {
 pub struct CeemdanWorkspace {
     outputs: Vec<Mutex<Vec<f64>>>,
     scratch: Vec<Mutex<SiftScratch>>,
+    /// The stop test's extrema scan of the residue.
+    probe: SiftScratch,
+    /// The ensemble mean of a stage.
+    avg: Vec<f64>,
+    /// Mode buffers a previous result gave back (see [`CeemdanPlan::decompose_into`]).
+    spare: Vec<Vec<f64>>,
 }
 
 impl CeemdanWorkspace {
@@ -167,6 +173,14 @@ impl CeemdanWorkspace {
             o.get_mut().unwrap_or_else(|e| e.into_inner()).resize(len, 0.0);
         }
         self.scratch.resize_with(threads, || Mutex::new(SiftScratch::new(len)));
+    }
+
+    /// A zeroed buffer of `n` samples, reusing a spare one when there is one.
+    fn buffer(&mut self, n: usize) -> Vec<f64> {
+        let mut v = self.spare.pop().unwrap_or_default();
+        v.clear();
+        v.resize(n, 0.0);
+        v
     }
 }
 
@@ -297,6 +311,18 @@ impl CeemdanPlan {
     /// assert!((sum - x[7]).abs() < 1e-12);
     /// ```
     pub fn decompose_with(&self, x: &[f64], ws: &mut CeemdanWorkspace) -> Result<Decomposition, DecomposeError> {
+        let mut d = Decomposition::default();
+        self.decompose_into(x, ws, &mut d)?;
+        Ok(d)
+    }
+
+    /// [`CeemdanPlan::decompose_with`] into `out`, whose buffers (and the workspace's) are reused:
+    /// once a window of each IMF count has been seen, a decomposition allocates nothing (with
+    /// one thread; more threads spawn theirs per stage). `out` is left unspecified on error.
+    ///
+    /// # Errors
+    /// As [`CeemdanPlan::decompose_with`].
+    pub fn decompose_into(&self, x: &[f64], ws: &mut CeemdanWorkspace, out: &mut Decomposition) -> Result<(), DecomposeError> {
         if x.len() != self.len {
             return Err(DecomposeError::LengthMismatch { got: x.len(), want: self.len });
         }
@@ -306,15 +332,17 @@ impl CeemdanPlan {
         let members = cfg.ensemble;
         let threads = cfg.threads.min(members);
         ws.prepare(members, threads, n);
-        let mut probe = ws.scratch[0].lock().unwrap_or_else(|e| e.into_inner()).clone();
-
-        let mut r = x.to_vec();
-        let mut imfs = Vec::new();
-        let mut sifts_per_imf = Vec::new();
+        ws.spare.append(&mut out.imfs);
+        let mut r = std::mem::take(&mut out.residue);
+        r.clear();
+        r.extend_from_slice(x);
+        let mut imfs = std::mem::take(&mut out.imfs);
+        let mut sifts_per_imf = std::mem::take(&mut out.sifts_per_imf);
+        sifts_per_imf.clear();
         let mut envelopes = 0u64;
         let inv_members = 1.0 / members as f64;
         for stage in 0.. {
-            if cfg.max_imfs.is_some_and(|k| stage >= k) || is_monotonic(&r) || !can_sift(&r, &mut probe) {
+            if cfg.max_imfs.is_some_and(|k| stage >= k) || is_monotonic(&r) || !can_sift(&r, &mut ws.probe) {
                 break;
             }
             let amp = cfg.noise * std(&r);
@@ -366,7 +394,9 @@ impl CeemdanPlan {
                 });
             }
             // Ensemble mean in member order: the same sum whatever thread did which member.
-            let mut avg = vec![0.0; n];
+            let mut avg = std::mem::take(&mut ws.avg);
+            avg.clear();
+            avg.resize(n, 0.0);
             for o in &mut ws.outputs {
                 let o = o.get_mut().unwrap_or_else(|e| e.into_inner());
                 for (a, v) in avg.iter_mut().zip(o.iter()) {
@@ -381,11 +411,15 @@ impl CeemdanPlan {
                     for (rv, m) in r.iter_mut().zip(&avg) {
                         *rv -= m;
                     }
+                    ws.avg = ws.buffer(0);
                     avg
                 }
                 Formulation::Iceemdan => {
-                    let mode: Vec<f64> = r.iter().zip(&avg).map(|(a, b)| a - b).collect();
-                    r = avg;
+                    let mut mode = ws.buffer(n);
+                    for ((m, a), b) in mode.iter_mut().zip(&r).zip(&avg) {
+                        *m = a - b;
+                    }
+                    ws.avg = std::mem::replace(&mut r, avg);
                     mode
                 }
             };
@@ -393,7 +427,8 @@ impl CeemdanPlan {
             sifts_per_imf.push(sifts.into_inner() as f64 * inv_members);
             envelopes += envs.into_inner();
         }
-        Ok(Decomposition { imfs, residue: r, sifts_per_imf, envelopes })
+        *out = Decomposition { imfs, residue: r, sifts_per_imf, envelopes };
+        Ok(())
     }
 }
 

@@ -114,19 +114,26 @@ pub enum Padding {
 
 /// `n` frequencies from `fmin` to `fmax` inclusive, geometric (`log`) or linear, ascending.
 pub fn frequency_grid(fmin: f64, fmax: f64, n: usize, log: bool) -> Vec<f64> {
+    let mut out = Vec::new();
+    frequency_grid_into(fmin, fmax, n, log, &mut out);
+    out
+}
+
+/// [`frequency_grid`] into `out` (its buffer reused).
+pub fn frequency_grid_into(fmin: f64, fmax: f64, n: usize, log: bool, out: &mut Vec<f64>) {
+    out.clear();
     if n == 1 {
-        return vec![fmin];
+        out.push(fmin);
+        return;
     }
-    (0..n)
-        .map(|i| {
-            let u = i as f64 / (n - 1) as f64;
-            if log {
-                fmin * (fmax / fmin).powf(u)
-            } else {
-                fmin + (fmax - fmin) * u
-            }
-        })
-        .collect()
+    out.extend((0..n).map(|i| {
+        let u = i as f64 / (n - 1) as f64;
+        if log {
+            fmin * (fmax / fmin).powf(u)
+        } else {
+            fmin + (fmax - fmin) * u
+        }
+    }));
 }
 
 /// Errors building a CWT plan.
@@ -173,6 +180,8 @@ pub struct CwtPlan<T: FftNum> {
     padding: Padding,
     groups: Vec<Group<T>>,
     bands: Vec<Band<T>>,
+    /// Rows a re-plan to fewer frequencies left over (their buffers serve the next one).
+    spare_bands: Vec<Band<T>>,
     coi: Vec<usize>,
 }
 
@@ -218,6 +227,32 @@ impl<T: FftNum + Float> CwtPlan<T> {
     /// # Errors
     /// [`CwtError`] for an empty grid, a frequency outside (0, Nyquist], a bad length or rate.
     pub fn new(n: usize, rate_hz: f64, freqs_hz: &[f64], wavelet: Morlet, padding: Padding, planner: &mut FftPlanner<T>) -> Result<Self, CwtError> {
+        let mut plan = CwtPlan { n: 0, rate_hz: 0.0, freqs: Vec::new(), wavelet, padding, groups: Vec::new(), bands: Vec::new(), spare_bands: Vec::new(), coi: Vec::new() };
+        plan.replan(n, rate_hz, freqs_hz, wavelet, padding, planner)?;
+        Ok(plan)
+    }
+
+    /// True when the plan is for exactly these parameters (then [`CwtPlan::replan`] is a no-op).
+    pub fn is_for(&self, n: usize, rate_hz: f64, freqs_hz: &[f64], wavelet: Morlet, padding: Padding) -> bool {
+        self.n == n && self.rate_hz == rate_hz && self.freqs == freqs_hz && self.wavelet == wavelet && self.padding == padding
+    }
+
+    /// Re-plan in place for new parameters, as [`CwtPlan::new`] would, reusing the plan's
+    /// buffers (a worker re-plans whenever the speed moves; with `planner` holding the FFT
+    /// lengths already, that allocates nothing once the buffers have grown). On error the plan
+    /// is left empty of rows.
+    ///
+    /// # Errors
+    /// As [`CwtPlan::new`].
+    pub fn replan(&mut self, n: usize, rate_hz: f64, freqs_hz: &[f64], wavelet: Morlet, padding: Padding, planner: &mut FftPlanner<T>) -> Result<(), CwtError> {
+        if self.is_for(n, rate_hz, freqs_hz, wavelet, padding) {
+            return Ok(());
+        }
+        self.n = 0;
+        self.freqs.clear();
+        self.groups.clear();
+        self.coi.clear();
+        self.spare_bands.append(&mut self.bands);
         if n < 2 {
             return Err(CwtError::Length(n));
         }
@@ -240,10 +275,13 @@ impl<T: FftNum + Float> CwtPlan<T> {
             }
         }
         let omega0 = wavelet.omega0();
-        // Each row's padded length; rows with equal lengths share a group.
-        let lengths: Vec<(usize, usize)> = freqs_hz
-            .iter()
-            .map(|&fc| match padding {
+        // Rows with equal padded lengths share a group. The weights' buffers are the previous
+        // plan's (moved to `spare_bands` above).
+        let groups = &mut self.groups;
+        let mut spare = std::mem::take(&mut self.spare_bands);
+        let mut bands = std::mem::take(&mut self.bands);
+        for &fc in freqs_hz {
+            let (n_fft, pad) = match padding {
                 Padding::None => (n, 0),
                 Padding::Reflect => {
                     let pad = (PAD_SIGMAS * wavelet.sigma_t(fc) * rate_hz).ceil() as usize;
@@ -251,11 +289,7 @@ impl<T: FftNum + Float> CwtPlan<T> {
                     // The extra length is split between the ends so the wrap lies far from the data.
                     (n_fft, (n_fft - n) / 2)
                 }
-            })
-            .collect();
-        let mut groups: Vec<Group<T>> = Vec::new();
-        let mut bands = Vec::with_capacity(freqs_hz.len());
-        for (&fc, &(n_fft, pad)) in freqs_hz.iter().zip(&lengths) {
+            };
             let group = match groups.iter().position(|g| g.n_fft == n_fft) {
                 Some(g) => g,
                 None => {
@@ -271,25 +305,20 @@ impl<T: FftNum + Float> CwtPlan<T> {
             let last = ((hi / df).floor() as usize).min(half);
             // 2 for the analytic signal, 1/n_fft for rustfft's unnormalised inverse.
             let scale = 2.0 / n_fft as f64;
-            let weights = (first..=last.max(first))
-                .map(|j| {
-                    let u = omega0 * (j as f64 * df / fc - 1.0);
-                    T::from_f64(scale * (-0.5 * u * u).exp()).unwrap()
-                })
-                .collect();
+            let mut weights = spare.pop().map(|b| b.weights).unwrap_or_default();
+            weights.clear();
+            weights.extend((first..=last.max(first)).map(|j| {
+                let u = omega0 * (j as f64 * df / fc - 1.0);
+                T::from_f64(scale * (-0.5 * u * u).exp()).unwrap()
+            }));
             bands.push(Band { group, first_bin: first, weights });
         }
-        let coi = freqs_hz.iter().map(|&f| (2f64.sqrt() * wavelet.sigma_t(f) * rate_hz).ceil() as usize).collect();
-        Ok(CwtPlan {
-            n,
-            rate_hz,
-            freqs: freqs_hz.to_vec(),
-            wavelet,
-            padding,
-            groups,
-            bands,
-            coi,
-        })
+        self.bands = bands;
+        self.spare_bands = spare;
+        self.coi.extend(freqs_hz.iter().map(|&f| (2f64.sqrt() * wavelet.sigma_t(f) * rate_hz).ceil() as usize));
+        self.freqs.extend_from_slice(freqs_hz);
+        (self.n, self.rate_hz, self.wavelet, self.padding) = (n, rate_hz, wavelet, padding);
+        Ok(())
     }
 
     pub fn len(&self) -> usize {
@@ -366,16 +395,22 @@ impl<T: FftNum + Float> CwtPlan<T> {
 
     /// Mean |W| of each row over its samples outside the cone of influence (NaN where none).
     pub fn row_mean_abs(&self, x: &[f64], scratch: &mut CwtScratch<T>) -> Vec<f64> {
-        let mut means = vec![f64::NAN; self.freqs.len()];
-        let ranges: Vec<_> = (0..self.freqs.len()).map(|k| self.valid_range(k)).collect();
+        let mut means = Vec::new();
+        self.row_mean_abs_into(x, &mut means, scratch);
+        means
+    }
+
+    /// [`CwtPlan::row_mean_abs`] into `means` (its buffer reused).
+    pub fn row_mean_abs_into(&self, x: &[f64], means: &mut Vec<f64>, scratch: &mut CwtScratch<T>) {
+        means.clear();
+        means.resize(self.freqs.len(), f64::NAN);
         self.transform(x, scratch, |k, row| {
-            let r = ranges[k].clone();
+            let r = self.valid_range(k);
             if !r.is_empty() {
                 let len = r.len() as f64;
                 means[k] = row[r].iter().map(|c| (c.re * c.re + c.im * c.im).sqrt().to_f64().unwrap()).sum::<f64>() / len;
             }
         });
-        means
     }
 
     /// In one pass over the rows: [`CwtPlan::row_mean_abs`] into `means` and the largest |W|

@@ -354,7 +354,7 @@ impl TilePass for Sd {
 
 /// An EMD-family decomposition: IMFs from high to low frequency plus the residue; their sum is
 /// the input to rounding.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct Decomposition {
     pub imfs: Vec<Vec<f64>>,
     pub residue: Vec<f64>,

@@ -87,7 +87,7 @@ impl SpeedSource {
 }
 
 /// Hann window (periodic), its sum, and the DTFT of the windowed signal at any frequency.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub struct WindowedSignal {
     pub rate_hz: f64,
     windowed: Vec<f64>,
@@ -96,19 +96,23 @@ pub struct WindowedSignal {
 
 impl WindowedSignal {
     pub fn new(x: &[f64], rate_hz: f64) -> Self {
+        let mut w = WindowedSignal { rate_hz, windowed: Vec::new(), sum_w: 0.0 };
+        w.set(x, rate_hz);
+        w
+    }
+
+    /// Window `x` in place of the present signal (the buffer reused).
+    pub fn set(&mut self, x: &[f64], rate_hz: f64) {
         let n = x.len();
         let mean = x.iter().sum::<f64>() / n as f64;
         let mut sum_w = 0.0;
-        let windowed = x
-            .iter()
-            .enumerate()
-            .map(|(i, &v)| {
-                let w = 0.5 - 0.5 * (TAU * i as f64 / n as f64).cos();
-                sum_w += w;
-                w * (v - mean)
-            })
-            .collect();
-        WindowedSignal { rate_hz, windowed, sum_w }
+        self.windowed.clear();
+        self.windowed.extend(x.iter().enumerate().map(|(i, &v)| {
+            let w = 0.5 - 0.5 * (TAU * i as f64 / n as f64).cos();
+            sum_w += w;
+            w * (v - mean)
+        }));
+        (self.rate_hz, self.sum_w) = (rate_hz, sum_w);
     }
 
     /// Complex amplitude at `freq_hz` referred to the window centre: `A e^{j phase}`.
@@ -153,22 +157,56 @@ pub fn wrap_deg(a: f64) -> f64 {
 
 /// Orders `1..=max_order` of the raw window by the Hann-windowed DTFT (see the module docs).
 pub fn fft_orders(x: &[f64], rate_hz: f64, speed_hz: f64, max_order: u32) -> Vec<OrderReading> {
-    let ws = WindowedSignal::new(x, rate_hz);
-    (1..=max_order).map(|k| reading(k, k as f64 * speed_hz, ws.phasor(k as f64 * speed_hz))).collect()
+    let mut out = Vec::new();
+    fft_orders_into(x, rate_hz, speed_hz, max_order, &mut WindowedSignal::default(), &mut out);
+    out
+}
+
+/// [`fft_orders`] into `out`, windowing into `ws` (both buffers reused).
+pub fn fft_orders_into(x: &[f64], rate_hz: f64, speed_hz: f64, max_order: u32, ws: &mut WindowedSignal, out: &mut Vec<OrderReading>) {
+    ws.set(x, rate_hz);
+    out.clear();
+    out.extend((1..=max_order).map(|k| reading(k, k as f64 * speed_hz, ws.phasor(k as f64 * speed_hz))));
+}
+
+/// What [`cwt_orders_into`] keeps between windows: the ridge rows' CWT plan (re-planned in
+/// place when the speed moves) and its buffers.
+#[derive(Debug, Default)]
+pub struct CwtOrders {
+    plan: Option<CwtPlan<f32>>,
+    scratch: CwtScratch<f32>,
+    freqs: Vec<f64>,
+    mags: Vec<f64>,
+    res: Vec<f64>,
+    ims: Vec<f64>,
 }
 
 /// Orders of `band` (the rotor-band signal) from the CWT ridge at each order frequency,
 /// summarised by `ridge` outside the cone of influence. Orders above Nyquist, or whose cone
 /// covers the whole window, are left out.
 pub fn cwt_orders(band: &[f64], rate_hz: f64, speed_hz: f64, max_order: u32, wavelet: Morlet, ridge: Ridge, planner: &mut FftPlanner<f32>) -> Vec<OrderReading> {
-    let freqs: Vec<f64> = (1..=max_order).map(|k| k as f64 * speed_hz).filter(|&f| f < rate_hz / 2.0).collect();
-    let Ok(plan) = CwtPlan::<f32>::new(band.len(), rate_hz, &freqs, wavelet, Padding::Reflect, planner) else {
-        return Vec::new();
+    let mut out = Vec::new();
+    cwt_orders_into(band, rate_hz, speed_hz, max_order, wavelet, ridge, planner, &mut CwtOrders::default(), &mut out);
+    out
+}
+
+/// [`cwt_orders`] into `out`, with the plan and buffers of `ws` (nothing allocated once they
+/// have grown, whatever the speed).
+#[allow(clippy::too_many_arguments)]
+pub fn cwt_orders_into(band: &[f64], rate_hz: f64, speed_hz: f64, max_order: u32, wavelet: Morlet, ridge: Ridge, planner: &mut FftPlanner<f32>, ws: &mut CwtOrders, out: &mut Vec<OrderReading>) {
+    out.clear();
+    let CwtOrders { plan, scratch, freqs, mags, res, ims } = ws;
+    freqs.clear();
+    freqs.extend((1..=max_order).map(|k| k as f64 * speed_hz).filter(|&f| f < rate_hz / 2.0));
+    let planned = match plan {
+        Some(p) => p.replan(band.len(), rate_hz, freqs, wavelet, Padding::Reflect, planner),
+        None => CwtPlan::<f32>::new(band.len(), rate_hz, freqs, wavelet, Padding::Reflect, planner).map(|p| *plan = Some(p)),
+    };
+    let (Ok(()), Some(plan)) = (planned, plan.as_ref()) else {
+        return;
     };
     let centre = band.len() as f64 / 2.0;
-    let mut out = Vec::with_capacity(freqs.len());
-    let (mut mags, mut res, mut ims) = (Vec::new(), Vec::new(), Vec::new());
-    plan.transform(band, &mut CwtScratch::default(), |k, row| {
+    plan.transform(band, scratch, |k, row| {
         let r = plan.valid_range(k);
         if r.is_empty() {
             return;
@@ -198,7 +236,7 @@ pub fn cwt_orders(band: &[f64], rate_hz: f64, speed_hz: f64, max_order: u32, wav
                     res.push(c.re);
                     ims.push(c.im);
                 }
-                (median(&mut mags), Complex::new(median(&mut res), median(&mut ims)))
+                (median(mags), Complex::new(median(res), median(ims)))
             }
         };
         let mut rd = reading(k as u32 + 1, freqs[k], z);
@@ -206,15 +244,23 @@ pub fn cwt_orders(band: &[f64], rate_hz: f64, speed_hz: f64, max_order: u32, wav
         rd.coherence = if mag > 0.0 { (z.norm() / mag).min(1.0) } else { 0.0 };
         out.push(rd);
     });
-    out
+}
+
+/// The buffers of [`line_excess_db`]: the window's Hann spectrum and the floor's bins.
+#[derive(Debug, Default)]
+pub struct LineScratch {
+    pub spectrum: Vec<Complex<f64>>,
+    fft: Vec<Complex<f64>>,
+    floor: Vec<f64>,
 }
 
 /// How far the line at `freq_hz` stands above its neighbouring spectral floor, dB: the largest
 /// Hann-spectrum magnitude within one bin of it over the median magnitude of the bins within
 /// +-0.5 `speed_hz` of it (those within 0.1 `speed_hz` left out). A sinusoid over white noise
 /// reads its SNR per bin; a broadband floor (bearing impulses, rubs) reads a few dB, whatever
-/// its level. `spectrum` receives the window's Hann spectrum (reused across calls).
-pub fn line_excess_db(x: &[f64], rate_hz: f64, freq_hz: f64, speed_hz: f64, planner: &mut FftPlanner<f64>, spectrum: &mut Vec<Complex<f64>>) -> f64 {
+/// its level. `scratch` receives the window's Hann spectrum (reused across calls).
+pub fn line_excess_db(x: &[f64], rate_hz: f64, freq_hz: f64, speed_hz: f64, planner: &mut FftPlanner<f64>, scratch: &mut LineScratch) -> f64 {
+    let LineScratch { spectrum, fft, floor } = scratch;
     let n = x.len();
     if n < 16 || freq_hz + 0.5 * speed_hz >= rate_hz / 2.0 || speed_hz <= 0.0 {
         return 0.0;
@@ -222,14 +268,17 @@ pub fn line_excess_db(x: &[f64], rate_hz: f64, freq_hz: f64, speed_hz: f64, plan
     let mean = x.iter().sum::<f64>() / n as f64;
     spectrum.clear();
     spectrum.extend(x.iter().enumerate().map(|(i, &v)| Complex::new((v - mean) * (0.5 - 0.5 * (TAU * i as f64 / n as f64).cos()), 0.0)));
-    planner.plan_fft_forward(n).process(spectrum);
+    let plan = planner.plan_fft_forward(n);
+    fft.resize(plan.get_inplace_scratch_len(), Complex::new(0.0, 0.0));
+    plan.process_with_scratch(spectrum, fft);
     let df = rate_hz / n as f64;
     let bin = |f: f64| (f / df).round() as isize;
     let k = bin(freq_hz);
     let peak = (k - 1..=k + 1).filter(|&j| j > 0).map(|j| spectrum[j as usize].norm()).fold(0.0, f64::max);
     let (near, far) = (bin(0.1 * speed_hz).max(3), bin(0.5 * speed_hz).max(8));
-    let mut floor: Vec<f64> = (k - far..=k + far).filter(|&j| j > 0 && (j - k).abs() > near && (j as usize) < n / 2).map(|j| spectrum[j as usize].norm()).collect();
-    let fl = median(&mut floor);
+    floor.clear();
+    floor.extend((k - far..=k + far).filter(|&j| j > 0 && (j - k).abs() > near && (j as usize) < n / 2).map(|j| spectrum[j as usize].norm()));
+    let fl = median(floor);
     if fl > 0.0 && peak > 0.0 {
         20.0 * (peak / fl).log10()
     } else {
@@ -361,7 +410,7 @@ mod tests {
     #[test]
     fn line_excess_tells_a_line_from_a_floor() {
         let (n, fs, f1) = (32768, 8192.0, 2000.0 / 60.0);
-        let (mut planner, mut buf) = (FftPlanner::new(), Vec::new());
+        let (mut planner, mut buf) = (FftPlanner::new(), LineScratch::default());
         let x = orders_signal(n, fs, f1, &[1.0, 0.05], &[0.0, 30.0], 0.05, 4);
         // Hann: a line of amplitude A peaks at A sum(w) / 2 = A n / 4; noise of SD s has a
         // Rayleigh median s sqrt(n sum w^2 ln 2) = s sqrt(0.375 n ln 2) per bin.

@@ -13,7 +13,6 @@
 //! neighbour in the next. The run of adjacent IMFs follows the energy, and hysteresis on the
 //! previous window's choice keeps a neighbour near a threshold from flickering.
 
-use super::stats::power_spectrum;
 
 /// Rotor band in orders of the running speed, and how much of an IMF must lie in it.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -47,15 +46,59 @@ pub struct ImfBand {
     /// Share of all in-band energy (over all IMFs) that this IMF holds.
     pub band_energy_share: f64,
     pub chosen: bool,
-    pub reason: String,
+    pub reason: BandReason,
+}
+
+/// Why an IMF was or was not chosen; its text (`Display`) is what the reports print. A value,
+/// not a string, so a worker's selection allocates nothing.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum BandReason {
+    /// The IMF with the most rotor-band energy (`pct` % of its energy in `lo_hz..hi_hz`).
+    Seed { pct: f64, lo_hz: f64, hi_hz: f64, peak_hz: f64 },
+    /// A neighbour that joined, holding at least `min_fraction` in band.
+    Adjacent { pct: f64, lo_hz: f64, hi_hz: f64, min_fraction: f64 },
+    /// In band, but under `min_share` of the rotor-band energy.
+    UnderShare { pct: f64, min_share: f64 },
+    /// In band, but not next to the chosen run.
+    NotAdjacent { pct: f64 },
+    /// Mostly outside the band.
+    OutOfBand { pct: f64, lo_hz: f64, hi_hz: f64, peak_hz: f64 },
+}
+
+impl std::fmt::Display for BandReason {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match *self {
+            BandReason::Seed { pct, lo_hz, hi_hz, peak_hz } => write!(f, "most rotor-band energy; {pct:.0}% of its energy in {lo_hz:.1}-{hi_hz:.1} Hz, peak {peak_hz:.1} Hz"),
+            BandReason::Adjacent { pct, lo_hz, hi_hz, min_fraction } => write!(f, "adjacent, {pct:.0}% of its energy in {lo_hz:.1}-{hi_hz:.1} Hz (>= {:.0}%)", 100.0 * min_fraction),
+            BandReason::UnderShare { pct, min_share } => write!(f, "{pct:.0}% in band but under {:.0}% of the rotor-band energy", 100.0 * min_share),
+            BandReason::NotAdjacent { pct } => write!(f, "{pct:.0}% in band but not adjacent to the chosen run"),
+            BandReason::OutOfBand { pct, lo_hz, hi_hz, peak_hz } => write!(f, "only {pct:.0}% of its energy in {lo_hz:.1}-{hi_hz:.1} Hz, peak {peak_hz:.1} Hz"),
+        }
+    }
 }
 
 /// The rotor band: chosen IMF indices (ascending, adjacent) and per-IMF evidence.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct BandSelection {
     pub band_hz: (f64, f64),
     pub chosen: Vec<usize>,
     pub imfs: Vec<ImfBand>,
+}
+
+/// The buffers of [`select_rotor_band_into`]: the FFT planner and an IMF's spectrum.
+pub struct SelectScratch {
+    planner: rustfft::FftPlanner<f64>,
+    fft: Vec<rustfft::num_complex::Complex<f64>>,
+    fft_scratch: Vec<rustfft::num_complex::Complex<f64>>,
+    power: Vec<f64>,
+    /// Per IMF: (peak Hz, in-band fraction, in-band energy).
+    stats: Vec<(f64, f64, f64)>,
+}
+
+impl Default for SelectScratch {
+    fn default() -> Self {
+        SelectScratch { planner: rustfft::FftPlanner::new(), fft: Vec::new(), fft_scratch: Vec::new(), power: Vec::new(), stats: Vec::new() }
+    }
 }
 
 /// Choose the rotor band of `imfs` at running speed `speed_hz` (see the module docs).
@@ -64,22 +107,30 @@ pub struct BandSelection {
 /// while it keeps 0.8 of `min_fraction` and half of `min_share`, while a new one needs the full
 /// thresholds. That hysteresis keeps a neighbour near a threshold from flickering in and out.
 pub fn select_rotor_band(imfs: &[Vec<f64>], rate_hz: f64, speed_hz: f64, cfg: &SelectConfig, previous: Option<&[usize]>) -> BandSelection {
+    let mut out = BandSelection::default();
+    select_rotor_band_into(imfs, rate_hz, speed_hz, cfg, previous, &mut SelectScratch::default(), &mut out);
+    out
+}
+
+/// [`select_rotor_band`] into `out` with the buffers of `scratch` (both reused: nothing is
+/// allocated once they have grown).
+pub fn select_rotor_band_into(imfs: &[Vec<f64>], rate_hz: f64, speed_hz: f64, cfg: &SelectConfig, previous: Option<&[usize]>, scratch: &mut SelectScratch, out: &mut BandSelection) {
     let (lo, hi) = (cfg.lo_order * speed_hz, cfg.hi_order * speed_hz);
-    let stats: Vec<(f64, f64, f64)> = imfs
-        .iter()
-        .map(|m| {
-            let p = power_spectrum(m);
-            let df = rate_hz / m.len() as f64;
-            let total: f64 = p.iter().sum();
-            let inside: f64 = p.iter().enumerate().filter(|(k, _)| (lo..=hi).contains(&(*k as f64 * df))).map(|(_, v)| v).sum();
-            let peak = (1..p.len()).max_by(|&a, &b| p[a].total_cmp(&p[b])).unwrap_or(0) as f64 * df;
-            (peak, if total > 0.0 { inside / total } else { 0.0 }, inside)
-        })
-        .collect();
+    let SelectScratch { planner, fft, fft_scratch, power, stats } = scratch;
+    stats.clear();
+    for m in imfs {
+        power_spectrum_into(m, planner, fft, fft_scratch, power);
+        let p = &power[..];
+        let df = rate_hz / m.len() as f64;
+        let total: f64 = p.iter().sum();
+        let inside: f64 = p.iter().enumerate().filter(|(k, _)| (lo..=hi).contains(&(*k as f64 * df))).map(|(_, v)| v).sum();
+        let peak = (1..p.len()).max_by(|&a, &b| p[a].total_cmp(&p[b])).unwrap_or(0) as f64 * df;
+        stats.push((peak, if total > 0.0 { inside / total } else { 0.0 }, inside));
+    }
     let all_inside: f64 = stats.iter().map(|s| s.2).sum();
-    let mut chosen = Vec::new();
+    let chosen = &mut out.chosen;
+    chosen.clear();
     if let Some(seed) = (0..imfs.len()).max_by(|&a, &b| stats[a].2.total_cmp(&stats[b].2)).filter(|_| all_inside > 0.0) {
-        chosen.push(seed);
         let joins = |k: usize| {
             let held = previous.is_some_and(|p| p.contains(&k));
             let (f, sh) = if held { (0.8 * cfg.min_fraction, 0.5 * cfg.min_share) } else { (cfg.min_fraction, cfg.min_share) };
@@ -88,36 +139,45 @@ pub fn select_rotor_band(imfs: &[Vec<f64>], rate_hz: f64, speed_hz: f64, cfg: &S
         let mut i = seed;
         while i > 0 && joins(i - 1) {
             i -= 1;
-            chosen.insert(0, i);
         }
         let mut j = seed;
         while j + 1 < imfs.len() && joins(j + 1) {
             j += 1;
-            chosen.push(j);
         }
+        chosen.extend(i..=j);
     }
     let seed = chosen.iter().copied().max_by(|&a, &b| stats[a].2.total_cmp(&stats[b].2));
-    let info = stats
-        .iter()
-        .enumerate()
-        .map(|(i, &(peak_hz, frac, inside))| {
-            let is = chosen.contains(&i);
-            let pct = 100.0 * frac;
-            let reason = if Some(i) == seed {
-                format!("most rotor-band energy; {pct:.0}% of its energy in {lo:.1}-{hi:.1} Hz, peak {peak_hz:.1} Hz")
-            } else if is {
-                format!("adjacent, {pct:.0}% of its energy in {lo:.1}-{hi:.1} Hz (>= {:.0}%)", 100.0 * cfg.min_fraction)
-            } else if frac >= cfg.min_fraction && inside < cfg.min_share * all_inside {
-                format!("{pct:.0}% in band but under {:.0}% of the rotor-band energy", 100.0 * cfg.min_share)
-            } else if frac >= cfg.min_fraction {
-                format!("{pct:.0}% in band but not adjacent to the chosen run")
-            } else {
-                format!("only {pct:.0}% of its energy in {lo:.1}-{hi:.1} Hz, peak {peak_hz:.1} Hz")
-            };
-            ImfBand { index: i, peak_hz, in_band_fraction: frac, band_energy_share: if all_inside > 0.0 { inside / all_inside } else { 0.0 }, chosen: is, reason }
-        })
-        .collect();
-    BandSelection { band_hz: (lo, hi), chosen, imfs: info }
+    out.imfs.clear();
+    out.imfs.extend(stats.iter().enumerate().map(|(i, &(peak_hz, frac, inside))| {
+        let is = chosen.contains(&i);
+        let pct = 100.0 * frac;
+        let reason = if Some(i) == seed {
+            BandReason::Seed { pct, lo_hz: lo, hi_hz: hi, peak_hz }
+        } else if is {
+            BandReason::Adjacent { pct, lo_hz: lo, hi_hz: hi, min_fraction: cfg.min_fraction }
+        } else if frac >= cfg.min_fraction && inside < cfg.min_share * all_inside {
+            BandReason::UnderShare { pct, min_share: cfg.min_share }
+        } else if frac >= cfg.min_fraction {
+            BandReason::NotAdjacent { pct }
+        } else {
+            BandReason::OutOfBand { pct, lo_hz: lo, hi_hz: hi, peak_hz }
+        };
+        ImfBand { index: i, peak_hz, in_band_fraction: frac, band_energy_share: if all_inside > 0.0 { inside / all_inside } else { 0.0 }, chosen: is, reason }
+    }));
+    out.band_hz = (lo, hi);
+}
+
+/// [`super::stats::power_spectrum`] into `out`, planning with `planner` and transforming in `fft`.
+fn power_spectrum_into(x: &[f64], planner: &mut rustfft::FftPlanner<f64>, fft: &mut Vec<rustfft::num_complex::Complex<f64>>, scratch: &mut Vec<rustfft::num_complex::Complex<f64>>, out: &mut Vec<f64>) {
+    let n = x.len();
+    let m = super::stats::mean(x);
+    fft.clear();
+    fft.extend(x.iter().map(|&v| rustfft::num_complex::Complex::new(v - m, 0.0)));
+    let plan = planner.plan_fft_forward(n);
+    scratch.resize(plan.get_inplace_scratch_len(), rustfft::num_complex::Complex::new(0.0, 0.0));
+    plan.process_with_scratch(fft, scratch);
+    out.clear();
+    out.extend(fft[..n / 2 + 1].iter().map(|c| c.norm_sqr()));
 }
 
 /// Indices of the IMFs whose power-spectrum peak lies in `[lo_hz, hi_hz]` (the simple rule the
@@ -135,13 +195,20 @@ pub fn imfs_peaking_in(imfs: &[Vec<f64>], rate_hz: f64, lo_hz: f64, hi_hz: f64) 
 
 /// Sum of the selected IMFs.
 pub fn sum_of(imfs: &[Vec<f64>], chosen: &[usize], len: usize) -> Vec<f64> {
-    let mut out = vec![0.0; len];
+    let mut out = Vec::new();
+    sum_into(imfs, chosen, len, &mut out);
+    out
+}
+
+/// [`sum_of`] into `out` (its buffer reused).
+pub fn sum_into(imfs: &[Vec<f64>], chosen: &[usize], len: usize, out: &mut Vec<f64>) {
+    out.clear();
+    out.resize(len, 0.0);
     for &i in chosen {
         for (o, v) in out.iter_mut().zip(&imfs[i]) {
             *o += v;
         }
     }
-    out
 }
 
 #[cfg(test)]
@@ -202,8 +269,9 @@ mod tests {
         let imfs = vec![tone(300.0), tone(60.0), tone(20.0), tone(3.0)];
         let sel = select_rotor_band(&imfs, fs, 20.0, &SelectConfig::default(), None);
         assert_eq!(sel.chosen, vec![1, 2]);
-        assert!(sel.imfs[1].reason.contains("adjacent") || sel.imfs[1].reason.contains("most"));
-        assert!(sel.imfs[0].reason.starts_with("only 0%"));
+        let reason = |k: usize| sel.imfs[k].reason.to_string();
+        assert!(reason(1).contains("adjacent") || reason(1).contains("most"));
+        assert!(reason(0).starts_with("only 0%"));
         assert!(!sel.imfs[3].chosen);
         assert!((sel.band_hz.0 - 10.0).abs() < 1e-12 && (sel.band_hz.1 - 90.0).abs() < 1e-12);
     }

@@ -42,6 +42,24 @@ pub struct Revolution {
 /// accurate for a periodic signal, so neither a fractional revolution length nor a run-up
 /// leaks one order into another.
 pub fn revolutions(x: &[f64], rate_hz: f64, marks: &[f64], out: &mut Vec<Revolution>) {
+    revolutions_with(x, rate_hz, marks, &mut Vec::new(), out);
+}
+
+/// The buffers of the per-revolution analysis, reused across windows by a worker.
+#[derive(Debug, Default)]
+pub struct RevolutionScratch {
+    nodes: Vec<(f64, f64)>,
+    marks: Vec<f64>,
+    moved: Vec<f64>,
+    revs: Vec<Revolution>,
+    phase: Vec<f64>,
+    smooth: Vec<f64>,
+    /// Marks (samples from the window's start) a caller converts into.
+    pub input: Vec<f64>,
+}
+
+/// [`revolutions`] with the integration nodes' buffer `nodes`.
+fn revolutions_with(x: &[f64], rate_hz: f64, marks: &[f64], nodes: &mut Vec<(f64, f64)>, out: &mut Vec<Revolution>) {
     if x.len() < 2 {
         return;
     }
@@ -51,7 +69,6 @@ pub fn revolutions(x: &[f64], rate_hz: f64, marks: &[f64], out: &mut Vec<Revolut
         let f = s - i as f64;
         x[i] * (1.0 - f) + x[i + 1] * f
     };
-    let mut nodes: Vec<(f64, f64)> = Vec::new();
     for k in 0..marks.len().saturating_sub(1) {
         let (a, b) = (marks[k], marks[k + 1]);
         if !(a >= 0.0 && b - a >= 8.0 && b <= last) {
@@ -117,49 +134,65 @@ impl Revolution {
 /// revolutions start at the same phase of the rotor's response whenever the speed repeats, so
 /// two run-ups read the same. Appends to `out`.
 pub fn revolutions_locked_to_1x(x: &[f64], rate_hz: f64, marks: &[f64], out: &mut Vec<Revolution>) {
-    let mut marks = marks.to_vec();
-    let mut revs = Vec::new();
+    revolutions_locked_to_1x_with(x, rate_hz, marks, &mut RevolutionScratch::default(), out);
+}
+
+/// [`revolutions`] (`locked` false) or [`revolutions_locked_to_1x`] with the buffers of `s`:
+/// nothing allocated once they have grown. Appends to `out`.
+pub fn revolutions_into(x: &[f64], rate_hz: f64, marks: &[f64], locked: bool, s: &mut RevolutionScratch, out: &mut Vec<Revolution>) {
+    if locked {
+        revolutions_locked_to_1x_with(x, rate_hz, marks, s, out);
+    } else {
+        revolutions_with(x, rate_hz, marks, &mut s.nodes, out);
+    }
+}
+
+fn revolutions_locked_to_1x_with(x: &[f64], rate_hz: f64, marks: &[f64], s: &mut RevolutionScratch, out: &mut Vec<Revolution>) {
+    s.marks.clear();
+    s.marks.extend_from_slice(marks);
     // Twice: the first move takes out the origin, the second what the first phase reading
     // still had of where its revolutions started.
     for _ in 0..2 {
-        revs.clear();
-        revolutions(x, rate_hz, &marks, &mut revs);
-        if revs.len() < 2 {
+        s.revs.clear();
+        revolutions_with(x, rate_hz, &s.marks, &mut s.nodes, &mut s.revs);
+        if s.revs.len() < 2 {
             break;
         }
-        marks = moved_to_1x(&revs, &marks, rate_hz);
+        moved_to_1x(s, rate_hz);
+        std::mem::swap(&mut s.marks, &mut s.moved);
     }
-    revs.clear();
-    revolutions(x, rate_hz, &marks, &mut revs);
-    out.extend(revs.into_iter().map(Revolution::against_1x));
+    s.revs.clear();
+    revolutions_with(x, rate_hz, &s.marks, &mut s.nodes, &mut s.revs);
+    out.extend(s.revs.iter().map(|&r| r.against_1x()));
 }
 
-/// `marks` (samples) each moved to where the 1X of `revs` (read between them) has phase zero.
-fn moved_to_1x(revs: &[Revolution], marks: &[f64], rate_hz: f64) -> Vec<f64> {
+/// `s.marks` (samples) each moved to where the 1X of `s.revs` (read between them) has phase
+/// zero, into `s.moved`.
+fn moved_to_1x(s: &mut RevolutionScratch, rate_hz: f64) {
+    let RevolutionScratch { marks, moved, revs, phase, smooth, .. } = s;
     // Each revolution's 1X phase, unwrapped, then a 5-revolution running mean.
-    let mut phase: Vec<f64> = revs.iter().map(|r| r.v[0].arg()).collect();
+    phase.clear();
+    phase.extend(revs.iter().map(|r| r.v[0].arg()));
     for k in 1..phase.len() {
         let d = phase[k] - phase[k - 1];
         phase[k] -= TAU * (d / TAU).round();
     }
-    let smooth: Vec<f64> = (0..phase.len())
-        .map(|k| {
-            let (a, b) = (k.saturating_sub(2), (k + 3).min(phase.len()));
-            phase[a..b].iter().sum::<f64>() / (b - a) as f64
-        })
-        .collect();
+    smooth.clear();
+    smooth.extend((0..phase.len()).map(|k| {
+        let (a, b) = (k.saturating_sub(2), (k + 3).min(phase.len()));
+        phase[a..b].iter().sum::<f64>() / (b - a) as f64
+    }));
     // x1 = A cos(theta + phi): the 1X phase is zero at theta = -phi, i.e. phi / 2 pi of a
-    // revolution before the mark; each mark moves by its nearest revolution's phase.
-    let mids: Vec<f64> = revs.iter().map(|r| r.t_s * rate_hz).collect();
-    marks
-        .iter()
-        .filter_map(|&m| {
-            let k = mids.partition_point(|&c| c < m).min(mids.len() - 1);
-            let k = if k > 0 && (mids[k - 1] - m).abs() < (mids[k] - m).abs() { k - 1 } else { k };
-            let len = 60.0 * rate_hz / revs[k].rpm;
-            ((mids[k] - m).abs() <= len).then(|| m - smooth[k] / TAU * len)
-        })
-        .collect()
+    // revolution before the mark; each mark moves by its nearest revolution's phase. A
+    // revolution's middle, in samples, is t_s * rate_hz.
+    let mid = |k: usize| revs[k].t_s * rate_hz;
+    moved.clear();
+    moved.extend(marks.iter().filter_map(|&m| {
+        let k = revs.partition_point(|r| r.t_s * rate_hz < m).min(revs.len() - 1);
+        let k = if k > 0 && (mid(k - 1) - m).abs() < (mid(k) - m).abs() { k - 1 } else { k };
+        let len = 60.0 * rate_hz / revs[k].rpm;
+        ((mid(k) - m).abs() <= len).then(|| m - smooth[k] / TAU * len)
+    }));
 }
 
 /// Once-per-revolution marks derived from a speed signal when there is no keyphasor: `knots`

@@ -11,14 +11,12 @@
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::time::{Duration, Instant};
 
-use rustfft::FftPlanner;
-
 use crate::dsp::analysis::{Speed, WindowAnalysis, WindowAnalyzer};
 use crate::dsp::integrate::Integrator;
 use crate::dsp::bearing::{BearingReading, EnvelopePlan};
-use crate::dsp::cwt::{frequency_grid, CwtPlan, CwtScratch, Morlet, Padding};
+use crate::dsp::cwt::{frequency_grid_into, CwtPlan, CwtScratch, Morlet, Padding};
 use crate::dsp::orders::{OrderReading, SpeedSource};
-use crate::dsp::transient::Revolution;
+use crate::dsp::transient::{Revolution, RevolutionScratch};
 use crate::ipc::{self, WindowHeader};
 use crate::monitor::transient::PhaseRef;
 use crate::monitor::{referenced, BearingRules, Observation, Vector};
@@ -53,6 +51,11 @@ impl ChannelResult {
     /// The result of an observation alone (no orders or spectra to record).
     pub fn of(name: &str, obs: Observation) -> Self {
         Self { name: name.into(), obs, fft: vec![], cwt: vec![], spectrum_hz: vec![], spectrum_raw: vec![], spectrum_band: vec![], scalogram: vec![], revolutions: vec![], revolutions_reference: PhaseRef::Keyphasor }
+    }
+
+    /// A result with nothing in it yet, for [`Analyzer::analyze_into`] to fill.
+    pub fn empty() -> Self {
+        Self::of("", Observation { window_seq: 0, start_s: 0.0, end_s: 0.0, rpm: 0.0, v1: Vector::new(0.0, 0.0), v2: Vector::new(0.0, 0.0), fft_2x: 0.0, coherence_2x: 0.0, line_db_2x: 0.0, bearing: None, imfs: vec![], quality: Ok(()) })
     }
 }
 
@@ -91,21 +94,22 @@ impl WindowPlace<'_> {
 /// keyphasor (or the 2X against the 1X without one). One function for the daemon and the
 /// studies.
 pub fn observation(at: &WindowPlace, a: &WindowAnalysis) -> Observation {
+    let mut obs = ChannelResult::empty().obs;
+    observation_into(at, a, &mut obs);
+    obs
+}
+
+/// [`observation`] into `obs`, its IMF list's buffer reused (its bearing reading is left as
+/// it was).
+fn observation_into(at: &WindowPlace, a: &WindowAnalysis, obs: &mut Observation) {
     let (v1, v2) = referenced(&a.cwt, at.keyphasor(), at.centre_ns, a.speed_hz);
-    Observation {
-        window_seq: at.seq,
-        start_s: at.start_s,
-        end_s: at.end_s,
-        rpm: a.speed_hz * 60.0,
-        v1,
-        v2,
-        fft_2x: a.fft.get(1).map_or(0.0, |o| o.amplitude),
-        coherence_2x: a.cwt.get(1).map_or(0.0, |o| o.coherence),
-        line_db_2x: a.line_db_2x,
-        bearing: None,
-        imfs: a.selection.chosen.clone(),
-        quality: Ok(()),
-    }
+    (obs.window_seq, obs.start_s, obs.end_s, obs.rpm, obs.v1, obs.v2) = (at.seq, at.start_s, at.end_s, a.speed_hz * 60.0, v1, v2);
+    obs.fft_2x = a.fft.get(1).map_or(0.0, |o| o.amplitude);
+    obs.coherence_2x = a.cwt.get(1).map_or(0.0, |o| o.coherence);
+    obs.line_db_2x = a.line_db_2x;
+    obs.imfs.clear();
+    obs.imfs.extend_from_slice(&a.selection.chosen);
+    obs.quality = Ok(());
 }
 
 fn bad(ch: &str, at: &WindowPlace, speed_rpm: f64, reason: String) -> ChannelResult {
@@ -116,33 +120,52 @@ fn bad(ch: &str, at: &WindowPlace, speed_rpm: f64, reason: String) -> ChannelRes
 /// The revolutions of a window's channel `x` between its keyphasor marks; with marks from the
 /// speed, locked to the 1X and with phases against each revolution's 1X.
 pub fn revolutions_of(x: &[f64], rate_hz: f64, at: &WindowPlace) -> Vec<Revolution> {
+    let mut out = Vec::new();
+    revolutions_into(x, rate_hz, at, &mut RevolutionScratch::default(), &mut out);
+    out
+}
+
+/// [`revolutions_of`] into `out` (cleared first) with the buffers of `s`.
+fn revolutions_into(x: &[f64], rate_hz: f64, at: &WindowPlace, s: &mut RevolutionScratch, out: &mut Vec<Revolution>) {
     // Marks in samples from x[0]; the window's centre is x.len() / 2 samples in.
     let half = x.len() as f64 / 2.0;
-    let marks: Vec<f64> = at.marks.iter().map(|&m| (m as i128 - at.centre_ns as i128) as f64 * 1e-9 * rate_hz + half).collect();
-    let mut out = Vec::new();
-    if at.marks_from_speed {
-        crate::dsp::transient::revolutions_locked_to_1x(x, rate_hz, &marks, &mut out);
-    } else {
-        crate::dsp::transient::revolutions(x, rate_hz, &marks, &mut out);
-    }
-    out
+    let mut marks = std::mem::take(&mut s.input);
+    marks.clear();
+    marks.extend(at.marks.iter().map(|&m| (m as i128 - at.centre_ns as i128) as f64 * 1e-9 * rate_hz + half));
+    out.clear();
+    crate::dsp::transient::revolutions_into(x, rate_hz, &marks, at.marks_from_speed, s, out);
+    s.input = marks;
 }
 
 /// The bearing analysis of a window for channel `name` when the rules enable it: `plan` is
 /// (re)built for the window's length and rate. One function for the daemon and the studies.
 pub fn bearing_reading(plan: &mut Option<EnvelopePlan>, rules: &BearingRules, name: &str, x: &[f64], rate_hz: f64, speed_hz: f64) -> Option<BearingReading> {
+    let mut out = None;
+    bearing_reading_into(plan, rules, name, x, rate_hz, speed_hz, &mut out);
+    out
+}
+
+/// [`bearing_reading`] into `out`, a previous reading's buffers reused.
+fn bearing_reading_into(plan: &mut Option<EnvelopePlan>, rules: &BearingRules, name: &str, x: &[f64], rate_hz: f64, speed_hz: f64, out: &mut Option<BearingReading>) {
     if !rules.enabled || speed_hz <= 0.0 || x.len() < 64 {
-        return None;
+        *out = None;
+        return;
     }
     if plan.as_ref().is_none_or(|p| p.len() != x.len() || p.rate_hz() != rate_hz) {
         *plan = Some(EnvelopePlan::new(x.len(), rate_hz));
     }
-    plan.as_mut().map(|p| p.analyze(x, speed_hz, &rules.geometry_of(name).orders()))
+    let Some(p) = plan.as_mut() else { return };
+    let orders = rules.geometry_of(name).orders();
+    match out {
+        Some(r) => p.analyze_into(x, speed_hz, &orders, r),
+        None => *out = Some(p.analyze(x, speed_hz, &orders)),
+    }
 }
 
 /// One worker's analysis state: the window analyzer (sharing the pool's CEEMDAN plan), the CWT
-/// plan of the spectra (rebuilt when the speed moves), the bearing analysis, and each channel's
-/// previous rotor band.
+/// plan of the spectra (re-planned in place when the speed moves), the bearing analysis, each
+/// channel's previous rotor band, and the buffers a window's analysis reuses (so a worker
+/// allocates nothing per window but the result it hands on: tests/alloc_per_window.rs).
 pub struct Analyzer {
     pub window: WindowAnalyzer,
     pub scalograms: bool,
@@ -152,7 +175,10 @@ pub struct Analyzer {
     pub bearing: BearingRules,
     envelope: Option<EnvelopePlan>,
     spectra: Option<CwtPlan<f32>>,
+    freqs: Vec<f64>,
     scratch: CwtScratch<f32>,
+    analysis: WindowAnalysis,
+    revolutions: RevolutionScratch,
     previous: Vec<Option<Vec<usize>>>,
     /// Per channel: integrate (SI factor, order) before the analysis.
     integrate: Vec<Option<(f64, u32)>>,
@@ -163,7 +189,7 @@ pub struct Analyzer {
 
 impl Analyzer {
     pub fn new(window: WindowAnalyzer, channels: usize, scalograms: bool, silent_rms: Vec<f64>, bearing: BearingRules) -> Self {
-        Self { window, scalograms, silent_rms, bearing, envelope: None, spectra: None, scratch: CwtScratch::default(), previous: vec![None; channels], integrate: vec![None; channels], integrate_highpass_hz: 5.0, integrator: None, integrated: Vec::new() }
+        Self { window, scalograms, silent_rms, bearing, envelope: None, spectra: None, freqs: Vec::new(), scratch: CwtScratch::default(), analysis: WindowAnalysis::default(), revolutions: RevolutionScratch::default(), previous: vec![None; channels], integrate: vec![None; channels], integrate_highpass_hz: 5.0, integrator: None, integrated: Vec::new() }
     }
 
     /// Integrates the channels marked in `integrate` (their unit's SI factor and the order)
@@ -176,8 +202,18 @@ impl Analyzer {
 
     /// Analyses channel `index` (named `name`) of a window.
     pub fn analyze(&mut self, index: usize, name: &str, x: &[f64], rate: f64, speed_rpm: f64, at: &WindowPlace) -> ChannelResult {
+        let mut out = ChannelResult::empty();
+        self.analyze_into(index, name, x, rate, speed_rpm, at, &mut out);
+        out
+    }
+
+    /// [`Analyzer::analyze`] into `out`, whose buffers are reused: once they and the worker's
+    /// have grown, a window of good data allocates nothing (a bad one allocates its reason).
+    #[allow(clippy::too_many_arguments)]
+    pub fn analyze_into(&mut self, index: usize, name: &str, x: &[f64], rate: f64, speed_rpm: f64, at: &WindowPlace, out: &mut ChannelResult) {
         if let Some(i) = x.iter().position(|v| !v.is_finite()) {
-            return bad(name, at, speed_rpm, format!("non-finite sample at index {i}"));
+            *out = bad(name, at, speed_rpm, format!("non-finite sample at index {i}"));
+            return;
         }
         // The bearing envelope reads the sensor as it is (an impact's ringing is high-frequency
         // acceleration); everything else reads the integral when one is asked for.
@@ -198,34 +234,48 @@ impl Analyzer {
         let rms = (x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / x.len() as f64).sqrt();
         let floor = self.silent_rms.get(index).copied().unwrap_or(0.0);
         if rms < floor || rms == 0.0 {
-            return bad(name, at, speed_rpm, format!("silent channel (RMS {rms:.3e} below {floor:.1e})"));
+            *out = bad(name, at, speed_rpm, format!("silent channel (RMS {rms:.3e} below {floor:.1e})"));
+            return;
         }
         let speed = if speed_rpm > 0.0 { Speed::Known { hz: speed_rpm / 60.0, source: SpeedSource::Channel } } else { Speed::Estimate { min_hz: 2.0, max_hz: 250.0 } };
-        let a = match self.window.analyze(x, speed, self.previous[index].as_deref()) {
-            Ok(a) => a,
-            Err(e) => return bad(name, at, speed_rpm, e.to_string()),
-        };
-        self.previous[index] = Some(a.selection.chosen.clone());
-        let f = a.speed_hz;
-        let freqs = frequency_grid((0.25 * f).max(1.0), (6.0 * f).min(rate / 2.5), SCALOGRAM_ROWS, true);
-        if self.spectra.as_ref().is_none_or(|p| p.freqs() != freqs.as_slice() || p.len() != x.len()) {
-            self.spectra = CwtPlan::new(x.len(), rate, &freqs, Morlet::default(), Padding::Reflect, &mut FftPlanner::new()).ok();
+        let a = &mut self.analysis;
+        if let Err(e) = self.window.analyze_into(x, speed, self.previous[index].as_deref(), a) {
+            *out = bad(name, at, speed_rpm, e.to_string());
+            return;
         }
-        let (mut raw, mut band, mut scal) = (vec![], vec![], vec![]);
-        if let Some(plan) = &self.spectra {
-            raw = plan.row_mean_abs(x, &mut self.scratch);
+        match &mut self.previous[index] {
+            Some(p) => p.clone_from(&a.selection.chosen),
+            p => *p = Some(a.selection.chosen.clone()),
+        }
+        let f = a.speed_hz;
+        frequency_grid_into((0.25 * f).max(1.0), (6.0 * f).min(rate / 2.5), SCALOGRAM_ROWS, true, &mut self.freqs);
+        let planner = self.window.planner();
+        let planned = match &mut self.spectra {
+            Some(p) => p.replan(x.len(), rate, &self.freqs, Morlet::default(), Padding::Reflect, planner),
+            None => CwtPlan::new(x.len(), rate, &self.freqs, Morlet::default(), Padding::Reflect, planner).map(|p| self.spectra = Some(p)),
+        };
+        out.spectrum_raw.clear();
+        out.spectrum_band.clear();
+        out.scalogram.clear();
+        if let (Ok(()), Some(plan)) = (planned, &self.spectra) {
+            plan.row_mean_abs_into(x, &mut out.spectrum_raw, &mut self.scratch);
             if self.scalograms {
                 // One pass over the band's rows gives its spectrum and the thumbnail: no
                 // [rows, n] matrix (6.3 MB a channel-window) and a third fewer inverse FFTs.
-                plan.mean_abs_and_thumbnail(&a.band, SCALOGRAM_COLS, &mut band, &mut scal, &mut self.scratch);
+                plan.mean_abs_and_thumbnail(&a.band, SCALOGRAM_COLS, &mut out.spectrum_band, &mut out.scalogram, &mut self.scratch);
             } else {
-                band = plan.row_mean_abs(&a.band, &mut self.scratch);
+                plan.row_mean_abs_into(&a.band, &mut out.spectrum_band, &mut self.scratch);
             }
         }
-        let mut obs = observation(at, &a);
-        obs.bearing = bearing_reading(&mut self.envelope, &self.bearing, name, sensor, rate, a.speed_hz);
-        let revolutions = revolutions_of(x, rate, at);
-        ChannelResult { name: name.into(), obs, fft: a.fft, cwt: a.cwt, spectrum_hz: freqs, spectrum_raw: raw, spectrum_band: band, scalogram: scal, revolutions, revolutions_reference: if at.marks_from_speed { PhaseRef::OneX } else { PhaseRef::Keyphasor } }
+        out.spectrum_hz.clone_from(&self.freqs);
+        observation_into(at, a, &mut out.obs);
+        bearing_reading_into(&mut self.envelope, &self.bearing, name, sensor, rate, a.speed_hz, &mut out.obs.bearing);
+        revolutions_into(x, rate, at, &mut self.revolutions, &mut out.revolutions);
+        out.name.clear();
+        out.name.push_str(name);
+        out.fft.clone_from(&a.fft);
+        out.cwt.clone_from(&a.cwt);
+        out.revolutions_reference = if at.marks_from_speed { PhaseRef::OneX } else { PhaseRef::Keyphasor };
     }
 }
 
@@ -285,6 +335,8 @@ fn worker_loop(ctx: &mut WorkerCtx) -> Result<(), ipc::IpcError> {
     let _ = ctx.ready.send(ctx.id);
     let nch = ctx.channels.len();
     let mut buf: Vec<Vec<f64>> = vec![Vec::new(); nch];
+    // The analysis fills this one result in place; what is handed on is a copy of it.
+    let mut result = ChannelResult::empty();
     loop {
         if ctx.shutdown.stopped() || ctx.table.lock().retired(ctx.id, ctx.generation) {
             return Ok(());
@@ -329,8 +381,12 @@ fn worker_loop(ctx: &mut WorkerCtx) -> Result<(), ipc::IpcError> {
                 for &i in &mine {
                     let t0 = Instant::now();
                     let ch = &ctx.channels[i];
-                    let r = if missing.contains(&i) { bad(ch, &at, h.speed_rpm, "channel missing from the window".into()) } else { ctx.analyzer.analyze(i, ch, &buf[i], h.rate_hz, h.speed_rpm, &at) };
-                    results.push((i, r, t0.elapsed().as_secs_f64()));
+                    if missing.contains(&i) {
+                        result = bad(ch, &at, h.speed_rpm, "channel missing from the window".into());
+                    } else {
+                        ctx.analyzer.analyze_into(i, ch, &buf[i], h.rate_hz, h.speed_rpm, &at, &mut result);
+                    }
+                    results.push((i, result.clone(), t0.elapsed().as_secs_f64()));
                 }
             }));
             let retired = {
