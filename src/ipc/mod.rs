@@ -220,6 +220,12 @@ pub fn fixed<const N: usize>(s: &str) -> [u8; N] {
     b
 }
 
+/// True when the NUL-padded name `b` is `name` (no allocation, unlike [`name_str`]).
+pub fn name_is(b: &[u8], name: &str) -> bool {
+    let end = b.iter().position(|&c| c == 0).unwrap_or(b.len());
+    &b[..end] == name.as_bytes()
+}
+
 pub fn name_str(b: &[u8]) -> String {
     let end = b.iter().position(|&c| c == 0).unwrap_or(b.len());
     String::from_utf8_lossy(&b[..end]).into_owned()

@@ -335,8 +335,10 @@ fn worker_loop(ctx: &mut WorkerCtx) -> Result<(), ipc::IpcError> {
     let _ = ctx.ready.send(ctx.id);
     let nch = ctx.channels.len();
     let mut buf: Vec<Vec<f64>> = vec![Vec::new(); nch];
-    // The analysis fills this one result in place; what is handed on is a copy of it.
+    // The analysis fills this one result in place; what is handed on is a copy of it. The
+    // other per-window lists are reused too.
     let mut result = ChannelResult::empty();
+    let (mut mine, mut missing, mut marks, mut results) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     loop {
         if ctx.shutdown.stopped() || ctx.table.lock().retired(ctx.id, ctx.generation) {
             return Ok(());
@@ -350,28 +352,30 @@ fn worker_loop(ctx: &mut WorkerCtx) -> Result<(), ipc::IpcError> {
             };
             let h = *sample.user_header();
             let seq = h.sequence;
-            let mine: Vec<usize> = (0..nch).filter(|&c| (seq * nch as u64 + c as u64) % ctx.workers as u64 == ctx.id as u64).collect();
+            mine.clear();
+            mine.extend((0..nch).filter(|&c| (seq * nch as u64 + c as u64) % ctx.workers as u64 == ctx.id as u64));
             if mine.is_empty() || !ctx.table.lock().wanted(seq) {
                 continue;
             }
             let n = h.samples as usize;
             let data = sample.payload();
-            let names: Vec<String> = (0..(h.channels as usize).min(ipc::MAX_CHANNELS)).map(|k| ipc::name_str(&h.channel_names[k])).collect();
-            let mut missing = Vec::new();
+            let names = &h.channel_names[..(h.channels as usize).min(ipc::MAX_CHANNELS)];
+            missing.clear();
             for &i in &mine {
                 buf[i].clear();
-                match names.iter().position(|n| *n == ctx.channels[i]) {
+                match names.iter().position(|n| ipc::name_is(n, &ctx.channels[i])) {
                     Some(k) if data.len() >= (k + 1) * n => buf[i].extend(data[k * n..(k + 1) * n].iter().map(|&v| v as f64)),
                     _ => missing.push(i),
                 }
             }
             drop(sample);
-            let marks = h.keyphasor_ns[..(h.keyphasor_count as usize).min(ipc::MAX_KEYPHASOR)].to_vec();
+            marks.clear();
+            marks.extend_from_slice(&h.keyphasor_ns[..(h.keyphasor_count as usize).min(ipc::MAX_KEYPHASOR)]);
             let (start_s, end_s, centre_ns) = place(&h);
             let at = WindowPlace { seq, start_s, end_s, centre_ns, marks: &marks, marks_from_speed: h.marks_from_speed != 0 };
             ctx.table.lock().begin(ctx.id, ctx.generation, seq, Instant::now());
             let fault = injected(seq);
-            let mut results = Vec::new();
+            results.clear();
             let outcome = catch_unwind(AssertUnwindSafe(|| {
                 match fault {
                     Some("panic") => panic!("injected fault at window {seq}"),
@@ -398,17 +402,15 @@ fn worker_loop(ctx: &mut WorkerCtx) -> Result<(), ipc::IpcError> {
                 // Replaced while stalled: the supervisor already recorded this window.
                 return Ok(());
             }
-            let reports: Vec<Outcome> = match outcome {
-                Ok(()) => results.into_iter().map(|(channel, r, processing_s)| Outcome::Unit { seq, channel, result: Box::new(r), processing_s, worker: ctx.id }).collect(),
+            let sent = match outcome {
+                Ok(()) => results.drain(..).all(|(channel, r, processing_s)| ctx.tx.send(Outcome::Unit { seq, channel, result: Box::new(r), processing_s, worker: ctx.id }).is_ok()),
                 Err(p) => {
                     let msg = p.downcast_ref::<String>().cloned().or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string())).unwrap_or_else(|| "panic".into());
-                    vec![Outcome::Failed { seq, reason: format!("worker {} panicked: {msg}", ctx.id) }]
+                    ctx.tx.send(Outcome::Failed { seq, reason: format!("worker {} panicked: {msg}", ctx.id) }).is_ok()
                 }
             };
-            for r in reports {
-                if ctx.tx.send(r).is_err() {
-                    return Ok(());
-                }
+            if !sent {
+                return Ok(());
             }
         }
     }
