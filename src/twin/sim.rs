@@ -67,19 +67,34 @@ impl Csr {
     }
 }
 
-/// `y = a x`, row-blocked: eight rows' sums stay in registers over all columns (nalgebra's
-/// gemv reloads and stores `y` for every column). Each row is summed in column order as
-/// nalgebra does, so the result is the same to the bit.
+/// `y = a x`, row-blocked: sixteen rows' sums stay in registers over all columns (nalgebra's
+/// gemv reloads and stores `y` for every column), eight independent add chains of two lanes,
+/// enough to hide the add's latency; the rows left over go by eight, then one. Each row is
+/// summed in column order as nalgebra does, so the result is the same to the bit.
 fn gemv_blocked(a: &DMatrix<f64>, x: &DVector<f64>, y: &mut DVector<f64>) {
-    const B: usize = 8;
     let (n, m) = (a.nrows(), a.ncols());
-    let (data, x) = (a.as_slice(), x.as_slice());
-    let y = y.as_mut_slice();
+    let (data, x) = (a.as_slice(), &x.as_slice()[..m]);
+    let y = &mut y.as_mut_slice()[..n];
     let mut i = 0;
+    i = rows_blocked::<16>(data, n, x, y, i);
+    i = rows_blocked::<8>(data, n, x, y, i);
+    for r in i..n {
+        let mut acc = 0.0;
+        for (col, &xj) in data.chunks_exact(n).zip(x) {
+            acc += col[r] * xj;
+        }
+        y[r] = acc;
+    }
+}
+
+/// `y[i..] = a[i.., :] x` by blocks of `B` rows while whole blocks remain; returns the first
+/// row not done. `data` is column-major with `n` rows.
+#[inline(always)]
+fn rows_blocked<const B: usize>(data: &[f64], n: usize, x: &[f64], y: &mut [f64], mut i: usize) -> usize {
     while i + B <= n {
         let mut acc = [0.0f64; B];
-        for (j, &xj) in x.iter().enumerate().take(m) {
-            let col = &data[j * n + i..j * n + i + B];
+        for (col, &xj) in data.chunks_exact(n).zip(x) {
+            let col: &[f64; B] = col[i..i + B].try_into().expect("B rows");
             for k in 0..B {
                 acc[k] += col[k] * xj;
             }
@@ -87,13 +102,7 @@ fn gemv_blocked(a: &DMatrix<f64>, x: &DVector<f64>, y: &mut DVector<f64>) {
         y[i..i + B].copy_from_slice(&acc);
         i += B;
     }
-    for r in i..n {
-        let mut acc = 0.0;
-        for (j, &xj) in x.iter().enumerate().take(m) {
-            acc += data[j * n + r] * xj;
-        }
-        y[r] = acc;
-    }
+    i
 }
 
 /// `y -= z w` for the 12 crack columns, row-blocked like [`gemv_blocked`]; each row takes the
@@ -651,7 +660,7 @@ mod gemv_tests {
     #[test]
     fn the_blocked_gemv_is_nalgebras_to_the_bit() {
         let mut rng = crate::dsp::rng::Rng::new(5);
-        for n in [1usize, 7, 8, 13, 84, 90] {
+        for n in [1usize, 7, 8, 13, 16, 24, 76, 84, 90] {
             let a = DMatrix::from_fn(n, n, |_, _| rng.gaussian() * 10f64.powi((rng.uniform() * 12.0) as i32 - 6));
             let x = DVector::from_fn(n, |_, _| rng.gaussian());
             let mut want = DVector::zeros(n);
