@@ -217,7 +217,7 @@ fn cwt(c: CwtBench) -> Result<()> {
     let grid = frequency_grid(8.33, 200.0, 48, true);
     let plan = CwtPlan::<f32>::new(c.len, spec.rate_hz, &grid, Morlet::default(), Padding::Reflect, &mut planner)?;
     let mut s = CwtScratch::default();
-    let (mut three, mut two) = (Vec::new(), Vec::new());
+    let (mut three, mut two, mut env) = (Vec::new(), Vec::new(), Vec::new());
     let (mut means, mut thumb) = (Vec::new(), Vec::new());
     for w in &windows {
         let t = Instant::now();
@@ -233,17 +233,23 @@ fn cwt(c: CwtBench) -> Result<()> {
         plan.mean_abs_and_thumbnail(w, 256, &mut means, &mut thumb, &mut s);
         two.push(t.elapsed().as_secs_f64());
         std::hint::black_box((raw, &means, &thumb));
+        let t = Instant::now();
+        let mut raw = Vec::new();
+        plan.envelope_means_and_thumbnail(w, 0, &mut raw, &mut thumb, &mut s);
+        plan.envelope_means_and_thumbnail(w, 256, &mut means, &mut thumb, &mut s);
+        env.push(t.elapsed().as_secs_f64());
+        std::hint::black_box((raw, &means, &thumb));
     }
-    let (three_ms, two_ms) = (median(&mut three) * 1e3, median(&mut two) * 1e3);
+    let (three_ms, two_ms, env_ms) = (median(&mut three) * 1e3, median(&mut two) * 1e3, median(&mut env) * 1e3);
     if c.json {
-        println!("{}", serde_json::to_string_pretty(&json!({"bench": "cwt", "len": c.len, "nfreq": c.nfreq, "fmin_hz": c.fmin, "fmax_hz": c.fmax, "wavelet": "cmor8.0-1.0", "threads": 1, "ifft_floor_ms": floor_ms, "results": rows, "daemon_spectra_ms": {"three_passes": three_ms, "two_passes": two_ms}}))?);
+        println!("{}", serde_json::to_string_pretty(&json!({"bench": "cwt", "len": c.len, "nfreq": c.nfreq, "fmin_hz": c.fmin, "fmax_hz": c.fmax, "wavelet": "cmor8.0-1.0", "threads": 1, "ifft_floor_ms": floor_ms, "results": rows, "daemon_spectra_ms": {"three_passes": three_ms, "two_passes": two_ms, "envelopes": env_ms}}))?);
     } else {
         println!("CWT bench: {} samples, {} log-spaced rows {}-{} Hz, cmor8.0-1.0, f32, one thread, {} distinct windows, plan built once", c.len, c.nfreq, c.fmin, c.fmax, windows.len());
         println!("floor: {} inverse FFTs of {} f32 samples: {floor_ms:.1} ms (median)", c.nfreq, c.len);
         for r in &rows {
             println!("pad {:<8} FFT length {:>6}: median {:>6.1} ms per window ({:.2}x the floor), plan {:.1} ms", r["pad"].as_str().unwrap(), r["fft_len"], r["median_ms"].as_f64().unwrap(), r["ratio_to_ifft_floor"].as_f64().unwrap(), r["plan_ms"].as_f64().unwrap());
         }
-        println!("daemon spectra and thumbnail per channel-window (48 rows): three passes and a [48, n] matrix {three_ms:.1} ms, two passes {two_ms:.1} ms ({:.2}x)", three_ms / two_ms);
+        println!("daemon spectra and thumbnail per channel-window (48 rows): three passes and a [48, n] matrix {three_ms:.1} ms, two passes {two_ms:.1} ms ({:.2}x), from the rows' envelopes (the daemon's) {env_ms:.1} ms ({:.2}x)", three_ms / two_ms, three_ms / env_ms);
     }
     Ok(())
 }

@@ -161,7 +161,16 @@ struct Band<T> {
     group: usize,
     first_bin: usize,
     weights: Vec<T>,
+    /// The row's envelope transform ([`CwtPlan::envelope_means_and_thumbnail`]): an index
+    /// into the plan's `envelopes`, and every how many samples of the padded row it lands
+    /// (`usize::MAX`: none shorter than the row, the full row is used).
+    envelope: usize,
+    envelope_step: usize,
 }
+
+/// The envelope of a row is sampled at least every this many samples (about 2 ms at 8192 Hz):
+/// several points in each of a thumbnail's columns, and well above the envelope's bandwidth.
+const ENVELOPE_STEP: usize = 16;
 
 /// Rows sharing one padded length: the signal reflected to `n_fft` samples, `pad` before it.
 struct Group<T: FftNum> {
@@ -182,6 +191,8 @@ pub struct CwtPlan<T: FftNum> {
     bands: Vec<Band<T>>,
     /// Rows a re-plan to fewer frequencies left over (their buffers serve the next one).
     spare_bands: Vec<Band<T>>,
+    /// The rows' envelope lengths and their inverse FFTs.
+    envelopes: Vec<(usize, Arc<dyn Fft<T>>)>,
     coi: Vec<usize>,
 }
 
@@ -227,7 +238,7 @@ impl<T: FftNum + Float> CwtPlan<T> {
     /// # Errors
     /// [`CwtError`] for an empty grid, a frequency outside (0, Nyquist], a bad length or rate.
     pub fn new(n: usize, rate_hz: f64, freqs_hz: &[f64], wavelet: Morlet, padding: Padding, planner: &mut FftPlanner<T>) -> Result<Self, CwtError> {
-        let mut plan = CwtPlan { n: 0, rate_hz: 0.0, freqs: Vec::new(), wavelet, padding, groups: Vec::new(), bands: Vec::new(), spare_bands: Vec::new(), coi: Vec::new() };
+        let mut plan = CwtPlan { n: 0, rate_hz: 0.0, freqs: Vec::new(), wavelet, padding, groups: Vec::new(), bands: Vec::new(), spare_bands: Vec::new(), envelopes: Vec::new(), coi: Vec::new() };
         plan.replan(n, rate_hz, freqs_hz, wavelet, padding, planner)?;
         Ok(plan)
     }
@@ -251,6 +262,7 @@ impl<T: FftNum + Float> CwtPlan<T> {
         self.n = 0;
         self.freqs.clear();
         self.groups.clear();
+        self.envelopes.clear();
         self.coi.clear();
         self.spare_bands.append(&mut self.bands);
         if n < 2 {
@@ -311,7 +323,24 @@ impl<T: FftNum + Float> CwtPlan<T> {
                 let u = omega0 * (j as f64 * df / fc - 1.0);
                 T::from_f64(scale * (-0.5 * u * u).exp()).unwrap()
             }));
-            bands.push(Band { group, first_bin: first, weights });
+            // The envelope: the row's bins moved to baseband in a power-of-two transform that
+            // holds them all and divides the padded length, sampled at least every
+            // ENVELOPE_STEP samples.
+            let len = weights.len();
+            let want = len.next_power_of_two().max((n_fft / ENVELOPE_STEP).next_power_of_two());
+            let (envelope, envelope_step) = if want < n_fft && n_fft % want == 0 {
+                let e = match self.envelopes.iter().position(|e| e.0 == want) {
+                    Some(e) => e,
+                    None => {
+                        self.envelopes.push((want, planner.plan_fft_inverse(want)));
+                        self.envelopes.len() - 1
+                    }
+                };
+                (e, n_fft / want)
+            } else {
+                (usize::MAX, 1)
+            };
+            bands.push(Band { group, first_bin: first, weights, envelope, envelope_step });
         }
         self.bands = bands;
         self.spare_bands = spare;
@@ -434,6 +463,81 @@ impl<T: FftNum + Float> CwtPlan<T> {
                 thumb[k * cols + c] = row[a..b].iter().fold(T::zero(), |m, z| m.max((z.re * z.re + z.im * z.im).sqrt()));
             }
         });
+    }
+
+    /// [`CwtPlan::mean_abs_and_thumbnail`] (with `cols` 0: [`CwtPlan::row_mean_abs`] alone) from
+    /// each row's envelope instead of the row: |W| does not change when the row's band is
+    /// moved to 0 Hz, and there it fits a transform of a power of two that holds the band's
+    /// bins, sampled every `envelope_step` samples (at most 16) instead of every one. The
+    /// magnitudes are the row's at those samples, to rounding; the means are over the samples
+    /// inside the valid range, a column's maximum over those in its block (the nearest one
+    /// when none is). What the daemon reads of the spectra's rows, at a 16th of the inverse
+    /// transforms' length or less.
+    pub fn envelope_means_and_thumbnail(&self, x: &[f64], cols: usize, means: &mut Vec<f64>, thumb: &mut Vec<T>, scratch: &mut CwtScratch<T>) {
+        assert_eq!(x.len(), self.n, "signal length differs from the plan");
+        let n = self.n;
+        let cols = if cols == 0 { 0 } else { cols.min(n) };
+        means.clear();
+        means.resize(self.freqs.len(), f64::NAN);
+        thumb.clear();
+        thumb.resize(self.freqs.len() * cols, T::zero());
+        for (gi, g) in self.groups.iter().enumerate() {
+            self.forward(g, x, scratch);
+            for (k, band) in self.bands.iter().enumerate().filter(|(_, b)| b.group == gi) {
+                let step = band.envelope_step;
+                if band.envelope == usize::MAX {
+                    self.row_into(g, band, scratch);
+                } else {
+                    let (m, ifft) = &self.envelopes[band.envelope];
+                    let m = *m;
+                    scratch.row.clear();
+                    scratch.row.resize(m, Complex::new(T::zero(), T::zero()));
+                    let end = band.first_bin + band.weights.len();
+                    for ((o, x), &w) in scratch.row.iter_mut().zip(&scratch.spectrum[band.first_bin..end]).zip(&band.weights) {
+                        *o = *x * w;
+                    }
+                    scratch.fft.resize(ifft.get_inplace_scratch_len().max(scratch.fft.len()), Complex::new(T::zero(), T::zero()));
+                    ifft.process_with_scratch(&mut scratch.row, &mut scratch.fft);
+                }
+                let row = &scratch.row;
+                // |W| at unpadded sample t, which must fall on the envelope's grid.
+                let at = |t: usize| {
+                    let z = row[(t + g.pad) / step];
+                    (z.re * z.re + z.im * z.im).sqrt()
+                };
+                // The first grid sample at or after t, as an unpadded sample index.
+                let ceil = |t: usize| (t + g.pad).div_ceil(step) * step - g.pad;
+                let r = self.valid_range(k);
+                if !r.is_empty() {
+                    let (mut sum, mut count) = (0.0, 0usize);
+                    let mut t = ceil(r.start);
+                    while t < r.end {
+                        sum += at(t).to_f64().unwrap();
+                        count += 1;
+                        t += step;
+                    }
+                    means[k] = if count > 0 { sum / count as f64 } else { at(((r.start + r.end) / 2 + g.pad) / step * step - g.pad).to_f64().unwrap() };
+                }
+                for c in 0..cols {
+                    let (a, b) = (c * n / cols, ((c + 1) * n / cols).max(c * n / cols + 1));
+                    let (mut most, mut t) = (T::zero(), ceil(a));
+                    if t >= b {
+                        // No grid sample inside the block: the one nearest its middle.
+                        let mid = (a + b) / 2 + g.pad;
+                        t = ((mid + step / 2) / step * step).clamp(g.pad, g.pad + n - 1) / step * step;
+                        t = t.max(g.pad) - g.pad;
+                    }
+                    loop {
+                        most = most.max(at(t));
+                        t += step;
+                        if t >= b {
+                            break;
+                        }
+                    }
+                    thumb[k * cols + c] = most;
+                }
+            }
+        }
     }
 
     fn forward(&self, g: &Group<T>, x: &[f64], s: &mut CwtScratch<T>) {
@@ -559,6 +663,48 @@ mod tests {
             assert_eq!(means.len(), want_means.len());
             assert!(means.iter().zip(&want_means).all(|(a, b)| a == b || (a.is_nan() && b.is_nan())));
         }
+    }
+
+    #[test]
+    fn envelope_means_and_thumbnail_are_the_full_rows_read_every_few_samples() {
+        let spec = crate::dsp::synth::RotorWindowSpec::default();
+        let x = crate::dsp::synth::rotor_window(&spec, 3).signal;
+        let (n, fs, f) = (spec.len, spec.rate_hz, spec.speed_hz);
+        // The daemon's grid: 48 rows from 0.25X to 6X.
+        let freqs = frequency_grid(0.25 * f, 6.0 * f, 48, true);
+        let mut planner = FftPlanner::new();
+        let plan = CwtPlan::<f32>::new(n, fs, &freqs, Morlet::default(), Padding::Reflect, &mut planner).unwrap();
+        assert!(plan.bands.iter().all(|b| b.envelope != usize::MAX && b.envelope_step > 1 && b.envelope_step <= ENVELOPE_STEP), "every row has a shorter envelope");
+        let mut s = CwtScratch::default();
+        let (mut want_means, mut want_thumb, mut means, mut thumb) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        plan.mean_abs_and_thumbnail(&x, 256, &mut want_means, &mut want_thumb, &mut s);
+        plan.envelope_means_and_thumbnail(&x, 256, &mut means, &mut thumb, &mut s);
+        let worst_mean = means.iter().zip(&want_means).map(|(a, b)| (a / b - 1.0).abs()).fold(0.0, f64::max);
+        let errs: Vec<String> = means.iter().zip(&want_means).map(|(a, b)| format!("{:.1e}", a / b - 1.0)).collect();
+        // Where |W| beats (the rows under 1X, between the noise and 1X's skirt), a mean over
+        // every 16th sample differs by up to a few 1e-3 (the sum's ends); elsewhere by 1e-4.
+        assert!(worst_mean < 5e-3, "means off by {worst_mean}: {errs:?}");
+        // A column's maximum over a subset of its samples: never above the full one (to
+        // rounding), and what the image shows the same: within 1 % of its full scale (the
+        // image's 8-bit steps are 0.4 %), the median pixel within 1 % of its own value.
+        let peak = want_thumb.iter().copied().fold(0.0f32, f32::max);
+        let mut rel: Vec<f64> = Vec::new();
+        for (k, (a, b)) in thumb.iter().zip(&want_thumb).enumerate() {
+            assert!(*a <= b * 1.0001 && b - a <= 0.01 * peak, "row {} column {}: {a} against {b} (full scale {peak})", k / 256, k % 256);
+            rel.push((1.0 - a / b) as f64);
+        }
+        let median_rel = crate::dsp::stats::median(&mut rel);
+        assert!(median_rel < 0.01, "median pixel {median_rel} below its full value");
+        // Means alone (the raw spectrum): the same means.
+        plan.envelope_means_and_thumbnail(&x, 0, &mut want_means, &mut want_thumb, &mut s);
+        assert!(want_thumb.is_empty() && want_means == means);
+        // A plan whose length no power of two divides keeps the full rows, and reads them exactly.
+        let wide = CwtPlan::<f32>::new(63, fs, &[2000.0, 3000.0], Morlet::from_omega0(3.0), Padding::None, &mut planner).unwrap();
+        assert!(wide.bands.iter().all(|b| b.envelope == usize::MAX));
+        let y: Vec<f64> = (0..63).map(|i| (0.3 * i as f64).sin()).collect();
+        wide.mean_abs_and_thumbnail(&y, 8, &mut want_means, &mut want_thumb, &mut s);
+        wide.envelope_means_and_thumbnail(&y, 8, &mut means, &mut thumb, &mut s);
+        assert_eq!((means, thumb), (want_means, want_thumb));
     }
 
     #[test]

@@ -258,14 +258,12 @@ impl Analyzer {
         out.spectrum_band.clear();
         out.scalogram.clear();
         if let (Ok(()), Some(plan)) = (planned, &self.spectra) {
-            plan.row_mean_abs_into(x, &mut out.spectrum_raw, &mut self.scratch);
-            if self.scalograms {
-                // One pass over the band's rows gives its spectrum and the thumbnail: no
-                // [rows, n] matrix (6.3 MB a channel-window) and a third fewer inverse FFTs.
-                plan.mean_abs_and_thumbnail(&a.band, SCALOGRAM_COLS, &mut out.spectrum_band, &mut out.scalogram, &mut self.scratch);
-            } else {
-                plan.row_mean_abs_into(&a.band, &mut out.spectrum_band, &mut self.scratch);
-            }
+            // The spectra and the thumbnail are read from the rows' envelopes, sampled every
+            // few samples, not the full rows: one pass over the band's rows gives its spectrum
+            // and the thumbnail, with no [rows, n] matrix.
+            let cols = if self.scalograms { SCALOGRAM_COLS } else { 0 };
+            plan.envelope_means_and_thumbnail(x, 0, &mut out.spectrum_raw, &mut out.scalogram, &mut self.scratch);
+            plan.envelope_means_and_thumbnail(&a.band, cols, &mut out.spectrum_band, &mut out.scalogram, &mut self.scratch);
         }
         out.spectrum_hz.clone_from(&self.freqs);
         observation_into(at, a, &mut out.obs);
