@@ -328,7 +328,7 @@ fn ceemdan(c: CeemdanBench) -> Result<()> {
             c.noise,
             windows.len()
         );
-        println!("{:<14} {:>7} {:>10} {:>10} {:>8} {:>12} {:>9} {:>9} {:>9}", "rule", "threads", "plan s", "median s", "RT x", "envelopes", "RSS MB", "1X err%", "2X err%");
+        println!("{:<14} {:>7} {:>10} {:>10} {:>8} {:>12} {:>10} {:>11} {:>9} {:>9} {:>9}", "rule", "threads", "plan s", "median s", "RT x", "envelopes", "sifts", "ns/smp/sift", "RSS MB", "1X err%", "2X err%");
     }
     for &rule in &c.rules {
         reset_peak_rss();
@@ -350,6 +350,7 @@ fn ceemdan(c: CeemdanBench) -> Result<()> {
             let mut ws = CeemdanWorkspace::default();
             let mut times = Vec::new();
             let mut envelopes = Vec::new();
+            let mut sifts = Vec::new();
             let (mut e1, mut e2) = (0.0f64, 0.0f64);
             let mut imf_counts = Vec::new();
             for w in &windows {
@@ -357,6 +358,8 @@ fn ceemdan(c: CeemdanBench) -> Result<()> {
                 let d = plan.decompose_with(&w.signal, &mut ws)?;
                 times.push(t.elapsed().as_secs_f64());
                 envelopes.push(d.envelopes as f64);
+                // Mean sifts per member, per IMF, over the ensemble: every sift the window ran.
+                sifts.push(d.sifts_per_imf.iter().sum::<f64>() * c.ensemble as f64);
                 imf_counts.push(d.count());
                 let band = imfs_peaking_in(&d.imfs, w.rate_hz, 0.5 * w.speed_hz, 4.5 * w.speed_hz);
                 let s = sum_of(&d.imfs, &band, c.len);
@@ -367,15 +370,19 @@ fn ceemdan(c: CeemdanBench) -> Result<()> {
             let window_s = c.len as f64 / spec.rate_hz;
             let rss = peak_rss_mb();
             let env = median(&mut envelopes);
+            // The kernels' speed apart from how many sifts a rule asks for: time over the
+            // samples sifted (per-window medians of both).
+            let sift_count = median(&mut sifts);
+            let ns_per = med * 1e9 / (sift_count * c.len as f64);
             if !c.json {
                 println!(
-                    "{:<14} {:>7} {:>10.3} {:>10.3} {:>8.1} {:>12.0} {:>9} {:>9.2} {:>9.2}",
-                    rule.to_string(), threads, plan_s, med, window_s / med, env,
+                    "{:<14} {:>7} {:>10.3} {:>10.3} {:>8.1} {:>12.0} {:>10.0} {:>11.2} {:>9} {:>9.2} {:>9.2}",
+                    rule.to_string(), threads, plan_s, med, window_s / med, env, sift_count, ns_per,
                     rss.map_or("n/a".into(), |r| format!("{r:.0}")), 100.0 * e1, 100.0 * e2
                 );
             }
             rows.push(json!({"rule": rule.to_string(), "threads": threads, "plan_s": plan_s, "median_s": med,
-                "times_s": times, "real_time_factor": window_s / med, "envelopes_median": env, "imfs": imf_counts,
+                "times_s": times, "real_time_factor": window_s / med, "envelopes_median": env, "sifts_median": sift_count, "ns_per_sample_per_sift": ns_per, "imfs": imf_counts,
                 "peak_rss_mb": rss, "band_sum_max_err_1x": e1, "band_sum_max_err_2x": e2,
                 "noise_mb": plan.noise_bytes() as f64 / 1e6}));
         }
