@@ -59,10 +59,28 @@ impl Csr {
     }
 
     /// out += self * x
+    #[cfg(test)]
     fn mul_add(&self, x: &DVector<f64>, out: &mut DVector<f64>) {
         for i in 0..self.starts.len() - 1 {
-            let (a, b) = (self.starts[i], self.starts[i + 1]);
-            out[i] += self.cols[a..b].iter().zip(&self.vals[a..b]).map(|(&j, &v)| v * x[j]).sum::<f64>();
+            out[i] += self.row_dot(i, x.as_slice());
+        }
+    }
+
+    /// Row `i` times `x`, summed in column order.
+    #[inline(always)]
+    fn row_dot(&self, i: usize, x: &[f64]) -> f64 {
+        let (a, b) = (self.starts[i], self.starts[i + 1]);
+        self.cols[a..b].iter().zip(&self.vals[a..b]).map(|(&j, &v)| v * x[j]).sum::<f64>()
+    }
+
+    /// `out += m xm`, then `out += c xc`, row by row: the same sums in the same order as two
+    /// [`Csr::mul_add`] passes (so the same to the bit), with each row's two sums independent
+    /// of each other for the processor to overlap, and `out` read and written once.
+    fn mul_add_pair(m: &Csr, xm: &DVector<f64>, c: &Csr, xc: &DVector<f64>, out: &mut DVector<f64>) {
+        let (xm, xc) = (xm.as_slice(), xc.as_slice());
+        for (i, o) in out.as_mut_slice().iter_mut().enumerate().take(m.starts.len() - 1) {
+            let (sm, sc) = (m.row_dot(i, xm), c.row_dot(i, xc));
+            *o = (*o + sm) + sc;
         }
     }
 }
@@ -497,12 +515,11 @@ impl Simulator {
         self.tmp1 *= c[0];
         self.tmp1.axpy(c[2], &self.v, 1.0);
         self.tmp1.axpy(c[3], &self.a, 1.0);
-        self.mass_csr.mul_add(&self.tmp1, &mut r);
         self.tmp2.copy_from(&self.q);
         self.tmp2 *= c[1];
         self.tmp2.axpy(c[4], &self.v, 1.0);
         self.tmp2.axpy(c[5], &self.a, 1.0);
-        self.damping_csr.mul_add(&self.tmp2, &mut r);
+        Csr::mul_add_pair(&self.mass_csr, &self.tmp1, &self.damping_csr, &self.tmp2, &mut r);
         let mut y = std::mem::take(&mut self.scratch_y);
         gemv_blocked(&self.ainv, &r, &mut y);
         // Breathing state from the current displacement, at the new shaft angle.
@@ -656,6 +673,22 @@ impl SampleSource for Simulator {
 #[cfg(test)]
 mod gemv_tests {
     use super::*;
+
+    #[test]
+    fn the_paired_sparse_products_are_the_two_passes_to_the_bit() {
+        let mut rng = crate::dsp::rng::Rng::new(6);
+        let n = 76;
+        // Banded like the beam's matrices, with scattered zeros.
+        let sparse = |rng: &mut crate::dsp::rng::Rng| DMatrix::from_fn(n, n, |i, j| if i.abs_diff(j) < 9 && rng.uniform() > 0.2 { rng.gaussian() * 10f64.powi((rng.uniform() * 8.0) as i32 - 4) } else { 0.0 });
+        let (m, c) = (Csr::from_dense(&sparse(&mut rng)), Csr::from_dense(&sparse(&mut rng)));
+        let (xm, xc) = (DVector::from_fn(n, |_, _| rng.gaussian()), DVector::from_fn(n, |_, _| rng.gaussian()));
+        let start = DVector::from_fn(n, |_, _| rng.gaussian());
+        let (mut two, mut one) = (start.clone(), start);
+        m.mul_add(&xm, &mut two);
+        c.mul_add(&xc, &mut two);
+        Csr::mul_add_pair(&m, &xm, &c, &xc, &mut one);
+        assert_eq!(one, two);
+    }
 
     #[test]
     fn the_blocked_gemv_is_nalgebras_to_the_bit() {
