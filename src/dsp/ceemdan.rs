@@ -152,8 +152,9 @@ pub struct CeemdanPlan {
     plan_envelopes: u64,
 }
 
-/// Per-call buffers: one output per member and sifting scratch per thread. Reuse it across
-/// windows to avoid reallocating; its contents on entry never matter.
+/// Per-call buffers: one output per member (one in all with one thread) and sifting scratch
+/// per thread. Reuse it across windows to avoid reallocating; its contents on entry never
+/// matter.
 #[derive(Debug, Default)]
 pub struct CeemdanWorkspace {
     outputs: Vec<Mutex<Vec<f64>>>,
@@ -331,7 +332,10 @@ impl CeemdanPlan {
         let cfg = &self.cfg;
         let members = cfg.ensemble;
         let threads = cfg.threads.min(members);
-        ws.prepare(members, threads, n);
+        // One thread runs the members in order and adds each to the mean as it finishes, so
+        // it needs one member buffer; threads keep every member's until the ordered sum.
+        let slots = if threads == 1 { 1 } else { members };
+        ws.prepare(slots, threads, n);
         ws.spare.append(&mut out.imfs);
         let mut r = std::mem::take(&mut out.residue);
         r.clear();
@@ -349,6 +353,10 @@ impl CeemdanPlan {
             let next = AtomicUsize::new(0);
             let sifts = AtomicU64::new(0);
             let envs = AtomicU64::new(0);
+            let mut avg = std::mem::take(&mut ws.avg);
+            avg.clear();
+            avg.resize(n, 0.0);
+            let running = Mutex::new(avg);
             let r_ref = &r;
             let ws_ref = &*ws;
             let run = |t: usize| {
@@ -360,7 +368,7 @@ impl CeemdanPlan {
                     }
                     let (k, sign) = cfg.member_noise(i);
                     let noise = &self.members[k];
-                    let mut out = ws_ref.outputs[i].lock().unwrap_or_else(|e| e.into_inner());
+                    let mut out = ws_ref.outputs[if slots == 1 { 0 } else { i }].lock().unwrap_or_else(|e| e.into_inner());
                     let row = (stage < noise.stages(n)).then(|| (&noise.rows[stage * n..(stage + 1) * n], sign * amp * noise.factor[stage]));
                     fill_noisy(&mut out, r_ref, row);
                     let rep = sift(&mut out, &cfg.sift, &mut scratch);
@@ -381,6 +389,12 @@ impl CeemdanPlan {
                             }
                         }
                     }
+                    if slots == 1 {
+                        let mut avg = running.lock().unwrap_or_else(|e| e.into_inner());
+                        for (a, v) in avg.iter_mut().zip(out.iter()) {
+                            *a += v;
+                        }
+                    }
                 }
             };
             if threads == 1 {
@@ -393,14 +407,15 @@ impl CeemdanPlan {
                     }
                 });
             }
-            // Ensemble mean in member order: the same sum whatever thread did which member.
-            let mut avg = std::mem::take(&mut ws.avg);
-            avg.clear();
-            avg.resize(n, 0.0);
-            for o in &mut ws.outputs {
-                let o = o.get_mut().unwrap_or_else(|e| e.into_inner());
-                for (a, v) in avg.iter_mut().zip(o.iter()) {
-                    *a += v;
+            // Ensemble mean in member order: the same sum whatever thread did which member
+            // (one thread summed as it went, in that order).
+            let mut avg = running.into_inner().unwrap_or_else(|e| e.into_inner());
+            if slots > 1 {
+                for o in &mut ws.outputs {
+                    let o = o.get_mut().unwrap_or_else(|e| e.into_inner());
+                    for (a, v) in avg.iter_mut().zip(o.iter()) {
+                        *a += v;
+                    }
                 }
             }
             for a in &mut avg {
