@@ -470,9 +470,9 @@ impl<T: FftNum + Float> CwtPlan<T> {
     /// moved to 0 Hz, and there it fits a transform of a power of two that holds the band's
     /// bins, sampled every `envelope_step` samples (at most 16) instead of every one. The
     /// magnitudes are the row's at those samples, to rounding; the means are over the samples
-    /// inside the valid range, a column's maximum over those in its block (the nearest one
-    /// when none is). What the daemon reads of the spectra's rows, at a 16th of the inverse
-    /// transforms' length or less.
+    /// inside the valid range, a column's maximum over those in its block (the one at or
+    /// before its middle when none is). What the daemon reads of the spectra's rows, at a
+    /// 16th of the inverse transforms' length or less.
     pub fn envelope_means_and_thumbnail(&self, x: &[f64], cols: usize, means: &mut Vec<f64>, thumb: &mut Vec<T>, scratch: &mut CwtScratch<T>) {
         assert_eq!(x.len(), self.n, "signal length differs from the plan");
         let n = self.n;
@@ -500,7 +500,7 @@ impl<T: FftNum + Float> CwtPlan<T> {
                     ifft.process_with_scratch(&mut scratch.row, &mut scratch.fft);
                 }
                 let row = &scratch.row;
-                // |W| at unpadded sample t, which must fall on the envelope's grid.
+                // |W| at the grid sample at or before unpadded sample t.
                 let at = |t: usize| {
                     let z = row[(t + g.pad) / step];
                     (z.re * z.re + z.im * z.im).sqrt()
@@ -516,23 +516,16 @@ impl<T: FftNum + Float> CwtPlan<T> {
                         count += 1;
                         t += step;
                     }
-                    means[k] = if count > 0 { sum / count as f64 } else { at(((r.start + r.end) / 2 + g.pad) / step * step - g.pad).to_f64().unwrap() };
+                    means[k] = if count > 0 { sum / count as f64 } else { at((r.start + r.end) / 2).to_f64().unwrap() };
                 }
                 for c in 0..cols {
                     let (a, b) = (c * n / cols, ((c + 1) * n / cols).max(c * n / cols + 1));
-                    let (mut most, mut t) = (T::zero(), ceil(a));
-                    if t >= b {
-                        // No grid sample inside the block: the one nearest its middle.
-                        let mid = (a + b) / 2 + g.pad;
-                        t = ((mid + step / 2) / step * step).clamp(g.pad, g.pad + n - 1) / step * step;
-                        t = t.max(g.pad) - g.pad;
-                    }
-                    loop {
+                    let mut t = ceil(a);
+                    // No grid sample inside the block: the one at or before its middle.
+                    let mut most = if t >= b { at((a + b) / 2) } else { T::zero() };
+                    while t < b {
                         most = most.max(at(t));
                         t += step;
-                        if t >= b {
-                            break;
-                        }
                     }
                     thumb[k * cols + c] = most;
                 }
