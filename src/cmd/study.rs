@@ -13,15 +13,15 @@ use rotorwatch::config::DaemonConfig;
 use rotorwatch::dsp::analysis::{Speed, WindowAnalyzer};
 use rotorwatch::dsp::ceemdan::CeemdanPlan;
 use rotorwatch::dsp::cwt::Morlet;
-use rotorwatch::dsp::orders::{cwt_orders, Ridge, SpeedSource};
+use rotorwatch::dsp::orders::{cwt_orders, wrap_deg, OrderReading, Ridge, SpeedSource};
 use rotorwatch::dsp::select::SelectConfig;
-use rotorwatch::monitor::{referenced, Baseline, Tracker, Vector};
+use rotorwatch::monitor::{referenced, Baseline, Observation, Rule, Tracker, TrackerConfig, Vector};
 use rotorwatch::pipeline::alert::AlertKind;
-use rotorwatch::pipeline::analyzer::{bearing_reading, observation, ChannelResult, WindowPlace};
+use rotorwatch::pipeline::analyzer::{ChannelResult, WindowPlace};
 use rotorwatch::pipeline::track::{judge_sequence, WindowInfo};
 use rotorwatch::twin::scenario::{Impacts, Scenario};
 use rotorwatch::twin::sim::Simulator;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 #[derive(Subcommand, Debug)]
 pub enum StudyCommand {
@@ -121,6 +121,24 @@ pub enum Case {
     Impacts,
 }
 
+/// `tracker.rule` on the command line.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RuleArg {
+    Window,
+    Sequential,
+    Both,
+}
+
+impl From<RuleArg> for Rule {
+    fn from(r: RuleArg) -> Self {
+        match r {
+            RuleArg::Window => Rule::Window,
+            RuleArg::Sequential => Rule::Sequential,
+            RuleArg::Both => Rule::Both,
+        }
+    }
+}
+
 #[derive(Args, Debug)]
 pub struct DetectionArgs {
     #[command(flatten)]
@@ -139,6 +157,9 @@ pub struct DetectionArgs {
     /// Length of each healthy run, minutes.
     #[arg(value_parser = super::InRange(0.1, 1440.0), long, default_value_t = 10.0)]
     pub healthy_minutes: f64,
+    /// Windows of a crack run before its onset (the baseline learns from the first ones).
+    #[arg(value_parser = super::InRange(1usize, 10_000), long, default_value_t = ONSET)]
+    pub onset_window: usize,
     /// Windows after the onset that a crack run lasts.
     #[arg(value_parser = super::InRange(1usize, 10_000), long, default_value_t = 10)]
     pub after_windows: usize,
@@ -146,6 +167,11 @@ pub struct DetectionArgs {
     /// daemon's defaults).
     #[arg(long)]
     pub config: Option<std::path::PathBuf>,
+    /// The 2X rules to judge the same runs with, each on its own (default: the --config's
+    /// `tracker.rule`, or the daemon's). With several, the output has each rule's tables and
+    /// --figure draws their pooled curves side by side.
+    #[arg(long, value_enum, value_delimiter = ',')]
+    pub rules: Vec<RuleArg>,
     /// Rig assemblies to run every case on (default: --assembly-seed alone); the probability of
     /// detection is pooled over them and the speeds, and given per assembly.
     #[arg(value_parser = super::InRange(0u64, u64::MAX), long, value_delimiter = ',')]
@@ -157,6 +183,14 @@ pub struct DetectionArgs {
     /// Draw --figure from a suite's saved `--json` output instead of running one.
     #[arg(long, requires = "figure")]
     pub from_json: Option<std::path::PathBuf>,
+    /// Save every run's windows (the rotor band's 1X-4X vectors, coherences, line excess) to
+    /// this new file, one JSON line per run, for `--from-observations`.
+    #[arg(long, conflicts_with = "from_observations")]
+    pub observations: Option<std::path::PathBuf>,
+    /// Judge the runs saved by `--observations` again with the tracker of --config instead of
+    /// running the twin and the analysis (the suite's own flags then only set the output).
+    #[arg(long)]
+    pub from_observations: Option<std::path::PathBuf>,
 }
 
 pub fn run(c: StudyCommand) -> Result<()> {
@@ -351,14 +385,93 @@ fn paper(a: PaperArgs) -> Result<()> {
     Ok(())
 }
 
-/// Windows of one run through the daemon's tracking stage: the first raised window (index), if
-/// any, and how many raises.
-fn track(sc: &Scenario, an: &mut WindowAnalyzer, windows: usize, cfg: &DaemonConfig) -> Result<(Option<usize>, usize)> {
-    let names = vec!["x".to_string(), "y".to_string()];
+/// One channel of one window as a suite saves it (`--observations`): what the tracker judges,
+/// and the rotor band's 1X-4X against the keyphasor, so that rules built later can be judged on
+/// the same runs without running the twin and the analysis again.
+#[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
+struct ChannelRecord {
+    /// 1X..4X of the rotor band (CEEMDAN-CWT) against the keyphasor at the window centre,
+    /// [re, im], m.
+    v: Vec<[f64; 2]>,
+    /// 1X..4X amplitudes of the raw window (FFT), m.
+    fft: Vec<f64>,
+    /// Ridge coherence of 1X..4X.
+    coherence: Vec<f64>,
+    line_db_2x: f64,
+    imfs: Vec<usize>,
+}
+
+#[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
+struct WindowRecord {
+    rpm: f64,
+    /// Channels x and y.
+    ch: Vec<ChannelRecord>,
+}
+
+/// One run of a suite: its job and its windows.
+#[derive(Serialize, Deserialize, Clone, Debug, PartialEq)]
+struct RunRecord {
+    rpm: f64,
+    /// Crack depth after the onset (0: a healthy run).
+    depth: f64,
+    seed: u64,
+    assembly: u64,
+    /// The window the crack appears in (a crack run).
+    onset: Option<usize>,
+    windows: Vec<WindowRecord>,
+}
+
+const CHANNELS: [&str; 2] = ["x", "y"];
+
+impl WindowRecord {
+    fn info(&self, k: usize) -> WindowInfo {
+        WindowInfo { seq: k as u64, start_s: 4.0 * k as f64, end_s: 4.0 * (k + 1) as f64, end_ns: (4.0 * (k + 1) as f64 * 1e9) as u64, speed_rpm: self.rpm, slope_rpm_per_s: None }
+    }
+}
+
+impl ChannelRecord {
+    /// The tracker's observation of the record (no bearing reading: the crack's levels do not
+    /// read it).
+    fn observation(&self, info: &WindowInfo) -> Observation {
+        let vec = |k: usize| self.v.get(k).map_or(Vector::new(0.0, 0.0), |v| Vector::new(v[0], v[1]));
+        Observation {
+            window_seq: info.seq,
+            start_s: info.start_s,
+            end_s: info.end_s,
+            rpm: info.speed_rpm,
+            v1: vec(0),
+            v2: vec(1),
+            fft_2x: self.fft.get(1).copied().unwrap_or(0.0),
+            coherence_2x: self.coherence.get(1).copied().unwrap_or(0.0),
+            line_db_2x: self.line_db_2x,
+            bearing: None,
+            imfs: self.imfs.clone(),
+            quality: Ok(()),
+        }
+    }
+}
+
+/// The rotor band's orders against the keyphasor at the window centre: order k's phase less k
+/// times the shaft angle since the last mark (as [`referenced`] does for 1X and 2X).
+fn referenced_orders(orders: &[OrderReading], marks: &[u64], centre_ns: u64, speed_hz: f64) -> Vec<[f64; 2]> {
+    let last = marks.iter().filter(|&&m| m <= centre_ns).max().copied().or_else(|| marks.iter().min().copied());
+    let theta = last.map_or(0.0, |m| 360.0 * speed_hz * (centre_ns as i128 - m as i128) as f64 * 1e-9);
+    orders
+        .iter()
+        .map(|o| {
+            let v = Vector::from_polar(o.amplitude, wrap_deg(o.phase_deg - o.order as f64 * theta).to_radians());
+            [v.re, v.im]
+        })
+        .collect()
+}
+
+/// One run through the twin and the window analysis, as the daemon's workers analyse windows:
+/// its records. The tracking stage judges them after ([`judge_saved`]); the crack's levels do
+/// not read the bearing analysis, so it is left out.
+fn track(sc: &Scenario, an: &mut WindowAnalyzer, windows: usize) -> Result<Vec<WindowRecord>> {
     let mut sim = Simulator::new(sc)?;
     let mut prev: [Option<Vec<usize>>; 2] = [None, None];
-    let mut envelope = None;
-    let mut judged = Vec::with_capacity(windows);
+    let mut records = Vec::with_capacity(windows);
     for k in 0..windows {
         let mut xy = [Vec::with_capacity(WINDOW), Vec::with_capacity(WINDOW)];
         let mut marks = Vec::new();
@@ -369,22 +482,43 @@ fn track(sc: &Scenario, an: &mut WindowAnalyzer, windows: usize, cfg: &DaemonCon
             marks.extend(mark.map(|t| (t * 1e9).round() as u64));
         }
         let rpm = sc.rpm_at(k as f64 * 4.0);
-        let info = WindowInfo { seq: k as u64, start_s: 4.0 * k as f64, end_s: 4.0 * (k + 1) as f64, end_ns: (4.0 * (k + 1) as f64 * 1e9) as u64, speed_rpm: rpm, slope_rpm_per_s: None };
+        let mut record = WindowRecord { rpm, ch: Vec::with_capacity(2) };
+        let info = record.info(k);
         // Phases against the twin's keyphasor at the window centre, as the daemon's workers do.
         let at = WindowPlace { seq: k as u64, start_s: info.start_s, end_s: info.end_s, centre_ns: ((4.0 * k as f64 + 2.0) * 1e9).round() as u64, marks: &marks, marks_from_speed: false };
-        let mut results = Vec::with_capacity(2);
         for (c, x) in xy.iter().enumerate() {
             let w = an.analyze(x, Speed::Known { hz: rpm / 60.0, source: SpeedSource::Channel }, prev[c].as_deref())?;
             prev[c] = Some(w.selection.chosen.clone());
-            let mut obs = observation(&at, &w);
-            obs.bearing = bearing_reading(&mut envelope, &cfg.bearing, &names[c], x, 8192.0, rpm / 60.0);
-            results.push(ChannelResult::of(&names[c], obs));
+            let ch = ChannelRecord {
+                v: referenced_orders(&w.cwt, &marks, at.centre_ns, w.speed_hz),
+                fft: w.fft.iter().map(|o| o.amplitude).collect(),
+                coherence: w.cwt.iter().map(|o| o.coherence).collect(),
+                line_db_2x: w.line_db_2x,
+                imfs: w.selection.chosen.clone(),
+            };
+            record.ch.push(ch);
         }
-        judged.push((info, results));
+        records.push(record);
     }
-    let alerts = judge_sequence(Tracker::new(cfg.tracker.clone(), Baseline::new(cfg.tracker.band_rpm)).with_bearing(cfg.bearing.clone()), "study", names, judged);
+    Ok(records)
+}
+
+/// A run judged through the daemon's tracking stage with `tracker`.
+fn judge_saved(run: &RunRecord, tracker: &TrackerConfig) -> Verdict {
+    let names: Vec<String> = CHANNELS.iter().map(|s| s.to_string()).collect();
+    let judged = run
+        .windows
+        .iter()
+        .enumerate()
+        .map(|(k, w)| {
+            let info = w.info(k);
+            let results = w.ch.iter().zip(&names).map(|(c, n)| ChannelResult::of(n, c.observation(&info))).collect();
+            (info, results)
+        })
+        .collect();
+    let alerts = judge_sequence(Tracker::new(tracker.clone(), Baseline::new(tracker.band_rpm)), "study", names, judged);
     let raised: Vec<u64> = alerts.iter().filter(|a| a.kind == AlertKind::Raised).map(|a| a.window_seq).collect();
-    Ok((raised.iter().min().map(|&k| k as usize), raised.len()))
+    Verdict { first: raised.iter().min().map(|&k| k as usize), raised: raised.len(), windows: run.windows.len() }
 }
 
 fn detection(a: DetectionArgs) -> Result<()> {
@@ -404,18 +538,148 @@ fn detection(a: DetectionArgs) -> Result<()> {
         let per: Vec<(u64, serde_json::Value)> = v["assemblies"].as_array().into_iter().flatten().filter_map(|x| Some((x["assembly"].as_u64()?, pod_table(&speeds(x), &depths)))).collect();
         return pod_figure(fig, &pod_table(&all, &depths), &per);
     }
-    let plan = plan(&a.common)?;
     let cfg = match &a.config {
         Some(p) => DaemonConfig::load(p)?,
         None => DaemonConfig::default(),
     };
-    let onset = 12usize; // windows: 8 learn the baseline, 4 more healthy
-    let crack_windows = onset + a.after_windows;
+    let rules: Vec<Rule> = if a.rules.is_empty() { vec![cfg.tracker.rule] } else { a.rules.iter().map(|&r| r.into()).collect() };
+    let trackers: Vec<TrackerConfig> = rules.iter().map(|&rule| TrackerConfig { rule, ..cfg.tracker.clone() }).collect();
+    for t in &trackers {
+        let mut c = cfg.clone();
+        c.tracker = t.clone();
+        c.validate("--rules")?;
+    }
+    let runs = match &a.from_observations {
+        Some(src) => load_runs(src)?,
+        None => run_suite(&a, &cfg, &trackers[0])?,
+    };
+    let jobs: Vec<Job> = runs.iter().map(|r| (r.rpm, r.depth, r.seed, r.assembly)).collect();
+    let onset = runs.iter().find_map(|r| r.onset).unwrap_or(a.onset_window);
+    anyhow::ensure!(runs.iter().all(|r| r.onset.is_none_or(|o| o == onset)), "the crack runs have different onsets");
+    let depths: Vec<f64> = if a.from_observations.is_some() {
+        let mut d: Vec<f64> = jobs.iter().map(|j| j.1).filter(|&d| d > 0.0).collect();
+        d.sort_by(|x, y| y.total_cmp(x));
+        d.dedup();
+        d
+    } else {
+        a.depths.clone()
+    };
+    let mut assemblies: Vec<u64> = jobs.iter().map(|j| j.3).collect();
+    assemblies.sort_unstable();
+    assemblies.dedup();
+    // Each rule judges the same saved windows.
+    let mut per_rule = Vec::new();
+    for t in &trackers {
+        let res: Vec<Verdict> = runs.iter().map(|r| judge_saved(r, t)).collect();
+        let out = per_speed(&jobs, &res, &depths, onset, &|_: &Job| true);
+        let mut per_assembly = Vec::new();
+        let mut assembly_pods = Vec::new();
+        for &asm in &assemblies {
+            let speeds = per_speed(&jobs, &res, &depths, onset, &|j: &Job| j.3 == asm);
+            let pod = pod_table(&speeds, &depths);
+            per_assembly.push(serde_json::json!({"assembly": asm, "speeds": speeds, "pod": pod}));
+            assembly_pods.push((asm, pod));
+        }
+        let pod = pod_table(&out, &depths);
+        per_rule.push((t, out, per_assembly, assembly_pods, pod));
+    }
+    if let Some(path) = &a.figure {
+        if per_rule.len() == 1 {
+            pod_figure(path, &per_rule[0].4, &per_rule[0].3)?;
+        } else {
+            let pooled: Vec<(String, serde_json::Value)> = per_rule.iter().map(|r| (format!("{} rule", rule_name(r.0.rule)), r.4.clone())).collect();
+            rules_figure(path, &pooled, assemblies.len())?;
+        }
+    }
+    let first = &per_rule[0];
+    let rules_json: Vec<serde_json::Value> = per_rule.iter().map(|(t, out, per_assembly, _, pod)| serde_json::json!({"rule": t.rule, "speeds": out, "assemblies": per_assembly, "pod": pod})).collect();
+    let v = serde_json::json!({"speeds": first.1, "assemblies": first.2, "pod": first.4, "rules": rules_json, "tracker": first.0, "ridge": cfg.analysis.ridge, "rig": a.rig.json(), "seeds": a.common.seeds, "ensemble": a.common.ensemble, "antithetic": a.common.antithetic, "noise_seed": a.common.noise_seed, "decimate": a.common.decimate, "onset_window": onset, "from_observations": a.from_observations, "wall_s": t0.elapsed().as_secs_f64()});
+    if a.common.json {
+        println!("{}", serde_json::to_string_pretty(&v)?);
+        return Ok(());
+    }
+    for (t, out, _, _, pod) in &per_rule {
+        if per_rule.len() > 1 {
+            println!("== {} rule", rule_name(t.rule));
+        }
+        for s in out {
+            println!("{} rpm: {} false alarm(s) in {:.2} h of healthy running", s["rpm"], s["false_alarms"], s["healthy_hours"].as_f64().unwrap_or(0.0));
+            for d in s["depths"].as_array().into_iter().flatten() {
+                println!("  depth {}: detected {}/{} (within 10 windows {}), max delay {} windows, alarms before onset {}", d["depth"], d["detected"], d["runs"], d["within_10"], d["delay_windows_max"], d["alarm_before_onset"]);
+            }
+            println!("  smallest depth detected within 10 windows in every run: {}", s["smallest_depth_detected_within_10"]);
+        }
+        println!("probability of detection within 10 windows, pooled over {} assembly(ies) and the speeds (95 % Clopper-Pearson):", assemblies.len());
+        for p in pod["depths"].as_array().into_iter().flatten() {
+            println!("  depth {}: {}/{} = {:.3} [{:.3}, {:.3}]", p["depth"], p["within_10"], p["runs"], p["pod"].as_f64().unwrap_or(f64::NAN), p["ci95"][0].as_f64().unwrap_or(f64::NAN), p["ci95"][1].as_f64().unwrap_or(f64::NAN));
+        }
+        let hours = pod["healthy_hours"].as_f64().unwrap_or(0.0);
+        if hours > 0.0 {
+            println!("false alarms: {} in {hours:.2} h of healthy running, rate 95 % upper bound {:.3} per hour", pod["false_alarms"], pod["false_alarms_per_hour_upper95"].as_f64().unwrap_or(f64::NAN));
+        } else {
+            println!("false alarms: no healthy runs");
+        }
+    }
+    println!("{:.0} s", t0.elapsed().as_secs_f64());
+    Ok(())
+}
+
+fn rule_name(r: Rule) -> &'static str {
+    match r {
+        Rule::Window => "window",
+        Rule::Sequential => "sequential",
+        Rule::Both => "both",
+    }
+}
+
+/// The rules' figure: each rule's detected fraction against depth pooled over the speeds and
+/// assemblies, with its 95 % interval ends as dots.
+fn rules_figure(path: &std::path::Path, pooled: &[(String, serde_json::Value)], assemblies: usize) -> Result<()> {
+    use rotorwatch::plot::{self, LineChart, Series};
+    let rows = |pod: &serde_json::Value| -> Vec<serde_json::Value> { pod["depths"].as_array().into_iter().flatten().filter(|d| d["runs"].as_u64() > Some(0)).cloned().collect() };
+    let x = |d: &serde_json::Value| 100.0 * d["depth"].as_f64().unwrap_or(0.0);
+    let colors = [plot::BLUE_, plot::ORANGE_, plot::GREEN_, plot::RED_];
+    let mut series = Vec::new();
+    let mut scatter = Vec::new();
+    for ((label, pod), &color) in pooled.iter().zip(colors.iter().cycle()) {
+        let mut pts: Vec<(f64, f64)> = rows(pod).iter().map(|d| (x(d), d["pod"].as_f64().unwrap_or(0.0))).collect();
+        pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+        series.push(Series { label: label.clone(), points: pts, color });
+        let ends: Vec<(f64, f64)> = rows(pod).iter().flat_map(|d| [(x(d), d["ci95"][0].as_f64().unwrap_or(0.0)), (x(d), d["ci95"][1].as_f64().unwrap_or(1.0))]).collect();
+        scatter.push(Series { label: format!("{label}, 95 % interval"), points: ends, color });
+    }
+    let title = format!("Probability of detection within 10 windows ({assemblies} assemblies x 1000, 2000, 3000 rpm pooled)");
+    let chart = LineChart { title: &title, x_desc: "crack depth, % of diameter", y_desc: "detected fraction", series, scatter, markers: vec![], x_range: None, y_range: Some((-0.02, 1.02)), equal_axes: false };
+    plot::line_chart_png(path, &chart).map_err(|e| anyhow::anyhow!("{e}"))?;
+    Ok(())
+}
+
+/// A run's job: (rpm, depth (0 = healthy), seed, assembly).
+type Job = (f64, f64, u64, u64);
+
+/// A run's verdict: the first raised window (index), if any, how many raises, and its length.
+struct Verdict {
+    first: Option<usize>,
+    raised: usize,
+    windows: usize,
+}
+
+/// Windows before a crack run's onset by default: 8 learn the baseline, 4 more are healthy.
+const ONSET: usize = 12;
+
+/// Runs the suite `a` describes over every core: each run's records and verdict. With
+/// `--observations`, each run is appended to that new file as it finishes.
+fn run_suite(a: &DetectionArgs, cfg: &DaemonConfig, tracker: &TrackerConfig) -> Result<Vec<RunRecord>> {
+    let plan = plan(&a.common)?;
+    let mut saved = match &a.observations {
+        Some(p) => Some(std::io::BufWriter::new(rotorwatch::recording::create_new(p).with_context(|| format!("--observations {}: needs a new file", p.display()))?)),
+        None => None,
+    };
+    let crack_windows = a.onset_window + a.after_windows;
     let healthy_windows = ((a.healthy_minutes * 60.0) / 4.0).round().max(1.0) as usize;
     let assemblies = if a.assemblies.is_empty() { vec![a.rig.assembly_seed] } else { a.assemblies.clone() };
-    // Job: (rpm, depth (0 = healthy), seed, assembly).
     // Seed-major order, so that a suite stopped early has covered every speed alike.
-    let mut jobs = Vec::new();
+    let mut jobs: Vec<Job> = Vec::new();
     for s in 1..=a.healthy_seeds.unwrap_or(a.common.seeds) {
         for &asm in &assemblies {
             for &rpm in &SPEEDS {
@@ -432,70 +696,69 @@ fn detection(a: DetectionArgs) -> Result<()> {
             }
         }
     }
+    let sink = Mutex::new((saved.as_mut(), None::<std::io::Error>));
     let res = parallel(&jobs, &plan, cfg.analysis.ridge, a.common.decimate, |&(rpm, depth, seed, asm), an| {
-        let r = if depth == 0.0 {
+        let records = if depth == 0.0 {
             let sc = a.rig.scenario_on(asm, rpm, 0.0, seed, healthy_windows as f64 * 4.0);
-            track(&sc, an, healthy_windows, &cfg)
+            track(&sc, an, healthy_windows)?
         } else {
             let mut sc = a.rig.scenario_on(asm, rpm, 0.0, seed, crack_windows as f64 * 4.0);
-            let t = onset as f64 * 4.0;
+            let t = a.onset_window as f64 * 4.0;
             sc.crack.growth = vec![[t, 0.0], [t + 0.01, depth]];
-            track(&sc, an, crack_windows, &cfg)
+            track(&sc, an, crack_windows)?
         };
-        // One line per finished run, so a long suite shows progress and partial results.
-        if let Ok((first, raised)) = &r {
-            tracing::info!(rpm, depth, seed, assembly = asm, first_raised_window = ?first, raised, "run done");
-        }
-        r
-    })?;
-    let all = |_: &Job| true;
-    let out = per_speed(&jobs, &res, &a.depths, onset, healthy_windows, &all);
-    let mut per_assembly = Vec::new();
-    let mut assembly_pods = Vec::new();
-    for &asm in &assemblies {
-        let speeds = per_speed(&jobs, &res, &a.depths, onset, healthy_windows, &|j: &Job| j.3 == asm);
-        let pod = pod_table(&speeds, &a.depths);
-        per_assembly.push(serde_json::json!({"assembly": asm, "speeds": speeds, "pod": pod}));
-        assembly_pods.push((asm, pod));
-    }
-    let pod = pod_table(&out, &a.depths);
-    if let Some(path) = &a.figure {
-        pod_figure(path, &pod, &assembly_pods)?;
-    }
-    let v = serde_json::json!({"speeds": out, "assemblies": per_assembly, "pod": pod, "tracker": cfg.tracker, "ridge": cfg.analysis.ridge, "rig": a.rig.json(), "seeds": a.common.seeds, "ensemble": a.common.ensemble, "antithetic": a.common.antithetic, "noise_seed": a.common.noise_seed, "decimate": a.common.decimate, "onset_window": onset, "wall_s": t0.elapsed().as_secs_f64()});
-    if a.common.json {
-        println!("{}", serde_json::to_string_pretty(&v)?);
-    } else {
-        for s in &out {
-            println!("{} rpm: {} false alarm(s) in {:.2} h of healthy running", s["rpm"], s["false_alarms"], s["healthy_hours"].as_f64().unwrap_or(0.0));
-            for d in s["depths"].as_array().into_iter().flatten() {
-                println!("  depth {}: detected {}/{} (within 10 windows {}), max delay {} windows, alarms before onset {}", d["depth"], d["detected"], d["runs"], d["within_10"], d["delay_windows_max"], d["alarm_before_onset"]);
+        let run = RunRecord { rpm, depth, seed, assembly: asm, onset: (depth > 0.0).then_some(a.onset_window), windows: records };
+        // One line per finished run (the first rule's verdict), so a long suite shows progress
+        // and partial results.
+        let v = judge_saved(&run, tracker);
+        tracing::info!(rpm, depth, seed, assembly = asm, first_raised_window = ?v.first, raised = v.raised, "run done");
+        let mut g = sink.lock().unwrap_or_else(|e| e.into_inner());
+        let (file, failed) = &mut *g;
+        if let (Some(w), None) = (file.as_mut(), failed.as_ref()) {
+            use std::io::Write;
+            let line = serde_json::to_string(&run)?;
+            if let Err(e) = writeln!(w, "{line}").and_then(|_| w.flush()) {
+                *failed = Some(e);
             }
-            println!("  smallest depth detected within 10 windows in every run: {}", s["smallest_depth_detected_within_10"]);
         }
-        println!("probability of detection within 10 windows, pooled over {} assembly(ies) and the speeds (95 % Clopper-Pearson):", assemblies.len());
-        for p in pod["depths"].as_array().into_iter().flatten() {
-            println!("  depth {}: {}/{} = {:.3} [{:.3}, {:.3}]", p["depth"], p["within_10"], p["runs"], p["pod"].as_f64().unwrap_or(f64::NAN), p["ci95"][0].as_f64().unwrap_or(f64::NAN), p["ci95"][1].as_f64().unwrap_or(f64::NAN));
-        }
-        println!("false alarms: {} in {:.2} h of healthy running, rate 95 % upper bound {:.3} per hour", pod["false_alarms"], pod["healthy_hours"].as_f64().unwrap_or(0.0), pod["false_alarms_per_hour_upper95"].as_f64().unwrap_or(f64::NAN));
-        println!("{:.0} s", t0.elapsed().as_secs_f64());
+        Ok(run)
+    })?;
+    let (_, err) = sink.into_inner().unwrap_or_else(|e| e.into_inner());
+    if let (Some(e), Some(p)) = (err, &a.observations) {
+        anyhow::bail!("--observations {}: {e}", p.display());
     }
-    Ok(())
+    Ok(res)
 }
 
-type Job = (f64, f64, u64, u64);
+/// The runs a suite saved with `--observations`.
+fn load_runs(path: &std::path::Path) -> Result<Vec<RunRecord>> {
+    use std::io::BufRead;
+    let f = std::fs::File::open(path).with_context(|| format!("--from-observations {}", path.display()))?;
+    let mut runs = Vec::new();
+    for (i, line) in std::io::BufReader::new(f).lines().enumerate() {
+        let line = line.with_context(|| format!("--from-observations {}: line {}", path.display(), i + 1))?;
+        if line.trim().is_empty() {
+            continue;
+        }
+        let run: RunRecord = serde_json::from_str(&line).with_context(|| format!("--from-observations {}: line {}: not a saved run", path.display(), i + 1))?;
+        anyhow::ensure!(run.windows.iter().all(|w| w.ch.len() == CHANNELS.len()), "--from-observations {}: line {}: a window without {} channels", path.display(), i + 1, CHANNELS.len());
+        runs.push(run);
+    }
+    anyhow::ensure!(!runs.is_empty(), "--from-observations {}: no runs", path.display());
+    Ok(runs)
+}
 
 /// Detection and false alarms per speed over the jobs `keep` selects.
-fn per_speed(jobs: &[Job], res: &[(Option<usize>, usize)], depths: &[f64], onset: usize, healthy_windows: usize, keep: &dyn Fn(&Job) -> bool) -> Vec<serde_json::Value> {
+fn per_speed(jobs: &[Job], res: &[Verdict], depths: &[f64], onset: usize, keep: &dyn Fn(&Job) -> bool) -> Vec<serde_json::Value> {
     let mut out = Vec::new();
     for &rpm in &SPEEDS {
-        let sel = |d: f64| jobs.iter().zip(res).filter(move |(j, _)| keep(j) && j.0 == rpm && j.1 == d).map(|(_, r)| *r);
-        let healthy: Vec<usize> = sel(0.0).map(|r| r.1).collect();
-        let alarms: usize = healthy.iter().sum();
-        let hours = healthy.len() as f64 * healthy_windows as f64 * 4.0 / 3600.0;
+        let sel = |d: f64| jobs.iter().zip(res).filter(move |(j, _)| keep(j) && j.0 == rpm && j.1 == d).map(|(_, r)| r);
+        let healthy: Vec<&Verdict> = sel(0.0).collect();
+        let alarms: usize = healthy.iter().map(|r| r.raised).sum();
+        let hours = healthy.iter().fold(0.0, |h, r| h + r.windows as f64 * 4.0 / 3600.0);
         let mut per_depth = Vec::new();
         for &d in depths {
-            let runs: Vec<Option<usize>> = sel(d).map(|r| r.0).collect();
+            let runs: Vec<Option<usize>> = sel(d).map(|r| r.first).collect();
             let delays: Vec<Option<i64>> = runs.iter().map(|f| f.map(|k| k as i64 - onset as i64 + 1)).collect();
             let early = delays.iter().filter(|d| d.is_some_and(|d| d <= 0)).count();
             let detected: Vec<i64> = delays.iter().flatten().copied().filter(|&d| d > 0).collect();

@@ -17,10 +17,11 @@ pub type Vector = nalgebra::Complex<f64>;
 
 pub const FORMAT: &str = "rotorwatch-baseline";
 /// Version 2 adds the 2X scatter matrix, version 3 the bearing scores, version 4 centred bands
-/// (keys are band centres in rpm, before: band indices rpm / band_rpm) and the transients;
+/// (keys are band centres in rpm, before: band indices rpm / band_rpm) and the transients,
+/// version 5 the sequential rule's 2X series and model (older bands learn them afresh);
 /// version 1 files (isotropic scatter only), version 2 files (no bearing scores: those bands
 /// relearn them) and version 3 files still load, their band indices turned into centres.
-pub const VERSION: u32 = 4;
+pub const VERSION: u32 = 5;
 
 /// Statistics of one band (Welford running mean and scatter of the 2X vector).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -38,6 +39,13 @@ pub struct BandStats {
     /// When the band finished learning, Unix ns (set by the daemon; older files lack it).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub learned_unix_ns: Option<u64>,
+    /// The 2X series the sequential rule's model is fitted to: (window sequence number,
+    /// [re, im] m), oldest first (version 5).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub seq: Vec<(u64, [f64; 2])>,
+    /// The sequential rule's model, once fitted (version 5).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ar: Option<super::sequential::ArModel>,
 }
 
 /// Principal axes of the learned 2X scatter.

@@ -32,6 +32,7 @@
 
 pub mod baseline;
 pub mod bearing;
+pub mod sequential;
 pub mod transient;
 
 use std::collections::VecDeque;
@@ -52,6 +53,27 @@ pub enum Acceptance {
     Ellipse,
     /// Circle from the RMS scatter.
     Circle,
+}
+
+/// Which rules judge the 2X vector.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Rule {
+    /// Each window against the acceptance region, M of N (the paper's single-window judgement).
+    Window,
+    /// The sequential rule ([`sequential`]): the breathing predicted, evidence accumulated.
+    Sequential,
+    /// Both: the higher level of the two.
+    Both,
+}
+
+impl Rule {
+    pub fn window(self) -> bool {
+        self != Rule::Sequential
+    }
+    pub fn sequential(self) -> bool {
+        self != Rule::Window
+    }
 }
 
 /// Alarm level of a channel (ordered).
@@ -109,6 +131,22 @@ pub struct TrackerConfig {
     /// Least excess of the raw 2X line over its neighbouring spectral floor for the window's 2X
     /// to be judged, dB (0 judges every window).
     pub min_line_db_2x: f64,
+    /// The rules that judge the 2X vector.
+    pub rule: Rule,
+    /// Windows of a band (from its first) the sequential rule's model is fitted to.
+    pub seq_learn_windows: usize,
+    /// Highest autoregressive order the sequential rule's model may take.
+    pub seq_max_order: usize,
+    /// Least innovation SD relative to the baseline 2X amplitude (what the analysis resolves
+    /// from window to window).
+    pub seq_rel_sd: f64,
+    /// Least innovation SD as a share of the channel's least acceptance radius
+    /// (`abs_radius_m` and its kin).
+    pub seq_abs_fraction: f64,
+    /// CUSUM reference k, innovation SDs: shifts below it are not accumulated.
+    pub seq_k: f64,
+    /// CUSUM threshold h, innovation SDs.
+    pub seq_h: f64,
 }
 
 impl Default for TrackerConfig {
@@ -134,6 +172,13 @@ impl Default for TrackerConfig {
             silent_rms_mps2: 1e-5,
             min_coherence_2x: 0.5,
             min_line_db_2x: 10.0,
+            rule: Rule::Window,
+            seq_learn_windows: 16,
+            seq_max_order: 3,
+            seq_rel_sd: 0.005,
+            seq_abs_fraction: 0.05,
+            seq_k: 1.0,
+            seq_h: 8.0,
         }
     }
 }
@@ -164,6 +209,10 @@ impl TrackerConfig {
         }
         if self.scatter_factor == 0.0 && self.rel_radius == 0.0 && self.abs_radius_m == 0.0 {
             return bad("abs_radius_m", "0".into(), "some acceptance radius must be positive");
+        }
+        // An order-p fit needs rows beyond its p + 2 parameters.
+        if self.rule.sequential() && self.seq_learn_windows < 2 * self.seq_max_order + 4 {
+            return bad("seq_learn_windows", self.seq_learn_windows.to_string(), &format!("need at least 2 x seq_max_order + 4 = {}", 2 * self.seq_max_order + 4));
         }
         Ok(())
     }
@@ -262,6 +311,8 @@ pub struct Assessment {
     /// The alert boundary about the baseline 2X (the decision rule, for polar plots); the
     /// danger boundary is it scaled by `danger_factor`.
     pub acceptance: Option<AcceptanceEllipse>,
+    /// The sequential rule's evidence after the window, innovation SDs (None: not judged).
+    pub seq_statistic: Option<f64>,
 }
 
 /// An acceptance boundary about the baseline 2X vector: semi-axes in the channel's units, the
@@ -289,11 +340,13 @@ struct ChannelState {
     /// Level each recent window reached on its own (at most n).
     recent: VecDeque<Level>,
     calm: usize,
+    /// The sequential rule's state.
+    seq: sequential::SeqState,
 }
 
 impl ChannelState {
     fn new() -> Self {
-        Self { level: Level::Learning, ok: true, recent: VecDeque::new(), calm: 0 }
+        Self { level: Level::Learning, ok: true, recent: VecDeque::new(), calm: 0, seq: Default::default() }
     }
 
     /// Records the level a window reached on its own; returns the level M of the last N reach.
@@ -346,6 +399,40 @@ pub fn referenced(orders: &[OrderReading], marks: &[u64], centre_ns: u64, speed_
 
 fn deg(v: Vector) -> f64 {
     v.im.atan2(v.re).to_degrees()
+}
+
+/// What a Learned event says of a band's sequential model.
+fn describe_model(m: &sequential::ArModel, band: i64, cfg: &TrackerConfig, u: &dyn Fn(f64) -> String) -> String {
+    let (s1, s2, ang) = m.innovation_axes();
+    let coef = m.coef.iter().map(|a| format!("{a:.3}")).collect::<Vec<_>>().join(", ");
+    format!(
+        "sequential model learned for {:.0}-{:.0} rpm from {} windows: 2X mean {} at {:.0} deg, order {} [{coef}], innovation SD {} along {ang:.0} deg and {} across, a permanent change carried at {:.2}",
+        band as f64 - 0.5 * cfg.band_rpm,
+        band as f64 + 0.5 * cfg.band_rpm,
+        m.rows,
+        u(m.mean().norm()),
+        deg(m.mean()),
+        m.order(),
+        u(s1),
+        u(s2),
+        m.step_gain()
+    )
+}
+
+/// The evidence line of the sequential rule's reading.
+fn seq_evidence(r: &sequential::SeqReading, m: &sequential::ArModel, cfg: &TrackerConfig, u: &dyn Fn(f64) -> String) -> String {
+    let change = r.implied_change.map_or("no permanent change visible to the model".to_string(), |c| format!("implied permanent change {} at {:.0} deg", u(c.norm()), deg(c)));
+    format!(
+        "sequential rule: evidence {:.1} against a threshold of {:.1} (CUSUM reference {:.1} SD); this window's 2X is {} from the order-{} prediction {} at {:.0} deg ({:.1} innovation SDs); {change}",
+        r.statistic,
+        cfg.seq_h,
+        cfg.seq_k,
+        u(r.innovation.norm()),
+        m.order(),
+        u(r.predicted.norm()),
+        deg(r.predicted),
+        r.innovation_sd
+    )
 }
 
 /// The event of channel `ch`'s observation `o`.
@@ -439,6 +526,7 @@ impl Tracker {
             if st.level >= Level::Alert {
                 st.level = Level::Normal;
                 st.recent.clear();
+                st.seq.clear();
                 out.push(Event {
                     channel: name.clone(),
                     kind: EventKind::Cleared,
@@ -477,7 +565,7 @@ impl Tracker {
                 st.ok = false;
                 events.push(event_of(ch, o, EventKind::NotOk, st.level, 0.0, 0.0, None, format!("{ch}: not OK ({reason}); alarms suppressed")));
             }
-            return Some(Assessment { level: st.level, ok: false, deviation: None, radius: None, baseline_2x: None, line_2x: true, bearing: None, bearing_level: self.bearing_states[i].level, acceptance: None });
+            return Some(Assessment { level: st.level, ok: false, deviation: None, radius: None, baseline_2x: None, line_2x: true, bearing: None, bearing_level: self.bearing_states[i].level, acceptance: None, seq_statistic: None });
         }
         if !self.channels[i].1.ok {
             self.channels[i].1.ok = true;
@@ -495,7 +583,7 @@ impl Tracker {
             return a;
         }
         let st = &self.channels[i].1;
-        Assessment { level: st.level, ok: true, deviation: None, radius: None, baseline_2x: None, line_2x: true, bearing: None, bearing_level: self.bearing_states[i].level, acceptance: None }
+        Assessment { level: st.level, ok: true, deviation: None, radius: None, baseline_2x: None, line_2x: true, bearing: None, bearing_level: self.bearing_states[i].level, acceptance: None, seq_statistic: None }
     }
 
     /// Judges one channel's observation; returns its assessment and pushes events.
@@ -525,9 +613,12 @@ impl Tracker {
             events.push(Event { defect: b.defect, evidence: b.evidence, ..ev(b.kind, b.level, 0.0, 0.0, None, b.message) });
         }
         let bearing_level = self.bearing_states[i].level;
+        let line_2x = o.coherence_2x >= cfg.min_coherence_2x && o.line_db_2x >= cfg.min_line_db_2x;
+        let seq_floor = cfg.seq_abs_fraction * cfg.floors(&unit).0;
         let stats = self.baseline.band_mut(ch, band);
         if !stats.learned {
             stats.add(o.v1, o.v2);
+            let seq_learned = if cfg.rule.sequential() { Self::learn_sequential(&cfg, stats, &mut self.channels[i].1.seq, band, o, line_2x, seq_floor) } else { None };
             if stats.n >= cfg.learn_windows {
                 stats.learned = true;
                 let (m2, ax) = (stats.mean2(), stats.scatter_axes());
@@ -538,13 +629,31 @@ impl Tracker {
                 let bearing = bearing_learned.map_or(String::new(), |b| format!("; {b}"));
                 events.push(ev(EventKind::Learned, Level::Normal, 0.0, 0.0, Some(m2), format!("{ch}: baseline learned for {:.0}-{:.0} rpm from {} windows: 2X {} at {:.0} deg, scatter SD {} along {:.0} deg and {} across{bearing}", band as f64 - 0.5 * cfg.band_rpm, band as f64 + 0.5 * cfg.band_rpm, cfg.learn_windows, u(m2.norm()), deg(m2), u(ax.sd_major), deg(ax.major), u(ax.sd_minor))));
             }
+            if let Some(m) = seq_learned {
+                events.push(ev(EventKind::Learned, self.channels[i].1.level.max(Level::Normal), 0.0, 0.0, Some(m.mean()), format!("{ch}: {}", describe_model(&m, band, &cfg, &u))));
+            }
             let st = &self.channels[i].1;
             let level = if st.level >= Level::Alert { st.level } else { Level::Learning };
-            return Assessment { level, ok: true, deviation: None, radius: None, baseline_2x: None, line_2x: true, bearing, bearing_level, acceptance: None };
+            return Assessment { level, ok: true, deviation: None, radius: None, baseline_2x: None, line_2x: true, bearing, bearing_level, acceptance: None, seq_statistic: None };
         }
         if let Some(b) = bearing_learned {
             // The 2X band was learned before (a version 2 baseline): the bearing scores now are.
             events.push(ev(EventKind::Learned, self.channels[i].1.level.max(Level::Normal), 0.0, 0.0, None, format!("{ch}: {b}")));
+        }
+        // The sequential rule: its model still learning (a band learned by the window rule
+        // first, or from an older baseline file), or a judgement of the window.
+        let mut seq_reading = None;
+        if cfg.rule.sequential() {
+            let st = &mut self.channels[i].1;
+            match &stats.ar {
+                Some(m) if line_2x => seq_reading = st.seq.step(m, band, o.window_seq, o.v2, cfg.seq_k),
+                Some(_) => st.seq.gap(),
+                None => {
+                    if let Some(m) = Self::learn_sequential(&cfg, stats, &mut st.seq, band, o, line_2x, seq_floor) {
+                        events.push(ev(EventKind::Learned, st.level.max(Level::Normal), 0.0, 0.0, Some(m.mean()), format!("{ch}: {}", describe_model(&m, band, &cfg, &u))));
+                    }
+                }
+            }
         }
         let base = stats.mean2();
         let d = o.v2 - base;
@@ -565,7 +674,7 @@ impl Tracker {
                 (q, if q > 0.0 { dev / q } else { b }, AcceptanceEllipse { semi_major: a, semi_minor: b, angle_deg: deg(ax.major) })
             }
         };
-        let line_2x = o.coherence_2x >= cfg.min_coherence_2x && o.line_db_2x >= cfg.min_line_db_2x;
+        let model = stats.ar.clone();
         let q = if line_2x { q } else { 0.0 };
         let reached = if q > cfg.danger_factor {
             Level::Danger
@@ -578,37 +687,82 @@ impl Tracker {
         if st.level == Level::Learning {
             st.level = Level::Normal;
         }
-        let target = st.m_of_n(reached, cfg.m, cfg.n);
-        st.calm = if q <= cfg.hysteresis { st.calm + 1 } else { 0 };
+        let window_target = if cfg.rule.window() { st.m_of_n(reached, cfg.m, cfg.n) } else { Level::Normal };
+        let seq_stat = seq_reading.map(|r| r.statistic);
+        // Evidence measures how sure the change is, not how large: the sequential rule raises
+        // an alert; danger is the window rule's magnitude.
+        let seq_target = if seq_stat.is_some_and(|s| s > cfg.seq_h) { Level::Alert } else { Level::Normal };
+        let target = window_target.max(seq_target);
+        let calm = (!cfg.rule.window() || q <= cfg.hysteresis) && (!cfg.rule.sequential() || seq_stat.is_none_or(|s| s < 0.5 * cfg.seq_h));
+        st.calm = if calm { st.calm + 1 } else { 0 };
         if target > st.level {
             st.level = target;
             st.calm = 0;
-            let evidence = vec![
+            let mut evidence = vec![
                 format!("2X line {:.1} dB above the neighbouring spectral floor (least {:.1} dB)", o.line_db_2x, cfg.min_line_db_2x),
                 format!("2X ridge coherence {:.2} (least {:.2})", o.coherence_2x, cfg.min_coherence_2x),
                 format!("2X amplitude: raw FFT {}, CEEMDAN-CWT rotor band {}", u(o.fft_2x), u(o.v2.norm())),
-                format!("deviation {} against an acceptance radius of {} in its direction ({:.2} times), {} of {} windows", u(dev), u(radius), q, cfg.m, cfg.n),
             ];
-            let msg = format!(
-                "{ch}: {} at {:.0} rpm: 2X {} at {:.0} deg moved {} from its baseline {} at {:.0} deg (acceptance radius in that direction {}, {} of {} windows)",
-                if target == Level::Danger { "DANGER" } else { "ALERT" },
-                o.rpm,
-                u(o.v2.norm()),
-                deg(o.v2),
-                u(dev),
-                u(base.norm()),
-                deg(base),
-                u(radius),
-                cfg.m,
-                cfg.n
-            );
+            if cfg.rule.window() {
+                evidence.push(format!("window rule: deviation {} against an acceptance radius of {} in its direction ({:.2} times), {} of {} windows{}", u(dev), u(radius), q, cfg.m, cfg.n, if window_target == target { "" } else { " (not reached)" }));
+            }
+            if let (Some(r), Some(m)) = (seq_reading, model.as_ref()) {
+                evidence.push(seq_evidence(&r, m, &cfg, &u));
+            }
+            let by_window = window_target == target;
+            let msg = if by_window {
+                format!(
+                    "{ch}: {} at {:.0} rpm: 2X {} at {:.0} deg moved {} from its baseline {} at {:.0} deg (acceptance radius in that direction {}, {} of {} windows)",
+                    if target == Level::Danger { "DANGER" } else { "ALERT" },
+                    o.rpm,
+                    u(o.v2.norm()),
+                    deg(o.v2),
+                    u(dev),
+                    u(base.norm()),
+                    deg(base),
+                    u(radius),
+                    cfg.m,
+                    cfg.n
+                )
+            } else {
+                let r = seq_reading.expect("the sequential rule raised");
+                let change = r.implied_change.map_or(String::new(), |c| format!(": a permanent change of about {} at {:.0} deg", u(c.norm()), deg(c)));
+                format!("{ch}: ALERT at {:.0} rpm: 2X {} at {:.0} deg departs from its predicted breathing{change} (sequential evidence {:.1} over {:.1})", o.rpm, u(o.v2.norm()), deg(o.v2), r.statistic, cfg.seq_h)
+            };
             events.push(Event { evidence, ..ev(EventKind::Raised, target, dev, radius, Some(base), msg) });
         } else if st.level >= Level::Alert && !cfg.latch && st.calm >= cfg.clear_windows {
             st.level = Level::Normal;
             st.recent.clear();
+            st.seq.clear();
             events.push(ev(EventKind::Cleared, Level::Normal, dev, radius, Some(base), format!("{ch}: cleared after {} calm windows", cfg.clear_windows)));
         }
-        Assessment { level: st.level, ok: true, deviation: Some(dev), radius: Some(radius), baseline_2x: Some(base), line_2x, bearing, bearing_level, acceptance: Some(acceptance) }
+        Assessment { level: st.level, ok: true, deviation: Some(dev), radius: Some(radius), baseline_2x: Some(base), line_2x, bearing, bearing_level, acceptance: Some(acceptance), seq_statistic: seq_stat }
+    }
+
+    /// Adds a window to the band's 2X series for the sequential rule and fits the model once
+    /// the series holds `seq_learn_windows`; returns the model when it was just fitted. A
+    /// window whose 2X is not a line is left out (the fit then uses only rows with consecutive
+    /// predecessors). The series is kept at most four times that long, so a band whose windows
+    /// never line up stays bounded.
+    fn learn_sequential(cfg: &TrackerConfig, stats: &mut BandStats, st: &mut sequential::SeqState, band: i64, o: &Observation, line_2x: bool, abs_floor: f64) -> Option<sequential::ArModel> {
+        if stats.ar.is_some() || !line_2x {
+            return None;
+        }
+        stats.seq.push((o.window_seq, [o.v2.re, o.v2.im]));
+        if stats.seq.len() > 4 * cfg.seq_learn_windows {
+            stats.seq.remove(0);
+        }
+        if stats.seq.len() < cfg.seq_learn_windows {
+            return None;
+        }
+        let series: Vec<(u64, Vector)> = stats.seq.iter().map(|&(k, v)| (k, Vector::new(v[0], v[1]))).collect();
+        let mean = series.iter().map(|s| s.1).sum::<Vector>() / series.len() as f64;
+        let floor = (cfg.seq_rel_sd * mean.norm()).max(abs_floor);
+        let m = sequential::fit(&series, cfg.seq_max_order, floor)?;
+        // The prediction of the next window starts from the series' last windows.
+        st.prime(band, &series[series.len() - m.order()..]);
+        stats.ar = Some(m.clone());
+        Some(m)
     }
 
     /// The bearing part of [`Tracker::observe`]: learns the band's scores or judges the

@@ -279,3 +279,94 @@ fn a_2x_that_is_not_a_line_over_its_floor_is_not_judged() {
     let raised = ev.iter().find(|e| e.kind == EventKind::Raised).expect("a line outside the region raises");
     assert!(raised.evidence[0].starts_with("2X line 30.0 dB"), "{:?}", raised.evidence);
 }
+
+/// A misalignment-like breathing 2X: 0.7 um mean, swinging +-30 % along one line over five
+/// windows, with 1 nm of analysis noise.
+fn breathing_2x(k: u64) -> Vector {
+    let line = Vector::from_polar(1.0, 0.3);
+    let noise = 1e-9 * ((k as f64 * 12.9898).sin() * 43758.5453).fract();
+    Vector::new(0.7e-6, 0.1e-6) + line * (0.21e-6 * (std::f64::consts::TAU * k as f64 / 5.0).sin()) + Vector::new(noise, -noise)
+}
+
+/// Runs `rule` over 40 healthy breathing windows, then 20 with `step` added; the raises.
+fn run_rule(rule: Rule, step: Vector) -> (Vec<Event>, Tracker) {
+    let cfg = TrackerConfig { rule, ..Default::default() };
+    let mut t = Tracker::new(cfg.clone(), Baseline::new(cfg.band_rpm));
+    let mut ev = Vec::new();
+    for k in 0..60u64 {
+        let v = breathing_2x(k) + if k >= 40 { step } else { Vector::new(0.0, 0.0) };
+        t.observe("x", &obs(k, v), &mut ev);
+    }
+    (ev, t)
+}
+
+#[test]
+fn the_sequential_rule_predicts_the_breathing_and_finds_a_step_the_window_rule_accepts() {
+    // A permanent change of 3 % of the 2X along the breathing line: a tenth of the swing.
+    let step = Vector::from_polar(0.021e-6, 0.3);
+    let (ev, t) = run_rule(Rule::Sequential, Vector::new(0.0, 0.0));
+    assert!(ev.iter().all(|e| e.kind != EventKind::Raised), "healthy: {ev:?}");
+    let learned: Vec<_> = ev.iter().filter(|e| e.kind == EventKind::Learned && e.message.contains("sequential model")).collect();
+    assert_eq!(learned.len(), 1, "{ev:?}");
+    assert!(learned[0].message.contains("order 2"), "{}", learned[0].message);
+    let m = t.baseline.channels["x"].values().next().unwrap().ar.clone().unwrap();
+    assert_eq!(m.rows, 14, "16 windows, 2 before the first row");
+
+    let (ev, t) = run_rule(Rule::Sequential, step);
+    let raised: Vec<_> = ev.iter().filter(|e| e.kind == EventKind::Raised).collect();
+    assert_eq!(raised.len(), 1, "{ev:?}");
+    assert!((40..43).contains(&raised[0].window_seq), "{:?}", raised[0]);
+    assert_eq!(raised[0].level, Level::Alert, "evidence raises alert, not danger");
+    assert!(raised[0].message.contains("departs from its predicted breathing"), "{}", raised[0].message);
+    assert!(raised[0].evidence.iter().any(|l| l.starts_with("sequential rule: evidence")), "{:?}", raised[0].evidence);
+    assert_eq!(t.level("x"), Some(Level::Alert));
+
+    // The window rule accepts the whole swing, and the step with it.
+    let (ev, _) = run_rule(Rule::Window, step);
+    assert!(ev.iter().all(|e| e.kind != EventKind::Raised), "{ev:?}");
+    // Both: the sequential rule's raise, the window rule's reading beside it.
+    let (ev, _) = run_rule(Rule::Both, step);
+    let raised: Vec<_> = ev.iter().filter(|e| e.kind == EventKind::Raised).collect();
+    assert_eq!(raised.len(), 1);
+    assert!(raised[0].evidence.iter().any(|l| l.starts_with("window rule:") && l.ends_with("(not reached)")), "{:?}", raised[0].evidence);
+}
+
+#[test]
+fn the_sequential_model_is_saved_with_the_baseline_and_judges_after_a_reload() {
+    let (_, t) = run_rule(Rule::Sequential, Vector::new(0.0, 0.0));
+    let text = t.baseline.to_json();
+    let b = Baseline::from_json(&text, "b.json", 50.0).unwrap();
+    assert_eq!(b, t.baseline);
+    let cfg = TrackerConfig { rule: Rule::Sequential, ..Default::default() };
+    let mut t2 = Tracker::new(cfg, b);
+    let mut ev = Vec::new();
+    // A restart: the first windows refill the prediction, then the step is found.
+    let mut stats = vec![];
+    for k in 100..115u64 {
+        let a = t2.observe("x", &obs(k, breathing_2x(k) + Vector::from_polar(0.021e-6, 0.3)), &mut ev);
+        stats.push(a.seq_statistic);
+    }
+    assert!(stats[0].is_none() && stats[1].is_none() && stats[2].is_some(), "{stats:?}");
+    assert!(ev.iter().any(|e| e.kind == EventKind::Raised), "{ev:?}");
+}
+
+#[test]
+fn a_baseline_without_a_sequential_model_learns_one_after_its_window_baseline() {
+    let (_, t) = run_rule(Rule::Window, Vector::new(0.0, 0.0));
+    assert!(t.baseline.channels["x"].values().all(|s| s.ar.is_none() && s.seq.is_empty()));
+    let cfg = TrackerConfig { rule: Rule::Sequential, ..Default::default() };
+    let mut t2 = Tracker::new(cfg, t.baseline.clone());
+    let mut ev = Vec::new();
+    for k in 100..116u64 {
+        t2.observe("x", &obs(k, breathing_2x(k)), &mut ev);
+    }
+    assert!(ev.iter().any(|e| e.kind == EventKind::Learned && e.message.contains("sequential model")), "{ev:?}");
+}
+
+#[test]
+fn the_sequential_rule_needs_enough_learning_windows_for_its_order() {
+    let cfg = TrackerConfig { rule: Rule::Sequential, seq_learn_windows: 9, seq_max_order: 3, ..Default::default() };
+    let e = cfg.validate().unwrap_err();
+    assert_eq!(e.0, "tracker.seq_learn_windows");
+    assert!(TrackerConfig { rule: Rule::Window, ..cfg }.validate().is_ok());
+}
