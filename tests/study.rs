@@ -99,3 +99,39 @@ fn detection_study_pools_assemblies_into_a_pod_table_with_exact_intervals_and_a_
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("exists"));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn saved_runs_judge_again_alike_and_the_sequential_rule_finds_a_10pct_crack_the_window_rule_accepts() {
+    let dir = std::env::temp_dir().join(format!("rw-seq-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let obs = dir.join("runs.jsonl");
+    let o = obs.to_str().unwrap();
+    let suite = ["study", "detection", "--seeds", "1", "--depths", "0.1", "--healthy-minutes", "1.5", "--onset-window", "20", "--after-windows", "6", "--ensemble", "10", "--rules", "window,sequential", "--json", "--observations", o];
+    let live = rw(&suite);
+    let again = rw(&["study", "detection", "--from-observations", o, "--rules", "window,sequential", "--json"]);
+    assert_eq!(live["rules"], again["rules"], "the saved runs judge as the live ones");
+    let rules = live["rules"].as_array().unwrap();
+    assert_eq!((rules[0]["rule"].as_str(), rules[1]["rule"].as_str()), (Some("window"), Some("sequential")));
+    let within = |r: &serde_json::Value| r["pod"]["depths"][0]["within_10"].as_u64().unwrap();
+    // One run per speed: the window rule's ellipse floor (10 % of the baseline 2X) holds a 10 %
+    // crack's change; the sequential rule predicts the breathing and finds it at every speed.
+    assert_eq!(within(&rules[0]), 0, "{}", rules[0]["pod"]);
+    assert_eq!(within(&rules[1]), 3, "{}", rules[1]["pod"]);
+    for r in rules {
+        assert_eq!(r["pod"]["false_alarms"], 0, "{}", r["pod"]);
+        assert_eq!(r["pod"]["depths"][0]["runs"], 3);
+    }
+    // Every run is a line of the file.
+    assert_eq!(std::fs::read_to_string(&obs).unwrap().lines().count(), 6);
+    // The file is never written over.
+    let o2 = Command::new(env!("CARGO_BIN_EXE_rotorwatch")).args(suite).output().unwrap();
+    assert!(!o2.status.success() && String::from_utf8_lossy(&o2.stderr).contains("--observations"), "{}", String::from_utf8_lossy(&o2.stderr));
+    // A damaged file is named with its line.
+    let bad = dir.join("bad.jsonl");
+    std::fs::write(&bad, "{\"rpm\": 2000}\n").unwrap();
+    let o3 = Command::new(env!("CARGO_BIN_EXE_rotorwatch")).args(["study", "detection", "--from-observations", bad.to_str().unwrap()]).output().unwrap();
+    let err = String::from_utf8_lossy(&o3.stderr);
+    assert!(!o3.status.success() && err.contains("bad.jsonl") && err.contains("line 1"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

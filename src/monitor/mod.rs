@@ -32,6 +32,7 @@
 
 pub mod baseline;
 pub mod bearing;
+pub mod depth;
 pub mod sequential;
 pub mod transient;
 
@@ -178,7 +179,7 @@ impl Default for TrackerConfig {
             seq_rel_sd: 0.005,
             seq_abs_fraction: 0.05,
             seq_k: 1.0,
-            seq_h: 8.0,
+            seq_h: 10.0,
         }
     }
 }
@@ -313,6 +314,9 @@ pub struct Assessment {
     pub acceptance: Option<AcceptanceEllipse>,
     /// The sequential rule's evidence after the window, innovation SDs (None: not judged).
     pub seq_statistic: Option<f64>,
+    /// The permanent change of the 2X vector this window's innovation implies (None: not
+    /// judged, or a model that cannot see one).
+    pub seq_change: Option<Vector>,
 }
 
 /// An acceptance boundary about the baseline 2X vector: semi-axes in the channel's units, the
@@ -565,7 +569,7 @@ impl Tracker {
                 st.ok = false;
                 events.push(event_of(ch, o, EventKind::NotOk, st.level, 0.0, 0.0, None, format!("{ch}: not OK ({reason}); alarms suppressed")));
             }
-            return Some(Assessment { level: st.level, ok: false, deviation: None, radius: None, baseline_2x: None, line_2x: true, bearing: None, bearing_level: self.bearing_states[i].level, acceptance: None, seq_statistic: None });
+            return Some(Assessment { level: st.level, ok: false, deviation: None, radius: None, baseline_2x: None, line_2x: true, bearing: None, bearing_level: self.bearing_states[i].level, acceptance: None, seq_statistic: None, seq_change: None });
         }
         if !self.channels[i].1.ok {
             self.channels[i].1.ok = true;
@@ -583,7 +587,7 @@ impl Tracker {
             return a;
         }
         let st = &self.channels[i].1;
-        Assessment { level: st.level, ok: true, deviation: None, radius: None, baseline_2x: None, line_2x: true, bearing: None, bearing_level: self.bearing_states[i].level, acceptance: None, seq_statistic: None }
+        Assessment { level: st.level, ok: true, deviation: None, radius: None, baseline_2x: None, line_2x: true, bearing: None, bearing_level: self.bearing_states[i].level, acceptance: None, seq_statistic: None, seq_change: None }
     }
 
     /// Judges one channel's observation; returns its assessment and pushes events.
@@ -634,7 +638,7 @@ impl Tracker {
             }
             let st = &self.channels[i].1;
             let level = if st.level >= Level::Alert { st.level } else { Level::Learning };
-            return Assessment { level, ok: true, deviation: None, radius: None, baseline_2x: None, line_2x: true, bearing, bearing_level, acceptance: None, seq_statistic: None };
+            return Assessment { level, ok: true, deviation: None, radius: None, baseline_2x: None, line_2x: true, bearing, bearing_level, acceptance: None, seq_statistic: None, seq_change: None };
         }
         if let Some(b) = bearing_learned {
             // The 2X band was learned before (a version 2 baseline): the bearing scores now are.
@@ -736,7 +740,7 @@ impl Tracker {
             st.seq.clear();
             events.push(ev(EventKind::Cleared, Level::Normal, dev, radius, Some(base), format!("{ch}: cleared after {} calm windows", cfg.clear_windows)));
         }
-        Assessment { level: st.level, ok: true, deviation: Some(dev), radius: Some(radius), baseline_2x: Some(base), line_2x, bearing, bearing_level, acceptance: Some(acceptance), seq_statistic: seq_stat }
+        Assessment { level: st.level, ok: true, deviation: Some(dev), radius: Some(radius), baseline_2x: Some(base), line_2x, bearing, bearing_level, acceptance: Some(acceptance), seq_statistic: seq_stat, seq_change: seq_reading.and_then(|r| r.implied_change) }
     }
 
     /// Adds a window to the band's 2X series for the sequential rule and fits the model once

@@ -20,9 +20,11 @@
 //!   C = |S + g|,  S = 0 if C <= k, else (S + g)(1 - k / C),
 //!
 //! and raises when |S| exceeds h. A shift of the innovations by delta SD raises in about
-//! h / (delta - k) windows. Under Gaussian innovations the in-control run length of k = 1,
-//! h = 8 in two dimensions is far longer than any healthy suite run here. Its false-alarm
-//! rate is measured on the twin's healthy hours (docs/study_detection_rules.md).
+//! h / (delta - k) windows. Under Gaussian innovations the in-control average run length of
+//! k = 1 in two dimensions grows about 6x per unit of h (simulated: 1.1e3 windows at h = 4,
+//! 6.8e3 at 5, 4.2e4 at 6), so the default h = 10 is of the order of 1e7 windows (years of 4 s
+//! windows) per channel. Real innovations have heavier tails; the false-alarm rate measured
+//! on the twin's healthy hours is in the README ("Smaller cracks: the sequential rule").
 
 use std::collections::VecDeque;
 
