@@ -54,6 +54,8 @@ enum Command {
     /// Detection-quality studies on twin scenarios.
     #[command(subcommand)]
     Study(cmd::study::StudyCommand),
+    /// The crack depth a run's raised crack alert points to, from the twin's sensitivity table.
+    Estimate(cmd::study::EstimateArgs),
     /// Benchmarks that print real-time figures.
     #[command(subcommand)]
     Bench(cmd::bench::BenchCommand),
@@ -94,6 +96,7 @@ fn main() -> ExitCode {
         Command::Report(a) => cmd::report::run(a),
         Command::Plot(a) => cmd::figures::plot_cmd(a),
         Command::Study(s) => cmd::study::run(s),
+        Command::Estimate(a) => cmd::study::estimate(a),
         Command::Bench(b) => cmd::bench::run(b),
     };
     match result {

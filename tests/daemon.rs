@@ -192,6 +192,13 @@ fn default_scenario_learns_alerts_and_every_consumer_gets_every_alert() {
             assert_eq!((a["sequence"].as_u64(), &a["kind"], &a["window_seq"]), (b["sequence"].as_u64(), &b["kind"], &b["window_seq"]));
         }
     }
+    // The crack's depth at the run's end (40 % since 100 s) from the twin's sensitivity table:
+    // the 2X change of the last 5 windows against the baseline, both channels fitted.
+    let e: serde_json::Value = serde_json::from_str(&ok_stdout(&bin().args(["estimate", d.join("run").to_str().unwrap(), "--ensemble", "20", "--json"]).output().unwrap())).unwrap();
+    let depth = e["estimate"]["depth"].as_f64().unwrap();
+    assert!((depth - 0.4).abs() <= 0.05, "estimated depth {depth}: {}", e["estimate"]);
+    assert!(e["estimate"]["lo"].as_f64().unwrap() <= 0.4 && 0.4 <= e["estimate"]["hi"].as_f64().unwrap(), "{}", e["estimate"]);
+    assert_eq!(e["channels"], serde_json::json!(["disk2_x", "disk2_y"]));
     // The report of this default run: figures exist, sizes sane, every link of index.html resolves.
     let rep = d.join("report");
     ok(&bin().args(["report", d.join("run").to_str().unwrap(), "-o", rep.to_str().unwrap()]).output().unwrap());

@@ -124,6 +124,16 @@ fn saved_runs_judge_again_alike_and_the_sequential_rule_finds_a_10pct_crack_the_
     }
     // Every run is a line of the file.
     assert_eq!(std::fs::read_to_string(&obs).unwrap().lines().count(), 6);
+    // The depth of each judged 10 % run from the twin's table (interference-free runs, another
+    // seed): within 5 percentage points, the interval around the truth.
+    let d = rw(&["study", "depth", "--from-observations", o, "--table-depths", "0.05,0.1,0.15,0.2,0.3", "--ensemble", "10", "--json"]);
+    assert_eq!(d["judged"], 3, "{}", d["summary"]);
+    for r in d["runs"].as_array().unwrap() {
+        let e = r["estimate"]["depth"].as_f64().unwrap();
+        assert!((e - 0.1).abs() <= 0.05, "{r}");
+        assert!(r["estimate"]["lo"].as_f64().unwrap() <= e && e <= r["estimate"]["hi"].as_f64().unwrap(), "{r}");
+    }
+    assert_eq!(d["tables"].as_array().unwrap().len(), 3, "one table per speed");
     // The file is never written over.
     let o2 = Command::new(env!("CARGO_BIN_EXE_rotorwatch")).args(suite).output().unwrap();
     assert!(!o2.status.success() && String::from_utf8_lossy(&o2.stderr).contains("--observations"), "{}", String::from_utf8_lossy(&o2.stderr));

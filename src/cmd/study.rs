@@ -495,20 +495,26 @@ fn referenced_orders(orders: &[OrderReading], marks: &[u64], centre_ns: u64, spe
 /// its records. The tracking stage judges them after ([`judge_saved`]); the crack's levels do
 /// not read the bearing analysis, so it is left out.
 fn track(sc: &Scenario, an: &mut WindowAnalyzer, windows: usize) -> Result<Vec<WindowRecord>> {
+    track_channels(sc, an, windows, &[0, 1])
+}
+
+/// [`track`] of the simulator's channels `chans` (indices into its outputs).
+fn track_channels(sc: &Scenario, an: &mut WindowAnalyzer, windows: usize, chans: &[usize]) -> Result<Vec<WindowRecord>> {
     let mut sim = Simulator::new(sc)?;
-    let mut prev: [Option<Vec<usize>>; 2] = [None, None];
+    let mut prev: Vec<Option<Vec<usize>>> = vec![None; chans.len()];
     let mut records = Vec::with_capacity(windows);
     for k in 0..windows {
-        let mut xy = [Vec::with_capacity(WINDOW), Vec::with_capacity(WINDOW)];
+        let mut xy: Vec<Vec<f64>> = chans.iter().map(|_| Vec::with_capacity(WINDOW)).collect();
         let mut marks = Vec::new();
         for _ in 0..WINDOW {
             let (v, mark) = sim.next_sample();
-            xy[0].push(v[0]);
-            xy[1].push(v[1]);
+            for (x, &c) in xy.iter_mut().zip(chans) {
+                x.push(v[c]);
+            }
             marks.extend(mark.map(|t| (t * 1e9).round() as u64));
         }
         let rpm = sc.rpm_at(k as f64 * 4.0);
-        let mut record = WindowRecord { rpm, ch: Vec::with_capacity(2) };
+        let mut record = WindowRecord { rpm, ch: Vec::with_capacity(chans.len()) };
         let info = record.info(k);
         // Phases against the twin's keyphasor at the window centre, as the daemon's workers do.
         let at = WindowPlace { seq: k as u64, start_s: info.start_s, end_s: info.end_s, centre_ns: ((4.0 * k as f64 + 2.0) * 1e9).round() as u64, marks: &marks, marks_from_speed: false };
@@ -859,19 +865,23 @@ fn pod_figure(path: &std::path::Path, pooled: &serde_json::Value, per_assembly: 
 
 /// The sensitivity table at `rpm` from twin runs without interference (the crack's own 2X
 /// response): per channel, the second window's 2X at each depth less the one at depth 0.
-fn sensitivity_tables(speeds: &[f64], depths: &[f64], seed: u64, plan: &Arc<CeemdanPlan>, ridge: Ridge, decimate: usize) -> Result<Vec<SensitivityTable>> {
+fn sensitivity_tables(base: &Scenario, chans: &[usize], speeds: &[f64], depths: &[f64], seed: u64, plan: &Arc<CeemdanPlan>, ridge: Ridge, decimate: usize) -> Result<Vec<SensitivityTable>> {
     let mut ds = vec![0.0];
     ds.extend(depths.iter().copied().filter(|&d| d > 0.0));
     anyhow::ensure!(ds.windows(2).all(|w| w[0] < w[1]), "--table-depths must ascend");
     let jobs: Vec<(f64, f64)> = speeds.iter().flat_map(|&rpm| ds.iter().map(move |&d| (rpm, d))).collect();
     let v2 = parallel(&jobs, plan, ridge, decimate, |&(rpm, d), an| {
-        let mut sc = Scenario::default();
+        // The rig's model at one steady speed with a crack of depth d throughout.
+        let mut sc = base.clone();
         sc.interference.enabled = false;
+        sc.speed = Default::default();
         sc.speed.rpm = rpm;
         sc.crack.depth_ratio = d;
+        sc.crack.growth.clear();
+        sc.unbalance_change = Default::default();
         sc.seed = seed;
         sc.duration_s = 8.0;
-        let rec = track(&sc, an, 2)?;
+        let rec = track_channels(&sc, an, 2, chans)?;
         Ok(rec[1].ch.iter().map(|c| c.v[1]).collect::<Vec<[f64; 2]>>())
     })?;
     Ok(speeds
@@ -879,7 +889,7 @@ fn sensitivity_tables(speeds: &[f64], depths: &[f64], seed: u64, plan: &Arc<Ceem
         .enumerate()
         .map(|(i, &rpm)| {
             let rows = &v2[i * ds.len()..(i + 1) * ds.len()];
-            let changes = (0..CHANNELS.len()).map(|c| rows.iter().map(|r| [r[c][0] - rows[0][c][0], r[c][1] - rows[0][c][1]]).collect()).collect();
+            let changes = (0..chans.len()).map(|c| rows.iter().map(|r| [r[c][0] - rows[0][c][0], r[c][1] - rows[0][c][1]]).collect()).collect();
             SensitivityTable { rpm, depths: ds.clone(), changes }
         })
         .collect())
@@ -927,7 +937,7 @@ fn depth(a: DepthArgs) -> Result<()> {
     speeds.sort_by(f64::total_cmp);
     speeds.dedup();
     let plan = plan(&a.common)?;
-    let tables = sensitivity_tables(&speeds, &a.table_depths, a.table_seed, &plan, DaemonConfig::default().analysis.ridge, a.common.decimate)?;
+    let tables = sensitivity_tables(&Scenario::default(), &[0, 1], &speeds, &a.table_depths, a.table_seed, &plan, DaemonConfig::default().analysis.ridge, a.common.decimate)?;
     let mut rows = Vec::new();
     for r in &runs {
         let table = tables.iter().find(|t| t.rpm == r.rpm).expect("a table per speed");
@@ -973,5 +983,100 @@ fn depth(a: DepthArgs) -> Result<()> {
         println!("{:.1} % | {} | {} | {} | {} | {:.1}-{:.1} %", 100.0 * s["depth"].as_f64().unwrap_or(0.0), s["runs"], s["judged"], s["within_5pp"], s["interval_holds"], 100.0 * s["estimates_min"].as_f64().unwrap_or(f64::NAN), 100.0 * s["estimates_max"].as_f64().unwrap_or(f64::NAN));
     }
     println!("{within} of {judged} judged runs within +-5 pp; {:.0} s", t0.elapsed().as_secs_f64());
+    Ok(())
+}
+
+#[derive(Args, Debug)]
+pub struct EstimateArgs {
+    /// A run directory (`run --out`).
+    pub run_dir: std::path::PathBuf,
+    /// The rig's twin scenario whose model builds the sensitivity table (default: the run's
+    /// own `source.scenario` for a twin run, else the embedded default rig).
+    #[arg(long)]
+    pub scenario: Option<String>,
+    /// Judged windows at the run's end whose change is fitted (the depth now).
+    #[arg(value_parser = super::InRange(1usize, 10_000), long, default_value_t = 5)]
+    pub windows: usize,
+    /// Ensemble size of the table's analysis (default: the run's `analysis.ensemble`).
+    #[arg(value_parser = super::InRange(2usize, 1000), long)]
+    pub ensemble: Option<usize>,
+    /// Depths of the sensitivity table, as `study depth --table-depths`.
+    #[arg(value_parser = super::InRange(0.0, 0.5), long, value_delimiter = ',', default_value = "0.025,0.05,0.075,0.1,0.125,0.15,0.175,0.2,0.225,0.25,0.3,0.35,0.4,0.45,0.5")]
+    pub table_depths: Vec<f64>,
+    #[arg(value_parser = super::InRange(0.0, 10.0), long, default_value_t = 0.1)]
+    pub model_rel: f64,
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `rotorwatch estimate RUN_DIR`: the crack depth a run's raised crack alert points to, from
+/// the change of its channels' 2X over the last judged windows against the twin's table.
+pub fn estimate(a: EstimateArgs) -> Result<()> {
+    let run = super::figures::RunData::load(&a.run_dir)?;
+    let raised: Vec<&serde_json::Value> = run.raised().into_iter().filter(|x| x["voted"] != true).collect();
+    anyhow::ensure!(!raised.is_empty(), "{}: no raised crack alert to estimate a depth for", a.run_dir.display());
+    let cfg = &run.config;
+    let scenario = a.scenario.clone().unwrap_or_else(|| if cfg.source.kind == rotorwatch::config::SourceKind::Twin { cfg.source.scenario.clone() } else { "default".into() });
+    let base = super::run::resolve_scenario(&scenario)?;
+    let sim = Simulator::new(&base)?;
+    let names: Vec<String> = rotorwatch::source::SampleSource::channels(&sim).iter().map(|c| c.name.clone()).collect();
+    // The channels that raised, in the twin's outputs, with their last judged windows.
+    let first_ns = raised.iter().filter_map(|x| x["log_time_ns"].as_u64()).min();
+    let mut chans = Vec::new();
+    let mut observed = Vec::new();
+    let mut sd = Vec::new();
+    let mut used = Vec::new();
+    let mut rpm = f64::NAN;
+    for ch in raised.iter().filter_map(|x| x["channel"].as_str()).collect::<std::collections::BTreeSet<_>>() {
+        let Some(idx) = names.iter().position(|n| n == ch) else {
+            anyhow::bail!("{}: channel {ch} is not an output of the twin scenario {scenario:?} ({}); give --scenario", a.run_dir.display(), names.join(", "))
+        };
+        let recs = run.topics.get(&format!("/tracker/{ch}")).map(Vec::as_slice).unwrap_or_default();
+        let judged: Vec<&(u64, serde_json::Value)> = recs.iter().filter(|(t, r)| first_ns.is_none_or(|f| *t >= f) && r["ok"] == true && !r["baseline_2x"].is_null()).collect();
+        let last = &judged[judged.len().saturating_sub(a.windows)..];
+        anyhow::ensure!(!last.is_empty(), "{}: channel {ch} has no judged window after its alert", a.run_dir.display());
+        // The sequential rule's implied change where it judged, else the 2X less its baseline.
+        let change = |r: &serde_json::Value| -> (Vector, &'static str) {
+            match r["seq_change"].as_array() {
+                Some(c) if c.len() == 2 => (Vector::new(c[0].as_f64().unwrap_or(0.0), c[1].as_f64().unwrap_or(0.0)), "sequential"),
+                _ => {
+                    let v2 = Vector::new(r["v2"][0].as_f64().unwrap_or(0.0), r["v2"][1].as_f64().unwrap_or(0.0));
+                    let b = Vector::from_polar(r["baseline_2x"].as_f64().unwrap_or(0.0), r["baseline_2x_phase_deg"].as_f64().unwrap_or(0.0).to_radians());
+                    (v2 - b, "baseline")
+                }
+            }
+        };
+        let cs: Vec<(Vector, &str)> = last.iter().map(|(_, r)| change(r)).collect();
+        let n = cs.len() as f64;
+        let m = cs.iter().map(|c| c.0).sum::<Vector>() / n;
+        let var = if cs.len() > 1 { cs.iter().map(|c| (c.0 - m).norm_sqr()).sum::<f64>() / (n - 1.0) } else { 0.0 };
+        rpm = last.iter().filter_map(|(_, r)| r["rpm"].as_f64()).sum::<f64>() / n;
+        chans.push((ch.to_string(), idx));
+        observed.push(m);
+        sd.push((var / n).sqrt().max(0.02 * m.norm()));
+        used.push((cs.len(), cs.iter().filter(|c| c.1 == "sequential").count()));
+    }
+    let mut common = Common { seeds: 1, ensemble: a.ensemble.unwrap_or(cfg.analysis.ensemble), decimate: 1, antithetic: cfg.analysis.antithetic && a.ensemble.is_none(), noise_seed: cfg.analysis.seed, json: a.json };
+    if common.antithetic && common.ensemble % 2 == 1 {
+        common.antithetic = false;
+    }
+    let plan = plan(&common)?;
+    let idx: Vec<usize> = chans.iter().map(|c| c.1).collect();
+    let table = sensitivity_tables(&base, &idx, &[rpm], &a.table_depths, 77, &plan, cfg.analysis.ridge, 1)?.remove(0);
+    let e = table.estimate(&observed, &sd, a.model_rel);
+    let v = serde_json::json!({"run_dir": a.run_dir, "scenario": scenario, "rpm": rpm, "channels": chans.iter().map(|c| &c.0).collect::<Vec<_>>(),
+        "observed_change": observed.iter().map(|c| [c.re, c.im]).collect::<Vec<_>>(), "sd": sd, "windows": used.iter().map(|u| u.0).collect::<Vec<_>>(), "sequential_windows": used.iter().map(|u| u.1).collect::<Vec<_>>(), "estimate": e, "table": table, "ensemble": common.ensemble});
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&v)?);
+        return Ok(());
+    }
+    for (i, (ch, _)) in chans.iter().enumerate() {
+        let how = if used[i].1 == used[i].0 { "the sequential rule's implied change" } else if used[i].1 == 0 { "2X less its baseline" } else { "implied change and 2X less baseline" };
+        println!("{ch}: 2X change {:.1} nm at {:.0} deg (+- {:.1} nm), mean of the last {} judged windows ({how})", 1e9 * observed[i].norm(), observed[i].arg().to_degrees(), 1e9 * sd[i], used[i].0);
+    }
+    match e {
+        Some(e) => println!("crack depth {:.1} % of the diameter (95 % interval {:.1}-{:.1} %) at {rpm:.0} rpm, misfit {:.2} per degree of freedom{}, table from scenario {scenario:?} at I = {}", 100.0 * e.depth, 100.0 * e.lo, 100.0 * e.hi, e.misfit, if e.beyond_table { "; at the table's deepest: the crack may be deeper" } else { "" }, common.ensemble),
+        None => println!("no estimate (the table has fewer than two depths)"),
+    }
     Ok(())
 }
