@@ -1887,3 +1887,38 @@ fn fleet_over_tls_delivers_to_a_rig_that_trusts_the_ca_only() {
     let _ = std::fs::remove_dir_all(&d);
     let _ = std::fs::remove_dir_all(&other);
 }
+
+#[test]
+fn the_sequential_rule_in_the_daemon_raises_on_the_first_cracked_window_and_keeps_its_model_over_a_restart() {
+    let d = dir("seqrule");
+    let cfg = light_config(&d, "[tracker]\nrule = \"both\"\n");
+    let run = |name: &str| {
+        ok(&bin().args(["run", "--pace", "max", "--config", cfg.to_str().unwrap(), "--rig", &rig(name), "--out", d.join(name).to_str().unwrap(), "--baseline", d.join("b.json").to_str().unwrap()]).output().unwrap());
+        alerts(&d.join(name))
+    };
+    let first = run("learn");
+    let learned: Vec<_> = first.iter().filter(|a| a["kind"] == "learned" && a["message"].as_str().unwrap().contains("sequential model learned")).collect();
+    assert_eq!(learned.len(), 2, "one model per displacement channel: {first:?}");
+    assert!(learned.iter().all(|a| a["message"].as_str().unwrap().contains("order 2")), "{learned:?}");
+    // The crack appears at 10 % at 72 s (window 18): the sequential rule raises on that window,
+    // before the window rule, whose evidence line says it was not reached.
+    let raised: Vec<_> = first.iter().filter(|a| a["kind"] == "raised" && a["voted"] != true).collect();
+    let seq: Vec<_> = raised.iter().filter(|a| a["evidence"].as_array().unwrap().iter().any(|l| l.as_str().unwrap().starts_with("sequential rule: evidence"))).collect();
+    assert!(!seq.is_empty(), "{raised:?}");
+    let t = seq.iter().map(|a| a["start_s"].as_f64().unwrap()).fold(f64::INFINITY, f64::min);
+    assert!((72.0..=76.0).contains(&t), "first sequential raise at {t} s: {seq:?}");
+    assert!(raised.iter().all(|a| a["start_s"].as_f64().unwrap() >= 68.0), "nothing before the crack: {raised:?}");
+    // Every judged window's record carries the evidence; the baseline file the model.
+    let recs = records(&d.join("learn"), "/tracker/disk2_x");
+    let judged = recs.iter().filter(|r| r["seq_statistic"].is_number()).count();
+    assert!(judged >= 20, "{judged} windows with the sequential statistic");
+    assert!(recs.iter().filter(|r| r["seq_change"].is_array()).count() == judged);
+    let b: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("b.json")).unwrap()).unwrap();
+    assert_eq!(b["version"], 5);
+    assert!(b["channels"]["disk2_x"].as_object().unwrap().values().any(|s| s["ar"]["coef"].as_array().is_some_and(|c| c.len() == 2)), "{}", b["channels"]["disk2_x"]);
+    // A restart on that baseline learns nothing again and judges from its first windows (the
+    // crack at 72 s is found as before).
+    let second = run("again");
+    assert!(second.iter().all(|a| !(a["kind"] == "learned" && a["message"].as_str().unwrap().contains("sequential model"))), "{second:?}");
+    assert!(second.iter().any(|a| a["kind"] == "raised" && a["evidence"].as_array().unwrap().iter().any(|l| l.as_str().unwrap().starts_with("sequential rule"))), "{second:?}");
+}
