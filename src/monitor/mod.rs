@@ -148,6 +148,9 @@ pub struct TrackerConfig {
     pub seq_k: f64,
     /// CUSUM threshold h, innovation SDs.
     pub seq_h: f64,
+    /// Longest whitened innovation the CUSUM takes, innovation SDs: one window's impact adds
+    /// at most this less seq_k.
+    pub seq_clip: f64,
 }
 
 impl Default for TrackerConfig {
@@ -180,6 +183,7 @@ impl Default for TrackerConfig {
             seq_abs_fraction: 0.05,
             seq_k: 1.0,
             seq_h: 10.0,
+            seq_clip: 4.0,
         }
     }
 }
@@ -210,6 +214,9 @@ impl TrackerConfig {
         }
         if self.scatter_factor == 0.0 && self.rel_radius == 0.0 && self.abs_radius_m == 0.0 {
             return bad("abs_radius_m", "0".into(), "some acceptance radius must be positive");
+        }
+        if self.rule.sequential() && self.seq_clip <= self.seq_k {
+            return bad("seq_clip", self.seq_clip.to_string(), &format!("need more than seq_k = {}", self.seq_k));
         }
         // An order-p fit needs rows beyond its p + 2 parameters.
         if self.rule.sequential() && self.seq_learn_windows < 2 * self.seq_max_order + 4 {
@@ -650,7 +657,7 @@ impl Tracker {
         if cfg.rule.sequential() {
             let st = &mut self.channels[i].1;
             match &stats.ar {
-                Some(m) if line_2x => seq_reading = st.seq.step(m, band, o.window_seq, o.v2, cfg.seq_k),
+                Some(m) if line_2x => seq_reading = st.seq.step(m, band, o.window_seq, o.v2, cfg.seq_k, cfg.seq_clip),
                 Some(_) => st.seq.gap(),
                 None => {
                     if let Some(m) = Self::learn_sequential(&cfg, stats, &mut st.seq, band, o, line_2x, seq_floor) {

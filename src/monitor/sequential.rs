@@ -19,8 +19,11 @@
 //!
 //!   C = |S + g|,  S = 0 if C <= k, else (S + g)(1 - k / C),
 //!
-//! and raises when |S| exceeds h. A shift of the innovations by delta SD raises in about
-//! h / (delta - k) windows. Under Gaussian innovations the in-control average run length of
+//! and raises when |S| exceeds h. Each g is first clipped to length `clip` (winsorised): an
+//! impact or rub that lifts one window's 2X, and the two predictions it then spoils, add at
+//! most clip - k each and in changing directions, while a permanent change adds up window after
+//! window. A shift of the innovations by delta SD raises in about h / (min(delta, clip) - k)
+//! windows. Under Gaussian innovations the in-control average run length of
 //! k = 1 in two dimensions grows about 6x per unit of h (simulated: 1.1e3 windows at h = 4,
 //! 6.8e3 at 5, 4.2e4 at 6), so the default h = 10 is of the order of 1e7 windows (years of 4 s
 //! windows) per channel. Real innovations have heavier tails; the false-alarm rate measured
@@ -205,7 +208,7 @@ impl SeqState {
     /// Steps the rule with window `seq`'s 2X `z` of `band`. Returns the reading when the
     /// window could be judged (p consecutive windows before it); a window of another band
     /// starts the state afresh.
-    pub fn step(&mut self, model: &ArModel, band: i64, seq: u64, z: Vector, k: f64) -> Option<SeqReading> {
+    pub fn step(&mut self, model: &ArModel, band: i64, seq: u64, z: Vector, k: f64, clip: f64) -> Option<SeqReading> {
         if self.band != Some(band) {
             *self = SeqState { band: Some(band), ..Default::default() };
         }
@@ -219,14 +222,16 @@ impl SeqState {
             let predicted = model.predict(self.history.iter().rev().map(|h| h.1));
             let innovation = z - predicted;
             let g = model.whiten(innovation);
-            let t = [self.s[0] + g[0], self.s[1] + g[1]];
+            let len = (g[0] * g[0] + g[1] * g[1]).sqrt();
+            let scale = if len > clip { clip / len } else { 1.0 };
+            let t = [self.s[0] + g[0] * scale, self.s[1] + g[1] * scale];
             let c = (t[0] * t[0] + t[1] * t[1]).sqrt();
             self.s = if c <= k { [0.0, 0.0] } else { [t[0] * (1.0 - k / c), t[1] * (1.0 - k / c)] };
             let gain = model.step_gain();
             SeqReading {
                 predicted,
                 innovation,
-                innovation_sd: (g[0] * g[0] + g[1] * g[1]).sqrt(),
+                innovation_sd: len,
                 statistic: (self.s[0] * self.s[0] + self.s[1] * self.s[1]).sqrt(),
                 implied_change: (gain.abs() > 0.05).then(|| innovation / gain),
             }
@@ -306,9 +311,9 @@ mod tests {
         let m = fit(&s[..learn], 3, 2e-9).unwrap();
         let mut st = SeqState::default();
         for &(seq, z) in &s[learn - m.order()..learn] {
-            st.step(&m, 2000, seq, z, k);
+            st.step(&m, 2000, seq, z, k, 4.0);
         }
-        s[learn..].iter().map(|&(seq, z)| st.step(&m, 2000, seq, z, k).unwrap().statistic).collect()
+        s[learn..].iter().map(|&(seq, z)| st.step(&m, 2000, seq, z, k, 4.0).unwrap().statistic).collect()
     }
 
     #[test]
@@ -324,6 +329,11 @@ mod tests {
         let st = run(&s, 16, 1.0);
         let first = st.iter().position(|&x| x > 8.0).map(|i| i + 16);
         assert!(first.is_some_and(|f| (100..104).contains(&f)), "{first:?}");
+        // One window lifted far off (an impact) is not a permanent change.
+        let mut s = breathing(200, 5.0, 1e-9, 4);
+        s[100].1 += Vector::new(0.3e-6, 0.2e-6);
+        let st = run(&s, 16, 1.0);
+        assert!(st.iter().all(|&x| x < 8.0), "max {}", st.iter().cloned().fold(0.0, f64::max));
         // The one-window rule's line is the swing's: +-0.21 um SD along it; the step is 0.16 of that.
         assert!(step.norm() < 0.2 * 0.3e-6 / 2f64.sqrt());
     }
@@ -333,13 +343,13 @@ mod tests {
         let s = breathing(40, 5.0, 1e-9, 5);
         let m = fit(&s[..16], 3, 2e-9).unwrap();
         let mut st = SeqState::default();
-        assert!(st.step(&m, 2000, 16, s[16].1, 1.0).is_none(), "no past yet");
-        assert!(st.step(&m, 2000, 17, s[17].1, 1.0).is_none());
-        assert!(st.step(&m, 2000, 18, s[18].1, 1.0).is_some());
+        assert!(st.step(&m, 2000, 16, s[16].1, 1.0, 4.0).is_none(), "no past yet");
+        assert!(st.step(&m, 2000, 17, s[17].1, 1.0, 4.0).is_none());
+        assert!(st.step(&m, 2000, 18, s[18].1, 1.0, 4.0).is_some());
         // Window 19 missing: 20 cannot be predicted.
-        assert!(st.step(&m, 2000, 20, s[20].1, 1.0).is_none());
+        assert!(st.step(&m, 2000, 20, s[20].1, 1.0, 4.0).is_none());
         st.s = [5.0, 0.0];
-        st.step(&m, 2050, 21, s[21].1, 1.0);
+        st.step(&m, 2050, 21, s[21].1, 1.0, 4.0);
         assert_eq!(st.s, [0.0, 0.0]);
         assert_eq!(st.band, Some(2050));
     }

@@ -315,7 +315,8 @@ fn the_sequential_rule_predicts_the_breathing_and_finds_a_step_the_window_rule_a
     let (ev, t) = run_rule(Rule::Sequential, step);
     let raised: Vec<_> = ev.iter().filter(|e| e.kind == EventKind::Raised).collect();
     assert_eq!(raised.len(), 1, "{ev:?}");
-    assert!((40..43).contains(&raised[0].window_seq), "{:?}", raised[0]);
+    // 8 SDs a window, clipped to 4: 3 a window over the reference, 10 in the fourth.
+    assert_eq!(raised[0].window_seq, 43, "{:?}", raised[0]);
     assert_eq!(raised[0].level, Level::Alert, "evidence raises alert, not danger");
     assert!(raised[0].message.contains("departs from its predicted breathing"), "{}", raised[0].message);
     assert!(raised[0].evidence.iter().any(|l| l.starts_with("sequential rule: evidence")), "{:?}", raised[0].evidence);
