@@ -664,12 +664,21 @@ fn rule_name(r: Rule) -> &'static str {
     }
 }
 
+/// A POD table's depths that have runs.
+fn pod_rows(pod: &serde_json::Value) -> Vec<serde_json::Value> {
+    pod["depths"].as_array().into_iter().flatten().filter(|d| d["runs"].as_u64() > Some(0)).cloned().collect()
+}
+
+/// A POD row's depth, % of the diameter.
+fn depth_pct(d: &serde_json::Value) -> f64 {
+    100.0 * d["depth"].as_f64().unwrap_or(0.0)
+}
+
 /// The rules' figure: each rule's detected fraction against depth pooled over the speeds and
 /// assemblies, with its 95 % interval ends as dots.
 fn rules_figure(path: &std::path::Path, pooled: &[(String, serde_json::Value)], assemblies: usize) -> Result<()> {
     use rotorwatch::plot::{self, LineChart, Series};
-    let rows = |pod: &serde_json::Value| -> Vec<serde_json::Value> { pod["depths"].as_array().into_iter().flatten().filter(|d| d["runs"].as_u64() > Some(0)).cloned().collect() };
-    let x = |d: &serde_json::Value| 100.0 * d["depth"].as_f64().unwrap_or(0.0);
+    let (rows, x) = (pod_rows, depth_pct);
     let colors = [plot::BLUE_, plot::ORANGE_, plot::GREEN_, plot::RED_];
     let mut series = Vec::new();
     let mut scatter = Vec::new();
@@ -838,8 +847,7 @@ fn pod_table(speeds: &[serde_json::Value], depths: &[f64]) -> serde_json::Value 
 /// the pooled figure as dots.
 fn pod_figure(path: &std::path::Path, pooled: &serde_json::Value, per_assembly: &[(u64, serde_json::Value)]) -> Result<()> {
     use rotorwatch::plot::{self, LineChart, Series};
-    let rows = |pod: &serde_json::Value| -> Vec<serde_json::Value> { pod["depths"].as_array().into_iter().flatten().filter(|d| d["runs"].as_u64() > Some(0)).cloned().collect() };
-    let x = |d: &serde_json::Value| 100.0 * d["depth"].as_f64().unwrap_or(0.0);
+    let (rows, x) = (pod_rows, depth_pct);
     let curve = |pod: &serde_json::Value| rows(pod).iter().map(|d| (x(d), d["pod"].as_f64().unwrap_or(0.0))).collect::<Vec<_>>();
     let mut series = vec![Series { label: "pooled".into(), points: curve(pooled), color: plot::BLACK_ }];
     let colors = [plot::BLUE_, plot::GREEN_, plot::ORANGE_, plot::RED_, plot::GREY_];

@@ -72,10 +72,8 @@ impl ArModel {
 
     /// Principal SDs of the innovations (major, minor), m, and the major axis' angle, degrees.
     pub fn innovation_axes(&self) -> (f64, f64, f64) {
-        let (a, b, c) = (self.cov[0], self.cov[1], self.cov[2]);
-        let mid = 0.5 * (a + c);
-        let half = (0.25 * (a - c) * (a - c) + b * b).sqrt();
-        ((mid + half).max(0.0).sqrt(), (mid - half).max(0.0).sqrt(), 0.5 * (2.0 * b).atan2(a - c).to_degrees())
+        let (l1, l2, ang) = eig2(self.cov);
+        (l1.max(0.0).sqrt(), l2.max(0.0).sqrt(), ang.to_degrees())
     }
 
     /// The innovation `e` in units of its SD along the covariance's axes (whitened).
@@ -166,13 +164,18 @@ fn fit_order(series: &[(u64, Vector)], p: usize, floor2: f64) -> Option<(ArModel
     Some((ArModel { coef, intercept, mean, cov, rows: n }, rss, n))
 }
 
-/// The covariance with each principal variance raised to at least `floor2`.
-fn floor_cov(c: [f64; 3], floor2: f64) -> [f64; 3] {
-    let (a, b, d) = (c[0], c[1], c[2]);
+/// Eigenvalues (larger first) and the first one's axis angle (rad) of the symmetric 2 x 2
+/// matrix [[xx, xy], [xy, yy]], in closed form.
+fn eig2([a, b, d]: [f64; 3]) -> (f64, f64, f64) {
     let mid = 0.5 * (a + d);
     let half = (0.25 * (a - d) * (a - d) + b * b).sqrt();
-    let ang = 0.5 * (2.0 * b).atan2(a - d);
-    let (l1, l2) = ((mid + half).max(floor2), (mid - half).max(floor2));
+    (mid + half, mid - half, 0.5 * (2.0 * b).atan2(a - d))
+}
+
+/// The covariance with each principal variance raised to at least `floor2`.
+fn floor_cov(c: [f64; 3], floor2: f64) -> [f64; 3] {
+    let (l1, l2, ang) = eig2(c);
+    let (l1, l2) = (l1.max(floor2), l2.max(floor2));
     let (cs, sn) = (ang.cos(), ang.sin());
     [l1 * cs * cs + l2 * sn * sn, (l1 - l2) * cs * sn, l1 * sn * sn + l2 * cs * cs]
 }
