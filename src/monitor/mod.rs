@@ -13,6 +13,11 @@
 //!   one line, and a circle wide enough for that line hides changes across it. Or a circle of
 //!   radius max(scatter_factor x RMS scatter, rel_radius x |baseline 2X|, abs_radius_m). A window
 //!   is judged by its normalised distance q (1 on the boundary); danger beyond `danger_factor`.
+//! - Or, with `rule = "sequential"` or `"both"`, the sequential rule ([`sequential`]): the
+//!   band's healthy 2X series predicted by an autoregressive model (a misalignment's breathing
+//!   is predictable), each window's innovation accumulated in a CUSUM, an alert when the
+//!   evidence for a permanent change passes its threshold. It finds changes far inside the
+//!   window rule's floor; it raises alert, never danger.
 //! - Time delay M of N: a level is entered when M of the last N windows reach it. Hysteresis: it
 //!   clears only after `clear_windows` windows in a row inside `hysteresis` times the radius.
 //!   Latching: a raised level stays until [`Tracker::reset`].
@@ -417,7 +422,7 @@ fn describe_model(m: &sequential::ArModel, band: i64, cfg: &TrackerConfig, u: &d
     let (s1, s2, ang) = m.innovation_axes();
     let coef = m.coef.iter().map(|a| format!("{a:.3}")).collect::<Vec<_>>().join(", ");
     format!(
-        "sequential model learned for {:.0}-{:.0} rpm from {} windows: 2X mean {} at {:.0} deg, order {} [{coef}], innovation SD {} along {ang:.0} deg and {} across, a permanent change carried at {:.2}",
+        "sequential model learned for {:.0}-{:.0} rpm, fitted to {} windows: 2X mean {} at {:.0} deg, order {} [{coef}], innovation SD {} along {ang:.0} deg and {} across, a permanent change carried at {:.2}",
         band as f64 - 0.5 * cfg.band_rpm,
         band as f64 + 0.5 * cfg.band_rpm,
         m.rows,
