@@ -1889,9 +1889,9 @@ fn fleet_over_tls_delivers_to_a_rig_that_trusts_the_ca_only() {
 }
 
 #[test]
-fn the_sequential_rule_in_the_daemon_raises_on_the_first_cracked_window_and_keeps_its_model_over_a_restart() {
+fn the_sequential_rule_in_the_daemon_raises_within_five_windows_of_the_crack_and_keeps_its_model_over_a_restart() {
     let d = dir("seqrule");
-    let cfg = light_config(&d, "[tracker]\nrule = \"both\"\n");
+    let cfg = light_config(&d, "[tracker]\nrule = \"sequential\"\n");
     let run = |name: &str| {
         ok(&bin().args(["run", "--pace", "max", "--config", cfg.to_str().unwrap(), "--rig", &rig(name), "--out", d.join(name).to_str().unwrap(), "--baseline", d.join("b.json").to_str().unwrap()]).output().unwrap());
         alerts(&d.join(name))
@@ -1900,14 +1900,18 @@ fn the_sequential_rule_in_the_daemon_raises_on_the_first_cracked_window_and_keep
     let learned: Vec<_> = first.iter().filter(|a| a["kind"] == "learned" && a["message"].as_str().unwrap().contains("sequential model learned")).collect();
     assert_eq!(learned.len(), 2, "one model per displacement channel: {first:?}");
     assert!(learned.iter().all(|a| a["message"].as_str().unwrap().contains("order 2")), "{learned:?}");
-    // The crack appears at 10 % at 72 s (window 18): the sequential rule raises on that window,
-    // before the window rule, whose evidence line says it was not reached.
+    // The crack appears at 10 % at 72 s (window 18) and grows: its innovations pass the clip
+    // (4 SD), so the evidence passes 10 in the fourth or fifth cracked window (measured at I =
+    // 100: the window from 84 s). Alert, never danger.
     let raised: Vec<_> = first.iter().filter(|a| a["kind"] == "raised" && a["voted"] != true).collect();
-    let seq: Vec<_> = raised.iter().filter(|a| a["evidence"].as_array().unwrap().iter().any(|l| l.as_str().unwrap().starts_with("sequential rule: evidence"))).collect();
-    assert!(!seq.is_empty(), "{raised:?}");
-    let t = seq.iter().map(|a| a["start_s"].as_f64().unwrap()).fold(f64::INFINITY, f64::min);
-    assert!((72.0..=76.0).contains(&t), "first sequential raise at {t} s: {seq:?}");
-    assert!(raised.iter().all(|a| a["start_s"].as_f64().unwrap() >= 68.0), "nothing before the crack: {raised:?}");
+    assert_eq!(raised.len(), 2, "one per channel: {raised:?}");
+    for a in &raised {
+        assert!(a["message"].as_str().unwrap().contains("departs from its predicted breathing"), "{a}");
+        assert!(a["evidence"].as_array().unwrap().iter().any(|l| l.as_str().unwrap().starts_with("sequential rule: evidence")), "{a}");
+        assert_eq!(a["level"], "alert");
+        let t = a["start_s"].as_f64().unwrap();
+        assert!((72.0..=88.0).contains(&t), "sequential raise at {t} s: {a}");
+    }
     // Every judged window's record carries the evidence; the baseline file the model.
     let recs = records(&d.join("learn"), "/tracker/disk2_x");
     let judged = recs.iter().filter(|r| r["seq_statistic"].is_number()).count();
