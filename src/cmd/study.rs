@@ -16,7 +16,7 @@ use rotorwatch::dsp::cwt::Morlet;
 use rotorwatch::dsp::orders::{cwt_orders, wrap_deg, OrderReading, Ridge, SpeedSource};
 use rotorwatch::dsp::select::SelectConfig;
 use rotorwatch::monitor::depth::SensitivityTable;
-use rotorwatch::monitor::{referenced, Baseline, Observation, Rule, Tracker, TrackerConfig, Vector};
+use rotorwatch::monitor::{referenced, shaft_angle_deg, Baseline, Observation, Rule, Tracker, TrackerConfig, Vector};
 use rotorwatch::pipeline::alert::AlertKind;
 use rotorwatch::pipeline::analyzer::{ChannelResult, WindowPlace};
 use rotorwatch::pipeline::track::{judge_sequence, WindowInfo};
@@ -480,8 +480,7 @@ impl ChannelRecord {
 /// The rotor band's orders against the keyphasor at the window centre: order k's phase less k
 /// times the shaft angle since the last mark (as [`referenced`] does for 1X and 2X).
 fn referenced_orders(orders: &[OrderReading], marks: &[u64], centre_ns: u64, speed_hz: f64) -> Vec<[f64; 2]> {
-    let last = marks.iter().filter(|&&m| m <= centre_ns).max().copied().or_else(|| marks.iter().min().copied());
-    let theta = last.map_or(0.0, |m| 360.0 * speed_hz * (centre_ns as i128 - m as i128) as f64 * 1e-9);
+    let theta = shaft_angle_deg(marks, centre_ns, speed_hz).unwrap_or(0.0);
     orders
         .iter()
         .map(|o| {
@@ -656,12 +655,9 @@ fn detection(a: DetectionArgs) -> Result<()> {
     Ok(())
 }
 
-fn rule_name(r: Rule) -> &'static str {
-    match r {
-        Rule::Window => "window",
-        Rule::Sequential => "sequential",
-        Rule::Both => "both",
-    }
+/// The rule's configuration name.
+fn rule_name(r: Rule) -> String {
+    serde_json::to_value(r).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default()
 }
 
 /// A POD table's depths that have runs.
@@ -903,9 +899,17 @@ fn sensitivity_tables(base: &Scenario, chans: &[usize], speeds: &[f64], depths: 
         .collect())
 }
 
-/// The change a judged run shows per channel: the mean of the sequential rule's implied
-/// changes from the raised window to the run's end, and its SD of the mean (at least 2 % of
-/// the change: what a window or two cannot tell).
+/// The mean of a channel's per-window 2X changes and its SD of the mean, at least 2 % of the
+/// change (what a window or two cannot tell). `changes` is not empty.
+fn mean_change(changes: &[Vector]) -> (Vector, f64) {
+    let n = changes.len() as f64;
+    let m = changes.iter().sum::<Vector>() / n;
+    let var = if changes.len() > 1 { changes.iter().map(|v| (v - m).norm_sqr()).sum::<f64>() / (n - 1.0) } else { 0.0 };
+    (m, (var / n).sqrt().max(0.02 * m.norm()))
+}
+
+/// The change a judged run shows per channel: [`mean_change`] of the sequential rule's implied
+/// changes from the raised window to the run's end.
 fn observed_change(run: &RunRecord, tracker: &TrackerConfig) -> Option<(usize, Vec<Vector>, Vec<f64>)> {
     let mut t = Tracker::new(tracker.clone(), Baseline::new(tracker.band_rpm));
     let mut events = Vec::new();
@@ -927,11 +931,9 @@ fn observed_change(run: &RunRecord, tracker: &TrackerConfig) -> Option<(usize, V
         if after.is_empty() {
             return None;
         }
-        let n = after.len() as f64;
-        let m = after.iter().sum::<Vector>() / n;
-        let var = if after.len() > 1 { after.iter().map(|v| (v - m).norm_sqr()).sum::<f64>() / (n - 1.0) } else { 0.0 };
+        let (m, e) = mean_change(&after);
         mean.push(m);
-        sd.push((var / n).sqrt().max(0.02 * m.norm()));
+        sd.push(e);
     }
     Some((first, mean, sd))
 }
@@ -1029,7 +1031,8 @@ pub fn estimate(a: EstimateArgs) -> Result<()> {
     let sim = Simulator::new(&base)?;
     let names: Vec<String> = rotorwatch::source::SampleSource::channels(&sim).iter().map(|c| c.name.clone()).collect();
     // The channels that raised, in the twin's outputs, with their last judged windows.
-    let first_ns = raised.iter().filter_map(|x| x["log_time_ns"].as_u64()).min();
+    // An alert's data time is its window's end on the source clock: the tracker record's log time.
+    let first_ns = raised.iter().filter_map(|x| x["data_time_ns"].as_u64()).min();
     let mut chans = Vec::new();
     let mut observed = Vec::new();
     let mut sd = Vec::new();
@@ -1040,7 +1043,7 @@ pub fn estimate(a: EstimateArgs) -> Result<()> {
             anyhow::bail!("{}: channel {ch} is not an output of the twin scenario {scenario:?} ({}); give --scenario", a.run_dir.display(), names.join(", "))
         };
         let recs = run.topics.get(&format!("/tracker/{ch}")).map(Vec::as_slice).unwrap_or_default();
-        let judged: Vec<&(u64, serde_json::Value)> = recs.iter().filter(|(t, r)| first_ns.is_none_or(|f| *t >= f) && r["ok"] == true && !r["baseline_2x"].is_null()).collect();
+        let judged: Vec<&(u64, serde_json::Value)> = recs.iter().filter(|(t, r)| first_ns.is_some_and(|f| *t >= f) && r["ok"] == true && !r["baseline_2x"].is_null()).collect();
         let last = &judged[judged.len().saturating_sub(a.windows)..];
         anyhow::ensure!(!last.is_empty(), "{}: channel {ch} has no judged window after its alert", a.run_dir.display());
         // The sequential rule's implied change where it judged, else the 2X less its baseline.
@@ -1055,13 +1058,11 @@ pub fn estimate(a: EstimateArgs) -> Result<()> {
             }
         };
         let cs: Vec<(Vector, &str)> = last.iter().map(|(_, r)| change(r)).collect();
-        let n = cs.len() as f64;
-        let m = cs.iter().map(|c| c.0).sum::<Vector>() / n;
-        let var = if cs.len() > 1 { cs.iter().map(|c| (c.0 - m).norm_sqr()).sum::<f64>() / (n - 1.0) } else { 0.0 };
-        rpm = last.iter().filter_map(|(_, r)| r["rpm"].as_f64()).sum::<f64>() / n;
+        let (m, e) = mean_change(&cs.iter().map(|c| c.0).collect::<Vec<_>>());
+        rpm = last.iter().filter_map(|(_, r)| r["rpm"].as_f64()).sum::<f64>() / cs.len() as f64;
         chans.push((ch.to_string(), idx));
         observed.push(m);
-        sd.push((var / n).sqrt().max(0.02 * m.norm()));
+        sd.push(e);
         used.push((cs.len(), cs.iter().filter(|c| c.1 == "sequential").count()));
     }
     let mut common = Common { seeds: 1, ensemble: a.ensemble.unwrap_or(cfg.analysis.ensemble), decimate: 1, antithetic: cfg.analysis.antithetic && a.ensemble.is_none(), noise_seed: cfg.analysis.seed, json: a.json };

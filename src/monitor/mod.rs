@@ -395,20 +395,23 @@ pub struct Tracker {
     voted: Level,
 }
 
+/// The shaft angle at `centre_ns` since the last keyphasor mark at or before it (else the
+/// first mark), degrees; None without marks or speed.
+pub fn shaft_angle_deg(marks: &[u64], centre_ns: u64, speed_hz: f64) -> Option<f64> {
+    let last = marks.iter().filter(|&&m| m <= centre_ns).max().copied().or_else(|| marks.iter().min().copied())?;
+    // Difference first: Unix-epoch ns exceed f64's exact integers.
+    (speed_hz > 0.0).then(|| 360.0 * speed_hz * (centre_ns as i128 - last as i128) as f64 * 1e-9)
+}
+
 /// Shaft angle reference: the 1X and 2X vectors of `orders` (CWT or FFT readings, phases at the
 /// window centre) against the keyphasor, or the 2X against the 1X when there is no keyphasor.
 /// `marks` are keyphasor times on the clock of `centre_ns`, the window's centre.
 pub fn referenced(orders: &[OrderReading], marks: &[u64], centre_ns: u64, speed_hz: f64) -> (Vector, Vector) {
     let (a1, p1) = orders.first().map_or((0.0, 0.0), |o| (o.amplitude, o.phase_deg));
     let (a2, p2) = orders.get(1).map_or((0.0, 0.0), |o| (o.amplitude, o.phase_deg));
-    let last = marks.iter().filter(|&&m| m <= centre_ns).max().copied().or_else(|| marks.iter().min().copied());
-    let (r1, r2) = match last {
-        Some(m) if speed_hz > 0.0 => {
-            // Difference first: Unix-epoch ns exceed f64's exact integers.
-            let theta = 360.0 * speed_hz * (centre_ns as i128 - m as i128) as f64 * 1e-9;
-            (wrap_deg(p1 - theta), wrap_deg(p2 - 2.0 * theta))
-        }
-        _ => (0.0, wrap_deg(p2 - 2.0 * p1)),
+    let (r1, r2) = match shaft_angle_deg(marks, centre_ns, speed_hz) {
+        Some(theta) => (wrap_deg(p1 - theta), wrap_deg(p2 - 2.0 * theta)),
+        None => (0.0, wrap_deg(p2 - 2.0 * p1)),
     };
     (Vector::from_polar(a1, r1.to_radians()), Vector::from_polar(a2, r2.to_radians()))
 }
