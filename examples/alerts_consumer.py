@@ -19,6 +19,7 @@ NAME_LEN = 32
 ALERT_HISTORY = 256
 KINDS = {1: "raised", 2: "cleared", 3: "not_ok", 4: "ok", 5: "learned", 6: "failed_window", 7: "bearing", 8: "learning", 9: "transient"}
 DEFECTS = {0: None, 1: "outer_race", 2: "inner_race", 3: "rolling_element", 4: "cage"}
+CAUSES = {0: None, 1: "crack", 2: "misalignment", 3: "unbalance"}
 LEVELS = {0: "learning", 1: "normal", 2: "alert", 3: "danger"}
 
 
@@ -48,7 +49,8 @@ class AlertV2(ctypes.Structure):
         ("level", ctypes.c_uint8),
         ("voted", ctypes.c_uint8),
         ("defect", ctypes.c_uint8),
-        ("_pad", ctypes.c_uint8 * 3),
+        ("cause", ctypes.c_uint8),
+        ("_pad", ctypes.c_uint8 * 2),
         ("channel", ctypes.c_uint8 * NAME_LEN),
         ("rig", ctypes.c_uint8 * NAME_LEN),
     ]
@@ -73,6 +75,7 @@ def as_json(a: AlertV2) -> dict:
         "amp_1x": a.amp_1x, "amp_2x": a.amp_2x, "baseline_2x": a.baseline_2x,
         "deviation": a.deviation, "radius": a.radius, "ratio": a.ratio, "fft_2x": a.fft_2x,
         "imfs": list(a.imfs[: a.imf_count]), "defect": DEFECTS.get(a.defect, "unknown"),
+        "cause": CAUSES.get(a.cause, "unknown"),
     }
 
 

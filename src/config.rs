@@ -447,6 +447,8 @@ pub const RANGES: &[KeyRange] = &[
     real("tracker.seq_k", 0.0, 100.0, ""),
     real("tracker.seq_h", 0.1, 1e4, ""),
     real("tracker.seq_clip", 0.1, 1e4, ""),
+    real("tracker.rel_radius_1x", 0.0, 10.0, ""),
+    real("tracker.cause_model_rel", 0.0, 10.0, ""),
     real("bearing.rise_db", 0.0, 60.0, "dB"),
     real("bearing.sd_factor", 0.0, 100.0, ""),
     real("bearing.min_score_db", 0.0, 60.0, "dB"),

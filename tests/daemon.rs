@@ -1134,6 +1134,7 @@ fn the_study_tracking_path_gives_the_daemon_alerts_for_the_same_observations() {
                         rpm: f(&t["rpm"]),
                         v1: vec(&t["v1"]),
                         v2: vec(&t["v2"]),
+                        v3: vec(&t["v3"]),
                         fft_2x: f(&t["fft_2x"]),
                         coherence_2x: f(&t["coherence_2x"]),
                         line_db_2x: f(&t["line_db_2x"]),

@@ -13,10 +13,10 @@ use rotorwatch::config::DaemonConfig;
 use rotorwatch::dsp::analysis::{Speed, WindowAnalyzer};
 use rotorwatch::dsp::ceemdan::CeemdanPlan;
 use rotorwatch::dsp::cwt::Morlet;
-use rotorwatch::dsp::orders::{cwt_orders, wrap_deg, OrderReading, Ridge, SpeedSource};
+use rotorwatch::dsp::orders::{cwt_orders, Ridge, SpeedSource};
 use rotorwatch::dsp::select::SelectConfig;
 use rotorwatch::monitor::depth::SensitivityTable;
-use rotorwatch::monitor::{referenced, shaft_angle_deg, Baseline, Observation, Rule, Tracker, TrackerConfig, Vector};
+use rotorwatch::monitor::{referenced, referenced_orders, Baseline, Observation, Rule, Tracker, TrackerConfig, Vector};
 use rotorwatch::pipeline::alert::AlertKind;
 use rotorwatch::pipeline::analyzer::{ChannelResult, WindowPlace};
 use rotorwatch::pipeline::track::{judge_sequence, WindowInfo};
@@ -33,7 +33,13 @@ pub enum StudyCommand {
     /// Crack depth from the twin: a sensitivity table of the crack's 2X change per speed, and
     /// the depth it gives for each judged crack run of a saved suite.
     Depth(DepthArgs),
+    /// The cause behind a raised alert: twin runs with a growing crack, a growing coupling
+    /// misalignment and an unbalance change, judged by the tracker; the confusion table of
+    /// the alert's first-ranked cause.
+    Cause(cause::CauseArgs),
 }
+
+mod cause;
 
 #[derive(Args, Debug)]
 pub struct DepthArgs {
@@ -223,6 +229,7 @@ pub fn run(c: StudyCommand) -> Result<()> {
         StudyCommand::Paper(a) => paper(a),
         StudyCommand::Detection(a) => detection(a),
         StudyCommand::Depth(a) => depth(a),
+        StudyCommand::Cause(a) => cause::run(a),
     }
 }
 
@@ -365,7 +372,7 @@ fn paper(a: PaperArgs) -> Result<()> {
         let w = an.analyze(&y, Speed::Known { hz: speed_hz, source: SpeedSource::Channel }, None)?;
         let median = cwt_orders(&w.band, w.rate_hz, speed_hz, 2, an.wavelet, Ridge::Median, an.planner());
         let centre_ns = (WINDOW as f64 / 8192.0 * 0.5e9).round() as u64;
-        let v2 = |o: &[_]| referenced(o, &marks, centre_ns, speed_hz).1;
+        let v2 = |o: &[_]| referenced(o, &marks, centre_ns, speed_hz)[1];
         Ok([v2(&w.cwt), v2(&w.fft), v2(&median)])
     })?;
     let mut speeds = Vec::new();
@@ -442,8 +449,11 @@ struct RunRecord {
     depth: f64,
     seed: u64,
     assembly: u64,
-    /// The window the crack appears in (a crack run).
+    /// The window the crack appears in (a crack run), or the change of a cause run begins.
     onset: Option<usize>,
+    /// What changes from the onset in a cause run (`study cause`); none in a detection suite.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    change: Option<cause::Change>,
     windows: Vec<WindowRecord>,
 }
 
@@ -467,6 +477,7 @@ impl ChannelRecord {
             rpm: info.speed_rpm,
             v1: vec(0),
             v2: vec(1),
+            v3: vec(2),
             fft_2x: self.fft.get(1).copied().unwrap_or(0.0),
             coherence_2x: self.coherence.get(1).copied().unwrap_or(0.0),
             line_db_2x: self.line_db_2x,
@@ -475,19 +486,6 @@ impl ChannelRecord {
             quality: Ok(()),
         }
     }
-}
-
-/// The rotor band's orders against the keyphasor at the window centre: order k's phase less k
-/// times the shaft angle since the last mark (as [`referenced`] does for 1X and 2X).
-fn referenced_orders(orders: &[OrderReading], marks: &[u64], centre_ns: u64, speed_hz: f64) -> Vec<[f64; 2]> {
-    let theta = shaft_angle_deg(marks, centre_ns, speed_hz).unwrap_or(0.0);
-    orders
-        .iter()
-        .map(|o| {
-            let v = Vector::from_polar(o.amplitude, wrap_deg(o.phase_deg - o.order as f64 * theta).to_radians());
-            [v.re, v.im]
-        })
-        .collect()
 }
 
 /// One run through the twin and the window analysis, as the daemon's workers analyse windows:
@@ -521,7 +519,7 @@ fn track_channels(sc: &Scenario, an: &mut WindowAnalyzer, windows: usize, chans:
             let w = an.analyze(x, Speed::Known { hz: rpm / 60.0, source: SpeedSource::Channel }, prev[c].as_deref())?;
             prev[c] = Some(w.selection.chosen.clone());
             let ch = ChannelRecord {
-                v: referenced_orders(&w.cwt, &marks, at.centre_ns, w.speed_hz),
+                v: referenced_orders(&w.cwt, &marks, at.centre_ns, w.speed_hz).iter().map(|v| [v.re, v.im]).collect(),
                 fft: w.fft.iter().map(|o| o.amplitude).collect(),
                 coherence: w.cwt.iter().map(|o| o.coherence).collect(),
                 line_db_2x: w.line_db_2x,
@@ -581,7 +579,7 @@ fn detection(a: DetectionArgs) -> Result<()> {
         c.validate("--rules")?;
     }
     let runs = match &a.from_observations {
-        Some(src) => load_runs(src)?,
+        Some(src) => detection_runs(src)?,
         None => run_suite(&a, &cfg, &trackers[0])?,
     };
     let jobs: Vec<Job> = runs.iter().map(|r| (r.rpm, r.depth, r.seed, r.assembly)).collect();
@@ -744,7 +742,7 @@ fn run_suite(a: &DetectionArgs, cfg: &DaemonConfig, tracker: &TrackerConfig) -> 
             sc.crack.growth = vec![[t, 0.0], [t + 0.01, depth]];
             track(&sc, an, crack_windows)?
         };
-        let run = RunRecord { rpm, depth, seed, assembly: asm, onset: (depth > 0.0).then_some(a.onset_window), windows: records };
+        let run = RunRecord { rpm, depth, seed, assembly: asm, onset: (depth > 0.0).then_some(a.onset_window), change: None, windows: records };
         // One line per finished run (the first rule's verdict), so a long suite shows progress
         // and partial results.
         let v = judge_saved(&run, tracker);
@@ -782,6 +780,14 @@ fn load_runs(path: &std::path::Path) -> Result<Vec<RunRecord>> {
         runs.push(run);
     }
     anyhow::ensure!(!runs.is_empty(), "--from-observations {}: no runs", path.display());
+    Ok(runs)
+}
+
+/// The runs of a saved detection suite (a `study cause` suite is refused: its runs are not
+/// healthy or cracked).
+fn detection_runs(path: &std::path::Path) -> Result<Vec<RunRecord>> {
+    let runs = load_runs(path)?;
+    anyhow::ensure!(runs.iter().all(|r| r.change.is_none()), "--from-observations {}: a suite of `study cause`, not of `study detection`", path.display());
     Ok(runs)
 }
 
@@ -940,7 +946,7 @@ fn observed_change(run: &RunRecord, tracker: &TrackerConfig) -> Option<(usize, V
 
 fn depth(a: DepthArgs) -> Result<()> {
     let t0 = Instant::now();
-    let runs: Vec<RunRecord> = load_runs(&a.from_observations)?.into_iter().filter(|r| r.depth > 0.0).collect();
+    let runs: Vec<RunRecord> = detection_runs(&a.from_observations)?.into_iter().filter(|r| r.depth > 0.0).collect();
     anyhow::ensure!(!runs.is_empty(), "--from-observations {}: no crack runs", a.from_observations.display());
     let tracker = TrackerConfig { rule: a.rule.into(), ..DaemonConfig::default().tracker };
     let mut speeds: Vec<f64> = runs.iter().map(|r| r.rpm).collect();

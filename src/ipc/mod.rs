@@ -164,7 +164,8 @@ pub mod level {
 /// m), ratio (2X/1X), fft_2x (raw FFT 2X, m); then imfs [u8; 16] (rotor-band IMFs, numbered
 /// from 1), imf_count u8, kind u8 ([`kind`]), level u8 ([`level`]), voted u8 (1: the x/y vote
 /// of two channels), defect u8 (a `bearing` alert's defect: 0 none, 1 outer race, 2 inner
-/// race, 3 rolling element, 4 cage), _pad [u8; 3], channel [u8; 32], rig [u8; 32]
+/// race, 3 rolling element, 4 cage), cause u8 (a raised alert's first-ranked cause: 0 none,
+/// 1 crack, 2 misalignment, 3 unbalance), _pad [u8; 2], channel [u8; 32], rig [u8; 32]
 /// (NUL-padded). Built from
 /// `pipeline::alert::Alert`, the one alert type.
 #[repr(C)]
@@ -195,7 +196,10 @@ pub struct AlertMsg {
     /// Bearing defect of a `bearing` alert: 0 none, 1 outer race, 2 inner race, 3 rolling
     /// element, 4 cage.
     pub defect: u8,
-    pub _pad: [u8; 3],
+    /// A raised alert's first-ranked cause: 0 none, 1 crack, 2 misalignment, 3 unbalance (a
+    /// former pad byte, so consumers of the earlier layout read on unchanged).
+    pub cause: u8,
+    pub _pad: [u8; 2],
     pub channel: [u8; NAME_LEN],
     pub rig: [u8; NAME_LEN],
 }

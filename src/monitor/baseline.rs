@@ -18,10 +18,12 @@ pub type Vector = nalgebra::Complex<f64>;
 pub const FORMAT: &str = "rotorwatch-baseline";
 /// Version 2 adds the 2X scatter matrix, version 3 the bearing scores, version 4 centred bands
 /// (keys are band centres in rpm, before: band indices rpm / band_rpm) and the transients,
-/// version 5 the sequential rule's 2X series and model (older bands learn them afresh);
+/// version 5 the sequential rule's 2X series and model (older bands learn them afresh),
+/// version 6 the 1X and 3X scatter the 1X rule and the cause ranking read (older bands learn
+/// them from their next windows);
 /// version 1 files (isotropic scatter only), version 2 files (no bearing scores: those bands
 /// relearn them) and version 3 files still load, their band indices turned into centres.
-pub const VERSION: u32 = 5;
+pub const VERSION: u32 = 6;
 
 /// Statistics of one band (Welford running mean and scatter of the 2X vector).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -46,6 +48,51 @@ pub struct BandStats {
     /// The sequential rule's model, once fitted (version 5).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub ar: Option<super::sequential::ArModel>,
+    /// The 1X vectors' mean and scatter (version 6), for the 1X rule and the cause ranking.
+    #[serde(default)]
+    pub h1: VecStats,
+    /// The 3X vectors' mean and scatter (version 6), for the cause ranking.
+    #[serde(default)]
+    pub h3: VecStats,
+}
+
+/// Welford running mean and scatter of one order's vector.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VecStats {
+    pub n: usize,
+    pub mean: [f64; 2],
+    /// Co-moment sums about the running mean: [re re, re im, im im], (unit)^2.
+    pub cov: [f64; 3],
+}
+
+impl VecStats {
+    pub fn add(&mut self, v: Vector) {
+        self.n += 1;
+        let m = self.mean();
+        let n = m + (v - m) / self.n as f64;
+        let (d_old, d_new) = (v - m, v - n);
+        self.cov[0] += d_old.re * d_new.re;
+        self.cov[1] += d_old.re * d_new.im;
+        self.cov[2] += d_old.im * d_new.im;
+        self.mean = [n.re, n.im];
+    }
+    pub fn mean(&self) -> Vector {
+        Vector::new(self.mean[0], self.mean[1])
+    }
+    /// Sample covariance [re re, re im, im im] (zero below two vectors).
+    pub fn covariance(&self) -> [f64; 3] {
+        if self.n < 2 {
+            return [0.0; 3];
+        }
+        let k = (self.n - 1) as f64;
+        self.cov.map(|c| c / k)
+    }
+    /// RMS distance of the vectors from their mean.
+    pub fn rms(&self) -> f64 {
+        let c = self.covariance();
+        (c[0] + c[2]).max(0.0).sqrt()
+    }
 }
 
 /// Principal axes of the learned 2X scatter.
@@ -87,14 +134,19 @@ impl BandStats {
             (self.m2.max(0.0) / (self.n - 1) as f64).sqrt()
         }
     }
+    /// Sample covariance of the 2X vectors [re re, re im, im im] (zero below two).
+    pub fn covariance2(&self) -> [f64; 3] {
+        if self.n < 2 {
+            return [0.0; 3];
+        }
+        self.cov2.map(|c| c / (self.n - 1) as f64)
+    }
     /// Principal axes of the 2X scatter (sample covariance).
     pub fn scatter_axes(&self) -> ScatterAxes {
         if self.n < 2 {
             return ScatterAxes { major: Vector::new(1.0, 0.0), sd_major: 0.0, sd_minor: 0.0 };
         }
-        let k = (self.n - 1) as f64;
-        let [sxx, sxy, syy] = self.cov2;
-        let (a, b, c) = (sxx / k, sxy / k, syy / k);
+        let [a, b, c] = self.covariance2();
         // Eigen-decomposition of [[a, b], [b, c]] in closed form.
         let mid = 0.5 * (a + c);
         let half = (0.25 * (a - c) * (a - c) + b * b).sqrt();

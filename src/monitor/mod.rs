@@ -37,6 +37,7 @@
 
 pub mod baseline;
 pub mod bearing;
+pub mod cause;
 pub mod depth;
 pub mod sequential;
 pub mod transient;
@@ -48,7 +49,7 @@ use serde::{Deserialize, Serialize};
 use crate::dsp::bearing::{BearingReading, Defect};
 use crate::dsp::orders::{wrap_deg, OrderReading};
 
-pub use baseline::{Baseline, BandStats, BaselineError, ScatterAxes, Vector};
+pub use baseline::{Baseline, BandStats, BaselineError, ScatterAxes, VecStats, Vector};
 pub use bearing::{BearingRules, BearingVerdict};
 
 /// Shape of the acceptance region around the baseline 2X vector.
@@ -156,6 +157,14 @@ pub struct TrackerConfig {
     /// Longest whitened innovation the CUSUM takes, innovation SDs: one window's impact adds
     /// at most this less seq_k.
     pub seq_clip: f64,
+    /// Judge the 1X vector too (an unbalance change moves the 1X alone): a circle about the
+    /// baseline 1X of radius max(scatter_factor x RMS 1X scatter, rel_radius_1x x |baseline
+    /// 1X|, the channel's least radius), M of N; it raises alert, never danger.
+    pub judge_1x: bool,
+    /// Least 1X acceptance radius relative to the baseline 1X amplitude.
+    pub rel_radius_1x: f64,
+    /// Model error of the cause ranking ([`cause`]) relative to the change each cause posits.
+    pub cause_model_rel: f64,
 }
 
 impl Default for TrackerConfig {
@@ -189,6 +198,9 @@ impl Default for TrackerConfig {
             seq_k: 1.0,
             seq_h: 10.0,
             seq_clip: 4.0,
+            judge_1x: true,
+            rel_radius_1x: 0.2,
+            cause_model_rel: 0.1,
         }
     }
 }
@@ -238,9 +250,10 @@ pub struct Observation {
     pub start_s: f64,
     pub end_s: f64,
     pub rpm: f64,
-    /// 1X and 2X of the rotor band (CEEMDAN-CWT), phase referenced (see module docs), m.
+    /// 1X, 2X and 3X of the rotor band (CEEMDAN-CWT), phase referenced (see module docs), m.
     pub v1: Vector,
     pub v2: Vector,
+    pub v3: Vector,
     /// Raw-FFT 2X amplitude, m (for comparison).
     pub fft_2x: f64,
     /// Coherence of the rotor band's 2X ridge over the window (0..1).
@@ -283,6 +296,8 @@ pub struct Event {
     pub defect: Option<Defect>,
     /// What a raised level rests on, one reading per line.
     pub evidence: Vec<String>,
+    /// A raised level's causes, most likely first ([`cause`]); empty for other events.
+    pub cause: Vec<cause::RankedCause>,
     pub message: String,
 }
 
@@ -358,27 +373,43 @@ struct ChannelState {
     calm: usize,
     /// The sequential rule's state.
     seq: sequential::SeqState,
+    /// Level each recent window's 1X reached (at most n).
+    recent1: VecDeque<Level>,
+    /// The last n good windows: sequence number, band and 1X-3X, for the cause ranking.
+    last: VecDeque<(u64, i64, [Vector; 3])>,
+}
+
+/// Records the level a window reached on its own in `recent`; returns the level M of the last
+/// N reach.
+fn m_of_n(recent: &mut VecDeque<Level>, reached: Level, m: usize, n: usize) -> Level {
+    recent.push_back(reached);
+    while recent.len() > n {
+        recent.pop_front();
+    }
+    let count = |l: Level| recent.iter().filter(|&&r| r >= l).count();
+    if count(Level::Danger) >= m {
+        Level::Danger
+    } else if count(Level::Alert) >= m {
+        Level::Alert
+    } else {
+        Level::Normal
+    }
 }
 
 impl ChannelState {
     fn new() -> Self {
-        Self { level: Level::Learning, ok: true, recent: VecDeque::new(), calm: 0, seq: Default::default() }
+        Self { level: Level::Learning, ok: true, recent: VecDeque::new(), calm: 0, seq: Default::default(), recent1: VecDeque::new(), last: VecDeque::new() }
     }
 
-    /// Records the level a window reached on its own; returns the level M of the last N reach.
     fn m_of_n(&mut self, reached: Level, m: usize, n: usize) -> Level {
-        self.recent.push_back(reached);
-        while self.recent.len() > n {
-            self.recent.pop_front();
-        }
-        let count = |l: Level| self.recent.iter().filter(|&&r| r >= l).count();
-        if count(Level::Danger) >= m {
-            Level::Danger
-        } else if count(Level::Alert) >= m {
-            Level::Alert
-        } else {
-            Level::Normal
-        }
+        m_of_n(&mut self.recent, reached, m, n)
+    }
+
+    /// Clears the windows behind a raised level (on clearing or reset).
+    fn forget(&mut self) {
+        self.recent.clear();
+        self.recent1.clear();
+        self.seq.clear();
     }
 }
 
@@ -403,17 +434,30 @@ pub fn shaft_angle_deg(marks: &[u64], centre_ns: u64, speed_hz: f64) -> Option<f
     (speed_hz > 0.0).then(|| 360.0 * speed_hz * (centre_ns as i128 - last as i128) as f64 * 1e-9)
 }
 
-/// Shaft angle reference: the 1X and 2X vectors of `orders` (CWT or FFT readings, phases at the
-/// window centre) against the keyphasor, or the 2X against the 1X when there is no keyphasor.
-/// `marks` are keyphasor times on the clock of `centre_ns`, the window's centre.
-pub fn referenced(orders: &[OrderReading], marks: &[u64], centre_ns: u64, speed_hz: f64) -> (Vector, Vector) {
-    let (a1, p1) = orders.first().map_or((0.0, 0.0), |o| (o.amplitude, o.phase_deg));
-    let (a2, p2) = orders.get(1).map_or((0.0, 0.0), |o| (o.amplitude, o.phase_deg));
-    let (r1, r2) = match shaft_angle_deg(marks, centre_ns, speed_hz) {
-        Some(theta) => (wrap_deg(p1 - theta), wrap_deg(p2 - 2.0 * theta)),
-        None => (0.0, wrap_deg(p2 - 2.0 * p1)),
-    };
-    (Vector::from_polar(a1, r1.to_radians()), Vector::from_polar(a2, r2.to_radians()))
+/// Shaft angle reference: the vectors of `orders` (CWT or FFT readings of 1X, 2X, ...; phases
+/// at the window centre) against the keyphasor, or, without one, order k against k times the
+/// 1X's phase (the 1X itself then at 0 deg). `marks` are keyphasor times on the clock of
+/// `centre_ns`, the window's centre.
+pub fn referenced_orders(orders: &[OrderReading], marks: &[u64], centre_ns: u64, speed_hz: f64) -> Vec<Vector> {
+    let theta = shaft_angle_deg(marks, centre_ns, speed_hz);
+    let p1 = orders.first().map_or(0.0, |o| o.phase_deg);
+    orders
+        .iter()
+        .map(|o| {
+            let k = o.order as f64;
+            let p = match theta {
+                Some(t) => o.phase_deg - k * t,
+                None => o.phase_deg - k * p1,
+            };
+            Vector::from_polar(o.amplitude, wrap_deg(p).to_radians())
+        })
+        .collect()
+}
+
+/// The 1X, 2X and 3X of [`referenced_orders`] (zero where `orders` lacks one).
+pub fn referenced(orders: &[OrderReading], marks: &[u64], centre_ns: u64, speed_hz: f64) -> [Vector; 3] {
+    let v = referenced_orders(orders, marks, centre_ns, speed_hz);
+    std::array::from_fn(|k| v.get(k).copied().unwrap_or(Vector::new(0.0, 0.0)))
 }
 
 fn deg(v: Vector) -> f64 {
@@ -478,6 +522,7 @@ fn event_of(ch: &str, o: &Observation, kind: EventKind, level: Level, dev: f64, 
         imfs: o.imfs.clone(),
         defect: None,
         evidence: vec![],
+        cause: vec![],
         message,
     }
 }
@@ -544,8 +589,7 @@ impl Tracker {
         for (name, what, st) in crack.chain(bearing) {
             if st.level >= Level::Alert {
                 st.level = Level::Normal;
-                st.recent.clear();
-                st.seq.clear();
+                st.forget();
                 out.push(Event {
                     channel: name.clone(),
                     kind: EventKind::Cleared,
@@ -567,6 +611,7 @@ impl Tracker {
                     imfs: vec![],
                     defect: None,
                     evidence: vec![],
+                    cause: vec![],
                     message: format!("{name}: {what}"),
                 });
             }
@@ -634,7 +679,18 @@ impl Tracker {
         let bearing_level = self.bearing_states[i].level;
         let line_2x = o.coherence_2x >= cfg.min_coherence_2x && o.line_db_2x >= cfg.min_line_db_2x;
         let seq_floor = cfg.seq_abs_fraction * cfg.floors(&unit).0;
+        let last = &mut self.channels[i].1.last;
+        last.push_back((o.window_seq, band, [o.v1, o.v2, o.v3]));
+        while last.len() > cfg.n {
+            last.pop_front();
+        }
         let stats = self.baseline.band_mut(ch, band);
+        // The 1X and 3X scatter: learned with the band, or from the next windows of a band
+        // loaded from an older file.
+        if stats.h1.n < cfg.learn_windows {
+            stats.h1.add(o.v1);
+            stats.h3.add(o.v3);
+        }
         if !stats.learned {
             stats.add(o.v1, o.v2);
             let seq_learned = if cfg.rule.sequential() { Self::learn_sequential(&cfg, stats, &mut self.channels[i].1.seq, band, o, line_2x, seq_floor) } else { None };
@@ -693,6 +749,11 @@ impl Tracker {
                 (q, if q > 0.0 { dev / q } else { b }, AcceptanceEllipse { semi_major: a, semi_minor: b, angle_deg: deg(ax.major) })
             }
         };
+        // The 1X rule: a circle about the baseline 1X.
+        let judge_1x = cfg.judge_1x && stats.h1.n >= cfg.learn_windows;
+        let (b1, d1) = (stats.h1.mean(), o.v1 - stats.h1.mean());
+        let r1 = (cfg.scatter_factor * stats.h1.rms()).max(cfg.rel_radius_1x * b1.norm()).max(cfg.floors(&unit).0);
+        let q1 = if judge_1x { d1.norm() / r1 } else { 0.0 };
         let model = stats.ar.clone();
         let q = if line_2x { q } else { 0.0 };
         let reached = if q > cfg.danger_factor {
@@ -711,8 +772,9 @@ impl Tracker {
         // Evidence measures how sure the change is, not how large: the sequential rule raises
         // an alert; danger is the window rule's magnitude.
         let seq_target = if seq_stat.is_some_and(|s| s > cfg.seq_h) { Level::Alert } else { Level::Normal };
-        let target = window_target.max(seq_target);
-        let calm = (!cfg.rule.window() || q <= cfg.hysteresis) && (!cfg.rule.sequential() || seq_stat.is_none_or(|s| s < 0.5 * cfg.seq_h));
+        let target_1x = if judge_1x { m_of_n(&mut st.recent1, if q1 > 1.0 { Level::Alert } else { Level::Normal }, cfg.m, cfg.n) } else { Level::Normal };
+        let target = window_target.max(seq_target).max(target_1x);
+        let calm = (!cfg.rule.window() || q <= cfg.hysteresis) && (!cfg.rule.sequential() || seq_stat.is_none_or(|s| s < 0.5 * cfg.seq_h)) && q1 <= cfg.hysteresis;
         st.calm = if calm { st.calm + 1 } else { 0 };
         if target > st.level {
             st.level = target;
@@ -728,8 +790,10 @@ impl Tracker {
             if let (Some(r), Some(m)) = (seq_reading, model.as_ref()) {
                 evidence.push(seq_evidence(&r, m, &cfg, &u));
             }
-            let by_window = window_target == target;
-            let msg = if by_window {
+            if judge_1x {
+                evidence.push(format!("1X rule: 1X {} at {:.0} deg moved {} from its baseline {} at {:.0} deg ({:.0} %) against a radius of {} ({q1:.2} times), {} of {} windows{}", u(o.v1.norm()), deg(o.v1), u(d1.norm()), u(b1.norm()), deg(b1), 100.0 * d1.norm() / b1.norm().max(f64::MIN_POSITIVE), u(r1), cfg.m, cfg.n, if target_1x == target { "" } else { " (not reached)" }));
+            }
+            let msg = if window_target == target {
                 format!(
                     "{ch}: {} at {:.0} rpm: 2X {} at {:.0} deg moved {} from its baseline {} at {:.0} deg (acceptance radius in that direction {}, {} of {} windows)",
                     if target == Level::Danger { "DANGER" } else { "ALERT" },
@@ -743,6 +807,8 @@ impl Tracker {
                     cfg.m,
                     cfg.n
                 )
+            } else if seq_target < target {
+                format!("{ch}: ALERT at {:.0} rpm: 1X {} at {:.0} deg moved {} from its baseline {} at {:.0} deg (radius {}, {} of {} windows); 2X {} from its baseline", o.rpm, u(o.v1.norm()), deg(o.v1), u(d1.norm()), u(b1.norm()), deg(b1), u(r1), cfg.m, cfg.n, u(dev))
             } else {
                 let r = seq_reading.expect("the sequential rule raised");
                 let change = r.implied_change.map_or(String::new(), |c| format!(": a permanent change of about {} at {:.0} deg", u(c.norm()), deg(c)));
@@ -751,8 +817,7 @@ impl Tracker {
             events.push(Event { evidence, ..ev(EventKind::Raised, target, dev, radius, Some(base), msg) });
         } else if st.level >= Level::Alert && !cfg.latch && st.calm >= cfg.clear_windows {
             st.level = Level::Normal;
-            st.recent.clear();
-            st.seq.clear();
+            st.forget();
             events.push(ev(EventKind::Cleared, Level::Normal, dev, radius, Some(base), format!("{ch}: cleared after {} calm windows", cfg.clear_windows)));
         }
         Assessment { level: st.level, ok: true, deviation: Some(dev), radius: Some(radius), baseline_2x: Some(base), line_2x, bearing, bearing_level, acceptance: Some(acceptance), seq_statistic: seq_stat, seq_change: seq_reading.and_then(|r| r.implied_change) }
@@ -838,6 +903,40 @@ impl Tracker {
         (Some(v), out, learned)
     }
 
+    /// Ranks the causes of each raised crack level among `events` (channel or voted) from the
+    /// last n windows (`tracker.n`) up to the event's, of every channel judged in them in one
+    /// learned band ([`cause`]): fills `cause`, adds one evidence line per cause and names the
+    /// first in the message. Call it once all the window's channels are observed.
+    pub fn attribute(&self, events: &mut [Event]) {
+        for e in events.iter_mut().filter(|e| e.kind == EventKind::Raised) {
+            // The windows: the raising channel's last good ones in the band of its latest (the
+            // voted event's: the first channel's).
+            let owner = self.channels.iter().find(|(n, _)| *n == e.channel).or(self.channels.first());
+            let Some((_, own)) = owner else { continue };
+            let Some(&(_, band, _)) = own.last.iter().rev().find(|w| w.0 <= e.window_seq) else { continue };
+            let seqs: Vec<u64> = own.last.iter().filter(|w| w.0 <= e.window_seq && w.1 == band).map(|w| w.0).collect();
+            let chans: Vec<cause::ChannelChange> = self
+                .channels
+                .iter()
+                .filter_map(|(name, st)| {
+                    let stats = self.baseline.channels.get(name)?.get(&band)?;
+                    let windows: Vec<[Vector; 3]> = seqs.iter().filter_map(|&k| st.last.iter().find(|w| w.0 == k && w.1 == band).map(|w| w.2)).collect();
+                    (st.ok && stats.learned && stats.h1.n >= 2 && windows.len() == seqs.len()).then(|| cause::ChannelChange {
+                        channel: name.clone(),
+                        baseline: [stats.h1.mean(), stats.mean2(), stats.h3.mean()],
+                        cov: [stats.h1.covariance(), stats.covariance2(), stats.h3.covariance()],
+                        windows,
+                    })
+                })
+                .collect();
+            e.cause = cause::rank(&chans, self.cfg.cause_model_rel);
+            if let Some(c) = e.cause.first() {
+                e.message += &format!("; likely cause: {} ({:.0} % of the evidence)", c.cause.name(), 100.0 * c.share);
+            }
+            e.evidence.extend(e.cause.iter().map(|c| format!("cause {:.0} %: {}", 100.0 * c.share, c.evidence)));
+        }
+    }
+
     /// Rig-level level with x/y voting: the lower of the two channels' levels (not-OK channels
     /// cannot vote for an alarm). Returns an event when the voted level rises or clears.
     pub fn vote(&mut self, x: &str, y: &str, last: &Observation) -> Option<Event> {
@@ -871,6 +970,7 @@ impl Tracker {
             imfs: last.imfs.clone(),
             defect: None,
             evidence: vec![],
+            cause: vec![],
             message: format!("{x}+{y}: voted {v:?}"),
         })
     }

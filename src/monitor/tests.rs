@@ -3,7 +3,7 @@ use proptest::prelude::*;
 use super::*;
 
 fn obs(seq: u64, v2: Vector) -> Observation {
-    Observation { window_seq: seq, start_s: seq as f64 * 4.0, end_s: seq as f64 * 4.0 + 4.0, rpm: 2000.0, v1: Vector::new(3e-6, 0.0), v2, fft_2x: v2.norm(), coherence_2x: 0.99, line_db_2x: 30.0, bearing: None, imfs: vec![5, 6], quality: Ok(()) }
+    Observation { window_seq: seq, start_s: seq as f64 * 4.0, end_s: seq as f64 * 4.0 + 4.0, rpm: 2000.0, v1: Vector::new(3e-6, 0.0), v2, v3: Vector::new(0.0, 0.0), fft_2x: v2.norm(), coherence_2x: 0.99, line_db_2x: 30.0, bearing: None, imfs: vec![5, 6], quality: Ok(()) }
 }
 
 fn learned(cfg: TrackerConfig) -> Tracker {

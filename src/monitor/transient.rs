@@ -627,6 +627,7 @@ pub fn conclude(cfg: &TransientConfig, baseline: &mut super::Baseline, rec: &Tra
         imfs: vec![],
         defect: None,
         evidence,
+        cause: vec![],
         message,
     };
     let kind = match rec.reference {

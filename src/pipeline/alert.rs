@@ -18,11 +18,16 @@
 //!   danger); only `raised` enters it, which is what the log severity follows.
 //! - `voted`: the event is the x/y vote of two channels (`channel` is then `x+y`).
 //! - `imfs`: the IMFs of the rotor band, numbered from 1 as in the paper and `analyze`.
+//! - `cause`: a `raised` alert's causes, most likely first: crack, misalignment or unbalance,
+//!   each with its share of the evidence, its misfit (chi2 for dof) and the readings it rests
+//!   on ([`crate::monitor::cause`]); the iceoryx2 payload carries the first cause's code (its
+//!   share, misfit and evidence are then null and empty).
 
 use serde::{Deserialize, Serialize};
 
 use crate::ipc::{self, AlertMsg};
 use crate::dsp::bearing::Defect;
+use crate::monitor::cause::{Cause, RankedCause};
 use crate::monitor::{Event, EventKind, Level};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -159,6 +164,11 @@ pub struct Alert {
     pub defect: Option<Defect>,
     /// What a raised level rests on; not carried by the iceoryx2 payload.
     pub evidence: Vec<String>,
+    /// A raised crack-level alert's causes, most likely first, each with its share of the
+    /// evidence and what it rests on (empty for other kinds); the iceoryx2 payload carries the
+    /// first cause's code only.
+    #[serde(default)]
+    pub cause: Vec<crate::monitor::cause::RankedCause>,
     /// Human-readable; not carried by the iceoryx2 payload (empty when read from it).
     pub message: String,
     /// What the numbers mean ([`ALERT_CONVENTION`]), so a consumer of the JSON need not guess.
@@ -224,6 +234,7 @@ impl Alert {
             imfs: e.imfs.iter().map(|k| k + 1).collect(),
             defect: e.defect,
             evidence: e.evidence.clone(),
+            cause: e.cause.clone(),
             message: e.message.clone(),
             convention: convention(),
         }
@@ -257,6 +268,7 @@ impl Alert {
             imfs: vec![],
             defect: None,
             evidence: vec![],
+            cause: vec![],
             message,
             convention: convention(),
         }
@@ -306,7 +318,8 @@ impl Alert {
             level: level_code(self.level),
             voted: u8::from(self.voted),
             defect: defect_code(self.defect),
-            _pad: [0; 3],
+            cause: Cause::code(self.cause.first().map(|c| c.cause)),
+            _pad: [0; 2],
             channel: ipc::name_bytes(&self.channel),
             rig: ipc::name_bytes(&self.rig),
         }
@@ -341,6 +354,12 @@ impl Alert {
             imfs: m.imfs[..(m.imf_count as usize).min(16)].iter().map(|&k| k as usize).collect(),
             defect: defect_from_code(m.defect).map_err(|c| format!("alert {}: unknown defect code {c}", m.sequence))?,
             evidence: vec![],
+            // The payload names the first cause only; its share and evidence stay in the files.
+            cause: Cause::from_code(m.cause)
+                .map_err(|c| format!("alert {}: unknown cause code {c}", m.sequence))?
+                .map(|cause| RankedCause { cause, share: f64::NAN, chi2: f64::NAN, dof: 0, evidence: String::new() })
+                .into_iter()
+                .collect(),
             message: String::new(),
             convention: convention(),
         })
@@ -379,6 +398,11 @@ impl Alert {
         props.insert("imfs".into(), serde_json::json!({"type": "array", "items": {"type": "integer", "minimum": 1}}));
         props.insert("defect".into(), serde_json::json!({"type": ["string", "null"], "enum": ["outer_race", "inner_race", "rolling_element", "cage", null]}));
         props.insert("evidence".into(), serde_json::json!({"type": "array", "items": {"type": "string"}}));
+        let cause = serde_json::json!({"type": "object", "properties": {
+            "cause": {"type": "string", "enum": Cause::ALL.iter().map(|c| c.name()).collect::<Vec<_>>()},
+            "share": {"type": ["number", "null"]}, "chi2": {"type": ["number", "null"]}, "dof": {"type": "integer", "minimum": 0}, "evidence": {"type": "string"}},
+            "required": ["cause", "share", "chi2", "dof", "evidence"], "additionalProperties": false});
+        props.insert("cause".into(), serde_json::json!({"type": "array", "items": cause}));
         props.insert("convention".into(), serde_json::json!({"type": "string"}));
         let required: Vec<String> = props.keys().cloned().collect();
         serde_json::json!({"$schema": "https://json-schema.org/draft/2020-12/schema", "title": "rotorwatch.Alert", "type": "object", "properties": props, "required": required, "additionalProperties": false})
@@ -411,6 +435,7 @@ mod tests {
             imfs: vec![3, 4],
             defect: None,
             evidence: vec!["2X line 30 dB".into()],
+            cause: vec![RankedCause { cause: Cause::Crack, share: 0.9, chi2: 20.0, dof: 24, evidence: "crack: an own 2X".into() }, RankedCause { cause: Cause::Misalignment, share: 0.1, chi2: 60.0, dof: 30, evidence: "misalignment".into() }],
             message: "m".into(),
         }
     }
@@ -420,7 +445,11 @@ mod tests {
         let a = Alert::from_event(3, "rig1", &event(), 99);
         assert_eq!(a.imfs, vec![4, 5], "IMFs from 1");
         let back = Alert::from_msg(&a.to_msg()).unwrap();
-        assert_eq!(back, Alert { message: String::new(), evidence: vec![], ..a.clone() });
+        // The payload carries the first cause's code only: its share and misfit come back null.
+        assert_eq!(back.cause.iter().map(|c| (c.cause, c.share.is_nan())).collect::<Vec<_>>(), vec![(Cause::Crack, true)]);
+        assert_eq!(Alert { cause: vec![], ..back.clone() }, Alert { message: String::new(), evidence: vec![], cause: vec![], ..a.clone() });
+        let again: Alert = serde_json::from_value(back.to_json()).unwrap();
+        assert_eq!((again.cause.len(), again.cause[0].chi2.is_nan()), (1, true), "a null share reads back");
         let b = Alert::from_event(4, "rig1", &Event { kind: EventKind::Bearing, defect: Some(Defect::InnerRace), ..event() }, 99);
         assert_eq!(Alert::from_msg(&b.to_msg()).unwrap().defect, Some(Defect::InnerRace));
         assert_eq!(b.to_json()["defect"], "inner_race");
@@ -454,5 +483,8 @@ mod tests {
         let mut m = Alert::from_event(3, "rig1", &event(), 99).to_msg();
         m.kind = 42;
         assert!(Alert::from_msg(&m).unwrap_err().contains("42"));
+        let mut m = Alert::from_event(3, "rig1", &event(), 99).to_msg();
+        m.cause = 7;
+        assert!(Alert::from_msg(&m).unwrap_err().contains("cause code 7"));
     }
 }

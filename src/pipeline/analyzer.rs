@@ -55,7 +55,7 @@ impl ChannelResult {
 
     /// A result with nothing in it yet, for [`Analyzer::analyze_into`] to fill.
     pub fn empty() -> Self {
-        Self::of("", Observation { window_seq: 0, start_s: 0.0, end_s: 0.0, rpm: 0.0, v1: Vector::new(0.0, 0.0), v2: Vector::new(0.0, 0.0), fft_2x: 0.0, coherence_2x: 0.0, line_db_2x: 0.0, bearing: None, imfs: vec![], quality: Ok(()) })
+        Self::of("", Observation { window_seq: 0, start_s: 0.0, end_s: 0.0, rpm: 0.0, v1: Vector::new(0.0, 0.0), v2: Vector::new(0.0, 0.0), v3: Vector::new(0.0, 0.0), fft_2x: 0.0, coherence_2x: 0.0, line_db_2x: 0.0, bearing: None, imfs: vec![], quality: Ok(()) })
     }
 }
 
@@ -90,8 +90,8 @@ impl WindowPlace<'_> {
     }
 }
 
-/// The tracker's observation of one analysed channel: the rotor band's 1X and 2X against the
-/// keyphasor (or the 2X against the 1X without one). One function for the daemon and the
+/// The tracker's observation of one analysed channel: the rotor band's 1X, 2X and 3X against
+/// the keyphasor (or against the 1X without one). One function for the daemon and the
 /// studies.
 pub fn observation(at: &WindowPlace, a: &WindowAnalysis) -> Observation {
     let mut obs = ChannelResult::empty().obs;
@@ -102,8 +102,8 @@ pub fn observation(at: &WindowPlace, a: &WindowAnalysis) -> Observation {
 /// [`observation`] into `obs`, its IMF list's buffer reused (its bearing reading is left as
 /// it was).
 fn observation_into(at: &WindowPlace, a: &WindowAnalysis, obs: &mut Observation) {
-    let (v1, v2) = referenced(&a.cwt, at.keyphasor(), at.centre_ns, a.speed_hz);
-    (obs.window_seq, obs.start_s, obs.end_s, obs.rpm, obs.v1, obs.v2) = (at.seq, at.start_s, at.end_s, a.speed_hz * 60.0, v1, v2);
+    let [v1, v2, v3] = referenced(&a.cwt, at.keyphasor(), at.centre_ns, a.speed_hz);
+    (obs.window_seq, obs.start_s, obs.end_s, obs.rpm, obs.v1, obs.v2, obs.v3) = (at.seq, at.start_s, at.end_s, a.speed_hz * 60.0, v1, v2, v3);
     obs.fft_2x = a.fft.get(1).map_or(0.0, |o| o.amplitude);
     obs.coherence_2x = a.cwt.get(1).map_or(0.0, |o| o.coherence);
     obs.line_db_2x = a.line_db_2x;
@@ -113,7 +113,7 @@ fn observation_into(at: &WindowPlace, a: &WindowAnalysis, obs: &mut Observation)
 }
 
 fn bad(ch: &str, at: &WindowPlace, speed_rpm: f64, reason: String) -> ChannelResult {
-    let obs = Observation { window_seq: at.seq, start_s: at.start_s, end_s: at.end_s, rpm: speed_rpm, v1: Vector::new(0.0, 0.0), v2: Vector::new(0.0, 0.0), fft_2x: 0.0, coherence_2x: 0.0, line_db_2x: 0.0, bearing: None, imfs: vec![], quality: Err(reason) };
+    let obs = Observation { window_seq: at.seq, start_s: at.start_s, end_s: at.end_s, rpm: speed_rpm, v1: Vector::new(0.0, 0.0), v2: Vector::new(0.0, 0.0), v3: Vector::new(0.0, 0.0), fft_2x: 0.0, coherence_2x: 0.0, line_db_2x: 0.0, bearing: None, imfs: vec![], quality: Err(reason) };
     ChannelResult::of(ch, obs)
 }
 

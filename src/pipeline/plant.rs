@@ -221,7 +221,7 @@ mod tests {
     use crate::pipeline::track::{TrackedWindow, WindowInfo};
 
     fn window(seq: u64, level: Level, ok: bool, amp2_m: f64) -> Tracked {
-        let obs = Observation { window_seq: seq, start_s: 0.0, end_s: 4.0, rpm: 2000.0, v1: Vector::new(3e-6, 0.0), v2: Vector::new(0.0, amp2_m), fft_2x: 0.0, coherence_2x: 0.9, line_db_2x: 20.0, bearing: None, imfs: vec![], quality: if ok { Ok(()) } else { Err("silent".into()) } };
+        let obs = Observation { window_seq: seq, start_s: 0.0, end_s: 4.0, rpm: 2000.0, v1: Vector::new(3e-6, 0.0), v2: Vector::new(0.0, amp2_m), v3: Vector::new(0.0, 0.0), fft_2x: 0.0, coherence_2x: 0.9, line_db_2x: 20.0, bearing: None, imfs: vec![], quality: if ok { Ok(()) } else { Err("silent".into()) } };
         let a = Assessment { level, ok, deviation: Some(0.5e-6), radius: Some(0.2e-6), baseline_2x: None, line_2x: true, bearing: None, bearing_level: Level::Normal, acceptance: None, seq_statistic: None, seq_change: None };
         let info = WindowInfo { seq, start_s: 0.0, end_s: 4.0, end_ns: 0, speed_rpm: 2000.4, slope_rpm_per_s: None };
         Tracked::Window(Box::new(TrackedWindow { info, state: crate::monitor::transient::MachineState::Steady, channels: vec![(ChannelResult::of("disk2_x", obs), a)], processing_s: 0.1, workers: vec![0] }))

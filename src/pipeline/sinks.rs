@@ -8,8 +8,8 @@
 //!   scalogram's mono16 full scale is fixed per channel and run at 4x the first window's
 //!   largest magnitude and written once on `/scalogram/<ch>/scale`,
 //!   `rotorwatch.ScalogramScale`, in the channel's units);
-//! - `/tracker/<ch>` (`rotorwatch.TrackerRecord`): every window's observation (1X and 2X vectors
-//!   `v1`, `v2` as [re, im] in the channel's `units`, 0-pk, exactly what the tracker judged) and
+//! - `/tracker/<ch>` (`rotorwatch.TrackerRecord`): every window's observation (1X, 2X, 3X vectors
+//!   `v1`, `v2`, `v3` as [re, im] in the channel's `units`, 0-pk, exactly what the tracker judged) and
 //!   assessment of the channel, with the alert boundary drawn in polar plots (`acceptance`:
 //!   semi-axes and major-axis angle about the baseline 2X; the danger boundary is it times
 //!   `tracker.danger_factor`);
@@ -116,7 +116,7 @@ fn described(mut schema: serde_json::Value, description: &str) -> serde_json::Va
 }
 
 /// The amplitude and phase convention of `/tracker/<ch>` records.
-pub const TRACKER_CONVENTION: &str = "amp_1x, amp_2x, baseline_2x, deviation, radius, fft_2x, v1, v2, acceptance: 0-pk in the record's units (amplitude: \"0-pk\"); v1, v2 as [re, im]; phase_2x_deg, baseline_2x_phase_deg: arg(v) in degrees in x = |v| cos(k theta + arg v), theta the shaft angle from the keyphasor mark (the 2X against the 1X without one), so the phase lag is -arg(v); seq_statistic: the sequential rule's evidence after the window, innovation SDs (null when that rule did not judge it); seq_change: the permanent change of v2 its innovation implies, [re, im]";
+pub const TRACKER_CONVENTION: &str = "amp_1x, amp_2x, baseline_2x, deviation, radius, fft_2x, v1, v2, v3, acceptance: 0-pk in the record's units (amplitude: \"0-pk\"); v1, v2, v3 (the 1X, 2X, 3X) as [re, im]; phase_2x_deg, baseline_2x_phase_deg: arg(v) in degrees in x = |v| cos(k theta + arg v), theta the shaft angle from the keyphasor mark (the 2X against the 1X without one), so the phase lag is -arg(v); seq_statistic: the sequential rule's evidence after the window, innovation SDs (null when that rule did not judge it); seq_change: the permanent change of v2 its innovation implies, [re, im]";
 
 /// The JSON Schemas of the topics written here, by name.
 pub fn schemas() -> Vec<(&'static str, serde_json::Value)> {
@@ -129,7 +129,7 @@ pub fn schemas() -> Vec<(&'static str, serde_json::Value)> {
                 "rotorwatch.TrackerRecord",
                 json!({"units": {"type": "string"}, "amplitude": {"type": "string", "enum": ["0-pk"]}, "level": {"type": "string", "enum": levels}, "ok": {"type": "boolean"}, "quality": {"type": ["string", "null"]}, "rpm": num(), "amp_1x": num(), "amp_2x": num(), "phase_2x_deg": num(),
                     "baseline_2x": opt_num(), "baseline_2x_phase_deg": opt_num(), "deviation": opt_num(), "radius": opt_num(), "fft_2x": num(), "coherence_2x": num(), "line_db_2x": num(), "line_2x": {"type": "boolean"}, "bearing_level": {"type": "string", "enum": levels.clone()},
-                    "imfs": {"type": "array", "items": {"type": "integer", "minimum": 1}}, "v1": pair(), "v2": pair(), "seq_statistic": opt_num(), "seq_change": {"type": ["array", "null"], "items": num(), "minItems": 2, "maxItems": 2},
+                    "imfs": {"type": "array", "items": {"type": "integer", "minimum": 1}}, "v1": pair(), "v2": pair(), "v3": pair(), "seq_statistic": opt_num(), "seq_change": {"type": ["array", "null"], "items": num(), "minItems": 2, "maxItems": 2},
                     "acceptance": {"type": ["object", "null"], "properties": {"semi_major": num(), "semi_minor": num(), "angle_deg": num()}, "required": ["semi_major", "semi_minor", "angle_deg"], "additionalProperties": false}}),
             ), TRACKER_CONVENTION),
         ),
@@ -309,7 +309,7 @@ impl ResultsSink {
             let units = self.units.get(&c.name).map_or("m", String::as_str);
             let rec = json!({"units": units, "amplitude": "0-pk", "level": level_name(a.level), "ok": a.ok, "quality": obs.quality.as_ref().err(), "rpm": obs.rpm, "amp_1x": obs.v1.norm(), "amp_2x": obs.v2.norm(), "phase_2x_deg": deg(obs.v2),
                 "baseline_2x": a.baseline_2x.map(|b| b.norm()), "baseline_2x_phase_deg": a.baseline_2x.map(deg), "deviation": a.deviation, "radius": a.radius, "fft_2x": obs.fft_2x, "coherence_2x": obs.coherence_2x, "line_db_2x": obs.line_db_2x, "line_2x": a.line_2x, "bearing_level": level_name(a.bearing_level), "imfs": imfs,
-                "v1": [obs.v1.re, obs.v1.im], "v2": [obs.v2.re, obs.v2.im], "seq_statistic": a.seq_statistic, "seq_change": a.seq_change.map(|c| [c.re, c.im]),
+                "v1": [obs.v1.re, obs.v1.im], "v2": [obs.v2.re, obs.v2.im], "v3": [obs.v3.re, obs.v3.im], "seq_statistic": a.seq_statistic, "seq_change": a.seq_change.map(|c| [c.re, c.im]),
                 "acceptance": a.acceptance.map(|e| json!({"semi_major": e.semi_major, "semi_minor": e.semi_minor, "angle_deg": e.angle_deg}))});
             self.put(Record::json("rotorwatch.TrackerRecord", &format!("/tracker/{}", c.name), t, rec));
             if let Some(b) = &obs.bearing {

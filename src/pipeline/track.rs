@@ -273,6 +273,7 @@ impl Track {
                 events.push(e);
             }
         }
+        self.tracker.attribute(&mut events);
         out.push(Tracked::Window(Box::new(TrackedWindow { info, state, channels: judged, processing_s, workers })));
         out.append(&mut closed);
         for e in &events {
@@ -289,7 +290,7 @@ impl Track {
         let Notice::Silent { reason } = n;
         let mut events = Vec::new();
         for ch in self.channels.clone() {
-            let obs = Observation { window_seq: self.next_seq, start_s: self.last_end_s, end_s: self.last_end_s, rpm: 0.0, v1: Vector::new(0.0, 0.0), v2: Vector::new(0.0, 0.0), fft_2x: 0.0, coherence_2x: 0.0, line_db_2x: 0.0, bearing: None, imfs: vec![], quality: Err(reason.clone()) };
+            let obs = Observation { window_seq: self.next_seq, start_s: self.last_end_s, end_s: self.last_end_s, rpm: 0.0, v1: Vector::new(0.0, 0.0), v2: Vector::new(0.0, 0.0), v3: Vector::new(0.0, 0.0), fft_2x: 0.0, coherence_2x: 0.0, line_db_2x: 0.0, bearing: None, imfs: vec![], quality: Err(reason.clone()) };
             self.tracker.observe(&ch, &obs, &mut events);
         }
         for e in &events {
@@ -331,7 +332,7 @@ mod tests {
     fn unit(seq: u64, channel: usize, amp2: f64) -> TrackInput {
         let i = info(seq);
         let quality = if amp2.is_nan() { Err("non-finite sample at index 0".to_string()) } else { Ok(()) };
-        let obs = Observation { window_seq: seq, start_s: i.start_s, end_s: i.end_s, rpm: 2000.0, v1: Vector::new(5e-6, 0.0), v2: Vector::new(if amp2.is_nan() { 0.0 } else { amp2 }, 0.0), fft_2x: 0.0, coherence_2x: 1.0, line_db_2x: 30.0, bearing: None, imfs: vec![3], quality };
+        let obs = Observation { window_seq: seq, start_s: i.start_s, end_s: i.end_s, rpm: 2000.0, v1: Vector::new(5e-6, 0.0), v2: Vector::new(if amp2.is_nan() { 0.0 } else { amp2 }, 0.0), v3: Vector::new(0.0, 0.0), fft_2x: 0.0, coherence_2x: 1.0, line_db_2x: 30.0, bearing: None, imfs: vec![3], quality };
         let result = ChannelResult::of(CH[channel], obs);
         TrackInput::Outcome(Outcome::Unit { seq, channel, result: Box::new(result), processing_s: 0.1, worker: channel })
     }
