@@ -33,7 +33,7 @@ fn scatter(an: &mut WindowAnalyzer, rpm: f64, depth: f64, windows: usize, seed: 
         let y = sim.next_samples(WINDOW, 1, &mut marks);
         let w = an.analyze(&y, Speed::Known { hz: rpm / 60.0, source: SpeedSource::Channel }, prev.as_deref())?;
         prev = Some(w.selection.chosen.clone());
-        let (v1, v2) = referenced(&w.cwt, &marks, ((4.0 * k as f64 + 2.0) * 1e9) as u64, rpm / 60.0);
+        let [v1, v2, _] = referenced(&w.cwt, &marks, ((4.0 * k as f64 + 2.0) * 1e9) as u64, rpm / 60.0);
         stats.add(v1, v2);
     }
     Ok(stats)

@@ -166,6 +166,11 @@ fn default_scenario_learns_alerts_and_every_consumer_gets_every_alert() {
         // The crack appears at 72 s; nothing is raised before it.
         assert!(a["start_s"].as_f64().unwrap() >= 68.0, "alert before the crack: {a}");
         assert!(a["amp_2x"].as_f64().unwrap() > 0.0 && a["deviation"].as_f64().unwrap() > a["radius"].as_f64().unwrap());
+        // The ranked cause: a crack first, with its evidence, beside the other two.
+        let causes: Vec<&str> = a["cause"].as_array().unwrap().iter().map(|c| c["cause"].as_str().unwrap()).collect();
+        assert_eq!(causes.len(), 3, "{a}");
+        assert_eq!(causes[0], "crack", "{a}");
+        assert!(a["cause"][0]["share"].as_f64().unwrap() > 0.5 && a["evidence"].as_array().unwrap().iter().any(|e| e.as_str().unwrap().contains("crack: an own 2X")), "{a}");
     }
     let first = raised.iter().map(|a| a["end_s"].as_f64().unwrap()).fold(f64::INFINITY, f64::min);
     // The crack appears at 10 % at 72 s and grows to 40 % by 100 s; its 2X leaves the
@@ -183,6 +188,8 @@ fn default_scenario_learns_alerts_and_every_consumer_gets_every_alert() {
     assert_eq!(got.len(), all.len(), "rotorwatch alerts: {got:?}");
     for (a, b) in got.iter().zip(&all) {
         assert_eq!((a["sequence"].as_u64(), &a["kind"], &a["channel"]), (b["sequence"].as_u64(), &b["kind"], &b["channel"]));
+        // The payload carries the first cause.
+        assert_eq!(a["cause"].get(0).map(|c| &c["cause"]), b["cause"].get(0).map(|c| &c["cause"]), "{a}");
     }
     if let (Some(mut c), Some(lines)) = (py_child, py_lines) {
         kill9(&mut c);
@@ -190,6 +197,7 @@ fn default_scenario_learns_alerts_and_every_consumer_gets_every_alert() {
         assert_eq!(got.len(), all.len(), "python consumer: {got:?}");
         for (a, b) in got.iter().zip(&all) {
             assert_eq!((a["sequence"].as_u64(), &a["kind"], &a["window_seq"]), (b["sequence"].as_u64(), &b["kind"], &b["window_seq"]));
+            assert_eq!(Some(&a["cause"]), b["cause"].get(0).map(|c| &c["cause"]).or(Some(&serde_json::Value::Null)), "python consumer's cause: {a}");
         }
     }
     // The crack's depth at the run's end (40 % since 100 s) from the twin's sensitivity table:

@@ -145,3 +145,32 @@ fn saved_runs_judge_again_alike_and_the_sequential_rule_finds_a_10pct_crack_the_
     assert!(!o3.status.success() && err.contains("bad.jsonl") && err.contains("line 1"), "{err}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// The cause study on one seed: a growing crack, a growing misalignment and an unbalance
+/// change at each speed, judged by the daemon's tracking stage; the first raised alert of
+/// each run names its cause first, a misalignment is never called a crack, and the saved
+/// runs judge again alike.
+#[test]
+fn the_cause_study_names_crack_misalignment_and_unbalance_first() {
+    let dir = std::env::temp_dir().join(format!("rw-cause-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let obs = dir.join("runs.jsonl");
+    let o = obs.to_str().unwrap();
+    let live = rw(&["study", "cause", "--seeds", "1", "--ensemble", "10", "--onset-window", "20", "--after-windows", "16", "--json", "--observations", o]);
+    assert_eq!(live["runs"], 9, "three changes at three speeds");
+    let runs = live["runs_detail"].as_array().unwrap();
+    for r in runs {
+        assert!(r["first_raised_window"].is_u64() && r["alarm_before_onset"] == false, "{r}");
+        assert!(r["cause"].as_array().is_some_and(|c| c.len() == 3), "{r}");
+    }
+    assert_eq!(live["misalignment_reported_as_crack"], 0, "{}", live["confusion"]);
+    assert_eq!(live["right"], 9, "{}", live["confusion"]);
+    let again = rw(&["study", "cause", "--from-observations", o, "--json"]);
+    assert_eq!(live["confusion"], again["confusion"]);
+    assert_eq!(live["runs_detail"], again["runs_detail"]);
+    // A cause suite is not a detection suite.
+    let d = Command::new(env!("CARGO_BIN_EXE_rotorwatch")).args(["study", "detection", "--from-observations", o]).output().unwrap();
+    assert!(!d.status.success() && String::from_utf8_lossy(&d.stderr).contains("study cause"), "{}", String::from_utf8_lossy(&d.stderr));
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -434,6 +434,17 @@ pub fn shaft_angle_deg(marks: &[u64], centre_ns: u64, speed_hz: f64) -> Option<f
     (speed_hz > 0.0).then(|| 360.0 * speed_hz * (centre_ns as i128 - last as i128) as f64 * 1e-9)
 }
 
+/// Order `o`'s vector against the keyphasor at shaft angle `theta` (deg), or against k times
+/// the 1X's phase `p1` without one.
+fn referenced_order(o: &OrderReading, theta: Option<f64>, p1: f64) -> Vector {
+    let k = o.order as f64;
+    let p = match theta {
+        Some(t) => o.phase_deg - k * t,
+        None => o.phase_deg - k * p1,
+    };
+    Vector::from_polar(o.amplitude, wrap_deg(p).to_radians())
+}
+
 /// Shaft angle reference: the vectors of `orders` (CWT or FFT readings of 1X, 2X, ...; phases
 /// at the window centre) against the keyphasor, or, without one, order k against k times the
 /// 1X's phase (the 1X itself then at 0 deg). `marks` are keyphasor times on the clock of
@@ -441,23 +452,15 @@ pub fn shaft_angle_deg(marks: &[u64], centre_ns: u64, speed_hz: f64) -> Option<f
 pub fn referenced_orders(orders: &[OrderReading], marks: &[u64], centre_ns: u64, speed_hz: f64) -> Vec<Vector> {
     let theta = shaft_angle_deg(marks, centre_ns, speed_hz);
     let p1 = orders.first().map_or(0.0, |o| o.phase_deg);
-    orders
-        .iter()
-        .map(|o| {
-            let k = o.order as f64;
-            let p = match theta {
-                Some(t) => o.phase_deg - k * t,
-                None => o.phase_deg - k * p1,
-            };
-            Vector::from_polar(o.amplitude, wrap_deg(p).to_radians())
-        })
-        .collect()
+    orders.iter().map(|o| referenced_order(o, theta, p1)).collect()
 }
 
-/// The 1X, 2X and 3X of [`referenced_orders`] (zero where `orders` lacks one).
+/// The 1X, 2X and 3X of [`referenced_orders`] (zero where `orders` lacks one), without
+/// allocating (the daemon's per-window path).
 pub fn referenced(orders: &[OrderReading], marks: &[u64], centre_ns: u64, speed_hz: f64) -> [Vector; 3] {
-    let v = referenced_orders(orders, marks, centre_ns, speed_hz);
-    std::array::from_fn(|k| v.get(k).copied().unwrap_or(Vector::new(0.0, 0.0)))
+    let theta = shaft_angle_deg(marks, centre_ns, speed_hz);
+    let p1 = orders.first().map_or(0.0, |o| o.phase_deg);
+    std::array::from_fn(|k| orders.get(k).map_or(Vector::new(0.0, 0.0), |o| referenced_order(o, theta, p1)))
 }
 
 fn deg(v: Vector) -> f64 {
