@@ -1927,7 +1927,7 @@ fn the_sequential_rule_in_the_daemon_raises_within_five_windows_of_the_crack_and
     assert!(judged >= 20, "{judged} windows with the sequential statistic");
     assert!(recs.iter().filter(|r| r["seq_change"].is_array()).count() == judged);
     let b: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("b.json")).unwrap()).unwrap();
-    assert_eq!(b["version"], 5);
+    assert_eq!(b["version"], 6);
     assert!(b["channels"]["disk2_x"].as_object().unwrap().values().any(|s| s["ar"]["coef"].as_array().is_some_and(|c| c.len() == 2)), "{}", b["channels"]["disk2_x"]);
     // A restart on that baseline learns nothing again and judges from its first windows (the
     // crack at 72 s is found as before).

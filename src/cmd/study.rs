@@ -767,21 +767,35 @@ fn run_suite(a: &DetectionArgs, cfg: &DaemonConfig, tracker: &TrackerConfig) -> 
 
 /// The runs a suite saved with `--observations`.
 fn load_runs(path: &std::path::Path) -> Result<Vec<RunRecord>> {
-    use std::io::BufRead;
-    let f = std::fs::File::open(path).with_context(|| format!("--from-observations {}", path.display()))?;
+    use std::io::{BufRead, Read};
+    let name = || format!("--from-observations {}", path.display());
+    let f = std::fs::File::open(path).with_context(name)?;
+    let mut reader = std::io::BufReader::new(f);
     let mut runs = Vec::new();
-    for (i, line) in std::io::BufReader::new(f).lines().enumerate() {
-        let line = line.with_context(|| format!("--from-observations {}: line {}", path.display(), i + 1))?;
+    let mut buf = Vec::new();
+    for i in 1.. {
+        buf.clear();
+        // A line is read no further than the longest run a suite writes (a day of windows is
+        // about 20 MB), whatever the file holds.
+        let n = reader.by_ref().take(MAX_RUN_LINE as u64 + 1).read_until(b'\n', &mut buf).with_context(|| format!("{}: line {i}", name()))?;
+        if n == 0 {
+            break;
+        }
+        anyhow::ensure!(buf.len() <= MAX_RUN_LINE, "{}: line {i}: longer than {MAX_RUN_LINE} bytes: not a saved run", name());
+        let line = std::str::from_utf8(&buf).with_context(|| format!("{}: line {i}: not UTF-8", name()))?;
         if line.trim().is_empty() {
             continue;
         }
-        let run: RunRecord = serde_json::from_str(&line).with_context(|| format!("--from-observations {}: line {}: not a saved run", path.display(), i + 1))?;
-        anyhow::ensure!(run.windows.iter().all(|w| w.ch.len() == CHANNELS.len()), "--from-observations {}: line {}: a window without {} channels", path.display(), i + 1, CHANNELS.len());
+        let run: RunRecord = serde_json::from_str(line).with_context(|| format!("{}: line {i}: not a saved run", name()))?;
+        anyhow::ensure!(run.windows.iter().all(|w| w.ch.len() == CHANNELS.len()), "{}: line {i}: a window without {} channels", name(), CHANNELS.len());
         runs.push(run);
     }
-    anyhow::ensure!(!runs.is_empty(), "--from-observations {}: no runs", path.display());
+    anyhow::ensure!(!runs.is_empty(), "{}: no runs", name());
     Ok(runs)
 }
+
+/// The longest line [`load_runs`] reads, bytes.
+const MAX_RUN_LINE: usize = 64 << 20;
 
 /// The runs of a saved detection suite (a `study cause` suite is refused: its runs are not
 /// healthy or cracked).

@@ -1,10 +1,11 @@
-//! Pure condition-monitoring state machines: the healthy baseline per speed band and the alarm
-//! rules that judge each window's 2X vector against it. Observation in, decision out; no I/O.
+//! Pure condition-monitoring state machines: the healthy baseline per speed band, the alarm
+//! rules that judge each window's 2X and 1X vectors against it, and the ranked cause of a
+//! raised level. Observation in, decision out; no I/O.
 //!
 //! Practice followed (API 670 / ISO 20816 trending of 1X and 2X vectors):
-//! - Baseline per speed band (default 50 rpm) and channel: the mean 1X and 2X vectors
-//!   (amplitude and phase against the keyphasor, or against 1X without one) and the scatter of
-//!   the 2X vector, learned over the first `learn_windows` good windows of the band, or loaded.
+//! - Baseline per speed band (default 50 rpm) and channel: the mean 1X, 2X and 3X vectors
+//!   (amplitude and phase against the keyphasor, or against 1X without one) and their
+//!   scatter, learned over the first `learn_windows` good windows of the band, or loaded.
 //! - Acceptance region around the baseline 2X vector (the change of the 2X *vector* is judged, not
 //!   its amplitude: a crack's 2X adds to a misalignment 2X as a vector and can even lower the
 //!   amplitude). Default, an ellipse on the principal axes of the learned 2X scatter with
@@ -28,6 +29,12 @@
 //!   rubs) rather than a twice-per-revolution component, and counts as inside the acceptance
 //!   region; its assessment says so. A raised alert lists what it rests on: the 2X line's excess
 //!   over the floor, the ridge coherence, and the FFT and CEEMDAN-CWT 2X readings side by side.
+//! - The 1X rule (`judge_1x`): a circle about the band's baseline 1X, M of N, alert only: an
+//!   unbalance change moves the 1X alone. Not on accelerometers, whose rotor-band 1X bearing
+//!   faults move.
+//! - A raised level's causes ([`cause`]): crack, misalignment or unbalance, ranked from the
+//!   last n windows of every channel ([`Tracker::attribute`], once a window's channels are all
+//!   observed), each with its share of the evidence and what it rests on.
 //! - Bearing defects are judged beside the 2X, on the same windows and bands ([`bearing`]):
 //!   a `bearing` event names the defect with its envelope lines against the baseline. It has
 //!   its own level per channel; it never raises or suppresses the crack level.
@@ -159,7 +166,8 @@ pub struct TrackerConfig {
     pub seq_clip: f64,
     /// Judge the 1X vector too (an unbalance change moves the 1X alone): a circle about the
     /// baseline 1X of radius max(scatter_factor x RMS 1X scatter, rel_radius_1x x |baseline
-    /// 1X|, the channel's least radius), M of N; it raises alert, never danger.
+    /// 1X|, the channel's least radius), M of N; it raises alert, never danger. Displacement
+    /// and velocity channels only: an accelerometer's rotor-band 1X moves with bearing faults.
     pub judge_1x: bool,
     /// Least 1X acceptance radius relative to the baseline 1X amplitude.
     pub rel_radius_1x: f64,
@@ -753,7 +761,9 @@ impl Tracker {
             }
         };
         // The 1X rule: a circle about the baseline 1X.
-        let judge_1x = cfg.judge_1x && stats.h1.n >= cfg.learn_windows;
+        // Not on accelerometers: their rotor-band 1X is the low end of an acceleration
+        // spectrum, which bearing impulses and the structure move (the CWRU faults do).
+        let judge_1x = cfg.judge_1x && stats.h1.n >= cfg.learn_windows && unit.quantity != crate::units::Quantity::Acceleration;
         let (b1, d1) = (stats.h1.mean(), o.v1 - stats.h1.mean());
         let r1 = (cfg.scatter_factor * stats.h1.rms()).max(cfg.rel_radius_1x * b1.norm()).max(cfg.floors(&unit).0);
         let q1 = if judge_1x { d1.norm() / r1 } else { 0.0 };

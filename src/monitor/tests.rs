@@ -371,3 +371,66 @@ fn the_sequential_rule_needs_enough_learning_windows_for_its_order() {
     assert_eq!(e.0, "tracker.seq_learn_windows");
     assert!(TrackerConfig { rule: Rule::Window, ..cfg }.validate().is_ok());
 }
+
+/// Two channels learned from windows with a little scatter in every order; then `changed`
+/// gives each later window's (x, y) observation.
+fn two_channel_run(changed: impl Fn(u64, &str) -> Observation) -> (Tracker, Vec<Event>) {
+    let cfg = TrackerConfig::default();
+    let mut t = Tracker::new(cfg.clone(), Baseline::new(cfg.band_rpm));
+    let mut ev = Vec::new();
+    for k in 0..cfg.learn_windows as u64 {
+        let j = 0.01 * ((k as f64) * 1.7).sin();
+        for (ch, turn) in [("x", Vector::new(1.0, 0.0)), ("y", Vector::new(0.0, 1.0))] {
+            let o = Observation { v1: turn * Vector::new(3e-6 * (1.0 + j), 0.0), v2: turn * Vector::new(0.7e-6 * (1.0 + j), 0.1e-6), v3: turn * Vector::new(0.2e-6 * (1.0 - j), -0.05e-6), ..obs(k, Vector::new(0.0, 0.0)) };
+            t.observe(ch, &o, &mut ev);
+        }
+    }
+    ev.clear();
+    for k in 20..24 {
+        let mut window = Vec::new();
+        for ch in ["x", "y"] {
+            t.observe(ch, &changed(k, ch), &mut window);
+        }
+        t.attribute(&mut window);
+        ev.extend(window);
+    }
+    (t, ev)
+}
+
+#[test]
+fn a_1x_change_alone_raises_the_1x_rule_and_ranks_unbalance_first() {
+    let (t, ev) = two_channel_run(|k, ch| {
+        let turn = if ch == "x" { Vector::new(1.0, 0.0) } else { Vector::new(0.0, 1.0) };
+        // A balance weight moved: the 1X 40 % larger at 60 deg; the 2X and 3X as learned.
+        Observation { v1: turn * Vector::new(3e-6, 0.0) * (Vector::new(1.0, 0.0) + Vector::from_polar(0.4, 60f64.to_radians())), v2: turn * Vector::new(0.7e-6, 0.1e-6), v3: turn * Vector::new(0.2e-6, -0.05e-6), ..obs(k, Vector::new(0.0, 0.0)) }
+    });
+    let raised: Vec<_> = ev.iter().filter(|e| e.kind == EventKind::Raised).collect();
+    assert_eq!(raised.len(), 2, "both channels, at the second changed window: {ev:?}");
+    assert!(raised.iter().all(|e| e.window_seq == 21 && e.level == Level::Alert && e.message.contains(": 1X ")), "{raised:?}");
+    assert_eq!(raised[0].cause[0].cause, cause::Cause::Unbalance, "{:?}", raised[0].cause);
+    assert!(raised[0].message.contains("likely cause: unbalance") && raised[0].evidence.iter().any(|l| l.starts_with("1X rule:")), "{raised:?}");
+    assert_eq!(t.level("x"), Some(Level::Alert), "the 1X rule raises alert, never danger");
+}
+
+#[test]
+fn a_2x_change_at_its_own_phase_ranks_crack_and_the_2x_scaled_ranks_misalignment() {
+    let run = |own: bool| {
+        two_channel_run(move |k, ch| {
+            let turn = if ch == "x" { Vector::new(1.0, 0.0) } else { Vector::new(0.0, 1.0) };
+            let b2 = turn * Vector::new(0.7e-6, 0.1e-6);
+            let b3 = turn * Vector::new(0.2e-6, -0.05e-6);
+            let (v2, v3) = if own { (b2 + turn * Vector::new(0.0, 0.3e-6), b3 + turn * Vector::new(0.05e-6, 0.05e-6)) } else { (b2 * 1.6, b3 * 1.6) };
+            Observation { v1: turn * Vector::new(3e-6, 0.0), v2, v3, ..obs(k, v2) }
+        })
+        .1
+    };
+    for (own, want) in [(true, cause::Cause::Crack), (false, cause::Cause::Misalignment)] {
+        let ev = run(own);
+        let raised: Vec<_> = ev.iter().filter(|e| e.kind == EventKind::Raised).collect();
+        assert!(!raised.is_empty(), "{ev:?}");
+        for e in raised {
+            assert_eq!(e.cause[0].cause, want, "{:?}", e.cause);
+            assert!((e.cause.iter().map(|c| c.share).sum::<f64>() - 1.0).abs() < 1e-9);
+        }
+    }
+}
