@@ -532,8 +532,8 @@ fn track_channels(sc: &Scenario, an: &mut WindowAnalyzer, windows: usize, chans:
     Ok(records)
 }
 
-/// A run judged through the daemon's tracking stage with `tracker`.
-fn judge_saved(run: &RunRecord, tracker: &TrackerConfig) -> Verdict {
+/// A run's alerts through the daemon's tracking stage with `tracker`.
+fn judge_alerts(run: &RunRecord, tracker: &TrackerConfig) -> Vec<rotorwatch::pipeline::alert::Alert> {
     let names: Vec<String> = CHANNELS.iter().map(|s| s.to_string()).collect();
     let judged = run
         .windows
@@ -545,8 +545,12 @@ fn judge_saved(run: &RunRecord, tracker: &TrackerConfig) -> Verdict {
             (info, results)
         })
         .collect();
-    let alerts = judge_sequence(Tracker::new(tracker.clone(), Baseline::new(tracker.band_rpm)), "study", names, judged);
-    let raised: Vec<u64> = alerts.iter().filter(|a| a.kind == AlertKind::Raised).map(|a| a.window_seq).collect();
+    judge_sequence(Tracker::new(tracker.clone(), Baseline::new(tracker.band_rpm)), "study", names, judged)
+}
+
+/// A run judged through the daemon's tracking stage with `tracker`: its raises.
+fn judge_saved(run: &RunRecord, tracker: &TrackerConfig) -> Verdict {
+    let raised: Vec<u64> = judge_alerts(run, tracker).iter().filter(|a| a.kind == AlertKind::Raised).map(|a| a.window_seq).collect();
     Verdict { first: raised.iter().min().map(|&k| k as usize), raised: raised.len(), windows: run.windows.len() }
 }
 

@@ -9,13 +9,10 @@ use anyhow::{Context, Result};
 use clap::Args;
 use rotorwatch::config::DaemonConfig;
 use rotorwatch::monitor::cause::Cause;
-use rotorwatch::monitor::{Baseline, Tracker, TrackerConfig};
-use rotorwatch::pipeline::alert::{Alert, AlertKind};
-use rotorwatch::pipeline::analyzer::ChannelResult;
-use rotorwatch::pipeline::track::judge_sequence;
+use rotorwatch::pipeline::alert::AlertKind;
 use serde::{Deserialize, Serialize};
 
-use super::{load_runs, parallel, plan, track, Common, RigArgs, RuleArg, RunRecord, CHANNELS, SPEEDS};
+use super::{judge_alerts, load_runs, parallel, plan, track, Common, RigArgs, RuleArg, RunRecord, SPEEDS};
 
 #[derive(Args, Debug)]
 pub struct CauseArgs {
@@ -125,22 +122,6 @@ fn run_suite(a: &CauseArgs, cfg: &DaemonConfig) -> Result<Vec<RunRecord>> {
     Ok(runs)
 }
 
-/// A run's alerts through the daemon's tracking stage with `tracker`.
-fn judge(run: &RunRecord, tracker: &TrackerConfig) -> Vec<Alert> {
-    let names: Vec<String> = CHANNELS.iter().map(|s| s.to_string()).collect();
-    let judged = run
-        .windows
-        .iter()
-        .enumerate()
-        .map(|(k, w)| {
-            let info = w.info(k);
-            let results = w.ch.iter().zip(&names).map(|(c, n)| ChannelResult::of(n, c.observation(&info))).collect();
-            (info, results)
-        })
-        .collect();
-    judge_sequence(Tracker::new(tracker.clone(), Baseline::new(tracker.band_rpm)), "study", names, judged)
-}
-
 pub fn run(a: CauseArgs) -> Result<()> {
     let t0 = Instant::now();
     let mut cfg = match &a.config {
@@ -165,7 +146,7 @@ pub fn run(a: CauseArgs) -> Result<()> {
     for r in &runs {
         let change = r.change.expect("checked");
         let onset = r.onset.unwrap_or(0) as u64;
-        let alerts = judge(r, &cfg.tracker);
+        let alerts = judge_alerts(r, &cfg.tracker);
         let first = alerts.iter().filter(|x| x.kind == AlertKind::Raised && !x.voted).min_by_key(|x| x.window_seq);
         let early = alerts.iter().any(|x| x.kind == AlertKind::Raised && x.window_seq < onset);
         let reported = first.and_then(|x| x.cause.first()).map(|c| c.cause);
