@@ -222,6 +222,7 @@ fn default_scenario_learns_alerts_and_every_consumer_gets_every_alert() {
         assert_eq!(&head[1..4], b"PNG", "{l} is a PNG");
     }
     assert!(html.contains("raised"), "alerts table");
+    assert!(html.contains("<th>cause (share of the evidence)</th>") && html.contains("\">crack "), "the alerts table ranks the causes");
     assert!(html.contains("Verdict: DANGER") && html.contains("<h2>Windows</h2>") && html.contains("twin scenario 'default'"), "verdict, window table and run metadata");
     browser_check(&rep);
     let _ = std::fs::remove_dir_all(&d);

@@ -1,4 +1,5 @@
-//! `rotorwatch study paper|detection`: detection quality on twin scenarios.
+//! `rotorwatch study paper|detection|depth|cause`: detection quality, crack depth and the ranked
+//! cause on twin scenarios.
 //!
 //! Both run the daemon's kernels directly (simulator, CEEMDAN-CWT window analysis, tracker)
 //! without the IPC plumbing, over every core, one scenario per job.
