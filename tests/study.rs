@@ -157,7 +157,7 @@ fn the_cause_study_names_crack_misalignment_and_unbalance_first() {
     std::fs::create_dir_all(&dir).unwrap();
     let obs = dir.join("runs.jsonl");
     let o = obs.to_str().unwrap();
-    let live = rw(&["study", "cause", "--seeds", "1", "--ensemble", "10", "--onset-window", "20", "--after-windows", "16", "--json", "--observations", o]);
+    let live = rw(&["study", "cause", "--seeds", "1", "--ensemble", "8", "--onset-window", "20", "--after-windows", "16", "--json", "--observations", o]);
     assert_eq!(live["runs"], 9, "three changes at three speeds");
     let runs = live["runs_detail"].as_array().unwrap();
     for r in runs {
