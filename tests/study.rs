@@ -9,6 +9,14 @@ fn rw(args: &[&str]) -> serde_json::Value {
     serde_json::from_slice(&o.stdout).unwrap()
 }
 
+/// An empty directory of this test process under the system's temporary one.
+fn fresh_dir(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("rw-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
 #[test]
 fn paper_study_reports_both_methods_at_three_speeds() {
     let v = rw(&["study", "paper", "--seeds", "3", "--ensemble", "10", "--json"]);
@@ -65,9 +73,7 @@ fn detection_study_finds_a_40pct_crack_and_counts_false_alarms() {
 
 #[test]
 fn detection_study_pools_assemblies_into_a_pod_table_with_exact_intervals_and_a_figure() {
-    let dir = std::env::temp_dir().join(format!("rw-pod-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = fresh_dir("pod");
     let fig = dir.join("pod.png");
     let f = fig.to_str().unwrap();
     let args = ["study", "detection", "--seeds", "1", "--depths", "0.4", "--assemblies", "1,2", "--healthy-minutes", "0.8", "--after-windows", "4", "--ensemble", "10", "--json", "--figure", f];
@@ -102,9 +108,7 @@ fn detection_study_pools_assemblies_into_a_pod_table_with_exact_intervals_and_a_
 
 #[test]
 fn saved_runs_judge_again_alike_and_the_sequential_rule_finds_a_10pct_crack_the_window_rule_accepts() {
-    let dir = std::env::temp_dir().join(format!("rw-seq-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = fresh_dir("seq");
     let obs = dir.join("runs.jsonl");
     let o = obs.to_str().unwrap();
     let suite = ["study", "detection", "--seeds", "1", "--depths", "0.1", "--healthy-minutes", "1.5", "--onset-window", "20", "--after-windows", "6", "--ensemble", "10", "--rules", "window,sequential", "--json", "--observations", o];
@@ -152,9 +156,7 @@ fn saved_runs_judge_again_alike_and_the_sequential_rule_finds_a_10pct_crack_the_
 /// runs judge again alike.
 #[test]
 fn the_cause_study_names_crack_misalignment_and_unbalance_first() {
-    let dir = std::env::temp_dir().join(format!("rw-cause-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = fresh_dir("cause");
     let obs = dir.join("runs.jsonl");
     let o = obs.to_str().unwrap();
     let live = rw(&["study", "cause", "--seeds", "1", "--ensemble", "8", "--onset-window", "20", "--after-windows", "16", "--json", "--observations", o]);

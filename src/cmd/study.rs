@@ -454,7 +454,7 @@ struct RunRecord {
     onset: Option<usize>,
     /// What changes from the onset in a cause run (`study cause`); none in a detection suite.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    change: Option<cause::Change>,
+    change: Option<rotorwatch::monitor::cause::Cause>,
     windows: Vec<WindowRecord>,
 }
 

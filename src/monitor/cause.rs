@@ -211,38 +211,42 @@ pub fn rank(chans: &[ChannelChange], model_rel: f64) -> Vec<RankedCause> {
     // A crack's own change always has a 2X; its 1X and 3X may be below what the windows
     // resolve yet: each form is a model of the crack family, and the family's weight is theirs
     // summed (model averaging), its evidence the best form's.
-    let crack_forms: Vec<(Fit, usize)> = [&[1][..], &[1, 2], &[0, 1], &[0, 1, 2]].iter().map(|o| (fit(chans, o, e2), 2 * k + 2 * n * o.len() + step)).collect();
-    let (mis, unb) = ((fit(chans, &[], e2), 2 * k), (fit(chans, &[0], e2), 2 * k + 2 * n + step));
-    let (crack, crack_p) = crack_forms.iter().min_by(|a, b| bic(&a.0, a.1).total_cmp(&bic(&b.0, b.1))).expect("four forms");
-    let best = crack_forms.iter().chain([&mis, &unb]).map(|(f, p)| bic(f, *p)).fold(f64::INFINITY, f64::min);
+    // Parameters: the 2X and 3X scales of every window, the own changes, their first window.
+    let params = |own: &[usize]| 2 * k + 2 * n * own.len() + if own.is_empty() { 0 } else { step };
+    let fitted = |own: &[usize]| (fit(chans, own, e2), params(own), own.to_vec());
+    let crack_forms: Vec<(Fit, usize, Vec<usize>)> = [&[1][..], &[1, 2], &[0, 1], &[0, 1, 2]].iter().map(|o| fitted(o)).collect();
+    let (mis, unb) = (fitted(&[]), fitted(&[0]));
+    let (crack, crack_p, crack_orders) = crack_forms.iter().min_by(|a, b| bic(&a.0, a.1).total_cmp(&bic(&b.0, b.1))).expect("four forms");
+    let best = crack_forms.iter().chain([&mis, &unb]).map(|(f, p, _)| bic(f, *p)).fold(f64::INFINITY, f64::min);
     let weight = |f: &Fit, p: usize| (-0.5 * (bic(f, p) - best)).exp();
-    let w = [crack_forms.iter().map(|(f, p)| weight(f, *p)).sum::<f64>(), weight(&mis.0, mis.1), weight(&unb.0, unb.1)];
+    let w = [crack_forms.iter().map(|(f, p, _)| weight(f, *p)).sum::<f64>(), weight(&mis.0, mis.1), weight(&unb.0, unb.1)];
     let total: f64 = w.iter().sum();
+    let dof = [readings - crack_p, readings - mis.1, readings - unb.1];
     let (mis, unb) = (&mis.0, &unb.0);
     let own = |f: &Fit, h: usize| chans.iter().zip(&f.own).map(|(c, d)| format!("{} {}", c.channel, ratio(d[h], c.baseline[h]))).collect::<Vec<_>>().join(", ");
     let scale = |f: &Fit| {
         let (lo, hi) = f.s.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), x| (l.min(x[0]), h.max(x[0])));
         if k == 1 { format!("{:.2}", 1.0 + lo) } else { format!("{:.2} to {:.2}", 1.0 + lo, 1.0 + hi) }
     };
-    let crack_dof = readings - crack_p;
     let evidence = [
         format!(
-            "crack: an own 2X{}{} persisting over the last {} of {k} window(s): 2X {}, 3X {}, 1X {} of the baseline's, over the 2X scaled by {} (chi2 {:.1} for {crack_dof} degrees of freedom; a scaled misalignment alone misfits by {:.1}, an own 1X change by {:.1})",
-            if crack.own[0][2].norm() > 0.0 { " and 3X" } else { "" },
-            if crack.own[0][0].norm() > 0.0 { " and 1X" } else { "" },
+            "crack: an own 2X{}{} persisting over the last {} of {k} window(s): 2X {}, 3X {}, 1X {} of the baseline's, over the 2X scaled by {} (chi2 {:.1} for {} degrees of freedom; a scaled misalignment alone misfits by {:.1}, an own 1X change by {:.1})",
+            if crack_orders.contains(&2) { " and 3X" } else { "" },
+            if crack_orders.contains(&0) { " and 1X" } else { "" },
             k - crack.from,
             own(crack, 1),
             own(crack, 2),
             own(crack, 0),
             scale(crack),
             crack.chi2,
+            dof[0],
             mis.chi2,
             unb.chi2
         ),
-        format!("misalignment: the 2X of every channel scaled by {} with its phase kept, the 3X likewise by its own scale, the 1X unchanged: chi2 {:.1} for {} degrees of freedom", scale(mis), mis.chi2, readings - 2 * k),
-        format!("unbalance: an own 1X change ({}), the 2X and 3X unchanged but for their scaling (2X {}): chi2 {:.1} for {} degrees of freedom", own(unb, 0), scale(unb), unb.chi2, readings - (2 * k + 2 * n + step)),
+        format!("misalignment: the 2X of every channel scaled by {} with its phase kept, the 3X likewise by its own scale, the 1X unchanged: chi2 {:.1} for {} degrees of freedom", scale(mis), mis.chi2, dof[1]),
+        format!("unbalance: an own 1X change ({}), the 2X and 3X unchanged but for their scaling (2X {}): chi2 {:.1} for {} degrees of freedom", own(unb, 0), scale(unb), unb.chi2, dof[2]),
     ];
-    let fits = [(crack.chi2, crack_dof), (mis.chi2, readings - 2 * k), (unb.chi2, readings - (2 * k + 2 * n + step))];
+    let fits = [(crack.chi2, dof[0]), (mis.chi2, dof[1]), (unb.chi2, dof[2])];
     let mut out: Vec<RankedCause> = Cause::ALL
         .iter()
         .zip(fits)

@@ -10,7 +10,6 @@ use clap::Args;
 use rotorwatch::config::DaemonConfig;
 use rotorwatch::monitor::cause::Cause;
 use rotorwatch::pipeline::alert::AlertKind;
-use serde::{Deserialize, Serialize};
 
 use super::{judge_alerts, load_runs, parallel, plan, track, Common, RigArgs, RuleArg, RunRecord, SPEEDS};
 
@@ -56,29 +55,8 @@ pub struct CauseArgs {
     pub from_observations: Option<std::path::PathBuf>,
 }
 
-/// What changes in a cause run.
-#[derive(Serialize, Deserialize, Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
-#[serde(rename_all = "snake_case")]
-pub enum Change {
-    Crack,
-    Misalignment,
-    Unbalance,
-}
-
-impl Change {
-    pub const ALL: [Change; 3] = [Change::Crack, Change::Misalignment, Change::Unbalance];
-
-    fn cause(self) -> Cause {
-        match self {
-            Change::Crack => Cause::Crack,
-            Change::Misalignment => Cause::Misalignment,
-            Change::Unbalance => Cause::Unbalance,
-        }
-    }
-}
-
 /// One run's job: speed, change, seed, assembly.
-type Job = (f64, Change, u64, u64);
+type Job = (f64, Cause, u64, u64);
 
 fn run_suite(a: &CauseArgs, cfg: &DaemonConfig) -> Result<Vec<RunRecord>> {
     let plan = plan(&a.common)?;
@@ -91,7 +69,7 @@ fn run_suite(a: &CauseArgs, cfg: &DaemonConfig) -> Result<Vec<RunRecord>> {
     for s in 1..=a.common.seeds {
         let asm = a.assemblies[(s as usize - 1) % a.assemblies.len()];
         for &rpm in &SPEEDS {
-            for c in Change::ALL {
+            for c in Cause::ALL {
                 jobs.push((rpm, c, 2000 + s, asm));
             }
         }
@@ -101,16 +79,16 @@ fn run_suite(a: &CauseArgs, cfg: &DaemonConfig) -> Result<Vec<RunRecord>> {
     let runs = parallel(&jobs, &plan, cfg.analysis.ridge, a.common.decimate, |&(rpm, change, seed, asm), an| {
         let mut sc = a.rig.scenario_on(asm, rpm, 0.0, seed, windows as f64 * 4.0);
         match change {
-            Change::Crack => sc.crack.growth = vec![[t, 0.0], [t + a.ramp_s, a.crack_depth]],
-            Change::Misalignment => sc.interference.misalignment.growth = vec![[t, 1.0], [t + a.ramp_s, a.misalignment_factor]],
-            Change::Unbalance => {
+            Cause::Crack => sc.crack.growth = vec![[t, 0.0], [t + a.ramp_s, a.crack_depth]],
+            Cause::Misalignment => sc.interference.misalignment.growth = vec![[t, 1.0], [t + a.ramp_s, a.misalignment_factor]],
+            Cause::Unbalance => {
                 sc.unbalance_change.growth = vec![[t, 0.0], [t + 1.0, a.unbalance_share * sc.twin.unbalance.mass_kg]];
                 sc.unbalance_change.phase_deg = (36.0 + 72.0 * seed as f64) % 360.0;
             }
         }
         let records = track(&sc, an, windows)?;
         tracing::info!(rpm, ?change, seed, assembly = asm, "run done");
-        Ok(RunRecord { rpm, depth: if change == Change::Crack { a.crack_depth } else { 0.0 }, seed, assembly: asm, onset: Some(a.onset_window), change: Some(change), windows: records })
+        Ok(RunRecord { rpm, depth: if change == Cause::Crack { a.crack_depth } else { 0.0 }, seed, assembly: asm, onset: Some(a.onset_window), change: Some(change), windows: records })
     })?;
     if let (Some(w), Some(p)) = (saved.as_mut(), &a.observations) {
         use std::io::Write;
@@ -151,19 +129,19 @@ pub fn run(a: CauseArgs) -> Result<()> {
         let early = alerts.iter().any(|x| x.kind == AlertKind::Raised && x.window_seq < onset);
         let reported = first.and_then(|x| x.cause.first()).map(|c| c.cause);
         let col = reported.map_or(3, |c| Cause::ALL.iter().position(|&k| k == c).expect("a cause"));
-        confusion[Change::ALL.iter().position(|&c| c == change).expect("a change")][col] += 1;
+        confusion[Cause::ALL.iter().position(|&c| c == change).expect("a cause")][col] += 1;
         rows.push(serde_json::json!({
             "rpm": r.rpm, "change": change, "seed": r.seed, "assembly": r.assembly,
             "first_raised_window": first.map(|x| x.window_seq), "delay_windows": first.map(|x| x.window_seq as i64 - onset as i64 + 1),
             "alarm_before_onset": early, "channel": first.map(|x| x.channel.clone()),
             "cause": first.map(|x| x.cause.clone()), "evidence": first.map(|x| x.evidence.clone()),
-            "right": reported == Some(change.cause()),
+            "right": reported == Some(change),
         }));
     }
     let total: usize = runs.len();
     let right: usize = (0..3).map(|i| confusion[i][i]).sum();
     let mis_as_crack = confusion[1][0];
-    let table: Vec<serde_json::Value> = Change::ALL
+    let table: Vec<serde_json::Value> = Cause::ALL
         .iter()
         .enumerate()
         .map(|(i, c)| serde_json::json!({"truth": c, "crack": confusion[i][0], "misalignment": confusion[i][1], "unbalance": confusion[i][2], "no_alert": confusion[i][3]}))
@@ -180,8 +158,8 @@ pub fn run(a: CauseArgs) -> Result<()> {
     }
     println!("first-ranked cause of each run's first raised alert ({} runs; rows: the change, columns: the cause reported)", total);
     println!("{:>14} {:>7} {:>13} {:>10} {:>9}", "change", "crack", "misalignment", "unbalance", "no alert");
-    for (i, c) in Change::ALL.iter().enumerate() {
-        println!("{:>14} {:>7} {:>13} {:>10} {:>9}", format!("{c:?}").to_lowercase(), confusion[i][0], confusion[i][1], confusion[i][2], confusion[i][3]);
+    for (i, c) in Cause::ALL.iter().enumerate() {
+        println!("{:>14} {:>7} {:>13} {:>10} {:>9}", c.name(), confusion[i][0], confusion[i][1], confusion[i][2], confusion[i][3]);
     }
     println!("right: {right}/{total} ({:.1} %); misalignment reported as a crack first: {mis_as_crack}", 100.0 * right as f64 / total.max(1) as f64);
     println!("{:.0} s", t0.elapsed().as_secs_f64());
