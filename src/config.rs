@@ -30,6 +30,8 @@ pub struct DaemonConfig {
     pub plant: PlantSection,
     pub live: LiveSection,
     pub fleet: FleetSection,
+    /// Crack depth from the twin for raised crack alerts (see `pipeline::depth`).
+    pub depth: crate::pipeline::depth::DepthSection,
 }
 
 /// The address a listener key names: "PORT" is on loopback, "HOST:PORT" where it says.
@@ -327,7 +329,7 @@ pub struct WorkersSection {
 
 impl Default for DaemonConfig {
     fn default() -> Self {
-        Self { transient: Default::default(), display: DisplaySection::default(), plant: PlantSection::default(), live: LiveSection::default(), fleet: FleetSection::default(), daemon: DaemonSection::default(), source: SourceSection::default(), window: WindowSection::default(), analysis: AnalysisSection::default(), workers: WorkersSection::default(), recording: RecordingSection::default(), tracker: TrackerConfig::default(), bearing: crate::monitor::BearingRules::default() }
+        Self { transient: Default::default(), display: DisplaySection::default(), plant: PlantSection::default(), live: LiveSection::default(), fleet: FleetSection::default(), daemon: DaemonSection::default(), source: SourceSection::default(), window: WindowSection::default(), analysis: AnalysisSection::default(), workers: WorkersSection::default(), recording: RecordingSection::default(), tracker: TrackerConfig::default(), bearing: crate::monitor::BearingRules::default(), depth: Default::default() }
     }
 }
 
@@ -593,6 +595,12 @@ impl DaemonConfig {
         }
         if let Err((key, value, reason)) = self.bearing.validate() {
             return bad(&key, value, &reason);
+        }
+        if let Err((key, value, reason)) = self.depth.validate() {
+            return bad(&key, value, &reason);
+        }
+        if self.depth.enabled && self.depth.scenario.is_empty() && s.kind != SourceKind::Twin {
+            return bad("depth.scenario", "\"\"".into(), "depth.enabled needs the rig's twin scenario when the source is not the twin");
         }
         Ok(Settings { config: self.clone(), decomposition })
     }

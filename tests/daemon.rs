@@ -1879,23 +1879,112 @@ fn fleet_over_tls_delivers_to_a_rig_that_trusts_the_ca_only() {
         let cfg = light_config_as(&d, &format!("{name}.toml"), "", &format!("[fleet]\nzenoh = {{ connect = [\"tls/localhost:{port}\"], config = \"{}\" }}\n", client.display()));
         let out = d.join(format!("run_{name}"));
         let sc = short_scenario(&d, 40.0, 30.0);
-        ok(&bin().args(scenario_run(&cfg, &sc, name, &out, &d.join(format!("{name}.json")))).output().unwrap());
-        out
+        let log = ok(&bin().args(scenario_run(&cfg, &sc, name, &out, &d.join(format!("{name}.json")))).output().unwrap());
+        (out, log)
     };
     let (trusted, untrusted) = (rig("tlsok"), rig("tlsno"));
-    let out = run(&trusted, &d.join("ca.pem"));
-    wait_fleet(&lines, 10.0, "the trusted rig leaving", |l| l["event"] == "left" && l["rig"] == trusted.as_str());
+    let (out, log) = run(&trusted, &d.join("ca.pem"));
+    let want = alerts(&out);
+    assert!(!want.is_empty());
+    // The property first: every alert the rig recorded reaches the fleet. A loaded CI host may
+    // take seconds to drain it, so the bound is generous and the rig's log is shown if it fails.
+    let t0 = Instant::now();
+    while fleet_alerts(&fleet_lines(&lines), &trusted).len() < want.len() && t0.elapsed() < Duration::from_secs(30) {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert_eq!(fleet_alerts(&fleet_lines(&lines), &trusted), want, "over TLS, every alert; the rig's log:\n{log}");
+    // Then the rig leaves: at once when its close gets through, at the latest when the default
+    // 10 s lease runs out (the bound covers that, so the test states delivery, not timing; the
+    // timing is the plain-TCP fleet test's claim).
+    let (_, t_left) = wait_fleet(&lines, 25.0, "the trusted rig leaving", |l| l["event"] == "left" && l["rig"] == trusted.as_str());
+    eprintln!("the trusted rig left {:.3} s after its alerts were all in", (t_left - t0).as_secs_f64());
     run(&untrusted, &other.join("ca.pem"));
     std::thread::sleep(Duration::from_millis(500));
     assert!(Command::new("kill").args(["-TERM", &fleet.id().to_string()]).status().unwrap().success());
     assert!(fleet.wait().unwrap().success());
     let all = fleet_lines(&lines);
-    let want = alerts(&out);
-    assert!(!want.is_empty());
-    assert_eq!(fleet_alerts(&all, &trusted), want, "over TLS, every alert");
+    assert_eq!(fleet_alerts(&all, &trusted), want, "over TLS, every alert, once");
     assert!(all.iter().all(|l| l["rig"] != untrusted.as_str() && l["envelope"]["rig"] != untrusted.as_str()), "a rig that does not trust the fleet's certificate never joins");
     let _ = std::fs::remove_dir_all(&d);
     let _ = std::fs::remove_dir_all(&other);
+}
+
+/// Issue 22: with `[depth]` on, a raised crack alert carries the depth the twin's table gives
+/// its 2X change. The table is built once per band on its own thread and cached beside the
+/// baseline (0640); a restart reads it (no build), a changed twin model builds a new one, and a
+/// damaged cache file is named and rebuilt around, never overwritten.
+#[test]
+fn a_raised_crack_alert_carries_its_depth_from_a_cached_twin_table() {
+    use std::os::unix::fs::PermissionsExt;
+    let d = dir("depth");
+    let cfg = light_config(&d, "[depth]\nenabled = true\n");
+    let base = d.join("b.json");
+    let scenario = |name: &str, seed: u64, extra: &str| {
+        let p = d.join(name);
+        std::fs::write(&p, format!("name = \"{name}\"\nseed = {seed}\nduration_s = 72.0\n[speed]\nrpm = 2000.0\n[crack]\ngrowth = [[40.0, 0.0], [40.01, 0.2]]\n{extra}")).unwrap();
+        p
+    };
+    let r = rig("depth");
+    let run = |name: &str, sc: &Path| -> (Vec<serde_json::Value>, String) {
+        let out = d.join(name);
+        let log = ok(&bin().args(scenario_run(&cfg, sc, &r, &out, &base)).output().unwrap());
+        (alerts(&out).into_iter().filter(|a| a["kind"] == "raised").collect(), log)
+    };
+    let tables = || -> Vec<PathBuf> {
+        let mut v: Vec<PathBuf> = std::fs::read_dir(&d).unwrap().flatten().map(|e| e.path()).filter(|p| p.file_name().unwrap().to_string_lossy().starts_with(&format!("{r}.depth-"))).collect();
+        v.sort();
+        v
+    };
+    let check = |raised: &[serde_json::Value], what: &str| {
+        assert!(!raised.is_empty(), "{what}: the 20 % crack is raised");
+        for a in raised {
+            let e = &a["depth_estimate"];
+            let (depth, lo, hi) = (e["depth"].as_f64().unwrap_or(f64::NAN), e["lo"].as_f64().unwrap_or(f64::NAN), e["hi"].as_f64().unwrap_or(f64::NAN));
+            assert!((depth - 0.2).abs() <= 0.05 && lo <= 0.2 && 0.2 <= hi && e["beyond_table"] == false, "{what}: {} at window {}: {e}", a["channel"], a["window_seq"]);
+        }
+    };
+    let (raised, log) = run("first", &scenario("first.toml", 5, ""));
+    check(&raised, "first run");
+    assert!(log.contains("Depth table built from the twin"), "{log}");
+    let first = tables();
+    assert_eq!(first.len(), 1, "one table for the one band: {first:?}");
+    assert_eq!(std::fs::metadata(&first[0]).unwrap().permissions().mode() & 0o777, 0o640);
+    let cached = std::fs::read(&first[0]).unwrap();
+
+    // A restart on the learned baseline: the band's table is read back, not built.
+    let (raised, log) = run("again", &scenario("again.toml", 6, ""));
+    check(&raised, "restart");
+    assert!(!log.contains("Depth table built"), "the cached table is read: {log}");
+    assert_eq!(tables(), first);
+
+    // The twin model changes (the crack's place on its element): a new table.
+    let (raised, log) = run("moved", &scenario("moved.toml", 7, "position_ratio = 0.3\n"));
+    assert!(log.contains("Depth table built"), "{log}");
+    assert_eq!(tables().len(), 2);
+    assert!(raised.iter().all(|a| a["depth_estimate"].is_object()), "{raised:?}");
+
+    // A damaged cache file: named in the log, the table built in memory, the file left as it is.
+    std::fs::write(&first[0], b"{ not a table").unwrap();
+    let (raised, log) = run("damaged", &scenario("damaged.toml", 8, ""));
+    check(&raised, "damaged cache");
+    assert!(log.contains(first[0].file_name().unwrap().to_str().unwrap()) && log.contains("not a depth table"), "{log}");
+    assert_eq!(std::fs::read(&first[0]).unwrap(), b"{ not a table", "a file that is not ours to replace stays");
+    assert_ne!(cached, b"{ not a table");
+
+    // Without [depth] the field is there and null; bad depth keys are named.
+    let plain = light_config_as(&d, "plain.toml", "", "");
+    let out = d.join("plain");
+    ok(&bin().args(scenario_run(&plain, &scenario("plain.toml_sc", 9, ""), &r, &out, &base)).output().unwrap());
+    let raised: Vec<_> = alerts(&out).into_iter().filter(|a| a["kind"] == "raised").collect();
+    assert!(!raised.is_empty() && raised.iter().all(|a| a.get("depth_estimate") == Some(&serde_json::Value::Null)), "{raised:?}");
+    for (text, key) in [("[depth]\ndepths = [0.3, 0.1]\n", "depth.depths"), ("[source]\nkind = \"live\"\n[depth]\nenabled = true\n", "depth.scenario")] {
+        let bad = d.join("bad_depth.toml");
+        std::fs::write(&bad, text).unwrap();
+        let o = bin().args(["check-config", bad.to_str().unwrap()]).output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && err.contains(key) && err.contains("bad_depth.toml"), "{text}: {err}");
+    }
+    let _ = std::fs::remove_dir_all(&d);
 }
 
 #[test]

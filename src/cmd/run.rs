@@ -130,7 +130,13 @@ pub fn run(a: RunArgs) -> Result<()> {
     let pace = if cfg.source.pace == Pace::Realtime { "realtime" } else { "max" };
     tracing::info!(rig = %cfg.daemon.rig, pace, run_dir = %run_dir.first().display(), baseline = %baseline_path.display(), "Starting: {what}.");
     let first = run_dir.first();
-    let s = pipeline::run(RunSpec { settings, source, run_dir, baseline_path: baseline_path.clone() }).with_context(|| format!("run {}", first.display()))?;
+    // The rig's twin for crack depth: depth.scenario, else the source's own (validated).
+    let depth_scenario = match (&cfg.depth, &source) {
+        (d, _) if !d.enabled => None,
+        (d, SourceSpec::Twin(sc)) if d.scenario.is_empty() => Some((**sc).clone()),
+        (d, _) => Some(resolve_scenario(&d.scenario).context("depth.scenario")?),
+    };
+    let s = pipeline::run(RunSpec { settings, source, run_dir, baseline_path: baseline_path.clone(), depth_scenario }).with_context(|| format!("run {}", first.display()))?;
     let run_dir = s.run_dir.clone();
     println!(
         "rotorwatch: {} windows ({} analysed, {} failed, {} dropped), {} alerts ({} raised), {} learned speed band(s){}",

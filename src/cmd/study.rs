@@ -16,11 +16,12 @@ use rotorwatch::dsp::ceemdan::CeemdanPlan;
 use rotorwatch::dsp::cwt::Morlet;
 use rotorwatch::dsp::orders::{cwt_orders, Ridge, SpeedSource};
 use rotorwatch::dsp::select::SelectConfig;
-use rotorwatch::monitor::depth::SensitivityTable;
-use rotorwatch::monitor::{referenced, referenced_orders, Baseline, Observation, Rule, Tracker, TrackerConfig, Vector};
+use rotorwatch::monitor::depth::{DepthEstimate, SensitivityTable};
+use rotorwatch::monitor::{referenced, Baseline, Observation, Rule, Tracker, TrackerConfig, Vector};
 use rotorwatch::pipeline::alert::AlertKind;
-use rotorwatch::pipeline::analyzer::{ChannelResult, WindowPlace};
-use rotorwatch::pipeline::track::{judge_sequence, WindowInfo};
+use rotorwatch::pipeline::analyzer::ChannelResult;
+use rotorwatch::pipeline::depth::DepthTables;
+use rotorwatch::pipeline::track::{judge_track, Track, WindowInfo};
 use rotorwatch::twin::scenario::{Impacts, Scenario};
 use rotorwatch::twin::sim::Simulator;
 use serde::{Deserialize, Serialize};
@@ -498,43 +499,26 @@ fn track(sc: &Scenario, an: &mut WindowAnalyzer, windows: usize) -> Result<Vec<W
 
 /// [`track`] of the simulator's channels `chans` (indices into its outputs).
 fn track_channels(sc: &Scenario, an: &mut WindowAnalyzer, windows: usize, chans: &[usize]) -> Result<Vec<WindowRecord>> {
-    let mut sim = Simulator::new(sc)?;
-    let mut prev: Vec<Option<Vec<usize>>> = vec![None; chans.len()];
     let mut records = Vec::with_capacity(windows);
-    for k in 0..windows {
-        let mut xy: Vec<Vec<f64>> = chans.iter().map(|_| Vec::with_capacity(WINDOW)).collect();
-        let mut marks = Vec::new();
-        for _ in 0..WINDOW {
-            let (v, mark) = sim.next_sample();
-            for (x, &c) in xy.iter_mut().zip(chans) {
-                x.push(v[c]);
-            }
-            marks.extend(mark.map(|t| (t * 1e9).round() as u64));
-        }
-        let rpm = sc.rpm_at(k as f64 * 4.0);
-        let mut record = WindowRecord { rpm, ch: Vec::with_capacity(chans.len()) };
-        let info = record.info(k);
-        // Phases against the twin's keyphasor at the window centre, as the daemon's workers do.
-        let at = WindowPlace { seq: k as u64, start_s: info.start_s, end_s: info.end_s, centre_ns: ((4.0 * k as f64 + 2.0) * 1e9).round() as u64, marks: &marks, marks_from_speed: false };
-        for (c, x) in xy.iter().enumerate() {
-            let w = an.analyze(x, Speed::Known { hz: rpm / 60.0, source: SpeedSource::Channel }, prev[c].as_deref())?;
-            prev[c] = Some(w.selection.chosen.clone());
-            let ch = ChannelRecord {
-                v: referenced_orders(&w.cwt, &marks, at.centre_ns, w.speed_hz).iter().map(|v| [v.re, v.im]).collect(),
-                fft: w.fft.iter().map(|o| o.amplitude).collect(),
-                coherence: w.cwt.iter().map(|o| o.coherence).collect(),
-                line_db_2x: w.line_db_2x,
-                imfs: w.selection.chosen.clone(),
-            };
-            record.ch.push(ch);
-        }
-        records.push(record);
-    }
+    rotorwatch::pipeline::depth::twin_windows(sc, an, WINDOW, windows, chans, |_, w| {
+        let ch = w
+            .channels
+            .iter()
+            .map(|(w, v)| ChannelRecord { v: v.iter().map(|v| [v.re, v.im]).collect(), fft: w.fft.iter().map(|o| o.amplitude).collect(), coherence: w.cwt.iter().map(|o| o.coherence).collect(), line_db_2x: w.line_db_2x, imfs: w.selection.chosen.clone() })
+            .collect();
+        records.push(WindowRecord { rpm: w.rpm, ch });
+        Ok(())
+    })?;
     Ok(records)
 }
 
 /// A run's alerts through the daemon's tracking stage with `tracker`.
 fn judge_alerts(run: &RunRecord, tracker: &TrackerConfig) -> Vec<rotorwatch::pipeline::alert::Alert> {
+    judge_alerts_with(run, tracker, None)
+}
+
+/// [`judge_alerts`], raised crack alerts carrying depths from `tables` when given.
+fn judge_alerts_with(run: &RunRecord, tracker: &TrackerConfig, tables: Option<Vec<SensitivityTable>>) -> Vec<rotorwatch::pipeline::alert::Alert> {
     let names: Vec<String> = CHANNELS.iter().map(|s| s.to_string()).collect();
     let judged = run
         .windows
@@ -546,7 +530,11 @@ fn judge_alerts(run: &RunRecord, tracker: &TrackerConfig) -> Vec<rotorwatch::pip
             (info, results)
         })
         .collect();
-    judge_sequence(Tracker::new(tracker.clone(), Baseline::new(tracker.band_rpm)), "study", names, judged)
+    let mut track = Track::new(Tracker::new(tracker.clone(), Baseline::new(tracker.band_rpm)), "study", names);
+    if let Some(t) = tables {
+        track = track.with_depth(DepthTables::ready(t));
+    }
+    judge_track(track, judged)
 }
 
 /// A run judged through the daemon's tracking stage with `tracker`: its raises.
@@ -895,33 +883,12 @@ fn pod_figure(path: &std::path::Path, pooled: &serde_json::Value, per_assembly: 
 /// The sensitivity table at `rpm` from twin runs without interference (the crack's own 2X
 /// response): per channel, the second window's 2X at each depth less the one at depth 0.
 fn sensitivity_tables(base: &Scenario, chans: &[usize], speeds: &[f64], depths: &[f64], seed: u64, plan: &Arc<CeemdanPlan>, ridge: Ridge, decimate: usize) -> Result<Vec<SensitivityTable>> {
-    let mut ds = vec![0.0];
-    ds.extend(depths.iter().copied().filter(|&d| d > 0.0));
+    use rotorwatch::pipeline::depth::{crack_2x, table_depths, table_of};
+    let ds = table_depths(depths);
     anyhow::ensure!(ds.windows(2).all(|w| w[0] < w[1]), "--table-depths must ascend");
     let jobs: Vec<(f64, f64)> = speeds.iter().flat_map(|&rpm| ds.iter().map(move |&d| (rpm, d))).collect();
-    let v2 = parallel(&jobs, plan, ridge, decimate, |&(rpm, d), an| {
-        // The rig's model at one steady speed with a crack of depth d throughout.
-        let mut sc = base.clone();
-        sc.interference.enabled = false;
-        sc.speed = Default::default();
-        sc.speed.rpm = rpm;
-        sc.crack.depth_ratio = d;
-        sc.crack.growth.clear();
-        sc.unbalance_change = Default::default();
-        sc.seed = seed;
-        sc.duration_s = 8.0;
-        let rec = track_channels(&sc, an, 2, chans)?;
-        Ok(rec[1].ch.iter().map(|c| c.v[1]).collect::<Vec<[f64; 2]>>())
-    })?;
-    Ok(speeds
-        .iter()
-        .enumerate()
-        .map(|(i, &rpm)| {
-            let rows = &v2[i * ds.len()..(i + 1) * ds.len()];
-            let changes = (0..chans.len()).map(|c| rows.iter().map(|r| [r[c][0] - rows[0][c][0], r[c][1] - rows[0][c][1]]).collect()).collect();
-            SensitivityTable { rpm, depths: ds.clone(), changes }
-        })
-        .collect())
+    let v2 = parallel(&jobs, plan, ridge, decimate, |&(rpm, d), an| crack_2x(base, chans, rpm, d, seed, WINDOW, an))?;
+    Ok(speeds.iter().enumerate().map(|(i, &rpm)| table_of(rpm, ds.clone(), &v2[i * ds.len()..(i + 1) * ds.len()])).collect())
 }
 
 /// The mean of a channel's per-window 2X changes and its SD of the mean, at least 2 % of the
@@ -976,14 +943,21 @@ fn depth(a: DepthArgs) -> Result<()> {
     let mut rows = Vec::new();
     for r in &runs {
         let table = tables.iter().find(|t| t.rpm == r.rpm).expect("a table per speed");
-        let row = match observed_change(r, &tracker) {
+        let within = |e: &DepthEstimate| (e.depth - r.depth).abs() <= 0.05 + 1e-9;
+        let mut row = match observed_change(r, &tracker) {
             Some((first, obs, sd)) => {
                 let e = table.estimate(&obs, &sd, a.model_rel);
                 serde_json::json!({"rpm": r.rpm, "assembly": r.assembly, "seed": r.seed, "depth": r.depth, "raised_window": first, "estimate": e,
-                    "within_5pp": e.map(|e| (e.depth - r.depth).abs() <= 0.05 + 1e-9), "interval_holds": e.map(|e| e.lo <= r.depth && r.depth <= e.hi)})
+                    "within_5pp": e.as_ref().map(within), "interval_holds": e.map(|e| e.lo <= r.depth && r.depth <= e.hi)})
             }
             None => serde_json::json!({"rpm": r.rpm, "assembly": r.assembly, "seed": r.seed, "depth": r.depth, "raised_window": null, "estimate": null}),
         };
+        // What the daemon's first raised crack alert carries: the raised window alone.
+        let alert = judge_alerts_with(r, &tracker, Some(tables.clone())).into_iter().find(|x| x.kind == AlertKind::Raised && x.depth_estimate.is_some());
+        let e = alert.as_ref().and_then(|x| x.depth_estimate);
+        row["alert_window"] = serde_json::json!(alert.map(|x| x.window_seq));
+        row["alert_estimate"] = serde_json::json!(e);
+        row["alert_within_5pp"] = serde_json::json!(e.as_ref().map(within));
         rows.push(row);
     }
     let mut depths: Vec<f64> = runs.iter().map(|r| r.depth).collect();
@@ -998,12 +972,18 @@ fn depth(a: DepthArgs) -> Result<()> {
             let holds = judged.iter().filter(|r| r["interval_holds"] == true).count();
             let est: Vec<f64> = judged.iter().filter_map(|r| r["estimate"]["depth"].as_f64()).collect();
             let (lo, hi) = est.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &e| (l.min(e), h.max(e)));
-            serde_json::json!({"depth": d, "runs": of.len(), "judged": judged.len(), "within_5pp": within, "interval_holds": holds, "estimates_min": lo, "estimates_max": hi})
+            let alerts: Vec<f64> = of.iter().filter_map(|r| r["alert_estimate"]["depth"].as_f64()).collect();
+            let alert_within = of.iter().filter(|r| r["alert_within_5pp"] == true).count();
+            let (alo, ahi) = alerts.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &e| (l.min(e), h.max(e)));
+            serde_json::json!({"depth": d, "runs": of.len(), "judged": judged.len(), "within_5pp": within, "interval_holds": holds, "estimates_min": lo, "estimates_max": hi,
+                "alerts": alerts.len(), "alert_within_5pp": alert_within, "alert_estimates_min": alo, "alert_estimates_max": ahi})
         })
         .collect();
     let judged: usize = summary.iter().map(|s| s["judged"].as_u64().unwrap_or(0) as usize).sum();
     let within: usize = summary.iter().map(|s| s["within_5pp"].as_u64().unwrap_or(0) as usize).sum();
-    let v = serde_json::json!({"tables": tables, "runs": rows, "summary": summary, "judged": judged, "within_5pp": within, "rule": tracker.rule, "model_rel": a.model_rel, "ensemble": a.common.ensemble, "table_seed": a.table_seed, "from_observations": a.from_observations, "wall_s": t0.elapsed().as_secs_f64()});
+    let alerts: usize = summary.iter().map(|s| s["alerts"].as_u64().unwrap_or(0) as usize).sum();
+    let alert_within: usize = summary.iter().map(|s| s["alert_within_5pp"].as_u64().unwrap_or(0) as usize).sum();
+    let v = serde_json::json!({"tables": tables, "runs": rows, "summary": summary, "judged": judged, "within_5pp": within, "alerts": alerts, "alert_within_5pp": alert_within, "rule": tracker.rule, "model_rel": a.model_rel, "ensemble": a.common.ensemble, "table_seed": a.table_seed, "from_observations": a.from_observations, "wall_s": t0.elapsed().as_secs_f64()});
     if a.common.json {
         println!("{}", serde_json::to_string_pretty(&v)?);
         return Ok(());
@@ -1013,11 +993,12 @@ fn depth(a: DepthArgs) -> Result<()> {
         let line = t.depths.iter().enumerate().skip(1).map(|(i, d)| format!("{:.1} %: {:.1}/{:.1} nm", 100.0 * d, 1e9 * amp(0, i), 1e9 * amp(1, i))).collect::<Vec<_>>().join(", ");
         println!("table at {:.0} rpm (2X change x/y): {line}", t.rpm);
     }
-    println!("depth | runs | judged | estimate within +-5 pp | interval holds | estimates");
+    println!("depth | runs | judged | estimate within +-5 pp | interval holds | estimates | alerts' estimate within +-5 pp | alerts' estimates");
+    let pct = |s: &serde_json::Value, k: &str| 100.0 * s[k].as_f64().unwrap_or(f64::NAN);
     for s in &summary {
-        println!("{:.1} % | {} | {} | {} | {} | {:.1}-{:.1} %", 100.0 * s["depth"].as_f64().unwrap_or(0.0), s["runs"], s["judged"], s["within_5pp"], s["interval_holds"], 100.0 * s["estimates_min"].as_f64().unwrap_or(f64::NAN), 100.0 * s["estimates_max"].as_f64().unwrap_or(f64::NAN));
+        println!("{:.1} % | {} | {} | {} | {} | {:.1}-{:.1} % | {} of {} | {:.1}-{:.1} %", pct(s, "depth"), s["runs"], s["judged"], s["within_5pp"], s["interval_holds"], pct(s, "estimates_min"), pct(s, "estimates_max"), s["alert_within_5pp"], s["alerts"], pct(s, "alert_estimates_min"), pct(s, "alert_estimates_max"));
     }
-    println!("{within} of {judged} judged runs within +-5 pp; {:.0} s", t0.elapsed().as_secs_f64());
+    println!("{within} of {judged} judged runs within +-5 pp (mean change from the raise to the run's end); the alerts' own estimate (the raised window alone): {alert_within} of {alerts}; {:.0} s", t0.elapsed().as_secs_f64());
     Ok(())
 }
 

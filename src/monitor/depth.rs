@@ -25,7 +25,8 @@ pub struct SensitivityTable {
 }
 
 /// A depth estimate with its interval.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct DepthEstimate {
     /// Ratio of the shaft diameter.
     pub depth: f64,

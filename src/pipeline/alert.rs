@@ -169,6 +169,11 @@ pub struct Alert {
     /// first cause's code only.
     #[serde(default)]
     pub cause: Vec<crate::monitor::cause::RankedCause>,
+    /// A raised crack alert's depth from the twin's sensitivity table (`[depth]`), ratio of the
+    /// shaft diameter with its 95 % interval; null when not estimated. Not carried by the
+    /// iceoryx2 payload.
+    #[serde(default)]
+    pub depth_estimate: Option<crate::monitor::depth::DepthEstimate>,
     /// Human-readable; not carried by the iceoryx2 payload (empty when read from it).
     pub message: String,
     /// What the numbers mean ([`ALERT_CONVENTION`]), so a consumer of the JSON need not guess.
@@ -235,6 +240,7 @@ impl Alert {
             defect: e.defect,
             evidence: e.evidence.clone(),
             cause: e.cause.clone(),
+            depth_estimate: None,
             message: e.message.clone(),
             convention: convention(),
         }
@@ -269,6 +275,7 @@ impl Alert {
             defect: None,
             evidence: vec![],
             cause: vec![],
+            depth_estimate: None,
             message,
             convention: convention(),
         }
@@ -360,6 +367,7 @@ impl Alert {
                 .map(|cause| RankedCause { cause, share: f64::NAN, chi2: f64::NAN, dof: 0, evidence: String::new() })
                 .into_iter()
                 .collect(),
+            depth_estimate: None,
             message: String::new(),
             convention: convention(),
         })
@@ -403,6 +411,10 @@ impl Alert {
             "share": {"type": ["number", "null"]}, "chi2": {"type": ["number", "null"]}, "dof": {"type": "integer", "minimum": 0}, "evidence": {"type": "string"}},
             "required": ["cause", "share", "chi2", "dof", "evidence"], "additionalProperties": false});
         props.insert("cause".into(), serde_json::json!({"type": "array", "items": cause}));
+        let bound = serde_json::json!({"type": "number", "minimum": 0});
+        props.insert("depth_estimate".into(), serde_json::json!({"type": ["object", "null"], "properties": {
+            "depth": bound, "lo": bound, "hi": bound, "misfit": bound, "beyond_table": {"type": "boolean"}},
+            "required": ["depth", "lo", "hi", "misfit", "beyond_table"], "additionalProperties": false}));
         props.insert("convention".into(), serde_json::json!({"type": "string"}));
         let required: Vec<String> = props.keys().cloned().collect();
         serde_json::json!({"$schema": "https://json-schema.org/draft/2020-12/schema", "title": "rotorwatch.Alert", "type": "object", "properties": props, "required": required, "additionalProperties": false})

@@ -37,6 +37,8 @@ pub struct RunSpec {
     /// Claimed (created exclusively) only once every start-up check has passed.
     pub run_dir: RunDir,
     pub baseline_path: PathBuf,
+    /// The rig's twin model for crack depth (`[depth]` enabled), else None.
+    pub depth_scenario: Option<crate::twin::scenario::Scenario>,
 }
 
 #[derive(Debug, Clone, Default, serde::Serialize)]
@@ -125,6 +127,11 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
     // Channels integrated before the analysis (analysis.integrate) are judged, recorded and
     // printed in the integral's units.
     let integrate: Vec<Option<(f64, u32)>> = source_units.iter().map(|(_, u)| u.integrated(cfg.analysis.integrate).map(|(_, order)| (u.si, order))).collect();
+    // Crack depth (opt-in): the analysed channels as the twin's outputs, checked before any file.
+    let depth_outputs = match &spec.depth_scenario {
+        Some(sc) => Some(super::depth::twin_outputs(sc, &analysed, &integrate, rate)?),
+        None => None,
+    };
     let units: Vec<(String, crate::units::Unit)> = source_units.iter().map(|(n, u)| (n.clone(), u.integrated(cfg.analysis.integrate).map_or_else(|| u.clone(), |(to, _)| to).with_amplitude(cfg.display.amplitude))).collect();
     for (((n, from), (_, to)), _) in source_units.iter().zip(&units).zip(&integrate).filter(|(_, i)| i.is_some()) {
         tracing::info!(channel = %n, "Integrating {} to {} (high-pass {} Hz) before the analysis.", from.name, to.name, cfg.analysis.integrate_highpass_hz);
@@ -198,6 +205,7 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
     let table = WorkerTable::new(Supervisor::new(n_workers, Duration::from_secs_f64(cfg.workers.stall_timeout_s)));
     let (out_tx, mut out_rx) = mpsc::unbounded_channel::<Outcome>();
     let plan = Arc::new(CeemdanPlan::new(n, settings.ceemdan(threads))?);
+    let depth_spec = spec.depth_scenario.zip(depth_outputs).map(|(scenario, outputs)| super::depth::TableSpec { scenario, outputs, depths: cfg.depth.depths.clone(), plan: plan.clone(), ridge: cfg.analysis.ridge, n, analysis_key: format!("{:?}", settings.ceemdan(1)) });
     let pool_spec = PoolSpec { rig: rig.clone(), workers: n_workers, plan, rate_hz: rate, ridge: cfg.analysis.ridge, channels: analysed.clone(), scalograms: cfg.analysis.scalograms, silent_rms: units.iter().map(|(_, u)| cfg.tracker.floors(u).1).collect(), integrate: integrate.clone(), integrate_highpass_hz: cfg.analysis.integrate_highpass_hz, bearing: cfg.bearing.clone(), table: table.clone(), shutdown: shutdown.clone(), tx: out_tx };
     let mut pool = Pool::start(pool_spec)?;
     tracing::info!(workers = n_workers, threads, channels = ?analysed, samples = n, hop, "Pipeline ready.");
@@ -216,6 +224,10 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
         (Some(table), Some(task))
     };
     let mut track = Track::new(tracker, &rig, analysed).with_transients(cfg.transient.clone());
+    if let Some(d) = depth_spec {
+        let dir = spec.baseline_path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new(".")).to_path_buf();
+        track = track.with_depth(super::depth::DepthTables::start(d, dir, &rig)?);
+    }
     let (mut held, mut windows, mut out) = (VecDeque::<Window>::new(), Vec::new(), Vec::new());
     let (mut source_open, mut drain_until) = (true, None::<Instant>);
     let (mut last_counters, mut last_save, mut last_budget) = (Instant::now(), Instant::now(), Instant::now());

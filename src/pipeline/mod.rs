@@ -28,6 +28,7 @@ pub mod analyzer;
 pub mod app;
 pub mod dispatcher;
 pub mod files;
+pub mod depth;
 pub mod fleet;
 pub mod ingest;
 pub mod live;

@@ -25,8 +25,12 @@ use std::collections::BTreeMap;
 use crate::monitor::transient::{self, Direction, MachineState, OpenTransient, SlowRoll, StateMachine, TransientConfig, TransientRecord, TransientVerdict};
 use crate::monitor::{Assessment, EventKind, Level, Observation, Tracker, Vector};
 
+use crate::monitor::cause::Cause;
+use crate::monitor::depth::DepthEstimate;
+
 use super::alert::Alert;
 use super::analyzer::{ChannelResult, Outcome};
+use super::depth::DepthTables;
 
 /// A window the dispatcher published.
 #[derive(Debug, Clone, PartialEq)]
@@ -100,6 +104,8 @@ pub struct Track {
     /// Per channel (in `channels` order): the transient being recorded, the slow-roll vectors.
     open: Vec<Option<OpenTransient>>,
     slow_roll: Vec<SlowRoll>,
+    /// The twin's depth tables (`[depth]`), when enabled.
+    depth: Option<DepthTables>,
 }
 
 impl Track {
@@ -107,7 +113,7 @@ impl Track {
         let xy_vote = tracker.config().xy_vote;
         let n = channels.len();
         let tc = TransientConfig::default();
-        Self { tracker, rig: rig.into(), channels, xy_vote, infos: BTreeMap::new(), partial: BTreeMap::new(), finished: BTreeMap::new(), notices: BTreeMap::new(), next_seq: 0, alert_seq: 0, last_end_s: 0.0, machine: StateMachine::new(tc.clone()), transient_cfg: tc, open: vec![None; n], slow_roll: vec![SlowRoll::default(); n] }
+        Self { tracker, rig: rig.into(), channels, xy_vote, infos: BTreeMap::new(), partial: BTreeMap::new(), finished: BTreeMap::new(), notices: BTreeMap::new(), next_seq: 0, alert_seq: 0, last_end_s: 0.0, machine: StateMachine::new(tc.clone()), transient_cfg: tc, open: vec![None; n], slow_roll: vec![SlowRoll::default(); n], depth: None }
     }
 
     /// The stage with these transient settings.
@@ -115,6 +121,50 @@ impl Track {
         self.machine = StateMachine::new(cfg.clone());
         self.transient_cfg = cfg;
         self
+    }
+
+    /// Raised crack alerts carry a depth from `tables`; the tables of the bands already learned
+    /// are asked for now, so they are built while the run starts.
+    pub fn with_depth(mut self, mut tables: DepthTables) -> Self {
+        for ch in &self.channels {
+            for band in self.tracker.baseline.learned_centres(ch) {
+                tables.want(band);
+            }
+        }
+        self.depth = Some(tables);
+        self
+    }
+
+    /// The depth of a raised crack event from the window's judged channels: the 2X change each
+    /// shows (the sequential rule's implied change, else the 2X less its baseline) against the
+    /// band's table, each change's SD the band's healthy 2X scatter per component (at least 2 %
+    /// of the change). None when depth is off, the event is not a crack's, or no table fits.
+    fn depth_of(&mut self, e: &crate::monitor::Event, judged: &[(ChannelResult, Assessment)]) -> Option<DepthEstimate> {
+        let tables = self.depth.as_mut()?;
+        if e.kind != EventKind::Raised || e.defect.is_some() || e.cause.first().is_some_and(|c| c.cause != Cause::Crack) {
+            return None;
+        }
+        let which: Vec<usize> = if e.voted { vec![0, 1] } else { judged.iter().position(|(c, _)| c.name == e.channel).into_iter().collect() };
+        let (mut chans, mut observed, mut sd) = (Vec::new(), Vec::new(), Vec::new());
+        let mut band = None;
+        for k in which {
+            let (c, a) = judged.get(k)?;
+            let change = a.seq_change.or_else(|| a.baseline_2x.map(|b| c.obs.v2 - b))?;
+            let b = &self.tracker.baseline;
+            let centre = b.band_of(&c.name, c.obs.rpm);
+            let scatter = b.channels.get(&c.name).and_then(|m| m.get(&centre)).map_or(0.0, |s| s.scatter2() / std::f64::consts::SQRT_2);
+            band.get_or_insert(centre);
+            chans.push(self.channels.iter().position(|n| *n == c.name)?);
+            observed.push(change);
+            sd.push(scatter.max(0.02 * change.norm()));
+        }
+        match tables.estimate(band?, &chans, &observed, &sd) {
+            Ok(d) => Some(d),
+            Err(err) => {
+                tracing::warn!(channel = %e.channel, band_rpm = band, error = %err, "Depth: no estimate for the alert.");
+                None
+            }
+        }
     }
 
     /// The end of the run: every transient still open is finished (recorded, learned or
@@ -209,6 +259,11 @@ impl Track {
                 s.learned_unix_ns = Some(now_ns);
             }
         }
+        if e.kind == EventKind::Learned && e.defect.is_none() && !e.voted {
+            if let Some(t) = self.depth.as_mut() {
+                t.want(self.tracker.baseline.band_of(&e.channel, e.rpm));
+            }
+        }
         self.alert_seq += 1;
         Alert::from_event(self.alert_seq, &self.rig, e, now_ns)
     }
@@ -274,14 +329,16 @@ impl Track {
             }
         }
         self.tracker.attribute(&mut events);
+        let depths: Vec<Option<DepthEstimate>> = events.iter().map(|e| if self.xy_vote && !e.voted { None } else { self.depth_of(e, &judged) }).collect();
         out.push(Tracked::Window(Box::new(TrackedWindow { info, state, channels: judged, processing_s, workers })));
         out.append(&mut closed);
-        for e in &events {
+        for (e, depth) in events.iter().zip(depths) {
             // With voting, the channels' own raises are evidence; the voted event alerts.
             if self.xy_vote && e.kind == EventKind::Raised && !e.voted {
                 continue;
             }
-            let a = self.alert(e, now_ns);
+            let mut a = self.alert(e, now_ns);
+            a.depth_estimate = depth;
             out.push(Tracked::Alert(a));
         }
     }
@@ -303,7 +360,11 @@ impl Track {
 /// Judges a whole sequence of windows' per-channel results as the daemon does and returns the
 /// alerts (stamped 0). `study detection` and the daemon-equivalence test run this.
 pub fn judge_sequence(tracker: Tracker, rig: &str, channels: Vec<String>, windows: Vec<(WindowInfo, Vec<ChannelResult>)>) -> Vec<Alert> {
-    let mut t = Track::new(tracker, rig, channels);
+    judge_track(Track::new(tracker, rig, channels), windows)
+}
+
+/// [`judge_sequence`] through a stage already built (with depth tables, say).
+pub fn judge_track(mut t: Track, windows: Vec<(WindowInfo, Vec<ChannelResult>)>) -> Vec<Alert> {
     let mut out = Vec::new();
     for (info, results) in windows {
         let seq = info.seq;
