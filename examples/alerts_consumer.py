@@ -17,7 +17,7 @@ import iceoryx2 as iox2
 
 NAME_LEN = 32
 ALERT_HISTORY = 256
-KINDS = {1: "raised", 2: "cleared", 3: "not_ok", 4: "ok", 5: "learned", 6: "failed_window", 7: "bearing", 8: "learning", 9: "transient"}
+KINDS = {1: "raised", 2: "cleared", 3: "not_ok", 4: "ok", 5: "learned", 6: "failed_window", 7: "bearing", 8: "learning", 9: "transient", 10: "depth"}
 DEFECTS = {0: None, 1: "outer_race", 2: "inner_race", 3: "rolling_element", 4: "cage"}
 CAUSES = {0: None, 1: "crack", 2: "misalignment", 3: "unbalance"}
 LEVELS = {0: "learning", 1: "normal", 2: "alert", 3: "danger"}

@@ -1909,12 +1909,13 @@ fn fleet_over_tls_delivers_to_a_rig_that_trusts_the_ca_only() {
     let _ = std::fs::remove_dir_all(&other);
 }
 
-/// Issue 22: with `[depth]` on, a raised crack alert carries the depth the twin's table gives
-/// its 2X change. The table is built once per band on its own thread and cached beside the
-/// baseline (0640); a restart reads it (no build), a changed twin model builds a new one, and a
-/// damaged cache file is named and rebuilt around, never overwritten.
+/// Issue 22: with `[depth]` on, every raised crack alert is followed, five windows on, by a
+/// `depth` alert with the depth the twin's table gives its 2X change. The table is built once per
+/// band on its own thread and cached beside the baseline (0640); a restart reads it (no build), a
+/// changed twin model builds a new one, and a damaged cache file is named and built around,
+/// never overwritten.
 #[test]
-fn a_raised_crack_alert_carries_its_depth_from_a_cached_twin_table() {
+fn a_raised_crack_alert_is_followed_by_its_depth_from_a_cached_twin_table() {
     use std::os::unix::fs::PermissionsExt;
     let d = dir("depth");
     let cfg = light_config(&d, "[depth]\nenabled = true\n");
@@ -1928,23 +1929,32 @@ fn a_raised_crack_alert_carries_its_depth_from_a_cached_twin_table() {
     let run = |name: &str, sc: &Path| -> (Vec<serde_json::Value>, String) {
         let out = d.join(name);
         let log = ok(&bin().args(scenario_run(&cfg, sc, &r, &out, &base)).output().unwrap());
-        (alerts(&out).into_iter().filter(|a| a["kind"] == "raised").collect(), log)
+        let all = alerts(&out);
+        let raised: Vec<&serde_json::Value> = all.iter().filter(|a| a["kind"] == "raised").collect();
+        let depth: Vec<serde_json::Value> = all.iter().filter(|a| a["kind"] == "depth").cloned().collect();
+        assert!(all.iter().filter(|a| a["kind"] != "depth").all(|a| a["depth_estimate"].is_null()), "only depth alerts carry a depth");
+        assert_eq!(depth.iter().map(|a| &a["channel"]).collect::<Vec<_>>(), raised.iter().map(|a| &a["channel"]).collect::<Vec<_>>(), "one depth alert per raised crack alert");
+        for (dp, ra) in depth.iter().zip(&raised) {
+            assert_eq!(dp["window_seq"].as_u64().unwrap(), ra["window_seq"].as_u64().unwrap() + 4, "the raised window and four more: {dp}");
+        }
+        (depth, log)
     };
     let tables = || -> Vec<PathBuf> {
         let mut v: Vec<PathBuf> = std::fs::read_dir(&d).unwrap().flatten().map(|e| e.path()).filter(|p| p.file_name().unwrap().to_string_lossy().starts_with(&format!("{r}.depth-"))).collect();
         v.sort();
         v
     };
-    let check = |raised: &[serde_json::Value], what: &str| {
-        assert!(!raised.is_empty(), "{what}: the 20 % crack is raised");
-        for a in raised {
+    let check = |depth: &[serde_json::Value], what: &str| {
+        assert!(!depth.is_empty(), "{what}: the 20 % crack is raised and its depth follows");
+        for a in depth {
+            assert!(a["message"].as_str().unwrap().contains("crack depth"), "{a}");
             let e = &a["depth_estimate"];
             let (depth, lo, hi) = (e["depth"].as_f64().unwrap_or(f64::NAN), e["lo"].as_f64().unwrap_or(f64::NAN), e["hi"].as_f64().unwrap_or(f64::NAN));
             assert!((depth - 0.2).abs() <= 0.05 && lo <= 0.2 && 0.2 <= hi && e["beyond_table"] == false, "{what}: {} at window {}: {e}", a["channel"], a["window_seq"]);
         }
     };
-    let (raised, log) = run("first", &scenario("first.toml", 5, ""));
-    check(&raised, "first run");
+    let (depth, log) = run("first", &scenario("first.toml", 5, ""));
+    check(&depth, "first run");
     assert!(log.contains("Depth table built from the twin"), "{log}");
     let first = tables();
     assert_eq!(first.len(), 1, "one table for the one band: {first:?}");
@@ -1952,21 +1962,21 @@ fn a_raised_crack_alert_carries_its_depth_from_a_cached_twin_table() {
     let cached = std::fs::read(&first[0]).unwrap();
 
     // A restart on the learned baseline: the band's table is read back, not built.
-    let (raised, log) = run("again", &scenario("again.toml", 6, ""));
-    check(&raised, "restart");
+    let (depth, log) = run("again", &scenario("again.toml", 6, ""));
+    check(&depth, "restart");
     assert!(!log.contains("Depth table built"), "the cached table is read: {log}");
     assert_eq!(tables(), first);
 
     // The twin model changes (the crack's place on its element): a new table.
-    let (raised, log) = run("moved", &scenario("moved.toml", 7, "position_ratio = 0.3\n"));
+    let (depth, log) = run("moved", &scenario("moved.toml", 7, "position_ratio = 0.3\n"));
     assert!(log.contains("Depth table built"), "{log}");
     assert_eq!(tables().len(), 2);
-    assert!(raised.iter().all(|a| a["depth_estimate"].is_object()), "{raised:?}");
+    assert!(!depth.is_empty() && depth.iter().all(|a| a["depth_estimate"].is_object()), "{depth:?}");
 
     // A damaged cache file: named in the log, the table built in memory, the file left as it is.
     std::fs::write(&first[0], b"{ not a table").unwrap();
-    let (raised, log) = run("damaged", &scenario("damaged.toml", 8, ""));
-    check(&raised, "damaged cache");
+    let (depth, log) = run("damaged", &scenario("damaged.toml", 8, ""));
+    check(&depth, "damaged cache");
     assert!(log.contains(first[0].file_name().unwrap().to_str().unwrap()) && log.contains("not a depth table"), "{log}");
     assert_eq!(std::fs::read(&first[0]).unwrap(), b"{ not a table", "a file that is not ours to replace stays");
     assert_ne!(cached, b"{ not a table");
@@ -1975,8 +1985,8 @@ fn a_raised_crack_alert_carries_its_depth_from_a_cached_twin_table() {
     let plain = light_config_as(&d, "plain.toml", "", "");
     let out = d.join("plain");
     ok(&bin().args(scenario_run(&plain, &scenario("plain.toml_sc", 9, ""), &r, &out, &base)).output().unwrap());
-    let raised: Vec<_> = alerts(&out).into_iter().filter(|a| a["kind"] == "raised").collect();
-    assert!(!raised.is_empty() && raised.iter().all(|a| a.get("depth_estimate") == Some(&serde_json::Value::Null)), "{raised:?}");
+    let all = alerts(&out);
+    assert!(all.iter().any(|a| a["kind"] == "raised") && all.iter().all(|a| a["kind"] != "depth" && a.get("depth_estimate") == Some(&serde_json::Value::Null)), "{all:?}");
     for (text, key) in [("[depth]\ndepths = [0.3, 0.1]\n", "depth.depths"), ("[source]\nkind = \"live\"\n[depth]\nenabled = true\n", "depth.scenario")] {
         let bad = d.join("bad_depth.toml");
         std::fs::write(&bad, text).unwrap();

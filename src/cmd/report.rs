@@ -95,13 +95,16 @@ pub fn run(a: ReportArgs) -> Result<()> {
     }
     html.push_str(&format!("<p>windows analysed {}, failed {}, dropped {}; alerts {} ({} raised)</p>\n", summary["windows_out"], summary["windows_failed"], summary["windows_dropped"], alerts.len(), raised.len()));
     html.push_str(&format!("<p>Amplitudes {}{}; the Bode figures' phases are lags in degrees behind the keyphasor mark (against the 1X without one). The run's JSON records are 0-pk whatever this page shows.</p>\n", run.amplitude.name(), if run.amplitude == rotorwatch::units::Amplitude::PeakPeak { " (twice the 0-pk of each order)" } else { "" }));
-    html.push_str("<table border=\"1\"><tr><th>channel</th><th>kind</th><th>level</th><th>window (s)</th><th>rpm</th><th>2X</th><th>baseline 2X</th><th>change</th><th>defect</th><th>cause (share of the evidence)</th></tr>\n");
+    html.push_str("<table border=\"1\"><tr><th>channel</th><th>kind</th><th>level</th><th>window (s)</th><th>rpm</th><th>2X</th><th>baseline 2X</th><th>change</th><th>defect</th><th>cause (share of the evidence)</th><th>crack depth (95 % interval)</th></tr>\n");
     for x in &alerts {
         let unit = run.unit_of(x["channel"].as_str().unwrap_or(""));
         let v = |k: &str| unit.show(x[k].as_f64().unwrap_or(0.0));
         // A raised alert's ranked causes; each one's evidence line on hover.
         let cause = x["cause"].as_array().into_iter().flatten().map(|c| format!("<span title=\"{}\">{} {:.0} %</span>", esc(c["evidence"].as_str().unwrap_or("")), c["cause"].as_str().unwrap_or(""), 100.0 * c["share"].as_f64().unwrap_or(f64::NAN))).collect::<Vec<_>>().join(", ");
-        html.push_str(&format!("<tr><td>{}</td><td>{}</td><td>{}</td><td>{:.0}-{:.0}</td><td>{:.0}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{cause}</td></tr>\n", x["channel"].as_str().unwrap_or(""), x["kind"].as_str().unwrap_or(""), x["level"].as_str().unwrap_or(""), x["start_s"].as_f64().unwrap_or(0.0), x["end_s"].as_f64().unwrap_or(0.0), x["rpm"].as_f64().unwrap_or(0.0), v("amp_2x"), v("baseline_2x"), v("deviation"), x["defect"].as_str().unwrap_or("").replace('_', " ")));
+        // A raised crack alert's depth from the twin's table ([depth]), in % of the diameter.
+        let e = &x["depth_estimate"];
+        let depth = e["depth"].as_f64().map_or(String::new(), |d| format!("{:.1} % ({:.1}-{:.1} %){}", 100.0 * d, 100.0 * e["lo"].as_f64().unwrap_or(f64::NAN), 100.0 * e["hi"].as_f64().unwrap_or(f64::NAN), if e["beyond_table"] == true { ", at the table's deepest" } else { "" }));
+        html.push_str(&format!("<tr><td>{}</td><td>{}</td><td>{}</td><td>{:.0}-{:.0}</td><td>{:.0}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{cause}</td><td>{depth}</td></tr>\n", x["channel"].as_str().unwrap_or(""), x["kind"].as_str().unwrap_or(""), x["level"].as_str().unwrap_or(""), x["start_s"].as_f64().unwrap_or(0.0), x["end_s"].as_f64().unwrap_or(0.0), x["rpm"].as_f64().unwrap_or(0.0), v("amp_2x"), v("baseline_2x"), v("deviation"), x["defect"].as_str().unwrap_or("").replace('_', " ")));
     }
     html.push_str("</table>\n");
     html.push_str(&window_table(&run));

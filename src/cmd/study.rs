@@ -16,7 +16,7 @@ use rotorwatch::dsp::ceemdan::CeemdanPlan;
 use rotorwatch::dsp::cwt::Morlet;
 use rotorwatch::dsp::orders::{cwt_orders, Ridge, SpeedSource};
 use rotorwatch::dsp::select::SelectConfig;
-use rotorwatch::monitor::depth::{DepthEstimate, SensitivityTable};
+use rotorwatch::monitor::depth::{mean_change, DepthEstimate, SensitivityTable};
 use rotorwatch::monitor::{referenced, Baseline, Observation, Rule, Tracker, TrackerConfig, Vector};
 use rotorwatch::pipeline::alert::AlertKind;
 use rotorwatch::pipeline::analyzer::ChannelResult;
@@ -891,15 +891,6 @@ fn sensitivity_tables(base: &Scenario, chans: &[usize], speeds: &[f64], depths: 
     Ok(speeds.iter().enumerate().map(|(i, &rpm)| table_of(rpm, ds.clone(), &v2[i * ds.len()..(i + 1) * ds.len()])).collect())
 }
 
-/// The mean of a channel's per-window 2X changes and its SD of the mean, at least 2 % of the
-/// change (what a window or two cannot tell). `changes` is not empty.
-fn mean_change(changes: &[Vector]) -> (Vector, f64) {
-    let n = changes.len() as f64;
-    let m = changes.iter().sum::<Vector>() / n;
-    let var = if changes.len() > 1 { changes.iter().map(|v| (v - m).norm_sqr()).sum::<f64>() / (n - 1.0) } else { 0.0 };
-    (m, (var / n).sqrt().max(0.02 * m.norm()))
-}
-
 /// The change a judged run shows per channel: [`mean_change`] of the sequential rule's implied
 /// changes from the raised window to the run's end.
 fn observed_change(run: &RunRecord, tracker: &TrackerConfig) -> Option<(usize, Vec<Vector>, Vec<f64>)> {
@@ -952,8 +943,8 @@ fn depth(a: DepthArgs) -> Result<()> {
             }
             None => serde_json::json!({"rpm": r.rpm, "assembly": r.assembly, "seed": r.seed, "depth": r.depth, "raised_window": null, "estimate": null}),
         };
-        // What the daemon's first raised crack alert carries: the raised window alone.
-        let alert = judge_alerts_with(r, &tracker, Some(tables.clone())).into_iter().find(|x| x.kind == AlertKind::Raised && x.depth_estimate.is_some());
+        // What the daemon's first depth alert carries: the raise's first windows.
+        let alert = judge_alerts_with(r, &tracker, Some(tables.clone())).into_iter().find(|x| x.kind == AlertKind::Depth && x.depth_estimate.is_some());
         let e = alert.as_ref().and_then(|x| x.depth_estimate);
         row["alert_window"] = serde_json::json!(alert.map(|x| x.window_seq));
         row["alert_estimate"] = serde_json::json!(e);
@@ -998,7 +989,7 @@ fn depth(a: DepthArgs) -> Result<()> {
     for s in &summary {
         println!("{:.1} % | {} | {} | {} | {} | {:.1}-{:.1} % | {} of {} | {:.1}-{:.1} %", pct(s, "depth"), s["runs"], s["judged"], s["within_5pp"], s["interval_holds"], pct(s, "estimates_min"), pct(s, "estimates_max"), s["alert_within_5pp"], s["alerts"], pct(s, "alert_estimates_min"), pct(s, "alert_estimates_max"));
     }
-    println!("{within} of {judged} judged runs within +-5 pp (mean change from the raise to the run's end); the alerts' own estimate (the raised window alone): {alert_within} of {alerts}; {:.0} s", t0.elapsed().as_secs_f64());
+    println!("{within} of {judged} judged runs within +-5 pp (mean change from the raise to the run's end); the depth alerts' estimate (the raised window and the next 4): {alert_within} of {alerts}; {:.0} s", t0.elapsed().as_secs_f64());
     Ok(())
 }
 

@@ -145,6 +145,7 @@ pub mod kind {
     pub const BEARING: u8 = 7;
     pub const LEARNING: u8 = 8;
     pub const TRANSIENT: u8 = 9;
+    pub const DEPTH: u8 = 10;
 }
 
 /// Alert levels ([`AlertMsg::level`]).

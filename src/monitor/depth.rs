@@ -39,6 +39,15 @@ pub struct DepthEstimate {
     pub beyond_table: bool,
 }
 
+/// The mean of a channel's per-window 2X changes and its SD of the mean, at least 2 % of the
+/// change (what a window or two cannot tell). `changes` is not empty.
+pub fn mean_change(changes: &[Vector]) -> (Vector, f64) {
+    let n = changes.len() as f64;
+    let m = changes.iter().sum::<Vector>() / n;
+    let var = if changes.len() > 1 { changes.iter().map(|v| (v - m).norm_sqr()).sum::<f64>() / (n - 1.0) } else { 0.0 };
+    (m, (var / n).sqrt().max(0.02 * m.norm()))
+}
+
 impl SensitivityTable {
     /// The table's change of channel `c` at depth `d`, linear between its depths.
     pub fn change_at(&self, c: usize, d: f64) -> Vector {

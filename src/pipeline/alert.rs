@@ -42,10 +42,12 @@ pub enum AlertKind {
     Bearing,
     Learning,
     Transient,
+    /// A raised crack's depth from the twin (`[depth]`), a few windows after the raise.
+    Depth,
 }
 
 impl AlertKind {
-    pub const ALL: [AlertKind; 9] = [AlertKind::Raised, AlertKind::Cleared, AlertKind::NotOk, AlertKind::Ok, AlertKind::Learned, AlertKind::FailedWindow, AlertKind::Bearing, AlertKind::Learning, AlertKind::Transient];
+    pub const ALL: [AlertKind; 10] = [AlertKind::Raised, AlertKind::Cleared, AlertKind::NotOk, AlertKind::Ok, AlertKind::Learned, AlertKind::FailedWindow, AlertKind::Bearing, AlertKind::Learning, AlertKind::Transient, AlertKind::Depth];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -58,6 +60,7 @@ impl AlertKind {
             AlertKind::Bearing => "bearing",
             AlertKind::Learning => "learning",
             AlertKind::Transient => "transient",
+            AlertKind::Depth => "depth",
         }
     }
 
@@ -73,6 +76,7 @@ impl AlertKind {
             AlertKind::Bearing => ipc::kind::BEARING,
             AlertKind::Learning => ipc::kind::LEARNING,
             AlertKind::Transient => ipc::kind::TRANSIENT,
+            AlertKind::Depth => ipc::kind::DEPTH,
         }
     }
 
@@ -169,9 +173,9 @@ pub struct Alert {
     /// first cause's code only.
     #[serde(default)]
     pub cause: Vec<crate::monitor::cause::RankedCause>,
-    /// A raised crack alert's depth from the twin's sensitivity table (`[depth]`), ratio of the
-    /// shaft diameter with its 95 % interval; null when not estimated. Not carried by the
-    /// iceoryx2 payload.
+    /// A `depth` alert's crack depth from the twin's sensitivity table (`[depth]`), ratio of the
+    /// shaft diameter with its 95 % interval; null for every other kind. Not carried by the
+    /// iceoryx2 payload, which says only that a `depth` alert came.
     #[serde(default)]
     pub depth_estimate: Option<crate::monitor::depth::DepthEstimate>,
     /// Human-readable; not carried by the iceoryx2 payload (empty when read from it).

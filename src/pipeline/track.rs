@@ -26,7 +26,7 @@ use crate::monitor::transient::{self, Direction, MachineState, OpenTransient, Sl
 use crate::monitor::{Assessment, EventKind, Level, Observation, Tracker, Vector};
 
 use crate::monitor::cause::Cause;
-use crate::monitor::depth::DepthEstimate;
+use crate::monitor::depth::mean_change;
 
 use super::alert::Alert;
 use super::analyzer::{ChannelResult, Outcome};
@@ -87,6 +87,21 @@ enum Finished {
     Failed { reason: String },
 }
 
+/// Windows of 2X change a depth alert averages, the raised one first (`rotorwatch estimate`'s
+/// default): one window's change carries the misalignment's breathing and, right after a step,
+/// the sequential model's lag; five average both out.
+pub const DEPTH_WINDOWS: usize = 5;
+
+/// A raised crack alert whose depth is being collected.
+struct PendingDepth {
+    raised: Alert,
+    /// Indices into the stage's channels.
+    channels: Vec<usize>,
+    band: i64,
+    /// Per channel, the 2X change of each window from the raised one.
+    changes: Vec<Vec<Vector>>,
+}
+
 pub struct Track {
     pub tracker: Tracker,
     rig: String,
@@ -104,8 +119,9 @@ pub struct Track {
     /// Per channel (in `channels` order): the transient being recorded, the slow-roll vectors.
     open: Vec<Option<OpenTransient>>,
     slow_roll: Vec<SlowRoll>,
-    /// The twin's depth tables (`[depth]`), when enabled.
+    /// The twin's depth tables (`[depth]`), when enabled, and the raised alerts awaiting theirs.
     depth: Option<DepthTables>,
+    pending_depth: Vec<PendingDepth>,
 }
 
 impl Track {
@@ -113,7 +129,7 @@ impl Track {
         let xy_vote = tracker.config().xy_vote;
         let n = channels.len();
         let tc = TransientConfig::default();
-        Self { tracker, rig: rig.into(), channels, xy_vote, infos: BTreeMap::new(), partial: BTreeMap::new(), finished: BTreeMap::new(), notices: BTreeMap::new(), next_seq: 0, alert_seq: 0, last_end_s: 0.0, machine: StateMachine::new(tc.clone()), transient_cfg: tc, open: vec![None; n], slow_roll: vec![SlowRoll::default(); n], depth: None }
+        Self { tracker, rig: rig.into(), channels, xy_vote, infos: BTreeMap::new(), partial: BTreeMap::new(), finished: BTreeMap::new(), notices: BTreeMap::new(), next_seq: 0, alert_seq: 0, last_end_s: 0.0, machine: StateMachine::new(tc.clone()), transient_cfg: tc, open: vec![None; n], slow_roll: vec![SlowRoll::default(); n], depth: None, pending_depth: Vec::new() }
     }
 
     /// The stage with these transient settings.
@@ -135,36 +151,63 @@ impl Track {
         self
     }
 
-    /// The depth of a raised crack event from the window's judged channels: the 2X change each
-    /// shows (the sequential rule's implied change, else the 2X less its baseline) against the
-    /// band's table, each change's SD the band's healthy 2X scatter per component (at least 2 %
-    /// of the change). None when depth is off, the event is not a crack's, or no table fits.
-    fn depth_of(&mut self, e: &crate::monitor::Event, judged: &[(ChannelResult, Assessment)]) -> Option<DepthEstimate> {
-        let tables = self.depth.as_mut()?;
+    /// The channels (indices into `channels`) and band a raised crack event's depth is read on:
+    /// both voting channels for a vote, else its own; None when depth is off or the event is
+    /// not a crack's.
+    fn depth_channels(&self, e: &crate::monitor::Event) -> Option<(Vec<usize>, i64)> {
+        self.depth.as_ref()?;
         if e.kind != EventKind::Raised || e.defect.is_some() || e.cause.first().is_some_and(|c| c.cause != Cause::Crack) {
             return None;
         }
-        let which: Vec<usize> = if e.voted { vec![0, 1] } else { judged.iter().position(|(c, _)| c.name == e.channel).into_iter().collect() };
-        let (mut chans, mut observed, mut sd) = (Vec::new(), Vec::new(), Vec::new());
-        let mut band = None;
-        for k in which {
-            let (c, a) = judged.get(k)?;
-            let change = a.seq_change.or_else(|| a.baseline_2x.map(|b| c.obs.v2 - b))?;
-            let b = &self.tracker.baseline;
-            let centre = b.band_of(&c.name, c.obs.rpm);
-            let scatter = b.channels.get(&c.name).and_then(|m| m.get(&centre)).map_or(0.0, |s| s.scatter2() / std::f64::consts::SQRT_2);
-            band.get_or_insert(centre);
-            chans.push(self.channels.iter().position(|n| *n == c.name)?);
-            observed.push(change);
-            sd.push(scatter.max(0.02 * change.norm()));
-        }
-        match tables.estimate(band?, &chans, &observed, &sd) {
-            Ok(d) => Some(d),
-            Err(err) => {
-                tracing::warn!(channel = %e.channel, band_rpm = band, error = %err, "Depth: no estimate for the alert.");
-                None
+        let which: Vec<usize> = if e.voted { vec![0, 1] } else { self.channels.iter().position(|n| *n == e.channel).into_iter().collect() };
+        let first = self.channels.get(*which.first()?)?;
+        Some((which, self.tracker.baseline.band_of(first, e.rpm)))
+    }
+
+    /// Adds the window's 2X change per channel (`now`, in `channels` order) to each pending
+    /// depth and alerts those with [`DEPTH_WINDOWS`] of them.
+    fn collect_depths(&mut self, now: &[Option<Vector>], window: (u64, f64, f64), now_ns: u64, out: &mut Vec<Tracked>) {
+        for p in &mut self.pending_depth {
+            for (k, changes) in p.channels.iter().zip(p.changes.iter_mut()) {
+                changes.extend(now.get(*k).copied().flatten());
             }
         }
+        let (done, rest): (Vec<PendingDepth>, Vec<PendingDepth>) = std::mem::take(&mut self.pending_depth).into_iter().partition(|p| p.changes.iter().all(|c| c.len() >= DEPTH_WINDOWS));
+        self.pending_depth = rest;
+        for p in done {
+            self.depth_alert(p, Some(window), now_ns, out);
+        }
+    }
+
+    /// The depth alert of `p`, about the last window it read (`window`: sequence, start and end,
+    /// s; None keeps the raise's): the mean change per channel over its windows against the
+    /// band's table (each mean's SD from the windows' spread, at least 2 % of it).
+    fn depth_alert(&mut self, p: PendingDepth, window: Option<(u64, f64, f64)>, now_ns: u64, out: &mut Vec<Tracked>) {
+        let Some(tables) = self.depth.as_mut() else { return };
+        let used: Vec<usize> = (0..p.channels.len()).filter(|&i| !p.changes[i].is_empty()).collect();
+        if used.is_empty() {
+            return;
+        }
+        let (observed, sd): (Vec<Vector>, Vec<f64>) = used.iter().map(|&i| mean_change(&p.changes[i])).unzip();
+        let chans: Vec<usize> = used.iter().map(|&i| p.channels[i]).collect();
+        let windows = used.iter().map(|&i| p.changes[i].len()).min().unwrap_or(0);
+        let mut a = p.raised;
+        let raised_seq = a.sequence;
+        a.kind = super::alert::AlertKind::Depth;
+        a.decision_time_ns = now_ns;
+        if let Some((seq, start_s, end_s)) = window {
+            (a.window_seq, a.start_s, a.end_s) = (seq, start_s, end_s);
+        }
+        match tables.estimate(p.band, &chans, &observed, &sd) {
+            Ok(e) => {
+                a.message = format!("{}: crack depth {:.1} % of the diameter (95 % interval {:.1}-{:.1} %){}, from its 2X change over {windows} window(s) after alert {raised_seq} against the twin's table at {} rpm", a.channel, 100.0 * e.depth, 100.0 * e.lo, 100.0 * e.hi, if e.beyond_table { ", at the table's deepest: it may be deeper" } else { "" }, p.band);
+                a.depth_estimate = Some(e);
+            }
+            Err(err) => a.message = format!("{}: no crack depth for alert {raised_seq}: {err}", a.channel),
+        }
+        self.alert_seq += 1;
+        a.sequence = self.alert_seq;
+        out.push(Tracked::Alert(a));
     }
 
     /// The end of the run: every transient still open is finished (recorded, learned or
@@ -172,6 +215,10 @@ impl Track {
     pub fn finish(&mut self, now_ns: u64, out: &mut Vec<Tracked>) {
         for k in 0..self.channels.len() {
             self.close(k, now_ns, out);
+        }
+        // A run that ends before a raise has its depth windows: the depth from those it has.
+        for p in std::mem::take(&mut self.pending_depth) {
+            self.depth_alert(p, None, now_ns, out);
         }
     }
 
@@ -329,17 +376,29 @@ impl Track {
             }
         }
         self.tracker.attribute(&mut events);
-        let depths: Vec<Option<DepthEstimate>> = events.iter().map(|e| if self.xy_vote && !e.voted { None } else { self.depth_of(e, &judged) }).collect();
+        // The 2X change of each channel for depths (the sequential rule's implied change where it
+        // judged, else the 2X less its baseline: as `rotorwatch estimate` reads a run).
+        let changes: Vec<Option<Vector>> = match self.depth {
+            Some(_) => self.channels.iter().map(|n| judged.iter().find(|(c, _)| c.name == *n).filter(|(_, a)| a.ok).and_then(|(c, a)| a.seq_change.or_else(|| a.baseline_2x.map(|b| c.obs.v2 - b)))).collect(),
+            None => Vec::new(),
+        };
+        let window = (info.seq, info.start_s, info.end_s);
         out.push(Tracked::Window(Box::new(TrackedWindow { info, state, channels: judged, processing_s, workers })));
         out.append(&mut closed);
-        for (e, depth) in events.iter().zip(depths) {
+        for e in &events {
             // With voting, the channels' own raises are evidence; the voted event alerts.
             if self.xy_vote && e.kind == EventKind::Raised && !e.voted {
                 continue;
             }
-            let mut a = self.alert(e, now_ns);
-            a.depth_estimate = depth;
+            let a = self.alert(e, now_ns);
+            if let Some((channels, band)) = self.depth_channels(e) {
+                let n = channels.len();
+                self.pending_depth.push(PendingDepth { raised: a.clone(), channels, band, changes: vec![Vec::new(); n] });
+            }
             out.push(Tracked::Alert(a));
+        }
+        if self.depth.is_some() {
+            self.collect_depths(&changes, window, now_ns, out);
         }
     }
 
@@ -443,6 +502,52 @@ mod tests {
         amps.extend([[3e-6, 1e-6], [3e-6, 1e-6]]);
         let a = feed(&mut t, &amps);
         assert!(a.iter().any(|a| a.kind == AlertKind::Raised && a.channel == "x" && !a.voted), "{a:?}");
+    }
+
+    /// A table whose change grows linearly along 0 deg on both channels: 10 um per unit depth.
+    fn depth_track(vote: bool) -> Track {
+        use crate::monitor::depth::SensitivityTable;
+        let depths: Vec<f64> = (0..=10).map(|i| i as f64 * 0.05).collect();
+        let ch: Vec<[f64; 2]> = depths.iter().map(|&d| [1e-5 * d, 0.0]).collect();
+        track(vote).with_depth(DepthTables::ready(vec![SensitivityTable { rpm: 2000.0, depths, changes: vec![ch.clone(), ch] }]))
+    }
+
+    #[test]
+    fn a_raised_crack_gets_its_depth_alert_from_five_windows_or_at_the_end_from_fewer() {
+        // 2X from 1 um to 3 um: a change of 2 um, depth 0.2 on the table.
+        let mut amps = healthy();
+        amps.extend([[3e-6, 3e-6]; 6]);
+        let a = feed(&mut depth_track(true), &amps);
+        let raised: Vec<&Alert> = a.iter().filter(|a| a.kind == AlertKind::Raised).collect();
+        let depth: Vec<&Alert> = a.iter().filter(|a| a.kind == AlertKind::Depth).collect();
+        assert_eq!((raised.len(), depth.len()), (1, 1), "{a:?}");
+        let (r, d) = (raised[0], depth[0]);
+        assert!(r.voted && d.voted && d.channel == r.channel && r.depth_estimate.is_none());
+        assert_eq!(d.window_seq, r.window_seq + DEPTH_WINDOWS as u64 - 1, "the raised window and four more");
+        let e = d.depth_estimate.unwrap();
+        assert!((e.depth - 0.2).abs() < 0.002 && e.lo <= 0.2 && 0.2 <= e.hi && !e.beyond_table, "{e:?}");
+        assert!(d.message.contains("crack depth 20.0 %") && d.message.contains(&format!("alert {}", r.sequence)), "{}", d.message);
+        assert_eq!(a.iter().map(|a| a.sequence).collect::<Vec<_>>(), (1..=a.len() as u64).collect::<Vec<_>>(), "numbered in the run's sequence");
+
+        // The run ends two windows after the raise: the depth from what it has, at the end.
+        let mut t = depth_track(false);
+        let mut amps = healthy();
+        amps.extend([[3e-6, 1e-6]; 3]);
+        let mut a = feed(&mut t, &amps);
+        assert!(a.iter().any(|a| a.kind == AlertKind::Raised && a.channel == "x") && a.iter().all(|a| a.kind != AlertKind::Depth), "{a:?}");
+        let mut out = Vec::new();
+        t.finish(0, &mut out);
+        a = alerts(out);
+        assert_eq!(a.len(), 1, "{a:?}");
+        assert!(a[0].kind == AlertKind::Depth && a[0].channel == "x" && (a[0].depth_estimate.unwrap().depth - 0.2).abs() < 0.002, "{a:?}");
+
+        // Without tables no depth alert; with a table of another speed, a depth alert that says why.
+        let mut amps = healthy();
+        amps.extend([[3e-6, 3e-6]; 6]);
+        assert!(feed(&mut track(true), &amps).iter().all(|a| a.kind != AlertKind::Depth && a.depth_estimate.is_none()));
+        let mut t = track(true).with_depth(DepthTables::ready(vec![]));
+        let d: Vec<Alert> = feed(&mut t, &amps).into_iter().filter(|a| a.kind == AlertKind::Depth).collect();
+        assert!(d.len() == 1 && d[0].depth_estimate.is_none() && d[0].message.contains("no table for the 2000 rpm band"), "{d:?}");
     }
 
     #[test]
