@@ -1,15 +1,16 @@
-//! Crack depth for raised alerts (`[depth]`, opt-in): the twin's sensitivity tables
+//! Crack depth for raised crack alerts (`[depth]`, opt-in): the twin's sensitivity tables
 //! ([`SensitivityTable`]) per learned speed band, built from the rig's twin scenario on a
 //! thread of their own and cached beside the baseline under a hash of everything they depend on
 //! (the scenario, the analysis, the depths, the speed), so a changed twin config builds new ones
 //! and a restart reads the old ones in milliseconds. The fit is [`SensitivityTable::estimate`].
 //!
 //! Determinism: the tracking stage asks for a band's table when the band is learned (or loaded)
-//! and, at a raise, waits for it if it is still being built, so an alert carries the same
-//! estimate in a replay at full pace as live.
+//! and, at a depth alert, waits for it if it is still being built, so a replay at full pace
+//! gives the same depth alerts as live.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc;
 use std::sync::Arc;
 
@@ -189,10 +190,15 @@ impl TableSpec {
         format!("{h:016x}")
     }
 
-    fn build(&self, band_rpm: i64) -> Result<SensitivityTable> {
+    /// Builds the table, one depth at a time; `stop` ends it between depths (the run is over).
+    fn build(&self, band_rpm: i64, stop: &AtomicBool) -> Result<SensitivityTable> {
         let mut an = WindowAnalyzer::with_plan(self.plan.clone(), self.scenario.rate_hz, SelectConfig::default(), Morlet::default()).with_ridge(self.ridge);
         let ds = table_depths(&self.depths);
-        let v2 = ds.iter().map(|&d| crack_2x(&self.scenario, &self.outputs, band_rpm as f64, d, TABLE_SEED, self.n, &mut an)).collect::<Result<Vec<_>>>()?;
+        let mut v2 = Vec::with_capacity(ds.len());
+        for &d in &ds {
+            anyhow::ensure!(!stop.load(Ordering::Relaxed), "stopped: the run ended before the table was built");
+            v2.push(crack_2x(&self.scenario, &self.outputs, band_rpm as f64, d, TABLE_SEED, self.n, &mut an)?);
+        }
         Ok(table_of(band_rpm as f64, ds, &v2))
     }
 }
@@ -230,6 +236,7 @@ pub struct DepthTables {
     jobs: Option<mpsc::Sender<i64>>,
     done: mpsc::Receiver<(i64, Result<SensitivityTable, String>)>,
     thread: Option<std::thread::JoinHandle<()>>,
+    stop: Arc<AtomicBool>,
 }
 
 impl DepthTables {
@@ -238,6 +245,8 @@ impl DepthTables {
         let (jobs, job_rx) = mpsc::channel::<i64>();
         let (done_tx, done) = mpsc::channel();
         let rig = rig.to_string();
+        let stop = Arc::new(AtomicBool::new(false));
+        let stopped = stop.clone();
         let thread = std::thread::Builder::new()
             .name("rw-depth".into())
             .spawn(move || {
@@ -253,7 +262,7 @@ impl DepthTables {
                         Some(t) => Ok(t),
                         None => {
                             let t0 = std::time::Instant::now();
-                            let built = spec.build(band).map_err(|e| format!("{e:#}"));
+                            let built = spec.build(band, &stopped).map_err(|e| format!("{e:#}"));
                             if let Ok(t) = &built {
                                 tracing::info!(band_rpm = band, seconds = t0.elapsed().as_secs_f64(), file = %path.display(), "Depth table built from the twin.");
                                 // Only a file that is not there is written: never one of another run's.
@@ -273,14 +282,14 @@ impl DepthTables {
                 }
             })
             .map_err(|e| anyhow!("depth: cannot start the table thread: {e}"))?;
-        Ok(Self { slots: BTreeMap::new(), jobs: Some(jobs), done, thread: Some(thread) })
+        Ok(Self { slots: BTreeMap::new(), jobs: Some(jobs), done, thread: Some(thread), stop })
     }
 
     /// Tables already built (a study's, at its speeds), keyed by their speed; no thread.
     pub fn ready(tables: Vec<SensitivityTable>) -> Self {
         let (_, done) = mpsc::channel();
         let slots = tables.into_iter().map(|t| (t.rpm.round() as i64, Slot::Ready(t))).collect();
-        Self { slots, jobs: None, done, thread: None }
+        Self { slots, jobs: None, done, thread: None, stop: Arc::new(AtomicBool::new(false)) }
     }
 
     /// Asks for the table of the band centred at `band_rpm` (does not wait).
@@ -323,7 +332,8 @@ impl DepthTables {
 
 impl Drop for DepthTables {
     fn drop(&mut self) {
-        // Closing the job queue ends the thread after the table it is building.
+        // The run is over: the thread ends between two depths of the table it is building.
+        self.stop.store(true, Ordering::Relaxed);
         self.jobs = None;
         if let Some(t) = self.thread.take() {
             let _ = t.join();

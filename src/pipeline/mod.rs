@@ -6,7 +6,8 @@
 //!   --> dispatcher.rs (admission, iceoryx2 rotorwatch/<rig>/window: WindowV2, zero-copy)
 //!   --> N worker threads (analyzer.rs: CEEMDAN-CWT per channel, phase-referenced observation;
 //!       the work unit is one channel of one window), watched by supervisor.rs
-//!   --(tokio mpsc)--> track.rs (Track::step: in-order reassembly, tracker, x/y vote, alerts)
+//!   --(tokio mpsc)--> track.rs (Track::step: in-order reassembly, tracker, x/y vote, alerts;
+//!       opt-in crack depth alerts from the twin tables the rw-depth thread builds: depth.rs)
 //!   --> sinks.rs (results.mcap; iceoryx2 rotorwatch/<rig>/alert)
 //!   --> plant.rs (opt-in: the Modbus TCP register map a control system reads)
 //!   --> live_view.rs (opt-in: the results records, live, on a Foxglove WebSocket)
@@ -21,7 +22,7 @@
 //!
 //! Stage dependencies run one way, with no circle: ingest -> live -> sources (frames and the raw
 //! tap); dispatcher -> windower; analyzer -> supervisor, shutdown; sinks -> track -> analyzer;
-//! plant -> track; sinks -> live_view, fleet; alert is the leaf every output derives from; app uses them all.
+//! track -> depth; plant -> track; sinks -> live_view, fleet; alert is the leaf every output derives from; app uses them all.
 
 pub mod alert;
 pub mod analyzer;

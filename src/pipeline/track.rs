@@ -18,6 +18,8 @@
 //!   learned or judged when the transient ends (or the run does: [`Track::finish`]); slow-roll
 //!   windows keep the slow-roll vectors the next transient is compensated with. Windows that
 //!   are not steady still turn channels not-OK on bad data.
+//! - Crack depth (`[depth]`): a raised crack alert is followed, [`DEPTH_WINDOWS`] windows on,
+//!   by a `depth` alert fitting the mean 2X change to the twin's table ([`super::depth`]).
 //! - Every event becomes one [`Alert`], numbered from 1 per run.
 
 use std::collections::BTreeMap;
@@ -139,8 +141,8 @@ impl Track {
         self
     }
 
-    /// Raised crack alerts carry a depth from `tables`; the tables of the bands already learned
-    /// are asked for now, so they are built while the run starts.
+    /// Raised crack alerts are followed by their depth from `tables`; the tables of the bands
+    /// already learned are asked for now, so they are built while the run starts.
     pub fn with_depth(mut self, mut tables: DepthTables) -> Self {
         for ch in &self.channels {
             for band in self.tracker.baseline.learned_centres(ch) {
