@@ -517,7 +517,7 @@ fn judge_alerts(run: &RunRecord, tracker: &TrackerConfig) -> Vec<rotorwatch::pip
     judge_alerts_with(run, tracker, None)
 }
 
-/// [`judge_alerts`], raised crack alerts carrying depths from `tables` when given.
+/// [`judge_alerts`], each raised crack alert followed by its depth alert from `tables` when given.
 fn judge_alerts_with(run: &RunRecord, tracker: &TrackerConfig, tables: Option<Vec<SensitivityTable>>) -> Vec<rotorwatch::pipeline::alert::Alert> {
     let names: Vec<String> = CHANNELS.iter().map(|s| s.to_string()).collect();
     let judged = run

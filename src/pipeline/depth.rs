@@ -140,7 +140,8 @@ pub fn crack_2x(base: &Scenario, chans: &[usize], rpm: f64, depth: f64, seed: u6
 /// name and seed do not change.
 fn steady_model(base: &Scenario, rpm: f64, depth: f64, seed: u64, n: usize) -> Scenario {
     let mut sc = base.clone();
-    sc.name = String::new();
+    sc.name.clear();
+    sc.description.clear();
     sc.interference.enabled = false;
     sc.speed = Default::default();
     sc.speed.rpm = rpm;
