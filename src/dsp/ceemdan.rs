@@ -374,26 +374,14 @@ impl CeemdanPlan {
                     let rep = sift(&mut out, &cfg.sift, &mut scratch);
                     sifts.fetch_add(rep.sifts as u64, Ordering::Relaxed);
                     envs.fetch_add(rep.envelopes as u64, Ordering::Relaxed);
-                    if cfg.formulation == Formulation::Iceemdan {
-                        // Local mean M(y) = y - E_1(y), with y rebuilt from r and the noise.
-                        match row {
-                            Some((w, beta)) => {
-                                for ((o, &rv), &wv) in out.iter_mut().zip(r_ref).zip(w) {
-                                    *o = (rv + beta * wv as f64) - *o;
-                                }
-                            }
-                            None => {
-                                for (o, &rv) in out.iter_mut().zip(r_ref) {
-                                    *o = rv - *o;
-                                }
-                            }
-                        }
-                    }
+                    // The member's share of the stage: its local mean (iCEEMDAN) or first mode
+                    // (CEEMDAN), added straight to the running sum with one thread.
+                    let iceemdan = cfg.formulation == Formulation::Iceemdan;
                     if slots == 1 {
                         let mut avg = running.lock().unwrap_or_else(|e| e.into_inner());
-                        for (a, v) in avg.iter_mut().zip(out.iter()) {
-                            *a += v;
-                        }
+                        member_into(&mut out, r_ref, row, iceemdan, Some(&mut avg));
+                    } else {
+                        member_into(&mut out, r_ref, row, iceemdan, None);
                     }
                 }
             };
@@ -449,6 +437,22 @@ impl CeemdanPlan {
 
 /// `out = r + beta * noise` (or `r` when the member has no noise mode left for this stage).
 fn fill_noisy(out: &mut [f64], r: &[f64], row: Option<(&[f32], f64)>) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, checked just above.
+        return unsafe { fill_noisy_avx2(out, r, row) };
+    }
+    fill_noisy_with(out, r, row);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn fill_noisy_avx2(out: &mut [f64], r: &[f64], row: Option<(&[f32], f64)>) {
+    fill_noisy_with(out, r, row);
+}
+
+#[inline(always)]
+fn fill_noisy_with(out: &mut [f64], r: &[f64], row: Option<(&[f32], f64)>) {
     match row {
         Some((w, beta)) => {
             for ((o, &rv), &wv) in out.iter_mut().zip(r).zip(w) {
@@ -456,6 +460,57 @@ fn fill_noisy(out: &mut [f64], r: &[f64], row: Option<(&[f32], f64)>) {
             }
         }
         None => out.copy_from_slice(r),
+    }
+}
+
+/// A sifted member `out` (the first mode of `r + beta w`) becomes its share of the stage:
+/// for iCEEMDAN the local mean `(r + beta w) - out`, for CEEMDAN the mode itself. With `sum`
+/// the share is added to it and `out` is left as it was (one pass, no store); without, it is
+/// written to `out`. Plain multiplies and adds (no FMA), so the AVX2 copy gives the same bits.
+fn member_into(out: &mut [f64], r: &[f64], row: Option<(&[f32], f64)>, iceemdan: bool, sum: Option<&mut [f64]>) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, checked just above.
+        return unsafe { member_into_avx2(out, r, row, iceemdan, sum) };
+    }
+    member_into_with(out, r, row, iceemdan, sum);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn member_into_avx2(out: &mut [f64], r: &[f64], row: Option<(&[f32], f64)>, iceemdan: bool, sum: Option<&mut [f64]>) {
+    member_into_with(out, r, row, iceemdan, sum);
+}
+
+#[inline(always)]
+fn member_into_with(out: &mut [f64], r: &[f64], row: Option<(&[f32], f64)>, iceemdan: bool, sum: Option<&mut [f64]>) {
+    match (iceemdan, row, sum) {
+        (true, Some((w, beta)), Some(a)) => {
+            for (((a, &o), &rv), &wv) in a.iter_mut().zip(out.iter()).zip(r).zip(w) {
+                *a += (rv + beta * wv as f64) - o;
+            }
+        }
+        (true, None, Some(a)) => {
+            for ((a, &o), &rv) in a.iter_mut().zip(out.iter()).zip(r) {
+                *a += rv - o;
+            }
+        }
+        (false, _, Some(a)) => {
+            for (a, &o) in a.iter_mut().zip(out.iter()) {
+                *a += o;
+            }
+        }
+        (true, Some((w, beta)), None) => {
+            for ((o, &rv), &wv) in out.iter_mut().zip(r).zip(w) {
+                *o = (rv + beta * wv as f64) - *o;
+            }
+        }
+        (true, None, None) => {
+            for (o, &rv) in out.iter_mut().zip(r) {
+                *o = rv - *o;
+            }
+        }
+        (false, _, None) => {}
     }
 }
 

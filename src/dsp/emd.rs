@@ -232,9 +232,9 @@ fn sift_loop(cur: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mut SiftScratch) ->
                 rep.sifts += 1;
             }
             StopRule::Sd(threshold) => {
-                let r = tiled(cur, scratch, Sd { num: 0.0, den: 0.0 });
+                let (num, den) = tiled(cur, scratch, Sd::new()).sums();
                 rep.sifts += 1;
-                if r.num < threshold * r.den {
+                if num < threshold * den {
                     std::mem::swap(cur, &mut scratch.lower);
                     rep.converged = true;
                     return rep;
@@ -331,22 +331,65 @@ impl TilePass for Rilling {
     }
 }
 
-/// The SD rule's sums: squared mean envelope and squared next proto-IMF, accumulated in
-/// sample order across tiles (the same sums as one pass).
+/// Independent partial sums of the SD rule: one add chain per lane, so the pass is bound by
+/// throughput, not by the add's latency (one chain cost about 3 cycles a sample, a third of
+/// a dense sift). Lane `j` takes the samples `i` with `i % SD_LANES == j` (tiles start at
+/// multiples of `TILE`), and the lanes are combined in a fixed order, so the sums depend on
+/// the signal alone: the same with any thread count and in the portable build.
+const SD_LANES: usize = 16;
+const _: () = assert!(TILE % SD_LANES == 0);
+
+/// The SD rule's sums: squared mean envelope and squared next proto-IMF, per lane.
 struct Sd {
-    num: f64,
-    den: f64,
+    num: [f64; SD_LANES],
+    den: [f64; SD_LANES],
+}
+
+impl Sd {
+    fn new() -> Self {
+        Sd { num: [0.0; SD_LANES], den: [0.0; SD_LANES] }
+    }
+
+    /// The lanes' sums, combined pairwise in a fixed order.
+    fn sums(&self) -> (f64, f64) {
+        (pairwise(self.num), pairwise(self.den))
+    }
+}
+
+/// `v[0] + ... + v[15]` as a balanced tree.
+#[inline(always)]
+fn pairwise(mut v: [f64; SD_LANES]) -> f64 {
+    let mut w = SD_LANES;
+    while w > 1 {
+        w /= 2;
+        for j in 0..w {
+            v[j] += v[j + w];
+        }
+    }
+    v[0]
 }
 
 impl TilePass for Sd {
     #[inline(always)]
     fn tile(&mut self, h: &[f64], up: &[f64], next: &mut [f64]) {
         let (mut num, mut den) = (self.num, self.den);
-        for ((v, &x), &u) in next.iter_mut().zip(h).zip(up) {
+        let mut nc = next.chunks_exact_mut(SD_LANES);
+        let mut hc = h.chunks_exact(SD_LANES);
+        let mut uc = up.chunks_exact(SD_LANES);
+        for ((v, x), u) in (&mut nc).zip(&mut hc).zip(&mut uc) {
+            for j in 0..SD_LANES {
+                let mean = 0.5 * (u[j] + v[j]);
+                v[j] = x[j] - mean;
+                num[j] += mean * mean;
+                den[j] += v[j] * v[j];
+            }
+        }
+        // The tail of the signal's last tile, lane by lane from lane 0.
+        for (j, ((v, &x), &u)) in nc.into_remainder().iter_mut().zip(hc.remainder()).zip(uc.remainder()).enumerate() {
             let mean = 0.5 * (u + *v);
             *v = x - mean;
-            num += mean * mean;
-            den += *v * *v;
+            num[j] += mean * mean;
+            den[j] += *v * *v;
         }
         (self.num, self.den) = (num, den);
     }
@@ -462,6 +505,34 @@ mod tests {
         assert!("sd:-1".parse::<StopRule>().unwrap_err().contains("sd:-1"));
         assert!("bogus".parse::<StopRule>().is_err());
         assert!("fixed:0".parse::<StopRule>().is_err());
+    }
+
+    #[test]
+    fn sd_lanes_give_the_plain_sums_and_the_plain_subtraction() {
+        // Lengths off the lanes and tiles, so the tail and a partial tile are covered.
+        for n in [17, 1023, 1024 + 5, 3 * TILE + 13] {
+            let mut rng = crate::dsp::rng::Rng::new(n as u64);
+            let h: Vec<f64> = (0..n).map(|_| rng.gaussian()).collect();
+            let up: Vec<f64> = (0..n).map(|_| rng.gaussian()).collect();
+            let lo: Vec<f64> = (0..n).map(|_| rng.gaussian()).collect();
+            let (mut num_ref, mut den_ref) = (0.0, 0.0);
+            let mut next_ref = vec![0.0; n];
+            for i in 0..n {
+                let mean = 0.5 * (up[i] + lo[i]);
+                next_ref[i] = h[i] - mean;
+                num_ref += mean * mean;
+                den_ref += next_ref[i] * next_ref[i];
+            }
+            let mut next = lo.clone();
+            let mut sd = Sd::new();
+            for t in (0..n).step_by(TILE) {
+                let end = (t + TILE).min(n);
+                sd.tile(&h[t..end], &up[t..end], &mut next[t..end]);
+            }
+            let (num, den) = sd.sums();
+            assert_eq!(next, next_ref, "n = {n}");
+            assert!((num - num_ref).abs() <= 1e-12 * num_ref && (den - den_ref).abs() <= 1e-12 * den_ref, "n = {n}: {num} {num_ref}, {den} {den_ref}");
+        }
     }
 
     #[test]
