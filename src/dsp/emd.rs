@@ -333,10 +333,10 @@ impl TilePass for Rilling {
 
 /// Independent partial sums of the SD rule: one add chain per lane, so the pass is bound by
 /// throughput, not by the add's latency (one chain cost about 3 cycles a sample, a third of
-/// a dense sift). Lane `j` takes the samples `i` with `i % SD_LANES == j` (tiles start at
+/// a dense sift). Two AVX2 vectors a sum: sixteen lanes spilled to the stack. Lane `j` takes the samples `i` with `i % SD_LANES == j` (tiles start at
 /// multiples of `TILE`), and the lanes are combined in a fixed order, so the sums depend on
 /// the signal alone: the same with any thread count and in the portable build.
-const SD_LANES: usize = 16;
+const SD_LANES: usize = 8;
 const _: () = assert!(TILE % SD_LANES == 0);
 
 /// The SD rule's sums: squared mean envelope and squared next proto-IMF, per lane.
@@ -356,7 +356,7 @@ impl Sd {
     }
 }
 
-/// `v[0] + ... + v[15]` as a balanced tree.
+/// `v[0] + ... + v[SD_LANES - 1]` as a balanced tree.
 #[inline(always)]
 fn pairwise(mut v: [f64; SD_LANES]) -> f64 {
     let mut w = SD_LANES;
