@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use anyhow::Result;
 use clap::Args;
-use rotorwatch::dsp::emd::{sift, SiftConfig, SiftScratch, StopRule};
+use rotorwatch::dsp::emd::{sift, sift_built, SiftBuild, SiftConfig, SiftScratch, StopRule};
 use rotorwatch::dsp::extrema::{envelope_knots, find_extrema, EnvelopeKnots, Extrema};
 use rotorwatch::dsp::synth::white_noise;
 
@@ -97,5 +97,49 @@ pub fn run(a: SiftBench) -> Result<()> {
         // passes dominate it.
         println!("{:<18} {:>7} {:>15} {:>15} {:>15} {:>9.2}", name, m, f(e), f(k), f(s), s.1 * 1e3 / m.max(1) as f64);
     }
+    builds(&signals, a.repeats);
     Ok(())
+}
+
+/// The sift's builds side by side: each repeat runs one sift with every build in turn, so a
+/// noisy machine slows them alike, and each build's time is given as the median of its ratio
+/// to the AVX2 build's within the same repeat. All builds give the same bits (tested).
+fn builds(signals: &[(&str, Vec<f64>)], repeats: usize) {
+    let builds = SiftBuild::available();
+    let Some(reference) = builds.iter().position(|&b| b == SiftBuild::Avx2) else {
+        return;
+    };
+    println!("\none sift by build, interleaved per repeat: median us, and the median ratio to the AVX2 build's time in the same repeat");
+    let head: Vec<String> = builds.iter().map(|b| format!("{b:?}")).collect();
+    println!("{:<18} {:<8} {}", "signal", "rule", head.iter().map(|h| format!("{h:>20}")).collect::<String>());
+    for (name, x) in signals {
+        for (rule, stop) in [("rilling", StopRule::default()), ("sd:0.1", StopRule::Sd(0.1))] {
+            let cfg = SiftConfig { stop, max_sifts: 1, ..Default::default() };
+            let mut scratch = SiftScratch::new(x.len());
+            let mut h = x.to_vec();
+            let mut times = vec![Vec::with_capacity(repeats); builds.len()];
+            for r in 0..=repeats {
+                for (i, &b) in builds.iter().enumerate() {
+                    h.copy_from_slice(x);
+                    let t = Instant::now();
+                    black_box(sift_built(b, &mut h, &cfg, &mut scratch));
+                    // The first round warms the caches and is not counted.
+                    if r > 0 {
+                        times[i].push(t.elapsed().as_secs_f64() * 1e6);
+                    }
+                }
+            }
+            let median = |mut v: Vec<f64>| {
+                v.sort_by(f64::total_cmp);
+                v[v.len() / 2]
+            };
+            let cells: String = (0..builds.len())
+                .map(|i| {
+                    let ratio = median(times[i].iter().zip(&times[reference]).map(|(t, r)| t / r).collect());
+                    format!("{:>20}", format!("{:.1} ({:.3})", median(times[i].clone()), ratio))
+                })
+                .collect();
+            println!("{:<18} {:<8} {}", name, rule, cells);
+        }
+    }
 }

@@ -157,22 +157,87 @@ pub fn can_sift(x: &[f64], scratch: &mut SiftScratch) -> bool {
 /// If `h` has too few extrema for envelopes it is left unchanged with `sifts == 0`.
 ///
 /// On x86-64 with AVX2 and FMA this runs a copy of the same code compiled for them (chosen at
-/// run time, as RustFFT does). The kernels' multiply-adds are written as `mul_add`, which is
+/// run time, as RustFFT does; see [`SiftBuild`]). The kernels' multiply-adds are written as `mul_add`, which is
 /// exactly rounded everywhere (hardware FMA here, libm's `fma` in the portable build), so
 /// every value sees the same operations and roundings and the result is bit-identical to the
 /// portable build.
 pub fn sift(h: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mut SiftScratch) -> SiftReport {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
-        // SAFETY: the CPU supports AVX2 and FMA, checked just above.
-        return unsafe { sift_avx2(h, cfg, scratch) };
+    sift_built(SiftBuild::best(), h, cfg, scratch)
+}
+
+/// The builds of the sift: one source compiled for three instruction sets. Every value sees
+/// the same IEEE operations in each (no reassociation, `mul_add` exactly rounded), so all
+/// three give the same bits; they differ in vector width only.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SiftBuild {
+    Portable,
+    Avx2,
+    Avx512,
+}
+
+impl SiftBuild {
+    /// The build [`sift`] runs: AVX2 where the CPU has it. The AVX-512 build is kept for
+    /// `bench sift`, which measured it at 0.87-1.03 of the AVX2 build's time on this project's
+    /// Zen 5 host, the SD rule within 3 % either way (docs/benchmarks.md): not worth a third
+    /// code path in the daemon.
+    pub fn best() -> Self {
+        if SiftBuild::Avx2.runs() {
+            SiftBuild::Avx2
+        } else {
+            SiftBuild::Portable
+        }
     }
+
+    /// The builds this CPU runs, narrowest first.
+    pub fn available() -> Vec<Self> {
+        [SiftBuild::Portable, SiftBuild::Avx2, SiftBuild::Avx512].into_iter().filter(|b| b.runs()).collect()
+    }
+
+    /// This CPU has the build's features (the detection is cached by std).
+    pub fn runs(self) -> bool {
+        #[cfg(target_arch = "x86_64")]
+        {
+            use std::arch::is_x86_feature_detected as has;
+            let avx2 = has!("avx2") && has!("fma");
+            match self {
+                SiftBuild::Portable => true,
+                SiftBuild::Avx2 => avx2,
+                SiftBuild::Avx512 => avx2 && has!("avx512f") && has!("avx512dq") && has!("avx512bw") && has!("avx512vl"),
+            }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            self == SiftBuild::Portable
+        }
+    }
+}
+
+/// [`sift`] with a given build (benchmarks and tests compare them); a build the CPU does not
+/// run falls back to the portable one.
+pub fn sift_built(build: SiftBuild, h: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mut SiftScratch) -> SiftReport {
+    #[cfg(target_arch = "x86_64")]
+    if build != SiftBuild::Portable && build.runs() {
+        // SAFETY: the CPU supports the build's features, checked just above.
+        return unsafe {
+            match build {
+                SiftBuild::Avx512 => sift_avx512(h, cfg, scratch),
+                _ => sift_avx2(h, cfg, scratch),
+            }
+        };
+    }
+    let _ = build;
     sift_portable(h, cfg, scratch)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn sift_avx2(h: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mut SiftScratch) -> SiftReport {
+    sift_loop(h, cfg, scratch)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,avx512f,avx512dq,avx512bw,avx512vl")]
+unsafe fn sift_avx512(h: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mut SiftScratch) -> SiftReport {
     sift_loop(h, cfg, scratch)
 }
 
@@ -566,7 +631,11 @@ mod tests {
             let mut s = SiftScratch::new(x.len());
             let ra = sift(&mut a, &cfg, &mut s);
             let rb = sift_portable(&mut b, &cfg, &mut s);
-            assert_eq!((ra, a), (rb, b), "{stop}");
+            assert_eq!((ra, &a), (rb, &b), "{stop}");
+            for build in SiftBuild::available() {
+                let mut c = x.clone();
+                assert_eq!((sift_built(build, &mut c, &cfg, &mut s), &c), (rb, &b), "{stop}, {build:?}");
+            }
         }
     }
 
