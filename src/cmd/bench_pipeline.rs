@@ -157,8 +157,19 @@ pub fn run(b: PipelineBench) -> Result<()> {
     println!("latency publication -> result: p50 {:.3} s, p95 {:.3} s, max {:.3} s", pct(&lat, 0.5), pct(&lat, 0.95), pct(&lat, 1.0));
     println!("processing per work unit (one channel of one window): p50 {:.3} s, p95 {:.3} s", pct(&proc_s, 0.5), pct(&proc_s, 0.95));
     println!("peak RSS of the daemon: {peak:.0} MB");
-    let realtime = dropped == 0 && failed == 0 && overruns == 0 && done == b.windows + 1;
-    println!("{} channels {} live in real time by one daemon", b.channels, if realtime { "sustained" } else { "NOT sustained" });
+    // A short run can drop nothing while falling behind (the queue absorbs it): real time also
+    // needs every window judged before the next one is complete, so latency cannot grow.
+    let hop_s = 4.0;
+    let work_s = b.channels as f64 * pct(&proc_s, 0.5) / cores as f64;
+    println!("work per window: {} channels x {:.3} s / {cores} worker(s) = {work_s:.2} s of the {hop_s} s hop", b.channels, pct(&proc_s, 0.5));
+    let keeps_up = pct(&lat, 1.0) < hop_s;
+    let realtime = dropped == 0 && failed == 0 && overruns == 0 && done == b.windows + 1 && keeps_up;
+    println!(
+        "{} channels {} live in real time by one daemon{}",
+        b.channels,
+        if realtime { "sustained" } else { "NOT sustained" },
+        if keeps_up { "" } else { " (a window's result came after the next window: the queue grows)" }
+    );
     let _ = std::fs::remove_dir_all(&dir);
     Ok(())
 }
