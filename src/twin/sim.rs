@@ -87,14 +87,20 @@ impl Csr {
 
 /// `y = a x`, row-blocked: sixteen rows' sums stay in registers over all columns (nalgebra's
 /// gemv reloads and stores `y` for every column), eight independent add chains of two lanes,
-/// enough to hide the add's latency; the rows left over go by eight, then one. Each row is
-/// summed in column order as nalgebra does, so the result is the same to the bit.
+/// enough to hide the add's latency. Rows left over take one more block of sixteen ending at
+/// the last row, overlapping the block before: a row's sum does not depend on its block, and
+/// the rows one by one were each an add chain as long as a row (the model's 76 rows left 4,
+/// as slow as the 64 before them). Smaller matrices go by eight, then one. Each row is summed
+/// in column order as nalgebra does, so the result is the same to the bit.
 fn gemv_blocked(a: &DMatrix<f64>, x: &DVector<f64>, y: &mut DVector<f64>) {
     let (n, m) = (a.nrows(), a.ncols());
     let (data, x) = (a.as_slice(), &x.as_slice()[..m]);
     let y = &mut y.as_mut_slice()[..n];
     let mut i = 0;
     i = rows_blocked::<16>(data, n, x, y, i);
+    if i < n && n >= 16 {
+        i = rows_blocked::<16>(data, n, x, y, n - 16);
+    }
     i = rows_blocked::<8>(data, n, x, y, i);
     for r in i..n {
         let mut acc = 0.0;
@@ -693,7 +699,7 @@ mod gemv_tests {
     #[test]
     fn the_blocked_gemv_is_nalgebras_to_the_bit() {
         let mut rng = crate::dsp::rng::Rng::new(5);
-        for n in [1usize, 7, 8, 13, 16, 24, 76, 84, 90] {
+        for n in [1usize, 7, 8, 13, 16, 17, 24, 31, 76, 84, 90] {
             let a = DMatrix::from_fn(n, n, |_, _| rng.gaussian() * 10f64.powi((rng.uniform() * 12.0) as i32 - 6));
             let x = DVector::from_fn(n, |_, _| rng.gaussian());
             let mut want = DVector::zeros(n);
