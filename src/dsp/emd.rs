@@ -157,10 +157,10 @@ pub fn can_sift(x: &[f64], scratch: &mut SiftScratch) -> bool {
 /// If `h` has too few extrema for envelopes it is left unchanged with `sifts == 0`.
 ///
 /// On x86-64 with AVX2 and FMA this runs a copy of the same code compiled for them (chosen at
-/// run time, as RustFFT does; see [`SiftBuild`]). The kernels' multiply-adds are written as `mul_add`, which is
-/// exactly rounded everywhere (hardware FMA here, libm's `fma` in the portable build), so
-/// every value sees the same operations and roundings and the result is bit-identical to the
-/// portable build.
+/// run time, as RustFFT does; see [`SiftBuild`]). The kernels' multiply-adds are written as
+/// `mul_add`, which is exactly rounded everywhere (hardware FMA here, libm's `fma` in the
+/// portable build), so every value sees the same operations and roundings and the result is
+/// bit-identical to the portable build.
 pub fn sift(h: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mut SiftScratch) -> SiftReport {
     sift_built(SiftBuild::best(), h, cfg, scratch)
 }
