@@ -519,28 +519,10 @@ fn first_at_or_after(x: f64) -> usize {
 fn eval_piece(x0: f64, a: f64, b: f64, c: f64, d: f64, lo: usize, hi: usize, out: &mut [f64]) {
     let base = lo as f64 - x0;
     let out = &mut out[lo..hi];
-    // Chunks of sixteen as four vectors of offsets, each advanced on its own: one vector
-    // advanced by four per chunk of four made its add's latency the loop's bound (a third of
-    // a sparse sift). EMD's offsets are whole numbers, so every way of stepping them gives the
-    // same values.
-    let mut t = [[0.0; 4]; 4];
-    for (v, tv) in t.iter_mut().enumerate() {
-        for (q, tq) in tv.iter_mut().enumerate() {
-            *tq = base + (4 * v + q) as f64;
-        }
-    }
-    let mut wide = out.chunks_exact_mut(16);
-    for ch in &mut wide {
-        for v in 0..4 {
-            for q in 0..4 {
-                ch[4 * v + q] = horner(a, b, c, d, t[v][q]);
-                t[v][q] += 16.0;
-            }
-        }
-    }
-    // The rest: chunks of four from the first vector's offsets, then one by one.
-    let mut t = t[0];
-    let mut chunks = wide.into_remainder().chunks_exact_mut(4);
+    // Whole chunks of four with the offsets carried as a vector (two AVX2 registers' worth of
+    // independent Horner chains per chunk pair), then the tail.
+    let mut t = [base, base + 1.0, base + 2.0, base + 3.0];
+    let mut chunks = out.chunks_exact_mut(4);
     for ch in &mut chunks {
         for q in 0..4 {
             ch[q] = horner(a, b, c, d, t[q]);
