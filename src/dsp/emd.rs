@@ -232,25 +232,25 @@ pub fn sift_built(build: SiftBuild, h: &mut Vec<f64>, cfg: &SiftConfig, scratch:
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 unsafe fn sift_avx2(h: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mut SiftScratch) -> SiftReport {
-    sift_loop(h, cfg, scratch)
+    sift_loop::<true>(h, cfg, scratch)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma,avx512f,avx512dq,avx512bw,avx512vl")]
 unsafe fn sift_avx512(h: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mut SiftScratch) -> SiftReport {
-    sift_loop(h, cfg, scratch)
+    sift_loop::<true>(h, cfg, scratch)
 }
 
 /// The sift compiled for the baseline target only.
 pub fn sift_portable(h: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mut SiftScratch) -> SiftReport {
-    sift_loop(h, cfg, scratch)
+    sift_loop::<false>(h, cfg, scratch)
 }
 
 /// The sift itself. A pass writes the next proto-IMF beside the current one and the buffers
 /// trade places, so the caller's buffer may come back as one of the scratch's (all are its
 /// length).
 #[inline(always)]
-fn sift_loop(cur: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mut SiftScratch) -> SiftReport {
+fn sift_loop<const AVX: bool>(cur: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mut SiftScratch) -> SiftReport {
     let n = cur.len();
     scratch.upper.resize(n, 0.0);
     scratch.lower.resize(n, 0.0);
@@ -297,7 +297,7 @@ fn sift_loop(cur: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mut SiftScratch) ->
                 rep.sifts += 1;
             }
             StopRule::Sd(threshold) => {
-                let (num, den) = tiled(cur, scratch, Sd::new()).sums();
+                let (num, den) = tiled(cur, scratch, Sd::<AVX>::new()).sums();
                 rep.sifts += 1;
                 if num < threshold * den {
                     std::mem::swap(cur, &mut scratch.lower);
@@ -405,12 +405,12 @@ const SD_LANES: usize = 8;
 const _: () = assert!(TILE % SD_LANES == 0);
 
 /// The SD rule's sums: squared mean envelope and squared next proto-IMF, per lane.
-struct Sd {
+struct Sd<const AVX: bool> {
     num: [f64; SD_LANES],
     den: [f64; SD_LANES],
 }
 
-impl Sd {
+impl<const AVX: bool> Sd<AVX> {
     fn new() -> Self {
         Sd { num: [0.0; SD_LANES], den: [0.0; SD_LANES] }
     }
@@ -434,13 +434,22 @@ fn pairwise(mut v: [f64; SD_LANES]) -> f64 {
     v[0]
 }
 
-impl TilePass for Sd {
+impl<const AVX: bool> TilePass for Sd<AVX> {
     #[inline(always)]
     fn tile(&mut self, h: &[f64], up: &[f64], next: &mut [f64]) {
         let (mut num, mut den) = (self.num, self.den);
-        let mut nc = next.chunks_exact_mut(SD_LANES);
-        let mut hc = h.chunks_exact(SD_LANES);
-        let mut uc = up.chunks_exact(SD_LANES);
+        // Whole chunks of SD_LANES; written per sample in Rust, the compiler pairs each lane's
+        // two sums in one register and goes scalar, so the AVX builds say it in vectors.
+        #[allow(unused_mut)]
+        let mut done = 0;
+        #[cfg(target_arch = "x86_64")]
+        if AVX {
+            // SAFETY: `AVX` is true only in the builds compiled for AVX2 (see `sift_built`).
+            done = unsafe { sd_chunks_avx(&mut num, &mut den, h, up, next) };
+        }
+        let mut nc = next[done..].chunks_exact_mut(SD_LANES);
+        let mut hc = h[done..].chunks_exact(SD_LANES);
+        let mut uc = up[done..].chunks_exact(SD_LANES);
         for ((v, x), u) in (&mut nc).zip(&mut hc).zip(&mut uc) {
             for j in 0..SD_LANES {
                 let mean = 0.5 * (u[j] + v[j]);
@@ -458,6 +467,47 @@ impl TilePass for Sd {
         }
         (self.num, self.den) = (num, den);
     }
+}
+
+/// The SD pass of [`Sd::tile`] over the tile's whole chunks of [`SD_LANES`], with lane `j` of
+/// the sums in element `j` of two vectors each and every lane seeing the portable loop's
+/// operations (multiply and add apart, no FMA), so the sums are the same to the bit. Returns
+/// the samples done.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+#[inline]
+fn sd_chunks_avx(num: &mut [f64; SD_LANES], den: &mut [f64; SD_LANES], h: &[f64], up: &[f64], next: &mut [f64]) -> usize {
+    use std::arch::x86_64::*;
+    const _: () = assert!(SD_LANES == 8);
+    let len = next.len().min(h.len()).min(up.len()) / SD_LANES * SD_LANES;
+    let (next, h, up) = (&mut next[..len], &h[..len], &up[..len]);
+    // SAFETY: every load and store below is of 4 f64 at offsets i and i + 4 with
+    // i + 8 <= len, inside the three slices cut to `len` above; unaligned access is allowed.
+    unsafe {
+        let half = _mm256_set1_pd(0.5);
+        let (mut n0, mut n1) = (_mm256_loadu_pd(num.as_ptr()), _mm256_loadu_pd(num.as_ptr().add(4)));
+        let (mut d0, mut d1) = (_mm256_loadu_pd(den.as_ptr()), _mm256_loadu_pd(den.as_ptr().add(4)));
+        let (vp, hp, up) = (next.as_mut_ptr(), h.as_ptr(), up.as_ptr());
+        let mut i = 0;
+        while i < len {
+            let m0 = _mm256_mul_pd(half, _mm256_add_pd(_mm256_loadu_pd(up.add(i)), _mm256_loadu_pd(vp.add(i))));
+            let m1 = _mm256_mul_pd(half, _mm256_add_pd(_mm256_loadu_pd(up.add(i + 4)), _mm256_loadu_pd(vp.add(i + 4))));
+            let v0 = _mm256_sub_pd(_mm256_loadu_pd(hp.add(i)), m0);
+            let v1 = _mm256_sub_pd(_mm256_loadu_pd(hp.add(i + 4)), m1);
+            _mm256_storeu_pd(vp.add(i), v0);
+            _mm256_storeu_pd(vp.add(i + 4), v1);
+            n0 = _mm256_add_pd(n0, _mm256_mul_pd(m0, m0));
+            n1 = _mm256_add_pd(n1, _mm256_mul_pd(m1, m1));
+            d0 = _mm256_add_pd(d0, _mm256_mul_pd(v0, v0));
+            d1 = _mm256_add_pd(d1, _mm256_mul_pd(v1, v1));
+            i += SD_LANES;
+        }
+        _mm256_storeu_pd(num.as_mut_ptr(), n0);
+        _mm256_storeu_pd(num.as_mut_ptr().add(4), n1);
+        _mm256_storeu_pd(den.as_mut_ptr(), d0);
+        _mm256_storeu_pd(den.as_mut_ptr().add(4), d1);
+    }
+    len
 }
 
 /// An EMD-family decomposition: IMFs from high to low frequency plus the residue; their sum is
@@ -588,15 +638,25 @@ mod tests {
                 num_ref += mean * mean;
                 den_ref += next_ref[i] * next_ref[i];
             }
-            let mut next = lo.clone();
-            let mut sd = Sd::new();
-            for t in (0..n).step_by(TILE) {
-                let end = (t + TILE).min(n);
-                sd.tile(&h[t..end], &up[t..end], &mut next[t..end]);
+            fn run<const AVX: bool>(h: &[f64], up: &[f64], lo: &[f64]) -> (Vec<f64>, (f64, f64)) {
+                let n = h.len();
+                let mut next = lo.to_vec();
+                let mut sd = Sd::<AVX>::new();
+                for t in (0..n).step_by(TILE) {
+                    let end = (t + TILE).min(n);
+                    sd.tile(&h[t..end], &up[t..end], &mut next[t..end]);
+                }
+                (next, sd.sums())
             }
-            let (num, den) = sd.sums();
+            let (next, (num, den)) = run::<false>(&h, &up, &lo);
             assert_eq!(next, next_ref, "n = {n}");
             assert!((num - num_ref).abs() <= 1e-12 * num_ref && (den - den_ref).abs() <= 1e-12 * den_ref, "n = {n}: {num} {num_ref}, {den} {den_ref}");
+            // The vector pass of the AVX builds gives the same bits as the portable lanes.
+            if SiftBuild::Avx2.runs() {
+                let (next_v, (num_v, den_v)) = run::<true>(&h, &up, &lo);
+                assert_eq!(next_v, next, "n = {n}");
+                assert_eq!((num_v.to_bits(), den_v.to_bits()), (num.to_bits(), den.to_bits()), "n = {n}");
+            }
         }
     }
 
