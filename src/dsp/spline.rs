@@ -430,6 +430,8 @@ impl System {
                 weighted::<8>(&WEIGHTS[hu], yi, yj, mi, mj, chunk);
             } else if let (true, Some(chunk)) = (hu <= TABLE_MAX_H, out.get_mut(lo..lo + TABLE_MAX_H)) {
                 weighted::<TABLE_MAX_H>(&WEIGHTS[hu], yi, yj, mi, mj, chunk);
+            } else if lo + hu.next_multiple_of(4) <= n {
+                long_piece(xs, ys, self, first + done, lo, hu, out);
             } else {
                 general_piece(xs, ys, self, first + done, lo, (lo + hu).min(n), out);
             }
@@ -453,6 +455,40 @@ fn general_piece(xs: &[f64], ys: &[f64], sys: &System, i: usize, lo: usize, hi: 
     let (h, mi, mj) = (xs[i + 1] - xs[i], sys.moments[i], sys.moments[i + 1]);
     let b = sys.slope[i] - h * (2.0 * mi + mj) * (1.0 / 6.0);
     eval_piece(xs[i], ys[i], b, 0.5 * mi, (mj - mi) / h * (1.0 / 6.0), lo, hi, out);
+}
+
+/// An interior piece of `hu` samples from its first knot `lo`, on whole samples, so the
+/// offsets are 0, 1, 2, ...: [`general_piece`]'s values (the same offsets and Horner steps),
+/// written as whole chunks of four that spill up to three samples past the piece, which the
+/// pieces after it overwrite as the table's chunks do. No scalar tail, and each chunk's
+/// offsets come from its index rather than from a carried sum, so no add chain binds the loop.
+#[inline(always)]
+fn long_piece(xs: &[f64], ys: &[f64], sys: &System, i: usize, lo: usize, hu: usize, out: &mut [f64]) {
+    let (h, mi, mj) = (xs[i + 1] - xs[i], sys.moments[i], sys.moments[i + 1]);
+    let b = sys.slope[i] - h * (2.0 * mi + mj) * (1.0 / 6.0);
+    let (a, c, d) = (ys[i], 0.5 * mi, (mj - mi) / h * (1.0 / 6.0));
+    let out = &mut out[lo..lo + hu.next_multiple_of(4)];
+    // Sixteen samples a step as four offset vectors, each advanced on its own.
+    let mut t = [[0.0; 4]; 4];
+    for (v, tv) in t.iter_mut().enumerate() {
+        for (q, tq) in tv.iter_mut().enumerate() {
+            *tq = (4 * v + q) as f64;
+        }
+    }
+    let mut wide = out.chunks_exact_mut(16);
+    for ch in &mut wide {
+        for v in 0..4 {
+            for q in 0..4 {
+                ch[4 * v + q] = horner(a, b, c, d, t[v][q]);
+                t[v][q] += 16.0;
+            }
+        }
+    }
+    for (ch, tv) in wide.into_remainder().chunks_exact_mut(4).zip(&t) {
+        for q in 0..4 {
+            ch[q] = horner(a, b, c, d, tv[q]);
+        }
+    }
 }
 
 /// 2^52: adding it to a non-negative f64 below 2^52 rounds to a whole number (and puts that
@@ -611,8 +647,10 @@ mod tests {
     fn matches_dense_reference_on_random_knots() {
         let mut rng = Rng::new(7);
         let mut scratch = SplineScratch::default();
-        // Whole-sample knots (EMD's, the weight-table path) and fractional ones (Horner only).
-        for (m, stretch) in [4usize, 5, 6, 9, 30, 200].into_iter().flat_map(|m| [(m, 1.0), (m, 0.73)]) {
+        // Whole-sample knots (EMD's: the weight-table path, and with stretch 5 long pieces of
+        // 5-35 samples, mostly not whole chunks, among short ones) and fractional ones (Horner
+        // only).
+        for (m, stretch) in [4usize, 5, 6, 9, 30, 200].into_iter().flat_map(|m| [(m, 1.0), (m, 5.0), (m, 0.73)]) {
             for _ in 0..20 {
                 let (mut xs, ys) = random_knots(&mut rng, m);
                 for x in &mut xs {
