@@ -35,52 +35,87 @@ const MAX_TABLES: usize = 4;
 
 type Vec12 = SVector<f64, 12>;
 
-/// Row-compressed sparse matrix: M and C are banded, and the step's cost is its mat-vecs.
+/// A square matrix by its diagonals: diagonal `d` holds `A[i][i + d]` for every row, zero
+/// where the matrix is (and where column `i + d` is outside it). The beam's mass and damping
+/// matrices are banded (7 and 21 diagonals of 76 rows), so a product runs down the rows in
+/// vectors, four diagonals a pass, where a row-by-row sparse dot product was a gather and a
+/// serial add chain per row.
 #[derive(Debug, Clone, Default)]
-struct Csr {
-    starts: Vec<usize>,
-    cols: Vec<usize>,
+struct Dia {
+    n: usize,
+    /// The diagonals with a non-zero entry, ascending.
+    offsets: Vec<isize>,
+    /// Diagonal `k` at `vals[k * n..(k + 1) * n]`, indexed by row.
     vals: Vec<f64>,
+    /// The largest |offset|: zeros on each side of `x` stand for the columns outside.
+    pad: usize,
 }
 
-impl Csr {
+/// The product's working vectors: the two row sums and the zero-padded `x`.
+#[derive(Debug, Clone, Default)]
+struct DiaScratch {
+    sums: Vec<f64>,
+    xp: Vec<f64>,
+}
+
+impl Dia {
     fn from_dense(m: &DMatrix<f64>) -> Self {
-        let mut c = Csr { starts: vec![0], ..Default::default() };
-        for i in 0..m.nrows() {
-            for j in 0..m.ncols() {
-                if m[(i, j)] != 0.0 {
-                    c.cols.push(j);
-                    c.vals.push(m[(i, j)]);
-                }
+        let n = m.nrows();
+        let mut d = Dia { n, ..Default::default() };
+        let at = |i: usize, off: isize| usize::try_from(i as isize + off).ok().filter(|&j| j < n).map_or(0.0, |j| m[(i, j)]);
+        for off in -(n as isize - 1)..n as isize {
+            if (0..n).any(|i| at(i, off) != 0.0) {
+                d.offsets.push(off);
+                d.vals.extend((0..n).map(|i| at(i, off)));
+                d.pad = d.pad.max(off.unsigned_abs());
             }
-            c.starts.push(c.cols.len());
         }
-        c
+        d
     }
 
-    /// out += self * x
-    #[cfg(test)]
-    fn mul_add(&self, x: &DVector<f64>, out: &mut DVector<f64>) {
-        for i in 0..self.starts.len() - 1 {
-            out[i] += self.row_dot(i, x.as_slice());
-        }
-    }
-
-    /// Row `i` times `x`, summed in column order.
+    /// `sums[i] = sum over columns j of A[i][j] x[j]`, each row's terms added in column order
+    /// from -0.0, as `Iterator::sum` adds a sparse row's: the diagonals go in ascending order,
+    /// and a zero entry adds a zero, which leaves any sum but a zero one as it was.
     #[inline(always)]
-    fn row_dot(&self, i: usize, x: &[f64]) -> f64 {
-        let (a, b) = (self.starts[i], self.starts[i + 1]);
-        self.cols[a..b].iter().zip(&self.vals[a..b]).map(|(&j, &v)| v * x[j]).sum::<f64>()
+    fn row_sums(&self, x: &[f64], xp: &mut Vec<f64>, sums: &mut [f64]) {
+        let (n, pad) = (self.n, self.pad);
+        xp.clear();
+        xp.resize(pad, 0.0);
+        xp.extend_from_slice(&x[..n]);
+        xp.resize(n + 2 * pad, 0.0);
+        let sums = &mut sums[..n];
+        sums.fill(-0.0);
+        // Diagonal k's values and the stretch of x it multiplies, both exactly n long.
+        let diag = |k: usize| (&self.vals[k * n..(k + 1) * n], &xp[(self.offsets[k] + pad as isize) as usize..][..n]);
+        let mut k = 0;
+        while k + 4 <= self.offsets.len() {
+            let ((d0, x0), (d1, x1), (d2, x2), (d3, x3)) = (diag(k), diag(k + 1), diag(k + 2), diag(k + 3));
+            for i in 0..n {
+                sums[i] = (((sums[i] + d0[i] * x0[i]) + d1[i] * x1[i]) + d2[i] * x2[i]) + d3[i] * x3[i];
+            }
+            k += 4;
+        }
+        while k < self.offsets.len() {
+            let (d0, x0) = diag(k);
+            for i in 0..n {
+                sums[i] += d0[i] * x0[i];
+            }
+            k += 1;
+        }
     }
 
-    /// `out += m xm`, then `out += c xc`, row by row: the same sums in the same order as two
-    /// [`Csr::mul_add`] passes (so the same to the bit), with each row's two sums independent
-    /// of each other for the processor to overlap, and `out` read and written once.
-    fn mul_add_pair(m: &Csr, xm: &DVector<f64>, c: &Csr, xc: &DVector<f64>, out: &mut DVector<f64>) {
-        let (xm, xc) = (xm.as_slice(), xc.as_slice());
-        for (i, o) in out.as_mut_slice().iter_mut().enumerate().take(m.starts.len() - 1) {
-            let (sm, sc) = (m.row_dot(i, xm), c.row_dot(i, xc));
-            *o = (*o + sm) + sc;
+    /// `out += m xm + c xc`, per row `(out + m-sum) + c-sum`: the sums and additions of two
+    /// sparse `out += A x` passes, so the same to the bit but for the sign of an all-zero row's
+    /// sum.
+    #[inline(always)]
+    fn mul_add_pair(m: &Dia, xm: &DVector<f64>, c: &Dia, xc: &DVector<f64>, out: &mut DVector<f64>, scratch: &mut DiaScratch) {
+        let n = m.n;
+        scratch.sums.resize(2 * n, 0.0);
+        let (sm, sc) = scratch.sums.split_at_mut(n);
+        m.row_sums(xm.as_slice(), &mut scratch.xp, sm);
+        c.row_sums(xc.as_slice(), &mut scratch.xp, sc);
+        for ((o, &a), &b) in out.as_mut_slice()[..n].iter_mut().zip(&*sm).zip(&*sc) {
+            *o = (*o + a) + b;
         }
     }
 }
@@ -92,6 +127,7 @@ impl Csr {
 /// the rows one by one were each an add chain as long as a row (the model's 76 rows left 4,
 /// as slow as the 64 before them). Smaller matrices go by eight, then one. Each row is summed
 /// in column order as nalgebra does, so the result is the same to the bit.
+#[inline(always)]
 fn gemv_blocked(a: &DMatrix<f64>, x: &DVector<f64>, y: &mut DVector<f64>) {
     let (n, m) = (a.nrows(), a.ncols());
     let (data, x) = (a.as_slice(), &x.as_slice()[..m]);
@@ -131,6 +167,7 @@ fn rows_blocked<const B: usize>(data: &[f64], n: usize, x: &[f64], y: &mut [f64]
 
 /// `y -= z w` for the 12 crack columns, row-blocked like [`gemv_blocked`]; each row takes the
 /// columns in order, as twelve `axpy`s would, so the result is the same to the bit.
+#[inline(always)]
 fn subtract_columns(z: &DMatrix<f64>, w: &Vec12, y: &mut DVector<f64>) {
     const B: usize = 8;
     let n = z.nrows();
@@ -172,8 +209,9 @@ pub struct Simulator {
     mass: DMatrix<f64>,
     damping: DMatrix<f64>,
     stiffness: DMatrix<f64>,
-    mass_csr: Csr,
-    damping_csr: Csr,
+    mass_dia: Dia,
+    damping_dia: Dia,
+    dia_scratch: DiaScratch,
     ainv: DMatrix<f64>,
     z: DMatrix<f64>,
     s: SMatrix<f64, 12, 12>,
@@ -252,8 +290,9 @@ impl Simulator {
             dt,
             c,
             mass: rotor.mass.clone(),
-            mass_csr: Csr::from_dense(&rotor.mass),
-            damping_csr: Csr::default(),
+            mass_dia: Dia::from_dense(&rotor.mass),
+            damping_dia: Dia::default(),
+            dia_scratch: DiaScratch::default(),
             damping: DMatrix::zeros(n, n),
             stiffness: DMatrix::zeros(n, n),
             ainv: DMatrix::zeros(n, n),
@@ -329,7 +368,7 @@ impl Simulator {
     fn factor(&mut self, rpm: f64) -> Result<(), ModelError> {
         let sys = self.rotor.system(rpm);
         self.damping = sys.damping;
-        self.damping_csr = Csr::from_dense(&self.damping);
+        self.damping_dia = Dia::from_dense(&self.damping);
         self.stiffness = sys.stiffness;
         let a = &self.stiffness + &self.mass * self.c[0] + &self.damping * self.c[1];
         self.ainv = a.try_inverse().ok_or_else(|| ModelError::Singular(format!("effective matrix at {rpm} rpm")))?;
@@ -503,6 +542,26 @@ impl Simulator {
 
     /// One Newmark step of `dt`.
     fn step(&mut self) {
+        #[cfg(target_arch = "x86_64")]
+        if crate::dsp::emd::SiftBuild::Avx2.runs() {
+            // SAFETY: the CPU has AVX2 and FMA, checked just above.
+            return unsafe { self.step_avx2() };
+        }
+        self.step_body()
+    }
+
+    /// [`Simulator::step`] compiled for AVX2: four-lane vectors in the dense and banded
+    /// products. No operation changes (Rust never fuses a multiply and an add, and every row
+    /// keeps its order of additions), so the output is the same to the bit as the baseline
+    /// build's.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn step_avx2(&mut self) {
+        self.step_body()
+    }
+
+    #[inline(always)]
+    fn step_body(&mut self) {
         let t1 = self.t + self.dt;
         let out_t1 = t1 - self.sc.run_in_s;
         let rpm0 = self.sc.rpm_at(self.t - self.sc.run_in_s);
@@ -525,7 +584,7 @@ impl Simulator {
         self.tmp2 *= c[1];
         self.tmp2.axpy(c[4], &self.v, 1.0);
         self.tmp2.axpy(c[5], &self.a, 1.0);
-        Csr::mul_add_pair(&self.mass_csr, &self.tmp1, &self.damping_csr, &self.tmp2, &mut r);
+        Dia::mul_add_pair(&self.mass_dia, &self.tmp1, &self.damping_dia, &self.tmp2, &mut r, &mut self.dia_scratch);
         let mut y = std::mem::take(&mut self.scratch_y);
         gemv_blocked(&self.ainv, &r, &mut y);
         // Breathing state from the current displacement, at the new shaft angle.
@@ -680,20 +739,39 @@ impl SampleSource for Simulator {
 mod gemv_tests {
     use super::*;
 
+    /// Reference: the rows' sparse dot products, each summed in column order.
+    fn sparse_mul_add(m: &DMatrix<f64>, x: &DVector<f64>, out: &mut DVector<f64>) {
+        for i in 0..m.nrows() {
+            out[i] += (0..m.ncols()).filter(|&j| m[(i, j)] != 0.0).map(|j| m[(i, j)] * x[j]).sum::<f64>();
+        }
+    }
+
     #[test]
-    fn the_paired_sparse_products_are_the_two_passes_to_the_bit() {
+    fn the_paired_diagonal_products_are_two_sparse_passes_to_the_bit() {
         let mut rng = crate::dsp::rng::Rng::new(6);
-        let n = 76;
-        // Banded like the beam's matrices, with scattered zeros.
-        let sparse = |rng: &mut crate::dsp::rng::Rng| DMatrix::from_fn(n, n, |i, j| if i.abs_diff(j) < 9 && rng.uniform() > 0.2 { rng.gaussian() * 10f64.powi((rng.uniform() * 8.0) as i32 - 4) } else { 0.0 });
-        let (m, c) = (Csr::from_dense(&sparse(&mut rng)), Csr::from_dense(&sparse(&mut rng)));
-        let (xm, xc) = (DVector::from_fn(n, |_, _| rng.gaussian()), DVector::from_fn(n, |_, _| rng.gaussian()));
-        let start = DVector::from_fn(n, |_, _| rng.gaussian());
-        let (mut two, mut one) = (start.clone(), start);
-        m.mul_add(&xm, &mut two);
-        c.mul_add(&xc, &mut two);
-        Csr::mul_add_pair(&m, &xm, &c, &xc, &mut one);
-        assert_eq!(one, two);
+        for n in [1usize, 5, 76, 80] {
+            // Banded like the beam's matrices, with scattered zeros and a few far couplings
+            // (a pedestal's), which give diagonals mostly of zeros.
+            let sparse = |rng: &mut crate::dsp::rng::Rng| {
+                DMatrix::from_fn(n, n, |i, j| {
+                    let near = i.abs_diff(j) < 9 && rng.uniform() > 0.2;
+                    let far = (i + 4 >= n || j + 4 >= n) && i % 16 == 3 && rng.uniform() > 0.5;
+                    if near || far {
+                        rng.gaussian() * 10f64.powi((rng.uniform() * 8.0) as i32 - 4)
+                    } else {
+                        0.0
+                    }
+                })
+            };
+            let (m, c) = (sparse(&mut rng), sparse(&mut rng));
+            let (xm, xc) = (DVector::from_fn(n, |_, _| rng.gaussian()), DVector::from_fn(n, |_, _| rng.gaussian()));
+            let start = DVector::from_fn(n, |_, _| rng.gaussian());
+            let (mut two, mut one) = (start.clone(), start);
+            sparse_mul_add(&m, &xm, &mut two);
+            sparse_mul_add(&c, &xc, &mut two);
+            Dia::mul_add_pair(&Dia::from_dense(&m), &xm, &Dia::from_dense(&c), &xc, &mut one, &mut DiaScratch::default());
+            assert_eq!(one.as_slice().iter().map(|v| v.to_bits()).collect::<Vec<_>>(), two.as_slice().iter().map(|v| v.to_bits()).collect::<Vec<_>>(), "n = {n}");
+        }
     }
 
     #[test]
