@@ -444,7 +444,8 @@ impl<const AVX: bool> TilePass for Sd<AVX> {
         let mut done = 0;
         #[cfg(target_arch = "x86_64")]
         if AVX {
-            // SAFETY: `AVX` is true only in the builds compiled for AVX2 (see `sift_built`).
+            // SAFETY: `AVX` is true only where the CPU has AVX2: in the AVX builds, which
+            // `sift_built` runs only after checking, and in the unit test, which checks too.
             done = unsafe { sd_chunks_avx(&mut num, &mut den, h, up, next) };
         }
         let mut nc = next[done..].chunks_exact_mut(SD_LANES);
@@ -473,10 +474,13 @@ impl<const AVX: bool> TilePass for Sd<AVX> {
 /// the sums in element `j` of two vectors each and every lane seeing the portable loop's
 /// operations (multiply and add apart, no FMA), so the sums are the same to the bit. Returns
 /// the samples done.
+///
+/// # Safety
+/// The CPU must support AVX.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx")]
 #[inline]
-fn sd_chunks_avx(num: &mut [f64; SD_LANES], den: &mut [f64; SD_LANES], h: &[f64], up: &[f64], next: &mut [f64]) -> usize {
+unsafe fn sd_chunks_avx(num: &mut [f64; SD_LANES], den: &mut [f64; SD_LANES], h: &[f64], up: &[f64], next: &mut [f64]) -> usize {
     use std::arch::x86_64::*;
     const _: () = assert!(SD_LANES == 8);
     let len = next.len().min(h.len()).min(up.len()) / SD_LANES * SD_LANES;

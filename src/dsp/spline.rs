@@ -460,15 +460,15 @@ fn general_piece(xs: &[f64], ys: &[f64], sys: &System, i: usize, lo: usize, hi: 
 /// An interior piece of `hu` samples from its first knot `lo`, on whole samples, so the
 /// offsets are 0, 1, 2, ...: [`general_piece`]'s values (the same offsets and Horner steps),
 /// written as whole chunks of four that spill up to three samples past the piece, which the
-/// pieces after it overwrite as the table's chunks do. No scalar tail, and each chunk's
-/// offsets come from its index rather than from a carried sum, so no add chain binds the loop.
+/// pieces after it overwrite as the table's chunks do: no scalar tail with its serial Horner
+/// chains. Sixteen samples a step over four offset vectors, so one vector's add does not bind
+/// the loop.
 #[inline(always)]
 fn long_piece(xs: &[f64], ys: &[f64], sys: &System, i: usize, lo: usize, hu: usize, out: &mut [f64]) {
     let (h, mi, mj) = (xs[i + 1] - xs[i], sys.moments[i], sys.moments[i + 1]);
     let b = sys.slope[i] - h * (2.0 * mi + mj) * (1.0 / 6.0);
     let (a, c, d) = (ys[i], 0.5 * mi, (mj - mi) / h * (1.0 / 6.0));
     let out = &mut out[lo..lo + hu.next_multiple_of(4)];
-    // Sixteen samples a step as four offset vectors, each advanced on its own.
     let mut t = [[0.0; 4]; 4];
     for (v, tv) in t.iter_mut().enumerate() {
         for (q, tq) in tv.iter_mut().enumerate() {

@@ -110,6 +110,7 @@ impl Dia {
     #[inline(always)]
     fn mul_add_pair(m: &Dia, xm: &DVector<f64>, c: &Dia, xc: &DVector<f64>, out: &mut DVector<f64>, scratch: &mut DiaScratch) {
         let n = m.n;
+        debug_assert_eq!(c.n, n, "both matrices factored at the model's size");
         scratch.sums.resize(2 * n, 0.0);
         let (sm, sc) = scratch.sums.split_at_mut(n);
         m.row_sums(xm.as_slice(), &mut scratch.xp, sm);
