@@ -452,9 +452,16 @@ impl System {
 /// without FMA is a libm call per sample.
 #[inline(always)]
 fn general_piece(xs: &[f64], ys: &[f64], sys: &System, i: usize, lo: usize, hi: usize, out: &mut [f64]) {
+    let (a, b, c, d) = horner_coefficients(xs, ys, sys, i);
+    eval_piece(xs[i], a, b, c, d, lo, hi, out);
+}
+
+/// Piece i's cubic `a + t (b + t (c + t d))` in the offset `t` from its first knot.
+#[inline(always)]
+fn horner_coefficients(xs: &[f64], ys: &[f64], sys: &System, i: usize) -> (f64, f64, f64, f64) {
     let (h, mi, mj) = (xs[i + 1] - xs[i], sys.moments[i], sys.moments[i + 1]);
     let b = sys.slope[i] - h * (2.0 * mi + mj) * (1.0 / 6.0);
-    eval_piece(xs[i], ys[i], b, 0.5 * mi, (mj - mi) / h * (1.0 / 6.0), lo, hi, out);
+    (ys[i], b, 0.5 * mi, (mj - mi) / h * (1.0 / 6.0))
 }
 
 /// An interior piece of `hu` samples from its first knot `lo`, on whole samples, so the
@@ -465,9 +472,7 @@ fn general_piece(xs: &[f64], ys: &[f64], sys: &System, i: usize, lo: usize, hi: 
 /// the loop.
 #[inline(always)]
 fn long_piece(xs: &[f64], ys: &[f64], sys: &System, i: usize, lo: usize, hu: usize, out: &mut [f64]) {
-    let (h, mi, mj) = (xs[i + 1] - xs[i], sys.moments[i], sys.moments[i + 1]);
-    let b = sys.slope[i] - h * (2.0 * mi + mj) * (1.0 / 6.0);
-    let (a, c, d) = (ys[i], 0.5 * mi, (mj - mi) / h * (1.0 / 6.0));
+    let (a, b, c, d) = horner_coefficients(xs, ys, sys, i);
     let out = &mut out[lo..lo + hu.next_multiple_of(4)];
     let mut t = [[0.0; 4]; 4];
     for (v, tv) in t.iter_mut().enumerate() {

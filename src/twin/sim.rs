@@ -121,6 +121,18 @@ impl Dia {
     }
 }
 
+/// AVX2 and FMA on this CPU (std caches the detection).
+fn cpu_has_avx2_fma() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
 /// `y = a x`, row-blocked: sixteen rows' sums stay in registers over all columns (nalgebra's
 /// gemv reloads and stores `y` for every column), eight independent add chains of two lanes,
 /// enough to hide the add's latency. Rows left over take one more block of sixteen ending at
@@ -213,6 +225,8 @@ pub struct Simulator {
     mass_dia: Dia,
     damping_dia: Dia,
     dia_scratch: DiaScratch,
+    /// The CPU has AVX2 and FMA: the step runs its AVX2 build ([`Simulator::step_avx2`]).
+    avx2: bool,
     ainv: DMatrix<f64>,
     z: DMatrix<f64>,
     s: SMatrix<f64, 12, 12>,
@@ -294,6 +308,7 @@ impl Simulator {
             mass_dia: Dia::from_dense(&rotor.mass),
             damping_dia: Dia::default(),
             dia_scratch: DiaScratch::default(),
+            avx2: cpu_has_avx2_fma(),
             damping: DMatrix::zeros(n, n),
             stiffness: DMatrix::zeros(n, n),
             ainv: DMatrix::zeros(n, n),
@@ -544,8 +559,8 @@ impl Simulator {
     /// One Newmark step of `dt`.
     fn step(&mut self) {
         #[cfg(target_arch = "x86_64")]
-        if crate::dsp::emd::SiftBuild::Avx2.runs() {
-            // SAFETY: the CPU has AVX2 and FMA, checked just above.
+        if self.avx2 {
+            // SAFETY: `avx2` is set only where the CPU has AVX2 and FMA (`Simulator::new`).
             return unsafe { self.step_avx2() };
         }
         self.step_body()
@@ -772,6 +787,23 @@ mod gemv_tests {
             sparse_mul_add(&c, &xc, &mut two);
             Dia::mul_add_pair(&Dia::from_dense(&m), &xm, &Dia::from_dense(&c), &xc, &mut one, &mut DiaScratch::default());
             assert_eq!(one.as_slice().iter().map(|v| v.to_bits()).collect::<Vec<_>>(), two.as_slice().iter().map(|v| v.to_bits()).collect::<Vec<_>>(), "n = {n}");
+        }
+    }
+
+    #[test]
+    fn the_avx2_step_gives_the_baseline_steps_bits() {
+        if !cpu_has_avx2_fma() {
+            eprintln!("skipped: this CPU has no AVX2 and FMA, so the step has one build only");
+            return;
+        }
+        // A breathing crack with interference: every part of the step runs.
+        let mut sc = crate::twin::scenario::Scenario::default();
+        sc.crack.depth_ratio = 0.4;
+        let (mut wide, mut base) = (Simulator::new(&sc).unwrap(), Simulator::new(&sc).unwrap());
+        base.avx2 = false;
+        for i in 0..2000 {
+            let (a, b) = (wide.next_sample().0, base.next_sample().0);
+            assert_eq!(a.map(f64::to_bits), b.map(f64::to_bits), "sample {i}");
         }
     }
 
