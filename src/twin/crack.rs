@@ -19,14 +19,18 @@
 //! open; phi = pi: fully closed). The element's flexibility at its node-b end, clamped at node a,
 //! is g = g0 + J^T C J, with J the lever-arm map from end forces to crack section forces; its
 //! stiffness is T g^-1 T^T (T the 12x6 equilibrium matrix). With C = 0 this is exactly the
-//! healthy Timoshenko element, which the tests check.
+//! healthy Timoshenko element, which the tests check. So the crack changes the element's
+//! stiffness by T D T^T with D = g^-1 - g0^-1, 6x6: the table keeps D, and the simulator's
+//! Woodbury update solves a 6x6 system a step where the 12x12 change would need a 12x12 one.
 
 use nalgebra::{SMatrix, SVector};
 
 use super::beam::{Mat12, Section, AXIAL, BX, BY, DOF_PER_NODE, TORSION, X, Y};
 
 pub type Mat6 = SMatrix<f64, 6, 6>;
-type Vec6 = SVector<f64, 6>;
+pub type Vec6 = SVector<f64, 6>;
+/// Element end forces at both nodes (12) from the node-b end forces (6).
+pub type Equilibrium = SMatrix<f64, 12, 6>;
 
 /// Strain-energy weight of mode III.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -182,8 +186,8 @@ impl CrackFace {
 
 /// Equilibrium matrix: element end forces at both nodes (12) from the node-b end forces (6,
 /// order [z, x, y, torsion, bx, by]) of an element of length `l`.
-fn equilibrium_matrix(l: f64) -> SMatrix<f64, 12, 6> {
-    let mut t = SMatrix::<f64, 12, 6>::zeros();
+pub fn equilibrium_matrix(l: f64) -> Equilibrium {
+    let mut t = Equilibrium::zeros();
     let b = DOF_PER_NODE;
     for k in 0..6 {
         t[(b + k, k)] = 1.0;
@@ -229,24 +233,36 @@ fn section_map(arm: f64) -> Mat6 {
     j
 }
 
+/// The element's flexibility at its node-b end (clamped at node a) with a crack compliance `c`.
+fn end_flexibility(s: &Section, position_ratio: f64, c: &Mat6) -> Mat6 {
+    let j = section_map(s.length_m * (1.0 - position_ratio));
+    healthy_flexibility(s) + j.transpose() * c * j
+}
+
 /// The cracked element's stiffness (crack frame) for a crack compliance `c`.
 pub fn cracked_element(s: &Section, position_ratio: f64, c: &Mat6) -> Mat12 {
-    let arm = s.length_m * (1.0 - position_ratio);
-    let j = section_map(arm);
-    let g = healthy_flexibility(s) + j.transpose() * c * j;
+    let g = end_flexibility(s, position_ratio, c);
     let t = equilibrium_matrix(s.length_m);
     let k = g.try_inverse().expect("element flexibility is positive definite");
     let out = t * k * t.transpose();
     (out + out.transpose()) * 0.5
 }
 
-/// Cracked-element stiffness tabulated against the tension angle phi in the crack frame.
+/// The crack's change of the element's end stiffness, D = g^-1 - g0^-1 (crack frame,
+/// symmetric): the element's stiffness changes by T D T^T.
+fn end_stiffness_change(s: &Section, position_ratio: f64, c: &Mat6, healthy: &Mat6) -> Mat6 {
+    let k = end_flexibility(s, position_ratio, c).try_inverse().expect("element flexibility is positive definite");
+    let d = k - healthy;
+    (d + d.transpose()) * 0.5
+}
+
+/// The crack's end-stiffness change tabulated against the tension angle phi in the crack frame.
 #[derive(Debug, Clone)]
 pub struct CrackTable {
-    /// Stiffness change (cracked - healthy), crack frame, at phi = 2 pi k / n.
-    pub delta: Vec<Mat12>,
+    /// End-stiffness change D (cracked - healthy, crack frame, see [`expand`]) at phi = 2 pi k / n.
+    pub delta: Vec<Mat6>,
     /// Fully open and fully closed (= zero) changes, for the Mayes option.
-    pub open: Mat12,
+    pub open: Mat6,
     /// Fraction of the crack face open at each tabulated angle.
     pub open_fraction: Vec<f64>,
 }
@@ -254,28 +270,34 @@ pub struct CrackTable {
 impl CrackTable {
     pub fn build(s: &Section, diameter_m: f64, depth_ratio: f64, position_ratio: f64, mode3: ModeIII, n: usize) -> Self {
         let face = CrackFace::new(diameter_m, depth_ratio, s.youngs, s.poisson, mode3);
-        let healthy = cracked_element(s, position_ratio, &Mat6::zeros());
+        let healthy = end_flexibility(s, position_ratio, &Mat6::zeros()).try_inverse().expect("element flexibility is positive definite");
         let open_c = face.compliance(None);
-        let open = cracked_element(s, position_ratio, &open_c) - healthy;
+        let open = end_stiffness_change(s, position_ratio, &open_c, &healthy);
         let mut delta = Vec::with_capacity(n);
         let mut open_fraction = Vec::with_capacity(n);
         for k in 0..n {
             let phi = 2.0 * std::f64::consts::PI * k as f64 / n as f64;
             let c = face.compliance(Some(phi));
-            delta.push(cracked_element(s, position_ratio, &c) - healthy);
+            delta.push(end_stiffness_change(s, position_ratio, &c, &healthy));
             open_fraction.push(if open_c[(4, 4)] > 0.0 { c[(4, 4)] / open_c[(4, 4)] } else { 0.0 });
         }
         Self { delta, open, open_fraction }
     }
 
-    /// Stiffness change at tension angle `phi` (rad), linear between rows, crack frame.
-    pub fn at(&self, phi: f64) -> Mat12 {
+    /// End-stiffness change at tension angle `phi` (rad), linear between rows, crack frame.
+    pub fn at(&self, phi: f64) -> Mat6 {
         let n = self.delta.len();
         let x = phi.rem_euclid(2.0 * std::f64::consts::PI) / (2.0 * std::f64::consts::PI) * n as f64;
         let i = (x.floor() as usize) % n;
         let f = x - x.floor();
         self.delta[i] * (1.0 - f) + self.delta[(i + 1) % n] * f
     }
+}
+
+/// The element's stiffness change T d T^T for an end-stiffness change `d`.
+pub fn expand(t: &Equilibrium, d: &Mat6) -> Mat12 {
+    let out = t * d * t.transpose();
+    (out + out.transpose()) * 0.5
 }
 
 /// Rotation of an element's lateral DoFs from the crack frame (d, e) to the fixed frame (x, y)
@@ -297,20 +319,31 @@ pub fn frame_rotation(theta: f64) -> Mat12 {
 
 /// `R k R^T` for R = [`frame_rotation`]`(theta)`, using R's 2x2 block structure (O(n^2)).
 pub fn rotate_to_fixed(k: &Mat12, theta: f64) -> Mat12 {
+    rotate_pairs(k, &[(X, Y), (BX, BY), (DOF_PER_NODE + X, DOF_PER_NODE + Y), (DOF_PER_NODE + BX, DOF_PER_NODE + BY)], theta)
+}
+
+/// An end-stiffness change from the crack frame to the fixed frame: the end forces' lateral
+/// pairs turn as the element's DoFs do (R T = T R6), so `expand` of the result is
+/// [`rotate_to_fixed`] of the expanded change.
+pub fn rotate_end_to_fixed(d: &Mat6, theta: f64) -> Mat6 {
+    rotate_pairs(d, &[(X, Y), (BX, BY)], theta)
+}
+
+/// `R m R^T` for the rotation by `theta` of each index pair (a, b) of `pairs`.
+fn rotate_pairs<const N: usize>(k: &SMatrix<f64, N, N>, pairs: &[(usize, usize)], theta: f64) -> SMatrix<f64, N, N> {
     let (c, s) = (theta.cos(), theta.sin());
     let mut m = *k;
-    let pairs = [(X, Y), (BX, BY), (DOF_PER_NODE + X, DOF_PER_NODE + Y), (DOF_PER_NODE + BX, DOF_PER_NODE + BY)];
     // Rows: m <- R m.
-    for &(a, b) in &pairs {
-        for j in 0..12 {
+    for &(a, b) in pairs {
+        for j in 0..N {
             let (ra, rb) = (m[(a, j)], m[(b, j)]);
             m[(a, j)] = c * ra - s * rb;
             m[(b, j)] = s * ra + c * rb;
         }
     }
     // Columns: m <- m R^T.
-    for &(a, b) in &pairs {
-        for i in 0..12 {
+    for &(a, b) in pairs {
+        for i in 0..N {
             let (ca, cb) = (m[(i, a)], m[(i, b)]);
             m[(i, a)] = c * ca - s * cb;
             m[(i, b)] = s * ca + c * cb;
@@ -338,6 +371,28 @@ mod tests {
         Section { length_m: 0.45 / 11.0, diameter_m: 0.01, density: 7850.0, youngs: 2.11e11, poisson: 0.3 }
     }
 
+    /// The table's 6x6 change, expanded, is the cracked element minus the healthy one, and it
+    /// turns to the fixed frame as the 12x12 change does.
+    #[test]
+    fn the_end_stiffness_change_is_the_elements_change_and_turns_with_it() {
+        let s = section();
+        let t = CrackTable::build(&s, 0.01, 0.4, 0.5, ModeIII::Dimarogonas, 72);
+        let face = CrackFace::new(0.01, 0.4, 2.11e11, 0.3, ModeIII::Dimarogonas);
+        let healthy = cracked_element(&s, 0.5, &Mat6::zeros());
+        let eq = equilibrium_matrix(s.length_m);
+        for (k, d) in [(0usize, t.delta[0]), (9, t.delta[9]), (30, t.delta[30]), (72, t.open)] {
+            let c = if k == 72 { face.compliance(None) } else { face.compliance(Some(2.0 * std::f64::consts::PI * k as f64 / 72.0)) };
+            let want = cracked_element(&s, 0.5, &c) - healthy;
+            let scale = want.abs().max();
+            assert!(scale > 1e-3 * healthy.abs().max(), "row {k}: the crack changes the element");
+            assert!((expand(&eq, &d) - want).abs().max() < 1e-9 * scale, "row {k}");
+            for th in [0.0, 0.7, 2.5, -1.9] {
+                let err = (expand(&eq, &rotate_end_to_fixed(&d, th)) - rotate_to_fixed(&want, th)).abs().max();
+                assert!(err < 1e-9 * scale, "row {k}, theta {th}: {err}");
+            }
+        }
+    }
+
     #[test]
     fn gauss_legendre_integrates_polynomials_exactly() {
         let g = gauss_legendre(8);
@@ -353,7 +408,7 @@ mod tests {
         let err = (k - e).abs().max() / e.abs().max();
         assert!(err < 1e-9, "{err}");
         let t = CrackTable::build(&s, 0.01, 0.4, 0.5, ModeIII::Dimarogonas, 72);
-        assert!(t.at(std::f64::consts::PI).abs().max() < 1e-9 * e.abs().max());
+        assert!(expand(&equilibrium_matrix(s.length_m), &t.at(std::f64::consts::PI)).abs().max() < 1e-9 * e.abs().max());
         assert!(t.open_fraction[36] < 1e-12 && (t.open_fraction[0] - 1.0).abs() < 1e-12);
     }
 

@@ -25,4 +25,4 @@ pub mod sim;
 #[cfg(test)]
 mod tests_beam;
 #[cfg(test)]
-mod tests_sim;
+pub(crate) mod tests_sim;

@@ -5,7 +5,9 @@
 //! element, so each step solves (A + U B U^T) q = r exactly by the Woodbury identity with the
 //! precomputed A^-1 (A = K + a0 M + a1 C at the current speed, refactored when the speed moves by
 //! more than [`REFACTOR_RPM`]). The breathing state of a step is taken from the previous step's
-//! displacement (one step of lag, 1/8192 s by default). The run starts from the static gravity
+//! displacement (one step of lag, 1/8192 s by default). The change is T D T^T with D the 6x6
+//! change of the element's end stiffness ([`super::crack`]), so U B U^T is taken as V D V^T,
+//! V = U T: a 6x6 system a step. The run starts from the static gravity
 //! solution (with the crack breathing) plus the healthy steady unbalance response, then a run-in
 //! is simulated and discarded.
 //!
@@ -18,7 +20,7 @@ use std::collections::HashMap;
 use nalgebra::{DMatrix, DVector, SMatrix, SVector};
 
 use super::beam::{self, Mat12, Section, BX, BY, DOF_PER_NODE, X, Y};
-use super::crack::{rotate_to_fixed, CrackTable, ModeIII};
+use super::crack::{equilibrium_matrix, expand, rotate_end_to_fixed, CrackTable, Equilibrium, Mat6, ModeIII};
 use super::rotor::{dof, ModelError, Rotor};
 use super::scenario::{Breathing, ModeIIIForm, Scenario};
 use crate::dsp::rng::Rng;
@@ -178,14 +180,15 @@ fn rows_blocked<const B: usize>(data: &[f64], n: usize, x: &[f64], y: &mut [f64]
     i
 }
 
-/// `y -= z w` for the 12 crack columns, row-blocked like [`gemv_blocked`]; each row takes the
-/// columns in order, as twelve `axpy`s would, so the result is the same to the bit.
+/// `y -= z w` for the `K` crack columns, row-blocked like [`gemv_blocked`]; each row takes the
+/// columns in order, as `K` `axpy`s would, so the result is the same to the bit.
 #[inline(always)]
-fn subtract_columns(z: &DMatrix<f64>, w: &Vec12, y: &mut DVector<f64>) {
+fn subtract_columns<const K: usize>(z: &DMatrix<f64>, w: &SVector<f64, K>, y: &mut DVector<f64>) {
     const B: usize = 8;
     let n = z.nrows();
+    debug_assert_eq!(z.ncols(), K);
     let (data, y) = (z.as_slice(), y.as_mut_slice());
-    let neg: [f64; 12] = std::array::from_fn(|j| -w[j]);
+    let neg: [f64; K] = std::array::from_fn(|j| -w[j]);
     let mut i = 0;
     while i + B <= n {
         let mut acc: [f64; B] = y[i..i + B].try_into().expect("eight rows");
@@ -228,8 +231,11 @@ pub struct Simulator {
     /// The CPU has AVX2 and FMA: the step runs its AVX2 build ([`Simulator::step_avx2`]).
     avx2: bool,
     ainv: DMatrix<f64>,
+    /// A^-1 V (n x 6) and V^T A^-1 V, V = U T the crack element's end forces in the model.
     z: DMatrix<f64>,
-    s: SMatrix<f64, 12, 12>,
+    s: Mat6,
+    /// T, the crack element's equilibrium matrix.
+    equilibrium: Equilibrium,
     rpm_factored: f64,
     section: Section,
     crack_dofs: [usize; 12],
@@ -312,8 +318,9 @@ impl Simulator {
             damping: DMatrix::zeros(n, n),
             stiffness: DMatrix::zeros(n, n),
             ainv: DMatrix::zeros(n, n),
-            z: DMatrix::zeros(n, 12),
-            s: SMatrix::zeros(),
+            z: DMatrix::zeros(n, 6),
+            s: Mat6::zeros(),
+            equilibrium: equilibrium_matrix(section.length_m),
             rpm_factored: f64::NAN,
             section,
             crack_dofs,
@@ -388,10 +395,14 @@ impl Simulator {
         self.stiffness = sys.stiffness;
         let a = &self.stiffness + &self.mass * self.c[0] + &self.damping * self.c[1];
         self.ainv = a.try_inverse().ok_or_else(|| ModelError::Singular(format!("effective matrix at {rpm} rpm")))?;
+        let mut z12 = DMatrix::zeros(self.ainv.nrows(), 12);
         for (j, &d) in self.crack_dofs.iter().enumerate() {
-            self.z.set_column(j, &self.ainv.column(d));
+            z12.set_column(j, &self.ainv.column(d));
         }
-        self.s = SMatrix::from_fn(|i, j| self.z[(self.crack_dofs[i], j)]);
+        let s12 = SMatrix::<f64, 12, 12>::from_fn(|i, j| z12[(self.crack_dofs[i], j)]);
+        let z = z12 * self.equilibrium;
+        self.z = DMatrix::from_column_slice(z.nrows(), 6, z.as_slice());
+        self.s = self.equilibrium.transpose() * s12 * self.equilibrium;
         self.rpm_factored = rpm;
         Ok(())
     }
@@ -437,8 +448,9 @@ impl Simulator {
         (-me).atan2(-md)
     }
 
-    /// The crack's stiffness change in the fixed frame for displacement `q` (zero when healthy).
-    fn crack_delta(&mut self, q: &DVector<f64>) -> Option<Mat12> {
+    /// The crack's end-stiffness change D in the fixed frame for displacement `q` (none when
+    /// healthy).
+    fn crack_delta(&mut self, q: &DVector<f64>) -> Option<Mat6> {
         let depth = self.sc.depth_at(self.time_s());
         let th = self.mouth_angle();
         let phi = match self.sc.crack.breathing {
@@ -455,7 +467,7 @@ impl Simulator {
             Breathing::Mayes => table.open * ((1.0 + phi.cos()) / 2.0),
             Breathing::Open => table.open,
         };
-        Some(rotate_to_fixed(&local, th))
+        Some(rotate_end_to_fixed(&local, th))
     }
 
     fn initial_state(&mut self) -> Result<(), ModelError> {
@@ -463,7 +475,8 @@ impl Simulator {
         let k = self.stiffness.clone();
         let mut q = k.clone().lu().solve(&self.gravity).ok_or_else(|| ModelError::Singular("static".into()))?;
         for _ in 0..6 {
-            let Some(dk) = self.crack_delta(&q) else { break };
+            let Some(d) = self.crack_delta(&q) else { break };
+            let dk = expand(&self.equilibrium, &d);
             let mut kc = k.clone();
             for i in 0..12 {
                 for j in 0..12 {
@@ -608,11 +621,11 @@ impl Simulator {
         let q_prev = std::mem::take(&mut self.q);
         let delta = self.crack_delta(&q_prev);
         self.q = q_prev;
-        if let Some(b) = delta {
-            // Woodbury: q = y - Z (I + B S)^-1 B y_crack.
-            let yc = Vec12::from_fn(|i, _| y[self.crack_dofs[i]]);
-            let m = SMatrix::<f64, 12, 12>::identity() + b * self.s;
-            if let Some(w) = m.lu().solve(&(b * yc)) {
+        if let Some(d) = delta {
+            // Woodbury: q = y - Z (I + D S)^-1 D V^T y.
+            let yc = self.equilibrium.tr_mul(&Vec12::from_fn(|i, _| y[self.crack_dofs[i]]));
+            let m = Mat6::identity() + d * self.s;
+            if let Some(w) = m.lu().solve(&(d * yc)) {
                 subtract_columns(&self.z, &w, &mut y);
             }
         }
@@ -790,6 +803,42 @@ mod gemv_tests {
         }
     }
 
+    /// Slow reference: each step's displacement is the cracked system's own solution,
+    /// (K + a0 M + a1 C + U R T D T^T R^T U^T) q = r by a dense LU, where the step took the 6x6
+    /// Woodbury update.
+    #[test]
+    fn the_rank_six_woodbury_step_solves_the_cracked_system() {
+        let sc = crate::twin::tests_sim::quiet(2000.0, 0.4);
+        let mut sim = Simulator::new(&sc).unwrap();
+        let n = sim.q.len();
+        let (mut open, mut closed) = (0, 0);
+        for step in 0..400 {
+            // Constant speed and no interference: the load is a function of time and angle.
+            let (t1, rpm) = (sim.t + sim.dt, sc.rpm_at(sim.time_s()));
+            let theta1 = sim.theta + 0.5 * (Simulator::omega(rpm) + Simulator::omega(rpm)) * sim.dt;
+            let mut r = DVector::zeros(n);
+            sim.force(t1, theta1, rpm, 0.0, &mut r);
+            let c = sim.c;
+            r += &sim.mass * (&sim.q * c[0] + &sim.v * c[2] + &sim.a * c[3]) + &sim.damping * (&sim.q * c[1] + &sim.v * c[4] + &sim.a * c[5]);
+            sim.step();
+            let st = sim.crack_state();
+            let th = sim.mouth_angle();
+            let eq = sim.equilibrium;
+            let dk = crate::twin::crack::rotate_to_fixed(&expand(&eq, &sim.table(st.depth_ratio).unwrap().at(st.phi)), th);
+            let mut full = &sim.stiffness + &sim.mass * c[0] + &sim.damping * c[1];
+            for i in 0..12 {
+                for j in 0..12 {
+                    full[(sim.crack_dofs[i], sim.crack_dofs[j])] += dk[(i, j)];
+                }
+            }
+            let want = full.lu().solve(&r).unwrap();
+            let err = (&sim.q - &want).amax() / want.amax();
+            assert!(err < 1e-9, "step {step}: relative error {err:e}");
+            if dk.amax() > 1e-3 * sim.stiffness.amax() { open += 1 } else { closed += 1 }
+        }
+        assert!(open > 50 && closed > 20, "the crack breathes over the steps checked: {open} open, {closed} closed");
+    }
+
     #[test]
     fn the_avx2_step_gives_the_baseline_steps_bits() {
         if !cpu_has_avx2_fma() {
@@ -819,10 +868,10 @@ mod gemv_tests {
             gemv_blocked(&a, &x, &mut got);
             assert_eq!(got, want, "n = {n}");
             if n >= 12 {
-                let z = DMatrix::from_fn(n, 12, |_, _| rng.gaussian());
-                let w = Vec12::from_fn(|_, _| rng.gaussian());
+                let z = DMatrix::from_fn(n, 6, |_, _| rng.gaussian());
+                let w = SVector::<f64, 6>::from_fn(|_, _| rng.gaussian());
                 let (mut y1, mut y2) = (x.clone(), x.clone());
-                for j in 0..12 {
+                for j in 0..6 {
                     y1.axpy(-w[j], &z.column(j), 1.0);
                 }
                 subtract_columns(&z, &w, &mut y2);
