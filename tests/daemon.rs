@@ -2034,4 +2034,5 @@ fn the_sequential_rule_in_the_daemon_raises_within_five_windows_of_the_crack_and
     let second = run("again");
     assert!(second.iter().all(|a| !(a["kind"] == "learned" && a["message"].as_str().unwrap().contains("sequential model"))), "{second:?}");
     assert!(second.iter().any(|a| a["kind"] == "raised" && a["evidence"].as_array().unwrap().iter().any(|l| l.as_str().unwrap().starts_with("sequential rule"))), "{second:?}");
+    let _ = std::fs::remove_dir_all(&d);
 }

@@ -204,4 +204,5 @@ fn mutants_of_signal_files_and_settings_never_crash_their_readers() {
         }
         eprintln!("{}: {n} mutants, {valid} valid, {refused} refused", path.display());
     }
+    let _ = std::fs::remove_dir_all(npy.parent().unwrap());
 }

@@ -319,19 +319,19 @@ pub fn frame_rotation(theta: f64) -> Mat12 {
 
 /// `R k R^T` for R = [`frame_rotation`]`(theta)`, using R's 2x2 block structure (O(n^2)).
 pub fn rotate_to_fixed(k: &Mat12, theta: f64) -> Mat12 {
-    rotate_pairs(k, &[(X, Y), (BX, BY), (DOF_PER_NODE + X, DOF_PER_NODE + Y), (DOF_PER_NODE + BX, DOF_PER_NODE + BY)], theta)
+    rotate_pairs(k, &[(X, Y), (BX, BY), (DOF_PER_NODE + X, DOF_PER_NODE + Y), (DOF_PER_NODE + BX, DOF_PER_NODE + BY)], (theta.cos(), theta.sin()))
 }
 
 /// An end-stiffness change from the crack frame to the fixed frame: the end forces' lateral
 /// pairs turn as the element's DoFs do (R T = T R6), so `expand` of the result is
-/// [`rotate_to_fixed`] of the expanded change.
-pub fn rotate_end_to_fixed(d: &Mat6, theta: f64) -> Mat6 {
-    rotate_pairs(d, &[(X, Y), (BX, BY)], theta)
+/// [`rotate_to_fixed`] of the expanded change. `(c, s)`: the cosine and sine of the mouth angle.
+pub fn rotate_end_to_fixed(d: &Mat6, (c, s): (f64, f64)) -> Mat6 {
+    rotate_pairs(d, &[(X, Y), (BX, BY)], (c, s))
 }
 
-/// `R m R^T` for the rotation by `theta` of each index pair (a, b) of `pairs`.
-fn rotate_pairs<const N: usize>(k: &SMatrix<f64, N, N>, pairs: &[(usize, usize)], theta: f64) -> SMatrix<f64, N, N> {
-    let (c, s) = (theta.cos(), theta.sin());
+/// `R m R^T` for the rotation whose cosine and sine are `(c, s)` of each index pair (a, b) of
+/// `pairs`.
+fn rotate_pairs<const N: usize>(k: &SMatrix<f64, N, N>, pairs: &[(usize, usize)], (c, s): (f64, f64)) -> SMatrix<f64, N, N> {
     let mut m = *k;
     // Rows: m <- R m.
     for &(a, b) in pairs {
@@ -386,8 +386,8 @@ mod tests {
             let scale = want.abs().max();
             assert!(scale > 1e-3 * healthy.abs().max(), "row {k}: the crack changes the element");
             assert!((expand(&eq, &d) - want).abs().max() < 1e-9 * scale, "row {k}");
-            for th in [0.0, 0.7, 2.5, -1.9] {
-                let err = (expand(&eq, &rotate_end_to_fixed(&d, th)) - rotate_to_fixed(&want, th)).abs().max();
+            for th in [0.0f64, 0.7, 2.5, -1.9] {
+                let err = (expand(&eq, &rotate_end_to_fixed(&d, (th.cos(), th.sin()))) - rotate_to_fixed(&want, th)).abs().max();
                 assert!(err < 1e-9 * scale, "row {k}, theta {th}: {err}");
             }
         }

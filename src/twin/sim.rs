@@ -15,8 +15,6 @@
 //! probe noise), bearing-2 housing vertical acceleration (m/s^2, with noise), plus speed and the
 //! keyphasor (shaft angle 0 = unbalance direction at +x).
 
-use std::collections::HashMap;
-
 use nalgebra::{DMatrix, DVector, SMatrix, SVector};
 
 use super::beam::{self, Mat12, Section, BX, BY, DOF_PER_NODE, X, Y};
@@ -32,7 +30,7 @@ pub const REFACTOR_RPM: f64 = 2.0;
 const CRACK_ROWS: usize = 180;
 /// Depth quantum of cached crack tables for growing cracks.
 const DEPTH_STEP: f64 = 0.0025;
-/// Crack tables kept at most (each about 200 kB; a crack grown to 40 % passes 160 depths).
+/// Crack tables kept at most (each about 50 kB; a crack grown to 40 % passes 160 depths).
 const MAX_TABLES: usize = 4;
 
 type Vec12 = SVector<f64, 12>;
@@ -240,7 +238,9 @@ pub struct Simulator {
     section: Section,
     crack_dofs: [usize; 12],
     healthy_el: Mat12,
-    tables: HashMap<i64, CrackTable>,
+    /// Crack tables by depth key, at most [`MAX_TABLES`]: searched in a line, without the
+    /// hashing a map would do every step.
+    tables: Vec<(i64, CrackTable)>,
     gravity: DVector<f64>,
     q: DVector<f64>,
     v: DVector<f64>,
@@ -325,7 +325,7 @@ impl Simulator {
             section,
             crack_dofs,
             healthy_el,
-            tables: HashMap::new(),
+            tables: Vec::new(),
             gravity,
             q: DVector::zeros(n),
             v: DVector::zeros(n),
@@ -418,15 +418,18 @@ impl Simulator {
         // A growing crack passes through ever new depths: only the few nearest are kept, so a
         // months-long run holds a bounded cache (a table is a pure function of its depth, so a
         // rebuilt one is identical).
-        if !self.tables.contains_key(&key) && self.tables.len() >= MAX_TABLES {
-            if let Some(&far) = self.tables.keys().max_by_key(|k| (k.abs_diff(key), **k)) {
-                self.tables.remove(&far);
+        if let Some(i) = self.tables.iter().position(|(k, _)| *k == key) {
+            return Some(&self.tables[i].1);
+        }
+        if self.tables.len() >= MAX_TABLES {
+            if let Some(far) = (0..self.tables.len()).max_by_key(|&i| (self.tables[i].0.abs_diff(key), self.tables[i].0)) {
+                self.tables.swap_remove(far);
             }
         }
         let (s, sc) = (self.section, &self.sc);
-        Some(self.tables.entry(key).or_insert_with(|| {
-            CrackTable::build(&s, sc.twin.shaft.diameter_m, key as f64 * DEPTH_STEP, sc.crack.position_ratio, mode3(sc.crack.mode_iii), CRACK_ROWS)
-        }))
+        let table = CrackTable::build(&s, sc.twin.shaft.diameter_m, key as f64 * DEPTH_STEP, sc.crack.position_ratio, mode3(sc.crack.mode_iii), CRACK_ROWS);
+        self.tables.push((key, table));
+        self.tables.last().map(|(_, t)| t)
     }
 
     /// Crack-mouth angle in the fixed frame, rad.
@@ -434,16 +437,15 @@ impl Simulator {
         self.theta + self.sc.crack.angle_deg.to_radians()
     }
 
-    /// Tension angle in the crack frame from the bending moment at the crack for displacement `q`.
-    fn tension_angle(&self, q: &DVector<f64>) -> f64 {
-        let qe = Vec12::from_fn(|i, _| q[self.crack_dofs[i]]);
-        let f = self.healthy_el * qe;
+    /// Tension angle in the crack frame from the bending moment at the crack for displacement
+    /// `q`, with `(c, s)` the cosine and sine of the mouth angle.
+    fn tension_angle(&self, q: &DVector<f64>, (c, s): (f64, f64)) -> f64 {
+        // Only the node-b forces the moment needs: four rows of the element's K q.
+        let force = |row: usize| (0..12).map(|j| self.healthy_el[(row, j)] * q[self.crack_dofs[j]]).sum::<f64>();
         let arm = self.section.length_m * (1.0 - self.sc.crack.position_ratio);
         let o = DOF_PER_NODE;
-        let mx = f[o + BX] + f[o + X] * arm;
-        let my = f[o + BY] + f[o + Y] * arm;
-        let th = self.mouth_angle();
-        let (c, s) = (th.cos(), th.sin());
+        let mx = force(o + BX) + force(o + X) * arm;
+        let my = force(o + BY) + force(o + Y) * arm;
         let (md, me) = (mx * c + my * s, -mx * s + my * c);
         (-me).atan2(-md)
     }
@@ -453,10 +455,11 @@ impl Simulator {
     fn crack_delta(&mut self, q: &DVector<f64>) -> Option<Mat6> {
         let depth = self.sc.depth_at(self.time_s());
         let th = self.mouth_angle();
+        let (c, s) = (th.cos(), th.sin());
         let phi = match self.sc.crack.breathing {
-            Breathing::Ccl => self.tension_angle(q),
+            Breathing::Ccl => self.tension_angle(q, (c, s)),
             // Gravity's tension side is -y: its angle in the crack frame.
-            Breathing::Mayes => (-th.cos()).atan2(-th.sin()),
+            Breathing::Mayes => (-c).atan2(-s),
             Breathing::Open => 0.0,
         };
         self.state = CrackState { depth_ratio: depth, phi };
@@ -467,7 +470,7 @@ impl Simulator {
             Breathing::Mayes => table.open * ((1.0 + phi.cos()) / 2.0),
             Breathing::Open => table.open,
         };
-        Some(rotate_end_to_fixed(&local, th))
+        Some(rotate_end_to_fixed(&local, (c, s)))
     }
 
     fn initial_state(&mut self) -> Result<(), ModelError> {
@@ -837,6 +840,26 @@ mod gemv_tests {
             if dk.amax() > 1e-3 * sim.stiffness.amax() { open += 1 } else { closed += 1 }
         }
         assert!(open > 50 && closed > 20, "the crack breathes over the steps checked: {open} open, {closed} closed");
+    }
+
+    /// A growing crack passes through ever new depths: the cache keeps the nearest few tables,
+    /// and a table built again is the one it dropped.
+    #[test]
+    fn a_growing_crack_keeps_a_bounded_cache_of_the_nearest_tables() {
+        let mut sc = crate::twin::tests_sim::quiet(2000.0, 0.0);
+        sc.crack.growth = vec![[0.0, 0.1], [0.25, 0.14]];
+        let mut sim = Simulator::new(&sc).unwrap();
+        let first = sim.table(0.1).unwrap().clone();
+        for _ in 0..2048 {
+            sim.next_sample();
+        }
+        let mut keys: Vec<i64> = sim.tables.iter().map(|(k, _)| *k).collect();
+        keys.sort_unstable();
+        let now = (sc.depth_at(sim.time_s()) / DEPTH_STEP).round() as i64;
+        assert_eq!(keys.len(), MAX_TABLES, "{keys:?}");
+        assert!(keys.windows(2).all(|w| w[0] < w[1]) && keys.contains(&now) && !keys.contains(&40), "the nearest distinct depths to {now}: {keys:?}");
+        let again = sim.table(0.1).unwrap();
+        assert_eq!(again.delta, first.delta, "a rebuilt table is the same");
     }
 
     #[test]
