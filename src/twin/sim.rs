@@ -5,11 +5,11 @@
 //! element, so each step solves (A + U B U^T) q = r exactly by the Woodbury identity with the
 //! precomputed A^-1 (A = K + a0 M + a1 C at the current speed, refactored when the speed moves by
 //! more than [`REFACTOR_RPM`]). The breathing state of a step is taken from the previous step's
-//! displacement (one step of lag, 1/8192 s by default). The change is T D T^T with D the 6x6
-//! change of the element's end stiffness ([`super::crack`]), so U B U^T is taken as V D V^T,
-//! V = U T: a 6x6 system a step. The run starts from the static gravity
-//! solution (with the crack breathing) plus the healthy steady unbalance response, then a run-in
-//! is simulated and discarded.
+//! displacement (one step of lag, 1/8192 s by default). B = T D T^T, with D the 6x6 change of
+//! the element's end stiffness and T its equilibrium matrix ([`super::crack`]), so the update
+//! is taken as V D V^T with V = U T: a 6x6 system a step, not 12x12. The run starts from the
+//! static gravity solution (with the crack breathing) plus the healthy steady unbalance
+//! response, then a run-in is simulated and discarded.
 //!
 //! Outputs per sample: disk-2 horizontal and vertical displacement (m, with foundation sway and
 //! probe noise), bearing-2 housing vertical acceleration (m/s^2, with noise), plus speed and the
