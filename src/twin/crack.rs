@@ -28,7 +28,7 @@ use nalgebra::{SMatrix, SVector};
 use super::beam::{Mat12, Section, AXIAL, BX, BY, DOF_PER_NODE, TORSION, X, Y};
 
 pub type Mat6 = SMatrix<f64, 6, 6>;
-pub type Vec6 = SVector<f64, 6>;
+type Vec6 = SVector<f64, 6>;
 /// Element end forces at both nodes (12) from the node-b end forces (6).
 pub type Equilibrium = SMatrix<f64, 12, 6>;
 
@@ -239,7 +239,8 @@ fn end_flexibility(s: &Section, position_ratio: f64, c: &Mat6) -> Mat6 {
     healthy_flexibility(s) + j.transpose() * c * j
 }
 
-/// The cracked element's stiffness (crack frame) for a crack compliance `c`.
+/// The cracked element's stiffness (crack frame) for a crack compliance `c`: the 12x12 form,
+/// the reference the tests hold the table's 6x6 changes to.
 pub fn cracked_element(s: &Section, position_ratio: f64, c: &Mat6) -> Mat12 {
     let g = end_flexibility(s, position_ratio, c);
     let t = equilibrium_matrix(s.length_m);
