@@ -233,27 +233,24 @@ fn section_map(arm: f64) -> Mat6 {
     j
 }
 
-/// The element's flexibility at its node-b end (clamped at node a) with a crack compliance `c`.
-fn end_flexibility(s: &Section, position_ratio: f64, c: &Mat6) -> Mat6 {
+/// The element's stiffness at its node-b end (clamped at node a) with a crack compliance `c`:
+/// the inverse of its end flexibility g = g0 + J^T C J (crack frame).
+fn end_stiffness(s: &Section, position_ratio: f64, c: &Mat6) -> Mat6 {
     let j = section_map(s.length_m * (1.0 - position_ratio));
-    healthy_flexibility(s) + j.transpose() * c * j
+    let g = healthy_flexibility(s) + j.transpose() * c * j;
+    g.try_inverse().expect("element flexibility is positive definite")
 }
 
 /// The cracked element's stiffness (crack frame) for a crack compliance `c`: the 12x12 form,
 /// the reference the tests hold the table's 6x6 changes to.
 pub fn cracked_element(s: &Section, position_ratio: f64, c: &Mat6) -> Mat12 {
-    let g = end_flexibility(s, position_ratio, c);
-    let t = equilibrium_matrix(s.length_m);
-    let k = g.try_inverse().expect("element flexibility is positive definite");
-    let out = t * k * t.transpose();
-    (out + out.transpose()) * 0.5
+    expand(&equilibrium_matrix(s.length_m), &end_stiffness(s, position_ratio, c))
 }
 
 /// The crack's change of the element's end stiffness, D = g^-1 - g0^-1 (crack frame,
-/// symmetric): the element's stiffness changes by T D T^T.
+/// symmetric), from the healthy end stiffness: the element's stiffness changes by T D T^T.
 fn end_stiffness_change(s: &Section, position_ratio: f64, c: &Mat6, healthy: &Mat6) -> Mat6 {
-    let k = end_flexibility(s, position_ratio, c).try_inverse().expect("element flexibility is positive definite");
-    let d = k - healthy;
+    let d = end_stiffness(s, position_ratio, c) - healthy;
     (d + d.transpose()) * 0.5
 }
 
@@ -271,7 +268,7 @@ pub struct CrackTable {
 impl CrackTable {
     pub fn build(s: &Section, diameter_m: f64, depth_ratio: f64, position_ratio: f64, mode3: ModeIII, n: usize) -> Self {
         let face = CrackFace::new(diameter_m, depth_ratio, s.youngs, s.poisson, mode3);
-        let healthy = end_flexibility(s, position_ratio, &Mat6::zeros()).try_inverse().expect("element flexibility is positive definite");
+        let healthy = end_stiffness(s, position_ratio, &Mat6::zeros());
         let open_c = face.compliance(None);
         let open = end_stiffness_change(s, position_ratio, &open_c, &healthy);
         let mut delta = Vec::with_capacity(n);
