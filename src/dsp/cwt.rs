@@ -29,7 +29,10 @@
 //! # Cost
 //! Each row's spectrum is built only over the bins where the Gaussian exceeds about 1e-8 of its
 //! peak, then one inverse FFT per row; plans, filters and FFTs are built once per (length,
-//! frequency grid), scratch is passed in.
+//! frequency grid), scratch is passed in. [`CwtPlan::magnitudes`] computes a row whose band fits
+//! a power of two `m` shorter than the row as `n / m` inverse FFTs of `m` points, one per residue
+//! of the samples modulo `n / m`, then reorders them: transforms that fit L1, and on a 5 Hz-2 kHz
+//! log grid at 8192 Hz about half the butterflies of full-length ones.
 
 use std::f64::consts::TAU;
 use std::sync::Arc;
@@ -166,6 +169,10 @@ struct Band<T> {
     /// (`usize::MAX`: none shorter than the row, the full row is used).
     envelope: usize,
     envelope_step: usize,
+    /// The row's short transform for [`CwtPlan::magnitudes`]: an index into `envelopes` of
+    /// the shortest power of two holding the band's bins that divides the padded length
+    /// (`usize::MAX`: none shorter than the row).
+    short: usize,
 }
 
 /// The envelope of a row is sampled at least every this many samples (about 2 ms at 8192 Hz):
@@ -191,7 +198,7 @@ pub struct CwtPlan<T: FftNum> {
     bands: Vec<Band<T>>,
     /// Rows a re-plan to fewer frequencies left over (their buffers serve the next one).
     spare_bands: Vec<Band<T>>,
-    /// The rows' envelope lengths and their inverse FFTs.
+    /// The rows' envelope and short-transform lengths and their inverse FFTs.
     envelopes: Vec<(usize, Arc<dyn Fft<T>>)>,
     coi: Vec<usize>,
 }
@@ -208,11 +215,203 @@ pub struct CwtScratch<T> {
     spectrum: Vec<Complex<T>>,
     row: Vec<Complex<T>>,
     fft: Vec<Complex<T>>,
+    /// A short-transform row's weighted bins, its magnitudes before and after reordering.
+    band: Vec<Complex<T>>,
+    mags: Vec<T>,
+    ordered: Vec<T>,
+    /// Twiddles of the short transforms, by (padded length, short length): built on first
+    /// use, so only callers of [`CwtPlan::magnitudes`] hold them.
+    twiddles: Vec<Twiddles<T>>,
 }
 
 impl<T: FftNum> Default for CwtScratch<T> {
     fn default() -> Self {
-        CwtScratch { spectrum: Vec::new(), row: Vec::new(), fft: Vec::new() }
+        CwtScratch { spectrum: Vec::new(), row: Vec::new(), fft: Vec::new(), band: Vec::new(), mags: Vec::new(), ordered: Vec::new(), twiddles: Vec::new() }
+    }
+}
+
+/// `w[r * m + k] = exp(2 pi i r k / n_fft)` for `r < n_fft / m`, `k < m` (`m == 0`: the base
+/// table `exp(2 pi i j / n_fft)`, `j < n_fft`, they are read from).
+#[derive(Debug, Clone)]
+struct Twiddles<T> {
+    n_fft: usize,
+    m: usize,
+    w: Vec<Complex<T>>,
+}
+
+/// At most this many twiddle tables are kept in a scratch (about 9 per padded length for
+/// 5 Hz-2 kHz at 8192 Hz); past it the cache starts again.
+const MAX_TWIDDLE_TABLES: usize = 64;
+
+/// The twiddle table for (`n_fft`, `m`) from `cache`, built if missing.
+fn twiddles<T: FftNum>(cache: &mut Vec<Twiddles<T>>, n_fft: usize, m: usize) -> &[Complex<T>] {
+    let find = |cache: &[Twiddles<T>], m: usize| cache.iter().position(|t| t.n_fft == n_fft && t.m == m);
+    if let Some(i) = find(cache, m) {
+        return &cache[i].w;
+    }
+    if cache.len() + 2 > MAX_TWIDDLE_TABLES {
+        cache.clear();
+    }
+    let base = match find(cache, 0) {
+        Some(i) => i,
+        None => {
+            let w = (0..n_fft)
+                .map(|j| {
+                    let (s, c) = (TAU * j as f64 / n_fft as f64).sin_cos();
+                    Complex::new(T::from_f64(c).unwrap(), T::from_f64(s).unwrap())
+                })
+                .collect();
+            cache.push(Twiddles { n_fft, m: 0, w });
+            cache.len() - 1
+        }
+    };
+    // r k < (n_fft / m) m = n_fft: the product is the index, no reduction needed.
+    let w = (0..n_fft / m).flat_map(|r| (0..m).map(move |k| r * k)).map(|j| cache[base].w[j]).collect();
+    cache.push(Twiddles { n_fft, m, w });
+    &cache[cache.len() - 1].w
+}
+
+/// `dst[c * rows + r] = src[r * cols + c]`: eight rows at a time are read as eight streams
+/// and written as runs of eight.
+fn transpose<T: Copy>(src: &[T], rows: usize, cols: usize, dst: &mut [T]) {
+    const RUN: usize = 8;
+    assert!(src.len() == rows * cols && dst.len() == rows * cols);
+    let mut r0 = 0;
+    while r0 + RUN <= rows {
+        let s: [&[T]; RUN] = std::array::from_fn(|j| &src[(r0 + j) * cols..(r0 + j + 1) * cols]);
+        for (c, d) in dst.chunks_exact_mut(rows).enumerate() {
+            let d = &mut d[r0..r0 + RUN];
+            for j in 0..RUN {
+                d[j] = s[j][c];
+            }
+        }
+        r0 += RUN;
+    }
+    for r in r0..rows {
+        for (c, &v) in src[r * cols..(r + 1) * cols].iter().enumerate() {
+            dst[c * rows + r] = v;
+        }
+    }
+}
+
+/// `out[k] = a[k] b[k]`.
+fn mul_into<T: Float + 'static>(a: &[Complex<T>], b: &[Complex<T>], out: &mut [Complex<T>]) {
+    assert!(a.len() == out.len() && b.len() == out.len());
+    #[cfg(target_arch = "x86_64")]
+    if std::any::TypeId::of::<T>() == std::any::TypeId::of::<f32>() && std::arch::is_x86_feature_detected!("avx") {
+        // SAFETY: T is f32 (checked just above), so the slices are Complex<f32> data of the
+        // same lengths; the CPU has AVX (checked).
+        unsafe {
+            let f = |v: &[Complex<T>]| std::slice::from_raw_parts(v.as_ptr().cast::<Complex<f32>>(), v.len());
+            let o = std::slice::from_raw_parts_mut(out.as_mut_ptr().cast::<Complex<f32>>(), out.len());
+            mul_into_avx(f(a), f(b), o);
+        }
+        return;
+    }
+    for ((o, &x), &y) in out.iter_mut().zip(a).zip(b) {
+        *o = x * y;
+    }
+}
+
+/// [`mul_into`] of f32, four products a vector: `num_complex`'s operations (`re = ar br - ai bi`,
+/// `im = ar bi + ai br`, no fused multiply-add), so the same bits.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn mul_into_avx(a: &[Complex<f32>], b: &[Complex<f32>], out: &mut [Complex<f32>]) {
+    use std::arch::x86_64::*;
+    let n = out.len();
+    assert!(a.len() == n && b.len() == n);
+    let (ap, bp, op) = (a.as_ptr().cast::<f32>(), b.as_ptr().cast::<f32>(), out.as_mut_ptr().cast::<f32>());
+    let mut k = 0;
+    while k + 4 <= n {
+        // SAFETY: k + 4 <= n complex values, 8 floats from 2k, in all three slices.
+        unsafe {
+            let (x, y) = (_mm256_loadu_ps(ap.add(2 * k)), _mm256_loadu_ps(bp.add(2 * k)));
+            // (ar br, ai br) -+ (ai bi, ar bi): the even lanes subtract, the odd ones add.
+            let p = _mm256_mul_ps(x, _mm256_moveldup_ps(y));
+            let q = _mm256_mul_ps(_mm256_permute_ps::<0xB1>(x), _mm256_movehdup_ps(y));
+            _mm256_storeu_ps(op.add(2 * k), _mm256_addsub_ps(p, q));
+        }
+        k += 4;
+    }
+    for k in k..n {
+        out[k] = a[k] * b[k];
+    }
+}
+
+/// `dst[c * rows + r] = |src[r * cols + c]|`; `tmp` is scratch.
+fn abs_transposed<T: Float + 'static>(src: &[Complex<T>], rows: usize, cols: usize, dst: &mut [T], tmp: &mut Vec<T>) {
+    assert!(src.len() == rows * cols && dst.len() == rows * cols);
+    #[cfg(target_arch = "x86_64")]
+    if std::any::TypeId::of::<T>() == std::any::TypeId::of::<f32>() && rows % 8 == 0 && cols % 8 == 0 && std::arch::is_x86_feature_detected!("avx") {
+        // SAFETY: T is f32 (checked just above), so both slices are f32 data of the same
+        // lengths; the CPU has AVX (checked).
+        unsafe {
+            let src = std::slice::from_raw_parts(src.as_ptr().cast::<Complex<f32>>(), src.len());
+            let dst = std::slice::from_raw_parts_mut(dst.as_mut_ptr().cast::<f32>(), dst.len());
+            abs_transposed_avx(src, rows, cols, dst);
+        }
+        return;
+    }
+    tmp.resize(src.len(), T::zero());
+    abs_into(src, tmp);
+    transpose(tmp, rows, cols, dst);
+}
+
+/// [`abs_transposed`] of f32 in 8 x 8 blocks of AVX registers (the same IEEE operations as
+/// [`abs_into`], so the same bits).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx")]
+unsafe fn abs_transposed_avx(src: &[Complex<f32>], rows: usize, cols: usize, dst: &mut [f32]) {
+    use std::arch::x86_64::*;
+    assert!(src.len() == rows * cols && dst.len() == rows * cols && rows % 8 == 0 && cols % 8 == 0);
+    // The even/odd shuffles leave a block row's magnitudes in this order of columns.
+    const ORDER: [usize; 8] = [0, 1, 4, 5, 2, 3, 6, 7];
+    let (sp, dp) = (src.as_ptr().cast::<f32>(), dst.as_mut_ptr());
+    for c0 in (0..cols).step_by(8) {
+        for r0 in (0..rows).step_by(8) {
+            // SAFETY: r0 + 7 < rows and c0 + 7 < cols, so the 8 complex values read per row and
+            // the 8 floats written per column are inside the slices (lengths asserted).
+            unsafe {
+                let m: [__m256; 8] = std::array::from_fn(|j| {
+                    let p = sp.add(2 * ((r0 + j) * cols + c0));
+                    let (a, b) = (_mm256_loadu_ps(p), _mm256_loadu_ps(p.add(8)));
+                    let (re, im) = (_mm256_shuffle_ps::<0x88>(a, b), _mm256_shuffle_ps::<0xDD>(a, b));
+                    _mm256_sqrt_ps(_mm256_add_ps(_mm256_mul_ps(re, re), _mm256_mul_ps(im, im)))
+                });
+                let t0 = _mm256_unpacklo_ps(m[0], m[1]);
+                let t1 = _mm256_unpackhi_ps(m[0], m[1]);
+                let t2 = _mm256_unpacklo_ps(m[2], m[3]);
+                let t3 = _mm256_unpackhi_ps(m[2], m[3]);
+                let t4 = _mm256_unpacklo_ps(m[4], m[5]);
+                let t5 = _mm256_unpackhi_ps(m[4], m[5]);
+                let t6 = _mm256_unpacklo_ps(m[6], m[7]);
+                let t7 = _mm256_unpackhi_ps(m[6], m[7]);
+                let u = [
+                    _mm256_shuffle_ps::<0x44>(t0, t2),
+                    _mm256_shuffle_ps::<0xEE>(t0, t2),
+                    _mm256_shuffle_ps::<0x44>(t1, t3),
+                    _mm256_shuffle_ps::<0xEE>(t1, t3),
+                    _mm256_shuffle_ps::<0x44>(t4, t6),
+                    _mm256_shuffle_ps::<0xEE>(t4, t6),
+                    _mm256_shuffle_ps::<0x44>(t5, t7),
+                    _mm256_shuffle_ps::<0xEE>(t5, t7),
+                ];
+                for i in 0..4 {
+                    _mm256_storeu_ps(dp.add((c0 + ORDER[i]) * rows + r0), _mm256_permute2f128_ps::<0x20>(u[i], u[i + 4]));
+                    _mm256_storeu_ps(dp.add((c0 + ORDER[i + 4]) * rows + r0), _mm256_permute2f128_ps::<0x31>(u[i], u[i + 4]));
+                }
+            }
+        }
+    }
+}
+
+/// |z| of each value. Not Complex::norm: libm's hypot guards an overflow these values cannot
+/// reach and costs as much as the inverse FFT.
+#[inline]
+fn abs_into<T: Float>(row: &[Complex<T>], out: &mut [T]) {
+    for (o, c) in out.iter_mut().zip(row) {
+        *o = (c.re * c.re + c.im * c.im).sqrt();
     }
 }
 
@@ -328,19 +527,22 @@ impl<T: FftNum + Float> CwtPlan<T> {
             // ENVELOPE_STEP samples.
             let len = weights.len();
             let want = len.next_power_of_two().max((n_fft / ENVELOPE_STEP).next_power_of_two());
-            let (envelope, envelope_step) = if want < n_fft && n_fft % want == 0 {
-                let e = match self.envelopes.iter().position(|e| e.0 == want) {
-                    Some(e) => e,
-                    None => {
-                        self.envelopes.push((want, planner.plan_fft_inverse(want)));
-                        self.envelopes.len() - 1
-                    }
-                };
-                (e, n_fft / want)
-            } else {
-                (usize::MAX, 1)
+            let mut short_ifft = |m: usize| {
+                if m < n_fft && n_fft % m == 0 {
+                    Some(match self.envelopes.iter().position(|e| e.0 == m) {
+                        Some(e) => e,
+                        None => {
+                            self.envelopes.push((m, planner.plan_fft_inverse(m)));
+                            self.envelopes.len() - 1
+                        }
+                    })
+                } else {
+                    None
+                }
             };
-            bands.push(Band { group, first_bin: first, weights, envelope, envelope_step });
+            let (envelope, envelope_step) = short_ifft(want).map_or((usize::MAX, 1), |e| (e, n_fft / want));
+            let short = short_ifft(len.next_power_of_two()).unwrap_or(usize::MAX);
+            bands.push(Band { group, first_bin: first, weights, envelope, envelope_step, short });
         }
         self.bands = bands;
         self.spare_bands = spare;
@@ -410,16 +612,60 @@ impl<T: FftNum + Float> CwtPlan<T> {
     ///
     /// # Panics
     /// If `x.len()` is not the planned length or `out.len() != freqs * n`.
+    ///
+    /// A row whose band fits a power of two `m` shorter than its padded length `n_fft` is
+    /// computed as `n_fft / m` inverse transforms of `m` points (the output's residues modulo
+    /// `n_fft / m`, each from the band's bins times its twiddles, moved to 0 Hz, which leaves
+    /// |W| unchanged), then reordered: the same sums as the full inverse FFT, to rounding, in
+    /// transforms that fit L1.
     pub fn magnitudes(&self, x: &[f64], out: &mut [T], scratch: &mut CwtScratch<T>) {
+        assert_eq!(x.len(), self.n, "signal length differs from the plan");
         assert_eq!(out.len(), self.freqs.len() * self.n, "output must hold freqs x n values");
         let n = self.n;
-        self.transform(x, scratch, |k, row| {
-            for (o, c) in out[k * n..(k + 1) * n].iter_mut().zip(row) {
-                // Not Complex::norm: libm's hypot guards an overflow these values cannot reach
-                // and costs as much as the inverse FFT.
-                *o = (c.re * c.re + c.im * c.im).sqrt();
+        for (gi, g) in self.groups.iter().enumerate() {
+            self.forward(g, x, scratch);
+            for (k, band) in self.bands.iter().enumerate().filter(|(_, b)| b.group == gi) {
+                let out = &mut out[k * n..(k + 1) * n];
+                if band.short == usize::MAX {
+                    self.row_into(g, band, scratch);
+                    abs_into(&scratch.row[g.pad..g.pad + n], out);
+                } else {
+                    self.short_row_magnitudes(g, band, out, scratch);
+                }
             }
-        });
+        }
+    }
+
+    /// [`CwtPlan::magnitudes`] of one row through its short transforms: with `p = n_fft / m`,
+    /// padded sample `t = q p + r` of the row is `sum_k b_k exp(2 pi i k r / n_fft) exp(2 pi i k q
+    /// / m)` over the band's weighted bins `b_k` (`k < m`, zero past the band), an `m`-point
+    /// inverse FFT for each residue `r`.
+    fn short_row_magnitudes(&self, g: &Group<T>, band: &Band<T>, out: &mut [T], s: &mut CwtScratch<T>) {
+        let zero = Complex::new(T::zero(), T::zero());
+        let (m, ifft) = &self.envelopes[band.short];
+        let (m, nf, len) = (*m, g.n_fft, band.weights.len());
+        let p = nf / m;
+        let end = band.first_bin + len;
+        s.band.clear();
+        s.band.extend(s.spectrum[band.first_bin..end].iter().zip(&band.weights).map(|(x, &w)| *x * w));
+        let tw = twiddles(&mut s.twiddles, nf, m);
+        // Every value is written: no clear of the row first.
+        s.row.resize(nf, zero);
+        for (chunk, tw) in s.row[..nf].chunks_exact_mut(m).zip(tw.chunks_exact(m)) {
+            let (head, tail) = chunk.split_at_mut(len);
+            mul_into(&s.band, &tw[..len], head);
+            tail.fill(zero);
+        }
+        s.fft.resize(ifft.get_inplace_scratch_len().max(s.fft.len()), zero);
+        ifft.process_with_scratch(&mut s.row[..nf], &mut s.fft);
+        // row[r m + q] is padded sample q p + r.
+        if g.pad == 0 && nf == self.n {
+            abs_transposed(&s.row[..nf], p, m, out, &mut s.mags);
+        } else {
+            s.ordered.resize(nf, T::zero());
+            abs_transposed(&s.row[..nf], p, m, &mut s.ordered, &mut s.mags);
+            out.copy_from_slice(&s.ordered[g.pad..g.pad + self.n]);
+        }
     }
 
     /// Mean |W| of each row over its samples outside the cone of influence (NaN where none).
@@ -646,8 +892,9 @@ mod tests {
         let plan = CwtPlan::<f32>::new(n, fs, &freqs, Morlet::default(), Padding::Reflect, &mut FftPlanner::new()).unwrap();
         let mut s = CwtScratch::default();
         let want_means = plan.row_mean_abs(&x, &mut s);
+        // The full rows' magnitudes (`magnitudes` takes short transforms, equal to rounding).
         let mut m = vec![0.0f32; freqs.len() * n];
-        plan.magnitudes(&x, &mut m, &mut s);
+        plan.transform(&x, &mut s, |k, row| abs_into(row, &mut m[k * n..(k + 1) * n]));
         for cols in [256, 1000, n + 5] {
             let want_thumb = crate::plot::downsample_rows(&m, freqs.len(), n, cols);
             let (mut means, mut thumb) = (Vec::new(), Vec::new());
@@ -824,6 +1071,57 @@ mod tests {
         }
     }
 
+    /// The short transforms' magnitudes against |W| of the full-length rows, for rows whose
+    /// bands need every short length down to 8 and up to the full row, padded and not, in both
+    /// precisions; and the f32 8 x 8 register transpose against the scalar one, bit for bit.
+    #[test]
+    fn short_transform_magnitudes_are_the_full_rows() {
+        // Returns how many rows went through short transforms.
+        fn check<T: FftNum + Float>(n: usize, padding: Padding, tol: f64) -> usize {
+            let fs = 8192.0;
+            let x: Vec<f64> = (0..n).map(|i| sine(n, fs, 97.0, 1.0, 0.3)[i] + 0.5 * sine(n, fs, 1500.0, 1.0, 0.0)[i] + ((i * 7919) % 1009) as f64 / 1009.0 - 0.5).collect();
+            let freqs = frequency_grid(3.0, 4000.0, 41, true);
+            let plan = CwtPlan::<T>::new(n, fs, &freqs, Morlet::default(), padding, &mut FftPlanner::new()).unwrap();
+            let mut full = vec![T::zero(); freqs.len() * n];
+            plan.transform(&x, &mut CwtScratch::default(), |k, row| abs_into(row, &mut full[k * n..(k + 1) * n]));
+            let mut got = vec![T::zero(); freqs.len() * n];
+            let mut s = CwtScratch::default();
+            plan.magnitudes(&x, &mut got, &mut s);
+            plan.magnitudes(&x, &mut got, &mut s);
+            for k in 0..freqs.len() {
+                let row = |v: &[T]| v[k * n..(k + 1) * n].iter().map(|a| a.to_f64().unwrap()).collect::<Vec<_>>();
+                let (a, b) = (row(&full), row(&got));
+                let peak = a.iter().fold(0.0f64, |m, v| m.max(*v));
+                let worst = a.iter().zip(&b).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max);
+                assert!(worst <= tol * peak, "{n} {padding:?} row {k} ({} Hz): {worst} against peak {peak}", freqs[k]);
+            }
+            plan.bands.iter().filter(|b| b.short != usize::MAX).count()
+        }
+        for padding in [Padding::None, Padding::Reflect] {
+            assert!(check::<f64>(8192, padding, 1e-12) > 30);
+            assert!(check::<f32>(8192, padding, 2e-5) > 30);
+        }
+        // 4104 = 8 x 513: only the narrowest bands fit a short transform, the rest are whole rows.
+        assert!((1..20).contains(&check::<f32>(4096 + 8, Padding::None, 2e-5)));
+        for (rows, cols) in [(8, 8), (16, 64), (256, 32), (64, 8)] {
+            let src: Vec<Complex<f32>> = (0..rows * cols).map(|i| Complex::new((i as f32 * 0.37).sin(), (i as f32 * 1.3).cos())).collect();
+            let (mut a, mut b, mut tmp) = (vec![0.0f32; rows * cols], vec![0.0f32; rows * cols], Vec::new());
+            abs_transposed(&src, rows, cols, &mut a, &mut tmp);
+            tmp.resize(rows * cols, 0.0);
+            abs_into(&src, &mut tmp);
+            transpose(&tmp, rows, cols, &mut b);
+            assert!(a.iter().zip(&b).all(|(p, q)| p.to_bits() == q.to_bits()), "{rows} x {cols}");
+            assert_eq!(a[3 * rows + 5], src[5 * cols + 3].norm());
+        }
+        for len in [0, 3, 4, 37] {
+            let z = |s: f32| (0..len).map(|i| Complex::new((i as f32 * s).sin(), (i as f32 * 0.7 + s).cos())).collect::<Vec<_>>();
+            let (a, b) = (z(0.37), z(1.9));
+            let mut got = vec![Complex::new(0.0f32, 0.0); len];
+            mul_into(&a, &b, &mut got);
+            assert!(got.iter().zip(a.iter().zip(&b)).all(|(g, (x, y))| g.re.to_bits() == (x * y).re.to_bits() && g.im.to_bits() == (x * y).im.to_bits()), "{len}");
+        }
+    }
+
     #[test]
     fn f32_plan_matches_f64_and_dirty_scratch_is_harmless() {
         let (n, fs) = (4096, 1000.0);
@@ -833,7 +1131,7 @@ mod tests {
         let p32 = CwtPlan::<f32>::new(n, fs, &freqs, Morlet::default(), Padding::Reflect, &mut FftPlanner::new()).unwrap();
         let (mut a, mut b) = (vec![0.0f64; 16 * n], vec![0.0f32; 16 * n]);
         p64.magnitudes(&x, &mut a, &mut CwtScratch::default());
-        let mut dirty = CwtScratch { spectrum: vec![Complex::new(f32::NAN, 1.0); 7], row: vec![Complex::new(9.0, 9.0); n * 3], fft: vec![Complex::new(f32::NAN, f32::NAN); 5] };
+        let mut dirty = CwtScratch { spectrum: vec![Complex::new(f32::NAN, 1.0); 7], row: vec![Complex::new(9.0, 9.0); n * 3], fft: vec![Complex::new(f32::NAN, f32::NAN); 5], band: vec![Complex::new(f32::NAN, 0.0); 3], mags: vec![f32::NAN; 11], ordered: vec![f32::NAN; 2], twiddles: Vec::new() };
         p32.magnitudes(&x, &mut b, &mut dirty);
         let max = a.iter().fold(0.0f64, |m, v| m.max(*v));
         let worst = a.iter().zip(&b).map(|(p, q)| (p - *q as f64).abs()).fold(0.0, f64::max);
