@@ -289,7 +289,7 @@ fn sift_loop<const AVX: bool>(cur: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mu
         match cfg.stop {
             StopRule::Rilling { theta1, theta2, alpha } => {
                 // The rule is judged on the current proto-IMF; it is the IMF if the rule holds.
-                let r = tiled(cur, scratch, Rilling { theta1, theta2, over1: 0, over2: 0 });
+                let r = tiled::<_, true>(cur, scratch, Rilling { theta1, theta2, over1: 0, over2: 0 });
                 if (r.over1 as f64) <= alpha * n as f64 && r.over2 == 0 {
                     rep.converged = true;
                     return rep;
@@ -297,16 +297,19 @@ fn sift_loop<const AVX: bool>(cur: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mu
                 rep.sifts += 1;
             }
             StopRule::Sd(threshold) => {
-                let (num, den) = tiled(cur, scratch, Sd::<AVX>::new()).sums();
+                // About half of these sifts are a decomposition's last, whose extrema nobody
+                // reads: the next proto-IMF is scanned (from L2) only when the sift goes on.
+                let (num, den) = tiled::<_, false>(cur, scratch, Sd::<AVX>::new()).sums();
                 rep.sifts += 1;
                 if num < threshold * den {
                     std::mem::swap(cur, &mut scratch.lower);
                     rep.converged = true;
                     return rep;
                 }
+                find_extrema(&scratch.lower, &mut scratch.ext);
             }
             StopRule::Fixed(count) => {
-                tiled(cur, scratch, Mean);
+                tiled::<_, true>(cur, scratch, Mean);
                 rep.sifts += 1;
                 if rep.sifts >= count {
                     std::mem::swap(cur, &mut scratch.lower);
@@ -315,7 +318,7 @@ fn sift_loop<const AVX: bool>(cur: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mu
                 }
             }
             StopRule::SNumber(_) => {
-                tiled(cur, scratch, Mean);
+                tiled::<_, true>(cur, scratch, Mean);
                 rep.sifts += 1;
             }
         }
@@ -328,24 +331,29 @@ fn sift_loop<const AVX: bool>(cur: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mu
 const TILE: usize = 1024;
 
 /// Write both envelopes of the knots in `scratch` and run `pass` over `cur` a tile at a time;
-/// the next proto-IMF goes over the lower envelope, and its extrema are found into
-/// `scratch.ext` tile by tile, while it is in cache. Returns the pass with its statistics.
+/// the next proto-IMF goes over the lower envelope, and with `SCAN` its extrema are found into
+/// `scratch.ext` tile by tile, while it is in cache (without, `scratch.ext` is stale). Returns
+/// the pass with its statistics.
 #[inline(always)]
-fn tiled<P: TilePass>(cur: &[f64], scratch: &mut SiftScratch, mut pass: P) -> P {
+fn tiled<P: TilePass, const SCAN: bool>(cur: &[f64], scratch: &mut SiftScratch, mut pass: P) -> P {
     let n = cur.len();
     let SiftScratch { ext, knots: k, spline, upper, lower } = scratch;
     let (up, lo) = (&mut upper[..n], &mut lower[..n]);
     let mut ev = spline.solve_pair((&k.max_t, &k.max_v), (&k.min_t, &k.min_v));
-    let mut scan = IncrementalScan::start(n, ext);
+    let mut scan = if SCAN { Some(IncrementalScan::start(n, ext)) } else { None };
     let mut t = 0;
     while t < n {
         let end = (t + TILE).min(n);
         ev.until(end, up, lo);
         pass.tile(&cur[t..end], &up[t..end], &mut lo[t..end]);
-        scan.advance(lo, end);
+        if let Some(scan) = scan.as_mut() {
+            scan.advance(lo, end);
+        }
         t = end;
     }
-    scan.finish(lo);
+    if let Some(scan) = scan {
+        scan.finish(lo);
+    }
     pass
 }
 
