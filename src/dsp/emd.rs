@@ -9,7 +9,7 @@
 use std::fmt;
 use std::str::FromStr;
 
-use super::extrema::{envelope_knots, find_extrema, is_monotonic, EnvelopeKnots, Extrema, IncrementalScan};
+use super::extrema::{envelope_knots, find_extrema, find_extrema_with, is_monotonic, EnvelopeKnots, Extrema, IncrementalScan};
 use super::spline::SplineScratch;
 
 /// When to stop sifting one IMF. Every rule is also capped by a maximum number of sifts.
@@ -259,7 +259,9 @@ fn sift_loop<const AVX: bool>(cur: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mu
     let mut prev_counts = (usize::MAX, usize::MAX);
     let mut s_run = 0u32;
     // The extrema of each next proto-IMF come from its tiled pass; the first are found here.
-    find_extrema(cur, &mut scratch.ext);
+    // Only the S-number rule reads the zero crossings.
+    let zc = matches!(cfg.stop, StopRule::SNumber(_));
+    find_extrema_with(cur, &mut scratch.ext, zc);
     loop {
         if let StopRule::SNumber(s) = cfg.stop {
             if rep.sifts > 0 {
@@ -289,7 +291,7 @@ fn sift_loop<const AVX: bool>(cur: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mu
         match cfg.stop {
             StopRule::Rilling { theta1, theta2, alpha } => {
                 // The rule is judged on the current proto-IMF; it is the IMF if the rule holds.
-                let r = tiled::<_, true>(cur, scratch, Rilling { theta1, theta2, over1: 0, over2: 0 });
+                let r = tiled::<_, true>(cur, scratch, Rilling { theta1, theta2, over1: 0, over2: 0 }, false);
                 if (r.over1 as f64) <= alpha * n as f64 && r.over2 == 0 {
                     rep.converged = true;
                     return rep;
@@ -299,17 +301,17 @@ fn sift_loop<const AVX: bool>(cur: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mu
             StopRule::Sd(threshold) => {
                 // About half of these sifts are a decomposition's last, whose extrema nobody
                 // reads: the next proto-IMF is scanned (from L2) only when the sift goes on.
-                let (num, den) = tiled::<_, false>(cur, scratch, Sd::<AVX>::new()).sums();
+                let (num, den) = tiled::<_, false>(cur, scratch, Sd::<AVX>::new(), false).sums();
                 rep.sifts += 1;
                 if num < threshold * den {
                     std::mem::swap(cur, &mut scratch.lower);
                     rep.converged = true;
                     return rep;
                 }
-                find_extrema(&scratch.lower, &mut scratch.ext);
+                find_extrema_with(&scratch.lower, &mut scratch.ext, false);
             }
             StopRule::Fixed(count) => {
-                tiled::<_, true>(cur, scratch, Mean);
+                tiled::<_, true>(cur, scratch, Mean, false);
                 rep.sifts += 1;
                 if rep.sifts >= count {
                     std::mem::swap(cur, &mut scratch.lower);
@@ -318,7 +320,7 @@ fn sift_loop<const AVX: bool>(cur: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mu
                 }
             }
             StopRule::SNumber(_) => {
-                tiled::<_, true>(cur, scratch, Mean);
+                tiled::<_, true>(cur, scratch, Mean, true);
                 rep.sifts += 1;
             }
         }
@@ -331,16 +333,16 @@ fn sift_loop<const AVX: bool>(cur: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mu
 const TILE: usize = 1024;
 
 /// Write both envelopes of the knots in `scratch` and run `pass` over `cur` a tile at a time;
-/// the next proto-IMF goes over the lower envelope, and with `SCAN` its extrema are found into
-/// `scratch.ext` tile by tile, while it is in cache (without, `scratch.ext` is stale). Returns
+/// the next proto-IMF goes over the lower envelope, and with `SCAN` its extrema (and its zero
+/// crossings if `zero_crossings`) are found into `scratch.ext` tile by tile, while it is in cache (without, `scratch.ext` is stale). Returns
 /// the pass with its statistics.
 #[inline(always)]
-fn tiled<P: TilePass, const SCAN: bool>(cur: &[f64], scratch: &mut SiftScratch, mut pass: P) -> P {
+fn tiled<P: TilePass, const SCAN: bool>(cur: &[f64], scratch: &mut SiftScratch, mut pass: P, zero_crossings: bool) -> P {
     let n = cur.len();
     let SiftScratch { ext, knots: k, spline, upper, lower } = scratch;
     let (up, lo) = (&mut upper[..n], &mut lower[..n]);
     let mut ev = spline.solve_pair((&k.max_t, &k.max_v), (&k.min_t, &k.min_v));
-    let mut scan = if SCAN { Some(IncrementalScan::start(n, ext)) } else { None };
+    let mut scan = if SCAN { Some(IncrementalScan::start(n, ext, zero_crossings)) } else { None };
     let mut t = 0;
     while t < n {
         let end = (t + TILE).min(n);

@@ -9,6 +9,7 @@ pub struct Extrema {
     /// Sample indices of local minima (the middle sample of a flat bottom).
     pub min_idx: Vec<u32>,
     /// Sign changes between strictly positive and strictly negative samples (zeros skipped).
+    /// Unspecified after a scan told not to count them ([`find_extrema_with`]).
     pub zero_crossings: usize,
     // Full-length buffers the branchless scan writes into; kept to avoid clearing them per call.
     max_buf: Vec<u32>,
@@ -36,13 +37,22 @@ fn avx512_scan() -> bool {
 /// samples are never extrema (mirroring handles the ends).
 #[inline(always)]
 pub fn find_extrema(x: &[f64], ext: &mut Extrema) {
+    find_extrema_with(x, ext, true)
+}
+
+/// [`find_extrema`], counting the zero crossings only if `zero_crossings` (the same extrema
+/// either way; only the S-number rule reads the count, and the AVX-512 scan without it skips
+/// a third of its vector work).
+#[inline(always)]
+pub fn find_extrema_with(x: &[f64], ext: &mut Extrema, zero_crossings: bool) {
     // Sifted signals almost never hold two equal neighbours or an exact zero, so a branchless
     // scan (the comparisons of noise are unpredictable) runs first; it reports whether it met
     // either case, and then the exact plateau-aware scan redoes the work.
     #[cfg(target_arch = "x86_64")]
     if avx512_scan() {
         // SAFETY: the CPU supports AVX-512F, DQ and BW, checked just above.
-        if !unsafe { find_extrema_fast_avx512(x, ext) } {
+        let plain = unsafe { if zero_crossings { find_extrema_fast_avx512::<true>(x, ext) } else { find_extrema_fast_avx512::<false>(x, ext) } };
+        if !plain {
             find_extrema_exact(x, ext);
         }
         return;
@@ -157,11 +167,11 @@ fn find_extrema_fast(x: &[f64], ext: &mut Extrema) -> bool {
 /// extremum, so a dense word costs a fixed few instructions and no mispredicted loop exit.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512dq,avx512bw,bmi1,popcnt")]
-unsafe fn find_extrema_fast_avx512(x: &[f64], ext: &mut Extrema) -> bool {
+unsafe fn find_extrema_fast_avx512<const ZC: bool>(x: &[f64], ext: &mut Extrema) -> bool {
     let n = x.len();
     let Some(mut scan) = MaskScan::start(n, ext) else { return false };
     // SAFETY: the features are enabled for this function.
-    unsafe { scan.full_words_avx512(x, 0, scan.full_words(n)) };
+    unsafe { scan.full_words_avx512::<ZC>(x, 0, scan.full_words(n)) };
     scan.end(x, ext)
 }
 
@@ -171,6 +181,8 @@ unsafe fn find_extrema_fast_avx512(x: &[f64], ext: &mut Extrema) -> bool {
 /// scan runs at [`IncrementalScan::finish`].
 pub struct IncrementalScan<'a> {
     ext: &'a mut Extrema,
+    /// Count the zero crossings ([`find_extrema_with`]).
+    zc: bool,
     /// The scan under way; its raw pointers are into `ext`'s index lists, which nothing else
     /// touches while this borrow lasts.
     scan: Option<MaskScan>,
@@ -178,16 +190,17 @@ pub struct IncrementalScan<'a> {
 }
 
 impl<'a> IncrementalScan<'a> {
-    /// Begin a scan of a signal of `n` samples into `ext`.
+    /// Begin a scan of a signal of `n` samples into `ext`, counting its zero crossings if
+    /// `zero_crossings`.
     #[inline(always)]
-    pub fn start(n: usize, ext: &'a mut Extrema) -> Self {
+    pub fn start(n: usize, ext: &'a mut Extrema, zero_crossings: bool) -> Self {
         #[cfg(target_arch = "x86_64")]
         if avx512_scan() {
             let scan = MaskScan::start(n, ext);
-            return IncrementalScan { ext, scan, done: 0 };
+            return IncrementalScan { ext, zc: zero_crossings, scan, done: 0 };
         }
         let _ = n;
-        IncrementalScan { ext, scan: None, done: 0 }
+        IncrementalScan { ext, zc: zero_crossings, scan: None, done: 0 }
     }
 
     /// Scan the words whose samples lie in `x[..ready]`, all final.
@@ -198,7 +211,13 @@ impl<'a> IncrementalScan<'a> {
             let upto = scan.full_words(ready.min(x.len()));
             if upto > self.done {
                 // SAFETY: a scan exists only on CPUs with the features, checked in start.
-                unsafe { scan.full_words_avx512(x, self.done, upto) };
+                unsafe {
+                    if self.zc {
+                        scan.full_words_avx512::<true>(x, self.done, upto);
+                    } else {
+                        scan.full_words_avx512::<false>(x, self.done, upto);
+                    }
+                }
                 self.done = upto;
             }
         }
@@ -215,7 +234,7 @@ impl<'a> IncrementalScan<'a> {
                     find_extrema_exact(x, self.ext);
                 }
             }
-            None => find_extrema(x, self.ext),
+            None => find_extrema_with(x, self.ext, self.zc),
         }
     }
 }
@@ -305,7 +324,10 @@ impl MaskScan {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx512dq,avx512bw,bmi1,popcnt")]
     #[inline]
-    unsafe fn full_words_avx512(&mut self, x: &[f64], w0: usize, w1: usize) {
+    ///
+    /// Without `ZC` the signs and exact zeros are not looked at (the zero crossings are not
+    /// counted; an exact zero changes no extremum).
+    unsafe fn full_words_avx512<const ZC: bool>(&mut self, x: &[f64], w0: usize, w1: usize) {
         use std::arch::x86_64::*;
         let zeros = _mm512_setzero_pd();
         let p = x.as_ptr();
@@ -320,15 +342,23 @@ impl MaskScan {
                 let b = unsafe { _mm512_loadu_pd(p.add(i + 1)) };
                 gm[q] = _mm512_cmp_pd_mask::<_CMP_GT_OQ>(b, a);
                 lm[q] = _mm512_cmp_pd_mask::<_CMP_LT_OQ>(b, a);
-                sm[q] = _mm512_movepi64_mask(_mm512_castpd_si512(a));
-                self.zero |= _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(a, zeros);
+                if ZC {
+                    sm[q] = _mm512_movepi64_mask(_mm512_castpd_si512(a));
+                    self.zero |= _mm512_cmp_pd_mask::<_CMP_EQ_OQ>(a, zeros);
+                }
             }
-            let (g, l, sa) = (join_masks(gm), join_masks(lm), join_masks(sm));
-            // The signs of the right-hand samples are those of the left-hand ones one along.
-            let sb = (sa >> 1) | (x[base + 64].to_bits() >> 63) << 63;
+            let (g, l) = (join_masks(gm), join_masks(lm));
+            let flips = if ZC {
+                let sa = join_masks(sm);
+                // The signs of the right-hand samples are those of the left-hand ones one along.
+                let sb = (sa >> 1) | (x[base + 64].to_bits() >> 63) << 63;
+                sa ^ sb
+            } else {
+                0
+            };
             self.special |= !(g | l);
             // SAFETY: AVX-512F is enabled for this function.
-            unsafe { self.word_avx512(base, g, l, sa ^ sb) };
+            unsafe { self.word_avx512(base, g, l, flips) };
         }
     }
 
@@ -666,7 +696,7 @@ mod tests {
             }
             if avx512_scan() {
                 // SAFETY: only called on CPUs with AVX-512F, DQ and BW.
-                v.push(("avx512", |x, e| unsafe { find_extrema_fast_avx512(x, e) }));
+                v.push(("avx512", |x, e| unsafe { find_extrema_fast_avx512::<true>(x, e) }));
             }
         }
         v
@@ -684,7 +714,7 @@ mod tests {
                     // would differ.
                     let mut y: Vec<f64> = x.iter().map(|v| 0.5 - v).collect();
                     let mut got = Extrema::default();
-                    let mut scan = IncrementalScan::start(n, &mut got);
+                    let mut scan = IncrementalScan::start(n, &mut got, true);
                     let mut t = 0;
                     while t < n {
                         let end = (t + stretch).min(n);
@@ -694,6 +724,48 @@ mod tests {
                     }
                     scan.finish(&y);
                     assert_eq!((&got.max_idx, &got.min_idx, got.zero_crossings), (&want.max_idx, &want.min_idx, want.zero_crossings), "n={n} q={quantise} stretch={stretch}");
+                }
+            }
+        }
+    }
+
+    /// Scans told not to count zero crossings find the same extrema, exact zeros or not,
+    /// and still hand plateaus to the exact scan.
+    #[test]
+    fn scans_without_zero_crossings_find_the_same_extrema() {
+        let mut rng = crate::dsp::rng::Rng::new(4);
+        for n in [3usize, 64, 65, 130, 1000, 4099] {
+            for kind in 0..3 {
+                // 0: plain noise; 1: exact zeros at every seventh sample (no equal pair);
+                // 2: quantised (plateaus and zeros).
+                let x: Vec<f64> = (0..n)
+                    .map(|i| match kind {
+                        1 if i % 7 == 3 => 0.0,
+                        2 => rng.gaussian().round(),
+                        _ => rng.gaussian(),
+                    })
+                    .collect();
+                let mut want = Extrema::default();
+                find_extrema_exact(&x, &mut want);
+                let mut got = Extrema::default();
+                find_extrema_with(&x, &mut got, false);
+                assert_eq!((&got.max_idx, &got.min_idx), (&want.max_idx, &want.min_idx), "n={n} kind={kind}");
+                let mut scan = IncrementalScan::start(n, &mut got, false);
+                scan.advance(&x, n / 2);
+                scan.finish(&x);
+                assert_eq!((&got.max_idx, &got.min_idx), (&want.max_idx, &want.min_idx), "incremental n={n} kind={kind}");
+                #[cfg(target_arch = "x86_64")]
+                if avx512_scan() && n >= 64 {
+                    // SAFETY: only on CPUs with AVX-512F, DQ and BW.
+                    let ok = unsafe { find_extrema_fast_avx512::<false>(&x, &mut got) };
+                    let plateau = x.windows(2).any(|w| w[0] == w[1]);
+                    // Zeros in the last partial word are still reported; whole words skip them.
+                    if kind == 1 && n % 64 == 1 {
+                        assert!(ok, "n={n}: an exact zero sent a scan that does not count to the exact scan");
+                    }
+                    if plateau {
+                        assert!(!ok, "n={n} kind={kind}: a plateau not reported");
+                    }
                 }
             }
         }
