@@ -200,6 +200,10 @@ pub struct CwtPlan<T: FftNum> {
     spare_bands: Vec<Band<T>>,
     /// The rows' envelope and short-transform lengths and their inverse FFTs.
     envelopes: Vec<(usize, Arc<dyn Fft<T>>)>,
+    /// The short transforms' twiddle tables, (padded length, m; 0 for the base table), and
+    /// their bytes.
+    short_tables: Vec<(usize, usize)>,
+    short_bytes: usize,
     coi: Vec<usize>,
 }
 
@@ -239,9 +243,11 @@ struct Twiddles<T> {
     w: Vec<Complex<T>>,
 }
 
-/// At most this many twiddle tables are kept in a scratch (about 9 per padded length for
-/// 5 Hz-2 kHz at 8192 Hz); past it the cache starts again.
-const MAX_TWIDDLE_TABLES: usize = 64;
+/// A plan's short transforms' twiddle tables take at most this many bytes (a table holds one
+/// complex value per sample of its padded length; 2.5 MB for 256 rows over 32768 f32 samples
+/// unpadded); rows past it take the full-length transform. A scratch keeps up to twice this
+/// before it starts its cache again, so one plan's tables always fit.
+const MAX_TWIDDLE_BYTES: usize = 32 << 20;
 
 /// The twiddle table for (`n_fft`, `m`) from `cache`, built if missing.
 fn twiddles<T: FftNum>(cache: &mut Vec<Twiddles<T>>, n_fft: usize, m: usize) -> &[Complex<T>] {
@@ -249,7 +255,8 @@ fn twiddles<T: FftNum>(cache: &mut Vec<Twiddles<T>>, n_fft: usize, m: usize) -> 
     if let Some(i) = find(cache, m) {
         return &cache[i].w;
     }
-    if cache.len() + 2 > MAX_TWIDDLE_TABLES {
+    let bytes = |t: &Twiddles<T>| t.w.len() * std::mem::size_of::<Complex<T>>();
+    if cache.iter().map(bytes).sum::<usize>() + 2 * n_fft * std::mem::size_of::<Complex<T>>() > 2 * MAX_TWIDDLE_BYTES {
         cache.clear();
     }
     let base = match find(cache, 0) {
@@ -437,7 +444,7 @@ impl<T: FftNum + Float> CwtPlan<T> {
     /// # Errors
     /// [`CwtError`] for an empty grid, a frequency outside (0, Nyquist], a bad length or rate.
     pub fn new(n: usize, rate_hz: f64, freqs_hz: &[f64], wavelet: Morlet, padding: Padding, planner: &mut FftPlanner<T>) -> Result<Self, CwtError> {
-        let mut plan = CwtPlan { n: 0, rate_hz: 0.0, freqs: Vec::new(), wavelet, padding, groups: Vec::new(), bands: Vec::new(), spare_bands: Vec::new(), envelopes: Vec::new(), coi: Vec::new() };
+        let mut plan = CwtPlan { n: 0, rate_hz: 0.0, freqs: Vec::new(), wavelet, padding, groups: Vec::new(), bands: Vec::new(), spare_bands: Vec::new(), envelopes: Vec::new(), short_tables: Vec::new(), short_bytes: 0, coi: Vec::new() };
         plan.replan(n, rate_hz, freqs_hz, wavelet, padding, planner)?;
         Ok(plan)
     }
@@ -462,6 +469,8 @@ impl<T: FftNum + Float> CwtPlan<T> {
         self.freqs.clear();
         self.groups.clear();
         self.envelopes.clear();
+        self.short_tables.clear();
+        self.short_bytes = 0;
         self.coi.clear();
         self.spare_bands.append(&mut self.bands);
         if n < 2 {
@@ -541,7 +550,23 @@ impl<T: FftNum + Float> CwtPlan<T> {
                 }
             };
             let (envelope, envelope_step) = short_ifft(want).map_or((usize::MAX, 1), |e| (e, n_fft / want));
-            let short = short_ifft(len.next_power_of_two()).unwrap_or(usize::MAX);
+            // A short transform if its twiddle tables (the length's base table and this m's) fit
+            // the plan's budget: decided here, so which rows take it depends on the plan alone.
+            let m = len.next_power_of_two();
+            let table = n_fft * std::mem::size_of::<Complex<T>>();
+            let need = [(n_fft, 0), (n_fft, m)].iter().filter(|k| !self.short_tables.contains(k)).count() * table;
+            let short = match (m < n_fft && n_fft % m == 0 && self.short_bytes + need <= MAX_TWIDDLE_BYTES).then(|| short_ifft(m)).flatten() {
+                Some(e) => {
+                    for k in [(n_fft, 0), (n_fft, m)] {
+                        if !self.short_tables.contains(&k) {
+                            self.short_tables.push(k);
+                        }
+                    }
+                    self.short_bytes += need;
+                    e
+                }
+                None => usize::MAX,
+            };
             bands.push(Band { group, first_bin: first, weights, envelope, envelope_step, short });
         }
         self.bands = bands;
@@ -1103,6 +1128,12 @@ mod tests {
         }
         // 4104 = 8 x 513: only the narrowest bands fit a short transform, the rest are whole rows.
         assert!((1..20).contains(&check::<f32>(4096 + 8, Padding::None, 2e-5)));
+        // A long signal: the tables stay inside the budget and the rest are whole rows.
+        let n = 1 << 21;
+        let plan = CwtPlan::<f32>::new(n, 8192.0, &frequency_grid(5.0, 2000.0, 12, true), Morlet::default(), Padding::None, &mut FftPlanner::new()).unwrap();
+        let short = plan.bands.iter().filter(|b| b.short != usize::MAX).count();
+        assert!(plan.short_bytes <= MAX_TWIDDLE_BYTES && plan.short_bytes == plan.short_tables.len() * n * 8, "{} bytes", plan.short_bytes);
+        assert!((1..12).contains(&short), "{short} short rows");
         for (rows, cols) in [(8, 8), (16, 64), (256, 32), (64, 8)] {
             let src: Vec<Complex<f32>> = (0..rows * cols).map(|i| Complex::new((i as f32 * 0.37).sin(), (i as f32 * 1.3).cos())).collect();
             let (mut a, mut b, mut tmp) = (vec![0.0f32; rows * cols], vec![0.0f32; rows * cols], Vec::new());
