@@ -299,8 +299,9 @@ fn sift_loop<const AVX: bool>(cur: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mu
                 rep.sifts += 1;
             }
             StopRule::Sd(threshold) => {
-                // About half of these sifts are a decomposition's last, whose extrema nobody
-                // reads: the next proto-IMF is scanned (from L2) only when the sift goes on.
+                // About half of these sifts end their mode's sifting, and nobody reads the
+                // extrema of their result: the next proto-IMF is scanned (from L2) only when
+                // the sifting goes on.
                 let (num, den) = tiled::<_, false>(cur, scratch, Sd::<AVX>::new(), false).sums();
                 rep.sifts += 1;
                 if num < threshold * den {
@@ -334,8 +335,8 @@ const TILE: usize = 1024;
 
 /// Write both envelopes of the knots in `scratch` and run `pass` over `cur` a tile at a time;
 /// the next proto-IMF goes over the lower envelope, and with `SCAN` its extrema (and its zero
-/// crossings if `zero_crossings`) are found into `scratch.ext` tile by tile, while it is in cache (without, `scratch.ext` is stale). Returns
-/// the pass with its statistics.
+/// crossings if `zero_crossings`) are found into `scratch.ext` tile by tile, while it is in
+/// cache (without, `scratch.ext` is stale). Returns the pass with its statistics.
 #[inline(always)]
 fn tiled<P: TilePass, const SCAN: bool>(cur: &[f64], scratch: &mut SiftScratch, mut pass: P, zero_crossings: bool) -> P {
     let n = cur.len();
