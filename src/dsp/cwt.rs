@@ -165,11 +165,11 @@ struct Band<T> {
     first_bin: usize,
     weights: Vec<T>,
     /// The row's envelope transform ([`CwtPlan::envelope_means_and_thumbnail`]): an index
-    /// into the plan's `envelopes`, and every how many samples of the padded row it lands
+    /// into the plan's `short_iffts`, and every how many samples of the padded row it lands
     /// (`usize::MAX`: none shorter than the row, the full row is used).
     envelope: usize,
     envelope_step: usize,
-    /// The row's short transform for [`CwtPlan::magnitudes`]: an index into `envelopes` of
+    /// The row's short transform for [`CwtPlan::magnitudes`]: an index into `short_iffts` of
     /// the shortest power of two holding the band's bins that divides the padded length
     /// (`usize::MAX`: none shorter than the row).
     short: usize,
@@ -199,7 +199,7 @@ pub struct CwtPlan<T: FftNum> {
     /// Rows a re-plan to fewer frequencies left over (their buffers serve the next one).
     spare_bands: Vec<Band<T>>,
     /// The rows' envelope and short-transform lengths and their inverse FFTs.
-    envelopes: Vec<(usize, Arc<dyn Fft<T>>)>,
+    short_iffts: Vec<(usize, Arc<dyn Fft<T>>)>,
     /// The short transforms' twiddle tables, (padded length, m; 0 for the base table), and
     /// their bytes.
     short_tables: Vec<(usize, usize)>,
@@ -444,7 +444,7 @@ impl<T: FftNum + Float> CwtPlan<T> {
     /// # Errors
     /// [`CwtError`] for an empty grid, a frequency outside (0, Nyquist], a bad length or rate.
     pub fn new(n: usize, rate_hz: f64, freqs_hz: &[f64], wavelet: Morlet, padding: Padding, planner: &mut FftPlanner<T>) -> Result<Self, CwtError> {
-        let mut plan = CwtPlan { n: 0, rate_hz: 0.0, freqs: Vec::new(), wavelet, padding, groups: Vec::new(), bands: Vec::new(), spare_bands: Vec::new(), envelopes: Vec::new(), short_tables: Vec::new(), short_bytes: 0, coi: Vec::new() };
+        let mut plan = CwtPlan { n: 0, rate_hz: 0.0, freqs: Vec::new(), wavelet, padding, groups: Vec::new(), bands: Vec::new(), spare_bands: Vec::new(), short_iffts: Vec::new(), short_tables: Vec::new(), short_bytes: 0, coi: Vec::new() };
         plan.replan(n, rate_hz, freqs_hz, wavelet, padding, planner)?;
         Ok(plan)
     }
@@ -468,7 +468,7 @@ impl<T: FftNum + Float> CwtPlan<T> {
         self.n = 0;
         self.freqs.clear();
         self.groups.clear();
-        self.envelopes.clear();
+        self.short_iffts.clear();
         self.short_tables.clear();
         self.short_bytes = 0;
         self.coi.clear();
@@ -538,11 +538,11 @@ impl<T: FftNum + Float> CwtPlan<T> {
             let want = len.next_power_of_two().max((n_fft / ENVELOPE_STEP).next_power_of_two());
             let mut short_ifft = |m: usize| {
                 if m < n_fft && n_fft % m == 0 {
-                    Some(match self.envelopes.iter().position(|e| e.0 == m) {
+                    Some(match self.short_iffts.iter().position(|e| e.0 == m) {
                         Some(e) => e,
                         None => {
-                            self.envelopes.push((m, planner.plan_fft_inverse(m)));
-                            self.envelopes.len() - 1
+                            self.short_iffts.push((m, planner.plan_fft_inverse(m)));
+                            self.short_iffts.len() - 1
                         }
                     })
                 } else {
@@ -553,11 +553,11 @@ impl<T: FftNum + Float> CwtPlan<T> {
             // A short transform if its twiddle tables (the length's base table and this m's) fit
             // the plan's budget: decided here, so which rows take it depends on the plan alone.
             let m = len.next_power_of_two();
-            let table = n_fft * std::mem::size_of::<Complex<T>>();
-            let need = [(n_fft, 0), (n_fft, m)].iter().filter(|k| !self.short_tables.contains(k)).count() * table;
-            let short = match (m < n_fft && n_fft % m == 0 && self.short_bytes + need <= MAX_TWIDDLE_BYTES).then(|| short_ifft(m)).flatten() {
+            let tables = [(n_fft, 0), (n_fft, m)];
+            let need = tables.iter().filter(|k| !self.short_tables.contains(k)).count() * n_fft * std::mem::size_of::<Complex<T>>();
+            let short = match (self.short_bytes + need <= MAX_TWIDDLE_BYTES).then(|| short_ifft(m)).flatten() {
                 Some(e) => {
-                    for k in [(n_fft, 0), (n_fft, m)] {
+                    for k in tables {
                         if !self.short_tables.contains(&k) {
                             self.short_tables.push(k);
                         }
@@ -667,7 +667,7 @@ impl<T: FftNum + Float> CwtPlan<T> {
     /// inverse FFT for each residue `r`.
     fn short_row_magnitudes(&self, g: &Group<T>, band: &Band<T>, out: &mut [T], s: &mut CwtScratch<T>) {
         let zero = Complex::new(T::zero(), T::zero());
-        let (m, ifft) = &self.envelopes[band.short];
+        let (m, ifft) = &self.short_iffts[band.short];
         let (m, nf, len) = (*m, g.n_fft, band.weights.len());
         let p = nf / m;
         let end = band.first_bin + len;
@@ -759,7 +759,7 @@ impl<T: FftNum + Float> CwtPlan<T> {
                 if band.envelope == usize::MAX {
                     self.row_into(g, band, scratch);
                 } else {
-                    let (m, ifft) = &self.envelopes[band.envelope];
+                    let (m, ifft) = &self.short_iffts[band.envelope];
                     let m = *m;
                     scratch.row.clear();
                     scratch.row.resize(m, Complex::new(T::zero(), T::zero()));
@@ -1104,7 +1104,8 @@ mod tests {
         // Returns how many rows went through short transforms.
         fn check<T: FftNum + Float>(n: usize, padding: Padding, tol: f64) -> usize {
             let fs = 8192.0;
-            let x: Vec<f64> = (0..n).map(|i| sine(n, fs, 97.0, 1.0, 0.3)[i] + 0.5 * sine(n, fs, 1500.0, 1.0, 0.0)[i] + ((i * 7919) % 1009) as f64 / 1009.0 - 0.5).collect();
+            let (a, b) = (sine(n, fs, 97.0, 1.0, 0.3), sine(n, fs, 1500.0, 1.0, 0.0));
+            let x: Vec<f64> = (0..n).map(|i| a[i] + 0.5 * b[i] + ((i * 7919) % 1009) as f64 / 1009.0 - 0.5).collect();
             let freqs = frequency_grid(3.0, 4000.0, 41, true);
             let plan = CwtPlan::<T>::new(n, fs, &freqs, Morlet::default(), padding, &mut FftPlanner::new()).unwrap();
             let mut full = vec![T::zero(); freqs.len() * n];
