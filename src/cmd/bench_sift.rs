@@ -38,6 +38,11 @@ fn smoothed(n: usize, width: usize, passes: usize) -> Vec<f64> {
     x
 }
 
+/// A tone of `period` samples with a slow swing of its baseline.
+fn tone(n: usize, period: f64) -> Vec<f64> {
+    (0..n).map(|i| (i as f64 * std::f64::consts::TAU / period).sin() + 0.3 * (i as f64 * 0.0123).sin()).collect()
+}
+
 /// (median, minimum) of `repeats` runs of `f`, in microseconds.
 fn time(repeats: usize, mut f: impl FnMut()) -> (f64, f64) {
     f();
@@ -84,6 +89,10 @@ pub fn run(a: SiftBench) -> Result<()> {
         ("noise, MA 16 x2", smoothed(a.len, 16, 2)),
         ("noise, MA 256 x2", smoothed(a.len, 256, 2)),
         ("noise, MA 2048 x2", smoothed(a.len, 2048, 2)),
+        // Narrowband, like a late mode: every piece long, so the SD pass takes the envelopes
+        // in registers.
+        ("tone, period 100", tone(a.len, 100.3)),
+        ("tone, period 40", tone(a.len, 40.3)),
     ];
     println!("one sift's kernels, {} samples, median / minimum of {} runs, microseconds", a.len, a.repeats);
     println!("{:<18} {:>7} {:>15} {:>15} {:>15} {:>9}", "signal", "knots", "extrema", "knots", "whole sift", "ns/knot");

@@ -359,18 +359,26 @@ impl CeemdanPlan {
             let running = Mutex::new(avg);
             let r_ref = &r;
             let ws_ref = &*ws;
+            // Member i's noise mode for this stage and its scale, if it has one left.
+            let row_of = |i: usize| {
+                let (k, sign) = cfg.member_noise(i);
+                let noise = &self.members[k];
+                (stage < noise.stages(n)).then(|| (&noise.rows[stage * n..(stage + 1) * n], sign * amp * noise.factor[stage]))
+            };
             let run = |t: usize| {
                 let mut scratch = ws_ref.scratch[t].lock().unwrap_or_else(|e| e.into_inner());
+                // One thread: the member whose input the last member's pass already wrote.
+                let mut filled = None;
                 loop {
                     let i = next.fetch_add(1, Ordering::Relaxed);
                     if i >= members {
                         break;
                     }
-                    let (k, sign) = cfg.member_noise(i);
-                    let noise = &self.members[k];
                     let mut out = ws_ref.outputs[if slots == 1 { 0 } else { i }].lock().unwrap_or_else(|e| e.into_inner());
-                    let row = (stage < noise.stages(n)).then(|| (&noise.rows[stage * n..(stage + 1) * n], sign * amp * noise.factor[stage]));
-                    fill_noisy(&mut out, r_ref, row);
+                    let row = row_of(i);
+                    if filled != Some(i) {
+                        fill_noisy(&mut out, r_ref, row);
+                    }
                     let rep = sift(&mut out, &cfg.sift, &mut scratch);
                     sifts.fetch_add(rep.sifts as u64, Ordering::Relaxed);
                     envs.fetch_add(rep.envelopes as u64, Ordering::Relaxed);
@@ -379,7 +387,16 @@ impl CeemdanPlan {
                     let iceemdan = cfg.formulation == Formulation::Iceemdan;
                     if slots == 1 {
                         let mut avg = running.lock().unwrap_or_else(|e| e.into_inner());
-                        member_into(&mut out, r_ref, row, iceemdan, Some(&mut avg));
+                        // One thread takes the members in order, so the same pass can write
+                        // the next member's input into the buffer it frees.
+                        let next_row = if threads == 1 && i + 1 < members { row_of(i + 1) } else { None };
+                        match (iceemdan, row, next_row) {
+                            (true, Some(cur), Some(nx)) => {
+                                member_then_fill(&mut out, r_ref, cur, nx, &mut avg);
+                                filled = Some(i + 1);
+                            }
+                            _ => member_into(&mut out, r_ref, row, iceemdan, Some(&mut avg)),
+                        }
                     } else {
                         member_into(&mut out, r_ref, row, iceemdan, None);
                     }
@@ -435,6 +452,10 @@ impl CeemdanPlan {
     }
 }
 
+/// Noise samples (f32) fetched ahead of the member passes: 2 KiB, measured against 8 KiB and none.
+#[cfg(target_arch = "x86_64")]
+const PREFETCH_AHEAD: usize = 512;
+
 /// `out = r + beta * noise` (or `r` when the member has no noise mode left for this stage).
 fn fill_noisy(out: &mut [f64], r: &[f64], row: Option<(&[f32], f64)>) {
     #[cfg(target_arch = "x86_64")]
@@ -448,7 +469,24 @@ fn fill_noisy(out: &mut [f64], r: &[f64], row: Option<(&[f32], f64)>) {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn fill_noisy_avx2(out: &mut [f64], r: &[f64], row: Option<(&[f32], f64)>) {
-    fill_noisy_with(out, r, row);
+    use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+    let Some((w, beta)) = row else {
+        return out.copy_from_slice(r);
+    };
+    let n = out.len().min(r.len()).min(w.len());
+    // The noise row streams from L3 or memory and the loop waits on it: fetch a few lines ahead.
+    let mut j = 0;
+    while j < n {
+        let end = (j + 16).min(n);
+        if j + PREFETCH_AHEAD < n {
+            // SAFETY: the address is inside `w`; a prefetch never faults anyway.
+            unsafe { _mm_prefetch::<_MM_HINT_T0>(w.as_ptr().add(j + PREFETCH_AHEAD) as *const i8) };
+        }
+        for ((o, &rv), &wv) in out[j..end].iter_mut().zip(&r[j..end]).zip(&w[j..end]) {
+            *o = rv + beta * wv as f64;
+        }
+        j = end;
+    }
 }
 
 #[inline(always)]
@@ -460,6 +498,44 @@ fn fill_noisy_with(out: &mut [f64], r: &[f64], row: Option<(&[f32], f64)>) {
             }
         }
         None => out.copy_from_slice(r),
+    }
+}
+
+/// iCEEMDAN's [`member_into`] with a sum, then [`fill_noisy`] of the next member, in one pass:
+/// `sum += (r + beta w) - out`, then `out = r + beta' w'`. The same operations on every sample,
+/// so the same bits as the two passes, with one read of `r` and `out` fewer.
+fn member_then_fill(out: &mut [f64], r: &[f64], (w, beta): (&[f32], f64), (w2, beta2): (&[f32], f64), sum: &mut [f64]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, checked just above.
+        return unsafe { member_then_fill_avx2(out, r, (w, beta), (w2, beta2), sum) };
+    }
+    member_then_fill_with(out, r, (w, beta), (w2, beta2), sum);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn member_then_fill_avx2(out: &mut [f64], r: &[f64], (w, beta): (&[f32], f64), (w2, beta2): (&[f32], f64), sum: &mut [f64]) {
+    use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+    let n = out.len().min(r.len()).min(w.len()).min(w2.len()).min(sum.len());
+    // The next member's noise row comes from L3 or memory: fetch it a few lines ahead.
+    let mut j = 0;
+    while j < n {
+        let end = (j + 16).min(n);
+        if j + PREFETCH_AHEAD < n {
+            // SAFETY: the address is inside `w2`; a prefetch never faults anyway.
+            unsafe { _mm_prefetch::<_MM_HINT_T0>(w2.as_ptr().add(j + PREFETCH_AHEAD) as *const i8) };
+        }
+        member_then_fill_with(&mut out[j..end], &r[j..end], (&w[j..end], beta), (&w2[j..end], beta2), &mut sum[j..end]);
+        j = end;
+    }
+}
+
+#[inline(always)]
+fn member_then_fill_with(out: &mut [f64], r: &[f64], (w, beta): (&[f32], f64), (w2, beta2): (&[f32], f64), sum: &mut [f64]) {
+    for ((((a, o), &rv), &wv), &wv2) in sum.iter_mut().zip(out.iter_mut()).zip(r).zip(w).zip(w2) {
+        *a += (rv + beta * wv as f64) - *o;
+        *o = rv + beta2 * wv2 as f64;
     }
 }
 

@@ -10,7 +10,7 @@ use std::fmt;
 use std::str::FromStr;
 
 use super::extrema::{envelope_knots, find_extrema, find_extrema_with, is_monotonic, EnvelopeKnots, Extrema, IncrementalScan};
-use super::spline::SplineScratch;
+use super::spline::{PairEval, SplineScratch};
 
 /// When to stop sifting one IMF. Every rule is also capped by a maximum number of sifts.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -344,11 +344,25 @@ fn tiled<P: TilePass, const SCAN: bool>(cur: &[f64], scratch: &mut SiftScratch, 
     let (up, lo) = (&mut upper[..n], &mut lower[..n]);
     let mut ev = spline.solve_pair((&k.max_t, &k.max_v), (&k.min_t, &k.min_v));
     let mut scan = if SCAN { Some(IncrementalScan::start(n, ext, zero_crossings)) } else { None };
+    #[cfg(target_arch = "x86_64")]
+    let fuse = P::FUSES && super::extrema::avx512_scan();
+    #[cfg(not(target_arch = "x86_64"))]
+    let fuse = false;
     let mut t = 0;
     while t < n {
         let end = (t + TILE).min(n);
-        ev.until(end, up, lo);
-        pass.tile(&cur[t..end], &up[t..end], &mut lo[t..end]);
+        // Where both envelopes have only long pieces over the tile, a pass that can takes
+        // their values in registers: no envelope stores, no reloads.
+        match if fuse && end - t == TILE { ev.long_run(t, end) } else { None } {
+            Some(at) => {
+                pass.fused(cur, lo, t, end, &ev, at);
+                ev.skip(end);
+            }
+            None => {
+                ev.until(end, up, lo);
+                pass.tile(&cur[t..end], &up[t..end], &mut lo[t..end]);
+            }
+        }
         if let Some(scan) = scan.as_mut() {
             scan.advance(lo, end);
         }
@@ -365,6 +379,16 @@ fn tiled<P: TilePass, const SCAN: bool>(cur: &[f64], scratch: &mut SiftScratch, 
 /// closures do not inherit the dispatched sift's target features.
 trait TilePass {
     fn tile(&mut self, h: &[f64], up: &[f64], next: &mut [f64]);
+
+    /// Whether [`TilePass::fused`] is implemented.
+    const FUSES: bool = false;
+
+    /// The pass over the whole tile `t..end` (multiples of 8) of the full-length `h` and
+    /// `next`, with both envelopes evaluated in registers from the pieces of a
+    /// [`PairEval::long_run`] starting at `at`.
+    fn fused(&mut self, _h: &[f64], _next: &mut [f64], _t: usize, _end: usize, _ev: &PairEval, _at: (usize, usize)) {
+        unreachable!("only passes with FUSES are fused")
+    }
 }
 
 /// The subtraction alone (fixed count and S-number rules).
@@ -446,6 +470,21 @@ fn pairwise(mut v: [f64; SD_LANES]) -> f64 {
 }
 
 impl<const AVX: bool> TilePass for Sd<AVX> {
+    const FUSES: bool = AVX && cfg!(target_arch = "x86_64");
+
+    #[inline(always)]
+    fn fused(&mut self, h: &[f64], next: &mut [f64], t: usize, end: usize, ev: &PairEval, at: (usize, usize)) {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `tiled` fuses only passes with FUSES, which needs `AVX` (true only in the
+        // AVX builds, which `sift_built` runs only after checking for AVX2 and FMA), and only
+        // where the CPU has AVX-512F.
+        unsafe {
+            sd_fused_avx512(&mut self.num, &mut self.den, h, next, t, end, ev, at)
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        let _ = (h, next, t, end, ev, at);
+    }
+
     #[inline(always)]
     fn tile(&mut self, h: &[f64], up: &[f64], next: &mut [f64]) {
         let (mut num, mut den) = (self.num, self.den);
@@ -478,6 +517,82 @@ impl<const AVX: bool> TilePass for Sd<AVX> {
             den[j] += *v * *v;
         }
         (self.num, self.den) = (num, den);
+    }
+}
+
+/// [`sd_chunks_avx`] over the tile `t..end` of the full-length `h` and `next`, the envelopes'
+/// values computed in registers by the spline's own operations (its Horner steps on the same
+/// whole-number offsets) instead of read from their buffers: the same bits as the envelope
+/// writes and [`Sd::tile`]. In AVX-512, a chunk of 8 samples is one vector, so both envelopes'
+/// coefficients and offsets and the sums stay in the 32 registers, and a piece's end is
+/// crossed without leaving them (the next piece's coefficients computed in place, the chunk's
+/// lanes blended by a mask). In AVX2 (16 registers) the same loop spilled and ran slower
+/// than the envelope writes it replaces, so it is AVX-512 only.
+///
+/// # Safety
+/// The CPU must support AVX-512F (and AVX2 and FMA).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,avx512f")]
+#[inline]
+#[allow(clippy::too_many_arguments)]
+unsafe fn sd_fused_avx512(num: &mut [f64; SD_LANES], den: &mut [f64; SD_LANES], h: &[f64], next: &mut [f64], t: usize, end: usize, ev: &PairEval, at: (usize, usize)) {
+    use std::arch::x86_64::*;
+    assert!(t.is_multiple_of(SD_LANES) && (end - t).is_multiple_of(SD_LANES) && end <= h.len() && end <= next.len());
+    let len = end - t;
+    let (h, next) = (&h[t..end], &mut next[t..end]);
+    let (vp, hp) = (next.as_mut_ptr(), h.as_ptr());
+    let iota = _mm512_setr_pd(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0);
+    let (half, eight) = (_mm512_set1_pd(0.5), _mm512_set1_pd(8.0));
+    // One envelope's walk: piece index, its end, coefficients and the chunk's offsets.
+    macro_rules! load {
+        ($second:expr, $i:expr, $j:expr) => {{
+            let p = ev.piece($second, $i);
+            let [a, b, c, d] = p.coef;
+            // Whole numbers: j - x0 and the lane offsets are exact, as in the spline's loops.
+            ($i, p.end, [_mm512_set1_pd(a), _mm512_set1_pd(b), _mm512_set1_pd(c), _mm512_set1_pd(d)], _mm512_add_pd(_mm512_set1_pd($j as f64 - p.x0), iota))
+        }};
+    }
+    macro_rules! horner {
+        ($c:expr, $t:expr) => {{
+            let ([a, b, c, d], t) = ($c, $t);
+            _mm512_fmadd_pd(_mm512_fmadd_pd(_mm512_fmadd_pd(d, t, c), t, b), t, a)
+        }};
+    }
+    // The envelope at the chunk j..j+8; a chunk reaching past the piece takes those lanes
+    // from the next piece (long pieces: at most one end a chunk).
+    macro_rules! chunk {
+        ($w:ident, $second:expr, $j:expr) => {{
+            let j = $j;
+            let mut v = horner!($w.2, $w.3);
+            if j + 8 > $w.1 {
+                let cut = _mm512_set1_pd(($w.1 - j.min($w.1)) as f64);
+                $w = load!($second, $w.0 + 1, j);
+                let x = horner!($w.2, $w.3);
+                v = _mm512_mask_blend_pd(_mm512_cmp_pd_mask::<_CMP_GE_OQ>(iota, cut), v, x);
+            }
+            $w.3 = _mm512_add_pd($w.3, eight);
+            v
+        }};
+    }
+    let mut up = load!(false, at.0, t);
+    let mut lo = load!(true, at.1, t);
+    // SAFETY: `num` and `den` hold 8 f64 each; the loads and stores in the loop are of 8 f64
+    // at offset i with i + 8 <= len, inside the two slices cut above.
+    unsafe {
+        let (mut ns, mut ds) = (_mm512_loadu_pd(num.as_ptr()), _mm512_loadu_pd(den.as_ptr()));
+        let mut i = 0;
+        while i < len {
+            let u = chunk!(up, false, t + i);
+            let l = chunk!(lo, true, t + i);
+            let m = _mm512_mul_pd(half, _mm512_add_pd(u, l));
+            let v = _mm512_sub_pd(_mm512_loadu_pd(hp.add(i)), m);
+            _mm512_storeu_pd(vp.add(i), v);
+            ns = _mm512_add_pd(ns, _mm512_mul_pd(m, m));
+            ds = _mm512_add_pd(ds, _mm512_mul_pd(v, v));
+            i += 8;
+        }
+        _mm512_storeu_pd(num.as_mut_ptr(), ns);
+        _mm512_storeu_pd(den.as_mut_ptr(), ds);
     }
 }
 
@@ -710,6 +825,28 @@ mod tests {
             for build in SiftBuild::available() {
                 let mut c = x.clone();
                 assert_eq!((sift_built(build, &mut c, &cfg, &mut s), &c), (rb, &b), "{stop}, {build:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn envelopes_in_registers_give_the_portable_bits() {
+        // Narrowband signals, whose pieces are all long (the SD pass fused where the CPU has
+        // AVX-512), and one with bursts of short pieces among them.
+        let n = 9000;
+        let tone = |p: f64| -> Vec<f64> { (0..n).map(|i| (i as f64 * std::f64::consts::TAU / p).sin() + 0.3 * (i as f64 * 0.0123).sin()).collect() };
+        let noise = crate::dsp::synth::white_noise(n, 4);
+        let bursty: Vec<f64> = tone(63.7).iter().zip(&noise).enumerate().map(|(i, (x, w))| x + if (i / 1500) % 2 == 1 { 0.2 * w } else { 0.0 }).collect();
+        for x in [tone(100.3), tone(40.3), tone(20.9), bursty] {
+            for stop in [StopRule::Sd(0.1), StopRule::Sd(0.001)] {
+                let cfg = SiftConfig { stop, ..Default::default() };
+                let mut s = SiftScratch::new(x.len());
+                let mut want = x.clone();
+                let rep = sift_portable(&mut want, &cfg, &mut s);
+                for build in SiftBuild::available() {
+                    let mut got = x.clone();
+                    assert_eq!((sift_built(build, &mut got, &cfg, &mut s), &got), (rep, &want), "{stop}, {build:?}");
+                }
             }
         }
     }

@@ -26,7 +26,7 @@ impl Extrema {
 
 /// The CPU runs the AVX-512 scan (F, DQ and BW).
 #[cfg(target_arch = "x86_64")]
-fn avx512_scan() -> bool {
+pub(crate) fn avx512_scan() -> bool {
     std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512dq") && std::arch::is_x86_feature_detected!("avx512bw")
 }
 

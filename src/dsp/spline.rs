@@ -165,6 +165,44 @@ impl PairEval<'_> {
         self.s.a.advance(self.xa, self.ya, outa, until);
         self.s.b.advance(self.xb, self.yb, outb, until);
     }
+
+    /// If every piece of both splines over samples `t..end` is a long interior piece (more
+    /// than [`TABLE_MAX_H`] samples, whole knots), the index of each spline's piece holding
+    /// sample `t`: the caller may then evaluate the stretch itself from [`PairEval::piece`]
+    /// (the same values [`PairEval::until`] writes, to the bit) and call
+    /// [`PairEval::skip`]. `t` must be where the evaluation stands: the `until` of the last
+    /// call, or the `end` of the last skip.
+    #[inline(always)]
+    pub fn long_run(&self, t: usize, end: usize) -> Option<(usize, usize)> {
+        Some((self.s.a.long_run(self.xa, t, end)?, self.s.b.long_run(self.xb, t, end)?))
+    }
+
+    /// Piece `i` of the first (`second == false`) or second spline.
+    #[inline(always)]
+    pub fn piece(&self, second: bool, i: usize) -> Piece {
+        if second {
+            self.s.b.piece(self.xb, self.yb, i)
+        } else {
+            self.s.a.piece(self.xa, self.ya, i)
+        }
+    }
+
+    /// Samples `..end` of a [`PairEval::long_run`] were evaluated by the caller: the next
+    /// `until` starts there (samples below `end` are not written).
+    #[inline(always)]
+    pub fn skip(&mut self, end: usize) {
+        self.s.a.skip(self.xa, end);
+        self.s.b.skip(self.xb, end);
+    }
+}
+
+/// A spline piece on whole samples: sample j in `x0..end` is `a + t (b + t (c + t d))` with
+/// `t = j - x0`, in fused multiply-adds (`d.mul_add(t, c).mul_add(t, b).mul_add(t, a)`).
+#[derive(Debug, Clone, Copy)]
+pub struct Piece {
+    pub x0: f64,
+    pub end: usize,
+    pub coef: [f64; 4],
 }
 
 #[inline(always)]
@@ -410,6 +448,17 @@ impl System {
             general_piece(xs, ys, self, i, 0, lo, out);
             (self.next_piece, self.next_sample) = (i + 1, lo);
         }
+        // After a skip the evaluation may stand inside a long interior piece: its rest takes
+        // the general path (the same offsets from its first knot, so the same values).
+        if self.next_piece + 1 < np && self.next_sample as f64 > xs[self.next_piece] {
+            let i = self.next_piece;
+            let hi = (xs[i + 1] as usize).min(n);
+            general_piece(xs, ys, self, i, self.next_sample, hi, out);
+            (self.next_piece, self.next_sample) = (i + 1, hi);
+            if hi >= until {
+                return;
+            }
+        }
         // Pieces next_piece..np-2 as exact slices of their end knots: no bounds checks.
         let first = self.next_piece.min(np - 1);
         let mut lo = self.next_sample;
@@ -444,6 +493,61 @@ impl System {
             lo = n;
         }
         (self.next_piece, self.next_sample) = (next, lo);
+    }
+}
+
+impl System {
+    /// The piece holding sample `t`, searched from the evaluation's position.
+    #[inline(always)]
+    fn piece_at(&self, xs: &[f64], t: usize) -> usize {
+        let np = xs.len() - 1;
+        let tf = t as f64;
+        let mut i = self.next_piece.min(np - 1);
+        while i > 0 && xs[i] > tf {
+            i -= 1;
+        }
+        while i + 1 < np && xs[i + 1] <= tf {
+            i += 1;
+        }
+        i
+    }
+
+    /// See [`PairEval::long_run`]. Only after the first `advance` (the first pieces take the
+    /// general path) and on whole knots.
+    #[inline(always)]
+    fn long_run(&self, xs: &[f64], t: usize, end: usize) -> Option<usize> {
+        if self.small || !self.whole || !self.started {
+            return None;
+        }
+        let np = xs.len() - 1;
+        let i0 = self.piece_at(xs, t);
+        let mut i = i0;
+        let endf = end as f64;
+        // Interior pieces 1..np-2 (the first and last take the general path in `advance`).
+        while xs[i] < endf {
+            if i == 0 || i + 1 >= np || xs[i] < 0.0 || xs[i + 1] - xs[i] <= TABLE_MAX_H as f64 {
+                return None;
+            }
+            i += 1;
+        }
+        Some(i0)
+    }
+
+    #[inline(always)]
+    fn piece(&self, xs: &[f64], ys: &[f64], i: usize) -> Piece {
+        let (a, b, c, d) = horner_coefficients(xs, ys, self, i);
+        Piece { x0: xs[i], end: xs[i + 1] as usize, coef: [a, b, c, d] }
+    }
+
+    /// See [`PairEval::skip`]: the evaluation continues at `end`, inside the piece holding it
+    /// if need be (a long interior piece: `long_run` checked the pieces before `end`).
+    #[inline(always)]
+    fn skip(&mut self, xs: &[f64], end: usize) {
+        if self.next_sample >= end {
+            return;
+        }
+        self.next_piece = self.piece_at(xs, end);
+        self.next_sample = end;
     }
 }
 
@@ -767,6 +871,62 @@ mod tests {
                 assert!(ob[..t].iter().zip(&wb).all(|(a, b)| a.to_bits() == b.to_bits()), "stretch {stretch}: lower below {t}");
             }
         }
+    }
+
+    #[test]
+    fn long_runs_evaluated_by_the_caller_and_skipped_equal_one_pass() {
+        // Mixed pieces, then a stretch of long ones only (as a late EMD mode has), then mixed.
+        let mut rng = Rng::new(5);
+        let n = 8192;
+        let knots = |rng: &mut Rng| {
+            let mut xs = vec![-9.0, -3.0];
+            while *xs.last().unwrap() < n as f64 - 40.0 {
+                let at = *xs.last().unwrap();
+                let long_only = (2000.0..6000.0).contains(&at);
+                let step = if !long_only && rng.uniform() < 0.5 { 1.0 + (rng.uniform() * 15.0).floor() } else { 17.0 + (rng.uniform() * 200.0).floor() };
+                xs.push(at + step);
+            }
+            let ys: Vec<f64> = xs.iter().map(|_| rng.gaussian()).collect();
+            (xs, ys)
+        };
+        let ((xa, ya), (xb, yb)) = (knots(&mut rng), knots(&mut rng));
+        let (mut wa, mut wb, mut s) = (vec![0.0; n], vec![0.0; n], SplineScratch::default());
+        eval_spline_pair((&xa, &ya, &mut wa), (&xb, &yb, &mut wb), &mut s);
+        let (mut oa, mut ob) = (vec![f64::NAN; n], vec![f64::NAN; n]);
+        let mut ev = s.solve_pair((&xa, &ya), (&xb, &yb));
+        let (mut fused, mut written) = (0, 0);
+        for t in (0..n).step_by(1024) {
+            let end = t + 1024;
+            match ev.long_run(t, end) {
+                Some(at) => {
+                    fused += 1;
+                    for (second, i0, want) in [(false, at.0, &wa), (true, at.1, &wb)] {
+                        let mut i = i0;
+                        for (j, w) in want.iter().enumerate().take(end).skip(t) {
+                            while j >= ev.piece(second, i).end {
+                                i += 1;
+                            }
+                            let p = ev.piece(second, i);
+                            assert!(p.x0 <= j as f64 && p.end - p.x0 as usize > TABLE_MAX_H, "tile {t}: a short piece in a long run");
+                            let [a, b, c, d] = p.coef;
+                            let u = j as f64 - p.x0;
+                            let v = d.mul_add(u, c).mul_add(u, b).mul_add(u, a);
+                            assert_eq!(v.to_bits(), w.to_bits(), "tile {t}, sample {j}");
+                        }
+                    }
+                    ev.skip(end);
+                }
+                None => {
+                    written += 1;
+                    ev.until(end, &mut oa, &mut ob);
+                    assert!(oa[t..end].iter().zip(&wa[t..end]).all(|(a, b)| a.to_bits() == b.to_bits()), "upper, tile {t}");
+                    assert!(ob[t..end].iter().zip(&wb[t..end]).all(|(a, b)| a.to_bits() == b.to_bits()), "lower, tile {t}");
+                }
+            }
+        }
+        // Tiles 2-4 lie in the long stretch; the first (general first piece) and the mixed
+        // ones are written.
+        assert!(fused >= 3 && written >= 3, "{fused} fused, {written} written");
     }
 
     #[test]
