@@ -291,7 +291,7 @@ fn sift_loop<const AVX: bool>(cur: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mu
         match cfg.stop {
             StopRule::Rilling { theta1, theta2, alpha } => {
                 // The rule is judged on the current proto-IMF; it is the IMF if the rule holds.
-                let r = tiled::<_, true>(cur, scratch, Rilling { theta1, theta2, over1: 0, over2: 0 }, false);
+                let r = tiled::<_, true, AVX>(cur, scratch, Rilling { theta1, theta2, over1: 0, over2: 0 }, false);
                 if (r.over1 as f64) <= alpha * n as f64 && r.over2 == 0 {
                     rep.converged = true;
                     return rep;
@@ -302,7 +302,7 @@ fn sift_loop<const AVX: bool>(cur: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mu
                 // About half of these sifts end their mode's sifting, and nobody reads the
                 // extrema of their result: the next proto-IMF is scanned (from L2) only when
                 // the sifting goes on.
-                let (num, den) = tiled::<_, false>(cur, scratch, Sd::<AVX>::new(), false).sums();
+                let (num, den) = tiled::<_, false, AVX>(cur, scratch, Sd::<AVX>::new(), false).sums();
                 rep.sifts += 1;
                 if num < threshold * den {
                     std::mem::swap(cur, &mut scratch.lower);
@@ -312,7 +312,7 @@ fn sift_loop<const AVX: bool>(cur: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mu
                 find_extrema_with(&scratch.lower, &mut scratch.ext, false);
             }
             StopRule::Fixed(count) => {
-                tiled::<_, true>(cur, scratch, Mean, false);
+                tiled::<_, true, AVX>(cur, scratch, Mean, false);
                 rep.sifts += 1;
                 if rep.sifts >= count {
                     std::mem::swap(cur, &mut scratch.lower);
@@ -321,7 +321,7 @@ fn sift_loop<const AVX: bool>(cur: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mu
                 }
             }
             StopRule::SNumber(_) => {
-                tiled::<_, true>(cur, scratch, Mean, true);
+                tiled::<_, true, AVX>(cur, scratch, Mean, true);
                 rep.sifts += 1;
             }
         }
@@ -338,14 +338,16 @@ const TILE: usize = 1024;
 /// crossings if `zero_crossings`) are found into `scratch.ext` tile by tile, while it is in
 /// cache (without, `scratch.ext` is stale). Returns the pass with its statistics.
 #[inline(always)]
-fn tiled<P: TilePass, const SCAN: bool>(cur: &[f64], scratch: &mut SiftScratch, mut pass: P, zero_crossings: bool) -> P {
+fn tiled<P: TilePass, const SCAN: bool, const AVX: bool>(cur: &[f64], scratch: &mut SiftScratch, mut pass: P, zero_crossings: bool) -> P {
     let n = cur.len();
     let SiftScratch { ext, knots: k, spline, upper, lower } = scratch;
     let (up, lo) = (&mut upper[..n], &mut lower[..n]);
     let mut ev = spline.solve_pair((&k.max_t, &k.max_v), (&k.min_t, &k.min_v));
     let mut scan = if SCAN { Some(IncrementalScan::start(n, ext, zero_crossings)) } else { None };
+    // Only the AVX builds fuse (the portable build stays the reference), and only with
+    // AVX-512: see `fused_avx512`.
     #[cfg(target_arch = "x86_64")]
-    let fuse = P::FUSES && super::extrema::avx512_scan();
+    let fuse = AVX && super::extrema::avx512_scan();
     #[cfg(not(target_arch = "x86_64"))]
     let fuse = false;
     let mut t = 0;
@@ -355,7 +357,12 @@ fn tiled<P: TilePass, const SCAN: bool>(cur: &[f64], scratch: &mut SiftScratch, 
         // their values in registers: no envelope stores, no reloads.
         match if fuse && end - t == TILE { ev.long_run(t, end) } else { None } {
             Some(at) => {
-                pass.fused(cur, lo, t, end, &ev, at);
+                #[cfg(target_arch = "x86_64")]
+                // SAFETY: `fuse` holds only in the AVX builds (which `sift_built` runs after
+                // checking for AVX2 and FMA) on a CPU with AVX-512F.
+                unsafe {
+                    pass.fused(cur, lo, t, end, &ev, at)
+                };
                 ev.skip(end);
             }
             None => {
@@ -380,14 +387,36 @@ fn tiled<P: TilePass, const SCAN: bool>(cur: &[f64], scratch: &mut SiftScratch, 
 trait TilePass {
     fn tile(&mut self, h: &[f64], up: &[f64], next: &mut [f64]);
 
-    /// Whether [`TilePass::fused`] is implemented.
-    const FUSES: bool = false;
+    /// The same pass over the whole tile `t..end` (multiples of 8) of the full-length `h`
+    /// and `next`, with both envelopes evaluated in registers from the pieces of a
+    /// [`PairEval::long_run`] starting at `at` ([`fused_avx512`]).
+    ///
+    /// # Safety
+    /// The CPU must support AVX2, FMA and AVX-512F.
+    #[cfg(target_arch = "x86_64")]
+    unsafe fn fused(&mut self, h: &[f64], next: &mut [f64], t: usize, end: usize, ev: &PairEval, at: (usize, usize));
+}
 
-    /// The pass over the whole tile `t..end` (multiples of 8) of the full-length `h` and
-    /// `next`, with both envelopes evaluated in registers from the pieces of a
-    /// [`PairEval::long_run`] starting at `at`.
-    fn fused(&mut self, _h: &[f64], _next: &mut [f64], _t: usize, _end: usize, _ev: &PairEval, _at: (usize, usize)) {
-        unreachable!("only passes with FUSES are fused")
+/// One pass's operations on a chunk of 8 samples in AVX-512 (`h`, the two envelopes), giving
+/// the next proto-IMF: [`TilePass::tile`]'s per-sample operations, lane for lane.
+#[cfg(target_arch = "x86_64")]
+trait Chunk512 {
+    /// # Safety
+    /// The CPU must support AVX-512F.
+    unsafe fn step(&mut self, h: std::arch::x86_64::__m512d, u: std::arch::x86_64::__m512d, l: std::arch::x86_64::__m512d) -> std::arch::x86_64::__m512d;
+}
+
+/// The plain mean in AVX-512.
+#[cfg(target_arch = "x86_64")]
+struct Mean512;
+
+#[cfg(target_arch = "x86_64")]
+impl Chunk512 for Mean512 {
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    unsafe fn step(&mut self, h: std::arch::x86_64::__m512d, u: std::arch::x86_64::__m512d, l: std::arch::x86_64::__m512d) -> std::arch::x86_64::__m512d {
+        use std::arch::x86_64::*;
+        _mm512_sub_pd(h, _mm512_mul_pd(_mm512_set1_pd(0.5), _mm512_add_pd(u, l)))
     }
 }
 
@@ -400,6 +429,13 @@ impl TilePass for Mean {
         for ((v, &x), &u) in next.iter_mut().zip(h).zip(up) {
             *v = x - 0.5 * (u + *v);
         }
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    unsafe fn fused(&mut self, h: &[f64], next: &mut [f64], t: usize, end: usize, ev: &PairEval, at: (usize, usize)) {
+        // SAFETY: the caller's contract (AVX2, FMA, AVX-512F).
+        unsafe { fused_avx512(&mut Mean512, h, next, t, end, ev, at) }
     }
 }
 
@@ -428,6 +464,42 @@ impl TilePass for Rilling {
         }
         self.over1 += c1;
         self.over2 |= c2;
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    unsafe fn fused(&mut self, h: &[f64], next: &mut [f64], t: usize, end: usize, ev: &PairEval, at: (usize, usize)) {
+        let mut r = Rilling512 { theta1: self.theta1, theta2: self.theta2, over1: 0, over2: 0 };
+        // SAFETY: the caller's contract (AVX2, FMA, AVX-512F).
+        unsafe { fused_avx512(&mut r, h, next, t, end, ev, at) };
+        self.over1 += r.over1;
+        self.over2 |= r.over2;
+    }
+}
+
+/// The Rilling statistics in AVX-512: the counts from the comparison masks.
+#[cfg(target_arch = "x86_64")]
+struct Rilling512 {
+    theta1: f64,
+    theta2: f64,
+    over1: u64,
+    over2: u64,
+}
+
+#[cfg(target_arch = "x86_64")]
+impl Chunk512 for Rilling512 {
+    #[target_feature(enable = "avx512f,popcnt")]
+    #[inline]
+    unsafe fn step(&mut self, h: std::arch::x86_64::__m512d, u: std::arch::x86_64::__m512d, l: std::arch::x86_64::__m512d) -> std::arch::x86_64::__m512d {
+        use std::arch::x86_64::*;
+        let half = _mm512_set1_pd(0.5);
+        let mean = _mm512_mul_pd(half, _mm512_add_pd(u, l));
+        let am = _mm512_abs_pd(mean);
+        let amp = _mm512_mul_pd(half, _mm512_abs_pd(_mm512_sub_pd(u, l)));
+        // Ordered comparisons: false for NaN, as `>` is.
+        self.over1 += _mm512_cmp_pd_mask::<_CMP_GT_OQ>(am, _mm512_mul_pd(_mm512_set1_pd(self.theta1), amp)).count_ones() as u64;
+        self.over2 |= _mm512_cmp_pd_mask::<_CMP_GT_OQ>(am, _mm512_mul_pd(_mm512_set1_pd(self.theta2), amp)) as u64;
+        _mm512_sub_pd(h, mean)
     }
 }
 
@@ -470,19 +542,18 @@ fn pairwise(mut v: [f64; SD_LANES]) -> f64 {
 }
 
 impl<const AVX: bool> TilePass for Sd<AVX> {
-    const FUSES: bool = AVX && cfg!(target_arch = "x86_64");
-
+    #[cfg(target_arch = "x86_64")]
     #[inline(always)]
-    fn fused(&mut self, h: &[f64], next: &mut [f64], t: usize, end: usize, ev: &PairEval, at: (usize, usize)) {
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: `tiled` fuses only passes with FUSES, which needs `AVX` (true only in the
-        // AVX builds, which `sift_built` runs only after checking for AVX2 and FMA), and only
-        // where the CPU has AVX-512F.
+    unsafe fn fused(&mut self, h: &[f64], next: &mut [f64], t: usize, end: usize, ev: &PairEval, at: (usize, usize)) {
+        use std::arch::x86_64::*;
+        // SAFETY: the caller's contract (AVX2, FMA, AVX-512F); `num` and `den` hold 8 f64.
         unsafe {
-            sd_fused_avx512(&mut self.num, &mut self.den, h, next, t, end, ev, at)
+            // Lane j of each sum in element j, as in `sd_chunks_avx`.
+            let mut sd = Sd512 { num: _mm512_loadu_pd(self.num.as_ptr()), den: _mm512_loadu_pd(self.den.as_ptr()) };
+            fused_avx512(&mut sd, h, next, t, end, ev, at);
+            _mm512_storeu_pd(self.num.as_mut_ptr(), sd.num);
+            _mm512_storeu_pd(self.den.as_mut_ptr(), sd.den);
         }
-        #[cfg(not(target_arch = "x86_64"))]
-        let _ = (h, next, t, end, ev, at);
     }
 
     #[inline(always)]
@@ -520,29 +591,50 @@ impl<const AVX: bool> TilePass for Sd<AVX> {
     }
 }
 
-/// [`sd_chunks_avx`] over the tile `t..end` of the full-length `h` and `next`, the envelopes'
-/// values computed in registers by the spline's own operations (its Horner steps on the same
-/// whole-number offsets) instead of read from their buffers: the same bits as the envelope
-/// writes and [`Sd::tile`]. In AVX-512, a chunk of 8 samples is one vector, so both envelopes'
-/// coefficients and offsets and the sums stay in the 32 registers, and a piece's end is
-/// crossed without leaving them (the next piece's coefficients computed in place, the chunk's
-/// lanes blended by a mask). In AVX2 (16 registers) the same loop spilled and ran slower
-/// than the envelope writes it replaces, so it is AVX-512 only.
+/// The SD sums in AVX-512: lane j of each in element j.
+#[cfg(target_arch = "x86_64")]
+struct Sd512 {
+    num: std::arch::x86_64::__m512d,
+    den: std::arch::x86_64::__m512d,
+}
+
+#[cfg(target_arch = "x86_64")]
+impl Chunk512 for Sd512 {
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    unsafe fn step(&mut self, h: std::arch::x86_64::__m512d, u: std::arch::x86_64::__m512d, l: std::arch::x86_64::__m512d) -> std::arch::x86_64::__m512d {
+        use std::arch::x86_64::*;
+        // Multiply and add apart, as in the portable lanes.
+        let m = _mm512_mul_pd(_mm512_set1_pd(0.5), _mm512_add_pd(u, l));
+        let v = _mm512_sub_pd(h, m);
+        self.num = _mm512_add_pd(self.num, _mm512_mul_pd(m, m));
+        self.den = _mm512_add_pd(self.den, _mm512_mul_pd(v, v));
+        v
+    }
+}
+
+/// A pass over the tile `t..end` of the full-length `h` and `next`, the envelopes' values
+/// computed in registers by the spline's own operations (its Horner steps on the same
+/// whole-number offsets) instead of written to their buffers and read back: the same bits as
+/// the envelope writes and [`TilePass::tile`]. In AVX-512 a chunk of 8 samples is one vector,
+/// so both envelopes' coefficients and offsets and the pass's state stay in the 32 registers,
+/// and a piece's end is crossed without leaving them (the next piece's coefficients computed
+/// in place, the chunk's lanes blended by a mask). In AVX2 (16 registers) the same loop
+/// spilled and ran slower than the envelope writes it replaces, so it is AVX-512 only.
 ///
 /// # Safety
 /// The CPU must support AVX-512F (and AVX2 and FMA).
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma,avx512f")]
+#[target_feature(enable = "avx2,fma,avx512f,popcnt")]
 #[inline]
-#[allow(clippy::too_many_arguments)]
-unsafe fn sd_fused_avx512(num: &mut [f64; SD_LANES], den: &mut [f64; SD_LANES], h: &[f64], next: &mut [f64], t: usize, end: usize, ev: &PairEval, at: (usize, usize)) {
+unsafe fn fused_avx512<S: Chunk512>(pass: &mut S, h: &[f64], next: &mut [f64], t: usize, end: usize, ev: &PairEval, at: (usize, usize)) {
     use std::arch::x86_64::*;
-    assert!(t.is_multiple_of(SD_LANES) && (end - t).is_multiple_of(SD_LANES) && end <= h.len() && end <= next.len());
+    assert!(t.is_multiple_of(8) && (end - t).is_multiple_of(8) && end <= h.len() && end <= next.len());
     let len = end - t;
     let (h, next) = (&h[t..end], &mut next[t..end]);
     let (vp, hp) = (next.as_mut_ptr(), h.as_ptr());
     let iota = _mm512_setr_pd(0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0);
-    let (half, eight) = (_mm512_set1_pd(0.5), _mm512_set1_pd(8.0));
+    let eight = _mm512_set1_pd(8.0);
     // One envelope's walk: piece index, its end, coefficients and the chunk's offsets.
     macro_rules! load {
         ($second:expr, $i:expr, $j:expr) => {{
@@ -576,23 +668,17 @@ unsafe fn sd_fused_avx512(num: &mut [f64; SD_LANES], den: &mut [f64; SD_LANES], 
     }
     let mut up = load!(false, at.0, t);
     let mut lo = load!(true, at.1, t);
-    // SAFETY: `num` and `den` hold 8 f64 each; the loads and stores in the loop are of 8 f64
-    // at offset i with i + 8 <= len, inside the two slices cut above.
-    unsafe {
-        let (mut ns, mut ds) = (_mm512_loadu_pd(num.as_ptr()), _mm512_loadu_pd(den.as_ptr()));
-        let mut i = 0;
-        while i < len {
-            let u = chunk!(up, false, t + i);
-            let l = chunk!(lo, true, t + i);
-            let m = _mm512_mul_pd(half, _mm512_add_pd(u, l));
-            let v = _mm512_sub_pd(_mm512_loadu_pd(hp.add(i)), m);
+    let mut i = 0;
+    while i < len {
+        let u = chunk!(up, false, t + i);
+        let l = chunk!(lo, true, t + i);
+        // SAFETY: 8 f64 at offset i with i + 8 <= len, inside the two slices cut above; the
+        // caller's contract for the pass's step.
+        unsafe {
+            let v = pass.step(_mm512_loadu_pd(hp.add(i)), u, l);
             _mm512_storeu_pd(vp.add(i), v);
-            ns = _mm512_add_pd(ns, _mm512_mul_pd(m, m));
-            ds = _mm512_add_pd(ds, _mm512_mul_pd(v, v));
-            i += 8;
         }
-        _mm512_storeu_pd(num.as_mut_ptr(), ns);
-        _mm512_storeu_pd(den.as_mut_ptr(), ds);
+        i += 8;
     }
 }
 
@@ -831,14 +917,14 @@ mod tests {
 
     #[test]
     fn envelopes_in_registers_give_the_portable_bits() {
-        // Narrowband signals, whose pieces are all long (the SD pass fused where the CPU has
+        // Narrowband signals, whose pieces are all long (the passes fused where the CPU has
         // AVX-512), and one with bursts of short pieces among them.
         let n = 9000;
         let tone = |p: f64| -> Vec<f64> { (0..n).map(|i| (i as f64 * std::f64::consts::TAU / p).sin() + 0.3 * (i as f64 * 0.0123).sin()).collect() };
         let noise = crate::dsp::synth::white_noise(n, 4);
         let bursty: Vec<f64> = tone(63.7).iter().zip(&noise).enumerate().map(|(i, (x, w))| x + if (i / 1500) % 2 == 1 { 0.2 * w } else { 0.0 }).collect();
         for x in [tone(100.3), tone(40.3), tone(20.9), bursty] {
-            for stop in [StopRule::Sd(0.1), StopRule::Sd(0.001)] {
+            for stop in [StopRule::Sd(0.1), StopRule::Sd(0.001), StopRule::RILLING, StopRule::SNumber(4), StopRule::Fixed(5)] {
                 let cfg = SiftConfig { stop, ..Default::default() };
                 let mut s = SiftScratch::new(x.len());
                 let mut want = x.clone();
