@@ -5,7 +5,8 @@
 //! moment system with no division on its serial chain (pivots from continuants), and pieces on
 //! whole samples are written from tabulated weights (Horner for long or fractional ones). A
 //! solved pair can be written out a stretch at a time ([`SplineScratch::solve_pair`]), so the
-//! sift consumes each stretch while it is in cache.
+//! sift consumes each stretch while it is in cache, or, over a stretch of long pieces, left
+//! to the caller to evaluate from the pieces themselves ([`PairEval::long_run`]).
 //! Not-a-knot end conditions match scipy's `CubicSpline` and `splrep`, which the peers (PyEMD,
 //! emd) use, and MATLAB's `spline` used by Rilling's code.
 
