@@ -843,22 +843,26 @@ mod tests {
         }
     }
 
+    /// Knots on whole samples as EMD makes them: two mirrored ones before 0, then steps from
+    /// `step(rng, last knot)` to 40 samples before `n`, with Gaussian values.
+    fn whole_knots(rng: &mut Rng, n: usize, first: [f64; 2], step: impl Fn(&mut Rng, f64) -> f64) -> (Vec<f64>, Vec<f64>) {
+        let mut xs = first.to_vec();
+        while *xs.last().unwrap() < n as f64 - 40.0 {
+            let at = *xs.last().unwrap();
+            xs.push(at + step(rng, at));
+        }
+        let ys: Vec<f64> = xs.iter().map(|_| rng.gaussian()).collect();
+        (xs, ys)
+    }
+
     #[test]
     fn evaluation_in_stretches_equals_one_pass() {
         // Whole-sample knots with short (table) and long (Horner) pieces, negative mirror
         // knots and extrapolation past the last knot, as EMD makes them.
         let mut rng = Rng::new(21);
         let n = 3000;
-        let knots = |rng: &mut Rng| {
-            let mut xs = vec![-7.0, -2.0];
-            while *xs.last().unwrap() < n as f64 - 40.0 {
-                let step = if rng.uniform() < 0.8 { 1.0 + (rng.uniform() * 12.0).floor() } else { 17.0 + (rng.uniform() * 90.0).floor() };
-                xs.push(xs.last().unwrap() + step);
-            }
-            let ys: Vec<f64> = xs.iter().map(|_| rng.gaussian()).collect();
-            (xs, ys)
-        };
-        let ((xa, ya), (xb, yb)) = (knots(&mut rng), knots(&mut rng));
+        let step = |rng: &mut Rng, _: f64| if rng.uniform() < 0.8 { 1.0 + (rng.uniform() * 12.0).floor() } else { 17.0 + (rng.uniform() * 90.0).floor() };
+        let ((xa, ya), (xb, yb)) = (whole_knots(&mut rng, n, [-7.0, -2.0], step), whole_knots(&mut rng, n, [-7.0, -2.0], step));
         let (mut wa, mut wb, mut s) = (vec![0.0; n], vec![0.0; n], SplineScratch::default());
         eval_spline_pair((&xa, &ya, &mut wa), (&xb, &yb, &mut wb), &mut s);
         for stretch in [1usize, 7, 64, 1024, 2999] {
@@ -879,18 +883,15 @@ mod tests {
         // Mixed pieces, then a stretch of long ones only (as a late EMD mode has), then mixed.
         let mut rng = Rng::new(5);
         let n = 8192;
-        let knots = |rng: &mut Rng| {
-            let mut xs = vec![-9.0, -3.0];
-            while *xs.last().unwrap() < n as f64 - 40.0 {
-                let at = *xs.last().unwrap();
-                let long_only = (2000.0..6000.0).contains(&at);
-                let step = if !long_only && rng.uniform() < 0.5 { 1.0 + (rng.uniform() * 15.0).floor() } else { 17.0 + (rng.uniform() * 200.0).floor() };
-                xs.push(at + step);
+        let step = |rng: &mut Rng, at: f64| {
+            let long_only = (2000.0..6000.0).contains(&at);
+            if !long_only && rng.uniform() < 0.5 {
+                1.0 + (rng.uniform() * 15.0).floor()
+            } else {
+                17.0 + (rng.uniform() * 200.0).floor()
             }
-            let ys: Vec<f64> = xs.iter().map(|_| rng.gaussian()).collect();
-            (xs, ys)
         };
-        let ((xa, ya), (xb, yb)) = (knots(&mut rng), knots(&mut rng));
+        let ((xa, ya), (xb, yb)) = (whole_knots(&mut rng, n, [-9.0, -3.0], step), whole_knots(&mut rng, n, [-9.0, -3.0], step));
         let (mut wa, mut wb, mut s) = (vec![0.0; n], vec![0.0; n], SplineScratch::default());
         eval_spline_pair((&xa, &ya, &mut wa), (&xb, &yb, &mut wb), &mut s);
         let (mut oa, mut ob) = (vec![f64::NAN; n], vec![f64::NAN; n]);
