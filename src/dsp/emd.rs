@@ -353,8 +353,8 @@ fn tiled<P: TilePass, const SCAN: bool, const AVX: bool>(cur: &[f64], scratch: &
     let mut t = 0;
     while t < n {
         let end = (t + TILE).min(n);
-        // Where both envelopes have only long pieces over the tile, a pass that can takes
-        // their values in registers: no envelope stores, no reloads.
+        // Where both envelopes have only long pieces over the tile, the pass takes their
+        // values in registers: no envelope stores, no reloads.
         match if fuse && end - t == TILE { ev.long_run(t, end) } else { None } {
             Some(at) => {
                 #[cfg(target_arch = "x86_64")]
