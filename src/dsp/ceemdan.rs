@@ -482,9 +482,7 @@ unsafe fn fill_noisy_avx2(out: &mut [f64], r: &[f64], row: Option<(&[f32], f64)>
             // SAFETY: the address is inside `w`; a prefetch never faults anyway.
             unsafe { _mm_prefetch::<_MM_HINT_T0>(w.as_ptr().add(j + PREFETCH_AHEAD) as *const i8) };
         }
-        for ((o, &rv), &wv) in out[j..end].iter_mut().zip(&r[j..end]).zip(&w[j..end]) {
-            *o = rv + beta * wv as f64;
-        }
+        fill_noisy_with(&mut out[j..end], &r[j..end], Some((&w[j..end], beta)));
         j = end;
     }
 }

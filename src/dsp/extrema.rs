@@ -316,7 +316,8 @@ impl MaskScan {
     }
 
     /// Whole words `w0..w1` with AVX-512: comparisons yield the masks, sign bits come from a
-    /// mask move off the comparison port.
+    /// mask move off the comparison port. Without `ZC` the signs and exact zeros are not
+    /// looked at (the zero crossings are not counted; an exact zero changes no extremum).
     ///
     /// # Safety
     /// The CPU must support AVX-512F, DQ and BW; every word must be whole (`w1 <=
@@ -324,9 +325,6 @@ impl MaskScan {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx512f,avx512dq,avx512bw,bmi1,popcnt")]
     #[inline]
-    ///
-    /// Without `ZC` the signs and exact zeros are not looked at (the zero crossings are not
-    /// counted; an exact zero changes no extremum).
     unsafe fn full_words_avx512<const ZC: bool>(&mut self, x: &[f64], w0: usize, w1: usize) {
         use std::arch::x86_64::*;
         let zeros = _mm512_setzero_pd();
