@@ -545,15 +545,8 @@ impl<const AVX: bool> TilePass for Sd<AVX> {
     #[cfg(target_arch = "x86_64")]
     #[inline(always)]
     unsafe fn fused(&mut self, h: &[f64], next: &mut [f64], t: usize, end: usize, ev: &PairEval, at: (usize, usize)) {
-        use std::arch::x86_64::*;
-        // SAFETY: the caller's contract (AVX2, FMA, AVX-512F); `num` and `den` hold 8 f64.
-        unsafe {
-            // Lane j of each sum in element j, as in `sd_chunks_avx`.
-            let mut sd = Sd512 { num: _mm512_loadu_pd(self.num.as_ptr()), den: _mm512_loadu_pd(self.den.as_ptr()) };
-            fused_avx512(&mut sd, h, next, t, end, ev, at);
-            _mm512_storeu_pd(self.num.as_mut_ptr(), sd.num);
-            _mm512_storeu_pd(self.den.as_mut_ptr(), sd.den);
-        }
+        // SAFETY: the caller's contract (AVX2, FMA, AVX-512F).
+        unsafe { sd_fused_avx512(&mut self.num, &mut self.den, h, next, t, end, ev, at) }
     }
 
     #[inline(always)]
@@ -588,6 +581,26 @@ impl<const AVX: bool> TilePass for Sd<AVX> {
             den[j] += *v * *v;
         }
         (self.num, self.den) = (num, den);
+    }
+}
+
+/// [`fused_avx512`] for the SD rule, its sums loaded and stored in AVX-512 code (lane j of
+/// each sum in element j, as in `sd_chunks_avx`): the sift's AVX2 code cannot inline the
+/// AVX-512 loads and stores, and called them out of line.
+///
+/// # Safety
+/// The CPU must support AVX2, FMA and AVX-512F.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma,avx512f,popcnt")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn sd_fused_avx512(num: &mut [f64; SD_LANES], den: &mut [f64; SD_LANES], h: &[f64], next: &mut [f64], t: usize, end: usize, ev: &PairEval, at: (usize, usize)) {
+    use std::arch::x86_64::*;
+    // SAFETY: `num` and `den` hold 8 f64; the caller's contract for the rest.
+    unsafe {
+        let mut sd = Sd512 { num: _mm512_loadu_pd(num.as_ptr()), den: _mm512_loadu_pd(den.as_ptr()) };
+        fused_avx512(&mut sd, h, next, t, end, ev, at);
+        _mm512_storeu_pd(num.as_mut_ptr(), sd.num);
+        _mm512_storeu_pd(den.as_mut_ptr(), sd.den);
     }
 }
 
