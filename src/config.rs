@@ -526,7 +526,7 @@ impl DaemonConfig {
             threads: 1,
             antithetic: a.antithetic,
         };
-        if a.antithetic && a.ensemble % 2 != 0 {
+        if a.antithetic && !a.ensemble.is_multiple_of(2) {
             return Err(("analysis.antithetic".into(), "true".into(), format!("needs an even analysis.ensemble, got {}", a.ensemble)));
         }
         c.validate().map_err(|e| ("analysis".to_string(), format!("ensemble {} noise {}", a.ensemble, a.noise), e.to_string()))?;

@@ -302,7 +302,7 @@ async fn run_async(a: FleetArgs) -> Result<()> {
     let mut report_bad = |msg: String| {
         bad += 1;
         // The first few and then every thousandth: a flood of bad input does not flood the log.
-        if bad <= 10 || bad % 1000 == 0 {
+        if bad <= 10 || bad.is_multiple_of(1000) {
             tracing::warn!(skipped = bad, "Fleet: {msg}");
         }
     };

@@ -243,7 +243,7 @@ fn plan(c: &Common) -> Result<Arc<CeemdanPlan>> {
     cfg.analysis.ensemble = c.ensemble;
     cfg.analysis.antithetic = c.antithetic;
     cfg.analysis.seed = c.noise_seed;
-    anyhow::ensure!(WINDOW % c.decimate == 0, "--decimate {}: must divide the {WINDOW}-sample window", c.decimate);
+    anyhow::ensure!(WINDOW.is_multiple_of(c.decimate), "--decimate {}: must divide the {WINDOW}-sample window", c.decimate);
     Ok(Arc::new(CeemdanPlan::new(WINDOW / c.decimate, cfg.validate("--ensemble")?.ceemdan(1))?))
 }
 

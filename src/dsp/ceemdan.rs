@@ -98,7 +98,7 @@ impl CeemdanConfig {
     /// Realisation member `i` uses and the sign it is added with.
     fn member_noise(&self, i: usize) -> (usize, f64) {
         if self.antithetic {
-            (i / 2, if i % 2 == 0 { 1.0 } else { -1.0 })
+            (i / 2, if i.is_multiple_of(2) { 1.0 } else { -1.0 })
         } else {
             (i, 1.0)
         }
@@ -110,7 +110,7 @@ impl CeemdanConfig {
         if self.ensemble < 2 {
             return p(format!("ensemble must be >= 2, got {}", self.ensemble));
         }
-        if self.antithetic && self.ensemble % 2 != 0 {
+        if self.antithetic && !self.ensemble.is_multiple_of(2) {
             return p(format!("ensemble must be even with antithetic pairs, got {}", self.ensemble));
         }
         if !(self.noise > 0.0 && self.noise.is_finite()) {

@@ -350,7 +350,7 @@ unsafe fn mul_into_avx(a: &[Complex<f32>], b: &[Complex<f32>], out: &mut [Comple
 fn abs_transposed<T: Float + 'static>(src: &[Complex<T>], rows: usize, cols: usize, dst: &mut [T], tmp: &mut Vec<T>) {
     assert!(src.len() == rows * cols && dst.len() == rows * cols);
     #[cfg(target_arch = "x86_64")]
-    if std::any::TypeId::of::<T>() == std::any::TypeId::of::<f32>() && rows % 8 == 0 && cols % 8 == 0 && std::arch::is_x86_feature_detected!("avx") {
+    if std::any::TypeId::of::<T>() == std::any::TypeId::of::<f32>() && rows.is_multiple_of(8) && cols.is_multiple_of(8) && std::arch::is_x86_feature_detected!("avx") {
         // SAFETY: T is f32 (checked just above), so both slices are f32 data of the same
         // lengths; the CPU has AVX (checked).
         unsafe {
@@ -371,7 +371,7 @@ fn abs_transposed<T: Float + 'static>(src: &[Complex<T>], rows: usize, cols: usi
 #[target_feature(enable = "avx")]
 unsafe fn abs_transposed_avx(src: &[Complex<f32>], rows: usize, cols: usize, dst: &mut [f32]) {
     use std::arch::x86_64::*;
-    assert!(src.len() == rows * cols && dst.len() == rows * cols && rows % 8 == 0 && cols % 8 == 0);
+    assert!(src.len() == rows * cols && dst.len() == rows * cols && rows.is_multiple_of(8) && cols.is_multiple_of(8));
     // The even/odd shuffles leave a block row's magnitudes in this order of columns.
     const ORDER: [usize; 8] = [0, 1, 4, 5, 2, 3, 6, 7];
     let (sp, dp) = (src.as_ptr().cast::<f32>(), dst.as_mut_ptr());

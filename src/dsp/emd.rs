@@ -509,7 +509,7 @@ impl Chunk512 for Rilling512 {
 /// multiples of `TILE`), and the lanes are combined in a fixed order, so the sums depend on
 /// the signal alone: the same with any thread count and in the portable build.
 const SD_LANES: usize = 8;
-const _: () = assert!(TILE % SD_LANES == 0);
+const _: () = assert!(TILE.is_multiple_of(SD_LANES));
 
 /// The SD rule's sums: squared mean envelope and squared next proto-IMF, per lane.
 struct Sd<const AVX: bool> {

@@ -79,7 +79,7 @@ impl Integrator {
             };
         }
         // The Nyquist bin of an even length has no sign: keep the result real.
-        if n % 2 == 0 {
+        if n.is_multiple_of(2) {
             self.buf[n / 2] = Complex::new(self.buf[n / 2].re, 0.0);
         }
         self.inverse.process_with_scratch(&mut self.buf, &mut self.scratch);

@@ -461,7 +461,7 @@ impl ResultFiles {
             c.last_ns = c.last_ns.max(t);
             c.writes += 1;
             // The size on disk, now and then (the writer buffers a chunk).
-            if c.writes % 64 == 0 {
+            if c.writes.is_multiple_of(64) {
                 c.bytes = std::fs::metadata(self.files.lock().expect("run files").dir().join(&c.name)).map_or(0, |m| m.len());
             }
             self.pending.pop_front();

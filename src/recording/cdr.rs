@@ -20,7 +20,7 @@ impl CdrWriter {
         CdrWriter { buf: vec![0x00, 0x01, 0x00, 0x00] }
     }
     fn align(&mut self, n: usize) {
-        while (self.buf.len() - 4) % n != 0 {
+        while !(self.buf.len() - 4).is_multiple_of(n) {
             self.buf.push(0);
         }
     }
@@ -87,7 +87,7 @@ impl<'a> CdrReader<'a> {
         Ok(CdrReader { buf, pos: 4 })
     }
     fn align(&mut self, n: usize) {
-        while (self.pos - 4) % n != 0 {
+        while !(self.pos - 4).is_multiple_of(n) {
             self.pos += 1;
         }
     }

@@ -94,7 +94,7 @@ fn bending(s: &Section) -> (Mat4, Mat4, Mat4) {
 /// Global index inside the 12-DoF element of bending DoF `i` (0..4) in the plane of `w`/`b`.
 fn bend_index(i: usize, w: usize, b: usize) -> usize {
     let node = i / 2;
-    node * DOF_PER_NODE + if i % 2 == 0 { w } else { b }
+    node * DOF_PER_NODE + if i.is_multiple_of(2) { w } else { b }
 }
 
 /// Mass, stiffness and gyroscopic (per rad/s of spin) matrices of one shaft element.
