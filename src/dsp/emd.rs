@@ -350,6 +350,7 @@ fn tiled<P: TilePass, const SCAN: bool, const AVX: bool>(cur: &[f64], scratch: &
     let fuse = AVX && super::extrema::avx512_scan();
     #[cfg(not(target_arch = "x86_64"))]
     let fuse = false;
+    ev.dispatched(AVX);
     let mut t = 0;
     while t < n {
         let end = (t + TILE).min(n);

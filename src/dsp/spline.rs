@@ -102,7 +102,7 @@ pub fn eval_spline(xs: &[f64], ys: &[f64], out: &mut [f64], scratch: &mut Spline
         a.solve(xs);
         a.end_moments(xs);
     }
-    a.advance(xs, ys, out, out.len());
+    a.advance(xs, ys, out, out.len(), false);
 }
 
 /// Evaluate two splines (the upper and lower envelopes) at once. The tridiagonal solves are
@@ -144,7 +144,7 @@ impl SplineScratch {
                 sys.end_moments(xs);
             }
         }
-        PairEval { xa, ya, xb, yb, s: self }
+        PairEval { xa, ya, xb, yb, s: self, fma: false }
     }
 }
 
@@ -155,16 +155,30 @@ pub struct PairEval<'a> {
     xb: &'a [f64],
     yb: &'a [f64],
     s: &'a mut SplineScratch,
+    /// Write the pieces with the AVX2 and FMA build of the loop ([`PairEval::dispatched`]).
+    fma: bool,
 }
 
 impl PairEval<'_> {
+    /// Write the pieces with the loop built for AVX2 and FMA, if `on` and the CPU has them:
+    /// the dispatched sift builds ask for it, the portable build (the reference) does not.
+    /// The same operations, so the same bits.
+    #[inline(always)]
+    pub fn dispatched(&mut self, on: bool) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            self.fma = on && std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma");
+        }
+        let _ = on;
+    }
+
     /// Make samples `..until` of both outputs final. Every call must pass the same two
     /// full-length outputs; samples at or past `until` may be written too (scratch values or
     /// final ones), so a caller may only overwrite samples below `until`.
     #[inline(always)]
     pub fn until(&mut self, until: usize, outa: &mut [f64], outb: &mut [f64]) {
-        self.s.a.advance(self.xa, self.ya, outa, until);
-        self.s.b.advance(self.xb, self.yb, outb, until);
+        self.s.a.advance(self.xa, self.ya, outa, until, self.fma);
+        self.s.b.advance(self.xb, self.yb, outb, until, self.fma);
     }
 
     /// If every piece of both splines over samples `t..end` is a long interior piece (more
@@ -411,7 +425,7 @@ impl System {
     /// call stopped); see [`PairEval::until`]. Fractional knots and small systems are written
     /// whole on the first call.
     #[inline(always)]
-    fn advance(&mut self, xs: &[f64], ys: &[f64], out: &mut [f64], until: usize) {
+    fn advance(&mut self, xs: &[f64], ys: &[f64], out: &mut [f64], until: usize, fma: bool) {
         let n = out.len();
         if self.next_sample >= until.min(n) && self.started {
             return;
@@ -460,13 +474,39 @@ impl System {
                 return;
             }
         }
-        // Pieces next_piece..np-2 as exact slices of their end knots: no bounds checks.
         let first = self.next_piece.min(np - 1);
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `fma` is set only on a CPU with AVX2 and FMA (`PairEval::dispatched`).
+        let (done, mut lo) = if fma { unsafe { self.interior_fma(xs, ys, out, first, until) } } else { self.interior(xs, ys, out, first, until) };
+        #[cfg(not(target_arch = "x86_64"))]
+        let (done, mut lo) = {
+            let _ = fma;
+            self.interior(xs, ys, out, first, until)
+        };
+        let next = first + done;
+        if next >= np - 1 && lo < n && lo < until {
+            general_piece(xs, ys, self, np - 1, lo, n, out);
+            lo = n;
+        }
+        (self.next_piece, self.next_sample) = (next, lo);
+    }
+}
+
+impl System {
+    /// The interior pieces of [`System::advance`] from piece `first`, which starts at sample
+    /// `next_sample`, until sample `until` is written or only the last piece is left;
+    /// returns the pieces done and the sample reached.
+    #[inline(always)]
+    fn interior(&self, xs: &[f64], ys: &[f64], out: &mut [f64], first: usize, until: usize) -> (usize, usize) {
+        let (n, np) = (out.len(), xs.len() - 1);
+        // Pieces first..np-2 from exact slices of their right knots (no bounds checks), each
+        // piece's left knot carried over from the piece before: three loads a piece, not six.
         let mut lo = self.next_sample;
         let mo = &self.moments;
-        let ends = xs[first..np - 1].iter().zip(&xs[first + 1..np]).zip(ys[first..np - 1].iter().zip(&ys[first + 1..np])).zip(mo[first..np - 1].iter().zip(&mo[first + 1..np]));
+        let (mut x0, mut yi, mut mi) = (xs[first], ys[first], mo[first]);
+        let ends = xs[first + 1..np].iter().zip(&ys[first + 1..np]).zip(&mo[first + 1..np]);
         let mut done = 0;
-        for (((&x0, &x1), (&yi, &yj)), (&mi, &mj)) in ends {
+        for ((&x1, &yj), &mj) in ends {
             if lo >= until {
                 break;
             }
@@ -487,13 +527,22 @@ impl System {
             }
             lo += hu;
             done += 1;
+            (x0, yi, mi) = (x1, yj, mj);
         }
-        let next = first + done;
-        if next >= np - 1 && lo < n && lo < until {
-            general_piece(xs, ys, self, np - 1, lo, n, out);
-            lo = n;
-        }
-        (self.next_piece, self.next_sample) = (next, lo);
+        (done, lo)
+    }
+
+    /// [`System::interior`] compiled for AVX2 and FMA as a function of its own: inlined in
+    /// the sift, the loop shared the registers of the whole tiled pass and reloaded three
+    /// pointers from the stack every piece.
+    ///
+    /// # Safety
+    /// The CPU must support AVX2 and FMA.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    #[inline(never)]
+    unsafe fn interior_fma(&self, xs: &[f64], ys: &[f64], out: &mut [f64], first: usize, until: usize) -> (usize, usize) {
+        self.interior(xs, ys, out, first, until)
     }
 }
 
