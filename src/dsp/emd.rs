@@ -330,8 +330,9 @@ fn sift_loop<const AVX: bool>(cur: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mu
 }
 
 /// Samples per tile of the envelope and rule pass: the tile's proto-IMF and two envelopes
-/// (12 KiB) stay in a 32 KiB L1 data cache beside the knots and moments they are written from.
-/// 1024 (24 KiB) was 1.03-1.06x slower on this host's 32 KiB L1; 256 1.02x.
+/// (12 KiB) stay in L1 beside the knots and moments they are written from. This project's hosts
+/// have had 32 and 48 KiB L1 data caches; on a 32 KiB one, 1024 (24 KiB) took 1.03-1.06x the
+/// time and 256 1.02x.
 const TILE: usize = 512;
 
 /// Write both envelopes of the knots in `scratch` and run `pass` over `cur` a tile at a time;
