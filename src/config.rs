@@ -40,7 +40,8 @@ pub fn listen_addr(key: &str, s: &str) -> Result<std::net::SocketAddr, String> {
     if let Ok(port) = t.parse::<u16>() {
         return Ok(std::net::SocketAddr::from(([127, 0, 0, 1], port)));
     }
-    t.parse().map_err(|e| format!("{key} = {s:?}: not a port or HOST:PORT address ({e})"))
+    t.parse()
+        .map_err(|e| format!("{key} = {s:?}: not a port or HOST:PORT address ({e})"))
 }
 
 /// Live view for Foxglove (opt-in).
@@ -57,7 +58,10 @@ pub struct LiveSection {
 
 impl Default for LiveSection {
     fn default() -> Self {
-        Self { foxglove_ws: String::new(), waveform_hz: 1024.0 }
+        Self {
+            foxglove_ws: String::new(),
+            waveform_hz: 1024.0,
+        }
     }
 }
 
@@ -83,7 +87,10 @@ pub struct FleetSection {
 
 impl Default for FleetSection {
     fn default() -> Self {
-        Self { site: "lab".into(), zenoh: None }
+        Self {
+            site: "lab".into(),
+            zenoh: None,
+        }
     }
 }
 
@@ -107,7 +114,13 @@ pub struct ZenohSection {
 
 impl Default for ZenohSection {
     fn default() -> Self {
-        Self { mode: "peer".into(), connect: vec![], listen: vec![], config: String::new(), multicast_scouting: false }
+        Self {
+            mode: "peer".into(),
+            connect: vec![],
+            listen: vec![],
+            config: String::new(),
+            multicast_scouting: false,
+        }
     }
 }
 
@@ -329,37 +342,93 @@ pub struct WorkersSection {
 
 impl Default for DaemonConfig {
     fn default() -> Self {
-        Self { transient: Default::default(), display: DisplaySection::default(), plant: PlantSection::default(), live: LiveSection::default(), fleet: FleetSection::default(), daemon: DaemonSection::default(), source: SourceSection::default(), window: WindowSection::default(), analysis: AnalysisSection::default(), workers: WorkersSection::default(), recording: RecordingSection::default(), tracker: TrackerConfig::default(), bearing: crate::monitor::BearingRules::default(), depth: Default::default() }
+        Self {
+            transient: Default::default(),
+            display: DisplaySection::default(),
+            plant: PlantSection::default(),
+            live: LiveSection::default(),
+            fleet: FleetSection::default(),
+            daemon: DaemonSection::default(),
+            source: SourceSection::default(),
+            window: WindowSection::default(),
+            analysis: AnalysisSection::default(),
+            workers: WorkersSection::default(),
+            recording: RecordingSection::default(),
+            tracker: TrackerConfig::default(),
+            bearing: crate::monitor::BearingRules::default(),
+            depth: Default::default(),
+        }
     }
 }
 
 impl Default for DaemonSection {
     fn default() -> Self {
-        Self { rig: "rig1".into(), out_dir: "recordings/runs".into(), baseline_file: None, baseline_save_interval_s: 60.0, counters_interval_s: 10.0, ipc_config: None, ipc_runtime_config: None }
+        Self {
+            rig: "rig1".into(),
+            out_dir: "recordings/runs".into(),
+            baseline_file: None,
+            baseline_save_interval_s: 60.0,
+            counters_interval_s: 10.0,
+            ipc_config: None,
+            ipc_runtime_config: None,
+        }
     }
 }
 
 impl Default for SourceSection {
     fn default() -> Self {
-        Self { kind: SourceKind::Twin, scenario: "default".into(), replay: None, pace: Pace::Realtime, loop_replay: false, frame_samples: 1024, live_timeout_s: 2.0, keyphasor: true }
+        Self {
+            kind: SourceKind::Twin,
+            scenario: "default".into(),
+            replay: None,
+            pace: Pace::Realtime,
+            loop_replay: false,
+            frame_samples: 1024,
+            live_timeout_s: 2.0,
+            keyphasor: true,
+        }
     }
 }
 
 impl Default for WindowSection {
     fn default() -> Self {
-        Self { length_s: 4.0, hop_s: 4.0, channels: Vec::new(), ring_capacity_s: 16.0 }
+        Self {
+            length_s: 4.0,
+            hop_s: 4.0,
+            channels: Vec::new(),
+            ring_capacity_s: 16.0,
+        }
     }
 }
 
 impl Default for AnalysisSection {
     fn default() -> Self {
-        Self { method: "iceemdan".into(), ensemble: 100, noise: 0.2, stop: "sd:0.1".into(), max_sifts: 50, max_imfs: 10, seed: 1, antithetic: false, ridge: Ridge::Mean, scalograms: true, integrate: Integrate::None, integrate_highpass_hz: 5.0 }
+        Self {
+            method: "iceemdan".into(),
+            ensemble: 100,
+            noise: 0.2,
+            stop: "sd:0.1".into(),
+            max_sifts: 50,
+            max_imfs: 10,
+            seed: 1,
+            antithetic: false,
+            ridge: Ridge::Mean,
+            scalograms: true,
+            integrate: Integrate::None,
+            integrate_highpass_hz: 5.0,
+        }
     }
 }
 
 impl Default for WorkersSection {
     fn default() -> Self {
-        Self { count: 0, threads_per_worker: 1, queue_windows: 4, overflow: Overflow::Block, stall_timeout_s: 60.0 }
+        Self {
+            count: 0,
+            threads_per_worker: 1,
+            queue_windows: 4,
+            overflow: Overflow::Block,
+            stall_timeout_s: 60.0,
+        }
     }
 }
 
@@ -375,7 +444,10 @@ pub struct Settings {
 impl Settings {
     /// The decomposition with `threads` ensemble threads.
     pub fn ceemdan(&self, threads: usize) -> CeemdanConfig {
-        CeemdanConfig { threads, ..self.decomposition.clone() }
+        CeemdanConfig {
+            threads,
+            ..self.decomposition.clone()
+        }
     }
 }
 
@@ -383,11 +455,19 @@ impl Settings {
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
     #[error("{path}: cannot read: {source}")]
-    Io { path: String, source: std::io::Error },
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("{path}: {message}")]
     Parse { path: String, message: String },
     #[error("{path}: {key} = {value}: {reason}")]
-    Invalid { path: String, key: String, value: String, reason: String },
+    Invalid {
+        path: String,
+        key: String,
+        value: String,
+        reason: String,
+    },
 }
 
 /// Every numeric key's documented range (docs/ranges.md is printed from it). Ranges that
@@ -420,7 +500,12 @@ pub const RANGES: &[KeyRange] = &[
     int("recording.results_rotate_bytes", 1 << 20, 1 << 40),
     int("recording.raw_max_bytes", 0, 1 << 50),
     real("recording.raw_max_age_s", 0.0, 10.0 * 366.0 * 86400.0, "s"),
-    real("recording.results_max_age_s", 0.0, 100.0 * 366.0 * 86400.0, "s"),
+    real(
+        "recording.results_max_age_s",
+        0.0,
+        100.0 * 366.0 * 86400.0,
+        "s",
+    ),
     int("recording.min_free_bytes", 0, 1 << 50),
     // At most the 600 s of memory [`crate::pipeline::capture`] budgets per channel.
     real("recording.pre_alert_s", 0.0, 600.0, "s"),
@@ -481,12 +566,18 @@ pub const MAX_WINDOW_SAMPLES: usize = crate::ipc::MAX_SAMPLES;
 impl DaemonConfig {
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         let p = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io { path: p.clone(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: p.clone(),
+            source,
+        })?;
         Self::parse(&text, &p)
     }
 
     pub fn parse(text: &str, path: &str) -> Result<Self, ConfigError> {
-        let c: DaemonConfig = toml::from_str(text).map_err(|e| ConfigError::Parse { path: path.into(), message: e.to_string() })?;
+        let c: DaemonConfig = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            path: path.into(),
+            message: e.to_string(),
+        })?;
         c.validate(path)?;
         Ok(c)
     }
@@ -495,8 +586,15 @@ impl DaemonConfig {
     /// product never exceeds the cores.
     pub fn worker_layout(&self) -> (usize, usize) {
         let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-        let workers = if self.workers.count == 0 { cores.min(crate::ipc::MAX_WORKERS) } else { self.workers.count };
-        let threads = self.workers.threads_per_worker.min((cores / workers).max(1));
+        let workers = if self.workers.count == 0 {
+            cores.min(crate::ipc::MAX_WORKERS)
+        } else {
+            self.workers.count
+        };
+        let threads = self
+            .workers
+            .threads_per_worker
+            .min((cores / workers).max(1));
         (workers, threads)
     }
 
@@ -504,7 +602,8 @@ impl DaemonConfig {
     /// `source.frame_samples`-sample frames at 8192 Hz. Memory is this times the frame's
     /// samples, channels and 4 bytes, whatever the source's rate.
     pub fn ring_frames(&self) -> usize {
-        ((self.window.ring_capacity_s * 8192.0 / self.source.frame_samples as f64).ceil() as usize).max(2)
+        ((self.window.ring_capacity_s * 8192.0 / self.source.frame_samples as f64).ceil() as usize)
+            .max(2)
     }
 
     /// The decomposition these settings name, if they are valid.
@@ -513,42 +612,89 @@ impl DaemonConfig {
         let formulation = match a.method.as_str() {
             "iceemdan" => Formulation::Iceemdan,
             "ceemdan" => Formulation::Ceemdan,
-            m => return Err(("analysis.method".into(), format!("{m:?}"), "must be \"iceemdan\" or \"ceemdan\"".into())),
+            m => {
+                return Err((
+                    "analysis.method".into(),
+                    format!("{m:?}"),
+                    "must be \"iceemdan\" or \"ceemdan\"".into(),
+                ))
+            }
         };
-        let stop: StopRule = a.stop.parse().map_err(|e: String| ("analysis.stop".to_string(), format!("{:?}", a.stop), e))?;
+        let stop: StopRule = a
+            .stop
+            .parse()
+            .map_err(|e: String| ("analysis.stop".to_string(), format!("{:?}", a.stop), e))?;
         let c = CeemdanConfig {
             formulation,
             ensemble: a.ensemble,
             noise: a.noise,
             seed: a.seed,
-            sift: SiftConfig { stop, max_sifts: a.max_sifts, ..Default::default() },
+            sift: SiftConfig {
+                stop,
+                max_sifts: a.max_sifts,
+                ..Default::default()
+            },
             max_imfs: (a.max_imfs > 0).then_some(a.max_imfs),
             threads: 1,
             antithetic: a.antithetic,
         };
         if a.antithetic && !a.ensemble.is_multiple_of(2) {
-            return Err(("analysis.antithetic".into(), "true".into(), format!("needs an even analysis.ensemble, got {}", a.ensemble)));
+            return Err((
+                "analysis.antithetic".into(),
+                "true".into(),
+                format!("needs an even analysis.ensemble, got {}", a.ensemble),
+            ));
         }
-        c.validate().map_err(|e| ("analysis".to_string(), format!("ensemble {} noise {}", a.ensemble, a.noise), e.to_string()))?;
+        c.validate().map_err(|e| {
+            (
+                "analysis".to_string(),
+                format!("ensemble {} noise {}", a.ensemble, a.noise),
+                e.to_string(),
+            )
+        })?;
         Ok(c)
     }
 
     /// The one validation path (start-up and `check-config`): the typed settings the runtime
     /// takes, or the first problem naming the file, key and value.
     pub fn validate(&self, path: &str) -> Result<Settings, ConfigError> {
-        let bad = |key: &str, value: String, reason: &str| Err(ConfigError::Invalid { path: path.into(), key: key.into(), value, reason: reason.into() });
+        let bad = |key: &str, value: String, reason: &str| {
+            Err(ConfigError::Invalid {
+                path: path.into(),
+                key: key.into(),
+                value,
+                reason: reason.into(),
+            })
+        };
         let d = &self.daemon;
-        if d.rig.is_empty() || d.rig.len() > 24 || !d.rig.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
-            return bad("daemon.rig", format!("{:?}", d.rig), "must be 1-24 characters of [A-Za-z0-9_-]");
+        if d.rig.is_empty()
+            || d.rig.len() > 24
+            || !d
+                .rig
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+        {
+            return bad(
+                "daemon.rig",
+                format!("{:?}", d.rig),
+                "must be 1-24 characters of [A-Za-z0-9_-]",
+            );
         }
         if let Err((key, value, reason)) = crate::ranges::check(self, RANGES) {
             return bad(&key, value, &reason);
         }
         let s = &self.source;
         if s.kind == SourceKind::Replay && s.replay.is_none() {
-            return bad("source.replay", "(none)".into(), "a replay source needs a recording");
+            return bad(
+                "source.replay",
+                "(none)".into(),
+                "a replay source needs a recording",
+            );
         }
-        for (key, v) in [("plant.modbus_tcp", &self.plant.modbus_tcp), ("live.foxglove_ws", &self.live.foxglove_ws)] {
+        for (key, v) in [
+            ("plant.modbus_tcp", &self.plant.modbus_tcp),
+            ("live.foxglove_ws", &self.live.foxglove_ws),
+        ] {
             if !v.is_empty() {
                 if let Err(reason) = listen_addr(key, v) {
                     return bad(key, format!("{v:?}"), &reason);
@@ -557,7 +703,11 @@ impl DaemonConfig {
         }
         let f = &self.fleet;
         if !crate::pipeline::fleet::is_key_chunk(&f.site) {
-            return bad("fleet.site", format!("{:?}", f.site), "must be 1-24 characters of [A-Za-z0-9_-]");
+            return bad(
+                "fleet.site",
+                format!("{:?}", f.site),
+                "must be 1-24 characters of [A-Za-z0-9_-]",
+            );
         }
         if let Some(z) = &f.zenoh {
             if let Err((key, value, reason)) = crate::pipeline::fleet::check_zenoh(z) {
@@ -566,13 +716,25 @@ impl DaemonConfig {
         }
         let w = &self.window;
         if w.hop_s > 4.0 * w.length_s {
-            return bad("window.hop_s", w.hop_s.to_string(), "must be at most 4 x window.length_s");
+            return bad(
+                "window.hop_s",
+                w.hop_s.to_string(),
+                "must be at most 4 x window.length_s",
+            );
         }
         if w.channels.len() > crate::ipc::MAX_CHANNELS {
-            return bad("window.channels", format!("{:?}", w.channels), &format!("at most {} channels", crate::ipc::MAX_CHANNELS));
+            return bad(
+                "window.channels",
+                format!("{:?}", w.channels),
+                &format!("at most {} channels", crate::ipc::MAX_CHANNELS),
+            );
         }
         if w.ring_capacity_s < w.length_s + w.hop_s {
-            return bad("window.ring_capacity_s", w.ring_capacity_s.to_string(), "must hold at least one window and one hop (window.length_s + window.hop_s)");
+            return bad(
+                "window.ring_capacity_s",
+                w.ring_capacity_s.to_string(),
+                "must hold at least one window and one hop (window.length_s + window.hop_s)",
+            );
         }
         let decomposition = match self.decomposition() {
             Ok(d) => d,
@@ -582,7 +744,8 @@ impl DaemonConfig {
         // so check-config refuses what start-up could not build.
         // Each worker holds its own plan.
         let (workers, _) = self.worker_layout();
-        let plan = crate::dsp::ceemdan::plan_bytes((w.length_s * 8192.0).round() as usize, &decomposition);
+        let plan =
+            crate::dsp::ceemdan::plan_bytes((w.length_s * 8192.0).round() as usize, &decomposition);
         let need = plan.saturating_mul(workers as u64);
         if need > crate::dsp::ceemdan::MAX_PLAN_BYTES {
             return bad("analysis.ensemble", self.analysis.ensemble.to_string(), &format!("needs noise plans of about {:.1} GB ({workers} worker(s) x {:.2} GB for {} s windows at 8192 Hz, analysis.max_imfs = {}), more than {:.0} GB", need as f64 / 1e9, plan as f64 / 1e9, w.length_s, self.analysis.max_imfs, crate::dsp::ceemdan::MAX_PLAN_BYTES as f64 / 1e9));
@@ -600,21 +763,47 @@ impl DaemonConfig {
             return bad(&key, value, &reason);
         }
         if self.depth.enabled && self.depth.scenario.is_empty() && s.kind != SourceKind::Twin {
-            return bad("depth.scenario", "\"\"".into(), "depth.enabled needs the rig's twin scenario when the source is not the twin");
+            return bad(
+                "depth.scenario",
+                "\"\"".into(),
+                "depth.enabled needs the rig's twin scenario when the source is not the twin",
+            );
         }
-        Ok(Settings { config: self.clone(), decomposition })
+        Ok(Settings {
+            config: self.clone(),
+            decomposition,
+        })
     }
 
     /// The channels to analyse among the source's: `window.channels`, or every displacement (m)
     /// channel.
-    pub fn analysed_channels(&self, source: &[crate::source::ChannelInfo]) -> Result<Vec<String>, String> {
-        let names = || source.iter().map(|c| c.name.as_str()).collect::<Vec<_>>().join(", ");
+    pub fn analysed_channels(
+        &self,
+        source: &[crate::source::ChannelInfo],
+    ) -> Result<Vec<String>, String> {
+        let names = || {
+            source
+                .iter()
+                .map(|c| c.name.as_str())
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
         if source.len() > crate::ipc::MAX_CHANNELS {
-            return Err(format!("the source has {} channels; a window carries at most {}", source.len(), crate::ipc::MAX_CHANNELS));
+            return Err(format!(
+                "the source has {} channels; a window carries at most {}",
+                source.len(),
+                crate::ipc::MAX_CHANNELS
+            ));
         }
         // Default: every displacement channel, or every channel when there is none (an
         // accelerometer recording).
-        let displacement: Vec<String> = source.iter().filter(|c| crate::units::Unit::parse(&c.units).quantity == crate::units::Quantity::Displacement).map(|c| c.name.clone()).collect();
+        let displacement: Vec<String> = source
+            .iter()
+            .filter(|c| {
+                crate::units::Unit::parse(&c.units).quantity == crate::units::Quantity::Displacement
+            })
+            .map(|c| c.name.clone())
+            .collect();
         let analysed: Vec<String> = if !self.window.channels.is_empty() {
             self.window.channels.clone()
         } else if displacement.is_empty() {
@@ -622,8 +811,14 @@ impl DaemonConfig {
         } else {
             displacement
         };
-        if let Some(a) = analysed.iter().find(|a| !source.iter().any(|c| &c.name == *a)) {
-            return Err(format!("window.channels names {a:?}, which the source does not have (it has {})", names()));
+        if let Some(a) = analysed
+            .iter()
+            .find(|a| !source.iter().any(|c| &c.name == *a))
+        {
+            return Err(format!(
+                "window.channels names {a:?}, which the source does not have (it has {})",
+                names()
+            ));
         }
         if analysed.is_empty() {
             return Err("no channel to analyse: the source has no channels".to_string());
@@ -639,7 +834,10 @@ impl DaemonConfig {
             return Err(format!("window.length_s = {} at {rate_hz} Hz is {n} samples; the window service carries at most {MAX_WINDOW_SAMPLES}", self.window.length_s));
         }
         if n < 1024 || hop == 0 {
-            return Err(format!("window.length_s = {} at {rate_hz} Hz is {n} samples; at least 1024 are needed", self.window.length_s));
+            return Err(format!(
+                "window.length_s = {} at {rate_hz} Hz is {n} samples; at least 1024 are needed",
+                self.window.length_s
+            ));
         }
         Ok((n, hop))
     }
@@ -654,17 +852,31 @@ pub mod extremes {
         match (key, value) {
             ("window.length_s", v) if v < 1.0 => vec![("window.hop_s", v)],
             ("window.hop_s", v) if v > 4.0 => vec![("window.ring_capacity_s", 4.0 + v)],
-            ("window.ring_capacity_s", v) if v < 8.0 => vec![("window.length_s", v / 2.0), ("window.hop_s", v / 2.0)],
+            ("window.ring_capacity_s", v) if v < 8.0 => {
+                vec![("window.length_s", v / 2.0), ("window.hop_s", v / 2.0)]
+            }
             ("tracker.m", v) => vec![("tracker.n", v.max(3.0))],
             ("tracker.n", v) if v < 2.0 => vec![("tracker.m", v.max(1.0))],
-            ("bearing.ball_diameter_m", v) if v.is_finite() => vec![("bearing.pitch_diameter_m", (2.0 * v).clamp(1e-3, 10.0))],
-            ("bearing.pitch_diameter_m", v) if v.is_finite() => vec![("bearing.ball_diameter_m", (0.25 * v).clamp(1e-4, 1.0))],
+            ("bearing.ball_diameter_m", v) if v.is_finite() => {
+                vec![("bearing.pitch_diameter_m", (2.0 * v).clamp(1e-3, 10.0))]
+            }
+            ("bearing.pitch_diameter_m", v) if v.is_finite() => {
+                vec![("bearing.ball_diameter_m", (0.25 * v).clamp(1e-4, 1.0))]
+            }
             // One worker: the plans of one per core would outgrow the memory limit on a big host.
             ("analysis.ensemble", _) => vec![("workers.count", 1.0)],
-            ("transient.stopped_rpm", v) if v.is_finite() => vec![("transient.slow_roll_rpm", (v + 1.0).clamp(600.0, 20000.0))],
-            ("transient.slow_roll_rpm", v) if v.is_finite() => vec![("transient.stopped_rpm", (0.5 * v).clamp(0.0, 60.0))],
-            ("transient.steady_rpm_per_s", v) if v.is_finite() => vec![("transient.transient_rpm_per_s", v.clamp(5.0, 10000.0))],
-            ("transient.transient_rpm_per_s", v) if v.is_finite() => vec![("transient.steady_rpm_per_s", v.clamp(0.0, 2.0))],
+            ("transient.stopped_rpm", v) if v.is_finite() => {
+                vec![("transient.slow_roll_rpm", (v + 1.0).clamp(600.0, 20000.0))]
+            }
+            ("transient.slow_roll_rpm", v) if v.is_finite() => {
+                vec![("transient.stopped_rpm", (0.5 * v).clamp(0.0, 60.0))]
+            }
+            ("transient.steady_rpm_per_s", v) if v.is_finite() => {
+                vec![("transient.transient_rpm_per_s", v.clamp(5.0, 10000.0))]
+            }
+            ("transient.transient_rpm_per_s", v) if v.is_finite() => {
+                vec![("transient.steady_rpm_per_s", v.clamp(0.0, 2.0))]
+            }
             _ => vec![],
         }
     }
@@ -674,9 +886,18 @@ pub mod extremes {
         let mut t: toml::Table = toml::from_str(base).expect("a TOML base");
         for (k, v) in std::iter::once((key, value)).chain(companions(key, value)) {
             let (section, name) = k.split_once('.').expect("section.key");
-            let whole = (integer && k == key) || matches!(k, "tracker.n" | "tracker.m" | "workers.count");
-            let v = if whole { toml::Value::Integer(v as i64) } else { toml::Value::Float(v) };
-            t.entry(section).or_insert_with(|| toml::Value::Table(toml::Table::new())).as_table_mut().expect("a section").insert(name.into(), v);
+            let whole =
+                (integer && k == key) || matches!(k, "tracker.n" | "tracker.m" | "workers.count");
+            let v = if whole {
+                toml::Value::Integer(v as i64)
+            } else {
+                toml::Value::Float(v)
+            };
+            t.entry(section)
+                .or_insert_with(|| toml::Value::Table(toml::Table::new()))
+                .as_table_mut()
+                .expect("a section")
+                .insert(name.into(), v);
         }
         toml::to_string(&t).expect("TOML")
     }
@@ -691,24 +912,41 @@ mod tests {
         for r in RANGES {
             for v in [r.min, r.max] {
                 let text = extremes::with_key("", r.key, v, r.integer);
-                DaemonConfig::parse(&text, "c.toml").unwrap_or_else(|e| panic!("{} = {v} is in the documented range: {e}\n{text}", r.key));
+                DaemonConfig::parse(&text, "c.toml").unwrap_or_else(|e| {
+                    panic!("{} = {v} is in the documented range: {e}\n{text}", r.key)
+                });
             }
-            let step = if r.integer { 1.0 } else { (r.max - r.min) * 1e-3 };
+            let step = if r.integer {
+                1.0
+            } else {
+                (r.max - r.min) * 1e-3
+            };
             for v in [r.min - step, r.max + step, f64::NAN, f64::INFINITY] {
                 if r.integer && (v < 0.0 || !v.is_finite()) {
                     continue; // not a value of an unsigned key: serde refuses it as a type error
                 }
-                let e = DaemonConfig::parse(&extremes::with_key("", r.key, v, r.integer), "c.toml").expect_err(&format!("{} = {v}", r.key)).to_string();
-                assert!(e.contains(r.key) && e.contains("c.toml"), "{} = {v}: {e}", r.key);
+                let e = DaemonConfig::parse(&extremes::with_key("", r.key, v, r.integer), "c.toml")
+                    .expect_err(&format!("{} = {v}", r.key))
+                    .to_string();
+                assert!(
+                    e.contains(r.key) && e.contains("c.toml"),
+                    "{} = {v}: {e}",
+                    r.key
+                );
             }
         }
     }
 
     #[test]
     fn the_ranges_page_is_the_tables() {
-        let page = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/docs/ranges.md")).unwrap_or_default();
+        let page = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/docs/ranges.md"))
+            .unwrap_or_default();
         if page != crate::ranges::page() {
-            std::fs::write(concat!(env!("CARGO_MANIFEST_DIR"), "/docs/ranges.md.new"), crate::ranges::page()).unwrap();
+            std::fs::write(
+                concat!(env!("CARGO_MANIFEST_DIR"), "/docs/ranges.md.new"),
+                crate::ranges::page(),
+            )
+            .unwrap();
             panic!("docs/ranges.md differs from the tables: docs/ranges.md.new is what they say");
         }
     }
@@ -716,28 +954,75 @@ mod tests {
     #[test]
     fn defaults_validate_and_errors_name_the_key() {
         DaemonConfig::default().validate("x").unwrap();
-        let e = DaemonConfig::parse("[workers]\ncount = 100\n", "c.toml").unwrap_err().to_string();
-        assert!(e.contains("c.toml") && e.contains("workers.count") && e.contains("100"), "{e}");
-        let e = DaemonConfig::parse("[analysis]\nstop = \"bogus\"\n", "c.toml").unwrap_err().to_string();
+        let e = DaemonConfig::parse("[workers]\ncount = 100\n", "c.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("c.toml") && e.contains("workers.count") && e.contains("100"),
+            "{e}"
+        );
+        let e = DaemonConfig::parse("[analysis]\nstop = \"bogus\"\n", "c.toml")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("analysis.stop"), "{e}");
-        assert_eq!(DaemonConfig::parse("[display]\namplitude = \"pk-pk\"\n", "c.toml").unwrap().display.amplitude, crate::units::Amplitude::PeakPeak);
-        let e = DaemonConfig::parse("[plant]\nmodbus_tcp = \"plc:502\"\n", "c.toml").unwrap_err().to_string();
-        assert!(e.contains("plant.modbus_tcp") && e.contains("plc:502"), "{e}");
-        let e = DaemonConfig::parse("[display]\namplitude = \"rms\"\n", "c.toml").unwrap_err().to_string();
-        assert!(e.contains("amplitude = \"rms\"") && e.contains("expected `0-pk` or `pk-pk`"), "{e}");
-        assert_eq!(DaemonConfig::parse("[analysis]\nridge = \"median\"\n", "c.toml").unwrap().analysis.ridge, Ridge::Median);
-        let e = DaemonConfig::parse("[analysis]\nridge = \"medain\"\n", "c.toml").unwrap_err().to_string();
-        assert!(e.contains("c.toml") && e.contains("ridge") && e.contains("medain"), "{e}");
-        let e = DaemonConfig::parse("[window]\nlenght_s = 4\n", "c.toml").unwrap_err().to_string();
+        assert_eq!(
+            DaemonConfig::parse("[display]\namplitude = \"pk-pk\"\n", "c.toml")
+                .unwrap()
+                .display
+                .amplitude,
+            crate::units::Amplitude::PeakPeak
+        );
+        let e = DaemonConfig::parse("[plant]\nmodbus_tcp = \"plc:502\"\n", "c.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("plant.modbus_tcp") && e.contains("plc:502"),
+            "{e}"
+        );
+        let e = DaemonConfig::parse("[display]\namplitude = \"rms\"\n", "c.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("amplitude = \"rms\"") && e.contains("expected `0-pk` or `pk-pk`"),
+            "{e}"
+        );
+        assert_eq!(
+            DaemonConfig::parse("[analysis]\nridge = \"median\"\n", "c.toml")
+                .unwrap()
+                .analysis
+                .ridge,
+            Ridge::Median
+        );
+        let e = DaemonConfig::parse("[analysis]\nridge = \"medain\"\n", "c.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("c.toml") && e.contains("ridge") && e.contains("medain"),
+            "{e}"
+        );
+        let e = DaemonConfig::parse("[window]\nlenght_s = 4\n", "c.toml")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("lenght_s"), "{e}");
-        let e = DaemonConfig::parse("[tracker]\nm = 5\nn = 3\n", "c.toml").unwrap_err().to_string();
+        let e = DaemonConfig::parse("[tracker]\nm = 5\nn = 3\n", "c.toml")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("tracker.m"), "{e}");
         // Values that used to pass and then abort or hang at start-up.
         for (text, key) in [
             ("[analysis]\nensemble = 1000000000\n", "analysis.ensemble"),
-            ("[analysis]\nensemble = 51\nantithetic = true\n", "analysis.antithetic"),
-            ("[workers]\nstall_timeout_s = 1e300\n", "workers.stall_timeout_s"),
-            ("[window]\nring_capacity_s = 3e19\n", "window.ring_capacity_s"),
+            (
+                "[analysis]\nensemble = 51\nantithetic = true\n",
+                "analysis.antithetic",
+            ),
+            (
+                "[workers]\nstall_timeout_s = 1e300\n",
+                "workers.stall_timeout_s",
+            ),
+            (
+                "[window]\nring_capacity_s = 3e19\n",
+                "window.ring_capacity_s",
+            ),
             ("[source]\nlive_timeout_s = nan\n", "source.live_timeout_s"),
         ] {
             let e = DaemonConfig::parse(text, "c.toml").unwrap_err().to_string();

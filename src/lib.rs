@@ -19,15 +19,15 @@
 //! - [`monitor`]: pure baseline and alarm state machines (observation in, decision out).
 //! - [`twin`]: pure finite-element digital twin of the double-disk rotor on ball bearings.
 
+pub mod config;
 pub mod dsp;
+pub mod ipc;
+pub mod monitor;
+pub mod pipeline;
+pub mod plot;
+pub mod ranges;
+pub mod recording;
 pub mod sigfile;
 pub mod source;
-pub mod units;
-pub mod plot;
-pub mod recording;
 pub mod twin;
-pub mod monitor;
-pub mod config;
-pub mod ranges;
-pub mod ipc;
-pub mod pipeline;
+pub mod units;

@@ -8,7 +8,11 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
-#[command(name = "rotorwatch", version, about = "Live shaft-crack monitoring for rotating machinery (CEEMDAN-CWT)")]
+#[command(
+    name = "rotorwatch",
+    version,
+    about = "Live shaft-crack monitoring for rotating machinery (CEEMDAN-CWT)"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -63,7 +67,10 @@ enum Command {
 
 fn main() -> ExitCode {
     tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::try_from_env("ROTORWATCH_LOG").unwrap_or_else(|_| "info".into()))
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_env("ROTORWATCH_LOG")
+                .unwrap_or_else(|_| "info".into()),
+        )
         .with_writer(std::io::stderr)
         // No colour codes in journald or a log file.
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
@@ -72,7 +79,10 @@ fn main() -> ExitCode {
     // Rust ignores SIGPIPE, so printing to a closed pipe (`| head`) would panic; a one-shot
     // command ends quietly instead, as Unix tools do. The daemon and the feeder keep it ignored:
     // their stdout closing must not stop them.
-    if !matches!(cli.command, Command::Run(_) | Command::Feed(_) | Command::Fleet(_)) {
+    if !matches!(
+        cli.command,
+        Command::Run(_) | Command::Feed(_) | Command::Fleet(_)
+    ) {
         // SAFETY: setting a signal disposition to the default has no preconditions.
         unsafe {
             libc::signal(libc::SIGPIPE, libc::SIG_DFL);
@@ -103,7 +113,8 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
-            e.downcast_ref::<cmd::Exit>().map_or(ExitCode::FAILURE, |x| ExitCode::from(x.code))
+            e.downcast_ref::<cmd::Exit>()
+                .map_or(ExitCode::FAILURE, |x| ExitCode::from(x.code))
         }
     }
 }
@@ -121,19 +132,47 @@ mod tests {
             for a in c.get_arguments() {
                 let t = a.get_value_parser().type_id();
                 let float = t == std::any::TypeId::of::<f64>();
-                let whole = [std::any::TypeId::of::<usize>(), std::any::TypeId::of::<u64>(), std::any::TypeId::of::<u32>()].iter().any(|id| t == *id);
+                let whole = [
+                    std::any::TypeId::of::<usize>(),
+                    std::any::TypeId::of::<u64>(),
+                    std::any::TypeId::of::<u32>(),
+                ]
+                .iter()
+                .any(|id| t == *id);
                 if !(float || whole) || a.get_long().is_none() {
                     continue;
                 }
                 let long = format!("--{}", a.get_long().unwrap());
-                let range: Vec<String> = a.get_possible_values().iter().map(|p| p.get_name().to_string()).collect();
-                assert!(range.len() == 1 && range[0].contains("..="), "{} {long}: no documented range ({range:?})", path.join(" "));
-                let bad: &[&str] = if float { &["nan", "inf", "1e308"] } else { &["18446744073709551616", "-1"] };
+                let range: Vec<String> = a
+                    .get_possible_values()
+                    .iter()
+                    .map(|p| p.get_name().to_string())
+                    .collect();
+                assert!(
+                    range.len() == 1 && range[0].contains("..="),
+                    "{} {long}: no documented range ({range:?})",
+                    path.join(" ")
+                );
+                let bad: &[&str] = if float {
+                    &["nan", "inf", "1e308"]
+                } else {
+                    &["18446744073709551616", "-1"]
+                };
                 for v in bad {
                     let argv = path.iter().cloned().chain([format!("{long}={v}")]);
-                    let e = Cli::try_parse_from(argv).err().unwrap_or_else(|| panic!("{} {long} {v} parses", path.join(" ")));
+                    let e = Cli::try_parse_from(argv)
+                        .err()
+                        .unwrap_or_else(|| panic!("{} {long} {v} parses", path.join(" ")));
                     // Checked as parsed, before any missing positional argument.
-                    assert!(matches!(e.kind(), clap::error::ErrorKind::ValueValidation | clap::error::ErrorKind::InvalidValue), "{} {long} {v}: {e}", path.join(" "));
+                    assert!(
+                        matches!(
+                            e.kind(),
+                            clap::error::ErrorKind::ValueValidation
+                                | clap::error::ErrorKind::InvalidValue
+                        ),
+                        "{} {long} {v}: {e}",
+                        path.join(" ")
+                    );
                 }
                 *checked += 1;
             }

@@ -23,19 +23,39 @@ pub struct KeyRange {
 
 /// A range of real values.
 pub const fn real(key: &'static str, min: f64, max: f64, unit: &'static str) -> KeyRange {
-    KeyRange { key, min, max, integer: false, unit }
+    KeyRange {
+        key,
+        min,
+        max,
+        integer: false,
+        unit,
+    }
 }
 
 /// A range of whole numbers.
 pub const fn int(key: &'static str, min: u64, max: u64) -> KeyRange {
-    KeyRange { key, min: min as f64, max: max as f64, integer: true, unit: "" }
+    KeyRange {
+        key,
+        min: min as f64,
+        max: max as f64,
+        integer: true,
+        unit: "",
+    }
 }
 
 impl KeyRange {
     /// The range as the docs and error messages write it.
     pub fn text(&self) -> String {
-        let unit = if self.unit.is_empty() { String::new() } else { format!(" {}", self.unit) };
-        format!("{}..={}{unit}", fmt(self.min, self.integer), fmt(self.max, self.integer))
+        let unit = if self.unit.is_empty() {
+            String::new()
+        } else {
+            format!(" {}", self.unit)
+        };
+        format!(
+            "{}..={}{unit}",
+            fmt(self.min, self.integer),
+            fmt(self.max, self.integer)
+        )
     }
 }
 
@@ -57,9 +77,24 @@ fn values(root: &toml::Value, key: &str) -> Vec<(String, f64)> {
         };
         out = out
             .into_iter()
-            .filter_map(|(path, v)| v.get(name).cloned().map(|v| (if path.is_empty() { name.to_string() } else { format!("{path}.{name}") }, v)))
+            .filter_map(|(path, v)| {
+                v.get(name).cloned().map(|v| {
+                    (
+                        if path.is_empty() {
+                            name.to_string()
+                        } else {
+                            format!("{path}.{name}")
+                        },
+                        v,
+                    )
+                })
+            })
             .flat_map(|(path, v)| match (&v, each) {
-                (toml::Value::Array(a), true) => a.iter().enumerate().map(|(i, e)| (format!("{path}[{i}]"), e.clone())).collect::<Vec<_>>(),
+                (toml::Value::Array(a), true) => a
+                    .iter()
+                    .enumerate()
+                    .map(|(i, e)| (format!("{path}[{i}]"), e.clone()))
+                    .collect::<Vec<_>>(),
                 _ => vec![(path, v)],
             })
             .collect();
@@ -74,8 +109,12 @@ fn values(root: &toml::Value, key: &str) -> Vec<(String, f64)> {
 }
 
 /// The first value of `settings` outside its range: (key, value, the range it must be in).
-pub fn check(settings: &impl Serialize, table: &[KeyRange]) -> Result<(), (String, String, String)> {
-    let root = toml::Value::try_from(settings).map_err(|e| ("(settings)".to_string(), String::new(), e.to_string()))?;
+pub fn check(
+    settings: &impl Serialize,
+    table: &[KeyRange],
+) -> Result<(), (String, String, String)> {
+    let root = toml::Value::try_from(settings)
+        .map_err(|e| ("(settings)".to_string(), String::new(), e.to_string()))?;
     for r in table {
         for (key, v) in values(&root, r.key) {
             if !(v.is_finite() && v >= r.min && v <= r.max) {
@@ -97,7 +136,13 @@ pub fn check(settings: &impl Serialize, table: &[KeyRange]) -> Result<(), (Strin
 pub fn markdown(table: &[KeyRange]) -> String {
     let mut s = String::from("| key | min | max | unit |\n|---|---|---|---|\n");
     for r in table {
-        s += &format!("| `{}` | {} | {} | {} |\n", r.key, fmt(r.min, r.integer), fmt(r.max, r.integer), r.unit);
+        s += &format!(
+            "| `{}` | {} | {} | {} |\n",
+            r.key,
+            fmt(r.min, r.integer),
+            fmt(r.max, r.integer),
+            r.unit
+        );
     }
     s
 }
@@ -151,15 +196,31 @@ mod tests {
 
     #[test]
     fn ranges_find_keys_and_list_elements_and_name_the_first_outside() {
-        let t = [real("a.x_s", 0.5, 2.0, "s"), int("a.n", 1, 4), real("a.list[*]", 0.0, 1.0, "")];
-        let mut o = Outer { a: Inner { x_s: 0.5, n: 4, list: vec![0.0, 1.0] } };
+        let t = [
+            real("a.x_s", 0.5, 2.0, "s"),
+            int("a.n", 1, 4),
+            real("a.list[*]", 0.0, 1.0, ""),
+        ];
+        let mut o = Outer {
+            a: Inner {
+                x_s: 0.5,
+                n: 4,
+                list: vec![0.0, 1.0],
+            },
+        };
         assert_eq!(check(&o, &t), Ok(()));
         o.a.list[1] = 1.5;
-        assert_eq!(check(&o, &t), Err(("a.list[1]".into(), "1.5".into(), "must be in 0..=1".into())));
+        assert_eq!(
+            check(&o, &t),
+            Err(("a.list[1]".into(), "1.5".into(), "must be in 0..=1".into()))
+        );
         o.a.n = 5;
         assert_eq!(check(&o, &t).unwrap_err().0, "a.n");
         o.a.x_s = f64::NAN;
-        assert_eq!(check(&o, &t).unwrap_err(), ("a.x_s".into(), "NaN".into(), "must be in 0.5..=2 s".into()));
+        assert_eq!(
+            check(&o, &t).unwrap_err(),
+            ("a.x_s".into(), "NaN".into(), "must be in 0.5..=2 s".into())
+        );
         assert!(markdown(&t).contains("| `a.x_s` | 0.5 | 2 | s |"));
     }
 }

@@ -8,7 +8,10 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, thiserror::Error)]
 pub enum SigFileError {
     #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("{path}: file is empty")]
     Empty { path: PathBuf },
     #[error("{path}: {what}")]
@@ -18,11 +21,17 @@ pub enum SigFileError {
 }
 
 fn io_err(path: &Path) -> impl Fn(std::io::Error) -> SigFileError + '_ {
-    move |source| SigFileError::Io { path: path.to_path_buf(), source }
+    move |source| SigFileError::Io {
+        path: path.to_path_buf(),
+        source,
+    }
 }
 
 fn format_err(path: &Path, what: impl Into<String>) -> SigFileError {
-    SigFileError::Format { path: path.to_path_buf(), what: what.into() }
+    SigFileError::Format {
+        path: path.to_path_buf(),
+        what: what.into(),
+    }
 }
 
 /// Largest input file read, bytes (an hour of four 8192 Hz channels as CSV text is about 1.5 GB).
@@ -38,10 +47,20 @@ pub const MAX_INFLATED_BYTES: u64 = 512 << 20;
 fn open_regular(path: &Path) -> Result<std::fs::File, SigFileError> {
     let meta = std::fs::metadata(path).map_err(io_err(path))?;
     if !meta.is_file() {
-        return Err(format_err(path, "not a regular file (a device, FIFO or directory); give a file"));
+        return Err(format_err(
+            path,
+            "not a regular file (a device, FIFO or directory); give a file",
+        ));
     }
     if meta.len() > MAX_INPUT_BYTES {
-        return Err(format_err(path, format!("{} bytes, more than the {} GiB read at most", meta.len(), MAX_INPUT_BYTES >> 30)));
+        return Err(format_err(
+            path,
+            format!(
+                "{} bytes, more than the {} GiB read at most",
+                meta.len(),
+                MAX_INPUT_BYTES >> 30
+            ),
+        ));
     }
     std::fs::File::open(path).map_err(io_err(path))
 }
@@ -49,27 +68,41 @@ fn open_regular(path: &Path) -> Result<std::fs::File, SigFileError> {
 /// The whole of a regular file (see [`open_regular`]).
 fn read_regular(path: &Path) -> Result<Vec<u8>, SigFileError> {
     let mut bytes = Vec::new();
-    open_regular(path)?.read_to_end(&mut bytes).map_err(io_err(path))?;
+    open_regular(path)?
+        .read_to_end(&mut bytes)
+        .map_err(io_err(path))?;
     Ok(bytes)
 }
 
 /// Lines of a text file, each at most [`MAX_LINE_BYTES`] (a longer one is an error naming it).
-fn lines_bounded(path: &Path) -> Result<impl Iterator<Item = Result<String, SigFileError>> + '_, SigFileError> {
+fn lines_bounded(
+    path: &Path,
+) -> Result<impl Iterator<Item = Result<String, SigFileError>> + '_, SigFileError> {
     let mut r = BufReader::new(open_regular(path)?);
     let mut n = 0usize;
     Ok(std::iter::from_fn(move || {
         let mut buf = Vec::new();
         n += 1;
-        match std::io::BufRead::read_until(&mut (&mut r).take(MAX_LINE_BYTES as u64 + 1), b'\n', &mut buf) {
+        match std::io::BufRead::read_until(
+            &mut (&mut r).take(MAX_LINE_BYTES as u64 + 1),
+            b'\n',
+            &mut buf,
+        ) {
             Ok(0) => None,
-            Ok(_) if buf.len() > MAX_LINE_BYTES && !buf.ends_with(b"\n") => Some(Err(format_err(path, format!("line {n} is longer than {} bytes", MAX_LINE_BYTES)))),
+            Ok(_) if buf.len() > MAX_LINE_BYTES && !buf.ends_with(b"\n") => Some(Err(format_err(
+                path,
+                format!("line {n} is longer than {} bytes", MAX_LINE_BYTES),
+            ))),
             Ok(_) => {
                 while buf.last().is_some_and(|&c| c == b'\n' || c == b'\r') {
                     buf.pop();
                 }
                 Some(Ok(String::from_utf8_lossy(&buf).into_owned()))
             }
-            Err(e) => Some(Err(SigFileError::Io { path: path.to_path_buf(), source: e })),
+            Err(e) => Some(Err(SigFileError::Io {
+                path: path.to_path_buf(),
+                source: e,
+            })),
         }
     }))
 }
@@ -86,20 +119,36 @@ pub struct Signal {
 /// # Errors
 /// [`SigFileError`] for a missing, empty, malformed or unknown file.
 pub fn read_signal(path: &Path) -> Result<Signal, SigFileError> {
-    let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("").to_ascii_lowercase();
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .unwrap_or("")
+        .to_ascii_lowercase();
     let meta = open_regular(path)?.metadata().map_err(io_err(path))?;
     if meta.len() == 0 {
-        return Err(SigFileError::Empty { path: path.to_path_buf() });
+        return Err(SigFileError::Empty {
+            path: path.to_path_buf(),
+        });
     }
     let sig = match ext.as_str() {
         "f32" | "f32le" | "raw" => read_f32le(path)?,
         "csv" | "txt" => read_csv(path)?,
         "wav" => read_wav(path)?,
-        "npy" => Signal { samples: read_npy(path)?.1, rate_hz: None },
-        _ => return Err(SigFileError::UnknownFormat { path: path.to_path_buf(), ext }),
+        "npy" => Signal {
+            samples: read_npy(path)?.1,
+            rate_hz: None,
+        },
+        _ => {
+            return Err(SigFileError::UnknownFormat {
+                path: path.to_path_buf(),
+                ext,
+            })
+        }
     };
     if sig.samples.is_empty() {
-        return Err(SigFileError::Empty { path: path.to_path_buf() });
+        return Err(SigFileError::Empty {
+            path: path.to_path_buf(),
+        });
     }
     Ok(sig)
 }
@@ -107,10 +156,19 @@ pub fn read_signal(path: &Path) -> Result<Signal, SigFileError> {
 fn read_f32le(path: &Path) -> Result<Signal, SigFileError> {
     let bytes = read_regular(path)?;
     if bytes.len() % 4 != 0 {
-        return Err(format_err(path, format!("{} bytes is not a whole number of f32 samples", bytes.len())));
+        return Err(format_err(
+            path,
+            format!("{} bytes is not a whole number of f32 samples", bytes.len()),
+        ));
     }
-    let samples = bytes.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]) as f64).collect();
-    Ok(Signal { samples, rate_hz: None })
+    let samples = bytes
+        .chunks_exact(4)
+        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]) as f64)
+        .collect();
+    Ok(Signal {
+        samples,
+        rate_hz: None,
+    })
 }
 
 fn read_csv(path: &Path) -> Result<Signal, SigFileError> {
@@ -125,16 +183,27 @@ fn read_csv(path: &Path) -> Result<Signal, SigFileError> {
             Ok(v) => samples.push(v),
             // A header line is allowed before the first number.
             Err(_) if samples.is_empty() && i == 0 => continue,
-            Err(_) => return Err(format_err(path, format!("line {}: '{field}' is not a number", i + 1))),
+            Err(_) => {
+                return Err(format_err(
+                    path,
+                    format!("line {}: '{field}' is not a number", i + 1),
+                ))
+            }
         }
     }
-    Ok(Signal { samples, rate_hz: None })
+    Ok(Signal {
+        samples,
+        rate_hz: None,
+    })
 }
 
 fn read_wav(path: &Path) -> Result<Signal, SigFileError> {
     // The first channel; `import` chooses among several.
     let (mut cols, rate) = read_wav_channels(path)?;
-    Ok(Signal { samples: cols.swap_remove(0), rate_hz: Some(rate) })
+    Ok(Signal {
+        samples: cols.swap_remove(0),
+        rate_hz: Some(rate),
+    })
 }
 
 /// Element types of .npy arrays handled here.
@@ -167,11 +236,27 @@ impl NpyElement for rustfft::num_complex::Complex<f32> {
 ///
 /// # Panics
 /// If `data.len()` is not the product of `shape`.
-pub fn write_npy<T: NpyElement>(path: &Path, shape: &[usize], data: &[T]) -> Result<(), SigFileError> {
-    assert_eq!(shape.iter().product::<usize>(), data.len(), "npy shape does not match data");
+pub fn write_npy<T: NpyElement>(
+    path: &Path,
+    shape: &[usize],
+    data: &[T],
+) -> Result<(), SigFileError> {
+    assert_eq!(
+        shape.iter().product::<usize>(),
+        data.len(),
+        "npy shape does not match data"
+    );
     let dims: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
-    let shape_txt = if dims.len() == 1 { format!("({},)", dims[0]) } else { format!("({})", dims.join(", ")) };
-    let mut header = format!("{{'descr': '{}', 'fortran_order': False, 'shape': {}, }}", T::DESCR, shape_txt);
+    let shape_txt = if dims.len() == 1 {
+        format!("({},)", dims[0])
+    } else {
+        format!("({})", dims.join(", "))
+    };
+    let mut header = format!(
+        "{{'descr': '{}', 'fortran_order': False, 'shape': {}, }}",
+        T::DESCR,
+        shape_txt
+    );
     // Pad so that magic (6) + version (2) + length (2) + header is a multiple of 64.
     let total = 10 + header.len() + 1;
     header.push_str(&" ".repeat((64 - total % 64) % 64));
@@ -195,26 +280,67 @@ pub fn read_npy(path: &Path) -> Result<(Vec<usize>, Vec<f64>), SigFileError> {
     }
     let (hlen, start) = match bytes[6] {
         1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
-        2 | 3 if bytes.len() >= 12 => (u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize, 12),
+        2 | 3 if bytes.len() >= 12 => (
+            u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
+            12,
+        ),
         v => return Err(format_err(path, format!("unsupported .npy version {v}"))),
     };
-    let header = std::str::from_utf8(bytes.get(start..start + hlen).ok_or_else(|| format_err(path, "truncated .npy header"))?)
-        .map_err(|_| format_err(path, "header is not text"))?;
+    let header = std::str::from_utf8(
+        bytes
+            .get(start..start + hlen)
+            .ok_or_else(|| format_err(path, "truncated .npy header"))?,
+    )
+    .map_err(|_| format_err(path, "header is not text"))?;
     if header.contains("'fortran_order': True") {
         return Err(format_err(path, "Fortran-order arrays are not supported"));
     }
-    let descr = header.split("'descr':").nth(1).and_then(|s| s.split('\'').nth(1)).unwrap_or("");
-    let shape_txt = header.split("'shape':").nth(1).and_then(|s| s.split('(').nth(1)).and_then(|s| s.split(')').next()).unwrap_or("");
-    let shape: Vec<usize> = shape_txt.split(',').map(str::trim).filter(|s| !s.is_empty()).map(|s| s.parse().map_err(|_| format_err(path, format!("bad shape '{shape_txt}'")))).collect::<Result<_, _>>()?;
+    let descr = header
+        .split("'descr':")
+        .nth(1)
+        .and_then(|s| s.split('\'').nth(1))
+        .unwrap_or("");
+    let shape_txt = header
+        .split("'shape':")
+        .nth(1)
+        .and_then(|s| s.split('(').nth(1))
+        .and_then(|s| s.split(')').next())
+        .unwrap_or("");
+    let shape: Vec<usize> = shape_txt
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .map(|s| {
+            s.parse()
+                .map_err(|_| format_err(path, format!("bad shape '{shape_txt}'")))
+        })
+        .collect::<Result<_, _>>()?;
     let body = &bytes[start + hlen..];
     let count: usize = shape.iter().product();
     let data: Vec<f64> = match descr {
-        "<f8" => body.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap())).collect(),
-        "<f4" => body.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap()) as f64).collect(),
-        d => return Err(format_err(path, format!("unsupported dtype '{d}' (use <f8 or <f4)"))),
+        "<f8" => body
+            .chunks_exact(8)
+            .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
+            .collect(),
+        "<f4" => body
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes(c.try_into().unwrap()) as f64)
+            .collect(),
+        d => {
+            return Err(format_err(
+                path,
+                format!("unsupported dtype '{d}' (use <f8 or <f4)"),
+            ))
+        }
     };
     if data.len() != count {
-        return Err(format_err(path, format!("shape {shape:?} needs {count} values, file has {}", data.len())));
+        return Err(format_err(
+            path,
+            format!(
+                "shape {shape:?} needs {count} values, file has {}",
+                data.len()
+            ),
+        ));
     }
     Ok((shape, data))
 }
@@ -235,26 +361,50 @@ mod tests {
         std::fs::write(&csv, "value\n1.5\n-2\n3e-1\n").unwrap();
         assert_eq!(read_signal(&csv).unwrap().samples, vec![1.5, -2.0, 0.3]);
         std::fs::write(&csv, "1\nabc\n").unwrap();
-        assert!(read_signal(&csv).unwrap_err().to_string().contains("line 2: 'abc'"));
+        assert!(read_signal(&csv)
+            .unwrap_err()
+            .to_string()
+            .contains("line 2: 'abc'"));
         let raw = dir.join("a.f32");
-        std::fs::write(&raw, [1.0f32.to_le_bytes(), (-0.5f32).to_le_bytes()].concat()).unwrap();
+        std::fs::write(
+            &raw,
+            [1.0f32.to_le_bytes(), (-0.5f32).to_le_bytes()].concat(),
+        )
+        .unwrap();
         assert_eq!(read_signal(&raw).unwrap().samples, vec![1.0, -0.5]);
         std::fs::write(&raw, [0u8; 5]).unwrap();
-        assert!(read_signal(&raw).unwrap_err().to_string().contains("not a whole number"));
+        assert!(read_signal(&raw)
+            .unwrap_err()
+            .to_string()
+            .contains("not a whole number"));
         std::fs::write(&raw, []).unwrap();
         assert!(matches!(read_signal(&raw), Err(SigFileError::Empty { .. })));
-        assert!(read_signal(&dir.join("missing.f32")).unwrap_err().to_string().contains("missing.f32"));
+        assert!(read_signal(&dir.join("missing.f32"))
+            .unwrap_err()
+            .to_string()
+            .contains("missing.f32"));
         let wav = dir.join("a.wav");
-        let spec = hound::WavSpec { channels: 1, sample_rate: 8000, bits_per_sample: 32, sample_format: hound::SampleFormat::Float };
+        let spec = hound::WavSpec {
+            channels: 1,
+            sample_rate: 8000,
+            bits_per_sample: 32,
+            sample_format: hound::SampleFormat::Float,
+        };
         let mut w = hound::WavWriter::create(&wav, spec).unwrap();
         for v in [0.25f32, -0.5, 0.75] {
             w.write_sample(v).unwrap();
         }
         w.finalize().unwrap();
         let s = read_signal(&wav).unwrap();
-        assert_eq!((s.samples, s.rate_hz), (vec![0.25, -0.5, 0.75], Some(8000.0)));
+        assert_eq!(
+            (s.samples, s.rate_hz),
+            (vec![0.25, -0.5, 0.75], Some(8000.0))
+        );
         std::fs::write(&wav, b"RIFFnotawav").unwrap();
-        assert!(read_signal(&wav).unwrap_err().to_string().contains("not a readable WAV"));
+        assert!(read_signal(&wav)
+            .unwrap_err()
+            .to_string()
+            .contains("not a readable WAV"));
         std::fs::remove_dir_all(&dir).ok();
     }
 }
@@ -275,7 +425,10 @@ pub struct MatVariable {
 pub fn read_mat(path: &Path) -> Result<Vec<MatVariable>, SigFileError> {
     let bytes = read_regular(path)?;
     if bytes.len() < 128 || !bytes.starts_with(b"MATLAB 5.0 MAT-file") {
-        return Err(format_err(path, "not a MATLAB 5 .mat file (header text missing; v7.3 files are HDF5, save with -v7)"));
+        return Err(format_err(
+            path,
+            "not a MATLAB 5 .mat file (header text missing; v7.3 files are HDF5, save with -v7)",
+        ));
     }
     if &bytes[126..128] != b"IM" {
         return Err(format_err(path, "big-endian .mat files are not supported"));
@@ -284,24 +437,48 @@ pub fn read_mat(path: &Path) -> Result<Vec<MatVariable>, SigFileError> {
     let mut off = 128;
     while off + 8 <= bytes.len() {
         let (ty, n) = (u32le(&bytes, off), u32le(&bytes, off + 4) as usize);
-        let body = bytes.get(off + 8..off + 8 + n).ok_or_else(|| format_err(path, format!("element at byte {off} runs past the end of the file")))?;
+        let body = bytes.get(off + 8..off + 8 + n).ok_or_else(|| {
+            format_err(
+                path,
+                format!("element at byte {off} runs past the end of the file"),
+            )
+        })?;
         match ty {
             14 => {
-                if let Some(v) = parse_matrix(body).map_err(|e| format_err(path, format!("matrix at byte {off}: {e}")))? {
+                if let Some(v) = parse_matrix(body)
+                    .map_err(|e| format_err(path, format!("matrix at byte {off}: {e}")))?
+                {
                     vars.push(v);
                 }
             }
             15 => {
                 let mut inflated = Vec::new();
                 // Bounded: a zlib bomb fails at the limit, not after inflating all of it.
-                std::io::Read::read_to_end(&mut flate2::read::ZlibDecoder::new(body).take(MAX_INFLATED_BYTES + 1), &mut inflated).map_err(|e| format_err(path, format!("compressed element at byte {off}: {e}")))?;
+                std::io::Read::read_to_end(
+                    &mut flate2::read::ZlibDecoder::new(body).take(MAX_INFLATED_BYTES + 1),
+                    &mut inflated,
+                )
+                .map_err(|e| format_err(path, format!("compressed element at byte {off}: {e}")))?;
                 if inflated.len() as u64 > MAX_INFLATED_BYTES {
-                    return Err(format_err(path, format!("compressed element at byte {off} inflates past {} MiB", MAX_INFLATED_BYTES >> 20)));
+                    return Err(format_err(
+                        path,
+                        format!(
+                            "compressed element at byte {off} inflates past {} MiB",
+                            MAX_INFLATED_BYTES >> 20
+                        ),
+                    ));
                 }
                 if inflated.len() >= 8 && u32le(&inflated, 0) == 14 {
                     let m = u32le(&inflated, 4) as usize;
-                    let inner = inflated.get(8..8 + m).ok_or_else(|| format_err(path, format!("compressed element at byte {off} is truncated")))?;
-                    if let Some(v) = parse_matrix(inner).map_err(|e| format_err(path, format!("matrix at byte {off}: {e}")))? {
+                    let inner = inflated.get(8..8 + m).ok_or_else(|| {
+                        format_err(
+                            path,
+                            format!("compressed element at byte {off} is truncated"),
+                        )
+                    })?;
+                    if let Some(v) = parse_matrix(inner)
+                        .map_err(|e| format_err(path, format!("matrix at byte {off}: {e}")))?
+                    {
                         vars.push(v);
                     }
                 }
@@ -330,7 +507,9 @@ fn subelements(b: &[u8]) -> Result<Vec<(u32, &[u8])>, String> {
             off += 8;
         } else {
             let n = u32le(b, off + 4) as usize;
-            let d = b.get(off + 8..off + 8 + n).ok_or("subelement runs past the matrix")?;
+            let d = b
+                .get(off + 8..off + 8 + n)
+                .ok_or("subelement runs past the matrix")?;
             out.push((tag, d));
             off += 8 + n + (8 - n % 8) % 8;
         }
@@ -353,26 +532,59 @@ fn parse_matrix(b: &[u8]) -> Result<Option<MatVariable>, String> {
     if !(6..=15).contains(&class) || complex {
         return Ok(None);
     }
-    let dims: Vec<usize> = subs[1].1.chunks_exact(4).map(|c| i32::from_le_bytes(c.try_into().unwrap()).max(0) as usize).collect();
-    let name = String::from_utf8_lossy(subs[2].1).trim_end_matches('\0').to_string();
+    let dims: Vec<usize> = subs[1]
+        .1
+        .chunks_exact(4)
+        .map(|c| i32::from_le_bytes(c.try_into().unwrap()).max(0) as usize)
+        .collect();
+    let name = String::from_utf8_lossy(subs[2].1)
+        .trim_end_matches('\0')
+        .to_string();
     let (ty, d) = subs[3];
     // MATLAB may store a double array in a narrower type when its values fit.
     let data: Vec<f64> = match ty {
         1 => d.iter().map(|&v| v as i8 as f64).collect(),
         2 => d.iter().map(|&v| v as f64).collect(),
-        3 => d.chunks_exact(2).map(|c| i16::from_le_bytes([c[0], c[1]]) as f64).collect(),
-        4 => d.chunks_exact(2).map(|c| u16::from_le_bytes([c[0], c[1]]) as f64).collect(),
-        5 => d.chunks_exact(4).map(|c| i32::from_le_bytes(c.try_into().unwrap()) as f64).collect(),
-        6 => d.chunks_exact(4).map(|c| u32::from_le_bytes(c.try_into().unwrap()) as f64).collect(),
-        7 => d.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap()) as f64).collect(),
-        9 => d.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap())).collect(),
-        12 => d.chunks_exact(8).map(|c| i64::from_le_bytes(c.try_into().unwrap()) as f64).collect(),
-        13 => d.chunks_exact(8).map(|c| u64::from_le_bytes(c.try_into().unwrap()) as f64).collect(),
+        3 => d
+            .chunks_exact(2)
+            .map(|c| i16::from_le_bytes([c[0], c[1]]) as f64)
+            .collect(),
+        4 => d
+            .chunks_exact(2)
+            .map(|c| u16::from_le_bytes([c[0], c[1]]) as f64)
+            .collect(),
+        5 => d
+            .chunks_exact(4)
+            .map(|c| i32::from_le_bytes(c.try_into().unwrap()) as f64)
+            .collect(),
+        6 => d
+            .chunks_exact(4)
+            .map(|c| u32::from_le_bytes(c.try_into().unwrap()) as f64)
+            .collect(),
+        7 => d
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes(c.try_into().unwrap()) as f64)
+            .collect(),
+        9 => d
+            .chunks_exact(8)
+            .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
+            .collect(),
+        12 => d
+            .chunks_exact(8)
+            .map(|c| i64::from_le_bytes(c.try_into().unwrap()) as f64)
+            .collect(),
+        13 => d
+            .chunks_exact(8)
+            .map(|c| u64::from_le_bytes(c.try_into().unwrap()) as f64)
+            .collect(),
         t => return Err(format!("variable '{name}': unsupported storage type {t}")),
     };
     let count: usize = dims.iter().product();
     if data.len() != count {
-        return Err(format!("variable '{name}': dims {dims:?} need {count} values, found {}", data.len()));
+        return Err(format!(
+            "variable '{name}': dims {dims:?} need {count} values, found {}",
+            data.len()
+        ));
     }
     Ok(Some(MatVariable { name, dims, data }))
 }
@@ -389,8 +601,15 @@ pub fn read_csv_columns(path: &Path) -> Result<(Vec<String>, Vec<Vec<f64>>), Sig
         let fields: Vec<&str> = line.split(',').map(str::trim).collect();
         let parsed: Result<Vec<f64>, _> = fields.iter().map(|s| s.parse::<f64>()).collect();
         match parsed {
-            Err(_) if cols.is_empty() && names.is_empty() => names = fields.iter().map(|s| s.to_string()).collect(),
-            Err(_) => return Err(format_err(path, format!("line {}: not all fields are numbers: '{line}'", i + 1))),
+            Err(_) if cols.is_empty() && names.is_empty() => {
+                names = fields.iter().map(|s| s.to_string()).collect()
+            }
+            Err(_) => {
+                return Err(format_err(
+                    path,
+                    format!("line {}: not all fields are numbers: '{line}'", i + 1),
+                ))
+            }
             Ok(vals) => {
                 if cols.is_empty() {
                     cols = vec![Vec::new(); vals.len()];
@@ -399,7 +618,15 @@ pub fn read_csv_columns(path: &Path) -> Result<(Vec<String>, Vec<Vec<f64>>), Sig
                     }
                 }
                 if vals.len() != cols.len() {
-                    return Err(format_err(path, format!("line {}: {} fields, expected {}", i + 1, vals.len(), cols.len())));
+                    return Err(format_err(
+                        path,
+                        format!(
+                            "line {}: {} fields, expected {}",
+                            i + 1,
+                            vals.len(),
+                            cols.len()
+                        ),
+                    ));
                 }
                 for (c, v) in cols.iter_mut().zip(vals) {
                     c.push(v);
@@ -408,10 +635,19 @@ pub fn read_csv_columns(path: &Path) -> Result<(Vec<String>, Vec<Vec<f64>>), Sig
         }
     }
     if cols.is_empty() {
-        return Err(SigFileError::Empty { path: path.to_path_buf() });
+        return Err(SigFileError::Empty {
+            path: path.to_path_buf(),
+        });
     }
     if names.len() != cols.len() {
-        return Err(format_err(path, format!("header has {} names for {} columns", names.len(), cols.len())));
+        return Err(format_err(
+            path,
+            format!(
+                "header has {} names for {} columns",
+                names.len(),
+                cols.len()
+            ),
+        ));
     }
     Ok((names, cols))
 }
@@ -419,18 +655,26 @@ pub fn read_csv_columns(path: &Path) -> Result<(Vec<String>, Vec<Vec<f64>>), Sig
 /// All channels of a WAV file and its rate.
 pub fn read_wav_channels(path: &Path) -> Result<(Vec<Vec<f64>>, f64), SigFileError> {
     drop(open_regular(path)?);
-    let mut r = hound::WavReader::open(path).map_err(|e| format_err(path, format!("not a readable WAV file: {e}")))?;
+    let mut r = hound::WavReader::open(path)
+        .map_err(|e| format_err(path, format!("not a readable WAV file: {e}")))?;
     let spec = r.spec();
     let ch = spec.channels.max(1) as usize;
     let all: Vec<f64> = match spec.sample_format {
-        hound::SampleFormat::Float => r.samples::<f32>().map(|s| s.map(|v| v as f64)).collect::<Result<_, _>>(),
+        hound::SampleFormat::Float => r
+            .samples::<f32>()
+            .map(|s| s.map(|v| v as f64))
+            .collect::<Result<_, _>>(),
         hound::SampleFormat::Int => {
             let scale = 1.0 / (1u64 << (spec.bits_per_sample - 1)) as f64;
-            r.samples::<i32>().map(|s| s.map(|v| v as f64 * scale)).collect::<Result<_, _>>()
+            r.samples::<i32>()
+                .map(|s| s.map(|v| v as f64 * scale))
+                .collect::<Result<_, _>>()
         }
     }
     .map_err(|e| format_err(path, format!("bad WAV data: {e}")))?;
-    let cols = (0..ch).map(|k| all.iter().skip(k).step_by(ch).copied().collect()).collect();
+    let cols = (0..ch)
+        .map(|k| all.iter().skip(k).step_by(ch).copied().collect())
+        .collect();
     Ok((cols, spec.sample_rate as f64))
 }
 
@@ -440,24 +684,33 @@ mod mat_tests {
 
     /// The CWRU recordings in ../shared/data/cwru when present (development and CI checkouts).
     fn cwru(name: &str) -> Option<PathBuf> {
-        let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/data/cwru").join(name);
+        let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("../shared/data/cwru")
+            .join(name);
         if p.exists() {
             Some(p)
         } else {
-            eprintln!("SKIPPED: {} is absent (the CWRU data is not shipped)", p.display());
+            eprintln!(
+                "SKIPPED: {} is absent (the CWRU data is not shipped)",
+                p.display()
+            );
             None
         }
     }
 
     #[test]
     fn reads_the_cwru_files() {
-        let Some(p) = cwru("normal_0_97.mat") else { return };
+        let Some(p) = cwru("normal_0_97.mat") else {
+            return;
+        };
         let vars = read_mat(&p).unwrap();
         let names: Vec<&str> = vars.iter().map(|v| v.name.as_str()).collect();
         assert_eq!(names, vec!["X097_DE_time", "X097_FE_time", "X097RPM"]);
         assert_eq!(vars[0].data.len(), 243938);
         assert_eq!(vars[2].data, vec![1796.0]);
-        assert!(vars[0].data.iter().all(|v| v.is_finite()) && vars[0].data.iter().any(|&v| v != 0.0));
+        assert!(
+            vars[0].data.iter().all(|v| v.is_finite()) && vars[0].data.iter().any(|&v| v != 0.0)
+        );
     }
 
     #[test]
@@ -466,13 +719,25 @@ mod mat_tests {
         std::fs::create_dir_all(&dir).unwrap();
         let p = dir.join("x.mat");
         std::fs::write(&p, b"definitely not matlab").unwrap();
-        assert!(read_mat(&p).unwrap_err().to_string().contains("not a MATLAB 5"));
+        assert!(read_mat(&p)
+            .unwrap_err()
+            .to_string()
+            .contains("not a MATLAB 5"));
         let c = dir.join("c.csv");
         std::fs::write(&c, "t,a,b\n0,1,2\n1,3,4\n").unwrap();
         let (names, cols) = read_csv_columns(&c).unwrap();
-        assert_eq!((names, cols), (vec!["t".to_string(), "a".into(), "b".into()], vec![vec![0.0, 1.0], vec![1.0, 3.0], vec![2.0, 4.0]]));
+        assert_eq!(
+            (names, cols),
+            (
+                vec!["t".to_string(), "a".into(), "b".into()],
+                vec![vec![0.0, 1.0], vec![1.0, 3.0], vec![2.0, 4.0]]
+            )
+        );
         std::fs::write(&c, "1,2\n3\n").unwrap();
-        assert!(read_csv_columns(&c).unwrap_err().to_string().contains("line 2: 1 fields, expected 2"));
+        assert!(read_csv_columns(&c)
+            .unwrap_err()
+            .to_string()
+            .contains("line 2: 1 fields, expected 2"));
         std::fs::remove_dir_all(&dir).ok();
     }
 }

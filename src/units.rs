@@ -85,7 +85,12 @@ impl Unit {
             "mg" => (Acceleration, 1e-3 * G),
             _ => (Other, 1.0),
         };
-        Self { name: t.to_string(), quantity, si, amplitude: Amplitude::ZeroPeak }
+        Self {
+            name: t.to_string(),
+            quantity,
+            si,
+            amplitude: Amplitude::ZeroPeak,
+        }
     }
 
     /// This unit with amplitudes printed in convention `a`.
@@ -172,7 +177,12 @@ mod tests {
         assert_eq!(pp.show(7.07e-7), "1.4140 um pk-pk");
         assert_eq!(pp.amplitude_display(), ("um pk-pk".to_string(), 2e6));
         assert_eq!(pp.display(), ("um", 1e6));
-        assert_eq!(Unit::parse("g").with_amplitude(Amplitude::PeakPeak).show(0.01), "0.0200 g pk-pk");
+        assert_eq!(
+            Unit::parse("g")
+                .with_amplitude(Amplitude::PeakPeak)
+                .show(0.01),
+            "0.0200 g pk-pk"
+        );
         assert_eq!(Unit::parse("").quantity, Quantity::Other);
         assert!((Unit::parse("g").from_si(G) - 1.0).abs() < 1e-15);
         assert_eq!(Unit::parse(" mil ").si, 25.4e-6);

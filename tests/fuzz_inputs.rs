@@ -21,7 +21,10 @@ use rotorwatch::sigfile;
 use rotorwatch::twin::scenario::Scenario;
 
 fn cases() -> usize {
-    std::env::var("ROTORWATCH_FUZZ_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(1500)
+    std::env::var("ROTORWATCH_FUZZ_CASES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1500)
 }
 
 fn tmp(name: &str) -> PathBuf {
@@ -58,7 +61,17 @@ fn mutate_csv(base: &str, rng: &mut common::Rng) -> Vec<u8> {
     match rng.below(4) {
         0 => {
             let k = rng.below(lines.len());
-            lines[k] = ["nan", "inf", "-1e309", "1e308", "", ",,,", "0x10", "1,2,3,4,5,6,7,8,9"][rng.below(8)].into();
+            lines[k] = [
+                "nan",
+                "inf",
+                "-1e309",
+                "1e308",
+                "",
+                ",,,",
+                "0x10",
+                "1,2,3,4,5,6,7,8,9",
+            ][rng.below(8)]
+            .into();
         }
         1 => {
             let k = rng.below(lines.len());
@@ -110,23 +123,55 @@ fn read_any(path: &Path) -> bool {
 #[test]
 fn mutants_of_signal_files_and_settings_never_crash_their_readers() {
     // The seeds, written before the limit.
-    let csv_text: String = std::iter::once("time_s,x_m,y_m".to_string()).chain((0..400).map(|i| format!("{},{},{}", i as f64 / 8192.0, (i as f64 * 0.1).sin(), (i as f64 * 0.2).cos()))).collect::<Vec<_>>().join("\n");
+    let csv_text: String = std::iter::once("time_s,x_m,y_m".to_string())
+        .chain((0..400).map(|i| {
+            format!(
+                "{},{},{}",
+                i as f64 / 8192.0,
+                (i as f64 * 0.1).sin(),
+                (i as f64 * 0.2).cos()
+            )
+        }))
+        .collect::<Vec<_>>()
+        .join("\n");
     let npy = tmp("seed.npy");
-    sigfile::write_npy(&npy, &[512], &(0..512).map(|i| i as f64).collect::<Vec<_>>()).unwrap();
-    let mut seeds: Vec<(&str, Vec<u8>)> = vec![("csv", csv_text.clone().into_bytes()), ("wav", wav(2, 512)), ("npy", std::fs::read(&npy).unwrap()), ("f32", (0..512).flat_map(|i| (i as f32).to_le_bytes()).collect())];
+    sigfile::write_npy(
+        &npy,
+        &[512],
+        &(0..512).map(|i| i as f64).collect::<Vec<_>>(),
+    )
+    .unwrap();
+    let mut seeds: Vec<(&str, Vec<u8>)> = vec![
+        ("csv", csv_text.clone().into_bytes()),
+        ("wav", wav(2, 512)),
+        ("npy", std::fs::read(&npy).unwrap()),
+        (
+            "f32",
+            (0..512).flat_map(|i| (i as f32).to_le_bytes()).collect(),
+        ),
+    ];
     let mat = common::root().join("../shared/data/cwru/normal_0_97.mat");
     if mat.exists() {
         seeds.push(("mat", std::fs::read(&mat).unwrap()));
     } else {
         eprintln!("fuzz_inputs: no CWRU .mat here (../shared/data): that seed is skipped");
     }
-    let configs: Vec<(PathBuf, String)> = std::iter::once(common::root().join("config/rotorwatch.toml"))
-        .chain(["default.toml", "crack40_2000_impacts.toml", "runup_crack40.toml"].iter().map(|n| common::root().join("config/scenarios").join(n)))
-        .map(|p| {
-            let t = std::fs::read_to_string(&p).unwrap();
-            (p, t)
-        })
-        .collect();
+    let configs: Vec<(PathBuf, String)> =
+        std::iter::once(common::root().join("config/rotorwatch.toml"))
+            .chain(
+                [
+                    "default.toml",
+                    "crack40_2000_impacts.toml",
+                    "runup_crack40.toml",
+                ]
+                .iter()
+                .map(|n| common::root().join("config/scenarios").join(n)),
+            )
+            .map(|p| {
+                let t = std::fs::read_to_string(&p).unwrap();
+                (p, t)
+            })
+            .collect();
     common::limit_address_space(2 << 30);
 
     let n = cases();
@@ -136,12 +181,17 @@ fn mutants_of_signal_files_and_settings_never_crash_their_readers() {
         let mut read = 0;
         let cases = n;
         for case in 0..cases {
-            let m = if *ext == "csv" { mutate_csv(&csv_text, &mut rng) } else { mutate_bytes(seed, &mut rng) };
+            let m = if *ext == "csv" {
+                mutate_csv(&csv_text, &mut rng)
+            } else {
+                mutate_bytes(seed, &mut rng)
+            };
             std::fs::write(&p, &m).unwrap();
             match catch_unwind(AssertUnwindSafe(|| read_any(&p))) {
                 Ok(r) => read += r as usize,
                 Err(_) => {
-                    let keep = common::root().join(format!("tests/fuzz_regressions/crash_{ext}_{case}.{ext}"));
+                    let keep = common::root()
+                        .join(format!("tests/fuzz_regressions/crash_{ext}_{case}.{ext}"));
                     std::fs::write(&keep, &m).unwrap();
                     panic!("{ext} mutant {case} panics; saved {}", keep.display());
                 }
@@ -150,7 +200,20 @@ fn mutants_of_signal_files_and_settings_never_crash_their_readers() {
         eprintln!("{ext}: {cases} mutants, {read} still read");
     }
 
-    const EXTREMES: [&str; 12] = ["0", "-1", "1e300", "-1e300", "nan", "inf", "-inf", "18446744073709551615", "9223372036854775807", "1e-300", "\"x\"", "[]"];
+    const EXTREMES: [&str; 12] = [
+        "0",
+        "-1",
+        "1e300",
+        "-1e300",
+        "nan",
+        "inf",
+        "-inf",
+        "18446744073709551615",
+        "9223372036854775807",
+        "1e-300",
+        "\"x\"",
+        "[]",
+    ];
     for (path, text) in &configs {
         let is_config = path.ends_with("rotorwatch.toml");
         let (mut valid, mut refused) = (0, 0);
@@ -184,25 +247,42 @@ fn mutants_of_signal_files_and_settings_never_crash_their_readers() {
             let m = lines.join("\n");
             let r = catch_unwind(AssertUnwindSafe(|| {
                 if is_config {
-                    DaemonConfig::parse(&m, "mutant.toml").map(|c| {
-                        // What start-up sizes from it.
-                        let _ = (c.ring_frames(), c.worker_layout(), c.window_samples(8192.0), c.window_samples(1e6));
-                    }).is_ok()
+                    DaemonConfig::parse(&m, "mutant.toml")
+                        .map(|c| {
+                            // What start-up sizes from it.
+                            let _ = (
+                                c.ring_frames(),
+                                c.worker_layout(),
+                                c.window_samples(8192.0),
+                                c.window_samples(1e6),
+                            );
+                        })
+                        .is_ok()
                 } else {
-                    toml::from_str::<Scenario>(&m).ok().is_some_and(|s| s.validate().is_ok())
+                    toml::from_str::<Scenario>(&m)
+                        .ok()
+                        .is_some_and(|s| s.validate().is_ok())
                 }
             }));
             match r {
                 Ok(true) => valid += 1,
                 Ok(false) => refused += 1,
                 Err(_) => {
-                    let keep = common::root().join(format!("tests/fuzz_regressions/crash_toml_{case}.toml"));
+                    let keep = common::root()
+                        .join(format!("tests/fuzz_regressions/crash_toml_{case}.toml"));
                     std::fs::write(&keep, &m).unwrap();
-                    panic!("mutant {case} of {} panics; saved {}", path.display(), keep.display());
+                    panic!(
+                        "mutant {case} of {} panics; saved {}",
+                        path.display(),
+                        keep.display()
+                    );
                 }
             }
         }
-        eprintln!("{}: {n} mutants, {valid} valid, {refused} refused", path.display());
+        eprintln!(
+            "{}: {n} mutants, {valid} valid, {refused} refused",
+            path.display()
+        );
     }
     let _ = std::fs::remove_dir_all(npy.parent().unwrap());
 }

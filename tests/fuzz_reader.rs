@@ -88,7 +88,9 @@ fn key(m: &RawMessage) -> u64 {
 
 /// Reads `path` to its end and inspects it; returns the messages read, as keys.
 fn read_all(path: &Path) -> Vec<u64> {
-    let keys = RawReader::open(path).map(|r| r.filter_map(Result::ok).map(|m| key(&m)).collect()).unwrap_or_default();
+    let keys = RawReader::open(path)
+        .map(|r| r.filter_map(Result::ok).map(|m| key(&m)).collect())
+        .unwrap_or_default();
     let _ = inspect(path);
     keys
 }
@@ -103,14 +105,40 @@ fn bin() -> Command {
 fn inputs(dir: &Path) -> Vec<PathBuf> {
     let mut out = Vec::new();
     let sc = dir.join("short.toml");
-    std::fs::write(&sc, "name = \"fuzz\"\nseed = 3\nduration_s = 8.0\n[speed]\nrpm = 2000.0\n").unwrap();
+    std::fs::write(
+        &sc,
+        "name = \"fuzz\"\nseed = 3\nduration_s = 8.0\n[speed]\nrpm = 2000.0\n",
+    )
+    .unwrap();
     let sim = dir.join("sim.mcap");
-    assert!(bin().args(["simulate", sc.to_str().unwrap(), "-o", sim.to_str().unwrap()]).status().unwrap().success());
+    assert!(bin()
+        .args([
+            "simulate",
+            sc.to_str().unwrap(),
+            "-o",
+            sim.to_str().unwrap()
+        ])
+        .status()
+        .unwrap()
+        .success());
     out.push(sim);
     let cwru = common::root().join("../shared/data/cwru/normal_0_97.mat");
     if cwru.exists() {
         let p = dir.join("cwru.mcap");
-        assert!(bin().args(["import", cwru.to_str().unwrap(), "--input-rate", "48000", "--units", "g", "-o", p.to_str().unwrap()]).status().unwrap().success());
+        assert!(bin()
+            .args([
+                "import",
+                cwru.to_str().unwrap(),
+                "--input-rate",
+                "48000",
+                "--units",
+                "g",
+                "-o",
+                p.to_str().unwrap()
+            ])
+            .status()
+            .unwrap()
+            .success());
         // A few seconds are enough to carry every record kind; keep mutants quick to read.
         out.push(p);
     } else {
@@ -118,7 +146,12 @@ fn inputs(dir: &Path) -> Vec<PathBuf> {
     }
     if let Some(py) = common::peer_python_or_skip("fuzz input written by Python's mcap") {
         let p = dir.join("python.mcap");
-        assert!(Command::new(py).arg(common::root().join("tests/peers/mcap_peers.py")).args(["write", p.to_str().unwrap()]).status().unwrap().success());
+        assert!(Command::new(py)
+            .arg(common::root().join("tests/peers/mcap_peers.py"))
+            .args(["write", p.to_str().unwrap()])
+            .status()
+            .unwrap()
+            .success());
         out.push(p);
     }
     out
@@ -132,11 +165,15 @@ fn mutants_of_real_recordings_never_crash_the_reader_or_inspect() {
     let bases = inputs(&dir);
     // After the inputs are made (the child processes inherit no limit from here).
     common::limit_address_space(2 << 30);
-    let cases: usize = std::env::var("ROTORWATCH_FUZZ_CASES").ok().and_then(|v| v.parse().ok()).unwrap_or(1500);
+    let cases: usize = std::env::var("ROTORWATCH_FUZZ_CASES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(1500);
     // Committed regressions first.
     let reg = common::root().join("tests/fuzz_regressions");
     for e in std::fs::read_dir(&reg).into_iter().flatten().flatten() {
-        catch_unwind(|| read_all(&e.path())).unwrap_or_else(|_| panic!("regression {} panics", e.path().display()));
+        catch_unwind(|| read_all(&e.path()))
+            .unwrap_or_else(|_| panic!("regression {} panics", e.path().display()));
     }
     let mutant = dir.join("mutant.mcap");
     let (mut total, mut crashes) = (0usize, Vec::new());
@@ -153,7 +190,10 @@ fn mutants_of_real_recordings_never_crash_the_reader_or_inspect() {
                 Ok(got) => {
                     // No silent corruption: every message read is one the file really holds.
                     if let Some(i) = got.iter().position(|g| !known.contains(g)) {
-                        let keep = reg.join(format!("changed_{}_{case}.mcap", base.file_stem().unwrap().to_string_lossy()));
+                        let keep = reg.join(format!(
+                            "changed_{}_{case}.mcap",
+                            base.file_stem().unwrap().to_string_lossy()
+                        ));
                         std::fs::create_dir_all(&reg).unwrap();
                         std::fs::write(&keep, &m).unwrap();
                         panic!("mutant {case} of {}: message {i} read is not in the original; saved {}", base.display(), keep.display());
@@ -165,7 +205,10 @@ fn mutants_of_real_recordings_never_crash_the_reader_or_inspect() {
                     }
                 }
                 Err(_) => {
-                    let keep = reg.join(format!("crash_{}_{case}.mcap", base.file_stem().unwrap().to_string_lossy()));
+                    let keep = reg.join(format!(
+                        "crash_{}_{case}.mcap",
+                        base.file_stem().unwrap().to_string_lossy()
+                    ));
                     std::fs::create_dir_all(&reg).unwrap();
                     std::fs::write(&keep, &m).unwrap();
                     crashes.push(keep);

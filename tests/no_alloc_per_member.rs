@@ -29,8 +29,24 @@ unsafe impl GlobalAlloc for Counting {
 static GLOBAL: Counting = Counting;
 
 fn allocations(ensemble: usize, stop: StopRule) -> usize {
-    let x = rotor_window(&RotorWindowSpec { len: 4096, ..Default::default() }, 3).signal;
-    let cfg = CeemdanConfig { ensemble, threads: 1, max_imfs: Some(5), sift: SiftConfig { stop, ..Default::default() }, ..Default::default() };
+    let x = rotor_window(
+        &RotorWindowSpec {
+            len: 4096,
+            ..Default::default()
+        },
+        3,
+    )
+    .signal;
+    let cfg = CeemdanConfig {
+        ensemble,
+        threads: 1,
+        max_imfs: Some(5),
+        sift: SiftConfig {
+            stop,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
     let plan = CeemdanPlan::new(x.len(), cfg).unwrap();
     let mut ws = CeemdanWorkspace::default();
     // Warm: buffers grow to their working size on the first windows.

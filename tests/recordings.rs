@@ -26,7 +26,10 @@ fn cwru(name: &str) -> Option<PathBuf> {
     if p.exists() {
         Some(p)
     } else {
-        eprintln!("SKIPPED: {} is absent (CWRU data is present in CI and development checkouts only)", p.display());
+        eprintln!(
+            "SKIPPED: {} is absent (CWRU data is present in CI and development checkouts only)",
+            p.display()
+        );
         None
     }
 }
@@ -34,10 +37,14 @@ fn cwru(name: &str) -> Option<PathBuf> {
 /// `inspect --json` of `p`, whose exit status must match the verdict (0 clean, 1 problems, 2
 /// unreadable).
 fn inspect_json(p: &Path) -> serde_json::Value {
-    let o = bin().args(["inspect", p.to_str().unwrap(), "--json"]).output().unwrap();
+    let o = bin()
+        .args(["inspect", p.to_str().unwrap(), "--json"])
+        .output()
+        .unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!err.contains("panicked"), "{err}");
-    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap_or_else(|e| panic!("{e}: {err}"));
+    let v: serde_json::Value =
+        serde_json::from_slice(&o.stdout).unwrap_or_else(|e| panic!("{e}: {err}"));
     let code = match v["verdict"].as_str() {
         Some("clean") => 0,
         Some("problems") => 1,
@@ -53,24 +60,58 @@ fn cwru_recordings_import_inspect_and_show_1x() {
     for name in ["normal_0_97.mat", "48k_Drive_End_IR007_0_109.mat"] {
         let Some(src) = cwru(name) else { return };
         let out = tmp(&format!("{name}.mcap"));
-        let o = bin().args(["import", src.to_str().unwrap(), "--input-rate", "48000", "--units", "g", "-o", out.to_str().unwrap()]).output().unwrap();
+        let o = bin()
+            .args([
+                "import",
+                src.to_str().unwrap(),
+                "--input-rate",
+                "48000",
+                "--units",
+                "g",
+                "-o",
+                out.to_str().unwrap(),
+            ])
+            .output()
+            .unwrap();
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         let j = inspect_json(&out);
-        assert!((j["duration_s"].as_f64().unwrap() - 5.08).abs() < 0.01, "{}", j["duration_s"]);
+        assert!(
+            (j["duration_s"].as_f64().unwrap() - 5.08).abs() < 0.01,
+            "{}",
+            j["duration_s"]
+        );
         assert_eq!(j["speed_rpm"]["min"].as_f64().unwrap(), 1796.0);
         assert_eq!(j["speed_rpm"]["max"].as_f64().unwrap(), 1796.0);
         assert_eq!(j["channels"].as_array().unwrap().len(), 2);
         assert_eq!(j["channels"][0]["rate_hz"].as_f64().unwrap(), 8192.0);
-        assert_eq!(j["problems"].as_array().unwrap().len(), 0, "{}", j["problems"]);
+        assert_eq!(
+            j["problems"].as_array().unwrap().len(),
+            0,
+            "{}",
+            j["problems"]
+        );
     }
     // The healthy file's spectrum has its 1X line at 29.9 Hz (1796 rpm / 60 = 29.93 Hz).
     let out = tmp("normal_0_97.mat.mcap");
     let npy = tmp("de.npy");
-    let o = bin().args(["export", out.to_str().unwrap(), "--channel", "X097_DE", "--npy", npy.to_str().unwrap()]).output().unwrap();
+    let o = bin()
+        .args([
+            "export",
+            out.to_str().unwrap(),
+            "--channel",
+            "X097_DE",
+            "--npy",
+            npy.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let x = rotorwatch::sigfile::read_npy(&npy).unwrap().1;
     let ws = rotorwatch::dsp::orders::WindowedSignal::new(&x, 8192.0);
-    let (best_f, _) = (2500..3500).map(|k| k as f64 * 0.01).map(|f| (f, ws.phasor(f).norm())).fold((0.0, 0.0), |a, b| if b.1 > a.1 { b } else { a });
+    let (best_f, _) = (2500..3500)
+        .map(|k| k as f64 * 0.01)
+        .map(|f| (f, ws.phasor(f).norm()))
+        .fold((0.0, 0.0), |a, b| if b.1 > a.1 { b } else { a });
     println!("strongest line in 25-35 Hz: {best_f:.2} Hz");
     assert!((best_f - 29.93).abs() < 0.15, "1X at {best_f} Hz");
 }
@@ -80,20 +121,48 @@ fn write(path: &Path, blocks: &[(u64, f64, Vec<f32>)], with_speed: bool) {
     let ch = w.add_samples("/rig/x", &BTreeMap::new()).unwrap();
     let sp = w.add_speed("/rig/speed").unwrap();
     for (seq, (t_ns, rate, samples)) in blocks.iter().enumerate() {
-        w.write_block(ch, &SampleBlock { sequence: seq as u64, first_sample_time_ns: *t_ns, sample_rate_hz: *rate, sensor: "x".into(), location: "".into(), units: "m".into(), samples: samples.clone() }).unwrap();
+        w.write_block(
+            ch,
+            &SampleBlock {
+                sequence: seq as u64,
+                first_sample_time_ns: *t_ns,
+                sample_rate_hz: *rate,
+                sensor: "x".into(),
+                location: "".into(),
+                units: "m".into(),
+                samples: samples.clone(),
+            },
+        )
+        .unwrap();
         if with_speed {
-            w.write_speed(sp, seq as u64, &SpeedSample { time_ns: *t_ns, speed_rpm: 2000.0, keyphasor_times_ns: vec![] }).unwrap();
+            w.write_speed(
+                sp,
+                seq as u64,
+                &SpeedSample {
+                    time_ns: *t_ns,
+                    speed_rpm: 2000.0,
+                    keyphasor_times_ns: vec![],
+                },
+            )
+            .unwrap();
         }
     }
     w.finish().unwrap();
 }
 
 fn steady(n: usize) -> Vec<(u64, f64, Vec<f32>)> {
-    (0..n).map(|k| (k as u64 * 125_000_000, 8192.0, vec![0.5; 1024])).collect()
+    (0..n)
+        .map(|k| (k as u64 * 125_000_000, 8192.0, vec![0.5; 1024]))
+        .collect()
 }
 
 fn problems(p: &Path) -> Vec<String> {
-    inspect_json(p)["problems"].as_array().unwrap().iter().map(|v| v.as_str().unwrap().to_string()).collect()
+    inspect_json(p)["problems"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_str().unwrap().to_string())
+        .collect()
 }
 
 #[test]
@@ -106,7 +175,10 @@ fn inspect_names_gaps_rate_changes_nan_and_missing_speed() {
     let p = tmp("gap.mcap");
     write(&p, &b, true);
     let pr = problems(&p);
-    assert!(pr.iter().any(|s| s == "/rig/x: gap of 1.000 s at 2.000 s"), "{pr:?}");
+    assert!(
+        pr.iter().any(|s| s == "/rig/x: gap of 1.000 s at 2.000 s"),
+        "{pr:?}"
+    );
     // A rate change mid-file.
     let mut b = steady(20);
     for blk in &mut b[10..] {
@@ -114,16 +186,33 @@ fn inspect_names_gaps_rate_changes_nan_and_missing_speed() {
     }
     let p = tmp("rate.mcap");
     write(&p, &b, true);
-    assert!(problems(&p).iter().any(|s| s.contains("rate changes from 8192 Hz to 4096 Hz at 1.250 s")), "{:?}", problems(&p));
+    assert!(
+        problems(&p)
+            .iter()
+            .any(|s| s.contains("rate changes from 8192 Hz to 4096 Hz at 1.250 s")),
+        "{:?}",
+        problems(&p)
+    );
     // NaN samples, and no speed channel.
     let mut b = steady(8);
     b[3].2[100] = f32::NAN;
     let p = tmp("nan.mcap");
     write(&p, &b, false);
     let pr = problems(&p);
-    assert!(pr.iter().any(|s| s.starts_with("/rig/x: 1 non-finite sample(s), the first at 0.387")), "{pr:?}");
+    assert!(
+        pr.iter()
+            .any(|s| s.starts_with("/rig/x: 1 non-finite sample(s), the first at 0.387")),
+        "{pr:?}"
+    );
     let notes = inspect_json(&p)["notes"].clone();
-    assert!(notes.as_array().unwrap().iter().any(|s| s.as_str().unwrap().starts_with("no speed channel")), "{notes}");
+    assert!(
+        notes
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|s| s.as_str().unwrap().starts_with("no speed channel")),
+        "{notes}"
+    );
 }
 
 #[test]
@@ -132,18 +221,39 @@ fn broken_files_get_clear_messages() {
     write(&good, &steady(400), true);
     let bytes = std::fs::read(&good).unwrap();
     let cases: Vec<(&str, Vec<u8>, &str)> = vec![
-        ("truncated.mcap", bytes[..bytes.len() / 2].to_vec(), "read stopped"),
-        ("badmagic.mcap", [b"\x89XYZ".as_slice(), &bytes[4..]].concat(), "read stopped"),
+        (
+            "truncated.mcap",
+            bytes[..bytes.len() / 2].to_vec(),
+            "read stopped",
+        ),
+        (
+            "badmagic.mcap",
+            [b"\x89XYZ".as_slice(), &bytes[4..]].concat(),
+            "read stopped",
+        ),
         ("zero.mcap", vec![], "read stopped"),
-        ("text.mcap", b"channel,value\n1,2\n".to_vec(), "read stopped"),
+        (
+            "text.mcap",
+            b"channel,value\n1,2\n".to_vec(),
+            "read stopped",
+        ),
     ];
     for (name, data, needle) in cases {
         let p = tmp(name);
         std::fs::write(&p, data).unwrap();
-        let o = bin().args(["inspect", p.to_str().unwrap(), "--json"]).output().unwrap();
-        let (out, err) = (String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+        let o = bin()
+            .args(["inspect", p.to_str().unwrap(), "--json"])
+            .output()
+            .unwrap();
+        let (out, err) = (
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr),
+        );
         assert!(!err.contains("panicked"), "{name}: {err}");
-        assert!(out.contains(needle) && out.contains(name), "{name}: {out}{err}");
+        assert!(
+            out.contains(needle) && out.contains(name),
+            "{name}: {out}{err}"
+        );
         // Damaged is 1 (a report of what was read), unreadable 2; never 0.
         let want = if name == "truncated.mcap" { 1 } else { 2 };
         assert_eq!(o.status.code(), Some(want), "{name}: {out}{err}");
@@ -158,7 +268,10 @@ fn broken_files_get_clear_messages() {
     let j = inspect_json(&p);
     assert_eq!(j["verdict"], "problems", "{j}");
     let first = j["problems"][0].as_str().unwrap();
-    assert!(first.contains("CRC") && first.contains("bytes skipped") && first.contains("/rig/x"), "{j}");
+    assert!(
+        first.contains("CRC") && first.contains("bytes skipped") && first.contains("/rig/x"),
+        "{j}"
+    );
     let huge = tmp("huge.mcap");
     let mut h = b"\x89MCAP0\r\n\x01".to_vec();
     h.extend_from_slice(&(1u64 << 40).to_le_bytes());
@@ -166,51 +279,134 @@ fn broken_files_get_clear_messages() {
     std::fs::write(&huge, &h).unwrap();
     // Every reader of recordings, under a 1 GiB address-space limit: a clear refusal naming the
     // file (inspect: exit 2, unreadable; the others: exit 1), no allocation of what it declares.
-    let (h, out) = (huge.display().to_string(), tmp("huge-out").display().to_string());
+    let (h, out) = (
+        huge.display().to_string(),
+        tmp("huge-out").display().to_string(),
+    );
     for (cmd, code) in [
         (format!("inspect {h}"), 2),
         (format!("export {h} --channel x --npy {out}.npy"), 1),
         (format!("analyze {h}"), 1),
         (format!("decompose {h} --out {out}.npy"), 1),
-        (format!("run --replay {h} --pace max --rig hugefile --out {out} --baseline {out}.json"), 1),
+        (
+            format!("run --replay {h} --pace max --rig hugefile --out {out} --baseline {out}.json"),
+            1,
+        ),
     ] {
-        let o = Command::new("sh").arg("-c").arg(format!("ulimit -v 1048576; exec {} {cmd}", env!("CARGO_BIN_EXE_rotorwatch"))).env("ROTORWATCH_LOG", "warn").output().unwrap();
+        let o = Command::new("sh")
+            .arg("-c")
+            .arg(format!(
+                "ulimit -v 1048576; exec {} {cmd}",
+                env!("CARGO_BIN_EXE_rotorwatch")
+            ))
+            .env("ROTORWATCH_LOG", "warn")
+            .output()
+            .unwrap();
         let err = String::from_utf8_lossy(&o.stderr);
-        assert_eq!(o.status.code(), Some(code), "{cmd}: a 90-byte file declaring 1 TiB: {err}");
-        assert!(err.contains("huge.mcap") && !err.contains("memory allocation") && !err.contains("panicked"), "{cmd}: {err}");
+        assert_eq!(
+            o.status.code(),
+            Some(code),
+            "{cmd}: a 90-byte file declaring 1 TiB: {err}"
+        );
+        assert!(
+            err.contains("huge.mcap")
+                && !err.contains("memory allocation")
+                && !err.contains("panicked"),
+            "{cmd}: {err}"
+        );
     }
     // A chunk deleted whole: inspect names the gap it leaves and the data section's CRC.
     let noisy = tmp("noisy-del.mcap");
     let mut rng = rotorwatch::dsp::rng::Rng::new(3);
-    write(&noisy, &(0..1200).map(|k| (k as u64 * 125_000_000, 8192.0, (0..1024).map(|_| rng.gaussian() as f32).collect())).collect::<Vec<_>>(), true);
+    write(
+        &noisy,
+        &(0..1200)
+            .map(|k| {
+                (
+                    k as u64 * 125_000_000,
+                    8192.0,
+                    (0..1024).map(|_| rng.gaussian() as f32).collect(),
+                )
+            })
+            .collect::<Vec<_>>(),
+        true,
+    );
     let b = std::fs::read(&noisy).unwrap();
     let chunks = chunk_offsets(&b);
     let (at, len) = chunks[chunks.len() / 2];
     let cut = tmp("deleted-chunk.mcap");
     std::fs::write(&cut, [&b[..at], &b[at + len..]].concat()).unwrap();
     let pr = problems(&cut);
-    assert!(pr.iter().any(|p| p.contains("/rig/x: gap of")) && pr.iter().any(|p| p.contains("data section's CRC")), "{pr:?}");
+    assert!(
+        pr.iter().any(|p| p.contains("/rig/x: gap of"))
+            && pr.iter().any(|p| p.contains("data section's CRC")),
+        "{pr:?}"
+    );
     // A truncated file still reports what it read before the cut, and every reader uses it.
     let j = inspect_json(&tmp("truncated.mcap"));
     let intact = j["channels"][0]["samples"].as_u64().unwrap();
     assert!(intact > 100_000, "{}", j["channels"]);
     let npy = tmp("truncated.npy");
-    let o = bin().args(["export", tmp("truncated.mcap").to_str().unwrap(), "--channel", "x", "--npy", npy.to_str().unwrap()]).output().unwrap();
+    let o = bin()
+        .args([
+            "export",
+            tmp("truncated.mcap").to_str().unwrap(),
+            "--channel",
+            "x",
+            "--npy",
+            npy.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(o.status.success() && err.contains(&format!("exporting the {intact} samples that read intact")), "{err}");
+    assert!(
+        o.status.success()
+            && err.contains(&format!("exporting the {intact} samples that read intact")),
+        "{err}"
+    );
     // An MCAP file with another schema.
     let p = tmp("other.mcap");
-    let mut w = mcap::WriteOptions::new().create(std::io::BufWriter::new(std::fs::File::create(&p).unwrap())).unwrap();
-    let s = w.add_schema("geometry_msgs/msg/Point", "ros2msg", b"float64 x").unwrap();
+    let mut w = mcap::WriteOptions::new()
+        .create(std::io::BufWriter::new(std::fs::File::create(&p).unwrap()))
+        .unwrap();
+    let s = w
+        .add_schema("geometry_msgs/msg/Point", "ros2msg", b"float64 x")
+        .unwrap();
     let c = w.add_channel(s, "/point", "cdr", &BTreeMap::new()).unwrap();
-    w.write_to_known_channel(&mcap::records::MessageHeader { channel_id: c, sequence: 0, log_time: 0, publish_time: 0 }, &[0, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]).unwrap();
+    w.write_to_known_channel(
+        &mcap::records::MessageHeader {
+            channel_id: c,
+            sequence: 0,
+            log_time: 0,
+            publish_time: 0,
+        },
+        &[0, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0],
+    )
+    .unwrap();
     w.finish().unwrap();
     let pr = problems(&p);
-    assert!(pr.iter().any(|s| s.contains("/point has schema 'geometry_msgs/msg/Point'")), "{pr:?}");
+    assert!(
+        pr.iter()
+            .any(|s| s.contains("/point has schema 'geometry_msgs/msg/Point'")),
+        "{pr:?}"
+    );
     // Export of an unknown channel names the ones there are.
-    let o = bin().args(["export", good.to_str().unwrap(), "--channel", "nope", "--csv", tmp("x.csv").to_str().unwrap()]).output().unwrap();
+    let o = bin()
+        .args([
+            "export",
+            good.to_str().unwrap(),
+            "--channel",
+            "nope",
+            "--csv",
+            tmp("x.csv").to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
     let e = String::from_utf8_lossy(&o.stderr);
-    assert!(!o.status.success() && e.contains("no channel 'nope'") && e.contains("/rig/x"), "{e}");
+    assert!(
+        !o.status.success() && e.contains("no channel 'nope'") && e.contains("/rig/x"),
+        "{e}"
+    );
 }
 
 /// Offsets of the chunk records (opcode 0x06) in an MCAP file's data section.
@@ -230,7 +426,15 @@ fn chunk_offsets(b: &[u8]) -> Vec<(usize, usize)> {
 fn a_bit_flip_in_any_chunk_is_named_by_inspect_with_exit_1() {
     let p = tmp("noisy.mcap");
     let mut rng = rotorwatch::dsp::rng::Rng::new(9);
-    let blocks: Vec<_> = (0..600).map(|k| (k as u64 * 125_000_000, 8192.0, (0..1024).map(|_| rng.gaussian() as f32).collect())).collect();
+    let blocks: Vec<_> = (0..600)
+        .map(|k| {
+            (
+                k as u64 * 125_000_000,
+                8192.0,
+                (0..1024).map(|_| rng.gaussian() as f32).collect(),
+            )
+        })
+        .collect();
     write(&p, &blocks, true);
     let bytes = std::fs::read(&p).unwrap();
     let chunks = chunk_offsets(&bytes);
@@ -243,7 +447,11 @@ fn a_bit_flip_in_any_chunk_is_named_by_inspect_with_exit_1() {
         std::fs::write(&q, &b).unwrap();
         let j = inspect_json(&q);
         assert_eq!(j["verdict"], "problems", "chunk {k}: {j}");
-        let named = j["problems"].as_array().unwrap().iter().any(|p| p.as_str().unwrap().contains(&format!("byte {at}: a chunk fails")));
+        let named = j["problems"].as_array().unwrap().iter().any(|p| {
+            p.as_str()
+                .unwrap()
+                .contains(&format!("byte {at}: a chunk fails"))
+        });
         assert!(named, "chunk {k} at byte {at}: {}", j["problems"]);
     }
 }
@@ -252,14 +460,29 @@ fn a_bit_flip_in_any_chunk_is_named_by_inspect_with_exit_1() {
 fn kill_9_while_writing_loses_at_most_one_chunk() {
     let p = tmp("killed.mcap");
     // Ten hours of four channels take many seconds to write: kill the writer part-way.
-    let mut child = bin().args(["bench", "recording", "--minutes", "600", "--keep", p.to_str().unwrap()]).stdout(std::process::Stdio::piped()).spawn().unwrap();
+    let mut child = bin()
+        .args([
+            "bench",
+            "recording",
+            "--minutes",
+            "600",
+            "--keep",
+            p.to_str().unwrap(),
+        ])
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
     // Follow the writer's progress, then kill it (SIGKILL) once 2400 blocks per channel (5 min
     // of data) were handed to it.
     let mut lines = std::io::BufRead::lines(std::io::BufReader::new(child.stdout.take().unwrap()));
     let mut handed = 0u64;
     for line in lines.by_ref() {
         let line = line.unwrap();
-        if let Some(n) = line.strip_prefix("written ").and_then(|r| r.split(' ').next()).and_then(|n| n.parse::<u64>().ok()) {
+        if let Some(n) = line
+            .strip_prefix("written ")
+            .and_then(|r| r.split(' ').next())
+            .and_then(|n| n.parse::<u64>().ok())
+        {
             handed = n;
             if n >= 2400 {
                 break;
@@ -277,7 +500,10 @@ fn kill_9_while_writing_loses_at_most_one_chunk() {
         match m {
             Ok(rotorwatch::recording::RawMessage::Block { topic, block }) => {
                 let want = next_seq.entry(topic.clone()).or_insert(0);
-                assert_eq!(block.sequence, *want, "{topic}: blocks read back in order, none missing");
+                assert_eq!(
+                    block.sequence, *want,
+                    "{topic}: blocks read back in order, none missing"
+                );
                 *want += 1;
                 samples += block.samples.len() as u64;
             }
@@ -288,7 +514,10 @@ fn kill_9_while_writing_loses_at_most_one_chunk() {
             }
         }
     }
-    assert!(ended_with_error, "a killed writer leaves an unfinished file");
+    assert!(
+        ended_with_error,
+        "a killed writer leaves an unfinished file"
+    );
     // What is lost is the tail after the last complete record (opcode, u64 length, body): at
     // most the chunk being written (1 MiB of samples before compression).
     let bytes = std::fs::read(&p).unwrap();
@@ -309,5 +538,8 @@ fn kill_9_while_writing_loses_at_most_one_chunk() {
     let lost_blocks = handed.saturating_sub(read_blocks);
     println!("handed {handed} blocks per channel, read back {read_blocks}; lost {lost_blocks} blocks per channel ({:.1} s); incomplete tail {tail} bytes", lost_blocks as f64 * 1024.0 / 8192.0);
     assert!(read_blocks > 1000, "read back only {read_blocks} blocks");
-    assert!(lost_blocks <= 64, "lost {lost_blocks} blocks per channel, more than one chunk");
+    assert!(
+        lost_blocks <= 64,
+        "lost {lost_blocks} blocks per channel, more than one chunk"
+    );
 }

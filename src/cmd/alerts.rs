@@ -21,10 +21,17 @@ pub struct AlertsArgs {
 
 pub fn run(a: AlertsArgs) -> Result<()> {
     if let Some(w) = a.wait_s {
-        anyhow::ensure!(w.is_finite() && w >= 0.0, "--wait-s must be a number of seconds >= 0, got {w}");
+        anyhow::ensure!(
+            w.is_finite() && w >= 0.0,
+            "--wait-s must be a number of seconds >= 0, got {w}"
+        );
     }
     ipc::init_logging()?;
-    let node = ipc::node(&format!("rotorwatch-{}-alerts-{}", a.rig, std::process::id()))?;
+    let node = ipc::node(&format!(
+        "rotorwatch-{}-alerts-{}",
+        a.rig,
+        std::process::id()
+    ))?;
     let start = Instant::now();
     let mut said = false;
     let service = loop {
@@ -32,22 +39,39 @@ pub fn run(a: AlertsArgs) -> Result<()> {
             break s;
         }
         if a.wait_s.is_some_and(|w| start.elapsed().as_secs_f64() > w) {
-            anyhow::bail!("no alert service {} after {} s", ipc::alert_service_name(&a.rig), a.wait_s.unwrap_or(0.0));
+            anyhow::bail!(
+                "no alert service {} after {} s",
+                ipc::alert_service_name(&a.rig),
+                a.wait_s.unwrap_or(0.0)
+            );
         }
         if !said {
             said = true;
-            eprintln!("waiting for {} (no daemon of rig '{}' yet)", ipc::alert_service_name(&a.rig), a.rig);
+            eprintln!(
+                "waiting for {} (no daemon of rig '{}' yet)",
+                ipc::alert_service_name(&a.rig),
+                a.rig
+            );
         }
         std::thread::sleep(Duration::from_millis(100));
     };
-    let subscriber = service.subscriber_builder().create().map_err(|e| ipc::err("alert subscriber", e))?;
+    let subscriber = service
+        .subscriber_builder()
+        .create()
+        .map_err(|e| ipc::err("alert subscriber", e))?;
     let events = ipc::event_service(&node, &ipc::alert_service_name(&a.rig))?;
-    let listener = events.listener_builder().create().map_err(|e| ipc::err("alert listener", e))?;
+    let listener = events
+        .listener_builder()
+        .create()
+        .map_err(|e| ipc::err("alert listener", e))?;
     eprintln!("listening on {}", ipc::alert_service_name(&a.rig));
     let mut n = 0u64;
     let mut last_seq = 0u64;
     loop {
-        while let Some(s) = subscriber.receive().map_err(|e| ipc::err("receive alert", e))? {
+        while let Some(s) = subscriber
+            .receive()
+            .map_err(|e| ipc::err("receive alert", e))?
+        {
             let m = *s.payload();
             // A restarted daemon starts its sequence again: print everything, in order received.
             if m.sequence == last_seq && m.sequence != 0 {

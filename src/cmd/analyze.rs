@@ -68,16 +68,32 @@ fn parse_bearing(s: &str) -> Result<BearingGeometry, String> {
         "6205" => BearingGeometry::skf_6205(),
         other => {
             let v: Vec<&str> = other.split(',').collect();
-            let num = |i: usize| v[i].trim().parse::<f64>().map_err(|e| format!("--bearing {s:?}: field {} ({:?}): {e}", i + 1, v[i]));
+            let num = |i: usize| {
+                v[i].trim()
+                    .parse::<f64>()
+                    .map_err(|e| format!("--bearing {s:?}: field {} ({:?}): {e}", i + 1, v[i]))
+            };
             if v.len() != 4 {
                 return Err(format!("--bearing {s:?}: expected 7200c, 6205 or BALLS,BALL_DIAMETER_M,PITCH_DIAMETER_M,CONTACT_ANGLE_DEG"));
             }
-            let balls = v[0].trim().parse::<u32>().map_err(|e| format!("--bearing {s:?}: balls {:?}: {e}", v[0]))?;
-            BearingGeometry { balls, ball_diameter_m: num(1)?, pitch_diameter_m: num(2)?, contact_angle_deg: num(3)? }
+            let balls = v[0]
+                .trim()
+                .parse::<u32>()
+                .map_err(|e| format!("--bearing {s:?}: balls {:?}: {e}", v[0]))?;
+            BearingGeometry {
+                balls,
+                ball_diameter_m: num(1)?,
+                pitch_diameter_m: num(2)?,
+                contact_angle_deg: num(3)?,
+            }
         }
     };
-    let ok = g.balls >= 3 && g.ball_diameter_m > 0.0 && g.contact_angle_deg.is_finite() && (0.0..=80.0).contains(&g.contact_angle_deg);
-    g.validate().map_err(|(k, v, r)| format!("--bearing {s:?}: {k} = {v} {r}"))?;
+    let ok = g.balls >= 3
+        && g.ball_diameter_m > 0.0
+        && g.contact_angle_deg.is_finite()
+        && (0.0..=80.0).contains(&g.contact_angle_deg);
+    g.validate()
+        .map_err(|(k, v, r)| format!("--bearing {s:?}: {k} = {v} {r}"))?;
     if !ok {
         return Err(format!("--bearing {s:?}: need at least 3 balls, a positive ball diameter and a contact angle of 0-80 deg"));
     }
@@ -87,8 +103,17 @@ fn parse_bearing(s: &str) -> Result<BearingGeometry, String> {
 fn print_bearing(b: &BearingReading, line_db_2x: f64) {
     println!("  2X line {line_db_2x:.1} dB above its spectral floor; bearing: envelope band {:.0}-{:.0} Hz (spectral kurtosis {:.2}), kurtosis {:.2}, crest {:.2}, cage comb {:.1} dB", b.band_lo_hz, b.band_hi_hz, b.band_kurtosis, b.kurtosis, b.crest, b.comb_db);
     for f in &b.families {
-        let lines = f.lines.iter().map(|l| format!("{} {:.1} dB", l.label, l.level_db)).collect::<Vec<_>>().join(", ");
-        println!("    {:<16} score {:>5.1} dB: {lines}", f.defect.name(), f.score_db);
+        let lines = f
+            .lines
+            .iter()
+            .map(|l| format!("{} {:.1} dB", l.label, l.level_db))
+            .collect::<Vec<_>>()
+            .join(", ");
+        println!(
+            "    {:<16} score {:>5.1} dB: {lines}",
+            f.defect.name(),
+            f.score_db
+        );
     }
 }
 
@@ -98,7 +123,11 @@ fn orders_json(o: &[OrderReading]) -> Value {
 
 /// 1X..3X against the keyphasor: the mean of each revolution's vector between consecutive
 /// marks inside the window (phase as lag in degrees, 0-360, behind the mark).
-fn keyphasor_orders(seg: &[f64], rate: f64, marks: &[f64]) -> Option<(usize, Vec<(usize, f64, f64)>)> {
+fn keyphasor_orders(
+    seg: &[f64],
+    rate: f64,
+    marks: &[f64],
+) -> Option<(usize, Vec<(usize, f64, f64)>)> {
     let mut revs = Vec::new();
     rotorwatch::dsp::transient::revolutions(seg, rate, marks, &mut revs);
     if revs.is_empty() {
@@ -106,7 +135,11 @@ fn keyphasor_orders(seg: &[f64], rate: f64, marks: &[f64]) -> Option<(usize, Vec
     }
     let orders = (0..rotorwatch::dsp::transient::ORDERS)
         .map(|k| {
-            let m = revs.iter().map(|r| r.v[k]).sum::<rustfft::num_complex::Complex<f64>>() / revs.len() as f64;
+            let m = revs
+                .iter()
+                .map(|r| r.v[k])
+                .sum::<rustfft::num_complex::Complex<f64>>()
+                / revs.len() as f64;
             (k + 1, m.norm(), (-m.arg().to_degrees()).rem_euclid(360.0))
         })
         .collect();
@@ -135,42 +168,95 @@ fn print_window(w: usize, start_s: f64, len_s: f64, a: &WindowAnalysis, units: &
         start_s + len_s, a.speed_hz, a.speed_hz * 60.0, a.speed_source.name(), a.selection.band_hz.0, a.selection.band_hz.1, a.decomposition.count()
     );
     for m in &a.selection.imfs {
-        println!("  IMF {:>2} {} peak {:>8.1} Hz  {}", m.index + 1, if m.chosen { "*" } else { " " }, m.peak_hz, m.reason);
+        println!(
+            "  IMF {:>2} {} peak {:>8.1} Hz  {}",
+            m.index + 1,
+            if m.chosen { "*" } else { " " },
+            m.peak_hz,
+            m.reason
+        );
     }
-    println!("  {:>5} {:>9} {:>13} {:>9} {:>13} {:>9}", "order", "freq Hz", format!("FFT ({units} 0-pk)"), "FFT deg", format!("CWT ({units} 0-pk)"), "CWT deg");
-    for (f, c) in a.fft.iter().zip(a.cwt.iter().map(Some).chain(std::iter::repeat(None))) {
-        let (ca, cp) = c.map_or(("-".to_string(), "-".to_string()), |c| (format!("{:.5e}", c.amplitude), format!("{:.1}", c.phase_deg)));
-        println!("  {:>4}X {:>9.3} {:>13.5e} {:>9.1} {:>13} {:>9}", f.order, f.freq_hz, f.amplitude, f.phase_deg, ca, cp);
+    println!(
+        "  {:>5} {:>9} {:>13} {:>9} {:>13} {:>9}",
+        "order",
+        "freq Hz",
+        format!("FFT ({units} 0-pk)"),
+        "FFT deg",
+        format!("CWT ({units} 0-pk)"),
+        "CWT deg"
+    );
+    for (f, c) in a
+        .fft
+        .iter()
+        .zip(a.cwt.iter().map(Some).chain(std::iter::repeat(None)))
+    {
+        let (ca, cp) = c.map_or(("-".to_string(), "-".to_string()), |c| {
+            (
+                format!("{:.5e}", c.amplitude),
+                format!("{:.1}", c.phase_deg),
+            )
+        });
+        println!(
+            "  {:>4}X {:>9.3} {:>13.5e} {:>9.1} {:>13} {:>9}",
+            f.order, f.freq_hz, f.amplitude, f.phase_deg, ca, cp
+        );
     }
 }
 
 pub fn run(a: AnalyzeArgs) -> Result<()> {
     let loaded = a.input.load()?;
     let (x, rate) = (loaded.samples, loaded.rate);
-    let threads = a.opts.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let threads = a
+        .opts
+        .threads
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
     // The settings the windows are read with: a daemon configuration's, or the flags'.
     let (window_s, cfg, ridge, wavelet) = match &a.config {
         Some(path) => {
-            let s = rotorwatch::config::DaemonConfig::load(path)?.validate(&path.display().to_string())?;
-            (s.config.window.length_s, s.ceemdan(threads), s.config.analysis.ridge, Morlet::default())
+            let s = rotorwatch::config::DaemonConfig::load(path)?
+                .validate(&path.display().to_string())?;
+            (
+                s.config.window.length_s,
+                s.ceemdan(threads),
+                s.config.analysis.ridge,
+                Morlet::default(),
+            )
         }
-        None => (a.window_s, a.opts.ceemdan().context("analyze needs --method ceemdan or iceemdan")?, a.ridge, a.wavelet),
+        None => (
+            a.window_s,
+            a.opts
+                .ceemdan()
+                .context("analyze needs --method ceemdan or iceemdan")?,
+            a.ridge,
+            a.wavelet,
+        ),
     };
     let method = match cfg.formulation {
         rotorwatch::dsp::ceemdan::Formulation::Ceemdan => "ceemdan",
         rotorwatch::dsp::ceemdan::Formulation::Iceemdan => "iceemdan",
     };
     let (n, windows) = super::windowing(&a.input.file, x.len(), rate, window_s)?;
-    anyhow::ensure!(a.speed_range.len() == 2, "--speed-range must be MIN,MAX rpm, got {} value(s)", a.speed_range.len());
+    anyhow::ensure!(
+        a.speed_range.len() == 2,
+        "--speed-range must be MIN,MAX rpm, got {} value(s)",
+        a.speed_range.len()
+    );
     let (lo_rpm, hi_rpm) = (a.speed_range[0], a.speed_range[1]);
     if !(lo_rpm > 0.0 && hi_rpm > lo_rpm) {
         bail!("--speed-range must be MIN,MAX rpm with 0 < MIN < MAX, got {lo_rpm},{hi_rpm}");
     }
     let speed = match a.rpm.or(loaded.speed_rpm) {
-        Some(r) => Speed::Known { hz: r / 60.0, source: SpeedSource::Channel },
-        None => Speed::Estimate { min_hz: lo_rpm / 60.0, max_hz: hi_rpm / 60.0 },
+        Some(r) => Speed::Known {
+            hz: r / 60.0,
+            source: SpeedSource::Channel,
+        },
+        None => Speed::Estimate {
+            min_hz: lo_rpm / 60.0,
+            max_hz: hi_rpm / 60.0,
+        },
     };
-    let mut analyzer = WindowAnalyzer::new(n, rate, cfg.clone(), SelectConfig::default(), wavelet)?.with_ridge(ridge);
+    let mut analyzer = WindowAnalyzer::new(n, rate, cfg.clone(), SelectConfig::default(), wavelet)?
+        .with_ridge(ridge);
     let mut results = Vec::with_capacity(windows);
     let mut bearings = Vec::with_capacity(windows);
     let mut keyphasor = Vec::with_capacity(windows);
@@ -183,10 +269,26 @@ pub fn run(a: AnalyzeArgs) -> Result<()> {
         let seg = &x[w * n..(w + 1) * n];
         let r = analyzer
             .analyze(seg, speed, previous.as_deref())
-            .with_context(|| format!("{}: window {w} ({:.3}-{:.3} s)", a.input.file.display(), (w * n) as f64 / rate, ((w + 1) * n) as f64 / rate))?;
+            .with_context(|| {
+                format!(
+                    "{}: window {w} ({:.3}-{:.3} s)",
+                    a.input.file.display(),
+                    (w * n) as f64 / rate,
+                    ((w + 1) * n) as f64 / rate
+                )
+            })?;
         previous = Some(r.selection.chosen.clone());
-        bearings.push(envelope.as_mut().map(|p| p.analyze(seg, r.speed_hz, &defect_orders)));
-        let marks: Vec<f64> = loaded.keyphasor.iter().map(|m| m - (w * n) as f64).filter(|m| (0.0..n as f64).contains(m)).collect();
+        bearings.push(
+            envelope
+                .as_mut()
+                .map(|p| p.analyze(seg, r.speed_hz, &defect_orders)),
+        );
+        let marks: Vec<f64> = loaded
+            .keyphasor
+            .iter()
+            .map(|m| m - (w * n) as f64)
+            .filter(|m| (0.0..n as f64).contains(m))
+            .collect();
         keyphasor.push(keyphasor_orders(seg, rate, &marks));
         results.push(r);
         progress.step();
@@ -214,8 +316,14 @@ pub fn run(a: AnalyzeArgs) -> Result<()> {
         for (w, ((r, b), kp)) in results.iter().zip(&bearings).zip(&keyphasor).enumerate() {
             print_window(w, w as f64 * len_s, len_s, r, &a.units);
             if let Some((revs, o)) = kp {
-                let v: Vec<String> = o.iter().map(|(k, amp, lag)| format!("{k}X {amp:.5e} lag {lag:.1} deg")).collect();
-                println!("  against the keyphasor ({revs} revolutions): {}", v.join(", "));
+                let v: Vec<String> = o
+                    .iter()
+                    .map(|(k, amp, lag)| format!("{k}X {amp:.5e} lag {lag:.1} deg"))
+                    .collect();
+                println!(
+                    "  against the keyphasor ({revs} revolutions): {}",
+                    v.join(", ")
+                );
             }
             if let Some(b) = b {
                 print_bearing(b, r.line_db_2x);
@@ -229,7 +337,10 @@ pub fn run(a: AnalyzeArgs) -> Result<()> {
     let plan = CwtPlan::<f32>::new(n, rate, &grid, wavelet, Padding::Reflect, &mut planner)?;
     let mut scratch = CwtScratch::default();
     if let Some(path) = &a.spectrum {
-        let mut f = std::io::BufWriter::new(std::fs::File::create(path).with_context(|| format!("{}: cannot create", path.display()))?);
+        let mut f = std::io::BufWriter::new(
+            std::fs::File::create(path)
+                .with_context(|| format!("{}: cannot create", path.display()))?,
+        );
         writeln!(f, "window,freq_hz,cwt_raw,cwt_rotor_band,fft_raw")?;
         for (w, r) in results.iter().enumerate() {
             let seg = &x[w * n..(w + 1) * n];
@@ -237,12 +348,21 @@ pub fn run(a: AnalyzeArgs) -> Result<()> {
             let band = plan.row_mean_abs(&r.band, &mut scratch);
             let ws = WindowedSignal::new(seg, rate);
             for (k, fr) in grid.iter().enumerate() {
-                writeln!(f, "{w},{fr:.6},{:.6e},{:.6e},{:.6e}", raw[k], band[k], ws.phasor(*fr).norm())?;
+                writeln!(
+                    f,
+                    "{w},{fr:.6},{:.6e},{:.6e},{:.6e}",
+                    raw[k],
+                    band[k],
+                    ws.phasor(*fr).norm()
+                )?;
             }
         }
         f.flush()?;
         if !a.json {
-            println!("wrote the spectra of {windows} window(s) to {}", path.display());
+            println!(
+                "wrote the spectra of {windows} window(s) to {}",
+                path.display()
+            );
         }
     }
     if let Some(path) = &a.scalogram {
@@ -256,18 +376,44 @@ pub fn run(a: AnalyzeArgs) -> Result<()> {
         plan.magnitudes(seg, &mut raw, &mut scratch);
         let mut band = vec![0.0f32; grid.len() * n];
         plan.magnitudes(&results[w].band, &mut band, &mut scratch);
-        let coi_cols: Vec<usize> = plan.coi_samples().iter().map(|&c| (c * cols).div_ceil(n)).collect();
+        let coi_cols: Vec<usize> = plan
+            .coi_samples()
+            .iter()
+            .map(|&c| (c * cols).div_ceil(n))
+            .collect();
         let (t0, t1) = (w as f64 * len_s, (w + 1) as f64 * len_s);
         let chosen: Vec<usize> = results[w].selection.chosen.iter().map(|i| i + 1).collect();
         let raw_d = downsample_rows(&raw, grid.len(), n, cols);
         let band_d = downsample_rows(&band, grid.len(), n, cols);
         let panels = [
-            Panel { title: format!("raw signal, window {w} ({:.0} rpm)", results[w].speed_hz * 60.0), freqs_hz: &grid, values: &raw_d, cols, t0_s: t0, t1_s: t1, coi_cols: coi_cols.clone() },
-            Panel { title: format!("rotor band: IMFs {chosen:?}"), freqs_hz: &grid, values: &band_d, cols, t0_s: t0, t1_s: t1, coi_cols },
+            Panel {
+                title: format!(
+                    "raw signal, window {w} ({:.0} rpm)",
+                    results[w].speed_hz * 60.0
+                ),
+                freqs_hz: &grid,
+                values: &raw_d,
+                cols,
+                t0_s: t0,
+                t1_s: t1,
+                coi_cols: coi_cols.clone(),
+            },
+            Panel {
+                title: format!("rotor band: IMFs {chosen:?}"),
+                freqs_hz: &grid,
+                values: &band_d,
+                cols,
+                t0_s: t0,
+                t1_s: t1,
+                coi_cols,
+            },
         ];
         scalogram_png(path, &panels, &a.units)?;
         if !a.json {
-            println!("wrote the scalogram of window {w} to {} (faded: inside the cone of influence)", path.display());
+            println!(
+                "wrote the scalogram of window {w} to {} (faded: inside the cone of influence)",
+                path.display()
+            );
         }
     }
     Ok(())

@@ -47,7 +47,10 @@ pub struct TwinBench {
 fn twin_bench(a: TwinBench) -> Result<()> {
     use rotorwatch::twin::scenario::{Breathing, Scenario};
     use rotorwatch::twin::sim::Simulator;
-    anyhow::ensure!(a.repeats >= 1 && a.seconds > 0.0, "--repeats >= 1 and --seconds > 0");
+    anyhow::ensure!(
+        a.repeats >= 1 && a.seconds > 0.0,
+        "--repeats >= 1 and --seconds > 0"
+    );
     let cases: Vec<(&str, Scenario)> = {
         let base = |depth: f64, inter: bool, breathing: Breathing| {
             let mut sc = Scenario::default();
@@ -60,13 +63,25 @@ fn twin_bench(a: TwinBench) -> Result<()> {
         };
         vec![
             ("healthy, no interference", base(0.0, false, Breathing::Ccl)),
-            ("40 % crack, response-dependent breathing", base(0.4, false, Breathing::Ccl)),
-            ("40 % crack, breathing + interference", base(0.4, true, Breathing::Ccl)),
-            ("40 % crack, Mayes breathing + interference", base(0.4, true, Breathing::Mayes)),
+            (
+                "40 % crack, response-dependent breathing",
+                base(0.4, false, Breathing::Ccl),
+            ),
+            (
+                "40 % crack, breathing + interference",
+                base(0.4, true, Breathing::Ccl),
+            ),
+            (
+                "40 % crack, Mayes breathing + interference",
+                base(0.4, true, Breathing::Mayes),
+            ),
         ]
     };
     println!("twin simulator, {} s of output at 8192 Hz (1 step per sample), 2000 rpm, one thread, median of {}", a.seconds, a.repeats);
-    println!("{:<44} {:>12} {:>12} {:>10}", "case", "set-up+run-in", "output", "x real time");
+    println!(
+        "{:<44} {:>12} {:>12} {:>10}",
+        "case", "set-up+run-in", "output", "x real time"
+    );
     for (name, sc) in cases {
         let (mut setup, mut out) = (Vec::new(), Vec::new());
         for _ in 0..a.repeats {
@@ -82,7 +97,13 @@ fn twin_bench(a: TwinBench) -> Result<()> {
             std::hint::black_box(acc);
         }
         let (s, o) = (median(&mut setup), median(&mut out));
-        println!("{:<44} {:>11.3}s {:>11.3}s {:>10.1}", name, s, o, a.seconds / o);
+        println!(
+            "{:<44} {:>11.3}s {:>11.3}s {:>10.1}",
+            name,
+            s,
+            o,
+            a.seconds / o
+        );
     }
     Ok(())
 }
@@ -125,7 +146,11 @@ pub struct CeemdanBench {
     #[arg(value_parser = super::InRange(1usize, 10_000), long, default_value_t = 5)]
     pub windows: usize,
     /// Comma-separated stop rules.
-    #[arg(long, default_value = "rilling,sd:0.1,snumber:4", value_delimiter = ',')]
+    #[arg(
+        long,
+        default_value = "rilling,sd:0.1,snumber:4",
+        value_delimiter = ','
+    )]
     pub rules: Vec<StopRule>,
     /// Comma-separated thread counts.
     #[arg(value_parser = super::InRange(1usize, 256), long, default_value = "1,2", value_delimiter = ',')]
@@ -165,7 +190,11 @@ pub fn run(b: BenchCommand) -> Result<()> {
 fn peak_rss_mb() -> Option<f64> {
     let s = std::fs::read_to_string("/proc/self/status").ok()?;
     let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
-    line.split_whitespace().nth(1)?.parse::<f64>().ok().map(|kb| kb / 1024.0)
+    line.split_whitespace()
+        .nth(1)?
+        .parse::<f64>()
+        .ok()
+        .map(|kb| kb / 1024.0)
 }
 
 /// Reset the peak-RSS counter so each configuration is measured on its own (Linux).
@@ -177,8 +206,13 @@ fn cwt(c: CwtBench) -> Result<()> {
     use rotorwatch::dsp::cwt::{frequency_grid, CwtPlan, CwtScratch, Morlet, Padding};
     use rustfft::num_complex::Complex;
     use rustfft::FftPlanner;
-    let spec = RotorWindowSpec { len: c.len, ..Default::default() };
-    let windows: Vec<Vec<f64>> = (0..c.windows.max(1)).map(|k| rotor_window(&spec, 2000 + k as u64).signal).collect();
+    let spec = RotorWindowSpec {
+        len: c.len,
+        ..Default::default()
+    };
+    let windows: Vec<Vec<f64>> = (0..c.windows.max(1))
+        .map(|k| rotor_window(&spec, 2000 + k as u64).signal)
+        .collect();
     let freqs = frequency_grid(c.fmin, c.fmax, c.nfreq, true);
     let mut planner = FftPlanner::<f32>::new();
     let mut out = vec![0.0f32; c.nfreq * c.len];
@@ -198,7 +232,14 @@ fn cwt(c: CwtBench) -> Result<()> {
     let floor_ms = median(&mut floor) * 1e3;
     for (name, pad) in [("none", Padding::None), ("reflect", Padding::Reflect)] {
         let t0 = Instant::now();
-        let plan = CwtPlan::<f32>::new(c.len, spec.rate_hz, &freqs, Morlet::default(), pad, &mut planner)?;
+        let plan = CwtPlan::<f32>::new(
+            c.len,
+            spec.rate_hz,
+            &freqs,
+            Morlet::default(),
+            pad,
+            &mut planner,
+        )?;
         let plan_ms = t0.elapsed().as_secs_f64() * 1e3;
         let mut s = CwtScratch::default();
         plan.magnitudes(&windows[0], &mut out, &mut s); // warm the scratch and the output
@@ -215,7 +256,14 @@ fn cwt(c: CwtBench) -> Result<()> {
     // the raw and rotor-band spectra and the 48 x 256 scalogram thumbnail, as it was (three
     // passes and a [48, n] matrix) and as it is (two passes, the band's in one).
     let grid = frequency_grid(8.33, 200.0, 48, true);
-    let plan = CwtPlan::<f32>::new(c.len, spec.rate_hz, &grid, Morlet::default(), Padding::Reflect, &mut planner)?;
+    let plan = CwtPlan::<f32>::new(
+        c.len,
+        spec.rate_hz,
+        &grid,
+        Morlet::default(),
+        Padding::Reflect,
+        &mut planner,
+    )?;
     let mut s = CwtScratch::default();
     let (mut three, mut two, mut env) = (Vec::new(), Vec::new(), Vec::new());
     let (mut means, mut thumb) = (Vec::new(), Vec::new());
@@ -240,12 +288,24 @@ fn cwt(c: CwtBench) -> Result<()> {
         env.push(t.elapsed().as_secs_f64());
         std::hint::black_box((raw, &means, &thumb));
     }
-    let (three_ms, two_ms, env_ms) = (median(&mut three) * 1e3, median(&mut two) * 1e3, median(&mut env) * 1e3);
+    let (three_ms, two_ms, env_ms) = (
+        median(&mut three) * 1e3,
+        median(&mut two) * 1e3,
+        median(&mut env) * 1e3,
+    );
     if c.json {
-        println!("{}", serde_json::to_string_pretty(&json!({"bench": "cwt", "len": c.len, "nfreq": c.nfreq, "fmin_hz": c.fmin, "fmax_hz": c.fmax, "wavelet": "cmor8.0-1.0", "threads": 1, "ifft_floor_ms": floor_ms, "results": rows, "daemon_spectra_ms": {"three_passes": three_ms, "two_passes": two_ms, "envelopes": env_ms}}))?);
+        println!(
+            "{}",
+            serde_json::to_string_pretty(
+                &json!({"bench": "cwt", "len": c.len, "nfreq": c.nfreq, "fmin_hz": c.fmin, "fmax_hz": c.fmax, "wavelet": "cmor8.0-1.0", "threads": 1, "ifft_floor_ms": floor_ms, "results": rows, "daemon_spectra_ms": {"three_passes": three_ms, "two_passes": two_ms, "envelopes": env_ms}})
+            )?
+        );
     } else {
         println!("CWT bench: {} samples, {} log-spaced rows {}-{} Hz, cmor8.0-1.0, f32, one thread, {} distinct windows, plan built once", c.len, c.nfreq, c.fmin, c.fmax, windows.len());
-        println!("floor: {} inverse FFTs of {} f32 samples: {floor_ms:.1} ms (median)", c.nfreq, c.len);
+        println!(
+            "floor: {} inverse FFTs of {} f32 samples: {floor_ms:.1} ms (median)",
+            c.nfreq, c.len
+        );
         for r in &rows {
             println!("pad {:<8} FFT length {:>6}: median {:>6.1} ms per window ({:.2}x the floor), plan {:.1} ms", r["pad"].as_str().unwrap(), r["fft_len"], r["median_ms"].as_f64().unwrap(), r["ratio_to_ifft_floor"].as_f64().unwrap(), r["plan_ms"].as_f64().unwrap());
         }
@@ -258,16 +318,27 @@ fn recording(b: RecordingBench) -> Result<()> {
     use rotorwatch::recording::{RawMessage, RawReader, RawWriter, SampleBlock};
     use std::collections::BTreeMap;
     let dir = b.dir.clone().unwrap_or_else(std::env::temp_dir);
-    let path = b.keep.clone().unwrap_or_else(|| dir.join(format!("rotorwatch-bench-{}.mcap", std::process::id())));
+    let path = b
+        .keep
+        .clone()
+        .unwrap_or_else(|| dir.join(format!("rotorwatch-bench-{}.mcap", std::process::id())));
     let block = 1024usize;
     let blocks = (b.minutes * 60.0 * b.rate / block as f64).ceil() as u64;
     // A rotor-like signal with noise: sines plus a little randomness, as f32 (barely compresses).
     let mut rng = rotorwatch::dsp::rng::Rng::new(1);
     // 4096 distinct blocks (16 MB), beyond zstd's window, so nothing repeats within its reach.
-    let pattern: Vec<Vec<f32>> = (0..4096).map(|_| (0..block).map(|i| ((i as f64 * 0.025).sin() * 1e-5 + 1e-7 * rng.gaussian()) as f32).collect()).collect();
+    let pattern: Vec<Vec<f32>> = (0..4096)
+        .map(|_| {
+            (0..block)
+                .map(|i| ((i as f64 * 0.025).sin() * 1e-5 + 1e-7 * rng.gaussian()) as f32)
+                .collect()
+        })
+        .collect();
     let t0 = Instant::now();
     let mut w = RawWriter::create(&path)?;
-    let ids: Vec<_> = (0..b.channels).map(|k| w.add_samples(&format!("/bench/ch{k}"), &BTreeMap::new())).collect::<Result<_, _>>()?;
+    let ids: Vec<_> = (0..b.channels)
+        .map(|k| w.add_samples(&format!("/bench/ch{k}"), &BTreeMap::new()))
+        .collect::<Result<_, _>>()?;
     let mut stdout = std::io::stdout();
     for seq in 0..blocks {
         if b.keep.is_some() {
@@ -279,7 +350,18 @@ fn recording(b: RecordingBench) -> Result<()> {
         let t = (seq as f64 * block as f64 * 1e9 / b.rate) as u64;
         for (k, id) in ids.iter().enumerate() {
             let samples = pattern[(seq as usize * 7 + k) % pattern.len()].clone();
-            w.write_block(*id, &SampleBlock { sequence: seq, first_sample_time_ns: t, sample_rate_hz: b.rate, sensor: format!("ch{k}"), location: String::new(), units: "m".into(), samples })?;
+            w.write_block(
+                *id,
+                &SampleBlock {
+                    sequence: seq,
+                    first_sample_time_ns: t,
+                    sample_rate_hz: b.rate,
+                    sensor: format!("ch{k}"),
+                    location: String::new(),
+                    units: "m".into(),
+                    samples,
+                },
+            )?;
         }
     }
     w.finish()?;
@@ -305,17 +387,33 @@ fn recording(b: RecordingBench) -> Result<()> {
         span_s / 60.0, b.channels, b.rate, samples, bytes as f64 / 1e6
     );
     println!("write {write_s:.2} s = {:.0}x real time; read {read_s:.2} s = {:.0}x real time (target 200x each)", span_s / write_s, span_s / read_s);
-    println!("peak RSS while streaming the file back: {} MB (the file is {:.0} MB)", peak_rss_mb().map_or("n/a".into(), |r| format!("{r:.0}")), bytes as f64 / 1e6);
+    println!(
+        "peak RSS while streaming the file back: {} MB (the file is {:.0} MB)",
+        peak_rss_mb().map_or("n/a".into(), |r| format!("{r:.0}")),
+        bytes as f64 / 1e6
+    );
     if samples != blocks * block as u64 * b.channels as u64 {
-        anyhow::bail!("read back {samples} samples, wrote {}", blocks * block as u64 * b.channels as u64);
+        anyhow::bail!(
+            "read back {samples} samples, wrote {}",
+            blocks * block as u64 * b.channels as u64
+        );
     }
     Ok(())
 }
 
 fn ceemdan(c: CeemdanBench) -> Result<()> {
-    let formulation = if c.method == "ceemdan" { Formulation::Ceemdan } else { Formulation::Iceemdan };
-    let spec = RotorWindowSpec { len: c.len, ..Default::default() };
-    let windows: Vec<_> = (0..c.windows.max(1)).map(|k| rotor_window(&spec, 1000 + k as u64)).collect();
+    let formulation = if c.method == "ceemdan" {
+        Formulation::Ceemdan
+    } else {
+        Formulation::Iceemdan
+    };
+    let spec = RotorWindowSpec {
+        len: c.len,
+        ..Default::default()
+    };
+    let windows: Vec<_> = (0..c.windows.max(1))
+        .map(|k| rotor_window(&spec, 1000 + k as u64))
+        .collect();
     let max_threads = c.threads.iter().copied().max().unwrap_or(1).max(1);
     let mut rows = Vec::new();
     if !c.json {
@@ -328,7 +426,20 @@ fn ceemdan(c: CeemdanBench) -> Result<()> {
             c.noise,
             windows.len()
         );
-        println!("{:<14} {:>7} {:>10} {:>10} {:>8} {:>12} {:>10} {:>11} {:>9} {:>9} {:>9}", "rule", "threads", "plan s", "median s", "RT x", "envelopes", "sifts", "ns/smp/sift", "RSS MB", "1X err%", "2X err%");
+        println!(
+            "{:<14} {:>7} {:>10} {:>10} {:>8} {:>12} {:>10} {:>11} {:>9} {:>9} {:>9}",
+            "rule",
+            "threads",
+            "plan s",
+            "median s",
+            "RT x",
+            "envelopes",
+            "sifts",
+            "ns/smp/sift",
+            "RSS MB",
+            "1X err%",
+            "2X err%"
+        );
     }
     for &rule in &c.rules {
         reset_peak_rss();
@@ -337,7 +448,11 @@ fn ceemdan(c: CeemdanBench) -> Result<()> {
             ensemble: c.ensemble,
             noise: c.noise,
             seed: 7,
-            sift: SiftConfig { stop: rule, max_sifts: c.max_sifts, ..Default::default() },
+            sift: SiftConfig {
+                stop: rule,
+                max_sifts: c.max_sifts,
+                ..Default::default()
+            },
             max_imfs: None,
             threads: max_threads,
             antithetic: c.antithetic,
@@ -364,7 +479,9 @@ fn ceemdan(c: CeemdanBench) -> Result<()> {
                 let band = imfs_peaking_in(&d.imfs, w.rate_hz, 0.5 * w.speed_hz, 4.5 * w.speed_hz);
                 let s = sum_of(&d.imfs, &band, c.len);
                 e1 = e1.max((tone_amplitude(&s, w.rate_hz, w.speed_hz) / w.orders[0] - 1.0).abs());
-                e2 = e2.max((tone_amplitude(&s, w.rate_hz, 2.0 * w.speed_hz) / w.orders[1] - 1.0).abs());
+                e2 = e2.max(
+                    (tone_amplitude(&s, w.rate_hz, 2.0 * w.speed_hz) / w.orders[1] - 1.0).abs(),
+                );
             }
             let med = median(&mut times);
             let window_s = c.len as f64 / spec.rate_hz;
@@ -388,10 +505,16 @@ fn ceemdan(c: CeemdanBench) -> Result<()> {
         }
     }
     if c.json {
-        println!("{}", serde_json::to_string_pretty(&json!({"bench": "ceemdan", "method": c.method, "len": c.len, "ensemble": c.ensemble, "noise": c.noise, "results": rows}))?);
+        println!(
+            "{}",
+            serde_json::to_string_pretty(
+                &json!({"bench": "ceemdan", "method": c.method, "len": c.len, "ensemble": c.ensemble, "noise": c.noise, "results": rows})
+            )?
+        );
     } else {
-        println!("RSS is the process peak since the rule's plan was built (noise modes stored as f32).");
+        println!(
+            "RSS is the process peak since the rule's plan was built (noise modes stored as f32)."
+        );
     }
     Ok(())
 }
-

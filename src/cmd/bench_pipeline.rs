@@ -47,8 +47,21 @@ fn recording(path: &Path, channels: usize, secs: f64) -> Result<()> {
         })
         .collect::<Result<_, _>>()?;
     let mut w = RawWriter::create(path)?;
-    let names: Vec<String> = (0..channels).map(|c| format!("r{}_{}", c / 2, if c % 2 == 0 { "x" } else { "y" })).collect();
-    let ids = names.iter().map(|n| w.add_samples(&format!("/{n}"), &std::collections::BTreeMap::from([("sensor".to_string(), n.clone()), ("units".to_string(), "m".to_string())]))).collect::<Result<Vec<_>, _>>()?;
+    let names: Vec<String> = (0..channels)
+        .map(|c| format!("r{}_{}", c / 2, if c % 2 == 0 { "x" } else { "y" }))
+        .collect();
+    let ids = names
+        .iter()
+        .map(|n| {
+            w.add_samples(
+                &format!("/{n}"),
+                &std::collections::BTreeMap::from([
+                    ("sensor".to_string(), n.clone()),
+                    ("units".to_string(), "m".to_string()),
+                ]),
+            )
+        })
+        .collect::<Result<Vec<_>, _>>()?;
     let speed = w.add_speed("/speed")?;
     let mut frames = vec![Frame::default(); sims.len()];
     let mut seq = 0;
@@ -60,10 +73,29 @@ fn recording(path: &Path, channels: usize, secs: f64) -> Result<()> {
         }
         for (c, name) in names.iter().enumerate() {
             let f = &frames[c / 2];
-            w.write_block(ids[c], &SampleBlock { sequence: seq, first_sample_time_ns: f.first_sample_time_ns, sample_rate_hz: f.rate_hz, sensor: name.clone(), location: String::new(), units: "m".into(), samples: f.samples[c % 2].clone() })?;
+            w.write_block(
+                ids[c],
+                &SampleBlock {
+                    sequence: seq,
+                    first_sample_time_ns: f.first_sample_time_ns,
+                    sample_rate_hz: f.rate_hz,
+                    sensor: name.clone(),
+                    location: String::new(),
+                    units: "m".into(),
+                    samples: f.samples[c % 2].clone(),
+                },
+            )?;
         }
         let f = &frames[0];
-        w.write_speed(speed, seq, &SpeedSample { time_ns: f.first_sample_time_ns, speed_rpm: f.speed_rpm, keyphasor_times_ns: f.keyphasor_ns.clone() })?;
+        w.write_speed(
+            speed,
+            seq,
+            &SpeedSample {
+                time_ns: f.first_sample_time_ns,
+                speed_rpm: f.speed_rpm,
+                keyphasor_times_ns: f.keyphasor_ns.clone(),
+            },
+        )?;
         seq += 1;
     }
     w.finish()?;
@@ -74,7 +106,11 @@ fn recording(path: &Path, channels: usize, secs: f64) -> Result<()> {
 pub fn status_mb(pid: u32, key: &str) -> Option<f64> {
     let s = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
     let line = s.lines().find(|l| l.starts_with(key))?;
-    line.split_whitespace().nth(1)?.parse::<f64>().ok().map(|kb| kb / 1024.0)
+    line.split_whitespace()
+        .nth(1)?
+        .parse::<f64>()
+        .ok()
+        .map(|kb| kb / 1024.0)
 }
 
 /// The JSON messages of `topic` in a results file.
@@ -91,7 +127,12 @@ fn records_of(results: &Path, topic: &str) -> Result<Vec<serde_json::Value>> {
 }
 
 pub fn run(b: PipelineBench) -> Result<()> {
-    anyhow::ensure!((1..=rotorwatch::ipc::MAX_CHANNELS).contains(&b.channels), "--channels {}: 1..={}", b.channels, rotorwatch::ipc::MAX_CHANNELS);
+    anyhow::ensure!(
+        (1..=rotorwatch::ipc::MAX_CHANNELS).contains(&b.channels),
+        "--channels {}: 1..={}",
+        b.channels,
+        rotorwatch::ipc::MAX_CHANNELS
+    );
     anyhow::ensure!(b.windows >= 2, "--windows >= 2");
     let dir = std::env::temp_dir().join(format!("rw_bench_pipeline_{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -108,12 +149,35 @@ pub fn run(b: PipelineBench) -> Result<()> {
     let t0 = Instant::now();
     let out = dir.join("run");
     let mut daemon = Command::new(&exe)
-        .args(["run", "--config", config.to_str().unwrap(), "--rig", &rig, "--out", out.to_str().unwrap(), "--baseline", dir.join("b.json").to_str().unwrap()])
+        .args([
+            "run",
+            "--config",
+            config.to_str().unwrap(),
+            "--rig",
+            &rig,
+            "--out",
+            out.to_str().unwrap(),
+            "--baseline",
+            dir.join("b.json").to_str().unwrap(),
+        ])
         .env("ROTORWATCH_LOG", "warn")
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()?;
-    let mut feed = Command::new(&exe).args(["feed", rec.to_str().unwrap(), "--rig", &rig, "--pace", "realtime", "--wait-s", "60"]).stdout(Stdio::null()).stderr(Stdio::null()).spawn()?;
+    let mut feed = Command::new(&exe)
+        .args([
+            "feed",
+            rec.to_str().unwrap(),
+            "--rig",
+            &rig,
+            "--pace",
+            "realtime",
+            "--wait-s",
+            "60",
+        ])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()?;
     let mut peak = 0.0f64;
     let mut fed_at = None;
     // Poll the daemon's peak RSS; stop it a few seconds after the feeder is done (its last
@@ -126,18 +190,24 @@ pub fn run(b: PipelineBench) -> Result<()> {
             fed_at = Some(Instant::now());
         }
         if fed_at.is_some_and(|t| t.elapsed() > Duration::from_secs(3)) {
-            let _ = Command::new("kill").args(["-TERM", &daemon.id().to_string()]).status();
+            let _ = Command::new("kill")
+                .args(["-TERM", &daemon.id().to_string()])
+                .status();
             fed_at = Some(Instant::now() + Duration::from_secs(3600));
         }
         std::thread::sleep(Duration::from_millis(100));
     }
     let _ = feed.wait();
     let (mut w, mut counters) = (Vec::new(), Vec::new());
-    for results in rotorwatch::recording::index::files_of(&out, rotorwatch::recording::index::FileKind::Results)? {
+    for results in rotorwatch::recording::index::files_of(
+        &out,
+        rotorwatch::recording::index::FileKind::Results,
+    )? {
         w.extend(records_of(&results, "/windows")?);
         counters.extend(records_of(&results, "/counters")?);
     }
-    let (mut lat, mut proc_s, mut dropped, mut failed, mut done) = (Vec::new(), Vec::new(), 0, 0, 0);
+    let (mut lat, mut proc_s, mut dropped, mut failed, mut done) =
+        (Vec::new(), Vec::new(), 0, 0, 0);
     for (k, x) in w.iter().enumerate() {
         match x["status"].as_str() {
             Some("done") => {
@@ -151,11 +221,23 @@ pub fn run(b: PipelineBench) -> Result<()> {
             _ => failed += 1,
         }
     }
-    let overruns = counters.last().and_then(|c| c["source_overrun_frames"].as_u64()).unwrap_or(0);
+    let overruns = counters
+        .last()
+        .and_then(|c| c["source_overrun_frames"].as_u64())
+        .unwrap_or(0);
     let pct = rotorwatch::dsp::stats::percentile;
     println!("windows: {done} analysed, {dropped} dropped, {failed} failed (of {} expected); source overruns {overruns} frames; wall {:.1} s", b.windows + 1, t0.elapsed().as_secs_f64());
-    println!("latency publication -> result: p50 {:.3} s, p95 {:.3} s, max {:.3} s", pct(&lat, 0.5), pct(&lat, 0.95), pct(&lat, 1.0));
-    println!("processing per work unit (one channel of one window): p50 {:.3} s, p95 {:.3} s", pct(&proc_s, 0.5), pct(&proc_s, 0.95));
+    println!(
+        "latency publication -> result: p50 {:.3} s, p95 {:.3} s, max {:.3} s",
+        pct(&lat, 0.5),
+        pct(&lat, 0.95),
+        pct(&lat, 1.0)
+    );
+    println!(
+        "processing per work unit (one channel of one window): p50 {:.3} s, p95 {:.3} s",
+        pct(&proc_s, 0.5),
+        pct(&proc_s, 0.95)
+    );
     println!("peak RSS of the daemon: {peak:.0} MB");
     // A short run can drop nothing while falling behind (the queue absorbs it): real time also
     // needs every window judged before the next one is complete, so latency cannot grow.
@@ -163,12 +245,21 @@ pub fn run(b: PipelineBench) -> Result<()> {
     let work_s = b.channels as f64 * pct(&proc_s, 0.5) / cores as f64;
     println!("work per window: {} channels x {:.3} s / {cores} worker(s) = {work_s:.2} s of the {hop_s} s hop", b.channels, pct(&proc_s, 0.5));
     let keeps_up = pct(&lat, 1.0) < hop_s;
-    let realtime = dropped == 0 && failed == 0 && overruns == 0 && done == b.windows + 1 && keeps_up;
+    let realtime =
+        dropped == 0 && failed == 0 && overruns == 0 && done == b.windows + 1 && keeps_up;
     println!(
         "{} channels {} live in real time by one daemon{}",
         b.channels,
-        if realtime { "sustained" } else { "NOT sustained" },
-        if keeps_up { "" } else { " (a window's result came after the next window: the queue grows)" }
+        if realtime {
+            "sustained"
+        } else {
+            "NOT sustained"
+        },
+        if keeps_up {
+            ""
+        } else {
+            " (a window's result came after the next window: the queue grows)"
+        }
     );
     let _ = std::fs::remove_dir_all(&dir);
     Ok(())

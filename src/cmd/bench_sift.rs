@@ -40,7 +40,11 @@ fn smoothed(n: usize, width: usize, passes: usize) -> Vec<f64> {
 
 /// A tone of `period` samples with a slow swing of its baseline.
 fn tone(n: usize, period: f64) -> Vec<f64> {
-    (0..n).map(|i| (i as f64 * std::f64::consts::TAU / period).sin() + 0.3 * (i as f64 * 0.0123).sin()).collect()
+    (0..n)
+        .map(|i| {
+            (i as f64 * std::f64::consts::TAU / period).sin() + 0.3 * (i as f64 * 0.0123).sin()
+        })
+        .collect()
 }
 
 /// (median, minimum) of `repeats` runs of `f`, in microseconds.
@@ -70,7 +74,11 @@ fn kernels(x: &[f64], repeats: usize) -> [(f64, f64); 3] {
     // One Rilling sift as the CEEMDAN loop runs it: the input's extrema scan, the knots, then
     // the tiled envelopes, rule's pass with the subtraction and extrema scan of the result
     // (max_sifts stops it there).
-    let cfg = SiftConfig { stop: StopRule::default(), max_sifts: 1, ..Default::default() };
+    let cfg = SiftConfig {
+        stop: StopRule::default(),
+        max_sifts: 1,
+        ..Default::default()
+    };
     let mut scratch = SiftScratch::new(n);
     let mut h = x.to_vec();
     let copy = time(repeats, || h.copy_from_slice(black_box(x)));
@@ -82,7 +90,10 @@ fn kernels(x: &[f64], repeats: usize) -> [(f64, f64); 3] {
 }
 
 pub fn run(a: SiftBench) -> Result<()> {
-    anyhow::ensure!(a.len >= 64 && a.repeats >= 1, "--len >= 64 and --repeats >= 1");
+    anyhow::ensure!(
+        a.len >= 64 && a.repeats >= 1,
+        "--len >= 64 and --repeats >= 1"
+    );
     let signals: Vec<(&str, Vec<f64>)> = vec![
         ("white noise", white_noise(a.len, 7)),
         ("noise, MA 4 x2", smoothed(a.len, 4, 2)),
@@ -94,8 +105,14 @@ pub fn run(a: SiftBench) -> Result<()> {
         ("tone, period 100", tone(a.len, 100.3)),
         ("tone, period 40", tone(a.len, 40.3)),
     ];
-    println!("one sift's kernels, {} samples, median / minimum of {} runs, microseconds", a.len, a.repeats);
-    println!("{:<18} {:>7} {:>15} {:>15} {:>15} {:>9}", "signal", "knots", "extrema", "knots", "whole sift", "ns/knot");
+    println!(
+        "one sift's kernels, {} samples, median / minimum of {} runs, microseconds",
+        a.len, a.repeats
+    );
+    println!(
+        "{:<18} {:>7} {:>15} {:>15} {:>15} {:>9}",
+        "signal", "knots", "extrema", "knots", "whole sift", "ns/knot"
+    );
     let mut ext = Extrema::default();
     for (name, x) in &signals {
         find_extrema(x, &mut ext);
@@ -104,7 +121,15 @@ pub fn run(a: SiftBench) -> Result<()> {
         let f = |t: (f64, f64)| format!("{:.1} / {:.1}", t.0, t.1);
         // Per knot: the whole sift (minimum) over the extrema; on sparse rows the per-sample
         // passes dominate it.
-        println!("{:<18} {:>7} {:>15} {:>15} {:>15} {:>9.2}", name, m, f(e), f(k), f(s), s.1 * 1e3 / m.max(1) as f64);
+        println!(
+            "{:<18} {:>7} {:>15} {:>15} {:>15} {:>9.2}",
+            name,
+            m,
+            f(e),
+            f(k),
+            f(s),
+            s.1 * 1e3 / m.max(1) as f64
+        );
     }
     builds(&signals, a.repeats);
     Ok(())
@@ -120,10 +145,22 @@ fn builds(signals: &[(&str, Vec<f64>)], repeats: usize) {
     };
     println!("\none sift by build, interleaved per repeat: median us, and the median ratio to the AVX2 build's time in the same repeat");
     let head: Vec<String> = builds.iter().map(|b| format!("{b:?}")).collect();
-    println!("{:<18} {:<8} {}", "signal", "rule", head.iter().map(|h| format!("{h:>20}")).collect::<String>());
+    println!(
+        "{:<18} {:<8} {}",
+        "signal",
+        "rule",
+        head.iter().map(|h| format!("{h:>20}")).collect::<String>()
+    );
     for (name, x) in signals {
-        for (rule, stop) in [("rilling", StopRule::default()), ("sd:0.1", StopRule::Sd(0.1))] {
-            let cfg = SiftConfig { stop, max_sifts: 1, ..Default::default() };
+        for (rule, stop) in [
+            ("rilling", StopRule::default()),
+            ("sd:0.1", StopRule::Sd(0.1)),
+        ] {
+            let cfg = SiftConfig {
+                stop,
+                max_sifts: 1,
+                ..Default::default()
+            };
             let mut scratch = SiftScratch::new(x.len());
             let mut h = x.to_vec();
             let mut times = vec![Vec::with_capacity(repeats); builds.len()];
@@ -144,8 +181,17 @@ fn builds(signals: &[(&str, Vec<f64>)], repeats: usize) {
             };
             let cells: String = (0..builds.len())
                 .map(|i| {
-                    let ratio = median(times[i].iter().zip(&times[reference]).map(|(t, r)| t / r).collect());
-                    format!("{:>20}", format!("{:.1} ({:.3})", median(times[i].clone()), ratio))
+                    let ratio = median(
+                        times[i]
+                            .iter()
+                            .zip(&times[reference])
+                            .map(|(t, r)| t / r)
+                            .collect(),
+                    );
+                    format!(
+                        "{:>20}",
+                        format!("{:.1} ({:.3})", median(times[i].clone()), ratio)
+                    )
                 })
                 .collect();
             println!("{:<18} {:<8} {}", name, rule, cells);

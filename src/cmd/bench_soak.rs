@@ -48,7 +48,15 @@ struct Sample {
 }
 
 fn rss_mb(pid: u32) -> f64 {
-    std::fs::read_to_string(format!("/proc/{pid}/status")).ok().and_then(|s| s.lines().find_map(|l| l.strip_prefix("VmRSS:").and_then(|v| v.split_whitespace().next()?.parse::<f64>().ok()))).map_or(0.0, |kb| kb / 1024.0)
+    std::fs::read_to_string(format!("/proc/{pid}/status"))
+        .ok()
+        .and_then(|s| {
+            s.lines().find_map(|l| {
+                l.strip_prefix("VmRSS:")
+                    .and_then(|v| v.split_whitespace().next()?.parse::<f64>().ok())
+            })
+        })
+        .map_or(0.0, |kb| kb / 1024.0)
 }
 
 fn fds(pid: u32) -> usize {
@@ -61,7 +69,11 @@ fn shm_mb(pid: u32) -> f64 {
     let maps = std::fs::read_to_string(format!("/proc/{pid}/maps")).unwrap_or_default();
     let bytes: u64 = maps
         .lines()
-        .filter(|l| l.split_whitespace().nth(5).is_some_and(|p| p.starts_with("/dev/shm/")))
+        .filter(|l| {
+            l.split_whitespace()
+                .nth(5)
+                .is_some_and(|p| p.starts_with("/dev/shm/"))
+        })
         .filter_map(|l| {
             let (a, b) = l.split_whitespace().next()?.split_once('-')?;
             Some(u64::from_str_radix(b, 16).ok()? - u64::from_str_radix(a, 16).ok()?)
@@ -75,7 +87,11 @@ fn disk(dir: &Path) -> (usize, u64, u64) {
     let (mut n, mut b, mut raw) = (0, 0, 0);
     let mut stack = vec![dir.to_path_buf()];
     while let Some(d) = stack.pop() {
-        for e in std::fs::read_dir(&d).into_iter().flatten().filter_map(|e| e.ok()) {
+        for e in std::fs::read_dir(&d)
+            .into_iter()
+            .flatten()
+            .filter_map(|e| e.ok())
+        {
             let Ok(m) = e.metadata() else { continue };
             if m.is_dir() {
                 stack.push(e.path());
@@ -94,7 +110,10 @@ fn disk(dir: &Path) -> (usize, u64, u64) {
 pub fn run(s: SoakBench) -> Result<()> {
     let (dir, temporary) = match &s.dir {
         Some(d) => (d.clone(), false),
-        None => (std::env::temp_dir().join(format!("rw_soak_{}", std::process::id())), true),
+        None => (
+            std::env::temp_dir().join(format!("rw_soak_{}", std::process::id())),
+            true,
+        ),
     };
     std::fs::create_dir_all(&dir).with_context(|| format!("{}: cannot create", dir.display()))?;
     let secs = s.hours as f64 * 3600.0;
@@ -104,11 +123,30 @@ pub fn run(s: SoakBench) -> Result<()> {
     let config = dir.join("soak_config.toml");
     std::fs::write(&config, format!("[analysis]\nensemble = {}\n[recording]\nraw_rotate_s = 900.0\nraw_max_bytes = {}\nmin_free_bytes = 0\n", s.ensemble, s.raw_max_bytes))?;
     let run_dir = dir.join("runs/soak");
-    let pace = if s.pace == Pace::Max { "max" } else { "realtime" };
+    let pace = if s.pace == Pace::Max {
+        "max"
+    } else {
+        "realtime"
+    };
     let exe = std::env::current_exe()?;
     let mut child = Command::new(exe)
-        .args(["run", "--config", config.to_str().unwrap_or_default(), "--scenario", scenario.to_str().unwrap_or_default(), "--pace", pace, "--rig", &format!("soak{}", std::process::id() % 100000)])
-        .args(["--out", run_dir.to_str().unwrap_or_default(), "--baseline", dir.join("baseline.json").to_str().unwrap_or_default()])
+        .args([
+            "run",
+            "--config",
+            config.to_str().unwrap_or_default(),
+            "--scenario",
+            scenario.to_str().unwrap_or_default(),
+            "--pace",
+            pace,
+            "--rig",
+            &format!("soak{}", std::process::id() % 100000),
+        ])
+        .args([
+            "--out",
+            run_dir.to_str().unwrap_or_default(),
+            "--baseline",
+            dir.join("baseline.json").to_str().unwrap_or_default(),
+        ])
         .env("ROTORWATCH_LOG", "warn")
         .stdout(Stdio::null())
         .stderr(std::fs::File::create(dir.join("daemon.log"))?)
@@ -117,59 +155,108 @@ pub fn run(s: SoakBench) -> Result<()> {
     let pid = child.id();
     let t0 = Instant::now();
     println!("soak: {} simulated hour(s) at pace {pace}, ensemble {}, raw budget {} MB; daemon pid {pid}, log {}", s.hours, s.ensemble, s.raw_max_bytes / 1_000_000, dir.join("daemon.log").display());
-    println!("{:>5} {:>9} {:>8} {:>5} {:>8} {:>6} {:>9} {:>8}", "hour", "wall_s", "rss_MB", "fds", "shm_MB", "files", "disk_MB", "raw_MB");
+    println!(
+        "{:>5} {:>9} {:>8} {:>5} {:>8} {:>6} {:>9} {:>8}",
+        "hour", "wall_s", "rss_MB", "fds", "shm_MB", "files", "disk_MB", "raw_MB"
+    );
     let mut samples: Vec<Sample> = Vec::new();
     let sample = |hour: f64| {
         let (files, bytes, raw) = disk(&dir.join("runs"));
-        Sample { hour, wall_s: t0.elapsed().as_secs_f64(), rss_mb: rss_mb(pid), fds: fds(pid), shm_mb: shm_mb(pid), files, disk_mb: bytes as f64 / 1e6, raw_mb: raw as f64 / 1e6 }
+        Sample {
+            hour,
+            wall_s: t0.elapsed().as_secs_f64(),
+            rss_mb: rss_mb(pid),
+            fds: fds(pid),
+            shm_mb: shm_mb(pid),
+            files,
+            disk_mb: bytes as f64 / 1e6,
+            raw_mb: raw as f64 / 1e6,
+        }
     };
     // A simulated quarter hour has passed when the next raw file (one per quarter) is opened.
     let status = loop {
         if let Some(st) = child.try_wait()? {
             break st;
         }
-        let begun = RunIndex::load(&run_dir).map_or(0, |ix| ix.files.iter().filter(|f| f.kind == FileKind::Raw).count());
+        let begun = RunIndex::load(&run_dir).map_or(0, |ix| {
+            ix.files.iter().filter(|f| f.kind == FileKind::Raw).count()
+        });
         while samples.len() < begun.saturating_sub(1) {
             let x = sample((samples.len() + 1) as f64 * 0.25);
-            println!("{:>5.2} {:>9.0} {:>8.1} {:>5} {:>8.1} {:>6} {:>9.1} {:>8.1}", x.hour, x.wall_s, x.rss_mb, x.fds, x.shm_mb, x.files, x.disk_mb, x.raw_mb);
+            println!(
+                "{:>5.2} {:>9.0} {:>8.1} {:>5} {:>8.1} {:>6} {:>9.1} {:>8.1}",
+                x.hour, x.wall_s, x.rss_mb, x.fds, x.shm_mb, x.files, x.disk_mb, x.raw_mb
+            );
             samples.push(x);
         }
         std::thread::sleep(Duration::from_millis(500));
     };
     let end = disk(&dir.join("runs"));
     if !status.success() {
-        bail!("the daemon failed ({status}); see {}", dir.join("daemon.log").display());
+        bail!(
+            "the daemon failed ({status}); see {}",
+            dir.join("daemon.log").display()
+        );
     }
     let alerts = std::fs::read_to_string(run_dir.join("alerts.jsonl")).unwrap_or_default();
-    let raised = alerts.lines().filter(|l| l.contains("\"kind\":\"raised\"")).count();
+    let raised = alerts
+        .lines()
+        .filter(|l| l.contains("\"kind\":\"raised\""))
+        .count();
     println!("done: {:.0} s wall for {} simulated hour(s) ({:.0}x real time), {} raised alert(s), {} file(s), {:.1} MB on disk", t0.elapsed().as_secs_f64(), s.hours, secs / t0.elapsed().as_secs_f64(), raised, end.0, end.1 as f64 / 1e6);
     let mut bad = Vec::new();
     // Memory is judged from hour 1 on (the first hour fills the plan, rings and baseline).
     let first = samples.iter().find(|x| x.hour >= 1.0).or(samples.first());
     if samples.len() < 2 {
-        bad.push(format!("only {} sample(s): the soak ended before its resources could be compared", samples.len()));
+        bad.push(format!(
+            "only {} sample(s): the soak ended before its resources could be compared",
+            samples.len()
+        ));
     }
     if let (Some(first), Some(last)) = (first, samples.last()) {
         if last.rss_mb > 1.05 * first.rss_mb {
-            bad.push(format!("RSS grew from {:.1} MB (hour {}) to {:.1} MB (hour {}), more than 5 %", first.rss_mb, first.hour, last.rss_mb, last.hour));
+            bad.push(format!(
+                "RSS grew from {:.1} MB (hour {}) to {:.1} MB (hour {}), more than 5 %",
+                first.rss_mb, first.hour, last.rss_mb, last.hour
+            ));
         }
-        let (fmin, fmax) = samples.iter().fold((usize::MAX, 0), |(a, b), x| (a.min(x.fds), b.max(x.fds)));
+        let (fmin, fmax) = samples
+            .iter()
+            .fold((usize::MAX, 0), |(a, b), x| (a.min(x.fds), b.max(x.fds)));
         if fmax > fmin + 2 {
             bad.push(format!("open files went from {fmin} to {fmax}"));
         }
         if last.shm_mb > first.shm_mb * 1.01 + 1.0 {
-            bad.push(format!("/dev/shm use grew from {:.1} MB to {:.1} MB", first.shm_mb, last.shm_mb));
+            bad.push(format!(
+                "/dev/shm use grew from {:.1} MB to {:.1} MB",
+                first.shm_mb, last.shm_mb
+            ));
         }
     }
     // Raw data under its budget (plus the hour being written, which is never deleted).
-    let hour_mb = samples.iter().map(|x| x.raw_mb).fold(0.0, f64::max).min(s.raw_max_bytes as f64 / 1e6);
-    if let Some(x) = samples.iter().find(|x| x.raw_mb > s.raw_max_bytes as f64 / 1e6 + hour_mb) {
-        bad.push(format!("raw data {:.1} MB at hour {} over the {} MB budget", x.raw_mb, x.hour, s.raw_max_bytes / 1_000_000));
+    let hour_mb = samples
+        .iter()
+        .map(|x| x.raw_mb)
+        .fold(0.0, f64::max)
+        .min(s.raw_max_bytes as f64 / 1e6);
+    if let Some(x) = samples
+        .iter()
+        .find(|x| x.raw_mb > s.raw_max_bytes as f64 / 1e6 + hour_mb)
+    {
+        bad.push(format!(
+            "raw data {:.1} MB at hour {} over the {} MB budget",
+            x.raw_mb,
+            x.hour,
+            s.raw_max_bytes / 1_000_000
+        ));
     }
     if raised == 0 {
         bad.push("the late crack raised no alert".into());
     }
-    std::fs::write(dir.join("soak.json"), serde_json::to_string_pretty(&samples)?)?;
+    std::fs::write(
+        dir.join("soak.json"),
+        serde_json::to_string_pretty(&samples)?,
+    )?;
     if temporary && bad.is_empty() {
         let _ = std::fs::remove_dir_all(&dir);
     }

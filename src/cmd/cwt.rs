@@ -57,15 +57,28 @@ pub fn run(a: CwtArgs) -> Result<()> {
         bail!("{}: --nfreq {} rows of {} samples would be {:.1} GB of output, more than 8 GiB; cut the file or use fewer rows", a.file.display(), a.nfreq, x.len(), bytes as f64 / 1e9);
     }
     let freqs = frequency_grid(a.fmin, a.fmax, a.nfreq, a.log);
-    let padding = if a.pad == "none" { Padding::None } else { Padding::Reflect };
+    let padding = if a.pad == "none" {
+        Padding::None
+    } else {
+        Padding::Reflect
+    };
     let t0 = Instant::now();
-    let plan = CwtPlan::<f32>::new(x.len(), rate, &freqs, a.wavelet, padding, &mut FftPlanner::new())?;
+    let plan = CwtPlan::<f32>::new(
+        x.len(),
+        rate,
+        &freqs,
+        a.wavelet,
+        padding,
+        &mut FftPlanner::new(),
+    )?;
     let plan_s = t0.elapsed().as_secs_f64();
     let t1 = Instant::now();
     let n = x.len();
     let transform_s = if a.complex {
         let mut out = vec![rustfft::num_complex::Complex::<f32>::new(0.0, 0.0); freqs.len() * n];
-        plan.transform(&x, &mut CwtScratch::default(), |k, row| out[k * n..(k + 1) * n].copy_from_slice(row));
+        plan.transform(&x, &mut CwtScratch::default(), |k, row| {
+            out[k * n..(k + 1) * n].copy_from_slice(row)
+        });
         let s = t1.elapsed().as_secs_f64();
         write_npy(&a.out, &[freqs.len(), n], &out)?;
         s
@@ -77,7 +90,11 @@ pub fn run(a: CwtArgs) -> Result<()> {
         s
     };
     let kind = if a.complex { "complex64" } else { "f32" };
-    let coi_s: Vec<f64> = plan.coi_samples().iter().map(|&c| c as f64 / rate).collect();
+    let coi_s: Vec<f64> = plan
+        .coi_samples()
+        .iter()
+        .map(|&c| c as f64 / rate)
+        .collect();
     if a.json {
         let j = json!({
             "file": a.file, "rate_hz": rate, "samples": x.len(), "wavelet": a.wavelet.to_string(), "omega0": a.wavelet.omega0(),
@@ -92,7 +109,13 @@ pub fn run(a: CwtArgs) -> Result<()> {
             a.file.display(), x.len(), freqs.len(), a.fmin, a.fmax, if a.log { "log" } else { "linear" }, a.wavelet, a.wavelet.omega0(),
             a.pad, plan.fft_len(), plan_s * 1e3, transform_s * 1e3, a.out.display(), freqs.len(), x.len()
         );
-        println!("cone of influence: {:.3} s at {:.3} Hz to {:.4} s at {:.3} Hz", coi_s[0], freqs[0], coi_s[coi_s.len() - 1], freqs[freqs.len() - 1]);
+        println!(
+            "cone of influence: {:.3} s at {:.3} Hz to {:.4} s at {:.3} Hz",
+            coi_s[0],
+            freqs[0],
+            coi_s[coi_s.len() - 1],
+            freqs[freqs.len() - 1]
+        );
     }
     Ok(())
 }

@@ -54,7 +54,13 @@ pub fn run(a: DecomposeArgs) -> Result<()> {
             Some(p) => p.decompose(x),
             None => emd(x, &a.opts.sift(), a.opts.max_imfs),
         }
-        .with_context(|| format!("{file}: window {w} ({:.3}-{:.3} s)", (w * n) as f64 / rate, ((w + 1) * n) as f64 / rate))?;
+        .with_context(|| {
+            format!(
+                "{file}: window {w} ({:.3}-{:.3} s)",
+                (w * n) as f64 / rate,
+                ((w + 1) * n) as f64 / rate
+            )
+        })?;
         per_window_s.push(tw.elapsed().as_secs_f64());
         tracing::debug!(window = w, imfs = d.count(), "Window decomposed.");
         results.push(d);
@@ -99,7 +105,10 @@ pub fn run(a: DecomposeArgs) -> Result<()> {
             print_window(s);
         }
         if skipped > 0 {
-            println!("skipped a trailing partial window of {skipped} samples ({:.3} s)", skipped as f64 / rate);
+            println!(
+                "skipped a trailing partial window of {skipped} samples ({:.3} s)",
+                skipped as f64 / rate
+            );
         }
         println!("plan {plan_s:.3} s, decomposition {decompose_s:.3} s; wrote {} [{windows}, {rows}, {n}]", a.out.display());
     }
@@ -107,8 +116,18 @@ pub fn run(a: DecomposeArgs) -> Result<()> {
 }
 
 /// Per-window summary: per IMF its RMS, energy share, mean frequency and sifts.
-pub fn window_json(w: usize, d: &Decomposition, rate: f64, n: usize, elapsed_s: f64) -> serde_json::Value {
-    let energies: Vec<f64> = d.imfs.iter().map(|m| m.iter().map(|v| v * v).sum::<f64>()).collect();
+pub fn window_json(
+    w: usize,
+    d: &Decomposition,
+    rate: f64,
+    n: usize,
+    elapsed_s: f64,
+) -> serde_json::Value {
+    let energies: Vec<f64> = d
+        .imfs
+        .iter()
+        .map(|m| m.iter().map(|v| v * v).sum::<f64>())
+        .collect();
     let total: f64 = energies.iter().sum::<f64>() + d.residue.iter().map(|v| v * v).sum::<f64>();
     let imfs: Vec<serde_json::Value> = d
         .imfs
@@ -124,14 +143,31 @@ pub fn window_json(w: usize, d: &Decomposition, rate: f64, n: usize, elapsed_s: 
 }
 
 pub fn print_window(s: &serde_json::Value) {
-    println!("window {} (start {:.3} s): {} IMFs, {} envelopes, {:.3} s", s["index"], s["start_s"].as_f64().unwrap_or(0.0), s["imf_count"], s["envelopes"], s["elapsed_s"].as_f64().unwrap_or(0.0));
-    println!("  {:>4} {:>12} {:>8} {:>14} {:>8}", "IMF", "RMS", "energy", "mean freq Hz", "sifts");
+    println!(
+        "window {} (start {:.3} s): {} IMFs, {} envelopes, {:.3} s",
+        s["index"],
+        s["start_s"].as_f64().unwrap_or(0.0),
+        s["imf_count"],
+        s["envelopes"],
+        s["elapsed_s"].as_f64().unwrap_or(0.0)
+    );
+    println!(
+        "  {:>4} {:>12} {:>8} {:>14} {:>8}",
+        "IMF", "RMS", "energy", "mean freq Hz", "sifts"
+    );
     for m in s["imfs"].as_array().into_iter().flatten() {
         println!(
             "  {:>4} {:>12.5e} {:>7.2}% {:>14.2} {:>8.1}",
-            m["index"], m["rms"].as_f64().unwrap_or(0.0), 100.0 * m["energy_share"].as_f64().unwrap_or(0.0),
-            m["mean_freq_hz"].as_f64().unwrap_or(0.0), m["sifts"].as_f64().unwrap_or(0.0)
+            m["index"],
+            m["rms"].as_f64().unwrap_or(0.0),
+            100.0 * m["energy_share"].as_f64().unwrap_or(0.0),
+            m["mean_freq_hz"].as_f64().unwrap_or(0.0),
+            m["sifts"].as_f64().unwrap_or(0.0)
         );
     }
-    println!("  {:>4} {:>12.5e}", "res", s["residue_rms"].as_f64().unwrap_or(0.0));
+    println!(
+        "  {:>4} {:>12.5e}",
+        "res",
+        s["residue_rms"].as_f64().unwrap_or(0.0)
+    );
 }

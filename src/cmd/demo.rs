@@ -35,13 +35,20 @@ pub fn run(a: RunArgs) -> Result<()> {
     let dec_s = t1.elapsed().as_secs_f64();
     println!("{:?} stop {} I = {} eps0 = {} on {} thread(s): plan {plan_s:.2} s, decomposition {dec_s:.2} s", cfg.formulation, cfg.sift.stop, cfg.ensemble, cfg.noise, cfg.threads);
     print_window(&window_json(0, &d, spec.rate_hz, w.signal.len(), dec_s));
-    let band = imfs_peaking_in(&d.imfs, spec.rate_hz, 0.5 * spec.speed_hz, 4.5 * spec.speed_hz);
+    let band = imfs_peaking_in(
+        &d.imfs,
+        spec.rate_hz,
+        0.5 * spec.speed_hz,
+        4.5 * spec.speed_hz,
+    );
     let sum = sum_of(&d.imfs, &band, w.signal.len());
     let a1 = tone_amplitude(&sum, spec.rate_hz, spec.speed_hz);
     let a2 = tone_amplitude(&sum, spec.rate_hz, 2.0 * spec.speed_hz);
     println!(
         "Rotor band (IMFs peaking in 0.5X-4.5X): {:?}; 1X {a1:.4} (true {}), 2X {a2:.4} (true {})",
-        band.iter().map(|i| i + 1).collect::<Vec<_>>(), spec.orders[0], spec.orders[1]
+        band.iter().map(|i| i + 1).collect::<Vec<_>>(),
+        spec.orders[0],
+        spec.orders[1]
     );
     Ok(())
 }

@@ -51,7 +51,16 @@ pub enum Figure {
     Envelope,
 }
 
-pub const ALL: [Figure; 8] = [Figure::Trend, Figure::Polar, Figure::Bode, Figure::Waterfall, Figure::Scalogram, Figure::Imfs, Figure::Orbit, Figure::Envelope];
+pub const ALL: [Figure; 8] = [
+    Figure::Trend,
+    Figure::Polar,
+    Figure::Bode,
+    Figure::Waterfall,
+    Figure::Scalogram,
+    Figure::Imfs,
+    Figure::Orbit,
+    Figure::Envelope,
+];
 
 #[derive(Args, Debug)]
 pub struct PlotArgs {
@@ -73,11 +82,21 @@ pub struct PlotArgs {
 
 pub fn plot_cmd(a: PlotArgs) -> Result<()> {
     let run = RunData::load(&a.run_dir)?.with_amplitude(a.amplitude);
-    std::fs::create_dir_all(&a.out).with_context(|| format!("{}: cannot create", a.out.display()))?;
+    std::fs::create_dir_all(&a.out)
+        .with_context(|| format!("{}: cannot create", a.out.display()))?;
     let figs = draw(&run, &a.out, &[a.figure], a.channel.as_deref())?;
     if figs.is_empty() {
-        let name = a.figure.to_possible_value().map_or_else(|| format!("{:?}", a.figure), |v| v.get_name().to_string());
-        bail!("{}: no {name} figure to draw{} (see `rotorwatch plot --help` for what each needs)", a.run_dir.display(), a.channel.as_ref().map_or(String::new(), |c| format!(" for channel {c}")));
+        let name = a
+            .figure
+            .to_possible_value()
+            .map_or_else(|| format!("{:?}", a.figure), |v| v.get_name().to_string());
+        bail!(
+            "{}: no {name} figure to draw{} (see `rotorwatch plot --help` for what each needs)",
+            a.run_dir.display(),
+            a.channel
+                .as_ref()
+                .map_or(String::new(), |c| format!(" for channel {c}"))
+        );
     }
     for (file, caption) in &figs {
         println!("{}: {caption}", a.out.join(file).display());
@@ -112,11 +131,26 @@ pub struct RunData {
 impl RunData {
     pub fn load(run: &Path) -> Result<Self> {
         let topics = read_topics(run)?;
-        let origin_ns = topics.get("/windows").and_then(|w| w.first()).map_or(0, |(t, w)| t.saturating_sub((w["end_s"].as_f64().unwrap_or(0.0) * 1e9).round() as u64));
+        let origin_ns = topics
+            .get("/windows")
+            .and_then(|w| w.first())
+            .map_or(0, |(t, w)| {
+                t.saturating_sub((w["end_s"].as_f64().unwrap_or(0.0) * 1e9).round() as u64)
+            });
         let meta = run_metadata(run);
-        let config = meta.get("config").and_then(|c| DaemonConfig::parse(c, "the run's recorded configuration").ok()).unwrap_or_default();
+        let config = meta
+            .get("config")
+            .and_then(|c| DaemonConfig::parse(c, "the run's recorded configuration").ok())
+            .unwrap_or_default();
         let amplitude = config.display.amplitude;
-        Ok(Self { run_dir: run.into(), topics, origin_ns, meta, config, amplitude })
+        Ok(Self {
+            run_dir: run.into(),
+            topics,
+            origin_ns,
+            meta,
+            config,
+            amplitude,
+        })
     }
 
     /// Draws and prints amplitudes in `a` when given.
@@ -131,26 +165,50 @@ impl RunData {
     }
 
     pub fn alerts(&self) -> Vec<&Value> {
-        self.topics.get("/alerts").map(|v| v.iter().map(|x| &x.1).collect()).unwrap_or_default()
+        self.topics
+            .get("/alerts")
+            .map(|v| v.iter().map(|x| &x.1).collect())
+            .unwrap_or_default()
     }
 
     pub fn raised(&self) -> Vec<&Value> {
-        self.alerts().into_iter().filter(|x| x["kind"] == "raised").collect()
+        self.alerts()
+            .into_iter()
+            .filter(|x| x["kind"] == "raised")
+            .collect()
     }
 
     /// The unit of channel `ch` as its tracker records name it (metres for records from before
     /// units were recorded, and for channels without records).
     pub fn unit_of(&self, ch: &str) -> Unit {
-        self.topics.get(&format!("/tracker/{ch}")).and_then(|r| r.first()).and_then(|r| r.1["units"].as_str()).map_or_else(Unit::metre, Unit::parse).with_amplitude(self.amplitude)
+        self.topics
+            .get(&format!("/tracker/{ch}"))
+            .and_then(|r| r.first())
+            .and_then(|r| r.1["units"].as_str())
+            .map_or_else(Unit::metre, Unit::parse)
+            .with_amplitude(self.amplitude)
     }
 
     /// Channels with tracker records, filtered to `only`.
     fn channels(&self, only: Option<&str>) -> Vec<String> {
-        self.topics.keys().filter_map(|t| t.strip_prefix("/tracker/")).filter(|c| only.is_none_or(|o| o == *c)).map(String::from).collect()
+        self.topics
+            .keys()
+            .filter_map(|t| t.strip_prefix("/tracker/"))
+            .filter(|c| only.is_none_or(|o| o == *c))
+            .map(String::from)
+            .collect()
     }
 
     fn done_windows(&self) -> Vec<&Value> {
-        self.topics.get("/windows").map(|v| v.iter().map(|x| &x.1).filter(|w| w["status"] == "done").collect()).unwrap_or_default()
+        self.topics
+            .get("/windows")
+            .map(|v| {
+                v.iter()
+                    .map(|x| &x.1)
+                    .filter(|w| w["status"] == "done")
+                    .collect()
+            })
+            .unwrap_or_default()
     }
 }
 
@@ -158,11 +216,16 @@ impl RunData {
 fn read_topics(run: &Path) -> Result<Topics> {
     let mut out: Topics = BTreeMap::new();
     for path in files_of(run, FileKind::Results)? {
-        let data = std::fs::read(&path).with_context(|| format!("{}: cannot read", path.display()))?;
-        for m in mcap::MessageStream::new(&data).with_context(|| format!("{}: not an MCAP file", path.display()))? {
+        let data =
+            std::fs::read(&path).with_context(|| format!("{}: cannot read", path.display()))?;
+        for m in mcap::MessageStream::new(&data)
+            .with_context(|| format!("{}: not an MCAP file", path.display()))?
+        {
             let m = m.with_context(|| format!("{}: damaged", path.display()))?;
             if let Ok(v) = serde_json::from_slice::<Value>(&m.data) {
-                out.entry(m.channel.topic.clone()).or_default().push((m.log_time, v));
+                out.entry(m.channel.topic.clone())
+                    .or_default()
+                    .push((m.log_time, v));
             }
         }
     }
@@ -171,9 +234,18 @@ fn read_topics(run: &Path) -> Result<Topics> {
 
 /// The `run` metadata of the run's first results file (source, config, version, start time).
 fn run_metadata(run: &Path) -> BTreeMap<String, String> {
-    let Some(first) = files_of(run, FileKind::Results).ok().and_then(|f| f.into_iter().next()) else { return BTreeMap::new() };
-    let Ok(data) = std::fs::read(&first) else { return BTreeMap::new() };
-    let Ok(reader) = mcap::read::LinearReader::new(&data) else { return BTreeMap::new() };
+    let Some(first) = files_of(run, FileKind::Results)
+        .ok()
+        .and_then(|f| f.into_iter().next())
+    else {
+        return BTreeMap::new();
+    };
+    let Ok(data) = std::fs::read(&first) else {
+        return BTreeMap::new();
+    };
+    let Ok(reader) = mcap::read::LinearReader::new(&data) else {
+        return BTreeMap::new();
+    };
     for r in reader.flatten() {
         if let mcap::records::Record::Metadata(m) = r {
             if m.name == "run" {
@@ -186,7 +258,12 @@ fn run_metadata(run: &Path) -> BTreeMap<String, String> {
 
 /// Samples of every channel of a run's raw recording in [t0, t1) s from `origin_ns`, and the
 /// keyphasor marks in it (s from `origin_ns`).
-fn raw_window(files: &[PathBuf], origin_ns: u64, t0: f64, t1: f64) -> Result<(f64, BTreeMap<String, Vec<f64>>, Vec<f64>)> {
+fn raw_window(
+    files: &[PathBuf],
+    origin_ns: u64,
+    t0: f64,
+    t1: f64,
+) -> Result<(f64, BTreeMap<String, Vec<f64>>, Vec<f64>)> {
     let mut rate = 0.0;
     let mut out: BTreeMap<String, Vec<f64>> = BTreeMap::new();
     let mut marks = Vec::new();
@@ -204,7 +281,13 @@ fn raw_window(files: &[PathBuf], origin_ns: u64, t0: f64, t1: f64) -> Result<(f6
                     }
                 }
             }
-            RawMessage::Speed { speed, .. } => marks.extend(speed.keyphasor_times_ns.iter().map(|&m| s(m)).filter(|m| (t0..t1).contains(m))),
+            RawMessage::Speed { speed, .. } => marks.extend(
+                speed
+                    .keyphasor_times_ns
+                    .iter()
+                    .map(|&m| s(m))
+                    .filter(|m| (t0..t1).contains(m)),
+            ),
         })?);
     }
     for e in &damage {
@@ -216,8 +299,24 @@ fn raw_window(files: &[PathBuf], origin_ns: u64, t0: f64, t1: f64) -> Result<(f6
     Ok((rate, out, marks))
 }
 
-fn chart<'a>(title: &'a str, x_desc: &'a str, y_desc: &'a str, series: Vec<Series>, markers: Vec<(f64, f64, String)>) -> LineChart<'a> {
-    LineChart { title, x_desc, y_desc, series, scatter: vec![], markers, x_range: None, y_range: None, equal_axes: false }
+fn chart<'a>(
+    title: &'a str,
+    x_desc: &'a str,
+    y_desc: &'a str,
+    series: Vec<Series>,
+    markers: Vec<(f64, f64, String)>,
+) -> LineChart<'a> {
+    LineChart {
+        title,
+        x_desc,
+        y_desc,
+        series,
+        scatter: vec![],
+        markers,
+        x_range: None,
+        y_range: None,
+        equal_axes: false,
+    }
 }
 
 /// Points of the ellipse with semi-axes `a`, `b` (major axis at `angle_deg`) about `c`.
@@ -243,12 +342,17 @@ fn arrowhead(p: &[(f64, f64)], i: usize) -> Vec<(f64, f64)> {
     if n == 0.0 {
         return vec![];
     }
-    let extent = p.iter().fold(0.0f64, |m, q| m.max(q.0.abs()).max(q.1.abs()));
+    let extent = p
+        .iter()
+        .fold(0.0f64, |m, q| m.max(q.0.abs()).max(q.1.abs()));
     let len = 0.18 * extent;
     let (ux, uy) = (dx / n, dy / n);
     let back = |turn: f64| {
         let (s, c) = turn.to_radians().sin_cos();
-        (p[i].0 - len * (c * ux - s * uy), p[i].1 - len * (s * ux + c * uy))
+        (
+            p[i].0 - len * (c * ux - s * uy),
+            p[i].1 - len * (s * ux + c * uy),
+        )
     };
     vec![back(28.0), p[i], back(-28.0)]
 }
@@ -279,7 +383,12 @@ fn band_pass(x: &[f64], rate_hz: f64, lo_hz: f64, hi_hz: f64) -> Vec<f64> {
 }
 
 /// Draws the figures of `which` for `only` (or every channel) into `out`: (file, caption).
-pub fn draw(run: &RunData, out: &Path, which: &[Figure], only: Option<&str>) -> Result<Vec<(String, String)>> {
+pub fn draw(
+    run: &RunData,
+    out: &Path,
+    which: &[Figure],
+    only: Option<&str>,
+) -> Result<Vec<(String, String)>> {
     let mut figures = Vec::new();
     for &f in which {
         match f {
@@ -291,7 +400,11 @@ pub fn draw(run: &RunData, out: &Path, which: &[Figure], only: Option<&str>) -> 
             Figure::Scalogram | Figure::Imfs | Figure::Orbit => {}
         }
     }
-    let window: Vec<Figure> = which.iter().copied().filter(|f| matches!(f, Figure::Scalogram | Figure::Imfs | Figure::Orbit)).collect();
+    let window: Vec<Figure> = which
+        .iter()
+        .copied()
+        .filter(|f| matches!(f, Figure::Scalogram | Figure::Imfs | Figure::Orbit))
+        .collect();
     if !window.is_empty() {
         window_detail(run, out, &window, only, &mut figures)?;
     }
@@ -300,40 +413,121 @@ pub fn draw(run: &RunData, out: &Path, which: &[Figure], only: Option<&str>) -> 
 
 /// The speed span of a channel's records, rpm: a trend against rpm when it exceeds two bands.
 fn rpm_span(recs: &[(u64, Value)]) -> f64 {
-    let rpm = recs.iter().filter_map(|r| r.1["rpm"].as_f64()).filter(|r| *r > 0.0);
+    let rpm = recs
+        .iter()
+        .filter_map(|r| r.1["rpm"].as_f64())
+        .filter(|r| *r > 0.0);
     let (lo, hi) = rpm.fold((f64::INFINITY, 0.0f64), |(a, b), r| (a.min(r), b.max(r)));
     (hi - lo).max(0.0)
 }
 
-fn trend(run: &RunData, out: &Path, only: Option<&str>, figures: &mut Vec<(String, String)>) -> Result<()> {
+fn trend(
+    run: &RunData,
+    out: &Path,
+    only: Option<&str>,
+    figures: &mut Vec<(String, String)>,
+) -> Result<()> {
     let danger = run.config.tracker.danger_factor;
     for ch in run.channels(only) {
         let recs = &run.topics[&format!("/tracker/{ch}")];
         let unit = run.unit_of(&ch);
         let (label, k) = amplitude_label(&unit);
         let shown = |v: &Value| v.as_f64().map(|x| x * k);
-        let pts = |key: &str, f: f64| -> Vec<(f64, f64)> { recs.iter().filter_map(|r| shown(&r.1[key]).map(|v| (run.t(r.0), v * f))).collect() };
-        let raised: Vec<&Value> = run.raised().into_iter().filter(|x| x["channel"] == ch.as_str()).collect();
-        let markers = raised.iter().map(|x| (x["end_s"].as_f64().unwrap_or(0.0), x["deviation"].as_f64().unwrap_or(0.0) * k, format!(" {}", x["level"].as_str().unwrap_or("")))).collect();
+        let pts = |key: &str, f: f64| -> Vec<(f64, f64)> {
+            recs.iter()
+                .filter_map(|r| shown(&r.1[key]).map(|v| (run.t(r.0), v * f)))
+                .collect()
+        };
+        let raised: Vec<&Value> = run
+            .raised()
+            .into_iter()
+            .filter(|x| x["channel"] == ch.as_str())
+            .collect();
+        let markers = raised
+            .iter()
+            .map(|x| {
+                (
+                    x["end_s"].as_f64().unwrap_or(0.0),
+                    x["deviation"].as_f64().unwrap_or(0.0) * k,
+                    format!(" {}", x["level"].as_str().unwrap_or("")),
+                )
+            })
+            .collect();
         let file = format!("trend_{ch}.png");
         let series = vec![
-            Series { label: "2X amplitude".into(), points: pts("amp_2x", 1.0), color: plot::GREEN_ },
-            Series { label: "baseline 2X".into(), points: pts("baseline_2x", 1.0), color: plot::GREY_ },
-            Series { label: "2X vector change".into(), points: pts("deviation", 1.0), color: plot::BLUE_ },
-            Series { label: "alert boundary in its direction".into(), points: pts("radius", 1.0), color: plot::ORANGE_ },
-            Series { label: "danger boundary".into(), points: pts("radius", danger), color: plot::RED_ },
+            Series {
+                label: "2X amplitude".into(),
+                points: pts("amp_2x", 1.0),
+                color: plot::GREEN_,
+            },
+            Series {
+                label: "baseline 2X".into(),
+                points: pts("baseline_2x", 1.0),
+                color: plot::GREY_,
+            },
+            Series {
+                label: "2X vector change".into(),
+                points: pts("deviation", 1.0),
+                color: plot::BLUE_,
+            },
+            Series {
+                label: "alert boundary in its direction".into(),
+                points: pts("radius", 1.0),
+                color: plot::ORANGE_,
+            },
+            Series {
+                label: "danger boundary".into(),
+                points: pts("radius", danger),
+                color: plot::RED_,
+            },
         ];
-        plot::line_chart_png(&out.join(&file), &chart(&format!("{ch}: 2X of the rotor band against its baseline"), "time (s, window end)", &format!("2X ({label})"), series, markers))?;
+        plot::line_chart_png(
+            &out.join(&file),
+            &chart(
+                &format!("{ch}: 2X of the rotor band against its baseline"),
+                "time (s, window end)",
+                &format!("2X ({label})"),
+                series,
+                markers,
+            ),
+        )?;
         figures.push((file, format!("{ch}: 2X amplitude and baseline, the 2X vector's change from its baseline against the alert and danger radii; dots are raised alerts")));
         // Against speed when the speed moved: a 2X that rises with speed is not a crack's.
         let span = rpm_span(recs);
         if span > 2.0 * run.config.tracker.band_rpm {
-            let by_rpm = |key: &str| -> Vec<(f64, f64)> { recs.iter().filter_map(|r| Some((r.1["rpm"].as_f64()?, shown(&r.1[key])?))).collect() };
-            let markers = raised.iter().map(|x| (x["rpm"].as_f64().unwrap_or(0.0), x["amp_2x"].as_f64().unwrap_or(0.0) * k, format!(" {}", x["level"].as_str().unwrap_or("")))).collect();
+            let by_rpm = |key: &str| -> Vec<(f64, f64)> {
+                recs.iter()
+                    .filter_map(|r| Some((r.1["rpm"].as_f64()?, shown(&r.1[key])?)))
+                    .collect()
+            };
+            let markers = raised
+                .iter()
+                .map(|x| {
+                    (
+                        x["rpm"].as_f64().unwrap_or(0.0),
+                        x["amp_2x"].as_f64().unwrap_or(0.0) * k,
+                        format!(" {}", x["level"].as_str().unwrap_or("")),
+                    )
+                })
+                .collect();
             let file = format!("trend_rpm_{ch}.png");
-            let (title, yd) = (format!("{ch}: 2X against speed, one dot per window"), format!("2X ({label})"));
+            let (title, yd) = (
+                format!("{ch}: 2X against speed, one dot per window"),
+                format!("2X ({label})"),
+            );
             let mut lc = chart(&title, "speed (rpm)", &yd, vec![], markers);
-            lc.scatter = vec![Series { label: "2X amplitude".into(), points: by_rpm("amp_2x"), color: plot::GREEN_ }, Series { label: "baseline 2X of the band".into(), points: by_rpm("baseline_2x"), color: plot::GREY_ }];
+            lc.scatter = vec![
+                Series {
+                    label: "2X amplitude".into(),
+                    points: by_rpm("amp_2x"),
+                    color: plot::GREEN_,
+                },
+                Series {
+                    label: "baseline 2X of the band".into(),
+                    points: by_rpm("baseline_2x"),
+                    color: plot::GREY_,
+                },
+            ];
             plot::line_chart_png(&out.join(&file), &lc)?;
             figures.push((file, format!("{ch}: the trend against speed (the speed spanned {span:.0} rpm): each window's 2X and its band's baseline 2X (the 1X is in the Bode plots); dots are raised alerts")));
         }
@@ -343,49 +537,110 @@ fn trend(run: &RunData, out: &Path, only: Option<&str>, figures: &mut Vec<(Strin
 
 /// The 2X vector (re, im) of a tracker record's baseline, in display units.
 fn baseline_vec(r: &Value, k: f64) -> Option<(f64, f64)> {
-    let (a, p) = (r["baseline_2x"].as_f64()?, r["baseline_2x_phase_deg"].as_f64()?.to_radians());
+    let (a, p) = (
+        r["baseline_2x"].as_f64()?,
+        r["baseline_2x_phase_deg"].as_f64()?.to_radians(),
+    );
     Some((a * p.cos() * k, a * p.sin() * k))
 }
 
-fn polar_steady(run: &RunData, out: &Path, only: Option<&str>, figures: &mut Vec<(String, String)>) -> Result<()> {
+fn polar_steady(
+    run: &RunData,
+    out: &Path,
+    only: Option<&str>,
+    figures: &mut Vec<(String, String)>,
+) -> Result<()> {
     let danger = run.config.tracker.danger_factor;
     for ch in run.channels(only) {
         let recs = &run.topics[&format!("/tracker/{ch}")];
         let unit = run.unit_of(&ch);
         let (label, k) = amplitude_label(&unit);
         // The band of the last judged window: its baseline and boundary.
-        let Some(last) = recs.iter().rev().find(|r| r.1["acceptance"].is_object()) else { continue };
-        let (Some(c), acc) = (baseline_vec(&last.1, k), &last.1["acceptance"]) else { continue };
-        let (a, b, ang) = (acc["semi_major"].as_f64().unwrap_or(0.0) * k, acc["semi_minor"].as_f64().unwrap_or(0.0) * k, acc["angle_deg"].as_f64().unwrap_or(0.0));
+        let Some(last) = recs.iter().rev().find(|r| r.1["acceptance"].is_object()) else {
+            continue;
+        };
+        let (Some(c), acc) = (baseline_vec(&last.1, k), &last.1["acceptance"]) else {
+            continue;
+        };
+        let (a, b, ang) = (
+            acc["semi_major"].as_f64().unwrap_or(0.0) * k,
+            acc["semi_minor"].as_f64().unwrap_or(0.0) * k,
+            acc["angle_deg"].as_f64().unwrap_or(0.0),
+        );
         let same = |r: &&(u64, Value)| baseline_vec(&r.1, k) == Some(c);
-        let path: Vec<(f64, f64)> = recs.iter().filter(same).filter_map(|r| Some((r.1["v2"][0].as_f64()? * k, r.1["v2"][1].as_f64()? * k))).collect();
-        let raised_at: Vec<f64> = run.raised().iter().filter(|x| x["channel"] == ch.as_str()).filter_map(|x| x["end_s"].as_f64()).collect();
+        let path: Vec<(f64, f64)> = recs
+            .iter()
+            .filter(same)
+            .filter_map(|r| Some((r.1["v2"][0].as_f64()? * k, r.1["v2"][1].as_f64()? * k)))
+            .collect();
+        let raised_at: Vec<f64> = run
+            .raised()
+            .iter()
+            .filter(|x| x["channel"] == ch.as_str())
+            .filter_map(|x| x["end_s"].as_f64())
+            .collect();
         let raised: Vec<(f64, f64, String)> = recs
             .iter()
             .filter(same)
             .filter(|r| raised_at.iter().any(|e| (e - run.t(r.0)).abs() < 1e-3))
-            .filter_map(|r| Some((r.1["v2"][0].as_f64()? * k, r.1["v2"][1].as_f64()? * k, format!(" {}", r.1["level"].as_str().unwrap_or("")))))
+            .filter_map(|r| {
+                Some((
+                    r.1["v2"][0].as_f64()? * k,
+                    r.1["v2"][1].as_f64()? * k,
+                    format!(" {}", r.1["level"].as_str().unwrap_or("")),
+                ))
+            })
             .collect();
         let rpm = last.1["rpm"].as_f64().unwrap_or(0.0);
         let mut markers = vec![(c.0, c.1, " baseline".to_string())];
         markers.extend(raised);
         let series = vec![
-            Series { label: "alert boundary (acceptance ellipse)".into(), points: ellipse(c, a, b, ang), color: plot::ORANGE_ },
-            Series { label: format!("danger boundary ({danger} x)"), points: ellipse(c, danger * a, danger * b, ang), color: plot::RED_ },
+            Series {
+                label: "alert boundary (acceptance ellipse)".into(),
+                points: ellipse(c, a, b, ang),
+                color: plot::ORANGE_,
+            },
+            Series {
+                label: format!("danger boundary ({danger} x)"),
+                points: ellipse(c, danger * a, danger * b, ang),
+                color: plot::RED_,
+            },
             // The origin, so the vector's length reads off the plot.
-            Series { label: String::new(), points: vec![(0.0, 0.0), (c.0, c.1)], color: plot::GREY_ },
+            Series {
+                label: String::new(),
+                points: vec![(0.0, 0.0), (c.0, c.1)],
+                color: plot::GREY_,
+            },
         ];
         let file = format!("polar_steady_{ch}.png");
-        let (title, xd, yd) = (format!("{ch}: 2X polar at {rpm:.0} rpm against the learned baseline"), format!("2X re ({label})"), format!("2X im ({label})"));
+        let (title, xd, yd) = (
+            format!("{ch}: 2X polar at {rpm:.0} rpm against the learned baseline"),
+            format!("2X re ({label})"),
+            format!("2X im ({label})"),
+        );
         let mut lc = chart(&title, &xd, &yd, series, markers);
         // The windows the band was learned from (no baseline yet, at the band's speed).
         let half = 0.5 * run.config.tracker.band_rpm;
         let learning: Vec<(f64, f64)> = recs
             .iter()
-            .filter(|r| r.1["level"] == "learning" && r.1["rpm"].as_f64().is_some_and(|x| (x - rpm).abs() <= half))
+            .filter(|r| {
+                r.1["level"] == "learning"
+                    && r.1["rpm"].as_f64().is_some_and(|x| (x - rpm).abs() <= half)
+            })
             .filter_map(|r| Some((r.1["v2"][0].as_f64()? * k, r.1["v2"][1].as_f64()? * k)))
             .collect();
-        lc.scatter = vec![Series { label: "learning windows".into(), points: learning, color: plot::GREY_ }, Series { label: "2X vector per judged window".into(), points: path.clone(), color: plot::BLUE_ }];
+        lc.scatter = vec![
+            Series {
+                label: "learning windows".into(),
+                points: learning,
+                color: plot::GREY_,
+            },
+            Series {
+                label: "2X vector per judged window".into(),
+                points: path.clone(),
+                color: plot::BLUE_,
+            },
+        ];
         lc.equal_axes = true;
         plot::line_chart_png(&out.join(&file), &lc)?;
         figures.push((file, format!("{ch}: the decision rule, drawn: the 2X vector of the {} windows judged in the {rpm:.0} rpm band (phase against the window's reference), grey the windows it was learned from, its learned baseline (grey line from the origin), the acceptance ellipse (alert when the vector leaves it) and the danger boundary ({danger} times it); labelled dots are raised alerts", path.len())));
@@ -393,9 +648,20 @@ fn polar_steady(run: &RunData, out: &Path, only: Option<&str>, figures: &mut Vec
     Ok(())
 }
 
-fn transients(run: &RunData, out: &Path, only: Option<&str>, figures: &mut Vec<(String, String)>) -> Result<()> {
-    for (topic, recs) in run.topics.iter().filter(|(t, _)| t.starts_with("/transient/")) {
-        let Some((_, rec)) = recs.last() else { continue };
+fn transients(
+    run: &RunData,
+    out: &Path,
+    only: Option<&str>,
+    figures: &mut Vec<(String, String)>,
+) -> Result<()> {
+    for (topic, recs) in run
+        .topics
+        .iter()
+        .filter(|(t, _)| t.starts_with("/transient/"))
+    {
+        let Some((_, rec)) = recs.last() else {
+            continue;
+        };
         let ch = topic.trim_start_matches("/transient/");
         if only.is_some_and(|o| o != ch) {
             continue;
@@ -403,8 +669,20 @@ fn transients(run: &RunData, out: &Path, only: Option<&str>, figures: &mut Vec<(
         let unit = run.unit_of(ch);
         let (label, k) = amplitude_label(&unit);
         let bins = rec["bins"].as_array().cloned().unwrap_or_default();
-        let vec = |b: &Value, key: &str| (b[key][0].as_f64().unwrap_or(0.0) * k, b[key][1].as_f64().unwrap_or(0.0) * k);
-        let amp = |key: &str| bins.iter().map(|b| { let (re, im) = vec(b, key); (b["rpm"].as_f64().unwrap_or(0.0), re.hypot(im)) }).collect::<Vec<_>>();
+        let vec = |b: &Value, key: &str| {
+            (
+                b[key][0].as_f64().unwrap_or(0.0) * k,
+                b[key][1].as_f64().unwrap_or(0.0) * k,
+            )
+        };
+        let amp = |key: &str| {
+            bins.iter()
+                .map(|b| {
+                    let (re, im) = vec(b, key);
+                    (b["rpm"].as_f64().unwrap_or(0.0), re.hypot(im))
+                })
+                .collect::<Vec<_>>()
+        };
         // Phase lag unwrapped along the speed (a line, not a comb of 0/360 jumps), its start
         // within (-180, 180].
         let lag = |key: &str| {
@@ -418,17 +696,35 @@ fn transients(run: &RunData, out: &Path, only: Option<&str>, figures: &mut Vec<(
                 out.push((b["rpm"].as_f64().unwrap_or(0.0), p));
             }
             let shift = out.first().map_or(0.0, |f| 360.0 * (f.1 / 360.0).round());
-            out.into_iter().map(|(r, p)| (r, p - shift)).collect::<Vec<_>>()
+            out.into_iter()
+                .map(|(r, p)| (r, p - shift))
+                .collect::<Vec<_>>()
         };
         let dir = rec["direction"].as_str().unwrap_or("").replace('_', "-");
         let verdict = &rec["verdict"];
         let half = verdict["half_critical"]["rpm"].as_f64();
         let file = format!("bode_{ch}.png");
-        let markers = half.map(|r| vec![(r, verdict["half_critical"]["amp_2x"].as_f64().unwrap_or(0.0) * k, " half critical".to_string())]).unwrap_or_default();
+        let markers = half
+            .map(|r| {
+                vec![(
+                    r,
+                    verdict["half_critical"]["amp_2x"].as_f64().unwrap_or(0.0) * k,
+                    " half critical".to_string(),
+                )]
+            })
+            .unwrap_or_default();
         // Against the baseline transient when it was judged: the 2X as judged (slow-roll
         // compensated when configured) inside the baseline's tolerance band.
-        let judged: Vec<&Value> = verdict["bins"].as_array().map(|v| v.iter().collect()).unwrap_or_default();
-        let jb = |f: &dyn Fn(&Value) -> f64| judged.iter().map(|b| (b["rpm"].as_f64().unwrap_or(0.0), f(b) * k)).collect::<Vec<_>>();
+        let judged: Vec<&Value> = verdict["bins"]
+            .as_array()
+            .map(|v| v.iter().collect())
+            .unwrap_or_default();
+        let jb = |f: &dyn Fn(&Value) -> f64| {
+            judged
+                .iter()
+                .map(|b| (b["rpm"].as_f64().unwrap_or(0.0), f(b) * k))
+                .collect::<Vec<_>>()
+        };
         let num = |b: &Value, key: &str| b[key].as_f64().unwrap_or(0.0);
         let (series, against) = if judged.is_empty() {
             (vec![Series { label: "2X".into(), points: amp("v2"), color: plot::RED_ }, Series { label: "3X".into(), points: amp("v3"), color: plot::GREY_ }], String::from("no baseline transient to judge it against (it became the baseline, or none was learned)"))
@@ -444,20 +740,86 @@ fn transients(run: &RunData, out: &Path, only: Option<&str>, figures: &mut Vec<(
                 format!("against the healthy {dir}'s 2X and its tolerance band (a bin departs when its 2X vector is further than the tolerance from the baseline's){}", verdict["departs_rpm"].as_f64().map_or(String::from("; it never departs"), |r| format!("; it departs at {r:.0} rpm"))),
             )
         };
-        plot::line_chart_png(&out.join(&file), &chart(&format!("{ch}: Bode plot of the {dir}, 2X and 3X amplitude"), "speed (rpm)", &format!("amplitude ({label})"), series, markers))?;
+        plot::line_chart_png(
+            &out.join(&file),
+            &chart(
+                &format!("{ch}: Bode plot of the {dir}, 2X and 3X amplitude"),
+                "speed (rpm)",
+                &format!("amplitude ({label})"),
+                series,
+                markers,
+            ),
+        )?;
         figures.push((file, format!("{ch}: Bode amplitude of the {dir}, 2X and 3X per {} rpm bin, from each revolution against the keyphasor, {against}{}", rec["bin_rpm"], half.map_or(String::new(), |r| format!("; the dot marks the 2X read near half the first critical, {r:.0} rpm")))));
         let file = format!("bode_1x_{ch}.png");
-        plot::line_chart_png(&out.join(&file), &chart(&format!("{ch}: Bode plot of the {dir}, 1X amplitude"), "speed (rpm)", &format!("amplitude ({label})"), vec![Series { label: "1X".into(), points: amp("v1"), color: plot::BLUE_ }], vec![]))?;
-        figures.push((file, format!("{ch}: Bode amplitude of the {dir}, 1X: its peak is the first critical speed")));
+        plot::line_chart_png(
+            &out.join(&file),
+            &chart(
+                &format!("{ch}: Bode plot of the {dir}, 1X amplitude"),
+                "speed (rpm)",
+                &format!("amplitude ({label})"),
+                vec![Series {
+                    label: "1X".into(),
+                    points: amp("v1"),
+                    color: plot::BLUE_,
+                }],
+                vec![],
+            ),
+        )?;
+        figures.push((
+            file,
+            format!("{ch}: Bode amplitude of the {dir}, 1X: its peak is the first critical speed"),
+        ));
         let file = format!("bode_phase_{ch}.png");
-        plot::line_chart_png(&out.join(&file), &chart(&format!("{ch}: Bode plot of the {dir}, phase lag"), "speed (rpm)", "phase lag (deg, unwrapped)", vec![Series { label: "1X".into(), points: lag("v1"), color: plot::BLUE_ }, Series { label: "2X".into(), points: lag("v2"), color: plot::RED_ }], vec![]))?;
+        plot::line_chart_png(
+            &out.join(&file),
+            &chart(
+                &format!("{ch}: Bode plot of the {dir}, phase lag"),
+                "speed (rpm)",
+                "phase lag (deg, unwrapped)",
+                vec![
+                    Series {
+                        label: "1X".into(),
+                        points: lag("v1"),
+                        color: plot::BLUE_,
+                    },
+                    Series {
+                        label: "2X".into(),
+                        points: lag("v2"),
+                        color: plot::RED_,
+                    },
+                ],
+                vec![],
+            ),
+        )?;
         figures.push((file, format!("{ch}: Bode phase lag of the {dir} (degrees the vibration peak lags the keyphasor mark, per order)")));
         let file = format!("polar_{ch}.png");
         let path: Vec<(f64, f64)> = bins.iter().map(|b| vec(b, "v2")).collect();
-        let ends = [bins.first(), bins.last()].iter().flatten().map(|b| { let (re, im) = vec(b, "v2"); (re, im, format!(" {:.0} rpm", b["rpm"].as_f64().unwrap_or(0.0))) }).collect();
+        let ends = [bins.first(), bins.last()]
+            .iter()
+            .flatten()
+            .map(|b| {
+                let (re, im) = vec(b, "v2");
+                (
+                    re,
+                    im,
+                    format!(" {:.0} rpm", b["rpm"].as_f64().unwrap_or(0.0)),
+                )
+            })
+            .collect();
         let (xd, yd) = (format!("2X re ({label})"), format!("2X im ({label})"));
         let title = format!("{ch}: polar plot of the 2X through the {dir}");
-        let mut lc = chart(&title, &xd, &yd, vec![Series { label: "2X vector per speed bin".into(), points: path, color: plot::RED_ }], ends);
+        let mut lc = chart(
+            &title,
+            &xd,
+            &yd,
+            vec![Series {
+                label: "2X vector per speed bin".into(),
+                points: path,
+                color: plot::RED_,
+            }],
+            ends,
+        );
         lc.equal_axes = true;
         plot::line_chart_png(&out.join(&file), &lc)?;
         figures.push((file, format!("{ch}: the 2X vector's path through the {dir} (phase against the keyphasor), its first and last speed marked")));
@@ -468,11 +830,23 @@ fn transients(run: &RunData, out: &Path, only: Option<&str>, figures: &mut Vec<(
 /// At most this many spectra in a waterfall (evenly picked from a long run).
 const WATERFALL_ROWS: usize = 400;
 
-fn waterfall(run: &RunData, out: &Path, only: Option<&str>, figures: &mut Vec<(String, String)>) -> Result<()> {
+fn waterfall(
+    run: &RunData,
+    out: &Path,
+    only: Option<&str>,
+    figures: &mut Vec<(String, String)>,
+) -> Result<()> {
     for ch in run.channels(only) {
-        let Some(spectra) = run.topics.get(&format!("/spectrum/{ch}")) else { continue };
+        let Some(spectra) = run.topics.get(&format!("/spectrum/{ch}")) else {
+            continue;
+        };
         let tracker = &run.topics[&format!("/tracker/{ch}")];
-        let rpm_at = |t: u64| tracker.iter().find(|r| r.0 == t).and_then(|r| r.1["rpm"].as_f64());
+        let rpm_at = |t: u64| {
+            tracker
+                .iter()
+                .find(|r| r.0 == t)
+                .and_then(|r| r.1["rpm"].as_f64())
+        };
         let unit = run.unit_of(&ch);
         let (label, k) = amplitude_label(&unit);
         let step = spectra.len().div_ceil(WATERFALL_ROWS).max(1);
@@ -480,8 +854,17 @@ fn waterfall(run: &RunData, out: &Path, only: Option<&str>, figures: &mut Vec<(S
             .iter()
             .step_by(step)
             .filter_map(|(t, s)| {
-                let f: Vec<f64> = s["freqs_hz"].as_array()?.iter().filter_map(Value::as_f64).collect();
-                let v: Vec<f64> = s["cwt_raw"].as_array()?.iter().filter_map(Value::as_f64).map(|v| v * k).collect();
+                let f: Vec<f64> = s["freqs_hz"]
+                    .as_array()?
+                    .iter()
+                    .filter_map(Value::as_f64)
+                    .collect();
+                let v: Vec<f64> = s["cwt_raw"]
+                    .as_array()?
+                    .iter()
+                    .filter_map(Value::as_f64)
+                    .map(|v| v * k)
+                    .collect();
                 Some((run.t(*t), rpm_at(*t)?, f, v))
             })
             .collect();
@@ -490,51 +873,165 @@ fn waterfall(run: &RunData, out: &Path, only: Option<&str>, figures: &mut Vec<(S
         }
         // Along speed when it moved (a run-up's orders are then vertical lines), else time.
         let by_rpm = rpm_span(tracker) > 2.0 * run.config.tracker.band_rpm;
-        let mut rows: Vec<(f64, f64, Vec<f64>, Vec<f64>)> = picked.into_iter().map(|(t, r, f, v)| (if by_rpm { r } else { t }, r, f, v)).collect();
+        let mut rows: Vec<(f64, f64, Vec<f64>, Vec<f64>)> = picked
+            .into_iter()
+            .map(|(t, r, f, v)| (if by_rpm { r } else { t }, r, f, v))
+            .collect();
         rows.sort_by(|a, b| a.0.total_cmp(&b.0));
         let ys: Vec<f64> = rows.iter().map(|r| r.0).collect();
-        let edge = |i: usize| if i == 0 { ys[0] - 0.5 * (ys[1] - ys[0]) } else if i == ys.len() { ys[i - 1] + 0.5 * (ys[i - 1] - ys[i - 2]) } else { 0.5 * (ys[i - 1] + ys[i]) };
-        let orders = (1..=4).map(|o| (format!("{o}X"), rows.iter().map(|r| (o as f64 * r.1 / 60.0, r.0)).collect())).collect();
-        let wf_rows = rows.iter().enumerate().map(|(i, r)| WaterfallRow { y0: edge(i), y1: edge(i + 1).max(edge(i) + 1e-9), freqs_hz: r.2.clone(), values: r.3.clone() }).collect();
+        let edge = |i: usize| {
+            if i == 0 {
+                ys[0] - 0.5 * (ys[1] - ys[0])
+            } else if i == ys.len() {
+                ys[i - 1] + 0.5 * (ys[i - 1] - ys[i - 2])
+            } else {
+                0.5 * (ys[i - 1] + ys[i])
+            }
+        };
+        let orders = (1..=4)
+            .map(|o| {
+                (
+                    format!("{o}X"),
+                    rows.iter().map(|r| (o as f64 * r.1 / 60.0, r.0)).collect(),
+                )
+            })
+            .collect();
+        let wf_rows = rows
+            .iter()
+            .enumerate()
+            .map(|(i, r)| WaterfallRow {
+                y0: edge(i),
+                y1: edge(i + 1).max(edge(i) + 1e-9),
+                freqs_hz: r.2.clone(),
+                values: r.3.clone(),
+            })
+            .collect();
         let file = format!("waterfall_{ch}.png");
-        let title = format!("{ch}: waterfall of the raw signal's CWT spectrum, {}", if by_rpm { "along speed" } else { "along time" });
-        plot::waterfall_png(&out.join(&file), &Waterfall { title: &title, y_desc: if by_rpm { "speed (rpm)" } else { "time (s, window end)" }, unit: &label, rows: wf_rows, orders })?;
+        let title = format!(
+            "{ch}: waterfall of the raw signal's CWT spectrum, {}",
+            if by_rpm { "along speed" } else { "along time" }
+        );
+        plot::waterfall_png(
+            &out.join(&file),
+            &Waterfall {
+                title: &title,
+                y_desc: if by_rpm {
+                    "speed (rpm)"
+                } else {
+                    "time (s, window end)"
+                },
+                unit: &label,
+                rows: wf_rows,
+                orders,
+            },
+        )?;
         figures.push((file, format!("{ch}: waterfall of {} window spectra (time-averaged CWT magnitude of the raw signal, 0.25X to 6X) {}; white lines mark the orders 1X to 4X; colour in dB re the largest magnitude", rows.len(), if by_rpm { "sorted by speed" } else { "along time" })));
     }
     Ok(())
 }
 
-fn envelope(run: &RunData, out: &Path, only: Option<&str>, figures: &mut Vec<(String, String)>) -> Result<()> {
-    let Some(b) = run.alerts().into_iter().find(|x| x["kind"] == "bearing" && only.is_none_or(|o| x["channel"] == o)) else { return Ok(()) };
+fn envelope(
+    run: &RunData,
+    out: &Path,
+    only: Option<&str>,
+    figures: &mut Vec<(String, String)>,
+) -> Result<()> {
+    let Some(b) = run
+        .alerts()
+        .into_iter()
+        .find(|x| x["kind"] == "bearing" && only.is_none_or(|o| x["channel"] == o))
+    else {
+        return Ok(());
+    };
     let ch = b["channel"].as_str().unwrap_or("");
     let end_s = b["end_s"].as_f64().unwrap_or(f64::NAN);
     let at = |r: &&(u64, Value)| (run.t(r.0) - end_s).abs() < 1e-3;
-    let Some((_, rec)) = run.topics.get(&format!("/bearing/{ch}")).and_then(|v| v.iter().find(at)).filter(|r| r.1["ses"].is_array()) else { return Ok(()) };
+    let Some((_, rec)) = run
+        .topics
+        .get(&format!("/bearing/{ch}"))
+        .and_then(|v| v.iter().find(at))
+        .filter(|r| r.1["ses"].is_array())
+    else {
+        return Ok(());
+    };
     let f1 = rec["rpm"].as_f64().unwrap_or(0.0) / 60.0;
     let df = rec["ses_df_hz"].as_f64().unwrap_or(1.0);
-    let ses: Vec<f64> = rec["ses"].as_array().into_iter().flatten().filter_map(|v| v.as_f64()).collect();
+    let ses: Vec<f64> = rec["ses"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter_map(|v| v.as_f64())
+        .collect();
     if f1 <= 0.0 || ses.is_empty() {
         return Ok(());
     }
-    let points: Vec<(f64, f64)> = ses.iter().enumerate().skip(1).map(|(k, &v)| (k as f64 * df / f1, v)).collect();
+    let points: Vec<(f64, f64)> = ses
+        .iter()
+        .enumerate()
+        .skip(1)
+        .map(|(k, &v)| (k as f64 * df / f1, v))
+        .collect();
     let top = ses.iter().skip(1).copied().fold(0.0, f64::max);
     let defect = b["defect"].as_str().unwrap_or("");
-    let family = rec["families"].as_array().into_iter().flatten().find(|f| f["defect"] == defect);
-    let lines: Vec<&Value> = family.and_then(|f| f["lines"].as_array()).into_iter().flatten().collect();
+    let family = rec["families"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .find(|f| f["defect"] == defect);
+    let lines: Vec<&Value> = family
+        .and_then(|f| f["lines"].as_array())
+        .into_iter()
+        .flatten()
+        .collect();
     // The defect orders first, so the spectrum draws over them.
-    let mut series: Vec<Series> = lines.iter().map(|l| l["order"].as_f64().unwrap_or(0.0)).map(|x| Series { label: String::new(), points: vec![(x, 0.0), (x, top)], color: plot::ORANGE_ }).collect();
-    series.push(Series { label: "squared envelope spectrum".into(), points, color: plot::BLUE_ });
+    let mut series: Vec<Series> = lines
+        .iter()
+        .map(|l| l["order"].as_f64().unwrap_or(0.0))
+        .map(|x| Series {
+            label: String::new(),
+            points: vec![(x, 0.0), (x, top)],
+            color: plot::ORANGE_,
+        })
+        .collect();
+    series.push(Series {
+        label: "squared envelope spectrum".into(),
+        points,
+        color: plot::BLUE_,
+    });
     let markers = lines
         .iter()
         .map(|l| {
             let x = l["freq_hz"].as_f64().unwrap_or(0.0) / f1;
-            let y = ses.get((x * f1 / df).round() as usize).copied().unwrap_or(0.0);
-            (x, y, format!(" {} {:.0} dB", l["label"].as_str().unwrap_or(""), l["level_db"].as_f64().unwrap_or(0.0)))
+            let y = ses
+                .get((x * f1 / df).round() as usize)
+                .copied()
+                .unwrap_or(0.0);
+            (
+                x,
+                y,
+                format!(
+                    " {} {:.0} dB",
+                    l["label"].as_str().unwrap_or(""),
+                    l["level_db"].as_f64().unwrap_or(0.0)
+                ),
+            )
         })
         .collect();
     let file = "envelope.png".to_string();
-    let title = format!("{ch}: envelope spectrum at {:.0} s, {} defect (band {:.0}-{:.0} Hz)", end_s, defect.replace('_', " "), rec["band_lo_hz"].as_f64().unwrap_or(0.0), rec["band_hi_hz"].as_f64().unwrap_or(0.0));
-    let mut lc = chart(&title, "order of the shaft speed", "modulation (of the mean squared envelope)", series, markers);
+    let title = format!(
+        "{ch}: envelope spectrum at {:.0} s, {} defect (band {:.0}-{:.0} Hz)",
+        end_s,
+        defect.replace('_', " "),
+        rec["band_lo_hz"].as_f64().unwrap_or(0.0),
+        rec["band_hi_hz"].as_f64().unwrap_or(0.0)
+    );
+    let mut lc = chart(
+        &title,
+        "order of the shaft speed",
+        "modulation (of the mean squared envelope)",
+        series,
+        markers,
+    );
     lc.y_range = Some((0.0, top * 1.1));
     plot::line_chart_png(&out.join(&file), &lc)?;
     figures.push((file, format!("{ch}: squared envelope spectrum of the first bearing alert's window; orange lines are the {} defect orders, dots the peaks read there with their level over the local floor", defect.replace('_', " "))));
@@ -543,27 +1040,75 @@ fn envelope(run: &RunData, out: &Path, only: Option<&str>, figures: &mut Vec<(St
 
 /// The x/y channel pairs (`<p>_x`, `<p>_y`) among `names`.
 fn xy_pair<'a>(names: impl Iterator<Item = &'a String> + Clone) -> Option<(String, String)> {
-    names.clone().filter_map(|n| n.strip_suffix("_x")).find(|p| names.clone().any(|m| *m == format!("{p}_y"))).map(|p| (format!("{p}_x"), format!("{p}_y")))
+    names
+        .clone()
+        .filter_map(|n| n.strip_suffix("_x"))
+        .find(|p| names.clone().any(|m| *m == format!("{p}_y")))
+        .map(|p| (format!("{p}_x"), format!("{p}_y")))
 }
 
-fn window_detail(run: &RunData, out: &Path, which: &[Figure], only: Option<&str>, figures: &mut Vec<(String, String)>) -> Result<()> {
+fn window_detail(
+    run: &RunData,
+    out: &Path,
+    which: &[Figure],
+    only: Option<&str>,
+    figures: &mut Vec<(String, String)>,
+) -> Result<()> {
     let raw = files_of(&run.run_dir, FileKind::Raw).unwrap_or_default();
     let windows = run.done_windows();
     let raised = run.raised();
-    let span = |w: &Value, a: &str, b: &str| (w[a].as_f64().unwrap_or(0.0), w[b].as_f64().unwrap_or(4.0));
-    let pick = raised.iter().find(|x| only.is_none_or(|o| x["channel"] == o)).map(|x| span(x, "start_s", "end_s")).or_else(|| windows.last().map(|w| span(w, "start_s", "end_s")));
-    let (false, Some((t0, t1))) = (raw.is_empty(), pick) else { return Ok(()) };
+    let span =
+        |w: &Value, a: &str, b: &str| (w[a].as_f64().unwrap_or(0.0), w[b].as_f64().unwrap_or(4.0));
+    let pick = raised
+        .iter()
+        .find(|x| only.is_none_or(|o| x["channel"] == o))
+        .map(|x| span(x, "start_s", "end_s"))
+        .or_else(|| windows.last().map(|w| span(w, "start_s", "end_s")));
+    let (false, Some((t0, t1))) = (raw.is_empty(), pick) else {
+        return Ok(());
+    };
     let (rate, chans, marks) = raw_window(&raw, run.origin_ns, t0, t1)?;
-    let speed_rpm = windows.iter().find(|w| w["start_s"].as_f64() == Some(t0)).and_then(|w| w["speed_rpm"].as_f64()).unwrap_or(0.0);
-    let tracked: Vec<&String> = chans.keys().filter(|n| run.topics.contains_key(&format!("/tracker/{n}"))).collect();
+    let speed_rpm = windows
+        .iter()
+        .find(|w| w["start_s"].as_f64() == Some(t0))
+        .and_then(|w| w["speed_rpm"].as_f64())
+        .unwrap_or(0.0);
+    let tracked: Vec<&String> = chans
+        .keys()
+        .filter(|n| run.topics.contains_key(&format!("/tracker/{n}")))
+        .collect();
     let settings = run.config.validate("the run's configuration")?;
     let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
     let analyse = |x: &[f64]| -> Result<rotorwatch::dsp::analysis::WindowAnalysis> {
-        let mut an = WindowAnalyzer::new(x.len(), rate, settings.ceemdan(threads), SelectConfig::default(), Morlet::default())?;
-        let speed = if speed_rpm > 0.0 { Speed::Known { hz: speed_rpm / 60.0, source: SpeedSource::Channel } } else { Speed::Estimate { min_hz: 2.0, max_hz: 250.0 } };
+        let mut an = WindowAnalyzer::new(
+            x.len(),
+            rate,
+            settings.ceemdan(threads),
+            SelectConfig::default(),
+            Morlet::default(),
+        )?;
+        let speed = if speed_rpm > 0.0 {
+            Speed::Known {
+                hz: speed_rpm / 60.0,
+                source: SpeedSource::Channel,
+            }
+        } else {
+            Speed::Estimate {
+                min_hz: 2.0,
+                max_hz: 250.0,
+            }
+        };
         Ok(an.analyze(x, speed, None)?)
     };
-    if let Some(name) = tracked.iter().find(|n| only.is_none_or(|o| o == n.as_str())).filter(|_| which.iter().any(|f| matches!(f, Figure::Scalogram | Figure::Imfs))) {
+    if let Some(name) = tracked
+        .iter()
+        .find(|n| only.is_none_or(|o| o == n.as_str()))
+        .filter(|_| {
+            which
+                .iter()
+                .any(|f| matches!(f, Figure::Scalogram | Figure::Imfs))
+        })
+    {
         let x = &chans[name.as_str()];
         let w = analyse(x)?;
         let f = w.speed_hz;
@@ -571,20 +1116,74 @@ fn window_detail(run: &RunData, out: &Path, which: &[Figure], only: Option<&str>
         let (label, k) = amplitude_label(&unit);
         if which.contains(&Figure::Scalogram) {
             let freqs = frequency_grid((0.25 * f).max(1.0), (rate / 2.5).min(1200.0), 96, true);
-            let plan = CwtPlan::<f32>::new(x.len(), rate, &freqs, Morlet::default(), Padding::Reflect, &mut FftPlanner::new())?;
+            let plan = CwtPlan::<f32>::new(
+                x.len(),
+                rate,
+                &freqs,
+                Morlet::default(),
+                Padding::Reflect,
+                &mut FftPlanner::new(),
+            )?;
             let mut scratch = CwtScratch::default();
             let cols = 800;
             let mut m = vec![0.0f32; freqs.len() * x.len()];
             // In the channel's display unit (um, mm/s, g): the colour bar's 0 dB reads in it.
             let mut panel = |sig: &[f64], title: String| {
                 plan.magnitudes(sig, &mut m, &mut scratch);
-                (plot::downsample_rows(&m, freqs.len(), x.len(), cols).into_iter().map(|v| v * k as f32).collect::<Vec<f32>>(), title)
+                (
+                    plot::downsample_rows(&m, freqs.len(), x.len(), cols)
+                        .into_iter()
+                        .map(|v| v * k as f32)
+                        .collect::<Vec<f32>>(),
+                    title,
+                )
             };
-            let (raw_v, raw_t) = panel(x, format!("{name}: raw signal, {:.1}-{:.1} s, {:.0} rpm", t0, t1, f * 60.0));
-            let (band_v, band_t) = panel(&w.band, format!("{name}: rotor band (IMFs {:?}) from CEEMDAN", w.selection.chosen.iter().map(|c| c + 1).collect::<Vec<_>>()));
-            let coi: Vec<usize> = plan.coi_samples().iter().map(|&c| c * cols / x.len()).collect();
+            let (raw_v, raw_t) = panel(
+                x,
+                format!(
+                    "{name}: raw signal, {:.1}-{:.1} s, {:.0} rpm",
+                    t0,
+                    t1,
+                    f * 60.0
+                ),
+            );
+            let (band_v, band_t) = panel(
+                &w.band,
+                format!(
+                    "{name}: rotor band (IMFs {:?}) from CEEMDAN",
+                    w.selection.chosen.iter().map(|c| c + 1).collect::<Vec<_>>()
+                ),
+            );
+            let coi: Vec<usize> = plan
+                .coi_samples()
+                .iter()
+                .map(|&c| c * cols / x.len())
+                .collect();
             let file = format!("scalograms_{name}.png");
-            plot::scalogram_png(&out.join(&file), &[Panel { title: raw_t, freqs_hz: &freqs, values: &raw_v, cols, t0_s: t0, t1_s: t1, coi_cols: coi.clone() }, Panel { title: band_t, freqs_hz: &freqs, values: &band_v, cols, t0_s: t0, t1_s: t1, coi_cols: coi }], &label)?;
+            plot::scalogram_png(
+                &out.join(&file),
+                &[
+                    Panel {
+                        title: raw_t,
+                        freqs_hz: &freqs,
+                        values: &raw_v,
+                        cols,
+                        t0_s: t0,
+                        t1_s: t1,
+                        coi_cols: coi.clone(),
+                    },
+                    Panel {
+                        title: band_t,
+                        freqs_hz: &freqs,
+                        values: &band_v,
+                        cols,
+                        t0_s: t0,
+                        t1_s: t1,
+                        coi_cols: coi,
+                    },
+                ],
+                &label,
+            )?;
             figures.push((file, format!("Scalograms of {name} for the window {t0:.0}-{t1:.0} s: the raw signal and the rotor band the CEEMDAN-CWT reads 1X and 2X from; colour in dB re the largest magnitude ({} dB shown), faded inside the cone of influence", plot::HEAT_RANGE_DB)));
         }
         if which.contains(&Figure::Imfs) {
@@ -596,25 +1195,57 @@ fn window_detail(run: &RunData, out: &Path, which: &[Figure], only: Option<&str>
                 .iter()
                 .enumerate()
                 .map(|(k, imf)| {
-                    let peak = imf.iter().fold(0.0f64, |a, v| a.max(v.abs())).max(f64::MIN_POSITIVE);
+                    let peak = imf
+                        .iter()
+                        .fold(0.0f64, |a, v| a.max(v.abs()))
+                        .max(f64::MIN_POSITIVE);
                     let chosen = w.selection.chosen.contains(&k);
                     Series {
                         // IMFs numbered from 1, as in the paper and `analyze`.
-                        label: if chosen { format!("IMF {} (rotor band)", k + 1) } else { String::new() },
-                        points: imf.iter().enumerate().step_by(step).map(|(i, v)| (t0 + i as f64 / rate, -((k + 1) as f64) + 0.45 * v / peak)).collect(),
+                        label: if chosen {
+                            format!("IMF {} (rotor band)", k + 1)
+                        } else {
+                            String::new()
+                        },
+                        points: imf
+                            .iter()
+                            .enumerate()
+                            .step_by(step)
+                            .map(|(i, v)| {
+                                (t0 + i as f64 / rate, -((k + 1) as f64) + 0.45 * v / peak)
+                            })
+                            .collect(),
                         color: if chosen { plot::RED_ } else { plot::BLUE_ },
                     }
                 })
                 .collect();
             let file = format!("imfs_{name}.png");
-            plot::line_chart_png(&out.join(&file), &chart(&format!("{name}: IMFs of the window (IMF k at -k, from 1, each scaled to its peak)"), "time (s)", "- IMF index", series, vec![]))?;
-            figures.push((file, format!("IMFs of {name} for the same window; red: the chosen rotor band")));
+            plot::line_chart_png(
+                &out.join(&file),
+                &chart(
+                    &format!(
+                        "{name}: IMFs of the window (IMF k at -k, from 1, each scaled to its peak)"
+                    ),
+                    "time (s)",
+                    "- IMF index",
+                    series,
+                    vec![],
+                ),
+            )?;
+            figures.push((
+                file,
+                format!("IMFs of {name} for the same window; red: the chosen rotor band"),
+            ));
         }
     }
     if !which.contains(&Figure::Orbit) {
         return Ok(());
     }
-    let Some((cx, cy)) = xy_pair(tracked.iter().copied()).filter(|(x, y)| only.is_none_or(|o| o == x || o == y)) else { return Ok(()) };
+    let Some((cx, cy)) =
+        xy_pair(tracked.iter().copied()).filter(|(x, y)| only.is_none_or(|o| o == x || o == y))
+    else {
+        return Ok(());
+    };
     let (xs, ys) = (&chans[&cx], &chans[&cy]);
     let n = xs.len().min(ys.len());
     if n < 64 {
@@ -623,7 +1254,7 @@ fn window_detail(run: &RunData, out: &Path, which: &[Figure], only: Option<&str>
     let (wx, wy) = (analyse(&xs[..n])?, analyse(&ys[..n])?);
     let f = wx.speed_hz;
     let unit = run.unit_of(&cx);
-        let (label, k) = unit.display();
+    let (label, k) = unit.display();
     let rev = (rate / f).round() as usize;
     // Three revolutions at the window's middle, away from its edges: the 1X band-pass rings
     // for about 1 / (0.3 X), three revolutions, and the CEEMDAN band has its own end effects.
@@ -631,18 +1262,40 @@ fn window_detail(run: &RunData, out: &Path, which: &[Figure], only: Option<&str>
     let end = (from + 3 * rev + 1).min(n);
     let centred = |s: &[f64]| {
         let m = s[from..end].iter().sum::<f64>() / (end - from) as f64;
-        s[from..end].iter().map(|v| (v - m) * k).collect::<Vec<f64>>()
+        s[from..end]
+            .iter()
+            .map(|v| (v - m) * k)
+            .collect::<Vec<f64>>()
     };
     let xy = |a: Vec<f64>, b: Vec<f64>| a.into_iter().zip(b).collect::<Vec<(f64, f64)>>();
     let raw_o = xy(centred(xs), centred(ys));
     let band_o = xy(centred(&wx.band), centred(&wy.band));
-    let one_x = xy(centred(&band_pass(&xs[..n], rate, 0.85 * f, 1.15 * f)), centred(&band_pass(&ys[..n], rate, 0.85 * f, 1.15 * f)));
+    let one_x = xy(
+        centred(&band_pass(&xs[..n], rate, 0.85 * f, 1.15 * f)),
+        centred(&band_pass(&ys[..n], rate, 0.85 * f, 1.15 * f)),
+    );
     // Keyphasor marks over the plotted revolutions, as sample indices into them.
-    let at: Vec<usize> = marks.iter().map(|m| ((m - t0) * rate).round() as i64 - from as i64).filter(|i| *i >= 0 && (*i as usize) < end - from).map(|i| i as usize).collect();
+    let at: Vec<usize> = marks
+        .iter()
+        .map(|m| ((m - t0) * rate).round() as i64 - from as i64)
+        .filter(|i| *i >= 0 && (*i as usize) < end - from)
+        .map(|i| i as usize)
+        .collect();
     // Direction of travel: the sign of the orbit's enclosed area (positive: x toward y).
-    let area: f64 = one_x.windows(2).map(|p| p[0].0 * p[1].1 - p[1].0 * p[0].1).sum();
-    let travel = if area >= 0.0 { "counter-clockwise, x toward y" } else { "clockwise, y toward x" };
-    let kp = |o: &[(f64, f64)]| at.iter().map(|&i| (o[i].0, o[i].1, " KP".to_string())).collect::<Vec<_>>();
+    let area: f64 = one_x
+        .windows(2)
+        .map(|p| p[0].0 * p[1].1 - p[1].0 * p[0].1)
+        .sum();
+    let travel = if area >= 0.0 {
+        "counter-clockwise, x toward y"
+    } else {
+        "clockwise, y toward x"
+    };
+    let kp = |o: &[(f64, f64)]| {
+        at.iter()
+            .map(|&i| (o[i].0, o[i].1, " KP".to_string()))
+            .collect::<Vec<_>>()
+    };
     let (xd, yd) = (format!("{cx} ({label})"), format!("{cy} ({label})"));
     for (file, title, curves, marks_on, caption) in [
         (
@@ -677,27 +1330,50 @@ mod tests {
     #[test]
     fn band_pass_keeps_the_band_and_drops_the_rest() {
         let rate = 1024.0;
-        let x: Vec<f64> = (0..4096).map(|i| { let t = i as f64 / rate; (2.0 * std::f64::consts::PI * 20.0 * t).sin() + 0.5 * (2.0 * std::f64::consts::PI * 40.0 * t).sin() }).collect();
+        let x: Vec<f64> = (0..4096)
+            .map(|i| {
+                let t = i as f64 / rate;
+                (2.0 * std::f64::consts::PI * 20.0 * t).sin()
+                    + 0.5 * (2.0 * std::f64::consts::PI * 40.0 * t).sin()
+            })
+            .collect();
         let y = band_pass(&x, rate, 17.0, 23.0);
-        let want: Vec<f64> = (0..4096).map(|i| (2.0 * std::f64::consts::PI * 20.0 * i as f64 / rate).sin()).collect();
-        let err = y.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        let want: Vec<f64> = (0..4096)
+            .map(|i| (2.0 * std::f64::consts::PI * 20.0 * i as f64 / rate).sin())
+            .collect();
+        let err = y
+            .iter()
+            .zip(&want)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
         assert!(err < 1e-9, "1X band-pass error {err}");
     }
 
     #[test]
     fn ellipse_has_its_axes_where_asked() {
         let p = ellipse((1.0, 2.0), 3.0, 1.0, 90.0);
-        let far = p.iter().map(|q| (q.0 - 1.0).hypot(q.1 - 2.0)).fold(0.0, f64::max);
+        let far = p
+            .iter()
+            .map(|q| (q.0 - 1.0).hypot(q.1 - 2.0))
+            .fold(0.0, f64::max);
         assert!((far - 3.0).abs() < 1e-9);
         // The major axis along +y: its far point has x = 1.
         let top = p.iter().max_by(|a, b| a.1.total_cmp(&b.1)).unwrap();
-        assert!((top.0 - 1.0).abs() < 1e-6 && (top.1 - 5.0).abs() < 1e-6, "{top:?}");
+        assert!(
+            (top.0 - 1.0).abs() < 1e-6 && (top.1 - 5.0).abs() < 1e-6,
+            "{top:?}"
+        );
     }
 
     #[test]
     fn pairs_are_found_by_suffix() {
-        let names: Vec<String> = ["bearing_acc", "disk2_x", "disk1_y", "disk2_y"].map(String::from).to_vec();
-        assert_eq!(xy_pair(names.iter()), Some(("disk2_x".into(), "disk2_y".into())));
+        let names: Vec<String> = ["bearing_acc", "disk2_x", "disk1_y", "disk2_y"]
+            .map(String::from)
+            .to_vec();
+        assert_eq!(
+            xy_pair(names.iter()),
+            Some(("disk2_x".into(), "disk2_y".into()))
+        );
         let names: Vec<String> = ["disk1_x", "disk2_y"].map(String::from).to_vec();
         assert_eq!(xy_pair(names.iter()), None);
     }
@@ -708,6 +1384,9 @@ mod tests {
         let a = arrowhead(&p, 5);
         assert_eq!(a[1], (5.0, 0.0));
         // Both barbs trail behind the tip.
-        assert!(a[0].0 < 5.0 && a[2].0 < 5.0 && a[0].1 * a[2].1 < 0.0, "{a:?}");
+        assert!(
+            a[0].0 < 5.0 && a[2].0 < 5.0 && a[0].1 * a[2].1 < 0.0,
+            "{a:?}"
+        );
     }
 }

@@ -77,8 +77,17 @@ pub struct Rig {
 /// What one received message was.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Received {
-    Alert { site: String, rig: String, envelope: Value },
-    Orders { site: String, rig: String, channel: String, envelope: Value },
+    Alert {
+        site: String,
+        rig: String,
+        envelope: Value,
+    },
+    Orders {
+        site: String,
+        rig: String,
+        channel: String,
+        envelope: Value,
+    },
 }
 
 /// The stage: the fleet's rigs from what arrives.
@@ -98,15 +107,22 @@ pub fn split_key(key: &str) -> Option<(&str, &str, &str)> {
 
 impl FleetView {
     fn rig(&mut self, site: &str, rig: &str) -> &mut Rig {
-        self.rigs.entry((site.to_string(), rig.to_string())).or_default()
+        self.rigs
+            .entry((site.to_string(), rig.to_string()))
+            .or_default()
     }
 
     /// A sample on `key`: the envelope checked against its key, the rig's counters updated.
     pub fn message(&mut self, key: &str, payload: &[u8]) -> Result<Received, String> {
-        let (site, rig, tail) = split_key(key).ok_or_else(|| format!("{key}: not a rotorwatch/<site>/<rig>/... key"))?;
-        let e: Value = serde_json::from_slice(payload).map_err(|err| format!("{key}: not JSON ({err})"))?;
+        let (site, rig, tail) = split_key(key)
+            .ok_or_else(|| format!("{key}: not a rotorwatch/<site>/<rig>/... key"))?;
+        let e: Value =
+            serde_json::from_slice(payload).map_err(|err| format!("{key}: not JSON ({err})"))?;
         if e["schema_version"].as_u64() != Some(SCHEMA_VERSION as u64) {
-            return Err(format!("{key}: schema_version {} (this rotorwatch reads {SCHEMA_VERSION})", e["schema_version"]));
+            return Err(format!(
+                "{key}: schema_version {} (this rotorwatch reads {SCHEMA_VERSION})",
+                e["schema_version"]
+            ));
         }
         if e["site"] != site || e["rig"] != rig {
             return Err(format!("{key}: envelope names {}/{}", e["site"], e["rig"]));
@@ -123,12 +139,26 @@ impl FleetView {
         r.last_seq = seq;
         let out = if tail == "alert" {
             r.alerts += 1;
-            r.last_alert = Some(format!("{} {} {}", e["record"]["channel"].as_str().unwrap_or("?"), e["record"]["level"].as_str().unwrap_or("?"), e["record"]["kind"].as_str().unwrap_or("?")));
+            r.last_alert = Some(format!(
+                "{} {} {}",
+                e["record"]["channel"].as_str().unwrap_or("?"),
+                e["record"]["level"].as_str().unwrap_or("?"),
+                e["record"]["kind"].as_str().unwrap_or("?")
+            ));
             self.changed = true;
-            Received::Alert { site: site.into(), rig: rig.into(), envelope: e }
+            Received::Alert {
+                site: site.into(),
+                rig: rig.into(),
+                envelope: e,
+            }
         } else if let Some(ch) = tail.strip_prefix("orders/") {
             r.orders += 1;
-            Received::Orders { site: site.into(), rig: rig.into(), channel: ch.into(), envelope: e }
+            Received::Orders {
+                site: site.into(),
+                rig: rig.into(),
+                channel: ch.into(),
+                envelope: e,
+            }
         } else {
             return Err(format!("{key}: not an alert or orders key"));
         };
@@ -153,13 +183,19 @@ impl FleetView {
 
     /// A status reply.
     pub fn status(&mut self, key: &str, payload: &[u8]) -> Result<Value, String> {
-        let (site, rig, _) = split_key(key).ok_or_else(|| format!("{key}: not a rotorwatch/<site>/<rig>/status key"))?;
-        let v: Value = serde_json::from_slice(payload).map_err(|e| format!("{key}: not JSON ({e})"))?;
+        let (site, rig, _) = split_key(key)
+            .ok_or_else(|| format!("{key}: not a rotorwatch/<site>/<rig>/status key"))?;
+        let v: Value =
+            serde_json::from_slice(payload).map_err(|e| format!("{key}: not JSON ({e})"))?;
         if v["schema"] != "rotorwatch.FleetStatus" || v["site"] != site || v["rig"] != rig {
             return Err(format!("{key}: not the status of {site}/{rig}"));
         }
         let r = self.rig(site, rig);
-        if r.status.as_ref().map(|s| (&s["state"], &s["channels_not_ok"])) != Some((&v["state"], &v["channels_not_ok"])) {
+        if r.status
+            .as_ref()
+            .map(|s| (&s["state"], &s["channels_not_ok"]))
+            != Some((&v["state"], &v["channels_not_ok"]))
+        {
             self.changed = true;
         }
         self.rig(site, rig).status = Some(v.clone());
@@ -185,13 +221,35 @@ impl FleetView {
         let cell = |v: &Value| match v {
             Value::Null => "-".to_string(),
             Value::String(s) => s.clone(),
-            Value::Number(n) => n.as_f64().map_or(n.to_string(), |f| if f.fract() == 0.0 { format!("{f:.0}") } else { format!("{f:.1}") }),
+            Value::Number(n) => n.as_f64().map_or(n.to_string(), |f| {
+                if f.fract() == 0.0 {
+                    format!("{f:.0}")
+                } else {
+                    format!("{f:.1}")
+                }
+            }),
             Value::Array(a) if a.is_empty() => "-".into(),
-            Value::Array(a) => a.iter().map(|x| x.as_str().unwrap_or("?").to_string()).collect::<Vec<_>>().join(","),
+            Value::Array(a) => a
+                .iter()
+                .map(|x| x.as_str().unwrap_or("?").to_string())
+                .collect::<Vec<_>>()
+                .join(","),
             v => v.to_string(),
         };
         let age = |v: &Value| v.as_f64().map_or("-".into(), human_age);
-        let mut lines = vec![format!("{:<24} {:<5} {:<8} {:<10} {:>6} {:<12} {:>7} {:>9} {:>6}  {}", "SITE/RIG", "ALIVE", "STATE", "MACHINE", "RPM", "NOT OK", "WINDOW", "BASELINE", "ALERTS", "LAST ALERT")];
+        let mut lines = vec![format!(
+            "{:<24} {:<5} {:<8} {:<10} {:>6} {:<12} {:>7} {:>9} {:>6}  {}",
+            "SITE/RIG",
+            "ALIVE",
+            "STATE",
+            "MACHINE",
+            "RPM",
+            "NOT OK",
+            "WINDOW",
+            "BASELINE",
+            "ALERTS",
+            "LAST ALERT"
+        )];
         for r in self.rows() {
             lines.push(format!(
                 "{:<24} {:<5} {:<8} {:<10} {:>6} {:<12} {:>7} {:>9} {:>6}  {}",
@@ -199,7 +257,9 @@ impl FleetView {
                 if r["alive"] == true { "yes" } else { "NO" },
                 cell(&r["state"]),
                 cell(&r["machine"]),
-                r["speed_rpm"].as_f64().map_or("-".into(), |f| format!("{f:.0}")),
+                r["speed_rpm"]
+                    .as_f64()
+                    .map_or("-".into(), |f| format!("{f:.0}")),
                 cell(&r["channels_not_ok"]),
                 cell(&r["last_window"]),
                 age(&r["baseline_age_s"]),
@@ -228,9 +288,13 @@ struct Historian {
 
 impl Historian {
     fn create(path: &std::path::Path) -> Result<Self> {
-        let mut w = rotorwatch::recording::results::ResultsWriter::create_new(path).with_context(|| format!("{}: the fleet historian needs a new file", path.display()))?;
+        let mut w = rotorwatch::recording::results::ResultsWriter::create_new(path)
+            .with_context(|| format!("{}: the fleet historian needs a new file", path.display()))?;
         let mut names = vec![];
-        for (name, s) in rotorwatch::pipeline::sinks::schemas().into_iter().chain([("rotorwatch.FleetStatus", fleet::status_schema()), ("rotorwatch.FleetRigEvent", fleet::rig_event_schema())]) {
+        for (name, s) in rotorwatch::pipeline::sinks::schemas().into_iter().chain([
+            ("rotorwatch.FleetStatus", fleet::status_schema()),
+            ("rotorwatch.FleetRigEvent", fleet::rig_event_schema()),
+        ]) {
             w.add_schema(name, &s)?;
             names.push(name);
         }
@@ -240,7 +304,9 @@ impl Historian {
 
     fn write(&mut self, schema: &str, topic: &str, time_ns: u64, v: &Value) -> Result<()> {
         let Some(&name) = self.names.iter().find(|&&n| n == schema) else {
-            return Err(anyhow!("{topic}: schema {schema:?} is not one this rotorwatch knows; not recorded"));
+            return Err(anyhow!(
+                "{topic}: schema {schema:?} is not one this rotorwatch knows; not recorded"
+            ));
         };
         Ok(self.w.write_json(name, topic, time_ns, v)?)
     }
@@ -249,12 +315,21 @@ impl Historian {
 /// What the status task hands the loop.
 type StatusReply = (String, Vec<u8>);
 
-async fn ask_status(session: zenoh::Session, selector: String, tx: tokio::sync::mpsc::Sender<StatusReply>) {
+async fn ask_status(
+    session: zenoh::Session,
+    selector: String,
+    tx: tokio::sync::mpsc::Sender<StatusReply>,
+) {
     match session.get(&selector).timeout(Duration::from_secs(3)).await {
         Ok(replies) => {
             while let Ok(reply) = replies.recv_async().await {
                 if let Ok(s) = reply.result() {
-                    let _ = tx.send((s.key_expr().to_string(), s.payload().to_bytes().into_owned())).await;
+                    let _ = tx
+                        .send((
+                            s.key_expr().to_string(),
+                            s.payload().to_bytes().into_owned(),
+                        ))
+                        .await;
                 }
             }
         }
@@ -267,27 +342,53 @@ pub fn run(a: FleetArgs) -> Result<()> {
         anyhow::bail!("give --connect ENDPOINT (a router or a rig) or --listen ENDPOINT (rigs connect here), e.g. --listen 7447; multicast scouting is off unless --multicast-scouting");
     }
     for e in a.connect.iter().chain(&a.listen) {
-        fleet::endpoint(e).parse::<zenoh::config::EndPoint>().map_err(|err| anyhow!("{e:?}: not a Zenoh endpoint such as tcp/HOST:PORT ({err})"))?;
+        fleet::endpoint(e)
+            .parse::<zenoh::config::EndPoint>()
+            .map_err(|err| anyhow!("{e:?}: not a Zenoh endpoint such as tcp/HOST:PORT ({err})"))?;
     }
-    zenoh::key_expr::KeyExpr::try_from(a.key.as_str()).map_err(|e| anyhow!("--key {:?}: not a key expression ({e})", a.key))?;
-    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().context("tokio runtime")?;
+    zenoh::key_expr::KeyExpr::try_from(a.key.as_str())
+        .map_err(|e| anyhow!("--key {:?}: not a key expression ({e})", a.key))?;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(1)
+        .enable_all()
+        .build()
+        .context("tokio runtime")?;
     rt.block_on(run_async(a))
 }
 
 async fn run_async(a: FleetArgs) -> Result<()> {
+    use std::io::Write;
     use tokio::signal::unix::{signal, SignalKind};
     use zenoh::sample::SampleKind;
-    use std::io::Write;
-    let file = a.zenoh_config.as_ref().map(|p| p.display().to_string()).unwrap_or_default();
+    let file = a
+        .zenoh_config
+        .as_ref()
+        .map(|p| p.display().to_string())
+        .unwrap_or_default();
     let cfg = fleet::zenoh_config(&a.mode, &a.connect, &a.listen, &file, a.multicast_scouting)?;
     let mut historian = a.record.as_deref().map(Historian::create).transpose()?;
-    let session = zenoh::open(cfg).await.map_err(|e| anyhow!("cannot open the Zenoh session: {e}"))?;
-    let sub = session.declare_subscriber(&a.key).await.map_err(|e| anyhow!("subscriber {}: {e}", a.key))?;
-    let live = session.liveliness().declare_subscriber(&a.key).history(true).await.map_err(|e| anyhow!("liveliness subscriber {}: {e}", a.key))?;
+    let session = zenoh::open(cfg)
+        .await
+        .map_err(|e| anyhow!("cannot open the Zenoh session: {e}"))?;
+    let sub = session
+        .declare_subscriber(&a.key)
+        .await
+        .map_err(|e| anyhow!("subscriber {}: {e}", a.key))?;
+    let live = session
+        .liveliness()
+        .declare_subscriber(&a.key)
+        .history(true)
+        .await
+        .map_err(|e| anyhow!("liveliness subscriber {}: {e}", a.key))?;
     let (status_tx, mut status_rx) = tokio::sync::mpsc::channel::<StatusReply>(1024);
-    let (mut term, mut int) = (signal(SignalKind::terminate())?, signal(SignalKind::interrupt())?);
+    let (mut term, mut int) = (
+        signal(SignalKind::terminate())?,
+        signal(SignalKind::interrupt())?,
+    );
     let mut tick = tokio::time::interval(Duration::from_secs_f64(a.table_s));
-    let deadline = a.duration_s.map(|d| tokio::time::Instant::now() + Duration::from_secs_f64(d));
+    let deadline = a
+        .duration_s
+        .map(|d| tokio::time::Instant::now() + Duration::from_secs_f64(d));
     let until = async move {
         match deadline {
             Some(t) => tokio::time::sleep_until(t).await,
@@ -295,7 +396,10 @@ async fn run_async(a: FleetArgs) -> Result<()> {
         }
     };
     tokio::pin!(until);
-    eprintln!("fleet: following {} (mode {}, connect {:?}, listen {:?})", a.key, a.mode, a.connect, a.listen);
+    eprintln!(
+        "fleet: following {} (mode {}, connect {:?}, listen {:?})",
+        a.key, a.mode, a.connect, a.listen
+    );
     let mut view = FleetView::default();
     let mut out = std::io::stdout().lock();
     let mut bad = 0u64;
@@ -396,14 +500,24 @@ async fn run_async(a: FleetArgs) -> Result<()> {
         out.flush()?;
     }
     if a.json {
-        writeln!(out, "{}", json!({"event": "table", "time_ns": unix_ns(), "rigs": view.rows()}))?;
+        writeln!(
+            out,
+            "{}",
+            json!({"event": "table", "time_ns": unix_ns(), "rigs": view.rows()})
+        )?;
     } else {
         writeln!(out, "{}", view.table())?;
     }
     out.flush()?;
     if let Some(h) = historian {
         h.w.finish()?;
-        eprintln!("fleet: recorded to {}", a.record.as_deref().unwrap_or(std::path::Path::new("")).display());
+        eprintln!(
+            "fleet: recorded to {}",
+            a.record
+                .as_deref()
+                .unwrap_or(std::path::Path::new(""))
+                .display()
+        );
     }
     let _ = session.close().await;
     Ok(())
@@ -428,41 +542,88 @@ mod tests {
     #[test]
     fn messages_are_checked_against_their_key_and_gaps_counted() {
         let mut v = FleetView::default();
-        let r = v.message("rotorwatch/lab/a/alert", &env("lab", "a", 1, json!({"channel": "x", "level": "alert", "kind": "raised"}))).unwrap();
+        let r = v
+            .message(
+                "rotorwatch/lab/a/alert",
+                &env(
+                    "lab",
+                    "a",
+                    1,
+                    json!({"channel": "x", "level": "alert", "kind": "raised"}),
+                ),
+            )
+            .unwrap();
         assert!(matches!(r, Received::Alert { ref rig, .. } if rig == "a"));
-        v.message("rotorwatch/lab/a/orders/x", &env("lab", "a", 4, json!({}))).unwrap();
+        v.message("rotorwatch/lab/a/orders/x", &env("lab", "a", 4, json!({})))
+            .unwrap();
         let a = &v.rigs[&("lab".into(), "a".into())];
         assert_eq!((a.alerts, a.orders, a.missed), (1, 1, 2));
         assert_eq!(a.last_alert.as_deref(), Some("x alert raised"));
         // Hostile or foreign input is named and refused.
-        assert!(v.message("rotorwatch/lab/a/alert", b"{not json").unwrap_err().contains("rotorwatch/lab/a/alert: not JSON"));
-        assert!(v.message("rotorwatch/lab/b/alert", &env("lab", "a", 5, json!({}))).unwrap_err().contains("envelope names"));
+        assert!(v
+            .message("rotorwatch/lab/a/alert", b"{not json")
+            .unwrap_err()
+            .contains("rotorwatch/lab/a/alert: not JSON"));
+        assert!(v
+            .message("rotorwatch/lab/b/alert", &env("lab", "a", 5, json!({})))
+            .unwrap_err()
+            .contains("envelope names"));
         assert!(v.message("other/x/y/alert", b"{}").is_err());
-        assert!(v.message("rotorwatch/lab/a/alert", br#"{"schema_version": 99}"#).unwrap_err().contains("schema_version 99"));
-        assert!(v.message("rotorwatch/lab/a/alert", &env("lab", "a", 6, json!(null))).unwrap_err().contains("no record"));
+        assert!(v
+            .message("rotorwatch/lab/a/alert", br#"{"schema_version": 99}"#)
+            .unwrap_err()
+            .contains("schema_version 99"));
+        assert!(v
+            .message("rotorwatch/lab/a/alert", &env("lab", "a", 6, json!(null)))
+            .unwrap_err()
+            .contains("no record"));
     }
 
     #[test]
     fn liveliness_and_status_build_the_table() {
         let mut v = FleetView::default();
-        assert_eq!(v.liveliness("rotorwatch/lab/a/alive", true), Some(("lab".into(), "a".into())));
-        assert_eq!(v.liveliness("rotorwatch/lab/a/alive", true), None, "no change, no line");
+        assert_eq!(
+            v.liveliness("rotorwatch/lab/a/alive", true),
+            Some(("lab".into(), "a".into()))
+        );
+        assert_eq!(
+            v.liveliness("rotorwatch/lab/a/alive", true),
+            None,
+            "no change, no line"
+        );
         let st = fleet::FleetState::new("lab", "a", &["x".into()], 0).status(5);
-        v.status("rotorwatch/lab/a/status", st.to_string().as_bytes()).unwrap();
-        assert!(v.status("rotorwatch/lab/b/status", st.to_string().as_bytes()).is_err(), "a status must be its key's rig");
+        v.status("rotorwatch/lab/a/status", st.to_string().as_bytes())
+            .unwrap();
+        assert!(
+            v.status("rotorwatch/lab/b/status", st.to_string().as_bytes())
+                .is_err(),
+            "a status must be its key's rig"
+        );
         let rows = v.rows();
         assert_eq!(rows[0]["state"], "learning");
         assert_eq!(rows[0]["alive"], true);
-        assert_eq!(v.liveliness("rotorwatch/lab/a/alive", false), Some(("lab".into(), "a".into())));
+        assert_eq!(
+            v.liveliness("rotorwatch/lab/a/alive", false),
+            Some(("lab".into(), "a".into()))
+        );
         let t = v.table();
-        assert!(t.lines().nth(1).unwrap().starts_with("lab/a") && t.contains(" NO "), "{t}");
+        assert!(
+            t.lines().nth(1).unwrap().starts_with("lab/a") && t.contains(" NO "),
+            "{t}"
+        );
     }
 
     #[test]
     fn status_is_asked_under_the_key() {
         assert_eq!(status_selector("rotorwatch/**"), "rotorwatch/**/status");
-        assert_eq!(status_selector("rotorwatch/lab/**"), "rotorwatch/lab/**/status");
-        assert_eq!(split_key("rotorwatch/lab/a/orders/x"), Some(("lab", "a", "orders/x")));
+        assert_eq!(
+            status_selector("rotorwatch/lab/**"),
+            "rotorwatch/lab/**/status"
+        );
+        assert_eq!(
+            split_key("rotorwatch/lab/a/orders/x"),
+            Some(("lab", "a", "orders/x"))
+        );
         assert_eq!(split_key("rotorwatch/l*b/a/alert"), None);
         assert!(human_age(90.0) == "90 s" && human_age(3.0 * 86400.0) == "3.0 d");
     }

@@ -45,8 +45,14 @@ pub struct Progress {
 
 impl Progress {
     pub fn new(total: usize, what: &'static str) -> Self {
-        let bar = std::io::IsTerminal::is_terminal(&std::io::stderr()).then(|| indicatif::ProgressBar::new(total as u64).with_message(what));
-        Self { bar, what, total, done: std::sync::atomic::AtomicUsize::new(0) }
+        let bar = std::io::IsTerminal::is_terminal(&std::io::stderr())
+            .then(|| indicatif::ProgressBar::new(total as u64).with_message(what));
+        Self {
+            bar,
+            what,
+            total,
+            done: std::sync::atomic::AtomicUsize::new(0),
+        }
     }
 
     /// One step done (callable from several threads).
@@ -81,20 +87,38 @@ where
 {
     type Value = T;
 
-    fn parse_ref(&self, cmd: &clap::Command, arg: Option<&clap::Arg>, value: &std::ffi::OsStr) -> Result<T, clap::Error> {
+    fn parse_ref(
+        &self,
+        cmd: &clap::Command,
+        arg: Option<&clap::Arg>,
+        value: &std::ffi::OsStr,
+    ) -> Result<T, clap::Error> {
         let name = arg.map_or_else(|| "value".to_string(), |a| a.to_string());
-        let usage = |m: String| clap::Error::raw(clap::error::ErrorKind::ValueValidation, format!("{m}\n")).with_cmd(cmd);
+        let usage = |m: String| {
+            clap::Error::raw(clap::error::ErrorKind::ValueValidation, format!("{m}\n"))
+                .with_cmd(cmd)
+        };
         let text = value.to_string_lossy();
-        let v: T = text.trim().parse().map_err(|e| usage(format!("{name}: '{text}' is not a number here ({e})")))?;
+        let v: T = text
+            .trim()
+            .parse()
+            .map_err(|e| usage(format!("{name}: '{text}' is not a number here ({e})")))?;
         // NaN fails both comparisons.
         if !(v >= self.0 && v <= self.1) {
-            return Err(usage(format!("{name} = {text}: must be in {}..={}", self.0, self.1)));
+            return Err(usage(format!(
+                "{name} = {text}: must be in {}..={}",
+                self.0, self.1
+            )));
         }
         Ok(v)
     }
 
-    fn possible_values(&self) -> Option<Box<dyn Iterator<Item = clap::builder::PossibleValue> + '_>> {
-        Some(Box::new(std::iter::once(clap::builder::PossibleValue::new(format!("{}..={}", self.0, self.1)))))
+    fn possible_values(
+        &self,
+    ) -> Option<Box<dyn Iterator<Item = clap::builder::PossibleValue> + '_>> {
+        Some(Box::new(std::iter::once(
+            clap::builder::PossibleValue::new(format!("{}..={}", self.0, self.1)),
+        )))
     }
 }
 
@@ -140,38 +164,42 @@ fn load_mcap(file: &Path, channel: Option<&str>) -> Result<Loaded> {
     let mut marks_ns: Vec<u64> = Vec::new();
     let mut topics = std::collections::BTreeSet::new();
     let mut bad_rate = None;
-    let problems = rotorwatch::recording::read_intact(file, |m| {
-        match m {
-            RawMessage::Block { topic, block } => {
-                topics.insert(topic.clone());
-                let matches = match (channel, &chosen) {
-                    (Some(c), _) => topic.trim_start_matches('/') == c.trim_start_matches('/') || block.sensor == c,
-                    (None, None) => true,
-                    (None, Some(t)) => *t == topic,
-                };
-                if matches && bad_rate.is_none() {
-                    if rate.is_some_and(|r| r != block.sample_rate_hz) {
-                        bad_rate = Some(format!("{}: channel {topic} changes rate to {} Hz at {} ns; `rotorwatch inspect` shows the problems", file.display(), block.sample_rate_hz, block.first_sample_time_ns));
-                        return;
-                    }
-                    let period_ns = 1e9 / block.sample_rate_hz;
-                    let t = block.first_sample_time_ns as f64;
-                    if next_ns.is_none_or(|n| (t - n).abs() > 0.5 * period_ns) {
-                        stretches.push((block.first_sample_time_ns, Vec::new()));
-                    }
-                    next_ns = Some(t + block.samples.len() as f64 * period_ns);
-                    rate = Some(block.sample_rate_hz);
-                    chosen.get_or_insert(topic);
-                    stretches.last_mut().expect("a stretch").1.extend(block.samples.iter().map(|&v| v as f64));
+    let problems = rotorwatch::recording::read_intact(file, |m| match m {
+        RawMessage::Block { topic, block } => {
+            topics.insert(topic.clone());
+            let matches = match (channel, &chosen) {
+                (Some(c), _) => {
+                    topic.trim_start_matches('/') == c.trim_start_matches('/') || block.sensor == c
                 }
-            }
-            RawMessage::Speed { speed, .. } => {
-                if speed.speed_rpm.is_finite() && speed.speed_rpm > 0.0 {
-                    rpm_sum += speed.speed_rpm;
-                    rpm_n += 1;
+                (None, None) => true,
+                (None, Some(t)) => *t == topic,
+            };
+            if matches && bad_rate.is_none() {
+                if rate.is_some_and(|r| r != block.sample_rate_hz) {
+                    bad_rate = Some(format!("{}: channel {topic} changes rate to {} Hz at {} ns; `rotorwatch inspect` shows the problems", file.display(), block.sample_rate_hz, block.first_sample_time_ns));
+                    return;
                 }
-                marks_ns.extend(&speed.keyphasor_times_ns);
+                let period_ns = 1e9 / block.sample_rate_hz;
+                let t = block.first_sample_time_ns as f64;
+                if next_ns.is_none_or(|n| (t - n).abs() > 0.5 * period_ns) {
+                    stretches.push((block.first_sample_time_ns, Vec::new()));
+                }
+                next_ns = Some(t + block.samples.len() as f64 * period_ns);
+                rate = Some(block.sample_rate_hz);
+                chosen.get_or_insert(topic);
+                stretches
+                    .last_mut()
+                    .expect("a stretch")
+                    .1
+                    .extend(block.samples.iter().map(|&v| v as f64));
             }
+        }
+        RawMessage::Speed { speed, .. } => {
+            if speed.speed_rpm.is_finite() && speed.speed_rpm > 0.0 {
+                rpm_sum += speed.speed_rpm;
+                rpm_n += 1;
+            }
+            marks_ns.extend(&speed.keyphasor_times_ns);
         }
     })?;
     if let Some(m) = bad_rate {
@@ -183,17 +211,34 @@ fn load_mcap(file: &Path, channel: Option<&str>) -> Result<Loaded> {
         eprintln!("warning: {e}");
     }
     let Some(rate) = rate else {
-        bail!("{}: no channel {} (channels: {})", file.display(), channel.unwrap_or("with samples"), topics.into_iter().collect::<Vec<_>>().join(", "));
+        bail!(
+            "{}: no channel {} (channels: {})",
+            file.display(),
+            channel.unwrap_or("with samples"),
+            topics.into_iter().collect::<Vec<_>>().join(", ")
+        );
     };
     let n_stretches = stretches.len();
-    let (first_ns, samples) = stretches.into_iter().max_by_key(|s| s.1.len()).expect("a channel with samples has a stretch");
+    let (first_ns, samples) = stretches
+        .into_iter()
+        .max_by_key(|s| s.1.len())
+        .expect("a channel with samples has a stretch");
     if n_stretches > 1 {
         eprintln!("warning: {}: channel {} has {n_stretches} stretches with holes between them; using the longest, {:.3} s from {first_ns} ns", file.display(), chosen.unwrap_or_default(), samples.len() as f64 / rate);
     }
     marks_ns.sort_unstable();
     marks_ns.dedup();
-    let keyphasor = marks_ns.iter().map(|&m| (m as f64 - first_ns as f64) * 1e-9 * rate).filter(|&p| p >= 0.0 && p < samples.len() as f64).collect();
-    Ok(Loaded { samples, rate, speed_rpm: (rpm_n > 0).then(|| rpm_sum / rpm_n as f64), keyphasor })
+    let keyphasor = marks_ns
+        .iter()
+        .map(|&m| (m as f64 - first_ns as f64) * 1e-9 * rate)
+        .filter(|&p| p >= 0.0 && p < samples.len() as f64)
+        .collect();
+    Ok(Loaded {
+        samples,
+        rate,
+        speed_rpm: (rpm_n > 0).then(|| rpm_sum / rpm_n as f64),
+        keyphasor,
+    })
 }
 
 /// Read a signal file and settle its rate: `--rate`, or the file's own (WAV header, MCAP
@@ -207,10 +252,20 @@ pub fn load_signal(file: &Path, rate: Option<f64>) -> Result<(Vec<f64>, f64)> {
 /// As [`load_signal`], choosing an MCAP channel and returning the recording's speed.
 pub fn load(file: &Path, rate: Option<f64>, channel: Option<&str>) -> Result<Loaded> {
     let name = file.display();
-    let is_mcap = file.extension().and_then(|e| e.to_str()).is_some_and(|e| e.eq_ignore_ascii_case("mcap"));
+    let is_mcap = file
+        .extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| e.eq_ignore_ascii_case("mcap"));
     let (sig, speed_rpm, keyphasor) = if is_mcap {
         let l = load_mcap(file, channel)?;
-        (rotorwatch::sigfile::Signal { samples: l.samples, rate_hz: Some(l.rate) }, l.speed_rpm, l.keyphasor)
+        (
+            rotorwatch::sigfile::Signal {
+                samples: l.samples,
+                rate_hz: Some(l.rate),
+            },
+            l.speed_rpm,
+            l.keyphasor,
+        )
     } else {
         if let Some(c) = channel {
             bail!("{name}: --channel {c} applies to MCAP recordings only");
@@ -218,7 +273,9 @@ pub fn load(file: &Path, rate: Option<f64>, channel: Option<&str>) -> Result<Loa
         (read_signal(file)?, None, Vec::new())
     };
     let rate = match (rate, sig.rate_hz) {
-        (Some(r), Some(w)) if r != w => bail!("{name}: --rate {r} Hz disagrees with the file's own {w} Hz"),
+        (Some(r), Some(w)) if r != w => {
+            bail!("{name}: --rate {r} Hz disagrees with the file's own {w} Hz")
+        }
         (Some(r), _) | (None, Some(r)) => r,
         (None, None) => bail!("{name}: --rate is required for this format"),
     };
@@ -227,9 +284,17 @@ pub fn load(file: &Path, rate: Option<f64>, channel: Option<&str>) -> Result<Loa
         bail!("{name}: a rate of {rate} Hz is outside 1..=1e7 Hz");
     }
     if let Some((i, v)) = sig.samples.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-        bail!("{name}: sample {i} (t = {:.6} s) is {v}; clean or cut the file first", i as f64 / rate);
+        bail!(
+            "{name}: sample {i} (t = {:.6} s) is {v}; clean or cut the file first",
+            i as f64 / rate
+        );
     }
-    Ok(Loaded { samples: sig.samples, rate, speed_rpm, keyphasor })
+    Ok(Loaded {
+        samples: sig.samples,
+        rate,
+        speed_rpm,
+        keyphasor,
+    })
 }
 
 /// Samples per window and the number of whole windows, or a clear error.
@@ -301,10 +366,15 @@ impl DecompositionOpts {
     }
 
     pub fn sift(&self) -> SiftConfig {
-        SiftConfig { stop: self.stop, max_sifts: self.max_sifts, ..Default::default() }
+        SiftConfig {
+            stop: self.stop,
+            max_sifts: self.max_sifts,
+            ..Default::default()
+        }
     }
 
     pub fn threads(&self) -> usize {
-        self.threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+        self.threads
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
     }
 }

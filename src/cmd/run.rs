@@ -72,10 +72,17 @@ pub fn resolve_scenario(s: &str) -> Result<Scenario> {
 }
 
 fn utc_stamp() -> String {
-    let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_secs()) as i64;
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs()) as i64;
     let (days, rem) = (secs.div_euclid(86400), secs.rem_euclid(86400));
     let (y, m, d) = rotorwatch::recording::index::civil(days);
-    format!("{y:04}{m:02}{d:02}-{:02}{:02}{:02}", rem / 3600, rem % 3600 / 60, rem % 60)
+    format!(
+        "{y:04}{m:02}{d:02}-{:02}{:02}{:02}",
+        rem / 3600,
+        rem % 3600 / 60,
+        rem % 60
+    )
 }
 
 pub fn run(a: RunArgs) -> Result<()> {
@@ -100,34 +107,67 @@ pub fn run(a: RunArgs) -> Result<()> {
         cfg.source.kind = SourceKind::Twin;
         cfg.source.scenario = s.clone();
     }
-    let settings = cfg.validate(a.config.as_ref().map_or("command line", |p| p.to_str().unwrap_or("config")))?;
+    let settings = cfg.validate(
+        a.config
+            .as_ref()
+            .map_or("command line", |p| p.to_str().unwrap_or("config")),
+    )?;
     let source = match cfg.source.kind {
         SourceKind::Twin => SourceSpec::Twin(Box::new(resolve_scenario(&cfg.source.scenario)?)),
-        SourceKind::Replay => SourceSpec::Replay(cfg.source.replay.clone().context("source.replay: a replay source needs a recording")?),
+        SourceKind::Replay => SourceSpec::Replay(
+            cfg.source
+                .replay
+                .clone()
+                .context("source.replay: a replay source needs a recording")?,
+        ),
         SourceKind::Live => SourceSpec::Live,
     };
     let run_dir = match &a.out {
         Some(p) => RunDir::Exact(p.clone()),
-        None => RunDir::Unique { parent: cfg.daemon.out_dir.clone(), stem: format!("{}-{}", utc_stamp(), cfg.daemon.rig) },
+        None => RunDir::Unique {
+            parent: cfg.daemon.out_dir.clone(),
+            stem: format!("{}-{}", utc_stamp(), cfg.daemon.rig),
+        },
     };
     let baseline_path = a
         .baseline
         .clone()
         .or_else(|| cfg.daemon.baseline_file.clone())
-        .unwrap_or_else(|| cfg.daemon.out_dir.parent().unwrap_or(Path::new(".")).join("baselines").join(format!("{}.json", cfg.daemon.rig)));
+        .unwrap_or_else(|| {
+            cfg.daemon
+                .out_dir
+                .parent()
+                .unwrap_or(Path::new("."))
+                .join("baselines")
+                .join(format!("{}.json", cfg.daemon.rig))
+        });
     // Nothing the run writes may be the recording it replays: its run directory is new (an
     // --out that holds files is refused at start), so only the baseline can be.
     if let SourceSpec::Replay(input) = &source {
-        if let (Ok(i), Ok(b)) = (std::fs::canonicalize(input), std::fs::canonicalize(&baseline_path)) {
-            anyhow::ensure!(i != b, "{}: the replayed recording is this run's baseline too; give another --baseline", input.display());
+        if let (Ok(i), Ok(b)) = (
+            std::fs::canonicalize(input),
+            std::fs::canonicalize(&baseline_path),
+        ) {
+            anyhow::ensure!(
+                i != b,
+                "{}: the replayed recording is this run's baseline too; give another --baseline",
+                input.display()
+            );
         }
     }
     let what = match &source {
         SourceSpec::Twin(sc) => format!("twin scenario '{}' ({} s)", sc.name, sc.duration_s),
         SourceSpec::Replay(p) => format!("replay of {}", p.display()),
-        SourceSpec::Live => format!("live frames on {}", rotorwatch::ipc::frame_service_name(&cfg.daemon.rig)),
+        SourceSpec::Live => format!(
+            "live frames on {}",
+            rotorwatch::ipc::frame_service_name(&cfg.daemon.rig)
+        ),
     };
-    let pace = if cfg.source.pace == Pace::Realtime { "realtime" } else { "max" };
+    let pace = if cfg.source.pace == Pace::Realtime {
+        "realtime"
+    } else {
+        "max"
+    };
     tracing::info!(rig = %cfg.daemon.rig, pace, run_dir = %run_dir.first().display(), baseline = %baseline_path.display(), "Starting: {what}.");
     let first = run_dir.first();
     // The rig's twin for crack depth: depth.scenario, else the source's own (validated).
@@ -136,7 +176,14 @@ pub fn run(a: RunArgs) -> Result<()> {
         (d, SourceSpec::Twin(sc)) if d.scenario.is_empty() => Some((**sc).clone()),
         (d, _) => Some(resolve_scenario(&d.scenario).context("depth.scenario")?),
     };
-    let s = pipeline::run(RunSpec { settings, source, run_dir, baseline_path: baseline_path.clone(), depth_scenario }).with_context(|| format!("run {}", first.display()))?;
+    let s = pipeline::run(RunSpec {
+        settings,
+        source,
+        run_dir,
+        baseline_path: baseline_path.clone(),
+        depth_scenario,
+    })
+    .with_context(|| format!("run {}", first.display()))?;
     let run_dir = s.run_dir.clone();
     println!(
         "rotorwatch: {} windows ({} analysed, {} failed, {} dropped), {} alerts ({} raised), {} learned speed band(s){}",
@@ -151,7 +198,13 @@ pub fn run(a: RunArgs) -> Result<()> {
     );
     let count = |k| rotorwatch::recording::index::files_of(&run_dir, k).map_or(0, |f| f.len());
     use rotorwatch::recording::index::FileKind;
-    println!("outputs: {} ({} results file(s), {} raw file(s), index.json, alerts.jsonl), baseline {}", run_dir.display(), count(FileKind::Results), count(FileKind::Raw), baseline_path.display());
+    println!(
+        "outputs: {} ({} results file(s), {} raw file(s), index.json, alerts.jsonl), baseline {}",
+        run_dir.display(),
+        count(FileKind::Results),
+        count(FileKind::Raw),
+        baseline_path.display()
+    );
     println!("{:.1} s of data in {:.1} s", s.data_s, s.wall_s);
     Ok(())
 }
@@ -159,7 +212,8 @@ pub fn run(a: RunArgs) -> Result<()> {
 pub fn check_config(a: CheckConfigArgs) -> Result<()> {
     let cfg = DaemonConfig::load(&a.file)?;
     if cfg.source.kind == SourceKind::Twin {
-        resolve_scenario(&cfg.source.scenario).with_context(|| format!("{}: source.scenario", a.file.display()))?;
+        resolve_scenario(&cfg.source.scenario)
+            .with_context(|| format!("{}: source.scenario", a.file.display()))?;
     }
     println!("{}: OK", a.file.display());
     Ok(())

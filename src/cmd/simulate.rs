@@ -15,7 +15,8 @@ use rotorwatch::twin::sim::Simulator;
 
 /// Reads and validates a scenario file; every error names the file.
 pub fn load_scenario(path: &Path) -> Result<Scenario> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("{}: cannot read scenario", path.display()))?;
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("{}: cannot read scenario", path.display()))?;
     parse_scenario(&text, &path.display().to_string())
 }
 
@@ -48,7 +49,8 @@ pub fn simulate(a: SimulateArgs) -> Result<()> {
     if let Some(s) = a.seed {
         sc.seed = s;
     }
-    sc.validate().with_context(|| a.scenario.display().to_string())?;
+    sc.validate()
+        .with_context(|| a.scenario.display().to_string())?;
     let t0 = std::time::Instant::now();
     let mut sim = Simulator::new(&sc)?;
     let setup = t0.elapsed().as_secs_f64();
@@ -73,10 +75,25 @@ pub fn write_recording(src: &mut Simulator, sc: &Scenario, out: &Path) -> Result
     let chans = src.channels().to_vec();
     let ids = chans
         .iter()
-        .map(|c| w.add_samples(&format!("/{}", c.name), &BTreeMap::from([("sensor".to_string(), c.name.clone()), ("units".to_string(), c.units.clone())])))
+        .map(|c| {
+            w.add_samples(
+                &format!("/{}", c.name),
+                &BTreeMap::from([
+                    ("sensor".to_string(), c.name.clone()),
+                    ("units".to_string(), c.units.clone()),
+                ]),
+            )
+        })
         .collect::<Result<Vec<_>, _>>()?;
     let speed = w.add_speed("/speed")?;
-    w.write_metadata("scenario", BTreeMap::from([("name".to_string(), sc.name.clone()), ("seed".to_string(), sc.seed.to_string()), ("toml".to_string(), toml::to_string(sc)?)]))?;
+    w.write_metadata(
+        "scenario",
+        BTreeMap::from([
+            ("name".to_string(), sc.name.clone()),
+            ("seed".to_string(), sc.seed.to_string()),
+            ("toml".to_string(), toml::to_string(sc)?),
+        ]),
+    )?;
     let mut frame = Frame::default();
     let mut seq = 0u64;
     let mut total = 0u64;
@@ -94,7 +111,15 @@ pub fn write_recording(src: &mut Simulator, sc: &Scenario, out: &Path) -> Result
             w.write_block(ids[k], &b)?;
             frame.samples[k] = b.samples;
         }
-        w.write_speed(speed, seq, &SpeedSample { time_ns: frame.first_sample_time_ns, speed_rpm: frame.speed_rpm, keyphasor_times_ns: frame.keyphasor_ns.clone() })?;
+        w.write_speed(
+            speed,
+            seq,
+            &SpeedSample {
+                time_ns: frame.first_sample_time_ns,
+                speed_rpm: frame.speed_rpm,
+                keyphasor_times_ns: frame.keyphasor_ns.clone(),
+            },
+        )?;
         total += frame.len() as u64;
         seq += 1;
     }
@@ -118,9 +143,17 @@ pub struct OrbitArgs {
 
 pub fn orbit(a: OrbitArgs) -> Result<()> {
     let mut sc = load_scenario(&a.scenario)?;
-    anyhow::ensure!((1..=100).contains(&a.revolutions), "--revolutions {}: must be 1..=100", a.revolutions);
+    anyhow::ensure!(
+        (1..=100).contains(&a.revolutions),
+        "--revolutions {}: must be 1..=100",
+        a.revolutions
+    );
     let rpm = sc.rpm_at(0.0);
-    anyhow::ensure!(rpm > 0.0, "{}: the orbit needs a running shaft (speed 0 rpm at t = 0)", a.scenario.display());
+    anyhow::ensure!(
+        rpm > 0.0,
+        "{}: the orbit needs a running shaft (speed 0 rpm at t = 0)",
+        a.scenario.display()
+    );
     let rev = (sc.rate_hz * 60.0 / rpm).round() as usize;
     // A whole number of revolutions, at least one second for the orders.
     let n = (a.revolutions * rev).max(sc.rate_hz as usize);
@@ -139,11 +172,17 @@ pub fn orbit(a: OrbitArgs) -> Result<()> {
     let (xs, ys) = (&x[n.saturating_sub(tail)..], &y[n.saturating_sub(tail)..]);
     let one = &x[n - rev - 1..];
     let turning = turning_number(one, &y[n - rev - 1..]);
-    let (xm, ym) = (xs.iter().sum::<f64>() / xs.len() as f64, ys.iter().sum::<f64>() / ys.len() as f64);
+    let (xm, ym) = (
+        xs.iter().sum::<f64>() / xs.len() as f64,
+        ys.iter().sum::<f64>() / ys.len() as f64,
+    );
     let um = |v: &[f64], m: f64| v.iter().map(|s| (s - m) * 1e6).collect::<Vec<f64>>();
     if let Some(png) = &a.out {
         let points = um(xs, xm).into_iter().zip(um(ys, ym)).collect();
-        let title = format!("{}: disk-2 orbit at {:.0} rpm, {} rev (turning number {})", sc.name, rpm, a.revolutions, turning);
+        let title = format!(
+            "{}: disk-2 orbit at {:.0} rpm, {} rev (turning number {})",
+            sc.name, rpm, a.revolutions, turning
+        );
         plot::line_chart_png(
             png,
             &LineChart {
@@ -151,7 +190,11 @@ pub fn orbit(a: OrbitArgs) -> Result<()> {
                 title: &title,
                 x_desc: "horizontal x (um, about the mean)",
                 y_desc: "vertical y (um, about the mean)",
-                series: vec![Series { label: String::new(), points, color: plot::BLUE_ }],
+                series: vec![Series {
+                    label: String::new(),
+                    points,
+                    color: plot::BLUE_,
+                }],
                 markers: vec![],
                 x_range: None,
                 y_range: None,
@@ -160,7 +203,9 @@ pub fn orbit(a: OrbitArgs) -> Result<()> {
         )?;
         eprintln!("orbit: {}", png.display());
     }
-    let amp = |o: &[rotorwatch::dsp::orders::OrderReading]| o.iter().map(|r| r.amplitude * 1e6).collect::<Vec<f64>>();
+    let amp = |o: &[rotorwatch::dsp::orders::OrderReading]| {
+        o.iter().map(|r| r.amplitude * 1e6).collect::<Vec<f64>>()
+    };
     if a.json {
         let v = serde_json::json!({
             "scenario": sc.name, "rpm": rpm, "revolutions": a.revolutions,
@@ -170,7 +215,19 @@ pub fn orbit(a: OrbitArgs) -> Result<()> {
         });
         println!("{v}");
     } else {
-        println!("{} at {:.0} rpm: 1X/2X/3X x {:?} um, y {:?} um; turning number {} ({})", sc.name, rpm, amp(&ox), amp(&oy), turning, if turning.abs() >= 2 { "inner loop" } else { "no inner loop" });
+        println!(
+            "{} at {:.0} rpm: 1X/2X/3X x {:?} um, y {:?} um; turning number {} ({})",
+            sc.name,
+            rpm,
+            amp(&ox),
+            amp(&oy),
+            turning,
+            if turning.abs() >= 2 {
+                "inner loop"
+            } else {
+                "no inner loop"
+            }
+        );
     }
     Ok(())
 }

@@ -17,7 +17,9 @@ use rotorwatch::dsp::cwt::Morlet;
 use rotorwatch::dsp::orders::{cwt_orders, Ridge, SpeedSource};
 use rotorwatch::dsp::select::SelectConfig;
 use rotorwatch::monitor::depth::{mean_change, DepthEstimate, SensitivityTable};
-use rotorwatch::monitor::{referenced, Baseline, Observation, Rule, Tracker, TrackerConfig, Vector};
+use rotorwatch::monitor::{
+    referenced, Baseline, Observation, Rule, Tracker, TrackerConfig, Vector,
+};
 use rotorwatch::pipeline::alert::AlertKind;
 use rotorwatch::pipeline::analyzer::ChannelResult;
 use rotorwatch::pipeline::depth::DepthTables;
@@ -119,7 +121,11 @@ pub struct RigArgs {
 impl RigArgs {
     /// The impacts the case switches on, if any.
     fn impacts(&self) -> Option<Impacts> {
-        (self.case == Case::Impacts).then(|| Impacts { enabled: true, force_n: self.impact_force_n.unwrap_or(Impacts::default().force_n), ..Impacts::default() })
+        (self.case == Case::Impacts).then(|| Impacts {
+            enabled: true,
+            force_n: self.impact_force_n.unwrap_or(Impacts::default().force_n),
+            ..Impacts::default()
+        })
     }
 
     /// A scenario on this rig.
@@ -243,20 +249,42 @@ fn plan(c: &Common) -> Result<Arc<CeemdanPlan>> {
     cfg.analysis.ensemble = c.ensemble;
     cfg.analysis.antithetic = c.antithetic;
     cfg.analysis.seed = c.noise_seed;
-    anyhow::ensure!(WINDOW.is_multiple_of(c.decimate), "--decimate {}: must divide the {WINDOW}-sample window", c.decimate);
-    Ok(Arc::new(CeemdanPlan::new(WINDOW / c.decimate, cfg.validate("--ensemble")?.ceemdan(1))?))
+    anyhow::ensure!(
+        WINDOW.is_multiple_of(c.decimate),
+        "--decimate {}: must divide the {WINDOW}-sample window",
+        c.decimate
+    );
+    Ok(Arc::new(CeemdanPlan::new(
+        WINDOW / c.decimate,
+        cfg.validate("--ensemble")?.ceemdan(1),
+    )?))
 }
 
 /// Runs `jobs` over every core, each with its own analyzer on the shared plan.
-fn parallel<J: Sync, R: Send>(jobs: &[J], plan: &Arc<CeemdanPlan>, ridge: Ridge, decimate: usize, f: impl Fn(&J, &mut WindowAnalyzer) -> Result<R> + Sync) -> Result<Vec<R>> {
-    let threads = std::thread::available_parallelism().map_or(1, |n| n.get()).min(jobs.len().max(1));
+fn parallel<J: Sync, R: Send>(
+    jobs: &[J],
+    plan: &Arc<CeemdanPlan>,
+    ridge: Ridge,
+    decimate: usize,
+    f: impl Fn(&J, &mut WindowAnalyzer) -> Result<R> + Sync,
+) -> Result<Vec<R>> {
+    let threads = std::thread::available_parallelism()
+        .map_or(1, |n| n.get())
+        .min(jobs.len().max(1));
     let next = AtomicUsize::new(0);
     let progress = super::Progress::new(jobs.len(), "study job");
     let out: Mutex<Vec<Option<Result<R>>>> = Mutex::new((0..jobs.len()).map(|_| None).collect());
     std::thread::scope(|s| {
         for _ in 0..threads {
             s.spawn(|| {
-                let mut an = WindowAnalyzer::with_plan(plan.clone(), 8192.0, SelectConfig::default(), Morlet::default()).with_ridge(ridge).with_decimation(decimate);
+                let mut an = WindowAnalyzer::with_plan(
+                    plan.clone(),
+                    8192.0,
+                    SelectConfig::default(),
+                    Morlet::default(),
+                )
+                .with_ridge(ridge)
+                .with_decimation(decimate);
                 loop {
                     let i = next.fetch_add(1, Ordering::Relaxed);
                     if i >= jobs.len() {
@@ -269,7 +297,11 @@ fn parallel<J: Sync, R: Send>(jobs: &[J], plan: &Arc<CeemdanPlan>, ridge: Ridge,
             });
         }
     });
-    out.into_inner().unwrap_or_else(|e| e.into_inner()).into_iter().map(|r| r.expect("every job ran")).collect()
+    out.into_inner()
+        .unwrap_or_else(|e| e.into_inner())
+        .into_iter()
+        .map(|r| r.expect("every job ran"))
+        .collect()
 }
 
 #[derive(Serialize)]
@@ -302,7 +334,12 @@ struct Method {
 impl Method {
     fn of(h: &[Vector], c: &[Vector]) -> Self {
         let (ha, ca) = (amplitudes(h), amplitudes(c));
-        Method { contrast: contrast(&ha, &ca), vector_contrast: vector_contrast(h, c), healthy_2x: Stat::of(&ha), cracked_2x: Stat::of(&ca) }
+        Method {
+            contrast: contrast(&ha, &ca),
+            vector_contrast: vector_contrast(h, c),
+            healthy_2x: Stat::of(&ha),
+            cracked_2x: Stat::of(&ca),
+        }
     }
 }
 
@@ -319,7 +356,10 @@ struct Stat {
 impl Stat {
     fn of(v: &[f64]) -> Self {
         let (m, s) = stat(v);
-        Stat { mean_um: m * 1e6, sd_um: s * 1e6 }
+        Stat {
+            mean_um: m * 1e6,
+            sd_um: s * 1e6,
+        }
     }
 }
 
@@ -360,26 +400,62 @@ fn contrast(h: &[f64], c: &[f64]) -> f64 {
 fn paper(a: PaperArgs) -> Result<()> {
     let t0 = Instant::now();
     let plan = plan(&a.common)?;
-    let jobs: Vec<(f64, f64, u64)> = SPEEDS.iter().flat_map(|&r| [0.0, 0.4].into_iter().flat_map(move |d| (1..=a.common.seeds).map(move |s| (r, d, s)))).collect();
+    let jobs: Vec<(f64, f64, u64)> = SPEEDS
+        .iter()
+        .flat_map(|&r| {
+            [0.0, 0.4]
+                .into_iter()
+                .flat_map(move |d| (1..=a.common.seeds).map(move |s| (r, d, s)))
+        })
+        .collect();
     // One 4 s window of the vertical displacement at disk 2 per scenario, taken at a time drawn
     // from the seed within one period of the misalignment's slow fluctuation (20 s): repeated
     // measurements of one rig at different moments.
-    let res = parallel(&jobs, &plan, Ridge::Mean, a.common.decimate, |&(rpm, depth, seed), an| {
-        let mut sc = a.rig.scenario(rpm, depth, seed, 4.0);
-        sc.run_in_s = 1.0 + sc.interference.misalignment.fluctuation_period_s * rotorwatch::dsp::rng::Rng::stream(seed, 0x57d).uniform();
-        let mut sim = Simulator::new(&sc)?;
-        let mut marks = Vec::new();
-        let y = sim.next_samples(WINDOW, 1, &mut marks);
-        let speed_hz = rpm / 60.0;
-        let w = an.analyze(&y, Speed::Known { hz: speed_hz, source: SpeedSource::Channel }, None)?;
-        let median = cwt_orders(&w.band, w.rate_hz, speed_hz, 2, an.wavelet, Ridge::Median, an.planner());
-        let centre_ns = (WINDOW as f64 / 8192.0 * 0.5e9).round() as u64;
-        let v2 = |o: &[_]| referenced(o, &marks, centre_ns, speed_hz)[1];
-        Ok([v2(&w.cwt), v2(&w.fft), v2(&median)])
-    })?;
+    let res = parallel(
+        &jobs,
+        &plan,
+        Ridge::Mean,
+        a.common.decimate,
+        |&(rpm, depth, seed), an| {
+            let mut sc = a.rig.scenario(rpm, depth, seed, 4.0);
+            sc.run_in_s = 1.0
+                + sc.interference.misalignment.fluctuation_period_s
+                    * rotorwatch::dsp::rng::Rng::stream(seed, 0x57d).uniform();
+            let mut sim = Simulator::new(&sc)?;
+            let mut marks = Vec::new();
+            let y = sim.next_samples(WINDOW, 1, &mut marks);
+            let speed_hz = rpm / 60.0;
+            let w = an.analyze(
+                &y,
+                Speed::Known {
+                    hz: speed_hz,
+                    source: SpeedSource::Channel,
+                },
+                None,
+            )?;
+            let median = cwt_orders(
+                &w.band,
+                w.rate_hz,
+                speed_hz,
+                2,
+                an.wavelet,
+                Ridge::Median,
+                an.planner(),
+            );
+            let centre_ns = (WINDOW as f64 / 8192.0 * 0.5e9).round() as u64;
+            let v2 = |o: &[_]| referenced(o, &marks, centre_ns, speed_hz)[1];
+            Ok([v2(&w.cwt), v2(&w.fft), v2(&median)])
+        },
+    )?;
     let mut speeds = Vec::new();
     for &rpm in &SPEEDS {
-        let pick = |d: f64, k: usize| -> Vec<Vector> { jobs.iter().zip(&res).filter(|(j, _)| j.0 == rpm && j.1 == d).map(|(_, r)| r[k]).collect() };
+        let pick = |d: f64, k: usize| -> Vec<Vector> {
+            jobs.iter()
+                .zip(&res)
+                .filter(|(j, _)| j.0 == rpm && j.1 == d)
+                .map(|(_, r)| r[k])
+                .collect()
+        };
         let [cwt, fft, median] = [0, 1, 2].map(|k| Method::of(&pick(0.0, k), &pick(0.4, k)));
         speeds.push(PaperSpeed {
             rpm,
@@ -402,16 +478,42 @@ fn paper(a: PaperArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&v)?);
     } else {
         println!("paper study ({:?} interference, assembly {}): healthy vs 40 % crack, disk-2 vertical, one 4 s window per seed, {} seeds, I = {}", a.rig.case, a.rig.assembly_seed, a.common.seeds, a.common.ensemble);
-        println!("{:>6} {:>13} {:>22} {:>22} {:>9} {:>9}", "rpm", "method", "healthy 2X (um)", "cracked 2X (um)", "contrast", "vector");
+        println!(
+            "{:>6} {:>13} {:>22} {:>22} {:>9} {:>9}",
+            "rpm", "method", "healthy 2X (um)", "cracked 2X (um)", "contrast", "vector"
+        );
         let f = |x: Stat| format!("{:.3} +- {:.3}", x.mean_um, x.sd_um);
         for s in &speeds {
             let rows = [
-                ("CWT (mean)", s.healthy_2x_cwt, s.cracked_2x_cwt, s.contrast_cwt, s.vector_contrast_cwt),
-                ("CWT (median)", s.cwt_median.healthy_2x, s.cwt_median.cracked_2x, s.cwt_median.contrast, s.cwt_median.vector_contrast),
-                ("raw FFT", s.healthy_2x_fft, s.cracked_2x_fft, s.contrast_fft, s.vector_contrast_fft),
+                (
+                    "CWT (mean)",
+                    s.healthy_2x_cwt,
+                    s.cracked_2x_cwt,
+                    s.contrast_cwt,
+                    s.vector_contrast_cwt,
+                ),
+                (
+                    "CWT (median)",
+                    s.cwt_median.healthy_2x,
+                    s.cwt_median.cracked_2x,
+                    s.cwt_median.contrast,
+                    s.cwt_median.vector_contrast,
+                ),
+                (
+                    "raw FFT",
+                    s.healthy_2x_fft,
+                    s.cracked_2x_fft,
+                    s.contrast_fft,
+                    s.vector_contrast_fft,
+                ),
             ];
             for (name, h, c, k, v) in rows {
-                println!("{:>6} {name:>13} {:>22} {:>22} {k:>9.2} {v:>9.1}", s.rpm, f(h), f(c));
+                println!(
+                    "{:>6} {name:>13} {:>22} {:>22} {k:>9.2} {v:>9.1}",
+                    s.rpm,
+                    f(h),
+                    f(c)
+                );
             }
         }
         println!("contrast: of the 2X amplitude; vector: of the 2X vector against the keyphasor (Mahalanobis distance of the group means)");
@@ -463,7 +565,14 @@ const CHANNELS: [&str; 2] = ["x", "y"];
 
 impl WindowRecord {
     fn info(&self, k: usize) -> WindowInfo {
-        WindowInfo { seq: k as u64, start_s: 4.0 * k as f64, end_s: 4.0 * (k + 1) as f64, end_ns: (4.0 * (k + 1) as f64 * 1e9) as u64, speed_rpm: self.rpm, slope_rpm_per_s: None }
+        WindowInfo {
+            seq: k as u64,
+            start_s: 4.0 * k as f64,
+            end_s: 4.0 * (k + 1) as f64,
+            end_ns: (4.0 * (k + 1) as f64 * 1e9) as u64,
+            speed_rpm: self.rpm,
+            slope_rpm_per_s: None,
+        }
     }
 }
 
@@ -471,7 +580,11 @@ impl ChannelRecord {
     /// The tracker's observation of the record (no bearing reading: the crack's levels do not
     /// read it).
     fn observation(&self, info: &WindowInfo) -> Observation {
-        let vec = |k: usize| self.v.get(k).map_or(Vector::new(0.0, 0.0), |v| Vector::new(v[0], v[1]));
+        let vec = |k: usize| {
+            self.v
+                .get(k)
+                .map_or(Vector::new(0.0, 0.0), |v| Vector::new(v[0], v[1]))
+        };
         Observation {
             window_seq: info.seq,
             start_s: info.start_s,
@@ -498,13 +611,24 @@ fn track(sc: &Scenario, an: &mut WindowAnalyzer, windows: usize) -> Result<Vec<W
 }
 
 /// [`track`] of the simulator's channels `chans` (indices into its outputs).
-fn track_channels(sc: &Scenario, an: &mut WindowAnalyzer, windows: usize, chans: &[usize]) -> Result<Vec<WindowRecord>> {
+fn track_channels(
+    sc: &Scenario,
+    an: &mut WindowAnalyzer,
+    windows: usize,
+    chans: &[usize],
+) -> Result<Vec<WindowRecord>> {
     let mut records = Vec::with_capacity(windows);
     rotorwatch::pipeline::depth::twin_windows(sc, an, WINDOW, windows, chans, |_, w| {
         let ch = w
             .channels
             .iter()
-            .map(|(w, v)| ChannelRecord { v: v.iter().map(|v| [v.re, v.im]).collect(), fft: w.fft.iter().map(|o| o.amplitude).collect(), coherence: w.cwt.iter().map(|o| o.coherence).collect(), line_db_2x: w.line_db_2x, imfs: w.selection.chosen.clone() })
+            .map(|(w, v)| ChannelRecord {
+                v: v.iter().map(|v| [v.re, v.im]).collect(),
+                fft: w.fft.iter().map(|o| o.amplitude).collect(),
+                coherence: w.cwt.iter().map(|o| o.coherence).collect(),
+                line_db_2x: w.line_db_2x,
+                imfs: w.selection.chosen.clone(),
+            })
             .collect();
         records.push(WindowRecord { rpm: w.rpm, ch });
         Ok(())
@@ -513,12 +637,19 @@ fn track_channels(sc: &Scenario, an: &mut WindowAnalyzer, windows: usize, chans:
 }
 
 /// A run's alerts through the daemon's tracking stage with `tracker`.
-fn judge_alerts(run: &RunRecord, tracker: &TrackerConfig) -> Vec<rotorwatch::pipeline::alert::Alert> {
+fn judge_alerts(
+    run: &RunRecord,
+    tracker: &TrackerConfig,
+) -> Vec<rotorwatch::pipeline::alert::Alert> {
     judge_alerts_with(run, tracker, None)
 }
 
 /// [`judge_alerts`], each raised crack alert followed by its depth alert from `tables` when given.
-fn judge_alerts_with(run: &RunRecord, tracker: &TrackerConfig, tables: Option<Vec<SensitivityTable>>) -> Vec<rotorwatch::pipeline::alert::Alert> {
+fn judge_alerts_with(
+    run: &RunRecord,
+    tracker: &TrackerConfig,
+    tables: Option<Vec<SensitivityTable>>,
+) -> Vec<rotorwatch::pipeline::alert::Alert> {
     let names: Vec<String> = CHANNELS.iter().map(|s| s.to_string()).collect();
     let judged = run
         .windows
@@ -526,11 +657,19 @@ fn judge_alerts_with(run: &RunRecord, tracker: &TrackerConfig, tables: Option<Ve
         .enumerate()
         .map(|(k, w)| {
             let info = w.info(k);
-            let results = w.ch.iter().zip(&names).map(|(c, n)| ChannelResult::of(n, c.observation(&info))).collect();
+            let results =
+                w.ch.iter()
+                    .zip(&names)
+                    .map(|(c, n)| ChannelResult::of(n, c.observation(&info)))
+                    .collect();
             (info, results)
         })
         .collect();
-    let mut track = Track::new(Tracker::new(tracker.clone(), Baseline::new(tracker.band_rpm)), "study", names);
+    let mut track = Track::new(
+        Tracker::new(tracker.clone(), Baseline::new(tracker.band_rpm)),
+        "study",
+        names,
+    );
     if let Some(t) = tables {
         track = track.with_depth(DepthTables::ready(t));
     }
@@ -539,8 +678,16 @@ fn judge_alerts_with(run: &RunRecord, tracker: &TrackerConfig, tables: Option<Ve
 
 /// A run judged through the daemon's tracking stage with `tracker`: its raises.
 fn judge_saved(run: &RunRecord, tracker: &TrackerConfig) -> Verdict {
-    let raised: Vec<u64> = judge_alerts(run, tracker).iter().filter(|a| a.kind == AlertKind::Raised).map(|a| a.window_seq).collect();
-    Verdict { first: raised.iter().min().map(|&k| k as usize), raised: raised.len(), windows: run.windows.len() }
+    let raised: Vec<u64> = judge_alerts(run, tracker)
+        .iter()
+        .filter(|a| a.kind == AlertKind::Raised)
+        .map(|a| a.window_seq)
+        .collect();
+    Verdict {
+        first: raised.iter().min().map(|&k| k as usize),
+        raised: raised.len(),
+        windows: run.windows.len(),
+    }
 }
 
 fn detection(a: DetectionArgs) -> Result<()> {
@@ -550,22 +697,49 @@ fn detection(a: DetectionArgs) -> Result<()> {
         anyhow::bail!("--figure {}: exists; give a new path", p.display());
     }
     if let (Some(src), Some(fig)) = (&a.from_json, &a.figure) {
-        let text = std::fs::read_to_string(src).with_context(|| format!("--from-json {}", src.display()))?;
-        let v: serde_json::Value = serde_json::from_str(&text).with_context(|| format!("--from-json {}: not JSON", src.display()))?;
+        let text = std::fs::read_to_string(src)
+            .with_context(|| format!("--from-json {}", src.display()))?;
+        let v: serde_json::Value = serde_json::from_str(&text)
+            .with_context(|| format!("--from-json {}: not JSON", src.display()))?;
         // The tables are made again from the per-speed counts, as the suite made them.
         let speeds = |x: &serde_json::Value| x["speeds"].as_array().cloned().unwrap_or_default();
         let all = speeds(&v);
-        let depths: Vec<f64> = all.first().and_then(|s| s["depths"].as_array()).into_iter().flatten().filter_map(|d| d["depth"].as_f64()).collect();
-        anyhow::ensure!(!depths.is_empty(), "--from-json {}: no per-speed depths (the output of `study detection --json`)", src.display());
-        let per: Vec<(u64, serde_json::Value)> = v["assemblies"].as_array().into_iter().flatten().filter_map(|x| Some((x["assembly"].as_u64()?, pod_table(&speeds(x), &depths)))).collect();
+        let depths: Vec<f64> = all
+            .first()
+            .and_then(|s| s["depths"].as_array())
+            .into_iter()
+            .flatten()
+            .filter_map(|d| d["depth"].as_f64())
+            .collect();
+        anyhow::ensure!(
+            !depths.is_empty(),
+            "--from-json {}: no per-speed depths (the output of `study detection --json`)",
+            src.display()
+        );
+        let per: Vec<(u64, serde_json::Value)> = v["assemblies"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .filter_map(|x| Some((x["assembly"].as_u64()?, pod_table(&speeds(x), &depths))))
+            .collect();
         return pod_figure(fig, &pod_table(&all, &depths), &per);
     }
     let cfg = match &a.config {
         Some(p) => DaemonConfig::load(p)?,
         None => DaemonConfig::default(),
     };
-    let rules: Vec<Rule> = if a.rules.is_empty() { vec![cfg.tracker.rule] } else { a.rules.iter().map(|&r| r.into()).collect() };
-    let trackers: Vec<TrackerConfig> = rules.iter().map(|&rule| TrackerConfig { rule, ..cfg.tracker.clone() }).collect();
+    let rules: Vec<Rule> = if a.rules.is_empty() {
+        vec![cfg.tracker.rule]
+    } else {
+        a.rules.iter().map(|&r| r.into()).collect()
+    };
+    let trackers: Vec<TrackerConfig> = rules
+        .iter()
+        .map(|&rule| TrackerConfig {
+            rule,
+            ..cfg.tracker.clone()
+        })
+        .collect();
     for t in &trackers {
         let mut c = cfg.clone();
         c.tracker = t.clone();
@@ -575,9 +749,15 @@ fn detection(a: DetectionArgs) -> Result<()> {
         Some(src) => detection_runs(src)?,
         None => run_suite(&a, &cfg, &trackers[0])?,
     };
-    let jobs: Vec<Job> = runs.iter().map(|r| (r.rpm, r.depth, r.seed, r.assembly)).collect();
+    let jobs: Vec<Job> = runs
+        .iter()
+        .map(|r| (r.rpm, r.depth, r.seed, r.assembly))
+        .collect();
     let onset = runs.iter().find_map(|r| r.onset).unwrap_or(a.onset_window);
-    anyhow::ensure!(runs.iter().all(|r| r.onset.is_none_or(|o| o == onset)), "the crack runs have different onsets");
+    anyhow::ensure!(
+        runs.iter().all(|r| r.onset.is_none_or(|o| o == onset)),
+        "the crack runs have different onsets"
+    );
     let depths: Vec<f64> = if a.from_observations.is_some() {
         let mut d: Vec<f64> = jobs.iter().map(|j| j.1).filter(|&d| d > 0.0).collect();
         d.sort_by(|x, y| y.total_cmp(x));
@@ -609,7 +789,10 @@ fn detection(a: DetectionArgs) -> Result<()> {
         if per_rule.len() == 1 {
             pod_figure(path, &per_rule[0].4, &per_rule[0].3)?;
         } else {
-            let pooled: Vec<(String, serde_json::Value)> = per_rule.iter().map(|r| (format!("{} rule", rule_name(r.0.rule)), r.4.clone())).collect();
+            let pooled: Vec<(String, serde_json::Value)> = per_rule
+                .iter()
+                .map(|r| (format!("{} rule", rule_name(r.0.rule)), r.4.clone()))
+                .collect();
             rules_figure(path, &pooled, assemblies.len())?;
         }
     }
@@ -625,15 +808,31 @@ fn detection(a: DetectionArgs) -> Result<()> {
             println!("== {} rule", rule_name(t.rule));
         }
         for s in out {
-            println!("{} rpm: {} false alarm(s) in {:.2} h of healthy running", s["rpm"], s["false_alarms"], s["healthy_hours"].as_f64().unwrap_or(0.0));
+            println!(
+                "{} rpm: {} false alarm(s) in {:.2} h of healthy running",
+                s["rpm"],
+                s["false_alarms"],
+                s["healthy_hours"].as_f64().unwrap_or(0.0)
+            );
             for d in s["depths"].as_array().into_iter().flatten() {
                 println!("  depth {}: detected {}/{} (within 10 windows {}), max delay {} windows, alarms before onset {}", d["depth"], d["detected"], d["runs"], d["within_10"], d["delay_windows_max"], d["alarm_before_onset"]);
             }
-            println!("  smallest depth detected within 10 windows in every run: {}", s["smallest_depth_detected_within_10"]);
+            println!(
+                "  smallest depth detected within 10 windows in every run: {}",
+                s["smallest_depth_detected_within_10"]
+            );
         }
         println!("probability of detection within 10 windows, pooled over {} assembly(ies) and the speeds (95 % Clopper-Pearson):", assemblies.len());
         for p in pod["depths"].as_array().into_iter().flatten() {
-            println!("  depth {}: {}/{} = {:.3} [{:.3}, {:.3}]", p["depth"], p["within_10"], p["runs"], p["pod"].as_f64().unwrap_or(f64::NAN), p["ci95"][0].as_f64().unwrap_or(f64::NAN), p["ci95"][1].as_f64().unwrap_or(f64::NAN));
+            println!(
+                "  depth {}: {}/{} = {:.3} [{:.3}, {:.3}]",
+                p["depth"],
+                p["within_10"],
+                p["runs"],
+                p["pod"].as_f64().unwrap_or(f64::NAN),
+                p["ci95"][0].as_f64().unwrap_or(f64::NAN),
+                p["ci95"][1].as_f64().unwrap_or(f64::NAN)
+            );
         }
         let hours = pod["healthy_hours"].as_f64().unwrap_or(0.0);
         if hours > 0.0 {
@@ -648,12 +847,21 @@ fn detection(a: DetectionArgs) -> Result<()> {
 
 /// The rule's configuration name.
 fn rule_name(r: Rule) -> String {
-    serde_json::to_value(r).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default()
+    serde_json::to_value(r)
+        .ok()
+        .and_then(|v| v.as_str().map(String::from))
+        .unwrap_or_default()
 }
 
 /// A POD table's depths that have runs.
 fn pod_rows(pod: &serde_json::Value) -> Vec<serde_json::Value> {
-    pod["depths"].as_array().into_iter().flatten().filter(|d| d["runs"].as_u64() > Some(0)).cloned().collect()
+    pod["depths"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter(|d| d["runs"].as_u64() > Some(0))
+        .cloned()
+        .collect()
 }
 
 /// A POD row's depth, % of the diameter.
@@ -663,21 +871,54 @@ fn depth_pct(d: &serde_json::Value) -> f64 {
 
 /// The rules' figure: each rule's detected fraction against depth pooled over the speeds and
 /// assemblies, with its 95 % interval ends as dots.
-fn rules_figure(path: &std::path::Path, pooled: &[(String, serde_json::Value)], assemblies: usize) -> Result<()> {
+fn rules_figure(
+    path: &std::path::Path,
+    pooled: &[(String, serde_json::Value)],
+    assemblies: usize,
+) -> Result<()> {
     use rotorwatch::plot::{self, LineChart, Series};
     let (rows, x) = (pod_rows, depth_pct);
     let colors = [plot::BLUE_, plot::ORANGE_, plot::GREEN_, plot::RED_];
     let mut series = Vec::new();
     let mut scatter = Vec::new();
     for ((label, pod), &color) in pooled.iter().zip(colors.iter().cycle()) {
-        let mut pts: Vec<(f64, f64)> = rows(pod).iter().map(|d| (x(d), d["pod"].as_f64().unwrap_or(0.0))).collect();
+        let mut pts: Vec<(f64, f64)> = rows(pod)
+            .iter()
+            .map(|d| (x(d), d["pod"].as_f64().unwrap_or(0.0)))
+            .collect();
         pts.sort_by(|a, b| a.0.total_cmp(&b.0));
-        series.push(Series { label: label.clone(), points: pts, color });
-        let ends: Vec<(f64, f64)> = rows(pod).iter().flat_map(|d| [(x(d), d["ci95"][0].as_f64().unwrap_or(0.0)), (x(d), d["ci95"][1].as_f64().unwrap_or(1.0))]).collect();
-        scatter.push(Series { label: format!("{label}, 95 % interval"), points: ends, color });
+        series.push(Series {
+            label: label.clone(),
+            points: pts,
+            color,
+        });
+        let ends: Vec<(f64, f64)> = rows(pod)
+            .iter()
+            .flat_map(|d| {
+                [
+                    (x(d), d["ci95"][0].as_f64().unwrap_or(0.0)),
+                    (x(d), d["ci95"][1].as_f64().unwrap_or(1.0)),
+                ]
+            })
+            .collect();
+        scatter.push(Series {
+            label: format!("{label}, 95 % interval"),
+            points: ends,
+            color,
+        });
     }
     let title = format!("Probability of detection within 10 windows ({assemblies} assemblies x 1000, 2000, 3000 rpm pooled)");
-    let chart = LineChart { title: &title, x_desc: "crack depth, % of diameter", y_desc: "detected fraction", series, scatter, markers: vec![], x_range: None, y_range: Some((-0.02, 1.02)), equal_axes: false };
+    let chart = LineChart {
+        title: &title,
+        x_desc: "crack depth, % of diameter",
+        y_desc: "detected fraction",
+        series,
+        scatter,
+        markers: vec![],
+        x_range: None,
+        y_range: Some((-0.02, 1.02)),
+        equal_axes: false,
+    };
     plot::line_chart_png(path, &chart).map_err(|e| anyhow::anyhow!("{e}"))?;
     Ok(())
 }
@@ -697,15 +938,26 @@ const ONSET: usize = 12;
 
 /// Runs the suite `a` describes over every core: each run's records and verdict. With
 /// `--observations`, each run is appended to that new file as it finishes.
-fn run_suite(a: &DetectionArgs, cfg: &DaemonConfig, tracker: &TrackerConfig) -> Result<Vec<RunRecord>> {
+fn run_suite(
+    a: &DetectionArgs,
+    cfg: &DaemonConfig,
+    tracker: &TrackerConfig,
+) -> Result<Vec<RunRecord>> {
     let plan = plan(&a.common)?;
     let mut saved = match &a.observations {
-        Some(p) => Some(std::io::BufWriter::new(rotorwatch::recording::create_new(p).with_context(|| format!("--observations {}: needs a new file", p.display()))?)),
+        Some(p) => Some(std::io::BufWriter::new(
+            rotorwatch::recording::create_new(p)
+                .with_context(|| format!("--observations {}: needs a new file", p.display()))?,
+        )),
         None => None,
     };
     let crack_windows = a.onset_window + a.after_windows;
     let healthy_windows = ((a.healthy_minutes * 60.0) / 4.0).round().max(1.0) as usize;
-    let assemblies = if a.assemblies.is_empty() { vec![a.rig.assembly_seed] } else { a.assemblies.clone() };
+    let assemblies = if a.assemblies.is_empty() {
+        vec![a.rig.assembly_seed]
+    } else {
+        a.assemblies.clone()
+    };
     // Seed-major order, so that a suite stopped early has covered every speed alike.
     let mut jobs: Vec<Job> = Vec::new();
     for s in 1..=a.healthy_seeds.unwrap_or(a.common.seeds) {
@@ -725,32 +977,50 @@ fn run_suite(a: &DetectionArgs, cfg: &DaemonConfig, tracker: &TrackerConfig) -> 
         }
     }
     let sink = Mutex::new((saved.as_mut(), None::<std::io::Error>));
-    let res = parallel(&jobs, &plan, cfg.analysis.ridge, a.common.decimate, |&(rpm, depth, seed, asm), an| {
-        let records = if depth == 0.0 {
-            let sc = a.rig.scenario_on(asm, rpm, 0.0, seed, healthy_windows as f64 * 4.0);
-            track(&sc, an, healthy_windows)?
-        } else {
-            let mut sc = a.rig.scenario_on(asm, rpm, 0.0, seed, crack_windows as f64 * 4.0);
-            let t = a.onset_window as f64 * 4.0;
-            sc.crack.growth = vec![[t, 0.0], [t + 0.01, depth]];
-            track(&sc, an, crack_windows)?
-        };
-        let run = RunRecord { rpm, depth, seed, assembly: asm, onset: (depth > 0.0).then_some(a.onset_window), change: None, windows: records };
-        // One line per finished run (the first rule's verdict), so a long suite shows progress
-        // and partial results.
-        let v = judge_saved(&run, tracker);
-        tracing::info!(rpm, depth, seed, assembly = asm, first_raised_window = ?v.first, raised = v.raised, "run done");
-        let mut g = sink.lock().unwrap_or_else(|e| e.into_inner());
-        let (file, failed) = &mut *g;
-        if let (Some(w), None) = (file.as_mut(), failed.as_ref()) {
-            use std::io::Write;
-            let line = serde_json::to_string(&run)?;
-            if let Err(e) = writeln!(w, "{line}").and_then(|_| w.flush()) {
-                *failed = Some(e);
+    let res = parallel(
+        &jobs,
+        &plan,
+        cfg.analysis.ridge,
+        a.common.decimate,
+        |&(rpm, depth, seed, asm), an| {
+            let records = if depth == 0.0 {
+                let sc = a
+                    .rig
+                    .scenario_on(asm, rpm, 0.0, seed, healthy_windows as f64 * 4.0);
+                track(&sc, an, healthy_windows)?
+            } else {
+                let mut sc = a
+                    .rig
+                    .scenario_on(asm, rpm, 0.0, seed, crack_windows as f64 * 4.0);
+                let t = a.onset_window as f64 * 4.0;
+                sc.crack.growth = vec![[t, 0.0], [t + 0.01, depth]];
+                track(&sc, an, crack_windows)?
+            };
+            let run = RunRecord {
+                rpm,
+                depth,
+                seed,
+                assembly: asm,
+                onset: (depth > 0.0).then_some(a.onset_window),
+                change: None,
+                windows: records,
+            };
+            // One line per finished run (the first rule's verdict), so a long suite shows progress
+            // and partial results.
+            let v = judge_saved(&run, tracker);
+            tracing::info!(rpm, depth, seed, assembly = asm, first_raised_window = ?v.first, raised = v.raised, "run done");
+            let mut g = sink.lock().unwrap_or_else(|e| e.into_inner());
+            let (file, failed) = &mut *g;
+            if let (Some(w), None) = (file.as_mut(), failed.as_ref()) {
+                use std::io::Write;
+                let line = serde_json::to_string(&run)?;
+                if let Err(e) = writeln!(w, "{line}").and_then(|_| w.flush()) {
+                    *failed = Some(e);
+                }
             }
-        }
-        Ok(run)
-    })?;
+            Ok(run)
+        },
+    )?;
     let (_, err) = sink.into_inner().unwrap_or_else(|e| e.into_inner());
     if let (Some(e), Some(p)) = (err, &a.observations) {
         anyhow::bail!("--observations {}: {e}", p.display());
@@ -770,17 +1040,32 @@ fn load_runs(path: &std::path::Path) -> Result<Vec<RunRecord>> {
         buf.clear();
         // A line is read no further than the longest run a suite writes (a day of windows is
         // about 20 MB), whatever the file holds.
-        let n = reader.by_ref().take(MAX_RUN_LINE as u64 + 1).read_until(b'\n', &mut buf).with_context(|| format!("{}: line {i}", name()))?;
+        let n = reader
+            .by_ref()
+            .take(MAX_RUN_LINE as u64 + 1)
+            .read_until(b'\n', &mut buf)
+            .with_context(|| format!("{}: line {i}", name()))?;
         if n == 0 {
             break;
         }
-        anyhow::ensure!(buf.len() <= MAX_RUN_LINE, "{}: line {i}: longer than {MAX_RUN_LINE} bytes: not a saved run", name());
-        let line = std::str::from_utf8(&buf).with_context(|| format!("{}: line {i}: not UTF-8", name()))?;
+        anyhow::ensure!(
+            buf.len() <= MAX_RUN_LINE,
+            "{}: line {i}: longer than {MAX_RUN_LINE} bytes: not a saved run",
+            name()
+        );
+        let line = std::str::from_utf8(&buf)
+            .with_context(|| format!("{}: line {i}: not UTF-8", name()))?;
         if line.trim().is_empty() {
             continue;
         }
-        let run: RunRecord = serde_json::from_str(line).with_context(|| format!("{}: line {i}: not a saved run", name()))?;
-        anyhow::ensure!(run.windows.iter().all(|w| w.ch.len() == CHANNELS.len()), "{}: line {i}: a window without {} channels", name(), CHANNELS.len());
+        let run: RunRecord = serde_json::from_str(line)
+            .with_context(|| format!("{}: line {i}: not a saved run", name()))?;
+        anyhow::ensure!(
+            run.windows.iter().all(|w| w.ch.len() == CHANNELS.len()),
+            "{}: line {i}: a window without {} channels",
+            name(),
+            CHANNELS.len()
+        );
         runs.push(run);
     }
     anyhow::ensure!(!runs.is_empty(), "{}: no runs", name());
@@ -794,24 +1079,49 @@ const MAX_RUN_LINE: usize = 64 << 20;
 /// healthy or cracked).
 fn detection_runs(path: &std::path::Path) -> Result<Vec<RunRecord>> {
     let runs = load_runs(path)?;
-    anyhow::ensure!(runs.iter().all(|r| r.change.is_none()), "--from-observations {}: a suite of `study cause`, not of `study detection`", path.display());
+    anyhow::ensure!(
+        runs.iter().all(|r| r.change.is_none()),
+        "--from-observations {}: a suite of `study cause`, not of `study detection`",
+        path.display()
+    );
     Ok(runs)
 }
 
 /// Detection and false alarms per speed over the jobs `keep` selects.
-fn per_speed(jobs: &[Job], res: &[Verdict], depths: &[f64], onset: usize, keep: &dyn Fn(&Job) -> bool) -> Vec<serde_json::Value> {
+fn per_speed(
+    jobs: &[Job],
+    res: &[Verdict],
+    depths: &[f64],
+    onset: usize,
+    keep: &dyn Fn(&Job) -> bool,
+) -> Vec<serde_json::Value> {
     let mut out = Vec::new();
     for &rpm in &SPEEDS {
-        let sel = |d: f64| jobs.iter().zip(res).filter(move |(j, _)| keep(j) && j.0 == rpm && j.1 == d).map(|(_, r)| r);
+        let sel = |d: f64| {
+            jobs.iter()
+                .zip(res)
+                .filter(move |(j, _)| keep(j) && j.0 == rpm && j.1 == d)
+                .map(|(_, r)| r)
+        };
         let healthy: Vec<&Verdict> = sel(0.0).collect();
         let alarms: usize = healthy.iter().map(|r| r.raised).sum();
-        let hours = healthy.iter().fold(0.0, |h, r| h + r.windows as f64 * 4.0 / 3600.0);
+        let hours = healthy
+            .iter()
+            .fold(0.0, |h, r| h + r.windows as f64 * 4.0 / 3600.0);
         let mut per_depth = Vec::new();
         for &d in depths {
             let runs: Vec<Option<usize>> = sel(d).map(|r| r.first).collect();
-            let delays: Vec<Option<i64>> = runs.iter().map(|f| f.map(|k| k as i64 - onset as i64 + 1)).collect();
+            let delays: Vec<Option<i64>> = runs
+                .iter()
+                .map(|f| f.map(|k| k as i64 - onset as i64 + 1))
+                .collect();
             let early = delays.iter().filter(|d| d.is_some_and(|d| d <= 0)).count();
-            let detected: Vec<i64> = delays.iter().flatten().copied().filter(|&d| d > 0).collect();
+            let detected: Vec<i64> = delays
+                .iter()
+                .flatten()
+                .copied()
+                .filter(|&d| d > 0)
+                .collect();
             let within10 = detected.iter().filter(|&&d| d <= 10).count();
             let max_delay = detected.iter().copied().max();
             per_depth.push(serde_json::json!({"depth": d, "runs": runs.len(), "detected": detected.len(), "within_10": within10,
@@ -820,7 +1130,11 @@ fn per_speed(jobs: &[Job], res: &[Verdict], depths: &[f64], onset: usize, keep: 
         let smallest = per_depth
             .iter()
             // A depth without runs is not a detection.
-            .filter(|v| v["runs"].as_u64() > Some(0) && v["within_10"].as_u64() == v["runs"].as_u64() && v["alarm_before_onset"] == 0)
+            .filter(|v| {
+                v["runs"].as_u64() > Some(0)
+                    && v["within_10"].as_u64() == v["runs"].as_u64()
+                    && v["alarm_before_onset"] == 0
+            })
             .map(|v| v["depth"].as_f64().unwrap())
             .fold(f64::NAN, f64::min);
         out.push(serde_json::json!({"rpm": rpm, "healthy_runs": healthy.len(), "healthy_hours": hours, "false_alarms": alarms,
@@ -846,7 +1160,10 @@ fn pod_table(speeds: &[serde_json::Value], depths: &[f64]) -> serde_json::Value 
         })
         .collect();
     let alarms: u64 = speeds.iter().map(|s| u(&s["false_alarms"])).sum();
-    let hours: f64 = speeds.iter().map(|s| s["healthy_hours"].as_f64().unwrap_or(0.0)).sum();
+    let hours: f64 = speeds
+        .iter()
+        .map(|s| s["healthy_hours"].as_f64().unwrap_or(0.0))
+        .sum();
     serde_json::json!({"depths": rows, "false_alarms": alarms, "healthy_hours": hours,
         "false_alarms_per_hour_upper95": if hours > 0.0 { poisson_upper(alarms, 0.95) / hours } else { f64::INFINITY }})
 }
@@ -854,17 +1171,52 @@ fn pod_table(speeds: &[serde_json::Value], depths: &[f64]) -> serde_json::Value 
 /// The POD figure: detected fraction against depth pooled over everything (drawn first, so the
 /// assemblies' curves show on it) and per assembly pooled over the speeds, 95 % interval ends of
 /// the pooled figure as dots.
-fn pod_figure(path: &std::path::Path, pooled: &serde_json::Value, per_assembly: &[(u64, serde_json::Value)]) -> Result<()> {
+fn pod_figure(
+    path: &std::path::Path,
+    pooled: &serde_json::Value,
+    per_assembly: &[(u64, serde_json::Value)],
+) -> Result<()> {
     use rotorwatch::plot::{self, LineChart, Series};
     let (rows, x) = (pod_rows, depth_pct);
-    let curve = |pod: &serde_json::Value| rows(pod).iter().map(|d| (x(d), d["pod"].as_f64().unwrap_or(0.0))).collect::<Vec<_>>();
-    let mut series = vec![Series { label: "pooled".into(), points: curve(pooled), color: plot::BLACK_ }];
-    let colors = [plot::BLUE_, plot::GREEN_, plot::ORANGE_, plot::RED_, plot::GREY_];
+    let curve = |pod: &serde_json::Value| {
+        rows(pod)
+            .iter()
+            .map(|d| (x(d), d["pod"].as_f64().unwrap_or(0.0)))
+            .collect::<Vec<_>>()
+    };
+    let mut series = vec![Series {
+        label: "pooled".into(),
+        points: curve(pooled),
+        color: plot::BLACK_,
+    }];
+    let colors = [
+        plot::BLUE_,
+        plot::GREEN_,
+        plot::ORANGE_,
+        plot::RED_,
+        plot::GREY_,
+    ];
     for ((asm, pod), &color) in per_assembly.iter().zip(colors.iter().cycle()) {
-        series.push(Series { label: format!("assembly {asm}"), points: curve(pod), color });
+        series.push(Series {
+            label: format!("assembly {asm}"),
+            points: curve(pod),
+            color,
+        });
     }
-    let ends: Vec<(f64, f64)> = rows(pooled).iter().flat_map(|d| [(x(d), d["ci95"][0].as_f64().unwrap_or(0.0)), (x(d), d["ci95"][1].as_f64().unwrap_or(1.0))]).collect();
-    let scatter = vec![Series { label: "pooled 95 % interval".into(), points: ends, color: plot::GREY_ }];
+    let ends: Vec<(f64, f64)> = rows(pooled)
+        .iter()
+        .flat_map(|d| {
+            [
+                (x(d), d["ci95"][0].as_f64().unwrap_or(0.0)),
+                (x(d), d["ci95"][1].as_f64().unwrap_or(1.0)),
+            ]
+        })
+        .collect();
+    let scatter = vec![Series {
+        label: "pooled 95 % interval".into(),
+        points: ends,
+        color: plot::GREY_,
+    }];
     let chart = LineChart {
         title: "Probability of detection within 10 windows (1000, 2000, 3000 rpm pooled)",
         x_desc: "crack depth, % of diameter",
@@ -882,18 +1234,42 @@ fn pod_figure(path: &std::path::Path, pooled: &serde_json::Value, per_assembly: 
 
 /// The sensitivity table at `rpm` from twin runs without interference (the crack's own 2X
 /// response): per channel, the second window's 2X at each depth less the one at depth 0.
-fn sensitivity_tables(base: &Scenario, chans: &[usize], speeds: &[f64], depths: &[f64], seed: u64, plan: &Arc<CeemdanPlan>, ridge: Ridge, decimate: usize) -> Result<Vec<SensitivityTable>> {
+fn sensitivity_tables(
+    base: &Scenario,
+    chans: &[usize],
+    speeds: &[f64],
+    depths: &[f64],
+    seed: u64,
+    plan: &Arc<CeemdanPlan>,
+    ridge: Ridge,
+    decimate: usize,
+) -> Result<Vec<SensitivityTable>> {
     use rotorwatch::pipeline::depth::{crack_2x, table_depths, table_of};
     let ds = table_depths(depths);
-    anyhow::ensure!(ds.windows(2).all(|w| w[0] < w[1]), "--table-depths must ascend");
-    let jobs: Vec<(f64, f64)> = speeds.iter().flat_map(|&rpm| ds.iter().map(move |&d| (rpm, d))).collect();
-    let v2 = parallel(&jobs, plan, ridge, decimate, |&(rpm, d), an| crack_2x(base, chans, rpm, d, seed, WINDOW, an))?;
-    Ok(speeds.iter().enumerate().map(|(i, &rpm)| table_of(rpm, ds.clone(), &v2[i * ds.len()..(i + 1) * ds.len()])).collect())
+    anyhow::ensure!(
+        ds.windows(2).all(|w| w[0] < w[1]),
+        "--table-depths must ascend"
+    );
+    let jobs: Vec<(f64, f64)> = speeds
+        .iter()
+        .flat_map(|&rpm| ds.iter().map(move |&d| (rpm, d)))
+        .collect();
+    let v2 = parallel(&jobs, plan, ridge, decimate, |&(rpm, d), an| {
+        crack_2x(base, chans, rpm, d, seed, WINDOW, an)
+    })?;
+    Ok(speeds
+        .iter()
+        .enumerate()
+        .map(|(i, &rpm)| table_of(rpm, ds.clone(), &v2[i * ds.len()..(i + 1) * ds.len()]))
+        .collect())
 }
 
 /// The change a judged run shows per channel: [`mean_change`] of the sequential rule's implied
 /// changes from the raised window to the run's end.
-fn observed_change(run: &RunRecord, tracker: &TrackerConfig) -> Option<(usize, Vec<Vector>, Vec<f64>)> {
+fn observed_change(
+    run: &RunRecord,
+    tracker: &TrackerConfig,
+) -> Option<(usize, Vec<Vector>, Vec<f64>)> {
     let mut t = Tracker::new(tracker.clone(), Baseline::new(tracker.band_rpm));
     let mut events = Vec::new();
     let mut changes: Vec<Vec<(usize, Vector)>> = vec![Vec::new(); CHANNELS.len()];
@@ -906,11 +1282,19 @@ fn observed_change(run: &RunRecord, tracker: &TrackerConfig) -> Option<(usize, V
             }
         }
     }
-    let first = events.iter().filter(|e| e.kind == rotorwatch::monitor::EventKind::Raised).map(|e| e.window_seq as usize).min()?;
+    let first = events
+        .iter()
+        .filter(|e| e.kind == rotorwatch::monitor::EventKind::Raised)
+        .map(|e| e.window_seq as usize)
+        .min()?;
     let mut mean = Vec::new();
     let mut sd = Vec::new();
     for ch in &changes {
-        let after: Vec<Vector> = ch.iter().filter(|(k, _)| *k >= first).map(|c| c.1).collect();
+        let after: Vec<Vector> = ch
+            .iter()
+            .filter(|(k, _)| *k >= first)
+            .map(|c| c.1)
+            .collect();
         if after.is_empty() {
             return None;
         }
@@ -923,17 +1307,39 @@ fn observed_change(run: &RunRecord, tracker: &TrackerConfig) -> Option<(usize, V
 
 fn depth(a: DepthArgs) -> Result<()> {
     let t0 = Instant::now();
-    let runs: Vec<RunRecord> = detection_runs(&a.from_observations)?.into_iter().filter(|r| r.depth > 0.0).collect();
-    anyhow::ensure!(!runs.is_empty(), "--from-observations {}: no crack runs", a.from_observations.display());
-    let tracker = TrackerConfig { rule: a.rule.into(), ..DaemonConfig::default().tracker };
+    let runs: Vec<RunRecord> = detection_runs(&a.from_observations)?
+        .into_iter()
+        .filter(|r| r.depth > 0.0)
+        .collect();
+    anyhow::ensure!(
+        !runs.is_empty(),
+        "--from-observations {}: no crack runs",
+        a.from_observations.display()
+    );
+    let tracker = TrackerConfig {
+        rule: a.rule.into(),
+        ..DaemonConfig::default().tracker
+    };
     let mut speeds: Vec<f64> = runs.iter().map(|r| r.rpm).collect();
     speeds.sort_by(f64::total_cmp);
     speeds.dedup();
     let plan = plan(&a.common)?;
-    let tables = sensitivity_tables(&Scenario::default(), &[0, 1], &speeds, &a.table_depths, a.table_seed, &plan, DaemonConfig::default().analysis.ridge, a.common.decimate)?;
+    let tables = sensitivity_tables(
+        &Scenario::default(),
+        &[0, 1],
+        &speeds,
+        &a.table_depths,
+        a.table_seed,
+        &plan,
+        DaemonConfig::default().analysis.ridge,
+        a.common.decimate,
+    )?;
     let mut rows = Vec::new();
     for r in &runs {
-        let table = tables.iter().find(|t| t.rpm == r.rpm).expect("a table per speed");
+        let table = tables
+            .iter()
+            .find(|t| t.rpm == r.rpm)
+            .expect("a table per speed");
         let within = |e: &DepthEstimate| (e.depth - r.depth).abs() <= 0.05 + 1e-9;
         let mut row = match observed_change(r, &tracker) {
             Some((first, obs, sd)) => {
@@ -941,10 +1347,14 @@ fn depth(a: DepthArgs) -> Result<()> {
                 serde_json::json!({"rpm": r.rpm, "assembly": r.assembly, "seed": r.seed, "depth": r.depth, "raised_window": first, "estimate": e,
                     "within_5pp": e.as_ref().map(within), "interval_holds": e.map(|e| e.lo <= r.depth && r.depth <= e.hi)})
             }
-            None => serde_json::json!({"rpm": r.rpm, "assembly": r.assembly, "seed": r.seed, "depth": r.depth, "raised_window": null, "estimate": null}),
+            None => {
+                serde_json::json!({"rpm": r.rpm, "assembly": r.assembly, "seed": r.seed, "depth": r.depth, "raised_window": null, "estimate": null})
+            }
         };
         // What the daemon's first depth alert carries: the raise's first windows.
-        let alert = judge_alerts_with(r, &tracker, Some(tables.clone())).into_iter().find(|x| x.kind == AlertKind::Depth && x.depth_estimate.is_some());
+        let alert = judge_alerts_with(r, &tracker, Some(tables.clone()))
+            .into_iter()
+            .find(|x| x.kind == AlertKind::Depth && x.depth_estimate.is_some());
         let e = alert.as_ref().and_then(|x| x.depth_estimate);
         row["alert_window"] = serde_json::json!(alert.map(|x| x.window_seq));
         row["alert_estimate"] = serde_json::json!(e);
@@ -970,10 +1380,22 @@ fn depth(a: DepthArgs) -> Result<()> {
                 "alerts": alerts.len(), "alert_within_5pp": alert_within, "alert_estimates_min": alo, "alert_estimates_max": ahi})
         })
         .collect();
-    let judged: usize = summary.iter().map(|s| s["judged"].as_u64().unwrap_or(0) as usize).sum();
-    let within: usize = summary.iter().map(|s| s["within_5pp"].as_u64().unwrap_or(0) as usize).sum();
-    let alerts: usize = summary.iter().map(|s| s["alerts"].as_u64().unwrap_or(0) as usize).sum();
-    let alert_within: usize = summary.iter().map(|s| s["alert_within_5pp"].as_u64().unwrap_or(0) as usize).sum();
+    let judged: usize = summary
+        .iter()
+        .map(|s| s["judged"].as_u64().unwrap_or(0) as usize)
+        .sum();
+    let within: usize = summary
+        .iter()
+        .map(|s| s["within_5pp"].as_u64().unwrap_or(0) as usize)
+        .sum();
+    let alerts: usize = summary
+        .iter()
+        .map(|s| s["alerts"].as_u64().unwrap_or(0) as usize)
+        .sum();
+    let alert_within: usize = summary
+        .iter()
+        .map(|s| s["alert_within_5pp"].as_u64().unwrap_or(0) as usize)
+        .sum();
     let v = serde_json::json!({"tables": tables, "runs": rows, "summary": summary, "judged": judged, "within_5pp": within, "alerts": alerts, "alert_within_5pp": alert_within, "rule": tracker.rule, "model_rel": a.model_rel, "ensemble": a.common.ensemble, "table_seed": a.table_seed, "from_observations": a.from_observations, "wall_s": t0.elapsed().as_secs_f64()});
     if a.common.json {
         println!("{}", serde_json::to_string_pretty(&v)?);
@@ -981,13 +1403,40 @@ fn depth(a: DepthArgs) -> Result<()> {
     }
     for t in &tables {
         let amp = |c: usize, i: usize| Vector::new(t.changes[c][i][0], t.changes[c][i][1]).norm();
-        let line = t.depths.iter().enumerate().skip(1).map(|(i, d)| format!("{:.1} %: {:.1}/{:.1} nm", 100.0 * d, 1e9 * amp(0, i), 1e9 * amp(1, i))).collect::<Vec<_>>().join(", ");
+        let line = t
+            .depths
+            .iter()
+            .enumerate()
+            .skip(1)
+            .map(|(i, d)| {
+                format!(
+                    "{:.1} %: {:.1}/{:.1} nm",
+                    100.0 * d,
+                    1e9 * amp(0, i),
+                    1e9 * amp(1, i)
+                )
+            })
+            .collect::<Vec<_>>()
+            .join(", ");
         println!("table at {:.0} rpm (2X change x/y): {line}", t.rpm);
     }
     println!("depth | runs | judged | estimate within +-5 pp | interval holds | estimates | alerts' estimate within +-5 pp | alerts' estimates");
     let pct = |s: &serde_json::Value, k: &str| 100.0 * s[k].as_f64().unwrap_or(f64::NAN);
     for s in &summary {
-        println!("{:.1} % | {} | {} | {} | {} | {:.1}-{:.1} % | {} of {} | {:.1}-{:.1} %", pct(s, "depth"), s["runs"], s["judged"], s["within_5pp"], s["interval_holds"], pct(s, "estimates_min"), pct(s, "estimates_max"), s["alert_within_5pp"], s["alerts"], pct(s, "alert_estimates_min"), pct(s, "alert_estimates_max"));
+        println!(
+            "{:.1} % | {} | {} | {} | {} | {:.1}-{:.1} % | {} of {} | {:.1}-{:.1} %",
+            pct(s, "depth"),
+            s["runs"],
+            s["judged"],
+            s["within_5pp"],
+            s["interval_holds"],
+            pct(s, "estimates_min"),
+            pct(s, "estimates_max"),
+            s["alert_within_5pp"],
+            s["alerts"],
+            pct(s, "alert_estimates_min"),
+            pct(s, "alert_estimates_max")
+        );
     }
     println!("{within} of {judged} judged runs within +-5 pp (mean change from the raise to the run's end); the depth alerts' estimate (the raised window and the next 4): {alert_within} of {alerts}; {:.0} s", t0.elapsed().as_secs_f64());
     Ok(())
@@ -1020,55 +1469,125 @@ pub struct EstimateArgs {
 /// the change of its channels' 2X over the last judged windows against the twin's table.
 pub fn estimate(a: EstimateArgs) -> Result<()> {
     let run = super::figures::RunData::load(&a.run_dir)?;
-    let raised: Vec<&serde_json::Value> = run.raised().into_iter().filter(|x| x["voted"] != true).collect();
-    anyhow::ensure!(!raised.is_empty(), "{}: no raised crack alert to estimate a depth for", a.run_dir.display());
+    let raised: Vec<&serde_json::Value> = run
+        .raised()
+        .into_iter()
+        .filter(|x| x["voted"] != true)
+        .collect();
+    anyhow::ensure!(
+        !raised.is_empty(),
+        "{}: no raised crack alert to estimate a depth for",
+        a.run_dir.display()
+    );
     let cfg = &run.config;
-    let scenario = a.scenario.clone().unwrap_or_else(|| if cfg.source.kind == rotorwatch::config::SourceKind::Twin { cfg.source.scenario.clone() } else { "default".into() });
+    let scenario = a.scenario.clone().unwrap_or_else(|| {
+        if cfg.source.kind == rotorwatch::config::SourceKind::Twin {
+            cfg.source.scenario.clone()
+        } else {
+            "default".into()
+        }
+    });
     let base = super::run::resolve_scenario(&scenario)?;
     let sim = Simulator::new(&base)?;
-    let names: Vec<String> = rotorwatch::source::SampleSource::channels(&sim).iter().map(|c| c.name.clone()).collect();
+    let names: Vec<String> = rotorwatch::source::SampleSource::channels(&sim)
+        .iter()
+        .map(|c| c.name.clone())
+        .collect();
     // The channels that raised, in the twin's outputs, with their last judged windows.
     // An alert's data time is its window's end on the source clock: the tracker record's log time.
-    let first_ns = raised.iter().filter_map(|x| x["data_time_ns"].as_u64()).min();
+    let first_ns = raised
+        .iter()
+        .filter_map(|x| x["data_time_ns"].as_u64())
+        .min();
     let mut chans = Vec::new();
     let mut observed = Vec::new();
     let mut sd = Vec::new();
     let mut used = Vec::new();
     let mut rpm = f64::NAN;
-    for ch in raised.iter().filter_map(|x| x["channel"].as_str()).collect::<std::collections::BTreeSet<_>>() {
+    for ch in raised
+        .iter()
+        .filter_map(|x| x["channel"].as_str())
+        .collect::<std::collections::BTreeSet<_>>()
+    {
         let Some(idx) = names.iter().position(|n| n == ch) else {
             anyhow::bail!("{}: channel {ch} is not an output of the twin scenario {scenario:?} ({}); give --scenario", a.run_dir.display(), names.join(", "))
         };
-        let recs = run.topics.get(&format!("/tracker/{ch}")).map(Vec::as_slice).unwrap_or_default();
-        let judged: Vec<&(u64, serde_json::Value)> = recs.iter().filter(|(t, r)| first_ns.is_some_and(|f| *t >= f) && r["ok"] == true && !r["baseline_2x"].is_null()).collect();
+        let recs = run
+            .topics
+            .get(&format!("/tracker/{ch}"))
+            .map(Vec::as_slice)
+            .unwrap_or_default();
+        let judged: Vec<&(u64, serde_json::Value)> = recs
+            .iter()
+            .filter(|(t, r)| {
+                first_ns.is_some_and(|f| *t >= f) && r["ok"] == true && !r["baseline_2x"].is_null()
+            })
+            .collect();
         let last = &judged[judged.len().saturating_sub(a.windows)..];
-        anyhow::ensure!(!last.is_empty(), "{}: channel {ch} has no judged window after its alert", a.run_dir.display());
+        anyhow::ensure!(
+            !last.is_empty(),
+            "{}: channel {ch} has no judged window after its alert",
+            a.run_dir.display()
+        );
         // The sequential rule's implied change where it judged, else the 2X less its baseline.
         let change = |r: &serde_json::Value| -> (Vector, &'static str) {
             match r["seq_change"].as_array() {
-                Some(c) if c.len() == 2 => (Vector::new(c[0].as_f64().unwrap_or(0.0), c[1].as_f64().unwrap_or(0.0)), "sequential"),
+                Some(c) if c.len() == 2 => (
+                    Vector::new(c[0].as_f64().unwrap_or(0.0), c[1].as_f64().unwrap_or(0.0)),
+                    "sequential",
+                ),
                 _ => {
-                    let v2 = Vector::new(r["v2"][0].as_f64().unwrap_or(0.0), r["v2"][1].as_f64().unwrap_or(0.0));
-                    let b = Vector::from_polar(r["baseline_2x"].as_f64().unwrap_or(0.0), r["baseline_2x_phase_deg"].as_f64().unwrap_or(0.0).to_radians());
+                    let v2 = Vector::new(
+                        r["v2"][0].as_f64().unwrap_or(0.0),
+                        r["v2"][1].as_f64().unwrap_or(0.0),
+                    );
+                    let b = Vector::from_polar(
+                        r["baseline_2x"].as_f64().unwrap_or(0.0),
+                        r["baseline_2x_phase_deg"]
+                            .as_f64()
+                            .unwrap_or(0.0)
+                            .to_radians(),
+                    );
                     (v2 - b, "baseline")
                 }
             }
         };
         let cs: Vec<(Vector, &str)> = last.iter().map(|(_, r)| change(r)).collect();
         let (m, e) = mean_change(&cs.iter().map(|c| c.0).collect::<Vec<_>>());
-        rpm = last.iter().filter_map(|(_, r)| r["rpm"].as_f64()).sum::<f64>() / cs.len() as f64;
+        rpm = last
+            .iter()
+            .filter_map(|(_, r)| r["rpm"].as_f64())
+            .sum::<f64>()
+            / cs.len() as f64;
         chans.push((ch.to_string(), idx));
         observed.push(m);
         sd.push(e);
         used.push((cs.len(), cs.iter().filter(|c| c.1 == "sequential").count()));
     }
-    let mut common = Common { seeds: 1, ensemble: a.ensemble.unwrap_or(cfg.analysis.ensemble), decimate: 1, antithetic: cfg.analysis.antithetic && a.ensemble.is_none(), noise_seed: cfg.analysis.seed, json: a.json };
+    let mut common = Common {
+        seeds: 1,
+        ensemble: a.ensemble.unwrap_or(cfg.analysis.ensemble),
+        decimate: 1,
+        antithetic: cfg.analysis.antithetic && a.ensemble.is_none(),
+        noise_seed: cfg.analysis.seed,
+        json: a.json,
+    };
     if common.antithetic && common.ensemble % 2 == 1 {
         common.antithetic = false;
     }
     let plan = plan(&common)?;
     let idx: Vec<usize> = chans.iter().map(|c| c.1).collect();
-    let table = sensitivity_tables(&base, &idx, &[rpm], &a.table_depths, 77, &plan, cfg.analysis.ridge, 1)?.remove(0);
+    let table = sensitivity_tables(
+        &base,
+        &idx,
+        &[rpm],
+        &a.table_depths,
+        77,
+        &plan,
+        cfg.analysis.ridge,
+        1,
+    )?
+    .remove(0);
     let e = table.estimate(&observed, &sd, a.model_rel);
     let v = serde_json::json!({"run_dir": a.run_dir, "scenario": scenario, "rpm": rpm, "channels": chans.iter().map(|c| &c.0).collect::<Vec<_>>(),
         "observed_change": observed.iter().map(|c| [c.re, c.im]).collect::<Vec<_>>(), "sd": sd, "windows": used.iter().map(|u| u.0).collect::<Vec<_>>(), "sequential_windows": used.iter().map(|u| u.1).collect::<Vec<_>>(), "estimate": e, "table": table, "ensemble": common.ensemble});
@@ -1077,7 +1596,13 @@ pub fn estimate(a: EstimateArgs) -> Result<()> {
         return Ok(());
     }
     for (i, (ch, _)) in chans.iter().enumerate() {
-        let how = if used[i].1 == used[i].0 { "the sequential rule's implied change" } else if used[i].1 == 0 { "2X less its baseline" } else { "implied change and 2X less baseline" };
+        let how = if used[i].1 == used[i].0 {
+            "the sequential rule's implied change"
+        } else if used[i].1 == 0 {
+            "2X less its baseline"
+        } else {
+            "implied change and 2X less baseline"
+        };
         println!("{ch}: 2X change {:.1} nm at {:.0} deg (+- {:.1} nm), mean of the last {} judged windows ({how})", 1e9 * observed[i].norm(), observed[i].arg().to_degrees(), 1e9 * sd[i], used[i].0);
     }
     match e {

@@ -49,27 +49,50 @@ pub struct BearingGeometry {
 impl Default for BearingGeometry {
     /// The twin's angular-contact 7200C (8 balls of 4.76 mm on a 20 mm pitch, 15 deg).
     fn default() -> Self {
-        Self { balls: 8, ball_diameter_m: 4.76e-3, pitch_diameter_m: 20.0e-3, contact_angle_deg: 15.0 }
+        Self {
+            balls: 8,
+            ball_diameter_m: 4.76e-3,
+            pitch_diameter_m: 20.0e-3,
+            contact_angle_deg: 15.0,
+        }
     }
 }
 
 impl BearingGeometry {
     /// SKF 6205-2RS, the CWRU test stand's drive-end bearing (9 balls, 0.3126 in on 1.537 in).
     pub fn skf_6205() -> Self {
-        Self { balls: 9, ball_diameter_m: 7.940e-3, pitch_diameter_m: 39.04e-3, contact_angle_deg: 0.0 }
+        Self {
+            balls: 9,
+            ball_diameter_m: 7.940e-3,
+            pitch_diameter_m: 39.04e-3,
+            contact_angle_deg: 0.0,
+        }
     }
 
     /// Defect orders (multiples of the shaft speed).
     pub fn orders(&self) -> DefectOrders {
-        let r = self.ball_diameter_m / self.pitch_diameter_m * self.contact_angle_deg.to_radians().cos();
+        let r = self.ball_diameter_m / self.pitch_diameter_m
+            * self.contact_angle_deg.to_radians().cos();
         let z = self.balls as f64;
-        DefectOrders { bpfo: z / 2.0 * (1.0 - r), bpfi: z / 2.0 * (1.0 + r), bsf: self.pitch_diameter_m / (2.0 * self.ball_diameter_m) * (1.0 - r * r), ftf: 0.5 * (1.0 - r) }
+        DefectOrders {
+            bpfo: z / 2.0 * (1.0 - r),
+            bpfi: z / 2.0 * (1.0 + r),
+            bsf: self.pitch_diameter_m / (2.0 * self.ball_diameter_m) * (1.0 - r * r),
+            ftf: 0.5 * (1.0 - r),
+        }
     }
 
     /// `Err((key, value, reason))` for a geometry no bearing has.
     pub fn validate(&self) -> Result<(), (String, String, String)> {
         if self.ball_diameter_m >= self.pitch_diameter_m {
-            return Err(("ball_diameter_m".into(), self.ball_diameter_m.to_string(), format!("must be less than pitch_diameter_m ({})", self.pitch_diameter_m)));
+            return Err((
+                "ball_diameter_m".into(),
+                self.ball_diameter_m.to_string(),
+                format!(
+                    "must be less than pitch_diameter_m ({})",
+                    self.pitch_diameter_m
+                ),
+            ));
         }
         Ok(())
     }
@@ -95,7 +118,12 @@ pub enum Defect {
 }
 
 impl Defect {
-    pub const ALL: [Defect; 4] = [Defect::OuterRace, Defect::InnerRace, Defect::RollingElement, Defect::Cage];
+    pub const ALL: [Defect; 4] = [
+        Defect::OuterRace,
+        Defect::InnerRace,
+        Defect::RollingElement,
+        Defect::Cage,
+    ];
 
     /// The words users read: "outer race", "inner race", "rolling element", "cage".
     pub fn name(self) -> &'static str {
@@ -111,13 +139,26 @@ impl Defect {
     pub fn lines(self, o: &DefectOrders) -> Vec<(String, f64)> {
         let mut v = Vec::new();
         self.line_specs(o, &mut v);
-        v.into_iter().map(|(l, order)| (l.to_string(), order)).collect()
+        v.into_iter()
+            .map(|(l, order)| (l.to_string(), order))
+            .collect()
     }
 
     /// The family's lines as (label, order) into `out` (cleared first; no text made).
     fn line_specs(self, o: &DefectOrders, out: &mut Vec<(LineLabel, f64)>) {
         out.clear();
-        let mut h = |name: &'static str, base: f64, ks: &[u32]| out.extend(ks.iter().map(|&k| (LineLabel { name, k, always_k: false }, k as f64 * base)));
+        let mut h = |name: &'static str, base: f64, ks: &[u32]| {
+            out.extend(ks.iter().map(|&k| {
+                (
+                    LineLabel {
+                        name,
+                        k,
+                        always_k: false,
+                    },
+                    k as f64 * base,
+                )
+            }))
+        };
         match self {
             Defect::OuterRace => h("BPFO", o.bpfo, &[1, 2, 3]),
             Defect::InnerRace => {
@@ -228,10 +269,28 @@ impl EnvelopePlan {
     /// # Panics
     /// If `n` < 64 or the rate is not positive.
     pub fn new(n: usize, rate_hz: f64) -> Self {
-        assert!(n >= 64 && rate_hz > 0.0, "bearing analysis needs at least 64 samples and a positive rate");
+        assert!(
+            n >= 64 && rate_hz > 0.0,
+            "bearing analysis needs at least 64 samples and a positive rate"
+        );
         let mut planner = FftPlanner::new();
         let forward = planner.plan_fft_forward(n);
-        Self { n, rate_hz, forward, planner, spectrum: vec![Complex::default(); n], env: Vec::new(), scratch: Vec::new(), sq: Vec::new(), ses: Vec::new(), specs: Vec::new(), floor: Vec::new(), levels: Vec::new(), comb: Vec::new(), spare: Vec::new() }
+        Self {
+            n,
+            rate_hz,
+            forward,
+            planner,
+            spectrum: vec![Complex::default(); n],
+            env: Vec::new(),
+            scratch: Vec::new(),
+            sq: Vec::new(),
+            ses: Vec::new(),
+            specs: Vec::new(),
+            floor: Vec::new(),
+            levels: Vec::new(),
+            comb: Vec::new(),
+            spare: Vec::new(),
+        }
     }
 
     pub fn len(&self) -> usize {
@@ -254,7 +313,10 @@ impl EnvelopePlan {
         let taper = 0.1 * (hi - lo);
         self.env.clear();
         self.env.resize(m, Complex::default());
-        let (k0, k1) = ((lo / df).floor().max(1.0) as usize, ((hi / df).ceil() as usize).min(self.n / 2));
+        let (k0, k1) = (
+            (lo / df).floor().max(1.0) as usize,
+            ((hi / df).ceil() as usize).min(self.n / 2),
+        );
         let kc = (centre / df).round() as isize;
         for k in k0..=k1 {
             let f = k as f64 * df;
@@ -262,12 +324,17 @@ impl EnvelopePlan {
             if edge < 0.0 {
                 continue;
             }
-            let w = if edge < taper { 0.5 - 0.5 * (PI * edge / taper).cos() } else { 1.0 };
+            let w = if edge < taper {
+                0.5 - 0.5 * (PI * edge / taper).cos()
+            } else {
+                1.0
+            };
             let j = (k as isize - kc).rem_euclid(m as isize) as usize;
             self.env[j] = self.spectrum[k] * w;
         }
         let inv = self.planner.plan_fft_inverse(m);
-        self.scratch.resize(inv.get_inplace_scratch_len(), Complex::default());
+        self.scratch
+            .resize(inv.get_inplace_scratch_len(), Complex::default());
         inv.process_with_scratch(&mut self.env, &mut self.scratch);
     }
 
@@ -276,13 +343,17 @@ impl EnvelopePlan {
         for (s, &v) in self.spectrum.iter_mut().zip(x) {
             *s = Complex::new(v - mean, 0.0);
         }
-        self.scratch.resize(self.forward.get_inplace_scratch_len(), Complex::default());
-        self.forward.process_with_scratch(&mut self.spectrum, &mut self.scratch);
+        self.scratch
+            .resize(self.forward.get_inplace_scratch_len(), Complex::default());
+        self.forward
+            .process_with_scratch(&mut self.spectrum, &mut self.scratch);
     }
 
     /// Rate of the band's envelope: a power of two at least 2.5 times the bandwidth.
     fn env_len(&self, lo: f64, hi: f64) -> usize {
-        ((self.n as f64 * 2.5 * (hi - lo) / self.rate_hz).ceil() as usize).next_power_of_two().min(self.n)
+        ((self.n as f64 * 2.5 * (hi - lo) / self.rate_hz).ceil() as usize)
+            .next_power_of_two()
+            .min(self.n)
     }
 
     /// SES of the band `lo..hi` Hz (bins 0..=kmax, bin width rate / n), the window's spectrum
@@ -305,10 +376,17 @@ impl EnvelopePlan {
             c.re -= me;
         }
         let fwd = self.planner.plan_fft_forward(m);
-        self.scratch.resize(fwd.get_inplace_scratch_len(), Complex::default());
+        self.scratch
+            .resize(fwd.get_inplace_scratch_len(), Complex::default());
         fwd.process_with_scratch(e, &mut self.scratch);
         self.ses.clear();
-        self.ses.extend(e[..=kmax.min(m / 2)].iter().map(|c| if me > 0.0 { c.norm() / (m as f64 * me) } else { 0.0 }));
+        self.ses.extend(e[..=kmax.min(m / 2)].iter().map(|c| {
+            if me > 0.0 {
+                c.norm() / (m as f64 * me)
+            } else {
+                0.0
+            }
+        }));
     }
 
     /// The squared envelope spectrum of `x` in the band `lo..hi` Hz, bins of rate / n up to
@@ -344,7 +422,17 @@ impl EnvelopePlan {
     /// # Panics
     /// If `x.len()` is not the planned length.
     pub fn analyze(&mut self, x: &[f64], speed_hz: f64, orders: &DefectOrders) -> BearingReading {
-        let mut out = BearingReading { band_lo_hz: 0.0, band_hi_hz: 0.0, band_kurtosis: 0.0, kurtosis: 0.0, crest: 0.0, comb_db: 0.0, families: Vec::new(), ses: Vec::new(), ses_df_hz: 0.0 };
+        let mut out = BearingReading {
+            band_lo_hz: 0.0,
+            band_hi_hz: 0.0,
+            band_kurtosis: 0.0,
+            kurtosis: 0.0,
+            crest: 0.0,
+            comb_db: 0.0,
+            families: Vec::new(),
+            ses: Vec::new(),
+            ses_df_hz: 0.0,
+        };
         self.analyze_into(x, speed_hz, orders, &mut out);
         out
     }
@@ -354,7 +442,13 @@ impl EnvelopePlan {
     ///
     /// # Panics
     /// If `x.len()` is not the planned length.
-    pub fn analyze_into(&mut self, x: &[f64], speed_hz: f64, orders: &DefectOrders, out: &mut BearingReading) {
+    pub fn analyze_into(
+        &mut self,
+        x: &[f64],
+        speed_hz: f64,
+        orders: &DefectOrders,
+        out: &mut BearingReading,
+    ) {
         assert_eq!(x.len(), self.n, "window length differs from the plan");
         let n = self.n as f64;
         let mean = x.iter().sum::<f64>() / n;
@@ -372,7 +466,12 @@ impl EnvelopePlan {
         for f in &mut out.families {
             self.spare.append(&mut f.lines);
         }
-        out.families.resize_with(Defect::ALL.len(), || FamilyReading { defect: Defect::OuterRace, score_db: 0.0, lines: Vec::new() });
+        out.families
+            .resize_with(Defect::ALL.len(), || FamilyReading {
+                defect: Defect::OuterRace,
+                score_db: 0.0,
+                lines: Vec::new(),
+            });
         for (f, &d) in out.families.iter_mut().zip(&Defect::ALL) {
             (f.defect, f.score_db) = (d, 0.0);
         }
@@ -410,11 +509,23 @@ impl EnvelopePlan {
         out.ses.clear();
         let Some((lo, hi, band_kurtosis)) = best else {
             // The lines read reach past what the rate can hold: no band.
-            (out.band_lo_hz, out.band_hi_hz, out.band_kurtosis, out.comb_db) = (0.0, 0.0, 0.0, 0.0);
+            (
+                out.band_lo_hz,
+                out.band_hi_hz,
+                out.band_kurtosis,
+                out.comb_db,
+            ) = (0.0, 0.0, 0.0, 0.0);
             return;
         };
         self.ses_into_self(lo, hi, (1.3 * top_hz / df).ceil() as usize);
-        let mut rd = LineReader { ses: &self.ses, df, f1: speed_hz, floor: &mut self.floor, levels: &mut self.levels, spare: &mut self.spare };
+        let mut rd = LineReader {
+            ses: &self.ses,
+            df,
+            f1: speed_hz,
+            floor: &mut self.floor,
+            levels: &mut self.levels,
+            spare: &mut self.spare,
+        };
         for f in &mut out.families {
             f.defect.line_specs(orders, &mut self.specs);
             f.score_db = rd.read(&self.specs, &mut f.lines);
@@ -422,12 +533,25 @@ impl EnvelopePlan {
         // The cage comb: FTF harmonics below BPFO (= z FTF, so BPFO and its harmonics lie on it).
         let z = (orders.bpfo / orders.ftf).round().max(2.0) as u32;
         self.specs.clear();
-        self.specs.extend((1..z).map(|k| (LineLabel { name: "FTF", k, always_k: true }, k as f64 * orders.ftf)));
+        self.specs.extend((1..z).map(|k| {
+            (
+                LineLabel {
+                    name: "FTF",
+                    k,
+                    always_k: true,
+                },
+                k as f64 * orders.ftf,
+            )
+        }));
         rd.spare.append(&mut self.comb);
         rd.read(&self.specs, &mut self.comb);
         rd.levels.clear();
         rd.levels.extend(self.comb.iter().map(|l| l.level_db));
-        let comb_db = if rd.levels.len() >= 3 { super::stats::median(rd.levels).max(0.0) } else { 0.0 };
+        let comb_db = if rd.levels.len() >= 3 {
+            super::stats::median(rd.levels).max(0.0)
+        } else {
+            0.0
+        };
         let explained = (comb_db - NOISE_DB).max(0.0);
         for f in &mut out.families {
             match f.defect {
@@ -435,7 +559,12 @@ impl EnvelopePlan {
                 Defect::RollingElement => {
                     f.score_db = f.score_db.max(comb_db);
                     for l in &self.comb {
-                        let mut c = rd.spare.pop().unwrap_or_else(|| Line { label: String::with_capacity(LABEL_BYTES), order: 0.0, freq_hz: 0.0, level_db: 0.0 });
+                        let mut c = rd.spare.pop().unwrap_or_else(|| Line {
+                            label: String::with_capacity(LABEL_BYTES),
+                            order: 0.0,
+                            freq_hz: 0.0,
+                            level_db: 0.0,
+                        });
                         c.label.clear();
                         c.label.push_str(&l.label);
                         (c.order, c.freq_hz, c.level_db) = (l.order, l.freq_hz, l.level_db);
@@ -445,7 +574,12 @@ impl EnvelopePlan {
                 Defect::InnerRace => {}
             }
         }
-        (out.band_lo_hz, out.band_hi_hz, out.band_kurtosis, out.comb_db) = (lo, hi, band_kurtosis, comb_db);
+        (
+            out.band_lo_hz,
+            out.band_hi_hz,
+            out.band_kurtosis,
+            out.comb_db,
+        ) = (lo, hi, band_kurtosis, comb_db);
         out.ses.extend(self.ses.iter().map(|&v| v as f32));
     }
 }
@@ -475,9 +609,15 @@ impl LineReader<'_> {
         for &(label, order) in lines {
             let f = order * f1;
             let tol = SLIP * f + 1.5 * df;
-            let (a, b) = (((f - tol) / df).floor().max(1.0) as usize, ((f + tol) / df).ceil() as usize);
+            let (a, b) = (
+                ((f - tol) / df).floor().max(1.0) as usize,
+                ((f + tol) / df).ceil() as usize,
+            );
             let half = (0.3 * f1).max(10.0 * df);
-            let (fa, fb) = (((f - half) / df).floor().max(1.0) as usize, ((f + half) / df).ceil() as usize);
+            let (fa, fb) = (
+                ((f - half) / df).floor().max(1.0) as usize,
+                ((f + half) / df).ceil() as usize,
+            );
             // A line past the SES's end, or whose slip tolerance reaches past its floor's span (a
             // high order), is not read.
             if fb >= ses.len() || b >= fb || a > b {
@@ -490,17 +630,33 @@ impl LineReader<'_> {
                 let k = (fj / f1).round();
                 k >= 1.0 && (fj - k * f1).abs() <= 2.0 * df
             };
-            let Some((kp, peak)) = (a..=b).filter(|&j| !shaft(j)).map(|j| (j, ses[j])).max_by(|x, y| x.1.total_cmp(&y.1)) else { continue };
+            let Some((kp, peak)) = (a..=b)
+                .filter(|&j| !shaft(j))
+                .map(|j| (j, ses[j]))
+                .max_by(|x, y| x.1.total_cmp(&y.1))
+            else {
+                continue;
+            };
             self.floor.clear();
-            self.floor.extend((fa..=fb).filter(|&j| (j + 2 < a || j > b + 2) && !shaft(j)).map(|j| ses[j]));
+            self.floor.extend(
+                (fa..=fb)
+                    .filter(|&j| (j + 2 < a || j > b + 2) && !shaft(j))
+                    .map(|j| ses[j]),
+            );
             let fl = super::stats::median(self.floor);
             if !(fl > 0.0) {
                 continue;
             }
-            let mut line = self.spare.pop().unwrap_or_else(|| Line { label: String::with_capacity(LABEL_BYTES), order: 0.0, freq_hz: 0.0, level_db: 0.0 });
+            let mut line = self.spare.pop().unwrap_or_else(|| Line {
+                label: String::with_capacity(LABEL_BYTES),
+                order: 0.0,
+                freq_hz: 0.0,
+                level_db: 0.0,
+            });
             line.label.clear();
             let _ = write!(line.label, "{label}");
-            (line.order, line.freq_hz, line.level_db) = (order, kp as f64 * df, 20.0 * (peak / fl).log10());
+            (line.order, line.freq_hz, line.level_db) =
+                (order, kp as f64 * df, 20.0 * (peak / fl).log10());
             out.push(line);
         }
         self.levels.clear();
@@ -538,7 +694,13 @@ mod tests {
     fn cwru_orders_match_the_data_centre() {
         let o = BearingGeometry::skf_6205().orders();
         // SOURCE.md: BPFI 5.4152X, BPFO 3.5848X, BSF 2.357X, FTF 0.398X.
-        assert!((o.bpfi - 5.4152).abs() < 0.002 && (o.bpfo - 3.5848).abs() < 0.002 && (o.bsf - 2.357).abs() < 0.002 && (o.ftf - 0.3983).abs() < 0.001, "{o:?}");
+        assert!(
+            (o.bpfi - 5.4152).abs() < 0.002
+                && (o.bpfo - 3.5848).abs() < 0.002
+                && (o.bsf - 2.357).abs() < 0.002
+                && (o.ftf - 0.3983).abs() < 0.001,
+            "{o:?}"
+        );
     }
 
     #[test]
@@ -551,7 +713,11 @@ mod tests {
         let or = r.family(Defect::OuterRace).unwrap();
         assert!(or.score_db > 15.0, "{r:#?}");
         for d in [Defect::InnerRace, Defect::RollingElement, Defect::Cage] {
-            assert!(r.family(d).unwrap().score_db < 12.0 && r.family(d).unwrap().score_db < or.score_db - 6.0, "{d:?}: {r:#?}");
+            assert!(
+                r.family(d).unwrap().score_db < 12.0
+                    && r.family(d).unwrap().score_db < or.score_db - 6.0,
+                "{d:?}: {r:#?}"
+            );
         }
         // The kurtogram finds the resonance.
         assert!(r.band_lo_hz < 2500.0 && r.band_hi_hz > 2500.0, "{r:#?}");
@@ -562,7 +728,10 @@ mod tests {
         // Noise lines read up to about 11 dB: each is the largest of up to ~30 bins of its
         // tolerance over the floor's median; the baseline and min_score_db sit above that.
         assert!(q.families.iter().all(|f| f.score_db < 12.0), "{q:#?}");
-        assert!(q.band_kurtosis.abs() < 0.3 && (q.kurtosis - 3.0).abs() < 0.2, "{q:#?}");
+        assert!(
+            q.band_kurtosis.abs() < 0.3 && (q.kurtosis - 3.0).abs() < 0.2,
+            "{q:#?}"
+        );
     }
 
     #[test]
@@ -572,9 +741,18 @@ mod tests {
         let n = 16384;
         let mut plan = EnvelopePlan::new(n, RATE);
         let r = plan.analyze(&impulsive(n, g.bpfi * f1, Some(f1), 5), f1, &g);
-        let best = r.families.iter().max_by(|a, b| a.score_db.total_cmp(&b.score_db)).unwrap();
+        let best = r
+            .families
+            .iter()
+            .max_by(|a, b| a.score_db.total_cmp(&b.score_db))
+            .unwrap();
         assert_eq!(best.defect, Defect::InnerRace, "{r:#?}");
-        assert!(best.lines.iter().any(|l| l.label == "BPFI+1X" && l.level_db > 6.0), "{r:#?}");
+        assert!(
+            best.lines
+                .iter()
+                .any(|l| l.label == "BPFI+1X" && l.level_db > 6.0),
+            "{r:#?}"
+        );
     }
 
     /// A ball defect: impulses at 2 BSF, modulated at FTF as the ball orbits with the cage.
@@ -598,9 +776,16 @@ mod tests {
         }
         let mut plan = EnvelopePlan::new(n, RATE);
         let r = plan.analyze(&x, f1, &g);
-        let best = r.families.iter().max_by(|a, b| a.score_db.total_cmp(&b.score_db)).unwrap();
+        let best = r
+            .families
+            .iter()
+            .max_by(|a, b| a.score_db.total_cmp(&b.score_db))
+            .unwrap();
         assert_eq!(best.defect, Defect::RollingElement, "{r:#?}");
-        assert!(r.comb_db > 10.0 && r.family(Defect::OuterRace).unwrap().score_db < best.score_db, "{r:#?}");
+        assert!(
+            r.comb_db > 10.0 && r.family(Defect::OuterRace).unwrap().score_db < best.score_db,
+            "{r:#?}"
+        );
     }
 
     /// The SES against its closed form: an amplitude-modulated tone inside the band.
@@ -608,16 +793,28 @@ mod tests {
     fn ses_of_an_am_tone_is_its_modulation_index() {
         let n = 16384;
         let (fc, fm, mi) = (3000.0, 100.0, 0.5);
-        let x: Vec<f64> = (0..n).map(|i| i as f64 / RATE).map(|t| (1.0 + mi * (2.0 * PI * fm * t).cos()) * (2.0 * PI * fc * t).cos()).collect();
+        let x: Vec<f64> = (0..n)
+            .map(|i| i as f64 / RATE)
+            .map(|t| (1.0 + mi * (2.0 * PI * fm * t).cos()) * (2.0 * PI * fc * t).cos())
+            .collect();
         let mut plan = EnvelopePlan::new(n, RATE);
         let ses = plan.ses_of_band(&x, 2500.0, 3500.0);
         let k = (fm / (RATE / n as f64)).round() as usize;
         // |c|^2 = A^2 (1 + m cos)^2 = A^2 (1 + m^2/2 + 2 m cos + ...): line 2m over mean 1 + m^2/2,
         // one-sided amplitude split in half by the complex FFT: m / (1 + m^2/2).
         let want = mi / (1.0 + mi * mi / 2.0);
-        assert!((ses[k] / want - 1.0).abs() < 0.01, "SES at {fm} Hz {} vs {want}", ses[k]);
+        assert!(
+            (ses[k] / want - 1.0).abs() < 0.01,
+            "SES at {fm} Hz {} vs {want}",
+            ses[k]
+        );
         // Nothing but the modulation and its second harmonic.
-        let others = ses.iter().enumerate().filter(|&(j, _)| j != k && j != 2 * k && j > 0).map(|(_, v)| *v).fold(0.0, f64::max);
+        let others = ses
+            .iter()
+            .enumerate()
+            .filter(|&(j, _)| j != k && j != 2 * k && j > 0)
+            .map(|(_, v)| *v)
+            .fold(0.0, f64::max);
         assert!(others < 1e-6, "{others}");
     }
 
@@ -629,11 +826,25 @@ mod tests {
         for n in [1024, 32768] {
             let x: Vec<f64> = (0..n).map(|_| rng.gaussian()).collect();
             let mut plan = EnvelopePlan::new(n, RATE);
-            for (balls, d, pd, a) in [(3, 1e-4, 1e-3, 0.0), (200, 4.76e-3, 20e-3, 80.0), (8, 0.99, 1.0, 15.0), (9, 7.94e-3, 39.04e-3, 0.0)] {
-                let g = BearingGeometry { balls, ball_diameter_m: d, pitch_diameter_m: pd, contact_angle_deg: a }.orders();
+            for (balls, d, pd, a) in [
+                (3, 1e-4, 1e-3, 0.0),
+                (200, 4.76e-3, 20e-3, 80.0),
+                (8, 0.99, 1.0, 15.0),
+                (9, 7.94e-3, 39.04e-3, 0.0),
+            ] {
+                let g = BearingGeometry {
+                    balls,
+                    ball_diameter_m: d,
+                    pitch_diameter_m: pd,
+                    contact_angle_deg: a,
+                }
+                .orders();
                 for f1 in [0.5, 16.7, 50.0, 200.0] {
                     let r = plan.analyze(&x, f1, &g);
-                    assert!(r.families.iter().all(|f| f.score_db.is_finite()) && r.kurtosis.is_finite(), "{balls} balls at {f1} Hz: {r:?}");
+                    assert!(
+                        r.families.iter().all(|f| f.score_db.is_finite()) && r.kurtosis.is_finite(),
+                        "{balls} balls at {f1} Hz: {r:?}"
+                    );
                 }
             }
         }

@@ -21,7 +21,9 @@
 use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::Mutex;
 
-use super::emd::{can_sift, check_signal, emd_with, sift, DecomposeError, Decomposition, SiftConfig, SiftScratch};
+use super::emd::{
+    can_sift, check_signal, emd_with, sift, DecomposeError, Decomposition, SiftConfig, SiftScratch,
+};
 use super::extrema::is_monotonic;
 use super::rng::Rng;
 use super::stats::std;
@@ -81,8 +83,14 @@ pub const MAX_PLAN_BYTES: u64 = 8_000_000_000;
 /// Estimated bytes of the noise plan for windows of `len` samples: every member's noise modes
 /// as f32, at most `max_imfs` (else about log2(len)) of them plus the noise itself.
 pub fn plan_bytes(len: usize, cfg: &CeemdanConfig) -> u64 {
-    let modes = cfg.max_imfs.unwrap_or((len.max(2) as f64).log2().ceil() as usize) as u64 + 1;
-    (cfg.realisations() as u64).saturating_mul(modes).saturating_mul(len as u64).saturating_mul(4)
+    let modes = cfg
+        .max_imfs
+        .unwrap_or((len.max(2) as f64).log2().ceil() as usize) as u64
+        + 1;
+    (cfg.realisations() as u64)
+        .saturating_mul(modes)
+        .saturating_mul(len as u64)
+        .saturating_mul(4)
 }
 
 impl CeemdanConfig {
@@ -111,7 +119,10 @@ impl CeemdanConfig {
             return p(format!("ensemble must be >= 2, got {}", self.ensemble));
         }
         if self.antithetic && !self.ensemble.is_multiple_of(2) {
-            return p(format!("ensemble must be even with antithetic pairs, got {}", self.ensemble));
+            return p(format!(
+                "ensemble must be even with antithetic pairs, got {}",
+                self.ensemble
+            ));
         }
         if !(self.noise > 0.0 && self.noise.is_finite()) {
             return p(format!("noise (eps0) must be > 0, got {}", self.noise));
@@ -171,9 +182,12 @@ impl CeemdanWorkspace {
     fn prepare(&mut self, members: usize, threads: usize, len: usize) {
         self.outputs.resize_with(members, || Mutex::new(Vec::new()));
         for o in &mut self.outputs {
-            o.get_mut().unwrap_or_else(|e| e.into_inner()).resize(len, 0.0);
+            o.get_mut()
+                .unwrap_or_else(|e| e.into_inner())
+                .resize(len, 0.0);
         }
-        self.scratch.resize_with(threads, || Mutex::new(SiftScratch::new(len)));
+        self.scratch
+            .resize_with(threads, || Mutex::new(SiftScratch::new(len)));
     }
 
     /// A zeroed buffer of `n` samples, reusing a spare one when there is one.
@@ -194,7 +208,10 @@ impl CeemdanPlan {
     pub fn new(len: usize, cfg: CeemdanConfig) -> Result<Self, DecomposeError> {
         cfg.validate()?;
         if len < super::emd::MIN_LEN {
-            return Err(DecomposeError::TooShort { len, min: super::emd::MIN_LEN });
+            return Err(DecomposeError::TooShort {
+                len,
+                min: super::emd::MIN_LEN,
+            });
         }
         let need = plan_bytes(len, &cfg);
         if need > MAX_PLAN_BYTES {
@@ -211,7 +228,8 @@ impl CeemdanPlan {
             Formulation::Iceemdan => k,
         });
         let realisations = cfg.realisations();
-        let slots: Vec<Mutex<Option<MemberNoise>>> = (0..realisations).map(|_| Mutex::new(None)).collect();
+        let slots: Vec<Mutex<Option<MemberNoise>>> =
+            (0..realisations).map(|_| Mutex::new(None)).collect();
         let next = AtomicUsize::new(0);
         let envelopes = AtomicU64::new(0);
         std::thread::scope(|s| {
@@ -228,7 +246,9 @@ impl CeemdanPlan {
                         let d = emd_with(&w, &cfg.sift, modes_needed, &mut scratch);
                         envelopes.fetch_add(d.envelopes, Ordering::Relaxed);
                         let ops: Vec<&[f64]> = match cfg.formulation {
-                            Formulation::Ceemdan => std::iter::once(&w[..]).chain(d.imfs.iter().map(|m| &m[..])).collect(),
+                            Formulation::Ceemdan => std::iter::once(&w[..])
+                                .chain(d.imfs.iter().map(|m| &m[..]))
+                                .collect(),
                             Formulation::Iceemdan => d.imfs.iter().map(|m| &m[..]).collect(),
                         };
                         let mut rows = Vec::with_capacity(ops.len() * len);
@@ -243,16 +263,26 @@ impl CeemdanPlan {
                             };
                             factor.push(if f.is_finite() { f } else { 0.0 });
                         }
-                        *slots[i].lock().unwrap_or_else(|e| e.into_inner()) = Some(MemberNoise { rows, factor });
+                        *slots[i].lock().unwrap_or_else(|e| e.into_inner()) =
+                            Some(MemberNoise { rows, factor });
                     }
                 });
             }
         });
         let members = slots
             .into_iter()
-            .map(|m| m.into_inner().unwrap_or_else(|e| e.into_inner()).expect("every member is computed"))
+            .map(|m| {
+                m.into_inner()
+                    .unwrap_or_else(|e| e.into_inner())
+                    .expect("every member is computed")
+            })
             .collect();
-        Ok(CeemdanPlan { len, cfg, members, plan_envelopes: envelopes.into_inner() })
+        Ok(CeemdanPlan {
+            len,
+            cfg,
+            members,
+            plan_envelopes: envelopes.into_inner(),
+        })
     }
 
     /// Signal length this plan serves.
@@ -286,7 +316,10 @@ impl CeemdanPlan {
 
     /// Bytes held by the stored noise operators.
     pub fn noise_bytes(&self) -> usize {
-        self.members.iter().map(|m| m.rows.len() * 4 + m.factor.len() * 8).sum()
+        self.members
+            .iter()
+            .map(|m| m.rows.len() * 4 + m.factor.len() * 8)
+            .sum()
     }
 
     /// Decompose `x` with this plan and a fresh workspace.
@@ -311,7 +344,11 @@ impl CeemdanPlan {
     /// let sum: f64 = d.imfs.iter().map(|m| m[7]).sum::<f64>() + d.residue[7];
     /// assert!((sum - x[7]).abs() < 1e-12);
     /// ```
-    pub fn decompose_with(&self, x: &[f64], ws: &mut CeemdanWorkspace) -> Result<Decomposition, DecomposeError> {
+    pub fn decompose_with(
+        &self,
+        x: &[f64],
+        ws: &mut CeemdanWorkspace,
+    ) -> Result<Decomposition, DecomposeError> {
         let mut d = Decomposition::default();
         self.decompose_into(x, ws, &mut d)?;
         Ok(d)
@@ -323,9 +360,17 @@ impl CeemdanPlan {
     ///
     /// # Errors
     /// As [`CeemdanPlan::decompose_with`].
-    pub fn decompose_into(&self, x: &[f64], ws: &mut CeemdanWorkspace, out: &mut Decomposition) -> Result<(), DecomposeError> {
+    pub fn decompose_into(
+        &self,
+        x: &[f64],
+        ws: &mut CeemdanWorkspace,
+        out: &mut Decomposition,
+    ) -> Result<(), DecomposeError> {
         if x.len() != self.len {
-            return Err(DecomposeError::LengthMismatch { got: x.len(), want: self.len });
+            return Err(DecomposeError::LengthMismatch {
+                got: x.len(),
+                want: self.len,
+            });
         }
         check_signal(x)?;
         let n = self.len;
@@ -346,7 +391,10 @@ impl CeemdanPlan {
         let mut envelopes = 0u64;
         let inv_members = 1.0 / members as f64;
         for stage in 0.. {
-            if cfg.max_imfs.is_some_and(|k| stage >= k) || is_monotonic(&r) || !can_sift(&r, &mut ws.probe) {
+            if cfg.max_imfs.is_some_and(|k| stage >= k)
+                || is_monotonic(&r)
+                || !can_sift(&r, &mut ws.probe)
+            {
                 break;
             }
             let amp = cfg.noise * std(&r);
@@ -363,7 +411,12 @@ impl CeemdanPlan {
             let row_of = |i: usize| {
                 let (k, sign) = cfg.member_noise(i);
                 let noise = &self.members[k];
-                (stage < noise.stages(n)).then(|| (&noise.rows[stage * n..(stage + 1) * n], sign * amp * noise.factor[stage]))
+                (stage < noise.stages(n)).then(|| {
+                    (
+                        &noise.rows[stage * n..(stage + 1) * n],
+                        sign * amp * noise.factor[stage],
+                    )
+                })
             };
             let run = |t: usize| {
                 let mut scratch = ws_ref.scratch[t].lock().unwrap_or_else(|e| e.into_inner());
@@ -374,7 +427,9 @@ impl CeemdanPlan {
                     if i >= members {
                         break;
                     }
-                    let mut out = ws_ref.outputs[if slots == 1 { 0 } else { i }].lock().unwrap_or_else(|e| e.into_inner());
+                    let mut out = ws_ref.outputs[if slots == 1 { 0 } else { i }]
+                        .lock()
+                        .unwrap_or_else(|e| e.into_inner());
                     let row = row_of(i);
                     if filled != Some(i) {
                         fill_noisy(&mut out, r_ref, row);
@@ -389,7 +444,11 @@ impl CeemdanPlan {
                         let mut avg = running.lock().unwrap_or_else(|e| e.into_inner());
                         // One thread takes the members in order, so the same pass can write
                         // the next member's input into the buffer it frees.
-                        let next_row = if threads == 1 && i + 1 < members { row_of(i + 1) } else { None };
+                        let next_row = if threads == 1 && i + 1 < members {
+                            row_of(i + 1)
+                        } else {
+                            None
+                        };
                         match (iceemdan, row, next_row) {
                             (true, Some(cur), Some(nx)) => {
                                 member_then_fill(&mut out, r_ref, cur, nx, &mut avg);
@@ -447,7 +506,12 @@ impl CeemdanPlan {
             sifts_per_imf.push(sifts.into_inner() as f64 * inv_members);
             envelopes += envs.into_inner();
         }
-        *out = Decomposition { imfs, residue: r, sifts_per_imf, envelopes };
+        *out = Decomposition {
+            imfs,
+            residue: r,
+            sifts_per_imf,
+            envelopes,
+        };
         Ok(())
     }
 }
@@ -502,7 +566,13 @@ fn fill_noisy_with(out: &mut [f64], r: &[f64], row: Option<(&[f32], f64)>) {
 /// iCEEMDAN's [`member_into`] with a sum, then [`fill_noisy`] of the next member, in one pass:
 /// `sum += (r + beta w) - out`, then `out = r + beta' w'`. The same operations on every sample,
 /// so the same bits as the two passes, with one read of `r` and `out` fewer.
-fn member_then_fill(out: &mut [f64], r: &[f64], (w, beta): (&[f32], f64), (w2, beta2): (&[f32], f64), sum: &mut [f64]) {
+fn member_then_fill(
+    out: &mut [f64],
+    r: &[f64],
+    (w, beta): (&[f32], f64),
+    (w2, beta2): (&[f32], f64),
+    sum: &mut [f64],
+) {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU supports AVX2, checked just above.
@@ -513,24 +583,49 @@ fn member_then_fill(out: &mut [f64], r: &[f64], (w, beta): (&[f32], f64), (w2, b
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn member_then_fill_avx2(out: &mut [f64], r: &[f64], (w, beta): (&[f32], f64), (w2, beta2): (&[f32], f64), sum: &mut [f64]) {
+unsafe fn member_then_fill_avx2(
+    out: &mut [f64],
+    r: &[f64],
+    (w, beta): (&[f32], f64),
+    (w2, beta2): (&[f32], f64),
+    sum: &mut [f64],
+) {
     use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
-    let n = out.len().min(r.len()).min(w.len()).min(w2.len()).min(sum.len());
+    let n = out
+        .len()
+        .min(r.len())
+        .min(w.len())
+        .min(w2.len())
+        .min(sum.len());
     // The next member's noise row comes from L3 or memory: fetch it a few lines ahead.
     let mut j = 0;
     while j < n {
         let end = (j + 16).min(n);
         if j + PREFETCH_AHEAD < n {
             // SAFETY: the address is inside `w2`; a prefetch never faults anyway.
-            unsafe { _mm_prefetch::<_MM_HINT_T0>(w2.as_ptr().add(j + PREFETCH_AHEAD) as *const i8) };
+            unsafe {
+                _mm_prefetch::<_MM_HINT_T0>(w2.as_ptr().add(j + PREFETCH_AHEAD) as *const i8)
+            };
         }
-        member_then_fill_with(&mut out[j..end], &r[j..end], (&w[j..end], beta), (&w2[j..end], beta2), &mut sum[j..end]);
+        member_then_fill_with(
+            &mut out[j..end],
+            &r[j..end],
+            (&w[j..end], beta),
+            (&w2[j..end], beta2),
+            &mut sum[j..end],
+        );
         j = end;
     }
 }
 
 #[inline(always)]
-fn member_then_fill_with(out: &mut [f64], r: &[f64], (w, beta): (&[f32], f64), (w2, beta2): (&[f32], f64), sum: &mut [f64]) {
+fn member_then_fill_with(
+    out: &mut [f64],
+    r: &[f64],
+    (w, beta): (&[f32], f64),
+    (w2, beta2): (&[f32], f64),
+    sum: &mut [f64],
+) {
     for ((((a, o), &rv), &wv), &wv2) in sum.iter_mut().zip(out.iter_mut()).zip(r).zip(w).zip(w2) {
         *a += (rv + beta * wv as f64) - *o;
         *o = rv + beta2 * wv2 as f64;
@@ -541,7 +636,13 @@ fn member_then_fill_with(out: &mut [f64], r: &[f64], (w, beta): (&[f32], f64), (
 /// for iCEEMDAN the local mean `(r + beta w) - out`, for CEEMDAN the mode itself. With `sum`
 /// the share is added to it and `out` is left as it was (one pass, no store); without, it is
 /// written to `out`. Plain multiplies and adds (no FMA), so the AVX2 copy gives the same bits.
-fn member_into(out: &mut [f64], r: &[f64], row: Option<(&[f32], f64)>, iceemdan: bool, sum: Option<&mut [f64]>) {
+fn member_into(
+    out: &mut [f64],
+    r: &[f64],
+    row: Option<(&[f32], f64)>,
+    iceemdan: bool,
+    sum: Option<&mut [f64]>,
+) {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU supports AVX2, checked just above.
@@ -552,12 +653,24 @@ fn member_into(out: &mut [f64], r: &[f64], row: Option<(&[f32], f64)>, iceemdan:
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn member_into_avx2(out: &mut [f64], r: &[f64], row: Option<(&[f32], f64)>, iceemdan: bool, sum: Option<&mut [f64]>) {
+unsafe fn member_into_avx2(
+    out: &mut [f64],
+    r: &[f64],
+    row: Option<(&[f32], f64)>,
+    iceemdan: bool,
+    sum: Option<&mut [f64]>,
+) {
     member_into_with(out, r, row, iceemdan, sum);
 }
 
 #[inline(always)]
-fn member_into_with(out: &mut [f64], r: &[f64], row: Option<(&[f32], f64)>, iceemdan: bool, sum: Option<&mut [f64]>) {
+fn member_into_with(
+    out: &mut [f64],
+    r: &[f64],
+    row: Option<(&[f32], f64)>,
+    iceemdan: bool,
+    sum: Option<&mut [f64]>,
+) {
     match (iceemdan, row, sum) {
         (true, Some((w, beta)), Some(a)) => {
             for (((a, &o), &rv), &wv) in a.iter_mut().zip(out.iter()).zip(r).zip(w) {
@@ -596,16 +709,32 @@ mod tests {
     use crate::dsp::synth::white_noise;
 
     fn cfg(formulation: Formulation, stop: StopRule, threads: usize) -> CeemdanConfig {
-        CeemdanConfig { formulation, ensemble: 16, seed: 3, sift: SiftConfig { stop, ..Default::default() }, threads, ..Default::default() }
+        CeemdanConfig {
+            formulation,
+            ensemble: 16,
+            seed: 3,
+            sift: SiftConfig {
+                stop,
+                ..Default::default()
+            },
+            threads,
+            ..Default::default()
+        }
     }
 
     fn max_rebuild_error(x: &[f64], d: &Decomposition) -> f64 {
-        (0..x.len()).map(|j| (d.imfs.iter().map(|m| m[j]).sum::<f64>() + d.residue[j] - x[j]).abs()).fold(0.0, f64::max)
+        (0..x.len())
+            .map(|j| (d.imfs.iter().map(|m| m[j]).sum::<f64>() + d.residue[j] - x[j]).abs())
+            .fold(0.0, f64::max)
     }
 
     #[test]
     fn bit_identical_for_any_thread_count_and_plan_reuse() {
-        let x: Vec<f64> = white_noise(3000, 5).iter().enumerate().map(|(i, w)| w + (i as f64 * 0.05).sin()).collect();
+        let x: Vec<f64> = white_noise(3000, 5)
+            .iter()
+            .enumerate()
+            .map(|(i, w)| w + (i as f64 * 0.05).sin())
+            .collect();
         for f in [Formulation::Ceemdan, Formulation::Iceemdan] {
             let one = CeemdanPlan::new(x.len(), cfg(f, StopRule::Sd(0.1), 1)).unwrap();
             let two = CeemdanPlan::new(x.len(), cfg(f, StopRule::Sd(0.1), 2)).unwrap();
@@ -625,7 +754,10 @@ mod tests {
         let x: Vec<f64> = white_noise(2048, 8);
         for f in [Formulation::Ceemdan, Formulation::Iceemdan] {
             for max_imfs in [None, Some(3)] {
-                let c = CeemdanConfig { max_imfs, ..cfg(f, StopRule::RILLING, 2) };
+                let c = CeemdanConfig {
+                    max_imfs,
+                    ..cfg(f, StopRule::RILLING, 2)
+                };
                 let d = CeemdanPlan::new(x.len(), c).unwrap().decompose(&x).unwrap();
                 if let Some(k) = max_imfs {
                     assert_eq!(d.count(), k);
@@ -638,16 +770,48 @@ mod tests {
     #[test]
     fn seed_changes_result_and_errors_are_reported() {
         let x: Vec<f64> = white_noise(1024, 1);
-        let a = CeemdanPlan::new(1024, cfg(Formulation::Iceemdan, StopRule::Sd(0.1), 1)).unwrap().decompose(&x).unwrap();
-        let b = CeemdanPlan::new(1024, CeemdanConfig { seed: 4, ..cfg(Formulation::Iceemdan, StopRule::Sd(0.1), 1) }).unwrap().decompose(&x).unwrap();
+        let a = CeemdanPlan::new(1024, cfg(Formulation::Iceemdan, StopRule::Sd(0.1), 1))
+            .unwrap()
+            .decompose(&x)
+            .unwrap();
+        let b = CeemdanPlan::new(
+            1024,
+            CeemdanConfig {
+                seed: 4,
+                ..cfg(Formulation::Iceemdan, StopRule::Sd(0.1), 1)
+            },
+        )
+        .unwrap()
+        .decompose(&x)
+        .unwrap();
         assert_ne!(a.imfs[0], b.imfs[0]);
-        let plan = CeemdanPlan::new(1024, cfg(Formulation::Iceemdan, StopRule::Sd(0.1), 1)).unwrap();
-        assert!(matches!(plan.decompose(&x[..1000]), Err(DecomposeError::LengthMismatch { got: 1000, want: 1024 })));
-        assert!(matches!(plan.decompose(&vec![0.0; 1024]), Err(DecomposeError::Constant { .. })));
+        let plan =
+            CeemdanPlan::new(1024, cfg(Formulation::Iceemdan, StopRule::Sd(0.1), 1)).unwrap();
+        assert!(matches!(
+            plan.decompose(&x[..1000]),
+            Err(DecomposeError::LengthMismatch {
+                got: 1000,
+                want: 1024
+            })
+        ));
+        assert!(matches!(
+            plan.decompose(&vec![0.0; 1024]),
+            Err(DecomposeError::Constant { .. })
+        ));
         let mut bad = x.clone();
         bad[5] = f64::INFINITY;
-        assert!(matches!(plan.decompose(&bad), Err(DecomposeError::NonFinite { index: 5, .. })));
-        assert!(CeemdanPlan::new(1024, CeemdanConfig { ensemble: 1, ..Default::default() }).is_err());
+        assert!(matches!(
+            plan.decompose(&bad),
+            Err(DecomposeError::NonFinite { index: 5, .. })
+        ));
+        assert!(CeemdanPlan::new(
+            1024,
+            CeemdanConfig {
+                ensemble: 1,
+                ..Default::default()
+            }
+        )
+        .is_err());
         assert!(CeemdanPlan::new(8, CeemdanConfig::default()).is_err());
     }
 
@@ -656,22 +820,48 @@ mod tests {
         let w = white_noise(4096, 11);
         let neg: Vec<f64> = w.iter().map(|v| -v).collect();
         for stop in [StopRule::Sd(0.1), StopRule::RILLING] {
-            let sc = SiftConfig { stop, ..Default::default() };
+            let sc = SiftConfig {
+                stop,
+                ..Default::default()
+            };
             let (a, b) = (emd(&w, &sc, None).unwrap(), emd(&neg, &sc, None).unwrap());
             assert_eq!(a.imfs.len(), b.imfs.len());
             for (m, n) in a.imfs.iter().zip(&b.imfs) {
-                assert!(m.iter().zip(n).all(|(p, q)| *p == -*q), "{stop:?}: modes of -w are the negated modes of w");
+                assert!(
+                    m.iter().zip(n).all(|(p, q)| *p == -*q),
+                    "{stop:?}: modes of -w are the negated modes of w"
+                );
             }
         }
     }
 
     #[test]
-    fn antithetic_pairs_store_half_the_noise_and_sit_nearer_a_large_ensemble_than_as_many_independent_members() {
+    fn antithetic_pairs_store_half_the_noise_and_sit_nearer_a_large_ensemble_than_as_many_independent_members(
+    ) {
         let n = 2048;
-        let x: Vec<f64> = white_noise(n, 21).iter().enumerate().map(|(i, w)| 0.3 * w + (i as f64 * 0.31).sin() + 0.5 * (i as f64 * 0.043).sin()).collect();
-        let base = |ensemble: usize, seed: u64, antithetic: bool| CeemdanConfig { ensemble, seed, antithetic, max_imfs: Some(6), ..cfg(Formulation::Iceemdan, StopRule::Sd(0.1), 2) };
-        let reference = CeemdanPlan::new(n, base(400, 99, false)).unwrap().decompose(&x).unwrap();
-        let err = |d: &Decomposition| -> f64 { d.imfs.iter().zip(&reference.imfs).map(|(m, r)| m.iter().zip(r).map(|(a, b)| (a - b) * (a - b)).sum::<f64>()).sum() };
+        let x: Vec<f64> = white_noise(n, 21)
+            .iter()
+            .enumerate()
+            .map(|(i, w)| 0.3 * w + (i as f64 * 0.31).sin() + 0.5 * (i as f64 * 0.043).sin())
+            .collect();
+        let base = |ensemble: usize, seed: u64, antithetic: bool| CeemdanConfig {
+            ensemble,
+            seed,
+            antithetic,
+            max_imfs: Some(6),
+            ..cfg(Formulation::Iceemdan, StopRule::Sd(0.1), 2)
+        };
+        let reference = CeemdanPlan::new(n, base(400, 99, false))
+            .unwrap()
+            .decompose(&x)
+            .unwrap();
+        let err = |d: &Decomposition| -> f64 {
+            d.imfs
+                .iter()
+                .zip(&reference.imfs)
+                .map(|(m, r)| m.iter().zip(r).map(|(a, b)| (a - b) * (a - b)).sum::<f64>())
+                .sum()
+        };
         let (mut indep, mut anti) = (0.0, 0.0);
         for seed in 1..=4 {
             let i = CeemdanPlan::new(n, base(16, seed, false)).unwrap();
@@ -688,8 +878,14 @@ mod tests {
         }
         // Measured 524 against 811: the pairs cancel the noise's first-order term; what is left
         // is the members' different mode splitting, which pairs do not remove.
-        assert!(anti < 0.8 * indep, "squared distance to I = 400: antithetic {anti:.3}, independent {indep:.3}");
-        assert!(CeemdanPlan::new(n, base(15, 1, true)).is_err(), "odd ensemble with pairs");
+        assert!(
+            anti < 0.8 * indep,
+            "squared distance to I = 400: antithetic {anti:.3}, independent {indep:.3}"
+        );
+        assert!(
+            CeemdanPlan::new(n, base(15, 1, true)).is_err(),
+            "odd ensemble with pairs"
+        );
     }
 
     #[test]
@@ -698,9 +894,17 @@ mod tests {
         let fast: Vec<f64> = (0..n).map(|i| (i as f64 * 0.6).sin()).collect();
         let slow: Vec<f64> = (0..n).map(|i| (i as f64 * 0.04).sin()).collect();
         let x: Vec<f64> = fast.iter().zip(&slow).map(|(a, b)| a + b).collect();
-        let d = CeemdanPlan::new(n, cfg(Formulation::Iceemdan, StopRule::RILLING, 2)).unwrap().decompose(&x).unwrap();
+        let d = CeemdanPlan::new(n, cfg(Formulation::Iceemdan, StopRule::RILLING, 2))
+            .unwrap()
+            .decompose(&x)
+            .unwrap();
         let best = |t: &[f64]| d.imfs.iter().map(|m| correlation(m, t)).fold(0.0, f64::max);
-        assert!(best(&fast) > 0.99 && best(&slow) > 0.99, "{} {}", best(&fast), best(&slow));
+        assert!(
+            best(&fast) > 0.99 && best(&slow) > 0.99,
+            "{} {}",
+            best(&fast),
+            best(&slow)
+        );
         let _ = mean_frequency_hz(&d.imfs[0], 1.0);
     }
 }

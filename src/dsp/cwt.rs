@@ -59,7 +59,10 @@ pub struct Morlet {
 
 impl Default for Morlet {
     fn default() -> Self {
-        Morlet { bandwidth: 8.0, center: 1.0 }
+        Morlet {
+            bandwidth: 8.0,
+            center: 1.0,
+        }
     }
 }
 
@@ -71,7 +74,10 @@ impl Morlet {
 
     /// The wavelet with the given omega0 and C = 1.
     pub fn from_omega0(omega0: f64) -> Self {
-        Morlet { bandwidth: 2.0 * (omega0 / TAU).powi(2), center: 1.0 }
+        Morlet {
+            bandwidth: 2.0 * (omega0 / TAU).powi(2),
+            center: 1.0,
+        }
     }
 
     /// Envelope standard deviation at `freq_hz`, in seconds.
@@ -92,7 +98,10 @@ impl std::str::FromStr for Morlet {
         let bad = || format!("wavelet '{s}': expected cmorB-C with B, C > 0, e.g. cmor8.0-1.0");
         let rest = s.strip_prefix("cmor").ok_or_else(bad)?;
         let (b, c) = rest.split_once('-').ok_or_else(bad)?;
-        let (bandwidth, center) = (b.parse::<f64>().map_err(|_| bad())?, c.parse::<f64>().map_err(|_| bad())?);
+        let (bandwidth, center) = (
+            b.parse::<f64>().map_err(|_| bad())?,
+            c.parse::<f64>().map_err(|_| bad())?,
+        );
         if !(bandwidth > 0.0 && center > 0.0 && bandwidth.is_finite() && center.is_finite()) {
             return Err(bad());
         }
@@ -151,7 +160,12 @@ pub enum CwtError {
     #[error("at least one frequency is needed")]
     NoFrequencies,
     #[error("frequency {freq} Hz is too low for a {n}-sample signal: its wavelet spans {span} samples, more than {max} (raise the lowest frequency or pad none)")]
-    TooLow { freq: f64, n: usize, span: usize, max: usize },
+    TooLow {
+        freq: f64,
+        n: usize,
+        span: usize,
+        max: usize,
+    },
 }
 
 /// Longest padded row a plan accepts, in multiples of the signal: a wavelet far longer than the
@@ -209,7 +223,12 @@ pub struct CwtPlan<T: FftNum> {
 
 impl<T: FftNum> std::fmt::Debug for CwtPlan<T> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("CwtPlan").field("n", &self.n).field("groups", &self.groups.len()).field("freqs", &self.freqs.len()).field("wavelet", &self.wavelet).finish()
+        f.debug_struct("CwtPlan")
+            .field("n", &self.n)
+            .field("groups", &self.groups.len())
+            .field("freqs", &self.freqs.len())
+            .field("wavelet", &self.wavelet)
+            .finish()
     }
 }
 
@@ -230,7 +249,15 @@ pub struct CwtScratch<T> {
 
 impl<T: FftNum> Default for CwtScratch<T> {
     fn default() -> Self {
-        CwtScratch { spectrum: Vec::new(), row: Vec::new(), fft: Vec::new(), band: Vec::new(), mags: Vec::new(), ordered: Vec::new(), twiddles: Vec::new() }
+        CwtScratch {
+            spectrum: Vec::new(),
+            row: Vec::new(),
+            fft: Vec::new(),
+            band: Vec::new(),
+            mags: Vec::new(),
+            ordered: Vec::new(),
+            twiddles: Vec::new(),
+        }
     }
 }
 
@@ -251,12 +278,15 @@ const MAX_TWIDDLE_BYTES: usize = 32 << 20;
 
 /// The twiddle table for (`n_fft`, `m`) from `cache`, built if missing.
 fn twiddles<T: FftNum>(cache: &mut Vec<Twiddles<T>>, n_fft: usize, m: usize) -> &[Complex<T>] {
-    let find = |cache: &[Twiddles<T>], m: usize| cache.iter().position(|t| t.n_fft == n_fft && t.m == m);
+    let find =
+        |cache: &[Twiddles<T>], m: usize| cache.iter().position(|t| t.n_fft == n_fft && t.m == m);
     if let Some(i) = find(cache, m) {
         return &cache[i].w;
     }
     let bytes = |t: &Twiddles<T>| t.w.len() * std::mem::size_of::<Complex<T>>();
-    if cache.iter().map(bytes).sum::<usize>() + 2 * n_fft * std::mem::size_of::<Complex<T>>() > 2 * MAX_TWIDDLE_BYTES {
+    if cache.iter().map(bytes).sum::<usize>() + 2 * n_fft * std::mem::size_of::<Complex<T>>()
+        > 2 * MAX_TWIDDLE_BYTES
+    {
         cache.clear();
     }
     let base = match find(cache, 0) {
@@ -273,7 +303,10 @@ fn twiddles<T: FftNum>(cache: &mut Vec<Twiddles<T>>, n_fft: usize, m: usize) -> 
         }
     };
     // r k < (n_fft / m) m = n_fft: the product is the index, no reduction needed.
-    let w = (0..n_fft / m).flat_map(|r| (0..m).map(move |k| r * k)).map(|j| cache[base].w[j]).collect();
+    let w = (0..n_fft / m)
+        .flat_map(|r| (0..m).map(move |k| r * k))
+        .map(|j| cache[base].w[j])
+        .collect();
     cache.push(Twiddles { n_fft, m, w });
     &cache[cache.len() - 1].w
 }
@@ -305,12 +338,17 @@ fn transpose<T: Copy>(src: &[T], rows: usize, cols: usize, dst: &mut [T]) {
 fn mul_into<T: Float + 'static>(a: &[Complex<T>], b: &[Complex<T>], out: &mut [Complex<T>]) {
     assert!(a.len() == out.len() && b.len() == out.len());
     #[cfg(target_arch = "x86_64")]
-    if std::any::TypeId::of::<T>() == std::any::TypeId::of::<f32>() && std::arch::is_x86_feature_detected!("avx") {
+    if std::any::TypeId::of::<T>() == std::any::TypeId::of::<f32>()
+        && std::arch::is_x86_feature_detected!("avx")
+    {
         // SAFETY: T is f32 (checked just above), so the slices are Complex<f32> data of the
         // same lengths; the CPU has AVX (checked).
         unsafe {
-            let f = |v: &[Complex<T>]| std::slice::from_raw_parts(v.as_ptr().cast::<Complex<f32>>(), v.len());
-            let o = std::slice::from_raw_parts_mut(out.as_mut_ptr().cast::<Complex<f32>>(), out.len());
+            let f = |v: &[Complex<T>]| {
+                std::slice::from_raw_parts(v.as_ptr().cast::<Complex<f32>>(), v.len())
+            };
+            let o =
+                std::slice::from_raw_parts_mut(out.as_mut_ptr().cast::<Complex<f32>>(), out.len());
             mul_into_avx(f(a), f(b), o);
         }
         return;
@@ -328,12 +366,19 @@ unsafe fn mul_into_avx(a: &[Complex<f32>], b: &[Complex<f32>], out: &mut [Comple
     use std::arch::x86_64::*;
     let n = out.len();
     assert!(a.len() == n && b.len() == n);
-    let (ap, bp, op) = (a.as_ptr().cast::<f32>(), b.as_ptr().cast::<f32>(), out.as_mut_ptr().cast::<f32>());
+    let (ap, bp, op) = (
+        a.as_ptr().cast::<f32>(),
+        b.as_ptr().cast::<f32>(),
+        out.as_mut_ptr().cast::<f32>(),
+    );
     let mut k = 0;
     while k + 4 <= n {
         // SAFETY: k + 4 <= n complex values, 8 floats from 2k, in all three slices.
         unsafe {
-            let (x, y) = (_mm256_loadu_ps(ap.add(2 * k)), _mm256_loadu_ps(bp.add(2 * k)));
+            let (x, y) = (
+                _mm256_loadu_ps(ap.add(2 * k)),
+                _mm256_loadu_ps(bp.add(2 * k)),
+            );
             // (ar br, ai br) -+ (ai bi, ar bi): the even lanes subtract, the odd ones add.
             let p = _mm256_mul_ps(x, _mm256_moveldup_ps(y));
             let q = _mm256_mul_ps(_mm256_permute_ps::<0xB1>(x), _mm256_movehdup_ps(y));
@@ -347,10 +392,20 @@ unsafe fn mul_into_avx(a: &[Complex<f32>], b: &[Complex<f32>], out: &mut [Comple
 }
 
 /// `dst[c * rows + r] = |src[r * cols + c]|`; `tmp` is scratch.
-fn abs_transposed<T: Float + 'static>(src: &[Complex<T>], rows: usize, cols: usize, dst: &mut [T], tmp: &mut Vec<T>) {
+fn abs_transposed<T: Float + 'static>(
+    src: &[Complex<T>],
+    rows: usize,
+    cols: usize,
+    dst: &mut [T],
+    tmp: &mut Vec<T>,
+) {
     assert!(src.len() == rows * cols && dst.len() == rows * cols);
     #[cfg(target_arch = "x86_64")]
-    if std::any::TypeId::of::<T>() == std::any::TypeId::of::<f32>() && rows.is_multiple_of(8) && cols.is_multiple_of(8) && std::arch::is_x86_feature_detected!("avx") {
+    if std::any::TypeId::of::<T>() == std::any::TypeId::of::<f32>()
+        && rows.is_multiple_of(8)
+        && cols.is_multiple_of(8)
+        && std::arch::is_x86_feature_detected!("avx")
+    {
         // SAFETY: T is f32 (checked just above), so both slices are f32 data of the same
         // lengths; the CPU has AVX (checked).
         unsafe {
@@ -371,7 +426,12 @@ fn abs_transposed<T: Float + 'static>(src: &[Complex<T>], rows: usize, cols: usi
 #[target_feature(enable = "avx")]
 unsafe fn abs_transposed_avx(src: &[Complex<f32>], rows: usize, cols: usize, dst: &mut [f32]) {
     use std::arch::x86_64::*;
-    assert!(src.len() == rows * cols && dst.len() == rows * cols && rows.is_multiple_of(8) && cols.is_multiple_of(8));
+    assert!(
+        src.len() == rows * cols
+            && dst.len() == rows * cols
+            && rows.is_multiple_of(8)
+            && cols.is_multiple_of(8)
+    );
     // The even/odd shuffles leave a block row's magnitudes in this order of columns.
     const ORDER: [usize; 8] = [0, 1, 4, 5, 2, 3, 6, 7];
     let (sp, dp) = (src.as_ptr().cast::<f32>(), dst.as_mut_ptr());
@@ -383,7 +443,10 @@ unsafe fn abs_transposed_avx(src: &[Complex<f32>], rows: usize, cols: usize, dst
                 let m: [__m256; 8] = std::array::from_fn(|j| {
                     let p = sp.add(2 * ((r0 + j) * cols + c0));
                     let (a, b) = (_mm256_loadu_ps(p), _mm256_loadu_ps(p.add(8)));
-                    let (re, im) = (_mm256_shuffle_ps::<0x88>(a, b), _mm256_shuffle_ps::<0xDD>(a, b));
+                    let (re, im) = (
+                        _mm256_shuffle_ps::<0x88>(a, b),
+                        _mm256_shuffle_ps::<0xDD>(a, b),
+                    );
                     _mm256_sqrt_ps(_mm256_add_ps(_mm256_mul_ps(re, re), _mm256_mul_ps(im, im)))
                 });
                 let t0 = _mm256_unpacklo_ps(m[0], m[1]);
@@ -405,8 +468,14 @@ unsafe fn abs_transposed_avx(src: &[Complex<f32>], rows: usize, cols: usize, dst
                     _mm256_shuffle_ps::<0xEE>(t5, t7),
                 ];
                 for i in 0..4 {
-                    _mm256_storeu_ps(dp.add((c0 + ORDER[i]) * rows + r0), _mm256_permute2f128_ps::<0x20>(u[i], u[i + 4]));
-                    _mm256_storeu_ps(dp.add((c0 + ORDER[i + 4]) * rows + r0), _mm256_permute2f128_ps::<0x31>(u[i], u[i + 4]));
+                    _mm256_storeu_ps(
+                        dp.add((c0 + ORDER[i]) * rows + r0),
+                        _mm256_permute2f128_ps::<0x20>(u[i], u[i + 4]),
+                    );
+                    _mm256_storeu_ps(
+                        dp.add((c0 + ORDER[i + 4]) * rows + r0),
+                        _mm256_permute2f128_ps::<0x31>(u[i], u[i + 4]),
+                    );
                 }
             }
         }
@@ -443,15 +512,46 @@ impl<T: FftNum + Float> CwtPlan<T> {
     ///
     /// # Errors
     /// [`CwtError`] for an empty grid, a frequency outside (0, Nyquist], a bad length or rate.
-    pub fn new(n: usize, rate_hz: f64, freqs_hz: &[f64], wavelet: Morlet, padding: Padding, planner: &mut FftPlanner<T>) -> Result<Self, CwtError> {
-        let mut plan = CwtPlan { n: 0, rate_hz: 0.0, freqs: Vec::new(), wavelet, padding, groups: Vec::new(), bands: Vec::new(), spare_bands: Vec::new(), short_iffts: Vec::new(), short_tables: Vec::new(), short_bytes: 0, coi: Vec::new() };
+    pub fn new(
+        n: usize,
+        rate_hz: f64,
+        freqs_hz: &[f64],
+        wavelet: Morlet,
+        padding: Padding,
+        planner: &mut FftPlanner<T>,
+    ) -> Result<Self, CwtError> {
+        let mut plan = CwtPlan {
+            n: 0,
+            rate_hz: 0.0,
+            freqs: Vec::new(),
+            wavelet,
+            padding,
+            groups: Vec::new(),
+            bands: Vec::new(),
+            spare_bands: Vec::new(),
+            short_iffts: Vec::new(),
+            short_tables: Vec::new(),
+            short_bytes: 0,
+            coi: Vec::new(),
+        };
         plan.replan(n, rate_hz, freqs_hz, wavelet, padding, planner)?;
         Ok(plan)
     }
 
     /// True when the plan is for exactly these parameters (then [`CwtPlan::replan`] is a no-op).
-    pub fn is_for(&self, n: usize, rate_hz: f64, freqs_hz: &[f64], wavelet: Morlet, padding: Padding) -> bool {
-        self.n == n && self.rate_hz == rate_hz && self.freqs == freqs_hz && self.wavelet == wavelet && self.padding == padding
+    pub fn is_for(
+        &self,
+        n: usize,
+        rate_hz: f64,
+        freqs_hz: &[f64],
+        wavelet: Morlet,
+        padding: Padding,
+    ) -> bool {
+        self.n == n
+            && self.rate_hz == rate_hz
+            && self.freqs == freqs_hz
+            && self.wavelet == wavelet
+            && self.padding == padding
     }
 
     /// Re-plan in place for new parameters, as [`CwtPlan::new`] would, reusing the plan's
@@ -461,7 +561,15 @@ impl<T: FftNum + Float> CwtPlan<T> {
     ///
     /// # Errors
     /// As [`CwtPlan::new`].
-    pub fn replan(&mut self, n: usize, rate_hz: f64, freqs_hz: &[f64], wavelet: Morlet, padding: Padding, planner: &mut FftPlanner<T>) -> Result<(), CwtError> {
+    pub fn replan(
+        &mut self,
+        n: usize,
+        rate_hz: f64,
+        freqs_hz: &[f64],
+        wavelet: Morlet,
+        padding: Padding,
+        planner: &mut FftPlanner<T>,
+    ) -> Result<(), CwtError> {
         if self.is_for(n, rate_hz, freqs_hz, wavelet, padding) {
             return Ok(());
         }
@@ -491,7 +599,12 @@ impl<T: FftNum + Float> CwtPlan<T> {
             let span = (2.0 * PAD_SIGMAS * wavelet.sigma_t(fmin) * rate_hz).ceil();
             let max = MAX_PAD_FACTOR * n;
             if !(span <= max as f64) {
-                return Err(CwtError::TooLow { freq: fmin, n, span: span.min(usize::MAX as f64) as usize, max });
+                return Err(CwtError::TooLow {
+                    freq: fmin,
+                    n,
+                    span: span.min(usize::MAX as f64) as usize,
+                    max,
+                });
             }
         }
         let omega0 = wavelet.omega0();
@@ -513,7 +626,12 @@ impl<T: FftNum + Float> CwtPlan<T> {
             let group = match groups.iter().position(|g| g.n_fft == n_fft) {
                 Some(g) => g,
                 None => {
-                    groups.push(Group { n_fft, pad, fft: planner.plan_fft_forward(n_fft), ifft: planner.plan_fft_inverse(n_fft) });
+                    groups.push(Group {
+                        n_fft,
+                        pad,
+                        fft: planner.plan_fft_forward(n_fft),
+                        ifft: planner.plan_fft_inverse(n_fft),
+                    });
                     groups.len() - 1
                 }
             };
@@ -535,7 +653,9 @@ impl<T: FftNum + Float> CwtPlan<T> {
             // holds them all and divides the padded length, sampled at least every
             // ENVELOPE_STEP samples.
             let len = weights.len();
-            let want = len.next_power_of_two().max((n_fft / ENVELOPE_STEP).next_power_of_two());
+            let want = len
+                .next_power_of_two()
+                .max((n_fft / ENVELOPE_STEP).next_power_of_two());
             let mut short_ifft = |m: usize| {
                 if m < n_fft && n_fft % m == 0 {
                     Some(match self.short_iffts.iter().position(|e| e.0 == m) {
@@ -549,13 +669,22 @@ impl<T: FftNum + Float> CwtPlan<T> {
                     None
                 }
             };
-            let (envelope, envelope_step) = short_ifft(want).map_or((usize::MAX, 1), |e| (e, n_fft / want));
+            let (envelope, envelope_step) =
+                short_ifft(want).map_or((usize::MAX, 1), |e| (e, n_fft / want));
             // A short transform if its twiddle tables (the length's base table and this m's) fit
             // the plan's budget: decided here, so which rows take it depends on the plan alone.
             let m = len.next_power_of_two();
             let tables = [(n_fft, 0), (n_fft, m)];
-            let need = tables.iter().filter(|k| !self.short_tables.contains(k)).count() * n_fft * std::mem::size_of::<Complex<T>>();
-            let short = match (self.short_bytes + need <= MAX_TWIDDLE_BYTES).then(|| short_ifft(m)).flatten() {
+            let need = tables
+                .iter()
+                .filter(|k| !self.short_tables.contains(k))
+                .count()
+                * n_fft
+                * std::mem::size_of::<Complex<T>>();
+            let short = match (self.short_bytes + need <= MAX_TWIDDLE_BYTES)
+                .then(|| short_ifft(m))
+                .flatten()
+            {
                 Some(e) => {
                     for k in tables {
                         if !self.short_tables.contains(&k) {
@@ -567,11 +696,22 @@ impl<T: FftNum + Float> CwtPlan<T> {
                 }
                 None => usize::MAX,
             };
-            bands.push(Band { group, first_bin: first, weights, envelope, envelope_step, short });
+            bands.push(Band {
+                group,
+                first_bin: first,
+                weights,
+                envelope,
+                envelope_step,
+                short,
+            });
         }
         self.bands = bands;
         self.spare_bands = spare;
-        self.coi.extend(freqs_hz.iter().map(|&f| (2f64.sqrt() * wavelet.sigma_t(f) * rate_hz).ceil() as usize));
+        self.coi.extend(
+            freqs_hz
+                .iter()
+                .map(|&f| (2f64.sqrt() * wavelet.sigma_t(f) * rate_hz).ceil() as usize),
+        );
         self.freqs.extend_from_slice(freqs_hz);
         (self.n, self.rate_hz, self.wavelet, self.padding) = (n, rate_hz, wavelet, padding);
         Ok(())
@@ -622,7 +762,12 @@ impl<T: FftNum + Float> CwtPlan<T> {
     ///
     /// # Panics
     /// If `x.len()` is not the planned length.
-    pub fn transform<F: FnMut(usize, &[Complex<T>])>(&self, x: &[f64], scratch: &mut CwtScratch<T>, mut sink: F) {
+    pub fn transform<F: FnMut(usize, &[Complex<T>])>(
+        &self,
+        x: &[f64],
+        scratch: &mut CwtScratch<T>,
+        mut sink: F,
+    ) {
         assert_eq!(x.len(), self.n, "signal length differs from the plan");
         for (gi, g) in self.groups.iter().enumerate() {
             self.forward(g, x, scratch);
@@ -645,7 +790,11 @@ impl<T: FftNum + Float> CwtPlan<T> {
     /// transforms that fit L1.
     pub fn magnitudes(&self, x: &[f64], out: &mut [T], scratch: &mut CwtScratch<T>) {
         assert_eq!(x.len(), self.n, "signal length differs from the plan");
-        assert_eq!(out.len(), self.freqs.len() * self.n, "output must hold freqs x n values");
+        assert_eq!(
+            out.len(),
+            self.freqs.len() * self.n,
+            "output must hold freqs x n values"
+        );
         let n = self.n;
         for (gi, g) in self.groups.iter().enumerate() {
             self.forward(g, x, scratch);
@@ -665,14 +814,25 @@ impl<T: FftNum + Float> CwtPlan<T> {
     /// padded sample `t = q p + r` of the row is `sum_k b_k exp(2 pi i k r / n_fft) exp(2 pi i k q
     /// / m)` over the band's weighted bins `b_k` (`k < m`, zero past the band), an `m`-point
     /// inverse FFT for each residue `r`.
-    fn short_row_magnitudes(&self, g: &Group<T>, band: &Band<T>, out: &mut [T], s: &mut CwtScratch<T>) {
+    fn short_row_magnitudes(
+        &self,
+        g: &Group<T>,
+        band: &Band<T>,
+        out: &mut [T],
+        s: &mut CwtScratch<T>,
+    ) {
         let zero = Complex::new(T::zero(), T::zero());
         let (m, ifft) = &self.short_iffts[band.short];
         let (m, nf, len) = (*m, g.n_fft, band.weights.len());
         let p = nf / m;
         let end = band.first_bin + len;
         s.band.clear();
-        s.band.extend(s.spectrum[band.first_bin..end].iter().zip(&band.weights).map(|(x, &w)| *x * w));
+        s.band.extend(
+            s.spectrum[band.first_bin..end]
+                .iter()
+                .zip(&band.weights)
+                .map(|(x, &w)| *x * w),
+        );
         let tw = twiddles(&mut s.twiddles, nf, m);
         // Every value is written: no clear of the row first.
         s.row.resize(nf, zero);
@@ -681,7 +841,8 @@ impl<T: FftNum + Float> CwtPlan<T> {
             mul_into(&s.band, &tw[..len], head);
             tail.fill(zero);
         }
-        s.fft.resize(ifft.get_inplace_scratch_len().max(s.fft.len()), zero);
+        s.fft
+            .resize(ifft.get_inplace_scratch_len().max(s.fft.len()), zero);
         ifft.process_with_scratch(&mut s.row[..nf], &mut s.fft);
         // row[r m + q] is padded sample q p + r.
         if g.pad == 0 && nf == self.n {
@@ -708,7 +869,11 @@ impl<T: FftNum + Float> CwtPlan<T> {
             let r = self.valid_range(k);
             if !r.is_empty() {
                 let len = r.len() as f64;
-                means[k] = row[r].iter().map(|c| (c.re * c.re + c.im * c.im).sqrt().to_f64().unwrap()).sum::<f64>() / len;
+                means[k] = row[r]
+                    .iter()
+                    .map(|c| (c.re * c.re + c.im * c.im).sqrt().to_f64().unwrap())
+                    .sum::<f64>()
+                    / len;
             }
         });
     }
@@ -717,7 +882,14 @@ impl<T: FftNum + Float> CwtPlan<T> {
     /// of each of `cols` column blocks into `thumb` (row-major `[freqs, cols]`, what
     /// `plot::downsample_rows` makes of [`CwtPlan::magnitudes`]), without the `[freqs, n]`
     /// matrix. The daemon's rotor-band spectrum and scalogram thumbnail.
-    pub fn mean_abs_and_thumbnail(&self, x: &[f64], cols: usize, means: &mut Vec<f64>, thumb: &mut Vec<T>, scratch: &mut CwtScratch<T>) {
+    pub fn mean_abs_and_thumbnail(
+        &self,
+        x: &[f64],
+        cols: usize,
+        means: &mut Vec<f64>,
+        thumb: &mut Vec<T>,
+        scratch: &mut CwtScratch<T>,
+    ) {
         let (n, cols) = (self.n, cols.min(self.n).max(1));
         means.clear();
         means.resize(self.freqs.len(), f64::NAN);
@@ -727,11 +899,17 @@ impl<T: FftNum + Float> CwtPlan<T> {
             let r = self.valid_range(k);
             if !r.is_empty() {
                 let len = r.len() as f64;
-                means[k] = row[r].iter().map(|c| (c.re * c.re + c.im * c.im).sqrt().to_f64().unwrap()).sum::<f64>() / len;
+                means[k] = row[r]
+                    .iter()
+                    .map(|c| (c.re * c.re + c.im * c.im).sqrt().to_f64().unwrap())
+                    .sum::<f64>()
+                    / len;
             }
             for c in 0..cols {
                 let (a, b) = (c * n / cols, ((c + 1) * n / cols).max(c * n / cols + 1));
-                thumb[k * cols + c] = row[a..b].iter().fold(T::zero(), |m, z| m.max((z.re * z.re + z.im * z.im).sqrt()));
+                thumb[k * cols + c] = row[a..b]
+                    .iter()
+                    .fold(T::zero(), |m, z| m.max((z.re * z.re + z.im * z.im).sqrt()));
             }
         });
     }
@@ -744,7 +922,14 @@ impl<T: FftNum + Float> CwtPlan<T> {
     /// inside the valid range, a column's maximum over those in its block (the one at or
     /// before its middle when none is). What the daemon reads of the spectra's rows, at a
     /// 16th of the inverse transforms' length or less.
-    pub fn envelope_means_and_thumbnail(&self, x: &[f64], cols: usize, means: &mut Vec<f64>, thumb: &mut Vec<T>, scratch: &mut CwtScratch<T>) {
+    pub fn envelope_means_and_thumbnail(
+        &self,
+        x: &[f64],
+        cols: usize,
+        means: &mut Vec<f64>,
+        thumb: &mut Vec<T>,
+        scratch: &mut CwtScratch<T>,
+    ) {
         assert_eq!(x.len(), self.n, "signal length differs from the plan");
         let n = self.n;
         let cols = if cols == 0 { 0 } else { cols.min(n) };
@@ -764,10 +949,18 @@ impl<T: FftNum + Float> CwtPlan<T> {
                     scratch.row.clear();
                     scratch.row.resize(m, Complex::new(T::zero(), T::zero()));
                     let end = band.first_bin + band.weights.len();
-                    for ((o, x), &w) in scratch.row.iter_mut().zip(&scratch.spectrum[band.first_bin..end]).zip(&band.weights) {
+                    for ((o, x), &w) in scratch
+                        .row
+                        .iter_mut()
+                        .zip(&scratch.spectrum[band.first_bin..end])
+                        .zip(&band.weights)
+                    {
                         *o = *x * w;
                     }
-                    scratch.fft.resize(ifft.get_inplace_scratch_len().max(scratch.fft.len()), Complex::new(T::zero(), T::zero()));
+                    scratch.fft.resize(
+                        ifft.get_inplace_scratch_len().max(scratch.fft.len()),
+                        Complex::new(T::zero(), T::zero()),
+                    );
                     ifft.process_with_scratch(&mut scratch.row, &mut scratch.fft);
                 }
                 let row = &scratch.row;
@@ -787,7 +980,11 @@ impl<T: FftNum + Float> CwtPlan<T> {
                         count += 1;
                         t += step;
                     }
-                    means[k] = if count > 0 { sum / count as f64 } else { at((r.start + r.end) / 2).to_f64().unwrap() };
+                    means[k] = if count > 0 {
+                        sum / count as f64
+                    } else {
+                        at((r.start + r.end) / 2).to_f64().unwrap()
+                    };
                 }
                 for c in 0..cols {
                     let (a, b) = (c * n / cols, ((c + 1) * n / cols).max(c * n / cols + 1));
@@ -811,10 +1008,17 @@ impl<T: FftNum + Float> CwtPlan<T> {
         // The whole buffer holds the reflected continuation (no zero tail, whose step a wide
         // low-omega0 filter would feel everywhere).
         for (i, v) in s.spectrum.iter_mut().enumerate() {
-            let src = if pad == 0 && nf == n { i } else { reflect_index(i as isize - pad as isize, n) };
+            let src = if pad == 0 && nf == n {
+                i
+            } else {
+                reflect_index(i as isize - pad as isize, n)
+            };
             *v = Complex::new(T::from_f64(x[src]).unwrap(), T::zero());
         }
-        let need = g.fft.get_inplace_scratch_len().max(g.ifft.get_inplace_scratch_len());
+        let need = g
+            .fft
+            .get_inplace_scratch_len()
+            .max(g.ifft.get_inplace_scratch_len());
         s.fft.resize(need, Complex::new(T::zero(), T::zero()));
         g.fft.process_with_scratch(&mut s.spectrum, &mut s.fft);
     }
@@ -823,7 +1027,11 @@ impl<T: FftNum + Float> CwtPlan<T> {
         s.row.clear();
         s.row.resize(g.n_fft, Complex::new(T::zero(), T::zero()));
         let end = band.first_bin + band.weights.len();
-        for ((o, x), &w) in s.row[band.first_bin..end].iter_mut().zip(&s.spectrum[band.first_bin..end]).zip(&band.weights) {
+        for ((o, x), &w) in s.row[band.first_bin..end]
+            .iter_mut()
+            .zip(&s.spectrum[band.first_bin..end])
+            .zip(&band.weights)
+        {
             *o = *x * w;
         }
         g.ifft.process_with_scratch(&mut s.row, &mut s.fft);
@@ -846,7 +1054,14 @@ fn reflect_index(i: isize, n: usize) -> usize {
 /// Slow reference: direct convolution with the full complex Morlet (negative-frequency tail
 /// included), amplitude-true, at samples `bs` of row frequency `freq_hz`. Outside the signal it
 /// is extended circularly (`Padding::None`) or by repeated reflection (`Padding::Reflect`).
-pub fn direct_cwt(x: &[f64], rate_hz: f64, freq_hz: f64, wavelet: Morlet, padding: Padding, bs: &[usize]) -> Vec<Complex<f64>> {
+pub fn direct_cwt(
+    x: &[f64],
+    rate_hz: f64,
+    freq_hz: f64,
+    wavelet: Morlet,
+    padding: Padding,
+    bs: &[usize],
+) -> Vec<Complex<f64>> {
     let sigma = wavelet.sigma_t(freq_hz) * rate_hz; // samples
     let norm = 2.0 / (sigma * (TAU).sqrt());
     let w = TAU * freq_hz / rate_hz;
@@ -878,7 +1093,11 @@ pub fn ridge_amplitude(freqs: &[f64], mags: &[f64], freq_hz: f64) -> Option<f64>
     if freqs.len() < 3 || freq_hz < freqs[0] || freq_hz > freqs[freqs.len() - 1] {
         return None;
     }
-    let nearest = (0..freqs.len()).min_by(|&a, &b| (freqs[a] - freq_hz).abs().total_cmp(&(freqs[b] - freq_hz).abs()))?;
+    let nearest = (0..freqs.len()).min_by(|&a, &b| {
+        (freqs[a] - freq_hz)
+            .abs()
+            .total_cmp(&(freqs[b] - freq_hz).abs())
+    })?;
     let c = nearest.clamp(1, freqs.len() - 2);
     let (v0, v1, v2) = (1.0 / freqs[c - 1], 1.0 / freqs[c], 1.0 / freqs[c + 1]);
     let (y0, y1, y2) = (mags[c - 1].ln(), mags[c].ln(), mags[c + 1].ln());
@@ -906,27 +1125,46 @@ mod tests {
     use std::f64::consts::PI;
 
     fn sine(n: usize, fs: f64, f: f64, amp: f64, phase: f64) -> Vec<f64> {
-        (0..n).map(|i| amp * (TAU * f * i as f64 / fs + phase).sin()).collect()
+        (0..n)
+            .map(|i| amp * (TAU * f * i as f64 / fs + phase).sin())
+            .collect()
     }
 
     #[test]
     fn one_pass_means_and_thumbnail_equal_the_two_full_passes() {
         let (n, fs) = (8192, 8192.0);
-        let x: Vec<f64> = sine(n, fs, 33.3, 1.0, 0.2).iter().zip(sine(n, fs, 66.6, 0.3, 1.0)).map(|(a, b)| a + b).collect();
+        let x: Vec<f64> = sine(n, fs, 33.3, 1.0, 0.2)
+            .iter()
+            .zip(sine(n, fs, 66.6, 0.3, 1.0))
+            .map(|(a, b)| a + b)
+            .collect();
         let freqs = frequency_grid(8.0, 200.0, 48, true);
-        let plan = CwtPlan::<f32>::new(n, fs, &freqs, Morlet::default(), Padding::Reflect, &mut FftPlanner::new()).unwrap();
+        let plan = CwtPlan::<f32>::new(
+            n,
+            fs,
+            &freqs,
+            Morlet::default(),
+            Padding::Reflect,
+            &mut FftPlanner::new(),
+        )
+        .unwrap();
         let mut s = CwtScratch::default();
         let want_means = plan.row_mean_abs(&x, &mut s);
         // The full rows' magnitudes (`magnitudes` takes short transforms, equal to rounding).
         let mut m = vec![0.0f32; freqs.len() * n];
-        plan.transform(&x, &mut s, |k, row| abs_into(row, &mut m[k * n..(k + 1) * n]));
+        plan.transform(&x, &mut s, |k, row| {
+            abs_into(row, &mut m[k * n..(k + 1) * n])
+        });
         for cols in [256, 1000, n + 5] {
             let want_thumb = crate::plot::downsample_rows(&m, freqs.len(), n, cols);
             let (mut means, mut thumb) = (Vec::new(), Vec::new());
             plan.mean_abs_and_thumbnail(&x, cols, &mut means, &mut thumb, &mut s);
             assert_eq!(thumb, want_thumb, "{cols} columns");
             assert_eq!(means.len(), want_means.len());
-            assert!(means.iter().zip(&want_means).all(|(a, b)| a == b || (a.is_nan() && b.is_nan())));
+            assert!(means
+                .iter()
+                .zip(&want_means)
+                .all(|(a, b)| a == b || (a.is_nan() && b.is_nan())));
         }
     }
 
@@ -938,14 +1176,36 @@ mod tests {
         // The daemon's grid: 48 rows from 0.25X to 6X.
         let freqs = frequency_grid(0.25 * f, 6.0 * f, 48, true);
         let mut planner = FftPlanner::new();
-        let plan = CwtPlan::<f32>::new(n, fs, &freqs, Morlet::default(), Padding::Reflect, &mut planner).unwrap();
-        assert!(plan.bands.iter().all(|b| b.envelope != usize::MAX && b.envelope_step > 1 && b.envelope_step <= ENVELOPE_STEP), "every row has a shorter envelope");
+        let plan = CwtPlan::<f32>::new(
+            n,
+            fs,
+            &freqs,
+            Morlet::default(),
+            Padding::Reflect,
+            &mut planner,
+        )
+        .unwrap();
+        assert!(
+            plan.bands.iter().all(|b| b.envelope != usize::MAX
+                && b.envelope_step > 1
+                && b.envelope_step <= ENVELOPE_STEP),
+            "every row has a shorter envelope"
+        );
         let mut s = CwtScratch::default();
-        let (mut want_means, mut want_thumb, mut means, mut thumb) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        let (mut want_means, mut want_thumb, mut means, mut thumb) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new());
         plan.mean_abs_and_thumbnail(&x, 256, &mut want_means, &mut want_thumb, &mut s);
         plan.envelope_means_and_thumbnail(&x, 256, &mut means, &mut thumb, &mut s);
-        let worst_mean = means.iter().zip(&want_means).map(|(a, b)| (a / b - 1.0).abs()).fold(0.0, f64::max);
-        let errs: Vec<String> = means.iter().zip(&want_means).map(|(a, b)| format!("{:.1e}", a / b - 1.0)).collect();
+        let worst_mean = means
+            .iter()
+            .zip(&want_means)
+            .map(|(a, b)| (a / b - 1.0).abs())
+            .fold(0.0, f64::max);
+        let errs: Vec<String> = means
+            .iter()
+            .zip(&want_means)
+            .map(|(a, b)| format!("{:.1e}", a / b - 1.0))
+            .collect();
         // Where |W| beats (the rows under 1X, between the noise and 1X's skirt), a mean over
         // every 16th sample differs by up to a few 1e-3 (the sum's ends); elsewhere by 1e-4.
         assert!(worst_mean < 5e-3, "means off by {worst_mean}: {errs:?}");
@@ -955,16 +1215,32 @@ mod tests {
         let peak = want_thumb.iter().copied().fold(0.0f32, f32::max);
         let mut rel: Vec<f64> = Vec::new();
         for (k, (a, b)) in thumb.iter().zip(&want_thumb).enumerate() {
-            assert!(*a <= b * 1.0001 && b - a <= 0.01 * peak, "row {} column {}: {a} against {b} (full scale {peak})", k / 256, k % 256);
+            assert!(
+                *a <= b * 1.0001 && b - a <= 0.01 * peak,
+                "row {} column {}: {a} against {b} (full scale {peak})",
+                k / 256,
+                k % 256
+            );
             rel.push((1.0 - a / b) as f64);
         }
         let median_rel = crate::dsp::stats::median(&mut rel);
-        assert!(median_rel < 0.01, "median pixel {median_rel} below its full value");
+        assert!(
+            median_rel < 0.01,
+            "median pixel {median_rel} below its full value"
+        );
         // Means alone (the raw spectrum): the same means.
         plan.envelope_means_and_thumbnail(&x, 0, &mut want_means, &mut want_thumb, &mut s);
         assert!(want_thumb.is_empty() && want_means == means);
         // A plan whose length no power of two divides keeps the full rows, and reads them exactly.
-        let wide = CwtPlan::<f32>::new(63, fs, &[2000.0, 3000.0], Morlet::from_omega0(3.0), Padding::None, &mut planner).unwrap();
+        let wide = CwtPlan::<f32>::new(
+            63,
+            fs,
+            &[2000.0, 3000.0],
+            Morlet::from_omega0(3.0),
+            Padding::None,
+            &mut planner,
+        )
+        .unwrap();
         assert!(wide.bands.iter().all(|b| b.envelope == usize::MAX));
         let y: Vec<f64> = (0..63).map(|i| (0.3 * i as f64).sin()).collect();
         wide.mean_abs_and_thumbnail(&y, 8, &mut want_means, &mut want_thumb, &mut s);
@@ -1002,7 +1278,9 @@ mod tests {
     fn fft_equals_direct_convolution_outside_the_cone() {
         let (n, fs) = (4096, 1000.0);
         let mut rng = crate::dsp::rng::Rng::new(9);
-        let x: Vec<f64> = (0..n).map(|i| rng.gaussian() + (TAU * 37.0 * i as f64 / fs).sin()).collect();
+        let x: Vec<f64> = (0..n)
+            .map(|i| rng.gaussian() + (TAU * 37.0 * i as f64 / fs).sin())
+            .collect();
         let mut planner = FftPlanner::<f64>::new();
         // omega0 >= 5: the dropped negative-frequency tail is below 4e-6.
         for omega0 in [5.0, 4.0 * PI] {
@@ -1015,12 +1293,16 @@ mod tests {
                 plan.transform(&x, &mut CwtScratch::default(), |k, r| rows[k] = r.to_vec());
                 for (k, &f) in freqs.iter().enumerate() {
                     let r = plan.valid_range(k);
-                    let bs: Vec<usize> = r.clone().step_by(97).chain([r.start, r.end - 1]).collect();
+                    let bs: Vec<usize> =
+                        r.clone().step_by(97).chain([r.start, r.end - 1]).collect();
                     let direct = direct_cwt(&x, fs, f, wav, pad, &bs);
                     let scale = rows[k][r].iter().map(|c| c.norm()).fold(0.0, f64::max);
                     for (b, d) in bs.iter().zip(&direct) {
                         let err = (rows[k][*b] - d).norm() / scale;
-                        assert!(err < 1e-5, "omega0 {omega0} f {f} {pad:?} b {b}: relative error {err:e}");
+                        assert!(
+                            err < 1e-5,
+                            "omega0 {omega0} f {f} {pad:?} b {b}: relative error {err:e}"
+                        );
                     }
                 }
             }
@@ -1032,7 +1314,10 @@ mod tests {
         // Below omega0 = 5 the full Morlet is not admissible: it answers a constant offset by
         // 2 exp(-omega0^2 / 2) (amplitude-true units), which the analytic FFT form does not.
         let (n, fs) = (4096, 1000.0);
-        let x: Vec<f64> = sine(n, fs, 50.0, 1.0, 0.0).iter().map(|v| v + 1.0).collect();
+        let x: Vec<f64> = sine(n, fs, 50.0, 1.0, 0.0)
+            .iter()
+            .map(|v| v + 1.0)
+            .collect();
         let mut planner = FftPlanner::<f64>::new();
         for omega0 in [2.0, 3.0, 4.0] {
             let wav = Morlet::from_omega0(omega0);
@@ -1044,11 +1329,18 @@ mod tests {
             let tail = 2.0 * (-0.5 * omega0 * omega0).exp();
             for (&i, d) in b.iter().zip(&direct) {
                 let gap = (row[i] - d).norm();
-                assert!((gap / tail - 1.0).abs() < 0.1, "omega0 {omega0}: gap {gap:e}, tail {tail:e}");
+                assert!(
+                    (gap / tail - 1.0).abs() < 0.1,
+                    "omega0 {omega0}: gap {gap:e}, tail {tail:e}"
+                );
                 // Far from both edges (the cone only bounds edge effects to e^-1), the analytic
                 // form reads the sine exactly despite the offset.
                 if (n / 4..3 * n / 4).contains(&i) {
-                    assert!((row[i].norm() - 1.0).abs() < 1e-3, "omega0 {omega0}: the analytic form reads the sine as {}", row[i].norm());
+                    assert!(
+                        (row[i].norm() - 1.0).abs() < 1e-3,
+                        "omega0 {omega0}: the analytic form reads the sine as {}",
+                        row[i].norm()
+                    );
                 }
             }
         }
@@ -1062,15 +1354,21 @@ mod tests {
         x[n / 2] = 1.0;
         let mut planner = FftPlanner::<f64>::new();
         let f = 40.0;
-        let plan = CwtPlan::new(n, fs, &[f], Morlet::default(), Padding::None, &mut planner).unwrap();
+        let plan =
+            CwtPlan::new(n, fs, &[f], Morlet::default(), Padding::None, &mut planner).unwrap();
         let mut row = Vec::new();
-        plan.transform(&x, &mut CwtScratch::default(), |_, r| row = r.iter().map(|c| c.norm_sqr()).collect());
+        plan.transform(&x, &mut CwtScratch::default(), |_, r| {
+            row = r.iter().map(|c| c.norm_sqr()).collect()
+        });
         let c = plan.coi_samples()[0];
         let expect = (2f64.sqrt() * Morlet::default().sigma_t(f) * fs).ceil() as usize;
         assert_eq!(c, expect);
         let ratio = row[n / 2 + c] / row[n / 2];
         // c is rounded up to a whole sample: the ratio is at or just under e^-2.
-        assert!(ratio <= (-2f64).exp() && ratio > (-2f64).exp() * 0.97, "ratio {ratio}");
+        assert!(
+            ratio <= (-2f64).exp() && ratio > (-2f64).exp() * 0.97,
+            "ratio {ratio}"
+        );
         assert_eq!(plan.valid_range(0), c..n - c);
     }
 
@@ -1089,8 +1387,14 @@ mod tests {
             let means = plan.row_mean_abs(&x, &mut s);
             let nearest = means[k].max(means[k + 1]);
             let loss = 1.0 - nearest / 0.5;
-            assert!((loss - half_step_loss(wav.omega0(), step)).abs() < 0.003, "loss {loss}");
-            assert!(loss > 0.008, "half a 2.4 % step reads low by about 1 %: {loss}");
+            assert!(
+                (loss - half_step_loss(wav.omega0(), step)).abs() < 0.003,
+                "loss {loss}"
+            );
+            assert!(
+                loss > 0.008,
+                "half a 2.4 % step reads low by about 1 %: {loss}"
+            );
             let r = ridge_amplitude(&freqs, &means, f).unwrap();
             assert!((r / 0.5 - 1.0).abs() < 1e-3, "interpolated {r}");
         }
@@ -1105,21 +1409,46 @@ mod tests {
         fn check<T: FftNum + Float>(n: usize, padding: Padding, tol: f64) -> usize {
             let fs = 8192.0;
             let (a, b) = (sine(n, fs, 97.0, 1.0, 0.3), sine(n, fs, 1500.0, 1.0, 0.0));
-            let x: Vec<f64> = (0..n).map(|i| a[i] + 0.5 * b[i] + ((i * 7919) % 1009) as f64 / 1009.0 - 0.5).collect();
+            let x: Vec<f64> = (0..n)
+                .map(|i| a[i] + 0.5 * b[i] + ((i * 7919) % 1009) as f64 / 1009.0 - 0.5)
+                .collect();
             let freqs = frequency_grid(3.0, 4000.0, 41, true);
-            let plan = CwtPlan::<T>::new(n, fs, &freqs, Morlet::default(), padding, &mut FftPlanner::new()).unwrap();
+            let plan = CwtPlan::<T>::new(
+                n,
+                fs,
+                &freqs,
+                Morlet::default(),
+                padding,
+                &mut FftPlanner::new(),
+            )
+            .unwrap();
             let mut full = vec![T::zero(); freqs.len() * n];
-            plan.transform(&x, &mut CwtScratch::default(), |k, row| abs_into(row, &mut full[k * n..(k + 1) * n]));
+            plan.transform(&x, &mut CwtScratch::default(), |k, row| {
+                abs_into(row, &mut full[k * n..(k + 1) * n])
+            });
             let mut got = vec![T::zero(); freqs.len() * n];
             let mut s = CwtScratch::default();
             plan.magnitudes(&x, &mut got, &mut s);
             plan.magnitudes(&x, &mut got, &mut s);
             for k in 0..freqs.len() {
-                let row = |v: &[T]| v[k * n..(k + 1) * n].iter().map(|a| a.to_f64().unwrap()).collect::<Vec<_>>();
+                let row = |v: &[T]| {
+                    v[k * n..(k + 1) * n]
+                        .iter()
+                        .map(|a| a.to_f64().unwrap())
+                        .collect::<Vec<_>>()
+                };
                 let (a, b) = (row(&full), row(&got));
                 let peak = a.iter().fold(0.0f64, |m, v| m.max(*v));
-                let worst = a.iter().zip(&b).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max);
-                assert!(worst <= tol * peak, "{n} {padding:?} row {k} ({} Hz): {worst} against peak {peak}", freqs[k]);
+                let worst = a
+                    .iter()
+                    .zip(&b)
+                    .map(|(p, q)| (p - q).abs())
+                    .fold(0.0, f64::max);
+                assert!(
+                    worst <= tol * peak,
+                    "{n} {padding:?} row {k} ({} Hz): {worst} against peak {peak}",
+                    freqs[k]
+                );
             }
             plan.bands.iter().filter(|b| b.short != usize::MAX).count()
         }
@@ -1131,26 +1460,58 @@ mod tests {
         assert!((1..20).contains(&check::<f32>(4096 + 8, Padding::None, 2e-5)));
         // A long signal: the tables stay inside the budget and the rest are whole rows.
         let n = 1 << 21;
-        let plan = CwtPlan::<f32>::new(n, 8192.0, &frequency_grid(5.0, 2000.0, 12, true), Morlet::default(), Padding::None, &mut FftPlanner::new()).unwrap();
+        let plan = CwtPlan::<f32>::new(
+            n,
+            8192.0,
+            &frequency_grid(5.0, 2000.0, 12, true),
+            Morlet::default(),
+            Padding::None,
+            &mut FftPlanner::new(),
+        )
+        .unwrap();
         let short = plan.bands.iter().filter(|b| b.short != usize::MAX).count();
-        assert!(plan.short_bytes <= MAX_TWIDDLE_BYTES && plan.short_bytes == plan.short_tables.len() * n * 8, "{} bytes", plan.short_bytes);
+        assert!(
+            plan.short_bytes <= MAX_TWIDDLE_BYTES
+                && plan.short_bytes == plan.short_tables.len() * n * 8,
+            "{} bytes",
+            plan.short_bytes
+        );
         assert!((1..12).contains(&short), "{short} short rows");
         for (rows, cols) in [(8, 8), (16, 64), (256, 32), (64, 8)] {
-            let src: Vec<Complex<f32>> = (0..rows * cols).map(|i| Complex::new((i as f32 * 0.37).sin(), (i as f32 * 1.3).cos())).collect();
-            let (mut a, mut b, mut tmp) = (vec![0.0f32; rows * cols], vec![0.0f32; rows * cols], Vec::new());
+            let src: Vec<Complex<f32>> = (0..rows * cols)
+                .map(|i| Complex::new((i as f32 * 0.37).sin(), (i as f32 * 1.3).cos()))
+                .collect();
+            let (mut a, mut b, mut tmp) = (
+                vec![0.0f32; rows * cols],
+                vec![0.0f32; rows * cols],
+                Vec::new(),
+            );
             abs_transposed(&src, rows, cols, &mut a, &mut tmp);
             tmp.resize(rows * cols, 0.0);
             abs_into(&src, &mut tmp);
             transpose(&tmp, rows, cols, &mut b);
-            assert!(a.iter().zip(&b).all(|(p, q)| p.to_bits() == q.to_bits()), "{rows} x {cols}");
+            assert!(
+                a.iter().zip(&b).all(|(p, q)| p.to_bits() == q.to_bits()),
+                "{rows} x {cols}"
+            );
             assert_eq!(a[3 * rows + 5], src[5 * cols + 3].norm());
         }
         for len in [0, 3, 4, 37] {
-            let z = |s: f32| (0..len).map(|i| Complex::new((i as f32 * s).sin(), (i as f32 * 0.7 + s).cos())).collect::<Vec<_>>();
+            let z = |s: f32| {
+                (0..len)
+                    .map(|i| Complex::new((i as f32 * s).sin(), (i as f32 * 0.7 + s).cos()))
+                    .collect::<Vec<_>>()
+            };
             let (a, b) = (z(0.37), z(1.9));
             let mut got = vec![Complex::new(0.0f32, 0.0); len];
             mul_into(&a, &b, &mut got);
-            assert!(got.iter().zip(a.iter().zip(&b)).all(|(g, (x, y))| g.re.to_bits() == (x * y).re.to_bits() && g.im.to_bits() == (x * y).im.to_bits()), "{len}");
+            assert!(
+                got.iter()
+                    .zip(a.iter().zip(&b))
+                    .all(|(g, (x, y))| g.re.to_bits() == (x * y).re.to_bits()
+                        && g.im.to_bits() == (x * y).im.to_bits()),
+                "{len}"
+            );
         }
     }
 
@@ -1159,14 +1520,42 @@ mod tests {
         let (n, fs) = (4096, 1000.0);
         let x = sine(n, fs, 77.0, 2.0, 0.1);
         let freqs = frequency_grid(10.0, 400.0, 16, true);
-        let p64 = CwtPlan::<f64>::new(n, fs, &freqs, Morlet::default(), Padding::Reflect, &mut FftPlanner::new()).unwrap();
-        let p32 = CwtPlan::<f32>::new(n, fs, &freqs, Morlet::default(), Padding::Reflect, &mut FftPlanner::new()).unwrap();
+        let p64 = CwtPlan::<f64>::new(
+            n,
+            fs,
+            &freqs,
+            Morlet::default(),
+            Padding::Reflect,
+            &mut FftPlanner::new(),
+        )
+        .unwrap();
+        let p32 = CwtPlan::<f32>::new(
+            n,
+            fs,
+            &freqs,
+            Morlet::default(),
+            Padding::Reflect,
+            &mut FftPlanner::new(),
+        )
+        .unwrap();
         let (mut a, mut b) = (vec![0.0f64; 16 * n], vec![0.0f32; 16 * n]);
         p64.magnitudes(&x, &mut a, &mut CwtScratch::default());
-        let mut dirty = CwtScratch { spectrum: vec![Complex::new(f32::NAN, 1.0); 7], row: vec![Complex::new(9.0, 9.0); n * 3], fft: vec![Complex::new(f32::NAN, f32::NAN); 5], band: vec![Complex::new(f32::NAN, 0.0); 3], mags: vec![f32::NAN; 11], ordered: vec![f32::NAN; 2], twiddles: Vec::new() };
+        let mut dirty = CwtScratch {
+            spectrum: vec![Complex::new(f32::NAN, 1.0); 7],
+            row: vec![Complex::new(9.0, 9.0); n * 3],
+            fft: vec![Complex::new(f32::NAN, f32::NAN); 5],
+            band: vec![Complex::new(f32::NAN, 0.0); 3],
+            mags: vec![f32::NAN; 11],
+            ordered: vec![f32::NAN; 2],
+            twiddles: Vec::new(),
+        };
         p32.magnitudes(&x, &mut b, &mut dirty);
         let max = a.iter().fold(0.0f64, |m, v| m.max(*v));
-        let worst = a.iter().zip(&b).map(|(p, q)| (p - *q as f64).abs()).fold(0.0, f64::max);
+        let worst = a
+            .iter()
+            .zip(&b)
+            .map(|(p, q)| (p - *q as f64).abs())
+            .fold(0.0, f64::max);
         assert!(worst < 1e-5 * max, "f32 vs f64: {worst}");
     }
 
@@ -1179,9 +1568,24 @@ mod tests {
         let l = frequency_grid(10.0, 20.0, 3, false);
         assert_eq!(l, vec![10.0, 15.0, 20.0]);
         let mut p = FftPlanner::<f32>::new();
-        assert!(matches!(CwtPlan::<f32>::new(100, 100.0, &[60.0], Morlet::default(), Padding::None, &mut p), Err(CwtError::Frequency { .. })));
-        assert!(CwtPlan::<f32>::new(100, 100.0, &[], Morlet::default(), Padding::None, &mut p).is_err());
-        assert!(CwtPlan::<f32>::new(1, 100.0, &[10.0], Morlet::default(), Padding::None, &mut p).is_err());
+        assert!(matches!(
+            CwtPlan::<f32>::new(
+                100,
+                100.0,
+                &[60.0],
+                Morlet::default(),
+                Padding::None,
+                &mut p
+            ),
+            Err(CwtError::Frequency { .. })
+        ));
+        assert!(
+            CwtPlan::<f32>::new(100, 100.0, &[], Morlet::default(), Padding::None, &mut p).is_err()
+        );
+        assert!(
+            CwtPlan::<f32>::new(1, 100.0, &[10.0], Morlet::default(), Padding::None, &mut p)
+                .is_err()
+        );
         assert_eq!(reflect_index(-1, 5), 1);
         assert_eq!(reflect_index(5, 5), 3);
         assert_eq!(reflect_index(-9, 5), 1);

@@ -9,7 +9,10 @@
 use std::fmt;
 use std::str::FromStr;
 
-use super::extrema::{envelope_knots, find_extrema, find_extrema_with, is_monotonic, EnvelopeKnots, Extrema, IncrementalScan};
+use super::extrema::{
+    envelope_knots, find_extrema, find_extrema_with, is_monotonic, EnvelopeKnots, Extrema,
+    IncrementalScan,
+};
 use super::spline::{PairEval, SplineScratch};
 
 /// When to stop sifting one IMF. Every rule is also capped by a maximum number of sifts.
@@ -18,7 +21,11 @@ pub enum StopRule {
     /// Rilling, Flandrin and Goncalves (2003): with `sigma = |mean envelope| / amplitude`,
     /// stop when `sigma < theta1` on all but a fraction `alpha` of samples and `sigma < theta2`
     /// everywhere. Defaults (0.05, 0.5, 0.05) as in the reference CEEMDAN code.
-    Rilling { theta1: f64, theta2: f64, alpha: f64 },
+    Rilling {
+        theta1: f64,
+        theta2: f64,
+        alpha: f64,
+    },
     /// S-number (Huang 2003, libeemd): stop once the numbers of extrema and zero crossings
     /// differ by at most one and have stayed the same for `s` consecutive sifts.
     SNumber(u32),
@@ -31,7 +38,11 @@ pub enum StopRule {
 
 impl StopRule {
     /// The default Rilling thresholds (0.05, 0.5, 0.05).
-    pub const RILLING: StopRule = StopRule::Rilling { theta1: 0.05, theta2: 0.5, alpha: 0.05 };
+    pub const RILLING: StopRule = StopRule::Rilling {
+        theta1: 0.05,
+        theta2: 0.5,
+        alpha: 0.05,
+    };
 }
 
 impl Default for StopRule {
@@ -44,7 +55,11 @@ impl fmt::Display for StopRule {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match *self {
             _ if *self == StopRule::RILLING => write!(f, "rilling"),
-            StopRule::Rilling { theta1, theta2, alpha } => write!(f, "rilling:{theta1},{theta2},{alpha}"),
+            StopRule::Rilling {
+                theta1,
+                theta2,
+                alpha,
+            } => write!(f, "rilling:{theta1},{theta2},{alpha}"),
             StopRule::SNumber(s) => write!(f, "snumber:{s}"),
             StopRule::Sd(t) => write!(f, "sd:{t}"),
             StopRule::Fixed(n) => write!(f, "fixed:{n}"),
@@ -57,9 +72,14 @@ impl FromStr for StopRule {
     /// `rilling`, `rilling:T1,T2,ALPHA`, `snumber:S`, `sd:T`, `fixed:N`.
     fn from_str(s: &str) -> Result<Self, String> {
         let (name, arg) = s.split_once(':').map_or((s, None), |(a, b)| (a, Some(b)));
-        let bad = |why: &str| format!("stop rule '{s}': {why} (use rilling, rilling:T1,T2,ALPHA, snumber:S, sd:T or fixed:N)");
+        let bad = |why: &str| {
+            format!("stop rule '{s}': {why} (use rilling, rilling:T1,T2,ALPHA, snumber:S, sd:T or fixed:N)")
+        };
         let num = |a: Option<&str>| -> Result<f64, String> {
-            a.ok_or_else(|| bad("missing value"))?.trim().parse::<f64>().map_err(|_| bad("not a number"))
+            a.ok_or_else(|| bad("missing value"))?
+                .trim()
+                .parse::<f64>()
+                .map_err(|_| bad("not a number"))
         };
         let rule = match name.trim() {
             "rilling" => match arg {
@@ -69,12 +89,26 @@ impl FromStr for StopRule {
                     if v.len() != 3 {
                         return Err(bad("rilling takes three thresholds"));
                     }
-                    StopRule::Rilling { theta1: num(Some(v[0]))?, theta2: num(Some(v[1]))?, alpha: num(Some(v[2]))? }
+                    StopRule::Rilling {
+                        theta1: num(Some(v[0]))?,
+                        theta2: num(Some(v[1]))?,
+                        alpha: num(Some(v[2]))?,
+                    }
                 }
             },
-            "snumber" => StopRule::SNumber(arg.unwrap_or("4").trim().parse().map_err(|_| bad("S must be a whole number"))?),
+            "snumber" => StopRule::SNumber(
+                arg.unwrap_or("4")
+                    .trim()
+                    .parse()
+                    .map_err(|_| bad("S must be a whole number"))?,
+            ),
             "sd" => StopRule::Sd(num(arg.or(Some("0.1")))?),
-            "fixed" => StopRule::Fixed(arg.ok_or_else(|| bad("missing count"))?.trim().parse().map_err(|_| bad("count must be a whole number"))?),
+            "fixed" => StopRule::Fixed(
+                arg.ok_or_else(|| bad("missing count"))?
+                    .trim()
+                    .parse()
+                    .map_err(|_| bad("count must be a whole number"))?,
+            ),
             _ => return Err(bad("unknown rule")),
         };
         rule.validate().map_err(|e| bad(&e))?;
@@ -86,13 +120,19 @@ impl StopRule {
     /// Check the rule's parameters; the message names the offending value.
     pub fn validate(&self) -> Result<(), String> {
         match *self {
-            StopRule::Rilling { theta1, theta2, alpha } => {
+            StopRule::Rilling {
+                theta1,
+                theta2,
+                alpha,
+            } => {
                 if !(theta1 > 0.0 && theta2 >= theta1 && (0.0..1.0).contains(&alpha)) {
                     return Err(format!("need 0 < theta1 <= theta2 and 0 <= alpha < 1, got {theta1}, {theta2}, {alpha}"));
                 }
             }
             StopRule::SNumber(0) => return Err("S must be >= 1, got 0".into()),
-            StopRule::Sd(t) if !(t > 0.0 && t.is_finite()) => return Err(format!("SD threshold must be > 0, got {t}")),
+            StopRule::Sd(t) if !(t > 0.0 && t.is_finite()) => {
+                return Err(format!("SD threshold must be > 0, got {t}"))
+            }
             StopRule::Fixed(0) => return Err("fixed count must be >= 1, got 0".into()),
             _ => {}
         }
@@ -112,7 +152,11 @@ pub struct SiftConfig {
 
 impl Default for SiftConfig {
     fn default() -> Self {
-        SiftConfig { stop: StopRule::default(), max_sifts: 50, nbsym: 2 }
+        SiftConfig {
+            stop: StopRule::default(),
+            max_sifts: 50,
+            nbsym: 2,
+        }
     }
 }
 
@@ -140,7 +184,11 @@ pub struct SiftScratch {
 impl SiftScratch {
     /// Scratch sized for signals of `n` samples.
     pub fn new(n: usize) -> Self {
-        SiftScratch { upper: vec![0.0; n], lower: vec![0.0; n], ..Default::default() }
+        SiftScratch {
+            upper: vec![0.0; n],
+            lower: vec![0.0; n],
+            ..Default::default()
+        }
     }
 }
 
@@ -190,7 +238,10 @@ impl SiftBuild {
 
     /// The builds this CPU runs, narrowest first.
     pub fn available() -> Vec<Self> {
-        [SiftBuild::Portable, SiftBuild::Avx2, SiftBuild::Avx512].into_iter().filter(|b| b.runs()).collect()
+        [SiftBuild::Portable, SiftBuild::Avx2, SiftBuild::Avx512]
+            .into_iter()
+            .filter(|b| b.runs())
+            .collect()
     }
 
     /// This CPU has the build's features (the detection is cached by std).
@@ -202,7 +253,12 @@ impl SiftBuild {
             match self {
                 SiftBuild::Portable => true,
                 SiftBuild::Avx2 => avx2,
-                SiftBuild::Avx512 => avx2 && has!("avx512f") && has!("avx512dq") && has!("avx512bw") && has!("avx512vl"),
+                SiftBuild::Avx512 => {
+                    avx2 && has!("avx512f")
+                        && has!("avx512dq")
+                        && has!("avx512bw")
+                        && has!("avx512vl")
+                }
             }
         }
         #[cfg(not(target_arch = "x86_64"))]
@@ -214,7 +270,12 @@ impl SiftBuild {
 
 /// [`sift`] with a given build (benchmarks and tests compare them); a build the CPU does not
 /// run falls back to the portable one.
-pub fn sift_built(build: SiftBuild, h: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mut SiftScratch) -> SiftReport {
+pub fn sift_built(
+    build: SiftBuild,
+    h: &mut Vec<f64>,
+    cfg: &SiftConfig,
+    scratch: &mut SiftScratch,
+) -> SiftReport {
     #[cfg(target_arch = "x86_64")]
     if build != SiftBuild::Portable && build.runs() {
         // SAFETY: the CPU supports the build's features, checked just above.
@@ -250,7 +311,11 @@ pub fn sift_portable(h: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mut SiftScrat
 /// trade places, so the caller's buffer may come back as one of the scratch's (all are its
 /// length).
 #[inline(always)]
-fn sift_loop<const AVX: bool>(cur: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mut SiftScratch) -> SiftReport {
+fn sift_loop<const AVX: bool>(
+    cur: &mut Vec<f64>,
+    cfg: &SiftConfig,
+    scratch: &mut SiftScratch,
+) -> SiftReport {
     let n = cur.len();
     scratch.upper.resize(n, 0.0);
     scratch.lower.resize(n, 0.0);
@@ -268,7 +333,11 @@ fn sift_loop<const AVX: bool>(cur: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mu
                 let counts = (scratch.ext.count(), scratch.ext.zero_crossings);
                 let imf_like = counts.0.abs_diff(counts.1) <= 1;
                 // libeemd's rule: S consecutive sifts with unchanged, IMF-like counts.
-                s_run = if imf_like && counts == prev_counts { s_run + 1 } else { 0 };
+                s_run = if imf_like && counts == prev_counts {
+                    s_run + 1
+                } else {
+                    0
+                };
                 prev_counts = counts;
                 if s_run >= s {
                     rep.converged = true;
@@ -289,9 +358,23 @@ fn sift_loop<const AVX: bool>(cur: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mu
         // statistics of the current proto-IMF and the next one (over the lower envelope) are
         // taken while the tile is still in L1.
         match cfg.stop {
-            StopRule::Rilling { theta1, theta2, alpha } => {
+            StopRule::Rilling {
+                theta1,
+                theta2,
+                alpha,
+            } => {
                 // The rule is judged on the current proto-IMF; it is the IMF if the rule holds.
-                let r = tiled::<_, true, AVX>(cur, scratch, Rilling { theta1, theta2, over1: 0, over2: 0 }, false);
+                let r = tiled::<_, true, AVX>(
+                    cur,
+                    scratch,
+                    Rilling {
+                        theta1,
+                        theta2,
+                        over1: 0,
+                        over2: 0,
+                    },
+                    false,
+                );
                 if (r.over1 as f64) <= alpha * n as f64 && r.over2 == 0 {
                     rep.converged = true;
                     return rep;
@@ -302,7 +385,8 @@ fn sift_loop<const AVX: bool>(cur: &mut Vec<f64>, cfg: &SiftConfig, scratch: &mu
                 // About half of these sifts end their mode's sifting, and nobody reads the
                 // extrema of their result: the next proto-IMF is scanned (from L2) only when
                 // the sifting goes on.
-                let (num, den) = tiled::<_, false, AVX>(cur, scratch, Sd::<AVX>::new(), false).sums();
+                let (num, den) =
+                    tiled::<_, false, AVX>(cur, scratch, Sd::<AVX>::new(), false).sums();
                 rep.sifts += 1;
                 if num < threshold * den {
                     std::mem::swap(cur, &mut scratch.lower);
@@ -340,12 +424,27 @@ const TILE: usize = 512;
 /// crossings if `zero_crossings`) are found into `scratch.ext` tile by tile, while it is in
 /// cache (without, `scratch.ext` is stale). Returns the pass with its statistics.
 #[inline(always)]
-fn tiled<P: TilePass, const SCAN: bool, const AVX: bool>(cur: &[f64], scratch: &mut SiftScratch, mut pass: P, zero_crossings: bool) -> P {
+fn tiled<P: TilePass, const SCAN: bool, const AVX: bool>(
+    cur: &[f64],
+    scratch: &mut SiftScratch,
+    mut pass: P,
+    zero_crossings: bool,
+) -> P {
     let n = cur.len();
-    let SiftScratch { ext, knots: k, spline, upper, lower } = scratch;
+    let SiftScratch {
+        ext,
+        knots: k,
+        spline,
+        upper,
+        lower,
+    } = scratch;
     let (up, lo) = (&mut upper[..n], &mut lower[..n]);
     let mut ev = spline.solve_pair((&k.max_t, &k.max_v), (&k.min_t, &k.min_v));
-    let mut scan = if SCAN { Some(IncrementalScan::start(n, ext, zero_crossings)) } else { None };
+    let mut scan = if SCAN {
+        Some(IncrementalScan::start(n, ext, zero_crossings))
+    } else {
+        None
+    };
     // Only the AVX builds fuse (the portable build stays the reference), and only with
     // AVX-512: see `fused_avx512`.
     #[cfg(target_arch = "x86_64")]
@@ -358,7 +457,11 @@ fn tiled<P: TilePass, const SCAN: bool, const AVX: bool>(cur: &[f64], scratch: &
         let end = (t + TILE).min(n);
         // Where both envelopes have only long pieces over the tile, the pass takes their
         // values in registers: no envelope stores, no reloads.
-        match if fuse && end - t == TILE { ev.long_run(t, end) } else { None } {
+        match if fuse && end - t == TILE {
+            ev.long_run(t, end)
+        } else {
+            None
+        } {
             Some(at) => {
                 #[cfg(target_arch = "x86_64")]
                 // SAFETY: `fuse` holds only in the AVX builds (which `sift_built` runs after
@@ -397,7 +500,15 @@ trait TilePass {
     /// # Safety
     /// The CPU must support AVX2, FMA and AVX-512F.
     #[cfg(target_arch = "x86_64")]
-    unsafe fn fused(&mut self, h: &[f64], next: &mut [f64], t: usize, end: usize, ev: &PairEval, at: (usize, usize));
+    unsafe fn fused(
+        &mut self,
+        h: &[f64],
+        next: &mut [f64],
+        t: usize,
+        end: usize,
+        ev: &PairEval,
+        at: (usize, usize),
+    );
 }
 
 /// One pass's operations on a chunk of 8 samples in AVX-512 (`h`, the two envelopes), giving
@@ -406,7 +517,12 @@ trait TilePass {
 trait Chunk512 {
     /// # Safety
     /// The CPU must support AVX-512F.
-    unsafe fn step(&mut self, h: std::arch::x86_64::__m512d, u: std::arch::x86_64::__m512d, l: std::arch::x86_64::__m512d) -> std::arch::x86_64::__m512d;
+    unsafe fn step(
+        &mut self,
+        h: std::arch::x86_64::__m512d,
+        u: std::arch::x86_64::__m512d,
+        l: std::arch::x86_64::__m512d,
+    ) -> std::arch::x86_64::__m512d;
 }
 
 /// The plain mean in AVX-512.
@@ -417,7 +533,12 @@ struct Mean512;
 impl Chunk512 for Mean512 {
     #[target_feature(enable = "avx512f")]
     #[inline]
-    unsafe fn step(&mut self, h: std::arch::x86_64::__m512d, u: std::arch::x86_64::__m512d, l: std::arch::x86_64::__m512d) -> std::arch::x86_64::__m512d {
+    unsafe fn step(
+        &mut self,
+        h: std::arch::x86_64::__m512d,
+        u: std::arch::x86_64::__m512d,
+        l: std::arch::x86_64::__m512d,
+    ) -> std::arch::x86_64::__m512d {
         use std::arch::x86_64::*;
         _mm512_sub_pd(h, _mm512_mul_pd(_mm512_set1_pd(0.5), _mm512_add_pd(u, l)))
     }
@@ -436,7 +557,15 @@ impl TilePass for Mean {
 
     #[cfg(target_arch = "x86_64")]
     #[inline(always)]
-    unsafe fn fused(&mut self, h: &[f64], next: &mut [f64], t: usize, end: usize, ev: &PairEval, at: (usize, usize)) {
+    unsafe fn fused(
+        &mut self,
+        h: &[f64],
+        next: &mut [f64],
+        t: usize,
+        end: usize,
+        ev: &PairEval,
+        at: (usize, usize),
+    ) {
         // SAFETY: the caller's contract (AVX2, FMA, AVX-512F).
         unsafe { fused_avx512(&mut Mean512, h, next, t, end, ev, at) }
     }
@@ -471,8 +600,21 @@ impl TilePass for Rilling {
 
     #[cfg(target_arch = "x86_64")]
     #[inline(always)]
-    unsafe fn fused(&mut self, h: &[f64], next: &mut [f64], t: usize, end: usize, ev: &PairEval, at: (usize, usize)) {
-        let mut r = Rilling512 { theta1: self.theta1, theta2: self.theta2, over1: 0, over2: 0 };
+    unsafe fn fused(
+        &mut self,
+        h: &[f64],
+        next: &mut [f64],
+        t: usize,
+        end: usize,
+        ev: &PairEval,
+        at: (usize, usize),
+    ) {
+        let mut r = Rilling512 {
+            theta1: self.theta1,
+            theta2: self.theta2,
+            over1: 0,
+            over2: 0,
+        };
         // SAFETY: the caller's contract (AVX2, FMA, AVX-512F).
         unsafe { fused_avx512(&mut r, h, next, t, end, ev, at) };
         self.over1 += r.over1;
@@ -493,15 +635,24 @@ struct Rilling512 {
 impl Chunk512 for Rilling512 {
     #[target_feature(enable = "avx512f,popcnt")]
     #[inline]
-    unsafe fn step(&mut self, h: std::arch::x86_64::__m512d, u: std::arch::x86_64::__m512d, l: std::arch::x86_64::__m512d) -> std::arch::x86_64::__m512d {
+    unsafe fn step(
+        &mut self,
+        h: std::arch::x86_64::__m512d,
+        u: std::arch::x86_64::__m512d,
+        l: std::arch::x86_64::__m512d,
+    ) -> std::arch::x86_64::__m512d {
         use std::arch::x86_64::*;
         let half = _mm512_set1_pd(0.5);
         let mean = _mm512_mul_pd(half, _mm512_add_pd(u, l));
         let am = _mm512_abs_pd(mean);
         let amp = _mm512_mul_pd(half, _mm512_abs_pd(_mm512_sub_pd(u, l)));
         // Ordered comparisons: false for NaN, as `>` is.
-        self.over1 += _mm512_cmp_pd_mask::<_CMP_GT_OQ>(am, _mm512_mul_pd(_mm512_set1_pd(self.theta1), amp)).count_ones() as u64;
-        self.over2 |= _mm512_cmp_pd_mask::<_CMP_GT_OQ>(am, _mm512_mul_pd(_mm512_set1_pd(self.theta2), amp)) as u64;
+        self.over1 +=
+            _mm512_cmp_pd_mask::<_CMP_GT_OQ>(am, _mm512_mul_pd(_mm512_set1_pd(self.theta1), amp))
+                .count_ones() as u64;
+        self.over2 |=
+            _mm512_cmp_pd_mask::<_CMP_GT_OQ>(am, _mm512_mul_pd(_mm512_set1_pd(self.theta2), amp))
+                as u64;
         _mm512_sub_pd(h, mean)
     }
 }
@@ -522,7 +673,10 @@ struct Sd<const AVX: bool> {
 
 impl<const AVX: bool> Sd<AVX> {
     fn new() -> Self {
-        Sd { num: [0.0; SD_LANES], den: [0.0; SD_LANES] }
+        Sd {
+            num: [0.0; SD_LANES],
+            den: [0.0; SD_LANES],
+        }
     }
 
     /// The lanes' sums, combined pairwise in a fixed order.
@@ -547,7 +701,15 @@ fn pairwise(mut v: [f64; SD_LANES]) -> f64 {
 impl<const AVX: bool> TilePass for Sd<AVX> {
     #[cfg(target_arch = "x86_64")]
     #[inline(always)]
-    unsafe fn fused(&mut self, h: &[f64], next: &mut [f64], t: usize, end: usize, ev: &PairEval, at: (usize, usize)) {
+    unsafe fn fused(
+        &mut self,
+        h: &[f64],
+        next: &mut [f64],
+        t: usize,
+        end: usize,
+        ev: &PairEval,
+        at: (usize, usize),
+    ) {
         // SAFETY: the caller's contract (AVX2, FMA, AVX-512F).
         unsafe { sd_fused_avx512(&mut self.num, &mut self.den, h, next, t, end, ev, at) }
     }
@@ -577,7 +739,13 @@ impl<const AVX: bool> TilePass for Sd<AVX> {
             }
         }
         // The tail of the signal's last tile, lane by lane from lane 0.
-        for (j, ((v, &x), &u)) in nc.into_remainder().iter_mut().zip(hc.remainder()).zip(uc.remainder()).enumerate() {
+        for (j, ((v, &x), &u)) in nc
+            .into_remainder()
+            .iter_mut()
+            .zip(hc.remainder())
+            .zip(uc.remainder())
+            .enumerate()
+        {
             let mean = 0.5 * (u + *v);
             *v = x - mean;
             num[j] += mean * mean;
@@ -596,11 +764,23 @@ impl<const AVX: bool> TilePass for Sd<AVX> {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma,avx512f,popcnt")]
 #[allow(clippy::too_many_arguments)]
-unsafe fn sd_fused_avx512(num: &mut [f64; SD_LANES], den: &mut [f64; SD_LANES], h: &[f64], next: &mut [f64], t: usize, end: usize, ev: &PairEval, at: (usize, usize)) {
+unsafe fn sd_fused_avx512(
+    num: &mut [f64; SD_LANES],
+    den: &mut [f64; SD_LANES],
+    h: &[f64],
+    next: &mut [f64],
+    t: usize,
+    end: usize,
+    ev: &PairEval,
+    at: (usize, usize),
+) {
     use std::arch::x86_64::*;
     // SAFETY: `num` and `den` hold 8 f64; the caller's contract for the rest.
     unsafe {
-        let mut sd = Sd512 { num: _mm512_loadu_pd(num.as_ptr()), den: _mm512_loadu_pd(den.as_ptr()) };
+        let mut sd = Sd512 {
+            num: _mm512_loadu_pd(num.as_ptr()),
+            den: _mm512_loadu_pd(den.as_ptr()),
+        };
         fused_avx512(&mut sd, h, next, t, end, ev, at);
         _mm512_storeu_pd(num.as_mut_ptr(), sd.num);
         _mm512_storeu_pd(den.as_mut_ptr(), sd.den);
@@ -618,7 +798,12 @@ struct Sd512 {
 impl Chunk512 for Sd512 {
     #[target_feature(enable = "avx512f")]
     #[inline]
-    unsafe fn step(&mut self, h: std::arch::x86_64::__m512d, u: std::arch::x86_64::__m512d, l: std::arch::x86_64::__m512d) -> std::arch::x86_64::__m512d {
+    unsafe fn step(
+        &mut self,
+        h: std::arch::x86_64::__m512d,
+        u: std::arch::x86_64::__m512d,
+        l: std::arch::x86_64::__m512d,
+    ) -> std::arch::x86_64::__m512d {
         use std::arch::x86_64::*;
         // Multiply and add apart, as in the portable lanes.
         let m = _mm512_mul_pd(_mm512_set1_pd(0.5), _mm512_add_pd(u, l));
@@ -643,9 +828,19 @@ impl Chunk512 for Sd512 {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma,avx512f,popcnt")]
 #[inline]
-unsafe fn fused_avx512<S: Chunk512>(pass: &mut S, h: &[f64], next: &mut [f64], t: usize, end: usize, ev: &PairEval, at: (usize, usize)) {
+unsafe fn fused_avx512<S: Chunk512>(
+    pass: &mut S,
+    h: &[f64],
+    next: &mut [f64],
+    t: usize,
+    end: usize,
+    ev: &PairEval,
+    at: (usize, usize),
+) {
     use std::arch::x86_64::*;
-    assert!(t.is_multiple_of(8) && (end - t).is_multiple_of(8) && end <= h.len() && end <= next.len());
+    assert!(
+        t.is_multiple_of(8) && (end - t).is_multiple_of(8) && end <= h.len() && end <= next.len()
+    );
     let len = end - t;
     let (h, next) = (&h[t..end], &mut next[t..end]);
     let (vp, hp) = (next.as_mut_ptr(), h.as_ptr());
@@ -657,7 +852,17 @@ unsafe fn fused_avx512<S: Chunk512>(pass: &mut S, h: &[f64], next: &mut [f64], t
             let p = ev.piece($second, $i);
             let [a, b, c, d] = p.coef;
             // Whole numbers: j - x0 and the lane offsets are exact, as in the spline's loops.
-            ($i, p.end, [_mm512_set1_pd(a), _mm512_set1_pd(b), _mm512_set1_pd(c), _mm512_set1_pd(d)], _mm512_add_pd(_mm512_set1_pd($j as f64 - p.x0), iota))
+            (
+                $i,
+                p.end,
+                [
+                    _mm512_set1_pd(a),
+                    _mm512_set1_pd(b),
+                    _mm512_set1_pd(c),
+                    _mm512_set1_pd(d),
+                ],
+                _mm512_add_pd(_mm512_set1_pd($j as f64 - p.x0), iota),
+            )
         }};
     }
     macro_rules! horner {
@@ -708,7 +913,13 @@ unsafe fn fused_avx512<S: Chunk512>(pass: &mut S, h: &[f64], next: &mut [f64], t
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx")]
 #[inline]
-unsafe fn sd_chunks_avx(num: &mut [f64; SD_LANES], den: &mut [f64; SD_LANES], h: &[f64], up: &[f64], next: &mut [f64]) -> usize {
+unsafe fn sd_chunks_avx(
+    num: &mut [f64; SD_LANES],
+    den: &mut [f64; SD_LANES],
+    h: &[f64],
+    up: &[f64],
+    next: &mut [f64],
+) -> usize {
     use std::arch::x86_64::*;
     const _: () = assert!(SD_LANES == 8);
     let len = next.len().min(h.len()).min(up.len()) / SD_LANES * SD_LANES;
@@ -717,13 +928,28 @@ unsafe fn sd_chunks_avx(num: &mut [f64; SD_LANES], den: &mut [f64; SD_LANES], h:
     // i + 8 <= len, inside the three slices cut to `len` above; unaligned access is allowed.
     unsafe {
         let half = _mm256_set1_pd(0.5);
-        let (mut n0, mut n1) = (_mm256_loadu_pd(num.as_ptr()), _mm256_loadu_pd(num.as_ptr().add(4)));
-        let (mut d0, mut d1) = (_mm256_loadu_pd(den.as_ptr()), _mm256_loadu_pd(den.as_ptr().add(4)));
+        let (mut n0, mut n1) = (
+            _mm256_loadu_pd(num.as_ptr()),
+            _mm256_loadu_pd(num.as_ptr().add(4)),
+        );
+        let (mut d0, mut d1) = (
+            _mm256_loadu_pd(den.as_ptr()),
+            _mm256_loadu_pd(den.as_ptr().add(4)),
+        );
         let (vp, hp, up) = (next.as_mut_ptr(), h.as_ptr(), up.as_ptr());
         let mut i = 0;
         while i < len {
-            let m0 = _mm256_mul_pd(half, _mm256_add_pd(_mm256_loadu_pd(up.add(i)), _mm256_loadu_pd(vp.add(i))));
-            let m1 = _mm256_mul_pd(half, _mm256_add_pd(_mm256_loadu_pd(up.add(i + 4)), _mm256_loadu_pd(vp.add(i + 4))));
+            let m0 = _mm256_mul_pd(
+                half,
+                _mm256_add_pd(_mm256_loadu_pd(up.add(i)), _mm256_loadu_pd(vp.add(i))),
+            );
+            let m1 = _mm256_mul_pd(
+                half,
+                _mm256_add_pd(
+                    _mm256_loadu_pd(up.add(i + 4)),
+                    _mm256_loadu_pd(vp.add(i + 4)),
+                ),
+            );
             let v0 = _mm256_sub_pd(_mm256_loadu_pd(hp.add(i)), m0);
             let v1 = _mm256_sub_pd(_mm256_loadu_pd(hp.add(i + 4)), m1);
             _mm256_storeu_pd(vp.add(i), v0);
@@ -787,7 +1013,10 @@ pub const MIN_LEN: usize = 16;
 /// Reject signals that no decomposition can work on: too short, non-finite or constant.
 pub fn check_signal(x: &[f64]) -> Result<(), DecomposeError> {
     if x.len() < MIN_LEN {
-        return Err(DecomposeError::TooShort { len: x.len(), min: MIN_LEN });
+        return Err(DecomposeError::TooShort {
+            len: x.len(),
+            min: MIN_LEN,
+        });
     }
     if let Some((index, &value)) = x.iter().enumerate().find(|(_, v)| !v.is_finite()) {
         return Err(DecomposeError::NonFinite { index, value });
@@ -812,7 +1041,11 @@ pub fn check_signal(x: &[f64]) -> Result<(), DecomposeError> {
 /// let rebuilt: f64 = d.imfs.iter().map(|m| m[100]).sum::<f64>() + d.residue[100];
 /// assert!((rebuilt - x[100]).abs() < 1e-12);
 /// ```
-pub fn emd(x: &[f64], cfg: &SiftConfig, max_imfs: Option<usize>) -> Result<Decomposition, DecomposeError> {
+pub fn emd(
+    x: &[f64],
+    cfg: &SiftConfig,
+    max_imfs: Option<usize>,
+) -> Result<Decomposition, DecomposeError> {
     check_signal(x)?;
     cfg.stop.validate().map_err(DecomposeError::Parameter)?;
     let mut scratch = SiftScratch::new(x.len());
@@ -820,7 +1053,12 @@ pub fn emd(x: &[f64], cfg: &SiftConfig, max_imfs: Option<usize>) -> Result<Decom
 }
 
 /// [`emd`] with caller-provided scratch and no input checks (the CEEMDAN plan uses it on noise).
-pub fn emd_with(x: &[f64], cfg: &SiftConfig, max_imfs: Option<usize>, scratch: &mut SiftScratch) -> Decomposition {
+pub fn emd_with(
+    x: &[f64],
+    cfg: &SiftConfig,
+    max_imfs: Option<usize>,
+    scratch: &mut SiftScratch,
+) -> Decomposition {
     let mut residue = x.to_vec();
     let mut imfs = Vec::new();
     let mut sifts_per_imf = Vec::new();
@@ -836,7 +1074,12 @@ pub fn emd_with(x: &[f64], cfg: &SiftConfig, max_imfs: Option<usize>, scratch: &
         sifts_per_imf.push(rep.sifts as f64);
         imfs.push(h);
     }
-    Decomposition { imfs, residue, sifts_per_imf, envelopes }
+    Decomposition {
+        imfs,
+        residue,
+        sifts_per_imf,
+        envelopes,
+    }
 }
 
 #[cfg(test)]
@@ -846,7 +1089,13 @@ mod tests {
 
     #[test]
     fn stop_rules_parse_and_print() {
-        for s in ["rilling", "snumber:4", "sd:0.1", "fixed:10", "rilling:0.1,0.5,0.1"] {
+        for s in [
+            "rilling",
+            "snumber:4",
+            "sd:0.1",
+            "fixed:10",
+            "rilling:0.1,0.5,0.1",
+        ] {
             assert_eq!(s.parse::<StopRule>().unwrap().to_string(), s);
         }
         assert!("sd:-1".parse::<StopRule>().unwrap_err().contains("sd:-1"));
@@ -882,12 +1131,20 @@ mod tests {
             }
             let (next, (num, den)) = run::<false>(&h, &up, &lo);
             assert_eq!(next, next_ref, "n = {n}");
-            assert!((num - num_ref).abs() <= 1e-12 * num_ref && (den - den_ref).abs() <= 1e-12 * den_ref, "n = {n}: {num} {num_ref}, {den} {den_ref}");
+            assert!(
+                (num - num_ref).abs() <= 1e-12 * num_ref
+                    && (den - den_ref).abs() <= 1e-12 * den_ref,
+                "n = {n}: {num} {num_ref}, {den} {den_ref}"
+            );
             // The vector pass of the AVX builds gives the same bits as the portable lanes.
             if SiftBuild::Avx2.runs() {
                 let (next_v, (num_v, den_v)) = run::<true>(&h, &up, &lo);
                 assert_eq!(next_v, next, "n = {n}");
-                assert_eq!((num_v.to_bits(), den_v.to_bits()), (num.to_bits(), den.to_bits()), "n = {n}");
+                assert_eq!(
+                    (num_v.to_bits(), den_v.to_bits()),
+                    (num.to_bits(), den.to_bits()),
+                    "n = {n}"
+                );
             }
         }
     }
@@ -899,8 +1156,21 @@ mod tests {
         let slow: Vec<f64> = (0..n).map(|i| 0.8 * (i as f64 * 0.05).sin()).collect();
         let trend: Vec<f64> = (0..n).map(|i| 1e-3 * i as f64).collect();
         let x: Vec<f64> = (0..n).map(|i| fast[i] + slow[i] + trend[i]).collect();
-        for stop in [StopRule::RILLING, StopRule::SNumber(4), StopRule::Sd(0.1), StopRule::Fixed(10)] {
-            let d = emd(&x, &SiftConfig { stop, ..Default::default() }, None).unwrap();
+        for stop in [
+            StopRule::RILLING,
+            StopRule::SNumber(4),
+            StopRule::Sd(0.1),
+            StopRule::Fixed(10),
+        ] {
+            let d = emd(
+                &x,
+                &SiftConfig {
+                    stop,
+                    ..Default::default()
+                },
+                None,
+            )
+            .unwrap();
             assert!(correlation(&d.imfs[0], &fast) > 0.99, "{stop}: fast");
             assert!(correlation(&d.imfs[1], &slow) > 0.99, "{stop}: slow");
             // The trend is whatever is left below the slow tone.
@@ -917,8 +1187,16 @@ mod tests {
     #[test]
     fn dispatched_sift_is_bit_identical_to_portable() {
         let x = crate::dsp::synth::white_noise(5000, 12);
-        for stop in [StopRule::RILLING, StopRule::SNumber(4), StopRule::Sd(0.1), StopRule::Fixed(7)] {
-            let cfg = SiftConfig { stop, ..Default::default() };
+        for stop in [
+            StopRule::RILLING,
+            StopRule::SNumber(4),
+            StopRule::Sd(0.1),
+            StopRule::Fixed(7),
+        ] {
+            let cfg = SiftConfig {
+                stop,
+                ..Default::default()
+            };
             let (mut a, mut b) = (x.clone(), x.clone());
             let mut s = SiftScratch::new(x.len());
             let ra = sift(&mut a, &cfg, &mut s);
@@ -926,7 +1204,11 @@ mod tests {
             assert_eq!((ra, &a), (rb, &b), "{stop}");
             for build in SiftBuild::available() {
                 let mut c = x.clone();
-                assert_eq!((sift_built(build, &mut c, &cfg, &mut s), &c), (rb, &b), "{stop}, {build:?}");
+                assert_eq!(
+                    (sift_built(build, &mut c, &cfg, &mut s), &c),
+                    (rb, &b),
+                    "{stop}, {build:?}"
+                );
             }
         }
     }
@@ -936,18 +1218,42 @@ mod tests {
         // Narrowband signals, whose pieces are all long (the passes fused where the CPU has
         // AVX-512), and one with bursts of short pieces among them.
         let n = 9000;
-        let tone = |p: f64| -> Vec<f64> { (0..n).map(|i| (i as f64 * std::f64::consts::TAU / p).sin() + 0.3 * (i as f64 * 0.0123).sin()).collect() };
+        let tone = |p: f64| -> Vec<f64> {
+            (0..n)
+                .map(|i| {
+                    (i as f64 * std::f64::consts::TAU / p).sin() + 0.3 * (i as f64 * 0.0123).sin()
+                })
+                .collect()
+        };
         let noise = crate::dsp::synth::white_noise(n, 4);
-        let bursty: Vec<f64> = tone(63.7).iter().zip(&noise).enumerate().map(|(i, (x, w))| x + if (i / 1500) % 2 == 1 { 0.2 * w } else { 0.0 }).collect();
+        let bursty: Vec<f64> = tone(63.7)
+            .iter()
+            .zip(&noise)
+            .enumerate()
+            .map(|(i, (x, w))| x + if (i / 1500) % 2 == 1 { 0.2 * w } else { 0.0 })
+            .collect();
         for x in [tone(100.3), tone(40.3), tone(20.9), bursty] {
-            for stop in [StopRule::Sd(0.1), StopRule::Sd(0.001), StopRule::RILLING, StopRule::SNumber(4), StopRule::Fixed(5)] {
-                let cfg = SiftConfig { stop, ..Default::default() };
+            for stop in [
+                StopRule::Sd(0.1),
+                StopRule::Sd(0.001),
+                StopRule::RILLING,
+                StopRule::SNumber(4),
+                StopRule::Fixed(5),
+            ] {
+                let cfg = SiftConfig {
+                    stop,
+                    ..Default::default()
+                };
                 let mut s = SiftScratch::new(x.len());
                 let mut want = x.clone();
                 let rep = sift_portable(&mut want, &cfg, &mut s);
                 for build in SiftBuild::available() {
                     let mut got = x.clone();
-                    assert_eq!((sift_built(build, &mut got, &cfg, &mut s), &got), (rep, &want), "{stop}, {build:?}");
+                    assert_eq!(
+                        (sift_built(build, &mut got, &cfg, &mut s), &got),
+                        (rep, &want),
+                        "{stop}, {build:?}"
+                    );
                 }
             }
         }
@@ -956,12 +1262,24 @@ mod tests {
     #[test]
     fn bad_signals_are_errors() {
         let cfg = SiftConfig::default();
-        assert!(matches!(emd(&[0.0; 100], &cfg, None), Err(DecomposeError::Constant { .. })));
-        assert!(matches!(emd(&[3.5; 100], &cfg, None), Err(DecomposeError::Constant { .. })));
-        assert!(matches!(emd(&[1.0, 2.0], &cfg, None), Err(DecomposeError::TooShort { len: 2, .. })));
+        assert!(matches!(
+            emd(&[0.0; 100], &cfg, None),
+            Err(DecomposeError::Constant { .. })
+        ));
+        assert!(matches!(
+            emd(&[3.5; 100], &cfg, None),
+            Err(DecomposeError::Constant { .. })
+        ));
+        assert!(matches!(
+            emd(&[1.0, 2.0], &cfg, None),
+            Err(DecomposeError::TooShort { len: 2, .. })
+        ));
         let mut x: Vec<f64> = (0..64).map(|i| (i as f64).sin()).collect();
         x[9] = f64::NAN;
-        assert!(matches!(emd(&x, &cfg, None), Err(DecomposeError::NonFinite { index: 9, .. })));
+        assert!(matches!(
+            emd(&x, &cfg, None),
+            Err(DecomposeError::NonFinite { index: 9, .. })
+        ));
     }
 
     #[test]
@@ -971,9 +1289,19 @@ mod tests {
         assert_eq!(d.count(), 0);
         assert_eq!(d.residue, ramp);
         // Long flat stretches between bursts.
-        let x: Vec<f64> = (0..2000).map(|i| if (i / 200) % 2 == 0 { 0.0 } else { (i as f64 * 0.7).sin() }).collect();
+        let x: Vec<f64> = (0..2000)
+            .map(|i| {
+                if (i / 200) % 2 == 0 {
+                    0.0
+                } else {
+                    (i as f64 * 0.7).sin()
+                }
+            })
+            .collect();
         let d = emd(&x, &SiftConfig::default(), None).unwrap();
-        let err = (0..x.len()).map(|j| (d.imfs.iter().map(|m| m[j]).sum::<f64>() + d.residue[j] - x[j]).abs()).fold(0.0, f64::max);
+        let err = (0..x.len())
+            .map(|j| (d.imfs.iter().map(|m| m[j]).sum::<f64>() + d.residue[j] - x[j]).abs())
+            .fold(0.0, f64::max);
         assert!(err < 1e-12, "{err}");
     }
 }

@@ -27,7 +27,9 @@ impl Extrema {
 /// The CPU runs the AVX-512 scan (F, DQ and BW).
 #[cfg(target_arch = "x86_64")]
 pub(crate) fn avx512_scan() -> bool {
-    std::arch::is_x86_feature_detected!("avx512f") && std::arch::is_x86_feature_detected!("avx512dq") && std::arch::is_x86_feature_detected!("avx512bw")
+    std::arch::is_x86_feature_detected!("avx512f")
+        && std::arch::is_x86_feature_detected!("avx512dq")
+        && std::arch::is_x86_feature_detected!("avx512bw")
 }
 
 /// Find the local extrema and zero crossings of `x` into `ext`.
@@ -51,7 +53,13 @@ pub fn find_extrema_with(x: &[f64], ext: &mut Extrema, zero_crossings: bool) {
     #[cfg(target_arch = "x86_64")]
     if avx512_scan() {
         // SAFETY: the CPU supports AVX-512F, DQ and BW, checked just above.
-        let plain = unsafe { if zero_crossings { find_extrema_fast_avx512::<true>(x, ext) } else { find_extrema_fast_avx512::<false>(x, ext) } };
+        let plain = unsafe {
+            if zero_crossings {
+                find_extrema_fast_avx512::<true>(x, ext)
+            } else {
+                find_extrema_fast_avx512::<false>(x, ext)
+            }
+        };
         if !plain {
             find_extrema_exact(x, ext);
         }
@@ -81,7 +89,9 @@ pub fn find_extrema_with(x: &[f64], ext: &mut Extrema, zero_crossings: bool) {
 unsafe fn find_extrema_fast_avx2(x: &[f64], ext: &mut Extrema) -> bool {
     use std::arch::x86_64::*;
     let n = x.len();
-    let Some(mut scan) = MaskScan::start(n, ext) else { return false };
+    let Some(mut scan) = MaskScan::start(n, ext) else {
+        return false;
+    };
     let mut zero = _mm256_setzero_pd();
     let zeros = _mm256_setzero_pd();
     let p = x.as_ptr();
@@ -128,7 +138,12 @@ fn find_extrema_fast(x: &[f64], ext: &mut Extrema) -> bool {
     let flags = &mut ext.flags[..n];
     let (mut special, mut zc) = (0u32, 0u32);
     // flags[i]: bit 0 maximum, bit 1 minimum, at sample i (1 <= i < n-1).
-    for (((f, &a), &b), &c) in flags[1..n - 1].iter_mut().zip(&x[..n - 2]).zip(&x[1..n - 1]).zip(&x[2..]) {
+    for (((f, &a), &b), &c) in flags[1..n - 1]
+        .iter_mut()
+        .zip(&x[..n - 2])
+        .zip(&x[1..n - 1])
+        .zip(&x[2..])
+    {
         *f = ((b > a) & (b > c)) as u8 | ((((b < a) & (b < c)) as u8) << 1);
         special += ((b == c) | (b == 0.0)) as u32;
         zc += ((a < 0.0) != (b < 0.0)) as u32;
@@ -169,7 +184,9 @@ fn find_extrema_fast(x: &[f64], ext: &mut Extrema) -> bool {
 #[target_feature(enable = "avx512f,avx512dq,avx512bw,bmi1,popcnt")]
 unsafe fn find_extrema_fast_avx512<const ZC: bool>(x: &[f64], ext: &mut Extrema) -> bool {
     let n = x.len();
-    let Some(mut scan) = MaskScan::start(n, ext) else { return false };
+    let Some(mut scan) = MaskScan::start(n, ext) else {
+        return false;
+    };
     // SAFETY: the features are enabled for this function.
     unsafe { scan.full_words_avx512::<ZC>(x, 0, scan.full_words(n)) };
     scan.end(x, ext)
@@ -197,10 +214,20 @@ impl<'a> IncrementalScan<'a> {
         #[cfg(target_arch = "x86_64")]
         if avx512_scan() {
             let scan = MaskScan::start(n, ext);
-            return IncrementalScan { ext, zc: zero_crossings, scan, done: 0 };
+            return IncrementalScan {
+                ext,
+                zc: zero_crossings,
+                scan,
+                done: 0,
+            };
         }
         let _ = n;
-        IncrementalScan { ext, zc: zero_crossings, scan: None, done: 0 }
+        IncrementalScan {
+            ext,
+            zc: zero_crossings,
+            scan: None,
+            done: 0,
+        }
     }
 
     /// Scan the words whose samples lie in `x[..ready]`, all final.
@@ -306,7 +333,19 @@ impl MaskScan {
         let (maxp, minp) = (ext.max_idx.as_mut_ptr(), ext.min_idx.as_mut_ptr());
         // Pairs (x[i], x[i+1]) for i < n-1; pair bits at i >= n-1 are zero.
         let pairs = n - 1;
-        Some(MaskScan { maxp, minp, nmax: 0, nmin: 0, words: pairs.div_ceil(64), pairs, g_prev: 0, l_prev: 0, special: 0, zero: 0, zc: 0 })
+        Some(MaskScan {
+            maxp,
+            minp,
+            nmax: 0,
+            nmin: 0,
+            words: pairs.div_ceil(64),
+            pairs,
+            g_prev: 0,
+            l_prev: 0,
+            special: 0,
+            zero: 0,
+            zc: 0,
+        })
     }
 
     /// Words whose 65 samples (their 64 pairs) lie in the first `ready` samples.
@@ -422,8 +461,14 @@ impl MaskScan {
             let (km, kn) = ((mx >> (16 * q)) as u16, (mn >> (16 * q)) as u16);
             // SAFETY: nmax, nmin <= (n-1)/2 and 16 indices fit in the n + 16 reserved.
             unsafe {
-                _mm512_storeu_si512(self.maxp.add(self.nmax).cast(), _mm512_maskz_compress_epi32(km, idx));
-                _mm512_storeu_si512(self.minp.add(self.nmin).cast(), _mm512_maskz_compress_epi32(kn, idx));
+                _mm512_storeu_si512(
+                    self.maxp.add(self.nmax).cast(),
+                    _mm512_maskz_compress_epi32(km, idx),
+                );
+                _mm512_storeu_si512(
+                    self.minp.add(self.nmin).cast(),
+                    _mm512_maskz_compress_epi32(kn, idx),
+                );
             }
             self.nmax += km.count_ones() as usize;
             self.nmin += kn.count_ones() as usize;
@@ -440,7 +485,10 @@ impl MaskScan {
             let (g, l, sa, sb) = self.last_word(x, base);
             self.word(base, g, l, sa ^ sb);
         }
-        assert!(ext.max_idx.as_mut_ptr() == self.maxp && ext.min_idx.as_mut_ptr() == self.minp, "a mask scan ends on the Extrema it started on");
+        assert!(
+            ext.max_idx.as_mut_ptr() == self.maxp && ext.min_idx.as_mut_ptr() == self.minp,
+            "a mask scan ends on the Extrema it started on"
+        );
         // SAFETY: `ext` is the Extrema whose buffers the scan wrote (its first nmax / nmin
         // entries, within the capacity reserved in start).
         unsafe {
@@ -615,7 +663,9 @@ pub fn envelope_knots(x: &[f64], ext: &Extrema, nbsym: usize, k: &mut EnvelopeKn
         lsym = 0;
     }
     let mut rsym = rsym;
-    if mirror(rsym, *rmin.last().unwrap()) < last as f64 || mirror(rsym, *rmax.last().unwrap()) < last as f64 {
+    if mirror(rsym, *rmin.last().unwrap()) < last as f64
+        || mirror(rsym, *rmax.last().unwrap()) < last as f64
+    {
         if rsym == imax[emax - 1] {
             rmax.clear();
             rmax.extend(imax[emax.saturating_sub(nbsym)..].iter().rev());
@@ -627,15 +677,42 @@ pub fn envelope_knots(x: &[f64], ext: &Extrema, nbsym: usize, k: &mut EnvelopeKn
     }
     // Assemble left mirror, interior, right mirror. lmax is ordered innermost-last after the
     // reversal above, so mirroring it about lsym yields increasing positions.
-    fill(&mut k.max_t, &mut k.max_v, x, &lmax, lsym, imax, &rmax, rsym);
-    fill(&mut k.min_t, &mut k.min_v, x, &lmin, lsym, imin, &rmin, rsym);
+    fill(
+        &mut k.max_t,
+        &mut k.max_v,
+        x,
+        &lmax,
+        lsym,
+        imax,
+        &rmax,
+        rsym,
+    );
+    fill(
+        &mut k.min_t,
+        &mut k.min_v,
+        x,
+        &lmin,
+        lsym,
+        imin,
+        &rmin,
+        rsym,
+    );
     (k.lmax, k.lmin, k.rmax, k.rmin) = (lmax, lmin, rmax, rmin);
     k.max_t.len() >= 2 && k.min_t.len() >= 2
 }
 
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn fill(t: &mut Vec<f64>, v: &mut Vec<f64>, x: &[f64], left: &[u32], lsym: u32, mid: &[u32], right: &[u32], rsym: u32) {
+fn fill(
+    t: &mut Vec<f64>,
+    v: &mut Vec<f64>,
+    x: &[f64],
+    left: &[u32],
+    lsym: u32,
+    mid: &[u32],
+    right: &[u32],
+    rsym: u32,
+) {
     t.clear();
     v.clear();
     // Mirrored positions can coincide with real ones in degenerate cases (very few extrema):
@@ -649,7 +726,10 @@ fn fill(t: &mut Vec<f64>, v: &mut Vec<f64>, x: &[f64], left: &[u32], lsym: u32, 
     for &i in left {
         push(t, v, 2.0 * lsym as f64 - i as f64, x[i as usize]);
     }
-    let skip = mid.iter().take_while(|&&i| t.last().is_some_and(|&p| (i as f64) <= p)).count();
+    let skip = mid
+        .iter()
+        .take_while(|&&i| t.last().is_some_and(|&p| (i as f64) <= p))
+        .count();
     t.extend(mid[skip..].iter().map(|&i| i as f64));
     v.extend(mid[skip..].iter().map(|&i| x[i as usize]));
     for &i in right {
@@ -685,7 +765,8 @@ mod tests {
     /// Every fast scan this CPU can run, by name.
     #[allow(clippy::type_complexity)]
     fn fast_scans() -> Vec<(&'static str, fn(&[f64], &mut Extrema) -> bool)> {
-        let mut v: Vec<(&'static str, fn(&[f64], &mut Extrema) -> bool)> = vec![("portable", find_extrema_fast)];
+        let mut v: Vec<(&'static str, fn(&[f64], &mut Extrema) -> bool)> =
+            vec![("portable", find_extrema_fast)];
         #[cfg(target_arch = "x86_64")]
         {
             if std::arch::is_x86_feature_detected!("avx2") {
@@ -694,7 +775,9 @@ mod tests {
             }
             if avx512_scan() {
                 // SAFETY: only called on CPUs with AVX-512F, DQ and BW.
-                v.push(("avx512", |x, e| unsafe { find_extrema_fast_avx512::<true>(x, e) }));
+                v.push(("avx512", |x, e| unsafe {
+                    find_extrema_fast_avx512::<true>(x, e)
+                }));
             }
         }
         v
@@ -705,7 +788,16 @@ mod tests {
         let mut rng = crate::dsp::rng::Rng::new(9);
         for n in [3usize, 64, 65, 129, 1000, 3001] {
             for quantise in [false, true] {
-                let x: Vec<f64> = (0..n).map(|_| { let g = rng.gaussian(); if quantise { g.round() } else { g } }).collect();
+                let x: Vec<f64> = (0..n)
+                    .map(|_| {
+                        let g = rng.gaussian();
+                        if quantise {
+                            g.round()
+                        } else {
+                            g
+                        }
+                    })
+                    .collect();
                 let want = ext(&x);
                 for stretch in [1usize, 63, 64, 1024, n] {
                     // Samples not yet final hold other values, so a scan that read past them
@@ -721,7 +813,11 @@ mod tests {
                         scan.advance(&y, t);
                     }
                     scan.finish(&y);
-                    assert_eq!((&got.max_idx, &got.min_idx, got.zero_crossings), (&want.max_idx, &want.min_idx, want.zero_crossings), "n={n} q={quantise} stretch={stretch}");
+                    assert_eq!(
+                        (&got.max_idx, &got.min_idx, got.zero_crossings),
+                        (&want.max_idx, &want.min_idx, want.zero_crossings),
+                        "n={n} q={quantise} stretch={stretch}"
+                    );
                 }
             }
         }
@@ -747,11 +843,19 @@ mod tests {
                 find_extrema_exact(&x, &mut want);
                 let mut got = Extrema::default();
                 find_extrema_with(&x, &mut got, false);
-                assert_eq!((&got.max_idx, &got.min_idx), (&want.max_idx, &want.min_idx), "n={n} kind={kind}");
+                assert_eq!(
+                    (&got.max_idx, &got.min_idx),
+                    (&want.max_idx, &want.min_idx),
+                    "n={n} kind={kind}"
+                );
                 let mut scan = IncrementalScan::start(n, &mut got, false);
                 scan.advance(&x, n / 2);
                 scan.finish(&x);
-                assert_eq!((&got.max_idx, &got.min_idx), (&want.max_idx, &want.min_idx), "incremental n={n} kind={kind}");
+                assert_eq!(
+                    (&got.max_idx, &got.min_idx),
+                    (&want.max_idx, &want.min_idx),
+                    "incremental n={n} kind={kind}"
+                );
                 #[cfg(target_arch = "x86_64")]
                 if avx512_scan() && n >= 64 {
                     // SAFETY: only on CPUs with AVX-512F, DQ and BW.
@@ -775,27 +879,55 @@ mod tests {
         for n in [3usize, 4, 10, 63, 64, 65, 66, 127, 128, 129, 1000, 4099] {
             for quantise in [false, true] {
                 // Quantised values make plateaus and zeros, which the fast scans must report.
-                let x: Vec<f64> = (0..n).map(|_| { let g = rng.gaussian(); if quantise { g.round() } else { g } }).collect();
+                let x: Vec<f64> = (0..n)
+                    .map(|_| {
+                        let g = rng.gaussian();
+                        if quantise {
+                            g.round()
+                        } else {
+                            g
+                        }
+                    })
+                    .collect();
                 let mut want = Extrema::default();
                 find_extrema_exact(&x, &mut want);
                 let plain = x.windows(2).all(|w| w[0] != w[1]) && x.iter().all(|&v| v != 0.0);
                 for (name, scan) in fast_scans() {
                     let mut got = Extrema::default();
                     let ok = scan(&x, &mut got);
-                    assert_eq!(ok, plain, "{name} n={n} q={quantise}: special case not reported");
+                    assert_eq!(
+                        ok, plain,
+                        "{name} n={n} q={quantise}: special case not reported"
+                    );
                     if ok {
-                        assert_eq!((&got.max_idx, &got.min_idx, got.zero_crossings), (&want.max_idx, &want.min_idx, want.zero_crossings), "{name} n={n}");
+                        assert_eq!(
+                            (&got.max_idx, &got.min_idx, got.zero_crossings),
+                            (&want.max_idx, &want.min_idx, want.zero_crossings),
+                            "{name} n={n}"
+                        );
                     }
                 }
                 let mut got = Extrema::default();
                 find_extrema(&x, &mut got);
-                assert_eq!((got.max_idx, got.min_idx, got.zero_crossings), (want.max_idx, want.min_idx, want.zero_crossings), "dispatched n={n} q={quantise}");
+                assert_eq!(
+                    (got.max_idx, got.min_idx, got.zero_crossings),
+                    (want.max_idx, want.min_idx, want.zero_crossings),
+                    "dispatched n={n} q={quantise}"
+                );
             }
         }
         // A zero or an equal pair in the last sample alone is still caught.
         for (name, scan) in fast_scans() {
             for tail in [0.0, 0.5] {
-                let mut x: Vec<f64> = (0..65).map(|i| if i % 2 == 0 { 1.0 + i as f64 } else { -1.0 - i as f64 }).collect();
+                let mut x: Vec<f64> = (0..65)
+                    .map(|i| {
+                        if i % 2 == 0 {
+                            1.0 + i as f64
+                        } else {
+                            -1.0 - i as f64
+                        }
+                    })
+                    .collect();
                 let last = x.len() - 1;
                 x[last] = if tail == 0.0 { 0.0 } else { x[last - 1] };
                 assert!(!scan(&x, &mut Extrema::default()), "{name} tail {tail}");
@@ -813,12 +945,17 @@ mod tests {
     fn knots_span_the_signal_and_increase() {
         let n = 500;
         for phase in [0.0, 0.7, 1.9, 3.1, 4.4] {
-            let x: Vec<f64> = (0..n).map(|i| (i as f64 * 0.13 + phase).sin() + 0.3 * (i as f64 * 0.41).cos()).collect();
+            let x: Vec<f64> = (0..n)
+                .map(|i| (i as f64 * 0.13 + phase).sin() + 0.3 * (i as f64 * 0.41).cos())
+                .collect();
             let e = ext(&x);
             let mut k = EnvelopeKnots::default();
             assert!(envelope_knots(&x, &e, 2, &mut k));
             for (t, _) in [(&k.max_t, 0), (&k.min_t, 1)] {
-                assert!(t[0] <= 0.0 && *t.last().unwrap() >= (n - 1) as f64, "phase {phase}: {t:?}");
+                assert!(
+                    t[0] <= 0.0 && *t.last().unwrap() >= (n - 1) as f64,
+                    "phase {phase}: {t:?}"
+                );
                 assert!(t.windows(2).all(|w| w[1] > w[0]));
             }
         }

@@ -27,8 +27,18 @@ impl Integrator {
     pub fn new(n: usize, rate_hz: f64, highpass_hz: f64) -> Self {
         let mut planner = FftPlanner::new();
         let (forward, inverse) = (planner.plan_fft_forward(n), planner.plan_fft_inverse(n));
-        let len = forward.get_inplace_scratch_len().max(inverse.get_inplace_scratch_len());
-        Self { n, rate_hz, highpass_hz, forward, inverse, buf: vec![Complex::new(0.0, 0.0); n], scratch: vec![Complex::new(0.0, 0.0); len] }
+        let len = forward
+            .get_inplace_scratch_len()
+            .max(inverse.get_inplace_scratch_len());
+        Self {
+            n,
+            rate_hz,
+            highpass_hz,
+            forward,
+            inverse,
+            buf: vec![Complex::new(0.0, 0.0); n],
+            scratch: vec![Complex::new(0.0, 0.0); len],
+        }
     }
 
     pub fn len(&self) -> usize {
@@ -65,11 +75,16 @@ impl Integrator {
         for (b, &v) in self.buf.iter_mut().zip(x) {
             *b = Complex::new(v * scale, 0.0);
         }
-        self.forward.process_with_scratch(&mut self.buf, &mut self.scratch);
+        self.forward
+            .process_with_scratch(&mut self.buf, &mut self.scratch);
         let df = self.rate_hz / n as f64;
         // Bin k > n/2 is frequency -(n - k) df: 1 / (j w)^order holds for negative w too.
         for k in 0..n {
-            let f = if k <= n / 2 { k as f64 * df } else { -((n - k) as f64) * df };
+            let f = if k <= n / 2 {
+                k as f64 * df
+            } else {
+                -((n - k) as f64) * df
+            };
             let g = self.highpass(f.abs());
             self.buf[k] = if g == 0.0 {
                 Complex::new(0.0, 0.0)
@@ -82,7 +97,8 @@ impl Integrator {
         if n.is_multiple_of(2) {
             self.buf[n / 2] = Complex::new(self.buf[n / 2].re, 0.0);
         }
-        self.inverse.process_with_scratch(&mut self.buf, &mut self.scratch);
+        self.inverse
+            .process_with_scratch(&mut self.buf, &mut self.scratch);
         out.clear();
         out.extend(self.buf.iter().map(|c| c.re));
     }
@@ -102,14 +118,20 @@ mod tests {
         let w = TAU * f;
         // x = a sin(w t): acceleration -a w^2 sin(w t) in g.
         let g = 9.80665;
-        let acc: Vec<f64> = (0..n).map(|i| -a * w * w * (w * i as f64 / rate).sin() / g).collect();
+        let acc: Vec<f64> = (0..n)
+            .map(|i| -a * w * w * (w * i as f64 / rate).sin() / g)
+            .collect();
         let mut it = Integrator::new(n, rate, 5.0);
         let mut out = Vec::new();
         it.run(&acc, g, 2, &mut out);
-        let err = (0..n).map(|i| (out[i] - a * (w * i as f64 / rate).sin()).abs()).fold(0.0, f64::max);
+        let err = (0..n)
+            .map(|i| (out[i] - a * (w * i as f64 / rate).sin()).abs())
+            .fold(0.0, f64::max);
         assert!(err < 1e-9 * a, "displacement error {err}");
         it.run(&acc, g, 1, &mut out);
-        let err = (0..n).map(|i| (out[i] - a * w * (w * i as f64 / rate).cos()).abs()).fold(0.0, f64::max);
+        let err = (0..n)
+            .map(|i| (out[i] - a * w * (w * i as f64 / rate).cos()).abs())
+            .fold(0.0, f64::max);
         assert!(err < 1e-9 * a * w, "velocity error {err}");
     }
 
@@ -117,12 +139,19 @@ mod tests {
     fn the_highpass_removes_what_is_below_it_and_keeps_what_is_above() {
         let (n, rate) = (8192usize, 2048.0);
         // 1 Hz drift (4 periods) and a 40 Hz line (160 periods), as velocity.
-        let v: Vec<f64> = (0..n).map(|i| { let t = i as f64 / rate; 5.0 * (TAU * t).sin() + (TAU * 40.0 * t).cos() }).collect();
+        let v: Vec<f64> = (0..n)
+            .map(|i| {
+                let t = i as f64 / rate;
+                5.0 * (TAU * t).sin() + (TAU * 40.0 * t).cos()
+            })
+            .collect();
         let mut it = Integrator::new(n, rate, 10.0);
         let mut out = Vec::new();
         it.run(&v, 1.0, 1, &mut out);
         let want = |t: f64| (TAU * 40.0 * t).sin() / (TAU * 40.0);
-        let err = (0..n).map(|i| (out[i] - want(i as f64 / rate)).abs()).fold(0.0, f64::max);
+        let err = (0..n)
+            .map(|i| (out[i] - want(i as f64 / rate)).abs())
+            .fold(0.0, f64::max);
         assert!(err < 1e-12, "drift left in: {err}");
         // A slow reference: the gain between the corner's half and the corner is a raised cosine.
         assert_eq!((it.highpass(4.9), it.highpass(10.0)), (0.0, 1.0));

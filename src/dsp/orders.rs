@@ -62,7 +62,9 @@ impl std::str::FromStr for Ridge {
         match s {
             "mean" => Ok(Ridge::Mean),
             "median" => Ok(Ridge::Median),
-            _ => Err(format!("unknown ridge reading {s:?}: expected \"mean\" or \"median\"")),
+            _ => Err(format!(
+                "unknown ridge reading {s:?}: expected \"mean\" or \"median\""
+            )),
         }
     }
 }
@@ -96,7 +98,11 @@ pub struct WindowedSignal {
 
 impl WindowedSignal {
     pub fn new(x: &[f64], rate_hz: f64) -> Self {
-        let mut w = WindowedSignal { rate_hz, windowed: Vec::new(), sum_w: 0.0 };
+        let mut w = WindowedSignal {
+            rate_hz,
+            windowed: Vec::new(),
+            sum_w: 0.0,
+        };
         w.set(x, rate_hz);
         w
     }
@@ -141,7 +147,13 @@ impl WindowedSignal {
 }
 
 fn reading(order: u32, freq_hz: f64, z: Complex<f64>) -> OrderReading {
-    OrderReading { order, freq_hz, amplitude: z.norm(), phase_deg: wrap_deg(z.arg().to_degrees()), coherence: 1.0 }
+    OrderReading {
+        order,
+        freq_hz,
+        amplitude: z.norm(),
+        phase_deg: wrap_deg(z.arg().to_degrees()),
+        coherence: 1.0,
+    }
 }
 
 /// Wrap an angle to (-180, 180] degrees.
@@ -158,15 +170,31 @@ pub fn wrap_deg(a: f64) -> f64 {
 /// Orders `1..=max_order` of the raw window by the Hann-windowed DTFT (see the module docs).
 pub fn fft_orders(x: &[f64], rate_hz: f64, speed_hz: f64, max_order: u32) -> Vec<OrderReading> {
     let mut out = Vec::new();
-    fft_orders_into(x, rate_hz, speed_hz, max_order, &mut WindowedSignal::default(), &mut out);
+    fft_orders_into(
+        x,
+        rate_hz,
+        speed_hz,
+        max_order,
+        &mut WindowedSignal::default(),
+        &mut out,
+    );
     out
 }
 
 /// [`fft_orders`] into `out`, windowing into `ws` (both buffers reused).
-pub fn fft_orders_into(x: &[f64], rate_hz: f64, speed_hz: f64, max_order: u32, ws: &mut WindowedSignal, out: &mut Vec<OrderReading>) {
+pub fn fft_orders_into(
+    x: &[f64],
+    rate_hz: f64,
+    speed_hz: f64,
+    max_order: u32,
+    ws: &mut WindowedSignal,
+    out: &mut Vec<OrderReading>,
+) {
     ws.set(x, rate_hz);
     out.clear();
-    out.extend((1..=max_order).map(|k| reading(k, k as f64 * speed_hz, ws.phasor(k as f64 * speed_hz))));
+    out.extend(
+        (1..=max_order).map(|k| reading(k, k as f64 * speed_hz, ws.phasor(k as f64 * speed_hz))),
+    );
 }
 
 /// What [`cwt_orders_into`] keeps between windows: the ridge rows' CWT plan (re-planned in
@@ -184,23 +212,77 @@ pub struct CwtOrders {
 /// Orders of `band` (the rotor-band signal) from the CWT ridge at each order frequency,
 /// summarised by `ridge` outside the cone of influence. Orders above Nyquist, or whose cone
 /// covers the whole window, are left out.
-pub fn cwt_orders(band: &[f64], rate_hz: f64, speed_hz: f64, max_order: u32, wavelet: Morlet, ridge: Ridge, planner: &mut FftPlanner<f32>) -> Vec<OrderReading> {
+pub fn cwt_orders(
+    band: &[f64],
+    rate_hz: f64,
+    speed_hz: f64,
+    max_order: u32,
+    wavelet: Morlet,
+    ridge: Ridge,
+    planner: &mut FftPlanner<f32>,
+) -> Vec<OrderReading> {
     let mut out = Vec::new();
-    cwt_orders_into(band, rate_hz, speed_hz, max_order, wavelet, ridge, planner, &mut CwtOrders::default(), &mut out);
+    cwt_orders_into(
+        band,
+        rate_hz,
+        speed_hz,
+        max_order,
+        wavelet,
+        ridge,
+        planner,
+        &mut CwtOrders::default(),
+        &mut out,
+    );
     out
 }
 
 /// [`cwt_orders`] into `out`, with the plan and buffers of `ws` (nothing allocated once they
 /// have grown, whatever the speed).
 #[allow(clippy::too_many_arguments)]
-pub fn cwt_orders_into(band: &[f64], rate_hz: f64, speed_hz: f64, max_order: u32, wavelet: Morlet, ridge: Ridge, planner: &mut FftPlanner<f32>, ws: &mut CwtOrders, out: &mut Vec<OrderReading>) {
+pub fn cwt_orders_into(
+    band: &[f64],
+    rate_hz: f64,
+    speed_hz: f64,
+    max_order: u32,
+    wavelet: Morlet,
+    ridge: Ridge,
+    planner: &mut FftPlanner<f32>,
+    ws: &mut CwtOrders,
+    out: &mut Vec<OrderReading>,
+) {
     out.clear();
-    let CwtOrders { plan, scratch, freqs, mags, res, ims } = ws;
+    let CwtOrders {
+        plan,
+        scratch,
+        freqs,
+        mags,
+        res,
+        ims,
+    } = ws;
     freqs.clear();
-    freqs.extend((1..=max_order).map(|k| k as f64 * speed_hz).filter(|&f| f < rate_hz / 2.0));
+    freqs.extend(
+        (1..=max_order)
+            .map(|k| k as f64 * speed_hz)
+            .filter(|&f| f < rate_hz / 2.0),
+    );
     let planned = match plan {
-        Some(p) => p.replan(band.len(), rate_hz, freqs, wavelet, Padding::Reflect, planner),
-        None => CwtPlan::<f32>::new(band.len(), rate_hz, freqs, wavelet, Padding::Reflect, planner).map(|p| *plan = Some(p)),
+        Some(p) => p.replan(
+            band.len(),
+            rate_hz,
+            freqs,
+            wavelet,
+            Padding::Reflect,
+            planner,
+        ),
+        None => CwtPlan::<f32>::new(
+            band.len(),
+            rate_hz,
+            freqs,
+            wavelet,
+            Padding::Reflect,
+            planner,
+        )
+        .map(|p| *plan = Some(p)),
     };
     let (Ok(()), Some(plan)) = (planned, plan.as_ref()) else {
         return;
@@ -215,7 +297,10 @@ pub fn cwt_orders_into(band: &[f64], rate_hz: f64, speed_hz: f64, max_order: u32
         // (|W|, W demodulated to the window centre) per sample.
         let demodulated = r.map(|b| {
             let c = Complex::new(row[b].re as f64, row[b].im as f64);
-            (c.norm(), c * Complex::from_polar(1.0, -w * (b as f64 - centre)))
+            (
+                c.norm(),
+                c * Complex::from_polar(1.0, -w * (b as f64 - centre)),
+            )
         });
         let (mag, z) = match ridge {
             Ridge::Mean => {
@@ -241,7 +326,11 @@ pub fn cwt_orders_into(band: &[f64], rate_hz: f64, speed_hz: f64, max_order: u32
         };
         let mut rd = reading(k as u32 + 1, freqs[k], z);
         rd.amplitude = mag;
-        rd.coherence = if mag > 0.0 { (z.norm() / mag).min(1.0) } else { 0.0 };
+        rd.coherence = if mag > 0.0 {
+            (z.norm() / mag).min(1.0)
+        } else {
+            0.0
+        };
         out.push(rd);
     });
 }
@@ -259,25 +348,48 @@ pub struct LineScratch {
 /// +-0.5 `speed_hz` of it (those within 0.1 `speed_hz` left out). A sinusoid over white noise
 /// reads its SNR per bin; a broadband floor (bearing impulses, rubs) reads a few dB, whatever
 /// its level. `scratch` receives the window's Hann spectrum (reused across calls).
-pub fn line_excess_db(x: &[f64], rate_hz: f64, freq_hz: f64, speed_hz: f64, planner: &mut FftPlanner<f64>, scratch: &mut LineScratch) -> f64 {
-    let LineScratch { spectrum, fft, floor } = scratch;
+pub fn line_excess_db(
+    x: &[f64],
+    rate_hz: f64,
+    freq_hz: f64,
+    speed_hz: f64,
+    planner: &mut FftPlanner<f64>,
+    scratch: &mut LineScratch,
+) -> f64 {
+    let LineScratch {
+        spectrum,
+        fft,
+        floor,
+    } = scratch;
     let n = x.len();
     if n < 16 || freq_hz + 0.5 * speed_hz >= rate_hz / 2.0 || speed_hz <= 0.0 {
         return 0.0;
     }
     let mean = x.iter().sum::<f64>() / n as f64;
     spectrum.clear();
-    spectrum.extend(x.iter().enumerate().map(|(i, &v)| Complex::new((v - mean) * (0.5 - 0.5 * (TAU * i as f64 / n as f64).cos()), 0.0)));
+    spectrum.extend(x.iter().enumerate().map(|(i, &v)| {
+        Complex::new(
+            (v - mean) * (0.5 - 0.5 * (TAU * i as f64 / n as f64).cos()),
+            0.0,
+        )
+    }));
     let plan = planner.plan_fft_forward(n);
     fft.resize(plan.get_inplace_scratch_len(), Complex::new(0.0, 0.0));
     plan.process_with_scratch(spectrum, fft);
     let df = rate_hz / n as f64;
     let bin = |f: f64| (f / df).round() as isize;
     let k = bin(freq_hz);
-    let peak = (k - 1..=k + 1).filter(|&j| j > 0).map(|j| spectrum[j as usize].norm()).fold(0.0, f64::max);
+    let peak = (k - 1..=k + 1)
+        .filter(|&j| j > 0)
+        .map(|j| spectrum[j as usize].norm())
+        .fold(0.0, f64::max);
     let (near, far) = (bin(0.1 * speed_hz).max(3), bin(0.5 * speed_hz).max(8));
     floor.clear();
-    floor.extend((k - far..=k + far).filter(|&j| j > 0 && (j - k).abs() > near && (j as usize) < n / 2).map(|j| spectrum[j as usize].norm()));
+    floor.extend(
+        (k - far..=k + far)
+            .filter(|&j| j > 0 && (j - k).abs() > near && (j as usize) < n / 2)
+            .map(|j| spectrum[j as usize].norm()),
+    );
     let fl = median(floor);
     if fl > 0.0 && peak > 0.0 {
         20.0 * (peak / fl).log10()
@@ -316,16 +428,25 @@ pub fn estimate_speed(x: &[f64], rate_hz: f64, min_hz: f64, max_hz: f64) -> Opti
     buf.resize(n_fft, Complex::new(0.0, 0.0));
     FftPlanner::new().plan_fft_forward(n_fft).process(&mut buf);
     let scale = 2.0 / ws.sum_w;
-    let p: Vec<f64> = buf[..n_fft / 2].iter().map(|c| (c * scale).norm_sqr()).collect();
+    let p: Vec<f64> = buf[..n_fft / 2]
+        .iter()
+        .map(|c| (c * scale).norm_sqr())
+        .collect();
     let df = rate_hz / n_fft as f64;
     // Interpolated peak power near frequency f (max over +-1 fine bin).
     let at = |f: f64| -> f64 {
         let i = (f / df).round() as isize;
-        (i - 1..=i + 1).filter(|&j| j >= 0 && (j as usize) < p.len()).map(|j| p[j as usize]).fold(0.0, f64::max)
+        (i - 1..=i + 1)
+            .filter(|&j| j >= 0 && (j as usize) < p.len())
+            .map(|j| p[j as usize])
+            .fold(0.0, f64::max)
     };
     let max_hz = max_hz.min(rate_hz / 8.0);
     // Noise floor: median power over the bins the orders can fall on.
-    let (lo, hi) = ((min_hz / df) as usize, ((4.5 * max_hz / df) as usize).min(p.len() - 1));
+    let (lo, hi) = (
+        (min_hz / df) as usize,
+        ((4.5 * max_hz / df) as usize).min(p.len() - 1),
+    );
     let mut sorted: Vec<f64> = p[lo.min(hi)..=hi].to_vec();
     sorted.sort_by(f64::total_cmp);
     let floor = sorted[sorted.len() / 2].max(f64::MIN_POSITIVE);
@@ -346,7 +467,11 @@ pub fn estimate_speed(x: &[f64], rate_hz: f64, min_hz: f64, max_hz: f64) -> Opti
             let orders: [f64; 4] = std::array::from_fn(|k| at((k + 1) as f64 * f));
             let halves: f64 = (1..=4).map(|k| at((k as f64 - 0.5) * f)).sum();
             let score = orders.iter().sum::<f64>() - halves;
-            let slot = if (2..=4).any(|k| line(k as f64 * f)) { &mut family } else { &mut single };
+            let slot = if (2..=4).any(|k| line(k as f64 * f)) {
+                &mut family
+            } else {
+                &mut single
+            };
             if score > slot.0 {
                 *slot = (score, f);
             }
@@ -384,7 +509,10 @@ pub fn estimate_speed(x: &[f64], rate_hz: f64, min_hz: f64, max_hz: f64) -> Opti
     if harmonic_fraction < 0.01 {
         return None;
     }
-    Some(SpeedEstimate { speed_hz, harmonic_fraction })
+    Some(SpeedEstimate {
+        speed_hz,
+        harmonic_fraction,
+    })
 }
 
 #[cfg(test)]
@@ -393,13 +521,25 @@ mod tests {
     use crate::dsp::rng::Rng;
 
     /// A signal with known orders: amplitudes `amps`, phases `phases_deg` at the window centre.
-    fn orders_signal(n: usize, fs: f64, f1: f64, amps: &[f64], phases_deg: &[f64], noise: f64, seed: u64) -> Vec<f64> {
+    fn orders_signal(
+        n: usize,
+        fs: f64,
+        f1: f64,
+        amps: &[f64],
+        phases_deg: &[f64],
+        noise: f64,
+        seed: u64,
+    ) -> Vec<f64> {
         let mut rng = Rng::new(seed);
         let tc = n as f64 / 2.0 / fs;
         (0..n)
             .map(|i| {
                 let t = i as f64 / fs - tc;
-                amps.iter().zip(phases_deg).enumerate().map(|(k, (a, p))| a * (TAU * (k + 1) as f64 * f1 * t + p.to_radians()).cos()).sum::<f64>()
+                amps.iter()
+                    .zip(phases_deg)
+                    .enumerate()
+                    .map(|(k, (a, p))| a * (TAU * (k + 1) as f64 * f1 * t + p.to_radians()).cos())
+                    .sum::<f64>()
                     + noise * rng.gaussian()
             })
             .collect()
@@ -414,9 +554,13 @@ mod tests {
         let x = orders_signal(n, fs, f1, &[1.0, 0.05], &[0.0, 30.0], 0.05, 4);
         // Hann: a line of amplitude A peaks at A sum(w) / 2 = A n / 4; noise of SD s has a
         // Rayleigh median s sqrt(n sum w^2 ln 2) = s sqrt(0.375 n ln 2) per bin.
-        let want = 20.0 * (0.05 * n as f64 / 4.0 / (0.05 * (0.375 * n as f64 * 2f64.ln()).sqrt())).log10();
+        let want =
+            20.0 * (0.05 * n as f64 / 4.0 / (0.05 * (0.375 * n as f64 * 2f64.ln()).sqrt())).log10();
         let got = line_excess_db(&x, fs, 2.0 * f1, f1, &mut planner, &mut buf);
-        assert!((got - want).abs() < 2.0, "2X line {got:.1} dB, expected {want:.1} dB");
+        assert!(
+            (got - want).abs() < 2.0,
+            "2X line {got:.1} dB, expected {want:.1} dB"
+        );
         let mut rng = Rng::new(7);
         let mut y: Vec<f64> = (0..n).map(|_| 0.01 * rng.gaussian()).collect();
         let mut i = 100;
@@ -430,8 +574,18 @@ mod tests {
 
     fn assert_orders(label: &str, got: &[OrderReading], amps: &[f64], phases: &[f64]) {
         for (r, (a, p)) in got.iter().zip(amps.iter().zip(phases)) {
-            assert!((r.amplitude / a - 1.0).abs() < 0.01, "{label} {}X amplitude {} vs {a}", r.order, r.amplitude);
-            assert!(wrap_deg(r.phase_deg - p).abs() < 2.0, "{label} {}X phase {} vs {p}", r.order, r.phase_deg);
+            assert!(
+                (r.amplitude / a - 1.0).abs() < 0.01,
+                "{label} {}X amplitude {} vs {a}",
+                r.order,
+                r.amplitude
+            );
+            assert!(
+                wrap_deg(r.phase_deg - p).abs() < 2.0,
+                "{label} {}X phase {} vs {p}",
+                r.order,
+                r.phase_deg
+            );
         }
     }
 
@@ -454,17 +608,49 @@ mod tests {
             }
         }
         let mut planner = FftPlanner::new();
-        let median = cwt_orders(&x, fs, f1, 2, Morlet::default(), Ridge::Median, &mut planner);
+        let median = cwt_orders(
+            &x,
+            fs,
+            f1,
+            2,
+            Morlet::default(),
+            Ridge::Median,
+            &mut planner,
+        );
         let mean = cwt_orders(&x, fs, f1, 2, Morlet::default(), Ridge::Mean, &mut planner);
         let fft = fft_orders(&x, fs, f1, 2);
-        let err = |r: &OrderReading| (Complex::from_polar(r.amplitude, r.phase_deg.to_radians()) - Complex::from_polar(0.3, (-75.0f64).to_radians())).norm() / 0.3;
+        let err = |r: &OrderReading| {
+            (Complex::from_polar(r.amplitude, r.phase_deg.to_radians())
+                - Complex::from_polar(0.3, (-75.0f64).to_radians()))
+            .norm()
+                / 0.3
+        };
         assert!(err(&median[1]) < 0.05, "median 2X {:?}", median[1]);
-        assert!(err(&mean[1]) > 4.0 * err(&median[1]) && err(&fft[1]) > 4.0 * err(&median[1]), "median {:.3} mean {:.3} fft {:.3}", err(&median[1]), err(&mean[1]), err(&fft[1]));
+        assert!(
+            err(&mean[1]) > 4.0 * err(&median[1]) && err(&fft[1]) > 4.0 * err(&median[1]),
+            "median {:.3} mean {:.3} fft {:.3}",
+            err(&median[1]),
+            err(&mean[1]),
+            err(&fft[1])
+        );
         // The 1X line, far from the bursts' band, reads alike either way.
         assert_orders("median 1X", &median[..1], &amps[..1], &phases[..1]);
         // On a clean signal the two readings agree.
         let clean = orders_signal(n, fs, f1, &amps, &phases, 0.01, 9);
-        assert_orders("median clean", &cwt_orders(&clean, fs, f1, 2, Morlet::default(), Ridge::Median, &mut planner), &amps, &phases);
+        assert_orders(
+            "median clean",
+            &cwt_orders(
+                &clean,
+                fs,
+                f1,
+                2,
+                Morlet::default(),
+                Ridge::Median,
+                &mut planner,
+            ),
+            &amps,
+            &phases,
+        );
         assert_eq!("median".parse::<Ridge>(), Ok(Ridge::Median));
         assert!("medain".parse::<Ridge>().unwrap_err().contains("medain"));
     }
@@ -478,14 +664,50 @@ mod tests {
         for (seed, f1) in [(1u64, 16.7), (2, 33.3), (3, 50.0), (4, 41.13)] {
             let x = orders_signal(n, fs, f1, &amps, &phases, 0.01, seed);
             // With a speed channel (the exact speed).
-            assert_orders(&format!("fft {f1} Hz given"), &fft_orders(&x, fs, f1, 4), &amps, &phases);
-            assert_orders(&format!("cwt {f1} Hz given"), &cwt_orders(&x, fs, f1, 4, Morlet::default(), Ridge::Mean, &mut planner), &amps, &phases);
+            assert_orders(
+                &format!("fft {f1} Hz given"),
+                &fft_orders(&x, fs, f1, 4),
+                &amps,
+                &phases,
+            );
+            assert_orders(
+                &format!("cwt {f1} Hz given"),
+                &cwt_orders(&x, fs, f1, 4, Morlet::default(), Ridge::Mean, &mut planner),
+                &amps,
+                &phases,
+            );
             // Without: speed estimated from the signal.
             let est = estimate_speed(&x, fs, 5.0, 200.0).unwrap();
-            assert!((est.speed_hz / f1 - 1.0).abs() < 1e-4, "estimate {} vs {f1}", est.speed_hz);
-            assert!(est.harmonic_fraction > 0.99, "the orders are nearly all of the signal: {}", est.harmonic_fraction);
-            assert_orders(&format!("fft {f1} Hz estimated"), &fft_orders(&x, fs, est.speed_hz, 4), &amps, &phases);
-            assert_orders(&format!("cwt {f1} Hz estimated"), &cwt_orders(&x, fs, est.speed_hz, 4, Morlet::default(), Ridge::Mean, &mut planner), &amps, &phases);
+            assert!(
+                (est.speed_hz / f1 - 1.0).abs() < 1e-4,
+                "estimate {} vs {f1}",
+                est.speed_hz
+            );
+            assert!(
+                est.harmonic_fraction > 0.99,
+                "the orders are nearly all of the signal: {}",
+                est.harmonic_fraction
+            );
+            assert_orders(
+                &format!("fft {f1} Hz estimated"),
+                &fft_orders(&x, fs, est.speed_hz, 4),
+                &amps,
+                &phases,
+            );
+            assert_orders(
+                &format!("cwt {f1} Hz estimated"),
+                &cwt_orders(
+                    &x,
+                    fs,
+                    est.speed_hz,
+                    4,
+                    Morlet::default(),
+                    Ridge::Mean,
+                    &mut planner,
+                ),
+                &amps,
+                &phases,
+            );
         }
     }
 
@@ -494,12 +716,24 @@ mod tests {
         let (n, fs) = (32768, 8192.0);
         for (seed, f1) in [(5u64, 16.7), (6, 25.0), (7, 33.3), (8, 47.9)] {
             // 2X three times the 1X, plus a strong resonance with no harmonics.
-            let mut x = orders_signal(n, fs, f1, &[0.3, 1.0, 0.1, 0.05], &[0.0, 40.0, 80.0, 120.0], 0.05, seed);
+            let mut x = orders_signal(
+                n,
+                fs,
+                f1,
+                &[0.3, 1.0, 0.1, 0.05],
+                &[0.0, 40.0, 80.0, 120.0],
+                0.05,
+                seed,
+            );
             for (i, v) in x.iter_mut().enumerate() {
                 *v += 1.5 * (TAU * 137.0 * i as f64 / fs).sin();
             }
             let est = estimate_speed(&x, fs, 5.0, 200.0).unwrap();
-            assert!((est.speed_hz / f1 - 1.0).abs() < 1e-3, "{f1} Hz: estimated {}", est.speed_hz);
+            assert!(
+                (est.speed_hz / f1 - 1.0).abs() < 1e-3,
+                "{f1} Hz: estimated {}",
+                est.speed_hz
+            );
         }
         // Noise alone has no harmonic family.
         let noise: Vec<f64> = crate::dsp::synth::white_noise(n, 3);

@@ -38,7 +38,10 @@ impl Resampler {
     /// # Panics
     /// If a rate is not positive and finite.
     pub fn new(in_hz: f64, out_hz: f64) -> Self {
-        assert!(in_hz > 0.0 && out_hz > 0.0 && in_hz.is_finite() && out_hz.is_finite(), "rates must be positive");
+        assert!(
+            in_hz > 0.0 && out_hz > 0.0 && in_hz.is_finite() && out_hz.is_finite(),
+            "rates must be positive"
+        );
         let low = in_hz.min(out_hz);
         // In cycles per input sample.
         let cutoff = 0.45 * low / in_hz;
@@ -50,13 +53,25 @@ impl Resampler {
         let table = (0..=half_width * PHASES)
             .map(|k| {
                 let t = k as f64 / PHASES as f64;
-                let sinc = if t == 0.0 { 2.0 * cutoff } else { (2.0 * PI * cutoff * t).sin() / (PI * t) };
+                let sinc = if t == 0.0 {
+                    2.0 * cutoff
+                } else {
+                    (2.0 * PI * cutoff * t).sin() / (PI * t)
+                };
                 let r = t / half_width as f64;
-                let w = if r >= 1.0 { 0.0 } else { bessel_i0(beta * (1.0 - r * r).sqrt()) / norm };
+                let w = if r >= 1.0 {
+                    0.0
+                } else {
+                    bessel_i0(beta * (1.0 - r * r).sqrt()) / norm
+                };
                 sinc * w
             })
             .collect();
-        Resampler { ratio: in_hz / out_hz, half_width, table }
+        Resampler {
+            ratio: in_hz / out_hz,
+            half_width,
+            table,
+        }
     }
 
     fn kernel(&self, t: f64) -> f64 {
@@ -88,14 +103,14 @@ impl Resampler {
         let hw = self.half_width as isize;
         out.clear();
         out.extend((0..n_out).map(|j| {
-                let t = j as f64 * self.ratio;
-                let c = t.floor() as isize;
-                let mut acc = 0.0;
-                for i in (c - hw + 1).max(0)..=(c + hw).min(x.len() as isize - 1) {
-                    acc += x[i as usize] * self.kernel(t - i as f64);
-                }
-                acc
-            }));
+            let t = j as f64 * self.ratio;
+            let c = t.floor() as isize;
+            let mut acc = 0.0;
+            for i in (c - hw + 1).max(0)..=(c + hw).min(x.len() as isize - 1) {
+                acc += x[i as usize] * self.kernel(t - i as f64);
+            }
+            acc
+        }));
     }
 }
 
@@ -122,8 +137,17 @@ impl Decimator {
         assert!(factor >= 1, "a decimation factor is at least 1");
         let r = Resampler::new(factor as f64, 1.0);
         let hw = r.half_width;
-        let taps = (0..2 * hw).map(|d| r.kernel(d as f64 - hw as f64)).collect();
-        Decimator { factor, half_width: hw, taps, buf: Vec::with_capacity(4 * hw), base: 0, next: 0 }
+        let taps = (0..2 * hw)
+            .map(|d| r.kernel(d as f64 - hw as f64))
+            .collect();
+        Decimator {
+            factor,
+            half_width: hw,
+            taps,
+            buf: Vec::with_capacity(4 * hw),
+            base: 0,
+            next: 0,
+        }
     }
 
     pub fn factor(&self) -> usize {
@@ -183,7 +207,12 @@ mod tests {
     #[test]
     fn the_streaming_decimator_gives_what_the_whole_signal_resampler_gives() {
         let mut rng = crate::dsp::rng::Rng::new(3);
-        let x: Vec<f32> = (0..20000).map(|i| ((i as f64 * 0.013).sin() + 0.3 * (i as f64 * 2.1).sin() + 0.1 * rng.gaussian()) as f32).collect();
+        let x: Vec<f32> = (0..20000)
+            .map(|i| {
+                ((i as f64 * 0.013).sin() + 0.3 * (i as f64 * 2.1).sin() + 0.1 * rng.gaussian())
+                    as f32
+            })
+            .collect();
         let xf: Vec<f64> = x.iter().map(|&v| f64::from(v)).collect();
         for factor in [1usize, 3, 8] {
             let want = Resampler::new(factor as f64, 1.0).process(&xf);
@@ -197,7 +226,11 @@ mod tests {
                 let end = (at + len).min(x.len());
                 d.step(&x[at..end], &mut got);
                 at = end;
-                assert!(d.buf.len() <= 2 * d.half_width() + 1024 + factor, "bounded: {}", d.buf.len());
+                assert!(
+                    d.buf.len() <= 2 * d.half_width() + 1024 + factor,
+                    "bounded: {}",
+                    d.buf.len()
+                );
             }
             // Everything but the last half width (still waiting for its right side).
             let ready = (x.len() - d.half_width()).div_ceil(factor);
@@ -215,9 +248,14 @@ mod tests {
         let decimated = |f: f64| {
             let mut d = Decimator::new(m);
             let mut y = Vec::new();
-            let x: Vec<f32> = (0..8192 * 4).map(|i| (2.0 * PI * f * i as f64 / fs).sin() as f32).collect();
+            let x: Vec<f32> = (0..8192 * 4)
+                .map(|i| (2.0 * PI * f * i as f64 / fs).sin() as f32)
+                .collect();
             d.step(&x, &mut y);
-            y[d.half_width()..].iter().map(|&v| f64::from(v)).collect::<Vec<f64>>()
+            y[d.half_width()..]
+                .iter()
+                .map(|&v| f64::from(v))
+                .collect::<Vec<f64>>()
         };
         assert!((tone_amplitude(&decimated(33.3), out, 33.3) - 1.0).abs() < 2e-3);
         // 900 Hz folds to 124 Hz at 1024 Hz: at least 80 dB down.
@@ -226,7 +264,9 @@ mod tests {
     }
 
     fn tone(n: usize, fs: f64, f: f64) -> Vec<f64> {
-        (0..n).map(|i| (2.0 * PI * f * i as f64 / fs).sin()).collect()
+        (0..n)
+            .map(|i| (2.0 * PI * f * i as f64 / fs).sin())
+            .collect()
     }
 
     #[test]
@@ -257,7 +297,11 @@ mod tests {
         let r = Resampler::new(8192.0, 8192.0);
         let x = tone(8192, 8192.0, 300.0);
         let y = r.process(&x);
-        let worst = x[200..8000].iter().zip(&y[200..8000]).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+        let worst = x[200..8000]
+            .iter()
+            .zip(&y[200..8000])
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
         assert!(worst < 1e-4, "{worst}");
     }
 }

@@ -23,7 +23,12 @@ impl Rng {
     /// A generator fixed by `seed`.
     pub fn new(seed: u64) -> Self {
         let mut st = seed;
-        let s = [splitmix(&mut st), splitmix(&mut st), splitmix(&mut st), splitmix(&mut st)];
+        let s = [
+            splitmix(&mut st),
+            splitmix(&mut st),
+            splitmix(&mut st),
+            splitmix(&mut st),
+        ];
         Rng { s, spare: None }
     }
 
@@ -76,7 +81,10 @@ mod tests {
         let v: Vec<f64> = (0..200_000).map(|_| a.gaussian()).collect();
         let mean = v.iter().sum::<f64>() / v.len() as f64;
         let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / v.len() as f64;
-        assert!(mean.abs() < 0.01 && (var - 1.0).abs() < 0.01, "mean {mean} var {var}");
+        assert!(
+            mean.abs() < 0.01 && (var - 1.0).abs() < 0.01,
+            "mean {mean} var {var}"
+        );
         let mut b = Rng::new(42);
         assert!(v.iter().take(100).all(|&x| x == b.gaussian()));
         assert_ne!(Rng::stream(1, 0).next_u64(), Rng::stream(1, 1).next_u64());

@@ -13,7 +13,6 @@
 //! neighbour in the next. The run of adjacent IMFs follows the energy, and hysteresis on the
 //! previous window's choice keeps a neighbour near a threshold from flickering.
 
-
 /// Rotor band in orders of the running speed, and how much of an IMF must lie in it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SelectConfig {
@@ -30,7 +29,12 @@ pub struct SelectConfig {
 
 impl Default for SelectConfig {
     fn default() -> Self {
-        SelectConfig { lo_order: 0.5, hi_order: 4.5, min_fraction: 0.5, min_share: 0.02 }
+        SelectConfig {
+            lo_order: 0.5,
+            hi_order: 4.5,
+            min_fraction: 0.5,
+            min_share: 0.02,
+        }
     }
 }
 
@@ -54,15 +58,30 @@ pub struct ImfBand {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum BandReason {
     /// The IMF with the most rotor-band energy (`pct` % of its energy in `lo_hz..hi_hz`).
-    Seed { pct: f64, lo_hz: f64, hi_hz: f64, peak_hz: f64 },
+    Seed {
+        pct: f64,
+        lo_hz: f64,
+        hi_hz: f64,
+        peak_hz: f64,
+    },
     /// A neighbour that joined, holding at least `min_fraction` in band.
-    Adjacent { pct: f64, lo_hz: f64, hi_hz: f64, min_fraction: f64 },
+    Adjacent {
+        pct: f64,
+        lo_hz: f64,
+        hi_hz: f64,
+        min_fraction: f64,
+    },
     /// In band, but under `min_share` of the rotor-band energy.
     UnderShare { pct: f64, min_share: f64 },
     /// In band, but not next to the chosen run.
     NotAdjacent { pct: f64 },
     /// Mostly outside the band.
-    OutOfBand { pct: f64, lo_hz: f64, hi_hz: f64, peak_hz: f64 },
+    OutOfBand {
+        pct: f64,
+        lo_hz: f64,
+        hi_hz: f64,
+        peak_hz: f64,
+    },
 }
 
 impl std::fmt::Display for BandReason {
@@ -97,7 +116,13 @@ pub struct SelectScratch {
 
 impl Default for SelectScratch {
     fn default() -> Self {
-        SelectScratch { planner: rustfft::FftPlanner::new(), fft: Vec::new(), fft_scratch: Vec::new(), power: Vec::new(), stats: Vec::new() }
+        SelectScratch {
+            planner: rustfft::FftPlanner::new(),
+            fft: Vec::new(),
+            fft_scratch: Vec::new(),
+            power: Vec::new(),
+            stats: Vec::new(),
+        }
     }
 }
 
@@ -106,34 +131,77 @@ impl Default for SelectScratch {
 /// `previous` is the last window's choice on the same channel, if any: an IMF it holds stays
 /// while it keeps 0.8 of `min_fraction` and half of `min_share`, while a new one needs the full
 /// thresholds. That hysteresis keeps a neighbour near a threshold from flickering in and out.
-pub fn select_rotor_band(imfs: &[Vec<f64>], rate_hz: f64, speed_hz: f64, cfg: &SelectConfig, previous: Option<&[usize]>) -> BandSelection {
+pub fn select_rotor_band(
+    imfs: &[Vec<f64>],
+    rate_hz: f64,
+    speed_hz: f64,
+    cfg: &SelectConfig,
+    previous: Option<&[usize]>,
+) -> BandSelection {
     let mut out = BandSelection::default();
-    select_rotor_band_into(imfs, rate_hz, speed_hz, cfg, previous, &mut SelectScratch::default(), &mut out);
+    select_rotor_band_into(
+        imfs,
+        rate_hz,
+        speed_hz,
+        cfg,
+        previous,
+        &mut SelectScratch::default(),
+        &mut out,
+    );
     out
 }
 
 /// [`select_rotor_band`] into `out` with the buffers of `scratch` (both reused: nothing is
 /// allocated once they have grown).
-pub fn select_rotor_band_into(imfs: &[Vec<f64>], rate_hz: f64, speed_hz: f64, cfg: &SelectConfig, previous: Option<&[usize]>, scratch: &mut SelectScratch, out: &mut BandSelection) {
+pub fn select_rotor_band_into(
+    imfs: &[Vec<f64>],
+    rate_hz: f64,
+    speed_hz: f64,
+    cfg: &SelectConfig,
+    previous: Option<&[usize]>,
+    scratch: &mut SelectScratch,
+    out: &mut BandSelection,
+) {
     let (lo, hi) = (cfg.lo_order * speed_hz, cfg.hi_order * speed_hz);
-    let SelectScratch { planner, fft, fft_scratch, power, stats } = scratch;
+    let SelectScratch {
+        planner,
+        fft,
+        fft_scratch,
+        power,
+        stats,
+    } = scratch;
     stats.clear();
     for m in imfs {
         power_spectrum_into(m, planner, fft, fft_scratch, power);
         let p = &power[..];
         let df = rate_hz / m.len() as f64;
         let total: f64 = p.iter().sum();
-        let inside: f64 = p.iter().enumerate().filter(|(k, _)| (lo..=hi).contains(&(*k as f64 * df))).map(|(_, v)| v).sum();
-        let peak = (1..p.len()).max_by(|&a, &b| p[a].total_cmp(&p[b])).unwrap_or(0) as f64 * df;
+        let inside: f64 = p
+            .iter()
+            .enumerate()
+            .filter(|(k, _)| (lo..=hi).contains(&(*k as f64 * df)))
+            .map(|(_, v)| v)
+            .sum();
+        let peak = (1..p.len())
+            .max_by(|&a, &b| p[a].total_cmp(&p[b]))
+            .unwrap_or(0) as f64
+            * df;
         stats.push((peak, if total > 0.0 { inside / total } else { 0.0 }, inside));
     }
     let all_inside: f64 = stats.iter().map(|s| s.2).sum();
     let chosen = &mut out.chosen;
     chosen.clear();
-    if let Some(seed) = (0..imfs.len()).max_by(|&a, &b| stats[a].2.total_cmp(&stats[b].2)).filter(|_| all_inside > 0.0) {
+    if let Some(seed) = (0..imfs.len())
+        .max_by(|&a, &b| stats[a].2.total_cmp(&stats[b].2))
+        .filter(|_| all_inside > 0.0)
+    {
         let joins = |k: usize| {
             let held = previous.is_some_and(|p| p.contains(&k));
-            let (f, sh) = if held { (0.8 * cfg.min_fraction, 0.5 * cfg.min_share) } else { (cfg.min_fraction, cfg.min_share) };
+            let (f, sh) = if held {
+                (0.8 * cfg.min_fraction, 0.5 * cfg.min_share)
+            } else {
+                (cfg.min_fraction, cfg.min_share)
+            };
             stats[k].1 >= f && stats[k].2 >= sh * all_inside
         };
         let mut i = seed;
@@ -146,35 +214,84 @@ pub fn select_rotor_band_into(imfs: &[Vec<f64>], rate_hz: f64, speed_hz: f64, cf
         }
         chosen.extend(i..=j);
     }
-    let seed = chosen.iter().copied().max_by(|&a, &b| stats[a].2.total_cmp(&stats[b].2));
+    let seed = chosen
+        .iter()
+        .copied()
+        .max_by(|&a, &b| stats[a].2.total_cmp(&stats[b].2));
     out.imfs.clear();
-    out.imfs.extend(stats.iter().enumerate().map(|(i, &(peak_hz, frac, inside))| {
-        let is = chosen.contains(&i);
-        let pct = 100.0 * frac;
-        let reason = if Some(i) == seed {
-            BandReason::Seed { pct, lo_hz: lo, hi_hz: hi, peak_hz }
-        } else if is {
-            BandReason::Adjacent { pct, lo_hz: lo, hi_hz: hi, min_fraction: cfg.min_fraction }
-        } else if frac >= cfg.min_fraction && inside < cfg.min_share * all_inside {
-            BandReason::UnderShare { pct, min_share: cfg.min_share }
-        } else if frac >= cfg.min_fraction {
-            BandReason::NotAdjacent { pct }
-        } else {
-            BandReason::OutOfBand { pct, lo_hz: lo, hi_hz: hi, peak_hz }
-        };
-        ImfBand { index: i, peak_hz, in_band_fraction: frac, band_energy_share: if all_inside > 0.0 { inside / all_inside } else { 0.0 }, chosen: is, reason }
-    }));
+    out.imfs.extend(
+        stats
+            .iter()
+            .enumerate()
+            .map(|(i, &(peak_hz, frac, inside))| {
+                let is = chosen.contains(&i);
+                let pct = 100.0 * frac;
+                let reason = if Some(i) == seed {
+                    BandReason::Seed {
+                        pct,
+                        lo_hz: lo,
+                        hi_hz: hi,
+                        peak_hz,
+                    }
+                } else if is {
+                    BandReason::Adjacent {
+                        pct,
+                        lo_hz: lo,
+                        hi_hz: hi,
+                        min_fraction: cfg.min_fraction,
+                    }
+                } else if frac >= cfg.min_fraction && inside < cfg.min_share * all_inside {
+                    BandReason::UnderShare {
+                        pct,
+                        min_share: cfg.min_share,
+                    }
+                } else if frac >= cfg.min_fraction {
+                    BandReason::NotAdjacent { pct }
+                } else {
+                    BandReason::OutOfBand {
+                        pct,
+                        lo_hz: lo,
+                        hi_hz: hi,
+                        peak_hz,
+                    }
+                };
+                ImfBand {
+                    index: i,
+                    peak_hz,
+                    in_band_fraction: frac,
+                    band_energy_share: if all_inside > 0.0 {
+                        inside / all_inside
+                    } else {
+                        0.0
+                    },
+                    chosen: is,
+                    reason,
+                }
+            }),
+    );
     out.band_hz = (lo, hi);
 }
 
 /// [`super::stats::power_spectrum`] into `out`, planning with `planner` and transforming in `fft`.
-fn power_spectrum_into(x: &[f64], planner: &mut rustfft::FftPlanner<f64>, fft: &mut Vec<rustfft::num_complex::Complex<f64>>, scratch: &mut Vec<rustfft::num_complex::Complex<f64>>, out: &mut Vec<f64>) {
+fn power_spectrum_into(
+    x: &[f64],
+    planner: &mut rustfft::FftPlanner<f64>,
+    fft: &mut Vec<rustfft::num_complex::Complex<f64>>,
+    scratch: &mut Vec<rustfft::num_complex::Complex<f64>>,
+    out: &mut Vec<f64>,
+) {
     let n = x.len();
     let m = super::stats::mean(x);
     fft.clear();
-    fft.extend(x.iter().map(|&v| rustfft::num_complex::Complex::new(v - m, 0.0)));
+    fft.extend(
+        x.iter()
+            .map(|&v| rustfft::num_complex::Complex::new(v - m, 0.0)),
+    );
     let plan = planner.plan_fft_forward(n);
-    scratch.resize(plan.get_inplace_scratch_len(), rustfft::num_complex::Complex::new(0.0, 0.0));
+    scratch.resize(
+        plan.get_inplace_scratch_len(),
+        rustfft::num_complex::Complex::new(0.0, 0.0),
+    );
     plan.process_with_scratch(fft, scratch);
     out.clear();
     out.extend(fft[..n / 2 + 1].iter().map(|c| c.norm_sqr()));
@@ -227,24 +344,57 @@ mod tests {
         // Known rotor component (1X..4X), bearing bursts, resonance and noise, 20 seeds at each
         // of 1000, 2000 and 3000 rpm. SD 0.1 keeps the suite fast; the band and readings hold
         // for the Rilling rule too (checked in the peer test on the window).
-        let cfg = CeemdanConfig { threads: 2, sift: SiftConfig { stop: StopRule::Sd(0.1), ..Default::default() }, ..Default::default() };
+        let cfg = CeemdanConfig {
+            threads: 2,
+            sift: SiftConfig {
+                stop: StopRule::Sd(0.1),
+                ..Default::default()
+            },
+            ..Default::default()
+        };
         let plan = CeemdanPlan::new(32768, cfg).unwrap();
         let mut planner = FftPlanner::new();
         let mut worst = (0.0f64, 1.0f64);
         for rpm in [1000.0, 2000.0, 3000.0] {
-            let spec = RotorWindowSpec { speed_hz: rpm / 60.0, ..Default::default() };
+            let spec = RotorWindowSpec {
+                speed_hz: rpm / 60.0,
+                ..Default::default()
+            };
             let mut chosen_sets: Vec<Vec<usize>> = Vec::new();
             let mut readings = Vec::new();
             for seed in 0..20 {
                 let w = rotor_window(&spec, 500 + seed);
                 let d = plan.decompose(&w.signal).unwrap();
-                let sel = select_rotor_band(&d.imfs, w.rate_hz, w.speed_hz, &SelectConfig::default(), chosen_sets.last().map(|c| &c[..]));
+                let sel = select_rotor_band(
+                    &d.imfs,
+                    w.rate_hz,
+                    w.speed_hz,
+                    &SelectConfig::default(),
+                    chosen_sets.last().map(|c| &c[..]),
+                );
                 let band = sum_of(&d.imfs, &sel.chosen, w.signal.len());
                 let corr = correlation(&band, &w.rotor);
-                let orders = cwt_orders(&band, w.rate_hz, w.speed_hz, 4, Morlet::default(), Ridge::Mean, &mut planner);
+                let orders = cwt_orders(
+                    &band,
+                    w.rate_hz,
+                    w.speed_hz,
+                    4,
+                    Morlet::default(),
+                    Ridge::Mean,
+                    &mut planner,
+                );
                 let err2 = (orders[1].amplitude / w.orders[1] - 1.0).abs();
-                assert!(err2 < 0.05, "{rpm} rpm seed {seed}: 2X {} vs {}; band {:?}", orders[1].amplitude, w.orders[1], sel.chosen);
-                assert!(corr >= 0.95, "{rpm} rpm seed {seed}: band-sum correlation {corr}");
+                assert!(
+                    err2 < 0.05,
+                    "{rpm} rpm seed {seed}: 2X {} vs {}; band {:?}",
+                    orders[1].amplitude,
+                    w.orders[1],
+                    sel.chosen
+                );
+                assert!(
+                    corr >= 0.95,
+                    "{rpm} rpm seed {seed}: band-sum correlation {corr}"
+                );
                 worst = (worst.0.max(err2), worst.1.min(corr));
                 chosen_sets.push(sel.chosen.clone());
                 readings.push(orders[1].amplitude);
@@ -253,19 +403,34 @@ mod tests {
             let mut sorted = readings.clone();
             sorted.sort_by(f64::total_cmp);
             let median = sorted[10];
-            let spread = readings.iter().map(|r| (r / median - 1.0).abs()).fold(0.0, f64::max);
-            let same = chosen_sets.iter().map(|a| chosen_sets.iter().filter(|b| *b == a).count()).max().unwrap();
+            let spread = readings
+                .iter()
+                .map(|r| (r / median - 1.0).abs())
+                .fold(0.0, f64::max);
+            let same = chosen_sets
+                .iter()
+                .map(|a| chosen_sets.iter().filter(|b| *b == a).count())
+                .max()
+                .unwrap();
             eprintln!("{rpm} rpm: 2X spread {:.2}% about the median; the most common IMF set in {same} of 20 windows", 100.0 * spread);
             assert!(spread < 0.05, "{rpm} rpm: 2X readings {readings:?}");
         }
-        eprintln!("worst 2X error {:.2}%, worst correlation {:.4}", 100.0 * worst.0, worst.1);
+        eprintln!(
+            "worst 2X error {:.2}%, worst correlation {:.4}",
+            100.0 * worst.0,
+            worst.1
+        );
     }
 
     #[test]
     fn selection_reports_its_reasons() {
         let n = 8192;
         let fs = 1024.0;
-        let tone = |f: f64| (0..n).map(|i| (std::f64::consts::TAU * f * i as f64 / fs).sin()).collect::<Vec<_>>();
+        let tone = |f: f64| {
+            (0..n)
+                .map(|i| (std::f64::consts::TAU * f * i as f64 / fs).sin())
+                .collect::<Vec<_>>()
+        };
         let imfs = vec![tone(300.0), tone(60.0), tone(20.0), tone(3.0)];
         let sel = select_rotor_band(&imfs, fs, 20.0, &SelectConfig::default(), None);
         assert_eq!(sel.chosen, vec![1, 2]);

@@ -127,7 +127,11 @@ impl SplineScratch {
     /// # Panics
     /// As [`eval_spline`], for either spline.
     #[inline(always)]
-    pub fn solve_pair<'a>(&'a mut self, (xa, ya): (&'a [f64], &'a [f64]), (xb, yb): (&'a [f64], &'a [f64])) -> PairEval<'a> {
+    pub fn solve_pair<'a>(
+        &'a mut self,
+        (xa, ya): (&'a [f64], &'a [f64]),
+        (xb, yb): (&'a [f64], &'a [f64]),
+    ) -> PairEval<'a> {
         check(xa, ya);
         check(xb, yb);
         let SplineScratch { a, b } = self;
@@ -144,7 +148,14 @@ impl SplineScratch {
                 sys.end_moments(xs);
             }
         }
-        PairEval { xa, ya, xb, yb, s: self, fma: false }
+        PairEval {
+            xa,
+            ya,
+            xb,
+            yb,
+            s: self,
+            fma: false,
+        }
     }
 }
 
@@ -167,7 +178,9 @@ impl PairEval<'_> {
     pub fn dispatched(&mut self, on: bool) {
         #[cfg(target_arch = "x86_64")]
         {
-            self.fma = on && std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma");
+            self.fma = on
+                && std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma");
         }
         let _ = on;
     }
@@ -189,7 +202,10 @@ impl PairEval<'_> {
     /// call, or the `end` of the last skip.
     #[inline(always)]
     pub fn long_run(&self, t: usize, end: usize) -> Option<(usize, usize)> {
-        Some((self.s.a.long_run(self.xa, t, end)?, self.s.b.long_run(self.xb, t, end)?))
+        Some((
+            self.s.a.long_run(self.xa, t, end)?,
+            self.s.b.long_run(self.xb, t, end)?,
+        ))
     }
 
     /// Piece `i` of the first (`second == false`) or second spline.
@@ -225,7 +241,10 @@ fn check(xs: &[f64], ys: &[f64]) {
     let m = xs.len();
     assert_eq!(m, ys.len(), "knot positions and values differ in length");
     assert!(m >= 2, "a spline needs at least two knots, got {m}");
-    debug_assert!(xs.windows(2).all(|w| w[1] > w[0]), "knots must increase strictly");
+    debug_assert!(
+        xs.windows(2).all(|w| w[1] > w[0]),
+        "knots must increase strictly"
+    );
 }
 
 /// Line (two knots) or parabola (three knots).
@@ -261,14 +280,34 @@ impl<'a> Rows<'a> {
     #[inline(always)]
     fn of(sys: &'a mut System, xs: &'a [f64], r: usize, end: usize) -> Self {
         let System { slope, e, g, .. } = sys;
-        Rows { x0: &xs[r..end], x1: &xs[r + 1..end + 1], x2: &xs[r + 2..end + 2], s0: &slope[r..end], s1: &slope[r + 1..end + 1], e: &mut e[r..end], g: &mut g[r..end] }
+        Rows {
+            x0: &xs[r..end],
+            x1: &xs[r + 1..end + 1],
+            x2: &xs[r + 2..end + 2],
+            s0: &slope[r..end],
+            s1: &slope[r + 1..end + 1],
+            e: &mut e[r..end],
+            g: &mut g[r..end],
+        }
     }
 
     /// Per row: `(((x_r, x_{r+1}), x_{r+2}), (s_r, s_{r+1})), (e_r, g_r)`.
     #[allow(clippy::type_complexity)]
     #[inline(always)]
-    fn iter(self) -> impl Iterator<Item = ((((&'a f64, &'a f64), &'a f64), (&'a f64, &'a f64)), (&'a mut f64, &'a mut f64))> {
-        self.x0.iter().zip(self.x1).zip(self.x2).zip(self.s0.iter().zip(self.s1)).zip(self.e.iter_mut().zip(self.g.iter_mut()))
+    fn iter(
+        self,
+    ) -> impl Iterator<
+        Item = (
+            (((&'a f64, &'a f64), &'a f64), (&'a f64, &'a f64)),
+            (&'a mut f64, &'a mut f64),
+        ),
+    > {
+        self.x0
+            .iter()
+            .zip(self.x1)
+            .zip(self.x2)
+            .zip(self.s0.iter().zip(self.s1))
+            .zip(self.e.iter_mut().zip(self.g.iter_mut()))
     }
 }
 
@@ -291,12 +330,20 @@ impl System {
         self.slope.resize(m - 1, 0.0);
         let mut fractional = false;
         // Exact-length slices and zipped iterators: no bounds checks, so the loop vectorises.
-        for (((sl, &x0), &x1), (&y0, &y1)) in self.slope[..m - 1].iter_mut().zip(&xs[..m - 1]).zip(&xs[1..]).zip(ys[..m - 1].iter().zip(&ys[1..])) {
+        for (((sl, &x0), &x1), (&y0, &y1)) in self.slope[..m - 1]
+            .iter_mut()
+            .zip(&xs[..m - 1])
+            .zip(&xs[1..])
+            .zip(ys[..m - 1].iter().zip(&ys[1..]))
+        {
             *sl = (y1 - y0) / (x1 - x0);
             fractional |= (x0 + ROUND) - ROUND != x0;
         }
         // Positions must also convert to sample indices exactly.
-        self.whole = !fractional && xs[m - 1] == (xs[m - 1] + ROUND) - ROUND && xs[0].abs() < 1e15 && xs[m - 1].abs() < 1e15;
+        self.whole = !fractional
+            && xs[m - 1] == (xs[m - 1] + ROUND) - ROUND
+            && xs[0].abs() < 1e15
+            && xs[m - 1].abs() < 1e15;
         self.k = k;
     }
 
@@ -334,8 +381,14 @@ impl System {
         let mut r = 1;
         while r < joint {
             let end = (r + RESCALE_ROWS).min(joint);
-            let rows = Rows::of(a, xa, r, end).iter().zip(Rows::of(b, xb, r, end).iter());
-            for (((((&xa0, &xa1), &xa2), (&sa0, &sa1)), (ea, ga)), ((((&xb0, &xb1), &xb2), (&sb0, &sb1)), (eb, gb))) in rows {
+            let rows = Rows::of(a, xa, r, end)
+                .iter()
+                .zip(Rows::of(b, xb, r, end).iter());
+            for (
+                ((((&xa0, &xa1), &xa2), (&sa0, &sa1)), (ea, ga)),
+                ((((&xb0, &xb1), &xb2), (&sb0, &sb1)), (eb, gb)),
+            ) in rows
+            {
                 (*ea, *ga) = sa.interior(xa0, xa1, xa2, sa0, sa1);
                 (*eb, *gb) = sb.interior(xb0, xb1, xb2, sb0, sb1);
             }
@@ -348,8 +401,14 @@ impl System {
         a.last_row(xa, &mut sa);
         b.last_row(xb, &mut sb);
         let (mut na, mut nb) = (a.back(0.0, joint, ka), b.back(0.0, joint, kb));
-        let a_back = a.moments[1..=joint].iter_mut().zip(&a.e[..joint]).zip(&a.g[..joint]);
-        let b_back = b.moments[1..=joint].iter_mut().zip(&b.e[..joint]).zip(&b.g[..joint]);
+        let a_back = a.moments[1..=joint]
+            .iter_mut()
+            .zip(&a.e[..joint])
+            .zip(&a.g[..joint]);
+        let b_back = b.moments[1..=joint]
+            .iter_mut()
+            .zip(&b.e[..joint])
+            .zip(&b.g[..joint]);
         for (((ma, &ea), &ga), ((mb, &eb), &gb)) in a_back.zip(b_back).rev() {
             na = (-ga).mul_add(na, ea);
             *ma = na;
@@ -361,9 +420,20 @@ impl System {
     /// The first row: M_0 = ((h0 + h1) M_1 - h0 M_2) / h1 folded in.
     #[inline(always)]
     fn first_row(&mut self, xs: &[f64]) -> Sweep {
-        let mut st = Sweep { t2: 0.0, t1: 1.0, ip: 0.0, r: 0.0, u: 0.0 };
+        let mut st = Sweep {
+            t2: 0.0,
+            t1: 1.0,
+            ip: 0.0,
+            r: 0.0,
+            u: 0.0,
+        };
         let (h0, h1) = (xs[1] - xs[0], xs[2] - xs[1]);
-        (self.e[0], self.g[0]) = st.row(0.0, (h0 + h1) * (h0 + 2.0 * h1) / h1, (h1 - h0) * (h1 + h0) / h1, 6.0 * (self.slope[1] - self.slope[0]));
+        (self.e[0], self.g[0]) = st.row(
+            0.0,
+            (h0 + h1) * (h0 + 2.0 * h1) / h1,
+            (h1 - h0) * (h1 + h0) / h1,
+            6.0 * (self.slope[1] - self.slope[0]),
+        );
         st
     }
 
@@ -387,14 +457,24 @@ impl System {
         let k = self.k;
         let m = k + 2;
         let (hl, hr) = (xs[m - 2] - xs[m - 3], xs[m - 1] - xs[m - 2]);
-        (self.e[k - 1], self.g[k - 1]) = st.row((hl - hr) * (hl + hr) / hl, (hl + hr) * (2.0 * hl + hr) / hl, 0.0, 6.0 * (self.slope[m - 2] - self.slope[m - 3]));
+        (self.e[k - 1], self.g[k - 1]) = st.row(
+            (hl - hr) * (hl + hr) / hl,
+            (hl + hr) * (2.0 * hl + hr) / hl,
+            0.0,
+            6.0 * (self.slope[m - 2] - self.slope[m - 3]),
+        );
     }
 
     /// Back substitution over rows `r1-1` down to `r0`, starting from M_{r1+1} = `next`;
     /// returns M_{r0+1}.
     #[inline(always)]
     fn back(&mut self, mut next: f64, r0: usize, r1: usize) -> f64 {
-        for ((mo, &e), &g) in self.moments[r0 + 1..=r1].iter_mut().zip(&self.e[r0..r1]).zip(&self.g[r0..r1]).rev() {
+        for ((mo, &e), &g) in self.moments[r0 + 1..=r1]
+            .iter_mut()
+            .zip(&self.e[r0..r1])
+            .zip(&self.g[r0..r1])
+            .rev()
+        {
             next = (-g).mul_add(next, e);
             *mo = next;
         }
@@ -440,7 +520,11 @@ impl System {
         if !self.whole {
             let mut lo = 0usize;
             for i in 0..np {
-                let hi = if i + 1 == np { n } else { first_at_or_after(xs[i + 1]).min(n) };
+                let hi = if i + 1 == np {
+                    n
+                } else {
+                    first_at_or_after(xs[i + 1]).min(n)
+                };
                 if hi > lo {
                     general_piece(xs, ys, self, i, lo, hi, out);
                     lo = hi;
@@ -459,7 +543,11 @@ impl System {
             while i + 1 < np && xs[i + 1] <= 0.0 {
                 i += 1;
             }
-            let lo = if i + 1 == np { n } else { (xs[i + 1] as i64 as usize).min(n) };
+            let lo = if i + 1 == np {
+                n
+            } else {
+                (xs[i + 1] as i64 as usize).min(n)
+            };
             general_piece(xs, ys, self, i, 0, lo, out);
             (self.next_piece, self.next_sample) = (i + 1, lo);
         }
@@ -477,7 +565,11 @@ impl System {
         let first = self.next_piece.min(np - 1);
         #[cfg(target_arch = "x86_64")]
         // SAFETY: `fma` is set only on a CPU with AVX2 and FMA (`PairEval::dispatched`).
-        let (done, mut lo) = if fma { unsafe { self.interior_fma(xs, ys, out, first, until) } } else { self.interior(xs, ys, out, first, until) };
+        let (done, mut lo) = if fma {
+            unsafe { self.interior_fma(xs, ys, out, first, until) }
+        } else {
+            self.interior(xs, ys, out, first, until)
+        };
         #[cfg(not(target_arch = "x86_64"))]
         let (done, mut lo) = {
             let _ = fma;
@@ -497,14 +589,24 @@ impl System {
     /// `next_sample`, until sample `until` is written or only the last piece is left;
     /// returns the pieces done and the sample reached.
     #[inline(always)]
-    fn interior(&self, xs: &[f64], ys: &[f64], out: &mut [f64], first: usize, until: usize) -> (usize, usize) {
+    fn interior(
+        &self,
+        xs: &[f64],
+        ys: &[f64],
+        out: &mut [f64],
+        first: usize,
+        until: usize,
+    ) -> (usize, usize) {
         let (n, np) = (out.len(), xs.len() - 1);
         // Pieces first..np-2 from exact slices of their right knots (no bounds checks), each
         // piece's left knot carried over from the piece before: three loads a piece, not six.
         let mut lo = self.next_sample;
         let mo = &self.moments;
         let (mut x0, mut yi, mut mi) = (xs[first], ys[first], mo[first]);
-        let ends = xs[first + 1..np].iter().zip(&ys[first + 1..np]).zip(&mo[first + 1..np]);
+        let ends = xs[first + 1..np]
+            .iter()
+            .zip(&ys[first + 1..np])
+            .zip(&mo[first + 1..np]);
         let mut done = 0;
         for ((&x1, &yj), &mj) in ends {
             if lo >= until {
@@ -518,7 +620,9 @@ impl System {
                 // overwritten by the pieces after it, which go left to right and cover every
                 // later sample.
                 weighted::<8>(&WEIGHTS[hu], yi, yj, mi, mj, chunk);
-            } else if let (true, Some(chunk)) = (hu <= TABLE_MAX_H, out.get_mut(lo..lo + TABLE_MAX_H)) {
+            } else if let (true, Some(chunk)) =
+                (hu <= TABLE_MAX_H, out.get_mut(lo..lo + TABLE_MAX_H))
+            {
                 weighted::<TABLE_MAX_H>(&WEIGHTS[hu], yi, yj, mi, mj, chunk);
             } else if lo + hu.next_multiple_of(4) <= n {
                 long_piece(xs, ys, self, first + done, lo, hu, out);
@@ -541,7 +645,14 @@ impl System {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
     #[inline(never)]
-    unsafe fn interior_fma(&self, xs: &[f64], ys: &[f64], out: &mut [f64], first: usize, until: usize) -> (usize, usize) {
+    unsafe fn interior_fma(
+        &self,
+        xs: &[f64],
+        ys: &[f64],
+        out: &mut [f64],
+        first: usize,
+        until: usize,
+    ) -> (usize, usize) {
         self.interior(xs, ys, out, first, until)
     }
 }
@@ -586,7 +697,11 @@ impl System {
     #[inline(always)]
     fn piece(&self, xs: &[f64], ys: &[f64], i: usize) -> Piece {
         let (a, b, c, d) = horner_coefficients(xs, ys, self, i);
-        Piece { x0: xs[i], end: xs[i + 1] as usize, coef: [a, b, c, d] }
+        Piece {
+            x0: xs[i],
+            end: xs[i + 1] as usize,
+            coef: [a, b, c, d],
+        }
     }
 
     /// See [`PairEval::skip`]: the evaluation continues at `end`, inside the piece holding it
@@ -605,7 +720,15 @@ impl System {
 /// not a closure: closures do not inherit the caller's target features, and `mul_add` built
 /// without FMA is a libm call per sample.
 #[inline(always)]
-fn general_piece(xs: &[f64], ys: &[f64], sys: &System, i: usize, lo: usize, hi: usize, out: &mut [f64]) {
+fn general_piece(
+    xs: &[f64],
+    ys: &[f64],
+    sys: &System,
+    i: usize,
+    lo: usize,
+    hi: usize,
+    out: &mut [f64],
+) {
     let (a, b, c, d) = horner_coefficients(xs, ys, sys, i);
     eval_piece(xs[i], a, b, c, d, lo, hi, out);
 }
@@ -625,7 +748,15 @@ fn horner_coefficients(xs: &[f64], ys: &[f64], sys: &System, i: usize) -> (f64, 
 /// chains. Sixteen samples a step over four offset vectors, so one vector's add does not bind
 /// the loop.
 #[inline(always)]
-fn long_piece(xs: &[f64], ys: &[f64], sys: &System, i: usize, lo: usize, hu: usize, out: &mut [f64]) {
+fn long_piece(
+    xs: &[f64],
+    ys: &[f64],
+    sys: &System,
+    i: usize,
+    lo: usize,
+    hu: usize,
+    out: &mut [f64],
+) {
     let (a, b, c, d) = horner_coefficients(xs, ys, sys, i);
     let out = &mut out[lo..lo + hu.next_multiple_of(4)];
     let mut t = [[0.0; 4]; 4];
@@ -686,7 +817,14 @@ const fn weight_table() -> [[[f64; TABLE_MAX_H]; 4]; TABLE_MAX_H + 1] {
 
 /// `out[s] = W0[s] y_i + W1[s] y_j + W2[s] M_i + W3[s] M_j` for the first `W` offsets.
 #[inline(always)]
-fn weighted<const W: usize>(w: &[[f64; TABLE_MAX_H]; 4], yi: f64, yj: f64, mi: f64, mj: f64, out: &mut [f64]) {
+fn weighted<const W: usize>(
+    w: &[[f64; TABLE_MAX_H]; 4],
+    yi: f64,
+    yj: f64,
+    mi: f64,
+    mj: f64,
+    out: &mut [f64],
+) {
     let out: &mut [f64; W] = out.try_into().expect("chunk of W samples");
     for s in 0..W {
         out[s] = w[0][s].mul_add(yi, w[1][s].mul_add(yj, w[2][s].mul_add(mi, w[3][s] * mj)));
@@ -764,7 +902,9 @@ mod tests {
         }
         // Gaussian elimination with partial pivoting.
         for col in 0..m {
-            let p = (col..m).max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs())).unwrap();
+            let p = (col..m)
+                .max_by(|&i, &j| a[i][col].abs().total_cmp(&a[j][col].abs()))
+                .unwrap();
             a.swap(col, p);
             r.swap(col, p);
             for row in col + 1..m {
@@ -809,7 +949,10 @@ mod tests {
         // Whole-sample knots (EMD's: the weight-table path, and with stretch 5 long pieces of
         // 5-35 samples, mostly not whole chunks, among short ones) and fractional ones (Horner
         // only).
-        for (m, stretch) in [4usize, 5, 6, 9, 30, 200].into_iter().flat_map(|m| [(m, 1.0), (m, 5.0), (m, 0.73)]) {
+        for (m, stretch) in [4usize, 5, 6, 9, 30, 200]
+            .into_iter()
+            .flat_map(|m| [(m, 1.0), (m, 5.0), (m, 0.73)])
+        {
             for _ in 0..20 {
                 let (mut xs, ys) = random_knots(&mut rng, m);
                 for x in &mut xs {
@@ -820,7 +963,10 @@ mod tests {
                 eval_spline(&xs, &ys, &mut out, &mut scratch);
                 let want = reference(&xs, &ys, n);
                 for (j, (a, b)) in out.iter().zip(&want).enumerate() {
-                    assert!((a - b).abs() <= 1e-11 * (1.0 + b.abs()), "m={m} j={j}: {a} vs {b}");
+                    assert!(
+                        (a - b).abs() <= 1e-11 * (1.0 + b.abs()),
+                        "m={m} j={j}: {a} vs {b}"
+                    );
                 }
             }
         }
@@ -833,8 +979,22 @@ mod tests {
         let ys: Vec<f64> = xs.iter().map(|&x| f(x)).collect();
         let mut out = vec![0.0; 25];
         // Dirty scratch must not matter.
-        let dirty = System { slope: vec![f64::NAN; 9], e: vec![3.0; 2], g: vec![f64::NAN; 50], moments: vec![1.0; 99], k: 77, whole: true, small: true, started: true, next_piece: 4, next_sample: 11 };
-        let mut scratch = SplineScratch { a: dirty.clone(), b: dirty };
+        let dirty = System {
+            slope: vec![f64::NAN; 9],
+            e: vec![3.0; 2],
+            g: vec![f64::NAN; 50],
+            moments: vec![1.0; 99],
+            k: 77,
+            whole: true,
+            small: true,
+            started: true,
+            next_piece: 4,
+            next_sample: 11,
+        };
+        let mut scratch = SplineScratch {
+            a: dirty.clone(),
+            b: dirty,
+        };
         eval_spline(&xs, &ys, &mut out, &mut scratch);
         for (j, v) in out.iter().enumerate() {
             assert!((v - f(j as f64)).abs() < 1e-10, "j={j}");
@@ -848,7 +1008,11 @@ mod tests {
         let k = m - 2;
         let h: Vec<f64> = xs.windows(2).map(|w| w[1] - w[0]).collect();
         let s: Vec<f64> = (0..m - 1).map(|i| (ys[i + 1] - ys[i]) / h[i]).collect();
-        let (mut l, mut d, mut u): (Vec<f64>, Vec<f64>, Vec<f64>) = ((0..k).map(|r| h[r]).collect(), (0..k).map(|r| 2.0 * (h[r] + h[r + 1])).collect(), (0..k).map(|r| h[r + 1]).collect());
+        let (mut l, mut d, mut u): (Vec<f64>, Vec<f64>, Vec<f64>) = (
+            (0..k).map(|r| h[r]).collect(),
+            (0..k).map(|r| 2.0 * (h[r] + h[r + 1])).collect(),
+            (0..k).map(|r| h[r + 1]).collect(),
+        );
         let rhs: Vec<f64> = (0..k).map(|r| 6.0 * (s[r + 1] - s[r])).collect();
         // Not-a-knot: M_0 and M_{m-1} eliminated into the first and last rows.
         d[0] = (h[0] + h[1]) * (h[0] + 2.0 * h[1]) / h[1];
@@ -873,7 +1037,14 @@ mod tests {
     #[test]
     fn continuant_solve_matches_thomas_on_large_systems() {
         let mut rng = Rng::new(5);
-        for (m, stretch) in [(4usize, 1.0), (5, 1.0), (33, 1.0), (1000, 1.0), (12_345, 1.0), (3000, 400.0)] {
+        for (m, stretch) in [
+            (4usize, 1.0),
+            (5, 1.0),
+            (33, 1.0),
+            (1000, 1.0),
+            (12_345, 1.0),
+            (3000, 400.0),
+        ] {
             let (mut xs, ys) = random_knots(&mut rng, m);
             // Wide spacings (large pivots, many rescalings) and an extreme spacing ratio, as
             // mirrored end knots make.
@@ -894,7 +1065,12 @@ mod tests {
 
     /// Knots on whole samples as EMD makes them: two mirrored ones before 0, then steps from
     /// `step(rng, last knot)` to 40 samples before `n`, with Gaussian values.
-    fn whole_knots(rng: &mut Rng, n: usize, first: [f64; 2], step: impl Fn(&mut Rng, f64) -> f64) -> (Vec<f64>, Vec<f64>) {
+    fn whole_knots(
+        rng: &mut Rng,
+        n: usize,
+        first: [f64; 2],
+        step: impl Fn(&mut Rng, f64) -> f64,
+    ) -> (Vec<f64>, Vec<f64>) {
         let mut xs = first.to_vec();
         while *xs.last().unwrap() < n as f64 - 40.0 {
             let at = *xs.last().unwrap();
@@ -910,8 +1086,17 @@ mod tests {
         // knots and extrapolation past the last knot, as EMD makes them.
         let mut rng = Rng::new(21);
         let n = 3000;
-        let step = |rng: &mut Rng, _: f64| if rng.uniform() < 0.8 { 1.0 + (rng.uniform() * 12.0).floor() } else { 17.0 + (rng.uniform() * 90.0).floor() };
-        let ((xa, ya), (xb, yb)) = (whole_knots(&mut rng, n, [-7.0, -2.0], step), whole_knots(&mut rng, n, [-7.0, -2.0], step));
+        let step = |rng: &mut Rng, _: f64| {
+            if rng.uniform() < 0.8 {
+                1.0 + (rng.uniform() * 12.0).floor()
+            } else {
+                17.0 + (rng.uniform() * 90.0).floor()
+            }
+        };
+        let ((xa, ya), (xb, yb)) = (
+            whole_knots(&mut rng, n, [-7.0, -2.0], step),
+            whole_knots(&mut rng, n, [-7.0, -2.0], step),
+        );
         let (mut wa, mut wb, mut s) = (vec![0.0; n], vec![0.0; n], SplineScratch::default());
         eval_spline_pair((&xa, &ya, &mut wa), (&xb, &yb, &mut wb), &mut s);
         for stretch in [1usize, 7, 64, 1024, 2999] {
@@ -921,8 +1106,20 @@ mod tests {
             while t < n {
                 t = (t + stretch).min(n);
                 ev.until(t, &mut oa, &mut ob);
-                assert!(oa[..t].iter().zip(&wa).all(|(a, b)| a.to_bits() == b.to_bits()), "stretch {stretch}: upper below {t}");
-                assert!(ob[..t].iter().zip(&wb).all(|(a, b)| a.to_bits() == b.to_bits()), "stretch {stretch}: lower below {t}");
+                assert!(
+                    oa[..t]
+                        .iter()
+                        .zip(&wa)
+                        .all(|(a, b)| a.to_bits() == b.to_bits()),
+                    "stretch {stretch}: upper below {t}"
+                );
+                assert!(
+                    ob[..t]
+                        .iter()
+                        .zip(&wb)
+                        .all(|(a, b)| a.to_bits() == b.to_bits()),
+                    "stretch {stretch}: lower below {t}"
+                );
             }
         }
     }
@@ -940,7 +1137,10 @@ mod tests {
                 17.0 + (rng.uniform() * 200.0).floor()
             }
         };
-        let ((xa, ya), (xb, yb)) = (whole_knots(&mut rng, n, [-9.0, -3.0], step), whole_knots(&mut rng, n, [-9.0, -3.0], step));
+        let ((xa, ya), (xb, yb)) = (
+            whole_knots(&mut rng, n, [-9.0, -3.0], step),
+            whole_knots(&mut rng, n, [-9.0, -3.0], step),
+        );
         let (mut wa, mut wb, mut s) = (vec![0.0; n], vec![0.0; n], SplineScratch::default());
         eval_spline_pair((&xa, &ya, &mut wa), (&xb, &yb, &mut wb), &mut s);
         let (mut oa, mut ob) = (vec![f64::NAN; n], vec![f64::NAN; n]);
@@ -958,7 +1158,10 @@ mod tests {
                                 i += 1;
                             }
                             let p = ev.piece(second, i);
-                            assert!(p.x0 <= j as f64 && p.end - p.x0 as usize > TABLE_MAX_H, "tile {t}: a short piece in a long run");
+                            assert!(
+                                p.x0 <= j as f64 && p.end - p.x0 as usize > TABLE_MAX_H,
+                                "tile {t}: a short piece in a long run"
+                            );
                             let [a, b, c, d] = p.coef;
                             let u = j as f64 - p.x0;
                             let v = d.mul_add(u, c).mul_add(u, b).mul_add(u, a);
@@ -970,14 +1173,29 @@ mod tests {
                 None => {
                     written += 1;
                     ev.until(end, &mut oa, &mut ob);
-                    assert!(oa[t..end].iter().zip(&wa[t..end]).all(|(a, b)| a.to_bits() == b.to_bits()), "upper, tile {t}");
-                    assert!(ob[t..end].iter().zip(&wb[t..end]).all(|(a, b)| a.to_bits() == b.to_bits()), "lower, tile {t}");
+                    assert!(
+                        oa[t..end]
+                            .iter()
+                            .zip(&wa[t..end])
+                            .all(|(a, b)| a.to_bits() == b.to_bits()),
+                        "upper, tile {t}"
+                    );
+                    assert!(
+                        ob[t..end]
+                            .iter()
+                            .zip(&wb[t..end])
+                            .all(|(a, b)| a.to_bits() == b.to_bits()),
+                        "lower, tile {t}"
+                    );
                 }
             }
         }
         // Tiles 2-4 lie in the long stretch; the first (general first piece) and the mixed
         // ones are written.
-        assert!(fused >= 3 && written >= 3, "{fused} fused, {written} written");
+        assert!(
+            fused >= 3 && written >= 3,
+            "{fused} fused, {written} written"
+        );
     }
 
     #[test]
@@ -988,7 +1206,8 @@ mod tests {
             let (xa, ya) = random_knots(&mut rng, ma);
             let (xb, yb) = random_knots(&mut rng, mb);
             let n = 60;
-            let (mut oa, mut ob, mut ra, mut rb) = (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+            let (mut oa, mut ob, mut ra, mut rb) =
+                (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]);
             eval_spline_pair((&xa, &ya, &mut oa), (&xb, &yb, &mut ob), &mut s);
             eval_spline(&xa, &ya, &mut ra, &mut s);
             eval_spline(&xb, &yb, &mut rb, &mut s);
@@ -1003,7 +1222,12 @@ mod tests {
         eval_spline(&[1.0, 3.0], &[1.0, 5.0], &mut out, &mut s);
         assert_eq!(out, vec![-1.0, 1.0, 3.0, 5.0, 7.0, 9.0]);
         let p = |x: f64| 2.0 + x - 0.5 * x * x;
-        eval_spline(&[0.0, 2.0, 5.0], &[p(0.0), p(2.0), p(5.0)], &mut out, &mut s);
+        eval_spline(
+            &[0.0, 2.0, 5.0],
+            &[p(0.0), p(2.0), p(5.0)],
+            &mut out,
+            &mut s,
+        );
         for (j, v) in out.iter().enumerate() {
             assert!((v - p(j as f64)).abs() < 1e-12);
         }

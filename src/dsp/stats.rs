@@ -82,13 +82,19 @@ pub fn mean_frequency_hz(x: &[f64], rate_hz: f64) -> f64 {
         return 0.0;
     }
     let df = rate_hz / x.len() as f64;
-    p.iter().enumerate().map(|(k, &v)| k as f64 * df * v).sum::<f64>() / total
+    p.iter()
+        .enumerate()
+        .map(|(k, &v)| k as f64 * df * v)
+        .sum::<f64>()
+        / total
 }
 
 /// Frequency in Hz of the largest power-spectrum bin (DC excluded).
 pub fn peak_frequency_hz(x: &[f64], rate_hz: f64) -> f64 {
     let p = power_spectrum(x);
-    let k = (1..p.len()).max_by(|&a, &b| p[a].total_cmp(&p[b])).unwrap_or(0);
+    let k = (1..p.len())
+        .max_by(|&a, &b| p[a].total_cmp(&p[b]))
+        .unwrap_or(0);
     k as f64 * rate_hz / x.len() as f64
 }
 
@@ -152,9 +158,17 @@ pub fn clopper_pearson(k: u64, n: u64, confidence: f64) -> (f64, f64) {
     }
     let alpha = 1.0 - confidence;
     // Lower: P(X >= k | p) = alpha / 2, i.e. P(X <= k - 1 | p) = 1 - alpha / 2.
-    let lo = if k == 0 { 0.0 } else { bisect_decreasing(|p| binomial_cdf(k - 1, n, p), 1.0 - alpha / 2.0, 0.0, 1.0) };
+    let lo = if k == 0 {
+        0.0
+    } else {
+        bisect_decreasing(|p| binomial_cdf(k - 1, n, p), 1.0 - alpha / 2.0, 0.0, 1.0)
+    };
     // Upper: P(X <= k | p) = alpha / 2.
-    let hi = if k >= n { 1.0 } else { bisect_decreasing(|p| binomial_cdf(k, n, p), alpha / 2.0, 0.0, 1.0) };
+    let hi = if k >= n {
+        1.0
+    } else {
+        bisect_decreasing(|p| binomial_cdf(k, n, p), alpha / 2.0, 0.0, 1.0)
+    };
     (lo, hi)
 }
 
@@ -203,7 +217,9 @@ mod tests {
         assert!(median(&mut []).is_nan());
         assert!((std(&[1.0, 3.0]) - 1.0).abs() < 1e-15);
         assert!((correlation(&[1.0, 2.0, 3.0], &[2.0, 4.0, 6.5]) - 0.9986).abs() < 1e-3);
-        let x: Vec<f64> = (0..8192).map(|i| 0.7 * (std::f64::consts::TAU * 100.0 * i as f64 / 8192.0 + 0.3).sin()).collect();
+        let x: Vec<f64> = (0..8192)
+            .map(|i| 0.7 * (std::f64::consts::TAU * 100.0 * i as f64 / 8192.0 + 0.3).sin())
+            .collect();
         assert!((tone_amplitude(&x, 8192.0, 100.0) - 0.7).abs() < 1e-12);
         assert!((mean_frequency_hz(&x, 8192.0) - 100.0).abs() < 1e-6);
         assert_eq!(peak_frequency_hz(&x, 8192.0), 100.0);

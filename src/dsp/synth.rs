@@ -65,7 +65,11 @@ pub fn rotor_window(spec: &RotorWindowSpec, seed: u64) -> RotorWindow {
     let rotor: Vec<f64> = (0..n)
         .map(|i| {
             let t = i as f64 / fs;
-            (0..4).map(|k| spec.orders[k] * (TAU * (k + 1) as f64 * spec.speed_hz * t + phases[k]).sin()).sum()
+            (0..4)
+                .map(|k| {
+                    spec.orders[k] * (TAU * (k + 1) as f64 * spec.speed_hz * t + phases[k]).sin()
+                })
+                .sum()
         })
         .collect();
     let rotor_power = rotor.iter().map(|v| v * v).sum::<f64>() / n as f64;
@@ -73,7 +77,9 @@ pub fn rotor_window(spec: &RotorWindowSpec, seed: u64) -> RotorWindow {
     let burst_phase = rng.uniform() * TAU;
     let mod_phase = rng.uniform() * TAU;
     let period = fs / spec.burst_rep_hz;
-    let jitter: Vec<f64> = (0..(n as f64 / period) as usize + 2).map(|_| (rng.uniform() - 0.5) * 0.1 * period).collect();
+    let jitter: Vec<f64> = (0..(n as f64 / period) as usize + 2)
+        .map(|_| (rng.uniform() - 0.5) * 0.1 * period)
+        .collect();
     let interference: Vec<f64> = (0..n)
         .map(|i| {
             let t = i as f64 / fs;
@@ -81,14 +87,36 @@ pub fn rotor_window(spec: &RotorWindowSpec, seed: u64) -> RotorWindow {
             let k = (i as f64 / period).floor() as usize;
             let start = k as f64 * period + jitter[k];
             let dt = (i as f64 - start) / fs;
-            let burst = if dt >= 0.0 { spec.burst_amp * (-dt * 600.0).exp() * (TAU * spec.burst_hz * dt + burst_phase).sin() } else { 0.0 };
-            let res = spec.resonance_amp * (1.0 + 0.5 * (TAU * 2.0 * t + mod_phase).sin()) * (TAU * spec.resonance_hz * t).sin();
+            let burst = if dt >= 0.0 {
+                spec.burst_amp
+                    * (-dt * 600.0).exp()
+                    * (TAU * spec.burst_hz * dt + burst_phase).sin()
+            } else {
+                0.0
+            };
+            let res = spec.resonance_amp
+                * (1.0 + 0.5 * (TAU * 2.0 * t + mod_phase).sin())
+                * (TAU * spec.resonance_hz * t).sin();
             burst + res
         })
         .collect();
-    let interference: Vec<f64> = interference.into_iter().map(|v| v + noise_sd * rng.gaussian()).collect();
-    let signal = rotor.iter().zip(&interference).map(|(a, b)| a + b).collect();
-    RotorWindow { rate_hz: fs, speed_hz: spec.speed_hz, orders: spec.orders, rotor, interference, signal }
+    let interference: Vec<f64> = interference
+        .into_iter()
+        .map(|v| v + noise_sd * rng.gaussian())
+        .collect();
+    let signal = rotor
+        .iter()
+        .zip(&interference)
+        .map(|(a, b)| a + b)
+        .collect();
+    RotorWindow {
+        rate_hz: fs,
+        speed_hz: spec.speed_hz,
+        orders: spec.orders,
+        rotor,
+        interference,
+        signal,
+    }
 }
 
 /// Unit-variance white Gaussian noise.

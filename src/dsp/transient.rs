@@ -59,7 +59,13 @@ pub struct RevolutionScratch {
 }
 
 /// [`revolutions`] with the integration nodes' buffer `nodes`.
-fn revolutions_with(x: &[f64], rate_hz: f64, marks: &[f64], nodes: &mut Vec<(f64, f64)>, out: &mut Vec<Revolution>) {
+fn revolutions_with(
+    x: &[f64],
+    rate_hz: f64,
+    marks: &[f64],
+    nodes: &mut Vec<(f64, f64)>,
+    out: &mut Vec<Revolution>,
+) {
     if x.len() < 2 {
         return;
     }
@@ -76,11 +82,27 @@ fn revolutions_with(x: &[f64], rate_hz: f64, marks: &[f64], nodes: &mut Vec<(f64
         }
         // Three marks 2 pi apart: this revolution's and a neighbour's (the next, else the one
         // before), when it is a plausible revolution (within 20 % of this one's length).
-        let near = |m: f64| ((m - a).abs() / (b - a) - 1.0).abs() < 0.2 || ((m - b).abs() / (b - a) - 1.0).abs() < 0.2;
-        let third = marks.get(k + 2).copied().filter(|&c| near(c)).map(|c| (c, 2.0)).or_else(|| k.checked_sub(1).map(|j| marks[j]).filter(|&c| near(c)).map(|c| (c, -1.0)));
+        let near = |m: f64| {
+            ((m - a).abs() / (b - a) - 1.0).abs() < 0.2
+                || ((m - b).abs() / (b - a) - 1.0).abs() < 0.2
+        };
+        let third = marks
+            .get(k + 2)
+            .copied()
+            .filter(|&c| near(c))
+            .map(|c| (c, 2.0))
+            .or_else(|| {
+                k.checked_sub(1)
+                    .map(|j| marks[j])
+                    .filter(|&c| near(c))
+                    .map(|c| (c, -1.0))
+            });
         let theta = |s: f64| match third {
             // Lagrange quadratic through (a, 0), (b, 2 pi), (c, r 2 pi).
-            Some((c, r)) => TAU * ((s - a) * (s - c) / ((b - a) * (b - c)) + r * (s - a) * (s - b) / ((c - a) * (c - b))),
+            Some((c, r)) => {
+                TAU * ((s - a) * (s - c) / ((b - a) * (b - c))
+                    + r * (s - a) * (s - b) / ((c - a) * (c - b)))
+            }
             None => TAU * (s - a) / (b - a),
         };
         nodes.clear();
@@ -94,14 +116,21 @@ fn revolutions_with(x: &[f64], rate_hz: f64, marks: &[f64], nodes: &mut Vec<(f64
         nodes.push((TAU, at(b)));
         let integral = |m: f64| {
             let f = |&(th, v): &(f64, f64)| Phasor::from_polar(v, -m * th);
-            nodes.windows(2).map(|w| (f(&w[0]) + f(&w[1])) * (0.5 * (w[1].0 - w[0].0))).sum::<Phasor>()
+            nodes
+                .windows(2)
+                .map(|w| (f(&w[0]) + f(&w[1])) * (0.5 * (w[1].0 - w[0].0)))
+                .sum::<Phasor>()
         };
         // The mean (m = 0) leaves the orders untouched over a whole period: no need to remove it.
         let mut v = [Phasor::new(0.0, 0.0); ORDERS];
         for (k, vk) in v.iter_mut().enumerate() {
             *vk = integral((k + 1) as f64) / std::f64::consts::PI;
         }
-        out.push(Revolution { t_s: 0.5 * (a + b) / rate_hz, rpm: 60.0 * rate_hz / (b - a), v });
+        out.push(Revolution {
+            t_s: 0.5 * (a + b) / rate_hz,
+            rpm: 60.0 * rate_hz / (b - a),
+            v,
+        });
     }
 }
 
@@ -139,7 +168,14 @@ pub fn revolutions_locked_to_1x(x: &[f64], rate_hz: f64, marks: &[f64], out: &mu
 
 /// [`revolutions`] (`locked` false) or [`revolutions_locked_to_1x`] with the buffers of `s`:
 /// nothing allocated once they have grown. Appends to `out`.
-pub fn revolutions_into(x: &[f64], rate_hz: f64, marks: &[f64], locked: bool, s: &mut RevolutionScratch, out: &mut Vec<Revolution>) {
+pub fn revolutions_into(
+    x: &[f64],
+    rate_hz: f64,
+    marks: &[f64],
+    locked: bool,
+    s: &mut RevolutionScratch,
+    out: &mut Vec<Revolution>,
+) {
     if locked {
         revolutions_locked_to_1x_with(x, rate_hz, marks, s, out);
     } else {
@@ -147,7 +183,13 @@ pub fn revolutions_into(x: &[f64], rate_hz: f64, marks: &[f64], locked: bool, s:
     }
 }
 
-fn revolutions_locked_to_1x_with(x: &[f64], rate_hz: f64, marks: &[f64], s: &mut RevolutionScratch, out: &mut Vec<Revolution>) {
+fn revolutions_locked_to_1x_with(
+    x: &[f64],
+    rate_hz: f64,
+    marks: &[f64],
+    s: &mut RevolutionScratch,
+    out: &mut Vec<Revolution>,
+) {
     s.marks.clear();
     s.marks.extend_from_slice(marks);
     // Twice: the first move takes out the origin, the second what the first phase reading
@@ -169,7 +211,14 @@ fn revolutions_locked_to_1x_with(x: &[f64], rate_hz: f64, marks: &[f64], s: &mut
 /// `s.marks` (samples) each moved to where the 1X of `s.revs` (read between them) has phase
 /// zero, into `s.moved`.
 fn moved_to_1x(s: &mut RevolutionScratch, rate_hz: f64) {
-    let RevolutionScratch { marks, moved, revs, phase, smooth, .. } = s;
+    let RevolutionScratch {
+        marks,
+        moved,
+        revs,
+        phase,
+        smooth,
+        ..
+    } = s;
     // Each revolution's 1X phase, unwrapped, then a 5-revolution running mean.
     phase.clear();
     phase.extend(revs.iter().map(|r| r.v[0].arg()));
@@ -188,8 +237,14 @@ fn moved_to_1x(s: &mut RevolutionScratch, rate_hz: f64) {
     let mid = |k: usize| revs[k].t_s * rate_hz;
     moved.clear();
     moved.extend(marks.iter().filter_map(|&m| {
-        let k = revs.partition_point(|r| r.t_s * rate_hz < m).min(revs.len() - 1);
-        let k = if k > 0 && (mid(k - 1) - m).abs() < (mid(k) - m).abs() { k - 1 } else { k };
+        let k = revs
+            .partition_point(|r| r.t_s * rate_hz < m)
+            .min(revs.len() - 1);
+        let k = if k > 0 && (mid(k - 1) - m).abs() < (mid(k) - m).abs() {
+            k - 1
+        } else {
+            k
+        };
         let len = 60.0 * rate_hz / revs[k].rpm;
         ((mid(k) - m).abs() <= len).then(|| m - smooth[k] / TAU * len)
     }));
@@ -204,7 +259,12 @@ fn moved_to_1x(s: &mut RevolutionScratch, rate_hz: f64) {
 /// knot's speed is not positive.
 pub fn marks_from_speed(knots: &[(f64, f64)], t0_s: f64, t1_s: f64) -> Vec<f64> {
     let mut out = Vec::new();
-    if knots.is_empty() || knots.iter().any(|k| !(k.1 > 0.0 && k.1.is_finite() && k.0.is_finite())) || t1_s <= t0_s {
+    if knots.is_empty()
+        || knots
+            .iter()
+            .any(|k| !(k.1 > 0.0 && k.1.is_finite() && k.0.is_finite()))
+        || t1_s <= t0_s
+    {
         return out;
     }
     // Piecewise-linear speed in rev/s over [t0, t1], extended linearly beyond the end knots
@@ -234,7 +294,11 @@ pub fn marks_from_speed(knots: &[(f64, f64)], t0_s: f64, t1_s: f64) -> Vec<f64> 
         // Solve revs + fa s + slope s^2 / 2 = next for s in [0, b - a].
         while revs + seg >= next {
             let need = next - revs;
-            let s = if slope.abs() < 1e-12 { need / fa } else { (-fa + (fa * fa + 2.0 * slope * need).max(0.0).sqrt()) / slope };
+            let s = if slope.abs() < 1e-12 {
+                need / fa
+            } else {
+                (-fa + (fa * fa + 2.0 * slope * need).max(0.0).sqrt()) / slope
+            };
             out.push(a + s.clamp(0.0, b - a));
             next += 1.0;
         }
@@ -246,12 +310,19 @@ pub fn marks_from_speed(knots: &[(f64, f64)], t0_s: f64, t1_s: f64) -> Vec<f64> 
 /// The speed's rate of change over marks `marks_s` (s), rpm/s: the least-squares slope of each
 /// revolution's speed against its middle time. None with fewer than three revolutions.
 pub fn speed_slope(marks_s: &[f64]) -> Option<f64> {
-    let pts: Vec<(f64, f64)> = marks_s.windows(2).filter(|w| w[1] > w[0]).map(|w| (0.5 * (w[0] + w[1]), 60.0 / (w[1] - w[0]))).collect();
+    let pts: Vec<(f64, f64)> = marks_s
+        .windows(2)
+        .filter(|w| w[1] > w[0])
+        .map(|w| (0.5 * (w[0] + w[1]), 60.0 / (w[1] - w[0])))
+        .collect();
     if pts.len() < 3 {
         return None;
     }
     let n = pts.len() as f64;
-    let (mt, mr) = (pts.iter().map(|p| p.0).sum::<f64>() / n, pts.iter().map(|p| p.1).sum::<f64>() / n);
+    let (mt, mr) = (
+        pts.iter().map(|p| p.0).sum::<f64>() / n,
+        pts.iter().map(|p| p.1).sum::<f64>() / n,
+    );
     let sxx: f64 = pts.iter().map(|p| (p.0 - mt).powi(2)).sum();
     let sxy: f64 = pts.iter().map(|p| (p.0 - mt) * (p.1 - mr)).sum();
     (sxx > 0.0).then(|| sxy / sxx)
@@ -269,7 +340,12 @@ pub struct SpeedBin {
 
 impl SpeedBin {
     pub fn new(key: i64) -> Self {
-        Self { key, revolutions: 0, sum: [Phasor::new(0.0, 0.0); ORDERS], sq2: 0.0 }
+        Self {
+            key,
+            revolutions: 0,
+            sum: [Phasor::new(0.0, 0.0); ORDERS],
+            sq2: 0.0,
+        }
     }
     pub fn add(&mut self, r: &Revolution) {
         self.revolutions += 1;
@@ -314,14 +390,20 @@ pub struct SpeedBins {
 
 impl SpeedBins {
     pub fn new(width_rpm: f64) -> Self {
-        Self { width_rpm, bins: Default::default() }
+        Self {
+            width_rpm,
+            bins: Default::default(),
+        }
     }
     pub fn key(&self, rpm: f64) -> i64 {
         (rpm / self.width_rpm).round() as i64
     }
     pub fn add(&mut self, r: &Revolution) {
         let k = self.key(r.rpm);
-        self.bins.entry(k).or_insert_with(|| SpeedBin::new(k)).add(r);
+        self.bins
+            .entry(k)
+            .or_insert_with(|| SpeedBin::new(k))
+            .add(r);
     }
 }
 
@@ -331,17 +413,31 @@ mod tests {
 
     /// A linear run-up: shaft angle theta(t) = 2 pi (f0 t + a t^2 / 2); returns the signal and
     /// the marks (theta = 2 pi k) in samples.
-    fn run_up(f0: f64, a: f64, rate: f64, secs: f64, orders: &[(f64, f64)]) -> (Vec<f64>, Vec<f64>) {
+    fn run_up(
+        f0: f64,
+        a: f64,
+        rate: f64,
+        secs: f64,
+        orders: &[(f64, f64)],
+    ) -> (Vec<f64>, Vec<f64>) {
         let n = (secs * rate) as usize;
         let theta = |t: f64| TAU * (f0 * t + 0.5 * a * t * t);
         let x = (0..n).map(|i| {
             let th = theta(i as f64 / rate);
-            0.3 + orders.iter().enumerate().map(|(k, &(amp, ph))| amp * ((k + 1) as f64 * th + ph).cos()).sum::<f64>()
+            0.3 + orders
+                .iter()
+                .enumerate()
+                .map(|(k, &(amp, ph))| amp * ((k + 1) as f64 * th + ph).cos())
+                .sum::<f64>()
         });
         let mut marks = vec![];
         for k in 0.. {
             // Solve f0 t + a t^2 / 2 = k for t.
-            let t = if a == 0.0 { k as f64 / f0 } else { (-f0 + (f0 * f0 + 2.0 * a * k as f64).sqrt()) / a };
+            let t = if a == 0.0 {
+                k as f64 / f0
+            } else {
+                (-f0 + (f0 * f0 + 2.0 * a * k as f64).sqrt()) / a
+            };
             if t * rate >= n as f64 {
                 break;
             }
@@ -361,8 +457,19 @@ mod tests {
         for r in &revs {
             for (k, &(amp, ph)) in want.iter().enumerate() {
                 let got = r.v[k];
-                assert!((got.norm() - amp).abs() < 0.01 * amp, "order {} at {:.0} rpm: {} vs {amp}", k + 1, r.rpm, got.norm());
-                assert!((got.arg() - ph).abs() < 0.02, "order {} phase {} vs {ph}", k + 1, got.arg());
+                assert!(
+                    (got.norm() - amp).abs() < 0.01 * amp,
+                    "order {} at {:.0} rpm: {} vs {amp}",
+                    k + 1,
+                    r.rpm,
+                    got.norm()
+                );
+                assert!(
+                    (got.arg() - ph).abs() < 0.02,
+                    "order {} phase {} vs {ph}",
+                    k + 1,
+                    got.arg()
+                );
             }
         }
         // The first revolution's mean speed: 1 / t1 with 20 t1 + 5 t1^2 = 1.
@@ -376,7 +483,10 @@ mod tests {
     fn revolutions_outside_the_data_are_skipped_and_bins_collect_the_rest() {
         let (x, marks) = run_up(30.0, 0.0, 8192.0, 1.0, &[(1.0, 0.0), (0.1, 0.0)]);
         let mut revs = vec![];
-        let shifted: Vec<f64> = std::iter::once(-5.0).chain(marks.iter().copied()).chain([x.len() as f64 + 3.0]).collect();
+        let shifted: Vec<f64> = std::iter::once(-5.0)
+            .chain(marks.iter().copied())
+            .chain([x.len() as f64 + 3.0])
+            .collect();
         revolutions(&x, 8192.0, &shifted, &mut revs);
         assert_eq!(revs.len(), marks.len() - 1);
         let mut bins = SpeedBins::new(10.0);
@@ -394,30 +504,57 @@ mod tests {
         // mean is its centre value).
         let want = [(2.0, 0.4), (0.5, -1.2), (0.2, 2.5)];
         let (x, marks) = run_up(20.0, 5.0, 8192.0, 4.0, &want);
-        let knots: Vec<(f64, f64)> = (0..32).map(|k| {
-            let t = 0.0625 + 0.125 * k as f64;
-            (t, 60.0 * (20.0 + 5.0 * t))
-        }).collect();
+        let knots: Vec<(f64, f64)> = (0..32)
+            .map(|k| {
+                let t = 0.0625 + 0.125 * k as f64;
+                (t, 60.0 * (20.0 + 5.0 * t))
+            })
+            .collect();
         // From the same origin the marks are the keyphasor's.
         let derived = marks_from_speed(&knots, 0.0, 4.0);
-        assert!((derived.len() as i64 - marks.len() as i64).abs() <= 1, "{} vs {}", derived.len(), marks.len());
+        assert!(
+            (derived.len() as i64 - marks.len() as i64).abs() <= 1,
+            "{} vs {}",
+            derived.len(),
+            marks.len()
+        );
         // Same revolution lengths as the true marks, to well under a sample.
         let lengths = |m: &[f64]| m.windows(2).map(|w| w[1] - w[0]).collect::<Vec<_>>();
-        let (dl, tl) = (lengths(&derived.iter().map(|t| t * 8192.0).collect::<Vec<_>>()), lengths(&marks));
+        let (dl, tl) = (
+            lengths(&derived.iter().map(|t| t * 8192.0).collect::<Vec<_>>()),
+            lengths(&marks),
+        );
         for (d, t) in dl.iter().zip(&tl) {
             assert!((d - t).abs() < 0.05 * 8192.0 / 1200.0, "{d} vs {t} samples");
         }
         // The angle's origin is arbitrary: start part-way into a revolution.
         let derived = marks_from_speed(&knots, 0.0131, 4.0);
         let mut revs = vec![];
-        revolutions(&x, 8192.0, &derived.iter().map(|t| t * 8192.0).collect::<Vec<_>>(), &mut revs);
+        revolutions(
+            &x,
+            8192.0,
+            &derived.iter().map(|t| t * 8192.0).collect::<Vec<_>>(),
+            &mut revs,
+        );
         assert!(revs.len() > 100);
         for r in revs.iter().map(|r| r.against_1x()) {
             assert!(r.v[0].arg().abs() < 1e-12);
             for (k, &(amp, ph)) in want.iter().enumerate() {
                 let rel = Phasor::from_polar(1.0, ph - (k + 1) as f64 * want[0].1);
-                assert!((r.v[k].norm() - amp).abs() < 0.01 * amp, "order {} at {:.0} rpm: {}", k + 1, r.rpm, r.v[k].norm());
-                assert!((r.v[k] / r.v[k].norm() - rel).norm() < 0.02, "order {} phase {} vs {}", k + 1, r.v[k].arg(), rel.arg());
+                assert!(
+                    (r.v[k].norm() - amp).abs() < 0.01 * amp,
+                    "order {} at {:.0} rpm: {}",
+                    k + 1,
+                    r.rpm,
+                    r.v[k].norm()
+                );
+                assert!(
+                    (r.v[k] / r.v[k].norm() - rel).norm() < 0.02,
+                    "order {} phase {} vs {}",
+                    k + 1,
+                    r.v[k].arg(),
+                    rel.arg()
+                );
             }
         }
         // A bin turned to its 1X agrees with the revolutions turned one by one.
@@ -428,7 +565,12 @@ mod tests {
         kp_revs.iter().for_each(|r| onex.add(&r.against_1x()));
         for (b, o) in kp.bins.values_mut().zip(onex.bins.values()) {
             b.against_1x();
-            assert!((b.mean(1) - o.mean(1)).norm() < 1e-3 * o.mean(1).norm(), "{} vs {}", b.mean(1), o.mean(1));
+            assert!(
+                (b.mean(1) - o.mean(1)).norm() < 1e-3 * o.mean(1).norm(),
+                "{} vs {}",
+                b.mean(1),
+                o.mean(1)
+            );
         }
         assert!(marks_from_speed(&[(0.0, 0.0)], 0.0, 1.0).is_empty());
     }
@@ -440,16 +582,25 @@ mod tests {
         let (rate, n) = (8192.0, 4 * 8192);
         let (f0, a) = (28.0, 1.0);
         let theta = |t: f64| TAU * (f0 * t + 0.5 * a * t * t);
-        let x: Vec<f64> = (0..n).map(|i| {
-            let t = i as f64 / rate;
-            (theta(t) + 0.3).cos() + 0.01 * (2.0 * theta(t) - 0.7).cos() + 0.05 * (TAU * 31.5 * t).cos()
-        }).collect();
-        let knots: Vec<(f64, f64)> = (0..32).map(|k| {
-            let t = 0.0625 + 0.125 * k as f64;
-            (t, 60.0 * (f0 + a * t))
-        }).collect();
+        let x: Vec<f64> = (0..n)
+            .map(|i| {
+                let t = i as f64 / rate;
+                (theta(t) + 0.3).cos()
+                    + 0.01 * (2.0 * theta(t) - 0.7).cos()
+                    + 0.05 * (TAU * 31.5 * t).cos()
+            })
+            .collect();
+        let knots: Vec<(f64, f64)> = (0..32)
+            .map(|k| {
+                let t = 0.0625 + 0.125 * k as f64;
+                (t, 60.0 * (f0 + a * t))
+            })
+            .collect();
         let read = |origin: f64, locked: bool| {
-            let m: Vec<f64> = marks_from_speed(&knots, origin, 4.0).iter().map(|t| t * rate).collect();
+            let m: Vec<f64> = marks_from_speed(&knots, origin, 4.0)
+                .iter()
+                .map(|t| t * rate)
+                .collect();
             let mut out = vec![];
             if locked {
                 revolutions_locked_to_1x(&x, rate, &m, &mut out);
@@ -464,11 +615,20 @@ mod tests {
         // The 2X of each 10 rpm bin read from two origins a third of a revolution apart.
         let spread = |locked: bool| {
             let (p, q) = (read(0.0, locked), read(0.012, locked));
-            p.bins.iter().filter_map(|(k, b)| q.bins.get(k).map(|c| (b.mean(1) - c.mean(1)).norm())).fold(0.0, f64::max)
+            p.bins
+                .iter()
+                .filter_map(|(k, b)| q.bins.get(k).map(|c| (b.mean(1) - c.mean(1)).norm()))
+                .fold(0.0, f64::max)
         };
         let (free, locked) = (spread(false), spread(true));
-        assert!(locked < 0.25 * free, "2X spread between origins: locked {locked:.2e}, unlocked {free:.2e}");
+        assert!(
+            locked < 0.25 * free,
+            "2X spread between origins: locked {locked:.2e}, unlocked {free:.2e}"
+        );
         let p = read(0.0, true);
-        assert!(p.bins.values().all(|b| b.mean(0).arg().abs() < 1e-9 && (b.mean(0).norm() - 1.0).abs() < 0.2));
+        assert!(p
+            .bins
+            .values()
+            .all(|b| b.mean(0).arg().abs() < 1e-9 && (b.mean(0).norm() - 1.0).abs() < 0.2));
     }
 }

@@ -77,7 +77,19 @@ pub struct WindowHeader {
 
 impl Default for WindowHeader {
     fn default() -> Self {
-        Self { sequence: 0, start_time_ns: 0, source_start_ns: 0, rate_hz: 0.0, speed_rpm: 0.0, samples: 0, channels: 0, keyphasor_count: 0, marks_from_speed: 0, keyphasor_ns: [0; MAX_KEYPHASOR], channel_names: [[0; NAME_LEN]; MAX_CHANNELS] }
+        Self {
+            sequence: 0,
+            start_time_ns: 0,
+            source_start_ns: 0,
+            rate_hz: 0.0,
+            speed_rpm: 0.0,
+            samples: 0,
+            channels: 0,
+            keyphasor_count: 0,
+            marks_from_speed: 0,
+            keyphasor_ns: [0; MAX_KEYPHASOR],
+            channel_names: [[0; NAME_LEN]; MAX_CHANNELS],
+        }
     }
 }
 
@@ -206,8 +218,13 @@ pub struct AlertMsg {
 }
 
 const _: () = assert!(std::mem::size_of::<AlertMsg>() == 216);
-const _: () = assert!(std::mem::size_of::<WindowHeader>() == 56 + 8 * MAX_KEYPHASOR + NAME_LEN * MAX_CHANNELS);
-const _: () = assert!(std::mem::size_of::<FrameHeader>() == 48 + 8 * MAX_FRAME_KEYPHASOR + (2 * NAME_LEN + UNITS_LEN) * MAX_CHANNELS);
+const _: () = assert!(
+    std::mem::size_of::<WindowHeader>() == 56 + 8 * MAX_KEYPHASOR + NAME_LEN * MAX_CHANNELS
+);
+const _: () = assert!(
+    std::mem::size_of::<FrameHeader>()
+        == 48 + 8 * MAX_FRAME_KEYPHASOR + (2 * NAME_LEN + UNITS_LEN) * MAX_CHANNELS
+);
 
 /// NUL-padded fixed-width name (cut at a character boundary if longer).
 pub fn name_bytes(s: &str) -> [u8; NAME_LEN] {
@@ -261,7 +278,10 @@ pub struct IpcError {
 }
 
 pub fn err(what: impl Into<String>, e: impl std::fmt::Debug) -> IpcError {
-    IpcError { what: what.into(), message: format!("{e:?}") }
+    IpcError {
+        what: what.into(),
+        message: format!("{e:?}"),
+    }
 }
 
 /// Quietens iceoryx2's own logging unless IOX2_LOG_LEVEL asks for more, and loads the iceoryx2
@@ -271,7 +291,10 @@ pub fn init_logging() -> Result<(), IpcError> {
     match std::env::var_os(CONFIG_ENV) {
         // A named configuration that cannot be loaded is an error, never a silent fall-back to
         // iceoryx2's defaults (which would look for another daemon).
-        Some(p) => use_config(std::path::Path::new(&p)).map_err(|e| IpcError { what: CONFIG_ENV.into(), message: e.to_string() }),
+        Some(p) => use_config(std::path::Path::new(&p)).map_err(|e| IpcError {
+            what: CONFIG_ENV.into(),
+            message: e.to_string(),
+        }),
         None => Ok(()),
     }
 }
@@ -284,9 +307,17 @@ pub const CONFIG_ENV: &str = "ROTORWATCH_IPC_CONFIG";
 /// Makes `path` this process's iceoryx2 configuration (before any node is built; a second call
 /// is ignored by iceoryx2 with a warning).
 pub fn use_config(path: &std::path::Path) -> Result<(), IpcError> {
-    let s = path.to_str().ok_or_else(|| err(path.display().to_string(), "not UTF-8"))?;
-    let fp = FilePath::new(s.as_bytes()).map_err(|e| err(format!("{s}: iceoryx2 config path"), e))?;
-    Config::setup_global_config_from_file(&fp).map_err(|e| err(format!("{s}: iceoryx2 config (not readable or not an iceoryx2 config)"), e))?;
+    let s = path
+        .to_str()
+        .ok_or_else(|| err(path.display().to_string(), "not UTF-8"))?;
+    let fp =
+        FilePath::new(s.as_bytes()).map_err(|e| err(format!("{s}: iceoryx2 config path"), e))?;
+    Config::setup_global_config_from_file(&fp).map_err(|e| {
+        err(
+            format!("{s}: iceoryx2 config (not readable or not an iceoryx2 config)"),
+            e,
+        )
+    })?;
     Ok(())
 }
 
@@ -295,27 +326,45 @@ pub fn use_config(path: &std::path::Path) -> Result<(), IpcError> {
 /// create, before the service starts, a segment it would have to open (iceoryx2 creates its
 /// global management segment mode 0666 whoever asks first). Written to `runtime` (0640, in a
 /// directory made 0750) for the consumers, then used by this process. Returns the prefix.
-pub fn private_config(base: Option<&std::path::Path>, runtime: &std::path::Path) -> Result<String, IpcError> {
+pub fn private_config(
+    base: Option<&std::path::Path>,
+    runtime: &std::path::Path,
+) -> Result<String, IpcError> {
     let mut c = match base {
         Some(b) => {
-            let s = b.to_str().ok_or_else(|| err(b.display().to_string(), "not UTF-8"))?;
-            Config::from_file(&FilePath::new(s.as_bytes()).map_err(|e| err(s, e))?).map_err(|e| err(format!("{s}: iceoryx2 config"), e))?
+            let s = b
+                .to_str()
+                .ok_or_else(|| err(b.display().to_string(), "not UTF-8"))?;
+            Config::from_file(&FilePath::new(s.as_bytes()).map_err(|e| err(s, e))?)
+                .map_err(|e| err(format!("{s}: iceoryx2 config"), e))?
         }
         None => Config::default(),
     };
     let mut rnd = [0u8; 8];
-    std::fs::File::open("/dev/urandom").and_then(|mut f| std::io::Read::read_exact(&mut f, &mut rnd)).map_err(|e| err("/dev/urandom", e))?;
-    let prefix = format!("{}{}_", c.global.prefix, rnd.iter().map(|b| format!("{b:02x}")).collect::<String>());
-    c.global.prefix = FileName::new(prefix.as_bytes()).map_err(|e| err(format!("iceoryx2 prefix {prefix}"), e))?;
+    std::fs::File::open("/dev/urandom")
+        .and_then(|mut f| std::io::Read::read_exact(&mut f, &mut rnd))
+        .map_err(|e| err("/dev/urandom", e))?;
+    let prefix = format!(
+        "{}{}_",
+        c.global.prefix,
+        rnd.iter().map(|b| format!("{b:02x}")).collect::<String>()
+    );
+    c.global.prefix = FileName::new(prefix.as_bytes())
+        .map_err(|e| err(format!("iceoryx2 prefix {prefix}"), e))?;
     // The root path (static service files, node directories) must be ours too.
     let root = std::path::PathBuf::from(c.global.root_path().to_string());
-    for d in [runtime.parent().unwrap_or(std::path::Path::new(".")), root.as_path()] {
+    for d in [
+        runtime.parent().unwrap_or(std::path::Path::new(".")),
+        root.as_path(),
+    ] {
         std::fs::create_dir_all(d).map_err(|e| err(d.display().to_string(), e))?;
         use std::os::unix::fs::PermissionsExt;
-        std::fs::set_permissions(d, std::fs::Permissions::from_mode(0o750)).map_err(|e| err(format!("{}: chmod 0750", d.display()), e))?;
+        std::fs::set_permissions(d, std::fs::Permissions::from_mode(0o750))
+            .map_err(|e| err(format!("{}: chmod 0750", d.display()), e))?;
     }
     let text = toml::to_string(&c).map_err(|e| err("iceoryx2 config", e))?;
-    crate::recording::write_atomic(runtime, text.as_bytes()).map_err(|e| err(runtime.display().to_string(), e))?;
+    crate::recording::write_atomic(runtime, text.as_bytes())
+        .map_err(|e| err(runtime.display().to_string(), e))?;
     use_config(runtime)?;
     Ok(prefix)
 }
@@ -324,7 +373,9 @@ pub fn private_config(base: Option<&std::path::Path>, runtime: &std::path::Path)
 /// process has built its first node: no other user can then write the node counter in it.
 pub fn tighten_global_segment(prefix: &str) -> Result<(), IpcError> {
     use std::os::unix::fs::{MetadataExt, PermissionsExt};
-    let Ok(entries) = std::fs::read_dir("/dev/shm") else { return Ok(()) };
+    let Ok(entries) = std::fs::read_dir("/dev/shm") else {
+        return Ok(());
+    };
     for e in entries.filter_map(|e| e.ok()) {
         let name = e.file_name().to_string_lossy().into_owned();
         if name.starts_with(prefix) && name.ends_with(".global_mgmt") {
@@ -333,17 +384,27 @@ pub fn tighten_global_segment(prefix: &str) -> Result<(), IpcError> {
             // SAFETY: geteuid has no preconditions.
             let me = unsafe { libc::geteuid() };
             if m.uid() != me {
-                return Err(err(p.display().to_string(), format!("owned by uid {}, not this service (uid {me})", m.uid())));
+                return Err(err(
+                    p.display().to_string(),
+                    format!("owned by uid {}, not this service (uid {me})", m.uid()),
+                ));
             }
-            std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o600)).map_err(|x| err(format!("{}: chmod 0600", p.display()), x))?;
+            std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o600))
+                .map_err(|x| err(format!("{}: chmod 0600", p.display()), x))?;
         }
     }
     Ok(())
 }
 
 pub fn node(name: &str) -> Result<Node<Svc>, IpcError> {
-    let n: NodeName = name.try_into().map_err(|e| err(format!("node name {name}"), e))?;
-    NodeBuilder::new().name(&n).signal_handling_mode(SignalHandlingMode::Disabled).create::<Svc>().map_err(|e| err("create node", e))
+    let n: NodeName = name
+        .try_into()
+        .map_err(|e| err(format!("node name {name}"), e))?;
+    NodeBuilder::new()
+        .name(&n)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Svc>()
+        .map_err(|e| err("create node", e))
 }
 
 /// Removes the shared memory and files of nodes whose processes died (kill -9). Returns how many.
@@ -363,19 +424,27 @@ pub fn clean_stale() -> usize {
 }
 
 fn service_name(s: &str) -> Result<ServiceName, IpcError> {
-    s.try_into().map_err(|e| err(format!("service name {s}"), e))
+    s.try_into()
+        .map_err(|e| err(format!("service name {s}"), e))
 }
 
-pub type WindowService = iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, [f32], WindowHeader>;
-pub type FrameService = iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, [f32], FrameHeader>;
-pub type AlertService = iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, AlertMsg, ()>;
+pub type WindowService =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, [f32], WindowHeader>;
+pub type FrameService =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, [f32], FrameHeader>;
+pub type AlertService =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<Svc, AlertMsg, ()>;
 pub type EventService = iceoryx2::service::port_factory::event::PortFactory<Svc>;
 
 /// The window service of a daemon with `workers` workers, with its QoS defined here only. Room
 /// for twice the workers' subscribers: a replacement subscribes while the stalled worker it
 /// replaces still holds its port. Shared memory is preallocated per subscriber slot, so the
 /// bound follows the pool, not [`MAX_WORKERS`].
-pub fn window_service(node: &Node<Svc>, rig: &str, workers: usize) -> Result<WindowService, IpcError> {
+pub fn window_service(
+    node: &Node<Svc>,
+    rig: &str,
+    workers: usize,
+) -> Result<WindowService, IpcError> {
     node.service_builder(&service_name(&window_service_name(rig))?)
         .publish_subscribe::<[f32]>()
         .user_header::<WindowHeader>()
@@ -455,14 +524,21 @@ pub fn open_alert_service(node: &Node<Svc>, rig: &str) -> Result<Option<AlertSer
         .open()
     {
         Ok(s) => Ok(Some(s)),
-        Err(iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError::DoesNotExist) => Ok(None),
+        Err(
+            iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError::DoesNotExist,
+        ) => Ok(None),
         Err(e) => Err(err(alert_service_name(rig), e)),
     }
 }
 
 /// The event service paired with a publish-subscribe service of the same name.
 pub fn event_service(node: &Node<Svc>, name: &str) -> Result<EventService, IpcError> {
-    node.service_builder(&service_name(name)?).event().max_notifiers(4).max_listeners(MAX_WORKERS + 16).open_or_create().map_err(|e| err(format!("{name} (event)"), e))
+    node.service_builder(&service_name(name)?)
+        .event()
+        .max_notifiers(4)
+        .max_listeners(MAX_WORKERS + 16)
+        .open_or_create()
+        .map_err(|e| err(format!("{name} (event)"), e))
 }
 
 /// The name of the node a daemon of `rig` holds for its whole run.
@@ -477,7 +553,11 @@ pub fn running_daemon_pid(rig: &str) -> Option<u32> {
     let mut pid = None;
     let _ = Node::<Svc>::list(Config::global_config(), |state| {
         if let NodeState::Alive(view) = &state {
-            if view.details().as_ref().is_some_and(|d| d.name().as_str() == want) {
+            if view
+                .details()
+                .as_ref()
+                .is_some_and(|d| d.name().as_str() == want)
+            {
                 pid = view.id().pid::<Svc>().ok().map(|p| p.value() as u32);
                 return CallbackProgression::Stop;
             }

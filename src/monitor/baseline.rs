@@ -144,14 +144,22 @@ impl BandStats {
     /// Principal axes of the 2X scatter (sample covariance).
     pub fn scatter_axes(&self) -> ScatterAxes {
         if self.n < 2 {
-            return ScatterAxes { major: Vector::new(1.0, 0.0), sd_major: 0.0, sd_minor: 0.0 };
+            return ScatterAxes {
+                major: Vector::new(1.0, 0.0),
+                sd_major: 0.0,
+                sd_minor: 0.0,
+            };
         }
         let [a, b, c] = self.covariance2();
         // Eigen-decomposition of [[a, b], [b, c]] in closed form.
         let mid = 0.5 * (a + c);
         let half = (0.25 * (a - c) * (a - c) + b * b).sqrt();
         let angle = 0.5 * (2.0 * b).atan2(a - c);
-        ScatterAxes { major: Vector::from_polar(1.0, angle), sd_major: (mid + half).max(0.0).sqrt(), sd_minor: (mid - half).max(0.0).sqrt() }
+        ScatterAxes {
+            major: Vector::from_polar(1.0, angle),
+            sd_major: (mid + half).max(0.0).sqrt(),
+            sd_minor: (mid - half).max(0.0).sqrt(),
+        }
     }
 }
 
@@ -167,57 +175,102 @@ pub struct Baseline {
     pub bearing: BTreeMap<String, BTreeMap<i64, super::bearing::BearingStats>>,
     /// channel -> direction -> the healthy transient (version 4), read against the keyphasor.
     #[serde(default)]
-    pub transients: BTreeMap<String, BTreeMap<super::transient::Direction, super::transient::TransientRecord>>,
+    pub transients:
+        BTreeMap<String, BTreeMap<super::transient::Direction, super::transient::TransientRecord>>,
     /// The same for transients read without a keyphasor (phases against the 1X): what is not
     /// synchronous with the shaft reads differently there, so each kind has its own baseline.
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
-    pub transients_1x: BTreeMap<String, BTreeMap<super::transient::Direction, super::transient::TransientRecord>>,
+    pub transients_1x:
+        BTreeMap<String, BTreeMap<super::transient::Direction, super::transient::TransientRecord>>,
 }
 
 #[derive(Debug, thiserror::Error)]
 pub enum BaselineError {
     #[error("{path}: cannot read baseline: {source}")]
-    Io { path: String, source: std::io::Error },
+    Io {
+        path: String,
+        source: std::io::Error,
+    },
     #[error("{path}: not a rotorwatch baseline: {message}")]
     Format { path: String, message: String },
     #[error("{path}: baseline has band width {file} rpm, the configuration {config} rpm")]
-    BandMismatch { path: String, file: f64, config: f64 },
+    BandMismatch {
+        path: String,
+        file: f64,
+        config: f64,
+    },
 }
 
 impl Baseline {
     pub fn new(band_rpm: f64) -> Self {
-        Self { format: FORMAT.into(), version: VERSION, band_rpm, channels: BTreeMap::new(), bearing: BTreeMap::new(), transients: BTreeMap::new(), transients_1x: BTreeMap::new() }
+        Self {
+            format: FORMAT.into(),
+            version: VERSION,
+            band_rpm,
+            channels: BTreeMap::new(),
+            bearing: BTreeMap::new(),
+            transients: BTreeMap::new(),
+            transients_1x: BTreeMap::new(),
+        }
     }
 
     /// The band of channel `ch` a window at `rpm` belongs to: the nearest band centre within
     /// half a band width, else a new band centred on `rpm` (rounded to 1 rpm).
     pub fn band_of(&self, ch: &str, rpm: f64) -> i64 {
-        let near = self.channels.get(ch).and_then(|m| m.keys().map(|&k| (k, (k as f64 - rpm).abs())).filter(|&(_, d)| d <= 0.5 * self.band_rpm).min_by(|a, b| a.1.total_cmp(&b.1)));
+        let near = self.channels.get(ch).and_then(|m| {
+            m.keys()
+                .map(|&k| (k, (k as f64 - rpm).abs()))
+                .filter(|&(_, d)| d <= 0.5 * self.band_rpm)
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+        });
         near.map_or(rpm.round() as i64, |(k, _)| k)
     }
 
     /// Centres of the learned bands of `ch`, rpm (ascending).
     pub fn learned_centres(&self, ch: &str) -> Vec<i64> {
-        self.channels.get(ch).map_or(vec![], |m| m.iter().filter(|(_, s)| s.learned).map(|(&k, _)| k).collect())
+        self.channels.get(ch).map_or(vec![], |m| {
+            m.iter()
+                .filter(|(_, s)| s.learned)
+                .map(|(&k, _)| k)
+                .collect()
+        })
     }
 
     pub fn bearing_mut(&mut self, ch: &str, band: i64) -> &mut super::bearing::BearingStats {
-        self.bearing.entry(ch.to_string()).or_default().entry(band).or_default()
+        self.bearing
+            .entry(ch.to_string())
+            .or_default()
+            .entry(band)
+            .or_default()
     }
 
     pub fn band_mut(&mut self, ch: &str, band: i64) -> &mut BandStats {
-        self.channels.entry(ch.to_string()).or_default().entry(band).or_default()
+        self.channels
+            .entry(ch.to_string())
+            .or_default()
+            .entry(band)
+            .or_default()
     }
 
     /// The oldest and newest learning times of the learned bands, Unix ns (bands without one
     /// are left out).
     pub fn learned_times(&self) -> (Option<u64>, Option<u64>) {
-        let t = || self.channels.values().flat_map(|b| b.values()).filter(|s| s.learned).filter_map(|s| s.learned_unix_ns);
+        let t = || {
+            self.channels
+                .values()
+                .flat_map(|b| b.values())
+                .filter(|s| s.learned)
+                .filter_map(|s| s.learned_unix_ns)
+        };
         (t().min(), t().max())
     }
 
     pub fn learned_bands(&self) -> usize {
-        self.channels.values().flat_map(|b| b.values()).filter(|s| s.learned).count()
+        self.channels
+            .values()
+            .flat_map(|b| b.values())
+            .filter(|s| s.learned)
+            .count()
     }
 
     pub fn to_json(&self) -> String {
@@ -226,12 +279,25 @@ impl Baseline {
 
     /// Parses a baseline file's text; `path` names it in errors.
     pub fn from_json(text: &str, path: &str, band_rpm: f64) -> Result<Self, BaselineError> {
-        let mut b: Baseline = serde_json::from_str(text).map_err(|e| BaselineError::Format { path: path.into(), message: e.to_string() })?;
+        let mut b: Baseline = serde_json::from_str(text).map_err(|e| BaselineError::Format {
+            path: path.into(),
+            message: e.to_string(),
+        })?;
         if b.format != FORMAT || !(1..=VERSION).contains(&b.version) {
-            return Err(BaselineError::Format { path: path.into(), message: format!("format {:?} version {} (want {FORMAT:?} {VERSION})", b.format, b.version) });
+            return Err(BaselineError::Format {
+                path: path.into(),
+                message: format!(
+                    "format {:?} version {} (want {FORMAT:?} {VERSION})",
+                    b.format, b.version
+                ),
+            });
         }
         if b.band_rpm != band_rpm {
-            return Err(BaselineError::BandMismatch { path: path.into(), file: b.band_rpm, config: band_rpm });
+            return Err(BaselineError::BandMismatch {
+                path: path.into(),
+                file: b.band_rpm,
+                config: band_rpm,
+            });
         }
         if b.version == 1 {
             // Version 1 kept only the total scatter: take it as isotropic.
@@ -243,10 +309,16 @@ impl Baseline {
             // Band index k covered [k, k + 1) x band_rpm: its centre.
             let centre = |k: i64| ((k as f64 + 0.5) * band_rpm).round() as i64;
             for m in b.channels.values_mut() {
-                *m = std::mem::take(m).into_iter().map(|(k, v)| (centre(k), v)).collect();
+                *m = std::mem::take(m)
+                    .into_iter()
+                    .map(|(k, v)| (centre(k), v))
+                    .collect();
             }
             for m in b.bearing.values_mut() {
-                *m = std::mem::take(m).into_iter().map(|(k, v)| (centre(k), v)).collect();
+                *m = std::mem::take(m)
+                    .into_iter()
+                    .map(|(k, v)| (centre(k), v))
+                    .collect();
             }
         }
         b.version = VERSION;

@@ -47,19 +47,38 @@ pub struct BearingRules {
 impl Default for BearingRules {
     fn default() -> Self {
         let g = BearingGeometry::default();
-        Self { enabled: true, rise_db: 6.0, sd_factor: 4.0, min_score_db: 10.0, absolute_db: 0.0, balls: g.balls, ball_diameter_m: g.ball_diameter_m, pitch_diameter_m: g.pitch_diameter_m, contact_angle_deg: g.contact_angle_deg, channels: BTreeMap::new() }
+        Self {
+            enabled: true,
+            rise_db: 6.0,
+            sd_factor: 4.0,
+            min_score_db: 10.0,
+            absolute_db: 0.0,
+            balls: g.balls,
+            ball_diameter_m: g.ball_diameter_m,
+            pitch_diameter_m: g.pitch_diameter_m,
+            contact_angle_deg: g.contact_angle_deg,
+            channels: BTreeMap::new(),
+        }
     }
 }
 
 impl BearingRules {
     /// The bearing channel `ch` sits on.
     pub fn geometry_of(&self, ch: &str) -> BearingGeometry {
-        self.channels.get(ch).cloned().unwrap_or_else(|| self.common())
+        self.channels
+            .get(ch)
+            .cloned()
+            .unwrap_or_else(|| self.common())
     }
 
     /// The geometry of the `[bearing]` keys.
     fn common(&self) -> BearingGeometry {
-        BearingGeometry { balls: self.balls, ball_diameter_m: self.ball_diameter_m, pitch_diameter_m: self.pitch_diameter_m, contact_angle_deg: self.contact_angle_deg }
+        BearingGeometry {
+            balls: self.balls,
+            ball_diameter_m: self.ball_diameter_m,
+            pitch_diameter_m: self.pitch_diameter_m,
+            contact_angle_deg: self.contact_angle_deg,
+        }
     }
 
     /// `Err((key, value, reason))` for keys that disagree.
@@ -67,7 +86,8 @@ impl BearingRules {
         let named = |p: &str, e: (String, String, String)| (format!("{p}.{}", e.0), e.1, e.2);
         self.common().validate().map_err(|e| named("bearing", e))?;
         for (ch, g) in &self.channels {
-            g.validate().map_err(|e| named(&format!("bearing.channels.{ch}"), e))?;
+            g.validate()
+                .map_err(|e| named(&format!("bearing.channels.{ch}"), e))?;
         }
         Ok(())
     }
@@ -123,14 +143,19 @@ pub struct BearingVerdict {
 }
 
 /// Judges a reading against the band's statistics (None: not learned).
-pub fn judge(rules: &BearingRules, stats: Option<&BearingStats>, r: &BearingReading) -> BearingVerdict {
+pub fn judge(
+    rules: &BearingRules,
+    stats: Option<&BearingStats>,
+    r: &BearingReading,
+) -> BearingVerdict {
     let s = scores(r);
     let mut families = [(0.0, f64::INFINITY); 4];
     let mut best: Option<(Defect, f64, bool)> = None;
     for (i, d) in Defect::ALL.into_iter().enumerate() {
         let (threshold, rise_base) = match stats.filter(|b| b.learned) {
             Some(b) => {
-                let t = (b.mean_db[i] + (rules.sd_factor * b.sd_db(i)).max(rules.rise_db)).max(rules.min_score_db);
+                let t = (b.mean_db[i] + (rules.sd_factor * b.sd_db(i)).max(rules.rise_db))
+                    .max(rules.min_score_db);
                 (t, b.mean_db[i])
             }
             None if rules.absolute_db > 0.0 => (rules.absolute_db.max(rules.min_score_db), 0.0),
@@ -143,18 +168,52 @@ pub fn judge(rules: &BearingRules, stats: Option<&BearingStats>, r: &BearingRead
             best = Some((d, margin, danger));
         }
     }
-    let margin_db = best.map_or_else(|| families.iter().map(|(s, t)| s - t).fold(f64::NEG_INFINITY, f64::max), |b| b.1);
-    BearingVerdict { defect: best.map(|b| b.0), margin_db, danger: best.is_some_and(|b| b.2), families }
+    let margin_db = best.map_or_else(
+        || {
+            families
+                .iter()
+                .map(|(s, t)| s - t)
+                .fold(f64::NEG_INFINITY, f64::max)
+        },
+        |b| b.1,
+    );
+    BearingVerdict {
+        defect: best.map(|b| b.0),
+        margin_db,
+        danger: best.is_some_and(|b| b.2),
+        families,
+    }
 }
 
 /// The evidence lines of a verdict: each judged family's lines and score against its threshold.
-pub fn evidence(r: &BearingReading, v: &BearingVerdict, stats: Option<&BearingStats>) -> Vec<String> {
+pub fn evidence(
+    r: &BearingReading,
+    v: &BearingVerdict,
+    stats: Option<&BearingStats>,
+) -> Vec<String> {
     let mut out = vec![format!("envelope band {:.0}-{:.0} Hz (spectral kurtosis {:.2}), kurtosis {:.2}, crest factor {:.2}, cage comb {:.1} dB", r.band_lo_hz, r.band_hi_hz, r.band_kurtosis, r.kurtosis, r.crest, r.comb_db)];
     for (i, f) in r.families.iter().enumerate() {
-        let lines = f.lines.iter().map(|l| format!("{} {:.1} Hz {:.1} dB", l.label, l.freq_hz, l.level_db)).collect::<Vec<_>>().join(", ");
-        let base = stats.filter(|b| b.learned).map_or("no baseline".to_string(), |b| format!("baseline {:.1} +- {:.1} dB", b.mean_db[i], b.sd_db(i)));
+        let lines = f
+            .lines
+            .iter()
+            .map(|l| format!("{} {:.1} Hz {:.1} dB", l.label, l.freq_hz, l.level_db))
+            .collect::<Vec<_>>()
+            .join(", ");
+        let base = stats
+            .filter(|b| b.learned)
+            .map_or("no baseline".to_string(), |b| {
+                format!("baseline {:.1} +- {:.1} dB", b.mean_db[i], b.sd_db(i))
+            });
         let (score, t) = v.families[i];
-        out.push(format!("{}: score {score:.1} dB (threshold {}; {base}): {lines}", f.defect.name(), if t.is_finite() { format!("{t:.1} dB") } else { "none".into() }));
+        out.push(format!(
+            "{}: score {score:.1} dB (threshold {}; {base}): {lines}",
+            f.defect.name(),
+            if t.is_finite() {
+                format!("{t:.1} dB")
+            } else {
+                "none".into()
+            }
+        ));
     }
     out
 }
@@ -165,12 +224,35 @@ mod tests {
     use crate::dsp::bearing::FamilyReading;
 
     fn reading(s: [f64; 4]) -> BearingReading {
-        BearingReading { band_lo_hz: 1000.0, band_hi_hz: 2000.0, band_kurtosis: 0.1, kurtosis: 3.0, crest: 3.5, comb_db: 4.0, families: Defect::ALL.iter().zip(s).map(|(&defect, score_db)| FamilyReading { defect, score_db, lines: vec![] }).collect(), ses: vec![], ses_df_hz: 0.25 }
+        BearingReading {
+            band_lo_hz: 1000.0,
+            band_hi_hz: 2000.0,
+            band_kurtosis: 0.1,
+            kurtosis: 3.0,
+            crest: 3.5,
+            comb_db: 4.0,
+            families: Defect::ALL
+                .iter()
+                .zip(s)
+                .map(|(&defect, score_db)| FamilyReading {
+                    defect,
+                    score_db,
+                    lines: vec![],
+                })
+                .collect(),
+            ses: vec![],
+            ses_df_hz: 0.25,
+        }
     }
 
     #[test]
     fn welford_matches_the_two_pass_statistics() {
-        let xs = [[3.0, 4.0, 1.0, 0.0], [5.0, 2.0, 1.5, 0.5], [4.0, 3.0, 0.5, 0.2], [6.5, 3.5, 1.0, 0.1]];
+        let xs = [
+            [3.0, 4.0, 1.0, 0.0],
+            [5.0, 2.0, 1.5, 0.5],
+            [4.0, 3.0, 0.5, 0.2],
+            [6.5, 3.5, 1.0, 0.1],
+        ];
         let mut st = BearingStats::default();
         for x in xs {
             st.add(x);
@@ -192,16 +274,35 @@ mod tests {
         }
         st.learned = true;
         // Inside: 4.35 + max(4 SD, 6) < 10 dB floor, so 9.9 is not a defect.
-        assert_eq!(judge(&rules, Some(&st), &reading([9.9, 3.0, 2.0, 1.0])).defect, None);
+        assert_eq!(
+            judge(&rules, Some(&st), &reading([9.9, 3.0, 2.0, 1.0])).defect,
+            None
+        );
         let v = judge(&rules, Some(&st), &reading([12.0, 3.0, 15.0, 1.0]));
         assert_eq!(v.defect, Some(Defect::RollingElement), "{v:?}");
         assert!(!v.danger);
         assert!(judge(&rules, Some(&st), &reading([4.0, 3.0, 30.0, 1.0])).danger);
         // Not learned: no verdict unless absolute_db is set.
-        assert_eq!(judge(&rules, None, &reading([40.0, 3.0, 2.0, 1.0])).defect, None);
-        let abs = BearingRules { absolute_db: 25.0, ..rules };
-        assert_eq!(judge(&abs, None, &reading([40.0, 3.0, 2.0, 1.0])).defect, Some(Defect::OuterRace));
-        let e = evidence(&reading([40.0, 3.0, 2.0, 1.0]), &judge(&abs, None, &reading([40.0, 3.0, 2.0, 1.0])), None);
-        assert!(e[1].contains("outer race: score 40.0 dB (threshold 25.0 dB; no baseline)"), "{e:?}");
+        assert_eq!(
+            judge(&rules, None, &reading([40.0, 3.0, 2.0, 1.0])).defect,
+            None
+        );
+        let abs = BearingRules {
+            absolute_db: 25.0,
+            ..rules
+        };
+        assert_eq!(
+            judge(&abs, None, &reading([40.0, 3.0, 2.0, 1.0])).defect,
+            Some(Defect::OuterRace)
+        );
+        let e = evidence(
+            &reading([40.0, 3.0, 2.0, 1.0]),
+            &judge(&abs, None, &reading([40.0, 3.0, 2.0, 1.0])),
+            None,
+        );
+        assert!(
+            e[1].contains("outer race: score 40.0 dB (threshold 25.0 dB; no baseline)"),
+            "{e:?}"
+        );
     }
 }

@@ -53,7 +53,8 @@ impl Cause {
 
     /// The code in the iceoryx2 payload: 0 none, then [`Cause::ALL`] from 1.
     pub fn code(c: Option<Cause>) -> u8 {
-        c.and_then(|c| Cause::ALL.iter().position(|&x| x == c)).map_or(0, |i| i as u8 + 1)
+        c.and_then(|c| Cause::ALL.iter().position(|&x| x == c))
+            .map_or(0, |i| i as u8 + 1)
     }
 
     /// The cause of a payload code (`Err(code)` for an unknown one).
@@ -120,7 +121,11 @@ fn form(u: Vector, v: Vector, c: &ChannelChange, h: usize, extra: f64) -> f64 {
 fn ratio(v: Vector, b: Vector) -> String {
     if b.norm() > 0.0 {
         let r = v / b;
-        format!("{:.0} % at {:+.0} deg", 100.0 * r.norm(), r.im.atan2(r.re).to_degrees())
+        format!(
+            "{:.0} % at {:+.0} deg",
+            100.0 * r.norm(),
+            r.im.atan2(r.re).to_degrees()
+        )
     } else {
         "from zero".into()
     }
@@ -153,7 +158,13 @@ fn fit_from(chans: &[ChannelChange], own_orders: &[usize], from: usize, e2: f64)
             for h in 1..3 {
                 let (mut num, mut den) = (0.0, 0.0);
                 for (c, d) in chans.iter().zip(&own) {
-                    num += form(c.baseline[h], c.windows[j][h] - c.baseline[h] - on * d[h], c, h, 0.0);
+                    num += form(
+                        c.baseline[h],
+                        c.windows[j][h] - c.baseline[h] - on * d[h],
+                        c,
+                        h,
+                        0.0,
+                    );
                     den += form(c.baseline[h], c.baseline[h], c, h, 0.0);
                 }
                 sj[h - 1] = if den > 0.0 { num / den } else { 0.0 };
@@ -161,7 +172,14 @@ fn fit_from(chans: &[ChannelChange], own_orders: &[usize], from: usize, e2: f64)
         }
         for (c, d) in chans.iter().zip(own.iter_mut()) {
             for &h in own_orders {
-                d[h] = (from..k).map(|j| c.windows[j][h] - c.baseline[h] - if h == 0 { 0.0 } else { s[j][h - 1] } * c.baseline[h]).sum::<Vector>() / (k - from) as f64;
+                d[h] = (from..k)
+                    .map(|j| {
+                        c.windows[j][h]
+                            - c.baseline[h]
+                            - if h == 0 { 0.0 } else { s[j][h - 1] } * c.baseline[h]
+                    })
+                    .sum::<Vector>()
+                    / (k - from) as f64;
             }
         }
     }
@@ -172,13 +190,21 @@ fn fit_from(chans: &[ChannelChange], own_orders: &[usize], from: usize, e2: f64)
     for (c, d) in chans.iter().zip(&own) {
         // An own 1X change of relative size r moves the 2X and 3X by e r of theirs (the 1X
         // amplitude changes the bearings' working point).
-        let r1 = if c.baseline[0].norm() > 0.0 { d[0].norm() / c.baseline[0].norm() } else { 0.0 };
+        let r1 = if c.baseline[0].norm() > 0.0 {
+            d[0].norm() / c.baseline[0].norm()
+        } else {
+            0.0
+        };
         for (j, sj) in s.iter().enumerate() {
             let on = if j >= from { 1.0 } else { 0.0 };
             for h in 0..3 {
                 let scaled = if h == 0 { 0.0 } else { sj[h - 1] };
                 let r = c.windows[j][h] - c.baseline[h] - scaled * c.baseline[h] - on * d[h];
-                let size = if h == 0 { mean_s * mean_s } else { scaled * scaled + on * r1 * r1 };
+                let size = if h == 0 {
+                    mean_s * mean_s
+                } else {
+                    scaled * scaled + on * r1 * r1
+                };
                 chi2 += form(r, r, c, h, e2 * size * c.baseline[h].norm_sqr());
             }
         }
@@ -190,7 +216,10 @@ fn fit_from(chans: &[ChannelChange], own_orders: &[usize], from: usize, e2: f64)
 fn fit(chans: &[ChannelChange], own_orders: &[usize], e2: f64) -> Fit {
     let k = chans[0].windows.len();
     let starts = if own_orders.is_empty() { 0..1 } else { 0..k };
-    starts.map(|from| fit_from(chans, own_orders, from, e2)).min_by(|a, b| a.chi2.total_cmp(&b.chi2)).expect("at least one window")
+    starts
+        .map(|from| fit_from(chans, own_orders, from, e2))
+        .min_by(|a, b| a.chi2.total_cmp(&b.chi2))
+        .expect("at least one window")
 }
 
 /// The ranking of the causes of the change `chans` show, most likely first (see the module
@@ -214,19 +243,51 @@ pub fn rank(chans: &[ChannelChange], model_rel: f64) -> Vec<RankedCause> {
     // Parameters: the 2X and 3X scales of every window, the own changes, their first window.
     let params = |own: &[usize]| 2 * k + 2 * n * own.len() + if own.is_empty() { 0 } else { step };
     let fitted = |own: &[usize]| (fit(chans, own, e2), params(own), own.to_vec());
-    let crack_forms: Vec<(Fit, usize, Vec<usize>)> = [&[1][..], &[1, 2], &[0, 1], &[0, 1, 2]].iter().map(|o| fitted(o)).collect();
+    let crack_forms: Vec<(Fit, usize, Vec<usize>)> = [&[1][..], &[1, 2], &[0, 1], &[0, 1, 2]]
+        .iter()
+        .map(|o| fitted(o))
+        .collect();
     let (mis, unb) = (fitted(&[]), fitted(&[0]));
-    let (crack, crack_p, crack_orders) = crack_forms.iter().min_by(|a, b| bic(&a.0, a.1).total_cmp(&bic(&b.0, b.1))).expect("four forms");
-    let best = crack_forms.iter().chain([&mis, &unb]).map(|(f, p, _)| bic(f, *p)).fold(f64::INFINITY, f64::min);
+    let (crack, crack_p, crack_orders) = crack_forms
+        .iter()
+        .min_by(|a, b| bic(&a.0, a.1).total_cmp(&bic(&b.0, b.1)))
+        .expect("four forms");
+    let best = crack_forms
+        .iter()
+        .chain([&mis, &unb])
+        .map(|(f, p, _)| bic(f, *p))
+        .fold(f64::INFINITY, f64::min);
     let weight = |f: &Fit, p: usize| (-0.5 * (bic(f, p) - best)).exp();
-    let w = [crack_forms.iter().map(|(f, p, _)| weight(f, *p)).sum::<f64>(), weight(&mis.0, mis.1), weight(&unb.0, unb.1)];
+    let w = [
+        crack_forms
+            .iter()
+            .map(|(f, p, _)| weight(f, *p))
+            .sum::<f64>(),
+        weight(&mis.0, mis.1),
+        weight(&unb.0, unb.1),
+    ];
     let total: f64 = w.iter().sum();
     let dof = [readings - crack_p, readings - mis.1, readings - unb.1];
     let (mis, unb) = (&mis.0, &unb.0);
-    let own = |f: &Fit, h: usize| chans.iter().zip(&f.own).map(|(c, d)| format!("{} {}", c.channel, ratio(d[h], c.baseline[h]))).collect::<Vec<_>>().join(", ");
+    let own = |f: &Fit, h: usize| {
+        chans
+            .iter()
+            .zip(&f.own)
+            .map(|(c, d)| format!("{} {}", c.channel, ratio(d[h], c.baseline[h])))
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
     let scale = |f: &Fit| {
-        let (lo, hi) = f.s.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), x| (l.min(x[0]), h.max(x[0])));
-        if k == 1 { format!("{:.2}", 1.0 + lo) } else { format!("{:.2} to {:.2}", 1.0 + lo, 1.0 + hi) }
+        let (lo, hi) =
+            f.s.iter()
+                .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), x| {
+                    (l.min(x[0]), h.max(x[0]))
+                });
+        if k == 1 {
+            format!("{:.2}", 1.0 + lo)
+        } else {
+            format!("{:.2} to {:.2}", 1.0 + lo, 1.0 + hi)
+        }
     };
     let evidence = [
         format!(
@@ -252,7 +313,13 @@ pub fn rank(chans: &[ChannelChange], model_rel: f64) -> Vec<RankedCause> {
         .zip(fits)
         .zip(evidence)
         .zip(w)
-        .map(|(((&cause, (chi2, dof)), evidence), w)| RankedCause { cause, share: w / total, chi2, dof, evidence })
+        .map(|(((&cause, (chi2, dof)), evidence), w)| RankedCause {
+            cause,
+            share: w / total,
+            chi2,
+            dof,
+            evidence,
+        })
         .collect();
     out.sort_by(|a, b| b.share.total_cmp(&a.share));
     out
@@ -265,7 +332,18 @@ mod tests {
     /// Two channels whose baseline 1X, 2X, 3X are fixed, three windows each changed by `d`
     /// (per channel, per order), the 2X and 3X breathing by +-20 % from window to window.
     fn rig(d: [[Vector; 3]; 2]) -> Vec<ChannelChange> {
-        let b = [[Vector::new(10.0, 0.0), Vector::new(1.0, 0.5), Vector::new(0.3, -0.1)], [Vector::new(0.0, 10.0), Vector::new(-0.5, 1.0), Vector::new(0.1, 0.3)]];
+        let b = [
+            [
+                Vector::new(10.0, 0.0),
+                Vector::new(1.0, 0.5),
+                Vector::new(0.3, -0.1),
+            ],
+            [
+                Vector::new(0.0, 10.0),
+                Vector::new(-0.5, 1.0),
+                Vector::new(0.1, 0.3),
+            ],
+        ];
         (0..2)
             .map(|c| ChannelChange {
                 channel: ["x", "y"][c].into(),
@@ -274,7 +352,14 @@ mod tests {
                     let sd = 0.02 * b[c][h].norm();
                     [sd * sd / 2.0, 0.0, sd * sd / 2.0]
                 }),
-                windows: [0.2, -0.2, 0.1].iter().map(|&m| std::array::from_fn(|h| b[c][h] * if h == 0 { 1.0 } else { 1.0 + m } + d[c][h])).collect(),
+                windows: [0.2, -0.2, 0.1]
+                    .iter()
+                    .map(|&m| {
+                        std::array::from_fn(|h| {
+                            b[c][h] * if h == 0 { 1.0 } else { 1.0 + m } + d[c][h]
+                        })
+                    })
+                    .collect(),
             })
             .collect()
     }
@@ -286,43 +371,93 @@ mod tests {
     #[test]
     fn a_scaled_misalignment_ranks_first_and_the_shares_sum_to_one() {
         let base = rig([[Vector::new(0.0, 0.0); 3]; 2]);
-        let d: [[Vector; 3]; 2] = std::array::from_fn(|c| std::array::from_fn(|h| if h == 0 { Vector::new(0.0, 0.0) } else { 0.3 * base[c].baseline[h] }));
+        let d: [[Vector; 3]; 2] = std::array::from_fn(|c| {
+            std::array::from_fn(|h| {
+                if h == 0 {
+                    Vector::new(0.0, 0.0)
+                } else {
+                    0.3 * base[c].baseline[h]
+                }
+            })
+        });
         let r = rank(&rig(d), 0.1);
         assert_eq!(first(&r), Cause::Misalignment, "{r:?}");
         assert!((r.iter().map(|x| x.share).sum::<f64>() - 1.0).abs() < 1e-12);
-        assert!(r[0].evidence.contains("scaled by 1.10 to 1.50"), "{}", r[0].evidence);
+        assert!(
+            r[0].evidence.contains("scaled by 1.10 to 1.50"),
+            "{}",
+            r[0].evidence
+        );
     }
 
     #[test]
     fn a_1x_change_alone_is_unbalance() {
         let z = Vector::new(0.0, 0.0);
-        let r = rank(&rig([[Vector::new(2.0, 3.0), z, z], [Vector::new(-3.0, 2.0), z, z]]), 0.1);
+        let r = rank(
+            &rig([
+                [Vector::new(2.0, 3.0), z, z],
+                [Vector::new(-3.0, 2.0), z, z],
+            ]),
+            0.1,
+        );
         assert_eq!(first(&r), Cause::Unbalance, "{r:?}");
-        assert!(r[0].evidence.contains("x 36 % at +56 deg"), "{}", r[0].evidence);
+        assert!(
+            r[0].evidence.contains("x 36 % at +56 deg"),
+            "{}",
+            r[0].evidence
+        );
     }
 
     #[test]
     fn a_change_at_its_own_phase_is_a_crack_and_an_anti_parallel_2x_is_told_by_the_3x() {
         let base = rig([[Vector::new(0.0, 0.0); 3]; 2]);
         // 2X turned 80 deg from the baseline's, 3X and 1X changed too: no common scaling.
-        let turn = |c: usize, h: usize, k: f64, deg: f64| k * base[c].baseline[h] * Vector::from_polar(1.0, deg.to_radians());
-        let d = std::array::from_fn(|c| [turn(c, 0, 0.1, 0.0), turn(c, 1, 0.3, 80.0), turn(c, 2, 0.3, 150.0)]);
+        let turn = |c: usize, h: usize, k: f64, deg: f64| {
+            k * base[c].baseline[h] * Vector::from_polar(1.0, deg.to_radians())
+        };
+        let d = std::array::from_fn(|c| {
+            [
+                turn(c, 0, 0.1, 0.0),
+                turn(c, 1, 0.3, 80.0),
+                turn(c, 2, 0.3, 150.0),
+            ]
+        });
         assert_eq!(first(&rank(&rig(d), 0.1)), Cause::Crack);
         // The 2X straight against the baseline's (s < 0 fits it), the 3X not: still a crack.
-        let d = std::array::from_fn(|c| [turn(c, 0, 0.1, 0.0), turn(c, 1, 0.4, 180.0), turn(c, 2, 0.4, 83.0)]);
+        let d = std::array::from_fn(|c| {
+            [
+                turn(c, 0, 0.1, 0.0),
+                turn(c, 1, 0.4, 180.0),
+                turn(c, 2, 0.4, 83.0),
+            ]
+        });
         assert_eq!(first(&rank(&rig(d), 0.1)), Cause::Crack);
         // Without the 3X and 1X evidence the same 2X is a shrinking misalignment.
-        let d = std::array::from_fn(|c| [Vector::new(0.0, 0.0), turn(c, 1, 0.4, 180.0), turn(c, 2, 0.4, 180.0)]);
+        let d = std::array::from_fn(|c| {
+            [
+                Vector::new(0.0, 0.0),
+                turn(c, 1, 0.4, 180.0),
+                turn(c, 2, 0.4, 180.0),
+            ]
+        });
         assert_eq!(first(&rank(&rig(d), 0.1)), Cause::Misalignment);
         assert!(rank(&[], 0.1).is_empty());
         let mut none = rig([[Vector::new(0.0, 0.0); 3]; 2]);
         none[1].windows.pop();
-        assert!(rank(&none, 0.1).is_empty(), "channels with different windows are not ranked");
+        assert!(
+            rank(&none, 0.1).is_empty(),
+            "channels with different windows are not ranked"
+        );
     }
 
     #[test]
     fn payload_codes_round_trip() {
-        for c in [None, Some(Cause::Crack), Some(Cause::Misalignment), Some(Cause::Unbalance)] {
+        for c in [
+            None,
+            Some(Cause::Crack),
+            Some(Cause::Misalignment),
+            Some(Cause::Unbalance),
+        ] {
             assert_eq!(Cause::from_code(Cause::code(c)), Ok(c));
         }
         assert_eq!(Cause::from_code(9), Err(9));

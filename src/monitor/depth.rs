@@ -44,7 +44,11 @@ pub struct DepthEstimate {
 pub fn mean_change(changes: &[Vector]) -> (Vector, f64) {
     let n = changes.len() as f64;
     let m = changes.iter().sum::<Vector>() / n;
-    let var = if changes.len() > 1 { changes.iter().map(|v| (v - m).norm_sqr()).sum::<f64>() / (n - 1.0) } else { 0.0 };
+    let var = if changes.len() > 1 {
+        changes.iter().map(|v| (v - m).norm_sqr()).sum::<f64>() / (n - 1.0)
+    } else {
+        0.0
+    };
     (m, (var / n).sqrt().max(0.02 * m.norm()))
 }
 
@@ -70,8 +74,16 @@ impl SensitivityTable {
     /// table's change (what assemblies and the analysis move it by). Searched on a grid of
     /// 0.1 % of the diameter; the interval is where the misfit stays within 5.99 (chi-square,
     /// 2 degrees of freedom, 95 %) of the best.
-    pub fn estimate(&self, observed: &[Vector], sd: &[f64], model_rel: f64) -> Option<DepthEstimate> {
-        if observed.len() != self.changes.len() || sd.len() != observed.len() || self.depths.len() < 2 {
+    pub fn estimate(
+        &self,
+        observed: &[Vector],
+        sd: &[f64],
+        model_rel: f64,
+    ) -> Option<DepthEstimate> {
+        if observed.len() != self.changes.len()
+            || sd.len() != observed.len()
+            || self.depths.len() < 2
+        {
             return None;
         }
         let top = *self.depths.last()?;
@@ -85,11 +97,24 @@ impl SensitivityTable {
                 })
                 .sum()
         };
-        let grid: Vec<(f64, f64)> = (0..=steps).map(|i| (i as f64 * top / steps as f64, 0.0)).map(|(d, _)| (d, cost(d))).collect();
+        let grid: Vec<(f64, f64)> = (0..=steps)
+            .map(|i| (i as f64 * top / steps as f64, 0.0))
+            .map(|(d, _)| (d, cost(d)))
+            .collect();
         let &(best, min) = grid.iter().min_by(|a, b| a.1.total_cmp(&b.1))?;
-        let within: Vec<f64> = grid.iter().filter(|g| g.1 <= min + 5.99).map(|g| g.0).collect();
+        let within: Vec<f64> = grid
+            .iter()
+            .filter(|g| g.1 <= min + 5.99)
+            .map(|g| g.0)
+            .collect();
         let dof = (2 * observed.len()).saturating_sub(1).max(1) as f64;
-        Some(DepthEstimate { depth: best, lo: within.first().copied().unwrap_or(best), hi: within.last().copied().unwrap_or(best), misfit: min / dof, beyond_table: best >= top - 1e-12 })
+        Some(DepthEstimate {
+            depth: best,
+            lo: within.first().copied().unwrap_or(best),
+            hi: within.last().copied().unwrap_or(best),
+            misfit: min / dof,
+            beyond_table: best >= top - 1e-12,
+        })
     }
 }
 
@@ -101,8 +126,15 @@ mod tests {
     fn table() -> SensitivityTable {
         let depths: Vec<f64> = (0..=20).map(|i| i as f64 * 0.025).collect();
         let amp = |d: f64| 3.5e-8 * (d / 0.1).powf(2.3);
-        let changes = vec![depths.iter().map(|&d| [0.0, amp(d)]).collect(), depths.iter().map(|&d| [amp(d), 0.0]).collect()];
-        SensitivityTable { rpm: 2000.0, depths, changes }
+        let changes = vec![
+            depths.iter().map(|&d| [0.0, amp(d)]).collect(),
+            depths.iter().map(|&d| [amp(d), 0.0]).collect(),
+        ];
+        SensitivityTable {
+            rpm: 2000.0,
+            depths,
+            changes,
+        }
     }
 
     #[test]
@@ -123,7 +155,10 @@ mod tests {
         let obs = [t.change_at(0, 0.1), t.change_at(1, 0.1)];
         let tight = t.estimate(&obs, &[1e-9, 1e-9], 0.05).unwrap();
         let loose = t.estimate(&obs, &[1e-8, 1e-8], 0.05).unwrap();
-        assert!(loose.hi - loose.lo > tight.hi - tight.lo, "{tight:?} {loose:?}");
+        assert!(
+            loose.hi - loose.lo > tight.hi - tight.lo,
+            "{tight:?} {loose:?}"
+        );
         // The same amplitudes 180 deg away: no depth explains them.
         let wrong = [-obs[0], -obs[1]];
         let e = t.estimate(&wrong, &[1e-9, 1e-9], 0.05).unwrap();

@@ -67,7 +67,12 @@ impl ArModel {
     /// The one-step prediction from `past` (newest first, at least p of them).
     pub fn predict(&self, past: impl Iterator<Item = Vector>) -> Vector {
         let c = Vector::new(self.intercept[0], self.intercept[1]);
-        c + self.coef.iter().zip(past).map(|(&a, z)| z * a).sum::<Vector>()
+        c + self
+            .coef
+            .iter()
+            .zip(past)
+            .map(|(&a, z)| z * a)
+            .sum::<Vector>()
     }
 
     /// Principal SDs of the innovations (major, minor), m, and the major axis' angle, degrees.
@@ -81,7 +86,10 @@ impl ArModel {
         let (s1, s2, ang) = self.innovation_axes();
         let u = Vector::from_polar(1.0, ang.to_radians());
         let along = e * u.conj();
-        [along.re / s1.max(f64::MIN_POSITIVE), along.im / s2.max(f64::MIN_POSITIVE)]
+        [
+            along.re / s1.max(f64::MIN_POSITIVE),
+            along.im / s2.max(f64::MIN_POSITIVE),
+        ]
     }
 }
 
@@ -93,7 +101,9 @@ pub fn fit(series: &[(u64, Vector)], max_order: usize, floor_sd: f64) -> Option<
     let floor2 = floor_sd * floor_sd;
     let mut best: Option<(f64, ArModel)> = None;
     for p in 0..=max_order {
-        let Some((model, rss, n)) = fit_order(series, p, floor2) else { continue };
+        let Some((model, rss, n)) = fit_order(series, p, floor2) else {
+            continue;
+        };
         // BIC over the 2n scalar residuals, read no finer than the floor; p + 2 parameters.
         let m = 2.0 * n as f64;
         let bic = m * (rss / m).max(floor2).ln() + (p + 2) as f64 * m.ln();
@@ -107,7 +117,9 @@ pub fn fit(series: &[(u64, Vector)], max_order: usize, floor_sd: f64) -> Option<
 /// Least squares at order p: the model, the PRESS residuals' sum of squares and the rows.
 fn fit_order(series: &[(u64, Vector)], p: usize, floor2: f64) -> Option<(ArModel, f64, usize)> {
     use nalgebra::{DMatrix, DVector};
-    let rows: Vec<usize> = (p..series.len()).filter(|&k| (1..=p).all(|i| series[k - i].0 + i as u64 == series[k].0)).collect();
+    let rows: Vec<usize> = (p..series.len())
+        .filter(|&k| (1..=p).all(|i| series[k - i].0 + i as u64 == series[k].0))
+        .collect();
     let n = rows.len();
     let params = p + 2;
     if n < 4 || 2 * n <= params + 1 {
@@ -161,7 +173,17 @@ fn fit_order(series: &[(u64, Vector)], p: usize, floor2: f64) -> Option<(ArModel
         let m = rows.iter().map(|&k| series[k].1).sum::<Vector>() / n as f64;
         [m.re, m.im]
     };
-    Some((ArModel { coef, intercept, mean, cov, rows: n }, rss, n))
+    Some((
+        ArModel {
+            coef,
+            intercept,
+            mean,
+            cov,
+            rows: n,
+        },
+        rss,
+        n,
+    ))
 }
 
 /// Eigenvalues (larger first) and the first one's axis angle (rad) of the symmetric 2 x 2
@@ -177,7 +199,11 @@ fn floor_cov(c: [f64; 3], floor2: f64) -> [f64; 3] {
     let (l1, l2, ang) = eig2(c);
     let (l1, l2) = (l1.max(floor2), l2.max(floor2));
     let (cs, sn) = (ang.cos(), ang.sin());
-    [l1 * cs * cs + l2 * sn * sn, (l1 - l2) * cs * sn, l1 * sn * sn + l2 * cs * cs]
+    [
+        l1 * cs * cs + l2 * sn * sn,
+        (l1 - l2) * cs * sn,
+        l1 * sn * sn + l2 * cs * cs,
+    ]
 }
 
 /// One channel's running state of the rule.
@@ -211,13 +237,28 @@ impl SeqState {
     /// Steps the rule with window `seq`'s 2X `z` of `band`. Returns the reading when the
     /// window could be judged (p consecutive windows before it); a window of another band
     /// starts the state afresh.
-    pub fn step(&mut self, model: &ArModel, band: i64, seq: u64, z: Vector, k: f64, clip: f64) -> Option<SeqReading> {
+    pub fn step(
+        &mut self,
+        model: &ArModel,
+        band: i64,
+        seq: u64,
+        z: Vector,
+        k: f64,
+        clip: f64,
+    ) -> Option<SeqReading> {
         if self.band != Some(band) {
-            *self = SeqState { band: Some(band), ..Default::default() };
+            *self = SeqState {
+                band: Some(band),
+                ..Default::default()
+            };
         }
         let p = model.order();
         // A gap breaks the prediction: only consecutive windows feed it.
-        if self.history.back().is_some_and(|&(last, _)| last + 1 != seq) {
+        if self
+            .history
+            .back()
+            .is_some_and(|&(last, _)| last + 1 != seq)
+        {
             self.history.clear();
         }
         let ready = self.history.len() >= p;
@@ -229,7 +270,11 @@ impl SeqState {
             let scale = if len > clip { clip / len } else { 1.0 };
             let t = [self.s[0] + g[0] * scale, self.s[1] + g[1] * scale];
             let c = (t[0] * t[0] + t[1] * t[1]).sqrt();
-            self.s = if c <= k { [0.0, 0.0] } else { [t[0] * (1.0 - k / c), t[1] * (1.0 - k / c)] };
+            self.s = if c <= k {
+                [0.0, 0.0]
+            } else {
+                [t[0] * (1.0 - k / c), t[1] * (1.0 - k / c)]
+            };
             let gain = model.step_gain();
             SeqReading {
                 predicted,
@@ -249,7 +294,11 @@ impl SeqState {
     /// Starts the state of `band` with the windows before the first one to judge (oldest
     /// first).
     pub fn prime(&mut self, band: i64, past: &[(u64, Vector)]) {
-        *self = SeqState { band: Some(band), history: past.iter().copied().collect(), ..Default::default() };
+        *self = SeqState {
+            band: Some(band),
+            history: past.iter().copied().collect(),
+            ..Default::default()
+        };
     }
 
     /// A window of the band that is not judged (bad data, no 2X line): the prediction restarts
@@ -273,7 +322,15 @@ mod tests {
     fn breathing(n: usize, period: f64, sd: f64, seed: u64) -> Vec<(u64, Vector)> {
         let mut rng = Rng::new(seed);
         let (mean, dir) = (Vector::new(1e-6, 0.5e-6), Vector::from_polar(1.0, 0.7));
-        (0..n).map(|k| (k as u64, mean + dir * (0.3e-6 * (std::f64::consts::TAU * k as f64 / period + 0.4).sin()) + Vector::new(rng.gaussian() * sd, rng.gaussian() * sd))).collect()
+        (0..n)
+            .map(|k| {
+                (
+                    k as u64,
+                    mean + dir * (0.3e-6 * (std::f64::consts::TAU * k as f64 / period + 0.4).sin())
+                        + Vector::new(rng.gaussian() * sd, rng.gaussian() * sd),
+                )
+            })
+            .collect()
     }
 
     #[test]
@@ -282,9 +339,15 @@ mod tests {
         let m = fit(&s, 3, 1e-9).unwrap();
         assert_eq!(m.order(), 2, "{m:?}");
         // x_k = 2 cos(w) x_(k-1) - x_(k-2).
-        assert!((m.coef[0] - 2.0 * (std::f64::consts::TAU / 5.0).cos()).abs() < 1e-3, "{m:?}");
+        assert!(
+            (m.coef[0] - 2.0 * (std::f64::consts::TAU / 5.0).cos()).abs() < 1e-3,
+            "{m:?}"
+        );
         assert!((m.coef[1] + 1.0).abs() < 1e-3, "{m:?}");
-        assert!((m.mean() - Vector::new(1e-6, 0.5e-6)).norm() < 1e-9, "{m:?}");
+        assert!(
+            (m.mean() - Vector::new(1e-6, 0.5e-6)).norm() < 1e-9,
+            "{m:?}"
+        );
         // The floor holds: no innovation SD below it.
         let (s1, s2, _) = m.innovation_axes();
         assert!(s1 >= 1e-9 * 0.999 && s2 >= 1e-9 * 0.999, "{s1} {s2}");
@@ -293,7 +356,14 @@ mod tests {
     #[test]
     fn white_scatter_is_fitted_as_order_zero_about_its_mean() {
         let mut rng = Rng::new(3);
-        let s: Vec<(u64, Vector)> = (0..24).map(|k| (k, Vector::new(1e-6 + 2e-9 * rng.gaussian(), 2e-9 * rng.gaussian()))).collect();
+        let s: Vec<(u64, Vector)> = (0..24)
+            .map(|k| {
+                (
+                    k,
+                    Vector::new(1e-6 + 2e-9 * rng.gaussian(), 2e-9 * rng.gaussian()),
+                )
+            })
+            .collect();
         let m = fit(&s, 3, 1e-10).unwrap();
         assert_eq!(m.order(), 0, "{m:?}");
         let (s1, s2, _) = m.innovation_axes();
@@ -303,7 +373,10 @@ mod tests {
     #[test]
     fn rows_need_consecutive_predecessors_and_too_few_give_no_model() {
         // Every other window missing: no row of order 1 or 2; order 0 still fits.
-        let s: Vec<(u64, Vector)> = breathing(24, 5.0, 1e-9, 2).into_iter().filter(|(k, _)| k % 2 == 0).collect();
+        let s: Vec<(u64, Vector)> = breathing(24, 5.0, 1e-9, 2)
+            .into_iter()
+            .filter(|(k, _)| k % 2 == 0)
+            .collect();
         let m = fit(&s, 2, 1e-9).unwrap();
         assert_eq!(m.order(), 0);
         assert!(fit(&s[..3], 2, 1e-9).is_none());
@@ -316,14 +389,21 @@ mod tests {
         for &(seq, z) in &s[learn - m.order()..learn] {
             st.step(&m, 2000, seq, z, k, 4.0);
         }
-        s[learn..].iter().map(|&(seq, z)| st.step(&m, 2000, seq, z, k, 4.0).unwrap().statistic).collect()
+        s[learn..]
+            .iter()
+            .map(|&(seq, z)| st.step(&m, 2000, seq, z, k, 4.0).unwrap().statistic)
+            .collect()
     }
 
     #[test]
     fn the_breathing_is_predicted_away_and_a_step_along_its_line_accumulates() {
         let mut s = breathing(200, 5.0, 1e-9, 4);
         let quiet = run(&s, 16, 1.0);
-        assert!(quiet.iter().all(|&x| x < 8.0), "max {}", quiet.iter().cloned().fold(0.0, f64::max));
+        assert!(
+            quiet.iter().all(|&x| x < 8.0),
+            "max {}",
+            quiet.iter().cloned().fold(0.0, f64::max)
+        );
         // A permanent change of 3 % of the mean 2X along the breathing line, a tenth of the swing.
         let step = Vector::from_polar(0.034e-6, 0.7);
         for v in &mut s[100..] {
@@ -336,7 +416,11 @@ mod tests {
         let mut s = breathing(200, 5.0, 1e-9, 4);
         s[100].1 += Vector::new(0.3e-6, 0.2e-6);
         let st = run(&s, 16, 1.0);
-        assert!(st.iter().all(|&x| x < 8.0), "max {}", st.iter().cloned().fold(0.0, f64::max));
+        assert!(
+            st.iter().all(|&x| x < 8.0),
+            "max {}",
+            st.iter().cloned().fold(0.0, f64::max)
+        );
         // The one-window rule's line is the swing's: +-0.21 um SD along it; the step is 0.16 of that.
         assert!(step.norm() < 0.2 * 0.3e-6 / 2f64.sqrt());
     }
@@ -346,7 +430,10 @@ mod tests {
         let s = breathing(40, 5.0, 1e-9, 5);
         let m = fit(&s[..16], 3, 2e-9).unwrap();
         let mut st = SeqState::default();
-        assert!(st.step(&m, 2000, 16, s[16].1, 1.0, 4.0).is_none(), "no past yet");
+        assert!(
+            st.step(&m, 2000, 16, s[16].1, 1.0, 4.0).is_none(),
+            "no past yet"
+        );
         assert!(st.step(&m, 2000, 17, s[17].1, 1.0, 4.0).is_none());
         assert!(st.step(&m, 2000, 18, s[18].1, 1.0, 4.0).is_some());
         // Window 19 missing: 20 cannot be predicted.
@@ -360,8 +447,14 @@ mod tests {
     #[test]
     fn floor_cov_raises_only_the_small_axis() {
         let c = floor_cov([4.0, 0.0, 0.01], 1.0);
-        assert!((c[0] - 4.0).abs() < 1e-12 && (c[2] - 1.0).abs() < 1e-12 && c[1].abs() < 1e-12, "{c:?}");
+        assert!(
+            (c[0] - 4.0).abs() < 1e-12 && (c[2] - 1.0).abs() < 1e-12 && c[1].abs() < 1e-12,
+            "{c:?}"
+        );
         let r = floor_cov([2.0, 1.0, 2.0], 0.5);
-        assert!((r[0] - 2.0).abs() < 1e-12 && (r[1] - 1.0).abs() < 1e-12, "{r:?}");
+        assert!(
+            (r[0] - 2.0).abs() < 1e-12 && (r[1] - 1.0).abs() < 1e-12,
+            "{r:?}"
+        );
     }
 }

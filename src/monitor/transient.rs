@@ -90,10 +90,24 @@ impl TransientConfig {
     pub fn validate(&self) -> Result<(), (String, String, String)> {
         let bad = |k: &str, v: String, r: &str| Err((format!("transient.{k}"), v, r.to_string()));
         if self.stopped_rpm >= self.slow_roll_rpm {
-            return bad("stopped_rpm", format!("{} (slow_roll_rpm {})", self.stopped_rpm, self.slow_roll_rpm), "must be below slow_roll_rpm");
+            return bad(
+                "stopped_rpm",
+                format!(
+                    "{} (slow_roll_rpm {})",
+                    self.stopped_rpm, self.slow_roll_rpm
+                ),
+                "must be below slow_roll_rpm",
+            );
         }
         if self.steady_rpm_per_s > self.transient_rpm_per_s {
-            return bad("steady_rpm_per_s", format!("{} (transient_rpm_per_s {})", self.steady_rpm_per_s, self.transient_rpm_per_s), "must not exceed transient_rpm_per_s (the hysteresis runs between them)");
+            return bad(
+                "steady_rpm_per_s",
+                format!(
+                    "{} (transient_rpm_per_s {})",
+                    self.steady_rpm_per_s, self.transient_rpm_per_s
+                ),
+                "must not exceed transient_rpm_per_s (the hysteresis runs between them)",
+            );
         }
         Ok(())
     }
@@ -135,7 +149,11 @@ pub struct StateMachine {
 
 impl StateMachine {
     pub fn new(cfg: TransientConfig) -> Self {
-        Self { cfg, state: MachineState::Steady, prev: None }
+        Self {
+            cfg,
+            state: MachineState::Steady,
+            prev: None,
+        }
     }
 
     pub fn state(&self) -> MachineState {
@@ -150,19 +168,34 @@ impl StateMachine {
             self.state = MachineState::Steady;
             return self.state;
         }
-        let slope = slope.or_else(|| prev.filter(|p| t_s > p.0 && p.1 > 0.0).map(|p| (rpm - p.1) / (t_s - p.0))).unwrap_or(0.0);
+        let slope = slope
+            .or_else(|| {
+                prev.filter(|p| t_s > p.0 && p.1 > 0.0)
+                    .map(|p| (rpm - p.1) / (t_s - p.0))
+            })
+            .unwrap_or(0.0);
         let c = &self.cfg;
         self.state = if rpm < c.stopped_rpm {
             MachineState::Stopped
         } else if rpm < c.slow_roll_rpm {
             MachineState::SlowRoll
-        } else if slope > c.transient_rpm_per_s || (self.state == MachineState::RunUp && slope > c.steady_rpm_per_s) {
+        } else if slope > c.transient_rpm_per_s
+            || (self.state == MachineState::RunUp && slope > c.steady_rpm_per_s)
+        {
             MachineState::RunUp
-        } else if slope < -c.transient_rpm_per_s || (self.state == MachineState::CoastDown && slope < -c.steady_rpm_per_s) {
+        } else if slope < -c.transient_rpm_per_s
+            || (self.state == MachineState::CoastDown && slope < -c.steady_rpm_per_s)
+        {
             MachineState::CoastDown
-        } else if matches!(self.state, MachineState::Stopped | MachineState::SlowRoll) && slope.abs() > c.steady_rpm_per_s {
+        } else if matches!(self.state, MachineState::Stopped | MachineState::SlowRoll)
+            && slope.abs() > c.steady_rpm_per_s
+        {
             // Leaving slow roll while still accelerating (or decelerating into it).
-            if slope > 0.0 { MachineState::RunUp } else { MachineState::CoastDown }
+            if slope > 0.0 {
+                MachineState::RunUp
+            } else {
+                MachineState::CoastDown
+            }
         } else {
             MachineState::Steady
         };
@@ -264,7 +297,10 @@ pub struct TransientRecord {
 impl TransientRecord {
     /// Lowest and highest bin speed, rpm.
     pub fn span_rpm(&self) -> (f64, f64) {
-        (self.bins.first().map_or(0.0, |b| b.rpm), self.bins.last().map_or(0.0, |b| b.rpm))
+        (
+            self.bins.first().map_or(0.0, |b| b.rpm),
+            self.bins.last().map_or(0.0, |b| b.rpm),
+        )
     }
 
     /// This record with its phases against each bin's 1X (what a record read without a
@@ -292,7 +328,12 @@ impl TransientRecord {
 
     /// Bin `k`'s vector of order `order` (0 = 1X), slow-roll compensated when asked.
     fn compensated(&self, b: &BinRecord, order: usize, compensate: bool) -> Phasor {
-        let sr = self.slow_roll.filter(|_| compensate).map_or(Phasor::new(0.0, 0.0), |s| Phasor::new(s[order][0], s[order][1]));
+        let sr = self
+            .slow_roll
+            .filter(|_| compensate)
+            .map_or(Phasor::new(0.0, 0.0), |s| {
+                Phasor::new(s[order][0], s[order][1])
+            });
         b.vector(order) - sr
     }
 }
@@ -310,8 +351,22 @@ pub struct OpenTransient {
 }
 
 impl OpenTransient {
-    pub fn new(channel: &str, direction: Direction, start_s: f64, bin_rpm: f64, slow_roll: Option<[Phasor; ORDERS]>) -> Self {
-        Self { channel: channel.into(), direction, start_s, end_s: start_s, reference: PhaseRef::Keyphasor, slow_roll, bins: SpeedBins::new(bin_rpm) }
+    pub fn new(
+        channel: &str,
+        direction: Direction,
+        start_s: f64,
+        bin_rpm: f64,
+        slow_roll: Option<[Phasor; ORDERS]>,
+    ) -> Self {
+        Self {
+            channel: channel.into(),
+            direction,
+            start_s,
+            end_s: start_s,
+            reference: PhaseRef::Keyphasor,
+            slow_roll,
+            bins: SpeedBins::new(bin_rpm),
+        }
     }
 
     /// Adds a window's revolutions, read against `reference`. Once one window comes without a
@@ -324,7 +379,9 @@ impl OpenTransient {
             self.slow_roll = None;
         }
         match self.reference {
-            PhaseRef::OneX if reference == PhaseRef::Keyphasor => revs.iter().for_each(|r| self.bins.add(&r.against_1x())),
+            PhaseRef::OneX if reference == PhaseRef::Keyphasor => {
+                revs.iter().for_each(|r| self.bins.add(&r.against_1x()))
+            }
             _ => revs.iter().for_each(|r| self.bins.add(r)),
         }
         self.end_s = end_s;
@@ -332,8 +389,29 @@ impl OpenTransient {
 
     pub fn finish(self) -> TransientRecord {
         let pair = |v: Phasor| [v.re, v.im];
-        let bins = self.bins.bins.values().map(|b| BinRecord { rpm: b.key as f64 * self.bins.width_rpm, revolutions: b.revolutions, v1: pair(b.mean(0)), v2: pair(b.mean(1)), v3: pair(b.mean(2)), sd_2x: b.scatter_2x() }).collect();
-        TransientRecord { channel: self.channel, direction: self.direction, reference: self.reference, start_s: self.start_s, end_s: self.end_s, bin_rpm: self.bins.width_rpm, slow_roll: self.slow_roll.map(|s| s.map(pair)), bins }
+        let bins = self
+            .bins
+            .bins
+            .values()
+            .map(|b| BinRecord {
+                rpm: b.key as f64 * self.bins.width_rpm,
+                revolutions: b.revolutions,
+                v1: pair(b.mean(0)),
+                v2: pair(b.mean(1)),
+                v3: pair(b.mean(2)),
+                sd_2x: b.scatter_2x(),
+            })
+            .collect();
+        TransientRecord {
+            channel: self.channel,
+            direction: self.direction,
+            reference: self.reference,
+            start_s: self.start_s,
+            end_s: self.end_s,
+            bin_rpm: self.bins.width_rpm,
+            slow_roll: self.slow_roll.map(|s| s.map(pair)),
+            bins,
+        }
     }
 }
 
@@ -400,13 +478,27 @@ pub struct TransientVerdict {
 
 /// The first critical speed for `base`: configured, or the 1X peak inside the baseline's range
 /// (a peak at either end is no resonance), or twice its 2X peak.
-pub fn first_critical(cfg: &TransientConfig, base: &TransientRecord) -> (Option<f64>, &'static str) {
+pub fn first_critical(
+    cfg: &TransientConfig,
+    base: &TransientRecord,
+) -> (Option<f64>, &'static str) {
     if cfg.first_critical_rpm > 0.0 {
         return (Some(cfg.first_critical_rpm), "configured");
     }
     let interior = |order: usize| {
         let n = base.bins.len();
-        let (i, _) = base.bins.iter().enumerate().map(|(i, b)| (i, base.compensated(b, order, cfg.slow_roll_compensation).norm())).fold((0, f64::MIN), |a, b| if b.1 > a.1 { b } else { a });
+        let (i, _) = base
+            .bins
+            .iter()
+            .enumerate()
+            .map(|(i, b)| {
+                (
+                    i,
+                    base.compensated(b, order, cfg.slow_roll_compensation)
+                        .norm(),
+                )
+            })
+            .fold((0, f64::MIN), |a, b| if b.1 > a.1 { b } else { a });
         (n >= 10 && i >= n / 20 + 1 && i + n / 20 + 1 < n).then(|| base.bins[i].rpm)
     };
     if let Some(c) = interior(0) {
@@ -415,7 +507,10 @@ pub fn first_critical(cfg: &TransientConfig, base: &TransientRecord) -> (Option<
     if let Some(h) = interior(1) {
         return (Some(2.0 * h), "twice the baseline's 2X peak");
     }
-    (None, "none: neither the 1X nor the 2X of the baseline peaks inside its range")
+    (
+        None,
+        "none: neither the 1X nor the 2X of the baseline peaks inside its range",
+    )
 }
 
 /// Judges `cur` against the baseline `base` of the same channel and direction; `abs_tolerance`
@@ -423,7 +518,12 @@ pub fn first_critical(cfg: &TransientConfig, base: &TransientRecord) -> (Option<
 ///
 /// A record read without a keyphasor is compared with the other one turned to phases against
 /// the 1X too (and without slow-roll compensation, which needs the keyphasor).
-pub fn judge(cfg: &TransientConfig, base: &TransientRecord, cur: &TransientRecord, abs_tolerance: f64) -> TransientVerdict {
+pub fn judge(
+    cfg: &TransientConfig,
+    base: &TransientRecord,
+    cur: &TransientRecord,
+    abs_tolerance: f64,
+) -> TransientVerdict {
     let turned;
     let (base, cur) = if base.reference == cur.reference {
         (base, cur)
@@ -435,14 +535,28 @@ pub fn judge(cfg: &TransientConfig, base: &TransientRecord, cur: &TransientRecor
     let mut compared = Vec::new();
     let mut outside = 0;
     for b in &cur.bins {
-        let Some(r) = base.bins.iter().find(|r| (r.rpm - b.rpm).abs() < 0.5 * cur.bin_rpm.min(base.bin_rpm)) else {
+        let Some(r) = base
+            .bins
+            .iter()
+            .find(|r| (r.rpm - b.rpm).abs() < 0.5 * cur.bin_rpm.min(base.bin_rpm))
+        else {
             outside += 1;
             continue;
         };
         let (v, w) = (cur.compensated(b, 1, comp), base.compensated(r, 1, comp));
-        let se = (b.sd_2x.powi(2) / b.revolutions.max(1) as f64 + r.sd_2x.powi(2) / r.revolutions.max(1) as f64).sqrt();
-        let tolerance = (cfg.rel_tolerance * w.norm()).max(abs_tolerance).max(cfg.sigma * se);
-        compared.push(BinDeparture { rpm: b.rpm, amp_2x: v.norm(), baseline_2x: w.norm(), deviation: (v - w).norm(), tolerance });
+        let se = (b.sd_2x.powi(2) / b.revolutions.max(1) as f64
+            + r.sd_2x.powi(2) / r.revolutions.max(1) as f64)
+            .sqrt();
+        let tolerance = (cfg.rel_tolerance * w.norm())
+            .max(abs_tolerance)
+            .max(cfg.sigma * se);
+        compared.push(BinDeparture {
+            rpm: b.rpm,
+            amp_2x: v.norm(),
+            baseline_2x: w.norm(),
+            deviation: (v - w).norm(),
+            tolerance,
+        });
     }
     let bins = compared.clone();
     // In the direction of travel.
@@ -451,14 +565,36 @@ pub fn judge(cfg: &TransientConfig, base: &TransientRecord, cur: &TransientRecor
     }
     let run_start = |limit: f64| {
         let k = cfg.depart_bins.max(1);
-        compared.windows(k).find(|w| w.iter().all(|d| d.q() > limit)).map(|w| w[0].rpm)
+        compared
+            .windows(k)
+            .find(|w| w.iter().all(|d| d.q() > limit))
+            .map(|w| w[0].rpm)
     };
     let departs_rpm = run_start(1.0);
     let danger = run_start(cfg.danger_factor).is_some();
-    let worst = compared.iter().copied().max_by(|a, b| a.q().total_cmp(&b.q()));
+    let worst = compared
+        .iter()
+        .copied()
+        .max_by(|a, b| a.q().total_cmp(&b.q()));
     let (critical_rpm, critical_from) = first_critical(cfg, base);
-    let half_critical = critical_rpm.and_then(|c| compared.iter().copied().filter(|d| (d.rpm / (0.5 * c) - 1.0).abs() <= 0.05).max_by(|a, b| a.q().total_cmp(&b.q())));
-    TransientVerdict { compared: compared.len(), outside, departs_rpm, danger, worst, critical_rpm, critical_from, half_critical, bins }
+    let half_critical = critical_rpm.and_then(|c| {
+        compared
+            .iter()
+            .copied()
+            .filter(|d| (d.rpm / (0.5 * c) - 1.0).abs() <= 0.05)
+            .max_by(|a, b| a.q().total_cmp(&b.q()))
+    });
+    TransientVerdict {
+        compared: compared.len(),
+        outside,
+        departs_rpm,
+        danger,
+        worst,
+        critical_rpm,
+        critical_from,
+        half_critical,
+        bins,
+    }
 }
 
 #[cfg(test)]
@@ -469,42 +605,91 @@ mod tests {
         TransientConfig::default()
     }
 
-    fn judge_m(c: &TransientConfig, base: &TransientRecord, cur: &TransientRecord) -> TransientVerdict {
+    fn judge_m(
+        c: &TransientConfig,
+        base: &TransientRecord,
+        cur: &TransientRecord,
+    ) -> TransientVerdict {
         judge(c, base, cur, c.abs_tolerance_m)
     }
 
     #[test]
     fn state_follows_the_speed_with_hysteresis() {
         let mut m = StateMachine::new(cfg());
-        let s: Vec<MachineState> = [(0.0, 0.0, None), (4.0, 30.0, None), (8.0, 300.0, None), (12.0, 1000.0, Some(60.0)), (16.0, 1200.0, Some(3.0)), (20.0, 1210.0, Some(1.0)), (24.0, 1212.0, Some(3.0)), (28.0, 1100.0, Some(-30.0)), (32.0, 1090.0, Some(-2.5)), (36.0, 1090.0, Some(0.0))]
-            .iter()
-            .map(|&(t, r, s)| m.step(t, r, s))
-            .collect();
+        let s: Vec<MachineState> = [
+            (0.0, 0.0, None),
+            (4.0, 30.0, None),
+            (8.0, 300.0, None),
+            (12.0, 1000.0, Some(60.0)),
+            (16.0, 1200.0, Some(3.0)),
+            (20.0, 1210.0, Some(1.0)),
+            (24.0, 1212.0, Some(3.0)),
+            (28.0, 1100.0, Some(-30.0)),
+            (32.0, 1090.0, Some(-2.5)),
+            (36.0, 1090.0, Some(0.0)),
+        ]
+        .iter()
+        .map(|&(t, r, s)| m.step(t, r, s))
+        .collect();
         use MachineState::*;
         // Unknown speed is steady; 3 rpm/s keeps a run-up going but does not start one.
-        assert_eq!(s, vec![Steady, Stopped, SlowRoll, RunUp, RunUp, Steady, Steady, CoastDown, CoastDown, Steady]);
+        assert_eq!(
+            s,
+            vec![
+                Steady, Stopped, SlowRoll, RunUp, RunUp, Steady, Steady, CoastDown, CoastDown,
+                Steady
+            ]
+        );
         // Without a keyphasor slope, the change from the previous window counts.
         let mut m = StateMachine::new(cfg());
-        assert_eq!([m.step(0.0, 2000.0, None), m.step(4.0, 2100.0, None), m.step(8.0, 2102.0, None)], [Steady, RunUp, Steady]);
+        assert_eq!(
+            [
+                m.step(0.0, 2000.0, None),
+                m.step(4.0, 2100.0, None),
+                m.step(8.0, 2102.0, None)
+            ],
+            [Steady, RunUp, Steady]
+        );
     }
 
-    fn record(dir: Direction, amp2: impl Fn(f64) -> f64, slow_roll: Option<[[f64; 2]; 3]>) -> TransientRecord {
+    fn record(
+        dir: Direction,
+        amp2: impl Fn(f64) -> f64,
+        slow_roll: Option<[[f64; 2]; 3]>,
+    ) -> TransientRecord {
         let bins = (100..=700)
             .map(|k| {
                 let rpm = k as f64 * 10.0;
                 // 1X resonance at 5600 rpm.
                 let a1 = 1e-6 / ((1.0 - (rpm / 5600.0).powi(2)).abs() + 0.02);
-                BinRecord { rpm, revolutions: 6, v1: [a1, 0.0], v2: [amp2(rpm), 0.0], v3: [0.0, 0.0], sd_2x: 0.02e-6 }
+                BinRecord {
+                    rpm,
+                    revolutions: 6,
+                    v1: [a1, 0.0],
+                    v2: [amp2(rpm), 0.0],
+                    v3: [0.0, 0.0],
+                    sd_2x: 0.02e-6,
+                }
             })
             .collect();
-        TransientRecord { channel: "x".into(), direction: dir, reference: PhaseRef::Keyphasor, start_s: 0.0, end_s: 90.0, bin_rpm: 10.0, slow_roll, bins }
+        TransientRecord {
+            channel: "x".into(),
+            direction: dir,
+            reference: PhaseRef::Keyphasor,
+            start_s: 0.0,
+            end_s: 90.0,
+            bin_rpm: 10.0,
+            slow_roll,
+            bins,
+        }
     }
 
     /// `r` with the phases a rotor through its critical has: the 1X lagging by up to 180 deg
     /// through 5600 rpm, the 2X through 2800 rpm, each against the keyphasor.
     fn phased(mut r: TransientRecord) -> TransientRecord {
         for b in &mut r.bins {
-            let lag = |c: f64| std::f64::consts::FRAC_PI_2 * (1.0 + ((b.rpm - c) / 150.0).tanh()) + 0.4;
+            let lag =
+                |c: f64| std::f64::consts::FRAC_PI_2 * (1.0 + ((b.rpm - c) / 150.0).tanh()) + 0.4;
             let turn = |v: [f64; 2], a: f64| {
                 let p = Phasor::new(v[0], v[1]) * Phasor::from_polar(1.0, -a);
                 [p.re, p.im]
@@ -520,20 +705,34 @@ mod tests {
         // Read without a keyphasor: each bin's phases against its 1X.
         let same = phased(record(Direction::RunUp, |r| healthy(r) * 1.05, None)).against_1x();
         assert_eq!(same.reference, PhaseRef::OneX);
-        assert!(same.bins.iter().all(|b| b.v1[1].abs() < 1e-18 && b.v1[0] > 0.0));
+        assert!(same
+            .bins
+            .iter()
+            .all(|b| b.v1[1].abs() < 1e-18 && b.v1[0] > 0.0));
         let v = judge_m(&cfg(), &base, &same);
         assert_eq!((v.departs_rpm, v.compared), (None, 601));
-        let crack = phased(record(Direction::RunUp, |r| healthy(r) + 10e-6 * (-((r - 2750.0) / 80.0).powi(2)).exp(), None)).against_1x();
+        let crack = phased(record(
+            Direction::RunUp,
+            |r| healthy(r) + 10e-6 * (-((r - 2750.0) / 80.0).powi(2)).exp(),
+            None,
+        ))
+        .against_1x();
         let v = judge_m(&cfg(), &base, &crack);
         let d = v.departs_rpm.expect("departs");
         assert!((2500.0..2800.0).contains(&d), "departs at {d}");
         // Against the 1X the phase moves with the 2X's own: a 2X turned by 90 deg departs though
         // its amplitude is the baseline's.
         let mut turned = same.clone();
-        turned.bins.iter_mut().for_each(|b| b.v2 = [-b.v2[1], b.v2[0]]);
+        turned
+            .bins
+            .iter_mut()
+            .for_each(|b| b.v2 = [-b.v2[1], b.v2[0]]);
         assert!(judge_m(&cfg(), &base, &turned).departs_rpm.is_some());
         // Slow-roll compensation needs the keyphasor: a 1X-referenced record carries none.
-        let with_sr = TransientRecord { slow_roll: Some([[0.0, 0.0], [0.3e-6, 0.0], [0.0, 0.0]]), ..phased(record(Direction::RunUp, healthy, None)) };
+        let with_sr = TransientRecord {
+            slow_roll: Some([[0.0, 0.0], [0.3e-6, 0.0], [0.0, 0.0]]),
+            ..phased(record(Direction::RunUp, healthy, None))
+        };
         assert_eq!(with_sr.against_1x().slow_roll, None);
     }
 
@@ -546,9 +745,19 @@ mod tests {
         let base = record(Direction::RunUp, healthy, None);
         let same = record(Direction::RunUp, |r| healthy(r) * 1.05, None);
         let v = judge_m(&cfg(), &base, &same);
-        assert_eq!((v.departs_rpm, v.danger, v.compared, v.outside), (None, false, 601, 0));
-        assert_eq!((v.critical_rpm, v.critical_from), (Some(5600.0), "the baseline's 1X peak"));
-        let crack = record(Direction::RunUp, |r| healthy(r) + 10e-6 * (-((r - 2750.0) / 80.0).powi(2)).exp(), None);
+        assert_eq!(
+            (v.departs_rpm, v.danger, v.compared, v.outside),
+            (None, false, 601, 0)
+        );
+        assert_eq!(
+            (v.critical_rpm, v.critical_from),
+            (Some(5600.0), "the baseline's 1X peak")
+        );
+        let crack = record(
+            Direction::RunUp,
+            |r| healthy(r) + 10e-6 * (-((r - 2750.0) / 80.0).powi(2)).exp(),
+            None,
+        );
         let v = judge_m(&cfg(), &base, &crack);
         let d = v.departs_rpm.expect("departs");
         assert!((2500.0..2800.0).contains(&d), "departs at {d}");
@@ -556,7 +765,13 @@ mod tests {
         let h = v.half_critical.unwrap();
         assert!((2660.0..=2940.0).contains(&h.rpm) && h.q() > 2.0, "{h:?}");
         // A coast-down departs at the high-speed end of the change.
-        let (bd, cd) = (record(Direction::CoastDown, healthy, None), TransientRecord { direction: Direction::CoastDown, ..crack });
+        let (bd, cd) = (
+            record(Direction::CoastDown, healthy, None),
+            TransientRecord {
+                direction: Direction::CoastDown,
+                ..crack
+            },
+        );
         let d = judge_m(&cfg(), &bd, &cd).departs_rpm.unwrap();
         assert!(d > 2750.0 && d < 3000.0, "coast-down departs at {d}");
     }
@@ -568,26 +783,59 @@ mod tests {
         let base = record(Direction::RunUp, healthy, Some([[0.0; 2]; 3]));
         let bowed = record(Direction::RunUp, |r| healthy(r) + 0.3e-6, sr);
         assert_eq!(judge_m(&cfg(), &base, &bowed).departs_rpm, None);
-        let off = TransientConfig { slow_roll_compensation: false, ..cfg() };
+        let off = TransientConfig {
+            slow_roll_compensation: false,
+            ..cfg()
+        };
         assert!(judge_m(&off, &base, &bowed).departs_rpm.is_some());
     }
 
     #[test]
     fn the_critical_comes_from_config_the_1x_peak_or_the_2x_peak() {
         let base = record(Direction::RunUp, healthy, None);
-        assert_eq!(first_critical(&TransientConfig { first_critical_rpm: 5000.0, ..cfg() }, &base).0, Some(5000.0));
+        assert_eq!(
+            first_critical(
+                &TransientConfig {
+                    first_critical_rpm: 5000.0,
+                    ..cfg()
+                },
+                &base
+            )
+            .0,
+            Some(5000.0)
+        );
         let mut no_1x = base.clone();
-        no_1x.bins.iter_mut().for_each(|b| b.v1 = [1e-6 * b.rpm / 7000.0, 0.0]);
-        assert_eq!(first_critical(&cfg(), &no_1x), (Some(5600.0), "twice the baseline's 2X peak"));
+        no_1x
+            .bins
+            .iter_mut()
+            .for_each(|b| b.v1 = [1e-6 * b.rpm / 7000.0, 0.0]);
+        assert_eq!(
+            first_critical(&cfg(), &no_1x),
+            (Some(5600.0), "twice the baseline's 2X peak")
+        );
         no_1x.bins.iter_mut().for_each(|b| b.v2 = [1e-7, 0.0]);
         assert_eq!(first_critical(&cfg(), &no_1x).0, None);
     }
 
     #[test]
     fn validation_names_the_key() {
-        let e = TransientConfig { steady_rpm_per_s: 9.0, ..cfg() }.validate().unwrap_err();
+        let e = TransientConfig {
+            steady_rpm_per_s: 9.0,
+            ..cfg()
+        }
+        .validate()
+        .unwrap_err();
         assert_eq!(e.0, "transient.steady_rpm_per_s");
-        assert_eq!(TransientConfig { stopped_rpm: 700.0, ..cfg() }.validate().unwrap_err().0, "transient.stopped_rpm");
+        assert_eq!(
+            TransientConfig {
+                stopped_rpm: 700.0,
+                ..cfg()
+            }
+            .validate()
+            .unwrap_err()
+            .0,
+            "transient.stopped_rpm"
+        );
     }
 }
 
@@ -598,37 +846,48 @@ mod tests {
 ///
 /// `unit` is the channel's: `abs_tolerance_m` holds for displacement channels; other channels
 /// are judged by the relative and statistical tolerances alone.
-pub fn conclude(cfg: &TransientConfig, baseline: &mut super::Baseline, rec: &TransientRecord, unit: &crate::units::Unit) -> (Option<TransientVerdict>, Option<super::Event>) {
+pub fn conclude(
+    cfg: &TransientConfig,
+    baseline: &mut super::Baseline,
+    rec: &TransientRecord,
+    unit: &crate::units::Unit,
+) -> (Option<TransientVerdict>, Option<super::Event>) {
     let (lo, hi) = rec.span_rpm();
     if rec.bins.is_empty() || hi - lo < cfg.min_span_rpm {
         return (None, None);
     }
     let ch = &rec.channel;
     let u = |v: f64| unit.show(v);
-    let abs_tolerance = if unit.quantity == crate::units::Quantity::Displacement { unit.from_si(cfg.abs_tolerance_m) } else { 0.0 };
-    let event = |kind, level, message: String, evidence: Vec<String>, at: Option<&BinDeparture>| super::Event {
-        channel: ch.clone(),
-        kind,
-        level,
-        voted: false,
-        window_seq: 0,
-        start_s: rec.start_s,
-        end_s: rec.end_s,
-        rpm: at.map_or(hi, |d| d.rpm),
-        amp_1x: 0.0,
-        amp_2x: at.map_or(0.0, |d| d.amp_2x),
-        phase_2x_deg: 0.0,
-        baseline_2x: at.map_or(0.0, |d| d.baseline_2x),
-        baseline_2x_phase_deg: 0.0,
-        deviation: at.map_or(0.0, |d| d.deviation),
-        radius: at.map_or(0.0, |d| d.tolerance),
-        ratio: 0.0,
-        fft_2x: 0.0,
-        imfs: vec![],
-        defect: None,
-        evidence,
-        cause: vec![],
-        message,
+    let abs_tolerance = if unit.quantity == crate::units::Quantity::Displacement {
+        unit.from_si(cfg.abs_tolerance_m)
+    } else {
+        0.0
+    };
+    let event = |kind, level, message: String, evidence: Vec<String>, at: Option<&BinDeparture>| {
+        super::Event {
+            channel: ch.clone(),
+            kind,
+            level,
+            voted: false,
+            window_seq: 0,
+            start_s: rec.start_s,
+            end_s: rec.end_s,
+            rpm: at.map_or(hi, |d| d.rpm),
+            amp_1x: 0.0,
+            amp_2x: at.map_or(0.0, |d| d.amp_2x),
+            phase_2x_deg: 0.0,
+            baseline_2x: at.map_or(0.0, |d| d.baseline_2x),
+            baseline_2x_phase_deg: 0.0,
+            deviation: at.map_or(0.0, |d| d.deviation),
+            radius: at.map_or(0.0, |d| d.tolerance),
+            ratio: 0.0,
+            fft_2x: 0.0,
+            imfs: vec![],
+            defect: None,
+            evidence,
+            cause: vec![],
+            message,
+        }
     };
     let kind = match rec.reference {
         PhaseRef::Keyphasor => &mut baseline.transients,
@@ -637,8 +896,13 @@ pub fn conclude(cfg: &TransientConfig, baseline: &mut super::Baseline, rec: &Tra
     let stored = kind.entry(ch.clone()).or_default();
     let Some(base) = stored.get(&rec.direction) else {
         let (critical, from) = first_critical(cfg, rec);
-        let peak2 = rec.bins.iter().max_by(|a, b| a.vector(1).norm().total_cmp(&b.vector(1).norm()));
-        let crit = critical.map_or(format!("first critical {from}"), |c| format!("first critical {c:.0} rpm ({from})"));
+        let peak2 = rec
+            .bins
+            .iter()
+            .max_by(|a, b| a.vector(1).norm().total_cmp(&b.vector(1).norm()));
+        let crit = critical.map_or(format!("first critical {from}"), |c| {
+            format!("first critical {c:.0} rpm ({from})")
+        });
         let msg = format!(
             "{ch}: transient baseline learned from the {} {lo:.0}-{hi:.0} rpm ({} bins of {:.0} rpm{}); {crit}; 2X peak {} at {:.0} rpm",
             rec.direction.name(),
@@ -649,11 +913,26 @@ pub fn conclude(cfg: &TransientConfig, baseline: &mut super::Baseline, rec: &Tra
             peak2.map_or(0.0, |b| b.rpm)
         );
         stored.insert(rec.direction, rec.clone());
-        return (None, Some(event(super::EventKind::Learned, super::Level::Normal, msg, vec![], None)));
+        return (
+            None,
+            Some(event(
+                super::EventKind::Learned,
+                super::Level::Normal,
+                msg,
+                vec![],
+                None,
+            )),
+        );
     };
     let v = judge(cfg, base, rec, abs_tolerance);
-    let Some(at) = v.departs_rpm else { return (Some(v), None) };
-    let level = if v.danger { super::Level::Danger } else { super::Level::Alert };
+    let Some(at) = v.departs_rpm else {
+        return (Some(v), None);
+    };
+    let level = if v.danger {
+        super::Level::Danger
+    } else {
+        super::Level::Alert
+    };
     let half = v.half_critical.map_or(String::new(), |h| {
         format!("; near half the first critical ({:.0} rpm, {}) at {:.0} rpm: 2X {} against {} in the baseline ({:.1} tolerances)", 0.5 * v.critical_rpm.unwrap_or(0.0), v.critical_from, h.rpm, u(h.amp_2x), u(h.baseline_2x), h.q())
     });
@@ -679,5 +958,14 @@ pub fn conclude(cfg: &TransientConfig, baseline: &mut super::Baseline, rec: &Tra
         },
     ];
     let shown = v.half_critical.unwrap_or(worst);
-    (Some(v), Some(event(super::EventKind::Transient, level, msg, evidence, Some(&shown))))
+    (
+        Some(v),
+        Some(event(
+            super::EventKind::Transient,
+            level,
+            msg,
+            evidence,
+            Some(&shown),
+        )),
+    )
 }

@@ -25,8 +25,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::ipc::{self, AlertMsg};
 use crate::dsp::bearing::Defect;
+use crate::ipc::{self, AlertMsg};
 use crate::monitor::cause::{Cause, RankedCause};
 use crate::monitor::{Event, EventKind, Level};
 
@@ -47,7 +47,18 @@ pub enum AlertKind {
 }
 
 impl AlertKind {
-    pub const ALL: [AlertKind; 10] = [AlertKind::Raised, AlertKind::Cleared, AlertKind::NotOk, AlertKind::Ok, AlertKind::Learned, AlertKind::FailedWindow, AlertKind::Bearing, AlertKind::Learning, AlertKind::Transient, AlertKind::Depth];
+    pub const ALL: [AlertKind; 10] = [
+        AlertKind::Raised,
+        AlertKind::Cleared,
+        AlertKind::NotOk,
+        AlertKind::Ok,
+        AlertKind::Learned,
+        AlertKind::FailedWindow,
+        AlertKind::Bearing,
+        AlertKind::Learning,
+        AlertKind::Transient,
+        AlertKind::Depth,
+    ];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -194,7 +205,8 @@ fn convention() -> String {
 
 /// The code in [`AlertMsg::defect`]: 0 none, then [`Defect::ALL`] from 1.
 pub fn defect_code(d: Option<Defect>) -> u8 {
-    d.and_then(|d| Defect::ALL.iter().position(|&x| x == d)).map_or(0, |i| i as u8 + 1)
+    d.and_then(|d| Defect::ALL.iter().position(|&x| x == d))
+        .map_or(0, |i| i as u8 + 1)
 }
 
 fn defect_from_code(c: u8) -> Result<Option<Defect>, u8> {
@@ -211,7 +223,10 @@ mod level_serde {
     }
     pub fn deserialize<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Level, D::Error> {
         let s = String::deserialize(d)?;
-        LEVELS.into_iter().find(|&l| level_name(l) == s).ok_or_else(|| serde::de::Error::custom(format!("unknown level {s:?}")))
+        LEVELS
+            .into_iter()
+            .find(|&l| level_name(l) == s)
+            .ok_or_else(|| serde::de::Error::custom(format!("unknown level {s:?}")))
     }
 }
 
@@ -252,7 +267,18 @@ impl Alert {
 
     /// An alert about the run rather than a channel's vibration: no readings, only what happened.
     #[allow(clippy::too_many_arguments)]
-    fn event_only(sequence: u64, rig: &str, channel: &str, kind: AlertKind, level: Level, window_seq: u64, start_s: f64, end_s: f64, message: String, time_ns: u64) -> Self {
+    fn event_only(
+        sequence: u64,
+        rig: &str,
+        channel: &str,
+        kind: AlertKind,
+        level: Level,
+        window_seq: u64,
+        start_s: f64,
+        end_s: f64,
+        message: String,
+        time_ns: u64,
+    ) -> Self {
         Alert {
             sequence,
             rig: rig.into(),
@@ -287,17 +313,57 @@ impl Alert {
 
     /// A window that could not be analysed.
     #[allow(clippy::too_many_arguments)]
-    pub fn failed_window(sequence: u64, rig: &str, window_seq: u64, start_s: f64, end_s: f64, level: Level, reason: &str, time_ns: u64) -> Self {
+    pub fn failed_window(
+        sequence: u64,
+        rig: &str,
+        window_seq: u64,
+        start_s: f64,
+        end_s: f64,
+        level: Level,
+        reason: &str,
+        time_ns: u64,
+    ) -> Self {
         let message = format!("window {window_seq} ({start_s:.1}-{end_s:.1} s) failed: {reason}");
-        Self::event_only(sequence, rig, "*", AlertKind::FailedWindow, level, window_seq, start_s, end_s, message, time_ns)
+        Self::event_only(
+            sequence,
+            rig,
+            "*",
+            AlertKind::FailedWindow,
+            level,
+            window_seq,
+            start_s,
+            end_s,
+            message,
+            time_ns,
+        )
     }
 
     /// The state of the run's storage (channel `storage`): `not_ok` when writing results or
     /// raw data fails (analysis and alerts go on), `ok` when it resumes.
     #[allow(clippy::too_many_arguments)]
-    pub fn storage(sequence: u64, rig: &str, ok: bool, window_seq: u64, end_s: f64, level: Level, message: &str, time_ns: u64) -> Self {
+    pub fn storage(
+        sequence: u64,
+        rig: &str,
+        ok: bool,
+        window_seq: u64,
+        end_s: f64,
+        level: Level,
+        message: &str,
+        time_ns: u64,
+    ) -> Self {
         let kind = if ok { AlertKind::Ok } else { AlertKind::NotOk };
-        Self::event_only(sequence, rig, STORAGE_CHANNEL, kind, level, window_seq, end_s, end_s, message.into(), time_ns)
+        Self::event_only(
+            sequence,
+            rig,
+            STORAGE_CHANNEL,
+            kind,
+            level,
+            window_seq,
+            end_s,
+            end_s,
+            message.into(),
+            time_ns,
+        )
     }
 
     /// The iceoryx2 payload.
@@ -338,8 +404,10 @@ impl Alert {
 
     /// The alert an iceoryx2 payload carries (without its message), or why it is not one.
     pub fn from_msg(m: &AlertMsg) -> Result<Self, String> {
-        let kind = AlertKind::from_code(m.kind).ok_or_else(|| format!("alert {}: unknown kind code {}", m.sequence, m.kind))?;
-        let level = level_from_code(m.level).ok_or_else(|| format!("alert {}: unknown level code {}", m.sequence, m.level))?;
+        let kind = AlertKind::from_code(m.kind)
+            .ok_or_else(|| format!("alert {}: unknown kind code {}", m.sequence, m.kind))?;
+        let level = level_from_code(m.level)
+            .ok_or_else(|| format!("alert {}: unknown level code {}", m.sequence, m.level))?;
         Ok(Alert {
             sequence: m.sequence,
             rig: ipc::name_str(&m.rig),
@@ -362,13 +430,23 @@ impl Alert {
             radius: m.radius,
             ratio: m.ratio,
             fft_2x: m.fft_2x,
-            imfs: m.imfs[..(m.imf_count as usize).min(16)].iter().map(|&k| k as usize).collect(),
-            defect: defect_from_code(m.defect).map_err(|c| format!("alert {}: unknown defect code {c}", m.sequence))?,
+            imfs: m.imfs[..(m.imf_count as usize).min(16)]
+                .iter()
+                .map(|&k| k as usize)
+                .collect(),
+            defect: defect_from_code(m.defect)
+                .map_err(|c| format!("alert {}: unknown defect code {c}", m.sequence))?,
             evidence: vec![],
             // The payload names the first cause only; its share and evidence stay in the files.
             cause: Cause::from_code(m.cause)
                 .map_err(|c| format!("alert {}: unknown cause code {c}", m.sequence))?
-                .map(|cause| RankedCause { cause, share: f64::NAN, chi2: f64::NAN, dof: 0, evidence: String::new() })
+                .map(|cause| RankedCause {
+                    cause,
+                    share: f64::NAN,
+                    chi2: f64::NAN,
+                    dof: 0,
+                    evidence: String::new(),
+                })
                 .into_iter()
                 .collect(),
             depth_estimate: None,
@@ -386,7 +464,9 @@ impl Alert {
     pub fn log_level(&self) -> u8 {
         match (self.kind, self.level) {
             (AlertKind::Raised | AlertKind::Bearing | AlertKind::Transient, Level::Danger) => 4,
-            (AlertKind::Raised | AlertKind::Bearing | AlertKind::Transient, _) | (AlertKind::NotOk, _) | (AlertKind::FailedWindow, _) => 3,
+            (AlertKind::Raised | AlertKind::Bearing | AlertKind::Transient, _)
+            | (AlertKind::NotOk, _)
+            | (AlertKind::FailedWindow, _) => 3,
             _ => 2,
         }
     }
@@ -395,11 +475,27 @@ impl Alert {
     pub fn json_schema() -> serde_json::Value {
         let num = serde_json::json!({"type": "number"});
         let mut props = serde_json::Map::new();
-        for k in ["start_s", "end_s", "rpm", "amp_1x", "amp_2x", "phase_2x_deg", "baseline_2x", "baseline_2x_phase_deg", "deviation", "radius", "ratio", "fft_2x"] {
+        for k in [
+            "start_s",
+            "end_s",
+            "rpm",
+            "amp_1x",
+            "amp_2x",
+            "phase_2x_deg",
+            "baseline_2x",
+            "baseline_2x_phase_deg",
+            "deviation",
+            "radius",
+            "ratio",
+            "fft_2x",
+        ] {
             props.insert(k.into(), num.clone());
         }
         for k in ["sequence", "window_seq", "decision_time_ns", "data_time_ns"] {
-            props.insert(k.into(), serde_json::json!({"type": "integer", "minimum": 0}));
+            props.insert(
+                k.into(),
+                serde_json::json!({"type": "integer", "minimum": 0}),
+            );
         }
         props.insert("rig".into(), serde_json::json!({"type": "string"}));
         props.insert("channel".into(), serde_json::json!({"type": "string"}));
@@ -407,14 +503,23 @@ impl Alert {
         props.insert("voted".into(), serde_json::json!({"type": "boolean"}));
         props.insert("kind".into(), serde_json::json!({"type": "string", "enum": AlertKind::ALL.iter().map(|k| k.name()).collect::<Vec<_>>()}));
         props.insert("level".into(), serde_json::json!({"type": "string", "enum": LEVELS.iter().map(|&l| level_name(l)).collect::<Vec<_>>()}));
-        props.insert("imfs".into(), serde_json::json!({"type": "array", "items": {"type": "integer", "minimum": 1}}));
+        props.insert(
+            "imfs".into(),
+            serde_json::json!({"type": "array", "items": {"type": "integer", "minimum": 1}}),
+        );
         props.insert("defect".into(), serde_json::json!({"type": ["string", "null"], "enum": ["outer_race", "inner_race", "rolling_element", "cage", null]}));
-        props.insert("evidence".into(), serde_json::json!({"type": "array", "items": {"type": "string"}}));
+        props.insert(
+            "evidence".into(),
+            serde_json::json!({"type": "array", "items": {"type": "string"}}),
+        );
         let cause = serde_json::json!({"type": "object", "properties": {
             "cause": {"type": "string", "enum": Cause::ALL.iter().map(|c| c.name()).collect::<Vec<_>>()},
             "share": {"type": ["number", "null"]}, "chi2": {"type": ["number", "null"]}, "dof": {"type": "integer", "minimum": 0}, "evidence": {"type": "string"}},
             "required": ["cause", "share", "chi2", "dof", "evidence"], "additionalProperties": false});
-        props.insert("cause".into(), serde_json::json!({"type": "array", "items": cause}));
+        props.insert(
+            "cause".into(),
+            serde_json::json!({"type": "array", "items": cause}),
+        );
         let bound = serde_json::json!({"type": "number", "minimum": 0});
         props.insert("depth_estimate".into(), serde_json::json!({"type": ["object", "null"], "properties": {
             "depth": bound, "lo": bound, "hi": bound, "misfit": bound, "beyond_table": {"type": "boolean"}},
@@ -451,7 +556,22 @@ mod tests {
             imfs: vec![3, 4],
             defect: None,
             evidence: vec!["2X line 30 dB".into()],
-            cause: vec![RankedCause { cause: Cause::Crack, share: 0.9, chi2: 20.0, dof: 24, evidence: "crack: an own 2X".into() }, RankedCause { cause: Cause::Misalignment, share: 0.1, chi2: 60.0, dof: 30, evidence: "misalignment".into() }],
+            cause: vec![
+                RankedCause {
+                    cause: Cause::Crack,
+                    share: 0.9,
+                    chi2: 20.0,
+                    dof: 24,
+                    evidence: "crack: an own 2X".into(),
+                },
+                RankedCause {
+                    cause: Cause::Misalignment,
+                    share: 0.1,
+                    chi2: 60.0,
+                    dof: 30,
+                    evidence: "misalignment".into(),
+                },
+            ],
             message: "m".into(),
         }
     }
@@ -462,21 +582,60 @@ mod tests {
         assert_eq!(a.imfs, vec![4, 5], "IMFs from 1");
         let back = Alert::from_msg(&a.to_msg()).unwrap();
         // The payload carries the first cause's code only: its share and misfit come back null.
-        assert_eq!(back.cause.iter().map(|c| (c.cause, c.share.is_nan())).collect::<Vec<_>>(), vec![(Cause::Crack, true)]);
-        assert_eq!(Alert { cause: vec![], ..back.clone() }, Alert { message: String::new(), evidence: vec![], cause: vec![], ..a.clone() });
+        assert_eq!(
+            back.cause
+                .iter()
+                .map(|c| (c.cause, c.share.is_nan()))
+                .collect::<Vec<_>>(),
+            vec![(Cause::Crack, true)]
+        );
+        assert_eq!(
+            Alert {
+                cause: vec![],
+                ..back.clone()
+            },
+            Alert {
+                message: String::new(),
+                evidence: vec![],
+                cause: vec![],
+                ..a.clone()
+            }
+        );
         let again: Alert = serde_json::from_value(back.to_json()).unwrap();
-        assert_eq!((again.cause.len(), again.cause[0].chi2.is_nan()), (1, true), "a null share reads back");
-        let b = Alert::from_event(4, "rig1", &Event { kind: EventKind::Bearing, defect: Some(Defect::InnerRace), ..event() }, 99);
-        assert_eq!(Alert::from_msg(&b.to_msg()).unwrap().defect, Some(Defect::InnerRace));
+        assert_eq!(
+            (again.cause.len(), again.cause[0].chi2.is_nan()),
+            (1, true),
+            "a null share reads back"
+        );
+        let b = Alert::from_event(
+            4,
+            "rig1",
+            &Event {
+                kind: EventKind::Bearing,
+                defect: Some(Defect::InnerRace),
+                ..event()
+            },
+            99,
+        );
+        assert_eq!(
+            Alert::from_msg(&b.to_msg()).unwrap().defect,
+            Some(Defect::InnerRace)
+        );
         assert_eq!(b.to_json()["defect"], "inner_race");
         let j = a.to_json();
-        assert_eq!((j["kind"].as_str(), j["level"].as_str()), (Some("raised"), Some("danger")));
+        assert_eq!(
+            (j["kind"].as_str(), j["level"].as_str()),
+            (Some("raised"), Some("danger"))
+        );
         let parsed: Alert = serde_json::from_value(j.clone()).unwrap();
         assert_eq!(parsed, a);
         // The schema names every field the JSON has, and nothing else.
         let schema = Alert::json_schema();
         let props = schema["properties"].as_object().unwrap();
-        assert_eq!(props.keys().collect::<Vec<_>>(), j.as_object().unwrap().keys().collect::<Vec<_>>());
+        assert_eq!(
+            props.keys().collect::<Vec<_>>(),
+            j.as_object().unwrap().keys().collect::<Vec<_>>()
+        );
         for k in AlertKind::ALL {
             assert_eq!(AlertKind::from_code(k.code()), Some(k));
         }
@@ -487,11 +646,26 @@ mod tests {
 
     #[test]
     fn data_ok_again_in_a_latched_danger_is_info_not_a_new_danger() {
-        let ok = Alert::from_event(1, "r", &Event { kind: EventKind::Ok, ..event() }, 0);
-        assert_eq!((ok.kind, ok.level, ok.log_level()), (AlertKind::Ok, Level::Danger, 2));
+        let ok = Alert::from_event(
+            1,
+            "r",
+            &Event {
+                kind: EventKind::Ok,
+                ..event()
+            },
+            0,
+        );
+        assert_eq!(
+            (ok.kind, ok.level, ok.log_level()),
+            (AlertKind::Ok, Level::Danger, 2)
+        );
         let raised = Alert::from_event(2, "r", &event(), 0);
         assert_eq!(raised.log_level(), 4);
-        assert_eq!(Alert::failed_window(3, "r", 4, 16.0, 20.0, Level::Normal, "worker 0 panicked", 0).log_level(), 3);
+        assert_eq!(
+            Alert::failed_window(3, "r", 4, 16.0, 20.0, Level::Normal, "worker 0 panicked", 0)
+                .log_level(),
+            3
+        );
     }
 
     #[test]

@@ -51,15 +51,29 @@ pub struct DepthSection {
 
 impl Default for DepthSection {
     fn default() -> Self {
-        Self { enabled: false, scenario: String::new(), depths: vec![0.025, 0.05, 0.075, 0.1, 0.125, 0.15, 0.175, 0.2, 0.225, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5] }
+        Self {
+            enabled: false,
+            scenario: String::new(),
+            depths: vec![
+                0.025, 0.05, 0.075, 0.1, 0.125, 0.15, 0.175, 0.2, 0.225, 0.25, 0.3, 0.35, 0.4,
+                0.45, 0.5,
+            ],
+        }
     }
 }
 
 impl DepthSection {
     pub fn validate(&self) -> Result<(), (String, String, String)> {
         let d = &self.depths;
-        if d.is_empty() || d.iter().any(|&x| !(x > 0.0 && x <= 0.5)) || d.windows(2).any(|w| w[0] >= w[1]) {
-            return Err(("depth.depths".into(), format!("{d:?}"), "must be at least one depth in (0, 0.5], ascending".into()));
+        if d.is_empty()
+            || d.iter().any(|&x| !(x > 0.0 && x <= 0.5))
+            || d.windows(2).any(|w| w[0] >= w[1])
+        {
+            return Err((
+                "depth.depths".into(),
+                format!("{d:?}"),
+                "must be at least one depth in (0, 0.5], ascending".into(),
+            ));
         }
         Ok(())
     }
@@ -75,7 +89,14 @@ pub struct TwinWindow {
 /// Runs `sc` through the twin for `windows` windows of `n` samples and analyses its outputs
 /// `chans` (indices into the simulator's outputs) with `an`, each channel's band choice carried
 /// to its next window as a worker does; `each` gets every window.
-pub fn twin_windows(sc: &Scenario, an: &mut WindowAnalyzer, n: usize, windows: usize, chans: &[usize], mut each: impl FnMut(usize, TwinWindow) -> Result<()>) -> Result<()> {
+pub fn twin_windows(
+    sc: &Scenario,
+    an: &mut WindowAnalyzer,
+    n: usize,
+    windows: usize,
+    chans: &[usize],
+    mut each: impl FnMut(usize, TwinWindow) -> Result<()>,
+) -> Result<()> {
     let mut sim = Simulator::new(sc)?;
     let length_s = n as f64 / sc.rate_hz;
     let mut prev: Vec<Option<Vec<usize>>> = vec![None; chans.len()];
@@ -95,7 +116,14 @@ pub fn twin_windows(sc: &Scenario, an: &mut WindowAnalyzer, n: usize, windows: u
         let centre_ns = (((k as f64 + 0.5) * length_s) * 1e9).round() as u64;
         let mut channels = Vec::with_capacity(chans.len());
         for (c, x) in xy.iter().enumerate() {
-            let w = an.analyze(x, Speed::Known { hz: rpm / 60.0, source: SpeedSource::Channel }, prev[c].as_deref())?;
+            let w = an.analyze(
+                x,
+                Speed::Known {
+                    hz: rpm / 60.0,
+                    source: SpeedSource::Channel,
+                },
+                prev[c].as_deref(),
+            )?;
             prev[c] = Some(w.selection.chosen.clone());
             let v = referenced_orders(&w.cwt, &marks, centre_ns, w.speed_hz);
             channels.push((w, v));
@@ -107,9 +135,17 @@ pub fn twin_windows(sc: &Scenario, an: &mut WindowAnalyzer, n: usize, windows: u
 
 /// The analysed channels' indices among the twin scenario's outputs, which must carry them by
 /// name, at the source's rate and not integrated (the table reads the twin's outputs as they are).
-pub fn twin_outputs(sc: &Scenario, analysed: &[String], integrate: &[Option<(f64, u32)>], rate_hz: f64) -> Result<Vec<usize>> {
+pub fn twin_outputs(
+    sc: &Scenario,
+    analysed: &[String],
+    integrate: &[Option<(f64, u32)>],
+    rate_hz: f64,
+) -> Result<Vec<usize>> {
     let sim = Simulator::new(sc).map_err(|e| anyhow!("depth.scenario {:?}: {e}", sc.name))?;
-    let names: Vec<&str> = crate::source::SampleSource::channels(&sim).iter().map(|c| c.name.as_str()).collect();
+    let names: Vec<&str> = crate::source::SampleSource::channels(&sim)
+        .iter()
+        .map(|c| c.name.as_str())
+        .collect();
     anyhow::ensure!((sc.rate_hz - rate_hz).abs() < 1e-9, "depth: the twin scenario {:?} runs at {} Hz, the source at {rate_hz} Hz; the table needs the source's rate", sc.name, sc.rate_hz);
     analysed
         .iter()
@@ -123,7 +159,15 @@ pub fn twin_outputs(sc: &Scenario, analysed: &[String], integrate: &[Option<(f64
 
 /// The crack's own 2X at `rpm` and `depth` on channels `chans`: the rig's model at that steady
 /// speed with the crack throughout and no interference, the second window's 2X ([re, im]).
-pub fn crack_2x(base: &Scenario, chans: &[usize], rpm: f64, depth: f64, seed: u64, n: usize, an: &mut WindowAnalyzer) -> Result<Vec<[f64; 2]>> {
+pub fn crack_2x(
+    base: &Scenario,
+    chans: &[usize],
+    rpm: f64,
+    depth: f64,
+    seed: u64,
+    n: usize,
+    an: &mut WindowAnalyzer,
+) -> Result<Vec<[f64; 2]>> {
     let sc = steady_model(base, rpm, depth, seed, n);
     let mut out = Vec::new();
     twin_windows(&sc, an, n, 2, chans, |k, w| {
@@ -155,14 +199,26 @@ fn steady_model(base: &Scenario, rpm: f64, depth: f64, seed: u64, n: usize) -> S
 
 /// The table's depths: 0 and then `depths`.
 pub fn table_depths(depths: &[f64]) -> Vec<f64> {
-    std::iter::once(0.0).chain(depths.iter().copied().filter(|&d| d > 0.0)).collect()
+    std::iter::once(0.0)
+        .chain(depths.iter().copied().filter(|&d| d > 0.0))
+        .collect()
 }
 
 /// The table at `rpm` from per-depth 2X readings (`v2[depth][channel]`, the first at depth 0).
 pub fn table_of(rpm: f64, depths: Vec<f64>, v2: &[Vec<[f64; 2]>]) -> SensitivityTable {
     let chans = v2.first().map_or(0, Vec::len);
-    let changes = (0..chans).map(|c| v2.iter().map(|r| [r[c][0] - v2[0][c][0], r[c][1] - v2[0][c][1]]).collect()).collect();
-    SensitivityTable { rpm, depths, changes }
+    let changes = (0..chans)
+        .map(|c| {
+            v2.iter()
+                .map(|r| [r[c][0] - v2[0][c][0], r[c][1] - v2[0][c][1]])
+                .collect()
+        })
+        .collect();
+    SensitivityTable {
+        rpm,
+        depths,
+        changes,
+    }
 }
 
 /// The seed of the table's twin runs: one fixed draw, so a table is a function of its key.
@@ -186,19 +242,46 @@ impl TableSpec {
     /// A 16-hex-digit FNV-1a hash of everything a table at `band_rpm` depends on.
     fn key(&self, band_rpm: i64) -> String {
         let model = steady_model(&self.scenario, 0.0, 0.0, TABLE_SEED, self.n);
-        let text = format!("v1|{}|{:?}|{:?}|{:?}|{}|{}|{band_rpm}", serde_json::to_string(&model).unwrap_or_default(), self.outputs, self.depths, self.ridge, self.n, self.analysis_key);
-        let h = text.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3));
+        let text = format!(
+            "v1|{}|{:?}|{:?}|{:?}|{}|{}|{band_rpm}",
+            serde_json::to_string(&model).unwrap_or_default(),
+            self.outputs,
+            self.depths,
+            self.ridge,
+            self.n,
+            self.analysis_key
+        );
+        let h = text.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+            (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
+        });
         format!("{h:016x}")
     }
 
     /// Builds the table, one depth at a time; `stop` ends it between depths (the run is over).
     fn build(&self, band_rpm: i64, stop: &AtomicBool) -> Result<SensitivityTable> {
-        let mut an = WindowAnalyzer::with_plan(self.plan.clone(), self.scenario.rate_hz, SelectConfig::default(), Morlet::default()).with_ridge(self.ridge);
+        let mut an = WindowAnalyzer::with_plan(
+            self.plan.clone(),
+            self.scenario.rate_hz,
+            SelectConfig::default(),
+            Morlet::default(),
+        )
+        .with_ridge(self.ridge);
         let ds = table_depths(&self.depths);
         let mut v2 = Vec::with_capacity(ds.len());
         for &d in &ds {
-            anyhow::ensure!(!stop.load(Ordering::Relaxed), "stopped: the run ended before the table was built");
-            v2.push(crack_2x(&self.scenario, &self.outputs, band_rpm as f64, d, TABLE_SEED, self.n, &mut an)?);
+            anyhow::ensure!(
+                !stop.load(Ordering::Relaxed),
+                "stopped: the run ended before the table was built"
+            );
+            v2.push(crack_2x(
+                &self.scenario,
+                &self.outputs,
+                band_rpm as f64,
+                d,
+                TABLE_SEED,
+                self.n,
+                &mut an,
+            )?);
         }
         Ok(table_of(band_rpm as f64, ds, &v2))
     }
@@ -214,14 +297,40 @@ struct CachedTable {
 
 /// Reads a cached table; a file that is not one (too big, not JSON, another key or shape) is an
 /// error naming it.
-fn load_cached(path: &Path, key: &str, channels: usize, depths: usize) -> Result<Option<SensitivityTable>> {
-    let Ok(meta) = std::fs::metadata(path) else { return Ok(None) };
-    anyhow::ensure!(meta.len() <= MAX_CACHE_BYTES, "{}: {} bytes, not a depth table (at most {MAX_CACHE_BYTES})", path.display(), meta.len());
+fn load_cached(
+    path: &Path,
+    key: &str,
+    channels: usize,
+    depths: usize,
+) -> Result<Option<SensitivityTable>> {
+    let Ok(meta) = std::fs::metadata(path) else {
+        return Ok(None);
+    };
+    anyhow::ensure!(
+        meta.len() <= MAX_CACHE_BYTES,
+        "{}: {} bytes, not a depth table (at most {MAX_CACHE_BYTES})",
+        path.display(),
+        meta.len()
+    );
     let text = std::fs::read(path).with_context(|| format!("{}: cannot read", path.display()))?;
-    let c: CachedTable = serde_json::from_slice(&text).with_context(|| format!("{}: not a depth table", path.display()))?;
+    let c: CachedTable = serde_json::from_slice(&text)
+        .with_context(|| format!("{}: not a depth table", path.display()))?;
     let t = &c.table;
-    anyhow::ensure!(c.key == key, "{}: key {:?}, expected {key:?}", path.display(), c.key);
-    anyhow::ensure!(t.changes.len() == channels && t.depths.len() == depths && t.changes.iter().all(|c| c.len() == depths && c.iter().flatten().all(|v| v.is_finite())), "{}: a table of another shape or with non-finite entries", path.display());
+    anyhow::ensure!(
+        c.key == key,
+        "{}: key {:?}, expected {key:?}",
+        path.display(),
+        c.key
+    );
+    anyhow::ensure!(
+        t.changes.len() == channels
+            && t.depths.len() == depths
+            && t.changes
+                .iter()
+                .all(|c| c.len() == depths && c.iter().flatten().all(|v| v.is_finite())),
+        "{}: a table of another shape or with non-finite entries",
+        path.display()
+    );
     Ok(Some(c.table))
 }
 
@@ -283,14 +392,29 @@ impl DepthTables {
                 }
             })
             .map_err(|e| anyhow!("depth: cannot start the table thread: {e}"))?;
-        Ok(Self { slots: BTreeMap::new(), jobs: Some(jobs), done, thread: Some(thread), stop })
+        Ok(Self {
+            slots: BTreeMap::new(),
+            jobs: Some(jobs),
+            done,
+            thread: Some(thread),
+            stop,
+        })
     }
 
     /// Tables already built (a study's, at its speeds), keyed by their speed; no thread.
     pub fn ready(tables: Vec<SensitivityTable>) -> Self {
         let (_, done) = mpsc::channel();
-        let slots = tables.into_iter().map(|t| (t.rpm.round() as i64, Slot::Ready(t))).collect();
-        Self { slots, jobs: None, done, thread: None, stop: Arc::new(AtomicBool::new(false)) }
+        let slots = tables
+            .into_iter()
+            .map(|t| (t.rpm.round() as i64, Slot::Ready(t)))
+            .collect();
+        Self {
+            slots,
+            jobs: None,
+            done,
+            thread: None,
+            stop: Arc::new(AtomicBool::new(false)),
+        }
     }
 
     /// Asks for the table of the band centred at `band_rpm` (does not wait).
@@ -299,7 +423,14 @@ impl DepthTables {
             return;
         }
         let sent = self.jobs.as_ref().is_some_and(|j| j.send(band_rpm).is_ok());
-        self.slots.insert(band_rpm, if sent { Slot::Building } else { Slot::Failed(format!("no table for the {band_rpm} rpm band")) });
+        self.slots.insert(
+            band_rpm,
+            if sent {
+                Slot::Building
+            } else {
+                Slot::Failed(format!("no table for the {band_rpm} rpm band"))
+            },
+        );
     }
 
     /// The band's table, waiting for it if it is being built.
@@ -308,10 +439,14 @@ impl DepthTables {
         while matches!(self.slots.get(&band_rpm), Some(Slot::Building)) {
             match self.done.recv() {
                 Ok((band, r)) => {
-                    self.slots.insert(band, r.map_or_else(Slot::Failed, Slot::Ready));
+                    self.slots
+                        .insert(band, r.map_or_else(Slot::Failed, Slot::Ready));
                 }
                 Err(_) => {
-                    self.slots.insert(band_rpm, Slot::Failed("the table thread has stopped".into()));
+                    self.slots.insert(
+                        band_rpm,
+                        Slot::Failed("the table thread has stopped".into()),
+                    );
                 }
             }
         }
@@ -324,10 +459,21 @@ impl DepthTables {
 
     /// A raised change's depth: `observed[i]` the 2X change of analysed channel `channels[i]`
     /// with its SD `sd[i]`.
-    pub fn estimate(&mut self, band_rpm: i64, channels: &[usize], observed: &[Vector], sd: &[f64]) -> Result<DepthEstimate, String> {
+    pub fn estimate(
+        &mut self,
+        band_rpm: i64,
+        channels: &[usize],
+        observed: &[Vector],
+        sd: &[f64],
+    ) -> Result<DepthEstimate, String> {
         let t = self.table(band_rpm)?;
-        let sub = SensitivityTable { rpm: t.rpm, depths: t.depths.clone(), changes: channels.iter().map(|&c| t.changes[c].clone()).collect() };
-        sub.estimate(observed, sd, MODEL_REL).ok_or_else(|| "the table has fewer than two depths".to_string())
+        let sub = SensitivityTable {
+            rpm: t.rpm,
+            depths: t.depths.clone(),
+            changes: channels.iter().map(|&c| t.changes[c].clone()).collect(),
+        };
+        sub.estimate(observed, sd, MODEL_REL)
+            .ok_or_else(|| "the table has fewer than two depths".to_string())
     }
 }
 
@@ -349,13 +495,31 @@ mod tests {
     #[test]
     fn depths_are_checked_and_the_table_starts_at_zero() {
         assert!(DepthSection::default().validate().is_ok());
-        for bad in [vec![], vec![0.2, 0.1], vec![0.0, 0.1], vec![0.1, 0.6], vec![f64::NAN]] {
-            let e = DepthSection { depths: bad.clone(), ..Default::default() }.validate().unwrap_err();
+        for bad in [
+            vec![],
+            vec![0.2, 0.1],
+            vec![0.0, 0.1],
+            vec![0.1, 0.6],
+            vec![f64::NAN],
+        ] {
+            let e = DepthSection {
+                depths: bad.clone(),
+                ..Default::default()
+            }
+            .validate()
+            .unwrap_err();
             assert_eq!(e.0, "depth.depths", "{bad:?}");
         }
         assert_eq!(table_depths(&[0.1, 0.2]), vec![0.0, 0.1, 0.2]);
-        let t = table_of(2000.0, vec![0.0, 0.1], &[vec![[1.0, 2.0], [0.0, 0.0]], vec![[1.5, 2.0], [0.0, -1.0]]]);
-        assert_eq!(t.changes, vec![vec![[0.0, 0.0], [0.5, 0.0]], vec![[0.0, 0.0], [0.0, -1.0]]]);
+        let t = table_of(
+            2000.0,
+            vec![0.0, 0.1],
+            &[vec![[1.0, 2.0], [0.0, 0.0]], vec![[1.5, 2.0], [0.0, -1.0]]],
+        );
+        assert_eq!(
+            t.changes,
+            vec![vec![[0.0, 0.0], [0.5, 0.0]], vec![[0.0, 0.0], [0.0, -1.0]]]
+        );
     }
 
     #[test]
@@ -363,18 +527,38 @@ mod tests {
         let d = std::env::temp_dir().join(format!("rw_depth_cache_{}", std::process::id()));
         std::fs::create_dir_all(&d).unwrap();
         let p = d.join("r.depth-k.json");
-        let t = table_of(2000.0, vec![0.0, 0.1], &[vec![[0.0, 0.0]], vec![[1e-8, 0.0]]]);
-        std::fs::write(&p, serde_json::to_vec(&CachedTable { key: "k".into(), table: t.clone() }).unwrap()).unwrap();
+        let t = table_of(
+            2000.0,
+            vec![0.0, 0.1],
+            &[vec![[0.0, 0.0]], vec![[1e-8, 0.0]]],
+        );
+        std::fs::write(
+            &p,
+            serde_json::to_vec(&CachedTable {
+                key: "k".into(),
+                table: t.clone(),
+            })
+            .unwrap(),
+        )
+        .unwrap();
         assert_eq!(load_cached(&p, "k", 1, 2).unwrap(), Some(t));
-        assert!(load_cached(&d.join("absent.json"), "k", 1, 2).unwrap().is_none());
+        assert!(load_cached(&d.join("absent.json"), "k", 1, 2)
+            .unwrap()
+            .is_none());
         for (key, ch, n) in [("other", 1, 2), ("k", 2, 2), ("k", 1, 3)] {
             let e = load_cached(&p, key, ch, n).unwrap_err().to_string();
             assert!(e.contains("r.depth-k.json"), "{e}");
         }
         std::fs::write(&p, vec![b' '; (MAX_CACHE_BYTES + 1) as usize]).unwrap();
-        assert!(load_cached(&p, "k", 1, 2).unwrap_err().to_string().contains("not a depth table"));
+        assert!(load_cached(&p, "k", 1, 2)
+            .unwrap_err()
+            .to_string()
+            .contains("not a depth table"));
         std::fs::write(&p, b"{\"key\": 1}").unwrap();
-        assert!(load_cached(&p, "k", 1, 2).unwrap_err().to_string().contains("not a depth table"));
+        assert!(load_cached(&p, "k", 1, 2)
+            .unwrap_err()
+            .to_string()
+            .contains("not a depth table"));
         let _ = std::fs::remove_dir_all(&d);
     }
 }

@@ -47,17 +47,38 @@ pub struct Dispatcher {
 impl Dispatcher {
     /// The window publisher for `channels` of `samples` each.
     pub fn create(rig: &str, workers: usize, channels: &[String], samples: usize) -> Result<Self> {
-        anyhow::ensure!(channels.len() <= ipc::MAX_CHANNELS, "the source has {} channels; a window carries at most {}", channels.len(), ipc::MAX_CHANNELS);
+        anyhow::ensure!(
+            channels.len() <= ipc::MAX_CHANNELS,
+            "the source has {} channels; a window carries at most {}",
+            channels.len(),
+            ipc::MAX_CHANNELS
+        );
         let node = ipc::node(&format!("rotorwatch-{rig}-windows"))?;
         let service = ipc::window_service(&node, rig, workers)?;
         let events = ipc::event_service(&node, &ipc::window_service_name(rig))?;
-        let publisher = match service.publisher_builder().initial_max_slice_len(channels.len() * samples).max_loaned_samples(ipc::WINDOW_LOANS).create() {
+        let publisher = match service
+            .publisher_builder()
+            .initial_max_slice_len(channels.len() * samples)
+            .max_loaned_samples(ipc::WINDOW_LOANS)
+            .create()
+        {
             Ok(p) => p,
-            Err(iceoryx2::port::publisher::PublisherCreateError::ExceedsMaxSupportedPublishers) => anyhow::bail!("{}", already_running(rig)),
+            Err(iceoryx2::port::publisher::PublisherCreateError::ExceedsMaxSupportedPublishers) => {
+                anyhow::bail!("{}", already_running(rig))
+            }
             Err(e) => return Err(ipc::err("window publisher", e).into()),
         };
-        let notifier = events.notifier_builder().create().map_err(|e| ipc::err("window notifier", e))?;
-        Ok(Self { publisher, notifier, names: channels.iter().map(|c| ipc::name_bytes(c)).collect(), next_seq: 0, _node: node })
+        let notifier = events
+            .notifier_builder()
+            .create()
+            .map_err(|e| ipc::err("window notifier", e))?;
+        Ok(Self {
+            publisher,
+            notifier,
+            names: channels.iter().map(|c| ipc::name_bytes(c)).collect(),
+            next_seq: 0,
+            _node: node,
+        })
     }
 
     /// The sequence the next published window gets.
@@ -68,7 +89,10 @@ impl Dispatcher {
     /// Publishes `w` as the next window; returns its sequence.
     pub fn publish(&mut self, w: &Window) -> Result<u64> {
         let seq = self.next_seq;
-        let mut sample = self.publisher.loan_slice_uninit(w.data.len()).map_err(|e| ipc::err("window loan", e))?;
+        let mut sample = self
+            .publisher
+            .loan_slice_uninit(w.data.len())
+            .map_err(|e| ipc::err("window loan", e))?;
         let h = sample.user_header_mut();
         h.sequence = seq;
         h.start_time_ns = w.start_ns;
@@ -78,7 +102,8 @@ impl Dispatcher {
         h.samples = w.n as u32;
         h.channels = self.names.len() as u32;
         h.keyphasor_count = w.marks.len().min(ipc::MAX_KEYPHASOR) as u32;
-        h.keyphasor_ns[..h.keyphasor_count as usize].copy_from_slice(&w.marks[..h.keyphasor_count as usize]);
+        h.keyphasor_ns[..h.keyphasor_count as usize]
+            .copy_from_slice(&w.marks[..h.keyphasor_count as usize]);
         h.marks_from_speed = u32::from(w.marks_from_speed);
         h.channel_names[..self.names.len()].copy_from_slice(&self.names);
         let sample = sample.write_from_slice(&w.data);
@@ -93,7 +118,9 @@ impl Dispatcher {
 pub fn already_running(rig: &str) -> String {
     let pid = crate::ipc::running_daemon_pid(rig);
     match pid {
-        Some(p) => format!("rig '{rig}' is already running (pid {p}); stop it first or choose another --rig"),
+        Some(p) => format!(
+            "rig '{rig}' is already running (pid {p}); stop it first or choose another --rig"
+        ),
         None => format!("rig '{rig}' is already running; stop it first or choose another --rig"),
     }
 }

@@ -15,7 +15,9 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use crate::config::RecordingSection;
-use crate::recording::index::{file_name, Deletion, FileKind, FileState, IndexedFile, RunIndex, INDEX_FILE};
+use crate::recording::index::{
+    file_name, Deletion, FileKind, FileState, IndexedFile, RunIndex, INDEX_FILE,
+};
 use crate::recording::results::{Record, ResultsWriter};
 use crate::recording::{wall_ns, ChannelId, RawWriter, SampleBlock, SpeedSample};
 use crate::source::{ChannelInfo, Frame};
@@ -34,8 +36,14 @@ pub const ALERTS_FILE: &str = "alerts.jsonl";
 #[derive(Debug, Clone, PartialEq)]
 pub enum StorageEvent {
     /// Writing `kind` failed; the state is not OK until it resumes.
-    Fault { kind: FileKind, message: String },
-    Resumed { kind: FileKind, message: String },
+    Fault {
+        kind: FileKind,
+        message: String,
+    },
+    Resumed {
+        kind: FileKind,
+        message: String,
+    },
     Deleted(Deletion),
 }
 
@@ -50,7 +58,12 @@ pub struct Budget {
 
 impl Budget {
     pub fn of(r: &RecordingSection) -> Self {
-        Self { raw_max_bytes: r.raw_max_bytes, raw_max_age_s: r.raw_max_age_s, results_max_age_s: r.results_max_age_s, min_free_bytes: r.min_free_bytes }
+        Self {
+            raw_max_bytes: r.raw_max_bytes,
+            raw_max_age_s: r.raw_max_age_s,
+            results_max_age_s: r.results_max_age_s,
+            min_free_bytes: r.min_free_bytes,
+        }
     }
 }
 
@@ -80,7 +93,13 @@ struct Candidate {
 impl RunFiles {
     /// The state of a new run directory; writes its first index.
     pub fn create(dir: &Path, index: RunIndex, budget: Budget) -> Shared {
-        let mut f = RunFiles { dir: dir.into(), index, budget, events: VecDeque::new(), failing: vec![] };
+        let mut f = RunFiles {
+            dir: dir.into(),
+            index,
+            budget,
+            events: VecDeque::new(),
+            failing: vec![],
+        };
         f.save();
         Arc::new(Mutex::new(f))
     }
@@ -113,7 +132,14 @@ impl RunFiles {
     }
 
     fn opened(&mut self, kind: FileKind, name: &str, first_ns: u64) {
-        self.index.files.push(IndexedFile { kind, name: name.into(), first_ns: Some(first_ns), last_ns: None, bytes: 0, state: FileState::Open });
+        self.index.files.push(IndexedFile {
+            kind,
+            name: name.into(),
+            first_ns: Some(first_ns),
+            last_ns: None,
+            bytes: 0,
+            state: FileState::Open,
+        });
         self.save();
     }
 
@@ -137,7 +163,8 @@ impl RunFiles {
         if let Some(i) = self.failing.iter().position(|&k| k == kind) {
             self.failing.remove(i);
             tracing::info!(kind = kind.name(), "{message}");
-            self.events.push_back(StorageEvent::Resumed { kind, message });
+            self.events
+                .push_back(StorageEvent::Resumed { kind, message });
         }
     }
 
@@ -154,32 +181,64 @@ impl RunFiles {
     /// run lock is free). Older run directories without an index count their raw.mcap.
     fn candidates(&self) -> Vec<Candidate> {
         let mut out = Vec::new();
-        let modified = |p: &Path| std::fs::metadata(p).ok().map(|m| (m.len(), m.modified().ok().and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok()).map_or(0, |d| d.as_nanos() as u64)));
+        let modified = |p: &Path| {
+            std::fs::metadata(p).ok().map(|m| {
+                (
+                    m.len(),
+                    m.modified()
+                        .ok()
+                        .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+                        .map_or(0, |d| d.as_nanos() as u64),
+                )
+            })
+        };
         for f in &self.index.files {
             let p = self.dir.join(&f.name);
             if f.state != FileState::Open && f.state != FileState::Deleted {
                 if let Some((bytes, modified_ns)) = modified(&p) {
-                    out.push(Candidate { path: p, kind: f.kind, bytes, modified_ns });
+                    out.push(Candidate {
+                        path: p,
+                        kind: f.kind,
+                        bytes,
+                        modified_ns,
+                    });
                 }
             }
         }
-        let Some(parent) = self.dir.parent() else { return out };
-        let Ok(entries) = std::fs::read_dir(parent) else { return out };
+        let Some(parent) = self.dir.parent() else {
+            return out;
+        };
+        let Ok(entries) = std::fs::read_dir(parent) else {
+            return out;
+        };
         // A bound on what one pass reads, whatever the parent holds.
         for e in entries.filter_map(|e| e.ok()).take(100_000) {
             let d = e.path();
-            if d == self.dir || !d.is_dir() || super::storage::lock_held(&d.join(RUN_LOCK)).is_some() {
+            if d == self.dir
+                || !d.is_dir()
+                || super::storage::lock_held(&d.join(RUN_LOCK)).is_some()
+            {
                 continue;
             }
             let listed: Vec<(FileKind, String)> = match RunIndex::load(&d) {
-                Ok(ix) => ix.files.iter().filter(|f| f.state != FileState::Deleted).map(|f| (f.kind, f.name.clone())).collect(),
+                Ok(ix) => ix
+                    .files
+                    .iter()
+                    .filter(|f| f.state != FileState::Deleted)
+                    .map(|f| (f.kind, f.name.clone()))
+                    .collect(),
                 Err(_) if !d.join(INDEX_FILE).exists() => vec![(FileKind::Raw, "raw.mcap".into())],
                 Err(_) => continue,
             };
             for (kind, name) in listed {
                 let p = d.join(&name);
                 if let Some((bytes, modified_ns)) = modified(&p) {
-                    out.push(Candidate { path: p, kind, bytes, modified_ns });
+                    out.push(Candidate {
+                        path: p,
+                        kind,
+                        bytes,
+                        modified_ns,
+                    });
                 }
             }
         }
@@ -191,9 +250,18 @@ impl RunFiles {
         match std::fs::remove_file(&c.path) {
             Ok(()) => {
                 tracing::warn!(path = %c.path.display(), bytes = c.bytes, "Retention deleted {}: {reason}.", c.path.display());
-                let d = Deletion { path: c.path.clone(), bytes: c.bytes, reason, at_unix_ns: wall_ns() };
+                let d = Deletion {
+                    path: c.path.clone(),
+                    bytes: c.bytes,
+                    reason,
+                    at_unix_ns: wall_ns(),
+                };
                 if c.path.parent() == Some(self.dir.as_path()) {
-                    let name = c.path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+                    let name = c
+                        .path
+                        .file_name()
+                        .map(|n| n.to_string_lossy().into_owned())
+                        .unwrap_or_default();
                     if let Some(f) = self.index.file_mut(&name) {
                         f.state = FileState::Deleted;
                     }
@@ -201,7 +269,9 @@ impl RunFiles {
                 self.index.deletions.push(d.clone());
                 self.events.push_back(StorageEvent::Deleted(d));
             }
-            Err(e) => tracing::error!(path = %c.path.display(), error = %e, "Retention could not delete a file."),
+            Err(e) => {
+                tracing::error!(path = %c.path.display(), error = %e, "Retention could not delete a file.")
+            }
         }
     }
 
@@ -220,23 +290,52 @@ impl RunFiles {
                 FileKind::Results => b.results_max_age_s,
             };
             if limit > 0.0 && age_s(&c) > limit {
-                self.delete(&c, format!("{} file older than recording.{}_max_age_s = {limit} s", c.kind.name(), c.kind.name()));
+                self.delete(
+                    &c,
+                    format!(
+                        "{} file older than recording.{}_max_age_s = {limit} s",
+                        c.kind.name(),
+                        c.kind.name()
+                    ),
+                );
             } else {
                 keep.push(c);
             }
         }
-        let mut raw: VecDeque<Candidate> = keep.into_iter().filter(|c| c.kind == FileKind::Raw).collect();
+        let mut raw: VecDeque<Candidate> = keep
+            .into_iter()
+            .filter(|c| c.kind == FileKind::Raw)
+            .collect();
         // The open raw file counts toward the total but is never deleted.
-        let open_raw: u64 = self.index.files.iter().filter(|f| f.kind == FileKind::Raw && f.state == FileState::Open).map(|f| std::fs::metadata(self.dir.join(&f.name)).map_or(0, |m| m.len())).sum();
+        let open_raw: u64 = self
+            .index
+            .files
+            .iter()
+            .filter(|f| f.kind == FileKind::Raw && f.state == FileState::Open)
+            .map(|f| std::fs::metadata(self.dir.join(&f.name)).map_or(0, |m| m.len()))
+            .sum();
         let mut total: u64 = raw.iter().map(|c| c.bytes).sum::<u64>() + open_raw;
         while b.raw_max_bytes > 0 && total > b.raw_max_bytes {
             let Some(c) = raw.pop_front() else { break };
             total -= c.bytes;
-            self.delete(&c, format!("raw files total {} > recording.raw_max_bytes = {}", human_bytes(total + c.bytes), b.raw_max_bytes));
+            self.delete(
+                &c,
+                format!(
+                    "raw files total {} > recording.raw_max_bytes = {}",
+                    human_bytes(total + c.bytes),
+                    b.raw_max_bytes
+                ),
+            );
         }
         while free_bytes(&self.dir).is_some_and(|f| f < b.min_free_bytes) {
             let Some(c) = raw.pop_front() else { break };
-            self.delete(&c, format!("free space below recording.min_free_bytes = {}", b.min_free_bytes));
+            self.delete(
+                &c,
+                format!(
+                    "free space below recording.min_free_bytes = {}",
+                    b.min_free_bytes
+                ),
+            );
         }
         let n = self.index.deletions.len() - before;
         if n > 0 {
@@ -276,22 +375,60 @@ pub struct RawFiles {
 }
 
 impl RawFiles {
-    pub fn new(files: Shared, r: &RecordingSection, chans: &[ChannelInfo], meta: BTreeMap<String, String>) -> Self {
-        Self { files, rotate_s: r.raw_rotate_s, rotate_bytes: r.raw_rotate_bytes, chans: chans.to_vec(), meta, current: None, seq: 0, retry_at: None, lost_frames: 0 }
+    pub fn new(
+        files: Shared,
+        r: &RecordingSection,
+        chans: &[ChannelInfo],
+        meta: BTreeMap<String, String>,
+    ) -> Self {
+        Self {
+            files,
+            rotate_s: r.raw_rotate_s,
+            rotate_bytes: r.raw_rotate_bytes,
+            chans: chans.to_vec(),
+            meta,
+            current: None,
+            seq: 0,
+            retry_at: None,
+            lost_frames: 0,
+        }
     }
 
     fn open(&mut self, first_ns: u64) -> Result<RawCurrent, String> {
-        let (name, path) = self.files.lock().expect("run files").next_path(FileKind::Raw, first_ns);
+        let (name, path) = self
+            .files
+            .lock()
+            .expect("run files")
+            .next_path(FileKind::Raw, first_ns);
         let mut w = RawWriter::create_new(&path).map_err(|e| e.to_string())?;
         let mut ids = Vec::new();
         for c in &self.chans {
-            let meta = BTreeMap::from([("sensor".to_string(), c.name.clone()), ("units".to_string(), c.units.clone()), ("location".to_string(), c.location.clone())]);
-            ids.push(w.add_samples(&format!("/{}", c.name), &meta).map_err(|e| e.to_string())?);
+            let meta = BTreeMap::from([
+                ("sensor".to_string(), c.name.clone()),
+                ("units".to_string(), c.units.clone()),
+                ("location".to_string(), c.location.clone()),
+            ]);
+            ids.push(
+                w.add_samples(&format!("/{}", c.name), &meta)
+                    .map_err(|e| e.to_string())?,
+            );
         }
         let speed = w.add_speed("/speed").map_err(|e| e.to_string())?;
-        w.write_metadata("run", self.meta.clone()).map_err(|e| e.to_string())?;
-        self.files.lock().expect("run files").opened(FileKind::Raw, &name, first_ns);
-        Ok(RawCurrent { w, ids, speed, name, first_ns, last_ns: first_ns, bytes: 0 })
+        w.write_metadata("run", self.meta.clone())
+            .map_err(|e| e.to_string())?;
+        self.files
+            .lock()
+            .expect("run files")
+            .opened(FileKind::Raw, &name, first_ns);
+        Ok(RawCurrent {
+            w,
+            ids,
+            speed,
+            name,
+            first_ns,
+            last_ns: first_ns,
+            bytes: 0,
+        })
     }
 
     /// Finishes the current file (if any) and records it in the index.
@@ -300,20 +437,43 @@ impl RawFiles {
             let state = match c.w.finish() {
                 Ok(()) => FileState::Finished,
                 Err(e) => {
-                    self.files.lock().expect("run files").fault(FileKind::Raw, format!("raw recording not finished: {e}"));
+                    self.files
+                        .lock()
+                        .expect("run files")
+                        .fault(FileKind::Raw, format!("raw recording not finished: {e}"));
                     FileState::Unfinished
                 }
             };
-            self.files.lock().expect("run files").closed(&c.name, Some(c.last_ns), state);
+            self.files
+                .lock()
+                .expect("run files")
+                .closed(&c.name, Some(c.last_ns), state);
         }
     }
 
     fn put(c: &mut RawCurrent, chans: &[ChannelInfo], seq: u64, f: &Frame) -> Result<(), String> {
         for (k, ch) in chans.iter().enumerate() {
-            let b = SampleBlock { sequence: seq, first_sample_time_ns: f.first_sample_time_ns, sample_rate_hz: f.rate_hz, sensor: ch.name.clone(), location: ch.location.clone(), units: ch.units.clone(), samples: f.samples[k].clone() };
+            let b = SampleBlock {
+                sequence: seq,
+                first_sample_time_ns: f.first_sample_time_ns,
+                sample_rate_hz: f.rate_hz,
+                sensor: ch.name.clone(),
+                location: ch.location.clone(),
+                units: ch.units.clone(),
+                samples: f.samples[k].clone(),
+            };
             c.w.write_block(c.ids[k], &b).map_err(|e| e.to_string())?;
         }
-        c.w.write_speed(c.speed, seq, &SpeedSample { time_ns: f.first_sample_time_ns, speed_rpm: f.speed_rpm, keyphasor_times_ns: f.keyphasor_ns.clone() }).map_err(|e| e.to_string())?;
+        c.w.write_speed(
+            c.speed,
+            seq,
+            &SpeedSample {
+                time_ns: f.first_sample_time_ns,
+                speed_rpm: f.speed_rpm,
+                keyphasor_times_ns: f.keyphasor_ns.clone(),
+            },
+        )
+        .map_err(|e| e.to_string())?;
         c.bytes += 4 * (f.samples.iter().map(Vec::len).sum::<usize>() as u64);
         c.last_ns = f.first_sample_time_ns;
         Ok(())
@@ -322,7 +482,11 @@ impl RawFiles {
     /// Writes one frame, rotating when due; a failure is recorded and retried, never returned.
     pub fn write(&mut self, f: &Frame) {
         let t = f.first_sample_time_ns;
-        if self.current.as_ref().is_some_and(|c| due(c.first_ns, t, c.bytes, self.rotate_s, self.rotate_bytes)) {
+        if self
+            .current
+            .as_ref()
+            .is_some_and(|c| due(c.first_ns, t, c.bytes, self.rotate_s, self.rotate_bytes))
+        {
             self.close();
         }
         if self.current.is_none() {
@@ -333,12 +497,24 @@ impl RawFiles {
             match self.open(t) {
                 Ok(c) => {
                     if self.retry_at.take().is_some() {
-                        self.files.lock().expect("run files").resumed(FileKind::Raw, format!("raw recording resumed in {} ({} frame(s) not recorded)", c.name, self.lost_frames));
+                        self.files.lock().expect("run files").resumed(
+                            FileKind::Raw,
+                            format!(
+                                "raw recording resumed in {} ({} frame(s) not recorded)",
+                                c.name, self.lost_frames
+                            ),
+                        );
                     }
                     self.current = Some(c);
                 }
                 Err(e) => {
-                    self.files.lock().expect("run files").fault(FileKind::Raw, format!("raw recording stopped: {e}; retrying every {} s", RETRY.as_secs()));
+                    self.files.lock().expect("run files").fault(
+                        FileKind::Raw,
+                        format!(
+                            "raw recording stopped: {e}; retrying every {} s",
+                            RETRY.as_secs()
+                        ),
+                    );
                     self.retry_at = Some(Instant::now() + RETRY);
                     self.lost_frames += 1;
                     return;
@@ -348,7 +524,13 @@ impl RawFiles {
         let c = self.current.as_mut().expect("a raw file");
         if let Err(e) = Self::put(c, &self.chans, self.seq, f) {
             self.lost_frames += 1;
-            self.files.lock().expect("run files").fault(FileKind::Raw, format!("raw recording stopped: {e}; retrying every {} s", RETRY.as_secs()));
+            self.files.lock().expect("run files").fault(
+                FileKind::Raw,
+                format!(
+                    "raw recording stopped: {e}; retrying every {} s",
+                    RETRY.as_secs()
+                ),
+            );
             self.close();
             self.retry_at = Some(Instant::now() + RETRY);
         }
@@ -382,19 +564,50 @@ pub struct ResultFiles {
 }
 
 impl ResultFiles {
-    pub fn new(files: Shared, r: &RecordingSection, schemas: Vec<(&'static str, serde_json::Value)>, meta: BTreeMap<String, String>) -> Self {
-        Self { files, rotate_s: r.results_rotate_s, rotate_bytes: r.results_rotate_bytes, schemas, meta, current: None, pending: VecDeque::new(), pending_alerts: VecDeque::new(), retry_at: None, dropped_records: 0 }
+    pub fn new(
+        files: Shared,
+        r: &RecordingSection,
+        schemas: Vec<(&'static str, serde_json::Value)>,
+        meta: BTreeMap<String, String>,
+    ) -> Self {
+        Self {
+            files,
+            rotate_s: r.results_rotate_s,
+            rotate_bytes: r.results_rotate_bytes,
+            schemas,
+            meta,
+            current: None,
+            pending: VecDeque::new(),
+            pending_alerts: VecDeque::new(),
+            retry_at: None,
+            dropped_records: 0,
+        }
     }
 
     fn open(&mut self, first_ns: u64) -> Result<ResultsCurrent, String> {
-        let (name, path) = self.files.lock().expect("run files").next_path(FileKind::Results, first_ns);
+        let (name, path) = self
+            .files
+            .lock()
+            .expect("run files")
+            .next_path(FileKind::Results, first_ns);
         let mut w = ResultsWriter::create_new(&path).map_err(|e| e.to_string())?;
         for (n, s) in &self.schemas {
             w.add_schema(n, s).map_err(|e| e.to_string())?;
         }
-        w.write_metadata("run", self.meta.clone()).map_err(|e| e.to_string())?;
-        self.files.lock().expect("run files").opened(FileKind::Results, &name, first_ns);
-        Ok(ResultsCurrent { w, name, first_ns, last_ns: first_ns, writes: 0, bytes: 0 })
+        w.write_metadata("run", self.meta.clone())
+            .map_err(|e| e.to_string())?;
+        self.files
+            .lock()
+            .expect("run files")
+            .opened(FileKind::Results, &name, first_ns);
+        Ok(ResultsCurrent {
+            w,
+            name,
+            first_ns,
+            last_ns: first_ns,
+            writes: 0,
+            bytes: 0,
+        })
     }
 
     fn close(&mut self, extra: Option<(&str, BTreeMap<String, String>)>) {
@@ -403,16 +616,28 @@ impl ResultFiles {
             let state = match meta.and_then(|_| c.w.finish()) {
                 Ok(()) => FileState::Finished,
                 Err(e) => {
-                    self.files.lock().expect("run files").fault(FileKind::Results, format!("results file not finished: {e}"));
+                    self.files
+                        .lock()
+                        .expect("run files")
+                        .fault(FileKind::Results, format!("results file not finished: {e}"));
                     FileState::Unfinished
                 }
             };
-            self.files.lock().expect("run files").closed(&c.name, Some(c.last_ns), state);
+            self.files
+                .lock()
+                .expect("run files")
+                .closed(&c.name, Some(c.last_ns), state);
         }
     }
 
     fn fail(&mut self, e: String) {
-        self.files.lock().expect("run files").fault(FileKind::Results, format!("results not written: {e}; kept in memory and retried every {} s", RETRY.as_secs()));
+        self.files.lock().expect("run files").fault(
+            FileKind::Results,
+            format!(
+                "results not written: {e}; kept in memory and retried every {} s",
+                RETRY.as_secs()
+            ),
+        );
         self.close(None);
         self.retry_at = Some(Instant::now() + RETRY);
     }
@@ -421,7 +646,11 @@ impl ResultFiles {
     pub fn write(&mut self, r: Record) {
         self.pending.push_back(r);
         while self.pending.len() > MAX_PENDING {
-            match self.pending.iter().position(|r| r.schema != "rotorwatch.Alert") {
+            match self
+                .pending
+                .iter()
+                .position(|r| r.schema != "rotorwatch.Alert")
+            {
                 Some(i) => {
                     self.pending.remove(i);
                     self.dropped_records += 1;
@@ -439,15 +668,27 @@ impl ResultFiles {
         }
         self.flush_alert_log();
         while let Some(t) = self.pending.front().map(|r| r.time_ns) {
-            if self.current.as_ref().is_some_and(|c| due(c.first_ns, t, c.bytes, self.rotate_s, self.rotate_bytes)) {
+            if self
+                .current
+                .as_ref()
+                .is_some_and(|c| due(c.first_ns, t, c.bytes, self.rotate_s, self.rotate_bytes))
+            {
                 self.close(None);
             }
             if self.current.is_none() {
                 match self.open(t) {
                     Ok(c) => {
                         if self.retry_at.take().is_some() {
-                            let msg = format!("results resumed in {} ({} record(s) waited in memory, {} dropped)", c.name, self.pending.len(), self.dropped_records);
-                            self.files.lock().expect("run files").resumed(FileKind::Results, msg);
+                            let msg = format!(
+                                "results resumed in {} ({} record(s) waited in memory, {} dropped)",
+                                c.name,
+                                self.pending.len(),
+                                self.dropped_records
+                            );
+                            self.files
+                                .lock()
+                                .expect("run files")
+                                .resumed(FileKind::Results, msg);
                         }
                         self.current = Some(c);
                     }
@@ -462,7 +703,9 @@ impl ResultFiles {
             c.writes += 1;
             // The size on disk, now and then (the writer buffers a chunk).
             if c.writes.is_multiple_of(64) {
-                c.bytes = std::fs::metadata(self.files.lock().expect("run files").dir().join(&c.name)).map_or(0, |m| m.len());
+                c.bytes =
+                    std::fs::metadata(self.files.lock().expect("run files").dir().join(&c.name))
+                        .map_or(0, |m| m.len());
             }
             self.pending.pop_front();
         }
@@ -479,18 +722,34 @@ impl ResultFiles {
         if self.pending_alerts.is_empty() {
             return;
         }
-        let path = self.files.lock().expect("run files").dir().join(ALERTS_FILE);
+        let path = self
+            .files
+            .lock()
+            .expect("run files")
+            .dir()
+            .join(ALERTS_FILE);
         let open = || {
             use std::os::unix::fs::OpenOptionsExt;
-            std::fs::OpenOptions::new().append(true).create(true).mode(0o640).open(&path)
+            std::fs::OpenOptions::new()
+                .append(true)
+                .create(true)
+                .mode(0o640)
+                .open(&path)
         };
         let res = open().and_then(|mut f| {
-            let text: String = self.pending_alerts.iter().map(|l| format!("{l}\n")).collect();
+            let text: String = self
+                .pending_alerts
+                .iter()
+                .map(|l| format!("{l}\n"))
+                .collect();
             f.write_all(text.as_bytes())
         });
         match res {
             Ok(()) => self.pending_alerts.clear(),
-            Err(e) => self.files.lock().expect("run files").fault(FileKind::Results, format!("{}: {e}; alerts kept in memory", path.display())),
+            Err(e) => self.files.lock().expect("run files").fault(
+                FileKind::Results,
+                format!("{}: {e}; alerts kept in memory", path.display()),
+            ),
         }
     }
 
@@ -504,7 +763,10 @@ impl ResultFiles {
         self.retry_at = None;
         self.flush();
         if self.current.is_none() && !self.pending.is_empty() {
-            tracing::error!(records = self.pending.len(), "Results still not writable at shutdown; these records are lost.");
+            tracing::error!(
+                records = self.pending.len(),
+                "Results still not writable at shutdown; these records are lost."
+            );
         }
         self.close(Some((name, entries)));
     }
@@ -524,33 +786,79 @@ mod tests {
     }
 
     fn frame(t_s: f64, n: usize) -> Frame {
-        Frame { first_sample_time_ns: (t_s * 1e9) as u64, rate_hz: 1000.0, samples: vec![vec![1.0; n]; 2], speed_rpm: 600.0, keyphasor_ns: vec![] }
+        Frame {
+            first_sample_time_ns: (t_s * 1e9) as u64,
+            rate_hz: 1000.0,
+            samples: vec![vec![1.0; n]; 2],
+            speed_rpm: 600.0,
+            keyphasor_ns: vec![],
+        }
     }
 
     fn chans() -> Vec<ChannelInfo> {
-        ["a", "b"].iter().map(|n| ChannelInfo { name: n.to_string(), units: "m".into(), location: String::new() }).collect()
+        ["a", "b"]
+            .iter()
+            .map(|n| ChannelInfo {
+                name: n.to_string(),
+                units: "m".into(),
+                location: String::new(),
+            })
+            .collect()
     }
 
     fn budget() -> Budget {
-        Budget { raw_max_bytes: 0, raw_max_age_s: 0.0, results_max_age_s: 0.0, min_free_bytes: 0 }
+        Budget {
+            raw_max_bytes: 0,
+            raw_max_age_s: 0.0,
+            results_max_age_s: 0.0,
+            min_free_bytes: 0,
+        }
     }
 
     #[test]
     fn raw_files_rotate_by_data_time_each_reads_on_its_own_and_the_index_lists_them_in_order() {
         let d = tmp("rot");
-        let files = RunFiles::create(&d.join("run"), RunIndex::new("r", 0, "unix_ns", "test"), budget());
-        let rec = RecordingSection { raw_rotate_s: 10.0, ..Default::default() };
+        let files = RunFiles::create(
+            &d.join("run"),
+            RunIndex::new("r", 0, "unix_ns", "test"),
+            budget(),
+        );
+        let rec = RecordingSection {
+            raw_rotate_s: 10.0,
+            ..Default::default()
+        };
         let mut raw = RawFiles::new(files.clone(), &rec, &chans(), BTreeMap::new());
         for k in 0..35 {
             raw.write(&frame(1.0 + k as f64, 1000));
         }
         raw.close();
         let list = files_of(&d.join("run"), FileKind::Raw).unwrap();
-        assert_eq!(list.iter().map(|p| p.file_name().unwrap().to_str().unwrap()).collect::<Vec<_>>(), ["raw-19700101T000001.000Z.mcap", "raw-19700101T000011.000Z.mcap", "raw-19700101T000021.000Z.mcap", "raw-19700101T000031.000Z.mcap"]);
-        let counts: Vec<usize> = list.iter().map(|p| RawReader::open(p).unwrap().filter(|m| matches!(m, Ok(crate::recording::RawMessage::Block { .. }))).count()).collect();
+        assert_eq!(
+            list.iter()
+                .map(|p| p.file_name().unwrap().to_str().unwrap())
+                .collect::<Vec<_>>(),
+            [
+                "raw-19700101T000001.000Z.mcap",
+                "raw-19700101T000011.000Z.mcap",
+                "raw-19700101T000021.000Z.mcap",
+                "raw-19700101T000031.000Z.mcap"
+            ]
+        );
+        let counts: Vec<usize> = list
+            .iter()
+            .map(|p| {
+                RawReader::open(p)
+                    .unwrap()
+                    .filter(|m| matches!(m, Ok(crate::recording::RawMessage::Block { .. })))
+                    .count()
+            })
+            .collect();
         assert_eq!(counts, [20, 20, 20, 10], "10 frames x 2 channels per file");
         let ix = files.lock().unwrap().index().clone();
-        assert!(ix.files.iter().all(|f| f.state == FileState::Finished && f.bytes > 0));
+        assert!(ix
+            .files
+            .iter()
+            .all(|f| f.state == FileState::Finished && f.bytes > 0));
         assert_eq!(ix.files[1].first_ns, Some(11_000_000_000));
         assert_eq!(ix.files[1].last_ns, Some(20_000_000_000));
     }
@@ -562,14 +870,35 @@ mod tests {
         let old = d.join("old");
         std::fs::create_dir_all(&old).unwrap();
         let mut ix = RunIndex::new("r", 0, "unix_ns", "test");
-        for (k, n) in [(FileKind::Raw, "raw-1.mcap"), (FileKind::Raw, "raw-2.mcap"), (FileKind::Results, "results-1.mcap")] {
+        for (k, n) in [
+            (FileKind::Raw, "raw-1.mcap"),
+            (FileKind::Raw, "raw-2.mcap"),
+            (FileKind::Results, "results-1.mcap"),
+        ] {
             std::fs::write(old.join(n), vec![0u8; 300_000]).unwrap();
-            ix.files.push(IndexedFile { kind: k, name: n.into(), first_ns: None, last_ns: None, bytes: 300_000, state: FileState::Finished });
+            ix.files.push(IndexedFile {
+                kind: k,
+                name: n.into(),
+                first_ns: None,
+                last_ns: None,
+                bytes: 300_000,
+                state: FileState::Finished,
+            });
             std::thread::sleep(Duration::from_millis(20));
         }
         ix.save(&old).unwrap();
-        let files = RunFiles::create(&d.join("run"), RunIndex::new("r", 0, "unix_ns", "test"), Budget { raw_max_bytes: 250_000, ..budget() });
-        let rec = RecordingSection { raw_rotate_s: 1e6, ..Default::default() };
+        let files = RunFiles::create(
+            &d.join("run"),
+            RunIndex::new("r", 0, "unix_ns", "test"),
+            Budget {
+                raw_max_bytes: 250_000,
+                ..budget()
+            },
+        );
+        let rec = RecordingSection {
+            raw_rotate_s: 1e6,
+            ..Default::default()
+        };
         let mut raw = RawFiles::new(files.clone(), &rec, &chans(), BTreeMap::new());
         raw.write(&frame(0.0, 1000));
         let n = files.lock().unwrap().enforce(wall_ns());
@@ -579,27 +908,73 @@ mod tests {
         assert!(!old.join("raw-1.mcap").exists() && !old.join("raw-2.mcap").exists());
         assert!(old.join("results-1.mcap").exists(), "results are not raw");
         let ix = files.lock().unwrap().index().clone();
-        assert_eq!(ix.deletions.iter().map(|d| d.path.clone()).collect::<Vec<_>>(), [old.join("raw-1.mcap"), old.join("raw-2.mcap")]);
-        assert!(ix.deletions[0].reason.contains("recording.raw_max_bytes"), "{:?}", ix.deletions[0]);
-        assert_eq!(RunIndex::load(&d.join("run")).unwrap().deletions.len(), 2, "recorded in the saved index");
-        assert_eq!(RunIndex::load(&old).unwrap(), RunIndex::load(&old).unwrap(), "the old run's index is never rewritten");
+        assert_eq!(
+            ix.deletions
+                .iter()
+                .map(|d| d.path.clone())
+                .collect::<Vec<_>>(),
+            [old.join("raw-1.mcap"), old.join("raw-2.mcap")]
+        );
+        assert!(
+            ix.deletions[0].reason.contains("recording.raw_max_bytes"),
+            "{:?}",
+            ix.deletions[0]
+        );
+        assert_eq!(
+            RunIndex::load(&d.join("run")).unwrap().deletions.len(),
+            2,
+            "recorded in the saved index"
+        );
+        assert_eq!(
+            RunIndex::load(&old).unwrap(),
+            RunIndex::load(&old).unwrap(),
+            "the old run's index is never rewritten"
+        );
         raw.close();
-        assert!(files.lock().unwrap().take_events().iter().filter(|e| matches!(e, StorageEvent::Deleted(_))).count() == 2);
+        assert!(
+            files
+                .lock()
+                .unwrap()
+                .take_events()
+                .iter()
+                .filter(|e| matches!(e, StorageEvent::Deleted(_)))
+                .count()
+                == 2
+        );
     }
 
     #[test]
     fn results_wait_in_memory_while_the_directory_refuses_them_and_resume_in_a_new_file() {
         let d = tmp("fault");
-        let files = RunFiles::create(&d.join("run"), RunIndex::new("r", 0, "unix_ns", "test"), budget());
+        let files = RunFiles::create(
+            &d.join("run"),
+            RunIndex::new("r", 0, "unix_ns", "test"),
+            budget(),
+        );
         let schemas = vec![("rotorwatch.Alert", serde_json::json!({"type": "object"}))];
-        let mut res = ResultFiles::new(files.clone(), &RecordingSection::default(), schemas, BTreeMap::new());
-        res.write(Record::json("rotorwatch.Alert", "/alerts", 1, serde_json::json!({"n": 1})));
+        let mut res = ResultFiles::new(
+            files.clone(),
+            &RecordingSection::default(),
+            schemas,
+            BTreeMap::new(),
+        );
+        res.write(Record::json(
+            "rotorwatch.Alert",
+            "/alerts",
+            1,
+            serde_json::json!({"n": 1}),
+        ));
         // The results file is closed and the run directory taken away (a file in its place):
         // every write fails, as on a dead disk, whoever runs the test.
         res.close(None);
         std::fs::rename(d.join("run"), d.join("away")).unwrap();
         std::fs::write(d.join("run"), b"").unwrap();
-        res.write(Record::json("rotorwatch.Alert", "/alerts", 2, serde_json::json!({"n": 2})));
+        res.write(Record::json(
+            "rotorwatch.Alert",
+            "/alerts",
+            2,
+            serde_json::json!({"n": 2}),
+        ));
         assert_eq!(res.pending(), 1);
         assert!(!files.lock().unwrap().storage_ok());
         // Not before the retry interval; then the directory is back and everything lands.
@@ -612,6 +987,9 @@ mod tests {
         assert_eq!(res.pending(), 0);
         assert!(files.lock().unwrap().storage_ok());
         res.finish("summary", BTreeMap::new());
-        assert_eq!(files_of(&d.join("run"), FileKind::Results).unwrap().len(), 2);
+        assert_eq!(
+            files_of(&d.join("run"), FileKind::Results).unwrap().len(),
+            2
+        );
     }
 }

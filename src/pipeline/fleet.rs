@@ -39,7 +39,10 @@ pub const QUEUE_MESSAGES: usize = 4096;
 
 /// A valid key chunk for a site or rig: 1-24 of [A-Za-z0-9_-] (no Zenoh wildcards or `/`).
 pub fn is_key_chunk(s: &str) -> bool {
-    !s.is_empty() && s.len() <= 24 && s.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+    !s.is_empty()
+        && s.len() <= 24
+        && s.chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
 }
 
 /// `rotorwatch/<site>/<rig>`.
@@ -59,20 +62,36 @@ pub fn endpoint(s: &str) -> String {
 /// Checks a Zenoh section: (key, value, reason) of the first problem.
 pub fn check_zenoh(z: &ZenohSection) -> Result<(), (String, String, String)> {
     if !matches!(z.mode.as_str(), "peer" | "client") {
-        return Err(("mode".into(), format!("{:?}", z.mode), "must be \"peer\" or \"client\"".into()));
+        return Err((
+            "mode".into(),
+            format!("{:?}", z.mode),
+            "must be \"peer\" or \"client\"".into(),
+        ));
     }
     if z.mode == "client" && z.connect.is_empty() {
-        return Err(("connect".into(), "[]".into(), "a client needs a router or peer to connect to".into()));
+        return Err((
+            "connect".into(),
+            "[]".into(),
+            "a client needs a router or peer to connect to".into(),
+        ));
     }
     for (key, list) in [("connect", &z.connect), ("listen", &z.listen)] {
         for e in list {
             if let Err(err) = endpoint(e).parse::<zenoh::config::EndPoint>() {
-                return Err((key.into(), format!("{e:?}"), format!("not a Zenoh endpoint such as tcp/HOST:PORT ({err})")));
+                return Err((
+                    key.into(),
+                    format!("{e:?}"),
+                    format!("not a Zenoh endpoint such as tcp/HOST:PORT ({err})"),
+                ));
             }
         }
     }
     if !z.config.is_empty() && !std::path::Path::new(&z.config).is_file() {
-        return Err(("config".into(), format!("{:?}", z.config), "no such Zenoh configuration file".into()));
+        return Err((
+            "config".into(),
+            format!("{:?}", z.config),
+            "no such Zenoh configuration file".into(),
+        ));
     }
     Ok(())
 }
@@ -80,13 +99,39 @@ pub fn check_zenoh(z: &ZenohSection) -> Result<(), (String, String, String)> {
 /// The Zenoh configuration of a session: `z.config`'s file if any, then mode, endpoints
 /// (nothing listens unless `listen` names it: Zenoh's own peer default is every interface) and
 /// scouting set from `z`.
-pub fn zenoh_config(mode: &str, connect: &[String], listen: &[String], file: &str, multicast_scouting: bool) -> Result<zenoh::Config> {
-    let mut c = if file.is_empty() { zenoh::Config::default() } else { zenoh::Config::from_file(file).map_err(|e| anyhow!("{file}: not a Zenoh configuration: {e}"))? };
-    let set = |c: &mut zenoh::Config, key: &str, v: Value| c.insert_json5(key, &v.to_string()).map_err(|e| anyhow!("Zenoh configuration {key} = {v}: {e}"));
+pub fn zenoh_config(
+    mode: &str,
+    connect: &[String],
+    listen: &[String],
+    file: &str,
+    multicast_scouting: bool,
+) -> Result<zenoh::Config> {
+    let mut c = if file.is_empty() {
+        zenoh::Config::default()
+    } else {
+        zenoh::Config::from_file(file)
+            .map_err(|e| anyhow!("{file}: not a Zenoh configuration: {e}"))?
+    };
+    let set = |c: &mut zenoh::Config, key: &str, v: Value| {
+        c.insert_json5(key, &v.to_string())
+            .map_err(|e| anyhow!("Zenoh configuration {key} = {v}: {e}"))
+    };
     set(&mut c, "mode", json!(mode))?;
-    set(&mut c, "connect/endpoints", json!(connect.iter().map(|e| endpoint(e)).collect::<Vec<_>>()))?;
-    set(&mut c, "listen/endpoints", json!(listen.iter().map(|e| endpoint(e)).collect::<Vec<_>>()))?;
-    set(&mut c, "scouting/multicast/enabled", json!(multicast_scouting))?;
+    set(
+        &mut c,
+        "connect/endpoints",
+        json!(connect.iter().map(|e| endpoint(e)).collect::<Vec<_>>()),
+    )?;
+    set(
+        &mut c,
+        "listen/endpoints",
+        json!(listen.iter().map(|e| endpoint(e)).collect::<Vec<_>>()),
+    )?;
+    set(
+        &mut c,
+        "scouting/multicast/enabled",
+        json!(multicast_scouting),
+    )?;
     Ok(c)
 }
 
@@ -150,8 +195,33 @@ pub struct FleetState {
 
 impl FleetState {
     pub fn new(site: &str, rig: &str, channels: &[String], started_ns: u64) -> Self {
-        let channels = channels.iter().map(|c| (c.clone(), ChannelStatus { level: 0, ok: true, quality: None })).collect();
-        Self { site: site.into(), rig: rig.into(), prefix: prefix(site, rig), seq: 0, started_ns, channels, last_window: None, alerts: 0, last_alert: None, learned_bands: 0, learned_ns: (None, None), dropped: 0 }
+        let channels = channels
+            .iter()
+            .map(|c| {
+                (
+                    c.clone(),
+                    ChannelStatus {
+                        level: 0,
+                        ok: true,
+                        quality: None,
+                    },
+                )
+            })
+            .collect();
+        Self {
+            site: site.into(),
+            rig: rig.into(),
+            prefix: prefix(site, rig),
+            seq: 0,
+            started_ns,
+            channels,
+            last_window: None,
+            alerts: 0,
+            last_alert: None,
+            learned_bands: 0,
+            learned_ns: (None, None),
+            dropped: 0,
+        }
     }
 
     pub fn prefix(&self) -> &str {
@@ -164,20 +234,31 @@ impl FleetState {
         let topic = r.topic.as_str();
         if let Some(ch) = topic.strip_prefix("/tracker/") {
             if let Some((_, st)) = self.channels.iter_mut().find(|(n, _)| n == ch) {
-                let level = r.value["level"].as_str().and_then(|l| LEVELS.iter().position(|&x| level_name(x) == l)).unwrap_or(0);
-                *st = ChannelStatus { level, ok: r.value["ok"].as_bool().unwrap_or(false), quality: r.value["quality"].as_str().map(String::from) };
+                let level = r.value["level"]
+                    .as_str()
+                    .and_then(|l| LEVELS.iter().position(|&x| level_name(x) == l))
+                    .unwrap_or(0);
+                *st = ChannelStatus {
+                    level,
+                    ok: r.value["ok"].as_bool().unwrap_or(false),
+                    quality: r.value["quality"].as_str().map(String::from),
+                };
             }
             return None;
         }
         if topic == "/windows" {
             if r.value["status"] == "done" {
-                self.last_window = Some(json!({"seq": r.value["seq"], "end_s": r.value["end_s"], "data_time_ns": r.time_ns, "speed_rpm": r.value["speed_rpm"], "state": r.value["state"]}));
+                self.last_window = Some(
+                    json!({"seq": r.value["seq"], "end_s": r.value["end_s"], "data_time_ns": r.time_ns, "speed_rpm": r.value["speed_rpm"], "state": r.value["state"]}),
+                );
             }
             return None;
         }
         let (key, alert) = if topic == "/alerts" {
             self.alerts += 1;
-            self.last_alert = Some(json!({"sequence": r.value["sequence"], "channel": r.value["channel"], "kind": r.value["kind"], "level": r.value["level"], "data_time_ns": r.time_ns}));
+            self.last_alert = Some(
+                json!({"sequence": r.value["sequence"], "channel": r.value["channel"], "kind": r.value["kind"], "level": r.value["level"], "data_time_ns": r.time_ns}),
+            );
             (format!("{}/alert", self.prefix), true)
         } else if let Some(ch) = topic.strip_prefix("/orders/") {
             (format!("{}/orders/{ch}", self.prefix), false)
@@ -185,23 +266,53 @@ impl FleetState {
             return None;
         };
         self.seq += 1;
-        let payload = envelope(&self.site, &self.rig, self.seq, now_ns, r).to_string().into_bytes();
-        Some(Outgoing { key, payload, alert })
+        let payload = envelope(&self.site, &self.rig, self.seq, now_ns, r)
+            .to_string()
+            .into_bytes();
+        Some(Outgoing {
+            key,
+            payload,
+            alert,
+        })
     }
 
     /// The baseline's learned bands and the oldest and newest learning times (Unix ns; bands
     /// learned by a version that kept no time count as unknown).
-    pub fn set_baseline(&mut self, learned_bands: usize, oldest_ns: Option<u64>, newest_ns: Option<u64>) {
+    pub fn set_baseline(
+        &mut self,
+        learned_bands: usize,
+        oldest_ns: Option<u64>,
+        newest_ns: Option<u64>,
+    ) {
         self.learned_bands = learned_bands;
         self.learned_ns = (oldest_ns, newest_ns);
     }
 
     /// The answer to `status` at `now_ns` (Unix).
     pub fn status(&self, now_ns: u64) -> Value {
-        let rig_level = self.channels.iter().map(|(_, s)| s.level).max().unwrap_or(0);
-        let not_ok: Vec<Value> = self.channels.iter().filter(|(_, s)| !s.ok).map(|(n, s)| json!({"channel": n, "reason": s.quality})).collect();
+        let rig_level = self
+            .channels
+            .iter()
+            .map(|(_, s)| s.level)
+            .max()
+            .unwrap_or(0);
+        let not_ok: Vec<Value> = self
+            .channels
+            .iter()
+            .filter(|(_, s)| !s.ok)
+            .map(|(n, s)| json!({"channel": n, "reason": s.quality}))
+            .collect();
         let age = |t: Option<u64>| t.map(|t| now_ns.saturating_sub(t) as f64 * 1e-9);
-        let channels: serde_json::Map<String, Value> = self.channels.iter().map(|(n, s)| (n.clone(), json!({"level": level_name(LEVELS[s.level]), "ok": s.ok}))).collect();
+        let channels: serde_json::Map<String, Value> = self
+            .channels
+            .iter()
+            .map(|(n, s)| {
+                (
+                    n.clone(),
+                    json!({"level": level_name(LEVELS[s.level]), "ok": s.ok}),
+                )
+            })
+            .collect();
         json!({"schema": "rotorwatch.FleetStatus", "schema_version": SCHEMA_VERSION, "site": self.site, "rig": self.rig,
             "state": level_name(LEVELS[rig_level]), "channels": channels, "channels_not_ok": not_ok,
             "last_window": self.last_window, "alerts": self.alerts, "last_alert": self.last_alert,
@@ -219,7 +330,10 @@ pub struct FleetTee {
 
 impl FleetTee {
     pub fn publish(&self, r: &Record) {
-        let mut st = self.state.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        let mut st = self
+            .state
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
         if let Some(m) = st.step(r, super::unix_ns()) {
             if self.tx.try_send(m).is_err() {
                 st.dropped += 1;
@@ -227,8 +341,16 @@ impl FleetTee {
         }
     }
 
-    pub fn set_baseline(&self, learned_bands: usize, oldest_ns: Option<u64>, newest_ns: Option<u64>) {
-        self.state.lock().unwrap_or_else(std::sync::PoisonError::into_inner).set_baseline(learned_bands, oldest_ns, newest_ns);
+    pub fn set_baseline(
+        &self,
+        learned_bands: usize,
+        oldest_ns: Option<u64>,
+        newest_ns: Option<u64>,
+    ) {
+        self.state
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .set_baseline(learned_bands, oldest_ns, newest_ns);
     }
 }
 
@@ -241,17 +363,44 @@ pub struct FleetBridge {
 
 impl FleetBridge {
     /// Opens the session (errors name the `[fleet]` key) and starts the loop.
-    pub async fn start(z: &ZenohSection, site: &str, rig: &str, channels: &[String], now_ns: u64) -> Result<Self> {
+    pub async fn start(
+        z: &ZenohSection,
+        site: &str,
+        rig: &str,
+        channels: &[String],
+        now_ns: u64,
+    ) -> Result<Self> {
         use zenoh::bytes::Encoding;
         use zenoh::qos::{CongestionControl, Priority};
-        let cfg = zenoh_config(&z.mode, &z.connect, &z.listen, &z.config, z.multicast_scouting)?;
-        let session = zenoh::open(cfg).await.map_err(|e| anyhow!("fleet.zenoh: cannot open the Zenoh session: {e}"))?;
+        let cfg = zenoh_config(
+            &z.mode,
+            &z.connect,
+            &z.listen,
+            &z.config,
+            z.multicast_scouting,
+        )?;
+        let session = zenoh::open(cfg)
+            .await
+            .map_err(|e| anyhow!("fleet.zenoh: cannot open the Zenoh session: {e}"))?;
         let state = Arc::new(Mutex::new(FleetState::new(site, rig, channels, now_ns)));
         let p = prefix(site, rig);
         let err = |what: &str, e: zenoh::Error| anyhow!("fleet.zenoh: {what} {p}: {e}");
-        let token = session.liveliness().declare_token(format!("{p}/alive")).await.map_err(|e| err("liveliness token", e))?;
-        let status = session.declare_queryable(format!("{p}/status")).await.map_err(|e| err("status queryable", e))?;
-        let alerts = session.declare_publisher(format!("{p}/alert")).congestion_control(CongestionControl::Block).priority(Priority::DataHigh).encoding(Encoding::APPLICATION_JSON).await.map_err(|e| err("alert publisher", e))?;
+        let token = session
+            .liveliness()
+            .declare_token(format!("{p}/alive"))
+            .await
+            .map_err(|e| err("liveliness token", e))?;
+        let status = session
+            .declare_queryable(format!("{p}/status"))
+            .await
+            .map_err(|e| err("status queryable", e))?;
+        let alerts = session
+            .declare_publisher(format!("{p}/alert"))
+            .congestion_control(CongestionControl::Block)
+            .priority(Priority::DataHigh)
+            .encoding(Encoding::APPLICATION_JSON)
+            .await
+            .map_err(|e| err("alert publisher", e))?;
         let (tx, mut rx) = mpsc::channel::<Outgoing>(QUEUE_MESSAGES);
         let st = state.clone();
         let status_key = format!("{p}/status");
@@ -280,7 +429,10 @@ impl FleetBridge {
             let _ = session.close().await;
         });
         tracing::info!(prefix = %p, mode = %z.mode, connect = ?z.connect, listen = ?z.listen, "Fleet bridge on Zenoh.");
-        Ok(Self { tee: FleetTee { state, tx }, task })
+        Ok(Self {
+            tee: FleetTee { state, tx },
+            task,
+        })
     }
 
     pub fn tee(&self) -> FleetTee {
@@ -315,20 +467,36 @@ mod tests {
     #[test]
     fn alerts_and_orders_go_out_in_envelopes_numbered_per_rig() {
         let mut s = FleetState::new("lab", "a", &["x".into(), "y".into()], 0);
-        let a = s.step(&rec("/alerts", json!({"sequence": 1, "kind": "raised"})), 9).unwrap();
+        let a = s
+            .step(&rec("/alerts", json!({"sequence": 1, "kind": "raised"})), 9)
+            .unwrap();
         assert_eq!(a.key, "rotorwatch/lab/a/alert");
         assert!(a.alert);
-        let o = s.step(&rec("/orders/x", json!({"speed_rpm": 2000.0})), 9).unwrap();
-        assert_eq!((o.key.as_str(), o.alert), ("rotorwatch/lab/a/orders/x", false));
+        let o = s
+            .step(&rec("/orders/x", json!({"speed_rpm": 2000.0})), 9)
+            .unwrap();
+        assert_eq!(
+            (o.key.as_str(), o.alert),
+            ("rotorwatch/lab/a/orders/x", false)
+        );
         let e: Value = serde_json::from_slice(&o.payload).unwrap();
         assert_eq!(e["seq"], 2);
         assert_eq!(e["schema"], "rotorwatch.Orders");
         assert_eq!(e["schema_version"], SCHEMA_VERSION);
-        assert_eq!((e["log_time_ns"].as_u64(), e["sent_ns"].as_u64()), (Some(7), Some(9)));
-        assert_eq!(e["record"], json!({"speed_rpm": 2000.0}), "the record unchanged");
+        assert_eq!(
+            (e["log_time_ns"].as_u64(), e["sent_ns"].as_u64()),
+            (Some(7), Some(9))
+        );
+        assert_eq!(
+            e["record"],
+            json!({"speed_rpm": 2000.0}),
+            "the record unchanged"
+        );
         // Spectra, scalograms and the rest stay home.
         assert!(s.step(&rec("/spectrum/x", json!({})), 9).is_none());
-        assert!(s.step(&rec("/windows", json!({"status": "done", "seq": 3})), 9).is_none());
+        assert!(s
+            .step(&rec("/windows", json!({"status": "done", "seq": 3})), 9)
+            .is_none());
     }
 
     #[test]
@@ -338,15 +506,36 @@ mod tests {
         assert_eq!(st["state"], "learning");
         assert_eq!(st["channels_not_ok"], json!([]));
         assert_eq!(st["last_window"], Value::Null);
-        s.step(&rec("/tracker/x", json!({"level": "danger", "ok": true, "quality": null})), 9);
-        s.step(&rec("/tracker/y", json!({"level": "normal", "ok": false, "quality": "silent: rms 0 m"})), 9);
+        s.step(
+            &rec(
+                "/tracker/x",
+                json!({"level": "danger", "ok": true, "quality": null}),
+            ),
+            9,
+        );
+        s.step(
+            &rec(
+                "/tracker/y",
+                json!({"level": "normal", "ok": false, "quality": "silent: rms 0 m"}),
+            ),
+            9,
+        );
         s.step(&rec("/windows", json!({"status": "done", "seq": 4, "end_s": 20.0, "speed_rpm": 2000.0, "state": "steady"})), 9);
-        s.step(&rec("/windows", json!({"status": "dropped", "seq": null})), 9);
+        s.step(
+            &rec("/windows", json!({"status": "dropped", "seq": null})),
+            9,
+        );
         s.set_baseline(2, Some(2_000_000_000), Some(3_000_000_000));
         let st = s.status(12_000_000_000);
         assert_eq!(st["state"], "danger");
-        assert_eq!(st["channels_not_ok"], json!([{"channel": "y", "reason": "silent: rms 0 m"}]));
-        assert_eq!(st["last_window"]["seq"], 4, "a dropped window is not the last window");
+        assert_eq!(
+            st["channels_not_ok"],
+            json!([{"channel": "y", "reason": "silent: rms 0 m"}])
+        );
+        assert_eq!(
+            st["last_window"]["seq"], 4,
+            "a dropped window is not the last window"
+        );
         assert_eq!(st["last_window"]["state"], "steady");
         assert_eq!(st["baseline"]["learned_bands"], 2);
         assert_eq!(st["baseline"]["age_s"], 10.0);
@@ -362,20 +551,34 @@ mod tests {
         z.mode = "router".into();
         assert_eq!(check_zenoh(&z).unwrap_err().0, "mode");
         z.mode = "client".into();
-        assert_eq!(check_zenoh(&z).unwrap_err().0, "connect", "a client with nowhere to go");
+        assert_eq!(
+            check_zenoh(&z).unwrap_err().0,
+            "connect",
+            "a client with nowhere to go"
+        );
         z.connect = vec!["nonsense".into()];
         let e = check_zenoh(&z).unwrap_err();
         assert_eq!((e.0.as_str(), e.1.as_str()), ("connect", "\"nonsense\""));
         z.connect = vec!["tcp/127.0.0.1:7447".into()];
         assert!(check_zenoh(&z).is_ok());
-        assert!(!is_key_chunk("a/b") && !is_key_chunk("*") && !is_key_chunk("") && is_key_chunk("rig-7_b"));
+        assert!(
+            !is_key_chunk("a/b")
+                && !is_key_chunk("*")
+                && !is_key_chunk("")
+                && is_key_chunk("rig-7_b")
+        );
     }
 
     #[test]
     fn the_session_config_listens_nowhere_unless_told_and_scouts_no_multicast() {
-        let get = |c: &zenoh::Config, k: &str| serde_json::from_str::<Value>(&c.get_json(k).unwrap()).unwrap();
+        let get = |c: &zenoh::Config, k: &str| {
+            serde_json::from_str::<Value>(&c.get_json(k).unwrap()).unwrap()
+        };
         // Zenoh's own peer default listens on tcp/[::]:0, every interface.
-        assert_eq!(get(&zenoh::Config::default(), "listen/endpoints")["peer"], json!(["tcp/[::]:0"]));
+        assert_eq!(
+            get(&zenoh::Config::default(), "listen/endpoints")["peer"],
+            json!(["tcp/[::]:0"])
+        );
         let c = zenoh_config("peer", &[], &[], "", false).unwrap();
         assert_eq!(get(&c, "listen/endpoints"), json!([]));
         assert_eq!(get(&c, "scouting/multicast/enabled"), json!(false));

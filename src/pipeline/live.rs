@@ -45,12 +45,19 @@ pub struct Checked {
 
 fn names(h: &FrameHeader) -> Vec<ChannelInfo> {
     (0..h.channels as usize)
-        .map(|k| ChannelInfo { name: ipc::name_str(&h.channel_names[k]), units: ipc::name_str(&h.units[k]), location: ipc::name_str(&h.locations[k]) })
+        .map(|k| ChannelInfo {
+            name: ipc::name_str(&h.channel_names[k]),
+            units: ipc::name_str(&h.units[k]),
+            location: ipc::name_str(&h.locations[k]),
+        })
         .collect()
 }
 
 fn list(c: &[ChannelInfo]) -> String {
-    c.iter().map(|c| format!("{} ({})", c.name, c.units)).collect::<Vec<_>>().join(", ")
+    c.iter()
+        .map(|c| format!("{} ({})", c.name, c.units))
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// Validates frames against the run's shape; see the module docs.
@@ -64,37 +71,70 @@ impl FrameCheck {
     /// A frame whose header and payload are consistent, as a [`Frame`]; `Err` names what is wrong.
     pub fn check(&mut self, h: &FrameHeader, payload: &[f32]) -> Result<Checked, String> {
         if h.version != ipc::FRAME_VERSION {
-            return Err(format!("frame {}: version {} (this daemon reads version {})", h.sequence, h.version, ipc::FRAME_VERSION));
+            return Err(format!(
+                "frame {}: version {} (this daemon reads version {})",
+                h.sequence,
+                h.version,
+                ipc::FRAME_VERSION
+            ));
         }
         let (c, n) = (h.channels as usize, h.samples as usize);
         if !(1..=ipc::MAX_CHANNELS).contains(&c) {
-            return Err(format!("frame {}: {c} channels (1..={} allowed)", h.sequence, ipc::MAX_CHANNELS));
+            return Err(format!(
+                "frame {}: {c} channels (1..={} allowed)",
+                h.sequence,
+                ipc::MAX_CHANNELS
+            ));
         }
         if !(1..=ipc::MAX_FRAME_SAMPLES).contains(&n) {
-            return Err(format!("frame {}: {n} samples per channel (1..={} allowed)", h.sequence, ipc::MAX_FRAME_SAMPLES));
+            return Err(format!(
+                "frame {}: {n} samples per channel (1..={} allowed)",
+                h.sequence,
+                ipc::MAX_FRAME_SAMPLES
+            ));
         }
         if payload.len() != c * n {
-            return Err(format!("frame {}: payload of {} values, the header says {c} channels x {n} samples", h.sequence, payload.len()));
+            return Err(format!(
+                "frame {}: payload of {} values, the header says {c} channels x {n} samples",
+                h.sequence,
+                payload.len()
+            ));
         }
         if !(h.rate_hz.is_finite() && h.rate_hz > 0.0) {
             return Err(format!("frame {}: rate_hz = {}", h.sequence, h.rate_hz));
         }
         if h.keyphasor_count as usize > ipc::MAX_FRAME_KEYPHASOR {
-            return Err(format!("frame {}: keyphasor_count = {} (at most {})", h.sequence, h.keyphasor_count, ipc::MAX_FRAME_KEYPHASOR));
+            return Err(format!(
+                "frame {}: keyphasor_count = {} (at most {})",
+                h.sequence,
+                h.keyphasor_count,
+                ipc::MAX_FRAME_KEYPHASOR
+            ));
         }
         let chans = names(h);
         // Row k of the run comes from row order[k] of this frame: the same channels in another
         // order (another publisher) are mapped by name and units; another set is rejected.
         let order: Vec<usize> = match &self.shape {
             None => {
-                self.shape = Some(RunShape { rate_hz: h.rate_hz, channels: chans.clone() });
+                self.shape = Some(RunShape {
+                    rate_hz: h.rate_hz,
+                    channels: chans.clone(),
+                });
                 (0..c).collect()
             }
             Some(s) => {
                 if (s.rate_hz - h.rate_hz).abs() > 1e-9 * s.rate_hz {
                     return Err(format!("frame {} rejected: its rate changed from {} Hz to {} Hz mid-run (restart the daemon for a new rate)", h.sequence, s.rate_hz, h.rate_hz));
                 }
-                let order: Option<Vec<usize>> = s.channels.iter().map(|want| chans.iter().position(|got| got.name == want.name && got.units == want.units)).collect();
+                let order: Option<Vec<usize>> = s
+                    .channels
+                    .iter()
+                    .map(|want| {
+                        chans
+                            .iter()
+                            .position(|got| got.name == want.name && got.units == want.units)
+                    })
+                    .collect();
                 match order {
                     Some(o) if chans.len() == s.channels.len() => o,
                     _ => return Err(format!("frame {} rejected: its channels changed from [{}] to [{}] mid-run (restart the daemon for a new channel set)", h.sequence, list(&s.channels), list(&chans))),
@@ -103,20 +143,42 @@ impl FrameCheck {
         };
         let (mut restarted, mut lost) = (None, None);
         match self.next_seq {
-            Some(next) if h.sequence == 0 && next > 0 => restarted = Some(format!("the frame publisher restarted (sequence back to 0 after {})", next - 1)),
-            Some(next) if h.sequence > next => lost = Some(format!("{} frame(s) lost before frame {}", h.sequence - next, h.sequence)),
+            Some(next) if h.sequence == 0 && next > 0 => {
+                restarted = Some(format!(
+                    "the frame publisher restarted (sequence back to 0 after {})",
+                    next - 1
+                ))
+            }
+            Some(next) if h.sequence > next => {
+                lost = Some(format!(
+                    "{} frame(s) lost before frame {}",
+                    h.sequence - next,
+                    h.sequence
+                ))
+            }
             _ => {}
         }
         self.next_seq = Some(h.sequence + 1);
-        let speed = if h.speed_rpm.is_finite() && h.speed_rpm > 0.0 { h.speed_rpm } else { 0.0 };
+        let speed = if h.speed_rpm.is_finite() && h.speed_rpm > 0.0 {
+            h.speed_rpm
+        } else {
+            0.0
+        };
         let frame = Frame {
             first_sample_time_ns: h.first_sample_time_ns,
             rate_hz: h.rate_hz,
-            samples: order.iter().map(|&k| payload[k * n..(k + 1) * n].to_vec()).collect(),
+            samples: order
+                .iter()
+                .map(|&k| payload[k * n..(k + 1) * n].to_vec())
+                .collect(),
             speed_rpm: speed,
             keyphasor_ns: h.keyphasor_ns[..h.keyphasor_count as usize].to_vec(),
         };
-        Ok(Checked { frame, restarted, lost })
+        Ok(Checked {
+            frame,
+            restarted,
+            lost,
+        })
     }
 }
 
@@ -139,10 +201,27 @@ impl LiveSource {
     pub fn open(rig: &str, shutdown: &Shutdown) -> Result<Option<Self>> {
         let node = ipc::node(&format!("rotorwatch-{rig}-live"))?;
         let service = ipc::frame_service(&node, rig)?;
-        let subscriber = service.subscriber_builder().create().map_err(|e| ipc::err("frame subscriber", e))?;
-        let listener = ipc::event_service(&node, &ipc::frame_service_name(rig))?.listener_builder().create().map_err(|e| ipc::err("frame listener", e))?;
-        let ready = ipc::event_service(&node, &ipc::frame_ready_name(rig))?.notifier_builder().create().map_err(|e| ipc::err("frame ready notifier", e))?;
-        let mut me = Self { rig: rig.into(), subscriber, listener, ready, check: FrameCheck::default(), first: None, _node: node };
+        let subscriber = service
+            .subscriber_builder()
+            .create()
+            .map_err(|e| ipc::err("frame subscriber", e))?;
+        let listener = ipc::event_service(&node, &ipc::frame_service_name(rig))?
+            .listener_builder()
+            .create()
+            .map_err(|e| ipc::err("frame listener", e))?;
+        let ready = ipc::event_service(&node, &ipc::frame_ready_name(rig))?
+            .notifier_builder()
+            .create()
+            .map_err(|e| ipc::err("frame ready notifier", e))?;
+        let mut me = Self {
+            rig: rig.into(),
+            subscriber,
+            listener,
+            ready,
+            check: FrameCheck::default(),
+            first: None,
+            _node: node,
+        };
         tracing::info!(service = %ipc::frame_service_name(rig), "Waiting for the first frame.");
         let mut last_note = Instant::now();
         while !shutdown.draining() {
@@ -159,7 +238,10 @@ impl LiveSource {
     }
 
     pub fn shape(&self) -> &RunShape {
-        self.check.shape.as_ref().expect("a live source is open only after its first frame")
+        self.check
+            .shape
+            .as_ref()
+            .expect("a live source is open only after its first frame")
     }
 
     /// Waits up to 50 ms for events, answers hellos, and returns the next valid frame if any.
@@ -188,27 +270,46 @@ impl LiveSource {
             timeout,
         );
         if hello {
-            self.subscriber.update_connections().map_err(|e| ipc::err("frame subscriber connections", e))?;
+            self.subscriber
+                .update_connections()
+                .map_err(|e| ipc::err("frame subscriber connections", e))?;
             let _ = self.ready.notify();
         }
         Ok(())
     }
 
     fn next_sample(&mut self) -> Result<Option<Result<Checked, String>>> {
-        match self.subscriber.receive().map_err(|e| ipc::err("receive frame", e))? {
+        match self
+            .subscriber
+            .receive()
+            .map_err(|e| ipc::err("receive frame", e))?
+        {
             Some(s) => Ok(Some(self.check.check(s.user_header(), s.payload()))),
             None => Ok(None),
         }
     }
 
     /// Runs until draining: frames to `tx` (never blocking), faults as events.
-    pub fn run(mut self, tx: mpsc::Sender<SourceMsg>, shutdown: Shutdown, timeout: Duration, overruns: Arc<AtomicU64>, mut raw: Option<RawTap>) -> Result<u64> {
+    pub fn run(
+        mut self,
+        tx: mpsc::Sender<SourceMsg>,
+        shutdown: Shutdown,
+        timeout: Duration,
+        overruns: Arc<AtomicU64>,
+        mut raw: Option<RawTap>,
+    ) -> Result<u64> {
         let span = tracing::info_span!("live", rig = %self.rig);
         let _e = span.enter();
         let mut last = Instant::now();
         let mut silent = false;
         let mut total = 0u64;
-        let event = |event: &'static str, message: String, reset: bool, silent: bool| SourceMsg::Event { event, message, reset, silent };
+        let event =
+            |event: &'static str, message: String, reset: bool, silent: bool| SourceMsg::Event {
+                event,
+                message,
+                reset,
+                silent,
+            };
         let mut pending = self.first.take();
         let result = (|| -> Result<()> {
             while !shutdown.draining() {
@@ -233,7 +334,10 @@ impl LiveSource {
                     }
                     Some(Err(m)) => {
                         tracing::error!("{m}");
-                        if tx.blocking_send(event("rejected", m, false, false)).is_err() {
+                        if tx
+                            .blocking_send(event("rejected", m, false, false))
+                            .is_err()
+                        {
                             break;
                         }
                     }
@@ -241,7 +345,8 @@ impl LiveSource {
                         last = Instant::now();
                         if silent {
                             silent = false;
-                            let m = format!("frames on {} again", ipc::frame_service_name(&self.rig));
+                            let m =
+                                format!("frames on {} again", ipc::frame_service_name(&self.rig));
                             tracing::info!("{m}");
                             let _ = tx.blocking_send(event("resumed", m, false, false));
                         }
@@ -282,7 +387,16 @@ mod tests {
     use super::*;
 
     fn header(seq: u64, rate: f64, chans: &[&str]) -> FrameHeader {
-        let mut h = FrameHeader { channels: chans.len() as u32, samples: 4, sequence: seq, first_sample_time_ns: 1_700_000_000_000_000_000 + seq * 4_000_000, rate_hz: rate, speed_rpm: 1200.0, keyphasor_count: 1, ..Default::default() };
+        let mut h = FrameHeader {
+            channels: chans.len() as u32,
+            samples: 4,
+            sequence: seq,
+            first_sample_time_ns: 1_700_000_000_000_000_000 + seq * 4_000_000,
+            rate_hz: rate,
+            speed_rpm: 1200.0,
+            keyphasor_count: 1,
+            ..Default::default()
+        };
         h.keyphasor_ns[0] = h.first_sample_time_ns + 1;
         for (k, c) in chans.iter().enumerate() {
             h.channel_names[k] = ipc::name_bytes(c);
@@ -295,24 +409,51 @@ mod tests {
     fn frames_become_channel_rows_with_speed_and_marks() {
         let mut c = FrameCheck::default();
         let h = header(0, 1000.0, &["x", "y"]);
-        let got = c.check(&h, &[1.0, 2.0, 3.0, 4.0, -1.0, -2.0, -3.0, -4.0]).unwrap();
-        assert_eq!(got.frame.samples, vec![vec![1.0, 2.0, 3.0, 4.0], vec![-1.0, -2.0, -3.0, -4.0]]);
-        assert_eq!((got.frame.speed_rpm, got.frame.keyphasor_ns.clone()), (1200.0, vec![h.first_sample_time_ns + 1]));
-        assert_eq!(c.shape.as_ref().unwrap().channels[1], ChannelInfo { name: "y".into(), units: "m".into(), location: String::new() });
+        let got = c
+            .check(&h, &[1.0, 2.0, 3.0, 4.0, -1.0, -2.0, -3.0, -4.0])
+            .unwrap();
+        assert_eq!(
+            got.frame.samples,
+            vec![vec![1.0, 2.0, 3.0, 4.0], vec![-1.0, -2.0, -3.0, -4.0]]
+        );
+        assert_eq!(
+            (got.frame.speed_rpm, got.frame.keyphasor_ns.clone()),
+            (1200.0, vec![h.first_sample_time_ns + 1])
+        );
+        assert_eq!(
+            c.shape.as_ref().unwrap().channels[1],
+            ChannelInfo {
+                name: "y".into(),
+                units: "m".into(),
+                location: String::new()
+            }
+        );
     }
 
     #[test]
     fn a_rate_or_channel_change_is_rejected_naming_both() {
         let mut c = FrameCheck::default();
         c.check(&header(0, 1000.0, &["x", "y"]), &[0.0; 8]).unwrap();
-        let e = c.check(&header(1, 2000.0, &["x", "y"]), &[0.0; 8]).unwrap_err();
+        let e = c
+            .check(&header(1, 2000.0, &["x", "y"]), &[0.0; 8])
+            .unwrap_err();
         assert!(e.contains("1000 Hz") && e.contains("2000 Hz"), "{e}");
-        let e = c.check(&header(1, 1000.0, &["x", "z"]), &[0.0; 8]).unwrap_err();
-        assert!(e.contains("x (m), y (m)") && e.contains("x (m), z (m)"), "{e}");
+        let e = c
+            .check(&header(1, 1000.0, &["x", "z"]), &[0.0; 8])
+            .unwrap_err();
+        assert!(
+            e.contains("x (m), y (m)") && e.contains("x (m), z (m)"),
+            "{e}"
+        );
         let e = c.check(&header(1, 1000.0, &["x"]), &[0.0; 4]).unwrap_err();
         assert!(e.contains("to [x (m)]"), "{e}");
         // The same channels in another order are mapped by name.
-        let got = c.check(&header(1, 1000.0, &["y", "x"]), &[1.0, 1.0, 1.0, 1.0, 2.0, 2.0, 2.0, 2.0]).unwrap();
+        let got = c
+            .check(
+                &header(1, 1000.0, &["y", "x"]),
+                &[1.0, 1.0, 1.0, 1.0, 2.0, 2.0, 2.0, 2.0],
+            )
+            .unwrap();
         assert_eq!(got.frame.samples, vec![vec![2.0; 4], vec![1.0; 4]]);
         // The run's shape is unchanged: the right frames still pass.
         assert!(c.check(&header(1, 1000.0, &["x", "y"]), &[0.0; 8]).is_ok());
@@ -334,16 +475,24 @@ mod tests {
     #[test]
     fn inconsistent_headers_are_errors_naming_the_field() {
         let mut c = FrameCheck::default();
-        let e = c.check(&header(0, 1000.0, &["x", "y"]), &[0.0; 7]).unwrap_err();
+        let e = c
+            .check(&header(0, 1000.0, &["x", "y"]), &[0.0; 7])
+            .unwrap_err();
         assert!(e.contains("payload of 7 values"), "{e}");
         let mut h = header(0, f64::NAN, &["x"]);
-        assert!(c.check(&h, &[0.0; 4]).unwrap_err().contains("rate_hz = NaN"));
+        assert!(c
+            .check(&h, &[0.0; 4])
+            .unwrap_err()
+            .contains("rate_hz = NaN"));
         h.rate_hz = 1000.0;
         h.version = 9;
         assert!(c.check(&h, &[0.0; 4]).unwrap_err().contains("version 9"));
         h.version = ipc::FRAME_VERSION;
         h.keyphasor_count = 1000;
-        assert!(c.check(&h, &[0.0; 4]).unwrap_err().contains("keyphasor_count = 1000"));
+        assert!(c
+            .check(&h, &[0.0; 4])
+            .unwrap_err()
+            .contains("keyphasor_count = 1000"));
         h.keyphasor_count = 0;
         h.channels = 0;
         assert!(c.check(&h, &[]).unwrap_err().contains("0 channels"));

@@ -17,7 +17,10 @@ use std::net::SocketAddr;
 use std::sync::Arc;
 
 use anyhow::{anyhow, Result};
-use foxglove::{ChannelBuilder, Context, PartialMetadata, RawChannel, Schema, WebSocketServer, WebSocketServerHandle};
+use foxglove::{
+    ChannelBuilder, Context, PartialMetadata, RawChannel, Schema, WebSocketServer,
+    WebSocketServerHandle,
+};
 
 use crate::dsp::resample::Decimator;
 use crate::recording::results::Record;
@@ -53,8 +56,26 @@ impl WaveformTap {
         let factor = ((in_hz / out_hz).round() as usize).max(1);
         let out_hz = in_hz / factor as f64;
         let block = ((WAVEFORM_BLOCK_S * out_hz).round() as usize).max(1);
-        let channels = channels.iter().map(|c| (c.name.clone(), c.units.clone(), Decimator::new(factor), Vec::with_capacity(block))).collect();
-        Self { in_hz, out_hz, block, channels, t0_ns: None, expect_ns: 0, emitted: 0 }
+        let channels = channels
+            .iter()
+            .map(|c| {
+                (
+                    c.name.clone(),
+                    c.units.clone(),
+                    Decimator::new(factor),
+                    Vec::with_capacity(block),
+                )
+            })
+            .collect();
+        Self {
+            in_hz,
+            out_hz,
+            block,
+            channels,
+            t0_ns: None,
+            expect_ns: 0,
+            emitted: 0,
+        }
     }
 
     pub fn out_hz(&self) -> f64 {
@@ -63,14 +84,19 @@ impl WaveformTap {
 
     /// The topics it writes.
     pub fn topics(&self) -> Vec<(String, &'static str)> {
-        self.channels.iter().map(|c| (format!("/waveform/{}", c.0), "rotorwatch.Waveform")).collect()
+        self.channels
+            .iter()
+            .map(|c| (format!("/waveform/{}", c.0), "rotorwatch.Waveform"))
+            .collect()
     }
 
     /// One frame: every block now complete. A frame that does not follow the last one (a gap,
     /// a restarted source, another rate) starts a new stream.
     pub fn step(&mut self, f: &Frame, out: &mut Vec<Record>) {
         let period_ns = 1e9 / self.in_hz;
-        let follows = self.t0_ns.is_some() && (f.first_sample_time_ns as f64 - self.expect_ns as f64).abs() <= 0.5 * period_ns && (f.rate_hz - self.in_hz).abs() < 1e-9 * self.in_hz;
+        let follows = self.t0_ns.is_some()
+            && (f.first_sample_time_ns as f64 - self.expect_ns as f64).abs() <= 0.5 * period_ns
+            && (f.rate_hz - self.in_hz).abs() < 1e-9 * self.in_hz;
         if !follows {
             for c in &mut self.channels {
                 c.2.reset();
@@ -95,7 +121,12 @@ impl WaveformTap {
             let t = t0 + (self.emitted as f64 * 1e9 / self.out_hz).round() as u64;
             for c in &mut self.channels {
                 let v = serde_json::json!({"channel": c.0, "time_ns": t, "rate_hz": self.out_hz, "units": c.1, "samples": &c.3[..self.block]});
-                out.push(Record::json("rotorwatch.Waveform", &format!("/waveform/{}", c.0), t, v));
+                out.push(Record::json(
+                    "rotorwatch.Waveform",
+                    &format!("/waveform/{}", c.0),
+                    t,
+                    v,
+                ));
                 c.3.drain(..self.block);
             }
             self.emitted += self.block;
@@ -117,7 +148,13 @@ impl LiveView {
     /// Starts the server on `addr` named after `rig`, with `schemas` (name -> JSON Schema) and
     /// `topics` (topic, schema name) advertised at once.
     /// With `waveform`, source frames ([`LiveView::frame`]) go out decimated too.
-    pub async fn start(addr: SocketAddr, rig: &str, mut schemas: Vec<(&'static str, serde_json::Value)>, topics: &[(String, &'static str)], waveform: Option<WaveformTap>) -> Result<Self> {
+    pub async fn start(
+        addr: SocketAddr,
+        rig: &str,
+        mut schemas: Vec<(&'static str, serde_json::Value)>,
+        topics: &[(String, &'static str)],
+        waveform: Option<WaveformTap>,
+    ) -> Result<Self> {
         schemas.push(("rotorwatch.Waveform", waveform_schema()));
         let ctx = Context::new();
         let server = WebSocketServer::new()
@@ -128,7 +165,17 @@ impl LiveView {
             .await
             .map_err(|e| anyhow!("live.foxglove_ws: cannot listen on {addr}: {e}"))?;
         let wave_topics = waveform.as_ref().map_or(vec![], WaveformTap::topics);
-        let mut me = Self { ctx, server, schemas: schemas.into_iter().map(|(n, s)| (n, s.to_string())).collect(), channels: BTreeMap::new(), waveform, blocks: Vec::new() };
+        let mut me = Self {
+            ctx,
+            server,
+            schemas: schemas
+                .into_iter()
+                .map(|(n, s)| (n, s.to_string()))
+                .collect(),
+            channels: BTreeMap::new(),
+            waveform,
+            blocks: Vec::new(),
+        };
         for (topic, schema) in topics.iter().chain(&wave_topics) {
             me.channel(topic, schema)?;
         }
@@ -144,7 +191,11 @@ impl LiveView {
         if let Some(c) = self.channels.get(topic) {
             return Ok(c.clone());
         }
-        let data = self.schemas.get(schema).cloned().unwrap_or_else(|| "{}".into());
+        let data = self
+            .schemas
+            .get(schema)
+            .cloned()
+            .unwrap_or_else(|| "{}".into());
         let c = ChannelBuilder::new(topic)
             .message_encoding("json")
             .schema(Schema::new(schema, "jsonschema", data.into_bytes()))
@@ -157,7 +208,9 @@ impl LiveView {
 
     /// One source frame: its decimated waveform blocks, once complete, to subscribed clients.
     pub fn frame(&mut self, f: &Frame) {
-        let Some(tap) = &mut self.waveform else { return };
+        let Some(tap) = &mut self.waveform else {
+            return;
+        };
         let mut blocks = std::mem::take(&mut self.blocks);
         tap.step(f, &mut blocks);
         for r in blocks.drain(..) {
@@ -172,7 +225,12 @@ impl LiveView {
             Ok(c) => {
                 if c.has_sinks() {
                     let bytes = serde_json::to_vec(&r.value).expect("a JSON value serialises");
-                    c.log_with_meta(&bytes, PartialMetadata { log_time: Some(r.time_ns) });
+                    c.log_with_meta(
+                        &bytes,
+                        PartialMetadata {
+                            log_time: Some(r.time_ns),
+                        },
+                    );
                 }
             }
             Err(e) => tracing::warn!(error = %e, "Live view: a topic could not be advertised."),
@@ -193,27 +251,64 @@ mod tests {
     use super::*;
 
     fn frame(t_ns: u64, n: usize, k0: usize) -> Frame {
-        let x: Vec<f32> = (k0..k0 + n).map(|k| (2.0 * std::f64::consts::PI * 33.3 * k as f64 / 8192.0).sin() as f32).collect();
-        Frame { first_sample_time_ns: t_ns, rate_hz: 8192.0, samples: vec![x.clone(), x.iter().map(|v| 2.0 * v).collect()], speed_rpm: 2000.0, keyphasor_ns: vec![] }
+        let x: Vec<f32> = (k0..k0 + n)
+            .map(|k| (2.0 * std::f64::consts::PI * 33.3 * k as f64 / 8192.0).sin() as f32)
+            .collect();
+        Frame {
+            first_sample_time_ns: t_ns,
+            rate_hz: 8192.0,
+            samples: vec![x.clone(), x.iter().map(|v| 2.0 * v).collect()],
+            speed_rpm: 2000.0,
+            keyphasor_ns: vec![],
+        }
     }
 
     #[test]
     fn the_tap_sends_half_second_blocks_on_the_source_clock_and_restarts_after_a_gap() {
-        let chans = [ChannelInfo { name: "x".into(), units: "m".into(), location: String::new() }, ChannelInfo { name: "y".into(), units: "m".into(), location: String::new() }];
+        let chans = [
+            ChannelInfo {
+                name: "x".into(),
+                units: "m".into(),
+                location: String::new(),
+            },
+            ChannelInfo {
+                name: "y".into(),
+                units: "m".into(),
+                location: String::new(),
+            },
+        ];
         let mut tap = WaveformTap::new(&chans, 8192.0, 1000.0);
         assert_eq!(tap.out_hz(), 1024.0, "the nearest whole factor, 8");
         let (mut out, t0) = (Vec::new(), 1_000_000_000u64);
         let per = 1e9 / 8192.0;
         for k in 0..16 {
-            tap.step(&frame(t0 + (k as f64 * 1024.0 * per).round() as u64, 1024, k * 1024), &mut out);
+            tap.step(
+                &frame(
+                    t0 + (k as f64 * 1024.0 * per).round() as u64,
+                    1024,
+                    k * 1024,
+                ),
+                &mut out,
+            );
         }
         // 2 s in: three blocks of 512 per channel (the fourth waits for the kernel's right side).
         assert_eq!(out.len(), 6);
         assert_eq!(out[0].topic, "/waveform/x");
         assert_eq!(out[1].topic, "/waveform/y");
         let times: Vec<u64> = out.iter().step_by(2).map(|r| r.time_ns).collect();
-        assert_eq!(times, vec![t0, t0 + 500_000_000, t0 + 1_000_000_000], "each block at its first sample's time");
-        let s = |r: &Record| r.value["samples"].as_array().unwrap().iter().map(|v| v.as_f64().unwrap()).collect::<Vec<_>>();
+        assert_eq!(
+            times,
+            vec![t0, t0 + 500_000_000, t0 + 1_000_000_000],
+            "each block at its first sample's time"
+        );
+        let s = |r: &Record| {
+            r.value["samples"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|v| v.as_f64().unwrap())
+                .collect::<Vec<_>>()
+        };
         assert_eq!(s(&out[2]).len(), 512);
         // The decimated tone keeps its amplitude (y is twice x).
         let peak = s(&out[4]).iter().fold(0.0f64, |m, v| m.max(v.abs()));
@@ -223,7 +318,14 @@ mod tests {
         out.clear();
         let t1 = t0 + 60_000_000_000;
         for k in 0..8 {
-            tap.step(&frame(t1 + (k as f64 * 1024.0 * per).round() as u64, 1024, k * 1024), &mut out);
+            tap.step(
+                &frame(
+                    t1 + (k as f64 * 1024.0 * per).round() as u64,
+                    1024,
+                    k * 1024,
+                ),
+                &mut out,
+            );
         }
         assert_eq!(out[0].time_ns, t1);
         assert_eq!(out.len(), 2, "one block per channel 1 s after the gap");

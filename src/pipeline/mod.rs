@@ -27,9 +27,9 @@
 pub mod alert;
 pub mod analyzer;
 pub mod app;
+pub mod depth;
 pub mod dispatcher;
 pub mod files;
-pub mod depth;
 pub mod fleet;
 pub mod ingest;
 pub mod live;
@@ -51,5 +51,7 @@ pub const DRAIN_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(7)
 
 /// Unix time now, ns.
 pub fn unix_ns() -> u64 {
-    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
 }

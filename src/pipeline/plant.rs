@@ -86,7 +86,21 @@ impl PlantTable {
         let channels: Vec<_> = channels.iter().take(MAX_CHANNELS).cloned().collect();
         Self {
             names: channels.iter().map(|c| c.0.clone()).collect(),
-            channels: channels.into_iter().map(|(_, unit)| ChannelState { unit, level: Level::Learning, bearing: Level::Learning, ok: true, amp_1x: 0.0, amp_2x: 0.0, deviation: 0.0, radius: 0.0, rpm: 0.0, window: 0 }).collect(),
+            channels: channels
+                .into_iter()
+                .map(|(_, unit)| ChannelState {
+                    unit,
+                    level: Level::Learning,
+                    bearing: Level::Learning,
+                    ok: true,
+                    amp_1x: 0.0,
+                    amp_2x: 0.0,
+                    deviation: 0.0,
+                    radius: 0.0,
+                    rpm: 0.0,
+                    window: 0,
+                })
+                .collect(),
         }
     }
 
@@ -95,12 +109,16 @@ impl PlantTable {
         match t {
             Tracked::Window(w) => {
                 for (c, a) in &w.channels {
-                    let Some(k) = self.names.iter().position(|n| *n == c.name) else { continue };
+                    let Some(k) = self.names.iter().position(|n| *n == c.name) else {
+                        continue;
+                    };
                     let s = &mut self.channels[k];
-                    (s.level, s.bearing, s.ok, s.window, s.rpm) = (a.level, a.bearing_level, a.ok, w.info.seq, w.info.speed_rpm);
+                    (s.level, s.bearing, s.ok, s.window, s.rpm) =
+                        (a.level, a.bearing_level, a.ok, w.info.seq, w.info.speed_rpm);
                     if c.obs.quality.is_ok() {
                         (s.amp_1x, s.amp_2x) = (c.obs.v1.norm(), c.obs.v2.norm());
-                        (s.deviation, s.radius) = (a.deviation.unwrap_or(0.0), a.radius.unwrap_or(0.0));
+                        (s.deviation, s.radius) =
+                            (a.deviation.unwrap_or(0.0), a.radius.unwrap_or(0.0));
                     }
                 }
             }
@@ -156,26 +174,42 @@ impl PlantTable {
 
     /// `n` coils from `addr`, or None when any is outside the map.
     pub fn coils(&self, addr: u16, n: u16) -> Option<Vec<bool>> {
-        (0..n).map(|i| addr.checked_add(i).and_then(|a| self.coil(a))).collect()
+        (0..n)
+            .map(|i| addr.checked_add(i).and_then(|a| self.coil(a)))
+            .collect()
     }
 
     /// `n` input registers from `addr`, or None when any is outside the map.
     pub fn input_registers(&self, addr: u16, n: u16) -> Option<Vec<u16>> {
-        (0..n).map(|i| addr.checked_add(i).and_then(|a| self.register(a))).collect()
+        (0..n)
+            .map(|i| addr.checked_add(i).and_then(|a| self.register(a)))
+            .collect()
     }
 
     /// The answer to one request; `reset` is called for ON written to coil 0.
-    pub fn answer(&self, req: Request<'_>, reset: impl FnOnce()) -> Result<Response, ExceptionCode> {
+    pub fn answer(
+        &self,
+        req: Request<'_>,
+        reset: impl FnOnce(),
+    ) -> Result<Response, ExceptionCode> {
         match req {
-            Request::ReadCoils(a, n) => self.coils(a, n).map(Response::ReadCoils).ok_or(ExceptionCode::IllegalDataAddress),
-            Request::ReadInputRegisters(a, n) => self.input_registers(a, n).map(Response::ReadInputRegisters).ok_or(ExceptionCode::IllegalDataAddress),
+            Request::ReadCoils(a, n) => self
+                .coils(a, n)
+                .map(Response::ReadCoils)
+                .ok_or(ExceptionCode::IllegalDataAddress),
+            Request::ReadInputRegisters(a, n) => self
+                .input_registers(a, n)
+                .map(Response::ReadInputRegisters)
+                .ok_or(ExceptionCode::IllegalDataAddress),
             Request::WriteSingleCoil(0, on) => {
                 if on {
                     reset();
                 }
                 Ok(Response::WriteSingleCoil(0, on))
             }
-            Request::WriteSingleCoil(..) | Request::WriteMultipleCoils(..) => Err(ExceptionCode::IllegalDataAddress),
+            Request::WriteSingleCoil(..) | Request::WriteMultipleCoils(..) => {
+                Err(ExceptionCode::IllegalDataAddress)
+            }
             _ => Err(ExceptionCode::IllegalFunction),
         }
     }
@@ -193,7 +227,10 @@ impl tokio_modbus::server::Service for PlantService {
     type Future = std::future::Ready<Result<Response, ExceptionCode>>;
 
     fn call(&self, req: Self::Request) -> Self::Future {
-        let table = self.table.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        let table = self
+            .table
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
         std::future::ready(table.answer(req, || {
             tracing::info!("Modbus: reset coil written, resetting latched alarms.");
             let _ = self.reset.send(());
@@ -203,14 +240,28 @@ impl tokio_modbus::server::Service for PlantService {
 
 /// Serves `table` on `listener` until the task is dropped; ON written to coil 0 sends on
 /// `reset` (what SIGUSR1 does).
-pub async fn serve(listener: tokio::net::TcpListener, table: Arc<Mutex<PlantTable>>, reset: tokio::sync::mpsc::UnboundedSender<()>) -> std::io::Result<()> {
+pub async fn serve(
+    listener: tokio::net::TcpListener,
+    table: Arc<Mutex<PlantTable>>,
+    reset: tokio::sync::mpsc::UnboundedSender<()>,
+) -> std::io::Result<()> {
     let server = tokio_modbus::server::tcp::Server::new(listener);
-    let new_service = |_peer: SocketAddr| Ok(Some(PlantService { table: table.clone(), reset: reset.clone() }));
+    let new_service = |_peer: SocketAddr| {
+        Ok(Some(PlantService {
+            table: table.clone(),
+            reset: reset.clone(),
+        }))
+    };
     let on_connected = |stream, peer| {
         let r = tokio_modbus::server::tcp::accept_tcp_connection(stream, peer, new_service);
         async move { r }
     };
-    server.serve(&on_connected, |e| tracing::warn!(error = %e, "Modbus connection failed.")).await
+    server
+        .serve(
+            &on_connected,
+            |e| tracing::warn!(error = %e, "Modbus connection failed."),
+        )
+        .await
 }
 
 #[cfg(test)]
@@ -221,31 +272,99 @@ mod tests {
     use crate::pipeline::track::{TrackedWindow, WindowInfo};
 
     fn window(seq: u64, level: Level, ok: bool, amp2_m: f64) -> Tracked {
-        let obs = Observation { window_seq: seq, start_s: 0.0, end_s: 4.0, rpm: 2000.0, v1: Vector::new(3e-6, 0.0), v2: Vector::new(0.0, amp2_m), v3: Vector::new(0.0, 0.0), fft_2x: 0.0, coherence_2x: 0.9, line_db_2x: 20.0, bearing: None, imfs: vec![], quality: if ok { Ok(()) } else { Err("silent".into()) } };
-        let a = Assessment { level, ok, deviation: Some(0.5e-6), radius: Some(0.2e-6), baseline_2x: None, line_2x: true, bearing: None, bearing_level: Level::Normal, acceptance: None, seq_statistic: None, seq_change: None };
-        let info = WindowInfo { seq, start_s: 0.0, end_s: 4.0, end_ns: 0, speed_rpm: 2000.4, slope_rpm_per_s: None };
-        Tracked::Window(Box::new(TrackedWindow { info, state: crate::monitor::transient::MachineState::Steady, channels: vec![(ChannelResult::of("disk2_x", obs), a)], processing_s: 0.1, workers: vec![0] }))
+        let obs = Observation {
+            window_seq: seq,
+            start_s: 0.0,
+            end_s: 4.0,
+            rpm: 2000.0,
+            v1: Vector::new(3e-6, 0.0),
+            v2: Vector::new(0.0, amp2_m),
+            v3: Vector::new(0.0, 0.0),
+            fft_2x: 0.0,
+            coherence_2x: 0.9,
+            line_db_2x: 20.0,
+            bearing: None,
+            imfs: vec![],
+            quality: if ok { Ok(()) } else { Err("silent".into()) },
+        };
+        let a = Assessment {
+            level,
+            ok,
+            deviation: Some(0.5e-6),
+            radius: Some(0.2e-6),
+            baseline_2x: None,
+            line_2x: true,
+            bearing: None,
+            bearing_level: Level::Normal,
+            acceptance: None,
+            seq_statistic: None,
+            seq_change: None,
+        };
+        let info = WindowInfo {
+            seq,
+            start_s: 0.0,
+            end_s: 4.0,
+            end_ns: 0,
+            speed_rpm: 2000.4,
+            slope_rpm_per_s: None,
+        };
+        Tracked::Window(Box::new(TrackedWindow {
+            info,
+            state: crate::monitor::transient::MachineState::Steady,
+            channels: vec![(ChannelResult::of("disk2_x", obs), a)],
+            processing_s: 0.1,
+            workers: vec![0],
+        }))
     }
 
     #[test]
     fn the_map_reads_levels_and_scaled_readings_and_refuses_what_is_not_mapped() {
-        let mut t = PlantTable::new(&[("disk2_x".into(), Unit::metre()), ("acc".into(), Unit::parse("g"))]);
+        let mut t = PlantTable::new(&[
+            ("disk2_x".into(), Unit::metre()),
+            ("acc".into(), Unit::parse("g")),
+        ]);
         t.step(&window(70_000, Level::Danger, true, 1.234e-6));
         assert_eq!(t.coils(16, 4), Some(vec![true, true, false, false]));
-        assert_eq!(t.coils(24, 4), Some(vec![false; 4]), "the second channel is still learning");
+        assert_eq!(
+            t.coils(24, 4),
+            Some(vec![false; 4]),
+            "the second channel is still learning"
+        );
         // 1X 3 um, 2X 1.234 um, change 0.5 um, boundary 0.2 um in hundredths of um.
-        assert_eq!(t.input_registers(0, 9), Some(vec![3, 300, 123, 50, 20, 2000, (70_000 & 0xffff) as u16, 0, 1]));
+        assert_eq!(
+            t.input_registers(0, 9),
+            Some(vec![
+                3,
+                300,
+                123,
+                50,
+                20,
+                2000,
+                (70_000 & 0xffff) as u16,
+                0,
+                1
+            ])
+        );
         assert_eq!(t.input_registers(16 + 7, 1), Some(vec![3]), "g");
         assert_eq!(t.input_registers(9, 1), None);
         assert_eq!(t.coils(40, 1), None, "a third channel does not exist");
-        assert_eq!(t.answer(Request::WriteSingleCoil(17, true), || panic!("no reset")), Err(ExceptionCode::IllegalDataAddress));
-        assert_eq!(t.answer(Request::ReadHoldingRegisters(0, 1), || ()), Err(ExceptionCode::IllegalFunction));
+        assert_eq!(
+            t.answer(Request::WriteSingleCoil(17, true), || panic!("no reset")),
+            Err(ExceptionCode::IllegalDataAddress)
+        );
+        assert_eq!(
+            t.answer(Request::ReadHoldingRegisters(0, 1), || ()),
+            Err(ExceptionCode::IllegalFunction)
+        );
         // Saturation rather than wrap-around.
         t.step(&window(1, Level::Alert, true, 1e-3));
         assert_eq!(t.input_registers(2, 1), Some(vec![65535]));
         // Bad data: not OK, the last good readings kept.
         t.step(&window(2, Level::Alert, false, 0.0));
-        assert_eq!((t.coils(18, 1), t.input_registers(2, 1)), (Some(vec![true]), Some(vec![65535])));
+        assert_eq!(
+            (t.coils(18, 1), t.input_registers(2, 1)),
+            (Some(vec![true]), Some(vec![65535]))
+        );
     }
 
     #[test]
@@ -253,10 +372,18 @@ mod tests {
         let mut t = PlantTable::new(&[("disk2_x".into(), Unit::metre())]);
         t.step(&window(5, Level::Danger, true, 1e-6));
         let mut reset = false;
-        assert_eq!(t.answer(Request::WriteSingleCoil(0, true), || reset = true), Ok(Response::WriteSingleCoil(0, true)));
+        assert_eq!(
+            t.answer(Request::WriteSingleCoil(0, true), || reset = true),
+            Ok(Response::WriteSingleCoil(0, true))
+        );
         assert!(reset);
-        let mut cleared = super::super::alert::Alert::failed_window(1, "r", 5, 0.0, 4.0, Level::Normal, "", 0);
-        (cleared.kind, cleared.channel, cleared.message) = (AlertKind::Cleared, "disk2_x".into(), "disk2_x: latched alarm reset".into());
+        let mut cleared =
+            super::super::alert::Alert::failed_window(1, "r", 5, 0.0, 4.0, Level::Normal, "", 0);
+        (cleared.kind, cleared.channel, cleared.message) = (
+            AlertKind::Cleared,
+            "disk2_x".into(),
+            "disk2_x: latched alarm reset".into(),
+        );
         t.step(&Tracked::Alert(cleared));
         assert_eq!(t.coils(16, 2), Some(vec![false, false]));
         assert_eq!(t.coils(0, 1), Some(vec![false]), "the reset coil reads OFF");
@@ -265,8 +392,16 @@ mod tests {
     #[test]
     fn a_bare_port_is_loopback() {
         use crate::config::listen_addr;
-        assert_eq!(listen_addr("plant.modbus_tcp", "5020").unwrap(), "127.0.0.1:5020".parse().unwrap());
-        assert_eq!(listen_addr("plant.modbus_tcp", "0.0.0.0:502").unwrap(), "0.0.0.0:502".parse().unwrap());
-        assert!(listen_addr("plant.modbus_tcp", "plc").unwrap_err().contains("plant.modbus_tcp"));
+        assert_eq!(
+            listen_addr("plant.modbus_tcp", "5020").unwrap(),
+            "127.0.0.1:5020".parse().unwrap()
+        );
+        assert_eq!(
+            listen_addr("plant.modbus_tcp", "0.0.0.0:502").unwrap(),
+            "0.0.0.0:502".parse().unwrap()
+        );
+        assert!(listen_addr("plant.modbus_tcp", "plc")
+            .unwrap_err()
+            .contains("plant.modbus_tcp"));
     }
 }

@@ -33,7 +33,9 @@ struct Lane {
 
 impl Lane {
     fn front_ns(&self, rate_hz: f64) -> Option<f64> {
-        self.stretches.front().map(|s| s.start_ns as f64 + (s.taken as f64 / rate_hz * 1e9).round())
+        self.stretches
+            .front()
+            .map(|s| s.start_ns as f64 + (s.taken as f64 / rate_hz * 1e9).round())
     }
     fn front_len(&self) -> usize {
         self.stretches.front().map_or(0, |s| s.samples.len())
@@ -66,9 +68,17 @@ impl Lane {
         }
         let end = t + samples.len() as f64 * period_ns;
         if contiguous && !self.stretches.is_empty() {
-            self.stretches.back_mut().expect("a stretch").samples.extend(&samples[skip..]);
+            self.stretches
+                .back_mut()
+                .expect("a stretch")
+                .samples
+                .extend(&samples[skip..]);
         } else {
-            self.stretches.push_back(Stretch { start_ns: t_ns, taken: 0, samples: samples.into() });
+            self.stretches.push_back(Stretch {
+                start_ns: t_ns,
+                taken: 0,
+                samples: samples.into(),
+            });
         }
         self.next_ns = Some(self.next_ns.map_or(end, |n| n.max(end)));
         skip
@@ -102,7 +112,10 @@ pub struct ReplaySource {
 const MAX_SKEW_S: f64 = 30.0;
 
 fn err(path: &Path, m: impl ToString) -> SourceError {
-    SourceError { source_name: path.display().to_string(), message: m.to_string() }
+    SourceError {
+        source_name: path.display().to_string(),
+        message: m.to_string(),
+    }
 }
 
 impl ReplaySource {
@@ -117,11 +130,27 @@ impl ReplaySource {
         }
         // The rate the recording starts at: a rate that changes later ends the replay there.
         let rate_hz = ins.channels[0].first_rate_hz;
-        if let Some(c) = ins.channels.iter().find(|c| (c.first_rate_hz - rate_hz).abs() > 1e-9 * rate_hz) {
+        if let Some(c) = ins
+            .channels
+            .iter()
+            .find(|c| (c.first_rate_hz - rate_hz).abs() > 1e-9 * rate_hz)
+        {
             return Err(err(path, format!("channel {} is at {} Hz, {} at {} Hz: replay needs one rate (resample on import)", c.topic, c.first_rate_hz, ins.channels[0].topic, rate_hz)));
         }
-        let channels = ins.channels.iter().map(|c| ChannelInfo { name: c.sensor.clone(), units: c.units.clone(), location: String::new() }).collect();
-        let topics = ins.channels.iter().map(|c| c.topic.clone()).collect::<Vec<_>>();
+        let channels = ins
+            .channels
+            .iter()
+            .map(|c| ChannelInfo {
+                name: c.sensor.clone(),
+                units: c.units.clone(),
+                location: String::new(),
+            })
+            .collect();
+        let topics = ins
+            .channels
+            .iter()
+            .map(|c| c.topic.clone())
+            .collect::<Vec<_>>();
         let n = topics.len();
         Ok(Self {
             files: files.clone(),
@@ -150,11 +179,22 @@ impl ReplaySource {
 
     fn fill(&mut self) -> Result<(), SourceError> {
         while !self.eof && !self.lanes.iter().all(|l| l.settled(self.frame_len)) {
-            let held = self.lanes.iter().map(|l| l.stretches.iter().map(|s| s.samples.len()).sum::<usize>()).max().unwrap_or(0);
+            let held = self
+                .lanes
+                .iter()
+                .map(|l| l.stretches.iter().map(|s| s.samples.len()).sum::<usize>())
+                .max()
+                .unwrap_or(0);
             if held as f64 > MAX_SKEW_S * self.rate_hz {
                 // One channel runs on while another has stopped: end where they stop sharing
                 // time, rather than hold the rest of the file in memory.
-                let starved: Vec<&str> = self.lanes.iter().zip(&self.topics).filter(|(l, _)| !l.settled(self.frame_len)).map(|(_, t)| t.as_str()).collect();
+                let starved: Vec<&str> = self
+                    .lanes
+                    .iter()
+                    .zip(&self.topics)
+                    .filter(|(l, _)| !l.settled(self.frame_len))
+                    .map(|(_, t)| t.as_str())
+                    .collect();
                 self.notice(format!("{}: {} has no samples for {MAX_SKEW_S} s while other channels go on; replayed up to there", self.path.display(), starved.join(", ")));
                 self.eof = true;
                 break;
@@ -170,27 +210,38 @@ impl ReplaySource {
                     Some((a, b)) if self.looping && b > a => {
                         self.file = 0;
                         self.path = self.files[0].clone();
-                        self.reader = RawReader::open(&self.path).map_err(|e| err(&self.path, e))?;
+                        self.reader =
+                            RawReader::open(&self.path).map_err(|e| err(&self.path, e))?;
                         self.loop_offset_ns += b - a;
                         self.pass_ns = None;
                     }
                     _ => self.eof = true,
                 },
-                Some(Err(e)) if !e.ends_reading() => self.notice(format!("{e}; the replay goes on after it, and no window spans the hole")),
+                Some(Err(e)) if !e.ends_reading() => self.notice(format!(
+                    "{e}; the replay goes on after it, and no window spans the hole"
+                )),
                 Some(Err(e)) => {
                     // A truncated recording: keep every intact chunk already read.
                     self.notice(format!("{e}; replayed what was read before it"));
                     self.eof = true;
                 }
-                Some(Ok(RawMessage::Block { topic, block })) if (block.sample_rate_hz - self.rate_hz).abs() > 1e-9 * self.rate_hz => {
+                Some(Ok(RawMessage::Block { topic, block }))
+                    if (block.sample_rate_hz - self.rate_hz).abs() > 1e-9 * self.rate_hz =>
+                {
                     // Never mix rates into one window: the replay ends where the rate changes.
                     self.notice(format!("{}: {topic} changes rate from {} Hz to {} Hz at {} ns; replayed up to there (import it at one rate)", self.path.display(), self.rate_hz, block.sample_rate_hz, block.first_sample_time_ns));
                     self.eof = true;
                 }
                 Some(Ok(RawMessage::Block { topic, block })) => {
                     if let Some(i) = self.topics.iter().position(|t| *t == topic) {
-                        let end = block.first_sample_time_ns + (block.samples.len() as f64 / self.rate_hz * 1e9).round() as u64;
-                        self.pass_ns = Some(self.pass_ns.map_or((block.first_sample_time_ns, end), |(a, b)| (a.min(block.first_sample_time_ns), b.max(end))));
+                        let end = block.first_sample_time_ns
+                            + (block.samples.len() as f64 / self.rate_hz * 1e9).round() as u64;
+                        self.pass_ns = Some(
+                            self.pass_ns
+                                .map_or((block.first_sample_time_ns, end), |(a, b)| {
+                                    (a.min(block.first_sample_time_ns), b.max(end))
+                                }),
+                        );
                         let t = block.first_sample_time_ns + self.loop_offset_ns;
                         let dropped = self.lanes[i].push(t, block.samples, self.rate_hz);
                         if dropped > 0 {
@@ -200,7 +251,12 @@ impl ReplaySource {
                 }
                 Some(Ok(RawMessage::Speed { speed, .. })) => {
                     self.speed_rpm = speed.speed_rpm;
-                    self.marks.extend(speed.keyphasor_times_ns.iter().map(|t| t + self.loop_offset_ns));
+                    self.marks.extend(
+                        speed
+                            .keyphasor_times_ns
+                            .iter()
+                            .map(|t| t + self.loop_offset_ns),
+                    );
                 }
             }
         }
@@ -225,7 +281,11 @@ impl ReplaySource {
                 }
                 continue;
             }
-            let fronts: Vec<f64> = self.lanes.iter().map(|l| l.front_ns(self.rate_hz).expect("a stretch")).collect();
+            let fronts: Vec<f64> = self
+                .lanes
+                .iter()
+                .map(|l| l.front_ns(self.rate_hz).expect("a stretch"))
+                .collect();
             let t = fronts.iter().copied().fold(f64::MIN, f64::max);
             if fronts.iter().all(|f| t - f <= half) {
                 return Ok(Some(fronts[0]));
@@ -254,7 +314,13 @@ impl SampleSource for ReplaySource {
         let Some(t0) = self.align()? else {
             return Ok(false);
         };
-        let n = self.lanes.iter().map(Lane::front_len).min().unwrap_or(0).min(self.frame_len);
+        let n = self
+            .lanes
+            .iter()
+            .map(Lane::front_len)
+            .min()
+            .unwrap_or(0)
+            .min(self.frame_len);
         // Time is the sample count from the stretch's first sample, on the recording's clock
         // (the one its keyphasor marks are on); a simulated run starts at 0, so its replay
         // lines its windows up with the live run's.
@@ -263,7 +329,13 @@ impl SampleSource for ReplaySource {
         out.samples.resize_with(self.lanes.len(), Vec::new);
         for (l, s) in self.lanes.iter_mut().zip(out.samples.iter_mut()) {
             s.clear();
-            s.extend(l.stretches.front_mut().expect("a stretch").samples.drain(..n));
+            s.extend(
+                l.stretches
+                    .front_mut()
+                    .expect("a stretch")
+                    .samples
+                    .drain(..n),
+            );
             l.stretches.front_mut().expect("a stretch").taken += n as u64;
         }
         // Marks go out with their own times as soon as they are read (a speed record follows
@@ -309,17 +381,43 @@ mod tests {
         let p = dir.join("rec.mcap");
         let mut w = RawWriter::create(&p).unwrap();
         let names = ["x", "y", "acc"];
-        let ids: Vec<_> = names.iter().map(|n| w.add_samples(&format!("/r/{n}"), &BTreeMap::new()).unwrap()).collect();
+        let ids: Vec<_> = names
+            .iter()
+            .map(|n| w.add_samples(&format!("/r/{n}"), &BTreeMap::new()).unwrap())
+            .collect();
         let sp = w.add_speed("/r/speed").unwrap();
         // Sample k of channel c is a value that names both, so any slip or splice shows.
         let value = |c: usize, k: u64| (c as f64 * 1e6 + k as f64) as f32 + 0.25;
         for seq in 0..320u64 {
             let t = seq * 125_000_000;
             for (c, id) in ids.iter().enumerate() {
-                let s = (0..1024).map(|i| value(c, seq * 1024 + i)).collect::<Vec<_>>();
-                w.write_block(*id, &SampleBlock { sequence: seq, first_sample_time_ns: t, sample_rate_hz: 8192.0, sensor: names[c].into(), location: String::new(), units: "m".into(), samples: s }).unwrap();
+                let s = (0..1024)
+                    .map(|i| value(c, seq * 1024 + i))
+                    .collect::<Vec<_>>();
+                w.write_block(
+                    *id,
+                    &SampleBlock {
+                        sequence: seq,
+                        first_sample_time_ns: t,
+                        sample_rate_hz: 8192.0,
+                        sensor: names[c].into(),
+                        location: String::new(),
+                        units: "m".into(),
+                        samples: s,
+                    },
+                )
+                .unwrap();
             }
-            w.write_speed(sp, seq, &SpeedSample { time_ns: t, speed_rpm: 1200.0, keyphasor_times_ns: vec![] }).unwrap();
+            w.write_speed(
+                sp,
+                seq,
+                &SpeedSample {
+                    time_ns: t,
+                    speed_rpm: 1200.0,
+                    keyphasor_times_ns: vec![],
+                },
+            )
+            .unwrap();
         }
         w.finish().unwrap();
         let bytes = std::fs::read(&p).unwrap();
@@ -341,7 +439,11 @@ mod tests {
             std::fs::write(&q, &b).unwrap();
             let mut src = ReplaySource::open(&q, 1024, false).unwrap();
             // The replay's channel order is its own (by topic): map it to ours.
-            let order: Vec<usize> = src.channels().iter().map(|ch| names.iter().position(|n| *n == ch.name).unwrap()).collect();
+            let order: Vec<usize> = src
+                .channels()
+                .iter()
+                .map(|ch| names.iter().position(|n| *n == ch.name).unwrap())
+                .collect();
             let mut f = Frame::default();
             let (mut frames, mut jumps, mut notices, mut next) = (0, 0, Vec::new(), None::<u64>);
             while src.next_frame(&mut f).unwrap() {
@@ -352,20 +454,32 @@ mod tests {
                 for (j, s) in f.samples.iter().enumerate() {
                     let c = order[j];
                     for (i, v) in s.iter().enumerate() {
-                        assert_eq!(*v, value(c, k0 + i as u64), "chunk {k}: channel {c} at sample {}", k0 + i as u64);
+                        assert_eq!(
+                            *v,
+                            value(c, k0 + i as u64),
+                            "chunk {k}: channel {c} at sample {}",
+                            k0 + i as u64
+                        );
                     }
                 }
                 if next.is_some_and(|n| n != f.first_sample_time_ns) {
                     jumps += 1;
                 }
-                next = Some(f.first_sample_time_ns + (f.len() as f64 / 8192.0 * 1e9).round() as u64);
+                next =
+                    Some(f.first_sample_time_ns + (f.len() as f64 / 8192.0 * 1e9).round() as u64);
                 frames += 1;
             }
             notices.extend(std::iter::from_fn(|| src.take_notice()));
             // The flip is caught by the chunk's CRC or, when it lands in zstd's own framing, by the
             // decompressor: which one depends on the compressed bytes, which move with the
             // recording's wall-clock metadata.
-            assert!(notices.iter().any(|n| (n.contains("CRC") || n.contains("decompression")) && n.contains(&format!("byte {at}"))), "chunk {k}: {notices:?}");
+            assert!(
+                notices
+                    .iter()
+                    .any(|n| (n.contains("CRC") || n.contains("decompression"))
+                        && n.contains(&format!("byte {at}"))),
+                "chunk {k}: {notices:?}"
+            );
             // The first chunk's loss makes the replay start later; the last's ends it early.
             if k > 0 && k + 1 < chunks.len() {
                 assert_eq!(jumps, 1, "chunk {k}: one hole, then the replay goes on");

@@ -32,7 +32,10 @@ impl Default for Shutdown {
 impl Shutdown {
     pub fn new() -> Self {
         let (tx, rx) = watch::channel(Phase::Running);
-        Self { tx: std::sync::Arc::new(tx), rx }
+        Self {
+            tx: std::sync::Arc::new(tx),
+            rx,
+        }
     }
 
     /// Moves the run to `phase` (never back).
@@ -67,9 +70,16 @@ impl Shutdown {
 }
 
 /// Turns SIGINT/SIGTERM into draining and SIGUSR1 into a reset request, until aborted.
-pub async fn signals(shutdown: Shutdown, reset: tokio::sync::mpsc::UnboundedSender<()>) -> std::io::Result<()> {
+pub async fn signals(
+    shutdown: Shutdown,
+    reset: tokio::sync::mpsc::UnboundedSender<()>,
+) -> std::io::Result<()> {
     use tokio::signal::unix::{signal, SignalKind};
-    let (mut term, mut int, mut usr1) = (signal(SignalKind::terminate())?, signal(SignalKind::interrupt())?, signal(SignalKind::user_defined1())?);
+    let (mut term, mut int, mut usr1) = (
+        signal(SignalKind::terminate())?,
+        signal(SignalKind::interrupt())?,
+        signal(SignalKind::user_defined1())?,
+    );
     loop {
         tokio::select! {
             _ = term.recv() => { tracing::info!("SIGTERM: draining."); shutdown.advance(Phase::Draining); }
@@ -98,7 +108,10 @@ mod tests {
 
     #[test]
     fn awaiting_a_phase_resolves_when_it_is_reached() {
-        let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
         let s = Shutdown::new();
         let mut w = s.clone();
         rt.block_on(async move {

@@ -32,9 +32,9 @@ use anyhow::{Context, Result};
 use serde::Serialize;
 use serde_json::json;
 
+use crate::config::RecordingSection;
 use crate::ipc;
 use crate::monitor::{Assessment, Baseline, Vector};
-use crate::config::RecordingSection;
 use crate::recording::results::Record;
 
 use super::files::{ResultFiles, Shared, StorageEvent};
@@ -104,7 +104,10 @@ fn count() -> serde_json::Value {
 }
 
 fn object(title: &str, props: serde_json::Value) -> serde_json::Value {
-    let required: Vec<String> = props.as_object().map(|o| o.keys().cloned().collect()).unwrap_or_default();
+    let required: Vec<String> = props
+        .as_object()
+        .map(|o| o.keys().cloned().collect())
+        .unwrap_or_default();
     json!({"$schema": "https://json-schema.org/draft/2020-12/schema", "title": title, "type": "object", "properties": props, "required": required, "additionalProperties": false})
 }
 
@@ -125,13 +128,16 @@ pub fn schemas() -> Vec<(&'static str, serde_json::Value)> {
         ("rotorwatch.Alert", Alert::json_schema()),
         (
             "rotorwatch.TrackerRecord",
-            described(object(
-                "rotorwatch.TrackerRecord",
-                json!({"units": {"type": "string"}, "amplitude": {"type": "string", "enum": ["0-pk"]}, "level": {"type": "string", "enum": levels}, "ok": {"type": "boolean"}, "quality": {"type": ["string", "null"]}, "rpm": num(), "amp_1x": num(), "amp_2x": num(), "phase_2x_deg": num(),
+            described(
+                object(
+                    "rotorwatch.TrackerRecord",
+                    json!({"units": {"type": "string"}, "amplitude": {"type": "string", "enum": ["0-pk"]}, "level": {"type": "string", "enum": levels}, "ok": {"type": "boolean"}, "quality": {"type": ["string", "null"]}, "rpm": num(), "amp_1x": num(), "amp_2x": num(), "phase_2x_deg": num(),
                     "baseline_2x": opt_num(), "baseline_2x_phase_deg": opt_num(), "deviation": opt_num(), "radius": opt_num(), "fft_2x": num(), "coherence_2x": num(), "line_db_2x": num(), "line_2x": {"type": "boolean"}, "bearing_level": {"type": "string", "enum": levels.clone()},
                     "imfs": {"type": "array", "items": {"type": "integer", "minimum": 1}}, "v1": pair(), "v2": pair(), "v3": pair(), "seq_statistic": opt_num(), "seq_change": {"type": ["array", "null"], "items": num(), "minItems": 2, "maxItems": 2},
                     "acceptance": {"type": ["object", "null"], "properties": {"semi_major": num(), "semi_minor": num(), "angle_deg": num()}, "required": ["semi_major", "semi_minor", "angle_deg"], "additionalProperties": false}}),
-            ), TRACKER_CONVENTION),
+                ),
+                TRACKER_CONVENTION,
+            ),
         ),
         (
             "rotorwatch.BearingRecord",
@@ -162,36 +168,76 @@ pub fn schemas() -> Vec<(&'static str, serde_json::Value)> {
         ),
         (
             "rotorwatch.TransientRecord",
-            described(object(
-                "rotorwatch.TransientRecord",
-                json!({"channel": {"type": "string"}, "direction": {"type": "string", "enum": ["run_up", "coast_down"]}, "reference": {"type": "string", "enum": ["keyphasor", "1x"]}, "start_s": num(), "end_s": num(), "bin_rpm": num(),
+            described(
+                object(
+                    "rotorwatch.TransientRecord",
+                    json!({"channel": {"type": "string"}, "direction": {"type": "string", "enum": ["run_up", "coast_down"]}, "reference": {"type": "string", "enum": ["keyphasor", "1x"]}, "start_s": num(), "end_s": num(), "bin_rpm": num(),
                     "slow_roll": {"type": ["array", "null"], "items": pair(), "minItems": 3, "maxItems": 3},
                     "bins": {"type": "array", "items": object("bin", json!({"rpm": num(), "revolutions": count(), "v1": pair(), "v2": pair(), "v3": pair(), "sd_2x": num()}))},
                     "verdict": {"type": ["object", "null"]}, "convention": {"type": "string"}}),
-            ), TRANSIENT_CONVENTION),
+                ),
+                TRANSIENT_CONVENTION,
+            ),
         ),
-        ("rotorwatch.ScalogramScale", object("rotorwatch.ScalogramScale", json!({"channel": {"type": "string"}, "full_scale": num(), "units": {"type": "string"}}))),
-        ("rotorwatch.StorageEvent", object("rotorwatch.StorageEvent", json!({"event": {"type": "string", "enum": ["fault", "resumed", "deleted"]}, "kind": {"type": ["string", "null"], "enum": ["raw", "results", null]}, "message": {"type": "string"}, "path": {"type": ["string", "null"]}, "bytes": {"type": ["integer", "null"], "minimum": 0}}))),
-        ("rotorwatch.SourceEvent", object("rotorwatch.SourceEvent", json!({"event": {"type": "string", "enum": ["gap", "late", "rejected", "silent", "resumed", "restarted", "overrun", "damaged"]}, "message": {"type": "string"}}))),
+        (
+            "rotorwatch.ScalogramScale",
+            object(
+                "rotorwatch.ScalogramScale",
+                json!({"channel": {"type": "string"}, "full_scale": num(), "units": {"type": "string"}}),
+            ),
+        ),
+        (
+            "rotorwatch.StorageEvent",
+            object(
+                "rotorwatch.StorageEvent",
+                json!({"event": {"type": "string", "enum": ["fault", "resumed", "deleted"]}, "kind": {"type": ["string", "null"], "enum": ["raw", "results", null]}, "message": {"type": "string"}, "path": {"type": ["string", "null"]}, "bytes": {"type": ["integer", "null"], "minimum": 0}}),
+            ),
+        ),
+        (
+            "rotorwatch.SourceEvent",
+            object(
+                "rotorwatch.SourceEvent",
+                json!({"event": {"type": "string", "enum": ["gap", "late", "rejected", "silent", "resumed", "restarted", "overrun", "damaged"]}, "message": {"type": "string"}}),
+            ),
+        ),
     ]
 }
 
 /// A window's `/bearing/<ch>` record: the reading, its verdict, and the squared envelope
 /// spectrum when a defect was seen (what the report plots; kept out of other windows to keep
 /// the files small).
-pub fn bearing_record(rpm: f64, b: &crate::dsp::bearing::BearingReading, a: &Assessment) -> serde_json::Value {
+pub fn bearing_record(
+    rpm: f64,
+    b: &crate::dsp::bearing::BearingReading,
+    a: &Assessment,
+) -> serde_json::Value {
     let mut rec = to_value(b);
     let v = a.bearing.as_ref();
     let seen = v.is_some_and(|v| v.defect.is_some());
     // Infinite thresholds (not judged) are null in JSON.
-    let thresholds = v.map(|v| v.families.iter().map(|f| f.1.is_finite().then_some(f.1)).collect::<Vec<_>>());
+    let thresholds = v.map(|v| {
+        v.families
+            .iter()
+            .map(|f| f.1.is_finite().then_some(f.1))
+            .collect::<Vec<_>>()
+    });
     let o = rec.as_object_mut().expect("a reading is an object");
     o.insert("rpm".into(), rpm.into());
     o.insert("level".into(), level_name(a.bearing_level).into());
     o.insert("defect".into(), to_value(&v.and_then(|v| v.defect)));
-    o.insert("margin_db".into(), to_value(&v.map(|v| v.margin_db).filter(|m| m.is_finite())));
+    o.insert(
+        "margin_db".into(),
+        to_value(&v.map(|v| v.margin_db).filter(|m| m.is_finite())),
+    );
     o.insert("thresholds_db".into(), to_value(&thresholds));
-    o.insert("ses".into(), if seen { to_value(&b.ses) } else { serde_json::Value::Null });
+    o.insert(
+        "ses".into(),
+        if seen {
+            to_value(&b.ses)
+        } else {
+            serde_json::Value::Null
+        },
+    );
     rec
 }
 
@@ -215,8 +261,23 @@ fn to_value<T: Serialize>(v: &T) -> serde_json::Value {
 }
 
 impl ResultsSink {
-    pub fn create(files: Shared, rec: &RecordingSection, rig: &str, scalograms: bool, metadata: BTreeMap<String, String>, units: BTreeMap<String, String>) -> Self {
-        Self { w: ResultFiles::new(files, rec, schemas(), metadata), rig: rig.into(), scalograms, units, scalogram_scale: BTreeMap::new(), live: None, fleet: None }
+    pub fn create(
+        files: Shared,
+        rec: &RecordingSection,
+        rig: &str,
+        scalograms: bool,
+        metadata: BTreeMap<String, String>,
+        units: BTreeMap<String, String>,
+    ) -> Self {
+        Self {
+            w: ResultFiles::new(files, rec, schemas(), metadata),
+            rig: rig.into(),
+            scalograms,
+            units,
+            scalogram_scale: BTreeMap::new(),
+            live: None,
+            fleet: None,
+        }
     }
 
     /// Sends every record to `live` as well.
@@ -234,9 +295,18 @@ impl ResultsSink {
     /// The topics (and schemas) a run with `channels` writes per channel and once: what the
     /// live view advertises before the first window.
     pub fn topics(channels: &[String], scalograms: bool) -> Vec<(String, &'static str)> {
-        let mut t: Vec<(String, &'static str)> = vec![("/alerts".into(), "rotorwatch.Alert"), ("/alerts/log".into(), "foxglove.Log"), ("/windows".into(), "rotorwatch.WindowRecord"), ("/counters".into(), "rotorwatch.Counters")];
+        let mut t: Vec<(String, &'static str)> = vec![
+            ("/alerts".into(), "rotorwatch.Alert"),
+            ("/alerts/log".into(), "foxglove.Log"),
+            ("/windows".into(), "rotorwatch.WindowRecord"),
+            ("/counters".into(), "rotorwatch.Counters"),
+        ];
         for c in channels {
-            t.extend([(format!("/orders/{c}"), "rotorwatch.Orders"), (format!("/spectrum/{c}"), "rotorwatch.Spectrum"), (format!("/tracker/{c}"), "rotorwatch.TrackerRecord")]);
+            t.extend([
+                (format!("/orders/{c}"), "rotorwatch.Orders"),
+                (format!("/spectrum/{c}"), "rotorwatch.Spectrum"),
+                (format!("/tracker/{c}"), "rotorwatch.TrackerRecord"),
+            ]);
             if scalograms {
                 t.push((format!("/scalogram/{c}"), "foxglove.RawImage"));
             }
@@ -274,7 +344,14 @@ impl ResultsSink {
         let j = a.to_json();
         self.w.alert_line(j.to_string());
         self.put(Record::json("rotorwatch.Alert", "/alerts", log_time_ns, j));
-        self.put(Record::log("/alerts/log", log_time_ns, a.log_level(), &a.message, &format!("rotorwatch/{}", self.rig), &a.channel));
+        self.put(Record::log(
+            "/alerts/log",
+            log_time_ns,
+            a.log_level(),
+            &a.message,
+            &format!("rotorwatch/{}", self.rig),
+            &a.channel,
+        ));
         Ok(())
     }
 
@@ -286,9 +363,25 @@ impl ResultsSink {
             let imfs: Vec<usize> = obs.imfs.iter().map(|k| k + 1).collect();
             if obs.quality.is_ok() {
                 let ratio = (obs.v1.norm() > 0.0).then(|| obs.v2.norm() / obs.v1.norm());
-                self.put(Record::orders(&c.name, t, w.info.start_s, obs.rpm, &c.fft, &c.cwt, &imfs, a.baseline_2x.map(|b| b.norm()), ratio));
+                self.put(Record::orders(
+                    &c.name,
+                    t,
+                    w.info.start_s,
+                    obs.rpm,
+                    &c.fft,
+                    &c.cwt,
+                    &imfs,
+                    a.baseline_2x.map(|b| b.norm()),
+                    ratio,
+                ));
                 if !c.spectrum_hz.is_empty() {
-                    self.put(Record::spectrum(&c.name, t, &c.spectrum_hz, &c.spectrum_raw, &c.spectrum_band));
+                    self.put(Record::spectrum(
+                        &c.name,
+                        t,
+                        &c.spectrum_hz,
+                        &c.spectrum_raw,
+                        &c.spectrum_band,
+                    ));
                 }
                 if self.scalograms && c.scalogram.len() == SCALOGRAM_ROWS * SCALOGRAM_COLS {
                     let full = match self.scalogram_scale.get(&c.name) {
@@ -296,14 +389,34 @@ impl ResultsSink {
                         None => {
                             // 4x the first window's largest magnitude: a 2X that grows fourfold
                             // still draws below full scale.
-                            let f = 4.0 * c.scalogram.iter().fold(0.0f32, |m, v| m.max(*v)).max(f32::MIN_POSITIVE);
+                            let f = 4.0
+                                * c.scalogram
+                                    .iter()
+                                    .fold(0.0f32, |m, v| m.max(*v))
+                                    .max(f32::MIN_POSITIVE);
                             self.scalogram_scale.insert(c.name.clone(), f);
-                            let units = self.units.get(&c.name).cloned().unwrap_or_else(|| "m".into());
-                            self.put(Record::json("rotorwatch.ScalogramScale", &format!("/scalogram/{}/scale", c.name), t, json!({"channel": c.name, "full_scale": f, "units": units})));
+                            let units = self
+                                .units
+                                .get(&c.name)
+                                .cloned()
+                                .unwrap_or_else(|| "m".into());
+                            self.put(Record::json(
+                                "rotorwatch.ScalogramScale",
+                                &format!("/scalogram/{}/scale", c.name),
+                                t,
+                                json!({"channel": c.name, "full_scale": f, "units": units}),
+                            ));
                             f
                         }
                     };
-                    self.put(Record::scalogram(&c.name, t, &c.scalogram, SCALOGRAM_ROWS, SCALOGRAM_COLS, full));
+                    self.put(Record::scalogram(
+                        &c.name,
+                        t,
+                        &c.scalogram,
+                        SCALOGRAM_ROWS,
+                        SCALOGRAM_COLS,
+                        full,
+                    ));
                 }
             }
             let units = self.units.get(&c.name).map_or("m", String::as_str);
@@ -311,31 +424,91 @@ impl ResultsSink {
                 "baseline_2x": a.baseline_2x.map(|b| b.norm()), "baseline_2x_phase_deg": a.baseline_2x.map(deg), "deviation": a.deviation, "radius": a.radius, "fft_2x": obs.fft_2x, "coherence_2x": obs.coherence_2x, "line_db_2x": obs.line_db_2x, "line_2x": a.line_2x, "bearing_level": level_name(a.bearing_level), "imfs": imfs,
                 "v1": [obs.v1.re, obs.v1.im], "v2": [obs.v2.re, obs.v2.im], "v3": [obs.v3.re, obs.v3.im], "seq_statistic": a.seq_statistic, "seq_change": a.seq_change.map(|c| [c.re, c.im]),
                 "acceptance": a.acceptance.map(|e| json!({"semi_major": e.semi_major, "semi_minor": e.semi_minor, "angle_deg": e.angle_deg}))});
-            self.put(Record::json("rotorwatch.TrackerRecord", &format!("/tracker/{}", c.name), t, rec));
+            self.put(Record::json(
+                "rotorwatch.TrackerRecord",
+                &format!("/tracker/{}", c.name),
+                t,
+                rec,
+            ));
             if let Some(b) = &obs.bearing {
-                self.put(Record::json("rotorwatch.BearingRecord", &format!("/bearing/{}", c.name), t, bearing_record(obs.rpm, b, a)));
+                self.put(Record::json(
+                    "rotorwatch.BearingRecord",
+                    &format!("/bearing/{}", c.name),
+                    t,
+                    bearing_record(obs.rpm, b, a),
+                ));
             }
         }
-        let rec = WindowRecord { seq: Some(w.info.seq), status: "done", start_s: w.info.start_s, end_s: w.info.end_s, speed_rpm: w.info.speed_rpm, state: Some(w.state.name()), workers: w.workers.clone(), processing_s: Some(w.processing_s), latency_s: Some(latency_s), reason: None };
+        let rec = WindowRecord {
+            seq: Some(w.info.seq),
+            status: "done",
+            start_s: w.info.start_s,
+            end_s: w.info.end_s,
+            speed_rpm: w.info.speed_rpm,
+            state: Some(w.state.name()),
+            workers: w.workers.clone(),
+            processing_s: Some(w.processing_s),
+            latency_s: Some(latency_s),
+            reason: None,
+        };
         self.record("rotorwatch.WindowRecord", "/windows", t, &rec)
     }
 
     /// A finished transient on `/transient/<ch>`, logged at its end (`time_ns`).
-    pub fn transient(&mut self, rec: &crate::monitor::transient::TransientRecord, verdict: Option<&crate::monitor::transient::TransientVerdict>, time_ns: u64) {
+    pub fn transient(
+        &mut self,
+        rec: &crate::monitor::transient::TransientRecord,
+        verdict: Option<&crate::monitor::transient::TransientVerdict>,
+        time_ns: u64,
+    ) {
         let mut v = to_value(rec);
         let o = v.as_object_mut().expect("a record is an object");
         o.insert("verdict".into(), to_value(&verdict));
         o.insert("convention".into(), TRANSIENT_CONVENTION.into());
-        self.put(Record::json("rotorwatch.TransientRecord", &format!("/transient/{}", rec.channel), time_ns, v));
+        self.put(Record::json(
+            "rotorwatch.TransientRecord",
+            &format!("/transient/{}", rec.channel),
+            time_ns,
+            v,
+        ));
     }
 
     pub fn failed(&mut self, info: &WindowInfo, reason: &str) -> Result<()> {
-        let rec = WindowRecord { seq: Some(info.seq), status: "failed", start_s: info.start_s, end_s: info.end_s, speed_rpm: info.speed_rpm, state: None, workers: vec![], processing_s: None, latency_s: None, reason: Some(reason.into()) };
+        let rec = WindowRecord {
+            seq: Some(info.seq),
+            status: "failed",
+            start_s: info.start_s,
+            end_s: info.end_s,
+            speed_rpm: info.speed_rpm,
+            state: None,
+            workers: vec![],
+            processing_s: None,
+            latency_s: None,
+            reason: Some(reason.into()),
+        };
         self.record("rotorwatch.WindowRecord", "/windows", info.end_ns, &rec)
     }
 
-    pub fn dropped(&mut self, start_s: f64, end_s: f64, end_ns: u64, speed_rpm: f64, reason: &str) -> Result<()> {
-        let rec = WindowRecord { seq: None, status: "dropped", start_s, end_s, speed_rpm, state: None, workers: vec![], processing_s: None, latency_s: None, reason: Some(reason.into()) };
+    pub fn dropped(
+        &mut self,
+        start_s: f64,
+        end_s: f64,
+        end_ns: u64,
+        speed_rpm: f64,
+        reason: &str,
+    ) -> Result<()> {
+        let rec = WindowRecord {
+            seq: None,
+            status: "dropped",
+            start_s,
+            end_s,
+            speed_rpm,
+            state: None,
+            workers: vec![],
+            processing_s: None,
+            latency_s: None,
+            reason: Some(reason.into()),
+        };
         self.record("rotorwatch.WindowRecord", "/windows", end_ns, &rec)
     }
 
@@ -350,14 +523,31 @@ impl ResultsSink {
     /// A storage event on `/storage`.
     pub fn storage_event(&mut self, e: &StorageEvent, time_ns: u64) {
         let v = match e {
-            StorageEvent::Fault { kind, message } => json!({"event": "fault", "kind": kind.name(), "message": message, "path": null, "bytes": null}),
-            StorageEvent::Resumed { kind, message } => json!({"event": "resumed", "kind": kind.name(), "message": message, "path": null, "bytes": null}),
-            StorageEvent::Deleted(d) => json!({"event": "deleted", "kind": null, "message": d.reason, "path": d.path.display().to_string(), "bytes": d.bytes}),
+            StorageEvent::Fault { kind, message } => {
+                json!({"event": "fault", "kind": kind.name(), "message": message, "path": null, "bytes": null})
+            }
+            StorageEvent::Resumed { kind, message } => {
+                json!({"event": "resumed", "kind": kind.name(), "message": message, "path": null, "bytes": null})
+            }
+            StorageEvent::Deleted(d) => {
+                json!({"event": "deleted", "kind": null, "message": d.reason, "path": d.path.display().to_string(), "bytes": d.bytes})
+            }
         };
-        self.put(Record::json("rotorwatch.StorageEvent", "/storage", time_ns, v));
+        self.put(Record::json(
+            "rotorwatch.StorageEvent",
+            "/storage",
+            time_ns,
+            v,
+        ));
     }
 
-    fn record<T: Serialize>(&mut self, schema: &'static str, topic: &str, time_ns: u64, v: &T) -> Result<()> {
+    fn record<T: Serialize>(
+        &mut self,
+        schema: &'static str,
+        topic: &str,
+        time_ns: u64,
+        v: &T,
+    ) -> Result<()> {
         self.put(Record::json(schema, topic, time_ns, to_value(v)));
         Ok(())
     }
@@ -380,9 +570,19 @@ impl AlertPublisher {
         let node = ipc::node(&format!("rotorwatch-{rig}-alerts"))?;
         let service = ipc::alert_service(&node, rig)?;
         let events = ipc::event_service(&node, &ipc::alert_service_name(rig))?;
-        let publisher = service.publisher_builder().create().map_err(|e| ipc::err("alert publisher", e))?;
-        let notifier = events.notifier_builder().create().map_err(|e| ipc::err("alert notifier", e))?;
-        Ok(Self { publisher, notifier, _node: node })
+        let publisher = service
+            .publisher_builder()
+            .create()
+            .map_err(|e| ipc::err("alert publisher", e))?;
+        let notifier = events
+            .notifier_builder()
+            .create()
+            .map_err(|e| ipc::err("alert notifier", e))?;
+        Ok(Self {
+            publisher,
+            notifier,
+            _node: node,
+        })
     }
 
     /// Connects subscribers that joined since the last call and hands them the history (the
@@ -398,8 +598,14 @@ impl AlertPublisher {
     }
 
     pub fn publish(&self, a: &Alert) -> Result<()> {
-        let sample = self.publisher.loan_uninit().map_err(|e| ipc::err("alert loan", e))?;
-        sample.write_payload(a.to_msg()).send().map_err(|e| ipc::err("alert send", e))?;
+        let sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| ipc::err("alert loan", e))?;
+        sample
+            .write_payload(a.to_msg())
+            .send()
+            .map_err(|e| ipc::err("alert send", e))?;
         let _ = self.notifier.notify();
         Ok(())
     }
@@ -408,7 +614,11 @@ impl AlertPublisher {
 /// The baseline at `path`, or a new one if there is none yet.
 pub fn load_baseline(path: &Path, band_rpm: f64) -> Result<Baseline> {
     match std::fs::read_to_string(path) {
-        Ok(text) => Ok(Baseline::from_json(&text, &path.display().to_string(), band_rpm)?),
+        Ok(text) => Ok(Baseline::from_json(
+            &text,
+            &path.display().to_string(),
+            band_rpm,
+        )?),
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(Baseline::new(band_rpm)),
         Err(e) => Err(e).with_context(|| format!("{}: cannot read the baseline", path.display())),
     }
@@ -416,11 +626,15 @@ pub fn load_baseline(path: &Path, band_rpm: f64) -> Result<Baseline> {
 
 /// Saves the baseline atomically and durably (a synced temporary file renamed over it), 0640.
 pub fn save_baseline(path: &Path, b: &Baseline) -> Result<()> {
-    let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let dir = path
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
     std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
     // Atomic and durable: a crash or power loss leaves one baseline or the other, never a torn
     // file. 0640: a baseline is the rig's, not every user's.
-    crate::recording::write_atomic(path, b.to_json().as_bytes()).with_context(|| format!("{}: cannot save the baseline", path.display()))
+    crate::recording::write_atomic(path, b.to_json().as_bytes())
+        .with_context(|| format!("{}: cannot save the baseline", path.display()))
 }
 
 /// What a run has produced so far.
@@ -453,7 +667,12 @@ impl Outputs {
     }
 
     pub fn new(sink: ResultsSink, alerts: AlertPublisher) -> Self {
-        Self { sink, alerts, published_at: BTreeMap::new(), tally: Tally::default() }
+        Self {
+            sink,
+            alerts,
+            published_at: BTreeMap::new(),
+            tally: Tally::default(),
+        }
     }
 
     /// Window `seq` was just published (its latency counts from now).
@@ -463,10 +682,19 @@ impl Outputs {
 
     /// A window skipped because the queue was full.
     pub fn dropped(&mut self, w: &super::windower::Window) -> Result<()> {
-        let (t0, t1) = ((w.start_ns - w.source_start_ns) as f64 * 1e-9, (w.end_ns() - w.source_start_ns) as f64 * 1e-9);
+        let (t0, t1) = (
+            (w.start_ns - w.source_start_ns) as f64 * 1e-9,
+            (w.end_ns() - w.source_start_ns) as f64 * 1e-9,
+        );
         tracing::warn!(start_s = t0, "Window dropped: the queue is full.");
         self.tally.dropped += 1;
-        self.sink.dropped(t0, t1, w.end_ns(), w.speed_rpm, "queue full (overflow = drop_newest)")
+        self.sink.dropped(
+            t0,
+            t1,
+            w.end_ns(),
+            w.speed_rpm,
+            "queue full (overflow = drop_newest)",
+        )
     }
 
     /// One output of the tracking stage; `origin_ns` is the source clock's origin (alerts are
@@ -475,7 +703,10 @@ impl Outputs {
         use super::track::Tracked;
         match t {
             Tracked::Window(w) => {
-                let latency = self.published_at.remove(&w.info.seq).map_or(0.0, |t| t.elapsed().as_secs_f64());
+                let latency = self
+                    .published_at
+                    .remove(&w.info.seq)
+                    .map_or(0.0, |t| t.elapsed().as_secs_f64());
                 self.tally.done += 1;
                 self.tally.data_s = self.tally.data_s.max(w.info.end_s);
                 self.tally.processing_s.push(w.processing_s);
@@ -490,7 +721,11 @@ impl Outputs {
             }
             Tracked::Transient(t) => {
                 let (rec, verdict) = *t;
-                self.sink.transient(&rec, verdict.as_ref(), origin_ns + (rec.end_s.max(0.0) * 1e9).round() as u64);
+                self.sink.transient(
+                    &rec,
+                    verdict.as_ref(),
+                    origin_ns + (rec.end_s.max(0.0) * 1e9).round() as u64,
+                );
                 Ok(())
             }
             Tracked::Alert(mut a) => {
@@ -510,7 +745,14 @@ impl Outputs {
     }
 
     /// The counters now.
-    pub fn counters(&self, windows_in: u64, overruns: u64, w: &super::windower::WindowerCounters, wall_s: f64, hop_s: f64) -> Counters {
+    pub fn counters(
+        &self,
+        windows_in: u64,
+        overruns: u64,
+        w: &super::windower::WindowerCounters,
+        wall_s: f64,
+        hop_s: f64,
+    ) -> Counters {
         let (t, pct) = (&self.tally, crate::dsp::stats::percentile);
         Counters {
             windows_in,
@@ -536,20 +778,55 @@ mod tests {
 
     #[test]
     fn the_shipped_foxglove_layout_reads_topics_the_live_view_advertises() {
-        let layout: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/deploy/foxglove-layout.json")).unwrap()).unwrap();
-        let chans: Vec<crate::source::ChannelInfo> = ["disk2_x", "disk2_y"].map(|n| crate::source::ChannelInfo { name: n.into(), units: "m".into(), location: String::new() }).to_vec();
-        let mut advertised: Vec<String> = ResultsSink::topics(&["disk2_x".to_string()], true).into_iter().map(|t| t.0).collect();
-        advertised.extend(super::super::live_view::WaveformTap::new(&chans, 8192.0, 1024.0).topics().into_iter().map(|t| t.0));
+        let layout: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/deploy/foxglove-layout.json"
+            ))
+            .unwrap(),
+        )
+        .unwrap();
+        let chans: Vec<crate::source::ChannelInfo> = ["disk2_x", "disk2_y"]
+            .map(|n| crate::source::ChannelInfo {
+                name: n.into(),
+                units: "m".into(),
+                location: String::new(),
+            })
+            .to_vec();
+        let mut advertised: Vec<String> = ResultsSink::topics(&["disk2_x".to_string()], true)
+            .into_iter()
+            .map(|t| t.0)
+            .collect();
+        advertised.extend(
+            super::super::live_view::WaveformTap::new(&chans, 8192.0, 1024.0)
+                .topics()
+                .into_iter()
+                .map(|t| t.0),
+        );
         let mut used = Vec::new();
         for panel in layout["configById"].as_object().unwrap().values() {
-            for v in [&panel["topicToRender"], &panel["imageMode"]["imageTopic"], &panel["topicPath"]] {
+            for v in [
+                &panel["topicToRender"],
+                &panel["imageMode"]["imageTopic"],
+                &panel["topicPath"],
+            ] {
                 used.extend(v.as_str().map(String::from));
             }
-            used.extend(panel["paths"].as_array().into_iter().flatten().filter_map(|p| p["value"].as_str()).map(|p| p.split('.').next().unwrap().to_string()));
+            used.extend(
+                panel["paths"]
+                    .as_array()
+                    .into_iter()
+                    .flatten()
+                    .filter_map(|p| p["value"].as_str())
+                    .map(|p| p.split('.').next().unwrap().to_string()),
+            );
         }
         assert!(used.len() >= 8, "{used:?}");
         for t in &used {
-            assert!(advertised.contains(t), "the layout reads {t}, which the live view does not advertise: {advertised:?}");
+            assert!(
+                advertised.contains(t),
+                "the layout reads {t}, which the live view does not advertise: {advertised:?}"
+            );
         }
     }
 
@@ -562,11 +839,17 @@ mod tests {
         let p = dir.join("baselines/rig.json");
         let mut b = Baseline::new(50.0);
         save_baseline(&p, &b).unwrap();
-        assert_eq!(std::fs::metadata(&p).unwrap().permissions().mode() & 0o777, 0o640);
+        assert_eq!(
+            std::fs::metadata(&p).unwrap().permissions().mode() & 0o777,
+            0o640
+        );
         b = load_baseline(&p, 50.0).unwrap();
         save_baseline(&p, &b).unwrap();
         assert_eq!(std::fs::read_to_string(&p).unwrap(), b.to_json());
-        assert!(!p.with_extension("json.tmp").exists(), "no temporary file is left");
+        assert!(
+            !p.with_extension("json.tmp").exists(),
+            "no temporary file is left"
+        );
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -25,7 +25,12 @@ pub enum SourceMsg {
     Frame(Frame),
     /// A source event for the log and results (`/source`); `reset` discards the windower's
     /// partial window; `silent` turns every channel not-OK.
-    Event { event: &'static str, message: String, reset: bool, silent: bool },
+    Event {
+        event: &'static str,
+        message: String,
+        reset: bool,
+        silent: bool,
+    },
 }
 
 /// The data-time span the raw recording must keep around raised alerts (`raw = "on_alert"`),
@@ -39,15 +44,25 @@ pub struct Capture {
 impl Capture {
     /// Keep `[from_ns, until_ns]` (widening the span being captured, or starting a new one).
     pub fn keep(&self, from_ns: u64, until_ns: u64) {
-        let (f, u) = (self.from_ns.load(Ordering::Acquire), self.until_ns.load(Ordering::Acquire));
+        let (f, u) = (
+            self.from_ns.load(Ordering::Acquire),
+            self.until_ns.load(Ordering::Acquire),
+        );
         // Overlapping the current span: widen it; otherwise a new span.
-        let from = if u > 0 && from_ns <= u { f.min(from_ns) } else { from_ns };
+        let from = if u > 0 && from_ns <= u {
+            f.min(from_ns)
+        } else {
+            from_ns
+        };
         self.from_ns.store(from, Ordering::Release);
         self.until_ns.store(u.max(until_ns), Ordering::Release);
     }
 
     fn span(&self) -> (u64, u64) {
-        (self.from_ns.load(Ordering::Acquire), self.until_ns.load(Ordering::Acquire))
+        (
+            self.from_ns.load(Ordering::Acquire),
+            self.until_ns.load(Ordering::Acquire),
+        )
     }
 }
 
@@ -64,13 +79,23 @@ pub struct RawTap {
 
 impl RawTap {
     pub fn always(files: RawFiles) -> Self {
-        Self { files, on_alert: None, ring: VecDeque::new(), written_through_ns: None }
+        Self {
+            files,
+            on_alert: None,
+            ring: VecDeque::new(),
+            written_through_ns: None,
+        }
     }
 
     /// `keep_ns`: how much data time the ring holds (the pre-alert time plus how far the source
     /// may run ahead of the judged windows).
     pub fn on_alert(files: RawFiles, capture: Arc<Capture>, keep_ns: u64) -> Self {
-        Self { files, on_alert: Some((capture, keep_ns)), ring: VecDeque::new(), written_through_ns: None }
+        Self {
+            files,
+            on_alert: Some((capture, keep_ns)),
+            ring: VecDeque::new(),
+            written_through_ns: None,
+        }
     }
 
     pub fn write(&mut self, f: &Frame) -> Result<()> {
@@ -79,7 +104,11 @@ impl RawTap {
             return Ok(());
         };
         self.ring.push_back(f.clone());
-        while self.ring.front().is_some_and(|g| g.first_sample_time_ns + keep_ns < f.first_sample_time_ns) {
+        while self
+            .ring
+            .front()
+            .is_some_and(|g| g.first_sample_time_ns + keep_ns < f.first_sample_time_ns)
+        {
             self.ring.pop_front();
         }
         let (from, until) = capture.span();
@@ -107,7 +136,13 @@ impl RawTap {
 }
 
 /// Runs a finite source to its end or to draining; returns the samples delivered per channel.
-pub fn drive(mut src: Box<dyn SampleSource + Send>, pace: Pace, tx: mpsc::Sender<SourceMsg>, shutdown: Shutdown, mut raw: Option<RawTap>) -> Result<u64> {
+pub fn drive(
+    mut src: Box<dyn SampleSource + Send>,
+    pace: Pace,
+    tx: mpsc::Sender<SourceMsg>,
+    shutdown: Shutdown,
+    mut raw: Option<RawTap>,
+) -> Result<u64> {
     let span = tracing::info_span!("source");
     let _e = span.enter();
     let start = Instant::now();
@@ -118,14 +153,20 @@ pub fn drive(mut src: Box<dyn SampleSource + Send>, pace: Pace, tx: mpsc::Sender
             let mut frame = Frame::default();
             let more = src.next_frame(&mut frame)?;
             while let Some(message) = src.take_notice() {
-                let _ = tx.blocking_send(SourceMsg::Event { event: "damaged", message, reset: false, silent: false });
+                let _ = tx.blocking_send(SourceMsg::Event {
+                    event: "damaged",
+                    message,
+                    reset: false,
+                    silent: false,
+                });
             }
             if !more {
                 break;
             }
             if pace == Pace::Realtime {
                 let t0 = *first_ns.get_or_insert(frame.first_sample_time_ns);
-                let due = Duration::from_nanos(frame.first_sample_time_ns.saturating_sub(t0)) + Duration::from_secs_f64(frame.len() as f64 / frame.rate_hz);
+                let due = Duration::from_nanos(frame.first_sample_time_ns.saturating_sub(t0))
+                    + Duration::from_secs_f64(frame.len() as f64 / frame.rate_hz);
                 if let Some(wait) = due.checked_sub(start.elapsed()) {
                     std::thread::sleep(wait);
                 }
@@ -145,4 +186,3 @@ pub fn drive(mut src: Box<dyn SampleSource + Send>, pace: Pace, tx: mpsc::Sender
     }
     result.map(|_| total)
 }
-

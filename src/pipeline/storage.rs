@@ -31,18 +31,39 @@ pub struct Lock {
 impl Lock {
     /// Takes the lock at `path` (creating the file, 0640), or says who holds it.
     pub fn acquire(path: &Path, what: &str) -> Result<Self> {
-        let mut file = OpenOptions::new().read(true).write(true).create(true).truncate(false).mode(FILE_MODE).open(path).with_context(|| format!("{}: cannot open the {what} lock", path.display()))?;
+        let mut file = OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .mode(FILE_MODE)
+            .open(path)
+            .with_context(|| format!("{}: cannot open the {what} lock", path.display()))?;
         match file.try_lock() {
             Ok(()) => {}
             Err(std::fs::TryLockError::WouldBlock) => {
-                let pid = std::fs::read_to_string(path).ok().map(|s| s.trim().to_string()).filter(|s| !s.is_empty()).unwrap_or_else(|| "unknown".into());
-                bail!("{what} is already running (pid {pid}, lock {})", path.display());
+                let pid = std::fs::read_to_string(path)
+                    .ok()
+                    .map(|s| s.trim().to_string())
+                    .filter(|s| !s.is_empty())
+                    .unwrap_or_else(|| "unknown".into());
+                bail!(
+                    "{what} is already running (pid {pid}, lock {})",
+                    path.display()
+                );
             }
-            Err(std::fs::TryLockError::Error(e)) => return Err(e).with_context(|| format!("{}: cannot lock", path.display())),
+            Err(std::fs::TryLockError::Error(e)) => {
+                return Err(e).with_context(|| format!("{}: cannot lock", path.display()))
+            }
         }
         // Ours now: the pid inside is for the message above; the lock itself is the flock.
-        file.set_len(0).and_then(|_| file.write_all(format!("{}\n", std::process::id()).as_bytes())).with_context(|| format!("{}: cannot write the pid", path.display()))?;
-        Ok(Self { path: path.into(), _file: file })
+        file.set_len(0)
+            .and_then(|_| file.write_all(format!("{}\n", std::process::id()).as_bytes()))
+            .with_context(|| format!("{}: cannot write the pid", path.display()))?;
+        Ok(Self {
+            path: path.into(),
+            _file: file,
+        })
     }
 
     pub fn path(&self) -> &Path {
@@ -55,7 +76,11 @@ pub fn lock_held(lock: &Path) -> Option<String> {
     let f = OpenOptions::new().read(true).write(true).open(lock).ok()?;
     match f.try_lock() {
         Ok(()) => None,
-        Err(_) => Some(std::fs::read_to_string(lock).map(|s| s.trim().to_string()).unwrap_or_default()),
+        Err(_) => Some(
+            std::fs::read_to_string(lock)
+                .map(|s| s.trim().to_string())
+                .unwrap_or_default(),
+        ),
     }
 }
 
@@ -71,7 +96,9 @@ pub fn running_dir_containing(path: &Path) -> Option<(PathBuf, String)> {
             return None;
         }
     };
-    existing.ancestors().find_map(|a| lock_held(&a.join(RUN_LOCK)).map(|pid| (a.to_path_buf(), pid)))
+    existing
+        .ancestors()
+        .find_map(|a| lock_held(&a.join(RUN_LOCK)).map(|pid| (a.to_path_buf(), pid)))
 }
 
 /// A run directory being claimed: where, and whether its name may take a suffix.
@@ -119,7 +146,9 @@ impl RunDir {
     /// Creates the run directory exclusively (0750) and takes its run lock; returns both.
     pub fn claim(&self) -> Result<(PathBuf, Lock)> {
         self.check()?;
-        let make_parent = |d: &Path| std::fs::create_dir_all(d).with_context(|| format!("{}: cannot create", d.display()));
+        let make_parent = |d: &Path| {
+            std::fs::create_dir_all(d).with_context(|| format!("{}: cannot create", d.display()))
+        };
         let dir = match self {
             RunDir::Exact(p) => {
                 if let Some(parent) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
@@ -129,7 +158,11 @@ impl RunDir {
                     Ok(()) => {}
                     // An empty directory made for us (checked above): ours from here on.
                     Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists && p.is_dir() => {}
-                    Err(e) => return Err(e).with_context(|| format!("{}: cannot create the run directory", p.display())),
+                    Err(e) => {
+                        return Err(e).with_context(|| {
+                            format!("{}: cannot create the run directory", p.display())
+                        })
+                    }
                 }
                 p.clone()
             }
@@ -137,23 +170,42 @@ impl RunDir {
                 make_parent(parent)?;
                 let mut k = 1;
                 loop {
-                    let p = if k == 1 { parent.join(stem) } else { parent.join(format!("{stem}-{k}")) };
+                    let p = if k == 1 {
+                        parent.join(stem)
+                    } else {
+                        parent.join(format!("{stem}-{k}"))
+                    };
                     match std::fs::create_dir(&p) {
                         Ok(()) => break p,
-                        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists && k < 1000 => k += 1,
-                        Err(e) => return Err(e).with_context(|| format!("{}: cannot create the run directory", p.display())),
+                        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists && k < 1000 => {
+                            k += 1
+                        }
+                        Err(e) => {
+                            return Err(e).with_context(|| {
+                                format!("{}: cannot create the run directory", p.display())
+                            })
+                        }
                     }
                 }
             }
         };
-        std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(DIR_MODE)).with_context(|| format!("{}: cannot set mode 0750", dir.display()))?;
-        let lock = Lock::acquire(&dir.join(RUN_LOCK), &format!("a rotorwatch run in {}", dir.display()))?;
+        std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(DIR_MODE))
+            .with_context(|| format!("{}: cannot set mode 0750", dir.display()))?;
+        let lock = Lock::acquire(
+            &dir.join(RUN_LOCK),
+            &format!("a rotorwatch run in {}", dir.display()),
+        )?;
         // Between check() and the lock another daemon may have claimed the same empty --out:
         // it holds the lock then, and acquire() refused. If we got the lock but the directory
         // holds another's files, it is not ours either.
-        let foreign = std::fs::read_dir(&dir).map(|es| es.filter_map(|e| e.ok()).any(|e| e.file_name() != RUN_LOCK)).unwrap_or(false);
+        let foreign = std::fs::read_dir(&dir)
+            .map(|es| es.filter_map(|e| e.ok()).any(|e| e.file_name() != RUN_LOCK))
+            .unwrap_or(false);
         if foreign {
-            bail!("{}: the run directory is not empty; rotorwatch never reuses one", dir.display());
+            bail!(
+                "{}: the run directory is not empty; rotorwatch never reuses one",
+                dir.display()
+            );
         }
         Ok((dir, lock))
     }
@@ -180,7 +232,13 @@ pub fn free_bytes(path: &Path) -> Option<u64> {
 pub fn check_free(dir: &Path, min_free: u64, key: &str) -> Result<()> {
     if let Some(free) = free_bytes(dir) {
         if free < min_free {
-            bail!("{}: {} free, less than {key} = {} ({}); free some space or lower {key}", dir.display(), human_bytes(free), min_free, human_bytes(min_free));
+            bail!(
+                "{}: {} free, less than {key} = {} ({}); free some space or lower {key}",
+                dir.display(),
+                human_bytes(free),
+                min_free,
+                human_bytes(min_free)
+            );
         }
     }
     Ok(())
@@ -214,8 +272,14 @@ mod tests {
         let p = d.join("rig.lock");
         let a = Lock::acquire(&p, "rig 'x'").unwrap();
         let e = Lock::acquire(&p, "rig 'x'").unwrap_err().to_string();
-        assert!(e.contains(&format!("pid {}", std::process::id())) && e.contains("rig 'x'"), "{e}");
-        assert_eq!(std::fs::metadata(&p).unwrap().permissions().mode() & 0o777, 0o640);
+        assert!(
+            e.contains(&format!("pid {}", std::process::id())) && e.contains("rig 'x'"),
+            "{e}"
+        );
+        assert_eq!(
+            std::fs::metadata(&p).unwrap().permissions().mode() & 0o777,
+            0o640
+        );
         drop(a);
         Lock::acquire(&p, "rig 'x'").unwrap();
     }
@@ -223,14 +287,20 @@ mod tests {
     #[test]
     fn unique_run_dirs_within_one_second_get_suffixes_and_are_0750() {
         let d = tmp("unique");
-        let spec = RunDir::Unique { parent: d.join("runs"), stem: "20261216-120000-rig1".into() };
+        let spec = RunDir::Unique {
+            parent: d.join("runs"),
+            stem: "20261216-120000-rig1".into(),
+        };
         let (a, _la) = spec.claim().unwrap();
         let (b, _lb) = spec.claim().unwrap();
         let (c, _lc) = spec.claim().unwrap();
         assert_eq!(a, d.join("runs/20261216-120000-rig1"));
         assert_eq!(b, d.join("runs/20261216-120000-rig1-2"));
         assert_eq!(c, d.join("runs/20261216-120000-rig1-3"));
-        assert_eq!(std::fs::metadata(&a).unwrap().permissions().mode() & 0o777, 0o750);
+        assert_eq!(
+            std::fs::metadata(&a).unwrap().permissions().mode() & 0o777,
+            0o750
+        );
     }
 
     #[test]
@@ -241,12 +311,25 @@ mod tests {
         let (_, lock) = RunDir::Exact(d.join("empty")).claim().unwrap();
         std::fs::create_dir_all(d.join("used")).unwrap();
         std::fs::write(d.join("used/results.mcap"), b"x").unwrap();
-        let e = RunDir::Exact(d.join("used")).claim().unwrap_err().to_string();
+        let e = RunDir::Exact(d.join("used"))
+            .claim()
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("not empty"), "{e}");
-        assert_eq!(std::fs::read(d.join("used/results.mcap")).unwrap(), b"x", "untouched");
+        assert_eq!(
+            std::fs::read(d.join("used/results.mcap")).unwrap(),
+            b"x",
+            "untouched"
+        );
         // Inside the running one (its lock held): refused, naming it and our pid.
-        let e = RunDir::Exact(d.join("empty/sub/run")).claim().unwrap_err().to_string();
-        assert!(e.contains("of a running rotorwatch") && e.contains(&std::process::id().to_string()), "{e}");
+        let e = RunDir::Exact(d.join("empty/sub/run"))
+            .claim()
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("of a running rotorwatch") && e.contains(&std::process::id().to_string()),
+            "{e}"
+        );
         assert!(!d.join("empty/sub").exists(), "nothing created");
         // Once the lock is released (the daemon ended), the directory is an ordinary one.
         drop(lock);
@@ -259,7 +342,12 @@ mod tests {
         let free = free_bytes(&d.join("not/yet")).unwrap();
         assert!(free > 0);
         check_free(&d, 1, "recording.min_free_bytes").unwrap();
-        let e = check_free(&d, u64::MAX, "recording.min_free_bytes").unwrap_err().to_string();
-        assert!(e.contains("recording.min_free_bytes") && e.contains(&d.display().to_string()), "{e}");
+        let e = check_free(&d, u64::MAX, "recording.min_free_bytes")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("recording.min_free_bytes") && e.contains(&d.display().to_string()),
+            "{e}"
+        );
     }
 }

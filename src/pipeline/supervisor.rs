@@ -41,7 +41,12 @@ pub struct Supervisor {
 
 impl Supervisor {
     pub fn new(workers: usize, stall: Duration) -> Self {
-        Self { slots: vec![Slot::default(); workers], stall, finished_below: 0, abandoned: BTreeSet::new() }
+        Self {
+            slots: vec![Slot::default(); workers],
+            stall,
+            finished_below: 0,
+            abandoned: BTreeSet::new(),
+        }
     }
 
     pub fn workers(&self) -> usize {
@@ -54,7 +59,9 @@ impl Supervisor {
 
     /// Whether worker `id` of `generation` has been replaced.
     pub fn retired(&self, id: usize, generation: u64) -> bool {
-        self.slots.get(id).is_none_or(|s| s.generation != generation)
+        self.slots
+            .get(id)
+            .is_none_or(|s| s.generation != generation)
     }
 
     /// Whether window `seq` still needs a worker.
@@ -84,18 +91,31 @@ impl Supervisor {
     pub fn step(&mut self, now: Instant, dead: &[bool]) -> Vec<Replacement> {
         let mut out = Vec::new();
         for (id, s) in self.slots.iter_mut().enumerate() {
-            let stalled = s.busy.is_some_and(|(_, t)| now.saturating_duration_since(t) > self.stall);
+            let stalled = s
+                .busy
+                .is_some_and(|(_, t)| now.saturating_duration_since(t) > self.stall);
             let died = dead.get(id).copied().unwrap_or(false);
             if !(stalled || died) {
                 continue;
             }
             let failed = s.busy.take().map(|(seq, _)| {
-                let why = if stalled { format!("worker {id} stalled for more than {} s", self.stall.as_secs_f64()) } else { format!("worker {id} died") };
+                let why = if stalled {
+                    format!(
+                        "worker {id} stalled for more than {} s",
+                        self.stall.as_secs_f64()
+                    )
+                } else {
+                    format!("worker {id} died")
+                };
                 self.abandoned.insert(seq);
                 (seq, why)
             });
             s.generation += 1;
-            out.push(Replacement { worker: id, generation: s.generation, failed });
+            out.push(Replacement {
+                worker: id,
+                generation: s.generation,
+                failed,
+            });
         }
         out
     }
@@ -127,7 +147,9 @@ mod tests {
         let t0 = Instant::now();
         s.begin(0, 0, 3, t0);
         s.begin(1, 0, 4, t0);
-        assert!(s.step(t0 + Duration::from_secs(4), &[false, false]).is_empty());
+        assert!(s
+            .step(t0 + Duration::from_secs(4), &[false, false])
+            .is_empty());
         s.end(1, 0);
         let r = s.step(t0 + Duration::from_secs(6), &[false, false]);
         assert_eq!(r.len(), 1);
@@ -140,7 +162,9 @@ mod tests {
         // The retired thread waking up changes nothing.
         s.end(0, 0);
         s.begin(0, 0, 5, t0);
-        assert!(s.step(t0 + Duration::from_secs(100), &[false, false]).is_empty());
+        assert!(s
+            .step(t0 + Duration::from_secs(100), &[false, false])
+            .is_empty());
     }
 
     #[test]
@@ -149,7 +173,21 @@ mod tests {
         let t0 = Instant::now();
         s.begin(1, 0, 9, t0);
         let r = s.step(t0, &[true, true]);
-        assert_eq!(r, vec![Replacement { worker: 0, generation: 1, failed: None }, Replacement { worker: 1, generation: 1, failed: Some((9, "worker 1 died".into())) }]);
+        assert_eq!(
+            r,
+            vec![
+                Replacement {
+                    worker: 0,
+                    generation: 1,
+                    failed: None
+                },
+                Replacement {
+                    worker: 1,
+                    generation: 1,
+                    failed: Some((9, "worker 1 died".into()))
+                }
+            ]
+        );
         assert!(s.step(t0, &[false, false]).is_empty());
     }
 

@@ -24,7 +24,10 @@
 
 use std::collections::BTreeMap;
 
-use crate::monitor::transient::{self, Direction, MachineState, OpenTransient, SlowRoll, StateMachine, TransientConfig, TransientRecord, TransientVerdict};
+use crate::monitor::transient::{
+    self, Direction, MachineState, OpenTransient, SlowRoll, StateMachine, TransientConfig,
+    TransientRecord, TransientVerdict,
+};
 use crate::monitor::{Assessment, EventKind, Level, Observation, Tracker, Vector};
 
 use crate::monitor::cause::Cause;
@@ -59,7 +62,10 @@ pub enum TrackInput {
     Published(WindowInfo),
     Outcome(Outcome),
     /// Applies after every window with a sequence below `before_seq`.
-    Notice { before_seq: u64, notice: Notice },
+    Notice {
+        before_seq: u64,
+        notice: Notice,
+    },
     /// Clear latched levels (SIGUSR1).
     Reset,
 }
@@ -78,15 +84,24 @@ pub struct TrackedWindow {
 #[derive(Debug)]
 pub enum Tracked {
     Window(Box<TrackedWindow>),
-    Failed { info: WindowInfo, reason: String },
+    Failed {
+        info: WindowInfo,
+        reason: String,
+    },
     Alert(Alert),
     /// A finished run-up or coast-down of one channel, with its verdict when it was judged.
     Transient(Box<(TransientRecord, Option<TransientVerdict>)>),
 }
 
 enum Finished {
-    Done { channels: Vec<ChannelResult>, processing_s: f64, workers: Vec<usize> },
-    Failed { reason: String },
+    Done {
+        channels: Vec<ChannelResult>,
+        processing_s: f64,
+        workers: Vec<usize>,
+    },
+    Failed {
+        reason: String,
+    },
 }
 
 /// Windows of 2X change a depth alert averages, the raised one first (`rotorwatch estimate`'s
@@ -131,7 +146,25 @@ impl Track {
         let xy_vote = tracker.config().xy_vote;
         let n = channels.len();
         let tc = TransientConfig::default();
-        Self { tracker, rig: rig.into(), channels, xy_vote, infos: BTreeMap::new(), partial: BTreeMap::new(), finished: BTreeMap::new(), notices: BTreeMap::new(), next_seq: 0, alert_seq: 0, last_end_s: 0.0, machine: StateMachine::new(tc.clone()), transient_cfg: tc, open: vec![None; n], slow_roll: vec![SlowRoll::default(); n], depth: None, pending_depth: Vec::new() }
+        Self {
+            tracker,
+            rig: rig.into(),
+            channels,
+            xy_vote,
+            infos: BTreeMap::new(),
+            partial: BTreeMap::new(),
+            finished: BTreeMap::new(),
+            notices: BTreeMap::new(),
+            next_seq: 0,
+            alert_seq: 0,
+            last_end_s: 0.0,
+            machine: StateMachine::new(tc.clone()),
+            transient_cfg: tc,
+            open: vec![None; n],
+            slow_roll: vec![SlowRoll::default(); n],
+            depth: None,
+            pending_depth: Vec::new(),
+        }
     }
 
     /// The stage with these transient settings.
@@ -158,23 +191,43 @@ impl Track {
     /// not a crack's.
     fn depth_channels(&self, e: &crate::monitor::Event) -> Option<(Vec<usize>, i64)> {
         self.depth.as_ref()?;
-        if e.kind != EventKind::Raised || e.defect.is_some() || e.cause.first().is_some_and(|c| c.cause != Cause::Crack) {
+        if e.kind != EventKind::Raised
+            || e.defect.is_some()
+            || e.cause.first().is_some_and(|c| c.cause != Cause::Crack)
+        {
             return None;
         }
-        let which: Vec<usize> = if e.voted { vec![0, 1] } else { self.channels.iter().position(|n| *n == e.channel).into_iter().collect() };
+        let which: Vec<usize> = if e.voted {
+            vec![0, 1]
+        } else {
+            self.channels
+                .iter()
+                .position(|n| *n == e.channel)
+                .into_iter()
+                .collect()
+        };
         let first = self.channels.get(*which.first()?)?;
         Some((which, self.tracker.baseline.band_of(first, e.rpm)))
     }
 
     /// Adds the window's 2X change per channel (`now`, in `channels` order) to each pending
     /// depth and alerts those with [`DEPTH_WINDOWS`] of them.
-    fn collect_depths(&mut self, now: &[Option<Vector>], window: (u64, f64, f64), now_ns: u64, out: &mut Vec<Tracked>) {
+    fn collect_depths(
+        &mut self,
+        now: &[Option<Vector>],
+        window: (u64, f64, f64),
+        now_ns: u64,
+        out: &mut Vec<Tracked>,
+    ) {
         for p in &mut self.pending_depth {
             for (k, changes) in p.channels.iter().zip(p.changes.iter_mut()) {
                 changes.extend(now.get(*k).copied().flatten());
             }
         }
-        let (done, rest): (Vec<PendingDepth>, Vec<PendingDepth>) = std::mem::take(&mut self.pending_depth).into_iter().partition(|p| p.changes.iter().all(|c| c.len() >= DEPTH_WINDOWS));
+        let (done, rest): (Vec<PendingDepth>, Vec<PendingDepth>) =
+            std::mem::take(&mut self.pending_depth)
+                .into_iter()
+                .partition(|p| p.changes.iter().all(|c| c.len() >= DEPTH_WINDOWS));
         self.pending_depth = rest;
         for p in done {
             self.depth_alert(p, Some(window), now_ns, out);
@@ -184,13 +237,24 @@ impl Track {
     /// The depth alert of `p`, about the last window it read (`window`: sequence, start and end,
     /// s; None keeps the raise's): the mean change per channel over its windows against the
     /// band's table (each mean's SD from the windows' spread, at least 2 % of it).
-    fn depth_alert(&mut self, p: PendingDepth, window: Option<(u64, f64, f64)>, now_ns: u64, out: &mut Vec<Tracked>) {
-        let Some(tables) = self.depth.as_mut() else { return };
-        let used: Vec<usize> = (0..p.channels.len()).filter(|&i| !p.changes[i].is_empty()).collect();
+    fn depth_alert(
+        &mut self,
+        p: PendingDepth,
+        window: Option<(u64, f64, f64)>,
+        now_ns: u64,
+        out: &mut Vec<Tracked>,
+    ) {
+        let Some(tables) = self.depth.as_mut() else {
+            return;
+        };
+        let used: Vec<usize> = (0..p.channels.len())
+            .filter(|&i| !p.changes[i].is_empty())
+            .collect();
         if used.is_empty() {
             return;
         }
-        let (observed, sd): (Vec<Vector>, Vec<f64>) = used.iter().map(|&i| mean_change(&p.changes[i])).unzip();
+        let (observed, sd): (Vec<Vector>, Vec<f64>) =
+            used.iter().map(|&i| mean_change(&p.changes[i])).unzip();
         let chans: Vec<usize> = used.iter().map(|&i| p.channels[i]).collect();
         let windows = used.iter().map(|&i| p.changes[i].len()).min().unwrap_or(0);
         let mut a = p.raised;
@@ -205,7 +269,12 @@ impl Track {
                 a.message = format!("{}: crack depth {:.1} % of the diameter (95 % interval {:.1}-{:.1} %){}, from its 2X change over {windows} window(s) after alert {raised_seq} against the twin's table at {} rpm", a.channel, 100.0 * e.depth, 100.0 * e.lo, 100.0 * e.hi, if e.beyond_table { ", at the table's deepest: it may be deeper" } else { "" }, p.band);
                 a.depth_estimate = Some(e);
             }
-            Err(err) => a.message = format!("{}: no crack depth for alert {raised_seq}: {err}", a.channel),
+            Err(err) => {
+                a.message = format!(
+                    "{}: no crack depth for alert {raised_seq}: {err}",
+                    a.channel
+                )
+            }
         }
         self.alert_seq += 1;
         a.sequence = self.alert_seq;
@@ -229,7 +298,8 @@ impl Track {
         let Some(t) = self.open[k].take() else { return };
         let rec = t.finish();
         let unit = self.tracker.unit(&rec.channel);
-        let (verdict, event) = transient::conclude(&self.transient_cfg, &mut self.tracker.baseline, &rec, &unit);
+        let (verdict, event) =
+            transient::conclude(&self.transient_cfg, &mut self.tracker.baseline, &rec, &unit);
         out.push(Tracked::Transient(Box::new((rec, verdict))));
         if let Some(e) = event {
             let a = self.alert(&e, now_ns);
@@ -257,24 +327,49 @@ impl Track {
             TrackInput::Published(info) => {
                 self.infos.insert(info.seq, info);
             }
-            TrackInput::Outcome(Outcome::Unit { seq, channel, result, processing_s, worker }) if seq >= self.next_seq && channel < self.channels.len() => {
-                let units = self.partial.entry(seq).or_insert_with(|| vec![None; self.channels.len()]);
+            TrackInput::Outcome(Outcome::Unit {
+                seq,
+                channel,
+                result,
+                processing_s,
+                worker,
+            }) if seq >= self.next_seq && channel < self.channels.len() => {
+                let units = self
+                    .partial
+                    .entry(seq)
+                    .or_insert_with(|| vec![None; self.channels.len()]);
                 units[channel] = Some((*result, processing_s, worker));
                 if units.iter().all(Option::is_some) {
-                    let units: Vec<_> = self.partial.remove(&seq).unwrap_or_default().into_iter().flatten().collect();
+                    let units: Vec<_> = self
+                        .partial
+                        .remove(&seq)
+                        .unwrap_or_default()
+                        .into_iter()
+                        .flatten()
+                        .collect();
                     let processing_s = units.iter().map(|u| u.1).fold(0.0, f64::max);
                     let workers = units.iter().map(|u| u.2).collect();
                     let channels = units.into_iter().map(|u| u.0).collect();
                     // A failure recorded by the supervisor stands.
-                    self.finished.entry(seq).or_insert(Finished::Done { channels, processing_s, workers });
+                    self.finished.entry(seq).or_insert(Finished::Done {
+                        channels,
+                        processing_s,
+                        workers,
+                    });
                 }
             }
             TrackInput::Outcome(Outcome::Failed { seq, reason }) if seq >= self.next_seq => {
                 self.partial.remove(&seq);
-                self.finished.entry(seq).or_insert(Finished::Failed { reason });
+                self.finished
+                    .entry(seq)
+                    .or_insert(Finished::Failed { reason });
             }
             TrackInput::Outcome(_) => {}
-            TrackInput::Notice { before_seq, notice } => self.notices.entry(before_seq.max(self.next_seq)).or_default().push(notice),
+            TrackInput::Notice { before_seq, notice } => self
+                .notices
+                .entry(before_seq.max(self.next_seq))
+                .or_default()
+                .push(notice),
             TrackInput::Reset => {
                 for e in self.tracker.reset() {
                     out.push(Tracked::Alert(self.alert(&e, now_ns)));
@@ -288,7 +383,9 @@ impl Track {
     pub fn fail_in_flight(&mut self, reason: &str, now_ns: u64, out: &mut Vec<Tracked>) {
         let seqs: Vec<u64> = self.infos.keys().copied().collect();
         for seq in seqs {
-            self.finished.entry(seq).or_insert(Finished::Failed { reason: reason.into() });
+            self.finished.entry(seq).or_insert(Finished::Failed {
+                reason: reason.into(),
+            });
         }
         self.drain(now_ns, out);
     }
@@ -296,7 +393,16 @@ impl Track {
     /// A storage-state alert (see [`Alert::storage`]), numbered in the run's alert sequence.
     pub fn storage(&mut self, ok: bool, message: &str, now_ns: u64, out: &mut Vec<Tracked>) {
         self.alert_seq += 1;
-        out.push(Tracked::Alert(Alert::storage(self.alert_seq, &self.rig, ok, self.next_seq, self.last_end_s, crate::monitor::Level::Normal, message, now_ns)));
+        out.push(Tracked::Alert(Alert::storage(
+            self.alert_seq,
+            &self.rig,
+            ok,
+            self.next_seq,
+            self.last_end_s,
+            crate::monitor::Level::Normal,
+            message,
+            now_ns,
+        )));
     }
 
     fn alert(&mut self, e: &crate::monitor::Event, now_ns: u64) -> Alert {
@@ -304,7 +410,12 @@ impl Track {
             // The band's learning time: what the fleet status reports as the baseline's age.
             let b = &mut self.tracker.baseline;
             let band = b.band_of(&e.channel, e.rpm);
-            if let Some(s) = b.channels.get_mut(&e.channel).and_then(|m| m.get_mut(&band)).filter(|s| s.learned && s.learned_unix_ns.is_none()) {
+            if let Some(s) = b
+                .channels
+                .get_mut(&e.channel)
+                .and_then(|m| m.get_mut(&band))
+                .filter(|s| s.learned && s.learned_unix_ns.is_none())
+            {
                 s.learned_unix_ns = Some(now_ns);
             }
         }
@@ -324,33 +435,74 @@ impl Track {
                     self.apply(n, now_ns, out);
                 }
             }
-            let Some(info) = self.infos.get(&self.next_seq).cloned() else { break };
-            let Some(f) = self.finished.remove(&self.next_seq) else { break };
+            let Some(info) = self.infos.get(&self.next_seq).cloned() else {
+                break;
+            };
+            let Some(f) = self.finished.remove(&self.next_seq) else {
+                break;
+            };
             self.infos.remove(&self.next_seq);
             self.last_end_s = info.end_s;
             match f {
                 Finished::Failed { reason } => {
-                    let level = self.channels.iter().filter_map(|c| self.tracker.level(c)).max().unwrap_or(Level::Learning);
+                    let level = self
+                        .channels
+                        .iter()
+                        .filter_map(|c| self.tracker.level(c))
+                        .max()
+                        .unwrap_or(Level::Learning);
                     self.alert_seq += 1;
-                    out.push(Tracked::Alert(Alert::failed_window(self.alert_seq, &self.rig, info.seq, info.start_s, info.end_s, level, &reason, now_ns)));
+                    out.push(Tracked::Alert(Alert::failed_window(
+                        self.alert_seq,
+                        &self.rig,
+                        info.seq,
+                        info.start_s,
+                        info.end_s,
+                        level,
+                        &reason,
+                        now_ns,
+                    )));
                     out.push(Tracked::Failed { info, reason });
                 }
-                Finished::Done { channels, processing_s, workers } => self.judge(info, channels, processing_s, workers, now_ns, out),
+                Finished::Done {
+                    channels,
+                    processing_s,
+                    workers,
+                } => self.judge(info, channels, processing_s, workers, now_ns, out),
             }
             self.next_seq += 1;
         }
     }
 
-    fn judge(&mut self, info: WindowInfo, channels: Vec<ChannelResult>, processing_s: f64, workers: Vec<usize>, now_ns: u64, out: &mut Vec<Tracked>) {
+    fn judge(
+        &mut self,
+        info: WindowInfo,
+        channels: Vec<ChannelResult>,
+        processing_s: f64,
+        workers: Vec<usize>,
+        now_ns: u64,
+        out: &mut Vec<Tracked>,
+    ) {
         let before = self.machine.state();
-        let state = if self.transient_cfg.enabled { self.machine.step(0.5 * (info.start_s + info.end_s), info.speed_rpm, info.slope_rpm_per_s) } else { MachineState::Steady };
+        let state = if self.transient_cfg.enabled {
+            self.machine.step(
+                0.5 * (info.start_s + info.end_s),
+                info.speed_rpm,
+                info.slope_rpm_per_s,
+            )
+        } else {
+            MachineState::Steady
+        };
         let mut events = Vec::new();
         let mut closed = Vec::new();
         let mut judged = Vec::with_capacity(channels.len());
         for c in channels {
             let k = self.channels.iter().position(|n| *n == c.name).unwrap_or(0);
             let direction = Direction::of(state);
-            if self.open[k].as_ref().is_some_and(|t| Some(t.direction) != direction) {
+            if self.open[k]
+                .as_ref()
+                .is_some_and(|t| Some(t.direction) != direction)
+            {
                 self.close(k, now_ns, &mut closed);
             }
             let a = match state {
@@ -358,7 +510,15 @@ impl Track {
                 _ => {
                     if let Some(d) = direction.filter(|_| c.obs.quality.is_ok()) {
                         let (cfg, sr) = (&self.transient_cfg, &mut self.slow_roll[k]);
-                        let t = self.open[k].get_or_insert_with(|| OpenTransient::new(&c.name, d, info.start_s, cfg.bin_rpm, std::mem::take(sr).mean()));
+                        let t = self.open[k].get_or_insert_with(|| {
+                            OpenTransient::new(
+                                &c.name,
+                                d,
+                                info.start_s,
+                                cfg.bin_rpm,
+                                std::mem::take(sr).mean(),
+                            )
+                        });
                         t.add(&c.revolutions, c.revolutions_reference, info.end_s);
                     } else if state == MachineState::SlowRoll && c.obs.quality.is_ok() {
                         if before != MachineState::SlowRoll {
@@ -373,7 +533,10 @@ impl Track {
         }
         if self.xy_vote && judged.len() >= 2 {
             let last = &judged[judged.len() - 1].0.obs;
-            if let Some(e) = self.tracker.vote(&judged[0].0.name, &judged[1].0.name, last) {
+            if let Some(e) = self
+                .tracker
+                .vote(&judged[0].0.name, &judged[1].0.name, last)
+            {
                 events.push(e);
             }
         }
@@ -381,11 +544,29 @@ impl Track {
         // The 2X change of each channel for depths (the sequential rule's implied change where it
         // judged, else the 2X less its baseline: as `rotorwatch estimate` reads a run).
         let changes: Vec<Option<Vector>> = match self.depth {
-            Some(_) => self.channels.iter().map(|n| judged.iter().find(|(c, _)| c.name == *n).filter(|(_, a)| a.ok).and_then(|(c, a)| a.seq_change.or_else(|| a.baseline_2x.map(|b| c.obs.v2 - b)))).collect(),
+            Some(_) => self
+                .channels
+                .iter()
+                .map(|n| {
+                    judged
+                        .iter()
+                        .find(|(c, _)| c.name == *n)
+                        .filter(|(_, a)| a.ok)
+                        .and_then(|(c, a)| {
+                            a.seq_change.or_else(|| a.baseline_2x.map(|b| c.obs.v2 - b))
+                        })
+                })
+                .collect(),
             None => Vec::new(),
         };
         let window = (info.seq, info.start_s, info.end_s);
-        out.push(Tracked::Window(Box::new(TrackedWindow { info, state, channels: judged, processing_s, workers })));
+        out.push(Tracked::Window(Box::new(TrackedWindow {
+            info,
+            state,
+            channels: judged,
+            processing_s,
+            workers,
+        })));
         out.append(&mut closed);
         for e in &events {
             // With voting, the channels' own raises are evidence; the voted event alerts.
@@ -395,7 +576,12 @@ impl Track {
             let a = self.alert(e, now_ns);
             if let Some((channels, band)) = self.depth_channels(e) {
                 let n = channels.len();
-                self.pending_depth.push(PendingDepth { raised: a.clone(), channels, band, changes: vec![Vec::new(); n] });
+                self.pending_depth.push(PendingDepth {
+                    raised: a.clone(),
+                    channels,
+                    band,
+                    changes: vec![Vec::new(); n],
+                });
             }
             out.push(Tracked::Alert(a));
         }
@@ -408,7 +594,21 @@ impl Track {
         let Notice::Silent { reason } = n;
         let mut events = Vec::new();
         for ch in self.channels.clone() {
-            let obs = Observation { window_seq: self.next_seq, start_s: self.last_end_s, end_s: self.last_end_s, rpm: 0.0, v1: Vector::new(0.0, 0.0), v2: Vector::new(0.0, 0.0), v3: Vector::new(0.0, 0.0), fft_2x: 0.0, coherence_2x: 0.0, line_db_2x: 0.0, bearing: None, imfs: vec![], quality: Err(reason.clone()) };
+            let obs = Observation {
+                window_seq: self.next_seq,
+                start_s: self.last_end_s,
+                end_s: self.last_end_s,
+                rpm: 0.0,
+                v1: Vector::new(0.0, 0.0),
+                v2: Vector::new(0.0, 0.0),
+                v3: Vector::new(0.0, 0.0),
+                fft_2x: 0.0,
+                coherence_2x: 0.0,
+                line_db_2x: 0.0,
+                bearing: None,
+                imfs: vec![],
+                quality: Err(reason.clone()),
+            };
             self.tracker.observe(&ch, &obs, &mut events);
         }
         for e in &events {
@@ -420,7 +620,12 @@ impl Track {
 
 /// Judges a whole sequence of windows' per-channel results as the daemon does and returns the
 /// alerts (stamped 0). `study detection` and the daemon-equivalence test run this.
-pub fn judge_sequence(tracker: Tracker, rig: &str, channels: Vec<String>, windows: Vec<(WindowInfo, Vec<ChannelResult>)>) -> Vec<Alert> {
+pub fn judge_sequence(
+    tracker: Tracker,
+    rig: &str,
+    channels: Vec<String>,
+    windows: Vec<(WindowInfo, Vec<ChannelResult>)>,
+) -> Vec<Alert> {
     judge_track(Track::new(tracker, rig, channels), windows)
 }
 
@@ -431,11 +636,29 @@ pub fn judge_track(mut t: Track, windows: Vec<(WindowInfo, Vec<ChannelResult>)>)
         let seq = info.seq;
         t.step(TrackInput::Published(info), 0, &mut out);
         for (channel, r) in results.into_iter().enumerate() {
-            t.step(TrackInput::Outcome(Outcome::Unit { seq, channel, result: Box::new(r), processing_s: 0.0, worker: 0 }), 0, &mut out);
+            t.step(
+                TrackInput::Outcome(Outcome::Unit {
+                    seq,
+                    channel,
+                    result: Box::new(r),
+                    processing_s: 0.0,
+                    worker: 0,
+                }),
+                0,
+                &mut out,
+            );
         }
     }
     t.finish(0, &mut out);
-    out.into_iter().filter_map(|t| if let Tracked::Alert(a) = t { Some(a) } else { None }).collect()
+    out.into_iter()
+        .filter_map(|t| {
+            if let Tracked::Alert(a) = t {
+                Some(a)
+            } else {
+                None
+            }
+        })
+        .collect()
 }
 
 #[cfg(test)]
@@ -447,21 +670,60 @@ mod tests {
     const CH: [&str; 2] = ["x", "y"];
 
     fn info(seq: u64) -> WindowInfo {
-        WindowInfo { seq, start_s: 4.0 * seq as f64, end_s: 4.0 * (seq + 1) as f64, end_ns: (seq + 1) * 4_000_000_000, speed_rpm: 2000.0, slope_rpm_per_s: None }
+        WindowInfo {
+            seq,
+            start_s: 4.0 * seq as f64,
+            end_s: 4.0 * (seq + 1) as f64,
+            end_ns: (seq + 1) * 4_000_000_000,
+            speed_rpm: 2000.0,
+            slope_rpm_per_s: None,
+        }
     }
 
     /// A unit whose 2X is `amp2` at 0 deg (1X 5 um); quality bad if `amp2` is NaN.
     fn unit(seq: u64, channel: usize, amp2: f64) -> TrackInput {
         let i = info(seq);
-        let quality = if amp2.is_nan() { Err("non-finite sample at index 0".to_string()) } else { Ok(()) };
-        let obs = Observation { window_seq: seq, start_s: i.start_s, end_s: i.end_s, rpm: 2000.0, v1: Vector::new(5e-6, 0.0), v2: Vector::new(if amp2.is_nan() { 0.0 } else { amp2 }, 0.0), v3: Vector::new(0.0, 0.0), fft_2x: 0.0, coherence_2x: 1.0, line_db_2x: 30.0, bearing: None, imfs: vec![3], quality };
+        let quality = if amp2.is_nan() {
+            Err("non-finite sample at index 0".to_string())
+        } else {
+            Ok(())
+        };
+        let obs = Observation {
+            window_seq: seq,
+            start_s: i.start_s,
+            end_s: i.end_s,
+            rpm: 2000.0,
+            v1: Vector::new(5e-6, 0.0),
+            v2: Vector::new(if amp2.is_nan() { 0.0 } else { amp2 }, 0.0),
+            v3: Vector::new(0.0, 0.0),
+            fft_2x: 0.0,
+            coherence_2x: 1.0,
+            line_db_2x: 30.0,
+            bearing: None,
+            imfs: vec![3],
+            quality,
+        };
         let result = ChannelResult::of(CH[channel], obs);
-        TrackInput::Outcome(Outcome::Unit { seq, channel, result: Box::new(result), processing_s: 0.1, worker: channel })
+        TrackInput::Outcome(Outcome::Unit {
+            seq,
+            channel,
+            result: Box::new(result),
+            processing_s: 0.1,
+            worker: channel,
+        })
     }
 
     fn track(vote: bool) -> Track {
-        let cfg = TrackerConfig { xy_vote: vote, learn_windows: 4, ..Default::default() };
-        Track::new(Tracker::new(cfg.clone(), Baseline::new(cfg.band_rpm)), "rig", CH.iter().map(|s| s.to_string()).collect())
+        let cfg = TrackerConfig {
+            xy_vote: vote,
+            learn_windows: 4,
+            ..Default::default()
+        };
+        Track::new(
+            Tracker::new(cfg.clone(), Baseline::new(cfg.band_rpm)),
+            "rig",
+            CH.iter().map(|s| s.to_string()).collect(),
+        )
     }
 
     /// Feeds windows whose 2X per channel is given, in order; returns the alerts.
@@ -478,12 +740,23 @@ mod tests {
     }
 
     fn alerts(out: Vec<Tracked>) -> Vec<Alert> {
-        out.into_iter().filter_map(|t| if let Tracked::Alert(a) = t { Some(a) } else { None }).collect()
+        out.into_iter()
+            .filter_map(|t| {
+                if let Tracked::Alert(a) = t {
+                    Some(a)
+                } else {
+                    None
+                }
+            })
+            .collect()
     }
 
     /// Baseline scatter around 1 um (learn 4), then the given 2X.
     fn healthy() -> Vec<[f64; 2]> {
-        [1.0, 1.01, 0.99, 1.0].iter().map(|&a| [a * 1e-6, a * 1e-6]).collect()
+        [1.0, 1.01, 0.99, 1.0]
+            .iter()
+            .map(|&a| [a * 1e-6, a * 1e-6])
+            .collect()
     }
 
     #[test]
@@ -503,7 +776,11 @@ mod tests {
         let mut amps = healthy();
         amps.extend([[3e-6, 1e-6], [3e-6, 1e-6]]);
         let a = feed(&mut t, &amps);
-        assert!(a.iter().any(|a| a.kind == AlertKind::Raised && a.channel == "x" && !a.voted), "{a:?}");
+        assert!(
+            a.iter()
+                .any(|a| a.kind == AlertKind::Raised && a.channel == "x" && !a.voted),
+            "{a:?}"
+        );
     }
 
     /// A table whose change grows linearly along 0 deg on both channels: 10 um per unit depth.
@@ -511,7 +788,11 @@ mod tests {
         use crate::monitor::depth::SensitivityTable;
         let depths: Vec<f64> = (0..=10).map(|i| i as f64 * 0.05).collect();
         let ch: Vec<[f64; 2]> = depths.iter().map(|&d| [1e-5 * d, 0.0]).collect();
-        track(vote).with_depth(DepthTables::ready(vec![SensitivityTable { rpm: 2000.0, depths, changes: vec![ch.clone(), ch] }]))
+        track(vote).with_depth(DepthTables::ready(vec![SensitivityTable {
+            rpm: 2000.0,
+            depths,
+            changes: vec![ch.clone(), ch],
+        }]))
     }
 
     #[test]
@@ -525,31 +806,67 @@ mod tests {
         assert_eq!((raised.len(), depth.len()), (1, 1), "{a:?}");
         let (r, d) = (raised[0], depth[0]);
         assert!(r.voted && d.voted && d.channel == r.channel && r.depth_estimate.is_none());
-        assert_eq!(d.window_seq, r.window_seq + DEPTH_WINDOWS as u64 - 1, "the raised window and four more");
+        assert_eq!(
+            d.window_seq,
+            r.window_seq + DEPTH_WINDOWS as u64 - 1,
+            "the raised window and four more"
+        );
         let e = d.depth_estimate.unwrap();
-        assert!((e.depth - 0.2).abs() < 0.002 && e.lo <= 0.2 && 0.2 <= e.hi && !e.beyond_table, "{e:?}");
-        assert!(d.message.contains("crack depth 20.0 %") && d.message.contains(&format!("alert {}", r.sequence)), "{}", d.message);
-        assert_eq!(a.iter().map(|a| a.sequence).collect::<Vec<_>>(), (1..=a.len() as u64).collect::<Vec<_>>(), "numbered in the run's sequence");
+        assert!(
+            (e.depth - 0.2).abs() < 0.002 && e.lo <= 0.2 && 0.2 <= e.hi && !e.beyond_table,
+            "{e:?}"
+        );
+        assert!(
+            d.message.contains("crack depth 20.0 %")
+                && d.message.contains(&format!("alert {}", r.sequence)),
+            "{}",
+            d.message
+        );
+        assert_eq!(
+            a.iter().map(|a| a.sequence).collect::<Vec<_>>(),
+            (1..=a.len() as u64).collect::<Vec<_>>(),
+            "numbered in the run's sequence"
+        );
 
         // The run ends two windows after the raise: the depth from what it has, at the end.
         let mut t = depth_track(false);
         let mut amps = healthy();
         amps.extend([[3e-6, 1e-6]; 3]);
         let mut a = feed(&mut t, &amps);
-        assert!(a.iter().any(|a| a.kind == AlertKind::Raised && a.channel == "x") && a.iter().all(|a| a.kind != AlertKind::Depth), "{a:?}");
+        assert!(
+            a.iter()
+                .any(|a| a.kind == AlertKind::Raised && a.channel == "x")
+                && a.iter().all(|a| a.kind != AlertKind::Depth),
+            "{a:?}"
+        );
         let mut out = Vec::new();
         t.finish(0, &mut out);
         a = alerts(out);
         assert_eq!(a.len(), 1, "{a:?}");
-        assert!(a[0].kind == AlertKind::Depth && a[0].channel == "x" && (a[0].depth_estimate.unwrap().depth - 0.2).abs() < 0.002, "{a:?}");
+        assert!(
+            a[0].kind == AlertKind::Depth
+                && a[0].channel == "x"
+                && (a[0].depth_estimate.unwrap().depth - 0.2).abs() < 0.002,
+            "{a:?}"
+        );
 
         // Without tables no depth alert; with a table of another speed, a depth alert that says why.
         let mut amps = healthy();
         amps.extend([[3e-6, 3e-6]; 6]);
-        assert!(feed(&mut track(true), &amps).iter().all(|a| a.kind != AlertKind::Depth && a.depth_estimate.is_none()));
+        assert!(feed(&mut track(true), &amps)
+            .iter()
+            .all(|a| a.kind != AlertKind::Depth && a.depth_estimate.is_none()));
         let mut t = track(true).with_depth(DepthTables::ready(vec![]));
-        let d: Vec<Alert> = feed(&mut t, &amps).into_iter().filter(|a| a.kind == AlertKind::Depth).collect();
-        assert!(d.len() == 1 && d[0].depth_estimate.is_none() && d[0].message.contains("no table for the 2000 rpm band"), "{d:?}");
+        let d: Vec<Alert> = feed(&mut t, &amps)
+            .into_iter()
+            .filter(|a| a.kind == AlertKind::Depth)
+            .collect();
+        assert!(
+            d.len() == 1
+                && d[0].depth_estimate.is_none()
+                && d[0].message.contains("no table for the 2000 rpm band"),
+            "{d:?}"
+        );
     }
 
     #[test]
@@ -558,12 +875,28 @@ mod tests {
         amps.extend([[9e-6, 1e-6], [9e-6, 1e-6], [f64::NAN, 1e-6], [9e-6, 1e-6]]);
         let mut t = track(false);
         let a = feed(&mut t, &amps);
-        let kinds: Vec<(&str, AlertKind, Level)> = a.iter().filter(|a| a.channel == "x").map(|a| (a.channel.as_str(), a.kind, a.level)).collect();
-        assert_eq!(kinds, vec![("x", AlertKind::Learning, Level::Learning), ("x", AlertKind::Learned, Level::Normal), ("x", AlertKind::Raised, Level::Danger), ("x", AlertKind::NotOk, Level::Danger), ("x", AlertKind::Ok, Level::Danger)]);
+        let kinds: Vec<(&str, AlertKind, Level)> = a
+            .iter()
+            .filter(|a| a.channel == "x")
+            .map(|a| (a.channel.as_str(), a.kind, a.level))
+            .collect();
+        assert_eq!(
+            kinds,
+            vec![
+                ("x", AlertKind::Learning, Level::Learning),
+                ("x", AlertKind::Learned, Level::Normal),
+                ("x", AlertKind::Raised, Level::Danger),
+                ("x", AlertKind::NotOk, Level::Danger),
+                ("x", AlertKind::Ok, Level::Danger)
+            ]
+        );
         let ok = a.iter().find(|a| a.kind == AlertKind::Ok).unwrap();
         assert_eq!(ok.log_level(), 2, "OK again is information");
         // Alerts are numbered from 1 without gaps.
-        assert_eq!(a.iter().map(|a| a.sequence).collect::<Vec<_>>(), (1..=a.len() as u64).collect::<Vec<_>>());
+        assert_eq!(
+            a.iter().map(|a| a.sequence).collect::<Vec<_>>(),
+            (1..=a.len() as u64).collect::<Vec<_>>()
+        );
     }
 
     #[test]
@@ -574,12 +907,27 @@ mod tests {
             t.step(TrackInput::Published(info(s)), 0, &mut out);
         }
         // Window 2 then 1 then 0 arrive; y of 0 last.
-        for inp in [unit(2, 0, 1e-6), unit(2, 1, 1e-6), unit(1, 1, 1e-6), unit(1, 0, 1e-6), unit(0, 0, 1e-6)] {
+        for inp in [
+            unit(2, 0, 1e-6),
+            unit(2, 1, 1e-6),
+            unit(1, 1, 1e-6),
+            unit(1, 0, 1e-6),
+            unit(0, 0, 1e-6),
+        ] {
             t.step(inp, 0, &mut out);
         }
         assert!(out.is_empty(), "nothing before window 0 is complete");
         t.step(unit(0, 1, 1e-6), 0, &mut out);
-        let seqs: Vec<u64> = out.iter().filter_map(|t| if let Tracked::Window(w) = t { Some(w.info.seq) } else { None }).collect();
+        let seqs: Vec<u64> = out
+            .iter()
+            .filter_map(|t| {
+                if let Tracked::Window(w) = t {
+                    Some(w.info.seq)
+                } else {
+                    None
+                }
+            })
+            .collect();
         assert_eq!(seqs, vec![0, 1, 2]);
         assert_eq!(t.in_flight(), 0);
         // A late duplicate of a judged window is ignored.
@@ -593,11 +941,21 @@ mod tests {
         let mut out = Vec::new();
         t.step(TrackInput::Published(info(0)), 0, &mut out);
         t.step(unit(0, 0, 1e-6), 0, &mut out);
-        t.step(TrackInput::Outcome(Outcome::Failed { seq: 0, reason: "worker 1 stalled for more than 60 s".into() }), 7, &mut out);
+        t.step(
+            TrackInput::Outcome(Outcome::Failed {
+                seq: 0,
+                reason: "worker 1 stalled for more than 60 s".into(),
+            }),
+            7,
+            &mut out,
+        );
         t.step(unit(0, 1, 1e-6), 0, &mut out);
         let a = alerts(out);
         assert_eq!(a.len(), 1);
-        assert_eq!((a[0].kind, a[0].channel.as_str(), a[0].decision_time_ns), (AlertKind::FailedWindow, "*", 7));
+        assert_eq!(
+            (a[0].kind, a[0].channel.as_str(), a[0].decision_time_ns),
+            (AlertKind::FailedWindow, "*", 7)
+        );
         assert!(a[0].message.contains("stalled"));
     }
 
@@ -606,15 +964,37 @@ mod tests {
         let mut t = track(false);
         let mut out = Vec::new();
         t.step(TrackInput::Published(info(0)), 0, &mut out);
-        t.step(TrackInput::Notice { before_seq: 1, notice: Notice::Silent { reason: "no frame for 5 s".into() } }, 0, &mut out);
+        t.step(
+            TrackInput::Notice {
+                before_seq: 1,
+                notice: Notice::Silent {
+                    reason: "no frame for 5 s".into(),
+                },
+            },
+            0,
+            &mut out,
+        );
         assert!(out.is_empty(), "waits for window 0");
         t.step(unit(0, 0, 1e-6), 0, &mut out);
         t.step(unit(0, 1, 1e-6), 0, &mut out);
         let a = alerts(out);
         // Window 0 starts learning its band; then the silence.
-        assert_eq!(a.iter().map(|a| (a.channel.as_str(), a.kind)).collect::<Vec<_>>(), vec![("x", AlertKind::Learning), ("y", AlertKind::Learning), ("x", AlertKind::NotOk), ("y", AlertKind::NotOk)]);
+        assert_eq!(
+            a.iter()
+                .map(|a| (a.channel.as_str(), a.kind))
+                .collect::<Vec<_>>(),
+            vec![
+                ("x", AlertKind::Learning),
+                ("y", AlertKind::Learning),
+                ("x", AlertKind::NotOk),
+                ("y", AlertKind::NotOk)
+            ]
+        );
         assert!(a[2].message.contains("no frame for 5 s"));
         let b = feed(&mut t, &[[1e-6, 1e-6]]);
-        assert_eq!(b.iter().map(|a| a.kind).collect::<Vec<_>>(), vec![AlertKind::Ok, AlertKind::Ok]);
+        assert_eq!(
+            b.iter().map(|a| a.kind).collect::<Vec<_>>(),
+            vec![AlertKind::Ok, AlertKind::Ok]
+        );
     }
 }

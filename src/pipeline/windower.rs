@@ -56,7 +56,11 @@ impl Window {
     }
     /// The speed's slope over the window's revolutions, rpm/s (None with under 3 revolutions).
     pub fn speed_slope(&self) -> Option<f64> {
-        let t: Vec<f64> = self.marks.iter().map(|&m| m.saturating_sub(self.start_ns) as f64 * 1e-9).collect();
+        let t: Vec<f64> = self
+            .marks
+            .iter()
+            .map(|&m| m.saturating_sub(self.start_ns) as f64 * 1e-9)
+            .collect();
         crate::dsp::transient::speed_slope(&t)
     }
 }
@@ -136,9 +140,28 @@ impl Windower {
     /// # Panics
     /// If `n`, `hop`, `channels` or `max_frame` is zero or the rate is not positive.
     pub fn new(channels: usize, rate_hz: f64, n: usize, hop: usize, max_frame: usize) -> Self {
-        assert!(n > 0 && hop > 0 && channels > 0 && max_frame > 0 && rate_hz > 0.0, "windower: bad geometry");
-        let rings = (0..channels).map(|_| HeapRb::<f32>::new(n + max_frame).split()).collect();
-        Self { n, hop, rate_hz, max_frame, rings, source_start_ns: None, stretch_ns: 0, stretch_samples: NO_STRETCH, ring_start: 0, skip: 0, spans: VecDeque::new(), marks: VecDeque::new(), counters: WindowerCounters::default() }
+        assert!(
+            n > 0 && hop > 0 && channels > 0 && max_frame > 0 && rate_hz > 0.0,
+            "windower: bad geometry"
+        );
+        let rings = (0..channels)
+            .map(|_| HeapRb::<f32>::new(n + max_frame).split())
+            .collect();
+        Self {
+            n,
+            hop,
+            rate_hz,
+            max_frame,
+            rings,
+            source_start_ns: None,
+            stretch_ns: 0,
+            stretch_samples: NO_STRETCH,
+            ring_start: 0,
+            skip: 0,
+            spans: VecDeque::new(),
+            marks: VecDeque::new(),
+            counters: WindowerCounters::default(),
+        }
     }
 
     /// Time of the source's first sample, once a frame was taken.
@@ -181,10 +204,23 @@ impl Windower {
             Verdict::Rejected(m)
         };
         if (frame.rate_hz - self.rate_hz).abs() > 1e-9 * self.rate_hz {
-            return reject(self, format!("frame at {} Hz, but this run is at {} Hz", frame.rate_hz, self.rate_hz));
+            return reject(
+                self,
+                format!(
+                    "frame at {} Hz, but this run is at {} Hz",
+                    frame.rate_hz, self.rate_hz
+                ),
+            );
         }
         if frame.samples.len() != self.rings.len() {
-            return reject(self, format!("frame of {} channels, but this run has {}", frame.samples.len(), self.rings.len()));
+            return reject(
+                self,
+                format!(
+                    "frame of {} channels, but this run has {}",
+                    frame.samples.len(),
+                    self.rings.len()
+                ),
+            );
         }
         let len = frame.len();
         if frame.samples.iter().any(|s| s.len() != len) {
@@ -194,9 +230,16 @@ impl Windower {
             return Verdict::Taken;
         }
         if len > self.max_frame {
-            return reject(self, format!("frame of {len} samples, at most {} are taken", self.max_frame));
+            return reject(
+                self,
+                format!(
+                    "frame of {len} samples, at most {} are taken",
+                    self.max_frame
+                ),
+            );
         }
-        self.source_start_ns.get_or_insert(frame.first_sample_time_ns);
+        self.source_start_ns
+            .get_or_insert(frame.first_sample_time_ns);
         let mut verdict = Verdict::Taken;
         if self.stretch_samples == NO_STRETCH {
             self.restart(frame.first_sample_time_ns);
@@ -206,11 +249,15 @@ impl Windower {
             let half = (0.5e9 / self.rate_hz) as i128;
             if dt > half {
                 self.counters.gaps += 1;
-                verdict = Verdict::AfterGap { missing_s: dt as f64 * 1e-9 };
+                verdict = Verdict::AfterGap {
+                    missing_s: dt as f64 * 1e-9,
+                };
                 self.restart(frame.first_sample_time_ns);
             } else if dt < -half {
                 self.counters.late_frames += 1;
-                return Verdict::Late { early_s: -dt as f64 * 1e-9 };
+                return Verdict::Late {
+                    early_s: -dt as f64 * 1e-9,
+                };
             }
         }
         let mut from = 0;
@@ -225,8 +272,16 @@ impl Windower {
         }
         let t0 = self.time_of(self.stretch_samples);
         self.stretch_samples += len as u64;
-        let speed = if frame.speed_rpm.is_finite() && frame.speed_rpm > 0.0 { frame.speed_rpm } else { 0.0 };
-        self.spans.push_back(FrameSpan { t0_ns: t0, n: len, speed_rpm: speed });
+        let speed = if frame.speed_rpm.is_finite() && frame.speed_rpm > 0.0 {
+            frame.speed_rpm
+        } else {
+            0.0
+        };
+        self.spans.push_back(FrameSpan {
+            t0_ns: t0,
+            n: len,
+            speed_rpm: speed,
+        });
         self.marks.extend(frame.keyphasor_ns.iter().copied());
         while self.held() >= self.n {
             out.push(self.cut());
@@ -242,7 +297,10 @@ impl Windower {
     }
 
     fn cut(&mut self) -> Window {
-        let (t0, t1) = (self.time_of(self.ring_start), self.time_of(self.ring_start + self.n as u64));
+        let (t0, t1) = (
+            self.time_of(self.ring_start),
+            self.time_of(self.ring_start + self.n as u64),
+        );
         let mut data = Vec::with_capacity(self.n * self.rings.len());
         for (_, c) in &self.rings {
             let (a, b) = c.as_slices();
@@ -260,7 +318,13 @@ impl Windower {
             }
         }
         self.counters.windows += 1;
-        let mut marks: Vec<u64> = self.marks.iter().copied().filter(|&m| m >= t0 && m < t1).take(crate::ipc::MAX_KEYPHASOR).collect();
+        let mut marks: Vec<u64> = self
+            .marks
+            .iter()
+            .copied()
+            .filter(|&m| m >= t0 && m < t1)
+            .take(crate::ipc::MAX_KEYPHASOR)
+            .collect();
         let mut marks_from_speed = false;
         if marks.is_empty() {
             marks = self.speed_marks(t0, t1);
@@ -281,19 +345,40 @@ impl Windower {
     /// Marks over [t0, t1) derived from the speeds of the frames overlapping it (each frame's
     /// speed at its centre), when every one of them has a speed; else none.
     fn speed_marks(&self, t0: u64, t1: u64) -> Vec<u64> {
-        let frames: Vec<&FrameSpan> = self.spans.iter().filter(|f| f.t0_ns < t1 && f.t0_ns + samples_ns(f.n as u64, self.rate_hz) > t0).collect();
+        let frames: Vec<&FrameSpan> = self
+            .spans
+            .iter()
+            .filter(|f| f.t0_ns < t1 && f.t0_ns + samples_ns(f.n as u64, self.rate_hz) > t0)
+            .collect();
         if frames.is_empty() || frames.iter().any(|f| f.speed_rpm <= 0.0) {
             return vec![];
         }
         let s = |ns: u64| (ns - t0) as f64 * 1e-9;
-        let knots: Vec<(f64, f64)> = frames.iter().map(|f| ((f.t0_ns as f64 - t0 as f64) * 1e-9 + 0.5 * f.n as f64 / self.rate_hz, f.speed_rpm)).collect();
-        crate::dsp::transient::marks_from_speed(&knots, 0.0, s(t1)).into_iter().map(|t| t0 + (t * 1e9).round() as u64).filter(|&m| m < t1).take(crate::ipc::MAX_KEYPHASOR).collect()
+        let knots: Vec<(f64, f64)> = frames
+            .iter()
+            .map(|f| {
+                (
+                    (f.t0_ns as f64 - t0 as f64) * 1e-9 + 0.5 * f.n as f64 / self.rate_hz,
+                    f.speed_rpm,
+                )
+            })
+            .collect();
+        crate::dsp::transient::marks_from_speed(&knots, 0.0, s(t1))
+            .into_iter()
+            .map(|t| t0 + (t * 1e9).round() as u64)
+            .filter(|&m| m < t1)
+            .take(crate::ipc::MAX_KEYPHASOR)
+            .collect()
     }
 
     /// Keeps only the frame spans and marks later windows can still need.
     fn prune(&mut self) {
         let keep_from = self.time_of(self.ring_start);
-        while self.spans.front().is_some_and(|f| f.t0_ns + samples_ns(f.n as u64, self.rate_hz) <= keep_from) {
+        while self
+            .spans
+            .front()
+            .is_some_and(|f| f.t0_ns + samples_ns(f.n as u64, self.rate_hz) <= keep_from)
+        {
             self.spans.pop_front();
         }
         while self.marks.front().is_some_and(|&m| m < keep_from) {
@@ -313,9 +398,15 @@ mod tests {
         Frame {
             first_sample_time_ns: samples_ns(first, RATE),
             rate_hz: RATE,
-            samples: vec![(first..first + len as u64).map(|k| k as f32).collect(), (first..first + len as u64).map(|k| -(k as f32)).collect()],
+            samples: vec![
+                (first..first + len as u64).map(|k| k as f32).collect(),
+                (first..first + len as u64).map(|k| -(k as f32)).collect(),
+            ],
             speed_rpm: 600.0,
-            keyphasor_ns: (first..first + len as u64).filter(|k| k % 100 == 0).map(|k| samples_ns(k, RATE)).collect(),
+            keyphasor_ns: (first..first + len as u64)
+                .filter(|k| k % 100 == 0)
+                .map(|k| samples_ns(k, RATE))
+                .collect(),
         }
     }
 
@@ -338,7 +429,13 @@ mod tests {
             assert_eq!(win.channel(0)[0], s0 as f32);
             assert_eq!(win.channel(0)[399], (s0 + 399) as f32);
             assert_eq!(win.channel(1)[7], -((s0 + 7) as f32));
-            assert_eq!(win.marks, (s0..s0 + 400).filter(|k| k % 100 == 0).map(|k| samples_ns(k, RATE)).collect::<Vec<_>>());
+            assert_eq!(
+                win.marks,
+                (s0..s0 + 400)
+                    .filter(|k| k % 100 == 0)
+                    .map(|k| samples_ns(k, RATE))
+                    .collect::<Vec<_>>()
+            );
             assert_eq!(win.speed_rpm, 600.0);
         }
     }
@@ -371,12 +468,22 @@ mod tests {
     #[test]
     fn late_and_repeated_frames_are_dropped_and_counted() {
         let mut w = Windower::new(2, RATE, 100, 100, 64);
-        let frames = vec![frame(0, 50), frame(50, 50), frame(50, 50), frame(10, 50), frame(100, 50), frame(150, 50)];
+        let frames = vec![
+            frame(0, 50),
+            frame(50, 50),
+            frame(50, 50),
+            frame(10, 50),
+            frame(100, 50),
+            frame(150, 50),
+        ];
         let (out, v) = run(&mut w, &frames);
         assert!(matches!(v[2], Verdict::Late { .. }) && matches!(v[3], Verdict::Late { .. }));
         assert_eq!(w.counters.late_frames, 2);
         assert_eq!(out.len(), 2);
-        assert_eq!(out[1].channel(0), (100..200).map(|k| k as f32).collect::<Vec<_>>().as_slice());
+        assert_eq!(
+            out[1].channel(0),
+            (100..200).map(|k| k as f32).collect::<Vec<_>>().as_slice()
+        );
     }
 
     #[test]
@@ -397,7 +504,10 @@ mod tests {
             other => panic!("{other:?}"),
         }
         assert_eq!(out.len(), 1);
-        assert_eq!(out[0].channel(0), (0..100).map(|k| k as f32).collect::<Vec<_>>().as_slice());
+        assert_eq!(
+            out[0].channel(0),
+            (0..100).map(|k| k as f32).collect::<Vec<_>>().as_slice()
+        );
         assert_eq!(w.counters.rejected_frames, 2);
     }
 
@@ -409,7 +519,11 @@ mod tests {
         f[1].speed_rpm = 900.0;
         f[2].speed_rpm = f64::NAN; // no speed: not counted
         let (out, _) = run(&mut w, &f);
-        assert!((out[0].speed_rpm - (600.0 * 50.0 + 900.0 * 25.0) / 75.0).abs() < 1e-9, "{}", out[0].speed_rpm);
+        assert!(
+            (out[0].speed_rpm - (600.0 * 50.0 + 900.0 * 25.0) / 75.0).abs() < 1e-9,
+            "{}",
+            out[0].speed_rpm
+        );
     }
 
     #[test]
@@ -439,16 +553,36 @@ mod tests {
         let win = &out[0];
         assert!(win.marks_from_speed);
         // Revolutions: the integral of 10 + 2.5 t Hz over 4 s is 60.
-        assert!((win.marks.len() as i64 - 60).abs() <= 1, "{} marks", win.marks.len());
-        let gaps: Vec<f64> = win.marks.windows(2).map(|m| (m[1] - m[0]) as f64 * 1e-9).collect();
-        assert!((gaps[0] - 0.1).abs() < 0.002 && (gaps[gaps.len() - 1] - 0.05).abs() < 0.002, "{:?}", (gaps[0], gaps.last()));
+        assert!(
+            (win.marks.len() as i64 - 60).abs() <= 1,
+            "{} marks",
+            win.marks.len()
+        );
+        let gaps: Vec<f64> = win
+            .marks
+            .windows(2)
+            .map(|m| (m[1] - m[0]) as f64 * 1e-9)
+            .collect();
+        assert!(
+            (gaps[0] - 0.1).abs() < 0.002 && (gaps[gaps.len() - 1] - 0.05).abs() < 0.002,
+            "{:?}",
+            (gaps[0], gaps.last())
+        );
         let slope = win.speed_slope().expect("a slope");
         assert!((slope - 150.0).abs() < 3.0, "{slope} rpm/s");
         // One frame without a speed: no marks rather than wrong ones; real marks win.
         frames[3].speed_rpm = 0.0;
         let (out, _) = run(&mut Windower::new(2, RATE, 4000, 4000, 100), &frames);
         assert!(out[0].marks.is_empty() && !out[0].marks_from_speed);
-        let (out, _) = run(&mut Windower::new(2, RATE, 400, 400, 100), &[frame(0, 100), frame(100, 100), frame(200, 100), frame(300, 100)]);
+        let (out, _) = run(
+            &mut Windower::new(2, RATE, 400, 400, 100),
+            &[
+                frame(0, 100),
+                frame(100, 100),
+                frame(200, 100),
+                frame(300, 100),
+            ],
+        );
         assert!(!out[0].marks_from_speed && out[0].marks.len() == 4);
     }
 }

@@ -17,7 +17,9 @@ impl Default for CdrWriter {
 
 impl CdrWriter {
     pub fn new() -> Self {
-        CdrWriter { buf: vec![0x00, 0x01, 0x00, 0x00] }
+        CdrWriter {
+            buf: vec![0x00, 0x01, 0x00, 0x00],
+        }
     }
     fn align(&mut self, n: usize) {
         while !(self.buf.len() - 4).is_multiple_of(n) {
@@ -92,7 +94,11 @@ impl<'a> CdrReader<'a> {
         }
     }
     fn take(&mut self, n: usize, what: &'static str) -> Result<&'a [u8], CdrError> {
-        let end = self.pos.checked_add(n).filter(|&e| e <= self.buf.len()).ok_or(CdrError::Truncated { what, at: self.pos })?;
+        let end = self
+            .pos
+            .checked_add(n)
+            .filter(|&e| e <= self.buf.len())
+            .ok_or(CdrError::Truncated { what, at: self.pos })?;
         let s = &self.buf[self.pos..end];
         self.pos = end;
         Ok(s)
@@ -114,22 +120,38 @@ impl<'a> CdrReader<'a> {
         let at = self.pos;
         let bytes = self.take(len, what)?;
         match bytes.split_last() {
-            Some((0, s)) => String::from_utf8(s.to_vec()).map_err(|_| CdrError::BadString { what, at }),
+            Some((0, s)) => {
+                String::from_utf8(s.to_vec()).map_err(|_| CdrError::BadString { what, at })
+            }
             _ => Err(CdrError::BadString { what, at }),
         }
     }
     pub fn f32_seq(&mut self, what: &'static str) -> Result<Vec<f32>, CdrError> {
         let n = self.u32(what)? as usize;
-        let bytes = self.take(n.checked_mul(4).ok_or(CdrError::Truncated { what, at: self.pos })?, what)?;
-        Ok(bytes.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap())).collect())
+        let bytes = self.take(
+            n.checked_mul(4)
+                .ok_or(CdrError::Truncated { what, at: self.pos })?,
+            what,
+        )?;
+        Ok(bytes
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes(c.try_into().unwrap()))
+            .collect())
     }
     pub fn u64_seq(&mut self, what: &'static str) -> Result<Vec<u64>, CdrError> {
         let n = self.u32(what)? as usize;
         if n > 0 {
             self.align(8);
         }
-        let bytes = self.take(n.checked_mul(8).ok_or(CdrError::Truncated { what, at: self.pos })?, what)?;
-        Ok(bytes.chunks_exact(8).map(|c| u64::from_le_bytes(c.try_into().unwrap())).collect())
+        let bytes = self.take(
+            n.checked_mul(8)
+                .ok_or(CdrError::Truncated { what, at: self.pos })?,
+            what,
+        )?;
+        Ok(bytes
+            .chunks_exact(8)
+            .map(|c| u64::from_le_bytes(c.try_into().unwrap()))
+            .collect())
     }
 }
 
@@ -155,7 +177,13 @@ mod tests {
         assert_eq!(r.f64("c").unwrap(), 2.5);
         assert_eq!(r.f32_seq("d").unwrap(), vec![1.0, -2.0]);
         assert_eq!(r.u64_seq("e").unwrap(), vec![9, 10]);
-        assert!(matches!(r.u32("f"), Err(CdrError::Truncated { what: "f", .. })));
-        assert!(matches!(CdrReader::new(&[1, 0, 0, 0]), Err(CdrError::Header(_))));
+        assert!(matches!(
+            r.u32("f"),
+            Err(CdrError::Truncated { what: "f", .. })
+        ));
+        assert!(matches!(
+            CdrReader::new(&[1, 0, 0, 0]),
+            Err(CdrError::Header(_))
+        ));
     }
 }

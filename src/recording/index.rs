@@ -88,18 +88,36 @@ pub struct RunIndex {
 
 impl RunIndex {
     pub fn new(rig: &str, run_start_unix_ns: u64, timebase: &str, source: &str) -> Self {
-        Self { format: "rotorwatch.run_index".into(), version: 1, rig: rig.into(), run_start_unix_ns, timebase: timebase.into(), source: source.into(), files: vec![], deletions: vec![] }
+        Self {
+            format: "rotorwatch.run_index".into(),
+            version: 1,
+            rig: rig.into(),
+            run_start_unix_ns,
+            timebase: timebase.into(),
+            source: source.into(),
+            files: vec![],
+            deletions: vec![],
+        }
     }
 
     pub fn load(dir: &Path) -> Result<Self, RecordingError> {
         let path = dir.join(INDEX_FILE);
-        let io = |source| RecordingError::Io { path: path.clone(), source };
+        let io = |source| RecordingError::Io {
+            path: path.clone(),
+            source,
+        };
         let len = std::fs::metadata(&path).map_err(io)?.len();
         if len > MAX_INDEX_BYTES {
-            return Err(RecordingError::Malformed { path: path.clone(), what: format!("the run index is {len} bytes, more than {MAX_INDEX_BYTES}") });
+            return Err(RecordingError::Malformed {
+                path: path.clone(),
+                what: format!("the run index is {len} bytes, more than {MAX_INDEX_BYTES}"),
+            });
         }
         let text = std::fs::read_to_string(&path).map_err(io)?;
-        let ix: RunIndex = serde_json::from_str(&text).map_err(|e| RecordingError::Malformed { path: path.clone(), what: format!("not a run index: {e}") })?;
+        let ix: RunIndex = serde_json::from_str(&text).map_err(|e| RecordingError::Malformed {
+            path: path.clone(),
+            what: format!("not a run index: {e}"),
+        })?;
         if ix.format != "rotorwatch.run_index" || ix.version != 1 {
             return Err(RecordingError::Malformed { path, what: format!("run index format {:?} version {}, this rotorwatch reads rotorwatch.run_index 1", ix.format, ix.version) });
         }
@@ -109,7 +127,12 @@ impl RunIndex {
     /// Writes `dir/index.json` atomically and durably (0640).
     pub fn save(&self, dir: &Path) -> Result<(), RecordingError> {
         let text = serde_json::to_string_pretty(self).expect("the index serialises");
-        super::write_atomic(&dir.join(INDEX_FILE), text.as_bytes()).map_err(|source| RecordingError::Io { path: dir.join(INDEX_FILE), source })
+        super::write_atomic(&dir.join(INDEX_FILE), text.as_bytes()).map_err(|source| {
+            RecordingError::Io {
+                path: dir.join(INDEX_FILE),
+                source,
+            }
+        })
     }
 
     pub fn file_mut(&mut self, name: &str) -> Option<&mut IndexedFile> {
@@ -129,12 +152,27 @@ pub fn files_of(path: &Path, kind: FileKind) -> Result<Vec<PathBuf>, RecordingEr
         if single.exists() {
             return Ok(vec![single]);
         }
-        return Err(RecordingError::Malformed { path: path.into(), what: format!("a directory without a run index ({INDEX_FILE}) or {}.mcap", kind.name()) });
+        return Err(RecordingError::Malformed {
+            path: path.into(),
+            what: format!(
+                "a directory without a run index ({INDEX_FILE}) or {}.mcap",
+                kind.name()
+            ),
+        });
     }
     let ix = RunIndex::load(path)?;
-    let files: Vec<PathBuf> = ix.files.iter().filter(|f| f.kind == kind && f.state != FileState::Deleted).map(|f| path.join(&f.name)).filter(|p| p.exists()).collect();
+    let files: Vec<PathBuf> = ix
+        .files
+        .iter()
+        .filter(|f| f.kind == kind && f.state != FileState::Deleted)
+        .map(|f| path.join(&f.name))
+        .filter(|p| p.exists())
+        .collect();
     if files.is_empty() {
-        return Err(RecordingError::Malformed { path: path.into(), what: format!("the run index lists no {} file that exists", kind.name()) });
+        return Err(RecordingError::Malformed {
+            path: path.into(),
+            what: format!("the run index lists no {} file that exists", kind.name()),
+        });
     }
     Ok(files)
 }
@@ -150,13 +188,26 @@ pub fn utc_name(t_ns: u64) -> String {
     let ms = (t_ns / 1_000_000) % 1000;
     let (days, rem) = (secs.div_euclid(86400), secs.rem_euclid(86400));
     let (y, m, d) = civil(days);
-    format!("{y:04}{m:02}{d:02}T{:02}{:02}{:02}.{ms:03}Z", rem / 3600, rem % 3600 / 60, rem % 60)
+    format!(
+        "{y:04}{m:02}{d:02}T{:02}{:02}{:02}.{ms:03}Z",
+        rem / 3600,
+        rem % 3600 / 60,
+        rem % 60
+    )
 }
 
 /// `YYYY-MM-DDTHH:MM:SS.mmmZ` of Unix ns, for people.
 pub fn utc_text(t_ns: u64) -> String {
     let n = utc_name(t_ns);
-    format!("{}-{}-{}T{}:{}:{}Z", &n[0..4], &n[4..6], &n[6..8], &n[9..11], &n[11..13], &n[13..19])
+    format!(
+        "{}-{}-{}T{}:{}:{}Z",
+        &n[0..4],
+        &n[4..6],
+        &n[6..8],
+        &n[9..11],
+        &n[11..13],
+        &n[13..19]
+    )
 }
 
 /// Civil date of days since 1970-01-01 (Howard Hinnant's algorithm).
@@ -178,7 +229,10 @@ mod tests {
 
     #[test]
     fn names_sort_by_time_and_read_as_utc() {
-        assert_eq!(utc_text(1_700_000_000_123_000_000), "2023-11-14T22:13:20.123Z");
+        assert_eq!(
+            utc_text(1_700_000_000_123_000_000),
+            "2023-11-14T22:13:20.123Z"
+        );
         assert_eq!(utc_name(0), "19700101T000000.000Z");
         // 2026-12-16 23:35:59.123 UTC.
         assert_eq!(utc_name(1_797_464_159_123_000_000), "20261216T233559.123Z");
@@ -193,19 +247,47 @@ mod tests {
         let _ = std::fs::remove_dir_all(&d);
         std::fs::create_dir_all(&d).unwrap();
         let mut ix = RunIndex::new("rig1", 7, "unix_ns", "twin");
-        for (k, n, s) in [(FileKind::Raw, "raw-a.mcap", FileState::Finished), (FileKind::Results, "results-a.mcap", FileState::Open), (FileKind::Raw, "raw-b.mcap", FileState::Deleted), (FileKind::Raw, "raw-c.mcap", FileState::Open)] {
-            ix.files.push(IndexedFile { kind: k, name: n.into(), first_ns: Some(1), last_ns: None, bytes: 0, state: s });
+        for (k, n, s) in [
+            (FileKind::Raw, "raw-a.mcap", FileState::Finished),
+            (FileKind::Results, "results-a.mcap", FileState::Open),
+            (FileKind::Raw, "raw-b.mcap", FileState::Deleted),
+            (FileKind::Raw, "raw-c.mcap", FileState::Open),
+        ] {
+            ix.files.push(IndexedFile {
+                kind: k,
+                name: n.into(),
+                first_ns: Some(1),
+                last_ns: None,
+                bytes: 0,
+                state: s,
+            });
             std::fs::write(d.join(n), b"").unwrap();
         }
         ix.save(&d).unwrap();
         assert_eq!(RunIndex::load(&d).unwrap(), ix);
         use std::os::unix::fs::PermissionsExt;
-        assert_eq!(std::fs::metadata(d.join(INDEX_FILE)).unwrap().permissions().mode() & 0o777, 0o640);
-        assert_eq!(files_of(&d, FileKind::Raw).unwrap(), vec![d.join("raw-a.mcap"), d.join("raw-c.mcap")]);
-        assert_eq!(files_of(&d.join("raw-a.mcap"), FileKind::Raw).unwrap(), vec![d.join("raw-a.mcap")]);
+        assert_eq!(
+            std::fs::metadata(d.join(INDEX_FILE))
+                .unwrap()
+                .permissions()
+                .mode()
+                & 0o777,
+            0o640
+        );
+        assert_eq!(
+            files_of(&d, FileKind::Raw).unwrap(),
+            vec![d.join("raw-a.mcap"), d.join("raw-c.mcap")]
+        );
+        assert_eq!(
+            files_of(&d.join("raw-a.mcap"), FileKind::Raw).unwrap(),
+            vec![d.join("raw-a.mcap")]
+        );
         std::fs::write(d.join(INDEX_FILE), b"{\"format\": 3}").unwrap();
         let e = files_of(&d, FileKind::Raw).unwrap_err().to_string();
-        assert!(e.contains("index.json") && e.contains("not a run index"), "{e}");
+        assert!(
+            e.contains("index.json") && e.contains("not a run index"),
+            "{e}"
+        );
         let _ = std::fs::remove_dir_all(&d);
     }
 }

@@ -98,13 +98,36 @@ pub fn inspect(path: &Path) -> Result<Inspection, RecordingError> {
                 if !(s.speed_rpm.is_finite() && (0.0..=MAX_SPEED_RPM).contains(&s.speed_rpm)) {
                     bad_speeds.push((s.time_ns, s.speed_rpm));
                 } else {
-                    speed = Some(speed.map_or(SpeedRange { min: s.speed_rpm, max: s.speed_rpm }, |r| SpeedRange { min: r.min.min(s.speed_rpm), max: r.max.max(s.speed_rpm) }));
+                    speed = Some(speed.map_or(
+                        SpeedRange {
+                            min: s.speed_rpm,
+                            max: s.speed_rpm,
+                        },
+                        |r| SpeedRange {
+                            min: r.min.min(s.speed_rpm),
+                            max: r.max.max(s.speed_rpm),
+                        },
+                    ));
                 }
             }
             RawMessage::Block { topic, block: b } => {
                 t0 = Some(t0.map_or(b.first_sample_time_ns, |t| t.min(b.first_sample_time_ns)));
                 let st = chans.entry(topic.clone()).or_insert_with(|| State {
-                    r: ChannelReport { topic: topic.clone(), sensor: b.sensor.clone(), units: b.units.clone(), rate_hz: b.sample_rate_hz, first_rate_hz: b.sample_rate_hz, samples: 0, blocks: 0, start_s: 0.0, duration_s: 0.0, gaps: vec![], overlaps: vec![], out_of_order: 0, non_finite: 0 },
+                    r: ChannelReport {
+                        topic: topic.clone(),
+                        sensor: b.sensor.clone(),
+                        units: b.units.clone(),
+                        rate_hz: b.sample_rate_hz,
+                        first_rate_hz: b.sample_rate_hz,
+                        samples: 0,
+                        blocks: 0,
+                        start_s: 0.0,
+                        duration_s: 0.0,
+                        gaps: vec![],
+                        overlaps: vec![],
+                        out_of_order: 0,
+                        non_finite: 0,
+                    },
                     first_ns: b.first_sample_time_ns,
                     next_ns: None,
                     last_seq: None,
@@ -113,19 +136,30 @@ pub fn inspect(path: &Path) -> Result<Inspection, RecordingError> {
                     rate_changes: vec![],
                 });
                 if b.sample_rate_hz != st.r.rate_hz {
-                    st.rate_changes.push((b.first_sample_time_ns, st.r.rate_hz, b.sample_rate_hz));
+                    st.rate_changes
+                        .push((b.first_sample_time_ns, st.r.rate_hz, b.sample_rate_hz));
                     st.r.rate_hz = b.sample_rate_hz;
                 }
                 let t = b.first_sample_time_ns as f64;
                 let period_ns = 1e9 / b.sample_rate_hz;
-                if st.last_seq.is_some_and(|s| b.sequence <= s) || st.next_ns.is_some_and(|n| t < n - 1.5 * b.samples.len() as f64 * period_ns) {
+                if st.last_seq.is_some_and(|s| b.sequence <= s)
+                    || st
+                        .next_ns
+                        .is_some_and(|n| t < n - 1.5 * b.samples.len() as f64 * period_ns)
+                {
                     st.r.out_of_order += 1;
                 } else if let Some(next) = st.next_ns {
                     let d = t - next;
                     if d > 0.5 * period_ns {
-                        st.r.gaps.push(Interval { at_s: next, length_s: d * 1e-9 });
+                        st.r.gaps.push(Interval {
+                            at_s: next,
+                            length_s: d * 1e-9,
+                        });
                     } else if d < -0.5 * period_ns {
-                        st.r.overlaps.push(Interval { at_s: t, length_s: -d * 1e-9 });
+                        st.r.overlaps.push(Interval {
+                            at_s: t,
+                            length_s: -d * 1e-9,
+                        });
                     }
                 }
                 st.last_seq = Some(st.last_seq.map_or(b.sequence, |s| s.max(b.sequence)));
@@ -154,20 +188,38 @@ pub fn inspect(path: &Path) -> Result<Inspection, RecordingError> {
         end = end.max(st.end_ns);
         for g in &mut st.r.gaps {
             g.at_s = rel(g.at_s);
-            problems.push(format!("{}: gap of {:.3} s at {:.3} s", st.r.topic, g.length_s, g.at_s));
+            problems.push(format!(
+                "{}: gap of {:.3} s at {:.3} s",
+                st.r.topic, g.length_s, g.at_s
+            ));
         }
         for o in &mut st.r.overlaps {
             o.at_s = rel(o.at_s);
-            problems.push(format!("{}: overlap of {:.3} s at {:.3} s", st.r.topic, o.length_s, o.at_s));
+            problems.push(format!(
+                "{}: overlap of {:.3} s at {:.3} s",
+                st.r.topic, o.length_s, o.at_s
+            ));
         }
         for (at, from, to) in &st.rate_changes {
-            problems.push(format!("{}: rate changes from {from} Hz to {to} Hz at {:.3} s", st.r.topic, rel(*at as f64)));
+            problems.push(format!(
+                "{}: rate changes from {from} Hz to {to} Hz at {:.3} s",
+                st.r.topic,
+                rel(*at as f64)
+            ));
         }
         if st.r.out_of_order > 0 {
-            problems.push(format!("{}: {} block(s) out of order", st.r.topic, st.r.out_of_order));
+            problems.push(format!(
+                "{}: {} block(s) out of order",
+                st.r.topic, st.r.out_of_order
+            ));
         }
         if let Some(at) = st.first_bad_ns {
-            problems.push(format!("{}: {} non-finite sample(s), the first at {:.4} s", st.r.topic, st.r.non_finite, rel(at as f64)));
+            problems.push(format!(
+                "{}: {} non-finite sample(s), the first at {:.4} s",
+                st.r.topic,
+                st.r.non_finite,
+                rel(at as f64)
+            ));
         }
         channels.push(st.r);
     }
@@ -188,5 +240,12 @@ pub fn inspect(path: &Path) -> Result<Inspection, RecordingError> {
     } else {
         "problems"
     };
-    Ok(Inspection { duration_s: rel(end).max(0.0), channels, speed_rpm: speed, problems, notes, verdict })
+    Ok(Inspection {
+        duration_s: rel(end).max(0.0),
+        channels,
+        speed_rpm: speed,
+        problems,
+        notes,
+        verdict,
+    })
 }

@@ -115,7 +115,11 @@ impl SpeedSample {
 
     pub fn decode(b: &[u8]) -> Result<Self, CdrError> {
         let mut r = CdrReader::new(b)?;
-        Ok(SpeedSample { time_ns: r.u64("time_ns")?, speed_rpm: r.f64("speed_rpm")?, keyphasor_times_ns: r.u64_seq("keyphasor_times_ns")? })
+        Ok(SpeedSample {
+            time_ns: r.u64("time_ns")?,
+            speed_rpm: r.f64("speed_rpm")?,
+            keyphasor_times_ns: r.u64_seq("keyphasor_times_ns")?,
+        })
     }
 }
 
@@ -124,16 +128,36 @@ impl SpeedSample {
 #[derive(Debug, thiserror::Error)]
 pub enum RecordingError {
     #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("{path}: {source}")]
-    Mcap { path: PathBuf, source: mcap::McapError },
+    Mcap {
+        path: PathBuf,
+        source: mcap::McapError,
+    },
     #[error("{path}: topic {topic} at {time_ns} ns: {source}")]
-    Decode { path: PathBuf, topic: String, time_ns: u64, source: CdrError },
+    Decode {
+        path: PathBuf,
+        topic: String,
+        time_ns: u64,
+        source: CdrError,
+    },
     #[error("{path}: topic {topic} has schema '{schema}' (encoding '{encoding}'), not a rotorwatch recording schema")]
-    UnknownSchema { path: PathBuf, topic: String, schema: String, encoding: String },
+    UnknownSchema {
+        path: PathBuf,
+        topic: String,
+        schema: String,
+        encoding: String,
+    },
     /// Part of the file was skipped (a damaged chunk, say); reading goes on after it.
     #[error("{path}: byte {at_byte}: {what}")]
-    Skipped { path: PathBuf, at_byte: u64, what: String },
+    Skipped {
+        path: PathBuf,
+        at_byte: u64,
+        what: String,
+    },
     /// A record inside an intact chunk that does not parse; reading goes on after it.
     #[error("{path}: {what}")]
     Malformed { path: PathBuf, what: String },
@@ -143,7 +167,10 @@ impl RecordingError {
     /// Whether reading stops here (a truncated or unreadable file), or goes on with the next
     /// record (a skipped chunk, a message that does not decode, a channel of another schema).
     pub fn ends_reading(&self) -> bool {
-        matches!(self, RecordingError::Io { .. } | RecordingError::Mcap { .. })
+        matches!(
+            self,
+            RecordingError::Io { .. } | RecordingError::Mcap { .. }
+        )
     }
 }
 
@@ -164,7 +191,9 @@ pub fn read_options() -> mcap::sans_io::LinearReaderOptions {
 
 /// Unix time now, ns (MCAP publish times).
 pub fn wall_ns() -> u64 {
-    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as u64)
 }
 
 /// Writes `path` atomically and durably, mode 0640: a synced temporary file beside it renamed
@@ -173,11 +202,19 @@ pub fn wall_ns() -> u64 {
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     use std::io::Write;
     use std::os::unix::fs::OpenOptionsExt;
-    let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let dir = path
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
     let mut name = path.file_name().unwrap_or_default().to_os_string();
     name.push(".tmp");
     let tmp = dir.join(name);
-    let mut f = std::fs::OpenOptions::new().write(true).create(true).truncate(true).mode(0o640).open(&tmp)?;
+    let mut f = std::fs::OpenOptions::new()
+        .write(true)
+        .create(true)
+        .truncate(true)
+        .mode(0o640)
+        .open(&tmp)?;
     f.write_all(bytes)?;
     f.sync_all()?;
     std::fs::rename(&tmp, path)?;
@@ -187,7 +224,11 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
 /// Creates `path` for writing: a new file (never an existing one), mode 0640.
 pub fn create_new(path: &Path) -> std::io::Result<File> {
     use std::os::unix::fs::OpenOptionsExt;
-    std::fs::OpenOptions::new().write(true).create_new(true).mode(0o640).open(path)
+    std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .mode(0o640)
+        .open(path)
 }
 
 /// Writer of raw recordings (one MCAP file).
@@ -205,49 +246,102 @@ pub struct ChannelId(u16);
 impl RawWriter {
     /// Create `path` (replacing it: a file the user named), zstd-chunked at [`CHUNK_BYTES`].
     pub fn create(path: &Path) -> Result<Self, RecordingError> {
-        let f = File::create(path).map_err(|source| RecordingError::Io { path: path.into(), source })?;
+        let f = File::create(path).map_err(|source| RecordingError::Io {
+            path: path.into(),
+            source,
+        })?;
         Self::from_file(path, f)
     }
 
     /// Create `path`, which must not exist (the daemon's own files), mode 0640.
     pub fn create_new(path: &Path) -> Result<Self, RecordingError> {
-        let f = create_new(path).map_err(|source| RecordingError::Io { path: path.into(), source })?;
+        let f = create_new(path).map_err(|source| RecordingError::Io {
+            path: path.into(),
+            source,
+        })?;
         Self::from_file(path, f)
     }
 
     fn from_file(path: &Path, f: File) -> Result<Self, RecordingError> {
-        let me = |source| RecordingError::Mcap { path: path.into(), source };
+        let me = |source| RecordingError::Mcap {
+            path: path.into(),
+            source,
+        };
         let mut w = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
             .chunk_size(Some(CHUNK_BYTES))
             .profile("ros2")
             .create(BufWriter::new(f))
             .map_err(me)?;
-        let block_schema = w.add_schema(SAMPLE_BLOCK_NAME, "ros2msg", SAMPLE_BLOCK_SCHEMA.as_bytes()).map_err(me)?;
-        let speed_schema = w.add_schema(SPEED_NAME, "ros2msg", SPEED_SCHEMA.as_bytes()).map_err(me)?;
-        Ok(RawWriter { path: path.into(), w, block_schema, speed_schema })
+        let block_schema = w
+            .add_schema(SAMPLE_BLOCK_NAME, "ros2msg", SAMPLE_BLOCK_SCHEMA.as_bytes())
+            .map_err(me)?;
+        let speed_schema = w
+            .add_schema(SPEED_NAME, "ros2msg", SPEED_SCHEMA.as_bytes())
+            .map_err(me)?;
+        Ok(RawWriter {
+            path: path.into(),
+            w,
+            block_schema,
+            speed_schema,
+        })
     }
 
     fn me(&self) -> impl Fn(mcap::McapError) -> RecordingError + '_ {
-        |source| RecordingError::Mcap { path: self.path.clone(), source }
+        |source| RecordingError::Mcap {
+            path: self.path.clone(),
+            source,
+        }
     }
 
     /// A sample channel on `topic`; `metadata` describes the sensor (shown by MCAP tools).
-    pub fn add_samples(&mut self, topic: &str, metadata: &BTreeMap<String, String>) -> Result<ChannelId, RecordingError> {
-        let id = self.w.add_channel(self.block_schema, topic, "cdr", metadata).map_err(|source| RecordingError::Mcap { path: self.path.clone(), source })?;
+    pub fn add_samples(
+        &mut self,
+        topic: &str,
+        metadata: &BTreeMap<String, String>,
+    ) -> Result<ChannelId, RecordingError> {
+        let id = self
+            .w
+            .add_channel(self.block_schema, topic, "cdr", metadata)
+            .map_err(|source| RecordingError::Mcap {
+                path: self.path.clone(),
+                source,
+            })?;
         Ok(ChannelId(id))
     }
 
     /// A speed channel on `topic`.
     pub fn add_speed(&mut self, topic: &str) -> Result<ChannelId, RecordingError> {
-        let id = self.w.add_channel(self.speed_schema, topic, "cdr", &BTreeMap::new()).map_err(|source| RecordingError::Mcap { path: self.path.clone(), source })?;
+        let id = self
+            .w
+            .add_channel(self.speed_schema, topic, "cdr", &BTreeMap::new())
+            .map_err(|source| RecordingError::Mcap {
+                path: self.path.clone(),
+                source,
+            })?;
         Ok(ChannelId(id))
     }
 
-    fn write(&mut self, ch: ChannelId, time_ns: u64, sequence: u64, data: &[u8]) -> Result<(), RecordingError> {
+    fn write(
+        &mut self,
+        ch: ChannelId,
+        time_ns: u64,
+        sequence: u64,
+        data: &[u8],
+    ) -> Result<(), RecordingError> {
         // log_time is the data time; publish_time when it was written (wall clock).
-        let header = mcap::records::MessageHeader { channel_id: ch.0, sequence: sequence as u32, log_time: time_ns, publish_time: wall_ns() };
-        self.w.write_to_known_channel(&header, data).map_err(|source| RecordingError::Mcap { path: self.path.clone(), source })
+        let header = mcap::records::MessageHeader {
+            channel_id: ch.0,
+            sequence: sequence as u32,
+            log_time: time_ns,
+            publish_time: wall_ns(),
+        };
+        self.w
+            .write_to_known_channel(&header, data)
+            .map_err(|source| RecordingError::Mcap {
+                path: self.path.clone(),
+                source,
+            })
     }
 
     /// Write a block; its log time is the first sample's time.
@@ -255,13 +349,25 @@ impl RawWriter {
         self.write(ch, b.first_sample_time_ns, b.sequence, &b.encode())
     }
 
-    pub fn write_speed(&mut self, ch: ChannelId, sequence: u64, s: &SpeedSample) -> Result<(), RecordingError> {
+    pub fn write_speed(
+        &mut self,
+        ch: ChannelId,
+        sequence: u64,
+        s: &SpeedSample,
+    ) -> Result<(), RecordingError> {
         self.write(ch, s.time_ns, sequence, &s.encode())
     }
 
     /// Run metadata (config, versions, rig, sensor locations) as an MCAP metadata record.
-    pub fn write_metadata(&mut self, name: &str, entries: BTreeMap<String, String>) -> Result<(), RecordingError> {
-        let m = mcap::records::Metadata { name: name.into(), metadata: entries };
+    pub fn write_metadata(
+        &mut self,
+        name: &str,
+        entries: BTreeMap<String, String>,
+    ) -> Result<(), RecordingError> {
+        let m = mcap::records::Metadata {
+            name: name.into(),
+            metadata: entries,
+        };
         let res = self.w.write_metadata(&m);
         res.map_err(self.me())
     }
@@ -269,7 +375,10 @@ impl RawWriter {
     /// Finish the file: last chunk, summary and footer. Always call it.
     pub fn finish(mut self) -> Result<(), RecordingError> {
         let res = self.w.finish();
-        res.map(|_| ()).map_err(|source| RecordingError::Mcap { path: self.path.clone(), source })
+        res.map(|_| ()).map_err(|source| RecordingError::Mcap {
+            path: self.path.clone(),
+            source,
+        })
     }
 }
 
@@ -293,11 +402,21 @@ fn describe_lost(lost: &[Lost], declared: Option<(u64, u64)>) -> String {
     if lost.is_empty() {
         return match declared {
             Some((0, 0)) => " (no message index follows it, and it declares no messages)".into(),
-            Some((a, b)) => format!(" (no message index follows it; it declares messages from {a} ns to {b} ns)"),
+            Some((a, b)) => format!(
+                " (no message index follows it; it declares messages from {a} ns to {b} ns)"
+            ),
             None => String::new(),
         };
     }
-    let parts: Vec<String> = lost.iter().map(|l| format!("{} {} message(s) {} ns to {} ns", l.topic, l.messages, l.first_ns, l.last_ns)).collect();
+    let parts: Vec<String> = lost
+        .iter()
+        .map(|l| {
+            format!(
+                "{} {} message(s) {} ns to {} ns",
+                l.topic, l.messages, l.first_ns, l.last_ns
+            )
+        })
+        .collect();
     format!(" holding {}", parts.join(", "))
 }
 
@@ -362,14 +481,17 @@ impl<'a> Fields<'a> {
         self.take(2).map(|b| u16::from_le_bytes([b[0], b[1]]))
     }
     fn u32(&mut self) -> Option<u32> {
-        self.take(4).map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+        self.take(4)
+            .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
     }
     fn u64(&mut self) -> Option<u64> {
-        self.take(8).map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes")))
+        self.take(8)
+            .map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes")))
     }
     fn string(&mut self) -> Option<String> {
         let n = self.u32()? as usize;
-        self.take(n).map(|b| String::from_utf8_lossy(b).into_owned())
+        self.take(n)
+            .map(|b| String::from_utf8_lossy(b).into_owned())
     }
 }
 
@@ -395,12 +517,19 @@ fn chunk_frame(body: &[u8], len: u64) -> Option<(u64, u64, u64)> {
     let compression = f.take(clen)?;
     let csize = f.u64()?;
     let header = 8 + 8 + 8 + 4 + 4 + clen as u64 + 8;
-    (matches!(compression, b"" | b"zstd" | b"lz4") && start <= end && usize_ <= MAX_RECORD_BYTES as u64 && header.checked_add(csize) == Some(len)).then_some((start, end, usize_))
+    (matches!(compression, b"" | b"zstd" | b"lz4")
+        && start <= end
+        && usize_ <= MAX_RECORD_BYTES as u64
+        && header.checked_add(csize) == Some(len))
+    .then_some((start, end, usize_))
 }
 
 impl RawReader {
     pub fn open(path: &Path) -> Result<Self, RecordingError> {
-        let io = |source| RecordingError::Io { path: path.into(), source };
+        let io = |source| RecordingError::Io {
+            path: path.into(),
+            source,
+        };
         let f = File::open(path).map_err(io)?;
         let len = f.metadata().map_err(io)?.len();
         let mut r = RawReader {
@@ -432,13 +561,17 @@ impl RawReader {
         }
         self.seek(self.len - FOOTER)?;
         let mut foot = [0u8; FOOTER as usize];
-        if self.file.read_exact(&mut foot).is_err() || foot[0] != OP_FOOTER || &foot[29..] != MAGIC {
+        if self.file.read_exact(&mut foot).is_err() || foot[0] != OP_FOOTER || &foot[29..] != MAGIC
+        {
             return Ok(());
         }
         let summary_start = u64::from_le_bytes(foot[9..17].try_into().expect("8 bytes"));
         let saved_crc = u32::from_le_bytes(foot[25..29].try_into().expect("4 bytes"));
         let end = self.len - FOOTER;
-        if summary_start < 8 || summary_start >= end || end - summary_start > MAX_RECORD_BYTES as u64 {
+        if summary_start < 8
+            || summary_start >= end
+            || end - summary_start > MAX_RECORD_BYTES as u64
+        {
             return Ok(());
         }
         self.seek(summary_start)?;
@@ -455,9 +588,18 @@ impl RawReader {
         }
         let mut f = Fields(&summary);
         while let (Some(op), Some(len)) = (f.take(1).map(|b| b[0]), f.u64()) {
-            let Some(body) = usize::try_from(len).ok().and_then(|n| f.take(n)) else { break };
+            let Some(body) = usize::try_from(len).ok().and_then(|n| f.take(n)) else {
+                break;
+            };
             if op == OP_SCHEMA || op == OP_CHANNEL {
-                let _ = parse_record(&self.path, op, body, &mut self.schemas, &mut self.channels, &mut self.unreadable);
+                let _ = parse_record(
+                    &self.path,
+                    op,
+                    body,
+                    &mut self.schemas,
+                    &mut self.channels,
+                    &mut self.unreadable,
+                );
             }
         }
         Ok(())
@@ -474,10 +616,20 @@ impl RawReader {
         while got < buf.len() {
             match self.file.read(&mut buf[got..]) {
                 Ok(0) if got == 0 => return Ok(false),
-                Ok(0) => return Err(self.fatal(format!("the file ends at byte {} inside a record (truncated, or cut while being read)", self.pos + got as u64))),
+                Ok(0) => {
+                    return Err(self.fatal(format!(
+                    "the file ends at byte {} inside a record (truncated, or cut while being read)",
+                    self.pos + got as u64
+                )))
+                }
                 Ok(n) => got += n,
                 Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-                Err(source) => return Err(RecordingError::Io { path: self.path.clone(), source }),
+                Err(source) => {
+                    return Err(RecordingError::Io {
+                        path: self.path.clone(),
+                        source,
+                    })
+                }
             }
         }
         if let Some(h) = &mut self.data_crc {
@@ -489,7 +641,12 @@ impl RawReader {
 
     fn seek(&mut self, to: u64) -> Result<(), RecordingError> {
         use std::io::Seek;
-        self.file.seek(std::io::SeekFrom::Start(to)).map_err(|source| RecordingError::Io { path: self.path.clone(), source })?;
+        self.file
+            .seek(std::io::SeekFrom::Start(to))
+            .map_err(|source| RecordingError::Io {
+                path: self.path.clone(),
+                source,
+            })?;
         self.pos = to;
         Ok(())
     }
@@ -511,12 +668,21 @@ impl RawReader {
                 match self.file.read(&mut buf[old..]) {
                     Ok(n) => break n,
                     Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-                    Err(source) => return Err(RecordingError::Io { path: self.path.clone(), source }),
+                    Err(source) => {
+                        return Err(RecordingError::Io {
+                            path: self.path.clone(),
+                            source,
+                        })
+                    }
                 }
             };
             buf.truncate(old + n);
             let eof = n == 0;
-            let scan_to = if eof { buf.len() } else { buf.len().saturating_sub(SIG) };
+            let scan_to = if eof {
+                buf.len()
+            } else {
+                buf.len().saturating_sub(SIG)
+            };
             for i in 0..scan_to {
                 if buf[i] != OP_CHUNK || i + 9 > buf.len() {
                     continue;
@@ -544,7 +710,9 @@ impl RawReader {
             let mut m = [0u8; 8];
             self.data_crc = Some(crc32fast::Hasher::new());
             if !self.fill(&mut m).is_ok_and(|some| some) || &m != MAGIC {
-                return Err(self.fatal("not an MCAP file: it does not start with the MCAP magic".into()));
+                return Err(
+                    self.fatal("not an MCAP file: it does not start with the MCAP magic".into())
+                );
             }
         }
         let at = self.pos;
@@ -558,7 +726,11 @@ impl RawReader {
         let len = u64::from_le_bytes(head[1..].try_into().expect("8 bytes"));
         let left = self.len.saturating_sub(self.pos);
         if len > left || len > MAX_RECORD_BYTES as u64 {
-            let why = if len > left { format!("declares {len} bytes where {left} remain") } else { format!("declares {len} bytes, over the {MAX_RECORD_BYTES}-byte limit") };
+            let why = if len > left {
+                format!("declares {len} bytes where {left} remain")
+            } else {
+                format!("declares {len} bytes, over the {MAX_RECORD_BYTES}-byte limit")
+            };
             self.flush_lost();
             return match self.find_chunk(at + 1)? {
                 Some(next) => {
@@ -596,17 +768,35 @@ impl RawReader {
                 if let Some(skip) = &mut self.lost {
                     let mut f = Fields(&body);
                     if let (Some(ch), Some(n)) = (f.u16(), f.u32()) {
-                        let times: Vec<u64> = (0..n / 16).map_while(|_| f.u64().zip(f.u64()).map(|(t, _offset)| t)).collect();
-                        if let (Some(first), Some(last)) = (times.iter().min(), times.iter().max()) {
-                            let topic = self.channels.get(&ch).map_or_else(|| format!("channel {ch}"), |c| c.0.clone());
-                            skip.lost.push(Lost { topic, messages: times.len() as u64, first_ns: *first, last_ns: *last });
+                        let times: Vec<u64> = (0..n / 16)
+                            .map_while(|_| f.u64().zip(f.u64()).map(|(t, _offset)| t))
+                            .collect();
+                        if let (Some(first), Some(last)) = (times.iter().min(), times.iter().max())
+                        {
+                            let topic = self
+                                .channels
+                                .get(&ch)
+                                .map_or_else(|| format!("channel {ch}"), |c| c.0.clone());
+                            skip.lost.push(Lost {
+                                topic,
+                                messages: times.len() as u64,
+                                first_ns: *first,
+                                last_ns: *last,
+                            });
                         }
                     }
                 }
             }
             OP_HEADER => {}
             OP_SCHEMA | OP_CHANNEL | OP_MESSAGE => {
-                let r = parse_record(&self.path, op, &body, &mut self.schemas, &mut self.channels, &mut self.unreadable);
+                let r = parse_record(
+                    &self.path,
+                    op,
+                    &body,
+                    &mut self.schemas,
+                    &mut self.channels,
+                    &mut self.unreadable,
+                );
                 if let Some(r) = r {
                     self.pending.push_back(r);
                 }
@@ -625,7 +815,9 @@ impl RawReader {
     /// Decode one chunk record's messages, or note it as skipped.
     fn chunk(&mut self, at: u64, body: &[u8]) {
         let declared = chunk_frame(body, body.len() as u64);
-        let opts = read_options().with_skip_start_magic(true).with_skip_end_magic(true);
+        let opts = read_options()
+            .with_skip_start_magic(true)
+            .with_skip_end_magic(true);
         let mut sub = mcap::sans_io::LinearReader::new_with_options(opts);
         let mut fed = false;
         let mut out = Vec::new();
@@ -644,7 +836,14 @@ impl RawReader {
                 }
                 Some(Ok(mcap::sans_io::LinearReadEvent::ReadRequest(_))) => sub.notify_read(0),
                 Some(Ok(mcap::sans_io::LinearReadEvent::Record { opcode, data })) => {
-                    if let Some(r) = parse_record(&self.path, opcode, data, &mut self.schemas, &mut self.channels, &mut self.unreadable) {
+                    if let Some(r) = parse_record(
+                        &self.path,
+                        opcode,
+                        data,
+                        &mut self.schemas,
+                        &mut self.channels,
+                        &mut self.unreadable,
+                    ) {
                         out.push(r);
                     }
                 }
@@ -654,11 +853,20 @@ impl RawReader {
             // Prevalidated: a chunk that fails hands out none of its messages.
             Some(what) if out.is_empty() => {
                 self.data_crc = None;
-                self.lost = Some(PendingSkip { at_byte: at, what: format!("a chunk fails ({what}): {} bytes skipped", 9 + body.len()), declared: declared.map(|(a, b, _)| (a, b)), lost: vec![] });
+                self.lost = Some(PendingSkip {
+                    at_byte: at,
+                    what: format!("a chunk fails ({what}): {} bytes skipped", 9 + body.len()),
+                    declared: declared.map(|(a, b, _)| (a, b)),
+                    lost: vec![],
+                });
             }
             Some(what) => {
                 self.pending.extend(out);
-                self.pending.push_back(Err(RecordingError::Skipped { path: self.path.clone(), at_byte: at, what: format!("the end of a chunk fails: {what}") }));
+                self.pending.push_back(Err(RecordingError::Skipped {
+                    path: self.path.clone(),
+                    at_byte: at,
+                    what: format!("the end of a chunk fails: {what}"),
+                }));
             }
             None => self.pending.extend(out),
         }
@@ -667,7 +875,11 @@ impl RawReader {
     fn flush_lost(&mut self) {
         if let Some(s) = self.lost.take() {
             let what = format!("{}{}", s.what, describe_lost(&s.lost, s.declared));
-            self.pending.push_back(Err(RecordingError::Skipped { path: self.path.clone(), at_byte: s.at_byte, what }));
+            self.pending.push_back(Err(RecordingError::Skipped {
+                path: self.path.clone(),
+                at_byte: s.at_byte,
+                what,
+            }));
         }
     }
 }
@@ -683,25 +895,41 @@ fn parse_record(
     unreadable: &mut std::collections::BTreeSet<u16>,
 ) -> Option<Result<RawMessage, RecordingError>> {
     let mut f = Fields(data);
-    let bad = |what: String| Some(Err(RecordingError::Malformed { path: path.into(), what }));
+    let bad = |what: String| {
+        Some(Err(RecordingError::Malformed {
+            path: path.into(),
+            what,
+        }))
+    };
     match opcode {
         OP_SCHEMA => match (f.u16(), f.string(), f.string()) {
             (Some(id), Some(name), Some(encoding)) => {
                 schemas.insert(id, (name, encoding));
                 None
             }
-            _ => bad(format!("a schema record of {} bytes is malformed", data.len())),
+            _ => bad(format!(
+                "a schema record of {} bytes is malformed",
+                data.len()
+            )),
         },
         OP_CHANNEL => match (f.u16(), f.u16(), f.string(), f.string()) {
             (Some(id), Some(schema), Some(topic), Some(enc)) => {
                 channels.insert(id, (topic, schema, enc));
                 None
             }
-            _ => bad(format!("a channel record of {} bytes is malformed", data.len())),
+            _ => bad(format!(
+                "a channel record of {} bytes is malformed",
+                data.len()
+            )),
         },
         OP_MESSAGE => {
-            let (Some(ch), Some(_seq), Some(log_time), Some(_publish)) = (f.u16(), f.u32(), f.u64(), f.u64()) else {
-                return bad(format!("a message record of {} bytes is malformed", data.len()));
+            let (Some(ch), Some(_seq), Some(log_time), Some(_publish)) =
+                (f.u16(), f.u32(), f.u64(), f.u64())
+            else {
+                return bad(format!(
+                    "a message record of {} bytes is malformed",
+                    data.len()
+                ));
             };
             if unreadable.contains(&ch) {
                 return None;
@@ -711,13 +939,33 @@ fn parse_record(
                 return bad(format!("a message at {log_time} ns names channel {ch}, which no channel record defines (its messages are skipped)"));
             };
             let (schema, encoding) = schemas.get(schema_id).cloned().unwrap_or_default();
-            let decode_err = |source| RecordingError::Decode { path: path.into(), topic: topic.clone(), time_ns: log_time, source };
+            let decode_err = |source| RecordingError::Decode {
+                path: path.into(),
+                topic: topic.clone(),
+                time_ns: log_time,
+                source,
+            };
             Some(match (schema.as_str(), enc.as_str()) {
-                (SAMPLE_BLOCK_NAME, "cdr") => SampleBlock::decode(f.0).map(|block| RawMessage::Block { topic: topic.clone(), block }).map_err(decode_err),
-                (SPEED_NAME, "cdr") => SpeedSample::decode(f.0).map(|speed| RawMessage::Speed { topic: topic.clone(), speed }).map_err(decode_err),
+                (SAMPLE_BLOCK_NAME, "cdr") => SampleBlock::decode(f.0)
+                    .map(|block| RawMessage::Block {
+                        topic: topic.clone(),
+                        block,
+                    })
+                    .map_err(decode_err),
+                (SPEED_NAME, "cdr") => SpeedSample::decode(f.0)
+                    .map(|speed| RawMessage::Speed {
+                        topic: topic.clone(),
+                        speed,
+                    })
+                    .map_err(decode_err),
                 _ => {
                     unreadable.insert(ch);
-                    Err(RecordingError::UnknownSchema { path: path.into(), topic: topic.clone(), schema, encoding })
+                    Err(RecordingError::UnknownSchema {
+                        path: path.into(),
+                        topic: topic.clone(),
+                        schema,
+                        encoding,
+                    })
                 }
             })
         }
@@ -728,7 +976,10 @@ fn parse_record(
 /// Every intact message of `path`, to `f`, in file order, and every problem met on the way
 /// (skipped chunks, undecodable messages, and last the damage that ended the read, if any).
 /// A file that yields no message at all and ends in damage is an error.
-pub fn read_intact(path: &Path, mut f: impl FnMut(RawMessage)) -> Result<Vec<RecordingError>, RecordingError> {
+pub fn read_intact(
+    path: &Path,
+    mut f: impl FnMut(RawMessage),
+) -> Result<Vec<RecordingError>, RecordingError> {
     let mut any = false;
     let mut problems = Vec::new();
     for m in RawReader::open(path)? {
@@ -750,7 +1001,10 @@ pub fn read_intact(path: &Path, mut f: impl FnMut(RawMessage)) -> Result<Vec<Rec
 
 /// A record that does not parse: an error naming the file.
 fn damaged(path: &Path, what: String) -> RecordingError {
-    RecordingError::Mcap { path: path.into(), source: mcap::McapError::Io(std::io::Error::new(std::io::ErrorKind::InvalidData, what)) }
+    RecordingError::Mcap {
+        path: path.into(),
+        source: mcap::McapError::Io(std::io::Error::new(std::io::ErrorKind::InvalidData, what)),
+    }
 }
 
 impl Iterator for RawReader {

@@ -33,7 +33,12 @@ fn order_json(o: &OrderReading) -> serde_json::Value {
 
 /// The schemas every results file carries (orders, spectra, foxglove.Log, foxglove.RawImage).
 pub fn builtin_schemas() -> [(&'static str, serde_json::Value); 4] {
-    [("rotorwatch.Orders", schema_orders()), ("rotorwatch.Spectrum", schema_spectrum()), ("foxglove.Log", schema_log()), ("foxglove.RawImage", schema_raw_image())]
+    [
+        ("rotorwatch.Orders", schema_orders()),
+        ("rotorwatch.Spectrum", schema_spectrum()),
+        ("foxglove.Log", schema_log()),
+        ("foxglove.RawImage", schema_raw_image()),
+    ]
 }
 
 fn schema_orders() -> serde_json::Value {
@@ -74,9 +79,15 @@ pub fn base64(b: &[u8]) -> String {
     const T: &[u8; 64] = b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
     let mut s = String::with_capacity(b.len().div_ceil(3) * 4);
     for c in b.chunks(3) {
-        let v = (c[0] as u32) << 16 | (*c.get(1).unwrap_or(&0) as u32) << 8 | *c.get(2).unwrap_or(&0) as u32;
+        let v = (c[0] as u32) << 16
+            | (*c.get(1).unwrap_or(&0) as u32) << 8
+            | *c.get(2).unwrap_or(&0) as u32;
         for (k, shift) in [18, 12, 6, 0].iter().enumerate() {
-            s.push(if k <= c.len() { T[(v >> shift) as usize & 63] as char } else { '=' });
+            s.push(if k <= c.len() {
+                T[(v >> shift) as usize & 63] as char
+            } else {
+                '='
+            });
         }
     }
     s
@@ -95,32 +106,82 @@ pub struct Record {
 
 impl Record {
     pub fn json(schema: &'static str, topic: &str, time_ns: u64, value: serde_json::Value) -> Self {
-        Self { schema, topic: topic.into(), time_ns, value }
+        Self {
+            schema,
+            topic: topic.into(),
+            time_ns,
+            value,
+        }
     }
 
     /// A `foxglove.Log` line on `topic` (levels: 2 info, 3 warning, 4 error).
-    pub fn log(topic: &str, time_ns: u64, level: u8, message: &str, name: &str, file: &str) -> Self {
-        Self::json("foxglove.Log", topic, time_ns, json!({"timestamp": stamp(time_ns), "level": level, "message": message, "name": name, "file": file, "line": 0}))
+    pub fn log(
+        topic: &str,
+        time_ns: u64,
+        level: u8,
+        message: &str,
+        name: &str,
+        file: &str,
+    ) -> Self {
+        Self::json(
+            "foxglove.Log",
+            topic,
+            time_ns,
+            json!({"timestamp": stamp(time_ns), "level": level, "message": message, "name": name, "file": file, "line": 0}),
+        )
     }
 
     /// One window's orders on `/orders/<channel>`.
     #[allow(clippy::too_many_arguments)]
-    pub fn orders(channel: &str, time_ns: u64, window_start_s: f64, speed_rpm: f64, fft: &[OrderReading], cwt: &[OrderReading], chosen_imfs: &[usize], baseline_2x: Option<f64>, ratio: Option<f64>) -> Self {
+    pub fn orders(
+        channel: &str,
+        time_ns: u64,
+        window_start_s: f64,
+        speed_rpm: f64,
+        fft: &[OrderReading],
+        cwt: &[OrderReading],
+        chosen_imfs: &[usize],
+        baseline_2x: Option<f64>,
+        ratio: Option<f64>,
+    ) -> Self {
         let v = json!({"time_ns": time_ns, "window_start_s": window_start_s, "speed_rpm": speed_rpm,
             "fft": fft.iter().map(order_json).collect::<Vec<_>>(), "cwt": cwt.iter().map(order_json).collect::<Vec<_>>(),
             "chosen_imfs": chosen_imfs, "baseline_2x": baseline_2x, "ratio": ratio});
-        Self::json("rotorwatch.Orders", &format!("/orders/{channel}"), time_ns, v)
+        Self::json(
+            "rotorwatch.Orders",
+            &format!("/orders/{channel}"),
+            time_ns,
+            v,
+        )
     }
 
     /// A window's time-averaged CWT spectra on `/spectrum/<channel>`.
-    pub fn spectrum(channel: &str, time_ns: u64, freqs_hz: &[f64], cwt_raw: &[f64], cwt_band: &[f64]) -> Self {
-        Self::json("rotorwatch.Spectrum", &format!("/spectrum/{channel}"), time_ns, json!({"time_ns": time_ns, "freqs_hz": freqs_hz, "cwt_raw": cwt_raw, "cwt_rotor_band": cwt_band}))
+    pub fn spectrum(
+        channel: &str,
+        time_ns: u64,
+        freqs_hz: &[f64],
+        cwt_raw: &[f64],
+        cwt_band: &[f64],
+    ) -> Self {
+        Self::json(
+            "rotorwatch.Spectrum",
+            &format!("/spectrum/{channel}"),
+            time_ns,
+            json!({"time_ns": time_ns, "freqs_hz": freqs_hz, "cwt_raw": cwt_raw, "cwt_rotor_band": cwt_band}),
+        )
     }
 
     /// A scalogram as a mono16 image on `/scalogram/<channel>`: `values` row-major
     /// `[rows, cols]` with rows ascending in frequency, `full_scale` (same units) at 65535 and
     /// clipped above; drawn highest frequency on top.
-    pub fn scalogram(channel: &str, time_ns: u64, values: &[f32], rows: usize, cols: usize, full_scale: f32) -> Self {
+    pub fn scalogram(
+        channel: &str,
+        time_ns: u64,
+        values: &[f32],
+        rows: usize,
+        cols: usize,
+        full_scale: f32,
+    ) -> Self {
         let full = full_scale.max(f32::MIN_POSITIVE);
         let mut px = Vec::with_capacity(2 * rows * cols);
         for r in (0..rows).rev() {
@@ -129,7 +190,12 @@ impl Record {
             }
         }
         let v = json!({"timestamp": stamp(time_ns), "frame_id": channel, "width": cols, "height": rows, "encoding": "mono16", "step": 2 * cols, "data": base64(&px)});
-        Self::json("foxglove.RawImage", &format!("/scalogram/{channel}"), time_ns, v)
+        Self::json(
+            "foxglove.RawImage",
+            &format!("/scalogram/{channel}"),
+            time_ns,
+            v,
+        )
     }
 }
 
@@ -145,33 +211,69 @@ pub struct ResultsWriter {
 impl ResultsWriter {
     /// Create `path`, replacing it (a file the user named).
     pub fn create(path: &Path) -> Result<Self, RecordingError> {
-        let f = File::create(path).map_err(|source| RecordingError::Io { path: path.into(), source })?;
+        let f = File::create(path).map_err(|source| RecordingError::Io {
+            path: path.into(),
+            source,
+        })?;
         Self::from_file(path, f)
     }
 
     /// Create `path`, which must not exist (the daemon's own files), mode 0640.
     pub fn create_new(path: &Path) -> Result<Self, RecordingError> {
-        let f = super::create_new(path).map_err(|source| RecordingError::Io { path: path.into(), source })?;
+        let f = super::create_new(path).map_err(|source| RecordingError::Io {
+            path: path.into(),
+            source,
+        })?;
         Self::from_file(path, f)
     }
 
     fn from_file(path: &Path, f: File) -> Result<Self, RecordingError> {
-        let me = |source| RecordingError::Mcap { path: path.into(), source };
-        let mut w = mcap::WriteOptions::new().compression(Some(mcap::Compression::Zstd)).chunk_size(Some(RESULTS_CHUNK_BYTES)).create(BufWriter::new(f)).map_err(me)?;
+        let me = |source| RecordingError::Mcap {
+            path: path.into(),
+            source,
+        };
+        let mut w = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .chunk_size(Some(RESULTS_CHUNK_BYTES))
+            .create(BufWriter::new(f))
+            .map_err(me)?;
         let mut schemas = BTreeMap::new();
         for (name, s) in builtin_schemas() {
-            let id = w.add_schema(name, "jsonschema", s.to_string().as_bytes()).map_err(me)?;
+            let id = w
+                .add_schema(name, "jsonschema", s.to_string().as_bytes())
+                .map_err(me)?;
             schemas.insert(name, id);
         }
-        Ok(ResultsWriter { path: path.into(), w, schemas, channels: BTreeMap::new(), seq: BTreeMap::new() })
+        Ok(ResultsWriter {
+            path: path.into(),
+            w,
+            schemas,
+            channels: BTreeMap::new(),
+            seq: BTreeMap::new(),
+        })
     }
 
-    fn send(&mut self, schema: &'static str, topic: &str, time_ns: u64, v: &serde_json::Value) -> Result<(), RecordingError> {
-        let me = |source| RecordingError::Mcap { path: self.path.clone(), source };
+    fn send(
+        &mut self,
+        schema: &'static str,
+        topic: &str,
+        time_ns: u64,
+        v: &serde_json::Value,
+    ) -> Result<(), RecordingError> {
+        let me = |source| RecordingError::Mcap {
+            path: self.path.clone(),
+            source,
+        };
         let id = match self.channels.get(topic) {
             Some(&id) => id,
             None => {
-                let id = self.w.add_channel(self.schemas[schema], topic, "json", &BTreeMap::new()).map_err(|source| RecordingError::Mcap { path: self.path.clone(), source })?;
+                let id = self
+                    .w
+                    .add_channel(self.schemas[schema], topic, "json", &BTreeMap::new())
+                    .map_err(|source| RecordingError::Mcap {
+                        path: self.path.clone(),
+                        source,
+                    })?;
                 self.channels.insert(topic.to_string(), id);
                 id
             }
@@ -179,15 +281,31 @@ impl ResultsWriter {
         let seq = self.seq.entry(id).or_insert(0);
         *seq += 1;
         // log_time is the data time; publish_time when it was written (wall clock).
-        let header = mcap::records::MessageHeader { channel_id: id, sequence: *seq, log_time: time_ns, publish_time: super::wall_ns() };
-        let res = self.w.write_to_known_channel(&header, v.to_string().as_bytes());
+        let header = mcap::records::MessageHeader {
+            channel_id: id,
+            sequence: *seq,
+            log_time: time_ns,
+            publish_time: super::wall_ns(),
+        };
+        let res = self
+            .w
+            .write_to_known_channel(&header, v.to_string().as_bytes());
         res.map_err(me)
     }
 
     /// Registers a JSON Schema under `name` (its `title`) for [`ResultsWriter::write_json`].
-    pub fn add_schema(&mut self, name: &'static str, schema: &serde_json::Value) -> Result<(), RecordingError> {
-        let id = self.w.add_schema(name, "jsonschema", schema.to_string().as_bytes());
-        let id = id.map_err(|source| RecordingError::Mcap { path: self.path.clone(), source })?;
+    pub fn add_schema(
+        &mut self,
+        name: &'static str,
+        schema: &serde_json::Value,
+    ) -> Result<(), RecordingError> {
+        let id = self
+            .w
+            .add_schema(name, "jsonschema", schema.to_string().as_bytes());
+        let id = id.map_err(|source| RecordingError::Mcap {
+            path: self.path.clone(),
+            source,
+        })?;
         self.schemas.insert(name, id);
         Ok(())
     }
@@ -196,7 +314,13 @@ impl ResultsWriter {
     ///
     /// # Panics
     /// If `schema` was never registered (a programming error).
-    pub fn write_json(&mut self, schema: &'static str, topic: &str, time_ns: u64, v: &serde_json::Value) -> Result<(), RecordingError> {
+    pub fn write_json(
+        &mut self,
+        schema: &'static str,
+        topic: &str,
+        time_ns: u64,
+        v: &serde_json::Value,
+    ) -> Result<(), RecordingError> {
         self.send(schema, topic, time_ns, v)
     }
 
@@ -204,33 +328,94 @@ impl ResultsWriter {
         self.send(r.schema, &r.topic, r.time_ns, &r.value)
     }
 
-    pub fn write_log(&mut self, topic: &str, time_ns: u64, level: u8, message: &str, name: &str, file: &str) -> Result<(), RecordingError> {
+    pub fn write_log(
+        &mut self,
+        topic: &str,
+        time_ns: u64,
+        level: u8,
+        message: &str,
+        name: &str,
+        file: &str,
+    ) -> Result<(), RecordingError> {
         self.write(&Record::log(topic, time_ns, level, message, name, file))
     }
 
     #[allow(clippy::too_many_arguments)]
-    pub fn write_orders(&mut self, channel: &str, time_ns: u64, window_start_s: f64, speed_rpm: f64, fft: &[OrderReading], cwt: &[OrderReading], chosen_imfs: &[usize], baseline_2x: Option<f64>, ratio: Option<f64>) -> Result<(), RecordingError> {
-        self.write(&Record::orders(channel, time_ns, window_start_s, speed_rpm, fft, cwt, chosen_imfs, baseline_2x, ratio))
+    pub fn write_orders(
+        &mut self,
+        channel: &str,
+        time_ns: u64,
+        window_start_s: f64,
+        speed_rpm: f64,
+        fft: &[OrderReading],
+        cwt: &[OrderReading],
+        chosen_imfs: &[usize],
+        baseline_2x: Option<f64>,
+        ratio: Option<f64>,
+    ) -> Result<(), RecordingError> {
+        self.write(&Record::orders(
+            channel,
+            time_ns,
+            window_start_s,
+            speed_rpm,
+            fft,
+            cwt,
+            chosen_imfs,
+            baseline_2x,
+            ratio,
+        ))
     }
 
-    pub fn write_spectrum(&mut self, channel: &str, time_ns: u64, freqs_hz: &[f64], cwt_raw: &[f64], cwt_band: &[f64]) -> Result<(), RecordingError> {
-        self.write(&Record::spectrum(channel, time_ns, freqs_hz, cwt_raw, cwt_band))
+    pub fn write_spectrum(
+        &mut self,
+        channel: &str,
+        time_ns: u64,
+        freqs_hz: &[f64],
+        cwt_raw: &[f64],
+        cwt_band: &[f64],
+    ) -> Result<(), RecordingError> {
+        self.write(&Record::spectrum(
+            channel, time_ns, freqs_hz, cwt_raw, cwt_band,
+        ))
     }
 
-    pub fn write_scalogram(&mut self, channel: &str, time_ns: u64, values: &[f32], rows: usize, cols: usize, full_scale: f32) -> Result<(), RecordingError> {
-        self.write(&Record::scalogram(channel, time_ns, values, rows, cols, full_scale))
+    pub fn write_scalogram(
+        &mut self,
+        channel: &str,
+        time_ns: u64,
+        values: &[f32],
+        rows: usize,
+        cols: usize,
+        full_scale: f32,
+    ) -> Result<(), RecordingError> {
+        self.write(&Record::scalogram(
+            channel, time_ns, values, rows, cols, full_scale,
+        ))
     }
 
     /// Run metadata (config, versions, rig, sensor locations).
-    pub fn write_metadata(&mut self, name: &str, entries: BTreeMap<String, String>) -> Result<(), RecordingError> {
-        let m = mcap::records::Metadata { name: name.into(), metadata: entries };
+    pub fn write_metadata(
+        &mut self,
+        name: &str,
+        entries: BTreeMap<String, String>,
+    ) -> Result<(), RecordingError> {
+        let m = mcap::records::Metadata {
+            name: name.into(),
+            metadata: entries,
+        };
         let res = self.w.write_metadata(&m);
-        res.map_err(|source| RecordingError::Mcap { path: self.path.clone(), source })
+        res.map_err(|source| RecordingError::Mcap {
+            path: self.path.clone(),
+            source,
+        })
     }
 
     pub fn finish(mut self) -> Result<(), RecordingError> {
         let res = self.w.finish();
-        res.map(|_| ()).map_err(|source| RecordingError::Mcap { path: self.path.clone(), source })
+        res.map(|_| ()).map_err(|source| RecordingError::Mcap {
+            path: self.path.clone(),
+            source,
+        })
     }
 }
 
@@ -251,14 +436,47 @@ mod tests {
     fn results_read_back_as_json_with_their_schemas() {
         let p = std::env::temp_dir().join(format!("rw-results-{}.mcap", std::process::id()));
         let mut w = ResultsWriter::create(&p).unwrap();
-        w.write_metadata("run", BTreeMap::from([("rig".into(), "rig1".into())])).unwrap();
-        let o = OrderReading { order: 2, freq_hz: 66.6, amplitude: 0.3, phase_deg: 10.0, coherence: 1.0 };
-        w.write_orders("disk2_x", 5, 0.0, 1998.0, &[o], &[o], &[4, 5], Some(0.25), Some(1.2)).unwrap();
-        w.write_spectrum("disk2_x", 5, &[10.0, 20.0], &[0.1, 0.2], &[0.0, 0.2]).unwrap();
-        w.write_scalogram("disk2_x", 5, &[0.0, 2.0, 0.5, 0.25], 2, 2, 1.0).unwrap();
-        w.add_schema("rotorwatch.Test", &json!({"type": "object", "title": "rotorwatch.Test"})).unwrap();
-        w.write_json("rotorwatch.Test", "/alerts", 9, &json!({"amp_2x": 0.5})).unwrap();
-        w.write_log("/alerts/log", 9, 3, "2X vector left its acceptance region", "rotorwatch/rig1", "disk2_x").unwrap();
+        w.write_metadata("run", BTreeMap::from([("rig".into(), "rig1".into())]))
+            .unwrap();
+        let o = OrderReading {
+            order: 2,
+            freq_hz: 66.6,
+            amplitude: 0.3,
+            phase_deg: 10.0,
+            coherence: 1.0,
+        };
+        w.write_orders(
+            "disk2_x",
+            5,
+            0.0,
+            1998.0,
+            &[o],
+            &[o],
+            &[4, 5],
+            Some(0.25),
+            Some(1.2),
+        )
+        .unwrap();
+        w.write_spectrum("disk2_x", 5, &[10.0, 20.0], &[0.1, 0.2], &[0.0, 0.2])
+            .unwrap();
+        w.write_scalogram("disk2_x", 5, &[0.0, 2.0, 0.5, 0.25], 2, 2, 1.0)
+            .unwrap();
+        w.add_schema(
+            "rotorwatch.Test",
+            &json!({"type": "object", "title": "rotorwatch.Test"}),
+        )
+        .unwrap();
+        w.write_json("rotorwatch.Test", "/alerts", 9, &json!({"amp_2x": 0.5}))
+            .unwrap();
+        w.write_log(
+            "/alerts/log",
+            9,
+            3,
+            "2X vector left its acceptance region",
+            "rotorwatch/rig1",
+            "disk2_x",
+        )
+        .unwrap();
         w.finish().unwrap();
         let f = std::io::BufReader::new(File::open(&p).unwrap());
         let mut seen = BTreeMap::new();
@@ -275,10 +493,21 @@ mod tests {
         assert_eq!(seen["/orders/disk2_x"].1["cwt"][0]["amplitude"], 0.3);
         assert_eq!(seen["/spectrum/disk2_x"].1["freqs_hz"][1], 20.0);
         let img = &seen["/scalogram/disk2_x"].1;
-        assert_eq!((img["width"].as_u64(), img["height"].as_u64(), img["encoding"].as_str(), img["step"].as_u64()), (Some(2), Some(2), Some("mono16"), Some(4)));
+        assert_eq!(
+            (
+                img["width"].as_u64(),
+                img["height"].as_u64(),
+                img["encoding"].as_str(),
+                img["step"].as_u64()
+            ),
+            (Some(2), Some(2), Some("mono16"), Some(4))
+        );
         // Highest frequency row first: [0.5, 0.25] then [0.0, 2.0] on a full scale of 1 (2.0
         // clips), little-endian.
-        let px: Vec<u8> = [32768u16, 16384, 0, 65535].iter().flat_map(|v| v.to_le_bytes()).collect();
+        let px: Vec<u8> = [32768u16, 16384, 0, 65535]
+            .iter()
+            .flat_map(|v| v.to_le_bytes())
+            .collect();
         assert_eq!(img["data"], base64(&px));
         std::fs::remove_file(&p).ok();
     }

@@ -9,10 +9,24 @@ fn tmp(name: &str) -> PathBuf {
 /// Three sensors x `blocks` blocks of 1024 samples at 8192 Hz, and a speed channel.
 fn write_run(path: &Path, blocks: u64) -> Vec<RawMessage> {
     let mut w = RawWriter::create(path).unwrap();
-    let sensors = [("disk2_x", "disk 2, horizontal", "m"), ("disk2_y", "disk 2, vertical", "m"), ("bearing_acc", "bearing 2 housing", "m/s^2")];
-    let chans: Vec<_> = sensors.iter().map(|(s, _, _)| w.add_samples(&format!("/rig1/{s}"), &BTreeMap::new()).unwrap()).collect();
+    let sensors = [
+        ("disk2_x", "disk 2, horizontal", "m"),
+        ("disk2_y", "disk 2, vertical", "m"),
+        ("bearing_acc", "bearing 2 housing", "m/s^2"),
+    ];
+    let chans: Vec<_> = sensors
+        .iter()
+        .map(|(s, _, _)| {
+            w.add_samples(&format!("/rig1/{s}"), &BTreeMap::new())
+                .unwrap()
+        })
+        .collect();
     let speed = w.add_speed("/rig1/speed").unwrap();
-    w.write_metadata("run", BTreeMap::from([("rig".to_string(), "rig1".to_string())])).unwrap();
+    w.write_metadata(
+        "run",
+        BTreeMap::from([("rig".to_string(), "rig1".to_string())]),
+    )
+    .unwrap();
     let mut rng = crate::dsp::rng::Rng::new(4);
     let mut written = Vec::new();
     for seq in 0..blocks {
@@ -28,11 +42,21 @@ fn write_run(path: &Path, blocks: u64) -> Vec<RawMessage> {
                 samples: (0..1024).map(|_| rng.gaussian() as f32).collect(),
             };
             w.write_block(chans[k], &block).unwrap();
-            written.push(RawMessage::Block { topic: format!("/rig1/{s}"), block });
+            written.push(RawMessage::Block {
+                topic: format!("/rig1/{s}"),
+                block,
+            });
         }
-        let sp = SpeedSample { time_ns: t0, speed_rpm: 1998.0, keyphasor_times_ns: vec![t0 + 5, t0 + 30_030_030] };
+        let sp = SpeedSample {
+            time_ns: t0,
+            speed_rpm: 1998.0,
+            keyphasor_times_ns: vec![t0 + 5, t0 + 30_030_030],
+        };
         w.write_speed(speed, seq, &sp).unwrap();
-        written.push(RawMessage::Speed { topic: "/rig1/speed".into(), speed: sp });
+        written.push(RawMessage::Speed {
+            topic: "/rig1/speed".into(),
+            speed: sp,
+        });
     }
     w.finish().unwrap();
     written
@@ -65,8 +89,17 @@ fn truncated_file_yields_complete_chunks_then_an_error() {
             }
         }
     }
-    assert!(ok.len() > written.len() / 3 && ok.len() < written.len(), "read {} of {}", ok.len(), written.len());
-    assert_eq!(&ok[..], &written[..ok.len()], "what is read is what was written");
+    assert!(
+        ok.len() > written.len() / 3 && ok.len() < written.len(),
+        "read {} of {}",
+        ok.len(),
+        written.len()
+    );
+    assert_eq!(
+        &ok[..],
+        &written[..ok.len()],
+        "what is read is what was written"
+    );
     let e = err.expect("a truncated file ends with an error");
     assert!(e.contains("cut.mcap"), "{e}");
 }
@@ -75,9 +108,17 @@ fn truncated_file_yields_complete_chunks_then_an_error() {
 fn not_mcap_and_missing_files_are_clear_errors() {
     let p = tmp("not.mcap");
     std::fs::write(&p, b"this is not an mcap file at all").unwrap();
-    let e = RawReader::open(&p).unwrap().next().unwrap().unwrap_err().to_string();
+    let e = RawReader::open(&p)
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("not.mcap"), "{e}");
-    let e = RawReader::open(&tmp("missing.mcap")).err().unwrap().to_string();
+    let e = RawReader::open(&tmp("missing.mcap"))
+        .err()
+        .unwrap()
+        .to_string();
     assert!(e.contains("missing.mcap"), "{e}");
 }
 
@@ -126,18 +167,39 @@ fn a_flipped_bit_in_any_chunk_skips_that_chunk_names_it_and_reads_on() {
             }
         }
         assert_eq!(errors.len(), 1, "chunk {k}: {errors:?}");
-        assert!(!errors[0].ends_reading(), "chunk {k}: reading goes on past a damaged chunk");
+        assert!(
+            !errors[0].ends_reading(),
+            "chunk {k}: reading goes on past a damaged chunk"
+        );
         let e = errors[0].to_string();
-        assert!(e.contains(q.to_str().unwrap()) && e.contains("CRC"), "chunk {k}: {e}");
+        assert!(
+            e.contains(q.to_str().unwrap()) && e.contains("CRC"),
+            "chunk {k}: {e}"
+        );
         // What is read is exactly what was written, less one contiguous run: the chunk.
-        assert_eq!(before, written[..before.len()], "chunk {k}: before the damage");
-        assert_eq!(after, written[written.len() - after.len()..], "chunk {k}: after the damage");
+        assert_eq!(
+            before,
+            written[..before.len()],
+            "chunk {k}: before the damage"
+        );
+        assert_eq!(
+            after,
+            written[written.len() - after.len()..],
+            "chunk {k}: after the damage"
+        );
         let lost = written.len() - before.len() - after.len();
         assert!(lost < written.len() / 2, "chunk {k}: {lost} messages lost");
         if lost > 0 {
             // Named from the message index after the chunk, with counts.
-            let speed_lost = written[before.len()..before.len() + lost].iter().filter(|m| matches!(m, RawMessage::Speed { .. })).count();
-            assert!(e.contains("/rig1/disk2_x") && e.contains(&format!("/rig1/speed {speed_lost} message(s)")), "chunk {k}: {e}");
+            let speed_lost = written[before.len()..before.len() + lost]
+                .iter()
+                .filter(|m| matches!(m, RawMessage::Speed { .. }))
+                .count();
+            assert!(
+                e.contains("/rig1/disk2_x")
+                    && e.contains(&format!("/rig1/speed {speed_lost} message(s)")),
+                "chunk {k}: {e}"
+            );
         } else {
             // The first chunk holds only the schemas and channels: they come from the summary.
             assert_eq!(k, 0, "chunk {k}: {e}");
@@ -162,12 +224,29 @@ fn a_damaged_record_length_resyncs_at_the_next_chunk() {
     let q = tmp("len-bad.mcap");
     std::fs::write(&q, &bytes).unwrap();
     let all: Vec<_> = RawReader::open(&q).unwrap().collect();
-    let errors: Vec<String> = all.iter().filter_map(|m| m.as_ref().err().map(|e| e.to_string())).collect();
+    let errors: Vec<String> = all
+        .iter()
+        .filter_map(|m| m.as_ref().err().map(|e| e.to_string()))
+        .collect();
     assert_eq!(errors.len(), 1, "{errors:?}");
-    assert!(errors[0].contains(&format!("byte {op}")) && errors[0].contains("skipped to the next intact chunk"), "{}", errors[0]);
+    assert!(
+        errors[0].contains(&format!("byte {op}"))
+            && errors[0].contains("skipped to the next intact chunk"),
+        "{}",
+        errors[0]
+    );
     let good: Vec<_> = all.into_iter().filter_map(Result::ok).collect();
-    assert!(good.len() > written.len() / 2 && good.len() < written.len(), "{} of {}", good.len(), written.len());
-    assert_eq!(good.last(), written.last(), "the chunks after the damaged one are read");
+    assert!(
+        good.len() > written.len() / 2 && good.len() < written.len(),
+        "{} of {}",
+        good.len(),
+        written.len()
+    );
+    assert_eq!(
+        good.last(),
+        written.last(),
+        "the chunks after the damaged one are read"
+    );
 }
 
 #[test]
@@ -185,4 +264,3 @@ fn a_declared_record_length_past_the_limit_is_an_error_not_an_allocation() {
         assert!(e.contains("huge.mcap"), "{declared}: {e}");
     }
 }
-

@@ -51,7 +51,11 @@ impl Section {
     }
     /// Shear deformation parameter phi = 12 E I / (k G A L^2).
     pub fn shear_parameter(&self) -> f64 {
-        12.0 * self.youngs * self.inertia() / (self.shear_coefficient() * self.shear_modulus() * self.area() * self.length_m.powi(2))
+        12.0 * self.youngs * self.inertia()
+            / (self.shear_coefficient()
+                * self.shear_modulus()
+                * self.area()
+                * self.length_m.powi(2))
     }
 }
 
@@ -69,8 +73,16 @@ fn bending(s: &Section) -> (Mat4, Mat4, Mat4) {
         6.0 * l, (2.0 - p) * l * l, -6.0 * l, (4.0 + p) * l * l,
     ) * k;
     let mt = s.density * s.area() * l / (840.0 * (1.0 + p).powi(2));
-    let (m1, m2, m3) = (312.0 + 588.0 * p + 280.0 * p * p, (44.0 + 77.0 * p + 35.0 * p * p) * l, 108.0 + 252.0 * p + 140.0 * p * p);
-    let (m4, m5, m6) = ((26.0 + 63.0 * p + 35.0 * p * p) * l, (8.0 + 14.0 * p + 7.0 * p * p) * l * l, (6.0 + 14.0 * p + 7.0 * p * p) * l * l);
+    let (m1, m2, m3) = (
+        312.0 + 588.0 * p + 280.0 * p * p,
+        (44.0 + 77.0 * p + 35.0 * p * p) * l,
+        108.0 + 252.0 * p + 140.0 * p * p,
+    );
+    let (m4, m5, m6) = (
+        (26.0 + 63.0 * p + 35.0 * p * p) * l,
+        (8.0 + 14.0 * p + 7.0 * p * p) * l * l,
+        (6.0 + 14.0 * p + 7.0 * p * p) * l * l,
+    );
     #[rustfmt::skip]
     let mtm = Mat4::new(
         m1, m2, m3, -m4,
@@ -79,7 +91,11 @@ fn bending(s: &Section) -> (Mat4, Mat4, Mat4) {
         -m4, -m6, -m2, m5,
     ) * mt;
     let mr = s.density * s.inertia() / (30.0 * (1.0 + p).powi(2) * l);
-    let (r1, r2, r3) = (36.0, (3.0 - 15.0 * p) * l, (4.0 + 5.0 * p + 10.0 * p * p) * l * l);
+    let (r1, r2, r3) = (
+        36.0,
+        (3.0 - 15.0 * p) * l,
+        (4.0 + 5.0 * p + 10.0 * p * p) * l * l,
+    );
     let r4 = (-1.0 - 5.0 * p + 5.0 * p * p) * l * l;
     #[rustfmt::skip]
     let mrm = Mat4::new(
@@ -128,7 +144,10 @@ pub fn shaft_element(s: &Section) -> ElementMatrices {
     }
     let l = s.length_m;
     let (ea, gj) = (s.youngs * s.area(), s.shear_modulus() * 2.0 * s.inertia());
-    let (ma, mj) = (s.density * s.area() * l / 6.0, s.density * 2.0 * s.inertia() * l / 6.0);
+    let (ma, mj) = (
+        s.density * s.area() * l / 6.0,
+        s.density * 2.0 * s.inertia() * l / 6.0,
+    );
     for (dof, k, m) in [(AXIAL, ea / l, ma), (TORSION, gj / l, mj)] {
         let (a, b) = (dof, DOF_PER_NODE + dof);
         stiffness[(a, a)] += k;
@@ -140,11 +159,22 @@ pub fn shaft_element(s: &Section) -> ElementMatrices {
         mass[(a, b)] += m;
         mass[(b, a)] += m;
     }
-    ElementMatrices { mass, stiffness, gyro }
+    ElementMatrices {
+        mass,
+        stiffness,
+        gyro,
+    }
 }
 
 /// Adds a rigid disk at `node` (0-based) to global mass and gyroscopic matrices.
-pub fn add_disk(mass: &mut DMatrix<f64>, gyro: &mut DMatrix<f64>, node: usize, m: f64, id: f64, ip: f64) {
+pub fn add_disk(
+    mass: &mut DMatrix<f64>,
+    gyro: &mut DMatrix<f64>,
+    node: usize,
+    m: f64,
+    id: f64,
+    ip: f64,
+) {
     let o = node * DOF_PER_NODE;
     for d in [AXIAL, X, Y] {
         mass[(o + d, o + d)] += m;
@@ -171,19 +201,30 @@ mod tests {
     use super::*;
 
     fn section() -> Section {
-        Section { length_m: 0.45 / 11.0, diameter_m: 0.01, density: 7850.0, youngs: 2.11e11, poisson: 0.3 }
+        Section {
+            length_m: 0.45 / 11.0,
+            diameter_m: 0.01,
+            density: 7850.0,
+            youngs: 2.11e11,
+            poisson: 0.3,
+        }
     }
 
     #[test]
     fn mass_and_stiffness_symmetric_gyro_skew() {
         let e = shaft_element(&section());
         assert!((e.mass - e.mass.transpose()).abs().max() < 1e-15 * e.mass.abs().max());
-        assert!((e.stiffness - e.stiffness.transpose()).abs().max() < 1e-12 * e.stiffness.abs().max());
+        assert!(
+            (e.stiffness - e.stiffness.transpose()).abs().max() < 1e-12 * e.stiffness.abs().max()
+        );
         assert!((e.gyro + e.gyro.transpose()).abs().max() < 1e-15 * e.gyro.abs().max());
         // Mass positive definite, stiffness positive semidefinite with 6 rigid-body modes.
         assert!(e.mass.cholesky().is_some());
         let ev = e.stiffness.symmetric_eigenvalues();
-        let zero = ev.iter().filter(|v| v.abs() < 1e-9 * e.stiffness.abs().max()).count();
+        let zero = ev
+            .iter()
+            .filter(|v| v.abs() < 1e-9 * e.stiffness.abs().max())
+            .count();
         assert_eq!(zero, 6, "{ev}");
         assert!(ev.iter().all(|&v| v > -1e-6));
     }

@@ -65,7 +65,11 @@ pub struct Equilibrium {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum BearingError {
     #[error("bearing equilibrium did not converge at {rpm} rpm under load {load:?} (residual {residual:.3e} N)")]
-    NoConvergence { rpm: f64, load: [f64; 5], residual: f64 },
+    NoConvergence {
+        rpm: f64,
+        load: [f64; 5],
+        residual: f64,
+    },
 }
 
 /// Hertz constant Q = K delta^1.5 (N/m^1.5) of a ball on a raceway (Hamrock-Brewe fits).
@@ -85,8 +89,16 @@ impl BallBearing {
         let a0 = c.free_contact_angle_deg.to_radians();
         let g = d * a0.cos() / dm;
         let e_prime = c.youngs_modulus_pa / (1.0 - c.poisson * c.poisson);
-        let k_inner = hertz_constant(2.0 / d + 2.0 * g / (d * (1.0 - g)), 2.0 / d - 1.0 / (c.inner_curvature * d), e_prime);
-        let k_outer = hertz_constant(2.0 / d - 2.0 * g / (d * (1.0 + g)), 2.0 / d - 1.0 / (c.outer_curvature * d), e_prime);
+        let k_inner = hertz_constant(
+            2.0 / d + 2.0 * g / (d * (1.0 - g)),
+            2.0 / d - 1.0 / (c.inner_curvature * d),
+            e_prime,
+        );
+        let k_outer = hertz_constant(
+            2.0 / d - 2.0 * g / (d * (1.0 + g)),
+            2.0 / d - 1.0 / (c.outer_curvature * d),
+            e_prime,
+        );
         let ball_mass = c.ball_density_kg_per_m3 * std::f64::consts::PI * d.powi(3) / 6.0;
         let ball_inertia = c.ball_density_kg_per_m3 * std::f64::consts::PI * d.powi(5) / 60.0;
         Self {
@@ -122,7 +134,9 @@ impl BallBearing {
         let wm = w * (1.0 - g * ai.cos()) / (1.0 + (ai - ao).cos());
         let tb = ao.sin() / (ao.cos() + g);
         let b = tb.atan();
-        let wr = w / (g * ((ao.cos() + tb * ao.sin()) / (1.0 + g * ao.cos()) + (ai.cos() + tb * ai.sin()) / (1.0 - g * ai.cos())));
+        let wr = w
+            / (g * ((ao.cos() + tb * ao.sin()) / (1.0 + g * ao.cos())
+                + (ai.cos() + tb * ai.sin()) / (1.0 - g * ai.cos())));
         let fc = 0.5 * self.ball_mass * self.dm * wm * wm;
         let mg = self.ball_inertia * wr.abs() * wm.abs() * b.sin();
         (fc, mg)
@@ -146,7 +160,15 @@ impl BallBearing {
             qi * sai - qo * sao - mg / self.d * (lam_i * cai - lam_o * cao),
             qi * cai - qo * cao + mg / self.d * (lam_i * sai - lam_o * sao) + fc,
         );
-        (r, BallState { inner_angle_rad: ai, outer_angle_rad: ao, inner_load_n: qi, outer_load_n: qo })
+        (
+            r,
+            BallState {
+                inner_angle_rad: ai,
+                outer_angle_rad: ao,
+                inner_load_n: qi,
+                outer_load_n: qo,
+            },
+        )
     }
 
     /// Solves one ball by Newton from `u` (updated in place, warm start).
@@ -161,7 +183,9 @@ impl BallBearing {
                 up[k] += h;
                 let mut um = *u;
                 um[k] -= h;
-                let col = (self.ball_residual(&up, a1, a2, w).0 - self.ball_residual(&um, a1, a2, w).0) / (2.0 * h);
+                let col = (self.ball_residual(&up, a1, a2, w).0
+                    - self.ball_residual(&um, a1, a2, w).0)
+                    / (2.0 * h);
                 j.set_column(k, &col);
             }
             let Some(step) = j.lu().solve(&r) else { break };
@@ -226,7 +250,13 @@ impl BallBearing {
         let fa = load[0].abs().max(1e-3);
         let per_ball = fa / (self.z as f64 * self.a0.sin());
         let kc = 1.0 / (self.k_inner.powf(-2.0 / 3.0) + self.k_outer.powf(-2.0 / 3.0)).powf(1.5);
-        let mut dsp = Vec5::new((per_ball / kc).powf(2.0 / 3.0) / self.a0.sin() * load[0].signum(), 0.0, 0.0, 0.0, 0.0);
+        let mut dsp = Vec5::new(
+            (per_ball / kc).powf(2.0 / 3.0) / self.a0.sin() * load[0].signum(),
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+        );
         let tol = 1e-9 * (1.0 + load.abs().max());
         let mut residual = f64::INFINITY;
         for _ in 0..100 {
@@ -236,7 +266,11 @@ impl BallBearing {
             if residual < tol {
                 let stiffness = self.jacobian(&dsp, w, &guess);
                 let (_, balls) = self.ring_force(&dsp, w, &mut guess);
-                return Ok(Equilibrium { displacement: dsp, stiffness, balls });
+                return Ok(Equilibrium {
+                    displacement: dsp,
+                    stiffness,
+                    balls,
+                });
             }
             let k = self.jacobian(&dsp, w, &guess);
             let Some(step) = k.lu().solve(&r) else { break };
@@ -245,7 +279,11 @@ impl BallBearing {
             let scale = (0..5).map(|i| step[i].abs() / lim[i]).fold(1.0, f64::max);
             dsp += step / scale;
         }
-        Err(BearingError::NoConvergence { rpm, load: load.into(), residual })
+        Err(BearingError::NoConvergence {
+            rpm,
+            load: load.into(),
+            residual,
+        })
     }
 }
 
@@ -268,20 +306,45 @@ pub fn local_to_shaft(sign: f64) -> Mat5 {
 impl BearingTable {
     /// Solves the bearing under its preload (axial, along `sign` z) and the shaft load `load_xy`
     /// (N, force of the shaft on the bearing, shaft frame) from 0 to `max_rpm`.
-    pub fn build(bearing: &BallBearing, sign: f64, preload_n: f64, load_xy: [f64; 2], max_rpm: f64, step_rpm: f64) -> Result<Self, BearingError> {
+    pub fn build(
+        bearing: &BallBearing,
+        sign: f64,
+        preload_n: f64,
+        load_xy: [f64; 2],
+        max_rpm: f64,
+        step_rpm: f64,
+    ) -> Result<Self, BearingError> {
         Self::build_range(bearing, sign, preload_n, load_xy, (0.0, max_rpm), step_rpm)
     }
 
     /// As [`BearingTable::build`], with rows only for the speeds `range` (rpm) needs (plus rest).
-    pub fn build_range(bearing: &BallBearing, sign: f64, preload_n: f64, load_xy: [f64; 2], range: (f64, f64), step_rpm: f64) -> Result<Self, BearingError> {
+    pub fn build_range(
+        bearing: &BallBearing,
+        sign: f64,
+        preload_n: f64,
+        load_xy: [f64; 2],
+        range: (f64, f64),
+        step_rpm: f64,
+    ) -> Result<Self, BearingError> {
         let t = local_to_shaft(sign);
         let load = Vec5::new(preload_n, load_xy[0], load_xy[1], 0.0, 0.0);
-        let solve = |rpm: f64| bearing.equilibrium(load, rpm).map(|e| t.transpose() * e.stiffness * t);
+        let solve = |rpm: f64| {
+            bearing
+                .equilibrium(load, rpm)
+                .map(|e| t.transpose() * e.stiffness * t)
+        };
         let first = (range.0.max(0.0) / step_rpm).floor() as usize;
         let last = ((range.1.max(range.0) / step_rpm).ceil() as usize).max(first + 1);
-        let rows = (first..=last).map(|i| solve(i as f64 * step_rpm)).collect::<Result<Vec<_>, _>>()?;
+        let rows = (first..=last)
+            .map(|i| solve(i as f64 * step_rpm))
+            .collect::<Result<Vec<_>, _>>()?;
         let rest = if first == 0 { rows[0] } else { solve(0.0)? };
-        Ok(Self { step_rpm, first, rows, rest })
+        Ok(Self {
+            step_rpm,
+            first,
+            rows,
+            rest,
+        })
     }
 
     /// Stiffness at rest.
@@ -291,7 +354,8 @@ impl BearingTable {
 
     /// Stiffness at `rpm`, linear in speed between rows, clamped to the table's range.
     pub fn at(&self, rpm: f64) -> Mat5 {
-        let x = (rpm.abs() / self.step_rpm - self.first as f64).clamp(0.0, (self.rows.len() - 1) as f64);
+        let x = (rpm.abs() / self.step_rpm - self.first as f64)
+            .clamp(0.0, (self.rows.len() - 1) as f64);
         let i = (x.floor() as usize).min(self.rows.len() - 2);
         let f = x - i as f64;
         self.rows[i] * (1.0 - f) + self.rows[i + 1] * f
@@ -316,9 +380,14 @@ mod tests {
     #[test]
     fn free_angle_at_rest_and_vanishing_load() {
         let b = bearing();
-        let e = b.equilibrium(Vec5::new(1e-4, 0.0, 0.0, 0.0, 0.0), 0.0).unwrap();
+        let e = b
+            .equilibrium(Vec5::new(1e-4, 0.0, 0.0, 0.0, 0.0), 0.0)
+            .unwrap();
         let (ai, ao) = mean_angles(&e);
-        assert!((ai - 15.0).abs() < 0.02 && (ao - 15.0).abs() < 0.02, "{ai} {ao}");
+        assert!(
+            (ai - 15.0).abs() < 0.02 && (ao - 15.0).abs() < 0.02,
+            "{ai} {ao}"
+        );
     }
 
     #[test]
@@ -328,8 +397,14 @@ mod tests {
         let (ai0, ao0) = mean_angles(&b.equilibrium(load, 0.0).unwrap());
         let (ai1, ao1) = mean_angles(&b.equilibrium(load, 10000.0).unwrap());
         assert!((ai0 - ao0).abs() < 1e-6, "{ai0} {ao0}");
-        assert!(ao1 < ao0 - 0.05, "outer angle falls with speed: {ao0} -> {ao1}");
-        assert!(ai1 > ai0 + 0.05, "inner angle rises with speed: {ai0} -> {ai1}");
+        assert!(
+            ao1 < ao0 - 0.05,
+            "outer angle falls with speed: {ao0} -> {ao1}"
+        );
+        assert!(
+            ai1 > ai0 + 0.05,
+            "inner angle rises with speed: {ai0} -> {ai1}"
+        );
         // Under load the angle settles above the free angle.
         assert!(ai0 > 15.0);
     }
@@ -339,9 +414,14 @@ mod tests {
         let b = bearing();
         let mut last = 0.0;
         for fa in [10.0, 40.0, 100.0, 200.0] {
-            let e = b.equilibrium(Vec5::new(fa, 0.0, -6.0, 0.0, 0.0), 0.0).unwrap();
+            let e = b
+                .equilibrium(Vec5::new(fa, 0.0, -6.0, 0.0, 0.0), 0.0)
+                .unwrap();
             let k = e.stiffness;
-            assert!(k[(0, 0)] > last && k[(1, 1)] > 0.0 && k[(2, 2)] > 0.0, "{k}");
+            assert!(
+                k[(0, 0)] > last && k[(1, 1)] > 0.0 && k[(2, 2)] > 0.0,
+                "{k}"
+            );
             last = k[(0, 0)];
             let asym = (k - k.transpose()).abs().max() / k.abs().max();
             assert!(asym < 1e-4, "asymmetry {asym} at {fa} N: {k}");

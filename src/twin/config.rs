@@ -115,7 +115,16 @@ impl Default for TwinConfig {
     fn default() -> Self {
         Self {
             shaft: ShaftConfig::default(),
-            disks: vec![DiskConfig { node: 5, ..DiskConfig::default() }, DiskConfig { node: 8, ..DiskConfig::default() }],
+            disks: vec![
+                DiskConfig {
+                    node: 5,
+                    ..DiskConfig::default()
+                },
+                DiskConfig {
+                    node: 8,
+                    ..DiskConfig::default()
+                },
+            ],
             bearing: BearingConfig::default(),
             pedestal: PedestalConfig::default(),
             coupling_torsional_stiffness_nm_per_rad: 50.0,
@@ -128,13 +137,26 @@ impl Default for TwinConfig {
 
 impl Default for ShaftConfig {
     fn default() -> Self {
-        Self { length_m: 0.45, diameter_m: 0.010, density_kg_per_m3: 7850.0, youngs_modulus_pa: 2.11e11, poisson: 0.3, elements: 11 }
+        Self {
+            length_m: 0.45,
+            diameter_m: 0.010,
+            density_kg_per_m3: 7850.0,
+            youngs_modulus_pa: 2.11e11,
+            poisson: 0.3,
+            elements: 11,
+        }
     }
 }
 
 impl Default for DiskConfig {
     fn default() -> Self {
-        Self { node: 5, mass_kg: 0.49, outer_diameter_m: 0.080, bore_m: 0.010, density_kg_per_m3: 7850.0 }
+        Self {
+            node: 5,
+            mass_kg: 0.49,
+            outer_diameter_m: 0.080,
+            bore_m: 0.010,
+            density_kg_per_m3: 7850.0,
+        }
     }
 }
 
@@ -163,19 +185,30 @@ impl Default for BearingConfig {
 
 impl Default for PedestalConfig {
     fn default() -> Self {
-        Self { mass_kg: 1.0, stiffness_n_per_m: 5e7, damping_ratio: 0.02 }
+        Self {
+            mass_kg: 1.0,
+            stiffness_n_per_m: 5e7,
+            damping_ratio: 0.02,
+        }
     }
 }
 
 impl Default for DampingConfig {
     fn default() -> Self {
-        Self { first_bending_ratio: 0.01 }
+        Self {
+            first_bending_ratio: 0.01,
+        }
     }
 }
 
 impl Default for UnbalanceConfig {
     fn default() -> Self {
-        Self { disk: 2, mass_kg: 1e-3, radius_m: 0.020, phase_deg: 0.0 }
+        Self {
+            disk: 2,
+            mass_kg: 1e-3,
+            radius_m: 0.020,
+            phase_deg: 0.0,
+        }
     }
 }
 
@@ -189,10 +222,12 @@ pub struct ConfigError {
 }
 
 fn err(key: &str, value: impl ToString, reason: &str) -> ConfigError {
-    ConfigError { key: key.into(), value: value.to_string(), reason: reason.into() }
+    ConfigError {
+        key: key.into(),
+        value: value.to_string(),
+        reason: reason.into(),
+    }
 }
-
-
 
 /// Every numeric key's documented range (docs/ranges.md is printed from it); the checks
 /// that tie keys together follow in [`TwinConfig::validate`].
@@ -226,7 +261,12 @@ pub const RANGES: &[KeyRange] = &[
     real("pedestal.mass_kg", 0.0, 1e5, "kg"),
     real("pedestal.stiffness_n_per_m", 0.0, 1e12, "N/m"),
     real("pedestal.damping_ratio", 0.0, 1.0, ""),
-    real("coupling_torsional_stiffness_nm_per_rad", 1e-3, 1e9, "N m/rad"),
+    real(
+        "coupling_torsional_stiffness_nm_per_rad",
+        1e-3,
+        1e9,
+        "N m/rad",
+    ),
     real("damping.first_bending_ratio", 0.0, 0.49, ""),
     int("unbalance.disk", 1, 64),
     real("unbalance.mass_kg", 0.0, 10.0, "kg"),
@@ -248,40 +288,80 @@ impl TwinConfig {
 
     /// Each key's range ([`RANGES`]), then the checks that tie keys together.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        crate::ranges::check(self, RANGES).map_err(|(key, value, reason)| ConfigError { key, value, reason })?;
+        crate::ranges::check(self, RANGES).map_err(|(key, value, reason)| ConfigError {
+            key,
+            value,
+            reason,
+        })?;
         let n = self.nodes();
         for (i, d) in self.disks.iter().enumerate() {
             if d.node < 1 || d.node > n {
-                return Err(err(&format!("disks[{i}].node"), d.node, &format!("must be a shaft node 1..={n}")));
+                return Err(err(
+                    &format!("disks[{i}].node"),
+                    d.node,
+                    &format!("must be a shaft node 1..={n}"),
+                ));
             }
             if d.bore_m >= d.outer_diameter_m {
-                return Err(err(&format!("disks[{i}].bore_m"), d.bore_m, "must be less than outer_diameter_m"));
+                return Err(err(
+                    &format!("disks[{i}].bore_m"),
+                    d.bore_m,
+                    "must be less than outer_diameter_m",
+                ));
             }
         }
         let b = &self.bearing;
         for (i, &node) in b.nodes.iter().enumerate() {
             if node < 1 || node > n {
-                return Err(err(&format!("bearing.nodes[{i}]"), node, &format!("must be a shaft node 1..={n}")));
+                return Err(err(
+                    &format!("bearing.nodes[{i}]"),
+                    node,
+                    &format!("must be a shaft node 1..={n}"),
+                ));
             }
         }
         if b.nodes[0] >= b.nodes[1] {
-            return Err(err("bearing.nodes", format!("{:?}", b.nodes), "must be two increasing nodes"));
+            return Err(err(
+                "bearing.nodes",
+                format!("{:?}", b.nodes),
+                "must be two increasing nodes",
+            ));
         }
         if b.kind == BearingKind::JonesHarris && b.preload_n <= 0.0 {
-            return Err(err("bearing.preload_n", b.preload_n, "must be above 0 N for a Jones-Harris bearing"));
+            return Err(err(
+                "bearing.preload_n",
+                b.preload_n,
+                "must be above 0 N for a Jones-Harris bearing",
+            ));
         }
         if b.pitch_diameter_m <= b.ball_diameter_m {
-            return Err(err("bearing.pitch_diameter_m", b.pitch_diameter_m, "must exceed the ball diameter"));
+            return Err(err(
+                "bearing.pitch_diameter_m",
+                b.pitch_diameter_m,
+                "must exceed the ball diameter",
+            ));
         }
         if b.table_max_rpm / b.table_step_rpm > 10_000.0 {
-            return Err(err("bearing.table_step_rpm", b.table_step_rpm, "gives more than 10000 table rows"));
+            return Err(err(
+                "bearing.table_step_rpm",
+                b.table_step_rpm,
+                "gives more than 10000 table rows",
+            ));
         }
         if self.pedestal.mass_kg > 0.0 && self.pedestal.stiffness_n_per_m <= 0.0 {
-            return Err(err("pedestal.stiffness_n_per_m", self.pedestal.stiffness_n_per_m, "must be above 0 N/m for a pedestal with mass"));
+            return Err(err(
+                "pedestal.stiffness_n_per_m",
+                self.pedestal.stiffness_n_per_m,
+                "must be above 0 N/m for a pedestal with mass",
+            ));
         }
         let u = &self.unbalance;
         if u.disk < 1 || u.disk > self.disks.len() {
-            return Err(err("unbalance.disk", u.disk, &format!("must name a disk 1..={}", self.disks.len())));
+            return Err(err(
+                "unbalance.disk",
+                u.disk,
+                &format!("must name a disk 1..={}", self.disks.len()),
+            ));
         }
         Ok(())
     }
@@ -316,12 +396,18 @@ mod tests {
         let c = TwinConfig::default();
         c.validate().unwrap();
         let d = &c.disks[0];
-        assert!((d.thickness_m() - 12.6e-3).abs() < 0.1e-3, "{}", d.thickness_m());
+        assert!(
+            (d.thickness_m() - 12.6e-3).abs() < 0.1e-3,
+            "{}",
+            d.thickness_m()
+        );
     }
 
     #[test]
     fn unknown_keys_and_bad_values_are_named() {
-        let e = toml::from_str::<TwinConfig>("[shaft]\nlenght_m = 1.0\n").unwrap_err().to_string();
+        let e = toml::from_str::<TwinConfig>("[shaft]\nlenght_m = 1.0\n")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("lenght_m"), "{e}");
         let c: TwinConfig = toml::from_str("[bearing]\nnodes = [10, 3]\n").unwrap();
         assert_eq!(c.validate().unwrap_err().key, "bearing.nodes");

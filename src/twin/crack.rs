@@ -110,7 +110,13 @@ pub struct CrackFace {
 
 impl CrackFace {
     /// `depth_ratio` = a / D.
-    pub fn new(diameter_m: f64, depth_ratio: f64, youngs: f64, poisson: f64, mode3: ModeIII) -> Self {
+    pub fn new(
+        diameter_m: f64,
+        depth_ratio: f64,
+        youngs: f64,
+        poisson: f64,
+        mode3: ModeIII,
+    ) -> Self {
         let radius = diameter_m / 2.0;
         Self {
             radius,
@@ -174,10 +180,32 @@ impl CrackFace {
                 let l = al / h;
                 let s = (pi * al).sqrt();
                 // K per unit section force, by mode.
-                let k1 = Vec6::new(s * f1(l) / area, 0.0, 0.0, 0.0, top / i4 * s * f2(l), xi / i4 * s * f1(l));
-                let k2 = Vec6::new(0.0, s * f_ii(l) / area, 0.0, 2.0 * xi / (pi * r.powi(4)) * s * f_ii(l), 0.0, 0.0);
-                let k3 = Vec6::new(0.0, 0.0, s * f_iii(l) / area, 2.0 * top / (pi * r.powi(4)) * s * f_iii(l), 0.0, 0.0);
-                c += (k1 * k1.transpose() + k2 * k2.transpose() + k3 * k3.transpose() * self.m3) * (2.0 * w / self.e_prime);
+                let k1 = Vec6::new(
+                    s * f1(l) / area,
+                    0.0,
+                    0.0,
+                    0.0,
+                    top / i4 * s * f2(l),
+                    xi / i4 * s * f1(l),
+                );
+                let k2 = Vec6::new(
+                    0.0,
+                    s * f_ii(l) / area,
+                    0.0,
+                    2.0 * xi / (pi * r.powi(4)) * s * f_ii(l),
+                    0.0,
+                    0.0,
+                );
+                let k3 = Vec6::new(
+                    0.0,
+                    0.0,
+                    s * f_iii(l) / area,
+                    2.0 * top / (pi * r.powi(4)) * s * f_iii(l),
+                    0.0,
+                    0.0,
+                );
+                c += (k1 * k1.transpose() + k2 * k2.transpose() + k3 * k3.transpose() * self.m3)
+                    * (2.0 * w / self.e_prime);
             }
         }
         c
@@ -238,13 +266,17 @@ fn section_map(arm: f64) -> Mat6 {
 fn end_stiffness(s: &Section, position_ratio: f64, c: &Mat6) -> Mat6 {
     let j = section_map(s.length_m * (1.0 - position_ratio));
     let g = healthy_flexibility(s) + j.transpose() * c * j;
-    g.try_inverse().expect("element flexibility is positive definite")
+    g.try_inverse()
+        .expect("element flexibility is positive definite")
 }
 
 /// The cracked element's stiffness (crack frame) for a crack compliance `c`: the 12x12 form,
 /// the reference the tests hold the table's 6x6 changes to.
 pub fn cracked_element(s: &Section, position_ratio: f64, c: &Mat6) -> Mat12 {
-    expand(&equilibrium_matrix(s.length_m), &end_stiffness(s, position_ratio, c))
+    expand(
+        &equilibrium_matrix(s.length_m),
+        &end_stiffness(s, position_ratio, c),
+    )
 }
 
 /// The crack's change of the element's end stiffness, D = g^-1 - g0^-1 (crack frame,
@@ -266,7 +298,14 @@ pub struct CrackTable {
 }
 
 impl CrackTable {
-    pub fn build(s: &Section, diameter_m: f64, depth_ratio: f64, position_ratio: f64, mode3: ModeIII, n: usize) -> Self {
+    pub fn build(
+        s: &Section,
+        diameter_m: f64,
+        depth_ratio: f64,
+        position_ratio: f64,
+        mode3: ModeIII,
+        n: usize,
+    ) -> Self {
         let face = CrackFace::new(diameter_m, depth_ratio, s.youngs, s.poisson, mode3);
         let healthy = end_stiffness(s, position_ratio, &Mat6::zeros());
         let open_c = face.compliance(None);
@@ -277,15 +316,24 @@ impl CrackTable {
             let phi = 2.0 * std::f64::consts::PI * k as f64 / n as f64;
             let c = face.compliance(Some(phi));
             delta.push(end_stiffness_change(s, position_ratio, &c, &healthy));
-            open_fraction.push(if open_c[(4, 4)] > 0.0 { c[(4, 4)] / open_c[(4, 4)] } else { 0.0 });
+            open_fraction.push(if open_c[(4, 4)] > 0.0 {
+                c[(4, 4)] / open_c[(4, 4)]
+            } else {
+                0.0
+            });
         }
-        Self { delta, open, open_fraction }
+        Self {
+            delta,
+            open,
+            open_fraction,
+        }
     }
 
     /// End-stiffness change at tension angle `phi` (rad), linear between rows, crack frame.
     pub fn at(&self, phi: f64) -> Mat6 {
         let n = self.delta.len();
-        let x = phi.rem_euclid(2.0 * std::f64::consts::PI) / (2.0 * std::f64::consts::PI) * n as f64;
+        let x =
+            phi.rem_euclid(2.0 * std::f64::consts::PI) / (2.0 * std::f64::consts::PI) * n as f64;
         let i = (x.floor() as usize) % n;
         let f = x - x.floor();
         self.delta[i] * (1.0 - f) + self.delta[(i + 1) % n] * f
@@ -317,7 +365,16 @@ pub fn frame_rotation(theta: f64) -> Mat12 {
 
 /// `R k R^T` for R = [`frame_rotation`]`(theta)`, using R's 2x2 block structure (O(n^2)).
 pub fn rotate_to_fixed(k: &Mat12, theta: f64) -> Mat12 {
-    rotate_pairs(k, &[(X, Y), (BX, BY), (DOF_PER_NODE + X, DOF_PER_NODE + Y), (DOF_PER_NODE + BX, DOF_PER_NODE + BY)], (theta.cos(), theta.sin()))
+    rotate_pairs(
+        k,
+        &[
+            (X, Y),
+            (BX, BY),
+            (DOF_PER_NODE + X, DOF_PER_NODE + Y),
+            (DOF_PER_NODE + BX, DOF_PER_NODE + BY),
+        ],
+        (theta.cos(), theta.sin()),
+    )
 }
 
 /// An end-stiffness change from the crack frame to the fixed frame: the end forces' lateral
@@ -329,7 +386,11 @@ pub fn rotate_end_to_fixed(d: &Mat6, (c, s): (f64, f64)) -> Mat6 {
 
 /// `R m R^T` for the rotation whose cosine and sine are `(c, s)` of each index pair (a, b) of
 /// `pairs`.
-fn rotate_pairs<const N: usize>(k: &SMatrix<f64, N, N>, pairs: &[(usize, usize)], (c, s): (f64, f64)) -> SMatrix<f64, N, N> {
+fn rotate_pairs<const N: usize>(
+    k: &SMatrix<f64, N, N>,
+    pairs: &[(usize, usize)],
+    (c, s): (f64, f64),
+) -> SMatrix<f64, N, N> {
     let mut m = *k;
     // Rows: m <- R m.
     for &(a, b) in pairs {
@@ -357,7 +418,11 @@ mod tests {
 
     #[test]
     fn structured_rotation_equals_the_dense_product() {
-        let k = cracked_element(&section(), 0.5, &CrackFace::new(0.01, 0.4, 2.11e11, 0.3, ModeIII::Dimarogonas).compliance(Some(0.7)));
+        let k = cracked_element(
+            &section(),
+            0.5,
+            &CrackFace::new(0.01, 0.4, 2.11e11, 0.3, ModeIII::Dimarogonas).compliance(Some(0.7)),
+        );
         for th in [0.0, 0.3, 2.0, -1.1] {
             let r = frame_rotation(th);
             let dense = r * k * r.transpose();
@@ -366,7 +431,13 @@ mod tests {
     }
 
     fn section() -> Section {
-        Section { length_m: 0.45 / 11.0, diameter_m: 0.01, density: 7850.0, youngs: 2.11e11, poisson: 0.3 }
+        Section {
+            length_m: 0.45 / 11.0,
+            diameter_m: 0.01,
+            density: 7850.0,
+            youngs: 2.11e11,
+            poisson: 0.3,
+        }
     }
 
     /// The table's 6x6 change, expanded, is the cracked element minus the healthy one, and it
@@ -378,14 +449,32 @@ mod tests {
         let face = CrackFace::new(0.01, 0.4, 2.11e11, 0.3, ModeIII::Dimarogonas);
         let healthy = cracked_element(&s, 0.5, &Mat6::zeros());
         let eq = equilibrium_matrix(s.length_m);
-        for (k, d) in [(0usize, t.delta[0]), (9, t.delta[9]), (30, t.delta[30]), (72, t.open)] {
-            let c = if k == 72 { face.compliance(None) } else { face.compliance(Some(2.0 * std::f64::consts::PI * k as f64 / 72.0)) };
+        for (k, d) in [
+            (0usize, t.delta[0]),
+            (9, t.delta[9]),
+            (30, t.delta[30]),
+            (72, t.open),
+        ] {
+            let c = if k == 72 {
+                face.compliance(None)
+            } else {
+                face.compliance(Some(2.0 * std::f64::consts::PI * k as f64 / 72.0))
+            };
             let want = cracked_element(&s, 0.5, &c) - healthy;
             let scale = want.abs().max();
-            assert!(scale > 1e-3 * healthy.abs().max(), "row {k}: the crack changes the element");
-            assert!((expand(&eq, &d) - want).abs().max() < 1e-9 * scale, "row {k}");
+            assert!(
+                scale > 1e-3 * healthy.abs().max(),
+                "row {k}: the crack changes the element"
+            );
+            assert!(
+                (expand(&eq, &d) - want).abs().max() < 1e-9 * scale,
+                "row {k}"
+            );
             for th in [0.0f64, 0.7, 2.5, -1.9] {
-                let err = (expand(&eq, &rotate_end_to_fixed(&d, (th.cos(), th.sin()))) - rotate_to_fixed(&want, th)).abs().max();
+                let err = (expand(&eq, &rotate_end_to_fixed(&d, (th.cos(), th.sin())))
+                    - rotate_to_fixed(&want, th))
+                .abs()
+                .max();
                 assert!(err < 1e-9 * scale, "row {k}, theta {th}: {err}");
             }
         }
@@ -406,7 +495,12 @@ mod tests {
         let err = (k - e).abs().max() / e.abs().max();
         assert!(err < 1e-9, "{err}");
         let t = CrackTable::build(&s, 0.01, 0.4, 0.5, ModeIII::Dimarogonas, 72);
-        assert!(expand(&equilibrium_matrix(s.length_m), &t.at(std::f64::consts::PI)).abs().max() < 1e-9 * e.abs().max());
+        assert!(
+            expand(&equilibrium_matrix(s.length_m), &t.at(std::f64::consts::PI))
+                .abs()
+                .max()
+                < 1e-9 * e.abs().max()
+        );
         assert!(t.open_fraction[36] < 1e-12 && (t.open_fraction[0] - 1.0).abs() < 1e-12);
     }
 
@@ -422,7 +516,11 @@ mod tests {
                 assert!(v > last, "depth {d}: {v} <= {last}");
             }
             if d == 0.001 {
-                assert!(v < 1e-6 * CrackFace::new(0.01, 0.4, 2.11e11, 0.3, ModeIII::Dimarogonas).compliance(None)[(4, 4)]);
+                assert!(
+                    v < 1e-6
+                        * CrackFace::new(0.01, 0.4, 2.11e11, 0.3, ModeIII::Dimarogonas)
+                            .compliance(None)[(4, 4)]
+                );
             }
             last = v;
         }
@@ -432,7 +530,11 @@ mod tests {
     fn open_fraction_falls_as_the_closure_line_turns() {
         let t = CrackTable::build(&section(), 0.01, 0.4, 0.5, ModeIII::Dimarogonas, 72);
         for k in 0..36 {
-            assert!(t.open_fraction[k + 1] <= t.open_fraction[k] + 1e-12, "{k}: {:?}", &t.open_fraction[..37]);
+            assert!(
+                t.open_fraction[k + 1] <= t.open_fraction[k] + 1e-12,
+                "{k}: {:?}",
+                &t.open_fraction[..37]
+            );
         }
         assert!(t.open_fraction[18] > 0.2 && t.open_fraction[18] < 0.8);
     }
@@ -456,7 +558,11 @@ mod table_tests {
     /// tests/peers/papadopoulos_table.py). Dimensionless c = C E R^3 / (1 - nu^2) with R = 1 m.
     #[test]
     fn open_crack_matches_papadopoulos_dimarogonas_table() {
-        let text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/peers/fixtures/papadopoulos.json")).unwrap();
+        let text = std::fs::read_to_string(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/peers/fixtures/papadopoulos.json"
+        ))
+        .unwrap();
         let v: serde_json::Value = serde_json::from_str(&text).unwrap();
         let (e, nu) = (2.0e11, 0.3);
         for row in v["rows"].as_array().unwrap() {
@@ -464,13 +570,23 @@ mod table_tests {
             if a_r > 1.0 + 1e-9 {
                 continue;
             }
-            let c = CrackFace::new(2.0, a_r / 2.0, e, nu, ModeIII::Unit).compliance(None) * (e / (1.0 - nu * nu));
+            let c = CrackFace::new(2.0, a_r / 2.0, e, nu, ModeIII::Unit).compliance(None)
+                * (e / (1.0 - nu * nu));
             // (ours, table key): bending that opens the crack, tension-bending coupling, the two
             // shears (mode II, mode III in the table's unit-weight form).
-            for (ours, key) in [(c[(4, 4)], "c55"), (c[(0, 4)], "c15"), (c[(1, 1)], "c33"), (c[(2, 2)], "c22")] {
+            for (ours, key) in [
+                (c[(4, 4)], "c55"),
+                (c[(0, 4)], "c15"),
+                (c[(1, 1)], "c33"),
+                (c[(2, 2)], "c22"),
+            ] {
                 let t = row[key].as_f64().unwrap();
                 let err = (ours / t - 1.0).abs();
-                assert!(err < 0.01, "a/R {a_r} {key}: ours {ours:.5} table {t:.5} ({:.2} %)", err * 100.0);
+                assert!(
+                    err < 0.01,
+                    "a/R {a_r} {key}: ours {ours:.5} table {t:.5} ({:.2} %)",
+                    err * 100.0
+                );
             }
         }
     }

@@ -48,14 +48,28 @@ pub struct Mode {
 
 /// Undamped modes at rest (no gyroscopics): (omega rad/s, real shape), ascending. Rigid-body
 /// modes (if any) come first with omega near zero.
-pub fn undamped_modes(mass: &DMatrix<f64>, stiffness: &DMatrix<f64>) -> Result<Vec<(f64, DVector<f64>)>, ModelError> {
-    let l = mass.clone().cholesky().ok_or_else(|| ModelError::Singular("mass matrix not positive definite".into()))?;
-    let linv = l.l().try_inverse().ok_or_else(|| ModelError::Singular("mass factor".into()))?;
+pub fn undamped_modes(
+    mass: &DMatrix<f64>,
+    stiffness: &DMatrix<f64>,
+) -> Result<Vec<(f64, DVector<f64>)>, ModelError> {
+    let l = mass
+        .clone()
+        .cholesky()
+        .ok_or_else(|| ModelError::Singular("mass matrix not positive definite".into()))?;
+    let linv = l
+        .l()
+        .try_inverse()
+        .ok_or_else(|| ModelError::Singular("mass factor".into()))?;
     let a = &linv * stiffness * linv.transpose();
     let a = (&a + a.transpose()) * 0.5;
     let eig = a.symmetric_eigen();
     let mut out: Vec<(f64, DVector<f64>)> = (0..eig.eigenvalues.len())
-        .map(|i| (eig.eigenvalues[i].max(0.0).sqrt(), linv.transpose() * eig.eigenvectors.column(i)))
+        .map(|i| {
+            (
+                eig.eigenvalues[i].max(0.0).sqrt(),
+                linv.transpose() * eig.eigenvectors.column(i),
+            )
+        })
         .collect();
     out.sort_by(|a, b| a.0.total_cmp(&b.0));
     Ok(out)
@@ -98,7 +112,9 @@ pub fn classify(rotor: &Rotor, shape: &DVector<f64>) -> ModeKind {
 
 fn pencil(sys: &System, lambda: C64) -> DMatrix<C64> {
     let n = sys.mass.nrows();
-    DMatrix::from_fn(n, n, |i, j| sys.mass[(i, j)] * lambda * lambda + sys.damping[(i, j)] * lambda + sys.stiffness[(i, j)])
+    DMatrix::from_fn(n, n, |i, j| {
+        sys.mass[(i, j)] * lambda * lambda + sys.damping[(i, j)] * lambda + sys.stiffness[(i, j)]
+    })
 }
 
 /// Eigenvector of the quadratic pencil at eigenvalue `lambda` by two steps of inverse iteration.
@@ -106,7 +122,9 @@ fn eigenvector(sys: &System, lambda: C64) -> DVector<C64> {
     let n = sys.mass.nrows();
     let shift = lambda * (1.0 + 1e-10) + C64::new(1e-9, 1e-9);
     let lu = pencil(sys, shift).lu();
-    let mut v = DVector::from_fn(n, |i, _| C64::new(1.0 + (i as f64 * 0.37).sin(), (i as f64 * 0.71).cos()));
+    let mut v = DVector::from_fn(n, |i, _| {
+        C64::new(1.0 + (i as f64 * 0.37).sin(), (i as f64 * 0.71).cos())
+    });
     for _ in 0..3 {
         v = lu.solve(&v).unwrap_or(v);
         let norm = v.norm();
@@ -125,12 +143,24 @@ pub fn modes(rotor: &Rotor, rpm: f64, max_modes: usize) -> Result<Vec<Mode>, Mod
     // (frequencies move by less than 0.05 %).
     let sys = rotor.system(rpm.max(MIN_MODAL_RPM));
     let n = rotor.ndof;
-    let minv = sys.mass.clone().cholesky().ok_or_else(|| ModelError::Singular("mass".into()))?.inverse();
+    let minv = sys
+        .mass
+        .clone()
+        .cholesky()
+        .ok_or_else(|| ModelError::Singular("mass".into()))?
+        .inverse();
     let mut a = DMatrix::zeros(2 * n, 2 * n);
     a.view_mut((0, n), (n, n)).fill_with_identity();
-    a.view_mut((n, 0), (n, n)).copy_from(&(-(&minv * &sys.stiffness)));
-    a.view_mut((n, n), (n, n)).copy_from(&(-(&minv * &sys.damping)));
-    let mut lams: Vec<C64> = a.complex_eigenvalues().iter().cloned().filter(|l| l.im > 1e-3 && -l.re < 0.95 * l.norm()).collect();
+    a.view_mut((n, 0), (n, n))
+        .copy_from(&(-(&minv * &sys.stiffness)));
+    a.view_mut((n, n), (n, n))
+        .copy_from(&(-(&minv * &sys.damping)));
+    let mut lams: Vec<C64> = a
+        .complex_eigenvalues()
+        .iter()
+        .cloned()
+        .filter(|l| l.im > 1e-3 && -l.re < 0.95 * l.norm())
+        .collect();
     lams.sort_by(|x, y| x.im.total_cmp(&y.im));
     let nodes = rotor.config.nodes();
     let mut out = Vec::new();
@@ -141,12 +171,31 @@ pub fn modes(rotor: &Rotor, rpm: f64, max_modes: usize) -> Result<Vec<Mode>, Mod
         for node in 1..=nodes {
             cross += (v[dof(node, X)].conj() * v[dof(node, Y)]).im;
         }
-        let whirl = if cross < 0.0 { Whirl::Forward } else { Whirl::Backward };
+        let whirl = if cross < 0.0 {
+            Whirl::Forward
+        } else {
+            Whirl::Backward
+        };
         let amp = |node: usize| (v[dof(node, X)].norm_sqr() + v[dof(node, Y)].norm_sqr()).sqrt();
-        let peak_node = (1..=nodes).max_by(|&a, &b| amp(a).total_cmp(&amp(b))).unwrap_or(1);
+        let peak_node = (1..=nodes)
+            .max_by(|&a, &b| amp(a).total_cmp(&amp(b)))
+            .unwrap_or(1);
         let peak = amp(peak_node).max(f64::MIN_POSITIVE);
-        let disk_amplitudes = rotor.config.disks.iter().map(|d| amp(d.node) / peak).collect();
-        out.push(Mode { kind, whirl, freq_hz: lam.im / (2.0 * std::f64::consts::PI), zeta: -lam.re / lam.norm(), peak_node, disk_amplitudes, shape: v });
+        let disk_amplitudes = rotor
+            .config
+            .disks
+            .iter()
+            .map(|d| amp(d.node) / peak)
+            .collect();
+        out.push(Mode {
+            kind,
+            whirl,
+            freq_hz: lam.im / (2.0 * std::f64::consts::PI),
+            zeta: -lam.re / lam.norm(),
+            peak_node,
+            disk_amplitudes,
+            shape: v,
+        });
     }
     Ok(out)
 }
@@ -159,25 +208,50 @@ pub struct CriticalSpeed {
 }
 
 /// Campbell data: for each speed, the lateral modes (freq Hz, whirl).
-pub fn campbell(rotor: &Rotor, rpms: &[f64], max_modes: usize) -> Result<Vec<Vec<(f64, Whirl)>>, ModelError> {
+pub fn campbell(
+    rotor: &Rotor,
+    rpms: &[f64],
+    max_modes: usize,
+) -> Result<Vec<Vec<(f64, Whirl)>>, ModelError> {
     rpms.iter()
-        .map(|&r| Ok(modes(rotor, r, max_modes)?.into_iter().filter(|m| m.kind == ModeKind::Lateral).map(|m| (m.freq_hz, m.whirl)).collect()))
+        .map(|&r| {
+            Ok(modes(rotor, r, max_modes)?
+                .into_iter()
+                .filter(|m| m.kind == ModeKind::Lateral)
+                .map(|m| (m.freq_hz, m.whirl))
+                .collect())
+        })
         .collect()
 }
 
 /// Frequency of the `k`-th (0-based) lateral mode of the given whirl at `rpm`.
-fn lateral_freq(rotor: &Rotor, rpm: f64, whirl: Whirl, k: usize) -> Result<Option<f64>, ModelError> {
-    Ok(modes(rotor, rpm, 4 * (k + 4))?.into_iter().filter(|m| m.kind == ModeKind::Lateral && m.whirl == whirl).nth(k).map(|m| m.freq_hz))
+fn lateral_freq(
+    rotor: &Rotor,
+    rpm: f64,
+    whirl: Whirl,
+    k: usize,
+) -> Result<Option<f64>, ModelError> {
+    Ok(modes(rotor, rpm, 4 * (k + 4))?
+        .into_iter()
+        .filter(|m| m.kind == ModeKind::Lateral && m.whirl == whirl)
+        .nth(k)
+        .map(|m| m.freq_hz))
 }
 
 /// Critical speeds below `max_rpm`: where the `k`-th lateral mode of each whirl crosses the
 /// synchronous (1X) line, for the first `count` modes. Found by fixed-point iteration
 /// rpm = 60 f(rpm), which converges because the frequencies change slowly with speed.
-pub fn critical_speeds(rotor: &Rotor, count: usize, max_rpm: f64) -> Result<Vec<CriticalSpeed>, ModelError> {
+pub fn critical_speeds(
+    rotor: &Rotor,
+    count: usize,
+    max_rpm: f64,
+) -> Result<Vec<CriticalSpeed>, ModelError> {
     let mut out = Vec::new();
     for whirl in [Whirl::Forward, Whirl::Backward] {
         for k in 0..count {
-            let Some(mut f) = lateral_freq(rotor, 0.0, whirl, k)? else { continue };
+            let Some(mut f) = lateral_freq(rotor, 0.0, whirl, k)? else {
+                continue;
+            };
             let mut rpm = 60.0 * f;
             let mut ok = true;
             for _ in 0..40 {
@@ -200,7 +274,11 @@ pub fn critical_speeds(rotor: &Rotor, count: usize, max_rpm: f64) -> Result<Vec<
                 }
             }
             if ok && rpm <= max_rpm {
-                out.push(CriticalSpeed { order: k + 1, whirl, rpm });
+                out.push(CriticalSpeed {
+                    order: k + 1,
+                    whirl,
+                    rpm,
+                });
             }
         }
     }
@@ -213,7 +291,9 @@ pub fn unbalance_response(rotor: &Rotor, rpm: f64) -> Result<DVector<C64>, Model
     let sys = rotor.system(rpm);
     let w = rpm * std::f64::consts::PI / 30.0;
     let d = pencil(&sys, C64::new(0.0, w));
-    d.lu().solve(&rotor.unbalance_phasor(rpm)).ok_or_else(|| ModelError::Singular(format!("dynamic stiffness at {rpm} rpm")))
+    d.lu()
+        .solve(&rotor.unbalance_phasor(rpm))
+        .ok_or_else(|| ModelError::Singular(format!("dynamic stiffness at {rpm} rpm")))
 }
 
 #[cfg(test)]
@@ -229,9 +309,16 @@ mod tests {
         let f0 = lateral_freq(&r, 0.0, Whirl::Forward, 0).unwrap().unwrap();
         let b0 = lateral_freq(&r, 0.0, Whirl::Backward, 0).unwrap().unwrap();
         assert!((f0 - b0).abs() < 1e-3 * f0, "{f0} {b0}");
-        let f1 = lateral_freq(&r, 10000.0, Whirl::Forward, 0).unwrap().unwrap();
-        let b1 = lateral_freq(&r, 10000.0, Whirl::Backward, 0).unwrap().unwrap();
-        assert!(f1 > f0 * 1.001 && b1 < b0 / 1.001, "forward {f0}->{f1}, backward {b0}->{b1}");
+        let f1 = lateral_freq(&r, 10000.0, Whirl::Forward, 0)
+            .unwrap()
+            .unwrap();
+        let b1 = lateral_freq(&r, 10000.0, Whirl::Backward, 0)
+            .unwrap()
+            .unwrap();
+        assert!(
+            f1 > f0 * 1.001 && b1 < b0 / 1.001,
+            "forward {f0}->{f1}, backward {b0}->{b1}"
+        );
     }
 
     #[test]

@@ -44,7 +44,10 @@ mod tests {
         (0..=n)
             .map(|i| {
                 let t = 2.0 * std::f64::consts::PI * i as f64 / n as f64;
-                (t.cos() + r2 * (2.0 * t).cos(), t.sin() + r2 * (2.0 * t).sin())
+                (
+                    t.cos() + r2 * (2.0 * t).cos(),
+                    t.sin() + r2 * (2.0 * t).sin(),
+                )
             })
             .unzip()
     }

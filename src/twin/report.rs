@@ -37,7 +37,12 @@ pub fn statics(rotor: &Rotor) -> Result<StaticReport, ModelError> {
         .map(|n| {
             let z = c.node_position_m(n);
             let chord = y1 + (y2 - y1) * (z - z1) / (z2 - z1);
-            StaticNode { node: n, position_m: z, sag_m: q[dof(n, Y)], sag_rel_bearings_m: q[dof(n, Y)] - chord }
+            StaticNode {
+                node: n,
+                position_m: z,
+                sag_m: q[dof(n, Y)],
+                sag_rel_bearings_m: q[dof(n, Y)] - chord,
+            }
         })
         .collect();
     let has_ped = c.pedestal.mass_kg > 0.0;
@@ -47,12 +52,23 @@ pub fn statics(rotor: &Rotor) -> Result<StaticReport, ModelError> {
             let node = c.bearing.nodes[i];
             let k = rotor.bearing_stiffness(i, 0.0);
             let housing_y = if has_ped { q[ped0 + 2 * i + 1] } else { 0.0 };
-            let d = Vec5::new(q[dof(node, AXIAL)], q[dof(node, X)], q[dof(node, Y)] - housing_y, q[dof(node, BX)], q[dof(node, BY)]);
+            let d = Vec5::new(
+                q[dof(node, AXIAL)],
+                q[dof(node, X)],
+                q[dof(node, Y)] - housing_y,
+                q[dof(node, BX)],
+                q[dof(node, BY)],
+            );
             -(k * d)[2]
         })
         .collect();
     let d2 = rotor.measured_node();
-    Ok(StaticReport { disk2_sag_m: nodes[d2 - 1].sag_m, disk2_sag_rel_bearings_m: nodes[d2 - 1].sag_rel_bearings_m, nodes, bearing_loads_n })
+    Ok(StaticReport {
+        disk2_sag_m: nodes[d2 - 1].sag_m,
+        disk2_sag_rel_bearings_m: nodes[d2 - 1].sag_rel_bearings_m,
+        nodes,
+        bearing_loads_n,
+    })
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -72,7 +88,11 @@ pub struct BearingCurve {
 }
 
 /// Contact angles and stiffness against pure axial load at each speed (the paper's Fig. 4).
-pub fn bearing_curves(config: &TwinConfig, rpms: &[f64], loads_n: &[f64]) -> Result<Vec<BearingCurve>, BearingError> {
+pub fn bearing_curves(
+    config: &TwinConfig,
+    rpms: &[f64],
+    loads_n: &[f64],
+) -> Result<Vec<BearingCurve>, BearingError> {
     let b = BallBearing::new(&config.bearing);
     rpms.iter()
         .map(|&rpm| {
@@ -107,7 +127,12 @@ pub struct ModesReport {
     pub damping_beta_s: f64,
 }
 
-pub fn modes(rotor: &Rotor, rpm: f64, count: usize, max_critical_rpm: f64) -> Result<ModesReport, ModelError> {
+pub fn modes(
+    rotor: &Rotor,
+    rpm: f64,
+    count: usize,
+    max_critical_rpm: f64,
+) -> Result<ModesReport, ModelError> {
     Ok(ModesReport {
         rpm,
         modes: modal::modes(rotor, rpm, count)?,

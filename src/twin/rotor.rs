@@ -11,8 +11,8 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use super::bearing::{BallBearing, BearingError, BearingTable, Mat5};
 use super::beam::{self, Section, AXIAL, BX, BY, DOF_PER_NODE, TORSION, X, Y};
+use super::bearing::{BallBearing, BearingError, BearingTable, Mat5};
 use super::config::{BearingKind, ConfigError, TwinConfig};
 
 #[derive(Debug, thiserror::Error)]
@@ -108,7 +108,14 @@ impl Rotor {
             beam::scatter(&mut gyro, &el.gyro, e);
         }
         for d in &c.disks {
-            beam::add_disk(&mut mass, &mut gyro, d.node - 1, d.mass_kg, d.diametral_inertia(), d.polar_inertia());
+            beam::add_disk(
+                &mut mass,
+                &mut gyro,
+                d.node - 1,
+                d.mass_kg,
+                d.diametral_inertia(),
+                d.polar_inertia(),
+            );
         }
         let mut kbase = ks.clone();
         kbase[(dof(1, TORSION), dof(1, TORSION))] += c.coupling_torsional_stiffness_nm_per_rad;
@@ -140,7 +147,10 @@ impl Rotor {
             let pedestal = has_ped.then_some(ped0 + 2 * i);
             let stiffness = match c.bearing.kind {
                 BearingKind::Linear => {
-                    let (k, ka) = (c.bearing.linear_stiffness_n_per_m, c.bearing.linear_axial_stiffness_n_per_m);
+                    let (k, ka) = (
+                        c.bearing.linear_stiffness_n_per_m,
+                        c.bearing.linear_axial_stiffness_n_per_m,
+                    );
                     BearingStiffness::Linear(Mat5::from_diagonal(&[ka, k, k, 0.0, 0.0].into()))
                 }
                 BearingKind::JonesHarris => {
@@ -149,10 +159,21 @@ impl Rotor {
                     let sign = if i == 0 { -1.0 } else { 1.0 };
                     let b = BallBearing::new(&c.bearing);
                     let load = rotor.bearing_loads_n[i];
-                    BearingStiffness::Table(BearingTable::build_range(&b, sign, c.bearing.preload_n, load, (lo_rpm, hi_rpm), c.bearing.table_step_rpm)?)
+                    BearingStiffness::Table(BearingTable::build_range(
+                        &b,
+                        sign,
+                        c.bearing.preload_n,
+                        load,
+                        (lo_rpm, hi_rpm),
+                        c.bearing.table_step_rpm,
+                    )?)
                 }
             };
-            rotor.bearings.push(BearingModel { node, pedestal, stiffness });
+            rotor.bearings.push(BearingModel {
+                node,
+                pedestal,
+                stiffness,
+            });
         }
         rotor.damping_beta_s = rotor.calibrate_damping()?;
         Ok(rotor)
@@ -237,8 +258,15 @@ impl Rotor {
     /// The linear model at `rpm`: M, C + Omega G, K.
     pub fn system(&self, rpm: f64) -> System {
         let omega = rpm * std::f64::consts::PI / 30.0;
-        let damping = &self.stiffness_shaft * self.damping_beta_s + &self.pedestal_damping + &self.gyro * omega;
-        System { rpm, mass: self.mass.clone(), damping, stiffness: self.stiffness(rpm) }
+        let damping = &self.stiffness_shaft * self.damping_beta_s
+            + &self.pedestal_damping
+            + &self.gyro * omega;
+        System {
+            rpm,
+            mass: self.mass.clone(),
+            damping,
+            stiffness: self.stiffness(rpm),
+        }
     }
 
     fn calibrate_damping(&self) -> Result<f64, ModelError> {
@@ -263,7 +291,9 @@ impl Rotor {
     pub fn static_deflection(&self) -> Result<DVector<f64>, ModelError> {
         let k = self.stiffness(0.0);
         let f = self.gravity_load();
-        k.lu().solve(&f).ok_or_else(|| ModelError::Singular("static stiffness".into()))
+        k.lu()
+            .solve(&f)
+            .ok_or_else(|| ModelError::Singular("static stiffness".into()))
     }
 
     /// Unbalance force amplitude vector (complex phasors, e^{i Omega t}) at `rpm`.

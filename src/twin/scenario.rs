@@ -192,49 +192,96 @@ impl Default for Scenario {
 
 impl Default for SpeedProfile {
     fn default() -> Self {
-        Self { rpm: 2000.0, points: Vec::new() }
+        Self {
+            rpm: 2000.0,
+            points: Vec::new(),
+        }
     }
 }
 
 impl Default for CrackScenario {
     fn default() -> Self {
-        Self { depth_ratio: 0.0, growth: Vec::new(), element: 5, position_ratio: 0.5, angle_deg: 0.0, breathing: Breathing::Ccl, mode_iii: ModeIIIForm::Dimarogonas }
+        Self {
+            depth_ratio: 0.0,
+            growth: Vec::new(),
+            element: 5,
+            position_ratio: 0.5,
+            angle_deg: 0.0,
+            breathing: Breathing::Ccl,
+            mode_iii: ModeIIIForm::Dimarogonas,
+        }
     }
 }
 
 impl Default for Interference {
     fn default() -> Self {
-        Self { enabled: true, misalignment: Misalignment::default(), bearing_defect: BearingDefect::default(), foundation: Foundation::default(), noise: Noise::default(), impacts: Impacts::default() }
+        Self {
+            enabled: true,
+            misalignment: Misalignment::default(),
+            bearing_defect: BearingDefect::default(),
+            foundation: Foundation::default(),
+            noise: Noise::default(),
+            impacts: Impacts::default(),
+        }
     }
 }
 
 impl Default for Misalignment {
     fn default() -> Self {
-        Self { enabled: true, force_n: [0.115, 0.022, 0.06], reference_rpm: 2000.0, fluctuation_depth: 0.3, fluctuation_period_s: 20.0, assembly_seed: 1, speed_exponent: 0.0, growth: Vec::new() }
+        Self {
+            enabled: true,
+            force_n: [0.115, 0.022, 0.06],
+            reference_rpm: 2000.0,
+            fluctuation_depth: 0.3,
+            fluctuation_period_s: 20.0,
+            assembly_seed: 1,
+            speed_exponent: 0.0,
+            growth: Vec::new(),
+        }
     }
 }
 
 impl Default for BearingDefect {
     fn default() -> Self {
-        Self { enabled: true, impulse_n: 15.0, pulse_ms: 0.25, jitter: 0.02, onset_s: 0.0 }
+        Self {
+            enabled: true,
+            impulse_n: 15.0,
+            pulse_ms: 0.25,
+            jitter: 0.02,
+            onset_s: 0.0,
+        }
     }
 }
 
 impl Default for Impacts {
     fn default() -> Self {
-        Self { enabled: false, rate_hz: 0.5, force_n: 50.0, pulse_ms: 2.0 }
+        Self {
+            enabled: false,
+            rate_hz: 0.5,
+            force_n: 50.0,
+            pulse_ms: 2.0,
+        }
     }
 }
 
 impl Default for Foundation {
     fn default() -> Self {
-        Self { enabled: true, freq_hz: 15.0, damping_ratio: 0.03, rms_m: 0.25e-6 }
+        Self {
+            enabled: true,
+            freq_hz: 15.0,
+            damping_ratio: 0.03,
+            rms_m: 0.25e-6,
+        }
     }
 }
 
 impl Default for Noise {
     fn default() -> Self {
-        Self { enabled: true, displacement_rms_m: 0.08e-6, acceleration_rms_m_per_s2: 0.05 }
+        Self {
+            enabled: true,
+            displacement_rms_m: 0.08e-6,
+            acceleration_rms_m_per_s2: 0.05,
+        }
     }
 }
 
@@ -253,9 +300,19 @@ pub const RANGES: &[KeyRange] = &[
     real("crack.angle_deg", -360.0, 360.0, "deg"),
     real("unbalance_change.phase_deg", -360.0, 360.0, "deg"),
     real("interference.misalignment.force_n[*]", 0.0, 1e4, "N"),
-    real("interference.misalignment.reference_rpm", 1.0, 12000.0, "rpm"),
+    real(
+        "interference.misalignment.reference_rpm",
+        1.0,
+        12000.0,
+        "rpm",
+    ),
     real("interference.misalignment.fluctuation_depth", 0.0, 0.99, ""),
-    real("interference.misalignment.fluctuation_period_s", 0.01, 1e6, "s"),
+    real(
+        "interference.misalignment.fluctuation_period_s",
+        0.01,
+        1e6,
+        "s",
+    ),
     real("interference.misalignment.speed_exponent", 0.0, 3.0, ""),
     real("interference.bearing_defect.impulse_n", 0.0, 1e4, "N"),
     real("interference.bearing_defect.pulse_ms", 0.01, 10.0, "ms"),
@@ -268,11 +325,20 @@ pub const RANGES: &[KeyRange] = &[
     real("interference.foundation.damping_ratio", 0.001, 0.99, ""),
     real("interference.foundation.rms_m", 0.0, 1e-2, "m"),
     real("interference.noise.displacement_rms_m", 0.0, 1e-2, "m"),
-    real("interference.noise.acceleration_rms_m_per_s2", 0.0, 1e4, "m/s^2"),
+    real(
+        "interference.noise.acceleration_rms_m_per_s2",
+        0.0,
+        1e4,
+        "m/s^2",
+    ),
 ];
 
 fn err(key: &str, value: impl ToString, reason: &str) -> ConfigError {
-    ConfigError { key: key.into(), value: value.to_string(), reason: reason.into() }
+    ConfigError {
+        key: key.into(),
+        value: value.to_string(),
+        reason: reason.into(),
+    }
 }
 
 fn check(key: &str, v: f64, ok: bool, reason: &str) -> Result<(), ConfigError> {
@@ -288,37 +354,93 @@ impl Scenario {
     /// together.
     pub fn validate(&self) -> Result<(), ConfigError> {
         self.twin.validate()?;
-        crate::ranges::check(self, RANGES).map_err(|(key, value, reason)| ConfigError { key, value, reason })?;
+        crate::ranges::check(self, RANGES).map_err(|(key, value, reason)| ConfigError {
+            key,
+            value,
+            reason,
+        })?;
         let mut last_t = f64::NEG_INFINITY;
         for (i, p) in self.speed.points.iter().enumerate() {
-            check(&format!("speed.points[{i}][0]"), p[0], p[0] > last_t, "times must increase")?;
-            check(&format!("speed.points[{i}][1]"), p[1], p[1] >= 0.0 && p[1] <= self.twin.bearing.table_max_rpm, "must be in [0, bearing.table_max_rpm] rpm")?;
+            check(
+                &format!("speed.points[{i}][0]"),
+                p[0],
+                p[0] > last_t,
+                "times must increase",
+            )?;
+            check(
+                &format!("speed.points[{i}][1]"),
+                p[1],
+                p[1] >= 0.0 && p[1] <= self.twin.bearing.table_max_rpm,
+                "must be in [0, bearing.table_max_rpm] rpm",
+            )?;
             last_t = p[0];
         }
         let c = &self.crack;
         let mut last_t = f64::NEG_INFINITY;
         for (i, p) in c.growth.iter().enumerate() {
-            check(&format!("crack.growth[{i}][0]"), p[0], p[0] > last_t, "times must increase")?;
-            check(&format!("crack.growth[{i}][1]"), p[1], (0.0..=0.5).contains(&p[1]), "depth must be in [0, 0.5]")?;
+            check(
+                &format!("crack.growth[{i}][0]"),
+                p[0],
+                p[0] > last_t,
+                "times must increase",
+            )?;
+            check(
+                &format!("crack.growth[{i}][1]"),
+                p[1],
+                (0.0..=0.5).contains(&p[1]),
+                "depth must be in [0, 0.5]",
+            )?;
             last_t = p[0];
         }
         let profiles: [(&str, &[[f64; 2]], f64, &str); 2] = [
-            ("unbalance_change.growth", &self.unbalance_change.growth, 10.0, "added mass must be in [0, 10] kg"),
-            ("interference.misalignment.growth", &self.interference.misalignment.growth, 100.0, "factor must be in [0, 100]"),
+            (
+                "unbalance_change.growth",
+                &self.unbalance_change.growth,
+                10.0,
+                "added mass must be in [0, 10] kg",
+            ),
+            (
+                "interference.misalignment.growth",
+                &self.interference.misalignment.growth,
+                100.0,
+                "factor must be in [0, 100]",
+            ),
         ];
         for (key, points, max, reason) in profiles {
             let mut last_t = f64::NEG_INFINITY;
             for (i, p) in points.iter().enumerate() {
-                check(&format!("{key}[{i}][0]"), p[0], p[0] > last_t, "times must increase")?;
-                check(&format!("{key}[{i}][1]"), p[1], (0.0..=max).contains(&p[1]), reason)?;
+                check(
+                    &format!("{key}[{i}][0]"),
+                    p[0],
+                    p[0] > last_t,
+                    "times must increase",
+                )?;
+                check(
+                    &format!("{key}[{i}][1]"),
+                    p[1],
+                    (0.0..=max).contains(&p[1]),
+                    reason,
+                )?;
                 last_t = p[0];
             }
         }
         if c.element > self.twin.shaft.elements {
-            return Err(err("crack.element", c.element, &format!("must be 1..={} (twin.shaft.elements)", self.twin.shaft.elements)));
+            return Err(err(
+                "crack.element",
+                c.element,
+                &format!(
+                    "must be 1..={} (twin.shaft.elements)",
+                    self.twin.shaft.elements
+                ),
+            ));
         }
         let f = &self.interference.foundation;
-        check("interference.foundation.freq_hz", f.freq_hz, f.freq_hz < self.rate_hz / 4.0, "must be below rate_hz / 4")?;
+        check(
+            "interference.foundation.freq_hz",
+            f.freq_hz,
+            f.freq_hz < self.rate_hz / 4.0,
+            "must be below rate_hz / 4",
+        )?;
         Ok(())
     }
 
@@ -332,7 +454,12 @@ impl Scenario {
         if self.speed.points.is_empty() {
             return (self.speed.rpm, self.speed.rpm);
         }
-        self.speed.points.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| (lo.min(p[1]), hi.max(p[1])))
+        self.speed
+            .points
+            .iter()
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| {
+                (lo.min(p[1]), hi.max(p[1]))
+            })
     }
 
     /// Crack depth ratio at time `t`.
@@ -353,7 +480,10 @@ impl Scenario {
     /// Whether anything changes with time (speed, depth, unbalance or misalignment).
     pub fn is_stationary(&self) -> bool {
         let flat = |p: &[[f64; 2]]| p.windows(2).all(|w| w[0][1] == w[1][1]);
-        flat(&self.speed.points) && flat(&self.crack.growth) && flat(&self.unbalance_change.growth) && flat(&self.interference.misalignment.growth)
+        flat(&self.speed.points)
+            && flat(&self.crack.growth)
+            && flat(&self.unbalance_change.growth)
+            && flat(&self.interference.misalignment.growth)
     }
 }
 
@@ -380,17 +510,50 @@ mod tests {
         let f = toml::Value::Float;
         match key {
             "interference.foundation.freq_hz" if v > 1000.0 => vec![("rate_hz", f(4.0 * v + 1.0))],
-            "crack.element" | "twin.disks[*].node" | "twin.bearing.nodes[*]" if v > 12.0 => vec![("twin.shaft.elements", toml::Value::Integer(200))],
+            "crack.element" | "twin.disks[*].node" | "twin.bearing.nodes[*]" if v > 12.0 => {
+                vec![("twin.shaft.elements", toml::Value::Integer(200))]
+            }
             "twin.disks[*].bore_m" => vec![("twin.disks[*].outer_diameter_m", f(v + 1.0))],
             "twin.disks[*].outer_diameter_m" if v < 0.02 => vec![("twin.disks[*].bore_m", f(0.0))],
-            "twin.bearing.pitch_diameter_m" if v < 0.01 => vec![("twin.bearing.ball_diameter_m", f(v / 2.0))],
-            "twin.bearing.ball_diameter_m" if v > 0.01 => vec![("twin.bearing.pitch_diameter_m", f(2.0 * v))],
-            "twin.pedestal.stiffness_n_per_m" if v == 0.0 => vec![("twin.pedestal.mass_kg", f(0.0))],
-            "twin.bearing.preload_n" if v == 0.0 => vec![("twin.bearing.kind", toml::Value::String("linear".into()))],
-            "twin.bearing.table_step_rpm" if v < 10.0 => vec![("twin.bearing.table_max_rpm", f(100.0 * v))],
-            "twin.bearing.table_max_rpm" if v < 1000.0 => vec![("twin.bearing.table_step_rpm", f(v / 10.0)), ("speed.rpm", f(v))],
-            "twin.shaft.elements" if v < 3.0 => vec![("twin.bearing.nodes", toml::Value::Array(vec![toml::Value::Integer(1), toml::Value::Integer(3)])), ("crack.element", toml::Value::Integer(1)), ("twin.disks", toml::Value::Array(vec![toml::toml! { node = 2 }.into()])), ("twin.unbalance.disk", toml::Value::Integer(1))],
-            "twin.unbalance.disk" if v > 2.0 => vec![("twin.disks", toml::Value::Array((1..=v as i64).map(|_| toml::toml! { node = 2 }.into()).collect::<Vec<toml::Value>>()))],
+            "twin.bearing.pitch_diameter_m" if v < 0.01 => {
+                vec![("twin.bearing.ball_diameter_m", f(v / 2.0))]
+            }
+            "twin.bearing.ball_diameter_m" if v > 0.01 => {
+                vec![("twin.bearing.pitch_diameter_m", f(2.0 * v))]
+            }
+            "twin.pedestal.stiffness_n_per_m" if v == 0.0 => {
+                vec![("twin.pedestal.mass_kg", f(0.0))]
+            }
+            "twin.bearing.preload_n" if v == 0.0 => {
+                vec![("twin.bearing.kind", toml::Value::String("linear".into()))]
+            }
+            "twin.bearing.table_step_rpm" if v < 10.0 => {
+                vec![("twin.bearing.table_max_rpm", f(100.0 * v))]
+            }
+            "twin.bearing.table_max_rpm" if v < 1000.0 => vec![
+                ("twin.bearing.table_step_rpm", f(v / 10.0)),
+                ("speed.rpm", f(v)),
+            ],
+            "twin.shaft.elements" if v < 3.0 => vec![
+                (
+                    "twin.bearing.nodes",
+                    toml::Value::Array(vec![toml::Value::Integer(1), toml::Value::Integer(3)]),
+                ),
+                ("crack.element", toml::Value::Integer(1)),
+                (
+                    "twin.disks",
+                    toml::Value::Array(vec![toml::toml! { node = 2 }.into()]),
+                ),
+                ("twin.unbalance.disk", toml::Value::Integer(1)),
+            ],
+            "twin.unbalance.disk" if v > 2.0 => vec![(
+                "twin.disks",
+                toml::Value::Array(
+                    (1..=v as i64)
+                        .map(|_| toml::toml! { node = 2 }.into())
+                        .collect::<Vec<toml::Value>>(),
+                ),
+            )],
             _ => vec![],
         }
     }
@@ -404,8 +567,14 @@ mod tests {
             let parts: Vec<&str> = key.split('.').collect();
             for (i, part) in parts.iter().enumerate() {
                 let last = i + 1 == parts.len();
-                let (name, each) = part.strip_suffix("[*]").map_or((*part, false), |n| (n, true));
-                let entry = node.as_table_mut().unwrap().entry(name).or_insert(toml::Value::Table(Default::default()));
+                let (name, each) = part
+                    .strip_suffix("[*]")
+                    .map_or((*part, false), |n| (n, true));
+                let entry = node
+                    .as_table_mut()
+                    .unwrap()
+                    .entry(name)
+                    .or_insert(toml::Value::Table(Default::default()));
                 node = if each {
                     let a = entry.as_array_mut().unwrap();
                     let k = if at_max { a.len() - 1 } else { 0 };
@@ -428,24 +597,58 @@ mod tests {
 
     #[test]
     fn every_range_is_valid_at_both_ends_and_refused_beyond_naming_the_key() {
-        let twin = super::super::config::RANGES.iter().map(|r| (format!("twin.{}", r.key), *r));
-        let all: Vec<(String, KeyRange)> = RANGES.iter().map(|r| (r.key.to_string(), *r)).chain(twin).collect();
-        let value = |r: &KeyRange, v: f64| if r.integer { toml::Value::Integer(v as i64) } else { toml::Value::Float(v) };
+        let twin = super::super::config::RANGES
+            .iter()
+            .map(|r| (format!("twin.{}", r.key), *r));
+        let all: Vec<(String, KeyRange)> = RANGES
+            .iter()
+            .map(|r| (r.key.to_string(), *r))
+            .chain(twin)
+            .collect();
+        let value = |r: &KeyRange, v: f64| {
+            if r.integer {
+                toml::Value::Integer(v as i64)
+            } else {
+                toml::Value::Float(v)
+            }
+        };
         for (key, r) in &all {
             for (v, at_max) in [(r.min, false), (r.max, true)] {
                 let s = with_key(key, value(r, v), at_max, true);
-                s.validate().unwrap_or_else(|e| panic!("{key} = {v} is in its documented range: {e}"));
+                s.validate()
+                    .unwrap_or_else(|e| panic!("{key} = {v} is in its documented range: {e}"));
             }
-            let step = if r.integer { 1.0 } else { (r.max - r.min) * 1e-3 };
-            for (v, at_max) in [(r.min - step, false), (r.max + step, true), (f64::NAN, true)] {
+            let step = if r.integer {
+                1.0
+            } else {
+                (r.max - r.min) * 1e-3
+            };
+            for (v, at_max) in [
+                (r.min - step, false),
+                (r.max + step, true),
+                (f64::NAN, true),
+            ] {
                 if r.integer && !(v >= 0.0) {
                     continue; // not a value of an unsigned key: serde refuses it as a type error
                 }
                 // Beyond the range, the other keys keep their defaults: the error is this key's.
-                let e = with_key(key, value(r, v), at_max, false).validate().expect_err(&format!("{key} = {v}"));
+                let e = with_key(key, value(r, v), at_max, false)
+                    .validate()
+                    .expect_err(&format!("{key} = {v}"));
                 let bare = key.trim_start_matches("twin.").replace("[*]", "");
                 // disks[0].mass_kg names disks[*].mass_kg.
-                let named: String = e.key.split('[').enumerate().map(|(i, p)| if i == 0 { p } else { p.split_once(']').map_or(p, |q| q.1) }).collect();
+                let named: String = e
+                    .key
+                    .split('[')
+                    .enumerate()
+                    .map(|(i, p)| {
+                        if i == 0 {
+                            p
+                        } else {
+                            p.split_once(']').map_or(p, |q| q.1)
+                        }
+                    })
+                    .collect();
                 assert!(named.ends_with(&bare), "{key} = {v}: {e}");
             }
         }
@@ -463,19 +666,44 @@ mod tests {
         let s: Scenario = toml::from_str("[unbalance_change]\ngrowth = [[2.0, 0.0], [4.0, 1e-3]]\n[interference.misalignment]\ngrowth = [[1.0, 1.0], [3.0, 2.0]]\n").unwrap();
         s.validate().unwrap();
         assert!(!s.is_stationary());
-        assert_eq!((s.added_unbalance_at(0.0), s.added_unbalance_at(3.0), s.added_unbalance_at(9.0)), (0.0, 0.5e-3, 1e-3));
-        assert_eq!((s.misalignment_factor_at(0.0), s.misalignment_factor_at(2.0), s.misalignment_factor_at(9.0)), (1.0, 1.5, 2.0));
+        assert_eq!(
+            (
+                s.added_unbalance_at(0.0),
+                s.added_unbalance_at(3.0),
+                s.added_unbalance_at(9.0)
+            ),
+            (0.0, 0.5e-3, 1e-3)
+        );
+        assert_eq!(
+            (
+                s.misalignment_factor_at(0.0),
+                s.misalignment_factor_at(2.0),
+                s.misalignment_factor_at(9.0)
+            ),
+            (1.0, 1.5, 2.0)
+        );
         assert_eq!(Scenario::default().misalignment_factor_at(5.0), 1.0);
-        let bad: Scenario = toml::from_str("[interference.misalignment]\ngrowth = [[1.0, 1.0], [0.5, 2.0]]\n").unwrap();
-        assert_eq!(bad.validate().unwrap_err().key, "interference.misalignment.growth[1][0]");
+        let bad: Scenario =
+            toml::from_str("[interference.misalignment]\ngrowth = [[1.0, 1.0], [0.5, 2.0]]\n")
+                .unwrap();
+        assert_eq!(
+            bad.validate().unwrap_err().key,
+            "interference.misalignment.growth[1][0]"
+        );
         let bad: Scenario = toml::from_str("[unbalance_change]\ngrowth = [[1.0, -1.0]]\n").unwrap();
-        assert_eq!(bad.validate().unwrap_err().key, "unbalance_change.growth[0][1]");
+        assert_eq!(
+            bad.validate().unwrap_err().key,
+            "unbalance_change.growth[0][1]"
+        );
     }
 
     #[test]
     fn bad_values_are_named() {
         let s: Scenario = toml::from_str("[crack]\ndepth_ratio = 0.7\n").unwrap();
         assert_eq!(s.validate().unwrap_err().key, "crack.depth_ratio");
-        assert!(toml::from_str::<Scenario>("[crack]\ndepht_ratio = 0.7\n").unwrap_err().to_string().contains("depht_ratio"));
+        assert!(toml::from_str::<Scenario>("[crack]\ndepht_ratio = 0.7\n")
+            .unwrap_err()
+            .to_string()
+            .contains("depht_ratio"));
     }
 }

@@ -18,7 +18,9 @@
 use nalgebra::{DMatrix, DVector, SMatrix, SVector};
 
 use super::beam::{self, Mat12, Section, BX, BY, DOF_PER_NODE, X, Y};
-use super::crack::{equilibrium_matrix, expand, rotate_end_to_fixed, CrackTable, Equilibrium, Mat6, ModeIII};
+use super::crack::{
+    equilibrium_matrix, expand, rotate_end_to_fixed, CrackTable, Equilibrium, Mat6, ModeIII,
+};
 use super::rotor::{dof, ModelError, Rotor};
 use super::scenario::{Breathing, ModeIIIForm, Scenario};
 use crate::dsp::rng::Rng;
@@ -61,8 +63,16 @@ struct DiaScratch {
 impl Dia {
     fn from_dense(m: &DMatrix<f64>) -> Self {
         let n = m.nrows();
-        let mut d = Dia { n, ..Default::default() };
-        let at = |i: usize, off: isize| usize::try_from(i as isize + off).ok().filter(|&j| j < n).map_or(0.0, |j| m[(i, j)]);
+        let mut d = Dia {
+            n,
+            ..Default::default()
+        };
+        let at = |i: usize, off: isize| {
+            usize::try_from(i as isize + off)
+                .ok()
+                .filter(|&j| j < n)
+                .map_or(0.0, |j| m[(i, j)])
+        };
         for off in -(n as isize - 1)..n as isize {
             if (0..n).any(|i| at(i, off) != 0.0) {
                 d.offsets.push(off);
@@ -86,12 +96,19 @@ impl Dia {
         let sums = &mut sums[..n];
         sums.fill(-0.0);
         // Diagonal k's values and the stretch of x it multiplies, both exactly n long.
-        let diag = |k: usize| (&self.vals[k * n..(k + 1) * n], &xp[(self.offsets[k] + pad as isize) as usize..][..n]);
+        let diag = |k: usize| {
+            (
+                &self.vals[k * n..(k + 1) * n],
+                &xp[(self.offsets[k] + pad as isize) as usize..][..n],
+            )
+        };
         let mut k = 0;
         while k + 4 <= self.offsets.len() {
-            let ((d0, x0), (d1, x1), (d2, x2), (d3, x3)) = (diag(k), diag(k + 1), diag(k + 2), diag(k + 3));
+            let ((d0, x0), (d1, x1), (d2, x2), (d3, x3)) =
+                (diag(k), diag(k + 1), diag(k + 2), diag(k + 3));
             for i in 0..n {
-                sums[i] = (((sums[i] + d0[i] * x0[i]) + d1[i] * x1[i]) + d2[i] * x2[i]) + d3[i] * x3[i];
+                sums[i] =
+                    (((sums[i] + d0[i] * x0[i]) + d1[i] * x1[i]) + d2[i] * x2[i]) + d3[i] * x3[i];
             }
             k += 4;
         }
@@ -108,7 +125,14 @@ impl Dia {
     /// sparse `out += A x` passes, so the same to the bit but for the sign of an all-zero row's
     /// sum.
     #[inline(always)]
-    fn mul_add_pair(m: &Dia, xm: &DVector<f64>, c: &Dia, xc: &DVector<f64>, out: &mut DVector<f64>, scratch: &mut DiaScratch) {
+    fn mul_add_pair(
+        m: &Dia,
+        xm: &DVector<f64>,
+        c: &Dia,
+        xc: &DVector<f64>,
+        out: &mut DVector<f64>,
+        scratch: &mut DiaScratch,
+    ) {
         let n = m.n;
         debug_assert_eq!(c.n, n, "both matrices factored at the model's size");
         scratch.sums.resize(2 * n, 0.0);
@@ -163,7 +187,13 @@ fn gemv_blocked(a: &DMatrix<f64>, x: &DVector<f64>, y: &mut DVector<f64>) {
 /// `y[i..] = a[i.., :] x` by blocks of `B` rows while whole blocks remain; returns the first
 /// row not done. `data` is column-major with `n` rows.
 #[inline(always)]
-fn rows_blocked<const B: usize>(data: &[f64], n: usize, x: &[f64], y: &mut [f64], mut i: usize) -> usize {
+fn rows_blocked<const B: usize>(
+    data: &[f64],
+    n: usize,
+    x: &[f64],
+    y: &mut [f64],
+    mut i: usize,
+) -> usize {
     while i + B <= n {
         let mut acc = [0.0f64; B];
         for (col, &xj) in data.chunks_exact(n).zip(x) {
@@ -288,7 +318,16 @@ impl Simulator {
         let n = rotor.ndof;
         let dt = 1.0 / (sc.rate_hz * sc.substeps as f64);
         let (g, b) = (0.5, 0.25);
-        let c = [1.0 / (b * dt * dt), g / (b * dt), 1.0 / (b * dt), 1.0 / (2.0 * b) - 1.0, g / b - 1.0, dt / 2.0 * (g / b - 2.0), dt * (1.0 - g), g * dt];
+        let c = [
+            1.0 / (b * dt * dt),
+            g / (b * dt),
+            1.0 / (b * dt),
+            1.0 / (2.0 * b) - 1.0,
+            g / b - 1.0,
+            dt / 2.0 * (g / b - 2.0),
+            dt * (1.0 - g),
+            g * dt,
+        ];
         let section = super::rotor::element_section(&sc.twin);
         let e0 = (sc.crack.element - 1) * DOF_PER_NODE;
         let crack_dofs = std::array::from_fn(|i| e0 + i);
@@ -296,15 +335,33 @@ impl Simulator {
         let gravity = rotor.gravity_load();
         // Foundation sway: AR(2) from a resonator sampled at the output rate, unit-variance gain.
         let f = &sc.interference.foundation;
-        let (w, z) = (2.0 * std::f64::consts::PI * f.freq_hz / sc.rate_hz, f.damping_ratio);
+        let (w, z) = (
+            2.0 * std::f64::consts::PI * f.freq_hz / sc.rate_hz,
+            f.damping_ratio,
+        );
         let rr = (-z * w).exp();
         let a1 = 2.0 * rr * (w * (1.0 - z * z).sqrt()).cos();
         let a2 = -rr * rr;
         let var = (1.0 - a2) / ((1.0 + a2) * ((1.0 - a2).powi(2) - a1 * a1));
         let ar = (a1, a2, f.rms_m / var.sqrt());
         let total = (sc.duration_s * sc.rate_hz).round() as u64;
-        let names = [("disk2_x", "m", "disk 2 horizontal displacement"), ("disk2_y", "m", "disk 2 vertical displacement"), ("bearing2_accel_y", "m/s^2", "bearing 2 housing vertical acceleration")];
-        let channels = names.iter().map(|(n, u, l)| ChannelInfo { name: n.to_string(), units: u.to_string(), location: l.to_string() }).collect();
+        let names = [
+            ("disk2_x", "m", "disk 2 horizontal displacement"),
+            ("disk2_y", "m", "disk 2 vertical displacement"),
+            (
+                "bearing2_accel_y",
+                "m/s^2",
+                "bearing 2 housing vertical acceleration",
+            ),
+        ];
+        let channels = names
+            .iter()
+            .map(|(n, u, l)| ChannelInfo {
+                name: n.to_string(),
+                units: u.to_string(),
+                location: l.to_string(),
+            })
+            .collect();
         let mut sim = Self {
             sc: sc.clone(),
             channels,
@@ -394,7 +451,9 @@ impl Simulator {
         self.damping_dia = Dia::from_dense(&self.damping);
         self.stiffness = sys.stiffness;
         let a = &self.stiffness + &self.mass * self.c[0] + &self.damping * self.c[1];
-        self.ainv = a.try_inverse().ok_or_else(|| ModelError::Singular(format!("effective matrix at {rpm} rpm")))?;
+        self.ainv = a
+            .try_inverse()
+            .ok_or_else(|| ModelError::Singular(format!("effective matrix at {rpm} rpm")))?;
         let mut z12 = DMatrix::zeros(self.ainv.nrows(), 12);
         for (j, &d) in self.crack_dofs.iter().enumerate() {
             z12.set_column(j, &self.ainv.column(d));
@@ -422,12 +481,21 @@ impl Simulator {
             return Some(&self.tables[i].1);
         }
         if self.tables.len() >= MAX_TABLES {
-            if let Some(far) = (0..self.tables.len()).max_by_key(|&i| (self.tables[i].0.abs_diff(key), self.tables[i].0)) {
+            if let Some(far) = (0..self.tables.len())
+                .max_by_key(|&i| (self.tables[i].0.abs_diff(key), self.tables[i].0))
+            {
                 self.tables.swap_remove(far);
             }
         }
         let (s, sc) = (self.section, &self.sc);
-        let table = CrackTable::build(&s, sc.twin.shaft.diameter_m, key as f64 * DEPTH_STEP, sc.crack.position_ratio, mode3(sc.crack.mode_iii), CRACK_ROWS);
+        let table = CrackTable::build(
+            &s,
+            sc.twin.shaft.diameter_m,
+            key as f64 * DEPTH_STEP,
+            sc.crack.position_ratio,
+            mode3(sc.crack.mode_iii),
+            CRACK_ROWS,
+        );
         self.tables.push((key, table));
         self.tables.last().map(|(_, t)| t)
     }
@@ -441,7 +509,11 @@ impl Simulator {
     /// `q`, with `(c, s)` the cosine and sine of the mouth angle.
     fn tension_angle(&self, q: &DVector<f64>, (c, s): (f64, f64)) -> f64 {
         // Only the node-b forces the moment needs: four rows of the element's K q.
-        let force = |row: usize| (0..12).map(|j| self.healthy_el[(row, j)] * q[self.crack_dofs[j]]).sum::<f64>();
+        let force = |row: usize| {
+            (0..12)
+                .map(|j| self.healthy_el[(row, j)] * q[self.crack_dofs[j]])
+                .sum::<f64>()
+        };
         let arm = self.section.length_m * (1.0 - self.sc.crack.position_ratio);
         let o = DOF_PER_NODE;
         let mx = force(o + BX) + force(o + X) * arm;
@@ -462,7 +534,10 @@ impl Simulator {
             Breathing::Mayes => (-c).atan2(-s),
             Breathing::Open => 0.0,
         };
-        self.state = CrackState { depth_ratio: depth, phi };
+        self.state = CrackState {
+            depth_ratio: depth,
+            phi,
+        };
         let mode = self.sc.crack.breathing;
         let table = self.table(depth)?;
         let local = match mode {
@@ -476,7 +551,11 @@ impl Simulator {
     fn initial_state(&mut self) -> Result<(), ModelError> {
         let rpm = self.sc.rpm_at(0.0);
         let k = self.stiffness.clone();
-        let mut q = k.clone().lu().solve(&self.gravity).ok_or_else(|| ModelError::Singular("static".into()))?;
+        let mut q = k
+            .clone()
+            .lu()
+            .solve(&self.gravity)
+            .ok_or_else(|| ModelError::Singular("static".into()))?;
         for _ in 0..6 {
             let Some(d) = self.crack_delta(&q) else { break };
             let dk = expand(&self.equilibrium, &d);
@@ -486,7 +565,10 @@ impl Simulator {
                     kc[(self.crack_dofs[i], self.crack_dofs[j])] += dk[(i, j)];
                 }
             }
-            q = kc.lu().solve(&self.gravity).ok_or_else(|| ModelError::Singular("static with crack".into()))?;
+            q = kc
+                .lu()
+                .solve(&self.gravity)
+                .ok_or_else(|| ModelError::Singular("static with crack".into()))?;
         }
         let x = super::modal::unbalance_response(&self.rotor, rpm)?;
         let w = Self::omega(rpm);
@@ -521,11 +603,16 @@ impl Simulator {
         }
         let m = &inter.misalignment;
         if m.enabled {
-            let scale = (rpm / m.reference_rpm).powf(m.speed_exponent) * self.sc.misalignment_factor_at(t_out);
+            let scale = (rpm / m.reference_rpm).powf(m.speed_exponent)
+                * self.sc.misalignment_factor_at(t_out);
             for (k, &f) in m.force_n.iter().enumerate() {
                 let order = (k + 2) as f64;
                 // Each harmonic fluctuates with its own phase, slowly.
-                let fl = 1.0 + m.fluctuation_depth * (2.0 * std::f64::consts::PI * t / m.fluctuation_period_s + self.mis_fluct_phase[k]).sin();
+                let fl = 1.0
+                    + m.fluctuation_depth
+                        * (2.0 * std::f64::consts::PI * t / m.fluctuation_period_s
+                            + self.mis_fluct_phase[k])
+                            .sin();
                 let a = f * scale * fl;
                 let ang = order * theta + self.mis_phase[k];
                 out[dof(1, X)] += a * ang.cos();
@@ -535,7 +622,10 @@ impl Simulator {
         let b = &inter.bearing_defect;
         if b.enabled && rpm > 1.0 && t >= b.onset_s {
             let bc = &c.bearing;
-            let bpfo = bc.balls as f64 / 2.0 * rpm / 60.0 * (1.0 - bc.ball_diameter_m / bc.pitch_diameter_m * bc.free_contact_angle_deg.to_radians().cos());
+            let bpfo = bc.balls as f64 / 2.0 * rpm / 60.0
+                * (1.0
+                    - bc.ball_diameter_m / bc.pitch_diameter_m
+                        * bc.free_contact_angle_deg.to_radians().cos());
             let period = 1.0 / bpfo;
             if self.next_pulse_t == 0.0 {
                 self.next_pulse_t = t;
@@ -546,7 +636,11 @@ impl Simulator {
             }
             let width = b.pulse_ms * 1e-3;
             self.pulses.retain(|&p| t - p < width);
-            let ped_y = if c.pedestal.mass_kg > 0.0 { c.nodes() * DOF_PER_NODE + 3 } else { dof(c.bearing.nodes[1], Y) };
+            let ped_y = if c.pedestal.mass_kg > 0.0 {
+                c.nodes() * DOF_PER_NODE + 3
+            } else {
+                dof(c.bearing.nodes[1], Y)
+            };
             for &p in &self.pulses {
                 out[ped_y] -= b.impulse_n * (std::f64::consts::PI * (t - p) / width).sin();
             }
@@ -616,7 +710,14 @@ impl Simulator {
         self.tmp2 *= c[1];
         self.tmp2.axpy(c[4], &self.v, 1.0);
         self.tmp2.axpy(c[5], &self.a, 1.0);
-        Dia::mul_add_pair(&self.mass_dia, &self.tmp1, &self.damping_dia, &self.tmp2, &mut r, &mut self.dia_scratch);
+        Dia::mul_add_pair(
+            &self.mass_dia,
+            &self.tmp1,
+            &self.damping_dia,
+            &self.tmp2,
+            &mut r,
+            &mut self.dia_scratch,
+        );
         let mut y = std::mem::take(&mut self.scratch_y);
         gemv_blocked(&self.ainv, &r, &mut y);
         // Breathing state from the current displacement, at the new shaft angle.
@@ -626,7 +727,9 @@ impl Simulator {
         self.q = q_prev;
         if let Some(d) = delta {
             // Woodbury: q = y - Z (I + D S)^-1 D V^T y.
-            let yc = self.equilibrium.tr_mul(&Vec12::from_fn(|i, _| y[self.crack_dofs[i]]));
+            let yc = self
+                .equilibrium
+                .tr_mul(&Vec12::from_fn(|i, _| y[self.crack_dofs[i]]));
             let m = Mat6::identity() + d * self.s;
             if let Some(w) = m.lu().solve(&(d * yc)) {
                 subtract_columns(&self.z, &w, &mut y);
@@ -745,7 +848,8 @@ impl SampleSource for Simulator {
             return Ok(false);
         }
         out.rate_hz = self.sc.rate_hz;
-        out.first_sample_time_ns = self.epoch_ns + (self.emitted as f64 / self.sc.rate_hz * 1e9).round() as u64;
+        out.first_sample_time_ns =
+            self.epoch_ns + (self.emitted as f64 / self.sc.rate_hz * 1e9).round() as u64;
         out.samples.resize_with(3, Vec::new);
         for s in &mut out.samples {
             s.clear();
@@ -758,7 +862,8 @@ impl SampleSource for Simulator {
                 s.push(v[k] as f32);
             }
             if let Some(m) = mark {
-                out.keyphasor_ns.push(self.epoch_ns + (m.max(0.0) * 1e9).round() as u64);
+                out.keyphasor_ns
+                    .push(self.epoch_ns + (m.max(0.0) * 1e9).round() as u64);
             }
         }
         let t_mid = t_start + 0.5 * n as f64 / self.sc.rate_hz;
@@ -774,7 +879,10 @@ mod gemv_tests {
     /// Reference: the rows' sparse dot products, each summed in column order.
     fn sparse_mul_add(m: &DMatrix<f64>, x: &DVector<f64>, out: &mut DVector<f64>) {
         for i in 0..m.nrows() {
-            out[i] += (0..m.ncols()).filter(|&j| m[(i, j)] != 0.0).map(|j| m[(i, j)] * x[j]).sum::<f64>();
+            out[i] += (0..m.ncols())
+                .filter(|&j| m[(i, j)] != 0.0)
+                .map(|j| m[(i, j)] * x[j])
+                .sum::<f64>();
         }
     }
 
@@ -796,13 +904,33 @@ mod gemv_tests {
                 })
             };
             let (m, c) = (sparse(&mut rng), sparse(&mut rng));
-            let (xm, xc) = (DVector::from_fn(n, |_, _| rng.gaussian()), DVector::from_fn(n, |_, _| rng.gaussian()));
+            let (xm, xc) = (
+                DVector::from_fn(n, |_, _| rng.gaussian()),
+                DVector::from_fn(n, |_, _| rng.gaussian()),
+            );
             let start = DVector::from_fn(n, |_, _| rng.gaussian());
             let (mut two, mut one) = (start.clone(), start);
             sparse_mul_add(&m, &xm, &mut two);
             sparse_mul_add(&c, &xc, &mut two);
-            Dia::mul_add_pair(&Dia::from_dense(&m), &xm, &Dia::from_dense(&c), &xc, &mut one, &mut DiaScratch::default());
-            assert_eq!(one.as_slice().iter().map(|v| v.to_bits()).collect::<Vec<_>>(), two.as_slice().iter().map(|v| v.to_bits()).collect::<Vec<_>>(), "n = {n}");
+            Dia::mul_add_pair(
+                &Dia::from_dense(&m),
+                &xm,
+                &Dia::from_dense(&c),
+                &xc,
+                &mut one,
+                &mut DiaScratch::default(),
+            );
+            assert_eq!(
+                one.as_slice()
+                    .iter()
+                    .map(|v| v.to_bits())
+                    .collect::<Vec<_>>(),
+                two.as_slice()
+                    .iter()
+                    .map(|v| v.to_bits())
+                    .collect::<Vec<_>>(),
+                "n = {n}"
+            );
         }
     }
 
@@ -822,12 +950,16 @@ mod gemv_tests {
             let mut r = DVector::zeros(n);
             sim.force(t1, theta1, rpm, 0.0, &mut r);
             let c = sim.c;
-            r += &sim.mass * (&sim.q * c[0] + &sim.v * c[2] + &sim.a * c[3]) + &sim.damping * (&sim.q * c[1] + &sim.v * c[4] + &sim.a * c[5]);
+            r += &sim.mass * (&sim.q * c[0] + &sim.v * c[2] + &sim.a * c[3])
+                + &sim.damping * (&sim.q * c[1] + &sim.v * c[4] + &sim.a * c[5]);
             sim.step();
             let st = sim.crack_state();
             let th = sim.mouth_angle();
             let eq = sim.equilibrium;
-            let dk = crate::twin::crack::rotate_to_fixed(&expand(&eq, &sim.table(st.depth_ratio).unwrap().at(st.phi)), th);
+            let dk = crate::twin::crack::rotate_to_fixed(
+                &expand(&eq, &sim.table(st.depth_ratio).unwrap().at(st.phi)),
+                th,
+            );
             let mut full = &sim.stiffness + &sim.mass * c[0] + &sim.damping * c[1];
             for i in 0..12 {
                 for j in 0..12 {
@@ -837,9 +969,16 @@ mod gemv_tests {
             let want = full.lu().solve(&r).unwrap();
             let err = (&sim.q - &want).amax() / want.amax();
             assert!(err < 1e-9, "step {step}: relative error {err:e}");
-            if dk.amax() > 1e-3 * sim.stiffness.amax() { open += 1 } else { closed += 1 }
+            if dk.amax() > 1e-3 * sim.stiffness.amax() {
+                open += 1
+            } else {
+                closed += 1
+            }
         }
-        assert!(open > 50 && closed > 20, "the crack breathes over the steps checked: {open} open, {closed} closed");
+        assert!(
+            open > 50 && closed > 20,
+            "the crack breathes over the steps checked: {open} open, {closed} closed"
+        );
     }
 
     /// A growing crack passes through ever new depths: the cache keeps the nearest few tables,
@@ -857,7 +996,10 @@ mod gemv_tests {
         keys.sort_unstable();
         let now = (sc.depth_at(sim.time_s()) / DEPTH_STEP).round() as i64;
         assert_eq!(keys.len(), MAX_TABLES, "{keys:?}");
-        assert!(keys.windows(2).all(|w| w[0] < w[1]) && keys.contains(&now) && !keys.contains(&40), "the nearest distinct depths to {now}: {keys:?}");
+        assert!(
+            keys.windows(2).all(|w| w[0] < w[1]) && keys.contains(&now) && !keys.contains(&40),
+            "the nearest distinct depths to {now}: {keys:?}"
+        );
         let again = sim.table(0.1).unwrap();
         assert_eq!(again.delta, first.delta, "a rebuilt table is the same");
     }
@@ -883,7 +1025,9 @@ mod gemv_tests {
     fn the_blocked_gemv_is_nalgebras_to_the_bit() {
         let mut rng = crate::dsp::rng::Rng::new(5);
         for n in [1usize, 7, 8, 13, 16, 17, 24, 31, 76, 84, 90] {
-            let a = DMatrix::from_fn(n, n, |_, _| rng.gaussian() * 10f64.powi((rng.uniform() * 12.0) as i32 - 6));
+            let a = DMatrix::from_fn(n, n, |_, _| {
+                rng.gaussian() * 10f64.powi((rng.uniform() * 12.0) as i32 - 6)
+            });
             let x = DVector::from_fn(n, |_, _| rng.gaussian());
             let mut want = DVector::zeros(n);
             want.gemv(1.0, &a, &x, 0.0);

@@ -8,12 +8,25 @@ use super::modal::undamped_modes;
 /// A thick shaft (L/d = 5) so shear deformation and rotary inertia matter.
 fn section(elements: usize) -> (Section, f64) {
     let l = 0.05;
-    (Section { length_m: l / elements as f64, diameter_m: 0.01, density: 7850.0, youngs: 2.11e11, poisson: 0.3 }, l)
+    (
+        Section {
+            length_m: l / elements as f64,
+            diameter_m: 0.01,
+            density: 7850.0,
+            youngs: 2.11e11,
+            poisson: 0.3,
+        },
+        l,
+    )
 }
 
 fn assemble(s: &Section, elements: usize) -> (DMatrix<f64>, DMatrix<f64>) {
     let n = (elements + 1) * DOF_PER_NODE;
-    let (mut m, mut k, mut g) = (DMatrix::zeros(n, n), DMatrix::zeros(n, n), DMatrix::zeros(n, n));
+    let (mut m, mut k, mut g) = (
+        DMatrix::zeros(n, n),
+        DMatrix::zeros(n, n),
+        DMatrix::zeros(n, n),
+    );
     let el = beam::shaft_element(s);
     for e in 0..elements {
         beam::scatter(&mut m, &el.mass, e);
@@ -25,9 +38,17 @@ fn assemble(s: &Section, elements: usize) -> (DMatrix<f64>, DMatrix<f64>) {
 
 /// x-z bending DoFs with the listed DoFs removed (boundary conditions).
 fn bending_plane(m: &DMatrix<f64>, k: &DMatrix<f64>, nodes: usize, fixed: &[usize]) -> Vec<f64> {
-    let keep: Vec<usize> = (0..nodes).flat_map(|n| [n * DOF_PER_NODE + X, n * DOF_PER_NODE + BX]).filter(|d| !fixed.contains(d)).collect();
-    let pick = |a: &DMatrix<f64>| DMatrix::from_fn(keep.len(), keep.len(), |i, j| a[(keep[i], keep[j])]);
-    undamped_modes(&pick(m), &pick(k)).unwrap().into_iter().map(|x| x.0).collect()
+    let keep: Vec<usize> = (0..nodes)
+        .flat_map(|n| [n * DOF_PER_NODE + X, n * DOF_PER_NODE + BX])
+        .filter(|d| !fixed.contains(d))
+        .collect();
+    let pick =
+        |a: &DMatrix<f64>| DMatrix::from_fn(keep.len(), keep.len(), |i, j| a[(keep[i], keep[j])]);
+    undamped_modes(&pick(m), &pick(k))
+        .unwrap()
+        .into_iter()
+        .map(|x| x.0)
+        .collect()
 }
 
 struct Props {
@@ -38,7 +59,12 @@ struct Props {
 }
 
 fn props(s: &Section) -> Props {
-    Props { ei: s.youngs * s.inertia(), kga: s.shear_coefficient() * s.shear_modulus() * s.area(), rho_a: s.density * s.area(), rho_i: s.density * s.inertia() }
+    Props {
+        ei: s.youngs * s.inertia(),
+        kga: s.shear_coefficient() * s.shear_modulus() * s.area(),
+        rho_a: s.density * s.area(),
+        rho_i: s.density * s.inertia(),
+    }
 }
 
 /// Simply supported Timoshenko beam, mode n: the lower root of
@@ -56,7 +82,11 @@ fn simply_supported(p: &Props, l: f64, n: usize) -> f64 {
 fn cantilever_det(p: &Props, l: f64, w: f64) -> f64 {
     let c = p.rho_a * w * w / p.kga;
     // EI s^2 + (EI c + rhoI w^2) s + c (rhoI w^2 - kGA) = 0, s = lambda^2.
-    let (qa, qb, qc) = (p.ei, p.ei * c + p.rho_i * w * w, c * (p.rho_i * w * w - p.kga));
+    let (qa, qb, qc) = (
+        p.ei,
+        p.ei * c + p.rho_i * w * w,
+        c * (p.rho_i * w * w - p.kga),
+    );
     let disc = (qb * qb - 4.0 * qa * qc).sqrt();
     let (s1, s2) = ((-qb + disc) / (2.0 * qa), (-qb - disc) / (2.0 * qa));
     let (a, b) = (s1.sqrt(), (-s2).sqrt());
@@ -107,7 +137,11 @@ fn simply_supported_timoshenko_shaft_matches_its_frequency_equation() {
     for n in 1..=3 {
         let exact = simply_supported(&p, l, n);
         let err = fe[n - 1] / exact - 1.0;
-        assert!(err.abs() < 2e-3, "mode {n}: FE {} vs {exact} rad/s ({err:e})", fe[n - 1]);
+        assert!(
+            err.abs() < 2e-3,
+            "mode {n}: FE {} vs {exact} rad/s ({err:e})",
+            fe[n - 1]
+        );
         // Euler-Bernoulli would be off by more than the tolerance: shear and rotary inertia count.
         let eb = (n as f64 * std::f64::consts::PI / l).powi(2) * (p.ei / p.rho_a).sqrt();
         assert!(eb / exact - 1.0 > 5e-3, "mode {n}: EB {eb} vs {exact}");
@@ -124,10 +158,20 @@ fn cantilever_timoshenko_shaft_matches_its_frequency_equation() {
     let exact = cantilever_roots(&p, l, 3);
     // Sanity of the reference: the slender limit is Euler-Bernoulli's 1.8751^2.
     let eb1 = 1.875104_f64.powi(2) / (l * l) * (p.ei / p.rho_a).sqrt();
-    assert!(exact[0] < eb1 && exact[0] > 0.95 * eb1, "{} vs EB {eb1}", exact[0]);
+    assert!(
+        exact[0] < eb1 && exact[0] > 0.95 * eb1,
+        "{} vs EB {eb1}",
+        exact[0]
+    );
     for n in 0..3 {
         let err = fe[n] / exact[n] - 1.0;
-        assert!(err.abs() < 2e-3, "mode {}: FE {} vs {} rad/s ({err:e})", n + 1, fe[n], exact[n]);
+        assert!(
+            err.abs() < 2e-3,
+            "mode {}: FE {} vs {} rad/s ({err:e})",
+            n + 1,
+            fe[n],
+            exact[n]
+        );
     }
 }
 

@@ -43,7 +43,8 @@ pub fn peer_python_or_skip(test: &str) -> Option<PathBuf> {
 
 /// Read a .npy fixture as (shape, f64 data).
 pub fn npy(name: &str) -> (Vec<usize>, Vec<f64>) {
-    rotorwatch::sigfile::read_npy(&fixtures().join(name)).unwrap_or_else(|e| panic!("fixture {name}: {e}"))
+    rotorwatch::sigfile::read_npy(&fixtures().join(name))
+        .unwrap_or_else(|e| panic!("fixture {name}: {e}"))
 }
 
 /// Rows of a 2-D array.
@@ -69,7 +70,10 @@ impl Rng {
 /// Limit this process's address space (a fuzzer's): an allocation a file declares then aborts
 /// the test instead of passing unnoticed.
 pub fn limit_address_space(bytes: u64) {
-    let lim = libc::rlimit { rlim_cur: bytes, rlim_max: bytes };
+    let lim = libc::rlimit {
+        rlim_cur: bytes,
+        rlim_max: bytes,
+    };
     // SAFETY: setrlimit with a valid struct has no memory-safety preconditions.
     let rc = unsafe { libc::setrlimit(libc::RLIMIT_AS, &lim) };
     assert_eq!(rc, 0, "setrlimit");
@@ -110,12 +114,21 @@ pub fn mutate_bytes_once(b: &mut Vec<u8>, rng: &mut Rng, pick: usize, span: usiz
 /// refused at once must fail the test, not hang it.
 pub fn output_within(c: &mut std::process::Command, secs: f64) -> std::process::Output {
     use std::process::Stdio;
-    let child = c.stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().expect("spawn");
+    let child = c
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn");
     let pid = child.id();
     let (tx, rx) = std::sync::mpsc::channel::<()>();
     let watchdog = std::thread::spawn(move || {
-        if rx.recv_timeout(std::time::Duration::from_secs_f64(secs)).is_err() {
-            let _ = std::process::Command::new("kill").args(["-9", &pid.to_string()]).status();
+        if rx
+            .recv_timeout(std::time::Duration::from_secs_f64(secs))
+            .is_err()
+        {
+            let _ = std::process::Command::new("kill")
+                .args(["-9", &pid.to_string()])
+                .status();
         }
     });
     let out = child.wait_with_output().expect("wait");

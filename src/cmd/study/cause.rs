@@ -11,7 +11,9 @@ use rotorwatch::config::DaemonConfig;
 use rotorwatch::monitor::cause::Cause;
 use rotorwatch::pipeline::alert::AlertKind;
 
-use super::{judge_alerts, load_runs, parallel, plan, track, Common, RigArgs, RuleArg, RunRecord, SPEEDS};
+use super::{
+    judge_alerts, load_runs, parallel, plan, track, Common, RigArgs, RuleArg, RunRecord, SPEEDS,
+};
 
 #[derive(Args, Debug)]
 pub struct CauseArgs {
@@ -61,7 +63,10 @@ type Job = (f64, Cause, u64, u64);
 fn run_suite(a: &CauseArgs, cfg: &DaemonConfig) -> Result<Vec<RunRecord>> {
     let plan = plan(&a.common)?;
     let mut saved = match &a.observations {
-        Some(p) => Some(rotorwatch::recording::create_new(p).with_context(|| format!("--observations {}: needs a new file", p.display()))?),
+        Some(p) => Some(
+            rotorwatch::recording::create_new(p)
+                .with_context(|| format!("--observations {}: needs a new file", p.display()))?,
+        ),
         None => None,
     };
     anyhow::ensure!(!a.assemblies.is_empty(), "--assemblies: give at least one");
@@ -76,26 +81,52 @@ fn run_suite(a: &CauseArgs, cfg: &DaemonConfig) -> Result<Vec<RunRecord>> {
     }
     let windows = a.onset_window + a.after_windows;
     let t = a.onset_window as f64 * 4.0;
-    let runs = parallel(&jobs, &plan, cfg.analysis.ridge, a.common.decimate, |&(rpm, change, seed, asm), an| {
-        let mut sc = a.rig.scenario_on(asm, rpm, 0.0, seed, windows as f64 * 4.0);
-        match change {
-            Cause::Crack => sc.crack.growth = vec![[t, 0.0], [t + a.ramp_s, a.crack_depth]],
-            Cause::Misalignment => sc.interference.misalignment.growth = vec![[t, 1.0], [t + a.ramp_s, a.misalignment_factor]],
-            Cause::Unbalance => {
-                sc.unbalance_change.growth = vec![[t, 0.0], [t + 1.0, a.unbalance_share * sc.twin.unbalance.mass_kg]];
-                sc.unbalance_change.phase_deg = (36.0 + 72.0 * seed as f64) % 360.0;
+    let runs = parallel(
+        &jobs,
+        &plan,
+        cfg.analysis.ridge,
+        a.common.decimate,
+        |&(rpm, change, seed, asm), an| {
+            let mut sc = a.rig.scenario_on(asm, rpm, 0.0, seed, windows as f64 * 4.0);
+            match change {
+                Cause::Crack => sc.crack.growth = vec![[t, 0.0], [t + a.ramp_s, a.crack_depth]],
+                Cause::Misalignment => {
+                    sc.interference.misalignment.growth =
+                        vec![[t, 1.0], [t + a.ramp_s, a.misalignment_factor]]
+                }
+                Cause::Unbalance => {
+                    sc.unbalance_change.growth = vec![
+                        [t, 0.0],
+                        [t + 1.0, a.unbalance_share * sc.twin.unbalance.mass_kg],
+                    ];
+                    sc.unbalance_change.phase_deg = (36.0 + 72.0 * seed as f64) % 360.0;
+                }
             }
-        }
-        let records = track(&sc, an, windows)?;
-        tracing::info!(rpm, ?change, seed, assembly = asm, "run done");
-        Ok(RunRecord { rpm, depth: if change == Cause::Crack { a.crack_depth } else { 0.0 }, seed, assembly: asm, onset: Some(a.onset_window), change: Some(change), windows: records })
-    })?;
+            let records = track(&sc, an, windows)?;
+            tracing::info!(rpm, ?change, seed, assembly = asm, "run done");
+            Ok(RunRecord {
+                rpm,
+                depth: if change == Cause::Crack {
+                    a.crack_depth
+                } else {
+                    0.0
+                },
+                seed,
+                assembly: asm,
+                onset: Some(a.onset_window),
+                change: Some(change),
+                windows: records,
+            })
+        },
+    )?;
     if let (Some(w), Some(p)) = (saved.as_mut(), &a.observations) {
         use std::io::Write;
         for r in &runs {
-            writeln!(w, "{}", serde_json::to_string(r)?).with_context(|| format!("--observations {}", p.display()))?;
+            writeln!(w, "{}", serde_json::to_string(r)?)
+                .with_context(|| format!("--observations {}", p.display()))?;
         }
-        w.sync_all().with_context(|| format!("--observations {}", p.display()))?;
+        w.sync_all()
+            .with_context(|| format!("--observations {}", p.display()))?;
     }
     Ok(runs)
 }
@@ -113,7 +144,11 @@ pub fn run(a: CauseArgs) -> Result<()> {
     let runs = match &a.from_observations {
         Some(src) => {
             let runs = load_runs(src)?;
-            anyhow::ensure!(runs.iter().all(|r| r.change.is_some()), "--from-observations {}: a run without a change: not a suite of `study cause`", src.display());
+            anyhow::ensure!(
+                runs.iter().all(|r| r.change.is_some()),
+                "--from-observations {}: a run without a change: not a suite of `study cause`",
+                src.display()
+            );
             runs
         }
         None => run_suite(&a, &cfg)?,
@@ -125,11 +160,21 @@ pub fn run(a: CauseArgs) -> Result<()> {
         let change = r.change.expect("checked");
         let onset = r.onset.unwrap_or(0) as u64;
         let alerts = judge_alerts(r, &cfg.tracker);
-        let first = alerts.iter().filter(|x| x.kind == AlertKind::Raised && !x.voted).min_by_key(|x| x.window_seq);
-        let early = alerts.iter().any(|x| x.kind == AlertKind::Raised && x.window_seq < onset);
+        let first = alerts
+            .iter()
+            .filter(|x| x.kind == AlertKind::Raised && !x.voted)
+            .min_by_key(|x| x.window_seq);
+        let early = alerts
+            .iter()
+            .any(|x| x.kind == AlertKind::Raised && x.window_seq < onset);
         let reported = first.and_then(|x| x.cause.first()).map(|c| c.cause);
-        let col = reported.map_or(3, |c| Cause::ALL.iter().position(|&k| k == c).expect("a cause"));
-        confusion[Cause::ALL.iter().position(|&c| c == change).expect("a cause")][col] += 1;
+        let col = reported.map_or(3, |c| {
+            Cause::ALL.iter().position(|&k| k == c).expect("a cause")
+        });
+        confusion[Cause::ALL
+            .iter()
+            .position(|&c| c == change)
+            .expect("a cause")][col] += 1;
         rows.push(serde_json::json!({
             "rpm": r.rpm, "change": change, "seed": r.seed, "assembly": r.assembly,
             "first_raised_window": first.map(|x| x.window_seq), "delay_windows": first.map(|x| x.window_seq as i64 - onset as i64 + 1),
@@ -157,11 +202,24 @@ pub fn run(a: CauseArgs) -> Result<()> {
         return Ok(());
     }
     println!("first-ranked cause of each run's first raised alert ({} runs; rows: the change, columns: the cause reported)", total);
-    println!("{:>14} {:>7} {:>13} {:>10} {:>9}", "change", "crack", "misalignment", "unbalance", "no alert");
+    println!(
+        "{:>14} {:>7} {:>13} {:>10} {:>9}",
+        "change", "crack", "misalignment", "unbalance", "no alert"
+    );
     for (i, c) in Cause::ALL.iter().enumerate() {
-        println!("{:>14} {:>7} {:>13} {:>10} {:>9}", c.name(), confusion[i][0], confusion[i][1], confusion[i][2], confusion[i][3]);
+        println!(
+            "{:>14} {:>7} {:>13} {:>10} {:>9}",
+            c.name(),
+            confusion[i][0],
+            confusion[i][1],
+            confusion[i][2],
+            confusion[i][3]
+        );
     }
-    println!("right: {right}/{total} ({:.1} %); misalignment reported as a crack first: {mis_as_crack}", 100.0 * right as f64 / total.max(1) as f64);
+    println!(
+        "right: {right}/{total} ({:.1} %); misalignment reported as a crack first: {mis_as_crack}",
+        100.0 * right as f64 / total.max(1) as f64
+    );
     println!("{:.0} s", t0.elapsed().as_secs_f64());
     Ok(())
 }
