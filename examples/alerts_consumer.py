@@ -12,72 +12,66 @@ import ctypes
 import json
 import sys
 import time
+from pathlib import Path
 
 import iceoryx2 as iox2
 
-NAME_LEN = 32
-ALERT_HISTORY = 256
-KINDS = {1: "raised", 2: "cleared", 3: "not_ok", 4: "ok", 5: "learned", 6: "failed_window", 7: "bearing", 8: "learning", 9: "transient", 10: "depth"}
-DEFECTS = {0: None, 1: "outer_race", 2: "inner_race", 3: "rolling_element", 4: "cage"}
-CAUSES = {0: None, 1: "crack", 2: "misalignment", 3: "unbalance"}
-LEVELS = {0: "learning", 1: "normal", 2: "alert", 3: "danger"}
+# The vocabulary and the payload's layout, generated from the Rust tables (a test keeps the
+# file equal to them): kinds, levels, defect and cause codes, the struct's fields.
+VOCAB = json.loads(Path(__file__).with_name("alert_vocabulary.json").read_text())
+PAYLOAD = VOCAB["payload"]
+ALERT_HISTORY = PAYLOAD["history"]
+KINDS = {k["code"]: k for k in VOCAB["kinds"]}
+LEVELS = {l["code"]: l["name"] for l in VOCAB["levels"]}
+DEFECTS = {d["code"]: d["name"] for d in VOCAB["defects"]}
+CAUSES = {c["code"]: c["name"] for c in VOCAB["causes"]}
+CTYPES = {"uint64": ctypes.c_uint64, "double": ctypes.c_double, "uint8": ctypes.c_uint8}
+TEXT = {"channel", "rig"}
 
 
 class AlertV2(ctypes.Structure):
-    """Mirror of rotorwatch::ipc::AlertMsg (#[repr(C)], 216 bytes)."""
+    """Mirror of rotorwatch::ipc::AlertMsg (#[repr(C)]), built from the vocabulary's layout."""
 
-    _fields_ = [
-        ("sequence", ctypes.c_uint64),
-        ("window_seq", ctypes.c_uint64),
-        ("decision_time_ns", ctypes.c_uint64),
-        ("data_time_ns", ctypes.c_uint64),
-        ("start_s", ctypes.c_double),
-        ("end_s", ctypes.c_double),
-        ("rpm", ctypes.c_double),
-        ("amp_1x", ctypes.c_double),
-        ("amp_2x", ctypes.c_double),
-        ("phase_2x_deg", ctypes.c_double),
-        ("baseline_2x", ctypes.c_double),
-        ("baseline_2x_phase_deg", ctypes.c_double),
-        ("deviation", ctypes.c_double),
-        ("radius", ctypes.c_double),
-        ("ratio", ctypes.c_double),
-        ("fft_2x", ctypes.c_double),
-        ("imfs", ctypes.c_uint8 * 16),
-        ("imf_count", ctypes.c_uint8),
-        ("kind", ctypes.c_uint8),
-        ("level", ctypes.c_uint8),
-        ("voted", ctypes.c_uint8),
-        ("defect", ctypes.c_uint8),
-        ("cause", ctypes.c_uint8),
-        ("_pad", ctypes.c_uint8 * 2),
-        ("channel", ctypes.c_uint8 * NAME_LEN),
-        ("rig", ctypes.c_uint8 * NAME_LEN),
-    ]
+    _fields_ = [(n, CTYPES[t] * c if c > 1 else CTYPES[t]) for n, t, c in PAYLOAD["fields"]]
 
     @staticmethod
     def type_name() -> str:
-        return "rotorwatch::AlertV2"
+        return PAYLOAD["type_name"]
 
 
-assert ctypes.sizeof(AlertV2) == 216
+assert ctypes.sizeof(AlertV2) == PAYLOAD["size"]
 
 
 def text(b) -> str:
     return bytes(b).split(b"\0", 1)[0].decode("utf-8", "replace")
 
 
-def as_json(a: AlertV2) -> dict:
-    return {
-        "sequence": a.sequence, "rig": text(a.rig), "channel": text(a.channel), "voted": bool(a.voted),
-        "kind": KINDS.get(a.kind, "unknown"), "level": LEVELS.get(a.level, "unknown"),
-        "window_seq": a.window_seq, "decision_time_ns": a.decision_time_ns, "data_time_ns": a.data_time_ns, "start_s": a.start_s, "end_s": a.end_s, "rpm": a.rpm,
-        "amp_1x": a.amp_1x, "amp_2x": a.amp_2x, "baseline_2x": a.baseline_2x,
-        "deviation": a.deviation, "radius": a.radius, "ratio": a.ratio, "fft_2x": a.fft_2x,
-        "imfs": list(a.imfs[: a.imf_count]), "defect": DEFECTS.get(a.defect, "unknown"),
-        "cause": CAUSES.get(a.cause, "unknown"),
-    }
+def decoded(a: AlertV2, name: str):
+    """A payload field as the alert's JSON has it (codes as names, IMFs as a list)."""
+    v = getattr(a, name)
+    if name in TEXT:
+        return text(v)
+    if name == "kind":
+        return KINDS.get(v, {"name": "unknown"})["name"]
+    if name == "level":
+        return LEVELS.get(v, "unknown")
+    if name == "defect":
+        return DEFECTS.get(v, "unknown")
+    if name == "cause":
+        return CAUSES.get(v, "unknown")
+    if name == "voted":
+        return bool(v)
+    if name == "imfs":
+        return list(v[: a.imf_count])
+    return v
 
+
+def as_json(a: AlertV2) -> dict:
+    """The header and the fields the alert's kind fills, as far as the payload carries them."""
+    carried = {n for n, _, _ in PAYLOAD["fields"]}
+    kind = KINDS.get(a.kind, {"fields": []})
+    names = [f for f in VOCAB["header_fields"] + kind["fields"] if f in carried]
+    return {n: decoded(a, n) for n in names}
 
 
 def node_builder():

@@ -31,7 +31,7 @@ pub struct DaemonConfig {
     pub live: LiveSection,
     pub fleet: FleetSection,
     /// Crack depth from the twin for raised crack alerts (see `pipeline::depth`).
-    pub depth: crate::pipeline::depth::DepthSection,
+    pub depth: crate::monitor::depth::DepthSection,
 }
 
 /// The address a listener key names: "PORT" is on loopback, "HOST:PORT" where it says.
@@ -306,14 +306,7 @@ pub struct AnalysisSection {
     pub integrate_highpass_hz: f64,
 }
 
-/// What acceleration (or velocity) channels are integrated to.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Integrate {
-    None,
-    Velocity,
-    Displacement,
-}
+pub use crate::units::Integrate;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -702,7 +695,7 @@ impl DaemonConfig {
             }
         }
         let f = &self.fleet;
-        if !crate::pipeline::fleet::is_key_chunk(&f.site) {
+        if !is_key_chunk(&f.site) {
             return bad(
                 "fleet.site",
                 format!("{:?}", f.site),
@@ -710,7 +703,7 @@ impl DaemonConfig {
             );
         }
         if let Some(z) = &f.zenoh {
-            if let Err((key, value, reason)) = crate::pipeline::fleet::check_zenoh(z) {
+            if let Err((key, value, reason)) = check_zenoh(z) {
                 return bad(&format!("fleet.zenoh.{key}"), value, &reason);
             }
         }
@@ -903,6 +896,93 @@ pub mod extremes {
     }
 }
 
+/// A valid key chunk for a site or rig: 1-24 of [A-Za-z0-9_-] (no Zenoh wildcards or `/`).
+pub fn is_key_chunk(s: &str) -> bool {
+    !s.is_empty()
+        && s.len() <= 24
+        && s.chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+}
+
+/// An endpoint as written in a config: a bare port is tcp on loopback.
+pub fn endpoint(s: &str) -> String {
+    let t = s.trim();
+    match t.parse::<u16>() {
+        Ok(port) => format!("tcp/127.0.0.1:{port}"),
+        Err(_) => t.to_string(),
+    }
+}
+
+/// Checks a Zenoh section: (key, value, reason) of the first problem.
+pub fn check_zenoh(z: &ZenohSection) -> Result<(), (String, String, String)> {
+    if !matches!(z.mode.as_str(), "peer" | "client") {
+        return Err((
+            "mode".into(),
+            format!("{:?}", z.mode),
+            "must be \"peer\" or \"client\"".into(),
+        ));
+    }
+    if z.mode == "client" && z.connect.is_empty() {
+        return Err((
+            "connect".into(),
+            "[]".into(),
+            "a client needs a router or peer to connect to".into(),
+        ));
+    }
+    for (key, list) in [("connect", &z.connect), ("listen", &z.listen)] {
+        for e in list {
+            if let Err(err) = endpoint(e).parse::<zenoh::config::EndPoint>() {
+                return Err((
+                    key.into(),
+                    format!("{e:?}"),
+                    format!("not a Zenoh endpoint such as tcp/HOST:PORT ({err})"),
+                ));
+            }
+        }
+    }
+    if !z.config.is_empty() && !std::path::Path::new(&z.config).is_file() {
+        return Err((
+            "config".into(),
+            format!("{:?}", z.config),
+            "no such Zenoh configuration file".into(),
+        ));
+    }
+    Ok(())
+}
+
+/// docs/ranges.md: every range table of the crate, gathered here (config is the layer that
+/// knows every section).
+pub fn ranges_page() -> String {
+    format!(
+        "# Ranges of numeric settings\n\nPrinted from the tables in the source (`config::RANGES`, \
+         `twin::scenario::RANGES`, `twin::config::RANGES`); `check-config`, start-up and `simulate` \
+         refuse a value outside them, naming the file, the key and the \
+         value. In the daemon configuration, keys tied to others are checked after these:\n\n\
+         - `window.hop_s` at most 4 x `window.length_s`; `window.ring_capacity_s` at least \
+         `window.length_s + window.hop_s`; `tracker.m` at most `tracker.n`; some tracker radius \
+         above 0.\n\
+         - A window must be 1024..=32768 samples at the source's rate (the table's `window.length_s` \
+         is that at 8192 Hz; a source at another rate is checked at start-up).\n\
+         - Memory: the workers' noise plans (`analysis.ensemble` x (`analysis.max_imfs` + 1) x \
+         window samples x 4 bytes, per worker; half with `analysis.antithetic`) at most 8 GB; \
+         `analysis.ensemble` even with `analysis.antithetic`; the frames buffered ahead of the \
+         windower are `window.ring_capacity_s` of 8192 Hz samples per channel (600 s of 32 \
+         channels is 629 MB).\n\n## Daemon configuration (config/rotorwatch.toml)\n\n{}\n\
+         ## Scenarios (config/scenarios/*.toml)\n\nAlso: speed points and crack growth times increasing, \
+         speeds at most `twin.bearing.table_max_rpm`, `crack.element` at most `twin.shaft.elements`, \
+         `interference.foundation.freq_hz` below `rate_hz / 4`; `unbalance_change.growth` and \
+         `interference.misalignment.growth` times increasing, added mass 0-10 kg, misalignment factor 0-100.\n\n{}\n\
+         ## The twin (`[twin]` of a scenario, or a `rotorwatch twin` file)\n\nAlso: disk and bearing \
+         nodes on the shaft, bearing nodes increasing, a disk's bore less than its outer diameter, \
+         the pitch diameter above the ball diameter, a Jones-Harris bearing's preload above 0, at \
+         most 10000 bearing-table rows, a pedestal with mass has stiffness, `unbalance.disk` names a \
+         disk.\n\n{}",
+        crate::ranges::markdown(RANGES),
+        crate::ranges::markdown(crate::twin::scenario::RANGES),
+        crate::ranges::markdown(crate::twin::config::RANGES)
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -941,10 +1021,10 @@ mod tests {
     fn the_ranges_page_is_the_tables() {
         let page = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/docs/ranges.md"))
             .unwrap_or_default();
-        if page != crate::ranges::page() {
+        if page != ranges_page() {
             std::fs::write(
                 concat!(env!("CARGO_MANIFEST_DIR"), "/docs/ranges.md.new"),
-                crate::ranges::page(),
+                ranges_page(),
             )
             .unwrap();
             panic!("docs/ranges.md differs from the tables: docs/ranges.md.new is what they say");

@@ -147,38 +147,6 @@ pub fn markdown(table: &[KeyRange]) -> String {
     s
 }
 
-/// docs/ranges.md: every table.
-pub fn page() -> String {
-    format!(
-        "# Ranges of numeric settings\n\nPrinted from the tables in the source (`config::RANGES`, \
-         `twin::scenario::RANGES`, `twin::config::RANGES`); `check-config`, start-up and `simulate` \
-         refuse a value outside them, naming the file, the key and the \
-         value. In the daemon configuration, keys tied to others are checked after these:\n\n\
-         - `window.hop_s` at most 4 x `window.length_s`; `window.ring_capacity_s` at least \
-         `window.length_s + window.hop_s`; `tracker.m` at most `tracker.n`; some tracker radius \
-         above 0.\n\
-         - A window must be 1024..=32768 samples at the source's rate (the table's `window.length_s` \
-         is that at 8192 Hz; a source at another rate is checked at start-up).\n\
-         - Memory: the workers' noise plans (`analysis.ensemble` x (`analysis.max_imfs` + 1) x \
-         window samples x 4 bytes, per worker; half with `analysis.antithetic`) at most 8 GB; \
-         `analysis.ensemble` even with `analysis.antithetic`; the frames buffered ahead of the \
-         windower are `window.ring_capacity_s` of 8192 Hz samples per channel (600 s of 32 \
-         channels is 629 MB).\n\n## Daemon configuration (config/rotorwatch.toml)\n\n{}\n\
-         ## Scenarios (config/scenarios/*.toml)\n\nAlso: speed points and crack growth times increasing, \
-         speeds at most `twin.bearing.table_max_rpm`, `crack.element` at most `twin.shaft.elements`, \
-         `interference.foundation.freq_hz` below `rate_hz / 4`; `unbalance_change.growth` and \
-         `interference.misalignment.growth` times increasing, added mass 0-10 kg, misalignment factor 0-100.\n\n{}\n\
-         ## The twin (`[twin]` of a scenario, or a `rotorwatch twin` file)\n\nAlso: disk and bearing \
-         nodes on the shaft, bearing nodes increasing, a disk's bore less than its outer diameter, \
-         the pitch diameter above the ball diameter, a Jones-Harris bearing's preload above 0, at \
-         most 10000 bearing-table rows, a pedestal with mass has stiffness, `unbalance.disk` names a \
-         disk.\n\n{}",
-        markdown(crate::config::RANGES),
-        markdown(crate::twin::scenario::RANGES),
-        markdown(crate::twin::config::RANGES)
-    )
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

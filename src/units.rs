@@ -102,8 +102,7 @@ impl Unit {
     /// The unit after integrating this one to `to` and how many times: acceleration to
     /// velocity (m/s, once) or displacement (m, twice), velocity to displacement (m, once);
     /// `None` when there is nothing to integrate.
-    pub fn integrated(&self, to: crate::config::Integrate) -> Option<(Unit, u32)> {
-        use crate::config::Integrate;
+    pub fn integrated(&self, to: Integrate) -> Option<(Unit, u32)> {
         match (self.quantity, to) {
             (Quantity::Acceleration, Integrate::Velocity) => Some((Unit::parse("m/s"), 1)),
             (Quantity::Acceleration, Integrate::Displacement) => Some((Unit::metre(), 2)),
@@ -156,6 +155,16 @@ impl Unit {
     pub fn from_si(&self, v_si: f64) -> f64 {
         v_si / self.si
     }
+}
+
+/// What acceleration (or velocity) channels are integrated to before the analysis
+/// (`analysis.integrate`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Integrate {
+    None,
+    Velocity,
+    Displacement,
 }
 
 #[cfg(test)]

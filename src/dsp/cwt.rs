@@ -1156,7 +1156,15 @@ mod tests {
             abs_into(row, &mut m[k * n..(k + 1) * n])
         });
         for cols in [256, 1000, n + 5] {
-            let want_thumb = crate::plot::downsample_rows(&m, freqs.len(), n, cols);
+            // The slow reference: each column's largest magnitude over its block of samples.
+            let c = cols.min(n);
+            let want_thumb: Vec<f32> = (0..freqs.len() * c)
+                .map(|i| {
+                    let (k, j) = (i / c, i % c);
+                    let (a, b) = (j * n / c, ((j + 1) * n / c).max(j * n / c + 1));
+                    m[k * n + a..k * n + b].iter().fold(0.0f32, |acc, v| acc.max(*v))
+                })
+                .collect();
             let (mut means, mut thumb) = (Vec::new(), Vec::new());
             plan.mean_abs_and_thumbnail(&x, cols, &mut means, &mut thumb, &mut s);
             assert_eq!(thumb, want_thumb, "{cols} columns");

@@ -146,27 +146,8 @@ impl Default for FrameHeader {
     }
 }
 
-/// Alert kinds ([`AlertMsg::kind`]).
-pub mod kind {
-    pub const RAISED: u8 = 1;
-    pub const CLEARED: u8 = 2;
-    pub const NOT_OK: u8 = 3;
-    pub const OK: u8 = 4;
-    pub const LEARNED: u8 = 5;
-    pub const FAILED_WINDOW: u8 = 6;
-    pub const BEARING: u8 = 7;
-    pub const LEARNING: u8 = 8;
-    pub const TRANSIENT: u8 = 9;
-    pub const DEPTH: u8 = 10;
-}
-
-/// Alert levels ([`AlertMsg::level`]).
-pub mod level {
-    pub const LEARNING: u8 = 0;
-    pub const NORMAL: u8 = 1;
-    pub const ALERT: u8 = 2;
-    pub const DANGER: u8 = 3;
-}
+// Alert kind and level codes ([`AlertMsg::kind`], [`AlertMsg::level`]) are the vocabulary's:
+// [`crate::monitor::vocabulary`].
 
 /// One alert with its evidence. Layout (216 bytes, 8-byte aligned): sequence u64 (per run, from
 /// 1), window_seq u64, decision_time_ns u64 (wall-clock Unix time the decision was made),
@@ -175,7 +156,7 @@ pub mod level {
 /// range from the start of the source), rpm, amp_1x, amp_2x (m), phase_2x_deg,
 /// baseline_2x (m), baseline_2x_phase_deg, deviation (|2X - baseline| m), radius (alert radius
 /// m), ratio (2X/1X), fft_2x (raw FFT 2X, m); then imfs [u8; 16] (rotor-band IMFs, numbered
-/// from 1), imf_count u8, kind u8 ([`kind`]), level u8 ([`level`]), voted u8 (1: the x/y vote
+/// from 1), imf_count u8, kind u8 and level u8 (codes of [`crate::monitor::vocabulary`]), voted u8 (1: the x/y vote
 /// of two channels), defect u8 (a `bearing` alert's defect: 0 none, 1 outer race, 2 inner
 /// race, 3 rolling element, 4 cage), cause u8 (a raised alert's first-ranked cause: 0 none,
 /// 1 crack, 2 misalignment, 3 unbalance), _pad [u8; 2], channel [u8; 32], rig [u8; 32]
@@ -216,6 +197,38 @@ pub struct AlertMsg {
     pub channel: [u8; NAME_LEN],
     pub rig: [u8; NAME_LEN],
 }
+
+/// [`AlertMsg`]'s fields in order, as (name, C type, count): what a consumer in another
+/// language mirrors (examples/alert_vocabulary.json carries it to Python). A test checks every
+/// offset and size against the struct.
+pub const ALERT_MSG_LAYOUT: &[(&str, &str, usize)] = &[
+    ("sequence", "uint64", 1),
+    ("window_seq", "uint64", 1),
+    ("decision_time_ns", "uint64", 1),
+    ("data_time_ns", "uint64", 1),
+    ("start_s", "double", 1),
+    ("end_s", "double", 1),
+    ("rpm", "double", 1),
+    ("amp_1x", "double", 1),
+    ("amp_2x", "double", 1),
+    ("phase_2x_deg", "double", 1),
+    ("baseline_2x", "double", 1),
+    ("baseline_2x_phase_deg", "double", 1),
+    ("deviation", "double", 1),
+    ("radius", "double", 1),
+    ("ratio", "double", 1),
+    ("fft_2x", "double", 1),
+    ("imfs", "uint8", 16),
+    ("imf_count", "uint8", 1),
+    ("kind", "uint8", 1),
+    ("level", "uint8", 1),
+    ("voted", "uint8", 1),
+    ("defect", "uint8", 1),
+    ("cause", "uint8", 1),
+    ("_pad", "uint8", 2),
+    ("channel", "uint8", NAME_LEN),
+    ("rig", "uint8", NAME_LEN),
+];
 
 const _: () = assert!(std::mem::size_of::<AlertMsg>() == 216);
 const _: () = assert!(
@@ -565,4 +578,55 @@ pub fn running_daemon_pid(rig: &str) -> Option<u32> {
         CallbackProgression::Continue
     });
     pid
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::mem::offset_of;
+
+    #[test]
+    fn the_alert_layout_table_is_the_struct() {
+        let offsets = [
+            offset_of!(AlertMsg, sequence),
+            offset_of!(AlertMsg, window_seq),
+            offset_of!(AlertMsg, decision_time_ns),
+            offset_of!(AlertMsg, data_time_ns),
+            offset_of!(AlertMsg, start_s),
+            offset_of!(AlertMsg, end_s),
+            offset_of!(AlertMsg, rpm),
+            offset_of!(AlertMsg, amp_1x),
+            offset_of!(AlertMsg, amp_2x),
+            offset_of!(AlertMsg, phase_2x_deg),
+            offset_of!(AlertMsg, baseline_2x),
+            offset_of!(AlertMsg, baseline_2x_phase_deg),
+            offset_of!(AlertMsg, deviation),
+            offset_of!(AlertMsg, radius),
+            offset_of!(AlertMsg, ratio),
+            offset_of!(AlertMsg, fft_2x),
+            offset_of!(AlertMsg, imfs),
+            offset_of!(AlertMsg, imf_count),
+            offset_of!(AlertMsg, kind),
+            offset_of!(AlertMsg, level),
+            offset_of!(AlertMsg, voted),
+            offset_of!(AlertMsg, defect),
+            offset_of!(AlertMsg, cause),
+            offset_of!(AlertMsg, _pad),
+            offset_of!(AlertMsg, channel),
+            offset_of!(AlertMsg, rig),
+        ];
+        assert_eq!(offsets.len(), ALERT_MSG_LAYOUT.len());
+        let size = |t: &str| match t {
+            "uint64" | "double" => 8,
+            "uint8" => 1,
+            other => panic!("unknown type {other}"),
+        };
+        // Each field follows the one before with no hidden padding, to the struct's end.
+        let mut at = 0;
+        for ((name, ty, count), off) in ALERT_MSG_LAYOUT.iter().zip(offsets) {
+            assert_eq!(at, off, "{name}");
+            at += size(ty) * count;
+        }
+        assert_eq!(at, std::mem::size_of::<AlertMsg>());
+    }
 }

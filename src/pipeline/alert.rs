@@ -28,73 +28,9 @@ use serde::{Deserialize, Serialize};
 use crate::dsp::bearing::Defect;
 use crate::ipc::{self, AlertMsg};
 use crate::monitor::cause::{Cause, RankedCause};
+pub use crate::monitor::vocabulary::{level_code, level_from_code, level_name, AlertKind};
+use crate::monitor::vocabulary;
 use crate::monitor::{Event, EventKind, Level};
-
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum AlertKind {
-    Raised,
-    Cleared,
-    NotOk,
-    Ok,
-    Learned,
-    FailedWindow,
-    Bearing,
-    Learning,
-    Transient,
-    /// A raised crack's depth from the twin (`[depth]`), a few windows after the raise.
-    Depth,
-}
-
-impl AlertKind {
-    pub const ALL: [AlertKind; 10] = [
-        AlertKind::Raised,
-        AlertKind::Cleared,
-        AlertKind::NotOk,
-        AlertKind::Ok,
-        AlertKind::Learned,
-        AlertKind::FailedWindow,
-        AlertKind::Bearing,
-        AlertKind::Learning,
-        AlertKind::Transient,
-        AlertKind::Depth,
-    ];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            AlertKind::Raised => "raised",
-            AlertKind::Cleared => "cleared",
-            AlertKind::NotOk => "not_ok",
-            AlertKind::Ok => "ok",
-            AlertKind::Learned => "learned",
-            AlertKind::FailedWindow => "failed_window",
-            AlertKind::Bearing => "bearing",
-            AlertKind::Learning => "learning",
-            AlertKind::Transient => "transient",
-            AlertKind::Depth => "depth",
-        }
-    }
-
-    /// The code in [`AlertMsg::kind`].
-    pub fn code(self) -> u8 {
-        match self {
-            AlertKind::Raised => ipc::kind::RAISED,
-            AlertKind::Cleared => ipc::kind::CLEARED,
-            AlertKind::NotOk => ipc::kind::NOT_OK,
-            AlertKind::Ok => ipc::kind::OK,
-            AlertKind::Learned => ipc::kind::LEARNED,
-            AlertKind::FailedWindow => ipc::kind::FAILED_WINDOW,
-            AlertKind::Bearing => ipc::kind::BEARING,
-            AlertKind::Learning => ipc::kind::LEARNING,
-            AlertKind::Transient => ipc::kind::TRANSIENT,
-            AlertKind::Depth => ipc::kind::DEPTH,
-        }
-    }
-
-    pub fn from_code(c: u8) -> Option<Self> {
-        Self::ALL.into_iter().find(|k| k.code() == c)
-    }
-}
 
 impl From<EventKind> for AlertKind {
     fn from(k: EventKind) -> Self {
@@ -114,29 +50,16 @@ impl From<EventKind> for AlertKind {
 /// The channel name of storage-state alerts.
 pub const STORAGE_CHANNEL: &str = "storage";
 
-pub const LEVELS: [Level; 4] = [Level::Learning, Level::Normal, Level::Alert, Level::Danger];
-
-pub fn level_name(l: Level) -> &'static str {
-    match l {
-        Level::Learning => "learning",
-        Level::Normal => "normal",
-        Level::Alert => "alert",
-        Level::Danger => "danger",
+/// Every level, lowest first (the vocabulary's order).
+pub const LEVELS: [Level; 4] = {
+    let mut all = [Level::Learning; 4];
+    let mut i = 0;
+    while i < all.len() {
+        all[i] = vocabulary::LEVELS[i].level;
+        i += 1;
     }
-}
-
-pub fn level_code(l: Level) -> u8 {
-    match l {
-        Level::Learning => ipc::level::LEARNING,
-        Level::Normal => ipc::level::NORMAL,
-        Level::Alert => ipc::level::ALERT,
-        Level::Danger => ipc::level::DANGER,
-    }
-}
-
-pub fn level_from_code(c: u8) -> Option<Level> {
-    LEVELS.into_iter().find(|&l| level_code(l) == c)
-}
+    all
+};
 
 /// One alert with its evidence. Amplitudes in m, phases in degrees against the keyphasor (or
 /// the 1X without one), times of the window in s from the start of the source.
@@ -530,6 +453,45 @@ impl Alert {
     }
 }
 
+/// The alert vocabulary for consumers in other languages (examples/alert_vocabulary.json):
+/// the kinds with their codes, meanings and fields, the levels, defect and cause codes, and
+/// the iceoryx2 payload's type name, size and layout.
+pub fn vocabulary_json() -> serde_json::Value {
+    use serde_json::json;
+    let kinds: Vec<_> = vocabulary::KINDS
+        .iter()
+        .map(|k| json!({"name": k.name, "code": k.code, "description": k.description, "fields": k.fields}))
+        .collect();
+    let levels: Vec<_> = vocabulary::LEVELS
+        .iter()
+        .map(|l| json!({"name": l.name, "code": l.code}))
+        .collect();
+    let coded = |names: Vec<serde_json::Value>| -> Vec<serde_json::Value> {
+        std::iter::once(json!({"name": null, "code": 0}))
+            .chain(names.into_iter().zip(1u8..).map(|(n, c)| json!({"name": n, "code": c})))
+            .collect()
+    };
+    let layout: Vec<_> = ipc::ALERT_MSG_LAYOUT
+        .iter()
+        .map(|(n, t, c)| json!([n, t, c]))
+        .collect();
+    json!({
+        "generated_by": "cargo test (pipeline::alert): keep equal to monitor::vocabulary and ipc::ALERT_MSG_LAYOUT",
+        "header_fields": vocabulary::HEADER_FIELDS,
+        "kinds": kinds,
+        "levels": levels,
+        "defects": coded(Defect::ALL.iter().map(|d| json!(d)).collect()),
+        "causes": coded(Cause::ALL.iter().map(|c| json!(c.name())).collect()),
+        "payload": {
+            "service": "rotorwatch/<rig>/alert",
+            "type_name": "rotorwatch::AlertV2",
+            "size": std::mem::size_of::<AlertMsg>(),
+            "history": ipc::ALERT_HISTORY,
+            "fields": layout,
+        },
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -676,5 +638,28 @@ mod tests {
         let mut m = Alert::from_event(3, "rig1", &event(), 99).to_msg();
         m.cause = 7;
         assert!(Alert::from_msg(&m).unwrap_err().contains("cause code 7"));
+    }
+
+    /// `path` (from the crate root) holds `want`; otherwise `path.new` is written with it.
+    fn generated(path: &str, want: &str) {
+        let full = format!("{}/{path}", env!("CARGO_MANIFEST_DIR"));
+        if std::fs::read_to_string(&full).unwrap_or_default() != want {
+            std::fs::write(format!("{full}.new"), want).unwrap();
+            panic!("{path} differs from the vocabulary: {path}.new is what it says");
+        }
+    }
+
+    #[test]
+    fn the_generated_vocabulary_files_are_the_tables() {
+        generated("docs/alert-kinds.md", &vocabulary::kinds_markdown());
+        let json = serde_json::to_string_pretty(&vocabulary_json()).unwrap() + "\n";
+        generated("examples/alert_vocabulary.json", &json);
+        // Every field a kind lists is a field of the alert.
+        let schema = Alert::json_schema();
+        for k in &vocabulary::KINDS {
+            for f in k.fields.iter().chain(vocabulary::HEADER_FIELDS) {
+                assert!(schema["properties"].get(*f).is_some(), "{}: no field {f}", k.name);
+            }
+        }
     }
 }

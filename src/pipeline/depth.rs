@@ -34,50 +34,7 @@ pub const MODEL_REL: f64 = 0.1;
 /// A cache file larger than this is not a table of ours: refused before it is read.
 const MAX_CACHE_BYTES: u64 = 1 << 20;
 
-/// `[depth]`: crack depth from the twin for raised crack alerts.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct DepthSection {
-    /// Estimate the depth of a raised crack alert (off by default: the table costs seconds of
-    /// CPU per speed band, once per twin config).
-    pub enabled: bool,
-    /// The rig's twin scenario (a file, a name in config/scenarios/ or "default"); "" is the
-    /// source's own scenario when the source is the twin. The analysed channels must be its
-    /// outputs by name.
-    pub scenario: String,
-    /// Crack depths of the table, ratio of the shaft diameter, ascending in (0, 0.5].
-    pub depths: Vec<f64>,
-}
-
-impl Default for DepthSection {
-    fn default() -> Self {
-        Self {
-            enabled: false,
-            scenario: String::new(),
-            depths: vec![
-                0.025, 0.05, 0.075, 0.1, 0.125, 0.15, 0.175, 0.2, 0.225, 0.25, 0.3, 0.35, 0.4,
-                0.45, 0.5,
-            ],
-        }
-    }
-}
-
-impl DepthSection {
-    pub fn validate(&self) -> Result<(), (String, String, String)> {
-        let d = &self.depths;
-        if d.is_empty()
-            || d.iter().any(|&x| !(x > 0.0 && x <= 0.5))
-            || d.windows(2).any(|w| w[0] >= w[1])
-        {
-            return Err((
-                "depth.depths".into(),
-                format!("{d:?}"),
-                "must be at least one depth in (0, 0.5], ascending".into(),
-            ));
-        }
-        Ok(())
-    }
-}
+pub use crate::monitor::depth::DepthSection;
 
 /// One window of the twin's channels as the daemon's workers read it: per channel the analysis
 /// and its 1X..4X against the keyphasor at the window centre.

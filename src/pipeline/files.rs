@@ -151,7 +151,7 @@ impl RunFiles {
         self.save();
     }
 
-    fn fault(&mut self, kind: FileKind, message: String) {
+    pub(crate) fn fault(&mut self, kind: FileKind, message: String) {
         tracing::error!(kind = kind.name(), "{message}");
         if !self.failing.contains(&kind) {
             self.failing.push(kind);
@@ -557,7 +557,6 @@ pub struct ResultFiles {
     meta: BTreeMap<String, String>,
     current: Option<ResultsCurrent>,
     pending: VecDeque<Record>,
-    pending_alerts: VecDeque<String>,
     retry_at: Option<Instant>,
     /// Non-alert records dropped because too many waited.
     pub dropped_records: u64,
@@ -578,7 +577,6 @@ impl ResultFiles {
             meta,
             current: None,
             pending: VecDeque::new(),
-            pending_alerts: VecDeque::new(),
             retry_at: None,
             dropped_records: 0,
         }
@@ -666,7 +664,6 @@ impl ResultFiles {
         if self.retry_at.is_some_and(|t| Instant::now() < t) {
             return;
         }
-        self.flush_alert_log();
         while let Some(t) = self.pending.front().map(|r| r.time_ns) {
             if self
                 .current
@@ -708,48 +705,6 @@ impl ResultFiles {
                         .map_or(0, |m| m.len());
             }
             self.pending.pop_front();
-        }
-    }
-
-    /// Appends an alert to the run's alert log (alerts.jsonl, kept by retention).
-    pub fn alert_line(&mut self, json: String) {
-        self.pending_alerts.push_back(json);
-        self.flush_alert_log();
-    }
-
-    fn flush_alert_log(&mut self) {
-        use std::io::Write;
-        if self.pending_alerts.is_empty() {
-            return;
-        }
-        let path = self
-            .files
-            .lock()
-            .expect("run files")
-            .dir()
-            .join(ALERTS_FILE);
-        let open = || {
-            use std::os::unix::fs::OpenOptionsExt;
-            std::fs::OpenOptions::new()
-                .append(true)
-                .create(true)
-                .mode(0o640)
-                .open(&path)
-        };
-        let res = open().and_then(|mut f| {
-            let text: String = self
-                .pending_alerts
-                .iter()
-                .map(|l| format!("{l}\n"))
-                .collect();
-            f.write_all(text.as_bytes())
-        });
-        match res {
-            Ok(()) => self.pending_alerts.clear(),
-            Err(e) => self.files.lock().expect("run files").fault(
-                FileKind::Results,
-                format!("{}: {e}; alerts kept in memory", path.display()),
-            ),
         }
     }
 

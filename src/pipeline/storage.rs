@@ -1,6 +1,7 @@
 //! What a run owns on disk, and the checks that protect what it does not: the run directory
 //! (created exclusively, never reused), the per-rig and per-run lock files, and the free-space
-//! checks made before any output is opened.
+//! checks made before any output is opened, and the rig's baseline file (loaded at start,
+//! saved atomically).
 //!
 //! Locks are `flock(2)` locks on small files holding the owner's pid: the kernel drops them
 //! when the process dies (kill -9 included), so a stale lock file never blocks a restart, and
@@ -12,6 +13,8 @@ use std::os::unix::fs::{OpenOptionsExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
+
+use crate::monitor::Baseline;
 
 /// The lock file inside a running daemon's run directory.
 pub const RUN_LOCK: &str = "run.lock";
@@ -255,6 +258,32 @@ pub fn human_bytes(b: u64) -> String {
     }
 }
 
+/// The baseline at `path`, or a new one if there is none yet.
+pub fn load_baseline(path: &Path, band_rpm: f64) -> Result<Baseline> {
+    match std::fs::read_to_string(path) {
+        Ok(text) => Ok(Baseline::from_json(
+            &text,
+            &path.display().to_string(),
+            band_rpm,
+        )?),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(Baseline::new(band_rpm)),
+        Err(e) => Err(e).with_context(|| format!("{}: cannot read the baseline", path.display())),
+    }
+}
+
+/// Saves the baseline atomically and durably (a synced temporary file renamed over it), 0640.
+pub fn save_baseline(path: &Path, b: &Baseline) -> Result<()> {
+    let dir = path
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
+    // Atomic and durable: a crash or power loss leaves one baseline or the other, never a torn
+    // file. 0640: a baseline is the rig's, not every user's.
+    crate::recording::write_atomic(path, b.to_json().as_bytes())
+        .with_context(|| format!("{}: cannot save the baseline", path.display()))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -349,5 +378,26 @@ mod tests {
             e.contains("recording.min_free_bytes") && e.contains(&d.display().to_string()),
             "{e}"
         );
+    }
+
+    #[test]
+    fn a_saved_baseline_is_private_complete_and_replaces_the_old_one_whole() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = std::env::temp_dir().join(format!("rw-sinks-{}", std::process::id()));
+        let p = dir.join("baselines/rig.json");
+        let mut b = Baseline::new(50.0);
+        save_baseline(&p, &b).unwrap();
+        assert_eq!(
+            std::fs::metadata(&p).unwrap().permissions().mode() & 0o777,
+            0o640
+        );
+        b = load_baseline(&p, 50.0).unwrap();
+        save_baseline(&p, &b).unwrap();
+        assert_eq!(std::fs::read_to_string(&p).unwrap(), b.to_json());
+        assert!(
+            !p.with_extension("json.tmp").exists(),
+            "no temporary file is left"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

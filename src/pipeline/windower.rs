@@ -54,6 +54,14 @@ impl Window {
     pub fn end_ns(&self) -> u64 {
         self.start_ns + samples_ns(self.n as u64, self.rate_hz)
     }
+    /// The first sample's time from the source's start, s.
+    pub fn start_s(&self) -> f64 {
+        (self.start_ns - self.source_start_ns) as f64 * 1e-9
+    }
+    /// The time just past the last sample from the source's start, s.
+    pub fn end_s(&self) -> f64 {
+        (self.end_ns() - self.source_start_ns) as f64 * 1e-9
+    }
     /// The speed's slope over the window's revolutions, rpm/s (None with under 3 revolutions).
     pub fn speed_slope(&self) -> Option<f64> {
         let t: Vec<f64> = self

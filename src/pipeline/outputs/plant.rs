@@ -25,8 +25,8 @@ use std::sync::{Arc, Mutex};
 
 use tokio_modbus::{ExceptionCode, Request, Response};
 
-use super::alert::AlertKind;
-use super::track::Tracked;
+use crate::pipeline::alert::AlertKind;
+use crate::pipeline::track::Tracked;
 use crate::monitor::Level;
 use crate::units::{Quantity, Unit};
 
@@ -238,6 +238,50 @@ impl tokio_modbus::server::Service for PlantService {
     }
 }
 
+/// The plant output: the table the tracking stage's outputs update, served over Modbus TCP.
+pub struct PlantOutput {
+    table: Arc<Mutex<PlantTable>>,
+    task: tokio::task::JoinHandle<std::io::Result<()>>,
+}
+
+impl PlantOutput {
+    /// Listens on `addr` (errors name `plant.modbus_tcp`) and serves the table of `channels`.
+    pub async fn start(
+        addr: SocketAddr,
+        channels: &[(String, Unit)],
+        reset: tokio::sync::mpsc::UnboundedSender<()>,
+    ) -> anyhow::Result<Self> {
+        use anyhow::Context;
+        let listener = tokio::net::TcpListener::bind(addr)
+            .await
+            .with_context(|| format!("plant.modbus_tcp: cannot listen on {addr}"))?;
+        tracing::info!(%addr, "Modbus TCP server listening (plant outputs).");
+        let table = Arc::new(Mutex::new(PlantTable::new(channels)));
+        let task = tokio::spawn(serve(listener, table.clone(), reset));
+        Ok(Self { table, task })
+    }
+}
+
+impl super::Output for PlantOutput {
+    fn name(&self) -> &'static str {
+        "plant"
+    }
+
+    fn tracked(&mut self, t: &Tracked, _origin_ns: u64) -> anyhow::Result<()> {
+        // A poisoned lock still holds a whole table: keep serving it.
+        self.table
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .step(t);
+        Ok(())
+    }
+
+    fn finish(self: Box<Self>, _end: &super::RunEnd) -> super::Finishing {
+        self.task.abort();
+        Box::pin(async {})
+    }
+}
+
 /// Serves `table` on `listener` until the task is dropped; ON written to coil 0 sends on
 /// `reset` (what SIGUSR1 does).
 pub async fn serve(
@@ -378,7 +422,7 @@ mod tests {
         );
         assert!(reset);
         let mut cleared =
-            super::super::alert::Alert::failed_window(1, "r", 5, 0.0, 4.0, Level::Normal, "", 0);
+            crate::pipeline::alert::Alert::failed_window(1, "r", 5, 0.0, 4.0, Level::Normal, "", 0);
         (cleared.kind, cleared.channel, cleared.message) = (
             AlertKind::Cleared,
             "disk2_x".into(),

@@ -30,70 +30,18 @@ use tokio::sync::mpsc;
 use crate::config::ZenohSection;
 use crate::recording::results::Record;
 
-use super::alert::{level_name, LEVELS};
+use crate::pipeline::alert::{level_name, LEVELS};
 
 /// Version of the envelope and of the status record.
 pub const SCHEMA_VERSION: u32 = 1;
 /// Messages the bridge holds for the network before it drops (and counts) the newest.
 pub const QUEUE_MESSAGES: usize = 4096;
 
-/// A valid key chunk for a site or rig: 1-24 of [A-Za-z0-9_-] (no Zenoh wildcards or `/`).
-pub fn is_key_chunk(s: &str) -> bool {
-    !s.is_empty()
-        && s.len() <= 24
-        && s.chars()
-            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
-}
+pub use crate::config::{check_zenoh, endpoint, is_key_chunk};
 
 /// `rotorwatch/<site>/<rig>`.
 pub fn prefix(site: &str, rig: &str) -> String {
     format!("rotorwatch/{site}/{rig}")
-}
-
-/// An endpoint as written in a config: a bare port is tcp on loopback.
-pub fn endpoint(s: &str) -> String {
-    let t = s.trim();
-    match t.parse::<u16>() {
-        Ok(port) => format!("tcp/127.0.0.1:{port}"),
-        Err(_) => t.to_string(),
-    }
-}
-
-/// Checks a Zenoh section: (key, value, reason) of the first problem.
-pub fn check_zenoh(z: &ZenohSection) -> Result<(), (String, String, String)> {
-    if !matches!(z.mode.as_str(), "peer" | "client") {
-        return Err((
-            "mode".into(),
-            format!("{:?}", z.mode),
-            "must be \"peer\" or \"client\"".into(),
-        ));
-    }
-    if z.mode == "client" && z.connect.is_empty() {
-        return Err((
-            "connect".into(),
-            "[]".into(),
-            "a client needs a router or peer to connect to".into(),
-        ));
-    }
-    for (key, list) in [("connect", &z.connect), ("listen", &z.listen)] {
-        for e in list {
-            if let Err(err) = endpoint(e).parse::<zenoh::config::EndPoint>() {
-                return Err((
-                    key.into(),
-                    format!("{e:?}"),
-                    format!("not a Zenoh endpoint such as tcp/HOST:PORT ({err})"),
-                ));
-            }
-        }
-    }
-    if !z.config.is_empty() && !std::path::Path::new(&z.config).is_file() {
-        return Err((
-            "config".into(),
-            format!("{:?}", z.config),
-            "no such Zenoh configuration file".into(),
-        ));
-    }
-    Ok(())
 }
 
 /// The Zenoh configuration of a session: `z.config`'s file if any, then mode, endpoints
@@ -334,7 +282,7 @@ impl FleetTee {
             .state
             .lock()
             .unwrap_or_else(std::sync::PoisonError::into_inner);
-        if let Some(m) = st.step(r, super::unix_ns()) {
+        if let Some(m) = st.step(r, crate::pipeline::unix_ns()) {
             if self.tx.try_send(m).is_err() {
                 st.dropped += 1;
             }
@@ -417,7 +365,7 @@ impl FleetBridge {
                         }
                     },
                     q = status.recv_async() => if let Ok(q) = q {
-                        let s = st.lock().unwrap_or_else(std::sync::PoisonError::into_inner).status(super::unix_ns()).to_string();
+                        let s = st.lock().unwrap_or_else(std::sync::PoisonError::into_inner).status(crate::pipeline::unix_ns()).to_string();
                         if let Err(e) = q.reply(&status_key, s).encoding(Encoding::APPLICATION_JSON).await {
                             tracing::debug!(error = %e, "Fleet: a status reply was not sent.");
                         }
@@ -447,6 +395,26 @@ impl FleetBridge {
         if tokio::time::timeout(timeout, task).await.is_err() {
             tracing::warn!("Fleet: the Zenoh session did not close in {timeout:?}.");
         }
+    }
+}
+
+impl super::Output for FleetBridge {
+    fn name(&self) -> &'static str {
+        "fleet"
+    }
+
+    fn record(&mut self, r: &Record) {
+        self.tee.publish(r);
+    }
+
+    fn tick(&mut self, t: &super::Tick) {
+        self.tee
+            .set_baseline(t.learned_bands, t.learned_oldest_ns, t.learned_newest_ns);
+    }
+
+    /// Sends what is queued (the run's last alerts included), then closes the session.
+    fn finish(self: Box<Self>, _end: &super::RunEnd) -> super::Finishing {
+        Box::pin(FleetBridge::finish(*self, Duration::from_secs(5)))
     }
 }
 

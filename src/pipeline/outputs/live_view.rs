@@ -246,6 +246,20 @@ impl Drop for LiveView {
     }
 }
 
+impl super::Output for LiveView {
+    fn name(&self) -> &'static str {
+        "live view"
+    }
+
+    fn record(&mut self, r: &Record) {
+        self.publish(r);
+    }
+
+    fn frame(&mut self, f: &Frame) {
+        LiveView::frame(self, f);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

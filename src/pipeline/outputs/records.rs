@@ -1,8 +1,7 @@
-//! The sinks: what the tracking stage judged, out to the run's results files
-//! ([`ResultsSink`], rotating `results-<UTC>.mcap` listed in the run's index.json, and the
-//! run's alerts.jsonl) and to other processes over iceoryx2 ([`AlertPublisher`]).
+//! The results records: what the tracking stage judged, and the run's events, encoded once
+//! ([`RecordEncoder`]) as the records results.mcap holds and the live view and fleet carry.
 //!
-//! Results topics written here, each JSON with a real JSON Schema:
+//! Results topics, each JSON with a real JSON Schema ([`schemas`]):
 //! - `/alerts` (`rotorwatch.Alert`, see [`Alert`]) and `/alerts/log` (`foxglove.Log`);
 //! - `/orders/<ch>`, `/spectrum/<ch>`, `/scalogram/<ch>` (see the results writer; the
 //!   scalogram's mono16 full scale is fixed per channel and run at 4x the first window's
@@ -26,22 +25,18 @@
 //! recording's own clock for a replay); publish times are when the record was written.
 
 use std::collections::BTreeMap;
-use std::path::Path;
 
-use anyhow::{Context, Result};
 use serde::Serialize;
 use serde_json::json;
 
-use crate::config::RecordingSection;
-use crate::ipc;
-use crate::monitor::{Assessment, Baseline, Vector};
+use crate::monitor::{Assessment, Vector};
 use crate::recording::results::Record;
 
-use super::files::{ResultFiles, Shared, StorageEvent};
+use crate::pipeline::files::StorageEvent;
 
-use super::alert::{level_name, Alert, LEVELS};
-use super::analyzer::{SCALOGRAM_COLS, SCALOGRAM_ROWS};
-use super::track::{TrackedWindow, WindowInfo};
+use crate::pipeline::alert::{level_name, Alert, LEVELS};
+use crate::pipeline::analyzer::{SCALOGRAM_COLS, SCALOGRAM_ROWS};
+use crate::pipeline::track::{TrackedWindow, WindowInfo};
 
 /// How a transient record's vectors read (also in every record).
 pub const TRANSIENT_CONVENTION: &str = "v1, v2, v3: the 1X, 2X, 3X vector [re, im] of a speed bin, amplitude 0-pk in the channel's units, phase arg(v) in x = |v| cos(k theta + arg v) with theta the shaft angle from the keyphasor mark (the phase lag is -arg(v)), or, with reference \"1x\" (no keyphasor), from each revolution's 1X: v1 real and positive, arg(v2) the 2X's phase less twice the 1X's; sd_2x: RMS scatter of the bin's revolutions' 2X about their mean";
@@ -203,6 +198,14 @@ pub fn schemas() -> Vec<(&'static str, serde_json::Value)> {
     ]
 }
 
+/// Every schema a results record can carry: [`schemas`] and the built-in ones (orders,
+/// spectra, scalograms, logs) the results writer defines.
+pub fn all_schemas() -> Vec<(&'static str, serde_json::Value)> {
+    let mut s = schemas();
+    s.extend(crate::recording::results::builtin_schemas());
+    s
+}
+
 /// A window's `/bearing/<ch>` record: the reading, its verdict, and the squared envelope
 /// spectrum when a defect was seen (what the report plots; kept out of other windows to keep
 /// the files small).
@@ -241,55 +244,37 @@ pub fn bearing_record(
     rec
 }
 
-/// The run's results files (rotating, see [`super::files::ResultFiles`]) and its alert log.
-pub struct ResultsSink {
-    w: ResultFiles,
+/// Encodes what the tracking stage judged (and the run's events) as results records, the one
+/// shape every output that carries records takes (results.mcap, the live view, the fleet).
+pub struct RecordEncoder {
     rig: String,
     scalograms: bool,
     /// Each analysed channel's unit as the source names it.
     units: BTreeMap<String, String>,
     /// Each channel's scalogram full scale, fixed by its first window for the run.
     scalogram_scale: BTreeMap<String, f32>,
-    /// The Foxglove live view, when configured: every record goes there too.
-    live: Option<super::live_view::LiveView>,
-    /// The fleet bridge, when configured: alerts and orders go there too.
-    fleet: Option<super::fleet::FleetTee>,
+    /// Records encoded and not yet taken by [`RecordEncoder::take`].
+    ready: Vec<Record>,
 }
 
 fn to_value<T: Serialize>(v: &T) -> serde_json::Value {
     serde_json::to_value(v).expect("records serialise")
 }
 
-impl ResultsSink {
-    pub fn create(
-        files: Shared,
-        rec: &RecordingSection,
-        rig: &str,
-        scalograms: bool,
-        metadata: BTreeMap<String, String>,
-        units: BTreeMap<String, String>,
-    ) -> Self {
+impl RecordEncoder {
+    pub fn new(rig: &str, scalograms: bool, units: BTreeMap<String, String>) -> Self {
         Self {
-            w: ResultFiles::new(files, rec, schemas(), metadata),
             rig: rig.into(),
             scalograms,
             units,
             scalogram_scale: BTreeMap::new(),
-            live: None,
-            fleet: None,
+            ready: Vec::new(),
         }
     }
 
-    /// Sends every record to `live` as well.
-    pub fn with_live(mut self, live: Option<super::live_view::LiveView>) -> Self {
-        self.live = live;
-        self
-    }
-
-    /// Sends every record to the fleet bridge as well (it keeps what the fleet reads).
-    pub fn with_fleet(mut self, fleet: Option<super::fleet::FleetTee>) -> Self {
-        self.fleet = fleet;
-        self
+    /// The records encoded since the last call, in order.
+    pub fn take(&mut self) -> std::vec::Drain<'_, Record> {
+        self.ready.drain(..)
     }
 
     /// The topics (and schemas) a run with `channels` writes per channel and once: what the
@@ -314,35 +299,12 @@ impl ResultsSink {
         t
     }
 
-    /// A source frame for the live view's waveform (nothing without a live view).
-    pub fn live_frame(&mut self, f: &crate::source::Frame) {
-        if let Some(l) = &mut self.live {
-            l.frame(f);
-        }
-    }
-
     fn put(&mut self, r: Record) {
-        if let Some(l) = &mut self.live {
-            l.publish(&r);
-        }
-        if let Some(f) = &self.fleet {
-            f.publish(&r);
-        }
-        self.w.write(r);
+        self.ready.push(r);
     }
 
-    /// Writes what waits in memory, if the disk takes it now.
-    pub fn flush(&mut self) {
-        self.w.flush();
-    }
-
-    pub fn pending(&self) -> usize {
-        self.w.pending()
-    }
-
-    pub fn alert(&mut self, a: &Alert, log_time_ns: u64) -> Result<()> {
+    pub fn alert(&mut self, a: &Alert, log_time_ns: u64) {
         let j = a.to_json();
-        self.w.alert_line(j.to_string());
         self.put(Record::json("rotorwatch.Alert", "/alerts", log_time_ns, j));
         self.put(Record::log(
             "/alerts/log",
@@ -352,10 +314,9 @@ impl ResultsSink {
             &format!("rotorwatch/{}", self.rig),
             &a.channel,
         ));
-        Ok(())
     }
 
-    pub fn window(&mut self, w: &TrackedWindow, latency_s: f64) -> Result<()> {
+    pub fn window(&mut self, w: &TrackedWindow, latency_s: f64) {
         let t = w.info.end_ns;
         let deg = |v: Vector| v.im.atan2(v.re).to_degrees();
         for (c, a) in &w.channels {
@@ -473,7 +434,7 @@ impl ResultsSink {
         ));
     }
 
-    pub fn failed(&mut self, info: &WindowInfo, reason: &str) -> Result<()> {
+    pub fn failed(&mut self, info: &WindowInfo, reason: &str) {
         let rec = WindowRecord {
             seq: Some(info.seq),
             status: "failed",
@@ -496,7 +457,7 @@ impl ResultsSink {
         end_ns: u64,
         speed_rpm: f64,
         reason: &str,
-    ) -> Result<()> {
+    ) {
         let rec = WindowRecord {
             seq: None,
             status: "dropped",
@@ -512,11 +473,11 @@ impl ResultsSink {
         self.record("rotorwatch.WindowRecord", "/windows", end_ns, &rec)
     }
 
-    pub fn counters(&mut self, c: &Counters, time_ns: u64) -> Result<()> {
+    pub fn counters(&mut self, c: &Counters, time_ns: u64) {
         self.record("rotorwatch.Counters", "/counters", time_ns, c)
     }
 
-    pub fn source_event(&mut self, e: &SourceEvent, time_ns: u64) -> Result<()> {
+    pub fn source_event(&mut self, e: &SourceEvent, time_ns: u64) {
         self.record("rotorwatch.SourceEvent", "/source", time_ns, e)
     }
 
@@ -547,230 +508,10 @@ impl ResultsSink {
         topic: &str,
         time_ns: u64,
         v: &T,
-    ) -> Result<()> {
+    ) {
         self.put(Record::json(schema, topic, time_ns, to_value(v)));
-        Ok(())
     }
 
-    /// Finishes the last results file with the `name` metadata record.
-    pub fn finish(self, name: &str, entries: BTreeMap<String, String>) {
-        self.w.finish(name, entries)
-    }
-}
-
-/// The alert stream `rotorwatch/<rig>/alert` for other processes.
-pub struct AlertPublisher {
-    publisher: iceoryx2::port::publisher::Publisher<ipc::Svc, ipc::AlertMsg, ()>,
-    notifier: iceoryx2::port::notifier::Notifier<ipc::Svc>,
-    _node: iceoryx2::node::Node<ipc::Svc>,
-}
-
-impl AlertPublisher {
-    pub fn create(rig: &str) -> Result<Self> {
-        let node = ipc::node(&format!("rotorwatch-{rig}-alerts"))?;
-        let service = ipc::alert_service(&node, rig)?;
-        let events = ipc::event_service(&node, &ipc::alert_service_name(rig))?;
-        let publisher = service
-            .publisher_builder()
-            .create()
-            .map_err(|e| ipc::err("alert publisher", e))?;
-        let notifier = events
-            .notifier_builder()
-            .create()
-            .map_err(|e| ipc::err("alert notifier", e))?;
-        Ok(Self {
-            publisher,
-            notifier,
-            _node: node,
-        })
-    }
-
-    /// Connects subscribers that joined since the last call and hands them the history (the
-    /// last [`ipc::ALERT_HISTORY`] alerts: every channel's latest, latched level included).
-    /// iceoryx2 delivers history only when the publisher updates its connections, which a send
-    /// does too; without this a consumer that joins after the last alert would see nothing
-    /// until the next one.
-    pub fn connect_late_joiners(&self) {
-        use iceoryx2::port::update_connections::UpdateConnections;
-        if let Err(e) = self.publisher.update_connections() {
-            tracing::debug!(error = ?e, "Alert subscribers not all connected yet.");
-        }
-    }
-
-    pub fn publish(&self, a: &Alert) -> Result<()> {
-        let sample = self
-            .publisher
-            .loan_uninit()
-            .map_err(|e| ipc::err("alert loan", e))?;
-        sample
-            .write_payload(a.to_msg())
-            .send()
-            .map_err(|e| ipc::err("alert send", e))?;
-        let _ = self.notifier.notify();
-        Ok(())
-    }
-}
-
-/// The baseline at `path`, or a new one if there is none yet.
-pub fn load_baseline(path: &Path, band_rpm: f64) -> Result<Baseline> {
-    match std::fs::read_to_string(path) {
-        Ok(text) => Ok(Baseline::from_json(
-            &text,
-            &path.display().to_string(),
-            band_rpm,
-        )?),
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(Baseline::new(band_rpm)),
-        Err(e) => Err(e).with_context(|| format!("{}: cannot read the baseline", path.display())),
-    }
-}
-
-/// Saves the baseline atomically and durably (a synced temporary file renamed over it), 0640.
-pub fn save_baseline(path: &Path, b: &Baseline) -> Result<()> {
-    let dir = path
-        .parent()
-        .filter(|d| !d.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
-    // Atomic and durable: a crash or power loss leaves one baseline or the other, never a torn
-    // file. 0640: a baseline is the rig's, not every user's.
-    crate::recording::write_atomic(path, b.to_json().as_bytes())
-        .with_context(|| format!("{}: cannot save the baseline", path.display()))
-}
-
-/// What a run has produced so far.
-#[derive(Debug, Clone, Default)]
-pub struct Tally {
-    pub done: u64,
-    pub failed: u64,
-    pub dropped: u64,
-    pub alerts: u64,
-    pub raised: u64,
-    /// End of the last judged window, s from the source's start.
-    pub data_s: f64,
-    pub processing_s: Vec<f64>,
-    pub latency_s: Vec<f64>,
-}
-
-/// The run's outputs: everything the tracking stage emits goes to results.mcap, the alert
-/// stream and the log, and is tallied.
-pub struct Outputs {
-    pub sink: ResultsSink,
-    alerts: AlertPublisher,
-    published_at: BTreeMap<u64, std::time::Instant>,
-    pub tally: Tally,
-}
-
-impl Outputs {
-    /// See [`AlertPublisher::connect_late_joiners`].
-    pub fn connect_late_joiners(&self) {
-        self.alerts.connect_late_joiners();
-    }
-
-    pub fn new(sink: ResultsSink, alerts: AlertPublisher) -> Self {
-        Self {
-            sink,
-            alerts,
-            published_at: BTreeMap::new(),
-            tally: Tally::default(),
-        }
-    }
-
-    /// Window `seq` was just published (its latency counts from now).
-    pub fn published(&mut self, seq: u64) {
-        self.published_at.insert(seq, std::time::Instant::now());
-    }
-
-    /// A window skipped because the queue was full.
-    pub fn dropped(&mut self, w: &super::windower::Window) -> Result<()> {
-        let (t0, t1) = (
-            (w.start_ns - w.source_start_ns) as f64 * 1e-9,
-            (w.end_ns() - w.source_start_ns) as f64 * 1e-9,
-        );
-        tracing::warn!(start_s = t0, "Window dropped: the queue is full.");
-        self.tally.dropped += 1;
-        self.sink.dropped(
-            t0,
-            t1,
-            w.end_ns(),
-            w.speed_rpm,
-            "queue full (overflow = drop_newest)",
-        )
-    }
-
-    /// One output of the tracking stage; `origin_ns` is the source clock's origin (alerts are
-    /// logged on the source clock).
-    pub fn emit(&mut self, t: super::track::Tracked, origin_ns: u64) -> Result<()> {
-        use super::track::Tracked;
-        match t {
-            Tracked::Window(w) => {
-                let latency = self
-                    .published_at
-                    .remove(&w.info.seq)
-                    .map_or(0.0, |t| t.elapsed().as_secs_f64());
-                self.tally.done += 1;
-                self.tally.data_s = self.tally.data_s.max(w.info.end_s);
-                self.tally.processing_s.push(w.processing_s);
-                self.tally.latency_s.push(latency);
-                self.sink.window(&w, latency)
-            }
-            Tracked::Failed { info, reason } => {
-                self.published_at.remove(&info.seq);
-                self.tally.failed += 1;
-                tracing::error!(window = info.seq, %reason, "Window failed.");
-                self.sink.failed(&info, &reason)
-            }
-            Tracked::Transient(t) => {
-                let (rec, verdict) = *t;
-                self.sink.transient(
-                    &rec,
-                    verdict.as_ref(),
-                    origin_ns + (rec.end_s.max(0.0) * 1e9).round() as u64,
-                );
-                Ok(())
-            }
-            Tracked::Alert(mut a) => {
-                // One clock: the alert names the data it is about on the source clock.
-                a.data_time_ns = origin_ns + (a.end_s.max(0.0) * 1e9).round() as u64;
-                if a.kind == super::alert::AlertKind::Raised {
-                    self.tally.raised += 1;
-                    tracing::warn!(channel = %a.channel, kind = a.kind.name(), "{}", a.message);
-                } else {
-                    tracing::info!(channel = %a.channel, kind = a.kind.name(), "{}", a.message);
-                }
-                self.tally.alerts += 1;
-                self.alerts.publish(&a)?;
-                self.sink.alert(&a, a.data_time_ns)
-            }
-        }
-    }
-
-    /// The counters now.
-    pub fn counters(
-        &self,
-        windows_in: u64,
-        overruns: u64,
-        w: &super::windower::WindowerCounters,
-        wall_s: f64,
-        hop_s: f64,
-    ) -> Counters {
-        let (t, pct) = (&self.tally, crate::dsp::stats::percentile);
-        Counters {
-            windows_in,
-            windows_out: t.done,
-            windows_failed: t.failed,
-            windows_dropped: t.dropped,
-            alerts: t.alerts,
-            source_overrun_frames: overruns,
-            gaps: w.gaps,
-            late_frames: w.late_frames,
-            rejected_frames: w.rejected_frames,
-            processing_s_p50: pct(&t.processing_s, 0.5),
-            processing_s_max: pct(&t.processing_s, 1.0),
-            latency_s_p50: pct(&t.latency_s, 0.5),
-            latency_s_p95: pct(&t.latency_s, 0.95),
-            real_time_factor: t.done as f64 * hop_s / wall_s.max(1e-9),
-        }
-    }
 }
 
 #[cfg(test)]
@@ -793,7 +534,7 @@ mod tests {
                 location: String::new(),
             })
             .to_vec();
-        let mut advertised: Vec<String> = ResultsSink::topics(&["disk2_x".to_string()], true)
+        let mut advertised: Vec<String> = RecordEncoder::topics(&["disk2_x".to_string()], true)
             .into_iter()
             .map(|t| t.0)
             .collect();
@@ -832,24 +573,4 @@ mod tests {
 
     use super::*;
 
-    #[test]
-    fn a_saved_baseline_is_private_complete_and_replaces_the_old_one_whole() {
-        use std::os::unix::fs::PermissionsExt;
-        let dir = std::env::temp_dir().join(format!("rw-sinks-{}", std::process::id()));
-        let p = dir.join("baselines/rig.json");
-        let mut b = Baseline::new(50.0);
-        save_baseline(&p, &b).unwrap();
-        assert_eq!(
-            std::fs::metadata(&p).unwrap().permissions().mode() & 0o777,
-            0o640
-        );
-        b = load_baseline(&p, 50.0).unwrap();
-        save_baseline(&p, &b).unwrap();
-        assert_eq!(std::fs::read_to_string(&p).unwrap(), b.to_json());
-        assert!(
-            !p.with_extension("json.tmp").exists(),
-            "no temporary file is left"
-        );
-        let _ = std::fs::remove_dir_all(&dir);
-    }
 }
