@@ -51,7 +51,9 @@ fn crate_paths(code: &str) -> Vec<String> {
             .take_while(|c| c.is_ascii_alphanumeric() || *c == '_')
             .collect();
         // `$crate::` and `rotorwatch_crate::`-like identifiers are not our paths.
-        if !before.is_some_and(|c| c.is_ascii_alphanumeric() || c == '_' || c == '$') && !name.is_empty() {
+        if !before.is_some_and(|c| c.is_ascii_alphanumeric() || c == '_' || c == '$')
+            && !name.is_empty()
+        {
             out.push(name);
         }
         rest = tail;
@@ -94,7 +96,9 @@ fn violations(file: &str, module: &str, text: &str) -> Vec<String> {
         }
         if PURE.contains(&module) {
             if let Some(k) = runtime_use(&code) {
-                v.push(format!("{file}:{line}: pure `{module}` uses the runtime crate `{k}`"));
+                v.push(format!(
+                    "{file}:{line}: pure `{module}` uses the runtime crate `{k}`"
+                ));
             }
         }
     }
@@ -122,7 +126,13 @@ fn library_files() -> Vec<(String, PathBuf)> {
         .into_iter()
         .filter_map(|p| {
             let rel = p.strip_prefix(&src).unwrap();
-            let top = rel.components().next()?.as_os_str().to_str()?.trim_end_matches(".rs").to_string();
+            let top = rel
+                .components()
+                .next()?
+                .as_os_str()
+                .to_str()?
+                .trim_end_matches(".rs")
+                .to_string();
             (!matches!(top.as_str(), "main" | "cmd" | "lib")).then_some((top, p))
         })
         .collect()
@@ -139,20 +149,33 @@ fn every_import_points_down_the_layers() {
     }
     // Every module of the library has a layer, and every layer names a module that exists.
     for m in &modules {
-        assert!(layer(m).is_some(), "src/{m} is in no layer of tests/architecture.rs");
+        assert!(
+            layer(m).is_some(),
+            "src/{m} is in no layer of tests/architecture.rs"
+        );
     }
     for m in LAYERS.iter().flat_map(|l| l.iter()) {
         assert!(modules.contains(*m), "layer module `{m}` does not exist");
     }
-    assert!(all.is_empty(), "imports against the layers:\n{}", all.join("\n"));
+    assert!(
+        all.is_empty(),
+        "imports against the layers:\n{}",
+        all.join("\n")
+    );
 }
 
 #[test]
 fn the_readme_states_the_same_order() {
-    let readme = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/README.md")).unwrap();
+    let readme =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/README.md")).unwrap();
     let line = LAYERS
         .iter()
-        .map(|l| l.iter().map(|m| format!("`{m}`")).collect::<Vec<_>>().join(", "))
+        .map(|l| {
+            l.iter()
+                .map(|m| format!("`{m}`"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        })
         .collect::<Vec<_>>()
         .join(" < ");
     assert!(
@@ -169,7 +192,26 @@ fn the_checker_catches_an_upward_import_and_ignores_comments() {
     assert!(v[0].contains("`dsp` imports `pipeline`"), "{v:?}");
     assert_eq!(violations("src/pipeline/x.rs", "pipeline", bad).len(), 0);
     // Peers of one layer stay apart; a runtime crate in a pure module is caught.
-    assert_eq!(violations("src/twin/x.rs", "twin", "let t = crate::monitor::Level::Alert;").len(), 1);
-    assert_eq!(violations("src/monitor/x.rs", "monitor", "    tracing::info!(\"x\");").len(), 1);
-    assert_eq!(violations("src/monitor/x.rs", "monitor", "let n = rotorwatch_tracing::x;").len(), 0);
+    assert_eq!(
+        violations(
+            "src/twin/x.rs",
+            "twin",
+            "let t = crate::monitor::Level::Alert;"
+        )
+        .len(),
+        1
+    );
+    assert_eq!(
+        violations("src/monitor/x.rs", "monitor", "    tracing::info!(\"x\");").len(),
+        1
+    );
+    assert_eq!(
+        violations(
+            "src/monitor/x.rs",
+            "monitor",
+            "let n = rotorwatch_tracing::x;"
+        )
+        .len(),
+        0
+    );
 }

@@ -291,10 +291,13 @@ impl Historian {
         let mut w = rotorwatch::recording::results::ResultsWriter::create_new(path)
             .with_context(|| format!("{}: the fleet historian needs a new file", path.display()))?;
         let mut names = vec![];
-        for (name, s) in rotorwatch::pipeline::outputs::records::schemas().into_iter().chain([
-            ("rotorwatch.FleetStatus", fleet::status_schema()),
-            ("rotorwatch.FleetRigEvent", fleet::rig_event_schema()),
-        ]) {
+        for (name, s) in rotorwatch::pipeline::outputs::records::schemas()
+            .into_iter()
+            .chain([
+                ("rotorwatch.FleetStatus", fleet::status_schema()),
+                ("rotorwatch.FleetRigEvent", fleet::rig_event_schema()),
+            ])
+        {
             w.add_schema(name, &s)?;
             names.push(name);
         }

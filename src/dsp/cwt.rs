@@ -1162,7 +1162,9 @@ mod tests {
                 .map(|i| {
                     let (k, j) = (i / c, i % c);
                     let (a, b) = (j * n / c, ((j + 1) * n / c).max(j * n / c + 1));
-                    m[k * n + a..k * n + b].iter().fold(0.0f32, |acc, v| acc.max(*v))
+                    m[k * n + a..k * n + b]
+                        .iter()
+                        .fold(0.0f32, |acc, v| acc.max(*v))
                 })
                 .collect();
             let (mut means, mut thumb) = (Vec::new(), Vec::new());

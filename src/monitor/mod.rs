@@ -42,13 +42,13 @@
 //! - Not-OK: a window whose data is bad (NaN, silent, analysis failed) or missing puts its
 //!   channel in not-OK, which suppresses its alarms and is reported as such.
 
-pub mod vocabulary;
 pub mod baseline;
 pub mod bearing;
 pub mod cause;
 pub mod depth;
 pub mod sequential;
 pub mod transient;
+pub mod vocabulary;
 
 use std::collections::VecDeque;
 

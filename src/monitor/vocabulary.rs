@@ -279,7 +279,10 @@ pub fn kinds_markdown() -> String {
                 .collect::<Vec<_>>()
                 .join(", ")
         };
-        s += &format!("| `{}` | {} | {} | {} |\n", k.name, k.code, k.description, fields);
+        s += &format!(
+            "| `{}` | {} | {} | {} |\n",
+            k.name, k.code, k.description, fields
+        );
     }
     s += "\n## Levels\n\n| level | code |\n|---|---|\n";
     for l in &LEVELS {

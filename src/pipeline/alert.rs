@@ -28,8 +28,8 @@ use serde::{Deserialize, Serialize};
 use crate::dsp::bearing::Defect;
 use crate::ipc::{self, AlertMsg};
 use crate::monitor::cause::{Cause, RankedCause};
-pub use crate::monitor::vocabulary::{level_code, level_from_code, level_name, AlertKind};
 use crate::monitor::vocabulary;
+pub use crate::monitor::vocabulary::{level_code, level_from_code, level_name, AlertKind};
 use crate::monitor::{Event, EventKind, Level};
 
 impl From<EventKind> for AlertKind {
@@ -468,7 +468,12 @@ pub fn vocabulary_json() -> serde_json::Value {
         .collect();
     let coded = |names: Vec<serde_json::Value>| -> Vec<serde_json::Value> {
         std::iter::once(json!({"name": null, "code": 0}))
-            .chain(names.into_iter().zip(1u8..).map(|(n, c)| json!({"name": n, "code": c})))
+            .chain(
+                names
+                    .into_iter()
+                    .zip(1u8..)
+                    .map(|(n, c)| json!({"name": n, "code": c})),
+            )
             .collect()
     };
     let layout: Vec<_> = ipc::ALERT_MSG_LAYOUT
@@ -658,7 +663,11 @@ mod tests {
         let schema = Alert::json_schema();
         for k in &vocabulary::KINDS {
             for f in k.fields.iter().chain(vocabulary::HEADER_FIELDS) {
-                assert!(schema["properties"].get(*f).is_some(), "{}: no field {f}", k.name);
+                assert!(
+                    schema["properties"].get(*f).is_some(),
+                    "{}: no field {f}",
+                    k.name
+                );
             }
         }
     }

@@ -67,12 +67,21 @@ pub fn run(spec: RunSpec) -> Result<Summary> {
 
 async fn run_async(spec: RunSpec) -> Result<Summary> {
     let (t_start, run_start_ns) = (Instant::now(), unix_ns());
-    let RunSpec { settings, source, run_dir, baseline_path, depth_scenario } = spec;
+    let RunSpec {
+        settings,
+        source,
+        run_dir,
+        baseline_path,
+        depth_scenario,
+    } = spec;
     let cfg = &settings.config;
     let rig = cfg.daemon.rig.clone();
     let _claims = startup::claim_rig(cfg, &run_dir, &baseline_path)?;
     let shutdown = Shutdown::new();
-    let mut summary = Summary { run_dir: run_dir.first(), ..Default::default() };
+    let mut summary = Summary {
+        run_dir: run_dir.first(),
+        ..Default::default()
+    };
     let (reset_tx, resets) = mpsc::unbounded_channel();
     let signal_task = tokio::spawn(signals(shutdown.clone(), reset_tx.clone()));
     let (timebase, source_desc) = startup::describe(&source, &rig);
@@ -90,12 +99,20 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
     let analysed = Analysed::of(cfg, &chans)?;
     // Crack depth (opt-in): the analysed channels as the twin's outputs, checked before any file.
     let depth_outputs = match &depth_scenario {
-        Some(sc) => Some(depth::twin_outputs(sc, &analysed.names, &analysed.integrate, rate)?),
+        Some(sc) => Some(depth::twin_outputs(
+            sc,
+            &analysed.names,
+            &analysed.integrate,
+            rate,
+        )?),
         None => None,
     };
-    let tracker = Tracker::new(cfg.tracker.clone(), load_baseline(&baseline_path, cfg.tracker.band_rpm)?)
-        .with_bearing(cfg.bearing.clone())
-        .with_units(analysed.units.clone());
+    let tracker = Tracker::new(
+        cfg.tracker.clone(),
+        load_baseline(&baseline_path, cfg.tracker.band_rpm)?,
+    )
+    .with_bearing(cfg.bearing.clone())
+    .with_units(analysed.units.clone());
     tracing::info!(baseline = %baseline_path.display(), "Baseline: {} learned band(s).", tracker.baseline.learned_bands());
     let (n_workers, threads) = cfg.worker_layout();
     let columns: Vec<String> = chans.iter().map(|c| c.name.clone()).collect();
@@ -105,32 +122,112 @@ async fn run_async(spec: RunSpec) -> Result<Summary> {
     // Files only now: a failed start leaves no run directory.
     let (run_dir, _run_lock) = run_dir.claim()?;
     summary.run_dir = run_dir.clone();
-    let desc = startup::RunDescription { rig: &rig, run_start_ns, timebase, source: &source_desc };
+    let desc = startup::RunDescription {
+        rig: &rig,
+        run_start_ns,
+        timebase,
+        source: &source_desc,
+    };
     let meta = startup::metadata(cfg, &desc, &baseline_path, &chans, &analysed.names)?;
     let files = startup::run_files(cfg, &run_dir, &desc);
     let (raw, capture) = startup::raw_tap(cfg, &files, &chans, &meta);
-    let ctx = OutputContext { cfg, rig: &rig, chans: &chans, units: &analysed.units, rate_hz: rate, run_start_ns, files: files.clone(), meta, capture, alert_stream, reset: reset_tx };
+    let ctx = OutputContext {
+        cfg,
+        rig: &rig,
+        chans: &chans,
+        units: &analysed.units,
+        rate_hz: rate,
+        run_start_ns,
+        files: files.clone(),
+        meta,
+        capture,
+        alert_stream,
+        reset: reset_tx,
+    };
     let outputs = super::outputs::build(ctx).await?;
     let _ = raw_tx.send(raw);
 
     // Workers share one CEEMDAN plan.
-    let table = WorkerTable::new(Supervisor::new(n_workers, Duration::from_secs_f64(cfg.workers.stall_timeout_s)));
+    let table = WorkerTable::new(Supervisor::new(
+        n_workers,
+        Duration::from_secs_f64(cfg.workers.stall_timeout_s),
+    ));
     let (out_tx, outcomes) = mpsc::unbounded_channel();
     let plan = Arc::new(CeemdanPlan::new(n, settings.ceemdan(threads))?);
-    let depth_spec = depth_scenario.zip(depth_outputs).map(|(scenario, outputs)| depth::TableSpec { scenario, outputs, depths: cfg.depth.depths.clone(), plan: plan.clone(), ridge: cfg.analysis.ridge, n, analysis_key: format!("{:?}", settings.ceemdan(1)) });
-    let pool_spec = PoolSpec { rig: rig.clone(), workers: n_workers, plan, rate_hz: rate, ridge: cfg.analysis.ridge, channels: analysed.names.clone(), scalograms: cfg.analysis.scalograms, silent_rms: analysed.units.iter().map(|(_, u)| cfg.tracker.floors(u).1).collect(), integrate: analysed.integrate.clone(), integrate_highpass_hz: cfg.analysis.integrate_highpass_hz, bearing: cfg.bearing.clone(), table: table.clone(), shutdown: shutdown.clone(), tx: out_tx };
+    let depth_spec = depth_scenario
+        .zip(depth_outputs)
+        .map(|(scenario, outputs)| depth::TableSpec {
+            scenario,
+            outputs,
+            depths: cfg.depth.depths.clone(),
+            plan: plan.clone(),
+            ridge: cfg.analysis.ridge,
+            n,
+            analysis_key: format!("{:?}", settings.ceemdan(1)),
+        });
+    let pool_spec = PoolSpec {
+        rig: rig.clone(),
+        workers: n_workers,
+        plan,
+        rate_hz: rate,
+        ridge: cfg.analysis.ridge,
+        channels: analysed.names.clone(),
+        scalograms: cfg.analysis.scalograms,
+        silent_rms: analysed
+            .units
+            .iter()
+            .map(|(_, u)| cfg.tracker.floors(u).1)
+            .collect(),
+        integrate: analysed.integrate.clone(),
+        integrate_highpass_hz: cfg.analysis.integrate_highpass_hz,
+        bearing: cfg.bearing.clone(),
+        table: table.clone(),
+        shutdown: shutdown.clone(),
+        tx: out_tx,
+    };
     let pool = Pool::start(pool_spec)?;
     tracing::info!(workers = n_workers, threads, channels = ?analysed.names, samples = n, hop, outputs = ?outputs.names(), "Pipeline ready.");
 
-    let windower = Windower::new(chans.len(), rate, n, hop, ipc::MAX_FRAME_SAMPLES.max(cfg.source.frame_samples));
-    let mut track = Track::new(tracker, &rig, analysed.names).with_transients(cfg.transient.clone());
+    let windower = Windower::new(
+        chans.len(),
+        rate,
+        n,
+        hop,
+        ipc::MAX_FRAME_SAMPLES.max(cfg.source.frame_samples),
+    );
+    let mut track =
+        Track::new(tracker, &rig, analysed.names).with_transients(cfg.transient.clone());
     if let Some(d) = depth_spec {
-        let dir = baseline_path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        let dir = baseline_path
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
         track = track.with_depth(depth::DepthTables::start(d, dir.to_path_buf(), &rig)?);
     }
-    let inputs = Inputs { source: source_rx, outcomes, resets, overruns };
-    let stages = Stages { windower, dispatcher, pool, table, track, outputs, files };
-    let mut driver = Driver::new(cfg, shutdown, inputs, stages, baseline_path, t_start, hop as f64 / rate);
+    let inputs = Inputs {
+        source: source_rx,
+        outcomes,
+        resets,
+        overruns,
+    };
+    let stages = Stages {
+        windower,
+        dispatcher,
+        pool,
+        table,
+        track,
+        outputs,
+        files,
+    };
+    let mut driver = Driver::new(
+        cfg,
+        shutdown,
+        inputs,
+        stages,
+        baseline_path,
+        t_start,
+        hop as f64 / rate,
+    );
     let ran = driver.run().await;
     let finished = driver.finish(src, summary).await;
     signal_task.abort();

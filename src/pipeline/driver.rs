@@ -233,7 +233,9 @@ impl<'a> Driver<'a> {
                     self.step(TrackInput::Notice { before_seq, notice });
                 }
                 let at = self.data_time();
-                self.s.outputs.source_event(&SourceEvent { event, message }, at);
+                self.s
+                    .outputs
+                    .source_event(&SourceEvent { event, message }, at);
             }
         }
     }
@@ -256,7 +258,14 @@ impl<'a> Driver<'a> {
         if self.last_counters.elapsed().as_secs_f64() >= self.cfg.daemon.counters_interval_s {
             self.last_counters = Instant::now();
             let c = self.counters();
-            tracing::info!(windows_out = c.windows_out, failed = c.windows_failed, dropped = c.windows_dropped, overruns = c.source_overrun_frames, latency_s_p95 = c.latency_s_p95, "Counters.");
+            tracing::info!(
+                windows_out = c.windows_out,
+                failed = c.windows_failed,
+                dropped = c.windows_dropped,
+                overruns = c.source_overrun_frames,
+                latency_s_p95 = c.latency_s_p95,
+                "Counters."
+            );
             let at = self.data_time();
             self.s.outputs.counters_record(&c, at);
         }
@@ -277,7 +286,9 @@ impl<'a> Driver<'a> {
         }
         if self.drain_until.is_some_and(|t| Instant::now() > t) {
             let reason = "shutdown before its analysis finished";
-            self.s.track.fail_in_flight(reason, unix_ns(), &mut self.out);
+            self.s
+                .track
+                .fail_in_flight(reason, unix_ns(), &mut self.out);
         }
         Ok(())
     }
@@ -298,10 +309,14 @@ impl<'a> Driver<'a> {
             self.s.outputs.storage_event(&e, at);
             match e {
                 StorageEvent::Fault { message, .. } => {
-                    self.s.track.storage(false, &message, unix_ns(), &mut self.out)
+                    self.s
+                        .track
+                        .storage(false, &message, unix_ns(), &mut self.out)
                 }
                 StorageEvent::Resumed { message, .. } if ok => {
-                    self.s.track.storage(true, &message, unix_ns(), &mut self.out)
+                    self.s
+                        .track
+                        .storage(true, &message, unix_ns(), &mut self.out)
                 }
                 _ => {}
             }
@@ -352,7 +367,11 @@ impl<'a> Driver<'a> {
             summary.wall_s,
             self.hop_s,
         );
-        let at = if self.data_now_ns > 0 { self.data_now_ns } else { unix_ns() };
+        let at = if self.data_now_ns > 0 {
+            self.data_now_ns
+        } else {
+            unix_ns()
+        };
         outputs.counters_record(&c, at);
         let summary_json = serde_json::to_string(&summary)?;
         outputs.finish(RunEnd { summary_json }).await;

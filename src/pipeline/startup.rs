@@ -44,7 +44,11 @@ pub fn claim_rig(cfg: &DaemonConfig, run_dir: &RunDir, baseline_path: &Path) -> 
     run_dir.check()?;
     let first_dir = run_dir.first();
     let parent = first_dir.parent().unwrap_or(Path::new("."));
-    check_free(parent, cfg.recording.min_free_bytes, "recording.min_free_bytes")?;
+    check_free(
+        parent,
+        cfg.recording.min_free_bytes,
+        "recording.min_free_bytes",
+    )?;
     let daemon_node = start_ipc(cfg)?;
     Ok(Claims {
         _rig_lock: rig_lock,
@@ -223,7 +227,10 @@ pub fn raw_tap(
             let capture = Arc::new(Capture::default());
             let ring_ns = ((rec.pre_alert_s + ahead_s) * 1e9) as u64;
             let tap = RawTap::on_alert(raw_files(), capture.clone(), ring_ns);
-            (Some(tap), Some((capture, rec.pre_alert_s, rec.post_alert_s)))
+            (
+                Some(tap),
+                Some((capture, rec.pre_alert_s, rec.post_alert_s)),
+            )
         }
     }
 }

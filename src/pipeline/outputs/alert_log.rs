@@ -8,8 +8,8 @@ use anyhow::Result;
 
 use super::{Output, Tick};
 use crate::pipeline::files::{Shared, ALERTS_FILE, RETRY};
-use crate::recording::index::FileKind;
 use crate::pipeline::track::Tracked;
+use crate::recording::index::FileKind;
 
 /// The run's alert log, alerts.jsonl: one JSON line per alert, appended as it comes (kept by
 /// retention). A line the disk refuses waits in memory (alerts are never dropped) and is

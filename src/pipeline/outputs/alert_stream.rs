@@ -62,7 +62,6 @@ impl AlertPublisher {
     }
 }
 
-
 impl Output for AlertPublisher {
     fn name(&self) -> &'static str {
         "alert stream"

@@ -25,9 +25,9 @@ use std::sync::{Arc, Mutex};
 
 use tokio_modbus::{ExceptionCode, Request, Response};
 
+use crate::monitor::Level;
 use crate::pipeline::alert::AlertKind;
 use crate::pipeline::track::Tracked;
-use crate::monitor::Level;
 use crate::units::{Quantity, Unit};
 
 /// Coils and input registers per channel (the stride of its block).

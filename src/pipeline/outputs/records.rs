@@ -450,14 +450,7 @@ impl RecordEncoder {
         self.record("rotorwatch.WindowRecord", "/windows", info.end_ns, &rec)
     }
 
-    pub fn dropped(
-        &mut self,
-        start_s: f64,
-        end_s: f64,
-        end_ns: u64,
-        speed_rpm: f64,
-        reason: &str,
-    ) {
+    pub fn dropped(&mut self, start_s: f64, end_s: f64, end_ns: u64, speed_rpm: f64, reason: &str) {
         let rec = WindowRecord {
             seq: None,
             status: "dropped",
@@ -502,16 +495,9 @@ impl RecordEncoder {
         ));
     }
 
-    fn record<T: Serialize>(
-        &mut self,
-        schema: &'static str,
-        topic: &str,
-        time_ns: u64,
-        v: &T,
-    ) {
+    fn record<T: Serialize>(&mut self, schema: &'static str, topic: &str, time_ns: u64, v: &T) {
         self.put(Record::json(schema, topic, time_ns, to_value(v)));
     }
-
 }
 
 #[cfg(test)]
@@ -572,5 +558,4 @@ mod tests {
     }
 
     use super::*;
-
 }

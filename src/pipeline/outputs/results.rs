@@ -15,7 +15,12 @@ pub struct ResultsFile {
 impl ResultsFile {
     pub fn new(files: Shared, rec: &RecordingSection, meta: BTreeMap<String, String>) -> Self {
         Self {
-            w: Some(ResultFiles::new(files, rec, super::records::schemas(), meta)),
+            w: Some(ResultFiles::new(
+                files,
+                rec,
+                super::records::schemas(),
+                meta,
+            )),
         }
     }
 }
