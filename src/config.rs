@@ -32,6 +32,8 @@ pub struct DaemonConfig {
     pub fleet: FleetSection,
     /// Crack depth from the twin for raised crack alerts (see `pipeline::depth`).
     pub depth: crate::monitor::depth::DepthSection,
+    /// Alerts and status to an MQTT broker (see `pipeline::outputs::mqtt`).
+    pub mqtt: MqttSection,
 }
 
 /// The address a listener key names: "PORT" is on loopback, "HOST:PORT" where it says.
@@ -121,6 +123,126 @@ impl Default for ZenohSection {
             config: String::new(),
             multicast_scouting: false,
         }
+    }
+}
+
+/// Alerts and status to an MQTT broker (opt-in): every alert as its JSON on
+/// `rotorwatch/<site>/<rig>/alert` (QoS 1), the daemon's state retained on
+/// `rotorwatch/<site>/<rig>/status` (QoS 1; "offline" as the broker's last will).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MqttSection {
+    /// The broker: "" (off, the default), a port ("1883": on loopback) or HOST:PORT.
+    pub broker: String,
+    /// The site in the topics (1-24 of [A-Za-z0-9_-]).
+    pub site: String,
+    /// The client id; "" is `rotorwatch-<site>-<rig>`.
+    pub client_id: String,
+    /// A username for the broker; "" logs in anonymously.
+    pub username: String,
+    /// A file holding the password (its first line), readable by the daemon alone; "" none.
+    pub password_file: String,
+    /// TLS to the broker, checked against `ca_file` (PEM).
+    pub tls: bool,
+    pub ca_file: String,
+    /// The client's certificate and key (PEM) for mutual TLS; both or neither.
+    pub cert_file: String,
+    pub key_file: String,
+    /// MQTT keep-alive, s.
+    pub keep_alive_s: f64,
+    /// How often the retained status is refreshed, s.
+    pub status_interval_s: f64,
+    /// Alerts held while the broker is away or has not acknowledged them; past it the newest
+    /// are dropped (and counted in the log).
+    pub queue_alerts: usize,
+}
+
+impl Default for MqttSection {
+    fn default() -> Self {
+        Self {
+            broker: String::new(),
+            site: "lab".into(),
+            client_id: String::new(),
+            username: String::new(),
+            password_file: String::new(),
+            tls: false,
+            ca_file: String::new(),
+            cert_file: String::new(),
+            key_file: String::new(),
+            keep_alive_s: 30.0,
+            status_interval_s: 10.0,
+            queue_alerts: 10_000,
+        }
+    }
+}
+
+impl MqttSection {
+    /// The broker's host and port: a bare port is on loopback.
+    pub fn broker_addr(&self) -> Result<(String, u16), String> {
+        let t = self.broker.trim();
+        if let Ok(port) = t.parse::<u16>() {
+            return Ok(("127.0.0.1".into(), port));
+        }
+        match t.rsplit_once(':') {
+            Some((host, port)) if !host.is_empty() => port
+                .parse::<u16>()
+                .map(|p| (host.trim_matches(['[', ']']).to_string(), p))
+                .map_err(|e| format!("not a port or HOST:PORT ({e})")),
+            _ => Err("not a port or HOST:PORT".into()),
+        }
+    }
+
+    /// The first problem as (key under `mqtt.`, value, reason).
+    pub fn check(&self) -> Result<(), (String, String, String)> {
+        let bad = |k: &str, v: &str, r: &str| Err((k.to_string(), format!("{v:?}"), r.to_string()));
+        if self.broker.is_empty() {
+            return Ok(());
+        }
+        if let Err(reason) = self.broker_addr() {
+            return bad("broker", &self.broker, &reason);
+        }
+        if !is_key_chunk(&self.site) {
+            return bad(
+                "site",
+                &self.site,
+                "must be 1-24 characters of [A-Za-z0-9_-]",
+            );
+        }
+        if !self.password_file.is_empty() && self.username.is_empty() {
+            return bad("password_file", &self.password_file, "needs mqtt.username");
+        }
+        if self.cert_file.is_empty() != self.key_file.is_empty() {
+            return bad(
+                "cert_file",
+                &self.cert_file,
+                "needs mqtt.key_file (both or neither)",
+            );
+        }
+        if !self.tls && !(self.ca_file.is_empty() && self.cert_file.is_empty()) {
+            return bad(
+                "tls",
+                "false",
+                "ca_file and cert_file are used only with mqtt.tls = true",
+            );
+        }
+        if self.tls && self.ca_file.is_empty() {
+            return bad(
+                "ca_file",
+                "",
+                "mqtt.tls needs the broker's CA certificate (PEM)",
+            );
+        }
+        for (k, f) in [
+            ("password_file", &self.password_file),
+            ("ca_file", &self.ca_file),
+            ("cert_file", &self.cert_file),
+            ("key_file", &self.key_file),
+        ] {
+            if !f.is_empty() && !Path::new(f).is_file() {
+                return bad(k, f, "no such file");
+            }
+        }
+        Ok(())
     }
 }
 
@@ -350,6 +472,7 @@ impl Default for DaemonConfig {
             tracker: TrackerConfig::default(),
             bearing: crate::monitor::BearingRules::default(),
             depth: Default::default(),
+            mqtt: MqttSection::default(),
         }
     }
 }
@@ -551,6 +674,9 @@ pub const RANGES: &[KeyRange] = &[
     real("transient.danger_factor", 1.01, 100.0, ""),
     real("transient.first_critical_rpm", 0.0, 200000.0, "rpm"),
     real("live.waveform_hz", 0.0, 100000.0, "Hz"),
+    real("mqtt.keep_alive_s", 5.0, 3600.0, "s"),
+    real("mqtt.status_interval_s", 1.0, 3600.0, "s"),
+    int("mqtt.queue_alerts", 1, 1_000_000),
 ];
 
 /// Largest window the shared-memory layout carries, samples per channel.
@@ -706,6 +832,9 @@ impl DaemonConfig {
             if let Err((key, value, reason)) = check_zenoh(z) {
                 return bad(&format!("fleet.zenoh.{key}"), value, &reason);
             }
+        }
+        if let Err((key, value, reason)) = self.mqtt.check() {
+            return bad(&format!("mqtt.{key}"), value, &reason);
         }
         let w = &self.window;
         if w.hop_s > 4.0 * w.length_s {
@@ -1028,6 +1157,24 @@ mod tests {
             )
             .unwrap();
             panic!("docs/ranges.md differs from the tables: docs/ranges.md.new is what they say");
+        }
+    }
+
+    #[test]
+    fn an_mqtt_section_is_checked_key_by_key() {
+        let parse = |extra: &str| DaemonConfig::parse(&format!("[mqtt]\n{extra}"), "m.toml");
+        assert!(parse("broker = \"1883\"").is_ok());
+        assert!(parse("broker = \"mqtt.plant.example:8883\"").is_ok());
+        for (toml, key) in [
+            ("broker = \"mqtt.plant.example\"", "mqtt.broker"),
+            ("broker = \"1883\"\nsite = \"a/b\"", "mqtt.site"),
+            ("broker = \"1883\"\npassword_file = \"/etc/hostname\"", "mqtt.password_file"),
+            ("broker = \"1883\"\ntls = true", "mqtt.ca_file"),
+            ("broker = \"1883\"\nusername = \"u\"\npassword_file = \"/no/such/file\"", "mqtt.password_file"),
+            ("broker = \"1883\"\nkeep_alive_s = 1.0", "mqtt.keep_alive_s"),
+        ] {
+            let e = parse(toml).unwrap_err().to_string();
+            assert!(e.contains("m.toml") && e.contains(key), "{toml}: {e}");
         }
     }
 

@@ -15,7 +15,8 @@
 //! - [`capture`]: the raw recording's on-alert capture (`recording.raw = "on_alert"`);
 //! - [`live_view`]: the Foxglove WebSocket live view (`[live]`);
 //! - [`fleet`]: the Zenoh fleet bridge (`[fleet]`);
-//! - [`plant`]: the Modbus TCP plant table (`[plant]`).
+//! - [`plant`]: the Modbus TCP plant table (`[plant]`);
+//! - [`mqtt`]: alerts and status to an MQTT broker (`[mqtt]`).
 //!
 //! A new output is a file here that implements [`Output`], plus one line in [`build`].
 
@@ -24,6 +25,7 @@ pub mod alert_stream;
 pub mod capture;
 pub mod fleet;
 pub mod live_view;
+pub mod mqtt;
 pub mod plant;
 pub mod records;
 pub mod results;
@@ -306,8 +308,11 @@ pub async fn build(c: OutputContext<'_>) -> Result<Outputs> {
         out.push(Box::new(capture::AlertCapture::new(capture, pre_s, post_s)));
     }
     if !cfg.plant.modbus_tcp.is_empty() {
-        let addr = listen_addr("plant.modbus_tcp", &cfg.plant.modbus_tcp).map_err(anyhow::Error::msg)?;
-        out.push(Box::new(plant::PlantOutput::start(addr, c.units, c.reset.clone()).await?));
+        let addr =
+            listen_addr("plant.modbus_tcp", &cfg.plant.modbus_tcp).map_err(anyhow::Error::msg)?;
+        out.push(Box::new(
+            plant::PlantOutput::start(addr, c.units, c.reset.clone()).await?,
+        ));
     }
     out.push(Box::new(c.alert_stream));
     out.push(Box::new(alert_log::AlertLog::new(c.files.clone())));
@@ -317,7 +322,8 @@ pub async fn build(c: OutputContext<'_>) -> Result<Outputs> {
         c.meta,
     )));
     if !cfg.live.foxglove_ws.is_empty() {
-        let addr = listen_addr("live.foxglove_ws", &cfg.live.foxglove_ws).map_err(anyhow::Error::msg)?;
+        let addr =
+            listen_addr("live.foxglove_ws", &cfg.live.foxglove_ws).map_err(anyhow::Error::msg)?;
         let tap = (cfg.live.waveform_hz > 0.0)
             .then(|| live_view::WaveformTap::new(c.chans, c.rate_hz, cfg.live.waveform_hz));
         let view = live_view::LiveView::start(
@@ -335,6 +341,9 @@ pub async fn build(c: OutputContext<'_>) -> Result<Outputs> {
         let bridge =
             fleet::FleetBridge::start(z, &cfg.fleet.site, c.rig, &analysed, c.run_start_ns).await?;
         out.push(Box::new(bridge));
+    }
+    if !cfg.mqtt.broker.is_empty() {
+        out.push(Box::new(mqtt::MqttOutput::start(&cfg.mqtt, c.rig)?));
     }
     Ok(Outputs::new(encoder, out))
 }
