@@ -12,7 +12,7 @@ use crate::dsp::orders::Ridge;
 use crate::monitor::TrackerConfig;
 use crate::ranges::{int, real, KeyRange};
 
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Default, Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct DaemonConfig {
     pub daemon: DaemonSection,
@@ -218,7 +218,8 @@ impl MqttSection {
                 "needs mqtt.key_file (both or neither)",
             );
         }
-        if !self.tls && !(self.ca_file.is_empty() && self.cert_file.is_empty()) {
+        let files = !self.ca_file.is_empty() || !self.cert_file.is_empty();
+        if !self.tls && files {
             return bad(
                 "tls",
                 "false",
@@ -453,28 +454,6 @@ pub struct WorkersSection {
     /// A worker busy on one window longer than this is stalled: the window is recorded as
     /// failed and the worker replaced, s.
     pub stall_timeout_s: f64,
-}
-
-impl Default for DaemonConfig {
-    fn default() -> Self {
-        Self {
-            transient: Default::default(),
-            display: DisplaySection::default(),
-            plant: PlantSection::default(),
-            live: LiveSection::default(),
-            fleet: FleetSection::default(),
-            daemon: DaemonSection::default(),
-            source: SourceSection::default(),
-            window: WindowSection::default(),
-            analysis: AnalysisSection::default(),
-            workers: WorkersSection::default(),
-            recording: RecordingSection::default(),
-            tracker: TrackerConfig::default(),
-            bearing: crate::monitor::BearingRules::default(),
-            depth: Default::default(),
-            mqtt: MqttSection::default(),
-        }
-    }
 }
 
 impl Default for DaemonSection {
@@ -1168,9 +1147,15 @@ mod tests {
         for (toml, key) in [
             ("broker = \"mqtt.plant.example\"", "mqtt.broker"),
             ("broker = \"1883\"\nsite = \"a/b\"", "mqtt.site"),
-            ("broker = \"1883\"\npassword_file = \"/etc/hostname\"", "mqtt.password_file"),
+            (
+                "broker = \"1883\"\npassword_file = \"/etc/hostname\"",
+                "mqtt.password_file",
+            ),
             ("broker = \"1883\"\ntls = true", "mqtt.ca_file"),
-            ("broker = \"1883\"\nusername = \"u\"\npassword_file = \"/no/such/file\"", "mqtt.password_file"),
+            (
+                "broker = \"1883\"\nusername = \"u\"\npassword_file = \"/no/such/file\"",
+                "mqtt.password_file",
+            ),
             ("broker = \"1883\"\nkeep_alive_s = 1.0", "mqtt.keep_alive_s"),
         ] {
             let e = parse(toml).unwrap_err().to_string();

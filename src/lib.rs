@@ -19,6 +19,10 @@
 //! - [`monitor`]: pure baseline and alarm state machines (observation in, decision out).
 //! - [`twin`]: pure finite-element digital twin of the double-disk rotor on ball bearings.
 
+// Numeric code reads `!(x > 0.0)` on purpose (NaN fails the check) and indexes several
+// arrays by one loop counter where an iterator chain would hide the maths.
+#![allow(clippy::neg_cmp_op_on_partial_ord, clippy::needless_range_loop)]
+
 pub mod config;
 pub mod dsp;
 pub mod ipc;

@@ -315,7 +315,7 @@ fn default_scenario_learns_alerts_and_every_consumer_gets_every_alert() {
         40,
         "160 s of 4 s windows"
     );
-    assert!(records(&results, "/counters").len() >= 1);
+    assert!(!records(&results, "/counters").is_empty());
     assert!(!run_files(&d.join("run"), FileKind::Raw).is_empty() && d.join("b.json").exists());
     // Consumers in other processes saw every alert, in order.
     std::thread::sleep(Duration::from_millis(800));
@@ -597,7 +597,12 @@ fn sigterm_mid_run_leaves_finished_readable_files() {
     let raw = run_files(&d.join("run"), FileKind::Raw);
     let n: usize = raw
         .iter()
-        .map(|f| RawReader::open(f).unwrap().map(|m| m.unwrap()).count())
+        .map(|f| {
+            RawReader::open(f)
+                .unwrap()
+                .map(|m| m.map(|_| 1).unwrap())
+                .sum::<usize>()
+        })
         .sum();
     assert!(n > 0);
     assert!(
@@ -2261,7 +2266,7 @@ fn python_daq_publisher_feeds_a_csv_as_the_recording_replays() {
     );
     for ch in ["disk2_x", "disk2_y"] {
         let key = |p: &Path| -> Vec<(String, String)> {
-            records(&p.to_path_buf(), &format!("/tracker/{ch}"))
+            records(p, &format!("/tracker/{ch}"))
                 .iter()
                 .filter(|t| t["ok"] == true)
                 .map(|t| {

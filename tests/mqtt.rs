@@ -399,6 +399,15 @@ fn a_broker_that_goes_away_and_comes_back_loses_no_alert() {
         want,
         "no alert lost across the broker's restart"
     );
+    // The case is the one that matters: alerts were decided while the broker was away.
+    let during = want
+        .iter()
+        .filter(|a| (down_ns..up_ns).contains(&a["decision_time_ns"].as_u64().unwrap()))
+        .count();
+    assert!(
+        during > 0,
+        "no alert came while the broker was down: {want:?}"
+    );
     let text = std::fs::read_to_string(&log).unwrap();
     assert!(
         text.contains("MQTT: lost the broker") && text.matches("MQTT: connected").count() >= 2,

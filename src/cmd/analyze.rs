@@ -123,11 +123,10 @@ fn orders_json(o: &[OrderReading]) -> Value {
 
 /// 1X..3X against the keyphasor: the mean of each revolution's vector between consecutive
 /// marks inside the window (phase as lag in degrees, 0-360, behind the mark).
-fn keyphasor_orders(
-    seg: &[f64],
-    rate: f64,
-    marks: &[f64],
-) -> Option<(usize, Vec<(usize, f64, f64)>)> {
+/// The revolutions used and, per order, (order, amplitude, phase lag in degrees).
+type KeyphasorOrders = (usize, Vec<(usize, f64, f64)>);
+
+fn keyphasor_orders(seg: &[f64], rate: f64, marks: &[f64]) -> Option<KeyphasorOrders> {
     let mut revs = Vec::new();
     rotorwatch::dsp::transient::revolutions(seg, rate, marks, &mut revs);
     if revs.is_empty() {

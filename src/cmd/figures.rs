@@ -256,14 +256,12 @@ fn run_metadata(run: &Path) -> BTreeMap<String, String> {
     BTreeMap::new()
 }
 
+/// The rate, each channel's samples and the keyphasor marks of a span of a raw recording.
+type RawSpan = (f64, BTreeMap<String, Vec<f64>>, Vec<f64>);
+
 /// Samples of every channel of a run's raw recording in [t0, t1) s from `origin_ns`, and the
 /// keyphasor marks in it (s from `origin_ns`).
-fn raw_window(
-    files: &[PathBuf],
-    origin_ns: u64,
-    t0: f64,
-    t1: f64,
-) -> Result<(f64, BTreeMap<String, Vec<f64>>, Vec<f64>)> {
+fn raw_window(files: &[PathBuf], origin_ns: u64, t0: f64, t1: f64) -> Result<RawSpan> {
     let mut rate = 0.0;
     let mut out: BTreeMap<String, Vec<f64>> = BTreeMap::new();
     let mut marks = Vec::new();

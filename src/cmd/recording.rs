@@ -46,9 +46,8 @@ pub fn import(a: ImportArgs) -> Result<()> {
         .and_then(|e| e.to_str())
         .unwrap_or("")
         .to_ascii_lowercase();
-    let (sources, rate, mut rpm): (Vec<(String, Vec<f64>)>, Option<f64>, Option<f64>) = match ext
-        .as_str()
-    {
+    type Sources = Vec<(String, Vec<f64>)>;
+    let (sources, rate, mut rpm): (Sources, Option<f64>, Option<f64>) = match ext.as_str() {
         "csv" | "txt" => {
             let (names, cols) = read_csv_columns(&a.file)?;
             let pick = |src: &str| -> Result<Vec<f64>> {

@@ -124,10 +124,10 @@ impl StopRule {
                 theta1,
                 theta2,
                 alpha,
-            } => {
-                if !(theta1 > 0.0 && theta2 >= theta1 && (0.0..1.0).contains(&alpha)) {
-                    return Err(format!("need 0 < theta1 <= theta2 and 0 <= alpha < 1, got {theta1}, {theta2}, {alpha}"));
-                }
+            } if !(theta1 > 0.0 && theta2 >= theta1 && (0.0..1.0).contains(&alpha)) => {
+                return Err(format!(
+                    "need 0 < theta1 <= theta2 and 0 <= alpha < 1, got {theta1}, {theta2}, {alpha}"
+                ));
             }
             StopRule::SNumber(0) => return Err("S must be >= 1, got 0".into()),
             StopRule::Sd(t) if !(t > 0.0 && t.is_finite()) => {

@@ -499,7 +499,7 @@ pub fn first_critical(
                 )
             })
             .fold((0, f64::MIN), |a, b| if b.1 > a.1 { b } else { a });
-        (n >= 10 && i >= n / 20 + 1 && i + n / 20 + 1 < n).then(|| base.bins[i].rpm)
+        (n >= 10 && i > n / 20 && i + n / 20 + 1 < n).then(|| base.bins[i].rpm)
     };
     if let Some(c) = interior(0) {
         return (Some(c), "the baseline's 1X peak");
@@ -595,6 +595,137 @@ pub fn judge(
         half_critical,
         bins,
     }
+}
+
+/// What a finished transient does to the baseline and the alarms: the first of its channel and
+/// direction that spans `min_span_rpm` is learned (a `learned` event); a later one is judged (a
+/// `transient` event when it departs). None for a transient too short to count, or one that
+/// departs nowhere (its verdict is in its record either way).
+///
+/// `unit` is the channel's: `abs_tolerance_m` holds for displacement channels; other channels
+/// are judged by the relative and statistical tolerances alone.
+pub fn conclude(
+    cfg: &TransientConfig,
+    baseline: &mut super::Baseline,
+    rec: &TransientRecord,
+    unit: &crate::units::Unit,
+) -> (Option<TransientVerdict>, Option<super::Event>) {
+    let (lo, hi) = rec.span_rpm();
+    if rec.bins.is_empty() || hi - lo < cfg.min_span_rpm {
+        return (None, None);
+    }
+    let ch = &rec.channel;
+    let u = |v: f64| unit.show(v);
+    let abs_tolerance = if unit.quantity == crate::units::Quantity::Displacement {
+        unit.from_si(cfg.abs_tolerance_m)
+    } else {
+        0.0
+    };
+    let event = |kind, level, message: String, evidence: Vec<String>, at: Option<&BinDeparture>| {
+        super::Event {
+            channel: ch.clone(),
+            kind,
+            level,
+            voted: false,
+            window_seq: 0,
+            start_s: rec.start_s,
+            end_s: rec.end_s,
+            rpm: at.map_or(hi, |d| d.rpm),
+            amp_1x: 0.0,
+            amp_2x: at.map_or(0.0, |d| d.amp_2x),
+            phase_2x_deg: 0.0,
+            baseline_2x: at.map_or(0.0, |d| d.baseline_2x),
+            baseline_2x_phase_deg: 0.0,
+            deviation: at.map_or(0.0, |d| d.deviation),
+            radius: at.map_or(0.0, |d| d.tolerance),
+            ratio: 0.0,
+            fft_2x: 0.0,
+            imfs: vec![],
+            defect: None,
+            evidence,
+            cause: vec![],
+            message,
+        }
+    };
+    let kind = match rec.reference {
+        PhaseRef::Keyphasor => &mut baseline.transients,
+        PhaseRef::OneX => &mut baseline.transients_1x,
+    };
+    let stored = kind.entry(ch.clone()).or_default();
+    let Some(base) = stored.get(&rec.direction) else {
+        let (critical, from) = first_critical(cfg, rec);
+        let peak2 = rec
+            .bins
+            .iter()
+            .max_by(|a, b| a.vector(1).norm().total_cmp(&b.vector(1).norm()));
+        let crit = critical.map_or(format!("first critical {from}"), |c| {
+            format!("first critical {c:.0} rpm ({from})")
+        });
+        let msg = format!(
+            "{ch}: transient baseline learned from the {} {lo:.0}-{hi:.0} rpm ({} bins of {:.0} rpm{}); {crit}; 2X peak {} at {:.0} rpm",
+            rec.direction.name(),
+            rec.bins.len(),
+            rec.bin_rpm,
+            if rec.reference == PhaseRef::OneX { ", phases against the 1X: no keyphasor" } else { "" },
+            u(peak2.map_or(0.0, |b| b.vector(1).norm())),
+            peak2.map_or(0.0, |b| b.rpm)
+        );
+        stored.insert(rec.direction, rec.clone());
+        return (
+            None,
+            Some(event(
+                super::EventKind::Learned,
+                super::Level::Normal,
+                msg,
+                vec![],
+                None,
+            )),
+        );
+    };
+    let v = judge(cfg, base, rec, abs_tolerance);
+    let Some(at) = v.departs_rpm else {
+        return (Some(v), None);
+    };
+    let level = if v.danger {
+        super::Level::Danger
+    } else {
+        super::Level::Alert
+    };
+    let half = v.half_critical.map_or(String::new(), |h| {
+        format!("; near half the first critical ({:.0} rpm, {}) at {:.0} rpm: 2X {} against {} in the baseline ({:.1} tolerances)", 0.5 * v.critical_rpm.unwrap_or(0.0), v.critical_from, h.rpm, u(h.amp_2x), u(h.baseline_2x), h.q())
+    });
+    let worst = v.worst.expect("a departure has a worst bin");
+    let msg = format!(
+        "{ch}: transient {} in the {}: the 2X departs from the healthy {} at {at:.0} rpm ({} bins in a row beyond tolerance); largest at {:.0} rpm: 2X {} against {} ({:.1} tolerances){half}",
+        if v.danger { "DANGER" } else { "ALERT" },
+        rec.direction.name(),
+        rec.direction.name(),
+        cfg.depart_bins,
+        worst.rpm,
+        u(worst.amp_2x),
+        u(worst.baseline_2x),
+        worst.q()
+    );
+    let evidence = vec![
+        format!("{} bins of {:.0} rpm compared, {} outside the baseline's {:.0}-{:.0} rpm", v.compared, rec.bin_rpm, v.outside, base.span_rpm().0, base.span_rpm().1),
+        format!("tolerance per bin: max({} x baseline 2X, {}, {} standard errors)", cfg.rel_tolerance, u(abs_tolerance), cfg.sigma),
+        format!("slow-roll compensation {}", if cfg.slow_roll_compensation && rec.slow_roll.is_some() && rec.reference == PhaseRef::Keyphasor { "applied" } else { "not applied" }),
+        match rec.reference {
+            PhaseRef::Keyphasor => "phases against the keyphasor".to_string(),
+            PhaseRef::OneX => "phases against the 1X: no keyphasor, revolutions from the speed channel locked to the 1X; judged against the baseline read the same way".to_string(),
+        },
+    ];
+    let shown = v.half_critical.unwrap_or(worst);
+    (
+        Some(v),
+        Some(event(
+            super::EventKind::Transient,
+            level,
+            msg,
+            evidence,
+            Some(&shown),
+        )),
+    )
 }
 
 #[cfg(test)]
@@ -837,135 +968,4 @@ mod tests {
             "transient.stopped_rpm"
         );
     }
-}
-
-/// What a finished transient does to the baseline and the alarms: the first of its channel and
-/// direction that spans `min_span_rpm` is learned (a `learned` event); a later one is judged (a
-/// `transient` event when it departs). None for a transient too short to count, or one that
-/// departs nowhere (its verdict is in its record either way).
-///
-/// `unit` is the channel's: `abs_tolerance_m` holds for displacement channels; other channels
-/// are judged by the relative and statistical tolerances alone.
-pub fn conclude(
-    cfg: &TransientConfig,
-    baseline: &mut super::Baseline,
-    rec: &TransientRecord,
-    unit: &crate::units::Unit,
-) -> (Option<TransientVerdict>, Option<super::Event>) {
-    let (lo, hi) = rec.span_rpm();
-    if rec.bins.is_empty() || hi - lo < cfg.min_span_rpm {
-        return (None, None);
-    }
-    let ch = &rec.channel;
-    let u = |v: f64| unit.show(v);
-    let abs_tolerance = if unit.quantity == crate::units::Quantity::Displacement {
-        unit.from_si(cfg.abs_tolerance_m)
-    } else {
-        0.0
-    };
-    let event = |kind, level, message: String, evidence: Vec<String>, at: Option<&BinDeparture>| {
-        super::Event {
-            channel: ch.clone(),
-            kind,
-            level,
-            voted: false,
-            window_seq: 0,
-            start_s: rec.start_s,
-            end_s: rec.end_s,
-            rpm: at.map_or(hi, |d| d.rpm),
-            amp_1x: 0.0,
-            amp_2x: at.map_or(0.0, |d| d.amp_2x),
-            phase_2x_deg: 0.0,
-            baseline_2x: at.map_or(0.0, |d| d.baseline_2x),
-            baseline_2x_phase_deg: 0.0,
-            deviation: at.map_or(0.0, |d| d.deviation),
-            radius: at.map_or(0.0, |d| d.tolerance),
-            ratio: 0.0,
-            fft_2x: 0.0,
-            imfs: vec![],
-            defect: None,
-            evidence,
-            cause: vec![],
-            message,
-        }
-    };
-    let kind = match rec.reference {
-        PhaseRef::Keyphasor => &mut baseline.transients,
-        PhaseRef::OneX => &mut baseline.transients_1x,
-    };
-    let stored = kind.entry(ch.clone()).or_default();
-    let Some(base) = stored.get(&rec.direction) else {
-        let (critical, from) = first_critical(cfg, rec);
-        let peak2 = rec
-            .bins
-            .iter()
-            .max_by(|a, b| a.vector(1).norm().total_cmp(&b.vector(1).norm()));
-        let crit = critical.map_or(format!("first critical {from}"), |c| {
-            format!("first critical {c:.0} rpm ({from})")
-        });
-        let msg = format!(
-            "{ch}: transient baseline learned from the {} {lo:.0}-{hi:.0} rpm ({} bins of {:.0} rpm{}); {crit}; 2X peak {} at {:.0} rpm",
-            rec.direction.name(),
-            rec.bins.len(),
-            rec.bin_rpm,
-            if rec.reference == PhaseRef::OneX { ", phases against the 1X: no keyphasor" } else { "" },
-            u(peak2.map_or(0.0, |b| b.vector(1).norm())),
-            peak2.map_or(0.0, |b| b.rpm)
-        );
-        stored.insert(rec.direction, rec.clone());
-        return (
-            None,
-            Some(event(
-                super::EventKind::Learned,
-                super::Level::Normal,
-                msg,
-                vec![],
-                None,
-            )),
-        );
-    };
-    let v = judge(cfg, base, rec, abs_tolerance);
-    let Some(at) = v.departs_rpm else {
-        return (Some(v), None);
-    };
-    let level = if v.danger {
-        super::Level::Danger
-    } else {
-        super::Level::Alert
-    };
-    let half = v.half_critical.map_or(String::new(), |h| {
-        format!("; near half the first critical ({:.0} rpm, {}) at {:.0} rpm: 2X {} against {} in the baseline ({:.1} tolerances)", 0.5 * v.critical_rpm.unwrap_or(0.0), v.critical_from, h.rpm, u(h.amp_2x), u(h.baseline_2x), h.q())
-    });
-    let worst = v.worst.expect("a departure has a worst bin");
-    let msg = format!(
-        "{ch}: transient {} in the {}: the 2X departs from the healthy {} at {at:.0} rpm ({} bins in a row beyond tolerance); largest at {:.0} rpm: 2X {} against {} ({:.1} tolerances){half}",
-        if v.danger { "DANGER" } else { "ALERT" },
-        rec.direction.name(),
-        rec.direction.name(),
-        cfg.depart_bins,
-        worst.rpm,
-        u(worst.amp_2x),
-        u(worst.baseline_2x),
-        worst.q()
-    );
-    let evidence = vec![
-        format!("{} bins of {:.0} rpm compared, {} outside the baseline's {:.0}-{:.0} rpm", v.compared, rec.bin_rpm, v.outside, base.span_rpm().0, base.span_rpm().1),
-        format!("tolerance per bin: max({} x baseline 2X, {}, {} standard errors)", cfg.rel_tolerance, u(abs_tolerance), cfg.sigma),
-        format!("slow-roll compensation {}", if cfg.slow_roll_compensation && rec.slow_roll.is_some() && rec.reference == PhaseRef::Keyphasor { "applied" } else { "not applied" }),
-        match rec.reference {
-            PhaseRef::Keyphasor => "phases against the keyphasor".to_string(),
-            PhaseRef::OneX => "phases against the 1X: no keyphasor, revolutions from the speed channel locked to the 1X; judged against the baseline read the same way".to_string(),
-        },
-    ];
-    let shown = v.half_critical.unwrap_or(worst);
-    (
-        Some(v),
-        Some(event(
-            super::EventKind::Transient,
-            level,
-            msg,
-            evidence,
-            Some(&shown),
-        )),
-    )
 }

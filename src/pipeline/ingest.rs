@@ -25,6 +25,10 @@ pub enum SourceSpec {
 }
 
 pub type SourceThread = std::thread::JoinHandle<Result<u64>>;
+/// The source's channels and rate, once known (a live source's first frame).
+pub type ShapeReceiver = tokio::sync::oneshot::Receiver<Result<(Vec<ChannelInfo>, f64)>>;
+/// Where the run hands the source thread its raw recording's tap, once its files exist.
+pub type RawTapSender = std::sync::mpsc::Sender<Option<RawTap>>;
 
 /// Starts the source thread of `spec`; it reports its channels and rate, then waits for its raw tap.
 pub fn spawn(
@@ -33,11 +37,7 @@ pub fn spawn(
     shutdown: Shutdown,
     tx: mpsc::Sender<SourceMsg>,
     overruns: Arc<AtomicU64>,
-) -> Result<(
-    SourceThread,
-    tokio::sync::oneshot::Receiver<Result<(Vec<ChannelInfo>, f64)>>,
-    std::sync::mpsc::Sender<Option<RawTap>>,
-)> {
+) -> Result<(SourceThread, ShapeReceiver, RawTapSender)> {
     let (shape_tx, shape_rx) = tokio::sync::oneshot::channel();
     let (raw_tx, raw_rx) = std::sync::mpsc::channel::<Option<RawTap>>();
     let (frame_samples, looping, pace, rig, timeout) = (

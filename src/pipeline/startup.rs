@@ -205,6 +205,9 @@ pub fn run_files(cfg: &DaemonConfig, run_dir: &Path, d: &RunDescription) -> Shar
     files
 }
 
+/// The capture raised alerts extend, with the seconds kept before and after an alert.
+pub type CaptureSpec = (Arc<Capture>, f64, f64);
+
 /// The raw recording's tap for the source thread (`recording.raw`), and with "on_alert" the
 /// capture alerts extend: (capture, pre-alert s, post-alert s).
 pub fn raw_tap(
@@ -212,7 +215,7 @@ pub fn raw_tap(
     files: &Shared,
     chans: &[ChannelInfo],
     meta: &BTreeMap<String, String>,
-) -> (Option<RawTap>, Option<(Arc<Capture>, f64, f64)>) {
+) -> (Option<RawTap>, Option<CaptureSpec>) {
     let rec = &cfg.recording;
     let raw_files = || RawFiles::new(files.clone(), rec, chans, meta.clone());
     match rec.raw {

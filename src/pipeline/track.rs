@@ -81,6 +81,12 @@ pub struct TrackedWindow {
     pub workers: Vec<usize>,
 }
 
+/// One channel of a window as its worker finished it: the result, the seconds it took, the
+/// worker.
+type ChannelDone = (ChannelResult, f64, usize);
+
+// An alert is the large variant; they are few and short-lived, so it is kept inline.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug)]
 pub enum Tracked {
     Window(Box<TrackedWindow>),
@@ -125,7 +131,7 @@ pub struct Track {
     channels: Vec<String>,
     xy_vote: bool,
     infos: BTreeMap<u64, WindowInfo>,
-    partial: BTreeMap<u64, Vec<Option<(ChannelResult, f64, usize)>>>,
+    partial: BTreeMap<u64, Vec<Option<ChannelDone>>>,
     finished: BTreeMap<u64, Finished>,
     notices: BTreeMap<u64, Vec<Notice>>,
     next_seq: u64,

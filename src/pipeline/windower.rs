@@ -10,6 +10,7 @@
 //! - A frame that starts earlier (late, repeated or out of order) is dropped and counted.
 //! - A frame at another rate, with another channel count, or longer than the ring allows is
 //!   rejected with a message naming both values; nothing of it enters a window.
+//!
 //! Each window carries the mean speed of the frames that overlap it (weighted by the overlap;
 //! frames without a speed do not count) and the keyphasor marks inside it. A window without a
 //! single mark whose frames all carry a speed gets marks derived from that speed instead

@@ -210,10 +210,12 @@ fn bearing_defect_shows_in_acceleration_and_is_faint_in_displacement() {
 
 #[test]
 fn impacts_arrive_as_poisson_pulses_and_leave_the_rest_as_it_was() {
-    let mut off = Scenario::default();
-    off.duration_s = 4.0;
     // No run-in, so that the first impact falls inside the recorded samples.
-    off.run_in_s = 0.0;
+    let off = Scenario {
+        duration_s: 4.0,
+        run_in_s: 0.0,
+        ..Default::default()
+    };
     let mut on = off.clone();
     on.interference.impacts.enabled = true;
     on.interference.impacts.rate_hz = 2.0;
@@ -283,9 +285,11 @@ fn mayes_breathing_and_open_crack_also_give_2x() {
 
 #[test]
 fn same_seed_same_samples_other_seed_other_noise() {
-    let mut sc = Scenario::default();
-    sc.duration_s = 0.25;
-    sc.run_in_s = 0.1;
+    let mut sc = Scenario {
+        duration_s: 0.25,
+        run_in_s: 0.1,
+        ..Default::default()
+    };
     let a = record(&sc, 0.2);
     let b = record(&sc, 0.2);
     assert_eq!(a, b);

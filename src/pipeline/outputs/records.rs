@@ -21,6 +21,7 @@
 //! - `/source` (`rotorwatch.SourceEvent`): what the source reported (gaps, late or rejected
 //!   frames, a silent or restarted live publisher, a damaged recording);
 //! - `/storage` (`rotorwatch.StorageEvent`): write faults, resumptions and retention deletions.
+//!
 //! MCAP log times are data times on the source clock (Unix ns for live and twin sources, the
 //! recording's own clock for a replay); publish times are when the record was written.
 
