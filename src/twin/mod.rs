@@ -8,6 +8,7 @@
 //! - [`modal`]: damped modes, whirl, Campbell diagram, critical speeds, unbalance response.
 //! - [`scenario`]: simulator scenarios (speed profile, crack, interference, seed).
 //! - [`sim`]: Newmark time integration with the breathing crack; the simulator sample source.
+//! - `linalg`: the step's blocked kernels (banded and dense products, the Woodbury update).
 //! - [`orbit`]: whirl-orbit geometry (turning number: inner loops).
 //! - [`report`]: the summaries the `twin` commands print (statics, bearing curves, modes).
 
@@ -15,6 +16,7 @@ pub mod beam;
 pub mod bearing;
 pub mod config;
 pub mod crack;
+mod linalg;
 pub mod modal;
 pub mod orbit;
 pub mod report;
