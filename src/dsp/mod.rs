@@ -6,6 +6,7 @@
 //! - [`ceemdan`]: CEEMDAN and improved CEEMDAN with a reusable noise plan.
 //! - [`cwt`]: amplitude-true complex Morlet CWT through the FFT, cone of influence, ridges.
 //! - [`orders`]: running speed and 1X..4X from the raw FFT and from the CWT ridge.
+//! - [`keyphasor`]: the shaft angle from the keyphasor marks; order readings against it.
 //! - [`select`]: automatic rotor-band (IMF) selection.
 //! - [`analysis`]: one window end to end (decompose, select, read orders).
 //! - [`bearing`]: bearing-defect orders, kurtogram band, squared envelope spectrum.
@@ -20,6 +21,7 @@ pub mod cwt;
 pub mod emd;
 pub mod extrema;
 pub mod integrate;
+pub mod keyphasor;
 pub mod orders;
 pub mod resample;
 pub mod rng;

@@ -54,8 +54,8 @@ use std::collections::VecDeque;
 use serde::{Deserialize, Serialize};
 
 use crate::dsp::bearing::{BearingReading, Defect};
-use crate::dsp::orders::{wrap_deg, OrderReading};
 
+pub use crate::dsp::keyphasor::{referenced, referenced_orders, shaft_angle_deg};
 pub use baseline::{BandStats, Baseline, BaselineError, ScatterAxes, VecStats, Vector};
 pub use bearing::{BearingRules, BearingVerdict};
 
@@ -455,65 +455,6 @@ pub struct Tracker {
     /// Bearing level per channel, in `channels` order.
     bearing_states: Vec<ChannelState>,
     voted: Level,
-}
-
-/// The shaft angle at `centre_ns` since the last keyphasor mark at or before it (else the
-/// first mark), degrees; None without marks or speed.
-pub fn shaft_angle_deg(marks: &[u64], centre_ns: u64, speed_hz: f64) -> Option<f64> {
-    let last = marks
-        .iter()
-        .filter(|&&m| m <= centre_ns)
-        .max()
-        .copied()
-        .or_else(|| marks.iter().min().copied())?;
-    // Difference first: Unix-epoch ns exceed f64's exact integers.
-    (speed_hz > 0.0).then(|| 360.0 * speed_hz * (centre_ns as i128 - last as i128) as f64 * 1e-9)
-}
-
-/// Order `o`'s vector against the keyphasor at shaft angle `theta` (deg), or against k times
-/// the 1X's phase `p1` without one.
-fn referenced_order(o: &OrderReading, theta: Option<f64>, p1: f64) -> Vector {
-    let k = o.order as f64;
-    let p = match theta {
-        Some(t) => o.phase_deg - k * t,
-        None => o.phase_deg - k * p1,
-    };
-    Vector::from_polar(o.amplitude, wrap_deg(p).to_radians())
-}
-
-/// Shaft angle reference: the vectors of `orders` (CWT or FFT readings of 1X, 2X, ...; phases
-/// at the window centre) against the keyphasor, or, without one, order k against k times the
-/// 1X's phase (the 1X itself then at 0 deg). `marks` are keyphasor times on the clock of
-/// `centre_ns`, the window's centre.
-pub fn referenced_orders(
-    orders: &[OrderReading],
-    marks: &[u64],
-    centre_ns: u64,
-    speed_hz: f64,
-) -> Vec<Vector> {
-    let theta = shaft_angle_deg(marks, centre_ns, speed_hz);
-    let p1 = orders.first().map_or(0.0, |o| o.phase_deg);
-    orders
-        .iter()
-        .map(|o| referenced_order(o, theta, p1))
-        .collect()
-}
-
-/// The 1X, 2X and 3X of [`referenced_orders`] (zero where `orders` lacks one), without
-/// allocating (the daemon's per-window path).
-pub fn referenced(
-    orders: &[OrderReading],
-    marks: &[u64],
-    centre_ns: u64,
-    speed_hz: f64,
-) -> [Vector; 3] {
-    let theta = shaft_angle_deg(marks, centre_ns, speed_hz);
-    let p1 = orders.first().map_or(0.0, |o| o.phase_deg);
-    std::array::from_fn(|k| {
-        orders
-            .get(k)
-            .map_or(Vector::new(0.0, 0.0), |o| referenced_order(o, theta, p1))
-    })
 }
 
 fn deg(v: Vector) -> f64 {
