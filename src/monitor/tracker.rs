@@ -1,0 +1,985 @@
+//! The tracker of one rig ([`Tracker`]): per channel and speed band, the baseline learned or
+//! loaded, each window's 2X judged by the window and sequential rules and its 1X by the 1X
+//! rule, M of N, hysteresis and latching, the bearing level beside them, not-OK on bad data,
+//! x/y voting, and the ranked causes of a raised level. The method is in the docs of
+//! [`crate::monitor`].
+
+use std::collections::VecDeque;
+
+use super::bearing::{self, BearingRules, BearingVerdict};
+use super::{
+    cause, sequential, Acceptance, AcceptanceEllipse, Assessment, BandStats, Baseline, Event,
+    EventKind, Level, Observation, TrackerConfig, Vector,
+};
+use crate::dsp::bearing::Defect;
+
+/// A bearing event before it becomes an [`Event`].
+struct BearingEvent {
+    kind: EventKind,
+    level: Level,
+    defect: Option<Defect>,
+    evidence: Vec<String>,
+    message: String,
+}
+
+#[derive(Debug, Clone)]
+struct ChannelState {
+    level: Level,
+    ok: bool,
+    /// Level each recent window reached on its own (at most n).
+    recent: VecDeque<Level>,
+    calm: usize,
+    /// The sequential rule's state.
+    seq: sequential::SeqState,
+    /// Level each recent window's 1X reached (at most n).
+    recent1: VecDeque<Level>,
+    /// The last n good windows: sequence number, band and 1X-3X, for the cause ranking.
+    last: VecDeque<(u64, i64, [Vector; 3])>,
+}
+
+/// Records the level a window reached on its own in `recent`; returns the level M of the last
+/// N reach.
+fn m_of_n(recent: &mut VecDeque<Level>, reached: Level, m: usize, n: usize) -> Level {
+    recent.push_back(reached);
+    while recent.len() > n {
+        recent.pop_front();
+    }
+    let count = |l: Level| recent.iter().filter(|&&r| r >= l).count();
+    if count(Level::Danger) >= m {
+        Level::Danger
+    } else if count(Level::Alert) >= m {
+        Level::Alert
+    } else {
+        Level::Normal
+    }
+}
+
+impl ChannelState {
+    fn new() -> Self {
+        Self {
+            level: Level::Learning,
+            ok: true,
+            recent: VecDeque::new(),
+            calm: 0,
+            seq: Default::default(),
+            recent1: VecDeque::new(),
+            last: VecDeque::new(),
+        }
+    }
+
+    fn m_of_n(&mut self, reached: Level, m: usize, n: usize) -> Level {
+        m_of_n(&mut self.recent, reached, m, n)
+    }
+
+    /// Clears the windows behind a raised level (on clearing or reset).
+    fn forget(&mut self) {
+        self.recent.clear();
+        self.recent1.clear();
+        self.seq.clear();
+    }
+}
+
+/// The tracker of one rig: baseline and alarm state per channel.
+pub struct Tracker {
+    cfg: TrackerConfig,
+    /// Each channel's unit (metres when not named).
+    units: std::collections::BTreeMap<String, crate::units::Unit>,
+    bearing: BearingRules,
+    pub baseline: Baseline,
+    channels: Vec<(String, ChannelState)>,
+    /// Bearing level per channel, in `channels` order.
+    bearing_states: Vec<ChannelState>,
+    voted: Level,
+}
+
+fn deg(v: Vector) -> f64 {
+    v.im.atan2(v.re).to_degrees()
+}
+
+/// What a Learned event says of a band's sequential model.
+fn describe_model(
+    m: &sequential::ArModel,
+    band: i64,
+    cfg: &TrackerConfig,
+    u: &dyn Fn(f64) -> String,
+) -> String {
+    let (s1, s2, ang) = m.innovation_axes();
+    let coef = m
+        .coef
+        .iter()
+        .map(|a| format!("{a:.3}"))
+        .collect::<Vec<_>>()
+        .join(", ");
+    format!(
+        "sequential model learned for {:.0}-{:.0} rpm, fitted to {} windows: 2X mean {} at {:.0} deg, order {} [{coef}], innovation SD {} along {ang:.0} deg and {} across, a permanent change carried at {:.2}",
+        band as f64 - 0.5 * cfg.band_rpm,
+        band as f64 + 0.5 * cfg.band_rpm,
+        m.rows,
+        u(m.mean().norm()),
+        deg(m.mean()),
+        m.order(),
+        u(s1),
+        u(s2),
+        m.step_gain()
+    )
+}
+
+/// The evidence line of the sequential rule's reading.
+fn seq_evidence(
+    r: &sequential::SeqReading,
+    m: &sequential::ArModel,
+    cfg: &TrackerConfig,
+    u: &dyn Fn(f64) -> String,
+) -> String {
+    let change = r.implied_change.map_or(
+        "no permanent change visible to the model".to_string(),
+        |c| {
+            format!(
+                "implied permanent change {} at {:.0} deg",
+                u(c.norm()),
+                deg(c)
+            )
+        },
+    );
+    format!(
+        "sequential rule: evidence {:.1} against a threshold of {:.1} (CUSUM reference {:.1} SD); this window's 2X is {} from the order-{} prediction {} at {:.0} deg ({:.1} innovation SDs); {change}",
+        r.statistic,
+        cfg.seq_h,
+        cfg.seq_k,
+        u(r.innovation.norm()),
+        m.order(),
+        u(r.predicted.norm()),
+        deg(r.predicted),
+        r.innovation_sd
+    )
+}
+
+/// The event of channel `ch`'s observation `o`.
+#[allow(clippy::too_many_arguments)]
+fn event_of(
+    ch: &str,
+    o: &Observation,
+    kind: EventKind,
+    level: Level,
+    dev: f64,
+    radius: f64,
+    base: Option<Vector>,
+    message: String,
+) -> Event {
+    Event {
+        channel: ch.to_string(),
+        kind,
+        level,
+        voted: false,
+        window_seq: o.window_seq,
+        start_s: o.start_s,
+        end_s: o.end_s,
+        rpm: o.rpm,
+        amp_1x: o.v1.norm(),
+        amp_2x: o.v2.norm(),
+        phase_2x_deg: deg(o.v2),
+        baseline_2x: base.map_or(0.0, |b| b.norm()),
+        baseline_2x_phase_deg: base.map_or(0.0, deg),
+        deviation: dev,
+        radius,
+        ratio: if o.v1.norm() > 0.0 {
+            o.v2.norm() / o.v1.norm()
+        } else {
+            0.0
+        },
+        fft_2x: o.fft_2x,
+        imfs: o.imfs.clone(),
+        defect: None,
+        evidence: vec![],
+        cause: vec![],
+        message,
+    }
+}
+
+impl Tracker {
+    pub fn new(cfg: TrackerConfig, baseline: Baseline) -> Self {
+        Self {
+            cfg,
+            units: Default::default(),
+            bearing: BearingRules::default(),
+            baseline,
+            channels: Vec::new(),
+            bearing_states: Vec::new(),
+            voted: Level::Learning,
+        }
+    }
+
+    /// The tracker with each channel's unit (floors and messages follow it).
+    pub fn with_units(
+        mut self,
+        units: impl IntoIterator<Item = (String, crate::units::Unit)>,
+    ) -> Self {
+        self.units = units.into_iter().collect();
+        self
+    }
+
+    /// Channel `ch`'s unit.
+    pub fn unit(&self, ch: &str) -> crate::units::Unit {
+        self.units
+            .get(ch)
+            .cloned()
+            .unwrap_or_else(crate::units::Unit::metre)
+    }
+
+    /// The tracker judging bearing readings by `rules`.
+    pub fn with_bearing(mut self, rules: BearingRules) -> Self {
+        self.bearing = rules;
+        self
+    }
+
+    pub fn bearing_rules(&self) -> &BearingRules {
+        &self.bearing
+    }
+
+    /// Current bearing level of a channel.
+    pub fn bearing_level(&self, ch: &str) -> Option<Level> {
+        self.channels
+            .iter()
+            .position(|c| c.0 == ch)
+            .map(|i| self.bearing_states[i].level)
+    }
+
+    pub fn config(&self) -> &TrackerConfig {
+        &self.cfg
+    }
+
+    fn state(&mut self, ch: &str) -> usize {
+        if let Some(i) = self.channels.iter().position(|c| c.0 == ch) {
+            return i;
+        }
+        self.channels.push((ch.to_string(), ChannelState::new()));
+        self.bearing_states.push(ChannelState::new());
+        self.channels.len() - 1
+    }
+
+    /// Current level of a channel.
+    pub fn level(&self, ch: &str) -> Option<Level> {
+        self.channels.iter().find(|c| c.0 == ch).map(|c| c.1.level)
+    }
+
+    pub fn is_ok(&self, ch: &str) -> Option<bool> {
+        self.channels.iter().find(|c| c.0 == ch).map(|c| c.1.ok)
+    }
+
+    /// Clears latched levels (back to normal, or learning where the band is not learned).
+    pub fn reset(&mut self) -> Vec<Event> {
+        let mut out = Vec::new();
+        let names: Vec<String> = self.channels.iter().map(|c| c.0.clone()).collect();
+        let crack = self
+            .channels
+            .iter_mut()
+            .map(|(n, st)| (n.clone(), "latched alarm reset", st));
+        let bearing = names
+            .into_iter()
+            .zip(&mut self.bearing_states)
+            .map(|(n, st)| (n, "latched bearing alarm reset", st));
+        for (name, what, st) in crack.chain(bearing) {
+            if st.level >= Level::Alert {
+                st.level = Level::Normal;
+                st.forget();
+                out.push(Event {
+                    channel: name.clone(),
+                    kind: EventKind::Cleared,
+                    level: Level::Normal,
+                    voted: false,
+                    window_seq: 0,
+                    start_s: 0.0,
+                    end_s: 0.0,
+                    rpm: 0.0,
+                    amp_1x: 0.0,
+                    amp_2x: 0.0,
+                    phase_2x_deg: 0.0,
+                    baseline_2x: 0.0,
+                    baseline_2x_phase_deg: 0.0,
+                    deviation: 0.0,
+                    radius: 0.0,
+                    ratio: 0.0,
+                    fft_2x: 0.0,
+                    imfs: vec![],
+                    defect: None,
+                    evidence: vec![],
+                    cause: vec![],
+                    message: format!("{name}: {what}"),
+                });
+            }
+        }
+        self.voted = Level::Normal.min(self.voted);
+        out
+    }
+
+    /// Applies a window's data quality: bad data turns the channel not-OK (alarms suppressed, the
+    /// level kept) and returns its assessment; good data after bad turns it OK again.
+    fn quality(
+        &mut self,
+        i: usize,
+        ch: &str,
+        o: &Observation,
+        events: &mut Vec<Event>,
+    ) -> Option<Assessment> {
+        if let Err(reason) = &o.quality {
+            let st = &mut self.channels[i].1;
+            if st.ok {
+                st.ok = false;
+                events.push(event_of(
+                    ch,
+                    o,
+                    EventKind::NotOk,
+                    st.level,
+                    0.0,
+                    0.0,
+                    None,
+                    format!("{ch}: not OK ({reason}); alarms suppressed"),
+                ));
+            }
+            return Some(Assessment {
+                level: st.level,
+                ok: false,
+                deviation: None,
+                radius: None,
+                baseline_2x: None,
+                line_2x: true,
+                bearing: None,
+                bearing_level: self.bearing_states[i].level,
+                acceptance: None,
+                seq_statistic: None,
+                seq_change: None,
+            });
+        }
+        if !self.channels[i].1.ok {
+            self.channels[i].1.ok = true;
+            let level = self.channels[i].1.level;
+            events.push(event_of(
+                ch,
+                o,
+                EventKind::Ok,
+                level,
+                0.0,
+                0.0,
+                None,
+                format!("{ch}: data OK again"),
+            ));
+        }
+        None
+    }
+
+    /// A window the speed bands do not judge (the machine is not steady): its data quality
+    /// still turns the channel not-OK or OK; nothing is learned or judged.
+    pub fn hold(&mut self, ch: &str, o: &Observation, events: &mut Vec<Event>) -> Assessment {
+        let i = self.state(ch);
+        if let Some(a) = self.quality(i, ch, o, events) {
+            return a;
+        }
+        let st = &self.channels[i].1;
+        Assessment {
+            level: st.level,
+            ok: true,
+            deviation: None,
+            radius: None,
+            baseline_2x: None,
+            line_2x: true,
+            bearing: None,
+            bearing_level: self.bearing_states[i].level,
+            acceptance: None,
+            seq_statistic: None,
+            seq_change: None,
+        }
+    }
+
+    /// Judges one channel's observation; returns its assessment and pushes events.
+    pub fn observe(&mut self, ch: &str, o: &Observation, events: &mut Vec<Event>) -> Assessment {
+        let cfg = self.cfg.clone();
+        let i = self.state(ch);
+        let ev = |kind, level, dev: f64, radius: f64, base: Option<Vector>, message: String| {
+            event_of(ch, o, kind, level, dev, radius, base, message)
+        };
+        let unit = self.unit(ch);
+        let u = |v: f64| unit.show(v);
+        if let Some(a) = self.quality(i, ch, o, events) {
+            return a;
+        }
+        let band = self.baseline.band_of(ch, o.rpm);
+        if !self
+            .baseline
+            .channels
+            .get(ch)
+            .is_some_and(|m| m.contains_key(&band))
+        {
+            // A speed without a band: say so once, as it starts learning.
+            let centres = self.baseline.learned_centres(ch);
+            let half = 0.5 * cfg.band_rpm;
+            let range = match (centres.first(), centres.last()) {
+                (Some(&lo), Some(&hi)) => format!(
+                    "outside the learned range {:.0}-{:.0} rpm",
+                    lo as f64 - half,
+                    hi as f64 + half
+                ),
+                _ => "no band learned yet".to_string(),
+            };
+            let st = &self.channels[i].1;
+            events.push(ev(EventKind::Learning, if st.level >= Level::Alert { st.level } else { Level::Learning }, 0.0, 0.0, None, format!("{ch}: no baseline for {:.0} rpm ({range}): learning the band {:.0}-{:.0} rpm from {} windows", o.rpm, band as f64 - half, band as f64 + half, cfg.learn_windows)));
+        }
+        let (bearing, bearing_events, bearing_learned) = self.judge_bearing(i, ch, o, band);
+        for b in bearing_events {
+            events.push(Event {
+                defect: b.defect,
+                evidence: b.evidence,
+                ..ev(b.kind, b.level, 0.0, 0.0, None, b.message)
+            });
+        }
+        let bearing_level = self.bearing_states[i].level;
+        let line_2x = o.coherence_2x >= cfg.min_coherence_2x && o.line_db_2x >= cfg.min_line_db_2x;
+        let seq_floor = cfg.seq_abs_fraction * cfg.floors(&unit).0;
+        let last = &mut self.channels[i].1.last;
+        last.push_back((o.window_seq, band, [o.v1, o.v2, o.v3]));
+        while last.len() > cfg.n {
+            last.pop_front();
+        }
+        let stats = self.baseline.band_mut(ch, band);
+        // The 1X and 3X scatter: learned with the band, or from the next windows of a band
+        // loaded from an older file.
+        if stats.h1.n < cfg.learn_windows {
+            stats.h1.add(o.v1);
+            stats.h3.add(o.v3);
+        }
+        if !stats.learned {
+            stats.add(o.v1, o.v2);
+            let seq_learned = if cfg.rule.sequential() {
+                Self::learn_sequential(
+                    &cfg,
+                    stats,
+                    &mut self.channels[i].1.seq,
+                    band,
+                    o,
+                    line_2x,
+                    seq_floor,
+                )
+            } else {
+                None
+            };
+            if stats.n >= cfg.learn_windows {
+                stats.learned = true;
+                let (m2, ax) = (stats.mean2(), stats.scatter_axes());
+                let st = &mut self.channels[i].1;
+                if st.level == Level::Learning {
+                    st.level = Level::Normal;
+                }
+                let bearing = bearing_learned.map_or(String::new(), |b| format!("; {b}"));
+                events.push(ev(EventKind::Learned, Level::Normal, 0.0, 0.0, Some(m2), format!("{ch}: baseline learned for {:.0}-{:.0} rpm from {} windows: 2X {} at {:.0} deg, scatter SD {} along {:.0} deg and {} across{bearing}", band as f64 - 0.5 * cfg.band_rpm, band as f64 + 0.5 * cfg.band_rpm, cfg.learn_windows, u(m2.norm()), deg(m2), u(ax.sd_major), deg(ax.major), u(ax.sd_minor))));
+            }
+            if let Some(m) = seq_learned {
+                events.push(ev(
+                    EventKind::Learned,
+                    self.channels[i].1.level.max(Level::Normal),
+                    0.0,
+                    0.0,
+                    Some(m.mean()),
+                    format!("{ch}: {}", describe_model(&m, band, &cfg, &u)),
+                ));
+            }
+            let st = &self.channels[i].1;
+            let level = if st.level >= Level::Alert {
+                st.level
+            } else {
+                Level::Learning
+            };
+            return Assessment {
+                level,
+                ok: true,
+                deviation: None,
+                radius: None,
+                baseline_2x: None,
+                line_2x: true,
+                bearing,
+                bearing_level,
+                acceptance: None,
+                seq_statistic: None,
+                seq_change: None,
+            };
+        }
+        if let Some(b) = bearing_learned {
+            // The 2X band was learned before (a version 2 baseline): the bearing scores now are.
+            events.push(ev(
+                EventKind::Learned,
+                self.channels[i].1.level.max(Level::Normal),
+                0.0,
+                0.0,
+                None,
+                format!("{ch}: {b}"),
+            ));
+        }
+        // The sequential rule: its model still learning (a band learned by the window rule
+        // first, or from an older baseline file), or a judgement of the window.
+        let mut seq_reading = None;
+        if cfg.rule.sequential() {
+            let st = &mut self.channels[i].1;
+            match &stats.ar {
+                Some(m) if line_2x => {
+                    seq_reading = st
+                        .seq
+                        .step(m, band, o.window_seq, o.v2, cfg.seq_k, cfg.seq_clip)
+                }
+                Some(_) => st.seq.gap(),
+                None => {
+                    if let Some(m) = Self::learn_sequential(
+                        &cfg,
+                        stats,
+                        &mut st.seq,
+                        band,
+                        o,
+                        line_2x,
+                        seq_floor,
+                    ) {
+                        events.push(ev(
+                            EventKind::Learned,
+                            st.level.max(Level::Normal),
+                            0.0,
+                            0.0,
+                            Some(m.mean()),
+                            format!("{ch}: {}", describe_model(&m, band, &cfg, &u)),
+                        ));
+                    }
+                }
+            }
+        }
+        let base = stats.mean2();
+        let d = o.v2 - base;
+        let dev = d.norm();
+        let floor = (cfg.rel_radius * base.norm()).max(cfg.floors(&unit).0);
+        // q: the deviation in units of the acceptance boundary in its direction; radius: that
+        // boundary's distance from the baseline in the deviation's direction, m.
+        let (q, radius, acceptance) = match cfg.acceptance {
+            Acceptance::Circle => {
+                let r = (cfg.scatter_factor * stats.scatter2()).max(floor);
+                (
+                    dev / r,
+                    r,
+                    AcceptanceEllipse {
+                        semi_major: r,
+                        semi_minor: r,
+                        angle_deg: 0.0,
+                    },
+                )
+            }
+            Acceptance::Ellipse => {
+                let ax = stats.scatter_axes();
+                let (a, b) = (
+                    (cfg.scatter_factor * ax.sd_major).max(floor),
+                    (cfg.scatter_factor * ax.sd_minor).max(floor),
+                );
+                let along = d * ax.major.conj();
+                let q = ((along.re / a).powi(2) + (along.im / b).powi(2)).sqrt();
+                (
+                    q,
+                    if q > 0.0 { dev / q } else { b },
+                    AcceptanceEllipse {
+                        semi_major: a,
+                        semi_minor: b,
+                        angle_deg: deg(ax.major),
+                    },
+                )
+            }
+        };
+        // The 1X rule: a circle about the baseline 1X.
+        // Not on accelerometers: their rotor-band 1X is the low end of an acceleration
+        // spectrum, which bearing impulses and the structure move (the CWRU faults do).
+        let judge_1x = cfg.judge_1x
+            && stats.h1.n >= cfg.learn_windows
+            && unit.quantity != crate::units::Quantity::Acceleration;
+        let (b1, d1) = (stats.h1.mean(), o.v1 - stats.h1.mean());
+        let r1 = (cfg.scatter_factor * stats.h1.rms())
+            .max(cfg.rel_radius_1x * b1.norm())
+            .max(cfg.floors(&unit).0);
+        let q1 = if judge_1x { d1.norm() / r1 } else { 0.0 };
+        let model = stats.ar.clone();
+        let q = if line_2x { q } else { 0.0 };
+        let reached = if q > cfg.danger_factor {
+            Level::Danger
+        } else if q > 1.0 {
+            Level::Alert
+        } else {
+            Level::Normal
+        };
+        let st = &mut self.channels[i].1;
+        if st.level == Level::Learning {
+            st.level = Level::Normal;
+        }
+        let window_target = if cfg.rule.window() {
+            st.m_of_n(reached, cfg.m, cfg.n)
+        } else {
+            Level::Normal
+        };
+        let seq_stat = seq_reading.map(|r| r.statistic);
+        // Evidence measures how sure the change is, not how large: the sequential rule raises
+        // an alert; danger is the window rule's magnitude.
+        let seq_target = if seq_stat.is_some_and(|s| s > cfg.seq_h) {
+            Level::Alert
+        } else {
+            Level::Normal
+        };
+        let target_1x = if judge_1x {
+            m_of_n(
+                &mut st.recent1,
+                if q1 > 1.0 {
+                    Level::Alert
+                } else {
+                    Level::Normal
+                },
+                cfg.m,
+                cfg.n,
+            )
+        } else {
+            Level::Normal
+        };
+        let target = window_target.max(seq_target).max(target_1x);
+        let calm = (!cfg.rule.window() || q <= cfg.hysteresis)
+            && (!cfg.rule.sequential() || seq_stat.is_none_or(|s| s < 0.5 * cfg.seq_h))
+            && q1 <= cfg.hysteresis;
+        st.calm = if calm { st.calm + 1 } else { 0 };
+        if target > st.level {
+            st.level = target;
+            st.calm = 0;
+            let mut evidence = vec![
+                format!(
+                    "2X line {:.1} dB above the neighbouring spectral floor (least {:.1} dB)",
+                    o.line_db_2x, cfg.min_line_db_2x
+                ),
+                format!(
+                    "2X ridge coherence {:.2} (least {:.2})",
+                    o.coherence_2x, cfg.min_coherence_2x
+                ),
+                format!(
+                    "2X amplitude: raw FFT {}, CEEMDAN-CWT rotor band {}",
+                    u(o.fft_2x),
+                    u(o.v2.norm())
+                ),
+            ];
+            if cfg.rule.window() {
+                evidence.push(format!("window rule: deviation {} against an acceptance radius of {} in its direction ({:.2} times), {} of {} windows{}", u(dev), u(radius), q, cfg.m, cfg.n, if window_target == target { "" } else { " (not reached)" }));
+            }
+            if let (Some(r), Some(m)) = (seq_reading, model.as_ref()) {
+                evidence.push(seq_evidence(&r, m, &cfg, &u));
+            }
+            if judge_1x {
+                evidence.push(format!("1X rule: 1X {} at {:.0} deg moved {} from its baseline {} at {:.0} deg ({:.0} %) against a radius of {} ({q1:.2} times), {} of {} windows{}", u(o.v1.norm()), deg(o.v1), u(d1.norm()), u(b1.norm()), deg(b1), 100.0 * d1.norm() / b1.norm().max(f64::MIN_POSITIVE), u(r1), cfg.m, cfg.n, if target_1x == target { "" } else { " (not reached)" }));
+            }
+            let msg = if window_target == target {
+                format!(
+                    "{ch}: {} at {:.0} rpm: 2X {} at {:.0} deg moved {} from its baseline {} at {:.0} deg (acceptance radius in that direction {}, {} of {} windows)",
+                    if target == Level::Danger { "DANGER" } else { "ALERT" },
+                    o.rpm,
+                    u(o.v2.norm()),
+                    deg(o.v2),
+                    u(dev),
+                    u(base.norm()),
+                    deg(base),
+                    u(radius),
+                    cfg.m,
+                    cfg.n
+                )
+            } else if seq_target < target {
+                format!("{ch}: ALERT at {:.0} rpm: 1X {} at {:.0} deg moved {} from its baseline {} at {:.0} deg (radius {}, {} of {} windows); 2X {} from its baseline", o.rpm, u(o.v1.norm()), deg(o.v1), u(d1.norm()), u(b1.norm()), deg(b1), u(r1), cfg.m, cfg.n, u(dev))
+            } else {
+                let r = seq_reading.expect("the sequential rule raised");
+                let change = r.implied_change.map_or(String::new(), |c| {
+                    format!(
+                        ": a permanent change of about {} at {:.0} deg",
+                        u(c.norm()),
+                        deg(c)
+                    )
+                });
+                format!("{ch}: ALERT at {:.0} rpm: 2X {} at {:.0} deg departs from its predicted breathing{change} (sequential evidence {:.1} over {:.1})", o.rpm, u(o.v2.norm()), deg(o.v2), r.statistic, cfg.seq_h)
+            };
+            events.push(Event {
+                evidence,
+                ..ev(EventKind::Raised, target, dev, radius, Some(base), msg)
+            });
+        } else if st.level >= Level::Alert && !cfg.latch && st.calm >= cfg.clear_windows {
+            st.level = Level::Normal;
+            st.forget();
+            events.push(ev(
+                EventKind::Cleared,
+                Level::Normal,
+                dev,
+                radius,
+                Some(base),
+                format!("{ch}: cleared after {} calm windows", cfg.clear_windows),
+            ));
+        }
+        Assessment {
+            level: st.level,
+            ok: true,
+            deviation: Some(dev),
+            radius: Some(radius),
+            baseline_2x: Some(base),
+            line_2x,
+            bearing,
+            bearing_level,
+            acceptance: Some(acceptance),
+            seq_statistic: seq_stat,
+            seq_change: seq_reading.and_then(|r| r.implied_change),
+        }
+    }
+
+    /// Adds a window to the band's 2X series for the sequential rule and fits the model once
+    /// the series holds `seq_learn_windows`; returns the model when it was just fitted. A
+    /// window whose 2X is not a line is left out (the fit then uses only rows with consecutive
+    /// predecessors). The series is kept at most four times that long, so a band whose windows
+    /// never line up stays bounded.
+    fn learn_sequential(
+        cfg: &TrackerConfig,
+        stats: &mut BandStats,
+        st: &mut sequential::SeqState,
+        band: i64,
+        o: &Observation,
+        line_2x: bool,
+        abs_floor: f64,
+    ) -> Option<sequential::ArModel> {
+        if stats.ar.is_some() || !line_2x {
+            return None;
+        }
+        stats.seq.push((o.window_seq, [o.v2.re, o.v2.im]));
+        if stats.seq.len() > 4 * cfg.seq_learn_windows {
+            stats.seq.remove(0);
+        }
+        if stats.seq.len() < cfg.seq_learn_windows {
+            return None;
+        }
+        let series: Vec<(u64, Vector)> = stats
+            .seq
+            .iter()
+            .map(|&(k, v)| (k, Vector::new(v[0], v[1])))
+            .collect();
+        let mean = series.iter().map(|s| s.1).sum::<Vector>() / series.len() as f64;
+        let floor = (cfg.seq_rel_sd * mean.norm()).max(abs_floor);
+        let m = sequential::fit(&series, cfg.seq_max_order, floor)?;
+        // The prediction of the next window starts from the series' last windows.
+        st.prime(band, &series[series.len() - m.order()..]);
+        stats.ar = Some(m.clone());
+        Some(m)
+    }
+
+    /// The bearing part of [`Tracker::observe`]: learns the band's scores or judges the
+    /// reading, and steps the channel's bearing level (M of N, latching as the 2X's). Returns
+    /// the verdict, the events, and a summary when the band's bearing baseline was just learned.
+    fn judge_bearing(
+        &mut self,
+        i: usize,
+        ch: &str,
+        o: &Observation,
+        band: i64,
+    ) -> (Option<BearingVerdict>, Vec<BearingEvent>, Option<String>) {
+        let Some(r) = o.bearing.as_ref().filter(|_| self.bearing.enabled) else {
+            return (None, vec![], None);
+        };
+        let cfg = &self.cfg;
+        let stats = self.baseline.bearing_mut(ch, band);
+        let mut learned = None;
+        if !stats.learned {
+            stats.add(bearing::scores(r));
+            if stats.n >= cfg.learn_windows {
+                stats.learned = true;
+                let fams = Defect::ALL
+                    .iter()
+                    .enumerate()
+                    .map(|(k, d)| {
+                        format!(
+                            "{} {:.1} +- {:.1} dB",
+                            d.name(),
+                            stats.mean_db[k],
+                            stats.sd_db(k)
+                        )
+                    })
+                    .collect::<Vec<_>>()
+                    .join(", ");
+                learned = Some(format!(
+                    "bearing envelope scores learned from {} windows: {fams}",
+                    cfg.learn_windows
+                ));
+                let st = &mut self.bearing_states[i];
+                if st.level == Level::Learning {
+                    st.level = Level::Normal;
+                }
+            }
+            if self.bearing.absolute_db <= 0.0 {
+                return (None, vec![], learned);
+            }
+        }
+        let base = (stats.learned && learned.is_none()).then(|| stats.clone());
+        let v = bearing::judge(&self.bearing, base.as_ref(), r);
+        let reached = match v.defect {
+            Some(_) if v.danger => Level::Danger,
+            Some(_) => Level::Alert,
+            None => Level::Normal,
+        };
+        let st = &mut self.bearing_states[i];
+        let target = st.m_of_n(reached, cfg.m, cfg.n);
+        st.calm = if v.defect.is_none() { st.calm + 1 } else { 0 };
+        let mut out = Vec::new();
+        if target > st.level.max(Level::Normal) {
+            st.level = target;
+            st.calm = 0;
+            let defect = v.defect;
+            let name = defect.map_or("bearing", |d| d.name());
+            let lines = defect.and_then(|d| r.family(d)).map_or(String::new(), |f| {
+                f.lines
+                    .iter()
+                    .map(|l| format!("{} {:.1} dB", l.label, l.level_db))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            });
+            let k = defect
+                .and_then(|d| Defect::ALL.iter().position(|&x| x == d))
+                .unwrap_or(0);
+            let (score, threshold) = v.families[k];
+            let message = format!("{ch}: bearing {} at {:.0} rpm: {name} defect: envelope score {score:.1} dB over a threshold of {threshold:.1} dB ({lines}; band {:.0}-{:.0} Hz, kurtosis {:.1})", if target == Level::Danger { "DANGER" } else { "ALERT" }, o.rpm, r.band_lo_hz, r.band_hi_hz, r.kurtosis);
+            out.push(BearingEvent {
+                kind: EventKind::Bearing,
+                level: target,
+                defect,
+                evidence: bearing::evidence(r, &v, base.as_ref()),
+                message,
+            });
+        } else if st.level >= Level::Alert && !cfg.latch && st.calm >= cfg.clear_windows {
+            st.level = Level::Normal;
+            st.recent.clear();
+            out.push(BearingEvent {
+                kind: EventKind::Cleared,
+                level: Level::Normal,
+                defect: None,
+                evidence: vec![],
+                message: format!(
+                    "{ch}: bearing cleared after {} windows without a defect line",
+                    cfg.clear_windows
+                ),
+            });
+        } else if st.level == Level::Learning {
+            st.level = Level::Normal;
+        }
+        (Some(v), out, learned)
+    }
+
+    /// Ranks the causes of each raised crack level among `events` (channel or voted) from the
+    /// last n windows (`tracker.n`) up to the event's, of every channel judged in them in one
+    /// learned band ([`cause`]): fills `cause`, adds one evidence line per cause and names the
+    /// first in the message. Call it once all the window's channels are observed.
+    pub fn attribute(&self, events: &mut [Event]) {
+        for e in events.iter_mut().filter(|e| e.kind == EventKind::Raised) {
+            // The windows: the raising channel's last good ones in the band of its latest (the
+            // voted event's: the first channel's).
+            let owner = self
+                .channels
+                .iter()
+                .find(|(n, _)| *n == e.channel)
+                .or(self.channels.first());
+            let Some((_, own)) = owner else { continue };
+            let Some(&(_, band, _)) = own.last.iter().rev().find(|w| w.0 <= e.window_seq) else {
+                continue;
+            };
+            let seqs: Vec<u64> = own
+                .last
+                .iter()
+                .filter(|w| w.0 <= e.window_seq && w.1 == band)
+                .map(|w| w.0)
+                .collect();
+            let chans: Vec<cause::ChannelChange> =
+                self.channels
+                    .iter()
+                    .filter_map(|(name, st)| {
+                        let stats = self.baseline.channels.get(name)?.get(&band)?;
+                        let windows: Vec<[Vector; 3]> = seqs
+                            .iter()
+                            .filter_map(|&k| {
+                                st.last
+                                    .iter()
+                                    .find(|w| w.0 == k && w.1 == band)
+                                    .map(|w| w.2)
+                            })
+                            .collect();
+                        (st.ok && stats.learned && stats.h1.n >= 2 && windows.len() == seqs.len())
+                            .then(|| cause::ChannelChange {
+                                channel: name.clone(),
+                                baseline: [stats.h1.mean(), stats.mean2(), stats.h3.mean()],
+                                cov: [
+                                    stats.h1.covariance(),
+                                    stats.covariance2(),
+                                    stats.h3.covariance(),
+                                ],
+                                windows,
+                            })
+                    })
+                    .collect();
+            e.cause = cause::rank(&chans, self.cfg.cause_model_rel);
+            if let Some(c) = e.cause.first() {
+                e.message += &format!(
+                    "; likely cause: {} ({:.0} % of the evidence)",
+                    c.cause.name(),
+                    100.0 * c.share
+                );
+            }
+            e.evidence.extend(
+                e.cause
+                    .iter()
+                    .map(|c| format!("cause {:.0} %: {}", 100.0 * c.share, c.evidence)),
+            );
+        }
+    }
+
+    /// Rig-level level with x/y voting: the lower of the two channels' levels (not-OK channels
+    /// cannot vote for an alarm). Returns an event when the voted level rises or clears.
+    pub fn vote(&mut self, x: &str, y: &str, last: &Observation) -> Option<Event> {
+        let get = |c: &str| {
+            self.channels.iter().find(|s| s.0 == c).map(|s| {
+                if s.1.ok {
+                    s.1.level
+                } else {
+                    Level::Normal
+                }
+            })
+        };
+        let (lx, ly) = (get(x)?, get(y)?);
+        let v = lx.min(ly).max(Level::Normal);
+        if v == self.voted {
+            return None;
+        }
+        let raised = v > self.voted && v >= Level::Alert;
+        let cleared = v < self.voted && self.voted >= Level::Alert;
+        self.voted = v;
+        (raised || cleared).then(|| Event {
+            channel: format!("{x}+{y}"),
+            kind: if raised {
+                EventKind::Raised
+            } else {
+                EventKind::Cleared
+            },
+            level: v,
+            voted: true,
+            window_seq: last.window_seq,
+            start_s: last.start_s,
+            end_s: last.end_s,
+            rpm: last.rpm,
+            amp_1x: last.v1.norm(),
+            amp_2x: last.v2.norm(),
+            phase_2x_deg: deg(last.v2),
+            baseline_2x: 0.0,
+            baseline_2x_phase_deg: 0.0,
+            deviation: 0.0,
+            radius: 0.0,
+            ratio: if last.v1.norm() > 0.0 {
+                last.v2.norm() / last.v1.norm()
+            } else {
+                0.0
+            },
+            fft_2x: last.fft_2x,
+            imfs: last.imfs.clone(),
+            defect: None,
+            evidence: vec![],
+            cause: vec![],
+            message: format!("{x}+{y}: voted {v:?}"),
+        })
+    }
+}
