@@ -6,12 +6,12 @@
 
 use std::collections::VecDeque;
 
-use super::bearing::{self, BearingRules, BearingVerdict};
+use super::bearing::{self, BearingRules, BearingStats, BearingVerdict};
 use super::{
     cause, sequential, Acceptance, AcceptanceEllipse, Assessment, BandStats, Baseline, Event,
     EventKind, Level, Observation, TrackerConfig, Vector,
 };
-use crate::dsp::bearing::Defect;
+use crate::dsp::bearing::{BearingReading, Defect};
 
 /// A bearing event before it becomes an [`Event`].
 struct BearingEvent {
@@ -76,6 +76,88 @@ impl ChannelState {
         self.recent.clear();
         self.recent1.clear();
         self.seq.clear();
+    }
+
+    /// Keeps window `o` of `band` among the channel's last `n` good windows.
+    fn remember(&mut self, o: &Observation, band: i64, n: usize) {
+        self.last
+            .push_back((o.window_seq, band, [o.v1, o.v2, o.v3]));
+        while self.last.len() > n {
+            self.last.pop_front();
+        }
+    }
+
+    /// The levels a judged window points to (the window rule's and the 1X rule's M of N, the
+    /// sequential rule's evidence); counts the window calm or not for the hysteresis.
+    fn targets(
+        &mut self,
+        cfg: &TrackerConfig,
+        r: &WindowReading,
+        seq: Option<&sequential::SeqReading>,
+        x1: &OneXReading,
+    ) -> Targets {
+        let reached = if r.q > cfg.danger_factor {
+            Level::Danger
+        } else if r.q > 1.0 {
+            Level::Alert
+        } else {
+            Level::Normal
+        };
+        let window = if cfg.rule.window() {
+            self.m_of_n(reached, cfg.m, cfg.n)
+        } else {
+            Level::Normal
+        };
+        let seq_stat = seq.map(|r| r.statistic);
+        // Evidence measures how sure the change is, not how large: the sequential rule raises
+        // an alert; danger is the window rule's magnitude.
+        let seq_target = if seq_stat.is_some_and(|s| s > cfg.seq_h) {
+            Level::Alert
+        } else {
+            Level::Normal
+        };
+        let one_x = if x1.judged {
+            let reached = if x1.q > 1.0 {
+                Level::Alert
+            } else {
+                Level::Normal
+            };
+            m_of_n(&mut self.recent1, reached, cfg.m, cfg.n)
+        } else {
+            Level::Normal
+        };
+        let calm = (!cfg.rule.window() || r.q <= cfg.hysteresis)
+            && (!cfg.rule.sequential() || seq_stat.is_none_or(|s| s < 0.5 * cfg.seq_h))
+            && x1.q <= cfg.hysteresis;
+        self.calm = if calm { self.calm + 1 } else { 0 };
+        Targets {
+            window,
+            seq: seq_target,
+            one_x,
+            all: window.max(seq_target).max(one_x),
+        }
+    }
+
+    /// Moves the level on after judged window `j`: raised to its target (with the event and
+    /// its evidence), or, not latching, cleared after `clear_windows` calm windows.
+    fn settle(&mut self, cfg: &TrackerConfig, w: &Window, j: &Judgement, events: &mut Vec<Event>) {
+        let r = &j.window;
+        if j.targets.all > self.level {
+            self.level = j.targets.all;
+            self.calm = 0;
+            events.push(raised_event(cfg, w, j));
+        } else if self.level >= Level::Alert && !cfg.latch && self.calm >= cfg.clear_windows {
+            self.level = Level::Normal;
+            self.forget();
+            events.push(w.ev(
+                EventKind::Cleared,
+                Level::Normal,
+                r.dev,
+                r.radius,
+                Some(r.base),
+                format!("{}: cleared after {} calm windows", w.ch, cfg.clear_windows),
+            ));
+        }
     }
 }
 
@@ -192,6 +274,343 @@ fn event_of(
         defect: None,
         evidence: vec![],
         cause: vec![],
+        message,
+    }
+}
+
+/// The assessment of a window that no rule judged: its level and data quality, and the
+/// bearing's.
+fn unjudged(
+    level: Level,
+    ok: bool,
+    bearing: Option<BearingVerdict>,
+    bearing_level: Level,
+) -> Assessment {
+    Assessment {
+        level,
+        ok,
+        deviation: None,
+        radius: None,
+        baseline_2x: None,
+        line_2x: true,
+        bearing,
+        bearing_level,
+        acceptance: None,
+        seq_statistic: None,
+        seq_change: None,
+    }
+}
+
+/// One channel's window as the steps of [`Tracker::observe`] see it.
+struct Window<'a> {
+    ch: &'a str,
+    o: &'a Observation,
+    /// The window's speed band.
+    band: i64,
+    unit: crate::units::Unit,
+    /// The window's 2X is a line (coherent, and standing above its spectral floor).
+    line_2x: bool,
+    /// The sequential model's least innovation SD from the channel's least acceptance radius.
+    seq_floor: f64,
+}
+
+impl Window<'_> {
+    /// An event of this window ([`event_of`]).
+    fn ev(
+        &self,
+        kind: EventKind,
+        level: Level,
+        dev: f64,
+        radius: f64,
+        base: Option<Vector>,
+        message: String,
+    ) -> Event {
+        event_of(self.ch, self.o, kind, level, dev, radius, base, message)
+    }
+
+    /// `v` in the channel's unit.
+    fn u(&self, v: f64) -> String {
+        self.unit.show(v)
+    }
+}
+
+/// The window rule's reading of a window's 2X against its band's acceptance region.
+#[derive(Debug, Clone, Copy)]
+struct WindowReading {
+    /// The band's baseline 2X.
+    base: Vector,
+    /// |2X - baseline 2X|.
+    dev: f64,
+    /// The deviation in units of the acceptance boundary in its direction (0 for a 2X that is
+    /// not a line).
+    q: f64,
+    /// That boundary's distance from the baseline in the deviation's direction.
+    radius: f64,
+    acceptance: AcceptanceEllipse,
+}
+
+/// The 1X rule's reading of a window's 1X against a circle about the band's baseline 1X.
+#[derive(Debug, Clone, Copy)]
+struct OneXReading {
+    /// The rule judges this window (on, the band's 1X learned, not an accelerometer).
+    judged: bool,
+    base: Vector,
+    /// 1X - baseline 1X.
+    change: Vector,
+    radius: f64,
+    /// |change| / radius (0 when not judged).
+    q: f64,
+}
+
+/// The levels a judged window points its channel to: each rule's, and the highest.
+#[derive(Debug, Clone, Copy)]
+struct Targets {
+    window: Level,
+    seq: Level,
+    one_x: Level,
+    all: Level,
+}
+
+/// A window of a learned band through the rules: their readings and the levels they point to.
+struct Judgement {
+    window: WindowReading,
+    seq: Option<sequential::SeqReading>,
+    /// The band's sequential model after the window.
+    model: Option<sequential::ArModel>,
+    one_x: OneXReading,
+    targets: Targets,
+}
+
+/// The window rule's reading of the window's 2X.
+fn window_reading(cfg: &TrackerConfig, w: &Window, stats: &BandStats) -> WindowReading {
+    let base = stats.mean2();
+    let d = w.o.v2 - base;
+    let dev = d.norm();
+    let floor = (cfg.rel_radius * base.norm()).max(cfg.floors(&w.unit).0);
+    // q: the deviation in units of the acceptance boundary in its direction; radius: that
+    // boundary's distance from the baseline in the deviation's direction, m.
+    let (q, radius, acceptance) = match cfg.acceptance {
+        Acceptance::Circle => {
+            let r = (cfg.scatter_factor * stats.scatter2()).max(floor);
+            (
+                dev / r,
+                r,
+                AcceptanceEllipse {
+                    semi_major: r,
+                    semi_minor: r,
+                    angle_deg: 0.0,
+                },
+            )
+        }
+        Acceptance::Ellipse => {
+            let ax = stats.scatter_axes();
+            let (a, b) = (
+                (cfg.scatter_factor * ax.sd_major).max(floor),
+                (cfg.scatter_factor * ax.sd_minor).max(floor),
+            );
+            let along = d * ax.major.conj();
+            let q = ((along.re / a).powi(2) + (along.im / b).powi(2)).sqrt();
+            (
+                q,
+                if q > 0.0 { dev / q } else { b },
+                AcceptanceEllipse {
+                    semi_major: a,
+                    semi_minor: b,
+                    angle_deg: deg(ax.major),
+                },
+            )
+        }
+    };
+    WindowReading {
+        base,
+        dev,
+        // A 2X that is not a line counts as inside the region.
+        q: if w.line_2x { q } else { 0.0 },
+        radius,
+        acceptance,
+    }
+}
+
+/// The 1X rule's reading of the window's 1X.
+fn one_x_reading(cfg: &TrackerConfig, w: &Window, stats: &BandStats) -> OneXReading {
+    // Not on accelerometers: their rotor-band 1X is the low end of an acceleration
+    // spectrum, which bearing impulses and the structure move (the CWRU faults do).
+    let judged = cfg.judge_1x
+        && stats.h1.n >= cfg.learn_windows
+        && w.unit.quantity != crate::units::Quantity::Acceleration;
+    let (base, change) = (stats.h1.mean(), w.o.v1 - stats.h1.mean());
+    let radius = (cfg.scatter_factor * stats.h1.rms())
+        .max(cfg.rel_radius_1x * base.norm())
+        .max(cfg.floors(&w.unit).0);
+    OneXReading {
+        judged,
+        base,
+        change,
+        radius,
+        q: if judged { change.norm() / radius } else { 0.0 },
+    }
+}
+
+/// The event of a judged window that raised its channel's level to `j.targets.all`.
+fn raised_event(cfg: &TrackerConfig, w: &Window, j: &Judgement) -> Event {
+    let r = &j.window;
+    let (level, msg) = (j.targets.all, raise_message(cfg, w, j));
+    Event {
+        evidence: raise_evidence(cfg, w, j),
+        ..w.ev(EventKind::Raised, level, r.dev, r.radius, Some(r.base), msg)
+    }
+}
+
+/// What a raise rests on, one reading per line: the 2X line, then each rule that judged.
+fn raise_evidence(cfg: &TrackerConfig, w: &Window, j: &Judgement) -> Vec<String> {
+    let (o, u) = (w.o, |v: f64| w.u(v));
+    let WindowReading { dev, q, radius, .. } = j.window;
+    let OneXReading {
+        judged: judge_1x,
+        base: b1,
+        change: d1,
+        radius: r1,
+        q: q1,
+    } = j.one_x;
+    let Targets {
+        window: window_target,
+        one_x: target_1x,
+        all: target,
+        ..
+    } = j.targets;
+    let mut evidence = vec![
+        format!(
+            "2X line {:.1} dB above the neighbouring spectral floor (least {:.1} dB)",
+            o.line_db_2x, cfg.min_line_db_2x
+        ),
+        format!(
+            "2X ridge coherence {:.2} (least {:.2})",
+            o.coherence_2x, cfg.min_coherence_2x
+        ),
+        format!(
+            "2X amplitude: raw FFT {}, CEEMDAN-CWT rotor band {}",
+            u(o.fft_2x),
+            u(o.v2.norm())
+        ),
+    ];
+    if cfg.rule.window() {
+        evidence.push(format!("window rule: deviation {} against an acceptance radius of {} in its direction ({:.2} times), {} of {} windows{}", u(dev), u(radius), q, cfg.m, cfg.n, if window_target == target { "" } else { " (not reached)" }));
+    }
+    if let (Some(r), Some(m)) = (j.seq, j.model.as_ref()) {
+        evidence.push(seq_evidence(&r, m, cfg, &u));
+    }
+    if judge_1x {
+        evidence.push(format!("1X rule: 1X {} at {:.0} deg moved {} from its baseline {} at {:.0} deg ({:.0} %) against a radius of {} ({q1:.2} times), {} of {} windows{}", u(o.v1.norm()), deg(o.v1), u(d1.norm()), u(b1.norm()), deg(b1), 100.0 * d1.norm() / b1.norm().max(f64::MIN_POSITIVE), u(r1), cfg.m, cfg.n, if target_1x == target { "" } else { " (not reached)" }));
+    }
+    evidence
+}
+
+/// A raise's message, by the rule that raised it: the window rule, else the 1X rule, else the
+/// sequential rule.
+fn raise_message(cfg: &TrackerConfig, w: &Window, j: &Judgement) -> String {
+    let (ch, o, u) = (w.ch, w.o, |v: f64| w.u(v));
+    let WindowReading {
+        base, dev, radius, ..
+    } = j.window;
+    let OneXReading {
+        base: b1,
+        change: d1,
+        radius: r1,
+        ..
+    } = j.one_x;
+    let Targets {
+        window: window_target,
+        seq: seq_target,
+        all: target,
+        ..
+    } = j.targets;
+    if window_target == target {
+        format!(
+            "{ch}: {} at {:.0} rpm: 2X {} at {:.0} deg moved {} from its baseline {} at {:.0} deg (acceptance radius in that direction {}, {} of {} windows)",
+            if target == Level::Danger { "DANGER" } else { "ALERT" },
+            o.rpm,
+            u(o.v2.norm()),
+            deg(o.v2),
+            u(dev),
+            u(base.norm()),
+            deg(base),
+            u(radius),
+            cfg.m,
+            cfg.n
+        )
+    } else if seq_target < target {
+        format!("{ch}: ALERT at {:.0} rpm: 1X {} at {:.0} deg moved {} from its baseline {} at {:.0} deg (radius {}, {} of {} windows); 2X {} from its baseline", o.rpm, u(o.v1.norm()), deg(o.v1), u(d1.norm()), u(b1.norm()), deg(b1), u(r1), cfg.m, cfg.n, u(dev))
+    } else {
+        let r = j.seq.expect("the sequential rule raised");
+        let change = r.implied_change.map_or(String::new(), |c| {
+            format!(
+                ": a permanent change of about {} at {:.0} deg",
+                u(c.norm()),
+                deg(c)
+            )
+        });
+        format!("{ch}: ALERT at {:.0} rpm: 2X {} at {:.0} deg departs from its predicted breathing{change} (sequential evidence {:.1} over {:.1})", o.rpm, u(o.v2.norm()), deg(o.v2), r.statistic, cfg.seq_h)
+    }
+}
+
+/// Adds a window's bearing scores to a band still learning them; once learned, their summary.
+fn learn_bearing_scores(
+    stats: &mut BearingStats,
+    r: &BearingReading,
+    learn_windows: usize,
+) -> Option<String> {
+    stats.add(bearing::scores(r));
+    if stats.n < learn_windows {
+        return None;
+    }
+    stats.learned = true;
+    let fams = Defect::ALL
+        .iter()
+        .enumerate()
+        .map(|(k, d)| {
+            format!(
+                "{} {:.1} +- {:.1} dB",
+                d.name(),
+                stats.mean_db[k],
+                stats.sd_db(k)
+            )
+        })
+        .collect::<Vec<_>>()
+        .join(", ");
+    Some(format!(
+        "bearing envelope scores learned from {learn_windows} windows: {fams}"
+    ))
+}
+
+/// The bearing event of channel `ch`'s level raised to `level` by verdict `v` of reading `r`
+/// (judged against the band's scores `base`).
+fn bearing_raised(
+    ch: &str,
+    o: &Observation,
+    level: Level,
+    r: &BearingReading,
+    v: &BearingVerdict,
+    base: Option<&BearingStats>,
+) -> BearingEvent {
+    let defect = v.defect;
+    let name = defect.map_or("bearing", |d| d.name());
+    let lines = defect.and_then(|d| r.family(d)).map_or(String::new(), |f| {
+        f.lines
+            .iter()
+            .map(|l| format!("{} {:.1} dB", l.label, l.level_db))
+            .collect::<Vec<_>>()
+            .join(", ")
+    });
+    let k = defect
+        .and_then(|d| Defect::ALL.iter().position(|&x| x == d))
+        .unwrap_or(0);
+    let (score, threshold) = v.families[k];
+    let message = format!("{ch}: bearing {} at {:.0} rpm: {name} defect: envelope score {score:.1} dB over a threshold of {threshold:.1} dB ({lines}; band {:.0}-{:.0} Hz, kurtosis {:.1})", if level == Level::Danger { "DANGER" } else { "ALERT" }, o.rpm, r.band_lo_hz, r.band_hi_hz, r.kurtosis);
+    BearingEvent {
+        kind: EventKind::Bearing,
+        level,
+        defect,
+        evidence: bearing::evidence(r, v, base),
         message,
     }
 }
@@ -336,19 +755,12 @@ impl Tracker {
                     format!("{ch}: not OK ({reason}); alarms suppressed"),
                 ));
             }
-            return Some(Assessment {
-                level: st.level,
-                ok: false,
-                deviation: None,
-                radius: None,
-                baseline_2x: None,
-                line_2x: true,
-                bearing: None,
-                bearing_level: self.bearing_states[i].level,
-                acceptance: None,
-                seq_statistic: None,
-                seq_change: None,
-            });
+            return Some(unjudged(
+                st.level,
+                false,
+                None,
+                self.bearing_states[i].level,
+            ));
         }
         if !self.channels[i].1.ok {
             self.channels[i].1.ok = true;
@@ -374,72 +786,32 @@ impl Tracker {
         if let Some(a) = self.quality(i, ch, o, events) {
             return a;
         }
-        let st = &self.channels[i].1;
-        Assessment {
-            level: st.level,
-            ok: true,
-            deviation: None,
-            radius: None,
-            baseline_2x: None,
-            line_2x: true,
-            bearing: None,
-            bearing_level: self.bearing_states[i].level,
-            acceptance: None,
-            seq_statistic: None,
-            seq_change: None,
-        }
+        let level = self.channels[i].1.level;
+        unjudged(level, true, None, self.bearing_states[i].level)
     }
 
     /// Judges one channel's observation; returns its assessment and pushes events.
     pub fn observe(&mut self, ch: &str, o: &Observation, events: &mut Vec<Event>) -> Assessment {
         let cfg = self.cfg.clone();
         let i = self.state(ch);
-        let ev = |kind, level, dev: f64, radius: f64, base: Option<Vector>, message: String| {
-            event_of(ch, o, kind, level, dev, radius, base, message)
-        };
         let unit = self.unit(ch);
-        let u = |v: f64| unit.show(v);
         if let Some(a) = self.quality(i, ch, o, events) {
             return a;
         }
-        let band = self.baseline.band_of(ch, o.rpm);
-        if !self
-            .baseline
-            .channels
-            .get(ch)
-            .is_some_and(|m| m.contains_key(&band))
-        {
-            // A speed without a band: say so once, as it starts learning.
-            let centres = self.baseline.learned_centres(ch);
-            let half = 0.5 * cfg.band_rpm;
-            let range = match (centres.first(), centres.last()) {
-                (Some(&lo), Some(&hi)) => format!(
-                    "outside the learned range {:.0}-{:.0} rpm",
-                    lo as f64 - half,
-                    hi as f64 + half
-                ),
-                _ => "no band learned yet".to_string(),
-            };
-            let st = &self.channels[i].1;
-            events.push(ev(EventKind::Learning, if st.level >= Level::Alert { st.level } else { Level::Learning }, 0.0, 0.0, None, format!("{ch}: no baseline for {:.0} rpm ({range}): learning the band {:.0}-{:.0} rpm from {} windows", o.rpm, band as f64 - half, band as f64 + half, cfg.learn_windows)));
-        }
-        let (bearing, bearing_events, bearing_learned) = self.judge_bearing(i, ch, o, band);
-        for b in bearing_events {
-            events.push(Event {
-                defect: b.defect,
-                evidence: b.evidence,
-                ..ev(b.kind, b.level, 0.0, 0.0, None, b.message)
-            });
-        }
+        let w = Window {
+            ch,
+            o,
+            band: self.baseline.band_of(ch, o.rpm),
+            line_2x: o.coherence_2x >= cfg.min_coherence_2x && o.line_db_2x >= cfg.min_line_db_2x,
+            seq_floor: cfg.seq_abs_fraction * cfg.floors(&unit).0,
+            unit,
+        };
+        self.announce_band(i, &w, events);
+        let (bearing, bearing_learned) = self.observe_bearing(i, &w, events);
         let bearing_level = self.bearing_states[i].level;
-        let line_2x = o.coherence_2x >= cfg.min_coherence_2x && o.line_db_2x >= cfg.min_line_db_2x;
-        let seq_floor = cfg.seq_abs_fraction * cfg.floors(&unit).0;
-        let last = &mut self.channels[i].1.last;
-        last.push_back((o.window_seq, band, [o.v1, o.v2, o.v3]));
-        while last.len() > cfg.n {
-            last.pop_front();
-        }
-        let stats = self.baseline.band_mut(ch, band);
+        let st = &mut self.channels[i].1;
+        st.remember(o, w.band, cfg.n);
+        let stats = self.baseline.band_mut(ch, w.band);
         // The 1X and 3X scatter: learned with the band, or from the next windows of a band
         // loaded from an older file.
         if stats.h1.n < cfg.learn_windows {
@@ -447,281 +819,187 @@ impl Tracker {
             stats.h3.add(o.v3);
         }
         if !stats.learned {
-            stats.add(o.v1, o.v2);
-            let seq_learned = if cfg.rule.sequential() {
-                Self::learn_sequential(
-                    &cfg,
-                    stats,
-                    &mut self.channels[i].1.seq,
-                    band,
-                    o,
-                    line_2x,
-                    seq_floor,
-                )
-            } else {
-                None
-            };
-            if stats.n >= cfg.learn_windows {
-                stats.learned = true;
-                let (m2, ax) = (stats.mean2(), stats.scatter_axes());
-                let st = &mut self.channels[i].1;
-                if st.level == Level::Learning {
-                    st.level = Level::Normal;
-                }
-                let bearing = bearing_learned.map_or(String::new(), |b| format!("; {b}"));
-                events.push(ev(EventKind::Learned, Level::Normal, 0.0, 0.0, Some(m2), format!("{ch}: baseline learned for {:.0}-{:.0} rpm from {} windows: 2X {} at {:.0} deg, scatter SD {} along {:.0} deg and {} across{bearing}", band as f64 - 0.5 * cfg.band_rpm, band as f64 + 0.5 * cfg.band_rpm, cfg.learn_windows, u(m2.norm()), deg(m2), u(ax.sd_major), deg(ax.major), u(ax.sd_minor))));
-            }
-            if let Some(m) = seq_learned {
-                events.push(ev(
-                    EventKind::Learned,
-                    self.channels[i].1.level.max(Level::Normal),
-                    0.0,
-                    0.0,
-                    Some(m.mean()),
-                    format!("{ch}: {}", describe_model(&m, band, &cfg, &u)),
-                ));
-            }
-            let st = &self.channels[i].1;
-            let level = if st.level >= Level::Alert {
-                st.level
-            } else {
-                Level::Learning
-            };
-            return Assessment {
-                level,
-                ok: true,
-                deviation: None,
-                radius: None,
-                baseline_2x: None,
-                line_2x: true,
-                bearing,
-                bearing_level,
-                acceptance: None,
-                seq_statistic: None,
-                seq_change: None,
-            };
+            let level = Self::learn_band(&cfg, &w, stats, st, bearing_learned, events);
+            return unjudged(level, true, bearing, bearing_level);
         }
         if let Some(b) = bearing_learned {
             // The 2X band was learned before (a version 2 baseline): the bearing scores now are.
-            events.push(ev(
-                EventKind::Learned,
-                self.channels[i].1.level.max(Level::Normal),
-                0.0,
-                0.0,
-                None,
-                format!("{ch}: {b}"),
-            ));
+            let (level, msg) = (st.level.max(Level::Normal), format!("{ch}: {b}"));
+            events.push(w.ev(EventKind::Learned, level, 0.0, 0.0, None, msg));
         }
-        // The sequential rule: its model still learning (a band learned by the window rule
-        // first, or from an older baseline file), or a judgement of the window.
-        let mut seq_reading = None;
-        if cfg.rule.sequential() {
-            let st = &mut self.channels[i].1;
-            match &stats.ar {
-                Some(m) if line_2x => {
-                    seq_reading = st
-                        .seq
-                        .step(m, band, o.window_seq, o.v2, cfg.seq_k, cfg.seq_clip)
-                }
-                Some(_) => st.seq.gap(),
-                None => {
-                    if let Some(m) = Self::learn_sequential(
-                        &cfg,
-                        stats,
-                        &mut st.seq,
-                        band,
-                        o,
-                        line_2x,
-                        seq_floor,
-                    ) {
-                        events.push(ev(
-                            EventKind::Learned,
-                            st.level.max(Level::Normal),
-                            0.0,
-                            0.0,
-                            Some(m.mean()),
-                            format!("{ch}: {}", describe_model(&m, band, &cfg, &u)),
-                        ));
-                    }
-                }
-            }
-        }
-        let base = stats.mean2();
-        let d = o.v2 - base;
-        let dev = d.norm();
-        let floor = (cfg.rel_radius * base.norm()).max(cfg.floors(&unit).0);
-        // q: the deviation in units of the acceptance boundary in its direction; radius: that
-        // boundary's distance from the baseline in the deviation's direction, m.
-        let (q, radius, acceptance) = match cfg.acceptance {
-            Acceptance::Circle => {
-                let r = (cfg.scatter_factor * stats.scatter2()).max(floor);
-                (
-                    dev / r,
-                    r,
-                    AcceptanceEllipse {
-                        semi_major: r,
-                        semi_minor: r,
-                        angle_deg: 0.0,
-                    },
-                )
-            }
-            Acceptance::Ellipse => {
-                let ax = stats.scatter_axes();
-                let (a, b) = (
-                    (cfg.scatter_factor * ax.sd_major).max(floor),
-                    (cfg.scatter_factor * ax.sd_minor).max(floor),
-                );
-                let along = d * ax.major.conj();
-                let q = ((along.re / a).powi(2) + (along.im / b).powi(2)).sqrt();
-                (
-                    q,
-                    if q > 0.0 { dev / q } else { b },
-                    AcceptanceEllipse {
-                        semi_major: a,
-                        semi_minor: b,
-                        angle_deg: deg(ax.major),
-                    },
-                )
-            }
-        };
-        // The 1X rule: a circle about the baseline 1X.
-        // Not on accelerometers: their rotor-band 1X is the low end of an acceleration
-        // spectrum, which bearing impulses and the structure move (the CWRU faults do).
-        let judge_1x = cfg.judge_1x
-            && stats.h1.n >= cfg.learn_windows
-            && unit.quantity != crate::units::Quantity::Acceleration;
-        let (b1, d1) = (stats.h1.mean(), o.v1 - stats.h1.mean());
-        let r1 = (cfg.scatter_factor * stats.h1.rms())
-            .max(cfg.rel_radius_1x * b1.norm())
-            .max(cfg.floors(&unit).0);
-        let q1 = if judge_1x { d1.norm() / r1 } else { 0.0 };
-        let model = stats.ar.clone();
-        let q = if line_2x { q } else { 0.0 };
-        let reached = if q > cfg.danger_factor {
-            Level::Danger
-        } else if q > 1.0 {
-            Level::Alert
-        } else {
-            Level::Normal
-        };
-        let st = &mut self.channels[i].1;
-        if st.level == Level::Learning {
-            st.level = Level::Normal;
-        }
-        let window_target = if cfg.rule.window() {
-            st.m_of_n(reached, cfg.m, cfg.n)
-        } else {
-            Level::Normal
-        };
-        let seq_stat = seq_reading.map(|r| r.statistic);
-        // Evidence measures how sure the change is, not how large: the sequential rule raises
-        // an alert; danger is the window rule's magnitude.
-        let seq_target = if seq_stat.is_some_and(|s| s > cfg.seq_h) {
-            Level::Alert
-        } else {
-            Level::Normal
-        };
-        let target_1x = if judge_1x {
-            m_of_n(
-                &mut st.recent1,
-                if q1 > 1.0 {
-                    Level::Alert
-                } else {
-                    Level::Normal
-                },
-                cfg.m,
-                cfg.n,
-            )
-        } else {
-            Level::Normal
-        };
-        let target = window_target.max(seq_target).max(target_1x);
-        let calm = (!cfg.rule.window() || q <= cfg.hysteresis)
-            && (!cfg.rule.sequential() || seq_stat.is_none_or(|s| s < 0.5 * cfg.seq_h))
-            && q1 <= cfg.hysteresis;
-        st.calm = if calm { st.calm + 1 } else { 0 };
-        if target > st.level {
-            st.level = target;
-            st.calm = 0;
-            let mut evidence = vec![
-                format!(
-                    "2X line {:.1} dB above the neighbouring spectral floor (least {:.1} dB)",
-                    o.line_db_2x, cfg.min_line_db_2x
-                ),
-                format!(
-                    "2X ridge coherence {:.2} (least {:.2})",
-                    o.coherence_2x, cfg.min_coherence_2x
-                ),
-                format!(
-                    "2X amplitude: raw FFT {}, CEEMDAN-CWT rotor band {}",
-                    u(o.fft_2x),
-                    u(o.v2.norm())
-                ),
-            ];
-            if cfg.rule.window() {
-                evidence.push(format!("window rule: deviation {} against an acceptance radius of {} in its direction ({:.2} times), {} of {} windows{}", u(dev), u(radius), q, cfg.m, cfg.n, if window_target == target { "" } else { " (not reached)" }));
-            }
-            if let (Some(r), Some(m)) = (seq_reading, model.as_ref()) {
-                evidence.push(seq_evidence(&r, m, &cfg, &u));
-            }
-            if judge_1x {
-                evidence.push(format!("1X rule: 1X {} at {:.0} deg moved {} from its baseline {} at {:.0} deg ({:.0} %) against a radius of {} ({q1:.2} times), {} of {} windows{}", u(o.v1.norm()), deg(o.v1), u(d1.norm()), u(b1.norm()), deg(b1), 100.0 * d1.norm() / b1.norm().max(f64::MIN_POSITIVE), u(r1), cfg.m, cfg.n, if target_1x == target { "" } else { " (not reached)" }));
-            }
-            let msg = if window_target == target {
-                format!(
-                    "{ch}: {} at {:.0} rpm: 2X {} at {:.0} deg moved {} from its baseline {} at {:.0} deg (acceptance radius in that direction {}, {} of {} windows)",
-                    if target == Level::Danger { "DANGER" } else { "ALERT" },
-                    o.rpm,
-                    u(o.v2.norm()),
-                    deg(o.v2),
-                    u(dev),
-                    u(base.norm()),
-                    deg(base),
-                    u(radius),
-                    cfg.m,
-                    cfg.n
-                )
-            } else if seq_target < target {
-                format!("{ch}: ALERT at {:.0} rpm: 1X {} at {:.0} deg moved {} from its baseline {} at {:.0} deg (radius {}, {} of {} windows); 2X {} from its baseline", o.rpm, u(o.v1.norm()), deg(o.v1), u(d1.norm()), u(b1.norm()), deg(b1), u(r1), cfg.m, cfg.n, u(dev))
-            } else {
-                let r = seq_reading.expect("the sequential rule raised");
-                let change = r.implied_change.map_or(String::new(), |c| {
-                    format!(
-                        ": a permanent change of about {} at {:.0} deg",
-                        u(c.norm()),
-                        deg(c)
-                    )
-                });
-                format!("{ch}: ALERT at {:.0} rpm: 2X {} at {:.0} deg departs from its predicted breathing{change} (sequential evidence {:.1} over {:.1})", o.rpm, u(o.v2.norm()), deg(o.v2), r.statistic, cfg.seq_h)
-            };
-            events.push(Event {
-                evidence,
-                ..ev(EventKind::Raised, target, dev, radius, Some(base), msg)
-            });
-        } else if st.level >= Level::Alert && !cfg.latch && st.calm >= cfg.clear_windows {
-            st.level = Level::Normal;
-            st.forget();
-            events.push(ev(
-                EventKind::Cleared,
-                Level::Normal,
-                dev,
-                radius,
-                Some(base),
-                format!("{ch}: cleared after {} calm windows", cfg.clear_windows),
-            ));
-        }
+        let j = Self::judge(&cfg, &w, stats, st, events);
+        st.settle(&cfg, &w, &j, events);
+        let r = &j.window;
         Assessment {
             level: st.level,
             ok: true,
-            deviation: Some(dev),
-            radius: Some(radius),
-            baseline_2x: Some(base),
-            line_2x,
+            deviation: Some(r.dev),
+            radius: Some(r.radius),
+            baseline_2x: Some(r.base),
+            line_2x: w.line_2x,
             bearing,
             bearing_level,
-            acceptance: Some(acceptance),
-            seq_statistic: seq_stat,
-            seq_change: seq_reading.and_then(|r| r.implied_change),
+            acceptance: Some(r.acceptance),
+            seq_statistic: j.seq.map(|s| s.statistic),
+            seq_change: j.seq.and_then(|s| s.implied_change),
+        }
+    }
+
+    /// The bearing part of the window ([`Tracker::judge_bearing`]) with its events pushed:
+    /// the verdict, and a summary when the band's bearing baseline was just learned.
+    fn observe_bearing(
+        &mut self,
+        i: usize,
+        w: &Window,
+        events: &mut Vec<Event>,
+    ) -> (Option<BearingVerdict>, Option<String>) {
+        let (verdict, out, learned) = self.judge_bearing(i, w.ch, w.o, w.band);
+        for b in out {
+            events.push(Event {
+                defect: b.defect,
+                evidence: b.evidence,
+                ..w.ev(b.kind, b.level, 0.0, 0.0, None, b.message)
+            });
+        }
+        (verdict, learned)
+    }
+
+    /// A speed without a band of the channel: says so once, as the band starts learning.
+    fn announce_band(&self, i: usize, w: &Window, events: &mut Vec<Event>) {
+        let (ch, band) = (w.ch, w.band);
+        if self
+            .baseline
+            .channels
+            .get(ch)
+            .is_some_and(|m| m.contains_key(&band))
+        {
+            return;
+        }
+        let centres = self.baseline.learned_centres(ch);
+        let half = 0.5 * self.cfg.band_rpm;
+        let range = match (centres.first(), centres.last()) {
+            (Some(&lo), Some(&hi)) => format!(
+                "outside the learned range {:.0}-{:.0} rpm",
+                lo as f64 - half,
+                hi as f64 + half
+            ),
+            _ => "no band learned yet".to_string(),
+        };
+        let st = &self.channels[i].1;
+        let level = if st.level >= Level::Alert {
+            st.level
+        } else {
+            Level::Learning
+        };
+        events.push(w.ev(EventKind::Learning, level, 0.0, 0.0, None, format!("{ch}: no baseline for {:.0} rpm ({range}): learning the band {:.0}-{:.0} rpm from {} windows", w.o.rpm, band as f64 - half, band as f64 + half, self.cfg.learn_windows)));
+    }
+
+    /// A window of a band still learning: adds it to the baseline (and the sequential rule's
+    /// series) and announces the baseline and the model as each is learned (the baseline with
+    /// the band's bearing summary, `bearing_learned`). Returns the channel's level.
+    fn learn_band(
+        cfg: &TrackerConfig,
+        w: &Window,
+        stats: &mut BandStats,
+        st: &mut ChannelState,
+        bearing_learned: Option<String>,
+        events: &mut Vec<Event>,
+    ) -> Level {
+        let (ch, o, band) = (w.ch, w.o, w.band);
+        stats.add(o.v1, o.v2);
+        let seq_learned = if cfg.rule.sequential() {
+            Self::learn_sequential(cfg, stats, &mut st.seq, band, o, w.line_2x, w.seq_floor)
+        } else {
+            None
+        };
+        if stats.n >= cfg.learn_windows {
+            stats.learned = true;
+            let (m2, ax) = (stats.mean2(), stats.scatter_axes());
+            if st.level == Level::Learning {
+                st.level = Level::Normal;
+            }
+            let bearing = bearing_learned.map_or(String::new(), |b| format!("; {b}"));
+            let u = |v: f64| w.u(v);
+            events.push(w.ev(EventKind::Learned, Level::Normal, 0.0, 0.0, Some(m2), format!("{ch}: baseline learned for {:.0}-{:.0} rpm from {} windows: 2X {} at {:.0} deg, scatter SD {} along {:.0} deg and {} across{bearing}", band as f64 - 0.5 * cfg.band_rpm, band as f64 + 0.5 * cfg.band_rpm, cfg.learn_windows, u(m2.norm()), deg(m2), u(ax.sd_major), deg(ax.major), u(ax.sd_minor))));
+        }
+        if let Some(m) = seq_learned {
+            let level = st.level.max(Level::Normal);
+            let msg = format!("{ch}: {}", describe_model(&m, band, cfg, &|v| w.u(v)));
+            events.push(w.ev(EventKind::Learned, level, 0.0, 0.0, Some(m.mean()), msg));
+        }
+        if st.level >= Level::Alert {
+            st.level
+        } else {
+            Level::Learning
+        }
+    }
+
+    /// A window of a learned band through the rules: the sequential rule steps, the window
+    /// and 1X rules read it, and the channel's M of N and calm count move on.
+    fn judge(
+        cfg: &TrackerConfig,
+        w: &Window,
+        stats: &mut BandStats,
+        st: &mut ChannelState,
+        events: &mut Vec<Event>,
+    ) -> Judgement {
+        let seq = if cfg.rule.sequential() {
+            Self::step_sequential(cfg, w, stats, st, events)
+        } else {
+            None
+        };
+        let window = window_reading(cfg, w, stats);
+        let one_x = one_x_reading(cfg, w, stats);
+        if st.level == Level::Learning {
+            st.level = Level::Normal;
+        }
+        let targets = st.targets(cfg, &window, seq.as_ref(), &one_x);
+        Judgement {
+            window,
+            seq,
+            model: stats.ar.clone(),
+            one_x,
+            targets,
+        }
+    }
+
+    /// The sequential rule on a learned band: the window judged against the band's model, a
+    /// gap where its 2X is not a line, or the model still learning (a band learned by the
+    /// window rule first, or from an older baseline file). Returns the reading when judged.
+    fn step_sequential(
+        cfg: &TrackerConfig,
+        w: &Window,
+        stats: &mut BandStats,
+        st: &mut ChannelState,
+        events: &mut Vec<Event>,
+    ) -> Option<sequential::SeqReading> {
+        let o = w.o;
+        match &stats.ar {
+            Some(m) if w.line_2x => {
+                st.seq
+                    .step(m, w.band, o.window_seq, o.v2, cfg.seq_k, cfg.seq_clip)
+            }
+            Some(_) => {
+                st.seq.gap();
+                None
+            }
+            None => {
+                let learned = Self::learn_sequential(
+                    cfg,
+                    stats,
+                    &mut st.seq,
+                    w.band,
+                    o,
+                    w.line_2x,
+                    w.seq_floor,
+                );
+                if let Some(m) = learned {
+                    let level = st.level.max(Level::Normal);
+                    let msg = format!("{}: {}", w.ch, describe_model(&m, w.band, cfg, &|v| w.u(v)));
+                    events.push(w.ev(EventKind::Learned, level, 0.0, 0.0, Some(m.mean()), msg));
+                }
+                None
+            }
         }
     }
 
@@ -780,30 +1058,10 @@ impl Tracker {
         let stats = self.baseline.bearing_mut(ch, band);
         let mut learned = None;
         if !stats.learned {
-            stats.add(bearing::scores(r));
-            if stats.n >= cfg.learn_windows {
-                stats.learned = true;
-                let fams = Defect::ALL
-                    .iter()
-                    .enumerate()
-                    .map(|(k, d)| {
-                        format!(
-                            "{} {:.1} +- {:.1} dB",
-                            d.name(),
-                            stats.mean_db[k],
-                            stats.sd_db(k)
-                        )
-                    })
-                    .collect::<Vec<_>>()
-                    .join(", ");
-                learned = Some(format!(
-                    "bearing envelope scores learned from {} windows: {fams}",
-                    cfg.learn_windows
-                ));
-                let st = &mut self.bearing_states[i];
-                if st.level == Level::Learning {
-                    st.level = Level::Normal;
-                }
+            learned = learn_bearing_scores(stats, r, cfg.learn_windows);
+            let st = &mut self.bearing_states[i];
+            if learned.is_some() && st.level == Level::Learning {
+                st.level = Level::Normal;
             }
             if self.bearing.absolute_db <= 0.0 {
                 return (None, vec![], learned);
@@ -823,27 +1081,7 @@ impl Tracker {
         if target > st.level.max(Level::Normal) {
             st.level = target;
             st.calm = 0;
-            let defect = v.defect;
-            let name = defect.map_or("bearing", |d| d.name());
-            let lines = defect.and_then(|d| r.family(d)).map_or(String::new(), |f| {
-                f.lines
-                    .iter()
-                    .map(|l| format!("{} {:.1} dB", l.label, l.level_db))
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            });
-            let k = defect
-                .and_then(|d| Defect::ALL.iter().position(|&x| x == d))
-                .unwrap_or(0);
-            let (score, threshold) = v.families[k];
-            let message = format!("{ch}: bearing {} at {:.0} rpm: {name} defect: envelope score {score:.1} dB over a threshold of {threshold:.1} dB ({lines}; band {:.0}-{:.0} Hz, kurtosis {:.1})", if target == Level::Danger { "DANGER" } else { "ALERT" }, o.rpm, r.band_lo_hz, r.band_hi_hz, r.kurtosis);
-            out.push(BearingEvent {
-                kind: EventKind::Bearing,
-                level: target,
-                defect,
-                evidence: bearing::evidence(r, &v, base.as_ref()),
-                message,
-            });
+            out.push(bearing_raised(ch, o, target, r, &v, base.as_ref()));
         } else if st.level >= Level::Alert && !cfg.latch && st.calm >= cfg.clear_windows {
             st.level = Level::Normal;
             st.recent.clear();
