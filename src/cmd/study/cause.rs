@@ -11,9 +11,8 @@ use rotorwatch::config::DaemonConfig;
 use rotorwatch::monitor::cause::Cause;
 use rotorwatch::pipeline::alert::AlertKind;
 
-use super::{
-    judge_alerts, load_runs, parallel, plan, track, Common, RigArgs, RuleArg, RunRecord, SPEEDS,
-};
+use super::records::{judge_alerts, load_runs, track, RunRecord};
+use super::{parallel, plan, Common, RigArgs, RuleArg, SPEEDS};
 
 #[derive(Args, Debug)]
 pub struct CauseArgs {
