@@ -41,6 +41,7 @@ pub struct DepthArgs {
 
 /// The sensitivity table at `rpm` from twin runs without interference (the crack's own 2X
 /// response): per channel, the second window's 2X at each depth less the one at depth 0.
+#[allow(clippy::too_many_arguments)]
 pub(super) fn sensitivity_tables(
     base: &Scenario,
     chans: &[usize],
