@@ -10,7 +10,7 @@ use crate::dsp::ceemdan::{CeemdanConfig, Formulation};
 use crate::dsp::emd::{SiftConfig, StopRule};
 use crate::dsp::orders::Ridge;
 use crate::monitor::TrackerConfig;
-use crate::ranges::{int, real, KeyRange};
+use crate::ranges::{int, real, KeyError, KeyRange};
 
 #[derive(Default, Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -193,8 +193,14 @@ impl MqttSection {
     }
 
     /// The first problem as (key under `mqtt.`, value, reason).
-    pub fn check(&self) -> Result<(), (String, String, String)> {
-        let bad = |k: &str, v: &str, r: &str| Err((k.to_string(), format!("{v:?}"), r.to_string()));
+    pub fn check(&self) -> Result<(), KeyError> {
+        let bad = |k: &str, v: &str, r: &str| {
+            Err(KeyError::new(
+                k.to_string(),
+                format!("{v:?}"),
+                r.to_string(),
+            ))
+        };
         if self.broker.is_empty() {
             return Ok(());
         }
@@ -705,23 +711,22 @@ impl DaemonConfig {
     }
 
     /// The decomposition these settings name, if they are valid.
-    fn decomposition(&self) -> Result<CeemdanConfig, (String, String, String)> {
+    fn decomposition(&self) -> Result<CeemdanConfig, KeyError> {
         let a = &self.analysis;
         let formulation = match a.method.as_str() {
             "iceemdan" => Formulation::Iceemdan,
             "ceemdan" => Formulation::Ceemdan,
             m => {
-                return Err((
+                return Err(KeyError::new(
                     "analysis.method".into(),
                     format!("{m:?}"),
                     "must be \"iceemdan\" or \"ceemdan\"".into(),
                 ))
             }
         };
-        let stop: StopRule = a
-            .stop
-            .parse()
-            .map_err(|e: String| ("analysis.stop".to_string(), format!("{:?}", a.stop), e))?;
+        let stop: StopRule = a.stop.parse().map_err(|e: String| {
+            KeyError::new("analysis.stop".into(), format!("{:?}", a.stop), e)
+        })?;
         let c = CeemdanConfig {
             formulation,
             ensemble: a.ensemble,
@@ -737,14 +742,14 @@ impl DaemonConfig {
             antithetic: a.antithetic,
         };
         if a.antithetic && !a.ensemble.is_multiple_of(2) {
-            return Err((
+            return Err(KeyError::new(
                 "analysis.antithetic".into(),
                 "true".into(),
                 format!("needs an even analysis.ensemble, got {}", a.ensemble),
             ));
         }
         c.validate().map_err(|e| {
-            (
+            KeyError::new(
                 "analysis".to_string(),
                 format!("ensemble {} noise {}", a.ensemble, a.noise),
                 e.to_string(),
@@ -778,7 +783,7 @@ impl DaemonConfig {
                 "must be 1-24 characters of [A-Za-z0-9_-]",
             );
         }
-        if let Err((key, value, reason)) = crate::ranges::check(self, RANGES) {
+        if let Err(KeyError { key, value, reason }) = crate::ranges::check(self, RANGES) {
             return bad(&key, value, &reason);
         }
         let s = &self.source;
@@ -808,11 +813,11 @@ impl DaemonConfig {
             );
         }
         if let Some(z) = &f.zenoh {
-            if let Err((key, value, reason)) = check_zenoh(z) {
+            if let Err(KeyError { key, value, reason }) = check_zenoh(z) {
                 return bad(&format!("fleet.zenoh.{key}"), value, &reason);
             }
         }
-        if let Err((key, value, reason)) = self.mqtt.check() {
+        if let Err(KeyError { key, value, reason }) = self.mqtt.check() {
             return bad(&format!("mqtt.{key}"), value, &reason);
         }
         let w = &self.window;
@@ -839,7 +844,7 @@ impl DaemonConfig {
         }
         let decomposition = match self.decomposition() {
             Ok(d) => d,
-            Err((key, value, reason)) => return bad(&key, value, &reason),
+            Err(KeyError { key, value, reason }) => return bad(&key, value, &reason),
         };
         // The noise plan is the daemon's largest allocation: estimated here for 8192 Hz windows,
         // so check-config refuses what start-up could not build.
@@ -851,16 +856,16 @@ impl DaemonConfig {
         if need > crate::dsp::ceemdan::MAX_PLAN_BYTES {
             return bad("analysis.ensemble", self.analysis.ensemble.to_string(), &format!("needs noise plans of about {:.1} GB ({workers} worker(s) x {:.2} GB for {} s windows at 8192 Hz, analysis.max_imfs = {}), more than {:.0} GB", need as f64 / 1e9, plan as f64 / 1e9, w.length_s, self.analysis.max_imfs, crate::dsp::ceemdan::MAX_PLAN_BYTES as f64 / 1e9));
         }
-        if let Err((key, value, reason)) = self.tracker.validate() {
+        if let Err(KeyError { key, value, reason }) = self.tracker.validate() {
             return bad(&key, value, &reason);
         }
-        if let Err((key, value, reason)) = self.transient.validate() {
+        if let Err(KeyError { key, value, reason }) = self.transient.validate() {
             return bad(&key, value, &reason);
         }
-        if let Err((key, value, reason)) = self.bearing.validate() {
+        if let Err(KeyError { key, value, reason }) = self.bearing.validate() {
             return bad(&key, value, &reason);
         }
-        if let Err((key, value, reason)) = self.depth.validate() {
+        if let Err(KeyError { key, value, reason }) = self.depth.validate() {
             return bad(&key, value, &reason);
         }
         if self.depth.enabled && self.depth.scenario.is_empty() && s.kind != SourceKind::Twin {
@@ -1022,16 +1027,16 @@ pub fn endpoint(s: &str) -> String {
 }
 
 /// Checks a Zenoh section: (key, value, reason) of the first problem.
-pub fn check_zenoh(z: &ZenohSection) -> Result<(), (String, String, String)> {
+pub fn check_zenoh(z: &ZenohSection) -> Result<(), KeyError> {
     if !matches!(z.mode.as_str(), "peer" | "client") {
-        return Err((
+        return Err(KeyError::new(
             "mode".into(),
             format!("{:?}", z.mode),
             "must be \"peer\" or \"client\"".into(),
         ));
     }
     if z.mode == "client" && z.connect.is_empty() {
-        return Err((
+        return Err(KeyError::new(
             "connect".into(),
             "[]".into(),
             "a client needs a router or peer to connect to".into(),
@@ -1040,7 +1045,7 @@ pub fn check_zenoh(z: &ZenohSection) -> Result<(), (String, String, String)> {
     for (key, list) in [("connect", &z.connect), ("listen", &z.listen)] {
         for e in list {
             if let Err(err) = endpoint(e).parse::<zenoh::config::EndPoint>() {
-                return Err((
+                return Err(KeyError::new(
                     key.into(),
                     format!("{e:?}"),
                     format!("not a Zenoh endpoint such as tcp/HOST:PORT ({err})"),
@@ -1049,7 +1054,7 @@ pub fn check_zenoh(z: &ZenohSection) -> Result<(), (String, String, String)> {
         }
     }
     if !z.config.is_empty() && !std::path::Path::new(&z.config).is_file() {
-        return Err((
+        return Err(KeyError::new(
             "config".into(),
             format!("{:?}", z.config),
             "no such Zenoh configuration file".into(),

@@ -109,12 +109,9 @@ fn values(root: &toml::Value, key: &str) -> Vec<(String, f64)> {
 }
 
 /// The first value of `settings` outside its range: (key, value, the range it must be in).
-pub fn check(
-    settings: &impl Serialize,
-    table: &[KeyRange],
-) -> Result<(), (String, String, String)> {
+pub fn check(settings: &impl Serialize, table: &[KeyRange]) -> Result<(), KeyError> {
     let root = toml::Value::try_from(settings)
-        .map_err(|e| ("(settings)".to_string(), String::new(), e.to_string()))?;
+        .map_err(|e| KeyError::new("(settings)".into(), String::new(), e.to_string()))?;
     for r in table {
         for (key, v) in values(&root, r.key) {
             if !(v.is_finite() && v >= r.min && v <= r.max) {
@@ -125,11 +122,39 @@ pub fn check(
                 } else {
                     format!("{v}")
                 };
-                return Err((key, value, format!("must be in {}", r.text())));
+                return Err(KeyError::new(
+                    key,
+                    value,
+                    format!("must be in {}", r.text()),
+                ));
             }
         }
     }
     Ok(())
+}
+
+/// A value its key does not allow: the key (dotted, as in the file), the value as written and
+/// why. What every section's validation returns; the configuration's error adds the file.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{key} = {value}: {reason}")]
+pub struct KeyError {
+    pub key: String,
+    pub value: String,
+    pub reason: String,
+}
+
+impl KeyError {
+    pub fn new(key: String, value: String, reason: String) -> Self {
+        Self { key, value, reason }
+    }
+
+    /// The same problem with its key under `prefix` (a section's check names keys in it).
+    pub fn under(self, prefix: &str) -> Self {
+        Self {
+            key: format!("{prefix}.{}", self.key),
+            ..self
+        }
+    }
 }
 
 /// A table as Markdown rows: key, range, unit.
@@ -180,14 +205,18 @@ mod tests {
         o.a.list[1] = 1.5;
         assert_eq!(
             check(&o, &t),
-            Err(("a.list[1]".into(), "1.5".into(), "must be in 0..=1".into()))
+            Err(KeyError::new(
+                "a.list[1]".into(),
+                "1.5".into(),
+                "must be in 0..=1".into()
+            ))
         );
         o.a.n = 5;
-        assert_eq!(check(&o, &t).unwrap_err().0, "a.n");
+        assert_eq!(check(&o, &t).unwrap_err().key, "a.n");
         o.a.x_s = f64::NAN;
         assert_eq!(
             check(&o, &t).unwrap_err(),
-            ("a.x_s".into(), "NaN".into(), "must be in 0.5..=2 s".into())
+            KeyError::new("a.x_s".into(), "NaN".into(), "must be in 0.5..=2 s".into())
         );
         assert!(markdown(&t).contains("| `a.x_s` | 0.5 | 2 | s |"));
     }

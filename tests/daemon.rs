@@ -13,10 +13,7 @@ use rotorwatch::recording::index::{files_of, FileKind};
 use rotorwatch::recording::{RawMessage, RawReader, RawWriter, SampleBlock};
 
 fn bin() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_rotorwatch"));
-    c.env("ROTORWATCH_LOG", "info")
-        .env_remove("ROTORWATCH_FAULT");
-    c
+    common::bin()
 }
 
 fn dir(name: &str) -> PathBuf {
@@ -43,13 +40,7 @@ fn light_config_as(d: &Path, name: &str, analysis: &str, extra: &str) -> PathBuf
 }
 
 fn short_scenario(d: &Path, secs: f64, crack_at: f64) -> PathBuf {
-    let p = d.join("short.toml");
-    std::fs::write(
-        &p,
-        format!("name = \"short\"\nseed = 5\nduration_s = {secs}\n[speed]\nrpm = 2000.0\n[crack]\ngrowth = [[{crack_at}, 0.0], [{}, 0.4]]\n", crack_at + 0.01),
-    )
-    .unwrap();
-    p
+    common::short_scenario(d, secs, crack_at)
 }
 
 /// [`short_scenario`] and its `rotorwatch simulate` recording (`sim.mcap` in `d`).
@@ -2367,7 +2358,10 @@ fn the_study_tracking_path_gives_the_daemon_alerts_for_the_same_observations() {
                             .iter()
                             .map(|i| i.as_u64().unwrap() as usize - 1)
                             .collect(),
-                        quality: t["quality"].as_str().map_or(Ok(()), |q| Err(q.to_string())),
+                        // The tracker reads a fault's message only.
+                        quality: t["quality"].as_str().map_or(Ok(()), |q| {
+                            Err(rotorwatch::monitor::QualityFault::Analysis(q.to_string()))
+                        }),
                     };
                     ChannelResult::of(name, obs)
                 })

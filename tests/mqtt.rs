@@ -12,12 +12,7 @@ use std::time::{Duration, Instant};
 
 use rotorwatch::recording::index::{files_of, FileKind};
 
-fn bin() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_rotorwatch"));
-    c.env("ROTORWATCH_LOG", "info")
-        .env_remove("ROTORWATCH_FAULT");
-    c
-}
+use common::bin;
 
 fn dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("rw_mqtt_{}_{name}", std::process::id()));
@@ -114,6 +109,89 @@ impl Broker {
     }
 }
 
+impl Broker {
+    /// A broker on TLS only (a test CA's certificate for 127.0.0.1) that takes one user.
+    fn start_tls(exe: PathBuf, d: &Path, user: &str, password: &str) -> Self {
+        let sh = |args: &[&str]| {
+            let o = Command::new(args[0])
+                .args(&args[1..])
+                .current_dir(d)
+                .output()
+                .unwrap();
+            assert!(
+                o.status.success(),
+                "{args:?}: {}",
+                String::from_utf8_lossy(&o.stderr)
+            );
+        };
+        sh(&[
+            "openssl",
+            "req",
+            "-x509",
+            "-newkey",
+            "rsa:2048",
+            "-nodes",
+            "-keyout",
+            "ca.key",
+            "-out",
+            "ca.pem",
+            "-days",
+            "2",
+            "-subj",
+            "/CN=rotorwatch test CA",
+        ]);
+        sh(&[
+            "openssl",
+            "req",
+            "-newkey",
+            "rsa:2048",
+            "-nodes",
+            "-keyout",
+            "server.key",
+            "-out",
+            "server.csr",
+            "-subj",
+            "/CN=localhost",
+        ]);
+        std::fs::write(
+            d.join("ext.cnf"),
+            "subjectAltName=IP:127.0.0.1,DNS:localhost\n",
+        )
+        .unwrap();
+        sh(&[
+            "openssl",
+            "x509",
+            "-req",
+            "-in",
+            "server.csr",
+            "-CA",
+            "ca.pem",
+            "-CAkey",
+            "ca.key",
+            "-CAcreateserial",
+            "-out",
+            "server.pem",
+            "-days",
+            "2",
+            "-extfile",
+            "ext.cnf",
+        ]);
+        sh(&["mosquitto_passwd", "-b", "-c", "passwd", user, password]);
+        let port = free_port();
+        let conf = d.join("mosquitto.conf");
+        let dd = d.display();
+        std::fs::write(&conf, format!("listener {port} 127.0.0.1\ncafile {dd}/ca.pem\ncertfile {dd}/server.pem\nkeyfile {dd}/server.key\nallow_anonymous false\npassword_file {dd}/passwd\nuser root\n")).unwrap();
+        let mut b = Self {
+            exe,
+            conf,
+            port,
+            child: None,
+        };
+        b.up();
+        b
+    }
+}
+
 impl Drop for Broker {
     fn drop(&mut self) {
         if let Some(mut c) = self.child.take() {
@@ -128,6 +206,16 @@ impl Drop for Broker {
 type Received = Arc<Mutex<Vec<(String, serde_json::Value, bool)>>>;
 
 fn subscribe(port: u16, filter: &str, id: &str) -> Received {
+    subscribe_with(port, filter, id, |_| {})
+}
+
+/// [`subscribe`] with the client's options set by `opts` (credentials, TLS).
+fn subscribe_with(
+    port: u16,
+    filter: &str,
+    id: &str,
+    opts: impl FnOnce(&mut rumqttc::MqttOptions) + Send + 'static,
+) -> Received {
     let got: Received = Arc::default();
     let (g, filter, id) = (got.clone(), filter.to_string(), id.to_string());
     let (ready_tx, ready_rx) = std::sync::mpsc::channel();
@@ -140,6 +228,7 @@ fn subscribe(port: u16, filter: &str, id: &str) -> Received {
             let mut o = rumqttc::MqttOptions::new(id, "127.0.0.1", port);
             o.set_clean_session(false)
                 .set_keep_alive(Duration::from_secs(5));
+            opts(&mut o);
             let (client, mut ev) = rumqttc::AsyncClient::new(o, 100);
             loop {
                 match ev.poll().await {
@@ -168,15 +257,7 @@ fn subscribe(port: u16, filter: &str, id: &str) -> Received {
     got
 }
 
-fn scenario(d: &Path, secs: f64, crack_at: f64) -> PathBuf {
-    let p = d.join("short.toml");
-    std::fs::write(
-        &p,
-        format!("name = \"short\"\nseed = 5\nduration_s = {secs}\n[speed]\nrpm = 2000.0\n[crack]\ngrowth = [[{crack_at}, 0.0], [{}, 0.4]]\n", crack_at + 0.01),
-    )
-    .unwrap();
-    p
-}
+use common::short_scenario as scenario;
 
 fn config(d: &Path, port: u16) -> PathBuf {
     let p = d.join("mqtt.toml");
@@ -374,9 +455,17 @@ fn a_broker_that_goes_away_and_comes_back_loses_no_alert() {
             .unwrap()
             .as_nanos() as u64
     };
+    let decided =
+        || std::fs::read_to_string(run.join("alerts.jsonl")).map_or(0, |t| t.lines().count());
     let down_ns = unix_ns();
     broker.down();
+    // It stays away until the daemon has decided two more alerts (alerts.jsonl is written as
+    // they come), and at least 3 s.
+    let before = decided();
     std::thread::sleep(Duration::from_secs(3));
+    wait_until(60.0, "alerts decided while the broker is down", || {
+        decided() >= before + 2
+    });
     broker.up();
     let up_ns = unix_ns();
     assert!(feed.wait().unwrap().success(), "the feed ran to its end");
@@ -412,6 +501,66 @@ fn a_broker_that_goes_away_and_comes_back_loses_no_alert() {
     assert!(
         text.contains("MQTT: lost the broker") && text.matches("MQTT: connected").count() >= 2,
         "{text}"
+    );
+    let _ = std::fs::remove_dir_all(&d);
+}
+
+#[test]
+fn alerts_go_over_tls_with_a_password_and_a_wrong_password_is_refused_and_said() {
+    let Some(exe) = mosquitto_or_skip("mqtt_tls_password") else {
+        return;
+    };
+    let d = dir("tls");
+    let broker = Broker::start_tls(exe, &d, "rig7", "s3cret");
+    let r = format!("m{}c", std::process::id() % 100000);
+    let topic = format!("rotorwatch/plant7/{r}/alert");
+    let ca = std::fs::read(d.join("ca.pem")).unwrap();
+    let got = subscribe_with(broker.port, &topic, &format!("sub-{r}"), move |o| {
+        #[allow(deprecated)]
+        let _ = rustls::crypto::ring::default_provider().install_default();
+        o.set_credentials("rig7", "s3cret");
+        o.set_transport(rumqttc::Transport::tls(ca, None, None));
+    });
+    let sc = scenario(&d, 60.0, 36.0);
+    let run = |name: &str, password: &str| {
+        std::fs::write(d.join(format!("{name}.pw")), format!("{password}\n")).unwrap();
+        let cfg = d.join(format!("{name}.toml"));
+        std::fs::write(&cfg, format!("[analysis]\nensemble = 20\nscalograms = false\n[workers]\ncount = 1\n[mqtt]\nbroker = \"127.0.0.1:{}\"\nsite = \"plant7\"\nusername = \"rig7\"\npassword_file = \"{}\"\ntls = true\nca_file = \"{}\"\n", broker.port, d.join(format!("{name}.pw")).display(), d.join("ca.pem").display())).unwrap();
+        let out = d.join(name);
+        let o = bin()
+            .args([
+                "run",
+                "--config",
+                cfg.to_str().unwrap(),
+                "--scenario",
+                sc.to_str().unwrap(),
+            ])
+            .args(["--pace", "max", "--rig", &r, "--out", out.to_str().unwrap()])
+            .args([
+                "--baseline",
+                d.join(format!("{name}.json")).to_str().unwrap(),
+            ])
+            .output()
+            .unwrap();
+        ok(&o);
+        (out, String::from_utf8_lossy(&o.stderr).into_owned())
+    };
+    let (out, _) = run("good", "s3cret");
+    let want = results_alerts(&out);
+    assert!(want.iter().any(|a| a["kind"] == "raised"), "{want:?}");
+    wait_until(10.0, "every alert over TLS", || {
+        received_alerts(&got, &topic).len() >= want.len()
+    });
+    assert_eq!(received_alerts(&got, &topic), want);
+    // A wrong password: the run goes on, the log says the broker refused, nothing arrives.
+    let before = got.lock().unwrap().len();
+    let (_, log) = run("bad", "guess");
+    assert!(log.contains("MQTT: cannot reach the broker"), "{log}");
+    std::thread::sleep(Duration::from_secs(1));
+    assert_eq!(
+        got.lock().unwrap().len(),
+        before,
+        "a refused client published nothing"
     );
     let _ = std::fs::remove_dir_all(&d);
 }

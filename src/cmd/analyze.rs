@@ -93,7 +93,7 @@ fn parse_bearing(s: &str) -> Result<BearingGeometry, String> {
         && g.contact_angle_deg.is_finite()
         && (0.0..=80.0).contains(&g.contact_angle_deg);
     g.validate()
-        .map_err(|(k, v, r)| format!("--bearing {s:?}: {k} = {v} {r}"))?;
+        .map_err(|e| format!("--bearing {s:?}: {} = {} {}", e.key, e.value, e.reason))?;
     if !ok {
         return Err(format!("--bearing {s:?}: need at least 3 balls, a positive ball diameter and a contact angle of 0-80 deg"));
     }

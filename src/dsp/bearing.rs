@@ -29,6 +29,7 @@
 use std::f64::consts::PI;
 use std::sync::Arc;
 
+use crate::ranges::KeyError;
 use rustfft::{num_complex::Complex, Fft, FftPlanner};
 use serde::{Deserialize, Serialize};
 
@@ -82,10 +83,10 @@ impl BearingGeometry {
         }
     }
 
-    /// `Err((key, value, reason))` for a geometry no bearing has.
-    pub fn validate(&self) -> Result<(), (String, String, String)> {
+    /// the first problem as a [`KeyError`] for a geometry no bearing has.
+    pub fn validate(&self) -> Result<(), KeyError> {
         if self.ball_diameter_m >= self.pitch_diameter_m {
-            return Err((
+            return Err(KeyError::new(
                 "ball_diameter_m".into(),
                 self.ball_diameter_m.to_string(),
                 format!(

@@ -15,6 +15,7 @@ use std::collections::BTreeMap;
 use serde::{Deserialize, Serialize};
 
 use crate::dsp::bearing::{BearingGeometry, BearingReading, Defect};
+use crate::ranges::KeyError;
 
 /// The `[bearing]` rules.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -81,13 +82,13 @@ impl BearingRules {
         }
     }
 
-    /// `Err((key, value, reason))` for keys that disagree.
-    pub fn validate(&self) -> Result<(), (String, String, String)> {
-        let named = |p: &str, e: (String, String, String)| (format!("{p}.{}", e.0), e.1, e.2);
-        self.common().validate().map_err(|e| named("bearing", e))?;
+    /// The first geometry no bearing has, its key under `bearing.` (or
+    /// `bearing.channels.<ch>.`).
+    pub fn validate(&self) -> Result<(), KeyError> {
+        self.common().validate().map_err(|e| e.under("bearing"))?;
         for (ch, g) in &self.channels {
             g.validate()
-                .map_err(|e| named(&format!("bearing.channels.{ch}"), e))?;
+                .map_err(|e| e.under(&format!("bearing.channels.{ch}")))?;
         }
         Ok(())
     }

@@ -4,6 +4,7 @@
 //! error; their defaults and the checks that tie keys together. Each key's own range is in the
 //! daemon configuration's table (`config::RANGES`), which the docs' range page is printed from.
 
+use crate::ranges::KeyError;
 use serde::{Deserialize, Serialize};
 
 /// Shape of the acceptance region around the baseline 2X vector.
@@ -168,10 +169,12 @@ impl TrackerConfig {
         }
     }
 
-    /// The checks that tie keys together; `Err((key, value, reason))`. Each key's own range is
-    /// in the daemon configuration's table (`config::RANGES`).
-    pub fn validate(&self) -> Result<(), (String, String, String)> {
-        let bad = |k: &str, v: String, r: &str| Err((format!("tracker.{k}"), v, r.to_string()));
+    /// The checks that tie keys together; the first problem as a [`KeyError`]. Each key's own
+    /// range is in the daemon configuration's table (`config::RANGES`).
+    pub fn validate(&self) -> Result<(), KeyError> {
+        let bad = |k: &str, v: String, r: &str| {
+            Err(KeyError::new(format!("tracker.{k}"), v, r.to_string()))
+        };
         if self.m > self.n {
             return bad("m", format!("{} of {}", self.m, self.n), "need m <= n");
         }

@@ -12,6 +12,7 @@
 use serde::{Deserialize, Serialize};
 
 use super::Vector;
+use crate::ranges::KeyError;
 
 /// `[depth]`: crack depth from the twin for raised crack alerts.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -42,13 +43,13 @@ impl Default for DepthSection {
 }
 
 impl DepthSection {
-    pub fn validate(&self) -> Result<(), (String, String, String)> {
+    pub fn validate(&self) -> Result<(), KeyError> {
         let d = &self.depths;
         if d.is_empty()
             || d.iter().any(|&x| !(x > 0.0 && x <= 0.5))
             || d.windows(2).any(|w| w[0] >= w[1])
         {
-            return Err((
+            return Err(KeyError::new(
                 "depth.depths".into(),
                 format!("{d:?}"),
                 "must be at least one depth in (0, 0.5], ascending".into(),

@@ -59,7 +59,9 @@ pub use baseline::{BandStats, Baseline, BaselineError, ScatterAxes, VecStats, Ve
 pub use bearing::{BearingRules, BearingVerdict};
 pub use config::{Acceptance, Rule, TrackerConfig};
 pub use tracker::Tracker;
-pub use types::{AcceptanceEllipse, Assessment, Event, EventKind, Level, Observation};
+pub use types::{
+    AcceptanceEllipse, Assessment, Event, EventKind, Level, Observation, QualityFault,
+};
 
 #[cfg(test)]
 mod tests;

@@ -75,7 +75,7 @@ fn bad_data_turns_not_ok_and_suppresses_alarms() {
     let mut ev = Vec::new();
     for k in 0..5 {
         let mut o = obs(200 + k, Vector::new(5e-6, 0.0));
-        o.quality = Err("NaN samples".into());
+        o.quality = Err(QualityFault::NonFinite { index: 7 });
         let a = t.observe("x", &o, &mut ev);
         assert!(!a.ok);
     }
@@ -586,7 +586,7 @@ fn the_sequential_rule_needs_enough_learning_windows_for_its_order() {
         ..Default::default()
     };
     let e = cfg.validate().unwrap_err();
-    assert_eq!(e.0, "tracker.seq_learn_windows");
+    assert_eq!(e.key, "tracker.seq_learn_windows");
     assert!(TrackerConfig {
         rule: Rule::Window,
         ..cfg

@@ -270,7 +270,7 @@ fn event_of(
             0.0
         },
         fft_2x: o.fft_2x,
-        imfs: o.imfs.clone(),
+        imfs: o.imfs.iter().map(|k| k + 1).collect(),
         defect: None,
         evidence: vec![],
         cause: vec![],
@@ -701,30 +701,9 @@ impl Tracker {
             if st.level >= Level::Alert {
                 st.level = Level::Normal;
                 st.forget();
-                out.push(Event {
-                    channel: name.clone(),
-                    kind: EventKind::Cleared,
-                    level: Level::Normal,
-                    voted: false,
-                    window_seq: 0,
-                    start_s: 0.0,
-                    end_s: 0.0,
-                    rpm: 0.0,
-                    amp_1x: 0.0,
-                    amp_2x: 0.0,
-                    phase_2x_deg: 0.0,
-                    baseline_2x: 0.0,
-                    baseline_2x_phase_deg: 0.0,
-                    deviation: 0.0,
-                    radius: 0.0,
-                    ratio: 0.0,
-                    fft_2x: 0.0,
-                    imfs: vec![],
-                    defect: None,
-                    evidence: vec![],
-                    cause: vec![],
-                    message: format!("{name}: {what}"),
-                });
+                let message = format!("{name}: {what}");
+                let (kind, level) = (EventKind::Cleared, Level::Normal);
+                out.push(Event::about(&name, kind, level, (0, 0.0, 0.0), message));
             }
         }
         self.voted = Level::Normal.min(self.voted);
@@ -1213,7 +1192,7 @@ impl Tracker {
                 0.0
             },
             fft_2x: last.fft_2x,
-            imfs: last.imfs.clone(),
+            imfs: last.imfs.iter().map(|k| k + 1).collect(),
             defect: None,
             evidence: vec![],
             cause: vec![],

@@ -28,6 +28,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::dsp::transient::{Phasor, Revolution, SpeedBins, ORDERS};
+use crate::ranges::KeyError;
 
 /// The `[transient]` settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -86,9 +87,11 @@ impl Default for TransientConfig {
 }
 
 impl TransientConfig {
-    /// The checks that tie keys together; `Err((key, value, reason))`.
-    pub fn validate(&self) -> Result<(), (String, String, String)> {
-        let bad = |k: &str, v: String, r: &str| Err((format!("transient.{k}"), v, r.to_string()));
+    /// The checks that tie keys together; the first problem as a [`KeyError`].
+    pub fn validate(&self) -> Result<(), KeyError> {
+        let bad = |k: &str, v: String, r: &str| {
+            Err(KeyError::new(format!("transient.{k}"), v, r.to_string()))
+        };
         if self.stopped_rpm >= self.slow_roll_rpm {
             return bad(
                 "stopped_rpm",
@@ -956,7 +959,7 @@ mod tests {
         }
         .validate()
         .unwrap_err();
-        assert_eq!(e.0, "transient.steady_rpm_per_s");
+        assert_eq!(e.key, "transient.steady_rpm_per_s");
         assert_eq!(
             TransientConfig {
                 stopped_rpm: 700.0,
@@ -964,7 +967,7 @@ mod tests {
             }
             .validate()
             .unwrap_err()
-            .0,
+            .key,
             "transient.stopped_rpm"
         );
     }

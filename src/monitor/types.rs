@@ -38,12 +38,65 @@ pub struct Observation {
     /// The bearing analysis of the window, when it ran.
     pub bearing: Option<BearingReading>,
     pub imfs: Vec<usize>,
-    /// `Err(reason)` when the window's data is bad.
-    pub quality: Result<(), String>,
+    /// `Err(fault)` when the window's data is bad.
+    pub quality: Result<(), QualityFault>,
 }
 
-/// A change of a channel's (or the voted rig's) state, with its evidence.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+/// Why a channel's window cannot be judged: the channel turns not-OK, its alarms suppressed.
+/// [`QualityFault::code`] tells consumers the kinds apart (`/tracker/<ch>` `quality_fault`);
+/// the message (`quality`) says the values.
+#[derive(Debug, Clone, PartialEq)]
+pub enum QualityFault {
+    /// A sample is NaN or infinite (its index in the window).
+    NonFinite { index: usize },
+    /// The channel's RMS is below its silence floor (both in the channel's units).
+    Silent { rms: f64, floor: f64 },
+    /// The window does not hold the channel.
+    Missing,
+    /// The live source stopped sending (its reason).
+    SourceSilent(String),
+    /// The analysis could not read the window (its reason).
+    Analysis(String),
+}
+
+impl QualityFault {
+    /// Every code, in the order of the variants.
+    pub const CODES: [&'static str; 5] = [
+        "non_finite",
+        "silent",
+        "missing",
+        "source_silent",
+        "analysis",
+    ];
+
+    pub fn code(&self) -> &'static str {
+        Self::CODES[match self {
+            QualityFault::NonFinite { .. } => 0,
+            QualityFault::Silent { .. } => 1,
+            QualityFault::Missing => 2,
+            QualityFault::SourceSilent(_) => 3,
+            QualityFault::Analysis(_) => 4,
+        }]
+    }
+}
+
+impl std::fmt::Display for QualityFault {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            QualityFault::NonFinite { index } => write!(f, "non-finite sample at index {index}"),
+            QualityFault::Silent { rms, floor } => {
+                write!(f, "silent channel (RMS {rms:.3e} below {floor:.1e})")
+            }
+            QualityFault::Missing => write!(f, "channel missing from the window"),
+            QualityFault::SourceSilent(r) | QualityFault::Analysis(r) => write!(f, "{r}"),
+        }
+    }
+}
+
+/// A change of a channel's (or the voted rig's) state, with its evidence: the body of every
+/// alert (`pipeline::alert::Alert` adds the header), amplitudes in the channel's units (SI),
+/// phases in degrees, the window's times in s from the source's start.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Event {
     pub channel: String,
     pub kind: EventKind,
@@ -66,36 +119,59 @@ pub struct Event {
     /// 2X / 1X of the window.
     pub ratio: f64,
     pub fft_2x: f64,
+    /// The rotor band's IMFs, numbered from 1 as in the paper and `analyze`.
     pub imfs: Vec<usize>,
     /// The bearing defect a `bearing` event names.
     pub defect: Option<Defect>,
     /// What a raised level rests on, one reading per line.
     pub evidence: Vec<String>,
     /// A raised level's causes, most likely first ([`cause`]); empty for other events.
+    #[serde(default)]
     pub cause: Vec<cause::RankedCause>,
+    /// Human-readable.
     pub message: String,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "snake_case")]
-pub enum EventKind {
-    /// A level was raised (alert or danger).
-    Raised,
-    /// A raised level cleared (after hysteresis, or on reset).
-    Cleared,
-    /// The channel's data turned bad: alarms suppressed.
-    NotOk,
-    /// The channel's data is good again.
-    Ok,
-    /// The baseline of a speed band finished learning.
-    Learned,
-    /// A speed without a learned band: its band starts learning.
-    Learning,
-    /// A run-up or coast-down departed from the healthy one.
-    Transient,
-    /// A bearing defect was named (its level raised to alert or danger).
-    Bearing,
+impl Event {
+    /// An event that carries no readings: only what happened, to which channel, when.
+    pub fn about(
+        channel: &str,
+        kind: EventKind,
+        level: Level,
+        window: (u64, f64, f64),
+        message: String,
+    ) -> Self {
+        let (window_seq, start_s, end_s) = window;
+        Event {
+            channel: channel.into(),
+            kind,
+            level,
+            voted: false,
+            window_seq,
+            start_s,
+            end_s,
+            rpm: 0.0,
+            amp_1x: 0.0,
+            amp_2x: 0.0,
+            phase_2x_deg: 0.0,
+            baseline_2x: 0.0,
+            baseline_2x_phase_deg: 0.0,
+            deviation: 0.0,
+            radius: 0.0,
+            ratio: 0.0,
+            fft_2x: 0.0,
+            imfs: vec![],
+            defect: None,
+            evidence: vec![],
+            cause: vec![],
+            message,
+        }
+    }
 }
+
+/// What an event says happened: the alert vocabulary's kinds ([`super::vocabulary`]); the
+/// tracker emits all but `failed_window` and `depth`, which the runtime adds.
+pub type EventKind = super::vocabulary::AlertKind;
 
 /// Per-window assessment of one channel (also what results files record).
 #[derive(Debug, Clone, PartialEq)]

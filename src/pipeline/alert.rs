@@ -30,22 +30,7 @@ use crate::ipc::{self, AlertMsg};
 use crate::monitor::cause::{Cause, RankedCause};
 use crate::monitor::vocabulary;
 pub use crate::monitor::vocabulary::{level_code, level_from_code, level_name, AlertKind};
-use crate::monitor::{Event, EventKind, Level};
-
-impl From<EventKind> for AlertKind {
-    fn from(k: EventKind) -> Self {
-        match k {
-            EventKind::Raised => AlertKind::Raised,
-            EventKind::Cleared => AlertKind::Cleared,
-            EventKind::NotOk => AlertKind::NotOk,
-            EventKind::Ok => AlertKind::Ok,
-            EventKind::Learned => AlertKind::Learned,
-            EventKind::Bearing => AlertKind::Bearing,
-            EventKind::Learning => AlertKind::Learning,
-            EventKind::Transient => AlertKind::Transient,
-        }
-    }
-}
+use crate::monitor::{Event, Level};
 
 /// The channel name of storage-state alerts.
 pub const STORAGE_CHANNEL: &str = "storage";
@@ -61,62 +46,47 @@ pub const LEVELS: [Level; 4] = {
     all
 };
 
-/// One alert with its evidence. Amplitudes in m, phases in degrees against the keyphasor (or
-/// the 1X without one), times of the window in s from the start of the source.
+/// One alert: a header (the run's sequence, the rig, when it was decided and what data it is
+/// about, the depth estimate of a `depth` alert, the numbers' convention) and the event it
+/// reports ([`Event`]: channel, kind, level, window, readings, evidence, causes, message), read
+/// through as `alert.channel` and the like. Amplitudes in m (the channel's SI units), phases in
+/// degrees against the keyphasor (or the 1X without one), times of the window in s from the
+/// start of the source.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
 pub struct Alert {
     /// Per run, from 1.
     pub sequence: u64,
     pub rig: String,
-    pub channel: String,
-    pub voted: bool,
-    pub kind: AlertKind,
-    #[serde(with = "level_serde")]
-    pub level: Level,
-    pub window_seq: u64,
     /// When the decision was made: wall-clock Unix time, ns.
     pub decision_time_ns: u64,
     /// The data it is about: the end of the window on the source clock, ns (Unix ns for live and
     /// twin sources, the recording's clock for a replay); set when the alert is emitted.
     pub data_time_ns: u64,
-    pub start_s: f64,
-    pub end_s: f64,
-    pub rpm: f64,
-    pub amp_1x: f64,
-    pub amp_2x: f64,
-    pub phase_2x_deg: f64,
-    pub baseline_2x: f64,
-    pub baseline_2x_phase_deg: f64,
-    /// |2X - baseline 2X|, m.
-    pub deviation: f64,
-    /// The acceptance boundary in the deviation's direction, m.
-    pub radius: f64,
-    /// 2X / 1X.
-    pub ratio: f64,
-    /// Raw-FFT 2X, m.
-    pub fft_2x: f64,
-    /// Rotor-band IMFs, from 1.
-    pub imfs: Vec<usize>,
-    /// The bearing defect a `bearing` alert names.
-    pub defect: Option<Defect>,
-    /// What a raised level rests on; not carried by the iceoryx2 payload.
-    pub evidence: Vec<String>,
-    /// A raised crack-level alert's causes, most likely first, each with its share of the
-    /// evidence and what it rests on (empty for other kinds); the iceoryx2 payload carries the
-    /// first cause's code only.
-    #[serde(default)]
-    pub cause: Vec<crate::monitor::cause::RankedCause>,
     /// A `depth` alert's crack depth from the twin's sensitivity table (`[depth]`), ratio of the
     /// shaft diameter with its 95 % interval; null for every other kind. Not carried by the
     /// iceoryx2 payload, which says only that a `depth` alert came.
     #[serde(default)]
     pub depth_estimate: Option<crate::monitor::depth::DepthEstimate>,
-    /// Human-readable; not carried by the iceoryx2 payload (empty when read from it).
-    pub message: String,
     /// What the numbers mean ([`ALERT_CONVENTION`]), so a consumer of the JSON need not guess.
     #[serde(default = "convention")]
     pub convention: String,
+    /// What happened. `message`, `evidence` and the causes' shares and evidence are not carried
+    /// by the iceoryx2 payload (empty or null when read from it).
+    #[serde(flatten)]
+    pub event: Event,
+}
+
+impl std::ops::Deref for Alert {
+    type Target = Event;
+    fn deref(&self) -> &Event {
+        &self.event
+    }
+}
+
+impl std::ops::DerefMut for Alert {
+    fn deref_mut(&mut self) -> &mut Event {
+        &mut self.event
+    }
 }
 
 /// The amplitude and phase convention of every alert's numbers.
@@ -139,52 +109,17 @@ fn defect_from_code(c: u8) -> Result<Option<Defect>, u8> {
     }
 }
 
-mod level_serde {
-    use super::*;
-    pub fn serialize<S: serde::Serializer>(l: &Level, s: S) -> Result<S::Ok, S::Error> {
-        s.serialize_str(level_name(*l))
-    }
-    pub fn deserialize<'de, D: serde::Deserializer<'de>>(d: D) -> Result<Level, D::Error> {
-        let s = String::deserialize(d)?;
-        LEVELS
-            .into_iter()
-            .find(|&l| level_name(l) == s)
-            .ok_or_else(|| serde::de::Error::custom(format!("unknown level {s:?}")))
-    }
-}
-
 impl Alert {
-    /// The alert of a tracker event (IMFs renumbered from 1).
+    /// The alert of a tracker event.
     pub fn from_event(sequence: u64, rig: &str, e: &Event, time_ns: u64) -> Self {
         Alert {
             sequence,
             rig: rig.into(),
-            channel: e.channel.clone(),
-            voted: e.voted,
-            kind: e.kind.into(),
-            level: e.level,
-            window_seq: e.window_seq,
             decision_time_ns: time_ns,
             data_time_ns: 0,
-            start_s: e.start_s,
-            end_s: e.end_s,
-            rpm: e.rpm,
-            amp_1x: e.amp_1x,
-            amp_2x: e.amp_2x,
-            phase_2x_deg: e.phase_2x_deg,
-            baseline_2x: e.baseline_2x,
-            baseline_2x_phase_deg: e.baseline_2x_phase_deg,
-            deviation: e.deviation,
-            radius: e.radius,
-            ratio: e.ratio,
-            fft_2x: e.fft_2x,
-            imfs: e.imfs.iter().map(|k| k + 1).collect(),
-            defect: e.defect,
-            evidence: e.evidence.clone(),
-            cause: e.cause.clone(),
             depth_estimate: None,
-            message: e.message.clone(),
             convention: convention(),
+            event: e.clone(),
         }
     }
 
@@ -202,36 +137,8 @@ impl Alert {
         message: String,
         time_ns: u64,
     ) -> Self {
-        Alert {
-            sequence,
-            rig: rig.into(),
-            channel: channel.into(),
-            voted: false,
-            kind,
-            level,
-            window_seq,
-            decision_time_ns: time_ns,
-            data_time_ns: 0,
-            start_s,
-            end_s,
-            rpm: 0.0,
-            amp_1x: 0.0,
-            amp_2x: 0.0,
-            phase_2x_deg: 0.0,
-            baseline_2x: 0.0,
-            baseline_2x_phase_deg: 0.0,
-            deviation: 0.0,
-            radius: 0.0,
-            ratio: 0.0,
-            fft_2x: 0.0,
-            imfs: vec![],
-            defect: None,
-            evidence: vec![],
-            cause: vec![],
-            depth_estimate: None,
-            message,
-            convention: convention(),
-        }
+        let event = Event::about(channel, kind, level, (window_seq, start_s, end_s), message);
+        Self::from_event(sequence, rig, &event, time_ns)
     }
 
     /// A window that could not be analysed.
@@ -331,16 +238,12 @@ impl Alert {
             .ok_or_else(|| format!("alert {}: unknown kind code {}", m.sequence, m.kind))?;
         let level = level_from_code(m.level)
             .ok_or_else(|| format!("alert {}: unknown level code {}", m.sequence, m.level))?;
-        Ok(Alert {
-            sequence: m.sequence,
-            rig: ipc::name_str(&m.rig),
+        let event = Event {
             channel: ipc::name_str(&m.channel),
             voted: m.voted != 0,
             kind,
             level,
             window_seq: m.window_seq,
-            decision_time_ns: m.decision_time_ns,
-            data_time_ns: m.data_time_ns,
             start_s: m.start_s,
             end_s: m.end_s,
             rpm: m.rpm,
@@ -372,9 +275,12 @@ impl Alert {
                 })
                 .into_iter()
                 .collect(),
-            depth_estimate: None,
             message: String::new(),
-            convention: convention(),
+        };
+        Ok(Alert {
+            decision_time_ns: m.decision_time_ns,
+            data_time_ns: m.data_time_ns,
+            ..Self::from_event(m.sequence, &ipc::name_str(&m.rig), &event, 0)
         })
     }
 
@@ -504,7 +410,7 @@ mod tests {
     fn event() -> Event {
         Event {
             channel: "disk2_x".into(),
-            kind: EventKind::Raised,
+            kind: AlertKind::Raised,
             level: Level::Danger,
             voted: false,
             window_seq: 7,
@@ -546,7 +452,7 @@ mod tests {
     #[test]
     fn every_shape_derives_from_the_one_alert() {
         let a = Alert::from_event(3, "rig1", &event(), 99);
-        assert_eq!(a.imfs, vec![4, 5], "IMFs from 1");
+        assert_eq!(a.imfs, vec![3, 4], "the event's IMFs, numbered from 1");
         let back = Alert::from_msg(&a.to_msg()).unwrap();
         // The payload carries the first cause's code only: its share and misfit come back null.
         assert_eq!(
@@ -556,18 +462,10 @@ mod tests {
                 .collect::<Vec<_>>(),
             vec![(Cause::Crack, true)]
         );
-        assert_eq!(
-            Alert {
-                cause: vec![],
-                ..back.clone()
-            },
-            Alert {
-                message: String::new(),
-                evidence: vec![],
-                cause: vec![],
-                ..a.clone()
-            }
-        );
+        let (mut x, mut y) = (back.clone(), a.clone());
+        x.cause.clear();
+        (y.message, y.evidence, y.cause) = (String::new(), vec![], vec![]);
+        assert_eq!(x, y, "the payload carries all else");
         let again: Alert = serde_json::from_value(back.to_json()).unwrap();
         assert_eq!(
             (again.cause.len(), again.cause[0].chi2.is_nan()),
@@ -578,7 +476,7 @@ mod tests {
             4,
             "rig1",
             &Event {
-                kind: EventKind::Bearing,
+                kind: AlertKind::Bearing,
                 defect: Some(Defect::InnerRace),
                 ..event()
             },
@@ -617,7 +515,7 @@ mod tests {
             1,
             "r",
             &Event {
-                kind: EventKind::Ok,
+                kind: AlertKind::Ok,
                 ..event()
             },
             0,

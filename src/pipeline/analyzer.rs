@@ -19,7 +19,7 @@ use crate::dsp::orders::{OrderReading, SpeedSource};
 use crate::dsp::transient::{Revolution, RevolutionScratch};
 use crate::ipc::{self, WindowHeader};
 use crate::monitor::transient::PhaseRef;
-use crate::monitor::{referenced, BearingRules, Observation, Vector};
+use crate::monitor::{referenced, BearingRules, Observation, QualityFault, Vector};
 
 use super::shutdown::Shutdown;
 use super::supervisor::WorkerTable;
@@ -157,7 +157,7 @@ fn observation_into(at: &WindowPlace, a: &WindowAnalysis, obs: &mut Observation)
     obs.quality = Ok(());
 }
 
-fn bad(ch: &str, at: &WindowPlace, speed_rpm: f64, reason: String) -> ChannelResult {
+fn bad(ch: &str, at: &WindowPlace, speed_rpm: f64, fault: QualityFault) -> ChannelResult {
     let obs = Observation {
         window_seq: at.seq,
         start_s: at.start_s,
@@ -171,7 +171,7 @@ fn bad(ch: &str, at: &WindowPlace, speed_rpm: f64, reason: String) -> ChannelRes
         line_db_2x: 0.0,
         bearing: None,
         imfs: vec![],
-        quality: Err(reason),
+        quality: Err(fault),
     };
     ChannelResult::of(ch, obs)
 }
@@ -342,12 +342,7 @@ impl Analyzer {
         out: &mut ChannelResult,
     ) {
         if let Some(i) = x.iter().position(|v| !v.is_finite()) {
-            *out = bad(
-                name,
-                at,
-                speed_rpm,
-                format!("non-finite sample at index {i}"),
-            );
+            *out = bad(name, at, speed_rpm, QualityFault::NonFinite { index: i });
             return;
         }
         // The bearing envelope reads the sensor as it is (an impact's ringing is high-frequency
@@ -377,12 +372,7 @@ impl Analyzer {
         let rms = (x.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / x.len() as f64).sqrt();
         let floor = self.silent_rms.get(index).copied().unwrap_or(0.0);
         if rms < floor || rms == 0.0 {
-            *out = bad(
-                name,
-                at,
-                speed_rpm,
-                format!("silent channel (RMS {rms:.3e} below {floor:.1e})"),
-            );
+            *out = bad(name, at, speed_rpm, QualityFault::Silent { rms, floor });
             return;
         }
         let speed = if speed_rpm > 0.0 {
@@ -401,7 +391,7 @@ impl Analyzer {
             .window
             .analyze_into(x, speed, self.previous[index].as_deref(), a)
         {
-            *out = bad(name, at, speed_rpm, e.to_string());
+            *out = bad(name, at, speed_rpm, QualityFault::Analysis(e.to_string()));
             return;
         }
         match &mut self.previous[index] {
@@ -617,12 +607,7 @@ fn worker_loop(ctx: &mut WorkerCtx) -> Result<(), ipc::IpcError> {
                     let t0 = Instant::now();
                     let ch = &ctx.channels[i];
                     if missing.contains(&i) {
-                        result = bad(
-                            ch,
-                            &at,
-                            h.speed_rpm,
-                            "channel missing from the window".into(),
-                        );
+                        result = bad(ch, &at, h.speed_rpm, QualityFault::Missing);
                     } else {
                         ctx.analyzer.analyze_into(
                             i,

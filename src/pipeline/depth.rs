@@ -465,7 +465,7 @@ mod tests {
             }
             .validate()
             .unwrap_err();
-            assert_eq!(e.0, "depth.depths", "{bad:?}");
+            assert_eq!(e.key, "depth.depths", "{bad:?}");
         }
         assert_eq!(table_depths(&[0.1, 0.2]), vec![0.0, 0.1, 0.2]);
         let t = table_of(

@@ -2,22 +2,32 @@
 //! behind when a check fails: the rig lock, the run directory and the disk, iceoryx2 (its
 //! configuration, stale nodes, a daemon already running), /dev/shm for the rig's segments;
 //! then, once the run directory is claimed, its files: the results metadata, the run index
-//! and the raw recording's tap.
+//! and the raw recording's tap; and what the run's stages are built from (the source's shape,
+//! the tracker with its baseline, the worker pool).
 
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::Arc;
+use std::time::Duration;
 
 use anyhow::{Context, Result};
+use tokio::sync::mpsc;
 
+use super::analyzer::{Outcome, Pool, PoolSpec};
+use super::app::RunSpec;
+use super::depth;
 use super::dispatcher::already_running;
 use super::files::{Budget, RawFiles, RunFiles, Shared};
 use super::ingest::SourceSpec;
+use super::shutdown::Shutdown;
 use super::sources::{Capture, RawTap};
-use super::storage::{check_free, free_bytes, human_bytes, Lock, RunDir};
+use super::storage::{check_free, free_bytes, human_bytes, load_baseline, Lock, RunDir};
+use super::supervisor::{Supervisor, WorkerTable};
 use super::unix_ns;
 use crate::config::{DaemonConfig, RawMode};
+use crate::dsp::ceemdan::CeemdanPlan;
 use crate::ipc;
+use crate::monitor::Tracker;
 use crate::recording::index::RunIndex;
 use crate::source::ChannelInfo;
 use crate::units::Unit;
@@ -236,4 +246,114 @@ pub fn raw_tap(
             )
         }
     }
+}
+
+/// What the source's first word fixes: channels, rate, window and hop, the analysed channels.
+pub struct Shape {
+    pub chans: Vec<ChannelInfo>,
+    pub rate: f64,
+    pub n: usize,
+    pub hop: usize,
+    pub analysed: Analysed,
+    /// The analysed channels as the twin's outputs (`[depth]`), checked before any file.
+    pub depth_outputs: Option<Vec<usize>>,
+}
+
+impl Shape {
+    pub fn of(spec: &RunSpec, chans: Vec<ChannelInfo>, rate: f64) -> Result<Self> {
+        let cfg = &spec.settings.config;
+        let (n, hop) = cfg.window_samples(rate).map_err(anyhow::Error::msg)?;
+        let analysed = Analysed::of(cfg, &chans)?;
+        let depth_outputs = match &spec.depth_scenario {
+            Some(sc) => Some(depth::twin_outputs(
+                sc,
+                &analysed.names,
+                &analysed.integrate,
+                rate,
+            )?),
+            None => None,
+        };
+        Ok(Self {
+            chans,
+            rate,
+            n,
+            hop,
+            analysed,
+            depth_outputs,
+        })
+    }
+}
+
+/// The tracker with the rig's baseline (loaded, or new).
+pub fn tracker(spec: &RunSpec, analysed: &Analysed) -> Result<Tracker> {
+    let cfg = &spec.settings.config;
+    let baseline = load_baseline(&spec.baseline_path, cfg.tracker.band_rpm)?;
+    let tracker = Tracker::new(cfg.tracker.clone(), baseline)
+        .with_bearing(cfg.bearing.clone())
+        .with_units(analysed.units.clone());
+    tracing::info!(baseline = %spec.baseline_path.display(), "Baseline: {} learned band(s).", tracker.baseline.learned_bands());
+    Ok(tracker)
+}
+
+/// The worker pool on one shared CEEMDAN plan, its table and outcomes, and the depth tables'
+/// spec on the same plan (`[depth]`).
+pub struct Workers {
+    pub pool: Pool,
+    pub table: WorkerTable,
+    pub outcomes: mpsc::UnboundedReceiver<Outcome>,
+    pub depth: Option<depth::TableSpec>,
+}
+
+pub fn workers(
+    spec: &RunSpec,
+    s: &Shape,
+    n_workers: usize,
+    threads: usize,
+    shutdown: &Shutdown,
+) -> Result<Workers> {
+    let (settings, cfg) = (&spec.settings, &spec.settings.config);
+    let stall = Duration::from_secs_f64(cfg.workers.stall_timeout_s);
+    let table = WorkerTable::new(Supervisor::new(n_workers, stall));
+    let (out_tx, outcomes) = mpsc::unbounded_channel();
+    let plan = Arc::new(CeemdanPlan::new(s.n, settings.ceemdan(threads))?);
+    let depth_spec = spec
+        .depth_scenario
+        .clone()
+        .zip(s.depth_outputs.clone())
+        .map(|(scenario, outputs)| depth::TableSpec {
+            scenario,
+            outputs,
+            depths: cfg.depth.depths.clone(),
+            plan: plan.clone(),
+            ridge: cfg.analysis.ridge,
+            n: s.n,
+            analysis_key: format!("{:?}", settings.ceemdan(1)),
+        });
+    let a = &s.analysed;
+    let pool = Pool::start(PoolSpec {
+        rig: cfg.daemon.rig.clone(),
+        workers: n_workers,
+        plan,
+        rate_hz: s.rate,
+        ridge: cfg.analysis.ridge,
+        channels: a.names.clone(),
+        scalograms: cfg.analysis.scalograms,
+        silent_rms: a
+            .units
+            .iter()
+            .map(|(_, u)| cfg.tracker.floors(u).1)
+            .collect(),
+        integrate: a.integrate.clone(),
+        integrate_highpass_hz: cfg.analysis.integrate_highpass_hz,
+        bearing: cfg.bearing.clone(),
+        table: table.clone(),
+        shutdown: shutdown.clone(),
+        tx: out_tx,
+    })?;
+    Ok(Workers {
+        pool,
+        table,
+        outcomes,
+        depth: depth_spec,
+    })
 }

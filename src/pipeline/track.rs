@@ -28,7 +28,7 @@ use crate::monitor::transient::{
     self, Direction, MachineState, OpenTransient, SlowRoll, StateMachine, TransientConfig,
     TransientRecord, TransientVerdict,
 };
-use crate::monitor::{Assessment, EventKind, Level, Observation, Tracker, Vector};
+use crate::monitor::{Assessment, EventKind, Level, Observation, QualityFault, Tracker, Vector};
 
 use crate::monitor::cause::Cause;
 use crate::monitor::depth::mean_change;
@@ -613,7 +613,7 @@ impl Track {
                 line_db_2x: 0.0,
                 bearing: None,
                 imfs: vec![],
-                quality: Err(reason.clone()),
+                quality: Err(QualityFault::SourceSilent(reason.clone())),
             };
             self.tracker.observe(&ch, &obs, &mut events);
         }
@@ -690,7 +690,7 @@ mod tests {
     fn unit(seq: u64, channel: usize, amp2: f64) -> TrackInput {
         let i = info(seq);
         let quality = if amp2.is_nan() {
-            Err("non-finite sample at index 0".to_string())
+            Err(QualityFault::NonFinite { index: 0 })
         } else {
             Ok(())
         };

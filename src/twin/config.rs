@@ -5,6 +5,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::ranges::KeyError;
 use crate::ranges::{int, real, KeyRange};
 
 /// The whole rotor-bearing model.
@@ -288,11 +289,8 @@ impl TwinConfig {
 
     /// Each key's range ([`RANGES`]), then the checks that tie keys together.
     pub fn validate(&self) -> Result<(), ConfigError> {
-        crate::ranges::check(self, RANGES).map_err(|(key, value, reason)| ConfigError {
-            key,
-            value,
-            reason,
-        })?;
+        crate::ranges::check(self, RANGES)
+            .map_err(|KeyError { key, value, reason }| ConfigError { key, value, reason })?;
         let n = self.nodes();
         for (i, d) in self.disks.iter().enumerate() {
             if d.node < 1 || d.node > n {

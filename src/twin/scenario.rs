@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 use crate::ranges::{int, real, KeyRange};
 
 use super::config::{ConfigError, TwinConfig};
+use crate::ranges::KeyError;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -354,11 +355,8 @@ impl Scenario {
     /// together.
     pub fn validate(&self) -> Result<(), ConfigError> {
         self.twin.validate()?;
-        crate::ranges::check(self, RANGES).map_err(|(key, value, reason)| ConfigError {
-            key,
-            value,
-            reason,
-        })?;
+        crate::ranges::check(self, RANGES)
+            .map_err(|KeyError { key, value, reason }| ConfigError { key, value, reason })?;
         let mut last_t = f64::NEG_INFINITY;
         for (i, p) in self.speed.points.iter().enumerate() {
             check(

@@ -136,3 +136,23 @@ pub fn output_within(c: &mut std::process::Command, secs: f64) -> std::process::
     let _ = watchdog.join();
     out
 }
+
+/// The rotorwatch binary, logging at info, without injected faults.
+pub fn bin() -> std::process::Command {
+    let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_rotorwatch"));
+    c.env("ROTORWATCH_LOG", "info")
+        .env_remove("ROTORWATCH_FAULT");
+    c
+}
+
+/// A `secs` twin scenario at 2000 rpm (seed 5) whose crack appears at `crack_at` s and is 40 %
+/// deep a moment later, written as `short.toml` in `d`.
+pub fn short_scenario(d: &std::path::Path, secs: f64, crack_at: f64) -> PathBuf {
+    let p = d.join("short.toml");
+    std::fs::write(
+        &p,
+        format!("name = \"short\"\nseed = 5\nduration_s = {secs}\n[speed]\nrpm = 2000.0\n[crack]\ngrowth = [[{crack_at}, 0.0], [{}, 0.4]]\n", crack_at + 0.01),
+    )
+    .unwrap();
+    p
+}

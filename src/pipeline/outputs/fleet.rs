@@ -517,16 +517,19 @@ mod tests {
         let mut z = ZenohSection::default();
         assert!(check_zenoh(&z).is_ok());
         z.mode = "router".into();
-        assert_eq!(check_zenoh(&z).unwrap_err().0, "mode");
+        assert_eq!(check_zenoh(&z).unwrap_err().key, "mode");
         z.mode = "client".into();
         assert_eq!(
-            check_zenoh(&z).unwrap_err().0,
+            check_zenoh(&z).unwrap_err().key,
             "connect",
             "a client with nowhere to go"
         );
         z.connect = vec!["nonsense".into()];
         let e = check_zenoh(&z).unwrap_err();
-        assert_eq!((e.0.as_str(), e.1.as_str()), ("connect", "\"nonsense\""));
+        assert_eq!(
+            (e.key.as_str(), e.value.as_str()),
+            ("connect", "\"nonsense\"")
+        );
         z.connect = vec!["tcp/127.0.0.1:7447".into()];
         assert!(check_zenoh(&z).is_ok());
         assert!(

@@ -121,6 +121,7 @@ impl MqttOutput {
             status: None,
             status_sent: true,
             connected: false,
+            complained: None,
         };
         tracing::info!(broker = %cfg.broker, topics = %format!("{p}/alert, {p}/status"), tls = cfg.tls, "MQTT output.");
         Ok(Self {
@@ -217,6 +218,8 @@ struct Link {
     status: Option<Vec<u8>>,
     status_sent: bool,
     connected: bool,
+    /// When a failure to connect was last logged (at most once a minute).
+    complained: Option<Instant>,
 }
 
 impl Link {
@@ -332,6 +335,12 @@ impl Link {
             Err(e) => {
                 if self.connected {
                     tracing::warn!(error = %e, queued = self.outbox.len(), "MQTT: lost the broker; reconnecting.");
+                } else if self
+                    .complained
+                    .is_none_or(|t| t.elapsed() >= Duration::from_secs(60))
+                {
+                    self.complained = Some(Instant::now());
+                    tracing::warn!(error = %e, queued = self.outbox.len(), "MQTT: cannot reach the broker; retrying every second.");
                 }
                 self.connected = false;
                 tokio::time::sleep(RECONNECT).await;

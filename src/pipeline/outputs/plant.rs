@@ -329,7 +329,11 @@ mod tests {
             line_db_2x: 20.0,
             bearing: None,
             imfs: vec![],
-            quality: if ok { Ok(()) } else { Err("silent".into()) },
+            quality: if ok {
+                Ok(())
+            } else {
+                Err(crate::monitor::QualityFault::Missing)
+            },
         };
         let a = Assessment {
             level,

@@ -30,7 +30,7 @@ use std::collections::BTreeMap;
 use serde::Serialize;
 use serde_json::json;
 
-use crate::monitor::{Assessment, Vector};
+use crate::monitor::{Assessment, QualityFault, Vector};
 use crate::recording::results::Record;
 
 use crate::pipeline::files::StorageEvent;
@@ -120,6 +120,9 @@ pub const TRACKER_CONVENTION: &str = "amp_1x, amp_2x, baseline_2x, deviation, ra
 /// The JSON Schemas of the topics written here, by name.
 pub fn schemas() -> Vec<(&'static str, serde_json::Value)> {
     let levels: Vec<&str> = LEVELS.iter().map(|&l| level_name(l)).collect();
+    let mut faults: Vec<serde_json::Value> =
+        QualityFault::CODES.iter().map(|&c| c.into()).collect();
+    faults.push(serde_json::Value::Null);
     vec![
         ("rotorwatch.Alert", Alert::json_schema()),
         (
@@ -127,7 +130,7 @@ pub fn schemas() -> Vec<(&'static str, serde_json::Value)> {
             described(
                 object(
                     "rotorwatch.TrackerRecord",
-                    json!({"units": {"type": "string"}, "amplitude": {"type": "string", "enum": ["0-pk"]}, "level": {"type": "string", "enum": levels}, "ok": {"type": "boolean"}, "quality": {"type": ["string", "null"]}, "rpm": num(), "amp_1x": num(), "amp_2x": num(), "phase_2x_deg": num(),
+                    json!({"units": {"type": "string"}, "amplitude": {"type": "string", "enum": ["0-pk"]}, "level": {"type": "string", "enum": levels}, "ok": {"type": "boolean"}, "quality": {"type": ["string", "null"]}, "quality_fault": {"type": ["string", "null"], "enum": faults}, "rpm": num(), "amp_1x": num(), "amp_2x": num(), "phase_2x_deg": num(),
                     "baseline_2x": opt_num(), "baseline_2x_phase_deg": opt_num(), "deviation": opt_num(), "radius": opt_num(), "fft_2x": num(), "coherence_2x": num(), "line_db_2x": num(), "line_2x": {"type": "boolean"}, "bearing_level": {"type": "string", "enum": levels.clone()},
                     "imfs": {"type": "array", "items": {"type": "integer", "minimum": 1}}, "v1": pair(), "v2": pair(), "v3": pair(), "seq_statistic": opt_num(), "seq_change": {"type": ["array", "null"], "items": num(), "minItems": 2, "maxItems": 2},
                     "acceptance": {"type": ["object", "null"], "properties": {"semi_major": num(), "semi_minor": num(), "angle_deg": num()}, "required": ["semi_major", "semi_minor", "angle_deg"], "additionalProperties": false}}),
@@ -382,7 +385,7 @@ impl RecordEncoder {
                 }
             }
             let units = self.units.get(&c.name).map_or("m", String::as_str);
-            let rec = json!({"units": units, "amplitude": "0-pk", "level": level_name(a.level), "ok": a.ok, "quality": obs.quality.as_ref().err(), "rpm": obs.rpm, "amp_1x": obs.v1.norm(), "amp_2x": obs.v2.norm(), "phase_2x_deg": deg(obs.v2),
+            let rec = json!({"units": units, "amplitude": "0-pk", "level": level_name(a.level), "ok": a.ok, "quality": obs.quality.as_ref().err().map(|q| q.to_string()), "quality_fault": obs.quality.as_ref().err().map(|q| q.code()), "rpm": obs.rpm, "amp_1x": obs.v1.norm(), "amp_2x": obs.v2.norm(), "phase_2x_deg": deg(obs.v2),
                 "baseline_2x": a.baseline_2x.map(|b| b.norm()), "baseline_2x_phase_deg": a.baseline_2x.map(deg), "deviation": a.deviation, "radius": a.radius, "fft_2x": obs.fft_2x, "coherence_2x": obs.coherence_2x, "line_db_2x": obs.line_db_2x, "line_2x": a.line_2x, "bearing_level": level_name(a.bearing_level), "imfs": imfs,
                 "v1": [obs.v1.re, obs.v1.im], "v2": [obs.v2.re, obs.v2.im], "v3": [obs.v3.re, obs.v3.im], "seq_statistic": a.seq_statistic, "seq_change": a.seq_change.map(|c| [c.re, c.im]),
                 "acceptance": a.acceptance.map(|e| json!({"semi_major": e.semi_major, "semi_minor": e.semi_minor, "angle_deg": e.angle_deg}))});
