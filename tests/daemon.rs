@@ -651,6 +651,41 @@ fn kill9_then_restart_cleans_up_and_keeps_the_baseline() {
     let _ = std::fs::remove_dir_all(&d);
 }
 
+/// A band is saved when it is learned, not only on the periodic save: a kill -9 right after
+/// learning, long before the first interval, keeps it.
+#[test]
+fn a_band_is_saved_when_learned_and_survives_a_kill9_before_the_periodic_save() {
+    let d = dir("savelearned");
+    let cfg = light_config(&d, "[daemon]\nbaseline_save_interval_s = 3600.0\n");
+    let sc = short_scenario(&d, 120.0, 1000.0);
+    let r = rig("sl");
+    let base = d.join("b.json");
+    let log = d.join("daemon.log");
+    let mut args = scenario_run(&cfg, &sc, &r, &d.join("run"), &base);
+    args[6] = "realtime".into();
+    let mut daemon = bin()
+        .args(&args)
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&log).unwrap())
+        .spawn()
+        .unwrap();
+    wait_for_text(&log, "baseline learned", 90.0);
+    // The save follows the learned alert within the same loop turn; give the disk a moment.
+    let t0 = Instant::now();
+    while std::fs::read_to_string(&base).map_or(0, |t| t.matches("\"learned\": true").count()) == 0
+    {
+        assert!(
+            t0.elapsed() < Duration::from_secs(5),
+            "the learned band was not saved at once"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    kill9(&mut daemon);
+    let saved = std::fs::read_to_string(&base).unwrap();
+    assert!(saved.contains("\"learned\": true"), "{saved}");
+    let _ = std::fs::remove_dir_all(&d);
+}
+
 #[test]
 fn nan_and_silent_channels_turn_not_ok_not_alerts() {
     let d = dir("notok");

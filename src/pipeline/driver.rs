@@ -12,6 +12,7 @@ use std::time::{Duration, Instant};
 use anyhow::Result;
 use tokio::sync::mpsc;
 
+use super::alert::AlertKind;
 use super::analyzer::{Outcome, Pool};
 use super::dispatcher::{admit, Admit, Dispatcher};
 use super::files::{Shared, StorageEvent};
@@ -151,13 +152,28 @@ impl<'a> Driver<'a> {
         Ok(())
     }
 
-    /// Hands what the tracking stage emitted to the outputs.
+    /// Hands what the tracking stage emitted to the outputs. A band just learned is saved at
+    /// once: what took minutes of healthy running to learn must survive a kill -9 that comes
+    /// before the periodic save.
     fn emit(&mut self) -> Result<()> {
         let origin = self.s.windower.source_start_ns().unwrap_or(0);
+        let mut learned = false;
         for t in std::mem::take(&mut self.out) {
+            learned |= matches!(&t, Tracked::Alert(a) if a.kind == AlertKind::Learned);
             self.s.outputs.emit(t, origin)?;
         }
+        if learned {
+            self.save_baseline();
+        }
         Ok(())
+    }
+
+    /// Saves the baseline now (a failure is logged; the next interval retries).
+    fn save_baseline(&mut self) {
+        self.last_save = Instant::now();
+        if let Err(e) = save_baseline(&self.baseline_path, &self.s.track.tracker.baseline) {
+            tracing::error!(error = %format!("{e:#}"), "Baseline not saved; retrying at the next interval.");
+        }
     }
 
     /// Runs to the end of the source, or of the drain after a shutdown signal.
@@ -279,10 +295,7 @@ impl<'a> Driver<'a> {
         self.s.outputs.tick(&t);
         self.storage();
         if self.last_save.elapsed().as_secs_f64() >= self.cfg.daemon.baseline_save_interval_s {
-            self.last_save = Instant::now();
-            if let Err(e) = save_baseline(&self.baseline_path, &self.s.track.tracker.baseline) {
-                tracing::error!(error = %format!("{e:#}"), "Baseline not saved; retrying at the next interval.");
-            }
+            self.save_baseline();
         }
         if self.drain_until.is_some_and(|t| Instant::now() > t) {
             let reason = "shutdown before its analysis finished";
