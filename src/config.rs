@@ -641,6 +641,7 @@ pub const RANGES: &[KeyRange] = &[
     real("bearing.sd_factor", 0.0, 100.0, ""),
     real("bearing.min_score_db", 0.0, 60.0, "dB"),
     real("bearing.absolute_db", 0.0, 100.0, "dB"),
+    real("bearing.separation_db", 0.0, 60.0, "dB"),
     int("bearing.balls", 3, 200),
     // And less than bearing.pitch_diameter_m.
     real("bearing.ball_diameter_m", 1e-4, 1.0, "m"),

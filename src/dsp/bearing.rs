@@ -13,13 +13,19 @@
 //!   K = <|c|^4> / <|c|^2>^2 - 2 (0 for Gaussian noise) wins. Bands are at least 1.2 times the
 //!   highest line read wide and start above it, so the envelope holds every line and no shaft
 //!   harmonic leaks in.
+//! - Lines of two families that fall within each other's slip tolerance (the 6205's 3xBPFO at
+//!   10.75X and 2xBPFI at 10.83X) are shared: read and listed, but no family's score counts
+//!   them, since either part would raise them.
 //! - SES: |FFT(|c|^2 - mean)| / (n mean |c|^2), a modulation index per line, independent of the
 //!   sensor's gain. A line's level is its peak within +-1.5 % of the order (bearings slip) over
 //!   the median of the SES within +-0.3X around it (the floor), in dB.
 //! - Families: outer race BPFO x1..3; inner race BPFI x1..3 and BPFI +-1X (the defect turns with
 //!   the shaft through the load zone, so its impulses are modulated at 1X); rolling element BSF,
-//!   2BSF, 4BSF (a ball strikes both races: even harmonics dominate) and the cage comb
-//!   (below); cage FTF x1..3. Bins
+//!   2BSF, 4BSF (a ball strikes both races: even harmonics dominate), listed with the cage
+//!   comb k FTF, k = 1..z-1, which is read but not scored (cage-rate modulation comes with a
+//!   rolling element's defect and with a race defect struck by balls that differ); cage
+//!   FTF x1..3. The comb's median explains part of the outer race's and cage's scores, since
+//!   BPFO = z FTF lies on it. Bins
 //!   within two of a shaft harmonic are read for neither peak nor floor: the speed is measured,
 //!   so shaft harmonics sit at known frequencies, and defect lines slip off theirs. A family's
 //!   score is the level of its second-strongest line: two lines must stand out.
@@ -201,13 +207,18 @@ pub struct Line {
     pub freq_hz: f64,
     /// Peak over the local floor, dB.
     pub level_db: f64,
+    /// Within the slip tolerance of another family's line (as 3xBPFO and 2xBPFI of a 6205):
+    /// read and shown, but evidence for neither family.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub shared: bool,
 }
 
 /// One defect family's reading.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct FamilyReading {
     pub defect: Defect,
-    /// Level of the second-strongest line, dB (0 when fewer than two lines could be read).
+    /// Level of the second-strongest line that is not shared with another family, dB (0 when
+    /// fewer than two such lines could be read).
     pub score_db: f64,
     pub lines: Vec<Line>,
 }
@@ -224,7 +235,8 @@ pub struct BearingReading {
     pub kurtosis: f64,
     /// Peak over RMS of the raw window.
     pub crest: f64,
-    /// Median level of the cage comb (k FTF, k = 1..z-1), dB.
+    /// Median level of the cage comb (k FTF, k = 1..z-1, less the lines a race's shaft
+    /// sidebands share), dB.
     pub comb_db: f64,
     pub families: Vec<FamilyReading>,
     /// The SES from 0 Hz in steps of `ses_df_hz` (up to the highest line read plus 30 %).
@@ -264,6 +276,10 @@ pub struct EnvelopePlan {
     levels: Vec<f64>,
     comb: Vec<Line>,
     spare: Vec<Line>,
+    /// Every family's line orders, (family index, order), to tell shared lines.
+    all: Vec<(usize, f64)>,
+    /// The races' lines with shaft sidebands, against which comb lines are shared.
+    races: Vec<(usize, f64)>,
 }
 
 impl EnvelopePlan {
@@ -291,6 +307,8 @@ impl EnvelopePlan {
             levels: Vec::new(),
             comb: Vec::new(),
             spare: Vec::new(),
+            all: Vec::new(),
+            races: Vec::new(),
         }
     }
 
@@ -477,9 +495,11 @@ impl EnvelopePlan {
             (f.defect, f.score_db) = (d, 0.0);
         }
         let mut top_order = 0.0f64;
-        for &d in &Defect::ALL {
+        self.all.clear();
+        for (i, &d) in Defect::ALL.iter().enumerate() {
             d.line_specs(orders, &mut self.specs);
             top_order = self.specs.iter().map(|l| l.1).fold(top_order, f64::max);
+            self.all.extend(self.specs.iter().map(|l| (i, l.1)));
         }
         let top_hz = top_order * speed_hz;
         let nyq = 0.5 * self.rate_hz;
@@ -527,9 +547,13 @@ impl EnvelopePlan {
             levels: &mut self.levels,
             spare: &mut self.spare,
         };
-        for f in &mut out.families {
+        for (i, f) in out.families.iter_mut().enumerate() {
             f.defect.line_specs(orders, &mut self.specs);
-            f.score_db = rd.read(&self.specs, &mut f.lines);
+            let others = Others {
+                family: i,
+                all: &self.all,
+            };
+            f.score_db = rd.read(&self.specs, Some(others), &mut f.lines);
         }
         // The cage comb: FTF harmonics below BPFO (= z FTF, so BPFO and its harmonics lie on it).
         let z = (orders.bpfo / orders.ftf).round().max(2.0) as u32;
@@ -544,10 +568,28 @@ impl EnvelopePlan {
                 k as f64 * orders.ftf,
             )
         }));
+        // A race defect's lines modulated by the shaft (n BPFO + m X, n BPFI + m X) land on comb
+        // lines of some geometries (the 6205's 4 FTF on BPFO - 2X): those say nothing of a cage.
+        self.races.clear();
+        for n in 1..=3 {
+            for m in -4..=4 {
+                for base in [orders.bpfo, orders.bpfi] {
+                    let o = (n as f64 * base + m as f64).abs();
+                    if o > 0.0 {
+                        self.races.push((usize::MAX - 1, o));
+                    }
+                }
+            }
+        }
         rd.spare.append(&mut self.comb);
-        rd.read(&self.specs, &mut self.comb);
+        let races = Others {
+            family: usize::MAX,
+            all: &self.races,
+        };
+        rd.read(&self.specs, Some(races), &mut self.comb);
         rd.levels.clear();
-        rd.levels.extend(self.comb.iter().map(|l| l.level_db));
+        rd.levels
+            .extend(self.comb.iter().filter(|l| !l.shared).map(|l| l.level_db));
         let comb_db = if rd.levels.len() >= 3 {
             super::stats::median(rd.levels).max(0.0)
         } else {
@@ -558,17 +600,20 @@ impl EnvelopePlan {
             match f.defect {
                 Defect::OuterRace | Defect::Cage => f.score_db = (f.score_db - explained).max(0.0),
                 Defect::RollingElement => {
-                    f.score_db = f.score_db.max(comb_db);
+                    // The comb is listed with the rolling element's lines, not scored: a race
+                    // defect's impacts carry cage-rate modulation too (the balls differ).
                     for l in &self.comb {
                         let mut c = rd.spare.pop().unwrap_or_else(|| Line {
                             label: String::with_capacity(LABEL_BYTES),
                             order: 0.0,
                             freq_hz: 0.0,
                             level_db: 0.0,
+                            shared: false,
                         });
                         c.label.clear();
                         c.label.push_str(&l.label);
-                        (c.order, c.freq_hz, c.level_db) = (l.order, l.freq_hz, l.level_db);
+                        (c.order, c.freq_hz, c.level_db, c.shared) =
+                            (l.order, l.freq_hz, l.level_db, l.shared);
                         f.lines.push(c);
                     }
                 }
@@ -589,6 +634,23 @@ impl EnvelopePlan {
 /// another line never grows.
 const LABEL_BYTES: usize = 16;
 
+/// The other families' line orders, against which a family's lines are shared.
+#[derive(Clone, Copy)]
+struct Others<'a> {
+    family: usize,
+    all: &'a [(usize, f64)],
+}
+
+impl Others<'_> {
+    /// Whether a line at `order` lies within the slip tolerance (plus the bin reach) of another
+    /// family's line: their tolerance windows overlap.
+    fn share(&self, order: f64, bins: f64) -> bool {
+        self.all
+            .iter()
+            .any(|&(i, o)| i != self.family && (o - order).abs() <= SLIP * (o + order) + 2.0 * bins)
+    }
+}
+
 /// Reads a family's lines in an SES: its buffers, and the pool of lines whose labels it reuses.
 struct LineReader<'a> {
     ses: &'a [f64],
@@ -603,8 +665,13 @@ struct LineReader<'a> {
 
 impl LineReader<'_> {
     /// Reads `lines` into `out` (empty on entry) and returns the family's score: the level
-    /// of its second-strongest line, dB.
-    fn read(&mut self, lines: &[(LineLabel, f64)], out: &mut Vec<Line>) -> f64 {
+    /// of its second-strongest line not shared with `others`, dB.
+    fn read(
+        &mut self,
+        lines: &[(LineLabel, f64)],
+        others: Option<Others<'_>>,
+        out: &mut Vec<Line>,
+    ) -> f64 {
         use std::fmt::Write;
         let (ses, df, f1) = (self.ses, self.df, self.f1);
         for &(label, order) in lines {
@@ -653,15 +720,18 @@ impl LineReader<'_> {
                 order: 0.0,
                 freq_hz: 0.0,
                 level_db: 0.0,
+                shared: false,
             });
             line.label.clear();
             let _ = write!(line.label, "{label}");
             (line.order, line.freq_hz, line.level_db) =
                 (order, kp as f64 * df, 20.0 * (peak / fl).log10());
+            line.shared = others.is_some_and(|o| o.share(order, 1.5 * df / f1));
             out.push(line);
         }
         self.levels.clear();
-        self.levels.extend(out.iter().map(|l| l.level_db));
+        self.levels
+            .extend(out.iter().filter(|l| !l.shared).map(|l| l.level_db));
         self.levels.sort_by(|a, b| b.total_cmp(a));
         self.levels.get(1).copied().unwrap_or(0.0).max(0.0)
     }

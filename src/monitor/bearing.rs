@@ -8,7 +8,22 @@
 //! is twice that. Without a learned baseline only `absolute_db` judges (a family that far above
 //! the floor is a defect whatever the baseline: a bearing damaged before monitoring began). M of
 //! N, latching and clearing follow the tracker's settings. When several families exceed, the
-//! one that exceeds most is named; the alert lists every family's lines against the baseline.
+//! one that exceeds most leads; the alert lists every family's lines against the baseline.
+//!
+//! A family over its threshold says the bearing changed; which part is a second question, and
+//! a window names a part only when its evidence separates it:
+//! - the window is impulsive: its raw kurtosis or its band's spectral kurtosis stands above the
+//!   healthy band's (by `sd_factor` SDs and at least [`IMPULSE_RISE`]; without a learned band,
+//!   above [`KURTOSIS_ABS`] or [`BAND_SK_ABS`]). A localised defect strikes; lines at defect
+//!   orders without impacts are modulation, which a worn or a rolling element's defect also
+//!   makes, so they do not say where;
+//! - the leading family exceeds its threshold by at least `separation_db`, and by that much
+//!   more than any other family;
+//! - it is not the cage alone: a rolling element carries its defect round at the cage rate, so
+//!   cage lines alone do not tell a cage from a rolling element.
+//!
+//! Otherwise the alert says "bearing defect, part unclear" with the lines seen. An alert names a
+//! part when the windows of its M of N that named one all named the same.
 
 use std::collections::BTreeMap;
 
@@ -29,8 +44,12 @@ pub struct BearingRules {
     pub sd_factor: f64,
     /// Least score (a family's second-strongest line over the SES floor) to name a defect, dB.
     pub min_score_db: f64,
-    /// A score this high names a defect without a baseline (0: never), dB.
+    /// A score this high is a defect without a learned band (a speed or load never learned, or
+    /// a bearing damaged before monitoring began); 0: never, dB.
     pub absolute_db: f64,
+    /// The leading family's margin over its threshold must exceed every other family's by
+    /// this much for a window to name the part, dB.
+    pub separation_db: f64,
     /// The bearing every channel sits on (default: the twin's 7200C, 8 balls of 4.76 mm on a
     /// 20 mm pitch at 15 deg; the CWRU rig's SKF 6205: balls = 9, ball_diameter_m = 0.00794,
     /// pitch_diameter_m = 0.03904, contact_angle_deg = 0): rolling elements.
@@ -53,7 +72,8 @@ impl Default for BearingRules {
             rise_db: 6.0,
             sd_factor: 4.0,
             min_score_db: 10.0,
-            absolute_db: 0.0,
+            absolute_db: 20.0,
+            separation_db: 3.0,
             balls: g.balls,
             ball_diameter_m: g.ball_diameter_m,
             pitch_diameter_m: g.pitch_diameter_m,
@@ -94,13 +114,32 @@ impl BearingRules {
     }
 }
 
-/// Healthy statistics of the families' scores in one band (Welford), in [`Defect::ALL`] order.
+/// Least rise of the raw kurtosis or the band's spectral kurtosis over the healthy band's
+/// for a window to count as impulsive.
+pub const IMPULSE_RISE: f64 = 0.5;
+
+/// Without a learned band: a raw kurtosis above this is impulsive (3 for Gaussian noise).
+pub const KURTOSIS_ABS: f64 = 3.5;
+
+/// Without a learned band: a band spectral kurtosis above this is impulsive (0 for Gaussian
+/// noise; the kurtogram's largest of its bands reads up to about 0.7 on healthy CWRU windows).
+pub const BAND_SK_ABS: f64 = 1.0;
+
+/// Healthy statistics of the families' scores in one band (Welford), in [`Defect::ALL`] order,
+/// and of the impulsiveness (raw kurtosis, band spectral kurtosis).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct BearingStats {
     pub n: usize,
     pub learned: bool,
     pub mean_db: [f64; 4],
     pub m2_db: [f64; 4],
+    /// Windows in the impulsiveness statistics (0 in a baseline written before they were kept).
+    #[serde(default)]
+    pub impulse_n: usize,
+    #[serde(default)]
+    pub impulse_mean: [f64; 2],
+    #[serde(default)]
+    pub impulse_m2: [f64; 2],
 }
 
 impl BearingStats {
@@ -112,6 +151,35 @@ impl BearingStats {
             self.mean_db[i] += d / k;
             self.m2_db[i] += d * (s - self.mean_db[i]);
         }
+    }
+
+    /// Adds a window's scores and impulsiveness.
+    pub fn add_reading(&mut self, r: &BearingReading) {
+        self.add(scores(r));
+        self.impulse_n += 1;
+        let k = self.impulse_n as f64;
+        for (i, v) in [r.kurtosis, r.band_kurtosis].into_iter().enumerate() {
+            let d = v - self.impulse_mean[i];
+            self.impulse_mean[i] += d / k;
+            self.impulse_m2[i] += d * (v - self.impulse_mean[i]);
+        }
+    }
+
+    /// Sample SD of the raw kurtosis (0) or the band spectral kurtosis (1).
+    fn impulse_sd(&self, i: usize) -> f64 {
+        if self.impulse_n < 2 {
+            0.0
+        } else {
+            (self.impulse_m2[i].max(0.0) / (self.impulse_n - 1) as f64).sqrt()
+        }
+    }
+
+    /// The raw kurtosis and band spectral kurtosis above which a window is impulsive.
+    pub fn impulse_thresholds(&self, sd_factor: f64) -> Option<[f64; 2]> {
+        (self.impulse_n >= 2).then(|| {
+            [0, 1]
+                .map(|i| self.impulse_mean[i] + (sd_factor * self.impulse_sd(i)).max(IMPULSE_RISE))
+        })
     }
 
     /// Sample SD of family `i`'s score, dB.
@@ -134,6 +202,12 @@ pub fn scores(r: &BearingReading) -> [f64; 4] {
 pub struct BearingVerdict {
     /// The family that exceeds its threshold most, if any.
     pub defect: Option<Defect>,
+    /// The part the window's evidence separates (see the module docs): `defect`, or None.
+    pub named: Option<Defect>,
+    /// Why a detected defect's part is unclear.
+    pub unclear: Option<String>,
+    /// The window's raw kurtosis or band spectral kurtosis is above the healthy band's.
+    pub impulsive: bool,
     /// Its score minus its threshold, dB (negative: inside).
     pub margin_db: f64,
     /// Danger: the rise is twice the alert threshold's.
@@ -178,8 +252,38 @@ pub fn judge(
         },
         |b| b.1,
     );
+    let learned = stats.filter(|b| b.learned);
+    let limits = learned
+        .and_then(|b| b.impulse_thresholds(rules.sd_factor))
+        .unwrap_or([KURTOSIS_ABS, BAND_SK_ABS]);
+    let impulsive = r.kurtosis > limits[0] || r.band_kurtosis > limits[1];
+    let (named, unclear) = match best {
+        None => (None, None),
+        Some((d, margin, _)) => {
+            let runner = Defect::ALL
+                .iter()
+                .zip(&families)
+                .filter(|(&x, _)| x != d)
+                .map(|(&x, (s, t))| (x, s - t))
+                .max_by(|a, b| a.1.total_cmp(&b.1));
+            if !impulsive {
+                (None, Some(format!("no impacts: kurtosis {:.2} (limit {:.2}) and band spectral kurtosis {:.2} (limit {:.2}) are as healthy, so the lines may be modulation rather than a localised defect", r.kurtosis, limits[0], r.band_kurtosis, limits[1])))
+            } else if d == Defect::Cage {
+                (None, Some("cage-rate lines alone: a rolling element's defect turns at the cage rate too".to_string()))
+            } else if margin < rules.separation_db {
+                (None, Some(format!("the {} lines exceed their threshold by only {margin:.1} dB (naming needs {:.1} dB)", d.name(), rules.separation_db)))
+            } else if let Some((x, m)) = runner.filter(|r| margin - r.1 < rules.separation_db) {
+                (None, Some(format!("{} lines within {:.1} dB of the {}'s ({:+.1} dB against {:+.1} dB over their thresholds)", x.name(), rules.separation_db, d.name(), m, margin)))
+            } else {
+                (Some(d), None)
+            }
+        }
+    };
     BearingVerdict {
         defect: best.map(|b| b.0),
+        named,
+        unclear,
+        impulsive,
         margin_db,
         danger: best.is_some_and(|b| b.2),
         families,
@@ -192,12 +296,18 @@ pub fn evidence(
     v: &BearingVerdict,
     stats: Option<&BearingStats>,
 ) -> Vec<String> {
-    let mut out = vec![format!("envelope band {:.0}-{:.0} Hz (spectral kurtosis {:.2}), kurtosis {:.2}, crest factor {:.2}, cage comb {:.1} dB", r.band_lo_hz, r.band_hi_hz, r.band_kurtosis, r.kurtosis, r.crest, r.comb_db)];
+    let mut out = vec![format!("envelope band {:.0}-{:.0} Hz (spectral kurtosis {:.2}), kurtosis {:.2}, crest factor {:.2}, cage comb {:.1} dB{}", r.band_lo_hz, r.band_hi_hz, r.band_kurtosis, r.kurtosis, r.crest, r.comb_db, if v.impulsive { ", impulsive" } else { "" })];
     for (i, f) in r.families.iter().enumerate() {
         let lines = f
             .lines
             .iter()
-            .map(|l| format!("{} {:.1} Hz {:.1} dB", l.label, l.freq_hz, l.level_db))
+            .map(|l| {
+                let shared = if l.shared { " (shared)" } else { "" };
+                format!(
+                    "{} {:.1} Hz {:.1} dB{shared}",
+                    l.label, l.freq_hz, l.level_db
+                )
+            })
             .collect::<Vec<_>>()
             .join(", ");
         let base = stats
@@ -283,9 +393,13 @@ mod tests {
         assert_eq!(v.defect, Some(Defect::RollingElement), "{v:?}");
         assert!(!v.danger);
         assert!(judge(&rules, Some(&st), &reading([4.0, 3.0, 30.0, 1.0])).danger);
-        // Not learned: no verdict unless absolute_db is set.
+        // Not learned: no verdict with absolute_db off.
+        let off = BearingRules {
+            absolute_db: 0.0,
+            ..rules.clone()
+        };
         assert_eq!(
-            judge(&rules, None, &reading([40.0, 3.0, 2.0, 1.0])).defect,
+            judge(&off, None, &reading([40.0, 3.0, 2.0, 1.0])).defect,
             None
         );
         let abs = BearingRules {
@@ -305,5 +419,45 @@ mod tests {
             e[1].contains("outer race: score 40.0 dB (threshold 25.0 dB; no baseline)"),
             "{e:?}"
         );
+    }
+
+    fn impulsive(mut r: BearingReading) -> BearingReading {
+        r.kurtosis = 6.0;
+        r
+    }
+
+    /// A part is named only when the window is impulsive, the leading family stands clear of
+    /// its threshold and of every other family, and it is not the cage alone.
+    #[test]
+    fn a_part_is_named_only_when_the_evidence_separates_it() {
+        let rules = BearingRules::default();
+        let mut st = BearingStats::default();
+        for k in 0..8 {
+            let mut r = reading([4.0 + 0.1 * k as f64, 3.0, 2.0, 1.0]);
+            r.kurtosis = 3.0 + 0.01 * k as f64;
+            st.add_reading(&r);
+        }
+        st.learned = true;
+        // Thresholds: 10 dB (the floor) for every family.
+        let named = |s: [f64; 4], imp: bool| {
+            let r = reading(s);
+            let v = judge(&rules, Some(&st), &if imp { impulsive(r) } else { r });
+            (v.defect, v.named, v.unclear.is_some())
+        };
+        let outer = Some(Defect::OuterRace);
+        assert_eq!(named([20.0, 3.0, 2.0, 1.0], true), (outer, outer, false));
+        // The same lines without impacts: detected, the part unclear.
+        assert_eq!(named([20.0, 3.0, 2.0, 1.0], false), (outer, None, true));
+        // Barely over its threshold, or with another family as high: unclear.
+        assert_eq!(named([11.0, 3.0, 2.0, 1.0], true), (outer, None, true));
+        assert_eq!(named([20.0, 18.5, 2.0, 1.0], true), (outer, None, true));
+        // Cage lines alone never name the cage.
+        let cage = Some(Defect::Cage);
+        assert_eq!(named([4.0, 3.0, 2.0, 25.0], true), (cage, None, true));
+        // Without a learned band the impulsiveness limits are absolute.
+        let v = judge(&rules, None, &impulsive(reading([30.0, 3.0, 2.0, 1.0])));
+        assert_eq!((v.defect, v.named), (outer, outer));
+        let v = judge(&rules, None, &reading([30.0, 3.0, 2.0, 1.0]));
+        assert_eq!((v.defect, v.named), (outer, None));
     }
 }

@@ -24,6 +24,15 @@
 //! normalised (p parameters, N readings; the crack family's forms summed): about each cause's
 //! posterior probability with equal priors, which prefers the simpler cause unless the data
 //! need the other, so a misalignment's growth is not called a crack on a few windows' noise.
+//! - **A bearing defect** on a housing sensor (accelerometer, velocity pickup) moves that
+//!   sensor's 1X-3X too: its impacts pass the contact's nonlinearity and ring the housing,
+//!   which a 2X read off the housing cannot tell from the shaft's own. Offered where a housing
+//!   channel's bearing analysis saw a defect or impacts in the windows ([`ChannelChange::bearing`]):
+//!   own changes of the crack's four forms on those channels only, the others unchanged. Where
+//!   every changed channel is such a channel the two fit alike, and the observed defect ranks
+//!   first (ties go to it): a crack is only called on evidence the bearing cannot explain, a
+//!   shaft probe's or a clean housing sensor's own 2X.
+//!
 //! Other causes of a 2X change (rubs, looseness, a misalignment that changes its kind) are not
 //! modelled: they rank as a crack, and the evidence lines let an engineer question that.
 
@@ -38,16 +47,26 @@ pub enum Cause {
     Crack,
     Misalignment,
     Unbalance,
+    Bearing,
 }
 
 impl Cause {
-    pub const ALL: [Cause; 3] = [Cause::Crack, Cause::Misalignment, Cause::Unbalance];
+    pub const ALL: [Cause; 4] = [
+        Cause::Crack,
+        Cause::Misalignment,
+        Cause::Unbalance,
+        Cause::Bearing,
+    ];
+
+    /// The rotor's own changes (what the twin's cause study simulates).
+    pub const ROTOR: [Cause; 3] = [Cause::Crack, Cause::Misalignment, Cause::Unbalance];
 
     pub fn name(self) -> &'static str {
         match self {
             Cause::Crack => "crack",
             Cause::Misalignment => "misalignment",
             Cause::Unbalance => "unbalance",
+            Cause::Bearing => "bearing",
         }
     }
 
@@ -95,6 +114,9 @@ pub struct ChannelChange {
     pub baseline: [Vector; 3],
     pub cov: [[f64; 3]; 3],
     pub windows: Vec<[Vector; 3]>,
+    /// A housing sensor whose bearing analysis saw a defect or impacts in these windows: what
+    /// it saw.
+    pub bearing: Option<String>,
 }
 
 /// Least scatter of an order, relative to its baseline amplitude (what the analysis resolves),
@@ -146,7 +168,13 @@ struct Fit {
 /// orders `own_orders` (0-based) per channel from window `from` on" by alternating weighted
 /// least squares (the problem is linear; a few passes reach its minimum), and its chi-squared
 /// with the model error `e2` times the size of the change each part posits.
-fn fit_from(chans: &[ChannelChange], own_orders: &[usize], from: usize, e2: f64) -> Fit {
+fn fit_from(
+    chans: &[ChannelChange],
+    own_orders: &[usize],
+    on: &[bool],
+    from: usize,
+    e2: f64,
+) -> Fit {
     let k = chans[0].windows.len();
     let zero = Vector::new(0.0, 0.0);
     let mut own = vec![[zero; 3]; chans.len()];
@@ -170,7 +198,7 @@ fn fit_from(chans: &[ChannelChange], own_orders: &[usize], from: usize, e2: f64)
                 sj[h - 1] = if den > 0.0 { num / den } else { 0.0 };
             }
         }
-        for (c, d) in chans.iter().zip(own.iter_mut()) {
+        for ((c, d), _) in chans.iter().zip(own.iter_mut()).zip(on).filter(|(_, &m)| m) {
             for &h in own_orders {
                 d[h] = (from..k)
                     .map(|j| {
@@ -212,14 +240,23 @@ fn fit_from(chans: &[ChannelChange], own_orders: &[usize], from: usize, e2: f64)
     Fit { s, own, from, chi2 }
 }
 
-/// [`fit_from`] with the own change's first window fitted too (a step inside the windows).
-fn fit(chans: &[ChannelChange], own_orders: &[usize], e2: f64) -> Fit {
+/// [`fit_from`] with the own change's first window fitted too (a step inside the windows); own
+/// changes on the channels `on` marks.
+fn fit(chans: &[ChannelChange], own_orders: &[usize], on: &[bool], e2: f64) -> Fit {
     let k = chans[0].windows.len();
     let starts = if own_orders.is_empty() { 0..1 } else { 0..k };
     starts
-        .map(|from| fit_from(chans, own_orders, from, e2))
+        .map(|from| fit_from(chans, own_orders, on, from, e2))
         .min_by(|a, b| a.chi2.total_cmp(&b.chi2))
         .expect("at least one window")
+}
+
+type Form = (Fit, usize, Vec<usize>);
+
+/// The form of least information criterion among `forms` (BIC chi2 + p ln N).
+fn best_form(forms: &[Form], ln_n: f64) -> Option<&Form> {
+    let bic = |f: &Form| f.0.chi2 + f.1 as f64 * ln_n;
+    forms.iter().min_by(|a, b| bic(a).total_cmp(&bic(b)))
 }
 
 /// The ranking of the causes of the change `chans` show, most likely first (see the module
@@ -241,33 +278,50 @@ pub fn rank(chans: &[ChannelChange], model_rel: f64) -> Vec<RankedCause> {
     // resolve yet: each form is a model of the crack family, and the family's weight is theirs
     // summed (model averaging), its evidence the best form's.
     // Parameters: the 2X and 3X scales of every window, the own changes, their first window.
-    let params = |own: &[usize]| 2 * k + 2 * n * own.len() + if own.is_empty() { 0 } else { step };
-    let fitted = |own: &[usize]| (fit(chans, own, e2), params(own), own.to_vec());
-    let crack_forms: Vec<(Fit, usize, Vec<usize>)> = [&[1][..], &[1, 2], &[0, 1], &[0, 1, 2]]
-        .iter()
-        .map(|o| fitted(o))
-        .collect();
+    let all = vec![true; n];
+    let flagged: Vec<bool> = chans.iter().map(|c| c.bearing.is_some()).collect();
+    let n_flagged = flagged.iter().filter(|&&f| f).count();
+    let params =
+        |own: &[usize], m: usize| 2 * k + 2 * m * own.len() + if own.is_empty() { 0 } else { step };
+    let fitted = |own: &[usize]| (fit(chans, own, &all, e2), params(own, n), own.to_vec());
+    const FORMS: [&[usize]; 4] = [&[1], &[1, 2], &[0, 1], &[0, 1, 2]];
+    let crack_forms: Vec<Form> = FORMS.iter().map(|o| fitted(o)).collect();
+    // The bearing's forms: the crack's, on the flagged channels only (the same fits, computed
+    // the same way, where every channel is flagged).
+    let bearing_forms: Vec<Form> = if n_flagged == 0 {
+        vec![]
+    } else if n_flagged == n {
+        FORMS.iter().map(|o| fitted(o)).collect()
+    } else {
+        FORMS
+            .iter()
+            .map(|o| {
+                (
+                    fit(chans, o, &flagged, e2),
+                    params(o, n_flagged),
+                    o.to_vec(),
+                )
+            })
+            .collect()
+    };
     let (mis, unb) = (fitted(&[]), fitted(&[0]));
-    let (crack, crack_p, crack_orders) = crack_forms
-        .iter()
-        .min_by(|a, b| bic(&a.0, a.1).total_cmp(&bic(&b.0, b.1)))
-        .expect("four forms");
+    let (crack, crack_p, crack_orders) = best_form(&crack_forms, ln_n).expect("four forms");
     let best = crack_forms
         .iter()
+        .chain(&bearing_forms)
         .chain([&mis, &unb])
         .map(|(f, p, _)| bic(f, *p))
         .fold(f64::INFINITY, f64::min);
     let weight = |f: &Fit, p: usize| (-0.5 * (bic(f, p) - best)).exp();
+    let family = |forms: &[Form]| forms.iter().map(|(f, p, _)| weight(f, *p)).sum::<f64>();
     let w = [
-        crack_forms
-            .iter()
-            .map(|(f, p, _)| weight(f, *p))
-            .sum::<f64>(),
+        family(&crack_forms),
         weight(&mis.0, mis.1),
         weight(&unb.0, unb.1),
+        family(&bearing_forms),
     ];
     let total: f64 = w.iter().sum();
-    let dof = [readings - crack_p, readings - mis.1, readings - unb.1];
+    let dof = [readings - *crack_p, readings - mis.1, readings - unb.1];
     let (mis, unb) = (&mis.0, &unb.0);
     let own = |f: &Fit, h: usize| {
         chans
@@ -289,7 +343,7 @@ pub fn rank(chans: &[ChannelChange], model_rel: f64) -> Vec<RankedCause> {
             format!("{:.2} to {:.2}", 1.0 + lo, 1.0 + hi)
         }
     };
-    let evidence = [
+    let mut evidence = vec![
         format!(
             "crack: an own 2X{}{} persisting over the last {} of {k} window(s): 2X {}, 3X {}, 1X {} of the baseline's, over the 2X scaled by {} (chi2 {:.1} for {} degrees of freedom; a scaled misalignment alone misfits by {:.1}, an own 1X change by {:.1})",
             if crack_orders.contains(&2) { " and 3X" } else { "" },
@@ -307,7 +361,22 @@ pub fn rank(chans: &[ChannelChange], model_rel: f64) -> Vec<RankedCause> {
         format!("misalignment: the 2X of every channel scaled by {} with its phase kept, the 3X likewise by its own scale, the 1X unchanged: chi2 {:.1} for {} degrees of freedom", scale(mis), mis.chi2, dof[1]),
         format!("unbalance: an own 1X change ({}), the 2X and 3X unchanged but for their scaling (2X {}): chi2 {:.1} for {} degrees of freedom", own(unb, 0), scale(unb), unb.chi2, dof[2]),
     ];
-    let fits = [(crack.chi2, dof[0]), (mis.chi2, dof[1]), (unb.chi2, dof[2])];
+    let mut fits = vec![(crack.chi2, dof[0]), (mis.chi2, dof[1]), (unb.chi2, dof[2])];
+    if let Some((b, bp, _)) = best_form(&bearing_forms, ln_n) {
+        let seen: Vec<&str> = chans.iter().filter_map(|c| c.bearing.as_deref()).collect();
+        let clean: Vec<&str> = chans
+            .iter()
+            .filter(|c| c.bearing.is_none())
+            .map(|c| c.channel.as_str())
+            .collect();
+        let rest = if clean.is_empty() {
+            "every channel of the change is a housing sensor with bearing evidence, where a crack's 2X and the bearing's cannot be told apart, so the observed defect ranks first".to_string()
+        } else {
+            format!("{} left without an own change", clean.join(", "))
+        };
+        evidence.push(format!("bearing: the changes on the housing sensors whose bearing analysis saw a defect or impacts ({}), {rest}: chi2 {:.1} for {} degrees of freedom", seen.join("; "), b.chi2, readings - *bp));
+        fits.push((b.chi2, readings - *bp));
+    }
     let mut out: Vec<RankedCause> = Cause::ALL
         .iter()
         .zip(fits)
@@ -321,7 +390,12 @@ pub fn rank(chans: &[ChannelChange], model_rel: f64) -> Vec<RankedCause> {
             evidence,
         })
         .collect();
-    out.sort_by(|a, b| b.share.total_cmp(&a.share));
+    // Ties go to the bearing: its defect is observed, a crack only inferred.
+    out.sort_by(|a, b| {
+        b.share
+            .total_cmp(&a.share)
+            .then((b.cause == Cause::Bearing).cmp(&(a.cause == Cause::Bearing)))
+    });
     out
 }
 
@@ -360,6 +434,7 @@ mod tests {
                         })
                     })
                     .collect(),
+                bearing: None,
             })
             .collect()
     }
@@ -388,6 +463,40 @@ mod tests {
             "{}",
             r[0].evidence
         );
+    }
+
+    /// A crack's change on two channels: ranked a crack; with a bearing defect seen on one of
+    /// them, still a crack (the other channel's own 2X is what the bearing cannot explain);
+    /// with one seen on both, the bearing (the two fit alike, and the defect is observed).
+    #[test]
+    fn a_change_on_housing_sensors_with_a_bearing_defect_is_the_bearings() {
+        let base = rig([[Vector::new(0.0, 0.0); 3]; 2]);
+        let turn = |c: usize, h: usize, k: f64, deg: f64| {
+            k * base[c].baseline[h] * Vector::from_polar(1.0, deg.to_radians())
+        };
+        let d = std::array::from_fn(|c| {
+            [
+                turn(c, 0, 0.1, 0.0),
+                turn(c, 1, 0.3, 80.0),
+                turn(c, 2, 0.3, 150.0),
+            ]
+        });
+        let mut chans = rig(d);
+        assert_eq!(first(&rank(&chans, 0.1)), Cause::Crack);
+        assert!(rank(&chans, 0.1).iter().all(|c| c.cause != Cause::Bearing));
+        chans[0].bearing = Some("x's bearing analysis: outer race".into());
+        let r = rank(&chans, 0.1);
+        assert_eq!(first(&r), Cause::Crack, "{r:?}");
+        assert!(r
+            .iter()
+            .any(|c| c.cause == Cause::Bearing
+                && c.evidence.contains("y left without an own change")));
+        chans[1].bearing = Some("y's bearing analysis: outer race".into());
+        let r = rank(&chans, 0.1);
+        assert_eq!(first(&r), Cause::Bearing, "{r:?}");
+        let share = |c: Cause| r.iter().find(|x| x.cause == c).unwrap().share;
+        assert_eq!(share(Cause::Bearing), share(Cause::Crack));
+        assert!((r.iter().map(|x| x.share).sum::<f64>() - 1.0).abs() < 1e-12);
     }
 
     #[test]

@@ -314,7 +314,8 @@ fn with_bearing(o: Observation, outer_db: f64) -> Observation {
             band_lo_hz: 1000.0,
             band_hi_hz: 2000.0,
             band_kurtosis: 0.1,
-            kurtosis: 3.0,
+            // A defect strikes: its windows are impulsive.
+            kurtosis: if outer_db > 12.0 { 6.0 } else { 3.0 },
             crest: 3.5,
             comb_db: 5.0,
             families,

@@ -35,6 +35,17 @@ struct ChannelState {
     recent1: VecDeque<Level>,
     /// The last n good windows: sequence number, band and 1X-3X, for the cause ranking.
     last: VecDeque<(u64, i64, [Vector; 3])>,
+    /// Bearing states: per recent window (at most n), None when no family exceeded, else the
+    /// part the window named (None: unclear).
+    parts: VecDeque<Option<Option<Defect>>>,
+    /// Bearing states of housing sensors: the recent windows (at most n) whose bearing
+    /// analysis saw a defect or impacts, with what it saw (the cause ranking's bearing evidence).
+    seen: VecDeque<(u64, String)>,
+    /// Crack states: a rise the cause ranking gave to a bearing defect was announced; cleared
+    /// once the channel's windows are calm again.
+    explained: bool,
+    /// The level before the last raise (what a raise given to a bearing defect returns to).
+    before: Level,
 }
 
 /// Records the level a window reached on its own in `recent`; returns the level M of the last
@@ -64,6 +75,10 @@ impl ChannelState {
             seq: Default::default(),
             recent1: VecDeque::new(),
             last: VecDeque::new(),
+            parts: VecDeque::new(),
+            seen: VecDeque::new(),
+            explained: false,
+            before: Level::Learning,
         }
     }
 
@@ -142,7 +157,11 @@ impl ChannelState {
     /// its evidence), or, not latching, cleared after `clear_windows` calm windows.
     fn settle(&mut self, cfg: &TrackerConfig, w: &Window, j: &Judgement, events: &mut Vec<Event>) {
         let r = &j.window;
+        if self.calm >= cfg.clear_windows {
+            self.explained = false;
+        }
         if j.targets.all > self.level {
+            self.before = self.level;
             self.level = j.targets.all;
             self.calm = 0;
             events.push(raised_event(cfg, w, j));
@@ -559,7 +578,7 @@ fn learn_bearing_scores(
     r: &BearingReading,
     learn_windows: usize,
 ) -> Option<String> {
-    stats.add(bearing::scores(r));
+    stats.add_reading(r);
     if stats.n < learn_windows {
         return None;
     }
@@ -583,7 +602,9 @@ fn learn_bearing_scores(
 }
 
 /// The bearing event of channel `ch`'s level raised to `level` by verdict `v` of reading `r`
-/// (judged against the band's scores `base`).
+/// (judged against the band's scores `base`), naming `part` (None: the part is unclear, for
+/// `why`).
+#[allow(clippy::too_many_arguments)]
 fn bearing_raised(
     ch: &str,
     o: &Observation,
@@ -591,27 +612,68 @@ fn bearing_raised(
     r: &BearingReading,
     v: &BearingVerdict,
     base: Option<&BearingStats>,
+    part: Option<Defect>,
+    why: &str,
 ) -> BearingEvent {
-    let defect = v.defect;
-    let name = defect.map_or("bearing", |d| d.name());
-    let lines = defect.and_then(|d| r.family(d)).map_or(String::new(), |f| {
+    let lead = v.defect;
+    let lines = lead.and_then(|d| r.family(d)).map_or(String::new(), |f| {
         f.lines
             .iter()
-            .map(|l| format!("{} {:.1} dB", l.label, l.level_db))
+            .map(|l| {
+                let shared = if l.shared { " shared" } else { "" };
+                format!("{} {:.1} dB{shared}", l.label, l.level_db)
+            })
             .collect::<Vec<_>>()
             .join(", ")
     });
-    let k = defect
+    let k = lead
         .and_then(|d| Defect::ALL.iter().position(|&x| x == d))
         .unwrap_or(0);
     let (score, threshold) = v.families[k];
-    let message = format!("{ch}: bearing {} at {:.0} rpm: {name} defect: envelope score {score:.1} dB over a threshold of {threshold:.1} dB ({lines}; band {:.0}-{:.0} Hz, kurtosis {:.1})", if level == Level::Danger { "DANGER" } else { "ALERT" }, o.rpm, r.band_lo_hz, r.band_hi_hz, r.kurtosis);
+    let what = match (part, lead) {
+        (Some(d), _) => format!("{} defect", d.name()),
+        (None, Some(d)) => format!(
+            "bearing defect, part unclear ({why}); strongest: {} lines",
+            d.name()
+        ),
+        (None, None) => format!("bearing defect, part unclear ({why})"),
+    };
+    let judged = if base.is_some() {
+        "a threshold"
+    } else {
+        "the absolute threshold (no learned band)"
+    };
+    let message = format!("{ch}: bearing {} at {:.0} rpm: {what}: envelope score {score:.1} dB over {judged} of {threshold:.1} dB ({lines}; band {:.0}-{:.0} Hz, kurtosis {:.1})", if level == Level::Danger { "DANGER" } else { "ALERT" }, o.rpm, r.band_lo_hz, r.band_hi_hz, r.kurtosis);
     BearingEvent {
         kind: EventKind::Bearing,
         level,
-        defect,
+        defect: part,
         evidence: bearing::evidence(r, v, base),
         message,
+    }
+}
+
+/// The part an alert names from its windows' (see [`ChannelState::parts`]): the one every
+/// window that named a part named; else None and why.
+fn agreed_part(
+    parts: &VecDeque<Option<Option<Defect>>>,
+    v: &BearingVerdict,
+) -> (Option<Defect>, String) {
+    let named: Vec<Defect> = parts.iter().flatten().flatten().copied().collect();
+    match named.first() {
+        Some(&p) if named.iter().all(|&x| x == p) => (Some(p), String::new()),
+        Some(_) => {
+            let mut names: Vec<&str> = named.iter().map(|d| d.name()).collect();
+            names.sort();
+            names.dedup();
+            (None, format!("its windows named {}", names.join(" and ")))
+        }
+        None => (
+            None,
+            v.unclear
+                .clone()
+                .unwrap_or_else(|| "no window separated a part".into()),
+        ),
     }
 }
 
@@ -870,7 +932,16 @@ impl Tracker {
         } else {
             Level::Learning
         };
-        events.push(w.ev(EventKind::Learning, level, 0.0, 0.0, None, format!("{ch}: no baseline for {:.0} rpm ({range}): learning the band {:.0}-{:.0} rpm from {} windows", w.o.rpm, band as f64 - half, band as f64 + half, self.cfg.learn_windows)));
+        let bearing = if w.o.bearing.is_some() && self.bearing.enabled {
+            if self.bearing.absolute_db > 0.0 {
+                format!("; until then its bearing envelope is judged against the absolute {:.1} dB (no healthy scores at this speed)", self.bearing.absolute_db.max(self.bearing.min_score_db))
+            } else {
+                "; until then its bearing envelope is not judged (bearing.absolute_db = 0)".into()
+            }
+        } else {
+            String::new()
+        };
+        events.push(w.ev(EventKind::Learning, level, 0.0, 0.0, None, format!("{ch}: no baseline for {:.0} rpm ({range}): learning the band {:.0}-{:.0} rpm from {} windows{bearing}", w.o.rpm, band as f64 - half, band as f64 + half, self.cfg.learn_windows)));
     }
 
     /// A window of a band still learning: adds it to the baseline (and the sequential rule's
@@ -1053,17 +1124,54 @@ impl Tracker {
             Some(_) => Level::Alert,
             None => Level::Normal,
         };
+        let housing = matches!(
+            self.units.get(ch).map(|u| u.quantity),
+            Some(crate::units::Quantity::Acceleration | crate::units::Quantity::Velocity)
+        );
         let st = &mut self.bearing_states[i];
         let target = st.m_of_n(reached, cfg.m, cfg.n);
         st.calm = if v.defect.is_none() { st.calm + 1 } else { 0 };
+        st.parts.push_back(v.defect.map(|_| v.named));
+        while st.parts.len() > cfg.n {
+            st.parts.pop_front();
+        }
+        let seen = if v.defect.is_some() || st.level >= Level::Alert {
+            let lead = v.defect.map_or("bearing", |d| d.name());
+            Some(format!("{ch}'s bearing analysis: {lead} lines over their threshold by {:.1} dB, bearing level {:?}, kurtosis {:.2}", v.margin_db, st.level.max(reached), r.kurtosis))
+        } else if v.impulsive && base.is_some() {
+            Some(format!("{ch}'s kurtosis {:.2} and band spectral kurtosis {:.2} rose above the healthy band's", r.kurtosis, r.band_kurtosis))
+        } else {
+            None
+        };
+        if let Some(s) = seen.filter(|_| housing) {
+            st.seen.push_back((o.window_seq, s));
+        }
+        while st
+            .seen
+            .front()
+            .is_some_and(|w| w.0 + cfg.n as u64 <= o.window_seq)
+        {
+            st.seen.pop_front();
+        }
         let mut out = Vec::new();
         if target > st.level.max(Level::Normal) {
             st.level = target;
             st.calm = 0;
-            out.push(bearing_raised(ch, o, target, r, &v, base.as_ref()));
+            let (part, why) = agreed_part(&st.parts, &v);
+            out.push(bearing_raised(
+                ch,
+                o,
+                target,
+                r,
+                &v,
+                base.as_ref(),
+                part,
+                &why,
+            ));
         } else if st.level >= Level::Alert && !cfg.latch && st.calm >= cfg.clear_windows {
             st.level = Level::Normal;
             st.recent.clear();
+            st.parts.clear();
             out.push(BearingEvent {
                 kind: EventKind::Cleared,
                 level: Level::Normal,
@@ -1083,54 +1191,18 @@ impl Tracker {
     /// Ranks the causes of each raised crack level among `events` (channel or voted) from the
     /// last n windows (`tracker.n`) up to the event's, of every channel judged in them in one
     /// learned band ([`cause`]): fills `cause`, adds one evidence line per cause and names the
-    /// first in the message. Call it once all the window's channels are observed.
-    pub fn attribute(&self, events: &mut [Event]) {
-        for e in events.iter_mut().filter(|e| e.kind == EventKind::Raised) {
-            // The windows: the raising channel's last good ones in the band of its latest (the
-            // voted event's: the first channel's).
-            let owner = self
-                .channels
-                .iter()
-                .find(|(n, _)| *n == e.channel)
-                .or(self.channels.first());
-            let Some((_, own)) = owner else { continue };
-            let Some(&(_, band, _)) = own.last.iter().rev().find(|w| w.0 <= e.window_seq) else {
+    /// first in the message. A channel's raise whose first cause is a bearing defect is no
+    /// crack alert: the channel keeps its level from before, and the raise turns into one
+    /// `explained` event per episode (later ones are dropped). Call it once all the window's
+    /// channels are observed, before [`Tracker::vote`] (a voted raise is ranked by a second
+    /// call; events already ranked are left alone).
+    pub fn attribute(&mut self, events: &mut Vec<Event>) {
+        let mut drop = Vec::new();
+        for (idx, e) in events.iter_mut().enumerate() {
+            if e.kind != EventKind::Raised || !e.cause.is_empty() {
                 continue;
-            };
-            let seqs: Vec<u64> = own
-                .last
-                .iter()
-                .filter(|w| w.0 <= e.window_seq && w.1 == band)
-                .map(|w| w.0)
-                .collect();
-            let chans: Vec<cause::ChannelChange> =
-                self.channels
-                    .iter()
-                    .filter_map(|(name, st)| {
-                        let stats = self.baseline.channels.get(name)?.get(&band)?;
-                        let windows: Vec<[Vector; 3]> = seqs
-                            .iter()
-                            .filter_map(|&k| {
-                                st.last
-                                    .iter()
-                                    .find(|w| w.0 == k && w.1 == band)
-                                    .map(|w| w.2)
-                            })
-                            .collect();
-                        (st.ok && stats.learned && stats.h1.n >= 2 && windows.len() == seqs.len())
-                            .then(|| cause::ChannelChange {
-                                channel: name.clone(),
-                                baseline: [stats.h1.mean(), stats.mean2(), stats.h3.mean()],
-                                cov: [
-                                    stats.h1.covariance(),
-                                    stats.covariance2(),
-                                    stats.h3.covariance(),
-                                ],
-                                windows,
-                            })
-                    })
-                    .collect();
-            e.cause = cause::rank(&chans, self.cfg.cause_model_rel);
+            }
+            e.cause = self.rank_causes(e);
             if let Some(c) = e.cause.first() {
                 e.message += &format!(
                     "; likely cause: {} ({:.0} % of the evidence)",
@@ -1143,7 +1215,96 @@ impl Tracker {
                     .iter()
                     .map(|c| format!("cause {:.0} %: {}", 100.0 * c.share, c.evidence)),
             );
+            let bearing_first = e
+                .cause
+                .first()
+                .is_some_and(|c| c.cause == cause::Cause::Bearing);
+            let Some(st) = self
+                .channels
+                .iter_mut()
+                .find(|(n, _)| *n == e.channel)
+                .map(|c| &mut c.1)
+                .filter(|_| bearing_first && !e.voted)
+            else {
+                continue;
+            };
+            st.level = st.before;
+            if st.explained {
+                drop.push(idx);
+            } else {
+                st.explained = true;
+                e.kind = EventKind::Explained;
+                e.level = st.level;
+                e.message = format!(
+                    "{}: the 2X change is not called a crack: {}",
+                    e.channel,
+                    e.message.replacen(&format!("{}: ", e.channel), "", 1)
+                );
+            }
         }
+        for idx in drop.into_iter().rev() {
+            events.remove(idx);
+        }
+    }
+
+    /// The cause ranking of raise `e` (see [`Tracker::attribute`]).
+    fn rank_causes(&self, e: &Event) -> Vec<cause::RankedCause> {
+        // The windows: the raising channel's last good ones in the band of its latest (the
+        // voted event's: the first channel's).
+        let owner = self
+            .channels
+            .iter()
+            .find(|(n, _)| *n == e.channel)
+            .or(self.channels.first());
+        let Some((_, own)) = owner else {
+            return vec![];
+        };
+        let Some(&(_, band, _)) = own.last.iter().rev().find(|w| w.0 <= e.window_seq) else {
+            return vec![];
+        };
+        let seqs: Vec<u64> = own
+            .last
+            .iter()
+            .filter(|w| w.0 <= e.window_seq && w.1 == band)
+            .map(|w| w.0)
+            .collect();
+        let chans: Vec<cause::ChannelChange> = self
+            .channels
+            .iter()
+            .zip(&self.bearing_states)
+            .filter_map(|((name, st), bs)| {
+                let stats = self.baseline.channels.get(name)?.get(&band)?;
+                let windows: Vec<[Vector; 3]> = seqs
+                    .iter()
+                    .filter_map(|&k| {
+                        st.last
+                            .iter()
+                            .find(|w| w.0 == k && w.1 == band)
+                            .map(|w| w.2)
+                    })
+                    .collect();
+                let bearing = bs
+                    .seen
+                    .iter()
+                    .rev()
+                    .find(|w| seqs.contains(&w.0))
+                    .map(|w| w.1.clone());
+                (st.ok && stats.learned && stats.h1.n >= 2 && windows.len() == seqs.len()).then(
+                    || cause::ChannelChange {
+                        channel: name.clone(),
+                        baseline: [stats.h1.mean(), stats.mean2(), stats.h3.mean()],
+                        cov: [
+                            stats.h1.covariance(),
+                            stats.covariance2(),
+                            stats.h3.covariance(),
+                        ],
+                        windows,
+                        bearing,
+                    },
+                )
+            })
+            .collect();
+        cause::rank(&chans, self.cfg.cause_model_rel)
     }
 
     /// Rig-level level with x/y voting: the lower of the two channels' levels (not-OK channels

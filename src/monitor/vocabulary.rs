@@ -22,6 +22,7 @@ pub enum AlertKind {
     Learning,
     Transient,
     Depth,
+    Explained,
 }
 
 /// One alert kind: its name (JSON), code (iceoryx2 payload), meaning and the fields it fills
@@ -95,7 +96,7 @@ macro_rules! fields {
 }
 
 /// Every alert kind, in code order.
-pub const KINDS: [KindSpec; 10] = [
+pub const KINDS: [KindSpec; 11] = [
     KindSpec {
         kind: AlertKind::Raised,
         name: "raised",
@@ -166,11 +167,18 @@ pub const KINDS: [KindSpec; 10] = [
         description: "A raised crack's depth from the twin's sensitivity table (`[depth]`), with the interval of the depths that fit.",
         fields: fields!(READINGS, BASELINE; "depth_estimate"),
     },
+    KindSpec {
+        kind: AlertKind::Explained,
+        name: "explained",
+        code: 11,
+        description: "The crack rule would have entered a level, but the cause ranking gives the change to a bearing defect seen on the same housing sensor: no crack alert. `cause` ranks the causes, `evidence` says what the bearing analysis saw; said once per episode.",
+        fields: fields!(READINGS, BASELINE; "evidence", "cause"),
+    },
 ];
 
 impl AlertKind {
-    pub const ALL: [AlertKind; 10] = {
-        let mut all = [AlertKind::Raised; 10];
+    pub const ALL: [AlertKind; 11] = {
+        let mut all = [AlertKind::Raised; 11];
         let mut i = 0;
         while i < KINDS.len() {
             all[i] = KINDS[i].kind;
@@ -311,7 +319,7 @@ mod tests {
             assert!(k.fields.iter().all(|f| !HEADER_FIELDS.contains(f)));
         }
         assert_eq!(AlertKind::from_code(0), None);
-        assert_eq!(AlertKind::from_code(11), None);
+        assert_eq!(AlertKind::from_code(KINDS.len() as u8 + 1), None);
         for l in &LEVELS {
             assert_eq!(level_from_code(level_code(l.level)), Some(l.level));
             assert_eq!(level_from_name(level_name(l.level)), Some(l.level));

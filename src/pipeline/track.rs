@@ -537,6 +537,14 @@ impl Track {
             };
             judged.push((c, a));
         }
+        // Channel raises first: one given to a bearing defect leaves its channel's level as it
+        // was, which the vote then reads.
+        self.tracker.attribute(&mut events);
+        for (c, a) in judged.iter_mut() {
+            if let Some(level) = self.tracker.level(&c.name) {
+                a.level = level;
+            }
+        }
         if self.xy_vote && judged.len() >= 2 {
             let last = &judged[judged.len() - 1].0.obs;
             if let Some(e) = self

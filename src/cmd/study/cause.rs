@@ -73,7 +73,7 @@ fn run_suite(a: &CauseArgs, cfg: &DaemonConfig) -> Result<Vec<RunRecord>> {
     for s in 1..=a.common.seeds {
         let asm = a.assemblies[(s as usize - 1) % a.assemblies.len()];
         for &rpm in &SPEEDS {
-            for c in Cause::ALL {
+            for c in Cause::ROTOR {
                 jobs.push((rpm, c, 2000 + s, asm));
             }
         }
@@ -100,6 +100,8 @@ fn run_suite(a: &CauseArgs, cfg: &DaemonConfig) -> Result<Vec<RunRecord>> {
                     ];
                     sc.unbalance_change.phase_deg = (36.0 + 72.0 * seed as f64) % 360.0;
                 }
+                // Not among the jobs (Cause::ROTOR): the bearing scenarios are studied apart.
+                Cause::Bearing => {}
             }
             let records = track(&sc, an, windows)?;
             tracing::info!(rpm, ?change, seed, assembly = asm, "run done");
@@ -167,10 +169,10 @@ pub fn run(a: CauseArgs) -> Result<()> {
             .iter()
             .any(|x| x.kind == AlertKind::Raised && x.window_seq < onset);
         let reported = first.and_then(|x| x.cause.first()).map(|c| c.cause);
-        let col = reported.map_or(3, |c| {
-            Cause::ALL.iter().position(|&k| k == c).expect("a cause")
-        });
-        confusion[Cause::ALL
+        let col = reported
+            .and_then(|c| Cause::ROTOR.iter().position(|&k| k == c))
+            .unwrap_or(3);
+        confusion[Cause::ROTOR
             .iter()
             .position(|&c| c == change)
             .expect("a cause")][col] += 1;
@@ -185,7 +187,7 @@ pub fn run(a: CauseArgs) -> Result<()> {
     let total: usize = runs.len();
     let right: usize = (0..3).map(|i| confusion[i][i]).sum();
     let mis_as_crack = confusion[1][0];
-    let table: Vec<serde_json::Value> = Cause::ALL
+    let table: Vec<serde_json::Value> = Cause::ROTOR
         .iter()
         .enumerate()
         .map(|(i, c)| serde_json::json!({"truth": c, "crack": confusion[i][0], "misalignment": confusion[i][1], "unbalance": confusion[i][2], "no_alert": confusion[i][3]}))
@@ -205,7 +207,7 @@ pub fn run(a: CauseArgs) -> Result<()> {
         "{:>14} {:>7} {:>13} {:>10} {:>9}",
         "change", "crack", "misalignment", "unbalance", "no alert"
     );
-    for (i, c) in Cause::ALL.iter().enumerate() {
+    for (i, c) in Cause::ROTOR.iter().enumerate() {
         println!(
             "{:>14} {:>7} {:>13} {:>10} {:>9}",
             c.name(),
