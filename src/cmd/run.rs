@@ -176,6 +176,7 @@ pub fn run(a: RunArgs) -> Result<()> {
         (d, SourceSpec::Twin(sc)) if d.scenario.is_empty() => Some((**sc).clone()),
         (d, _) => Some(resolve_scenario(&d.scenario).context("depth.scenario")?),
     };
+    let window_s = settings.config.window.length_s;
     let s = pipeline::run(RunSpec {
         settings,
         source,
@@ -185,6 +186,10 @@ pub fn run(a: RunArgs) -> Result<()> {
     })
     .with_context(|| format!("run {}", first.display()))?;
     let run_dir = s.run_dir.clone();
+    if s.windows_published == 0 && !s.stopped_by_signal {
+        tracing::warn!(window_s = window_s, "No window was analysed: the source ended before a {window_s} s window (window.length_s) filled.");
+        eprintln!("rotorwatch: no window was analysed: the source ended before a {window_s} s window (window.length_s) filled; use shorter windows for a recording this short");
+    }
     println!(
         "rotorwatch: {} windows ({} analysed, {} failed, {} dropped), {} alerts ({} raised), {} learned speed band(s){}",
         s.windows_published,
@@ -216,5 +221,18 @@ pub fn check_config(a: CheckConfigArgs) -> Result<()> {
             .with_context(|| format!("{}: source.scenario", a.file.display()))?;
     }
     println!("{}: OK", a.file.display());
+    // The channels' units come from the source at start-up (`rotorwatch run` names each); what
+    // each kind means for the crack rules:
+    use rotorwatch::units::Quantity;
+    println!("crack judgement by sensor kind (the run's first lines name each channel's):");
+    for (kind, q) in [
+        ("displacement (m)", Quantity::Displacement),
+        (
+            "velocity (m/s), acceleration (m/s^2, g)",
+            Quantity::Acceleration,
+        ),
+    ] {
+        println!("  {kind}: {}", rotorwatch::monitor::crack_judgement(q));
+    }
     Ok(())
 }

@@ -58,7 +58,7 @@ pub use crate::dsp::keyphasor::{referenced, referenced_orders, shaft_angle_deg};
 pub use baseline::{BandStats, Baseline, BaselineError, ScatterAxes, VecStats, Vector};
 pub use bearing::{BearingRules, BearingVerdict};
 pub use config::{Acceptance, Rule, TrackerConfig};
-pub use tracker::Tracker;
+pub use tracker::{crack_judgement, Tracker};
 pub use types::{
     AcceptanceEllipse, Assessment, Event, EventKind, Level, Observation, QualityFault,
 };

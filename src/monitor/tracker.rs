@@ -180,6 +180,15 @@ impl ChannelState {
     }
 }
 
+/// How the crack rules judge a channel of quantity `q`: what its 2X can and cannot mean.
+pub fn crack_judgement(q: crate::units::Quantity) -> &'static str {
+    use crate::units::Quantity::*;
+    match q {
+        Displacement | Other => "shaft displacement: its 2X is judged for cracks as the CEEMDAN-CWT method reads it, and the 1X rule judges it",
+        Velocity | Acceleration => "housing sensor: its 2X is judged for cracks, but a 2X change while its bearing analysis sees a defect or impacts is given to the bearing (bearing impacts, looseness and the housing's own response move a housing 2X too), so a crack is called only on evidence the bearing cannot explain (a shaft probe's or a clean housing sensor's own 2X); the 1X rule does not judge it",
+    }
+}
+
 /// The tracker of one rig: baseline and alarm state per channel.
 pub struct Tracker {
     cfg: TrackerConfig,
@@ -1236,7 +1245,7 @@ impl Tracker {
                 e.kind = EventKind::Explained;
                 e.level = st.level;
                 e.message = format!(
-                    "{}: the 2X change is not called a crack: {}",
+                    "{}: no crack alert, the change is given to the bearing defect its bearing analysis sees: the crack rule's {}",
                     e.channel,
                     e.message.replacen(&format!("{}: ", e.channel), "", 1)
                 );

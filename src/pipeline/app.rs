@@ -156,6 +156,10 @@ async fn build(
     let outputs = super::outputs::build(ctx).await?;
     let _ = raw_tx.send(raw);
     let w = workers(spec, s, n_workers, threads, shutdown)?;
+    for (name, unit) in &s.analysed.units {
+        let judged = crate::monitor::crack_judgement(unit.quantity);
+        tracing::info!(channel = %name, unit = %unit.name, "Channel {name} ({}): {judged}.", unit.name);
+    }
     tracing::info!(workers = n_workers, threads, channels = ?s.analysed.names, samples = s.n, hop = s.hop, outputs = ?outputs.names(), "Pipeline ready.");
     let frame_max = ipc::MAX_FRAME_SAMPLES.max(cfg.source.frame_samples);
     let windower = Windower::new(s.chans.len(), s.rate, s.n, s.hop, frame_max);
