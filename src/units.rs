@@ -36,6 +36,10 @@ impl Amplitude {
     }
 }
 
+/// Speeds beyond this are not a shaft's, rpm: a speed reading above it is a fault of the
+/// source, never a speed to plan work for.
+pub const MAX_SPEED_RPM: f64 = 1e6;
+
 /// What a channel measures.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Quantity {

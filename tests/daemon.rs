@@ -1089,7 +1089,17 @@ fn systemd_unit_verifies_where_systemd_analyze_exists() {
 }
 
 /// A copy of a raw recording with each sample block changed by `f` (topics follow the sensor).
-fn rewrite(src: &Path, dst: &Path, mut f: impl FnMut(&mut SampleBlock)) {
+fn rewrite(src: &Path, dst: &Path, f: impl FnMut(&mut SampleBlock)) {
+    rewrite_all(src, dst, f, |_| {});
+}
+
+/// [`rewrite`], each speed sample changed by `g` too.
+fn rewrite_all(
+    src: &Path,
+    dst: &Path,
+    mut f: impl FnMut(&mut SampleBlock),
+    mut g: impl FnMut(&mut rotorwatch::recording::SpeedSample),
+) {
     let mut w = RawWriter::create(dst).unwrap();
     let mut ids = BTreeMap::new();
     let speed = w.add_speed("/speed").unwrap();
@@ -1109,10 +1119,67 @@ fn rewrite(src: &Path, dst: &Path, mut f: impl FnMut(&mut SampleBlock)) {
                 });
                 w.write_block(id, &block).unwrap();
             }
-            RawMessage::Speed { speed: s, .. } => w.write_speed(speed, 0, &s).unwrap(),
+            RawMessage::Speed { speed: mut s, .. } => {
+                g(&mut s);
+                w.write_speed(speed, 0, &s).unwrap()
+            }
         }
     }
     w.finish().unwrap();
+}
+
+/// Speed readings no shaft gives (1e308 rpm, infinite, NaN, negative), without keyphasor
+/// marks: the run finishes with its files, the windows are judged without a speed, and the log
+/// names the reading. 1e308 rpm once planned ~1e306 marks per window and aborted on memory.
+#[test]
+fn speed_readings_no_shaft_gives_are_named_and_memory_stays_bounded() {
+    let d = dir("badspeed");
+    let (_, rec) = simulated(&d, 12.0, 1000.0);
+    let cfg = d.join("c.toml");
+    std::fs::write(&cfg, "[analysis]\nensemble = 20\nscalograms = false\n[workers]\ncount = 1\n[source]\nkeyphasor = false\n").unwrap();
+    for (tag, v) in [
+        ("huge", 1e308),
+        ("inf", f64::INFINITY),
+        ("nan", f64::NAN),
+        ("neg", -3000.0),
+    ] {
+        let bad = d.join(format!("{tag}.mcap"));
+        rewrite_all(
+            &rec,
+            &bad,
+            |_| {},
+            |s| {
+                s.speed_rpm = v;
+                s.keyphasor_times_ns.clear();
+            },
+        );
+        let out = d.join(format!("run_{tag}"));
+        let err = ok(&bin()
+            .args([
+                "run",
+                "--config",
+                cfg.to_str().unwrap(),
+                "--replay",
+                bad.to_str().unwrap(),
+                "--pace",
+                "max",
+                "--rig",
+                &rig(tag),
+                "--out",
+                out.to_str().unwrap(),
+                "--baseline",
+                d.join(format!("{tag}.json")).to_str().unwrap(),
+            ])
+            .output()
+            .unwrap());
+        assert!(err.contains("is not a shaft's"), "{tag}: {err}");
+        let windows = records(&out, "/windows");
+        assert!(
+            !windows.is_empty(),
+            "{tag}: the results file is finished and holds the windows"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&d);
 }
 
 /// A copy of a raw recording with its channels renamed (so two recordings share channel names).

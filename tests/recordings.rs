@@ -543,3 +543,85 @@ fn kill_9_while_writing_loses_at_most_one_chunk() {
         "lost {lost_blocks} blocks per channel, more than one chunk"
     );
 }
+
+/// Issue 45 item 3: no command writes onto one of its own inputs (the same file, or a link to
+/// it), an existing output is replaced only with --force, and then whole.
+#[test]
+fn export_and_import_never_overwrite_their_inputs_and_replace_only_with_force() {
+    let rec = tmp("own_input.mcap");
+    write(&rec, &steady(3), true);
+    let original = std::fs::read(&rec).unwrap();
+    let refused = |args: &[&str], what: &str| {
+        let o = bin().args(args).output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && err.contains(what), "{args:?}: {err}");
+    };
+    let r = rec.to_str().unwrap();
+    for flag in ["--csv", "--npy"] {
+        refused(&["export", r, "--channel", "x", flag, r], "is the input");
+        refused(
+            &["export", r, "--channel", "x", flag, r, "--force"],
+            "is the input",
+        );
+    }
+    let link = tmp("own_input_link.mcap");
+    let _ = std::fs::remove_file(&link);
+    std::os::unix::fs::symlink(&rec, &link).unwrap();
+    refused(
+        &[
+            "export",
+            r,
+            "--channel",
+            "x",
+            "--csv",
+            link.to_str().unwrap(),
+            "--force",
+        ],
+        "is the input",
+    );
+    assert_eq!(
+        std::fs::read(&rec).unwrap(),
+        original,
+        "the recording is untouched"
+    );
+    // An existing output: refused without --force, replaced whole with it.
+    let csv = tmp("own_out.csv");
+    std::fs::write(&csv, "keep me\n").unwrap();
+    let c = csv.to_str().unwrap();
+    refused(&["export", r, "--channel", "x", "--csv", c], "pass --force");
+    assert_eq!(std::fs::read_to_string(&csv).unwrap(), "keep me\n");
+    let o = bin()
+        .args(["export", r, "--channel", "x", "--csv", c, "--force"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = std::fs::read_to_string(&csv).unwrap();
+    assert!(
+        text.starts_with("time_s,value\n") && text.lines().count() > 3,
+        "{text}"
+    );
+    // import onto its own CSV, and onto an existing recording.
+    let src = tmp("own_in.csv");
+    std::fs::write(&src, "x\n1.0\n2.0\n3.0\n4.0\n").unwrap();
+    let s = src.to_str().unwrap();
+    refused(
+        &["import", s, "--input-rate", "8192", "-o", s, "--force"],
+        "is the input",
+    );
+    assert_eq!(
+        std::fs::read_to_string(&src).unwrap(),
+        "x\n1.0\n2.0\n3.0\n4.0\n"
+    );
+    refused(
+        &["import", s, "--input-rate", "8192", "-o", r],
+        "pass --force",
+    );
+    assert_eq!(std::fs::read(&rec).unwrap(), original);
+    let dir = rec.parent().unwrap();
+    let partial = std::fs::read_dir(dir)
+        .unwrap()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().ends_with(".partial"))
+        .count();
+    assert_eq!(partial, 0, "no temporary file is left behind");
+}

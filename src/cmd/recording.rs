@@ -8,7 +8,7 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use rotorwatch::dsp::resample::Resampler;
 use rotorwatch::recording::inspect::inspect;
-use rotorwatch::recording::{RawMessage, RawWriter, SampleBlock, SpeedSample};
+use rotorwatch::recording::{OutputFile, RawMessage, RawWriter, SampleBlock, SpeedSample};
 use rotorwatch::sigfile::{read_csv_columns, read_mat, read_wav_channels, write_npy};
 
 /// Samples per written block (125 ms at 8192 Hz).
@@ -36,9 +36,13 @@ pub struct ImportArgs {
     pub units: String,
     #[arg(short = 'o', long = "out")]
     pub out: PathBuf,
+    /// Replace OUT when it exists (never the input itself).
+    #[arg(long)]
+    pub force: bool,
 }
 
 pub fn import(a: ImportArgs) -> Result<()> {
+    let target = OutputFile::claim(&a.out, &[&a.file], a.force).map_err(anyhow::Error::msg)?;
     let name = a.file.display().to_string();
     let ext = a
         .file
@@ -181,7 +185,7 @@ pub fn import(a: ImportArgs) -> Result<()> {
         })
         .collect();
     bar.finish_and_clear();
-    let mut w = RawWriter::create(&a.out)?;
+    let mut w = RawWriter::create_new(target.tmp())?;
     let mut meta = BTreeMap::from([
         ("source".to_string(), name.clone()),
         ("input_rate_hz".to_string(), rate.to_string()),
@@ -241,6 +245,9 @@ pub fn import(a: ImportArgs) -> Result<()> {
         }
     }
     w.finish()?;
+    target
+        .commit()
+        .with_context(|| format!("{}: cannot write", a.out.display()))?;
     println!(
         "{name}: {} channel(s), {:.3} s at {rate} Hz resampled to {} Hz, {} samples each, speed {}; wrote {}",
         resampled.len(), len as f64 / a.output_rate, a.output_rate, len, rpm.map_or("none".into(), |r| format!("{r} rpm")), a.out.display()
@@ -377,6 +384,9 @@ pub struct ExportArgs {
     pub csv: Option<PathBuf>,
     #[arg(long)]
     pub npy: Option<PathBuf>,
+    /// Replace the --csv or --npy file when it exists (never an input).
+    #[arg(long)]
+    pub force: bool,
 }
 
 /// Flattens one JSON record into `row` as (column, text): nested objects by `a.b`, arrays of
@@ -506,8 +516,15 @@ fn export_topic(a: &ExportArgs, topic: &str) -> Result<()> {
             }
         }
     }
+    let target = OutputFile::claim(
+        out,
+        &files.iter().map(|p| p.as_path()).collect::<Vec<_>>(),
+        a.force,
+    )
+    .map_err(anyhow::Error::msg)?;
     let mut f = std::io::BufWriter::new(
-        std::fs::File::create(out).with_context(|| format!("{}: cannot create", out.display()))?,
+        rotorwatch::recording::create_new(target.tmp())
+            .with_context(|| format!("{}: cannot create", out.display()))?,
     );
     writeln!(
         f,
@@ -530,6 +547,10 @@ fn export_topic(a: &ExportArgs, topic: &str) -> Result<()> {
         writeln!(f, "{}", line.join(","))?;
     }
     f.flush()?;
+    drop(f);
+    target
+        .commit()
+        .with_context(|| format!("{}: cannot write", out.display()))?;
     println!(
         "exported {} rows of {want} ({} columns) to {}",
         rows.len(),
@@ -544,9 +565,11 @@ pub fn export(a: ExportArgs) -> Result<()> {
         return export_topic(&a, &t);
     }
     let channel = a.channel.clone().unwrap_or_default();
-    if a.csv.is_none() && a.npy.is_none() {
+    let Some(out) = a.csv.as_ref().or(a.npy.as_ref()) else {
         bail!("give --csv OUT or --npy OUT");
-    }
+    };
+    // Claimed before the recording is read: a refused output costs nothing.
+    let target = OutputFile::claim(out, &[&a.file], a.force).map_err(anyhow::Error::msg)?;
     let want = channel.trim_start_matches('/');
     let mut times = Vec::new();
     let mut values = Vec::new();
@@ -582,19 +605,22 @@ pub fn export(a: ExportArgs) -> Result<()> {
             topics.into_iter().collect::<Vec<_>>().join(", ")
         );
     }
-    if let Some(p) = &a.csv {
+    if a.csv.is_some() {
         let mut f = std::io::BufWriter::new(
-            std::fs::File::create(p).with_context(|| format!("{}: cannot create", p.display()))?,
+            rotorwatch::recording::create_new(target.tmp())
+                .with_context(|| format!("{}: cannot create", out.display()))?,
         );
         writeln!(f, "time_s,value")?;
         for (t, v) in times.iter().zip(&values) {
             writeln!(f, "{t:.9},{v:e}")?;
         }
         f.flush()?;
+    } else {
+        write_npy(target.tmp(), &[values.len()], &values)?;
     }
-    if let Some(p) = &a.npy {
-        write_npy(p, &[values.len()], &values)?;
-    }
+    target
+        .commit()
+        .with_context(|| format!("{}: cannot write", out.display()))?;
     println!("exported {} samples of {}", values.len(), channel);
     Ok(())
 }

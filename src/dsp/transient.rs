@@ -256,13 +256,14 @@ fn moved_to_1x(s: &mut RevolutionScratch, rate_hz: f64) {
 /// at `t0_s` and every whole revolution after it up to `t1_s`. Their origin is arbitrary, so phases
 /// against them mean nothing (take [`Revolution::against_1x`]); their spacing is the
 /// revolutions' true length, which is what the per-revolution integral needs. Empty when a
-/// knot's speed is not positive.
+/// knot's speed is not positive or above [`crate::units::MAX_SPEED_RPM`] (the marks stay
+/// bounded by the window's length whatever a source reports).
 pub fn marks_from_speed(knots: &[(f64, f64)], t0_s: f64, t1_s: f64) -> Vec<f64> {
     let mut out = Vec::new();
     if knots.is_empty()
         || knots
             .iter()
-            .any(|k| !(k.1 > 0.0 && k.1.is_finite() && k.0.is_finite()))
+            .any(|k| !(k.1 > 0.0 && k.1 <= crate::units::MAX_SPEED_RPM && k.0.is_finite()))
         || t1_s <= t0_s
     {
         return out;

@@ -107,6 +107,23 @@ pub struct WindowerCounters {
     pub late_frames: u64,
     pub rejected_frames: u64,
     pub windows: u64,
+    /// Frames whose speed was NaN, infinite, negative or above [`MAX_SPEED_RPM`] (not used).
+    pub bad_speeds: u64,
+}
+
+use crate::units::MAX_SPEED_RPM;
+
+/// A frame's speed as the windows use it: 0 (unknown) for a reading no shaft gives (NaN,
+/// infinite, negative, above [`MAX_SPEED_RPM`]), counted in `bad` and named once in the log.
+pub fn usable_speed(rpm: f64, bad: &mut u64) -> f64 {
+    if rpm == 0.0 || (rpm > 0.0 && rpm <= MAX_SPEED_RPM) {
+        return rpm;
+    }
+    if *bad == 0 {
+        tracing::warn!(speed_rpm = rpm, "Speed reading {rpm} rpm is not a shaft's (NaN, negative or above {MAX_SPEED_RPM} rpm): such frames are judged without a speed.");
+    }
+    *bad += 1;
+    0.0
 }
 
 struct FrameSpan {
@@ -281,11 +298,7 @@ impl Windower {
         }
         let t0 = self.time_of(self.stretch_samples);
         self.stretch_samples += len as u64;
-        let speed = if frame.speed_rpm.is_finite() && frame.speed_rpm > 0.0 {
-            frame.speed_rpm
-        } else {
-            0.0
-        };
+        let speed = usable_speed(frame.speed_rpm, &mut self.counters.bad_speeds);
         self.spans.push_back(FrameSpan {
             t0_ns: t0,
             n: len,

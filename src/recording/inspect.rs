@@ -57,8 +57,7 @@ pub struct Inspection {
     pub verdict: &'static str,
 }
 
-/// Speeds beyond this are not a shaft's, rpm.
-pub const MAX_SPEED_RPM: f64 = 1e6;
+pub use crate::units::MAX_SPEED_RPM;
 
 struct State {
     r: ChannelReport,

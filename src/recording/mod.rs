@@ -221,6 +221,89 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     File::open(dir)?.sync_all()
 }
 
+/// A file a command writes where the user said (`-o`, `--csv`, `--npy`): never one of the
+/// command's own inputs (the same file by device and inode, through links too), an existing
+/// file only when the user says so (`--force`), and always whole: the data goes to a new
+/// temporary file beside it ([`OutputFile::tmp`]), which [`OutputFile::commit`] renames over
+/// it. Dropped uncommitted (an error on the way), the temporary file goes and the old file
+/// stays as it was.
+pub struct OutputFile {
+    path: PathBuf,
+    tmp: PathBuf,
+    committed: bool,
+}
+
+impl OutputFile {
+    /// Claims `path` for the command reading `inputs`; the error says why not.
+    pub fn claim(path: &Path, inputs: &[&Path], force: bool) -> Result<Self, String> {
+        use std::os::unix::fs::MetadataExt;
+        if let Ok(m) = std::fs::metadata(path) {
+            for i in inputs {
+                if std::fs::metadata(i).is_ok_and(|n| n.dev() == m.dev() && n.ino() == m.ino()) {
+                    return Err(format!(
+                        "{}: is the input {} (the same file): write the output elsewhere",
+                        path.display(),
+                        i.display()
+                    ));
+                }
+            }
+            if !m.is_file() {
+                return Err(format!("{}: exists and is not a file", path.display()));
+            }
+            if !force {
+                return Err(format!(
+                    "{}: exists; pass --force to replace it",
+                    path.display()
+                ));
+            }
+        }
+        let dir = path
+            .parent()
+            .filter(|d| !d.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        let name = path.file_name().unwrap_or_default().to_string_lossy();
+        let tmp = dir.join(format!(".{name}.{}.partial", std::process::id()));
+        let _ = std::fs::remove_file(&tmp);
+        Ok(Self {
+            path: path.to_path_buf(),
+            tmp,
+            committed: false,
+        })
+    }
+
+    /// Where to write the data.
+    pub fn tmp(&self) -> &Path {
+        &self.tmp
+    }
+
+    /// The file the user named.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// The data written to [`OutputFile::tmp`] becomes the file: synced, renamed over it, the
+    /// directory synced.
+    pub fn commit(mut self) -> std::io::Result<()> {
+        File::open(&self.tmp)?.sync_all()?;
+        std::fs::rename(&self.tmp, &self.path)?;
+        self.committed = true;
+        let dir = self
+            .path
+            .parent()
+            .filter(|d| !d.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        File::open(dir)?.sync_all()
+    }
+}
+
+impl Drop for OutputFile {
+    fn drop(&mut self) {
+        if !self.committed {
+            let _ = std::fs::remove_file(&self.tmp);
+        }
+    }
+}
+
 /// Creates `path` for writing: a new file (never an existing one), mode 0640.
 pub fn create_new(path: &Path) -> std::io::Result<File> {
     use std::os::unix::fs::OpenOptionsExt;
