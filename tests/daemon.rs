@@ -3002,6 +3002,72 @@ impl Drop for Tmpfs {
     }
 }
 
+/// Issue 45 item 5: the run directory removed mid-run. What was written there is gone, so the
+/// stream gets a `storage` not_ok alert (the log names the directory), the daemon goes on analysing (the baseline is
+/// still saved), and it exits non-zero saying what was lost.
+#[test]
+fn a_run_directory_removed_mid_run_is_a_storage_alert_and_a_failed_exit() {
+    let d = dir("rundirgone");
+    let sc = short_scenario(&d, 24.0, 1000.0);
+    let cfg = light_config(&d, "[tracker]\nlearn_windows = 3\n");
+    let r = rig("gone");
+    let mut consumer = bin()
+        .args(["alerts", "--rig", &r])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let lines = collect_lines(&mut consumer);
+    let log = d.join("daemon.log");
+    let run = d.join("run");
+    let base = d.join("b.json");
+    let mut daemon = bin()
+        .args([
+            "run",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--scenario",
+            sc.to_str().unwrap(),
+            "--pace",
+            "realtime",
+            "--rig",
+            &r,
+            "--out",
+            run.to_str().unwrap(),
+            "--baseline",
+            base.to_str().unwrap(),
+        ])
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&log).unwrap())
+        .spawn()
+        .unwrap();
+    wait_for_text(&log, "Pipeline ready", 30.0);
+    std::thread::sleep(Duration::from_secs(6));
+    std::fs::remove_dir_all(&run).unwrap();
+    let status = daemon.wait().unwrap();
+    let text = std::fs::read_to_string(&log).unwrap();
+    assert!(!status.success(), "exit {status:?}: {text}");
+    assert!(
+        text.contains("was removed or replaced during the run"),
+        "{text}"
+    );
+    assert!(base.exists(), "the baseline is still saved: {text}");
+    std::thread::sleep(Duration::from_millis(500));
+    kill9(&mut consumer);
+    let got: Vec<serde_json::Value> = lines
+        .join()
+        .unwrap()
+        .iter()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert!(
+        got.iter()
+            .any(|a| a["channel"] == "storage" && a["kind"] == "not_ok"),
+        "{got:?}"
+    );
+    let _ = std::fs::remove_dir_all(&d);
+}
+
 #[test]
 fn a_full_disk_keeps_analysis_and_alerts_going_records_the_fault_and_resumes_when_space_returns() {
     let d = dir("diskfull");

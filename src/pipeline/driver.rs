@@ -315,6 +315,7 @@ impl<'a> Driver<'a> {
         }
         let (events, ok) = {
             let mut f = self.s.files.lock().expect("run files");
+            f.check_dir();
             (f.take_events(), f.storage_ok())
         };
         let at = self.data_time();
@@ -389,6 +390,17 @@ impl<'a> Driver<'a> {
         let summary_json = serde_json::to_string(&summary)?;
         outputs.finish(RunEnd { summary_json }).await;
         save_baseline(&self.baseline_path, &track.tracker.baseline)?;
+        let lost = {
+            let mut f = self.s.files.lock().expect("run files");
+            f.check_dir();
+            f.lost().map(String::from)
+        };
+        if let Some(lost) = lost {
+            anyhow::bail!(
+                "{lost}; the baseline was saved to {}",
+                self.baseline_path.display()
+            );
+        }
         src_result.map(|_| summary)
     }
 }

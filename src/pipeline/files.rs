@@ -75,6 +75,15 @@ pub struct RunFiles {
     events: VecDeque<StorageEvent>,
     /// Kinds whose writing is failing now.
     failing: Vec<FileKind>,
+    /// The run directory's (device, inode) at creation; None once it is found gone or replaced.
+    dir_id: Option<(u64, u64)>,
+    /// What the run lost when its directory went, said once.
+    lost: Option<String>,
+}
+
+fn dir_id(dir: &Path) -> Option<(u64, u64)> {
+    use std::os::unix::fs::MetadataExt;
+    std::fs::metadata(dir).ok().map(|m| (m.dev(), m.ino()))
 }
 
 pub type Shared = Arc<Mutex<RunFiles>>;
@@ -99,9 +108,35 @@ impl RunFiles {
             budget,
             events: VecDeque::new(),
             failing: vec![],
+            dir_id: dir_id(dir),
+            lost: None,
         };
         f.save();
         Arc::new(Mutex::new(f))
+    }
+
+    /// Checks that the run directory is still the one this run created: removed or replaced,
+    /// what was written in it is gone (open files are written to unlinked inodes), so it is a
+    /// storage fault of every kind, said once; [`RunFiles::lost`] names it from then on.
+    pub fn check_dir(&mut self) {
+        let Some(id) = self.dir_id else { return };
+        if dir_id(&self.dir) == Some(id) {
+            return;
+        }
+        self.dir_id = None;
+        let what = format!(
+            "run directory {} was removed or replaced during the run: its results and raw files, index.json and alerts.jsonl are lost ({} file(s) listed)",
+            self.dir.display(),
+            self.index.files.len()
+        );
+        self.lost = Some(what.clone());
+        self.fault(FileKind::Results, what.clone());
+        self.fault(FileKind::Raw, what);
+    }
+
+    /// What the run lost, when its directory went (see [`RunFiles::check_dir`]).
+    pub fn lost(&self) -> Option<&str> {
+        self.lost.as_deref()
     }
 
     pub fn dir(&self) -> &Path {
