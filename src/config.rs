@@ -68,12 +68,24 @@ impl Default for LiveSection {
 }
 
 /// Outputs for a plant's control system (see `pipeline::plant` for the register map).
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PlantSection {
     /// Modbus TCP server: "" (off, the default), a port ("5020": on loopback) or HOST:PORT
     /// ("0.0.0.0:502" listens on every interface: only where the network is the plant's).
     pub modbus_tcp: String,
+    /// Modbus connections served at once; more are refused at accept (a PLC or SCADA poller
+    /// holds one or two).
+    pub max_connections: u32,
+}
+
+impl Default for PlantSection {
+    fn default() -> Self {
+        Self {
+            modbus_tcp: String::new(),
+            max_connections: 16,
+        }
+    }
 }
 
 /// The fleet bridge (opt-in): alerts, orders, status and liveliness over Zenoh (see
@@ -637,6 +649,7 @@ pub const RANGES: &[KeyRange] = &[
     real("tracker.seq_clip", 0.1, 1e4, ""),
     real("tracker.rel_radius_1x", 0.0, 10.0, ""),
     real("tracker.cause_model_rel", 0.0, 10.0, ""),
+    int("plant.max_connections", 1, 1024),
     real("bearing.rise_db", 0.0, 60.0, "dB"),
     real("bearing.sd_factor", 0.0, 100.0, ""),
     real("bearing.min_score_db", 0.0, 60.0, "dB"),

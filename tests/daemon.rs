@@ -3443,7 +3443,7 @@ fn modbus_plant_outputs_follow_a_cracked_run_and_the_reset_coil_resets() {
     let cfg = d.join("c.toml");
     // Full analysis on one worker: about 1.3 s a window, so the reset is seen before M of N
     // fresh windows re-raise it.
-    std::fs::write(&cfg, format!("[workers]\ncount = 1\n[analysis]\nscalograms = false\n[plant]\nmodbus_tcp = \"{port}\"\n")).unwrap();
+    std::fs::write(&cfg, format!("[workers]\ncount = 1\n[analysis]\nscalograms = false\n[plant]\nmodbus_tcp = \"{port}\"\nmax_connections = 2\n")).unwrap();
     let sc = d.join("crack.toml");
     std::fs::write(&sc, "name = \"crack\"\nseed = 5\nduration_s = 80.0\n[speed]\nrpm = 2000.0\n[crack]\ngrowth = [[36.0, 0.0], [36.01, 0.2], [44.0, 0.4]]\n[interference]\nenabled = true\n").unwrap();
     let out = d.join("run");
@@ -3474,6 +3474,20 @@ fn modbus_plant_outputs_follow_a_cracked_run_and_the_reset_coil_resets() {
             vec![format!("tcp 127.0.0.1:{port}")],
             "only the configured listener"
         );
+        // plant.max_connections = 2: a second client is served, a third is closed at accept,
+        // and the place comes back when the second leaves.
+        let mut second = tokio_modbus::client::tcp::connect(addr).await.unwrap();
+        assert!(second.read_coils(16, 1).await.unwrap().is_ok());
+        let mut third = tokio_modbus::client::tcp::connect(addr).await.unwrap();
+        assert!(
+            third.read_coils(16, 1).await.is_err(),
+            "a third connection is refused"
+        );
+        drop((second, third));
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        let mut again = tokio_modbus::client::tcp::connect(addr).await.unwrap();
+        assert!(again.read_coils(16, 1).await.unwrap().is_ok());
+        drop(again);
         // Channel 0 (disk2_x): coils 16 alert, 17 danger, 18 not OK, 19 bearing.
         let at_danger = loop {
             let c = ctx.read_coils(16, 4).await.unwrap().unwrap();

@@ -311,7 +311,13 @@ pub async fn build(c: OutputContext<'_>) -> Result<Outputs> {
         let addr =
             listen_addr("plant.modbus_tcp", &cfg.plant.modbus_tcp).map_err(anyhow::Error::msg)?;
         out.push(Box::new(
-            plant::PlantOutput::start(addr, c.units, c.reset.clone()).await?,
+            plant::PlantOutput::start(
+                addr,
+                cfg.plant.max_connections as usize,
+                c.units,
+                c.reset.clone(),
+            )
+            .await?,
         ));
     }
     out.push(Box::new(c.alert_stream));

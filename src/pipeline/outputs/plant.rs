@@ -218,6 +218,30 @@ impl PlantTable {
 struct PlantService {
     table: Arc<Mutex<PlantTable>>,
     reset: tokio::sync::mpsc::UnboundedSender<()>,
+    /// Holds the connection's place among `plant.max_connections` until it closes.
+    _slot: Slot,
+}
+
+/// One of the server's connection places: taken at accept, given back when dropped.
+struct Slot(Arc<std::sync::atomic::AtomicUsize>);
+
+impl Slot {
+    /// A place when fewer than `max` are taken.
+    fn take(count: &Arc<std::sync::atomic::AtomicUsize>, max: usize) -> Option<Self> {
+        use std::sync::atomic::Ordering;
+        count
+            .fetch_update(Ordering::AcqRel, Ordering::Acquire, |n| {
+                (n < max).then_some(n + 1)
+            })
+            .ok()
+            .map(|_| Self(count.clone()))
+    }
+}
+
+impl Drop for Slot {
+    fn drop(&mut self) {
+        self.0.fetch_sub(1, std::sync::atomic::Ordering::AcqRel);
+    }
 }
 
 impl tokio_modbus::server::Service for PlantService {
@@ -245,9 +269,11 @@ pub struct PlantOutput {
 }
 
 impl PlantOutput {
-    /// Listens on `addr` (errors name `plant.modbus_tcp`) and serves the table of `channels`.
+    /// Listens on `addr` (errors name `plant.modbus_tcp`) and serves the table of `channels`
+    /// to at most `max_connections` clients at once.
     pub async fn start(
         addr: SocketAddr,
+        max_connections: usize,
         channels: &[(String, Unit)],
         reset: tokio::sync::mpsc::UnboundedSender<()>,
     ) -> anyhow::Result<Self> {
@@ -257,7 +283,7 @@ impl PlantOutput {
             .with_context(|| format!("plant.modbus_tcp: cannot listen on {addr}"))?;
         tracing::info!(%addr, "Modbus TCP server listening (plant outputs).");
         let table = Arc::new(Mutex::new(PlantTable::new(channels)));
-        let task = tokio::spawn(serve(listener, table.clone(), reset));
+        let task = tokio::spawn(serve(listener, max_connections, table.clone(), reset));
         Ok(Self { table, task })
     }
 }
@@ -282,18 +308,29 @@ impl super::Output for PlantOutput {
     }
 }
 
-/// Serves `table` on `listener` until the task is dropped; ON written to coil 0 sends on
-/// `reset` (what SIGUSR1 does).
+/// Serves `table` on `listener` until the task is dropped, to at most `max_connections`
+/// clients at once (one more is closed at accept, and the first refusal is logged); ON written
+/// to coil 0 sends on `reset` (what SIGUSR1 does).
 pub async fn serve(
     listener: tokio::net::TcpListener,
+    max_connections: usize,
     table: Arc<Mutex<PlantTable>>,
     reset: tokio::sync::mpsc::UnboundedSender<()>,
 ) -> std::io::Result<()> {
     let server = tokio_modbus::server::tcp::Server::new(listener);
-    let new_service = |_peer: SocketAddr| {
+    let count = Arc::new(std::sync::atomic::AtomicUsize::new(0));
+    let refused = std::sync::atomic::AtomicU64::new(0);
+    let new_service = |peer: SocketAddr| {
+        let Some(slot) = Slot::take(&count, max_connections) else {
+            if refused.fetch_add(1, std::sync::atomic::Ordering::Relaxed) == 0 {
+                tracing::warn!(%peer, max_connections, "Modbus connection refused: plant.max_connections are open (said once).");
+            }
+            return Ok(None);
+        };
         Ok(Some(PlantService {
             table: table.clone(),
             reset: reset.clone(),
+            _slot: slot,
         }))
     };
     let on_connected = |stream, peer| {
