@@ -879,10 +879,15 @@ fn every_config_file_validates_and_check_config_names_bad_keys() {
         .flatten()
         .filter(|e| e.path().extension().is_some_and(|x| x == "toml"))
     {
-        ok(&bin()
+        let o = bin()
             .args(["check-config", e.path().to_str().unwrap()])
             .output()
-            .unwrap());
+            .unwrap();
+        let text = ok_stdout(&o);
+        assert!(
+            text.contains("shaft displacement") && text.contains("housing sensor"),
+            "check-config says how each sensor kind is judged: {text}"
+        );
     }
     let c = rotorwatch::config::DaemonConfig::load(&root.join("config/rotorwatch.toml")).unwrap();
     assert_eq!(
@@ -1288,7 +1293,11 @@ fn cwru_replay(
     }
     ok(&import.output().unwrap());
     let out = d.join(format!("run_{tag}"));
-    run_replay(cfg, &rec, &rig("cwf"), &out, base);
+    let log = run_replay(cfg, &rec, &rig("cwf"), &out, base);
+    assert!(
+        log.contains("Channel DE (g): housing sensor"),
+        "the run's first lines say how DE is judged: {log}"
+    );
     let all = alerts(&out);
     let kind = |k: &str| all.iter().filter(|a| a["kind"] == k).count();
     let bearing = records(&out, "/bearing/DE");
