@@ -101,7 +101,7 @@ pub const KINDS: [KindSpec; 11] = [
         kind: AlertKind::Raised,
         name: "raised",
         code: 1,
-        description: "A level was entered (alert or danger): the 2X left its baseline's acceptance region, or the sequential rule's evidence crossed its threshold. `cause` ranks crack, misalignment and unbalance; `evidence` lists what the level rests on.",
+        description: "A level was entered (alert or danger): the 2X left its baseline's acceptance region, or the sequential rule's evidence crossed its threshold. `cause` ranks crack, misalignment, unbalance and (on housing sensors with bearing evidence) bearing; `evidence` lists what the level rests on.",
         fields: fields!(READINGS, BASELINE; "voted", "evidence", "cause"),
     },
     KindSpec {

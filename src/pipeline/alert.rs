@@ -18,7 +18,8 @@
 //!   danger); only `raised` enters it, which is what the log severity follows.
 //! - `voted`: the event is the x/y vote of two channels (`channel` is then `x+y`).
 //! - `imfs`: the IMFs of the rotor band, numbered from 1 as in the paper and `analyze`.
-//! - `cause`: a `raised` alert's causes, most likely first: crack, misalignment or unbalance,
+//! - `cause`: a `raised` (or `explained`) alert's causes, most likely first: crack,
+//!   misalignment, unbalance or bearing,
 //!   each with its share of the evidence, its misfit (chi2 for dof) and the readings it rests
 //!   on ([`crate::monitor::cause`]); the iceoryx2 payload carries the first cause's code (its
 //!   share, misfit and evidence are then null and empty).
