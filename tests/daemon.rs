@@ -1253,6 +1253,8 @@ struct CwruVerdict {
     alerts: Vec<Option<String>>,
     windows: usize,
     named: Vec<Option<String>>,
+    /// Windows with impacts alone (no family over its threshold).
+    impacts: usize,
 }
 
 /// Imports `file` (its DE and FE accelerometers, in g) as if recorded at `input_rate` Hz
@@ -1316,6 +1318,7 @@ fn cwru_replay(
             .map(|a| a["defect"].as_str().map(String::from))
             .collect(),
         windows: bearing.len(),
+        impacts: bearing.iter().filter(|b| b["impacts"] == true).count(),
         named: bearing
             .iter()
             .filter(|b| !b["defect"].is_null())
@@ -1384,12 +1387,13 @@ fn cwru_bearing_faults_against_a_healthy_baseline() {
             );
             let named = v.named.iter().filter(|p| p.is_some()).count();
             table.push(format!(
-                "| {file} | {} rpm{} | {} | {} | {named} | {} | {} | {} |",
+                "| {file} | {} rpm{} | {} | {} | {named} | {} | {} | {} | {} |",
                 if rate == 48000 { "1796" } else { "1497" },
                 if rate == 48000 { "" } else { " (no band)" },
                 v.windows,
                 v.named.len(),
                 v.named.len() - named,
+                v.impacts,
                 match v.alerts.first() {
                     None => "none".to_string(),
                     Some(None) => "part unclear".into(),
@@ -1399,6 +1403,14 @@ fn cwru_bearing_faults_against_a_healthy_baseline() {
             ));
             if want.is_none() {
                 assert!(v.alerts.is_empty(), "{file}: healthy, yet {:?}", v.alerts);
+            }
+            // OR014@6's lines stay under their thresholds; its impacts raise the alert.
+            if rate == 48000 && var == "X201" {
+                assert_eq!(
+                    v.alerts.first(),
+                    Some(&None),
+                    "{file}: impacts alone, part unclear"
+                );
             }
             // The clear cases stay named at the recorded speed.
             if rate == 48000 && ["X109", "X213", "X135", "X238", "X148"].contains(&var) {
@@ -1410,7 +1422,7 @@ fn cwru_bearing_faults_against_a_healthy_baseline() {
             }
         }
     }
-    eprintln!("| file | speed | windows | windows with a defect | named right | part unclear | first bearing alert | crack rises given to the bearing |");
+    eprintln!("| file | speed | windows | windows with defect lines | named right | part unclear | impacts alone | first bearing alert | crack rises given to the bearing |");
     for row in &table {
         eprintln!("{row}");
     }

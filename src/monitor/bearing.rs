@@ -24,6 +24,10 @@
 //!
 //! Otherwise the alert says "bearing defect, part unclear" with the lines seen. An alert names a
 //! part when the windows of its M of N that named one all named the same.
+//!
+//! On a housing sensor, impacts alone also reach the alert level, part unclear: no family over
+//! its threshold, but the raw kurtosis [`IMPACT_RISE`] (and `sd_factor` SDs) above the learned
+//! band's, in M of N windows (a damaged race whose lines the envelope does not resolve).
 
 use std::collections::BTreeMap;
 
@@ -118,6 +122,11 @@ impl BearingRules {
 /// for a window to count as impulsive.
 pub const IMPULSE_RISE: f64 = 0.5;
 
+/// Least rise of the raw kurtosis over the learned band's for impacts alone to be a defect
+/// (with no family over its threshold): a sustained rise that large is bearing damage whose
+/// lines the envelope does not resolve.
+pub const IMPACT_RISE: f64 = 1.0;
+
 /// Without a learned band: a raw kurtosis above this is impulsive (3 for Gaussian noise).
 pub const KURTOSIS_ABS: f64 = 3.5;
 
@@ -208,6 +217,9 @@ pub struct BearingVerdict {
     pub unclear: Option<String>,
     /// The window's raw kurtosis or band spectral kurtosis is above the healthy band's.
     pub impulsive: bool,
+    /// No family exceeds, but the raw kurtosis stands [`IMPACT_RISE`] (and `sd_factor` SDs)
+    /// above the learned band's: impacts without defect lines (judged on housing sensors).
+    pub impacts: bool,
     /// Its score minus its threshold, dB (negative: inside).
     pub margin_db: f64,
     /// Danger: the rise is twice the alert threshold's.
@@ -257,7 +269,21 @@ pub fn judge(
         .and_then(|b| b.impulse_thresholds(rules.sd_factor))
         .unwrap_or([KURTOSIS_ABS, BAND_SK_ABS]);
     let impulsive = r.kurtosis > limits[0] || r.band_kurtosis > limits[1];
+    // Impacts alone: the raw kurtosis well above the learned band's (the classic kurtosis
+    // detector of bearing damage), whatever the envelope lines say.
+    let impact_limit = learned
+        .filter(|b| b.impulse_n >= 2)
+        .map(|b| b.impulse_mean[0] + (rules.sd_factor * b.impulse_sd(0)).max(IMPACT_RISE));
+    let impacts = best.is_none() && impact_limit.is_some_and(|l| r.kurtosis > l);
     let (named, unclear) = match best {
+        None if impacts => (
+            None,
+            Some(format!(
+                "impacts without defect lines: kurtosis {:.2} above the healthy band's limit {:.2}",
+                r.kurtosis,
+                impact_limit.unwrap_or(0.0)
+            )),
+        ),
         None => (None, None),
         Some((d, margin, _)) => {
             let runner = Defect::ALL
@@ -284,6 +310,7 @@ pub fn judge(
         named,
         unclear,
         impulsive,
+        impacts,
         margin_db,
         danger: best.is_some_and(|b| b.2),
         families,
@@ -454,6 +481,16 @@ mod tests {
         // Cage lines alone never name the cage.
         let cage = Some(Defect::Cage);
         assert_eq!(named([4.0, 3.0, 2.0, 25.0], true), (cage, None, true));
+        // Impacts without lines: kurtosis 1.0 over the healthy 3.0 and no family over.
+        let mut r = reading([4.0, 3.0, 2.0, 1.0]);
+        r.kurtosis = 4.5;
+        let v = judge(&rules, Some(&st), &r);
+        assert!(
+            v.impacts && v.defect.is_none() && v.unclear.is_some(),
+            "{v:?}"
+        );
+        r.kurtosis = 3.5;
+        assert!(!judge(&rules, Some(&st), &r).impacts);
         // Without a learned band the impulsiveness limits are absolute.
         let v = judge(&rules, None, &impulsive(reading([30.0, 3.0, 2.0, 1.0])));
         assert_eq!((v.defect, v.named), (outer, outer));

@@ -639,6 +639,16 @@ fn bearing_raised(
         .and_then(|d| Defect::ALL.iter().position(|&x| x == d))
         .unwrap_or(0);
     let (score, threshold) = v.families[k];
+    if lead.is_none() {
+        let message = format!("{ch}: bearing {} at {:.0} rpm: bearing defect, part unclear ({why}; band {:.0}-{:.0} Hz, crest factor {:.1})", if level == Level::Danger { "DANGER" } else { "ALERT" }, o.rpm, r.band_lo_hz, r.band_hi_hz, r.crest);
+        return BearingEvent {
+            kind: EventKind::Bearing,
+            level,
+            defect: None,
+            evidence: bearing::evidence(r, v, base),
+            message,
+        };
+    }
     let what = match (part, lead) {
         (Some(d), _) => format!("{} defect", d.name()),
         (None, Some(d)) => format!(
@@ -1128,18 +1138,23 @@ impl Tracker {
         }
         let base = (stats.learned && learned.is_none()).then(|| stats.clone());
         let v = bearing::judge(&self.bearing, base.as_ref(), r);
-        let reached = match v.defect {
-            Some(_) if v.danger => Level::Danger,
-            Some(_) => Level::Alert,
-            None => Level::Normal,
-        };
         let housing = matches!(
             self.units.get(ch).map(|u| u.quantity),
             Some(crate::units::Quantity::Acceleration | crate::units::Quantity::Velocity)
         );
+        let reached = match v.defect {
+            Some(_) if v.danger => Level::Danger,
+            Some(_) => Level::Alert,
+            None if v.impacts && housing => Level::Alert,
+            None => Level::Normal,
+        };
         let st = &mut self.bearing_states[i];
         let target = st.m_of_n(reached, cfg.m, cfg.n);
-        st.calm = if v.defect.is_none() { st.calm + 1 } else { 0 };
+        st.calm = if reached == Level::Normal {
+            st.calm + 1
+        } else {
+            0
+        };
         st.parts.push_back(v.defect.map(|_| v.named));
         while st.parts.len() > cfg.n {
             st.parts.pop_front();

@@ -145,7 +145,7 @@ pub fn schemas() -> Vec<(&'static str, serde_json::Value)> {
                 json!({"rpm": num(), "band_lo_hz": num(), "band_hi_hz": num(), "band_kurtosis": num(), "kurtosis": num(), "crest": num(), "comb_db": num(), "ses_df_hz": num(),
                     "families": {"type": "array", "items": {"type": "object", "properties": {"defect": {"type": "string", "enum": ["outer_race", "inner_race", "rolling_element", "cage"]}, "score_db": num(),
                         "lines": {"type": "array", "items": {"type": "object", "properties": {"label": {"type": "string"}, "order": num(), "freq_hz": num(), "level_db": num(), "shared": {"type": "boolean"}}}}}}},
-                    "level": {"type": "string", "enum": levels.clone()}, "defect": {"type": ["string", "null"]}, "named": {"type": ["string", "null"]}, "unclear": {"type": ["string", "null"]}, "impulsive": {"type": ["boolean", "null"]}, "margin_db": opt_num(), "thresholds_db": {"type": ["array", "null"], "items": opt_num()},
+                    "level": {"type": "string", "enum": levels.clone()}, "defect": {"type": ["string", "null"]}, "named": {"type": ["string", "null"]}, "unclear": {"type": ["string", "null"]}, "impulsive": {"type": ["boolean", "null"]}, "impacts": {"type": ["boolean", "null"]}, "margin_db": opt_num(), "thresholds_db": {"type": ["array", "null"], "items": opt_num()},
                     "ses": {"type": ["array", "null"], "items": num()}}),
             ),
         ),
@@ -238,6 +238,7 @@ pub fn bearing_record(
         to_value(&v.and_then(|v| v.unclear.clone())),
     );
     o.insert("impulsive".into(), to_value(&v.map(|v| v.impulsive)));
+    o.insert("impacts".into(), to_value(&v.map(|v| v.impacts)));
     o.insert(
         "margin_db".into(),
         to_value(&v.map(|v| v.margin_db).filter(|m| m.is_finite())),
