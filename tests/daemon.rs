@@ -1135,7 +1135,7 @@ fn rewrite_all(
 
 /// Speed readings no shaft gives (1e308 rpm, infinite, NaN, negative), without keyphasor
 /// marks: the run finishes with its files, the windows are judged without a speed, and the log
-/// names the reading. 1e308 rpm once planned ~1e306 marks per window and aborted on memory.
+/// names the reading (unbounded, 1e308 rpm would plan ~1e306 speed marks per window).
 #[test]
 fn speed_readings_no_shaft_gives_are_named_and_memory_stays_bounded() {
     let d = dir("badspeed");
