@@ -229,13 +229,13 @@ fn broken_files_get_clear_messages() {
         (
             "badmagic.mcap",
             [b"\x89XYZ".as_slice(), &bytes[4..]].concat(),
-            "read stopped",
+            "not an MCAP file",
         ),
-        ("zero.mcap", vec![], "read stopped"),
+        ("zero.mcap", vec![], "empty file (0 bytes)"),
         (
             "text.mcap",
             b"channel,value\n1,2\n".to_vec(),
-            "read stopped",
+            "not an MCAP file: it starts with \\\"channel,\\\"",
         ),
     ];
     for (name, data, needle) in cases {

@@ -78,7 +78,14 @@ pub fn inspect(path: &Path) -> Result<Inspection, RecordingError> {
     let mut bad_speeds: Vec<(u64, f64)> = Vec::new();
     let mut problems = Vec::new();
     let mut t0: Option<u64> = None;
-    for m in RawReader::open(path)? {
+    // A file that is no recording at all is reported as unreadable, with what it is.
+    let messages: Box<dyn Iterator<Item = Result<RawMessage, RecordingError>>> =
+        match RawReader::open(path) {
+            Ok(r) => Box::new(r),
+            Err(e @ RecordingError::NotMcap { .. }) => Box::new(std::iter::once(Err(e))),
+            Err(e) => return Err(e),
+        };
+    for m in messages {
         let m = match m {
             Ok(m) => m,
             Err(e) if !e.ends_reading() => {

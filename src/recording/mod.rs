@@ -161,6 +161,9 @@ pub enum RecordingError {
     /// A record inside an intact chunk that does not parse; reading goes on after it.
     #[error("{path}: {what}")]
     Malformed { path: PathBuf, what: String },
+    /// Not an MCAP recording at all: empty, a directory, or another kind of file.
+    #[error("{path}: {what}")]
+    NotMcap { path: PathBuf, what: String },
 }
 
 impl RecordingError {
@@ -169,7 +172,9 @@ impl RecordingError {
     pub fn ends_reading(&self) -> bool {
         matches!(
             self,
-            RecordingError::Io { .. } | RecordingError::Mcap { .. }
+            RecordingError::Io { .. }
+                | RecordingError::Mcap { .. }
+                | RecordingError::NotMcap { .. }
         )
     }
 }
@@ -613,8 +618,37 @@ impl RawReader {
             path: path.into(),
             source,
         };
-        let f = File::open(path).map_err(io)?;
-        let len = f.metadata().map_err(io)?.len();
+        let mut f = File::open(path).map_err(io)?;
+        let meta = f.metadata().map_err(io)?;
+        let len = meta.len();
+        let not = |what: String| RecordingError::NotMcap {
+            path: path.into(),
+            what,
+        };
+        if meta.is_dir() {
+            return Err(not("is a directory, not an MCAP recording".into()));
+        }
+        if meta.is_file() && len == 0 {
+            return Err(not("empty file (0 bytes), not an MCAP recording".into()));
+        }
+        {
+            use std::io::Read;
+            let mut head = [0u8; 8];
+            let n = (&mut f).take(8).read(&mut head).map_err(io)?;
+            if n < 8 || &head != MAGIC {
+                let seen: String = head[..n]
+                    .iter()
+                    .map(|&b| {
+                        if b == b' ' || b.is_ascii_graphic() {
+                            (b as char).to_string()
+                        } else {
+                            format!("\\x{b:02x}")
+                        }
+                    })
+                    .collect();
+                return Err(not(format!("not an MCAP file: it starts with \"{seen}\" ({n} byte(s) read), an MCAP file with \"\\x89MCAP0\\r\\n\"")));
+            }
+        }
         let mut r = RawReader {
             path: path.into(),
             file: BufReader::with_capacity(1 << 16, f),

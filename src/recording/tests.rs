@@ -108,13 +108,16 @@ fn truncated_file_yields_complete_chunks_then_an_error() {
 fn not_mcap_and_missing_files_are_clear_errors() {
     let p = tmp("not.mcap");
     std::fs::write(&p, b"this is not an mcap file at all").unwrap();
-    let e = RawReader::open(&p)
-        .unwrap()
-        .next()
-        .unwrap()
-        .unwrap_err()
-        .to_string();
-    assert!(e.contains("not.mcap"), "{e}");
+    // Refused at open, saying what the file is.
+    let e = RawReader::open(&p).err().unwrap().to_string();
+    assert!(
+        e.contains("not.mcap") && e.contains("not an MCAP file: it starts with \"this is \""),
+        "{e}"
+    );
+    let empty = tmp("empty.mcap");
+    std::fs::write(&empty, b"").unwrap();
+    let e = RawReader::open(&empty).err().unwrap().to_string();
+    assert!(e.contains("empty file (0 bytes)"), "{e}");
     let e = RawReader::open(&tmp("missing.mcap"))
         .err()
         .unwrap()
