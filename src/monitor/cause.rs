@@ -439,6 +439,22 @@ mod tests {
             .collect()
     }
 
+    /// A crack's own change on both channels: the 2X turned 80 deg from the baseline's, the 3X
+    /// and 1X changed too (no common scaling).
+    fn own_crack_change() -> [[Vector; 3]; 2] {
+        let base = rig([[Vector::new(0.0, 0.0); 3]; 2]);
+        let turn = |c: usize, h: usize, k: f64, deg: f64| {
+            k * base[c].baseline[h] * Vector::from_polar(1.0, deg.to_radians())
+        };
+        std::array::from_fn(|c| {
+            [
+                turn(c, 0, 0.1, 0.0),
+                turn(c, 1, 0.3, 80.0),
+                turn(c, 2, 0.3, 150.0),
+            ]
+        })
+    }
+
     fn first(r: &[RankedCause]) -> Cause {
         r[0].cause
     }
@@ -470,18 +486,7 @@ mod tests {
     /// with one seen on both, the bearing (the two fit alike, and the defect is observed).
     #[test]
     fn a_change_on_housing_sensors_with_a_bearing_defect_is_the_bearings() {
-        let base = rig([[Vector::new(0.0, 0.0); 3]; 2]);
-        let turn = |c: usize, h: usize, k: f64, deg: f64| {
-            k * base[c].baseline[h] * Vector::from_polar(1.0, deg.to_radians())
-        };
-        let d = std::array::from_fn(|c| {
-            [
-                turn(c, 0, 0.1, 0.0),
-                turn(c, 1, 0.3, 80.0),
-                turn(c, 2, 0.3, 150.0),
-            ]
-        });
-        let mut chans = rig(d);
+        let mut chans = rig(own_crack_change());
         assert_eq!(first(&rank(&chans, 0.1)), Cause::Crack);
         assert!(rank(&chans, 0.1).iter().all(|c| c.cause != Cause::Bearing));
         chans[0].bearing = Some("x's bearing analysis: outer race".into());
@@ -520,18 +525,10 @@ mod tests {
     #[test]
     fn a_change_at_its_own_phase_is_a_crack_and_an_anti_parallel_2x_is_told_by_the_3x() {
         let base = rig([[Vector::new(0.0, 0.0); 3]; 2]);
-        // 2X turned 80 deg from the baseline's, 3X and 1X changed too: no common scaling.
         let turn = |c: usize, h: usize, k: f64, deg: f64| {
             k * base[c].baseline[h] * Vector::from_polar(1.0, deg.to_radians())
         };
-        let d = std::array::from_fn(|c| {
-            [
-                turn(c, 0, 0.1, 0.0),
-                turn(c, 1, 0.3, 80.0),
-                turn(c, 2, 0.3, 150.0),
-            ]
-        });
-        assert_eq!(first(&rank(&rig(d), 0.1)), Cause::Crack);
+        assert_eq!(first(&rank(&rig(own_crack_change()), 0.1)), Cause::Crack);
         // The 2X straight against the baseline's (s < 0 fits it), the 3X not: still a crack.
         let d = std::array::from_fn(|c| {
             [
